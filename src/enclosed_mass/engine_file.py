@@ -1,0 +1,567 @@
+"""Engine description as data: TOML engine files, validated into frozen dataclasses.
+
+An engine file is TOML with one table per physical concept. Keys carry their unit in
+their name (``bore_mm``, ``wall_temperature_K``), so a file reads without a manual;
+:func:`load_engine` converts every value to SI and checks it against an accepted range.
+A bad file fails with one :class:`EngineFileError` naming the field, the value and the
+accepted range.
+
+Angles in engine files are crank-angle degrees in the indicating convention
+(firing TDC at 0, cycle -360..360); a file may say ``angle_convention = "paper"``
+(0..720, firing TDC at 360) in its ``[engine]`` table, and is converted on load.
+
+Built-in engines live in ``enclosed_mass/engines/*.toml``; :func:`builtin_engines`
+lists them, ``load_engine("paper-si-1.2")`` loads one by name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+__all__ = [
+    "EngineFileError",
+    "Geometry",
+    "Valve",
+    "Valves",
+    "Woschni",
+    "HeatTransfer",
+    "Combustion",
+    "Gas",
+    "Boundary",
+    "EngineSpec",
+    "load_engine",
+    "builtin_engines",
+    "engine_to_dict",
+    "write_engine",
+    "DEFAULT_ENGINE",
+]
+
+DEFAULT_ENGINE = "paper-si-1.2"
+
+
+class EngineFileError(ValueError):
+    """An engine file is missing a field, has a wrong type or an out-of-range value."""
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Cylinder geometry.
+
+    Attributes
+    ----------
+    bore : float [m]
+    stroke : float [m]
+    rod : float [m], connecting-rod length
+    compression_ratio : float [-]
+    cylinders : int [-]
+    """
+
+    bore: float
+    stroke: float
+    rod: float
+    compression_ratio: float
+    cylinders: int
+
+
+@dataclass(frozen=True)
+class Valve:
+    """One valve group (all intake or all exhaust valves of a cylinder).
+
+    Attributes
+    ----------
+    opens : float [rad], crank angle where lift leaves zero (firing TDC at 0)
+    closes : float [rad], crank angle where lift returns to zero, > opens
+    max_lift : float [m]
+    diameter : float [m], reference (inner seat) diameter
+    count : int [-], valves of this kind per cylinder
+    discharge_coefficient : float [-]
+    """
+
+    opens: float
+    closes: float
+    max_lift: float
+    diameter: float
+    count: int
+    discharge_coefficient: float
+
+
+@dataclass(frozen=True)
+class Valves:
+    """Intake and exhaust valve groups."""
+
+    intake: Valve
+    exhaust: Valve
+
+
+@dataclass(frozen=True)
+class Woschni:
+    r"""Woschni (1967) correlation constants, paper eq. (4) (corrected, PAPER-NOTES 5).
+
+    :math:`h = C\,B^{-0.2}\,p_{bar}^{0.8}\,T^{-0.53}\,w^{0.8}`,
+    :math:`w = C_1 \bar S_p + C_2 \frac{V_d T_1}{p_1 V_1}(p - p_{mot})`.
+
+    Attributes
+    ----------
+    coefficient : float [W m^-1.8 bar^-0.8 K^0.53 s^0.8], 130 in Woschni's original
+    c1_gas_exchange : float [-]
+    c1_closed : float [-]
+    c2_combustion : float [m/(s K)]
+    scale : float [-], multiplier of h (1 = Woschni)
+    """
+
+    coefficient: float
+    c1_gas_exchange: float
+    c1_closed: float
+    c2_combustion: float
+    scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class HeatTransfer:
+    """Wall heat transfer.
+
+    Attributes
+    ----------
+    wall_temperature : float [K]
+    woschni : Woschni
+    k1 : float [m/K], reduced wall-loss constant, eq. (8)
+    k0 : float [m/K], reduced wall-loss constant, eq. (8)
+    """
+
+    wall_temperature: float
+    woschni: Woschni
+    k1: float
+    k0: float
+
+
+@dataclass(frozen=True)
+class Combustion:
+    """Wiebe combustion defaults and fuel.
+
+    Attributes
+    ----------
+    wiebe_a : float [-], efficiency parameter (6.908 gives 99.9 % burned)
+    wiebe_m : float [-], form factor
+    duration : float [rad], burn duration Delta_theta
+    ignition : float [rad], default ignition (start of combustion), firing TDC at 0
+    lhv : float [J/kg], lower heating value
+    afr_stoich : float [-], stoichiometric air-fuel mass ratio
+    air_fuel_equivalence : float [-], lambda = AFR / AFR_stoich
+    """
+
+    wiebe_a: float
+    wiebe_m: float
+    duration: float
+    ignition: float
+    lhv: float
+    afr_stoich: float
+    air_fuel_equivalence: float
+
+
+@dataclass(frozen=True)
+class Gas:
+    """Working-gas properties.
+
+    Attributes
+    ----------
+    model : str, "constant" (paper) or "variable" (NASA polynomials, see thermo)
+    r : float [J/(kg K)], specific gas constant of the constant model
+    cv : float [J/(kg K)], specific heat at constant volume of the constant model
+    fuel : str, fuel species for the variable model ("isooctane")
+    """
+
+    model: str
+    r: float
+    cv: float
+    fuel: str = "isooctane"
+
+
+@dataclass(frozen=True)
+class Boundary:
+    """Manifold boundary conditions and defaults of the operating point.
+
+    Attributes
+    ----------
+    intake_pressure : float [Pa], default for motored runs
+    intake_temperature : float [K]
+    exhaust_pressure : float [Pa]
+    exhaust_temperature : float [K]
+    """
+
+    intake_pressure: float
+    intake_temperature: float
+    exhaust_pressure: float
+    exhaust_temperature: float
+
+
+@dataclass(frozen=True)
+class EngineSpec:
+    """A whole engine description (one cylinder simulated; ``cylinders`` is informative)."""
+
+    name: str
+    geometry: Geometry
+    valves: Valves
+    heat_transfer: HeatTransfer
+    combustion: Combustion
+    gas: Gas
+    boundary: Boundary
+    assumed: tuple[str, ...] = ()
+    source: str = ""
+
+    def replace(self, **changes) -> "EngineSpec":
+        """Return a copy with top-level fields replaced (``dataclasses.replace``)."""
+        return dataclasses.replace(self, **changes)
+
+
+# ----------------------------------------------------------------------------- schema
+# (toml key, dataclass attribute, factor to SI, offset to SI, low, high, low_open, high_open)
+_DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class _Field:
+    key: str
+    attr: str
+    factor: float
+    low: float
+    high: float
+    unit: str
+    kind: type = float
+    angle: bool = False
+    required: bool = True
+    default: Any = None
+
+
+def _f(key, attr, factor, low, high, unit, **kw):
+    return _Field(key, attr, factor, low, high, unit, **kw)
+
+
+_SCHEMA: dict[str, list[_Field]] = {
+    "geometry": [
+        _f("bore_mm", "bore", 1e-3, 20.0, 500.0, "mm"),
+        _f("stroke_mm", "stroke", 1e-3, 20.0, 1000.0, "mm"),
+        _f("rod_mm", "rod", 1e-3, 20.0, 3000.0, "mm"),
+        _f("compression_ratio", "compression_ratio", 1.0, 1.5, 40.0, "-"),
+        _f("cylinders", "cylinders", 1, 1, 24, "-", kind=int),
+    ],
+    "valves.intake": [
+        _f("opens_deg", "opens", _DEG, -720.0, 720.0, "deg", angle=True),
+        _f("closes_deg", "closes", _DEG, -720.0, 720.0, "deg", angle=True),
+        _f("max_lift_mm", "max_lift", 1e-3, 0.5, 50.0, "mm"),
+        _f("diameter_mm", "diameter", 1e-3, 5.0, 300.0, "mm"),
+        _f("count", "count", 1, 1, 4, "-", kind=int),
+        _f("discharge_coefficient", "discharge_coefficient", 1.0, 0.3, 1.0, "-"),
+    ],
+    "valves.exhaust": [
+        _f("opens_deg", "opens", _DEG, -720.0, 720.0, "deg", angle=True),
+        _f("closes_deg", "closes", _DEG, -720.0, 720.0, "deg", angle=True),
+        _f("max_lift_mm", "max_lift", 1e-3, 0.5, 50.0, "mm"),
+        _f("diameter_mm", "diameter", 1e-3, 5.0, 300.0, "mm"),
+        _f("count", "count", 1, 1, 4, "-", kind=int),
+        _f("discharge_coefficient", "discharge_coefficient", 1.0, 0.3, 1.0, "-"),
+    ],
+    "heat_transfer": [
+        _f("wall_temperature_K", "wall_temperature", 1.0, 250.0, 1000.0, "K"),
+        _f("k1_m_per_K", "k1", 1.0, 0.0, 1e-3, "m/K"),
+        _f("k0_m_per_K", "k0", 1.0, 0.0, 1e-3, "m/K"),
+    ],
+    "heat_transfer.woschni": [
+        _f("coefficient", "coefficient", 1.0, 10.0, 1000.0, "W m^-1.8 bar^-0.8 K^0.53 s^0.8"),
+        _f("c1_gas_exchange", "c1_gas_exchange", 1.0, 0.0, 20.0, "-"),
+        _f("c1_closed", "c1_closed", 1.0, 0.0, 20.0, "-"),
+        _f("c2_combustion_m_per_sK", "c2_combustion", 1.0, 0.0, 0.1, "m/(s K)"),
+        _f("scale", "scale", 1.0, 0.0, 10.0, "-", required=False, default=1.0),
+    ],
+    "combustion": [
+        _f("wiebe_a", "wiebe_a", 1.0, 0.1, 20.0, "-"),
+        _f("wiebe_m", "wiebe_m", 1.0, 0.0, 10.0, "-"),
+        _f("duration_deg", "duration", _DEG, 5.0, 180.0, "deg"),
+        _f("ignition_deg", "ignition", _DEG, -720.0, 720.0, "deg", angle=True),
+        _f("lhv_MJ_per_kg", "lhv", 1e6, 10.0, 150.0, "MJ/kg"),
+        _f("afr_stoich", "afr_stoich", 1.0, 1.0, 40.0, "-"),
+        _f("air_fuel_equivalence", "air_fuel_equivalence", 1.0, 0.5, 10.0, "-"),
+    ],
+    "gas": [
+        _f("r_J_per_kgK", "r", 1.0, 100.0, 1000.0, "J/(kg K)"),
+        _f("cv_J_per_kgK", "cv", 1.0, 300.0, 3000.0, "J/(kg K)"),
+    ],
+    "boundary": [
+        _f("intake_pressure_bar", "intake_pressure", 1e5, 0.05, 10.0, "bar"),
+        _f("intake_temperature_K", "intake_temperature", 1.0, 200.0, 500.0, "K"),
+        _f("exhaust_pressure_bar", "exhaust_pressure", 1e5, 0.5, 10.0, "bar"),
+        _f("exhaust_temperature_K", "exhaust_temperature", 1.0, 300.0, 1500.0, "K"),
+    ],
+}
+
+_GAS_MODELS = ("constant", "variable")
+_FUELS = ("isooctane",)
+
+
+def _table(doc: dict, dotted: str, where: str) -> dict:
+    node: Any = doc
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            raise EngineFileError(f"{where}: missing table [{dotted}]")
+        node = node[part]
+    if not isinstance(node, dict):
+        raise EngineFileError(f"{where}: [{dotted}] must be a table, got {type(node).__name__}")
+    return node
+
+
+def _read_fields(table: dict, section: str, where: str, paper_angles: bool) -> dict:
+    out = {}
+    known = {f.key for f in _SCHEMA[section]}
+    subtables = {k for k, v in table.items() if isinstance(v, dict)}
+    unknown = set(table) - known - subtables
+    if unknown:
+        raise EngineFileError(
+            f"{where}: unknown field(s) {sorted(unknown)} in [{section}]; "
+            f"accepted: {sorted(known)}"
+        )
+    for f in _SCHEMA[section]:
+        name = f"{section}.{f.key}"
+        if f.key not in table:
+            if f.required:
+                raise EngineFileError(
+                    f"{where}: missing field '{name}' [{f.unit}], "
+                    f"accepted range {f.low} to {f.high}"
+                )
+            out[f.attr] = f.default
+            continue
+        value = table[f.key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise EngineFileError(
+                f"{where}: field '{name}' = {value!r} has type {type(value).__name__}, "
+                f"expected a number [{f.unit}]"
+            )
+        if f.kind is int and (not isinstance(value, int)):
+            raise EngineFileError(f"{where}: field '{name}' = {value!r} must be an integer")
+        if not math.isfinite(value) or not (f.low <= value <= f.high):
+            raise EngineFileError(
+                f"{where}: field '{name}' = {value!r} [{f.unit}] is out of range; "
+                f"accepted {f.low} to {f.high} [{f.unit}]"
+            )
+        if f.angle and paper_angles:
+            value = value - 360.0
+        out[f.attr] = f.kind(value * f.factor) if f.kind is int else float(value) * f.factor
+    return out
+
+
+def _check_relations(spec: EngineSpec, where: str) -> None:
+    g = spec.geometry
+    if g.rod <= 0.5 * g.stroke:
+        raise EngineFileError(
+            f"{where}: field 'geometry.rod_mm' = {g.rod * 1e3:g} must exceed half the stroke "
+            f"({0.5 * g.stroke * 1e3:g} mm); accepted range > {0.5 * g.stroke * 1e3:g} mm"
+        )
+    if g.rod < 1.2 * g.stroke:
+        raise EngineFileError(
+            f"{where}: field 'geometry.rod_mm' = {g.rod * 1e3:g} is implausibly short; "
+            f"accepted range >= 1.2 x stroke = {1.2 * g.stroke * 1e3:g} mm"
+        )
+    for kind in ("intake", "exhaust"):
+        v: Valve = getattr(spec.valves, kind)
+        span = (v.closes - v.opens) / _DEG
+        if not (90.0 <= span <= 400.0):
+            raise EngineFileError(
+                f"{where}: valves.{kind}: closes_deg - opens_deg = {span:g} deg; "
+                f"accepted 90 to 400 deg (closes after opens)"
+            )
+        if v.max_lift > 0.5 * v.diameter:
+            raise EngineFileError(
+                f"{where}: field 'valves.{kind}.max_lift_mm' = {v.max_lift * 1e3:g} exceeds "
+                f"half the valve diameter; accepted 0.5 to {0.5 * v.diameter * 1e3:g} mm"
+            )
+    ivc = spec.valves.intake.closes
+    evo = spec.valves.exhaust.opens
+    if not (-2 * math.pi < ivc < 0 < evo < 2 * math.pi):
+        raise EngineFileError(
+            f"{where}: IVC ({ivc / _DEG:g} deg) and EVO ({evo / _DEG:g} deg) must bracket "
+            f"firing TDC: accepted -360 < IVC < 0 < EVO < 360 deg (indicating convention)"
+        )
+    ign = spec.combustion.ignition
+    if not (ivc < ign < evo):
+        raise EngineFileError(
+            f"{where}: field 'combustion.ignition_deg' = {ign / _DEG:g} deg must lie between "
+            f"IVC ({ivc / _DEG:g}) and EVO ({evo / _DEG:g}) deg"
+        )
+    if spec.heat_transfer.k1 <= 0:
+        raise EngineFileError(
+            f"{where}: field 'heat_transfer.k1_m_per_K' = {spec.heat_transfer.k1!r} must be "
+            "> 0 (run 'enclosed-mass calibrate' to fit it)"
+        )
+
+
+def engine_from_dict(doc: dict, where: str = "<engine>") -> EngineSpec:
+    """Validate a parsed engine document (the TOML structure) into an :class:`EngineSpec`.
+
+    Parameters
+    ----------
+    doc : dict
+        Parsed TOML content.
+    where : str
+        Name used in error messages (usually the file path).
+
+    Raises
+    ------
+    EngineFileError
+        Naming the field, its value and the accepted range.
+    """
+    head = _table(doc, "engine", where)
+    name = head.get("name")
+    if not isinstance(name, str) or not name:
+        raise EngineFileError(f"{where}: field 'engine.name' must be a non-empty string")
+    convention = head.get("angle_convention", "tdc0")
+    if convention not in ("tdc0", "paper"):
+        raise EngineFileError(
+            f"{where}: field 'engine.angle_convention' = {convention!r}; "
+            "accepted 'tdc0' (firing TDC at 0) or 'paper' (firing TDC at 360)"
+        )
+    paper = convention == "paper"
+    assumed = head.get("assumed", [])
+    if not isinstance(assumed, list) or not all(isinstance(a, str) for a in assumed):
+        raise EngineFileError(f"{where}: field 'engine.assumed' must be a list of field names")
+    source = head.get("source", "")
+    if not isinstance(source, str):
+        raise EngineFileError(f"{where}: field 'engine.source' must be a string")
+
+    def read(section):
+        return _read_fields(_table(doc, section, where), section, where, paper)
+
+    gas_t = _table(doc, "gas", where)
+    model = gas_t.get("model", "constant")
+    if model not in _GAS_MODELS:
+        raise EngineFileError(
+            f"{where}: field 'gas.model' = {model!r}; accepted {list(_GAS_MODELS)}"
+        )
+    fuel = gas_t.get("fuel", "isooctane")
+    if fuel not in _FUELS:
+        raise EngineFileError(f"{where}: field 'gas.fuel' = {fuel!r}; accepted {list(_FUELS)}")
+    gas_fields = _read_fields(
+        {k: v for k, v in gas_t.items() if k not in ("model", "fuel")}, "gas", where, paper
+    )
+
+    ht = read("heat_transfer")
+    spec = EngineSpec(
+        name=name,
+        geometry=Geometry(**read("geometry")),
+        valves=Valves(intake=Valve(**read("valves.intake")), exhaust=Valve(**read("valves.exhaust"))),
+        heat_transfer=HeatTransfer(woschni=Woschni(**read("heat_transfer.woschni")), **ht),
+        combustion=Combustion(**read("combustion")),
+        gas=Gas(model=model, fuel=fuel, **gas_fields),
+        boundary=Boundary(**read("boundary")),
+        assumed=tuple(assumed),
+        source=source,
+    )
+    all_keys = {f"{s}.{f.key}" for s, fs in _SCHEMA.items() for f in fs}
+    for a in assumed:
+        prefix = a.rstrip("*").rstrip(".")
+        if a not in all_keys and not any(k.startswith(prefix + ".") for k in all_keys):
+            raise EngineFileError(
+                f"{where}: 'engine.assumed' names {a!r}, which is not a field of the file"
+            )
+    _check_relations(spec, where)
+    return spec
+
+
+def builtin_engines() -> list[str]:
+    """Names of the engine files shipped in the package."""
+    files = resources.files("enclosed_mass").joinpath("engines")
+    return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
+
+
+def _resolve(engine: str | Path) -> tuple[str, bytes]:
+    path = Path(engine)
+    if path.suffix == ".toml" or path.exists():
+        if not path.exists():
+            raise EngineFileError(f"engine file {path} does not exist")
+        return str(path), path.read_bytes()
+    names = builtin_engines()
+    if str(engine) not in names:
+        raise EngineFileError(
+            f"unknown engine {engine!r}: neither a file nor a built-in engine; built-in: {names}"
+        )
+    res = resources.files("enclosed_mass").joinpath("engines", f"{engine}.toml")
+    return f"built-in engine {engine}", res.read_bytes()
+
+
+def load_engine(engine: str | Path = DEFAULT_ENGINE) -> EngineSpec:
+    """Load and validate an engine file.
+
+    Parameters
+    ----------
+    engine : str or Path
+        A path to a TOML file, or the name of a built-in engine (see
+        :func:`builtin_engines`); default the paper's 1.2 l SI engine.
+
+    Returns
+    -------
+    EngineSpec
+        All values in SI units, angles in rad with firing TDC at 0.
+
+    Raises
+    ------
+    EngineFileError
+        If the file is missing, is not TOML, or a field is missing, mistyped or out of
+        range (the message names the field, its value and the accepted range).
+    """
+    where, raw = _resolve(engine)
+    try:
+        doc = tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise EngineFileError(f"{where}: not a valid TOML file: {exc}") from None
+    return engine_from_dict(doc, where)
+
+
+def engine_to_dict(spec: EngineSpec) -> dict:
+    """Inverse of :func:`engine_from_dict`: the TOML structure (edge units, tdc0 angles)."""
+    doc: dict[str, Any] = {
+        "engine": {"name": spec.name, "angle_convention": "tdc0", "assumed": list(spec.assumed)}
+    }
+    if spec.source:
+        doc["engine"]["source"] = spec.source
+    objects = {
+        "geometry": spec.geometry,
+        "valves.intake": spec.valves.intake,
+        "valves.exhaust": spec.valves.exhaust,
+        "heat_transfer": spec.heat_transfer,
+        "heat_transfer.woschni": spec.heat_transfer.woschni,
+        "combustion": spec.combustion,
+        "gas": spec.gas,
+        "boundary": spec.boundary,
+    }
+    for section, obj in objects.items():
+        node = doc
+        for part in section.split("."):
+            node = node.setdefault(part, {})
+        for f in _SCHEMA[section]:
+            value = getattr(obj, f.attr)
+            node[f.key] = int(value) if f.kind is int else round(float(value) / f.factor, 12)
+    doc["gas"]["model"] = spec.gas.model
+    doc["gas"]["fuel"] = spec.gas.fuel
+    return doc
+
+
+def write_engine(spec: EngineSpec, path: str | Path, header: str = "") -> Path:
+    """Write an engine file that :func:`load_engine` reads back to an equal spec.
+
+    Parameters
+    ----------
+    spec : EngineSpec
+    path : str or Path
+    header : str
+        Comment lines put at the top of the file (e.g. how k1, k0 were calibrated).
+    """
+    path = Path(path)
+    text = tomli_w.dumps(engine_to_dict(spec))
+    comment = "".join(f"# {line}\n" for line in header.splitlines()) if header else ""
+    path.write_text(comment + text, encoding="utf-8")
+    return path

@@ -1,0 +1,200 @@
+"""Crank-slider kinematics of one cylinder: volume, its rate, wall area, piston speed.
+
+Angle convention (internal): crank angle ``theta`` [rad] with firing top dead centre
+at 0, so one four-stroke cycle spans -2*pi..2*pi (the indicating convention,
+-360..360 deg). The paper's 0..720 deg convention (firing TDC at 360) is converted at
+the edges only, see :mod:`enclosed_mass.angles`.
+
+All functions are pure, vectorised over ``theta`` and take SI quantities.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "displacement_volume",
+    "clearance_volume",
+    "piston_position",
+    "volume",
+    "volume_derivative",
+    "wall_area",
+    "wall_area_derivative",
+    "mean_piston_speed",
+    "angular_speed",
+]
+
+
+def displacement_volume(bore, stroke):
+    r"""Swept (displacement) volume of one cylinder.
+
+    .. math:: V_d = \frac{\pi}{4} B^2 S
+
+    Parameters
+    ----------
+    bore : float [m]
+    stroke : float [m]
+
+    Returns
+    -------
+    float [m3]
+    """
+    return 0.25 * np.pi * bore**2 * stroke
+
+
+def clearance_volume(bore, stroke, compression_ratio):
+    r"""Clearance volume :math:`V_c = V_d / (\varepsilon - 1)`.
+
+    Parameters
+    ----------
+    bore : float [m]
+    stroke : float [m]
+    compression_ratio : float [-], > 1
+
+    Returns
+    -------
+    float [m3]
+    """
+    if compression_ratio <= 1.0:
+        raise ValueError(f"compression_ratio must be > 1, got {compression_ratio}")
+    return displacement_volume(bore, stroke) / (compression_ratio - 1.0)
+
+
+def piston_position(theta, stroke, rod):
+    r"""Piston distance from top dead centre.
+
+    .. math:: x(\theta) = l + a - a\cos\theta - \sqrt{l^2 - a^2 \sin^2\theta},
+              \quad a = S/2
+
+    Parameters
+    ----------
+    theta : array [rad], 0 at TDC
+    stroke : float [m]
+    rod : float [m], connecting-rod length (centre to centre), > stroke/2
+
+    Returns
+    -------
+    array [m], 0 at TDC, ``stroke`` at BDC
+    """
+    a = 0.5 * stroke
+    theta = np.asarray(theta, dtype=float)
+    return rod + a - a * np.cos(theta) - np.sqrt(rod**2 - (a * np.sin(theta)) ** 2)
+
+
+def _piston_velocity_per_rad(theta, stroke, rod):
+    """dx/dtheta [m/rad]."""
+    a = 0.5 * stroke
+    s = np.sin(theta)
+    c = np.cos(theta)
+    return a * s * (1.0 + a * c / np.sqrt(rod**2 - (a * s) ** 2))
+
+
+def volume(theta, bore, stroke, rod, compression_ratio):
+    r"""Cylinder gas volume (crank-slider).
+
+    .. math:: V(\theta) = V_c + \frac{\pi B^2}{4} x(\theta)
+
+    Parameters
+    ----------
+    theta : array [rad], firing TDC at 0
+    bore, stroke, rod : float [m]
+    compression_ratio : float [-]
+
+    Returns
+    -------
+    array [m3]
+
+    References
+    ----------
+    Heywood, J. B., *Internal Combustion Engine Fundamentals*, 1988, eq. 2.5.
+    """
+    vc = clearance_volume(bore, stroke, compression_ratio)
+    return vc + 0.25 * np.pi * bore**2 * piston_position(theta, stroke, rod)
+
+
+def volume_derivative(theta, bore, stroke, rod):
+    r"""Volume change per crank angle, :math:`dV/d\theta`.
+
+    Multiply by the angular speed :math:`\omega` [rad/s] for the paper's ``dV``
+    (= dV/dt).
+
+    Parameters
+    ----------
+    theta : array [rad]
+    bore, stroke, rod : float [m]
+
+    Returns
+    -------
+    array [m3/rad]
+    """
+    theta = np.asarray(theta, dtype=float)
+    return 0.25 * np.pi * bore**2 * _piston_velocity_per_rad(theta, stroke, rod)
+
+
+def wall_area(theta, bore, stroke, rod, compression_ratio):
+    r"""Heat-transfer wall area: flat piston crown, flat head and exposed liner.
+
+    .. math:: A_w(\theta) = \frac{\pi B^2}{2} + \pi B \left(x(\theta) + h_c\right),
+              \quad h_c = \frac{V_c}{\pi B^2/4}
+
+    Parameters
+    ----------
+    theta : array [rad]
+    bore, stroke, rod : float [m]
+    compression_ratio : float [-]
+
+    Returns
+    -------
+    array [m2]
+    """
+    h_c = clearance_volume(bore, stroke, compression_ratio) / (0.25 * np.pi * bore**2)
+    return 0.5 * np.pi * bore**2 + np.pi * bore * (piston_position(theta, stroke, rod) + h_c)
+
+
+def wall_area_derivative(theta, bore, stroke, rod):
+    r"""Wall-area change per crank angle :math:`dA_w/d\theta = \pi B\, dx/d\theta`.
+
+    Parameters
+    ----------
+    theta : array [rad]
+    bore, stroke, rod : float [m]
+
+    Returns
+    -------
+    array [m2/rad]
+    """
+    theta = np.asarray(theta, dtype=float)
+    return np.pi * bore * _piston_velocity_per_rad(theta, stroke, rod)
+
+
+def mean_piston_speed(stroke, speed_rpm):
+    r"""Mean piston speed :math:`\bar S_p = 2 S N / 60`.
+
+    Parameters
+    ----------
+    stroke : float [m]
+    speed_rpm : float [rpm] (an edge unit: engine speed is quoted in rpm)
+
+    Returns
+    -------
+    float [m/s]
+    """
+    return 2.0 * stroke * speed_rpm / 60.0
+
+
+def angular_speed(speed_rpm):
+    r"""Crankshaft angular speed :math:`\omega_e = 2\pi N/60`.
+
+    Parameters
+    ----------
+    speed_rpm : float [rpm]
+
+    Returns
+    -------
+    float [rad/s]
+
+    References
+    ----------
+    The paper's eq. (5) factor :math:`2N\pi/60` (PAPER-NOTES item 4: N in rpm).
+    """
+    return 2.0 * np.pi * speed_rpm / 60.0
