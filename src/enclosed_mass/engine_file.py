@@ -489,7 +489,7 @@ def _resolve(engine: str | Path) -> tuple[str, bytes]:
         raise EngineFileError(
             f"unknown engine {engine!r}: neither a file nor a built-in engine; built-in: {names}"
         )
-    res = resources.files("enclosed_mass").joinpath("engines", f"{engine}.toml")
+    res = resources.files("enclosed_mass").joinpath("engines").joinpath(f"{engine}.toml")
     return f"built-in engine {engine}", res.read_bytes()
 
 
