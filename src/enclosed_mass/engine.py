@@ -486,7 +486,8 @@ def _integrate(model: _Model, y0: np.ndarray, grid: np.ndarray, breaks=None) -> 
         sub = np.concatenate([[a], grid[sel]])
         if sub[-1] < b - 1e-9:
             sub = np.append(sub, b)
-        ys, info = odeint(_rhs, y, sub, args=(model.par, model.gf, model.gb), full_output=True, **opts)
+        ys, info = odeint(_rhs, y, sub, args=(model.par, model.gf, model.gb), full_output=True,
+                          tcrit=np.array([sub[-1]]), **opts)
         if info["message"].strip() != "Integration successful." or not np.all(np.isfinite(ys)):
             raise EngineModelError(
                 f"engine integration failed between {math.degrees(a):.2f} and {math.degrees(b):.2f} deg: "

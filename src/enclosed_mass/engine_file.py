@@ -344,13 +344,13 @@ def _read_fields(table: dict, section: str, where: str, paper_angles: bool) -> d
             )
         if f.kind is int and (not isinstance(value, int)):
             raise EngineFileError(f"{where}: field '{name}' = {value!r} must be an integer")
-        if not math.isfinite(value) or not (f.low <= value <= f.high):
+        shift = 360.0 if (f.angle and paper_angles) else 0.0
+        if not math.isfinite(value) or not (f.low + shift <= value <= f.high + shift):
             raise EngineFileError(
                 f"{where}: field '{name}' = {value!r} [{f.unit}] is out of range; "
-                f"accepted {f.low} to {f.high} [{f.unit}]"
+                f"accepted {f.low + shift} to {f.high + shift} [{f.unit}]"
             )
-        if f.angle and paper_angles:
-            value = value - 360.0
+        value = value - shift
         out[f.attr] = f.kind(value * f.factor) if f.kind is int else float(value) * f.factor
     return out
 
@@ -544,7 +544,7 @@ def engine_to_dict(spec: EngineSpec) -> dict:
             node = node.setdefault(part, {})
         for f in _SCHEMA[section]:
             value = getattr(obj, f.attr)
-            node[f.key] = int(value) if f.kind is int else round(float(value) / f.factor, 12)
+            node[f.key] = int(value) if f.kind is int else float(f"{float(value) / f.factor:.12g}")
     doc["gas"]["model"] = spec.gas.model
     doc["gas"]["fuel"] = spec.gas.fuel
     return doc

@@ -1,0 +1,168 @@
+"""Command line: argument parsing only; the work is done by the library functions.
+
+Edge units here: bar, deg, rpm, mg. Angles on the command line are in the indicating
+convention (firing TDC at 0) unless ``--angle-convention paper`` says 0..720.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+__all__ = ["main", "build_parser"]
+
+
+def _angle(value_deg: float, convention: str) -> float:
+    """Command-line crank angle [deg] -> internal [rad] (firing TDC at 0)."""
+    return math.radians(value_deg - 360.0 if convention == "paper" else value_deg)
+
+
+def _add_engine(p):
+    p.add_argument("--engine", default="paper-si-1.2",
+                   help="engine file (TOML) or built-in engine name (default: paper-si-1.2)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="enclosed-mass",
+        description="Trapped-mass estimation from cylinder pressure, with a 0D virtual SI engine.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("simulate", help="simulate one operating point of the virtual engine")
+    s.add_argument("--speed", type=float, required=True, help="engine speed [rpm]")
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--imep", type=float, help="net IMEP target [bar]; the throttle is found by root finding")
+    g.add_argument("--intake-pressure", type=float, help="intake manifold pressure [bar] instead of an IMEP target")
+    s.add_argument("--motored", action="store_true", help="no combustion (give --intake-pressure or use the file's)")
+    s.add_argument("--ignition", type=float, help="ignition timing [deg] (default: the engine file's)")
+    s.add_argument("--angle-convention", choices=("tdc0", "paper"), default="tdc0",
+                   help="angles given: tdc0 = firing TDC at 0 (default), paper = 0..720 with firing TDC at 360")
+    _add_engine(s)
+    s.add_argument("--resolution", type=float, default=0.1, help="output grid step [deg] (default 0.1)")
+    s.add_argument("--heat-transfer", choices=("woschni", "reduced"), default="woschni")
+    s.add_argument("--gas", choices=("constant", "variable"), help="gas properties (default: the engine file's)")
+    s.add_argument("--out", required=True, help="trace CSV to write")
+    s.add_argument("--plot", help="PNG to write (p-theta, log p-log V, T, m)")
+    s.add_argument("--summary", help="JSON summary to write")
+
+    c = sub.add_parser("calibrate", help="fit the reduced wall-loss constants k1, k0 against Woschni")
+    _add_engine(c)
+    c.add_argument("--speeds", type=float, nargs="+", help="speeds [rpm] (default 1000..5000 step 1000)")
+    c.add_argument("--loads", type=float, nargs="+", help="net IMEP targets [bar] (default 2 6 10)")
+    c.add_argument("--gas", choices=("constant", "variable"))
+    c.add_argument("--out", required=True, help="engine file (TOML) to write with the fitted k1, k0")
+    c.add_argument("--plot", help="Fig. 2-like PNG (default: next to --out)")
+
+    d = sub.add_parser("demo", help="the paper's Case 1 on the built-in engine: trace, summary and plot")
+    d.add_argument("--out", default="demo-out", help="folder to write into (default ./demo-out)")
+
+    sub.add_parser("engines", help="list the built-in engine files")
+    return parser
+
+
+def _cmd_simulate(a) -> int:
+    from .engine import simulate
+    from .engine_file import load_engine
+    from .plots import plot_cycle
+
+    spec = load_engine(a.engine)
+    ign = _angle(a.ignition, a.angle_convention) if a.ignition is not None else None
+    trace, summary = simulate(
+        spec, a.speed,
+        imep=a.imep * 1e5 if a.imep is not None else None,
+        intake_pressure=a.intake_pressure * 1e5 if a.intake_pressure is not None else None,
+        motored=a.motored, ignition=ign, heat_transfer=a.heat_transfer, gas=a.gas,
+        resolution=math.radians(a.resolution),
+    )
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    trace.to_csv(a.out)
+    d = summary.to_json_dict()
+    d["engine"] = spec.name
+    if a.summary:
+        Path(a.summary).write_text(json.dumps(d, indent=2))
+    if a.plot:
+        plot_cycle(trace, summary, a.plot)
+    print(f"{spec.name}: {a.speed:g} rpm, IMEP net {d['imep_net_bar']:.3f} bar, intake {d['intake_pressure_bar']:.3f} "
+          f"bar, trapped mass {d['trapped_mass_mg']:.2f} mg, peak {d['peak_pressure_bar']:.1f} bar at "
+          f"{d['peak_pressure_deg']:.1f} deg, {d['cycles_to_converge']} cycles to converge")
+    print(f"wrote {a.out}" + (f", {a.summary}" if a.summary else "") + (f", {a.plot}" if a.plot else ""))
+    return 0
+
+
+def _cmd_calibrate(a) -> int:
+    from .calibration import DEFAULT_LOADS, DEFAULT_SPEEDS, calibrate_reduced_wall_loss
+    from .engine_file import load_engine, write_engine
+    from .plots import plot_calibration
+
+    spec = load_engine(a.engine)
+    speeds = a.speeds or DEFAULT_SPEEDS
+    loads = [x * 1e5 for x in a.loads] if a.loads else DEFAULT_LOADS
+    cal = calibrate_reduced_wall_loss(spec, speeds, loads, gas=a.gas)
+    header = (f"Calibrated by 'enclosed-mass calibrate' from {spec.name}: k1, k0 fitted against Woschni over\n"
+              f"speeds {list(speeds)} rpm x net IMEP {[x * 1e-5 for x in loads]} bar; "
+              f"max Fig. 2b error {100 * cal.max_error:.1f} %")
+    out = write_engine(cal.spec, a.out, header=header)
+    plot = Path(a.plot) if a.plot else out.with_suffix(".png")
+    plot_calibration(cal, plot)
+    print(f"k1 = {cal.k1:.6e} m/K, k0 = {cal.k0:.6e} m/K")
+    print("point (rpm, IMEP bar): Fig. 2b error")
+    for p in cal.points:
+        print(f"  {p.speed_rpm:6g} rpm {p.imep * 1e-5:5.1f} bar: {100 * p.error:5.1f} %")
+    for n, load, why in cal.skipped:
+        print(f"  skipped {n:g} rpm {load * 1e-5:g} bar: {why}")
+    print(f"wrote {out} and {plot}")
+    return 0
+
+
+def _cmd_demo(a) -> int:
+    from .engine import solve_operating_point
+    from .engine_file import load_engine
+    from .plots import plot_cycle
+
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    spec = load_engine()
+    # the paper's Case 1: 2000 rpm, IMEP 10 bar, IT = 355 CA (paper convention) = -5 deg
+    trace, summary = solve_operating_point(spec, 2000.0, 10e5, ignition=math.radians(-5.0))
+    trace.to_csv(out / "case1_trace.csv")
+    d = summary.to_json_dict()
+    d["engine"] = spec.name
+    (out / "case1_summary.json").write_text(json.dumps(d, indent=2))
+    plot_cycle(trace, summary, out / "case1_cycle.png", title="Paper Case 1: 2000 rpm, IMEP 10 bar, IT 355 CA")
+    print(f"Case 1 (2000 rpm, IMEP 10 bar, IT 355 CA): intake {d['intake_pressure_bar']:.3f} bar, trapped mass "
+          f"{d['trapped_mass_mg']:.2f} mg, residual {100 * d['residual_gas_fraction']:.1f} %, peak "
+          f"{d['peak_pressure_bar']:.1f} bar at {d['peak_pressure_deg']:.1f} deg")
+    print(f"wrote {out / 'case1_trace.csv'}, {out / 'case1_summary.json'}, {out / 'case1_cycle.png'}")
+    return 0
+
+
+def _cmd_engines(a) -> int:
+    from .engine_file import builtin_engines, load_engine
+
+    for name in builtin_engines():
+        print(f"{name}: {load_engine(name).name}")
+    return 0
+
+
+_COMMANDS = {"simulate": _cmd_simulate, "calibrate": _cmd_calibrate, "demo": _cmd_demo, "engines": _cmd_engines}
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``enclosed-mass`` console script."""
+    from .engine import EngineModelError
+    from .engine_file import EngineFileError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return _COMMANDS[args.command](args)
+    except (EngineFileError, EngineModelError, ValueError) as exc:
+        print(f"enclosed-mass {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,111 @@
+"""Figures. Every function takes results (SI) and writes a PNG; edge units on the axes.
+
+Matplotlib's non-interactive Agg backend is used so that figures render on machines
+without a display.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = ["plot_cycle", "plot_calibration"]
+
+_DEG = 180.0 / math.pi
+
+
+def _mark_events(ax, summary):
+    for ang, label in ((summary.ivc, "IVC"), (summary.evo, "EVO")):
+        ax.axvline(ang * _DEG, color="0.6", lw=0.8, ls=":")
+        ax.text(ang * _DEG, ax.get_ylim()[1], label, ha="center", va="bottom", fontsize=7, color="0.4")
+    if summary.combustion:
+        ax.axvline(summary.ignition * _DEG, color="tab:red", lw=0.8, ls=":")
+
+
+def plot_cycle(trace, summary, path, title: str | None = None) -> Path:
+    """Four panels of one simulated cycle: p-theta, log p - log V, T-theta, m-theta.
+
+    Parameters
+    ----------
+    trace : engine.Trace
+    summary : engine.Summary
+    path : str or Path, PNG to write
+    title : str, optional
+
+    Returns
+    -------
+    Path
+    """
+    deg = trace.theta * _DEG
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7), constrained_layout=True)
+    ax = axes[0, 0]
+    ax.plot(deg, trace.pressure * 1e-5, color="k")
+    ax.set(xlabel="crank angle [deg, firing TDC = 0]", ylabel="pressure [bar]", xlim=(-360, 360))
+    _mark_events(ax, summary)
+    ax = axes[0, 1]
+    ax.loglog(trace.volume * 1e6, trace.pressure * 1e-5, color="k")
+    ax.set(xlabel="volume [cm3]", ylabel="pressure [bar]", title="log p - log V")
+    ax = axes[1, 0]
+    ax.plot(deg, trace.temperature, color="tab:red")
+    ax.set(xlabel="crank angle [deg]", ylabel="temperature [K]", xlim=(-360, 360))
+    _mark_events(ax, summary)
+    ax = axes[1, 1]
+    ax.plot(deg, trace.mass * 1e6, color="tab:blue")
+    ax.set(xlabel="crank angle [deg]", ylabel="in-cylinder mass [mg]", xlim=(-360, 360))
+    _mark_events(ax, summary)
+    for a in axes.flat:
+        a.grid(alpha=0.3)
+    fig.suptitle(
+        title
+        or f"{summary.speed_rpm:g} rpm, IMEP {summary.imep_net * 1e-5:.2f} bar, "
+        f"trapped mass {summary.trapped_mass * 1e6:.1f} mg ({summary.heat_transfer}, {summary.gas} gas)"
+    )
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_calibration(calibration, path) -> Path:
+    """Fig. 2-like picture: Woschni vs the reduced law (a), error per operating point (b).
+
+    Parameters
+    ----------
+    calibration : calibration.Calibration
+    path : str or Path, PNG to write
+
+    Returns
+    -------
+    Path
+    """
+    pts = calibration.points
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5), constrained_layout=True)
+    # (a) the extreme points of the map: lowest and highest error
+    order = sorted(pts, key=lambda p: p.error)
+    for p, color in ((order[0], "tab:blue"), (order[-1], "tab:red")):
+        deg = p.theta * _DEG
+        lab = f"{p.speed_rpm:g} rpm, {p.imep * 1e-5:g} bar"
+        ax1.plot(deg, p.q_woschni * 1e-3, color=color, label=f"Woschni, {lab}")
+        ax1.plot(deg, p.q_reduced * 1e-3, color=color, ls="--", label=f"reduced (eq. 8), {lab}")
+    ax1.set(xlabel="crank angle [deg]", ylabel="wall loss [kW]", title="(a) wall losses, closed phase")
+    ax1.legend(fontsize=7)
+    ax1.grid(alpha=0.3)
+    speeds = sorted({p.speed_rpm for p in pts})
+    loads = sorted({p.imep for p in pts})
+    for load in loads:
+        sel = [p for p in pts if p.imep == load]
+        ax2.plot([p.speed_rpm for p in sel], [100 * p.error for p in sel], "o-", label=f"IMEP {load * 1e-5:g} bar")
+    ax2.set(xlabel="engine speed [rpm]", ylabel="error [%] (RMS diff / max Woschni)",
+            title=f"(b) k1 = {calibration.k1:.3e} m/K, k0 = {calibration.k0:.3e} m/K", xticks=speeds)
+    ax2.legend(fontsize=8)
+    ax2.grid(alpha=0.3)
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -1,0 +1,22 @@
+import pytest
+
+from enclosed_mass.calibration import calibrate_reduced_wall_loss
+from enclosed_mass.engine_file import load_engine, write_engine
+
+
+def test_calibration_fits_and_writes(paper_engine, tmp_path):
+    cal = calibrate_reduced_wall_loss(paper_engine, speeds=(2000.0, 4000.0), loads=(6e5,), progress=False)
+    assert cal.k1 > 0
+    assert len(cal.points) == 2 and not cal.skipped
+    assert cal.max_error < 0.25
+    # the reduced law fitted on the points beats the file's k1, k0 scaled by 3
+    path = write_engine(cal.spec, tmp_path / "cal.toml")
+    again = load_engine(path)
+    assert again.heat_transfer.k1 == pytest.approx(cal.k1, rel=1e-9)
+    assert again.heat_transfer.k0 == pytest.approx(cal.k0, rel=1e-9)
+
+
+def test_unreachable_points_are_skipped_not_fatal(paper_engine):
+    cal = calibrate_reduced_wall_loss(paper_engine, speeds=(3000.0,), loads=(6e5, 80e5), progress=False)
+    assert len(cal.points) == 1
+    assert len(cal.skipped) == 1 and "outside the reachable range" in cal.skipped[0][2]

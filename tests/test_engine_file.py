@@ -1,0 +1,104 @@
+import copy
+import math
+import tomllib
+from importlib import resources
+
+import pytest
+
+from enclosed_mass.engine_file import (EngineFileError, builtin_engines, engine_from_dict, load_engine,
+                                       write_engine)
+
+
+def _doc(name="paper-si-1.2"):
+    raw = resources.files("enclosed_mass").joinpath("engines").joinpath(f"{name}.toml").read_bytes()
+    return tomllib.loads(raw.decode())
+
+
+def test_builtin_engines_load_in_si():
+    assert {"paper-si-1.2", "yanmar-l100v"} <= set(builtin_engines())
+    e = load_engine()
+    assert e.geometry.bore == pytest.approx(0.069)
+    assert e.geometry.stroke == pytest.approx(0.0768)
+    assert e.geometry.compression_ratio == 9.8
+    assert e.geometry.cylinders == 4
+    assert e.valves.intake.closes == pytest.approx(math.radians(-135))
+    assert e.combustion.lhv == pytest.approx(41.5e6)
+    assert "geometry.rod_mm" in e.assumed
+    y = load_engine("yanmar-l100v")
+    assert y.geometry.compression_ratio == 21.2
+    assert y.valves.intake.closes == pytest.approx(math.radians(-122))
+    assert y.valves.exhaust.opens == pytest.approx(math.radians(144))
+
+
+def test_round_trip(tmp_path):
+    e = load_engine()
+    path = write_engine(e, tmp_path / "e.toml", header="test header")
+    again = load_engine(path)
+    assert again.geometry == e.geometry
+    assert again.valves == e.valves
+    assert again.heat_transfer == e.heat_transfer
+    assert again.assumed == e.assumed
+    assert path.read_text().startswith("# test header")
+
+
+@pytest.mark.parametrize("section,key,value,match", [
+    ("geometry", "compression_ratio", 1.0, r"geometry.compression_ratio' = 1.0 .*accepted 1.5 to 40"),
+    ("geometry", "bore_mm", -69.0, r"geometry.bore_mm' = -69.0"),
+    ("geometry", "bore_mm", "69", r"geometry.bore_mm' = '69' has type str"),
+    ("geometry", "rod_mm", 30.0, r"rod_mm' = 30 must exceed half the stroke"),
+    ("geometry", "cylinders", 2.5, r"cylinders' = 2.5 must be an integer"),
+    ("heat_transfer", "wall_temperature_K", float("nan"), r"wall_temperature_K' = nan"),
+    ("combustion", "ignition_deg", 170.0, r"ignition_deg' = 170 deg must lie between IVC"),
+])
+def test_bad_values_name_field_value_and_range(section, key, value, match):
+    doc = _doc()
+    doc[section][key] = value
+    with pytest.raises(EngineFileError, match=match):
+        engine_from_dict(doc, "x.toml")
+
+
+def test_missing_field_and_table():
+    doc = _doc()
+    del doc["geometry"]["stroke_mm"]
+    with pytest.raises(EngineFileError, match=r"missing field 'geometry.stroke_mm' \[mm\], accepted range"):
+        engine_from_dict(doc)
+    doc = _doc()
+    del doc["valves"]["exhaust"]
+    with pytest.raises(EngineFileError, match=r"missing table \[valves.exhaust\]"):
+        engine_from_dict(doc)
+
+
+def test_unknown_field_and_bad_assumption():
+    doc = _doc()
+    doc["geometry"]["stroke_in"] = 3.0
+    with pytest.raises(EngineFileError, match="unknown field"):
+        engine_from_dict(doc)
+    doc = _doc()
+    doc["engine"]["assumed"] = ["geometry.piston_pin"]
+    with pytest.raises(EngineFileError, match="not a field"):
+        engine_from_dict(doc)
+
+
+def test_paper_angle_convention_is_converted():
+    doc = _doc()
+    conv = copy.deepcopy(doc)
+    conv["engine"]["angle_convention"] = "paper"
+    for sec in (conv["valves"]["intake"], conv["valves"]["exhaust"]):
+        sec["opens_deg"] += 360
+        sec["closes_deg"] += 360
+    conv["combustion"]["ignition_deg"] += 360
+    a, b = engine_from_dict(doc), engine_from_dict(conv)
+    assert a.valves == b.valves
+    assert a.combustion.ignition == pytest.approx(b.combustion.ignition)
+    conv["engine"]["angle_convention"] = "degrees"
+    with pytest.raises(EngineFileError, match="angle_convention"):
+        engine_from_dict(conv)
+
+
+def test_not_a_file_or_name(tmp_path):
+    with pytest.raises(EngineFileError, match="unknown engine"):
+        load_engine("no-such-engine")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[engine\nname=")
+    with pytest.raises(EngineFileError, match="not a valid TOML"):
+        load_engine(bad)
