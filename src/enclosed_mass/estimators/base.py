@@ -1,0 +1,162 @@
+"""Result types shared by every estimator: one :class:`CycleEstimate` per cycle.
+
+Statuses (``CycleEstimate.status``), one of :data:`STATUSES`:
+
+``"ok"``
+    The estimate settled inside the window; ``mass`` is a number.
+``"not_settled"``
+    The per-sample estimate did not stay within the settling band for the minimum span
+    before the window end; ``mass`` is NaN (the last value is in ``diagnostics``).
+``"diverged"``
+    The estimator state left the physical domain (e.g. the observer's ``zhat2`` changed
+    sign, became non-finite, or the temperature left its plausible range); ``mass`` is NaN.
+``"bad_input"``
+    The cycle's data inside the window is non-finite or non-physical (e.g. NaN or
+    non-positive pressure); ``mass`` is NaN.
+``"window_not_covered"``
+    The cycle's samples do not cover its estimation window; ``mass`` is NaN.
+
+A status other than ``"ok"`` always comes with ``mass = NaN``: a failed cycle never
+yields a number, and it never affects the other cycles.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["STATUSES", "CycleEstimate", "EstimateResult"]
+
+STATUSES = ("ok", "not_settled", "diverged", "bad_input", "window_not_covered")
+
+
+@dataclass(frozen=True)
+class CycleEstimate:
+    """Estimate of the enclosed mass of one cycle.
+
+    Attributes
+    ----------
+    mass : float [kg]
+        Enclosed (trapped) mass; NaN unless ``status == "ok"``.
+    standard_error : float [kg]
+        One-sigma uncertainty of ``mass``, NaN when the estimator does not provide one.
+    status : str
+        One of :data:`STATUSES` (see the module docstring).
+    temperature_ivc : float [K]
+        Estimated gas temperature at the start of the window (IVC), NaN if unknown.
+    settled_angle : float [rad]
+        First crank angle after which the per-sample estimate stays settled; NaN if it
+        never settles.
+    window : tuple of float [rad]
+        (start, end) crank angles of the samples used, firing TDC at 0.
+    method : str
+        Estimator name, e.g. ``"hgo-rk4"``.
+    diagnostics : dict
+        Estimator-specific extra information (documented by each estimator).
+    """
+
+    mass: float
+    standard_error: float
+    status: str
+    temperature_ivc: float
+    settled_angle: float
+    window: tuple[float, float]
+    method: str
+    diagnostics: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self):
+        if self.status not in STATUSES:
+            raise ValueError(f"status {self.status!r} is not one of {STATUSES}")
+        if self.status != "ok" and not math.isnan(self.mass):
+            raise ValueError(f"a cycle with status {self.status!r} must have mass = NaN")
+
+    @property
+    def ok(self) -> bool:
+        """True when ``status == "ok"``."""
+        return self.status == "ok"
+
+
+@dataclass(frozen=True)
+class EstimateResult:
+    """Estimates of many cycles, with optional per-sample traces.
+
+    Attributes
+    ----------
+    cycles : tuple of CycleEstimate
+        One per input cycle, in input order.
+    method : str
+        Estimator name.
+    parameters : dict
+        Estimator settings actually used (e.g. ``lam`` [1/s], ``K0``).
+    traces : dict or None
+        Per-sample arrays (cycles x samples) when the estimator keeps them, e.g.
+        ``theta`` [rad], ``mass`` [kg], ``temperature`` [K], ``flag`` [-].
+    """
+
+    cycles: tuple[CycleEstimate, ...]
+    method: str
+    parameters: dict = field(default_factory=dict, compare=False)
+    traces: dict | None = field(default=None, compare=False, repr=False)
+
+    def __len__(self) -> int:
+        return len(self.cycles)
+
+    def __getitem__(self, i) -> CycleEstimate:
+        return self.cycles[i]
+
+    def __iter__(self):
+        return iter(self.cycles)
+
+    @property
+    def masses(self) -> np.ndarray:
+        """Per-cycle masses [kg] (NaN where the status is not ``"ok"``)."""
+        return np.array([c.mass for c in self.cycles], dtype=float)
+
+    @property
+    def standard_errors(self) -> np.ndarray:
+        """Per-cycle standard errors [kg] (NaN when unavailable)."""
+        return np.array([c.standard_error for c in self.cycles], dtype=float)
+
+    @property
+    def statuses(self) -> np.ndarray:
+        """Per-cycle statuses (str array), see :data:`STATUSES`."""
+        return np.array([c.status for c in self.cycles], dtype=object)
+
+    @property
+    def ok(self) -> np.ndarray:
+        """Boolean mask of cycles with status ``"ok"``."""
+        return np.array([c.ok for c in self.cycles], dtype=bool)
+
+    @property
+    def settled_angles(self) -> np.ndarray:
+        """Per-cycle settled angles [rad] (NaN if not settled)."""
+        return np.array([c.settled_angle for c in self.cycles], dtype=float)
+
+    def status_counts(self) -> dict[str, int]:
+        """Number of cycles per status."""
+        out = {s: 0 for s in STATUSES}
+        for c in self.cycles:
+            out[c.status] += 1
+        return out
+
+    def to_rows(self) -> list[dict[str, Any]]:
+        """One flat dict per cycle, SI units named in the keys (for CSV/table writers)."""
+        rows = []
+        for i, c in enumerate(self.cycles):
+            rows.append(
+                {
+                    "cycle": i,
+                    "method": c.method,
+                    "status": c.status,
+                    "mass_kg": c.mass,
+                    "standard_error_kg": c.standard_error,
+                    "temperature_ivc_K": c.temperature_ivc,
+                    "settled_angle_rad": c.settled_angle,
+                    "window_start_rad": c.window[0],
+                    "window_end_rad": c.window[1],
+                }
+            )
+        return rows

@@ -1,0 +1,255 @@
+r"""Compiled inner loops (numba) of the estimators. Nothing but loops lives here.
+
+High-gain observer (the paper's eq. 25 with the sign of PAPER-NOTES item 2) in the
+triangular coordinates (23), corrected eq. (24):
+
+.. math::
+
+    \dot{\hat z}_1 &= \hat z_2 + \alpha \hat z_1 - a_2 Q + \ell_1 (y - \hat z_1) \\
+    \dot{\hat z}_2 &= \beta \hat z_2 + 2\frac{\hat z_2^2}{\hat z_1}
+                      - 2 a_2 Q \frac{\hat z_2}{\hat z_1} + \ell_2 (y - \hat z_1)
+
+with :math:`\alpha = a_1 - a_4 k_0 T_w` [1/s],
+:math:`\beta = \dot a_4/a_4 + a_1 + a_3 - 2 a_4 k_0 T_w` [1/s],
+:math:`\ell_1 = \lambda K_{0,1}` [1/s], :math:`\ell_2 = \lambda^2 K_{0,2}` [1/s^2].
+
+Crank-angle domain: the samples are uniform in :math:`\theta`; since
+:math:`d/d\theta = (1/\omega)\,d/dt` at constant speed, a step of :math:`\Delta\theta`
+[rad] is a time step :math:`h = \Delta\theta/\omega` [s] of the time-unit field above; the
+kernels take that ``h``.
+
+Classic RK4 from sample *i* to *i+1* needs the field at the half step. The
+coefficients (:math:`\alpha, \beta, a_2`) are passed exactly at the half steps
+(computed from the geometry by the caller). The measured pressure ``y`` and the
+heat-release rate ``q`` are known only on the samples and are interpolated at the half
+step inside the kernel:
+
+* ``cubic = False``: linear, :math:`y_{i+1/2} = (y_i + y_{i+1})/2`, error
+  :math:`-\Delta^2 y''/8` -- the observer is then second order in the step;
+* ``cubic = True`` (default of the estimators): 4-point Lagrange,
+  :math:`y_{i+1/2} = (-y_{i-1} + 9 y_i + 9 y_{i+1} - y_{i+2})/16` (one-sided
+  :math:`(5, 15, -5, 1)/16` at the ends), error :math:`O(\Delta^4)` -- fourth order.
+  Its noise gain (sum of squared weights 0.64 against 0.5) is nearly the same.
+
+Per-sample flags (``int8``):
+
+* ``FLAG_OK = 0``;
+* ``FLAG_BAD_INPUT = 1``: a pressure sample is non-finite or <= 0 (or ``q`` is
+  non-finite) at or before this sample;
+* ``FLAG_IMPLAUSIBLE = 2``: this sample's state is outside the physical domain but
+  finite: :math:`\hat z_2 \ge 0` (physical :math:`z_2 = a_4 k_1 p T < 0` because
+  :math:`a_4 < 0`; at :math:`\hat z_2 = 0` the temperature passes through zero and the
+  mass through infinity) or
+  :math:`\hat T = \hat z_2/(a_4 k_1 \hat z_1)` outside ``[t_min, t_max]``. The
+  integration goes on (the high gain usually pulls the state back); the sample's
+  temperature and mass must not be used.
+* ``FLAG_DIVERGED = 3``: the state diverged at or before this sample: non-finite,
+  :math:`\hat z_1 \le 0`, or :math:`|\hat T| >` ``t_div`` (the state escaped).
+
+After a bad input or a divergence the integration stops: that and every later sample keep
+the flag and ``NaN`` states, so no number is produced from a broken trajectory.
+
+References
+----------
+The paper, eqs. (14), (22)-(26); PAPER-NOTES items 1 and 2.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = [
+    "FLAG_OK",
+    "FLAG_BAD_INPUT",
+    "FLAG_IMPLAUSIBLE",
+    "FLAG_DIVERGED",
+    "observe_cycle_rk4",
+    "observe_batch_rk4",
+    "observe_cycle_euler",
+    "observe_batch_euler",
+]
+
+FLAG_OK = 0
+FLAG_BAD_INPUT = 1
+FLAG_IMPLAUSIBLE = 2
+FLAG_DIVERGED = 3
+
+
+@njit(cache=True, inline="always")
+def _mid(v, i, n, cubic):
+    """Value of a uniformly sampled series half-way between samples i and i+1."""
+    if not cubic or n < 4:
+        return 0.5 * (v[i] + v[i + 1])
+    if i == 0:
+        return (5.0 * v[0] + 15.0 * v[1] - 5.0 * v[2] + v[3]) * 0.0625
+    if i == n - 2:
+        return (v[n - 4] - 5.0 * v[n - 3] + 15.0 * v[n - 2] + 5.0 * v[n - 1]) * 0.0625
+    return (9.0 * (v[i] + v[i + 1]) - v[i - 1] - v[i + 2]) * 0.0625
+
+
+@njit(cache=True, inline="always")
+def _field(z1, z2, alpha, beta, a2q, y, l1, l2):
+    """Observer right-hand side [Pa/s], [Pa/s^2]; a2q = a2*Q [Pa/s]."""
+    inv = 1.0 / z1
+    innov = y - z1
+    d1 = z2 + alpha * z1 - a2q + l1 * innov
+    d2 = beta * z2 + 2.0 * z2 * (z2 - a2q) * inv + l2 * innov
+    return d1, d2
+
+
+@njit(cache=True, inline="always")
+def _state_flag(z1, z2, a4k1, t_min, t_max, t_div):
+    """FLAG_OK, FLAG_IMPLAUSIBLE or FLAG_DIVERGED for one state."""
+    if not (np.isfinite(z1) and np.isfinite(z2)) or z1 <= 0.0:
+        return FLAG_DIVERGED
+    t = z2 / (a4k1 * z1)
+    if not (abs(t) <= t_div):
+        return FLAG_DIVERGED
+    if z2 >= 0.0 or not (t >= t_min and t <= t_max):
+        return FLAG_IMPLAUSIBLE
+    return FLAG_OK
+
+
+@njit(cache=True, inline="always")
+def _bad_input(y, q, i, has_q):
+    if not (np.isfinite(y[i]) and y[i] > 0.0):
+        return True
+    if has_q and not np.isfinite(q[i]):
+        return True
+    return False
+
+
+@njit(cache=True)
+def _first_bad_input(y, q, has_q):
+    """Index of the first non-finite or non-positive pressure (or non-finite q), else n."""
+    for i in range(y.shape[0]):
+        if _bad_input(y, q, i, has_q):
+            return i
+    return y.shape[0]
+
+
+@njit(cache=True)
+def _fill_flag(out_z1, out_z2, out_flag, start, code):
+    for j in range(start, out_z1.shape[0]):
+        out_z1[j] = np.nan
+        out_z2[j] = np.nan
+        out_flag[j] = code
+
+
+@njit(cache=True)
+def observe_cycle_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1, l2,
+                      z10, z20, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag):
+    r"""High-gain observer over one cycle window, classic RK4 at the sample resolution.
+
+    Parameters
+    ----------
+    y : float64[n] [Pa]
+        Measured pressure on a uniform crank-angle grid (the window only).
+    q : float64[n] or float64[0] [W]
+        Heat-release rate on the grid; length 0 means no heat release.
+    alpha, beta : float64[n] [1/s]
+        Coefficients of the triangular field on the grid (see module docstring).
+    alpha_m, beta_m : float64[n-1] [1/s]
+        The same at the half steps.
+    a2 : float64[n] [1/m3]; a2_m : float64[n-1] [1/m3]
+        :math:`a_2 = -r/(c_v V)` on the grid and at the half steps.
+    a4k1 : float64[n] [1/(s K)]
+        :math:`a_4 k_1` on the grid (temperature check only).
+    h : float [s]
+        Time step :math:`\Delta\theta/\omega`.
+    l1 : float [1/s]; l2 : float [1/s^2]
+        :math:`\lambda K_{0,1}`, :math:`\lambda^2 K_{0,2}`.
+    z10 : float [Pa]; z20 : float [Pa/s]
+        Initial state at the first sample.
+    cubic : bool
+        Half-step interpolation of ``y`` and ``q``: cubic (True) or linear (False).
+    t_min, t_max : float [K]
+        Plausible temperature range; outside it the sample is flagged implausible.
+    t_div : float [K]
+        Divergence bound: :math:`|\hat T| > t_{div}` stops the integration.
+    out_z1, out_z2 : float64[n] ([Pa], [Pa/s]); out_flag : int8[n]
+        Outputs, written in place.
+    """
+    has_q = q.shape[0] > 0
+    n = _first_bad_input(y, q, has_q)
+    _fill_flag(out_z1, out_z2, out_flag, n, FLAG_BAD_INPUT)
+    z1 = z10
+    z2 = z20
+    for i in range(n):
+        f = _state_flag(z1, z2, a4k1[i], t_min, t_max, t_div)
+        if f == FLAG_DIVERGED:
+            _fill_flag(out_z1, out_z2, out_flag, i, FLAG_DIVERGED)
+            return
+        out_z1[i] = z1
+        out_z2[i] = z2
+        out_flag[i] = f
+        if i == n - 1:
+            break
+        qi = q[i] if has_q else 0.0
+        qn = q[i + 1] if has_q else 0.0
+        qm = _mid(q, i, n, cubic) if has_q else 0.0
+        ym = _mid(y, i, n, cubic)
+        a2q0 = a2[i] * qi
+        a2qm = a2_m[i] * qm
+        a2q1 = a2[i + 1] * qn
+        hh = 0.5 * h
+        k11, k12 = _field(z1, z2, alpha[i], beta[i], a2q0, y[i], l1, l2)
+        k21, k22 = _field(z1 + hh * k11, z2 + hh * k12, alpha_m[i], beta_m[i], a2qm, ym, l1, l2)
+        k31, k32 = _field(z1 + hh * k21, z2 + hh * k22, alpha_m[i], beta_m[i], a2qm, ym, l1, l2)
+        k41, k42 = _field(z1 + h * k31, z2 + h * k32, alpha[i + 1], beta[i + 1], a2q1,
+                          y[i + 1], l1, l2)
+        s = h / 6.0
+        z1 = z1 + s * (k11 + 2.0 * (k21 + k31) + k41)
+        z2 = z2 + s * (k12 + 2.0 * (k22 + k32) + k42)
+
+
+@njit(cache=True, parallel=True)
+def observe_batch_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1, l2,
+                      z10, z20, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag):
+    """:func:`observe_cycle_rk4` over many cycles in parallel (``prange`` over rows).
+
+    ``y`` is float64[cycles, n]; ``q`` float64[cycles, n] or float64[cycles, 0];
+    ``z10``, ``z20`` float64[cycles]; outputs [cycles, n]. The coefficient arrays are
+    shared by all cycles (same grid and speed). Each row runs exactly the single-cycle
+    kernel, so the results are identical bit for bit.
+    """
+    for c in prange(y.shape[0]):
+        observe_cycle_rk4(y[c], q[c], alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1, l2,
+                          z10[c], z20[c], cubic, t_min, t_max, t_div, out_z1[c], out_z2[c], out_flag[c])
+
+
+@njit(cache=True)
+def observe_cycle_euler(y, q, alpha, beta, a2, a4k1, h, l1, l2, z10, z20, t_min, t_max,
+                        t_div, out_z1, out_z2, out_flag):
+    r"""Explicit-Euler observer on a fixed time grid (the paper's 50 us; reproduction only).
+
+    Same arguments as :func:`observe_cycle_rk4` without half-step arrays; ``y``, ``q`` and
+    the coefficients are given on the integration grid of step ``h`` [s].
+    """
+    has_q = q.shape[0] > 0
+    n = _first_bad_input(y, q, has_q)
+    _fill_flag(out_z1, out_z2, out_flag, n, FLAG_BAD_INPUT)
+    z1 = z10
+    z2 = z20
+    for i in range(n):
+        f = _state_flag(z1, z2, a4k1[i], t_min, t_max, t_div)
+        if f == FLAG_DIVERGED:
+            _fill_flag(out_z1, out_z2, out_flag, i, FLAG_DIVERGED)
+            return
+        out_z1[i] = z1
+        out_z2[i] = z2
+        out_flag[i] = f
+        qi = q[i] if has_q else 0.0
+        d1, d2 = _field(z1, z2, alpha[i], beta[i], a2[i] * qi, y[i], l1, l2)
+        z1 = z1 + h * d1
+        z2 = z2 + h * d2
+
+
+@njit(cache=True, parallel=True)
+def observe_batch_euler(y, q, alpha, beta, a2, a4k1, h, l1, l2, z10, z20, t_min, t_max,
+                        t_div, out_z1, out_z2, out_flag):
+    """:func:`observe_cycle_euler` over many cycles in parallel (rows of ``y``)."""
+    for c in prange(y.shape[0]):
+        observe_cycle_euler(y[c], q[c], alpha, beta, a2, a4k1, h, l1, l2, z10[c], z20[c],
+                            t_min, t_max, t_div, out_z1[c], out_z2[c], out_flag[c])

@@ -1,0 +1,322 @@
+"""High-gain observer: matched-plant accuracy, numerics, gain design, bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from enclosed_mass import kernels
+from enclosed_mass.engine_file import load_engine
+from enclosed_mass.estimators import CycleEstimate, EstimateResult, hgo_estimate
+from enclosed_mass.estimators.hgo import (
+    A0,
+    C0,
+    check_step,
+    default_gain,
+    default_lambda,
+    hgo_observe,
+    lqe,
+    max_lambda,
+    observer_coefficients,
+    settled_index,
+)
+from enclosed_mass.reduced_model import simulate_reduced
+
+SPEC = load_engine("paper-si-1.2")
+G, HT, GAS = SPEC.geometry, SPEC.heat_transfer, SPEC.gas
+IVC, IGN, EVO = SPEC.valves.intake.closes, SPEC.combustion.ignition, SPEC.valves.exhaust.opens
+N = 2000.0
+T_IVC = 340.0  # plant; the observer starts from the intake temperature (300 K): 12 % off
+RES = 0.1  # [deg]
+
+
+def wiebe_rate(theta, q_total=900.0, start=IGN, duration=np.radians(50.0), a=5.0, m=2.0):
+    x = np.clip((theta - start) / duration, 0.0, None)
+    omega = 2 * np.pi * N / 60
+    return q_total * a * (m + 1) * x**m * np.exp(-a * x ** (m + 1)) * omega / duration
+
+
+def plant(res_deg=RES, q=False, lo=-180.0, hi=180.0):
+    """Matched plant: the reduced model itself, on a full grid (constant 1 bar outside)."""
+    th = np.radians(lo + res_deg * np.arange(int(round((hi - lo) / res_deg)) + 1))
+    closed = (th >= IVC - 1e-12) & (th <= EVO + 1e-12)
+    Q = wiebe_rate(th) if q else np.zeros_like(th)
+    sol = simulate_reduced(th[closed], 1.0e5, T_IVC, G, N, GAS.r, GAS.cv, HT.k1, HT.k0,
+                           HT.wall_temperature, Q=Q[closed] if q else None)
+    p = np.full(th.size, 1.0e5)
+    p[closed] = sol.pressure
+    return th, p, Q, sol.mass[0]
+
+
+@pytest.fixture(scope="module")
+def motored():
+    return plant()
+
+
+# ----------------------------------------------------------------------------- gain design
+def test_lqe_gain_is_hurwitz_and_solves_riccati():
+    d = default_gain()
+    np.testing.assert_allclose(d.gain, [math.sqrt(2.0), 1.0], rtol=1e-10)
+    assert np.all(d.poles.real < 0)
+    closed = A0 - d.gain[:, None] @ C0
+    assert np.all(np.linalg.eigvals(closed).real < 0)
+    P = d.riccati
+    np.testing.assert_allclose(P, P.T, atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(P) > 0)
+    G_ = np.array([[0.0], [1.0]])
+    resid = A0 @ P + P @ A0.T - P @ C0.T @ C0 @ P + G_ @ G_.T
+    np.testing.assert_allclose(resid, 0.0, atol=1e-10)
+
+
+def test_lqe_weights_only_rescale_bandwidth():
+    q, r = 16.0, 1.0
+    s = (q / r) ** 0.25
+    d = default_gain(q, r)
+    np.testing.assert_allclose(d.gain, [math.sqrt(2) * s, s**2], rtol=1e-10)
+    np.testing.assert_allclose(np.sort(np.abs(d.poles)), [s, s], rtol=1e-10)
+    L, P, E = lqe(A0, [[0.0], [1.0]], C0, [[q]], [[r]])
+    np.testing.assert_allclose(L[:, 0], d.gain)
+
+
+# ----------------------------------------------------------------------------- matched plant
+@pytest.mark.parametrize("lam", [1e4, 2e4, 3e4])
+def test_matched_plant_mass_within_1pct_after_15deg(motored, lam):
+    th, p, _, m_true = motored
+    res = hgo_estimate(th, p, SPEC, N, lam=lam)
+    c = res[0]
+    assert c.status == "ok"
+    assert abs(c.mass / m_true - 1) < 1e-3
+    assert c.settled_angle - IVC < np.radians(15.0)
+    tt, mt = res.traces["theta"], res.traces["mass"][0]
+    after = tt >= IVC + np.radians(15.0)
+    assert np.all(np.abs(mt[after] / m_true - 1) < 0.01)
+    # the initial guess really was off: the transient is not trivially small
+    assert abs(mt[0] / m_true - 1) > 0.1
+    assert c.temperature_ivc == pytest.approx(T_IVC, rel=1e-3)
+    assert c.window[0] == pytest.approx(IVC) and c.window[1] == pytest.approx(IGN)
+
+
+def test_matched_plant_closed_window_with_heat_release():
+    th, p, Q, m_true = plant(q=True)
+    with pytest.raises(ValueError, match="heat_release_rate"):
+        hgo_estimate(th, p, SPEC, N, window="closed")
+    with pytest.raises(ValueError, match="without heat release"):
+        hgo_estimate(th, p, SPEC, N, window="compression", heat_release_rate=Q)
+    res = hgo_estimate(th, p, SPEC, N, window="closed", heat_release_rate=Q, lam=2e4)
+    c = res[0]
+    assert c.status == "ok" and abs(c.mass / m_true - 1) < 1e-3
+    tt, mt = res.traces["theta"], res.traces["mass"][0]
+    assert tt[-1] == pytest.approx(EVO)
+    after = tt >= IVC + np.radians(15.0)
+    assert np.all(np.abs(mt[after] / m_true - 1) < 0.01)
+    # ignoring the heat release must visibly fail during combustion (physics, not luck);
+    # the observer re-converges once the burn is over, so look inside the burn
+    res0 = hgo_estimate(th, p, SPEC, N, window=(IVC, EVO), lam=2e4)
+    burn = (tt > IGN) & (tt < IGN + np.radians(50.0))
+    m0 = res0.traces["mass"][0]
+    assert np.nanmax(np.abs(m0[burn] / m_true - 1)) > 0.05
+    assert res0[0].settled_angle > IGN + np.radians(30.0)
+
+
+def test_default_lambda_scales_with_speed_and_respects_limit():
+    res = np.radians(0.1)
+    l2, l4 = default_lambda(res, 2000.0), default_lambda(res, 4000.0)
+    assert l4 == pytest.approx(2 * l2)
+    assert 1e4 <= l2 <= 3e4
+    coarse = np.radians(1.0)
+    assert default_lambda(coarse, 2000.0) == pytest.approx(max_lambda(coarse, 2000.0))
+    assert check_step(coarse, 2000.0, default_lambda(coarse, 2000.0)) <= 0.5
+
+
+# ----------------------------------------------------------------------------- numerics
+def _z2_errors(interp, steps, fine=0.0125, span=30.0, lam=1e4):
+    th = np.radians(-135.0 + fine * np.arange(int(round(span / fine)) + 1))
+    sol = simulate_reduced(th, 1e5, T_IVC, G, N, GAS.r, GAS.cv, HT.k1, HT.k0, HT.wall_temperature)
+    args = (G, N, GAS.r, GAS.cv, HT.k1, HT.k0, HT.wall_temperature, 300.0)
+    ref = hgo_observe(th, sol.pressure, *args, lam=lam, interpolation=interp).z2[0]
+    every = int(round(2.0 / fine))
+    idx = np.arange(0, th.size, every)
+    errs = []
+    for s in steps:
+        k = int(round(s / fine))
+        z2 = hgo_observe(th[::k], sol.pressure[::k], *args, lam=lam, interpolation=interp).z2[0]
+        errs.append(np.max(np.abs(z2[idx // k] / ref[idx] - 1)))
+    return np.array(errs)
+
+
+def test_rk4_convergence_order():
+    steps = [0.4, 0.2, 0.1]
+    e_cubic = _z2_errors("cubic", steps)
+    order_cubic = np.log2(e_cubic[:-1] / e_cubic[1:])
+    assert np.all((order_cubic > 3.5) & (order_cubic < 4.6)), order_cubic
+    e_lin = _z2_errors("linear", steps)
+    order_lin = np.log2(e_lin[:-1] / e_lin[1:])
+    assert np.all((order_lin > 1.7) & (order_lin < 2.5)), order_lin
+    assert e_cubic[-1] < 1e-5 < e_lin[-1]
+
+
+def test_step_limit_rejected_with_clear_message(motored):
+    th, p, _, _ = motored
+    h = np.radians(RES) / (2 * np.pi * N / 60)
+    lam_bad = 0.6 / h
+    with pytest.raises(ValueError) as err:
+        hgo_estimate(th, p, SPEC, N, lam=lam_bad)
+    msg = str(err.value)
+    assert "0.5" in msg and "0.1 deg" in msg and "2000 rpm" in msg and "coarsest resolution" in msg
+    assert f"{0.5 / h:.4g}" in msg
+    # exactly at the limit is accepted
+    assert check_step(np.radians(RES), N, 0.5 / h) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="Euler step"):
+        hgo_estimate(th, p, SPEC, N, lam=2e4, method="euler", euler_step=50e-6)
+
+
+def test_euler_reproduction_is_less_accurate_than_rk4(motored):
+    th, p, _, m_true = motored
+    rk = hgo_estimate(th, p, SPEC, N, lam=1e4)
+    eu = hgo_estimate(th, p, SPEC, N, lam=1e4, method="euler", euler_step=50e-6)
+    assert eu.method == "hgo-euler"
+    e_eu = abs(eu[0].diagnostics["final_mass"] / m_true - 1)
+    e_rk = abs(rk[0].diagnostics["final_mass"] / m_true - 1)
+    assert e_eu > 0.005 and e_rk < 1e-5
+
+
+# ----------------------------------------------------------------------------- bad input
+def test_nan_cycle_is_bad_input_others_unaffected(motored):
+    th, p, _, m_true = motored
+    P = np.tile(p, (4, 1))
+    P[1, np.argmin(np.abs(th - np.radians(-60.0)))] = np.nan
+    P[2, np.argmin(np.abs(th - np.radians(-90.0)))] = -5.0
+    res = hgo_estimate(th, P, SPEC, N, lam=2e4)
+    assert list(res.statuses) == ["ok", "bad_input", "bad_input", "ok"]
+    assert np.isnan(res.masses[1]) and np.isnan(res.masses[2])
+    assert res[1].diagnostics["first_bad_angle"] == pytest.approx(np.radians(-60.0))
+    single = hgo_estimate(th, p, SPEC, N, lam=2e4)
+    assert res.masses[0] == single.masses[0] and res.masses[3] == single.masses[0]
+    assert abs(res.masses[0] / m_true - 1) < 1e-3
+    # NaN outside the window does not matter
+    P2 = p.copy()
+    P2[np.argmin(np.abs(th - np.radians(-170.0)))] = np.nan
+    assert hgo_estimate(th, P2, SPEC, N, lam=2e4)[0].status == "ok"
+
+
+def test_diverging_cycle_flagged_not_reported(motored):
+    th, p, _, _ = motored
+    P = np.tile(p, (3, 1))
+    # a sensor dropout to 1 Pa: z1 follows y to ~0 and the 2 z2^2/z1 term escapes
+    drop = (th > np.radians(-80.0)) & (th < np.radians(-70.0))
+    P[1, drop] = 1.0
+    res = hgo_estimate(th, P, SPEC, N, lam=2e4)
+    assert res.statuses[1] == "diverged" and np.isnan(res.masses[1])
+    assert res.statuses[0] == "ok" and res.statuses[2] == "ok"
+    fl = res.traces["flag"][1]
+    k = int(np.argmax(fl == kernels.FLAG_DIVERGED))
+    assert k > 0 and np.all(fl[k:] == kernels.FLAG_DIVERGED)
+    assert np.all(np.isnan(res.traces["mass"][1][k:]))
+
+
+def test_huge_noise_never_yields_a_number(motored):
+    th, p, _, _ = motored
+    rng = np.random.default_rng(1)
+    P = p + 0.3e5 * rng.standard_normal((6, p.size))
+    P = np.abs(P) + 1.0  # keep the input valid: only the estimator may fail
+    res = hgo_estimate(th, P, SPEC, N, lam=3e4)
+    assert not np.any(res.ok)
+    assert set(res.statuses) <= {"diverged", "not_settled"}
+    assert np.all(np.isnan(res.masses))
+
+
+def test_implausible_samples_are_masked():
+    # a finite trajectory that visits z2 >= 0 is flagged per sample, not stopped
+    y = np.full(8, 1e5)
+    one = np.ones(8)
+    z1, z2, fl = np.empty(8), np.empty(8), np.empty(8, np.int8)
+    kernels.observe_cycle_rk4(y, np.zeros(0), 0 * one, 0 * one[:-1], 0 * one, 0 * one[:-1],
+                              0 * one, 0 * one[:-1], -one, 1e-6, 0.0, 0.0, 1e5, 1e3, True,
+                              150.0, 4000.0, 1e5, z1, z2, fl)
+    assert np.all(fl == kernels.FLAG_IMPLAUSIBLE) and np.all(np.isfinite(z2))
+
+
+def test_bad_grids_and_windows_rejected(motored):
+    th, p, _, _ = motored
+    with pytest.raises(ValueError, match="increasing"):
+        hgo_estimate(th[::-1], p[::-1], SPEC, N)
+    th2 = th.copy()
+    th2[100] += 1e-4
+    with pytest.raises(ValueError, match="uniformly"):
+        hgo_estimate(th2, p, SPEC, N)
+    short = th < np.radians(-60.0)
+    with pytest.raises(ValueError, match="window not covered"):
+        hgo_estimate(th[short], p[short], SPEC, N)
+    late = th > np.radians(-120.0)
+    with pytest.raises(ValueError, match="window not covered"):
+        hgo_estimate(th[late], p[late], SPEC, N)
+    with pytest.raises(ValueError, match="shape"):
+        hgo_estimate(th, p[:-1], SPEC, N)
+    with pytest.raises(ValueError, match="T0"):
+        hgo_estimate(th, p, SPEC, N, T0=20.0)
+    with pytest.raises(ValueError, match="window"):
+        hgo_estimate(th, p, SPEC, N, window="intake")
+
+
+# ----------------------------------------------------------------------------- kernels
+def test_batch_kernel_equals_single_cycle_bit_for_bit(motored):
+    th, p, _, _ = motored
+    sl = (th >= IVC - 1e-12) & (th <= IGN + 1e-12)
+    thw = th[sl]
+    rng = np.random.default_rng(3)
+    Y = np.ascontiguousarray(p[sl] * (1 + 1e-3 * rng.standard_normal((8, thw.size))))
+    Y[5, 300] = np.nan
+    d = np.radians(RES)
+    args = (G, N, GAS.r, GAS.cv, HT.k1, HT.k0, HT.wall_temperature)
+    cg = observer_coefficients(thw, *args)
+    cm = observer_coefficients(thw[:-1] + 0.5 * d, *args)
+    h = d / cg.omega
+    lam = 2e4
+    l1, l2 = lam * math.sqrt(2), lam**2
+    T0 = 300.0 + 10 * np.arange(8)
+    z10 = Y[:, 0].copy()
+    z20 = cg.a4k1[0] * Y[:, 0] * T0
+    q = np.zeros((8, 0))
+    out = [np.empty_like(Y), np.empty_like(Y), np.empty(Y.shape, np.int8)]
+    kernels.observe_batch_rk4(Y, q, cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2, cm.a2, cg.a4k1,
+                              h, l1, l2, z10, z20, True, 150.0, 4000.0, 1e5, *out)
+    for c in range(8):
+        o = [np.empty(thw.size), np.empty(thw.size), np.empty(thw.size, np.int8)]
+        kernels.observe_cycle_rk4(Y[c], q[c], cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2,
+                                  cm.a2, cg.a4k1, h, l1, l2, z10[c], z20[c], True, 150.0,
+                                  4000.0, 1e5, *o)
+        assert np.array_equal(o[0], out[0][c], equal_nan=True)
+        assert np.array_equal(o[1], out[1][c], equal_nan=True)
+        assert np.array_equal(o[2], out[2][c])
+    assert np.all(out[2][5, 300:] == kernels.FLAG_BAD_INPUT)
+    assert not np.any(out[2][5, :300] == kernels.FLAG_BAD_INPUT)
+
+
+# ----------------------------------------------------------------------------- results
+def test_settled_index():
+    m = np.array([2.0, 1.5, 1.0, 1.02, 0.995, 1.0])
+    assert settled_index(m, 0.01) == 4
+    assert settled_index(m, 0.5) == 1
+    valid = np.ones(6, bool)
+    valid[4] = False
+    assert settled_index(m, 0.01, valid) == 5
+    valid[-1] = False
+    assert settled_index(m, 0.01, valid) == 6
+
+
+def test_result_types(motored):
+    th, p, _, _ = motored
+    P = np.tile(p, (2, 1))
+    P[0, 500] = np.nan
+    res = hgo_estimate(th, P, SPEC, N)
+    assert isinstance(res, EstimateResult) and len(res) == 2
+    rows = res.to_rows()
+    assert rows[0]["status"] == "bad_input" and math.isnan(rows[0]["mass_kg"])
+    assert rows[1]["status"] == "ok" and rows[1]["mass_kg"] == res.masses[1]
+    assert res.status_counts()["ok"] == 1
+    with pytest.raises(ValueError, match="NaN"):
+        CycleEstimate(1e-4, math.nan, "diverged", math.nan, math.nan, (0.0, 1.0), "x")
+    with pytest.raises(ValueError, match="status"):
+        CycleEstimate(math.nan, math.nan, "fine", math.nan, math.nan, (0.0, 1.0), "x")
