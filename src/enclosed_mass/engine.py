@@ -36,7 +36,7 @@ from . import geometry as geo
 from .combustion import heat_release_rate, wiebe_rate
 from .engine_file import EngineSpec
 from .heat_transfer import reduced_wall_heat_loss, wall_heat_loss, woschni_coefficient, woschni_gas_velocity
-from .thermo import cp_scalar, gas_pair, h_scalar, u_scalar
+from .thermo import air, cp_scalar, gas_pair, h_scalar, u_scalar
 from .valves import flow_area, valve_lift, valve_mass_flow
 
 __all__ = [
@@ -207,7 +207,7 @@ class OperatingPoint:
     exhaust_temperature : float [K]
     ignition : float [rad], start of combustion, firing TDC at 0
     air_fuel_equivalence : float [-]
-    combustion : bool, False for a motored engine
+    combustion : bool, False for a motored engine (with the variable gas, the charge is then air)
     """
 
     speed_rpm: float
@@ -392,7 +392,8 @@ class _Model:
     afr: float = field(default=0.0)
 
 
-def _build_model(spec: EngineSpec, point: OperatingPoint, heat_transfer: str, gas: str) -> _Model:
+def _build_model(spec: EngineSpec, point: OperatingPoint, heat_transfer: str, gas: str,
+                 fuelled: bool | None = None) -> _Model:
     if heat_transfer not in HEAT_TRANSFER_MODES:
         raise ValueError(f"heat_transfer = {heat_transfer!r}; accepted {HEAT_TRANSFER_MODES}")
     if gas not in GAS_MODELS:
@@ -411,6 +412,9 @@ def _build_model(spec: EngineSpec, point: OperatingPoint, heat_transfer: str, ga
             f"({math.degrees(iv.closes):g}) and EVO ({math.degrees(ev.opens):g}) deg"
         )
     gf, gb = gas_pair(spec.gas, point.air_fuel_equivalence, gas)
+    if gas == "variable" and not (point.combustion if fuelled is None else fuelled):
+        # a motored engine breathes air, and its residual is air too
+        gf = gb = air()
     par = np.zeros(N_PAR)
     par[P_BORE], par[P_STROKE], par[P_ROD] = g.bore, g.stroke, g.rod
     par[P_VC] = geo.clearance_volume(g.bore, g.stroke, g.compression_ratio)
@@ -822,7 +826,8 @@ def closed_phase(spec: EngineSpec, speed_rpm: float, theta: np.ndarray, p_ivc: f
     point = default_point(spec, speed_rpm, ignition=ignition, combustion=combustion)
     if air_fuel_equivalence is not None:
         point = OperatingPoint(**{**point.__dict__, "air_fuel_equivalence": air_fuel_equivalence})
-    model = _build_model(spec, point, heat_transfer, gas or spec.gas.model)
+    # the charge holds fuel vapour even when the closed phase is simulated unfired
+    model = _build_model(spec, point, heat_transfer, gas or spec.gas.model, fuelled=True)
     g = spec.geometry
     v0 = geo.volume(theta[0], g.bore, g.stroke, g.rod, g.compression_ratio)
     x = residual_fraction
@@ -835,6 +840,8 @@ def closed_phase(spec: EngineSpec, speed_rpm: float, theta: np.ndarray, p_ivc: f
     model.par[P_IVC] = theta[0]
     _set_ivc_state(model, y0)
     model.par[P_IVC] = min(saved, theta[0] - 1e-9)
+    # the closed-phase laws also hold at the last sample, even when it is EVO itself
+    model.par[P_EVO] = max(model.par[P_EVO], theta[-1] + 1e-9)
     tcrit = np.array([a for a in (point.ignition,) if theta[0] < a < theta[-1]])
     ys = _integrate(model, y0, theta, tcrit if tcrit.size else None)
     aux = _auxiliary(theta, ys, model.par, model.gf, model.gb)

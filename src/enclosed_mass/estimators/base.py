@@ -28,7 +28,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["STATUSES", "CycleEstimate", "EstimateResult"]
+__all__ = ["STATUSES", "CycleEstimate", "EstimateResult", "uniform_step", "as_cycles", "resolve_window",
+           "window_indices"]
 
 STATUSES = ("ok", "not_settled", "diverged", "bad_input", "window_not_covered")
 
@@ -160,3 +161,65 @@ class EstimateResult:
                 }
             )
         return rows
+
+
+# ------------------------------------------------ input checks shared by the estimators
+def uniform_step(theta):
+    """Step [rad] of a uniform, strictly increasing grid ``theta`` [rad]; ValueError otherwise."""
+    d = np.diff(theta)
+    if not np.all(d > 0):
+        raise ValueError("theta [rad] must be strictly increasing (got a non-monotone grid)")
+    step = (theta[-1] - theta[0]) / (theta.size - 1)
+    if np.max(np.abs(d - step)) > 1e-6 * step:
+        raise ValueError(
+            "theta [rad] must be uniformly spaced: the estimators run at the data's own "
+            f"resolution (steps range {np.degrees(d.min()):.6g}..{np.degrees(d.max()):.6g} deg); "
+            "resample the data first"
+        )
+    return float(step)
+
+
+def as_cycles(pressure, n):
+    """Pressure [Pa] as a (cycles, n) array; a single cycle (n,) becomes one row."""
+    p = np.asarray(pressure, dtype=float)
+    if p.ndim == 1:
+        p = p[None, :]
+    if p.ndim != 2 or p.shape[1] != n:
+        raise ValueError(
+            f"pressure [Pa] must have shape (cycles, {n}) matching theta, got {np.shape(pressure)}"
+        )
+    return p
+
+
+def resolve_window(spec, window):
+    """(name, start [rad], end [rad]) of ``"compression"`` (IVC..ignition), ``"closed"``
+    (IVC..EVO) or an explicit (start, end) [rad]."""
+    ivc = spec.valves.intake.closes
+    if window == "compression":
+        return "compression", ivc, spec.combustion.ignition
+    if window == "closed":
+        return "closed", ivc, spec.valves.exhaust.opens
+    if isinstance(window, (tuple, list)) and len(window) == 2:
+        a, b = float(window[0]), float(window[1])
+        if not (a < b):
+            raise ValueError(f"window (start, end) [rad] must have start < end, got {window}")
+        return "custom", a, b
+    raise ValueError(
+        f"window must be 'compression', 'closed' or (start, end) [rad], got {window!r}"
+    )
+
+
+def window_indices(theta, start, end, dth):
+    """First and last sample index of the window on ``theta``; ValueError if not covered."""
+    tol = 1e-9 * max(1.0, abs(dth))
+    if theta[0] > start + dth - tol or theta[-1] < end - dth + tol:
+        raise ValueError(
+            f"the data covers {np.degrees(theta[0]):.4g}..{np.degrees(theta[-1]):.4g} deg but "
+            f"the window needs {np.degrees(start):.4g}..{np.degrees(end):.4g} deg "
+            "(firing TDC at 0): window not covered"
+        )
+    i0 = int(np.searchsorted(theta, start - tol, side="left"))
+    i1 = int(np.searchsorted(theta, end + tol, side="right")) - 1
+    if i1 - i0 < 4:
+        raise ValueError("the window holds fewer than 5 samples")
+    return i0, i1

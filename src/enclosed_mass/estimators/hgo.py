@@ -65,7 +65,7 @@ from scipy.linalg import solve_continuous_are
 from .. import geometry as geo
 from .. import kernels
 from ..reduced_model import reduced_coefficients
-from .base import CycleEstimate, EstimateResult
+from .base import CycleEstimate, EstimateResult, as_cycles, resolve_window, uniform_step, window_indices
 
 __all__ = [
     "A0",
@@ -356,31 +356,6 @@ class HgoTrace:
     gain: np.ndarray
 
 
-def _uniform_step(theta):
-    d = np.diff(theta)
-    if not np.all(d > 0):
-        raise ValueError("theta [rad] must be strictly increasing (got a non-monotone grid)")
-    step = (theta[-1] - theta[0]) / (theta.size - 1)
-    if np.max(np.abs(d - step)) > 1e-6 * step:
-        raise ValueError(
-            "theta [rad] must be uniformly spaced: the observer runs at the data's own "
-            f"resolution (steps range {np.degrees(d.min()):.6g}..{np.degrees(d.max()):.6g} deg); "
-            "resample the data first"
-        )
-    return float(step)
-
-
-def _as_2d(pressure, n):
-    p = np.asarray(pressure, dtype=float)
-    if p.ndim == 1:
-        p = p[None, :]
-    if p.ndim != 2 or p.shape[1] != n:
-        raise ValueError(
-            f"pressure [Pa] must have shape (cycles, {n}) matching theta, got {np.shape(pressure)}"
-        )
-    return p
-
-
 def hgo_observe(theta, pressure, geometry, speed_rpm, r, cv, k1, k0, Tw, T0, *,
                 lam, heat_release_rate=None, gain=None, method="rk4", interpolation="cubic",
                 euler_step=50e-6, t_min=T_MIN, t_max=T_MAX, t_div=T_DIVERGED) -> HgoTrace:
@@ -437,9 +412,9 @@ def hgo_observe(theta, pressure, geometry, speed_rpm, r, cv, k1, k0, Tw, T0, *,
         raise ValueError("theta [rad] must be 1-D with at least 4 samples")
     if not np.all(np.isfinite(theta)):
         raise ValueError("theta [rad] contains non-finite values")
-    dth = _uniform_step(theta)
+    dth = uniform_step(theta)
     n = theta.size
-    p = _as_2d(pressure, n)
+    p = as_cycles(pressure, n)
     ncyc = p.shape[0]
     if not (k1 > 0):
         raise ValueError(f"k1 [m/K] must be > 0 (it scales z2 = a4 k1 p T), got {k1!r}")
@@ -572,37 +547,6 @@ def settled_index(mass, band=0.01, valid=None):
     return int(idx[-1] + 1) if idx.size else 0
 
 
-def _window(spec, window):
-    ivc = spec.valves.intake.closes
-    if window == "compression":
-        return "compression", ivc, spec.combustion.ignition
-    if window == "closed":
-        return "closed", ivc, spec.valves.exhaust.opens
-    if isinstance(window, (tuple, list)) and len(window) == 2:
-        a, b = float(window[0]), float(window[1])
-        if not (a < b):
-            raise ValueError(f"window (start, end) [rad] must have start < end, got {window}")
-        return "custom", a, b
-    raise ValueError(
-        f"window must be 'compression', 'closed' or (start, end) [rad], got {window!r}"
-    )
-
-
-def _window_indices(theta, start, end, dth):
-    tol = 1e-9 * max(1.0, abs(dth))
-    if theta[0] > start + dth - tol or theta[-1] < end - dth + tol:
-        raise ValueError(
-            f"the data covers {np.degrees(theta[0]):.4g}..{np.degrees(theta[-1]):.4g} deg but "
-            f"the window needs {np.degrees(start):.4g}..{np.degrees(end):.4g} deg "
-            "(firing TDC at 0): window not covered"
-        )
-    i0 = int(np.searchsorted(theta, start - tol, side="left"))
-    i1 = int(np.searchsorted(theta, end + tol, side="right")) - 1
-    if i1 - i0 < 4:
-        raise ValueError("the window holds fewer than 5 samples")
-    return i0, i1
-
-
 def hgo_estimate(theta, pressure_2d, spec, speed_rpm, *, window="compression", lam=None,
                  T0=None, heat_release_rate=None, method="rk4", interpolation="cubic",
                  euler_step=50e-6, settle_band=0.01, min_settled=np.radians(10.0),
@@ -682,10 +626,10 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, *, window="compression", l
     theta = np.asarray(theta, dtype=float)
     if theta.ndim != 1 or theta.size < 5 or not np.all(np.isfinite(theta)):
         raise ValueError("theta [rad] must be a finite 1-D array with at least 5 samples")
-    dth = _uniform_step(theta)
-    p = _as_2d(pressure_2d, theta.size)
+    dth = uniform_step(theta)
+    p = as_cycles(pressure_2d, theta.size)
     ncyc = p.shape[0]
-    name, start, end = _window(spec, window)
+    name, start, end = resolve_window(spec, window)
     if name == "compression" and heat_release_rate is not None:
         raise ValueError(
             "window='compression' runs without heat release (IVC to ignition); pass "
@@ -693,7 +637,7 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, *, window="compression", l
         )
     if name == "closed" and heat_release_rate is None:
         raise ValueError("window='closed' (IVC to EVO) needs heat_release_rate [W]")
-    i0, i1 = _window_indices(theta, start, end, dth)
+    i0, i1 = window_indices(theta, start, end, dth)
     sl = slice(i0, i1 + 1)
     th = theta[sl]
     pw = p[:, sl]
