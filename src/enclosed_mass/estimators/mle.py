@@ -1,0 +1,195 @@
+r"""Batch maximum-likelihood estimate of the trapped mass (nonlinear least squares).
+
+Per cycle, the closed-phase model of :mod:`enclosed_mass.closed_model` is fitted to the
+measured pressure over the window,
+
+.. math::
+
+    \hat\beta = \arg\min_\beta \sum_i \left(\frac{p_i - p(\theta_i;\beta)}{\sigma}\right)^2
+        + \left(\frac{T_{IVC} - \bar T_{IVC}}{\sigma_T}\right)^2,
+
+with :math:`\beta` = (mass, IVC temperature, nuisance unknowns of the information set:
+pegging offset, heat-transfer scale, cv level and, over the closed window, the Wiebe heat
+release, start, duration and exponent). With white Gaussian noise this is the maximum
+likelihood (maximum a posteriori with the prior) estimate; its covariance is taken from
+the Fisher information at the optimum,
+:math:`\mathrm{Cov} \approx (J^T J)^{-1}` of the whitened residuals (prior included), so
+the standard error states what the data and the prior can support: without the prior a
+compression-only fit with unknown offset and heat transfer has a huge standard error,
+and says so.
+
+:math:`\sigma` is given or estimated per cycle from the data (:func:`noise.noise_std`);
+the prior :math:`\bar T_{IVC}` defaults to the ideal-gas assumption
+(:func:`ideal_gas.ideal_gas_temperature`) with :math:`\sigma_T` = 15 K.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..closed_model import ClosedModel, ModelParameters, closed_model
+from ..engine_file import EngineSpec
+from .base import CycleEstimate, EstimateResult, as_cycles, resolve_window, uniform_step, window_indices
+from .bound import information_set
+from .ideal_gas import ideal_gas_temperature
+from .noise import noise_std
+
+__all__ = ["mle_estimate", "fit_cycle", "DEFAULT_UNKNOWNS"]
+
+DEFAULT_UNKNOWNS = {"compression": "offset+heat", "closed": "closed-all"}
+
+# box bounds that keep the model physical; a fit ending on one is flagged
+_BOUNDS = {
+    "mass": (1e-7, 1.0),
+    "temperature_ivc": (200.0, 800.0),
+    "offset": (-3e5, 3e5),
+    "heat_transfer_scale": (0.05, 10.0),
+    "cv_scale": (0.5, 2.0),
+    "heat_release": (0.0, 1e5),
+    "ignition": (-math.pi, math.pi / 2),
+    "duration": (math.radians(5.0), math.radians(150.0)),
+    "wiebe_m": (0.0, 6.0),
+}
+
+
+def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, names, sigma: float, *,
+              prior_temperature: float | None = None, prior_temperature_std: float | None = None,
+              max_nfev: int = 200):
+    """Least-squares fit of one cycle; returns (parameters, covariance, scipy result).
+
+    Parameters
+    ----------
+    model : ClosedModel, on the window's grid
+    pressure : array [Pa], measured, on ``model.theta``
+    start : ModelParameters, initial values (and the fixed values of the others)
+    names : sequence of str, unknowns (first two: mass, temperature_ivc)
+    sigma : float [Pa]
+    prior_temperature, prior_temperature_std : float [K], optional Gaussian prior
+    max_nfev : int
+
+    Returns
+    -------
+    (ModelParameters, array, OptimizeResult)
+        Covariance in the SI units of ``names``.
+    """
+    x0 = start.vector(names)
+    scale = np.array([max(abs(v), s) for v, s in zip(x0, [_typical(n) for n in names])])
+    lo = np.array([_BOUNDS[n][0] for n in names]) / scale
+    hi = np.array([_BOUNDS[n][1] for n in names]) / scale
+    u0 = np.clip(x0 / scale, lo + 1e-9, hi - 1e-9)
+    use_prior = prior_temperature is not None and prior_temperature_std is not None
+    it = names.index("temperature_ivc")
+
+    def residuals(u):
+        params = start.with_vector(names, u * scale)
+        r = (pressure - model.pressure(params)) / sigma
+        r = np.where(np.isfinite(r), r, 1e6)
+        if use_prior:
+            r = np.append(r, (u[it] * scale[it] - prior_temperature) / prior_temperature_std)
+        return r
+
+    res = least_squares(residuals, u0, bounds=(lo, hi), x_scale=1.0, method="trf", max_nfev=max_nfev,
+                        diff_step=1e-6, xtol=1e-10, ftol=1e-10)
+    jac = res.jac
+    cov_u = np.linalg.pinv(jac.T @ jac, rcond=1e-13, hermitian=True)
+    cov = cov_u * np.outer(scale, scale)
+    params = start.with_vector(names, res.x * scale)
+    return params, cov, res
+
+
+def _typical(name):
+    return {"mass": 1e-4, "temperature_ivc": 300.0, "offset": 1e4, "heat_transfer_scale": 1.0, "cv_scale": 1.0,
+            "heat_release": 100.0, "ignition": 0.1, "duration": 0.5, "wiebe_m": 1.0}[name]
+
+
+def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, window="compression", unknowns=None,
+                 gas: str | None = None, sigma=None, prior_temperature=None, prior_temperature_std: float | None = 15.0,
+                 residual_fraction: float = 0.05, heat_release=None, decimate: int = 1,
+                 max_nfev: int = 200) -> EstimateResult:
+    """Per-cycle maximum-likelihood trapped mass with a standard error from the Fisher information.
+
+    Parameters
+    ----------
+    theta : array (n,) [rad], uniform, firing TDC at 0
+    pressure_2d : array (cycles, n) [Pa]
+    spec : EngineSpec
+    speed_rpm : float [rpm]
+    window : "compression" (IVC..ignition), "closed" (IVC..EVO) or (start, end) [rad]
+    unknowns : str or sequence, optional
+        Information set (see :data:`bound.INFORMATION_SETS`) or nuisance names; default
+        ``"offset+heat"`` (compression) or ``"closed-all"`` (closed).
+    gas : {"constant", "variable"}, optional, the model's gas (default the engine file's)
+    sigma : float [Pa], optional; estimated per cycle from the data if None
+    prior_temperature : float [K], optional, default the ideal-gas IVC temperature
+    prior_temperature_std : float [K] or None, None disables the prior
+    residual_fraction : float [-], assumed residual gas fraction of the model
+    heat_release : float [J], optional, initial (or fixed) total heat release
+    decimate : int, use every n-th sample (faster; the bound grows by about sqrt(n))
+    max_nfev : int, function evaluations per cycle
+
+    Returns
+    -------
+    EstimateResult (method ``"mle"``); diagnostics per cycle hold every fitted parameter,
+    its standard error, the residual RMS [Pa], sigma [Pa], and ``at_bound``.
+    """
+    theta = np.asarray(theta, dtype=float)
+    dth = uniform_step(theta)
+    p = as_cycles(pressure_2d, theta.size)
+    name, start_angle, end_angle = resolve_window(spec, window)
+    i0, i1 = window_indices(theta, start_angle, end_angle, dth)
+    sl = slice(i0, i1 + 1, max(1, int(decimate)))
+    th = theta[sl]
+    if unknowns is None:
+        unknowns = DEFAULT_UNKNOWNS.get(name, "offset+heat")
+    names = information_set(unknowns)
+    fired = name == "closed" or any(n in names for n in ("heat_release", "ignition", "duration", "wiebe_m"))
+    model = closed_model(spec, speed_rpm, th, gas=gas, residual_fraction=residual_fraction)
+    t_prior = prior_temperature if prior_temperature is not None else ideal_gas_temperature(
+        spec.boundary.intake_temperature, residual_fraction=residual_fraction,
+        residual_temperature=spec.boundary.exhaust_temperature)
+    cb = spec.combustion
+    cycles = []
+    window_rad = (float(th[0]), float(th[-1]))
+    for c in range(p.shape[0]):
+        seg = p[c, sl]
+        if not np.all(np.isfinite(seg)) or np.any(seg <= 0):
+            cycles.append(CycleEstimate(math.nan, math.nan, "bad_input", math.nan, math.nan, window_rad, "mle",
+                                        {"reason": "non-finite or non-positive pressure in the window"}))
+            continue
+        s = float(sigma) if sigma is not None else noise_std(p[c, i0:i1 + 1])
+        if not (s > 0):
+            s = 1e-3 * float(np.max(seg))
+        m0 = model.mass_from_state(float(np.mean(seg[:5])), t_prior)
+        q0 = heat_release if heat_release is not None else (
+            cb.lhv * m0 * (1 - residual_fraction) / (1 + cb.afr_stoich * cb.air_fuel_equivalence) if fired else 0.0)
+        start = ModelParameters(mass=m0, temperature_ivc=t_prior, heat_release=q0, ignition=cb.ignition,
+                                duration=cb.duration, wiebe_m=cb.wiebe_m)
+        try:
+            fit, cov, res = fit_cycle(model, seg, start, names, s, prior_temperature=t_prior,
+                                      prior_temperature_std=prior_temperature_std, max_nfev=max_nfev)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            cycles.append(CycleEstimate(math.nan, math.nan, "diverged", math.nan, math.nan, window_rad, "mle",
+                                        {"reason": str(exc)}))
+            continue
+        se = np.sqrt(np.clip(np.diag(cov), 0, None))
+        at_bound = [n for n, v in zip(names, fit.vector(names))
+                    if not (_BOUNDS[n][0] * (1 + 1e-6) < v < _BOUNDS[n][1] * (1 - 1e-6))
+                    and n in ("mass", "temperature_ivc")]
+        resid = seg - model.pressure(fit)
+        diag = {"sigma": s, "residual_rms": float(np.sqrt(np.mean(resid**2))), "nfev": int(res.nfev),
+                "at_bound": at_bound, "optimizer_status": int(res.status)}
+        diag.update({n: float(v) for n, v in zip(names, fit.vector(names))})
+        diag.update({f"{n}_std": float(e) for n, e in zip(names, se)})
+        ok = res.status > 0 and np.isfinite(fit.mass) and not at_bound and np.isfinite(se[0])
+        if ok:
+            cycles.append(CycleEstimate(fit.mass, float(se[0]), "ok", fit.temperature_ivc, window_rad[0], window_rad,
+                                        "mle", diag))
+        else:
+            cycles.append(CycleEstimate(math.nan, math.nan, "diverged", math.nan, math.nan, window_rad, "mle", diag))
+    return EstimateResult(tuple(cycles), "mle",
+                          {"window": name, "unknowns": names, "gas": model.gas, "prior_temperature": t_prior,
+                           "prior_temperature_std": prior_temperature_std, "residual_fraction": residual_fraction,
+                           "decimate": int(decimate)})

@@ -1,0 +1,180 @@
+"""Format ``"csv-long"``: one sample per row, comma separated, with a header.
+
+Columns (header names case-insensitive, any order, extra columns ignored):
+
+- ``crank_angle_deg`` [deg], required;
+- pressure, required: ``pressure_bar``, ``pressure_pa``, ``pressure_kpa`` or
+  ``pressure_mpa`` (unit in the name), or plain ``pressure`` with the unit given by
+  ``pressure_unit`` (default bar); ``channel`` picks a column by name instead;
+- ``cycle``, optional, integer cycle number; the rows of one cycle must be contiguous
+  and every cycle must have the same angles, up to whole 720 deg cycles (angles may
+  restart or count on from cycle to cycle).
+
+Without a ``cycle`` column, consecutive 720 deg windows are cycles: the angle either
+keeps increasing (-360..1079.8) or restarts each cycle (see
+:func:`enclosed_mass.preprocessing.split_cycles`). Lines starting with ``#`` and blank
+lines are ignored. :func:`write_long_csv` writes ``cycle,crank_angle_deg,pressure_bar``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from enclosed_mass.angles import from_internal
+from enclosed_mass.io import _common as c
+from enclosed_mass.io.pressure_data import PressureData, PressureFileError
+
+__all__ = ["read_csv_long", "write_long_csv", "ANGLE_COLUMN", "PRESSURE_COLUMNS"]
+
+ANGLE_COLUMN = "crank_angle_deg"
+PRESSURE_COLUMNS = {
+    "pressure_pa": "Pa",
+    "pressure_kpa": "kPa",
+    "pressure_bar": "bar",
+    "pressure_mpa": "MPa",
+    "pressure": None,
+}
+"""Recognised pressure column names and the unit they state (None: not stated)."""
+
+_CYCLE_COLUMN = "cycle"
+
+
+def _col(j, names):
+    return f"{j + 1} ({names[j]})"
+
+
+def read_csv_long(path, *, convention="tdc0", pressure_unit=None, channel=None) -> PressureData:
+    """Read a long-format CSV pressure file.
+
+    Parameters
+    ----------
+    path : str or Path
+    convention : str
+        Angle convention of the file, ``"tdc0"`` or ``"paper"``.
+    pressure_unit : str, optional
+        ``"Pa"``, ``"kPa"``, ``"bar"`` or ``"MPa"``; needed only if the pressure column
+        does not state its unit (default then bar). Contradicting the header is an error.
+    channel : str, optional
+        Name of the pressure column, when several are present or it has another name.
+
+    Returns
+    -------
+    PressureData
+        theta [rad] (tdc0), pressure [Pa].
+
+    Raises
+    ------
+    PressureFileError
+        Missing or unrecognised header, truncated or non-numeric rows, non-finite values,
+        non-increasing angles within a cycle, cycles of unequal length or angles,
+        implausible peak pressure (wrong unit).
+    """
+    source, text = c.read_text(path)
+    c.check_convention_arg(source, convention)
+    rows, lines = c.data_lines(text, comment="#")
+    if not lines:
+        raise PressureFileError(source, "no header row; expected 'crank_angle_deg,pressure_bar'")
+    names = [h.strip().strip("\"'").strip().lower() for h in lines[0].split(",")]
+    while len(names) > 1 and not names[-1]:
+        names.pop()  # trailing comma
+    expected = f"a header with '{ANGLE_COLUMN}' and one of {', '.join(PRESSURE_COLUMNS)}"
+    if len(names) < 2:
+        raise PressureFileError(
+            source, f"header has fewer than two columns; expected {expected}", row=rows[0]
+        )
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise PressureFileError(source, f"duplicate header names {dup}", row=rows[0])
+    if ANGLE_COLUMN not in names:
+        raise PressureFileError(
+            source,
+            f"header {names} has no '{ANGLE_COLUMN}' column; expected {expected}",
+            row=rows[0],
+        )
+    ja = names.index(ANGLE_COLUMN)
+    if channel is not None:
+        key = str(channel).strip().lower()
+        if key not in names:
+            raise PressureFileError(
+                source, f"no column named {channel!r}; columns are {names}", row=rows[0]
+            )
+        jp = names.index(key)
+    else:
+        found = [j for j, n in enumerate(names) if n in PRESSURE_COLUMNS]
+        if not found:
+            raise PressureFileError(
+                source, f"header {names} has no pressure column; expected {expected}", row=rows[0]
+            )
+        if len(found) > 1:
+            raise PressureFileError(
+                source,
+                f"several pressure columns {[names[j] for j in found]}; choose one with channel=",
+                row=rows[0],
+            )
+        jp = found[0]
+    unit = c.resolve_unit(source, PRESSURE_COLUMNS.get(names[jp]), pressure_unit, _col(jp, names))
+    jc = names.index(_CYCLE_COLUMN) if _CYCLE_COLUMN in names else None
+
+    if len(lines) < 2:
+        raise PressureFileError(source, "no data rows after the header")
+    drows = rows[1:]
+    cells = c.split_fields(source, lines[1:], drows, ",", ncols=len(names))
+    use = [ja, jp] + ([jc] if jc is not None else [])
+    values = c.to_float(source, cells[:, use], drows, [j + 1 for j in use], [names[j] for j in use])
+    angle, raw = values[:, 0], values[:, 1]
+    acol = _col(ja, names)
+    c.check_angles(source, angle, convention, acol)
+    if jc is not None:
+        grid, p, ids = c.group_by_cycle(
+            source, values[:, 2], angle, raw, drows, _col(jc, names), acol
+        )
+    else:
+        grid, p = c.split_continuous(source, angle, raw, drows, acol)
+        ids = np.arange(1, p.shape[0] + 1)
+    return c.finish(source, grid, p, unit, ids, convention, acol, _col(jp, names))
+
+
+def write_long_csv(path, data: PressureData, convention="tdc0") -> Path:
+    """Write pressure data as ``cycle,crank_angle_deg,pressure_bar`` (one sample per row).
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file (overwritten).
+    data : PressureData
+    convention : str
+        Angle convention of the written angles, ``"tdc0"`` or ``"paper"``; read the
+        file back with the same convention.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    ValueError
+        Unknown convention.
+    """
+    angle = from_internal(data.theta, convention)
+    n = data.n_samples
+    table = np.column_stack(
+        [
+            np.repeat(data.cycle_ids, n),
+            np.tile(angle, data.n_cycles),
+            data.pressure.ravel() / 1e5,
+        ]
+    )
+    path = Path(path)
+    # 12 significant digits: round-trips to ~1e-12 relative, far below sensor noise
+    np.savetxt(
+        path,
+        table,
+        fmt=["%d", "%.12g", "%.12g"],
+        delimiter=",",
+        header="cycle,crank_angle_deg,pressure_bar",
+        comments="",
+    )
+    return path

@@ -1,0 +1,215 @@
+"""Format ``"matlab"``: MATLAB ``.mat`` files (v4 to v7.2) through :func:`scipy.io.loadmat`.
+
+Two top-level numeric variables are used:
+
+- crank angle [deg]: ``angle_variable`` if given, else the first present of
+  :data:`ANGLE_NAMES` (case-insensitive);
+- pressure: ``channel`` if given, else the first present of :data:`PRESSURE_NAMES`.
+  A suffix ``_pa``, ``_kpa``, ``_bar`` or ``_mpa`` in its name states the unit.
+
+Layouts: angle (n,) with pressure (n,) or (n, n_cycles) (one column per cycle, the
+MATLAB habit) or (n_cycles, n); a square pressure matrix is read as columns = cycles.
+Angle and pressure both of length n with angles spanning several cycles are split into
+720 deg windows as in ``csv-long``. A 2D angle array must repeat one grid.
+MATLAB v7.3 files are HDF5 and are not supported (save with ``-v7``).
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from enclosed_mass.io import _common as c
+from enclosed_mass.io.pressure_data import PressureData, PressureFileError
+
+__all__ = ["read_matlab", "ANGLE_NAMES", "PRESSURE_NAMES"]
+
+ANGLE_NAMES = (
+    "crank_angle_deg",
+    "crank_angle",
+    "crankangle",
+    "angle_deg",
+    "angle",
+    "theta_deg",
+    "ca",
+    "cad",
+    "kw",
+    "phi",
+    "theta",
+    "deg",
+)
+PRESSURE_NAMES = (
+    "pressure_bar",
+    "pressure_pa",
+    "pressure_kpa",
+    "pressure_mpa",
+    "pressure",
+    "cylinder_pressure",
+    "p_cyl",
+    "pcyl",
+    "pcylinder",
+    "p",
+)
+_SUFFIX_UNITS = {"_pa": "Pa", "_kpa": "kPa", "_bar": "bar", "_mpa": "MPa"}
+
+
+def _numeric(value) -> bool:
+    return isinstance(value, np.ndarray) and value.dtype.kind in "iuf" and value.size > 0
+
+
+def _pick(source, variables, requested, candidates, what):
+    if requested is not None:
+        if requested not in variables:
+            raise PressureFileError(
+                source, f"no numeric variable {requested!r}; numeric variables: {sorted(variables)}"
+            )
+        return requested
+    lower = {k.lower(): k for k in variables}
+    for name in candidates:
+        if name in lower:
+            return lower[name]
+    raise PressureFileError(
+        source,
+        f"no {what} variable found among {sorted(variables)}; expected one of {list(candidates)} "
+        f"or pass its name ({'angle_variable' if what == 'crank-angle' else 'channel'}=)",
+    )
+
+
+def read_matlab(
+    path, *, convention="tdc0", pressure_unit=None, channel=None, angle_variable=None
+) -> PressureData:
+    """Read crank angle and cylinder pressure from a MATLAB ``.mat`` file.
+
+    Parameters
+    ----------
+    path : str or Path
+    convention : str
+        Angle convention of the stored angles, ``"tdc0"`` or ``"paper"``.
+    pressure_unit : str, optional
+        Unit of the pressure variable if its name does not state it (default bar).
+    channel : str, optional
+        Name of the pressure variable.
+    angle_variable : str, optional
+        Name of the crank-angle variable [deg].
+
+    Returns
+    -------
+    PressureData
+        theta [rad] (tdc0), pressure [Pa], cycle ids 1..N.
+
+    Raises
+    ------
+    PressureFileError
+        Unreadable or v7.3 file, variables not found (listing those present), shapes
+        that do not match, non-finite values, non-increasing angles, implausible peak
+        pressure (wrong unit).
+    """
+    import scipy.io
+
+    source, _ = c.read_bytes(path)
+    c.check_convention_arg(source, convention)
+    try:
+        raw_vars = scipy.io.loadmat(str(path), squeeze_me=False)
+    except NotImplementedError:
+        raise PressureFileError(
+            source, "MATLAB v7.3 (HDF5) files are not supported; save with -v7"
+        ) from None
+    except Exception as exc:  # scipy raises many types for corrupt input
+        raise PressureFileError(
+            source, f"not a readable MATLAB .mat file ({type(exc).__name__}: {exc})"
+        ) from None
+    variables = {k: v for k, v in raw_vars.items() if not k.startswith("__")}
+    numeric = {k: v for k, v in variables.items() if _numeric(v)}
+    if not numeric:
+        raise PressureFileError(
+            source, f"no numeric variables; variables present: {sorted(variables)}"
+        )
+    ka = _pick(source, numeric, angle_variable, ANGLE_NAMES, "crank-angle")
+    kp = _pick(source, numeric, channel, PRESSURE_NAMES, "pressure")
+    if ka == kp:
+        raise PressureFileError(source, f"variable {ka!r} chosen as both crank angle and pressure")
+    suffix = re.search(r"_(pa|kpa|bar|mpa)$", kp.lower())
+    stated = _SUFFIX_UNITS["_" + suffix.group(1)] if suffix else None
+    unit = c.resolve_unit(source, stated, pressure_unit, kp)
+
+    a = np.asarray(numeric[ka], dtype=float)
+    p = np.asarray(numeric[kp], dtype=float)
+    for k, v in ((ka, a), (kp, p)):
+        bad = ~np.isfinite(v)
+        if bad.any():
+            idx = tuple(int(i) + 1 for i in np.argwhere(bad)[0])
+            raise PressureFileError(
+                source,
+                f"element {idx} (1-based) is {v[tuple(i - 1 for i in idx)]}; "
+                "expected finite values",
+                column=k,
+            )
+    if a.ndim == 2 and 1 not in a.shape:
+        # per-cycle angle matrix: accepted only if it repeats one grid
+        if a.shape != p.shape:
+            raise PressureFileError(
+                source,
+                f"2D angle variable of shape {a.shape} does not match pressure {p.shape}",
+                column=ka,
+            )
+        if np.allclose(a, a[:, :1], rtol=0, atol=1e-9):
+            a = a[:, 0]
+        elif np.allclose(a, a[:1, :], rtol=0, atol=1e-9):
+            a = a[0, :]
+        else:
+            raise PressureFileError(
+                source, "2D angle variable does not repeat one grid in every cycle", column=ka
+            )
+    elif a.ndim <= 2:
+        a = a.ravel()
+    else:
+        raise PressureFileError(
+            source, f"angle variable has shape {a.shape}; expected a vector", column=ka
+        )
+    n = a.size
+    if p.ndim == 2 and 1 in p.shape:
+        p = p.ravel()
+    acol = ka
+    if p.ndim == 1:
+        if p.size != n:
+            raise PressureFileError(
+                source, f"pressure has {p.size} samples but angle {ka!r} has {n}", column=kp
+            )
+        c.check_angles(source, a, convention, acol)
+        rows = list(range(1, n + 1))
+        try:
+            grid, cycles = c.split_continuous(source, a, p, rows, acol)
+        except PressureFileError as exc:
+            # rows are element numbers here
+            raise PressureFileError(
+                source, f"element {exc.row}: {exc.problem}", column=acol
+            ) from None
+    elif p.ndim == 2:
+        if p.shape[0] == n:
+            cycles = p.T
+        elif p.shape[1] == n:
+            cycles = p
+        else:
+            raise PressureFileError(
+                source,
+                f"pressure has shape {p.shape}, neither dimension matches the {n} angles of {ka!r}",
+                column=kp,
+            )
+        grid = a
+        order = np.diff(grid) <= 0
+        if order.any():
+            i = int(np.argmax(order)) + 1
+            raise PressureFileError(
+                source,
+                f"element {i + 1}: crank angle {grid[i]:.10g} deg does not increase from "
+                f"{grid[i - 1]:.10g} deg; expected strictly increasing angles",
+                column=acol,
+            )
+        c.check_angles(source, grid, convention, acol)
+    else:
+        raise PressureFileError(
+            source, f"pressure has shape {p.shape}; expected 1D or 2D", column=kp
+        )
+    ids = np.arange(1, cycles.shape[0] + 1)
+    return c.finish(source, grid, np.ascontiguousarray(cycles), unit, ids, convention, acol, kp)

@@ -1,0 +1,97 @@
+"""Format ``"wide-text"``: one row per crank angle, one column per cycle, no header.
+
+Whitespace (tab or space) separated; column 1 is crank angle [deg], columns 2..N+1 the
+pressure of cycles 1..N (ids 1..N). Lines starting with ``#`` and blank lines are
+ignored; trailing tabs and CRLF line ends are accepted. The angles of the single
+720 deg window are kept as given, e.g. -180..539.8 deg for the Yanmar L100V files.
+
+Some exporters (e.g. the Yanmar L100V bench files) write a placeholder first row with
+the same value in every cycle. ``repeated_first_row="auto"`` (the default) drops the
+first row when it holds two or more cycles that are all bit-identical there, which a
+measured sample with sensor noise never is; ``"drop"`` and ``"keep"`` force the choice.
+An export pegged by forcing its first sample to one value in every cycle also loses
+that sample under ``"auto"`` (one sample of the window; pass ``"keep"`` to retain it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from enclosed_mass.io import _common as c
+from enclosed_mass.io.pressure_data import PressureData, PressureFileError
+
+__all__ = ["read_wide_text", "REPEATED_FIRST_ROW"]
+
+REPEATED_FIRST_ROW = ("auto", "drop", "keep")
+
+
+def read_wide_text(
+    path, *, convention="tdc0", pressure_unit=None, repeated_first_row="auto"
+) -> PressureData:
+    """Read a wide (angle x cycles) whitespace-separated pressure file.
+
+    Parameters
+    ----------
+    path : str or Path
+    convention : str
+        Angle convention of the file, ``"tdc0"`` or ``"paper"``.
+    pressure_unit : str, optional
+        ``"Pa"``, ``"kPa"``, ``"bar"`` (default) or ``"MPa"``.
+    repeated_first_row : {"auto", "drop", "keep"}
+        Handling of a placeholder first row, see the module docstring.
+
+    Returns
+    -------
+    PressureData
+        theta [rad] (tdc0), pressure [Pa], cycle ids 1..N.
+
+    Raises
+    ------
+    PressureFileError
+        Empty file, fewer than two columns, rows of unequal length, non-numeric or
+        non-finite cells, non-increasing angles, window longer than 720 deg,
+        implausible peak pressure (wrong unit).
+    """
+    source, text = c.read_text(path)
+    c.check_convention_arg(source, convention)
+    if repeated_first_row not in REPEATED_FIRST_ROW:
+        raise PressureFileError(
+            source,
+            f"repeated_first_row must be one of {REPEATED_FIRST_ROW}, got {repeated_first_row!r}",
+        )
+    unit = c.resolve_unit(source, None, pressure_unit)
+    rows, lines = c.data_lines(text, comment="#")
+    if not lines:
+        raise PressureFileError(source, "no data rows; expected crank angle and pressure columns")
+    cells = c.split_fields(
+        source, lines, rows, None, what=" (crank angle [deg], then one pressure column per cycle)"
+    )
+    names = ["crank angle"] + [f"cycle {k}" for k in range(1, cells.shape[1])]
+    values = c.to_float(
+        source,
+        cells,
+        rows,
+        list(range(1, cells.shape[1] + 1)),
+        names,
+        expected="a finite number (wide-text files have no header)",
+    )
+    first = values[0, 1:]
+    drop = repeated_first_row == "drop" or (
+        repeated_first_row == "auto" and first.size >= 2 and np.all(first == first[0])
+    )
+    if drop:
+        values, rows = values[1:], rows[1:]
+    if values.shape[0] < 2:
+        raise PressureFileError(
+            source,
+            f"has {values.shape[0]} data row(s)"
+            f"{' after the placeholder first row' if drop else ''}; "
+            "expected at least 2 crank angles",
+        )
+    angle = values[:, 0]
+    acol = "1 (crank angle)"
+    c.check_increasing(source, angle, rows, acol)
+    c.check_angles(source, angle, convention, acol)
+    raw = np.ascontiguousarray(values[:, 1:].T)
+    ids = np.arange(1, raw.shape[0] + 1)
+    return c.finish(source, angle, raw, unit, ids, convention, acol)

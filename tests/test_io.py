@@ -1,0 +1,724 @@
+"""Pressure-file readers and writer: formats, validation, errors, fuzzing, real data."""
+
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.io
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from enclosed_mass import geometry
+from enclosed_mass import preprocessing as pp
+from enclosed_mass.io import (
+    FORMATS,
+    PRESSURE_UNITS,
+    PressureData,
+    PressureFileError,
+    detect_format,
+    read_pressure,
+    write_long_csv,
+)
+
+YANMAR = Path(__file__).resolve().parents[2] / "shared" / "data" / "yanmar-l100v"
+DEG = np.pi / 180
+FUZZ = settings(
+    max_examples=50, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+
+
+# --- synthetic data and writers ------------------------------------------------------
+
+
+def motored_bar(angle_deg, n_cycles=3, seed=0):
+    """Motored-like pressure [bar], shape (n_cycles, n): polytropic plus noise; peak ~60 bar."""
+    th = np.deg2rad(np.asarray(angle_deg, dtype=float))
+    v = geometry.volume(th, 0.086, 0.075, 0.118, 21.2)
+    base = (v.max() / v) ** 1.35
+    rng = np.random.default_rng(seed)
+    return base[None, :] * (1 + 0.01 * rng.standard_normal((n_cycles, th.size)))
+
+
+ANG = np.arange(-360.0, 360.0, 20.0)  # small files keep fuzzing fast
+P = motored_bar(ANG)
+
+
+def csv_long_text(angle=ANG, p=P, cycles=True, layout="restart", header=None):
+    header = header or (
+        "cycle,crank_angle_deg,pressure_bar" if cycles else "crank_angle_deg,pressure_bar"
+    )
+    lines = [header]
+    for k, row in enumerate(p):
+        a = angle + (720.0 * k if layout == "continuous" else 0.0)
+        for ai, pi in zip(a, row):
+            lines.append(f"{k + 1},{ai:.10g},{pi:.10g}" if cycles else f"{ai:.10g},{pi:.10g}")
+    return "\n".join(lines) + "\n"
+
+
+def wide_text(angle=ANG, p=P, placeholder=False, eol="\n", trailing="\t"):
+    rows = []
+    if placeholder:
+        rows.append("\t".join([f"{angle[0] - 0.2:.5f}"] + ["0.98138"] * p.shape[0]) + trailing)
+    for j, a in enumerate(angle):
+        rows.append("\t".join([f"{a:.5f}"] + [f"{x:.5f}" for x in p[:, j]]) + trailing)
+    return eol.join(rows) + eol
+
+
+def indicating_text(angle=ANG, p=P, delim=";", decimal=",", angle_unit="°KW", extra=True):
+    def num(x):
+        return f"{x:.6f}".replace(".", decimal)
+
+    head = ["Zyklus", "Kurbelwinkel", "Zylinderdruck"] + (["Zeit"] if extra else [])
+    units = ["-", angle_unit, "bar"] + (["ms"] if extra else [])
+    lines = [delim.join(head), delim.join(units)]
+    for k, row in enumerate(p):
+        for j, (a, x) in enumerate(zip(angle, row)):
+            cells = [str(k + 1) if j == 0 else "", num(a), num(x)] + (
+                [num(0.1 * j)] if extra else []
+            )
+            lines.append(delim.join(cells))
+    return "\r\n".join(lines) + "\r\n"
+
+
+def write(tmp_path, name, content):
+    f = tmp_path / name
+    if isinstance(content, bytes):
+        f.write_bytes(content)
+    else:
+        f.write_text(content, encoding="utf-8")
+    return f
+
+
+def outcome(path, **kw):
+    """The reader's result or its PressureFileError; any other exception fails the test."""
+    try:
+        return read_pressure(path, **kw)
+    except PressureFileError as exc:
+        assert str(path) in str(exc)
+        return exc
+
+
+# --- PressureData --------------------------------------------------------------------
+
+
+def make_data(**kw):
+    args = dict(theta=np.deg2rad(ANG), pressure=P * 1e5, cycle_ids=[1, 2, 3], source="x.csv")
+    args.update(kw)
+    return PressureData(**args)
+
+
+def test_pressure_data_properties_and_read_only():
+    d = make_data()
+    assert (d.n_cycles, d.n_samples) == (3, ANG.size)
+    assert d.resolution == pytest.approx(20 * DEG)
+    np.testing.assert_array_equal(d.cycle(1), P[1] * 1e5)
+    np.testing.assert_array_equal(d.cycle(-1), P[2] * 1e5)
+    with pytest.raises(IndexError):
+        d.cycle(3)
+    with pytest.raises(ValueError):
+        d.pressure[0, 0] = 1.0  # read-only
+    with pytest.raises(AttributeError):
+        d.source = "y"  # frozen
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (dict(pressure=P[:, :-1] * 1e5), "shape"),
+        (dict(pressure=P[0] * 1e5), "shape"),
+        (dict(cycle_ids=[1, 2]), "cycle_ids"),
+        (dict(cycle_ids=[1, 1, 2]), "duplicates"),
+        (dict(cycle_ids=[1.5, 2, 3]), "integers"),
+        (dict(theta=np.deg2rad(ANG[::-1])), "strictly increasing"),
+        (dict(theta=np.deg2rad(ANG * 1.5)), "spans"),
+        (dict(convention="crank"), "convention"),
+    ],
+)
+def test_pressure_data_rejects_inconsistent_input(kw, match):
+    with pytest.raises(PressureFileError, match=match):
+        make_data(**kw)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_pressure_data_names_cycle_and_angle_of_non_finite_value(bad):
+    p = P.copy() * 1e5
+    p[1, 5] = bad
+    with pytest.raises(PressureFileError, match=r"cycle 2 at -260 deg"):
+        make_data(pressure=p)
+
+
+def test_error_message_and_pickle():
+    e = PressureFileError("f.txt", "expected a number", row=3, column="2 (p)")
+    assert isinstance(e, ValueError)
+    assert str(e) == "f.txt, row 3, column 2 (p): expected a number"
+    e2 = pickle.loads(pickle.dumps(e))
+    assert (str(e2), e2.row, e2.column) == (str(e), 3, "2 (p)")
+
+
+# --- csv-long ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "cycles, layout",
+    [(True, "restart"), (False, "restart"), (False, "continuous"), (True, "continuous")],
+)
+def test_csv_long_layouts(tmp_path, cycles, layout):
+    f = write(tmp_path, "p.csv", csv_long_text(cycles=cycles, layout=layout))
+    d = read_pressure(f)
+    assert detect_format(f) == "csv-long"
+    np.testing.assert_allclose(d.theta, np.deg2rad(ANG))
+    np.testing.assert_allclose(d.pressure, P * 1e5, rtol=1e-9)
+    np.testing.assert_array_equal(d.cycle_ids, [1, 2, 3])
+    assert d.source == str(f) and d.convention == "tdc0"
+
+
+def test_csv_long_cycle_column_requires_same_angles(tmp_path):
+    lines = csv_long_text(cycles=True).splitlines()
+    lines[1 + ANG.size] = "2,-355," + lines[1 + ANG.size].rsplit(",", 1)[1]
+    f = write(tmp_path, "p.csv", "\n".join(lines) + "\n")
+    with pytest.raises(PressureFileError, match="same angles") as info:
+        read_pressure(f)
+    assert info.value.row == 2 + ANG.size  # first row of cycle 2
+
+
+@pytest.mark.parametrize(
+    "col, factor", [("pressure_pa", 1e5), ("pressure_kpa", 100.0), ("pressure_mpa", 0.1)]
+)
+def test_csv_long_unit_from_header(tmp_path, col, factor):
+    f = write(tmp_path, "p.csv", csv_long_text(p=P * factor, header=f"cycle,crank_angle_deg,{col}"))
+    np.testing.assert_allclose(read_pressure(f).pressure, P * 1e5, rtol=1e-9)
+
+
+def test_csv_long_plain_pressure_column_uses_pressure_unit(tmp_path):
+    f = write(tmp_path, "p.csv", csv_long_text(p=P * 100, header="cycle,crank_angle_deg,pressure"))
+    np.testing.assert_allclose(read_pressure(f, pressure_unit="kpa").pressure, P * 1e5, rtol=1e-9)
+    with pytest.raises(PressureFileError, match="pressure_unit='kPa'"):
+        read_pressure(f)  # default bar: peaks of ~6000 bar are implausible
+
+
+def test_csv_long_unit_conflict_is_an_error(tmp_path):
+    f = write(tmp_path, "p.csv", csv_long_text())
+    with pytest.raises(PressureFileError, match="states pressure in bar"):
+        read_pressure(f, pressure_unit="Pa")
+
+
+def test_csv_long_wrong_unit_in_header_suggests_the_right_one(tmp_path):
+    f = write(tmp_path, "p.csv", csv_long_text(header="cycle,crank_angle_deg,pressure_pa"))
+    with pytest.raises(PressureFileError, match=r"probably wrong.*pressure_unit='bar'"):
+        read_pressure(f)
+
+
+def test_csv_long_channel_and_comments(tmp_path):
+    lines = csv_long_text(header="cycle,crank_angle_deg,pressure_bar").splitlines()
+    # a second, bogus pressure column under another name, plus comments and blank lines
+    out = ["# exported by a test", "", lines[0] + ",p_cyl2"] + [ln + ",1.0" for ln in lines[1:]]
+    f = write(tmp_path, "p.csv", "\r\n".join(out) + "\r\n")
+    np.testing.assert_allclose(read_pressure(f).pressure, P * 1e5, rtol=1e-9)
+    d = read_pressure(f, channel="PRESSURE_BAR")
+    np.testing.assert_allclose(d.pressure, P * 1e5, rtol=1e-9)
+    with pytest.raises(PressureFileError, match="peak pressure"):
+        read_pressure(f, channel="p_cyl2")  # plain name: bar by default, peak 1 bar
+    with pytest.raises(PressureFileError, match="no column named"):
+        read_pressure(f, channel="nope")
+
+
+@pytest.mark.parametrize(
+    "mutate, match, row",
+    [
+        (lambda ls: ls[:5] + [ls[5].rsplit(",", 1)[0]] + ls[6:], "truncated row", 6),
+        (lambda ls: ls[:4] + ["1,-300,abc"] + ls[5:], "'abc' is not a number", 5),
+        (lambda ls: ls[:4] + ["1,-300,nan"] + ls[5:], "not finite", 5),
+        (lambda ls: ls[:4] + ["1,-300,inf"] + ls[5:], "not finite", 5),
+        (lambda ls: ls[:4] + ["1,-300,1e999"] + ls[5:], "not finite", 5),
+        (lambda ls: ls[:4] + ["1.5,-300,1.0"] + ls[5:], "not an integer", 5),
+        (lambda ls: ls[:3] + [ls[4], ls[3]] + ls[5:], "does not increase", 5),
+        (lambda ls: ls[:3] + [ls[3]] + ls[3:], "does not increase", 5),
+        (lambda ls: ls[:-1], "has 35 rows, expected 36", 2 + 2 * ANG.size),
+        (lambda ls: ls + [ls[1]], "appears again", 2 + 3 * ANG.size),
+        (lambda ls: ls[:5] + [ls[5] + ",7"] + ls[6:], "has 4 fields, expected 3", 6),
+    ],
+)
+def test_csv_long_bad_rows_name_the_row(tmp_path, mutate, match, row):
+    lines = csv_long_text().splitlines()
+    f = write(tmp_path, "bad.csv", "\n".join(mutate(lines)) + "\n")
+    with pytest.raises(PressureFileError, match=match) as info:
+        read_pressure(f)
+    assert info.value.row == row
+    assert "bad.csv" in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("", "empty"),
+        ("   \n\n", "empty"),
+        ("crank_angle_deg,pressure_bar\n", "no data rows"),
+        ("crank_angle_deg\n1\n2\n", "fewer than two columns"),
+        ("angle,pressure_bar\n1,2\n", "no 'crank_angle_deg'"),
+        ("crank_angle_deg,temperature\n1,2\n", "no pressure column"),
+        ("crank_angle_deg,pressure_bar,pressure_pa\n1,2,3\n", "several pressure columns"),
+        ("crank_angle_deg,pressure_bar\n-10,50\n", "at least 2"),
+    ],
+)
+def test_csv_long_bad_files(tmp_path, text, match):
+    f = write(tmp_path, "bad.csv", text)
+    with pytest.raises(PressureFileError, match=match):
+        read_pressure(f, format="csv-long")
+
+
+def test_csv_long_truncated_last_cycle_without_cycle_column(tmp_path):
+    lines = csv_long_text(cycles=False, layout="continuous").splitlines()[:-5]
+    f = write(tmp_path, "p.csv", "\n".join(lines) + "\n")
+    with pytest.raises(PressureFileError, match="truncated") as info:
+        read_pressure(f)
+    assert info.value.row == 2 + 2 * ANG.size
+
+
+def test_paper_convention_and_mismatch(tmp_path):
+    f = write(tmp_path, "p.csv", csv_long_text(angle=ANG + 360.0))
+    d = read_pressure(f, convention="paper")
+    np.testing.assert_allclose(d.theta, np.deg2rad(ANG), atol=1e-12)
+    assert d.convention == "paper"
+    with pytest.raises(PressureFileError, match="convention='paper'"):
+        read_pressure(f)  # tdc0 default: 0..700 deg looks like paper
+    g = write(tmp_path, "q.csv", csv_long_text())
+    with pytest.raises(PressureFileError, match="suggest 'tdc0'"):
+        read_pressure(g, convention="paper")
+
+
+# --- writer round trip ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("convention", ["tdc0", "paper"])
+def test_write_read_round_trip(tmp_path, convention):
+    d = make_data(cycle_ids=[7, 3, 12])
+    f = write_long_csv(tmp_path / "out.csv", d, convention=convention)
+    assert f.read_text().splitlines()[0] == "cycle,crank_angle_deg,pressure_bar"
+    e = read_pressure(f, convention=convention)
+    np.testing.assert_allclose(e.theta, d.theta, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(e.pressure, d.pressure, rtol=1e-11)
+    np.testing.assert_array_equal(e.cycle_ids, [7, 3, 12])
+
+
+@settings(
+    max_examples=50, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    n_cycles=st.integers(1, 4),
+    n_samples=st.integers(2, 40),
+    start=st.floats(-360, 0),
+    span=st.floats(10, 720),
+    convention=st.sampled_from(["tdc0", "paper"]),
+    seed=st.integers(0, 2**16),
+)
+def test_round_trip_property(tmp_path, n_cycles, n_samples, start, span, convention, seed):
+    theta = np.deg2rad(np.linspace(start, min(start + span, 360.0), n_samples))
+    assume(np.all(np.diff(theta) > 1e-9))
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(0.5e5, 100e5, (n_cycles, n_samples))
+    p[:, 0] = 50e5  # plausible peak in every cycle
+    ids = rng.choice(10_000, size=n_cycles, replace=False)
+    d = PressureData(theta=theta, pressure=p, cycle_ids=ids, source="mem", convention="tdc0")
+    f = write_long_csv(tmp_path / "rt.csv", d, convention=convention)
+    e = read_pressure(f, convention=convention)
+    np.testing.assert_allclose(e.theta, d.theta, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(e.pressure, d.pressure, rtol=1e-10)
+    np.testing.assert_array_equal(e.cycle_ids, ids)
+
+
+def test_writer_rejects_unknown_convention(tmp_path):
+    with pytest.raises(ValueError, match="unknown angle convention"):
+        write_long_csv(tmp_path / "x.csv", make_data(), convention="abs")
+
+
+# --- wide-text -----------------------------------------------------------------------
+
+
+def test_wide_text_placeholder_row_is_dropped(tmp_path):
+    f = write(tmp_path, "w.txt", wide_text(placeholder=True, eol="\r\n"))
+    assert detect_format(f) == "wide-text"
+    d = read_pressure(f)
+    np.testing.assert_allclose(d.theta, np.deg2rad(ANG), atol=1e-12)
+    np.testing.assert_allclose(d.pressure, P * 1e5, rtol=1e-5)
+    k = read_pressure(f, repeated_first_row="keep")
+    assert k.n_samples == ANG.size + 1
+    with pytest.raises(PressureFileError, match="repeated_first_row"):
+        read_pressure(f, repeated_first_row="maybe")
+
+
+def test_wide_text_distinct_first_row_is_kept(tmp_path):
+    f = write(tmp_path, "w.txt", wide_text(trailing=""))
+    assert read_pressure(f).n_samples == ANG.size
+    assert read_pressure(f, repeated_first_row="drop").n_samples == ANG.size - 1
+
+
+def test_wide_text_single_cycle_auto_keeps_first_row(tmp_path):
+    f = write(tmp_path, "w.txt", wide_text(p=P[:1]))
+    assert read_pressure(f).n_samples == ANG.size
+
+
+@pytest.mark.parametrize(
+    "text, match, row",
+    [
+        ("1.0\n2.0\n3.0\n", "at least 2", 1),
+        ("angle p1 p2\n1 2 3\n", "not a number", 1),
+        ("0 1 2\n1 3\n", "truncated row", 2),
+        ("0 1 2\n1 3 4 5\n", "has 4 fields", 2),
+        ("0 1 2\n0 3 4\n", "does not increase", 2),
+        ("0 1 2\n1 nan 4\n", "not finite", 2),
+        ("0 50 2\n1 3 1e400\n", "not finite", 2),
+        ("0 50 50\n", "at least 2", None),
+    ],
+)
+def test_wide_text_bad_files(tmp_path, text, match, row):
+    f = write(tmp_path, "w.txt", text)
+    with pytest.raises(PressureFileError, match=match) as info:
+        read_pressure(f, format="wide-text")
+    assert info.value.row == row
+
+
+def test_wide_text_units(tmp_path):
+    f = write(tmp_path, "w.txt", wide_text(p=P * 1e5))
+    np.testing.assert_allclose(read_pressure(f, pressure_unit="Pa").pressure, P * 1e5, rtol=1e-6)
+    with pytest.raises(PressureFileError, match=r"probably wrong.*pressure_unit='Pa'"):
+        read_pressure(f)
+    # MPa read as bar is caught only if the true peak is below 20 bar (2 "bar")
+    g = write(tmp_path, "g.txt", wide_text(p=P / 4 / 10))
+    with pytest.raises(PressureFileError, match="pressure_unit='MPa'"):
+        read_pressure(g)
+    h = write(tmp_path, "h.txt", wide_text(p=P * 1e300))
+    with pytest.raises(PressureFileError, match="no unit"):
+        read_pressure(h)
+    with pytest.raises(PressureFileError, match="unknown pressure unit"):
+        read_pressure(f, pressure_unit="psi")
+    with pytest.raises(PressureFileError, match="does not take"):
+        read_pressure(f, channel="cycle 1")
+
+
+# --- indicating-csv ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("delim, decimal", [(";", ","), ("\t", ","), (";", ".")])
+def test_indicating_csv(tmp_path, delim, decimal):
+    f = tmp_path / "ind.csv"
+    f.write_bytes(indicating_text(delim=delim, decimal=decimal).encode("cp1252"))  # '°' in Latin-1
+    assert detect_format(f) == "indicating-csv"
+    d = read_pressure(f)
+    np.testing.assert_allclose(d.theta, np.deg2rad(ANG), atol=1e-12)
+    np.testing.assert_allclose(d.pressure, P * 1e5, rtol=1e-6)
+    np.testing.assert_array_equal(d.cycle_ids, [1, 2, 3])
+
+
+def test_indicating_csv_rad_angles_and_no_cycle_column(tmp_path):
+    text = indicating_text(angle=np.deg2rad(ANG), angle_unit="rad")
+    lines = [";".join(ln.split(";")[1:]) for ln in text.splitlines()]
+    f = write(tmp_path, "ind.csv", "\n".join(lines) + "\n")
+    d = read_pressure(f, format="indicating-csv")
+    np.testing.assert_allclose(d.theta, np.deg2rad(ANG), atol=1e-6)
+    assert d.n_cycles == 3
+
+
+def test_indicating_csv_channel_choice(tmp_path):
+    text = indicating_text(extra=False)
+    lines = text.splitlines()
+    lines[0] += ";Saugrohrdruck"
+    lines[1] += ";bar"
+    lines[2:] = [ln + ";1,0" for ln in lines[2:]]
+    f = write(tmp_path, "ind.csv", "\n".join(lines) + "\n")
+    with pytest.raises(PressureFileError, match="several pressure columns"):
+        read_pressure(f)
+    np.testing.assert_allclose(
+        read_pressure(f, channel="zylinderdruck").pressure, P * 1e5, rtol=1e-6
+    )
+
+
+@pytest.mark.parametrize(
+    "edit, match, row",
+    [
+        (lambda ls: ls[:1] + ls[2:], "units row", 2),
+        (lambda ls: [ls[0], ls[1], ";" + ls[2].split(";", 1)[1]] + ls[3:], "no cycle number", 3),
+        (lambda ls: [ls[0], "-;furlong;bar;ms"] + ls[2:], "crank-angle unit", 2),
+        (lambda ls: [ls[0], "-;°KW;V;ms"] + ls[2:], "no column with a pressure unit", 2),
+        (lambda ls: ls[:4] + [";-320,0;1,2,3;0"] + ls[5:], "not a number", 5),
+        (lambda ls: ls[:4] + [";-320,0"] + ls[5:], "truncated row", 5),
+        (lambda ls: ls[:4] + ["x;-320,0;1,0;0"] + ls[5:], "integer cycle number", 5),
+        (lambda ls: ["Zyklus;Druck"] + ls[1:], "no crank-angle column", 1),
+        (lambda ls: ["Zyklus"] + ls[1:], "header has 1 column", 1),
+    ],
+)
+def test_indicating_csv_bad_files(tmp_path, edit, match, row):
+    lines = indicating_text().splitlines()
+    f = write(tmp_path, "ind.csv", "\n".join(edit(lines)) + "\n")
+    with pytest.raises(PressureFileError, match=match) as info:
+        read_pressure(f, format="indicating-csv")
+    assert info.value.row == row
+
+
+# --- matlab --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "variables",
+    [
+        {"crank_angle_deg": ANG, "pressure_bar": P.T},  # columns = cycles
+        {"CA": ANG[None, :], "p": P},  # rows = cycles, row-vector angle
+        {"angle": ANG, "pressure_pa": P.T * 1e5},  # unit from the name
+        {"theta": np.tile(ANG[:, None], (1, 3)), "pcyl": P.T},  # 2D angle repeating a grid
+        {"ca": np.concatenate([ANG + 720 * k for k in range(3)]), "p": P.ravel()},  # continuous
+    ],
+)
+def test_matlab_layouts(tmp_path, variables):
+    f = tmp_path / "m.mat"
+    scipy.io.savemat(f, {**variables, "speed": 1800.0, "note": "x"})
+    assert detect_format(f) == "matlab"
+    d = read_pressure(f)
+    np.testing.assert_allclose(d.theta, np.deg2rad(ANG), atol=1e-12)
+    np.testing.assert_allclose(d.pressure, P * 1e5, rtol=1e-12)
+
+
+def test_matlab_errors_list_variables(tmp_path):
+    f = tmp_path / "m.mat"
+    scipy.io.savemat(f, {"alpha": ANG, "druck": P.T})
+    with pytest.raises(
+        PressureFileError, match=r"no crank-angle variable found among \['alpha', 'druck'\]"
+    ):
+        read_pressure(f)
+    d = read_pressure(f, channel="druck", angle_variable="alpha")
+    assert d.n_cycles == 3
+    with pytest.raises(PressureFileError, match="no numeric variable 'x'"):
+        read_pressure(f, channel="x", angle_variable="alpha")
+    g = tmp_path / "g.mat"
+    scipy.io.savemat(g, {"ca": ANG, "p": P[:, :-1].T})
+    with pytest.raises(PressureFileError, match="neither dimension"):
+        read_pressure(g)
+    h = tmp_path / "h.mat"
+    scipy.io.savemat(h, {"ca": ANG[::-1], "p": P.T})
+    with pytest.raises(PressureFileError, match="does not increase"):
+        read_pressure(h)
+
+
+def test_matlab_corrupt_file(tmp_path):
+    f = write(tmp_path, "m.mat", b"MATLAB 5.0 MAT-file garbage" + bytes(range(256)))
+    with pytest.raises(PressureFileError, match="MATLAB"):
+        read_pressure(f)
+
+
+# --- detection and dispatch ----------------------------------------------------------
+
+
+def test_mdf4_needs_asammdf(tmp_path):
+    f = write(tmp_path, "rec.mf4", b"MDF     4.10    ")
+    assert detect_format(f) == "mdf4"
+    with pytest.raises(PressureFileError, match="mdf4"):
+        read_pressure(f)
+    try:
+        import asammdf  # noqa: F401
+    except ImportError:
+        with pytest.raises(PressureFileError, match="optional dependency asammdf"):
+            read_pressure(f)
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (dict(format="xlsx"), "unknown format"),
+        (dict(convention="TDC"), "unknown angle convention"),
+        (dict(pressure_unit="atm"), "unknown pressure unit"),
+        (dict(speed_rpm=-5), "speed_rpm"),
+        (dict(speed_rpm="fast"), "speed_rpm"),
+        (dict(bogus=1), "does not take"),
+    ],
+)
+def test_bad_arguments(tmp_path, kw, match):
+    f = write(tmp_path, "p.csv", csv_long_text())
+    with pytest.raises(PressureFileError, match=match):
+        read_pressure(f, **kw)
+
+
+def test_missing_file_and_directory(tmp_path):
+    with pytest.raises(PressureFileError, match="not found"):
+        read_pressure(tmp_path / "nope.csv")
+    with pytest.raises(PressureFileError, match="directory"):
+        read_pressure(tmp_path)
+    for fmt in ("csv-long", "wide-text", "indicating-csv", "matlab"):
+        with pytest.raises(PressureFileError, match="not found"):
+            read_pressure(tmp_path / "nope.x", format=fmt)
+
+
+@pytest.mark.parametrize("content", [b"", b"# only a comment\n", b"hello world\n", b"\x00\x01\x02"])
+def test_undetectable_files(tmp_path, content):
+    f = write(tmp_path, "x.dat", content)
+    with pytest.raises(PressureFileError):
+        detect_format(f)
+
+
+def test_speed_rpm_accepted(tmp_path):
+    f = write(tmp_path, "p.csv", csv_long_text())
+    assert read_pressure(f, speed_rpm=1800).n_cycles == 3
+
+
+def test_formats_and_units_constants():
+    assert set(FORMATS) == {"csv-long", "wide-text", "indicating-csv", "matlab", "mdf4"}
+    assert PRESSURE_UNITS == ("Pa", "kPa", "bar", "MPa")
+
+
+# --- fuzzing: bad input gives PressureFileError, never another exception -------------
+
+VALID = {
+    "csv-long": csv_long_text().encode(),
+    "csv-long-nocycle": csv_long_text(cycles=False, layout="continuous").encode(),
+    "wide-text": wide_text(placeholder=True).encode(),
+    "indicating-csv": indicating_text().encode("cp1252"),
+}
+FORMAT_OF = {"csv-long-nocycle": "csv-long"}
+
+
+@FUZZ
+@given(
+    data=st.binary(max_size=2000),
+    fmt=st.sampled_from([None, "csv-long", "wide-text", "indicating-csv", "matlab"]),
+)
+def test_fuzz_random_bytes(tmp_path, data, fmt):
+    f = write(tmp_path, "fuzz.mat" if fmt == "matlab" else "fuzz.txt", data)
+    result = outcome(f, format=fmt)
+    assert isinstance(result, (PressureData, PressureFileError))
+
+
+@FUZZ
+@given(kind=st.sampled_from(sorted(VALID)), cut=st.floats(0, 1))
+def test_fuzz_truncated_files(tmp_path, kind, cut):
+    data = VALID[kind]
+    f = write(tmp_path, "trunc.txt", data[: int(cut * len(data))])
+    result = outcome(f, format=FORMAT_OF.get(kind, kind))
+    assert isinstance(result, (PressureData, PressureFileError))
+
+
+@FUZZ
+@given(
+    kind=st.sampled_from(sorted(VALID)),
+    line=st.integers(0, 10_000),
+    field=st.integers(0, 10),
+    cell=st.one_of(
+        st.sampled_from(
+            [
+                "nan",
+                "NaN",
+                "inf",
+                "-inf",
+                "1e999",
+                "1e300",
+                "-1e300",
+                "",
+                "1,5",
+                "abc",
+                "0x10",
+                "--",
+            ]
+        ),
+        st.text(max_size=8),
+        st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    ),
+)
+def test_fuzz_mutated_cells(tmp_path, kind, line, field, cell):
+    text = VALID[kind].decode("latin-1")
+    lines = text.splitlines()
+    i = line % len(lines)
+    sep = "," if kind.startswith("csv") else ";" if kind == "indicating-csv" else "\t"
+    parts = lines[i].split(sep)
+    parts[field % len(parts)] = cell
+    lines[i] = sep.join(parts)
+    f = write(tmp_path, "mut.txt", "\n".join(lines).encode("latin-1", errors="replace"))
+    result = outcome(f, format=FORMAT_OF.get(kind, kind))
+    assert isinstance(result, (PressureData, PressureFileError))
+    if isinstance(result, PressureData):
+        assert np.all(np.isfinite(result.pressure))
+        assert np.all(np.diff(result.theta) > 0)
+
+
+@FUZZ
+@given(perm=st.permutations(range(ANG.size)))
+def test_fuzz_shuffled_angles(tmp_path, perm):
+    identity = list(perm) == list(range(ANG.size))
+    rows = wide_text().splitlines()
+    f = write(tmp_path, "shuf.txt", "\n".join(rows[j] for j in perm) + "\n")
+    g_lines = csv_long_text(p=P[:1], cycles=False).splitlines()
+    g = write(tmp_path, "shuf.csv", "\n".join([g_lines[0]] + [g_lines[1 + j] for j in perm]) + "\n")
+    for path in (f, g):
+        result = outcome(path)
+        assert isinstance(result, PressureData if identity else PressureFileError)
+
+
+def test_large_file_is_fast(tmp_path):
+    import time
+
+    ang = np.arange(-360.0, 360.0, 0.1)
+    f = write(tmp_path, "big.csv", csv_long_text(angle=ang, p=motored_bar(ang, n_cycles=5)))
+    t0 = time.perf_counter()
+    d = read_pressure(f)  # 36 000 rows
+    assert time.perf_counter() - t0 < 5.0
+    assert d.pressure.shape == (5, ang.size)
+
+
+# --- real data: Yanmar L100V (skipped when ../shared is absent) ----------------------
+
+
+def _yanmar(name):
+    f = YANMAR / name
+    if not f.is_file():
+        pytest.skip(f"real data not available at {f}")
+    return f
+
+
+@pytest.fixture(scope="module")
+def motored():
+    return read_pressure(_yanmar("motored.txt"))
+
+
+@pytest.fixture(scope="module")
+def fired():
+    return read_pressure(_yanmar("fired-18nm-dme.txt"))
+
+
+def test_yanmar_files_shape(motored, fired):
+    for d in (motored, fired):
+        assert d.n_cycles == 60
+        assert d.n_samples == 3599  # placeholder first row at -180 deg dropped
+        assert np.rad2deg(d.theta[0]) == pytest.approx(-179.8)
+        assert np.rad2deg(d.theta[-1]) == pytest.approx(539.8)
+        assert np.rad2deg(d.resolution) == pytest.approx(0.2)
+    assert detect_format(_yanmar("motored.txt")) == "wide-text"
+
+
+def test_yanmar_motored_mean_peak(motored):
+    mean = motored.pressure.mean(axis=0)
+    i = int(np.argmax(mean))
+    assert mean[i] / 1e5 == pytest.approx(51.7, abs=0.1)
+    assert np.rad2deg(motored.theta[i]) == pytest.approx(-2.6, abs=0.3)
+
+
+def test_yanmar_fired_peaks_above_motored(motored, fired):
+    assert np.all(fired.pressure.max(axis=1) > motored.pressure.max(axis=1).max())
+
+
+def test_yanmar_paper_convention_is_rejected():
+    with pytest.raises(PressureFileError, match="suggest 'tdc0'"):
+        read_pressure(_yanmar("motored.txt"), convention="paper")
+
+
+def test_yanmar_pegging_gives_finite_offsets(motored, fired):
+    v = geometry.volume(motored.theta, 0.086, 0.075, 0.118, 21.2)
+    for d in (motored, fired):
+        _, off = pp.peg_to_intake(d.theta, d.pressure, 101325.0)
+        assert off.shape == (60,) and np.all(np.isfinite(off))
+        assert np.all(np.abs(off) < 1e5)  # the bench data are roughly absolute already
+        dp = pp.peg_polytropic(d.theta, d.pressure, v, (-100 * DEG, -60 * DEG))
+        assert dp.shape == (60,) and np.all(np.isfinite(dp))
+        assert np.all(np.abs(dp) < 1e5)
+
+
+def test_yanmar_round_trip_through_long_csv(tmp_path, motored):
+    f = write_long_csv(tmp_path / "m.csv", motored)
+    d = read_pressure(f)
+    np.testing.assert_allclose(d.theta, motored.theta, atol=1e-12)
+    np.testing.assert_allclose(d.pressure, motored.pressure, rtol=1e-11)
