@@ -57,6 +57,27 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", required=True, help="engine file (TOML) to write with the fitted k1, k0")
     c.add_argument("--plot", help="Fig. 2-like PNG (default: next to --out)")
 
+    e = sub.add_parser("estimate", help="per-cycle enclosed mass of measured pressure files")
+    e.add_argument("trace", help="pressure file: long CSV (crank_angle_deg, pressure_bar[, cycle]), wide text, "
+                                 "indicating-system CSV or MATLAB .mat")
+    e.add_argument("--speed", type=float, required=True, help="engine speed [rpm]")
+    _add_engine(e)
+    e.add_argument("--method", default=None, help="estimator: mle (default), hgo, ekf, ukf, ideal-gas-ivc")
+    e.add_argument("--window", choices=("compression", "closed"), default="compression",
+                   help="compression: IVC to ignition (no combustion model); closed: IVC to EVO")
+    e.add_argument("--angle-convention", choices=("tdc0", "paper"), default="tdc0",
+                   help="angles of the file and of --ivc/--ignition: tdc0 = firing TDC at 0 (default), "
+                        "paper = 0..720 with firing TDC at 360")
+    e.add_argument("--ivc", type=float, help="inlet valve closing [deg] (default: the engine file's)")
+    e.add_argument("--ignition", type=float, help="ignition / end of the compression window [deg]")
+    e.add_argument("--pressure-unit", choices=("Pa", "kPa", "bar", "MPa"),
+                   help="pressure unit of the file (default: what the file states, else bar)")
+    e.add_argument("--format", help="file format (default: detected)")
+    e.add_argument("--sigma", type=float, help="pressure noise [bar] (default: estimated per cycle)")
+    e.add_argument("--lambda", dest="lam", type=float, help="observer gain lambda [1/s] (method hgo)")
+    e.add_argument("--out", required=True, help="result CSV: one row per cycle")
+    e.add_argument("--plot", help="PNG of the per-cycle masses with their error bars")
+
     d = sub.add_parser("demo", help="the paper's Case 1 on the built-in engine: trace, summary and plot")
     d.add_argument("--out", default="demo-out", help="folder to write into (default ./demo-out)")
 
@@ -118,6 +139,49 @@ def _cmd_calibrate(a) -> int:
     return 0
 
 
+def _cmd_estimate(a) -> int:
+    import dataclasses
+
+    from .engine_file import load_engine
+    from .estimators import DEFAULT_METHOD, estimate
+    from .io import read_pressure
+    from .results import write_estimates
+
+    spec = load_engine(a.engine)
+    if a.ivc is not None:
+        spec = spec.replace(valves=dataclasses.replace(
+            spec.valves, intake=dataclasses.replace(spec.valves.intake, closes=_angle(a.ivc, a.angle_convention))))
+    if a.ignition is not None:
+        spec = spec.replace(combustion=dataclasses.replace(spec.combustion,
+                                                           ignition=_angle(a.ignition, a.angle_convention)))
+    data = read_pressure(a.trace, format=a.format, convention=a.angle_convention, pressure_unit=a.pressure_unit)
+    method = a.method or DEFAULT_METHOD
+    options = {}
+    if a.sigma is not None:
+        options["sigma"] = a.sigma * 1e5
+    if a.lam is not None:
+        if method != "hgo":
+            raise ValueError("--lambda applies to --method hgo only")
+        options["lam"] = a.lam
+    result = estimate(data, spec, a.speed, method=method, window=a.window, **options)
+    write_estimates(a.out, result, data.cycle_ids, source=str(a.trace))
+    if a.plot:
+        from .plots import plot_estimates
+
+        plot_estimates(result, data.cycle_ids, a.plot, title=f"{a.trace}: {method}, {a.window} window")
+    counts = {k: v for k, v in result.status_counts().items() if v}
+    ok = result.ok
+    if ok.any():
+        m = result.masses[ok] * 1e6
+        cov = 100 * m.std(ddof=1) / m.mean() if m.size > 1 else float("nan")
+        print(f"{data.n_cycles} cycles, {method}: mean mass {m.mean():.2f} mg, cycle-to-cycle CoV {cov:.2f} %, "
+              f"mean standard error {1e6 * result.standard_errors[ok].mean():.2f} mg; status {counts}")
+    else:
+        print(f"{data.n_cycles} cycles, {method}: no cycle gave an estimate; status {counts}")
+    print(f"wrote {a.out}" + (f", {a.plot}" if a.plot else ""))
+    return 0
+
+
 def _cmd_demo(a) -> int:
     from .engine import solve_operating_point
     from .engine_file import load_engine
@@ -148,7 +212,8 @@ def _cmd_engines(a) -> int:
     return 0
 
 
-_COMMANDS = {"simulate": _cmd_simulate, "calibrate": _cmd_calibrate, "demo": _cmd_demo, "engines": _cmd_engines}
+_COMMANDS = {"simulate": _cmd_simulate, "calibrate": _cmd_calibrate, "estimate": _cmd_estimate, "demo": _cmd_demo,
+             "engines": _cmd_engines}
 
 
 def main(argv=None) -> int:

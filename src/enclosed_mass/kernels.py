@@ -59,6 +59,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from .closed_model import K_Q, gas_constant, rk4_step, set_reference
+
 __all__ = [
     "FLAG_OK",
     "FLAG_BAD_INPUT",
@@ -253,3 +255,150 @@ def observe_batch_euler(y, q, alpha, beta, a2, a4k1, h, l1, l2, z10, z20, t_min,
     for c in prange(y.shape[0]):
         observe_cycle_euler(y[c], q[c], alpha, beta, a2, a4k1, h, l1, l2, z10[c], z20[c],
                             t_min, t_max, t_div, out_z1[c], out_z2[c], out_flag[c])
+
+
+# ----------------------------------------------------------------- Kalman filters
+# State x = [T (K), m (kg), offset (Pa)] on the closed-phase model of closed_model;
+# the measurement is p = m r(theta) T / V + offset. ``nx`` = 2 leaves the offset out.
+
+@njit(cache=True)
+def _kf_measure(x, i, theta, vol, k, gf, gb):
+    return x[1] * gas_constant(theta[i], k, gf, gb) * x[0] / vol[i] + (x[2] if x.size > 2 else 0.0)
+
+
+@njit(cache=True)
+def _kf_predict(x, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1, q_per_mass):
+    k[K_Q] = q_per_mass * x[1]  # heat release scales with the fuel, hence with the mass
+    y = x.copy()
+    y[0], _ = rk4_step(x[0], x[1], i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1)
+    return y
+
+
+@njit(cache=True)
+def _kf_bad(x):
+    return not (np.isfinite(x[0]) and np.isfinite(x[1])) or x[0] < 150.0 or x[0] > 4000.0 or x[1] <= 0.0
+
+
+@njit(cache=True)
+def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p0, q, r, q_per_mass, out_x, out_sd):
+    """Extended Kalman filter over one cycle's window; returns a status code.
+
+    ``y`` [Pa] measured samples; ``x0``, ``p0`` initial state and covariance; ``q``
+    (nx,) process variance per step; ``r`` [Pa^2] measurement variance. Writes the
+    filtered state and its standard deviations per sample. Returns 0 (ok), 1 (bad input:
+    non-finite or non-positive sample), 3 (diverged: state left 150..4000 K or m <= 0).
+    """
+    n = y.size
+    nx = x0.size
+    x = x0.copy()
+    P = p0.copy()
+    p1, t1, v1 = set_reference(k, x[1], x[0], vol[0], gf, gb)
+    H = np.zeros(nx)
+    for i in range(n):
+        if not np.isfinite(y[i]) or y[i] <= 0.0:
+            return 1
+        # update
+        rr = gas_constant(theta[i], k, gf, gb)
+        H[0] = x[1] * rr / vol[i]
+        H[1] = x[0] * rr / vol[i]
+        if nx > 2:
+            H[2] = 1.0
+        innov = y[i] - _kf_measure(x, i, theta, vol, k, gf, gb)
+        PH = P @ H
+        s = H @ PH + r
+        K = PH / s
+        x = x + K * innov
+        IKH = np.eye(nx) - np.outer(K, H)
+        P = IKH @ P @ IKH.T + r * np.outer(K, K)  # Joseph form keeps P symmetric positive
+        if _kf_bad(x):
+            return 3
+        out_x[i] = x
+        for j in range(nx):
+            out_sd[i, j] = np.sqrt(max(P[j, j], 0.0))
+        if i == n - 1:
+            break
+        # predict: Jacobian of the RK4 step by forward differences
+        xn = _kf_predict(x, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1, q_per_mass)
+        F = np.eye(nx)
+        for j in range(2):
+            dx = x.copy()
+            step = 1e-6 * abs(x[j])
+            dx[j] += step
+            xd = _kf_predict(dx, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1, q_per_mass)
+            F[0, j] = (xd[0] - xn[0]) / step
+        x = xn
+        P = F @ P @ F.T + np.diag(q)
+        if _kf_bad(x):
+            return 3
+    return 0
+
+
+@njit(cache=True)
+def ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p0, q, r, q_per_mass, alpha, beta,
+              kappa, out_x, out_sd):
+    """Unscented Kalman filter (additive noise, scaled sigma points) over one cycle's window.
+
+    Arguments and return codes as :func:`ekf_cycle`; ``alpha``, ``beta``, ``kappa`` are the
+    sigma-point parameters (Julier and Uhlmann; Wan and van der Merwe).
+    """
+    n = y.size
+    nx = x0.size
+    ns = 2 * nx + 1
+    lam = alpha * alpha * (nx + kappa) - nx
+    wm = np.full(ns, 0.5 / (nx + lam))
+    wc = wm.copy()
+    wm[0] = lam / (nx + lam)
+    wc[0] = wm[0] + 1.0 - alpha * alpha + beta
+    x = x0.copy()
+    P = p0.copy()
+    p1, t1, v1 = set_reference(k, x[1], x[0], vol[0], gf, gb)
+    sig = np.empty((ns, nx))
+    ys = np.empty(ns)
+    for i in range(n):
+        if not np.isfinite(y[i]) or y[i] <= 0.0:
+            return 1
+        # sigma points of the prior at sample i
+        L = np.linalg.cholesky((nx + lam) * (0.5 * (P + P.T)))
+        sig[0] = x
+        for j in range(nx):
+            sig[1 + j] = x + L[:, j]
+            sig[1 + nx + j] = x - L[:, j]
+        for s_ in range(ns):
+            ys[s_] = _kf_measure(sig[s_], i, theta, vol, k, gf, gb)
+        ym = np.sum(wm * ys)
+        pyy = r
+        pxy = np.zeros(nx)
+        for s_ in range(ns):
+            pyy += wc[s_] * (ys[s_] - ym) ** 2
+            pxy += wc[s_] * (sig[s_] - x) * (ys[s_] - ym)
+        K = pxy / pyy
+        x = x + K * (y[i] - ym)
+        P = P - pyy * np.outer(K, K)
+        if _kf_bad(x):
+            return 3
+        out_x[i] = x
+        for j in range(nx):
+            out_sd[i, j] = np.sqrt(max(P[j, j], 0.0))
+        if i == n - 1:
+            break
+        # predict through the RK4 step
+        L = np.linalg.cholesky((nx + lam) * (0.5 * (P + P.T)))
+        sig[0] = x
+        for j in range(nx):
+            sig[1 + j] = x + L[:, j]
+            sig[1 + nx + j] = x - L[:, j]
+        for s_ in range(ns):
+            if _kf_bad(sig[s_]):
+                return 3
+            sig[s_] = _kf_predict(sig[s_], i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1,
+                                  q_per_mass)
+        x = np.zeros(nx)
+        for s_ in range(ns):
+            x += wm[s_] * sig[s_]
+        P = np.diag(q.copy())
+        for s_ in range(ns):
+            d = sig[s_] - x
+            P += wc[s_] * np.outer(d, d)
+        if _kf_bad(x):
+            return 3
+    return 0

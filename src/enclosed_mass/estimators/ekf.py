@@ -1,0 +1,157 @@
+r"""Extended Kalman filter on the physical closed-phase model, mass as a constant state.
+
+State :math:`x = [T, m, \Delta p]` (temperature [K], mass [kg] and, optionally, the
+pegging offset [Pa]); dynamics: the closed-phase energy balance of
+:mod:`enclosed_mass.closed_model` advanced one sample by RK4 (mass and offset constant);
+measurement :math:`p_i = m\,r(\theta_i)\,T/V_i + \Delta p + v_i`.
+
+Noise covariances (documented defaults):
+
+- measurement :math:`R = \sigma^2`, :math:`\sigma` given or estimated from the data
+  (:func:`noise.noise_std`);
+- process: temperature :math:`q_T` = (0.02 K)^2 per sample (model error of the
+  energy balance), mass and offset 0 (constants);
+- initial: :math:`T \sim N(\bar T_{IVC}, \sigma_T^2)` with the ideal-gas prior
+  (15 K), offset :math:`N(0, \sigma_{\Delta p}^2)` (0.3 bar) when estimated, and the
+  mass from the ideal gas law at the first samples, correlated with both through
+  :math:`m = (\bar p_0 - \Delta p) V_0 / (r T)`.
+
+The filtered mass and its standard deviation at the window end are the estimate and its
+standard error. Over the closed window the heat release is the engine file's Wiebe law
+with the fuel proportional to the mass state.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import kernels
+from ..closed_model import K_CVS, K_DUR, K_IGN, K_WM, closed_model
+from ..engine_file import EngineSpec
+from .base import CycleEstimate, EstimateResult, as_cycles, resolve_window, uniform_step, window_indices
+from .hgo import settled_index
+from .ideal_gas import ideal_gas_temperature
+from .noise import noise_std
+
+__all__ = ["ekf_estimate", "kalman_setup", "run_filter"]
+
+
+def kalman_setup(theta, spec: EngineSpec, speed_rpm: float, window, *, gas=None, residual_fraction=0.05):
+    """Model, window indices and kernel constants shared by the EKF and the UKF."""
+    theta = np.asarray(theta, dtype=float)
+    dth = uniform_step(theta)
+    name, a, b = resolve_window(spec, window)
+    i0, i1 = window_indices(theta, a, b, dth)
+    th = theta[i0:i1 + 1]
+    model = closed_model(spec, speed_rpm, th, gas=gas, residual_fraction=residual_fraction)
+    k = model._k.copy()
+    cb = spec.combustion
+    k[K_CVS] = 1.0
+    k[K_IGN], k[K_DUR], k[K_WM] = cb.ignition, cb.duration, cb.wiebe_m
+    fired = name == "closed" or b > cb.ignition
+    q_per_mass = cb.lhv * (1 - residual_fraction) / (1 + cb.afr_stoich * cb.air_fuel_equivalence) if fired else 0.0
+    return name, i0, i1, model, k, q_per_mass
+
+
+def run_filter(kind, seg, model, k, q_per_mass, *, t_prior, t_std, sigma, offset_std, q_temperature):
+    """One cycle through the EKF or UKF kernel; returns (status code, states, std devs)."""
+    nx = 3 if offset_std else 2
+    n0 = min(5, seg.size)
+    p0_mean = float(np.mean(seg[:n0]))
+    v0 = model._geom[0][0]
+    r0 = model.r_ivc
+    m0 = p0_mean * v0 / (r0 * t_prior)
+    x0 = np.array([t_prior, m0, 0.0][:nx])
+    # m = (p0 - dp) V0 / (r T): initial covariance through that map
+    jac = np.array([[1.0, 0.0, 0.0], [-m0 / t_prior, v0 / (r0 * t_prior), -v0 / (r0 * t_prior)], [0.0, 0.0, 1.0]])
+    src = np.diag([t_std**2, sigma**2 / n0, (offset_std or 0.0) ** 2])
+    p0 = (jac @ src @ jac.T)[:nx, :nx]
+    q = np.array([q_temperature**2, 0.0, 0.0][:nx])
+    out_x = np.full((seg.size, nx), np.nan)
+    out_sd = np.full((seg.size, nx), np.nan)
+    geom = model._geom
+    if kind == "ekf":
+        code = kernels.ekf_cycle(seg, model.theta, *geom, k, model._gf, model._gb, x0, p0, q, sigma**2, q_per_mass,
+                                 out_x, out_sd)
+    else:
+        code = kernels.ukf_cycle(seg, model.theta, *geom, k, model._gf, model._gb, x0, p0, q, sigma**2, q_per_mass,
+                                 1.0, 2.0, 3.0 - nx, out_x, out_sd)
+    return code, out_x, out_sd
+
+
+def _estimate(kind, theta, pressure_2d, spec, speed_rpm, *, window, gas, sigma, prior_temperature,
+              prior_temperature_std, offset_std, q_temperature, residual_fraction, keep_traces):
+    theta = np.asarray(theta, dtype=float)
+    p = as_cycles(pressure_2d, theta.size)
+    name, i0, i1, model, k, qpm = kalman_setup(theta, spec, speed_rpm, window, gas=gas,
+                                                 residual_fraction=residual_fraction)
+    t_prior = prior_temperature if prior_temperature is not None else ideal_gas_temperature(
+        spec.boundary.intake_temperature, residual_fraction=residual_fraction,
+        residual_temperature=spec.boundary.exhaust_temperature)
+    win = (float(theta[i0]), float(theta[i1]))
+    cycles, masses = [], []
+    for c in range(p.shape[0]):
+        seg = np.ascontiguousarray(p[c, i0:i1 + 1])
+        s = float(sigma) if sigma is not None else noise_std(seg)
+        if not np.all(np.isfinite(seg)) or np.any(seg <= 0) or not (s > 0):
+            cycles.append(CycleEstimate(math.nan, math.nan, "bad_input", math.nan, math.nan, win, kind,
+                                        {"reason": "non-finite or non-positive pressure in the window"}))
+            masses.append(np.full(seg.size, np.nan))
+            continue
+        code, xs, sd = run_filter(kind, seg, model, k.copy(), qpm, t_prior=t_prior, t_std=prior_temperature_std,
+                                  sigma=s, offset_std=offset_std, q_temperature=q_temperature)
+        masses.append(xs[:, 1])
+        if code != 0:
+            status = "bad_input" if code == 1 else "diverged"
+            cycles.append(CycleEstimate(math.nan, math.nan, status, math.nan, math.nan, win, kind,
+                                        {"reason": "filter state left 150..4000 K or m <= 0" if code == 3 else
+                                         "non-finite sample"}))
+            continue
+        j = settled_index(xs[:, 1])
+        diag = {"sigma": s, "temperature_end": float(xs[-1, 0]), "temperature_end_std": float(sd[-1, 0])}
+        if xs.shape[1] > 2:
+            diag.update(offset=float(xs[-1, 2]), offset_std=float(sd[-1, 2]))
+        # the IVC temperature follows from the final mass and the first samples
+        t_ivc = float(np.mean(seg[:5]) - (xs[-1, 2] if xs.shape[1] > 2 else 0.0)) * model._geom[0][0] / (
+            model.r_ivc * xs[-1, 1])
+        cycles.append(CycleEstimate(float(xs[-1, 1]), float(sd[-1, 1]), "ok", t_ivc, float(model.theta[j]), win,
+                                    kind, diag))
+    traces = {"theta": model.theta, "mass": np.array(masses)} if keep_traces else None
+    return EstimateResult(tuple(cycles), kind,
+                          {"window": name, "gas": model.gas, "prior_temperature": t_prior,
+                           "prior_temperature_std": prior_temperature_std, "offset_std": offset_std,
+                           "q_temperature": q_temperature, "residual_fraction": residual_fraction}, traces)
+
+
+def ekf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, window="compression", gas=None,
+                 sigma=None, prior_temperature=None, prior_temperature_std: float = 15.0,
+                 offset_std: float | None = 0.3e5, q_temperature: float = 0.02, residual_fraction: float = 0.05,
+                 keep_traces: bool = False) -> EstimateResult:
+    """Per-cycle trapped mass with an extended Kalman filter.
+
+    Parameters
+    ----------
+    theta : array (n,) [rad], uniform, firing TDC at 0
+    pressure_2d : array (cycles, n) [Pa]
+    spec : EngineSpec
+    speed_rpm : float [rpm]
+    window : "compression", "closed" or (start, end) [rad]
+    gas : {"constant", "variable"}, optional
+    sigma : float [Pa], optional, measurement noise (estimated per cycle if None)
+    prior_temperature : float [K], optional, default the ideal-gas IVC temperature
+    prior_temperature_std : float [K]
+    offset_std : float [Pa] or None; None keeps the offset out of the state (known zero)
+    q_temperature : float [K], process noise of the temperature per sample
+    residual_fraction : float [-]
+    keep_traces : bool, keep the per-sample mass
+
+    Returns
+    -------
+    EstimateResult (method ``"ekf"``)
+    """
+    return _estimate("ekf", theta, pressure_2d, spec, speed_rpm, window=window, gas=gas, sigma=sigma,
+                     prior_temperature=prior_temperature, prior_temperature_std=prior_temperature_std,
+                     offset_std=offset_std, q_temperature=q_temperature, residual_fraction=residual_fraction,
+                     keep_traces=keep_traces)

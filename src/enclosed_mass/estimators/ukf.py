@@ -1,0 +1,36 @@
+r"""Unscented Kalman filter on the physical closed-phase model (mass as a constant state).
+
+Same model, state, measurement and noise covariances as :mod:`enclosed_mass.estimators.ekf`;
+the nonlinear step and measurement are propagated through 2n+1 scaled sigma points
+(:math:`\alpha = 1, \beta = 2, \kappa = 3 - n`) instead of a linearisation.
+
+References
+----------
+Julier, S. J., Uhlmann, J. K., "Unscented filtering and nonlinear estimation", Proc. IEEE 92(3), 2004.
+"""
+
+from __future__ import annotations
+
+from ..engine_file import EngineSpec
+from .base import EstimateResult
+from .ekf import _estimate
+
+__all__ = ["ukf_estimate"]
+
+
+def ukf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, window="compression", gas=None,
+                 sigma=None, prior_temperature=None, prior_temperature_std: float = 15.0,
+                 offset_std: float | None = 0.3e5, q_temperature: float = 0.02, residual_fraction: float = 0.05,
+                 keep_traces: bool = False) -> EstimateResult:
+    """Per-cycle trapped mass with an unscented Kalman filter.
+
+    Parameters are those of :func:`enclosed_mass.estimators.ekf.ekf_estimate`.
+
+    Returns
+    -------
+    EstimateResult (method ``"ukf"``)
+    """
+    return _estimate("ukf", theta, pressure_2d, spec, speed_rpm, window=window, gas=gas, sigma=sigma,
+                     prior_temperature=prior_temperature, prior_temperature_std=prior_temperature_std,
+                     offset_std=offset_std, q_temperature=q_temperature, residual_fraction=residual_fraction,
+                     keep_traces=keep_traces)
