@@ -78,7 +78,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", required=True, help="result CSV: one row per cycle")
     e.add_argument("--plot", help="PNG of the per-cycle masses with their error bars")
 
-    d = sub.add_parser("demo", help="the paper's Case 1 on the built-in engine: trace, summary and plot")
+    r = sub.add_parser("reproduce", help="reproduce the paper's Cases 1 and 2 with the high-gain observer")
+    r.add_argument("--out", required=True, help="folder for figures (Figs. 1, 3-8), summary.json, summary.md")
+    r.add_argument("--resolution", type=float, default=0.1, help="crank-angle step [deg] (default 0.1)")
+    r.add_argument("--lambda", dest="lam", type=float, help="observer gain lambda [1/s] (default: 60 x omega)")
+
+    d = sub.add_parser("demo", help="the built-in engine: Case 1 trace and the paper reproduction")
     d.add_argument("--out", default="demo-out", help="folder to write into (default ./demo-out)")
 
     sub.add_parser("engines", help="list the built-in engine files")
@@ -182,10 +187,26 @@ def _cmd_estimate(a) -> int:
     return 0
 
 
+def _print_reproduction(summary, folder: Path) -> None:
+    for row in summary["rows"]:
+        print(f"  {row['case']:6s} {row['configuration']:17s} true {row['true_mass_mg']:7.2f} mg  error at IT "
+              f"{row['error_at_it_pct']:+8.3f} %  before EVO {row['error_before_evo_pct']:+8.3f} %")
+    print(f"wrote {folder / 'summary.md'}, summary.json and {len(summary['figures'])} figures")
+
+
+def _cmd_reproduce(a) -> int:
+    from .reproduce import reproduce_paper
+
+    summary = reproduce_paper(a.out, resolution_deg=a.resolution, lam=a.lam, progress=True)
+    _print_reproduction(summary, Path(a.out))
+    return 0
+
+
 def _cmd_demo(a) -> int:
     from .engine import solve_operating_point
     from .engine_file import load_engine
     from .plots import plot_cycle
+    from .reproduce import reproduce_paper
 
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -201,6 +222,9 @@ def _cmd_demo(a) -> int:
           f"{d['trapped_mass_mg']:.2f} mg, residual {100 * d['residual_gas_fraction']:.1f} %, peak "
           f"{d['peak_pressure_bar']:.1f} bar at {d['peak_pressure_deg']:.1f} deg")
     print(f"wrote {out / 'case1_trace.csv'}, {out / 'case1_summary.json'}, {out / 'case1_cycle.png'}")
+    print("reproducing the paper's Cases 1 and 2 with the high-gain observer ...")
+    summary = reproduce_paper(out / "reproduce", progress=False)
+    _print_reproduction(summary, out / "reproduce")
     return 0
 
 
@@ -212,7 +236,8 @@ def _cmd_engines(a) -> int:
     return 0
 
 
-_COMMANDS = {"simulate": _cmd_simulate, "calibrate": _cmd_calibrate, "estimate": _cmd_estimate, "demo": _cmd_demo,
+_COMMANDS = {"simulate": _cmd_simulate, "calibrate": _cmd_calibrate, "estimate": _cmd_estimate,
+             "reproduce": _cmd_reproduce, "demo": _cmd_demo,
              "engines": _cmd_engines}
 
 
