@@ -44,3 +44,45 @@ def test_calibrate_and_engines(tmp_path, capsys):
     assert out.exists() and out.with_suffix(".png").exists()
     assert main(["engines"]) == 0
     assert "paper-si-1.2" in capsys.readouterr().out
+
+
+def _long_csv(path, trace, cycles=2, seed=0):
+    rng = np.random.default_rng(seed)
+    rows = ["cycle,crank_angle_deg,pressure_bar"]
+    deg = np.degrees(trace.theta[:-1])
+    for c in range(cycles):
+        p = trace.pressure[:-1] * 1e-5 + 0.01 * rng.standard_normal(deg.size)
+        rows += [f"{c + 1},{a:.4f},{v:.6f}" for a, v in zip(deg, p)]
+    path.write_text("\n".join(rows) + "\n")
+
+
+def test_estimate_command(tmp_path, capsys):
+    import math
+
+    from enclosed_mass import engine as E
+    from enclosed_mass.engine_file import load_engine
+
+    trace, s = E.solve_operating_point(load_engine(), 3000.0, 6e5, resolution=math.radians(0.5))
+    src = tmp_path / "p.csv"
+    _long_csv(src, trace)
+    out, plot = tmp_path / "r.csv", tmp_path / "r.png"
+    assert main(["estimate", str(src), "--speed", "3000", "--out", str(out), "--plot", str(plot)]) == 0
+    rows = out.read_text().splitlines()
+    assert rows[0].startswith("cycle,mass_mg,standard_error_mg,temperature_ivc_K,settled_deg,status")
+    assert len(rows) == 3 and plot.exists()
+    masses = [float(r.split(",")[1]) for r in rows[1:]]
+    assert all(abs(m / (s.trapped_mass * 1e6) - 1) < 0.1 for m in masses)
+    # the observer refuses a resolution too coarse for the lambda asked for
+    assert main(["estimate", str(src), "--speed", "3000", "--method", "hgo", "--lambda", "1e5",
+                 "--out", str(out)]) == 2
+    assert "lambda" in capsys.readouterr().err
+    # wrong unit: pressures in bar read as Pa are implausible
+    assert main(["estimate", str(src), "--speed", "3000", "--pressure-unit", "Pa", "--out", str(out)]) == 2
+
+
+def test_reproduce_command(tmp_path):
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--out", str(out), "--resolution", "0.5"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    matched = [r for r in s["rows"] if r["configuration"] == "matched"]
+    assert len(matched) == 2 and all(abs(r["error_at_it_pct"]) < 1 for r in matched)

@@ -329,3 +329,46 @@ def plot_pressure_cases(cases, path, *, title=None) -> Path:
 
 
 __all__ += ["plot_observer_quantity", "plot_mass_estimate", "plot_mass_error", "plot_pressure_cases"]
+
+
+def plot_estimates(result, cycle_ids, path, title: str | None = None) -> Path:
+    """Per-cycle masses with 95 % error bars; cycles without an estimate marked by status.
+
+    Parameters
+    ----------
+    result : estimators.EstimateResult
+    cycle_ids : sequence of int
+    path : str or Path, PNG to write
+    title : str, optional
+
+    Returns
+    -------
+    Path
+    """
+    ids = np.asarray(cycle_ids)
+    m = result.masses * 1e6
+    se = result.standard_errors * 1e6
+    ok = result.ok
+    fig, ax = plt.subplots(figsize=(9, 4.5), constrained_layout=True)
+    yerr = np.where(np.isfinite(se), 1.96 * se, 0.0)
+    ax.errorbar(ids[ok], m[ok], yerr=yerr[ok], fmt="o", ms=3, capsize=2, color="tab:blue",
+                label="estimate, 95 % interval" if np.isfinite(se[ok]).any() else "estimate")
+    if ok.any():
+        mean = np.mean(m[ok])
+        ax.axhline(mean, color="k", lw=0.8, ls="--", label=f"mean {mean:.2f} mg")
+    bad = ~ok
+    if bad.any():
+        y0 = np.nanmin(m[ok]) if ok.any() else 0.0
+        for status in sorted(set(result.statuses[bad])):
+            sel = bad & (result.statuses == status)
+            ax.plot(ids[sel], np.full(sel.sum(), y0), "x", color="tab:red", label=f"{status} ({sel.sum()})")
+    ax.set(xlabel="cycle", ylabel="trapped mass [mg]", title=title or f"trapped mass per cycle ({result.method})")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+__all__ += ["plot_estimates"]
