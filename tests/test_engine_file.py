@@ -102,3 +102,12 @@ def test_not_a_file_or_name(tmp_path):
     bad.write_text("[engine\nname=")
     with pytest.raises(EngineFileError, match="not a valid TOML"):
         load_engine(bad)
+
+
+def test_gas_charge_option():
+    assert load_engine("yanmar-l100v").gas.charge == "air"
+    assert load_engine().gas.charge == "premixed"
+    doc = _doc()
+    doc["gas"]["charge"] = "stratified"
+    with pytest.raises(EngineFileError, match="gas.charge"):
+        engine_from_dict(doc)

@@ -67,3 +67,14 @@ def test_rejects_bad_input():
         thermo.species_gas({"XE": 1.0})
     with pytest.raises(ValueError, match="fuel"):
         thermo.fresh_charge(1.0, fuel="methanol")
+
+
+def test_direct_injection_charge_is_air(paper_engine):
+    import dataclasses
+
+    di = dataclasses.replace(paper_engine.gas, charge="air")
+    fresh, burned = thermo.gas_pair(di, 2.0, "variable")
+    assert fresh.r == pytest.approx(thermo.air().r)
+    assert burned.r == pytest.approx(thermo.burned_gas(2.0).r)
+    pf, _ = thermo.gas_pair(paper_engine.gas, 1.0, "variable")
+    assert pf.r < thermo.air().r  # fuel vapour lowers r

@@ -176,12 +176,16 @@ class Gas:
     r : float [J/(kg K)], specific gas constant of the constant model
     cv : float [J/(kg K)], specific heat at constant volume of the constant model
     fuel : str, fuel species for the variable model ("isooctane")
+    charge : str, "premixed" (fuel vapour in the fresh charge, port injection) or "air"
+        (direct injection: the fresh charge is air; the burned gas stays the fuel's
+        products)
     """
 
     model: str
     r: float
     cv: float
     fuel: str = "isooctane"
+    charge: str = "premixed"
 
 
 @dataclass(frozen=True)
@@ -303,6 +307,7 @@ _SCHEMA: dict[str, list[_Field]] = {
 
 _GAS_MODELS = ("constant", "variable")
 _FUELS = ("isooctane",)
+_CHARGES = ("premixed", "air")
 
 
 def _table(doc: dict, dotted: str, where: str) -> dict:
@@ -445,8 +450,11 @@ def engine_from_dict(doc: dict, where: str = "<engine>") -> EngineSpec:
     fuel = gas_t.get("fuel", "isooctane")
     if fuel not in _FUELS:
         raise EngineFileError(f"{where}: field 'gas.fuel' = {fuel!r}; accepted {list(_FUELS)}")
+    charge = gas_t.get("charge", "premixed")
+    if charge not in _CHARGES:
+        raise EngineFileError(f"{where}: field 'gas.charge' = {charge!r}; accepted {list(_CHARGES)}")
     gas_fields = _read_fields(
-        {k: v for k, v in gas_t.items() if k not in ("model", "fuel")}, "gas", where, paper
+        {k: v for k, v in gas_t.items() if k not in ("model", "fuel", "charge")}, "gas", where, paper
     )
 
     ht = read("heat_transfer")
@@ -456,7 +464,7 @@ def engine_from_dict(doc: dict, where: str = "<engine>") -> EngineSpec:
         valves=Valves(intake=Valve(**read("valves.intake")), exhaust=Valve(**read("valves.exhaust"))),
         heat_transfer=HeatTransfer(woschni=Woschni(**read("heat_transfer.woschni")), **ht),
         combustion=Combustion(**read("combustion")),
-        gas=Gas(model=model, fuel=fuel, **gas_fields),
+        gas=Gas(model=model, fuel=fuel, charge=charge, **gas_fields),
         boundary=Boundary(**read("boundary")),
         assumed=tuple(assumed),
         source=source,
@@ -547,6 +555,7 @@ def engine_to_dict(spec: EngineSpec) -> dict:
             node[f.key] = int(value) if f.kind is int else float(f"{float(value) / f.factor:.12g}")
     doc["gas"]["model"] = spec.gas.model
     doc["gas"]["fuel"] = spec.gas.fuel
+    doc["gas"]["charge"] = spec.gas.charge
     return doc
 
 

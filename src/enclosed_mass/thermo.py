@@ -239,17 +239,18 @@ def gas_pair(gas_spec, air_fuel_equivalence: float, model: str | None = None):
     Returns
     -------
     (GasProperties, GasProperties)
-        Fresh charge and burned gas (identical records for the constant model).
+        Fresh charge and burned gas (identical records for the constant model). With
+        ``gas_spec.charge == "air"`` (direct injection) the fresh charge is air.
     """
     model = model or gas_spec.model
     if model == "constant":
         g = constant_gas(gas_spec.r, gas_spec.cv)
         return g, g
     if model == "variable":
-        return (
-            fresh_charge(air_fuel_equivalence, gas_spec.fuel),
-            burned_gas(air_fuel_equivalence, gas_spec.fuel),
-        )
+        burned = burned_gas(air_fuel_equivalence, gas_spec.fuel)
+        if getattr(gas_spec, "charge", "premixed") == "air":
+            return air(), burned
+        return fresh_charge(air_fuel_equivalence, gas_spec.fuel), burned
     raise ValueError(f"gas model {model!r}; accepted 'constant' or 'variable'")
 
 
