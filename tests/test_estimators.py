@@ -29,7 +29,7 @@ def _noisy(trace, sigma, n, seed=0):
 @pytest.mark.parametrize("method,opts,honest_se", [
     ("mle", dict(unknowns="offset"), True),
     ("mle", dict(window="closed", unknowns="closed-all"), True),
-    ("ekf", dict(), False),  # the EKF's covariance is known to be optimistic (see the study)
+    ("ekf", dict(), True),
     ("ukf", dict(offset_std=None), True),
     ("ideal-gas-ivc", dict(), True),
 ])

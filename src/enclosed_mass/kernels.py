@@ -56,6 +56,8 @@ The paper, eqs. (14), (22)-(26); PAPER-NOTES items 1 and 2.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit, prange
 
@@ -258,30 +260,34 @@ def observe_batch_euler(y, q, alpha, beta, a2, a4k1, h, l1, l2, z10, z20, t_min,
 
 
 # ----------------------------------------------------------------- Kalman filters
-# State x = [T (K), m (kg), offset (Pa)] on the closed-phase model of closed_model;
-# the measurement is p = m r(theta) T / V + offset. ``nx`` = 2 leaves the offset out.
+# State x = [ln T, ln m, offset (Pa)] on the closed-phase model of closed_model; the
+# measurement is p = m r(theta) T / V + offset. Logarithms make the ideal-gas constraint
+# (the pressure level fixes m T) linear in the state, which the EKF needs: in (T, m) its
+# curvature would be mistaken for information. ``nx`` = 2 leaves the offset out.
 
 @njit(cache=True)
 def _kf_measure(x, i, theta, vol, k, gf, gb):
-    return x[1] * gas_constant(theta[i], k, gf, gb) * x[0] / vol[i] + (x[2] if x.size > 2 else 0.0)
+    return math.exp(x[0] + x[1]) * gas_constant(theta[i], k, gf, gb) / vol[i] + (x[2] if x.size > 2 else 0.0)
 
 
 @njit(cache=True)
 def _kf_predict(x, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1, q_per_mass):
-    k[K_Q] = q_per_mass * x[1]  # heat release scales with the fuel, hence with the mass
+    m = math.exp(x[1])
+    k[K_Q] = q_per_mass * m  # heat release scales with the fuel, hence with the mass
     y = x.copy()
-    y[0], _ = rk4_step(x[0], x[1], i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1)
+    t, _ = rk4_step(math.exp(x[0]), m, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1)
+    y[0] = math.log(t) if t > 0.0 else math.nan
     return y
 
 
 @njit(cache=True)
 def _kf_bad(x):
-    return not (np.isfinite(x[0]) and np.isfinite(x[1])) or x[0] < 150.0 or x[0] > 4000.0 or x[1] <= 0.0
+    return not (np.isfinite(x[0]) and np.isfinite(x[1])) or x[0] < math.log(150.0) or x[0] > math.log(4000.0)
 
 
 @njit(cache=True)
 def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p0, q, r, q_per_mass, out_x, out_sd):
-    """Extended Kalman filter over one cycle's window; returns a status code.
+    """Extended (iterated) Kalman filter over one cycle's window; returns a status code.
 
     ``y`` [Pa] measured samples; ``x0``, ``p0`` initial state and covariance; ``q``
     (nx,) process variance per step; ``r`` [Pa^2] measurement variance. Writes the
@@ -292,22 +298,26 @@ def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
     nx = x0.size
     x = x0.copy()
     P = p0.copy()
-    p1, t1, v1 = set_reference(k, x[1], x[0], vol[0], gf, gb)
+    p1, t1, v1 = set_reference(k, math.exp(x[1]), math.exp(x[0]), vol[0], gf, gb)
     H = np.zeros(nx)
     for i in range(n):
         if not np.isfinite(y[i]) or y[i] <= 0.0:
             return 1
-        # update
-        rr = gas_constant(theta[i], k, gf, gb)
-        H[0] = x[1] * rr / vol[i]
-        H[1] = x[0] * rr / vol[i]
+        # iterated update (Gauss-Newton on the measurement): early in the window the
+        # offset prior leaves ln(m T) uncertain by tens of per cent, too much for one
+        # linearisation of the exponential
+        xp = x.copy()
         if nx > 2:
             H[2] = 1.0
-        innov = y[i] - _kf_measure(x, i, theta, vol, k, gf, gb)
-        PH = P @ H
-        s = H @ PH + r
-        K = PH / s
-        x = x + K * innov
+        for _ in range(4):
+            pm = math.exp(x[0] + x[1]) * gas_constant(theta[i], k, gf, gb) / vol[i]
+            H[0] = pm
+            H[1] = pm
+            PH = P @ H
+            s = H @ PH + r
+            K = PH / s
+            innov = y[i] - _kf_measure(x, i, theta, vol, k, gf, gb) - H @ (xp - x)
+            x = xp + K * innov
         IKH = np.eye(nx) - np.outer(K, H)
         P = IKH @ P @ IKH.T + r * np.outer(K, K)  # Joseph form keeps P symmetric positive
         if _kf_bad(x):
@@ -322,7 +332,7 @@ def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
         F = np.eye(nx)
         for j in range(2):
             dx = x.copy()
-            step = 1e-6 * abs(x[j])
+            step = 1e-6
             dx[j] += step
             xd = _kf_predict(dx, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1, q_per_mass)
             F[0, j] = (xd[0] - xn[0]) / step
@@ -351,7 +361,7 @@ def ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
     wc[0] = wm[0] + 1.0 - alpha * alpha + beta
     x = x0.copy()
     P = p0.copy()
-    p1, t1, v1 = set_reference(k, x[1], x[0], vol[0], gf, gb)
+    p1, t1, v1 = set_reference(k, math.exp(x[1]), math.exp(x[0]), vol[0], gf, gb)
     sig = np.empty((ns, nx))
     ys = np.empty(ns)
     for i in range(n):

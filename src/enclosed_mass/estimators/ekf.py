@@ -1,7 +1,9 @@
 r"""Extended Kalman filter on the physical closed-phase model, mass as a constant state.
 
-State :math:`x = [T, m, \Delta p]` (temperature [K], mass [kg] and, optionally, the
-pegging offset [Pa]); dynamics: the closed-phase energy balance of
+State :math:`x = [\ln T, \ln m, \Delta p]` (temperature [K], mass [kg] and, optionally,
+the pegging offset [Pa]; the logarithms make the ideal-gas constraint of the pressure
+level linear in the state, so the linearisation does not mistake its curvature for
+information); dynamics: the closed-phase energy balance of
 :mod:`enclosed_mass.closed_model` advanced one sample by RK4 (mass and offset constant);
 measurement :math:`p_i = m\,r(\theta_i)\,T/V_i + \Delta p + v_i`.
 
@@ -38,6 +40,8 @@ from .noise import noise_std
 __all__ = ["ekf_estimate", "kalman_setup", "run_filter"]
 
 
+
+
 def kalman_setup(theta, spec: EngineSpec, speed_rpm: float, window, *, gas=None, residual_fraction=0.05):
     """Model, window indices and kernel constants shared by the EKF and the UKF."""
     theta = np.asarray(theta, dtype=float)
@@ -56,19 +60,23 @@ def kalman_setup(theta, spec: EngineSpec, speed_rpm: float, window, *, gas=None,
 
 
 def run_filter(kind, seg, model, k, q_per_mass, *, t_prior, t_std, sigma, offset_std, q_temperature):
-    """One cycle through the EKF or UKF kernel; returns (status code, states, std devs)."""
+    """One cycle through the EKF or UKF kernel; returns (status code, states, std devs).
+
+    States and standard deviations are returned as [T (K), m (kg), offset (Pa)]: the
+    kernels run in (ln T, ln m, offset) and the delta method converts back.
+    """
     nx = 3 if offset_std else 2
     n0 = min(5, seg.size)
     p0_mean = float(np.mean(seg[:n0]))
     v0 = model._geom[0][0]
     r0 = model.r_ivc
     m0 = p0_mean * v0 / (r0 * t_prior)
-    x0 = np.array([t_prior, m0, 0.0][:nx])
-    # m = (p0 - dp) V0 / (r T): initial covariance through that map
-    jac = np.array([[1.0, 0.0, 0.0], [-m0 / t_prior, v0 / (r0 * t_prior), -v0 / (r0 * t_prior)], [0.0, 0.0, 1.0]])
+    x0 = np.array([math.log(t_prior), math.log(m0), 0.0][:nx])
+    # ln m = ln(p0 - dp) + ln(V0 / r) - ln T: initial covariance through that map
+    jac = np.array([[1.0 / t_prior, 0.0, 0.0], [-1.0 / t_prior, 1.0 / p0_mean, -1.0 / p0_mean], [0.0, 0.0, 1.0]])
     src = np.diag([t_std**2, sigma**2 / n0, (offset_std or 0.0) ** 2])
     p0 = (jac @ src @ jac.T)[:nx, :nx]
-    q = np.array([q_temperature**2, 0.0, 0.0][:nx])
+    q = np.array([(q_temperature / t_prior) ** 2, 0.0, 0.0][:nx])
     out_x = np.full((seg.size, nx), np.nan)
     out_sd = np.full((seg.size, nx), np.nan)
     geom = model._geom
@@ -78,6 +86,9 @@ def run_filter(kind, seg, model, k, q_per_mass, *, t_prior, t_std, sigma, offset
     else:
         code = kernels.ukf_cycle(seg, model.theta, *geom, k, model._gf, model._gb, x0, p0, q, sigma**2, q_per_mass,
                                  1.0, 2.0, 3.0 - nx, out_x, out_sd)
+    for j in range(2):
+        out_x[:, j] = np.exp(out_x[:, j])
+        out_sd[:, j] *= out_x[:, j]
     return code, out_x, out_sd
 
 
