@@ -83,6 +83,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--resolution", type=float, default=0.1, help="crank-angle step [deg] (default 0.1)")
     r.add_argument("--lambda", dest="lam", type=float, help="observer gain lambda [1/s] (default: 60 x omega)")
 
+    b = sub.add_parser("benchmark", help="the accuracy study: estimators vs the Cramer-Rao bound, and real data")
+    b.add_argument("--quick", action="store_true", help="a few conditions and cycles (under a minute)")
+    b.add_argument("--out", required=True, help="folder for report.md, results.json and the figures")
+    b.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    b.add_argument("--data", help="measured data folder (default: ../shared/data/yanmar-l100v when present)")
+
     d = sub.add_parser("demo", help="the built-in engine: Case 1 trace and the paper reproduction")
     d.add_argument("--out", default="demo-out", help="folder to write into (default ./demo-out)")
 
@@ -202,6 +208,17 @@ def _cmd_reproduce(a) -> int:
     return 0
 
 
+def _cmd_benchmark(a) -> int:
+    from .study import write_report
+
+    study = write_report(a.out, quick=a.quick, workers=a.workers, progress=True, data_dir=a.data)
+    print("estimators by median RMSE over all conditions:")
+    for name, v in study["ranking"]:
+        print(f"  {name:16s} {'-' if v == float('inf') else f'{100 * v:.2f} %'}")
+    print(f"wrote {Path(a.out) / 'report.md'}, results.json and figures")
+    return 0
+
+
 def _cmd_demo(a) -> int:
     from .engine import solve_operating_point
     from .engine_file import load_engine
@@ -237,7 +254,7 @@ def _cmd_engines(a) -> int:
 
 
 _COMMANDS = {"simulate": _cmd_simulate, "calibrate": _cmd_calibrate, "estimate": _cmd_estimate,
-             "reproduce": _cmd_reproduce, "demo": _cmd_demo,
+             "reproduce": _cmd_reproduce, "benchmark": _cmd_benchmark, "demo": _cmd_demo,
              "engines": _cmd_engines}
 
 

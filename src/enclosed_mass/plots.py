@@ -372,3 +372,104 @@ def plot_estimates(result, cycle_ids, path, title: str | None = None) -> Path:
 
 
 __all__ += ["plot_estimates"]
+
+
+def _study_metric(records, estimator, key):
+    return [rec["metrics"][estimator][key] if "metrics" in rec else np.nan for rec in records]
+
+
+def plot_study_noise(study, path) -> Path:
+    """RMSE against pressure noise per estimator, with each estimator's Cramer-Rao bound.
+
+    Parameters
+    ----------
+    study : dict from study.run_study
+    path : str or Path, PNG to write
+    """
+    recs = [r for r in study["conditions"] if r["condition"]["group"] in ("noise", "base") and "metrics" in r]
+    recs.sort(key=lambda r: r["condition"]["sigma"])
+    sig = np.array([r["condition"]["sigma"] for r in recs]) * 1e-5
+    fig, ax = plt.subplots(figsize=(7.5, 5), constrained_layout=True)
+    names = list(recs[0]["metrics"]) if recs else []
+    for i, name in enumerate(names):
+        color = f"C{i}"
+        rmse = 100 * np.array(_study_metric(recs, name, "rmse"), dtype=float)
+        bound = 100 * np.array(_study_metric(recs, name, "bound"), dtype=float)
+        ax.plot(sig, rmse, "o-", color=color, label=f"{name} RMSE")
+        ax.plot(sig, bound, "--", color=color, lw=1, label=f"{name} bound")
+    ax.set(xscale="log", yscale="log", xlabel="pressure noise sigma [bar]", ylabel="mass error [% of true mass]",
+           title="RMSE (solid) and Cramer-Rao bound of each information set (dashed)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7, ncol=2)
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_study_sensitivity(study, path) -> Path:
+    """RMSE per error source (condition) and estimator, as grouped bars.
+
+    Parameters
+    ----------
+    study : dict from study.run_study
+    path : str or Path, PNG to write
+    """
+    groups = ("base", "offset", "phase", "heat", "wall", "gas", "burn", "combined")
+    recs = [r for r in study["conditions"] if r["condition"]["group"] in groups and "metrics" in r]
+    names = list(recs[0]["metrics"]) if recs else []
+    x = np.arange(len(recs))
+    width = 0.8 / max(len(names), 1)
+    fig, ax = plt.subplots(figsize=(12, 5), constrained_layout=True)
+    for i, name in enumerate(names):
+        rmse = 100 * np.array(_study_metric(recs, name, "rmse"), dtype=float)
+        ax.bar(x + (i - len(names) / 2 + 0.5) * width, np.nan_to_num(rmse, nan=0.0), width, label=name)
+    ax.set_xticks(x, [r["condition"]["name"] for r in recs], rotation=45, ha="right", fontsize=8)
+    ax.set(ylabel="RMSE [% of true mass]", yscale="log", title="Sensitivity: RMSE per error source (missing bar: no estimate)")
+    ax.grid(alpha=0.3, axis="y", which="both")
+    ax.legend(fontsize=8, ncol=3)
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_study_map(study, path) -> Path:
+    """RMSE over the operating map (speed x IMEP), one panel per estimator.
+
+    Parameters
+    ----------
+    study : dict from study.run_study
+    path : str or Path, PNG to write
+    """
+    recs = [r for r in study["conditions"] if r["condition"]["group"] == "map"]
+    speeds = sorted({r["condition"]["speed_rpm"] for r in recs})
+    loads = sorted({r["condition"]["imep"] for r in recs})
+    names = [n for n in (next((r["metrics"] for r in recs if "metrics" in r), {}) or {})]
+    fig, axes = plt.subplots(1, max(len(names), 1), figsize=(3.2 * max(len(names), 1), 3.6), constrained_layout=True,
+                             squeeze=False)
+    for ax, name in zip(axes[0], names):
+        grid = np.full((len(loads), len(speeds)), np.nan)
+        for r in recs:
+            if "metrics" in r:
+                i = loads.index(r["condition"]["imep"])
+                j = speeds.index(r["condition"]["speed_rpm"])
+                grid[i, j] = 100 * r["metrics"][name]["rmse"]
+        im = ax.imshow(np.log10(grid), origin="lower", cmap="viridis", vmin=-0.5, vmax=2.0, aspect="auto")
+        for i in range(len(loads)):
+            for j in range(len(speeds)):
+                txt = "-" if not np.isfinite(grid[i, j]) else f"{grid[i, j]:.1f}"
+                ax.text(j, i, txt, ha="center", va="center", fontsize=7, color="w")
+        ax.set_xticks(range(len(speeds)), [f"{s:g}" for s in speeds], fontsize=7)
+        ax.set_yticks(range(len(loads)), [f"{l * 1e-5:g}" for l in loads], fontsize=7)
+        ax.set(title=name, xlabel="speed [rpm]", ylabel="IMEP [bar]")
+    fig.suptitle("RMSE [% of true mass] over the operating map (0.05 bar noise)")
+    if names:
+        fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="log10 RMSE [%]")
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+__all__ += ["plot_study_noise", "plot_study_sensitivity", "plot_study_map"]

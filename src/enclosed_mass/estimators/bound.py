@@ -87,7 +87,7 @@ class BoundResult:
 
 def cramer_rao_bound(model: ClosedModel, params: ModelParameters, unknowns, sigma: float, *,
                      prior_temperature_std: float | None = None, prior_mass_std: float | None = None,
-                     mask: np.ndarray | None = None) -> BoundResult:
+                     prior_offset_std: float | None = None, mask: np.ndarray | None = None) -> BoundResult:
     """Cramer-Rao lower bound of the mass for one operating point and information set.
 
     Parameters
@@ -99,6 +99,7 @@ def cramer_rao_bound(model: ClosedModel, params: ModelParameters, unknowns, sigm
     sigma : float [Pa], white pressure-noise standard deviation per sample
     prior_temperature_std : float [K], optional, Gaussian prior on the IVC temperature
     prior_mass_std : float [kg], optional, Gaussian prior on the mass
+    prior_offset_std : float [Pa], optional, Gaussian prior on the offset (if unknown)
     mask : bool array, optional, samples used (default all)
 
     Returns
@@ -123,6 +124,9 @@ def cramer_rao_bound(model: ClosedModel, params: ModelParameters, unknowns, sigm
         fisher_s[i, i] += (scale[i] / prior_temperature_std) ** 2
     if prior_mass_std is not None:
         fisher_s[0, 0] += (scale[0] / prior_mass_std) ** 2
+    if prior_offset_std is not None and "offset" in names:
+        i = names.index("offset")
+        fisher_s[i, i] += (scale[i] / prior_offset_std) ** 2
     cov_s = np.linalg.pinv(fisher_s, rcond=1e-15, hermitian=True)
     cov = cov_s * np.outer(scale, scale)
     fisher = fisher_s / np.outer(scale, scale)
