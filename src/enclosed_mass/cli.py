@@ -75,6 +75,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--format", help="file format (default: detected)")
     e.add_argument("--sigma", type=float, help="pressure noise [bar] (default: estimated per cycle)")
     e.add_argument("--lambda", dest="lam", type=float, help="observer gain lambda [1/s] (method hgo)")
+    e.add_argument("--temperature-ivc", type=float,
+                   help="prior (or, for hgo, initial) IVC temperature [K] (default: from the engine file's intake "
+                        "temperature with heat-up and residual correction)")
+    e.add_argument("--temperature-std", type=float, default=15.0,
+                   help="uncertainty of that temperature [K] (default 15); sets the prior of mle, ekf, ukf and "
+                        "the standard error of ideal-gas-ivc")
     e.add_argument("--out", required=True, help="result CSV: one row per cycle")
     e.add_argument("--plot", help="PNG of the per-cycle masses with their error bars")
 
@@ -169,11 +175,24 @@ def _cmd_estimate(a) -> int:
     method = a.method or DEFAULT_METHOD
     options = {}
     if a.sigma is not None:
+        if method == "hgo":
+            raise ValueError("--sigma does not apply to --method hgo (the observer uses no noise model)")
         options["sigma"] = a.sigma * 1e5
     if a.lam is not None:
         if method != "hgo":
             raise ValueError("--lambda applies to --method hgo only")
         options["lam"] = a.lam
+    if method == "hgo":
+        if a.temperature_ivc is not None:
+            options["T0"] = a.temperature_ivc
+    elif method == "ideal-gas-ivc":
+        options["temperature_std"] = a.temperature_std
+        if a.temperature_ivc is not None:
+            options["temperature_ivc"] = a.temperature_ivc
+    else:
+        options["prior_temperature_std"] = a.temperature_std
+        if a.temperature_ivc is not None:
+            options["prior_temperature"] = a.temperature_ivc
     result = estimate(data, spec, a.speed, method=method, window=a.window, **options)
     write_estimates(a.out, result, data.cycle_ids, source=str(a.trace))
     if a.plot:

@@ -344,6 +344,17 @@ def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
 
 
 @njit(cache=True)
+def _sigma_points(x, P, spread, sig):
+    """Symmetric sigma points x, x +- columns of chol(spread * P), into ``sig``."""
+    nx = x.size
+    L = np.linalg.cholesky(spread * (0.5 * (P + P.T)))
+    sig[0] = x
+    for j in range(nx):
+        sig[1 + j] = x + L[:, j]
+        sig[1 + nx + j] = x - L[:, j]
+
+
+@njit(cache=True)
 def ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p0, q, r, q_per_mass, alpha, beta,
               kappa, out_x, out_sd):
     """Unscented Kalman filter (additive noise, scaled sigma points) over one cycle's window.
@@ -367,12 +378,7 @@ def ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
     for i in range(n):
         if not np.isfinite(y[i]) or y[i] <= 0.0:
             return 1
-        # sigma points of the prior at sample i
-        L = np.linalg.cholesky((nx + lam) * (0.5 * (P + P.T)))
-        sig[0] = x
-        for j in range(nx):
-            sig[1 + j] = x + L[:, j]
-            sig[1 + nx + j] = x - L[:, j]
+        _sigma_points(x, P, nx + lam, sig)  # of the prior at sample i
         for s_ in range(ns):
             ys[s_] = _kf_measure(sig[s_], i, theta, vol, k, gf, gb)
         ym = np.sum(wm * ys)
@@ -392,11 +398,7 @@ def ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
         if i == n - 1:
             break
         # predict through the RK4 step
-        L = np.linalg.cholesky((nx + lam) * (0.5 * (P + P.T)))
-        sig[0] = x
-        for j in range(nx):
-            sig[1 + j] = x + L[:, j]
-            sig[1 + nx + j] = x - L[:, j]
+        _sigma_points(x, P, nx + lam, sig)
         for s_ in range(ns):
             if _kf_bad(sig[s_]):
                 return 3

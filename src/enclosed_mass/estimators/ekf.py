@@ -34,7 +34,7 @@ from ..closed_model import K_CVS, K_DUR, K_IGN, K_WM, closed_model
 from ..engine_file import EngineSpec
 from .base import CycleEstimate, EstimateResult, as_cycles, resolve_window, uniform_step, window_indices
 from .hgo import settled_index
-from .ideal_gas import ideal_gas_temperature
+from .ideal_gas import engine_prior_temperature
 from .noise import noise_std
 
 __all__ = ["ekf_estimate", "kalman_setup", "run_filter"]
@@ -98,9 +98,8 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, *, window, gas, sigma, 
     p = as_cycles(pressure_2d, theta.size)
     name, i0, i1, model, k, qpm = kalman_setup(theta, spec, speed_rpm, window, gas=gas,
                                                  residual_fraction=residual_fraction)
-    t_prior = prior_temperature if prior_temperature is not None else ideal_gas_temperature(
-        spec.boundary.intake_temperature, residual_fraction=residual_fraction,
-        residual_temperature=spec.boundary.exhaust_temperature)
+    t_prior = prior_temperature if prior_temperature is not None else engine_prior_temperature(
+        spec, residual_fraction)
     win = (float(theta[i0]), float(theta[i1]))
     cycles, masses = [], []
     for c in range(p.shape[0]):

@@ -31,7 +31,7 @@ from ..thermo import gas_pair
 from .base import CycleEstimate, EstimateResult, as_cycles, uniform_step, window_indices
 from .noise import noise_std
 
-__all__ = ["ideal_gas_temperature", "ideal_gas_estimate"]
+__all__ = ["ideal_gas_temperature", "engine_prior_temperature", "ideal_gas_estimate"]
 
 
 def ideal_gas_temperature(intake_temperature: float, *, heat_up: float = 10.0, residual_fraction: float = 0.05,
@@ -46,6 +46,14 @@ def ideal_gas_temperature(intake_temperature: float, *, heat_up: float = 10.0, r
     residual_temperature : float [K]
     """
     return (1.0 - residual_fraction) * (intake_temperature + heat_up) + residual_fraction * residual_temperature
+
+
+def engine_prior_temperature(spec: EngineSpec, residual_fraction: float = 0.05, heat_up: float = 10.0) -> float:
+    """The default IVC-temperature assumption [K] of an engine file: intake temperature,
+    heat-up and residual correction with the exhaust temperature (:func:`ideal_gas_temperature`)."""
+    return ideal_gas_temperature(spec.boundary.intake_temperature, heat_up=heat_up,
+                                 residual_fraction=residual_fraction,
+                                 residual_temperature=spec.boundary.exhaust_temperature)
 
 
 def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, temperature_ivc=None,
@@ -81,10 +89,13 @@ def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *
     ivc = spec.valves.intake.closes
     i0, i1 = window_indices(theta, ivc, ivc + span, dth)
     g = spec.geometry
-    t_res = spec.boundary.exhaust_temperature if residual_temperature is None else residual_temperature
-    t_ivc = temperature_ivc if temperature_ivc is not None else ideal_gas_temperature(
-        spec.boundary.intake_temperature, heat_up=heat_up, residual_fraction=residual_fraction,
-        residual_temperature=t_res)
+    if temperature_ivc is not None:
+        t_ivc = temperature_ivc
+    elif residual_temperature is None:
+        t_ivc = engine_prior_temperature(spec, residual_fraction, heat_up)
+    else:
+        t_ivc = ideal_gas_temperature(spec.boundary.intake_temperature, heat_up=heat_up,
+                                      residual_fraction=residual_fraction, residual_temperature=residual_temperature)
     gf, gb = gas_pair(spec.gas, spec.combustion.air_fuel_equivalence, gas)
     r = (1 - residual_fraction) * gf.r + residual_fraction * gb.r
     vol = geo.volume(theta[i0:i1 + 1], g.bore, g.stroke, g.rod, g.compression_ratio)

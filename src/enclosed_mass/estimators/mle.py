@@ -34,7 +34,7 @@ from ..closed_model import ClosedModel, ModelParameters, closed_model
 from ..engine_file import EngineSpec
 from .base import CycleEstimate, EstimateResult, as_cycles, resolve_window, uniform_step, window_indices
 from .bound import information_set
-from .ideal_gas import ideal_gas_temperature
+from .ideal_gas import engine_prior_temperature
 from .noise import noise_std
 
 __all__ = ["mle_estimate", "fit_cycle", "DEFAULT_UNKNOWNS"]
@@ -147,9 +147,8 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, wind
     names = information_set(unknowns)
     fired = name == "closed" or any(n in names for n in ("heat_release", "ignition", "duration", "wiebe_m"))
     model = closed_model(spec, speed_rpm, th, gas=gas, residual_fraction=residual_fraction)
-    t_prior = prior_temperature if prior_temperature is not None else ideal_gas_temperature(
-        spec.boundary.intake_temperature, residual_fraction=residual_fraction,
-        residual_temperature=spec.boundary.exhaust_temperature)
+    t_prior = prior_temperature if prior_temperature is not None else engine_prior_temperature(
+        spec, residual_fraction)
     cb = spec.combustion
     cycles = []
     window_rad = (float(th[0]), float(th[-1]))
