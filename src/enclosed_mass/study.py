@@ -49,6 +49,7 @@ __all__ = ["Condition", "StudyEstimator", "ESTIMATORS", "conditions", "run_condi
 SEED = 20261212
 PRIOR_TEMPERATURE_STD = 15.0  # [K]
 OFFSET_PRIOR_STD = 0.3e5  # [Pa], the Kalman filters' offset prior
+IDEAL_GAS_OFFSET_STD = 0.05e5  # [Pa], the ideal-gas estimate's default pegging uncertainty
 RESOLUTION = math.radians(0.2)  # [rad] sampling of the synthetic measurements
 IGNITION = math.radians(-15.0)  # [rad] ignition of every study point
 
@@ -201,7 +202,9 @@ def _bound(est: StudyEstimator, spec, cond, trace, summ) -> float:
     if est.unknowns == "ideal-gas":
         n = int(round(math.radians(4.0) / RESOLUTION)) + 1
         rel_t = PRIOR_TEMPERATURE_STD / summ.temperature_ivc
-        return math.hypot(rel_t, cond.sigma / math.sqrt(n) / summ.pressure_ivc)
+        # its information: the two priors (temperature, absolute level) and the IVC samples
+        return math.sqrt(rel_t**2 + (cond.sigma / math.sqrt(n) / summ.pressure_ivc) ** 2
+                         + (IDEAL_GAS_OFFSET_STD / summ.pressure_ivc) ** 2)
     end = spec.valves.exhaust.opens if est.window == "closed" else IGNITION
     gas = cond.estimator_gas
     cm, par = _model_truth(spec, cond, trace, summ, end, gas)
@@ -468,7 +471,7 @@ def report_markdown(study: dict, real: dict | None = None, real_md: str | None =
                      f"{_pct(b['relative_with_prior'], 1)} |")
     lines += ["", "## Estimators per condition", "",
               "RMSE / bound uses the bound of the estimator's own information set (hgo: state, no prior; "
-              "ideal-gas-ivc: the prior and the IVC samples; ekf, ukf: offset with 0.3 bar and 15 K priors; "
+              "ideal-gas-ivc: the 15 K prior, a 0.05 bar pegging uncertainty and the IVC samples; ekf, ukf: offset with 0.3 bar and 15 K priors; "
               "mle-compression: offset + heat-transfer scale, 15 K prior; mle-closed: offset, heat-transfer "
               "scale, heat release, Wiebe start, duration, exponent, 15 K prior). Coverage: fraction of truths "
               "inside the reported 95 % interval. hgo reports no standard error; its 'final' column is the "

@@ -10,11 +10,13 @@ noise than one sample), minus a known pegging offset; :math:`T_{im}` the intake 
 temperature, :math:`\Delta T_{heat}` the heat-up of the fresh charge in the port and
 cylinder, :math:`x_r, T_{res}` the residual gas fraction and temperature (a mass-weighted
 mix, the usual first-order residual correction). The standard error combines the
-assumed uncertainty of :math:`T_{IVC}` (default 15 K) with the noise of
-:math:`\bar p_{IVC}`:
+assumed uncertainty of :math:`T_{IVC}` (default 15 K), the noise of
+:math:`\bar p_{IVC}` and the uncertainty of the absolute pressure level (pegging,
+default 0.05 bar):
 
 .. math:: \frac{\sigma_m}{m} = \sqrt{\left(\frac{\sigma_T}{T_{IVC}}\right)^2
-          + \left(\frac{\sigma_{\bar p}}{\bar p_{IVC}}\right)^2 }
+          + \left(\frac{\sigma_{\bar p}}{\bar p_{IVC}}\right)^2
+          + \left(\frac{\sigma_{\Delta p}}{\bar p_{IVC}}\right)^2 }
 
 It is what most users have today; the temperature assumption sets its accuracy.
 """
@@ -58,7 +60,8 @@ def engine_prior_temperature(spec: EngineSpec, residual_fraction: float = 0.05, 
 
 def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, temperature_ivc=None,
                        heat_up: float = 10.0, residual_fraction: float = 0.05, residual_temperature=None,
-                       temperature_std: float = 15.0, offset: float = 0.0, span: float = math.radians(4.0),
+                       temperature_std: float = 15.0, offset: float = 0.0, offset_std: float = 0.05e5,
+                       span: float = math.radians(4.0),
                        sigma=None, gas: str | None = None) -> EstimateResult:
     """Per-cycle trapped mass from the ideal gas law at IVC.
 
@@ -75,6 +78,7 @@ def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *
     residual_temperature : float [K], optional, default the exhaust temperature
     temperature_std : float [K], assumed uncertainty of the IVC temperature
     offset : float [Pa], known pegging offset subtracted from the pressure
+    offset_std : float [Pa], uncertainty of the absolute pressure level after that
     span : float [rad], averaging span after IVC
     sigma : float [Pa], optional, pressure noise; estimated from the data if None
     gas : str, optional, gas model for r (default the engine file's)
@@ -111,9 +115,11 @@ def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *
         pv = float(np.mean(seg * vol))
         m = pv / (r * t_ivc)
         s = noise_std(p[c]) if sigma is None else float(sigma)
-        rel = math.hypot(temperature_std / t_ivc, s / math.sqrt(seg.size) / float(np.mean(seg)))
+        p_mean = float(np.mean(seg))
+        rel = math.sqrt((temperature_std / t_ivc) ** 2 + (s / math.sqrt(seg.size) / p_mean) ** 2
+                        + (offset_std / p_mean) ** 2)
         cycles.append(CycleEstimate(m, m * rel, "ok", t_ivc, float(theta[i0]), window, "ideal-gas-ivc",
                                     {"pressure_ivc": pv / float(np.mean(vol)), "sigma": s}))
     return EstimateResult(tuple(cycles), "ideal-gas-ivc",
                           {"temperature_ivc": t_ivc, "temperature_std": temperature_std, "r": r,
-                           "residual_fraction": residual_fraction, "offset": offset})
+                           "residual_fraction": residual_fraction, "offset": offset, "offset_std": offset_std})
