@@ -31,7 +31,7 @@ def _noisy(trace, sigma, n, seed=0):
     ("mle", dict(window="closed", unknowns="closed-all"), True),
     ("ekf", dict(), True),
     ("ukf", dict(offset_std=None), True),
-    ("ideal-gas-ivc", dict(), True),
+    ("ideal-gas-ivc", dict(offset_std=0.0), True),  # the synthetic trace is pegged exactly
 ])
 def test_estimators_recover_the_engine_mass(plant, method, opts, honest_se):
     """Every estimate within 6 % of the truth; where the standard error is honest, each
@@ -40,7 +40,7 @@ def test_estimators_recover_the_engine_mass(plant, method, opts, honest_se):
     p = _noisy(trace, 0.02e5, 4)
     res = estimate((trace.theta, p), spec, 3000.0, method=method, gas="constant",
                    residual_fraction=s.residual_fraction, **opts) if method != "ideal-gas-ivc" else \
-        estimate((trace.theta, p), spec, 3000.0, method=method, residual_fraction=s.residual_fraction)
+        estimate((trace.theta, p), spec, 3000.0, method=method, residual_fraction=s.residual_fraction, **opts)
     assert np.all(res.ok), res.status_counts()
     err = res.masses - s.trapped_mass
     se = res.standard_errors
