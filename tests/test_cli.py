@@ -86,3 +86,27 @@ def test_reproduce_command(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     matched = [r for r in s["rows"] if r["configuration"] == "matched"]
     assert len(matched) == 2 and all(abs(r["error_at_it_pct"]) < 1 for r in matched)
+
+
+def test_estimate_batch_resumes(tmp_path):
+    import math
+
+    from enclosed_mass import engine as E
+    from enclosed_mass.engine_file import load_engine
+
+    trace, _ = E.solve_operating_point(load_engine(), 3000.0, 6e5, resolution=math.radians(0.5))
+    folder = tmp_path / "bench"
+    folder.mkdir()
+    for i in range(2):
+        _long_csv(folder / f"run{i}.csv", trace, cycles=2, seed=i)
+    (folder / "broken.csv").write_text("crank_angle_deg,pressure_bar\n0,1\n")
+    out = tmp_path / "all.csv"
+    args = ["estimate", str(folder), "--speed", "3000", "--method", "ideal-gas-ivc", "--out", str(out), "--no-progress"]
+    assert main(args) == 0
+    rows = out.read_text().splitlines()
+    assert rows[0].startswith("file,cycle,mass_mg")
+    assert sum(",ok," in r for r in rows) == 4
+    assert sum("file_error" in r for r in rows) == 1
+    before = out.read_bytes()
+    assert main(args) == 0  # resumed: nothing left to do
+    assert out.read_bytes() == before

@@ -58,8 +58,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--plot", help="Fig. 2-like PNG (default: next to --out)")
 
     e = sub.add_parser("estimate", help="per-cycle enclosed mass of measured pressure files")
-    e.add_argument("trace", help="pressure file: long CSV (crank_angle_deg, pressure_bar[, cycle]), wide text, "
-                                 "indicating-system CSV or MATLAB .mat")
+    e.add_argument("inputs", nargs="+",
+                   help="pressure files, folders or globs: long CSV (crank_angle_deg, pressure_bar[, cycle]), wide "
+                        "text, indicating-system CSV, MATLAB .mat, ASAM MDF4. One file: results of that file; "
+                        "several, a folder or a glob: a resumable batch with a 'file' column")
     e.add_argument("--speed", type=float, required=True, help="engine speed [rpm]")
     _add_engine(e)
     e.add_argument("--method", default=None, help="estimator: mle (default), hgo, ekf, ukf, ideal-gas-ivc")
@@ -81,8 +83,17 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--temperature-std", type=float, default=15.0,
                    help="uncertainty of that temperature [K] (default 15); sets the prior of mle, ekf, ukf and "
                         "the standard error of ideal-gas-ivc")
+    e.add_argument("--channel", help="pressure channel or variable name (wildcards for MDF4)")
+    e.add_argument("--angle-offset", type=float, help="MDF4 time master: crank angle at t = 0 [deg]")
+    e.add_argument("--resolution", type=float, help="MDF4: resample to this crank-angle step [deg]")
+    e.add_argument("--workers", type=int, default=1, help="batch: parallel processes (default 1)")
+    e.add_argument("--scheduler", help="batch: dask://HOST:PORT runs the per-file tasks on a Dask cluster")
+    e.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
+                   help="batch: skip files already complete in --out (default on)")
+    e.add_argument("--chunk-cycles", type=int, default=10000, help="batch: cycles per estimator call")
+    e.add_argument("--no-progress", action="store_true", help="batch: no progress bar")
     e.add_argument("--out", required=True, help="result CSV: one row per cycle")
-    e.add_argument("--plot", help="PNG of the per-cycle masses with their error bars")
+    e.add_argument("--plot", help="PNG of the per-cycle masses with their error bars (one input file)")
 
     r = sub.add_parser("reproduce", help="reproduce the paper's Cases 1 and 2 with the high-gain observer")
     r.add_argument("--out", required=True, help="folder for figures (Figs. 1, 3-8), summary.json, summary.md")
@@ -156,13 +167,12 @@ def _cmd_calibrate(a) -> int:
     return 0
 
 
-def _cmd_estimate(a) -> int:
+def _estimate_setup(a):
+    """Engine (with --ivc/--ignition), method and estimator options of the estimate command."""
     import dataclasses
 
     from .engine_file import load_engine
-    from .estimators import DEFAULT_METHOD, estimate
-    from .io import read_pressure
-    from .results import write_estimates
+    from .estimators import DEFAULT_METHOD
 
     spec = load_engine(a.engine)
     if a.ivc is not None:
@@ -171,7 +181,6 @@ def _cmd_estimate(a) -> int:
     if a.ignition is not None:
         spec = spec.replace(combustion=dataclasses.replace(spec.combustion,
                                                            ignition=_angle(a.ignition, a.angle_convention)))
-    data = read_pressure(a.trace, format=a.format, convention=a.angle_convention, pressure_unit=a.pressure_unit)
     method = a.method or DEFAULT_METHOD
     options = {}
     if a.sigma is not None:
@@ -193,12 +202,29 @@ def _cmd_estimate(a) -> int:
         options["prior_temperature_std"] = a.temperature_std
         if a.temperature_ivc is not None:
             options["prior_temperature"] = a.temperature_ivc
+    read = dict(format=a.format, convention=a.angle_convention, pressure_unit=a.pressure_unit)
+    for key, val in (("channel", a.channel), ("angle_offset_deg", a.angle_offset), ("resolution_deg", a.resolution)):
+        if val is not None:
+            read[key] = val
+    return spec, method, options, read
+
+
+def _cmd_estimate(a) -> int:
+    spec, method, options, read = _estimate_setup(a)
+    single = len(a.inputs) == 1 and Path(a.inputs[0]).is_file()
+    if not single:
+        return _estimate_batch(a, spec, method, options, read)
+    from .estimators import estimate
+    from .io import read_pressure
+    from .results import write_estimates
+
+    data = read_pressure(a.inputs[0], speed_rpm=a.speed, **read)
     result = estimate(data, spec, a.speed, method=method, window=a.window, **options)
-    write_estimates(a.out, result, data.cycle_ids, source=str(a.trace))
+    write_estimates(a.out, result, data.cycle_ids, source=str(a.inputs[0]))
     if a.plot:
         from .plots import plot_estimates
 
-        plot_estimates(result, data.cycle_ids, a.plot, title=f"{a.trace}: {method}, {a.window} window")
+        plot_estimates(result, data.cycle_ids, a.plot, title=f"{a.inputs[0]}: {method}, {a.window} window")
     counts = {k: v for k, v in result.status_counts().items() if v}
     ok = result.ok
     if ok.any():
@@ -209,6 +235,22 @@ def _cmd_estimate(a) -> int:
     else:
         print(f"{data.n_cycles} cycles, {method}: no cycle gave an estimate; status {counts}")
     print(f"wrote {a.out}" + (f", {a.plot}" if a.plot else ""))
+    return 0
+
+
+def _estimate_batch(a, spec, method, options, read) -> int:
+    from .batch import run_batch
+
+    if a.plot:
+        raise ValueError("--plot takes exactly one input file")
+    s = run_batch(a.inputs, spec, a.speed, a.out, method=method, window=a.window, workers=a.workers,
+                  scheduler=a.scheduler, resume=a.resume, progress=not a.no_progress, read_options=read,
+                  estimate_options=options, chunk_cycles=a.chunk_cycles)
+    print(f"{s.files} files: {s.processed} processed, {s.skipped} already complete; {s.cycles} cycle rows, "
+          f"status {dict(s.status_counts)} in {s.elapsed:.1f} s")
+    for f, msg in s.file_errors:
+        print(f"  file_error {f}: {msg}")
+    print(f"wrote {s.out_path} (resume log {s.progress_path})")
     return 0
 
 
@@ -285,7 +327,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return _COMMANDS[args.command](args)
-    except (EngineFileError, EngineModelError, ValueError) as exc:
+    except (EngineFileError, EngineModelError, ValueError, RuntimeError, ConnectionError, OSError) as exc:
         print(f"enclosed-mass {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -446,6 +446,8 @@ def plot_study_map(study, path) -> Path:
     speeds = sorted({r["condition"]["speed_rpm"] for r in recs})
     loads = sorted({r["condition"]["imep"] for r in recs})
     names = [n for n in (next((r["metrics"] for r in recs if "metrics" in r), {}) or {})]
+    empty = [n for n in names if not any("metrics" in r and r["metrics"][n]["n_ok"] for r in recs)]
+    names = [n for n in names if n not in empty]
     fig, axes = plt.subplots(1, max(len(names), 1), figsize=(3.2 * max(len(names), 1), 3.6), constrained_layout=True,
                              squeeze=False)
     for ax, name in zip(axes[0], names):
@@ -463,7 +465,8 @@ def plot_study_map(study, path) -> Path:
         ax.set_xticks(range(len(speeds)), [f"{s:g}" for s in speeds], fontsize=7)
         ax.set_yticks(range(len(loads)), [f"{l * 1e-5:g}" for l in loads], fontsize=7)
         ax.set(title=name, xlabel="speed [rpm]", ylabel="IMEP [bar]")
-    fig.suptitle("RMSE [% of true mass] over the operating map (0.05 bar noise)")
+    fig.suptitle("RMSE [% of true mass] over the operating map (0.05 bar noise)"
+                 + (f"; no estimate anywhere: {', '.join(empty)}" if empty else ""))
     if names:
         fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="log10 RMSE [%]")
     path = Path(path)

@@ -9,7 +9,9 @@ expected. Formats, one module each:
 - ``"wide-text"`` (:mod:`.wide_text`): angle column then one column per cycle;
 - ``"indicating-csv"`` (:mod:`.indicating_csv`): tab/semicolon, units row, decimal comma;
 - ``"matlab"`` (:mod:`.matlab`): ``.mat`` files;
-- ``"mdf4"``: not implemented yet (needs the optional dependency asammdf).
+- ``"mdf4"`` (:mod:`.mdf4`): ASAM MDF ``.mf4``/``.mdf`` through the optional dependency
+  asammdf; angle or time master (time converted to angle with ``speed_rpm`` and
+  ``angle_offset_deg``).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from enclosed_mass.io.csv_long import read_csv_long, write_long_csv
 from enclosed_mass.io.detect import FORMATS, detect_format
 from enclosed_mass.io.indicating_csv import read_indicating_csv
 from enclosed_mass.io.matlab import read_matlab
+from enclosed_mass.io.mdf4 import read_mdf4
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 from enclosed_mass.io.wide_text import read_wide_text
 
@@ -36,6 +39,7 @@ __all__ = [
     "read_wide_text",
     "read_indicating_csv",
     "read_matlab",
+    "read_mdf4",
     "write_long_csv",
 ]
 
@@ -47,18 +51,8 @@ _READERS = {
     "wide-text": read_wide_text,
     "indicating-csv": read_indicating_csv,
     "matlab": read_matlab,
+    "mdf4": read_mdf4,
 }
-
-
-def _read_mdf4(path, **_):
-    source = str(path)
-    try:
-        import asammdf  # noqa: F401
-    except ImportError:
-        raise PressureFileError(
-            source, "format 'mdf4' needs the optional dependency asammdf (pip install asammdf)"
-        ) from None
-    raise PressureFileError(source, "format 'mdf4' is not implemented yet; export to CSV or .mat")
 
 
 def read_pressure(
@@ -87,14 +81,15 @@ def read_pressure(
         (csv-long header, indicating-csv units row, matlab variable suffix), else bar.
         An explicit unit that contradicts the file is an error.
     channel : str, optional
-        Pressure column/variable name (csv-long, indicating-csv, matlab); an error for
-        wide-text, which has no names.
+        Pressure column/variable/channel name (csv-long, indicating-csv, matlab, mdf4;
+        mdf4 also takes a wildcard pattern); an error for wide-text, which has no names.
     speed_rpm : float, optional [rpm]
-        Engine speed, for time-based sources (mdf4, not implemented yet); the
-        angle-based formats do not need it. Checked to be positive if given.
+        Engine speed, for time-based sources (mdf4 with a time master, where it is
+        required); the angle-based formats do not need it. Checked to be positive if given.
     **options
-        Format-specific options, e.g. ``repeated_first_row`` (wide-text) or
-        ``angle_variable`` (matlab).
+        Format-specific options, e.g. ``repeated_first_row`` (wide-text),
+        ``angle_variable`` (matlab), ``angle_offset_deg``, ``resolution_deg``, ``group``
+        (mdf4, see :func:`read_mdf4`).
 
     Returns
     -------
@@ -125,11 +120,11 @@ def read_pressure(
         raise PressureFileError(
             source, f"unknown format {fmt!r}; expected one of {', '.join(FORMATS)}"
         )
-    if fmt == "mdf4":
-        return _read_mdf4(path)
     reader = _READERS[fmt]
     accepted = set(inspect.signature(reader).parameters) - {"path"}
     kwargs = dict(convention=convention, pressure_unit=pressure_unit, **options)
+    if "speed_rpm" in accepted:
+        kwargs["speed_rpm"] = None if speed_rpm is None else float(speed_rpm)
     if channel is not None:
         kwargs["channel"] = channel
     unknown = sorted(set(kwargs) - accepted)

@@ -13,7 +13,13 @@ FORMATS = ("csv-long", "wide-text", "indicating-csv", "matlab", "mdf4")
 
 _SNIFF_BYTES = 1 << 20
 _EXTENSIONS = {".mat": "matlab", ".mf4": "mdf4", ".mdf": "mdf4"}
-_MAGIC = ((b"MATLAB", "matlab"), (b"\x89HDF", "matlab"), (b"MDF     ", "mdf4"))
+# "UnFinMF " starts an MDF4 file its logger did not finalise (asammdf reads it)
+_MAGIC = (
+    (b"MATLAB", "matlab"),
+    (b"\x89HDF", "matlab"),
+    (b"MDF     ", "mdf4"),
+    (b"UnFinMF ", "mdf4"),
+)
 
 
 def _is_number(token: str) -> bool:
@@ -28,10 +34,11 @@ def detect_format(path) -> str:
     """Guess the format of a pressure file; pass ``format=`` to skip this.
 
     Rules, in order: extension ``.mat`` -> ``"matlab"``, ``.mf4``/``.mdf`` ->
-    ``"mdf4"``; MATLAB/HDF5/MDF magic bytes; then the first non-blank line not starting
-    with ``#``: all numbers separated by whitespace -> ``"wide-text"``; contains
-    ``crank_angle_deg`` and a comma -> ``"csv-long"``; contains a tab or semicolon ->
-    ``"indicating-csv"``. The angle convention is never detected.
+    ``"mdf4"``; MATLAB/HDF5/MDF (also unfinalised ``UnFinMF``) magic bytes; then the
+    first non-blank line not starting with ``#``: all numbers separated by whitespace
+    -> ``"wide-text"``; contains ``crank_angle_deg`` and a comma -> ``"csv-long"``;
+    contains a tab or semicolon -> ``"indicating-csv"``. The angle convention is never
+    detected.
 
     Parameters
     ----------

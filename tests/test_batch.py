@@ -1,0 +1,234 @@
+"""Batch runs: incremental CSV, resume, bad files, determinism across workers and Dask."""
+
+from __future__ import annotations
+
+import csv
+import os
+import sys
+
+import numpy as np
+import pytest
+
+from enclosed_mass.batch import BATCH_COLUMNS, expand_inputs, run_batch
+from enclosed_mass.engine_file import load_engine
+from enclosed_mass.estimators import estimate
+from enclosed_mass.io import PressureData, read_pressure, write_long_csv
+from enclosed_mass.reduced_model import simulate_reduced
+from enclosed_mass.results import estimate_rows
+
+SPEC = load_engine("paper-si-1.2")
+G, HT, GAS = SPEC.geometry, SPEC.heat_transfer, SPEC.gas
+IVC, EVO = SPEC.valves.intake.closes, SPEC.valves.exhaust.opens
+N = 2000.0
+RES = 0.5  # [deg]
+
+
+@pytest.fixture(scope="module")
+def base_cycle():
+    th = np.radians(-360.0 + RES * np.arange(int(720 / RES)))
+    closed = (th >= IVC - 1e-12) & (th <= EVO + 1e-12)
+    sol = simulate_reduced(th[closed], 1.0e5, 330.0, G, N, GAS.r, GAS.cv, HT.k1, HT.k0,
+                           HT.wall_temperature)
+    p = np.full(th.size, 1.0e5)
+    p[closed] = sol.pressure
+    return th, p
+
+
+def write_cycles(path, th, p, scales, bad=()):
+    P = np.outer(scales, p)
+    for c in bad:
+        P[c, np.argmin(np.abs(th - IVC)) + 3] = -1.0e3  # non-physical sample in the window
+    write_long_csv(path, PressureData(th, P, np.arange(1, len(scales) + 1)))
+    return path
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory, base_cycle):
+    """Folder with four files: good, one bad cycle, unreadable, good (sorted a..d)."""
+    th, p = base_cycle
+    d = tmp_path_factory.mktemp("bench")
+    write_cycles(d / "a.csv", th, p, [1.0, 1.02, 0.98])
+    write_cycles(d / "b.csv", th, p, [1.01, 0.99], bad=[1])
+    (d / "c.csv").write_text("crank_angle_deg,pressure_bar\n0,1\nnot,a number\n")
+    write_cycles(d / "d.csv", th, p, [0.97, 1.03, 1.0, 1.01])
+    (d / "notes.md").write_text("# not a pressure file\n")  # skipped in folders
+    return d
+
+
+def read_rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def run(inputs, out, **kw):
+    kw.setdefault("method", "hgo")
+    kw.setdefault("progress", False)
+    return run_batch(inputs, SPEC, N, out, **kw)
+
+
+@pytest.fixture(scope="module")
+def serial(inputs, tmp_path_factory):
+    out = tmp_path_factory.mktemp("serial") / "out.csv"
+    summary = run(inputs, out)
+    return out, summary
+
+
+# ----------------------------------------------------------------------------- content
+def test_rows_statuses_and_file_errors(inputs, serial):
+    out, s = serial
+    rows = read_rows(out)
+    assert tuple(rows[0].keys()) == BATCH_COLUMNS
+    files = [os.path.basename(r["file"]) for r in rows]
+    assert files == ["a.csv"] * 3 + ["b.csv"] * 2 + ["c.csv"] + ["d.csv"] * 4
+    assert [r["cycle"] for r in rows] == ["1", "2", "3", "1", "2", "", "1", "2", "3", "4"]
+    by = {(os.path.basename(r["file"]), r["cycle"]): r for r in rows}
+    assert by[("b.csv", "2")]["status"] == "bad_input" and by[("b.csv", "2")]["mass_mg"] == "nan"
+    err = by[("c.csv", "")]
+    assert err["status"] == "file_error" and err["method"] == "hgo"
+    assert "c.csv" in err["message"] and "row 3" in err["message"]
+    ok = [r for r in rows if r["status"] == "ok"]
+    assert len(ok) == 8 and all(r["message"] == "" for r in ok)
+    assert s.files == 4 and s.processed == 4 and s.skipped == 0
+    assert s.cycles == 9 and s.status_counts == {"ok": 8, "bad_input": 1}
+    assert [os.path.basename(f) for f, _ in s.file_errors] == ["c.csv"]
+    assert s.progress_path.exists()
+
+
+def test_rows_equal_the_single_file_estimate(inputs, serial):
+    out, _ = serial
+    data = read_pressure(inputs / "d.csv")
+    ref = estimate_rows(estimate(data, SPEC, N, method="hgo"), data.cycle_ids)
+    got = [r for r in read_rows(out) if r["file"].endswith("d.csv")]
+    for g, r in zip(got, ref):
+        assert {k: g[k] for k in r} == {k: str(v) for k, v in r.items()}
+    assert float(got[0]["mass_mg"]) > 100  # a real mass, mg
+
+
+def test_chunked_equals_unchunked(inputs, serial, tmp_path):
+    out, _ = serial
+    chunked = tmp_path / "chunked.csv"
+    run(inputs, chunked, chunk_cycles=1)
+    assert chunked.read_bytes() == out.read_bytes()
+
+
+# ----------------------------------------------------------------------------- resume
+def test_interrupted_run_resumes_to_identical_bytes(inputs, serial, tmp_path):
+    out, _ = serial
+    part = tmp_path / "part.csv"
+    files = expand_inputs(inputs)
+    s1 = run(files[:2], part)  # "interrupted" after two files
+    assert s1.processed == 2
+    with open(part, "ab") as f:  # and half-way through writing the third block
+        f.write(b"/x/c.csv,1,12.3,nan")
+    with open(s1.progress_path, "a") as f:  # with a cut progress line
+        f.write('{"kind": "file", "fi')
+    s2 = run(inputs, part)
+    assert (s2.skipped, s2.processed) == (2, 2)
+    assert part.read_bytes() == out.read_bytes()
+    s3 = run(inputs, part)  # complete: nothing to do
+    assert (s3.skipped, s3.processed) == (4, 0)
+    assert part.read_bytes() == out.read_bytes()
+
+
+def test_changed_file_is_rerun_and_its_old_rows_dropped(inputs, base_cycle, tmp_path):
+    th, p = base_cycle
+    src = tmp_path / "in"
+    src.mkdir()
+    for name in ("a.csv", "d.csv"):
+        (src / name).write_bytes((inputs / name).read_bytes())
+    out = tmp_path / "o.csv"
+    run(src, out)
+    write_cycles(src / "a.csv", th, p, [1.0])  # now one cycle
+    os.utime(src / "a.csv", ns=(1, 10**18))  # a different mtime whatever the clock
+    s = run(src, out)
+    assert (s.skipped, s.processed) == (1, 1)
+    rows = read_rows(out)
+    assert [os.path.basename(r["file"]) for r in rows] == ["d.csv"] * 4 + ["a.csv"]
+
+
+def test_resume_refuses_other_settings_and_foreign_output(inputs, serial, tmp_path):
+    out, _ = serial
+    with pytest.raises(ValueError, match="other settings.*method"):
+        run(inputs, out, method="ideal-gas-ivc")
+    foreign = tmp_path / "foreign.csv"
+    foreign.write_text("x,y\n1,2\n")
+    with pytest.raises(ValueError, match="no progress file"):
+        run(inputs, foreign)
+    s = run(inputs / "a.csv", foreign, resume=False)  # overwrite on request
+    assert s.processed == 1 and len(read_rows(foreign)) == 3
+
+
+# ----------------------------------------------------------------------------- parallel
+def test_process_pool_gives_identical_bytes(inputs, serial, tmp_path):
+    out, _ = serial
+    par = tmp_path / "par.csv"
+    s = run(inputs, par, workers=2)
+    assert s.processed == 4
+    assert par.read_bytes() == out.read_bytes()
+
+
+def test_dask_local_cluster_gives_identical_bytes(inputs, serial, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    out, _ = serial
+    # loopback only; in-process workers (threads) speaking TCP like a remote cluster
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  protocol="tcp://", host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        addr = cluster.scheduler_address
+        assert addr.startswith("tcp://127.0.0.1:")
+        res = tmp_path / "dask.csv"
+        s = run(inputs, res, scheduler="dask://" + addr[len("tcp://"):])
+    assert s.processed == 4
+    assert res.read_bytes() == out.read_bytes()
+
+
+def test_dask_missing_is_a_clear_error(inputs, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import fails
+    with pytest.raises(RuntimeError, match=r"dask\[distributed\]"):
+        run(inputs, tmp_path / "x.csv", scheduler="dask://127.0.0.1:1")
+    with pytest.raises(ValueError, match="dask://HOST:PORT"):
+        run(inputs, tmp_path / "y.csv", scheduler="spark://x")
+
+
+# ----------------------------------------------------------------------------- inputs, args
+def test_expand_inputs_folders_globs_and_duplicates(inputs, tmp_path):
+    names = lambda fs: [os.path.basename(f) for f in fs]  # noqa: E731
+    assert names(expand_inputs(inputs)) == ["a.csv", "b.csv", "c.csv", "d.csv"]
+    assert names(expand_inputs([str(inputs / "d.csv"), str(inputs / "*.csv")])) == [
+        "d.csv", "a.csv", "b.csv", "c.csv"]
+    assert names(expand_inputs(inputs, exclude=[inputs / "b.csv"])) == ["a.csv", "c.csv", "d.csv"]
+    assert names(expand_inputs([inputs / "missing.csv"])) == ["missing.csv"]  # -> file_error
+    with pytest.raises(ValueError, match="matches no file"):
+        expand_inputs(str(inputs / "*.mf4"))
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="holds no pressure file"):
+        expand_inputs(tmp_path / "empty")
+    with pytest.raises(ValueError, match="no inputs"):
+        expand_inputs([])
+
+
+def test_missing_named_file_and_bad_arguments(tmp_path):
+    out = tmp_path / "m.csv"
+    s = run([tmp_path / "nope.csv"], out)
+    (row,) = read_rows(out)
+    assert row["status"] == "file_error" and "file not found" in row["message"]
+    assert s.cycles == 0 and len(s.file_errors) == 1
+    for kw, match in [(dict(method="magic"), "unknown method"), (dict(workers=0), "workers"),
+                      (dict(chunk_cycles=0), "chunk_cycles")]:
+        with pytest.raises(ValueError, match=match):
+            run([tmp_path / "nope.csv"], tmp_path / "z.csv", **kw)
+
+
+def test_estimator_rejecting_a_file_is_a_file_error(inputs, tmp_path):
+    out = tmp_path / "w.csv"
+    run(inputs / "a.csv", out, window=(-3.0, -2.99))  # a window of 1 sample
+    (row,) = read_rows(out)
+    assert row["status"] == "file_error" and row["message"].startswith("estimate:")
+
+
+def test_progress_bar_writes_to_stderr(inputs, tmp_path, capsys):
+    run(inputs / "a.csv", tmp_path / "p.csv", progress=True, method="ideal-gas-ivc")
+    err = capsys.readouterr().err
+    assert "1/1" in err
+    rows = read_rows(tmp_path / "p.csv")
+    assert len(rows) == 3 and all(r["method"].startswith("ideal-gas") for r in rows)
