@@ -114,8 +114,12 @@ QUICK_CONFIGURATIONS = ("ideal-gas-ivc", "hgo", "hgo-lam1e3", "ekf", "mle-state-
 
 
 def default_data_dir() -> Path:
-    """``<repo>/../shared/data/yanmar-l100v`` (may not exist)."""
-    return Path(__file__).resolve().parents[2].parent / "shared" / "data" / "yanmar-l100v"
+    """The measured Yanmar data beside the project: ``../shared/data/yanmar-l100v`` from the
+    working directory (the project root), else from this source checkout; the first that
+    exists, or the working-directory one (which may not exist)."""
+    rel = Path("shared") / "data" / "yanmar-l100v"
+    candidates = [Path.cwd().resolve().parent / rel, Path(__file__).resolve().parents[2].parent / rel]
+    return next((c for c in candidates if c.is_dir()), candidates[0])
 
 
 def airflow_reference(spec=None, *, compression_ratio=None) -> dict:

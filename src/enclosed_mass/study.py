@@ -533,18 +533,6 @@ def _jsonable(x):
     return x
 
 
-def default_data_dir():
-    """The measured Yanmar data beside the project (``../shared/data/yanmar-l100v`` from the
-    working directory or from a source checkout), or None when absent."""
-    from pathlib import Path
-
-    rel = Path("shared") / "data" / "yanmar-l100v"
-    for base in (Path.cwd().parent, Path(__file__).resolve().parents[2].parent):
-        if (base / rel).is_dir():
-            return base / rel
-    return None
-
-
 def write_report(out_dir, *, quick: bool = False, workers: int = 2, progress: bool = True,
                  data_dir=None) -> dict:
     """Run the study (and the real-data section when the data is there); write the report.
@@ -566,11 +554,11 @@ def write_report(out_dir, *, quick: bool = False, workers: int = 2, progress: bo
     study = run_study(quick, workers=workers, progress=progress)
     real, real_md = None, None
     try:
-        from .realdata import real_data_markdown, real_data_study
+        from .realdata import default_data_dir, real_data_markdown, real_data_study
 
         if data_dir is None:
             data_dir = default_data_dir()
-        if data_dir is not None and Path(data_dir).is_dir():
+        if Path(data_dir).is_dir():
             real = real_data_study(data_dir, quick=quick, progress=progress)
             real_md = real_data_markdown(real)
         else:
