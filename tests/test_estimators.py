@@ -102,3 +102,18 @@ def test_result_csv(plant, tmp_path):
     lines = path.read_text().splitlines()
     assert lines[0] == "cycle,mass_mg,standard_error_mg,temperature_ivc_K,settled_deg,status,method"
     assert lines[1].startswith("7,") and lines[1].endswith(",ok,ideal-gas-ivc")
+
+
+def test_mle_mass_prior_pulls_and_shrinks(plant):
+    spec, trace, s = plant
+    p = _noisy(trace, 0.05e5, 2)
+    kw = dict(method="mle", unknowns="offset+heat", gas="constant", prior_temperature_std=None)
+    free = estimate((trace.theta, p), spec, 3000.0, **kw)
+    tight = estimate((trace.theta, p), spec, 3000.0, prior_mass=s.trapped_mass, prior_mass_std=0.01 * s.trapped_mass,
+                     **kw)
+    assert np.all(tight.standard_errors < 0.0101 * s.trapped_mass)
+    # without any prior the compression trace barely identifies the mass (or the fit fails)
+    assert np.all(tight.standard_errors[free.ok] < free.standard_errors[free.ok])
+    assert np.all(np.abs(tight.masses / s.trapped_mass - 1) < 0.04)
+    with pytest.raises(ValueError, match="prior_mass"):
+        estimate((trace.theta, p), spec, 3000.0, method="mle", prior_mass=1e-4)

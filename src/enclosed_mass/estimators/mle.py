@@ -57,7 +57,7 @@ _BOUNDS = {
 
 def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, names, sigma: float, *,
               prior_temperature: float | None = None, prior_temperature_std: float | None = None,
-              max_nfev: int = 200):
+              prior_mass: float | None = None, prior_mass_std: float | None = None, max_nfev: int = 200):
     """Least-squares fit of one cycle; returns (parameters, covariance, scipy result).
 
     Parameters
@@ -68,6 +68,7 @@ def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, 
     names : sequence of str, unknowns (first two: mass, temperature_ivc)
     sigma : float [Pa]
     prior_temperature, prior_temperature_std : float [K], optional Gaussian prior
+    prior_mass, prior_mass_std : float [kg], optional Gaussian prior on the mass
     max_nfev : int
 
     Returns
@@ -81,6 +82,7 @@ def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, 
     hi = np.array([_BOUNDS[n][1] for n in names]) / scale
     u0 = np.clip(x0 / scale, lo + 1e-9, hi - 1e-9)
     use_prior = prior_temperature is not None and prior_temperature_std is not None
+    use_mass_prior = prior_mass is not None and prior_mass_std is not None
     it = names.index("temperature_ivc")
 
     def residuals(u):
@@ -89,6 +91,8 @@ def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, 
         r = np.where(np.isfinite(r), r, 1e6)
         if use_prior:
             r = np.append(r, (u[it] * scale[it] - prior_temperature) / prior_temperature_std)
+        if use_mass_prior:
+            r = np.append(r, (u[0] * scale[0] - prior_mass) / prior_mass_std)
         return r
 
     res = least_squares(residuals, u0, bounds=(lo, hi), x_scale=1.0, method="trf", max_nfev=max_nfev,
@@ -107,6 +111,7 @@ def _typical(name):
 
 def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, window="compression", unknowns=None,
                  gas: str | None = None, sigma=None, prior_temperature=None, prior_temperature_std: float | None = 15.0,
+                 prior_mass: float | None = None, prior_mass_std: float | None = None,
                  residual_fraction: float = 0.05, heat_release=None, decimate: int = 1,
                  max_nfev: int = 200) -> EstimateResult:
     """Per-cycle maximum-likelihood trapped mass with a standard error from the Fisher information.
@@ -125,6 +130,8 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, wind
     sigma : float [Pa], optional; estimated per cycle from the data if None
     prior_temperature : float [K], optional, default the ideal-gas IVC temperature
     prior_temperature_std : float [K] or None, None disables the prior
+    prior_mass, prior_mass_std : float [kg], optional Gaussian prior on the mass (e.g. from
+        an air-flow meter); both or neither
     residual_fraction : float [-], assumed residual gas fraction of the model
     heat_release : float [J], optional, initial (or fixed) total heat release
     decimate : int, use every n-th sample (faster; the bound grows by about sqrt(n))
@@ -135,6 +142,8 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, wind
     EstimateResult (method ``"mle"``); diagnostics per cycle hold every fitted parameter,
     its standard error, the residual RMS [Pa], sigma [Pa], and ``at_bound``.
     """
+    if (prior_mass is None) != (prior_mass_std is None):
+        raise ValueError("give both prior_mass [kg] and prior_mass_std [kg], or neither")
     theta = np.asarray(theta, dtype=float)
     dth = uniform_step(theta)
     p = as_cycles(pressure_2d, theta.size)
@@ -168,7 +177,8 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, wind
                                 duration=cb.duration, wiebe_m=cb.wiebe_m)
         try:
             fit, cov, res = fit_cycle(model, seg, start, names, s, prior_temperature=t_prior,
-                                      prior_temperature_std=prior_temperature_std, max_nfev=max_nfev)
+                                      prior_temperature_std=prior_temperature_std, prior_mass=prior_mass,
+                                      prior_mass_std=prior_mass_std, max_nfev=max_nfev)
         except (ValueError, np.linalg.LinAlgError) as exc:
             cycles.append(CycleEstimate(math.nan, math.nan, "diverged", math.nan, math.nan, window_rad, "mle",
                                         {"reason": str(exc)}))
@@ -190,5 +200,6 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, wind
             cycles.append(CycleEstimate(math.nan, math.nan, "diverged", math.nan, math.nan, window_rad, "mle", diag))
     return EstimateResult(tuple(cycles), "mle",
                           {"window": name, "unknowns": names, "gas": model.gas, "prior_temperature": t_prior,
-                           "prior_temperature_std": prior_temperature_std, "residual_fraction": residual_fraction,
+                           "prior_temperature_std": prior_temperature_std, "prior_mass": prior_mass,
+                           "prior_mass_std": prior_mass_std, "residual_fraction": residual_fraction,
                            "decimate": int(decimate)})
