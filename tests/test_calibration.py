@@ -20,3 +20,15 @@ def test_unreachable_points_are_skipped_not_fatal(paper_engine):
     cal = calibrate_reduced_wall_loss(paper_engine, speeds=(3000.0,), loads=(6e5, 80e5), progress=False)
     assert len(cal.points) == 1
     assert len(cal.skipped) == 1 and "outside the reachable range" in cal.skipped[0][2]
+
+
+def test_compression_phase_fit_is_physical(paper_engine):
+    closed = calibrate_reduced_wall_loss(paper_engine, speeds=(2000.0, 4000.0), loads=(6e5,), progress=False)
+    comp = calibrate_reduced_wall_loss(paper_engine, speeds=(2000.0, 4000.0), loads=(6e5,), phase="compression",
+                                       progress=False)
+    assert comp.phase == "compression" and closed.phase == "closed"
+    # fitted on compression only, the law has (nearly) no loss at the wall temperature
+    assert 0.8 < comp.k0 / comp.k1 < 1.2
+    assert comp.max_error < 0.15
+    with pytest.raises(ValueError, match="phase"):
+        calibrate_reduced_wall_loss(paper_engine, speeds=(2000.0,), loads=(6e5,), phase="exhaust", progress=False)

@@ -20,7 +20,8 @@ from .engine import EngineModelError, solve_operating_point
 from .engine_file import EngineSpec
 from .heat_transfer import ReducedWallLossFit, fit_reduced_wall_loss, reduced_wall_heat_loss
 
-__all__ = ["CalibrationPoint", "Calibration", "calibrate_reduced_wall_loss", "DEFAULT_SPEEDS", "DEFAULT_LOADS"]
+__all__ = ["CalibrationPoint", "Calibration", "calibrate_reduced_wall_loss", "DEFAULT_SPEEDS", "DEFAULT_LOADS",
+           "PHASES"]
 
 DEFAULT_SPEEDS = (1000.0, 2000.0, 3000.0, 4000.0, 5000.0)  # [rpm]
 DEFAULT_LOADS = (2e5, 6e5, 10e5)  # [Pa] net IMEP
@@ -58,6 +59,7 @@ class Calibration:
     points : tuple of CalibrationPoint
     skipped : tuple of (speed_rpm, imep, reason)
     spec : EngineSpec, the input engine with the fitted k1, k0
+    phase : str, the samples fitted ("closed" or "compression")
     """
 
     k1: float
@@ -65,6 +67,7 @@ class Calibration:
     points: tuple
     skipped: tuple
     spec: EngineSpec
+    phase: str = "closed"
 
     @property
     def max_error(self) -> float:
@@ -72,8 +75,11 @@ class Calibration:
         return max(p.error for p in self.points)
 
 
+PHASES = ("closed", "compression")
+
+
 def calibrate_reduced_wall_loss(spec: EngineSpec, speeds=DEFAULT_SPEEDS, loads=DEFAULT_LOADS, *,
-                                gas: str | None = None, progress: bool = True) -> Calibration:
+                                gas: str | None = None, phase: str = "closed", progress: bool = True) -> Calibration:
     """Fit k1, k0 of the reduced law against Woschni over an operating grid.
 
     Parameters
@@ -82,6 +88,11 @@ def calibrate_reduced_wall_loss(spec: EngineSpec, speeds=DEFAULT_SPEEDS, loads=D
     speeds : sequence of float [rpm]
     loads : sequence of float [Pa], net IMEP targets
     gas : {"constant", "variable"}, optional, default the engine file's
+    phase : {"closed", "compression"}
+        Samples fitted: the closed-valve phase IVC..EVO (the paper's Fig. 2, dominated by
+        combustion) or the compression IVC..ignition only, where a compression-window
+        observer uses the law (its fit keeps k0/k1 near 1, i.e. no loss at the wall
+        temperature; the closed-phase fit does not).
     progress : bool, show a progress bar
 
     Returns
@@ -97,6 +108,8 @@ def calibrate_reduced_wall_loss(spec: EngineSpec, speeds=DEFAULT_SPEEDS, loads=D
     ----------
     Paper eqs. (7)-(8) and Fig. 2.
     """
+    if phase not in PHASES:
+        raise ValueError(f"phase = {phase!r}; accepted {PHASES}")
     raw, skipped = [], []
     grid = [(n, l) for n in speeds for l in loads]
     for n, load in tqdm(grid, desc="calibrating k1, k0", disable=not progress, unit="point"):
@@ -106,7 +119,8 @@ def calibrate_reduced_wall_loss(spec: EngineSpec, speeds=DEFAULT_SPEEDS, loads=D
         except EngineModelError as exc:
             skipped.append((n, load, str(exc)))
             continue
-        sel = (trace.theta > summary.ivc) & (trace.theta < summary.evo)
+        end = summary.evo if phase == "closed" else summary.ignition
+        sel = (trace.theta > summary.ivc) & (trace.theta < end)
         g = spec.geometry
         area = geo.wall_area(trace.theta[sel], g.bore, g.stroke, g.rod, g.compression_ratio)
         raw.append(dict(speed=n, imep=load, theta=trace.theta[sel], area=area, pressure=trace.pressure[sel],
@@ -125,4 +139,4 @@ def calibrate_reduced_wall_loss(spec: EngineSpec, speeds=DEFAULT_SPEEDS, loads=D
         for r, e in zip(raw, fit.errors)
     )
     new_spec = spec.replace(heat_transfer=replace(spec.heat_transfer, k1=fit.k1, k0=fit.k0))
-    return Calibration(k1=fit.k1, k0=fit.k0, points=points, skipped=tuple(skipped), spec=new_spec)
+    return Calibration(k1=fit.k1, k0=fit.k0, points=points, skipped=tuple(skipped), spec=new_spec, phase=phase)

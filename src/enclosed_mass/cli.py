@@ -54,6 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--speeds", type=float, nargs="+", help="speeds [rpm] (default 1000..5000 step 1000)")
     c.add_argument("--loads", type=float, nargs="+", help="net IMEP targets [bar] (default 2 6 10)")
     c.add_argument("--gas", choices=("constant", "variable"))
+    c.add_argument("--phase", choices=("closed", "compression"), default="closed",
+                   help="samples fitted: closed IVC..EVO (the paper's Fig. 2, default) or compression IVC..ignition "
+                        "(better for a compression-window observer)")
     c.add_argument("--out", required=True, help="engine file (TOML) to write with the fitted k1, k0")
     c.add_argument("--plot", help="Fig. 2-like PNG (default: next to --out)")
 
@@ -150,9 +153,10 @@ def _cmd_calibrate(a) -> int:
     spec = load_engine(a.engine)
     speeds = a.speeds or DEFAULT_SPEEDS
     loads = [x * 1e5 for x in a.loads] if a.loads else DEFAULT_LOADS
-    cal = calibrate_reduced_wall_loss(spec, speeds, loads, gas=a.gas)
-    header = (f"Calibrated by 'enclosed-mass calibrate' from {spec.name}: k1, k0 fitted against Woschni over\n"
-              f"speeds {list(speeds)} rpm x net IMEP {[x * 1e-5 for x in loads]} bar; "
+    cal = calibrate_reduced_wall_loss(spec, speeds, loads, gas=a.gas, phase=a.phase)
+    header = (f"Calibrated by 'enclosed-mass calibrate' from {spec.name}: k1, k0 fitted against Woschni over the\n"
+              f"{a.phase} phase of "
+              f"speeds {list(speeds)} rpm x net IMEP {[round(x * 1e-5, 6) for x in loads]} bar; "
               f"max Fig. 2b error {100 * cal.max_error:.1f} %")
     out = write_engine(cal.spec, a.out, header=header)
     plot = Path(a.plot) if a.plot else out.with_suffix(".png")

@@ -93,7 +93,7 @@ def plot_calibration(calibration, path) -> Path:
         lab = f"{p.speed_rpm:g} rpm, {p.imep * 1e-5:g} bar"
         ax1.plot(deg, p.q_woschni * 1e-3, color=color, label=f"Woschni, {lab}")
         ax1.plot(deg, p.q_reduced * 1e-3, color=color, ls="--", label=f"reduced (eq. 8), {lab}")
-    ax1.set(xlabel="crank angle [deg]", ylabel="wall loss [kW]", title="(a) wall losses, closed phase")
+    ax1.set(xlabel="crank angle [deg]", ylabel="wall loss [kW]", title=f"(a) wall losses, {calibration.phase} phase")
     ax1.legend(fontsize=7)
     ax1.grid(alpha=0.3)
     speeds = sorted({p.speed_rpm for p in pts})
