@@ -3,13 +3,14 @@
 Prints
 
 (a) observer samples/s per core (one sample = one RK4 step of one cycle): the numba
-    kernel (``kernels.observe_batch_rk4``, 1 thread) against the plain vectorised-numpy
-    version of ``bench_observer.py``, their ratio, and the 2-thread speed-up
-    (``numba.set_num_threads(1)`` vs 2). Targets: >= 5e7 samples/s per core, >= 1.8x on 2
-    cores. Also a *profile* of what limits the kernel: the same RK4 with 8 cycles
-    interleaved in lock-step (independent dependency chains) as a prototype -- if it is
-    much faster, the kernel is bound by the latency of its serial chain of divisions and
-    multiply-adds, not by the arithmetic or memory;
+    kernel (``kernels.observe_batch_rk4``: 8 cycles per lane group in lock-step, SIMD
+    across the lanes, lane groups over the threads) on 1 thread, against the previous
+    production path (one cycle per row, ``kernels.observe_cycle_rk4`` in a ``prange``; its
+    serial chain of divisions and multiply-adds makes it latency bound) and the plain
+    vectorised-numpy version of ``bench_observer.py``; the 2-thread speed-up
+    (``numba.set_num_threads(1)`` vs 2) next to what a trivially parallel loop gets on the
+    machine at that moment. Targets: >= 5e7 samples/s per core, >= 1.8x on 2 cores. The
+    flag-free lock-step prototype that motivated the lane kernel is kept for reference;
 (b) ``--cycles`` (default 1e6) synthetic cycles estimated chunked by the observer through
     :func:`enclosed_mass.batch.estimate_chunks` (``chunk_cycles`` per call, rows written to
     a CSV), with the peak resident memory (``ru_maxrss``; target < 1 GB);
@@ -39,6 +40,7 @@ from numba import njit, prange
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_observer as bo  # noqa: E402
 
+from enclosed_mass import kernels  # noqa: E402
 from enclosed_mass.batch import estimate_chunks  # noqa: E402
 from enclosed_mass.engine_file import load_engine  # noqa: E402
 from enclosed_mass.estimators.streaming import StreamingObserver  # noqa: E402
@@ -47,7 +49,25 @@ from enclosed_mass.reduced_model import simulate_reduced  # noqa: E402
 LANES = 8
 
 
-# ----------------------------------------------------------------- (a) profile prototype
+# ----------------------------------------------------------------- (a) reference kernels
+@njit(cache=True, parallel=True)
+def row_by_row_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1, l2,
+                   z10, z20, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag):
+    """The previous ``observe_batch_rk4``: the single-cycle kernel row by row (before)."""
+    for c in prange(y.shape[0]):
+        kernels.observe_cycle_rk4(y[c], q[c], alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h,
+                                  l1, l2, z10[c], z20[c], cubic, t_min, t_max, t_div,
+                                  out_z1[c], out_z2[c], out_flag[c])
+
+
+def run_row_by_row(Y, cg, cm, h, z10, z20):
+    out = [np.empty_like(Y), np.empty_like(Y), np.empty(Y.shape, np.int8)]
+    row_by_row_rk4(Y, np.zeros((Y.shape[0], 0)), cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2,
+                   cm.a2, cg.a4k1, h, bo.LAM * math.sqrt(2), bo.LAM**2, z10, z20, True, 150.0,
+                   4000.0, 1e5, *out)
+    return out
+
+
 @njit(cache=True, parallel=True)
 def lockstep_rk4(Y, alpha, alpha_m, beta, beta_m, h, l1, l2, z10, z20, out_z1, out_z2):
     """Prototype only (not a replacement): the kernel's RK4 (cubic half steps, no heat
@@ -136,28 +156,37 @@ def part_a():
           f"{n} samples/cycle, 1000 cycles")
     numba.set_num_threads(1)
     r1, t1 = bo.rate(bo.run_numba, many, repeat=7)
+    rr1, tr1 = bo.rate(run_row_by_row, many, repeat=7)
     rl1, _ = bo.rate(run_lockstep, many, repeat=7)
     numba.set_num_threads(min(2, n_threads))
-    r2, t2 = bo.rate(bo.run_numba, many, repeat=7)
-    rl2, _ = bo.rate(run_lockstep, many, repeat=7)
     spin = machine_speedup() if n_threads >= 2 else 1.0
+    numba.set_num_threads(min(2, n_threads))
+    r2, t2 = bo.rate(bo.run_numba, many, repeat=7)
+    rr2, _ = bo.rate(run_row_by_row, many, repeat=7)
+    rl2, _ = bo.rate(run_lockstep, many, repeat=7)
     numba.set_num_threads(n_threads)
+    load = os.getloadavg()[0]
     rnp, tnp = bo.rate(bo.run_numpy, many, repeat=2)
     z_nb = bo.run_numba(*many)[1]
     z_np = bo.run_numpy(*many)[1]
     z_ls = run_lockstep(*many)[1]
+    o_new, o_old = bo.run_numba(*many), run_row_by_row(*many)
+    same = all(np.array_equal(a, b, equal_nan=True) for a, b in zip(o_new, o_old))
     print(f"    numba kernel, 1 thread : {r1:10.3e} samples/s per core ({t1 * 1e3:.1f} ms; "
           f"{1e6 * t1 / 1000:.0f} us per {n}-sample window, "
           f"{1e6 * t1 / 1000 * 3000 / n:.0f} us per 3000-sample closed phase at 0.1 deg)"
           f"  target 5e7: {'met' if r1 >= 5e7 else 'NOT met'} ({r1 / 5e7:.2f}x)")
     print(f"    numba kernel, 2 threads: {r2:10.3e} samples/s, speed-up {r2 / r1:.2f}x"
           f"  target 1.8x: {'met' if r2 / r1 >= 1.8 else 'NOT met'} (a trivially parallel "
-          f"loop gets {spin:.2f}x on this machine now)")
+          f"loop gets {spin:.2f}x on this machine now; load average {load:.2f})")
+    print(f"    before (row by row)    : {rr1:10.3e} samples/s on 1 thread "
+          f"({1e6 * tr1 / 1000:.0f} us per window), {rr2:10.3e} on 2 ({rr2 / rr1:.2f}x); "
+          f"lane kernel / row by row = {r1 / rr1:.2f}x; outputs identical: {same}")
     print(f"    numpy vectorised       : {rnp:10.3e} samples/s ({tnp * 1e3:.1f} ms); "
           f"numba(1 thread)/numpy = {r1 / rnp:.1f}x")
     print(f"    max relative deviation numba vs numpy zhat2: "
           f"{np.max(np.abs(z_nb / z_np - 1)):.1e}")
-    print(f"    profile: {LANES} cycles in lock-step (prototype, no flags): "
+    print(f"    reference: {LANES} cycles in lock-step (prototype, no flags): "
           f"{rl1:10.3e} samples/s on 1 thread ({rl1 / r1:.1f}x the kernel), "
           f"{rl2:10.3e} on 2 ({rl2 / rl1:.2f}x); max rel. deviation "
           f"{np.max(np.abs(z_ls / z_nb - 1)):.1e}")

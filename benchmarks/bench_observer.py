@@ -2,8 +2,10 @@
 
 Prints samples/s (one sample = one RK4 step of one cycle) for
 
-* one cycle on one core (``numba.set_num_threads(1)``),
-* 1000 cycles at once on one core and on all cores (target >= 1e7 samples/s),
+* one cycle on one core (``numba.set_num_threads(1)``; a lone cycle runs the single-cycle
+  kernel, latency bound),
+* 1000 cycles at once on one core and on all cores (``kernels.observe_batch_rk4``: lane
+  groups of 8 cycles in lock-step; targets >= 5e7 samples/s per core, >= 1e7 overall),
 * a plain vectorised-numpy version (loop over samples, vectorised over cycles) and the
   numba / numpy ratio.
 
@@ -13,6 +15,7 @@ Run: ``PYTHONPATH=src python benchmarks/bench_observer.py``
 from __future__ import annotations
 
 import math
+import os
 import time
 
 import numba
@@ -99,21 +102,23 @@ def main():
     one = setup(1)
     many = setup(1000)
     print(f"observer RK4 (cubic half steps), {RES_DEG} CAD, {N_RPM:g} rpm, "
-          f"window {one[0].shape[1]} samples/cycle")
+          f"window {one[0].shape[1]} samples/cycle; load average {os.getloadavg()[0]:.2f} "
+          f"on {os.cpu_count()} CPUs")
     numba.set_num_threads(1)
     r1, _ = rate(run_numba, one, repeat=50)
-    rb1, tb1 = rate(run_numba, many)
+    rb1, tb1 = rate(run_numba, many, repeat=9)
     numba.set_num_threads(n_threads)
-    rbn, tbn = rate(run_numba, many)
+    rbn, tbn = rate(run_numba, many, repeat=9)
     rnp1, _ = rate(run_numpy, one, repeat=3)
     rnp, tnp = rate(run_numpy, many, repeat=2)
     z_nb = run_numba(*many)
     z_np = run_numpy(*many)
     dev = np.max(np.abs(z_nb[1] / z_np[1] - 1))
     print(f"  numba, 1 cycle,    1 thread : {r1:10.3e} samples/s")
-    print(f"  numba, 1000 cycles, 1 thread : {rb1:10.3e} samples/s ({tb1 * 1e3:.1f} ms)")
+    print(f"  numba, 1000 cycles, 1 thread : {rb1:10.3e} samples/s ({tb1 * 1e3:.1f} ms)"
+          f"  target 5e7 per core: {'met' if rb1 >= 5e7 else 'NOT met'}")
     print(f"  numba, 1000 cycles, {n_threads} threads: {rbn:10.3e} samples/s ({tbn * 1e3:.1f} ms)"
-          f"  target 1e7: {'met' if rbn >= 1e7 else 'NOT met'}")
+          f"  target 1e7: {'met' if rbn >= 1e7 else 'NOT met'}; speed-up {rbn / rb1:.2f}x")
     print(f"  numpy, 1 cycle               : {rnp1:10.3e} samples/s")
     print(f"  numpy, 1000 cycles           : {rnp:10.3e} samples/s ({tnp * 1e3:.1f} ms)")
     print(f"  ratio numba(1 thread)/numpy, 1000 cycles: {rb1 / rnp:.1f}x; 1 cycle: {r1 / rnp1:.0f}x")

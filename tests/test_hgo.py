@@ -320,3 +320,136 @@ def test_result_types(motored):
         CycleEstimate(1e-4, math.nan, "diverged", math.nan, math.nan, (0.0, 1.0), "x")
     with pytest.raises(ValueError, match="status"):
         CycleEstimate(math.nan, math.nan, "fine", math.nan, math.nan, (0.0, 1.0), "x")
+
+
+# ----------------------------------------------------------------------------- lane kernel
+def _window_coefficients(thw, lam=2e4):
+    d = np.radians(RES)
+    args = (G, N, GAS.r, GAS.cv, HT.k1, HT.k0, HT.wall_temperature)
+    cg = observer_coefficients(thw, *args)
+    cm = observer_coefficients(thw[:-1] + 0.5 * d, *args)
+    return cg, cm, d / cg.omega, lam * math.sqrt(2), lam**2
+
+
+def _batch_vs_single(Y, q, T0, cg, cm, h, l1, l2, cubic):
+    z10 = Y[:, 0].copy()
+    z20 = cg.a4k1[0] * np.where(np.isfinite(Y[:, 0]), Y[:, 0], 1e5) * T0
+    common = (cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2, cm.a2, cg.a4k1, h, l1, l2)
+    out = [np.empty_like(Y), np.empty_like(Y), np.empty(Y.shape, np.int8)]
+    kernels.observe_batch_rk4(Y, q, *common, z10, z20, cubic, 150.0, 4000.0, 1e5, *out)
+    n = Y.shape[1]
+    for c in range(Y.shape[0]):
+        o = [np.empty(n), np.empty(n), np.empty(n, np.int8)]
+        kernels.observe_cycle_rk4(Y[c], q[c], *common, z10[c], z20[c], cubic, 150.0, 4000.0,
+                                  1e5, *o)
+        assert np.array_equal(o[0], out[0][c], equal_nan=True), c
+        assert np.array_equal(o[1], out[1][c], equal_nan=True), c
+        assert np.array_equal(o[2], out[2][c]), c
+    return out[2]
+
+
+@pytest.mark.parametrize("cubic", [True, False])
+@pytest.mark.parametrize("with_q", [False, True])
+def test_lane_kernel_stops_and_divergence_per_lane(cubic, with_q):
+    """observe_batch_rk4 advances 8 cycles per lane group: every lane must stop (bad
+    input) and diverge at its own sample, bit for bit like the single-cycle kernel; 29
+    cycles = 3 full groups and a partial one."""
+    th, p, Q, _ = plant(q=with_q)
+    end = EVO if with_q else IGN
+    sl = (th >= IVC - 1e-12) & (th <= end + 1e-12)
+    thw = th[sl]
+    n = thw.size
+    nc = 29
+    rng = np.random.default_rng(11)
+    Y = np.ascontiguousarray(p[sl] * (1 + 1e-4 * rng.standard_normal((nc, n))))
+    # group 0: bad input at the first, second, ..., last samples (lanes stop at different i)
+    for c, k in enumerate([0, 1, 2, 3, n // 2, n - 3, n - 2, n - 1]):
+        Y[c, k] = np.nan if c % 2 else -1.0
+    # group 1: divergence (1 Pa dropout) at a different angle in each lane, two lanes ok
+    for c, a0 in zip(range(8, 14), [-120.0, -112.0, -104.0, -96.0, -88.0, -80.0]):
+        Y[c, (thw > np.radians(a0)) & (thw < np.radians(a0 + 8.0))] = 1.0
+    # group 2: a divergence then a bad input in the same lane, a bad input then a dropout
+    Y[16, (thw > np.radians(-110.0)) & (thw < np.radians(-100.0))] = 1.0
+    Y[16, n - 50] = np.nan
+    Y[17, 200] = np.inf
+    Y[17, (thw > np.radians(-90.0)) & (thw < np.radians(-80.0))] = 1.0
+    # partial group (5 lanes): one stop, one divergence
+    Y[25, 40] = 0.0
+    Y[27, (thw > np.radians(-100.0)) & (thw < np.radians(-95.0))] = 1.0
+    if with_q:
+        q = np.ascontiguousarray(np.tile(Q[sl], (nc, 1)) * (1 + 0.05 * rng.random((nc, 1))))
+        q[20, 900] = np.nan  # a non-finite heat-release rate stops that lane too
+    else:
+        q = np.zeros((nc, 0))
+    T0 = 300.0 + 2.0 * np.arange(nc)
+    cg, cm, h, l1, l2 = _window_coefficients(thw)
+    flag = _batch_vs_single(Y, q, T0, cg, cm, h, l1, l2, cubic)
+    first_div = [int(np.argmax(flag[c] == kernels.FLAG_DIVERGED)) for c in range(8, 14)]
+    assert all(k > 0 for k in first_div) and len(set(first_div)) == 6  # diverged, each at its own sample
+    assert flag[14, -1] == flag[15, -1] == kernels.FLAG_OK
+    assert flag[16, -1] == kernels.FLAG_DIVERGED and flag[17, -1] == kernels.FLAG_BAD_INPUT
+    assert np.all(flag[0] == kernels.FLAG_BAD_INPUT) and flag[7, -2] != kernels.FLAG_BAD_INPUT
+    assert flag[25, 40] == kernels.FLAG_BAD_INPUT and flag[27, -1] == kernels.FLAG_DIVERGED
+    if with_q:
+        assert flag[20, 900] == kernels.FLAG_BAD_INPUT and flag[20, 899] != kernels.FLAG_BAD_INPUT
+
+
+@pytest.mark.parametrize("nc", [1, 3, 8, 9])
+def test_lane_kernel_small_batches(motored, nc):
+    th, p, _, _ = motored
+    thw = th[(th >= IVC - 1e-12) & (th <= IGN + 1e-12)]
+    rng = np.random.default_rng(nc)
+    P = p[(th >= IVC - 1e-12) & (th <= IGN + 1e-12)]
+    Y = np.ascontiguousarray(P * (1 + 1e-3 * rng.standard_normal((nc, thw.size))))
+    cg, cm, h, l1, l2 = _window_coefficients(thw)
+    _batch_vs_single(Y, np.zeros((nc, 0)), np.full(nc, 330.0), cg, cm, h, l1, l2, True)
+    # a window shorter than the cubic stencil (linear half steps), lanes of 2 and 3 samples
+    Y3 = np.ascontiguousarray(Y[:, :3])
+    Y3[0, 2] = np.nan
+    cg3, cm3, h3, _, _ = _window_coefficients(thw[:3])
+    _batch_vs_single(Y3, np.zeros((nc, 0)), np.full(nc, 330.0), cg3, cm3, h3, l1, l2, True)
+
+
+# ----------------------------------------------------------------------------- reduction
+def test_pairwise_sum_is_numpy_sum_bit_for_bit():
+    from enclosed_mass.estimators.hgo import _pairwise_sum
+
+    rng = np.random.default_rng(5)
+    a = rng.standard_normal(3000) * 10.0 ** rng.uniform(-3, 3, 3000)
+    for n in list(range(0, 300)) + [511, 1024, 1025, 2997]:
+        for lo in (0, 3):
+            assert _pairwise_sum(a, lo, n) == np.sum(a[lo:lo + n]), (lo, n)
+
+
+def test_compiled_reduction_equals_trace_reduction(motored):
+    """keep_traces=False (compiled per-cycle reduction) gives the numbers a Python
+    reduction of the traces gives (settled_index, np.mean, np.std), bit for bit."""
+    th, p, _, _ = motored
+    rng = np.random.default_rng(2)
+    nc = 21
+    P = p * (1 + 1e-5 * rng.standard_normal((nc, p.size)))
+    P[3:6] = p * (1 + 3e-3 * rng.standard_normal((3, p.size)))  # not settled / diverged
+    P[7, 1000] = np.nan
+    P[9, (th > np.radians(-80.0)) & (th < np.radians(-72.0))] = 1.0
+    for kw in ({}, {"interpolation": "linear", "lam": 1e4}, {"method": "euler"},
+               {"min_settled": np.radians(120.0)}):
+        full = hgo_estimate(th, P, SPEC, N, keep_traces=True, **kw)
+        lean = hgo_estimate(th, P, SPEC, N, keep_traces=False, **kw)
+        assert lean.traces is None
+        mass, flag = full.traces["mass"], full.traces["flag"]
+        for c, (a, b) in enumerate(zip(full.cycles, lean.cycles)):
+            assert a.status == b.status
+            assert a.diagnostics.keys() == b.diagnostics.keys()
+            for key in a.diagnostics:
+                assert a.diagnostics[key] == b.diagnostics[key] or (
+                    math.isnan(a.diagnostics[key]) and math.isnan(b.diagnostics[key])), key
+            assert a.mass == b.mass or (math.isnan(a.mass) and math.isnan(b.mass))
+            assert a.settled_angle == b.settled_angle or (
+                math.isnan(a.settled_angle) and math.isnan(b.settled_angle))
+            if a.status in ("ok", "not_settled") and "settling_time" in a.diagnostics:
+                k = settled_index(mass[c], 0.01, valid=flag[c] == kernels.FLAG_OK)
+                assert a.settled_angle == float(th[th >= IVC - 1e-9][k]) or a.status != "ok"
+                if a.status == "ok":
+                    assert a.mass == float(np.mean(mass[c][k:]))
+                    assert a.diagnostics["settled_std"] == float(np.std(mass[c][k:]))
+        assert {"ok", "not_settled", "diverged", "bad_input"} <= set(lean.statuses) or kw

@@ -208,19 +208,158 @@ def observe_cycle_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1,
         z2 = z2 + s * (k12 + 2.0 * (k22 + k32) + k42)
 
 
+#: Cycles advanced together by :func:`observe_batch_rk4`: independent dependency chains
+#: interleaved in one thread (the single-cycle RK4 is bound by the latency of its chain)
+#: and computed with SIMD instructions (one AVX2 vector holds 4 lanes).
+LANES = 8
+# Lane work buffer of :func:`_observe_lanes_rk4`: float64[_NW * LANES], field f of lane k
+# at f * LANES + k. One flat array with constant offsets lets the compiler prove that the
+# fields do not overlap, which it needs to vectorise the 8-trip lane loops.
+_Z1, _Z2, _Y0, _YM, _Y1, _Q0, _QM, _Q1, _END, _FL = range(10)
+_NW = 10
+_BENIGN_Z1 = 1.0e5  # state and input of an idle lane (finished, stopped or padding): keep
+_BENIGN_Z2 = -1.0e5  # its arithmetic finite and normal; its results are never stored
+
+
+@njit(cache=True, error_model="numpy")
+def _lanes_step(w, al0, alm, al1, be0, bem, be1, b0, bm, b1, h, l1, l2, i, a4k1,
+                t_min, t_max, t_div):
+    """One RK4 step, sample ``i`` to ``i + 1``, of every lane (the arithmetic of
+    :func:`observe_cycle_rk4`, in the same order), then the :func:`_state_flag` of the new
+    state into ``w[_FL]`` (``a4k1`` of sample ``i + 1``): the same tests on the same ``t``,
+    written without branches (as 0., 2., 3.). Lanes that do not step (``i + 1 >= end``)
+    are reset to the benign state."""
+    hh = 0.5 * h
+    s = h / 6.0
+    fn = float(i + 1)
+    for k in range(LANES):
+        a = w[_Z1 * LANES + k]
+        b = w[_Z2 * LANES + k]
+        ym = w[_YM * LANES + k]
+        a2q0 = b0 * w[_Q0 * LANES + k]
+        a2qm = bm * w[_QM * LANES + k]
+        a2q1 = b1 * w[_Q1 * LANES + k]
+        k11, k12 = _field(a, b, al0, be0, a2q0, w[_Y0 * LANES + k], l1, l2)
+        k21, k22 = _field(a + hh * k11, b + hh * k12, alm, bem, a2qm, ym, l1, l2)
+        k31, k32 = _field(a + hh * k21, b + hh * k22, alm, bem, a2qm, ym, l1, l2)
+        k41, k42 = _field(a + h * k31, b + h * k32, al1, be1, a2q1, w[_Y1 * LANES + k], l1, l2)
+        na = a + s * (k11 + 2.0 * (k21 + k31) + k41)
+        nb = b + s * (k12 + 2.0 * (k22 + k32) + k42)
+        step = fn < w[_END * LANES + k]
+        a = na if step else _BENIGN_Z1
+        b = nb if step else _BENIGN_Z2
+        w[_Z1 * LANES + k] = a
+        w[_Z2 * LANES + k] = b
+        t = b / (a4k1 * a)
+        ok = (abs(a) < np.inf) & (abs(b) < np.inf) & (a > 0.0) & (abs(t) <= t_div)
+        plausible = (b < 0.0) & (t >= t_min) & (t <= t_max)
+        w[_FL * LANES + k] = FLAG_OK if ok & plausible else (FLAG_IMPLAUSIBLE if ok else FLAG_DIVERGED)
+
+
+@njit(cache=True)
+def _observe_lanes_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1, l2,
+                       z10, z20, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag, c0, m):
+    """Rows ``c0 .. c0+m-1`` (``m <= LANES``) of :func:`observe_batch_rk4` in lock-step.
+
+    Lane ``k`` performs exactly the arithmetic of :func:`observe_cycle_rk4` on row
+    ``c0+k``, in the same order. Per lane, ``end[k]`` is the number of samples it writes:
+    first its first bad input (the single-cycle kernel's ``n``), lowered to the sample of
+    divergence if the state diverges. The lane writes sample ``i`` while ``i < end[k]`` and
+    steps while ``i + 1 < end[k]``. Idle lanes (finished, diverged, or padding past ``m``)
+    go on computing on benign values, so the vectorised lane loop (:func:`_lanes_step`:
+    RK4 step and flag of the new state) has no branches; the scalar loop around it ends
+    diverged lanes, stores the live lanes' samples and gathers their next inputs.
+    """
+    has_q = q.shape[1] > 0
+    stop = np.zeros(LANES, np.int64)
+    end = np.zeros(LANES, np.int64)
+    w = np.zeros(_NW * LANES)
+    w[_Z1 * LANES:(_Z1 + 1) * LANES] = _BENIGN_Z1
+    w[_Z2 * LANES:(_Z2 + 1) * LANES] = _BENIGN_Z2
+    w[_Y0 * LANES:(_Y1 + 1) * LANES] = _BENIGN_Z1
+    nmax = 0
+    for k in range(m):
+        c = c0 + k
+        nk = _first_bad_input(y[c], q[c], has_q)
+        _fill_flag(out_z1[c], out_z2[c], out_flag[c], nk, FLAG_BAD_INPUT)
+        stop[k] = nk
+        end[k] = nk
+        w[_END * LANES + k] = nk
+        if nk > 0:
+            w[_Z1 * LANES + k] = z10[c]
+            w[_Z2 * LANES + k] = z20[c]
+            w[_FL * LANES + k] = _state_flag(z10[c], z20[c], a4k1[0], t_min, t_max, t_div)
+        nmax = max(nmax, nk)
+    for i in range(nmax):
+        n_step = 0
+        for k in range(m):
+            if i >= end[k]:
+                continue
+            c = c0 + k
+            if w[_FL * LANES + k] == FLAG_DIVERGED:  # the lane ends here
+                _fill_flag(out_z1[c], out_z2[c], out_flag[c], i, FLAG_DIVERGED)
+                end[k] = i
+                w[_END * LANES + k] = i
+                continue
+            out_z1[c, i] = w[_Z1 * LANES + k]
+            out_z2[c, i] = w[_Z2 * LANES + k]
+            out_flag[c, i] = np.int8(w[_FL * LANES + k])
+            if i + 1 < end[k]:
+                n_step += 1
+                yc = y[c]
+                w[_Y0 * LANES + k] = yc[i]
+                w[_YM * LANES + k] = _mid(yc, i, stop[k], cubic)
+                w[_Y1 * LANES + k] = yc[i + 1]
+                if has_q:
+                    qc = q[c]
+                    w[_Q0 * LANES + k] = qc[i]
+                    w[_QM * LANES + k] = _mid(qc, i, stop[k], cubic)
+                    w[_Q1 * LANES + k] = qc[i + 1]
+            else:  # the lane ends after this sample: benign inputs from now on
+                w[_Y0 * LANES + k] = _BENIGN_Z1
+                w[_YM * LANES + k] = _BENIGN_Z1
+                w[_Y1 * LANES + k] = _BENIGN_Z1
+                w[_Q0 * LANES + k] = 0.0
+                w[_QM * LANES + k] = 0.0
+                w[_Q1 * LANES + k] = 0.0
+        if n_step == 0:
+            break
+        _lanes_step(w, alpha[i], alpha_m[i], alpha[i + 1], beta[i], beta_m[i], beta[i + 1],
+                    a2[i], a2_m[i], a2[i + 1], h, l1, l2, i, a4k1[i + 1], t_min, t_max, t_div)
+
+
 @njit(cache=True, parallel=True)
 def observe_batch_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1, l2,
                       z10, z20, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag):
-    """:func:`observe_cycle_rk4` over many cycles in parallel (``prange`` over rows).
+    r""":func:`observe_cycle_rk4` over many cycles, in lane groups run in parallel.
 
     ``y`` is float64[cycles, n]; ``q`` float64[cycles, n] or float64[cycles, 0];
     ``z10``, ``z20`` float64[cycles]; outputs [cycles, n]. The coefficient arrays are
-    shared by all cycles (same grid and speed). Each row runs exactly the single-cycle
-    kernel, so the results are identical bit for bit.
+    shared by all cycles (same grid and speed).
+
+    The cycles are taken :data:`LANES` (8) at a time and advanced in lock-step
+    (:func:`_observe_lanes_rk4`): one cycle's RK4 is a serial chain of dependent divisions
+    and multiply-adds, so a single cycle leaves the core mostly waiting on latency; 8
+    independent chains fill the pipeline (and let the compiler vectorise across lanes).
+    Each lane keeps its own stop (first bad input) and divergence sample; the last group
+    may be partial (a last group of one cycle runs the single-cycle kernel). The lane
+    groups are spread over the threads (``prange``). Every lane performs exactly the
+    operations of the single-cycle kernel in the same order, so the results are identical
+    bit for bit (tested). One difference off the normal path: an RK4 stage that hits
+    ``zhat1 = 0`` exactly gives ``inf`` here (numpy error model, the sample after
+    is flagged diverged) where the single-cycle kernel raises ``ZeroDivisionError``.
     """
-    for c in prange(y.shape[0]):
-        observe_cycle_rk4(y[c], q[c], alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1, l2,
-                          z10[c], z20[c], cubic, t_min, t_max, t_div, out_z1[c], out_z2[c], out_flag[c])
+    nc = y.shape[0]
+    for g in prange((nc + LANES - 1) // LANES):
+        c0 = g * LANES
+        if nc - c0 == 1:  # a lone cycle: the lanes would only add padding work
+            observe_cycle_rk4(y[c0], q[c0], alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h,
+                              l1, l2, z10[c0], z20[c0], cubic, t_min, t_max, t_div,
+                              out_z1[c0], out_z2[c0], out_flag[c0])
+            continue
+        _observe_lanes_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1, l2,
+                           z10, z20, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag,
+                           c0, min(LANES, nc - c0))
 
 
 @njit(cache=True)

@@ -60,6 +60,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit, prange
 from scipy.linalg import solve_continuous_are
 
 from .. import geometry as geo
@@ -407,6 +408,44 @@ def hgo_observe(theta, pressure, geometry, speed_rpm, r, cv, k1, k0, Tw, T0, *,
     ----------
     The paper, eqs. (14), (22)-(27).
     """
+    st = _observe_states(theta, pressure, geometry, speed_rpm, r, cv, k1, k0, Tw, T0, lam=lam,
+                         heat_release_rate=heat_release_rate, gain=gain, method=method,
+                         interpolation=interpolation, euler_step=euler_step, t_min=t_min,
+                         t_max=t_max, t_div=t_div)
+    T, m = _temperature_mass(st, r)
+    return HgoTrace(st.theta, st.z1, st.z2, T, m, st.flag, st.lam, st.step_lambda, st.gain)
+
+
+@dataclass(frozen=True)
+class _States:
+    """Raw observer output of :func:`_observe_states` (what :class:`HgoTrace` is made of)."""
+
+    theta: np.ndarray
+    z1: np.ndarray
+    z2: np.ndarray
+    flag: np.ndarray
+    coefficients: ObserverCoefficients
+    lam: float
+    step_lambda: float
+    gain: np.ndarray
+
+
+def _temperature_mass(st, r):
+    """Per-sample temperature [K] and mass [kg] (eqs. 26, 27), NaN where flagged."""
+    cg = st.coefficients
+    with np.errstate(invalid="ignore", divide="ignore"):
+        T = st.z2 / (cg.a4k1 * st.z1)
+        m = st.z1 * cg.volume / (r * T)
+    T[st.flag != 0] = np.nan
+    m[st.flag != 0] = np.nan
+    return T, m
+
+
+def _observe_states(theta, pressure, geometry, speed_rpm, r, cv, k1, k0, Tw, T0, *,
+                    lam, heat_release_rate=None, gain=None, method="rk4",
+                    interpolation="cubic", euler_step=50e-6, t_min=T_MIN, t_max=T_MAX,
+                    t_div=T_DIVERGED) -> _States:
+    """:func:`hgo_observe` without the per-sample temperature and mass (same checks)."""
     theta = np.asarray(theta, dtype=float)
     if theta.ndim != 1 or theta.size < 4:
         raise ValueError("theta [rad] must be 1-D with at least 4 samples")
@@ -483,13 +522,7 @@ def hgo_observe(theta, pressure, geometry, speed_rpm, r, cv, k1, k0, Tw, T0, *,
         z2[stop] = np.nan
     else:
         raise ValueError(f"method must be 'rk4' or 'euler', got {method!r}")
-
-    with np.errstate(invalid="ignore", divide="ignore"):
-        T = z2 / (cg.a4k1 * z1)
-        m = z1 * cg.volume / (r * T)
-    T[flag != 0] = np.nan
-    m[flag != 0] = np.nan
-    return HgoTrace(theta, z1, z2, T, m, flag, float(lam), float(hl), K0)
+    return _States(theta, z1, z2, flag, cg, float(lam), float(hl), K0)
 
 
 def _bracket(x_from, x_to):
@@ -545,6 +578,126 @@ def settled_index(mass, band=0.01, valid=None):
         out = ~valid | (np.abs(mass - final) > band * abs(final))
     idx = np.flatnonzero(out)
     return int(idx[-1] + 1) if idx.size else 0
+
+
+# Per-cycle reduction of hgo_estimate, compiled: status, settled index, mean and spread of
+# the settled part of each row, without per-sample temperature/mass arrays or Python work
+# per cycle. Codes of ``_reduce_cycles``:
+_R_OK, _R_BAD_INPUT, _R_DIVERGED, _R_NEVER_SETTLED, _R_SHORT_SPAN = 0, 1, 2, 3, 4
+_PW_BLOCKSIZE = 128  # numpy's pairwise-summation block (numpy/_core/src/umath/loops_utils.h)
+
+
+@njit(cache=True)
+def _pairwise_sum(a, lo, n):
+    """``np.sum(a[lo:lo+n])`` for float64, bit for bit: numpy's pairwise summation (8
+    partial sums below 128 elements, halving above), which ``np.mean``/``np.std`` use."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    if n <= _PW_BLOCKSIZE:
+        r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+        r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+        i = 8
+        while i < n - (n % 8):
+            j = lo + i
+            r0 += a[j]
+            r1 += a[j + 1]
+            r2 += a[j + 2]
+            r3 += a[j + 3]
+            r4 += a[j + 4]
+            r5 += a[j + 5]
+            r6 += a[j + 6]
+            r7 += a[j + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[lo + i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _pairwise_sum(a, lo, n2) + _pairwise_sum(a, lo + n2, n - n2)
+
+
+@njit(cache=True, parallel=True)
+def _reduce_cycles(pw, bad_q, z1, z2, flag, a4k1, volume, r, band, theta, min_settled,
+                   code, where, n_implausible, k_settled, final_mass, mean, std):
+    """Per row ``c``: exactly the decisions and numbers of the per-cycle loop of
+    :func:`hgo_estimate` (via :func:`settled_index`, ``np.mean``, ``np.std``), from the
+    observer states. ``pw`` [Pa] is the window's pressure (bad-input test), ``bad_q`` a
+    non-finite heat-release rate per row. Outputs: ``code`` (``_R_*``), ``where`` (index
+    of the first bad-input / diverged flag, as ``argmax``), ``n_implausible``,
+    ``k_settled``, ``final_mass`` [kg], ``mean`` and ``std`` [kg] of the settled part.
+    The per-sample mass is :func:`_temperature_mass`'s arithmetic."""
+    nc, n = flag.shape
+    for c in prange(nc):
+        n_implausible[c] = 0
+        k_settled[c] = n
+        final_mass[c] = np.nan
+        mean[c] = np.nan
+        std[c] = np.nan
+        bad = bad_q[c]
+        if not bad:
+            for j in range(n):
+                if not (np.isfinite(pw[c, j]) and pw[c, j] > 0.0):
+                    bad = True
+                    break
+        if bad:
+            code[c] = _R_BAD_INPUT
+            where[c] = 0
+            for j in range(n):
+                if flag[c, j] == kernels.FLAG_BAD_INPUT:
+                    where[c] = j
+                    break
+            continue
+        kd = -1
+        ni = 0
+        for j in range(n):
+            f = flag[c, j]
+            if f == kernels.FLAG_DIVERGED:
+                kd = j
+                break
+            ni += f == kernels.FLAG_IMPLAUSIBLE
+        if kd >= 0:
+            code[c] = _R_DIVERGED
+            where[c] = kd
+            continue
+        n_implausible[c] = ni
+        m = np.empty(n)
+        for j in range(n):
+            if flag[c, j] != 0:
+                m[j] = np.nan
+            else:
+                t = z2[c, j] / (a4k1[j] * z1[c, j])
+                m[j] = z1[c, j] * volume[j] / (r * t)
+        final = m[n - 1]
+        final_mass[c] = final
+        # settled_index(m, band, valid=flag == FLAG_OK)
+        k = n
+        if flag[c, n - 1] == kernels.FLAG_OK and np.isfinite(final):
+            tol = band * abs(final)
+            k = 0
+            for j in range(n - 1, -1, -1):
+                if flag[c, j] != kernels.FLAG_OK or not np.isfinite(m[j]) or abs(m[j] - final) > tol:
+                    k = j + 1
+                    break
+        k_settled[c] = k
+        if k >= n:
+            code[c] = _R_NEVER_SETTLED
+            continue
+        if theta[n - 1] - theta[k] < min_settled - 1e-12:
+            code[c] = _R_SHORT_SPAN
+            continue
+        code[c] = _R_OK
+        cnt = n - k
+        mu = _pairwise_sum(m, k, cnt) / cnt
+        for j in range(k, n):
+            d = m[j] - mu
+            m[j] = d * d
+        std[c] = math.sqrt(_pairwise_sum(m, k, cnt) / cnt)
+        mean[c] = mu
 
 
 def hgo_estimate(theta, pressure_2d, spec, speed_rpm, *, window="compression", lam=None,
@@ -606,6 +759,9 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, *, window="compression", l
         :math:`K_0`; default :func:`default_gain`.
     keep_traces : bool
         Keep per-sample arrays in ``result.traces`` (theta, mass, temperature, flag).
+        ``False`` (large batches) skips the per-sample temperature and mass arrays; the
+        per-cycle reduction (status, settled index, mean and spread of the settled part)
+        is compiled (``_reduce_cycles``) either way and gives the same numbers bit for bit.
 
     Returns
     -------
@@ -657,60 +813,69 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, *, window="compression", l
     if T0 is None:
         T0 = spec.boundary.intake_temperature
     g, ht, gas = spec.geometry, spec.heat_transfer, spec.gas
-    tr = hgo_observe(
+    st = _observe_states(
         th, pw, g, speed_rpm, gas.r, gas.cv, ht.k1, ht.k0, ht.wall_temperature, T0,
         lam=lam, heat_release_rate=q, gain=gain, method=method, interpolation=interpolation,
         euler_step=euler_step,
     )
     mname = f"hgo-{method}"
-    bad_in = ~np.all(np.isfinite(pw) & (pw > 0), axis=1)
+    bad_q = np.zeros(ncyc, dtype=np.bool_)
     if q is not None:
-        qq = np.broadcast_to(q, pw.shape)
-        bad_in |= ~np.all(np.isfinite(qq), axis=1)
+        bad_q |= ~np.all(np.isfinite(np.broadcast_to(q, pw.shape)), axis=1)
+    code = np.empty(ncyc, np.int8)
+    where = np.empty(ncyc, np.int64)
+    n_impl = np.empty(ncyc, np.int64)
+    k_set = np.empty(ncyc, np.int64)
+    final_mass = np.empty(ncyc)
+    mean = np.empty(ncyc)
+    std = np.empty(ncyc)
+    cg = st.coefficients
+    _reduce_cycles(pw, bad_q, st.z1, st.z2, st.flag, cg.a4k1, cg.volume, float(gas.r),
+                   float(settle_band), th, float(min_settled), code, where, n_impl, k_set,
+                   final_mass, mean, std)
     V0 = geo.volume(th[0], g.bore, g.stroke, g.rod, g.compression_ratio)
     omega = geo.angular_speed(speed_rpm)
+    # one CycleEstimate per cycle (the API); the numbers come from the compiled reduction
+    win = (float(th[0]), float(th[-1]))
+    nan = float("nan")
+    lam_, hl_ = st.lam, st.step_lambda
+    th_l = th.tolist()
+    th0, th_end = th_l[0], th_l[-1]
+    p0 = pw[:, 0].tolist()
+    r_gas = gas.r
     cycles = []
-    for c in range(ncyc):
-        win = (float(th[0]), float(th[-1]))
-        diag = {"lam": tr.lam, "step_lambda": tr.step_lambda}
-        nan = float("nan")
-        if bad_in[c]:
-            k = int(np.argmax(tr.flag[c] == kernels.FLAG_BAD_INPUT))
-            diag["first_bad_angle"] = float(th[k])
-            cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, win, mname, diag))
+    append = cycles.append
+    for c, cd, wh, ni, k, fm, mu, sd in zip(range(ncyc), code.tolist(), where.tolist(),
+                                             n_impl.tolist(), k_set.tolist(),
+                                             final_mass.tolist(), mean.tolist(), std.tolist()):
+        if cd == _R_BAD_INPUT:
+            diag = {"lam": lam_, "step_lambda": hl_, "first_bad_angle": th_l[wh]}
+            append(CycleEstimate(nan, nan, "bad_input", nan, nan, win, mname, diag))
             continue
-        fl = tr.flag[c]
-        if np.any(fl == kernels.FLAG_DIVERGED):
-            k = int(np.argmax(fl == kernels.FLAG_DIVERGED))
-            diag["diverged_angle"] = float(th[k])
-            cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, win, mname, diag))
+        if cd == _R_DIVERGED:
+            diag = {"lam": lam_, "step_lambda": hl_, "diverged_angle": th_l[wh]}
+            append(CycleEstimate(nan, nan, "diverged", nan, nan, win, mname, diag))
             continue
-        mc = tr.mass[c]
-        diag["implausible_samples"] = int(np.count_nonzero(fl == kernels.FLAG_IMPLAUSIBLE))
-        k = settled_index(mc, settle_band, valid=fl == kernels.FLAG_OK)
-        diag["final_mass"] = float(mc[-1])
-        if k >= th.size:
+        diag = {"lam": lam_, "step_lambda": hl_, "implausible_samples": ni, "final_mass": fm}
+        if cd == _R_NEVER_SETTLED:
             diag["settled_span"] = 0.0
-            cycles.append(CycleEstimate(nan, nan, "not_settled", nan, nan, win, mname, diag))
+            append(CycleEstimate(nan, nan, "not_settled", nan, nan, win, mname, diag))
             continue
-        span = th[-1] - th[k]
-        diag["settled_span"] = float(span)
+        diag["settled_span"] = float(th[-1] - th[k])
         diag["settling_time"] = float((th[k] - th[0]) / omega)
-        if span < min_settled - 1e-12:
-            cycles.append(CycleEstimate(nan, nan, "not_settled", nan, nan, win, mname, diag))
+        if cd == _R_SHORT_SPAN:
+            append(CycleEstimate(nan, nan, "not_settled", nan, nan, win, mname, diag))
             continue
-        mass = float(np.mean(mc[k:]))
-        diag["settled_std"] = float(np.std(mc[k:]))
-        t_ivc = float(pw[c, 0] * V0 / (gas.r * mass))
-        cycles.append(
-            CycleEstimate(mass, nan, "ok", t_ivc, float(th[k]), win, mname, diag)
-        )
+        diag["settled_std"] = sd
+        t_ivc = float(p0[c] * V0 / (r_gas * mu))
+        append(CycleEstimate(mu, nan, "ok", t_ivc, th_l[k], win, mname, diag))
     params = {
-        "lam": tr.lam, "step_lambda": tr.step_lambda, "gain": tr.gain, "window": name,
+        "lam": st.lam, "step_lambda": st.step_lambda, "gain": st.gain, "window": name,
         "window_angles": (float(th[0]), float(th[-1])), "interpolation": interpolation,
         "settle_band": settle_band, "min_settled": min_settled,
     }
     traces = None
     if keep_traces:
-        traces = {"theta": th, "mass": tr.mass, "temperature": tr.temperature, "flag": tr.flag}
+        T, m = _temperature_mass(st, gas.r)
+        traces = {"theta": th, "mass": m, "temperature": T, "flag": st.flag}
     return EstimateResult(tuple(cycles), mname, params, traces)
