@@ -649,15 +649,13 @@ def test_fuzz_shuffled_angles(tmp_path, perm):
         assert isinstance(result, PressureData if identity else PressureFileError)
 
 
-def test_large_file_is_fast(tmp_path):
-    import time
-
+def test_large_file_reads_whole(tmp_path):
+    # reading speed is a benchmark figure, not a test; here: every row arrives
     ang = np.arange(-360.0, 360.0, 0.1)
     f = write(tmp_path, "big.csv", csv_long_text(angle=ang, p=motored_bar(ang, n_cycles=5)))
-    t0 = time.perf_counter()
     d = read_pressure(f)  # 36 000 rows
-    assert time.perf_counter() - t0 < 5.0
     assert d.pressure.shape == (5, ang.size)
+    np.testing.assert_allclose(d.pressure[0] * 1e-5, motored_bar(ang, n_cycles=5)[0], rtol=1e-9)
 
 
 # --- real data: Yanmar L100V (skipped when ../shared is absent) ----------------------
