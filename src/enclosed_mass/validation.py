@@ -55,14 +55,10 @@ def read_multicycle_text(path) -> tuple[np.ndarray, np.ndarray]:
     theta : array (n,) [deg]
     pressure : array (n, cycles) [Pa]
     """
-    data = np.loadtxt(Path(path))  # tabs; rows end with a trailing tab
-    if data.ndim != 2 or data.shape[1] < 2:
-        raise ValueError(f"{path}: expected an angle column and at least one pressure column")
-    data = data[1:]
-    theta = data[:, 0]
-    if np.any(np.diff(theta) <= 0):
-        raise ValueError(f"{path}: crank angle must increase")
-    return theta, data[:, 1:] * 1e5
+    from .io import read_pressure
+
+    data = read_pressure(Path(path), format="wide-text", convention="tdc0", pressure_unit="bar")
+    return np.degrees(data.theta), data.pressure.T
 
 
 def mean_cycle(pressure: np.ndarray) -> np.ndarray:
