@@ -471,7 +471,7 @@ def report_markdown(study: dict, real: dict | None = None, real_md: str | None =
                      f"{_pct(b['relative_with_prior'], 1)} |")
     lines += ["", "## Estimators per condition", "",
               "RMSE / bound uses the bound of the estimator's own information set (hgo: state, no prior; "
-              "ideal-gas-ivc: the 15 K prior, a 0.05 bar pegging uncertainty and the IVC samples; ekf, ukf: offset with 0.3 bar and 15 K priors; "
+              "ideal-gas-ivc: the 15 K prior, its 0.05 bar pegging uncertainty and the IVC samples (the pegging error is not drawn per cycle, so where the offset is 0 its RMSE can fall below that bound); ekf, ukf: offset with 0.3 bar and 15 K priors; "
               "mle-compression: offset + heat-transfer scale, 15 K prior; mle-closed: offset, heat-transfer "
               "scale, heat release, Wiebe start, duration, exponent, 15 K prior). Coverage: fraction of truths "
               "inside the reported 95 % interval. hgo reports no standard error; its 'final' column is the "
