@@ -1,0 +1,51 @@
+"""Every figure renders a PNG from real results (content is checked visually, not here)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from enclosed_mass import plots
+from enclosed_mass.calibration import calibrate_reduced_wall_loss
+from enclosed_mass.engine import solve_operating_point
+from enclosed_mass.estimators import estimate
+
+
+def _png(path):
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+    return True
+
+
+@pytest.fixture(scope="module")
+def case(paper_engine):
+    return solve_operating_point(paper_engine, 3000.0, 6e5, resolution=math.radians(0.5))
+
+
+def test_cycle_and_calibration(case, paper_engine, tmp_path):
+    trace, summary = case
+    assert _png(plots.plot_cycle(trace, summary, tmp_path / "c.png"))
+    cal = calibrate_reduced_wall_loss(paper_engine, speeds=(2000.0, 3000.0), loads=(6e5,), progress=False)
+    assert _png(plots.plot_calibration(cal, tmp_path / "k.png"))
+
+
+def test_estimates_with_a_failed_cycle(case, paper_engine, tmp_path):
+    trace, _ = case
+    p = np.vstack([trace.pressure, trace.pressure])
+    p[1, np.searchsorted(trace.theta, paper_engine.valves.intake.closes) + 1] = np.nan
+    res = estimate((trace.theta, p), paper_engine, 3000.0, method="ideal-gas-ivc")
+    assert list(res.statuses) == ["ok", "bad_input"]
+    assert _png(plots.plot_estimates(res, [1, 2], tmp_path / "e.png"))
+
+
+def test_study_figures(tmp_path):
+    from enclosed_mass.study import ESTIMATORS, conditions, metrics, run_condition
+
+    recs = []
+    for i, cond in enumerate(conditions(quick=True)[:2]):
+        rec = run_condition(cond, i, 2, estimators=ESTIMATORS[1:3])
+        rec["metrics"] = metrics(rec)
+        recs.append(rec)
+    study = {"conditions": recs}
+    assert _png(plots.plot_study_noise(study, tmp_path / "n.png"))
+    assert _png(plots.plot_study_sensitivity(study, tmp_path / "s.png"))
