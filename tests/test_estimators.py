@@ -117,3 +117,32 @@ def test_mle_mass_prior_pulls_and_shrinks(plant):
     assert np.all(np.abs(tight.masses / s.trapped_mass - 1) < 0.04)
     with pytest.raises(ValueError, match="prior_mass"):
         estimate((trace.theta, p), spec, 3000.0, method="mle", prior_mass=1e-4)
+
+
+
+def test_ukf_unbiased_under_the_offset_prior(paper_engine):
+    """Study base condition, 0.3 bar offset prior: early in the window ln(m T) is uncertain
+    by tens of per cent, where one unscented update of the exponential measurement biased
+    the mass by about -3 % (coverage ~0.75); the iterated posterior-linearisation update
+    is unbiased, covers and is about as accurate as the (iterated) EKF."""
+    from enclosed_mass.study import Condition, _estimator_spec, _measure, _truth
+
+    cond = Condition("base", "base")
+    _, trace, summ = _truth(paper_engine, cond)
+    spec = _estimator_spec(paper_engine)
+    rng = np.random.default_rng(0)
+    n = 40
+    p = np.array([_measure(trace.theta, trace.pressure, cond, rng) for _ in range(n)])
+    t_prior = summ.temperature_ivc + 15.0 * rng.standard_normal(n)
+    out = {}
+    for method in ("ukf", "ekf"):
+        cs = [estimate((trace.theta, p[i][None]), spec, 3000.0, method=method, prior_temperature=t_prior[i],
+                       gas="variable")[0] for i in range(n)]
+        assert all(c.status == "ok" for c in cs)
+        out[method] = (np.array([c.mass for c in cs]) / summ.trapped_mass - 1,
+                       np.array([c.standard_error for c in cs]) / summ.trapped_mass)
+    err, se = out["ukf"]
+    assert abs(np.mean(err)) < 0.01, np.mean(err)
+    assert np.max(np.abs(err)) < 0.1, err
+    assert np.mean(np.abs(err) <= 1.96 * se) >= 0.85
+    assert np.sqrt(np.mean(err**2)) < 1.2 * np.sqrt(np.mean(out["ekf"][0] ** 2))

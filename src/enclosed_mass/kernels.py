@@ -494,12 +494,86 @@ def _sigma_points(x, P, spread, sig):
 
 
 @njit(cache=True)
+def _ukf_update(x, P, yi, i, theta, vol, k, gf, gb, r, spread, wm, wc, sig, xp, Pp, H):
+    """Iterated posterior-linearisation update of sample ``i``, in place on ``x``, ``P``.
+
+    The measurement c exp(x0 + x1) + x2 is linear in the offset (H[2] = 1 exactly) and
+    nonlinear only through u = x0 + x1. Each pass draws the sigma points of the current
+    posterior (x, P), regresses the exponential part on u (slope A; residual variance
+    omega, the linearisation error, added to R) and redoes the linear update of the prior
+    with H = [A, A, 1], the line passing through the measurement at the iterate
+    (Gauss-Newton intercept, as the iterated EKF: early in the window the posterior is a
+    curved ridge in (ln(m T), offset) whose sigma-point mean lies off it). Up to 8 passes,
+    until ln(m T) moves by less than 1e-4.
+    """
+    nx = x.size
+    ns = sig.shape[0]
+    c = gas_constant(theta[i], k, gf, gb) / vol[i]
+    for a in range(nx):
+        xp[a] = x[a]
+        for b in range(nx):
+            Pp[a, b] = P[a, b]
+    if nx > 2:
+        H[2] = 1.0
+    for _ in range(8):
+        _sigma_points(x, P, spread, sig)
+        u = x[0] + x[1]
+        fm = 0.0
+        for s_ in range(ns):
+            fm += wm[s_] * math.exp(sig[s_, 0] + sig[s_, 1]) * c
+        suu = 0.0
+        suf = 0.0
+        for s_ in range(ns):
+            du = sig[s_, 0] + sig[s_, 1] - u
+            suu += wc[s_] * du * du
+            suf += wc[s_] * du * (math.exp(sig[s_, 0] + sig[s_, 1]) * c - fm)
+        hx = math.exp(u) * c
+        A = suf / suu if suu > 0.0 else hx
+        om = 0.0
+        for s_ in range(ns):
+            du = sig[s_, 0] + sig[s_, 1] - u
+            e = math.exp(sig[s_, 0] + sig[s_, 1]) * c - fm - A * du
+            om += wc[s_] * e * e
+        H[0] = A
+        H[1] = A
+        # innovation of the line through h(x) with slope H, evaluated at the prior
+        innov = yi - hx - (x[2] if nx > 2 else 0.0)
+        for a in range(nx):
+            innov -= H[a] * (xp[a] - x[a])
+        s = r + om
+        for a in range(nx):
+            for b in range(nx):
+                s += H[a] * Pp[a, b] * H[b]
+        u_old = u
+        for a in range(nx):
+            pha = 0.0
+            for b in range(nx):
+                pha += Pp[a, b] * H[b]
+            x[a] = xp[a] + pha / s * innov
+        for a in range(nx):
+            pha = 0.0
+            for b in range(nx):
+                pha += Pp[a, b] * H[b]
+            for b in range(nx):
+                phb = 0.0
+                for d in range(nx):
+                    phb += Pp[b, d] * H[d]
+                P[a, b] = Pp[a, b] - pha * phb / s
+        if not (abs(x[0] + x[1] - u_old) >= 1e-4):  # converged (or non-finite: the caller stops)
+            break
+
+
+@njit(cache=True)
 def ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p0, q, r, q_per_mass, alpha, beta,
               kappa, out_x, out_sd):
     """Unscented Kalman filter (additive noise, scaled sigma points) over one cycle's window.
 
     Arguments and return codes as :func:`ekf_cycle`; ``alpha``, ``beta``, ``kappa`` are the
-    sigma-point parameters (Julier and Uhlmann; Wan and van der Merwe).
+    sigma-point parameters (Julier and Uhlmann; Wan and van der Merwe). The prediction
+    propagates the sigma points through the RK4 step; the measurement update is an iterated
+    posterior linearisation (:func:`_ukf_update`): one unscented update of the exponential
+    measurement, under the wide early prior of ln(m T) the offset prior leaves, biased the
+    mass by about -3 %.
     """
     n = y.size
     nx = x0.size
@@ -513,22 +587,13 @@ def ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
     P = p0.copy()
     p1, t1, v1 = set_reference(k, math.exp(x[1]), math.exp(x[0]), vol[0], gf, gb)
     sig = np.empty((ns, nx))
-    ys = np.empty(ns)
+    xp = np.empty(nx)
+    Pp = np.empty((nx, nx))
+    H = np.zeros(nx)
     for i in range(n):
         if not np.isfinite(y[i]) or y[i] <= 0.0:
             return 1
-        _sigma_points(x, P, nx + lam, sig)  # of the prior at sample i
-        for s_ in range(ns):
-            ys[s_] = _kf_measure(sig[s_], i, theta, vol, k, gf, gb)
-        ym = np.sum(wm * ys)
-        pyy = r
-        pxy = np.zeros(nx)
-        for s_ in range(ns):
-            pyy += wc[s_] * (ys[s_] - ym) ** 2
-            pxy += wc[s_] * (sig[s_] - x) * (ys[s_] - ym)
-        K = pxy / pyy
-        x = x + K * (y[i] - ym)
-        P = P - pyy * np.outer(K, K)
+        _ukf_update(x, P, y[i], i, theta, vol, k, gf, gb, r, nx + lam, wm, wc, sig, xp, Pp, H)
         if _kf_bad(x):
             return 3
         out_x[i] = x

@@ -4,6 +4,16 @@ Same model, state, measurement and noise covariances as :mod:`enclosed_mass.esti
 the nonlinear step and measurement are propagated through 2n+1 scaled sigma points
 (:math:`\alpha = 1, \beta = 2, \kappa = 3 - n`) instead of a linearisation.
 
+The measurement update is an iterated posterior linearisation (up to 8 passes, until
+:math:`\ln(mT)` moves by less than 1e-4): each pass draws the sigma points of the current
+posterior, regresses the exponential part :math:`r m T / V` on :math:`u = \ln T + \ln m`
+(the offset enters linearly, exactly) and redoes the linear update of the prior with that
+slope, the line through the measurement at the iterate and the regression's residual
+variance added to :math:`R`. Early in the window the 0.3 bar offset prior leaves
+:math:`\ln(mT)` uncertain by tens of per cent of the IVC pressure; a single unscented
+update of the exponential measurement there biased the mass by about -3 %, and iterating
+without the residual-variance term gave outliers.
+
 References
 ----------
 Julier, S. J., Uhlmann, J. K., "Unscented filtering and nonlinear estimation", Proc. IEEE 92(3), 2004.
