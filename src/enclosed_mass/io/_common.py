@@ -327,9 +327,12 @@ def finish(
             column=angle_column,
         )
     check_plausible(source, raw, unit, ids, pressure_column)
+    # a huge value overflows to inf here, which PressureData reports (cycle and angle)
+    with np.errstate(over="ignore"):
+        pressure = raw * PRESSURE_UNITS[unit]
     return PressureData(
         theta=to_internal(angle, convention),
-        pressure=raw * PRESSURE_UNITS[unit],
+        pressure=pressure,
         cycle_ids=np.asarray(ids, dtype=np.int64),
         source=source,
         convention=convention,
