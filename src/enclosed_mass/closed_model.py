@@ -26,7 +26,7 @@ sensitivities are cheap.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit
@@ -311,8 +311,3 @@ def closed_model(spec: EngineSpec, speed_rpm: float, theta, *, gas: str | None =
     r0 = (1 - x) * fa[0] + x * fb[0]
     return ClosedModel(theta=theta, speed_rpm=float(speed_rpm), gas=gas, residual_fraction=residual_fraction,
                        _geom=geom, _k=k, _gf=fa, _gb=fb, r_ivc=r0)
-
-
-def parameter_names() -> tuple[str, ...]:
-    """Names accepted in information sets (see :data:`PARAMETER_NAMES`)."""
-    return tuple(f.name for f in fields(ModelParameters))
