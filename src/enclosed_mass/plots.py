@@ -66,10 +66,7 @@ def plot_cycle(trace, summary, path, title: str | None = None) -> Path:
         or f"{summary.speed_rpm:g} rpm, IMEP {summary.imep_net * 1e-5:.2f} bar, "
         f"trapped mass {summary.trapped_mass * 1e6:.1f} mg ({summary.heat_transfer}, {summary.gas} gas)"
     )
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path, dpi=120)
 
 
 def plot_calibration(calibration, path) -> Path:
@@ -105,10 +102,7 @@ def plot_calibration(calibration, path) -> Path:
             title=f"(b) k1 = {calibration.k1:.3e} m/K, k0 = {calibration.k0:.3e} m/K", xticks=speeds)
     ax2.legend(fontsize=8)
     ax2.grid(alpha=0.3)
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path, dpi=120)
 
 
 # --------------------------------------------------------------------------- paper reproduction
@@ -140,9 +134,9 @@ def _paper_axis(ax):
     return sec
 
 
-def _save(fig, path) -> Path:
+def _save(fig, path, dpi=130) -> Path:
     path = Path(path)
-    fig.savefig(path, dpi=130)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
 
@@ -365,10 +359,7 @@ def plot_estimates(result, cycle_ids, path, title: str | None = None) -> Path:
     ax.set(xlabel="cycle", ylabel="trapped mass [mg]", title=title or f"trapped mass per cycle ({result.method})")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path, dpi=120)
 
 
 __all__ += ["plot_estimates"]
@@ -401,10 +392,7 @@ def plot_study_noise(study, path) -> Path:
            title="RMSE (solid) and Cramer-Rao bound of each information set (dashed)")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7, ncol=2)
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path, dpi=120)
 
 
 def plot_study_sensitivity(study, path) -> Path:
@@ -428,10 +416,7 @@ def plot_study_sensitivity(study, path) -> Path:
     ax.set(ylabel="RMSE [% of true mass]", yscale="log", title="Sensitivity: RMSE per error source (missing bar: no estimate)")
     ax.grid(alpha=0.3, axis="y", which="both")
     ax.legend(fontsize=8, ncol=3)
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path, dpi=120)
 
 
 def plot_study_map(study, path) -> Path:
@@ -469,10 +454,7 @@ def plot_study_map(study, path) -> Path:
                  + (f"; no estimate anywhere: {', '.join(empty)}" if empty else ""))
     if names:
         fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="log10 RMSE [%]")
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path, dpi=120)
 
 
 __all__ += ["plot_study_noise", "plot_study_sensitivity", "plot_study_map"]
