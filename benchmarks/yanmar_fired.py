@@ -73,7 +73,8 @@ def figures(result, out: Path):
     ax[0].axvline(spec_ivc, color="grey", ls=":", label=f"stated IVC {spec_ivc:g} deg")
     seat = result["valve_seating"]["fired"]["onset_deg"]
     if math.isfinite(seat):
-        ax[0].axvline(seat, color="tab:green", ls="-.", label=f"valve-seating ringing {seat:.0f} deg (corrected angles)")
+        ax[0].axvline(seat, color="tab:green", ls="-.",
+                      label=f"valve-seating ringing {seat:.0f} deg (corrected angles)")
     ax[0].set_xlim(-180, -60)
     ax[0].set_ylim(0.6, 3.5)
     ax[0].set_xlabel("crank angle [deg], firing TDC at 0")

@@ -767,8 +767,10 @@ def fired_study(data_dir=None, *, cycles=None, calibrate=True, estimators=True):
                          "trapped_mg": trapped * 1e6},
            "displaced": disp, "volumetric_efficiency": ref["air_kg"] / disp["displaced_kg"],
            "levels": levels, "exponents": exps, "polytropic_fits": fits, "residual": res, "blowby": blow,
-           "temperature": temp, "ivc_angle": ivc_sens, "model_exponents": model_n, "valve_seating": seat, "corrections": corr, "mean_cycles": means,
-           "stated_compression_ratio": cr0, "ivc_stated_rad": spec.valves.intake.closes, "n_cycles": {k: int(d.pressure.shape[0]) for k, d in files.items()}}
+           "temperature": temp, "ivc_angle": ivc_sens, "model_exponents": model_n, "valve_seating": seat,
+           "corrections": corr, "mean_cycles": means, "stated_compression_ratio": cr0,
+           "ivc_stated_rad": spec.valves.intake.closes,
+           "n_cycles": {k: int(d.pressure.shape[0]) for k, d in files.items()}}
     # pressure-based mass: ideal gas at IVC on the measured pressure with a plausible temperature
     out["pressure_based_kg"] = lf["ivc_mean_Pa"] * v_ivc / (r_charge * t_evidence)
     out["pressure_based_volumetric_efficiency"] = out["pressure_based_kg"] / disp["displaced_kg"]
