@@ -38,9 +38,9 @@ def test_estimators_recover_the_engine_mass(plant, method, opts, honest_se):
     estimate also lies within 4 of its standard errors (prior 15 K on ~340 K)."""
     spec, trace, s = plant
     p = _noisy(trace, 0.02e5, 4)
-    res = estimate((trace.theta, p), spec, 3000.0, method=method, gas="constant",
-                   residual_fraction=s.residual_fraction, **opts) if method != "ideal-gas-ivc" else \
-        estimate((trace.theta, p), spec, 3000.0, method=method, residual_fraction=s.residual_fraction, **opts)
+    # the defaults a user has (residual fraction 0.05, the engine file's gas), never the plant's values
+    kw = dict(gas="constant") if method != "ideal-gas-ivc" else {}
+    res = estimate((trace.theta, p), spec, 3000.0, method=method, **kw, **opts)
     assert np.all(res.ok), res.status_counts()
     err = res.masses - s.trapped_mass
     se = res.standard_errors
@@ -54,7 +54,7 @@ def test_mle_standard_error_is_honest_without_prior(plant):
     spec, trace, s = plant
     p = _noisy(trace, 0.05e5, 3)
     res = estimate((trace.theta, p), spec, 3000.0, method="mle", unknowns="offset+heat", gas="constant",
-                   prior_temperature_std=None, residual_fraction=s.residual_fraction)
+                   prior_temperature_std=None)
     # compression only with unknown offset and heat transfer: the trace says almost nothing
     rel = res.standard_errors[res.ok] / s.trapped_mass
     assert np.all(rel > 0.2)
@@ -72,6 +72,9 @@ def test_bad_cycle_does_not_lose_the_others(plant):
         alone = estimate((trace.theta, p[[0, 2]]), spec, 3000.0, method=method, **kw)
         assert res.statuses[1] == "bad_input"
         assert math.isnan(res.masses[1])
+        # every non-ok cycle says why, every ok one has an empty message
+        assert "non-finite" in res[1].message, (method, res[1].message)
+        assert all(c.message == "" for c in res if c.ok)
         # the other cycles get exactly what they get without the bad one
         assert list(res.statuses[[0, 2]]) == list(alone.statuses)
         np.testing.assert_array_equal(res.masses[[0, 2]], alone.masses)
@@ -100,8 +103,18 @@ def test_result_csv(plant, tmp_path):
     res = estimate((trace.theta, _noisy(trace, 0.02e5, 2)), spec, 3000.0, method="ideal-gas-ivc")
     path = write_estimates(tmp_path / "r.csv", res, [7, 8])
     lines = path.read_text().splitlines()
-    assert lines[0] == "cycle,mass_mg,standard_error_mg,temperature_ivc_K,settled_deg,status,method"
-    assert lines[1].startswith("7,") and lines[1].endswith(",ok,ideal-gas-ivc")
+    assert lines[0] == "cycle,mass_mg,standard_error_mg,temperature_ivc_K,settled_deg,status,method,message"
+    assert lines[1].startswith("7,") and lines[1].endswith(",ok,ideal-gas-ivc,")
+    # nothing settles in the ideal-gas law: the column stays empty rather than repeating IVC
+    assert lines[1].split(",")[4] == "nan"
+    assert b"\r" not in path.read_bytes()
+
+
+def test_an_mle_on_its_bound_says_so(plant):
+    spec, trace, _ = plant
+    res = estimate((trace.theta, _noisy(trace, 0.02e5, 1)), spec, 3000.0, method="mle", prior_temperature=999.0,
+                   prior_temperature_std=0.01)
+    assert res[0].status == "diverged" and "temperature bound" in res[0].message, res[0].message
 
 
 def test_mle_mass_prior_pulls_and_shrinks(plant):
@@ -146,3 +159,138 @@ def test_ukf_unbiased_under_the_offset_prior(paper_engine):
     assert np.max(np.abs(err)) < 0.1, err
     assert np.mean(np.abs(err) <= 1.96 * se) >= 0.85
     assert np.sqrt(np.mean(err**2)) < 1.2 * np.sqrt(np.mean(out["ekf"][0] ** 2))
+
+
+# ------------------------------------------------------------ bias and coverage, and their mutation check
+# A matched plant (the estimators' own closed-phase model, known mass and IVC temperature)
+# with white noise, a pegging offset and an IVC-temperature prior drawn with the spreads the
+# estimators assume: the only errors left are those the standard error claims to cover, so
+# z = (m - m_true) / se must be N(0, 1). Enough cycles that a 5 % mass bias or a standard
+# error wrong by 2x fails (CHECKS below); the mutation test proves it for every method.
+from enclosed_mass import estimators as est_mod  # noqa: E402
+from enclosed_mass.closed_model import ModelParameters, closed_model  # noqa: E402
+from enclosed_mass.engine_file import load_engine  # noqa: E402
+
+SPEED = 3000.0
+T_TRUE = 340.0
+SIGMA = 0.02e5
+OFFSET_STD = 0.05e5  # the ideal-gas estimate's assumed level uncertainty; well inside the others'
+T_STD = 15.0  # the default prior std of every method
+
+
+def _matched_trace(spec, window):
+    th = np.arange(-math.pi, math.pi + 1e-9, math.radians(0.5))
+    cb = spec.combustion
+    end = spec.valves.exhaust.opens if window == "closed" else cb.ignition
+    inside = (th >= spec.valves.intake.closes - 1e-9) & (th <= end + 1e-9)
+    cm = closed_model(spec, SPEED, th[inside], gas="constant", residual_fraction=0.05)
+    mass = cm.mass_from_state(0.6e5, T_TRUE)
+    q = cb.lhv * mass * 0.95 / (1 + cb.afr_stoich * cb.air_fuel_equivalence) if window == "closed" else 0.0
+    par = ModelParameters(mass=mass, temperature_ivc=T_TRUE, heat_release=q, ignition=cb.ignition,
+                          duration=cb.duration, wiebe_m=cb.wiebe_m)
+    p = np.full(th.size, 0.6e5)
+    p[inside] = cm.pressure(par)
+    return th, p, mass
+
+
+@pytest.fixture(scope="module")
+def matched():
+    spec = load_engine()
+    return spec, {w: _matched_trace(spec, w) for w in ("compression", "closed")}
+
+
+# (method, window, cycles); the per-cycle prior needs one call per cycle
+CASES = [("ideal-gas-ivc", "compression", 400), ("mle", "compression", 200), ("mle", "closed", 80),
+         ("ekf", "compression", 200), ("ukf", "compression", 200)]
+CASES_DISHONEST = [("ekf", "closed", 100), ("ukf", "closed", 100)]
+
+
+def _run_case(matched, method, window, n, seed=1):
+    spec, traces = matched
+    th, p, mass = traces[window]
+    rng = np.random.default_rng(seed)
+    kw = {} if method == "ideal-gas-ivc" else {"window": window, "gas": "constant"}
+    out = []
+    for _ in range(n):
+        pi = p + SIGMA * rng.standard_normal(p.size) + OFFSET_STD * rng.standard_normal()
+        c = estimate((th, pi[None]), spec, SPEED, method=method,
+                     prior_temperature=T_TRUE + T_STD * rng.standard_normal(), **kw)[0]
+        assert c.ok, c.message
+        out.append((c.mass, c.standard_error))
+    m, se = np.array(out).T
+    return m / mass - 1, (m - mass) / se
+
+
+def _check_bias_and_coverage(rel_err, z):
+    """Raises AssertionError for a biased estimate or a dishonest standard error."""
+    assert abs(np.mean(rel_err)) < 0.02, f"mean relative error {np.mean(rel_err):+.4f}"
+    assert abs(np.mean(z)) < 0.35, f"mean z {np.mean(z):+.3f}"
+    assert 0.7 < np.std(z) < 1.4, f"std of z {np.std(z):.3f} (1 for an honest standard error)"
+    assert 0.85 < np.mean(np.abs(z) < 1.96) <= 1.0, f"95 % coverage {np.mean(np.abs(z) < 1.96):.3f}"
+
+
+@pytest.mark.parametrize("method,window,n", CASES)
+def test_bias_and_coverage_on_a_matched_plant(matched, method, window, n):
+    _check_bias_and_coverage(*_run_case(matched, method, window, n))
+
+
+@pytest.mark.xfail(strict=True, reason="the filters' closed-window standard error is overconfident by ~10-30x "
+                                       "on a matched plant (measured; not fixed here)")
+@pytest.mark.parametrize("method,window,n", CASES_DISHONEST)
+def test_filter_coverage_over_the_closed_window(matched, method, window, n):
+    _check_bias_and_coverage(*_run_case(matched, method, window, n))
+
+
+def _mutated(fn, mass_factor, se_factor):
+    def wrapper(*args, **kwargs):
+        res = fn(*args, **kwargs)
+        cycles = tuple(dataclasses.replace(c, mass=c.mass * mass_factor, standard_error=c.standard_error * se_factor)
+                       for c in res.cycles)
+        return dataclasses.replace(res, cycles=cycles)
+    return wrapper
+
+
+@pytest.mark.parametrize("mass_factor,se_factor", [(1.05, 1.0), (1.0, 0.5)], ids=["mass+5%", "se/2"])
+@pytest.mark.parametrize("method,window,n", CASES)
+def test_the_statistical_check_catches_a_broken_estimator(matched, monkeypatch, method, window, n, mass_factor,
+                                                          se_factor):
+    """Mutation check: the estimator, patched to scale its masses by 1.05 or its standard
+    errors by 1/2, must fail the bias-and-coverage check."""
+    monkeypatch.setitem(est_mod.METHODS, method, _mutated(est_mod.METHODS[method], mass_factor, se_factor))
+    rel_err, z = _run_case(matched, method, window, n)
+    with pytest.raises(AssertionError):
+        _check_bias_and_coverage(rel_err, z)
+
+
+def test_hgo_bias_on_its_matched_plant(matched):
+    """The observer has no standard error (NaN): its check is the bias, on the reduced model
+    it is built on, 200 noise realisations (5 Pa: at 50 Pa its default band never settles) of one
+    trace; a 5 % mass bias fails it."""
+    rel = _hgo_rel_errors(est_mod.METHODS["hgo"])
+    assert abs(np.mean(rel)) < 0.02, np.mean(rel)
+    assert np.all(np.isnan(_HGO_SE))
+
+
+_HGO_SE = []
+
+
+def _hgo_rel_errors(fn):
+    from enclosed_mass.reduced_model import simulate_reduced
+
+    spec = load_engine()
+    g, ht, gas = spec.geometry, spec.heat_transfer, spec.gas
+    th = np.arange(-math.pi, math.pi + 1e-9, math.radians(0.2))
+    closed = (th >= spec.valves.intake.closes - 1e-12) & (th <= spec.valves.exhaust.opens + 1e-12)
+    sol = simulate_reduced(th[closed], 1.0e5, T_TRUE, g, 2000.0, gas.r, gas.cv, ht.k1, ht.k0, ht.wall_temperature)
+    p = np.full(th.size, 1.0e5)
+    p[closed] = sol.pressure
+    rng = np.random.default_rng(4)
+    res = fn(th, p[None, :] + 5.0 * rng.standard_normal((200, th.size)), spec, 2000.0)
+    assert np.all(res.ok), res.status_counts()
+    _HGO_SE[:] = list(res.standard_errors)
+    return res.masses / sol.mass[0] - 1
+
+
+def test_hgo_bias_check_catches_a_5_percent_bias():
+    rel = _hgo_rel_errors(_mutated(est_mod.METHODS["hgo"], 1.05, 1.0))
+    assert not abs(np.mean(rel)) < 0.02

@@ -43,7 +43,6 @@ from __future__ import annotations
 import csv
 import glob
 import hashlib
-import inspect
 import io
 import json
 import math
@@ -197,16 +196,22 @@ def _file_key(path) -> list:
 
 
 # ------------------------------------------------------------------------ per file
-def _estimator_accepts(method, name) -> bool:
-    from .estimators import METHODS
+def _batch_options(method, window, estimate_options):
+    """The one validated :class:`EstimateOptions` of a batch (no per-sample traces);
+    an option error raises here, before any file is read."""
+    from .estimators.options import EstimateOptions, resolve_options
 
-    fn = METHODS.get(method)
-    return fn is not None and name in inspect.signature(fn).parameters
+    if isinstance(estimate_options, EstimateOptions):
+        base, fields = estimate_options, ({} if window == "compression" else {"window": window})
+    else:
+        base, fields = None, {"window": window, **(estimate_options or {})}
+    opts = resolve_options(method, base, fields)
+    return resolve_options(method, opts, {"keep_traces": False})
 
 
 def _fmt_row(w, file, row):
     w.writerow([file, row["cycle"], row["mass_mg"], row["standard_error_mg"],
-                row["temperature_ivc_K"], row["settled_deg"], row["status"], row["method"], ""])
+                row["temperature_ivc_K"], row["settled_deg"], row["status"], row["method"], row["message"]])
 
 
 def estimate_file_rows(path, spec, speed_rpm, *, method="mle", window="compression",
@@ -223,8 +228,7 @@ def estimate_file_rows(path, spec, speed_rpm, *, method="mle", window="compressi
     read_options : dict or None
         Keyword arguments of :func:`enclosed_mass.io.read_pressure` (``speed_rpm``
         defaults to ``speed_rpm``).
-    estimate_options : dict or None
-        Estimator keyword arguments.
+    estimate_options : EstimateOptions, dict of option fields, or None
     chunk_cycles : int [-]
         Cycles estimated per call.
     file_label : str or None
@@ -244,9 +248,7 @@ def estimate_file_rows(path, spec, speed_rpm, *, method="mle", window="compressi
     label = str(path) if file_label is None else file_label
     buf = io.StringIO()
     ropts = {"speed_rpm": speed_rpm, **(read_options or {})}
-    eopts = dict(estimate_options or {})
-    if "keep_traces" not in eopts and _estimator_accepts(method, "keep_traces"):
-        eopts["keep_traces"] = False
+    eopts = _batch_options(method, window, estimate_options)
 
     def fail(msg):
         return _error_block(label, method, msg)
@@ -305,16 +307,14 @@ def estimate_chunks(theta, chunks, spec, speed_rpm, out, *, method="mle", window
     from .results import estimate_rows
 
     w = csv.writer(out, lineterminator="\n")
-    opts = dict(estimate_options or {})
+    opts = _batch_options(method, window, estimate_options)
     counts = {}
     for ids, pressure in chunks:
         if threading.current_thread() is threading.main_thread():
-            res = estimate((theta, pressure), spec, speed_rpm, method=method, window=window,
-                           **opts)
+            res = estimate((theta, pressure), spec, speed_rpm, method=method, options=opts)
         else:  # e.g. a Dask worker thread
             with _ESTIMATE_LOCK:
-                res = estimate((theta, pressure), spec, speed_rpm, method=method,
-                               window=window, **opts)
+                res = estimate((theta, pressure), spec, speed_rpm, method=method, options=opts)
         for row in estimate_rows(res, ids):
             _fmt_row(w, file_label, row)
             counts[row["status"]] = counts.get(row["status"], 0) + 1
@@ -356,7 +356,7 @@ def _settings(spec, speed_rpm, method, window, read_options, estimate_options):
         "speed_rpm": repr(float(speed_rpm)),
         "engine": hashlib.sha256(repr(spec).encode()).hexdigest(),
         "read_options": repr(sorted((read_options or {}).items())),
-        "estimate_options": repr(sorted((estimate_options or {}).items())),
+        "estimate_options": repr(estimate_options),
     }
 
 
@@ -568,8 +568,9 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
     read_options : dict or None
         Keyword arguments of :func:`enclosed_mass.io.read_pressure` (format, convention,
         pressure_unit, channel, angle_offset_deg, ...).
-    estimate_options : dict or None
-        Estimator keyword arguments (e.g. ``lam`` [1/s] for ``"hgo"``).
+    estimate_options : EstimateOptions, dict of option fields, or None
+        Estimator options (e.g. ``lam`` [1/s] for ``"hgo"``), validated once: a bad
+        option raises before any file is read.
     chunk_cycles : int [-]
         Cycles per estimator call (bounds the memory of huge files).
 
@@ -580,7 +581,7 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
     Raises
     ------
     ValueError
-        Bad arguments (no input, empty folder/glob, unknown method, workers < 1,
+        Bad arguments (no input, empty folder/glob, unknown method, a bad option, workers < 1,
         chunk_cycles < 1), or ``resume=True`` on an output written with other settings
         or edited since. Problems of single files never raise: they are rows.
     RuntimeError
@@ -600,6 +601,10 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
     speed = float(speed_rpm)
     if not (math.isfinite(speed) and speed > 0):
         raise ValueError(f"speed_rpm must be a positive number [rpm], got {speed_rpm!r}")
+    from .estimators.options import check_speed
+
+    check_speed(speed)
+    estimate_options = _batch_options(method, window, estimate_options)
     out_path = Path(out_path)
     progress_path = out_path.with_name(out_path.name + _PROGRESS_SUFFIX)
     files = expand_inputs(inputs, exclude=[out_path, progress_path])

@@ -83,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--temperature-ivc", type=float,
                    help="prior (or, for hgo, initial) IVC temperature [K] (default: from the engine file's intake "
                         "temperature with heat-up and residual correction)")
-    e.add_argument("--temperature-std", type=float, default=15.0,
+    e.add_argument("--temperature-std", type=float, default=None,
                    help="uncertainty of that temperature [K] (default 15); sets the prior of mle, ekf, ukf and "
                         "the standard error of ideal-gas-ivc")
     e.add_argument("--channel", help="pressure channel or variable name (wildcards for MDF4)")
@@ -171,12 +171,67 @@ def _cmd_calibrate(a) -> int:
     return 0
 
 
+def _check_flag(flag, value, accepted, ok) -> None:
+    """One line naming the flag, the value and the accepted range (exit 2 in :func:`main`)."""
+    try:
+        good = math.isfinite(value) and ok(value)
+    except TypeError:
+        good = False
+    if not good:
+        raise ValueError(f"{flag} {value:g} is out of range: accepted {accepted}")
+
+
+# flag of each estimator option, for messages in the CLI's words
+_OPTION_FLAGS = {"prior_temperature": "--temperature-ivc", "prior_temperature_std": "--temperature-std",
+                 "sigma": "--sigma", "lam": "--lambda", "window": "--window"}
+
+
 def _estimate_setup(a):
-    """Engine (with --ivc/--ignition), method and estimator options of the estimate command."""
+    """Engine (with --ivc/--ignition), method, the one EstimateOptions and the reader
+    options of the estimate command; every flag range-checked here."""
     import dataclasses
 
     from .engine_file import load_engine
-    from .estimators import DEFAULT_METHOD
+    from .estimators import DEFAULT_METHOD, METHODS
+    from .estimators.options import SPEED_RANGE, TEMPERATURE_RANGE, resolve_options
+
+    method = a.method or DEFAULT_METHOD
+    if method not in METHODS:
+        raise ValueError(f"--method {method!r} is unknown: accepted {', '.join(sorted(METHODS))}")
+    lo, hi = SPEED_RANGE
+    _check_flag("--speed", a.speed, f"{lo:g}..{hi:g} rpm", lambda v: lo <= v <= hi)
+    t_lo, t_hi = TEMPERATURE_RANGE
+    if a.temperature_ivc is not None:
+        _check_flag("--temperature-ivc", a.temperature_ivc, f"{t_lo:g}..{t_hi:g} K", lambda v: t_lo <= v <= t_hi)
+    if a.temperature_std is not None:
+        _check_flag("--temperature-std", a.temperature_std, "> 0 K", lambda v: v > 0)
+    if a.sigma is not None:
+        _check_flag("--sigma", a.sigma, "> 0 bar (omit it to estimate the noise per cycle)", lambda v: v > 0)
+    if a.lam is not None:
+        _check_flag("--lambda", a.lam, "> 0 1/s", lambda v: v > 0)
+    offset = 360.0 if a.angle_convention == "paper" else 0.0
+    conv = f"--angle-convention {a.angle_convention}"
+    if a.ivc is not None:
+        _check_flag("--ivc", a.ivc, f"{-360 + offset:g}..{offset:g} deg ({conv}: before firing TDC)",
+                    lambda v: -360.0 + offset <= v < offset)
+    if a.ignition is not None:
+        _check_flag("--ignition", a.ignition, f"{-180 + offset:g}..{90 + offset:g} deg ({conv})",
+                    lambda v: -180.0 + offset <= v <= 90.0 + offset)
+    if a.resolution is not None:
+        _check_flag("--resolution", a.resolution, "> 0 and <= 10 deg", lambda v: 0 < v <= 10)
+    if a.angle_offset is not None:
+        _check_flag("--angle-offset", a.angle_offset, "a finite angle [deg]", lambda v: True)
+    if a.workers < 1:
+        raise ValueError(f"--workers {a.workers} is out of range: accepted an integer >= 1")
+    if a.chunk_cycles < 1:
+        raise ValueError(f"--chunk-cycles {a.chunk_cycles} is out of range: accepted an integer >= 1")
+    for flag, given, applies in (("--sigma", a.sigma, method != "hgo"),
+                                 ("--temperature-std", a.temperature_std, method != "hgo"),
+                                 ("--lambda", a.lam, method == "hgo"),
+                                 ("--window", a.window if a.window != "compression" else None,
+                                  method != "ideal-gas-ivc")):
+        if given is not None and not applies:
+            raise ValueError(f"{flag} does not apply to --method {method}")
 
     spec = load_engine(a.engine)
     if a.ivc is not None:
@@ -185,27 +240,22 @@ def _estimate_setup(a):
     if a.ignition is not None:
         spec = spec.replace(combustion=dataclasses.replace(spec.combustion,
                                                            ignition=_angle(a.ignition, a.angle_convention)))
-    method = a.method or DEFAULT_METHOD
-    options = {}
-    if a.sigma is not None:
-        if method == "hgo":
-            raise ValueError("--sigma does not apply to --method hgo (the observer uses no noise model)")
-        options["sigma"] = a.sigma * 1e5
+    if not spec.valves.intake.closes < spec.combustion.ignition:
+        raise ValueError(f"--ignition must come after IVC ({math.degrees(spec.valves.intake.closes):g} deg tdc0), "
+                         f"got {math.degrees(spec.combustion.ignition):g} deg tdc0")
+    fields = {"window": a.window, "prior_temperature": a.temperature_ivc,
+              "sigma": a.sigma * 1e5 if a.sigma is not None else None}
+    if a.temperature_std is not None:
+        fields["prior_temperature_std"] = a.temperature_std
     if a.lam is not None:
-        if method != "hgo":
-            raise ValueError("--lambda applies to --method hgo only")
-        options["lam"] = a.lam
-    if method == "hgo":
-        if a.temperature_ivc is not None:
-            options["T0"] = a.temperature_ivc
-    elif method == "ideal-gas-ivc":
-        options["temperature_std"] = a.temperature_std
-        if a.temperature_ivc is not None:
-            options["temperature_ivc"] = a.temperature_ivc
-    else:
-        options["prior_temperature_std"] = a.temperature_std
-        if a.temperature_ivc is not None:
-            options["prior_temperature"] = a.temperature_ivc
+        fields["lam"] = a.lam
+    try:
+        options = resolve_options(method, None, fields)
+    except ValueError as exc:  # in the CLI's words
+        msg = str(exc)
+        for name, flag in _OPTION_FLAGS.items():
+            msg = msg.replace(f"option {name} =", f"{flag} (option {name}) =")
+        raise ValueError(msg) from None
     read = dict(format=a.format, convention=a.angle_convention, pressure_unit=a.pressure_unit)
     for key, val in (("channel", a.channel), ("angle_offset_deg", a.angle_offset), ("resolution_deg", a.resolution)):
         if val is not None:
@@ -223,7 +273,7 @@ def _cmd_estimate(a) -> int:
     from .results import write_estimates
 
     data = read_pressure(a.inputs[0], speed_rpm=a.speed, **read)
-    result = estimate(data, spec, a.speed, method=method, window=a.window, **options)
+    result = estimate(data, spec, a.speed, method=method, options=options)
     write_estimates(a.out, result, data.cycle_ids, source=str(a.inputs[0]))
     if a.plot:
         from .plots import plot_estimates
@@ -247,7 +297,7 @@ def _estimate_batch(a, spec, method, options, read) -> int:
 
     if a.plot:
         raise ValueError("--plot takes exactly one input file")
-    s = run_batch(a.inputs, spec, a.speed, a.out, method=method, window=a.window, workers=a.workers,
+    s = run_batch(a.inputs, spec, a.speed, a.out, method=method, window=options.window, workers=a.workers,
                   scheduler=a.scheduler, resume=a.resume, progress=not a.no_progress, read_options=read,
                   estimate_options=options, chunk_cycles=a.chunk_cycles)
     print(f"{s.files} files: {s.processed} processed, {s.skipped} already complete; {s.cycles} cycle rows, "

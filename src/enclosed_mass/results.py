@@ -1,4 +1,9 @@
-"""Writing per-cycle estimates (edge units: mg, deg, K) as CSV."""
+"""Writing per-cycle estimates in edge units (mg, deg, K) as CSV.
+
+The columns are those of :data:`enclosed_mass.estimators.base.CYCLE_COLUMNS` (SI), converted
+here and only here: kg -> mg, rad -> deg (firing TDC at 0). The window angles are left out
+of the file (one window per run).
+"""
 
 from __future__ import annotations
 
@@ -6,9 +11,25 @@ import csv
 import math
 from pathlib import Path
 
-__all__ = ["RESULT_COLUMNS", "estimate_rows", "write_estimates"]
+from .estimators.base import CYCLE_COLUMNS
 
-RESULT_COLUMNS = ("cycle", "mass_mg", "standard_error_mg", "temperature_ivc_K", "settled_deg", "status", "method")
+__all__ = ["RESULT_COLUMNS", "EDGE_UNITS", "estimate_rows", "write_estimates"]
+
+EDGE_UNITS = {
+    "cycle": ("cycle", None),
+    "mass_kg": ("mass_mg", 1e6),
+    "standard_error_kg": ("standard_error_mg", 1e6),
+    "temperature_ivc_K": ("temperature_ivc_K", 1.0),
+    "settled_angle_rad": ("settled_deg", math.degrees(1.0)),
+    "status": ("status", None),
+    "method": ("method", None),
+    "message": ("message", None),
+}
+"""SI column of :data:`CYCLE_COLUMNS` -> (file column, factor; None: written as is)."""
+
+RESULT_COLUMNS = tuple(EDGE_UNITS[c][0] for c in CYCLE_COLUMNS if c in EDGE_UNITS)
+"""Columns of the result file: cycle, mass_mg, standard_error_mg, temperature_ivc_K,
+settled_deg, status, method, message."""
 
 
 def _fmt(x, digits=6):
@@ -16,7 +37,7 @@ def _fmt(x, digits=6):
 
 
 def estimate_rows(result, cycle_ids):
-    """One dict per cycle in edge units (see :data:`RESULT_COLUMNS`).
+    """One dict per cycle in edge units (keys :data:`RESULT_COLUMNS`).
 
     Parameters
     ----------
@@ -24,26 +45,26 @@ def estimate_rows(result, cycle_ids):
     cycle_ids : sequence of int, the cycle numbers of the input
     """
     rows = []
-    for cid, c in zip(cycle_ids, result.cycles):
-        rows.append({
-            "cycle": int(cid),
-            "mass_mg": _fmt(c.mass * 1e6),
-            "standard_error_mg": _fmt(c.standard_error * 1e6),
-            "temperature_ivc_K": _fmt(c.temperature_ivc),
-            "settled_deg": _fmt(math.degrees(c.settled_angle) if not math.isnan(c.settled_angle) else math.nan),
-            "status": c.status,
-            "method": c.method,
-        })
+    for cid, si in zip(cycle_ids, result.to_rows()):
+        row = {}
+        for col in CYCLE_COLUMNS:
+            if col not in EDGE_UNITS:
+                continue
+            name, factor = EDGE_UNITS[col]
+            v = si[col]
+            row[name] = _fmt(float(v) * factor) if factor is not None else v
+        row["cycle"] = int(cid)
+        rows.append(row)
     return rows
 
 
 def write_estimates(path, result, cycle_ids, source: str = "") -> Path:
-    """Write one row per cycle: ``cycle, mass_mg, standard_error_mg, temperature_ivc_K,
-    settled_deg, status, method`` (angles firing TDC at 0)."""
+    """Write one row per cycle, columns :data:`RESULT_COLUMNS` (angles firing TDC at 0,
+    LF line ends)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=RESULT_COLUMNS)
+        w = csv.DictWriter(fh, fieldnames=RESULT_COLUMNS, lineterminator="\n")
         w.writeheader()
         w.writerows(estimate_rows(result, cycle_ids))
     return path

@@ -13,16 +13,27 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import STATUSES, CycleEstimate, EstimateResult
+from .base import CYCLE_COLUMNS, STATUSES, CycleEstimate, EstimateResult
 from .bound import INFORMATION_SETS, BoundResult, cramer_rao_bound
 from .ekf import ekf_estimate
 from .hgo import default_gain, default_lambda, hgo_estimate, hgo_observe, lqe
 from .ideal_gas import ideal_gas_estimate
 from .mle import mle_estimate
+from .options import (EstimateOptions, HgoOptions, IdealGasOptions, KalmanOptions, MleOptions, OptionError,
+                      check_speed, resolve_options, valid_fields)
 from .ukf import ukf_estimate
 
 __all__ = [
     "STATUSES",
+    "CYCLE_COLUMNS",
+    "EstimateOptions",
+    "MleOptions",
+    "HgoOptions",
+    "KalmanOptions",
+    "IdealGasOptions",
+    "OptionError",
+    "resolve_options",
+    "valid_fields",
     "CycleEstimate",
     "EstimateResult",
     "METHODS",
@@ -52,8 +63,8 @@ METHODS = {
 DEFAULT_METHOD = "mle"
 
 
-def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, window="compression",
-             **options) -> EstimateResult:
+def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, options: EstimateOptions | None = None,
+             **fields) -> EstimateResult:
     """Per-cycle enclosed mass of measured or simulated pressure, with any estimator.
 
     Parameters
@@ -62,29 +73,36 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, wind
         ``theta`` (n,) [rad], uniform, firing TDC at 0; ``pressure`` (cycles, n) [Pa].
     spec : EngineSpec
         Engine description (geometry, valve timing, ignition, gas, heat transfer).
-    speed_rpm : float [rpm]
+    speed_rpm : float [rpm], within :data:`options.SPEED_RANGE`
     method : str, one of :data:`METHODS`
-    window : "compression" (IVC..ignition), "closed" (IVC..EVO) or (start, end) [rad]
-        ``ideal-gas-ivc`` uses the samples right after IVC whatever the window.
-    **options : passed to the estimator (see each estimator's parameters)
+    options : EstimateOptions or None
+        The options (common fields and the method's ``extra``); None: the defaults.
+    **fields : option fields overriding ``options``, e.g. ``window="closed"``,
+        ``prior_temperature=330.0``, ``unknowns="offset"`` (see :func:`valid_fields`).
+        ``ideal-gas-ivc`` uses the samples right after IVC and accepts only the default
+        window.
 
     Returns
     -------
     EstimateResult
-        One :class:`CycleEstimate` per cycle (mass [kg], standard error [kg], status).
+        One :class:`CycleEstimate` per cycle (mass [kg], standard error [kg], status,
+        message).
 
     Raises
     ------
     ValueError
-        Unknown method, or input the estimator rejects as a whole (grid, window).
+        Unknown method or option name (the message lists the valid ones), an option the
+        method does not use, a value out of range (:class:`OptionError`, naming field,
+        value and range), a speed out of range, or input the estimator rejects as a
+        whole (grid, window).
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; accepted {sorted(METHODS)}")
+    speed_rpm = check_speed(speed_rpm)
+    opts = resolve_options(method, options, fields)
     if hasattr(data, "theta") and hasattr(data, "pressure"):
         theta, pressure = data.theta, data.pressure
     else:
         theta, pressure = data
     theta = np.asarray(theta, dtype=float)
-    if method == "ideal-gas-ivc":
-        return ideal_gas_estimate(theta, pressure, spec, speed_rpm, **options)
-    return METHODS[method](theta, pressure, spec, speed_rpm, window=window, **options)
+    return METHODS[method](theta, pressure, spec, speed_rpm, opts)

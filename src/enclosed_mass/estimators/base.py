@@ -16,8 +16,11 @@ Statuses (``CycleEstimate.status``), one of :data:`STATUSES`:
 ``"window_not_covered"``
     The cycle's samples do not cover its estimation window; ``mass`` is NaN.
 
-A status other than ``"ok"`` always comes with ``mass = NaN``: a failed cycle never
-yields a number, and it never affects the other cycles.
+A status other than ``"ok"`` always comes with ``mass = NaN`` and a ``message`` saying
+why: a failed cycle never yields a number, and it never affects the other cycles.
+
+:data:`CYCLE_COLUMNS` is the one per-cycle result schema (SI units, named in the keys);
+:mod:`enclosed_mass.results` converts it to edge units (mg, deg) when writing.
 """
 
 from __future__ import annotations
@@ -28,10 +31,38 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["STATUSES", "CycleEstimate", "EstimateResult", "uniform_step", "as_cycles", "resolve_window",
+__all__ = ["STATUSES", "CYCLE_COLUMNS", "CycleEstimate", "EstimateResult", "uniform_step", "as_cycles", "resolve_window",
            "window_indices"]
 
 STATUSES = ("ok", "not_settled", "diverged", "bad_input", "window_not_covered")
+
+CYCLE_COLUMNS = ("cycle", "mass_kg", "standard_error_kg", "temperature_ivc_K", "settled_angle_rad", "status",
+                 "method", "message", "window_start_rad", "window_end_rad")
+"""Columns of :meth:`EstimateResult.to_rows` (SI), the one per-cycle schema."""
+
+_STATUS_MESSAGES = {
+    "not_settled": "the estimate did not settle before the window end",
+    "diverged": "the estimator state left the physical domain",
+    "bad_input": "non-finite or non-positive pressure in the window",
+    "window_not_covered": "the cycle's samples do not cover the window",
+}
+
+
+def default_message(status: str, diagnostics: dict) -> str:
+    """The reason of a non-ok status when the estimator gave none (from its diagnostics)."""
+    if status == "ok":
+        return ""
+    reason = diagnostics.get("reason") if diagnostics else None
+    if isinstance(reason, str) and reason:
+        return reason
+    msg = _STATUS_MESSAGES.get(status, status)
+    for key, what in (("first_bad_angle", "at"), ("diverged_angle", "at")):
+        v = diagnostics.get(key) if diagnostics else None
+        if isinstance(v, float) and math.isfinite(v):
+            msg += f" {what} {math.degrees(v):.4g} deg"
+    if status == "not_settled" and diagnostics and "settled_span" in diagnostics:
+        msg += f" (settled span {math.degrees(diagnostics['settled_span']):.4g} deg)"
+    return msg
 
 
 @dataclass(frozen=True)
@@ -57,6 +88,9 @@ class CycleEstimate:
         Estimator name, e.g. ``"hgo-rk4"``.
     diagnostics : dict
         Estimator-specific extra information (documented by each estimator).
+    message : str
+        Empty when ``status == "ok"``; otherwise why (e.g. "optimizer ended on the
+        temperature bound"). Filled from the status and diagnostics when not given.
     """
 
     mass: float
@@ -67,12 +101,15 @@ class CycleEstimate:
     window: tuple[float, float]
     method: str
     diagnostics: dict = field(default_factory=dict, compare=False)
+    message: str = ""
 
     def __post_init__(self):
         if self.status not in STATUSES:
             raise ValueError(f"status {self.status!r} is not one of {STATUSES}")
         if self.status != "ok" and not math.isnan(self.mass):
             raise ValueError(f"a cycle with status {self.status!r} must have mass = NaN")
+        if self.status != "ok" and not self.message:
+            object.__setattr__(self, "message", default_message(self.status, self.diagnostics))
 
     @property
     def ok(self) -> bool:
@@ -144,23 +181,11 @@ class EstimateResult:
         return out
 
     def to_rows(self) -> list[dict[str, Any]]:
-        """One flat dict per cycle, SI units named in the keys (for CSV/table writers)."""
-        rows = []
-        for i, c in enumerate(self.cycles):
-            rows.append(
-                {
-                    "cycle": i,
-                    "method": c.method,
-                    "status": c.status,
-                    "mass_kg": c.mass,
-                    "standard_error_kg": c.standard_error,
-                    "temperature_ivc_K": c.temperature_ivc,
-                    "settled_angle_rad": c.settled_angle,
-                    "window_start_rad": c.window[0],
-                    "window_end_rad": c.window[1],
-                }
-            )
-        return rows
+        """One flat dict per cycle with the keys of :data:`CYCLE_COLUMNS` (SI units);
+        ``cycle`` is the position in the result."""
+        return [dict(zip(CYCLE_COLUMNS, (i, c.mass, c.standard_error, c.temperature_ivc, c.settled_angle, c.status,
+                                         c.method, c.message, c.window[0], c.window[1])))
+                for i, c in enumerate(self.cycles)]
 
 
 # ------------------------------------------------ input checks shared by the estimators

@@ -36,6 +36,7 @@ from .base import CycleEstimate, EstimateResult, as_cycles, resolve_window, unif
 from .hgo import settled_index
 from .ideal_gas import engine_prior_temperature
 from .noise import noise_std
+from .options import EstimateOptions, resolve_options
 
 __all__ = ["ekf_estimate", "kalman_setup", "run_filter"]
 
@@ -135,10 +136,8 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, *, window, gas, sigma, 
                            "q_temperature": q_temperature, "residual_fraction": residual_fraction}, traces)
 
 
-def ekf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, window="compression", gas=None,
-                 sigma=None, prior_temperature=None, prior_temperature_std: float = 15.0,
-                 offset_std: float | None = 0.3e5, q_temperature: float = 0.02, residual_fraction: float = 0.05,
-                 keep_traces: bool = False) -> EstimateResult:
+def ekf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options: EstimateOptions | None = None,
+                 **fields) -> EstimateResult:
     """Per-cycle trapped mass with an extended Kalman filter.
 
     Parameters
@@ -147,21 +146,22 @@ def ekf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, wind
     pressure_2d : array (cycles, n) [Pa]
     spec : EngineSpec
     speed_rpm : float [rpm]
-    window : "compression", "closed" or (start, end) [rad]
-    gas : {"constant", "variable"}, optional
-    sigma : float [Pa], optional, measurement noise (estimated per cycle if None)
-    prior_temperature : float [K], optional, default the ideal-gas IVC temperature
-    prior_temperature_std : float [K]
-    offset_std : float [Pa] or None; None keeps the offset out of the state (known zero)
-    q_temperature : float [K], process noise of the temperature per sample
-    residual_fraction : float [-]
-    keep_traces : bool, keep the per-sample mass
+    options : EstimateOptions or None
+        Common options: window, ``gas``, ``sigma`` [Pa] (measurement noise, estimated per
+        cycle if None), ``prior_temperature`` [K] (default the ideal-gas IVC temperature),
+        ``prior_temperature_std`` [K] (the initial temperature std, default 15; None is an
+        error: the filter cannot start without it), ``residual_fraction`` [-],
+        ``keep_traces`` (keep the per-sample mass); :class:`KalmanOptions` in ``extra``:
+        ``offset_std`` [Pa] (None or 0 keeps the offset out of the state, known zero) and
+        ``q_temperature`` [K] (process noise of the temperature per sample).
+    **fields : any field of those two, overriding ``options`` (see :func:`resolve_options`)
 
     Returns
     -------
     EstimateResult (method ``"ekf"``)
     """
-    return _estimate("ekf", theta, pressure_2d, spec, speed_rpm, window=window, gas=gas, sigma=sigma,
-                     prior_temperature=prior_temperature, prior_temperature_std=prior_temperature_std,
-                     offset_std=offset_std, q_temperature=q_temperature, residual_fraction=residual_fraction,
-                     keep_traces=keep_traces)
+    o = resolve_options("ekf", options, fields)
+    return _estimate("ekf", theta, pressure_2d, spec, speed_rpm, window=o.window, gas=o.gas, sigma=o.sigma,
+                     prior_temperature=o.prior_temperature, prior_temperature_std=o.prior_temperature_std,
+                     offset_std=o.extra.offset_std, q_temperature=o.extra.q_temperature,
+                     residual_fraction=o.residual_fraction, keep_traces=bool(o.keep_traces))

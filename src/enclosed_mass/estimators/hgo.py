@@ -67,6 +67,7 @@ from .. import geometry as geo
 from .. import kernels
 from ..reduced_model import reduced_coefficients
 from .base import CycleEstimate, EstimateResult, as_cycles, resolve_window, uniform_step, window_indices
+from .options import EstimateOptions, resolve_options
 
 __all__ = [
     "A0",
@@ -700,10 +701,16 @@ def _reduce_cycles(pw, bad_q, z1, z2, flag, a4k1, volume, r, band, theta, min_se
         mean[c] = mu
 
 
-def hgo_estimate(theta, pressure_2d, spec, speed_rpm, *, window="compression", lam=None,
-                 T0=None, heat_release_rate=None, method="rk4", interpolation="cubic",
-                 euler_step=50e-6, settle_band=0.01, min_settled=np.radians(10.0),
-                 gain=None, keep_traces=True) -> EstimateResult:
+def _hgo_fields(fields):
+    """``method`` ("rk4"/"euler") is the older name of :class:`HgoOptions` ``scheme``."""
+    if "method" in fields:
+        fields = dict(fields)
+        fields["scheme"] = fields.pop("method")
+    return fields
+
+
+def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions | None = None,
+                 **fields) -> EstimateResult:
     r"""Enclosed mass per cycle with the paper's high-gain observer.
 
     For each cycle (row of ``pressure_2d``) the observer is enabled at the window start
@@ -737,6 +744,16 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, *, window="compression", l
         Geometry, gas (``r``, ``cv``), heat transfer (``k1``, ``k0``,
         ``wall_temperature``), valve timing (IVC, EVO) and ignition.
     speed_rpm : float [rpm]
+    options : EstimateOptions or None
+        Common options used: ``window``, ``prior_temperature`` (the ``T0`` below),
+        ``keep_traces`` (default True here); ``sigma``, ``prior_temperature_std``,
+        ``residual_fraction`` and ``gas="variable"`` are errors (the observer has no
+        noise model, prior or residual gas). :class:`HgoOptions` in ``extra``: the
+        others below (``method`` is its field ``scheme``).
+    **fields : any field of those two, overriding ``options`` (see :func:`resolve_options`)
+
+    Fields:
+
     window : "compression", "closed" or (start, end) [rad]
         ``"compression"``: IVC to ignition, no heat release (``heat_release_rate`` must be
         None). ``"closed"``: IVC to EVO, needs ``heat_release_rate``. A tuple: that window,
@@ -779,6 +796,13 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, *, window="compression", l
     ----------
     The paper, eqs. (11), (14), (22)-(27); PAPER-NOTES items 1, 2 and 6.
     """
+    o = resolve_options("hgo", options, _hgo_fields(fields))
+    x = o.extra
+    window, lam, heat_release_rate, method = o.window, x.lam, x.heat_release_rate, x.scheme
+    interpolation, euler_step, settle_band, min_settled, gain = (x.interpolation, x.euler_step, x.settle_band,
+                                                                 x.min_settled, x.gain)
+    T0 = o.prior_temperature if not isinstance(o.prior_temperature, tuple) else np.array(o.prior_temperature)
+    keep_traces = True if o.keep_traces is None else o.keep_traces
     theta = np.asarray(theta, dtype=float)
     if theta.ndim != 1 or theta.size < 5 or not np.all(np.isfinite(theta)):
         raise ValueError("theta [rad] must be a finite 1-D array with at least 5 samples")

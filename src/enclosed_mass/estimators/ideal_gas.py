@@ -32,6 +32,7 @@ from ..engine_file import EngineSpec
 from ..thermo import gas_pair
 from .base import CycleEstimate, EstimateResult, as_cycles, uniform_step, window_indices
 from .noise import noise_std
+from .options import EstimateOptions, resolve_options
 
 __all__ = ["ideal_gas_temperature", "engine_prior_temperature", "ideal_gas_estimate"]
 
@@ -58,11 +59,8 @@ def engine_prior_temperature(spec: EngineSpec, residual_fraction: float = 0.05, 
                                  residual_temperature=spec.boundary.exhaust_temperature)
 
 
-def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, temperature_ivc=None,
-                       heat_up: float = 10.0, residual_fraction: float = 0.05, residual_temperature=None,
-                       temperature_std: float = 15.0, offset: float = 0.0, offset_std: float = 0.05e5,
-                       span: float = math.radians(4.0),
-                       sigma=None, gas: str | None = None) -> EstimateResult:
+def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float,
+                       options: EstimateOptions | None = None, **fields) -> EstimateResult:
     """Per-cycle trapped mass from the ideal gas law at IVC.
 
     Parameters
@@ -71,55 +69,63 @@ def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *
     pressure_2d : array (cycles, n) [Pa]
     spec : EngineSpec
     speed_rpm : float [rpm] (unused by the law; kept for the common interface)
-    temperature_ivc : float [K], optional; default :func:`ideal_gas_temperature` of the
-        engine file's intake temperature
-    heat_up : float [K]
-    residual_fraction : float [-]
-    residual_temperature : float [K], optional, default the exhaust temperature
-    temperature_std : float [K], assumed uncertainty of the IVC temperature
-    offset : float [Pa], known pegging offset subtracted from the pressure
-    offset_std : float [Pa], uncertainty of the absolute pressure level after that
-    span : float [rad], averaging span after IVC
-    sigma : float [Pa], optional, pressure noise; estimated from the data if None
-    gas : str, optional, gas model for r (default the engine file's)
+    options : EstimateOptions or None
+        Common options: ``prior_temperature`` [K] (the assumed IVC temperature; default
+        :func:`ideal_gas_temperature` of the engine file's intake temperature),
+        ``prior_temperature_std`` [K] (its assumed uncertainty, default 15; None is an
+        error: no standard error without it), ``sigma`` [Pa] (default estimated from the
+        data), ``gas`` (for r), ``residual_fraction`` [-]. The window is fixed (IVC to
+        IVC + span): any window but the default is an error. :class:`IdealGasOptions` in
+        ``extra``: ``heat_up`` [K], ``residual_temperature`` [K] (default the exhaust
+        temperature), ``offset`` [Pa] known pegging offset subtracted, ``offset_std`` [Pa]
+        uncertainty of the absolute level, ``span`` [rad] averaging span after IVC.
+    **fields : any field of those two, overriding ``options`` (see :func:`resolve_options`)
 
     Returns
     -------
-    EstimateResult (method ``"ideal-gas-ivc"``)
+    EstimateResult (method ``"ideal-gas-ivc"``); ``settled_angle`` is NaN (nothing settles).
     """
+    o = resolve_options("ideal-gas-ivc", options, fields)
+    x = o.extra
+    rf = o.residual_fraction
     theta = np.asarray(theta, dtype=float)
     dth = uniform_step(theta)
     p = as_cycles(pressure_2d, theta.size)
     ivc = spec.valves.intake.closes
-    i0, i1 = window_indices(theta, ivc, ivc + span, dth)
+    i0, i1 = window_indices(theta, ivc, ivc + x.span, dth)
     g = spec.geometry
-    if temperature_ivc is not None:
-        t_ivc = temperature_ivc
-    elif residual_temperature is None:
-        t_ivc = engine_prior_temperature(spec, residual_fraction, heat_up)
+    if o.prior_temperature is not None:
+        t_ivc = o.prior_temperature
+    elif x.residual_temperature is None:
+        t_ivc = engine_prior_temperature(spec, rf, x.heat_up)
     else:
-        t_ivc = ideal_gas_temperature(spec.boundary.intake_temperature, heat_up=heat_up,
-                                      residual_fraction=residual_fraction, residual_temperature=residual_temperature)
-    gf, gb = gas_pair(spec.gas, spec.combustion.air_fuel_equivalence, gas)
-    r = (1 - residual_fraction) * gf.r + residual_fraction * gb.r
-    vol = geo.volume(theta[i0:i1 + 1], g.bore, g.stroke, g.rod, g.compression_ratio)
+        t_ivc = ideal_gas_temperature(spec.boundary.intake_temperature, heat_up=x.heat_up,
+                                      residual_fraction=rf, residual_temperature=x.residual_temperature)
+    t_std = o.prior_temperature_std
+    gf, gb = gas_pair(spec.gas, spec.combustion.air_fuel_equivalence, o.gas)
+    r = (1 - rf) * gf.r + rf * gb.r
+    th = theta[i0:i1 + 1]
+    vol = geo.volume(th, g.bore, g.stroke, g.rod, g.compression_ratio)
     cycles = []
+    nan = math.nan
+    window = (float(theta[i0]), float(theta[i1]))
     for c in range(p.shape[0]):
-        seg = p[c, i0:i1 + 1] - offset
-        window = (float(theta[i0]), float(theta[i1]))
-        if not np.all(np.isfinite(seg)) or np.any(seg <= 0):
-            cycles.append(CycleEstimate(math.nan, math.nan, "bad_input", math.nan, math.nan, window, "ideal-gas-ivc",
-                                        {"reason": "non-finite or non-positive pressure near IVC"}))
+        seg = p[c, i0:i1 + 1] - x.offset
+        bad = ~np.isfinite(seg) | (seg <= 0)
+        if np.any(bad):
+            msg = f"non-finite or non-positive pressure at {math.degrees(th[int(np.argmax(bad))]):.4g} deg (near IVC)"
+            cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, window, "ideal-gas-ivc", {"reason": msg},
+                                        msg))
             continue
         # p V is nearly constant over a few degrees after IVC: average it, not p
         pv = float(np.mean(seg * vol))
         m = pv / (r * t_ivc)
-        s = noise_std(p[c]) if sigma is None else float(sigma)
+        s = noise_std(p[c]) if o.sigma is None else o.sigma
         p_mean = float(np.mean(seg))
-        rel = math.sqrt((temperature_std / t_ivc) ** 2 + (s / math.sqrt(seg.size) / p_mean) ** 2
-                        + (offset_std / p_mean) ** 2)
-        cycles.append(CycleEstimate(m, m * rel, "ok", t_ivc, float(theta[i0]), window, "ideal-gas-ivc",
+        rel = math.sqrt((t_std / t_ivc) ** 2 + (s / math.sqrt(seg.size) / p_mean) ** 2
+                        + (x.offset_std / p_mean) ** 2)
+        cycles.append(CycleEstimate(m, m * rel, "ok", t_ivc, nan, window, "ideal-gas-ivc",
                                     {"pressure_ivc": pv / float(np.mean(vol)), "sigma": s}))
     return EstimateResult(tuple(cycles), "ideal-gas-ivc",
-                          {"temperature_ivc": t_ivc, "temperature_std": temperature_std, "r": r,
-                           "residual_fraction": residual_fraction, "offset": offset, "offset_std": offset_std})
+                          {"temperature_ivc": t_ivc, "temperature_std": t_std, "r": r,
+                           "residual_fraction": rf, "offset": x.offset, "offset_std": x.offset_std, "options": o})

@@ -36,6 +36,7 @@ from .base import CycleEstimate, EstimateResult, as_cycles, resolve_window, unif
 from .bound import information_set
 from .ideal_gas import engine_prior_temperature
 from .noise import noise_std
+from .options import EstimateOptions, resolve_options
 
 __all__ = ["mle_estimate", "fit_cycle", "DEFAULT_UNKNOWNS"]
 
@@ -109,11 +110,8 @@ def _typical(name):
             "heat_release": 100.0, "ignition": 0.1, "duration": 0.5, "wiebe_m": 1.0}[name]
 
 
-def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, window="compression", unknowns=None,
-                 gas: str | None = None, sigma=None, prior_temperature=None, prior_temperature_std: float | None = 15.0,
-                 prior_mass: float | None = None, prior_mass_std: float | None = None,
-                 residual_fraction: float = 0.05, heat_release=None, decimate: int = 1,
-                 max_nfev: int = 200) -> EstimateResult:
+def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options: EstimateOptions | None = None,
+                 **fields) -> EstimateResult:
     """Per-cycle maximum-likelihood trapped mass with a standard error from the Fisher information.
 
     Parameters
@@ -122,66 +120,63 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, wind
     pressure_2d : array (cycles, n) [Pa]
     spec : EngineSpec
     speed_rpm : float [rpm]
-    window : "compression" (IVC..ignition), "closed" (IVC..EVO) or (start, end) [rad]
-    unknowns : str or sequence, optional
-        Information set (see :data:`bound.INFORMATION_SETS`) or nuisance names; default
-        ``"offset+heat"`` (compression) or ``"closed-all"`` (closed).
-    gas : {"constant", "variable"}, optional, the model's gas (default the engine file's)
-    sigma : float [Pa], optional; estimated per cycle from the data if None
-    prior_temperature : float [K], optional, default the ideal-gas IVC temperature
-    prior_temperature_std : float [K] or None, None disables the prior
-    prior_mass, prior_mass_std : float [kg], optional Gaussian prior on the mass (e.g. from
-        an air-flow meter); both or neither
-    residual_fraction : float [-], assumed residual gas fraction of the model
-    heat_release : float [J], optional, initial (or fixed) total heat release
-    decimate : int, use every n-th sample (faster; the bound grows by about sqrt(n))
-    max_nfev : int, function evaluations per cycle
+    options : EstimateOptions or None
+        Common options (window, ``prior_temperature`` [K] default the ideal-gas IVC
+        temperature, ``prior_temperature_std`` [K] default 15, None: no prior, ``sigma``
+        [Pa] default estimated per cycle, ``gas``, ``residual_fraction`` [-]) and
+        :class:`MleOptions` in ``extra`` (``unknowns``: default ``"offset+heat"``
+        (compression) or ``"closed-all"`` (closed); ``decimate``: every n-th sample, the
+        bound grows by about sqrt(n); ``max_nfev``; ``prior_mass``, ``prior_mass_std``
+        [kg], e.g. from an air-flow meter; ``heat_release`` [J], initial total heat release).
+    **fields : any field of those two, overriding ``options`` (see :func:`resolve_options`)
 
     Returns
     -------
     EstimateResult (method ``"mle"``); diagnostics per cycle hold every fitted parameter,
-    its standard error, the residual RMS [Pa], sigma [Pa], and ``at_bound``.
+    its standard error, the residual RMS [Pa], sigma [Pa], and ``at_bound``. The fit uses
+    the whole window at once: ``settled_angle`` is NaN (nothing settles).
     """
-    if (prior_mass is None) != (prior_mass_std is None):
-        raise ValueError("give both prior_mass [kg] and prior_mass_std [kg], or neither")
+    o = resolve_options("mle", options, fields)
+    x = o.extra
     theta = np.asarray(theta, dtype=float)
     dth = uniform_step(theta)
     p = as_cycles(pressure_2d, theta.size)
-    name, start_angle, end_angle = resolve_window(spec, window)
+    name, start_angle, end_angle = resolve_window(spec, o.window)
     i0, i1 = window_indices(theta, start_angle, end_angle, dth)
-    sl = slice(i0, i1 + 1, max(1, int(decimate)))
+    sl = slice(i0, i1 + 1, x.decimate)
     th = theta[sl]
-    if unknowns is None:
-        unknowns = DEFAULT_UNKNOWNS.get(name, "offset+heat")
+    unknowns = x.unknowns if x.unknowns is not None else DEFAULT_UNKNOWNS.get(name, "offset+heat")
     names = information_set(unknowns)
     fired = name == "closed" or any(n in names for n in ("heat_release", "ignition", "duration", "wiebe_m"))
-    model = closed_model(spec, speed_rpm, th, gas=gas, residual_fraction=residual_fraction)
-    t_prior = prior_temperature if prior_temperature is not None else engine_prior_temperature(
-        spec, residual_fraction)
+    rf = o.residual_fraction
+    model = closed_model(spec, speed_rpm, th, gas=o.gas, residual_fraction=rf)
+    t_prior = o.prior_temperature if o.prior_temperature is not None else engine_prior_temperature(spec, rf)
     cb = spec.combustion
     cycles = []
     window_rad = (float(th[0]), float(th[-1]))
+    nan = math.nan
     for c in range(p.shape[0]):
         seg = p[c, sl]
-        if not np.all(np.isfinite(seg)) or np.any(seg <= 0):
-            cycles.append(CycleEstimate(math.nan, math.nan, "bad_input", math.nan, math.nan, window_rad, "mle",
-                                        {"reason": "non-finite or non-positive pressure in the window"}))
+        bad = ~np.isfinite(seg) | (seg <= 0)
+        if np.any(bad):
+            msg = f"non-finite or non-positive pressure at {math.degrees(th[int(np.argmax(bad))]):.4g} deg"
+            cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, window_rad, "mle", {"reason": msg}, msg))
             continue
-        s = float(sigma) if sigma is not None else noise_std(p[c, i0:i1 + 1])
+        s = o.sigma if o.sigma is not None else noise_std(p[c, i0:i1 + 1])
         if not (s > 0):
             s = 1e-3 * float(np.max(seg))
         m0 = model.mass_from_state(float(np.mean(seg[:5])), t_prior)
-        q0 = heat_release if heat_release is not None else (
-            cb.lhv * m0 * (1 - residual_fraction) / (1 + cb.afr_stoich * cb.air_fuel_equivalence) if fired else 0.0)
+        q0 = x.heat_release if x.heat_release is not None else (
+            cb.lhv * m0 * (1 - rf) / (1 + cb.afr_stoich * cb.air_fuel_equivalence) if fired else 0.0)
         start = ModelParameters(mass=m0, temperature_ivc=t_prior, heat_release=q0, ignition=cb.ignition,
                                 duration=cb.duration, wiebe_m=cb.wiebe_m)
         try:
             fit, cov, res = fit_cycle(model, seg, start, names, s, prior_temperature=t_prior,
-                                      prior_temperature_std=prior_temperature_std, prior_mass=prior_mass,
-                                      prior_mass_std=prior_mass_std, max_nfev=max_nfev)
+                                      prior_temperature_std=o.prior_temperature_std, prior_mass=x.prior_mass,
+                                      prior_mass_std=x.prior_mass_std, max_nfev=x.max_nfev)
         except (ValueError, np.linalg.LinAlgError) as exc:
-            cycles.append(CycleEstimate(math.nan, math.nan, "diverged", math.nan, math.nan, window_rad, "mle",
-                                        {"reason": str(exc)}))
+            msg = f"fit failed: {exc}"
+            cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, window_rad, "mle", {"reason": msg}, msg))
             continue
         se = np.sqrt(np.clip(np.diag(cov), 0, None))
         at_bound = [n for n, v in zip(names, fit.vector(names))
@@ -192,14 +187,24 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, wind
                 "at_bound": at_bound, "optimizer_status": int(res.status)}
         diag.update({n: float(v) for n, v in zip(names, fit.vector(names))})
         diag.update({f"{n}_std": float(e) for n, e in zip(names, se)})
-        ok = res.status > 0 and np.isfinite(fit.mass) and not at_bound and np.isfinite(se[0])
-        if ok:
-            cycles.append(CycleEstimate(fit.mass, float(se[0]), "ok", fit.temperature_ivc, window_rad[0], window_rad,
+        if at_bound:
+            msg = "optimizer ended on the " + " and ".join(
+                f"{n.replace('_ivc', '')} bound ({_BOUNDS[n][0]:g}..{_BOUNDS[n][1]:g})" for n in at_bound)
+        elif not res.status > 0:
+            msg = f"optimizer stopped without converging: {res.message}"
+        elif not np.isfinite(fit.mass):
+            msg = "the fitted mass is not finite"
+        elif not np.isfinite(se[0]):
+            msg = "the mass standard error is not finite (singular Fisher information)"
+        else:
+            msg = ""
+        if not msg:
+            cycles.append(CycleEstimate(fit.mass, float(se[0]), "ok", fit.temperature_ivc, nan, window_rad,
                                         "mle", diag))
         else:
-            cycles.append(CycleEstimate(math.nan, math.nan, "diverged", math.nan, math.nan, window_rad, "mle", diag))
+            cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, window_rad, "mle", diag, msg))
     return EstimateResult(tuple(cycles), "mle",
                           {"window": name, "unknowns": names, "gas": model.gas, "prior_temperature": t_prior,
-                           "prior_temperature_std": prior_temperature_std, "prior_mass": prior_mass,
-                           "prior_mass_std": prior_mass_std, "residual_fraction": residual_fraction,
-                           "decimate": int(decimate)})
+                           "prior_temperature_std": o.prior_temperature_std, "prior_mass": x.prior_mass,
+                           "prior_mass_std": x.prior_mass_std, "residual_fraction": rf,
+                           "decimate": x.decimate, "options": o})

@@ -24,23 +24,24 @@ from __future__ import annotations
 from ..engine_file import EngineSpec
 from .base import EstimateResult
 from .ekf import _estimate
+from .options import EstimateOptions, resolve_options
 
 __all__ = ["ukf_estimate"]
 
 
-def ukf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, window="compression", gas=None,
-                 sigma=None, prior_temperature=None, prior_temperature_std: float = 15.0,
-                 offset_std: float | None = 0.3e5, q_temperature: float = 0.02, residual_fraction: float = 0.05,
-                 keep_traces: bool = False) -> EstimateResult:
+def ukf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options: EstimateOptions | None = None,
+                 **fields) -> EstimateResult:
     """Per-cycle trapped mass with an unscented Kalman filter.
 
-    Parameters are those of :func:`enclosed_mass.estimators.ekf.ekf_estimate`.
+    Parameters (``options`` or ``**fields``) are those of
+    :func:`enclosed_mass.estimators.ekf.ekf_estimate`.
 
     Returns
     -------
     EstimateResult (method ``"ukf"``)
     """
-    return _estimate("ukf", theta, pressure_2d, spec, speed_rpm, window=window, gas=gas, sigma=sigma,
-                     prior_temperature=prior_temperature, prior_temperature_std=prior_temperature_std,
-                     offset_std=offset_std, q_temperature=q_temperature, residual_fraction=residual_fraction,
-                     keep_traces=keep_traces)
+    o = resolve_options("ukf", options, fields)
+    return _estimate("ukf", theta, pressure_2d, spec, speed_rpm, window=o.window, gas=o.gas, sigma=o.sigma,
+                     prior_temperature=o.prior_temperature, prior_temperature_std=o.prior_temperature_std,
+                     offset_std=o.extra.offset_std, q_temperature=o.extra.q_temperature,
+                     residual_fraction=o.residual_fraction, keep_traces=bool(o.keep_traces))

@@ -1,0 +1,406 @@
+"""One options object for every estimator, validated once on construction.
+
+:class:`EstimateOptions` holds what every method shares (window, IVC-temperature prior,
+noise level, gas model, residual fraction, traces); its ``extra`` holds the small
+method-specific part (:class:`MleOptions`, :class:`HgoOptions`, :class:`KalmanOptions`,
+:class:`IdealGasOptions`). A value outside its accepted range raises :class:`OptionError`
+naming the field, the value and the range; :func:`resolve_options` builds the object from
+keyword fields, rejects unknown names with the list of valid ones, and rejects options a
+method would ignore.
+
+The IVC-temperature prior has one name everywhere: ``prior_temperature`` [K] and
+``prior_temperature_std`` [K]. ``prior_temperature_std=None`` means "no prior" for every
+method: the MLE then fits without it, and the methods that cannot run without one (the
+Kalman filters need an initial covariance, the ideal-gas estimate an assumed temperature
+uncertainty) raise saying so. The older names ``T0`` (hgo), ``temperature_ivc`` and
+``temperature_std`` (ideal-gas) are accepted as aliases of the keyword fields.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["OptionError", "EstimateOptions", "MleOptions", "HgoOptions", "KalmanOptions", "IdealGasOptions",
+           "EXTRA_OPTIONS", "ALIASES", "TEMPERATURE_RANGE", "SPEED_RANGE", "RESIDUAL_FRACTION_RANGE",
+           "WINDOWS", "resolve_options", "check_speed", "valid_fields"]
+
+WINDOWS = ("compression", "closed")
+TEMPERATURE_RANGE = (200.0, 1000.0)
+"""Plausible band of an IVC-temperature prior [K]."""
+SPEED_RANGE = (100.0, 20000.0)
+"""Accepted engine speed [rpm]."""
+RESIDUAL_FRACTION_RANGE = (0.0, 0.5)
+"""Accepted residual gas fraction [-], [0, 0.5)."""
+GAS_MODELS = (None, "constant", "variable")
+DEFAULT_TEMPERATURE_STD = 15.0
+
+ALIASES = {"T0": "prior_temperature", "temperature_ivc": "prior_temperature",
+           "temperature_std": "prior_temperature_std"}
+"""Older keyword names, accepted by :func:`resolve_options`."""
+
+
+class OptionError(ValueError):
+    """An estimator option outside its accepted range.
+
+    Attributes
+    ----------
+    field : str, the option's name
+    value : object, the value given
+    accepted : str, the accepted range in words
+    """
+
+    def __init__(self, field_name: str, value, accepted: str):
+        self.field, self.value, self.accepted = field_name, value, accepted
+        super().__init__(f"option {field_name} = {value!r} is not accepted: {accepted}")
+
+
+def _finite(x) -> bool:
+    try:
+        return math.isfinite(float(x))
+    except (TypeError, ValueError):
+        return False
+
+
+def _check_positive(name, value, *, allow_none=True, allow_zero=False):
+    if value is None and allow_none:
+        return
+    ok = not isinstance(value, bool) and _finite(value) and (float(value) >= 0 if allow_zero else float(value) > 0)
+    if not ok:
+        raise OptionError(name, value, ("finite and >= 0" if allow_zero else "finite and > 0")
+                          + (", or None" if allow_none else ""))
+
+
+def _check_int(name, value, lo):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
+        raise OptionError(name, value, f"an integer >= {lo}")
+
+
+def _check_choice(name, value, choices):
+    if value not in choices:
+        raise OptionError(name, value, f"one of {list(choices)}")
+
+
+def _set(obj, name, value):
+    object.__setattr__(obj, name, value)
+
+
+def _temperature(name, value, lo=TEMPERATURE_RANGE[0], hi=TEMPERATURE_RANGE[1]):
+    if not (not isinstance(value, bool) and _finite(value) and lo <= float(value) <= hi):
+        raise OptionError(name, value, f"a temperature [K] within {lo:g}..{hi:g} K")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class MleOptions:
+    """Options of the maximum-likelihood estimate only (:func:`mle_estimate`).
+
+    Attributes
+    ----------
+    unknowns : str or tuple of str or None
+        Information set (:data:`bound.INFORMATION_SETS`) or nuisance parameter names;
+        None: ``"offset+heat"`` (compression window) or ``"closed-all"`` (closed).
+    decimate : int [-], use every n-th sample (>= 1)
+    max_nfev : int [-], function evaluations per cycle (>= 1)
+    prior_mass, prior_mass_std : float [kg] or None, Gaussian mass prior (both or neither)
+    heat_release : float [J] or None, initial (or fixed) total heat release
+    """
+
+    unknowns: str | tuple | None = None
+    decimate: int = 1
+    max_nfev: int = 200
+    prior_mass: float | None = None
+    prior_mass_std: float | None = None
+    heat_release: float | None = None
+
+    def __post_init__(self):
+        from .bound import information_set
+
+        if self.unknowns is not None:
+            if not isinstance(self.unknowns, str):
+                _set(self, "unknowns", tuple(self.unknowns))
+            try:
+                information_set(self.unknowns)
+            except ValueError as exc:
+                raise OptionError("unknowns", self.unknowns, str(exc)) from None
+        _check_int("decimate", self.decimate, 1)
+        _check_int("max_nfev", self.max_nfev, 1)
+        if (self.prior_mass is None) != (self.prior_mass_std is None):
+            raise OptionError("prior_mass", (self.prior_mass, self.prior_mass_std),
+                              "give both prior_mass [kg] and prior_mass_std [kg], or neither")
+        _check_positive("prior_mass", self.prior_mass)
+        _check_positive("prior_mass_std", self.prior_mass_std)
+        _check_positive("heat_release", self.heat_release, allow_zero=True)
+
+
+@dataclass(frozen=True)
+class HgoOptions:
+    """Options of the high-gain observer only (:func:`hgo_estimate`).
+
+    Attributes
+    ----------
+    lam : float [1/s] or None, observer gain lambda (None: :func:`default_lambda`)
+    gain : array (2,) [-] or None, K0 (None: :func:`default_gain`)
+    scheme : {"rk4", "euler"}, integration ("euler" only to reproduce the paper)
+    interpolation : {"cubic", "linear"}, RK4 half-step interpolation of the pressure
+    euler_step : float [s], > 0
+    settle_band : float [-], in (0, 1)
+    min_settled : float [rad], >= 0, minimum settled span for status "ok"
+    heat_release_rate : array (n,) or (cycles, n) [W] or None, known heat release
+    """
+
+    lam: float | None = None
+    gain: tuple | None = None
+    scheme: str = "rk4"
+    interpolation: str = "cubic"
+    euler_step: float = 50e-6
+    settle_band: float = 0.01
+    min_settled: float = math.radians(10.0)
+    heat_release_rate: np.ndarray | None = field(default=None, compare=False, repr=False)
+
+    def __post_init__(self):
+        _check_positive("lam", self.lam)
+        if self.gain is not None:
+            g = np.asarray(self.gain, dtype=float).ravel()
+            if g.size != 2 or not np.all(np.isfinite(g)):
+                raise OptionError("gain", self.gain, "two finite numbers (K0), or None")
+            _set(self, "gain", tuple(float(x) for x in g))
+        _check_choice("scheme", self.scheme, ("rk4", "euler"))
+        _check_choice("interpolation", self.interpolation, ("cubic", "linear"))
+        _check_positive("euler_step", self.euler_step, allow_none=False)
+        if not (_finite(self.settle_band) and 0 < float(self.settle_band) < 1):
+            raise OptionError("settle_band", self.settle_band, "a fraction in (0, 1)")
+        _check_positive("min_settled", self.min_settled, allow_none=False, allow_zero=True)
+
+
+@dataclass(frozen=True)
+class KalmanOptions:
+    """Options of the Kalman filters only (:func:`ekf_estimate`, :func:`ukf_estimate`).
+
+    Attributes
+    ----------
+    offset_std : float [Pa] or None, prior std of the pegging offset; None or 0 keeps
+        the offset out of the state (known zero)
+    q_temperature : float [K], >= 0, process noise of the temperature per sample
+    """
+
+    offset_std: float | None = 0.3e5
+    q_temperature: float = 0.02
+
+    def __post_init__(self):
+        _check_positive("offset_std", self.offset_std, allow_zero=True)
+        _check_positive("q_temperature", self.q_temperature, allow_none=False, allow_zero=True)
+
+
+@dataclass(frozen=True)
+class IdealGasOptions:
+    """Options of the ideal-gas-at-IVC estimate only (:func:`ideal_gas_estimate`).
+
+    Attributes
+    ----------
+    heat_up : float [K], heating of the fresh charge before IVC, within -50..300 K
+    residual_temperature : float [K] or None, default the exhaust temperature
+    offset : float [Pa], known pegging offset subtracted from the pressure
+    offset_std : float [Pa], >= 0, uncertainty of the absolute pressure level
+    span : float [rad], averaging span after IVC, in (0, 0.5]
+    """
+
+    heat_up: float = 10.0
+    residual_temperature: float | None = None
+    offset: float = 0.0
+    offset_std: float = 0.05e5
+    span: float = math.radians(4.0)
+
+    def __post_init__(self):
+        if not (_finite(self.heat_up) and -50.0 <= float(self.heat_up) <= 300.0):
+            raise OptionError("heat_up", self.heat_up, "a temperature rise [K] within -50..300 K")
+        if self.residual_temperature is not None:
+            _temperature("residual_temperature", self.residual_temperature, 200.0, 3000.0)
+        if not _finite(self.offset):
+            raise OptionError("offset", self.offset, "a finite pressure [Pa]")
+        _check_positive("offset_std", self.offset_std, allow_none=False, allow_zero=True)
+        if not (_finite(self.span) and 0 < float(self.span) <= 0.5):
+            raise OptionError("span", self.span, "an angle [rad] in (0, 0.5]")
+
+
+EXTRA_OPTIONS = {"mle": MleOptions, "hgo": HgoOptions, "ekf": KalmanOptions, "ukf": KalmanOptions,
+                 "ideal-gas-ivc": IdealGasOptions}
+"""Method-specific options type per method name."""
+
+
+@dataclass(frozen=True)
+class EstimateOptions:
+    """Options shared by every estimator (SI units), plus the method's ``extra``.
+
+    Attributes
+    ----------
+    window : "compression" (IVC..ignition), "closed" (IVC..EVO) or (start, end) [rad]
+        ``ideal-gas-ivc`` uses the samples right after IVC and accepts only the default.
+    prior_temperature : float [K] or None
+        Mean of the IVC-temperature prior (hgo: the observer's initial temperature; a
+        per-cycle sequence is accepted by hgo only), within :data:`TEMPERATURE_RANGE`.
+        None: the engine's ideal-gas IVC temperature
+        (:func:`ideal_gas.engine_prior_temperature`); hgo starts from the intake
+        temperature.
+    prior_temperature_std : float [K] or None
+        Its standard deviation, > 0 (default 15 K). None means no prior: the MLE fits
+        without one; ekf, ukf and ideal-gas-ivc cannot and raise.
+    sigma : float [Pa] or None
+        White pressure-noise std, finite > 0; None estimates it per cycle from the data.
+    gas : None, "constant" or "variable"
+        Gas model of the estimator's model; None: the engine file's.
+    residual_fraction : float [-]
+        Assumed residual gas fraction, in [0, 0.5).
+    keep_traces : bool or None
+        Keep per-sample arrays in ``result.traces`` (hgo, ekf, ukf); None: the method's
+        default (hgo keeps them, the filters do not).
+    extra : MleOptions, HgoOptions, KalmanOptions, IdealGasOptions or None
+        Method-specific options; None: the method's defaults.
+
+    Raises
+    ------
+    OptionError
+        A value outside its accepted range (the message names field, value and range).
+    """
+
+    window: str | tuple = "compression"
+    prior_temperature: float | tuple | None = None
+    prior_temperature_std: float | None = DEFAULT_TEMPERATURE_STD
+    sigma: float | None = None
+    gas: str | None = None
+    residual_fraction: float = 0.05
+    keep_traces: bool | None = None
+    extra: MleOptions | HgoOptions | KalmanOptions | IdealGasOptions | None = None
+
+    def __post_init__(self):
+        w = self.window
+        if isinstance(w, str):
+            _check_choice("window", w, WINDOWS)
+        elif isinstance(w, (tuple, list)) and len(w) == 2 and all(_finite(x) for x in w) and float(w[0]) < float(w[1]):
+            _set(self, "window", (float(w[0]), float(w[1])))
+        else:
+            raise OptionError("window", w, "'compression', 'closed' or (start, end) [rad] with start < end")
+        t = self.prior_temperature
+        if t is not None:
+            if np.ndim(t) == 0:
+                _set(self, "prior_temperature", _temperature("prior_temperature", t))
+            else:
+                _set(self, "prior_temperature",
+                     tuple(_temperature("prior_temperature", x) for x in np.asarray(t, dtype=float).ravel()))
+        if self.prior_temperature_std is not None:
+            _check_positive("prior_temperature_std", self.prior_temperature_std)
+            _set(self, "prior_temperature_std", float(self.prior_temperature_std))
+        _check_positive("sigma", self.sigma)
+        if self.sigma is not None:
+            _set(self, "sigma", float(self.sigma))
+        _check_choice("gas", self.gas, GAS_MODELS)
+        lo, hi = RESIDUAL_FRACTION_RANGE
+        if isinstance(self.residual_fraction, bool) or not (
+                _finite(self.residual_fraction) and lo <= float(self.residual_fraction) < hi):
+            raise OptionError("residual_fraction", self.residual_fraction, f"a fraction [-] in [{lo:g}, {hi:g})")
+        _set(self, "residual_fraction", float(self.residual_fraction))
+        if self.keep_traces not in (None, True, False):
+            raise OptionError("keep_traces", self.keep_traces, "True, False or None")
+        if self.extra is not None and not isinstance(self.extra, tuple(EXTRA_OPTIONS.values())):
+            raise OptionError("extra", self.extra, "MleOptions, HgoOptions, KalmanOptions, IdealGasOptions or None")
+
+
+_COMMON = tuple(f.name for f in dataclasses.fields(EstimateOptions) if f.name != "extra")
+_DEFAULTS = EstimateOptions()
+
+# options a method does not use: setting one to a non-default value is an error
+_IGNORED = {
+    "hgo": {"sigma": "the observer has no noise model",
+            "prior_temperature_std": "the observer has no temperature prior (prior_temperature is its start)",
+            "residual_fraction": "the reduced model has no residual gas"},
+    "ideal-gas-ivc": {"window": "it uses the samples right after IVC (set extra span instead)",
+                      "keep_traces": "it keeps no per-sample traces"},
+    "mle": {"keep_traces": "it keeps no per-sample traces"},
+    "ekf": {}, "ukf": {},
+}
+
+
+def valid_fields(method: str) -> list[str]:
+    """Keyword fields accepted for ``method``: the common ones and the method's extra."""
+    return list(_COMMON) + [f.name for f in dataclasses.fields(EXTRA_OPTIONS[method])]
+
+
+def resolve_options(method: str, options: EstimateOptions | None = None, fields: dict | None = None) -> EstimateOptions:
+    """The validated options of one method, from an options object and/or keyword fields.
+
+    Parameters
+    ----------
+    method : str, one of :data:`EXTRA_OPTIONS`
+    options : EstimateOptions or None, the base (default: all defaults)
+    fields : dict or None, keyword fields overriding ``options`` (common names, the
+        method's extra names or an :data:`ALIASES` name)
+
+    Returns
+    -------
+    EstimateOptions, with ``extra`` of the method's type
+
+    Raises
+    ------
+    ValueError
+        An unknown method or field name (the message lists the valid ones), a field and
+        its alias both given, an option the method ignores set to a non-default value,
+        or no temperature prior for a method that needs one.
+    OptionError
+        A value outside its accepted range.
+    """
+    if method not in EXTRA_OPTIONS:
+        raise ValueError(f"unknown method {method!r}; accepted {sorted(EXTRA_OPTIONS)}")
+    kind = EXTRA_OPTIONS[method]
+    if options is None:
+        options = EstimateOptions()
+    elif not isinstance(options, EstimateOptions):
+        raise TypeError(f"options must be an EstimateOptions, got {type(options).__name__}")
+    extra = options.extra if options.extra is not None else kind()
+    if not isinstance(extra, kind):
+        raise ValueError(f"options.extra is a {type(extra).__name__} but method {method!r} takes {kind.__name__}")
+    fields = dict(fields or {})
+    used_alias = {}
+    for alias, name in ALIASES.items():
+        if alias in fields:
+            if name in fields:
+                raise ValueError(f"give {name} or its older name {alias}, not both")
+            fields[name] = fields.pop(alias)
+            used_alias[name] = alias
+    extra_names = {f.name for f in dataclasses.fields(kind)}
+    unknown = sorted(k for k in fields if k not in _COMMON and k not in extra_names)
+    if unknown:
+        raise ValueError(f"unknown option(s) {unknown} for method {method!r}; valid: {valid_fields(method)}")
+    common = {k: v for k, v in fields.items() if k in _COMMON}
+    own = {k: v for k, v in fields.items() if k in extra_names}
+    try:
+        out = dataclasses.replace(options, **common, extra=dataclasses.replace(extra, **own))
+    except OptionError as exc:
+        if exc.field in used_alias:
+            raise OptionError(f"{exc.field} (given as {used_alias[exc.field]})", exc.value, exc.accepted) from None
+        raise
+    for name, why in _IGNORED[method].items():
+        value = getattr(out, name)
+        if value != getattr(_DEFAULTS, name) and not (name == "keep_traces" and value is False):
+            raise ValueError(f"method {method!r} does not use {name} = {getattr(out, name)!r}: {why}")
+    if method != "hgo" and isinstance(out.prior_temperature, tuple):
+        raise OptionError("prior_temperature", out.prior_temperature,
+                          f"one temperature [K] (per-cycle values are accepted by hgo only) for {method!r}")
+    if method == "hgo" and out.gas == "variable":
+        raise ValueError("method 'hgo' does not use gas = 'variable': the reduced model has constant r, cv")
+    if out.prior_temperature_std is None and method in ("ekf", "ukf", "ideal-gas-ivc"):
+        raise ValueError(f"method {method!r} needs a temperature prior: prior_temperature_std = None means no prior, "
+                         "which " + ("a Kalman filter cannot start from" if method != "ideal-gas-ivc" else
+                                     "leaves the ideal-gas estimate without a standard error")
+                         + "; give a std [K] > 0")
+    return out
+
+
+def check_speed(speed_rpm) -> float:
+    """Engine speed [rpm] as float; OptionError outside :data:`SPEED_RANGE`."""
+    lo, hi = SPEED_RANGE
+    if isinstance(speed_rpm, bool) or not (_finite(speed_rpm) and lo <= float(speed_rpm) <= hi):
+        raise OptionError("speed_rpm", speed_rpm, f"an engine speed [rpm] within {lo:g}..{hi:g} rpm")
+    return float(speed_rpm)
