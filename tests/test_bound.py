@@ -58,3 +58,12 @@ def test_information_sets_validated():
         information_set("everything")
     with pytest.raises(ValueError, match="unknown nuisance"):
         information_set(["mass_flow"])
+
+
+@pytest.mark.parametrize("kw", [dict(sigma=0.0), dict(sigma=float("nan")), dict(prior_temperature_std=0.0),
+                                dict(prior_temperature_std=-15.0), dict(prior_mass_std=float("inf"))])
+def test_bad_noise_or_prior_rejected(setup, kw):
+    cm, par = setup
+    args = {"sigma": 0.05e5, **kw}
+    with pytest.raises(ValueError, match=next(iter(kw))):
+        cramer_rao_bound(cm, par, "offset", args.pop("sigma"), **args)

@@ -68,8 +68,19 @@ def test_estimate_command(tmp_path, capsys):
     out, plot = tmp_path / "r.csv", tmp_path / "r.png"
     assert main(["estimate", str(src), "--speed", "3000", "--out", str(out), "--plot", str(plot)]) == 0
     rows = out.read_text().splitlines()
-    assert rows[0].startswith("cycle,mass_mg,standard_error_mg,temperature_ivc_K,settled_deg,status")
+    assert rows[0] == "cycle,mass_mg,standard_error_mg,temperature_ivc_K,settled_deg,status,method,message"
     assert len(rows) == 3 and plot.exists()
+    assert b"\r" not in out.read_bytes()  # LF, as the batch output
+    # a cycle that fails says why in the message column (single-file mode too)
+    bad = tmp_path / "bad.csv"
+    lines = src.read_text().splitlines()
+    k = 1 + int(np.searchsorted(np.degrees(trace.theta[:-1]), -100.0))
+    lines[k] = lines[k].rsplit(",", 1)[0] + ",0.0"  # a non-physical sample in cycle 1's window
+    bad.write_text("\n".join(lines) + "\n")
+    assert main(["estimate", str(bad), "--speed", "3000", "--out", str(out)]) == 0
+    rows = out.read_text().splitlines()[1:]
+    assert ",bad_input,mle,non-finite or non-positive pressure at" in rows[0], rows[0]
+    assert rows[1].endswith(",ok,mle,")
     masses = [float(r.split(",")[1]) for r in rows[1:]]
     assert all(abs(m / (s.trapped_mass * 1e6) - 1) < 0.1 for m in masses)
     # the observer refuses a resolution too coarse for the lambda asked for

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import CYCLE_COLUMNS, STATUSES, CycleEstimate, EstimateResult
+from .base import (CYCLE_COLUMNS, STATUSES, CycleEstimate, Diagnostics, EstimateResult, IdealGasDiagnostics,
+                   KalmanDiagnostics, MleDiagnostics)
 from .bound import INFORMATION_SETS, BoundResult, cramer_rao_bound
 from .ekf import ekf_estimate
 from .hgo import default_gain, default_lambda, hgo_estimate, hgo_observe, lqe
@@ -36,6 +37,10 @@ __all__ = [
     "valid_fields",
     "CycleEstimate",
     "EstimateResult",
+    "Diagnostics",
+    "MleDiagnostics",
+    "KalmanDiagnostics",
+    "IdealGasDiagnostics",
     "METHODS",
     "DEFAULT_METHOD",
     "estimate",

@@ -25,13 +25,16 @@ why: a failed cycle never yields a number, and it never affects the other cycles
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-__all__ = ["STATUSES", "CYCLE_COLUMNS", "CycleEstimate", "EstimateResult", "uniform_step", "as_cycles", "resolve_window",
+__all__ = ["STATUSES", "CYCLE_COLUMNS", "Diagnostics", "MleDiagnostics", "IdealGasDiagnostics", "KalmanDiagnostics",
+           "CycleEstimate", "EstimateResult", "uniform_step", "as_cycles", "resolve_window",
            "window_indices"]
 
 STATUSES = ("ok", "not_settled", "diverged", "bad_input", "window_not_covered")
@@ -66,6 +69,88 @@ def default_message(status: str, diagnostics: dict) -> str:
 
 
 @dataclass(frozen=True)
+class Diagnostics(Mapping):
+    """Typed per-cycle diagnostics of one method; also a read-only mapping over its fields
+    and ``extras`` (``diag["sigma"]``, ``diag.get("at_bound")`` work as on a dict).
+
+    Attributes
+    ----------
+    extras : dict, method-specific extra values (keys documented by the method)
+    """
+
+    extras: dict = field(default_factory=dict, compare=False, kw_only=True)
+
+    def as_dict(self) -> dict:
+        """The fields (without ``extras``) and the extras in one flat dict."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "extras"}
+        out.update(self.extras)
+        return out
+
+    def __getitem__(self, key):
+        return self.as_dict()[key]
+
+    def __iter__(self):
+        return iter(self.as_dict())
+
+    def __len__(self) -> int:
+        return len(self.as_dict())
+
+
+@dataclass(frozen=True)
+class MleDiagnostics(Diagnostics):
+    """Of one fitted MLE cycle. ``extras``: every fitted parameter by name (SI) and its
+    standard error as ``<name>_std``.
+
+    Attributes
+    ----------
+    sigma : float [Pa], noise level used
+    residual_rms : float [Pa], RMS of the fit residuals
+    nfev : int [-], model evaluations
+    optimizer_status : int [-], scipy ``least_squares`` status (<= 0: not converged)
+    at_bound : tuple of str, mass or temperature ending on its box bound
+    """
+
+    sigma: float
+    residual_rms: float
+    nfev: int
+    optimizer_status: int
+    at_bound: tuple = ()
+
+
+@dataclass(frozen=True)
+class IdealGasDiagnostics(Diagnostics):
+    """Of one ideal-gas-at-IVC cycle.
+
+    Attributes
+    ----------
+    pressure_ivc : float [Pa], mean pressure after IVC (offset removed, volume-weighted)
+    sigma : float [Pa], noise level used
+    """
+
+    pressure_ivc: float
+    sigma: float
+
+
+@dataclass(frozen=True)
+class KalmanDiagnostics(Diagnostics):
+    """Of one EKF/UKF cycle, at the window end.
+
+    Attributes
+    ----------
+    sigma : float [Pa], measurement noise used
+    temperature_end, temperature_end_std : float [K], filtered temperature and its std
+    offset, offset_std : float [Pa], filtered pegging offset and its std (NaN when the
+        offset is not in the state)
+    """
+
+    sigma: float
+    temperature_end: float
+    temperature_end_std: float
+    offset: float = math.nan
+    offset_std: float = math.nan
+
+
+@dataclass(frozen=True)
 class CycleEstimate:
     """Estimate of the enclosed mass of one cycle.
 
@@ -86,8 +171,9 @@ class CycleEstimate:
         (start, end) crank angles of the samples used, firing TDC at 0.
     method : str
         Estimator name, e.g. ``"hgo-rk4"``.
-    diagnostics : dict
-        Estimator-specific extra information (documented by each estimator).
+    diagnostics : Diagnostics or dict
+        Estimator-specific information: a typed :class:`Diagnostics` of the method
+        (mle, ekf, ukf, ideal-gas-ivc; also a read-only mapping) or a dict (hgo, failed cycles).
     message : str
         Empty when ``status == "ok"``; otherwise why (e.g. "optimizer ended on the
         temperature bound"). Filled from the status and diagnostics when not given.

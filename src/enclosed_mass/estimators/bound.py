@@ -97,7 +97,8 @@ def cramer_rao_bound(model: ClosedModel, params: ModelParameters, unknowns, sigm
     unknowns : str or sequence of str
         An information-set name (:data:`INFORMATION_SETS`) or nuisance parameter names.
     sigma : float [Pa], white pressure-noise standard deviation per sample
-    prior_temperature_std : float [K], optional, Gaussian prior on the IVC temperature
+    prior_temperature_std : float [K], optional, Gaussian prior on the IVC temperature (the
+        ``prior_temperature_std`` of :class:`EstimateOptions`; None: no prior)
     prior_mass_std : float [kg], optional, Gaussian prior on the mass
     prior_offset_std : float [Pa], optional, Gaussian prior on the offset (if unknown)
     mask : bool array, optional, samples used (default all)
@@ -106,8 +107,12 @@ def cramer_rao_bound(model: ClosedModel, params: ModelParameters, unknowns, sigm
     -------
     BoundResult
     """
-    if not (sigma > 0):
-        raise ValueError(f"sigma = {sigma} Pa must be > 0")
+    if not (np.isfinite(sigma) and sigma > 0):
+        raise ValueError(f"sigma = {sigma} Pa must be finite and > 0")
+    for name, value in (("prior_temperature_std", prior_temperature_std), ("prior_mass_std", prior_mass_std),
+                        ("prior_offset_std", prior_offset_std)):
+        if value is not None and not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} = {value!r} must be finite and > 0, or None (no prior)")
     names = information_set(unknowns)
     jac = model.sensitivities(params, names)
     if mask is not None:

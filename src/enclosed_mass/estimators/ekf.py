@@ -32,7 +32,8 @@ import numpy as np
 from .. import kernels
 from ..closed_model import K_CVS, K_DUR, K_IGN, K_WM, closed_model
 from ..engine_file import EngineSpec
-from .base import CycleEstimate, EstimateResult, as_cycles, resolve_window, uniform_step, window_indices
+from .base import (CycleEstimate, EstimateResult, KalmanDiagnostics, as_cycles,
+                   resolve_window, uniform_step, window_indices)
 from .hgo import settled_index
 from .ideal_gas import engine_prior_temperature
 from .noise import noise_std
@@ -121,9 +122,9 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, *, window, gas, sigma, 
                                          "non-finite sample"}))
             continue
         j = settled_index(xs[:, 1])
-        diag = {"sigma": s, "temperature_end": float(xs[-1, 0]), "temperature_end_std": float(sd[-1, 0])}
-        if xs.shape[1] > 2:
-            diag.update(offset=float(xs[-1, 2]), offset_std=float(sd[-1, 2]))
+        diag = KalmanDiagnostics(sigma=s, temperature_end=float(xs[-1, 0]), temperature_end_std=float(sd[-1, 0]),
+                                 **({"offset": float(xs[-1, 2]), "offset_std": float(sd[-1, 2])}
+                                    if xs.shape[1] > 2 else {}))
         # the IVC temperature follows from the final mass and the first samples
         t_ivc = float(np.mean(seg[:5]) - (xs[-1, 2] if xs.shape[1] > 2 else 0.0)) * model._geom[0][0] / (
             model.r_ivc * xs[-1, 1])

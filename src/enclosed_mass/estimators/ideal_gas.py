@@ -30,7 +30,8 @@ import numpy as np
 from .. import geometry as geo
 from ..engine_file import EngineSpec
 from ..thermo import gas_pair
-from .base import CycleEstimate, EstimateResult, as_cycles, uniform_step, window_indices
+from .base import (CycleEstimate, EstimateResult, IdealGasDiagnostics, as_cycles,
+                   uniform_step, window_indices)
 from .noise import noise_std
 from .options import EstimateOptions, resolve_options
 
@@ -114,8 +115,7 @@ def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float,
         bad = ~np.isfinite(seg) | (seg <= 0)
         if np.any(bad):
             msg = f"non-finite or non-positive pressure at {math.degrees(th[int(np.argmax(bad))]):.4g} deg (near IVC)"
-            cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, window, "ideal-gas-ivc", {"reason": msg},
-                                        msg))
+            cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, window, "ideal-gas-ivc", {}, msg))
             continue
         # p V is nearly constant over a few degrees after IVC: average it, not p
         pv = float(np.mean(seg * vol))
@@ -125,7 +125,7 @@ def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float,
         rel = math.sqrt((t_std / t_ivc) ** 2 + (s / math.sqrt(seg.size) / p_mean) ** 2
                         + (x.offset_std / p_mean) ** 2)
         cycles.append(CycleEstimate(m, m * rel, "ok", t_ivc, nan, window, "ideal-gas-ivc",
-                                    {"pressure_ivc": pv / float(np.mean(vol)), "sigma": s}))
+                                    IdealGasDiagnostics(pressure_ivc=pv / float(np.mean(vol)), sigma=s)))
     return EstimateResult(tuple(cycles), "ideal-gas-ivc",
                           {"temperature_ivc": t_ivc, "temperature_std": t_std, "r": r,
                            "residual_fraction": rf, "offset": x.offset, "offset_std": x.offset_std, "options": o})

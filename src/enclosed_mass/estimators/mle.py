@@ -32,7 +32,8 @@ from scipy.optimize import least_squares
 
 from ..closed_model import ClosedModel, ModelParameters, closed_model
 from ..engine_file import EngineSpec
-from .base import CycleEstimate, EstimateResult, as_cycles, resolve_window, uniform_step, window_indices
+from .base import (CycleEstimate, EstimateResult, MleDiagnostics, as_cycles,
+                   resolve_window, uniform_step, window_indices)
 from .bound import information_set
 from .ideal_gas import engine_prior_temperature
 from .noise import noise_std
@@ -132,8 +133,9 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
 
     Returns
     -------
-    EstimateResult (method ``"mle"``); diagnostics per cycle hold every fitted parameter,
-    its standard error, the residual RMS [Pa], sigma [Pa], and ``at_bound``. The fit uses
+    EstimateResult (method ``"mle"``); a fitted cycle's diagnostics are an
+    :class:`MleDiagnostics` (sigma [Pa], residual RMS [Pa], ``at_bound``, and every fitted
+    parameter with its standard error in ``extras``). The fit uses
     the whole window at once: ``settled_angle`` is NaN (nothing settles).
     """
     o = resolve_options("mle", options, fields)
@@ -160,7 +162,7 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
         bad = ~np.isfinite(seg) | (seg <= 0)
         if np.any(bad):
             msg = f"non-finite or non-positive pressure at {math.degrees(th[int(np.argmax(bad))]):.4g} deg"
-            cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, window_rad, "mle", {"reason": msg}, msg))
+            cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, window_rad, "mle", {}, msg))
             continue
         s = o.sigma if o.sigma is not None else noise_std(p[c, i0:i1 + 1])
         if not (s > 0):
@@ -176,17 +178,17 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
                                       prior_mass_std=x.prior_mass_std, max_nfev=x.max_nfev)
         except (ValueError, np.linalg.LinAlgError) as exc:
             msg = f"fit failed: {exc}"
-            cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, window_rad, "mle", {"reason": msg}, msg))
+            cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, window_rad, "mle", {}, msg))
             continue
         se = np.sqrt(np.clip(np.diag(cov), 0, None))
         at_bound = [n for n, v in zip(names, fit.vector(names))
                     if not (_BOUNDS[n][0] * (1 + 1e-6) < v < _BOUNDS[n][1] * (1 - 1e-6))
                     and n in ("mass", "temperature_ivc")]
         resid = seg - model.pressure(fit)
-        diag = {"sigma": s, "residual_rms": float(np.sqrt(np.mean(resid**2))), "nfev": int(res.nfev),
-                "at_bound": at_bound, "optimizer_status": int(res.status)}
-        diag.update({n: float(v) for n, v in zip(names, fit.vector(names))})
-        diag.update({f"{n}_std": float(e) for n, e in zip(names, se)})
+        extras = {n: float(v) for n, v in zip(names, fit.vector(names))}
+        extras.update({f"{n}_std": float(e) for n, e in zip(names, se)})
+        diag = MleDiagnostics(sigma=s, residual_rms=float(np.sqrt(np.mean(resid**2))), nfev=int(res.nfev),
+                              optimizer_status=int(res.status), at_bound=tuple(at_bound), extras=extras)
         if at_bound:
             msg = "optimizer ended on the " + " and ".join(
                 f"{n.replace('_ivc', '')} bound ({_BOUNDS[n][0]:g}..{_BOUNDS[n][1]:g})" for n in at_bound)
