@@ -234,8 +234,8 @@ def test_bias_and_coverage_on_a_matched_plant(matched, method, window, n):
     _check_bias_and_coverage(*_run_case(matched, method, window, n))
 
 
-@pytest.mark.xfail(strict=True, reason="the filters' closed-window standard error is overconfident by ~10-30x "
-                                       "on a matched plant (measured; not fixed here)")
+@pytest.mark.xfail(strict=True, reason="the filters' closed-window standard error is overconfident by ~16x "
+                                       "(std of z 16, 95 % coverage 0.13 on a matched plant; not fixed here)")
 @pytest.mark.parametrize("method,window,n", CASES_DISHONEST)
 def test_filter_coverage_over_the_closed_window(matched, method, window, n):
     _check_bias_and_coverage(*_run_case(matched, method, window, n))
