@@ -16,22 +16,138 @@ Statuses (``CycleEstimate.status``), one of :data:`STATUSES`:
 ``"window_not_covered"``
     The cycle's samples do not cover its estimation window; ``mass`` is NaN.
 
-A status other than ``"ok"`` always comes with ``mass = NaN``: a failed cycle never
-yields a number, and it never affects the other cycles.
+A status other than ``"ok"`` always comes with ``mass = NaN`` and a ``message`` saying
+why: a failed cycle never yields a number, and it never affects the other cycles.
+
+:data:`CYCLE_COLUMNS` is the one per-cycle result schema (SI units, named in the keys);
+:mod:`enclosed_mass.results` converts it to edge units (mg, deg) when writing.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-__all__ = ["STATUSES", "CycleEstimate", "EstimateResult", "uniform_step", "as_cycles", "resolve_window",
+__all__ = ["STATUSES", "CYCLE_COLUMNS", "Diagnostics", "MleDiagnostics", "IdealGasDiagnostics", "KalmanDiagnostics",
+           "CycleEstimate", "EstimateResult", "uniform_step", "as_cycles", "resolve_window",
            "window_indices"]
 
 STATUSES = ("ok", "not_settled", "diverged", "bad_input", "window_not_covered")
+
+CYCLE_COLUMNS = ("cycle", "mass_kg", "standard_error_kg", "temperature_ivc_K", "settled_angle_rad", "status",
+                 "method", "message", "window_start_rad", "window_end_rad")
+"""Columns of :meth:`EstimateResult.to_rows` (SI), the one per-cycle schema."""
+
+_STATUS_MESSAGES = {
+    "not_settled": "the estimate did not settle before the window end",
+    "diverged": "the estimator state left the physical domain",
+    "bad_input": "non-finite or non-positive pressure in the window",
+    "window_not_covered": "the cycle's samples do not cover the window",
+}
+
+
+def default_message(status: str, diagnostics: dict) -> str:
+    """The reason of a non-ok status when the estimator gave none (from its diagnostics)."""
+    if status == "ok":
+        return ""
+    reason = diagnostics.get("reason") if diagnostics else None
+    if isinstance(reason, str) and reason:
+        return reason
+    msg = _STATUS_MESSAGES.get(status, status)
+    for key, what in (("first_bad_angle", "at"), ("diverged_angle", "at")):
+        v = diagnostics.get(key) if diagnostics else None
+        if isinstance(v, float) and math.isfinite(v):
+            msg += f" {what} {math.degrees(v):.4g} deg"
+    if status == "not_settled" and diagnostics and "settled_span" in diagnostics:
+        msg += f" (settled span {math.degrees(diagnostics['settled_span']):.4g} deg)"
+    return msg
+
+
+@dataclass(frozen=True)
+class Diagnostics(Mapping):
+    """Typed per-cycle diagnostics of one method; also a read-only mapping over its fields
+    and ``extras`` (``diag["sigma"]``, ``diag.get("at_bound")`` work as on a dict).
+
+    Attributes
+    ----------
+    extras : dict, method-specific extra values (keys documented by the method)
+    """
+
+    extras: dict = field(default_factory=dict, compare=False, kw_only=True)
+
+    def as_dict(self) -> dict:
+        """The fields (without ``extras``) and the extras in one flat dict."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "extras"}
+        out.update(self.extras)
+        return out
+
+    def __getitem__(self, key):
+        return self.as_dict()[key]
+
+    def __iter__(self):
+        return iter(self.as_dict())
+
+    def __len__(self) -> int:
+        return len(self.as_dict())
+
+
+@dataclass(frozen=True)
+class MleDiagnostics(Diagnostics):
+    """Of one fitted MLE cycle. ``extras``: every fitted parameter by name (SI) and its
+    standard error as ``<name>_std``.
+
+    Attributes
+    ----------
+    sigma : float [Pa], noise level used
+    residual_rms : float [Pa], RMS of the fit residuals
+    nfev : int [-], model evaluations
+    optimizer_status : int [-], scipy ``least_squares`` status (<= 0: not converged)
+    at_bound : tuple of str, mass or temperature ending on its box bound
+    """
+
+    sigma: float
+    residual_rms: float
+    nfev: int
+    optimizer_status: int
+    at_bound: tuple = ()
+
+
+@dataclass(frozen=True)
+class IdealGasDiagnostics(Diagnostics):
+    """Of one ideal-gas-at-IVC cycle.
+
+    Attributes
+    ----------
+    pressure_ivc : float [Pa], mean pressure after IVC (offset removed, volume-weighted)
+    sigma : float [Pa], noise level used
+    """
+
+    pressure_ivc: float
+    sigma: float
+
+
+@dataclass(frozen=True)
+class KalmanDiagnostics(Diagnostics):
+    """Of one EKF/UKF cycle, at the window end.
+
+    Attributes
+    ----------
+    sigma : float [Pa], measurement noise used
+    temperature_end, temperature_end_std : float [K], filtered temperature and its std
+    offset, offset_std : float [Pa], filtered pegging offset and its std (NaN when the
+        offset is not in the state)
+    """
+
+    sigma: float
+    temperature_end: float
+    temperature_end_std: float
+    offset: float = math.nan
+    offset_std: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -55,8 +171,12 @@ class CycleEstimate:
         (start, end) crank angles of the samples used, firing TDC at 0.
     method : str
         Estimator name, e.g. ``"hgo-rk4"``.
-    diagnostics : dict
-        Estimator-specific extra information (documented by each estimator).
+    diagnostics : Diagnostics or dict
+        Estimator-specific information: a typed :class:`Diagnostics` of the method
+        (mle, ekf, ukf, ideal-gas-ivc; also a read-only mapping) or a dict (hgo, failed cycles).
+    message : str
+        Empty when ``status == "ok"``; otherwise why (e.g. "optimizer ended on the
+        temperature bound"). Filled from the status and diagnostics when not given.
     """
 
     mass: float
@@ -67,12 +187,15 @@ class CycleEstimate:
     window: tuple[float, float]
     method: str
     diagnostics: dict = field(default_factory=dict, compare=False)
+    message: str = ""
 
     def __post_init__(self):
         if self.status not in STATUSES:
             raise ValueError(f"status {self.status!r} is not one of {STATUSES}")
         if self.status != "ok" and not math.isnan(self.mass):
             raise ValueError(f"a cycle with status {self.status!r} must have mass = NaN")
+        if self.status != "ok" and not self.message:
+            object.__setattr__(self, "message", default_message(self.status, self.diagnostics))
 
     @property
     def ok(self) -> bool:
@@ -144,23 +267,11 @@ class EstimateResult:
         return out
 
     def to_rows(self) -> list[dict[str, Any]]:
-        """One flat dict per cycle, SI units named in the keys (for CSV/table writers)."""
-        rows = []
-        for i, c in enumerate(self.cycles):
-            rows.append(
-                {
-                    "cycle": i,
-                    "method": c.method,
-                    "status": c.status,
-                    "mass_kg": c.mass,
-                    "standard_error_kg": c.standard_error,
-                    "temperature_ivc_K": c.temperature_ivc,
-                    "settled_angle_rad": c.settled_angle,
-                    "window_start_rad": c.window[0],
-                    "window_end_rad": c.window[1],
-                }
-            )
-        return rows
+        """One flat dict per cycle with the keys of :data:`CYCLE_COLUMNS` (SI units);
+        ``cycle`` is the position in the result."""
+        return [dict(zip(CYCLE_COLUMNS, (i, c.mass, c.standard_error, c.temperature_ivc, c.settled_angle, c.status,
+                                         c.method, c.message, c.window[0], c.window[1])))
+                for i, c in enumerate(self.cycles)]
 
 
 # ------------------------------------------------ input checks shared by the estimators
