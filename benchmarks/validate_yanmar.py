@@ -15,19 +15,19 @@ message when it is absent.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from enclosed_mass import engine, thermo
+from enclosed_mass import engine
 from enclosed_mass.engine_file import load_engine
-from enclosed_mass.validation import (
-    calibrate_motored,
+from enclosed_mass.studies.validation import (
+    calibrate_motored_engine,
     closed_phase_figures,
     mean_cycle,
+    motored_cycle_deg,
     peg_offset,
     read_multicycle_text,
     spec_with,
@@ -39,38 +39,13 @@ DATA = REPO.parent / "shared" / "data" / "yanmar-l100v"
 SPEED = 1800.0  # [rpm] motored file: "about 1800 rpm" (README)
 INTAKE = 101325.0  # [Pa] stated intake pressure
 TLA = 0.4  # [deg] thermodynamic loss angle shift of the source (HR2022.m inp(66))
-AIR_LAMBDA = 10.0  # the "variable" fresh charge at lambda 10: 0.7 % fuel vapour by mass, ~air
 
 
 def simulate(spec, gas, intake=INTAKE):
-    if gas == "air":  # what the proposed engine fix gives: motored charge = pure air
-        with pure_air_charge():
-            tr, s = engine.motored_operating_point(spec, SPEED, intake_pressure=intake, gas="variable")
-    else:
-        tr, s = engine.motored_operating_point(spec, SPEED, intake_pressure=intake, gas=gas)
+    """One motored cycle [deg], [Pa] and its summary (a motored ``variable`` charge is air)."""
+    tr, s = engine.motored_operating_point(spec, SPEED, intake_pressure=intake, gas=gas)
     th, p = unwrap_cycle_deg(tr.theta, tr.pressure)
     return th, p, s
-
-
-@contextlib.contextmanager
-def pure_air_charge():
-    """Temporarily make the engine's "variable" gas pure air (fresh and residual).
-
-    The engine has no such option yet (its motored diesel breathes iso-octane vapour at
-    the file's lambda); this patches ``engine.gas_pair`` in memory for one run only, to
-    quantify the proposed fix. Nothing on disk changes.
-    """
-    original = engine.gas_pair
-
-    def air_pair(gas_spec, air_fuel_equivalence, model=None):
-        a = thermo.air()
-        return a, a
-
-    engine.gas_pair = air_pair
-    try:
-        yield
-    finally:
-        engine.gas_pair = original
 
 
 def row(label, th_m, p_m, th_s, p_s, ivc, evo, shift=0.0, offset=0.0):
@@ -109,11 +84,10 @@ def main(argv=None):
           f"cycle peaks {peaks.mean() * 1e-5:.2f} +- {peaks.std() * 1e-5:.2f} bar; "
           f"p(IVC) {np.interp(ivc, theta, pm) * 1e-5:.3f} bar, p(EVO) {np.interp(evo, theta, pm) * 1e-5:.3f} bar")
 
+    cr = base.geometry.compression_ratio
     configs = [
-        ("file: constant gas (gamma 1.4), CR 21.2", base, "constant"),
-        ("file: variable gas (iso-octane vapour, lam 2)", base, "variable"),
-        ("variable gas, ~air (lam 10), CR 21.2", spec_with(base, air_fuel_equivalence=AIR_LAMBDA), "variable"),
-        ("variable gas, pure air (patched), CR 21.2", base, "air"),
+        (f"file: constant gas (gamma 1.4), CR {cr:g}", base, "constant"),
+        (f"file: variable gas (air, NASA-7), CR {cr:g}", base, "variable"),
     ]
     sims = {}
     header("as stated (engine file), measured trace raw / pegged at IVC / TLA 0.4 deg")
@@ -127,37 +101,33 @@ def main(argv=None):
         print(f"{'':58s} (p_IVC {s.pressure_ivc * 1e-5:.3f} bar, T_IVC {s.temperature_ivc:.1f} K, "
               f"trapped {s.trapped_mass * 1e6:.0f} mg)")
 
-    air = spec_with(base, air_fuel_equivalence=AIR_LAMBDA)
-    header("sensitivity (variable gas ~air, raw measured trace, no shift)")
+    header("sensitivity (variable gas = air, raw measured trace, no shift)")
     for label, spec, pin in [
-        ("Woschni scale 0 (adiabatic)", spec_with(air, woschni_scale=0.0), INTAKE),
-        ("Woschni scale 2", spec_with(air, woschni_scale=2.0), INTAKE),
-        ("Woschni scale 4", spec_with(air, woschni_scale=4.0), INTAKE),
-        ("wall 350 K", spec_with(air, wall_temperature=350.0), INTAKE),
-        ("wall 450 K", spec_with(air, wall_temperature=450.0), INTAKE),
-        ("intake 0.95 atm", air, 0.95 * INTAKE),
-        ("CR 20", spec_with(air, compression_ratio=20.0), INTAKE),
-        ("CR 19", spec_with(air, compression_ratio=19.0), INTAKE),
-        ("CR 18", spec_with(air, compression_ratio=18.0), INTAKE),
+        ("Woschni scale 0 (adiabatic)", spec_with(base, woschni_scale=0.0), INTAKE),
+        ("Woschni scale 2", spec_with(base, woschni_scale=2.0), INTAKE),
+        ("Woschni scale 4", spec_with(base, woschni_scale=4.0), INTAKE),
+        ("wall 350 K", spec_with(base, wall_temperature=350.0), INTAKE),
+        ("wall 450 K", spec_with(base, wall_temperature=450.0), INTAKE),
+        ("intake 0.95 atm", base, 0.95 * INTAKE),
+        ("CR 20", spec_with(base, compression_ratio=20.0), INTAKE),
+        ("CR 19", spec_with(base, compression_ratio=19.0), INTAKE),
+        ("CR 18", spec_with(base, compression_ratio=18.0), INTAKE),
     ]:
         th, p, _ = simulate(spec, "variable", pin)
         row(label, theta, pm, th, p, ivc, evo)
 
     header("calibrated: least squares over IVC..EVO (effective CR, TDC phase shift [, Woschni scale, peg])")
     calibrated = {}
-    for label, spec0, gas, scale, fit_offset in [
-        ("variable ~air, Woschni 1: CR + shift", air, "variable", 1.0, False),
-        ("variable ~air: CR + shift + Woschni scale", air, "variable", None, False),
-        ("variable ~air, Woschni 1: CR + shift + peg", air, "variable", 1.0, True),
-        ("constant gas, Woschni 1: CR + shift", base, "constant", 1.0, False),
-        ("pure air (patched), Woschni 1: CR + shift", base, "air", 1.0, False),
-        ("pure air (patched): CR + shift + Woschni scale", base, "air", None, False),
+    for label, gas, scale, fit_offset in [
+        ("variable gas (air), Woschni 1: CR + shift", "variable", 1.0, False),
+        ("variable gas (air): CR + shift + Woschni scale", "variable", None, False),
+        ("variable gas (air), Woschni 1: CR + shift + peg", "variable", 1.0, True),
+        ("constant gas, Woschni 1: CR + shift", "constant", 1.0, False),
     ]:
-        def sim_fn(cr, sc, spec0=spec0, gas=gas):
-            th_, p_, _ = simulate(spec_with(spec0, compression_ratio=cr, woschni_scale=sc), gas)
-            return th_, p_
-        cal = calibrate_motored(sim_fn, theta, pm, ivc, evo, woschni_scale=scale, fit_offset=fit_offset)
-        th, p = sim_fn(cal.compression_ratio, cal.woschni_scale)
+        cal = calibrate_motored_engine(base, theta, pm, SPEED, intake_pressure=INTAKE, gas=gas,
+                                       woschni_scale=scale, fit_offset=fit_offset)
+        th, p = motored_cycle_deg(spec_with(base, compression_ratio=cal.compression_ratio,
+                                            woschni_scale=cal.woschni_scale), SPEED, intake_pressure=INTAKE, gas=gas)
         f = row(label, theta, pm, th, p, ivc, evo, shift=cal.shift, offset=cal.offset)
         print(f"{'':58s} -> CR {cal.compression_ratio:.2f}, shift {cal.shift:.2f} deg, Woschni scale "
               f"{cal.woschni_scale:.2f}, peg {cal.offset * 1e-5:+.3f} bar ({cal.evaluations} runs); "
@@ -177,9 +147,9 @@ def main(argv=None):
         ax.plot(theta, pm * 1e-5, "k", lw=1.5, label="measured mean (raw angle)")
         for label, (th, p) in sims.items():
             ax.plot(th, p * 1e-5, lw=1, label=label)
-        th, p, cal, _ = calibrated["variable ~air, Woschni 1: CR + shift"]
+        th, p, cal, _ = calibrated["variable gas (air), Woschni 1: CR + shift"]
         ax.plot(theta + cal.shift, pm * 1e-5, "k--", lw=1, label=f"measured, shifted {cal.shift:.2f} deg")
-        ax.plot(th, p * 1e-5, "r", lw=1, label=f"~air, CR {cal.compression_ratio:.2f} (calibrated)")
+        ax.plot(th, p * 1e-5, "r", lw=1, label=f"air, CR {cal.compression_ratio:.2f} (calibrated)")
         ax.set_xlim(*xlim)
         ax.set_xlabel("crank angle [deg], firing TDC at 0")
         ax.set_ylabel("cylinder pressure [bar]")

@@ -1,13 +1,15 @@
-"""The quick benchmark runs, and its report is internally consistent (not its values)."""
+"""The accuracy study: the quick benchmark runs, its report is internally consistent, and the
+RMSE of each estimator lies in a Monte Carlo band of its Cramer-Rao bound."""
 
 import json
 import math
 
 import numpy as np
 import pytest
+from scipy.stats import chi2
 
 from enclosed_mass.cli import main
-from enclosed_mass.study import conditions, metrics, run_condition
+from enclosed_mass.studies.accuracy import ESTIMATORS, conditions, metrics, run_condition
 
 
 @pytest.fixture(scope="module")
@@ -48,15 +50,48 @@ def test_metrics_follow_from_the_recorded_estimates(quick_report):
                 assert got["ratio"] == pytest.approx(got["rmse"] / got["bound"], rel=1e-9)
 
 
+def _rmse_band(n, alpha=1e-3):
+    """Range of RMSE / true RMS error from n cycles outside which a draw has probability < alpha each side.
+
+    n RMSE^2 / MSE is chi-square with n degrees of freedom for unbiased Gaussian errors; a bias
+    only narrows the spread for a given MSE (variance 2 (1 - b^4 / MSE^2) / n), so the central
+    chi-square band is the widest case.
+    """
+    return math.sqrt(chi2.ppf(alpha, n) / n), math.sqrt(chi2.ppf(1 - alpha, n) / n)
+
+
+#: estimators whose bound is a lower bound of their MSE: not ideal-gas-ivc, whose bound counts
+#: a 0.05 bar pegging uncertainty the study does not draw (see the report's note)
+BOUNDED = ("hgo", "ekf", "ukf", "mle-compression", "mle-closed")
+
+
 def test_bound_below_every_rmse_within_monte_carlo_error(quick_report):
     _, res = quick_report
+    checked = 0
     for rec in res["conditions"]:
         for name, m in rec["metrics"].items():
-            if m["rmse"] is None or m["bound"] is None or m["n_ok"] < 3:
+            if name not in BOUNDED or m["rmse"] is None or m["bound"] is None or m["n_ok"] < 3:
                 continue
-            # chi-square spread of an RMSE from n samples: generous 3-sigma band
-            slack = 1 - 3 / math.sqrt(2 * m["n_ok"])
-            assert m["rmse"] >= max(slack, 0.0) * m["bound"], (rec["condition"]["name"], name)
+            low, _ = _rmse_band(m["n_ok"])  # 0.38 at the quick run's 6 cycles
+            assert m["rmse"] >= low * m["bound"], (rec["condition"]["name"], name, m["rmse"] / m["bound"])
+            checked += 1
+    assert checked >= 20
+
+
+def test_rmse_within_a_band_of_the_bound_at_the_base_point():
+    """40 cycles of the base point: no estimator beats its bound, the model-based ones stay near it.
+
+    Lower side: the chi-square band (0.67x at 40 cycles, per-check false alarm 1e-3). Upper side:
+    the README's efficiency claim, 1.2x the bound, widened by the same band (1.35x): a 5 % bias
+    (RMSE ~2.2x the bound here) fails.
+    """
+    est = [e for e in ESTIMATORS if e.name in ("ekf", "ukf", "mle-compression", "mle-closed")]
+    n = 40
+    got = metrics(run_condition(conditions(quick=True)[0], 0, n, estimators=est))
+    low, high = _rmse_band(n)
+    for name, m in got.items():
+        assert m["n_ok"] == n, name
+        assert low * m["bound"] <= m["rmse"] <= 1.2 * high * m["bound"], (name, m["rmse"] / m["bound"])
 
 
 def test_bound_table_orders_information_sets(quick_report):
@@ -73,8 +108,6 @@ def test_bound_table_orders_information_sets(quick_report):
 
 def test_seeded_and_reproducible():
     cond = conditions(quick=True)[1]
-    from enclosed_mass.study import ESTIMATORS
-
     a = run_condition(cond, 1, 2, estimators=ESTIMATORS[1:3])
     b = run_condition(cond, 1, 2, estimators=ESTIMATORS[1:3])
     assert a["estimators"]["ekf"]["mass"] == b["estimators"]["ekf"]["mass"]

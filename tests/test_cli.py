@@ -80,12 +80,35 @@ def test_estimate_command(tmp_path, capsys):
     assert main(["estimate", str(src), "--speed", "3000", "--pressure-unit", "Pa", "--out", str(out)]) == 2
 
 
-def test_reproduce_command(tmp_path):
+def _woschni_error_at_it(summary):
+    return {r["case"]: r["error_at_it_pct"] for r in summary["rows"] if r["configuration"] == "woschni"}
+
+
+def test_reproduce_command_with_the_compression_phase_engine(tmp_path):
+    """README: the compression-phase k1, k0 cut the observer's error at IT against a Woschni
+    plant from about +44 % / +22 % (Cases 1 / 2) to about +8 % / -6 %."""
     out = tmp_path / "rep"
     assert main(["reproduce", "--out", str(out), "--resolution", "0.5"]) == 0
     s = json.loads((out / "summary.json").read_text())
     matched = [r for r in s["rows"] if r["configuration"] == "matched"]
     assert len(matched) == 2 and all(abs(r["error_at_it_pct"]) < 1 for r in matched)
+    default = _woschni_error_at_it(s)
+    assert default["case1"] > 30.0 and default["case2"] > 15.0
+
+    engine = tmp_path / "compression.toml"
+    assert main(["calibrate", "--phase", "compression", "--out", str(engine)]) == 0
+    out2 = tmp_path / "rep-compression"
+    assert main(["reproduce", "--engine", str(engine), "--out", str(out2), "--resolution", "0.5"]) == 0
+    s2 = json.loads((out2 / "summary.json").read_text())
+    from enclosed_mass.engine_file import load_engine
+
+    fitted = load_engine(engine).heat_transfer
+    assert s2["engine_source"] == str(engine)
+    assert s2["observer"]["k1_m_per_K"] == fitted.k1 and s2["observer"]["k0_m_per_K"] == fitted.k0
+    assert all(abs(r["error_at_it_pct"]) < 1 for r in s2["rows"] if r["configuration"] == "matched")
+    compression = _woschni_error_at_it(s2)
+    assert 4.0 < compression["case1"] < 12.0
+    assert -10.0 < compression["case2"] < -2.0
 
 
 def test_estimate_batch_resumes(tmp_path):

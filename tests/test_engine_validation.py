@@ -9,15 +9,12 @@
 2. Measured motored pressure of a Yanmar L100V (``../shared/data/yanmar-l100v``, read in
    place, never copied). Skipped when the folder is absent.
 
-Yanmar findings (see benchmarks/validate_yanmar.py for the full table): with the engine
-file as stated (CR 21.2, Woschni 1) the model over-predicts the measured peak (51.65 bar
-at -2.6 deg) by +28 % (constant gamma 1.4), +17 % (variable gas, ~air) or +9 % (variable
-gas with the file's iso-octane vapour at lambda 2, a fuel that a motored diesel does
-not contain). Pegging is not the cause (raw and IVC-pegged traces differ by 0.1 bar),
-nor is the phase (it moves the peak, not its value). Fitting an *effective*
-compression ratio and a TDC phase shift over IVC..EVO (Woschni 1, ~air) gives CR ~18.9
-and a 2.5 deg shift, peak within 0.3 % and RMS 0.27 bar: that is the configuration the
-3 % assertion uses, and it is a two-parameter calibration on this same trace, not a
+The Yanmar tests check what ``benchmarks/validate_yanmar.py`` prints (run it for the
+figures): the engine file as stated (CR 21.2, Woschni 1) over-predicts the measured
+motored peak by more than 10 %; raw and IVC-pegged traces differ by less than 0.15 bar
+(pegging is not the cause); the effective compression ratio and TDC phase shift fitted
+over IVC..EVO (:func:`enclosed_mass.studies.validation.calibrate_motored_engine`) bring
+the peak within 3 %. That is a two-parameter calibration on this same trace, not a
 prediction.
 """
 
@@ -33,14 +30,14 @@ from enclosed_mass import engine, thermo
 from enclosed_mass import geometry as geo
 from enclosed_mass import heat_transfer as ht
 from enclosed_mass.engine_file import load_engine
-from enclosed_mass.validation import (
-    calibrate_motored,
+from enclosed_mass.studies.validation import (
+    calibrate_motored_engine,
     closed_phase_figures,
     mean_cycle,
+    motored_cycle_deg,
     peg_offset,
     read_multicycle_text,
     spec_with,
-    unwrap_cycle_deg,
 )
 
 AIR_N2_PER_O2 = 0.79 / 0.21  # the project's air: 21 % O2, 79 % N2 by mole
@@ -222,7 +219,6 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "yanmar-l100v"
 MOTORED = DATA / "motored.txt"
 SPEED = 1800.0  # [rpm], "about 1800 rpm" (data README)
 INTAKE = 101325.0  # [Pa], stated
-AIR_LAMBDA = 10.0  # variable fresh charge at lambda 10: 0.7 % fuel vapour by mass, ~air
 
 
 @pytest.fixture(scope="module")
@@ -239,9 +235,7 @@ def yanmar():
 
 
 def _simulate(spec, gas="variable"):
-    tr, summary = engine.motored_operating_point(spec, SPEED, intake_pressure=INTAKE, gas=gas)
-    th, p = unwrap_cycle_deg(tr.theta, tr.pressure)
-    return th, p
+    return motored_cycle_deg(spec, SPEED, intake_pressure=INTAKE, gas=gas)  # motored variable gas = air
 
 
 def _window(spec):
@@ -262,29 +256,27 @@ def test_measured_file_layout(yanmar_measured):
 def test_raw_pegging_consistent_at_ivc(yanmar_measured, yanmar):
     """The unknown pegging is not what separates model and data: raw vs IVC-pegged differ by ~0.1 bar."""
     theta, _, pm = yanmar_measured
-    th, p = _simulate(spec_with(yanmar, air_fuel_equivalence=AIR_LAMBDA))
+    th, p = _simulate(yanmar)
     assert abs(peg_offset(theta, pm, th, p)) < 0.15e5
 
 
 def test_yanmar_calibrated_peak_within_3_percent(yanmar_measured, yanmar):
-    """Effective CR + TDC phase shift (Woschni 1, ~air) fitted over IVC..EVO: peak within 3 %."""
+    """Effective CR + TDC phase shift (Woschni 1, air) fitted over IVC..EVO: peak within 3 %."""
     theta, _, pm = yanmar_measured
     ivc, evo = _window(yanmar)
-    air = spec_with(yanmar, air_fuel_equivalence=AIR_LAMBDA)
-
-    def sim(cr, scale):
-        return _simulate(spec_with(air, compression_ratio=cr, woschni_scale=scale))
-
-    cal = calibrate_motored(sim, theta, pm, ivc, evo, woschni_scale=1.0)
+    cal = calibrate_motored_engine(yanmar, theta, pm, SPEED, intake_pressure=INTAKE, gas="variable")
     # plausible effective values: below the nominal 21.2, a TDC offset of a few degrees
-    assert 17.0 < cal.compression_ratio < 21.2
+    assert 17.0 < cal.compression_ratio < yanmar.geometry.compression_ratio
     assert 1.0 < cal.shift < 4.0
-    th, p = sim(cal.compression_ratio, 1.0)
+    assert cal.woschni_scale == 1.0
+    th, p = _simulate(spec_with(yanmar, compression_ratio=cal.compression_ratio))
     fig = closed_phase_figures(theta, pm, th, p, ivc, evo, shift=cal.shift)
     assert abs(fig.peak_error) < 0.03
     assert abs(fig.angle_sim - fig.angle_meas) < 1.0
     assert fig.rms < 0.5e5
-    # for contrast, the engine file as stated misses the target (documented, see module doc)
-    th0, p0 = _simulate(air)
+    assert fig.rms == pytest.approx(cal.rms, rel=1e-6)  # the reported residual is the one of the fitted model
+    # for contrast, the engine file as stated over-predicts the peak by more than 10 %
+    th0, p0 = _simulate(yanmar)
     stated = closed_phase_figures(theta, pm, th0, p0, ivc, evo)
-    assert stated.peak_error > 0.03
+    assert stated.peak_error > 0.10
+    assert stated.rms > 5 * fig.rms

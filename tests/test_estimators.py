@@ -125,7 +125,7 @@ def test_ukf_unbiased_under_the_offset_prior(paper_engine):
     by tens of per cent, where one unscented update of the exponential measurement biased
     the mass by about -3 % (coverage ~0.75); the iterated posterior-linearisation update
     is unbiased, covers and is about as accurate as the (iterated) EKF."""
-    from enclosed_mass.study import Condition, _estimator_spec, _measure, _truth
+    from enclosed_mass.studies.accuracy import Condition, _estimator_spec, _measure, _truth
 
     cond = Condition("base", "base")
     _, trace, summ = _truth(paper_engine, cond)

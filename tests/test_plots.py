@@ -36,16 +36,3 @@ def test_estimates_with_a_failed_cycle(case, paper_engine, tmp_path):
     res = estimate((trace.theta, p), paper_engine, 3000.0, method="ideal-gas-ivc")
     assert list(res.statuses) == ["ok", "bad_input"]
     assert _png(plots.plot_estimates(res, [1, 2], tmp_path / "e.png"))
-
-
-def test_study_figures(tmp_path):
-    from enclosed_mass.study import ESTIMATORS, conditions, metrics, run_condition
-
-    recs = []
-    for i, cond in enumerate(conditions(quick=True)[:2]):
-        rec = run_condition(cond, i, 2, estimators=ESTIMATORS[1:3])
-        rec["metrics"] = metrics(rec)
-        recs.append(rec)
-    study = {"conditions": recs}
-    assert _png(plots.plot_study_noise(study, tmp_path / "n.png"))
-    assert _png(plots.plot_study_sensitivity(study, tmp_path / "s.png"))

@@ -1,8 +1,10 @@
 """Real measured data study (Yanmar L100V): internal consistency of the quick run.
 
 The data lives outside the project (``<repo>/../shared/data/yanmar-l100v``); the tests
-skip cleanly when it is absent. They check bookkeeping, not values: the statistics are
-recomputed from the per-cycle masses the study returns.
+skip cleanly when it is absent. They check bookkeeping (the statistics are recomputed from
+the per-cycle masses the study returns), that the corrections are the calibration of the
+motored file and reach the estimator, and that given or failed corrections are handled
+explicitly.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import numpy as np
 import pytest
 
 from enclosed_mass.estimators import STATUSES
-from enclosed_mass.realdata import (
+from enclosed_mass.studies.realdata import (
     VARIANTS,
     airflow_reference,
     cycle_statistics,
@@ -127,17 +129,81 @@ def test_failures_are_flagged(study):
         assert ("overconfident SE" in e["flags"]) == (r is not None and r < 0.5)
 
 
-def test_corrections_applied(study):
-    for fname, variant, e in _entries(study):
-        a = e["applied"]
-        corr = study["corrections"][e["gas"]]
-        if variant == "nominal":
-            assert a["shift_deg"] == 0.0 and a["compression_ratio"] == pytest.approx(21.2)
-            assert a["peg_offset_Pa"] is None
-        else:
-            assert a["shift_deg"] == pytest.approx(corr["shift_deg"])
-            assert a["compression_ratio"] == pytest.approx(corr["compression_ratio"])
-            assert (a["peg_offset_Pa"] is not None) == (variant == "corrected+pegged")
+def test_corrections_are_the_calibration_of_the_motored_file(study):
+    """The study's corrections fit the motored mean cycle (checked here, independently of the fit)."""
+    from enclosed_mass.engine_file import load_engine
+    from enclosed_mass.studies.validation import (closed_phase_figures, mean_cycle, motored_cycle_deg,
+                                                  read_multicycle_text, spec_with)
+
+    spec = load_engine("yanmar-l100v")
+    theta, cycles = read_multicycle_text(DATA / "motored.txt")
+    pm = mean_cycle(cycles)
+    ivc, evo = math.degrees(spec.valves.intake.closes), math.degrees(spec.valves.exhaust.opens)
+    for gas in ("constant", "variable"):
+        c = study["corrections"][gas]
+        assert c["cycles"] == cycles.shape[1]  # the whole file, not the quick run's 10 cycles
+        th0, p0 = motored_cycle_deg(spec, 1800.0, intake_pressure=101325.0, gas=gas)
+        nominal = closed_phase_figures(theta, pm, th0, p0, ivc, evo)
+        th, p = motored_cycle_deg(spec_with(spec, compression_ratio=c["compression_ratio"]), 1800.0,
+                                  intake_pressure=101325.0, gas=gas)
+        fitted = closed_phase_figures(theta, pm, th, p, ivc, evo, shift=c["shift_deg"])
+        assert nominal.peak_error > 0.10, gas  # the stated engine misses the peak by > 10 %
+        assert abs(fitted.peak_error) < 0.01, gas
+        assert fitted.rms < 0.2 * nominal.rms, gas
+        assert fitted.rms == pytest.approx(c["rms_Pa"], rel=1e-6)
+
+
+def test_corrected_variants_reach_the_estimator(study):
+    """The corrected variant's masses are those of the shifted data on the corrected engine."""
+    from enclosed_mass.engine_file import load_engine
+    from enclosed_mass.estimators import estimate
+    from enclosed_mass.io import read_pressure
+    from enclosed_mass.preprocessing import shift_phase
+    from enclosed_mass.studies.validation import spec_with
+
+    spec = load_engine("yanmar-l100v")
+    data = read_pressure(DATA / "motored.txt")
+    f = study["files"]["motored"]
+    by_variant = {v: next(e for e in f["variants"][v] if e["key"] == "ideal-gas-ivc") for v in ("nominal", "corrected")}
+    c = study["corrections"][by_variant["corrected"]["gas"]]
+    th, p = shift_phase(data.theta, data.pressure[:10], math.radians(c["shift_deg"]))
+    direct = estimate((th, p), spec_with(spec, compression_ratio=c["compression_ratio"]), f["speed_rpm"],
+                      method="ideal-gas-ivc", gas=by_variant["corrected"]["gas"])
+    assert by_variant["corrected"]["masses_kg"] == pytest.approx(list(direct.masses), rel=1e-12)
+    assert by_variant["nominal"]["applied"]["shift_deg"] == 0.0
+    # not vacuous: the nominal variant gives other masses (larger clearance volume, earlier samples)
+    ratio = by_variant["corrected"]["mean_mass_kg"] / by_variant["nominal"]["mean_mass_kg"]
+    assert abs(ratio - 1.0) > 0.002
+
+
+def test_given_corrections_are_used_and_checked():
+    if not (DATA / "motored.txt").is_file():
+        pytest.skip(f"measured data absent: {DATA}")
+    given = {"constant": {"compression_ratio": 19.0, "shift_deg": 1.0},
+             "variable": {"compression_ratio": 19.5, "shift_deg": 1.5}}
+    r = real_data_study(DATA, cycles=2, configurations=["ideal-gas-ivc"], variants=("corrected",),
+                        corrections=given, progress=False)
+    assert r["corrections"]["constant"] == {**given["constant"], "source": "given"}
+    e = r["files"]["motored"]["variants"]["corrected"][0]
+    assert e["applied"]["compression_ratio"] == 19.0 and e["applied"]["shift_deg"] == 1.0
+    with pytest.raises(ValueError, match="variable"):
+        real_data_study(DATA, cycles=2, corrections={"constant": given["constant"]}, progress=False)
+    with pytest.raises(ValueError, match="compression ratio"):
+        real_data_study(DATA, cycles=2, corrections={**given, "variable": {"compression_ratio": 0.5,
+                                                                            "shift_deg": 0.0}}, progress=False)
+
+
+def test_failed_calibration_is_an_error_not_a_default(monkeypatch):
+    if not (DATA / "motored.txt").is_file():
+        pytest.skip(f"measured data absent: {DATA}")
+    from enclosed_mass.studies import validation
+
+    def broken(*args, **kwargs):
+        raise ValueError("no convergence")
+
+    monkeypatch.setattr(validation, "calibrate_motored_engine", broken)
+    with pytest.raises(RuntimeError, match="calibration of the motored file failed.*no convergence"):
+        real_data_study(DATA, cycles=2, configurations=["ideal-gas-ivc"], progress=False)
 
 
 def test_markdown_holds_the_tables(study):
@@ -160,7 +226,7 @@ def test_custom_fired_window_and_subsets():
     if not (DATA / "motored.txt").is_file():
         pytest.skip(f"measured data absent: {DATA}")
     r = real_data_study(DATA, cycles=3, configurations=["mle-oh-c"], variants=("nominal",),
-                        fired_window=(math.radians(-122.0), math.radians(-35.0)), progress=False, calibrate=False)
+                        fired_window=(math.radians(-122.0), math.radians(-35.0)), progress=False)
     assert r["cycles"]["motored"] == 3 and r["configurations"] == ["mle-oh-c"]
     if "fired" in r["files"]:
         assert r["files"]["fired"]["window_deg"] == pytest.approx([-122.0, -35.0])

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from enclosed_mass.reproduce import (
+from enclosed_mass.studies.reproduce import (
     CASES,
     CONFIGURATIONS,
     MATCHED,

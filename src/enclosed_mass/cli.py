@@ -102,6 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, help="folder for figures (Figs. 1, 3-8), summary.json, summary.md")
     r.add_argument("--resolution", type=float, default=0.1, help="crank-angle step [deg] (default 0.1)")
     r.add_argument("--lambda", dest="lam", type=float, help="observer gain lambda [1/s] (default: 60 x omega)")
+    r.add_argument("--engine", default="paper-si-1.2",
+                   help="engine file (TOML) or built-in name (default: paper-si-1.2), e.g. the file written by "
+                        "'calibrate --phase compression'")
 
     b = sub.add_parser("benchmark", help="the accuracy study: estimators vs the Cramer-Rao bound, and real data")
     b.add_argument("--quick", action="store_true", help="a few conditions and cycles (under a minute)")
@@ -266,15 +269,17 @@ def _print_reproduction(summary, folder: Path) -> None:
 
 
 def _cmd_reproduce(a) -> int:
-    from .reproduce import reproduce_paper
+    from .studies.reproduce import reproduce_paper
 
-    summary = reproduce_paper(a.out, resolution_deg=a.resolution, lam=a.lam, progress=True)
+    summary = reproduce_paper(a.out, resolution_deg=a.resolution, lam=a.lam, progress=True, engine=a.engine)
+    print(f"engine {summary['engine_source']} ({summary['engine']}): k1 = {summary['observer']['k1_m_per_K']:.4e} "
+          f"m/K, k0 = {summary['observer']['k0_m_per_K']:.4e} m/K")
     _print_reproduction(summary, Path(a.out))
     return 0
 
 
 def _cmd_benchmark(a) -> int:
-    from .study import write_report
+    from .studies.accuracy import write_report
 
     study = write_report(a.out, quick=a.quick, workers=a.workers, progress=True, data_dir=a.data)
     print("estimators by median RMSE over all conditions:")
@@ -288,7 +293,7 @@ def _cmd_demo(a) -> int:
     from .engine import solve_operating_point
     from .engine_file import load_engine
     from .plots import plot_cycle
-    from .reproduce import reproduce_paper
+    from .studies.reproduce import reproduce_paper
 
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)

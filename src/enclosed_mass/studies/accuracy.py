@@ -37,11 +37,11 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from tqdm.auto import tqdm
 
-from . import engine as E
-from .closed_model import ModelParameters, closed_model
-from .engine_file import EngineSpec, load_engine
-from .estimators import estimate
-from .estimators.bound import cramer_rao_bound
+from .. import engine as E
+from ..closed_model import ModelParameters, closed_model
+from ..engine_file import EngineSpec, load_engine
+from ..estimators import estimate
+from ..estimators.bound import cramer_rao_bound
 
 __all__ = ["Condition", "StudyEstimator", "ESTIMATORS", "conditions", "run_condition", "run_study",
            "bound_table", "SEED", "PRIOR_TEMPERATURE_STD"]
@@ -547,31 +547,30 @@ def write_report(out_dir, *, quick: bool = False, workers: int = 2, progress: bo
     import json
     from pathlib import Path
 
-    from . import plots
+    from . import figures
+    from .realdata import default_data_dir, real_data_markdown, real_data_study
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     study = run_study(quick, workers=workers, progress=progress)
     real, real_md = None, None
-    try:
-        from .realdata import default_data_dir, real_data_markdown, real_data_study
-
-        if data_dir is None:
-            data_dir = default_data_dir()
-        if Path(data_dir).is_dir():
+    if data_dir is None:
+        data_dir = default_data_dir()
+    if Path(data_dir).is_dir():
+        try:
             real = real_data_study(data_dir, quick=quick, progress=progress)
             real_md = real_data_markdown(real)
-        else:
-            real = {"skipped": f"measured data folder {data_dir} is absent"}
-    except ImportError:
-        real = {"skipped": "real-data module not available"}
+        except RuntimeError as exc:  # a failed calibration: the report says so, the study above is kept
+            real = {"skipped": f"real-data study failed: {exc}"}
+    else:
+        real = {"skipped": f"measured data folder {data_dir} is absent"}
     study["targets"] = check_targets(study, default=(rank_estimators(study) or [("-", 0)])[0][0])
     study["ranking"] = rank_estimators(study)
     study["real_data"] = real
     (out / "report.md").write_text(report_markdown(study, real, real_md))
     (out / "results.json").write_text(json.dumps(_jsonable(study), indent=1))
-    plots.plot_study_noise(study, out / "noise.png")
-    plots.plot_study_sensitivity(study, out / "sensitivity.png")
+    figures.plot_study_noise(study, out / "noise.png")
+    figures.plot_study_sensitivity(study, out / "sensitivity.png")
     if any(r["condition"]["group"] == "map" for r in study["conditions"]):
-        plots.plot_study_map(study, out / "map.png")
+        figures.plot_study_map(study, out / "map.png")
     return study

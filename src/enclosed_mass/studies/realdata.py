@@ -8,13 +8,13 @@ model and data:
 ``nominal``
     The engine file as given (CR 21.2) and the data as measured (raw pegging, file TDC).
 ``corrected``
-    What ``benchmarks/validate_yanmar.py`` found on the motored mean cycle: an effective
-    compression ratio and a TDC phase shift (:func:`enclosed_mass.validation.calibrate_motored`,
-    Woschni 1), applied as ``spec_with(compression_ratio=...)`` and
+    An effective compression ratio and a TDC phase shift calibrated on the mean cycle of
+    the whole motored file by the method of ``benchmarks/validate_yanmar.py``
+    (:func:`enclosed_mass.studies.validation.calibrate_motored_engine`, Woschni 1, least
+    squares over IVC..EVO), computed in every run (or given explicitly as
+    ``corrections``), applied as ``spec_with(compression_ratio=...)`` and
     :func:`enclosed_mass.preprocessing.shift_phase`. The calibration is made per gas model
-    (the effective CR also absorbs the model's gamma): ``constant`` CR 17.67 / 2.43 deg,
-    ``variable`` CR 18.56 / 2.49 deg (the benchmark's numbers; recomputed when
-    ``calibrate=True``).
+    (the effective CR also absorbs the model's gamma).
 ``corrected+pegged``
     ``corrected`` plus per-cycle pegging to the intake pressure at intake BDC
     (:func:`enclosed_mass.preprocessing.peg_to_intake`, -180..-170 deg, 1.01325 bar). The
@@ -53,7 +53,8 @@ __all__ = [
     "AIR_FLOW",
     "FIRED_SPEED",
     "MOTORED_SPEED",
-    "BENCHMARK_CORRECTIONS",
+    "GAS_MODELS",
+    "calibrate_corrections",
     "CONFIGURATIONS",
     "QUICK_CONFIGURATIONS",
     "VARIANTS",
@@ -73,13 +74,8 @@ PEG_WINDOW = (math.radians(-180.0), math.radians(-170.0))  # [rad], intake BDC (
 FILES = {"motored": ("motored.txt", MOTORED_SPEED), "fired": ("fired-18nm-dme.txt", FIRED_SPEED)}
 VARIANTS = ("nominal", "corrected", "corrected+pegged")
 
-#: effective compression ratio [-] and TDC shift [deg] per model gas, from
-#: ``benchmarks/validate_yanmar.py`` (Woschni scale 1, least squares over IVC..EVO of the
-#: motored mean cycle); the shift is added to the file's angles.
-BENCHMARK_CORRECTIONS = {
-    "constant": {"compression_ratio": 17.67, "shift_deg": 2.43},
-    "variable": {"compression_ratio": 18.56, "shift_deg": 2.49},
-}
+#: model gases the corrections are calibrated for (one effective CR and shift each)
+GAS_MODELS = ("constant", "variable")
 
 OVERCONFIDENT = 0.5  # mean reported SE below this fraction of the observed scatter
 ABSURD = (0.5, 2.0)  # mean mass outside this range of the air-flow mass
@@ -134,8 +130,8 @@ def airflow_reference(spec=None, *, compression_ratio=None) -> dict:
     ``residual_motored_kg``, ``trapped_fired_kg`` (air + DME + residual), ``trapped_motored_kg``
     (same air assumed + residual), and the inputs.
     """
-    from . import geometry as geo
-    from .engine_file import load_engine
+    from .. import geometry as geo
+    from ..engine_file import load_engine
 
     spec = spec or load_engine("yanmar-l100v")
     g = spec.geometry
@@ -180,7 +176,7 @@ def cycle_statistics(masses, standard_errors, statuses) -> dict:
     (ddof 1), ``cov`` [-], ``mean_se_kg`` (mean reported SE over ok cycles with one),
     ``se_over_scatter`` [-]; None where undefined.
     """
-    from .estimators import STATUSES
+    from ..estimators import STATUSES
 
     m = np.asarray(masses, dtype=float)
     se = np.asarray(standard_errors, dtype=float)
@@ -201,40 +197,64 @@ def cycle_statistics(masses, standard_errors, statuses) -> dict:
             "se_over_scatter": _num(ratio)}
 
 
-def _calibrate(spec, theta_deg, mean_p, gas):
-    from . import engine
-    from .validation import calibrate_motored, spec_with, unwrap_cycle_deg
+def calibrate_corrections(spec, motored, gases=GAS_MODELS) -> dict:
+    """Effective compression ratio and TDC shift per model gas from the motored file.
 
-    ivc = math.degrees(spec.valves.intake.closes)
-    evo = math.degrees(spec.valves.exhaust.opens)
+    Parameters
+    ----------
+    spec : EngineSpec, the Yanmar engine file
+    motored : PressureData, the motored file (all its cycles: the mean cycle is fitted)
+    gases : sequence of {"constant", "variable"}
 
-    def sim(cr, sc):
-        tr, _ = engine.motored_operating_point(spec_with(spec, compression_ratio=cr, woschni_scale=sc),
-                                               MOTORED_SPEED, intake_pressure=INTAKE_PRESSURE, gas=gas)
-        return unwrap_cycle_deg(tr.theta, tr.pressure)
+    Returns
+    -------
+    dict gas -> ``{"compression_ratio" [-], "shift_deg" [deg] (added to the file's angles),
+    "rms_Pa" [Pa] (closed-phase RMS at the optimum), "evaluations", "cycles", "source"}``
 
-    cal = calibrate_motored(sim, theta_deg, mean_p, ivc, evo, woschni_scale=1.0)
-    return {"compression_ratio": cal.compression_ratio, "shift_deg": cal.shift, "rms_Pa": cal.rms}
+    Raises
+    ------
+    RuntimeError
+        When the calibration fails for a gas (no correction is then invented).
+    """
+    from .validation import calibrate_motored_engine
 
-
-def _corrections(spec, motored, calibrate):
-    out = {g: dict(v, source="benchmarks/validate_yanmar.py") for g, v in BENCHMARK_CORRECTIONS.items()}
-    if not calibrate:
-        return out
-    th = np.degrees(motored.theta)
+    theta_deg = np.degrees(motored.theta)
     mean_p = motored.pressure.mean(axis=0)
-    for gas in out:
+    out = {}
+    for gas in gases:
         try:
-            c = _calibrate(spec, th, mean_p, gas)
-            out[gas] = dict(c, source="validation.calibrate_motored (live)")
-        except Exception as exc:  # noqa: BLE001 - the study must still run on the benchmark numbers
-            out[gas]["calibration_error"] = f"{type(exc).__name__}: {exc}"
+            cal = calibrate_motored_engine(spec, theta_deg, mean_p, MOTORED_SPEED, intake_pressure=INTAKE_PRESSURE,
+                                           gas=gas, woschni_scale=1.0)
+        except (ValueError, RuntimeError, FloatingPointError) as exc:
+            raise RuntimeError(f"calibration of the motored file failed for the {gas} gas model: {exc}") from exc
+        out[gas] = {"compression_ratio": cal.compression_ratio, "shift_deg": cal.shift, "rms_Pa": cal.rms,
+                    "evaluations": cal.evaluations, "cycles": int(motored.pressure.shape[0]),
+                    "source": "calibrate_motored_engine on the motored mean cycle"}
+    return out
+
+
+def _given_corrections(corrections) -> dict:
+    """Validate corrections passed by the caller: every gas model, both numbers, finite."""
+    missing = [g for g in GAS_MODELS if g not in corrections]
+    if missing:
+        raise ValueError(f"corrections lack the gas models {missing}; give {list(GAS_MODELS)}, each with "
+                         "compression_ratio [-] and shift_deg [deg]")
+    out = {}
+    for gas in GAS_MODELS:
+        c = corrections[gas]
+        try:
+            cr, shift = float(c["compression_ratio"]), float(c["shift_deg"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"corrections[{gas!r}] = {c!r}: needs numbers compression_ratio and shift_deg") from exc
+        if not (math.isfinite(shift) and math.isfinite(cr) and cr > 1.0):
+            raise ValueError(f"corrections[{gas!r}]: compression ratio {cr} (must exceed 1), shift {shift} deg")
+        out[gas] = {"compression_ratio": cr, "shift_deg": shift, "source": "given"}
     return out
 
 
 def _prepared(data, spec, variant, gas, corrections):
     """(theta, pressure, spec, applied) for one variant and model gas."""
-    from .preprocessing import peg_to_intake, shift_phase
+    from ..preprocessing import peg_to_intake, shift_phase
     from .validation import spec_with
 
     if variant == "nominal":
@@ -250,7 +270,7 @@ def _prepared(data, spec, variant, gas, corrections):
 
 
 def _run(cfg, theta, pressure, spec, speed, window="compression"):
-    from .estimators import estimate
+    from ..estimators import estimate
 
     opts = dict(cfg["options"])
     if cfg["method"] in ("mle", "ekf", "ukf", "ideal-gas-ivc"):
@@ -324,7 +344,7 @@ def _entry(cfg, res, dt, reference_kg, applied):
     return e
 
 
-def real_data_study(data_dir=None, *, quick=False, progress=True, calibrate=None, cycles=None,
+def real_data_study(data_dir=None, *, quick=False, progress=True, corrections=None, cycles=None,
                     configurations=None, variants=VARIANTS, fired_window="compression") -> dict:
     """Run every estimator on the measured Yanmar files, nominal and corrected.
 
@@ -337,10 +357,10 @@ def real_data_study(data_dir=None, *, quick=False, progress=True, calibrate=None
         10 cycles and :data:`QUICK_CONFIGURATIONS` (a few seconds) instead of all 60 cycles
         and :data:`CONFIGURATIONS` (about 2 minutes).
     progress : bool, tqdm progress bar
-    calibrate : bool, optional
-        Recompute the effective CR and TDC shift with
-        :func:`validation.calibrate_motored` on the motored mean cycle (default: True for
-        the full study, False for quick, which uses :data:`BENCHMARK_CORRECTIONS`).
+    corrections : dict, optional
+        ``{gas: {"compression_ratio": [-], "shift_deg": [deg]}}`` for both of
+        :data:`GAS_MODELS`, used as given; default: computed by
+        :func:`calibrate_corrections` on the whole motored file (about a second).
     cycles : int, optional, number of cycles per file (overrides ``quick``'s 10)
     configurations : sequence of str, optional, keys of :data:`CONFIGURATIONS`
     variants : sequence of str, subset of :data:`VARIANTS`
@@ -363,18 +383,22 @@ def real_data_study(data_dir=None, *, quick=False, progress=True, calibrate=None
     ------
     FileNotFoundError
         When the motored file is absent.
+    ValueError
+        Unknown configurations or variants, or incomplete ``corrections``.
+    RuntimeError
+        When the calibration of the corrections fails.
     """
     from tqdm.auto import tqdm
 
-    from .engine_file import load_engine
-    from .estimators.noise import noise_std
-    from .io import read_pressure
+    from ..engine_file import load_engine
+    from ..estimators.noise import noise_std
+    from ..io import read_pressure
 
     t_start = time.perf_counter()
     data_dir = Path(data_dir) if data_dir is not None else default_data_dir()
     if not (data_dir / FILES["motored"][0]).is_file():
         raise FileNotFoundError(f"measured data not found: {data_dir / FILES['motored'][0]}")
-    calibrate = (not quick) if calibrate is None else bool(calibrate)
+    corrections = _given_corrections(corrections) if corrections is not None else None
     ncyc = cycles if cycles is not None else (10 if quick else None)
     keys = configurations if configurations is not None else (QUICK_CONFIGURATIONS if quick else
                                                               [c["key"] for c in CONFIGURATIONS])
@@ -395,10 +419,11 @@ def real_data_study(data_dir=None, *, quick=False, progress=True, calibrate=None
             skipped.append(f"{fname}: absent")
             continue
         d = read_pressure(path)
+        if name == "motored" and corrections is None:
+            corrections = calibrate_corrections(spec, d)  # on every cycle of the file
         if ncyc is not None:
             d = type(d)(**{**_fields(d), "pressure": d.pressure[:ncyc], "cycle_ids": d.cycle_ids[:ncyc]})
         data[name] = (d, speed)
-    corrections = _corrections(spec, data["motored"][0], calibrate)
     reference = airflow_reference(spec)
     ref_kg = reference["air_kg"]
 
@@ -432,14 +457,16 @@ def real_data_study(data_dir=None, *, quick=False, progress=True, calibrate=None
         ivc = (th >= spec.valves.intake.closes) & (th <= spec.valves.intake.closes + math.radians(4.0))
         bdc = (th >= PEG_WINDOW[0]) & (th <= PEG_WINDOW[1])
         peaks = d.pressure.max(axis=1)
-        level[fname] = {"polytropic_exponent": _exponents(d, spec, corrections["variable"]),"p_ivc_mean_Pa": _num(d.pressure[:, ivc].mean()),
+        level[fname] = {"polytropic_exponent": _exponents(d, spec, corrections["variable"]),
+                        "p_ivc_mean_Pa": _num(d.pressure[:, ivc].mean()),
                         "p_ivc_std_Pa": _num(d.pressure[:, ivc].mean(axis=1).std(ddof=1)),
                         "p_bdc_std_Pa": _num(d.pressure[:, bdc].mean(axis=1).std(ddof=1)),
                         "peak_mean_Pa": _num(peaks.mean()), "peak_std_Pa": _num(peaks.std(ddof=1))}
     return {"data_dir": str(data_dir), "quick": bool(quick), "cycles": {f: int(d.pressure.shape[0])
                                                                           for f, (d, _) in data.items()},
             "variants": list(variants), "configurations": [c["key"] for c in cfgs],
-            "reference": reference, "corrections": corrections, "noise_Pa": noise,
+            "reference": reference, "corrections": corrections,
+            "nominal_compression_ratio": spec.geometry.compression_ratio, "noise_Pa": noise,
             "noise_bar": {k: None if v is None else v * 1e-5 for k, v in noise.items()},
             "pressure_level": level, "files": out_files, "prior_temperature_K": _prior_temperature(spec), "skipped": skipped,
             "thresholds": {"overconfident_se_over_scatter": OVERCONFIDENT, "absurd_ratio_to_airflow": list(ABSURD)},
@@ -452,8 +479,8 @@ def _exponents(d, spec, corr):
     About 1.30-1.36 on a motored compression; a jump before injection means heat release
     (or a model/data problem) inside the compression window.
     """
-    from . import geometry as geo
-    from .preprocessing import peg_to_intake, shift_phase
+    from .. import geometry as geo
+    from ..preprocessing import peg_to_intake, shift_phase
 
     th, p = shift_phase(d.theta, d.pressure, math.radians(corr["shift_deg"]))
     p, _ = peg_to_intake(th, p, INTAKE_PRESSURE, window=PEG_WINDOW)
@@ -476,7 +503,7 @@ def _window_deg(spec, window):
 
 
 def _prior_temperature(spec):
-    from .estimators.ideal_gas import ideal_gas_temperature
+    from ..estimators.ideal_gas import ideal_gas_temperature
 
     return ideal_gas_temperature(spec.boundary.intake_temperature, residual_fraction=0.05,
                                  residual_temperature=spec.boundary.exhaust_temperature)
@@ -570,11 +597,15 @@ def real_data_markdown(result) -> str:
         "stated). `ratio` below is mean / air-flow mass; a trapped-mass estimator should be slightly above 1.")
     lines.append("")
     corr = result["corrections"]
-    lines.append("Variants: `nominal` = engine file (CR 21.2), data as measured; `corrected` = effective CR and "
-                 "TDC shift of the motored calibration (" + "; ".join(
-                     f"{g} gas: CR {c['compression_ratio']:.2f}, shift {c['shift_deg']:+.2f} deg ({c['source']})"
-                     for g, c in corr.items()) + "); `corrected+pegged` = also pegged per cycle to 1.01325 bar at "
-                 "intake BDC (-180..-170 deg).")
+    def _corr(g, c):
+        fit = (f", closed-phase RMS {c['rms_Pa'] * 1e-5:.3f} bar over the {c['cycles']}-cycle mean"
+               if "rms_Pa" in c else "")
+        return f"{g} gas: CR {c['compression_ratio']:.2f}, shift {c['shift_deg']:+.2f} deg ({c['source']}{fit})"
+
+    lines.append(f"Variants: `nominal` = engine file (CR {result['nominal_compression_ratio']:.1f}), data as "
+                 "measured; `corrected` = effective CR and TDC shift of the motored calibration ("
+                 + "; ".join(_corr(g, c) for g, c in corr.items()) + "); `corrected+pegged` = also pegged per "
+                 "cycle to 1.01325 bar at intake BDC (-180..-170 deg).")
     lines.append("")
     for fname, lvl in result["pressure_level"].items():
         lines.append(f"- Absolute level, {fname}: p(IVC..IVC+4 deg) {lvl['p_ivc_mean_Pa'] * 1e-5:.3f} bar, "

@@ -57,11 +57,11 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from . import geometry as geo
-from . import plots
-from .engine import solve_operating_point
-from .engine_file import load_engine
-from .estimators.hgo import default_gain, default_lambda, hgo_estimate
+from .. import geometry as geo
+from . import figures as report_figures
+from ..engine import solve_operating_point
+from ..engine_file import load_engine
+from ..estimators.hgo import default_gain, default_lambda, hgo_estimate
 
 __all__ = [
     "PaperCase",
@@ -304,13 +304,13 @@ def _figures(out: Path, spec, runs, case_keys) -> list[str]:
         for q, true, est, fig in (("pressure", tr.pressure, phat, fp),
                                   ("temperature", tr.temperature, That, ft)):
             name = f"{ck}_{q}.png"
-            plots.plot_observer_quantity(
+            report_figures.plot_observer_quantity(
                 tr.theta, true, th, est, events, out / name, quantity=q,
                 title=f"Fig. {fig}-like. {case.label}: cylinder {q} (matched plant)",
             )
             names.append(name)
         name = f"{ck}_mass.png"
-        plots.plot_mass_estimate(
+        report_figures.plot_mass_estimate(
             tr.theta, tr.mass, th, mhat, events, out / name,
             title=f"Fig. {fm}-like. {case.label}: cylinder mass estimation (matched plant)",
         )
@@ -322,7 +322,7 @@ def _figures(out: Path, spec, runs, case_keys) -> list[str]:
                 continue
             errors[f"{conf.key}: {conf.description}"] = r["mass"] / r["summary"].trapped_mass - 1.0
         name = f"{ck}_mass_error.png"
-        plots.plot_mass_error(th, errors, events, out / name,
+        report_figures.plot_mass_error(th, errors, events, out / name,
                               title=f"{case.label}: observer mass error per plant configuration")
         names.append(name)
         lines = []
@@ -334,7 +334,7 @@ def _figures(out: Path, spec, runs, case_keys) -> list[str]:
         fig1.append({"label": case.label, "events": events, "lines": lines,
                      "legend_title": "virtual engine, constant cv"})
     name = "fig1_pressure.png"
-    plots.plot_pressure_cases(fig1, out / name,
+    report_figures.plot_pressure_cases(fig1, out / name,
                               title="Fig. 1-like: cylinder pressure of the virtual engine")
     names.append(name)
     return names
@@ -350,7 +350,7 @@ def _markdown(summary) -> str:
     lines = [
         "# Reproduction of the paper's Section V (Figs. 1, 3-8)",
         "",
-        f"Engine `{summary['engine']}`, resolution {summary['resolution_deg']:g} CAD, observer "
+        f"Engine `{summary['engine']}` (`{summary['engine_source']}`), resolution {summary['resolution_deg']:g} CAD, observer "
         "RK4 with constant r, cv and the reduced wall-loss law (calibrated k1 = "
         f"{summary['observer']['k1_m_per_K']:.4g} m/K, k0 = {summary['observer']['k0_m_per_K']:.4g} m/K), "
         f"T0 = {summary['observer']['T0_K']:g} K. Errors are per-sample observer estimate vs the "
@@ -450,13 +450,15 @@ def reproduce_paper(out_dir, *, resolution_deg: float = 0.1, lam: float | None =
         ``cases``; ``()`` runs only the matched configuration.
     figures : bool
         Write the PNG figures.
-    engine : str
-        Engine (built-in name or file); the paper's is ``"paper-si-1.2"``.
+    engine : str or Path
+        Engine (built-in name or TOML file, e.g. one written by ``enclosed-mass calibrate``);
+        the paper's is ``"paper-si-1.2"``. The observer takes its k1, k0 from it.
 
     Returns
     -------
     dict
-        JSON-compatible summary: ``engine``, ``resolution_deg``, ``observer``,
+        JSON-compatible summary: ``engine`` (its name), ``engine_source`` (the name or path
+        given), ``resolution_deg``, ``observer``,
         ``cases`` (per case: speed, IMEP, ignition in both conventions, IVC, EVO) and
         ``results`` (``results[case][configuration]`` = a row, also listed flat in
         ``rows``), ``checks`` (matched target met per case), ``figures``, ``conclusions``.
@@ -494,6 +496,7 @@ def reproduce_paper(out_dir, *, resolution_deg: float = 0.1, lam: float | None =
         results.setdefault(r["case"], {})[r["configuration"]] = r
     summary = {
         "engine": spec.name,
+        "engine_source": str(engine),
         "resolution_deg": float(resolution_deg),
         "target_error_pct": TARGET_ERROR * 100,
         "observer": {"method": "hgo-rk4", "heat_transfer": "reduced (eq. 8)", "gas": "constant",

@@ -1,9 +1,10 @@
-r"""Helpers to validate the virtual engine against measured motored pressure traces.
+r"""Validate the virtual engine against measured motored pressure traces.
 
-Used by ``benchmarks/validate_yanmar.py`` and ``tests/test_engine_validation.py``.
-Pure functions of arrays (no file layout beyond :func:`read_multicycle_text`, no engine
-calls): the calibration takes the simulation as a callable, so this module does not
-depend on the engine model.
+Used by ``benchmarks/validate_yanmar.py``, :mod:`enclosed_mass.studies.realdata` and
+``tests/test_engine_validation.py``. The figures and :func:`calibrate_motored` are pure
+functions of arrays (the simulation is a callable); :func:`calibrate_motored_engine` is
+the calibration of an engine file against a measured motored mean cycle, with the
+virtual engine as that callable.
 
 Angles here are crank-angle **degrees** (firing TDC at 0), because measured files are
 sampled in degrees; pressures are [Pa].
@@ -19,6 +20,7 @@ Offset ``offset`` [Pa]: added to the measured pressure (pegging).
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -35,6 +37,8 @@ __all__ = [
     "closed_phase_figures",
     "MotoredCalibration",
     "calibrate_motored",
+    "motored_cycle_deg",
+    "calibrate_motored_engine",
     "spec_with",
 ]
 
@@ -55,7 +59,7 @@ def read_multicycle_text(path) -> tuple[np.ndarray, np.ndarray]:
     theta : array (n,) [deg]
     pressure : array (n, cycles) [Pa]
     """
-    from .io import read_pressure
+    from ..io import read_pressure
 
     data = read_pressure(Path(path), format="wide-text", convention="tdc0", pressure_unit="bar")
     return np.degrees(data.theta), data.pressure.T
@@ -299,3 +303,61 @@ def spec_with(spec, *, compression_ratio: float | None = None, woschni_scale: fl
         spec = spec.replace(combustion=rep(spec.combustion, air_fuel_equivalence=float(air_fuel_equivalence)))
     return spec
 
+
+
+def motored_cycle_deg(spec, speed_rpm: float, *, intake_pressure: float, gas: str):
+    """One motored cycle of the virtual engine on ``[-180, 540)`` deg (a measured file's window).
+
+    Parameters
+    ----------
+    spec : EngineSpec
+    speed_rpm : float [rpm]
+    intake_pressure : float [Pa]
+    gas : {"constant", "variable"} (a motored ``variable`` charge is air)
+
+    Returns
+    -------
+    theta : array [deg], firing TDC at 0
+    pressure : array [Pa]
+    """
+    from .. import engine
+
+    trace, _ = engine.motored_operating_point(spec, speed_rpm, intake_pressure=intake_pressure, gas=gas)
+    return unwrap_cycle_deg(trace.theta, trace.pressure)
+
+
+def calibrate_motored_engine(spec, theta_meas, p_meas, speed_rpm: float, *, intake_pressure: float, gas: str,
+                             woschni_scale: float | None = 1.0, fit_offset: bool = False,
+                             **options) -> MotoredCalibration:
+    """Effective compression ratio and TDC phase of an engine file against a measured motored cycle.
+
+    The method of ``benchmarks/validate_yanmar.py``: the virtual engine motored at the
+    measured speed and intake pressure (:func:`motored_cycle_deg`, compression ratio and
+    Woschni scale replaced by :func:`spec_with`) fitted by :func:`calibrate_motored` over
+    the engine file's IVC..EVO.
+
+    Parameters
+    ----------
+    spec : EngineSpec
+    theta_meas, p_meas : array [deg], [Pa], measured mean cycle (firing TDC at 0)
+    speed_rpm : float [rpm]
+    intake_pressure : float [Pa]
+    gas : {"constant", "variable"}, the engine model's gas (the effective compression ratio
+        also absorbs the model's gamma, so the calibration is per gas model)
+    woschni_scale : float or None [-], fixed Woschni multiplier (default 1); None fits it
+    fit_offset : bool, fit a pegging offset of the measured trace too
+    **options : passed to :func:`calibrate_motored` (``compression_ratio`` start, ``step``,
+        ``cr_bounds``, ``shift_bounds``)
+
+    Returns
+    -------
+    MotoredCalibration
+        ``shift`` [deg] is added to the file's angles (see the module conventions).
+    """
+    def simulate(compression_ratio, scale):
+        return motored_cycle_deg(spec_with(spec, compression_ratio=compression_ratio, woschni_scale=scale),
+                                 speed_rpm, intake_pressure=intake_pressure, gas=gas)
+
+    ivc, evo = math.degrees(spec.valves.intake.closes), math.degrees(spec.valves.exhaust.opens)
+    return calibrate_motored(simulate, theta_meas, p_meas, ivc, evo, woschni_scale=woschni_scale,
+                             fit_offset=fit_offset, **options)
