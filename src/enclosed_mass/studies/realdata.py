@@ -18,9 +18,9 @@ model and data:
 ``corrected+pegged``
     ``corrected`` plus per-cycle pegging to the intake pressure at intake BDC
     (:func:`enclosed_mass.preprocessing.peg_to_intake`, -180..-170 deg, 1.01325 bar). The
-    raw files drift cycle to cycle by about +-0.15 bar (motored) / +-0.27 bar (fired) in
-    their absolute level while the peak varies much less: an estimator that takes the
-    absolute pressure as true inherits that drift.
+    absolute level of a raw file can drift from cycle to cycle while the peak varies much
+    less (measured per file in ``pressure_level``): an estimator that takes the absolute
+    pressure as true inherits that drift.
 
 For every (file, variant, configuration) the result holds the per-cycle masses and
 standard errors, the mean over ``ok`` cycles, the cycle-to-cycle standard deviation and
@@ -31,7 +31,7 @@ the ratio to the mass implied by the measured air flow.
 
 Reference mass. The data README states an air flow of 0.005814897 kg/s at 1799.9 rpm
 (fired test): 0.3877 g of air per cycle. The trapped mass is larger: it also holds the
-residual gas (clearance volume at exhaust pressure, about 10-20 mg) and, fired, the
+residual gas (clearance volume at exhaust pressure, see :func:`airflow_reference`) and, fired, the
 fumigated DME (0.065 g/s, 4.3 mg per cycle). Blow-by during compression makes the
 mass at the window end smaller than at IVC. The motored file is a different test (speed
 not stated): its air flow is unknown and only assumed similar.
@@ -77,6 +77,7 @@ VARIANTS = ("nominal", "corrected", "corrected+pegged")
 #: model gases the corrections are calibrated for (one effective CR and shift each)
 GAS_MODELS = ("constant", "variable")
 
+PRIOR_STD_K = 15.0  # [K], IVC-temperature prior std of the MLE offset+heat configurations
 OVERCONFIDENT = 0.5  # mean reported SE below this fraction of the observed scatter
 ABSURD = (0.5, 2.0)  # mean mass outside this range of the air-flow mass
 #: plausible mean IVC temperature [K] (intake 307.5 K, a few % of residual, wall heating)
@@ -99,12 +100,14 @@ CONFIGURATIONS = (
     _cfg("ukf", "UKF (T, m, offset)", "ukf"),
     _cfg("mle-state-c", "MLE state, const gas", "mle", unknowns="state", gas="constant"),
     _cfg("mle-offset-c", "MLE offset, const gas", "mle", unknowns="offset", gas="constant"),
-    _cfg("mle-oh-c", "MLE offset+heat +prior, const gas", "mle", unknowns="offset+heat", gas="constant"),
+    _cfg("mle-oh-c", "MLE offset+heat +prior, const gas", "mle", unknowns="offset+heat", gas="constant",
+         prior_temperature_std=PRIOR_STD_K),
     _cfg("mle-oh-c-noprior", "MLE offset+heat no prior, const", "mle", unknowns="offset+heat", gas="constant",
          prior_temperature_std=None),
     _cfg("mle-state-v", "MLE state, var gas", "mle", unknowns="state", gas="variable"),
     _cfg("mle-offset-v", "MLE offset, var gas", "mle", unknowns="offset", gas="variable"),
-    _cfg("mle-oh-v", "MLE offset+heat +prior, var gas", "mle", unknowns="offset+heat", gas="variable"),
+    _cfg("mle-oh-v", "MLE offset+heat +prior, var gas", "mle", unknowns="offset+heat", gas="variable",
+         prior_temperature_std=PRIOR_STD_K),
 )
 QUICK_CONFIGURATIONS = ("ideal-gas-ivc", "hgo", "hgo-lam1e3", "ekf", "mle-state-c", "mle-oh-c")
 
@@ -365,10 +368,10 @@ def real_data_study(data_dir=None, *, quick=False, progress=True, corrections=No
     configurations : sequence of str, optional, keys of :data:`CONFIGURATIONS`
     variants : sequence of str, subset of :data:`VARIANTS`
     fired_window : "compression" or (start, end) [rad]
-        Window of the fired file (default IVC..injection at -9.6 deg). The fired DME test
-        releases heat from about -30 deg on (see ``pressure_level[...]["polytropic_exponent"]``);
-        ``(spec IVC, radians(-35))`` keeps the window clear of it. The motored file always
-        uses ``"compression"``.
+        Window of the fired file (default IVC..injection at -9.6 deg). Heat released before
+        the stated injection shows in ``pressure_level[...]["polytropic_exponent"]``; an
+        earlier window end, e.g. ``(spec IVC, radians(-35))``, keeps the window clear of it.
+        The motored file always uses ``"compression"``.
 
     Returns
     -------
@@ -710,12 +713,15 @@ def _findings(result) -> str:
         parts.append(" ".join(s))
     mle_oh = [e for f in result["files"].values() for v in f["variants"].values() for e in v
               if e["key"] in ("mle-oh-c", "mle-oh-v") and e.get("mean_temperature_ivc_K") is not None]
-    if mle_oh:
+    tp = result.get("prior_temperature_K")
+    if mle_oh and tp is not None:
         t = np.mean([e["mean_temperature_ivc_K"] for e in mle_oh])
-        tp = result.get("prior_temperature_K")
-        prior = f" (prior {tp:.1f} +- 15 K)" if tp is not None else ""
-        parts.append(f"The MLE with offset+heat and the 15 K prior ends at T_IVC ~{t:.0f} K on average{prior}: "
-                     "the compression trace hardly separates mass from temperature, so that estimate (and its "
-                     "small CoV) is mostly the prior's ideal-gas answer with a fitted offset; its SE is the "
-                     "prior's, honest but not informed by the data.")
+        head = (f"The MLE with offset+heat and the {PRIOR_STD_K:g} K prior ends at T_IVC ~{t:.0f} K on average "
+                f"(prior {tp:.1f} +- {PRIOR_STD_K:g} K)")
+        if abs(t - tp) <= PRIOR_STD_K:
+            parts.append(head + ": within one prior standard deviation, so that estimate (and its small CoV) is "
+                         "mostly the prior's ideal-gas answer with a fitted offset, and its SE mostly the prior's.")
+        else:
+            parts.append(head + f": {abs(t - tp):.0f} K from the prior, more than its standard deviation, so the "
+                         "data moves the temperature (and the mass with it).")
     return "\n\n".join(parts)
