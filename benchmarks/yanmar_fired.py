@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from enclosed_mass.realdata import INTAKE_PRESSURE, default_data_dir
+from enclosed_mass.studies.realdata import INTAKE_PRESSURE, default_data_dir
 from enclosed_mass.studies.yanmar_fired import (
     PLAUSIBLE_HEAT_UP,
     estimate_table,
@@ -145,8 +145,6 @@ def main(argv=None):
     ap.add_argument("--out", default="out/yanmar-fired", help="folder for the figures and the report")
     ap.add_argument("--data", default=None, help="folder holding motored.txt and fired-18nm-dme.txt")
     ap.add_argument("--cycles", type=int, default=None, help="first N cycles of each file (default all)")
-    ap.add_argument("--no-calibrate", action="store_true",
-                    help="take the benchmark's CR/TDC corrections instead of recalibrating on the motored file")
     args = ap.parse_args(argv)
     data = Path(args.data) if args.data else default_data_dir()
     if not (data / "fired-18nm-dme.txt").is_file():
@@ -155,7 +153,7 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    result = fired_study(data, cycles=args.cycles, calibrate=not args.no_calibrate)
+    result = fired_study(data, cycles=args.cycles)
     md = table_markdown(result)
     print(md)
     print(f"\nplausible heat-up band {PLAUSIBLE_HEAT_UP[0]:g}-{PLAUSIBLE_HEAT_UP[1]:g} K; "

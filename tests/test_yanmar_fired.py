@@ -112,7 +112,7 @@ def test_valve_seating_burst_is_found():
 @pytest.fixture(scope="module")
 def study(request):
     d = request.getfixturevalue("yanmar_dir")
-    return yf.fired_study(d, cycles=20, calibrate=False, estimators=False)
+    return yf.fired_study(d, cycles=20, estimators=False)
 
 
 def test_reference_volumetric_efficiency_is_physical(study):

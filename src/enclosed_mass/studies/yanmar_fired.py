@@ -39,9 +39,8 @@ from .. import geometry as geo
 from .. import thermo
 from ..estimators.ideal_gas import ideal_gas_temperature
 from ..preprocessing import peg_polytropic, peg_to_intake, shift_phase
-from ..realdata import (
+from .realdata import (
     AIR_FLOW,
-    BENCHMARK_CORRECTIONS,
     DME_FLOW,
     FILES,
     FIRED_SPEED,
@@ -50,7 +49,7 @@ from ..realdata import (
     PEG_WINDOW,
     default_data_dir,
 )
-from ..validation import spec_with
+from .validation import spec_with
 
 __all__ = [
     "DIESEL_FLOW",
@@ -410,7 +409,7 @@ def residual_gas(pressure_evo, volume_evo, volume_exhaust_tdc, air_kg, dme_kg, d
             "r_burned": gb.r, "gamma": g, "exhaust_pressure_Pa": exhaust_pressure}
 
 
-def motored_blowby(motored, spec, *, gas="variable", calibrate=True):
+def motored_blowby(motored, spec, *, gas="variable"):
     """Measured motored pressure at EVO against the calibrated closed-phase model without leakage.
 
     The model (:func:`engine.motored_operating_point`, Woschni) is calibrated on the motored
@@ -424,7 +423,6 @@ def motored_blowby(motored, spec, *, gas="variable", calibrate=True):
     motored : PressureData
     spec : EngineSpec
     gas : str, model gas
-    calibrate : bool, False takes :data:`realdata.BENCHMARK_CORRECTIONS`
 
     Returns
     -------
@@ -435,7 +433,7 @@ def motored_blowby(motored, spec, *, gas="variable", calibrate=True):
     assumed valves)
     """
     from .. import engine
-    from ..validation import calibrate_motored, unwrap_cycle_deg
+    from .validation import calibrate_motored, unwrap_cycle_deg
 
     ivc = math.degrees(spec.valves.intake.closes)
     evo = math.degrees(spec.valves.exhaust.opens)
@@ -448,12 +446,8 @@ def motored_blowby(motored, spec, *, gas="variable", calibrate=True):
         th, p = unwrap_cycle_deg(tr.theta, tr.pressure)
         return th, p, s
 
-    if calibrate:
-        cal = calibrate_motored(lambda cr, sc: sim(cr, sc)[:2], th_m, pm, ivc, evo, woschni_scale=1.0)
-        cr, shift, rms = cal.compression_ratio, cal.shift, cal.rms
-    else:
-        c = BENCHMARK_CORRECTIONS[gas]
-        cr, shift, rms = c["compression_ratio"], c["shift_deg"], math.nan
+    cal = calibrate_motored(lambda cr, sc: sim(cr, sc)[:2], th_m, pm, ivc, evo, woschni_scale=1.0)
+    cr, shift, rms = cal.compression_ratio, cal.shift, cal.rms
     th, p, s = sim(cr)
     p_model = float(np.interp(evo, th, p))
     p_meas = float(np.interp(evo - shift, th_m, pm))
@@ -681,14 +675,13 @@ def estimate_cases(fired, spec, corrections, temperature_ivc, residual_fraction,
 
 
 # ------------------------------------------------------------------------------ study
-def fired_study(data_dir=None, *, cycles=None, calibrate=True, estimators=True):
+def fired_study(data_dir=None, *, cycles=None, estimators=True):
     """Every piece of evidence on the fired file against its stated air flow.
 
     Parameters
     ----------
     data_dir : str or Path, optional, folder of both files
     cycles : int, optional, first cycles of each file only (faster; the levels are means)
-    calibrate : bool, recompute the motored calibration (else :data:`realdata.BENCHMARK_CORRECTIONS`)
     estimators : bool, run :func:`estimate_cases`
 
     Returns
@@ -705,7 +698,7 @@ def fired_study(data_dir=None, *, cycles=None, calibrate=True, estimators=True):
     ref = reference_mass()
     disp = displaced_mass(spec)
 
-    blow = motored_blowby(files["motored"], spec, calibrate=calibrate)
+    blow = motored_blowby(files["motored"], spec)
     corr = {"compression_ratio": blow["compression_ratio"], "shift_deg": blow["shift_deg"]}
 
     levels, exps, fits, means = {}, {}, {}, {}
