@@ -111,3 +111,49 @@ def test_gas_charge_option():
     doc["gas"]["charge"] = "stratified"
     with pytest.raises(EngineFileError, match="gas.charge"):
         engine_from_dict(doc)
+
+
+def test_uncertainty_table_defaults_validation_and_round_trip(tmp_path):
+    from enclosed_mass.engine_file import DEFAULT_UNCERTAINTY
+
+    e = load_engine()
+    assert e.uncertainty.compression_ratio == 0.3
+    assert e.uncertainty.tdc_phase == pytest.approx(math.radians(0.3))
+    assert e.uncertainty.cv_level == pytest.approx(0.015)
+    assert e.uncertainty.heat_transfer_scale == pytest.approx(0.3)
+    assert e.uncertainty.pegging == pytest.approx(5000.0)
+    assert load_engine("yanmar-l100v").uncertainty.compression_ratio == 0.5
+    # absent table or absent keys: the documented defaults
+    doc = _doc()
+    del doc["uncertainty"]
+    assert engine_from_dict(doc).uncertainty == DEFAULT_UNCERTAINTY
+    doc = _doc()
+    doc["uncertainty"] = {"wall_temperature_K": 50.0}
+    u = engine_from_dict(doc).uncertainty
+    assert u.wall_temperature == 50.0 and u.compression_ratio == DEFAULT_UNCERTAINTY.compression_ratio
+    # written back and read again
+    changed = e.replace(uncertainty=u)
+    assert load_engine(write_engine(changed, tmp_path / "u.toml")).uncertainty == u
+    for key, value, match in [("compression_ratio", -0.1, r"uncertainty.compression_ratio' = -0.1 .*accepted 0.0 to 3"),
+                              ("temperature_ivc_K", 0.0, r"temperature_ivc_K' = 0.0 .*accepted 1.0 to 200"),
+                              ("pegging_bar", "0.05", "has type str"),
+                              ("pegging_mbar", 50.0, r"unknown field\(s\) \['pegging_mbar'\] in \[uncertainty\]")]:
+        doc = _doc()
+        doc["uncertainty"][key] = value
+        with pytest.raises(EngineFileError, match=match):
+            engine_from_dict(doc, "x.toml")
+
+
+@pytest.mark.parametrize("edit,match", [
+    (lambda d: d.update(geometri=d["geometry"]), r"unknown table \[geometri\]; accepted tables: \[.*'geometry'"),
+    (lambda d: d.update(speed_rpm=3000), r"unknown root-level key 'speed_rpm'; accepted tables"),
+    (lambda d: d["engine"].update(version=2), r"unknown field\(s\) \['version'\] in \[engine\]; accepted: .*'name'"),
+    (lambda d: d["gas"].update(gamma=1.4), r"unknown field\(s\) \['gamma'\] in \[gas\]; accepted: .*'cv_J_per_kgK'"),
+    (lambda d: d["heat_transfer"].update(annand={"a": 0.4}), r"unknown table \[heat_transfer.annand\]"),
+    (lambda d: d["valves"].update(overlap_deg=20.0), r"unknown field\(s\) \['overlap_deg'\] in \[valves\]"),
+])
+def test_unknown_tables_and_keys_are_errors(edit, match):
+    doc = _doc()
+    edit(doc)
+    with pytest.raises(EngineFileError, match=match):
+        engine_from_dict(doc, "x.toml")

@@ -36,6 +36,8 @@ __all__ = [
     "Combustion",
     "Gas",
     "Boundary",
+    "Uncertainty",
+    "DEFAULT_UNCERTAINTY",
     "EngineSpec",
     "load_engine",
     "builtin_engines",
@@ -207,8 +209,41 @@ class Boundary:
 
 
 @dataclass(frozen=True)
+class Uncertainty:
+    """One-sigma uncertainties of the engine description, propagated into every standard
+    error (:mod:`enclosed_mass.estimators.uncertainty`).
+
+    Attributes
+    ----------
+    compression_ratio : float [-], absolute
+    tdc_phase : float [rad], of the data's crank angle against the true TDC
+    cv_level : float [-], relative uncertainty of the gas's cv level (``gas.cv_J_per_kgK``
+        or the NASA polynomials); gamma - 1 scales as 1/cv
+    heat_transfer_scale : float [-], relative uncertainty of the wall-heat coefficient
+    wall_temperature : float [K]
+    temperature_ivc : float [K], the IVC-temperature prior's standard deviation
+    pegging : float [Pa], absolute pressure level (pegging offset)
+    """
+
+    compression_ratio: float = 0.3
+    tdc_phase: float = 0.3 * (math.pi / 180.0)
+    cv_level: float = 0.015
+    heat_transfer_scale: float = 0.3
+    wall_temperature: float = 30.0
+    temperature_ivc: float = 15.0
+    pegging: float = 0.05e5
+
+
+DEFAULT_UNCERTAINTY = Uncertainty()
+
+
+@dataclass(frozen=True)
 class EngineSpec:
-    """A whole engine description (one cylinder simulated; ``cylinders`` is informative)."""
+    """A whole engine description (one cylinder simulated; ``cylinders`` is informative).
+
+    ``uncertainty`` holds the description's declared one-sigma uncertainties (the
+    optional ``[uncertainty]`` table; :data:`DEFAULT_UNCERTAINTY` when absent).
+    """
 
     name: str
     geometry: Geometry
@@ -219,6 +254,7 @@ class EngineSpec:
     boundary: Boundary
     assumed: tuple[str, ...] = ()
     source: str = ""
+    uncertainty: Uncertainty = DEFAULT_UNCERTAINTY
 
     def replace(self, **changes) -> "EngineSpec":
         """Return a copy with top-level fields replaced (``dataclasses.replace``)."""
@@ -303,7 +339,30 @@ _SCHEMA: dict[str, list[_Field]] = {
         _f("exhaust_pressure_bar", "exhaust_pressure", 1e5, 0.5, 10.0, "bar"),
         _f("exhaust_temperature_K", "exhaust_temperature", 1.0, 300.0, 1500.0, "K"),
     ],
+    # optional table: every key defaults to DEFAULT_UNCERTAINTY (documented in Uncertainty)
+    "uncertainty": [
+        _f("compression_ratio", "compression_ratio", 1.0, 0.0, 3.0, "-", required=False,
+           default=DEFAULT_UNCERTAINTY.compression_ratio),
+        _f("tdc_phase_deg", "tdc_phase", _DEG, 0.0, 5.0, "deg", required=False,
+           default=DEFAULT_UNCERTAINTY.tdc_phase),
+        _f("cv_level_percent", "cv_level", 1e-2, 0.0, 20.0, "%", required=False,
+           default=DEFAULT_UNCERTAINTY.cv_level),
+        _f("heat_transfer_scale_percent", "heat_transfer_scale", 1e-2, 0.0, 100.0, "%", required=False,
+           default=DEFAULT_UNCERTAINTY.heat_transfer_scale),
+        _f("wall_temperature_K", "wall_temperature", 1.0, 0.0, 300.0, "K", required=False,
+           default=DEFAULT_UNCERTAINTY.wall_temperature),
+        _f("temperature_ivc_K", "temperature_ivc", 1.0, 1.0, 200.0, "K", required=False,
+           default=DEFAULT_UNCERTAINTY.temperature_ivc),
+        _f("pegging_bar", "pegging", 1e5, 0.0, 2.0, "bar", required=False,
+           default=DEFAULT_UNCERTAINTY.pegging),
+    ],
 }
+
+# tables (dotted) and the keys of [engine] and [gas] a file may hold; anything else is an error
+_TABLES = ("engine", "geometry", "valves", "valves.intake", "valves.exhaust", "heat_transfer",
+           "heat_transfer.woschni", "combustion", "gas", "boundary", "uncertainty")
+_ENGINE_KEYS = ("name", "angle_convention", "source", "assumed")
+_GAS_WORDS = ("model", "fuel", "charge")
 
 _GAS_MODELS = ("constant", "variable")
 _FUELS = ("isooctane",)
@@ -324,7 +383,7 @@ def _table(doc: dict, dotted: str, where: str) -> dict:
 def _read_fields(table: dict, section: str, where: str, paper_angles: bool) -> dict:
     out = {}
     known = {f.key for f in _SCHEMA[section]}
-    subtables = {k for k, v in table.items() if isinstance(v, dict)}
+    subtables = {k for k, v in table.items() if isinstance(v, dict) and f"{section}.{k}" in _TABLES}
     unknown = set(table) - known - subtables
     if unknown:
         raise EngineFileError(
@@ -405,6 +464,43 @@ def _check_relations(spec: EngineSpec, where: str) -> None:
         )
 
 
+def _check_structure(doc: dict, where: str) -> None:
+    """Unknown tables, root-level keys and [engine] keys are errors naming the accepted ones."""
+    tops = sorted({t.split(".")[0] for t in _TABLES})
+    for key, value in doc.items():
+        if key not in tops:
+            what = f"table [{key}]" if isinstance(value, dict) else f"root-level key '{key}'"
+            raise EngineFileError(f"{where}: unknown {what}; accepted tables: {tops} (no root-level keys)")
+        if not isinstance(value, dict):
+            raise EngineFileError(f"{where}: '{key}' must be a table [{key}], got {type(value).__name__}")
+    head = doc.get("engine", {})
+    extra = sorted(set(head) - set(_ENGINE_KEYS))
+    if extra:
+        raise EngineFileError(f"{where}: unknown field(s) {extra} in [engine]; accepted: {sorted(_ENGINE_KEYS)}")
+    gas = doc.get("gas", {})
+    known_gas = {f.key for f in _SCHEMA["gas"]} | set(_GAS_WORDS)
+    extra = sorted(set(gas) - known_gas)
+    if extra:
+        raise EngineFileError(f"{where}: unknown field(s) {extra} in [gas]; accepted: {sorted(known_gas)}")
+
+    def walk(node, prefix):
+        for k, v in node.items():
+            if isinstance(v, dict):
+                dotted = f"{prefix}.{k}"
+                if dotted not in _TABLES:
+                    subs = sorted(t for t in _TABLES if t.startswith(prefix + "."))
+                    raise EngineFileError(f"{where}: unknown table [{dotted}]; accepted sub-tables of "
+                                          f"[{prefix}]: {subs or 'none'}")
+                walk(v, dotted)
+    for key, value in doc.items():
+        walk(value, key)
+    valves = doc.get("valves", {})
+    extra = sorted(k for k in valves if not isinstance(valves[k], dict))
+    if extra:
+        raise EngineFileError(f"{where}: unknown field(s) {extra} in [valves]; accepted: sub-tables "
+                              "[valves.intake] and [valves.exhaust] only")
+
+
 def engine_from_dict(doc: dict, where: str = "<engine>") -> EngineSpec:
     """Validate a parsed engine document (the TOML structure) into an :class:`EngineSpec`.
 
@@ -420,6 +516,7 @@ def engine_from_dict(doc: dict, where: str = "<engine>") -> EngineSpec:
     EngineFileError
         Naming the field, its value and the accepted range.
     """
+    _check_structure(doc, where)
     head = _table(doc, "engine", where)
     name = head.get("name")
     if not isinstance(name, str) or not name:
@@ -458,6 +555,10 @@ def engine_from_dict(doc: dict, where: str = "<engine>") -> EngineSpec:
     )
 
     ht = read("heat_transfer")
+    unc_t = doc.get("uncertainty", {})
+    if not isinstance(unc_t, dict):
+        raise EngineFileError(f"{where}: [uncertainty] must be a table, got {type(unc_t).__name__}")
+    uncertainty = Uncertainty(**_read_fields(unc_t, "uncertainty", where, False))
     spec = EngineSpec(
         name=name,
         geometry=Geometry(**read("geometry")),
@@ -468,6 +569,7 @@ def engine_from_dict(doc: dict, where: str = "<engine>") -> EngineSpec:
         boundary=Boundary(**read("boundary")),
         assumed=tuple(assumed),
         source=source,
+        uncertainty=uncertainty,
     )
     all_keys = {f"{s}.{f.key}" for s, fs in _SCHEMA.items() for f in fs}
     for a in assumed:
@@ -545,6 +647,7 @@ def engine_to_dict(spec: EngineSpec) -> dict:
         "combustion": spec.combustion,
         "gas": spec.gas,
         "boundary": spec.boundary,
+        "uncertainty": spec.uncertainty,
     }
     for section, obj in objects.items():
         node = doc

@@ -15,6 +15,13 @@ Statuses (``CycleEstimate.status``), one of :data:`STATUSES`:
     non-positive pressure); ``mass`` is NaN.
 ``"window_not_covered"``
     The cycle's samples do not cover its estimation window; ``mass`` is NaN.
+``"model_misfit"``
+    The fitted model does not describe the data: the residuals are much larger than the
+    noise (chi-square per degree of freedom) or systematically structured (correlated
+    far beyond the noise); ``mass`` is NaN (the fit's value is in ``diagnostics``).
+``"implausible_temperature"``
+    The fitted IVC temperature lies outside the physical band or far outside its prior
+    (e.g. pressure in the wrong unit, a wrong engine description); ``mass`` is NaN.
 
 A status other than ``"ok"`` always comes with ``mass = NaN``: a failed cycle never
 yields a number, and it never affects the other cycles.
@@ -31,7 +38,8 @@ import numpy as np
 __all__ = ["STATUSES", "CycleEstimate", "EstimateResult", "uniform_step", "as_cycles", "resolve_window",
            "window_indices"]
 
-STATUSES = ("ok", "not_settled", "diverged", "bad_input", "window_not_covered")
+STATUSES = ("ok", "not_settled", "diverged", "bad_input", "window_not_covered", "model_misfit",
+            "implausible_temperature")
 
 
 @dataclass(frozen=True)

@@ -34,8 +34,9 @@ from ..closed_model import ClosedModel, ModelParameters, closed_model
 from ..engine_file import EngineSpec
 from .base import CycleEstimate, EstimateResult, as_cycles, resolve_window, uniform_step, window_indices
 from .bound import information_set
-from .ideal_gas import engine_prior_temperature
+from .ideal_gas import engine_prior_temperature, ideal_gas_estimate
 from .noise import noise_std
+from .uncertainty import apply_error_budget
 
 __all__ = ["mle_estimate", "fit_cycle", "DEFAULT_UNKNOWNS"]
 
@@ -104,6 +105,18 @@ def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, 
     return params, cov, res
 
 
+def _prior_only(theta, p, spec, speed_rpm, t_prior, t_std, residual_fraction, gas, prior_mass, prior_mass_std):
+    """The pegged ideal-gas estimate of each cycle (prior-dominated), or None if not available."""
+    if prior_mass is not None or not t_std:
+        return None  # a mass prior or no temperature prior: the fit stands on its own
+    try:
+        return ideal_gas_estimate(theta, p, spec, speed_rpm, temperature_ivc=t_prior, temperature_std=t_std,
+                                  offset=0.0, offset_std=spec.uncertainty.pegging,
+                                  residual_fraction=residual_fraction, gas=gas)
+    except ValueError:
+        return None
+
+
 def _typical(name):
     return {"mass": 1e-4, "temperature_ivc": 300.0, "offset": 1e4, "heat_transfer_scale": 1.0, "cv_scale": 1.0,
             "heat_release": 100.0, "ignition": 0.1, "duration": 0.5, "wiebe_m": 1.0}[name]
@@ -161,6 +174,8 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, wind
     cb = spec.combustion
     cycles = []
     window_rad = (float(th[0]), float(th[-1]))
+    fallback = _prior_only(theta, p, spec, speed_rpm, t_prior, prior_temperature_std, residual_fraction, gas,
+                           prior_mass, prior_mass_std)
     for c in range(p.shape[0]):
         seg = p[c, sl]
         if not np.all(np.isfinite(seg)) or np.any(seg <= 0):
@@ -194,8 +209,13 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, wind
         diag.update({f"{n}_std": float(e) for n, e in zip(names, se)})
         ok = res.status > 0 and np.isfinite(fit.mass) and not at_bound and np.isfinite(se[0])
         if ok:
-            cycles.append(CycleEstimate(fit.mass, float(se[0]), "ok", fit.temperature_ivc, window_rad[0], window_rad,
-                                        "mle", diag))
+            # post-fit error budget: description uncertainty, misfit, plausibility, degradation
+            cycles.append(apply_error_budget(
+                spec=spec, speed_rpm=speed_rpm, theta=th, pressure=seg, model=model, fit=fit, names=names,
+                sigma=s, mass_standard_error=float(se[0]), diagnostics=diag, window=window_rad, method="mle",
+                prior_temperature=t_prior if prior_temperature_std else None,
+                prior_temperature_std=prior_temperature_std, prior_mass_std=prior_mass_std,
+                noise_pressure=p[c, i0:i1 + 1], fallback=fallback[c] if fallback is not None else None))
         else:
             cycles.append(CycleEstimate(math.nan, math.nan, "diverged", math.nan, math.nan, window_rad, "mle", diag))
     return EstimateResult(tuple(cycles), "mle",
