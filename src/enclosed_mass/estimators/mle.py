@@ -21,6 +21,12 @@ and says so.
 :math:`\sigma` is given or estimated per cycle from the data (:func:`noise.noise_std`);
 the prior :math:`\bar T_{IVC}` defaults to the ideal-gas assumption
 (:func:`ideal_gas.ideal_gas_temperature`) with :math:`\sigma_T` = 15 K.
+
+After the fit, :func:`uncertainty.apply_error_budget` completes the standard error with the
+engine file's declared ``[uncertainty]`` (propagated), inflates it when the residuals are
+larger or more correlated than the noise, gives ``model_misfit`` or
+``implausible_temperature`` instead of a number the data do not support, and returns the
+pegged ideal-gas estimate when the data add little to the prior (see that module).
 """
 
 from __future__ import annotations
@@ -153,7 +159,10 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *, wind
     Returns
     -------
     EstimateResult (method ``"mle"``); diagnostics per cycle hold every fitted parameter,
-    its standard error, the residual RMS [Pa], sigma [Pa], and ``at_bound``.
+    its standard error, the residual RMS [Pa], sigma [Pa], ``at_bound``, and the error
+    budget of :func:`uncertainty.apply_error_budget` (``budget_<quantity>`` [kg],
+    ``standard_error_fisher``/``_noise``/``_total`` [kg], ``chi2_per_dof``,
+    ``data_information_share``, ``filtered``, ``estimate_source``, ``message``).
     """
     if (prior_mass is None) != (prior_mass_std is None):
         raise ValueError("give both prior_mass [kg] and prior_mass_std [kg], or neither")
