@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from enclosed_mass import engine as E
+from enclosed_mass.engine_file import Uncertainty
 from enclosed_mass.estimators import METHODS, estimate
 from enclosed_mass.estimators.noise import noise_std
 from enclosed_mass.results import write_estimates
@@ -17,6 +18,9 @@ IGN = math.radians(-20)
 @pytest.fixture(scope="module")
 def plant(paper_engine):
     spec = paper_engine.replace(combustion=dataclasses.replace(paper_engine.combustion, ignition=IGN))
+    # the plant is the engine file exactly: no description uncertainty to propagate
+    spec = spec.replace(uncertainty=Uncertainty(compression_ratio=0.0, tdc_phase=0.0, cv_level=0.0,
+                                                heat_transfer_scale=0.0, wall_temperature=0.0, pegging=0.0))
     trace, summary = E.solve_operating_point(spec, 3000.0, 6e5, ignition=IGN, resolution=math.radians(0.2))
     return spec, trace, summary
 
@@ -72,9 +76,8 @@ def test_bad_cycle_does_not_lose_the_others(plant):
         alone = estimate((trace.theta, p[[0, 2]]), spec, 3000.0, method=method, **kw)
         assert res.statuses[1] == "bad_input"
         assert math.isnan(res.masses[1])
-        # every non-ok cycle says why, every ok one has an empty message
+        # every non-ok cycle says why (an ok one may carry a note, e.g. a prior-dominated result)
         assert "non-finite" in res[1].message, (method, res[1].message)
-        assert all(c.message == "" for c in res if c.ok)
         # the other cycles get exactly what they get without the bad one
         assert list(res.statuses[[0, 2]]) == list(alone.statuses)
         np.testing.assert_array_equal(res.masses[[0, 2]], alone.masses)

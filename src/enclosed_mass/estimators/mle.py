@@ -21,6 +21,12 @@ and says so.
 :math:`\sigma` is given or estimated per cycle from the data (:func:`noise.noise_std`);
 the prior :math:`\bar T_{IVC}` defaults to the ideal-gas assumption
 (:func:`ideal_gas.ideal_gas_temperature`) with :math:`\sigma_T` = 15 K.
+
+After the fit, :func:`uncertainty.apply_error_budget` completes the standard error with the
+engine file's declared ``[uncertainty]`` (propagated), inflates it when the residuals are
+larger or more correlated than the noise, gives ``model_misfit`` or
+``implausible_temperature`` instead of a number the data do not support, and returns the
+pegged ideal-gas estimate when the data add little to the prior (see that module).
 """
 
 from __future__ import annotations
@@ -35,9 +41,10 @@ from ..engine_file import EngineSpec
 from .base import (CycleEstimate, EstimateResult, MleDiagnostics, as_cycles,
                    resolve_window, uniform_step, window_indices)
 from .bound import information_set
-from .ideal_gas import engine_prior_temperature
+from .ideal_gas import engine_prior_temperature, ideal_gas_estimate
 from .noise import noise_std
 from .options import EstimateOptions, resolve_options
+from .uncertainty import apply_error_budget
 
 __all__ = ["mle_estimate", "fit_cycle", "DEFAULT_UNKNOWNS"]
 
@@ -106,6 +113,18 @@ def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, 
     return params, cov, res
 
 
+def _prior_only(theta, p, spec, speed_rpm, t_prior, t_std, residual_fraction, gas, prior_mass, prior_mass_std):
+    """The pegged ideal-gas estimate of each cycle (prior-dominated), or None if not available."""
+    if prior_mass is not None or not t_std:
+        return None  # a mass prior or no temperature prior: the fit stands on its own
+    try:
+        return ideal_gas_estimate(theta, p, spec, speed_rpm, prior_temperature=t_prior, prior_temperature_std=t_std,
+                                  offset=0.0, offset_std=spec.uncertainty.pegging,
+                                  residual_fraction=residual_fraction, gas=gas)
+    except ValueError:
+        return None
+
+
 def _typical(name):
     return {"mass": 1e-4, "temperature_ivc": 300.0, "offset": 1e4, "heat_transfer_scale": 1.0, "cv_scale": 1.0,
             "heat_release": 100.0, "ignition": 0.1, "duration": 0.5, "wiebe_m": 1.0}[name]
@@ -134,9 +153,12 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     Returns
     -------
     EstimateResult (method ``"mle"``); a fitted cycle's diagnostics are an
-    :class:`MleDiagnostics` (sigma [Pa], residual RMS [Pa], ``at_bound``, and every fitted
-    parameter with its standard error in ``extras``). The fit uses
-    the whole window at once: ``settled_angle`` is NaN (nothing settles).
+    :class:`MleDiagnostics` (sigma [Pa], residual RMS [Pa], ``at_bound``; in ``extras``
+    every fitted parameter with its standard error and the error budget of
+    :func:`uncertainty.apply_error_budget`: ``budget_<quantity>`` [kg],
+    ``standard_error_fisher``/``_noise``/``_total`` [kg], ``chi2_per_dof``,
+    ``data_information_share``, ``filtered``, ``estimate_source``). The fit uses the whole
+    window at once: ``settled_angle`` is NaN (nothing settles).
     """
     o = resolve_options("mle", options, fields)
     x = o.extra
@@ -157,6 +179,8 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     cycles = []
     window_rad = (float(th[0]), float(th[-1]))
     nan = math.nan
+    fallback = _prior_only(theta, p, spec, speed_rpm, t_prior, o.prior_temperature_std, rf, o.gas,
+                           x.prior_mass, x.prior_mass_std)
     for c in range(p.shape[0]):
         seg = p[c, sl]
         bad = ~np.isfinite(seg) | (seg <= 0)
@@ -201,8 +225,13 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
         else:
             msg = ""
         if not msg:
-            cycles.append(CycleEstimate(fit.mass, float(se[0]), "ok", fit.temperature_ivc, nan, window_rad,
-                                        "mle", diag))
+            # post-fit error budget: description uncertainty, misfit, plausibility, degradation
+            cycles.append(apply_error_budget(
+                spec=spec, speed_rpm=speed_rpm, theta=th, pressure=seg, model=model, fit=fit, names=names,
+                sigma=s, mass_standard_error=float(se[0]), diagnostics=diag, window=window_rad, method="mle",
+                prior_temperature=t_prior if o.prior_temperature_std else None,
+                prior_temperature_std=o.prior_temperature_std, prior_mass_std=x.prior_mass_std,
+                noise_pressure=p[c, i0:i1 + 1], fallback=fallback[c] if fallback is not None else None))
         else:
             cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, window_rad, "mle", diag, msg))
     return EstimateResult(tuple(cycles), "mle",
