@@ -54,7 +54,6 @@ def test_cycle_converges_and_reports_cycles(case1):
 
 def test_first_law_closes_over_the_cycle(case1, paper_engine):
     trace, s = case1
-    omega = geo.angular_speed(2000.0)
     spec = paper_engine
     # independent integrals of the trace
     work = np.trapezoid(trace.pressure, trace.volume)
@@ -71,7 +70,6 @@ def test_first_law_closes_over_the_cycle(case1, paper_engine):
     balance = q_comb - q_wall - work + h_net
     assert abs(du - balance) / q_comb < 5e-3
     assert s.energy_residual < 5e-3
-    assert omega > 0
 
 
 def test_mass_in_equals_mass_out_at_steady_state(case1):
@@ -87,9 +85,37 @@ def test_mass_in_equals_mass_out_at_steady_state(case1):
     # closed phase: the mass is constant
     closed = (trace.theta > s.ivc) & (trace.theta < s.evo)
     np.testing.assert_allclose(trace.mass[closed], s.trapped_mass, rtol=1e-9)
-    # ideal gas law holds on the trace
-    r = (1 - trace.burned_fraction) * 287.0 + trace.burned_fraction * 287.0
-    np.testing.assert_allclose(trace.pressure * trace.volume, trace.mass * r * trace.temperature, rtol=1e-9)
+
+
+
+def test_trace_volume_and_gas_law_against_independent_references(case1, paper_engine):
+    trace, s = case1
+    g, gas = paper_engine.geometry, paper_engine.gas
+    assert gas.model == "constant"
+    # crank-slider from the rod-crank triangle: pin-to-crank-axis distance by the law of cosines
+    a, rod = 0.5 * g.stroke, g.rod
+    pin = a * np.cos(trace.theta) + np.sqrt(rod**2 - (a * np.sin(trace.theta)) ** 2)
+    area = math.pi * g.bore**2 / 4
+    v_ref = area * g.stroke / (g.compression_ratio - 1) + area * (rod + a - pin)
+    np.testing.assert_allclose(trace.volume, v_ref, rtol=1e-12)
+    # the pressure follows the engine file's gas constant (constant gas: fresh = burned)
+    np.testing.assert_allclose(trace.pressure * v_ref, trace.mass * gas.r * trace.temperature, rtol=1e-9)
+
+
+def test_output_resolution_does_not_change_the_integration(paper_engine):
+    """Issue 10: 0.01, 0.02, 0.04 deg failed; every resolution must give the same cycle."""
+    pt = E.default_point(paper_engine, 2000.0, intake_pressure=0.6e5)
+    ref = None
+    for res_deg in (1.0, 0.5, 0.1, 0.04, 0.025, 0.02, 0.01):
+        trace, s = E.simulate_cycle(paper_engine, pt, resolution=math.radians(res_deg))
+        assert trace.theta.size == round(720 / res_deg) + 1
+        assert np.all(trace.mass > 0) and np.all(trace.temperature > 0)
+        if ref is None:
+            ref = s
+            continue
+        assert s.trapped_mass == pytest.approx(ref.trapped_mass, rel=1e-6), res_deg
+        assert s.imep_net == pytest.approx(ref.imep_net, rel=1e-6), res_deg
+        assert s.fuel_mass == pytest.approx(ref.fuel_mass, rel=1e-6), res_deg
 
 
 def test_summary_is_plausible(case1):

@@ -36,7 +36,7 @@ from . import geometry as geo
 from .combustion import heat_release_rate, wiebe_rate
 from .engine_file import EngineSpec
 from .heat_transfer import reduced_wall_heat_loss, wall_heat_loss, woschni_coefficient, woschni_gas_velocity
-from .thermo import air, cp_scalar, gas_pair, h_scalar, u_scalar
+from .thermo import air, cp_scalar, gas_pair, h_scalar, mixture_gas_constant, u_scalar
 from .valves import flow_area, valve_lift, valve_mass_flow
 
 __all__ = [
@@ -55,14 +55,14 @@ CYCLE = 4.0 * math.pi  # [rad] one four-stroke cycle
 CYCLE_START = -2.0 * math.pi  # [rad] gas-exchange TDC before firing TDC
 
 # ------------------------------------------------------------------ parameter layout
-(P_BORE, P_STROKE, P_ROD, P_VC, P_OMEGA, P_SP, P_VD,
+(P_BORE, P_STROKE, P_ROD, P_CR, P_OMEGA, P_SP, P_VD,
  P_IO, P_IC, P_IL, P_ID, P_IN, P_ICD,
  P_EO, P_EC, P_EL, P_ED, P_EN, P_ECD,
  P_PIM, P_TIM, P_PEM, P_TEM,
- P_TW, P_WC, P_C1GE, P_C1CL, P_C2,
+ P_TW, P_WOSCHNI_COEFFICIENT, P_C1GE, P_C1CL, P_C2,
  P_K1, P_K0, P_HTMODE,
  P_IGN, P_DUR, P_WA, P_WM, P_MFUEL, P_LHV, P_MFRESH, P_COMB,
- P_PIVC, P_TIVC, P_VIVC, P_GMOT, P_IVC, P_EVO) = range(45)
+ P_PRESSURE_IVC, P_TEMPERATURE_IVC, P_VOLUME_IVC, P_MOTORED_EXPONENT, P_IVC, P_EVO) = range(45)
 N_PAR = 45
 N_STATE = 10  # m, T, mb, Qc, Qw, W, Hint, Hexh, mint, mexh
 N_AUX = 5  # p, heat-release rate, wall-loss rate, intake flow, exhaust flow
@@ -82,19 +82,12 @@ def _evaluate(theta, y, par, gf, gb, out):
     m = y[0]
     t = y[1]
     x = min(max(y[2] / m, 0.0), 1.0)
-    a = 0.5 * par[P_STROKE]
-    rod = par[P_ROD]
-    s = math.sin(theta)
-    c = math.cos(theta)
-    root = math.sqrt(rod * rod - (a * s) ** 2)
-    xp = rod + a - a * c - root
-    dxp = a * s * (1.0 + a * c / root)
-    piston = 0.25 * math.pi * par[P_BORE] ** 2
-    vol = par[P_VC] + piston * xp
-    dvol = piston * dxp * omega  # [m3/s]
-    area = 0.5 * math.pi * par[P_BORE] ** 2 + math.pi * par[P_BORE] * (xp + par[P_VC] / piston)
+    bore, stroke, rod, cr = par[P_BORE], par[P_STROKE], par[P_ROD], par[P_CR]
+    vol = geo.volume(theta, bore, stroke, rod, cr)
+    dvol = geo.volume_derivative(theta, bore, stroke, rod) * omega  # [m3/s]
+    area = geo.wall_area(theta, bore, stroke, rod, cr)
 
-    r = (1.0 - x) * gf[0] + x * gb[0]
+    r = mixture_gas_constant(gf[0], gb[0], x)
     cp = (1.0 - x) * cp_scalar(gf, t) + x * cp_scalar(gb, t)
     cvm = cp - r
     uf = u_scalar(gf, t)
@@ -142,9 +135,9 @@ def _evaluate(theta, y, par, gf, gb, out):
         c1 = par[P_C1CL] if closed else par[P_C1GE]
         burning = closed and par[P_COMB] > 0.0 and theta > par[P_IGN]
         c2 = par[P_C2] if burning else 0.0
-        p_mot = par[P_PIVC] * (par[P_VIVC] / vol) ** par[P_GMOT] if closed else p
-        w = woschni_gas_velocity(c1, par[P_SP], c2, par[P_VD], par[P_TIVC], par[P_PIVC], par[P_VIVC], p, p_mot)
-        hc = woschni_coefficient(p, t, par[P_BORE], w, par[P_WC])
+        p_mot = par[P_PRESSURE_IVC] * (par[P_VOLUME_IVC] / vol) ** par[P_MOTORED_EXPONENT] if closed else p
+        w = woschni_gas_velocity(c1, par[P_SP], c2, par[P_VD], par[P_TEMPERATURE_IVC], par[P_PRESSURE_IVC], par[P_VOLUME_IVC], p, p_mot)
+        hc = woschni_coefficient(p, t, par[P_BORE], w, par[P_WOSCHNI_COEFFICIENT])
         qw = wall_heat_loss(hc, area, t, par[P_TW])
 
     # combustion, closed phase only
@@ -417,7 +410,7 @@ def _build_model(spec: EngineSpec, point: OperatingPoint, heat_transfer: str, ga
         gf = gb = air()
     par = np.zeros(N_PAR)
     par[P_BORE], par[P_STROKE], par[P_ROD] = g.bore, g.stroke, g.rod
-    par[P_VC] = geo.clearance_volume(g.bore, g.stroke, g.compression_ratio)
+    par[P_CR] = g.compression_ratio
     par[P_OMEGA] = geo.angular_speed(point.speed_rpm)
     par[P_SP] = geo.mean_piston_speed(g.stroke, point.speed_rpm)
     par[P_VD] = geo.displacement_volume(g.bore, g.stroke)
@@ -426,7 +419,7 @@ def _build_model(spec: EngineSpec, point: OperatingPoint, heat_transfer: str, ga
     par[P_PIM], par[P_TIM] = point.intake_pressure, point.intake_temperature
     par[P_PEM], par[P_TEM] = point.exhaust_pressure, point.exhaust_temperature
     par[P_TW] = ht.wall_temperature
-    par[P_WC] = ht.woschni.coefficient * ht.woschni.scale
+    par[P_WOSCHNI_COEFFICIENT] = ht.woschni.coefficient * ht.woschni.scale
     par[P_C1GE], par[P_C1CL], par[P_C2] = ht.woschni.c1_gas_exchange, ht.woschni.c1_closed, ht.woschni.c2_combustion
     par[P_K1], par[P_K0] = ht.k1, ht.k0
     par[P_HTMODE] = 1.0 if heat_transfer == "reduced" else 0.0
@@ -435,8 +428,8 @@ def _build_model(spec: EngineSpec, point: OperatingPoint, heat_transfer: str, ga
     par[P_COMB] = 1.0 if point.combustion else 0.0
     par[P_IVC], par[P_EVO] = iv.closes, ev.opens
     # placeholders until the first IVC sets them
-    par[P_PIVC], par[P_TIVC], par[P_GMOT] = point.intake_pressure, point.intake_temperature, 1.35
-    par[P_VIVC] = geo.volume(iv.closes, g.bore, g.stroke, g.rod, g.compression_ratio)
+    par[P_PRESSURE_IVC], par[P_TEMPERATURE_IVC], par[P_MOTORED_EXPONENT] = point.intake_pressure, point.intake_temperature, 1.35
+    par[P_VOLUME_IVC] = geo.volume(iv.closes, g.bore, g.stroke, g.rod, g.compression_ratio)
     model = _Model(par=par, gf=gf.as_array(), gb=gb.as_array(), spec=spec, point=point,
                    heat_transfer=heat_transfer, gas=gas)
     model.afr = cb.afr_stoich * point.air_fuel_equivalence
@@ -450,12 +443,12 @@ def _set_ivc_state(model: _Model, y_ivc: np.ndarray) -> None:
     m, t, mb = y_ivc[0], y_ivc[1], y_ivc[2]
     x = min(max(mb / m, 0.0), 1.0)
     v = geo.volume(par[P_IVC], g.bore, g.stroke, g.rod, g.compression_ratio)
-    r = (1 - x) * model.gf[0] + x * model.gb[0]
+    r = mixture_gas_constant(model.gf[0], model.gb[0], x)
     cp = (1 - x) * cp_scalar(model.gf, t) + x * cp_scalar(model.gb, t)
-    par[P_PIVC] = m * r * t / v
-    par[P_TIVC] = t
-    par[P_VIVC] = v
-    par[P_GMOT] = cp / (cp - r)
+    par[P_PRESSURE_IVC] = m * r * t / v
+    par[P_TEMPERATURE_IVC] = t
+    par[P_VOLUME_IVC] = v
+    par[P_MOTORED_EXPONENT] = cp / (cp - r)
     fresh = m - mb
     par[P_MFRESH] = fresh
     par[P_MFUEL] = fresh / (1.0 + model.afr)
@@ -481,7 +474,7 @@ def _integrate(model: _Model, y0: np.ndarray, grid: np.ndarray, breaks=None) -> 
     opts["atol"] = _atol(y0)
     inner = [] if breaks is None else [b for b in np.atleast_1d(breaks) if grid[0] < b < grid[-1]]
     edges = [grid[0], *sorted(inner), grid[-1]]
-    out = np.empty((grid.size, y0.size))
+    out = np.full((grid.size, y0.size), np.nan)
     out[0] = y0
     y = np.asarray(y0, dtype=float)
     for a, b in zip(edges[:-1], edges[1:]):
@@ -499,6 +492,8 @@ def _integrate(model: _Model, y0: np.ndarray, grid: np.ndarray, breaks=None) -> 
             )
         out[sel] = ys[1 : 1 + sel.size]
         y = ys[-1]
+    if not np.all(np.isfinite(out)):
+        raise EngineModelError("engine integration left output angles without a state")
     if np.any(out[:, 0] <= 0) or np.any(out[:, 1] <= 0):
         raise EngineModelError("engine integration gave a non-positive mass or temperature")
     return out
@@ -522,18 +517,25 @@ def _run_cycle(model: _Model, y_start: np.ndarray, grid: np.ndarray | None = Non
     y0 = y_start.copy()
     y0[3:] = 0.0
     if grid is None:
-        g1 = np.array([CYCLE_START, ivc])
-        g2 = np.array([ivc, CYCLE_START + CYCLE])
+        grid = np.array([CYCLE_START, CYCLE_START + CYCLE])
+        keep = False
     else:
-        g1 = np.concatenate([grid[grid < ivc], [ivc]])
-        g2 = np.concatenate([[ivc], grid[grid > ivc]])
-    ys1 = _integrate(model, y0, g1, tcrit[tcrit < ivc])
+        keep = True
+    # The cycle is integrated in two parts split at IVC whatever the output grid: a grid
+    # point within 1e-9 rad of IVC (rounding of a fine grid) is the IVC state itself, so
+    # the output resolution never changes the integration.
+    before = grid < ivc - 1e-9
+    after = grid > ivc + 1e-9
+    ys1 = _integrate(model, y0, np.concatenate([grid[before], [ivc]]), tcrit[tcrit < ivc])
     y_ivc = ys1[-1].copy()
     _set_ivc_state(model, y_ivc)
-    ys2 = _integrate(model, y_ivc, g2, tcrit[tcrit > ivc])
+    ys2 = _integrate(model, y_ivc, np.concatenate([[ivc], grid[after]]), tcrit[tcrit > ivc])
     states = None
-    if grid is not None:
-        states = np.vstack([ys1[:-1], ys2[1:]]) if grid[grid == ivc].size == 0 else np.vstack([ys1[:-1], ys2])
+    if keep:
+        states = np.empty((grid.size, y0.size))
+        states[before] = ys1[:-1]
+        states[~(before | after)] = y_ivc
+        states[after] = ys2[1:]
     return ys2[-1].copy(), y_ivc, states
 
 
@@ -606,7 +608,7 @@ def _trace_and_summary(model: _Model, y_start, grid, cycles, converged, change) 
         cycles=cycles, converged=converged, ivc_change=change,
         heat_transfer=model.heat_transfer, gas=model.gas, k1=ht.k1, k0=ht.k0,
         energy_residual=energy_residual, mass_residual=mass_residual, combustion=model.point.combustion,
-        temperature_ivc=y_ivc[1], pressure_ivc=model.par[P_PIVC],
+        temperature_ivc=y_ivc[1], pressure_ivc=model.par[P_PRESSURE_IVC],
     )
     return trace, summary
 

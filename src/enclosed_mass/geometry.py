@@ -5,17 +5,23 @@ at 0, so one four-stroke cycle spans -2*pi..2*pi (the indicating convention,
 -360..360 deg). The paper's 0..720 deg convention (firing TDC at 360) is converted at
 the edges only, see :mod:`enclosed_mass.angles`.
 
-All functions are pure, vectorised over ``theta`` and take SI quantities.
+All functions are pure and take SI quantities. The crank-slider laws (piston position,
+volume, its rate, wall area) are numba ufuncs: one implementation serves numpy arrays in
+Python and scalars inside the compiled engine and closed-phase models.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import vectorize
 
 __all__ = [
     "displacement_volume",
     "clearance_volume",
     "piston_position",
+    "piston_velocity",
     "volume",
     "volume_derivative",
     "wall_area",
@@ -42,6 +48,7 @@ def displacement_volume(bore, stroke):
     return 0.25 * np.pi * bore**2 * stroke
 
 
+@vectorize(["float64(float64, float64, float64)"], cache=True)
 def clearance_volume(bore, stroke, compression_ratio):
     r"""Clearance volume :math:`V_c = V_d / (\varepsilon - 1)`.
 
@@ -54,12 +61,18 @@ def clearance_volume(bore, stroke, compression_ratio):
     Returns
     -------
     float [m3]
+
+    Raises
+    ------
+    ValueError
+        If ``compression_ratio <= 1``.
     """
-    if compression_ratio <= 1.0:
-        raise ValueError(f"compression_ratio must be > 1, got {compression_ratio}")
-    return displacement_volume(bore, stroke) / (compression_ratio - 1.0)
+    if not (compression_ratio > 1.0):
+        raise ValueError("compression_ratio must be > 1")
+    return 0.25 * math.pi * bore * bore * stroke / (compression_ratio - 1.0)
 
 
+@vectorize(["float64(float64, float64, float64)"], cache=True)
 def piston_position(theta, stroke, rod):
     r"""Piston distance from top dead centre.
 
@@ -77,18 +90,32 @@ def piston_position(theta, stroke, rod):
     array [m], 0 at TDC, ``stroke`` at BDC
     """
     a = 0.5 * stroke
-    theta = np.asarray(theta, dtype=float)
-    return rod + a - a * np.cos(theta) - np.sqrt(rod**2 - (a * np.sin(theta)) ** 2)
+    return rod + a - a * math.cos(theta) - math.sqrt(rod * rod - (a * math.sin(theta)) ** 2)
 
 
-def _piston_velocity_per_rad(theta, stroke, rod):
-    """dx/dtheta [m/rad]."""
+@vectorize(["float64(float64, float64, float64)"], cache=True)
+def piston_velocity(theta, stroke, rod):
+    r"""Piston speed per crank angle :math:`dx/d\theta`.
+
+    .. math:: \frac{dx}{d\theta} = a \sin\theta
+              \left(1 + \frac{a\cos\theta}{\sqrt{l^2 - a^2\sin^2\theta}}\right)
+
+    Parameters
+    ----------
+    theta : array [rad]
+    stroke, rod : float [m]
+
+    Returns
+    -------
+    array [m/rad]
+    """
     a = 0.5 * stroke
-    s = np.sin(theta)
-    c = np.cos(theta)
-    return a * s * (1.0 + a * c / np.sqrt(rod**2 - (a * s) ** 2))
+    s = math.sin(theta)
+    c = math.cos(theta)
+    return a * s * (1.0 + a * c / math.sqrt(rod * rod - (a * s) ** 2))
 
 
+@vectorize(["float64(float64, float64, float64, float64, float64)"], cache=True)
 def volume(theta, bore, stroke, rod, compression_ratio):
     r"""Cylinder gas volume (crank-slider).
 
@@ -98,7 +125,7 @@ def volume(theta, bore, stroke, rod, compression_ratio):
     ----------
     theta : array [rad], firing TDC at 0
     bore, stroke, rod : float [m]
-    compression_ratio : float [-]
+    compression_ratio : float [-], > 1
 
     Returns
     -------
@@ -108,12 +135,13 @@ def volume(theta, bore, stroke, rod, compression_ratio):
     ----------
     Heywood, J. B., *Internal Combustion Engine Fundamentals*, 1988, eq. 2.5.
     """
-    vc = clearance_volume(bore, stroke, compression_ratio)
-    return vc + 0.25 * np.pi * bore**2 * piston_position(theta, stroke, rod)
+    return clearance_volume(bore, stroke, compression_ratio) + 0.25 * math.pi * bore * bore * piston_position(
+        theta, stroke, rod)
 
 
+@vectorize(["float64(float64, float64, float64, float64)"], cache=True)
 def volume_derivative(theta, bore, stroke, rod):
-    r"""Volume change per crank angle, :math:`dV/d\theta`.
+    r"""Volume change per crank angle, :math:`dV/d\theta = (\pi B^2/4)\, dx/d\theta`.
 
     Multiply by the angular speed :math:`\omega` [rad/s] for the paper's ``dV``
     (= dV/dt).
@@ -127,10 +155,10 @@ def volume_derivative(theta, bore, stroke, rod):
     -------
     array [m3/rad]
     """
-    theta = np.asarray(theta, dtype=float)
-    return 0.25 * np.pi * bore**2 * _piston_velocity_per_rad(theta, stroke, rod)
+    return 0.25 * math.pi * bore * bore * piston_velocity(theta, stroke, rod)
 
 
+@vectorize(["float64(float64, float64, float64, float64, float64)"], cache=True)
 def wall_area(theta, bore, stroke, rod, compression_ratio):
     r"""Heat-transfer wall area: flat piston crown, flat head and exposed liner.
 
@@ -141,16 +169,17 @@ def wall_area(theta, bore, stroke, rod, compression_ratio):
     ----------
     theta : array [rad]
     bore, stroke, rod : float [m]
-    compression_ratio : float [-]
+    compression_ratio : float [-], > 1
 
     Returns
     -------
     array [m2]
     """
-    h_c = clearance_volume(bore, stroke, compression_ratio) / (0.25 * np.pi * bore**2)
-    return 0.5 * np.pi * bore**2 + np.pi * bore * (piston_position(theta, stroke, rod) + h_c)
+    h_c = clearance_volume(bore, stroke, compression_ratio) / (0.25 * math.pi * bore * bore)
+    return 0.5 * math.pi * bore * bore + math.pi * bore * (piston_position(theta, stroke, rod) + h_c)
 
 
+@vectorize(["float64(float64, float64, float64, float64)"], cache=True)
 def wall_area_derivative(theta, bore, stroke, rod):
     r"""Wall-area change per crank angle :math:`dA_w/d\theta = \pi B\, dx/d\theta`.
 
@@ -163,8 +192,7 @@ def wall_area_derivative(theta, bore, stroke, rod):
     -------
     array [m2/rad]
     """
-    theta = np.asarray(theta, dtype=float)
-    return np.pi * bore * _piston_velocity_per_rad(theta, stroke, rod)
+    return math.pi * bore * piston_velocity(theta, stroke, rod)
 
 
 def mean_piston_speed(stroke, speed_rpm):

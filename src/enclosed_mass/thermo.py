@@ -34,7 +34,7 @@ from dataclasses import dataclass
 from importlib import resources
 
 import numpy as np
-from numba import njit
+from numba import njit, vectorize
 
 __all__ = [
     "R_UNIVERSAL",
@@ -47,6 +47,7 @@ __all__ = [
     "air",
     "gas_pair",
     "mix",
+    "mixture_gas_constant",
     "cp",
     "cv",
     "enthalpy",
@@ -248,10 +249,29 @@ def gas_pair(gas_spec, air_fuel_equivalence: float, model: str | None = None):
         return g, g
     if model == "variable":
         burned = burned_gas(air_fuel_equivalence, gas_spec.fuel)
-        if getattr(gas_spec, "charge", "premixed") == "air":
+        if gas_spec.charge == "air":
             return air(), burned
         return fresh_charge(air_fuel_equivalence, gas_spec.fuel), burned
     raise ValueError(f"gas model {model!r}; accepted 'constant' or 'variable'")
+
+
+@vectorize(["float64(float64, float64, float64)"], cache=True)
+def mixture_gas_constant(r_fresh, r_burned, burned_fraction):
+    r"""Specific gas constant of a fresh/burned mixture, mass-weighted.
+
+    .. math:: r = (1 - x)\, r_f + x\, r_b
+
+    Parameters
+    ----------
+    r_fresh : float [J/(kg K)]
+    r_burned : float [J/(kg K)]
+    burned_fraction : float [-], mass fraction :math:`x` of burned gas
+
+    Returns
+    -------
+    float [J/(kg K)]
+    """
+    return (1.0 - burned_fraction) * r_fresh + burned_fraction * r_burned
 
 
 def mix(a: GasProperties, b: GasProperties, x: float) -> GasProperties:
@@ -266,7 +286,7 @@ def mix(a: GasProperties, b: GasProperties, x: float) -> GasProperties:
         raise ValueError("cannot mix polynomials with different t_mid")
     low = tuple((1 - x) * p + x * q for p, q in zip(a.low, b.low))
     high = tuple((1 - x) * p + x * q for p, q in zip(a.high, b.high))
-    return GasProperties(r=(1 - x) * a.r + x * b.r, low=low, high=high, t_mid=a.t_mid)
+    return GasProperties(r=float(mixture_gas_constant(a.r, b.r, x)), low=low, high=high, t_mid=a.t_mid)
 
 
 # ----------------------------------------------------------------------- evaluation
