@@ -3,9 +3,9 @@
 Prints
 
 (a) observer samples/s per core (one sample = one RK4 step of one cycle): the numba
-    kernel (``kernels.observe_batch_rk4``: 8 cycles per lane group in lock-step, SIMD
+    kernel (``enclosed_mass.estimators.hgo.kernel.observe_batch_rk4``: 8 cycles per lane group in lock-step, SIMD
     across the lanes, lane groups over the threads) on 1 thread, against the previous
-    production path (one cycle per row, ``kernels.observe_cycle_rk4`` in a ``prange``; its
+    production path (one cycle per row, ``enclosed_mass.estimators.hgo.kernel.observe_cycle_rk4`` in a ``prange``; its
     serial chain of divisions and multiply-adds makes it latency bound) and the plain
     vectorised-numpy version of ``bench_observer.py``; the 2-thread speed-up
     (``numba.set_num_threads(1)`` vs 2) next to what a trivially parallel loop gets on the
@@ -40,10 +40,10 @@ from numba import njit, prange
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_observer as bo  # noqa: E402
 
-from enclosed_mass import kernels  # noqa: E402
+from enclosed_mass.estimators.hgo import kernel as kernels  # noqa: E402
 from enclosed_mass.batch import estimate_chunks  # noqa: E402
 from enclosed_mass.engine_file import load_engine  # noqa: E402
-from enclosed_mass.estimators.streaming import StreamingObserver  # noqa: E402
+from enclosed_mass.estimators.hgo import StreamingObserver  # noqa: E402
 from enclosed_mass.reduced_model import simulate_reduced  # noqa: E402
 
 LANES = 8
@@ -51,11 +51,11 @@ LANES = 8
 
 # ----------------------------------------------------------------- (a) reference kernels
 @njit(cache=True, parallel=True)
-def row_by_row_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1, l2,
+def row_by_row_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h, l1, l2,
                    z10, z20, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag):
     """The previous ``observe_batch_rk4``: the single-cycle kernel row by row (before)."""
     for c in prange(y.shape[0]):
-        kernels.observe_cycle_rk4(y[c], q[c], alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h,
+        kernels.observe_cycle_rk4(y[c], q[c], alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h,
                                   l1, l2, z10[c], z20[c], cubic, t_min, t_max, t_div,
                                   out_z1[c], out_z2[c], out_flag[c])
 
@@ -63,7 +63,7 @@ def row_by_row_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1, l2
 def run_row_by_row(Y, cg, cm, h, z10, z20):
     out = [np.empty_like(Y), np.empty_like(Y), np.empty(Y.shape, np.int8)]
     row_by_row_rk4(Y, np.zeros((Y.shape[0], 0)), cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2,
-                   cm.a2, cg.a4k1, h, bo.LAM * math.sqrt(2), bo.LAM**2, z10, z20, True, 150.0,
+                   cm.a2, cg.z2_scale, h, bo.LAM * math.sqrt(2), bo.LAM**2, z10, z20, True, 150.0,
                    4000.0, 1e5, *out)
     return out
 

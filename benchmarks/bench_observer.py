@@ -4,7 +4,7 @@ Prints samples/s (one sample = one RK4 step of one cycle) for
 
 * one cycle on one core (``numba.set_num_threads(1)``; a lone cycle runs the single-cycle
   kernel, latency bound),
-* 1000 cycles at once on one core and on all cores (``kernels.observe_batch_rk4``: lane
+* 1000 cycles at once on one core and on all cores (``enclosed_mass.estimators.hgo.kernel.observe_batch_rk4``: lane
   groups of 8 cycles in lock-step; targets >= 5e7 samples/s per core, >= 1e7 overall),
 * a plain vectorised-numpy version (loop over samples, vectorised over cycles) and the
   numba / numpy ratio.
@@ -21,7 +21,7 @@ import time
 import numba
 import numpy as np
 
-from enclosed_mass import kernels
+from enclosed_mass.estimators.hgo import kernel as kernels
 from enclosed_mass.engine_file import load_engine
 from enclosed_mass.estimators.hgo import observer_coefficients
 from enclosed_mass.reduced_model import simulate_reduced
@@ -46,14 +46,14 @@ def setup(n_cycles):
     cm = observer_coefficients(th[:-1] + 0.5 * d, *args)
     h = d / cg.omega
     z10 = Y[:, 0].copy()
-    z20 = cg.a4k1[0] * Y[:, 0] * 300.0
+    z20 = cg.z2_scale[0] * Y[:, 0] * 300.0
     return Y, cg, cm, h, z10, z20
 
 
 def run_numba(Y, cg, cm, h, z10, z20):
     out = [np.empty_like(Y), np.empty_like(Y), np.empty(Y.shape, np.int8)]
     kernels.observe_batch_rk4(Y, np.zeros((Y.shape[0], 0)), cg.alpha, cm.alpha, cg.beta,
-                              cm.beta, cg.a2, cm.a2, cg.a4k1, h, LAM * math.sqrt(2), LAM**2,
+                              cm.beta, cg.a2, cm.a2, cg.z2_scale, h, LAM * math.sqrt(2), LAM**2,
                               z10, z20, True, 150.0, 4000.0, 1e5, *out)
     return out
 

@@ -2,6 +2,7 @@ import pytest
 
 from enclosed_mass.calibration import calibrate_reduced_wall_loss
 from enclosed_mass.engine_file import load_engine, write_engine
+from enclosed_mass.heat_transfer import fig2b_error
 
 
 def test_calibration_fits_and_writes(paper_engine, tmp_path):
@@ -9,7 +10,11 @@ def test_calibration_fits_and_writes(paper_engine, tmp_path):
     assert cal.k1 > 0
     assert len(cal.points) == 2 and not cal.skipped
     assert cal.max_error < 0.25
-    # the reduced law fitted on the points beats the file's k1, k0 scaled by 3
+    # least squares: the fitted law beats itself scaled by 0.8 or 1.25 (a direction in (k1, k0))
+    def objective(scale):
+        return sum(pt.theta.size * fig2b_error(pt.q_woschni, scale * pt.q_reduced) ** 2 for pt in cal.points)
+
+    assert objective(1.0) < objective(0.8) and objective(1.0) < objective(1.25)
     path = write_engine(cal.spec, tmp_path / "cal.toml")
     again = load_engine(path)
     assert again.heat_transfer.k1 == pytest.approx(cal.k1, rel=1e-9)

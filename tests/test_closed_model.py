@@ -62,10 +62,31 @@ def test_rejects_bad_grid(paper_engine):
         closed_model(paper_engine, 2000, np.linspace(-3.5, 0, 50))
 
 
-def test_sensitivities_match_finite_differences(paper_engine, grid):
+def test_sensitivities_against_analytic_references(paper_engine, grid):
+    # adiabatic, unfired, constant gas: T/T_ivc depends on V only, so p = m r T / V is
+    # linear in m and in T_ivc: dp/dm = p/m, dp/dT_ivc = p/T_ivc, dp/d(offset) = 1 exactly
+    cm = closed_model(paper_engine, 2000, grid, gas="constant")
+    par = ModelParameters(mass=2e-4, temperature_ivc=340.0, heat_transfer_scale=0.0)
+    p = cm.pressure(par)
+    jac = cm.sensitivities(par, ("mass", "temperature_ivc", "offset"))
+    np.testing.assert_allclose(jac[:, 0], p / 2e-4, rtol=1e-7)
+    np.testing.assert_allclose(jac[:, 1], p / 340.0, rtol=1e-7)
+    np.testing.assert_allclose(jac[:, 2], 1.0, rtol=1e-9)
+    # with Woschni and cv(T): at the first sample p = m r T / V whatever the wall loss
     cm = closed_model(paper_engine, 2000, grid, gas="variable")
     par = ModelParameters(mass=2e-4, temperature_ivc=340.0)
     jac = cm.sensitivities(par, ("mass", "temperature_ivc"))
-    h = 1e-3 * 2e-4
-    fd = (cm.pressure(par.with_vector(["mass"], [2e-4 + h])) - cm.pressure(par.with_vector(["mass"], [2e-4 - h]))) / (2 * h)
-    np.testing.assert_allclose(jac[:, 0], fd, rtol=1e-5)
+    v0 = cm.volume_ivc
+    assert jac[0, 0] == pytest.approx(cm.r_ivc * 340.0 / v0, rel=1e-8)
+    assert jac[0, 1] == pytest.approx(2e-4 * cm.r_ivc / v0, rel=1e-8)
+
+
+def test_public_kernel_interface(paper_engine, grid):
+    cm = closed_model(paper_engine, 2000, grid, gas="variable")
+    par = ModelParameters(mass=2e-4, temperature_ivc=340.0, heat_transfer_scale=2.0)
+    theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb = cm.kernel_arguments(par)
+    assert theta is cm.theta and vol.size == area.size == grid.size and vol_h.size == grid.size - 1
+    assert cm.volume_ivc == vol[0]
+    assert k is not cm.kernel_arguments(par)[7]  # a fresh copy each time: the kernels write into it
+    with pytest.raises(ValueError):
+        cm.volume[0] = 1.0

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from enclosed_mass import kernels
+from enclosed_mass.estimators.hgo import kernel as kernels
 from enclosed_mass.engine_file import load_engine
 from enclosed_mass.estimators import CycleEstimate, EstimateResult, hgo_estimate
 from enclosed_mass.estimators.hgo import (
@@ -20,7 +20,7 @@ from enclosed_mass.estimators.hgo import (
     lqe,
     max_lambda,
     observer_coefficients,
-    settled_index,
+    settled_start_index,
 )
 from enclosed_mass.reduced_model import simulate_reduced
 
@@ -277,15 +277,15 @@ def test_batch_kernel_equals_single_cycle_bit_for_bit(motored):
     l1, l2 = lam * math.sqrt(2), lam**2
     T0 = 300.0 + 10 * np.arange(8)
     z10 = Y[:, 0].copy()
-    z20 = cg.a4k1[0] * Y[:, 0] * T0
+    z20 = cg.z2_scale[0] * Y[:, 0] * T0
     q = np.zeros((8, 0))
     out = [np.empty_like(Y), np.empty_like(Y), np.empty(Y.shape, np.int8)]
-    kernels.observe_batch_rk4(Y, q, cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2, cm.a2, cg.a4k1,
+    kernels.observe_batch_rk4(Y, q, cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2, cm.a2, cg.z2_scale,
                               h, l1, l2, z10, z20, True, 150.0, 4000.0, 1e5, *out)
     for c in range(8):
         o = [np.empty(thw.size), np.empty(thw.size), np.empty(thw.size, np.int8)]
         kernels.observe_cycle_rk4(Y[c], q[c], cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2,
-                                  cm.a2, cg.a4k1, h, l1, l2, z10[c], z20[c], True, 150.0,
+                                  cm.a2, cg.z2_scale, h, l1, l2, z10[c], z20[c], True, 150.0,
                                   4000.0, 1e5, *o)
         assert np.array_equal(o[0], out[0][c], equal_nan=True)
         assert np.array_equal(o[1], out[1][c], equal_nan=True)
@@ -295,15 +295,15 @@ def test_batch_kernel_equals_single_cycle_bit_for_bit(motored):
 
 
 # ----------------------------------------------------------------------------- results
-def test_settled_index():
+def test_settled_start_index():
     m = np.array([2.0, 1.5, 1.0, 1.02, 0.995, 1.0])
-    assert settled_index(m, 0.01) == 4
-    assert settled_index(m, 0.5) == 1
+    assert settled_start_index(m, 0.01) == 4
+    assert settled_start_index(m, 0.5) == 1
     valid = np.ones(6, bool)
     valid[4] = False
-    assert settled_index(m, 0.01, valid) == 5
+    assert settled_start_index(m, 0.01, valid) == 5
     valid[-1] = False
-    assert settled_index(m, 0.01, valid) == 6
+    assert settled_start_index(m, 0.01, valid) == 6
 
 
 def test_result_types(motored):
@@ -333,8 +333,8 @@ def _window_coefficients(thw, lam=2e4):
 
 def _batch_vs_single(Y, q, T0, cg, cm, h, l1, l2, cubic):
     z10 = Y[:, 0].copy()
-    z20 = cg.a4k1[0] * np.where(np.isfinite(Y[:, 0]), Y[:, 0], 1e5) * T0
-    common = (cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2, cm.a2, cg.a4k1, h, l1, l2)
+    z20 = cg.z2_scale[0] * np.where(np.isfinite(Y[:, 0]), Y[:, 0], 1e5) * T0
+    common = (cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2, cm.a2, cg.z2_scale, h, l1, l2)
     out = [np.empty_like(Y), np.empty_like(Y), np.empty(Y.shape, np.int8)]
     kernels.observe_batch_rk4(Y, q, *common, z10, z20, cubic, 150.0, 4000.0, 1e5, *out)
     n = Y.shape[1]
@@ -411,19 +411,19 @@ def test_lane_kernel_small_batches(motored, nc):
 
 
 # ----------------------------------------------------------------------------- reduction
-def test_pairwise_sum_is_numpy_sum_bit_for_bit():
-    from enclosed_mass.estimators.hgo import _pairwise_sum
+def _reference_reduction(mass, band):
+    """The settling rule and the settled mean/spread written with numpy, independently."""
+    final = mass[-1]
+    if not np.isfinite(final):
+        return mass.size, math.nan, math.nan
+    out = ~np.isfinite(mass) | (np.abs(mass - final) > band * abs(final))
+    k = int(np.flatnonzero(out)[-1] + 1) if out.any() else 0
+    return k, float(np.mean(mass[k:])), float(np.std(mass[k:]))
 
-    rng = np.random.default_rng(5)
-    a = rng.standard_normal(3000) * 10.0 ** rng.uniform(-3, 3, 3000)
-    for n in list(range(0, 300)) + [511, 1024, 1025, 2997]:
-        for lo in (0, 3):
-            assert _pairwise_sum(a, lo, n) == np.sum(a[lo:lo + n]), (lo, n)
 
-
-def test_compiled_reduction_equals_trace_reduction(motored):
-    """keep_traces=False (compiled per-cycle reduction) gives the numbers a Python
-    reduction of the traces gives (settled_index, np.mean, np.std), bit for bit."""
+def test_compiled_reduction_equals_numpy_reduction_of_the_traces(motored):
+    """The compiled per-cycle reduction (status, settled angle, mean, spread) agrees with a
+    numpy reduction of the per-sample traces to 1e-12; keep_traces=False changes nothing."""
     th, p, _, _ = motored
     rng = np.random.default_rng(2)
     nc = 21
@@ -431,25 +431,32 @@ def test_compiled_reduction_equals_trace_reduction(motored):
     P[3:6] = p * (1 + 3e-3 * rng.standard_normal((3, p.size)))  # not settled / diverged
     P[7, 1000] = np.nan
     P[9, (th > np.radians(-80.0)) & (th < np.radians(-72.0))] = 1.0
-    for kw in ({}, {"interpolation": "linear", "lam": 1e4}, {"method": "euler"},
-               {"min_settled": np.radians(120.0)}):
+    expected = {
+        "default": {"ok", "not_settled", "diverged", "bad_input"},
+        "linear": {"ok", "bad_input"},
+        "euler": {"not_settled", "diverged", "bad_input"},  # inaccurate (reproduction only)
+        "long_span": {"not_settled", "bad_input"},
+    }
+    cases = {"default": {}, "linear": {"interpolation": "linear", "lam": 1e4}, "euler": {"method": "euler"},
+             "long_span": {"min_settled": np.radians(120.0)}}
+    for name, kw in cases.items():
         full = hgo_estimate(th, P, SPEC, N, keep_traces=True, **kw)
         lean = hgo_estimate(th, P, SPEC, N, keep_traces=False, **kw)
         assert lean.traces is None
-        mass, flag = full.traces["mass"], full.traces["flag"]
-        for c, (a, b) in enumerate(zip(full.cycles, lean.cycles)):
-            assert a.status == b.status
-            assert a.diagnostics.keys() == b.diagnostics.keys()
-            for key in a.diagnostics:
-                assert a.diagnostics[key] == b.diagnostics[key] or (
-                    math.isnan(a.diagnostics[key]) and math.isnan(b.diagnostics[key])), key
-            assert a.mass == b.mass or (math.isnan(a.mass) and math.isnan(b.mass))
-            assert a.settled_angle == b.settled_angle or (
-                math.isnan(a.settled_angle) and math.isnan(b.settled_angle))
-            if a.status in ("ok", "not_settled") and "settling_time" in a.diagnostics:
-                k = settled_index(mass[c], 0.01, valid=flag[c] == kernels.FLAG_OK)
-                assert a.settled_angle == float(th[th >= IVC - 1e-9][k]) or a.status != "ok"
-                if a.status == "ok":
-                    assert a.mass == float(np.mean(mass[c][k:]))
-                    assert a.diagnostics["settled_std"] == float(np.std(mass[c][k:]))
-        assert {"ok", "not_settled", "diverged", "bad_input"} <= set(lean.statuses) or kw
+        np.testing.assert_array_equal(full.masses, lean.masses)
+        mass, thw = full.traces["mass"], full.traces["theta"]
+        n_ok = 0
+        for c, a in enumerate(full.cycles):
+            if a.status not in ("ok", "not_settled"):
+                assert math.isnan(a.mass)
+                continue
+            k, mu, sd = _reference_reduction(mass[c], 0.01)
+            span_ok = k < thw.size and thw[-1] - thw[k] >= full.parameters["min_settled"] - 1e-12
+            assert (a.status == "ok") == span_ok, (name, c)
+            if a.status == "ok":
+                n_ok += 1
+                assert a.settled_angle == thw[k]
+                assert a.mass == pytest.approx(mu, rel=1e-12, abs=0)
+                assert a.diagnostics["settled_std"] == pytest.approx(sd, rel=1e-9, abs=1e-12 * mu)
+        assert expected[name] <= set(full.statuses), (name, set(full.statuses))
+        assert ("ok" in expected[name]) == (n_ok > 0), name

@@ -15,7 +15,7 @@ import pytest
 
 from enclosed_mass.engine_file import load_engine
 from enclosed_mass.estimators import hgo_estimate
-from enclosed_mass.estimators.streaming import StreamingObserver
+from enclosed_mass.estimators.hgo import StreamingObserver
 from enclosed_mass.reduced_model import simulate_reduced
 
 SPEC = load_engine("paper-si-1.2")
@@ -171,7 +171,7 @@ def test_compiled_step_makes_no_heap_allocation():
         import numpy as np
         from numba.core.runtime import rtsys
         from enclosed_mass.engine_file import load_engine
-        from enclosed_mass.estimators.streaming import StreamingObserver
+        from enclosed_mass.estimators.hgo import StreamingObserver
         spec = load_engine("paper-si-1.2")
         th = np.radians(-180.0 + 0.2 * np.arange(1801))
         p = 1e5 * (1.0 + 20.0 * np.exp(-th**2))

@@ -32,9 +32,10 @@ import numpy as np
 from numba import njit
 
 from . import geometry as geo
-from .combustion import wiebe_rate
+from .combustion import wiebe_fraction, wiebe_rate
 from .engine_file import EngineSpec
-from .thermo import cp_scalar, gas_pair, u_scalar
+from .heat_transfer import wall_heat_loss, woschni_coefficient, woschni_gas_velocity
+from .thermo import gas_pair, mixture_cp, mixture_gas_constant, u_scalar
 
 __all__ = [
     "ModelParameters",
@@ -94,36 +95,41 @@ class ModelParameters:
 
 
 # flat parameter layout for the kernel
-(K_OMEGA, K_BORE, K_SP, K_VD, K_C1, K_C2, K_WC, K_TW, K_CVS, K_XR, K_Q, K_IGN, K_DUR, K_WA, K_WM,
- K_GMOT) = range(16)
+(K_OMEGA, K_BORE, K_PISTON_SPEED, K_DISPLACEMENT, K_C1, K_C2, K_WOSCHNI_COEFFICIENT, K_WALL_TEMPERATURE,
+ K_CV_SCALE, K_RESIDUAL_FRACTION, K_Q, K_IGN, K_DUR, K_WIEBE_A, K_WIEBE_M, K_MOTORED_EXPONENT) = range(16)
 N_K = 16
+
+
+@njit(cache=True, inline="always")
+def _burned_fraction(theta, k):
+    """Burned-gas mass fraction x [-] of the charge and the Wiebe burn rate dx_b/dtheta [1/rad]."""
+    xr = k[K_RESIDUAL_FRACTION]
+    xb = 0.0
+    xb_rate = 0.0
+    if k[K_Q] != 0.0:
+        xb = wiebe_fraction(theta, k[K_IGN], k[K_DUR], k[K_WIEBE_A], k[K_WIEBE_M])
+        xb_rate = wiebe_rate(theta, k[K_IGN], k[K_DUR], k[K_WIEBE_A], k[K_WIEBE_M])
+    return xr + (1.0 - xr) * xb, xb_rate
 
 
 @njit(cache=True)
 def _dtdtheta(t, mass, vol, dvol, area, theta, k, gf, gb, p1, t1, v1):
     omega = k[K_OMEGA]
-    xr = k[K_XR]
-    xb_rate = 0.0
-    xb = 0.0
-    if k[K_Q] != 0.0 and theta > k[K_IGN]:
-        s = (theta - k[K_IGN]) / k[K_DUR]
-        xb = 1.0 - math.exp(-k[K_WA] * s ** (k[K_WM] + 1.0))
-        xb_rate = wiebe_rate(theta, k[K_IGN], k[K_DUR], k[K_WA], k[K_WM])
-    x = xr + (1.0 - xr) * xb
-    r = (1.0 - x) * gf[0] + x * gb[0]
-    cv = (1.0 - x) * cp_scalar(gf, t) + x * cp_scalar(gb, t) - r
+    xr = k[K_RESIDUAL_FRACTION]
+    x, xb_rate = _burned_fraction(theta, k)
+    r = mixture_gas_constant(gf[0], gb[0], x)
+    cv = mixture_cp(gf, gb, x, t) - r
     p = mass * r * t / vol
     # Woschni; the combustion term uses the model's own motored pressure
-    w = k[K_C1] * k[K_SP]
-    if k[K_Q] != 0.0 and theta > k[K_IGN]:
-        p_mot = p1 * (v1 / vol) ** k[K_GMOT]
-        w += k[K_C2] * k[K_VD] * t1 / (p1 * v1) * max(p - p_mot, 0.0)
-    # Woschni h = C B^-0.2 (p w)^0.8 T^-0.53, with B^-0.2 folded into K_WC; one exp, two logs
-    hc = k[K_WC] * math.exp(0.8 * math.log(p * 1e-5 * w) - 0.53 * math.log(t))
-    qw = hc * area * (t - k[K_TW])
+    burning = k[K_Q] != 0.0 and theta > k[K_IGN]
+    c2 = k[K_C2] if burning else 0.0
+    p_mot = p1 * (v1 / vol) ** k[K_MOTORED_EXPONENT] if burning else p
+    w = woschni_gas_velocity(k[K_C1], k[K_PISTON_SPEED], c2, k[K_DISPLACEMENT], t1, p1, v1, p, p_mot)
+    hc = woschni_coefficient(p, t, k[K_BORE], w, k[K_WOSCHNI_COEFFICIENT])
+    qw = wall_heat_loss(hc, area, t, k[K_WALL_TEMPERATURE])
     du = u_scalar(gb, t) - u_scalar(gf, t)
     dxdth = (1.0 - xr) * xb_rate
-    cvs = k[K_CVS]
+    cvs = k[K_CV_SCALE]
     return (-p * dvol - qw / omega + k[K_Q] * xb_rate - mass * cvs * du * dxdth) / (mass * cvs * cv), p
 
 
@@ -142,21 +148,18 @@ def rk4_step(t, mass, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, g
 @njit(cache=True)
 def set_reference(k, mass, t0, vol0, gf, gb):
     """Woschni reference state of the window start: (p1 [Pa], t1 [K], v1 [m3]); sets the motored exponent."""
-    xr = k[K_XR]
-    r0 = (1.0 - xr) * gf[0] + xr * gb[0]
-    cp0 = (1.0 - xr) * cp_scalar(gf, t0) + xr * cp_scalar(gb, t0)
-    k[K_GMOT] = cp0 / (cp0 - r0)
+    xr = k[K_RESIDUAL_FRACTION]
+    r0 = mixture_gas_constant(gf[0], gb[0], xr)
+    cp0 = mixture_cp(gf, gb, xr, t0)
+    k[K_MOTORED_EXPONENT] = cp0 / (cp0 - r0)
     return mass * r0 * t0 / vol0, t0, vol0
 
 
 @njit(cache=True)
 def gas_constant(theta, k, gf, gb):
     """Specific gas constant [J/(kg K)] of the charge at ``theta`` (burned fraction from Wiebe)."""
-    xb = 0.0
-    if k[K_Q] != 0.0 and theta > k[K_IGN]:
-        xb = 1.0 - math.exp(-k[K_WA] * ((theta - k[K_IGN]) / k[K_DUR]) ** (k[K_WM] + 1.0))
-    x = k[K_XR] + (1.0 - k[K_XR]) * xb
-    return (1.0 - x) * gf[0] + x * gb[0]
+    x, _ = _burned_fraction(theta, k)
+    return mixture_gas_constant(gf[0], gb[0], x)
 
 
 @njit(cache=True)
@@ -213,22 +216,51 @@ class ClosedModel:
         array [Pa] (and temperature [K] if ``with_temperature``); NaN after a
         non-physical temperature.
         """
+        theta, *geom, k, gf, gb = self.kernel_arguments(params)
+        p = np.empty(self.theta.size)
+        t = np.empty(self.theta.size)
+        _pressure_kernel(theta, *geom, params.mass, params.temperature_ivc, params.offset, k, gf, gb, p, t)
+        return (p, t) if with_temperature else p
+
+    @property
+    def volume(self) -> np.ndarray:
+        """Cylinder volume on ``theta`` [m3] (read-only view)."""
+        v = self._geom[0].view()
+        v.flags.writeable = False
+        return v
+
+    @property
+    def volume_ivc(self) -> float:
+        """Cylinder volume at the first sample of the window [m3]."""
+        return float(self._geom[0][0])
+
+    def kernel_arguments(self, params: ModelParameters) -> tuple:
+        """Arguments of the compiled model functions (:func:`rk4_step`, :func:`gas_constant`,
+        :func:`set_reference`) for ``params``, for estimators with their own compiled loop.
+
+        Only the model constants of ``params`` are used (heat-transfer and cv scales, heat
+        release, Wiebe start, duration and form factor), not its mass, temperature or offset.
+
+        Returns
+        -------
+        tuple
+            ``(theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb)``: the grid [rad],
+            volume [m3], its rate [m3/rad] and wall area [m2] on the grid and at the half
+            steps, a fresh copy of the flat constants ``k`` (the kernels write ``K_Q`` and the
+            motored exponent into it) and the flat property arrays of the fresh and burned gas.
+        """
         k = self._k.copy()
-        k[K_WC] *= params.heat_transfer_scale
-        k[K_CVS] = params.cv_scale
+        k[K_WOSCHNI_COEFFICIENT] *= params.heat_transfer_scale
+        k[K_CV_SCALE] = params.cv_scale
         k[K_Q] = params.heat_release
         k[K_IGN] = params.ignition
         k[K_DUR] = params.duration
-        k[K_WM] = params.wiebe_m
-        p = np.empty(self.theta.size)
-        t = np.empty(self.theta.size)
-        _pressure_kernel(self.theta, *self._geom, params.mass, params.temperature_ivc, params.offset, k,
-                         self._gf, self._gb, p, t)
-        return (p, t) if with_temperature else p
+        k[K_WIEBE_M] = params.wiebe_m
+        return (self.theta, *self._geom, k, self._gf, self._gb)
 
     def mass_from_state(self, pressure_ivc: float, temperature_ivc: float) -> float:
         """Ideal-gas mass [kg] of the charge at the first sample (pressure [Pa], T [K])."""
-        return pressure_ivc * self._geom[0][0] / (self.r_ivc * temperature_ivc)
+        return pressure_ivc * self.volume_ivc / (self.r_ivc * temperature_ivc)
 
     def sensitivities(self, params: ModelParameters, names, rel_step: float = 1e-5) -> np.ndarray:
         """Central-difference pressure sensitivities dp/d(param), (samples x names) [Pa/unit]."""
@@ -300,14 +332,13 @@ def closed_model(spec: EngineSpec, speed_rpm: float, theta, *, gas: str | None =
     k = np.zeros(N_K)
     k[K_OMEGA] = omega
     k[K_BORE] = g.bore
-    k[K_SP] = geo.mean_piston_speed(g.stroke, speed_rpm)
-    k[K_VD] = geo.displacement_volume(g.bore, g.stroke)
-    k[K_C1], k[K_C2], k[K_WC] = w.c1_closed, w.c2_combustion, w.coefficient * w.scale * g.bore**-0.2
-    k[K_TW] = spec.heat_transfer.wall_temperature
-    k[K_XR] = residual_fraction
-    k[K_WA] = spec.combustion.wiebe_a if wiebe_a is None else wiebe_a
-    x = residual_fraction
+    k[K_PISTON_SPEED] = geo.mean_piston_speed(g.stroke, speed_rpm)
+    k[K_DISPLACEMENT] = geo.displacement_volume(g.bore, g.stroke)
+    k[K_C1], k[K_C2], k[K_WOSCHNI_COEFFICIENT] = w.c1_closed, w.c2_combustion, w.coefficient * w.scale
+    k[K_WALL_TEMPERATURE] = spec.heat_transfer.wall_temperature
+    k[K_RESIDUAL_FRACTION] = residual_fraction
+    k[K_WIEBE_A] = spec.combustion.wiebe_a if wiebe_a is None else wiebe_a
     fa, fb = gf.as_array(), gb.as_array()
-    r0 = (1 - x) * fa[0] + x * fb[0]
+    r0 = float(mixture_gas_constant(fa[0], fb[0], residual_fraction))
     return ClosedModel(theta=theta, speed_rpm=float(speed_rpm), gas=gas, residual_fraction=residual_fraction,
                        _geom=geom, _k=k, _gf=fa, _gb=fb, r_ivc=r0)

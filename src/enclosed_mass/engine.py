@@ -36,7 +36,7 @@ from . import geometry as geo
 from .combustion import heat_release_rate, wiebe_rate
 from .engine_file import EngineSpec
 from .heat_transfer import reduced_wall_heat_loss, wall_heat_loss, woschni_coefficient, woschni_gas_velocity
-from .thermo import air, cp_scalar, gas_pair, h_scalar, mixture_gas_constant, u_scalar
+from .thermo import air, cp_scalar, gas_pair, h_scalar, mixture_cp, mixture_gas_constant, u_scalar
 from .valves import flow_area, valve_lift, valve_mass_flow
 
 __all__ = [
@@ -88,7 +88,7 @@ def _evaluate(theta, y, par, gf, gb, out):
     area = geo.wall_area(theta, bore, stroke, rod, cr)
 
     r = mixture_gas_constant(gf[0], gb[0], x)
-    cp = (1.0 - x) * cp_scalar(gf, t) + x * cp_scalar(gb, t)
+    cp = mixture_cp(gf, gb, x, t)
     cvm = cp - r
     uf = u_scalar(gf, t)
     ub = u_scalar(gb, t)
@@ -444,7 +444,7 @@ def _set_ivc_state(model: _Model, y_ivc: np.ndarray) -> None:
     x = min(max(mb / m, 0.0), 1.0)
     v = geo.volume(par[P_IVC], g.bore, g.stroke, g.rod, g.compression_ratio)
     r = mixture_gas_constant(model.gf[0], model.gb[0], x)
-    cp = (1 - x) * cp_scalar(model.gf, t) + x * cp_scalar(model.gb, t)
+    cp = mixture_cp(model.gf, model.gb, x, t)
     par[P_PRESSURE_IVC] = m * r * t / v
     par[P_TEMPERATURE_IVC] = t
     par[P_VOLUME_IVC] = v
@@ -833,7 +833,7 @@ def closed_phase(spec: EngineSpec, speed_rpm: float, theta: np.ndarray, p_ivc: f
     g = spec.geometry
     v0 = geo.volume(theta[0], g.bore, g.stroke, g.rod, g.compression_ratio)
     x = residual_fraction
-    r = (1 - x) * model.gf[0] + x * model.gb[0]
+    r = mixture_gas_constant(model.gf[0], model.gb[0], x)
     m0 = p_ivc * v0 / (r * t_ivc)
     y0 = np.zeros(N_STATE)
     y0[0], y0[1], y0[2] = m0, t_ivc, x * m0

@@ -7,6 +7,7 @@ implementation of each law.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -81,7 +82,8 @@ def woschni_coefficient(pressure, temperature, bore, gas_velocity, coefficient):
     ----------
     Paper eq. (4), with the exponents of Woschni's original (p in bar).
     """
-    return coefficient * bore**-0.2 * (pressure * 1e-5) ** 0.8 * temperature**-0.53 * gas_velocity**0.8
+    # one exp and two logs: this runs in every right-hand-side evaluation of the compiled models
+    return coefficient * bore**-0.2 * math.exp(0.8 * math.log(pressure * 1e-5 * gas_velocity) - 0.53 * math.log(temperature))
 
 
 @vectorize(["float64(float64, float64, float64, float64)"], cache=True)

@@ -10,7 +10,8 @@ The coefficients (9) are written in **time** units: the paper's ``dV`` is
 
 The change of coordinates (22), :math:`z = (x_1,\; a_4 k_1 x_1 x_2)`, brings (10) into the
 triangular additive form (23) that admits the high-gain observer. The paper's eq. (24) is
-misprinted (three rows, ``a3 - a1``); :func:`triangular_field` implements the form
+misprinted (three rows, ``a3 - a1``); :func:`triangular_coefficients` and
+:func:`triangular_rates` (compiled; :func:`triangular_field` calls them) implement the form
 derived from (10) and (22) (checked symbolically in ``tests/test_reduced_model.py``):
 
 .. math::
@@ -31,6 +32,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from numba import njit
 from scipy.integrate import solve_ivp
 
 from . import geometry as geo
@@ -42,7 +44,10 @@ __all__ = [
     "reduced_vector_field",
     "transform",
     "inverse_transform",
+    "triangular_coefficients",
+    "triangular_rates",
     "triangular_field",
+    "observer_temperature_mass",
     "simulate_reduced",
 ]
 
@@ -229,7 +234,92 @@ def inverse_transform(z1, z2, a4, k1):
     return z1, z2 / (a4 * k1 * z1)
 
 
-def triangular_field(z1, z2, coeffs, k0, Tw, Q=0.0):
+@njit(cache=True, inline="always")
+def triangular_coefficients(a1, a3, a4, dlog_a4, k0, wall_temperature):
+    r"""Coefficients :math:`\alpha, \beta` of the triangular form (23)/(24, corrected).
+
+    .. math::
+
+        \alpha = a_1 - a_4 k_0 T_w, \qquad
+        \beta = \frac{\dot a_4}{a_4} + a_1 + a_3 - 2 a_4 k_0 T_w
+
+    Parameters
+    ----------
+    a1, a3 : float or array [1/s]
+    a4 : float or array [1/(m s)]
+    dlog_a4 : float or array [1/s], :math:`\dot a_4 / a_4`
+    k0 : float [m/K]
+    wall_temperature : float [K]
+
+    Returns
+    -------
+    (alpha, beta) : floats or arrays ([1/s], [1/s])
+
+    References
+    ----------
+    The paper, eqs. (23)-(24); PAPER-NOTES item 1.
+    """
+    loss = a4 * k0 * wall_temperature
+    return a1 - loss, dlog_a4 + a1 + a3 - 2.0 * loss
+
+
+@njit(cache=True, inline="always")
+def triangular_rates(z1, z2, alpha, beta, a2q):
+    r"""The triangular vector field (23) in terms of :func:`triangular_coefficients`.
+
+    .. math::
+
+        \dot z_1 = z_2 + \alpha z_1 - a_2 Q, \qquad
+        \dot z_2 = \beta z_2 + 2 \frac{z_2 (z_2 - a_2 Q)}{z_1}
+
+    This is the function the observer kernels run (compiled, inlined); called from
+    Python (``triangular_rates.py_func`` for symbolic arguments) it gives the same field.
+
+    Parameters
+    ----------
+    z1 : float or array [Pa]
+    z2 : float or array [Pa/s]
+    alpha, beta : float or array [1/s]
+    a2q : float or array [Pa/s], :math:`a_2 Q`
+
+    Returns
+    -------
+    (dz1, dz2) : ([Pa/s], [Pa/s^2])
+
+    References
+    ----------
+    The paper, eqs. (22)-(24); PAPER-NOTES item 1.
+    """
+    return z2 + alpha * z1 - a2q, beta * z2 + 2.0 * z2 * (z2 - a2q) / z1
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def observer_temperature_mass(z1, z2, z2_scale, volume, r):
+    r"""Temperature (26) and enclosed mass (27) from the triangular state.
+
+    .. math:: T = \frac{z_2}{a_4 k_1 z_1}, \qquad m = \frac{z_1 V}{r T}
+
+    Parameters
+    ----------
+    z1 : float or array [Pa]
+    z2 : float or array [Pa/s]
+    z2_scale : float or array [1/(s K)], :math:`a_4 k_1`
+    volume : float or array [m3]
+    r : float [J/(kg K)]
+
+    Returns
+    -------
+    (temperature, mass) : ([K], [kg]); NaN or inf where the state is degenerate (no error).
+
+    References
+    ----------
+    The paper, eqs. (26)-(27).
+    """
+    t = z2 / (z2_scale * z1)
+    return t, z1 * volume / (r * t)
+
+
+def triangular_field(z1, z2, coeffs, k0, wall_temperature, Q=0.0):
     r"""Transformed reduced model in triangular additive form, eqs. (23)-(24) corrected.
 
     .. math::
@@ -248,7 +338,7 @@ def triangular_field(z1, z2, coeffs, k0, Tw, Q=0.0):
     coeffs : ReducedCoefficients or mapping with ``a1, a2, a3, a4, da4``
         Time-unit coefficients on the same points as ``z1``.
     k0 : float [m/K]
-    Tw : float [K]
+    wall_temperature : float [K]
     Q : array [W]
         Heat-release rate.
 
@@ -261,10 +351,9 @@ def triangular_field(z1, z2, coeffs, k0, Tw, Q=0.0):
     The paper, eqs. (22)-(24); eq. (24) is misprinted (PAPER-NOTES item 1).
     """
     c = coeffs if not isinstance(coeffs, dict) else _NS(**coeffs)
-    a1, a2, a3, a4, da4 = c.a1, c.a2, c.a3, c.a4, c.da4
-    dz1 = z2 + (a1 - a4 * k0 * Tw) * z1 - a2 * Q
-    dz2 = (da4 / a4 + a1 + a3 - 2.0 * a4 * k0 * Tw) * z2 + 2.0 * z2**2 / z1 - 2.0 * a2 * Q * z2 / z1
-    return dz1, dz2
+    dlog_a4 = c.da4 / c.a4 if isinstance(coeffs, dict) else c.dlog_a4
+    alpha, beta = triangular_coefficients.py_func(c.a1, c.a3, c.a4, dlog_a4, k0, wall_temperature)
+    return triangular_rates.py_func(z1, z2, alpha, beta, c.a2 * Q)
 
 
 class _NS:

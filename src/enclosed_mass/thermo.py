@@ -48,6 +48,7 @@ __all__ = [
     "gas_pair",
     "mix",
     "mixture_gas_constant",
+    "mixture_cp",
     "cp",
     "cv",
     "enthalpy",
@@ -389,3 +390,10 @@ def h_scalar(props, t):
 def u_scalar(props, t):
     """Sensible internal energy [J/kg] of a flat property array at t [K]."""
     return h_scalar(props, t) - props[0] * t
+
+
+@njit(cache=True)
+def mixture_cp(fresh, burned, burned_fraction, t):
+    """cp [J/(kg K)] of a fresh/burned mixture (flat property arrays, mass fraction
+    ``burned_fraction`` [-] of burned gas) at t [K]: :math:`(1 - x)\,c_{p,f} + x\,c_{p,b}`."""
+    return (1.0 - burned_fraction) * cp_scalar(fresh, t) + burned_fraction * cp_scalar(burned, t)

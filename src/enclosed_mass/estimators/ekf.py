@@ -29,17 +29,15 @@ import math
 
 import numpy as np
 
-from .. import kernels
-from ..closed_model import K_CVS, K_DUR, K_IGN, K_WM, closed_model
+from ..closed_model import ModelParameters, closed_model
 from ..engine_file import EngineSpec
+from . import kalman_kernels
 from .base import CycleEstimate, EstimateResult, as_cycles, resolve_window, uniform_step, window_indices
-from .hgo import settled_index
+from .hgo import settled_start_index
 from .ideal_gas import engine_prior_temperature
 from .noise import noise_std
 
 __all__ = ["ekf_estimate", "kalman_setup", "run_filter"]
-
-
 
 
 def kalman_setup(theta, spec: EngineSpec, speed_rpm: float, window, *, gas=None, residual_fraction=0.05):
@@ -50,10 +48,11 @@ def kalman_setup(theta, spec: EngineSpec, speed_rpm: float, window, *, gas=None,
     i0, i1 = window_indices(theta, a, b, dth)
     th = theta[i0:i1 + 1]
     model = closed_model(spec, speed_rpm, th, gas=gas, residual_fraction=residual_fraction)
-    k = model._k.copy()
     cb = spec.combustion
-    k[K_CVS] = 1.0
-    k[K_IGN], k[K_DUR], k[K_WM] = cb.ignition, cb.duration, cb.wiebe_m
+    # the kernels set the heat release per step from the mass state (q_per_mass)
+    constants = ModelParameters(mass=math.nan, temperature_ivc=math.nan, ignition=cb.ignition,
+                                duration=cb.duration, wiebe_m=cb.wiebe_m)
+    k = model.kernel_arguments(constants)[-3]
     fired = name == "closed" or b > cb.ignition
     q_per_mass = cb.lhv * (1 - residual_fraction) / (1 + cb.afr_stoich * cb.air_fuel_equivalence) if fired else 0.0
     return name, i0, i1, model, k, q_per_mass
@@ -68,7 +67,7 @@ def run_filter(kind, seg, model, k, q_per_mass, *, t_prior, t_std, sigma, offset
     nx = 3 if offset_std else 2
     n0 = min(5, seg.size)
     p0_mean = float(np.mean(seg[:n0]))
-    v0 = model._geom[0][0]
+    v0 = model.volume_ivc
     r0 = model.r_ivc
     m0 = p0_mean * v0 / (r0 * t_prior)
     x0 = np.array([math.log(t_prior), math.log(m0), 0.0][:nx])
@@ -79,13 +78,13 @@ def run_filter(kind, seg, model, k, q_per_mass, *, t_prior, t_std, sigma, offset
     q = np.array([(q_temperature / t_prior) ** 2, 0.0, 0.0][:nx])
     out_x = np.full((seg.size, nx), np.nan)
     out_sd = np.full((seg.size, nx), np.nan)
-    geom = model._geom
+    theta, *geom, _, gf, gb = model.kernel_arguments(ModelParameters(math.nan, math.nan))
     if kind == "ekf":
-        code = kernels.ekf_cycle(seg, model.theta, *geom, k, model._gf, model._gb, x0, p0, q, sigma**2, q_per_mass,
-                                 out_x, out_sd)
+        code = kalman_kernels.ekf_cycle(seg, theta, *geom, k, gf, gb, x0, p0, q, sigma**2, q_per_mass,
+                                        out_x, out_sd)
     else:
-        code = kernels.ukf_cycle(seg, model.theta, *geom, k, model._gf, model._gb, x0, p0, q, sigma**2, q_per_mass,
-                                 1.0, 2.0, 3.0 - nx, out_x, out_sd)
+        code = kalman_kernels.ukf_cycle(seg, theta, *geom, k, gf, gb, x0, p0, q, sigma**2, q_per_mass,
+                                        1.0, 2.0, 3.0 - nx, out_x, out_sd)
     for j in range(2):
         out_x[:, j] = np.exp(out_x[:, j])
         out_sd[:, j] *= out_x[:, j]
@@ -119,12 +118,12 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, *, window, gas, sigma, 
                                         {"reason": "filter state left 150..4000 K or m <= 0" if code == 3 else
                                          "non-finite sample"}))
             continue
-        j = settled_index(xs[:, 1])
+        j = settled_start_index(xs[:, 1])
         diag = {"sigma": s, "temperature_end": float(xs[-1, 0]), "temperature_end_std": float(sd[-1, 0])}
         if xs.shape[1] > 2:
             diag.update(offset=float(xs[-1, 2]), offset_std=float(sd[-1, 2]))
         # the IVC temperature follows from the final mass and the first samples
-        t_ivc = float(np.mean(seg[:5]) - (xs[-1, 2] if xs.shape[1] > 2 else 0.0)) * model._geom[0][0] / (
+        t_ivc = float(np.mean(seg[:5]) - (xs[-1, 2] if xs.shape[1] > 2 else 0.0)) * model.volume_ivc / (
             model.r_ivc * xs[-1, 1])
         cycles.append(CycleEstimate(float(xs[-1, 1]), float(sd[-1, 1]), "ok", t_ivc, float(model.theta[j]), win,
                                     kind, diag))

@@ -29,7 +29,7 @@ import numpy as np
 
 from .. import geometry as geo
 from ..engine_file import EngineSpec
-from ..thermo import gas_pair
+from ..thermo import gas_pair, mixture_gas_constant
 from .base import CycleEstimate, EstimateResult, as_cycles, uniform_step, window_indices
 from .noise import noise_std
 
@@ -101,7 +101,7 @@ def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, *
         t_ivc = ideal_gas_temperature(spec.boundary.intake_temperature, heat_up=heat_up,
                                       residual_fraction=residual_fraction, residual_temperature=residual_temperature)
     gf, gb = gas_pair(spec.gas, spec.combustion.air_fuel_equivalence, gas)
-    r = (1 - residual_fraction) * gf.r + residual_fraction * gb.r
+    r = float(mixture_gas_constant(gf.r, gb.r, residual_fraction))
     vol = geo.volume(theta[i0:i1 + 1], g.bore, g.stroke, g.rod, g.compression_ratio)
     cycles = []
     for c in range(p.shape[0]):

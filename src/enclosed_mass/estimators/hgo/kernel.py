@@ -1,4 +1,4 @@
-r"""Compiled inner loops (numba) of the estimators. Nothing but loops lives here.
+r"""Compiled kernel (numba) of the high-gain observer: one cycle, many cycles, Euler.
 
 High-gain observer (the paper's eq. 25 with the sign of PAPER-NOTES item 2) in the
 triangular coordinates (23), corrected eq. (24):
@@ -9,8 +9,8 @@ triangular coordinates (23), corrected eq. (24):
     \dot{\hat z}_2 &= \beta \hat z_2 + 2\frac{\hat z_2^2}{\hat z_1}
                       - 2 a_2 Q \frac{\hat z_2}{\hat z_1} + \ell_2 (y - \hat z_1)
 
-with :math:`\alpha = a_1 - a_4 k_0 T_w` [1/s],
-:math:`\beta = \dot a_4/a_4 + a_1 + a_3 - 2 a_4 k_0 T_w` [1/s],
+with :math:`\alpha, \beta` [1/s] of :func:`enclosed_mass.reduced_model.triangular_coefficients`
+(the field itself is :func:`enclosed_mass.reduced_model.triangular_rates`),
 :math:`\ell_1 = \lambda K_{0,1}` [1/s], :math:`\ell_2 = \lambda^2 K_{0,2}` [1/s^2].
 
 Crank-angle domain: the samples are uniform in :math:`\theta`; since
@@ -40,7 +40,8 @@ Per-sample flags (``int8``):
   finite: :math:`\hat z_2 \ge 0` (physical :math:`z_2 = a_4 k_1 p T < 0` because
   :math:`a_4 < 0`; at :math:`\hat z_2 = 0` the temperature passes through zero and the
   mass through infinity) or
-  :math:`\hat T = \hat z_2/(a_4 k_1 \hat z_1)` outside ``[t_min, t_max]``. The
+  :math:`\hat T = \hat z_2/(a_4 k_1 \hat z_1)` outside ``[t_min, t_max]`` (``z2_scale`` is
+  :math:`a_4 k_1` [1/(s K)], so that :math:`z_2 = a_4 k_1 p T`). The
   integration goes on (the high gain usually pulls the state back); the sample's
   temperature and mass must not be used.
 * ``FLAG_DIVERGED = 3``: the state diverged at or before this sample: non-finite,
@@ -56,18 +57,22 @@ The paper, eqs. (14), (22)-(26); PAPER-NOTES items 1 and 2.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit, prange
 
-from .closed_model import K_Q, gas_constant, rk4_step, set_reference
+from ...reduced_model import triangular_rates
 
 __all__ = [
     "FLAG_OK",
     "FLAG_BAD_INPUT",
     "FLAG_IMPLAUSIBLE",
     "FLAG_DIVERGED",
+    "T_MIN",
+    "T_MAX",
+    "T_DIVERGED",
+    "observer_rates",
+    "observer_rk4_step",
+    "state_flag",
     "observe_cycle_rk4",
     "observe_batch_rk4",
     "observe_cycle_euler",
@@ -78,6 +83,10 @@ FLAG_OK = 0
 FLAG_BAD_INPUT = 1
 FLAG_IMPLAUSIBLE = 2
 FLAG_DIVERGED = 3
+#: Plausible temperature range [K]; an observer sample outside it is flagged implausible.
+T_MIN, T_MAX = 150.0, 4000.0
+#: Divergence bound [K]: an observer temperature beyond it in magnitude stops the cycle.
+T_DIVERGED = 1.0e5
 
 
 @njit(cache=True, inline="always")
@@ -93,21 +102,39 @@ def _mid(v, i, n, cubic):
 
 
 @njit(cache=True, inline="always")
-def _field(z1, z2, alpha, beta, a2q, y, l1, l2):
-    """Observer right-hand side [Pa/s], [Pa/s^2]; a2q = a2*Q [Pa/s]."""
-    inv = 1.0 / z1
-    innov = y - z1
-    d1 = z2 + alpha * z1 - a2q + l1 * innov
-    d2 = beta * z2 + 2.0 * z2 * (z2 - a2q) * inv + l2 * innov
-    return d1, d2
+def observer_rates(z1, z2, alpha, beta, a2q, y, l1, l2):
+    """Observer right-hand side (eq. 25): the triangular field plus the output injection.
+
+    ``z1`` [Pa], ``z2`` [Pa/s], ``alpha``, ``beta`` [1/s], ``a2q`` = :math:`a_2 Q` [Pa/s],
+    ``y`` measured pressure [Pa], ``l1`` [1/s], ``l2`` [1/s^2]; returns ([Pa/s], [Pa/s^2]).
+    """
+    dz1, dz2 = triangular_rates(z1, z2, alpha, beta, a2q)
+    innovation = y - z1
+    return dz1 + l1 * innovation, dz2 + l2 * innovation
 
 
 @njit(cache=True, inline="always")
-def _state_flag(z1, z2, a4k1, t_min, t_max, t_div):
-    """FLAG_OK, FLAG_IMPLAUSIBLE or FLAG_DIVERGED for one state."""
+def observer_rk4_step(z1, z2, h, alpha0, alpha_mid, alpha1, beta0, beta_mid, beta1, a2q0, a2q_mid, a2q1,
+                      y0, y_mid, y1, l1, l2):
+    """One classic RK4 step of :func:`observer_rates` over ``h`` [s]: coefficients and inputs
+    at the start (``0``), half step (``_mid``) and end (``1``) of the step; returns the new
+    (z1 [Pa], z2 [Pa/s]). The one RK4 step of every observer kernel (single cycle, lanes,
+    streaming)."""
+    hh = 0.5 * h
+    k11, k12 = observer_rates(z1, z2, alpha0, beta0, a2q0, y0, l1, l2)
+    k21, k22 = observer_rates(z1 + hh * k11, z2 + hh * k12, alpha_mid, beta_mid, a2q_mid, y_mid, l1, l2)
+    k31, k32 = observer_rates(z1 + hh * k21, z2 + hh * k22, alpha_mid, beta_mid, a2q_mid, y_mid, l1, l2)
+    k41, k42 = observer_rates(z1 + h * k31, z2 + h * k32, alpha1, beta1, a2q1, y1, l1, l2)
+    s = h / 6.0
+    return z1 + s * (k11 + 2.0 * (k21 + k31) + k41), z2 + s * (k12 + 2.0 * (k22 + k32) + k42)
+
+
+@njit(cache=True, inline="always")
+def state_flag(z1, z2, z2_scale, t_min, t_max, t_div):
+    """FLAG_OK, FLAG_IMPLAUSIBLE or FLAG_DIVERGED for one state (``z2_scale`` = a4 k1 [1/(s K)])."""
     if not (np.isfinite(z1) and np.isfinite(z2)) or z1 <= 0.0:
         return FLAG_DIVERGED
-    t = z2 / (a4k1 * z1)
+    t = z2 / (z2_scale * z1)
     if not (abs(t) <= t_div):
         return FLAG_DIVERGED
     if z2 >= 0.0 or not (t >= t_min and t <= t_max):
@@ -142,8 +169,8 @@ def _fill_flag(out_z1, out_z2, out_flag, start, code):
 
 
 @njit(cache=True)
-def observe_cycle_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1, l2,
-                      z10, z20, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag):
+def observe_cycle_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h, l1, l2,
+                      z1_initial, z2_initial, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag):
     r"""High-gain observer over one cycle window, classic RK4 at the sample resolution.
 
     Parameters
@@ -158,13 +185,13 @@ def observe_cycle_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1,
         The same at the half steps.
     a2 : float64[n] [1/m3]; a2_m : float64[n-1] [1/m3]
         :math:`a_2 = -r/(c_v V)` on the grid and at the half steps.
-    a4k1 : float64[n] [1/(s K)]
-        :math:`a_4 k_1` on the grid (temperature check only).
+    z2_scale : float64[n] [1/(s K)]
+        :math:`a_4 k_1` on the grid (temperature check only; :math:`z_2 = a_4 k_1 p T`).
     h : float [s]
         Time step :math:`\Delta\theta/\omega`.
     l1 : float [1/s]; l2 : float [1/s^2]
         :math:`\lambda K_{0,1}`, :math:`\lambda^2 K_{0,2}`.
-    z10 : float [Pa]; z20 : float [Pa/s]
+    z1_initial : float [Pa]; z2_initial : float [Pa/s]
         Initial state at the first sample.
     cubic : bool
         Half-step interpolation of ``y`` and ``q``: cubic (True) or linear (False).
@@ -178,10 +205,10 @@ def observe_cycle_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1,
     has_q = q.shape[0] > 0
     n = _first_bad_input(y, q, has_q)
     _fill_flag(out_z1, out_z2, out_flag, n, FLAG_BAD_INPUT)
-    z1 = z10
-    z2 = z20
+    z1 = z1_initial
+    z2 = z2_initial
     for i in range(n):
-        f = _state_flag(z1, z2, a4k1[i], t_min, t_max, t_div)
+        f = state_flag(z1, z2, z2_scale[i], t_min, t_max, t_div)
         if f == FLAG_DIVERGED:
             _fill_flag(out_z1, out_z2, out_flag, i, FLAG_DIVERGED)
             return
@@ -194,18 +221,9 @@ def observe_cycle_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1,
         qn = q[i + 1] if has_q else 0.0
         qm = _mid(q, i, n, cubic) if has_q else 0.0
         ym = _mid(y, i, n, cubic)
-        a2q0 = a2[i] * qi
-        a2qm = a2_m[i] * qm
-        a2q1 = a2[i + 1] * qn
-        hh = 0.5 * h
-        k11, k12 = _field(z1, z2, alpha[i], beta[i], a2q0, y[i], l1, l2)
-        k21, k22 = _field(z1 + hh * k11, z2 + hh * k12, alpha_m[i], beta_m[i], a2qm, ym, l1, l2)
-        k31, k32 = _field(z1 + hh * k21, z2 + hh * k22, alpha_m[i], beta_m[i], a2qm, ym, l1, l2)
-        k41, k42 = _field(z1 + h * k31, z2 + h * k32, alpha[i + 1], beta[i + 1], a2q1,
-                          y[i + 1], l1, l2)
-        s = h / 6.0
-        z1 = z1 + s * (k11 + 2.0 * (k21 + k31) + k41)
-        z2 = z2 + s * (k12 + 2.0 * (k22 + k32) + k42)
+        z1, z2 = observer_rk4_step(z1, z2, h, alpha[i], alpha_m[i], alpha[i + 1], beta[i], beta_m[i],
+                                   beta[i + 1], a2[i] * qi, a2_m[i] * qm, a2[i + 1] * qn, y[i], ym,
+                                   y[i + 1], l1, l2)
 
 
 #: Cycles advanced together by :func:`observe_batch_rk4`: independent dependency chains
@@ -222,43 +240,32 @@ _BENIGN_Z2 = -1.0e5  # its arithmetic finite and normal; its results are never s
 
 
 @njit(cache=True, error_model="numpy")
-def _lanes_step(w, al0, alm, al1, be0, bem, be1, b0, bm, b1, h, l1, l2, i, a4k1,
+def _lanes_step(w, al0, alm, al1, be0, bem, be1, b0, bm, b1, h, l1, l2, i, z2_scale,
                 t_min, t_max, t_div):
     """One RK4 step, sample ``i`` to ``i + 1``, of every lane (the arithmetic of
-    :func:`observe_cycle_rk4`, in the same order), then the :func:`_state_flag` of the new
-    state into ``w[_FL]`` (``a4k1`` of sample ``i + 1``): the same tests on the same ``t``,
+    :func:`observe_cycle_rk4`, in the same order), then the :func:`state_flag` of the new
+    state into ``w[_FL]`` (``z2_scale`` of sample ``i + 1``): the same tests on the same ``t``,
     written without branches (as 0., 2., 3.). Lanes that do not step (``i + 1 >= end``)
     are reset to the benign state."""
-    hh = 0.5 * h
-    s = h / 6.0
     fn = float(i + 1)
     for k in range(LANES):
-        a = w[_Z1 * LANES + k]
-        b = w[_Z2 * LANES + k]
-        ym = w[_YM * LANES + k]
-        a2q0 = b0 * w[_Q0 * LANES + k]
-        a2qm = bm * w[_QM * LANES + k]
-        a2q1 = b1 * w[_Q1 * LANES + k]
-        k11, k12 = _field(a, b, al0, be0, a2q0, w[_Y0 * LANES + k], l1, l2)
-        k21, k22 = _field(a + hh * k11, b + hh * k12, alm, bem, a2qm, ym, l1, l2)
-        k31, k32 = _field(a + hh * k21, b + hh * k22, alm, bem, a2qm, ym, l1, l2)
-        k41, k42 = _field(a + h * k31, b + h * k32, al1, be1, a2q1, w[_Y1 * LANES + k], l1, l2)
-        na = a + s * (k11 + 2.0 * (k21 + k31) + k41)
-        nb = b + s * (k12 + 2.0 * (k22 + k32) + k42)
+        na, nb = observer_rk4_step(w[_Z1 * LANES + k], w[_Z2 * LANES + k], h, al0, alm, al1, be0, bem, be1,
+                                   b0 * w[_Q0 * LANES + k], bm * w[_QM * LANES + k], b1 * w[_Q1 * LANES + k],
+                                   w[_Y0 * LANES + k], w[_YM * LANES + k], w[_Y1 * LANES + k], l1, l2)
         step = fn < w[_END * LANES + k]
         a = na if step else _BENIGN_Z1
         b = nb if step else _BENIGN_Z2
         w[_Z1 * LANES + k] = a
         w[_Z2 * LANES + k] = b
-        t = b / (a4k1 * a)
+        t = b / (z2_scale * a)
         ok = (abs(a) < np.inf) & (abs(b) < np.inf) & (a > 0.0) & (abs(t) <= t_div)
         plausible = (b < 0.0) & (t >= t_min) & (t <= t_max)
         w[_FL * LANES + k] = FLAG_OK if ok & plausible else (FLAG_IMPLAUSIBLE if ok else FLAG_DIVERGED)
 
 
 @njit(cache=True)
-def _observe_lanes_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1, l2,
-                       z10, z20, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag, c0, m):
+def _observe_lanes_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h, l1, l2,
+                       z1_initial, z2_initial, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag, c0, m):
     """Rows ``c0 .. c0+m-1`` (``m <= LANES``) of :func:`observe_batch_rk4` in lock-step.
 
     Lane ``k`` performs exactly the arithmetic of :func:`observe_cycle_rk4` on row
@@ -286,9 +293,9 @@ def _observe_lanes_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1
         end[k] = nk
         w[_END * LANES + k] = nk
         if nk > 0:
-            w[_Z1 * LANES + k] = z10[c]
-            w[_Z2 * LANES + k] = z20[c]
-            w[_FL * LANES + k] = _state_flag(z10[c], z20[c], a4k1[0], t_min, t_max, t_div)
+            w[_Z1 * LANES + k] = z1_initial[c]
+            w[_Z2 * LANES + k] = z2_initial[c]
+            w[_FL * LANES + k] = state_flag(z1_initial[c], z2_initial[c], z2_scale[0], t_min, t_max, t_div)
         nmax = max(nmax, nk)
     for i in range(nmax):
         n_step = 0
@@ -325,16 +332,16 @@ def _observe_lanes_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1
         if n_step == 0:
             break
         _lanes_step(w, alpha[i], alpha_m[i], alpha[i + 1], beta[i], beta_m[i], beta[i + 1],
-                    a2[i], a2_m[i], a2[i + 1], h, l1, l2, i, a4k1[i + 1], t_min, t_max, t_div)
+                    a2[i], a2_m[i], a2[i + 1], h, l1, l2, i, z2_scale[i + 1], t_min, t_max, t_div)
 
 
 @njit(cache=True, parallel=True)
-def observe_batch_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1, l2,
-                      z10, z20, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag):
+def observe_batch_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h, l1, l2,
+                      z1_initial, z2_initial, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag):
     r""":func:`observe_cycle_rk4` over many cycles, in lane groups run in parallel.
 
     ``y`` is float64[cycles, n]; ``q`` float64[cycles, n] or float64[cycles, 0];
-    ``z10``, ``z20`` float64[cycles]; outputs [cycles, n]. The coefficient arrays are
+    ``z1_initial``, ``z2_initial`` float64[cycles]; outputs [cycles, n]. The coefficient arrays are
     shared by all cycles (same grid and speed).
 
     The cycles are taken :data:`LANES` (8) at a time and advanced in lock-step
@@ -353,17 +360,17 @@ def observe_batch_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1,
     for g in prange((nc + LANES - 1) // LANES):
         c0 = g * LANES
         if nc - c0 == 1:  # a lone cycle: the lanes would only add padding work
-            observe_cycle_rk4(y[c0], q[c0], alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h,
-                              l1, l2, z10[c0], z20[c0], cubic, t_min, t_max, t_div,
+            observe_cycle_rk4(y[c0], q[c0], alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h,
+                              l1, l2, z1_initial[c0], z2_initial[c0], cubic, t_min, t_max, t_div,
                               out_z1[c0], out_z2[c0], out_flag[c0])
             continue
-        _observe_lanes_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, a4k1, h, l1, l2,
-                           z10, z20, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag,
+        _observe_lanes_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h, l1, l2,
+                           z1_initial, z2_initial, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag,
                            c0, min(LANES, nc - c0))
 
 
 @njit(cache=True)
-def observe_cycle_euler(y, q, alpha, beta, a2, a4k1, h, l1, l2, z10, z20, t_min, t_max,
+def observe_cycle_euler(y, q, alpha, beta, a2, z2_scale, h, l1, l2, z1_initial, z2_initial, t_min, t_max,
                         t_div, out_z1, out_z2, out_flag):
     r"""Explicit-Euler observer on a fixed time grid (the paper's 50 us; reproduction only).
 
@@ -373,10 +380,10 @@ def observe_cycle_euler(y, q, alpha, beta, a2, a4k1, h, l1, l2, z10, z20, t_min,
     has_q = q.shape[0] > 0
     n = _first_bad_input(y, q, has_q)
     _fill_flag(out_z1, out_z2, out_flag, n, FLAG_BAD_INPUT)
-    z1 = z10
-    z2 = z20
+    z1 = z1_initial
+    z2 = z2_initial
     for i in range(n):
-        f = _state_flag(z1, z2, a4k1[i], t_min, t_max, t_div)
+        f = state_flag(z1, z2, z2_scale[i], t_min, t_max, t_div)
         if f == FLAG_DIVERGED:
             _fill_flag(out_z1, out_z2, out_flag, i, FLAG_DIVERGED)
             return
@@ -384,237 +391,15 @@ def observe_cycle_euler(y, q, alpha, beta, a2, a4k1, h, l1, l2, z10, z20, t_min,
         out_z2[i] = z2
         out_flag[i] = f
         qi = q[i] if has_q else 0.0
-        d1, d2 = _field(z1, z2, alpha[i], beta[i], a2[i] * qi, y[i], l1, l2)
+        d1, d2 = observer_rates(z1, z2, alpha[i], beta[i], a2[i] * qi, y[i], l1, l2)
         z1 = z1 + h * d1
         z2 = z2 + h * d2
 
 
 @njit(cache=True, parallel=True)
-def observe_batch_euler(y, q, alpha, beta, a2, a4k1, h, l1, l2, z10, z20, t_min, t_max,
+def observe_batch_euler(y, q, alpha, beta, a2, z2_scale, h, l1, l2, z1_initial, z2_initial, t_min, t_max,
                         t_div, out_z1, out_z2, out_flag):
     """:func:`observe_cycle_euler` over many cycles in parallel (rows of ``y``)."""
     for c in prange(y.shape[0]):
-        observe_cycle_euler(y[c], q[c], alpha, beta, a2, a4k1, h, l1, l2, z10[c], z20[c],
+        observe_cycle_euler(y[c], q[c], alpha, beta, a2, z2_scale, h, l1, l2, z1_initial[c], z2_initial[c],
                             t_min, t_max, t_div, out_z1[c], out_z2[c], out_flag[c])
-
-
-# ----------------------------------------------------------------- Kalman filters
-# State x = [ln T, ln m, offset (Pa)] on the closed-phase model of closed_model; the
-# measurement is p = m r(theta) T / V + offset. Logarithms make the ideal-gas constraint
-# (the pressure level fixes m T) linear in the state, which the EKF needs: in (T, m) its
-# curvature would be mistaken for information. ``nx`` = 2 leaves the offset out.
-
-@njit(cache=True)
-def _kf_measure(x, i, theta, vol, k, gf, gb):
-    return math.exp(x[0] + x[1]) * gas_constant(theta[i], k, gf, gb) / vol[i] + (x[2] if x.size > 2 else 0.0)
-
-
-@njit(cache=True)
-def _kf_predict(x, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1, q_per_mass):
-    m = math.exp(x[1])
-    k[K_Q] = q_per_mass * m  # heat release scales with the fuel, hence with the mass
-    y = x.copy()
-    t, _ = rk4_step(math.exp(x[0]), m, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1)
-    y[0] = math.log(t) if t > 0.0 else math.nan
-    return y
-
-
-@njit(cache=True)
-def _kf_bad(x):
-    return not (np.isfinite(x[0]) and np.isfinite(x[1])) or x[0] < math.log(150.0) or x[0] > math.log(4000.0)
-
-
-@njit(cache=True)
-def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p0, q, r, q_per_mass, out_x, out_sd):
-    """Extended (iterated) Kalman filter over one cycle's window; returns a status code.
-
-    ``y`` [Pa] measured samples; ``x0``, ``p0`` initial state and covariance; ``q``
-    (nx,) process variance per step; ``r`` [Pa^2] measurement variance. Writes the
-    filtered state and its standard deviations per sample. Returns 0 (ok), 1 (bad input:
-    non-finite or non-positive sample), 3 (diverged: state left 150..4000 K or m <= 0).
-    """
-    n = y.size
-    nx = x0.size
-    x = x0.copy()
-    P = p0.copy()
-    p1, t1, v1 = set_reference(k, math.exp(x[1]), math.exp(x[0]), vol[0], gf, gb)
-    H = np.zeros(nx)
-    for i in range(n):
-        if not np.isfinite(y[i]) or y[i] <= 0.0:
-            return 1
-        # iterated update (Gauss-Newton on the measurement): early in the window the
-        # offset prior leaves ln(m T) uncertain by tens of per cent, too much for one
-        # linearisation of the exponential
-        xp = x.copy()
-        if nx > 2:
-            H[2] = 1.0
-        for _ in range(4):
-            pm = math.exp(x[0] + x[1]) * gas_constant(theta[i], k, gf, gb) / vol[i]
-            H[0] = pm
-            H[1] = pm
-            PH = P @ H
-            s = H @ PH + r
-            K = PH / s
-            innov = y[i] - _kf_measure(x, i, theta, vol, k, gf, gb) - H @ (xp - x)
-            x = xp + K * innov
-        IKH = np.eye(nx) - np.outer(K, H)
-        P = IKH @ P @ IKH.T + r * np.outer(K, K)  # Joseph form keeps P symmetric positive
-        if _kf_bad(x):
-            return 3
-        out_x[i] = x
-        for j in range(nx):
-            out_sd[i, j] = np.sqrt(max(P[j, j], 0.0))
-        if i == n - 1:
-            break
-        # predict: Jacobian of the RK4 step by forward differences
-        xn = _kf_predict(x, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1, q_per_mass)
-        F = np.eye(nx)
-        for j in range(2):
-            dx = x.copy()
-            step = 1e-6
-            dx[j] += step
-            xd = _kf_predict(dx, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1, q_per_mass)
-            F[0, j] = (xd[0] - xn[0]) / step
-        x = xn
-        P = F @ P @ F.T + np.diag(q)
-        if _kf_bad(x):
-            return 3
-    return 0
-
-
-@njit(cache=True)
-def _sigma_points(x, P, spread, sig):
-    """Symmetric sigma points x, x +- columns of chol(spread * P), into ``sig``."""
-    nx = x.size
-    L = np.linalg.cholesky(spread * (0.5 * (P + P.T)))
-    sig[0] = x
-    for j in range(nx):
-        sig[1 + j] = x + L[:, j]
-        sig[1 + nx + j] = x - L[:, j]
-
-
-@njit(cache=True)
-def _ukf_update(x, P, yi, i, theta, vol, k, gf, gb, r, spread, wm, wc, sig, xp, Pp, H):
-    """Iterated posterior-linearisation update of sample ``i``, in place on ``x``, ``P``.
-
-    The measurement c exp(x0 + x1) + x2 is linear in the offset (H[2] = 1 exactly) and
-    nonlinear only through u = x0 + x1. Each pass draws the sigma points of the current
-    posterior (x, P), regresses the exponential part on u (slope A; residual variance
-    omega, the linearisation error, added to R) and redoes the linear update of the prior
-    with H = [A, A, 1], the line passing through the measurement at the iterate
-    (Gauss-Newton intercept, as the iterated EKF: early in the window the posterior is a
-    curved ridge in (ln(m T), offset) whose sigma-point mean lies off it). Up to 8 passes,
-    until ln(m T) moves by less than 1e-4.
-    """
-    nx = x.size
-    ns = sig.shape[0]
-    c = gas_constant(theta[i], k, gf, gb) / vol[i]
-    for a in range(nx):
-        xp[a] = x[a]
-        for b in range(nx):
-            Pp[a, b] = P[a, b]
-    if nx > 2:
-        H[2] = 1.0
-    for _ in range(8):
-        _sigma_points(x, P, spread, sig)
-        u = x[0] + x[1]
-        fm = 0.0
-        for s_ in range(ns):
-            fm += wm[s_] * math.exp(sig[s_, 0] + sig[s_, 1]) * c
-        suu = 0.0
-        suf = 0.0
-        for s_ in range(ns):
-            du = sig[s_, 0] + sig[s_, 1] - u
-            suu += wc[s_] * du * du
-            suf += wc[s_] * du * (math.exp(sig[s_, 0] + sig[s_, 1]) * c - fm)
-        hx = math.exp(u) * c
-        A = suf / suu if suu > 0.0 else hx
-        om = 0.0
-        for s_ in range(ns):
-            du = sig[s_, 0] + sig[s_, 1] - u
-            e = math.exp(sig[s_, 0] + sig[s_, 1]) * c - fm - A * du
-            om += wc[s_] * e * e
-        H[0] = A
-        H[1] = A
-        # innovation of the line through h(x) with slope H, evaluated at the prior
-        innov = yi - hx - (x[2] if nx > 2 else 0.0)
-        for a in range(nx):
-            innov -= H[a] * (xp[a] - x[a])
-        s = r + om
-        for a in range(nx):
-            for b in range(nx):
-                s += H[a] * Pp[a, b] * H[b]
-        u_old = u
-        for a in range(nx):
-            pha = 0.0
-            for b in range(nx):
-                pha += Pp[a, b] * H[b]
-            x[a] = xp[a] + pha / s * innov
-        for a in range(nx):
-            pha = 0.0
-            for b in range(nx):
-                pha += Pp[a, b] * H[b]
-            for b in range(nx):
-                phb = 0.0
-                for d in range(nx):
-                    phb += Pp[b, d] * H[d]
-                P[a, b] = Pp[a, b] - pha * phb / s
-        if not (abs(x[0] + x[1] - u_old) >= 1e-4):  # converged (or non-finite: the caller stops)
-            break
-
-
-@njit(cache=True)
-def ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p0, q, r, q_per_mass, alpha, beta,
-              kappa, out_x, out_sd):
-    """Unscented Kalman filter (additive noise, scaled sigma points) over one cycle's window.
-
-    Arguments and return codes as :func:`ekf_cycle`; ``alpha``, ``beta``, ``kappa`` are the
-    sigma-point parameters (Julier and Uhlmann; Wan and van der Merwe). The prediction
-    propagates the sigma points through the RK4 step; the measurement update is an iterated
-    posterior linearisation (:func:`_ukf_update`): one unscented update of the exponential
-    measurement, under the wide early prior of ln(m T) the offset prior leaves, biased the
-    mass by about -3 %.
-    """
-    n = y.size
-    nx = x0.size
-    ns = 2 * nx + 1
-    lam = alpha * alpha * (nx + kappa) - nx
-    wm = np.full(ns, 0.5 / (nx + lam))
-    wc = wm.copy()
-    wm[0] = lam / (nx + lam)
-    wc[0] = wm[0] + 1.0 - alpha * alpha + beta
-    x = x0.copy()
-    P = p0.copy()
-    p1, t1, v1 = set_reference(k, math.exp(x[1]), math.exp(x[0]), vol[0], gf, gb)
-    sig = np.empty((ns, nx))
-    xp = np.empty(nx)
-    Pp = np.empty((nx, nx))
-    H = np.zeros(nx)
-    for i in range(n):
-        if not np.isfinite(y[i]) or y[i] <= 0.0:
-            return 1
-        _ukf_update(x, P, y[i], i, theta, vol, k, gf, gb, r, nx + lam, wm, wc, sig, xp, Pp, H)
-        if _kf_bad(x):
-            return 3
-        out_x[i] = x
-        for j in range(nx):
-            out_sd[i, j] = np.sqrt(max(P[j, j], 0.0))
-        if i == n - 1:
-            break
-        # predict through the RK4 step
-        _sigma_points(x, P, nx + lam, sig)
-        for s_ in range(ns):
-            if _kf_bad(sig[s_]):
-                return 3
-            sig[s_] = _kf_predict(sig[s_], i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1,
-                                  q_per_mass)
-        x = np.zeros(nx)
-        for s_ in range(ns):
-            x += wm[s_] * sig[s_]
-        P = np.diag(q.copy())
-        for s_ in range(ns):
-            d = sig[s_] - x
-            P += wc[s_] * np.outer(d, d)
-        if _kf_bad(x):
-            return 3
-    return 0

@@ -1,0 +1,199 @@
+r"""Front end of the high-gain observer: :func:`hgo_estimate`, one estimate per cycle.
+
+References
+----------
+The paper, eqs. (11), (14), (22)-(27); PAPER-NOTES items 1, 2 and 6.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ... import geometry as geo
+from ..base import CycleEstimate, EstimateResult, as_cycles, resolve_window, uniform_step, window_indices
+from .runner import _observe_states, _temperature_mass
+from .settling import R_BAD_INPUT, R_DIVERGED, R_NEVER_SETTLED, R_SHORT_SPAN, reduce_cycles
+from .step import DEFAULT_LAMBDA_PER_RAD, MAX_STEP_LAMBDA, default_lambda
+
+__all__ = ["hgo_estimate"]
+
+
+def hgo_estimate(theta, pressure_2d, spec, speed_rpm, *, window="compression", lam=None,
+                 T0=None, heat_release_rate=None, method="rk4", interpolation="cubic",
+                 euler_step=50e-6, settle_band=0.01, min_settled=np.radians(10.0),
+                 gain=None, keep_traces=True) -> EstimateResult:
+    r"""Enclosed mass per cycle with the paper's high-gain observer.
+
+    For each cycle (row of ``pressure_2d``) the observer is enabled at the window start
+    (IVC) and runs to the window end; the per-sample mass :math:`\hat m` (eq. 27) is
+    reduced to one number per cycle:
+
+    * settled angle :math:`\theta_s`: the first angle after which
+      :math:`|\hat m - \hat m_{end}| \le` ``settle_band`` :math:`|\hat m_{end}|`
+      (:func:`~.settling.settled_start_index`);
+    * mass: the **mean** of :math:`\hat m` over :math:`[\theta_s, \theta_{end}]` (less
+      noise-sensitive than the final value, which is in ``diagnostics["final_mass"]``);
+    * status ``"ok"`` if the settled span :math:`\theta_{end} - \theta_s \ge`
+      ``min_settled``, otherwise ``"not_settled"``; ``"bad_input"`` if the window holds a
+      non-finite or non-positive pressure (or non-finite heat-release rate);
+      ``"diverged"`` if the observer state left the physical domain (see
+      :mod:`.kernel`). A failed cycle gets ``mass = NaN`` and never affects
+      the others.
+
+    The standard error is NaN: the observer gives no uncertainty of its own (the
+    samples of :math:`\hat m` are strongly correlated); ``diagnostics["settled_std"]`` is
+    the spread of :math:`\hat m` over the settled part.
+
+    Parameters
+    ----------
+    theta : array (n,) [rad]
+        Uniform, strictly increasing crank angles of the data, firing TDC at 0 (convert
+        the paper's 0..720 convention at the edges).
+    pressure_2d : array (cycles, n) or (n,) [Pa]
+        Measured cylinder pressure, one cycle per row.
+    spec : enclosed_mass.engine_file.EngineSpec
+        Geometry, gas (``r``, ``cv``), heat transfer (``k1``, ``k0``,
+        ``wall_temperature``), valve timing (IVC, EVO) and ignition.
+    speed_rpm : float [rpm]
+    window : "compression", "closed" or (start, end) [rad]
+        ``"compression"``: IVC to ignition, no heat release (``heat_release_rate`` must be
+        None). ``"closed"``: IVC to EVO, needs ``heat_release_rate``. A tuple: that window,
+        with ``heat_release_rate`` optional (zero if None).
+    lam : float [1/s] or None
+        :math:`\lambda`; default :func:`default_lambda` for the data's resolution and speed.
+    T0 : float or array (cycles,) [K] or None
+        Initial temperature at IVC; default ``spec.boundary.intake_temperature``.
+    heat_release_rate : array (n,) or (cycles, n) [W] or None
+        Known heat-release rate on ``theta``.
+    method : {"rk4", "euler"}
+        ``"euler"`` (fixed ``euler_step``) only to reproduce the paper.
+    interpolation : {"cubic", "linear"}
+        RK4 half-step interpolation of the measured pressure.
+    euler_step : float [s]
+    settle_band : float [-]
+    min_settled : float [rad]
+        Minimum settled span for status ``"ok"``.
+    gain : array (2,) [-] or None
+        :math:`K_0`; default :func:`default_gain`.
+    keep_traces : bool
+        Keep per-sample arrays in ``result.traces`` (theta, mass, temperature, flag).
+        ``False`` (large batches) skips the per-sample temperature and mass arrays; the
+        per-cycle reduction (status, settled index, mean and spread of the settled part)
+        is compiled (:func:`~.settling.reduce_cycles`) either way and gives the same numbers.
+
+    Returns
+    -------
+    EstimateResult
+        ``method = "hgo-rk4"`` or ``"hgo-euler"``; ``parameters`` holds ``lam`` [1/s],
+        ``step_lambda`` [-], ``gain``, ``window`` name and angles [rad].
+
+    Raises
+    ------
+    ValueError
+        A bad grid, a window not covered by ``theta``, :math:`h\lambda > 0.5` (message
+        with the resolution, speed, lambda and the limit), inconsistent heat-release input.
+
+    References
+    ----------
+    The paper, eqs. (11), (14), (22)-(27); PAPER-NOTES items 1, 2 and 6.
+    """
+    theta = np.asarray(theta, dtype=float)
+    if theta.ndim != 1 or theta.size < 5 or not np.all(np.isfinite(theta)):
+        raise ValueError("theta [rad] must be a finite 1-D array with at least 5 samples")
+    dth = uniform_step(theta)
+    p = as_cycles(pressure_2d, theta.size)
+    ncyc = p.shape[0]
+    name, start, end = resolve_window(spec, window)
+    if name == "compression" and heat_release_rate is not None:
+        raise ValueError(
+            "window='compression' runs without heat release (IVC to ignition); pass "
+            "window='closed' to use heat_release_rate"
+        )
+    if name == "closed" and heat_release_rate is None:
+        raise ValueError("window='closed' (IVC to EVO) needs heat_release_rate [W]")
+    i0, i1 = window_indices(theta, start, end, dth)
+    sl = slice(i0, i1 + 1)
+    th = theta[sl]
+    pw = p[:, sl]
+    q = None
+    if heat_release_rate is not None:
+        q = np.asarray(heat_release_rate, dtype=float)
+        if q.shape not in ((theta.size,), (ncyc, theta.size)):
+            raise ValueError(
+                f"heat_release_rate [W] must have shape ({theta.size},) or "
+                f"({ncyc}, {theta.size}), got {q.shape}"
+            )
+        q = q[..., sl]
+    if lam is None:
+        lam = default_lambda(dth, speed_rpm) if method == "rk4" else min(
+            DEFAULT_LAMBDA_PER_RAD * geo.angular_speed(speed_rpm), MAX_STEP_LAMBDA / euler_step
+        )
+    if T0 is None:
+        T0 = spec.boundary.intake_temperature
+    g, ht, gas = spec.geometry, spec.heat_transfer, spec.gas
+    st = _observe_states(
+        th, pw, g, speed_rpm, gas.r, gas.cv, ht.k1, ht.k0, ht.wall_temperature, T0,
+        lam=lam, heat_release_rate=q, gain=gain, method=method, interpolation=interpolation,
+        euler_step=euler_step,
+    )
+    mname = f"hgo-{method}"
+    bad_q = np.zeros(ncyc, dtype=np.bool_)
+    if q is not None:
+        bad_q |= ~np.all(np.isfinite(np.broadcast_to(q, pw.shape)), axis=1)
+    code = np.empty(ncyc, np.int8)
+    where = np.empty(ncyc, np.int64)
+    n_impl = np.empty(ncyc, np.int64)
+    k_set = np.empty(ncyc, np.int64)
+    final_mass = np.empty(ncyc)
+    mean = np.empty(ncyc)
+    std = np.empty(ncyc)
+    cg = st.coefficients
+    reduce_cycles(pw, bad_q, st.z1, st.z2, st.flag, cg.z2_scale, cg.volume, float(gas.r),
+                   float(settle_band), th, float(min_settled), code, where, n_impl, k_set,
+                   final_mass, mean, std)
+    V0 = geo.volume(th[0], g.bore, g.stroke, g.rod, g.compression_ratio)
+    omega = geo.angular_speed(speed_rpm)
+    # one CycleEstimate per cycle (the API); the numbers come from the compiled reduction
+    win = (float(th[0]), float(th[-1]))
+    nan = float("nan")
+    lam_, hl_ = st.lam, st.step_lambda
+    th_l = th.tolist()
+    th0, th_end = th_l[0], th_l[-1]
+    p0 = pw[:, 0].tolist()
+    r_gas = gas.r
+    cycles = []
+    append = cycles.append
+    for c, cd, wh, ni, k, fm, mu, sd in zip(range(ncyc), code.tolist(), where.tolist(),
+                                             n_impl.tolist(), k_set.tolist(),
+                                             final_mass.tolist(), mean.tolist(), std.tolist()):
+        if cd == R_BAD_INPUT:
+            diag = {"lam": lam_, "step_lambda": hl_, "first_bad_angle": th_l[wh]}
+            append(CycleEstimate(nan, nan, "bad_input", nan, nan, win, mname, diag))
+            continue
+        if cd == R_DIVERGED:
+            diag = {"lam": lam_, "step_lambda": hl_, "diverged_angle": th_l[wh]}
+            append(CycleEstimate(nan, nan, "diverged", nan, nan, win, mname, diag))
+            continue
+        diag = {"lam": lam_, "step_lambda": hl_, "implausible_samples": ni, "final_mass": fm}
+        if cd == R_NEVER_SETTLED:
+            diag["settled_span"] = 0.0
+            append(CycleEstimate(nan, nan, "not_settled", nan, nan, win, mname, diag))
+            continue
+        diag["settled_span"] = float(th[-1] - th[k])
+        diag["settling_time"] = float((th[k] - th[0]) / omega)
+        if cd == R_SHORT_SPAN:
+            append(CycleEstimate(nan, nan, "not_settled", nan, nan, win, mname, diag))
+            continue
+        diag["settled_std"] = sd
+        t_ivc = float(p0[c] * V0 / (r_gas * mu))
+        append(CycleEstimate(mu, nan, "ok", t_ivc, th_l[k], win, mname, diag))
+    params = {
+        "lam": st.lam, "step_lambda": st.step_lambda, "gain": st.gain, "window": name,
+        "window_angles": (float(th[0]), float(th[-1])), "interpolation": interpolation,
+        "settle_band": settle_band, "min_settled": min_settled,
+    }
+    traces = None
+    if keep_traces:
+        T, m = _temperature_mass(st, gas.r)
+        traces = {"theta": th, "mass": m, "temperature": T, "flag": st.flag}
+    return EstimateResult(tuple(cycles), mname, params, traces)
