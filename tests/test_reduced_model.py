@@ -8,13 +8,16 @@ import sympy as sp
 
 from enclosed_mass import geometry as geo
 from enclosed_mass.engine_file import Geometry
+from enclosed_mass.estimators.hgo import kernel as hgo_kernel
 from enclosed_mass.reduced_model import (
     inverse_transform,
     reduced_coefficients,
     reduced_vector_field,
     simulate_reduced,
     transform,
+    triangular_coefficients,
     triangular_field,
+    triangular_rates,
 )
 
 GEOM = Geometry(bore=0.069, stroke=0.0768, rod=0.128, compression_ratio=9.8, cylinders=4)
@@ -49,8 +52,12 @@ def test_triangular_form_derived_symbolically():
     xi1, xi2 = inverse_transform(z1, z2, a4, k1)
     zdot = zdot.subs({x1: xi1, x2: xi2}, simultaneous=True)
 
+    # the compiled functions the observer kernel runs, called through their Python source
+    alpha, beta = triangular_coefficients.py_func(a1, a3, a4, sp.diff(a4, t) / a4, k0, Tw)
+    g1, g2 = triangular_rates.py_func(z1, z2, alpha, beta, a2 * Q)
+    assert hgo_kernel.triangular_rates is triangular_rates  # the one the observer integrates
     coeffs = {"a1": a1, "a2": a2, "a3": a3, "a4": a4, "da4": sp.diff(a4, t)}
-    g1, g2 = triangular_field(z1, z2, coeffs, k0, Tw, Q)
+    assert [sp.simplify(u - v) for u, v in zip(triangular_field(z1, z2, coeffs, k0, Tw, Q), (g1, g2))] == [0, 0]
     assert sp.simplify(zdot[0] - g1) == 0
     assert sp.simplify(zdot[1] - g2) == 0
     # the paper's printed a3 - a1 (eq. 24) is NOT what the derivation gives

@@ -153,7 +153,7 @@ def reduced_coefficients(theta, geometry, speed_rpm, r, cv) -> ReducedCoefficien
     return ReducedCoefficients(theta, a1, a2, a3, a4, da4, V, Aw, omega)
 
 
-def reduced_vector_field(x1, x2, a1, a2, a3, a4, k1, k0, Tw, Q=0.0):
+def reduced_vector_field(x1, x2, a1, a2, a3, a4, k1, k0, wall_temperature, Q=0.0):
     r"""Right-hand side of the reduced model, eq. (10).
 
     .. math::
@@ -173,7 +173,7 @@ def reduced_vector_field(x1, x2, a1, a2, a3, a4, k1, k0, Tw, Q=0.0):
         Coefficients (9), see :func:`reduced_coefficients`.
     k1, k0 : float [m/K]
         Reduced wall-loss constants, eq. (8).
-    Tw : float [K]
+    wall_temperature : float [K]
         Wall temperature.
     Q : array [W]
         Heat-release rate (known input), 0 before ignition.
@@ -186,7 +186,7 @@ def reduced_vector_field(x1, x2, a1, a2, a3, a4, k1, k0, Tw, Q=0.0):
     ----------
     The paper, eqs. (8)-(10).
     """
-    loss = a4 * (k1 * x2 - k0 * Tw)
+    loss = a4 * (k1 * x2 - k0 * wall_temperature)
     dx1 = a1 * x1 + loss * x1 - a2 * Q
     dx2 = a3 * x2 + loss * x2 - a2 * (x2 / x1) * Q
     return dx1, dx2
@@ -398,7 +398,7 @@ def _as_rate_function(Q, theta) -> Callable[[float], float] | None:
 
 
 def simulate_reduced(
-    theta, p_ivc, T_ivc, geometry, speed_rpm, r, cv, k1, k0, Tw, Q=None, *, rtol=1e-11, atol=None
+    theta, p_ivc, T_ivc, geometry, speed_rpm, r, cv, k1, k0, wall_temperature, Q=None, *, rtol=1e-11, atol=None
 ) -> ReducedTrajectory:
     r"""Integrate the reduced model (10) over the closed phase: the matched test plant.
 
@@ -419,7 +419,7 @@ def simulate_reduced(
     r, cv : float [J/(kg K)]
     k1, k0 : float [m/K]
         Reduced wall-loss constants (8).
-    Tw : float [K]
+    wall_temperature : float [K]
         Wall temperature.
     Q : None, array [W] on ``theta`` (linearly interpolated) or callable ``Q(theta) [W]``
         Heat-release rate; None means no combustion.
@@ -456,7 +456,7 @@ def simulate_reduced(
     def rhs(th, x):
         c = reduced_coefficients(th, g, speed_rpm, r, cv)
         q = 0.0 if qf is None else qf(th)
-        d1, d2 = reduced_vector_field(x[0], x[1], c.a1, c.a2, c.a3, c.a4, k1, k0, Tw, q)
+        d1, d2 = reduced_vector_field(x[0], x[1], c.a1, c.a2, c.a3, c.a4, k1, k0, wall_temperature, q)
         return [d1 / omega, d2 / omega]
 
     if atol is None:

@@ -394,6 +394,6 @@ def u_scalar(props, t):
 
 @njit(cache=True)
 def mixture_cp(fresh, burned, burned_fraction, t):
-    """cp [J/(kg K)] of a fresh/burned mixture (flat property arrays, mass fraction
+    r"""cp [J/(kg K)] of a fresh/burned mixture (flat property arrays, mass fraction
     ``burned_fraction`` [-] of burned gas) at t [K]: :math:`(1 - x)\,c_{p,f} + x\,c_{p,b}`."""
     return (1.0 - burned_fraction) * cp_scalar(fresh, t) + burned_fraction * cp_scalar(burned, t)

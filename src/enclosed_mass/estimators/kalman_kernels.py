@@ -44,6 +44,18 @@ def _kf_bad(x):
 
 
 @njit(cache=True)
+def _store_filtered(x, P, i, out_x, out_sd):
+    """Write the filtered state of sample ``i`` and its standard deviations; False (nothing
+    written) if the state left the plausible range."""
+    if _kf_bad(x):
+        return False
+    out_x[i] = x
+    for j in range(x.size):
+        out_sd[i, j] = np.sqrt(max(P[j, j], 0.0))
+    return True
+
+
+@njit(cache=True)
 def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p0, q, r, q_per_mass, out_x, out_sd):
     """Extended (iterated) Kalman filter over one cycle's window; returns a status code.
 
@@ -78,11 +90,8 @@ def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
             x = xp + K * innov
         IKH = np.eye(nx) - np.outer(K, H)
         P = IKH @ P @ IKH.T + r * np.outer(K, K)  # Joseph form keeps P symmetric positive
-        if _kf_bad(x):
+        if not _store_filtered(x, P, i, out_x, out_sd):
             return 3
-        out_x[i] = x
-        for j in range(nx):
-            out_sd[i, j] = np.sqrt(max(P[j, j], 0.0))
         if i == n - 1:
             break
         # predict: Jacobian of the RK4 step by forward differences
@@ -213,11 +222,8 @@ def ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
         if not np.isfinite(y[i]) or y[i] <= 0.0:
             return 1
         _ukf_update(x, P, y[i], i, theta, vol, k, gf, gb, r, nx + lam, wm, wc, sig, xp, Pp, H)
-        if _kf_bad(x):
+        if not _store_filtered(x, P, i, out_x, out_sd):
             return 3
-        out_x[i] = x
-        for j in range(nx):
-            out_sd[i, j] = np.sqrt(max(P[j, j], 0.0))
         if i == n - 1:
             break
         # predict through the RK4 step

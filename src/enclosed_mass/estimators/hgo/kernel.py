@@ -168,6 +168,20 @@ def _fill_flag(out_z1, out_z2, out_flag, start, code):
         out_flag[j] = code
 
 
+@njit(cache=True, inline="always")
+def _record_sample(z1, z2, i, z2_scale, t_min, t_max, t_div, out_z1, out_z2, out_flag):
+    """Store state ``i`` and its flag; on divergence flag it and every later sample and
+    return True (the integration stops)."""
+    f = state_flag(z1, z2, z2_scale, t_min, t_max, t_div)
+    if f == FLAG_DIVERGED:
+        _fill_flag(out_z1, out_z2, out_flag, i, FLAG_DIVERGED)
+        return True
+    out_z1[i] = z1
+    out_z2[i] = z2
+    out_flag[i] = f
+    return False
+
+
 @njit(cache=True)
 def observe_cycle_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h, l1, l2,
                       z1_initial, z2_initial, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag):
@@ -208,13 +222,8 @@ def observe_cycle_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h,
     z1 = z1_initial
     z2 = z2_initial
     for i in range(n):
-        f = state_flag(z1, z2, z2_scale[i], t_min, t_max, t_div)
-        if f == FLAG_DIVERGED:
-            _fill_flag(out_z1, out_z2, out_flag, i, FLAG_DIVERGED)
+        if _record_sample(z1, z2, i, z2_scale[i], t_min, t_max, t_div, out_z1, out_z2, out_flag):
             return
-        out_z1[i] = z1
-        out_z2[i] = z2
-        out_flag[i] = f
         if i == n - 1:
             break
         qi = q[i] if has_q else 0.0
@@ -383,13 +392,8 @@ def observe_cycle_euler(y, q, alpha, beta, a2, z2_scale, h, l1, l2, z1_initial, 
     z1 = z1_initial
     z2 = z2_initial
     for i in range(n):
-        f = state_flag(z1, z2, z2_scale[i], t_min, t_max, t_div)
-        if f == FLAG_DIVERGED:
-            _fill_flag(out_z1, out_z2, out_flag, i, FLAG_DIVERGED)
+        if _record_sample(z1, z2, i, z2_scale[i], t_min, t_max, t_div, out_z1, out_z2, out_flag):
             return
-        out_z1[i] = z1
-        out_z2[i] = z2
-        out_flag[i] = f
         qi = q[i] if has_q else 0.0
         d1, d2 = observer_rates(z1, z2, alpha[i], beta[i], a2[i] * qi, y[i], l1, l2)
         z1 = z1 + h * d1
