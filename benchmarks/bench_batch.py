@@ -40,10 +40,10 @@ from numba import njit, prange
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_observer as bo  # noqa: E402
 
-from enclosed_mass.estimators.hgo import kernel as kernels  # noqa: E402
 from enclosed_mass.batch import estimate_chunks  # noqa: E402
 from enclosed_mass.engine_file import load_engine  # noqa: E402
 from enclosed_mass.estimators.hgo import StreamingObserver  # noqa: E402
+from enclosed_mass.estimators.hgo import kernel as kernels  # noqa: E402
 from enclosed_mass.reduced_model import simulate_reduced  # noqa: E402
 
 LANES = 8
