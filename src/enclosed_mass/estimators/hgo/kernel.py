@@ -169,6 +169,16 @@ def _fill_flag(out_z1, out_z2, out_flag, start, code):
 
 
 @njit(cache=True, inline="always")
+def _start_cycle(y, q, out_z1, out_z2, out_flag):
+    """(has heat release, n): the samples before the first bad input are integrated; that
+    sample and every later one are flagged bad input."""
+    has_q = q.shape[0] > 0
+    n = _first_bad_input(y, q, has_q)
+    _fill_flag(out_z1, out_z2, out_flag, n, FLAG_BAD_INPUT)
+    return has_q, n
+
+
+@njit(cache=True, inline="always")
 def _record_sample(z1, z2, i, z2_scale, t_min, t_max, t_div, out_z1, out_z2, out_flag):
     """Store state ``i`` and its flag; on divergence flag it and every later sample and
     return True (the integration stops)."""
@@ -216,11 +226,8 @@ def observe_cycle_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h,
     out_z1, out_z2 : float64[n] ([Pa], [Pa/s]); out_flag : int8[n]
         Outputs, written in place.
     """
-    has_q = q.shape[0] > 0
-    n = _first_bad_input(y, q, has_q)
-    _fill_flag(out_z1, out_z2, out_flag, n, FLAG_BAD_INPUT)
-    z1 = z1_initial
-    z2 = z2_initial
+    has_q, n = _start_cycle(y, q, out_z1, out_z2, out_flag)
+    z1, z2 = z1_initial, z2_initial
     for i in range(n):
         if _record_sample(z1, z2, i, z2_scale[i], t_min, t_max, t_div, out_z1, out_z2, out_flag):
             return
@@ -386,11 +393,8 @@ def observe_cycle_euler(y, q, alpha, beta, a2, z2_scale, h, l1, l2, z1_initial, 
     Same arguments as :func:`observe_cycle_rk4` without half-step arrays; ``y``, ``q`` and
     the coefficients are given on the integration grid of step ``h`` [s].
     """
-    has_q = q.shape[0] > 0
-    n = _first_bad_input(y, q, has_q)
-    _fill_flag(out_z1, out_z2, out_flag, n, FLAG_BAD_INPUT)
-    z1 = z1_initial
-    z2 = z2_initial
+    has_q, n = _start_cycle(y, q, out_z1, out_z2, out_flag)
+    z1, z2 = z1_initial, z2_initial
     for i in range(n):
         if _record_sample(z1, z2, i, z2_scale[i], t_min, t_max, t_div, out_z1, out_z2, out_flag):
             return
