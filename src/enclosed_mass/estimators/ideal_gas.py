@@ -29,7 +29,7 @@ import numpy as np
 
 from .. import geometry as geo
 from ..engine_file import EngineSpec
-from ..thermo import gas_pair
+from ..thermo import gas_pair, mixture_gas_constant
 from .base import (CycleEstimate, EstimateResult, IdealGasDiagnostics, as_cycles,
                    uniform_step, window_indices)
 from .noise import noise_std
@@ -104,7 +104,7 @@ def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float,
                                       residual_fraction=rf, residual_temperature=x.residual_temperature)
     t_std = o.prior_temperature_std
     gf, gb = gas_pair(spec.gas, spec.combustion.air_fuel_equivalence, o.gas)
-    r = (1 - rf) * gf.r + rf * gb.r
+    r = float(mixture_gas_constant(gf.r, gb.r, rf))
     th = theta[i0:i1 + 1]
     vol = geo.volume(th, g.bore, g.stroke, g.rod, g.compression_ratio)
     cycles = []
