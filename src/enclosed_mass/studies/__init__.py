@@ -1,0 +1,1 @@
+"""Studies and reports: a layer on top of the library (nothing below imports it)."""
