@@ -379,10 +379,7 @@ def simulate_closed_cycle(params: PlantParameters, theta=None, *, resolution: fl
         for k in out:
             out[k][i] = d[k]
     vd = kin.swept_volume(pr.bore, pr.stroke)
-    full = np.linspace(pr.ivc, pr.evo, 4)  # total heat release from the burn law's end value
-    b_end, _ = rhs.burned(pr.evo)
     imep = float(np.trapezoid(out["p"], out["vol"]) / vd) if theta.size > 2 else math.nan
-    del full
     return PlantResult(theta=theta, pressure=out["p"], temperature=ys[:, 0].copy(), volume=out["vol"],
                        mass=out["m_c"], crevice_mass=out["m_cr"], leaked_mass=ys[:, 2].copy(),
                        burned_fraction=out["b"], heat_release_rate=out["dq_release"], wall_heat_rate=out["dq_wall"],
