@@ -90,7 +90,7 @@ class Charge:
 
     def entropy(self, temperature, pressure, b):
         """Mass-specific entropy [J/(kg K)] of the blended mixture at (T [K], p [Pa])."""
-        gas = ct.Solution(self.mechanism)
+        gas = _solution(self.mechanism)
         self.fresh.TP = temperature, pressure
         self.products.TP = temperature, pressure
         y = (1.0 - b) * self.fresh.Y + b * self.products.Y
@@ -101,6 +101,11 @@ class Charge:
         """cp/cv [-] at T [K], b [-]."""
         _, cv, _ = self.properties(temperature, b)
         return 1.0 + self.gas_constant(b) / cv
+
+
+@functools.lru_cache(maxsize=4)
+def _solution(mechanism):
+    return ct.Solution(mechanism)
 
 
 @functools.lru_cache(maxsize=16)
