@@ -86,3 +86,14 @@ def test_metrics_definitions():
     # within 1.96 SE: only the exact one (0.2 > 1.96 * 0.1, 0.05 > 1.96 * 0.01)
     assert r["coverage"] == pytest.approx(1 / 4)
     assert r["exceptions"] == ["ValueError: boom"]
+
+
+def test_meets_target_definition():
+    base = dict(n=40, n_ok=40, rms=0.04, coverage=0.95, confident_wrong=0, bound=0.03)
+    assert mm.meets_target(base)
+    assert not mm.meets_target({**base, "rms": 0.06})
+    assert mm.meets_target({**base, "rms": 0.06, "bound": 0.055})  # within 1.2x a bound above 4 %
+    assert not mm.meets_target({**base, "coverage": 0.99})  # over-wide error bars miss the target too
+    assert not mm.meets_target({**base, "confident_wrong": 1})
+    assert not mm.meets_target({**base, "n_ok": 39})
+    assert not mm.meets_target({**base, "rms": None})

@@ -15,7 +15,9 @@ gets one thing a user's file or data gets a little wrong, at its declared size:
   a 5-point moving average, a causal 2nd-order Butterworth at 5 kHz, data that start at IVC.
 
 "gas matched" means the file's constant r and cv are the plant's IVC-composition R and the mean
-Cantera cv over the compression stroke; "built-in gas" keeps the file's 287 / 820 J/(kg K).
+Cantera cv over the compression stroke; "built-in gas" keeps the file's 287 / 820 J/(kg K);
+"file gas variable" switches the file to the library's NASA-polynomial gas (iso-octane, not the
+plant's propane). Every other condition uses the matched file.
 Each cycle has its own noise and its own IVC-temperature prior, drawn as
 truth + bias + N(0, 15 K) (the prior's stated standard deviation is 15 K).
 
@@ -46,7 +48,7 @@ from ..estimators import cramer_rao_bound, estimate
 from .plants import PlantParameters, make_charge, sensor, simulate_closed_cycle
 
 __all__ = ["MismatchCondition", "BenchMethod", "METHODS", "conditions", "run_estimator", "condition_traces",
-           "run_condition", "run_mismatch_bench", "report_markdown", "SEED"]
+           "run_condition", "run_mismatch_bench", "meets_target", "metrics", "report_markdown", "SEED"]
 
 SEED = 20261215
 ENGINE = "paper-si-1.2"
@@ -74,7 +76,7 @@ class MismatchCondition:
     speed_rpm : float [rpm]; imep : float [Pa], closed-phase IMEP target of the plant
     sigma : float [Pa], white noise per sample
     plant : tuple of (field, value), PlantParameters overrides
-    file_gas : "matched" or "builtin"; gamma_scale : float [-], file gamma / matched gamma
+    file_gas : "matched", "builtin" or "variable" (the library's NASA-polynomial gas); gamma_scale : float [-], file gamma / matched gamma
     phase : float [rad], TDC phase error of the data; offset : float [Pa], pegging error
     prior_bias : float [K], bias of the IVC-temperature prior
     resolution : float [rad]; mean_cycles : int (1: single cycles)
@@ -136,7 +138,8 @@ def conditions(quick: bool = False) -> list[MismatchCondition]:
             MismatchCondition("starts at IVC, 1 deg", "data shape", resolution=1.0 * deg, start_at_ivc=True),
         ]
     out = [MismatchCondition("nominal, gas matched", "nominal"),
-           MismatchCondition("nominal, built-in gas", "nominal", file_gas="builtin")]
+           MismatchCondition("nominal, built-in gas", "nominal", file_gas="builtin"),
+           MismatchCondition("nominal, file gas variable (NASA iso-octane)", "nominal", file_gas="variable")]
     out += [MismatchCondition(f"CR file {-d:+g} (plant {9.8 + d:g})", "compression ratio",
                               plant=(("compression_ratio", 9.8 + d),)) for d in (0.5, -0.5)]
     out += [MismatchCondition(f"TDC phase {p:+g} deg", "phase", phase=p * deg) for p in (0.5, -0.5)]
@@ -238,6 +241,8 @@ def matched_gas(params: PlantParameters) -> tuple[float, float]:
 def file_spec(cond: MismatchCondition, nominal: PlantParameters):
     """The engine file the estimators get for this condition."""
     spec = load_engine(ENGINE)
+    if cond.file_gas == "variable":
+        return spec.replace(gas=dataclasses.replace(spec.gas, model="variable"))
     if cond.file_gas == "builtin":
         r, cv = spec.gas.r, spec.gas.cv
     else:
@@ -347,6 +352,20 @@ def metrics(truth: float, cycles: list) -> dict:
     return out
 
 
+def meets_target(r: dict) -> bool:
+    """Issue 8's per-condition target: RMS <= 5 % (or <= 1.2 x the bound where the bound exceeds
+    4 %), coverage 90-98 %, no confident wrong number, a number on every cycle."""
+    def num(x):
+        return math.nan if x is None else float(x)
+
+    rms, coverage, bound = num(r["rms"]), num(r["coverage"]), num(r["bound"])
+    if not (math.isfinite(rms) and math.isfinite(coverage)) or r["n_ok"] < r["n"]:
+        return False
+    bound = bound if math.isfinite(bound) else 0.0
+    limit = max(0.05, 1.2 * bound) if bound > 0.04 else 0.05
+    return bool(rms <= limit and 0.90 <= coverage <= 0.98 and r["confident_wrong"] == 0)
+
+
 def run_condition(cond: MismatchCondition, n_cycles: int, seed: int, methods=METHODS) -> dict:
     """Every method on the traces of one condition; returns its record (JSON-able)."""
     tr = condition_traces(cond, n_cycles, seed)
@@ -416,23 +435,29 @@ def report_markdown(result: dict) -> str:
              "cycles; coverage = share of ok cycles within 1.96 standard errors; CWN = confident wrong numbers "
              "(ok, |error| > 10 % and > 3 standard errors); CRB = Cramer-Rao bound of the method's information "
              "set (its own model, priors included) on the condition's grid.", "",
-             "| condition | truth mg | IMEP bar | method | bias % | RMS % | CRB % | median SE % | coverage % | CWN | statuses |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| condition | truth mg | IMEP bar | method | bias % | RMS % | CRB % | median SE % | coverage % | CWN | target | statuses |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for rec in result["records"]:
         c = rec["condition"]
         for name, r in rec["methods"].items():
             lines.append(f"| {c['name']} | {rec['truth_mg']:.1f} | {rec['imep_closed_bar']:.2f} | {name} | "
                          f"{_pct(r['bias'])} | {_pct(r['rms'])} | {_pct(r['bound'])} | {_pct(r['median_se'], 2)} | "
-                         f"{_pct(r['coverage'], 0)} | {r['confident_wrong']} | {_status_text(r['status'])} |")
+                         f"{_pct(r['coverage'], 0)} | {r['confident_wrong']} | {'met' if meets_target(r) else 'no'} | "
+                         f"{_status_text(r['status'])} |")
     lines += ["", "## Summary per method", "",
-              "| method | conditions with RMS <= 5 % | coverage 90-98 % | confident wrong numbers | cycles without a number |",
-              "|---|---|---|---|---|"]
+              "| method | target met | RMS <= 5 % | coverage 90-98 % | median RMS % | confident wrong numbers | "
+              "wrong > 10 % without SE | cycles without a number |",
+              "|---|---|---|---|---|---|---|---|"]
     names = list(result["records"][0]["methods"]) if result["records"] else []
     for name in names:
         rs = [rec["methods"][name] for rec in result["records"]]
         rms_ok = sum(1 for r in rs if np.isfinite(r["rms"]) and r["rms"] <= 0.05)
         cov_ok = sum(1 for r in rs if np.isfinite(r["coverage"]) and 0.90 <= r["coverage"] <= 0.98)
-        lines.append(f"| {name} | {rms_ok}/{len(rs)} | {cov_ok}/{len(rs)} | {sum(r['confident_wrong'] for r in rs)} | "
+        met = sum(1 for r in rs if meets_target(r))
+        rms = [r["rms"] for r in rs if np.isfinite(r["rms"])]
+        lines.append(f"| {name} | {met}/{len(rs)} | {rms_ok}/{len(rs)} | {cov_ok}/{len(rs)} | "
+                     f"{_pct(float(np.median(rms))) if rms else '-'} | {sum(r['confident_wrong'] for r in rs)} | "
+                     f"{sum(r['wrong_without_se'] for r in rs)} | "
                      f"{sum(r['n'] - r['n_ok'] for r in rs)}/{sum(r['n'] for r in rs)} |")
     exc = {m for rec in result["records"] for r in rec["methods"].values() for m in r["exceptions"]}
     if exc:
