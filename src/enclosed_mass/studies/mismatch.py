@@ -152,6 +152,7 @@ def conditions(quick: bool = False) -> list[MismatchCondition]:
             MismatchCondition("blow-by 0.2 mm2", "blow-by", plant=(("blowby_area", BLOWBY_AREA),))]
     out += [MismatchCondition("1 deg resolution", "data shape", resolution=1.0 * deg),
             MismatchCondition("mean of 10 cycles (CCV)", "data shape", mean_cycles=10),
+            MismatchCondition("noise 0.016 bar (white, the mean cycle's level)", "noise", sigma=0.05 * bar / math.sqrt(10)),
             MismatchCondition("moving average 5 pt", "data shape", moving_average=5),
             MismatchCondition("Butterworth 5 kHz", "data shape", butterworth_hz=5000.0),
             MismatchCondition("starts at IVC, 1 deg", "data shape", resolution=1.0 * deg, start_at_ivc=True)]
@@ -349,6 +350,8 @@ def metrics(truth: float, cycles: list) -> dict:
     out["confident_wrong"] = int(np.sum(wrong & finite_se))
     out["wrong_without_se"] = int(np.sum(wrong & ~finite_se))
     out["exceptions"] = sorted({msg for c, msg in cycles if c is None})
+    out["errors"] = [float(x) for x in e]  # relative, ok cycles, in cycle order
+    out["standard_errors"] = [float(x) for x in s]
     return out
 
 

@@ -12,7 +12,8 @@ flow, effective area :math:`C_d A`). With :math:`q = p/R(b)`, the total mass
           - m_c\,(u_p - u_f)(T)\,\frac{db}{d\theta},
 
 with :math:`h' = h(T)` into the crevice and :math:`h(T_w)` out of it, :math:`h_{bb} = h(T)` out
-to the crankcase (reverse flow: crankcase gas at its own temperature). The burned fraction is
+to the crankcase (reverse flow: crankcase gas at its own temperature). Approximation: the
+crevice and crankcase gas take the cylinder's composition (R, u, h at their own temperature). The burned fraction is
 :math:`b = x_r + (1 - x_r)\,x_b(\theta)` with residual fraction :math:`x_r` and a burn law of this
 module (double Wiebe or cosine, **not** the project's single Wiebe). The gross heat release is
 :math:`dQ = m_c\,(u_f - u_p)(T_{ref})\,db`, so that
@@ -295,7 +296,8 @@ class _Rhs:
         else:
             dm_bb, h_bb_minus_u = 0.0, 0.0
         dm_total = -dm_bb
-        # d m_cr = (Vcr/Tw) dq, dq = (dm_total - q dV/T + q V dT/T^2 - (q/R)... ) / den ; q = p/R
+        # m_cr = q Vcr / Tw with q = p / R; from m_total = q (V/T + Vcr/Tw):
+        # dq = (dm_total - q dV/T + q V dT/T^2) / den, so dm_cr = c0 + c1 dT
         c0 = (vcr / tw) * (dm_total - q * dvol / temperature) / den
         c1 = (vcr / tw) * q * vol / temperature**2 / den
         rhs0 = -p * dvol - dq_wall - h_bb_minus_u * dm_bb - m_c * du_burn * db
