@@ -11,8 +11,11 @@ gets one thing a user's file or data gets a little wrong, at its declared size:
   gamma level +-2 % (the file's constant cv against the plant's Cantera gas), wall temperature
   +-50 K (plant), IVC-temperature prior +-15 K, pegging offset +-0.1 bar, heat-transfer law
   (Annand instead of Hohenberg in the plant), blow-by;
-* data shapes: 1 deg resolution, mean cycle of 10 cycles with cycle-to-cycle burn variation,
-  a 5-point moving average, a causal 2nd-order Butterworth at 5 kHz, data that start at IVC.
+* data shapes: 1 deg resolution, mean cycle of 10 cycles with cycle-to-cycle burn variation
+  (and, to separate its lower noise, white noise at the mean cycle's level 0.016 bar), a
+  5-point moving average, a causal 2nd-order Butterworth at 5 kHz, data that start at IVC;
+* all mismatches at once, and a small speed x load map (1500 rpm 3 bar, 2000 rpm 9 bar,
+  4500 rpm 6 bar).
 
 "gas matched" means the file's constant r and cv are the plant's IVC-composition R and the mean
 Cantera cv over the compression stroke; "built-in gas" keeps the file's 287 / 820 J/(kg K);
