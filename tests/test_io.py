@@ -140,12 +140,13 @@ def test_pressure_data_rejects_inconsistent_input(kw, match):
         make_data(**kw)
 
 
-@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
-def test_pressure_data_names_cycle_and_angle_of_non_finite_value(bad):
+@pytest.mark.parametrize("bad, word", [(np.nan, "NaN"), (np.inf, "inf"), (-np.inf, "-inf")])
+def test_pressure_data_flags_the_cycle_of_a_non_finite_value(bad, word):
     p = P.copy() * 1e5
     p[1, 5] = bad
-    with pytest.raises(PressureFileError, match=r"cycle 2 at -260 deg"):
-        make_data(pressure=p)
+    d = make_data(pressure=p)
+    assert d.cycle_problems == ("", f"{word} at -260 deg", "")
+    np.testing.assert_array_equal(d.good_cycles, [True, False, True])
 
 
 def test_error_message_and_pickle():
@@ -228,13 +229,12 @@ def test_csv_long_channel_and_comments(tmp_path):
     [
         (lambda ls: ls[:5] + [ls[5].rsplit(",", 1)[0]] + ls[6:], "truncated row", 6),
         (lambda ls: ls[:4] + ["1,-300,abc"] + ls[5:], "'abc' is not a number", 5),
-        (lambda ls: ls[:4] + ["1,-300,nan"] + ls[5:], "not finite", 5),
-        (lambda ls: ls[:4] + ["1,-300,inf"] + ls[5:], "not finite", 5),
-        (lambda ls: ls[:4] + ["1,-300,1e999"] + ls[5:], "not finite", 5),
+        (lambda ls: ls[:4] + ["nan,-300,1"] + ls[5:], "not finite", 5),
+        (lambda ls: ls[:4] + ["1,inf,1"] + ls[5:], "not finite", 5),
         (lambda ls: ls[:4] + ["1.5,-300,1.0"] + ls[5:], "not an integer", 5),
         (lambda ls: ls[:3] + [ls[4], ls[3]] + ls[5:], "does not increase", 5),
         (lambda ls: ls[:3] + [ls[3]] + ls[3:], "does not increase", 5),
-        (lambda ls: ls[:-1], "has 35 rows, expected 36", 2 + 2 * ANG.size),
+        (lambda ls: ls + ["3,360,1.0"], "has 37 rows, expected 36", 2 + 2 * ANG.size),
         (lambda ls: ls + [ls[1]], "appears again", 2 + 3 * ANG.size),
         (lambda ls: ls[:5] + [ls[5] + ",7"] + ls[6:], "has 4 fields, expected 3", 6),
     ],
@@ -244,9 +244,67 @@ def test_csv_long_bad_rows_name_the_row(tmp_path, mutate, match, row):
     f = write(tmp_path, "bad.csv", "\n".join(mutate(lines)) + "\n")
     with pytest.raises(PressureFileError, match=match) as info:
         read_pressure(f)
-    assert info.value.row == row
+    if row is not None:
+        assert info.value.row == row
     assert "bad.csv" in str(info.value)
 
+
+@pytest.mark.parametrize(
+    "mutate, problem",
+    [
+        (lambda ls: ls[:4] + ["1,-300,nan"] + ls[5:], "NaN at -300 deg"),
+        (lambda ls: ls[:4] + ["1,-300,inf"] + ls[5:], "inf at -300 deg"),
+        (lambda ls: ls[:4] + ["1,-300,1e999"] + ls[5:], "inf at -300 deg"),
+        (lambda ls: ls[:4] + ["1,-300,-inf"] + ls[5:], "-inf at -300 deg"),
+        (lambda ls: ls[:4] + ["1,-300,500"] + ls[5:], "spike: 500 bar at -300 deg"),
+        (lambda ls: ls[:4] + ["1,-300,1e6"] + ls[5:], "spike: 1e+06 bar at -300 deg"),
+        (lambda ls: ls[:4] + ["1,-300,1e300"] + ls[5:], "spike: 1e+300 bar at -300 deg"),
+    ],
+)
+def test_csv_long_one_bad_sample_costs_only_its_cycle(tmp_path, mutate, problem):
+    lines = csv_long_text().splitlines()
+    f = write(tmp_path, "bad.csv", "\n".join(mutate(lines)) + "\n")
+    d = read_pressure(f)
+    assert d.cycle_problems == (problem, "", "")
+    np.testing.assert_allclose(d.pressure[1:] / 1e5, P[1:], rtol=1e-9)
+
+
+@pytest.mark.parametrize("fmt", ["csv-long", "csv-long-nocycle", "wide-text", "indicating-csv"])
+def test_every_text_reader_flags_nan_spike_dropout_and_keeps_the_rest(tmp_path, fmt):
+    p = motored_bar(ANG, n_cycles=6, seed=3)
+    p[0, 4] = np.nan  # -280 deg
+    p[2, 18] = 1e6  # a 1e6 bar spike at TDC (0 deg)
+    p[3] = 1.0 + 0.001 * np.arange(ANG.size) / ANG.size  # dropout: peak about 1 bar
+    p[4, 9] = p[4, 9] + 0.6 * p[:, 18].max()  # a one-sample spike of 37 bar at -180 deg
+    text = {
+        "csv-long": lambda: csv_long_text(p=p),
+        "csv-long-nocycle": lambda: csv_long_text(p=p, cycles=False, layout="continuous"),
+        "wide-text": lambda: wide_text(p=p).replace("nan", "NaN"),
+        "indicating-csv": lambda: indicating_text(p=p),
+    }[fmt]()
+    d = read_pressure(write(tmp_path, "f.txt", text), format=FORMAT_OF.get(fmt, fmt))
+    probs = d.cycle_problems
+    assert probs[0] == "NaN at -280 deg"
+    assert probs[1] == "" and probs[5] == ""
+    assert probs[2] == "spike: 1e+06 bar at 0 deg"
+    assert probs[3].startswith("dropout: peak 1 bar, median cycle ")
+    assert probs[4].startswith("spike: ") and "at -180 deg" in probs[4]
+    np.testing.assert_allclose(d.pressure[[1, 5]] / 1e5, p[[1, 5]], rtol=1e-5)
+
+
+def test_short_cycle_is_padded_and_flagged(tmp_path):
+    lines = csv_long_text().splitlines()
+    f = write(tmp_path, "short.csv", "\n".join(lines[:-1]) + "\n")  # cycle 3 loses -> 340 deg
+    d = read_pressure(f)
+    assert d.pressure.shape == (3, ANG.size)
+    assert d.cycle_problems == ("", "", f"short cycle: {ANG.size - 1} of {ANG.size} samples")
+    assert np.isnan(d.pressure[2, -1]) and np.all(np.isfinite(d.pressure[2, :-1]))
+    # a short cycle whose first samples are missing lands on the same grid
+    g = write(tmp_path, "late.csv", "\n".join([lines[0]] + lines[3:]) + "\n")
+    e = read_pressure(g)
+    assert e.cycle_problems[0] == f"short cycle: {ANG.size - 2} of {ANG.size} samples"
+    assert np.all(np.isnan(e.pressure[0, :2]))
+    np.testing.assert_allclose(e.pressure[0, 2:] / 1e5, P[0, 2:], rtol=1e-9)
 
 @pytest.mark.parametrize(
     "text, match",
@@ -270,9 +328,9 @@ def test_csv_long_bad_files(tmp_path, text, match):
 def test_csv_long_truncated_last_cycle_without_cycle_column(tmp_path):
     lines = csv_long_text(cycles=False, layout="continuous").splitlines()[:-5]
     f = write(tmp_path, "p.csv", "\n".join(lines) + "\n")
-    with pytest.raises(PressureFileError, match="truncated") as info:
-        read_pressure(f)
-    assert info.value.row == 2 + 2 * ANG.size
+    d = read_pressure(f)
+    assert d.cycle_problems == ("", "", f"short cycle: {ANG.size - 5} of {ANG.size} samples")
+    assert np.all(np.isnan(d.pressure[2, -5:]))
 
 
 def test_paper_convention_and_mismatch(tmp_path):
@@ -366,8 +424,7 @@ def test_wide_text_single_cycle_auto_keeps_first_row(tmp_path):
         ("0 1 2\n1 3\n", "truncated row", 2),
         ("0 1 2\n1 3 4 5\n", "has 4 fields", 2),
         ("0 1 2\n0 3 4\n", "does not increase", 2),
-        ("0 1 2\n1 nan 4\n", "not finite", 2),
-        ("0 50 2\n1 3 1e400\n", "not finite", 2),
+        ("nan 50 2\n1 3 4\n", "not finite", 1),
         ("0 50 50\n", "at least 2", None),
     ],
 )
@@ -632,7 +689,9 @@ def test_fuzz_mutated_cells(tmp_path, kind, line, field, cell):
     result = outcome(f, format=FORMAT_OF.get(kind, kind))
     assert isinstance(result, (PressureData, PressureFileError))
     if isinstance(result, PressureData):
-        assert np.all(np.isfinite(result.pressure))
+        # a non-finite sample costs its cycle, with a message, never the file
+        for row, problem in zip(result.pressure, result.cycle_problems):
+            assert np.all(np.isfinite(row)) or problem
         assert np.all(np.diff(result.theta) > 0)
 
 

@@ -206,13 +206,18 @@ def test_implausible_pressure_names_channel(tmp_path):
         read_pressure(f, pressure_unit="Pa")
 
 
-def test_non_finite_sample_names_channel_and_sample(tmp_path):
+def test_non_finite_sample_costs_only_its_cycle(tmp_path):
     a = np.arange(-360.0, 360.0, 1.0)
-    p = cycle_bar(a)
-    p[17] = np.nan
-    f = write_mdf(tmp_path / "nan.mf4", [(a, "angle", 2, [("pressure", p, "bar")])])
-    with pytest.raises(PressureFileError, match=r"channel 'pressure': sample 17 .*-343.*nan"):
-        read_pressure(f)
+    p = np.concatenate([cycle_bar(a)] * 3)
+    p[a.size + 17] = np.nan  # cycle 2, -343 deg
+    a3 = np.concatenate([a, a + 720, a + 1440])
+    f = write_mdf(tmp_path / "nan.mf4", [(a3, "angle", 2, [("pressure", p, "bar")])])
+    d = read_pressure(f)
+    assert d.cycle_problems == ("", "NaN at -343 deg", "")
+    # resampled: the NaN spoils only the targets next to it, in its own cycle
+    e = read_pressure(f, resolution_deg=0.5)
+    assert e.cycle_problems[0] == e.cycle_problems[2] == ""
+    assert e.cycle_problems[1].startswith("NaN at -343")
 
 
 def test_same_name_in_two_groups_needs_group(tmp_path):

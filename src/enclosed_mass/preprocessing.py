@@ -98,7 +98,7 @@ def _window_mask(theta, window, minimum, what) -> np.ndarray:
     return mask
 
 
-def split_cycles(theta, pressure, cycle_length=_CYCLE):
+def split_cycles(theta, pressure, cycle_length=_CYCLE, pad_short=False):
     """Split a continuous multi-cycle record into cycles on one common grid.
 
     Two layouts are recognised, and may be mixed:
@@ -109,7 +109,11 @@ def split_cycles(theta, pressure, cycle_length=_CYCLE):
       (e.g. -360..360 deg inclusive) is one cycle.
 
     Every cycle must then have the same angles as the first, after removing whole
-    multiples of ``cycle_length``: a truncated last cycle is an error, not dropped.
+    multiples of ``cycle_length``: a truncated last cycle is an error, not dropped,
+    unless ``pad_short`` is true: then the common grid is that of the most frequent
+    cycle length (the longest among equally frequent ones), a shorter cycle whose
+    angles all lie on it is padded with NaN, and the samples each cycle really has are
+    returned too.
 
     Parameters
     ----------
@@ -119,20 +123,26 @@ def split_cycles(theta, pressure, cycle_length=_CYCLE):
         Pressure of each sample (any unit is carried through unchanged).
     cycle_length : float [rad]
         Cycle length, 4*pi for a four-stroke engine.
+    pad_short : bool
+        Pad short cycles with NaN instead of raising (see above).
 
     Returns
     -------
     theta_cycle : ndarray [rad], shape (n_samples,)
         Angles of the first cycle.
     pressure_cycles : ndarray [Pa], shape (n_cycles, n_samples)
+    samples_present : ndarray of int, shape (n_cycles,)
+        Only with ``pad_short``: samples of each cycle that are not padding.
 
     Raises
     ------
     CycleSplitError
-        Repeated angle, a cycle whose length or angles differ from the first cycle;
+        Repeated angle, a cycle whose length or angles differ from the first cycle
+        (with ``pad_short``: a longer cycle, or one with angles off the grid);
         ``index`` is the 0-based sample where it was found.
     ValueError
-        Bad shapes, non-finite values or non-positive ``cycle_length``.
+        Bad shapes, non-finite angles or non-positive ``cycle_length``. Non-finite
+        pressure is carried through (and is an error only without ``pad_short``).
     """
     theta = np.asarray(theta, dtype=float)
     pressure = np.asarray(pressure, dtype=float)
@@ -144,7 +154,8 @@ def split_cycles(theta, pressure, cycle_length=_CYCLE):
     cycle_length = float(cycle_length)
     if not (np.isfinite(cycle_length) and cycle_length > 0):
         raise ValueError(f"cycle_length must be positive and finite, got {cycle_length}")
-    for name, a in (("theta", theta), ("pressure", pressure)):
+    checked = (("theta", theta),) if pad_short else (("theta", theta), ("pressure", pressure))
+    for name, a in checked:
         if not np.all(np.isfinite(a)):
             i = int(np.argmax(~np.isfinite(a)))
             raise CycleSplitError(i, f"{name} is {a[i]}; expected finite values")
@@ -176,25 +187,57 @@ def split_cycles(theta, pressure, cycle_length=_CYCLE):
             stops.append(s + b)
             turns.append(int(k[a]))
 
-    ref = theta[starts[0] : stops[0]]
+    lengths = np.asarray(stops) - np.asarray(starts)
+    r = 0
+    if pad_short:
+        vals, counts = np.unique(lengths, return_counts=True)
+        n_ref = int(vals[counts == counts.max()].max())
+        r = int(np.argmax(lengths == n_ref))
+    ref = theta[starts[r] : stops[r]] - turns[r] * cycle_length
     n = ref.size
+    present = lengths.copy()
+    short = []
     for c, (a, b, k) in enumerate(zip(starts, stops, turns)):
+        shift = (k - turns[r]) * cycle_length
         if b - a != n:
+            if pad_short and b - a < n:
+                seg = theta[a:b] - shift
+                idx = np.clip(np.searchsorted(ref, seg - _GRID_ATOL), 0, n - 1)
+                off = np.abs(ref[idx] - seg) > _GRID_ATOL
+                if not off.any():
+                    short.append((c, idx))
+                    continue
+                j = int(np.argmax(off))
+                raise CycleSplitError(
+                    a + j,
+                    f"cycle {c + 1} angle {_deg(theta[a + j])} is not on the grid of the "
+                    f"other cycles ({_deg(ref[0])}..{_deg(ref[-1])} in {n} samples)",
+                )
             raise CycleSplitError(
                 a,
                 f"cycle {c + 1} (starting at {_deg(theta[a])}) has {b - a} samples, expected "
-                f"{n} like cycle 1 ({_deg(ref[0])}..{_deg(ref[-1])}); "
+                f"{n} like cycle {r + 1} ({_deg(ref[0])}..{_deg(ref[-1])}); "
                 "truncated or irregular record?",
             )
-        off = np.abs(theta[a:b] - k * cycle_length - ref) > _GRID_ATOL
+        off = np.abs(theta[a:b] - shift - ref) > _GRID_ATOL
         if off.any():
             j = int(np.argmax(off))
             raise CycleSplitError(
                 a + j,
-                f"cycle {c + 1} angle {_deg(theta[a + j])} does not match cycle 1's "
-                f"{_deg(ref[j] + k * cycle_length)}; expected the same angle grid in every cycle",
+                f"cycle {c + 1} angle {_deg(theta[a + j])} does not match cycle {r + 1}'s "
+                f"{_deg(ref[j] + shift)}; expected the same angle grid in every cycle",
             )
-    p = np.stack([pressure[a:b] for a, b in zip(starts, stops)])
+    if not short and pressure.size == n * len(starts):
+        p = pressure.reshape(len(starts), n).copy()  # contiguous cycles: one copy, no stack
+    else:
+        p = np.full((len(starts), n), np.nan)
+        for c, (a, b) in enumerate(zip(starts, stops)):
+            if b - a == n:
+                p[c] = pressure[a:b]
+        for c, idx in short:
+            p[c, idx] = pressure[starts[c] : stops[c]]
+    if pad_short:
+        return ref.copy(), p, present
     return ref.copy(), p
 
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from enclosed_mass.angles import CONVENTIONS, CYCLE_DEG, check_convention, to_internal
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
+from enclosed_mass.io.quality import find_cycle_problems
 from enclosed_mass.preprocessing import CycleSplitError, split_cycles
 
 PRESSURE_UNITS = {"Pa": 1.0, "kPa": 1e3, "bar": 1e5, "MPa": 1e6}
@@ -86,6 +87,42 @@ def read_text(path) -> tuple[str, str]:
     return source, text
 
 
+def read_numeric_bytes(path) -> tuple[str, bytes]:
+    """File name and raw bytes of a text file (NUL bytes are an error)."""
+    source, data = read_bytes(path)
+    nul = data.find(b"\x00")
+    if nul >= 0:
+        raise PressureFileError(
+            source, f"binary content (NUL byte at offset {nul}); expected a text file"
+        )
+    return source, data
+
+
+def first_line(data, start=0, line=1, comment=b"#"):
+    """(text, line number, offset after it) of the first non-blank, non-comment line.
+
+    ``text`` is None when there is none. Decoded as UTF-8 (BOM dropped), else Latin-1.
+    """
+    n = len(data)
+    i = start
+    while i < n:
+        j = data.find(b"\n", i)
+        j = n if j < 0 else j
+        raw = bytes(data[i:j])
+        if i == 0 and raw.startswith(b"\xef\xbb\xbf"):
+            raw = raw[3:]
+        s = raw.strip()
+        if s and not (comment and s.startswith(comment)):
+            try:
+                text = raw.decode("utf-8")
+            except UnicodeDecodeError:
+                text = raw.decode("latin-1")
+            return text.rstrip("\r"), line, j + 1
+        i = j + 1
+        line += 1
+    return None, line, n
+
+
 def data_lines(text, comment="#") -> tuple[list[int], list[str]]:
     """Non-blank, non-comment lines with their 1-based line numbers."""
     rows, lines = [], []
@@ -133,8 +170,14 @@ def split_fields(source, lines, rows, delimiter, ncols=None, min_cols=2, what=""
     return np.array(tokens, dtype=str).reshape(len(tokens), ncols)
 
 
-def to_float(source, cells, rows, columns, names, expected="a finite number") -> np.ndarray:
-    """Convert a 2D str array to float, naming the first bad or non-finite cell."""
+def to_float(
+    source, cells, rows, columns, names, expected="a finite number", nonfinite_ok=()
+) -> np.ndarray:
+    """Convert a 2D str array to float, naming the first bad or non-finite cell.
+
+    Columns (0-based positions in ``cells``) listed in ``nonfinite_ok`` may hold NaN or
+    inf (pressure: a problem of its cycle, not of the file).
+    """
     try:
         values = cells.astype(float)
     except ValueError:
@@ -163,16 +206,27 @@ def to_float(source, cells, rows, columns, names, expected="a finite number") ->
             row=rows[i],
             column=f"{columns[j]} ({names[j]})",
         )
-    bad = ~np.isfinite(values)
+    check_finite(source, values, rows, columns, names, expected, nonfinite_ok, cells)
+    return values
+
+
+def check_finite(source, values, rows, columns, names, expected, nonfinite_ok=(), cells=None):
+    """The first non-finite value outside the ``nonfinite_ok`` columns is an error."""
+    strict = [j for j in range(values.shape[1]) if j not in nonfinite_ok]
+    if not strict:
+        return
+    sub = values[:, strict]
+    bad = ~np.isfinite(sub)
     if bad.any():
-        i, j = (int(k) for k in np.argwhere(bad)[0])
+        i, k = (int(x) for x in np.argwhere(bad)[0])
+        j = strict[k]
+        text = cells[i, j].strip() if cells is not None else repr(float(values[i, j]))
         raise PressureFileError(
             source,
-            f"value {cells[i, j].strip()!r} is not finite; expected {expected}",
+            f"value {text!r} is not finite; expected {expected}",
             row=rows[i],
             column=f"{columns[j]} ({names[j]})",
         )
-    return values
 
 
 def check_increasing(source, angle, rows, column) -> None:
@@ -197,21 +251,32 @@ def check_angles(source, angle, convention, column) -> None:
 
 
 def split_continuous(source, angle, pressure, rows, column):
-    """Cycles of a long record without cycle numbers (angles restart or run on)."""
+    """Cycles of a long record without cycle numbers (angles restart or run on).
+
+    Returns (grid [deg], pressure (n_cycles, n_samples), samples present per cycle):
+    a short cycle (e.g. the truncated last one) is NaN-padded, not an error.
+    """
     if angle.size < 2:
         raise PressureFileError(
             source, f"has {angle.size} data row(s); expected at least 2 crank angles", column=column
         )
     try:
-        grid, p = split_cycles(np.deg2rad(angle), pressure, cycle_length=np.deg2rad(CYCLE_DEG))
+        grid, p, present = split_cycles(
+            np.deg2rad(angle), pressure, cycle_length=np.deg2rad(CYCLE_DEG), pad_short=True
+        )
     except CycleSplitError as exc:
         msg = str(exc).split(": ", 1)[-1]
         raise PressureFileError(source, msg, row=rows[exc.index], column=column) from None
-    return np.rad2deg(grid), p
+    return np.rad2deg(grid), p, present
 
 
 def group_by_cycle(source, cycle, angle, pressure, rows, cycle_column, angle_column):
-    """Rows grouped by a cycle-number column into (angle grid, pressure 2D, ids)."""
+    """Rows grouped by a cycle-number column into (angle grid, pressure 2D, ids, present).
+
+    The common grid is that of the most frequent cycle length (the longest of equally
+    frequent ones); a shorter cycle whose angles lie on it is NaN-padded (``present``
+    counts its real samples); a longer one, or angles off the grid, is an error.
+    """
     bad = (cycle != np.round(cycle)) | (np.abs(cycle) > 2**53)
     if bad.any():
         i = int(np.argmax(bad))
@@ -222,7 +287,8 @@ def group_by_cycle(source, cycle, angle, pressure, rows, cycle_column, angle_col
             column=cycle_column,
         )
     cycle = cycle.astype(np.int64)
-    starts = np.flatnonzero(np.r_[True, cycle[1:] != cycle[:-1]])
+    same = cycle[1:] == cycle[:-1]
+    starts = np.flatnonzero(np.r_[True, ~same])
     ids = cycle[starts]
     uniq, first = np.unique(ids, return_index=True)
     if uniq.size != ids.size:
@@ -236,79 +302,135 @@ def group_by_cycle(source, cycle, angle, pressure, rows, cycle_column, angle_col
             row=rows[starts[k]],
             column=cycle_column,
         )
+    down = same & (np.diff(angle) <= 0)
+    if down.any():
+        i = int(np.argmax(down)) + 1
+        check_increasing(source, angle[i - 1 : i + 1], rows[i - 1 : i + 1], angle_column)
     stops = np.r_[starts[1:], cycle.size]
-    n = int(stops[0] - starts[0])
-    for a, b, c in zip(starts, stops, ids):
-        check_increasing(source, angle[a:b], rows[a:b], angle_column)
-        if b - a != n:
-            raise PressureFileError(
-                source,
-                f"cycle {c} has {b - a} rows, expected {n} like cycle {ids[0]} (truncated cycle?)",
-                row=rows[a],
-                column=cycle_column,
-            )
-    a2 = angle.reshape(ids.size, n)
-    # cycles may count on (cycle 2 at 360..1080): remove whole cycles first
-    turns = np.round((a2[:, :1] - a2[:1, :1]) / CYCLE_DEG) * CYCLE_DEG
-    a2 = a2 - turns
-    off = np.abs(a2 - a2[0]) > 1e-6 * max(1.0, float(np.abs(a2[0]).max()))
-    if off.any():
-        c, j = (int(k) for k in np.argwhere(off)[0])
+    lengths = stops - starts
+    vals, counts = np.unique(lengths, return_counts=True)
+    n = int(vals[counts == counts.max()].max())
+    r = int(np.argmax(lengths == n))
+    longer = np.flatnonzero(lengths > n)
+    if longer.size:
+        k = int(longer[0])
         raise PressureFileError(
             source,
-            f"cycle {ids[c]} has crank angle {a2[c, j] + turns[c, 0]:.10g} deg where cycle "
-            f"{ids[0]} has {a2[0, j]:.10g} deg; expected the same angles in every cycle "
+            f"cycle {ids[k]} has {lengths[k]} rows, expected {n} like cycle {ids[r]} "
+            "(the most frequent length)",
+            row=rows[starts[k]],
+            column=cycle_column,
+        )
+    ref = angle[starts[r] : stops[r]]
+    full = lengths == n
+    tol = 1e-6 * max(1.0, float(np.abs(ref).max()))
+    fs = starts[full]
+    a2 = angle[fs[:, None] + np.arange(n)[None, :]] if not full.all() else angle.reshape(-1, n)
+    # cycles may count on (cycle 2 at 360..1080): remove whole cycles first
+    turns = np.round((a2[:, :1] - ref[0]) / CYCLE_DEG) * CYCLE_DEG
+    off = np.abs(a2 - turns - ref) > tol
+    if off.any():
+        c, j = (int(k) for k in np.argwhere(off)[0])
+        kc = int(np.flatnonzero(full)[c])
+        raise PressureFileError(
+            source,
+            f"cycle {ids[kc]} has crank angle {a2[c, j]:.10g} deg where cycle "
+            f"{ids[r]} has {ref[j]:.10g} deg; expected the same angles in every cycle "
             f"(up to whole {CYCLE_DEG:g} deg cycles)",
-            row=rows[starts[c] + j],
+            row=rows[fs[c] + j],
             column=angle_column,
         )
-    return a2[0].copy(), pressure.reshape(ids.size, n), ids
+    del a2, off
+    if full.all():
+        return ref.copy(), pressure.reshape(ids.size, n), ids, lengths
+    p = np.full((ids.size, n), np.nan)
+    p[full] = pressure[fs[:, None] + np.arange(n)[None, :]]
+    for k in np.flatnonzero(~full):
+        a, b = starts[k], stops[k]
+        seg = angle[a:b]
+        seg = seg - np.round((seg[0] - ref[0]) / CYCLE_DEG) * CYCLE_DEG
+        idx = np.clip(np.searchsorted(ref, seg - tol), 0, n - 1)
+        miss = np.abs(ref[idx] - seg) > tol
+        if miss.any():
+            j = int(np.argmax(miss))
+            raise PressureFileError(
+                source,
+                f"cycle {ids[k]} (short: {b - a} of {n} rows) has crank angle "
+                f"{angle[a + j]:.10g} deg, which is not on the grid of cycle {ids[r]}; "
+                "expected the same angles in every cycle",
+                row=rows[a + j],
+                column=angle_column,
+            )
+        p[k, idx] = pressure[a:b]
+    return ref.copy(), p, ids, lengths
 
 
 def check_plausible(source, raw, unit, ids, column=None) -> None:
-    """Every cycle's peak must be 2..300 bar; otherwise suggest the unit that fits."""
-    with np.errstate(over="ignore"):  # huge values become inf and fail the range test
+    """The median cycle peak must be 2..300 bar; otherwise suggest the unit that fits.
+
+    A single cycle outside the range is not the file's problem but the cycle's (a spike
+    or a dropout, see :mod:`enclosed_mass.io.quality`).
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
         _check_plausible(source, raw, unit, ids, column)
 
 
 def _check_plausible(source, raw, unit, ids, column):
     lo, hi = PLAUSIBLE_PEAK_BAR
-    peak_raw = raw.max(axis=1)
-    peak_bar = peak_raw * PRESSURE_UNITS[unit] / 1e5
-    bad = (peak_bar < lo) | (peak_bar > hi)
-    if not bad.any():
+    finite = np.isfinite(raw)
+    has = finite.any(axis=1)
+    if not has.any():
+        raise PressureFileError(
+            source, "no cycle has a single finite pressure value", column=column
+        )
+    peak_raw = np.where(finite, raw, -np.inf).max(axis=1)[has]
+    med_raw = float(np.median(peak_raw))
+    med_bar = med_raw * PRESSURE_UNITS[unit] / 1e5
+    if lo <= med_bar <= hi:
         return
-    c = int(np.argmax(bad))
     fits = []
     for u, f in PRESSURE_UNITS.items():
-        b = peak_raw * f / 1e5
-        if u != unit and np.all((b >= lo) & (b <= hi)):
-            fits.append((u, float(b.min()), float(b.max())))
+        b = med_raw * f / 1e5
+        if u != unit and lo <= b <= hi:
+            fits.append((u, b))
     if fits:
         hint = "; ".join(
-            f"read as {u} the peaks would be {bmin:.4g}..{bmax:.4g} bar (pressure_unit='{u}')"
-            for u, bmin, bmax in fits
+            f"read as {u} the median peak would be {b:.4g} bar (pressure_unit='{u}')"
+            for u, b in fits
         )
         advice = f"the pressure unit is probably wrong: {hint}"
     else:
         advice = (
-            f"no unit of {', '.join(PRESSURE_UNITS)} makes every cycle plausible; "
-            "check the column, the sensor scaling and for broken cycles"
+            f"no unit of {', '.join(PRESSURE_UNITS)} makes it plausible; "
+            "check the column and the sensor scaling"
         )
     raise PressureFileError(
         source,
-        f"peak pressure of cycle {ids[c]} is {peak_bar[c]:.4g} bar with the values read as "
-        f"{unit}; expected {lo:g}..{hi:g} bar; {advice}",
+        f"median peak pressure of the {int(has.sum())} cycles is {med_bar:.4g} bar with the "
+        f"values read as {unit}; expected {lo:g}..{hi:g} bar; {advice}",
         column=column,
     )
 
 
 def finish(
-    source, angle, raw, unit, ids, convention, angle_column, pressure_column=None, rows=None
+    source,
+    angle,
+    raw,
+    unit,
+    ids,
+    convention,
+    angle_column,
+    pressure_column=None,
+    rows=None,
+    present=None,
+    check_unit=True,
 ):
     """Validate a parsed table and build :class:`PressureData` in SI units.
 
-    ``angle`` [deg] (file convention, 1D grid), ``raw`` (n_cycles, n_samples) in ``unit``.
+    ``angle`` [deg] (file convention, 1D grid), ``raw`` (n_cycles, n_samples) in ``unit``
+    (converted in place when it is a float array the reader owns), ``present`` the real
+    samples per cycle (short cycles are NaN-padded). Per-cycle problems are found by
+    :func:`enclosed_mass.io.quality.find_cycle_problems`.
     """
     if angle.size < 2:
         raise PressureFileError(
@@ -326,14 +448,26 @@ def finish(
             f"expected at most {CYCLE_DEG:g} deg",
             column=angle_column,
         )
-    check_plausible(source, raw, unit, ids, pressure_column)
-    # a huge value overflows to inf here, which PressureData reports (cycle and angle)
-    with np.errstate(over="ignore"):
-        pressure = raw * PRESSURE_UNITS[unit]
+    if check_unit:
+        check_plausible(source, raw, unit, ids, pressure_column)
+    # a huge value overflows to inf here: a problem of its cycle (a spike)
+    with np.errstate(over="ignore", invalid="ignore"):
+        if isinstance(raw, np.ndarray) and raw.dtype == np.float64 and raw.flags.writeable:
+            pressure = raw
+            pressure *= PRESSURE_UNITS[unit]
+        else:
+            pressure = np.asarray(raw, dtype=float) * PRESSURE_UNITS[unit]
+    pressure = np.ascontiguousarray(pressure)
+    if pressure.base is not None:
+        pressure = pressure.copy()
+    pressure.setflags(write=False)
+    problems = find_cycle_problems(angle, pressure, present)
     return PressureData(
         theta=to_internal(angle, convention),
         pressure=pressure,
         cycle_ids=np.asarray(ids, dtype=np.int64),
         source=source,
         convention=convention,
+        cycle_problems=problems,
+        source_unit=unit,
     )

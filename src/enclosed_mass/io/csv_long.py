@@ -24,6 +24,7 @@ import numpy as np
 
 from enclosed_mass.angles import from_internal
 from enclosed_mass.io import _common as c
+from enclosed_mass.io import _parse
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 
 __all__ = ["read_csv_long", "write_long_csv", "ANGLE_COLUMN", "PRESSURE_COLUMNS"]
@@ -71,15 +72,21 @@ def read_csv_long(path, *, convention="tdc0", pressure_unit=None, channel=None) 
         non-increasing angles within a cycle, cycles of unequal length or angles,
         implausible peak pressure (wrong unit).
     """
-    source, text = c.read_text(path)
+    source, data = c.read_numeric_bytes(path)
     c.check_convention_arg(source, convention)
-    rows, lines = c.data_lines(text, comment="#")
-    if not lines:
+    header, header_row, body = c.first_line(data)
+    if header is None:
         raise PressureFileError(source, "no header row; expected 'crank_angle_deg,pressure_bar'")
-    names = [h.strip().strip("\"'").strip().lower() for h in lines[0].split(",")]
+    return _read_body(source, data, header, header_row, body, convention, pressure_unit, channel)
+
+
+def _header(source, header, header_row, pressure_unit, channel):
+    """Column positions (angle, pressure, cycle or None), names and unit of a header."""
+    names = [h.strip().strip("\"'").strip().lower() for h in header.split(",")]
     while len(names) > 1 and not names[-1]:
         names.pop()  # trailing comma
     expected = f"a header with '{ANGLE_COLUMN}' and one of {', '.join(PRESSURE_COLUMNS)}"
+    rows = [header_row]
     if len(names) < 2:
         raise PressureFileError(
             source, f"header has fewer than two columns; expected {expected}", row=rows[0]
@@ -116,24 +123,52 @@ def read_csv_long(path, *, convention="tdc0", pressure_unit=None, channel=None) 
         jp = found[0]
     unit = c.resolve_unit(source, PRESSURE_COLUMNS.get(names[jp]), pressure_unit, _col(jp, names))
     jc = names.index(_CYCLE_COLUMN) if _CYCLE_COLUMN in names else None
+    return names, ja, jp, jc, unit
 
-    if len(lines) < 2:
-        raise PressureFileError(source, "no data rows after the header")
-    drows = rows[1:]
-    cells = c.split_fields(source, lines[1:], drows, ",", ncols=len(names))
+
+def _parse_rows(source, data, body, body_line, names, ja, jp, jc):
+    """Angle, pressure, cycle (or None) and file lines of the data rows in ``data[body:]``."""
     use = [ja, jp] + ([jc] if jc is not None else [])
-    values = c.to_float(source, cells[:, use], drows, [j + 1 for j in use], [names[j] for j in use])
-    angle, raw = values[:, 0], values[:, 1]
+    values, lines = _parse.parse_numeric(
+        source,
+        memoryview(data)[body:],
+        delimiter=",",
+        ncols=len(names),
+        keep=use,
+        first_line=body_line,
+        names=names,
+        expected="a finite number",
+    )
+    c.check_finite(
+        source, values, lines, [j + 1 for j in use], [names[j] for j in use],
+        "a finite number", nonfinite_ok=(1,),
+    )
+    cycle = values[:, 2] if jc is not None else None
+    return values[:, 0], values[:, 1], cycle, lines
+
+
+def _read_body(source, data, header, header_row, body, convention, pressure_unit, channel):
+    names, ja, jp, jc, unit = _header(source, header, header_row, pressure_unit, channel)
+    angle, raw, cycle, drows = _parse_rows(source, data, body, header_row + 1, names, ja, jp, jc)
+    del data
+    if angle.size == 0:
+        raise PressureFileError(source, "no data rows after the header")
+    return _assemble(source, angle, raw, cycle, drows, names, ja, jp, jc, unit, convention)
+
+
+def _assemble(source, angle, raw, cycle, drows, names, ja, jp, jc, unit, convention,
+              check_unit=True):
     acol = _col(ja, names)
     c.check_angles(source, angle, convention, acol)
     if jc is not None:
-        grid, p, ids = c.group_by_cycle(
-            source, values[:, 2], angle, raw, drows, _col(jc, names), acol
+        grid, p, ids, present = c.group_by_cycle(
+            source, cycle, angle, raw, drows, _col(jc, names), acol
         )
     else:
-        grid, p = c.split_continuous(source, angle, raw, drows, acol)
+        grid, p, present = c.split_continuous(source, angle, raw, drows, acol)
         ids = np.arange(1, p.shape[0] + 1)
-    return c.finish(source, grid, p, unit, ids, convention, acol, _col(jp, names))
+    return c.finish(source, grid, p, unit, ids, convention, acol, _col(jp, names),
+                    present=present, check_unit=check_unit)
 
 
 def write_long_csv(path, data: PressureData, convention="tdc0") -> Path:

@@ -220,13 +220,16 @@ def read_indicating_csv(
         raise PressureFileError(source, "no data rows after the header and units rows")
     dlines = [ln.replace(",", ".") for ln in lines[2:]]
     cells = c.split_fields(source, dlines, drows, delim, ncols=len(names))
-    values = c.to_float(source, cells[:, [ja, jp]], drows, [ja + 1, jp + 1], [names[ja], names[jp]])
+    values = c.to_float(
+        source, cells[:, [ja, jp]], drows, [ja + 1, jp + 1], [names[ja], names[jp]],
+        nonfinite_ok=(1,),
+    )
     angle = values[:, 0] * angle_factor
     raw = values[:, 1]
     acol = col(ja)
     c.check_angles(source, angle, convention, acol)
     if jc is None:
-        grid, p = c.split_continuous(source, angle, raw, drows, acol)
+        grid, p, present = c.split_continuous(source, angle, raw, drows, acol)
         ids = np.arange(1, p.shape[0] + 1)
     else:
         cyc_cells = np.char.strip(cells[:, jc])
@@ -251,5 +254,7 @@ def read_indicating_csv(
         last = np.maximum.accumulate(np.where(given, np.arange(given.size), 0))
         filled = np.empty(given.size)
         filled[idx] = nums
-        grid, p, ids = c.group_by_cycle(source, filled[last], angle, raw, drows, col(jc), acol)
-    return c.finish(source, grid, p, unit, ids, convention, acol, col(jp))
+        grid, p, ids, present = c.group_by_cycle(
+            source, filled[last], angle, raw, drows, col(jc), acol
+        )
+    return c.finish(source, grid, p, unit, ids, convention, acol, col(jp), present=present)

@@ -135,7 +135,7 @@ def read_matlab(
 
     a = np.asarray(numeric[ka], dtype=float)
     p = np.asarray(numeric[kp], dtype=float)
-    for k, v in ((ka, a), (kp, p)):
+    for k, v in ((ka, a),):  # non-finite pressure is a problem of its cycle only
         bad = ~np.isfinite(v)
         if bad.any():
             idx = tuple(int(i) + 1 for i in np.argwhere(bad)[0])
@@ -179,7 +179,7 @@ def read_matlab(
         c.check_angles(source, a, convention, acol)
         rows = list(range(1, n + 1))
         try:
-            grid, cycles = c.split_continuous(source, a, p, rows, acol)
+            grid, cycles, present = c.split_continuous(source, a, p, rows, acol)
         except PressureFileError as exc:
             # rows are element numbers here
             raise PressureFileError(
@@ -197,6 +197,7 @@ def read_matlab(
                 column=kp,
             )
         grid = a
+        present = None
         order = np.diff(grid) <= 0
         if order.any():
             i = int(np.argmax(order)) + 1
@@ -212,4 +213,7 @@ def read_matlab(
             source, f"pressure has shape {p.shape}; expected 1D or 2D", column=kp
         )
     ids = np.arange(1, cycles.shape[0] + 1)
-    return c.finish(source, grid, np.ascontiguousarray(cycles), unit, ids, convention, acol, kp)
+    return c.finish(
+        source, grid, np.ascontiguousarray(cycles), unit, ids, convention, acol, kp,
+        present=present,
+    )

@@ -17,8 +17,8 @@ Master channel of the pressure channel's group
     the angle in the file's ``convention``, plus ``angle_offset_deg`` if given (a TDC
     correction, default 0). The record is split into 720 deg cycles as in ``csv-long``
     (angles restarting each cycle or counting on, see
-    :func:`enclosed_mass.preprocessing.split_cycles`); a truncated last cycle is an
-    error. With ``resolution_deg`` each cycle is resampled (linearly) to that uniform
+    :func:`enclosed_mass.preprocessing.split_cycles`); a truncated cycle is padded
+    with NaN and flagged in ``cycle_problems``. With ``resolution_deg`` each cycle is resampled (linearly) to that uniform
     step on whole multiples of it (e.g. -359.5, -358.5, ... for 1 deg over a record from
     -359.5 deg), otherwise the recorded angles are kept.
 
@@ -299,6 +299,17 @@ def _cycles_per_grid(source, name, resolution_deg, default_step):
     return n
 
 
+def _resample_keep_nan(theta, p, new):
+    """Linear resampling in which a target touched by a non-finite sample is NaN."""
+    finite = np.isfinite(p)
+    if finite.all():
+        return resample(theta, p, new)
+    out = resample(theta, np.where(finite, p, 0.0), new)
+    touched = resample(theta, (~finite).astype(float), new) > 0
+    out[touched] = np.nan
+    return out
+
+
 def _from_time(source, name, t, p, convention, speed_rpm, angle_offset_deg, resolution_deg,
                master_name):
     """Cycles [deg file convention grid, pressure 2D] of a time-master record."""
@@ -349,10 +360,10 @@ def _from_time(source, name, t, p, convention, speed_rpm, angle_offset_deg, reso
     targets = (grid[None, :] + CYCLE_DEG * ks[:, None]).ravel()
     targets = np.clip(targets, angle[0], angle[-1])  # round-off at the record ends
     rad = np.deg2rad
-    p_all = resample(rad(angle), p, rad(targets))
+    p_all = _resample_keep_nan(rad(angle), p, rad(targets))
     # contiguous half-open windows of 720 deg: split_cycles cuts them at the cycle starts
-    _, p2 = split_cycles(rad(targets), p_all, cycle_length=rad(CYCLE_DEG))
-    return grid, p2
+    _, p2, _ = split_cycles(rad(targets), p_all, cycle_length=rad(CYCLE_DEG), pad_short=True)
+    return grid, p2, None
 
 
 def _from_angle(source, name, a, p, convention, angle_offset_deg, resolution_deg, master_name):
@@ -366,7 +377,9 @@ def _from_angle(source, name, a, p, convention, angle_offset_deg, resolution_deg
         a = a + off
     c.check_angles(source, a, convention, f"{master_name} (angle master of channel {name!r})")
     try:
-        grid, p2 = split_cycles(np.deg2rad(a), p, cycle_length=np.deg2rad(CYCLE_DEG))
+        grid, p2, present = split_cycles(
+            np.deg2rad(a), p, cycle_length=np.deg2rad(CYCLE_DEG), pad_short=True
+        )
     except CycleSplitError as exc:
         msg = str(exc).split(": ", 1)[-1]
         raise PressureFileError(
@@ -385,9 +398,12 @@ def _from_angle(source, name, a, p, convention, angle_offset_deg, resolution_deg
                 f"step of resolution_deg = {resolution_deg!r}",
             )
         new = start + d * np.arange(m)
-        p2 = resample(np.deg2rad(grid), p2, np.deg2rad(np.clip(new, grid[0], grid[-1])))
+        p2 = _resample_keep_nan(np.deg2rad(grid), p2, np.deg2rad(np.clip(new, grid[0], grid[-1])))
+        short = present < grid.size if present is not None else None
         grid = new
-    return grid, p2
+        if short is not None:
+            present = np.where(short, (~np.isnan(p2)).sum(axis=1), m)
+    return grid, p2, present
 
 
 def read_mdf4(path, *, convention="tdc0", pressure_unit=None, channel=None, speed_rpm=None,
@@ -464,15 +480,7 @@ def read_mdf4(path, *, convention="tdc0", pressure_unit=None, channel=None, spee
         raise PressureFileError(
             source, f"channel {name!r} has {samples.size} sample(s); expected at least 2"
         )
-    p = samples.astype(float)
-    bad = ~np.isfinite(p)
-    if bad.any():
-        i = int(np.argmax(bad))
-        raise PressureFileError(
-            source,
-            f"channel {name!r}: sample {i} (master {master_name!r} = {float(master[i]):.10g}) "
-            f"is {p[i]}; expected finite pressure values",
-        )
+    p = samples.astype(float)  # non-finite samples are problems of their cycles
     stated = None
     if unit_text:
         try:
@@ -502,7 +510,7 @@ def read_mdf4(path, *, convention="tdc0", pressure_unit=None, channel=None, spee
                 source, f"channel {name!r}: angle master {master_name!r} sample {i} is {a[i]}; "
                 "expected finite angles",
             )
-        grid, p2 = _from_angle(source, name, a, p, convention, angle_offset_deg, resolution_deg,
+        grid, p2, present = _from_angle(source, name, a, p, convention, angle_offset_deg, resolution_deg,
                                master_name)
     elif sync == _SYNC_TIME:
         if ukey not in _TIME_UNITS:
@@ -513,7 +521,7 @@ def read_mdf4(path, *, convention="tdc0", pressure_unit=None, channel=None, spee
             )
         t = m * _TIME_UNITS[ukey]
         _finite_increasing(source, name, f"time (master {master_name!r})", t)
-        grid, p2 = _from_time(source, name, t, p, convention, speed_rpm, angle_offset_deg,
+        grid, p2, present = _from_time(source, name, t, p, convention, speed_rpm, angle_offset_deg,
                               resolution_deg, master_name)
     else:
         raise PressureFileError(
@@ -523,7 +531,8 @@ def read_mdf4(path, *, convention="tdc0", pressure_unit=None, channel=None, spee
         )
     ids = np.arange(1, p2.shape[0] + 1, dtype=np.int64)
     try:
-        return c.finish(source, grid, p2, unit, ids, convention, master_name, f"channel {name!r}")
+        return c.finish(source, grid, p2, unit, ids, convention, master_name,
+                        f"channel {name!r}", present=present)
     except PressureFileError as exc:
         if exc.column is None:
             raise PressureFileError(exc.source, f"channel {name!r}: {exc.problem}") from None

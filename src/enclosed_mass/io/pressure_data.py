@@ -6,9 +6,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from enclosed_mass.angles import CONVENTIONS, CYCLE_DEG
+from enclosed_mass.angles import CONVENTIONS, CYCLE_DEG, from_internal
+from enclosed_mass.io.quality import find_cycle_problems
 
-__all__ = ["PressureData", "PressureFileError"]
+__all__ = ["PressureData", "PressureFileError", "MIN_PLAUSIBLE_MAX_PA"]
+
+MIN_PLAUSIBLE_MAX_PA = 1000.0
+"""Pressure data whose largest magnitude is below this [Pa] cannot be Pa (1000 Pa =
+0.01 bar): such numbers are bar or MPa passed where Pa are expected."""
 
 _CYCLE_RAD = np.deg2rad(CYCLE_DEG)
 
@@ -53,6 +58,9 @@ def _rebuild_error(source, problem, row, column):
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
+    # an array nobody can write to already (a reader's own) is kept: no copy of the payload
+    if isinstance(a, np.ndarray) and not a.flags.writeable and a.base is None:
+        return a
     a = np.array(a, copy=True)
     a.setflags(write=False)
     return a
@@ -72,7 +80,8 @@ class PressureData:
         spanning at most one 720 deg cycle. A shifted window (e.g. -pi..3*pi) is
         kept as recorded.
     pressure : ndarray [Pa], shape (n_cycles, n_samples)
-        Absolute or relative cylinder pressure as read (not pegged).
+        Absolute or relative cylinder pressure as read (not pegged). May hold NaN or
+        inf in bad cycles (see ``cycle_problems``); a short cycle is NaN-padded.
     cycle_ids : ndarray [-], int, shape (n_cycles,)
         Cycle numbers as given by the source (unique).
     source : str
@@ -80,13 +89,25 @@ class PressureData:
     convention : str
         Angle convention of the source file, one of :data:`~enclosed_mass.angles.CONVENTIONS`
         (``theta`` is always internal).
+    cycle_problems : tuple of str, length n_cycles
+        Per cycle, what is wrong with it in user words, or ``""`` if nothing is:
+        ``"NaN at -260 deg"``, ``"spike: 1e+06 bar at 12.3 deg"``, ``"dropout: peak
+        1.0 bar, median cycle 52 bar"``, ``"short cycle: 3400 of 3600 samples"`` (see
+        :func:`enclosed_mass.io.quality.find_cycle_problems`). Computed on construction
+        when not given (angles in the messages are in ``convention``). A cycle with a
+        problem must not be estimated (status ``bad_input`` with this message); the
+        others are unaffected.
+    source_unit : str or None
+        Pressure unit the source stated or was read with (``"bar"``, ...), for
+        messages; None when unknown (data built in memory).
 
     Raises
     ------
     PressureFileError
-        Shape mismatch, non-finite values (naming cycle and angle), theta not
-        strictly increasing or longer than one cycle, duplicate cycle ids, unknown
-        convention.
+        Shape mismatch, theta not finite, not strictly increasing or longer than one
+        cycle, duplicate cycle ids, unknown convention, ``cycle_problems`` of the wrong
+        length, pressure whose magnitude never reaches 1000 Pa (bar or MPa passed as
+        Pa). Non-finite pressure is not an error: it is a problem of its cycle.
     """
 
     theta: np.ndarray
@@ -94,6 +115,8 @@ class PressureData:
     cycle_ids: np.ndarray
     source: str = "<memory>"
     convention: str = "tdc0"
+    cycle_problems: tuple | None = None
+    source_unit: str | None = None
 
     def __post_init__(self):
         src = self.source
@@ -148,14 +171,28 @@ class PressureData:
                 f"theta spans {np.rad2deg(theta[-1] - theta[0]):.6g} deg; expected at most "
                 f"one {CYCLE_DEG:g} deg cycle (split multi-cycle data first)",
             )
-        bad = ~np.isfinite(pressure)
-        if bad.any():
-            c, j = (int(k) for k in np.argwhere(bad)[0])
+        problems = self.cycle_problems
+        if problems is None:
+            problems = find_cycle_problems(from_internal(theta, self.convention), pressure)
+        problems = tuple(str(m) for m in problems)
+        if len(problems) != pressure.shape[0]:
             raise PressureFileError(
                 src,
-                f"pressure of cycle {ids[c]} at {np.rad2deg(theta[j]):.6g} deg (internal "
-                f"tdc0 angle) is {pressure[c, j]}; expected finite values",
+                f"cycle_problems must have one entry per cycle ({pressure.shape[0]}), "
+                f"got {len(problems)}",
             )
+        finite = np.isfinite(pressure)
+        if finite.any():
+            with np.errstate(over="ignore"):
+                top = float(np.max(np.abs(pressure[finite])))
+            if top < MIN_PLAUSIBLE_MAX_PA:
+                raise PressureFileError(
+                    src,
+                    f"pressure never exceeds {top:.4g} Pa in magnitude, far below any cylinder "
+                    f"pressure; pressure must be in Pa (a value of {top:.4g} looks like bar or "
+                    "MPa: multiply by 1e5 or 1e6)",
+                )
+        object.__setattr__(self, "cycle_problems", problems)
         object.__setattr__(self, "theta", _readonly(theta))
         object.__setattr__(self, "pressure", _readonly(pressure))
         object.__setattr__(self, "cycle_ids", _readonly(ids))
@@ -170,6 +207,11 @@ class PressureData:
     def n_samples(self) -> int:
         """Number of crank-angle samples per cycle [-]."""
         return int(self.theta.size)
+
+    @property
+    def good_cycles(self) -> np.ndarray:
+        """Boolean mask [-], shape (n_cycles,): cycles without a problem."""
+        return np.array([not m for m in self.cycle_problems], dtype=bool)
 
     @property
     def resolution(self) -> float:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from enclosed_mass.io import _common as c
+from enclosed_mass.io import _parse
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 
 __all__ = ["read_wide_text", "REPEATED_FIRST_ROW"]
@@ -52,7 +53,7 @@ def read_wide_text(
         non-finite cells, non-increasing angles, window longer than 720 deg,
         implausible peak pressure (wrong unit).
     """
-    source, text = c.read_text(path)
+    source, data = c.read_numeric_bytes(path)
     c.check_convention_arg(source, convention)
     if repeated_first_row not in REPEATED_FIRST_ROW:
         raise PressureFileError(
@@ -60,20 +61,31 @@ def read_wide_text(
             f"repeated_first_row must be one of {REPEATED_FIRST_ROW}, got {repeated_first_row!r}",
         )
     unit = c.resolve_unit(source, None, pressure_unit)
-    rows, lines = c.data_lines(text, comment="#")
-    if not lines:
+    first, first_row, _ = c.first_line(data)
+    if first is None:
         raise PressureFileError(source, "no data rows; expected crank angle and pressure columns")
-    cells = c.split_fields(
-        source, lines, rows, None, what=" (crank angle [deg], then one pressure column per cycle)"
-    )
-    names = ["crank angle"] + [f"cycle {k}" for k in range(1, cells.shape[1])]
-    values = c.to_float(
+    ncols = len(first.split())
+    if ncols < 2:
+        raise PressureFileError(
+            source,
+            f"has {ncols} column(s); expected at least 2 (crank angle [deg], then one "
+            "pressure column per cycle)",
+            row=first_row,
+        )
+    names = ["crank angle"] + [f"cycle {k}" for k in range(1, ncols)]
+    values, rows = _parse.parse_numeric(
         source,
-        cells,
-        rows,
-        list(range(1, cells.shape[1] + 1)),
-        names,
+        data,
+        delimiter=None,
+        ncols=ncols,
+        keep=range(ncols),
+        names=names,
         expected="a finite number (wide-text files have no header)",
+    )
+    del data
+    c.check_finite(
+        source, values, rows, list(range(1, ncols + 1)), names,
+        "a finite number (wide-text files have no header)", nonfinite_ok=range(1, ncols),
     )
     first = values[0, 1:]
     drop = repeated_first_row == "drop" or (
@@ -88,10 +100,11 @@ def read_wide_text(
             f"{' after the placeholder first row' if drop else ''}; "
             "expected at least 2 crank angles",
         )
-    angle = values[:, 0]
+    angle = values[:, 0].copy()
     acol = "1 (crank angle)"
     c.check_increasing(source, angle, rows, acol)
     c.check_angles(source, angle, convention, acol)
     raw = np.ascontiguousarray(values[:, 1:].T)
+    del values
     ids = np.arange(1, raw.shape[0] + 1)
     return c.finish(source, angle, raw, unit, ids, convention, acol)
