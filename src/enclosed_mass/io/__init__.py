@@ -12,6 +12,13 @@ expected. Formats, one module each:
 - ``"mdf4"`` (:mod:`.mdf4`): ASAM MDF ``.mf4``/``.mdf`` through the optional dependency
   asammdf; angle or time master (time converted to angle with ``speed_rpm`` and
   ``angle_offset_deg``).
+
+A file is rejected only when it cannot be read at all. A bad cycle (NaN or inf, a
+spike, a dropout, too few samples) is kept, NaN-padded if short, and named in
+``PressureData.cycle_problems`` (:mod:`.quality`). :func:`iter_pressure_chunks` reads
+big files chunk by chunk (csv-long streams: memory bounded by the chunk).
+:func:`check_pressure_plausibility` checks the data against an engine description
+(unit, absolute or gauge, polytropic compression; :mod:`.plausibility`).
 """
 
 from __future__ import annotations
@@ -19,13 +26,17 @@ from __future__ import annotations
 import inspect
 import math
 
+import numpy as np
+
 from enclosed_mass.io import _common
-from enclosed_mass.io.csv_long import read_csv_long, write_long_csv
+from enclosed_mass.io.csv_long import iter_csv_long_chunks, read_csv_long, write_long_csv
 from enclosed_mass.io.detect import FORMATS, detect_format
 from enclosed_mass.io.indicating_csv import read_indicating_csv
 from enclosed_mass.io.matlab import read_matlab
 from enclosed_mass.io.mdf4 import read_mdf4
+from enclosed_mass.io.plausibility import check_pressure_plausibility
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
+from enclosed_mass.io.quality import find_cycle_problems
 from enclosed_mass.io.wide_text import read_wide_text
 
 __all__ = [
@@ -35,6 +46,9 @@ __all__ = [
     "PRESSURE_UNITS",
     "detect_format",
     "read_pressure",
+    "iter_pressure_chunks",
+    "check_pressure_plausibility",
+    "find_cycle_problems",
     "read_csv_long",
     "read_wide_text",
     "read_indicating_csv",
@@ -135,3 +149,69 @@ def read_pressure(
             f"format {fmt!r} does not take {unknown}; its options are {extra or 'none'}",
         )
     return reader(path, **kwargs)
+
+
+def iter_pressure_chunks(path, cycles_per_chunk, *, format=None, **options):
+    """Read a pressure file as consecutive :class:`PressureData` chunks of whole cycles.
+
+    ``"csv-long"`` files are streamed (read block by block): peak memory is bounded by
+    one chunk, whatever the file's length. The other formats hold every cycle in each
+    row or in one binary object: they are read whole (peak memory a small multiple of
+    the file's float payload) and sliced.
+
+    Parameters
+    ----------
+    path : str or Path
+    cycles_per_chunk : int
+        Cycles per chunk (the last chunk may have fewer).
+    format : str, optional
+        As :func:`read_pressure`.
+    **options
+        Keyword arguments of :func:`read_pressure` (``convention``, ``pressure_unit``,
+        ``channel``, ``speed_rpm``, format options).
+
+    Yields
+    ------
+    PressureData
+        Same grid in every chunk; cycle ids and ``cycle_problems`` as the whole-file
+        reader gives them (the dropout test compares a cycle with its chunk's median).
+
+    Raises
+    ------
+    PressureFileError
+        As :func:`read_pressure`; for a streamed file possibly after earlier chunks
+        were yielded.
+    """
+    source = str(path)
+    if (
+        isinstance(cycles_per_chunk, bool)
+        or not isinstance(cycles_per_chunk, (int, np.integer))
+        or cycles_per_chunk < 1
+    ):
+        raise PressureFileError(
+            source, f"cycles_per_chunk must be an integer >= 1, got {cycles_per_chunk!r}"
+        )
+    fmt = detect_format(path) if format is None else format
+    if fmt == "csv-long":
+        opts = dict(options)
+        opts.pop("speed_rpm", None)  # angle-based: not needed, as in read_pressure
+        _common.check_convention_arg(source, opts.get("convention", "tdc0"))
+        unknown = sorted(set(opts) - {"convention", "pressure_unit", "channel", "block_bytes"})
+        if unknown:
+            raise PressureFileError(
+                source, f"format 'csv-long' does not take {unknown}; its options are ['channel']"
+            )
+        yield from iter_csv_long_chunks(path, int(cycles_per_chunk), **opts)
+        return
+    data = read_pressure(path, format=fmt, **options)
+    k = int(cycles_per_chunk)
+    for a in range(0, data.n_cycles, k):
+        yield PressureData(
+            theta=data.theta,
+            pressure=data.pressure[a : a + k],
+            cycle_ids=data.cycle_ids[a : a + k],
+            source=data.source,
+            convention=data.convention,
+            cycle_problems=data.cycle_problems[a : a + k],
+            source_unit=data.source_unit,
+        )

@@ -22,12 +22,19 @@ from pathlib import Path
 
 import numpy as np
 
-from enclosed_mass.angles import from_internal
+from enclosed_mass.angles import CYCLE_DEG, from_internal
 from enclosed_mass.io import _common as c
 from enclosed_mass.io import _parse
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
+from enclosed_mass.io.quality import find_cycle_problems
 
-__all__ = ["read_csv_long", "write_long_csv", "ANGLE_COLUMN", "PRESSURE_COLUMNS"]
+__all__ = [
+    "read_csv_long",
+    "iter_csv_long_chunks",
+    "write_long_csv",
+    "ANGLE_COLUMN",
+    "PRESSURE_COLUMNS",
+]
 
 ANGLE_COLUMN = "crank_angle_deg"
 PRESSURE_COLUMNS = {
@@ -169,6 +176,159 @@ def _assemble(source, angle, raw, cycle, drows, names, ja, jp, jc, unit, convent
         ids = np.arange(1, p.shape[0] + 1)
     return c.finish(source, grid, p, unit, ids, convention, acol, _col(jp, names),
                     present=present, check_unit=check_unit)
+
+
+def _cycle_starts(angle, cycle):
+    """0-based rows where a cycle starts (row 0 included), as :func:`read_csv_long` splits."""
+    if cycle is not None:
+        return np.flatnonzero(np.r_[True, cycle[1:] != cycle[:-1]])
+    d = np.diff(angle)
+    restart = np.flatnonzero(d < 0) + 1
+    bounds = np.r_[0, restart, angle.size]
+    starts = [0]
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        seg = angle[a:b]
+        if a > 0:
+            starts.append(a)
+        if seg.size and seg[-1] - seg[0] > CYCLE_DEG * (1 + 1e-12):
+            k = np.floor((seg - seg[0]) / CYCLE_DEG + 1e-9)
+            starts.extend((a + np.flatnonzero(np.diff(k)) + 1).tolist())
+    return np.asarray(starts, dtype=np.int64)
+
+
+def iter_csv_long_chunks(
+    path,
+    cycles_per_chunk,
+    *,
+    convention="tdc0",
+    pressure_unit=None,
+    channel=None,
+    block_bytes=1 << 23,
+):
+    """Read a long-format CSV file as consecutive chunks of whole cycles.
+
+    The file is read in blocks of ``block_bytes``; memory is bounded by one chunk and
+    one block, not by the file (a record of 1e6 cycles streams in constant memory).
+    Cycles, their grid, problems and errors are as in :func:`read_csv_long`; every
+    chunk has the first chunk's grid (a short cycle is NaN-padded to it).
+
+    Parameters
+    ----------
+    path : str or Path
+    cycles_per_chunk : int
+        Cycles per yielded chunk (the last chunk may have fewer).
+    convention, pressure_unit, channel
+        As in :func:`read_csv_long`.
+    block_bytes : int
+        Bytes read at a time.
+
+    Yields
+    ------
+    PressureData
+        ``cycles_per_chunk`` cycles each, cycle ids continuing across chunks.
+
+    Raises
+    ------
+    PressureFileError
+        As :func:`read_csv_long`; a problem found in a later part of the file is raised
+        after the chunks before it were yielded. A cycle number reappearing in a later
+        chunk is not detected (only within a chunk).
+    """
+    source = str(path)
+    c.check_convention_arg(source, convention)
+    k = int(cycles_per_chunk)
+    if k < 1 or k != cycles_per_chunk:
+        raise PressureFileError(
+            source, f"cycles_per_chunk must be an integer >= 1, got {cycles_per_chunk!r}"
+        )
+    if not Path(path).is_file():
+        c.read_bytes(path)  # raises the reader's message (missing, directory, ...)
+    with open(path, "rb") as fh:
+        head = b""
+        while True:
+            more = fh.read(block_bytes)
+            head += more
+            header, header_row, body = c.first_line(head)
+            if not more or (header is not None and body <= len(head)):
+                break
+        if not head.strip():
+            raise PressureFileError(source, "file is empty; expected crank angle and pressure data")
+        if header is None:
+            raise PressureFileError(source, "no header row; expected 'crank_angle_deg,pressure_bar'")
+        names, ja, jp, jc, unit = _header(source, header, header_row, pressure_unit, channel)
+        carry = head[body:]
+        line = header_row + 1
+        pend = None  # (angle, raw, cycle, lines) not yet emitted
+        state = {"ref": None, "a0": None, "done": 0}
+        eof = False
+        while not eof:
+            block = fh.read(block_bytes)
+            eof = not block
+            buf = carry + block
+            cut = len(buf) if eof else buf.rfind(b"\n") + 1
+            if cut <= 0 and not eof:
+                carry = buf
+                continue
+            part, carry = buf[:cut], buf[cut:]
+            if part.find(b"\x00") >= 0:
+                raise PressureFileError(source, "binary content (NUL byte); expected a text file")
+            new = _parse_rows(source, part, 0, line, names, ja, jp, jc) if part else None
+            line += part.count(b"\n")
+            del part, buf
+            if new is not None and new[0].size:
+                pend = new if pend is None else tuple(
+                    None if a is None else np.concatenate([a, b]) for a, b in zip(pend, new)
+                )
+            while pend is not None and pend[0].size:
+                starts = _cycle_starts(pend[0], pend[2])
+                if starts.size > k:
+                    n_rows = int(starts[k])
+                elif eof:
+                    n_rows = pend[0].size
+                else:
+                    break
+                rows = tuple(None if a is None else a[:n_rows] for a in pend)
+                pend = tuple(None if a is None else a[n_rows:] for a in pend)
+                yield _chunk(source, rows, names, ja, jp, jc, unit, convention, state)
+        if pend is None and state["done"] == 0:
+            raise PressureFileError(source, "no data rows after the header")
+
+
+def _chunk(source, rows, names, ja, jp, jc, unit, convention, state):
+    angle, raw, cycle, lines = rows
+    if state["a0"] is None:
+        state["a0"] = float(angle[0])
+    # later chunks of a record counting on: back to the first cycle's angles
+    shift = np.round((angle[0] - state["a0"]) / CYCLE_DEG) * CYCLE_DEG
+    if shift:
+        angle = angle - shift
+    d = _assemble(source, angle, np.array(raw), cycle, lines, names, ja, jp, jc, unit, convention)
+    ref = state["ref"]
+    if ref is None:
+        state["ref"] = ref = d.theta
+    ids = d.cycle_ids if jc is not None else d.cycle_ids + state["done"]
+    theta, p, problems = d.theta, d.pressure, d.cycle_problems
+    if theta.size != ref.size or np.any(np.abs(theta - ref) > 1e-9):
+        idx = np.clip(np.searchsorted(ref, theta - 1e-9), 0, ref.size - 1)
+        if theta.size > ref.size or np.any(np.abs(ref[idx] - theta) > 1e-9):
+            raise PressureFileError(
+                source,
+                f"cycles {ids[0]}..{ids[-1]} have crank angles {np.rad2deg(theta[0]):.10g}..."
+                f"{np.rad2deg(theta[-1]):.10g} deg in {theta.size} samples, not on the grid of "
+                f"the first cycles ({ref.size} samples); expected the same angles in every cycle",
+            )
+        full = np.full((p.shape[0], ref.size), np.nan)
+        full[:, idx] = p
+        p = full  # every cycle of this chunk is short of the grid
+        problems = find_cycle_problems(
+            from_internal(ref, convention), p, np.full(p.shape[0], theta.size)
+        )
+        theta = ref
+    state["done"] += d.n_cycles
+    return PressureData(
+        theta=theta, pressure=p, cycle_ids=ids, source=source, convention=convention,
+        cycle_problems=problems, source_unit=unit,
+    )
 
 
 def write_long_csv(path, data: PressureData, convention="tdc0") -> Path:

@@ -1,0 +1,227 @@
+r"""Is measured pressure plausible for this engine, in this unit, and absolute?
+
+A reader sees only numbers; with the engine description more can be checked. Three
+features of a compression trace do not depend on the operating point much:
+
+- near intake BDC (-180 deg) the cylinder pressure is close to the intake manifold
+  pressure (0.15..4 times the engine file's ``intake_pressure_bar`` covers throttled
+  idle to boost);
+- between intake valve closing and -30 deg the compression is nearly polytropic,
+  :math:`p V^n = C` with :math:`n = 1.1..1.45`, whatever the pressure unit (the fit of
+  :math:`\ln p` against :math:`\ln V` is scale-free), but not if a constant was
+  removed: gauge (relative) pressure rises from near zero, which the fit sees as a
+  far too large exponent;
+- the peak is 2..300 bar.
+
+A trace with a polytropic shape but a level 10x (100x, ...) off is in another unit than
+the one it was read with; one that is not polytropic and starts near zero is gauge
+pressure.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from enclosed_mass import geometry
+from enclosed_mass.io._common import PLAUSIBLE_PEAK_BAR, PRESSURE_UNITS
+from enclosed_mass.io.pressure_data import PressureData, PressureFileError
+
+__all__ = [
+    "POLYTROPIC_EXPONENT_RANGE",
+    "BDC_TO_INTAKE_RANGE",
+    "check_pressure_plausibility",
+    "compression_exponent",
+]
+
+POLYTROPIC_EXPONENT_RANGE = (1.1, 1.45)
+"""Plausible polytropic exponent [-] of compression from IVC to -30 deg (wall losses
+lower it below the isentropic 1.33..1.4 of air-fuel charges, never near 1)."""
+
+BDC_TO_INTAKE_RANGE = (0.15, 4.0)
+"""Plausible ratio [-] of the pressure near intake BDC to the engine file's intake
+pressure (throttled idle .. strong boost)."""
+
+_DEG = np.pi / 180.0
+_COMPRESSION_END = -30.0 * _DEG
+_BDC_HALF_WIDTH = 10.0 * _DEG
+
+
+def _wrapped(theta):
+    """Angles folded into one cycle -2*pi..2*pi [rad] (records may start at -pi)."""
+    return np.mod(theta + 2 * np.pi, 4 * np.pi) - 2 * np.pi
+
+
+def compression_exponent(theta, pressure, volume, window):
+    r"""Polytropic exponent of a trace: least-squares slope of :math:`-\ln p` on :math:`\ln V`.
+
+    Parameters
+    ----------
+    theta : array [rad], shape (n,)
+    pressure : array [Pa], shape (n,)
+        One trace (e.g. the median cycle); any unit (the slope is scale-free).
+    volume : array [m3], shape (n,)
+    window : (float, float) [rad]
+        Angles fitted (after folding into -2*pi..2*pi).
+
+    Returns
+    -------
+    float [-]
+        n of :math:`p V^n = C`; NaN when the window holds fewer than 5 samples or a
+        pressure <= 0 (which no absolute pressure has).
+    """
+    w = _wrapped(np.asarray(theta, dtype=float))
+    m = (w >= window[0]) & (w <= window[1])
+    p = np.asarray(pressure, dtype=float)[m]
+    v = np.asarray(volume, dtype=float)[m]
+    if m.sum() < 5 or not np.all(np.isfinite(p)) or np.any(p <= 0):
+        return float("nan")
+    x = np.log(v)
+    y = np.log(p)
+    xc = x - x.mean()
+    sxx = float(xc @ xc)
+    if sxx <= 0:
+        return float("nan")
+    return float(-(xc @ (y - y.mean())) / sxx)
+
+
+def check_pressure_plausibility(data: PressureData, spec, *, intake_pressure=None, strict=False):
+    """Check that pressure data fit the engine: unit, absolute level, compression.
+
+    Uses the median of the cycles without problems (see ``data.cycle_problems``), or
+    of all complete cycles when most have problems.
+
+    Parameters
+    ----------
+    data : PressureData
+        Pressure [Pa] as read (``data.source_unit`` names the unit it was read in, for
+        the advice; Pa when unknown).
+    spec : EngineSpec
+        Geometry (volume), intake valve closing (start of the compression fit) and
+        ``boundary.intake_pressure`` [Pa].
+    intake_pressure : float [Pa], optional
+        Intake manifold pressure of this operating point, if known (default the
+        engine file's).
+    strict : bool
+        Raise instead of returning messages.
+
+    Returns
+    -------
+    tuple of str
+        Problems in user words, empty when the data are plausible, e.g.
+        ``"pressures look like MPa (peak 4.1 'bar', BDC 0.01 'bar'); use
+        --pressure-unit MPa"`` or ``"pressure looks relative (gauge): ..."``.
+
+    Raises
+    ------
+    PressureFileError
+        With ``strict``, when there is a problem (all messages joined).
+    """
+    msgs = _check(data, spec, intake_pressure)
+    if strict and msgs:
+        raise PressureFileError(data.source, "; ".join(msgs))
+    return msgs
+
+
+def _check(data, spec, intake_pressure):
+    good = data.good_cycles
+    if good.sum() < 0.5 * data.n_cycles:
+        # most cycles flagged (e.g. every peak a "spike" in the wrong unit): use all
+        # complete cycles, the level check is what tells
+        good = np.isfinite(data.pressure).all(axis=1)
+    if not good.any():
+        return ("no complete cycle; nothing to check the pressure level on",)
+    unit = data.source_unit or "Pa"
+    per_unit = PRESSURE_UNITS.get(unit, 1.0)
+    p_med = np.median(data.pressure[good], axis=0)  # [Pa] as read
+    theta = data.theta
+    g = spec.geometry
+    vol = geometry.volume(theta, g.bore, g.stroke, g.rod, g.compression_ratio)
+    p_in = float(spec.boundary.intake_pressure if intake_pressure is None else intake_pressure)
+    lo_pk, hi_pk = PLAUSIBLE_PEAK_BAR
+    lo_n, hi_n = POLYTROPIC_EXPONENT_RANGE
+    lo_b, hi_b = BDC_TO_INTAKE_RANGE
+
+    w = _wrapped(theta)
+    bdc_mask = np.abs(w + np.pi) <= _BDC_HALF_WIDTH
+    bdc = float(p_med[bdc_mask].mean()) if bdc_mask.sum() >= 2 else None
+    peak = float(p_med.max())
+    ivc = float(_wrapped(np.asarray(spec.valves.intake.closes)))
+    n = compression_exponent(theta, p_med, vol, (ivc, _COMPRESSION_END))
+    shape_ok = np.isfinite(n) and lo_n <= n <= hi_n
+
+    def as_read(pa):  # value as the file had it, in its unit
+        return f"{pa / per_unit:.3g} '{unit}'"
+
+    def level_ok(scale):
+        pk = peak * scale / 1e5
+        ok = lo_pk <= pk <= hi_pk
+        if bdc is not None:
+            ok = ok and lo_b <= bdc * scale / p_in <= hi_b
+        return ok
+
+    where = f"peak {as_read(peak)}" + ("" if bdc is None else f", BDC {as_read(bdc)}")
+    intake = f"the engine's intake pressure {p_in / 1e5:.3g} bar"
+    # a removed constant: low start, not polytropic, but a peak of cylinder size
+    gauge_like = (
+        bdc is not None and bdc < lo_b * p_in and not shape_ok and lo_pk <= peak / 1e5 <= hi_pk
+    )
+    if gauge_like:
+        n_txt = "not defined (pressure <= 0)" if not np.isfinite(n) else f"{n:.2f}"
+        return (
+            f"pressure looks relative (gauge), not absolute: BDC {bdc / 1e5:.3g} bar against "
+            f"{intake}, peak {peak / 1e5:.3g} bar, compression exponent from IVC to -30 deg "
+            f"{n_txt} (absolute pressure gives {lo_n:g}..{hi_n:g}); add the ambient or intake "
+            f"pressure (about {p_in / 1e5:.3g} bar) to the data, or peg each cycle "
+            "(enclosed_mass.preprocessing.peg_to_intake or peg_polytropic)",
+        )
+    msgs = []
+    if not level_ok(1.0):
+        fits = []
+        for u, f in PRESSURE_UNITS.items():
+            scale = f / per_unit
+            if u != unit and level_ok(scale):
+                fits.append(u)
+        if fits and (shape_ok or not np.isfinite(n)):
+            u = fits[0]
+            msgs.append(
+                f"pressures look like {u} ({where}, against {intake}); use "
+                f"--pressure-unit {u} (pressure_unit='{u}')"
+            )
+        else:
+            bdc_txt = "" if bdc is None else f", BDC {bdc / 1e5:.3g} bar against {intake}"
+            msgs.append(
+                f"pressure level implausible: peak {peak / 1e5:.3g} bar{bdc_txt}; expected a "
+                f"peak of {lo_pk:g}..{hi_pk:g} bar and a BDC pressure of {lo_b:g}..{hi_b:g} "
+                "times the intake pressure; check the unit, the sensor scaling and the pegging"
+            )
+    if np.isfinite(n) and not shape_ok and not msgs:
+        cr = _implied_compression_ratio(theta, p_med, spec, ivc)
+        cr_txt = "" if cr is None else (
+            f"; with n = 1.3 the trace implies a compression ratio of {cr:.3g} "
+            f"(engine file {g.compression_ratio:g})"
+        )
+        msgs.append(
+            f"compression from IVC ({np.rad2deg(ivc):.4g} deg) to -30 deg has the polytropic "
+            f"exponent {n:.3g}, expected {lo_n:g}..{hi_n:g}{cr_txt}; check the compression "
+            "ratio, the TDC phasing (angle offset) and the pegging"
+        )
+    return tuple(msgs)
+
+
+def _implied_compression_ratio(theta, p_med, spec, ivc, n=1.3):
+    """Compression ratio [-] that makes p(-30 deg)/p(IVC) polytropic with exponent ``n``."""
+    g = spec.geometry
+    w = _wrapped(theta)
+    i0 = int(np.argmin(np.abs(w - ivc)))
+    i1 = int(np.argmin(np.abs(w - _COMPRESSION_END)))
+    if p_med[i0] <= 0 or p_med[i1] <= p_med[i0]:
+        return None
+    ratio = (p_med[i1] / p_med[i0]) ** (1.0 / n)  # V(IVC) / V(-30)
+    vd = geometry.displacement_volume(g.bore, g.stroke)
+    x0 = (geometry.volume(theta[i0], g.bore, g.stroke, g.rod, 2.0) - vd) / vd  # swept part
+    x1 = (geometry.volume(theta[i1], g.bore, g.stroke, g.rod, 2.0) - vd) / vd
+    # V = Vd (c + x), c = 1/(CR - 1): (c + x0) = ratio (c + x1)
+    if ratio <= 1:
+        return None
+    c = (x0 - ratio * x1) / (ratio - 1)
+    return None if c <= 0 else float(1 + 1 / c)
