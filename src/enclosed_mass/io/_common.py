@@ -12,7 +12,7 @@ import numpy as np
 
 from enclosed_mass.angles import CONVENTIONS, CYCLE_DEG, check_convention, to_internal
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
-from enclosed_mass.io.quality import find_cycle_problems
+from enclosed_mass.io.quality import cycle_peaks, find_cycle_problems
 from enclosed_mass.preprocessing import CycleSplitError, split_cycles
 
 PRESSURE_UNITS = {"Pa": 1.0, "kPa": 1e3, "bar": 1e5, "MPa": 1e6}
@@ -377,13 +377,13 @@ def check_plausible(source, raw, unit, ids, column=None) -> None:
 
 def _check_plausible(source, raw, unit, ids, column):
     lo, hi = PLAUSIBLE_PEAK_BAR
-    finite = np.isfinite(raw)
-    has = finite.any(axis=1)
+    peaks = cycle_peaks(raw)
+    has = np.isfinite(peaks)
     if not has.any():
         raise PressureFileError(
             source, "no cycle has a single finite pressure value", column=column
         )
-    peak_raw = np.where(finite, raw, -np.inf).max(axis=1)[has]
+    peak_raw = peaks[has]
     med_raw = float(np.median(peak_raw))
     med_bar = med_raw * PRESSURE_UNITS[unit] / 1e5
     if lo <= med_bar <= hi:

@@ -219,7 +219,7 @@ def parse_numeric(
     Returns
     -------
     values : ndarray [-], shape (n_rows, len(keep))
-    lines : ndarray of int64, shape (n_rows,)
+    lines : ndarray of int32, shape (n_rows,)
         1-based file line of each row.
 
     Raises
@@ -234,7 +234,7 @@ def parse_numeric(
         keep_map[j] = k
     nmax = int(max_rows) if max_rows is not None else _count_newlines(data) + 1
     out = np.empty((nmax, len(keep)))
-    lines = np.empty(nmax, dtype=np.int64)
+    lines = np.empty(nmax, dtype=np.int32)
     slow = np.zeros((256, 4), dtype=np.int64)
     d = np.uint8(0 if delimiter is None else ord(delimiter))
     while True:

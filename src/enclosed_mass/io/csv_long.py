@@ -84,7 +84,9 @@ def read_csv_long(path, *, convention="tdc0", pressure_unit=None, channel=None) 
     header, header_row, body = c.first_line(data)
     if header is None:
         raise PressureFileError(source, "no header row; expected 'crank_angle_deg,pressure_bar'")
-    return _read_body(source, data, header, header_row, body, convention, pressure_unit, channel)
+    held = [data]
+    del data  # _read_body frees the file's bytes once they are parsed
+    return _read_body(source, held, header, header_row, body, convention, pressure_unit, channel)
 
 
 def _header(source, header, header_row, pressure_unit, channel):
@@ -154,10 +156,11 @@ def _parse_rows(source, data, body, body_line, names, ja, jp, jc):
     return values[:, 0], values[:, 1], cycle, lines
 
 
-def _read_body(source, data, header, header_row, body, convention, pressure_unit, channel):
+def _read_body(source, held, header, header_row, body, convention, pressure_unit, channel):
     names, ja, jp, jc, unit = _header(source, header, header_row, pressure_unit, channel)
-    angle, raw, cycle, drows = _parse_rows(source, data, body, header_row + 1, names, ja, jp, jc)
-    del data
+    angle, raw, cycle, drows = _parse_rows(
+        source, held.pop(), body, header_row + 1, names, ja, jp, jc
+    )
     if angle.size == 0:
         raise PressureFileError(source, "no data rows after the header")
     return _assemble(source, angle, raw, cycle, drows, names, ja, jp, jc, unit, convention)

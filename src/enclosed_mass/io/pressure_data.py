@@ -57,6 +57,19 @@ def _rebuild_error(source, problem, row, column):
     return PressureFileError(source, problem, row=row, column=column)
 
 
+def _max_finite_magnitude(p, block=64):
+    """Largest finite |p| (None if none), in blocks of cycles: no payload-sized copy."""
+    top = None
+    for a in range(0, p.shape[0], block):
+        blk = np.abs(p[a : a + block])
+        blk[~np.isfinite(blk)] = np.nan
+        if np.isnan(blk).all():
+            continue
+        m = float(np.nanmax(blk))
+        top = m if top is None else max(top, m)
+    return top
+
+
 def _readonly(a: np.ndarray) -> np.ndarray:
     # an array nobody can write to already (a reader's own) is kept: no copy of the payload
     if isinstance(a, np.ndarray) and not a.flags.writeable and a.base is None:
@@ -181,10 +194,8 @@ class PressureData:
                 f"cycle_problems must have one entry per cycle ({pressure.shape[0]}), "
                 f"got {len(problems)}",
             )
-        finite = np.isfinite(pressure)
-        if finite.any():
-            with np.errstate(over="ignore"):
-                top = float(np.max(np.abs(pressure[finite])))
+        top = _max_finite_magnitude(pressure)
+        if top is not None:
             if top < MIN_PLAUSIBLE_MAX_PA:
                 raise PressureFileError(
                     src,

@@ -30,7 +30,8 @@ SPIKE_NOISE_MULTIPLE = 30.0
 peak and ``SPIKE_NOISE_MULTIPLE`` x the cycle's robust noise scale is a spike: a real
 pressure trace does not jump by a quarter of its peak within one sample and back. The
 jump also counts only where it is half that far from the median cycle at the same angle
-(needs 3 or more cycles), so that a coarse grid's sharp peak is not taken for a spike."""
+(needs 3 or more cycles; the median cycle is that of up to 31 evenly spaced cycles), so
+that a coarse grid's sharp peak is not taken for a spike."""
 
 DROPOUT_RELATIVE = 0.1
 """A cycle whose peak is below this fraction of the median cycle peak is a dropout (a
@@ -80,61 +81,106 @@ def find_cycle_problems(theta_deg, pressure, samples_present=None) -> tuple[str,
             msgs[c].append(f"short cycle: {int(present[c])} of {n} samples")
     else:
         present = np.full(n_cyc, n, dtype=np.int64)
-    finite = np.isfinite(p)
-    padded = present < n
-    for c in np.flatnonzero(~finite.all(axis=1)):
-        bad = ~finite[c]
-        if padded[c]:
-            # padding is reported as a short cycle; NaN within the recorded part is not padding
-            bad = bad & ~np.isnan(p[c])
-            if not bad.any():
-                continue
-        j = int(np.argmax(bad))
-        v = p[c, j]
-        what = "NaN" if np.isnan(v) else ("inf" if v > 0 else "-inf")
-        k = int(bad.sum())
-        more = f" ({k} samples)" if k > 1 else ""
-        msgs[c].append(f"{what} at {_fmt_angle(ang[j])}{more}")
-
-    with np.errstate(invalid="ignore", over="ignore"):
-        pf = np.where(finite, p, np.nan)
-        has = finite.any(axis=1)
-        peak = np.full(n_cyc, np.nan)
-        ipeak = np.zeros(n_cyc, dtype=np.int64)
-        if has.any():
-            filled = np.where(finite, p, -np.inf)
-            ipeak = np.argmax(filled, axis=1)
-            peak = np.where(has, filled[np.arange(n_cyc), ipeak], np.nan)
-        peak_bar = peak / 1e5
-        median_peak = float(np.median(peak_bar[has])) if has.any() else np.nan
-        # one-sample jumps: far from both neighbours, from the noise and from the
-        # median cycle at that angle (a coarse grid alone makes sharp peaks)
-        d2 = np.zeros_like(pf)
-        if n >= 3 and n_cyc >= 3:
-            d2[:, 1:-1] = np.abs(pf[:, 1:-1] - 0.5 * (pf[:, :-2] + pf[:, 2:])) / 1e5
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                med = np.nanmedian(pf, axis=0)
-            d2 = np.minimum(d2, np.abs(pf - med[None, :]) / 1e5 / 2)
-        d2 = np.where(np.isfinite(d2), d2, 0.0)
-        noise = 1.4826 * np.median(d2, axis=1)
-    for c in range(n_cyc):
-        if not has[c]:
-            continue
+    # per-cycle scalars, computed in blocks of cycles so that temporaries stay small
+    peak = np.full(n_cyc, np.nan)
+    ipeak = np.zeros(n_cyc, dtype=np.int64)
+    jump = np.zeros(n_cyc)
+    ijump = np.zeros(n_cyc, dtype=np.int64)
+    noise = np.zeros(n_cyc)
+    med = _median_trace(p) if (n >= 3 and n_cyc >= 3) else None
+    for a in range(0, n_cyc, _BLOCK):
+        b = min(a + _BLOCK, n_cyc)
+        blk = p[a:b]
+        finite = np.isfinite(blk)
+        for c in np.flatnonzero(~finite.all(axis=1)):
+            _non_finite(msgs[a + c], blk[c], finite[c], present[a + c] < n, ang)
+        with np.errstate(invalid="ignore", over="ignore"):
+            filled = np.where(finite, blk, -np.inf)
+            ip = np.argmax(filled, axis=1)
+            pk = filled[np.arange(b - a), ip]
+            peak[a:b] = np.where(np.isfinite(pk), pk, np.nan)
+            ipeak[a:b] = ip
+            del filled
+            if med is not None:
+                # one-sample jumps: far from both neighbours, from the noise and from
+                # the median cycle at that angle (a coarse grid alone makes sharp peaks)
+                d2 = np.zeros(blk.shape)
+                d2[:, 1:-1] = np.abs(blk[:, 1:-1] - 0.5 * (blk[:, :-2] + blk[:, 2:]))
+                np.minimum(d2, np.abs(blk - med) / 2, out=d2)
+                d2[~np.isfinite(d2)] = 0.0
+                d2 /= 1e5
+                ij = np.argmax(d2, axis=1)
+                jump[a:b] = d2[np.arange(b - a), ij]
+                ijump[a:b] = ij
+                noise[a:b] = 1.4826 * np.median(d2, axis=1)
+                del d2
+    peak_bar = peak / 1e5
+    has = np.isfinite(peak_bar)
+    median_peak = float(np.median(peak_bar[has])) if has.any() else np.nan
+    for c in np.flatnonzero(has):
         if peak_bar[c] > SPIKE_ABSOLUTE_BAR:
             msgs[c].append(f"spike: {peak_bar[c]:.4g} bar at {_fmt_angle(ang[ipeak[c]])}")
             continue
-        if np.isfinite(median_peak) and median_peak > 0:
-            lim = max(SPIKE_RELATIVE * median_peak, SPIKE_NOISE_MULTIPLE * noise[c])
-            j = int(np.argmax(d2[c]))
-            if d2[c, j] > lim:
-                msgs[c].append(
-                    f"spike: {p[c, j] / 1e5:.4g} bar at {_fmt_angle(ang[j])} "
-                    f"(neighbours {p[c, j - 1] / 1e5:.4g}, {p[c, j + 1] / 1e5:.4g} bar)"
-                )
-                continue
-            if n_cyc >= 2 and peak_bar[c] < DROPOUT_RELATIVE * median_peak:
-                msgs[c].append(
-                    f"dropout: peak {peak_bar[c]:.3g} bar, median cycle {median_peak:.3g} bar"
-                )
+        if not (np.isfinite(median_peak) and median_peak > 0):
+            continue
+        lim = max(SPIKE_RELATIVE * median_peak, SPIKE_NOISE_MULTIPLE * noise[c])
+        if med is not None and jump[c] > lim:
+            j = int(ijump[c])
+            msgs[c].append(
+                f"spike: {p[c, j] / 1e5:.4g} bar at {_fmt_angle(ang[j])} "
+                f"(neighbours {p[c, j - 1] / 1e5:.4g}, {p[c, j + 1] / 1e5:.4g} bar)"
+            )
+            continue
+        if n_cyc >= 2 and peak_bar[c] < DROPOUT_RELATIVE * median_peak:
+            msgs[c].append(
+                f"dropout: peak {peak_bar[c]:.3g} bar, median cycle {median_peak:.3g} bar"
+            )
     return tuple("; ".join(m) for m in msgs)
+
+
+_BLOCK = 32
+_MEDIAN_CYCLES = 31
+
+
+def cycle_peaks(pressure) -> np.ndarray:
+    """Largest finite value of each cycle (NaN if none), in blocks of cycles.
+
+    Parameters
+    ----------
+    pressure : array [Pa], shape (n_cycles, n_samples)
+
+    Returns
+    -------
+    ndarray [Pa], shape (n_cycles,)
+    """
+    p = np.asarray(pressure, dtype=float)
+    out = np.full(p.shape[0], np.nan)
+    for a in range(0, p.shape[0], _BLOCK):
+        blk = p[a : a + _BLOCK]
+        with np.errstate(invalid="ignore", over="ignore"):
+            filled = np.where(np.isfinite(blk), blk, -np.inf).max(axis=1)
+        out[a : a + _BLOCK] = np.where(np.isfinite(filled), filled, np.nan)
+    return out
+
+
+def _median_trace(p):
+    """Median over (up to 31 evenly spaced) cycles at each angle [Pa]; NaN ignored."""
+    pick = np.unique(np.linspace(0, p.shape[0] - 1, _MEDIAN_CYCLES).round().astype(np.int64))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmedian(p[pick], axis=0)
+
+
+def _non_finite(out, row, finite, padded, ang):
+    bad = ~finite
+    if padded:
+        # padding is reported as a short cycle; NaN within the recorded part is not padding
+        bad = bad & ~np.isnan(row)
+        if not bad.any():
+            return
+    j = int(np.argmax(bad))
+    v = row[j]
+    what = "NaN" if np.isnan(v) else ("inf" if v > 0 else "-inf")
+    k = int(bad.sum())
+    more = f" ({k} samples)" if k > 1 else ""
+    out.append(f"{what} at {_fmt_angle(ang[j])}{more}")

@@ -105,6 +105,6 @@ def read_wide_text(
     c.check_increasing(source, angle, rows, acol)
     c.check_angles(source, angle, convention, acol)
     raw = np.ascontiguousarray(values[:, 1:].T)
-    del values
+    del values, first
     ids = np.arange(1, raw.shape[0] + 1)
     return c.finish(source, angle, raw, unit, ids, convention, acol)
