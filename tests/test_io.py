@@ -1,5 +1,6 @@
 """Pressure-file readers and writer: formats, validation, errors, fuzzing, real data."""
 
+import dataclasses
 import pickle
 from pathlib import Path
 
@@ -11,12 +12,15 @@ from hypothesis import strategies as st
 
 from enclosed_mass import geometry
 from enclosed_mass import preprocessing as pp
+from enclosed_mass.engine_file import load_engine
 from enclosed_mass.io import (
     FORMATS,
     PRESSURE_UNITS,
     PressureData,
     PressureFileError,
+    check_pressure_plausibility,
     detect_format,
+    iter_pressure_chunks,
     read_pressure,
     write_long_csv,
 )
@@ -763,15 +767,19 @@ def test_yanmar_paper_convention_is_rejected():
         read_pressure(_yanmar("motored.txt"), convention="paper")
 
 
-def test_yanmar_pegging_gives_finite_offsets(motored, fired):
+def test_yanmar_pegging_methods_agree_cycle_by_cycle(motored, fired):
+    # two independent references of the absolute level: the intake pressure at BDC and
+    # a polytropic compression; on a ~1 bar BDC signal each must be right to a few
+    # 0.01 bar, and they must see the same per-cycle drift of the sensor
     v = geometry.volume(motored.theta, 0.086, 0.075, 0.118, 21.2)
-    for d in (motored, fired):
+    for d, spread in ((motored, 0.05e5), (fired, 0.15e5)):
         _, off = pp.peg_to_intake(d.theta, d.pressure, 101325.0)
-        assert off.shape == (60,) and np.all(np.isfinite(off))
-        assert np.all(np.abs(off) < 1e5)  # the bench data are roughly absolute already
         dp = pp.peg_polytropic(d.theta, d.pressure, v, (-100 * DEG, -60 * DEG))
-        assert dp.shape == (60,) and np.all(np.isfinite(dp))
-        assert np.all(np.abs(dp) < 1e5)
+        assert off.shape == dp.shape == (60,)
+        assert abs(off.mean()) < 0.05e5  # the bench data are absolute to 0.05 bar
+        assert np.std(off - dp) < spread
+        assert abs(np.mean(off - dp)) < 0.2e5  # n = 1.32 against the engine's ~1.37
+        assert np.corrcoef(off, dp)[0, 1] > 0.9
 
 
 def test_yanmar_round_trip_through_long_csv(tmp_path, motored):
@@ -779,3 +787,137 @@ def test_yanmar_round_trip_through_long_csv(tmp_path, motored):
     d = read_pressure(f)
     np.testing.assert_allclose(d.theta, motored.theta, atol=1e-12)
     np.testing.assert_allclose(d.pressure, motored.pressure, rtol=1e-11)
+
+
+def test_yanmar_is_plausible_for_its_engine_and_mpa_is_caught(motored, fired):
+    spec = load_engine("yanmar-l100v")
+    for d in (motored, fired):
+        assert check_pressure_plausibility(d, spec) == ()
+        assert all(not m for m in d.cycle_problems)  # no false alarm on measured data
+    tenth = PressureData(motored.theta, motored.pressure / 10, motored.cycle_ids,
+                         source="m.txt", source_unit="bar")
+    (msg,) = check_pressure_plausibility(tenth, spec)
+    assert "look like MPa" in msg and "--pressure-unit MPa" in msg
+
+
+# --- plausibility against the engine (unit, gauge, compression) ----------------------
+
+
+def _compression_trace(spec, n=1.32, p_in=1.0e5, step_deg=1.0):
+    """Analytic trace [Pa]: intake at p_in, polytropic compression from IVC, mirrored."""
+    g = spec.geometry
+    th = np.deg2rad(np.arange(-360.0, 360.0, step_deg))
+    v = geometry.volume(th, g.bore, g.stroke, g.rod, g.compression_ratio)
+    ivc = spec.valves.intake.closes
+    v_ivc = geometry.volume(ivc, g.bore, g.stroke, g.rod, g.compression_ratio)
+    p = np.where(np.abs(th) <= -ivc, p_in * (v_ivc / v) ** n, p_in)
+    return th, p
+
+
+def _data(th, p, unit="bar", cycles=4):
+    rng = np.random.default_rng(5)
+    pc = p[None, :] * (1 + 0.002 * rng.standard_normal((cycles, th.size)))
+    return PressureData(th, pc, np.arange(1, cycles + 1), source="t.csv", source_unit=unit)
+
+
+def test_plausibility_absolute_trace_passes():
+    spec = load_engine()
+    th, p = _compression_trace(spec)
+    assert check_pressure_plausibility(_data(th, p), spec) == ()
+
+
+@pytest.mark.parametrize("factor, unit", [(0.1, "MPa"), (100.0, "kPa")])
+def test_plausibility_names_the_unit_that_fits(factor, unit):
+    spec = load_engine()
+    th, p = _compression_trace(spec)
+    (msg,) = check_pressure_plausibility(_data(th, p * factor), spec)
+    assert f"pressures look like {unit}" in msg and f"--pressure-unit {unit}" in msg
+    assert "peak" in msg and "BDC" in msg
+    with pytest.raises(PressureFileError, match=f"look like {unit}"):
+        check_pressure_plausibility(_data(th, p * factor), spec, strict=True)
+
+
+@pytest.mark.parametrize("offset_bar", [1.0, 0.9])
+def test_plausibility_recognises_gauge_pressure(offset_bar):
+    spec = load_engine()
+    th, p = _compression_trace(spec)
+    (msg,) = check_pressure_plausibility(_data(th, p - offset_bar * 1e5), spec)
+    assert "gauge" in msg and "add the ambient or intake pressure" in msg and "peg" in msg
+    # pegged again, it passes
+    d = _data(th, p - offset_bar * 1e5)
+    pegged, _ = pp.peg_to_intake(d.theta, d.pressure, spec.boundary.intake_pressure)
+    fixed = PressureData(d.theta, pegged, d.cycle_ids, source_unit="bar")
+    assert check_pressure_plausibility(fixed, spec) == ()
+
+
+def test_plausibility_flags_a_compression_that_does_not_fit_the_geometry():
+    spec = load_engine()
+    th, p = _compression_trace(spec)
+    wrong = dataclasses.replace(
+        spec, geometry=dataclasses.replace(spec.geometry, compression_ratio=30.0)
+    )
+    (msg,) = check_pressure_plausibility(_data(th, p), wrong)
+    assert "polytropic exponent" in msg and "compression ratio" in msg
+    # the trace implies the true ratio (n = 1.3 assumed against the true 1.32)
+    implied = float(msg.split("compression ratio of ")[1].split(" ")[0])
+    assert implied == pytest.approx(spec.geometry.compression_ratio, rel=0.15)
+
+
+def test_pressure_data_rejects_bar_passed_as_pa():
+    with pytest.raises(PressureFileError, match=r"must be in Pa.*bar"):
+        make_data(pressure=P)  # ~1..60, i.e. bar
+    make_data(pressure=P * 1e5)  # the same in Pa is fine
+
+
+# --- chunked reading and the compiled parser ------------------------------------------
+
+
+@pytest.mark.parametrize("cycles, layout", [(True, "restart"), (False, "continuous")])
+@pytest.mark.parametrize("per_chunk, block", [(1, 64), (2, 300), (4, 1 << 20)])
+def test_chunks_equal_the_whole_file(tmp_path, cycles, layout, per_chunk, block):
+    p = motored_bar(ANG, n_cycles=5, seed=2)
+    p[2, 7] = np.nan
+    text = csv_long_text(p=p, cycles=cycles, layout=layout)
+    f = write(tmp_path, "c.csv", "\n".join(text.splitlines()[:-3]) + "\n")  # last cycle short
+    whole = read_pressure(f)
+    chunks = list(iter_pressure_chunks(f, per_chunk, block_bytes=block))
+    assert [c.n_cycles for c in chunks][:-1] == [per_chunk] * (len(chunks) - 1)
+    np.testing.assert_array_equal(np.concatenate([c.pressure for c in chunks]), whole.pressure)
+    np.testing.assert_array_equal(np.concatenate([c.cycle_ids for c in chunks]), whole.cycle_ids)
+    assert sum((c.cycle_problems for c in chunks), ()) == whole.cycle_problems
+    assert whole.cycle_problems[2] == "NaN at -220 deg"
+    assert whole.cycle_problems[4] == f"short cycle: {ANG.size - 3} of {ANG.size} samples"
+    for c in chunks:
+        np.testing.assert_array_equal(c.theta, whole.theta)
+
+
+def test_chunks_of_other_formats_and_errors(tmp_path):
+    f = write(tmp_path, "w.txt", wide_text(p=motored_bar(ANG, n_cycles=5)))
+    whole = read_pressure(f)
+    chunks = list(iter_pressure_chunks(f, 2))
+    assert [c.n_cycles for c in chunks] == [2, 2, 1]
+    np.testing.assert_array_equal(np.concatenate([c.pressure for c in chunks]), whole.pressure)
+    with pytest.raises(PressureFileError, match="cycles_per_chunk"):
+        list(iter_pressure_chunks(f, 0))
+    g = write(tmp_path, "bad.csv", csv_long_text().replace("1,-300,", "1,-300,x", 1))
+    with pytest.raises(PressureFileError, match="not a number") as info:
+        list(iter_pressure_chunks(g, 1))
+    assert info.value.row == 5
+    with pytest.raises(PressureFileError, match="file not found"):
+        list(iter_pressure_chunks(tmp_path / "missing.csv", 1))
+
+
+@FUZZ
+@given(values=st.lists(st.floats(allow_nan=False, allow_infinity=True), min_size=1, max_size=30),
+       fmt=st.sampled_from(["%r", "%.5f", "%.12g", "%.3e", "%.17g"]))
+def test_parser_is_bit_identical_to_float(values, fmt):
+    from enclosed_mass.io._parse import parse_numeric
+
+    tokens = [fmt % v if fmt != "%r" else repr(v) for v in values]
+    text = ("\n".join(f"{i} {t}" for i, t in enumerate(tokens)) + "\n").encode()
+    out, lines = parse_numeric("x", text, delimiter=None, ncols=2, keep=[1])
+    ref = np.array([float(t) for t in tokens])
+    np.testing.assert_array_equal(out[:, 0], ref)
+    np.testing.assert_array_equal(np.signbit(out[:, 0]), np.signbit(ref))
+    np.testing.assert_array_equal(lines, np.arange(1, len(tokens) + 1))
+

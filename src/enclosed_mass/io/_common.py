@@ -1,7 +1,9 @@
 """Helpers shared by the pressure-file readers (private).
 
-Text is parsed line by line only to split fields; numbers are converted column-wise by
-numpy. A cell-by-cell pass runs only after a failure, to name the offending cell.
+csv-long and wide-text are parsed by the compiled parser of :mod:`._parse` (one pass over
+the bytes); indicating-csv (decimal comma, blank cycle cells) is split line by line and
+converted column-wise by numpy, with a cell-by-cell pass only after a failure, to name
+the offending cell.
 """
 
 from __future__ import annotations

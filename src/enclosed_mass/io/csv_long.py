@@ -75,9 +75,11 @@ def read_csv_long(path, *, convention="tdc0", pressure_unit=None, channel=None) 
     Raises
     ------
     PressureFileError
-        Missing or unrecognised header, truncated or non-numeric rows, non-finite values,
-        non-increasing angles within a cycle, cycles of unequal length or angles,
-        implausible peak pressure (wrong unit).
+        Missing or unrecognised header, truncated or non-numeric rows, non-finite
+        angles or cycle numbers, non-increasing angles within a cycle, a cycle longer
+        than the others or with other angles, implausible median peak pressure (wrong
+        unit). A NaN/inf pressure, a spike, a dropout or a short cycle (NaN-padded) is
+        not an error: it is named in ``cycle_problems``.
     """
     source, data = c.read_numeric_bytes(path)
     c.check_convention_arg(source, convention)
@@ -206,7 +208,7 @@ def iter_csv_long_chunks(
     convention="tdc0",
     pressure_unit=None,
     channel=None,
-    block_bytes=1 << 23,
+    block_bytes=1 << 22,
 ):
     """Read a long-format CSV file as consecutive chunks of whole cycles.
 

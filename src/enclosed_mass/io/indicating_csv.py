@@ -111,8 +111,9 @@ def read_indicating_csv(
     ------
     PressureFileError
         Missing header or units row, unrecognised or ambiguous columns, truncated or
-        non-numeric rows, missing first cycle number, non-finite values, cycles of
-        unequal angles, implausible peak pressure (wrong unit).
+        non-numeric rows, missing first cycle number, non-finite angles, cycles of
+        other angles, implausible median peak pressure (wrong unit). Bad cycles are
+        named in ``cycle_problems``, not errors.
     """
     source, text = c.read_text(path)
     c.check_convention_arg(source, convention)

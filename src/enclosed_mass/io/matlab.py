@@ -102,8 +102,8 @@ def read_matlab(
     ------
     PressureFileError
         Unreadable or v7.3 file, variables not found (listing those present), shapes
-        that do not match, non-finite values, non-increasing angles, implausible peak
-        pressure (wrong unit).
+        that do not match, non-finite angles, non-increasing angles, implausible median
+        peak pressure (wrong unit). Bad cycles are named in ``cycle_problems``.
     """
     import scipy.io
 

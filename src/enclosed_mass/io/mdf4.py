@@ -442,8 +442,10 @@ def read_mdf4(path, *, convention="tdc0", pressure_unit=None, channel=None, spee
     PressureFileError
         asammdf missing; file missing, empty, corrupt or truncated; channel not found
         (listing the available channels) or ambiguous; no usable master; non-numeric,
-        non-finite or non-increasing samples; time master without ``speed_rpm`` or
-        ``angle_offset_deg``; no complete cycle; implausible peak pressure (wrong unit).
+        non-finite or non-increasing master samples; time master without ``speed_rpm``
+        or ``angle_offset_deg``; no complete cycle; implausible median peak pressure
+        (wrong unit). Non-finite pressure samples are problems of their cycles
+        (``cycle_problems``).
     """
     source = str(path)
     c.check_convention_arg(source, convention)

@@ -112,7 +112,8 @@ def find_cycle_problems(theta_deg, pressure, samples_present=None) -> tuple[str,
                 ij = np.argmax(d2, axis=1)
                 jump[a:b] = d2[np.arange(b - a), ij]
                 ijump[a:b] = ij
-                noise[a:b] = 1.4826 * np.median(d2, axis=1)
+                # robust noise scale from every 4th sample: a median costs more than the rest
+                noise[a:b] = 1.4826 * np.median(d2[:, ::4], axis=1)
                 del d2
     peak_bar = peak / 1e5
     has = np.isfinite(peak_bar)

@@ -49,9 +49,10 @@ def read_wide_text(
     Raises
     ------
     PressureFileError
-        Empty file, fewer than two columns, rows of unequal length, non-numeric or
-        non-finite cells, non-increasing angles, window longer than 720 deg,
-        implausible peak pressure (wrong unit).
+        Empty file, fewer than two columns, rows of unequal length, non-numeric cells,
+        non-finite angles, non-increasing angles, window longer than 720 deg,
+        implausible median peak pressure (wrong unit). NaN/inf pressure, spikes and
+        dropouts are named in ``cycle_problems``, not errors.
     """
     source, data = c.read_numeric_bytes(path)
     c.check_convention_arg(source, convention)
