@@ -69,7 +69,7 @@ def read_bytes(path) -> tuple[str, bytes]:
         raise PressureFileError(source, "is a directory; expected a pressure file") from None
     except OSError as exc:
         raise PressureFileError(source, f"cannot be read: {exc.strerror or exc}") from None
-    if not data.strip():
+    if not data or data.isspace():  # no copy of the file, unlike strip()
         raise PressureFileError(source, "file is empty; expected crank angle and pressure data")
     return source, data
 
@@ -214,14 +214,17 @@ def to_float(
 
 def check_finite(source, values, rows, columns, names, expected, nonfinite_ok=(), cells=None):
     """The first non-finite value outside the ``nonfinite_ok`` columns is an error."""
-    strict = [j for j in range(values.shape[1]) if j not in nonfinite_ok]
-    if not strict:
-        return
-    sub = values[:, strict]
-    bad = ~np.isfinite(sub)
-    if bad.any():
-        i, k = (int(x) for x in np.argwhere(bad)[0])
-        j = strict[k]
+    first = None
+    for j in range(values.shape[1]):
+        if j in nonfinite_ok:
+            continue
+        bad = ~np.isfinite(values[:, j])
+        if bad.any():
+            i = int(np.argmax(bad))
+            if first is None or i < first[0]:
+                first = (i, j)
+    if first is not None:
+        i, j = first
         text = cells[i, j].strip() if cells is not None else repr(float(values[i, j]))
         raise PressureFileError(
             source,

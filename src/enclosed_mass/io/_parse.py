@@ -176,12 +176,6 @@ def _kernel(buf, delim, keep, out, lines, slow, first_line):  # pragma: no cover
     return _OK, row, line, 0, 0, 0, nslow
 
 
-def _count_newlines(data) -> int:
-    if isinstance(data, (bytes, bytearray)):
-        return data.count(b"\n")
-    return memoryview(data).tobytes().count(b"\n")
-
-
 def parse_numeric(
     source,
     data,
@@ -193,6 +187,7 @@ def parse_numeric(
     names=None,
     expected="a number",
     max_rows=None,
+    start=0,
 ):
     """Parse numeric rows of ``data`` into floats.
 
@@ -200,8 +195,9 @@ def parse_numeric(
     ----------
     source : str
         File name for messages.
-    data : bytes or memoryview
-        Lines of numbers (blank lines and lines starting with ``#`` are skipped).
+    data : bytes
+        Lines of numbers from offset ``start`` on (blank lines and lines starting with
+        ``#`` are skipped); not copied.
     delimiter : str or None
         Field separator (one character), or None for runs of spaces and tabs.
     ncols : int
@@ -215,6 +211,8 @@ def parse_numeric(
         Column names for messages, one per field.
     max_rows : int, optional
         Rows to allocate; default the number of lines.
+    start : int
+        Offset in ``data`` of the first line.
 
     Returns
     -------
@@ -228,11 +226,14 @@ def parse_numeric(
         A token that is not a number, or a row with another number of fields, naming
         the row (file line) and column.
     """
-    buf = np.frombuffer(data, dtype=np.uint8)
+    start = min(int(start), len(data))
+    buf = np.frombuffer(data, dtype=np.uint8, offset=start) if start < len(data) else np.zeros(
+        0, dtype=np.uint8
+    )
     keep_map = np.full(ncols, -1, dtype=np.int64)
     for k, j in enumerate(keep):
         keep_map[j] = k
-    nmax = int(max_rows) if max_rows is not None else _count_newlines(data) + 1
+    nmax = int(max_rows) if max_rows is not None else data.count(b"\n", start) + 1
     out = np.empty((nmax, len(keep)))
     lines = np.empty(nmax, dtype=np.int32)
     slow = np.zeros((256, 4), dtype=np.int64)

@@ -142,7 +142,8 @@ def _parse_rows(source, data, body, body_line, names, ja, jp, jc):
     use = [ja, jp] + ([jc] if jc is not None else [])
     values, lines = _parse.parse_numeric(
         source,
-        memoryview(data)[body:],
+        data,
+        start=body,
         delimiter=",",
         ncols=len(names),
         keep=use,
