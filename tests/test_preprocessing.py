@@ -54,6 +54,31 @@ def test_split_inclusive_single_cycle_is_one_cycle():
     assert cycles.shape == (1, theta.size)
 
 
+def test_split_pads_short_cycles_on_the_common_grid():
+    one = _theta(1.0, -180, 540)
+    # restart layout: cycle 1 starts late (recording began mid-cycle), cycle 3 misses
+    # three samples in the middle, cycle 4 is cut short
+    c1 = one[50:]
+    c3 = np.delete(one, [10, 11, 12])
+    c4 = one[:300]
+    theta = np.concatenate([c1, one, c3, c4, one])
+    p = np.concatenate([np.full(c.size, float(k)) for k, c in enumerate([c1, one, c3, c4, one])])
+    grid, cycles, present = pp.split_cycles(theta, p, pad_short=True)
+    np.testing.assert_allclose(grid, one)
+    np.testing.assert_array_equal(present, [one.size - 50, one.size, one.size - 3, 300, one.size])
+    assert np.all(np.isnan(cycles[0, :50])) and np.all(cycles[0, 50:] == 0)
+    assert np.all(np.isnan(cycles[2, 10:13])) and np.sum(np.isnan(cycles[2])) == 3
+    assert np.all(np.isnan(cycles[3, 300:])) and np.all(cycles[3, :300] == 3)
+    # angles off the grid (a 0.5 deg shift) cannot be padded
+    with pytest.raises(pp.CycleSplitError, match="not on the grid"):
+        pp.split_cycles(np.concatenate([one, one[:100] + 0.5 * DEG]), np.ones(one.size + 100),
+                        pad_short=True)
+    # a NaN pressure is carried through when padding (the cycle's problem, not the split's)
+    q = p.copy()
+    q[5] = np.nan
+    assert np.isnan(pp.split_cycles(theta, q, pad_short=True)[1][0, 55])
+
+
 def test_split_truncated_last_cycle_is_an_error():
     one = _theta(1.0)
     theta = np.concatenate([one, one[:100] + 4 * np.pi])
