@@ -863,6 +863,18 @@ def test_plausibility_flags_a_compression_that_does_not_fit_the_geometry():
     assert implied == pytest.approx(spec.geometry.compression_ratio, rel=0.15)
 
 
+def test_pressure_data_subset_keeps_problems_and_stale_ones_are_recomputed(tmp_path):
+    lines = csv_long_text().splitlines()
+    d = read_pressure(write(tmp_path, "s.csv", "\n".join(lines[:-1]) + "\n"))
+    short = f"short cycle: {ANG.size - 1} of {ANG.size} samples"
+    assert d.cycle_problems[2] == short
+    sub = d.subset([2, 0])
+    assert sub.cycle_problems == (short, "") and list(sub.cycle_ids) == [3, 1]
+    # a copy with fewer cycles but the old problems: found again from the data
+    stale = PressureData(d.theta, d.pressure[2:], d.cycle_ids[2:], cycle_problems=d.cycle_problems)
+    assert stale.cycle_problems == ("NaN at 340 deg",)
+
+
 def test_pressure_data_rejects_bar_passed_as_pa():
     with pytest.raises(PressureFileError, match=r"must be in Pa.*bar"):
         make_data(pressure=P)  # ~1..60, i.e. bar

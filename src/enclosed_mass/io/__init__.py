@@ -206,12 +206,4 @@ def iter_pressure_chunks(path, cycles_per_chunk, *, format=None, **options):
     data = read_pressure(path, format=fmt, **options)
     k = int(cycles_per_chunk)
     for a in range(0, data.n_cycles, k):
-        yield PressureData(
-            theta=data.theta,
-            pressure=data.pressure[a : a + k],
-            cycle_ids=data.cycle_ids[a : a + k],
-            source=data.source,
-            convention=data.convention,
-            cycle_problems=data.cycle_problems[a : a + k],
-            source_unit=data.source_unit,
-        )
+        yield data.subset(slice(a, a + k))

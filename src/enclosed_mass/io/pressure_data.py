@@ -107,7 +107,9 @@ class PressureData:
         ``"NaN at -260 deg"``, ``"spike: 1e+06 bar at 12.3 deg"``, ``"dropout: peak
         1.0 bar, median cycle 52 bar"``, ``"short cycle: 3400 of 3600 samples"`` (see
         :func:`enclosed_mass.io.quality.find_cycle_problems`). Computed on construction
-        when not given (angles in the messages are in ``convention``). A cycle with a
+        when not given or not of length n_cycles (a copy with other cycles; use
+        :meth:`subset` to keep the reader's messages); angles in the messages are in
+        ``convention``. A cycle with a
         problem must not be estimated (status ``bad_input`` with this message); the
         others are unaffected.
     source_unit : str or None
@@ -118,9 +120,8 @@ class PressureData:
     ------
     PressureFileError
         Shape mismatch, theta not finite, not strictly increasing or longer than one
-        cycle, duplicate cycle ids, unknown convention, ``cycle_problems`` of the wrong
-        length, pressure whose magnitude never reaches 1000 Pa (bar or MPa passed as
-        Pa). Non-finite pressure is not an error: it is a problem of its cycle.
+        cycle, duplicate cycle ids, unknown convention, pressure whose magnitude never
+        reaches 1000 Pa (bar or MPa passed as Pa). Non-finite pressure is not an error: it is a problem of its cycle.
     """
 
     theta: np.ndarray
@@ -185,15 +186,11 @@ class PressureData:
                 f"one {CYCLE_DEG:g} deg cycle (split multi-cycle data first)",
             )
         problems = self.cycle_problems
-        if problems is None:
+        if problems is not None:
+            problems = tuple(str(m) for m in problems)
+        if problems is None or len(problems) != pressure.shape[0]:
+            # not given, or stale (a copy with other cycles): found again from the data
             problems = find_cycle_problems(from_internal(theta, self.convention), pressure)
-        problems = tuple(str(m) for m in problems)
-        if len(problems) != pressure.shape[0]:
-            raise PressureFileError(
-                src,
-                f"cycle_problems must have one entry per cycle ({pressure.shape[0]}), "
-                f"got {len(problems)}",
-            )
         top = _max_finite_magnitude(pressure)
         if top is not None:
             if top < MIN_PLAUSIBLE_MAX_PA:
@@ -228,6 +225,30 @@ class PressureData:
     def resolution(self) -> float:
         """Median crank-angle step [rad] (equal to the step on a uniform grid)."""
         return float(np.median(np.diff(self.theta)))
+
+    def subset(self, index) -> "PressureData":
+        """The same data with only some cycles, their ids and problems kept.
+
+        Parameters
+        ----------
+        index : slice, int array or bool mask
+            Positions of the cycles to keep.
+
+        Returns
+        -------
+        PressureData
+        """
+        pos = np.arange(self.n_cycles)[index]
+        pos = np.atleast_1d(pos)
+        return PressureData(
+            theta=self.theta,
+            pressure=self.pressure[pos],
+            cycle_ids=self.cycle_ids[pos],
+            source=self.source,
+            convention=self.convention,
+            cycle_problems=tuple(self.cycle_problems[int(k)] for k in pos),
+            source_unit=self.source_unit,
+        )
 
     def cycle(self, i: int) -> np.ndarray:
         """Pressure trace of the ``i``-th cycle (position, not cycle id).
