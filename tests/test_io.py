@@ -538,6 +538,19 @@ def test_matlab_layouts(tmp_path, variables):
     np.testing.assert_allclose(d.pressure, P * 1e5, rtol=1e-12)
 
 
+def test_matlab_nan_costs_only_its_cycle(tmp_path):
+    p = P.copy()
+    p[1, 3] = np.nan
+    f = tmp_path / "n.mat"
+    scipy.io.savemat(f, {"crank_angle_deg": ANG, "pressure_bar": p.T})
+    d = read_pressure(f)
+    assert d.cycle_problems == ("", "NaN at -300 deg", "")
+    # a continuous record cut short: the last cycle is padded and flagged
+    scipy.io.savemat(f, {"ca": np.concatenate([ANG + 720 * k for k in range(3)])[:-4],
+                         "p": P.ravel()[:-4]})
+    assert read_pressure(f).cycle_problems[2] == f"short cycle: {ANG.size - 4} of {ANG.size} samples"
+
+
 def test_matlab_errors_list_variables(tmp_path):
     f = tmp_path / "m.mat"
     scipy.io.savemat(f, {"alpha": ANG, "druck": P.T})
