@@ -1,5 +1,6 @@
 """Pressure-file readers and writer: formats, validation, errors, fuzzing, real data."""
 
+import dataclasses
 import pickle
 from pathlib import Path
 
@@ -11,12 +12,15 @@ from hypothesis import strategies as st
 
 from enclosed_mass import geometry
 from enclosed_mass import preprocessing as pp
+from enclosed_mass.engine_file import load_engine
 from enclosed_mass.io import (
     FORMATS,
     PRESSURE_UNITS,
     PressureData,
     PressureFileError,
+    check_pressure_plausibility,
     detect_format,
+    iter_pressure_chunks,
     read_pressure,
     write_long_csv,
 )
@@ -140,12 +144,13 @@ def test_pressure_data_rejects_inconsistent_input(kw, match):
         make_data(**kw)
 
 
-@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
-def test_pressure_data_names_cycle_and_angle_of_non_finite_value(bad):
+@pytest.mark.parametrize("bad, word", [(np.nan, "NaN"), (np.inf, "inf"), (-np.inf, "-inf")])
+def test_pressure_data_flags_the_cycle_of_a_non_finite_value(bad, word):
     p = P.copy() * 1e5
     p[1, 5] = bad
-    with pytest.raises(PressureFileError, match=r"cycle 2 at -260 deg"):
-        make_data(pressure=p)
+    d = make_data(pressure=p)
+    assert d.cycle_problems == ("", f"{word} at -260 deg", "")
+    np.testing.assert_array_equal(d.good_cycles, [True, False, True])
 
 
 def test_error_message_and_pickle():
@@ -228,13 +233,12 @@ def test_csv_long_channel_and_comments(tmp_path):
     [
         (lambda ls: ls[:5] + [ls[5].rsplit(",", 1)[0]] + ls[6:], "truncated row", 6),
         (lambda ls: ls[:4] + ["1,-300,abc"] + ls[5:], "'abc' is not a number", 5),
-        (lambda ls: ls[:4] + ["1,-300,nan"] + ls[5:], "not finite", 5),
-        (lambda ls: ls[:4] + ["1,-300,inf"] + ls[5:], "not finite", 5),
-        (lambda ls: ls[:4] + ["1,-300,1e999"] + ls[5:], "not finite", 5),
+        (lambda ls: ls[:4] + ["nan,-300,1"] + ls[5:], "not finite", 5),
+        (lambda ls: ls[:4] + ["1,inf,1"] + ls[5:], "not finite", 5),
         (lambda ls: ls[:4] + ["1.5,-300,1.0"] + ls[5:], "not an integer", 5),
         (lambda ls: ls[:3] + [ls[4], ls[3]] + ls[5:], "does not increase", 5),
         (lambda ls: ls[:3] + [ls[3]] + ls[3:], "does not increase", 5),
-        (lambda ls: ls[:-1], "has 35 rows, expected 36", 2 + 2 * ANG.size),
+        (lambda ls: ls + ["3,360,1.0"], "has 37 rows, expected 36", 2 + 2 * ANG.size),
         (lambda ls: ls + [ls[1]], "appears again", 2 + 3 * ANG.size),
         (lambda ls: ls[:5] + [ls[5] + ",7"] + ls[6:], "has 4 fields, expected 3", 6),
     ],
@@ -244,9 +248,67 @@ def test_csv_long_bad_rows_name_the_row(tmp_path, mutate, match, row):
     f = write(tmp_path, "bad.csv", "\n".join(mutate(lines)) + "\n")
     with pytest.raises(PressureFileError, match=match) as info:
         read_pressure(f)
-    assert info.value.row == row
+    if row is not None:
+        assert info.value.row == row
     assert "bad.csv" in str(info.value)
 
+
+@pytest.mark.parametrize(
+    "mutate, problem",
+    [
+        (lambda ls: ls[:4] + ["1,-300,nan"] + ls[5:], "NaN at -300 deg"),
+        (lambda ls: ls[:4] + ["1,-300,inf"] + ls[5:], "inf at -300 deg"),
+        (lambda ls: ls[:4] + ["1,-300,1e999"] + ls[5:], "inf at -300 deg"),
+        (lambda ls: ls[:4] + ["1,-300,-inf"] + ls[5:], "-inf at -300 deg"),
+        (lambda ls: ls[:4] + ["1,-300,500"] + ls[5:], "spike: 500 bar at -300 deg"),
+        (lambda ls: ls[:4] + ["1,-300,1e6"] + ls[5:], "spike: 1e+06 bar at -300 deg"),
+        (lambda ls: ls[:4] + ["1,-300,1e300"] + ls[5:], "spike: 1e+300 bar at -300 deg"),
+    ],
+)
+def test_csv_long_one_bad_sample_costs_only_its_cycle(tmp_path, mutate, problem):
+    lines = csv_long_text().splitlines()
+    f = write(tmp_path, "bad.csv", "\n".join(mutate(lines)) + "\n")
+    d = read_pressure(f)
+    assert d.cycle_problems == (problem, "", "")
+    np.testing.assert_allclose(d.pressure[1:] / 1e5, P[1:], rtol=1e-9)
+
+
+@pytest.mark.parametrize("fmt", ["csv-long", "csv-long-nocycle", "wide-text", "indicating-csv"])
+def test_every_text_reader_flags_nan_spike_dropout_and_keeps_the_rest(tmp_path, fmt):
+    p = motored_bar(ANG, n_cycles=6, seed=3)
+    p[0, 4] = np.nan  # -280 deg
+    p[2, 18] = 1e6  # a 1e6 bar spike at TDC (0 deg)
+    p[3] = 1.0 + 0.001 * np.arange(ANG.size) / ANG.size  # dropout: peak about 1 bar
+    p[4, 9] = p[4, 9] + 0.6 * p[:, 18].max()  # a one-sample spike of 37 bar at -180 deg
+    text = {
+        "csv-long": lambda: csv_long_text(p=p),
+        "csv-long-nocycle": lambda: csv_long_text(p=p, cycles=False, layout="continuous"),
+        "wide-text": lambda: wide_text(p=p).replace("nan", "NaN"),
+        "indicating-csv": lambda: indicating_text(p=p),
+    }[fmt]()
+    d = read_pressure(write(tmp_path, "f.txt", text), format=FORMAT_OF.get(fmt, fmt))
+    probs = d.cycle_problems
+    assert probs[0] == "NaN at -280 deg"
+    assert probs[1] == "" and probs[5] == ""
+    assert probs[2] == "spike: 1e+06 bar at 0 deg"
+    assert probs[3].startswith("dropout: peak 1 bar, median cycle ")
+    assert probs[4].startswith("spike: ") and "at -180 deg" in probs[4]
+    np.testing.assert_allclose(d.pressure[[1, 5]] / 1e5, p[[1, 5]], rtol=1e-5)
+
+
+def test_short_cycle_is_padded_and_flagged(tmp_path):
+    lines = csv_long_text().splitlines()
+    f = write(tmp_path, "short.csv", "\n".join(lines[:-1]) + "\n")  # cycle 3 loses -> 340 deg
+    d = read_pressure(f)
+    assert d.pressure.shape == (3, ANG.size)
+    assert d.cycle_problems == ("", "", f"short cycle: {ANG.size - 1} of {ANG.size} samples")
+    assert np.isnan(d.pressure[2, -1]) and np.all(np.isfinite(d.pressure[2, :-1]))
+    # a short cycle whose first samples are missing lands on the same grid
+    g = write(tmp_path, "late.csv", "\n".join([lines[0]] + lines[3:]) + "\n")
+    e = read_pressure(g)
+    assert e.cycle_problems[0] == f"short cycle: {ANG.size - 2} of {ANG.size} samples"
+    assert np.all(np.isnan(e.pressure[0, :2]))
+    np.testing.assert_allclose(e.pressure[0, 2:] / 1e5, P[0, 2:], rtol=1e-9)
 
 @pytest.mark.parametrize(
     "text, match",
@@ -270,9 +332,9 @@ def test_csv_long_bad_files(tmp_path, text, match):
 def test_csv_long_truncated_last_cycle_without_cycle_column(tmp_path):
     lines = csv_long_text(cycles=False, layout="continuous").splitlines()[:-5]
     f = write(tmp_path, "p.csv", "\n".join(lines) + "\n")
-    with pytest.raises(PressureFileError, match="truncated") as info:
-        read_pressure(f)
-    assert info.value.row == 2 + 2 * ANG.size
+    d = read_pressure(f)
+    assert d.cycle_problems == ("", "", f"short cycle: {ANG.size - 5} of {ANG.size} samples")
+    assert np.all(np.isnan(d.pressure[2, -5:]))
 
 
 def test_paper_convention_and_mismatch(tmp_path):
@@ -366,8 +428,7 @@ def test_wide_text_single_cycle_auto_keeps_first_row(tmp_path):
         ("0 1 2\n1 3\n", "truncated row", 2),
         ("0 1 2\n1 3 4 5\n", "has 4 fields", 2),
         ("0 1 2\n0 3 4\n", "does not increase", 2),
-        ("0 1 2\n1 nan 4\n", "not finite", 2),
-        ("0 50 2\n1 3 1e400\n", "not finite", 2),
+        ("nan 50 2\n1 3 4\n", "not finite", 1),
         ("0 50 50\n", "at least 2", None),
     ],
 )
@@ -475,6 +536,19 @@ def test_matlab_layouts(tmp_path, variables):
     d = read_pressure(f)
     np.testing.assert_allclose(d.theta, np.deg2rad(ANG), atol=1e-12)
     np.testing.assert_allclose(d.pressure, P * 1e5, rtol=1e-12)
+
+
+def test_matlab_nan_costs_only_its_cycle(tmp_path):
+    p = P.copy()
+    p[1, 3] = np.nan
+    f = tmp_path / "n.mat"
+    scipy.io.savemat(f, {"crank_angle_deg": ANG, "pressure_bar": p.T})
+    d = read_pressure(f)
+    assert d.cycle_problems == ("", "NaN at -300 deg", "")
+    # a continuous record cut short: the last cycle is padded and flagged
+    scipy.io.savemat(f, {"ca": np.concatenate([ANG + 720 * k for k in range(3)])[:-4],
+                         "p": P.ravel()[:-4]})
+    assert read_pressure(f).cycle_problems[2] == f"short cycle: {ANG.size - 4} of {ANG.size} samples"
 
 
 def test_matlab_errors_list_variables(tmp_path):
@@ -632,7 +706,9 @@ def test_fuzz_mutated_cells(tmp_path, kind, line, field, cell):
     result = outcome(f, format=FORMAT_OF.get(kind, kind))
     assert isinstance(result, (PressureData, PressureFileError))
     if isinstance(result, PressureData):
-        assert np.all(np.isfinite(result.pressure))
+        # a non-finite sample costs its cycle, with a message, never the file
+        for row, problem in zip(result.pressure, result.cycle_problems):
+            assert np.all(np.isfinite(row)) or problem
         assert np.all(np.diff(result.theta) > 0)
 
 
@@ -704,15 +780,19 @@ def test_yanmar_paper_convention_is_rejected():
         read_pressure(_yanmar("motored.txt"), convention="paper")
 
 
-def test_yanmar_pegging_gives_finite_offsets(motored, fired):
+def test_yanmar_pegging_methods_agree_cycle_by_cycle(motored, fired):
+    # two independent references of the absolute level: the intake pressure at BDC and
+    # a polytropic compression; on a ~1 bar BDC signal each must be right to a few
+    # 0.01 bar, and they must see the same per-cycle drift of the sensor
     v = geometry.volume(motored.theta, 0.086, 0.075, 0.118, 21.2)
-    for d in (motored, fired):
+    for d, spread in ((motored, 0.05e5), (fired, 0.15e5)):
         _, off = pp.peg_to_intake(d.theta, d.pressure, 101325.0)
-        assert off.shape == (60,) and np.all(np.isfinite(off))
-        assert np.all(np.abs(off) < 1e5)  # the bench data are roughly absolute already
         dp = pp.peg_polytropic(d.theta, d.pressure, v, (-100 * DEG, -60 * DEG))
-        assert dp.shape == (60,) and np.all(np.isfinite(dp))
-        assert np.all(np.abs(dp) < 1e5)
+        assert off.shape == dp.shape == (60,)
+        assert abs(off.mean()) < 0.05e5  # the bench data are absolute to 0.05 bar
+        assert np.std(off - dp) < spread
+        assert abs(np.mean(off - dp)) < 0.2e5  # n = 1.32 against the engine's ~1.37
+        assert np.corrcoef(off, dp)[0, 1] > 0.9
 
 
 def test_yanmar_round_trip_through_long_csv(tmp_path, motored):
@@ -720,3 +800,149 @@ def test_yanmar_round_trip_through_long_csv(tmp_path, motored):
     d = read_pressure(f)
     np.testing.assert_allclose(d.theta, motored.theta, atol=1e-12)
     np.testing.assert_allclose(d.pressure, motored.pressure, rtol=1e-11)
+
+
+def test_yanmar_is_plausible_for_its_engine_and_mpa_is_caught(motored, fired):
+    spec = load_engine("yanmar-l100v")
+    for d in (motored, fired):
+        assert check_pressure_plausibility(d, spec) == ()
+        assert all(not m for m in d.cycle_problems)  # no false alarm on measured data
+    tenth = PressureData(motored.theta, motored.pressure / 10, motored.cycle_ids,
+                         source="m.txt", source_unit="bar")
+    (msg,) = check_pressure_plausibility(tenth, spec)
+    assert "look like MPa" in msg and "--pressure-unit MPa" in msg
+
+
+# --- plausibility against the engine (unit, gauge, compression) ----------------------
+
+
+def _compression_trace(spec, n=1.32, p_in=1.0e5, step_deg=1.0):
+    """Analytic trace [Pa]: intake at p_in, polytropic compression from IVC, mirrored."""
+    g = spec.geometry
+    th = np.deg2rad(np.arange(-360.0, 360.0, step_deg))
+    v = geometry.volume(th, g.bore, g.stroke, g.rod, g.compression_ratio)
+    ivc = spec.valves.intake.closes
+    v_ivc = geometry.volume(ivc, g.bore, g.stroke, g.rod, g.compression_ratio)
+    p = np.where(np.abs(th) <= -ivc, p_in * (v_ivc / v) ** n, p_in)
+    return th, p
+
+
+def _data(th, p, unit="bar", cycles=4):
+    rng = np.random.default_rng(5)
+    pc = p[None, :] * (1 + 0.002 * rng.standard_normal((cycles, th.size)))
+    return PressureData(th, pc, np.arange(1, cycles + 1), source="t.csv", source_unit=unit)
+
+
+def test_plausibility_absolute_trace_passes():
+    spec = load_engine()
+    th, p = _compression_trace(spec)
+    assert check_pressure_plausibility(_data(th, p), spec) == ()
+
+
+@pytest.mark.parametrize("factor, unit", [(0.1, "MPa"), (100.0, "kPa")])
+def test_plausibility_names_the_unit_that_fits(factor, unit):
+    spec = load_engine()
+    th, p = _compression_trace(spec)
+    (msg,) = check_pressure_plausibility(_data(th, p * factor), spec)
+    assert f"pressures look like {unit}" in msg and f"--pressure-unit {unit}" in msg
+    assert "peak" in msg and "BDC" in msg
+    with pytest.raises(PressureFileError, match=f"look like {unit}"):
+        check_pressure_plausibility(_data(th, p * factor), spec, strict=True)
+
+
+@pytest.mark.parametrize("offset_bar", [1.0, 0.9])
+def test_plausibility_recognises_gauge_pressure(offset_bar):
+    spec = load_engine()
+    th, p = _compression_trace(spec)
+    (msg,) = check_pressure_plausibility(_data(th, p - offset_bar * 1e5), spec)
+    assert "gauge" in msg and "add the ambient or intake pressure" in msg and "peg" in msg
+    # pegged again, it passes
+    d = _data(th, p - offset_bar * 1e5)
+    pegged, _ = pp.peg_to_intake(d.theta, d.pressure, spec.boundary.intake_pressure)
+    fixed = PressureData(d.theta, pegged, d.cycle_ids, source_unit="bar")
+    assert check_pressure_plausibility(fixed, spec) == ()
+
+
+def test_plausibility_flags_a_compression_that_does_not_fit_the_geometry():
+    spec = load_engine()
+    th, p = _compression_trace(spec)
+    wrong = dataclasses.replace(
+        spec, geometry=dataclasses.replace(spec.geometry, compression_ratio=30.0)
+    )
+    (msg,) = check_pressure_plausibility(_data(th, p), wrong)
+    assert "polytropic exponent" in msg and "compression ratio" in msg
+    # the trace implies the true ratio (n = 1.3 assumed against the true 1.32)
+    implied = float(msg.split("compression ratio of ")[1].split(" ")[0])
+    assert implied == pytest.approx(spec.geometry.compression_ratio, rel=0.15)
+
+
+def test_pressure_data_subset_keeps_problems_and_stale_ones_are_recomputed(tmp_path):
+    lines = csv_long_text().splitlines()
+    d = read_pressure(write(tmp_path, "s.csv", "\n".join(lines[:-1]) + "\n"))
+    short = f"short cycle: {ANG.size - 1} of {ANG.size} samples"
+    assert d.cycle_problems[2] == short
+    sub = d.subset([2, 0])
+    assert sub.cycle_problems == (short, "") and list(sub.cycle_ids) == [3, 1]
+    # a copy with fewer cycles but the old problems: found again from the data
+    stale = PressureData(d.theta, d.pressure[2:], d.cycle_ids[2:], cycle_problems=d.cycle_problems)
+    assert stale.cycle_problems == ("NaN at 340 deg",)
+
+
+def test_pressure_data_rejects_bar_passed_as_pa():
+    with pytest.raises(PressureFileError, match=r"must be in Pa.*bar"):
+        make_data(pressure=P)  # ~1..60, i.e. bar
+    make_data(pressure=P * 1e5)  # the same in Pa is fine
+
+
+# --- chunked reading and the compiled parser ------------------------------------------
+
+
+@pytest.mark.parametrize("cycles, layout", [(True, "restart"), (False, "continuous")])
+@pytest.mark.parametrize("per_chunk, block", [(1, 64), (2, 300), (4, 1 << 20)])
+def test_chunks_equal_the_whole_file(tmp_path, cycles, layout, per_chunk, block):
+    p = motored_bar(ANG, n_cycles=5, seed=2)
+    p[2, 7] = np.nan
+    text = csv_long_text(p=p, cycles=cycles, layout=layout)
+    f = write(tmp_path, "c.csv", "\n".join(text.splitlines()[:-3]) + "\n")  # last cycle short
+    whole = read_pressure(f)
+    chunks = list(iter_pressure_chunks(f, per_chunk, block_bytes=block))
+    assert [c.n_cycles for c in chunks][:-1] == [per_chunk] * (len(chunks) - 1)
+    np.testing.assert_array_equal(np.concatenate([c.pressure for c in chunks]), whole.pressure)
+    np.testing.assert_array_equal(np.concatenate([c.cycle_ids for c in chunks]), whole.cycle_ids)
+    assert sum((c.cycle_problems for c in chunks), ()) == whole.cycle_problems
+    assert whole.cycle_problems[2] == "NaN at -220 deg"
+    assert whole.cycle_problems[4] == f"short cycle: {ANG.size - 3} of {ANG.size} samples"
+    for c in chunks:
+        np.testing.assert_array_equal(c.theta, whole.theta)
+
+
+def test_chunks_of_other_formats_and_errors(tmp_path):
+    f = write(tmp_path, "w.txt", wide_text(p=motored_bar(ANG, n_cycles=5)))
+    whole = read_pressure(f)
+    chunks = list(iter_pressure_chunks(f, 2))
+    assert [c.n_cycles for c in chunks] == [2, 2, 1]
+    np.testing.assert_array_equal(np.concatenate([c.pressure for c in chunks]), whole.pressure)
+    with pytest.raises(PressureFileError, match="cycles_per_chunk"):
+        list(iter_pressure_chunks(f, 0))
+    g = write(tmp_path, "bad.csv", csv_long_text().replace("1,-300,", "1,-300,x", 1))
+    with pytest.raises(PressureFileError, match="not a number") as info:
+        list(iter_pressure_chunks(g, 1))
+    assert info.value.row == 5
+    with pytest.raises(PressureFileError, match="file not found"):
+        list(iter_pressure_chunks(tmp_path / "missing.csv", 1))
+
+
+@FUZZ
+@given(values=st.lists(st.floats(allow_nan=False, allow_infinity=True), min_size=1, max_size=30),
+       fmt=st.sampled_from(["%r", "%.5f", "%.12g", "%.3e", "%.17g"]))
+def test_parser_is_bit_identical_to_float(values, fmt):
+    from enclosed_mass.io._parse import parse_numeric
+
+    tokens = [fmt % v if fmt != "%r" else repr(v) for v in values]
+    text = ("\n".join(f"{i} {t}" for i, t in enumerate(tokens)) + "\n").encode()
+    out, lines = parse_numeric("x", text, delimiter=None, ncols=2, keep=[1])
+    ref = np.array([float(t) for t in tokens])
+    np.testing.assert_array_equal(out[:, 0], ref)
+    np.testing.assert_array_equal(np.signbit(out[:, 0]), np.signbit(ref))
+    np.testing.assert_array_equal(lines, np.arange(1, len(tokens) + 1))
+

@@ -6,9 +6,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from enclosed_mass.angles import CONVENTIONS, CYCLE_DEG
+from enclosed_mass.angles import CONVENTIONS, CYCLE_DEG, from_internal
+from enclosed_mass.io.quality import find_cycle_problems
 
-__all__ = ["PressureData", "PressureFileError"]
+__all__ = ["PressureData", "PressureFileError", "MIN_PLAUSIBLE_MAX_PA"]
+
+MIN_PLAUSIBLE_MAX_PA = 1000.0
+"""Pressure data whose largest magnitude is below this [Pa] cannot be Pa (1000 Pa =
+0.01 bar): such numbers are bar or MPa passed where Pa are expected."""
 
 _CYCLE_RAD = np.deg2rad(CYCLE_DEG)
 
@@ -52,7 +57,23 @@ def _rebuild_error(source, problem, row, column):
     return PressureFileError(source, problem, row=row, column=column)
 
 
+def _max_finite_magnitude(p, block=64):
+    """Largest finite |p| (None if none), in blocks of cycles: no payload-sized copy."""
+    top = None
+    for a in range(0, p.shape[0], block):
+        blk = np.abs(p[a : a + block])
+        blk[~np.isfinite(blk)] = np.nan
+        if np.isnan(blk).all():
+            continue
+        m = float(np.nanmax(blk))
+        top = m if top is None else max(top, m)
+    return top
+
+
 def _readonly(a: np.ndarray) -> np.ndarray:
+    # an array nobody can write to already (a reader's own) is kept: no copy of the payload
+    if isinstance(a, np.ndarray) and not a.flags.writeable and a.base is None:
+        return a
     a = np.array(a, copy=True)
     a.setflags(write=False)
     return a
@@ -72,7 +93,8 @@ class PressureData:
         spanning at most one 720 deg cycle. A shifted window (e.g. -pi..3*pi) is
         kept as recorded.
     pressure : ndarray [Pa], shape (n_cycles, n_samples)
-        Absolute or relative cylinder pressure as read (not pegged).
+        Absolute or relative cylinder pressure as read (not pegged). May hold NaN or
+        inf in bad cycles (see ``cycle_problems``); a short cycle is NaN-padded.
     cycle_ids : ndarray [-], int, shape (n_cycles,)
         Cycle numbers as given by the source (unique).
     source : str
@@ -80,13 +102,26 @@ class PressureData:
     convention : str
         Angle convention of the source file, one of :data:`~enclosed_mass.angles.CONVENTIONS`
         (``theta`` is always internal).
+    cycle_problems : tuple of str, length n_cycles
+        Per cycle, what is wrong with it in user words, or ``""`` if nothing is:
+        ``"NaN at -260 deg"``, ``"spike: 1e+06 bar at 12.3 deg"``, ``"dropout: peak
+        1.0 bar, median cycle 52 bar"``, ``"short cycle: 3400 of 3600 samples"`` (see
+        :func:`enclosed_mass.io.quality.find_cycle_problems`). Computed on construction
+        when not given or not of length n_cycles (a copy with other cycles; use
+        :meth:`subset` to keep the reader's messages); angles in the messages are in
+        ``convention``. A cycle with a
+        problem must not be estimated (status ``bad_input`` with this message); the
+        others are unaffected.
+    source_unit : str or None
+        Pressure unit the source stated or was read with (``"bar"``, ...), for
+        messages; None when unknown (data built in memory).
 
     Raises
     ------
     PressureFileError
-        Shape mismatch, non-finite values (naming cycle and angle), theta not
-        strictly increasing or longer than one cycle, duplicate cycle ids, unknown
-        convention.
+        Shape mismatch, theta not finite, not strictly increasing or longer than one
+        cycle, duplicate cycle ids, unknown convention, pressure whose magnitude never
+        reaches 1000 Pa (bar or MPa passed as Pa). Non-finite pressure is not an error: it is a problem of its cycle.
     """
 
     theta: np.ndarray
@@ -94,6 +129,8 @@ class PressureData:
     cycle_ids: np.ndarray
     source: str = "<memory>"
     convention: str = "tdc0"
+    cycle_problems: tuple | None = None
+    source_unit: str | None = None
 
     def __post_init__(self):
         src = self.source
@@ -148,14 +185,22 @@ class PressureData:
                 f"theta spans {np.rad2deg(theta[-1] - theta[0]):.6g} deg; expected at most "
                 f"one {CYCLE_DEG:g} deg cycle (split multi-cycle data first)",
             )
-        bad = ~np.isfinite(pressure)
-        if bad.any():
-            c, j = (int(k) for k in np.argwhere(bad)[0])
-            raise PressureFileError(
-                src,
-                f"pressure of cycle {ids[c]} at {np.rad2deg(theta[j]):.6g} deg (internal "
-                f"tdc0 angle) is {pressure[c, j]}; expected finite values",
-            )
+        problems = self.cycle_problems
+        if problems is not None:
+            problems = tuple(str(m) for m in problems)
+        if problems is None or len(problems) != pressure.shape[0]:
+            # not given, or stale (a copy with other cycles): found again from the data
+            problems = find_cycle_problems(from_internal(theta, self.convention), pressure)
+        top = _max_finite_magnitude(pressure)
+        if top is not None:
+            if top < MIN_PLAUSIBLE_MAX_PA:
+                raise PressureFileError(
+                    src,
+                    f"pressure never exceeds {top:.4g} Pa in magnitude, far below any cylinder "
+                    f"pressure; pressure must be in Pa (a value of {top:.4g} looks like bar or "
+                    "MPa: multiply by 1e5 or 1e6)",
+                )
+        object.__setattr__(self, "cycle_problems", problems)
         object.__setattr__(self, "theta", _readonly(theta))
         object.__setattr__(self, "pressure", _readonly(pressure))
         object.__setattr__(self, "cycle_ids", _readonly(ids))
@@ -172,9 +217,38 @@ class PressureData:
         return int(self.theta.size)
 
     @property
+    def good_cycles(self) -> np.ndarray:
+        """Boolean mask [-], shape (n_cycles,): cycles without a problem."""
+        return np.array([not m for m in self.cycle_problems], dtype=bool)
+
+    @property
     def resolution(self) -> float:
         """Median crank-angle step [rad] (equal to the step on a uniform grid)."""
         return float(np.median(np.diff(self.theta)))
+
+    def subset(self, index) -> "PressureData":
+        """The same data with only some cycles, their ids and problems kept.
+
+        Parameters
+        ----------
+        index : slice, int array or bool mask
+            Positions of the cycles to keep.
+
+        Returns
+        -------
+        PressureData
+        """
+        pos = np.arange(self.n_cycles)[index]
+        pos = np.atleast_1d(pos)
+        return PressureData(
+            theta=self.theta,
+            pressure=self.pressure[pos],
+            cycle_ids=self.cycle_ids[pos],
+            source=self.source,
+            convention=self.convention,
+            cycle_problems=tuple(self.cycle_problems[int(k)] for k in pos),
+            source_unit=self.source_unit,
+        )
 
     def cycle(self, i: int) -> np.ndarray:
         """Pressure trace of the ``i``-th cycle (position, not cycle id).
