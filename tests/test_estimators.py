@@ -297,3 +297,25 @@ def _hgo_rel_errors(fn):
 def test_hgo_bias_check_catches_a_5_percent_bias():
     rel = _hgo_rel_errors(_mutated(est_mod.METHODS["hgo"], 1.05, 1.0))
     assert not abs(np.mean(rel)) < 0.02
+
+
+def test_reader_flagged_cycles_are_bad_input_and_cost_nothing_else(plant):
+    """A cycle the reader flagged (spike, dropout, NaN outside the window) never reaches
+    the estimator; the others get exactly what they get without it."""
+    from enclosed_mass.io import PressureData
+
+    spec, trace, s = plant
+    p = _noisy(trace, 0.02e5, 4, seed=3)
+    p[2, 10] = 1e6 * 1e5  # a 1e6 bar spike outside every window
+    data = PressureData(trace.theta, p, cycle_ids=np.arange(4), source="test", convention="tdc0")
+    assert data.cycle_problems[2] and not any(data.cycle_problems[i] for i in (0, 1, 3))
+    for method in ("ideal-gas-ivc", "mle", "hgo"):
+        res = estimate(data, spec, 3000.0, method=method)
+        alone = estimate((trace.theta, p[[0, 1, 3]]), spec, 3000.0, method=method)
+        assert len(res) == 4 and res.statuses[2] == "bad_input"
+        assert "spike" in res[2].message and math.isnan(res.masses[2])
+        np.testing.assert_array_equal(res.masses[[0, 1, 3]], alone.masses)
+        if res.traces is not None:
+            for key, arr in res.traces.items():
+                if np.ndim(arr) == 2 and np.shape(arr)[0] == 4:
+                    assert np.all(np.isnan(arr[2])), key

@@ -11,8 +11,11 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from ..io.pressure_data import PressureData
 from .base import (CYCLE_COLUMNS, STATUSES, CycleEstimate, Diagnostics, EstimateResult, IdealGasDiagnostics,
                    KalmanDiagnostics, MleDiagnostics)
 from .bound import INFORMATION_SETS, BoundResult, cramer_rao_bound
@@ -105,9 +108,41 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
         raise ValueError(f"unknown method {method!r}; accepted {sorted(METHODS)}")
     speed_rpm = check_speed(speed_rpm)
     opts = resolve_options(method, options, fields)
-    if hasattr(data, "theta") and hasattr(data, "pressure"):
-        theta, pressure = data.theta, data.pressure
+    problems = ()
+    if isinstance(data, PressureData):
+        theta, pressure, problems = data.theta, data.pressure, data.cycle_problems
     else:
         theta, pressure = data
     theta = np.asarray(theta, dtype=float)
-    return METHODS[method](theta, pressure, spec, speed_rpm, opts)
+    bad = [i for i, msg in enumerate(problems) if msg]
+    if not bad:
+        return METHODS[method](theta, pressure, spec, speed_rpm, opts)
+    # cycles the reader flagged never reach the estimator; the others get what they get alone
+    good = np.array([i for i in range(len(problems)) if not problems[i]], dtype=int)
+    sub = METHODS[method](theta, np.asarray(pressure)[good], spec, speed_rpm, opts) if good.size else None
+    return _with_flagged_cycles(sub, method, problems, good)
+
+
+def _with_flagged_cycles(sub, method, problems, good):
+    """The result of the good cycles with a ``bad_input`` cycle, carrying the reader's
+    message, in the place of every flagged one (traces get NaN rows there)."""
+    n = len(problems)
+    window = sub.cycles[0].window if sub is not None and sub.cycles else (math.nan, math.nan)
+    name = sub.method if sub is not None else method
+    cycles = [CycleEstimate(math.nan, math.nan, "bad_input", math.nan, math.nan, window, name, {}, msg)
+              for msg in problems]
+    for j, i in enumerate(good):
+        cycles[i] = sub.cycles[j]
+    traces = None
+    if sub is not None and sub.traces is not None:
+        traces = {}
+        for key, arr in sub.traces.items():
+            arr = np.asarray(arr)
+            if arr.ndim == 2 and arr.shape[0] == good.size:
+                full = np.full((n, arr.shape[1]), np.nan)
+                full[good] = arr
+                traces[key] = full
+            else:
+                traces[key] = arr
+    params = sub.parameters if sub is not None else {}
+    return EstimateResult(tuple(cycles), name, params, traces)
