@@ -21,3 +21,23 @@ def yanmar_dir():
     if not d.is_dir():
         pytest.skip(f"measured data folder {d} is absent")
     return d
+
+
+@pytest.fixture(scope="session")
+def reduced_cycle(paper_engine):
+    """(theta [rad], pressure [Pa]) of one 720 deg cycle at 0.5 deg, 2000 rpm: the reduced
+    closed-valve model from 1 bar, 330 K at IVC, 1 bar outside the closed phase."""
+    import numpy as np
+
+    from enclosed_mass.reduced_model import simulate_reduced
+
+    spec = paper_engine
+    g, ht, gas = spec.geometry, spec.heat_transfer, spec.gas
+    ivc, evo = spec.valves.intake.closes, spec.valves.exhaust.opens
+    th = np.radians(-360.0 + 0.5 * np.arange(1440))
+    closed = (th >= ivc - 1e-12) & (th <= evo + 1e-12)
+    sol = simulate_reduced(th[closed], 1.0e5, 330.0, g, 2000.0, gas.r, gas.cv, ht.k1, ht.k0,
+                           ht.wall_temperature)
+    p = np.full(th.size, 1.0e5)
+    p[closed] = sol.pressure
+    return th, p

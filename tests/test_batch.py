@@ -13,7 +13,6 @@ from enclosed_mass.batch import BATCH_COLUMNS, expand_inputs, run_batch
 from enclosed_mass.engine_file import load_engine
 from enclosed_mass.estimators import estimate
 from enclosed_mass.io import PressureData, read_pressure, write_long_csv
-from enclosed_mass.reduced_model import simulate_reduced
 from enclosed_mass.results import estimate_rows
 
 SPEC = load_engine("paper-si-1.2")
@@ -24,14 +23,9 @@ RES = 0.5  # [deg]
 
 
 @pytest.fixture(scope="module")
-def base_cycle():
-    th = np.radians(-360.0 + RES * np.arange(int(720 / RES)))
-    closed = (th >= IVC - 1e-12) & (th <= EVO + 1e-12)
-    sol = simulate_reduced(th[closed], 1.0e5, 330.0, G, N, GAS.r, GAS.cv, HT.k1, HT.k0,
-                           HT.wall_temperature)
-    p = np.full(th.size, 1.0e5)
-    p[closed] = sol.pressure
-    return th, p
+def base_cycle(reduced_cycle):
+    assert N == 2000.0 and RES == 0.5  # the grid and speed of the shared fixture
+    return reduced_cycle
 
 
 def write_cycles(path, th, p, scales, bad=()):
@@ -51,7 +45,7 @@ def inputs(tmp_path_factory, base_cycle):
     write_cycles(d / "b.csv", th, p, [1.01, 0.99], bad=[1])
     (d / "c.csv").write_text("crank_angle_deg,pressure_bar\n0,1\nnot,a number\n")
     write_cycles(d / "d.csv", th, p, [0.97, 1.03, 1.0, 1.01])
-    (d / "notes.md").write_text("# not a pressure file\n")  # skipped in folders
+    (d / "notes.md").write_text("# not a pressure file\n")  # a file_error row, not skipped
     return d
 
 
@@ -79,8 +73,8 @@ def test_rows_statuses_and_file_errors(inputs, serial):
     rows = read_rows(out)
     assert tuple(rows[0].keys()) == BATCH_COLUMNS
     files = [os.path.basename(r["file"]) for r in rows]
-    assert files == ["a.csv"] * 3 + ["b.csv"] * 2 + ["c.csv"] + ["d.csv"] * 4
-    assert [r["cycle"] for r in rows] == ["1", "2", "3", "1", "2", "", "1", "2", "3", "4"]
+    assert files == ["a.csv"] * 3 + ["b.csv"] * 2 + ["c.csv"] + ["d.csv"] * 4 + ["notes.md"]
+    assert [r["cycle"] for r in rows] == ["1", "2", "3", "1", "2", "", "1", "2", "3", "4", ""]
     by = {(os.path.basename(r["file"]), r["cycle"]): r for r in rows}
     assert by[("b.csv", "2")]["status"] == "bad_input" and by[("b.csv", "2")]["mass_mg"] == "nan"
     err = by[("c.csv", "")]
@@ -88,9 +82,11 @@ def test_rows_statuses_and_file_errors(inputs, serial):
     assert "c.csv" in err["message"] and "row 3" in err["message"]
     ok = [r for r in rows if r["status"] == "ok"]
     assert len(ok) == 8 and all(r["message"] == "" for r in ok)
-    assert s.files == 4 and s.processed == 4 and s.skipped == 0
+    assert by[("notes.md", "")]["message"].startswith("read: ")
+    assert s.files == 5 and s.processed == 5 and s.skipped == 0
     assert s.cycles == 9 and s.status_counts == {"ok": 8, "bad_input": 1}
-    assert [os.path.basename(f) for f, _ in s.file_errors] == ["c.csv"]
+    assert s.output_counts == {"ok": 8, "bad_input": 1, "file_error": 2}
+    assert [os.path.basename(f) for f, _ in s.file_errors] == ["c.csv", "notes.md"]
     assert s.progress_path.exists()
 
 
@@ -123,14 +119,15 @@ def test_interrupted_run_resumes_to_identical_bytes(inputs, serial, tmp_path):
     with open(s1.progress_path, "a") as f:  # with a cut progress line
         f.write('{"kind": "file", "fi')
     s2 = run(inputs, part)
-    assert (s2.skipped, s2.processed) == (2, 2)
+    assert (s2.skipped, s2.processed) == (2, 3)
     assert part.read_bytes() == out.read_bytes()
     s3 = run(inputs, part)  # complete: nothing to do
-    assert (s3.skipped, s3.processed) == (4, 0)
+    assert (s3.skipped, s3.processed) == (5, 0)
     assert part.read_bytes() == out.read_bytes()
 
 
-def test_changed_file_is_rerun_and_its_old_rows_dropped(inputs, base_cycle, tmp_path):
+def test_changed_file_is_rerun_in_input_order_and_its_old_rows_dropped(inputs, base_cycle,
+                                                                       tmp_path):
     th, p = base_cycle
     src = tmp_path / "in"
     src.mkdir()
@@ -143,7 +140,10 @@ def test_changed_file_is_rerun_and_its_old_rows_dropped(inputs, base_cycle, tmp_
     s = run(src, out)
     assert (s.skipped, s.processed) == (1, 1)
     rows = read_rows(out)
-    assert [os.path.basename(r["file"]) for r in rows] == ["d.csv"] * 4 + ["a.csv"]
+    assert [os.path.basename(r["file"]) for r in rows] == ["a.csv"] + ["d.csv"] * 4
+    fresh = tmp_path / "fresh.csv"
+    run(src, fresh)
+    assert out.read_bytes() == fresh.read_bytes()  # as if never interrupted
 
 
 def test_resume_refuses_other_settings_and_foreign_output(inputs, serial, tmp_path):
@@ -163,7 +163,7 @@ def test_process_pool_gives_identical_bytes(inputs, serial, tmp_path):
     out, _ = serial
     par = tmp_path / "par.csv"
     s = run(inputs, par, workers=2)
-    assert s.processed == 4
+    assert s.processed == 5
     assert par.read_bytes() == out.read_bytes()
 
 
@@ -178,7 +178,7 @@ def test_dask_local_cluster_gives_identical_bytes(inputs, serial, tmp_path):
         assert addr.startswith("tcp://127.0.0.1:")
         res = tmp_path / "dask.csv"
         s = run(inputs, res, scheduler="dask://" + addr[len("tcp://"):])
-    assert s.processed == 4
+    assert s.processed == 5
     assert res.read_bytes() == out.read_bytes()
 
 
@@ -193,15 +193,23 @@ def test_dask_missing_is_a_clear_error(inputs, tmp_path, monkeypatch):
 # ----------------------------------------------------------------------------- inputs, args
 def test_expand_inputs_folders_globs_and_duplicates(inputs, tmp_path):
     names = lambda fs: [os.path.basename(f) for f in fs]  # noqa: E731
-    assert names(expand_inputs(inputs)) == ["a.csv", "b.csv", "c.csv", "d.csv"]
+    assert names(expand_inputs(inputs)) == ["a.csv", "b.csv", "c.csv", "d.csv", "notes.md"]
     assert names(expand_inputs([str(inputs / "d.csv"), str(inputs / "*.csv")])) == [
         "d.csv", "a.csv", "b.csv", "c.csv"]
-    assert names(expand_inputs(inputs, exclude=[inputs / "b.csv"])) == ["a.csv", "c.csv", "d.csv"]
+    assert names(expand_inputs(inputs, exclude=[inputs / "b.csv"])) == [
+        "a.csv", "c.csv", "d.csv", "notes.md"]
+    deep = tmp_path / "tree" / "x" / "y"
+    deep.mkdir(parents=True)
+    (deep.parent / "a.csv").write_bytes((inputs / "a.csv").read_bytes())
+    (deep / "b.csv").write_bytes((inputs / "b.csv").read_bytes())
+    (deep / "c.csv").write_bytes((inputs / "c.csv").read_bytes())
+    found = expand_inputs(str(tmp_path / "tree" / "**" / "[ab].csv"))
+    assert [os.path.relpath(f, tmp_path / "tree") for f in found] == ["x/a.csv", "x/y/b.csv"]
     assert names(expand_inputs([inputs / "missing.csv"])) == ["missing.csv"]  # -> file_error
     with pytest.raises(ValueError, match="matches no file"):
         expand_inputs(str(inputs / "*.mf4"))
     (tmp_path / "empty").mkdir()
-    with pytest.raises(ValueError, match="holds no pressure file"):
+    with pytest.raises(ValueError, match="holds no file"):
         expand_inputs(tmp_path / "empty")
     with pytest.raises(ValueError, match="no inputs"):
         expand_inputs([])

@@ -6,31 +6,46 @@ appends one CSV row per cycle to ``out_path``:
 
 ``file, cycle, mass_mg, standard_error_mg, temperature_ivc_K, settled_deg, status, method, message``
 
-(edge units as :func:`enclosed_mass.results.estimate_rows`; angles firing TDC at 0). A
-file that cannot be read or that the estimator rejects as a whole gives one row with
-status ``"file_error"``, an empty cycle and the reason in ``message``; a bad cycle has
-its estimator status (``"bad_input"``, ``"not_settled"``, ...). Nothing stops the batch.
+(edge units as :func:`enclosed_mass.results.estimate_rows`; angles firing TDC at 0; ``\\n``
+line ends). A file that cannot be read or that the estimator rejects as a whole gives one
+row with status ``"file_error"``, an empty cycle and the reason in ``message``; a bad
+cycle has its estimator status (``"bad_input"``, ``"not_settled"``, ...). Nothing stops
+the batch.
+
+One run per output
+    The run holds an exclusive lock on ``<out_path>.lock``
+    (:class:`~enclosed_mass.output_files.OutputLock`) from before the first byte until the
+    end; a second run on the same output fails at once naming the holder. An output (or
+    its progress or lock file) that is, or links to, an input is refused before anything
+    is written.
 
 Incremental output and resume
-    The rows of a file are written as one block, in cycle order, and flushed as soon as
-    that file and all files before it are done; files are written in input order
-    (out-of-order completions are buffered), so the output is the same byte for byte
-    whatever ``workers`` or ``scheduler``. A progress file ``<out_path>.progress``
-    (JSON lines) records the run settings and, after each block, the file's key --
-    absolute path, size [bytes] and modification time [ns] -- and the block's byte range.
-    With ``resume=True`` a re-run skips files whose key is unchanged, truncates a block
-    an interruption left half-written, drops (and re-runs) the blocks of files that
-    changed since, and appends; an interrupted run resumed this way ends with the same
-    bytes as an uninterrupted one. Different settings (method, window, speed, engine,
-    options) are an error. ``resume=False`` starts a new file. Data are flushed, not
-    fsync'ed: a killed process loses nothing, a power cut may lose the last blocks.
+    The rows of a file are written as one block, in cycle order, appended and fsync'ed
+    (with its progress record) as soon as that file and all files before it are done, so
+    that a kill loses at most the files in flight. A progress file ``<out_path>.progress``
+    (JSON lines) records the run settings and, per block, the input's key -- absolute
+    path, size [bytes] and BLAKE2b digest of its bytes -- the block's byte range, digest
+    and row counts per status. With ``resume=True`` a re-run checks every recorded block
+    against the output (an output edited since is an error, never silently reused),
+    removes a block an interruption left half-written, skips inputs whose content is
+    unchanged, re-runs the changed ones and, at the end, puts the blocks in input order
+    (every rewrite goes through a temporary file and ``os.replace``). An interrupted run
+    resumed this way ends with the same bytes as an uninterrupted one. Different settings
+    (method, window, speed, engine, options) are an error; ``resume=False`` starts anew.
+
+Interruption
+    SIGINT (Ctrl-C) and SIGTERM stop the run at once: worker processes are killed, the
+    finished results (also those waiting for their turn) are written, and
+    :class:`BatchInterrupted` (a ``KeyboardInterrupt``) is raised. Workers also die with
+    a parent that is killed outright (``PR_SET_PDEATHSIG`` on Linux, and a watchdog thread).
 
 Parallel and distributed
     ``workers > 1`` runs files in a ``ProcessPoolExecutor`` ("spawn" start method; numba
-    threads per worker = cores // workers); ``scheduler="dask://HOST:PORT"`` sends the
-    same per-file tasks to a Dask cluster (optional dependency ``dask[distributed]``;
-    the workers need ``enclosed_mass`` importable and the files readable at the same
-    paths). At most ``2 * workers`` files (or twice the cluster's threads) are in flight.
+    threads per worker = usable cores // workers); ``workers`` is capped at the usable
+    cores (``os.sched_getaffinity``). ``scheduler="dask://HOST:PORT"`` sends the same
+    per-file tasks to a Dask cluster (optional dependency ``dask[distributed]``; the
+    workers need ``enclosed_mass`` importable and the files readable at the same paths).
+    At most ``2 * workers`` files (or twice the cluster's threads) are in flight.
 
 Memory
     A file's cycles are estimated ``chunk_cycles`` at a time, so the estimator's work
@@ -48,13 +63,18 @@ import io
 import json
 import math
 import os
+import re
+import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["BATCH_COLUMNS", "BatchSummary", "expand_inputs", "run_batch", "estimate_file_rows",
-           "estimate_chunks"]
+from .output_files import LOCK_SUFFIX, OutputLock, fsync_dir, refuse_inputs_as_output
+
+__all__ = ["BATCH_COLUMNS", "BatchInterrupted", "BatchSummary", "expand_inputs", "run_batch",
+           "estimate_file_rows", "estimate_chunks", "usable_cores"]
 
 BATCH_COLUMNS = ("file", "cycle", "mass_mg", "standard_error_mg", "temperature_ivc_K",
                  "settled_deg", "status", "method", "message")
@@ -62,9 +82,27 @@ BATCH_COLUMNS = ("file", "cycle", "mass_mg", "standard_error_mg", "temperature_i
 
 FILE_ERROR = "file_error"
 _PROGRESS_SUFFIX = ".progress"
-_PROGRESS_VERSION = 1
+_PROGRESS_VERSION = 2
 _GLOB_CHARS = "*?["
+_HASH_CHUNK = 1 << 20
 _ESTIMATE_LOCK = threading.Lock()  # numba's workqueue layer is not thread-safe
+
+
+class BatchInterrupted(KeyboardInterrupt):
+    """A batch stopped by SIGINT or SIGTERM after writing every finished result.
+
+    Attributes
+    ----------
+    signum : int
+        The signal.
+    out_path : Path or None
+        The output, complete up to the files finished.
+    """
+
+    def __init__(self, signum, out_path=None):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+        self.out_path = out_path
 
 
 @dataclass(frozen=True)
@@ -91,6 +129,11 @@ class BatchSummary:
         Cycle rows per status written by this call.
     elapsed : float [s]
         Wall-clock time.
+    output_counts : dict
+        Rows per status (``"file_error"`` included) of the inputs of this call in the
+        whole output, i.e. also of the files already complete.
+    workers : int
+        Worker processes used (after the cap at the usable cores).
     """
 
     out_path: Path
@@ -102,20 +145,83 @@ class BatchSummary:
     cycles: int = 0
     status_counts: dict = field(default_factory=dict)
     elapsed: float = 0.0
+    output_counts: dict = field(default_factory=dict)
+    workers: int = 1
+
+
+def usable_cores() -> int:
+    """Cores this process may run on (``os.sched_getaffinity``, else ``os.cpu_count``)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
 
 
 # ------------------------------------------------------------------------ inputs
-def _is_candidate(path: Path) -> bool:
-    from .io import detect_format
-    from .io.pressure_data import PressureFileError
+def _glob_regex(pattern: str):
+    """Regex of a glob pattern over '/'-separated relative paths (``**`` = any folders)."""
+    parts = []
+    tokens = pattern.split("/")
+    for k, tok in enumerate(tokens):
+        last = k == len(tokens) - 1
+        if tok == "**":
+            parts.append(".*" if last else "(?:[^/]+/)*")
+            continue
+        parts.append(_segment(tok) + ("" if last else "/"))
+    return re.compile("".join(parts) + r"\Z")
 
-    if path.name.startswith(".") or not path.is_file():
-        return False
-    try:
-        detect_format(path)
-    except PressureFileError:
-        return False
-    return True
+
+def _segment(tok: str) -> str:
+    """Regex of one path segment of a glob (``*``, ``?``, ``[...]``; never matching '/')."""
+    out, i = [], 0
+    while i < len(tok):
+        c = tok[i]
+        if c == "*":
+            out.append("[^/]*")
+        elif c == "?":
+            out.append("[^/]")
+        elif c == "[":
+            j = tok.find("]", i + 2 if tok[i + 1 : i + 2] in ("!", "]") else i + 1)
+            if j < 0:
+                out.append(re.escape(c))
+            else:
+                body = tok[i + 1 : j]
+                if body.startswith("!"):
+                    body = "^" + body[1:]
+                out.append("[" + body.replace("\\", "\\\\") + "]")
+                i = j
+        else:
+            out.append(re.escape(c))
+        i += 1
+    return "".join(out)
+
+
+def _recursive_glob(pattern: str) -> list[str]:
+    """Matches of a pattern with ``**``, walking folders without following folder links.
+
+    ``glob.glob(recursive=True)`` follows links to folders, so a link to a parent folder
+    loops (until the path length limit). Here a linked folder can be matched (and is then
+    expanded one level, like any folder), never descended. Hidden names are skipped.
+    """
+    norm = pattern.replace(os.sep, "/")
+    parts = norm.split("/")
+    k = next(i for i, t in enumerate(parts) if any(ch in t for ch in _GLOB_CHARS))
+    prefix = "/".join(parts[:k])
+    root = prefix if prefix else "."
+    if norm.startswith("/") and not prefix:
+        root = "/"
+    rx = _glob_regex("/".join(parts[k:]))
+    found = []
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=False):
+        dirnames[:] = [d for d in dirnames if not d.startswith(".")]
+        rel_dir = os.path.relpath(dirpath, root).replace(os.sep, "/")
+        rel_dir = "" if rel_dir == "." else rel_dir + "/"
+        for name in dirnames + filenames:
+            if name.startswith("."):
+                continue
+            if rx.match(rel_dir + name):
+                found.append(os.path.join(prefix, rel_dir + name) if prefix else rel_dir + name)
+    return sorted(found)
 
 
 def expand_inputs(inputs, exclude=()) -> list[str]:
@@ -125,9 +231,10 @@ def expand_inputs(inputs, exclude=()) -> list[str]:
     ----------
     inputs : str, Path or sequence of them
         Files (taken as given, even if unreadable: they then give a ``"file_error"``
-        row), folders (their non-hidden files whose format
-        :func:`~enclosed_mass.io.detect_format` recognises, sorted by name, not
-        recursive) and glob patterns (``*``, ``?``, ``[``; ``**`` recursive; matches
+        row), folders (every non-hidden entry that is not a folder, sorted by name, not
+        recursive: unreadable, empty, dangling-link and unrecognised files are taken too
+        and give a ``"file_error"`` row with the reason) and glob patterns (``*``, ``?``,
+        ``[``; ``**`` any depth of folders, never following links to folders; matches
         sorted; folders matched are expanded as folders).
     exclude : sequence of str or Path
         Files never taken from folders or globs (e.g. the output itself).
@@ -158,20 +265,27 @@ def expand_inputs(inputs, exclude=()) -> list[str]:
         out.append(str(p))
 
     def folder(d):
-        found = [str(Path(d) / f.name) for f in sorted(Path(d).iterdir(), key=lambda f: f.name)
-                 if _is_candidate(f)]
-        return [f for f in found if os.path.realpath(f) not in skip]
+        found = []
+        for f in sorted(Path(d).iterdir(), key=lambda f: f.name):
+            if f.name.startswith(".") or f.is_dir():  # sub-folders: not recursive
+                continue
+            if os.path.realpath(f) not in skip:
+                found.append(str(Path(d) / f.name))
+        return found
 
     for item in inputs:
         s = os.fspath(item)
         if os.path.isdir(s):
             files = folder(s)
             if not files:
-                raise ValueError(f"folder {s} holds no pressure file of a recognised format")
+                raise ValueError(f"folder {s} holds no file")
             for f in files:
                 add(f, False)
-        elif any(ch in s for ch in _GLOB_CHARS) and not os.path.exists(s):
-            matches = sorted(glob.glob(s, recursive=True))
+        elif any(ch in s for ch in _GLOB_CHARS) and not os.path.lexists(s):
+            if "**" in s:
+                matches = _recursive_glob(s)
+            else:
+                matches = sorted(glob.glob(s))
             n0 = len(out)
             for m in matches:
                 if os.path.isdir(m):
@@ -186,14 +300,23 @@ def expand_inputs(inputs, exclude=()) -> list[str]:
     return out
 
 
-def _file_key(path) -> list:
-    """[absolute path, size [bytes], mtime [ns]] or [absolute path, None, None] if missing."""
+def _content_key(path) -> list:
+    """[absolute path, size [bytes], BLAKE2b-128 hex digest of the bytes]; the last two
+    are None when the file cannot be read (it then gives a file_error row)."""
     a = os.path.abspath(path)
+    h = hashlib.blake2b(digest_size=16)
     try:
-        st = os.stat(a)
+        with open(a, "rb") as f:
+            size = 0
+            while True:
+                chunk = f.read(_HASH_CHUNK)
+                if not chunk:
+                    break
+                size += len(chunk)
+                h.update(chunk)
     except OSError:
         return [a, None, None]
-    return [a, int(st.st_size), int(st.st_mtime_ns)]
+    return [a, size, h.hexdigest()]
 
 
 # ------------------------------------------------------------------------ per file
@@ -251,6 +374,8 @@ def estimate_file_rows(path, spec, speed_rpm, *, method="mle", window="compressi
     def fail(msg):
         return _error_block(label, method, msg)
 
+    if os.path.islink(path) and not os.path.exists(path):
+        return fail(f"read: {path}: dangling link to {os.readlink(path)} (no such file)")
     try:
         data = read_pressure(path, **ropts)
     except ValueError as exc:  # PressureFileError and argument errors
@@ -331,15 +456,45 @@ def _error_block(label, method, msg):
 
 
 def _task(args):
-    """Picklable per-file task: (index, text, counts, error)."""
+    """Picklable per-file task: (index, key, text, counts, error).
+
+    The key is taken before the file is read: a file edited during the run then has a
+    key that does not match its content, and a resume runs it again.
+    """
     index, path, spec, speed_rpm, method, window, ropts, eopts, chunk = args
+    key = _content_key(path)
     text, counts, err = estimate_file_rows(path, spec, speed_rpm, method=method, window=window,
                                            read_options=ropts, estimate_options=eopts,
                                            chunk_cycles=chunk)
-    return index, text, counts, err
+    return index, key, text, counts, err
 
 
-def _init_worker(threads):
+def _die_with_parent(parent_pid):
+    """End this worker when its parent dies, even by SIGKILL."""
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+        except Exception:  # noqa: BLE001 - the watchdog below still works
+            pass
+    if os.getppid() != parent_pid:  # the parent died before the prctl
+        os._exit(1)
+
+    def watchdog():
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watchdog, name="enclosed-mass-parent-watchdog", daemon=True).start()
+
+
+def _init_worker(threads, parent_pid=None):
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and kills us
+    if parent_pid is not None:
+        _die_with_parent(parent_pid)
     try:
         import numba
 
@@ -366,9 +521,14 @@ def _header_text():
     return out.getvalue()
 
 
+def _digest(data: bytes) -> str:
+    return hashlib.blake2b(data, digest_size=16).hexdigest()
+
+
 def _load_progress(out_path, progress_path, settings):
-    """(entries in file order, header end offset) of an existing run; truncates the CSV
-    to the last complete block. Raises ValueError when resuming is impossible."""
+    """(settings record, entries in output order) of an existing run, every block checked
+    against the output; a half-written tail is removed (through a temporary file).
+    Raises ValueError when resuming is impossible."""
     lines = progress_path.read_text(encoding="utf-8").split("\n")
     records = []
     for k, line in enumerate(lines):
@@ -384,7 +544,8 @@ def _load_progress(out_path, progress_path, settings):
         raise ValueError(f"{progress_path}: no settings record; pass resume=False to start anew")
     head = records[0]
     if head.get("version") != _PROGRESS_VERSION:
-        raise ValueError(f"{progress_path}: unknown progress-file version; pass resume=False")
+        raise ValueError(f"{progress_path}: written by another version of enclosed-mass "
+                         f"(progress-file version {head.get('version')!r}); pass resume=False")
     diff = [k for k in settings if head["settings"].get(k) != settings[k]]
     if diff:
         raise ValueError(
@@ -400,36 +561,52 @@ def _load_progress(out_path, progress_path, settings):
             f"{out_path} is shorter ({size} bytes) than its progress file records ({end}); "
             "it was edited or replaced: pass resume=False"
         )
-    if size > end:  # an interrupted block
-        with open(out_path, "r+b") as f:
-            f.truncate(end)
+    changed = f"{out_path} was changed after it was written (%s); pass resume=False to start anew"
+    with open(out_path, "rb") as f:
+        if f.read(head["header_end"]) != _header_text().encode("utf-8"):
+            raise ValueError(changed % "header")
+        pos = head["header_end"]
+        for e in entries:
+            if e["start"] != pos or _digest(f.read(e["end"] - e["start"])) != e["hash"]:
+                raise ValueError(changed % f"rows of {e['file']}")
+            pos = e["end"]
+    if size > end:  # a block an interruption left half-written
+        _rewrite_blocks(out_path, head, entries, entries, progress_path)
     return head, entries
 
 
 def _write_progress(progress_path, head, entries):
     tmp = progress_path.with_name(progress_path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as f:
+    with open(tmp, "w", encoding="utf-8", newline="\n") as f:
         for r in [head, *entries]:
             f.write(json.dumps(r) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
     os.replace(tmp, progress_path)
 
 
-def _drop_blocks(out_path, head, entries, drop):
-    """Rewrite the CSV without the blocks of entries whose index is in ``drop``."""
-    data = out_path.read_bytes()
-    parts = [data[: head["header_end"]]]
-    kept = []
-    pos = head["header_end"]
-    for k, e in enumerate(entries):
-        if k in drop:
-            continue
-        block = data[e["start"] : e["end"]]
-        parts.append(block)
-        kept.append({**e, "start": pos, "end": pos + len(block)})
-        pos += len(block)
-    tmp = out_path.with_name(out_path.name + ".tmp")
-    tmp.write_bytes(b"".join(parts))
+def _rewrite_blocks(out_path, head, entries, keep, progress_path):
+    """Rewrite the CSV with the blocks of ``keep`` (entries of ``entries``) in that order.
+
+    Through a temporary file and ``os.replace``, then the progress file: a kill between
+    the two leaves an output whose blocks the old progress file does not describe, which
+    a resume reports (it never reuses such an output silently).
+    """
+    tmp = out_path.with_name(f".{out_path.name}.{os.getpid()}.tmp")
+    kept, pos = [], head["header_end"]
+    with open(out_path, "rb") as src, open(tmp, "wb") as dst:
+        dst.write(src.read(head["header_end"]))
+        for e in keep:
+            src.seek(e["start"])
+            block = src.read(e["end"] - e["start"])
+            dst.write(block)
+            kept.append({**e, "start": pos, "end": pos + len(block)})
+            pos += len(block)
+        dst.flush()
+        os.fsync(dst.fileno())
     os.replace(tmp, out_path)
+    fsync_dir(out_path.parent)
+    _write_progress(progress_path, head, kept)
     return kept
 
 
@@ -443,16 +620,19 @@ class _Serial:
     def close(self, cancel=False):
         pass
 
+    def abort(self):
+        pass
+
 
 class _Pool:
     def __init__(self, workers):
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        threads = max(1, (os.cpu_count() or 1) // workers)
+        threads = max(1, usable_cores() // workers)
         self._make = lambda: ProcessPoolExecutor(
             max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-            initializer=_init_worker, initargs=(threads,))
+            initializer=_init_worker, initargs=(threads, os.getpid()))
         self.ex = self._make()
         self.generation = 0
         self.capacity = 2 * workers
@@ -470,7 +650,15 @@ class _Pool:
         return True
 
     def submit(self, fn, arg):
-        return self.ex.submit(fn, arg)
+        # workers start on submit: spawned with SIGINT ignored, a Ctrl-C in the terminal
+        # reaches the parent only (it then kills them) instead of printing tracebacks
+        main = threading.current_thread() is threading.main_thread()
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+        try:
+            return self.ex.submit(fn, arg)
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, old)
 
     def wait(self, pending):
         from concurrent.futures import FIRST_COMPLETED, wait
@@ -483,6 +671,18 @@ class _Pool:
 
     def close(self, cancel=False):
         self.ex.shutdown(wait=True, cancel_futures=cancel)
+
+    def abort(self):
+        """Kill the workers now (their running files are lost, nothing else)."""
+        procs = list((getattr(self.ex, "_processes", None) or {}).values())
+        for p in procs:
+            try:
+                p.kill()
+            except Exception:  # noqa: BLE001 - already gone
+                pass
+        for p in procs:
+            p.join(1.0)
+        self.ex.shutdown(wait=False, cancel_futures=True)
 
 
 class _Dask:
@@ -524,6 +724,9 @@ class _Dask:
     def close(self, cancel=False):
         self.client.close()
 
+    def abort(self):
+        self.client.close()
+
 
 def _executor(workers, scheduler):
     if scheduler is not None:
@@ -538,10 +741,53 @@ def _executor(workers, scheduler):
     return _Pool(workers)
 
 
+class _Signals:
+    """SIGINT/SIGTERM -> :class:`BatchInterrupted`, deferred while a block is written.
+
+    Installed only in the main thread, and for SIGTERM only over the default action.
+    """
+
+    def __init__(self, out_path):
+        self.out_path = out_path
+        self.critical = 0
+        self.pending = None
+        self.old = {}
+
+    def __enter__(self):
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        for s in (signal.SIGINT, signal.SIGTERM):
+            cur = signal.getsignal(s)
+            if (s == signal.SIGINT and cur is signal.default_int_handler) or cur == signal.SIG_DFL:
+                self.old[s] = cur
+                signal.signal(s, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        for s, h in self.old.items():
+            signal.signal(s, h)
+        return False
+
+    def _handler(self, signum, frame):
+        if self.critical:
+            self.pending = signum
+            return
+        raise BatchInterrupted(signum, self.out_path)
+
+    def enter(self):
+        self.critical += 1
+
+    def leave(self):
+        self.critical -= 1
+        if not self.critical and self.pending is not None:
+            signum, self.pending = self.pending, None
+            raise BatchInterrupted(signum, self.out_path)
+
+
 # ------------------------------------------------------------------------ the batch
 def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compression",
               workers=1, scheduler=None, resume=True, progress=True, read_options=None,
-              estimate_options=None, chunk_cycles=10000) -> BatchSummary:
+              estimate_options=None, chunk_cycles=10000, reword=None) -> BatchSummary:
     """Estimate every cycle of many files into one CSV, incrementally and resumably.
 
     Parameters
@@ -553,16 +799,17 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
     speed_rpm : float [rpm]
         Engine speed of every file (also passed to the reader, for MDF time masters).
     out_path : str or Path
-        Results CSV (see the module docstring); its folder is created.
+        Results CSV (see the module docstring); its folder is created. Locked for the run.
     method : str
         Estimator, one of :data:`enclosed_mass.estimators.METHODS`.
     window : "compression", "closed" or (start, end) [rad]
     workers : int
-        Processes; 1 runs in this process, serially.
+        Processes, capped at :func:`usable_cores`; 1 runs in this process, serially.
     scheduler : str or None
         ``"dask://HOST:PORT"`` to run on a Dask cluster instead (``workers`` unused).
     resume : bool
-        Skip files already complete in ``out_path`` (same settings), append the rest.
+        Skip files already complete in ``out_path`` (same settings, same content), run
+        the rest; blocks end in input order.
     progress : bool
         Show a tqdm progress bar (files) on stderr.
     read_options : dict or None
@@ -572,6 +819,9 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
         Estimator keyword arguments (e.g. ``lam`` [1/s] for ``"hgo"``).
     chunk_cycles : int [-]
         Cycles per estimator call (bounds the memory of huge files).
+    reword : callable or None
+        ``str -> str`` applied to the message of every ``file_error`` row (the command
+        line passes one that names its flags instead of these keyword arguments).
 
     Returns
     -------
@@ -581,8 +831,12 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
     ------
     ValueError
         Bad arguments (no input, empty folder/glob, unknown method, workers < 1,
-        chunk_cycles < 1), or ``resume=True`` on an output written with other settings
-        or edited since. Problems of single files never raise: they are rows.
+        chunk_cycles < 1), an output that is an input, ``resume=True`` on an output
+        written with other settings or edited since;
+        :class:`~enclosed_mass.output_files.OutputLockedError` (a ValueError) when
+        another run holds the output. Problems of single files never raise: they are rows.
+    BatchInterrupted
+        SIGINT or SIGTERM; every finished result is in the output, a re-run resumes.
     RuntimeError
         ``scheduler`` given but dask.distributed is not installed.
     ConnectionError
@@ -595,6 +849,7 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
         raise ValueError(f"unknown method {method!r}; accepted {sorted(METHODS)}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    workers = min(workers, usable_cores())
     if isinstance(chunk_cycles, bool) or not isinstance(chunk_cycles, int) or chunk_cycles < 1:
         raise ValueError(f"chunk_cycles must be an integer >= 1, got {chunk_cycles!r}")
     speed = float(speed_rpm)
@@ -602,11 +857,27 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
         raise ValueError(f"speed_rpm must be a positive number [rpm], got {speed_rpm!r}")
     out_path = Path(out_path)
     progress_path = out_path.with_name(out_path.name + _PROGRESS_SUFFIX)
-    files = expand_inputs(inputs, exclude=[out_path, progress_path])
+    lock_path = out_path.with_name(out_path.name + LOCK_SUFFIX)
+    # a folder holding the output lists it: skip it there when it is a batch output of
+    # ours (it has its progress file), otherwise it is an input and refused below
+    ours = [out_path] if progress_path.exists() else []
+    files = expand_inputs(inputs, exclude=[*ours, progress_path, lock_path])
+    refuse_inputs_as_output([out_path, progress_path, lock_path], files, flag="out_path")
     settings = _settings(spec, speed, method, window, read_options, estimate_options)
+    with OutputLock(out_path), _Signals(out_path) as sig:
+        return _run_locked(files, spec, speed, out_path, progress_path, settings, sig,
+                           method=method, window=window, workers=workers, scheduler=scheduler,
+                           resume=resume, progress=progress, read_options=read_options,
+                           estimate_options=estimate_options, chunk_cycles=chunk_cycles,
+                           t_start=t_start, reword=reword)
 
+
+def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, *, method, window,
+                workers, scheduler, resume, progress, read_options, estimate_options,
+                chunk_cycles, t_start, reword):
     # ---- open or resume the output
     out_path.parent.mkdir(parents=True, exist_ok=True)
+    abs_files = [os.path.abspath(f) for f in files]
     entries = []
     if resume and out_path.exists():
         if not progress_path.exists():
@@ -616,21 +887,27 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
                 "to overwrite, or another out_path"
             )
         head, entries = _load_progress(out_path, progress_path, settings)
-        keys = {tuple(_file_key(f)) for f in files}
-        by_path = {os.path.abspath(f): tuple(_file_key(f)) for f in files}
-        stale = {k for k, e in enumerate(entries)
-                 if e["key"][0] in by_path and tuple(e["key"]) not in keys}
+        recorded = {e["key"][0]: e for e in entries}
+        current = set(abs_files)
+        done = set()
+        for f, a in zip(files, abs_files):  # hash only what a block exists for
+            e = recorded.get(a)
+            if e is not None and e["key"] == _content_key(f):
+                done.add(a)
+        stale = [e for e in entries if e["key"][0] in current and e["key"][0] not in done]
         if stale:
-            entries = _drop_blocks(out_path, head, entries, stale)
-        _write_progress(progress_path, head, entries)
+            entries = _rewrite_blocks(out_path, head, entries,
+                                      [e for e in entries if e not in stale], progress_path)
     else:
         header = _header_text()
-        out_path.write_text(header, encoding="utf-8", newline="")
         head = {"kind": "settings", "version": _PROGRESS_VERSION, "settings": settings,
                 "header_end": len(header.encode("utf-8"))}
-        _write_progress(progress_path, head, [])
-    done_keys = {tuple(e["key"]) for e in entries}
-    todo = [f for f in files if tuple(_file_key(f)) not in done_keys]
+        _write_progress(progress_path, head, [])  # first: an output always has its log
+        from .output_files import atomic_write_bytes
+
+        atomic_write_bytes(out_path, header.encode("utf-8"))
+        done = set()
+    todo = [f for f, a in zip(files, abs_files) if a not in done]
     skipped = len(files) - len(todo)
 
     # ---- run, writing blocks in input order
@@ -649,59 +926,101 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
 
     ok = False
     try:
-        with open(out_path, "ab") as out, open(progress_path, "a", encoding="utf-8") as prog:
+        with open(out_path, "ab") as out, open(progress_path, "a", encoding="utf-8",
+                                                newline="\n") as prog:
             pos = out.tell()
-            ready = {}  # index -> (index, text, counts, error), waiting for their turn
+            ready = {}  # index -> (index, key, text, counts, error), waiting for their turn
             in_flight = {}  # future -> (index, executor generation)
             tries = {}
-            nxt_submit = nxt_write = 0
-            while nxt_write < len(todo):
-                while nxt_submit < len(todo) and len(in_flight) + len(ready) < ex.capacity:
-                    if isinstance(ex, _Serial):
-                        ready[nxt_submit] = _task(args_of(nxt_submit))
-                    else:
-                        in_flight[ex.submit(_task, args_of(nxt_submit))] = (nxt_submit,
-                                                                           ex.generation)
-                    nxt_submit += 1
-                if nxt_write not in ready:
-                    for fut in ex.wait(list(in_flight)):
-                        idx, gen = in_flight.pop(fut)
-                        try:
-                            ready[idx] = ex.result(fut)
-                        except Exception as exc:  # a worker died or the task failed there
-                            tries[idx] = tries.get(idx, 0) + 1
-                            if tries[idx] < 2 and ex.recover(exc, gen):
-                                in_flight[ex.submit(_task, args_of(idx))] = (idx, ex.generation)
-                            else:
-                                ready[idx] = (idx, *_error_block(
-                                    todo[idx], method,
-                                    f"worker failed ({type(exc).__name__}: {exc}); "
-                                    "out of memory or a crash?"))
-                while nxt_write in ready:
-                    idx, text, c, err = ready.pop(nxt_write)
-                    f = todo[idx]
-                    data = text.encode("utf-8")
+
+            def write_block(result):
+                nonlocal pos, n_rows
+                idx, key, text, c, err = result
+                if err and reword is not None:
+                    text, c, err = _error_block(todo[idx], method, reword(err))
+                data = text.encode("utf-8")
+                entry = {"kind": "file", "file": todo[idx], "key": key, "start": pos,
+                         "end": pos + len(data), "hash": _digest(data), "counts": c,
+                         "status": FILE_ERROR if err else "ok"}
+                sig.enter()  # a signal now waits until the block and its record are on disk
+                try:
                     out.write(data)
                     out.flush()
-                    entry = {"kind": "file", "file": f, "key": _file_key(f), "start": pos,
-                             "end": pos + len(data), "status": FILE_ERROR if err else "ok"}
-                    pos += len(data)
+                    os.fsync(out.fileno())
                     prog.write(json.dumps(entry) + "\n")
                     prog.flush()
+                    os.fsync(prog.fileno())
+                    pos += len(data)
+                    entries.append(entry)
                     for k, v in c.items():
                         counts[k] = counts.get(k, 0) + v
                     if err:
-                        errors.append((f, err))
+                        errors.append((todo[idx], err))
                     else:
                         n_rows += sum(c.values())
                     if bar is not None:
                         bar.update(1)
-                    nxt_write += 1
+                finally:
+                    sig.leave()
+
+            nxt_submit = nxt_write = 0
+            try:
+                while nxt_write < len(todo):
+                    while nxt_submit < len(todo) and len(in_flight) + len(ready) < ex.capacity:
+                        if isinstance(ex, _Serial):
+                            ready[nxt_submit] = _task(args_of(nxt_submit))
+                        else:
+                            in_flight[ex.submit(_task, args_of(nxt_submit))] = (nxt_submit,
+                                                                               ex.generation)
+                        nxt_submit += 1
+                    if nxt_write not in ready:
+                        for fut in ex.wait(list(in_flight)):
+                            idx, gen = in_flight.pop(fut)
+                            try:
+                                ready[idx] = ex.result(fut)
+                            except Exception as exc:  # a worker died or the task failed there
+                                tries[idx] = tries.get(idx, 0) + 1
+                                if tries[idx] < 2 and ex.recover(exc, gen):
+                                    in_flight[ex.submit(_task, args_of(idx))] = (idx,
+                                                                                 ex.generation)
+                                else:
+                                    ready[idx] = (idx, _content_key(todo[idx]), *_error_block(
+                                        todo[idx], method,
+                                        f"worker failed ({type(exc).__name__}: {exc}); "
+                                        "out of memory or a crash?"))
+                    while nxt_write in ready:
+                        write_block(ready.pop(nxt_write))
+                        nxt_write += 1
+            except BaseException:
+                ex.abort()  # stop within a second: running files are lost, finished ones kept
+                sig.enter()
+                try:
+                    for idx in sorted(ready):  # out of input order; a resume reorders
+                        write_block(ready.pop(idx))
+                finally:
+                    sig.critical = 0
+                    sig.pending = None
+                raise
         ok = True
     finally:
         ex.close(cancel=not ok)
         if bar is not None:
             bar.close()
+
+    # ---- blocks in input order (a resume after a change appended at the end)
+    rank = {a: k for k, a in enumerate(abs_files)}
+    others = [e for e in entries if e["key"][0] not in rank]
+    mine = sorted((e for e in entries if e["key"][0] in rank), key=lambda e: rank[e["key"][0]])
+    if others + mine != entries:
+        sig.enter()
+        try:
+            entries = _rewrite_blocks(out_path, head, entries, others + mine, progress_path)
+        finally:
+            sig.leave()
+    output_counts = {}
+    for e in mine:
+        for k, v in e["counts"].items():
+            output_counts[k] = output_counts.get(k, 0) + v
     counts.pop(FILE_ERROR, None)
     return BatchSummary(out_path, progress_path, len(files), len(todo), skipped, tuple(errors),
-                        n_rows, counts, time.perf_counter() - t_start)
+                        n_rows, counts, time.perf_counter() - t_start, output_counts, workers)

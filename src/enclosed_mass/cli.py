@@ -7,8 +7,10 @@ convention (firing TDC at 0) unless ``--angle-convention paper`` says 0..720.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -213,49 +215,75 @@ def _estimate_setup(a):
     return spec, method, options, read
 
 
+def _named_inputs_exist(inputs) -> None:
+    """A file or folder named on the command line (not a glob) must exist."""
+    for s in inputs:
+        is_glob = any(ch in s for ch in "*?[") and not os.path.lexists(s)
+        if not is_glob and not os.path.exists(s):
+            why = " (a dangling link)" if os.path.islink(s) else ""
+            raise ValueError(f"input {s} not found{why}")
+
+
+def _status_line(counts) -> str:
+    return ", ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1])) or "no rows"
+
+
 def _cmd_estimate(a) -> int:
     spec, method, options, read = _estimate_setup(a)
+    _named_inputs_exist(a.inputs)
     single = len(a.inputs) == 1 and Path(a.inputs[0]).is_file()
     if not single:
         return _estimate_batch(a, spec, method, options, read)
     from .estimators import estimate
     from .io import read_pressure
+    from .output_files import OutputLock, refuse_inputs_as_output
     from .results import write_estimates
 
-    data = read_pressure(a.inputs[0], speed_rpm=a.speed, **read)
-    result = estimate(data, spec, a.speed, method=method, window=a.window, **options)
-    write_estimates(a.out, result, data.cycle_ids, source=str(a.inputs[0]))
+    refuse_inputs_as_output([a.out], a.inputs, flag="--out")
     if a.plot:
-        from .plots import plot_estimates
+        refuse_inputs_as_output([a.plot], a.inputs, flag="--plot")
+    with OutputLock(a.out), _terminate_as_interrupt():
+        data = read_pressure(a.inputs[0], speed_rpm=a.speed, **read)
+        result = estimate(data, spec, a.speed, method=method, window=a.window, **options)
+        write_estimates(a.out, result, data.cycle_ids, source=str(a.inputs[0]))
+        if a.plot:
+            from .plots import plot_estimates
 
-        plot_estimates(result, data.cycle_ids, a.plot, title=f"{a.inputs[0]}: {method}, {a.window} window")
+            plot_estimates(result, data.cycle_ids, a.plot, title=f"{a.inputs[0]}: {method}, {a.window} window")
     counts = {k: v for k, v in result.status_counts().items() if v}
     ok = result.ok
     if ok.any():
         m = result.masses[ok] * 1e6
         cov = 100 * m.std(ddof=1) / m.mean() if m.size > 1 else float("nan")
         print(f"{data.n_cycles} cycles, {method}: mean mass {m.mean():.2f} mg, cycle-to-cycle CoV {cov:.2f} %, "
-              f"mean standard error {1e6 * result.standard_errors[ok].mean():.2f} mg; status {counts}")
-    else:
-        print(f"{data.n_cycles} cycles, {method}: no cycle gave an estimate; status {counts}")
+              f"mean standard error {1e6 * result.standard_errors[ok].mean():.2f} mg")
     print(f"wrote {a.out}" + (f", {a.plot}" if a.plot else ""))
-    return 0
+    print(f"enclosed-mass estimate: 1 file, {data.n_cycles} cycles: {_status_line(counts)}"
+          + ("" if ok.any() else "; nothing estimated"), file=sys.stderr)
+    return 0 if ok.any() else 1
 
 
 def _estimate_batch(a, spec, method, options, read) -> int:
-    from .batch import run_batch
+    from .batch import run_batch, usable_cores
 
     if a.plot:
         raise ValueError("--plot takes exactly one input file")
-    s = run_batch(a.inputs, spec, a.speed, a.out, method=method, window=a.window, workers=a.workers,
+    workers = a.workers
+    if a.scheduler is None and workers > usable_cores():
+        print(f"enclosed-mass estimate: note: --workers {workers} capped at the {usable_cores()} usable cores",
+              file=sys.stderr)
+        workers = usable_cores()
+    s = run_batch(a.inputs, spec, a.speed, a.out, method=method, window=a.window, workers=workers,
                   scheduler=a.scheduler, resume=a.resume, progress=not a.no_progress, read_options=read,
-                  estimate_options=options, chunk_cycles=a.chunk_cycles)
-    print(f"{s.files} files: {s.processed} processed, {s.skipped} already complete; {s.cycles} cycle rows, "
-          f"status {dict(s.status_counts)} in {s.elapsed:.1f} s")
+                  estimate_options=options, chunk_cycles=a.chunk_cycles, reword=_cli_words)
     for f, msg in s.file_errors:
         print(f"  file_error {f}: {msg}")
     print(f"wrote {s.out_path} (resume log {s.progress_path})")
-    return 0
+    estimated = s.output_counts.get("ok", 0) > 0
+    print(f"enclosed-mass estimate: {s.files} files ({s.processed} processed, {s.skipped} already complete) "
+          f"in {s.elapsed:.1f} s, {sum(s.output_counts.values())} rows: {_status_line(s.output_counts)}"
+          + ("" if estimated else "; nothing estimated"), file=sys.stderr)
+    return 0 if estimated else 1
 
 
 def _print_reproduction(summary, folder: Path) -> None:
@@ -323,16 +351,87 @@ _COMMANDS = {"simulate": _cmd_simulate, "calibrate": _cmd_calibrate, "estimate":
              "engines": _cmd_engines}
 
 
+# Python keyword names in library messages -> the flags of this command line
+_CLI_WORDS = (
+    (r"\bresume=False\b", "--no-resume"),
+    (r"\bresume=True\b", "resuming"),
+    (r"\bout_path\b", "--out"),
+    (r"\bchunk_cycles\b", "--chunk-cycles"),
+    (r"\bspeed_rpm\b", "--speed"),
+    (r"\bworkers\b(?= must)", "--workers"),
+    (r"\bangle_offset_deg\b", "--angle-offset"),
+    (r"\bresolution_deg\b", "--resolution"),
+    (r"\bprior_temperature_std\b|\btemperature_std\b", "--temperature-std"),
+    (r"\bprior_temperature\b|\btemperature_ivc\b(?==)|\bT0\b(?==)", "--temperature-ivc"),
+)
+_CLI_VALUED = {"format": "--format", "convention": "--angle-convention", "pressure_unit": "--pressure-unit",
+               "channel": "--channel", "scheduler": "--scheduler", "method": "--method", "window": "--window"}
+
+
+def _cli_words(msg: str) -> str:
+    """Name command-line flags (``--angle-convention paper``) where a library message names
+    Python keywords (``convention='paper'``)."""
+    import re
+
+    def valued(m):
+        val = next((g for g in m.groups()[1:] if g is not None), None)
+        return _CLI_VALUED[m.group(1)] + (f" {val}" if val else "")
+
+    msg = re.sub(r"\b(" + "|".join(_CLI_VALUED) + r")=(?:'([^']*)'|\"([^\"]*)\"|([^\s,;)]+))?", valued, msg)
+    for pattern, flag in _CLI_WORDS:
+        msg = re.sub(pattern, flag, msg)
+    return msg
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that the same cleanup runs."""
+
+    signum = 15
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt():
+    """SIGTERM raises :class:`_Terminated` (main thread, default handler only)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread() or \
+            signal.getsignal(signal.SIGTERM) != signal.SIG_DFL:
+        yield
+        return
+
+    def handler(signum, frame):
+        raise _Terminated()
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 def main(argv=None) -> int:
-    """Entry point of the ``enclosed-mass`` console script."""
+    """Entry point of the ``enclosed-mass`` console script.
+
+    Exit status: 0 done; 1 ``estimate`` estimated nothing (every file or cycle failed);
+    2 an error (bad option or input, output locked by another run, output = input);
+    130 / 143 interrupted by SIGINT / SIGTERM (finished batch results are kept).
+    """
+    import signal
+
     from .engine import EngineModelError
     from .engine_file import EngineFileError
 
     args = build_parser().parse_args(argv)
     try:
         return _COMMANDS[args.command](args)
+    except KeyboardInterrupt as exc:  # also SIGTERM, as BatchInterrupted or _Terminated
+        signum = getattr(exc, "signum", signal.SIGINT)
+        kept = "; finished results are kept, the same command resumes" if getattr(exc, "out_path", None) else ""
+        print(f"enclosed-mass {args.command}: interrupted by {signal.Signals(signum).name}{kept}", file=sys.stderr)
+        return 128 + int(signum)
     except (EngineFileError, EngineModelError, ValueError, RuntimeError, ConnectionError, OSError) as exc:
-        print(f"enclosed-mass {args.command}: error: {exc}", file=sys.stderr)
+        print(f"enclosed-mass {args.command}: error: {_cli_words(str(exc))}", file=sys.stderr)
         return 2
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import math
 from pathlib import Path
 
@@ -39,11 +40,16 @@ def estimate_rows(result, cycle_ids):
 
 def write_estimates(path, result, cycle_ids, source: str = "") -> Path:
     """Write one row per cycle: ``cycle, mass_mg, standard_error_mg, temperature_ivc_K,
-    settled_deg, status, method`` (angles firing TDC at 0)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=RESULT_COLUMNS)
-        w.writeheader()
-        w.writerows(estimate_rows(result, cycle_ids))
-    return path
+    settled_deg, status, method`` (angles firing TDC at 0, ``\\n`` line ends).
+
+    The file is written through a temporary file in the same folder and an atomic rename:
+    an interrupted write leaves the previous file, never a part of the new one.
+    """
+    from .output_files import atomic_write_bytes
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=RESULT_COLUMNS, lineterminator="\n")
+    w.writeheader()
+    w.writerows(estimate_rows(result, cycle_ids))
+    atomic_write_bytes(path, buf.getvalue().encode("utf-8"))
+    return Path(path)
