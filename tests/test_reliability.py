@@ -66,10 +66,13 @@ def assert_complete_once_in_order(out, files, cycles=3):
     return rows
 
 
-def cli(*args, **kw):
+def cli(log, *args):
+    """Start ``enclosed-mass estimate ARGS``; stdout and stderr go to the file ``log``
+    (not a pipe: leftover workers would hold a pipe open and a read would never end)."""
     env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    return subprocess.Popen([sys.executable, "-m", "enclosed_mass.cli", "estimate", *map(str, args)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, **kw)
+    with open(log, "w") as f:
+        return subprocess.Popen([sys.executable, "-m", "enclosed_mass.cli", "estimate",
+                                 *map(str, args)], stdout=f, stderr=subprocess.STDOUT, env=env)
 
 
 # ----------------------------------------------------------------------------- processes
@@ -136,8 +139,9 @@ def test_concurrent_runs_on_one_output_never_duplicate_or_tear_rows(tmp_path, re
     files = make_inputs(tmp_path / "in", reduced_cycle, 12, seed=3)
     before = snapshot(tmp_path / "in")
     out = tmp_path / "all.csv"
-    procs = [cli(tmp_path / "in", *FAST, "--out", out) for _ in range(2)]
-    res = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
+    logs = [tmp_path / f"run{k}.log" for k in range(2)]
+    procs = [cli(log, tmp_path / "in", *FAST, "--out", out) for log in logs]
+    res = [(p.wait(timeout=300), log.read_text()) for p, log in zip(procs, logs)]
     assert sorted(rc for rc, _ in res) in ([0, 0], [0, 2])  # the second waits for nobody
     for rc, err in res:
         if rc == 2:
@@ -199,7 +203,8 @@ def _start_and_kill(tmp_path, cycle, signum, n_files=12):
     files = make_inputs(tmp_path / "in", cycle, n_files, seed=7)
     before = snapshot(tmp_path / "in")
     out = tmp_path / "all.csv"
-    p = cli(tmp_path / "in", "--speed", "2000", "--method", "mle", "--workers", "2",
+    log = tmp_path / "run.log"
+    p = cli(log, tmp_path / "in", "--speed", "2000", "--method", "mle", "--workers", "2",
             "--no-progress", "--out", out)
     seen = set()
     deadline = time.monotonic() + 240
@@ -213,7 +218,7 @@ def _start_and_kill(tmp_path, cycle, signum, n_files=12):
     done_before = out.read_bytes()
     os.kill(p.pid, signum)
     rc = p.wait(timeout=60)
-    err = p.stderr.read()
+    err = log.read_text()
     deadline = time.monotonic() + 20  # workers notice the dead parent within ~0.5 s
     while time.monotonic() < deadline and any(alive(q) for q in seen):
         time.sleep(0.1)

@@ -71,7 +71,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .output_files import LOCK_SUFFIX, OutputLock, fsync_dir, refuse_inputs_as_output
+from .output_files import OutputLock, fsync_dir, lock_path_of, refuse_inputs_as_output
 
 __all__ = ["BATCH_COLUMNS", "BatchInterrupted", "BatchSummary", "expand_inputs", "run_batch",
            "estimate_file_rows", "estimate_chunks", "usable_cores"]
@@ -857,7 +857,7 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
         raise ValueError(f"speed_rpm must be a positive number [rpm], got {speed_rpm!r}")
     out_path = Path(out_path)
     progress_path = out_path.with_name(out_path.name + _PROGRESS_SUFFIX)
-    lock_path = out_path.with_name(out_path.name + LOCK_SUFFIX)
+    lock_path = lock_path_of(out_path)
     # a folder holding the output lists it: skip it there when it is a batch output of
     # ours (it has its progress file), otherwise it is an input and refused below
     ours = [out_path] if progress_path.exists() else []

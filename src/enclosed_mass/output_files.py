@@ -18,10 +18,17 @@ import socket
 import time
 from pathlib import Path
 
-__all__ = ["LOCK_SUFFIX", "OutputLock", "OutputLockedError", "atomic_write_bytes",
+__all__ = ["LOCK_SUFFIX", "lock_path_of", "OutputLock", "OutputLockedError", "atomic_write_bytes",
            "refuse_inputs_as_output", "fsync_dir"]
 
 LOCK_SUFFIX = ".lock"
+
+
+def lock_path_of(out_path) -> Path:
+    """The lock file of an output: ``<output>.lock`` beside the file a link points to, so
+    that runs naming the output through different links exclude each other."""
+    real = Path(os.path.realpath(out_path))
+    return real.with_name(real.name + LOCK_SUFFIX)
 
 
 class OutputLockedError(ValueError):
@@ -34,8 +41,8 @@ class OutputLock:
     Parameters
     ----------
     out_path : str or Path
-        The output; the lock file is ``<out_path>.lock`` in the same folder (created, and
-        removed on release).
+        The output; the lock file is ``<out_path>.lock`` in the same folder (that of the
+        link's target if it is a link; created, and removed on release).
 
     Notes
     -----
@@ -46,7 +53,7 @@ class OutputLock:
 
     def __init__(self, out_path):
         self.out_path = Path(out_path)
-        self.path = self.out_path.with_name(self.out_path.name + LOCK_SUFFIX)
+        self.path = lock_path_of(out_path)
         self._fd = None
 
     def acquire(self):
