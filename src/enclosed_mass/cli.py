@@ -109,6 +109,21 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     b.add_argument("--data", help="measured data folder (default: ../shared/data/yanmar-l100v when present)")
 
+    cr = sub.add_parser("calibrate-reference",
+                        help="calibrate the engine file to bench reference masses at steady points")
+    cr.add_argument("points", help="POINTS.csv: file, speed_rpm, reference_mass_mg, reference_kind (trapped or "
+                                   "fresh_air), optional reference_std_mg, intake_pressure_bar, "
+                                   "intake_temperature_K, ignition_deg, angle_convention, pressure_unit")
+    _add_engine(cr)
+    cr.add_argument("--method", default="mle", help="estimator you will run: mle (default), ekf, ukf, ideal-gas-ivc")
+    cr.add_argument("--window", choices=("compression", "closed"), default="compression")
+    cr.add_argument("--out", required=True, help="calibrated engine file (TOML) to write")
+    cr.add_argument("--report", help="folder for reference_calibration.md and .png")
+    cr.add_argument("--quantities", nargs="+",
+                    help="quantities to fit (default all that apply): temperature_ivc_offset, temperature_ivc_per_rpm, "
+                         "temperature_ivc_per_pa, compression_ratio, tdc_phase, cv_scale, residual_fraction")
+    cr.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     d = sub.add_parser("demo", help="the built-in engine: Case 1 trace and the paper reproduction")
     d.add_argument("--out", default="demo-out", help="folder to write into (default ./demo-out)")
 
@@ -284,6 +299,37 @@ def _cmd_benchmark(a) -> int:
     return 0
 
 
+def _cmd_calibrate_reference(a) -> int:
+    from .engine_file import load_engine
+    from .reference import read_points
+    from .reference_calibration import calibrate_to_reference, write_calibrated_engine
+
+    spec = load_engine(a.engine)
+    points, missing = read_points(a.points)
+    cal = calibrate_to_reference(points, spec, method=a.method, window=a.window, progress=not a.no_progress,
+                                 left_out=missing, quantities=a.quantities)
+    header = (f"Calibrated by 'enclosed-mass calibrate-reference {a.points}' from {spec.name}: {len(cal.points)} "
+              f"point(s), estimator {cal.method}; fitted {', '.join(cal.names)}")
+    out = write_calibrated_engine(cal, a.out, header=header)
+    for _, _, why in cal.left_out:
+        print(f"left out: {why}")
+    for p in cal.points:
+        print(f"  row {p.row} {p.speed_rpm:g} rpm: reference {p.reference_trapped * 1e6:.2f} mg, before "
+              f"{100 * p.error_before:+.2f} %, after {100 * p.error_after:+.2f} %, left out "
+              f"{100 * p.error_left_out:+.2f} % (SE {100 * p.left_out_std / p.reference_trapped:.2f} %), "
+              f"T_IVC {p.temperature_ivc:.1f} K")
+    for w in cal.warnings:
+        print(f"warning: {w}")
+    written = [str(out)]
+    if a.report:
+        from .studies.reference_report import write_reference_report
+
+        md = write_reference_report(cal, a.report)
+        written += [str(md), str(md.with_suffix(".png"))]
+    print("wrote " + ", ".join(written))
+    return 0
+
+
 def _cmd_demo(a) -> int:
     from .engine import solve_operating_point
     from .engine_file import load_engine
@@ -320,6 +366,7 @@ def _cmd_engines(a) -> int:
 
 _COMMANDS = {"simulate": _cmd_simulate, "calibrate": _cmd_calibrate, "estimate": _cmd_estimate,
              "reproduce": _cmd_reproduce, "benchmark": _cmd_benchmark, "demo": _cmd_demo,
+             "calibrate-reference": _cmd_calibrate_reference,
              "engines": _cmd_engines}
 
 
