@@ -30,8 +30,9 @@ description and temperature prior of :math:`q`). Each quantity has a Gaussian pr
           \qquad s_i^2 = \sigma_{ref,i}^2 + (f\,m_{ref,i})^2
 
 (:math:`f` a model floor, default 0.5 %: the per-point scatter a smooth map model does not
-explain) by Gauss-Newton: the Jacobian by forward differences of half a prior standard
-deviation per quantity, two iterations. The posterior covariance is
+explain) by Gauss-Newton: the Jacobian by forward differences (a fixed physical step per
+quantity: 5 K, 5 K per 1000 rpm and per bar, 0.15 compression ratio, 0.15 deg, 0.75 % cv,
+0.01 residual), each step capped at 10 of those, up to 8 iterations. The posterior covariance is
 :math:`C_z = (J^T J + I)^{-1}`; standard errors are its diagonal in physical units.
 Two quantities with :math:`|corr| > 0.9` cannot be separated by the points, and a quantity
 whose posterior standard deviation exceeds 0.9 of its prior is prior-dominated: both are
@@ -66,6 +67,11 @@ CORRELATION_LIMIT = 0.9
 PRIOR_DOMINATED = 0.9
 _TEMPERATURE_METHODS = ("mle", "ekf", "ukf", "ideal-gas-ivc")
 _DEFAULT_RESIDUAL = 0.05
+# finite-difference step of each quantity (SI); a Gauss-Newton step is capped at _MAX_STEP of them
+_FD_STEP = {"temperature_ivc_offset": 5.0, "temperature_ivc_per_rpm": 5.0 / 1000.0, "temperature_ivc_per_pa": 5.0 / 1e5,
+            "compression_ratio": 0.15, "tdc_phase": math.radians(0.15), "cv_scale": 0.0075,
+            "residual_fraction": 0.01}
+_MAX_STEP = 10.0
 
 
 def prior_uncertainty(spec: EngineSpec) -> dict:
@@ -127,6 +133,7 @@ class PointResult:
     load_pressure : float [Pa], mean-cycle pressure at IVC
     reference_trapped : float [kg], reference as trapped mass (at the fitted residual fraction)
     reference_std : float [kg]
+    reference_before : float [kg], the reference as trapped mass at the prior residual fraction
     mass_before : float [kg], the estimator with the engine file as it is
     mass_after : float [kg], with the calibration of all points
     mass_left_out : float [kg], with the calibration of the other points
@@ -140,6 +147,7 @@ class PointResult:
     load_pressure: float
     reference_trapped: float
     reference_std: float
+    reference_before: float
     mass_before: float
     mass_after: float
     mass_left_out: float
@@ -149,7 +157,7 @@ class PointResult:
     @property
     def error_before(self) -> float:
         """Relative error of the engine file as it is [-]."""
-        return self.mass_before / self.reference_trapped - 1.0
+        return self.mass_before / self.reference_before - 1.0
 
     @property
     def error_after(self) -> float:
@@ -224,13 +232,20 @@ class ReferenceCalibration:
 
 
 # ---------------------------------------------------------------------------- the fit
-def _mean_cycle(data):
+def _point_cycles(data, per_point, max_cycles):
+    """(theta, mean cycle, the cycles the point's mass is estimated on)."""
     theta, pressure = (data.theta, data.pressure) if hasattr(data, "pressure") else data
     p = np.atleast_2d(np.asarray(pressure, dtype=float))
     good = np.all(np.isfinite(p), axis=1)
     if not good.any():
         raise ValueError("no cycle with finite pressure")
-    return np.asarray(theta, dtype=float), p[good].mean(axis=0)
+    mean_p = p[good].mean(axis=0)
+    if per_point == "mean_cycle":
+        return np.asarray(theta, dtype=float), mean_p, mean_p[None, :]
+    rows = np.flatnonzero(good)
+    if rows.size > max_cycles:
+        rows = rows[np.round(np.linspace(0, rows.size - 1, max_cycles)).astype(int)]
+    return np.asarray(theta, dtype=float), mean_p, p[rows]
 
 
 def _load(theta, mean_p, spec):
@@ -271,8 +286,7 @@ class _Problem:
         q = self.full(q)
         pt = self.points[i]
         spec = point_engine(self.spec, pt, q["compression_ratio"], q["cv_scale"])
-        theta, mean_p = self.cycles[i]
-        p = mean_p[None, :] if pressure is None else pressure
+        theta, p = self.cycles[i][0], (self.cycles[i][2] if pressure is None else pressure)
         t_ivc = self.temperature(i, q)
         opts = dict(self.options)
         if self.method == "ideal-gas-ivc":
@@ -288,7 +302,11 @@ class _Problem:
             theta, p = shift_phase(theta, p, -q["tdc_phase"], kind="cubic")
         res = estimate((theta, p), spec, pt.speed_rpm, method=self.method, window=self.window, **opts)
         self.evaluations += 1
-        return res if pressure is not None else res.masses[0]
+        if pressure is not None:
+            return res
+        ok = res.ok
+        # the point's mass is the mean over the cycles the estimator accepts (all, for a mean cycle)
+        return float(np.mean(res.masses[ok])) if ok.sum() >= 0.5 * ok.size else math.nan
 
     def reference(self, i, q):
         q = self.full(q)
@@ -312,17 +330,28 @@ class _Problem:
         out = []
         for i in idx:
             m = self.mass(i, q)
+            if not math.isfinite(m):
+                raise ValueError(f"row {self.points[i].row}: the estimator accepts fewer than half the cycles at "
+                                 + ", ".join(f"{n} = {v:.4g}" for n, v in q.items()))
             ref, _ = self.reference(i, q)
             out.append((m - ref) / self.scale(i))
         return np.array(out)
 
-    def jacobian(self, z, idx, r0, step=0.5):
+    def jacobian(self, z, idx, r0):
         jac = np.empty((len(idx), len(z)))
-        for k in range(len(z)):
+        for k, n in enumerate(self.names):
+            step = _FD_STEP[n] / self.sigma[n]
             dz = np.array(z, dtype=float)
             dz[k] += step
             jac[:, k] = (self.residuals(dz, idx) - r0) / step
         return jac
+
+    def limit(self, z_old, z_new):
+        """The step z_old -> z_new capped at _MAX_STEP finite-difference steps per quantity,
+        and its size in finite-difference steps."""
+        fd = np.array([_FD_STEP[n] / self.sigma[n] for n in self.names])
+        dz = np.clip(z_new - z_old, -_MAX_STEP * fd, _MAX_STEP * fd)
+        return z_old + dz, float(np.max(np.abs(dz) / fd))
 
 
 def _solve(jac, r0, z0):
@@ -334,8 +363,10 @@ def _solve(jac, r0, z0):
 
 
 def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str = "mle", window="compression",
-                           estimate_options=None, quantities=None, model_floor: float = 0.005, iterations: int = 2,
-                           progress: bool = False, left_out=(), refit_left_out: bool = True) -> ReferenceCalibration:
+                           estimate_options=None, quantities=None, model_floor: float = 0.005, iterations: int = 8,
+                           progress: bool = False, left_out=(), refit_left_out: bool = True,
+                           per_point: str = "cycles", max_cycles: int = 20,
+                           prior_std_override: dict | None = None) -> ReferenceCalibration:
     """Fit the engine description's uncertain quantities to reference masses at steady points.
 
     Parameters
@@ -352,9 +383,17 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
         that apply; ``cv_scale`` needs a constant-gas engine file, ``residual_fraction`` a
         fresh-air reference)
     model_floor : float [-], relative per-point model scatter added to the reference's
-    iterations : int, Gauss-Newton iterations
+    iterations : int, most Gauss-Newton iterations (it stops when a step moves every quantity
+        by less than 0.02 of its finite-difference step; a step is capped at 10 of them)
     progress : bool, tqdm bar over the points
     left_out : sequence of (row, file, reason), points already left out (reported)
+    per_point : {"cycles", "mean_cycle"}
+        The point's estimated mass: the mean of the per-cycle estimates (the estimator as the
+        user runs it; default) or the estimate of the mean cycle (faster, but a nonlinear
+        estimator with a prior weighs a mean cycle's lower noise differently)
+    max_cycles : int, per_point="cycles": at most this many cycles per point, evenly spaced
+    prior_std_override : dict, optional, prior standard deviations (SI) replacing
+        :func:`prior_uncertainty`'s, e.g. a huge one to see what the data alone ask for
     refit_left_out : bool, one Gauss-Newton step (new Jacobian) per left-out fit after the
         linearised solution; False keeps the linearisation about the full fit (faster)
 
@@ -369,6 +408,8 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
     """
     if method not in _TEMPERATURE_METHODS:
         raise ValueError(f"method {method!r} has no temperature prior to calibrate; accepted {list(_TEMPERATURE_METHODS)}")
+    if per_point not in ("cycles", "mean_cycle"):
+        raise ValueError(f"per_point = {per_point!r}; accepted 'cycles' or 'mean_cycle'")
     from .io import read_pressure
 
     warnings, dropped = [], list(left_out)
@@ -382,7 +423,7 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
         try:
             d = data[k] if data is not None else read_pressure(pt.file, convention=pt.angle_convention,
                                                                 pressure_unit=pt.pressure_unit, speed_rpm=pt.speed_rpm)
-            theta, mean_p = _mean_cycle(d)
+            theta, mean_p, fit_p = _point_cycles(d, per_point, max_cycles)
         except (ValueError, OSError) as exc:
             dropped.append((pt.row, str(pt.file), f"row {pt.row}: pressure file cannot be used: {exc}"))
             continue
@@ -401,7 +442,7 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
             dropped.append((pt.row, str(pt.file), f"row {pt.row}: {why}; left out"))
             continue
         usable.append(pt)
-        cycles.append((theta, mean_p))
+        cycles.append((theta, mean_p, fit_p))
         loads.append(_load(theta, mean_p, pe))
     if bar is not None:
         bar.close()
@@ -433,6 +474,7 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
         bad = [n for n in names if n not in QUANTITIES]
         if bad:
             raise ValueError(f"unknown quantities {bad}; accepted {list(QUANTITIES)}")
+    prior_std = {**prior_std, **(prior_std_override or {})}
     problem = _Problem(spec, usable, cycles, loads, names, mu, prior_std, method, window, dict(estimate_options or {}),
                        float(speeds.mean()), float(np.mean(loads)), model_floor)
     idx = list(range(len(usable)))
@@ -440,11 +482,18 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
     before = [problem.mass(i, problem.q(z)) for i in idx]
     if not np.all(np.isfinite(before)):
         bad = [usable[i].row for i in idx if not np.isfinite(before[i])]
-        raise ValueError(f"the estimator gave no mass on the mean cycle of row(s) {bad} with the engine file as it is")
+        raise ValueError(f"the estimator accepts fewer than half the cycles of row(s) {bad} with the engine file "
+                         "as it is")
     for _ in range(max(1, int(iterations))):
         r0 = problem.residuals(z, idx)
         jac = problem.jacobian(z, idx, r0)
-        z, cov = _solve(jac, r0, z)
+        z_new, cov = _solve(jac, r0, z)
+        z, step = problem.limit(z, z_new)
+        if step < 0.02:  # a fiftieth of a finite-difference step
+            break
+    else:
+        warnings.append(f"Gauss-Newton did not settle in {iterations} iterations (last step {step:.3f} "
+                        "finite-difference steps)")
     r_hat = problem.residuals(z, idx)
     jac = problem.jacobian(z, idx, r_hat)
     cov = np.linalg.inv(jac.T @ jac + np.eye(len(names)))
@@ -463,7 +512,12 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
 
     results = []
     after = [problem.mass(i, q_hat) for i in idx]
-    for i in idx:
+    loo = idx
+    if progress and len(idx) > 1:
+        from tqdm.auto import tqdm
+
+        loo = tqdm(idx, unit="point", desc="leave-one-point-out")
+    for i in loo:
         keep = [j for j in idx if j != i]
         if keep:
             # the fit without point i, linearised about the full fit
@@ -474,15 +528,17 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
                 # one more Gauss-Newton step on the other points, with their Jacobian there
                 rk0 = problem.residuals(zk, keep)
                 jk = problem.jacobian(zk, keep, rk0)
-                zk, ck = _solve(jk, rk0, zk)
+                zk_new, ck = _solve(jk, rk0, zk)
+                zk, _ = problem.limit(zk, zk_new)
         else:
             zk, ck = np.zeros(len(names)), np.eye(len(names))
         m_loo = problem.mass(i, problem.q(zk))
         ref, ref_std = problem.reference(i, q_hat)
+        ref0, _ = problem.reference(i, {})
         s_i = problem.scale(i)
         se = math.sqrt(float(jac[i] @ ck @ jac[i]) * s_i**2 + (model_floor * ref) ** 2)
         results.append(PointResult(usable[i].row, str(usable[i].file), usable[i].speed_rpm, loads[i], ref, ref_std,
-                                   before[i], after[i], m_loo, se, problem.temperature(i, q_hat)))
+                                   ref0, before[i], after[i], m_loo, se, problem.temperature(i, q_hat)))
     values = {n: float(q_hat[n]) for n in names}
     std = {n: float(s * prior_std[n]) for n, s in zip(names, sd)}
     cal_spec = spec.replace(
