@@ -38,9 +38,11 @@ Two quantities with :math:`|corr| > 0.9` cannot be separated by the points, and 
 whose posterior standard deviation exceeds 0.9 of its prior is prior-dominated: both are
 warnings.
 
-Leave-one-point-out: the fit without point :math:`i` (linearised about the full fit), then
-the estimator run on point :math:`i` with it; its error against the reference, and its
-standard error :math:`\sqrt{J_i C_{-i} J_i^T + (f m_i)^2}`.
+Leave-one-point-out: the fit without point :math:`i` (from the prior, as the full fit, up to
+3 Gauss-Newton iterations; point :math:`i`'s reference never enters it), then the estimator
+run on point :math:`i` with it; its error against the reference, and its standard error
+:math:`\sqrt{J_i C_{-i} J_i^T\,s_i^2 + (f m_i)^2}` (against the true mass; add the reference's
+own uncertainty to compare with the reference).
 """
 
 from __future__ import annotations
@@ -134,6 +136,7 @@ class PointResult:
     reference_trapped : float [kg], reference as trapped mass (at the fitted residual fraction)
     reference_std : float [kg]
     reference_before : float [kg], the reference as trapped mass at the prior residual fraction
+    reference_left_out : float [kg], ... at the residual fraction fitted without the point
     mass_before : float [kg], the estimator with the engine file as it is
     mass_after : float [kg], with the calibration of all points
     mass_left_out : float [kg], with the calibration of the other points
@@ -148,6 +151,7 @@ class PointResult:
     reference_trapped: float
     reference_std: float
     reference_before: float
+    reference_left_out: float
     mass_before: float
     mass_after: float
     mass_left_out: float
@@ -167,7 +171,7 @@ class PointResult:
     @property
     def error_left_out(self) -> float:
         """Relative error with the calibration of the other points [-]."""
-        return self.mass_left_out / self.reference_trapped - 1.0
+        return self.mass_left_out / self.reference_left_out - 1.0
 
 
 @dataclass(frozen=True)
@@ -212,6 +216,34 @@ class ReferenceCalibration:
                                      v.get("temperature_ivc_per_rpm", 0.0), v.get("temperature_ivc_per_pa", 0.0),
                                      self.speed_center, self.load_center)
 
+    def left_out_cycles(self, i: int, pressure=None):
+        r"""Per-cycle masses of point ``i`` with the calibration of the other points.
+
+        Parameters
+        ----------
+        i : int, index into ``points``
+        pressure : array (cycles, n) [Pa], optional, default the cycles the point was fitted on
+
+        Returns
+        -------
+        (masses [kg], standard_errors [kg], ok) : arrays per cycle; the standard error is
+        :math:`\sqrt{s_{noise}^2 + s_{cal}^2}` with the estimator's pressure-noise part (its
+        temperature and pegging uncertainties switched off: the calibration carries them)
+        and the point's left-out calibration standard error ``left_out_std``.
+        """
+        problem = self.extra["problem"]
+        q = problem.q(self.extra["left_out_z"][i])
+        p = problem.cycles[i][2] if pressure is None else np.atleast_2d(pressure)
+        noise_only = {"temperature_std": 0.0, "offset_std": 0.0} if self.method == "ideal-gas-ivc" else {}
+        saved = problem.options
+        problem.options = {**saved, **noise_only}
+        try:
+            res = problem.mass(i, q, pressure=p, temperature_std=None if self.method == "ideal-gas-ivc" else 1e-3)
+        finally:
+            problem.options = saved
+        se = np.sqrt(res.standard_errors**2 + self.points[i].left_out_std**2)
+        return res.masses, se, res.ok
+
     def calibration_table(self) -> dict:
         """The ``[calibration]`` table of the calibrated engine file (edge units)."""
         v, s = self.values, self.std
@@ -251,6 +283,10 @@ def _point_cycles(data, per_point, max_cycles):
 def _load(theta, mean_p, spec):
     ivc = spec.valves.intake.closes
     return float(np.interp(ivc, theta, mean_p))
+
+
+class _NoMass(ValueError):
+    """The estimator accepts fewer than half the cycles of a point at some quantities."""
 
 
 class _Problem:
@@ -331,7 +367,7 @@ class _Problem:
         for i in idx:
             m = self.mass(i, q)
             if not math.isfinite(m):
-                raise ValueError(f"row {self.points[i].row}: the estimator accepts fewer than half the cycles at "
+                raise _NoMass(f"row {self.points[i].row}: the estimator accepts fewer than half the cycles at "
                                  + ", ".join(f"{n} = {v:.4g}" for n, v in q.items()))
             ref, _ = self.reference(i, q)
             out.append((m - ref) / self.scale(i))
@@ -340,10 +376,16 @@ class _Problem:
     def jacobian(self, z, idx, r0):
         jac = np.empty((len(idx), len(z)))
         for k, n in enumerate(self.names):
-            step = _FD_STEP[n] / self.sigma[n]
-            dz = np.array(z, dtype=float)
-            dz[k] += step
-            jac[:, k] = (self.residuals(dz, idx) - r0) / step
+            for sign in (1.0, -1.0):  # backward where the estimator refuses the forward step
+                step = sign * _FD_STEP[n] / self.sigma[n]
+                dz = np.array(z, dtype=float)
+                dz[k] += step
+                try:
+                    jac[:, k] = (self.residuals(dz, idx) - r0) / step
+                    break
+                except _NoMass:
+                    if sign < 0:
+                        raise
         return jac
 
     def limit(self, z_old, z_new):
@@ -362,9 +404,47 @@ def _solve(jac, r0, z0):
     return z, cov
 
 
+def _gauss_newton(problem, idx, z, iterations, first=None, start=None):
+    """Gauss-Newton with the unit prior over the points ``idx`` from ``z``.
+
+    ``first`` (dict, dict) is filled with the Jacobian and residuals at the start
+    (``start`` gives them instead of evaluating). Returns (z, C_z, J, r at z, note).
+    """
+    note = ""
+    for it in range(max(1, int(iterations))):
+        if it == 0 and start is not None:
+            jac, r0 = start
+        else:
+            r0 = problem.residuals(z, idx)
+            jac = problem.jacobian(z, idx, r0)
+        if it == 0 and first is not None:
+            first[0]["jacobian"], first[1]["residuals"] = jac, r0
+        z_new, _ = _solve(jac, r0, z)
+        z_new, step = problem.limit(z, z_new)
+        for _halving in range(4):  # backtrack where the estimator refuses the new quantities
+            try:
+                problem.residuals(z_new, idx)
+                break
+            except _NoMass:
+                z_new, step = 0.5 * (z + z_new), 0.5 * step
+        else:
+            note = "Gauss-Newton stopped: the estimator refuses the quantities of the next step"
+            break
+        z = z_new
+        if step < 0.02:  # a fiftieth of a finite-difference step
+            break
+    else:
+        note = (f"Gauss-Newton did not settle in {iterations} iterations (last step {step:.3f} "
+                "finite-difference steps)")
+    r = problem.residuals(z, idx)
+    jac = problem.jacobian(z, idx, r)
+    cov = np.linalg.inv(jac.T @ jac + np.eye(jac.shape[1]))
+    return z, cov, jac, r, note
+
+
 def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str = "mle", window="compression",
                            estimate_options=None, quantities=None, model_floor: float = 0.005, iterations: int = 8,
-                           progress: bool = False, left_out=(), refit_left_out: bool = True,
+                           progress: bool = False, left_out=(), refit_left_out: int = 3,
                            per_point: str = "cycles", max_cycles: int = 20,
                            prior_std_override: dict | None = None) -> ReferenceCalibration:
     """Fit the engine description's uncertain quantities to reference masses at steady points.
@@ -394,8 +474,8 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
     max_cycles : int, per_point="cycles": at most this many cycles per point, evenly spaced
     prior_std_override : dict, optional, prior standard deviations (SI) replacing
         :func:`prior_uncertainty`'s, e.g. a huge one to see what the data alone ask for
-    refit_left_out : bool, one Gauss-Newton step (new Jacobian) per left-out fit after the
-        linearised solution; False keeps the linearisation about the full fit (faster)
+    refit_left_out : int, Gauss-Newton iterations of each leave-one-point-out fit (from the
+        prior, its first step with the full fit's first Jacobian)
 
     Returns
     -------
@@ -484,18 +564,10 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
         bad = [usable[i].row for i in idx if not np.isfinite(before[i])]
         raise ValueError(f"the estimator accepts fewer than half the cycles of row(s) {bad} with the engine file "
                          "as it is")
-    for _ in range(max(1, int(iterations))):
-        r0 = problem.residuals(z, idx)
-        jac = problem.jacobian(z, idx, r0)
-        z_new, cov = _solve(jac, r0, z)
-        z, step = problem.limit(z, z_new)
-        if step < 0.02:  # a fiftieth of a finite-difference step
-            break
-    else:
-        warnings.append(f"Gauss-Newton did not settle in {iterations} iterations (last step {step:.3f} "
-                        "finite-difference steps)")
-    r_hat = problem.residuals(z, idx)
-    jac = problem.jacobian(z, idx, r_hat)
+    jac0, r0 = {}, {}
+    z, cov, jac, r_hat, note = _gauss_newton(problem, idx, z, iterations, first=(jac0, r0))
+    if note:
+        warnings.append(note)
     cov = np.linalg.inv(jac.T @ jac + np.eye(len(names)))
     q_hat = problem.q(z)
     sd = np.sqrt(np.diag(cov))
@@ -512,7 +584,7 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
 
     results = []
     after = [problem.mass(i, q_hat) for i in idx]
-    loo = idx
+    loo, loo_z = idx, []
     if progress and len(idx) > 1:
         from tqdm.auto import tqdm
 
@@ -520,25 +592,24 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
     for i in loo:
         keep = [j for j in idx if j != i]
         if keep:
-            # the fit without point i, linearised about the full fit
-            jk, rk = jac[keep], r_hat[keep] - jac[keep] @ z
-            ck = np.linalg.inv(jk.T @ jk + np.eye(len(names)))
-            zk = -ck @ (jk.T @ rk)
-            if refit_left_out:
-                # one more Gauss-Newton step on the other points, with their Jacobian there
-                rk0 = problem.residuals(zk, keep)
-                jk = problem.jacobian(zk, keep, rk0)
-                zk_new, ck = _solve(jk, rk0, zk)
-                zk, _ = problem.limit(zk, zk_new)
+            # the fit without point i, from the prior as the full fit (its first Jacobian rows
+            # do not depend on point i's reference)
+            zk, ck, _, _, _ = _gauss_newton(problem, keep, np.zeros(len(names)), refit_left_out,
+                                            start=(jac0["jacobian"][keep], r0["residuals"][keep]))
         else:
             zk, ck = np.zeros(len(names)), np.eye(len(names))
-        m_loo = problem.mass(i, problem.q(zk))
+        loo_z.append(zk)
+        q_k = problem.q(zk)
+        m_loo = problem.mass(i, q_k)
         ref, ref_std = problem.reference(i, q_hat)
         ref0, _ = problem.reference(i, {})
+        ref_k, _ = problem.reference(i, q_k)
         s_i = problem.scale(i)
-        se = math.sqrt(float(jac[i] @ ck @ jac[i]) * s_i**2 + (model_floor * ref) ** 2)
+        r_i = problem.residuals(zk, [i])
+        j_i = problem.jacobian(zk, [i], r_i)[0]
+        se = math.sqrt(float(j_i @ ck @ j_i) * s_i**2 + (model_floor * ref_k) ** 2)
         results.append(PointResult(usable[i].row, str(usable[i].file), usable[i].speed_rpm, loads[i], ref, ref_std,
-                                   ref0, before[i], after[i], m_loo, se, problem.temperature(i, q_hat)))
+                                   ref0, ref_k, before[i], after[i], m_loo, se, problem.temperature(i, q_hat)))
     values = {n: float(q_hat[n]) for n in names}
     std = {n: float(s * prior_std[n]) for n, s in zip(names, sd)}
     cal_spec = spec.replace(
@@ -550,7 +621,7 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
                                 problem.load_center, tuple(results), tuple(dropped), tuple(warnings), method,
                                 window if isinstance(window, str) else "custom",
                                 {"evaluations": problem.evaluations, "problem": problem, "z": z, "covariance_z": cov,
-                                 "jacobian": jac})
+                                 "jacobian": jac, "left_out_z": loo_z})
 
 
 def write_calibrated_engine(calibration: ReferenceCalibration, path, header: str = "") -> Path:

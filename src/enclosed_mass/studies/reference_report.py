@@ -52,10 +52,11 @@ def reference_markdown(cal, title: str = "Calibration to bench reference masses"
     if len(cal.points) > 1:
         e_b = np.array([p.error_before for p in cal.points])
         e_l = np.array([p.error_left_out for p in cal.points])
-        z = np.array([(p.mass_left_out - p.reference_trapped) / p.left_out_std for p in cal.points])
+        z = np.array([(p.mass_left_out - p.reference_left_out) / math.hypot(p.left_out_std, p.reference_std)
+                      for p in cal.points])
         lines += ["", f"RMS error before {100 * np.sqrt(np.mean(e_b ** 2)):.2f} %, leave-one-point-out "
                       f"{100 * np.sqrt(np.mean(e_l ** 2)):.2f} % (max |.| {100 * np.max(np.abs(e_l)):.2f} %); "
-                      f"left-out |z| <= 1.96 on {int(np.sum(np.abs(z) <= 1.96))} of {z.size} points."]
+                      f"left-out |error| <= 1.96 x (left-out SE (+) reference std) on {int(np.sum(np.abs(z) <= 1.96))} of {z.size} points."]
     else:
         lines += ["", "One point: the calibrated estimate reproduces the reference by construction; no "
                       "leave-one-point-out error exists. Read what the calibration had to change."]
