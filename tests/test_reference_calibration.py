@@ -14,33 +14,14 @@ import math
 import numpy as np
 import pytest
 
-from enclosed_mass.engine import default_point, simulate_cycle
 from enclosed_mass.engine_file import load_engine
 from enclosed_mass.reference import ReferencePoint
 from enclosed_mass.reference_calibration import calibrate_to_reference
-
-MAP = [(1500, 0.5e5), (1500, 0.9e5), (2500, 0.6e5), (2500, 1.0e5), (3500, 0.7e5), (3500, 0.95e5)]
-SIGMA = 0.03e5
-CYCLES = 12
+from enclosed_mass.studies.reference_report import virtual_engine_points
 
 
 def _plant(spec, wall_varies=True):
-    plant = spec.replace(geometry=dataclasses.replace(spec.geometry, compression_ratio=spec.geometry.compression_ratio
-                                                      + 0.5),
-                         gas=dataclasses.replace(spec.gas, cv=spec.gas.cv * 1.02))
-    rng = np.random.default_rng(12)
-    points, data, truth = [], [], []
-    for n, p_im in MAP:
-        wall = 400.0 + (40.0 * (n - 1500) / 1000 + 100.0 * (p_im - 0.5e5) / 0.5e5 if wall_varies else 0.0)
-        pl = plant.replace(heat_transfer=dataclasses.replace(plant.heat_transfer, wall_temperature=wall))
-        trace, summary = simulate_cycle(pl, default_point(pl, n, intake_pressure=p_im), resolution=math.radians(1.0))
-        pressure = trace.pressure[None, :] + rng.normal(0.0, SIGMA, (CYCLES, trace.theta.size))
-        points.append(ReferencePoint(file=f"plant-{n}-{p_im:g}", speed_rpm=float(n),
-                                     reference_mass=summary.trapped_mass, reference_kind="trapped",
-                                     reference_std=0.005 * summary.trapped_mass))
-        data.append((trace.theta, pressure))
-        truth.append((summary.trapped_mass, summary.temperature_ivc))
-    return points, data, truth
+    return virtual_engine_points(spec, wall_varies=wall_varies)
 
 
 @pytest.fixture(scope="module")
@@ -122,7 +103,7 @@ def test_correlated_quantities_are_named(plant, engine):
 def test_implausible_reference_left_out(plant, engine):
     points, data, _ = plant
     bad = list(points)
-    bad[1] = dataclasses.replace(points[1], reference_mass=4.0 * points[1].reference_mass, row=2)
+    bad[1] = dataclasses.replace(points[1], reference_mass=4.0 * points[1].reference_mass)
     cal = calibrate_to_reference(bad, engine, data=data, method="ideal-gas-ivc",
                                  quantities=["temperature_ivc_offset"])
     assert len(cal.points) == 5
@@ -184,6 +165,19 @@ def test_cli_calibrate_reference(tmp_path, plant, engine, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and "unknown column" in err and err.count("\n") == 1
     assert not (tmp_path / "x.toml").exists()
+
+
+def test_estimate_calibrated_uses_the_calibrated_file(tmp_path, calibrated, plant):
+    from enclosed_mass.reference_calibration import estimate_calibrated, write_calibrated_engine
+
+    path = write_calibrated_engine(calibrated, tmp_path / "cal.toml")
+    points, data, truth = plant
+    for i in (0, 5):
+        res = estimate_calibrated(data[i], path, points[i].speed_rpm)
+        assert res.method == "ideal-gas-ivc" and res.ok.all()
+        # the calibrated file reproduces the calibration's own (all-points) mass of the point
+        assert np.mean(res.masses) == pytest.approx(calibrated.points[i].mass_after, rel=2e-3)
+        assert abs(np.mean(res.masses) / truth[i][0] - 1) < 0.02
 
 
 def test_yanmar_fired_one_point(yanmar_dir):

@@ -59,7 +59,8 @@ from .preprocessing import shift_phase
 from .reference import (ReferencePoint, geometric_capacity, plausibility, trapped_mass_from_fresh_air)
 
 __all__ = ["QUANTITIES", "PointResult", "ReferenceCalibration", "prior_uncertainty", "point_engine",
-           "temperature_ivc_model", "calibrate_to_reference", "write_calibrated_engine", "CORRELATION_LIMIT",
+           "temperature_ivc_model", "calibrate_to_reference", "write_calibrated_engine", "read_calibration",
+           "estimate_calibrated", "CORRELATION_LIMIT",
            "PRIOR_DOMINATED"]
 
 QUANTITIES = ("temperature_ivc_offset", "temperature_ivc_per_rpm", "temperature_ivc_per_pa", "compression_ratio",
@@ -634,3 +635,92 @@ def write_calibrated_engine(calibration: ReferenceCalibration, path, header: str
     with path.open("a", encoding="utf-8") as fh:
         fh.write("\n" + tomli_w.dumps({"calibration": calibration.calibration_table()}))
     return path
+
+
+def read_calibration(path) -> dict:
+    """The ``[calibration]`` table of a calibrated engine file, in SI.
+
+    Returns
+    -------
+    dict with ``temperature_ivc_offset`` [K], ``temperature_ivc_per_rpm`` [K/rpm],
+    ``temperature_ivc_per_pa`` [K/Pa], ``speed_center`` [rpm], ``load_center`` [Pa],
+    ``tdc_phase`` [rad], ``method``, ``window``
+
+    Raises
+    ------
+    ValueError
+        The file has no ``[calibration]`` table, or it lacks the IVC-temperature offset.
+    """
+    import tomllib
+
+    path = Path(path)
+    doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    table = doc.get("calibration")
+    if not isinstance(table, dict) or "temperature_ivc_offset_K" not in table:
+        raise ValueError(f"{path}: no [calibration] table with temperature_ivc_offset_K "
+                         "(write one with 'enclosed-mass calibrate-reference')")
+    return {"temperature_ivc_offset": float(table["temperature_ivc_offset_K"]),
+            "temperature_ivc_per_rpm": float(table.get("temperature_ivc_per_krpm_K", 0.0)) / 1000.0,
+            "temperature_ivc_per_pa": float(table.get("temperature_ivc_per_bar_K", 0.0)) / 1e5,
+            "speed_center": float(table.get("speed_center_rpm", 0.0)),
+            "load_center": float(table.get("load_center_bar", 0.0)) * 1e5,
+            "tdc_phase": math.radians(float(table.get("tdc_phase_deg", 0.0))),
+            "method": table.get("method", "mle"), "window": table.get("window", "compression")}
+
+
+def estimate_calibrated(data, engine_path, speed_rpm: float, *, intake_temperature: float | None = None,
+                        method: str | None = None, window=None, temperature_std: float | None = None, **options):
+    """Per-cycle masses with a calibrated engine file: its compression ratio and cv, the TDC
+    phase of its ``[calibration]`` table applied to the data, and per cycle the IVC-temperature
+    prior of its map model at this speed and the cycle's own pressure at IVC.
+
+    This is the estimator hook the engine file cannot yet express (until the estimators read
+    the ``[calibration]`` table themselves).
+
+    Parameters
+    ----------
+    data : PressureData or (theta [rad], pressure (cycles, n) [Pa])
+    engine_path : str or Path, written by :func:`write_calibrated_engine`
+    speed_rpm : float [rpm]
+    intake_temperature : float [K], optional, default the engine file's
+    method, window : default the ones the file was calibrated for
+    temperature_std : float [K], optional, the prior's (or ideal-gas-ivc's) temperature
+        uncertainty; default the estimator's
+    **options : passed to :func:`enclosed_mass.estimators.estimate`
+
+    Returns
+    -------
+    EstimateResult
+    """
+    from .engine_file import load_engine
+    from .estimators import estimate
+    from .estimators.base import EstimateResult
+
+    spec = load_engine(engine_path)
+    cal = read_calibration(engine_path)
+    method = method or cal["method"]
+    window = window or cal["window"]
+    if method not in _TEMPERATURE_METHODS:
+        raise ValueError(f"method {method!r} has no temperature prior; accepted {list(_TEMPERATURE_METHODS)}")
+    theta, pressure = (data.theta, data.pressure) if hasattr(data, "pressure") else data
+    theta = np.asarray(theta, dtype=float)
+    pressure = np.atleast_2d(np.asarray(pressure, dtype=float))
+    if cal["tdc_phase"] != 0.0:
+        theta, pressure = shift_phase(theta, pressure, -cal["tdc_phase"], kind="cubic")
+    t_in = spec.boundary.intake_temperature if intake_temperature is None else float(intake_temperature)
+    key = "temperature_ivc" if method == "ideal-gas-ivc" else "prior_temperature"
+    std_key = "temperature_std" if method == "ideal-gas-ivc" else "prior_temperature_std"
+    cycles = []
+    info = {}
+    for c in range(pressure.shape[0]):
+        p_ivc = float(np.interp(spec.valves.intake.closes, theta, pressure[c]))
+        t_ivc = temperature_ivc_model(t_in, speed_rpm, p_ivc if math.isfinite(p_ivc) else cal["load_center"],
+                                      cal["temperature_ivc_offset"], cal["temperature_ivc_per_rpm"],
+                                      cal["temperature_ivc_per_pa"], cal["speed_center"], cal["load_center"])
+        opts = {**options, key: t_ivc}
+        if temperature_std is not None:
+            opts[std_key] = temperature_std
+        res = estimate((theta, pressure[c:c + 1]), spec, speed_rpm, method=method, window=window, **opts)
+        cycles.append(res.cycles[0])
+        info = res.parameters
+    return EstimateResult(tuple(cycles), method, {**info, "calibration": cal, "temperature_per_cycle": True})

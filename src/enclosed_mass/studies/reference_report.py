@@ -14,7 +14,52 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_reference_report", "reference_markdown", "plot_reference_calibration"]
+__all__ = ["write_reference_report", "reference_markdown", "plot_reference_calibration", "virtual_engine_points",
+           "MAP_POINTS"]
+
+MAP_POINTS = ((1500, 0.5e5), (1500, 0.9e5), (2500, 0.6e5), (2500, 1.0e5), (3500, 0.7e5), (3500, 0.95e5))
+"""(speed [rpm], intake pressure [Pa]) of the six steady points of :func:`virtual_engine_points`."""
+
+
+def virtual_engine_points(spec, *, compression_ratio_error=0.5, cv_error=0.02, wall_varies=True, sigma=0.03e5,
+                          cycles=12, resolution_deg=1.0, seed=12, map_points=MAP_POINTS):
+    """Steady points of the project's virtual engine as a plant that the engine file gets wrong.
+
+    The plant has the compression ratio ``compression_ratio_error`` above the file's, cv
+    ``cv_error`` (relative) above it, and, with ``wall_varies``, a wall temperature
+    400 K + 40 K per 1000 rpm above 1500 rpm + 100 K per 0.5 bar above 0.5 bar intake, so its
+    IVC temperature rises over the map. The plant shares code with the estimators.
+
+    Returns
+    -------
+    (points, data, truth)
+        ReferencePoint per point (trapped reference = the plant's trapped mass, 0.5 % std),
+        (theta [rad], pressure (cycles, n) [Pa] with white noise ``sigma``) per point,
+        (trapped mass [kg], IVC temperature [K]) per point.
+    """
+    import dataclasses
+
+    from ..engine import default_point, simulate_cycle
+    from ..reference import ReferencePoint
+
+    plant = spec.replace(
+        geometry=dataclasses.replace(spec.geometry, compression_ratio=spec.geometry.compression_ratio
+                                     + compression_ratio_error),
+        gas=dataclasses.replace(spec.gas, cv=spec.gas.cv * (1.0 + cv_error)))
+    rng = np.random.default_rng(seed)
+    points, data, truth = [], [], []
+    for row, (n, p_im) in enumerate(map_points, start=1):
+        wall = 400.0 + (40.0 * (n - 1500) / 1000 + 100.0 * (p_im - 0.5e5) / 0.5e5 if wall_varies else 0.0)
+        pl = plant.replace(heat_transfer=dataclasses.replace(plant.heat_transfer, wall_temperature=wall))
+        trace, summary = simulate_cycle(pl, default_point(pl, n, intake_pressure=p_im),
+                                        resolution=math.radians(resolution_deg))
+        pressure = trace.pressure[None, :] + rng.normal(0.0, sigma, (cycles, trace.theta.size))
+        points.append(ReferencePoint(file=Path(f"plant-{n}rpm-{p_im * 1e-5:g}bar"), speed_rpm=float(n),
+                                     reference_mass=summary.trapped_mass, reference_kind="trapped",
+                                     reference_std=0.005 * summary.trapped_mass, row=row))
+        data.append((trace.theta, pressure))
+        truth.append((summary.trapped_mass, summary.temperature_ivc))
+    return points, data, truth
 
 _EDGE = {"temperature_ivc_offset": ("IVC temperature offset a0 (above the intake temperature)", 1.0, "K"),
          "temperature_ivc_per_rpm": ("IVC temperature per 1000 rpm a1", 1000.0, "K"),
