@@ -51,7 +51,7 @@ def _plant_case(label, spec, out, method, wall_varies, **kw):
         print(f"  {n}: prior {cal.prior_mean[n]:.5g} -> {cal.values[n]:.5g} +- {cal.std[n]:.3g}")
     for w in cal.warnings:
         print(f"  warning: {w}")
-    write_reference_report(cal, out / label.replace(" ", "-"), title=f"{label} ({method})")
+    write_reference_report(cal, out / f"{label.replace(' ', '-')}-{method}", title=f"{label} ({method})")
 
 
 def _yanmar(data_dir, out, quick):

@@ -87,13 +87,15 @@ def reference_markdown(cal, title: str = "Calibration to bench reference masses"
               "| row | file | speed [rpm] | p_IVC [bar] | reference trapped [mg] | before [mg] | error before | "
               "after [mg] | error after | left out [mg] | left-out error | left-out SE | T_IVC [K] |",
               "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    single = len(cal.points) == 1
     for p in cal.points:
+        left = ("- | - | -" if single else f"{p.mass_left_out * 1e6:.2f} | {100 * p.error_left_out:+.2f} % | "
+                f"{100 * p.left_out_std / p.reference_trapped:.2f} %")
         lines.append(
             f"| {p.row} | {Path(p.file).name} | {p.speed_rpm:g} | {p.load_pressure * 1e-5:.3f} | "
             f"{p.reference_trapped * 1e6:.2f} ± {p.reference_std * 1e6:.2f} | {p.mass_before * 1e6:.2f} | "
             f"{100 * p.error_before:+.2f} % | {p.mass_after * 1e6:.2f} | {100 * p.error_after:+.2f} % | "
-            f"{p.mass_left_out * 1e6:.2f} | {100 * p.error_left_out:+.2f} % | "
-            f"{100 * p.left_out_std / p.reference_trapped:.2f} % | {p.temperature_ivc:.1f} |")
+            f"{left} | {p.temperature_ivc:.1f} |")
     if len(cal.points) > 1:
         e_b = np.array([p.error_before for p in cal.points])
         e_l = np.array([p.error_left_out for p in cal.points])
