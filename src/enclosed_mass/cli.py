@@ -314,10 +314,10 @@ def _cmd_calibrate_reference(a) -> int:
     for _, _, why in cal.left_out:
         print(f"left out: {why}")
     for p in cal.points:
-        print(f"  row {p.row} {p.speed_rpm:g} rpm: reference {p.reference_trapped * 1e6:.2f} mg, before "
-              f"{100 * p.error_before:+.2f} %, after {100 * p.error_after:+.2f} %, left out "
-              f"{100 * p.error_left_out:+.2f} % (SE {100 * p.left_out_std / p.reference_trapped:.2f} %), "
-              f"T_IVC {p.temperature_ivc:.1f} K")
+        left = "" if len(cal.points) == 1 else (f", left out {100 * p.error_left_out:+.2f} % "
+                                                f"(SE {100 * p.left_out_std / p.reference_trapped:.2f} %)")
+        print(f"  row {p.row} {p.speed_rpm:g} rpm: reference {p.reference_trapped * 1e6:.2f} mg trapped, before "
+              f"{100 * p.error_before:+.2f} %, after {100 * p.error_after:+.2f} %{left}, T_IVC {p.temperature_ivc:.1f} K")
     for w in cal.warnings:
         print(f"warning: {w}")
     written = [str(out)]

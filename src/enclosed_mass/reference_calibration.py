@@ -248,7 +248,9 @@ class ReferenceCalibration:
     def calibration_table(self) -> dict:
         """The ``[calibration]`` table of the calibrated engine file (edge units)."""
         v, s = self.values, self.std
-        out = {"method": self.method, "window": self.window, "points": len(self.points),
+        # compression ratio and cv are in place in [geometry] and [gas]: repeated here for the record only
+        out = {"applied_in_place": [n for n in ("compression_ratio", "cv_scale") if n in self.names],
+               "method": self.method, "window": self.window, "points": len(self.points),
                "speed_center_rpm": float(self.speed_center), "load_center_bar": float(self.load_center * 1e-5)}
         edge = {"temperature_ivc_offset": ("temperature_ivc_offset_K", 1.0),
                 "temperature_ivc_per_rpm": ("temperature_ivc_per_krpm_K", 1000.0),
