@@ -1,0 +1,159 @@
+"""Report of a calibration to bench reference masses (markdown + PNG).
+
+:func:`write_reference_report` writes ``reference_calibration.md`` and
+``reference_calibration.png`` for a :class:`~enclosed_mass.reference_calibration.ReferenceCalibration`:
+reference against estimate per point before and after calibration, the leave-one-point-out
+errors with their standard errors, the fitted quantities with standard errors, the points
+left out and the warnings. Edge units (mg, K, deg, bar) only here.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["write_reference_report", "reference_markdown", "plot_reference_calibration", "virtual_engine_points",
+           "MAP_POINTS"]
+
+MAP_POINTS = ((1500, 0.5e5), (1500, 0.9e5), (2500, 0.6e5), (2500, 1.0e5), (3500, 0.7e5), (3500, 0.95e5))
+"""(speed [rpm], intake pressure [Pa]) of the six steady points of :func:`virtual_engine_points`."""
+
+
+def virtual_engine_points(spec, *, compression_ratio_error=0.5, cv_error=0.02, wall_varies=True, sigma=0.03e5,
+                          cycles=12, resolution_deg=1.0, seed=12, map_points=MAP_POINTS):
+    """Steady points of the project's virtual engine as a plant that the engine file gets wrong.
+
+    The plant has the compression ratio ``compression_ratio_error`` above the file's, cv
+    ``cv_error`` (relative) above it, and, with ``wall_varies``, a wall temperature
+    400 K + 40 K per 1000 rpm above 1500 rpm + 100 K per 0.5 bar above 0.5 bar intake, so its
+    IVC temperature rises over the map. The plant shares code with the estimators.
+
+    Returns
+    -------
+    (points, data, truth)
+        ReferencePoint per point (trapped reference = the plant's trapped mass, 0.5 % std),
+        (theta [rad], pressure (cycles, n) [Pa] with white noise ``sigma``) per point,
+        (trapped mass [kg], IVC temperature [K]) per point.
+    """
+    import dataclasses
+
+    from ..engine import default_point, simulate_cycle
+    from ..reference import ReferencePoint
+
+    plant = spec.replace(
+        geometry=dataclasses.replace(spec.geometry, compression_ratio=spec.geometry.compression_ratio
+                                     + compression_ratio_error),
+        gas=dataclasses.replace(spec.gas, cv=spec.gas.cv * (1.0 + cv_error)))
+    rng = np.random.default_rng(seed)
+    points, data, truth = [], [], []
+    for row, (n, p_im) in enumerate(map_points, start=1):
+        wall = 400.0 + (40.0 * (n - 1500) / 1000 + 100.0 * (p_im - 0.5e5) / 0.5e5 if wall_varies else 0.0)
+        pl = plant.replace(heat_transfer=dataclasses.replace(plant.heat_transfer, wall_temperature=wall))
+        trace, summary = simulate_cycle(pl, default_point(pl, n, intake_pressure=p_im),
+                                        resolution=math.radians(resolution_deg))
+        pressure = trace.pressure[None, :] + rng.normal(0.0, sigma, (cycles, trace.theta.size))
+        points.append(ReferencePoint(file=Path(f"plant-{n}rpm-{p_im * 1e-5:g}bar"), speed_rpm=float(n),
+                                     reference_mass=summary.trapped_mass, reference_kind="trapped",
+                                     reference_std=0.005 * summary.trapped_mass, row=row))
+        data.append((trace.theta, pressure))
+        truth.append((summary.trapped_mass, summary.temperature_ivc))
+    return points, data, truth
+
+_EDGE = {"temperature_ivc_offset": ("IVC temperature offset a0 (above the intake temperature)", 1.0, "K"),
+         "temperature_ivc_per_rpm": ("IVC temperature per 1000 rpm a1", 1000.0, "K"),
+         "temperature_ivc_per_pa": ("IVC temperature per bar of IVC pressure a2", 1e5, "K"),
+         "compression_ratio": ("effective compression ratio", 1.0, "-"),
+         "tdc_phase": ("TDC phase (file angle of the true TDC)", 180.0 / math.pi, "deg"),
+         "cv_scale": ("cv scale", 1.0, "-"),
+         "residual_fraction": ("residual gas fraction (fresh-air references)", 1.0, "-")}
+
+
+def reference_markdown(cal, title: str = "Calibration to bench reference masses") -> str:
+    """Markdown text of the report."""
+    lines = [f"# {title}", "",
+             f"Estimator `{cal.method}`, {cal.window} window, {len(cal.points)} point(s) used, "
+             f"{len(cal.left_out)} left out; map centre N0 = {cal.speed_center:.0f} rpm, "
+             f"p0 = {cal.load_center * 1e-5:.3f} bar (mean-cycle pressure at IVC).", "",
+             "## Fitted quantities", "",
+             "| quantity | prior | prior std | fitted | standard error | posterior / prior std |",
+             "|---|---|---|---|---|---|"]
+    for n in cal.names:
+        label, f, unit = _EDGE[n]
+        lines.append(f"| {label} [{unit}] | {cal.prior_mean[n] * f:.4g} | {cal.prior_std[n] * f:.3g} | "
+                     f"{cal.values[n] * f:.4g} | {cal.std[n] * f:.3g} | {cal.std[n] / cal.prior_std[n]:.2f} |")
+    lines += ["", "## Points", "",
+              "| row | file | speed [rpm] | p_IVC [bar] | reference trapped [mg] | before [mg] | error before | "
+              "after [mg] | error after | left out [mg] | left-out error | left-out SE | T_IVC [K] |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    single = len(cal.points) == 1
+    for p in cal.points:
+        left = ("- | - | -" if single else f"{p.mass_left_out * 1e6:.2f} | {100 * p.error_left_out:+.2f} % | "
+                f"{100 * p.left_out_std / p.reference_trapped:.2f} %")
+        lines.append(
+            f"| {p.row} | {Path(p.file).name} | {p.speed_rpm:g} | {p.load_pressure * 1e-5:.3f} | "
+            f"{p.reference_trapped * 1e6:.2f} ± {p.reference_std * 1e6:.2f} | {p.mass_before * 1e6:.2f} | "
+            f"{100 * p.error_before:+.2f} % | {p.mass_after * 1e6:.2f} | {100 * p.error_after:+.2f} % | "
+            f"{left} | {p.temperature_ivc:.1f} |")
+    if len(cal.points) > 1:
+        e_b = np.array([p.error_before for p in cal.points])
+        e_l = np.array([p.error_left_out for p in cal.points])
+        z = np.array([(p.mass_left_out - p.reference_left_out) / math.hypot(p.left_out_std, p.reference_std)
+                      for p in cal.points])
+        lines += ["", f"RMS error before {100 * np.sqrt(np.mean(e_b ** 2)):.2f} %, leave-one-point-out "
+                      f"{100 * np.sqrt(np.mean(e_l ** 2)):.2f} % (max |.| {100 * np.max(np.abs(e_l)):.2f} %); "
+                      f"left-out |error| <= 1.96 x (left-out SE (+) reference std) on {int(np.sum(np.abs(z) <= 1.96))} of {z.size} points."]
+    else:
+        lines += ["", "One point: the calibrated estimate reproduces the reference by construction; no "
+                      "leave-one-point-out error exists. Read what the calibration had to change."]
+    if cal.left_out:
+        lines += ["", "## Left out", ""] + [f"- {why}" for _, _, why in cal.left_out]
+    lines += ["", "## Warnings", ""] + ([f"- {w}" for w in cal.warnings] or ["- none"])
+    lines += ["", "The engine file gets the compression ratio and cv in place; the IVC-temperature model and the "
+                  "TDC phase are in its `[calibration]` table (the estimators do not apply them yet: pass the "
+                  "point's calibrated T_IVC with `--temperature-ivc` and correct the TDC phase of the data)."]
+    return "\n".join(lines) + "\n"
+
+
+def plot_reference_calibration(cal, path) -> Path:
+    """Reference against estimate per point (before, after, left out) and the relative errors."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..plots import _save
+
+    ref = np.array([p.reference_trapped for p in cal.points]) * 1e6
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+    for key, label, mk in (("mass_before", "engine file as it is", "o"), ("mass_after", "calibrated (all points)", "s"),
+                           ("mass_left_out", "calibrated without the point", "^")):
+        ax1.plot(ref, [getattr(p, key) * 1e6 for p in cal.points], mk, mfc="none", label=label)
+    lo, hi = ref.min() * 0.9, ref.max() * 1.1
+    ax1.plot([lo, hi], [lo, hi], "k-", lw=0.8)
+    ax1.set_xlabel("reference trapped mass [mg]")
+    ax1.set_ylabel("estimated mass [mg]")
+    ax1.legend(fontsize=8)
+    x = np.arange(len(cal.points))
+    ax2.bar(x - 0.2, [100 * p.error_before for p in cal.points], 0.4, label="before")
+    ax2.errorbar(x + 0.2, [100 * p.error_left_out for p in cal.points],
+                 yerr=[196 * p.left_out_std / p.reference_trapped for p in cal.points], fmt="^", color="tab:green",
+                 label="left out (95 % interval)")
+    ax2.axhline(0, color="k", lw=0.8)
+    ax2.set_xticks(x, [f"{p.speed_rpm:g} rpm\n{p.load_pressure * 1e-5:.2f} bar" for p in cal.points], fontsize=7)
+    ax2.set_ylabel("error against the reference [%]")
+    ax2.legend(fontsize=8)
+    fig.suptitle(f"calibration to reference masses ({cal.method})")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def write_reference_report(cal, folder, title: str = "Calibration to bench reference masses") -> Path:
+    """Write ``reference_calibration.md`` and ``.png`` into ``folder``; returns the markdown path."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    png = plot_reference_calibration(cal, folder / "reference_calibration.png")
+    md = folder / "reference_calibration.md"
+    md.write_text(reference_markdown(cal, title) + f"\n![reference vs estimate]({png.name})\n", encoding="utf-8")
+    return md
