@@ -319,3 +319,10 @@ def test_reader_flagged_cycles_are_bad_input_and_cost_nothing_else(plant):
             for key, arr in res.traces.items():
                 if np.ndim(arr) == 2 and np.shape(arr)[0] == 4:
                     assert np.all(np.isnan(arr[2])), key
+
+
+def test_pressure_in_bar_passed_as_pa_is_an_error(plant):
+    spec, trace, _ = plant
+    for method in ("mle", "ideal-gas-ivc"):
+        with pytest.raises(ValueError, match="must be in Pa"):
+            estimate((trace.theta, trace.pressure[None, :] / 1e5), spec, 3000.0, method=method)

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from ..io.pressure_data import PressureData
+from ..io.pressure_data import MIN_PLAUSIBLE_MAX_PA, PressureData
 from .base import (CYCLE_COLUMNS, STATUSES, CycleEstimate, Diagnostics, EstimateResult, IdealGasDiagnostics,
                    KalmanDiagnostics, MleDiagnostics)
 from .bound import INFORMATION_SETS, BoundResult, cramer_rao_bound
@@ -113,6 +113,7 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
         theta, pressure, problems = data.theta, data.pressure, data.cycle_problems
     else:
         theta, pressure = data
+        _check_pascal(pressure)
     theta = np.asarray(theta, dtype=float)
     bad = [i for i, msg in enumerate(problems) if msg]
     if not bad:
@@ -121,6 +122,15 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
     good = np.array([i for i in range(len(problems)) if not problems[i]], dtype=int)
     sub = METHODS[method](theta, np.asarray(pressure)[good], spec, speed_rpm, opts) if good.size else None
     return _with_flagged_cycles(sub, method, problems, good)
+
+
+def _check_pascal(pressure):
+    """Raw arrays get the reader's unit check: cylinder pressure never stays below 1000 Pa."""
+    p = np.abs(np.asarray(pressure, dtype=float))
+    finite = p[np.isfinite(p)]
+    if finite.size and finite.max() < MIN_PLAUSIBLE_MAX_PA:
+        raise ValueError(f"pressure never exceeds {finite.max():.4g} in magnitude: it must be in Pa "
+                         "(this looks like bar or MPa: multiply by 1e5 or 1e6)")
 
 
 def _with_flagged_cycles(sub, method, problems, good):
