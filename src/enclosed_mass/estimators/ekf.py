@@ -1,167 +1,366 @@
 r"""Extended Kalman filter on the physical closed-phase model, mass as a constant state.
 
-State :math:`x = [\ln T, \ln m, \Delta p]` (temperature [K], mass [kg] and, optionally,
-the pegging offset [Pa]; the logarithms make the ideal-gas constraint of the pressure
-level linear in the state, so the linearisation does not mistake its curvature for
-information); dynamics: the closed-phase energy balance of
-:mod:`enclosed_mass.closed_model` advanced one sample by RK4 (mass and offset constant);
-measurement :math:`p_i = m\,r(\theta_i)\,T/V_i + \Delta p + v_i`.
+State :math:`x = [\ln T, \ln m, \Delta p, s_h]` (temperature [K], mass [kg], pegging
+offset [Pa] and the scale of the engine file's Woschni coefficient [-]; the logarithms
+make the ideal-gas constraint of the pressure level linear in the state, so the
+linearisation does not mistake its curvature for information); dynamics: the closed-phase
+energy balance of :mod:`enclosed_mass.closed_model` advanced one sample by RK4 (mass,
+offset and heat-transfer scale constant); measurement
+:math:`p_i = m\,r(\theta_i)\,T/V_i + \Delta p + v_i`.
+
+Compression window only. Over a window that reaches past the engine file's ignition the
+filter would have to take the heat release from the mass (fuel = air / AFR): the pressure
+rise of the combustion then reads as information about the mass that the file's LHV, AFR,
+efficiency and burn law do not carry, and the filtered covariance was about 15x too small
+(median |z| 15 on a matched plant). Such a window is refused (``ValueError`` naming
+``window="compression"`` and ``method="mle"``).
 
 Noise covariances (documented defaults):
 
-- measurement :math:`R = \sigma^2`, :math:`\sigma` given or estimated from the data
-  (:func:`noise.noise_std`);
-- process: temperature :math:`q_T` = (0.02 K)^2 per sample (model error of the
-  energy balance), mass and offset 0 (constants);
-- initial: :math:`T \sim N(\bar T_{IVC}, \sigma_T^2)` with the ideal-gas prior
-  (15 K), offset :math:`N(0, \sigma_{\Delta p}^2)` (0.3 bar) when estimated, and the
-  mass from the ideal gas law at the first samples, correlated with both through
+- measurement :math:`R = \sigma^2`, :math:`\sigma` given, or per cycle the larger of the
+  second-difference (:func:`noise.noise_std`) and the high-pass
+  (:func:`uncertainty.assess_noise`) estimates: a low-pass filtered trace has small
+  second differences but not a small high-pass;
+- process: temperature :math:`q_T` = (0.02 K)^2 per sample (integration error of the
+  energy balance); mass, offset and heat-transfer scale 0 (constants);
+- initial: :math:`T \sim N(\bar T_{IVC}, \sigma_T^2)` with the ideal-gas prior (15 K),
+  offset :math:`N(0, \sigma_{\Delta p}^2)` (0.3 bar; ``offset_std`` None: known zero),
+  heat-transfer scale :math:`s_h \sim N(1, \sigma_h^2)` (``heat_transfer_std``, default
+  3; the file's declared 0.3 would pull the scale of another engine's wall heat, 3-5 on the
+  bench, back into a mass bias), and the mass from the ideal gas law at the
+  first samples, correlated with T and the offset through
   :math:`m = (\bar p_0 - \Delta p) V_0 / (r T)`.
 
-The filtered mass and its standard deviation at the window end are the estimate and its
-standard error. Over the closed window the heat release is the engine file's Wiebe law
-with the fuel proportional to the mass state.
+The heat-transfer scale is a state because wall heat is the first structural error of a
+compression model (a Hohenberg or Annand engine against Woschni): with it fixed the
+filters read the plant's wall heat as a temperature change and were about -10 % off at
+the bench's nominal point with 3.6 % standard errors (coverage 15-25 %).
+
+Error budget (as the MLE, :func:`uncertainty.apply_error_budget`): the final state
+:math:`(m, \Delta p, s_h)` and the IVC temperature that best fits the trace at those
+values (:func:`ivc_temperature`) are the fit; the filter's mass standard deviation is its
+noise standard error, inflated by the residual misfit, and the declared uncertainty of the
+engine description not in the state (compression ratio, TDC phase, cv level, wall
+temperature) is added in quadrature; ``model_misfit``, ``implausible_temperature`` and the
+ideal-gas fallback follow the same rules. In addition the normalised innovations must be
+consistent (:func:`innovation_consistency`): mean square within :data:`MISFIT_CHI2` and
+correlation time within that of the noise, else ``model_misfit``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
-from ..closed_model import ModelParameters, closed_model
+from ..closed_model import ClosedModel, ModelParameters, closed_model
 from ..engine_file import EngineSpec
 from . import kalman_kernels
 from .base import (CycleEstimate, EstimateResult, KalmanDiagnostics, as_cycles,
                    resolve_window, uniform_step, window_indices)
 from .hgo import settled_start_index
-from .ideal_gas import engine_prior_temperature
+from .ideal_gas import engine_prior_temperature, ideal_gas_estimate
+from .kalman_kernels import I_HEAT, I_M, I_OFFSET, I_T, NX
 from .noise import noise_std
 from .options import EstimateOptions, resolve_options
+from .uncertainty import (MISFIT_CHI2, MISFIT_TAU_MARGIN, MISFIT_TAU_RATIO, apply_error_budget, assess_noise,
+                          correlation_time)
 
-__all__ = ["ekf_estimate", "kalman_setup", "run_filter"]
+__all__ = ["ekf_estimate", "kalman_setup", "run_filter", "ivc_temperature", "innovation_consistency",
+           "CLOSED_WINDOW_REFUSAL"]
+
+#: Why the filters refuse a window past ignition (the message of the ValueError)
+CLOSED_WINDOW_REFUSAL = (
+    "the Kalman filters serve the compression window only: past ignition they would take the heat release "
+    "from the mass state (fuel = air / AFR), so the combustion's pressure rise reads as mass information the "
+    "engine file's LHV, AFR and burn law do not carry, and their standard error was about 15x too small; use "
+    "--window compression (window='compression') with ekf/ukf, or --method mle (it fits the heat release)")
+
+# a known offset or heat-transfer law: a state whose prior std is this small [Pa] and [-]
+_KNOWN = 1e-6
 
 
 def kalman_setup(theta, spec: EngineSpec, speed_rpm: float, window, *, gas=None, residual_fraction=0.05):
-    """Model, window indices and kernel constants shared by the EKF and the UKF."""
+    """Model and window indices shared by the EKF and the UKF.
+
+    Returns
+    -------
+    (window name, i0, i1, ClosedModel on theta[i0:i1+1], kernel constants k)
+
+    Raises
+    ------
+    ValueError
+        A window that ends after the engine file's ignition (:data:`CLOSED_WINDOW_REFUSAL`).
+    """
     theta = np.asarray(theta, dtype=float)
     dth = uniform_step(theta)
     name, a, b = resolve_window(spec, window)
+    if name == "closed" or b > spec.combustion.ignition + 1e-9:
+        raise ValueError(f"window {name!r} ends at {math.degrees(b):.4g} deg, after the ignition at "
+                         f"{math.degrees(spec.combustion.ignition):.4g} deg: " + CLOSED_WINDOW_REFUSAL)
     i0, i1 = window_indices(theta, a, b, dth)
-    th = theta[i0:i1 + 1]
-    model = closed_model(spec, speed_rpm, th, gas=gas, residual_fraction=residual_fraction)
-    cb = spec.combustion
-    # the kernels set the heat release per step from the mass state (q_per_mass)
-    constants = ModelParameters(mass=math.nan, temperature_ivc=math.nan, ignition=cb.ignition,
-                                duration=cb.duration, wiebe_m=cb.wiebe_m)
-    k = model.kernel_arguments(constants)[-3]
-    fired = name == "closed" or b > cb.ignition
-    q_per_mass = cb.lhv * (1 - residual_fraction) / (1 + cb.afr_stoich * cb.air_fuel_equivalence) if fired else 0.0
-    return name, i0, i1, model, k, q_per_mass
+    model = closed_model(spec, speed_rpm, theta[i0:i1 + 1], gas=gas, residual_fraction=residual_fraction)
+    k = model.kernel_arguments(ModelParameters(mass=math.nan, temperature_ivc=math.nan))[-3]
+    return name, i0, i1, model, k
 
 
-def run_filter(kind, seg, model, k, q_per_mass, *, t_prior, t_std, sigma, offset_std, q_temperature):
-    """One cycle through the EKF or UKF kernel; returns (status code, states, std devs).
+def run_filter(kind, seg, model: ClosedModel, k, *, t_prior, t_std, sigma, offset_std, heat_std, q_temperature,
+               offset_start=0.0, heat_start=1.0):
+    """One cycle through the EKF or UKF kernel.
 
-    States and standard deviations are returned as [T (K), m (kg), offset (Pa)]: the
-    kernels run in (ln T, ln m, offset) and the delta method converts back.
+    Parameters
+    ----------
+    kind : "ekf" or "ukf"
+    seg : array (n,) [Pa], the window's samples
+    model : ClosedModel on the window; k : its kernel constants (written to)
+    t_prior, t_std : float [K], IVC-temperature prior
+    sigma : float [Pa], measurement noise
+    offset_std : float [Pa] or None, offset prior (None or 0: known zero)
+    heat_std : float [-], prior std of the heat-transfer scale (mean 1; 0: known)
+    q_temperature : float [K], temperature process noise per sample
+    offset_start : float [Pa], heat_start : float [-]
+        Initial offset and heat-transfer scale (prior means of the first pass; a later pass
+        starts from the previous one's estimate to relinearise, with the same prior widths)
+
+    Returns
+    -------
+    (status code, states (n, 4), std devs (n, 4), normalised innovations (n,))
+        states as [T (K), m (kg), offset (Pa), heat-transfer scale (-)]: the kernels run in
+        (ln T, ln m, offset, s_h) and the delta method converts back.
     """
-    nx = 3 if offset_std else 2
     n0 = min(5, seg.size)
     p0_mean = float(np.mean(seg[:n0]))
     v0 = model.volume_ivc
-    r0 = model.r_ivc
-    m0 = p0_mean * v0 / (r0 * t_prior)
-    x0 = np.array([math.log(t_prior), math.log(m0), 0.0][:nx])
+    m0 = (p0_mean - offset_start) * v0 / (model.r_ivc * t_prior)
+    if not m0 > 0:
+        m0 = p0_mean * v0 / (model.r_ivc * t_prior)
+        offset_start = 0.0
+    x0 = np.zeros(NX)
+    x0[I_T], x0[I_M], x0[I_OFFSET], x0[I_HEAT] = math.log(t_prior), math.log(m0), offset_start, heat_start
     # ln m = ln(p0 - dp) + ln(V0 / r) - ln T: initial covariance through that map
-    jac = np.array([[1.0 / t_prior, 0.0, 0.0], [-1.0 / t_prior, 1.0 / p0_mean, -1.0 / p0_mean], [0.0, 0.0, 1.0]])
-    src = np.diag([t_std**2, sigma**2 / n0, (offset_std or 0.0) ** 2])
-    p0 = (jac @ src @ jac.T)[:nx, :nx]
-    q = np.array([(q_temperature / t_prior) ** 2, 0.0, 0.0][:nx])
-    out_x = np.full((seg.size, nx), np.nan)
-    out_sd = np.full((seg.size, nx), np.nan)
+    jac = np.eye(NX)
+    jac[I_T, I_T] = 1.0 / t_prior
+    dp0 = p0_mean - offset_start
+    jac[I_M, I_T], jac[I_M, I_M], jac[I_M, I_OFFSET] = -1.0 / t_prior, 1.0 / dp0, -1.0 / dp0
+    src = np.diag([t_std**2, sigma**2 / n0, (offset_std or _KNOWN) ** 2, (heat_std or _KNOWN) ** 2])
+    p0 = jac @ src @ jac.T
+    q = np.zeros(NX)
+    q[I_T] = (q_temperature / t_prior) ** 2
+    out_x = np.full((seg.size, NX), np.nan)
+    out_sd = np.full((seg.size, NX), np.nan)
+    out_e = np.full(seg.size, np.nan)
     theta, *geom, _, gf, gb = model.kernel_arguments(ModelParameters(math.nan, math.nan))
+    woschni = float(k[kalman_kernels.K_WOSCHNI_COEFFICIENT])
     if kind == "ekf":
-        code = kalman_kernels.ekf_cycle(seg, theta, *geom, k, gf, gb, x0, p0, q, sigma**2, q_per_mass,
-                                        out_x, out_sd)
+        code = kalman_kernels.ekf_cycle(seg, theta, *geom, k, gf, gb, x0, p0, q, sigma**2, woschni, out_x, out_sd,
+                                        out_e)
     else:
-        code = kalman_kernels.ukf_cycle(seg, theta, *geom, k, gf, gb, x0, p0, q, sigma**2, q_per_mass,
-                                        1.0, 2.0, 3.0 - nx, out_x, out_sd)
-    for j in range(2):
+        code = kalman_kernels.ukf_cycle(seg, theta, *geom, k, gf, gb, x0, p0, q, sigma**2, woschni, 1.0, 2.0,
+                                        3.0 - NX, out_x, out_sd, out_e)
+    for j in (I_T, I_M):
         out_x[:, j] = np.exp(out_x[:, j])
         out_sd[:, j] *= out_x[:, j]
-    return code, out_x, out_sd
+    return code, out_x, out_sd, out_e
 
 
-def _estimate(kind, theta, pressure_2d, spec, speed_rpm, *, window, gas, sigma, prior_temperature,
-              prior_temperature_std, offset_std, q_temperature, residual_fraction, keep_traces):
+def ivc_temperature(model: ClosedModel, pressure, fit: ModelParameters, sigma: float, prior_temperature: float,
+                    prior_temperature_std: float, iterations: int = 4) -> float:
+    r"""IVC temperature [K] that best fits ``pressure`` at the other parameters of ``fit``.
+
+    Gauss-Newton on
+
+    .. math:: \sum_i \left(\frac{p_i - p(\theta_i; T)}{\sigma}\right)^2
+              + \left(\frac{T - \bar T}{\sigma_T}\right)^2
+
+    The filter ends with the state at the window end; the error budget's residuals and
+    plausibility need the state at its start, and the ideal gas law at the first samples
+    alone would carry their noise (a few per cent at IVC pressures) into it.
+
+    Parameters
+    ----------
+    model : ClosedModel; pressure : array [Pa] on ``model.theta``; fit : ModelParameters
+    sigma : float [Pa]; prior_temperature, prior_temperature_std : float [K]
+
+    Returns
+    -------
+    float [K] (NaN if the model fails)
+    """
+    p = np.asarray(pressure, dtype=float)
+    t = float(fit.temperature_ivc)
+    for _ in range(iterations):
+        base = model.pressure(dataclasses.replace(fit, temperature_ivc=t))
+        dt = 1e-4 * t
+        up = model.pressure(dataclasses.replace(fit, temperature_ivc=t + dt))
+        g = (up - base) / dt
+        if not (np.all(np.isfinite(base)) and np.all(np.isfinite(g))):
+            return math.nan
+        num = float(g @ (p - base)) / sigma**2 - (t - prior_temperature) / prior_temperature_std**2
+        den = float(g @ g) / sigma**2 + 1.0 / prior_temperature_std**2
+        step = num / den
+        t += step
+        if abs(step) < 1e-3:
+            break
+    return t
+
+
+def innovation_consistency(innovations, noise_correlation_time: float) -> tuple[float, float, bool]:
+    r"""Consistency of a filter's normalised innovations :math:`e_i` over the window.
+
+    A filter whose covariance describes the data has :math:`\overline{e^2} \approx 1` and
+    white :math:`e`. Inconsistent: :math:`\overline{e^2}` > :data:`uncertainty.MISFIT_CHI2`,
+    or a correlation time (:func:`uncertainty.correlation_time`) beyond
+    :data:`MISFIT_TAU_RATIO` times the noise's plus :data:`MISFIT_TAU_MARGIN` (the
+    thresholds of the MLE's residual test).
+
+    Parameters
+    ----------
+    innovations : array (n,) [-]
+    noise_correlation_time : float [samples], of the data's high-pass
+
+    Returns
+    -------
+    (mean square [-], correlation time [samples], inconsistent)
+    """
+    e = np.asarray(innovations, dtype=float)
+    e = e[np.isfinite(e)]
+    if e.size == 0:
+        return math.nan, math.nan, True
+    nis = float(np.mean(e**2))
+    tau = correlation_time(e)
+    tau_n = noise_correlation_time if math.isfinite(noise_correlation_time) else 1.0
+    return nis, tau, bool(nis > MISFIT_CHI2 or tau > MISFIT_TAU_RATIO * tau_n + MISFIT_TAU_MARGIN)
+
+
+def _fallback(theta, p, spec, speed_rpm, t_prior, t_std, residual_fraction, gas):
+    """The pegged ideal-gas estimate per cycle (the prior-dominated answer), or None."""
+    try:
+        return ideal_gas_estimate(theta, p, spec, speed_rpm, prior_temperature=t_prior, prior_temperature_std=t_std,
+                                  offset=0.0, offset_std=spec.uncertainty.pegging,
+                                  residual_fraction=residual_fraction, gas=gas).cycles
+    except ValueError:
+        return None
+
+
+def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> EstimateResult:
     theta = np.asarray(theta, dtype=float)
     p = as_cycles(pressure_2d, theta.size)
-    name, i0, i1, model, k, qpm = kalman_setup(theta, spec, speed_rpm, window, gas=gas,
-                                                 residual_fraction=residual_fraction)
-    t_prior = prior_temperature if prior_temperature is not None else engine_prior_temperature(
-        spec, residual_fraction)
+    rf = o.residual_fraction
+    offset_std, q_temperature = o.extra.offset_std, o.extra.q_temperature
+    heat_std = o.extra.heat_transfer_std if o.extra.heat_transfer_std is not None else (
+        spec.uncertainty.heat_transfer_scale)
+    name, i0, i1, model, k = kalman_setup(theta, spec, speed_rpm, o.window, gas=o.gas, residual_fraction=rf)
+    t_prior = o.prior_temperature if o.prior_temperature is not None else engine_prior_temperature(spec, rf)
+    t_std = o.prior_temperature_std
     win = (float(theta[i0]), float(theta[i1]))
+    names = ("mass", "temperature_ivc") + (("offset",) if offset_std else ()) + (
+        ("heat_transfer_scale",) if heat_std else ())
+    fallback = _fallback(theta, p, spec, speed_rpm, t_prior, t_std, rf, o.gas)
+    nan = math.nan
     cycles, masses = [], []
     for c in range(p.shape[0]):
         seg = np.ascontiguousarray(p[c, i0:i1 + 1])
-        s = float(sigma) if sigma is not None else noise_std(seg)
-        if not np.all(np.isfinite(seg)) or np.any(seg <= 0) or not (s > 0):
-            cycles.append(CycleEstimate(math.nan, math.nan, "bad_input", math.nan, math.nan, win, kind,
-                                        {"reason": "non-finite or non-positive pressure in the window"}))
-            masses.append(np.full(seg.size, np.nan))
+        bad = ~np.isfinite(seg) | (seg <= 0)
+        if np.any(bad):
+            msg = f"non-finite or non-positive pressure at {math.degrees(model.theta[int(np.argmax(bad))]):.4g} deg"
+            cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, win, kind, {}, msg))
+            masses.append(np.full(seg.size, nan))
             continue
-        code, xs, sd = run_filter(kind, seg, model, k.copy(), qpm, t_prior=t_prior, t_std=prior_temperature_std,
-                                  sigma=s, offset_std=offset_std, q_temperature=q_temperature)
-        masses.append(xs[:, 1])
+        noise = assess_noise(seg)
+        s = float(o.sigma) if o.sigma is not None else max(noise_std(seg), noise.sigma)
+        if not (s > 0):
+            cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, win, kind, {},
+                                        "no pressure noise in the window (constant or quantised trace?)"))
+            masses.append(np.full(seg.size, nan))
+            continue
+        start = dict(offset_start=0.0, heat_start=1.0)
+        for _ in range(o.extra.passes):
+            code, xs, sd, innov = run_filter(kind, seg, model, k.copy(), t_prior=t_prior, t_std=t_std, sigma=s,
+                                             offset_std=offset_std, heat_std=heat_std, q_temperature=q_temperature,
+                                             **start)
+            if code != 0:
+                break
+            start = dict(offset_start=float(xs[-1, I_OFFSET]), heat_start=float(xs[-1, I_HEAT]))
+        masses.append(xs[:, I_M])
         if code != 0:
-            status = "bad_input" if code == 1 else "diverged"
-            cycles.append(CycleEstimate(math.nan, math.nan, status, math.nan, math.nan, win, kind,
-                                        {"reason": "filter state left 150..4000 K or m <= 0" if code == 3 else
-                                         "non-finite sample"}))
+            last = int(np.sum(np.isfinite(xs[:, I_M])))
+            msg = (f"filter state left {kalman_kernels.T_MIN:g}..{kalman_kernels.T_MAX:g} K, or its heat-transfer "
+                   f"scale left -{kalman_kernels.HEAT_SCALE_MAX:g}..{kalman_kernels.HEAT_SCALE_MAX:g}, at "
+                   f"{math.degrees(model.theta[min(last, seg.size - 1)]):.4g} deg")
+            cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, win, kind, {}, msg))
             continue
-        j = settled_start_index(xs[:, 1])
-        diag = KalmanDiagnostics(sigma=s, temperature_end=float(xs[-1, 0]), temperature_end_std=float(sd[-1, 0]),
-                                 **({"offset": float(xs[-1, 2]), "offset_std": float(sd[-1, 2])}
-                                    if xs.shape[1] > 2 else {}))
-        # the IVC temperature follows from the final mass and the first samples
-        t_ivc = float(np.mean(seg[:5]) - (xs[-1, 2] if xs.shape[1] > 2 else 0.0)) * model.volume_ivc / (
-            model.r_ivc * xs[-1, 1])
-        cycles.append(CycleEstimate(float(xs[-1, 1]), float(sd[-1, 1]), "ok", t_ivc, float(model.theta[j]), win,
-                                    kind, diag))
-    traces = {"theta": model.theta, "mass": np.array(masses)} if keep_traces else None
+        end = xs[-1]
+        fit = ModelParameters(mass=float(end[I_M]), temperature_ivc=t_prior, offset=float(end[I_OFFSET]),
+                              heat_transfer_scale=float(end[I_HEAT]))
+        t_ivc = ivc_temperature(model, seg, fit, s, t_prior, t_std)
+        nis, tau_e, inconsistent = innovation_consistency(innov, noise.correlation_time)
+        diag = KalmanDiagnostics(
+            sigma=s, temperature_end=float(end[I_T]), temperature_end_std=float(sd[-1, I_T]),
+            offset=float(end[I_OFFSET]) if offset_std else nan, offset_std=float(sd[-1, I_OFFSET]) if offset_std else nan,
+            extras={"heat_transfer_scale": float(end[I_HEAT]), "heat_transfer_scale_std": float(sd[-1, I_HEAT]),
+                    "innovation_mean_square": nis, "innovation_correlation_time": tau_e,
+                    "standard_error_filter": float(sd[-1, I_M])})
+        if not math.isfinite(t_ivc):
+            cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, win, kind, diag,
+                                        "the model fails at the filtered state (IVC temperature)"))
+            continue
+        est = apply_error_budget(
+            spec=spec, speed_rpm=speed_rpm, theta=model.theta, pressure=seg, model=model,
+            fit=dataclasses.replace(fit, temperature_ivc=t_ivc), names=names, sigma=s,
+            mass_standard_error=float(sd[-1, I_M]), diagnostics=diag, window=win, method=kind,
+            prior_temperature=t_prior, prior_temperature_std=t_std, prior_mass_std=None, noise_pressure=seg,
+            fallback=fallback[c] if fallback is not None else None)
+        if est.ok and inconsistent:
+            est = CycleEstimate(nan, nan, "model_misfit", nan, nan, win, kind, est.diagnostics,
+                                f"the filter's innovations are inconsistent with its covariance: mean square "
+                                f"{nis:.3g} (consistent: 1), correlation time {tau_e:.3g} samples")
+        elif est.ok and est.diagnostics["estimate_source"] == kind:
+            j = settled_start_index(xs[:, I_M])
+            est = CycleEstimate(est.mass, est.standard_error, "ok", est.temperature_ivc, float(model.theta[j]), win,
+                                kind, est.diagnostics, est.message)
+        cycles.append(est)
+    traces = {"theta": model.theta, "mass": np.array(masses)} if o.keep_traces else None
     return EstimateResult(tuple(cycles), kind,
                           {"window": name, "gas": model.gas, "prior_temperature": t_prior,
-                           "prior_temperature_std": prior_temperature_std, "offset_std": offset_std,
-                           "q_temperature": q_temperature, "residual_fraction": residual_fraction}, traces)
+                           "prior_temperature_std": t_std, "offset_std": offset_std,
+                           "heat_transfer_scale_std": heat_std, "q_temperature": q_temperature,
+                           "unknowns": names, "residual_fraction": rf, "options": o}, traces)
 
 
 def ekf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options: EstimateOptions | None = None,
                  **fields) -> EstimateResult:
-    """Per-cycle trapped mass with an extended Kalman filter.
+    """Per-cycle trapped mass with an extended Kalman filter (compression window).
 
     Parameters
     ----------
     theta : array (n,) [rad], uniform, firing TDC at 0
     pressure_2d : array (cycles, n) [Pa]
-    spec : EngineSpec
+    spec : EngineSpec (its ``uncertainty.heat_transfer_scale`` is the prior of the
+        heat-transfer state; the rest of the table enters the error budget)
     speed_rpm : float [rpm]
     options : EstimateOptions or None
-        Common options: window, ``gas``, ``sigma`` [Pa] (measurement noise, estimated per
-        cycle if None), ``prior_temperature`` [K] (default the ideal-gas IVC temperature),
-        ``prior_temperature_std`` [K] (the initial temperature std, default 15; None is an
-        error: the filter cannot start without it), ``residual_fraction`` [-],
-        ``keep_traces`` (keep the per-sample mass); :class:`KalmanOptions` in ``extra``:
-        ``offset_std`` [Pa] (None or 0 keeps the offset out of the state, known zero) and
-        ``q_temperature`` [K] (process noise of the temperature per sample).
+        Common options: window (``"compression"`` or a (start, end) [rad] that ends at
+        or before ignition; anything past ignition raises), ``gas``, ``sigma`` [Pa]
+        (measurement noise, estimated per cycle if None), ``prior_temperature`` [K]
+        (default the ideal-gas IVC temperature), ``prior_temperature_std`` [K] (the initial
+        temperature std, default 15; None is an error: the filter cannot start without
+        it), ``residual_fraction`` [-], ``keep_traces`` (keep the per-sample mass);
+        :class:`KalmanOptions` in ``extra``: ``offset_std`` [Pa] (None or 0 keeps the
+        offset known zero) and ``q_temperature`` [K] (process noise of the temperature per
+        sample).
     **fields : any field of those two, overriding ``options`` (see :func:`resolve_options`)
 
     Returns
     -------
-    EstimateResult (method ``"ekf"``)
+    EstimateResult (method ``"ekf"``); a cycle's diagnostics are a
+    :class:`KalmanDiagnostics` whose ``extras`` hold the heat-transfer scale and its std,
+    the innovations' mean square and correlation time, the filter's own mass std
+    (``standard_error_filter``) and the error budget of
+    :func:`uncertainty.apply_error_budget`.
+
+    Raises
+    ------
+    ValueError
+        A window past ignition (:data:`CLOSED_WINDOW_REFUSAL`).
     """
-    o = resolve_options("ekf", options, fields)
-    return _estimate("ekf", theta, pressure_2d, spec, speed_rpm, window=o.window, gas=o.gas, sigma=o.sigma,
-                     prior_temperature=o.prior_temperature, prior_temperature_std=o.prior_temperature_std,
-                     offset_std=o.extra.offset_std, q_temperature=o.extra.q_temperature,
-                     residual_fraction=o.residual_fraction, keep_traces=bool(o.keep_traces))
+    return _estimate("ekf", theta, pressure_2d, spec, speed_rpm, resolve_options("ekf", options, fields))

@@ -185,14 +185,26 @@ class KalmanOptions:
     offset_std : float [Pa] or None, prior std of the pegging offset; None or 0 keeps
         the offset out of the state (known zero)
     q_temperature : float [K], >= 0, process noise of the temperature per sample
+    heat_transfer_std : float [-] or None, > 0, prior std of the heat-transfer scale
+        state (prior mean 1); None: the engine file's declared ``[uncertainty]
+        heat_transfer_scale``. The state also absorbs what a Woschni law misses of another
+        engine's wall heat and crevice flow: on the mismatch bench the MLE fits scales of
+        3-5, which a 0.3 prior pulls back into a -6 % mass bias.
+    passes : int [-], >= 1, filter passes per cycle; each pass after the first starts
+        the offset and heat-transfer scale at the previous pass's estimate (same prior
+        widths), so the linearisation of the early samples is made near the answer
     """
 
     offset_std: float | None = 0.3e5
     q_temperature: float = 0.02
+    heat_transfer_std: float | None = 3.0
+    passes: int = 2
 
     def __post_init__(self):
         _check_positive("offset_std", self.offset_std, allow_zero=True)
         _check_positive("q_temperature", self.q_temperature, allow_none=False, allow_zero=True)
+        _check_positive("heat_transfer_std", self.heat_transfer_std)
+        _check_int("passes", self.passes, 1)
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,7 @@
 r"""Unscented Kalman filter on the physical closed-phase model (mass as a constant state).
 
-Same model, state, measurement and noise covariances as :mod:`enclosed_mass.estimators.ekf`;
+Same model, state, measurement, noise covariances, error budget and compression-window
+restriction as :mod:`enclosed_mass.estimators.ekf`;
 the nonlinear step and measurement are propagated through 2n+1 scaled sigma points
 (:math:`\alpha = 1, \beta = 2, \kappa = 3 - n`) instead of a linearisation.
 
@@ -40,8 +41,4 @@ def ukf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     -------
     EstimateResult (method ``"ukf"``)
     """
-    o = resolve_options("ukf", options, fields)
-    return _estimate("ukf", theta, pressure_2d, spec, speed_rpm, window=o.window, gas=o.gas, sigma=o.sigma,
-                     prior_temperature=o.prior_temperature, prior_temperature_std=o.prior_temperature_std,
-                     offset_std=o.extra.offset_std, q_temperature=o.extra.q_temperature,
-                     residual_fraction=o.residual_fraction, keep_traces=bool(o.keep_traces))
+    return _estimate("ukf", theta, pressure_2d, spec, speed_rpm, resolve_options("ukf", options, fields))

@@ -1,0 +1,98 @@
+"""The Kalman filters (ekf, ukf) on the independent mismatch bench, and their time per cycle.
+
+    python benchmarks/bench_kalman.py [--quick] [--cycles N] [--out FILE.json] [--timing-only]
+
+Runs :func:`enclosed_mass.studies.mismatch.run_condition` with the ekf and ukf entries of
+the bench only (same traces, seed and metrics as ``bench_mismatch.py``) and prints per
+condition: bias, RMS, bound, median standard error, coverage, confident wrong numbers
+(status ok, |error| > 10 % and > 3 SE), statuses; then a summary per method. Last, the time
+per cycle of each filter on a 0.1 deg compression window (issue 11's target: <= 1 ms).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import numpy as np
+
+from enclosed_mass.studies import mismatch as mm
+
+
+def _f(x, scale=100.0, digits=1):
+    return "-" if x is None or not math.isfinite(x) else f"{x * scale:.{digits}f}"
+
+
+def run_bench(quick: bool, n_cycles: int | None):
+    methods = tuple(m for m in mm.METHODS if m.method in ("ekf", "ukf"))
+    n = n_cycles or (3 if quick else 40)
+    rows = []
+    for cond in mm.conditions(quick):
+        rec = mm.run_condition(cond, n, mm.SEED, methods=methods)
+        for name, r in rec["methods"].items():
+            r["target"] = mm.meets_target(r)
+            rows.append((cond.name, name, r))
+            print(f"{cond.name[:44]:44s} {name:4s} bias {_f(r['bias']):>6s} RMS {_f(r['rms']):>5s} "
+                  f"CRB {_f(r['bound']):>4s} SE {_f(r['median_se'], digits=2):>5s} cov {_f(r['coverage'], 100, 0):>3s} "
+                  f"CWN {r['confident_wrong']:2d} {'met' if r['target'] else 'no ':3s} "
+                  f"{' '.join(f'{k}:{v}' for k, v in sorted(r['status'].items()))}  {r['seconds']:.1f} s",
+                  flush=True)
+    print()
+    for name in sorted({m for _, m, _ in rows}):
+        rs = [r for _, m, r in rows if m == name]
+        cov = [r["coverage"] for r in rs if math.isfinite(r["coverage"])]
+        n_ok = sum(r["n_ok"] for r in rs)
+        print(f"{name}: target met {sum(r['target'] for r in rs)}/{len(rs)}, RMS <= 5 % "
+              f"{sum(1 for r in rs if math.isfinite(r['rms']) and r['rms'] <= 0.05)}/{len(rs)}, "
+              f"coverage 90-98 % {sum(1 for c in cov if 0.90 <= c <= 0.98)}/{len(cov)} "
+              f"(median {np.median(cov) * 100 if cov else math.nan:.0f} %), median RMS "
+              f"{np.nanmedian([r['rms'] for r in rs]) * 100 if n_ok else math.nan:.1f} %, confident wrong "
+              f"{sum(r['confident_wrong'] for r in rs)}, numbers {n_ok}/{sum(r['n'] for r in rs)}")
+    return rows
+
+
+def timing(n_cycles: int = 20):
+    """Time per cycle [ms] of ekf and ukf on a 0.1 deg, compression-window trace of the plant."""
+    from enclosed_mass.estimators import estimate
+
+    cond = mm.MismatchCondition("nominal, gas matched, 0.1 deg", "nominal", resolution=0.1 * math.pi / 180)
+    tr = mm.condition_traces(cond, n_cycles, mm.SEED)
+    out = {}
+    for method in ("ekf", "ukf"):
+        kw = dict(method=method, window="compression", prior_temperature=float(tr["priors"][0]),
+                  prior_temperature_std=mm.PRIOR_TEMPERATURE_STD)
+        estimate((tr["theta"], tr["pressure"][0][None, :]), tr["spec"], cond.speed_rpm, **kw)  # compile
+        t0 = time.perf_counter()
+        res = estimate((tr["theta"], np.vstack(tr["pressure"])), tr["spec"], cond.speed_rpm, **kw)
+        dt = (time.perf_counter() - t0) / n_cycles * 1e3
+        out[method] = dt
+        st = {}
+        for c in res:
+            st[c.status] = st.get(c.status, 0) + 1
+        print(f"{method}: {dt:.2f} ms per cycle at 0.1 deg over the compression window "
+              f"({tr['theta'].size} samples per trace; statuses {st})")
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="the bench's quick condition set, 3 cycles")
+    ap.add_argument("--cycles", type=int, default=None, help="cycles per condition (default 3 quick, 40 full)")
+    ap.add_argument("--out", default=None, help="write the per-condition records as JSON")
+    ap.add_argument("--timing-only", action="store_true")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    if not args.timing_only:
+        rows = run_bench(args.quick, args.cycles)
+        if args.out:
+            with open(args.out, "w") as fh:
+                json.dump([{"condition": c, "method": m, **{k: v for k, v in r.items()}} for c, m, r in rows], fh,
+                          default=str, indent=1)
+    timing()
+    print(f"wall time {time.perf_counter() - t0:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
