@@ -67,7 +67,7 @@ from .options import EstimateOptions, resolve_options
 from .uncertainty import (MISFIT_CHI2, MISFIT_TAU_MARGIN, MISFIT_TAU_RATIO, apply_error_budget, assess_noise,
                           correlation_time)
 
-__all__ = ["ekf_estimate", "kalman_setup", "run_filter", "ivc_temperature", "innovation_consistency",
+__all__ = ["ekf_estimate", "kalman_setup", "run_filter", "ivc_temperature", "smoothed_fit", "innovation_consistency",
            "CLOSED_WINDOW_REFUSAL"]
 
 #: Why the filters refuse a window past ignition (the message of the ValueError)
@@ -204,6 +204,82 @@ def ivc_temperature(model: ClosedModel, pressure, fit: ModelParameters, sigma: f
     return t
 
 
+def smoothed_fit(model: ClosedModel, pressure, fit: ModelParameters, names, sigma: float, prior_mean, prior_std,
+                 iterations: int = 8):
+    r"""The iterated smoother's pass of a filtered cycle: Gauss-Newton on the window's MAP.
+
+    .. math:: \min_\beta \sum_i \left(\frac{p_i - p(\theta_i;\beta)}{\sigma}\right)^2
+              + \sum_j \left(\frac{\beta_j - \bar\beta_j}{\sigma_j}\right)^2
+
+    started from the filtered state, with the filter's own priors. For a constant state the
+    fixed-interval smoother of the linearised system ends where the filter ends; the
+    filter's linearisation, though, was made along its own early, uncertain trajectory, and
+    on oversampled data (0.1 deg) its end state left residuals correlated over 100 samples
+    (``model_misfit`` on 6 of 10 bench cycles where the MLE gave 10 ok). Iterating the
+    smoother is Gauss-Newton on the batch problem (Bell 1994), so its covariance
+    :math:`(J^T J/\sigma^2 + \mathrm{diag}(\sigma_j^{-2}))^{-1}` is the consistent one.
+
+    Parameters
+    ----------
+    model : ClosedModel; pressure : array [Pa] on ``model.theta``
+    fit : ModelParameters, the start (filtered state)
+    names : sequence of str, the state's parameters (first: mass)
+    sigma : float [Pa]
+    prior_mean, prior_std : sequence per name [SI]; a std of None or 0: no prior
+
+    Returns
+    -------
+    (ModelParameters, covariance (k, k) [SI], converged: bool)
+
+    References
+    ----------
+    Bell, B. M., "The iterated Kalman smoother as a Gauss-Newton method", SIAM J. Optim. 4(3), 1994.
+    """
+    p = np.asarray(pressure, dtype=float)
+    names = list(names)
+    mean = np.array([0.0 if m is None else m for m in prior_mean], dtype=float)
+    info = np.array([s**-2 if s else 0.0 for s in prior_std], dtype=float)
+
+    def cost(f):
+        r = p - model.pressure(f)
+        d = f.vector(names) - mean
+        return float(r @ r) / sigma**2 + float(np.sum(info * d * d)), r
+
+    c0, r = cost(fit)
+    converged = False
+    jac = None
+    for _ in range(iterations):
+        jac = model.sensitivities(fit, names)
+        if not (np.all(np.isfinite(jac)) and math.isfinite(c0)):
+            return fit, None, False
+        x = fit.vector(names)
+        scale = np.linalg.norm(jac, axis=0)
+        scale = np.where(scale > 0, scale, 1.0)
+        js = jac / scale
+        a = js.T @ js / sigma**2 + np.diag(info / scale**2)
+        g = js.T @ r / sigma**2 - info * (x - mean) / scale
+        step = np.linalg.solve(a, g) / scale
+        for _ in range(6):  # halve until the cost falls
+            trial = fit.with_vector(names, x + step)
+            c1, r1 = cost(trial)
+            if math.isfinite(c1) and c1 <= c0:
+                break
+            step *= 0.5
+        else:
+            break
+        fit, done = trial, c0 - c1 < 1e-6 * max(c0, 1.0)
+        c0, r = c1, r1
+        if done:
+            converged = True
+            break
+    jac = model.sensitivities(fit, names)
+    scale = np.linalg.norm(jac, axis=0)
+    scale = np.where(scale > 0, scale, 1.0)
+    js = jac / scale
+    cov = np.linalg.pinv(js.T @ js / sigma**2 + np.diag(info / scale**2), rcond=1e-13, hermitian=True)
+    return fit, cov / np.outer(scale, scale), converged
+
+
 def innovation_consistency(innovations, noise_correlation_time: float) -> tuple[float, float, bool]:
     r"""Consistency of a filter's normalised innovations :math:`e_i` over the window.
 
@@ -255,6 +331,11 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
     win = (float(theta[i0]), float(theta[i1]))
     names = ("mass", "temperature_ivc") + (("offset",) if offset_std else ()) + (
         ("heat_transfer_scale",) if heat_std else ())
+    # the smoother's priors are the filter's (the mass has none)
+    priors = {"mass": (None, None), "temperature_ivc": (t_prior, t_std), "offset": (0.0, offset_std),
+              "heat_transfer_scale": (1.0, heat_std)}
+    prior_mean = [priors[n][0] for n in names]
+    prior_sd = [priors[n][1] for n in names]
     fallback = _fallback(theta, p, spec, speed_rpm, t_prior, t_std, rf, o.gas)
     nan = math.nan
     cycles, masses = [], []
@@ -273,11 +354,13 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
                                         "no pressure noise in the window (constant or quantised trace?)"))
             masses.append(np.full(seg.size, nan))
             continue
+        # pass 1 with the file's heat-transfer law places the offset; later passes free the
+        # scale and relinearise from the previous estimate (same prior widths)
         start = dict(offset_start=0.0, heat_start=1.0)
-        for _ in range(o.extra.passes):
+        for n_pass in range(o.extra.passes):
             code, xs, sd, innov = run_filter(kind, seg, model, k.copy(), t_prior=t_prior, t_std=t_std, sigma=s,
-                                             offset_std=offset_std, heat_std=heat_std, q_temperature=q_temperature,
-                                             **start)
+                                             offset_std=offset_std, heat_std=heat_std if n_pass else 0.0,
+                                             q_temperature=q_temperature, **start)
             if code != 0:
                 break
             start = dict(offset_start=float(xs[-1, I_OFFSET]), heat_start=float(xs[-1, I_HEAT]))
@@ -304,10 +387,22 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, win, kind, diag,
                                         "the model fails at the filtered state (IVC temperature)"))
             continue
+        fit = dataclasses.replace(fit, temperature_ivc=t_ivc)
+        se_mass = float(sd[-1, I_M])
+        if o.extra.smooth:
+            fit, cov, converged = smoothed_fit(model, seg, fit, names, s, prior_mean[:len(names)],
+                                               prior_sd[:len(names)])
+            if cov is None or not converged or not (fit.mass > 0 and cov[0, 0] > 0):
+                cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, win, kind, diag,
+                                            "the smoother's Gauss-Newton iterations did not converge from the "
+                                            "filtered state"))
+                continue
+            se_mass = math.sqrt(cov[0, 0])
+            diag.extras.update({"smoothed_" + n: float(v) for n, v in zip(names, fit.vector(names))})
         est = apply_error_budget(
             spec=spec, speed_rpm=speed_rpm, theta=model.theta, pressure=seg, model=model,
-            fit=dataclasses.replace(fit, temperature_ivc=t_ivc), names=names, sigma=s,
-            mass_standard_error=float(sd[-1, I_M]), diagnostics=diag, window=win, method=kind,
+            fit=fit, names=names, sigma=s,
+            mass_standard_error=se_mass, diagnostics=diag, window=win, method=kind,
             prior_temperature=t_prior, prior_temperature_std=t_std, prior_mass_std=None, noise_pressure=seg,
             fallback=fallback[c] if fallback is not None else None)
         if est.ok and inconsistent:

@@ -192,19 +192,26 @@ class KalmanOptions:
         3-5, which a 0.3 prior pulls back into a -6 % mass bias.
     passes : int [-], >= 1, filter passes per cycle; each pass after the first starts
         the offset and heat-transfer scale at the previous pass's estimate (same prior
-        widths), so the linearisation of the early samples is made near the answer
+        widths), so the linearisation of the early samples is made near the answer; the
+        first pass keeps the file's heat-transfer law (scale 1) to place the offset
+    smooth : bool, end each cycle with the iterated smoother (Gauss-Newton on the window's
+        MAP from the filtered state, the filter's priors; :func:`ekf.smoothed_fit`), whose
+        covariance is the standard error; False: the filtered state and covariance
     """
 
     offset_std: float | None = 0.3e5
     q_temperature: float = 0.02
     heat_transfer_std: float | None = 3.0
     passes: int = 2
+    smooth: bool = True
 
     def __post_init__(self):
         _check_positive("offset_std", self.offset_std, allow_zero=True)
         _check_positive("q_temperature", self.q_temperature, allow_none=False, allow_zero=True)
         _check_positive("heat_transfer_std", self.heat_transfer_std)
         _check_int("passes", self.passes, 1)
+        if self.smooth not in (True, False):
+            raise OptionError("smooth", self.smooth, "True or False")
 
 
 @dataclass(frozen=True)
