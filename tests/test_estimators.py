@@ -136,34 +136,6 @@ def test_mle_mass_prior_pulls_and_shrinks(plant):
 
 
 
-def test_ukf_unbiased_under_the_offset_prior(paper_engine):
-    """Study base condition, 0.3 bar offset prior: early in the window ln(m T) is uncertain
-    by tens of per cent, where one unscented update of the exponential measurement biased
-    the mass by about -3 % (coverage ~0.75); the iterated posterior-linearisation update
-    is unbiased, covers and is about as accurate as the (iterated) EKF."""
-    from enclosed_mass.studies.accuracy import Condition, _estimator_spec, _measure, _truth
-
-    cond = Condition("base", "base")
-    _, trace, summ = _truth(paper_engine, cond)
-    spec = _estimator_spec(paper_engine)
-    rng = np.random.default_rng(0)
-    n = 40
-    p = np.array([_measure(trace.theta, trace.pressure, cond, rng) for _ in range(n)])
-    t_prior = summ.temperature_ivc + 15.0 * rng.standard_normal(n)
-    out = {}
-    for method in ("ukf", "ekf"):
-        cs = [estimate((trace.theta, p[i][None]), spec, 3000.0, method=method, prior_temperature=t_prior[i],
-                       gas="variable")[0] for i in range(n)]
-        assert all(c.status == "ok" for c in cs)
-        out[method] = (np.array([c.mass for c in cs]) / summ.trapped_mass - 1,
-                       np.array([c.standard_error for c in cs]) / summ.trapped_mass)
-    err, se = out["ukf"]
-    assert abs(np.mean(err)) < 0.01, np.mean(err)
-    assert np.max(np.abs(err)) < 0.1, err
-    assert np.mean(np.abs(err) <= 1.96 * se) >= 0.85
-    assert np.sqrt(np.mean(err**2)) < 1.2 * np.sqrt(np.mean(out["ekf"][0] ** 2))
-
-
 # ------------------------------------------------------------ bias and coverage, and their mutation check
 # A matched plant (the estimators' own closed-phase model, known mass and IVC temperature)
 # with white noise, a pegging offset and an IVC-temperature prior drawn with the spreads the
@@ -205,7 +177,6 @@ def matched():
 # (method, window, cycles); the per-cycle prior needs one call per cycle
 CASES = [("ideal-gas-ivc", "compression", 400), ("mle", "compression", 200), ("mle", "closed", 80),
          ("ekf", "compression", 200), ("ukf", "compression", 200)]
-CASES_DISHONEST = [("ekf", "closed", 100), ("ukf", "closed", 100)]
 
 
 def _run_case(matched, method, window, n, seed=1):
@@ -237,11 +208,15 @@ def test_bias_and_coverage_on_a_matched_plant(matched, method, window, n):
     _check_bias_and_coverage(*_run_case(matched, method, window, n))
 
 
-@pytest.mark.xfail(strict=True, reason="the filters' closed-window standard error is overconfident by ~16x "
-                                       "(std of z 16, 95 % coverage 0.13 on a matched plant; not fixed here)")
-@pytest.mark.parametrize("method,window,n", CASES_DISHONEST)
-def test_filter_coverage_over_the_closed_window(matched, method, window, n):
-    _check_bias_and_coverage(*_run_case(matched, method, window, n))
+@pytest.mark.parametrize("method", ["ekf", "ukf"])
+def test_filters_refuse_the_closed_window(matched, method):
+    """Over the closed window the filters took the heat release from the mass and their
+    standard error was ~16x too small (std of z 16, coverage 0.13 on this matched plant):
+    they now refuse it and name the alternatives (tests/test_ekf.py, tests/test_ukf.py)."""
+    spec, traces = matched
+    th, p, _ = traces["closed"]
+    with pytest.raises(ValueError, match="--window compression.*--method mle"):
+        estimate((th, p[None]), spec, SPEED, method=method, window="closed", gas="constant")
 
 
 def _mutated(fn, mass_factor, se_factor):

@@ -42,9 +42,15 @@ values (:func:`ivc_temperature`) are the fit; the filter's mass standard deviati
 noise standard error, inflated by the residual misfit, and the declared uncertainty of the
 engine description not in the state (compression ratio, TDC phase, cv level, wall
 temperature) is added in quadrature; ``model_misfit``, ``implausible_temperature`` and the
-ideal-gas fallback follow the same rules. In addition the normalised innovations must be
-consistent (:func:`innovation_consistency`): mean square within :data:`MISFIT_CHI2` and
-correlation time within that of the noise, else ``model_misfit``.
+ideal-gas fallback follow the same rules.
+
+The window's estimate is the iterated smoother's (:func:`smoothed_fit`: Gauss-Newton on the
+window's MAP from the filtered state, the filter's priors), and its covariance the
+standard error; its consistency test is the budget's residual test. With ``smooth=False``
+the filtered state and covariance are the estimate, and its test is the innovations'
+(:func:`innovation_consistency`): mean square within :data:`MISFIT_CHI2` and correlation
+time within that of the noise, else ``model_misfit``. The innovation figures are in the
+diagnostics either way.
 """
 
 from __future__ import annotations
@@ -76,6 +82,10 @@ CLOSED_WINDOW_REFUSAL = (
     "from the mass state (fuel = air / AFR), so the combustion's pressure rise reads as mass information the "
     "engine file's LHV, AFR and burn law do not carry, and their standard error was about 15x too small; use "
     "--window compression (window='compression') with ekf/ukf, or --method mle (it fits the heat release)")
+
+#: [-] physical band of the heat-transfer scale (the MLE's box); the smoother ending on
+#: either bound gives ``model_misfit``
+HEAT_SCALE_BAND = (0.05, 10.0)
 
 # a known offset or heat-transfer law: a state whose prior std is this small [Pa] and [-]
 _KNOWN = 1e-6
@@ -205,13 +215,14 @@ def ivc_temperature(model: ClosedModel, pressure, fit: ModelParameters, sigma: f
 
 
 def smoothed_fit(model: ClosedModel, pressure, fit: ModelParameters, names, sigma: float, prior_mean, prior_std,
-                 iterations: int = 8):
+                 iterations: int = 20):
     r"""The iterated smoother's pass of a filtered cycle: Gauss-Newton on the window's MAP.
 
     .. math:: \min_\beta \sum_i \left(\frac{p_i - p(\theta_i;\beta)}{\sigma}\right)^2
               + \sum_j \left(\frac{\beta_j - \bar\beta_j}{\sigma_j}\right)^2
 
-    started from the filtered state, with the filter's own priors. For a constant state the
+    started from the filtered state, with the filter's own priors (steps projected onto the
+    heat-transfer scale's :data:`HEAT_SCALE_BAND`). For a constant state the
     fixed-interval smoother of the linearised system ends where the filter ends; the
     filter's linearisation, though, was made along its own early, uncertain trajectory, and
     on oversampled data (0.1 deg) its end state left residuals correlated over 100 samples
@@ -239,6 +250,9 @@ def smoothed_fit(model: ClosedModel, pressure, fit: ModelParameters, names, sigm
     names = list(names)
     mean = np.array([0.0 if m is None else m for m in prior_mean], dtype=float)
     info = np.array([s**-2 if s else 0.0 for s in prior_std], dtype=float)
+    # projected steps keep the heat-transfer scale in its physical band
+    lower = np.array([HEAT_SCALE_BAND[0] if n == "heat_transfer_scale" else -np.inf for n in names])
+    upper = np.array([HEAT_SCALE_BAND[1] if n == "heat_transfer_scale" else np.inf for n in names])
 
     def cost(f):
         r = p - model.pressure(f)
@@ -258,20 +272,26 @@ def smoothed_fit(model: ClosedModel, pressure, fit: ModelParameters, names, sigm
         js = jac / scale
         a = js.T @ js / sigma**2 + np.diag(info / scale**2)
         g = js.T @ r / sigma**2 - info * (x - mean) / scale
-        step = np.linalg.solve(a, g) / scale
+        step_scaled = np.linalg.solve(a, g)
+        # Gauss-Newton's predicted decrease of the cost (halved); tiny: at the optimum
+        predicted = float(step_scaled @ g)
+        tol = 1e-6 * max(c0, 1.0)
+        if not math.isfinite(predicted):
+            break
+        if predicted < tol:
+            converged = True
+            break
+        step = step_scaled / scale
         for _ in range(6):  # halve until the cost falls
-            trial = fit.with_vector(names, x + step)
+            trial = fit.with_vector(names, np.clip(x + step, lower, upper))
             c1, r1 = cost(trial)
             if math.isfinite(c1) and c1 <= c0:
                 break
             step *= 0.5
         else:
+            converged = predicted < 1e3 * tol  # rounding, not a wrong direction
             break
-        fit, done = trial, c0 - c1 < 1e-6 * max(c0, 1.0)
-        c0, r = c1, r1
-        if done:
-            converged = True
-            break
+        fit, c0, r = trial, c1, r1
     jac = model.sensitivities(fit, names)
     scale = np.linalg.norm(jac, axis=0)
     scale = np.where(scale > 0, scale, 1.0)
@@ -357,13 +377,25 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
         # pass 1 with the file's heat-transfer law places the offset; later passes free the
         # scale and relinearise from the previous estimate (same prior widths)
         start = dict(offset_start=0.0, heat_start=1.0)
+        first = None
         for n_pass in range(o.extra.passes):
             code, xs, sd, innov = run_filter(kind, seg, model, k.copy(), t_prior=t_prior, t_std=t_std, sigma=s,
                                              offset_std=offset_std, heat_std=heat_std if n_pass else 0.0,
                                              q_temperature=q_temperature, **start)
             if code != 0:
                 break
+            first = first or (xs, sd, innov)
             start = dict(offset_start=float(xs[-1, I_OFFSET]), heat_start=float(xs[-1, I_HEAT]))
+        if code == 0 and not HEAT_SCALE_BAND[0] <= xs[-1, I_HEAT] <= HEAT_SCALE_BAND[1]:
+            # a wall that heats the charge during compression: the filter took the wrong
+            # branch of the (offset, heat) trade-off; the smoother restarts from the file's law
+            if not o.extra.smooth:
+                masses.append(xs[:, I_M])
+                cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, win, kind, {},
+                                            f"filtered heat-transfer scale {xs[-1, I_HEAT]:.3g} outside "
+                                            f"{HEAT_SCALE_BAND[0]:g}..{HEAT_SCALE_BAND[1]:g}"))
+                continue
+            xs, sd, innov = first
         masses.append(xs[:, I_M])
         if code != 0:
             last = int(np.sum(np.isfinite(xs[:, I_M])))
@@ -399,13 +431,24 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
                 continue
             se_mass = math.sqrt(cov[0, 0])
             diag.extras.update({"smoothed_" + n: float(v) for n, v in zip(names, fit.vector(names))})
+            h = fit.heat_transfer_scale
+            if heat_std and not HEAT_SCALE_BAND[0] * 1.001 < h < HEAT_SCALE_BAND[1] * 0.999:
+                # e.g. a compression ratio 4 too high read as 30x the wall heat, -13 %, "ok"
+                cycles.append(CycleEstimate(
+                    nan, nan, "model_misfit", nan, nan, win, kind, diag,
+                    f"the fit needs {h:.3g} x the engine file's wall heat (the bound of "
+                    f"{HEAT_SCALE_BAND[0]:g}..{HEAT_SCALE_BAND[1]:g}): the compression does not follow the file "
+                    f"(compression ratio, TDC phase or heat-transfer law?)"))
+                continue
         est = apply_error_budget(
             spec=spec, speed_rpm=speed_rpm, theta=model.theta, pressure=seg, model=model,
             fit=fit, names=names, sigma=s,
             mass_standard_error=se_mass, diagnostics=diag, window=win, method=kind,
             prior_temperature=t_prior, prior_temperature_std=t_std, prior_mass_std=None, noise_pressure=seg,
             fallback=fallback[c] if fallback is not None else None)
-        if est.ok and inconsistent:
+        # the smoothed estimate is tested by its residuals (chi2 and correlation, in the
+        # budget); the filter's own estimate by its innovations
+        if est.ok and inconsistent and not o.extra.smooth:
             est = CycleEstimate(nan, nan, "model_misfit", nan, nan, win, kind, est.diagnostics,
                                 f"the filter's innovations are inconsistent with its covariance: mean square "
                                 f"{nis:.3g} (consistent: 1), correlation time {tau_e:.3g} samples")

@@ -1,0 +1,159 @@
+"""The extended Kalman filter (estimators.ekf) on the independent plant (studies.plants, Cantera).
+
+Coverage is measured on traces no estimator model produced (Hohenberg wall heat, crevice,
+Cantera gas) with the engine file a user writes: enough cycles that a standard error 2x
+too small or a 5 % bias fails (the mutation tests prove it). Also: no runaway ends "ok",
+and a window past ignition is refused with the reason and the alternatives.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("cantera")
+
+from enclosed_mass import estimators as est_mod  # noqa: E402
+from enclosed_mass.closed_model import ModelParameters  # noqa: E402
+from enclosed_mass.estimators import estimate  # noqa: E402
+from enclosed_mass.estimators.ekf import (CLOSED_WINDOW_REFUSAL, innovation_consistency, kalman_setup,  # noqa: E402
+                                          smoothed_fit)
+from enclosed_mass.estimators.uncertainty import PRIOR_SIGMAS, TEMPERATURE_BAND  # noqa: E402
+from enclosed_mass.studies import mismatch as mm  # noqa: E402
+
+N_CYCLES = 60
+SEED = 3  # not the bench's seed: the test draws its own cycles
+NOT_OK = {"model_misfit", "implausible_temperature", "diverged"}
+
+
+def condition(name):
+    return next(c for c in mm.conditions() if c.name == name)
+
+
+def plant_errors(method, name, n=N_CYCLES, seed=SEED, fn=None, **options):
+    """Relative errors and standard errors [-] of the ok cycles, and every cycle's estimate."""
+    cond = condition(name)
+    tr = mm.condition_traces(cond, n, seed)
+    run = fn or est_mod.METHODS[method]
+    cycles = [run(tr["theta"], tr["pressure"][i][None], tr["spec"], cond.speed_rpm,
+                  prior_temperature=float(tr["priors"][i]), prior_temperature_std=mm.PRIOR_TEMPERATURE_STD,
+                  **options)[0] for i in range(n)]
+    ok = [c for c in cycles if c.ok]
+    err = np.array([c.mass / tr["truth"] - 1 for c in ok])
+    se = np.array([c.standard_error / tr["truth"] for c in ok])
+    return err, se, cycles
+
+
+def check_plant_coverage(err, se, n):
+    """Raises AssertionError unless the estimate is honest on the plant: numbers on >= 90 %
+    of the cycles, 95 % coverage >= 0.9, spread of z = err/se below 1 (the declared
+    description uncertainty over-covers a condition that has none of it), |bias| < 3 %,
+    no confident wrong number."""
+    assert err.size >= 0.9 * n, f"numbers on {err.size} of {n} cycles"
+    z = err / se
+    assert np.mean(np.abs(z) <= 1.96) >= 0.9, f"95 % coverage {np.mean(np.abs(z) <= 1.96):.3f}"
+    assert np.std(z) < 1.0, f"std of z {np.std(z):.3f}"
+    assert abs(np.mean(err)) < 0.03, f"bias {np.mean(err):+.4f}"
+    assert not np.any((np.abs(err) > 0.10) & (np.abs(z) > 3)), "a confident wrong number"
+
+
+def _mutated(fn, mass_factor, se_factor):
+    def wrapper(*args, **kwargs):
+        res = fn(*args, **kwargs)
+        cycles = tuple(dataclasses.replace(c, mass=c.mass * mass_factor, standard_error=c.standard_error * se_factor)
+                       for c in res.cycles)
+        return dataclasses.replace(res, cycles=cycles)
+    return wrapper
+
+
+PLANT_CONDITIONS = ("nominal, gas matched", "heat law Annand (plant)")
+
+
+@pytest.mark.parametrize("name", PLANT_CONDITIONS)
+def test_coverage_on_the_independent_plant(name):
+    err, se, _ = plant_errors("ekf", name)
+    check_plant_coverage(err, se, N_CYCLES)
+
+
+@pytest.mark.parametrize("mass_factor,se_factor", [(1.05, 1.0), (0.95, 1.0), (1.0, 0.5)],
+                         ids=["mass+5%", "mass-5%", "se/2"])
+def test_the_plant_check_catches_a_broken_filter(mass_factor, se_factor):
+    err, se, _ = plant_errors("ekf", PLANT_CONDITIONS[0], fn=_mutated(est_mod.METHODS["ekf"], mass_factor, se_factor))
+    with pytest.raises(AssertionError):
+        check_plant_coverage(err, se, N_CYCLES)
+
+
+@pytest.mark.parametrize("smooth", [True, False])
+def test_a_runaway_never_ends_ok(smooth):
+    """An engine file whose compression ratio is 14 on a 9.8 engine: the filtered
+    temperature runs to 650-700 K by the window end (the issue's real traces: an IVC
+    temperature of ~1100 K and -60 % with status ok). Every cycle must end misfit,
+    implausible or diverged, with its reason; never an ok number."""
+    cond = condition("nominal, gas matched")
+    tr = mm.condition_traces(cond, 4, SEED)
+    spec = tr["spec"].replace(geometry=dataclasses.replace(tr["spec"].geometry, compression_ratio=14.0))
+    res = estimate((tr["theta"], tr["pressure"]), spec, cond.speed_rpm, method="ekf", prior_temperature=330.0,
+                   smooth=smooth)
+    assert set(res.statuses) <= NOT_OK, res.status_counts()
+    assert all(c.message for c in res)
+
+
+def test_every_ok_temperature_is_plausible():
+    """The plausibility band and the prior distance hold for every ok cycle of a filtered
+    (moving-average) trace, where the filters once gave -61 % at about 850 K, all ok."""
+    _, _, cycles = plant_errors("ekf", "moving average 5 pt", n=20)
+    lo, hi = TEMPERATURE_BAND
+    for c in cycles:
+        assert c.ok or (c.status in NOT_OK and c.message)
+        if c.ok:
+            assert lo <= c.temperature_ivc <= hi
+    assert sum(c.ok for c in cycles) >= 10
+    assert PRIOR_SIGMAS == 4.0  # the distance the message states
+
+
+@pytest.mark.parametrize("window", ["closed", (math.radians(-135.0), math.radians(10.0))])
+def test_a_window_past_ignition_is_refused(window):
+    cond = condition("nominal, gas matched")
+    tr = mm.condition_traces(cond, 1, SEED)
+    with pytest.raises(ValueError) as info:
+        estimate((tr["theta"], tr["pressure"]), tr["spec"], cond.speed_rpm, method="ekf", window=window)
+    msg = str(info.value)
+    assert CLOSED_WINDOW_REFUSAL in msg and "--window compression" in msg and "--method mle" in msg
+
+
+def test_smoother_reaches_the_window_map_from_a_displaced_start():
+    """Gauss-Newton from a start 5 % off in mass, 10 K in temperature, 0.05 bar in offset and
+    2x in heat transfer returns to the parameters of a noise-free model trace (the nuisance
+    priors centred where the trace is, so the MAP is the trace's mass), and its mass
+    variance equals the inverse Fisher information (prior included) computed from
+    independent central differences."""
+    cond = condition("nominal, gas matched")
+    tr = mm.condition_traces(cond, 1, SEED)
+    _, i0, i1, model, _ = kalman_setup(tr["theta"], tr["spec"], cond.speed_rpm, "compression")
+    true = ModelParameters(mass=1.9e-4, temperature_ivc=330.0)
+    p = model.pressure(true)
+    names = ("mass", "temperature_ivc", "offset", "heat_transfer_scale")
+    start = dataclasses.replace(true, mass=1.05 * true.mass, temperature_ivc=340.0, offset=5e3, heat_transfer_scale=2.0)
+    sigma = 5e3
+    prior_sd = (None, 15.0, 0.3e5, 3.0)
+    fit, cov, converged = smoothed_fit(model, p, start, names, sigma, (None, 330.0, 0.0, 1.0), prior_sd)
+    assert converged
+    assert fit.mass == pytest.approx(true.mass, rel=1e-4)
+    assert fit.temperature_ivc == pytest.approx(330.0, abs=0.05)
+    jac = np.column_stack([
+        (model.pressure(dataclasses.replace(true, **{n: getattr(true, n) + h})) -
+         model.pressure(dataclasses.replace(true, **{n: getattr(true, n) - h}))) / (2 * h)
+        for n, h in zip(names, (1e-9, 1e-3, 1.0, 1e-4))])
+    info = jac.T @ jac / sigma**2 + np.diag([0.0] + [s**-2 for s in prior_sd[1:]])
+    assert cov[0, 0] == pytest.approx(np.linalg.inv(info)[0, 0], rel=0.02)
+
+
+def test_innovation_consistency_flags_structure_not_white_noise():
+    rng = np.random.default_rng(0)
+    white = rng.standard_normal(2000)
+    assert not innovation_consistency(white, 1.0)[2]
+    assert innovation_consistency(3.0 * white, 1.0)[2]  # mean square 9
+    slow = np.convolve(white, np.ones(40) / math.sqrt(40), mode="same")  # unit variance, correlated
+    ms, tau, bad = innovation_consistency(slow, 1.0)
+    assert ms < 2.0 and tau > 20 and bad
