@@ -273,6 +273,12 @@ def smoothed_fit(model: ClosedModel, pressure, fit: ModelParameters, names, sigm
         a = js.T @ js / sigma**2 + np.diag(info / scale**2)
         g = js.T @ r / sigma**2 - info * (x - mean) / scale
         step_scaled = np.linalg.solve(a, g)
+        # active set: a parameter on its bound that the step pushes outward stays there
+        held = ((x <= lower) & (step_scaled < 0)) | ((x >= upper) & (step_scaled > 0))
+        if held.any():
+            free = ~held
+            step_scaled = np.zeros_like(g)
+            step_scaled[free] = np.linalg.solve(a[np.ix_(free, free)], g[free])
         # Gauss-Newton's predicted decrease of the cost (halved); tiny: at the optimum
         predicted = float(step_scaled @ g)
         tol = 1e-6 * max(c0, 1.0)
@@ -432,7 +438,11 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             se_mass = math.sqrt(cov[0, 0])
             diag.extras.update({"smoothed_" + n: float(v) for n, v in zip(names, fit.vector(names))})
             h = fit.heat_transfer_scale
-            if heat_std and not HEAT_SCALE_BAND[0] * 1.001 < h < HEAT_SCALE_BAND[1] * 0.999:
+            h_std = math.sqrt(cov[names.index("heat_transfer_scale"), names.index("heat_transfer_scale")]) if (
+                heat_std) else math.inf
+            diag.extras["smoothed_heat_transfer_scale_std"] = h_std
+            # on a bound the data demand it only if they pin the scale (very noisy data do not)
+            if h_std < 1.0 and not HEAT_SCALE_BAND[0] * 1.001 < h < HEAT_SCALE_BAND[1] * 0.999:
                 # e.g. a compression ratio 4 too high read as 30x the wall heat, -13 %, "ok"
                 cycles.append(CycleEstimate(
                     nan, nan, "model_misfit", nan, nan, win, kind, diag,
