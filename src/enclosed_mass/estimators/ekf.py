@@ -32,25 +32,40 @@ Noise covariances (documented defaults):
   :math:`m = (\bar p_0 - \Delta p) V_0 / (r T)`.
 
 The heat-transfer scale is a state because wall heat is the first structural error of a
-compression model (a Hohenberg or Annand engine against Woschni): with it fixed the
-filters read the plant's wall heat as a temperature change and were about -10 % off at
-the bench's nominal point with 3.6 % standard errors (coverage 15-25 %).
+compression model (a Hohenberg or Annand engine against Woschni, crevice flow): with it
+fixed the filters read the plant's wall heat as a temperature change and were about -10 %
+off at the mismatch bench's nominal point with 3.6 % standard errors (coverage 15-25 %).
 
-Error budget (as the MLE, :func:`uncertainty.apply_error_budget`): the final state
-:math:`(m, \Delta p, s_h)` and the IVC temperature that best fits the trace at those
-values (:func:`ivc_temperature`) are the fit; the filter's mass standard deviation is its
-noise standard error, inflated by the residual misfit, and the declared uncertainty of the
-engine description not in the state (compression ratio, TDC phase, cv level, wall
-temperature) is added in quadrature; ``model_misfit``, ``implausible_temperature`` and the
-ideal-gas fallback follow the same rules.
+Per cycle (``passes`` = 2 by default): pass 1 keeps the file's heat-transfer law (scale 1,
+known) and places the offset; pass 2 frees the scale and starts the offset and scale at
+pass 1's estimate (same prior widths), so the early, nonlinear part of the window is
+linearised near the answer. A pass 2 that ends with a scale outside
+:data:`HEAT_SCALE_BAND` (a wall that heats the charge: the wrong branch of the offset/heat
+trade-off) hands pass 1's state to the smoother instead.
 
-The window's estimate is the iterated smoother's (:func:`smoothed_fit`: Gauss-Newton on the
-window's MAP from the filtered state, the filter's priors), and its covariance the
-standard error; its consistency test is the budget's residual test. With ``smooth=False``
-the filtered state and covariance are the estimate, and its test is the innovations'
-(:func:`innovation_consistency`): mean square within :data:`MISFIT_CHI2` and correlation
-time within that of the noise, else ``model_misfit``. The innovation figures are in the
-diagnostics either way.
+The window's estimate is the iterated smoother's (``smooth`` = True, :func:`smoothed_fit`:
+Gauss-Newton on the window's MAP from the filtered state, with the filter's priors and the
+scale kept in :data:`HEAT_SCALE_BAND`); its covariance is the noise standard error. One
+filter pass alone left, on 0.1 deg data, residuals correlated over 100 samples
+(``model_misfit`` on 6 of 10 bench cycles where the MLE gave 10 ok). A smoother that ends on
+a bound of the band with the scale pinned by the data (std < 1) gives ``model_misfit``: a
+compression ratio 4 too high was read as 30x the wall heat, -13 %, "ok".
+
+Error budget (as the MLE's, :func:`uncertainty.apply_error_budget`, on the smoothed
+parameters, the IVC temperature refitted by :func:`ivc_temperature` first): the noise
+standard error inflated by the residual misfit, plus in quadrature the declared
+uncertainty of the engine description not in the state (compression ratio, TDC phase,
+cv level, wall temperature); ``model_misfit``, ``implausible_temperature`` (so no runaway
+to 1100 K is ever "ok") and the pegged ideal-gas fallback follow the same rules. The
+smoothed estimate's consistency test is the budget's residual test (chi-square and
+correlation); with ``smooth=False`` the filtered state and covariance are the estimate and
+the test is the innovations' (:func:`innovation_consistency`: mean square within
+:data:`MISFIT_CHI2`, correlation time within that of the noise, else ``model_misfit``).
+The innovation figures are in the diagnostics either way.
+
+References
+----------
+Bell, B. M., "The iterated Kalman smoother as a Gauss-Newton method", SIAM J. Optim. 4(3), 1994.
 """
 
 from __future__ import annotations
@@ -494,8 +509,10 @@ def ekf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
         temperature std, default 15; None is an error: the filter cannot start without
         it), ``residual_fraction`` [-], ``keep_traces`` (keep the per-sample mass);
         :class:`KalmanOptions` in ``extra``: ``offset_std`` [Pa] (None or 0 keeps the
-        offset known zero) and ``q_temperature`` [K] (process noise of the temperature per
-        sample).
+        offset known zero), ``q_temperature`` [K] (process noise of the temperature per
+        sample), ``heat_transfer_std`` [-] (prior std of the heat-transfer scale state,
+        default 3; None: the file's declared one), ``passes`` (default 2) and ``smooth``
+        (default True: the iterated smoother's estimate and covariance).
     **fields : any field of those two, overriding ``options`` (see :func:`resolve_options`)
 
     Returns
