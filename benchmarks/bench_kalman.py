@@ -6,7 +6,8 @@ Runs :func:`enclosed_mass.studies.mismatch.run_condition` with the ekf and ukf e
 the bench only (same traces, seed and metrics as ``bench_mismatch.py``) and prints per
 condition: bias, RMS, bound, median standard error, coverage, confident wrong numbers
 (status ok, |error| > 10 % and > 3 SE), statuses; then a summary per method. Last, the time
-per cycle of each filter on a 0.1 deg compression window (issue 11's target: <= 1 ms).
+per cycle of each filter on a 0.1 deg and a 0.5 deg compression window (issue 11's target at
+0.1 deg: <= 1 ms).
 """
 
 from __future__ import annotations
@@ -53,11 +54,12 @@ def run_bench(quick: bool, n_cycles: int | None):
     return rows
 
 
-def timing(n_cycles: int = 20):
-    """Time per cycle [ms] of ekf and ukf on a 0.1 deg, compression-window trace of the plant."""
+def timing(n_cycles: int = 20, resolution_deg: float = 0.1):
+    """Time per cycle [ms] of ekf and ukf on a compression-window trace of the plant."""
     from enclosed_mass.estimators import estimate
 
-    cond = mm.MismatchCondition("nominal, gas matched, 0.1 deg", "nominal", resolution=0.1 * math.pi / 180)
+    cond = mm.MismatchCondition(f"nominal, gas matched, {resolution_deg:g} deg", "nominal",
+                                resolution=resolution_deg * math.pi / 180)
     tr = mm.condition_traces(cond, n_cycles, mm.SEED)
     out = {}
     for method in ("ekf", "ukf"):
@@ -71,7 +73,7 @@ def timing(n_cycles: int = 20):
         st = {}
         for c in res:
             st[c.status] = st.get(c.status, 0) + 1
-        print(f"{method}: {dt:.2f} ms per cycle at 0.1 deg over the compression window "
+        print(f"{method}: {dt:.2f} ms per cycle at {resolution_deg:g} deg over the compression window "
               f"({tr['theta'].size} samples per trace; statuses {st})")
     return out
 
@@ -90,7 +92,8 @@ def main(argv=None):
             with open(args.out, "w") as fh:
                 json.dump([{"condition": c, "method": m, **{k: v for k, v in r.items()}} for c, m, r in rows], fh,
                           default=str, indent=1)
-    timing()
+    timing(resolution_deg=0.1)
+    timing(resolution_deg=0.5)
     print(f"wall time {time.perf_counter() - t0:.1f} s")
 
 
