@@ -41,7 +41,8 @@ known) and places the offset; pass 2 frees the scale and starts the offset and s
 pass 1's estimate (same prior widths), so the early, nonlinear part of the window is
 linearised near the answer. A pass 2 that ends with a scale outside
 :data:`HEAT_SCALE_BAND` (a wall that heats the charge: the wrong branch of the offset/heat
-trade-off) hands pass 1's state to the smoother instead.
+trade-off), or a pass 2 whose state left its range, hands pass 1's state to the smoother
+instead.
 
 The window's estimate is the iterated smoother's (``smooth`` = True, :func:`smoothed_fit`:
 Gauss-Newton on the window's MAP from the filtered state, with the filter's priors and the
@@ -407,7 +408,10 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
                 break
             first = first or (xs, sd, innov)
             start = dict(offset_start=float(xs[-1, I_OFFSET]), heat_start=float(xs[-1, I_HEAT]))
-        if code == 0 and not HEAT_SCALE_BAND[0] <= xs[-1, I_HEAT] <= HEAT_SCALE_BAND[1]:
+        if code != 0 and first is not None and o.extra.smooth:
+            # the free heat-transfer scale ran away in a later pass: smooth from pass 1
+            code, (xs, sd, innov) = 0, first
+        elif code == 0 and not HEAT_SCALE_BAND[0] <= xs[-1, I_HEAT] <= HEAT_SCALE_BAND[1]:
             # a wall that heats the charge during compression: the filter took the wrong
             # branch of the (offset, heat) trade-off; the smoother restarts from the file's law
             if not o.extra.smooth:
@@ -423,6 +427,8 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             msg = (f"filter state left {kalman_kernels.T_MIN:g}..{kalman_kernels.T_MAX:g} K, or its heat-transfer "
                    f"scale left -{kalman_kernels.HEAT_SCALE_MAX:g}..{kalman_kernels.HEAT_SCALE_MAX:g}, at "
                    f"{math.degrees(model.theta[min(last, seg.size - 1)]):.4g} deg")
+            if last > 0:
+                msg += f" (last valid: {xs[last - 1, I_T]:.0f} K, scale {xs[last - 1, I_HEAT]:.3g})"
             cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, win, kind, {}, msg))
             continue
         end = xs[-1]
