@@ -18,9 +18,25 @@ offset). Every quantity the estimators may treat as unknown is one entry of
 
 The integrator is classical RK4 on the data's own uniform crank-angle grid (the model is
 smooth between ignition and EVO, and the step is 0.1-1 deg; the accuracy is checked in
-the tests against the LSODA engine model). It is compiled with numba, so one model
-evaluation of a 0.1 deg cycle costs tens of microseconds and finite-difference
-sensitivities are cheap.
+the tests against the LSODA engine model). It is compiled with numba.
+
+Exact sensitivities (:meth:`ClosedModel.pressure_and_jacobian`) come from the forward
+sensitivity equations of the discrete scheme: with :math:`f(T, \theta; \beta)` the
+right-hand side above and :math:`S = \partial T/\partial\beta`,
+
+.. math:: \frac{dS}{d\theta} = \frac{\partial f}{\partial T} S + \frac{\partial f}{\partial \beta},
+          \qquad S(\theta_{IVC}) = \frac{\partial T_{IVC}}{\partial\beta},
+
+integrated by the same RK4 stages as :math:`T` (so :math:`S` is the exact derivative of the
+computed temperature, not of the continuous one), and
+:math:`\partial p/\partial\beta = m r S/V + \partial(m r/V)/\partial\beta\, T`
+(+1 for the offset). One pass gives the pressure and every column of the Jacobian.
+
+Optionally (``integration_step``) the RK4 nodes are every few samples and the
+temperature (and its sensitivities) between nodes is the cubic Hermite interpolant of the
+node values and slopes (fourth-order dense output, the same order as RK4): every sample
+still enters the fit, at a fraction of the cost. At 1 deg steps on 0.1 deg data the
+pressure differs from the every-sample integration by well under 1 Pa (tests).
 """
 
 from __future__ import annotations
@@ -35,12 +51,13 @@ from . import geometry as geo
 from .combustion import wiebe_fraction, wiebe_rate
 from .engine_file import EngineSpec
 from .heat_transfer import wall_heat_loss, woschni_coefficient, woschni_gas_velocity
-from .thermo import gas_pair, mixture_cp, mixture_gas_constant, u_scalar
+from .thermo import cp_scalar, gas_pair, mixture_cp, mixture_gas_constant, u_scalar
 
 __all__ = [
     "ModelParameters",
     "ClosedModel",
     "PARAMETER_NAMES",
+    "JACOBIAN_NAMES",
     "closed_model",
 ]
 
@@ -56,6 +73,12 @@ PARAMETER_NAMES = (
     "duration",  # [rad] Wiebe duration
     "wiebe_m",  # [-] Wiebe form factor
 )
+
+# columns of the compiled Jacobian kernel: every parameter but the offset (whose column is 1)
+JACOBIAN_NAMES = ("mass", "temperature_ivc", "heat_transfer_scale", "cv_scale", "heat_release", "ignition",
+                  "duration", "wiebe_m")
+(J_MASS, J_T0, J_HS, J_CV, J_Q, J_IGN, J_DUR, J_WM) = range(8)
+N_J = 8
 
 
 @dataclass(frozen=True)
@@ -127,8 +150,8 @@ def _dtdtheta(t, mass, vol, dvol, area, theta, k, gf, gb, p1, t1, v1):
     w = woschni_gas_velocity(k[K_C1], k[K_PISTON_SPEED], c2, k[K_DISPLACEMENT], t1, p1, v1, p, p_mot)
     hc = woschni_coefficient(p, t, k[K_BORE], w, k[K_WOSCHNI_COEFFICIENT])
     qw = wall_heat_loss(hc, area, t, k[K_WALL_TEMPERATURE])
-    du = u_scalar(gb, t) - u_scalar(gf, t)
     dxdth = (1.0 - xr) * xb_rate
+    du = u_scalar(gb, t) - u_scalar(gf, t) if dxdth != 0.0 else 0.0
     cvs = k[K_CV_SCALE]
     return (-p * dvol - qw / omega + k[K_Q] * xb_rate - mass * cvs * du * dxdth) / (mass * cvs * cv), p
 
@@ -162,22 +185,266 @@ def gas_constant(theta, k, gf, gb):
     return mixture_gas_constant(gf[0], gb[0], x)
 
 
+@njit(cache=True, inline="always")
+def _cp_slope(props, t):
+    """d(cp)/dT [J/(kg K^2)] of a flat property array at t [K] (derivative of :func:`thermo.cp_scalar`)."""
+    o = 2 if t <= props[1] else 8
+    return props[o + 1] + t * (2.0 * props[o + 2] + t * (3.0 * props[o + 3] + 4.0 * t * props[o + 4]))
+
+
 @njit(cache=True)
-def _pressure_kernel(theta, vol, dvol, area, vol_h, dvol_h, area_h, mass, t0, offset, k, gf, gb, p_out, t_out):
+def _wiebe_partials(theta, k, out):
+    """Burned fraction x and burn rate dx_b/dtheta with their derivatives by (ignition,
+    duration, wiebe_m): out = [x, dx/dign, dx/ddur, dx/dm, xb', dxb'/dign, dxb'/ddur, dxb'/dm]."""
+    xr = k[K_RESIDUAL_FRACTION]
+    for j in range(8):
+        out[j] = 0.0
+    out[0] = xr
+    ign = k[K_IGN]
+    if k[K_Q] == 0.0 or not (theta > ign):
+        return
+    dur, a, wm = k[K_DUR], k[K_WIEBE_A], k[K_WIEBE_M]
+    xb = wiebe_fraction(theta, ign, dur, a, wm)
+    xbr = wiebe_rate(theta, ign, dur, a, wm)
+    s = (theta - ign) / dur
+    ls = math.log(s)
+    g = s ** (wm + 1.0)
+    e = math.exp(-a * g)
+    c = 1.0 - xr
+    out[0] = xr + c * xb
+    out[1] = -c * xbr
+    out[2] = -c * s * xbr
+    out[3] = c * a * g * ls * e
+    dr_ds = xbr * (wm / s - a * (wm + 1.0) * s**wm)
+    out[4] = xbr
+    out[5] = -dr_ds / dur
+    out[6] = -xbr / dur - s / dur * dr_ds
+    out[7] = xbr * (1.0 / (wm + 1.0) + ls - a * g * ls)
+
+
+@njit(cache=True)
+def _dtdtheta_partials(t, mass, t0, vol, dvol, area, theta, k, gf, gb, p1, t1, v1, dn_dt0, hs, coef_base, wb, out):
+    """dT/dtheta [K/rad] (the same value as :func:`_dtdtheta`) and its partial derivatives:
+    out[0] = df/dT, out[1 + j] = df/d(JACOBIAN_NAMES[j]) at fixed T. ``wb`` is scratch (8)."""
+    omega = k[K_OMEGA]
+    xr = k[K_RESIDUAL_FRACTION]
+    _wiebe_partials(theta, k, wb)
+    x = wb[0]
+    xb_rate = wb[4]
+    rf, rb = gf[0], gb[0]
+    r = mixture_gas_constant(rf, rb, x)
+    dr_dx = rb - rf
+    cv = mixture_cp(gf, gb, x, t) - r
+    cpf, cpb = cp_scalar(gf, t), cp_scalar(gb, t)
+    dcv_dt = (1.0 - x) * _cp_slope(gf, t) + x * _cp_slope(gb, t)
+    dcv_dx = cpb - cpf - dr_dx
+    p = mass * r * t / vol
+    dp_dt = mass * r / vol
+    dp_dm = r * t / vol
+    dp_dx = mass * t * dr_dx / vol
+    burning = k[K_Q] != 0.0 and theta > k[K_IGN]
+    c2 = k[K_C2] if burning else 0.0
+    p_mot = p1 * (v1 / vol) ** k[K_MOTORED_EXPONENT] if burning else p
+    w = woschni_gas_velocity(k[K_C1], k[K_PISTON_SPEED], c2, k[K_DISPLACEMENT], t1, p1, v1, p, p_mot)
+    hc = woschni_coefficient(p, t, k[K_BORE], w, k[K_WOSCHNI_COEFFICIENT])
+    qw = wall_heat_loss(hc, area, t, k[K_WALL_TEMPERATURE])
+    # Woschni velocity: w = C1 Sp + K max(p - p_mot, 0), K = C2 Vd T1/(p1 V1); p1 = m r0 T0/V0, T1 = T0
+    dw_dp = 0.0
+    dw_dm = 0.0
+    dw_dt0 = 0.0
+    if burning:
+        kk = c2 * k[K_DISPLACEMENT] * t1 / (p1 * v1)
+        delta = p - p_mot
+        if delta > 0.0:
+            dw_dp = kk
+            dpmot_dm = p_mot / mass
+            dpmot_dt0 = p_mot / t0 + p_mot * math.log(v1 / vol) * dn_dt0
+            dk_dm = -kk / mass
+            dk_dt0 = kk / t1 - kk / t0
+            dw_dm = dk_dm * delta - kk * dpmot_dm
+            dw_dt0 = dk_dt0 * delta - kk * dpmot_dt0
+    # Woschni coefficient: h ~ scale p^0.8 w^0.8 T^-0.53 (heat_transfer.woschni_coefficient)
+    a_dt = area * (t - k[K_WALL_TEMPERATURE])
+    dlnh_dp = 0.8 / p
+    dlnh_dw = 0.8 / w
+    dqw_dt = hc * area + a_dt * hc * (dlnh_dp * dp_dt + dlnh_dw * dw_dp * dp_dt - 0.53 / t)
+    dqw_dm = a_dt * hc * (dlnh_dp * dp_dm + dlnh_dw * (dw_dp * dp_dm + dw_dm))
+    dqw_dt0 = a_dt * hc * dlnh_dw * dw_dt0
+    dqw_dhs = a_dt * (hc / hs if hs != 0.0 else woschni_coefficient(p, t, k[K_BORE], w, coef_base))
+    dqw_dx = a_dt * hc * (dlnh_dp + dlnh_dw * dw_dp) * dp_dx
+    dxdth = (1.0 - xr) * xb_rate
+    du = u_scalar(gb, t) - u_scalar(gf, t) if dxdth != 0.0 else 0.0
+    ddu_dt = (cpb - rb) - (cpf - rf)
+    cvs = k[K_CV_SCALE]
+    q = k[K_Q]
+    num = -p * dvol - qw / omega + q * xb_rate - mass * cvs * du * dxdth
+    den = mass * cvs * cv
+    f = num / den
+    out[0] = (-dp_dt * dvol - dqw_dt / omega - mass * cvs * ddu_dt * dxdth - f * mass * cvs * dcv_dt) / den
+    out[1 + J_MASS] = (-dp_dm * dvol - dqw_dm / omega - cvs * du * dxdth - f * cvs * cv) / den
+    out[1 + J_T0] = (-dqw_dt0 / omega) / den
+    out[1 + J_HS] = (-dqw_dhs / omega) / den
+    out[1 + J_CV] = (-mass * du * dxdth - f * mass * cv) / den
+    out[1 + J_Q] = xb_rate / den
+    for j in range(3):  # ignition, duration, wiebe_m: through x and the burn rate
+        dx = wb[1 + j]
+        dxr = wb[5 + j]
+        dnum = -dp_dx * dx * dvol - dqw_dx * dx / omega + q * dxr - mass * cvs * du * (1.0 - xr) * dxr
+        out[1 + J_IGN + j] = (dnum - f * mass * cvs * dcv_dx * dx) / den
+    return f
+
+
+@njit(cache=True)
+def _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, mass, t0, offset, k, gf, gb,
+                  hs, coef_base, want_jacobian, p_out, t_out, jac_out):
+    """RK4 on the nodes ``nodes`` (indices into ``theta``) with cubic Hermite dense output on
+    every sample; with ``want_jacobian`` also the forward sensitivities (jac_out (n, N_J))."""
     n = theta.size
-    t = t0
+    nn = nodes.size
     p1, t1, v1 = set_reference(k, mass, t0, vol[0], gf, gb)
-    for i in range(n - 1):
-        t_out[i] = t
-        t, p = rk4_step(t, mass, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1)
-        p_out[i] = p + offset
-        if not (t > 0.0) or not math.isfinite(t):
-            for j in range(i + 1, n):
-                p_out[j] = math.nan
-                t_out[j] = math.nan
-            return
-    t_out[n - 1] = t
-    p_out[n - 1] = mass * gas_constant(theta[n - 1], k, gf, gb) * t / vol[n - 1] + offset
+    xr = k[K_RESIDUAL_FRACTION]
+    r0 = mixture_gas_constant(gf[0], gb[0], xr)
+    cp0 = mixture_cp(gf, gb, xr, t0)
+    dcp0 = (1.0 - xr) * _cp_slope(gf, t0) + xr * _cp_slope(gb, t0)
+    dn_dt0 = -r0 * dcp0 / (cp0 - r0) ** 2
+    g = np.zeros(1 + N_J)
+    wb = np.zeros(8)
+    sa = np.zeros(N_J)  # sensitivities at the node
+    s_stage = np.zeros(N_J)
+    dsa = np.zeros(N_J)  # their slopes at the node
+    acc = np.zeros(N_J)
+    dk = np.zeros(N_J)
+    sb = np.zeros(N_J)
+    dsb = np.zeros(N_J)
+    sa[J_T0] = 1.0
+    t = t0
+    ia = nodes[0]
+    if want_jacobian:
+        fa = _dtdtheta_partials(t, mass, t0, nvol[0], ndvol[0], narea[0], theta[ia], k, gf, gb, p1, t1, v1,
+                                dn_dt0, hs, coef_base, wb, g)
+        for j in range(N_J):
+            dsa[j] = g[0] * sa[j] + g[1 + j]
+    else:
+        fa, _ = _dtdtheta(t, mass, nvol[0], ndvol[0], narea[0], theta[ia], k, gf, gb, p1, t1, v1)
+    failed = False
+    for q in range(nn - 1):
+        ia, ib = nodes[q], nodes[q + 1]
+        h = theta[ib] - theta[ia]
+        th_h = theta[ia] + 0.5 * h
+        t_out[ia] = t
+        # RK4 stages, with the same stages for the sensitivities
+        d1 = fa
+        if want_jacobian:
+            for j in range(N_J):
+                acc[j] = dsa[j]
+                s_stage[j] = sa[j] + 0.5 * h * dsa[j]
+            d2 = _dtdtheta_partials(t + 0.5 * h * d1, mass, t0, mvol[q], mdvol[q], marea[q], th_h, k, gf, gb,
+                                    p1, t1, v1, dn_dt0, hs, coef_base, wb, g)
+            for j in range(N_J):
+                dk[j] = g[0] * s_stage[j] + g[1 + j]
+                acc[j] += 2.0 * dk[j]
+                s_stage[j] = sa[j] + 0.5 * h * dk[j]
+            d3 = _dtdtheta_partials(t + 0.5 * h * d2, mass, t0, mvol[q], mdvol[q], marea[q], th_h, k, gf, gb,
+                                    p1, t1, v1, dn_dt0, hs, coef_base, wb, g)
+            for j in range(N_J):
+                dk[j] = g[0] * s_stage[j] + g[1 + j]
+                acc[j] += 2.0 * dk[j]
+                s_stage[j] = sa[j] + h * dk[j]
+            d4 = _dtdtheta_partials(t + h * d3, mass, t0, nvol[q + 1], ndvol[q + 1], narea[q + 1], theta[ib], k,
+                                    gf, gb, p1, t1, v1, dn_dt0, hs, coef_base, wb, g)
+            for j in range(N_J):
+                acc[j] += g[0] * s_stage[j] + g[1 + j]
+                sb[j] = sa[j] + h / 6.0 * acc[j]
+        else:
+            d2, _ = _dtdtheta(t + 0.5 * h * d1, mass, mvol[q], mdvol[q], marea[q], th_h, k, gf, gb, p1, t1, v1)
+            d3, _ = _dtdtheta(t + 0.5 * h * d2, mass, mvol[q], mdvol[q], marea[q], th_h, k, gf, gb, p1, t1, v1)
+            d4, _ = _dtdtheta(t + h * d3, mass, nvol[q + 1], ndvol[q + 1], narea[q + 1], theta[ib], k, gf, gb,
+                              p1, t1, v1)
+        tb = t + h / 6.0 * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
+        if not (tb > 0.0) or not math.isfinite(tb):
+            failed = True
+            if want_jacobian:
+                for j in range(N_J):
+                    jac_out[ia, j] = sa[j]
+            break
+        # slope at the new node: the next step's first stage
+        if want_jacobian:
+            fb = _dtdtheta_partials(tb, mass, t0, nvol[q + 1], ndvol[q + 1], narea[q + 1], theta[ib], k, gf, gb,
+                                    p1, t1, v1, dn_dt0, hs, coef_base, wb, g)
+            for j in range(N_J):
+                dsb[j] = g[0] * sb[j] + g[1 + j]
+        else:
+            fb, _ = _dtdtheta(tb, mass, nvol[q + 1], ndvol[q + 1], narea[q + 1], theta[ib], k, gf, gb, p1, t1, v1)
+        # cubic Hermite between the nodes (fourth-order dense output)
+        for i in range(ia + 1, ib):
+            tau = (theta[i] - theta[ia]) / h
+            h00 = (1.0 + 2.0 * tau) * (1.0 - tau) ** 2
+            h10 = tau * (1.0 - tau) ** 2
+            h01 = tau * tau * (3.0 - 2.0 * tau)
+            h11 = tau * tau * (tau - 1.0)
+            t_out[i] = h00 * t + h10 * h * fa + h01 * tb + h11 * h * fb
+            if want_jacobian:
+                for j in range(N_J):
+                    jac_out[i, j] = h00 * sa[j] + h10 * h * dsa[j] + h01 * sb[j] + h11 * h * dsb[j]
+        if want_jacobian:
+            for j in range(N_J):
+                jac_out[ia, j] = sa[j]
+                sa[j] = sb[j]
+                dsa[j] = dsb[j]
+        t = tb
+        fa = fb
+    if failed:
+        for j in range(ia + 1, n):
+            t_out[j] = math.nan
+    else:
+        t_out[n - 1] = t
+        if want_jacobian:
+            for j in range(N_J):
+                jac_out[n - 1, j] = sa[j]
+    # pressure p = m r(x) T / V at every sample (+ offset) and its derivatives
+    for i in range(n):
+        ti = t_out[i]
+        if not math.isfinite(ti):
+            p_out[i] = math.nan
+            if want_jacobian:
+                for j in range(N_J):
+                    jac_out[i, j] = math.nan
+            continue
+        _wiebe_partials(theta[i], k, wb)
+        r = mixture_gas_constant(gf[0], gb[0], wb[0])
+        c = mass / vol[i]
+        p_out[i] = mass * r * ti / vol[i] + offset
+        if want_jacobian:
+            # jac_out holds dT/dbeta here; turn it into dp/dbeta
+            for j in range(N_J):
+                jac_out[i, j] *= c * r
+            jac_out[i, J_MASS] += r * ti / vol[i]
+            dr_dx = gb[0] - gf[0]
+            for j in range(3):
+                jac_out[i, J_IGN + j] += c * ti * dr_dx * wb[1 + j]
+
+
+@njit(cache=True)
+def apply_parameters(k, coefficient, heat_transfer_scale, cv_scale, heat_release, ignition, duration, wiebe_m):
+    """Write the model constants of the parameters into the flat constants ``k`` (in place);
+    ``coefficient`` is the unscaled Woschni coefficient of the engine file."""
+    k[K_WOSCHNI_COEFFICIENT] = coefficient * heat_transfer_scale
+    k[K_CV_SCALE] = cv_scale
+    k[K_Q] = heat_release
+    k[K_IGN] = ignition
+    k[K_DUR] = duration
+    k[K_WIEBE_M] = wiebe_m
+
+
+@njit(cache=True)
+def evaluate(x, theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb, coefficient, want_jacobian,
+             p_out, t_out, jac_out):
+    """Pressure [Pa] (and with ``want_jacobian`` dp/d(JACOBIAN_NAMES) into ``jac_out``) for the
+    full parameter vector ``x`` in :data:`PARAMETER_NAMES` order, for compiled solvers
+    (arguments from :meth:`ClosedModel.solver_arguments`; ``k`` is overwritten)."""
+    apply_parameters(k, coefficient, x[3], x[4], x[5], x[6], x[7], x[8])
+    _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, x[0], x[1], x[2], k, gf, gb,
+                  x[3], coefficient, want_jacobian, p_out, t_out, jac_out)
 
 
 @dataclass(frozen=True)
@@ -203,6 +470,16 @@ class ClosedModel:
     _gf: np.ndarray
     _gb: np.ndarray
     r_ivc: float
+    _nodes: tuple = ()
+    integration_step: float = math.nan
+
+    def _run(self, params: ModelParameters, want_jacobian: bool):
+        n = self.theta.size
+        p = np.empty(n)
+        t = np.empty(n)
+        jac = np.empty((n, N_J) if want_jacobian else (1, N_J))
+        evaluate(params.vector(PARAMETER_NAMES), *self.solver_arguments(), want_jacobian, p, t, jac)
+        return p, t, jac
 
     def pressure(self, params: ModelParameters, with_temperature: bool = False):
         """Model pressure (measured, i.e. including the offset) on ``theta``.
@@ -216,11 +493,36 @@ class ClosedModel:
         array [Pa] (and temperature [K] if ``with_temperature``); NaN after a
         non-physical temperature.
         """
-        theta, *geom, k, gf, gb = self.kernel_arguments(params)
-        p = np.empty(self.theta.size)
-        t = np.empty(self.theta.size)
-        _pressure_kernel(theta, *geom, params.mass, params.temperature_ivc, params.offset, k, gf, gb, p, t)
+        p, t, _ = self._run(params, False)
         return (p, t) if with_temperature else p
+
+    def pressure_and_jacobian(self, params: ModelParameters, names=PARAMETER_NAMES):
+        """Model pressure and its exact derivatives by the named parameters, in one pass.
+
+        The forward sensitivity equations (module docstring) run in the same compiled RK4
+        loop as the temperature; the Jacobian is that of the computed pressure (the discrete
+        scheme), so it equals the limit of finite differences of :meth:`pressure`.
+
+        Parameters
+        ----------
+        params : ModelParameters
+        names : sequence of str, of :data:`PARAMETER_NAMES`
+
+        Returns
+        -------
+        (array (n,) [Pa], array (n, len(names)) [Pa / parameter unit])
+            NaN after a non-physical temperature.
+        """
+        p, _, jac = self._run(params, True)
+        out = np.empty((p.size, len(names)))
+        for c, name in enumerate(names):
+            if name == "offset":
+                out[:, c] = 1.0
+            elif name in JACOBIAN_NAMES:
+                out[:, c] = jac[:, JACOBIAN_NAMES.index(name)]
+            else:
+                raise ValueError(f"unknown parameter {name!r}; accepted {PARAMETER_NAMES}")
+        return p, out
 
     @property
     def volume(self) -> np.ndarray:
@@ -250,20 +552,31 @@ class ClosedModel:
             motored exponent into it) and the flat property arrays of the fresh and burned gas.
         """
         k = self._k.copy()
-        k[K_WOSCHNI_COEFFICIENT] *= params.heat_transfer_scale
-        k[K_CV_SCALE] = params.cv_scale
-        k[K_Q] = params.heat_release
-        k[K_IGN] = params.ignition
-        k[K_DUR] = params.duration
-        k[K_WIEBE_M] = params.wiebe_m
+        apply_parameters(k, float(self._k[K_WOSCHNI_COEFFICIENT]), float(params.heat_transfer_scale),
+                         float(params.cv_scale), float(params.heat_release), float(params.ignition),
+                         float(params.duration), float(params.wiebe_m))
         return (self.theta, *self._geom, k, self._gf, self._gb)
+
+    def solver_arguments(self) -> tuple:
+        """Arguments of the compiled :func:`evaluate` after ``x``, up to ``want_jacobian``:
+        ``(theta, vol, nodes, node geometry (3), mid-step geometry (3), k, gf, gb, coefficient)``
+        (``k`` a fresh copy, the solver's scratch)."""
+        return (self.theta, self._geom[0], *self._nodes, self._k.copy(), self._gf, self._gb,
+                float(self._k[K_WOSCHNI_COEFFICIENT]))
 
     def mass_from_state(self, pressure_ivc: float, temperature_ivc: float) -> float:
         """Ideal-gas mass [kg] of the charge at the first sample (pressure [Pa], T [K])."""
         return pressure_ivc * self.volume_ivc / (self.r_ivc * temperature_ivc)
 
-    def sensitivities(self, params: ModelParameters, names, rel_step: float = 1e-5) -> np.ndarray:
-        """Central-difference pressure sensitivities dp/d(param), (samples x names) [Pa/unit]."""
+    def sensitivities(self, params: ModelParameters, names, rel_step: float | None = None) -> np.ndarray:
+        """Pressure sensitivities dp/d(param), (samples x names) [Pa/unit].
+
+        Exact (forward sensitivity equations, :meth:`pressure_and_jacobian`) by default;
+        with ``rel_step`` [-] central differences of relative step ``rel_step`` instead
+        (the reference the exact ones are tested against).
+        """
+        if rel_step is None:
+            return self.pressure_and_jacobian(params, names)[1]
         base = params.vector(names)
         cols = []
         for j, name in enumerate(names):
@@ -281,7 +594,7 @@ def _step(name, value, rel):
 
 def closed_model(spec: EngineSpec, speed_rpm: float, theta, *, gas: str | None = None,
                  residual_fraction: float = 0.05, air_fuel_equivalence: float | None = None,
-                 wiebe_a: float | None = None) -> ClosedModel:
+                 wiebe_a: float | None = None, integration_step: float | None = None) -> ClosedModel:
     """Build the closed-phase model for a uniform crank-angle grid.
 
     Parameters
@@ -293,6 +606,9 @@ def closed_model(spec: EngineSpec, speed_rpm: float, theta, *, gas: str | None =
     residual_fraction : float [-], burned-gas fraction of the charge (variable gas)
     air_fuel_equivalence : float [-], optional, default the engine file's
     wiebe_a : float [-], optional, default the engine file's
+    integration_step : float [rad], optional, largest RK4 step: the nodes are every
+        ``max(1, floor(integration_step / dtheta))`` samples (and the last one), the samples
+        between them come from the fourth-order dense output. Default: every sample.
 
     Returns
     -------
@@ -340,5 +656,18 @@ def closed_model(spec: EngineSpec, speed_rpm: float, theta, *, gas: str | None =
     k[K_WIEBE_A] = spec.combustion.wiebe_a if wiebe_a is None else wiebe_a
     fa, fb = gf.as_array(), gb.as_array()
     r0 = float(mixture_gas_constant(fa[0], fb[0], residual_fraction))
+    dth = float(d.mean())
+    if integration_step is None:
+        stride = 1
+    elif not (math.isfinite(integration_step) and integration_step > 0):
+        raise ValueError(f"integration_step = {integration_step!r} rad must be finite and > 0")
+    else:
+        stride = max(1, int(math.floor(integration_step / dth * (1 + 1e-9))))
+    if stride == 1:
+        nodes = (np.arange(theta.size), *geom)
+    else:
+        idx = np.unique(np.r_[np.arange(0, theta.size, stride), theta.size - 1])
+        mid = 0.5 * (theta[idx[:-1]] + theta[idx[1:]])
+        nodes = (idx, *(a[idx] for a in geom[:3]), *kin(mid))
     return ClosedModel(theta=theta, speed_rpm=float(speed_rpm), gas=gas, residual_fraction=residual_fraction,
-                       _geom=geom, _k=k, _gf=fa, _gb=fb, r_ivc=r0)
+                       _geom=geom, _k=k, _gf=fa, _gb=fb, r_ivc=r0, _nodes=nodes, integration_step=stride * dth)

@@ -42,6 +42,7 @@ from .base import (CycleEstimate, EstimateResult, MleDiagnostics, as_cycles,
                    resolve_window, uniform_step, window_indices)
 from .bound import information_set
 from .ideal_gas import engine_prior_temperature, ideal_gas_estimate
+from .mle_solver import SolverResult, solve_least_squares
 from .noise import noise_std
 from .options import EstimateOptions, resolve_options
 from .uncertainty import apply_error_budget
@@ -66,8 +67,14 @@ _BOUNDS = {
 
 def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, names, sigma: float, *,
               prior_temperature: float | None = None, prior_temperature_std: float | None = None,
-              prior_mass: float | None = None, prior_mass_std: float | None = None, max_nfev: int = 200):
-    """Least-squares fit of one cycle; returns (parameters, covariance, scipy result).
+              prior_mass: float | None = None, prior_mass_std: float | None = None, max_nfev: int = 200,
+              solver: str = "compiled"):
+    """Least-squares fit of one cycle; returns (parameters, covariance, result).
+
+    The compiled Levenberg-Marquardt loop of :mod:`.mle_solver` with exact model Jacobians
+    runs first; if it does not converge (status <= 0) the scipy ``least_squares`` path
+    (finite differences, trust-region reflective) runs from the same start and its result
+    is returned (``result.solver == "scipy"``).
 
     Parameters
     ----------
@@ -79,38 +86,73 @@ def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, 
     prior_temperature, prior_temperature_std : float [K], optional Gaussian prior
     prior_mass, prior_mass_std : float [kg], optional Gaussian prior on the mass
     max_nfev : int
+    solver : {"compiled", "scipy"}, "scipy" skips the compiled loop
 
     Returns
     -------
-    (ModelParameters, array, OptimizeResult)
-        Covariance in the SI units of ``names``.
+    (ModelParameters, array, SolverResult)
+        Covariance in the SI units of ``names``; the result has ``status`` (> 0:
+        converged), ``nfev``, ``message``, ``solver``, the residual Jacobian ``jac`` and
+        the model's ``model_jacobian`` [Pa / unit] and ``model_pressure`` [Pa] at the optimum.
+
+    Raises
+    ------
+    ValueError
+        For pressure not matching the model grid or not finite, sigma not finite and > 0,
+        unknown names, or an unknown solver.
     """
+    names = list(names)
+    pressure = np.asarray(pressure, dtype=float)
+    if pressure.shape != model.theta.shape:
+        raise ValueError(f"pressure has shape {pressure.shape}, the model grid {model.theta.shape}")
+    if not np.all(np.isfinite(pressure)):
+        raise ValueError("pressure [Pa] must be finite")
+    if not (math.isfinite(sigma) and sigma > 0):
+        raise ValueError(f"sigma = {sigma!r} Pa must be finite and > 0")
+    unknown = [n for n in names if n not in _BOUNDS]
+    if unknown or names[:2] != ["mass", "temperature_ivc"] or len(set(names)) != len(names):
+        raise ValueError(f"names {names} must start with mass, temperature_ivc and be distinct of {list(_BOUNDS)}")
+    if solver not in ("compiled", "scipy"):
+        raise ValueError(f"solver {solver!r}; accepted 'compiled' or 'scipy'")
     x0 = start.vector(names)
     scale = np.array([max(abs(v), s) for v, s in zip(x0, [_typical(n) for n in names])])
     lo = np.array([_BOUNDS[n][0] for n in names]) / scale
     hi = np.array([_BOUNDS[n][1] for n in names]) / scale
     u0 = np.clip(x0 / scale, lo + 1e-9, hi - 1e-9)
-    use_prior = prior_temperature is not None and prior_temperature_std is not None
-    use_mass_prior = prior_mass is not None and prior_mass_std is not None
-    it = names.index("temperature_ivc")
+    priors = []
+    if prior_temperature is not None and prior_temperature_std is not None:
+        priors.append(("temperature_ivc", prior_temperature, prior_temperature_std))
+    if prior_mass is not None and prior_mass_std is not None:
+        priors.append(("mass", prior_mass, prior_mass_std))
+    res = None
+    if solver == "compiled":
+        res = solve_least_squares(model, pressure, u0, names, scale, lo, hi, sigma, priors=priors,
+                                  max_nfev=max_nfev, fixed=start)
+    if res is None or not res.status > 0:
+        res = _fit_scipy(model, pressure, start, names, sigma, scale, lo, hi, u0, priors, max_nfev)
+    cov_u = np.linalg.pinv(res.jac.T @ res.jac, rcond=1e-13, hermitian=True)
+    cov = cov_u * np.outer(scale, scale)
+    params = start.with_vector(names, res.x * scale)
+    return params, cov, res
+
+
+def _fit_scipy(model, pressure, start, names, sigma, scale, lo, hi, u0, priors, max_nfev) -> SolverResult:
+    """The reference path: scipy's trust-region reflective least squares, finite differences."""
+    idx = [(names.index(n), m, s) for n, m, s in priors]
 
     def residuals(u):
         params = start.with_vector(names, u * scale)
         r = (pressure - model.pressure(params)) / sigma
         r = np.where(np.isfinite(r), r, 1e6)
-        if use_prior:
-            r = np.append(r, (u[it] * scale[it] - prior_temperature) / prior_temperature_std)
-        if use_mass_prior:
-            r = np.append(r, (u[0] * scale[0] - prior_mass) / prior_mass_std)
+        if idx:
+            r = np.append(r, [(u[i] * scale[i] - m) / s for i, m, s in idx])
         return r
 
     res = least_squares(residuals, u0, bounds=(lo, hi), x_scale=1.0, method="trf", max_nfev=max_nfev,
                         diff_step=1e-6, xtol=1e-10, ftol=1e-10)
-    jac = res.jac
-    cov_u = np.linalg.pinv(jac.T @ jac, rcond=1e-13, hermitian=True)
-    cov = cov_u * np.outer(scale, scale)
-    params = start.with_vector(names, res.x * scale)
-    return params, cov, res
+    p, jm = model.pressure_and_jacobian(start.with_vector(names, res.x * scale), names)
+    return SolverResult(x=res.x, status=int(res.status), nfev=int(res.nfev), message=str(res.message),
+                        cost=float(res.cost), jac=res.jac, model_jacobian=jm, model_pressure=p, solver="scipy")
 
 
 def _prior_only(theta, p, spec, speed_rpm, t_prior, t_std, residual_fraction, gas, prior_mass, prior_mass_std):

@@ -1,0 +1,287 @@
+r"""Compiled Levenberg-Marquardt solver of the MLE's per-cycle least-squares problem.
+
+It minimises the same cost as the scipy path of :func:`~enclosed_mass.estimators.mle.fit_cycle`,
+
+.. math::
+
+    \Phi(u) = \tfrac12 \sum_i \left(\frac{p_i - p(\theta_i; s\odot u)}{\sigma}\right)^2
+            + \tfrac12\left(\frac{s_T u_T - \bar T}{\sigma_T}\right)^2
+            + \tfrac12\left(\frac{s_m u_m - \bar m}{\sigma_m}\right)^2,
+    \qquad u \in [l, h],
+
+in the scaled unknowns :math:`u = \beta / s`, with the exact model Jacobian of
+:meth:`~enclosed_mass.closed_model.ClosedModel.pressure_and_jacobian` (forward sensitivity
+equations, one model pass per iterate), the Gaussian priors as extra residual rows and
+the box bounds by projection: the step
+:math:`(J^TJ + \lambda\,\mathrm{diag}(J^TJ))\,\delta = -J^T r` (Marquardt), the trial point
+:math:`\Pi_{[l,h]}(u + \delta)`, accepted when the cost falls (then :math:`\lambda/5`,
+otherwise :math:`5\lambda`). The whole loop is numba-compiled; it never allocates per
+iteration beyond the model's scratch.
+
+Stops (``status``, as scipy's ``least_squares``): 3 when the accepted displacement is below
+``xtol`` (scaled units), 2 when the cost falls by less than ``ftol`` relatively,
+0 after ``max_nfev`` model evaluations, -2 when no step lowers the cost (:math:`\lambda`
+overflow), -1 when the model is not finite at the start.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ..closed_model import JACOBIAN_NAMES, PARAMETER_NAMES, ClosedModel, evaluate
+
+__all__ = ["SolverResult", "solve_least_squares", "STATUS_MESSAGES"]
+
+STATUS_MESSAGES = {
+    3: "converged: the step fell below xtol",
+    2: "converged: the cost fell by less than ftol",
+    0: "the maximum number of model evaluations was reached",
+    -1: "the model is not finite at the start",
+    -2: "no step lowers the cost (damping overflow)",
+}
+
+_LAMBDA_MAX = 1e12
+# column of each PARAMETER_NAMES entry in the compiled Jacobian (-1: offset)
+_JAC_COLUMN = np.array([JACOBIAN_NAMES.index(n) if n != "offset" else -1 for n in PARAMETER_NAMES], dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class SolverResult:
+    """Outcome of one least-squares fit (the fields :func:`fit_cycle` callers use).
+
+    Attributes
+    ----------
+    x : array [-], the scaled unknowns at the optimum (``beta / scale``)
+    status : int [-], see the module docstring (> 0: converged)
+    nfev : int [-], model evaluations (each with its Jacobian)
+    message : str
+    cost : float [-], half the sum of squared whitened residuals (priors included)
+    jac : array (n + priors, k) [-], Jacobian of the whitened residuals by ``x``
+    model_jacobian : array (n, k) [Pa / unit], dp/d(names) at the optimum
+    model_pressure : array (n,) [Pa], model pressure at the optimum
+    solver : str, ``"compiled"`` or ``"scipy"``
+    """
+
+    x: np.ndarray
+    status: int
+    nfev: int
+    message: str
+    cost: float
+    jac: np.ndarray
+    model_jacobian: np.ndarray
+    model_pressure: np.ndarray
+    solver: str = "compiled"
+
+    @property
+    def success(self) -> bool:
+        return self.status > 0
+
+
+@njit(cache=True)
+def _cost_and_jacobian(u, scale, cols, xfull, y, sigma, args, p, t, jfull, jm, pr_idx, pr_mean, pr_std):
+    """Cost of the scaled unknowns ``u`` and, in ``jm``, dp/d(names) [Pa/unit]; inf if not finite."""
+    for j in range(u.size):
+        xfull[cols[j]] = u[j] * scale[j]
+    theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb, coef = args
+    evaluate(xfull, theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb, coef, True, p, t, jfull)
+    c = 0.0
+    for i in range(y.size):
+        r = (y[i] - p[i]) / sigma
+        c += r * r
+    if not math.isfinite(c):
+        return math.inf
+    for j in range(u.size):
+        col = cols[j]
+        if col == 2:  # offset
+            for i in range(y.size):
+                jm[i, j] = 1.0
+        else:
+            jc = _JAC_COLUMN[col]
+            for i in range(y.size):
+                jm[i, j] = jfull[i, jc]
+    for q in range(pr_idx.size):
+        r = (u[pr_idx[q]] * scale[pr_idx[q]] - pr_mean[q]) / pr_std[q]
+        c += r * r
+    return 0.5 * c
+
+
+@njit(cache=True)
+def _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g):
+    """J^T J and J^T r of the whitened residuals r in the scaled unknowns (priors included)."""
+    k = u.size
+    n = y.size
+    for j in range(k):
+        g[j] = 0.0
+        for l in range(k):
+            a[j, l] = 0.0
+    for i in range(n):
+        r = (y[i] - p[i]) / sigma
+        for j in range(k):
+            dj = -jm[i, j] * scale[j] / sigma
+            g[j] += dj * r
+            for l in range(j + 1):
+                a[j, l] += dj * (-jm[i, l] * scale[l] / sigma)
+    for q in range(pr_idx.size):
+        j = pr_idx[q]
+        d = scale[j] / pr_std[q]
+        a[j, j] += d * d
+        g[j] += d * (u[j] * scale[j] - pr_mean[q]) / pr_std[q]
+    for j in range(k):
+        for l in range(j + 1, k):
+            a[j, l] = a[l, j]
+
+
+@njit(cache=True)
+def _solve_damped(a, g, lam, delta, work):
+    """Solve (A + lam diag(A)) delta = -g by Cholesky; False if not positive definite."""
+    k = g.size
+    dmax = 0.0
+    for j in range(k):
+        dmax = max(dmax, a[j, j])
+    for j in range(k):
+        for l in range(k):
+            work[j, l] = a[j, l]
+        work[j, j] += lam * max(a[j, j], 1e-12 * dmax)
+    for j in range(k):
+        s = work[j, j]
+        for m in range(j):
+            s -= work[j, m] * work[j, m]
+        if not (s > 0.0):
+            return False
+        work[j, j] = math.sqrt(s)
+        for i in range(j + 1, k):
+            s = work[i, j]
+            for m in range(j):
+                s -= work[i, m] * work[j, m]
+            work[i, j] = s / work[j, j]
+    for i in range(k):  # forward: L z = -g
+        s = -g[i]
+        for m in range(i):
+            s -= work[i, m] * delta[m]
+        delta[i] = s / work[i, i]
+    for i in range(k - 1, -1, -1):  # back: L^T delta = z
+        s = delta[i]
+        for m in range(i + 1, k):
+            s -= work[m, i] * delta[m]
+        delta[i] = s / work[i, i]
+    return True
+
+
+@njit(cache=True)
+def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx, pr_mean, pr_std,
+                         max_nfev, xtol, ftol, u_out, jm_out, p_out):
+    """The compiled loop; returns (status, nfev, cost). ``u_out``, ``jm_out``, ``p_out``: the optimum."""
+    k = u0.size
+    n = y.size
+    p = np.empty(n)
+    t = np.empty(n)
+    jfull = np.empty((n, 8))
+    jm = np.empty((n, k))
+    a = np.empty((k, k))
+    g = np.empty(k)
+    work = np.empty((k, k))
+    delta = np.empty(k)
+    u = np.empty(k)
+    ut = np.empty(k)
+    for j in range(k):
+        u[j] = min(max(u0[j], lo[j]), hi[j])
+    cost = _cost_and_jacobian(u, scale, cols, xfull, y, sigma, args, p, t, jfull, jm, pr_idx, pr_mean, pr_std)
+    nfev = 1
+    if not math.isfinite(cost):
+        return -1, nfev, cost
+    for j in range(k):
+        u_out[j] = u[j]
+    jm_out[:, :] = jm
+    p_out[:] = p
+    lam = 1e-3
+    status = 0
+    _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
+    while nfev < max_nfev:
+        if not _solve_damped(a, g, lam, delta, work):
+            lam *= 5.0
+            if lam > _LAMBDA_MAX:
+                status = -2
+                break
+            continue
+        step = 0.0
+        for j in range(k):
+            ut[j] = min(max(u[j] + delta[j], lo[j]), hi[j])
+            step = max(step, abs(ut[j] - u[j]) / (1.0 + abs(u[j])))
+        if step < xtol:
+            status = 3
+            break
+        c_new = _cost_and_jacobian(ut, scale, cols, xfull, y, sigma, args, p, t, jfull, jm, pr_idx, pr_mean,
+                                   pr_std)
+        nfev += 1
+        if c_new < cost:
+            reduction = cost - c_new
+            for j in range(k):
+                u[j] = ut[j]
+                u_out[j] = ut[j]
+            jm_out[:, :] = jm
+            p_out[:] = p
+            cost = c_new
+            lam = max(lam / 5.0, 1e-12)
+            _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
+            if reduction < ftol * cost:
+                status = 2
+                break
+        else:
+            lam *= 5.0
+            if lam > _LAMBDA_MAX:
+                status = -2
+                break
+    return status, nfev, cost
+
+
+def solve_least_squares(model: ClosedModel, pressure, x0, names, scale, lower, upper, sigma: float, *,
+                        priors=(), max_nfev: int = 200, xtol: float = 1e-9, ftol: float = 1e-13,
+                        fixed=None) -> SolverResult:
+    """Fit ``names`` of the closed model to ``pressure`` with the compiled LM loop.
+
+    Parameters
+    ----------
+    model : ClosedModel
+    pressure : array (n,) [Pa], on ``model.theta``, finite
+    x0 : array (k,) [-], scaled start (``beta / scale``)
+    names : sequence of str, the unknowns (of :data:`PARAMETER_NAMES`)
+    scale : array (k,) [unit], of each unknown
+    lower, upper : array (k,) [-], scaled box bounds
+    sigma : float [Pa], > 0
+    priors : sequence of (name, mean [unit], std [unit]), Gaussian priors on unknowns
+    max_nfev : int, model evaluations (each with its Jacobian)
+    xtol, ftol : float [-], stopping tolerances (module docstring)
+    fixed : ModelParameters, values of the parameters not in ``names``
+
+    Returns
+    -------
+    SolverResult
+    """
+    y = np.ascontiguousarray(pressure, dtype=float)
+    names = list(names)
+    k = len(names)
+    cols = np.array([PARAMETER_NAMES.index(n) for n in names], dtype=np.int64)
+    xfull = fixed.vector(PARAMETER_NAMES)
+    pr_idx = np.array([names.index(n) for n, _, _ in priors], dtype=np.int64)
+    pr_mean = np.array([float(m) for _, m, _ in priors], dtype=float)
+    pr_std = np.array([float(s) for _, _, s in priors], dtype=float)
+    u_out = np.empty(k)
+    jm = np.empty((y.size, k))
+    p = np.empty(y.size)
+    status, nfev, cost = _levenberg_marquardt(
+        np.asarray(x0, dtype=float), np.asarray(scale, dtype=float), np.asarray(lower, dtype=float),
+        np.asarray(upper, dtype=float), cols, xfull, y, float(sigma), model.solver_arguments(), pr_idx, pr_mean,
+        pr_std, int(max_nfev), float(xtol), float(ftol), u_out, jm, p)
+    if status == -1:
+        u_out = np.asarray(x0, dtype=float).copy()
+    jac = -jm * (np.asarray(scale) / sigma)
+    if len(priors):
+        rows = np.zeros((len(priors), k))
+        rows[np.arange(len(priors)), pr_idx] = np.asarray(scale)[pr_idx] / pr_std
+        jac = np.vstack([jac, rows])
+    return SolverResult(x=u_out, status=int(status), nfev=int(nfev), message=STATUS_MESSAGES[int(status)],
+                        cost=float(cost), jac=jac, model_jacobian=jm, model_pressure=p)
