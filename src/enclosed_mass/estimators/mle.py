@@ -45,11 +45,15 @@ from .ideal_gas import engine_prior_temperature, ideal_gas_estimate
 from .mle_solver import SolverResult, solve_least_squares
 from .noise import noise_std
 from .options import EstimateOptions, resolve_options
-from .uncertainty import apply_error_budget
+from .uncertainty import apply_error_budget, description_models
 
-__all__ = ["mle_estimate", "fit_cycle", "DEFAULT_UNKNOWNS"]
+__all__ = ["mle_estimate", "fit_cycle", "warm_start", "DEFAULT_UNKNOWNS", "INTEGRATION_STEP"]
 
 DEFAULT_UNKNOWNS = {"compression": "offset+heat", "closed": "closed-all"}
+
+#: [rad] largest RK4 step of the fitted model (dense output between the nodes: every sample
+#: is fitted; the model differs from the every-sample integration by < 1 Pa, tests)
+INTEGRATION_STEP = math.radians(1.0)
 
 # box bounds that keep the model physical; a fit ending on one is flagged
 _BOUNDS = {
@@ -155,6 +159,33 @@ def _fit_scipy(model, pressure, start, names, sigma, scale, lo, hi, u0, priors, 
                         cost=float(res.cost), jac=res.jac, model_jacobian=jm, model_pressure=p, solver="scipy")
 
 
+def warm_start(model: ClosedModel, pressure, previous: ModelParameters, names, cold: ModelParameters):
+    """Start of a cycle's fit from the previous cycle's optimum (same engine and window).
+
+    The fitted unknowns other than the mass come from ``previous``; the mass from this
+    cycle's first samples at the previous temperature and offset (ideal gas), so a cycle-to-
+    cycle change of the charge costs nothing. The optimum does not depend on the start
+    (beyond the solver's tolerance): the cost has one minimum near the data.
+
+    Parameters
+    ----------
+    model : ClosedModel
+    pressure : array [Pa], this cycle's data on ``model.theta``
+    previous : ModelParameters, the previous cycle's fit
+    names : sequence of str, the unknowns
+    cold : ModelParameters, the cold start (its fixed, not fitted, values are kept)
+
+    Returns
+    -------
+    ModelParameters
+    """
+    start = cold.with_vector(names, previous.vector(names))
+    m = model.mass_from_state(float(np.mean(pressure[:5])) - start.offset, start.temperature_ivc)
+    if not (math.isfinite(m) and _BOUNDS["mass"][0] < m < _BOUNDS["mass"][1]):
+        return cold
+    return start.with_vector(["mass"], [m])
+
+
 def _prior_only(theta, p, spec, speed_rpm, t_prior, t_std, residual_fraction, gas, prior_mass, prior_mass_std):
     """The pegged ideal-gas estimate of each cycle (prior-dominated), or None if not available."""
     if prior_mass is not None or not t_std:
@@ -215,7 +246,8 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     names = information_set(unknowns)
     fired = name == "closed" or any(n in names for n in ("heat_release", "ignition", "duration", "wiebe_m"))
     rf = o.residual_fraction
-    model = closed_model(spec, speed_rpm, th, gas=o.gas, residual_fraction=rf)
+    model = closed_model(spec, speed_rpm, th, gas=o.gas, residual_fraction=rf, integration_step=INTEGRATION_STEP)
+    description = description_models(spec, speed_rpm, th, model)  # the same for every cycle
     t_prior = o.prior_temperature if o.prior_temperature is not None else engine_prior_temperature(spec, rf)
     cb = spec.combustion
     cycles = []
@@ -223,6 +255,7 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     nan = math.nan
     fallback = _prior_only(theta, p, spec, speed_rpm, t_prior, o.prior_temperature_std, rf, o.gas,
                            x.prior_mass, x.prior_mass_std)
+    warm = None  # the last ok cycle's fit: the next cycle's start
     for c in range(p.shape[0]):
         seg = p[c, sl]
         bad = ~np.isfinite(seg) | (seg <= 0)
@@ -238,6 +271,8 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
             cb.lhv * m0 * (1 - rf) / (1 + cb.afr_stoich * cb.air_fuel_equivalence) if fired else 0.0)
         start = ModelParameters(mass=m0, temperature_ivc=t_prior, heat_release=q0, ignition=cb.ignition,
                                 duration=cb.duration, wiebe_m=cb.wiebe_m)
+        if warm is not None:
+            start = warm_start(model, seg, warm, names, start)
         try:
             fit, cov, res = fit_cycle(model, seg, start, names, s, prior_temperature=t_prior,
                                       prior_temperature_std=o.prior_temperature_std, prior_mass=x.prior_mass,
@@ -273,7 +308,9 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
                 sigma=s, mass_standard_error=float(se[0]), diagnostics=diag, window=window_rad, method="mle",
                 prior_temperature=t_prior if o.prior_temperature_std else None,
                 prior_temperature_std=o.prior_temperature_std, prior_mass_std=x.prior_mass_std,
-                noise_pressure=p[c, i0:i1 + 1], fallback=fallback[c] if fallback is not None else None))
+                noise_pressure=p[c, i0:i1 + 1], fallback=fallback[c] if fallback is not None else None,
+                jacobian=res.model_jacobian, description=description))
+            warm = fit if cycles[-1].status == "ok" else warm
         else:
             cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, window_rad, "mle", diag, msg))
     return EstimateResult(tuple(cycles), "mle",

@@ -14,8 +14,8 @@ in the scaled unknowns :math:`u = \beta / s`, with the exact model Jacobian of
 equations, one model pass per iterate), the Gaussian priors as extra residual rows and
 the box bounds by projection: the step
 :math:`(J^TJ + \lambda\,\mathrm{diag}(J^TJ))\,\delta = -J^T r` (Marquardt), the trial point
-:math:`\Pi_{[l,h]}(u + \delta)`, accepted when the cost falls (then :math:`\lambda/5`,
-otherwise :math:`5\lambda`). The whole loop is numba-compiled; it never allocates per
+:math:`\Pi_{[l,h]}(u + \delta)`, accepted when the cost falls (then :math:`\lambda/10`,
+otherwise :math:`10\lambda`, from :math:`10^{-9}`). The whole loop is numba-compiled; it never allocates per
 iteration beyond the model's scratch.
 
 Stops (``status``, as scipy's ``least_squares``): 3 when the accepted displacement is below
@@ -45,6 +45,10 @@ STATUS_MESSAGES = {
 }
 
 _LAMBDA_MAX = 1e12
+# nearly Gauss-Newton from the start: the mass-temperature valley is narrow (p fixes m T), so
+# Marquardt damping of the weak direction costs iterations, and a rejected step only one
+_LAMBDA_START = 1e-9
+_LAMBDA_MIN = 1e-15
 # column of each PARAMETER_NAMES entry in the compiled Jacobian (-1: offset)
 _JAC_COLUMN = np.array([JACOBIAN_NAMES.index(n) if n != "offset" else -1 for n in PARAMETER_NAMES], dtype=np.int64)
 
@@ -197,12 +201,12 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
         u_out[j] = u[j]
     jm_out[:, :] = jm
     p_out[:] = p
-    lam = 1e-3
+    lam = _LAMBDA_START
     status = 0
     _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
     while nfev < max_nfev:
         if not _solve_damped(a, g, lam, delta, work):
-            lam *= 5.0
+            lam *= 10.0
             if lam > _LAMBDA_MAX:
                 status = -2
                 break
@@ -225,13 +229,13 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
             jm_out[:, :] = jm
             p_out[:] = p
             cost = c_new
-            lam = max(lam / 5.0, 1e-12)
+            lam = max(lam / 10.0, _LAMBDA_MIN)
             _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
             if reduction < ftol * cost:
                 status = 2
                 break
         else:
-            lam *= 5.0
+            lam *= 10.0
             if lam > _LAMBDA_MAX:
                 status = -2
                 break
@@ -239,7 +243,7 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
 
 
 def solve_least_squares(model: ClosedModel, pressure, x0, names, scale, lower, upper, sigma: float, *,
-                        priors=(), max_nfev: int = 200, xtol: float = 1e-9, ftol: float = 1e-13,
+                        priors=(), max_nfev: int = 200, xtol: float = 1e-10, ftol: float = 1e-10,
                         fixed=None) -> SolverResult:
     """Fit ``names`` of the closed model to ``pressure`` with the compiled LM loop.
 

@@ -62,6 +62,7 @@ __all__ = [
     "assess_noise",
     "correlation_time",
     "description_budget",
+    "description_models",
     "mass_shift",
     "inflated_covariance",
     "Misfit",
@@ -276,10 +277,52 @@ def _widened(spec: EngineSpec) -> EngineSpec:
     return spec.replace(valves=wide)
 
 
+def description_models(spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel,
+                       uncertainty: Uncertainty | None = None) -> dict:
+    """The perturbed models of :func:`description_budget`, built once for every cycle on one grid.
+
+    Parameters
+    ----------
+    spec, speed_rpm, theta, model, uncertainty : as for :func:`description_budget`
+
+    Returns
+    -------
+    dict of str -> (ClosedModel, ClosedModel): the models at the quantity plus and minus
+    its one-sigma uncertainty (``compression_ratio``, ``tdc_phase``, ``wall_temperature``,
+    where declared)
+    """
+    u = uncertainty or spec.uncertainty
+    theta = np.asarray(theta, dtype=float)
+    gas, xr = model.gas, model.residual_fraction
+    step = model.integration_step if math.isfinite(model.integration_step) else None
+
+    def rebuilt(s, th=theta):
+        return closed_model(s, speed_rpm, th, gas=gas, residual_fraction=xr, integration_step=step)
+
+    out = {}
+    g = spec.geometry
+    if u.compression_ratio > 0:
+        def cr(v):
+            return rebuilt(spec.replace(geometry=dataclasses.replace(g, compression_ratio=v)))
+        out["compression_ratio"] = (cr(g.compression_ratio + u.compression_ratio),
+                                    cr(g.compression_ratio - u.compression_ratio))
+    if u.tdc_phase > 0:
+        wide = _widened(spec)
+        out["tdc_phase"] = (rebuilt(wide, theta + u.tdc_phase), rebuilt(wide, theta - u.tdc_phase))
+    if u.wall_temperature > 0:
+        ht = spec.heat_transfer
+
+        def wall(v):
+            return rebuilt(spec.replace(heat_transfer=dataclasses.replace(ht, wall_temperature=v)))
+        out["wall_temperature"] = (wall(ht.wall_temperature + u.wall_temperature),
+                                   wall(ht.wall_temperature - u.wall_temperature))
+    return out
+
+
 def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel, fit: ModelParameters,
                        names, sigma: float, *, prior_temperature_std: float | None = None,
                        prior_mass_std: float | None = None, uncertainty: Uncertainty | None = None,
-                       jacobian=None) -> dict:
+                       jacobian=None, models: dict | None = None) -> dict:
     r"""One-sigma mass shifts [kg] from the declared uncertainty of the engine description.
 
     For each quantity :math:`q` the model pressure change
@@ -300,6 +343,7 @@ def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
     prior_temperature_std, prior_mass_std : float, optional, [K] and [kg], the fit's priors
     uncertainty : Uncertainty, optional, default ``spec.uncertainty``
     jacobian : array (n, k) [Pa / unit], optional, dp/d(names) at the optimum (computed if None)
+    models : dict, optional, :func:`description_models` of the same arguments (built if None)
 
     Returns
     -------
@@ -310,31 +354,12 @@ def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
     names = list(names)
     jac = model.sensitivities(fit, names) if jacobian is None else jacobian
     prior = _prior_information(names, prior_temperature_std, prior_mass_std)
-    gas, xr = model.gas, model.residual_fraction
-
-    def rebuilt(s, th=theta):
-        return closed_model(s, speed_rpm, th, gas=gas, residual_fraction=xr).pressure(fit)
+    models = description_models(spec, speed_rpm, theta, model, u) if models is None else models
 
     def half_difference(up, down):
         return 0.5 * (up - down)
 
-    deltas = {}
-    g = spec.geometry
-    if u.compression_ratio > 0:
-        def cr(v):
-            return rebuilt(spec.replace(geometry=dataclasses.replace(g, compression_ratio=v)))
-        deltas["compression_ratio"] = half_difference(cr(g.compression_ratio + u.compression_ratio),
-                                                      cr(g.compression_ratio - u.compression_ratio))
-    if u.tdc_phase > 0:
-        wide = _widened(spec)
-        deltas["tdc_phase"] = half_difference(rebuilt(wide, theta + u.tdc_phase), rebuilt(wide, theta - u.tdc_phase))
-    if u.wall_temperature > 0:
-        ht = spec.heat_transfer
-
-        def wall(v):
-            return rebuilt(spec.replace(heat_transfer=dataclasses.replace(ht, wall_temperature=v)))
-        deltas["wall_temperature"] = half_difference(wall(ht.wall_temperature + u.wall_temperature),
-                                                     wall(ht.wall_temperature - u.wall_temperature))
+    deltas = {key: half_difference(up.pressure(fit), down.pressure(fit)) for key, (up, down) in models.items()}
     for key, attr, rel in (("cv_level", "cv_scale", True), ("heat_transfer_scale", "heat_transfer_scale", True),
                            ("pegging", "offset", False)):
         s = getattr(u, key)
@@ -469,7 +494,7 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
                        fit: ModelParameters, names, sigma: float, mass_standard_error: float, diagnostics: dict,
                        window: tuple[float, float], method: str, prior_temperature: float | None,
                        prior_temperature_std: float | None, prior_mass_std: float | None,
-                       noise_pressure, fallback=None) -> CycleEstimate:
+                       noise_pressure, fallback=None, jacobian=None, description: dict | None = None) -> CycleEstimate:
     r"""The post-fit step of a model-based estimator: one fitted cycle to its final estimate.
 
     Standard error
@@ -493,6 +518,9 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     prior_mass_std : float [kg] or None
     noise_pressure : array [Pa], undecimated window data for :func:`assess_noise`
     fallback : CycleEstimate, optional, the prior-only estimate of the same cycle
+    jacobian : array (n, k) [Pa / unit], optional, dp/d(names) at ``fit`` (e.g. the fit's own;
+        computed if None)
+    description : dict, optional, :func:`description_models` for ``theta`` (built if None)
 
     Returns
     -------
@@ -506,10 +534,10 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     noise = assess_noise(noise_pressure)
     resid = np.asarray(pressure, dtype=float) - model.pressure(fit)
     mis = misfit(resid, noise, len(names), sigma)
-    jac = model.sensitivities(fit, list(names))
+    jac = model.sensitivities(fit, list(names)) if jacobian is None else jacobian
     budget = description_budget(spec, speed_rpm, theta, model, fit, names, sigma,
                                 prior_temperature_std=prior_temperature_std, prior_mass_std=prior_mass_std,
-                                jacobian=jac)
+                                jacobian=jac, models=description)
     # the misfit inflates the data's share of the information, not the prior's
     prior = _prior_information(names, prior_temperature_std, prior_mass_std)
     c1 = inflated_covariance(jac, sigma, 1.0, prior)[0, 0]
