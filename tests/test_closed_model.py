@@ -90,3 +90,82 @@ def test_public_kernel_interface(paper_engine, grid):
     assert k is not cm.kernel_arguments(par)[7]  # a fresh copy each time: the kernels write into it
     with pytest.raises(ValueError):
         cm.volume[0] = 1.0
+
+
+JACOBIAN_PARAMETERS = ("mass", "temperature_ivc", "offset", "heat_transfer_scale", "cv_scale", "heat_release",
+                       "ignition", "duration", "wiebe_m")
+
+
+def _fired(spec, **kw):
+    cb = spec.combustion
+    base = dict(mass=1.7e-4, temperature_ivc=340.0, heat_transfer_scale=1.3, cv_scale=1.02,
+                heat_release=cb.lhv * 1.7e-4 / 15.5, ignition=math.radians(-15), duration=cb.duration,
+                wiebe_m=cb.wiebe_m)
+    base.update(kw)
+    return ModelParameters(**base)
+
+
+@pytest.mark.parametrize("gas", ["constant", "variable"])
+@pytest.mark.parametrize("step_deg", [None, 1.0])
+def test_jacobian_matches_central_differences(paper_engine, grid, gas, step_deg):
+    # the forward sensitivities are the derivative of the computed (discrete) pressure, so they
+    # meet central differences of pressure() to the differences' own truncation error
+    cm = closed_model(paper_engine, 3000, grid, gas=gas,
+                      integration_step=None if step_deg is None else math.radians(step_deg))
+    par = _fired(paper_engine)
+    p, jac = cm.pressure_and_jacobian(par, JACOBIAN_PARAMETERS)
+    np.testing.assert_allclose(p, cm.pressure(par), rtol=1e-13)
+    fd = cm.sensitivities(par, JACOBIAN_PARAMETERS, rel_step=1e-5)
+    for c, name in enumerate(JACOBIAN_PARAMETERS):
+        scale = np.max(np.abs(fd[:, c]))
+        assert scale > 0, name
+        # ignition: the Woschni combustion term switches on at ignition (a kink differences see)
+        tol = 1e-5 if name == "ignition" else 1e-7
+        assert np.max(np.abs(jac[:, c] - fd[:, c])) < tol * scale, name
+
+
+def test_jacobian_analytic_limits(paper_engine, grid):
+    # adiabatic, unfired, constant gas: T = T_ivc (V_ivc/V)^(r / (s cv)), p = m r T / V, so
+    # dp/dm = p/m, dp/dT_ivc = p/T_ivc, dp/ds = -p ln(V_ivc/V) r / (cv s^2), dp/d(offset) = 1
+    cm = closed_model(paper_engine, 2000, grid, gas="constant")
+    par = ModelParameters(mass=2e-4, temperature_ivc=340.0, heat_transfer_scale=0.0, cv_scale=1.1)
+    p, jac = cm.pressure_and_jacobian(par, ("mass", "temperature_ivc", "offset", "cv_scale", "heat_release"))
+    r, cv = paper_engine.gas.r, paper_engine.gas.cv
+    v = cm.volume
+    np.testing.assert_allclose(jac[:, 0], p / 2e-4, rtol=1e-12)
+    np.testing.assert_allclose(jac[:, 1], p / 340.0, rtol=1e-12)
+    np.testing.assert_array_equal(jac[:, 2], 1.0)
+    np.testing.assert_allclose(jac[:, 3], -p * np.log(v[0] / v) * r / (cv * 1.1**2), rtol=1e-6, atol=1e-9 * p.max())
+    # unfired (Q = 0): the Wiebe law is off, the heat release adds nothing before ignition
+    assert np.all(jac[grid <= par.ignition, 4] == 0.0)
+    # the heat-transfer column at zero scale (its own branch): central differences through zero
+    _, jh = cm.pressure_and_jacobian(par, ("heat_transfer_scale",))
+    fd = cm.sensitivities(par, ("heat_transfer_scale",), rel_step=1e-5)
+    assert jh[0, 0] == 0.0 and np.max(np.abs(jh - fd)) < 1e-7 * np.max(np.abs(fd))
+
+
+def test_dense_output_matches_every_sample_integration(paper_engine):
+    ivc, evo = paper_engine.valves.intake.closes, paper_engine.valves.exhaust.opens
+    fine = np.arange(ivc, evo, math.radians(0.1))
+    par = _fired(paper_engine)
+    every = closed_model(paper_engine, 3000, fine, gas="variable")
+    coarse = closed_model(paper_engine, 3000, fine, gas="variable", integration_step=math.radians(1.0))
+    assert coarse.integration_step == pytest.approx(math.radians(1.0), rel=1e-6)
+    p_every, j_every = every.pressure_and_jacobian(par, ("mass", "temperature_ivc", "duration"))
+    p_coarse, j_coarse = coarse.pressure_and_jacobian(par, ("mass", "temperature_ivc", "duration"))
+    assert np.max(np.abs(p_coarse - p_every)) < 1.0  # [Pa], against 0.05 bar noise
+    rel = np.max(np.abs(j_coarse - j_every), axis=0) / np.max(np.abs(j_every), axis=0)
+    assert np.all(rel < 1e-4)
+    with pytest.raises(ValueError, match="integration_step"):
+        closed_model(paper_engine, 3000, fine, integration_step=0.0)
+
+
+def test_non_physical_parameters_give_nan_not_numbers(paper_engine, grid):
+    cm = closed_model(paper_engine, 3000, grid, gas="variable", integration_step=math.radians(1.0))
+    # heat taken out of a tiny charge: the temperature leaves the physical domain
+    par = _fired(paper_engine, mass=1e-6, heat_release=-1e3)
+    p, jac = cm.pressure_and_jacobian(par, ("mass", "heat_release"))
+    assert np.isnan(p[-1]) and np.all(np.isnan(jac[-1]))
+    assert np.all(np.isfinite(p[:5]))
+    with pytest.raises(ValueError, match="unknown parameter"):
+        cm.pressure_and_jacobian(par, ("mass", "speed"))

@@ -208,14 +208,15 @@ def _wiebe_partials(theta, k, out):
     xbr = wiebe_rate(theta, ign, dur, a, wm)
     s = (theta - ign) / dur
     ls = math.log(s)
-    g = s ** (wm + 1.0)
-    e = math.exp(-a * g)
+    # from the law's values: e = 1 - x_b, g = s^(m+1) = xb' dur s / (a (m+1) e)
+    e = 1.0 - xb
+    g = xbr * dur * s / (a * (wm + 1.0) * e) if e > 0.0 else s ** (wm + 1.0)
     c = 1.0 - xr
     out[0] = xr + c * xb
     out[1] = -c * xbr
     out[2] = -c * s * xbr
     out[3] = c * a * g * ls * e
-    dr_ds = xbr * (wm / s - a * (wm + 1.0) * s**wm)
+    dr_ds = xbr * (wm / s - a * (wm + 1.0) * g / s)
     out[4] = xbr
     out[5] = -dr_ds / dur
     out[6] = -xbr / dur - s / dur * dr_ds
@@ -410,8 +411,14 @@ def _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, mas
                 for j in range(N_J):
                     jac_out[i, j] = math.nan
             continue
-        _wiebe_partials(theta[i], k, wb)
-        r = mixture_gas_constant(gf[0], gb[0], wb[0])
+        if want_jacobian:
+            _wiebe_partials(theta[i], k, wb)
+            r = mixture_gas_constant(gf[0], gb[0], wb[0])
+        else:  # the burned fraction alone (no burn rate): x = x_r + (1 - x_r) x_b
+            x = k[K_RESIDUAL_FRACTION]
+            if k[K_Q] != 0.0:
+                x += (1.0 - x) * wiebe_fraction(theta[i], k[K_IGN], k[K_DUR], k[K_WIEBE_A], k[K_WIEBE_M])
+            r = mixture_gas_constant(gf[0], gb[0], x)
         c = mass / vol[i]
         p_out[i] = mass * r * ti / vol[i] + offset
         if want_jacobian:

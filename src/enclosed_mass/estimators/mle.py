@@ -227,7 +227,8 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     -------
     EstimateResult (method ``"mle"``); a fitted cycle's diagnostics are an
     :class:`MleDiagnostics` (sigma [Pa], residual RMS [Pa], ``at_bound``; in ``extras``
-    every fitted parameter with its standard error and the error budget of
+    every fitted parameter with its standard error, ``scipy_fallback`` (1.0 when the compiled
+    solver did not converge and scipy's was used) and the error budget of
     :func:`uncertainty.apply_error_budget`: ``budget_<quantity>`` [kg],
     ``standard_error_fisher``/``_noise``/``_total`` [kg], ``chi2_per_dof``,
     ``data_information_share``, ``filtered``, ``estimate_source``). The fit uses the whole
@@ -288,6 +289,7 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
         resid = seg - model.pressure(fit)
         extras = {n: float(v) for n, v in zip(names, fit.vector(names))}
         extras.update({f"{n}_std": float(e) for n, e in zip(names, se)})
+        extras["scipy_fallback"] = float(res.solver == "scipy")  # 1: the compiled solver did not converge
         diag = MleDiagnostics(sigma=s, residual_rms=float(np.sqrt(np.mean(resid**2))), nfev=int(res.nfev),
                               optimizer_status=int(res.status), at_bound=tuple(at_bound), extras=extras)
         if at_bound:

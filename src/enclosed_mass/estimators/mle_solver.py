@@ -12,9 +12,10 @@ It minimises the same cost as the scipy path of :func:`~enclosed_mass.estimators
 in the scaled unknowns :math:`u = \beta / s`, with the exact model Jacobian of
 :meth:`~enclosed_mass.closed_model.ClosedModel.pressure_and_jacobian` (forward sensitivity
 equations, one model pass per iterate), the Gaussian priors as extra residual rows and
-the box bounds by projection: the step
-:math:`(J^TJ + \lambda\,\mathrm{diag}(J^TJ))\,\delta = -J^T r` (Marquardt), the trial point
-:math:`\Pi_{[l,h]}(u + \delta)`, accepted when the cost falls (then :math:`\lambda/10`,
+the box bounds by an active set and projection: the step
+:math:`(J^TJ + \lambda\,\mathrm{diag}(J^TJ))\,\delta = -J^T r` (Marquardt) over the unknowns
+not held by a bound (an unknown on its bound whose descent direction points outwards is
+held), the trial point :math:`\Pi_{[l,h]}(u + \delta)`, accepted when the cost falls (then :math:`\lambda/10`,
 otherwise :math:`10\lambda`, from :math:`10^{-9}`). The whole loop is numba-compiled; it never allocates per
 iteration beyond the model's scratch.
 
@@ -140,16 +141,17 @@ def _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g):
 
 
 @njit(cache=True)
-def _solve_damped(a, g, lam, delta, work):
-    """Solve (A + lam diag(A)) delta = -g by Cholesky; False if not positive definite."""
+def _solve_damped(a, g, lam, free, delta, work):
+    """Solve (A + lam diag(A)) delta = -g on the free unknowns by Cholesky (delta = 0 on the
+    others); False if not positive definite."""
     k = g.size
     dmax = 0.0
     for j in range(k):
         dmax = max(dmax, a[j, j])
     for j in range(k):
         for l in range(k):
-            work[j, l] = a[j, l]
-        work[j, j] += lam * max(a[j, j], 1e-12 * dmax)
+            work[j, l] = a[j, l] if free[j] and free[l] else 0.0
+        work[j, j] = work[j, j] + lam * max(a[j, j], 1e-12 * dmax) if free[j] else 1.0
     for j in range(k):
         s = work[j, j]
         for m in range(j):
@@ -163,7 +165,7 @@ def _solve_damped(a, g, lam, delta, work):
                 s -= work[i, m] * work[j, m]
             work[i, j] = s / work[j, j]
     for i in range(k):  # forward: L z = -g
-        s = -g[i]
+        s = -g[i] if free[i] else 0.0
         for m in range(i):
             s -= work[i, m] * delta[m]
         delta[i] = s / work[i, i]
@@ -204,8 +206,12 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
     lam = _LAMBDA_START
     status = 0
     _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
+    free = np.empty(k, dtype=np.bool_)
     while nfev < max_nfev:
-        if not _solve_damped(a, g, lam, delta, work):
+        # active set: an unknown on its bound with the descent direction -g pointing outwards
+        for j in range(k):
+            free[j] = not ((u[j] <= lo[j] and g[j] > 0.0) or (u[j] >= hi[j] and g[j] < 0.0))
+        if not _solve_damped(a, g, lam, free, delta, work):
             lam *= 10.0
             if lam > _LAMBDA_MAX:
                 status = -2

@@ -47,11 +47,12 @@ A fit's Fisher standard error counts white pressure noise only. Here it is compl
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import savgol_filter
+from scipy.signal import savgol_coeffs
 
 from ..closed_model import ClosedModel, ModelParameters, closed_model
 from ..engine_file import EngineSpec, Uncertainty
@@ -137,9 +138,12 @@ def correlation_time(residuals, max_lag: int | None = None) -> float:
     n = r.size
     if n < 8:
         return 1.0
-    rho = _autocorrelation(r, max_lag or max(2, n // 4))
+    # the lags one by one up to the first non-positive one (the same sums as _autocorrelation)
+    x = r - np.mean(r)
+    den = float(np.dot(x, x))
     total = 0.0
-    for v in rho:
+    for k in range(1, (max_lag or max(2, n // 4)) + 1) if den > 0 else ():
+        v = float(np.dot(x[k:], x[:-k])) / den
         if v <= 0:
             break
         total += v
@@ -167,6 +171,26 @@ class NoiseAssessment:
     filtered: bool
 
 
+@functools.lru_cache(maxsize=4)
+def _local_cubic_operator(w):
+    # savgol_filter(., w, 3, mode="interp") as a convolution and two edge projections, built once
+    x = np.arange(w, dtype=float)
+    vander = np.vander(x, 4)
+    hat = vander @ np.linalg.pinv(vander)  # cubic least-squares fit of w samples, evaluated on them
+    return savgol_coeffs(w, 3), hat[: w // 2], hat[w - w // 2:]
+
+
+def _local_cubic(p, w):
+    """The same numbers as ``savgol_filter(p, w, 3, mode="interp")`` (to rounding), p.size >= w."""
+    coeffs, left, right = _local_cubic_operator(w)
+    out = np.empty_like(p)
+    half = w // 2
+    out[half:p.size - half] = np.convolve(p, coeffs, mode="valid")
+    out[:half] = left @ p[:w]
+    out[p.size - half:] = right @ p[p.size - w:]
+    return out
+
+
 def assess_noise(pressure) -> NoiseAssessment:
     r"""Noise level and correlation of a uniformly sampled pressure trace.
 
@@ -191,8 +215,8 @@ def assess_noise(pressure) -> NoiseAssessment:
     if p.size < 30:
         return NoiseAssessment(math.nan, math.nan, math.nan, math.nan, False)
     w = _HIGHPASS_SAMPLES
-    e = p - savgol_filter(p, w, 3, mode="interp")
-    h0 = savgol_filter(np.eye(w)[w // 2], w, 3, mode="interp")[w // 2]
+    e = p - _local_cubic(p, w)
+    h0 = _local_cubic_operator(w)[0][w // 2]
     # robust spread: a few spikes or the combustion's onset do not set the level
     mad = float(np.median(np.abs(e - np.median(e))))
     sigma = 1.4826 * mad / math.sqrt(1.0 - h0)
@@ -223,17 +247,18 @@ def mass_shift(jacobian, delta_pressure, sigma: float, prior_information=None) -
     Parameters
     ----------
     jacobian : array (n, k) [Pa / parameter unit], dp/dbeta of the model at the optimum
-    delta_pressure : array (n,) [Pa], model pressure change due to the description error
+    delta_pressure : array (n,) or (n, q) [Pa], model pressure change due to the description
+        error (q errors at once: one column of shifts each)
     sigma : float [Pa]
     prior_information : array (k,) [1/unit^2], optional, diagonal prior information
 
     Returns
     -------
-    array (k,) [parameter units]; the mass shift is the first entry
+    array (k,) or (k, q) [parameter units]; the mass shift is the first entry (row)
     """
     js, d, f_data, f_prior = _information(jacobian, sigma, prior_information)
     g = js.T @ np.asarray(delta_pressure, dtype=float) / sigma**2
-    return (np.linalg.pinv(f_data + f_prior, rcond=1e-13, hermitian=True) @ g) / d
+    return (np.linalg.pinv(f_data + f_prior, rcond=1e-13, hermitian=True) @ g) / (d if g.ndim == 1 else d[:, None])
 
 
 def inflated_covariance(jacobian, sigma: float, inflation: float, prior_information=None) -> np.ndarray:
@@ -371,13 +396,18 @@ def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
         deltas[key] = half_difference(model.pressure(dataclasses.replace(fit, **{attr: base + step})),
                                       model.pressure(dataclasses.replace(fit, **{attr: base - step})))
     out = {}
-    for key in ("compression_ratio", "tdc_phase", "cv_level", "heat_transfer_scale", "wall_temperature", "pegging"):
+    keys = ("compression_ratio", "tdc_phase", "cv_level", "heat_transfer_scale", "wall_temperature", "pegging")
+    finite = []
+    for key in keys:
         dp = deltas.get(key)
         if dp is None or not np.all(np.isfinite(dp)):
             out[key] = 0.0 if dp is None else math.inf
             continue
-        out[key] = abs(float(mass_shift(jac, dp, sigma, prior)[0]))
-    return out
+        finite.append(key)
+    if finite:  # one inverse of the information for every quantity
+        shifts = mass_shift(jac, np.column_stack([deltas[key] for key in finite]), sigma, prior)[0]
+        out.update({key: abs(float(v)) for key, v in zip(finite, shifts)})
+    return {key: out[key] for key in keys}
 
 
 @dataclass(frozen=True)
@@ -532,7 +562,8 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     """
     diag = dict(diagnostics.extras)
     noise = assess_noise(noise_pressure)
-    resid = np.asarray(pressure, dtype=float) - model.pressure(fit)
+    p_fit = model.pressure(fit)
+    resid = np.asarray(pressure, dtype=float) - p_fit
     mis = misfit(resid, noise, len(names), sigma)
     jac = model.sensitivities(fit, list(names)) if jacobian is None else jacobian
     budget = description_budget(spec, speed_rpm, theta, model, fit, names, sigma,
@@ -561,7 +592,7 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     def failed(status, message):
         return CycleEstimate(math.nan, math.nan, status, math.nan, math.nan, window, method, typed(), message)
 
-    p_ivc = float(model.pressure(fit)[0] - fit.offset)
+    p_ivc = float(p_fit[0] - fit.offset)
     plausible, why = temperature_plausible(t_ivc, prior_temperature, prior_temperature_std, pressure_ivc=p_ivc,
                                            intake_pressure=spec.boundary.intake_pressure)
     if not plausible:

@@ -1,0 +1,160 @@
+"""The compiled least-squares solver of the MLE against the scipy path, bounds, priors, status."""
+
+import math
+
+import numpy as np
+import pytest
+
+from enclosed_mass.closed_model import ModelParameters, closed_model
+from enclosed_mass.estimators.bound import information_set
+from enclosed_mass.estimators.mle import _BOUNDS, _typical, fit_cycle, mle_estimate
+from enclosed_mass.estimators.mle_solver import solve_least_squares
+
+DEG = math.pi / 180
+SIGMA = 0.05e5
+
+
+@pytest.fixture(scope="module")
+def plant(paper_engine):
+    """Noisy traces of the closed model (its own truth; fits start elsewhere), 0.5 deg."""
+    cb = paper_engine.combustion
+    ivc, evo = paper_engine.valves.intake.closes, paper_engine.valves.exhaust.opens
+    theta = np.linspace(ivc, evo, int(round((evo - ivc) / (0.5 * DEG))) + 1)
+    truth = ModelParameters(mass=1.7e-4, temperature_ivc=335.0, offset=2e3, heat_transfer_scale=1.2,
+                            heat_release=cb.lhv * 1.7e-4 / 15.5, ignition=cb.ignition + 2 * DEG,
+                            duration=cb.duration * 1.1, wiebe_m=cb.wiebe_m)
+    p = closed_model(paper_engine, 3000, theta).pressure(truth)
+    rng = np.random.default_rng(11)
+    return theta, p[None, :] + SIGMA * rng.standard_normal((6, theta.size)), truth
+
+
+def _cold_start(spec, model, seg, fired):
+    cb = spec.combustion
+    m0 = model.mass_from_state(float(np.mean(seg[:5])), 340.0)
+    q0 = cb.lhv * m0 * 0.95 / (1 + cb.afr_stoich * cb.air_fuel_equivalence) if fired else 0.0
+    return ModelParameters(mass=m0, temperature_ivc=340.0, heat_release=q0, ignition=cb.ignition,
+                           duration=cb.duration, wiebe_m=cb.wiebe_m)
+
+
+@pytest.mark.parametrize("window", ["compression", "closed"])
+def test_compiled_solver_agrees_with_scipy(paper_engine, plant, window):
+    theta, p, _ = plant
+    end = paper_engine.combustion.ignition if window == "compression" else theta[-1]
+    sel = theta <= end + 1e-9
+    names = information_set("offset+heat" if window == "compression" else "closed-all")
+    model = closed_model(paper_engine, 3000, theta[sel])
+    for c in range(2):
+        seg = p[c, sel]
+        start = _cold_start(paper_engine, model, seg, window == "closed")
+        kw = dict(prior_temperature=340.0, prior_temperature_std=15.0)
+        fast, cov_f, res_f = fit_cycle(model, seg, start, names, SIGMA, **kw)
+        ref, cov_r, res_r = fit_cycle(model, seg, start, names, SIGMA, solver="scipy", **kw)
+        assert res_f.solver == "compiled" and res_f.status > 0 and res_r.solver == "scipy"
+        se = np.sqrt(np.diag(cov_r))
+        # the same optimum, to a small fraction of the standard error of every parameter
+        assert np.all(np.abs(fast.vector(names) - ref.vector(names)) < 2e-3 * se)
+        np.testing.assert_allclose(np.sqrt(np.diag(cov_f)), se, rtol=1e-3)
+        # the returned model Jacobian is that of the optimum
+        _, jac = model.pressure_and_jacobian(fast, names)
+        np.testing.assert_allclose(res_f.model_jacobian, jac, rtol=1e-9, atol=1e-12 * np.abs(jac).max())
+
+
+def test_bounds_are_respected_and_reported(paper_engine, plant):
+    theta, p, truth = plant
+    sel = theta <= paper_engine.combustion.ignition + 1e-9
+    names = list(information_set("offset+heat"))
+    model = closed_model(paper_engine, 3000, theta[sel])
+    seg = p[0, sel]
+    start = _cold_start(paper_engine, model, seg, False)
+    x0 = start.vector(names)
+    scale = np.array([max(abs(v), _typical(n)) for v, n in zip(x0, names)])
+    lo = np.array([_BOUNDS[n][0] for n in names]) / scale
+    hi = np.array([_BOUNDS[n][1] for n in names]) / scale
+    # a box that excludes the optimum's heat-transfer scale (about 1.2): the fit ends on its edge
+    hi[3] = 0.8 / scale[3]
+    res = solve_least_squares(model, seg, x0 / scale, names, scale, lo, hi, SIGMA,
+                              priors=[("temperature_ivc", 340.0, 15.0)], fixed=start)
+    assert res.status > 0
+    assert np.all(res.x >= lo) and np.all(res.x <= hi)
+    assert res.x[3] == hi[3]
+
+
+def test_priors_enter_as_residual_rows(paper_engine, plant):
+    theta, p, truth = plant
+    sel = theta <= paper_engine.combustion.ignition + 1e-9
+    names = information_set("offset+heat")
+    model = closed_model(paper_engine, 3000, theta[sel])
+    seg = p[1, sel]
+    start = _cold_start(paper_engine, model, seg, False)
+    # a tight prior holds its parameter; a loose one leaves it to the data
+    tight, cov_t, _ = fit_cycle(model, seg, start, names, SIGMA, prior_temperature=360.0, prior_temperature_std=0.01)
+    assert tight.temperature_ivc == pytest.approx(360.0, abs=0.05)
+    assert math.sqrt(cov_t[1, 1]) < 0.011
+    fixed_mass, cov_m, _ = fit_cycle(model, seg, start, names, SIGMA, prior_temperature=340.0,
+                                     prior_temperature_std=15.0, prior_mass=1.6e-4, prior_mass_std=1e-9)
+    assert fixed_mass.mass == pytest.approx(1.6e-4, rel=1e-4)
+    assert math.sqrt(cov_m[0, 0]) < 1.01e-9
+    # each prior's information is on its own diagonal entry: the covariance shrinks
+    loose, cov_l, _ = fit_cycle(model, seg, start, names, SIGMA, prior_temperature=340.0, prior_temperature_std=15.0)
+    free, cov_0, _ = fit_cycle(model, seg, start, names, SIGMA)
+    assert cov_l[0, 0] < cov_0[0, 0] and cov_l[1, 1] < cov_0[1, 1]
+
+
+def test_status_and_fallback_when_not_converged(paper_engine, plant):
+    theta, p, _ = plant
+    sel = theta <= paper_engine.combustion.ignition + 1e-9
+    names = information_set("offset+heat")
+    model = closed_model(paper_engine, 3000, theta[sel])
+    seg = p[2, sel]
+    start = _cold_start(paper_engine, model, seg, False)
+    x0 = start.vector(names)
+    scale = np.abs(x0) + 1.0
+    res = solve_least_squares(model, seg, x0 / scale, names, scale, np.full(4, -1e9), np.full(4, 1e9), SIGMA,
+                              max_nfev=2, fixed=start)
+    assert res.status == 0 and res.nfev == 2 and "maximum" in res.message
+    # a start where the model is not finite (negative temperature): status -1, no number
+    bad = start.with_vector(["temperature_ivc"], [-50.0])
+    res = solve_least_squares(model, seg, bad.vector(names) / scale, names, scale, np.full(4, -1e9),
+                              np.full(4, 1e9), SIGMA, fixed=bad)
+    assert res.status == -1 and not res.success
+    # fit_cycle falls back to scipy when the compiled loop stops early, and says so
+    _, _, res = fit_cycle(model, seg, start, names, SIGMA, prior_temperature=340.0, prior_temperature_std=15.0,
+                          max_nfev=2)
+    assert res.solver == "scipy" and res.status <= 0
+    # mle_estimate turns a non-converged cycle into a status with a message, not a number
+    out = mle_estimate(theta, p[:1], paper_engine, 3000.0, window="compression", max_nfev=2)
+    assert out[0].status == "diverged" and "without converging" in out[0].message and math.isnan(out[0].mass)
+
+
+def test_bad_input_is_refused(paper_engine, plant):
+    theta, p, _ = plant
+    sel = theta <= paper_engine.combustion.ignition + 1e-9
+    names = information_set("offset+heat")
+    model = closed_model(paper_engine, 3000, theta[sel])
+    seg = p[0, sel]
+    start = _cold_start(paper_engine, model, seg, False)
+    with pytest.raises(ValueError, match="shape"):
+        fit_cycle(model, seg[:-1], start, names, SIGMA)
+    nan = seg.copy()
+    nan[10] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        fit_cycle(model, nan, start, names, SIGMA)
+    with pytest.raises(ValueError, match="sigma"):
+        fit_cycle(model, seg, start, names, 0.0)
+    with pytest.raises(ValueError, match="names"):
+        fit_cycle(model, seg, start, ("temperature_ivc", "mass"), SIGMA)
+    with pytest.raises(ValueError, match="solver"):
+        fit_cycle(model, seg, start, names, SIGMA, solver="newton")
+
+
+@pytest.mark.parametrize("window", ["compression", "closed"])
+def test_warm_starts_do_not_make_results_depend_on_cycle_order(paper_engine, plant, window):
+    theta, p, _ = plant
+    forward = mle_estimate(theta, p, paper_engine, 3000.0, window=window, sigma=SIGMA)
+    backward = mle_estimate(theta, p[::-1], paper_engine, 3000.0, window=window, sigma=SIGMA)
+    fits_f = [c.diagnostics.extras["mass"] for c in forward]
+    fits_b = [c.diagnostics.extras["mass"] for c in backward][::-1]
+    se = [c.diagnostics.extras["mass_std"] for c in forward]
+    assert [c.status for c in forward] == [c.status for c in backward][::-1]
+    assert np.all(np.abs(np.array(fits_f) - fits_b) < 1e-4 * np.array(se))
+    assert all(c.diagnostics.extras["scipy_fallback"] == 0.0 for c in forward)
