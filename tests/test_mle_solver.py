@@ -36,6 +36,15 @@ def _cold_start(spec, model, seg, fired):
                            duration=cb.duration, wiebe_m=cb.wiebe_m)
 
 
+def _compression_case(spec, plant, cycle):
+    """Model, data and cold start of one cycle's compression window."""
+    theta, p, _ = plant
+    sel = theta <= spec.combustion.ignition + 1e-9
+    model = closed_model(spec, 3000, theta[sel])
+    seg = p[cycle, sel]
+    return model, seg, _cold_start(spec, model, seg, False), information_set("offset+heat")
+
+
 @pytest.mark.parametrize("window", ["compression", "closed"])
 def test_compiled_solver_agrees_with_scipy(paper_engine, plant, window):
     theta, p, _ = plant
@@ -60,12 +69,7 @@ def test_compiled_solver_agrees_with_scipy(paper_engine, plant, window):
 
 
 def test_bounds_are_respected_and_reported(paper_engine, plant):
-    theta, p, truth = plant
-    sel = theta <= paper_engine.combustion.ignition + 1e-9
-    names = list(information_set("offset+heat"))
-    model = closed_model(paper_engine, 3000, theta[sel])
-    seg = p[0, sel]
-    start = _cold_start(paper_engine, model, seg, False)
+    model, seg, start, names = _compression_case(paper_engine, plant, 0)
     x0 = start.vector(names)
     scale = np.array([max(abs(v), _typical(n)) for v, n in zip(x0, names)])
     lo = np.array([_BOUNDS[n][0] for n in names]) / scale
@@ -80,12 +84,7 @@ def test_bounds_are_respected_and_reported(paper_engine, plant):
 
 
 def test_priors_enter_as_residual_rows(paper_engine, plant):
-    theta, p, truth = plant
-    sel = theta <= paper_engine.combustion.ignition + 1e-9
-    names = information_set("offset+heat")
-    model = closed_model(paper_engine, 3000, theta[sel])
-    seg = p[1, sel]
-    start = _cold_start(paper_engine, model, seg, False)
+    model, seg, start, names = _compression_case(paper_engine, plant, 1)
     # a tight prior holds its parameter; a loose one leaves it to the data
     tight, cov_t, _ = fit_cycle(model, seg, start, names, SIGMA, prior_temperature=360.0, prior_temperature_std=0.01)
     assert tight.temperature_ivc == pytest.approx(360.0, abs=0.05)
@@ -102,11 +101,7 @@ def test_priors_enter_as_residual_rows(paper_engine, plant):
 
 def test_status_and_fallback_when_not_converged(paper_engine, plant):
     theta, p, _ = plant
-    sel = theta <= paper_engine.combustion.ignition + 1e-9
-    names = information_set("offset+heat")
-    model = closed_model(paper_engine, 3000, theta[sel])
-    seg = p[2, sel]
-    start = _cold_start(paper_engine, model, seg, False)
+    model, seg, start, names = _compression_case(paper_engine, plant, 2)
     x0 = start.vector(names)
     scale = np.abs(x0) + 1.0
     res = solve_least_squares(model, seg, x0 / scale, names, scale, np.full(4, -1e9), np.full(4, 1e9), SIGMA,
@@ -127,12 +122,7 @@ def test_status_and_fallback_when_not_converged(paper_engine, plant):
 
 
 def test_bad_input_is_refused(paper_engine, plant):
-    theta, p, _ = plant
-    sel = theta <= paper_engine.combustion.ignition + 1e-9
-    names = information_set("offset+heat")
-    model = closed_model(paper_engine, 3000, theta[sel])
-    seg = p[0, sel]
-    start = _cold_start(paper_engine, model, seg, False)
+    model, seg, start, names = _compression_case(paper_engine, plant, 0)
     with pytest.raises(ValueError, match="shape"):
         fit_cycle(model, seg[:-1], start, names, SIGMA)
     nan = seg.copy()

@@ -135,6 +135,18 @@ def _burned_fraction(theta, k):
     return xr + (1.0 - xr) * xb, xb_rate
 
 
+@njit(cache=True, inline="always")
+def _woschni_loss(p, t, vol, area, theta, k, p1, t1, v1):
+    """Woschni wall loss [W]; the combustion term uses the model's own motored pressure.
+    Returns (burning, C2, p_mot [Pa], w [m/s], h [W/(m2 K)], Q_w [W])."""
+    burning = k[K_Q] != 0.0 and theta > k[K_IGN]
+    c2 = k[K_C2] if burning else 0.0
+    p_mot = p1 * (v1 / vol) ** k[K_MOTORED_EXPONENT] if burning else p
+    w = woschni_gas_velocity(k[K_C1], k[K_PISTON_SPEED], c2, k[K_DISPLACEMENT], t1, p1, v1, p, p_mot)
+    hc = woschni_coefficient(p, t, k[K_BORE], w, k[K_WOSCHNI_COEFFICIENT])
+    return burning, c2, p_mot, w, hc, wall_heat_loss(hc, area, t, k[K_WALL_TEMPERATURE])
+
+
 @njit(cache=True)
 def _dtdtheta(t, mass, vol, dvol, area, theta, k, gf, gb, p1, t1, v1):
     omega = k[K_OMEGA]
@@ -143,13 +155,7 @@ def _dtdtheta(t, mass, vol, dvol, area, theta, k, gf, gb, p1, t1, v1):
     r = mixture_gas_constant(gf[0], gb[0], x)
     cv = mixture_cp(gf, gb, x, t) - r
     p = mass * r * t / vol
-    # Woschni; the combustion term uses the model's own motored pressure
-    burning = k[K_Q] != 0.0 and theta > k[K_IGN]
-    c2 = k[K_C2] if burning else 0.0
-    p_mot = p1 * (v1 / vol) ** k[K_MOTORED_EXPONENT] if burning else p
-    w = woschni_gas_velocity(k[K_C1], k[K_PISTON_SPEED], c2, k[K_DISPLACEMENT], t1, p1, v1, p, p_mot)
-    hc = woschni_coefficient(p, t, k[K_BORE], w, k[K_WOSCHNI_COEFFICIENT])
-    qw = wall_heat_loss(hc, area, t, k[K_WALL_TEMPERATURE])
+    burning, c2, p_mot, w, hc, qw = _woschni_loss(p, t, vol, area, theta, k, p1, t1, v1)
     dxdth = (1.0 - xr) * xb_rate
     du = u_scalar(gb, t) - u_scalar(gf, t) if dxdth != 0.0 else 0.0
     cvs = k[K_CV_SCALE]
@@ -243,12 +249,7 @@ def _dtdtheta_partials(t, mass, t0, vol, dvol, area, theta, k, gf, gb, p1, t1, v
     dp_dt = mass * r / vol
     dp_dm = r * t / vol
     dp_dx = mass * t * dr_dx / vol
-    burning = k[K_Q] != 0.0 and theta > k[K_IGN]
-    c2 = k[K_C2] if burning else 0.0
-    p_mot = p1 * (v1 / vol) ** k[K_MOTORED_EXPONENT] if burning else p
-    w = woschni_gas_velocity(k[K_C1], k[K_PISTON_SPEED], c2, k[K_DISPLACEMENT], t1, p1, v1, p, p_mot)
-    hc = woschni_coefficient(p, t, k[K_BORE], w, k[K_WOSCHNI_COEFFICIENT])
-    qw = wall_heat_loss(hc, area, t, k[K_WALL_TEMPERATURE])
+    burning, c2, p_mot, w, hc, qw = _woschni_loss(p, t, vol, area, theta, k, p1, t1, v1)
     # Woschni velocity: w = C1 Sp + K max(p - p_mot, 0), K = C2 Vd T1/(p1 V1); p1 = m r0 T0/V0, T1 = T0
     dw_dp = 0.0
     dw_dm = 0.0

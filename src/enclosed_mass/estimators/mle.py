@@ -45,7 +45,7 @@ from .ideal_gas import engine_prior_temperature, ideal_gas_estimate
 from .mle_solver import SolverResult, solve_least_squares
 from .noise import noise_std
 from .options import EstimateOptions, resolve_options
-from .uncertainty import apply_error_budget, description_models
+from .uncertainty import apply_error_budget, description_models, pinv_symmetric
 
 __all__ = ["mle_estimate", "fit_cycle", "warm_start", "DEFAULT_UNKNOWNS", "INTEGRATION_STEP"]
 
@@ -134,7 +134,7 @@ def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, 
                                   max_nfev=max_nfev, fixed=start)
     if res is None or not res.status > 0:
         res = _fit_scipy(model, pressure, start, names, sigma, scale, lo, hi, u0, priors, max_nfev)
-    cov_u = np.linalg.pinv(res.jac.T @ res.jac, rcond=1e-13, hermitian=True)
+    cov_u = pinv_symmetric(res.jac.T @ res.jac, rcond=1e-13)
     cov = cov_u * np.outer(scale, scale)
     params = start.with_vector(names, res.x * scale)
     return params, cov, res

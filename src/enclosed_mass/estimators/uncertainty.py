@@ -65,6 +65,7 @@ __all__ = [
     "description_budget",
     "description_models",
     "mass_shift",
+    "pinv_symmetric",
     "inflated_covariance",
     "Misfit",
     "misfit",
@@ -227,6 +228,15 @@ def assess_noise(pressure) -> NoiseAssessment:
     return NoiseAssessment(float(sigma), lag1, float(tau), p.size / tau, filtered)
 
 
+def pinv_symmetric(a, rcond: float) -> np.ndarray:
+    """Pseudo-inverse of a symmetric matrix, as ``np.linalg.pinv(a, rcond, hermitian=True)``
+    (the same cutoff ``rcond * max|eigenvalue|``) from one ``eigh``, without its sorting."""
+    w, v = np.linalg.eigh(a)
+    big = np.abs(w) > rcond * np.max(np.abs(w))
+    inv = np.divide(1.0, w, out=np.zeros_like(w), where=big)
+    return (v * inv) @ v.T
+
+
 def _information(jacobian, sigma, prior_information):
     j = np.asarray(jacobian, dtype=float)
     d = np.linalg.norm(j, axis=0)
@@ -258,7 +268,7 @@ def mass_shift(jacobian, delta_pressure, sigma: float, prior_information=None) -
     """
     js, d, f_data, f_prior = _information(jacobian, sigma, prior_information)
     g = js.T @ np.asarray(delta_pressure, dtype=float) / sigma**2
-    return (np.linalg.pinv(f_data + f_prior, rcond=1e-13, hermitian=True) @ g) / (d if g.ndim == 1 else d[:, None])
+    return (pinv_symmetric(f_data + f_prior, rcond=1e-13) @ g) / (d if g.ndim == 1 else d[:, None])
 
 
 def inflated_covariance(jacobian, sigma: float, inflation: float, prior_information=None) -> np.ndarray:
@@ -280,7 +290,7 @@ def inflated_covariance(jacobian, sigma: float, inflation: float, prior_informat
     array (k, k) [parameter units^2]
     """
     js, d, f_data, f_prior = _information(jacobian, sigma, prior_information)
-    fi = np.linalg.pinv(f_data + f_prior, rcond=1e-13, hermitian=True)
+    fi = pinv_symmetric(f_data + f_prior, rcond=1e-13)
     c = fi @ (inflation**2 * f_data + f_prior) @ fi
     return c / np.outer(d, d)
 

@@ -1,0 +1,195 @@
+"""Per-cycle cost and accuracy of the MLE, compiled solver against the scipy path (issue 11).
+
+Plant: the virtual engine (enclosed_mass.engine, paper engine, 3000 rpm, IMEP 6 bar, 0.1 deg,
+Woschni, constant gas as in the estimator's default engine file), one cycle repeated with
+white noise of 0.05 bar. Both paths run in this process, on one core (numba and BLAS
+threads 1), on the same noisy traces:
+
+- before: the scipy path as it was: every-sample RK4 model, scipy ``least_squares`` with
+  finite-difference Jacobians, the budget's sensitivities by central differences and its
+  perturbed models rebuilt per cycle (the budget's other arithmetic is today's, which
+  makes the baseline slightly faster than the old code: the ratio is conservative);
+- after: ``mle_estimate`` as shipped (1 deg RK4 nodes with dense output on every sample,
+  forward-sensitivity Jacobians, the compiled Levenberg-Marquardt loop, warm starts, the
+  fit's Jacobian and once-built perturbed models in the budget).
+
+Printed per window: ms per cycle (best of 3 passes for the fast path), the ratio, the
+targets (compression <= 1 ms, closed <= 10 ms, >= 50x), the accuracy of both paths (mean
+and RMS difference of the masses between them, in mg and in standard errors; RMS error
+against the plant's trapped mass), how often the compiled solver fell back to scipy, and
+the ``decimate`` options: time per cycle and the Cramer-Rao bound of the mass relative to
+every sample.
+
+Run:  python benchmarks/bench_mle.py [cycles, default 12]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+import math  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
+
+from enclosed_mass import engine as E  # noqa: E402
+from enclosed_mass.closed_model import closed_model  # noqa: E402
+from enclosed_mass.engine_file import load_engine  # noqa: E402
+from enclosed_mass.estimators import mle  # noqa: E402
+from enclosed_mass.estimators.base import resolve_window, window_indices  # noqa: E402
+from enclosed_mass.closed_model import ModelParameters  # noqa: E402
+from enclosed_mass.estimators.bound import cramer_rao_bound, information_set  # noqa: E402
+from enclosed_mass.estimators.ideal_gas import engine_prior_temperature  # noqa: E402
+
+DEG = math.pi / 180
+SPEED = 3000.0
+SIGMA = 0.05e5
+TARGET_MS = {"compression": 1.0, "closed": 10.0}
+
+
+class baseline:
+    """Context: ``mle_estimate`` on the scipy path as it was before the compiled solver."""
+
+    def __enter__(self):
+        self.saved = mle.INTEGRATION_STEP, mle.fit_cycle, mle.apply_error_budget
+        fit, budget = self.saved[1], self.saved[2]
+
+        def fit_scipy(*args, **kw):
+            return fit(*args, solver="scipy", **kw)
+
+        def budget_as_before(**kw):
+            kw["jacobian"] = kw["model"].sensitivities(kw["fit"], list(kw["names"]), rel_step=1e-5)
+            kw["description"] = None  # rebuilt per cycle
+            return budget(**kw)
+
+        mle.INTEGRATION_STEP, mle.fit_cycle, mle.apply_error_budget = None, fit_scipy, budget_as_before
+        return self
+
+    def __exit__(self, *exc):
+        mle.INTEGRATION_STEP, mle.fit_cycle, mle.apply_error_budget = self.saved
+
+
+def timed(fn, repeats=1):
+    best, out = math.inf, None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t)
+    return best, out
+
+
+def masses(result):
+    final = np.array([c.mass for c in result])
+    fit = np.array([c.diagnostics.extras.get("mass", math.nan) if hasattr(c.diagnostics, "extras") else math.nan
+                    for c in result])
+    se = np.array([c.diagnostics.extras.get("mass_std", math.nan) if hasattr(c.diagnostics, "extras") else math.nan
+                   for c in result])
+    return final, fit, se
+
+
+def main(n_cycles=12):
+    numba.set_num_threads(1)
+    spec = load_engine("paper-si-1.2")
+    t = time.perf_counter()
+    trace, summ = E.solve_operating_point(spec, SPEED, 6e5, resolution=0.1 * DEG, gas="constant")
+    print(f"plant: {SPEED:g} rpm, IMEP 6 bar, 0.1 deg, trapped mass {summ.trapped_mass * 1e6:.2f} mg "
+          f"({time.perf_counter() - t:.1f} s); {n_cycles} cycles, noise {SIGMA * 1e-5:g} bar; "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (shared machine: times vary)")
+    truth = summ.trapped_mass
+    theta = trace.theta
+    rng = np.random.default_rng(20261215)
+    p = trace.pressure[None, :] + SIGMA * rng.standard_normal((n_cycles, theta.size))
+    kw = dict(gas="constant", sigma=SIGMA)
+    cycle_ms_6000 = 2 * 60e3 / 6000.0
+    for window in ("compression", "closed"):
+        mle.mle_estimate(theta, p[:2], spec, SPEED, window=window, **kw)  # compile
+        with baseline():
+            t_old, old = timed(lambda: mle.mle_estimate(theta, p, spec, SPEED, window=window, **kw))
+        t_new, new = timed(lambda: mle.mle_estimate(theta, p, spec, SPEED, window=window, **kw), repeats=3)
+        t_fit, _ = timed(lambda: _fits_only(theta, p, spec, window, kw), repeats=3)
+        ms_old, ms_new, ms_fit = (1e3 * x / n_cycles for x in (t_old, t_new, t_fit))
+        f_old, fit_old, se = masses(old)
+        f_new, fit_new, _ = masses(new)
+        fallback = sum(c.diagnostics.extras.get("scipy_fallback", 0.0) for c in new if hasattr(c.diagnostics, "extras"))
+        d_fit = fit_new - fit_old
+        d_final = f_new - f_old
+        print(f"\n== mle, window {window} ==")
+        print(f"per cycle: before {ms_old:.1f} ms, after {ms_new:.2f} ms (fit alone {ms_fit:.2f} ms): "
+              f"ratio {ms_old / ms_new:.0f}x (target >= 50x, <= {TARGET_MS[window]:g} ms: "
+              f"{'met' if ms_new <= TARGET_MS[window] and ms_old / ms_new >= 50 else 'NOT met'}); a cycle at "
+              f"6000 rpm lasts {cycle_ms_6000:.0f} ms")
+        print(f"statuses before {_count(old)}, after {_count(new)}; compiled solver fell back to scipy in "
+              f"{fallback:.0f} of {n_cycles} cycles")
+        print(f"fitted mass, after - before: mean {np.nanmean(d_fit) * 1e6:+.2e} mg, RMS "
+              f"{_rms(d_fit) * 1e6:.2e} mg = {_rms(d_fit / se):.1e} standard errors (median SE "
+              f"{np.nanmedian(se) * 1e6:.2f} mg)")
+        print(f"reported mass, after - before: mean {np.nanmean(d_final) * 1e6:+.2e} mg, RMS {_rms(d_final) * 1e6:.2e} mg")
+        print(f"RMS error against the plant: before {_rms(f_old - truth) / truth * 100:.2f} %, after "
+              f"{_rms(f_new - truth) / truth * 100:.2f} % (fitted masses {_rms(fit_old - truth) / truth * 100:.2f} % / "
+              f"{_rms(fit_new - truth) / truth * 100:.2f} %)")
+        _decimation(theta, p, spec, window, kw, new, ms_new)
+
+
+def _fits_only(theta, p, spec, window, kw):
+    """The per-cycle fits of mle_estimate without the post-fit budget (cold starts)."""
+    name, a, b = resolve_window(spec, window)
+    i0, i1 = window_indices(theta, a, b, theta[1] - theta[0])
+    th = theta[i0:i1 + 1]
+    model = closed_model(spec, SPEED, th, gas=kw["gas"], integration_step=mle.INTEGRATION_STEP)
+    names = information_set(mle.DEFAULT_UNKNOWNS[name])
+    cb = spec.combustion
+    t_prior = engine_prior_temperature(spec, 0.05)
+    for c in range(p.shape[0]):
+        seg = p[c, i0:i1 + 1]
+        m0 = model.mass_from_state(float(np.mean(seg[:5])), t_prior)
+        q0 = cb.lhv * m0 * 0.95 / (1 + cb.afr_stoich * cb.air_fuel_equivalence) if name == "closed" else 0.0
+        start = ModelParameters(mass=m0, temperature_ivc=t_prior, heat_release=q0, ignition=cb.ignition,
+                                    duration=cb.duration, wiebe_m=cb.wiebe_m)
+        mle.fit_cycle(model, seg, start, names, kw["sigma"], prior_temperature=t_prior, prior_temperature_std=15.0)
+
+
+def _decimation(theta, p, spec, window, kw, reference, ms_every):
+    """decimate = 1, 2, 4, 8: time per cycle and the Cramer-Rao bound relative to every sample."""
+    ok = [c for c in reference if c.ok and hasattr(c.diagnostics, "extras")]
+    if not ok:
+        return
+    name, a, b = resolve_window(spec, window)
+    i0, i1 = window_indices(theta, a, b, theta[1] - theta[0])
+    names = information_set(mle.DEFAULT_UNKNOWNS[name])
+    d0 = ok[0].diagnostics.extras
+    start = ModelParameters(mass=d0["mass"], temperature_ivc=d0["temperature_ivc"])
+    at = start.with_vector(names, [float(np.median([c.diagnostics.extras[n] for c in ok])) for n in names])
+    bounds = {}
+    print("decimate | ms per cycle | Cramer-Rao bound of the mass [%] (x every sample) | RMS of the fitted masses [%]")
+    for dec in (1, 2, 4, 8):
+        th = theta[i0:i1 + 1:dec]
+        model = closed_model(spec, SPEED, th, gas=kw["gas"])
+        bound = cramer_rao_bound(model, at, names[2:], SIGMA, prior_temperature_std=15.0).relative
+        bounds[dec] = bound
+        t, res = timed(lambda: mle.mle_estimate(theta, p, spec, SPEED, window=window, decimate=dec, **kw), repeats=2)
+        fits = np.array([c.diagnostics.extras["mass"] for c in res if hasattr(c.diagnostics, "extras")
+                         and "mass" in c.diagnostics.extras])
+        spread = np.std(fits) / np.mean(fits) * 100 if fits.size > 1 else math.nan
+        print(f"{dec:8d} | {1e3 * t / p.shape[0]:12.2f} | {bound * 100:8.2f} ({bound / bounds[1]:.2f}x) | {spread:.2f}")
+
+
+def _count(result):
+    s = [c.status for c in result]
+    return {k: s.count(k) for k in sorted(set(s))}
+
+
+def _rms(x):
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    return float(np.sqrt(np.mean(x**2))) if x.size else math.nan
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 12)
