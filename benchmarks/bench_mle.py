@@ -1,9 +1,10 @@
 """Per-cycle cost and accuracy of the MLE, compiled solver against the scipy path (issue 11).
 
-Plant: the virtual engine (enclosed_mass.engine, paper engine, 3000 rpm, IMEP 6 bar, 0.1 deg,
-Woschni, constant gas as in the estimator's default engine file), one cycle repeated with
-white noise of 0.05 bar. Both paths run in this process, on one core (numba and BLAS
-threads 1), on the same noisy traces:
+Plant: the virtual engine (enclosed_mass.engine, paper engine with its default constant gas,
+3000 rpm, IMEP 6 bar, 0.1 deg, Woschni), one cycle repeated with white noise of 0.05 bar;
+the estimator's defaults (engine file's gas, unknowns, 15 K IVC-temperature prior), sigma
+given. Both paths run in this process, on one core (numba and BLAS threads 1), on the same
+noisy traces:
 
 - before: the scipy path as it was: every-sample RK4 model, scipy ``least_squares`` with
   finite-difference Jacobians, the budget's sensitivities by central differences and its
@@ -13,14 +14,19 @@ threads 1), on the same noisy traces:
   forward-sensitivity Jacobians, the compiled Levenberg-Marquardt loop, warm starts, the
   fit's Jacobian and once-built perturbed models in the budget).
 
-Printed per window: ms per cycle (best of 3 passes for the fast path), the ratio, the
+Printed per window: CPU ms per cycle (process time, best of 3 interleaved passes; the wall
+time too, which on a shared machine includes waiting for a core), the ratio, the
 targets (compression <= 1 ms, closed <= 10 ms, >= 50x), the accuracy of both paths (mean
 and RMS difference of the masses between them, in mg and in standard errors; RMS error
 against the plant's trapped mass), how often the compiled solver fell back to scipy, and
 the ``decimate`` options: time per cycle and the Cramer-Rao bound of the mass relative to
 every sample.
 
-Run:  python benchmarks/bench_mle.py [cycles, default 12]
+With ``--original REV`` (e.g. the commit before the compiled solver) the same traces also go
+through that revision's sources (``git archive``, in a subprocess, one core): the code as it
+was, budget arithmetic included.
+
+Run:  python benchmarks/bench_mle.py [cycles, default 20] [--original REV]
 """
 
 from __future__ import annotations
@@ -33,8 +39,11 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 import math  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numba  # noqa: E402
 import numpy as np  # noqa: E402
@@ -52,6 +61,7 @@ DEG = math.pi / 180
 SPEED = 3000.0
 SIGMA = 0.05e5
 TARGET_MS = {"compression": 1.0, "closed": 10.0}
+REPEATS = 3
 
 
 class baseline:
@@ -77,12 +87,25 @@ class baseline:
 
 
 def timed(fn, repeats=1):
-    best, out = math.inf, None
+    """Best (CPU time [s], wall time [s]) of ``repeats`` calls and the last result: on a shared
+    machine the process CPU time is the cost on one core, the wall time includes waiting."""
+    cpu, wall, out = math.inf, math.inf, None
     for _ in range(repeats):
-        t = time.perf_counter()
+        c, t = time.process_time(), time.perf_counter()
         out = fn()
-        best = min(best, time.perf_counter() - t)
-    return best, out
+        cpu, wall = min(cpu, time.process_time() - c), min(wall, time.perf_counter() - t)
+    return cpu, wall, out
+
+
+def interleaved(before, after, repeats):
+    """Best times of both, run alternately so that both see the same machine load."""
+    tb, ta = [math.inf, math.inf], [math.inf, math.inf]
+    for _ in range(repeats):
+        c, w, out_b = timed(before)
+        tb = [min(tb[0], c), min(tb[1], w)]
+        c, w, out_a = timed(after)
+        ta = [min(ta[0], c), min(ta[1], w)]
+    return tb, ta, out_b, out_a
 
 
 def masses(result):
@@ -94,11 +117,40 @@ def masses(result):
     return final, fit, se
 
 
-def main(n_cycles=12):
+_ORIGINAL = """
+import sys, time, numpy as np
+from enclosed_mass.engine_file import load_engine
+from enclosed_mass.estimators.mle import mle_estimate
+d = np.load(sys.argv[1]); spec = load_engine("paper-si-1.2")
+for window in ("compression", "closed"):
+    mle_estimate(d["theta"], d["p"][:2], spec, float(d["speed"]), window=window, sigma=float(d["sigma"]))
+    best = min(_timed(lambda: mle_estimate(d["theta"], d["p"], spec, float(d["speed"]), window=window,
+                                           sigma=float(d["sigma"]))) for _ in range(int(sys.argv[2])))
+    print(window, 1e3 * best / d["p"].shape[0])
+"""
+_TIMED = "def _timed(f):\n    c = time.process_time(); f(); return time.process_time() - c\n"
+
+
+def original_cpu_ms(revision, theta, p):
+    """CPU ms per cycle of ``mle_estimate`` at ``revision`` (its own sources), per window."""
+    repo = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as tmp:
+        archive = subprocess.run(["git", "-C", str(repo), "archive", revision, "src"], check=True,
+                                 capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
+        np.savez(Path(tmp) / "traces.npz", theta=theta, p=p, speed=SPEED, sigma=SIGMA)
+        env = dict(os.environ, PYTHONPATH=str(Path(tmp) / "src"))
+        code = "import time\n" + _TIMED + _ORIGINAL
+        out = subprocess.run([sys.executable, "-c", code, str(Path(tmp) / "traces.npz"), str(REPEATS)], env=env,
+                             check=True, capture_output=True, text=True).stdout
+    return {line.split()[0]: float(line.split()[1]) for line in out.splitlines() if line.strip()}
+
+
+def main(n_cycles=20, original=None):
     numba.set_num_threads(1)
     spec = load_engine("paper-si-1.2")
     t = time.perf_counter()
-    trace, summ = E.solve_operating_point(spec, SPEED, 6e5, resolution=0.1 * DEG, gas="constant")
+    trace, summ = E.solve_operating_point(spec, SPEED, 6e5, resolution=0.1 * DEG)
     print(f"plant: {SPEED:g} rpm, IMEP 6 bar, 0.1 deg, trapped mass {summ.trapped_mass * 1e6:.2f} mg "
           f"({time.perf_counter() - t:.1f} s); {n_cycles} cycles, noise {SIGMA * 1e-5:g} bar; "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (shared machine: times vary)")
@@ -106,25 +158,37 @@ def main(n_cycles=12):
     theta = trace.theta
     rng = np.random.default_rng(20261215)
     p = trace.pressure[None, :] + SIGMA * rng.standard_normal((n_cycles, theta.size))
-    kw = dict(gas="constant", sigma=SIGMA)
+    kw = dict(sigma=SIGMA)
     cycle_ms_6000 = 2 * 60e3 / 6000.0
+    orig = original_cpu_ms(original, theta, p) if original else {}
+    if orig:
+        print(f"revision {original} (its own sources, same traces): CPU ms per cycle "
+              + ", ".join(f"{k} {v:.1f}" for k, v in orig.items()))
     for window in ("compression", "closed"):
         mle.mle_estimate(theta, p[:2], spec, SPEED, window=window, **kw)  # compile
-        with baseline():
-            t_old, old = timed(lambda: mle.mle_estimate(theta, p, spec, SPEED, window=window, **kw))
-        t_new, new = timed(lambda: mle.mle_estimate(theta, p, spec, SPEED, window=window, **kw), repeats=3)
-        t_fit, _ = timed(lambda: _fits_only(theta, p, spec, window, kw), repeats=3)
-        ms_old, ms_new, ms_fit = (1e3 * x / n_cycles for x in (t_old, t_new, t_fit))
+        def run_before():
+            with baseline():
+                return mle.mle_estimate(theta, p, spec, SPEED, window=window, **kw)
+
+        (cpu_old, wall_old), (cpu_new, wall_new), old, new = interleaved(
+            run_before, lambda: mle.mle_estimate(theta, p, spec, SPEED, window=window, **kw), REPEATS)
+        cpu_fit, wall_fit, _ = timed(lambda: _fits_only(theta, p, spec, window, kw), repeats=REPEATS)
+        ms_old, ms_new, ms_fit = (1e3 * x / n_cycles for x in (cpu_old, cpu_new, cpu_fit))
+        wall_ms = [1e3 * x / n_cycles for x in (wall_old, wall_new, wall_fit)]
         f_old, fit_old, se = masses(old)
         f_new, fit_new, _ = masses(new)
         fallback = sum(c.diagnostics.extras.get("scipy_fallback", 0.0) for c in new if hasattr(c.diagnostics, "extras"))
         d_fit = fit_new - fit_old
         d_final = f_new - f_old
         print(f"\n== mle, window {window} ==")
-        print(f"per cycle: before {ms_old:.1f} ms, after {ms_new:.2f} ms (fit alone {ms_fit:.2f} ms): "
-              f"ratio {ms_old / ms_new:.0f}x (target >= 50x, <= {TARGET_MS[window]:g} ms: "
+        print(f"CPU time per cycle (best of {REPEATS}): before {ms_old:.1f} ms, after {ms_new:.2f} ms (the fits "
+              f"alone {ms_fit:.2f} ms): ratio {ms_old / ms_new:.0f}x (target >= 50x and <= {TARGET_MS[window]:g} ms: "
               f"{'met' if ms_new <= TARGET_MS[window] and ms_old / ms_new >= 50 else 'NOT met'}); a cycle at "
               f"6000 rpm lasts {cycle_ms_6000:.0f} ms")
+        print(f"wall time per cycle: before {wall_ms[0]:.1f} ms, after {wall_ms[1]:.2f} ms (fits {wall_ms[2]:.2f} ms)")
+        if window in orig:
+            print(f"against revision {original}: {orig[window]:.1f} ms -> {ms_new:.2f} ms CPU per cycle, ratio "
+                  f"{orig[window] / ms_new:.0f}x")
         print(f"statuses before {_count(old)}, after {_count(new)}; compiled solver fell back to scipy in "
               f"{fallback:.0f} of {n_cycles} cycles")
         print(f"fitted mass, after - before: mean {np.nanmean(d_fit) * 1e6:+.2e} mg, RMS "
@@ -134,7 +198,7 @@ def main(n_cycles=12):
         print(f"RMS error against the plant: before {_rms(f_old - truth) / truth * 100:.2f} %, after "
               f"{_rms(f_new - truth) / truth * 100:.2f} % (fitted masses {_rms(fit_old - truth) / truth * 100:.2f} % / "
               f"{_rms(fit_new - truth) / truth * 100:.2f} %)")
-        _decimation(theta, p, spec, window, kw, new, ms_new)
+        _decimation(theta, p, spec, window, kw, new, truth)
 
 
 def _fits_only(theta, p, spec, window, kw):
@@ -142,7 +206,7 @@ def _fits_only(theta, p, spec, window, kw):
     name, a, b = resolve_window(spec, window)
     i0, i1 = window_indices(theta, a, b, theta[1] - theta[0])
     th = theta[i0:i1 + 1]
-    model = closed_model(spec, SPEED, th, gas=kw["gas"], integration_step=mle.INTEGRATION_STEP)
+    model = closed_model(spec, SPEED, th, integration_step=mle.INTEGRATION_STEP)
     names = information_set(mle.DEFAULT_UNKNOWNS[name])
     cb = spec.combustion
     t_prior = engine_prior_temperature(spec, 0.05)
@@ -155,7 +219,7 @@ def _fits_only(theta, p, spec, window, kw):
         mle.fit_cycle(model, seg, start, names, kw["sigma"], prior_temperature=t_prior, prior_temperature_std=15.0)
 
 
-def _decimation(theta, p, spec, window, kw, reference, ms_every):
+def _decimation(theta, p, spec, window, kw, reference, truth):
     """decimate = 1, 2, 4, 8: time per cycle and the Cramer-Rao bound relative to every sample."""
     ok = [c for c in reference if c.ok and hasattr(c.diagnostics, "extras")]
     if not ok:
@@ -167,17 +231,19 @@ def _decimation(theta, p, spec, window, kw, reference, ms_every):
     start = ModelParameters(mass=d0["mass"], temperature_ivc=d0["temperature_ivc"])
     at = start.with_vector(names, [float(np.median([c.diagnostics.extras[n] for c in ok])) for n in names])
     bounds = {}
-    print("decimate | ms per cycle | Cramer-Rao bound of the mass [%] (x every sample) | RMS of the fitted masses [%]")
+    print("decimate | CPU ms per cycle | Cramer-Rao bound of the mass [%] (x every sample) | RMS error of the fitted "
+          "masses against the plant [%]")
     for dec in (1, 2, 4, 8):
         th = theta[i0:i1 + 1:dec]
-        model = closed_model(spec, SPEED, th, gas=kw["gas"])
+        model = closed_model(spec, SPEED, th)
         bound = cramer_rao_bound(model, at, names[2:], SIGMA, prior_temperature_std=15.0).relative
         bounds[dec] = bound
-        t, res = timed(lambda: mle.mle_estimate(theta, p, spec, SPEED, window=window, decimate=dec, **kw), repeats=2)
+        t, _, res = timed(lambda: mle.mle_estimate(theta, p, spec, SPEED, window=window, decimate=dec, **kw),
+                          repeats=REPEATS)
         fits = np.array([c.diagnostics.extras["mass"] for c in res if hasattr(c.diagnostics, "extras")
                          and "mass" in c.diagnostics.extras])
-        spread = np.std(fits) / np.mean(fits) * 100 if fits.size > 1 else math.nan
-        print(f"{dec:8d} | {1e3 * t / p.shape[0]:12.2f} | {bound * 100:8.2f} ({bound / bounds[1]:.2f}x) | {spread:.2f}")
+        print(f"{dec:8d} | {1e3 * t / p.shape[0]:16.2f} | {bound * 100:8.2f} ({bound / bounds[1]:.2f}x) | "
+              f"{_rms(fits - truth) / truth * 100:.2f}")
 
 
 def _count(result):
@@ -192,4 +258,10 @@ def _rms(x):
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 12)
+    argv = sys.argv[1:]
+    rev = None
+    if "--original" in argv:
+        i = argv.index("--original")
+        rev = argv[i + 1]
+        del argv[i:i + 2]
+    main(int(argv[0]) if argv else 20, rev)

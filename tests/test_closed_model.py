@@ -169,3 +169,21 @@ def test_non_physical_parameters_give_nan_not_numbers(paper_engine, grid):
     assert np.all(np.isfinite(p[:5]))
     with pytest.raises(ValueError, match="unknown parameter"):
         cm.pressure_and_jacobian(par, ("mass", "speed"))
+
+
+def test_wiebe_partials_follow_the_combustion_law(paper_engine, grid):
+    # the sensitivity kernel's burned fraction and burn rate are the combustion module's law
+    from enclosed_mass.closed_model import K_DUR, K_IGN, K_Q, K_WIEBE_A, K_WIEBE_M, _wiebe_partials
+    from enclosed_mass.combustion import wiebe_fraction, wiebe_rate
+
+    cm = closed_model(paper_engine, 3000, grid)
+    k = cm.kernel_arguments(_fired(paper_engine))[7]
+    assert k[K_Q] > 0
+    out = np.empty(8)
+    xr = cm.residual_fraction
+    for th in grid[::7]:
+        _wiebe_partials(th, k, out)
+        xb = wiebe_fraction(th, k[K_IGN], k[K_DUR], k[K_WIEBE_A], k[K_WIEBE_M])
+        rate = wiebe_rate(th, k[K_IGN], k[K_DUR], k[K_WIEBE_A], k[K_WIEBE_M])
+        assert out[0] == pytest.approx(xr + (1 - xr) * xb, rel=1e-13, abs=1e-15)
+        assert out[4] == pytest.approx(rate, rel=1e-12, abs=1e-15)

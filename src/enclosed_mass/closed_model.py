@@ -210,13 +210,13 @@ def _wiebe_partials(theta, k, out):
     if k[K_Q] == 0.0 or not (theta > ign):
         return
     dur, a, wm = k[K_DUR], k[K_WIEBE_A], k[K_WIEBE_M]
-    xb = wiebe_fraction(theta, ign, dur, a, wm)
-    xbr = wiebe_rate(theta, ign, dur, a, wm)
+    # combustion.wiebe_fraction and wiebe_rate from three transcendentals (equal to rounding, tests)
     s = (theta - ign) / dur
     ls = math.log(s)
-    # from the law's values: e = 1 - x_b, g = s^(m+1) = xb' dur s / (a (m+1) e)
-    e = 1.0 - xb
-    g = xbr * dur * s / (a * (wm + 1.0) * e) if e > 0.0 else s ** (wm + 1.0)
+    g = math.exp((wm + 1.0) * ls)  # s^(m+1)
+    e = math.exp(-a * g)  # 1 - x_b
+    xb = 1.0 - e
+    xbr = a * (wm + 1.0) / dur * (g / s) * e
     c = 1.0 - xr
     out[0] = xr + c * xb
     out[1] = -c * xbr

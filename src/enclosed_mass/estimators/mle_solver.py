@@ -20,7 +20,9 @@ otherwise :math:`10\lambda`, from :math:`10^{-9}`). The whole loop is numba-comp
 iteration beyond the model's scratch.
 
 Stops (``status``, as scipy's ``least_squares``): 3 when the accepted displacement is below
-``xtol`` (scaled units), 2 when the cost falls by less than ``ftol`` relatively,
+``xtol`` (scaled units), 2 when the cost falls by less than ``ftol`` relatively (or the
+Gauss-Newton model predicts less than ``ftol / 100`` for the next step, which is then not
+taken),
 0 after ``max_nfev`` model evaluations, -2 when no step lowers the cost (:math:`\lambda`
 overflow), -1 when the model is not finite at the start.
 """
@@ -223,6 +225,16 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
             step = max(step, abs(ut[j] - u[j]) / (1.0 + abs(u[j])))
         if step < xtol:
             status = 3
+            break
+        # the reduction the local quadratic model predicts for the step: below ftol, it is done
+        pred = 0.0
+        for j in range(k):
+            aj = 0.0
+            for l in range(k):
+                aj += a[j, l] * (ut[l] - u[l])
+            pred -= g[j] * (ut[j] - u[j]) + 0.5 * (ut[j] - u[j]) * aj
+        if lam <= 1e-6 and 0.0 <= pred < 0.01 * ftol * cost:
+            status = 2
             break
         c_new = _cost_and_jacobian(ut, scale, cols, xfull, y, sigma, args, p, t, jfull, jm, pr_idx, pr_mean,
                                    pr_std)
