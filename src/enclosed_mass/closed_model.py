@@ -296,6 +296,19 @@ def _dtdtheta_partials(t, mass, t0, vol, dvol, area, theta, k, gf, gb, p1, t1, v
     return f
 
 
+@njit(cache=True, inline="always")
+def _sensitivity_stage(t, mass, t0, vol, dvol, area, theta, k, gf, gb, p1, t1, v1, dn_dt0, hs, coef_base, wb, g,
+                       sa, s_stage, acc, weight, h_next):
+    """One RK4 stage of T and of its sensitivities: f at (t, theta) with the stage's
+    sensitivities ``s_stage``; ``acc += weight dS/dtheta``; ``s_stage = sa + h_next dS/dtheta``."""
+    f = _dtdtheta_partials(t, mass, t0, vol, dvol, area, theta, k, gf, gb, p1, t1, v1, dn_dt0, hs, coef_base, wb, g)
+    for j in range(N_J):
+        ds = g[0] * s_stage[j] + g[1 + j]
+        acc[j] += weight * ds
+        s_stage[j] = sa[j] + h_next * ds
+    return f
+
+
 @njit(cache=True)
 def _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, mass, t0, offset, k, gf, gb,
                   hs, coef_base, want_jacobian, p_out, t_out, jac_out):
@@ -315,7 +328,6 @@ def _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, mas
     s_stage = np.zeros(N_J)
     dsa = np.zeros(N_J)  # their slopes at the node
     acc = np.zeros(N_J)
-    dk = np.zeros(N_J)
     sb = np.zeros(N_J)
     dsb = np.zeros(N_J)
     sa[J_T0] = 1.0
@@ -340,22 +352,13 @@ def _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, mas
             for j in range(N_J):
                 acc[j] = dsa[j]
                 s_stage[j] = sa[j] + 0.5 * h * dsa[j]
-            d2 = _dtdtheta_partials(t + 0.5 * h * d1, mass, t0, mvol[q], mdvol[q], marea[q], th_h, k, gf, gb,
-                                    p1, t1, v1, dn_dt0, hs, coef_base, wb, g)
+            d2 = _sensitivity_stage(t + 0.5 * h * d1, mass, t0, mvol[q], mdvol[q], marea[q], th_h, k, gf, gb, p1, t1,
+                                    v1, dn_dt0, hs, coef_base, wb, g, sa, s_stage, acc, 2.0, 0.5 * h)
+            d3 = _sensitivity_stage(t + 0.5 * h * d2, mass, t0, mvol[q], mdvol[q], marea[q], th_h, k, gf, gb, p1, t1,
+                                    v1, dn_dt0, hs, coef_base, wb, g, sa, s_stage, acc, 2.0, h)
+            d4 = _sensitivity_stage(t + h * d3, mass, t0, nvol[q + 1], ndvol[q + 1], narea[q + 1], theta[ib], k, gf,
+                                    gb, p1, t1, v1, dn_dt0, hs, coef_base, wb, g, sa, s_stage, acc, 1.0, 0.0)
             for j in range(N_J):
-                dk[j] = g[0] * s_stage[j] + g[1 + j]
-                acc[j] += 2.0 * dk[j]
-                s_stage[j] = sa[j] + 0.5 * h * dk[j]
-            d3 = _dtdtheta_partials(t + 0.5 * h * d2, mass, t0, mvol[q], mdvol[q], marea[q], th_h, k, gf, gb,
-                                    p1, t1, v1, dn_dt0, hs, coef_base, wb, g)
-            for j in range(N_J):
-                dk[j] = g[0] * s_stage[j] + g[1 + j]
-                acc[j] += 2.0 * dk[j]
-                s_stage[j] = sa[j] + h * dk[j]
-            d4 = _dtdtheta_partials(t + h * d3, mass, t0, nvol[q + 1], ndvol[q + 1], narea[q + 1], theta[ib], k,
-                                    gf, gb, p1, t1, v1, dn_dt0, hs, coef_base, wb, g)
-            for j in range(N_J):
-                acc[j] += g[0] * s_stage[j] + g[1 + j]
                 sb[j] = sa[j] + h / 6.0 * acc[j]
         else:
             d2, _ = _dtdtheta(t + 0.5 * h * d1, mass, mvol[q], mdvol[q], marea[q], th_h, k, gf, gb, p1, t1, v1)
