@@ -194,7 +194,8 @@ def main(n_cycles=20, original=None):
         print(f"fitted mass, after - before: mean {np.nanmean(d_fit) * 1e6:+.2e} mg, RMS "
               f"{_rms(d_fit) * 1e6:.2e} mg = {_rms(d_fit / se):.1e} standard errors (median SE "
               f"{np.nanmedian(se) * 1e6:.2f} mg)")
-        print(f"reported mass, after - before: mean {np.nanmean(d_final) * 1e6:+.2e} mg, RMS {_rms(d_final) * 1e6:.2e} mg")
+        print(f"reported mass, after - before: mean {np.nanmean(d_final) * 1e6:+.2e} mg, "
+              f"RMS {_rms(d_final) * 1e6:.2e} mg")
         print(f"RMS error against the plant: before {_rms(f_old - truth) / truth * 100:.2f} %, after "
               f"{_rms(f_new - truth) / truth * 100:.2f} % (fitted masses {_rms(fit_old - truth) / truth * 100:.2f} % / "
               f"{_rms(fit_new - truth) / truth * 100:.2f} %)")

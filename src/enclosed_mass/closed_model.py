@@ -231,7 +231,7 @@ def _wiebe_partials(theta, k, out):
 
 @njit(cache=True)
 def _dtdtheta_partials(t, mass, t0, vol, dvol, area, theta, k, gf, gb, p1, t1, v1, dn_dt0, hs, coef_base, wb, out):
-    """dT/dtheta [K/rad] (the same value as :func:`_dtdtheta`) and its partial derivatives:
+    """dT/dtheta [K/rad] (the value of :func:`_dtdtheta`, to rounding) and its partial derivatives:
     out[0] = df/dT, out[1 + j] = df/d(JACOBIAN_NAMES[j]) at fixed T. ``wb`` is scratch (8)."""
     omega = k[K_OMEGA]
     xr = k[K_RESIDUAL_FRACTION]
@@ -470,6 +470,8 @@ class ClosedModel:
     speed_rpm : float [rpm]
     gas : str, "constant" or "variable"
     residual_fraction : float [-]
+    r_ivc : float [J/(kg K)], gas constant of the charge at the window start
+    integration_step : float [rad], RK4 step between the nodes (the last one may be shorter)
     """
 
     theta: np.ndarray
@@ -528,7 +530,7 @@ class ClosedModel:
         out = np.empty((p.size, len(names)))
         for c, name in enumerate(names):
             if name == "offset":
-                out[:, c] = 1.0
+                out[:, c] = np.where(np.isfinite(p), 1.0, math.nan)
             elif name in JACOBIAN_NAMES:
                 out[:, c] = jac[:, JACOBIAN_NAMES.index(name)]
             else:

@@ -15,16 +15,16 @@ equations, one model pass per iterate), the Gaussian priors as extra residual ro
 the box bounds by an active set and projection: the step
 :math:`(J^TJ + \lambda\,\mathrm{diag}(J^TJ))\,\delta = -J^T r` (Marquardt) over the unknowns
 not held by a bound (an unknown on its bound whose descent direction points outwards is
-held), the trial point :math:`\Pi_{[l,h]}(u + \delta)`, accepted when the cost falls (then :math:`\lambda/10`,
-otherwise :math:`10\lambda`, from :math:`10^{-9}`). The whole loop is numba-compiled; it never allocates per
-iteration beyond the model's scratch.
+held), the trial point :math:`\Pi_{[l,h]}(u + \delta)`, accepted when the cost falls (then
+:math:`\lambda/10`, otherwise :math:`10\lambda`, from :math:`10^{-9}`: nearly Gauss-Newton).
+The whole loop is numba-compiled; per model evaluation it allocates only the model's small
+scratch.
 
 Stops (``status``, as scipy's ``least_squares``): 3 when the accepted displacement is below
-``xtol`` (scaled units), 2 when the cost falls by less than ``ftol`` relatively (or the
-Gauss-Newton model predicts less than ``ftol / 100`` for the next step, which is then not
-taken),
-0 after ``max_nfev`` model evaluations, -2 when no step lowers the cost (:math:`\lambda`
-overflow), -1 when the model is not finite at the start.
+``xtol`` (scaled units); 2 when the cost falls by less than ``ftol`` relatively, or the
+Gauss-Newton model predicts less than ``ftol / 100`` for the next step (not taken then);
+0 after ``max_nfev`` model evaluations; -2 when no step lowers the cost (:math:`\lambda`
+overflow); -1 when the model is not finite at the start.
 """
 
 from __future__ import annotations
@@ -298,8 +298,10 @@ def solve_least_squares(model: ClosedModel, pressure, x0, names, scale, lower, u
         np.asarray(x0, dtype=float), np.asarray(scale, dtype=float), np.asarray(lower, dtype=float),
         np.asarray(upper, dtype=float), cols, xfull, y, float(sigma), model.solver_arguments(), pr_idx, pr_mean,
         pr_std, int(max_nfev), float(xtol), float(ftol), u_out, jm, p)
-    if status == -1:
+    if status == -1:  # nothing was evaluated where the model is finite
         u_out = np.asarray(x0, dtype=float).copy()
+        jm[:] = np.nan
+        p[:] = np.nan
     jac = -jm * (np.asarray(scale) / sigma)
     if len(priors):
         rows = np.zeros((len(priors), k))
