@@ -42,13 +42,18 @@ from .base import (CycleEstimate, EstimateResult, MleDiagnostics, as_cycles,
                    resolve_window, uniform_step, window_indices)
 from .bound import information_set
 from .ideal_gas import engine_prior_temperature, ideal_gas_estimate
+from .mle_solver import SolverResult, solve_least_squares
 from .noise import noise_std
 from .options import EstimateOptions, resolve_options
-from .uncertainty import apply_error_budget
+from .uncertainty import apply_error_budget, description_models, pinv_symmetric
 
-__all__ = ["mle_estimate", "fit_cycle", "DEFAULT_UNKNOWNS"]
+__all__ = ["mle_estimate", "fit_cycle", "warm_start", "DEFAULT_UNKNOWNS", "INTEGRATION_STEP"]
 
 DEFAULT_UNKNOWNS = {"compression": "offset+heat", "closed": "closed-all"}
+
+#: [rad] largest RK4 step of the fitted model (dense output between the nodes: every sample
+#: is fitted; the model differs from the every-sample integration by < 1 Pa, tests)
+INTEGRATION_STEP = math.radians(1.0)
 
 # box bounds that keep the model physical; a fit ending on one is flagged
 _BOUNDS = {
@@ -66,8 +71,14 @@ _BOUNDS = {
 
 def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, names, sigma: float, *,
               prior_temperature: float | None = None, prior_temperature_std: float | None = None,
-              prior_mass: float | None = None, prior_mass_std: float | None = None, max_nfev: int = 200):
-    """Least-squares fit of one cycle; returns (parameters, covariance, scipy result).
+              prior_mass: float | None = None, prior_mass_std: float | None = None, max_nfev: int = 200,
+              solver: str = "compiled"):
+    """Least-squares fit of one cycle; returns (parameters, covariance, result).
+
+    The compiled Levenberg-Marquardt loop of :mod:`.mle_solver` with exact model Jacobians
+    runs first; if it does not converge (status <= 0) the scipy ``least_squares`` path
+    (finite differences, trust-region reflective) runs from the same start and its result
+    is returned (``result.solver == "scipy"``).
 
     Parameters
     ----------
@@ -79,38 +90,100 @@ def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, 
     prior_temperature, prior_temperature_std : float [K], optional Gaussian prior
     prior_mass, prior_mass_std : float [kg], optional Gaussian prior on the mass
     max_nfev : int
+    solver : {"compiled", "scipy"}, "scipy" skips the compiled loop
 
     Returns
     -------
-    (ModelParameters, array, OptimizeResult)
-        Covariance in the SI units of ``names``.
+    (ModelParameters, array, SolverResult)
+        Covariance in the SI units of ``names``; the result has ``status`` (> 0:
+        converged), ``nfev``, ``message``, ``solver``, the residual Jacobian ``jac`` and
+        the model's ``model_jacobian`` [Pa / unit] and ``model_pressure`` [Pa] at the optimum.
+
+    Raises
+    ------
+    ValueError
+        For pressure not matching the model grid or not finite, sigma not finite and > 0,
+        unknown names, or an unknown solver.
     """
+    names = list(names)
+    pressure = np.asarray(pressure, dtype=float)
+    if pressure.shape != model.theta.shape:
+        raise ValueError(f"pressure has shape {pressure.shape}, the model grid {model.theta.shape}")
+    if not np.all(np.isfinite(pressure)):
+        raise ValueError("pressure [Pa] must be finite")
+    if not (math.isfinite(sigma) and sigma > 0):
+        raise ValueError(f"sigma = {sigma!r} Pa must be finite and > 0")
+    unknown = [n for n in names if n not in _BOUNDS]
+    if unknown or names[:2] != ["mass", "temperature_ivc"] or len(set(names)) != len(names):
+        raise ValueError(f"names {names} must start with mass, temperature_ivc and be distinct of {list(_BOUNDS)}")
+    if solver not in ("compiled", "scipy"):
+        raise ValueError(f"solver {solver!r}; accepted 'compiled' or 'scipy'")
     x0 = start.vector(names)
     scale = np.array([max(abs(v), s) for v, s in zip(x0, [_typical(n) for n in names])])
     lo = np.array([_BOUNDS[n][0] for n in names]) / scale
     hi = np.array([_BOUNDS[n][1] for n in names]) / scale
     u0 = np.clip(x0 / scale, lo + 1e-9, hi - 1e-9)
-    use_prior = prior_temperature is not None and prior_temperature_std is not None
-    use_mass_prior = prior_mass is not None and prior_mass_std is not None
-    it = names.index("temperature_ivc")
+    priors = []
+    if prior_temperature is not None and prior_temperature_std is not None:
+        priors.append(("temperature_ivc", prior_temperature, prior_temperature_std))
+    if prior_mass is not None and prior_mass_std is not None:
+        priors.append(("mass", prior_mass, prior_mass_std))
+    res = None
+    if solver == "compiled":
+        res = solve_least_squares(model, pressure, u0, names, scale, lo, hi, sigma, priors=priors,
+                                  max_nfev=max_nfev, fixed=start)
+    if res is None or not res.status > 0:
+        res = _fit_scipy(model, pressure, start, names, sigma, scale, lo, hi, u0, priors, max_nfev)
+    cov_u = pinv_symmetric(res.jac.T @ res.jac, rcond=1e-13)
+    cov = cov_u * np.outer(scale, scale)
+    params = start.with_vector(names, res.x * scale)
+    return params, cov, res
+
+
+def _fit_scipy(model, pressure, start, names, sigma, scale, lo, hi, u0, priors, max_nfev) -> SolverResult:
+    """The reference path: scipy's trust-region reflective least squares, finite differences."""
+    idx = [(names.index(n), m, s) for n, m, s in priors]
 
     def residuals(u):
         params = start.with_vector(names, u * scale)
         r = (pressure - model.pressure(params)) / sigma
         r = np.where(np.isfinite(r), r, 1e6)
-        if use_prior:
-            r = np.append(r, (u[it] * scale[it] - prior_temperature) / prior_temperature_std)
-        if use_mass_prior:
-            r = np.append(r, (u[0] * scale[0] - prior_mass) / prior_mass_std)
+        if idx:
+            r = np.append(r, [(u[i] * scale[i] - m) / s for i, m, s in idx])
         return r
 
     res = least_squares(residuals, u0, bounds=(lo, hi), x_scale=1.0, method="trf", max_nfev=max_nfev,
                         diff_step=1e-6, xtol=1e-10, ftol=1e-10)
-    jac = res.jac
-    cov_u = np.linalg.pinv(jac.T @ jac, rcond=1e-13, hermitian=True)
-    cov = cov_u * np.outer(scale, scale)
-    params = start.with_vector(names, res.x * scale)
-    return params, cov, res
+    p, jm = model.pressure_and_jacobian(start.with_vector(names, res.x * scale), names)
+    return SolverResult(x=res.x, status=int(res.status), nfev=int(res.nfev), message=str(res.message),
+                        cost=float(res.cost), jac=res.jac, model_jacobian=jm, model_pressure=p, solver="scipy")
+
+
+def warm_start(model: ClosedModel, pressure, previous: ModelParameters, names, cold: ModelParameters):
+    """Start of a cycle's fit from the previous cycle's optimum (same engine and window).
+
+    The fitted unknowns other than the mass come from ``previous``; the mass from this
+    cycle's first samples at the previous temperature and offset (ideal gas), so a cycle-to-
+    cycle change of the charge costs nothing. The optimum does not depend on the start
+    (beyond the solver's tolerance): the cost has one minimum near the data.
+
+    Parameters
+    ----------
+    model : ClosedModel
+    pressure : array [Pa], this cycle's data on ``model.theta``
+    previous : ModelParameters, the previous cycle's fit
+    names : sequence of str, the unknowns
+    cold : ModelParameters, the cold start (its fixed, not fitted, values are kept)
+
+    Returns
+    -------
+    ModelParameters
+    """
+    start = cold.with_vector(names, previous.vector(names))
+    m = model.mass_from_state(float(np.mean(pressure[:5])) - start.offset, start.temperature_ivc)
+    if not (math.isfinite(m) and _BOUNDS["mass"][0] < m < _BOUNDS["mass"][1]):
+        return cold
+    return start.with_vector(["mass"], [m])
 
 
 def _prior_only(theta, p, spec, speed_rpm, t_prior, t_std, residual_fraction, gas, prior_mass, prior_mass_std):
@@ -154,7 +227,8 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     -------
     EstimateResult (method ``"mle"``); a fitted cycle's diagnostics are an
     :class:`MleDiagnostics` (sigma [Pa], residual RMS [Pa], ``at_bound``; in ``extras``
-    every fitted parameter with its standard error and the error budget of
+    every fitted parameter with its standard error, ``scipy_fallback`` (1.0 when the compiled
+    solver did not converge and scipy's was used) and the error budget of
     :func:`uncertainty.apply_error_budget`: ``budget_<quantity>`` [kg],
     ``standard_error_fisher``/``_noise``/``_total`` [kg], ``chi2_per_dof``,
     ``data_information_share``, ``filtered``, ``estimate_source``). The fit uses the whole
@@ -173,7 +247,8 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     names = information_set(unknowns)
     fired = name == "closed" or any(n in names for n in ("heat_release", "ignition", "duration", "wiebe_m"))
     rf = o.residual_fraction
-    model = closed_model(spec, speed_rpm, th, gas=o.gas, residual_fraction=rf)
+    model = closed_model(spec, speed_rpm, th, gas=o.gas, residual_fraction=rf, integration_step=INTEGRATION_STEP)
+    description = description_models(spec, speed_rpm, th, model)  # the same for every cycle
     t_prior = o.prior_temperature if o.prior_temperature is not None else engine_prior_temperature(spec, rf)
     cb = spec.combustion
     cycles = []
@@ -181,6 +256,7 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     nan = math.nan
     fallback = _prior_only(theta, p, spec, speed_rpm, t_prior, o.prior_temperature_std, rf, o.gas,
                            x.prior_mass, x.prior_mass_std)
+    warm = None  # the last ok cycle's fit: the next cycle's start
     for c in range(p.shape[0]):
         seg = p[c, sl]
         bad = ~np.isfinite(seg) | (seg <= 0)
@@ -196,6 +272,8 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
             cb.lhv * m0 * (1 - rf) / (1 + cb.afr_stoich * cb.air_fuel_equivalence) if fired else 0.0)
         start = ModelParameters(mass=m0, temperature_ivc=t_prior, heat_release=q0, ignition=cb.ignition,
                                 duration=cb.duration, wiebe_m=cb.wiebe_m)
+        if warm is not None:
+            start = warm_start(model, seg, warm, names, start)
         try:
             fit, cov, res = fit_cycle(model, seg, start, names, s, prior_temperature=t_prior,
                                       prior_temperature_std=o.prior_temperature_std, prior_mass=x.prior_mass,
@@ -211,6 +289,7 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
         resid = seg - model.pressure(fit)
         extras = {n: float(v) for n, v in zip(names, fit.vector(names))}
         extras.update({f"{n}_std": float(e) for n, e in zip(names, se)})
+        extras["scipy_fallback"] = float(res.solver == "scipy")  # 1: the compiled solver did not converge
         diag = MleDiagnostics(sigma=s, residual_rms=float(np.sqrt(np.mean(resid**2))), nfev=int(res.nfev),
                               optimizer_status=int(res.status), at_bound=tuple(at_bound), extras=extras)
         if at_bound:
@@ -231,7 +310,9 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
                 sigma=s, mass_standard_error=float(se[0]), diagnostics=diag, window=window_rad, method="mle",
                 prior_temperature=t_prior if o.prior_temperature_std else None,
                 prior_temperature_std=o.prior_temperature_std, prior_mass_std=x.prior_mass_std,
-                noise_pressure=p[c, i0:i1 + 1], fallback=fallback[c] if fallback is not None else None))
+                noise_pressure=p[c, i0:i1 + 1], fallback=fallback[c] if fallback is not None else None,
+                jacobian=res.model_jacobian, description=description))
+            warm = fit if cycles[-1].status == "ok" else warm
         else:
             cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, window_rad, "mle", diag, msg))
     return EstimateResult(tuple(cycles), "mle",

@@ -47,11 +47,12 @@ A fit's Fisher standard error counts white pressure noise only. Here it is compl
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import savgol_filter
+from scipy.signal import savgol_coeffs
 
 from ..closed_model import ClosedModel, ModelParameters, closed_model
 from ..engine_file import EngineSpec, Uncertainty
@@ -62,7 +63,9 @@ __all__ = [
     "assess_noise",
     "correlation_time",
     "description_budget",
+    "description_models",
     "mass_shift",
+    "pinv_symmetric",
     "inflated_covariance",
     "Misfit",
     "misfit",
@@ -136,9 +139,12 @@ def correlation_time(residuals, max_lag: int | None = None) -> float:
     n = r.size
     if n < 8:
         return 1.0
-    rho = _autocorrelation(r, max_lag or max(2, n // 4))
+    # the lags one by one up to the first non-positive one (the same sums as _autocorrelation)
+    x = r - np.mean(r)
+    den = float(np.dot(x, x))
     total = 0.0
-    for v in rho:
+    for k in range(1, (max_lag or max(2, n // 4)) + 1) if den > 0 else ():
+        v = float(np.dot(x[k:], x[:-k])) / den
         if v <= 0:
             break
         total += v
@@ -166,6 +172,26 @@ class NoiseAssessment:
     filtered: bool
 
 
+@functools.lru_cache(maxsize=4)
+def _local_cubic_operator(w):
+    # savgol_filter(., w, 3, mode="interp") as a convolution and two edge projections, built once
+    x = np.arange(w, dtype=float)
+    vander = np.vander(x, 4)
+    hat = vander @ np.linalg.pinv(vander)  # cubic least-squares fit of w samples, evaluated on them
+    return savgol_coeffs(w, 3), hat[: w // 2], hat[w - w // 2:]
+
+
+def _local_cubic(p, w):
+    """The same numbers as ``savgol_filter(p, w, 3, mode="interp")`` (to rounding), p.size >= w."""
+    coeffs, left, right = _local_cubic_operator(w)
+    out = np.empty_like(p)
+    half = w // 2
+    out[half:p.size - half] = np.convolve(p, coeffs, mode="valid")
+    out[:half] = left @ p[:w]
+    out[p.size - half:] = right @ p[p.size - w:]
+    return out
+
+
 def assess_noise(pressure) -> NoiseAssessment:
     r"""Noise level and correlation of a uniformly sampled pressure trace.
 
@@ -190,8 +216,8 @@ def assess_noise(pressure) -> NoiseAssessment:
     if p.size < 30:
         return NoiseAssessment(math.nan, math.nan, math.nan, math.nan, False)
     w = _HIGHPASS_SAMPLES
-    e = p - savgol_filter(p, w, 3, mode="interp")
-    h0 = savgol_filter(np.eye(w)[w // 2], w, 3, mode="interp")[w // 2]
+    e = p - _local_cubic(p, w)
+    h0 = _local_cubic_operator(w)[0][w // 2]
     # robust spread: a few spikes or the combustion's onset do not set the level
     mad = float(np.median(np.abs(e - np.median(e))))
     sigma = 1.4826 * mad / math.sqrt(1.0 - h0)
@@ -200,6 +226,15 @@ def assess_noise(pressure) -> NoiseAssessment:
     tau = correlation_time(e, max_lag=w)
     filtered = bool(lag1 > FILTERED_LAG1 or tau > FILTERED_TAU)
     return NoiseAssessment(float(sigma), lag1, float(tau), p.size / tau, filtered)
+
+
+def pinv_symmetric(a, rcond: float) -> np.ndarray:
+    """Pseudo-inverse of a symmetric matrix, as ``np.linalg.pinv(a, rcond, hermitian=True)``
+    (the same cutoff ``rcond * max|eigenvalue|``) from one ``eigh``, without its sorting."""
+    w, v = np.linalg.eigh(a)
+    big = np.abs(w) > rcond * np.max(np.abs(w))
+    inv = np.divide(1.0, w, out=np.zeros_like(w), where=big)
+    return (v * inv) @ v.T
 
 
 def _information(jacobian, sigma, prior_information):
@@ -222,17 +257,18 @@ def mass_shift(jacobian, delta_pressure, sigma: float, prior_information=None) -
     Parameters
     ----------
     jacobian : array (n, k) [Pa / parameter unit], dp/dbeta of the model at the optimum
-    delta_pressure : array (n,) [Pa], model pressure change due to the description error
+    delta_pressure : array (n,) or (n, q) [Pa], model pressure change due to the description
+        error (q errors at once: one column of shifts each)
     sigma : float [Pa]
     prior_information : array (k,) [1/unit^2], optional, diagonal prior information
 
     Returns
     -------
-    array (k,) [parameter units]; the mass shift is the first entry
+    array (k,) or (k, q) [parameter units]; the mass shift is the first entry (row)
     """
     js, d, f_data, f_prior = _information(jacobian, sigma, prior_information)
     g = js.T @ np.asarray(delta_pressure, dtype=float) / sigma**2
-    return (np.linalg.pinv(f_data + f_prior, rcond=1e-13, hermitian=True) @ g) / d
+    return (pinv_symmetric(f_data + f_prior, rcond=1e-13) @ g) / (d if g.ndim == 1 else d[:, None])
 
 
 def inflated_covariance(jacobian, sigma: float, inflation: float, prior_information=None) -> np.ndarray:
@@ -254,7 +290,7 @@ def inflated_covariance(jacobian, sigma: float, inflation: float, prior_informat
     array (k, k) [parameter units^2]
     """
     js, d, f_data, f_prior = _information(jacobian, sigma, prior_information)
-    fi = np.linalg.pinv(f_data + f_prior, rcond=1e-13, hermitian=True)
+    fi = pinv_symmetric(f_data + f_prior, rcond=1e-13)
     c = fi @ (inflation**2 * f_data + f_prior) @ fi
     return c / np.outer(d, d)
 
@@ -276,10 +312,52 @@ def _widened(spec: EngineSpec) -> EngineSpec:
     return spec.replace(valves=wide)
 
 
+def description_models(spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel,
+                       uncertainty: Uncertainty | None = None) -> dict:
+    """The perturbed models of :func:`description_budget`, built once for every cycle on one grid.
+
+    Parameters
+    ----------
+    spec, speed_rpm, theta, model, uncertainty : as for :func:`description_budget`
+
+    Returns
+    -------
+    dict of str -> (ClosedModel, ClosedModel): the models at the quantity plus and minus
+    its one-sigma uncertainty (``compression_ratio``, ``tdc_phase``, ``wall_temperature``,
+    where declared)
+    """
+    u = uncertainty or spec.uncertainty
+    theta = np.asarray(theta, dtype=float)
+    gas, xr = model.gas, model.residual_fraction
+    step = model.integration_step if math.isfinite(model.integration_step) else None
+
+    def rebuilt(s, th=theta):
+        return closed_model(s, speed_rpm, th, gas=gas, residual_fraction=xr, integration_step=step)
+
+    out = {}
+    g = spec.geometry
+    if u.compression_ratio > 0:
+        def cr(v):
+            return rebuilt(spec.replace(geometry=dataclasses.replace(g, compression_ratio=v)))
+        out["compression_ratio"] = (cr(g.compression_ratio + u.compression_ratio),
+                                    cr(g.compression_ratio - u.compression_ratio))
+    if u.tdc_phase > 0:
+        wide = _widened(spec)
+        out["tdc_phase"] = (rebuilt(wide, theta + u.tdc_phase), rebuilt(wide, theta - u.tdc_phase))
+    if u.wall_temperature > 0:
+        ht = spec.heat_transfer
+
+        def wall(v):
+            return rebuilt(spec.replace(heat_transfer=dataclasses.replace(ht, wall_temperature=v)))
+        out["wall_temperature"] = (wall(ht.wall_temperature + u.wall_temperature),
+                                   wall(ht.wall_temperature - u.wall_temperature))
+    return out
+
+
 def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel, fit: ModelParameters,
                        names, sigma: float, *, prior_temperature_std: float | None = None,
                        prior_mass_std: float | None = None, uncertainty: Uncertainty | None = None,
-                       jacobian=None) -> dict:
+                       jacobian=None, models: dict | None = None) -> dict:
     r"""One-sigma mass shifts [kg] from the declared uncertainty of the engine description.
 
     For each quantity :math:`q` the model pressure change
@@ -300,6 +378,7 @@ def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
     prior_temperature_std, prior_mass_std : float, optional, [K] and [kg], the fit's priors
     uncertainty : Uncertainty, optional, default ``spec.uncertainty``
     jacobian : array (n, k) [Pa / unit], optional, dp/d(names) at the optimum (computed if None)
+    models : dict, optional, :func:`description_models` of the same arguments (built if None)
 
     Returns
     -------
@@ -310,31 +389,12 @@ def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
     names = list(names)
     jac = model.sensitivities(fit, names) if jacobian is None else jacobian
     prior = _prior_information(names, prior_temperature_std, prior_mass_std)
-    gas, xr = model.gas, model.residual_fraction
-
-    def rebuilt(s, th=theta):
-        return closed_model(s, speed_rpm, th, gas=gas, residual_fraction=xr).pressure(fit)
+    models = description_models(spec, speed_rpm, theta, model, u) if models is None else models
 
     def half_difference(up, down):
         return 0.5 * (up - down)
 
-    deltas = {}
-    g = spec.geometry
-    if u.compression_ratio > 0:
-        def cr(v):
-            return rebuilt(spec.replace(geometry=dataclasses.replace(g, compression_ratio=v)))
-        deltas["compression_ratio"] = half_difference(cr(g.compression_ratio + u.compression_ratio),
-                                                      cr(g.compression_ratio - u.compression_ratio))
-    if u.tdc_phase > 0:
-        wide = _widened(spec)
-        deltas["tdc_phase"] = half_difference(rebuilt(wide, theta + u.tdc_phase), rebuilt(wide, theta - u.tdc_phase))
-    if u.wall_temperature > 0:
-        ht = spec.heat_transfer
-
-        def wall(v):
-            return rebuilt(spec.replace(heat_transfer=dataclasses.replace(ht, wall_temperature=v)))
-        deltas["wall_temperature"] = half_difference(wall(ht.wall_temperature + u.wall_temperature),
-                                                     wall(ht.wall_temperature - u.wall_temperature))
+    deltas = {key: half_difference(up.pressure(fit), down.pressure(fit)) for key, (up, down) in models.items()}
     for key, attr, rel in (("cv_level", "cv_scale", True), ("heat_transfer_scale", "heat_transfer_scale", True),
                            ("pegging", "offset", False)):
         s = getattr(u, key)
@@ -346,13 +406,18 @@ def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
         deltas[key] = half_difference(model.pressure(dataclasses.replace(fit, **{attr: base + step})),
                                       model.pressure(dataclasses.replace(fit, **{attr: base - step})))
     out = {}
-    for key in ("compression_ratio", "tdc_phase", "cv_level", "heat_transfer_scale", "wall_temperature", "pegging"):
+    keys = ("compression_ratio", "tdc_phase", "cv_level", "heat_transfer_scale", "wall_temperature", "pegging")
+    finite = []
+    for key in keys:
         dp = deltas.get(key)
         if dp is None or not np.all(np.isfinite(dp)):
             out[key] = 0.0 if dp is None else math.inf
             continue
-        out[key] = abs(float(mass_shift(jac, dp, sigma, prior)[0]))
-    return out
+        finite.append(key)
+    if finite:  # one inverse of the information for every quantity
+        shifts = mass_shift(jac, np.column_stack([deltas[key] for key in finite]), sigma, prior)[0]
+        out.update({key: abs(float(v)) for key, v in zip(finite, shifts)})
+    return {key: out[key] for key in keys}
 
 
 @dataclass(frozen=True)
@@ -469,7 +534,7 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
                        fit: ModelParameters, names, sigma: float, mass_standard_error: float, diagnostics: dict,
                        window: tuple[float, float], method: str, prior_temperature: float | None,
                        prior_temperature_std: float | None, prior_mass_std: float | None,
-                       noise_pressure, fallback=None) -> CycleEstimate:
+                       noise_pressure, fallback=None, jacobian=None, description: dict | None = None) -> CycleEstimate:
     r"""The post-fit step of a model-based estimator: one fitted cycle to its final estimate.
 
     Standard error
@@ -493,6 +558,9 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     prior_mass_std : float [kg] or None
     noise_pressure : array [Pa], undecimated window data for :func:`assess_noise`
     fallback : CycleEstimate, optional, the prior-only estimate of the same cycle
+    jacobian : array (n, k) [Pa / unit], optional, dp/d(names) at ``fit`` (e.g. the fit's own;
+        computed if None)
+    description : dict, optional, :func:`description_models` for ``theta`` (built if None)
 
     Returns
     -------
@@ -504,12 +572,13 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     """
     diag = dict(diagnostics.extras)
     noise = assess_noise(noise_pressure)
-    resid = np.asarray(pressure, dtype=float) - model.pressure(fit)
+    p_fit = model.pressure(fit)
+    resid = np.asarray(pressure, dtype=float) - p_fit
     mis = misfit(resid, noise, len(names), sigma)
-    jac = model.sensitivities(fit, list(names))
+    jac = model.sensitivities(fit, list(names)) if jacobian is None else jacobian
     budget = description_budget(spec, speed_rpm, theta, model, fit, names, sigma,
                                 prior_temperature_std=prior_temperature_std, prior_mass_std=prior_mass_std,
-                                jacobian=jac)
+                                jacobian=jac, models=description)
     # the misfit inflates the data's share of the information, not the prior's
     prior = _prior_information(names, prior_temperature_std, prior_mass_std)
     c1 = inflated_covariance(jac, sigma, 1.0, prior)[0, 0]
@@ -533,7 +602,7 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     def failed(status, message):
         return CycleEstimate(math.nan, math.nan, status, math.nan, math.nan, window, method, typed(), message)
 
-    p_ivc = float(model.pressure(fit)[0] - fit.offset)
+    p_ivc = float(p_fit[0] - fit.offset)
     plausible, why = temperature_plausible(t_ivc, prior_temperature, prior_temperature_std, pressure_ivc=p_ivc,
                                            intake_pressure=spec.boundary.intake_pressure)
     if not plausible:
