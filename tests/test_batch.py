@@ -240,3 +240,46 @@ def test_progress_bar_writes_to_stderr(inputs, tmp_path, capsys):
     assert "1/1" in err
     rows = read_rows(tmp_path / "p.csv")
     assert len(rows) == 3 and all(r["method"].startswith("ideal-gas") for r in rows)
+
+
+
+@pytest.fixture(scope="module")
+def noisy_inputs(tmp_path_factory, base_cycle):
+    """Three files of the base cycle plus 0.02 bar noise (noise-free traces are not what the
+    likelihood fit is for), one with a bad cycle, and an unreadable one."""
+    th, p = base_cycle
+    rng = np.random.default_rng(7)
+    d = tmp_path_factory.mktemp("noisy")
+    for name, scales, bad in (("a.csv", [1.0, 1.02, 0.98], ()), ("b.csv", [1.01, 0.99], [0]),
+                              ("c.csv", [0.97, 1.03], ())):
+        P = np.outer(scales, p) + 2.0e3 * rng.standard_normal((len(scales), th.size))
+        for c in bad:
+            P[c, np.argmin(np.abs(th - IVC)) + 3] = -1.0e3
+        write_long_csv(d / name, PressureData(th, P, np.arange(1, len(scales) + 1)))
+    (d / "d.csv").write_text("crank_angle_deg,pressure_bar\n0,1\nnot,a number\n")
+    return d
+
+
+def test_default_method_same_bytes_serial_pool_and_dask(noisy_inputs, tmp_path):
+    """What bench_end_to_end/bench_dask rely on, with the default estimator (not hgo): the
+    bytes do not depend on the number of workers or the scheduler."""
+    from enclosed_mass.estimators import DEFAULT_METHOD
+
+    serial_out = tmp_path / "serial.csv"
+    s = run(noisy_inputs, serial_out, method=DEFAULT_METHOD)
+    assert s.status_counts == {"ok": 6, "bad_input": 1}  # masses estimated, not only errors
+    assert s.output_counts["file_error"] == 1
+    rows = [r for r in read_rows(serial_out) if r["status"] == "ok"]
+    assert all(r["method"] == DEFAULT_METHOD and float(r["mass_mg"]) > 100 for r in rows)
+    pool_out = tmp_path / "pool.csv"
+    run(noisy_inputs, pool_out, method=DEFAULT_METHOD, workers=2)
+    assert pool_out.read_bytes() == serial_out.read_bytes()
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  protocol="tcp://", host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        addr = cluster.scheduler_address
+        dask_out = tmp_path / "dask.csv"
+        run(noisy_inputs, dask_out, method=DEFAULT_METHOD,
+            scheduler="dask://" + addr[len("tcp://"):])
+    assert dask_out.read_bytes() == serial_out.read_bytes()
