@@ -10,6 +10,8 @@ same temperatures p is proportional to m) plus white noise of 0.02 bar.
 
 Then, in this process, prints wall-clock and CPU figures of
 
+(fixed cost) a batch of one 1-cycle file with 2 workers: worker start, imports, compiled
+    code loaded, i.e. what every ``estimate --workers 2`` pays before its first cycle;
 (a) the baseline of issue 11: a plain Python ``csv`` loop over the same files building a
     list of floats per row (best of ``--repeat``);
 (b) ``run_batch(FOLDER, ..., workers=2)`` (the Python API behind ``estimate``) and the
@@ -175,7 +177,8 @@ def cli_env():
 
 def run_cli(folder, out, method=None, window=None, workers=2):
     cmd = [sys.executable, "-m", "enclosed_mass.cli", "estimate", str(folder), "--speed",
-           f"{SPEED:g}", "--workers", str(workers), "--out", str(out), "--no-progress"]
+           f"{SPEED:g}", "--workers", str(workers), "--out", str(out), "--no-progress",
+           "--no-resume"]
     if method:
         cmd += ["--method", method]
     if window:
@@ -200,10 +203,11 @@ def batch_case(label, folder, paths, truth, spec, out_dir, repeat, method="mle",
                window="compression", cli=False):
     n_bytes = sum(p.stat().st_size for p in paths)
     base = best_of(lambda: plain_read(paths), repeat)
-    n_cycles = sum(1 for _ in truth)
+    n_cycles = len(truth)
     print(f"{label}: {len(paths)} files, {n_cycles} cycles, {n_bytes / 1e6:.1f} MB")
     print(f"  {'(a) plain Python csv read':<40}{base.wall:8.2f} s {n_cycles / base.wall:8.1f} "
-          f"cycles/s  ({base.cpu:.2f} CPU s, {n_bytes / 1e6 / base.wall:.0f} MB/s; best of {repeat})")
+          f"cycles/s  ({base.cpu:.2f} CPU s, {n_bytes / 1e6 / base.wall:.0f} MB/s; "
+          f"best of {repeat})")
     out = out_dir / f"{label}-api.csv"
     with Clock() as c:
         s = run_batch(folder, spec, SPEED, out, method=method, window=window, workers=2,
