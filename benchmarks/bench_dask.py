@@ -14,7 +14,10 @@ both through :func:`enclosed_mass.batch.run_batch`:
 Prints cycles/s of each, the ratio (b)/(a), CPU seconds (pool: ``RUSAGE_CHILDREN``;
 Dask: ``getrusage`` of each worker process before and after, via ``Client.run``), the
 cluster's start and close times, the error against the generator's mass, and whether the two
-outputs have the same bytes (exit status 1 if not). The cluster is closed in every case;
+outputs have the same bytes (exit status 1 if not). (a) includes the start of its worker
+processes (a few CPU seconds: spawn, imports, compiled code loaded); (b) does not (a cluster
+is started once and serves many batches; its start time is printed apart), so small
+``--cycles`` runs favour (b). The cluster is closed in every case;
 ``--timeout`` (default 1800 s) bounds the whole run.
 
 Run: ``PYTHONPATH=src python benchmarks/bench_dask.py [--cycles 10000] [--files 10]``
@@ -116,9 +119,10 @@ def main(argv=None):
               f"(not in (b)); scheduler {addr}")
         print(f"    (b)/(a) cycles/s: {cp.wall / cd.wall:.2f} wall, CPU per cycle "
               f"{cpu_dask / cp.cpu:.2f}x the pool's")
-        ok, bias, rms, se = e2e.accuracy(out_dask, truth)
+        ok, bias, rms, se, (n_notes, note) = e2e.accuracy(out_dask, truth)
         print(f"    error vs generator mass over {ok} ok cycles: mean {bias:+.2f} %, "
-              f"RMS {rms:.2f} %, mean standard error {se:.2f} %")
+              f"RMS {rms:.2f} %, mean standard error {se:.2f} %"
+              + (f"; {n_notes} with a message, e.g. {note[:120]!r}" if n_notes else ""))
         same = out_pool.read_bytes() == out_dask.read_bytes()
         print(f"    outputs byte-identical: {same} ({out_pool.stat().st_size} bytes)")
     signal.alarm(0)

@@ -153,8 +153,9 @@ def best_of(fn, repeat):
 
 
 def accuracy(out_csv, truth):
-    """(ok cycles, mean error [%], RMS error [%], mean standard error [%]) against the truth."""
-    err, se = [], []
+    """(ok cycles, mean error [%], RMS error [%], mean standard error [%], notes) against the
+    truth; notes: (count, first message) of the ok rows that carry a message (a fallback)."""
+    err, se, notes = [], [], []
     with open(out_csv, newline="") as f:
         for row in csv.DictReader(f):
             if row["status"] != "ok":
@@ -162,10 +163,13 @@ def accuracy(out_csv, truth):
             m = truth[(Path(row["file"]).name, int(row["cycle"]))] * 1e6  # [mg]
             err.append(float(row["mass_mg"]) / m - 1.0)
             se.append(float(row["standard_error_mg"]) / m)
+            if row["message"]:
+                notes.append(row["message"])
     if not err:
-        return 0, math.nan, math.nan, math.nan
+        return 0, math.nan, math.nan, math.nan, (0, "")
     e = 100 * np.asarray(err)
-    return e.size, e.mean(), math.sqrt(np.mean(e**2)), 100 * float(np.mean(se))
+    return (e.size, e.mean(), math.sqrt(np.mean(e**2)), 100 * float(np.mean(se)),
+            (len(notes), notes[0] if notes else ""))
 
 
 def cli_env():
@@ -190,13 +194,15 @@ def run_cli(folder, out, method=None, window=None, workers=2):
 
 def report_batch(label, clock, summary, base, truth, out_csv):
     n = summary.cycles
-    ok, bias, rms, se = accuracy(out_csv, truth)
+    ok, bias, rms, se, (n_notes, note) = accuracy(out_csv, truth)
     print(f"  {label:<40}{clock.wall:8.2f} s {n / clock.wall:8.1f} cycles/s  "
           f"(b)/(a) {clock.wall / base.wall:6.2f} wall, {clock.cpu / base.cpu:6.2f} CPU "
           f"({clock.cpu:.1f} CPU s)  target <= 1.0: "
           f"{'met' if clock.wall / base.wall <= 1.0 else 'NOT met'}")
     print(f"  {'':<40}status {summary.status_counts}; error vs generator mass over {ok} ok "
           f"cycles: mean {bias:+.2f} %, RMS {rms:.2f} %, mean standard error {se:.2f} %")
+    if n_notes:
+        print(f"  {'':<40}{n_notes} ok rows with a message, e.g. {note[:150]!r}")
 
 
 def batch_case(label, folder, paths, truth, spec, out_dir, repeat, method="mle",
