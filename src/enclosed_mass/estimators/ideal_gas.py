@@ -16,7 +16,11 @@ default 0.05 bar):
 
 .. math:: \frac{\sigma_m}{m} = \sqrt{\left(\frac{\sigma_T}{T_{IVC}}\right)^2
           + \left(\frac{\sigma_{\bar p}}{\bar p_{IVC}}\right)^2
-          + \left(\frac{\sigma_{\Delta p}}{\bar p_{IVC}}\right)^2 }
+          + \left(\frac{\sigma_{\Delta p}}{\bar p_{IVC}}\right)^2 + \epsilon_{level}^2 }
+
+with :math:`\epsilon_{level}` the share of :math:`\bar p_{IVC}` above the engine file's intake
+pressure (plus a 10 % ram tolerance), a possible pegging error or a hotter charge than assumed
+(:func:`uncertainty.intake_level_excess`; 0 for a charge at or below the intake pressure).
 
 It is what most users have today; the temperature assumption sets its accuracy.
 """
@@ -34,6 +38,7 @@ from .base import (CycleEstimate, EstimateResult, IdealGasDiagnostics, as_cycles
                    uniform_step, window_indices)
 from .noise import noise_std
 from .options import EstimateOptions, resolve_options
+from .uncertainty import INTAKE_LEVEL_TOLERANCE, intake_level_excess
 
 __all__ = ["ideal_gas_temperature", "engine_prior_temperature", "ideal_gas_estimate"]
 
@@ -122,10 +127,16 @@ def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float,
         m = pv / (r * t_ivc)
         s = noise_std(p[c]) if o.sigma is None else o.sigma
         p_mean = float(np.mean(seg))
+        level = intake_level_excess(p_mean, spec.boundary.intake_pressure)
         rel = math.sqrt((t_std / t_ivc) ** 2 + (s / math.sqrt(seg.size) / p_mean) ** 2
-                        + (x.offset_std / p_mean) ** 2)
+                        + (x.offset_std / p_mean) ** 2 + level**2)
+        msg = "" if not level else (
+            f"IVC pressure {p_mean * 1e-5:.3g} bar is above the intake pressure "
+            f"{spec.boundary.intake_pressure * 1e-5:.3g} bar (+{100 * INTAKE_LEVEL_TOLERANCE:g} %): a pegging error "
+            f"or a hotter charge than assumed; counted in the error ({100 * level:.2g} %)")
         cycles.append(CycleEstimate(m, m * rel, "ok", t_ivc, nan, window, "ideal-gas-ivc",
-                                    IdealGasDiagnostics(pressure_ivc=pv / float(np.mean(vol)), sigma=s)))
+                                    IdealGasDiagnostics(pressure_ivc=pv / float(np.mean(vol)), sigma=s,
+                                                        extras={"relative_intake_level": level}), msg))
     return EstimateResult(tuple(cycles), "ideal-gas-ivc",
                           {"temperature_ivc": t_ivc, "temperature_std": t_std, "r": r,
                            "residual_fraction": rf, "offset": x.offset, "offset_std": x.offset_std, "options": o})

@@ -31,6 +31,7 @@ pegged ideal-gas estimate when the data add little to the prior (see that module
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -44,11 +45,14 @@ from .bound import information_set
 from .ideal_gas import engine_prior_temperature, ideal_gas_estimate
 from .noise import noise_std
 from .options import EstimateOptions, resolve_options
-from .uncertainty import apply_error_budget
+from .uncertainty import apply_error_budget, effective_sigma
 
 __all__ = ["mle_estimate", "fit_cycle", "DEFAULT_UNKNOWNS"]
 
 DEFAULT_UNKNOWNS = {"compression": "offset+heat", "closed": "closed-all"}
+#: [-] refit with the residuals' low-frequency noise level (:func:`uncertainty.effective_sigma`)
+#: when it exceeds the per-sample level by this factor (white residuals: about 1.0-1.2)
+REWEIGHT_RATIO = 1.5
 
 # box bounds that keep the model physical; a fit ending on one is flagged
 _BOUNDS = {
@@ -125,9 +129,41 @@ def _prior_only(theta, p, spec, speed_rpm, t_prior, t_std, residual_fraction, ga
         return None
 
 
+def _on_bound(name, value):
+    """Whether a fitted value [SI] ended on (or beyond) its box bound (mass and temperature:
+    relative tolerance; the others: 1e-6 of the bound span)."""
+    lo, hi = _BOUNDS[name]
+    if name in ("mass", "temperature_ivc"):
+        return not (lo * (1 + 1e-6) < value < hi * (1 - 1e-6))
+    tol = 1e-6 * (hi - lo)
+    return not (lo + tol < value < hi - tol)
+
+
 def _typical(name):
     return {"mass": 1e-4, "temperature_ivc": 300.0, "offset": 1e4, "heat_transfer_scale": 1.0, "cv_scale": 1.0,
             "heat_release": 100.0, "ignition": 0.1, "duration": 0.5, "wiebe_m": 1.0}[name]
+
+
+def _compression_where_misfit(theta, p, spec, speed_rpm, o, cycles):
+    """Closed-window cycles whose fit does not follow the combustion: the compression-window
+    estimate of the same cycle (its own budget and checks), with the reason in the message.
+
+    The single-zone Wiebe model cannot follow every burn (double Wiebe, crevice flow, a
+    different gas after combustion); its residuals then say so (``model_misfit``) and the
+    mass, which the closed window gets mostly from the compression anyway, is taken from
+    IVC..ignition instead of being dropped.
+    """
+    bad = [i for i, c in enumerate(cycles) if c.status == "model_misfit"]
+    if not bad:
+        return cycles
+    extra = dataclasses.replace(o.extra, unknowns=None, heat_release=None)
+    sub = mle_estimate(theta, p[bad], spec, speed_rpm, dataclasses.replace(o, window="compression", extra=extra))
+    out = list(cycles)
+    for i, c in zip(bad, sub.cycles):
+        why = cycles[i].message
+        note = f"closed window: {why}; compression-window estimate (IVC..ignition)"
+        out[i] = dataclasses.replace(c, message=note + (f"; {c.message}" if c.message else ""))
+    return out
 
 
 def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options: EstimateOptions | None = None,
@@ -204,10 +240,23 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
             msg = f"fit failed: {exc}"
             cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, window_rad, "mle", {}, msg))
             continue
+        if o.sigma is None:
+            # filtered/interpolated data or structured residuals: weight the data by their
+            # low-frequency noise so the prior keeps its share (one refit from the optimum)
+            s_eff = effective_sigma(seg - model.pressure(fit), len(names))
+            if s_eff > REWEIGHT_RATIO * s:
+                try:
+                    fit, cov, res = fit_cycle(model, seg, fit, names, s_eff, prior_temperature=t_prior,
+                                              prior_temperature_std=o.prior_temperature_std,
+                                              prior_mass=x.prior_mass, prior_mass_std=x.prior_mass_std,
+                                              max_nfev=x.max_nfev)
+                    s = s_eff
+                except (ValueError, np.linalg.LinAlgError):
+                    pass  # keep the first fit; its misfit inflation still applies
         se = np.sqrt(np.clip(np.diag(cov), 0, None))
-        at_bound = [n for n, v in zip(names, fit.vector(names))
-                    if not (_BOUNDS[n][0] * (1 + 1e-6) < v < _BOUNDS[n][1] * (1 - 1e-6))
-                    and n in ("mass", "temperature_ivc")]
+        on_bound = [n for n, v in zip(names, fit.vector(names)) if _on_bound(n, v)]
+        at_bound = [n for n in on_bound if n in ("mass", "temperature_ivc")]
+        nuisance_at_bound = tuple((n, *_BOUNDS[n]) for n in on_bound if n not in at_bound)
         resid = seg - model.pressure(fit)
         extras = {n: float(v) for n, v in zip(names, fit.vector(names))}
         extras.update({f"{n}_std": float(e) for n, e in zip(names, se)})
@@ -231,9 +280,12 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
                 sigma=s, mass_standard_error=float(se[0]), diagnostics=diag, window=window_rad, method="mle",
                 prior_temperature=t_prior if o.prior_temperature_std else None,
                 prior_temperature_std=o.prior_temperature_std, prior_mass_std=x.prior_mass_std,
-                noise_pressure=p[c, i0:i1 + 1], fallback=fallback[c] if fallback is not None else None))
+                noise_pressure=p[c, i0:i1 + 1], fallback=fallback[c] if fallback is not None else None,
+                nuisance_at_bound=nuisance_at_bound))
         else:
             cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, window_rad, "mle", diag, msg))
+    if name == "closed" and o.window == "closed":
+        cycles = _compression_where_misfit(theta, p, spec, speed_rpm, o, cycles)
     return EstimateResult(tuple(cycles), "mle",
                           {"window": name, "unknowns": names, "gas": model.gas, "prior_temperature": t_prior,
                            "prior_temperature_std": o.prior_temperature_std, "prior_mass": x.prior_mass,

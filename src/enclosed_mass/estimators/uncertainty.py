@@ -27,7 +27,7 @@ A fit's Fisher standard error counts white pressure noise only. Here it is compl
 3. **Misfit** (:func:`misfit`). :math:`\chi^2/\nu` of the residuals against the
    high-pass noise level, with :math:`\nu = N - k`, and the residual correlation time
    against the noise's. The noise standard error is multiplied by
-   :math:`\sqrt{\max(1, \chi^2/\nu)\,\max(1, \tau_r)}` (the sandwich covariance of a fit
+   :math:`\sqrt{\max(1, \tau_r \chi^2_{fit}/\nu)}` (the sandwich covariance of a fit
    with correlated residuals, for sensitivities that are smooth on the sampling scale).
    :math:`\chi^2/\nu` > :data:`MISFIT_CHI2` or :math:`\tau_r` > :data:`MISFIT_TAU_RATIO`
    :math:`\tau_{noise}` + :data:`MISFIT_TAU_MARGIN` gives status ``model_misfit``.
@@ -66,6 +66,7 @@ __all__ = [
     "inflated_covariance",
     "Misfit",
     "misfit",
+    "effective_sigma",
     "temperature_plausible",
     "data_information_share",
     "apply_error_budget",
@@ -75,6 +76,8 @@ __all__ = [
     "MISFIT_TAU_RATIO",
     "MISFIT_TAU_MARGIN",
     "MIN_INFORMATION_SHARE",
+    "INTAKE_LEVEL_TOLERANCE",
+    "intake_level_excess",
     "PRESSURE_RATIO_BAND",
     "FILTERED_LAG1",
     "FILTERED_TAU",
@@ -94,8 +97,12 @@ MISFIT_TAU_MARGIN = 6.0
 #: charge temperature at the file's intake density far outside the physical band: a wrong
 #: pressure unit (MPa read as bar, bar passed as Pa) or a wrong engine file
 PRESSURE_RATIO_BAND = (0.15, 5.0)
-#: [-] data information share below which the ideal-gas estimate is returned
+#: [-] data information share below which the estimate is called prior-dominated (message)
 MIN_INFORMATION_SHARE = 0.2
+#: [-] IVC pressure over the engine file's intake pressure accepted without doubt: with the
+#: intake valve open until IVC the charge is near the manifold pressure; tuned intake runners
+#: (ram effect) add up to about 10 %
+INTAKE_LEVEL_TOLERANCE = 0.10
 #: [-] lag-1 autocorrelation of second differences above which the data are flagged as filtered
 #: (white noise: -2/3, standard deviation about 1/sqrt(N))
 FILTERED_LAG1 = -0.55
@@ -379,8 +386,11 @@ def misfit(residuals, noise: NoiseAssessment, n_parameters: int, sigma_fit: floa
     r"""Misfit inflation and verdict from the fit residuals.
 
     .. math:: \frac{\chi^2}{\nu} = \frac{\sum_i r_i^2}{(N-k)\,\hat\sigma^2}, \qquad
-              f = \sqrt{\max\!\left(1, \frac{\sum_i r_i^2}{(N-k)\sigma_{fit}^2}\right)
-                   \max(1, \tau_r)}
+              f = \sqrt{\max\!\left(1, \frac{\tau_r \sum_i r_i^2}{(N-k)\sigma_{fit}^2}\right)}
+
+    (the variance of a mean of correlated residuals is :math:`\tau_r` times that of white ones;
+    a fit weighted with the residuals' own low-frequency level :func:`effective_sigma` has
+    :math:`f \approx 1`)
 
     :math:`\hat\sigma` is the high-pass noise level (:func:`assess_noise`), so a filtered
     trace whose second differences understate its noise is not a misfit; the inflation
@@ -403,9 +413,34 @@ def misfit(residuals, noise: NoiseAssessment, n_parameters: int, sigma_fit: floa
     chi2 = ss / (dof * noise.sigma**2) if noise.sigma > 0 else math.inf
     tau_r = correlation_time(r)
     tau_n = noise.correlation_time if math.isfinite(noise.correlation_time) else 1.0
-    inflation = math.sqrt(max(1.0, ss / (dof * sigma_fit**2)) * max(1.0, tau_r))
+    inflation = math.sqrt(max(1.0, ss * tau_r / (dof * sigma_fit**2)))
     bad = (not math.isfinite(chi2)) or chi2 > MISFIT_CHI2 or tau_r > MISFIT_TAU_RATIO * tau_n + MISFIT_TAU_MARGIN
     return Misfit(float(chi2), float(tau_r), float(tau_n), float(inflation), bool(bad))
+
+
+def effective_sigma(residuals, n_parameters: int) -> float:
+    r"""White-noise level [Pa] equivalent to correlated residuals at low frequency.
+
+    .. math:: \sigma_{eff} = \sqrt{\tau_r \sum_i r_i^2 / (N - k)}
+
+    A smooth model sees the noise's spectral density at low frequency, :math:`\sigma^2\tau`
+    for a correlation time :math:`\tau` [samples]: low-pass filtered, interpolated or
+    averaged data have a small per-sample (second-difference) noise but the same
+    low-frequency noise as before filtering. Weighting the fit with it keeps the
+    IVC-temperature prior's share of the information where it belongs.
+
+    Parameters
+    ----------
+    residuals : array (n,) [Pa], data minus model
+    n_parameters : int [-], fitted parameters k
+
+    Returns
+    -------
+    float [Pa]
+    """
+    r = np.asarray(residuals, dtype=float)
+    dof = max(1, r.size - int(n_parameters))
+    return float(math.sqrt(correlation_time(r) * float(np.sum(r**2)) / dof))
 
 
 def temperature_plausible(temperature_ivc: float, prior_temperature: float | None = None,
@@ -450,6 +485,32 @@ def temperature_plausible(temperature_ivc: float, prior_temperature: float | Non
     return True, ""
 
 
+def intake_level_excess(pressure_ivc: float, intake_pressure: float | None) -> float:
+    r"""Relative mass uncertainty [-] from an IVC pressure above the intake pressure.
+
+    With the intake valve open until IVC the charge is near the manifold pressure. A level
+    :math:`p_{IVC}` above :math:`(1 + t)\,p_{im}` (:data:`INTAKE_LEVEL_TOLERANCE` :math:`t`)
+    is either a pegging error or a charge the engine file does not describe (hot, late IVC);
+    the compression shape cannot tell a pegging error from a hot charge (a hot charge with
+    more wall heat lowers the polytropic exponent as a positive offset does). The excess is
+    therefore counted as a possible pegging error, one sigma:
+
+    .. math:: \frac{\delta m}{m} = \frac{\max(0,\; p_{IVC} - (1 + t)\,p_{im})}{p_{IVC}}
+
+    Parameters
+    ----------
+    pressure_ivc : float [Pa], absolute IVC pressure (offset removed)
+    intake_pressure : float [Pa] or None, the engine file's intake pressure
+
+    Returns
+    -------
+    float [-], 0 when the level is consistent (or no intake pressure is known)
+    """
+    if not intake_pressure or not (pressure_ivc > 0):
+        return 0.0
+    return float(max(0.0, pressure_ivc - (1.0 + INTAKE_LEVEL_TOLERANCE) * intake_pressure) / pressure_ivc)
+
+
 def data_information_share(standard_error: float, prior_standard_error: float) -> float:
     r"""Share of the information about the mass that came from the data [-].
 
@@ -469,16 +530,24 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
                        fit: ModelParameters, names, sigma: float, mass_standard_error: float, diagnostics: dict,
                        window: tuple[float, float], method: str, prior_temperature: float | None,
                        prior_temperature_std: float | None, prior_mass_std: float | None,
-                       noise_pressure, fallback=None) -> CycleEstimate:
+                       noise_pressure, fallback=None, nuisance_at_bound: tuple = ()) -> CycleEstimate:
     r"""The post-fit step of a model-based estimator: one fitted cycle to its final estimate.
 
     Standard error
 
     .. math:: \sigma_m = \sqrt{(f\,\sigma_{m,noise})^2 + \sum_q \delta\hat m_q^2}
 
-    (:func:`misfit` inflation :math:`f`, :func:`description_budget` terms); then
-    ``model_misfit``, ``implausible_temperature`` or, when the data's information share is
-    below :data:`MIN_INFORMATION_SHARE`, the ``fallback`` (pegged ideal-gas) estimate.
+    (:func:`misfit` inflation :math:`f`, :func:`description_budget` terms and the
+    :func:`intake_level_excess` term ``intake_level``); then ``implausible_temperature``,
+    ``model_misfit`` (residuals, or a nuisance parameter on its box bound: the model needs a
+    value outside its physical range, so its covariance means nothing) or the fit.
+
+    When the data's information share (against the prior-only, pegged ideal-gas estimate
+    ``fallback``) is below :data:`MIN_INFORMATION_SHARE` the fit is kept (it contains the
+    prior and its fitted pegging offset) and the message says it is prior-dominated, with
+    the share. Replacing it by the ideal-gas estimate was measured worse on the mismatch
+    bench (filtered data) and on the shared-code plant (closed window RMS 3.5 -> 6.6 %); the
+    ideal-gas value pegged with the fitted offset is kept in ``pegged_ideal_gas_mass``.
 
     Parameters
     ----------
@@ -492,15 +561,19 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     prior_temperature, prior_temperature_std : float [K] or None
     prior_mass_std : float [kg] or None
     noise_pressure : array [Pa], undecimated window data for :func:`assess_noise`
-    fallback : CycleEstimate, optional, the prior-only estimate of the same cycle
+    fallback : CycleEstimate, optional, the prior-only (ideal-gas, offset 0) estimate of the
+        same cycle: the reference of the information share
+    nuisance_at_bound : tuple of (name, low, high), fitted nuisance parameters that ended on
+        their box bound
 
     Returns
     -------
     CycleEstimate; ``diagnostics`` gain ``budget_<q>`` [kg], ``standard_error_noise`` [kg],
     ``standard_error_total`` [kg] (of the fit, also when its status is not ok),
     ``misfit_inflation``, ``chi2_per_dof``, ``residual_correlation_time``,
-    ``noise_correlation_time``, ``filtered``, ``data_information_share``; the reason of a
-    status, or of the ideal-gas fallback, is the result's ``message``
+    ``noise_correlation_time``, ``filtered``, ``data_information_share``,
+    ``pegged_ideal_gas_mass`` [kg]; the reason of a status, or of a prior-dominated estimate,
+    is the result's ``message``
     """
     diag = dict(diagnostics.extras)
     noise = assess_noise(noise_pressure)
@@ -510,6 +583,8 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     budget = description_budget(spec, speed_rpm, theta, model, fit, names, sigma,
                                 prior_temperature_std=prior_temperature_std, prior_mass_std=prior_mass_std,
                                 jacobian=jac)
+    p_ivc = float(model.pressure(fit)[0] - fit.offset)
+    budget["intake_level"] = float(fit.mass) * intake_level_excess(p_ivc, spec.boundary.intake_pressure)
     # the misfit inflates the data's share of the information, not the prior's
     prior = _prior_information(names, prior_temperature_std, prior_mass_std)
     c1 = inflated_covariance(jac, sigma, 1.0, prior)[0, 0]
@@ -522,9 +597,14 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
                  "misfit_inflation": mis.inflation, "chi2_per_dof": mis.chi2_per_dof,
                  "residual_correlation_time": mis.residual_correlation_time,
                  "noise_correlation_time": mis.noise_correlation_time, "noise_sigma_highpass": noise.sigma,
-                 "difference_lag1": noise.difference_lag1, "filtered": noise.filtered})
-    share = data_information_share(se, fallback.standard_error) if fallback is not None and fallback.ok else 1.0
+                 "difference_lag1": noise.difference_lag1, "filtered": noise.filtered,
+                 "pressure_ivc_fit": p_ivc})
+    has_prior = fallback is not None and fallback.ok
+    share = data_information_share(se, fallback.standard_error) if has_prior else 1.0
     diag["data_information_share"] = share
+    if has_prior:
+        p_fb = getattr(fallback.diagnostics, "pressure_ivc", math.nan)
+        diag["pegged_ideal_gas_mass"] = float(fallback.mass * (1.0 - fit.offset / p_fb)) if p_fb > 0 else math.nan
     t_ivc = float(fit.temperature_ivc)
 
     def typed():
@@ -533,26 +613,30 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     def failed(status, message):
         return CycleEstimate(math.nan, math.nan, status, math.nan, math.nan, window, method, typed(), message)
 
-    p_ivc = float(model.pressure(fit)[0] - fit.offset)
     plausible, why = temperature_plausible(t_ivc, prior_temperature, prior_temperature_std, pressure_ivc=p_ivc,
                                            intake_pressure=spec.boundary.intake_pressure)
     if not plausible:
         return failed("implausible_temperature", why)
+    if nuisance_at_bound:
+        return failed("model_misfit", "the fit needs " + " and ".join(
+            f"{n} on its bound ({lo:g}..{hi:g})" for n, lo, hi in nuisance_at_bound)
+            + f": the model follows the data only outside its physical range (fit {fit.mass * 1e6:.4g} mg)")
     if mis.misfit:
         return failed("model_misfit", f"the model does not follow the data: chi2/dof {mis.chi2_per_dof:.2g}, "
                                       f"residual correlation {mis.residual_correlation_time:.3g} samples against "
                                       f"the noise's {mis.noise_correlation_time:.3g}")
     if not math.isfinite(se):
         return failed("model_misfit", "the engine description's uncertainty could not be propagated")
-    if fallback is not None and fallback.ok and share < MIN_INFORMATION_SHARE:
-        message = (f"the data add little to the prior (information share {share:.2f} < "
-                   f"{MIN_INFORMATION_SHARE}): pegged ideal-gas estimate; the fit gave "
-                   f"{fit.mass * 1e6:.4g} mg +- {se * 1e6:.2g} mg")
-        diag["fit_mass"] = float(fit.mass)
-        diag["fit_standard_error"] = float(se)
-        diag["estimate_source"] = fallback.method
-        return CycleEstimate(fallback.mass, fallback.standard_error, "ok", fallback.temperature_ivc,
-                             math.nan, window, method, typed(), message)
-    message = "filtered or correlated data: noise from the residual correlation" if noise.filtered else ""
+    notes = []
+    if budget["intake_level"] > 0:
+        notes.append(f"IVC pressure {p_ivc * 1e-5:.3g} bar is above the intake pressure "
+                     f"{spec.boundary.intake_pressure * 1e-5:.3g} bar (+{100 * INTAKE_LEVEL_TOLERANCE:g} %): a pegging "
+                     "error or a hotter charge, which the compression shape cannot tell apart; counted in the error "
+                     f"({100 * budget['intake_level'] / fit.mass:.2g} %)")
+    if has_prior and share < MIN_INFORMATION_SHARE:
+        notes.append(f"prior-dominated: the data add little to the IVC-temperature and pegging priors "
+                     f"(information share {share:.2f} < {MIN_INFORMATION_SHARE})")
+    if noise.filtered:
+        notes.append("filtered or correlated data: noise from the residual correlation")
     diag["estimate_source"] = method
-    return CycleEstimate(float(fit.mass), float(se), "ok", t_ivc, math.nan, window, method, typed(), message)
+    return CycleEstimate(float(fit.mass), float(se), "ok", t_ivc, math.nan, window, method, typed(), "; ".join(notes))

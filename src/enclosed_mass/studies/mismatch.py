@@ -47,11 +47,12 @@ import numpy as np
 
 from ..closed_model import ModelParameters, closed_model
 from ..engine_file import load_engine
-from ..estimators import cramer_rao_bound, estimate
+from ..estimators import EstimateOptions, cramer_rao_bound, estimate
+from ..estimators.options import EXTRA_OPTIONS
 from .plants import PlantParameters, make_charge, sensor, simulate_closed_cycle
 
 __all__ = ["MismatchCondition", "BenchMethod", "METHODS", "conditions", "run_estimator", "condition_traces",
-           "run_condition", "run_mismatch_bench", "meets_target", "metrics", "report_markdown", "SEED"]
+           "run_condition", "run_mismatch_bench", "meets_target", "bench_targets", "default_bench_method", "metrics", "report_markdown", "SEED"]
 
 SEED = 20261215
 ENGINE = "paper-si-1.2"
@@ -67,6 +68,7 @@ BLOWBY_AREA = 0.2e-6  # [m2], C_d A: about 1 % of the charge lost by EVO at mid 
 WRONG = 0.10  # a confident wrong number: |error| > 10 % ...
 WRONG_SIGMAS = 3.0  # ... and > 3 standard errors
 _DEG = math.pi / 180.0
+_COMMON_FIELDS = {f.name for f in dataclasses.fields(EstimateOptions) if f.name != "extra"}
 
 
 @dataclass(frozen=True)
@@ -170,34 +172,37 @@ def conditions(quick: bool = False) -> list[MismatchCondition]:
 
 
 # ------------------------------------------------------------------------------ estimators
-def run_estimator(method, window, theta, pressure, spec, speed_rpm, **options):
+def run_estimator(method, window, theta, pressure, spec, speed_rpm, *, prior_temperature=None,
+                  prior_temperature_std=PRIOR_TEMPERATURE_STD, **fields):
     """The bench's ONLY call into the estimators (adapt here when their options change).
+
+    Builds one :class:`~enclosed_mass.estimators.EstimateOptions` (common fields and the
+    method's ``extra``) and calls :func:`~enclosed_mass.estimators.estimate` with it.
 
     Parameters
     ----------
     method : str, an ``estimators.METHODS`` key; window : str
     theta : array (n,) [rad]; pressure : array (cycles, n) or (n,) [Pa]
     spec : EngineSpec; speed_rpm : float [rpm]
-    **options : ``prior_temperature`` [K] and ``prior_temperature_std`` [K] (translated to each
-        method's own names), anything else passed through
+    prior_temperature, prior_temperature_std : float [K], the IVC-temperature prior (hgo: its
+        start temperature; it has no prior std)
+    **fields : further option fields: common ones (``sigma``, ``gas``, ...) or the method's
+        ``extra`` (e.g. ``unknowns`` for mle)
 
     Returns
     -------
     list of (CycleEstimate or None, error message or ""): one per cycle; an exception of the
     whole call gives (None, message) for every cycle.
     """
-    opts = dict(options)
-    t_prior = opts.pop("prior_temperature", None)
-    t_std = opts.pop("prior_temperature_std", PRIOR_TEMPERATURE_STD)
-    if method == "ideal-gas-ivc":
-        opts.update(temperature_ivc=t_prior, temperature_std=t_std)
-    elif method == "hgo":
-        opts.update(T0=t_prior)
-    else:
-        opts.update(prior_temperature=t_prior, prior_temperature_std=t_std)
     p = np.atleast_2d(np.asarray(pressure, dtype=float))
     try:
-        res = estimate((theta, p), spec, speed_rpm, method=method, window=window, **opts)
+        common = {k: fields.pop(k) for k in list(fields) if k in _COMMON_FIELDS}
+        if method != "hgo":
+            common["prior_temperature_std"] = prior_temperature_std
+        if method != "ideal-gas-ivc":  # it uses the samples right after IVC: no window
+            common["window"] = window
+        opts = EstimateOptions(prior_temperature=prior_temperature, extra=EXTRA_OPTIONS[method](**fields), **common)
+        res = estimate((theta, p), spec, speed_rpm, method=method, options=opts)
         return [(c, "") for c in res]
     except Exception as exc:  # the bench records it: "every estimator gives a number or a status"
         return [(None, f"{type(exc).__name__}: {exc}")] * p.shape[0]
@@ -352,15 +357,25 @@ def metrics(truth: float, cycles: list) -> dict:
     wrong = (np.abs(e) > WRONG) & (~finite_se | (np.abs(e) > WRONG_SIGMAS * np.where(finite_se, s, 0.0)))
     out["confident_wrong"] = int(np.sum(wrong & finite_se))
     out["wrong_without_se"] = int(np.sum(wrong & ~finite_se))
+    out["without_reason"] = int(sum(1 for c, _ in cycles if c is None or (not c.ok and not c.message)))
     out["exceptions"] = sorted({msg for c, msg in cycles if c is None})
     out["errors"] = [float(x) for x in e]  # relative, ok cycles, in cycle order
     out["standard_errors"] = [float(x) for x in s]
     return out
 
 
-def meets_target(r: dict) -> bool:
-    """Issue 8's per-condition target: RMS <= 5 % (or <= 1.2 x the bound where the bound exceeds
-    4 %), coverage 90-98 %, no confident wrong number, a number on every cycle."""
+TARGET_RMS = 0.05  # [-] default per-cycle RMS at mid load, every mismatch at its declared size
+TARGET_RMS_MATCHED = 0.03  # [-] ... when the gas description matches
+TARGET_BOUND_FACTOR = 1.2  # or within 1.2x the bound where the bound itself exceeds 4 %
+TARGET_BOUND_ABOVE = 0.04
+TARGET_COVERAGE = (0.90, 0.98)
+ZERO_WRONG_METHODS = ("mle-compression", "mle-closed", "ideal-gas-ivc")  # the targets' "mle, ideal-gas"
+MID_LOAD = (3000.0, 6e5)  # [rpm], [Pa]
+
+
+def meets_target(r: dict, rms_limit: float = TARGET_RMS) -> bool:
+    """Issue 8's per-condition target: RMS <= ``rms_limit`` (or <= 1.2 x the bound where the bound
+    exceeds 4 %), coverage 90-98 %, no confident wrong number, a number on every cycle."""
     def num(x):
         return math.nan if x is None else float(x)
 
@@ -368,8 +383,75 @@ def meets_target(r: dict) -> bool:
     if not (math.isfinite(rms) and math.isfinite(coverage)) or r["n_ok"] < r["n"]:
         return False
     bound = bound if math.isfinite(bound) else 0.0
-    limit = max(0.05, 1.2 * bound) if bound > 0.04 else 0.05
-    return bool(rms <= limit and 0.90 <= coverage <= 0.98 and r["confident_wrong"] == 0)
+    limit = max(rms_limit, TARGET_BOUND_FACTOR * bound) if bound > TARGET_BOUND_ABOVE else rms_limit
+    lo, hi = TARGET_COVERAGE
+    return bool(rms <= limit and lo <= coverage <= hi and r["confident_wrong"] == 0)
+
+
+def default_bench_method(methods=METHODS) -> str:
+    """Name of the bench configuration that is the library's default (method and window)."""
+    from ..estimators import DEFAULT_METHOD
+
+    window = EstimateOptions().window
+    for m in methods:
+        if m.method == DEFAULT_METHOD and (m.window == window or m.method == "ideal-gas-ivc"):
+            return m.name
+    return DEFAULT_METHOD
+
+
+def bench_targets(result: dict) -> list[dict]:
+    """Issue 8's targets checked on a bench result, one row per (target, method).
+
+    Rows: ``target`` (text), ``method``, ``value`` (text), ``met`` (bool). The default's
+    per-condition target counts the mid-load conditions (3000 rpm, 6 bar: every mismatch at its
+    declared size), the map points are reported beside it; "gas matched" is the nominal
+    matched-gas condition; zero confident wrong numbers is required of mle (both windows) and
+    ideal-gas-ivc and reported for every method; every method must give a number or a status
+    with a reason on every trace; the default must give a number on every trace that starts at
+    IVC at 1 deg.
+    """
+    recs = result["records"]
+    names = list(recs[0]["methods"]) if recs else []
+    default = default_bench_method()
+    rows = []
+
+    def mid(rec):
+        c = rec["condition"]
+        return c["speed_rpm"] == MID_LOAD[0] and c["imep"] == MID_LOAD[1]
+
+    if default in names:
+        mids = [rec for rec in recs if mid(rec)]
+        met = [meets_target(rec["methods"][default]) for rec in mids]
+        rows.append(dict(target="default at mid load: RMS <= 5 % (or <= 1.2x a bound > 4 %), coverage 90-98 %, "
+                                "no CWN, a number on every cycle (per condition)", method=default,
+                         value=f"{sum(met)}/{len(met)} conditions", met=bool(met) and all(met)))
+        maps = [rec for rec in recs if not mid(rec)]
+        if maps:
+            mm = [meets_target(rec["methods"][default]) for rec in maps]
+            rows.append(dict(target="default on the speed x load map (reported, not a target)", method=default,
+                             value=f"{sum(mm)}/{len(mm)} conditions", met=None))
+        matched = [rec for rec in recs if rec["condition"]["name"] == "nominal, gas matched"]
+        for rec in matched:
+            r = rec["methods"][default]
+            rows.append(dict(target="default with the gas description matched: RMS <= 3 %, coverage 90-98 %",
+                             method=default, value=f"RMS {_pct(r['rms'])} %, coverage {_pct(r['coverage'], 0)} %",
+                             met=meets_target(r, TARGET_RMS_MATCHED)))
+        starts = [rec for rec in recs if rec["condition"]["start_at_ivc"]]
+        for rec in starts:
+            r = rec["methods"][default]
+            rows.append(dict(target="default gives a number on traces that start at IVC at 1 deg", method=default,
+                             value=f"{r['n_ok']}/{r['n']} cycles", met=r["n_ok"] == r["n"]))
+    for name in names:
+        rs = [rec["methods"][name] for rec in recs]
+        cwn = sum(r["confident_wrong"] for r in rs)
+        rows.append(dict(target="zero confident wrong numbers on the whole bench", method=name, value=str(cwn),
+                         met=(cwn == 0) if name in ZERO_WRONG_METHODS else None))
+    for name in names:
+        rs = [rec["methods"][name] for rec in recs]
+        bad = sum(r.get("without_reason", 0) for r in rs)
+        rows.append(dict(target="a number or a status with a reason on every trace", method=name,
+                         value=f"{bad} traces without", met=bad == 0))
+    return rows
 
 
 def run_condition(cond: MismatchCondition, n_cycles: int, seed: int, methods=METHODS) -> dict:
@@ -465,6 +547,14 @@ def report_markdown(result: dict) -> str:
                      f"{_pct(float(np.median(rms))) if rms else '-'} | {sum(r['confident_wrong'] for r in rs)} | "
                      f"{sum(r['wrong_without_se'] for r in rs)} | "
                      f"{sum(r['n'] - r['n_ok'] for r in rs)}/{sum(r['n'] for r in rs)} |")
+    rows = bench_targets(result)
+    judged = [t for t in rows if t["met"] is not None]
+    lines += ["", "## Issue 8 targets", "",
+              "| target | method | measured | met |", "|---|---|---|---|"]
+    lines += [f"| {t['target']} | {t['method']} | {t['value']} | "
+              f"{'-' if t['met'] is None else ('yes' if t['met'] else 'NO')} |" for t in rows]
+    lines += ["", f"**Summary: {sum(t['met'] for t in judged)} of {len(judged)} targets met** "
+                  f"(default `{default_bench_method()}`; '-' rows are reported, not targets).", ""]
     exc = {m for rec in result["records"] for r in rec["methods"].values() for m in r["exceptions"]}
     if exc:
         lines += ["", "Exceptions raised by estimators (cycle counted as 'exception'):", ""]
