@@ -12,8 +12,14 @@ from enclosed_mass.estimators import STATUSES, CycleEstimate
 from enclosed_mass.studies import mismatch as mm
 
 
-def test_quick_bench_reports_every_method_and_condition(tmp_path):
-    res = mm.run_mismatch_bench(tmp_path, quick=True, n_cycles=2, progress=False)
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("mismatch")
+    return out, mm.run_mismatch_bench(out, quick=True, n_cycles=4, progress=False)
+
+
+def test_quick_bench_reports_every_method_and_condition(quick):
+    tmp_path, res = quick
     report = (tmp_path / "report.md").read_text()
     saved = json.loads((tmp_path / "results.json").read_text())
     names = [c.name for c in mm.conditions(quick=True)]
@@ -23,9 +29,61 @@ def test_quick_bench_reports_every_method_and_condition(tmp_path):
         assert set(rec["methods"]) == {m.name for m in mm.METHODS}
         for name, r in rec["methods"].items():
             assert f"| {name} |" in report
-            assert sum(r["status"].values()) == 2
+            assert sum(r["status"].values()) == 4
             assert set(r["status"]) <= set(STATUSES), (rec["condition"]["name"], name, r["exceptions"])
             assert r["bound"] is None or r["bound"] > 0
+    assert "## Issue 8 targets" in report and mm.target_summary(res) in report
+
+
+def test_no_confident_wrong_number_from_mle_or_ideal_gas_on_the_quick_bench(quick):
+    """Confident wrong = ok, |error| > 10 % and > 3 standard errors: none from the mle (both
+    windows) or the ideal-gas estimate; every non-ok cycle of every method says why."""
+    _, res = quick
+    for rec in res["records"]:
+        for name in mm.ZERO_WRONG_METHODS:
+            r = rec["methods"][name]
+            e, s = np.array(r["errors"]), np.array(r["standard_errors"])
+            assert not np.any((np.abs(e) > 0.10) & (np.abs(e) > 3 * s)), (rec["condition"]["name"], name, e, s)
+        for name, r in rec["methods"].items():
+            assert r["without_reason"] == 0, (rec["condition"]["name"], name)
+    default = mm.default_bench_method()
+    start = [rec for rec in res["records"] if rec["condition"]["start_at_ivc"]]
+    assert start and all(rec["methods"][default]["n_ok"] == rec["methods"][default]["n"] for rec in start)
+
+
+def test_mle_error_bar_covers_every_mismatch_at_once():
+    """40 cycles of the bench's 'all at once' condition (CR, heat law, wall, blow-by, gamma, phase,
+    pegging and prior bias together, 1 deg data): the default's 95 % intervals cover 85-100 %
+    of the cycles and the z-scores' RMS is 0.5-1.3 (a standard error 2x too small gives ~1.5 or
+    more, 2x too large ~0.4), and its RMS error stays below 5 %."""
+    cond = {c.name: c for c in mm.conditions()}["all at once"]
+    tr = mm.condition_traces(cond, 40, seed=17)
+    z, err = [], []
+    for i in range(40):
+        (c, msg), = mm.run_estimator("mle", "compression", tr["theta"], tr["pressure"][i], tr["spec"], cond.speed_rpm,
+                                     prior_temperature=float(tr["priors"][i]))
+        assert c is not None, msg
+        if c.ok:
+            err.append(c.mass / tr["truth"] - 1)
+            z.append((c.mass - tr["truth"]) / c.standard_error)
+    z, err = np.array(z), np.array(err)
+    assert z.size >= 38
+    assert 0.85 <= np.mean(np.abs(z) < 1.96) <= 1.0
+    assert 0.5 <= np.sqrt(np.mean(z**2)) <= 1.3, np.sqrt(np.mean(z**2))
+    assert np.sqrt(np.mean(err**2)) < 0.05
+
+
+def test_filtered_data_are_flagged_and_white_data_are_not():
+    conds = {c.name: c for c in mm.conditions()}
+    for name, filtered in (("moving average 5 pt", True), ("Butterworth 5 kHz", True), ("nominal, gas matched", False)):
+        tr = mm.condition_traces(conds[name], 3, seed=5)
+        for i in range(3):
+            (c, _), = mm.run_estimator("mle", "compression", tr["theta"], tr["pressure"][i], tr["spec"], 3000.0,
+                                       prior_temperature=float(tr["priors"][i]))
+            assert bool(c.diagnostics["filtered"]) == filtered, (name, c.diagnostics["difference_lag1"])
+            assert ("filtered" in c.message) == filtered
+            if c.ok:
+                assert abs(c.mass / tr["truth"] - 1) < max(0.10, 3 * c.standard_error / tr["truth"])
 
 
 def test_every_estimator_gives_a_number_or_a_status_on_every_full_bench_trace():

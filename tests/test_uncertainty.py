@@ -155,21 +155,27 @@ def test_filtered_data_are_flagged_and_covered(setup):
             assert c.standard_error > c.diagnostics["standard_error_fisher"]
 
 
-def test_degrades_to_ideal_gas_when_data_add_little(setup):
+def test_prior_dominated_fit_is_kept_and_said(setup):
+    """When the data add little (huge declared cv and CR uncertainty), the fit (prior and fitted
+    pegging offset included) is kept, the message says it is prior-dominated with the share, and
+    it covers; the ideal-gas value pegged with the fitted offset is in the diagnostics."""
     rng = np.random.default_rng(4)
     p, m = _plant_trace(setup, rng)
-    noisy = p[None, :] + 0.05e5 * rng.standard_normal((2, p.size))
+    noisy = p[None, :] + 0.05e5 * rng.standard_normal((2, p.size)) + 0.1e5
     # huge heat-transfer and cv uncertainty: the compression shape says nothing about the mass
     spec = setup[0].replace(uncertainty=dataclasses.replace(UNC, cv_level=0.2, compression_ratio=3.0))
     res = mle_estimate(setup[3], noisy, spec, 3000.0, window=(spec.valves.intake.closes, END), gas="constant",
                        residual_fraction=0.05, prior_temperature=T_PRIOR, prior_temperature_std=5.0)
     for c in res:
         d = c.diagnostics
-        assert c.ok and d["estimate_source"] == "ideal-gas-ivc"
-        assert d["data_information_share"] < 0.2 and "information share" in c.message
+        assert c.ok and d["estimate_source"] == "mle" and c.mass == d["mass"]
+        assert d["data_information_share"] < 0.2 and "prior-dominated" in c.message
+        assert "information share" in c.message
         assert abs(c.mass - m) < 3 * c.standard_error
+        # the pegged ideal-gas value removes the 0.1 bar offset the fit found (unpegged: +11 %)
+        assert abs(d["pegged_ideal_gas_mass"] / m - 1) < 0.05
     normal = _mle(setup, noisy)
-    assert all(c.diagnostics["data_information_share"] > 0.2 and c.diagnostics["estimate_source"] == "mle"
+    assert all(c.diagnostics["data_information_share"] > 0.2 and "prior-dominated" not in c.message
                for c in normal)
 
 

@@ -336,7 +336,26 @@ def _cmd_benchmark(a) -> int:
     for name, v in study["ranking"]:
         print(f"  {name:16s} {'-' if v == float('inf') else f'{100 * v:.2f} %'}")
     print(f"wrote {Path(a.out) / 'report.md'}, results.json and figures")
+    _benchmark_mismatch(a)
     return 0
+
+
+def _benchmark_mismatch(a) -> None:
+    """The mismatch bench (independent Cantera plant, issue 8) as a section of the report."""
+    import importlib.util
+
+    report = Path(a.out) / "report.md"
+    if importlib.util.find_spec("cantera") is None:
+        note = "Mismatch bench skipped: Cantera (a test extra) is not installed."
+        report.write_text(report.read_text() + f"\n## Mismatch bench\n\n{note}\n")
+        print(note)
+        return
+    from .studies.mismatch import run_mismatch_bench, target_summary, targets_markdown
+
+    res = run_mismatch_bench(Path(a.out) / "mismatch", quick=a.quick, progress=False)
+    report.write_text(report.read_text() + "\n## Mismatch bench (independent plant)\n\nPer condition: "
+                      "mismatch/report.md (bound next to each result).\n\n" + targets_markdown(res, level=3))
+    print(f"mismatch bench: {target_summary(res)}; wrote {Path(a.out) / 'mismatch' / 'report.md'}")
 
 
 def _cmd_demo(a) -> int:

@@ -539,8 +539,10 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
 
     (:func:`misfit` inflation :math:`f`, :func:`description_budget` terms and the
     :func:`intake_level_excess` term ``intake_level``); then ``implausible_temperature``,
-    ``model_misfit`` (residuals, or a nuisance parameter on its box bound: the model needs a
-    value outside its physical range, so its covariance means nothing) or the fit.
+    ``model_misfit`` or the fit. A nuisance parameter on its box bound is named in the message
+    (and ``nuisance_at_bound``): the model needs a value outside its range, the mass absorbs
+    the rest. On plants drawn from the declared description uncertainty (tests) such cycles
+    are covered by the budget like the others, so they keep their number.
 
     When the data's information share (against the prior-only, pegged ideal-gas estimate
     ``fallback``) is below :data:`MIN_INFORMATION_SHARE` the fit is kept (it contains the
@@ -617,10 +619,6 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
                                            intake_pressure=spec.boundary.intake_pressure)
     if not plausible:
         return failed("implausible_temperature", why)
-    if nuisance_at_bound:
-        return failed("model_misfit", "the fit needs " + " and ".join(
-            f"{n} on its bound ({lo:g}..{hi:g})" for n, lo, hi in nuisance_at_bound)
-            + f": the model follows the data only outside its physical range (fit {fit.mass * 1e6:.4g} mg)")
     if mis.misfit:
         return failed("model_misfit", f"the model does not follow the data: chi2/dof {mis.chi2_per_dof:.2g}, "
                                       f"residual correlation {mis.residual_correlation_time:.3g} samples against "
@@ -628,6 +626,11 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     if not math.isfinite(se):
         return failed("model_misfit", "the engine description's uncertainty could not be propagated")
     notes = []
+    if nuisance_at_bound:
+        notes.append(" and ".join(f"{n} ended on its bound ({lo:g}..{hi:g})" for n, lo, hi in nuisance_at_bound)
+                     + ": the model needs a value outside its range; the mass absorbs the rest, within the "
+                       "description budget")
+        diag["nuisance_at_bound"] = ",".join(n for n, _, _ in nuisance_at_bound)
     if budget["intake_level"] > 0:
         notes.append(f"IVC pressure {p_ivc * 1e-5:.3g} bar is above the intake pressure "
                      f"{spec.boundary.intake_pressure * 1e-5:.3g} bar (+{100 * INTAKE_LEVEL_TOLERANCE:g} %): a pegging "

@@ -52,7 +52,8 @@ from ..estimators.options import EXTRA_OPTIONS
 from .plants import PlantParameters, make_charge, sensor, simulate_closed_cycle
 
 __all__ = ["MismatchCondition", "BenchMethod", "METHODS", "conditions", "run_estimator", "condition_traces",
-           "run_condition", "run_mismatch_bench", "meets_target", "bench_targets", "default_bench_method", "metrics", "report_markdown", "SEED"]
+           "run_condition", "run_mismatch_bench", "meets_target", "bench_targets", "default_bench_method",
+           "target_summary", "targets_markdown", "metrics", "report_markdown", "SEED"]
 
 SEED = 20261215
 ENGINE = "paper-si-1.2"
@@ -547,19 +548,28 @@ def report_markdown(result: dict) -> str:
                      f"{_pct(float(np.median(rms))) if rms else '-'} | {sum(r['confident_wrong'] for r in rs)} | "
                      f"{sum(r['wrong_without_se'] for r in rs)} | "
                      f"{sum(r['n'] - r['n_ok'] for r in rs)}/{sum(r['n'] for r in rs)} |")
-    rows = bench_targets(result)
-    judged = [t for t in rows if t["met"] is not None]
-    lines += ["", "## Issue 8 targets", "",
-              "| target | method | measured | met |", "|---|---|---|---|"]
-    lines += [f"| {t['target']} | {t['method']} | {t['value']} | "
-              f"{'-' if t['met'] is None else ('yes' if t['met'] else 'NO')} |" for t in rows]
-    lines += ["", f"**Summary: {sum(t['met'] for t in judged)} of {len(judged)} targets met** "
-                  f"(default `{default_bench_method()}`; '-' rows are reported, not targets).", ""]
+    lines += ["", targets_markdown(result)]
     exc = {m for rec in result["records"] for r in rec["methods"].values() for m in r["exceptions"]}
     if exc:
         lines += ["", "Exceptions raised by estimators (cycle counted as 'exception'):", ""]
         lines += [f"- {m}" for m in sorted(exc)]
     return "\n".join(lines) + "\n"
+
+
+def target_summary(result: dict) -> str:
+    """One line: how many of issue 8's targets the bench result meets."""
+    judged = [t for t in bench_targets(result) if t["met"] is not None]
+    return (f"Summary: {sum(t['met'] for t in judged)} of {len(judged)} targets met "
+            f"(default `{default_bench_method()}`, {'quick' if result['quick'] else 'full'} bench)")
+
+
+def targets_markdown(result: dict, level: int = 2) -> str:
+    """Issue 8's targets as a markdown section (table and summary line)."""
+    lines = ["#" * level + " Issue 8 targets", "", "| target | method | measured | met |", "|---|---|---|---|"]
+    lines += [f"| {t['target']} | {t['method']} | {t['value']} | "
+              f"{'-' if t['met'] is None else ('yes' if t['met'] else 'NO')} |" for t in bench_targets(result)]
+    lines += ["", f"**{target_summary(result)}**; '-' rows are reported, not targets.", ""]
+    return "\n".join(lines)
 
 
 def _jsonable(x):
