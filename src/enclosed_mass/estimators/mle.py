@@ -24,9 +24,21 @@ the prior :math:`\bar T_{IVC}` defaults to the ideal-gas assumption
 
 After the fit, :func:`uncertainty.apply_error_budget` completes the standard error with the
 engine file's declared ``[uncertainty]`` (propagated), inflates it when the residuals are
-larger or more correlated than the noise, gives ``model_misfit`` or
-``implausible_temperature`` instead of a number the data do not support, and returns the
-pegged ideal-gas estimate when the data add little to the prior (see that module).
+larger or more correlated than the noise, counts an IVC pressure above the intake pressure
+as a possible pegging error, gives ``model_misfit`` or ``implausible_temperature`` instead
+of a number the data do not support, and says when the estimate is prior-dominated (see
+that module).
+
+Robustness steps of this module (measured on the independent mismatch bench,
+:mod:`enclosed_mass.studies.mismatch`):
+
+- the noise weight is the residuals' low-frequency level
+  (:func:`uncertainty.effective_sigma`) when it exceeds the per-sample level by
+  :data:`REWEIGHT_RATIO` (filtered, interpolated or averaged data; structured residuals):
+  one refit from the optimum keeps the prior's share of the information;
+- a nuisance parameter on its box bound is named in the message;
+- over the closed window, a cycle whose fit does not follow the combustion
+  (``model_misfit``) gets the compression-window estimate, with the reason in the message.
 """
 
 from __future__ import annotations
@@ -118,7 +130,8 @@ def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, 
 
 
 def _prior_only(theta, p, spec, speed_rpm, t_prior, t_std, residual_fraction, gas, prior_mass, prior_mass_std):
-    """The pegged ideal-gas estimate of each cycle (prior-dominated), or None if not available."""
+    """The prior-only estimate of each cycle (ideal gas at IVC, offset 0, the prior's and the
+    declared pegging uncertainty): the reference of the data information share, or None."""
     if prior_mass is not None or not t_std:
         return None  # a mass prior or no temperature prior: the fit stands on its own
     try:

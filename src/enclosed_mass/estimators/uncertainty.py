@@ -37,8 +37,12 @@ A fit's Fisher standard error counts white pressure noise only. Here it is compl
 5. **Degradation** (:func:`data_information_share`). The share of the information about
    the mass that came from the data,
    :math:`s = 1 - \sigma^2_{fit}/\sigma^2_{prior}` with :math:`\sigma_{prior}` the error of
-   the pegged ideal-gas estimate (intake-temperature prior and pegging only). Below
-   :data:`MIN_INFORMATION_SHARE` the estimate is the ideal-gas result with its error.
+   the prior-only ideal-gas estimate (intake-temperature prior and pegging only). Below
+   :data:`MIN_INFORMATION_SHARE` the fit is kept (it holds the prior and the fitted pegging
+   offset) and its message says it is prior-dominated.
+6. **Level** (:func:`intake_level_excess`): an IVC pressure above the engine file's intake
+   pressure (plus a ram tolerance) is counted as a possible pegging error, since the
+   compression shape cannot tell it from a hotter charge.
 
 :func:`apply_error_budget` runs the five steps on one fitted cycle (used by
 :mod:`enclosed_mass.estimators.mle`).
