@@ -66,6 +66,9 @@ METHODS = {
     "mle": mle_estimate,
 }
 DEFAULT_METHOD = "mle"
+"""Chosen on the mismatch bench (``benchmarks/bench_mismatch.py``, independent Cantera plant):
+``mle`` over the default compression window is the only method with RMS <= 5 % on most
+conditions and no ekf/ukf-like confident wrong numbers; see README "Accuracy"."""
 
 
 def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, options: EstimateOptions | None = None,

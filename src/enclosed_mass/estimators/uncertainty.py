@@ -541,7 +541,8 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
 
     .. math:: \sigma_m = \sqrt{(f\,\sigma_{m,noise})^2 + \sum_q \delta\hat m_q^2}
 
-    (:func:`misfit` inflation :math:`f`, :func:`description_budget` terms and the
+    (:func:`misfit` inflation :math:`f`, :func:`description_budget` terms, each the largest
+    over the fitted IVC temperature +- its standard error at the same pressure level, and the
     :func:`intake_level_excess` term ``intake_level``); then ``implausible_temperature``,
     ``model_misfit`` or the fit. A nuisance parameter on its box bound is named in the message
     (and ``nuisance_at_bound``): the model needs a value outside its range, the mass absorbs
@@ -589,6 +590,24 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     budget = description_budget(spec, speed_rpm, theta, model, fit, names, sigma,
                                 prior_temperature_std=prior_temperature_std, prior_mass_std=prior_mass_std,
                                 jacobian=jac)
+    # the terms are linearised at the fitted state, whose IVC temperature is uncertain by its
+    # standard error (mostly the prior's); they vary strongly across it (the CR term by ~2x per
+    # 40 K), so each is taken at its largest over T +- SE, at the same pressure level (m T fixed)
+    t_se = float(diagnostics.extras.get("temperature_ivc_std", 0.0) or 0.0)
+    if t_se > 0 and math.isfinite(t_se):
+        for dt in (-t_se, t_se):
+            t_alt = float(fit.temperature_ivc) + dt
+            if not TEMPERATURE_BAND[0] <= t_alt <= TEMPERATURE_BAND[1]:
+                continue
+            alt = dataclasses.replace(fit, temperature_ivc=t_alt, mass=fit.mass * fit.temperature_ivc / t_alt)
+            try:
+                other = description_budget(spec, speed_rpm, theta, model, alt, names, sigma,
+                                           prior_temperature_std=prior_temperature_std,
+                                           prior_mass_std=prior_mass_std)
+            except (ValueError, np.linalg.LinAlgError):
+                continue
+            for k, v in other.items():
+                budget[k] = max(budget[k], v * fit.mass / alt.mass)
     p_ivc = float(model.pressure(fit)[0] - fit.offset)
     budget["intake_level"] = float(fit.mass) * intake_level_excess(p_ivc, spec.boundary.intake_pressure)
     # the misfit inflates the data's share of the information, not the prior's
