@@ -84,6 +84,11 @@ def test_rmse_within_a_band_of_the_bound_at_the_base_point():
     Lower side: the chi-square band (0.67x at 40 cycles, per-check false alarm 1e-3). Upper side:
     the README's efficiency claim, 1.2x the bound, widened by the same band (1.35x): a 5 % bias
     (RMSE ~2.2x the bound here) fails.
+
+    ``mle-closed`` returns the compression-window estimate of a cycle whose closed-window fit is
+    prior-dominated once the declared engine-description uncertainty is counted (the closed
+    window's mass is very sensitive to the compression ratio: its CR term is 20-35 % here), so
+    its RMSE lies between its own bound (lower side) and the compression window's (upper side).
     """
     est = [e for e in ESTIMATORS if e.name in ("ekf", "ukf", "mle-compression", "mle-closed")]
     n = 40
@@ -91,7 +96,8 @@ def test_rmse_within_a_band_of_the_bound_at_the_base_point():
     low, high = _rmse_band(n)
     for name, m in got.items():
         assert m["n_ok"] == n, name
-        assert low * m["bound"] <= m["rmse"] <= 1.2 * high * m["bound"], (name, m["rmse"] / m["bound"])
+        upper = max(m["bound"], got["mle-compression"]["bound"]) if name == "mle-closed" else m["bound"]
+        assert low * m["bound"] <= m["rmse"] <= 1.2 * high * upper, (name, m["rmse"] / m["bound"])
 
 
 def test_bound_table_orders_information_sets(quick_report):

@@ -57,7 +57,7 @@ from .bound import information_set
 from .ideal_gas import engine_prior_temperature, ideal_gas_estimate
 from .noise import noise_std
 from .options import EstimateOptions, resolve_options
-from .uncertainty import apply_error_budget, effective_sigma
+from .uncertainty import MIN_INFORMATION_SHARE, apply_error_budget, effective_sigma
 
 __all__ = ["mle_estimate", "fit_cycle", "DEFAULT_UNKNOWNS"]
 
@@ -166,14 +166,17 @@ def _compression_where_misfit(theta, p, spec, speed_rpm, o, cycles):
     mass, which the closed window gets mostly from the compression anyway, is taken from
     IVC..ignition instead of being dropped.
     """
-    bad = [i for i, c in enumerate(cycles) if c.status == "model_misfit"]
+    bad = [i for i, c in enumerate(cycles) if c.status == "model_misfit" or (
+        c.ok and c.diagnostics.get("data_information_share", 1.0) < MIN_INFORMATION_SHARE)]
     if not bad:
         return cycles
     extra = dataclasses.replace(o.extra, unknowns=None, heat_release=None)
     sub = mle_estimate(theta, p[bad], spec, speed_rpm, dataclasses.replace(o, window="compression", extra=extra))
     out = list(cycles)
     for i, c in zip(bad, sub.cycles):
-        why = cycles[i].message
+        why = cycles[i].message if not cycles[i].ok else (
+            f"the declared engine description leaves the data little to add ({cycles[i].message.split('; ')[0]}; "
+            f"fit {cycles[i].mass * 1e6:.4g} +- {cycles[i].standard_error * 1e6:.2g} mg)")
         note = f"closed window: {why}; compression-window estimate (IVC..ignition)"
         out[i] = dataclasses.replace(c, message=note + (f"; {c.message}" if c.message else ""))
     return out
