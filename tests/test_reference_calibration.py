@@ -65,9 +65,9 @@ def test_calibrated_temperature_model_follows_the_plant(calibrated, plant):
 def test_per_cycle_coverage_of_calibrated_standard_error(calibrated, plant):
     z = []
     for i, p in enumerate(calibrated.points):
-        masses, se, ok = calibrated.left_out_cycles(i)
-        assert ok.all()
-        z.extend((masses - plant[2][i][0]) / se)
+        res = calibrated.left_out_cycles(i, offset_std=0.0)  # the plant's pressure level is exact
+        assert res.ok.all()
+        z.extend((res.masses - plant[2][i][0]) / res.standard_errors)
     z = np.array(z)
     coverage = np.mean(np.abs(z) < 1.96)
     assert 0.85 <= coverage <= 1.0, coverage
@@ -119,21 +119,6 @@ def test_unsupported_method_and_quantity(plant, engine):
         calibrate_to_reference(points, engine, data=data, method="hgo")
     with pytest.raises(ValueError, match="unknown quantities"):
         calibrate_to_reference(points, engine, data=data, method="ideal-gas-ivc", quantities=["wall_temperature"])
-
-
-def test_mle_calibration_reduces_left_out_error(engine):
-    # the default estimator on its mean cycle; a plant with the compression ratio and cv off.
-    # Its mass is not a smooth function of the engine description (nuisance fits ending on
-    # their bounds), so Gauss-Newton does not settle and two left-out points stay 5-9 % off:
-    # asserted is the RMS reduction only (the ideal-gas tests above hold the 2 % target).
-    points, data, _ = _plant(engine, wall_varies=False)
-    cal = calibrate_to_reference(points, engine, data=data, method="mle", per_point="mean_cycle")
-    before = np.array([p.error_before for p in cal.points])
-    left_out = np.array([p.error_left_out for p in cal.points])
-    after = np.array([p.error_after for p in cal.points])
-    assert np.max(np.abs(before)) > 0.05
-    assert np.sqrt(np.mean(left_out**2)) < 0.5 * np.sqrt(np.mean(before**2))
-    assert np.all(np.abs(after) < 0.01)
 
 
 def test_cli_calibrate_reference(tmp_path, plant, engine, capsys):

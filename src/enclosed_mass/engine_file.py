@@ -38,6 +38,7 @@ __all__ = [
     "Boundary",
     "Uncertainty",
     "DEFAULT_UNCERTAINTY",
+    "Calibration",
     "EngineSpec",
     "load_engine",
     "builtin_engines",
@@ -238,11 +239,89 @@ DEFAULT_UNCERTAINTY = Uncertainty()
 
 
 @dataclass(frozen=True)
+class Calibration:
+    r"""A calibration to bench reference masses (the optional ``[calibration]`` table,
+    written by ``enclosed-mass calibrate-reference``; :mod:`enclosed_mass.reference_calibration`).
+
+    :func:`enclosed_mass.estimators.estimate` uses it as it is: the IVC-temperature prior of
+    each cycle from the map model
+
+    .. math:: T_{IVC} = T_{im} + a_0 + a_1 (N - N_0) + a_2 (p_{IVC} - p_0)
+
+    (:func:`~enclosed_mass.estimators.ideal_gas.engine_prior_temperature`, :math:`p_{IVC}`
+    the cycle's pressure at IVC) with the ``[uncertainty]`` table's ``temperature_ivc_K``
+    as its standard deviation, the TDC phase applied to the data, and the residual fraction
+    as the default of the options. The compression ratio and cv are calibrated in place in
+    ``[geometry]`` and ``[gas]``; ``cv_scale`` records the factor already applied to
+    ``gas.cv_J_per_kgK``.
+
+    Attributes
+    ----------
+    temperature_ivc_offset : float [K], a0, above the intake temperature, within -50..300 K
+    temperature_ivc_per_rpm : float [K/rpm], a1, within +-0.1 K/rpm (+-100 K per 1000 rpm)
+    temperature_ivc_per_pa : float [K/Pa], a2, within +-1e-3 K/Pa (+-100 K per bar)
+    speed_center : float [rpm], N0
+    load_center : float [Pa], p0 (mean-cycle pressure at IVC over the points)
+    tdc_phase : float [rad], the file's angle of the true firing TDC (corrected angle
+        :math:`\theta - \delta`), within +-5 deg
+    cv_scale : float [-], within 0.8..1.2 (already applied in ``[gas]``)
+    residual_fraction : float [-] or None, within 0..0.5; None: not calibrated (the
+        options' own default)
+    *_std : float, standard errors (same units), >= 0
+    method : str, the estimator it was calibrated for; window : str
+    points : int, steady points used
+    """
+
+    temperature_ivc_offset: float
+    temperature_ivc_per_rpm: float = 0.0
+    temperature_ivc_per_pa: float = 0.0
+    speed_center: float = 0.0
+    load_center: float = 0.0
+    tdc_phase: float = 0.0
+    cv_scale: float = 1.0
+    residual_fraction: float | None = None
+    temperature_ivc_offset_std: float = 0.0
+    temperature_ivc_per_rpm_std: float = 0.0
+    temperature_ivc_per_pa_std: float = 0.0
+    tdc_phase_std: float = 0.0
+    cv_scale_std: float = 0.0
+    residual_fraction_std: float = 0.0
+    method: str = "mle"
+    window: str = "compression"
+    points: int = 0
+
+    def __post_init__(self):
+        for f in _SCHEMA["calibration"]:
+            value = getattr(self, f.attr)
+            if value is None and not f.required:
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not (
+                    f.low <= value / f.factor <= f.high):
+                raise EngineFileError(f"Calibration: field 'calibration.{f.key}' = {value!r} (SI) is out of range; "
+                                      f"accepted {f.low} to {f.high} [{f.unit}]")
+        if self.method not in _CALIBRATION_METHODS:
+            raise EngineFileError(f"Calibration: field 'calibration.method' = {self.method!r}; "
+                                  f"accepted {list(_CALIBRATION_METHODS)}")
+        if self.window not in ("compression", "closed", "custom"):
+            raise EngineFileError(f"Calibration: field 'calibration.window' = {self.window!r}; "
+                                  "accepted 'compression', 'closed' or 'custom'")
+
+    def temperature_ivc(self, intake_temperature: float, speed_rpm: float, pressure_ivc: float) -> float:
+        """The map model's IVC temperature [K] at intake temperature [K], speed [rpm] and
+        IVC pressure [Pa] (a non-finite pressure: the load centre)."""
+        p = pressure_ivc if math.isfinite(pressure_ivc) else self.load_center
+        return (intake_temperature + self.temperature_ivc_offset + self.temperature_ivc_per_rpm
+                * (speed_rpm - self.speed_center) + self.temperature_ivc_per_pa * (p - self.load_center))
+
+
+@dataclass(frozen=True)
 class EngineSpec:
     """A whole engine description (one cylinder simulated; ``cylinders`` is informative).
 
     ``uncertainty`` holds the description's declared one-sigma uncertainties (the
-    optional ``[uncertainty]`` table; :data:`DEFAULT_UNCERTAINTY` when absent).
+    optional ``[uncertainty]`` table; :data:`DEFAULT_UNCERTAINTY` when absent);
+    ``calibration`` a calibration to bench reference masses (the optional
+    ``[calibration]`` table, :class:`Calibration`; None when absent).
     """
 
     name: str
@@ -255,6 +334,7 @@ class EngineSpec:
     assumed: tuple[str, ...] = ()
     source: str = ""
     uncertainty: Uncertainty = DEFAULT_UNCERTAINTY
+    calibration: Calibration | None = None
 
     def replace(self, **changes) -> "EngineSpec":
         """Return a copy with top-level fields replaced (``dataclasses.replace``)."""
@@ -356,11 +436,36 @@ _SCHEMA: dict[str, list[_Field]] = {
         _f("pegging_bar", "pegging", 1e5, 0.0, 2.0, "bar", required=False,
            default=DEFAULT_UNCERTAINTY.pegging),
     ],
+    # optional table written by calibrate-reference (Calibration); the words method/window apart
+    "calibration": [
+        _f("temperature_ivc_offset_K", "temperature_ivc_offset", 1.0, -50.0, 300.0, "K"),
+        _f("temperature_ivc_per_krpm_K", "temperature_ivc_per_rpm", 1e-3, -100.0, 100.0, "K per 1000 rpm",
+           required=False, default=0.0),
+        _f("temperature_ivc_per_bar_K", "temperature_ivc_per_pa", 1e-5, -100.0, 100.0, "K per bar",
+           required=False, default=0.0),
+        _f("speed_center_rpm", "speed_center", 1.0, 0.0, 20000.0, "rpm", required=False, default=0.0),
+        _f("load_center_bar", "load_center", 1e5, 0.0, 50.0, "bar", required=False, default=0.0),
+        _f("tdc_phase_deg", "tdc_phase", _DEG, -5.0, 5.0, "deg", required=False, default=0.0),
+        _f("cv_scale", "cv_scale", 1.0, 0.8, 1.2, "-", required=False, default=1.0),
+        _f("residual_fraction", "residual_fraction", 1.0, 0.0, 0.5, "-", required=False, default=None),
+        _f("temperature_ivc_offset_std_K", "temperature_ivc_offset_std", 1.0, 0.0, 1000.0, "K", required=False,
+           default=0.0),
+        _f("temperature_ivc_per_krpm_std_K", "temperature_ivc_per_rpm_std", 1e-3, 0.0, 1000.0, "K per 1000 rpm",
+           required=False, default=0.0),
+        _f("temperature_ivc_per_bar_std_K", "temperature_ivc_per_pa_std", 1e-5, 0.0, 1000.0, "K per bar",
+           required=False, default=0.0),
+        _f("tdc_phase_std_deg", "tdc_phase_std", _DEG, 0.0, 90.0, "deg", required=False, default=0.0),
+        _f("cv_scale_std", "cv_scale_std", 1.0, 0.0, 1.0, "-", required=False, default=0.0),
+        _f("residual_fraction_std", "residual_fraction_std", 1.0, 0.0, 1.0, "-", required=False, default=0.0),
+        _f("points", "points", 1, 0, 100000, "-", kind=int, required=False, default=0),
+    ],
 }
+_CALIBRATION_WORDS = ("method", "window")
+_CALIBRATION_METHODS = ("mle", "ekf", "ukf", "ideal-gas-ivc")
 
 # tables (dotted) and the keys of [engine] and [gas] a file may hold; anything else is an error
 _TABLES = ("engine", "geometry", "valves", "valves.intake", "valves.exhaust", "heat_transfer",
-           "heat_transfer.woschni", "combustion", "gas", "boundary", "uncertainty")
+           "heat_transfer.woschni", "combustion", "gas", "boundary", "uncertainty", "calibration")
 _ENGINE_KEYS = ("name", "angle_convention", "source", "assumed")
 _GAS_WORDS = ("model", "fuel", "charge")
 
@@ -559,6 +664,7 @@ def engine_from_dict(doc: dict, where: str = "<engine>") -> EngineSpec:
     if not isinstance(unc_t, dict):
         raise EngineFileError(f"{where}: [uncertainty] must be a table, got {type(unc_t).__name__}")
     uncertainty = Uncertainty(**_read_fields(unc_t, "uncertainty", where, False))
+    calibration = _read_calibration(doc, where)
     spec = EngineSpec(
         name=name,
         geometry=Geometry(**read("geometry")),
@@ -570,6 +676,7 @@ def engine_from_dict(doc: dict, where: str = "<engine>") -> EngineSpec:
         assumed=tuple(assumed),
         source=source,
         uncertainty=uncertainty,
+        calibration=calibration,
     )
     all_keys = {f"{s}.{f.key}" for s, fs in _SCHEMA.items() for f in fs}
     for a in assumed:
@@ -580,6 +687,32 @@ def engine_from_dict(doc: dict, where: str = "<engine>") -> EngineSpec:
             )
     _check_relations(spec, where)
     return spec
+
+
+def _read_calibration(doc: dict, where: str) -> Calibration | None:
+    """The optional [calibration] table: numbers through the schema, method and window words."""
+    if "calibration" not in doc:
+        return None
+    table = doc["calibration"]
+    if not isinstance(table, dict):
+        raise EngineFileError(f"{where}: [calibration] must be a table, got {type(table).__name__}")
+    words = {}
+    for key in _CALIBRATION_WORDS:
+        if key in table:
+            if not isinstance(table[key], str):
+                raise EngineFileError(f"{where}: field 'calibration.{key}' = {table[key]!r} must be a string")
+            words[key] = table[key]
+    numbers = {k: v for k, v in table.items() if k not in _CALIBRATION_WORDS}
+    try:
+        fields = _read_fields(numbers, "calibration", where, False)
+    except EngineFileError as exc:
+        if "unknown field" in str(exc):
+            raise EngineFileError(f"{exc} (and the words {list(_CALIBRATION_WORDS)})") from None
+        raise
+    try:
+        return Calibration(**fields, **words)
+    except EngineFileError as exc:
+        raise EngineFileError(f"{where}: {exc}") from None
 
 
 def builtin_engines() -> list[str]:
@@ -656,6 +789,13 @@ def engine_to_dict(spec: EngineSpec) -> dict:
         for f in _SCHEMA[section]:
             value = getattr(obj, f.attr)
             node[f.key] = int(value) if f.kind is int else float(f"{float(value) / f.factor:.12g}")
+    cal = spec.calibration
+    if cal is not None:
+        node = doc["calibration"] = {"method": cal.method, "window": cal.window}
+        for f in _SCHEMA["calibration"]:
+            value = getattr(cal, f.attr)
+            if value is not None:
+                node[f.key] = int(value) if f.kind is int else float(f"{float(value) / f.factor:.12g}")
     doc["gas"]["model"] = spec.gas.model
     doc["gas"]["fuel"] = spec.gas.fuel
     doc["gas"]["charge"] = spec.gas.charge

@@ -54,8 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .engine_file import EngineSpec, write_engine
-from .preprocessing import shift_phase
+from .engine_file import Calibration, EngineSpec, load_engine, write_engine
 from .reference import (ReferencePoint, geometric_capacity, plausibility, trapped_mass_from_fresh_air)
 
 __all__ = ["QUANTITIES", "PointResult", "ReferenceCalibration", "prior_uncertainty", "point_engine",
@@ -75,19 +74,26 @@ _FD_STEP = {"temperature_ivc_offset": 5.0, "temperature_ivc_per_rpm": 5.0 / 1000
             "compression_ratio": 0.15, "tdc_phase": math.radians(0.15), "cv_scale": 0.0075,
             "residual_fraction": 0.01}
 _MAX_STEP = 10.0
+# accepted ranges of the [calibration] table (engine_file.Calibration), SI
+_RANGE = {"temperature_ivc_offset": (-50.0, 300.0), "temperature_ivc_per_rpm": (-0.1, 0.1),
+          "temperature_ivc_per_pa": (-1e-3, 1e-3), "compression_ratio": (1.5, 40.0),
+          "tdc_phase": (-math.radians(5.0), math.radians(5.0)), "cv_scale": (0.8, 1.2), "residual_fraction": (0.0, 0.5)}
 
 
 def prior_uncertainty(spec: EngineSpec) -> dict:
     """Prior standard deviation of each calibrated quantity (SI, see :data:`QUANTITIES`).
 
-    The one place the priors come from. Defaults (issue 8's declared sizes): compression
-    ratio 0.3, TDC phase 0.3 deg, cv level 1.5 %, IVC temperature 15 K, its slopes 10 K per
-    1000 rpm and 10 K per bar, residual fraction 0.03. Once engine files carry an
-    ``[uncertainty]`` table, point this function at ``spec.uncertainty``.
+    The one place the priors come from: the engine file's declared one-sigma values
+    (``spec.uncertainty``, its ``[uncertainty]`` table): ``compression_ratio``,
+    ``tdc_phase``, ``cv_level`` (of ``cv_scale``) and ``temperature_ivc`` (of the map's
+    offset a0). The table has no entry for the map's slopes and the residual fraction:
+    10 K per 1000 rpm, 10 K per bar and 0.03. A declared 0 means "known": the quantity is
+    not fitted.
     """
-    return {"temperature_ivc_offset": 15.0, "temperature_ivc_per_rpm": 10.0 / 1000.0,
-            "temperature_ivc_per_pa": 10.0 / 1e5, "compression_ratio": 0.3, "tdc_phase": math.radians(0.3),
-            "cv_scale": 0.015, "residual_fraction": 0.03}
+    u = spec.uncertainty
+    return {"temperature_ivc_offset": u.temperature_ivc, "temperature_ivc_per_rpm": 10.0 / 1000.0,
+            "temperature_ivc_per_pa": 10.0 / 1e5, "compression_ratio": u.compression_ratio,
+            "tdc_phase": u.tdc_phase, "cv_scale": u.cv_level, "residual_fraction": 0.03}
 
 
 def temperature_ivc_model(intake_temperature, speed_rpm, load_pressure, offset, per_rpm, per_pa,
@@ -110,7 +116,7 @@ def temperature_ivc_model(intake_temperature, speed_rpm, load_pressure, offset, 
 
 def point_engine(spec: EngineSpec, point: ReferencePoint, compression_ratio=None, cv_scale=1.0) -> EngineSpec:
     """The engine description at a point: its intake state and ignition, and the calibrated
-    compression ratio and cv level."""
+    compression ratio and cv level (the user's ``[calibration]`` table, if any, dropped)."""
     b = spec.boundary
     boundary = dataclasses.replace(
         b, intake_pressure=point.intake_pressure if math.isfinite(point.intake_pressure) else b.intake_pressure,
@@ -121,7 +127,7 @@ def point_engine(spec: EngineSpec, point: ReferencePoint, compression_ratio=None
     geometry = spec.geometry if compression_ratio is None else dataclasses.replace(
         spec.geometry, compression_ratio=float(compression_ratio))
     gas = spec.gas if cv_scale == 1.0 else dataclasses.replace(spec.gas, cv=spec.gas.cv * float(cv_scale))
-    return spec.replace(boundary=boundary, combustion=combustion, geometry=geometry, gas=gas)
+    return spec.replace(boundary=boundary, combustion=combustion, geometry=geometry, gas=gas, calibration=None)
 
 
 @dataclass(frozen=True)
@@ -217,53 +223,42 @@ class ReferenceCalibration:
                                      v.get("temperature_ivc_per_rpm", 0.0), v.get("temperature_ivc_per_pa", 0.0),
                                      self.speed_center, self.load_center)
 
-    def left_out_cycles(self, i: int, pressure=None):
-        r"""Per-cycle masses of point ``i`` with the calibration of the other points.
+    def left_out_spec(self, i: int) -> EngineSpec:
+        """The calibrated engine description of the fit without point ``i`` (as
+        :func:`write_calibrated_engine` would write it), at point ``i``'s intake state."""
+        problem = self.extra["problem"]
+        keep = [j for j in range(len(self.points)) if j != i]
+        q = problem.q(self.extra["left_out_z"][i])
+        cov = self.extra["left_out_cov"][i]
+        return problem.calibrated_spec(q, cov, keep, base=point_engine(problem.spec, problem.points[i]))
+
+    def left_out_cycles(self, i: int, pressure=None, **options):
+        """Per-cycle estimates of point ``i`` with the calibrated engine file of the other
+        points, through :func:`enclosed_mass.estimators.estimate` as the user runs it.
 
         Parameters
         ----------
         i : int, index into ``points``
         pressure : array (cycles, n) [Pa], optional, default the cycles the point was fitted on
+        **options : estimator option fields (e.g. ``offset_std=0`` for ideal-gas-ivc)
 
         Returns
         -------
-        (masses [kg], standard_errors [kg], ok) : arrays per cycle; the standard error is
-        :math:`\sqrt{s_{noise}^2 + s_{cal}^2}` with the estimator's pressure-noise part (its
-        temperature and pegging uncertainties switched off: the calibration carries them)
-        and the point's left-out calibration standard error ``left_out_std``.
+        EstimateResult
         """
+        from .estimators import estimate
+
         problem = self.extra["problem"]
-        q = problem.q(self.extra["left_out_z"][i])
+        theta = problem.cycles[i][0]
         p = problem.cycles[i][2] if pressure is None else np.atleast_2d(pressure)
-        noise_only = {"temperature_std": 0.0, "offset_std": 0.0} if self.method == "ideal-gas-ivc" else {}
-        saved = problem.options
-        problem.options = {**saved, **noise_only}
-        try:
-            res = problem.mass(i, q, pressure=p, temperature_std=None if self.method == "ideal-gas-ivc" else 1e-3)
-        finally:
-            problem.options = saved
-        se = np.sqrt(res.standard_errors**2 + self.points[i].left_out_std**2)
-        return res.masses, se, res.ok
+        return estimate((theta, p), self.left_out_spec(i), self.points[i].speed_rpm, method=self.method,
+                        window=self.window, **{**problem.options, **options})
 
     def calibration_table(self) -> dict:
         """The ``[calibration]`` table of the calibrated engine file (edge units)."""
-        v, s = self.values, self.std
-        # compression ratio and cv are in place in [geometry] and [gas]: repeated here for the record only
-        out = {"applied_in_place": [n for n in ("compression_ratio", "cv_scale") if n in self.names],
-               "method": self.method, "window": self.window, "points": len(self.points),
-               "speed_center_rpm": float(self.speed_center), "load_center_bar": float(self.load_center * 1e-5)}
-        edge = {"temperature_ivc_offset": ("temperature_ivc_offset_K", 1.0),
-                "temperature_ivc_per_rpm": ("temperature_ivc_per_krpm_K", 1000.0),
-                "temperature_ivc_per_pa": ("temperature_ivc_per_bar_K", 1e5),
-                "compression_ratio": ("compression_ratio", 1.0), "tdc_phase": ("tdc_phase_deg", 180.0 / math.pi),
-                "cv_scale": ("cv_scale", 1.0), "residual_fraction": ("residual_fraction", 1.0)}
-        for n in self.names:
-            key, f = edge[n]
-            out[key] = float(f"{v[n] * f:.6g}")
-            out[key.replace("_K", "") + "_std" + ("_K" if key.endswith("_K") else "")] = float(f"{s[n] * f:.4g}")
-        if "tdc_phase" not in self.names:
-            out["tdc_phase_deg"] = 0.0
-        return out
+        from .engine_file import engine_to_dict
+
+        return engine_to_dict(self.spec)["calibration"]
 
 
 # ---------------------------------------------------------------------------- the fit
@@ -301,6 +296,7 @@ class _Problem:
         self.names, self.mu, self.sigma = names, mu, sigma
         self.method, self.window, self.options = method, window, options
         self.speed_center, self.load_center, self.floor = speed_center, load_center, floor
+        self.fresh_air = any(p.reference_kind == "fresh_air" for p in points)
         self.evaluations = 0
 
     def q(self, z):
@@ -318,28 +314,70 @@ class _Problem:
                                      q["temperature_ivc_offset"], q["temperature_ivc_per_rpm"],
                                      q["temperature_ivc_per_pa"], self.speed_center, self.load_center)
 
+    def point_spec(self, i, q, temperature_std=None):
+        """The engine description at point i with the quantities q as a calibrated file."""
+        q = self.full(q)
+        pe = point_engine(self.spec, self.points[i], q["compression_ratio"], q["cv_scale"])
+        return self._with_calibration(pe, q, temperature_std or self.spec.uncertainty.temperature_ivc)
+
+    def _with_calibration(self, spec, q, temperature_std, std=None, cv_scale=None):
+        std = std or {}
+        q = {n: float(np.clip(v, *_RANGE[n])) for n, v in q.items()}  # the [calibration] table's ranges
+        x_r = q["residual_fraction"] if self.fresh_air else None
+        cal = Calibration(temperature_ivc_offset=float(q["temperature_ivc_offset"]),
+                          temperature_ivc_per_rpm=float(q["temperature_ivc_per_rpm"]),
+                          temperature_ivc_per_pa=float(q["temperature_ivc_per_pa"]),
+                          speed_center=float(self.speed_center), load_center=float(self.load_center),
+                          tdc_phase=float(q["tdc_phase"]), cv_scale=float(q["cv_scale"] if cv_scale is None else cv_scale),
+                          residual_fraction=None if x_r is None else float(np.clip(x_r, 0.0, 0.5)),
+                          temperature_ivc_offset_std=std.get("temperature_ivc_offset", 0.0),
+                          temperature_ivc_per_rpm_std=std.get("temperature_ivc_per_rpm", 0.0),
+                          temperature_ivc_per_pa_std=std.get("temperature_ivc_per_pa", 0.0),
+                          tdc_phase_std=std.get("tdc_phase", 0.0), cv_scale_std=std.get("cv_scale", 0.0),
+                          residual_fraction_std=std.get("residual_fraction", 0.0) if x_r is not None else 0.0,
+                          method=self.method, window=self.window if isinstance(self.window, str) else "custom",
+                          points=len(self.points))
+        u = dataclasses.replace(spec.uncertainty, temperature_ivc=float(np.clip(temperature_std, 1.0, 200.0)))
+        return spec.replace(calibration=cal, uncertainty=u)
+
+    def calibrated_spec(self, q, cov, idx, base=None):
+        """The calibrated engine file of quantities q with whitened covariance ``cov`` fitted
+        on points ``idx``: compression ratio and cv in place, the ``[calibration]`` table, and
+        in ``[uncertainty]`` the standard errors (the IVC temperature's: the RMS over the
+        points of the predicted mass standard error, model floor included, as a temperature)."""
+        q = self.full(q)
+        sd = np.sqrt(np.diag(cov))
+        std = {n: float(s * self.sigma[n]) for n, s in zip(self.names, sd)}
+        t_se = []
+        for i in idx:
+            r_i = self.residuals(self.z_of(q), [i])
+            j_i = self.jacobian(self.z_of(q), [i], r_i)[0]
+            ref, _ = self.reference(i, q)
+            rel = math.sqrt(float(j_i @ cov @ j_i) * self.scale(i) ** 2 / ref**2 + self.floor**2)
+            t_se.append(self.temperature(i, q) * rel)
+        spec = self.spec if base is None else base
+        spec = spec.replace(
+            geometry=dataclasses.replace(spec.geometry, compression_ratio=float(q["compression_ratio"])),
+            gas=dataclasses.replace(spec.gas, cv=self.spec.gas.cv * float(q["cv_scale"])))
+        u = spec.uncertainty
+        spec = spec.replace(uncertainty=dataclasses.replace(
+            u, compression_ratio=std.get("compression_ratio", u.compression_ratio),
+            tdc_phase=std.get("tdc_phase", u.tdc_phase), cv_level=std.get("cv_scale", u.cv_level)))
+        return self._with_calibration(spec, q, math.sqrt(float(np.mean(np.square(t_se)))), std)
+
+    def z_of(self, q):
+        return np.array([(q[n] - self.mu[n]) / self.sigma[n] for n in self.names])
+
     def mass(self, i, q, pressure=None, temperature_std=None):
-        """Estimated mass(es) [kg] of point i (mean cycle, or the given cycles) at quantities q."""
+        """Estimated mass [kg] of point i at quantities q: the estimator on the point's
+        cycles with the engine description of q as a calibrated file (the estimator hook
+        applies its TDC phase, temperature prior and residual fraction)."""
         from .estimators import estimate
 
-        q = self.full(q)
         pt = self.points[i]
-        spec = point_engine(self.spec, pt, q["compression_ratio"], q["cv_scale"])
         theta, p = self.cycles[i][0], (self.cycles[i][2] if pressure is None else pressure)
-        t_ivc = self.temperature(i, q)
-        opts = dict(self.options)
-        if self.method == "ideal-gas-ivc":
-            opts["temperature_ivc"] = t_ivc
-            if temperature_std is not None:
-                opts["temperature_std"] = temperature_std
-        else:
-            opts["prior_temperature"] = t_ivc
-            if temperature_std is not None:
-                opts["prior_temperature_std"] = temperature_std
-        if q["tdc_phase"] != 0.0:
-            # resample onto the same grid: a shifted grid would move samples across the window edges
-            theta, p = shift_phase(theta, p, -q["tdc_phase"], kind="cubic")
-        res = estimate((theta, p), spec, pt.speed_rpm, method=self.method, window=self.window, **opts)
+        res = estimate((theta, p), self.point_spec(i, q, temperature_std), pt.speed_rpm, method=self.method,
+                       window=self.window, **self.options)
         self.evaluations += 1
         if pressure is not None:
             return res
@@ -558,6 +596,12 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
         if bad:
             raise ValueError(f"unknown quantities {bad}; accepted {list(QUANTITIES)}")
     prior_std = {**prior_std, **(prior_std_override or {})}
+    known = [n for n in names if not prior_std[n] > 0]
+    if known:
+        names = [n for n in names if n not in known]
+        warnings.append(f"{', '.join(known)} not fitted: the engine file declares its uncertainty 0 (known)")
+    if not names:
+        raise ValueError("nothing to fit: every quantity is declared known (uncertainty 0)")
     problem = _Problem(spec, usable, cycles, loads, names, mu, prior_std, method, window, dict(estimate_options or {}),
                        float(speeds.mean()), float(np.mean(loads)), model_floor)
     idx = list(range(len(usable)))
@@ -587,7 +631,7 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
 
     results = []
     after = [problem.mass(i, q_hat) for i in idx]
-    loo, loo_z = idx, []
+    loo, loo_z, loo_cov = idx, [], []
     if progress and len(idx) > 1:
         from tqdm.auto import tqdm
 
@@ -602,6 +646,7 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
         else:
             zk, ck = np.zeros(len(names)), np.eye(len(names))
         loo_z.append(zk)
+        loo_cov.append(ck)
         q_k = problem.q(zk)
         m_loo = problem.mass(i, q_k)
         ref, ref_std = problem.reference(i, q_hat)
@@ -615,114 +660,64 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
                                    ref0, ref_k, before[i], after[i], m_loo, se, problem.temperature(i, q_hat)))
     values = {n: float(q_hat[n]) for n in names}
     std = {n: float(s * prior_std[n]) for n, s in zip(names, sd)}
-    cal_spec = spec.replace(
-        geometry=dataclasses.replace(spec.geometry, compression_ratio=values.get("compression_ratio",
-                                                                                 spec.geometry.compression_ratio)),
-        gas=dataclasses.replace(spec.gas, cv=spec.gas.cv * values.get("cv_scale", 1.0)))
+    cal_spec = problem.calibrated_spec(q_hat, cov, idx)
+    for n in names:
+        lo, hi = _RANGE[n]
+        if not lo <= q_hat[n] <= hi:
+            warnings.append(f"{n} = {q_hat[n]:.4g} is outside the engine file's accepted {lo:g}..{hi:g}: the "
+                            "calibrated file holds the range's end")
     return ReferenceCalibration(tuple(names), values, std, {n: mu[n] for n in names},
                                 {n: prior_std[n] for n in names}, corr, cal_spec, problem.speed_center,
                                 problem.load_center, tuple(results), tuple(dropped), tuple(warnings), method,
                                 window if isinstance(window, str) else "custom",
                                 {"evaluations": problem.evaluations, "problem": problem, "z": z, "covariance_z": cov,
-                                 "jacobian": jac, "left_out_z": loo_z})
+                                 "jacobian": jac, "left_out_z": loo_z, "left_out_cov": loo_cov})
 
 
 def write_calibrated_engine(calibration: ReferenceCalibration, path, header: str = "") -> Path:
-    """Write the calibrated engine file: the fields that exist (compression ratio, cv) in
-    place, the rest in a ``[calibration]`` table (edge units, with standard errors)."""
-    import tomli_w
-
-    path = Path(path)
-    write_engine(calibration.spec, path, header=header)
-    with path.open("a", encoding="utf-8") as fh:
-        fh.write("\n" + tomli_w.dumps({"calibration": calibration.calibration_table()}))
-    return path
+    """Write the calibrated engine file (:func:`~enclosed_mass.engine_file.write_engine` of
+    ``calibration.spec``): compression ratio and cv in place, the standard errors in
+    ``[uncertainty]``, the rest in ``[calibration]`` (edge units, with standard errors).
+    ``enclosed-mass estimate --engine`` uses it as it is."""
+    return write_engine(calibration.spec, path, header=header)
 
 
-def read_calibration(path) -> dict:
-    """The ``[calibration]`` table of a calibrated engine file, in SI.
-
-    Returns
-    -------
-    dict with ``temperature_ivc_offset`` [K], ``temperature_ivc_per_rpm`` [K/rpm],
-    ``temperature_ivc_per_pa`` [K/Pa], ``speed_center`` [rpm], ``load_center`` [Pa],
-    ``tdc_phase`` [rad], ``method``, ``window``
+def read_calibration(path):
+    """The :class:`~enclosed_mass.engine_file.Calibration` of a calibrated engine file (SI).
 
     Raises
     ------
     ValueError
-        The file has no ``[calibration]`` table, or it lacks the IVC-temperature offset.
+        The file has no ``[calibration]`` table (or is not a valid engine file).
     """
-    import tomllib
-
-    path = Path(path)
-    doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    table = doc.get("calibration")
-    if not isinstance(table, dict) or "temperature_ivc_offset_K" not in table:
-        raise ValueError(f"{path}: no [calibration] table with temperature_ivc_offset_K "
-                         "(write one with 'enclosed-mass calibrate-reference')")
-    return {"temperature_ivc_offset": float(table["temperature_ivc_offset_K"]),
-            "temperature_ivc_per_rpm": float(table.get("temperature_ivc_per_krpm_K", 0.0)) / 1000.0,
-            "temperature_ivc_per_pa": float(table.get("temperature_ivc_per_bar_K", 0.0)) / 1e5,
-            "speed_center": float(table.get("speed_center_rpm", 0.0)),
-            "load_center": float(table.get("load_center_bar", 0.0)) * 1e5,
-            "tdc_phase": math.radians(float(table.get("tdc_phase_deg", 0.0))),
-            "method": table.get("method", "mle"), "window": table.get("window", "compression")}
+    spec = load_engine(path)
+    if spec.calibration is None:
+        raise ValueError(f"{path}: no [calibration] table (write one with 'enclosed-mass calibrate-reference')")
+    return spec.calibration
 
 
-def estimate_calibrated(data, engine_path, speed_rpm: float, *, intake_temperature: float | None = None,
-                        method: str | None = None, window=None, temperature_std: float | None = None, **options):
-    """Per-cycle masses with a calibrated engine file: its compression ratio and cv, the TDC
-    phase of its ``[calibration]`` table applied to the data, and per cycle the IVC-temperature
-    prior of its map model at this speed and the cycle's own pressure at IVC.
-
-    This is the estimator hook the engine file cannot yet express (until the estimators read
-    the ``[calibration]`` table themselves).
+def estimate_calibrated(data, engine_path, speed_rpm: float, **options):
+    """Per-cycle masses with a calibrated engine file: a thin wrapper of
+    :func:`enclosed_mass.estimators.estimate`, which applies the ``[calibration]`` table
+    itself, with the method and window it was calibrated for unless ``options`` give them.
 
     Parameters
     ----------
     data : PressureData or (theta [rad], pressure (cycles, n) [Pa])
     engine_path : str or Path, written by :func:`write_calibrated_engine`
     speed_rpm : float [rpm]
-    intake_temperature : float [K], optional, default the engine file's
-    method, window : default the ones the file was calibrated for
-    temperature_std : float [K], optional, the prior's (or ideal-gas-ivc's) temperature
-        uncertainty; default the estimator's
-    **options : passed to :func:`enclosed_mass.estimators.estimate`
+    **options : passed to :func:`enclosed_mass.estimators.estimate` (``method``, ``window``,
+        option fields)
 
     Returns
     -------
     EstimateResult
     """
-    from .engine_file import load_engine
     from .estimators import estimate
-    from .estimators.base import EstimateResult
 
-    spec = load_engine(engine_path)
     cal = read_calibration(engine_path)
-    method = method or cal["method"]
-    window = window or cal["window"]
-    if method not in _TEMPERATURE_METHODS:
-        raise ValueError(f"method {method!r} has no temperature prior; accepted {list(_TEMPERATURE_METHODS)}")
-    theta, pressure = (data.theta, data.pressure) if hasattr(data, "pressure") else data
-    theta = np.asarray(theta, dtype=float)
-    pressure = np.atleast_2d(np.asarray(pressure, dtype=float))
-    if cal["tdc_phase"] != 0.0:
-        theta, pressure = shift_phase(theta, pressure, -cal["tdc_phase"], kind="cubic")
-    t_in = spec.boundary.intake_temperature if intake_temperature is None else float(intake_temperature)
-    key = "temperature_ivc" if method == "ideal-gas-ivc" else "prior_temperature"
-    std_key = "temperature_std" if method == "ideal-gas-ivc" else "prior_temperature_std"
-    cycles = []
-    info = {}
-    for c in range(pressure.shape[0]):
-        p_ivc = float(np.interp(spec.valves.intake.closes, theta, pressure[c]))
-        t_ivc = temperature_ivc_model(t_in, speed_rpm, p_ivc if math.isfinite(p_ivc) else cal["load_center"],
-                                      cal["temperature_ivc_offset"], cal["temperature_ivc_per_rpm"],
-                                      cal["temperature_ivc_per_pa"], cal["speed_center"], cal["load_center"])
-        opts = {**options, key: t_ivc}
-        if temperature_std is not None:
-            opts[std_key] = temperature_std
-        res = estimate((theta, pressure[c:c + 1]), spec, speed_rpm, method=method, window=window, **opts)
-        cycles.append(res.cycles[0])
-        info = res.parameters
-    return EstimateResult(tuple(cycles), method, {**info, "calibration": cal, "temperature_per_cycle": True})
+    method = options.pop("method", None) or cal.method
+    window = options.pop("window", None) or (cal.window if cal.window != "custom" else "compression")
+    if method != "ideal-gas-ivc":
+        options["window"] = window
+    return estimate(data, load_engine(engine_path), speed_rpm, method=method, **options)

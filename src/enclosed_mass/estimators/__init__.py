@@ -90,6 +90,14 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
         ``ideal-gas-ivc`` uses the samples right after IVC and accepts only the default
         window.
 
+    A calibrated engine file (``spec.calibration``, the ``[calibration]`` table written by
+    ``calibrate-reference``) is used as it is: its TDC phase is applied to the data (one
+    block here, :func:`_calibrated_run`), and for mle, ekf, ukf and ideal-gas-ivc each
+    cycle gets the calibrated IVC-temperature prior (the map model at this speed and the
+    cycle's pressure at IVC, std the ``[uncertainty]`` table's ``temperature_ivc_K``) and
+    the calibrated residual fraction, unless the caller sets them. Traces are then not
+    kept.
+
     Returns
     -------
     EstimateResult
@@ -114,13 +122,87 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
     else:
         theta, pressure = data
     theta = np.asarray(theta, dtype=float)
+    run = METHODS[method]
+    if getattr(spec, "calibration", None) is not None:
+        # a calibrated engine file (calibrate-reference): its TDC phase applied to the data,
+        # its per-cycle IVC-temperature prior and residual fraction as the option defaults
+        theta, pressure, run = _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields)
     bad = [i for i, msg in enumerate(problems) if msg]
     if not bad:
-        return METHODS[method](theta, pressure, spec, speed_rpm, opts)
+        return run(theta, pressure, spec, speed_rpm, opts)
     # cycles the reader flagged never reach the estimator; the others get what they get alone
     good = np.array([i for i in range(len(problems)) if not problems[i]], dtype=int)
-    sub = METHODS[method](theta, np.asarray(pressure)[good], spec, speed_rpm, opts) if good.size else None
+    sub = run(theta, np.asarray(pressure)[good], spec, speed_rpm, opts) if good.size else None
     return _with_flagged_cycles(sub, method, problems, good)
+
+
+_CALIBRATED_METHODS = ("mle", "ekf", "ukf", "ideal-gas-ivc")
+
+
+def _given(name: str, options, fields: dict) -> bool:
+    """The caller set option ``name`` (a keyword field, its alias, or a non-default value)."""
+    from .options import ALIASES
+
+    if name in fields or any(a in fields for a, n in ALIASES.items() if n == name):
+        return True
+    return options is not None and getattr(options, name) != getattr(EstimateOptions(), name)
+
+
+def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
+    r"""The engine file's ``[calibration]`` (:class:`~enclosed_mass.engine_file.Calibration`)
+    as it is: (theta [rad], pressure [Pa], runner).
+
+    The data are resampled onto the grid corrected by the TDC phase :math:`\delta`
+    (:func:`~enclosed_mass.preprocessing.shift_phase`, angle :math:`\theta - \delta`). For
+    the methods with a temperature prior, unless the caller set them: each cycle's prior is
+    :func:`~.ideal_gas.engine_prior_temperature` at this speed and the cycle's pressure at
+    IVC, its std the ``[uncertainty]`` table's ``temperature_ivc_K`` (the calibrated standard
+    error), the residual fraction the calibrated one. The runner calls the method once per
+    cycle (a prior outside the accepted band gives that cycle ``bad_input``).
+    """
+    from ..preprocessing import shift_phase
+    from .ideal_gas import engine_prior_temperature
+    from .options import OptionError
+
+    cal = spec.calibration
+    pressure = np.asarray(pressure, dtype=float)
+    if cal.tdc_phase != 0.0:
+        theta, pressure = shift_phase(theta, pressure, -cal.tdc_phase, kind="cubic")
+    if method not in _CALIBRATED_METHODS:
+        return theta, pressure, METHODS[method]
+    defaults = {}
+    if not _given("prior_temperature_std", options, fields):
+        defaults["prior_temperature_std"] = spec.uncertainty.temperature_ivc
+    if cal.residual_fraction is not None and not _given("residual_fraction", options, fields):
+        defaults["residual_fraction"] = cal.residual_fraction
+    own_prior = _given("prior_temperature", options, fields)
+    ivc = spec.valves.intake.closes
+
+    def run(th, p, spec_, speed, opts):
+        p = np.atleast_2d(np.asarray(p, dtype=float))
+        cycles, first, temps = [], None, []
+        for c in range(p.shape[0]):
+            extra = dict(defaults)
+            if not own_prior:
+                p_ivc = float(np.interp(ivc, th, p[c])) if th[0] <= ivc <= th[-1] else math.nan
+                extra["prior_temperature"] = engine_prior_temperature(spec_, operating_point=(speed, p_ivc))
+                temps.append(extra["prior_temperature"])
+            try:
+                o = resolve_options(method, opts, extra)
+            except OptionError as exc:
+                window = first.cycles[0].window if first is not None else (math.nan, math.nan)
+                cycles.append(CycleEstimate(math.nan, math.nan, "bad_input", math.nan, math.nan, window, method, {},
+                                            f"calibrated IVC-temperature prior: {exc}"))
+                continue
+            res = METHODS[method](th, p[c:c + 1], spec_, speed, o)
+            if first is None:
+                first = res
+            cycles.append(res.cycles[0])
+        params = dict(first.parameters) if first is not None else {}
+        params["calibrated_prior_temperature"] = tuple(temps) if temps else None
+        return EstimateResult(tuple(cycles), method, params, None)
+
+    return theta, pressure, run
 
 
 def _with_flagged_cycles(sub, method, problems, good):

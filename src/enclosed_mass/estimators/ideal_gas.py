@@ -52,9 +52,21 @@ def ideal_gas_temperature(intake_temperature: float, *, heat_up: float = 10.0, r
     return (1.0 - residual_fraction) * (intake_temperature + heat_up) + residual_fraction * residual_temperature
 
 
-def engine_prior_temperature(spec: EngineSpec, residual_fraction: float = 0.05, heat_up: float = 10.0) -> float:
-    """The default IVC-temperature assumption [K] of an engine file: intake temperature,
-    heat-up and residual correction with the exhaust temperature (:func:`ideal_gas_temperature`)."""
+def engine_prior_temperature(spec: EngineSpec, residual_fraction: float = 0.05, heat_up: float = 10.0, *,
+                             operating_point: tuple | None = None) -> float:
+    """The default IVC-temperature assumption [K] of an engine file.
+
+    Without a ``[calibration]`` table: intake temperature, heat-up and residual correction
+    with the exhaust temperature (:func:`ideal_gas_temperature`). With one
+    (``spec.calibration``, written by ``calibrate-reference``): its map model
+    :meth:`~enclosed_mass.engine_file.Calibration.temperature_ivc` at ``operating_point``
+    = (speed [rpm], pressure at IVC [Pa]), or at the map centre when it is None; then
+    ``residual_fraction`` and ``heat_up`` are not used (the calibrated offset holds both).
+    """
+    cal = getattr(spec, "calibration", None)
+    if cal is not None:
+        speed, p_ivc = operating_point if operating_point is not None else (cal.speed_center, cal.load_center)
+        return cal.temperature_ivc(spec.boundary.intake_temperature, float(speed), float(p_ivc))
     return ideal_gas_temperature(spec.boundary.intake_temperature, heat_up=heat_up,
                                  residual_fraction=residual_fraction,
                                  residual_temperature=spec.boundary.exhaust_temperature)

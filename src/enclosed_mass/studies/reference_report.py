@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["write_reference_report", "reference_markdown", "plot_reference_calibration", "virtual_engine_points",
-           "MAP_POINTS"]
+           "cantera_plant_points", "cantera_file_spec", "MAP_POINTS", "CANTERA_MAP"]
 
 MAP_POINTS = ((1500, 0.5e5), (1500, 0.9e5), (2500, 0.6e5), (2500, 1.0e5), (3500, 0.7e5), (3500, 0.95e5))
 """(speed [rpm], intake pressure [Pa]) of the six steady points of :func:`virtual_engine_points`."""
@@ -60,6 +60,74 @@ def virtual_engine_points(spec, *, compression_ratio_error=0.5, cv_error=0.02, w
         data.append((trace.theta, pressure))
         truth.append((summary.trapped_mass, summary.temperature_ivc))
     return points, data, truth
+
+CANTERA_MAP = ((1500.0, 3e5), (1500.0, 7e5), (2500.0, 4e5), (2500.0, 8e5), (3500.0, 3.5e5), (3500.0, 6.5e5))
+"""(speed [rpm], closed-phase IMEP [Pa]) of the six steady points of :func:`cantera_plant_points`."""
+
+
+def cantera_plant_state(speed_rpm, imep):
+    """IVC temperature [K] and wall temperature [K] of the Cantera plant over the map: both
+    rise with speed and load (12 K per 1000 rpm and 5 K per bar IMEP above 1500 rpm, 3 bar;
+    wall 400 K + 25 K per 1000 rpm + 12 K per bar)."""
+    dn, dl = (speed_rpm - 1500.0) / 1000.0, (imep - 3e5) / 1e5
+    return 320.0 + 12.0 * dn + 5.0 * dl, 400.0 + 25.0 * dn + 12.0 * dl
+
+
+def cantera_file_spec(compression_ratio_error=-0.5, cv_error=0.02, speed_rpm=2500.0, imep=5.5e5):
+    """The engine file the estimators get against the Cantera plant: ``paper-si-1.2`` with the
+    plant's geometry and timing but a compression ratio ``compression_ratio_error`` off the
+    plant's (the plant runs 10.3, the file says 9.8) and a constant gas whose r is the plant's
+    and whose cv is ``cv_error`` (relative) above the plant's mean compression cv at the map
+    centre (:func:`~enclosed_mass.studies.mismatch.matched_gas`)."""
+    import dataclasses
+
+    from .mismatch import ENGINE, matched_gas, nominal_plant
+    from ..engine_file import load_engine
+
+    spec = load_engine(ENGINE)
+    nominal = nominal_plant(float(speed_rpm), float(imep))
+    r, cv = matched_gas(dataclasses.replace(nominal, compression_ratio=spec.geometry.compression_ratio
+                                            - compression_ratio_error))
+    return spec.replace(gas=dataclasses.replace(spec.gas, model="constant", r=r, cv=cv * (1.0 + cv_error)))
+
+
+def cantera_plant_points(*, compression_ratio_error=-0.5, cycles=12, seed=20261215, map_points=CANTERA_MAP,
+                         resolution_deg=0.5, reference_rel_std=0.005):
+    """Steady points of the INDEPENDENT Cantera plant (:mod:`enclosed_mass.studies.plants`,
+    through :func:`enclosed_mass.studies.mismatch.condition_traces`: propane-air with residual
+    gas, Hohenberg wall heat, crevice, double Wiebe; 0.05 bar noise, 16-bit, ``resolution_deg``).
+
+    The plant's compression ratio is the file's 9.8 minus ``compression_ratio_error`` (10.3)
+    and its IVC and wall temperatures rise over the map (:func:`cantera_plant_state`); the
+    file's cv is 2 % off (:func:`cantera_file_spec`).
+
+    Returns
+    -------
+    (points, data, truth, spec)
+        ReferencePoint per point (trapped reference = the plant's trapped mass,
+        ``reference_rel_std`` std), (theta [rad], pressure (cycles, n) [Pa]) per point,
+        (trapped mass [kg], IVC temperature [K]) per point, the engine file (EngineSpec).
+    """
+    from ..reference import ReferencePoint
+    from .mismatch import MismatchCondition, condition_traces
+
+    spec = cantera_file_spec(compression_ratio_error)
+    cr = spec.geometry.compression_ratio - compression_ratio_error
+    points, data, truth = [], [], []
+    for row, (n, imep) in enumerate(map_points, start=1):
+        t_ivc, wall = cantera_plant_state(n, imep)
+        cond = MismatchCondition(f"{n:g} rpm {imep * 1e-5:g} bar", "reference", speed_rpm=float(n), imep=float(imep),
+                                 plant=(("compression_ratio", cr), ("temperature_ivc", t_ivc),
+                                        ("wall_temperature", wall)),
+                                 resolution=math.radians(resolution_deg))
+        tr = condition_traces(cond, cycles, seed + 7919 * row)
+        points.append(ReferencePoint(file=Path(f"cantera-{n:g}rpm-{imep * 1e-5:g}bar"), speed_rpm=float(n),
+                                     reference_mass=float(tr["truth"]), reference_kind="trapped",
+                                     reference_std=reference_rel_std * float(tr["truth"]), row=row))
+        data.append((tr["theta"], tr["pressure"]))
+        truth.append((float(tr["truth"]), float(tr["temperature_ivc"])))
+    return points, data, truth, spec
+
 
 _EDGE = {"temperature_ivc_offset": ("IVC temperature offset a0 (above the intake temperature)", 1.0, "K"),
          "temperature_ivc_per_rpm": ("IVC temperature per 1000 rpm a1", 1000.0, "K"),
@@ -123,7 +191,7 @@ def plot_reference_calibration(cal, path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..plots import _save
+    from ..plots import save_figure
 
     ref = np.array([p.reference_trapped for p in cal.points]) * 1e6
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
@@ -146,7 +214,7 @@ def plot_reference_calibration(cal, path) -> Path:
     ax2.legend(fontsize=8)
     fig.suptitle(f"calibration to reference masses ({cal.method})")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def write_reference_report(cal, folder, title: str = "Calibration to bench reference masses") -> Path:
