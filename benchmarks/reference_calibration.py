@@ -1,11 +1,22 @@
 """Calibration to bench reference masses (issue 12): the figures of the report.
 
-    python benchmarks/reference_calibration.py --out out/reference [--data ../shared/data/yanmar-l100v] [--quick]
+    python benchmarks/reference_calibration.py --out out/reference [--plant cantera|virtual]
+        [--cycles 40] [--methods ideal-gas-ivc mle] [--data ../shared/data/yanmar-l100v] [--quick]
 
-1. The virtual engine as the plant (compression ratio +0.5, cv +2 %, wall temperature rising over
-   the map; shares code with the estimators), six steady points: before / after / left-out error
-   per point and the per-cycle coverage of the calibrated standard error, for ideal-gas-ivc (per
-   cycle) and mle (mean cycle; with --quick skipped).
+1. Six steady points of a plant that the engine file gets wrong, with the IVC temperature
+   varying over the map: before / after / left-out error per point and the per-cycle coverage
+   of the calibrated standard error (each point estimated through ``estimate()`` with the
+   calibrated engine file of the OTHER five points, as a user runs it), for ideal-gas-ivc (the
+   mean of the per-cycle estimates per point) and mle (its mean cycle per point, per-cycle
+   coverage on the single cycles).
+   ``--plant cantera`` (default): the INDEPENDENT Cantera plant of :mod:`enclosed_mass.studies.plants`
+   (propane-air, Hohenberg wall heat, crevice; shares no code with the estimators), compression
+   ratio 10.3 against the file's 9.8, the file's cv 2 % above the plant's, IVC temperature
+   320-362 K and wall 400-480 K rising with speed and load
+   (:func:`~enclosed_mass.studies.reference_report.cantera_plant_points`).
+   ``--plant virtual``: the project's virtual engine (shares code with the estimators).
+   The ideal-gas standard error is taken without its pegging term (``offset_std=0``): the
+   plants' pressure level is exact and the calibration holds the level of the points.
 2. The Yanmar fired file with its stated air flow (one point): what the calibration has to change,
    one quantity at a time, with and without its prior.
 Markdown reports and PNGs go to --out.
@@ -21,34 +32,50 @@ import numpy as np
 from enclosed_mass.engine_file import load_engine
 from enclosed_mass.reference import ReferencePoint, mass_per_cycle
 from enclosed_mass.reference_calibration import calibrate_to_reference
-from enclosed_mass.studies.reference_report import virtual_engine_points, write_reference_report
+from enclosed_mass.studies.reference_report import (cantera_plant_points, virtual_engine_points,
+                                                    write_reference_report)
 
 
-def _plant_case(label, spec, out, method, wall_varies, **kw):
-    points, data, truth = virtual_engine_points(spec, wall_varies=wall_varies)
+def _points(plant, cycles, **kw):
+    if plant == "cantera":
+        return cantera_plant_points(cycles=cycles)
+    spec = load_engine("paper-si-1.2")
+    return (*virtual_engine_points(spec, cycles=cycles, **kw), spec)
+
+
+def _plant_case(label, plant_points, out, method, **kw):
+    points, data, truth, spec = plant_points
     t = time.time()
     cal = calibrate_to_reference(points, spec, data=data, method=method, **kw)
     dt = time.time() - t
     print(f"\n## {label}: {method} {kw or ''} ({dt:.1f} s, {cal.extra['evaluations']} estimator calls)")
     print("| point | T_IVC plant [K] | T_IVC calibrated [K] | before | after | left out | left-out SE | "
-          "per-cycle coverage |")
-    print("|---|---|---|---|---|---|---|---|")
+          "per-cycle coverage (cycles) | per-cycle median SE |")
+    print("|---|---|---|---|---|---|---|---|---|")
     z_all = []
+    extra = {"offset_std": 0.0} if method == "ideal-gas-ivc" else {}
     for i, p in enumerate(cal.points):
-        m, se, ok = cal.left_out_cycles(i)
-        z = (m[ok] - truth[i][0]) / se[ok]
+        res = cal.left_out_cycles(i, pressure=data[i][1], **extra)
+        ok = res.ok
+        z = (res.masses[ok] - truth[i][0]) / res.standard_errors[ok]
         z_all.extend(z)
         print(f"| {p.speed_rpm:g} rpm {p.load_pressure * 1e-5:.2f} bar | {truth[i][1]:.1f} | {p.temperature_ivc:.1f} | "
               f"{100 * p.error_before:+.2f} % | {100 * p.error_after:+.2f} % | {100 * p.error_left_out:+.2f} % | "
-              f"{100 * p.left_out_std / p.reference_trapped:.2f} % | {np.mean(np.abs(z) < 1.96):.2f} ({z.size}) |")
+              f"{100 * p.left_out_std / p.reference_trapped:.2f} % | {np.mean(np.abs(z) < 1.96):.2f} ({z.size}/{ok.size}) "
+              f"| {100 * np.median(res.standard_errors[ok]) / truth[i][0]:.2f} % |")
     z_all = np.array(z_all)
     e_b = np.array([p.error_before for p in cal.points])
     e_l = np.array([p.error_left_out for p in cal.points])
     print(f"RMS before {100 * np.sqrt(np.mean(e_b**2)):.2f} %, left out {100 * np.sqrt(np.mean(e_l**2)):.2f} % "
           f"(max {100 * np.max(np.abs(e_l)):.2f} %); per-cycle coverage {np.mean(np.abs(z_all) < 1.96):.3f} of "
           f"{z_all.size}, RMS z {np.sqrt(np.mean(z_all**2)):.2f}")
+    unit = {"temperature_ivc_per_rpm": (1000.0, "K per 1000 rpm"), "temperature_ivc_per_pa": (1e5, "K per bar"),
+            "tdc_phase": (180 / math.pi, "deg"), "temperature_ivc_offset": (1.0, "K")}
     for n in cal.names:
-        print(f"  {n}: prior {cal.prior_mean[n]:.5g} -> {cal.values[n]:.5g} +- {cal.std[n]:.3g}")
+        f, u = unit.get(n, (1.0, ""))
+        print(f"  {n}: prior {cal.prior_mean[n] * f:.5g} +- {cal.prior_std[n] * f:.3g} -> {cal.values[n] * f:.5g} "
+              f"+- {cal.std[n] * f:.3g} {u}")
+    print(f"  calibrated file: [uncertainty] temperature_ivc_K = {cal.spec.uncertainty.temperature_ivc:.2f}")
     for w in cal.warnings:
         print(f"  warning: {w}")
     write_reference_report(cal, out / f"{label.replace(' ', '-')}-{method}", title=f"{label} ({method})")
@@ -93,17 +120,22 @@ def _yanmar(data_dir, out, quick):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="out/reference")
+    ap.add_argument("--plant", choices=("cantera", "virtual"), default="cantera")
+    ap.add_argument("--cycles", type=int, default=40, help="cycles per steady point (default 40)")
+    ap.add_argument("--methods", nargs="+", default=["ideal-gas-ivc", "mle"])
     ap.add_argument("--data", default=str(Path(__file__).resolve().parents[1].parent / "shared/data/yanmar-l100v"))
-    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="ideal-gas-ivc only, fewer Yanmar cases")
+    ap.add_argument("--no-yanmar", action="store_true")
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    spec = load_engine("paper-si-1.2")
-    _plant_case("plant wall varies", spec, out, "ideal-gas-ivc", True)
-    if not a.quick:
-        _plant_case("plant wall varies", spec, out, "mle", True, per_point="mean_cycle")
-        _plant_case("plant wall fixed", spec, out, "mle", False, per_point="mean_cycle")
-        _plant_case("plant wall fixed", spec, out, "ideal-gas-ivc", False)
+    t = time.time()
+    pts = _points(a.plant, a.cycles)
+    print(f"# plant {a.plant}: {len(pts[0])} steady points, {a.cycles} cycles each ({time.time() - t:.1f} s)")
+    for method in (["ideal-gas-ivc"] if a.quick else a.methods):
+        _plant_case(f"{a.plant} plant", pts, out, method, **({"per_point": "mean_cycle"} if method == "mle" else {}))
+    if a.no_yanmar:
+        return
     if Path(a.data).is_dir():
         _yanmar(a.data, out, a.quick)
     else:

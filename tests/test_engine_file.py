@@ -5,7 +5,9 @@ from importlib import resources
 
 import pytest
 
-from enclosed_mass.engine_file import (EngineFileError, builtin_engines, engine_from_dict, load_engine,
+import tomli_w
+
+from enclosed_mass.engine_file import (EngineFileError, builtin_engines, engine_from_dict, engine_to_dict, load_engine,
                                        write_engine)
 
 
@@ -157,3 +159,68 @@ def test_unknown_tables_and_keys_are_errors(edit, match):
     edit(doc)
     with pytest.raises(EngineFileError, match=match):
         engine_from_dict(doc, "x.toml")
+
+
+# ----------------------------------------------------------------------------- [calibration]
+def _calibrated_spec():
+    from enclosed_mass.engine_file import Calibration
+
+    cal = Calibration(temperature_ivc_offset=47.0, temperature_ivc_per_rpm=0.0108, temperature_ivc_per_pa=3.1e-4,
+                      speed_center=2500.0, load_center=0.55e5, tdc_phase=math.radians(-0.07), cv_scale=1.01,
+                      residual_fraction=0.07, temperature_ivc_offset_std=1.9, tdc_phase_std=math.radians(0.28),
+                      method="ideal-gas-ivc", points=6)
+    return load_engine("paper-si-1.2").replace(calibration=cal)
+
+
+def test_calibration_round_trips(tmp_path):
+    spec = _calibrated_spec()
+    path = write_engine(spec, tmp_path / "cal.toml")
+    text = path.read_text()
+    assert "[calibration]" in text and "temperature_ivc_per_krpm_K = 10.8" in text
+    assert "temperature_ivc_per_bar_K = 31" in text and "tdc_phase_deg = -0.07" in text
+    back = load_engine(path)
+    assert back.replace(calibration=None) == spec.replace(calibration=None)
+    import dataclasses
+
+    got, want = dataclasses.asdict(back.calibration), dataclasses.asdict(spec.calibration)
+    assert (got.pop("method"), got.pop("window")) == (want.pop("method"), want.pop("window"))
+    assert got == pytest.approx(want, rel=1e-11)
+    assert back.calibration.temperature_ivc(300.0, 3500.0, 0.65e5) == pytest.approx(300 + 47 + 10.8 + 3.1)
+    assert load_engine("paper-si-1.2").calibration is None
+
+
+def test_calibration_without_residual_fraction_and_defaults(tmp_path):
+    doc = engine_to_dict(load_engine("paper-si-1.2"))
+    doc["calibration"] = {"temperature_ivc_offset_K": 40.0}
+    (tmp_path / "c.toml").write_text(tomli_w.dumps(doc))
+    cal = load_engine(tmp_path / "c.toml").calibration
+    assert cal.residual_fraction is None and cal.cv_scale == 1.0 and cal.tdc_phase == 0.0 and cal.method == "mle"
+
+
+@pytest.mark.parametrize("key, value, match", [
+    ("temperature_ivc_offset_K", 400.0, "-50.0 to 300.0"),
+    ("temperature_ivc_per_krpm_K", 150.0, "-100.0 to 100.0"),
+    ("temperature_ivc_per_bar_K", -101.0, "-100.0 to 100.0"),
+    ("tdc_phase_deg", 6.0, "-5.0 to 5.0"),
+    ("cv_scale", 1.3, "0.8 to 1.2"),
+    ("residual_fraction", 0.6, "0.0 to 0.5"),
+    ("temperature_ivc_offset_std_K", -1.0, "0.0 to"),
+    ("cv_scale", "high", "expected a number"),
+    ("temperature_ivc_offset", 40.0, "unknown field"),
+    ("method", "hgo", "accepted"),
+    ("method", 3, "must be a string"),
+])
+def test_calibration_bad_values_rejected(tmp_path, key, value, match):
+    doc = engine_to_dict(_calibrated_spec())
+    doc["calibration"][key] = value
+    (tmp_path / "bad.toml").write_text(tomli_w.dumps(doc))
+    with pytest.raises(EngineFileError, match=match):
+        load_engine(tmp_path / "bad.toml")
+
+
+def test_calibration_requires_the_offset(tmp_path):
+    doc = engine_to_dict(_calibrated_spec())
+    del doc["calibration"]["temperature_ivc_offset_K"]
+    (tmp_path / "bad.toml").write_text(tomli_w.dumps(doc))
+    with pytest.raises(EngineFileError, match="missing field 'calibration.temperature_ivc_offset_K'"):
+        load_engine(tmp_path / "bad.toml")

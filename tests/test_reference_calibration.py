@@ -1,11 +1,13 @@
-"""Calibration to bench reference masses, against the project's virtual engine as the plant.
+"""Calibration to bench reference masses.
 
-The plant (:func:`enclosed_mass.engine.simulate_cycle`) has a compression ratio 0.5 above the
-engine file's, a cv 2 % above it and a wall temperature that rises with speed and load, so
-its IVC temperature varies over the map (341-367 K). The estimators get only the plant's
-pressure (with noise) and, at the calibration points, the plant's trapped mass as the bench
-reference; a left-out point's own reference never enters its estimate. This plant shares code
-with the estimators (the independent Cantera plants are another helper's work).
+Statistics (left-out error, per-cycle coverage) on the INDEPENDENT Cantera plant
+(:func:`enclosed_mass.studies.reference_report.cantera_plant_points`: propane-air, Hohenberg,
+crevice; no code shared with the estimators), six steady points over speed x load with the IVC
+temperature rising over the map (320-362 K), the plant's compression ratio 10.3 against the
+file's 9.8 and the file's cv 2 % off. Each point's left-out estimate uses the calibrated engine
+file of the other five through ``estimate()``, as a user runs it; a left-out point's own
+reference never enters it. Bookkeeping (bad input, CLI, warnings) on the project's virtual
+engine as the plant (shares code with the estimators; faster).
 """
 
 import dataclasses
@@ -15,13 +17,14 @@ import numpy as np
 import pytest
 
 from enclosed_mass.engine_file import load_engine
+from enclosed_mass.estimators import estimate
 from enclosed_mass.reference import ReferencePoint
 from enclosed_mass.reference_calibration import calibrate_to_reference
-from enclosed_mass.studies.reference_report import virtual_engine_points
+from enclosed_mass.studies.reference_report import cantera_plant_points, virtual_engine_points
 
 
 def _plant(spec, wall_varies=True):
-    return virtual_engine_points(spec, wall_varies=wall_varies)
+    return virtual_engine_points(spec, wall_varies=wall_varies, cycles=8)
 
 
 @pytest.fixture(scope="module")
@@ -40,54 +43,77 @@ def calibrated(plant, engine):
     return calibrate_to_reference(points, engine, data=data, method="ideal-gas-ivc")
 
 
-def test_plant_ivc_temperature_varies_over_the_map(plant):
-    temps = [t for _, t in plant[2]]
-    assert max(temps) - min(temps) > 20.0
+@pytest.fixture(scope="module")
+def cantera():
+    return cantera_plant_points(cycles=20)
 
 
-def test_left_out_point_within_two_percent(calibrated):
-    before = np.array([p.error_before for p in calibrated.points])
-    left_out = np.array([p.error_left_out for p in calibrated.points])
-    assert np.all(np.abs(left_out) < 0.02), left_out
-    # the engine file as it is misses by several percent at the loaded points
+@pytest.fixture(scope="module")
+def cantera_calibrated(cantera):
+    points, data, _, spec = cantera
+    return calibrate_to_reference(points, spec, data=data, method="ideal-gas-ivc")
+
+
+def test_cantera_plant_ivc_temperature_varies_over_the_map(cantera):
+    temps = [t for _, t in cantera[2]]
+    assert max(temps) - min(temps) > 30.0
+
+
+def test_cantera_left_out_error(cantera_calibrated):
+    before = np.array([p.error_before for p in cantera_calibrated.points])
+    left_out = np.array([p.error_left_out for p in cantera_calibrated.points])
+    # the engine file as it is misses by 5-8 % at the loaded points
     assert np.max(np.abs(before)) > 0.05
-    assert np.mean(np.abs(left_out)) < 0.3 * np.mean(np.abs(before))
+    # predicted from the other five: RMS down to about half (measured 0.56); the map's corners are
+    # extrapolations of a linear map model (the low-speed low-load corner is the worst, 3-5 %)
+    assert np.sqrt(np.mean(left_out**2)) < 0.6 * np.sqrt(np.mean(before**2)), left_out
+    assert np.max(np.abs(left_out)) < 0.05, left_out
+    assert np.sum(np.abs(left_out) < 0.025) >= 4, left_out
 
 
-def test_calibrated_temperature_model_follows_the_plant(calibrated, plant):
-    t_true = np.array([t for _, t in plant[2]])
-    t_fit = np.array([p.temperature_ivc for p in calibrated.points])
-    # the map model tracks the plant's rise over the map (slope), not only its mean
+def test_cantera_calibrated_temperature_model_follows_the_plant(cantera_calibrated, cantera):
+    t_true = np.array([t for _, t in cantera[2]])
+    t_fit = np.array([p.temperature_ivc for p in cantera_calibrated.points])
     assert np.corrcoef(t_true, t_fit)[0, 1] > 0.9
-    assert calibrated.values["temperature_ivc_per_rpm"] > 0
+    assert cantera_calibrated.values["temperature_ivc_per_rpm"] > 0
+    assert cantera_calibrated.values["temperature_ivc_per_pa"] > 0
 
 
-def test_per_cycle_coverage_of_calibrated_standard_error(calibrated, plant):
+def test_cantera_per_cycle_coverage_of_calibrated_standard_error(cantera_calibrated, cantera):
+    truth = cantera[2]
     z = []
-    for i, p in enumerate(calibrated.points):
-        res = calibrated.left_out_cycles(i, offset_std=0.0)  # the plant's pressure level is exact
+    for i in range(len(cantera_calibrated.points)):
+        # the calibrated file of the other five points, through estimate(); the plant's pressure
+        # level is exact, so the ideal-gas pegging term is left out of the standard error
+        res = cantera_calibrated.left_out_cycles(i, offset_std=0.0)
         assert res.ok.all()
-        z.extend((res.masses - plant[2][i][0]) / res.standard_errors)
+        z.extend((res.masses - truth[i][0]) / res.standard_errors)
     z = np.array(z)
+    assert z.size == 120
     coverage = np.mean(np.abs(z) < 1.96)
-    assert 0.85 <= coverage <= 1.0, coverage
-    # RMS z near 1: a standard error 2x too small gives ~1.8, 2x too large ~0.45
-    assert 0.6 < np.sqrt(np.mean(z**2)) < 1.4
+    assert 0.85 <= coverage <= 0.99, coverage
+    # RMS z near 1: a standard error 2x too small gives ~2.5, 2x too large ~0.6
+    assert 0.75 < np.sqrt(np.mean(z**2)) < 1.45
 
 
-def test_prior_dominated_quantity_is_reported(calibrated):
-    # the ideal-gas law does not use cv: the points cannot inform it
-    assert any("cv_scale is prior-dominated" in w for w in calibrated.warnings)
-    assert calibrated.std["cv_scale"] == pytest.approx(calibrated.prior_std["cv_scale"], rel=0.05)
+def test_uninformed_quantities_are_reported(calibrated):
+    # the ideal-gas law does not use cv: not fitted, said so; the compression ratio barely
+    # changes the IVC volume the law uses: prior-dominated
+    assert "cv_scale" not in calibrated.names
+    assert any("cv_scale not fitted" in w for w in calibrated.warnings)
+    assert any("compression_ratio is prior-dominated" in w for w in calibrated.warnings)
+    assert calibrated.std["compression_ratio"] == pytest.approx(calibrated.prior_std["compression_ratio"], rel=0.05)
 
 
-def test_left_out_point_never_sees_its_reference(plant, engine, calibrated):
+def test_left_out_point_never_sees_its_reference(plant, engine):
     points, data, _ = plant
+    quick = dict(data=data, method="ideal-gas-ivc", quantities=["temperature_ivc_offset", "temperature_ivc_per_rpm"])
+    cal = calibrate_to_reference(points, engine, **quick)
     changed = list(points)
     changed[3] = dataclasses.replace(points[3], reference_mass=1.1 * points[3].reference_mass)
-    cal = calibrate_to_reference(changed, engine, data=data, method="ideal-gas-ivc")
-    assert cal.points[3].mass_left_out == pytest.approx(calibrated.points[3].mass_left_out, rel=1e-9)
-    assert cal.points[3].mass_after > calibrated.points[3].mass_after * 1.002
+    cal2 = calibrate_to_reference(changed, engine, **quick)
+    assert cal2.points[3].mass_left_out == pytest.approx(cal.points[3].mass_left_out, rel=1e-9)
+    assert cal2.points[3].mass_after > cal.points[3].mass_after * 1.002
 
 
 def test_correlated_quantities_are_named(plant, engine):
@@ -178,3 +204,69 @@ def test_yanmar_fired_one_point(yanmar_dir):
     p = cal.points[0]
     assert abs(p.error_after) < 0.005
     assert 440.0 < p.temperature_ivc < 510.0  # yanmar-fired.md: ~476 K; a plausible charge is 330-360 K
+
+
+def test_estimate_applies_the_calibration(calibrated, plant):
+    from enclosed_mass.engine_file import Calibration
+
+    points, data, _ = plant
+    theta, p = data[3]
+    speed = points[3].speed_rpm
+    spec = calibrated.spec
+    plain = spec.replace(calibration=None)
+    base = Calibration(**{**dataclasses.asdict(spec.calibration), "tdc_phase": 0.0, "residual_fraction": None})
+    flat = spec.replace(calibration=base)
+    # per cycle: the map's prior at the cycle's own pressure at IVC, the [uncertainty] std
+    res = estimate((theta, p), flat, speed, method="ideal-gas-ivc")
+    temps = np.array(res.parameters["calibrated_prior_temperature"])
+    p_ivc = np.array([np.interp(spec.valves.intake.closes, theta, row) for row in p])
+    expect = base.temperature_ivc(spec.boundary.intake_temperature, speed, p_ivc[0]) + \
+        base.temperature_ivc_per_pa * (p_ivc - p_ivc[0])
+    np.testing.assert_allclose(temps, expect, rtol=1e-12)
+    ref = estimate((theta, p), plain, speed, method="ideal-gas-ivc", prior_temperature=float(temps[0]),
+                   prior_temperature_std=spec.uncertainty.temperature_ivc)
+    assert res.cycles[0].mass == pytest.approx(ref.cycles[0].mass, rel=1e-12)
+    assert res.cycles[0].standard_error == pytest.approx(ref.cycles[0].standard_error, rel=1e-12)
+    # the caller's own prior wins over the calibration's
+    own = estimate((theta, p), flat, speed, method="ideal-gas-ivc", prior_temperature=350.0)
+    assert np.allclose(own.masses, estimate((theta, p), plain, speed, method="ideal-gas-ivc",
+                                            prior_temperature=350.0,
+                                            prior_temperature_std=spec.uncertainty.temperature_ivc).masses)
+    # TDC phase: data whose true TDC sits at file angle +2 deg, corrected by the calibration
+    delta = math.radians(2.0)
+    th_late, p_late = theta, np.array([np.interp(theta - delta, theta, row) for row in p])
+    shifted = spec.replace(calibration=dataclasses.replace(base, tdc_phase=delta))
+    fixed = estimate((th_late, p_late), shifted, speed, method="ideal-gas-ivc", prior_temperature=340.0)
+    truth = estimate((theta, p), flat, speed, method="ideal-gas-ivc", prior_temperature=340.0)
+    wrong = estimate((th_late, p_late), flat, speed, method="ideal-gas-ivc", prior_temperature=340.0)
+    err_fixed = abs(np.mean(fixed.masses) / np.mean(truth.masses) - 1)
+    err_wrong = abs(np.mean(wrong.masses) / np.mean(truth.masses) - 1)
+    assert err_fixed < 2e-3 and err_wrong > 5 * err_fixed, (err_fixed, err_wrong)
+
+
+def test_calibrated_file_round_trips_and_cli_estimate_uses_it(tmp_path, calibrated, plant):
+    from enclosed_mass.cli import main
+    from enclosed_mass.engine_file import write_engine
+    from enclosed_mass.reference_calibration import write_calibrated_engine
+
+    path = write_calibrated_engine(calibrated, tmp_path / "cal.toml")
+    spec = load_engine(path)
+    assert spec.calibration.temperature_ivc_offset == pytest.approx(calibrated.values["temperature_ivc_offset"])
+    assert spec.geometry.compression_ratio == pytest.approx(calibrated.values["compression_ratio"], rel=1e-10)
+    write_engine(spec, tmp_path / "again.toml")
+    assert load_engine(tmp_path / "again.toml") == spec
+    assert spec.uncertainty.temperature_ivc < 15.0  # the calibrated standard error, not the default
+    points, data, _ = plant
+    theta, p = data[2]
+    rows = [f"{math.degrees(t):.6f},{v * 1e-5:.8f},{c}" for c in range(p.shape[0]) for t, v in zip(theta, p[c])]
+    (tmp_path / "tr.csv").write_text("crank_angle_deg,pressure_bar,cycle\n" + "\n".join(rows) + "\n")
+    rc = main(["estimate", str(tmp_path / "tr.csv"), "--engine", str(path), "--speed", f"{points[2].speed_rpm:g}",
+               "--method", "ideal-gas-ivc", "--out", str(tmp_path / "m.csv")])
+    assert rc == 0
+    import csv
+
+    with open(tmp_path / "m.csv") as fh:
+        out = list(csv.DictReader(r for r in fh if not r.startswith("#")))
+    key = next(k for k in out[0] if k.startswith("mass"))
+    direct = estimate((theta, p), spec, points[2].speed_rpm, method="ideal-gas-ivc")
+    np.testing.assert_allclose([float(r[key]) for r in out], direct.masses * 1e6, rtol=1e-5)

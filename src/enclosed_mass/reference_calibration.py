@@ -27,10 +27,11 @@ description and temperature prior of :math:`q`). Each quantity has a Gaussian pr
 :math:`z = (q - \mu)/\sigma` the fit minimises
 
 .. math:: \sum_i \left(\frac{\hat m_i(q) - m_{ref,i}(q)}{s_i}\right)^2 + |z|^2,
-          \qquad s_i^2 = \sigma_{ref,i}^2 + (f\,m_{ref,i})^2
+          \qquad s_i^2 = \sigma_{ref,i}^2 + (f\,m_{ref,i})^2 + \sigma_{noise,i}^2
 
 (:math:`f` a model floor, default 0.5 %: the per-point scatter a smooth map model does not
-explain) by Gauss-Newton: the Jacobian by forward differences (a fixed physical step per
+explain; :math:`\sigma_{noise,i}` the pressure-noise standard error of the point's mass, the
+scatter of its per-cycle estimates over :math:`\sqrt{n}`, with the engine file as it is) by Gauss-Newton: the Jacobian by forward differences (a fixed physical step per
 quantity: 5 K, 5 K per 1000 rpm and per bar, 0.15 compression ratio, 0.15 deg, 0.75 % cv,
 0.01 residual), each step capped at 10 of those, up to 8 iterations. The posterior covariance is
 :math:`C_z = (J^T J + I)^{-1}`; standard errors are its diagonal in physical units.
@@ -297,6 +298,7 @@ class _Problem:
         self.method, self.window, self.options = method, window, options
         self.speed_center, self.load_center, self.floor = speed_center, load_center, floor
         self.fresh_air = any(p.reference_kind == "fresh_air" for p in points)
+        self.noise = [0.0] * len(points)  # [kg], pressure-noise standard error of each point's mass
         self.evaluations = 0
 
     def q(self, z):
@@ -400,7 +402,7 @@ class _Problem:
 
     def scale(self, i):
         ref, std = self.reference(i, {})
-        return math.sqrt(std**2 + (self.floor * ref) ** 2)
+        return math.sqrt(std**2 + (self.floor * ref) ** 2 + self.noise[i] ** 2)
 
     def residuals(self, z, idx):
         q = self.q(z)
@@ -486,7 +488,7 @@ def _gauss_newton(problem, idx, z, iterations, first=None, start=None):
 def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str = "mle", window="compression",
                            estimate_options=None, quantities=None, model_floor: float = 0.005, iterations: int = 8,
                            progress: bool = False, left_out=(), refit_left_out: int = 3,
-                           per_point: str = "cycles", max_cycles: int = 20,
+                           per_point: str = "cycles", max_cycles: int = 50,
                            prior_std_override: dict | None = None) -> ReferenceCalibration:
     """Fit the engine description's uncertain quantities to reference masses at steady points.
 
@@ -588,6 +590,9 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
         if spec.gas.model != "constant":
             names.remove("cv_scale")
             warnings.append("cv_scale not fitted: the engine file's gas is not 'constant' (no cv level to scale)")
+        elif method == "ideal-gas-ivc":
+            names.remove("cv_scale")
+            warnings.append("cv_scale not fitted: ideal-gas-ivc does not use cv (the points cannot inform it)")
         if any(p.reference_kind == "fresh_air" for p in usable):
             names.append("residual_fraction")
     else:
@@ -607,6 +612,11 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
     idx = list(range(len(usable)))
     z = np.zeros(len(names))
     before = [problem.mass(i, problem.q(z)) for i in idx]
+    if per_point == "cycles":
+        for i in idx:
+            res = problem.mass(i, problem.q(z), pressure=problem.cycles[i][2])
+            m = res.masses[res.ok]
+            problem.noise[i] = float(np.std(m, ddof=1) / math.sqrt(m.size)) if m.size > 1 else 0.0
     if not np.all(np.isfinite(before)):
         bad = [usable[i].row for i in idx if not np.isfinite(before[i])]
         raise ValueError(f"the estimator accepts fewer than half the cycles of row(s) {bad} with the engine file "
