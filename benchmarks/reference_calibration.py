@@ -78,7 +78,8 @@ def _plant_case(label, plant_points, out, method, **kw):
     print(f"  calibrated file: [uncertainty] temperature_ivc_K = {cal.spec.uncertainty.temperature_ivc:.2f}")
     for w in cal.warnings:
         print(f"  warning: {w}")
-    write_reference_report(cal, out / f"{label.replace(' ', '-')}-{method}", title=f"{label} ({method})")
+    tag = method + ("-" + kw["per_point"] if "per_point" in kw else "")
+    write_reference_report(cal, out / f"{label.replace(' ', '-')}-{tag}", title=f"{label} ({method} {kw or ''})")
 
 
 def _yanmar(data_dir, out, quick):
@@ -122,7 +123,9 @@ def main():
     ap.add_argument("--out", default="out/reference")
     ap.add_argument("--plant", choices=("cantera", "virtual"), default="cantera")
     ap.add_argument("--cycles", type=int, default=40, help="cycles per steady point (default 40)")
-    ap.add_argument("--methods", nargs="+", default=["ideal-gas-ivc", "mle"])
+    ap.add_argument("--methods", nargs="+", default=["ideal-gas-ivc", "mle"],
+                    help="ideal-gas-ivc, mle (calibrated on each point's mean cycle), mle-cycles (on the mean of "
+                         "8 per-cycle estimates per point: slow)")
     ap.add_argument("--data", default=str(Path(__file__).resolve().parents[1].parent / "shared/data/yanmar-l100v"))
     ap.add_argument("--quick", action="store_true", help="ideal-gas-ivc only, fewer Yanmar cases")
     ap.add_argument("--no-yanmar", action="store_true")
@@ -132,8 +135,11 @@ def main():
     t = time.time()
     pts = _points(a.plant, a.cycles)
     print(f"# plant {a.plant}: {len(pts[0])} steady points, {a.cycles} cycles each ({time.time() - t:.1f} s)")
-    for method in (["ideal-gas-ivc"] if a.quick else a.methods):
-        _plant_case(f"{a.plant} plant", pts, out, method, **({"per_point": "mean_cycle"} if method == "mle" else {}))
+    variants = {"ideal-gas-ivc": ("ideal-gas-ivc", {}), "mle": ("mle", {"per_point": "mean_cycle"}),
+                "mle-cycles": ("mle", {"per_point": "cycles", "max_cycles": 8})}
+    for name in (["ideal-gas-ivc"] if a.quick else a.methods):
+        method, kw = variants[name]
+        _plant_case(f"{a.plant} plant", pts, out, method, **kw)
     if a.no_yanmar:
         return
     if Path(a.data).is_dir():

@@ -20,9 +20,12 @@ The quantities :math:`q` and their model
     * the residual gas fraction :math:`x_r` of the fresh-air references
       (:func:`~enclosed_mass.reference.trapped_mass_from_fresh_air`), only if a point has one.
 
-The per-point mass :math:`\hat m_i(q)` is the estimator the user will run
-(:func:`enclosed_mass.estimators.estimate` on the point's mean cycle, with the engine
-description and temperature prior of :math:`q`). Each quantity has a Gaussian prior
+The per-point mass :math:`\hat m_i(q)` is the estimator the user will run:
+:func:`enclosed_mass.estimators.estimate` on the point's cycles (the mean of the per-cycle
+estimates) or its mean cycle, with the engine description of :math:`q` as a calibrated engine
+file (:class:`~enclosed_mass.engine_file.Calibration`), which ``estimate`` applies itself (TDC
+phase, per-cycle IVC-temperature prior of the map, residual fraction): the fit sees exactly
+what ``enclosed-mass estimate --engine CALIBRATED.toml`` computes. Each quantity has a Gaussian prior
 :math:`q \sim N(\mu, \sigma^2)` (:func:`prior_uncertainty`). In whitened coordinates
 :math:`z = (q - \mu)/\sigma` the fit minimises
 
@@ -618,9 +621,11 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
             m = res.masses[res.ok]
             problem.noise[i] = float(np.std(m, ddof=1) / math.sqrt(m.size)) if m.size > 1 else 0.0
     if not np.all(np.isfinite(before)):
-        bad = [usable[i].row for i in idx if not np.isfinite(before[i])]
-        raise ValueError(f"the estimator accepts fewer than half the cycles of row(s) {bad} with the engine file "
-                         "as it is")
+        bad = [i for i in idx if not np.isfinite(before[i])]
+        res = problem.mass(bad[0], problem.q(z), pressure=problem.cycles[bad[0]][2])
+        why = next((f"{c.status}: {c.message}" for c in res.cycles if not c.ok), "")
+        raise ValueError(f"the estimator accepts fewer than half the cycles of row(s) {[usable[i].row for i in bad]} "
+                         f"with the engine file as it is (row {usable[bad[0]].row}: {why})")
     jac0, r0 = {}, {}
     z, cov, jac, r_hat, note = _gauss_newton(problem, idx, z, iterations, first=(jac0, r0))
     if note:
