@@ -18,7 +18,7 @@
    The ideal-gas standard error is taken without its pegging term (``offset_std=0``): the
    plants' pressure level is exact and the calibration holds the level of the points.
 2. The Yanmar fired file with its stated air flow (one point): what the calibration has to change,
-   one quantity at a time, with and without its prior.
+   one quantity at a time, with and without its prior (pegging in bar, TDC phase in deg).
 Markdown reports and PNGs go to --out.
 """
 
@@ -91,8 +91,10 @@ def _yanmar(data_dir, out, quick):
           "(reference std 3 % assumed)")
     print("| estimator | quantity | prior std | before | after | fitted (prior) | T_IVC [K] |")
     print("|---|---|---|---|---|---|---|")
-    loose = {"temperature_ivc_offset": 1e4, "compression_ratio": 100.0, "tdc_phase": 1.0, "residual_fraction": 10.0}
-    cases = [("ideal-gas-ivc", {}, "temperature_ivc_offset", True), ("mle", {}, "temperature_ivc_offset", False),
+    loose = {"temperature_ivc_offset": 1e4, "compression_ratio": 100.0, "tdc_phase": 1.0, "residual_fraction": 10.0,
+             "pegging": 1e6}
+    cases = [("ideal-gas-ivc", {}, "temperature_ivc_offset", True), ("ideal-gas-ivc", {}, "pegging", True),
+             ("ideal-gas-ivc", {}, "pegging", False), ("mle", {}, "temperature_ivc_offset", False),
              ("mle", {}, "temperature_ivc_offset", True), ("mle", {"per_point": "mean_cycle"}, "temperature_ivc_offset",
                                                          True)]
     if not quick:
@@ -106,7 +108,7 @@ def _yanmar(data_dir, out, quick):
             print(f"| {method} {kw or ''} | {q} | none | failed: {exc} |")
             continue
         p = cal.points[0]
-        unit = {"tdc_phase": 180 / math.pi}
+        unit = {"tdc_phase": 180 / math.pi, "pegging": 1e-5}
         fitted = "; ".join(f"{n} {cal.values[n] * unit.get(n, 1):.4g} +- {cal.std[n] * unit.get(n, 1):.3g} "
                            f"({cal.prior_mean[n] * unit.get(n, 1):.4g})" for n in cal.names)
         prior = "none" if no_prior else "default"

@@ -270,3 +270,17 @@ def test_calibrated_file_round_trips_and_cli_estimate_uses_it(tmp_path, calibrat
     key = next(k for k in out[0] if k.startswith("mass"))
     direct = estimate((theta, p), spec, points[2].speed_rpm, method="ideal-gas-ivc")
     np.testing.assert_allclose([float(r[key]) for r in out], direct.masses * 1e6, rtol=1e-5)
+
+
+def test_estimate_subtracts_the_calibrated_pegging(calibrated, plant):
+    from enclosed_mass.engine_file import Calibration
+
+    points, data, _ = plant
+    theta, p = data[1]
+    base = Calibration(**{**dataclasses.asdict(calibrated.spec.calibration), "tdc_phase": 0.0})
+    flat = calibrated.spec.replace(calibration=base)
+    pegged = calibrated.spec.replace(calibration=dataclasses.replace(base, pegging=0.2e5))
+    kw = dict(method="ideal-gas-ivc", prior_temperature=340.0)
+    ref = estimate((theta, p), flat, points[1].speed_rpm, **kw)
+    assert np.allclose(estimate((theta, p + 0.2e5), pegged, points[1].speed_rpm, **kw).masses, ref.masses, rtol=1e-12)
+    assert not np.allclose(estimate((theta, p + 0.2e5), flat, points[1].speed_rpm, **kw).masses, ref.masses, rtol=1e-2)

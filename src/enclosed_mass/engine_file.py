@@ -250,7 +250,7 @@ class Calibration:
 
     (:func:`~enclosed_mass.estimators.ideal_gas.engine_prior_temperature`, :math:`p_{IVC}`
     the cycle's pressure at IVC) with the ``[uncertainty]`` table's ``temperature_ivc_K``
-    as its standard deviation, the TDC phase applied to the data, and the residual fraction
+    as its standard deviation, the TDC phase and pegging applied to the data, and the residual fraction
     as the default of the options. The compression ratio and cv are calibrated in place in
     ``[geometry]`` and ``[gas]``; ``cv_scale`` records the factor already applied to
     ``gas.cv_J_per_kgK``.
@@ -267,6 +267,7 @@ class Calibration:
     cv_scale : float [-], within 0.8..1.2 (already applied in ``[gas]``)
     residual_fraction : float [-] or None, within 0..0.5; None: not calibrated (the
         options' own default)
+    pegging : float [Pa], the pressure level error of the data (subtracted), within +-2 bar
     *_std : float, standard errors (same units), >= 0
     method : str, the estimator it was calibrated for; window : str
     points : int, steady points used
@@ -286,6 +287,8 @@ class Calibration:
     tdc_phase_std: float = 0.0
     cv_scale_std: float = 0.0
     residual_fraction_std: float = 0.0
+    pegging: float = 0.0
+    pegging_std: float = 0.0
     method: str = "mle"
     window: str = "compression"
     points: int = 0
@@ -457,6 +460,8 @@ _SCHEMA: dict[str, list[_Field]] = {
         _f("tdc_phase_std_deg", "tdc_phase_std", _DEG, 0.0, 90.0, "deg", required=False, default=0.0),
         _f("cv_scale_std", "cv_scale_std", 1.0, 0.0, 1.0, "-", required=False, default=0.0),
         _f("residual_fraction_std", "residual_fraction_std", 1.0, 0.0, 1.0, "-", required=False, default=0.0),
+        _f("pegging_bar", "pegging", 1e5, -2.0, 2.0, "bar", required=False, default=0.0),
+        _f("pegging_std_bar", "pegging_std", 1e5, 0.0, 10.0, "bar", required=False, default=0.0),
         _f("points", "points", 1, 0, 100000, "-", kind=int, required=False, default=0),
     ],
 }

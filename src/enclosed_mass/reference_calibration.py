@@ -67,8 +67,9 @@ __all__ = ["QUANTITIES", "PointResult", "ReferenceCalibration", "prior_uncertain
            "PRIOR_DOMINATED"]
 
 QUANTITIES = ("temperature_ivc_offset", "temperature_ivc_per_rpm", "temperature_ivc_per_pa", "compression_ratio",
-              "tdc_phase", "cv_scale", "residual_fraction")
-"""Calibrated quantities, SI: [K], [K/rpm], [K/Pa], [-], [rad], [-], [-]."""
+              "tdc_phase", "cv_scale", "residual_fraction", "pegging")
+"""Calibrated quantities, SI: [K], [K/rpm], [K/Pa], [-], [rad], [-], [-], [Pa] (``pegging`` only when
+asked for: the level error of the pressure, subtracted from the data)."""
 CORRELATION_LIMIT = 0.9
 PRIOR_DOMINATED = 0.9
 _TEMPERATURE_METHODS = ("mle", "ekf", "ukf", "ideal-gas-ivc")
@@ -76,12 +77,13 @@ _DEFAULT_RESIDUAL = 0.05
 # finite-difference step of each quantity (SI); a Gauss-Newton step is capped at _MAX_STEP of them
 _FD_STEP = {"temperature_ivc_offset": 5.0, "temperature_ivc_per_rpm": 5.0 / 1000.0, "temperature_ivc_per_pa": 5.0 / 1e5,
             "compression_ratio": 0.15, "tdc_phase": math.radians(0.15), "cv_scale": 0.0075,
-            "residual_fraction": 0.01}
+            "residual_fraction": 0.01, "pegging": 0.01e5}
 _MAX_STEP = 10.0
 # accepted ranges of the [calibration] table (engine_file.Calibration), SI
 _RANGE = {"temperature_ivc_offset": (-50.0, 300.0), "temperature_ivc_per_rpm": (-0.1, 0.1),
           "temperature_ivc_per_pa": (-1e-3, 1e-3), "compression_ratio": (1.5, 40.0),
-          "tdc_phase": (-math.radians(5.0), math.radians(5.0)), "cv_scale": (0.8, 1.2), "residual_fraction": (0.0, 0.5)}
+          "tdc_phase": (-math.radians(5.0), math.radians(5.0)), "cv_scale": (0.8, 1.2), "residual_fraction": (0.0, 0.5),
+          "pegging": (-2e5, 2e5)}
 
 
 def prior_uncertainty(spec: EngineSpec) -> dict:
@@ -97,7 +99,7 @@ def prior_uncertainty(spec: EngineSpec) -> dict:
     u = spec.uncertainty
     return {"temperature_ivc_offset": u.temperature_ivc, "temperature_ivc_per_rpm": 10.0 / 1000.0,
             "temperature_ivc_per_pa": 10.0 / 1e5, "compression_ratio": u.compression_ratio,
-            "tdc_phase": u.tdc_phase, "cv_scale": u.cv_level, "residual_fraction": 0.03}
+            "tdc_phase": u.tdc_phase, "cv_scale": u.cv_level, "residual_fraction": 0.03, "pegging": u.pegging}
 
 
 def temperature_ivc_model(intake_temperature, speed_rpm, load_pressure, offset, per_rpm, per_pa,
@@ -340,6 +342,7 @@ class _Problem:
                           temperature_ivc_per_pa_std=std.get("temperature_ivc_per_pa", 0.0),
                           tdc_phase_std=std.get("tdc_phase", 0.0), cv_scale_std=std.get("cv_scale", 0.0),
                           residual_fraction_std=std.get("residual_fraction", 0.0) if x_r is not None else 0.0,
+                          pegging=float(q["pegging"]), pegging_std=std.get("pegging", 0.0),
                           method=self.method, window=self.window if isinstance(self.window, str) else "custom",
                           points=len(self.points))
         u = dataclasses.replace(spec.uncertainty, temperature_ivc=float(np.clip(temperature_std, 1.0, 200.0)))
@@ -582,7 +585,7 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
     offset0 = engine_prior_temperature(base) - base.boundary.intake_temperature
     mu = {"temperature_ivc_offset": offset0, "temperature_ivc_per_rpm": 0.0, "temperature_ivc_per_pa": 0.0,
           "compression_ratio": spec.geometry.compression_ratio, "tdc_phase": 0.0, "cv_scale": 1.0,
-          "residual_fraction": _DEFAULT_RESIDUAL}
+          "residual_fraction": _DEFAULT_RESIDUAL, "pegging": 0.0}
     speeds = np.array([p.speed_rpm for p in usable])
     if quantities is None:
         names = ["temperature_ivc_offset", "compression_ratio", "tdc_phase", "cv_scale"]

@@ -92,7 +92,7 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
 
     A calibrated engine file (``spec.calibration``, the ``[calibration]`` table written by
     ``calibrate-reference``) is used as it is: its TDC phase is applied to the data (one
-    block here, :func:`_calibrated_run`), and for mle, ekf, ukf and ideal-gas-ivc each
+    block here, :func:`_calibrated_run`; its pegging error too), and for mle, ekf, ukf and ideal-gas-ivc each
     cycle gets the calibrated IVC-temperature prior (the map model at this speed and the
     cycle's pressure at IVC, std the ``[uncertainty]`` table's ``temperature_ivc_K``) and
     the calibrated residual fraction, unless the caller sets them. Traces are then not
@@ -153,7 +153,8 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
     as it is: (theta [rad], pressure [Pa], runner).
 
     The data are resampled onto the grid corrected by the TDC phase :math:`\delta`
-    (:func:`~enclosed_mass.preprocessing.shift_phase`, angle :math:`\theta - \delta`). For
+    (:func:`~enclosed_mass.preprocessing.shift_phase`, angle :math:`\theta - \delta`) and the
+    calibrated pegging error is subtracted. For
     the methods with a temperature prior, unless the caller set them: each cycle's prior is
     :func:`~.ideal_gas.engine_prior_temperature` at this speed and the cycle's pressure at
     IVC, its std the ``[uncertainty]`` table's ``temperature_ivc_K`` (the calibrated standard
@@ -168,6 +169,8 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
     pressure = np.asarray(pressure, dtype=float)
     if cal.tdc_phase != 0.0:
         theta, pressure = shift_phase(theta, pressure, -cal.tdc_phase, kind="cubic")
+    if cal.pegging != 0.0:
+        pressure = pressure - cal.pegging
     if method not in _CALIBRATED_METHODS:
         return theta, pressure, METHODS[method]
     defaults = {}

@@ -135,7 +135,8 @@ _EDGE = {"temperature_ivc_offset": ("IVC temperature offset a0 (above the intake
          "compression_ratio": ("effective compression ratio", 1.0, "-"),
          "tdc_phase": ("TDC phase (file angle of the true TDC)", 180.0 / math.pi, "deg"),
          "cv_scale": ("cv scale", 1.0, "-"),
-         "residual_fraction": ("residual gas fraction (fresh-air references)", 1.0, "-")}
+         "residual_fraction": ("residual gas fraction (fresh-air references)", 1.0, "-"),
+         "pegging": ("pressure level error (pegging), subtracted from the data", 1e-5, "bar")}
 
 
 def reference_markdown(cal, title: str = "Calibration to bench reference masses") -> str:
