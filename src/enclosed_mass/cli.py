@@ -126,7 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
     cr.add_argument("--report", help="folder for reference_calibration.md and .png")
     cr.add_argument("--quantities", nargs="+",
                     help="quantities to fit (default all that apply): temperature_ivc_offset, temperature_ivc_per_rpm, "
-                         "temperature_ivc_per_pa, compression_ratio, tdc_phase, cv_scale, residual_fraction")
+                         "temperature_ivc_per_pa, compression_ratio, tdc_phase, cv_scale, residual_fraction; "
+                         "pegging only when named")
     cr.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     d = sub.add_parser("demo", help="the built-in engine: Case 1 trace and the paper reproduction")
