@@ -12,7 +12,7 @@
    ``--plant cantera`` (default): the INDEPENDENT Cantera plant of :mod:`enclosed_mass.studies.plants`
    (propane-air, Hohenberg wall heat, crevice; shares no code with the estimators), compression
    ratio 10.3 against the file's 9.8, the file's cv 2 % above the plant's, IVC temperature
-   320-362 K and wall 400-480 K rising with speed and load
+   320-362 K and wall 400-492 K rising with speed and load
    (:func:`~enclosed_mass.studies.reference_report.cantera_plant_points`).
    ``--plant virtual``: the project's virtual engine (shares code with the estimators).
    The ideal-gas standard error is taken without its pegging term (``offset_std=0``): the
