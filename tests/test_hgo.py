@@ -9,7 +9,8 @@ import pytest
 
 from enclosed_mass.estimators.hgo import kernel as kernels
 from enclosed_mass.engine_file import load_engine
-from enclosed_mass.estimators import CycleEstimate, EstimateResult, hgo_estimate
+from enclosed_mass.estimators import CycleEstimate, EstimateResult
+from enclosed_mass.estimators import hgo_estimate as hgo_any_configuration
 from enclosed_mass.estimators.hgo import (
     A0,
     C0,
@@ -23,6 +24,14 @@ from enclosed_mass.estimators.hgo import (
     settled_start_index,
 )
 from enclosed_mass.reduced_model import simulate_reduced
+
+
+
+def hgo_estimate(*args, **fields):
+    """The paper-faithful configuration (what ``reproduce`` runs); these tests pin it."""
+    fields.setdefault("configuration", "paper")
+    return hgo_any_configuration(*args, **fields)
+
 
 SPEC = load_engine("paper-si-1.2")
 G, HT, GAS = SPEC.geometry, SPEC.heat_transfer, SPEC.gas

@@ -14,9 +14,17 @@ import numpy as np
 import pytest
 
 from enclosed_mass.engine_file import load_engine
-from enclosed_mass.estimators import hgo_estimate
+from enclosed_mass.estimators import hgo_estimate as hgo_any_configuration
 from enclosed_mass.estimators.hgo import StreamingObserver
 from enclosed_mass.reduced_model import simulate_reduced
+
+
+
+def hgo_estimate(*args, **fields):
+    """The batch observer in the paper configuration, the one the streaming observer runs."""
+    fields.setdefault("configuration", "paper")
+    return hgo_any_configuration(*args, **fields)
+
 
 SPEC = load_engine("paper-si-1.2")
 G, HT, GAS = SPEC.geometry, SPEC.heat_transfer, SPEC.gas

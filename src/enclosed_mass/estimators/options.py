@@ -142,7 +142,16 @@ class HgoOptions:
 
     Attributes
     ----------
-    lam : float [1/s] or None, observer gain lambda (None: :func:`default_lambda`)
+    configuration : {"robust", "paper"}
+        ``"robust"`` (default): gain from the noise level, weighted average of the inverse
+        per-sample mass after a burn-in, standard error from noise replicates and the engine
+        file's ``[uncertainty]``, statuses ``model_misfit`` / ``implausible_temperature``
+        (:mod:`enclosed_mass.estimators.hgo.robust`). ``"paper"``: the paper-faithful
+        observer (high default gain, 1 % settling band, no standard error), what
+        ``reproduce`` runs; ``scheme="euler"`` and ``settle_band`` apply to it only.
+    lam : float [1/s] or None, observer gain lambda (None: :func:`default_lambda` for
+        "paper", the noise-based :func:`~enclosed_mass.estimators.hgo.robust.noise_lambda`
+        for "robust")
     gain : array (2,) [-] or None, K0 (None: :func:`default_gain`)
     scheme : {"rk4", "euler"}, integration ("euler" only to reproduce the paper)
     interpolation : {"cubic", "linear"}, RK4 half-step interpolation of the pressure
@@ -152,6 +161,7 @@ class HgoOptions:
     heat_release_rate : array (n,) or (cycles, n) [W] or None, known heat release
     """
 
+    configuration: str = "robust"
     lam: float | None = None
     gain: tuple | None = None
     scheme: str = "rk4"
@@ -162,6 +172,7 @@ class HgoOptions:
     heat_release_rate: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self):
+        _check_choice("configuration", self.configuration, ("robust", "paper"))
         _check_positive("lam", self.lam)
         if self.gain is not None:
             g = np.asarray(self.gain, dtype=float).ravel()
@@ -174,6 +185,9 @@ class HgoOptions:
         if not (_finite(self.settle_band) and 0 < float(self.settle_band) < 1):
             raise OptionError("settle_band", self.settle_band, "a fraction in (0, 1)")
         _check_positive("min_settled", self.min_settled, allow_none=False, allow_zero=True)
+        if self.configuration == "robust" and self.scheme != "rk4":
+            raise OptionError("scheme", self.scheme, "'rk4' with configuration='robust' ('euler' reproduces the "
+                              "paper: give configuration='paper')")
 
 
 @dataclass(frozen=True)

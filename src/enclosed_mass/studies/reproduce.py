@@ -234,9 +234,10 @@ def _run_point(spec, case: PaperCase, conf: Configuration, resolution, lam):
         raise RuntimeError("engine summary IVC/EVO differ from the engine file's valve timing")
     lam_c = default_lambda(resolution, case.speed_rpm) if lam is None else float(lam)
     comp = hgo_estimate(trace.theta, trace.pressure, spec_it, case.speed_rpm,
-                        window="compression", lam=lam_c)
+                        window="compression", lam=lam_c, configuration="paper")
     closed = hgo_estimate(trace.theta, trace.pressure, spec_it, case.speed_rpm,
-                          window="closed", lam=lam_c, heat_release_rate=trace.heat_release_rate)
+                          window="closed", lam=lam_c, heat_release_rate=trace.heat_release_rate,
+                          configuration="paper")
     m_true = summ.trapped_mass
     th_c, m_c = comp.traces["theta"], comp.traces["mass"][0]
     th_l, m_l = closed.traces["theta"], closed.traces["mass"][0]

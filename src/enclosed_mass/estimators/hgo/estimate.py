@@ -12,6 +12,7 @@ import numpy as np
 from ... import geometry as geo
 from ..base import CycleEstimate, EstimateResult, as_cycles, resolve_window, uniform_step, window_indices
 from ..options import EstimateOptions, resolve_options
+from .robust import robust_estimate
 from .runner import _observe_states, _temperature_mass
 from .settling import R_BAD_INPUT, R_DIVERGED, R_NEVER_SETTLED, R_SHORT_SPAN, reduce_cycles
 from .step import DEFAULT_LAMBDA_PER_RAD, MAX_STEP_LAMBDA, default_lambda
@@ -148,12 +149,17 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
                 f"({ncyc}, {theta.size}), got {q.shape}"
             )
         q = q[..., sl]
+    if T0 is None:
+        T0 = spec.boundary.intake_temperature
+    if x.configuration == "robust":
+        cycles, params, traces = robust_estimate(
+            theta, p, spec, speed_rpm, window=window, lam=lam, T0=T0, heat_release_rate=heat_release_rate,
+            gain=gain, interpolation=interpolation, min_settled=float(min_settled), keep_traces=keep_traces)
+        return EstimateResult(tuple(cycles), "hgo-robust", params, traces)
     if lam is None:
         lam = default_lambda(dth, speed_rpm) if method == "rk4" else min(
             DEFAULT_LAMBDA_PER_RAD * geo.angular_speed(speed_rpm), MAX_STEP_LAMBDA / euler_step
         )
-    if T0 is None:
-        T0 = spec.boundary.intake_temperature
     g, ht, gas = spec.geometry, spec.heat_transfer, spec.gas
     st = _observe_states(
         th, pw, g, speed_rpm, gas.r, gas.cv, ht.k1, ht.k0, ht.wall_temperature, T0,

@@ -28,7 +28,10 @@ Latency (RK4 needs the pressure half-way to the next sample):
     states are produced together). Equals ``hgo_estimate(...)`` (cubic) sample for sample.
 
 Only windows without heat release are supported (``"compression"``, IVC to ignition, or
-an explicit (start, end) [rad] with zero heat release).
+an explicit (start, end) [rad] with zero heat release), and only the paper configuration
+(``configuration="paper"`` of :func:`~.hgo_estimate`): the noise-tolerant
+``"robust"`` configuration needs the whole window (noise level, replicates, description
+runs) and is refused with a ValueError.
 """
 
 from __future__ import annotations
@@ -280,11 +283,14 @@ class StreamingObserver:
         Minimum settled span for status ``"ok"``.
     t_min, t_max, t_div : float [K]
         Plausible temperature range and divergence bound (see :mod:`.kernel`).
+    configuration : "paper"
+        The only one supported: per sample identical to ``hgo_estimate(...,
+        configuration="paper")``; ``"robust"`` raises (it is a whole-window computation).
 
     Raises
     ------
     ValueError
-        Bad grid, window not covered, window ``"closed"`` (needs heat release),
+        ``configuration`` other than ``"paper"``, bad grid, window not covered, window ``"closed"`` (needs heat release),
         :math:`h\lambda > 0.5`, bad ``T0`` or ``interpolation``.
 
     Examples
@@ -297,7 +303,14 @@ class StreamingObserver:
 
     def __init__(self, theta, spec, speed_rpm, *, window="compression", lam=None, T0=None,
                  gain=None, interpolation="linear", settle_band=0.01,
-                 min_settled=math.radians(10.0), t_min=T_MIN, t_max=T_MAX, t_div=T_DIVERGED):
+                 min_settled=math.radians(10.0), t_min=T_MIN, t_max=T_MAX, t_div=T_DIVERGED,
+                 configuration="paper"):
+        if configuration != "paper":
+            raise ValueError(
+                f"the streaming observer runs only configuration='paper' (got {configuration!r}): the robust "
+                "configuration needs the whole window (noise level, noise replicates, engine-description runs); "
+                "use hgo_estimate(..., configuration='robust') on the completed cycle"
+            )
         theta = np.asarray(theta, dtype=float)
         if theta.ndim != 1 or theta.size < 5 or not np.all(np.isfinite(theta)):
             raise ValueError("theta [rad] must be a finite 1-D array with at least 5 samples")
