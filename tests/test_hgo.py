@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -469,3 +470,173 @@ def test_compiled_reduction_equals_numpy_reduction_of_the_traces(motored):
                 assert a.diagnostics["settled_std"] == pytest.approx(sd, rel=1e-9, abs=1e-12 * mu)
         assert expected[name] <= set(full.statuses), (name, set(full.statuses))
         assert ("ok" in expected[name]) == (n_ok > 0), name
+
+
+# ----------------------------------------------------------------------------- robust configuration
+from enclosed_mass.engine_file import Uncertainty  # noqa: E402
+from enclosed_mass.estimators import OptionError, estimate  # noqa: E402
+from enclosed_mass.estimators.hgo import StreamingObserver  # noqa: E402
+from enclosed_mass.estimators.hgo.robust import error_variance_factor, noise_lambda  # noqa: E402
+
+EXACT = SPEC.replace(uncertainty=Uncertainty(compression_ratio=0.0, tdc_phase=0.0, cv_level=0.0,
+                                             heat_transfer_scale=0.0, wall_temperature=0.0, pegging=0.0))
+ROBUST_CYCLES = 60
+ROBUST_SIGMA = 0.02e5  # [Pa]
+
+
+def robust(*args, **fields):
+    return hgo_any_configuration(*args, configuration="robust", **fields)
+
+
+@pytest.fixture(scope="module")
+def noisy():
+    """60 cycles of the observer's own model, 0.02 bar white noise, 0.2 deg."""
+    th, p, _, m_true = plant(res_deg=0.2)
+    rng = np.random.default_rng(20261215)
+    return th, p[None, :] + ROBUST_SIGMA * rng.standard_normal((ROBUST_CYCLES, th.size)), m_true
+
+
+@pytest.fixture(scope="module")
+def noisy_result(noisy):
+    th, P, _ = noisy
+    return robust(th, P, EXACT, N)
+
+
+def _bias_and_spread(rel, z):
+    """Bias within 1.5 % and the median |z| of a normal (0.674) within 0.45..1.0: a 5 % bias or
+    a standard error 2x too small (median |z| 1.35) or 2x too large (0.34) fails."""
+    assert abs(np.mean(rel)) < 0.015, np.mean(rel)
+    assert 0.45 < np.median(np.abs(z)) < 1.0, np.median(np.abs(z))
+
+
+def test_error_variance_factor_solves_the_lyapunov_equation():
+    # K0 = [sqrt 2, 1]: p12 = 1/2, p11 = 3/(2 sqrt 2), p22 = 1/(2 sqrt 2) (solved by hand)
+    assert error_variance_factor() == pytest.approx(1 / (2 * math.sqrt(2)), rel=1e-10)
+    with pytest.raises(ValueError, match="Hurwitz"):
+        error_variance_factor([-1.0, 1.0])
+
+
+def test_noise_lambda_follows_the_error_variance_and_its_limits():
+    h, dur, res = np.radians(0.2) / (2 * np.pi * N / 60), 0.01, np.radians(0.2)
+    lo = noise_lambda(1e9, 1e7, h, dur, N, res)  # huge noise: the settling limit
+    assert lo == pytest.approx(5.0 * math.sqrt(2) / (0.5 * dur), rel=0.1)
+    hi = noise_lambda(1e-6, 1e7, h, dur, N, res)  # no noise: the paper's default (within the quantisation)
+    assert hi == pytest.approx(default_lambda(res, N), rel=0.1)
+    # in between: relative scatter sqrt(lam^3 sigma^2 h P22)/z2 = 0.1, within the grid step (8 per octave)
+    lam = noise_lambda(200.0, 1e6, h, dur, N, res)
+    scatter = math.sqrt(lam**3 * 200.0**2 * h * error_variance_factor()) / 1e6
+    assert 0.1 * 2 ** (-1.5 / 8) <= scatter <= 0.1 + 1e-9
+
+
+def test_robust_gives_numbers_with_honest_errors_where_the_paper_gives_none(noisy, noisy_result):
+    th, P, m_true = noisy
+    assert not any(hgo_estimate(th, P[:5], EXACT, N).ok)  # the paper's configuration: no number
+    res = noisy_result
+    assert res.method == "hgo-robust"
+    assert np.mean(res.ok) >= 0.95, res.status_counts()
+    ok = res.ok
+    rel = res.masses[ok] / m_true - 1
+    z = (res.masses[ok] - m_true) / res.standard_errors[ok]
+    _bias_and_spread(rel, z)
+    # no confident wrong number
+    assert not np.any((np.abs(rel) > 0.1) & (np.abs(z) > 3))
+    c = res[0]
+    assert c.diagnostics["sigma"] == pytest.approx(ROBUST_SIGMA, rel=0.15)
+    assert c.settled_angle > IVC and c.temperature_ivc == pytest.approx(T_IVC, rel=0.05)
+
+
+@pytest.mark.parametrize("se_factor,mass_factor", [(2.0, 1.0), (0.5, 1.0), (1.0, 1.05)])
+def test_robust_check_catches_a_wrong_error_or_bias(noisy, noisy_result, se_factor, mass_factor):
+    _, _, m_true = noisy
+    res = noisy_result
+    ok = res.ok
+    m = res.masses[ok] * mass_factor
+    with pytest.raises(AssertionError):
+        _bias_and_spread(m / m_true - 1, (m - m_true) / (res.standard_errors[ok] * se_factor))
+
+
+def test_robust_error_bar_covers_a_declared_compression_ratio_error():
+    # plant CR 0.05 (a sixth of the declared sigma) above the file's: the observer is far off, and
+    # the budget says so (0.1 already gives an implausible temperature, below)
+    g = dataclasses.replace(G, compression_ratio=G.compression_ratio + 0.05)
+    th = np.radians(-180.0 + 0.2 * np.arange(1801))
+    closed = (th >= IVC - 1e-12) & (th <= EVO + 1e-12)
+    sol = simulate_reduced(th[closed], 1.0e5, T_IVC, g, N, GAS.r, GAS.cv, HT.k1, HT.k0, HT.wall_temperature)
+    p = np.full(th.size, 1.0e5)
+    p[closed] = sol.pressure
+    rng = np.random.default_rng(3)
+    P = p[None, :] + 0.01e5 * rng.standard_normal((6, th.size))
+    res = robust(th, P, SPEC, N)
+    exact = robust(th, P, EXACT, N)
+    for c in res:
+        if c.ok:
+            assert abs(c.mass / sol.mass[0] - 1) > 0.1
+            assert abs(c.mass - sol.mass[0]) < 2.0 * c.standard_error
+            assert c.diagnostics["budget"]["compression_ratio"] > 0.3 * c.mass
+    # the declared uncertainty is what covers it: without it the error bar is a fraction, or the
+    # drift of the per-sample mass gives model_misfit
+    for c, e in zip(res, exact):
+        assert e.status in ("ok", "model_misfit")
+        assert e.status == "model_misfit" or (e.mass == c.mass and e.standard_error < 0.3 * c.standard_error)
+    assert sum(c.ok for c in res) >= 4
+    g2 = dataclasses.replace(G, compression_ratio=G.compression_ratio + 0.1)
+    sol2 = simulate_reduced(th[closed], 1.0e5, T_IVC, g2, N, GAS.r, GAS.cv, HT.k1, HT.k0, HT.wall_temperature)
+    p[closed] = sol2.pressure
+    far = robust(th, p[None, :] + 0.01e5 * rng.standard_normal((2, th.size)), SPEC, N)
+    assert all(c.status == "implausible_temperature" and "physical band" in c.message for c in far)
+
+
+def test_robust_statuses_for_a_wrong_unit_and_bad_input(noisy):
+    th, P, _ = noisy
+    bad = P[:3].copy()
+    bad[1, np.searchsorted(th, IVC) + 40] = np.nan
+    res = robust(th, bad, EXACT, N)
+    assert list(res.statuses) == ["ok", "bad_input", "ok"]
+    assert res[1].message and math.isnan(res[1].mass)
+    one = robust(th, bad[:1], EXACT, N)  # the other cycles are unaffected by the bad one
+    assert one[0].mass == res[0].mass and one[0].standard_error == res[0].standard_error
+    # bar read as 1/10 of the truth (a wrong unit): no number, a reason
+    wrong = robust(th, P[:2] * 10.0, EXACT, N)
+    assert all(c.status == "implausible_temperature" for c in wrong), wrong.statuses
+    assert all("intake pressure" in c.message for c in wrong)
+
+
+def test_robust_misfit_on_a_drifting_mass():
+    # the plant loses mass (a leak the observer's model does not have): its per-sample mass drifts
+    th, p, _, m_true = plant(res_deg=0.2)
+    closed = (th >= IVC - 1e-12) & (th <= EVO + 1e-12)
+    leak = np.ones_like(p)
+    leak[closed] = np.linspace(1.0, 0.95, closed.sum())  # 5 % of the pressure lost over the closed phase
+    rng = np.random.default_rng(5)
+    P = (p * leak)[None, :] + 0.005e5 * rng.standard_normal((4, th.size))
+    res = robust(th, P, EXACT, N)
+    assert all(c.status == "model_misfit" for c in res), res.statuses
+    assert all(abs(c.diagnostics["drift"]) > 5 * c.diagnostics["drift_std"] for c in res)
+    assert "drifts" in res[0].message
+
+
+def test_robust_options_and_streaming_refusal(noisy):
+    th, P, _ = noisy
+    with pytest.raises(OptionError, match="configuration"):
+        hgo_any_configuration(th, P[:1], SPEC, N, configuration="fast")
+    with pytest.raises(OptionError, match="scheme"):
+        robust(th, P[:1], SPEC, N, scheme="euler")
+    with pytest.raises(ValueError, match="h\\*lambda"):
+        robust(th, P[:1], SPEC, N, lam=1e7)
+    with pytest.raises(ValueError, match="only configuration='paper'"):
+        StreamingObserver(th, SPEC, N, configuration="robust")
+    # the default of estimate(method="hgo") is the robust configuration; "paper" is one field away
+    assert estimate((th, P[:2]), EXACT, N, method="hgo").method == "hgo-robust"
+    assert estimate((th, P[:2]), EXACT, N, method="hgo", configuration="paper").method == "hgo-rk4"
+
+
+def test_paper_configuration_unchanged_in_reproduce():
+    # reproduce runs the paper configuration: matched-plant error at IT ~0 (the paper's Fig. 3)
+    from enclosed_mass.studies import reproduce as rp
+
+    case = rp._CASE_BY_KEY["case1"]
+    conf = next(c for c in rp.CONFIGURATIONS if c.key == rp.MATCHED)
+    row, _ = rp._run_point(SPEC, case, conf, math.radians(0.5), None)
+    assert abs(row["error_at_it_pct"]) < 0.5  # 0.16 % at 0.5 deg (0.1 deg: see test_reproduce)
+    assert row["estimator"]["compression"]["status"] == "ok"
+    assert row["h_lambda"] <= 0.5

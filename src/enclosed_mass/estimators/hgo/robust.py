@@ -17,7 +17,7 @@ chosen and how its per-sample output is reduced to one number with a standard er
    :math:`(A_0 - K_0 C_0)\tilde P + \tilde P (A_0 - K_0 C_0)^T + K_0 K_0^T = 0`, hence
 
    .. math:: \mathrm{Var}(e_2) = \lambda^3 \sigma^2 h\, \tilde P_{22}
-             \qquad (\tilde P_{22} = 1/\sqrt 2 \text{ for } K_0 = [\sqrt 2, 1]).
+             \qquad (\tilde P_{22} = 1/(2\sqrt 2) \text{ for } K_0 = [\sqrt 2, 1]).
 
    :math:`\delta\hat m/\hat m \approx -e_2/z_2` (eq. 27), so :func:`noise_lambda` picks the
    :math:`\lambda` that gives a per-sample relative scatter :data:`TARGET_SCATTER` at the
@@ -38,8 +38,10 @@ chosen and how its per-sample output is reduced to one number with a standard er
    linearisation). Engine description: the observer rerun with each declared one-sigma
    uncertainty of the engine file's ``[uncertainty]`` table (compression ratio, TDC phase,
    cv level, heat-transfer scale of :math:`k_1, k_0`, wall temperature, pegging) applied
-   both ways; the half-differences of the mass add in quadrature. The drift term below adds
-   half the drift.
+   both ways; the half-differences of the inverse mass (nearly linear in each quantity, where
+   the mass itself is not: a compression ratio 0.3 high halves it, 0.3 low multiplies it by
+   ten), relative, times the mass, add in quadrature. Model error seen in the data: half the
+   drift below, beyond its own noise (:math:`\tfrac12\sqrt{\max(0, d^2 - \sigma_d^2)}`).
 5. **Statuses.** The per-sample inverse mass is regressed on time over the span; a drift of
    more than :data:`MISFIT_DRIFT` of the mass over the span that is also more than
    :data:`MISFIT_DRIFT_SIGMAS` noise standard errors of the drift is ``model_misfit`` (the
@@ -104,7 +106,7 @@ def error_variance_factor(gain=None) -> float:
 
     Returns
     -------
-    float [-]; :math:`1/\sqrt 2` for :math:`K_0 = [\sqrt 2, 1]`
+    float [-]; :math:`1/(2\sqrt 2)` for :math:`K_0 = [\sqrt 2, 1]`
     """
     k = default_gain().gain if gain is None else np.asarray(gain, dtype=float)
     a = A0 - k[:, None] @ C0
@@ -322,25 +324,33 @@ def robust_estimate(theta, pressure, spec, speed_rpm, *, window, lam, T0, heat_r
     for b in range(NOISE_REPLICATES):
         r = run(theta, p + s_eff[:, None] * noise[b][None, :], spec)
         rep_m[b], rep_drift[b] = _mass(r), r["drift"]
-    with np.errstate(invalid="ignore"):
-        se_noise = np.nanstd(rep_m, axis=0, ddof=1)
-        drift_std = np.nanstd(rep_drift, axis=0, ddof=1)
-        rep_ok = np.mean(np.isfinite(rep_m), axis=0)
+    # per cycle on a contiguous copy: the same numbers whatever the other cycles of the call
+    se_noise, drift_std, rep_ok = np.full(ncyc, np.nan), np.full(ncyc, np.nan), np.zeros(ncyc)
+    for c in range(ncyc):
+        mc, dc = np.ascontiguousarray(rep_m[:, c]), np.ascontiguousarray(rep_drift[:, c])
+        rep_ok[c] = np.count_nonzero(np.isfinite(mc)) / NOISE_REPLICATES
+        if np.count_nonzero(np.isfinite(mc)) >= 2:
+            se_noise[c] = np.std(mc[np.isfinite(mc)], ddof=1)
+        if np.count_nonzero(np.isfinite(dc)) >= 2:
+            drift_std[c] = np.std(dc[np.isfinite(dc)], ddof=1)
     # 4b. engine description
     budget = {}
+    inv0 = nominal["inv_mass"]
     for key, up, down, dtheta, dp in _description_runs(spec, spec.uncertainty):
+        # half-differences of the inverse mass (linear in z2, eq. 27), relative, times the mass
         shifts = []
         for sgn, sp in ((1.0, up), (-1.0, down)):
             try:
-                shifts.append(_mass(run(theta + sgn * dtheta, p + sgn * dp, sp)))
+                shifts.append(run(theta + sgn * dtheta, p + sgn * dp, sp)["inv_mass"])
             except ValueError:  # a shifted grid no longer covers the window: one side only
                 shifts.append(None)
-        if shifts[0] is not None and shifts[1] is not None:
-            d = 0.5 * np.abs(shifts[0] - shifts[1])
-        elif shifts[0] is not None or shifts[1] is not None:
-            d = np.abs((shifts[0] if shifts[0] is not None else shifts[1]) - m0)
-        else:
-            d = np.full(ncyc, np.inf)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            if shifts[0] is not None and shifts[1] is not None:
+                d = 0.5 * np.abs(shifts[0] - shifts[1]) / inv0 * m0
+            elif shifts[0] is not None or shifts[1] is not None:
+                d = np.abs((shifts[0] if shifts[0] is not None else shifts[1]) / inv0 - 1.0) * m0
+            else:
+                d = np.full(ncyc, np.inf)
         budget[key] = d
     desc2 = np.zeros(ncyc)
     for d in budget.values():
@@ -376,7 +386,9 @@ def robust_estimate(theta, pressure, spec, speed_rpm, *, window, lam, T0, heat_r
         sn = float(se_noise[c]) if rep_ok[c] >= 0.9 else math.inf
         parts = {k: float(v[c]) for k, v in budget.items()}
         sd = math.sqrt(float(desc2[c]))
-        s_drift = 0.5 * abs(drift) * m
+        # the drift beyond its own noise (its noise is in the replicates already)
+        ds_ = float(drift_std[c]) if math.isfinite(drift_std[c]) else 0.0
+        s_drift = 0.5 * math.sqrt(max(0.0, drift**2 - ds_**2)) * m
         se = math.sqrt(sn**2 + sd**2 + s_drift**2)
         t_ivc = float(nominal["p_ivc"][c] * nominal["v_ivc"] / (gas.r * m))
         diag.update(noise_standard_error=sn, description_standard_error=sd, drift=drift,
