@@ -182,8 +182,17 @@ def yanmar(out, cycles=None):
     ref = 404e-6  # [kg] trapped: air 387.7 mg + DME 4.3 mg + residual 11.5 mg (notes/yanmar-fired.md)
     print(f"\n== Yanmar L100V (fired reference {ref * 1e6:.0f} mg trapped; air only "
           f"{reference_mass()['air_mg']:.1f} mg)")
-    variants = (("as stated", spec, 0.0), ("CR 18.56 + TDC +2.49 deg (motored calibration)",
-                                           spec_with(spec, compression_ratio=18.56), 2.49))
+    from enclosed_mass.calibration import calibrate_reduced_wall_loss
+
+    corrected = spec_with(spec, compression_ratio=18.56)
+    # the reduced wall-loss constants of the corrected file fitted to its virtual engine over the
+    # compression phase (what `enclosed-mass calibrate --phase compression` writes)
+    cal = calibrate_reduced_wall_loss(corrected, speeds=(1800.0,), loads=(2e5, 5e5), phase="compression",
+                                      progress=False)
+    print(f"(compression-phase k1, k0 of the corrected file: {cal.k1:.4g}, {cal.k0:.4g} m/K; the file's "
+          f"{spec.heat_transfer.k1:.4g}, {spec.heat_transfer.k0:.4g})")
+    variants = (("as stated", spec, 0.0), ("CR 18.56 + TDC +2.49 deg (motored calibration)", corrected, 2.49),
+                ("CR 18.56 + TDC +2.49 deg + compression-phase k1 k0", cal.spec, 2.49))
     for key, d in data.items():
         speed = FILES[key][1]
         for vname, sp, shift in variants:
