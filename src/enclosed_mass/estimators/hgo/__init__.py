@@ -44,6 +44,14 @@ Choosing :math:`\lambda`
     settles to 1 % and lambda ~ 1e3-3e3 is needed; at 5000 Pa the 1 % criterion fails for
     every lambda (status ``"not_settled"`` -- see ``settle_band``).
 
+Two configurations (:class:`~enclosed_mass.estimators.options.HgoOptions` ``configuration``)
+    ``"robust"`` (default of :func:`hgo_estimate` and ``estimate(method="hgo")``): the gain
+    from the noise level, the weighted mean of the inverse per-sample mass after a burn-in,
+    a standard error from noise replicates and the engine file's declared uncertainty, and
+    the statuses ``model_misfit`` / ``implausible_temperature`` (:mod:`.robust`).
+    ``"paper"``: the paper-faithful observer described above (what ``reproduce`` and the
+    :class:`StreamingObserver` run); no standard error.
+
 Enabled at IVC, stopped at the window end, re-initialised every cycle (each row of the
 input is an independent cycle): :math:`\hat z_1(IVC) = y(IVC)`,
 :math:`\hat z_2(IVC) = a_4 k_1 y(IVC) T_0` with :math:`T_0` the intake-manifold temperature
@@ -57,6 +65,7 @@ The paper, eqs. (11), (14), (15), (22)-(27); PAPER-NOTES items 1, 2, 6.
 from .estimate import hgo_estimate
 from .gain import A0, C0, LqeDesign, default_gain, lqe
 from .kernel import FLAG_BAD_INPUT, FLAG_DIVERGED, FLAG_IMPLAUSIBLE, FLAG_OK, T_DIVERGED, T_MAX, T_MIN
+from .robust import error_variance_factor, noise_lambda
 from .runner import HgoTrace, ObserverCoefficients, hgo_observe, observer_coefficients
 from .settling import settled_start_index
 from .step import DEFAULT_LAMBDA_PER_RAD, MAX_STEP_LAMBDA, check_step, default_lambda, max_lambda
@@ -87,4 +96,6 @@ __all__ = [
     "settled_start_index",
     "hgo_estimate",
     "StreamingObserver",
+    "error_variance_factor",
+    "noise_lambda",
 ]

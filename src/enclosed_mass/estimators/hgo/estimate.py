@@ -32,6 +32,14 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
                  **fields) -> EstimateResult:
     r"""Enclosed mass per cycle with the paper's high-gain observer.
 
+    ``configuration="robust"`` (the default) runs :func:`~.robust.robust_estimate`: gain from
+    the noise level, weighted mean of the inverse per-sample mass after a burn-in, a standard
+    error (noise replicates, the engine file's ``[uncertainty]``, drift), statuses
+    ``model_misfit`` and ``implausible_temperature``; ``method = "hgo-robust"``, per-cycle
+    diagnostics ``lam``, ``sigma``, ``noise_standard_error``, ``description_standard_error``,
+    ``budget`` (dict of one-sigma mass shifts [kg]), ``drift``, ``drift_std``. What follows
+    describes ``configuration="paper"``, the paper-faithful observer (what ``reproduce`` runs).
+
     For each cycle (row of ``pressure_2d``) the observer is enabled at the window start
     (IVC) and runs to the window end; the per-sample mass :math:`\hat m` (eq. 27) is
     reduced to one number per cycle:
