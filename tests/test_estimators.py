@@ -241,12 +241,12 @@ def test_the_statistical_check_catches_a_broken_estimator(matched, monkeypatch, 
 
 
 def test_hgo_bias_on_its_matched_plant(matched):
-    """The observer has no standard error (NaN): its check is the bias, on the reduced model
-    it is built on, 200 noise realisations (5 Pa: at 50 Pa its default band never settles) of one
-    trace; a 5 % mass bias fails it."""
+    """The observer's default (robust) configuration on the reduced model it is built on, 200
+    noise realisations (5 Pa) of one trace: a 5 % mass bias fails it, and it now gives a finite
+    standard error (the paper configuration, configuration="paper", gives NaN; tests/test_hgo.py)."""
     rel = _hgo_rel_errors(est_mod.METHODS["hgo"])
     assert abs(np.mean(rel)) < 0.02, np.mean(rel)
-    assert np.all(np.isnan(_HGO_SE))
+    assert np.all(np.isfinite(_HGO_SE)) and np.all(np.asarray(_HGO_SE) > 0)
 
 
 _HGO_SE = []
