@@ -126,7 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
     cr.add_argument("--report", help="folder for reference_calibration.md and .png")
     cr.add_argument("--quantities", nargs="+",
                     help="quantities to fit (default all that apply): temperature_ivc_offset, temperature_ivc_per_rpm, "
-                         "temperature_ivc_per_pa, compression_ratio, tdc_phase, cv_scale, residual_fraction")
+                         "temperature_ivc_per_pa, compression_ratio, tdc_phase, cv_scale, residual_fraction; "
+                         "pegging only when named")
     cr.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     d = sub.add_parser("demo", help="the built-in engine: Case 1 trace and the paper reproduction")
@@ -380,6 +381,7 @@ def _cmd_benchmark(a) -> int:
     for name, v in study["ranking"]:
         print(f"  {name:16s} {'-' if v == float('inf') else f'{100 * v:.2f} %'}")
     print(f"wrote {Path(a.out) / 'report.md'}, results.json and figures")
+    _benchmark_mismatch(a)
     return 0
 
 
@@ -412,6 +414,24 @@ def _cmd_calibrate_reference(a) -> int:
         written += [str(md), str(md.with_suffix(".png"))]
     print("wrote " + ", ".join(written))
     return 0
+
+
+def _benchmark_mismatch(a) -> None:
+    """The mismatch bench (independent Cantera plant, issue 8) as a section of the report."""
+    import importlib.util
+
+    report = Path(a.out) / "report.md"
+    if importlib.util.find_spec("cantera") is None:
+        note = "Mismatch bench skipped: Cantera (a test extra) is not installed."
+        report.write_text(report.read_text() + f"\n## Mismatch bench\n\n{note}\n")
+        print(note)
+        return
+    from .studies.mismatch import run_mismatch_bench, target_summary, targets_markdown
+
+    res = run_mismatch_bench(Path(a.out) / "mismatch", quick=a.quick, progress=False)
+    report.write_text(report.read_text() + "\n## Mismatch bench (independent plant)\n\nPer condition: "
+                      "mismatch/report.md (bound next to each result).\n\n" + targets_markdown(res, level=3))
+    print(f"mismatch bench: {target_summary(res)}; wrote {Path(a.out) / 'mismatch' / 'report.md'}")
 
 
 def _cmd_demo(a) -> int:
