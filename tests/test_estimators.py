@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from test_ekf import _mutated  # noqa: E402  (one mutation wrapper for every estimator test)
 
 from enclosed_mass import engine as E
 from enclosed_mass.engine_file import Uncertainty
@@ -217,15 +218,6 @@ def test_filters_refuse_the_closed_window(matched, method):
     th, p, _ = traces["closed"]
     with pytest.raises(ValueError, match="--window compression.*--method mle"):
         estimate((th, p[None]), spec, SPEED, method=method, window="closed", gas="constant")
-
-
-def _mutated(fn, mass_factor, se_factor):
-    def wrapper(*args, **kwargs):
-        res = fn(*args, **kwargs)
-        cycles = tuple(dataclasses.replace(c, mass=c.mass * mass_factor, standard_error=c.standard_error * se_factor)
-                       for c in res.cycles)
-        return dataclasses.replace(res, cycles=cycles)
-    return wrapper
 
 
 @pytest.mark.parametrize("mass_factor,se_factor", [(1.05, 1.0), (1.0, 0.5)], ids=["mass+5%", "se/2"])

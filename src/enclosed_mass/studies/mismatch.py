@@ -49,6 +49,7 @@ from ..closed_model import ModelParameters, closed_model
 from ..engine_file import load_engine
 from ..estimators import EstimateOptions, cramer_rao_bound, estimate
 from ..estimators.options import EXTRA_OPTIONS
+from .accuracy import StudyEstimator
 from .plants import PlantParameters, make_charge, sensor, simulate_closed_cycle
 
 __all__ = ["MismatchCondition", "BenchMethod", "METHODS", "conditions", "run_estimator", "condition_traces",
@@ -108,17 +109,8 @@ class MismatchCondition:
     start_at_ivc: bool = False
 
 
-@dataclass(frozen=True)
-class BenchMethod:
-    """An estimator configuration and the information set of its bound."""
-
-    name: str
-    method: str
-    window: str
-    options: dict = field(default_factory=dict)
-    unknowns: str = "state"
-    prior: bool = True
-    offset_prior: bool = False
+#: an estimator configuration and the information set of its bound (the accuracy study's)
+BenchMethod = StudyEstimator
 
 
 METHODS = (

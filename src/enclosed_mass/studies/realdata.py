@@ -297,7 +297,8 @@ def _entry(cfg, res, dt, reference_kg, applied):
          "mean_temperature_ivc_K": _num(np.nanmean(temps)) if np.any(np.isfinite(temps)) else None}
     if cfg["method"] == "hgo":
         fm = np.array([c.diagnostics.get("final_mass", np.nan) for c in res.cycles], dtype=float)
-        e["lam_per_s"] = _num(res.parameters.get("lam"))
+        lam = res.parameters.get("lam")  # the robust observer chooses one per cycle
+        e["lam_per_s"] = _num(None if lam is None else float(np.median(lam)))
         e["final_masses_kg"] = _list(fm)
         good = fm[np.isfinite(fm)]
         e["final_mass_mean_kg"] = _num(np.mean(good)) if good.size else None
