@@ -224,3 +224,11 @@ def test_calibration_requires_the_offset(tmp_path):
     (tmp_path / "bad.toml").write_text(tomli_w.dumps(doc))
     with pytest.raises(EngineFileError, match="missing field 'calibration.temperature_ivc_offset_K'"):
         load_engine(tmp_path / "bad.toml")
+
+
+def test_write_engine_creates_the_folder(tmp_path):
+    from enclosed_mass.engine_file import load_engine, write_engine
+
+    spec = load_engine()
+    out = write_engine(spec, tmp_path / "new" / "folder" / "engine.toml")
+    assert load_engine(out).geometry == spec.geometry

@@ -114,7 +114,8 @@ class MleDiagnostics(Diagnostics):
     sigma : float [Pa], noise level used
     residual_rms : float [Pa], RMS of the fit residuals
     nfev : int [-], model evaluations
-    optimizer_status : int [-], scipy ``least_squares`` status (<= 0: not converged)
+    optimizer_status : int [-], the solver's status, scipy ``least_squares`` codes (<= 0: not
+        converged), from the compiled solver or its scipy fallback
     at_bound : tuple of str, mass or temperature ending on its box bound
     """
 

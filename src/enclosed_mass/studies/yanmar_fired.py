@@ -597,7 +597,7 @@ def run_estimator(theta, pressure, spec, speed_rpm, method="mle", window="compre
     res = estimate((theta, pressure), spec, speed_rpm, method=method, **kw, **options)
     ok = [c for c in res.cycles if c.status == "ok" and np.isfinite(c.mass)]
     m = np.array([c.mass for c in ok])
-    offs = [c.diagnostics.get("offset") for c in ok if isinstance(c.diagnostics, dict)]
+    offs = [c.diagnostics.get("offset") for c in ok]
     offs = [o for o in offs if o is not None]
     nan = math.nan
     return {"method": method, "n_cycles": len(res.cycles), "n_ok": len(ok),
