@@ -820,5 +820,6 @@ def write_engine(spec: EngineSpec, path: str | Path, header: str = "") -> Path:
     path = Path(path)
     text = tomli_w.dumps(engine_to_dict(spec))
     comment = "".join(f"# {line}\n" for line in header.splitlines()) if header else ""
+    path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(comment + text, encoding="utf-8")
     return path
