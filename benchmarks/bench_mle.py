@@ -228,6 +228,11 @@ def _decimation(theta, p, spec, window, kw, reference, truth):
     name, a, b = resolve_window(spec, window)
     i0, i1 = window_indices(theta, a, b, theta[1] - theta[0])
     names = information_set(mle.DEFAULT_UNKNOWNS[name])
+    # closed-window cycles that fell back to the compression window carry no Wiebe parameters
+    ok = [c for c in ok if all(n in c.diagnostics.extras for n in names)]
+    if not ok:
+        print(f"decimate: no {name}-window cycle kept its own fit (all fell back): bound table skipped")
+        return
     d0 = ok[0].diagnostics.extras
     start = ModelParameters(mass=d0["mass"], temperature_ivc=d0["temperature_ivc"])
     at = start.with_vector(names, [float(np.median([c.diagnostics.extras[n] for c in ok])) for n in names])
