@@ -86,7 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="prior (or, for hgo, initial) IVC temperature [K] (default: from the engine file's intake "
                         "temperature with heat-up and residual correction)")
     e.add_argument("--temperature-std", type=float, default=None,
-                   help="uncertainty of that temperature [K] (default 15); sets the prior of mle, ekf, ukf and "
+                   help="uncertainty of that temperature [K] (default 15, or the calibrated value of an engine file "
+                        "from calibrate-reference); sets the prior of mle, ekf, ukf and "
                         "the standard error of ideal-gas-ivc")
     e.add_argument("--channel", help="pressure channel or variable name (wildcards for MDF4)")
     e.add_argument("--angle-offset", type=float, help="MDF4 time master: crank angle at t = 0 [deg]")
