@@ -76,12 +76,7 @@ def read_bytes(path) -> tuple[str, bytes]:
 
 def read_text(path) -> tuple[str, str]:
     """File name and decoded text (UTF-8, else Latin-1 as exported by Windows tools)."""
-    source, data = read_bytes(path)
-    nul = data.find(b"\x00")
-    if nul >= 0:
-        raise PressureFileError(
-            source, f"binary content (NUL byte at offset {nul}); expected a text file"
-        )
+    source, data = read_numeric_bytes(path)
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError:

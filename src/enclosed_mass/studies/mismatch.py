@@ -49,7 +49,7 @@ from ..closed_model import ModelParameters, closed_model
 from ..engine_file import load_engine
 from ..estimators import EstimateOptions, cramer_rao_bound, estimate
 from ..estimators.options import EXTRA_OPTIONS
-from .accuracy import StudyEstimator
+from .accuracy import StudyEstimator, _jsonable
 from .plants import PlantParameters, make_charge, sensor, simulate_closed_cycle
 
 __all__ = ["MismatchCondition", "BenchMethod", "METHODS", "conditions", "run_estimator", "condition_traces",
@@ -564,13 +564,3 @@ def targets_markdown(result: dict, level: int = 2) -> str:
     return "\n".join(lines)
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        return None if not math.isfinite(float(x)) else float(x)
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
