@@ -5,9 +5,10 @@
 Runs :func:`enclosed_mass.studies.mismatch.run_condition` with the ekf and ukf entries of
 the bench only (same traces, seed and metrics as ``bench_mismatch.py``) and prints per
 condition: bias, RMS, bound, median standard error, coverage, confident wrong numbers
-(status ok, |error| > 10 % and > 3 SE), statuses; then a summary per method. Last, the time
-per cycle of each filter on a 0.1 deg and a 0.5 deg compression window (issue 11's target at
-0.1 deg: <= 1 ms).
+(status ok, |error| > 10 % and > 3 SE), statuses; then a summary per method. Last, the CPU time
+(``time.process_time``, this process only) per cycle of each filter on a 0.1 deg and a 0.5 deg
+compression window, in one call and with one call per cycle (issue 11's target at 0.1 deg:
+<= 1 ms).
 """
 
 from __future__ import annotations
@@ -54,8 +55,30 @@ def run_bench(quick: bool, n_cycles: int | None):
     return rows
 
 
+class _BudgetClock:
+    """CPU time spent in the error budget (``uncertainty.apply_error_budget``, not the filters'
+    code) while installed in :mod:`enclosed_mass.estimators.ekf`."""
+
+    def __init__(self):
+        from enclosed_mass.estimators import ekf as ekf_module
+        self.module, self.original, self.seconds = ekf_module, ekf_module.apply_error_budget, 0.0
+
+    def __enter__(self):
+        def timed(*args, **kwargs):
+            c = time.process_time()
+            try:
+                return self.original(*args, **kwargs)
+            finally:
+                self.seconds += time.process_time() - c
+        self.module.apply_error_budget = timed
+        return self
+
+    def __exit__(self, *exc):
+        self.module.apply_error_budget = self.original
+
+
 def timing(n_cycles: int = 20, resolution_deg: float = 0.1):
-    """Time per cycle [ms] of ekf and ukf on a compression-window trace of the plant."""
+    """CPU time per cycle [ms] of ekf and ukf on a compression-window trace of the plant."""
     from enclosed_mass.estimators import estimate
 
     cond = mm.MismatchCondition(f"nominal, gas matched, {resolution_deg:g} deg", "nominal",
@@ -66,15 +89,25 @@ def timing(n_cycles: int = 20, resolution_deg: float = 0.1):
         kw = dict(method=method, window="compression", prior_temperature=float(tr["priors"][0]),
                   prior_temperature_std=mm.PRIOR_TEMPERATURE_STD)
         estimate((tr["theta"], tr["pressure"][0][None, :]), tr["spec"], cond.speed_rpm, **kw)  # compile
-        t0 = time.perf_counter()
-        res = estimate((tr["theta"], np.vstack(tr["pressure"])), tr["spec"], cond.speed_rpm, **kw)
+        t0, c0 = time.perf_counter(), time.process_time()
+        with _BudgetClock() as clock:
+            res = estimate((tr["theta"], np.vstack(tr["pressure"])), tr["spec"], cond.speed_rpm, **kw)
         dt = (time.perf_counter() - t0) / n_cycles * 1e3
-        out[method] = dt
+        cpu = (time.process_time() - c0) / n_cycles * 1e3
+        budget = clock.seconds / n_cycles * 1e3
+        # one call per cycle (a prior per cycle, as the bench): the models are cached across calls
+        c1 = time.process_time()
+        for p in tr["pressure"]:
+            estimate((tr["theta"], p[None, :]), tr["spec"], cond.speed_rpm, **kw)
+        cpu_single = (time.process_time() - c1) / n_cycles * 1e3
+        out[method] = cpu
         st = {}
         for c in res:
             st[c.status] = st.get(c.status, 0) + 1
-        print(f"{method}: {dt:.2f} ms per cycle at {resolution_deg:g} deg over the compression window "
-              f"({tr['theta'].size} samples per trace; statuses {st})")
+        print(f"{method}: {cpu:.2f} ms CPU per cycle, of which the error budget {budget:.2f} ms and the filter, "
+              f"smoother and checks {cpu - budget:.2f} ms ({dt:.2f} ms wall; {cpu_single:.2f} ms CPU with one call "
+              f"per cycle) at {resolution_deg:g} deg over the compression window ({tr['theta'].size} samples per "
+              f"trace; statuses {st}; target <= 1 ms)")
     return out
 
 

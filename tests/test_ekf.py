@@ -84,6 +84,36 @@ def test_the_plant_check_catches_a_broken_filter(mass_factor, se_factor):
         check_plant_coverage(err, se, N_CYCLES)
 
 
+#: the bench conditions where the filters once gave confident wrong numbers (TDC phase,
+#: Butterworth-filtered data, a biased IVC-temperature prior, gamma level): a -3.5 to -5 %
+#: model bias that the error budget has to cover
+MISMATCH_CONDITIONS = ("TDC phase -0.5 deg", "Butterworth 5 kHz", "T prior +15 K", "gamma +2 %")
+N_MISMATCH = 40
+
+
+def check_mismatch_coverage(err, se, n):
+    """Raises AssertionError unless the standard error covers a declared-size mismatch:
+    numbers on >= 90 % of the cycles, 95 % coverage >= 0.85, RMS of z = err/se <= 1.5, no
+    confident wrong number (|error| > 10 % and > 3 standard errors). The bias is not bounded
+    (it is the mismatch); the error bar has to say so."""
+    assert err.size >= 0.9 * n, f"numbers on {err.size} of {n} cycles"
+    z = err / se
+    assert np.mean(np.abs(z) <= 1.96) >= 0.85, f"95 % coverage {np.mean(np.abs(z) <= 1.96):.3f}"
+    assert np.sqrt(np.mean(z**2)) <= 1.5, f"RMS z {np.sqrt(np.mean(z**2)):.3f}"
+    assert not np.any((np.abs(err) > 0.10) & (np.abs(z) > 3)), "a confident wrong number"
+
+
+@pytest.mark.parametrize("name", MISMATCH_CONDITIONS)
+def test_error_bar_covers_the_mismatch_and_fails_when_halved(name):
+    """On the conditions that once gave confident wrong numbers the error bar covers the
+    model bias; the same check rejects the same estimates with a standard error 2x too small
+    (coverage 0.4-0.6 measured)."""
+    err, se, _ = plant_errors("ekf", name, n=N_MISMATCH)
+    check_mismatch_coverage(err, se, N_MISMATCH)
+    with pytest.raises(AssertionError):
+        check_mismatch_coverage(err, 0.5 * se, N_MISMATCH)
+
+
 @pytest.mark.parametrize("smooth", [True, False])
 def test_a_runaway_never_ends_ok(smooth):
     """An engine file whose compression ratio is 14 on a 9.8 engine: the filtered

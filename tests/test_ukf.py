@@ -9,8 +9,8 @@ import pytest
 
 pytest.importorskip("cantera")
 
-from test_ekf import (N_CYCLES, NOT_OK, PLANT_CONDITIONS, SEED, _mutated, check_plant_coverage,  # noqa: E402
-                      condition, plant_errors)
+from test_ekf import (N_CYCLES, N_MISMATCH, NOT_OK, PLANT_CONDITIONS, SEED, _mutated,  # noqa: E402
+                      check_mismatch_coverage, check_plant_coverage, condition, plant_errors)
 
 from enclosed_mass import estimators as est_mod  # noqa: E402
 from enclosed_mass.estimators import estimate  # noqa: E402
@@ -28,6 +28,14 @@ def test_the_plant_check_catches_a_halved_standard_error():
     err, se, _ = plant_errors("ukf", PLANT_CONDITIONS[0], fn=_mutated(est_mod.METHODS["ukf"], 1.0, 0.5))
     with pytest.raises(AssertionError):
         check_plant_coverage(err, se, N_CYCLES)
+
+
+@pytest.mark.parametrize("name", ["Butterworth 5 kHz", "T prior +15 K"])
+def test_error_bar_covers_the_mismatch_and_fails_when_halved(name):
+    err, se, _ = plant_errors("ukf", name, n=N_MISMATCH)
+    check_mismatch_coverage(err, se, N_MISMATCH)
+    with pytest.raises(AssertionError):
+        check_mismatch_coverage(err, 0.5 * se, N_MISMATCH)
 
 
 def test_unfiltered_update_matches_ekf_and_covers_without_the_smoother():

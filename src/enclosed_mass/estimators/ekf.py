@@ -45,24 +45,45 @@ trade-off), or a pass 2 whose state left its range, hands pass 1's state to the 
 instead.
 
 The window's estimate is the iterated smoother's (``smooth`` = True, :func:`smoothed_fit`:
-Gauss-Newton on the window's MAP from the filtered state, with the filter's priors and the
-scale kept in :data:`HEAT_SCALE_BAND`); its covariance is the noise standard error. One
+Gauss-Newton on the window's MAP from the filtered state, every sample of the window, the
+MLE's compiled Levenberg-Marquardt loop with exact Jacobians, the filter's temperature and
+offset priors and the heat-transfer scale free within :data:`HEAT_SCALE_BAND` as in the
+MLE: its filter prior N(1, 3) only starts the filter, and in the smoother it pulled the mass
+by about -0.3 % on the mismatch bench); its covariance is the noise standard error. One
 filter pass alone left, on 0.1 deg data, residuals correlated over 100 samples
 (``model_misfit`` on 6 of 10 bench cycles where the MLE gave 10 ok). A smoother that ends on
 a bound of the band with the scale pinned by the data (std < 1) gives ``model_misfit``: a
-compression ratio 4 too high was read as 30x the wall heat, -13 %, "ok".
+compression ratio 4 too high was read as 30x the wall heat, -13 %, "ok". Because the
+filter only starts the smoother, it runs on every n-th sample of finer data (steps of at
+most :data:`FILTER_STEP`, 1 deg: the bench's 1 deg data give the same estimates as its
+0.5 deg data); with ``smooth=False`` it runs on every sample.
+
+As the MLE, a smoothed fit whose residuals' low-frequency level
+(:func:`uncertainty.effective_sigma`) exceeds the per-sample noise by
+:data:`mle.REWEIGHT_RATIO` (filtered, interpolated or averaged data) is refitted with that
+level, so the priors keep their share of the information.
 
 Error budget (as the MLE's, :func:`uncertainty.apply_error_budget`, on the smoothed
-parameters, the IVC temperature refitted by :func:`ivc_temperature` first): the noise
-standard error inflated by the residual misfit, plus in quadrature the declared
-uncertainty of the engine description not in the state (compression ratio, TDC phase,
-cv level, wall temperature); ``model_misfit``, ``implausible_temperature`` (so no runaway
-to 1100 K is ever "ok") and the pegged ideal-gas fallback follow the same rules. The
-smoothed estimate's consistency test is the budget's residual test (chi-square and
-correlation); with ``smooth=False`` the filtered state and covariance are the estimate and
-the test is the innovations' (:func:`innovation_consistency`: mean square within
-:data:`MISFIT_CHI2`, correlation time within that of the noise, else ``model_misfit``).
-The innovation figures are in the diagnostics either way.
+parameters, whose standard errors go into the diagnostics as ``<name>_std`` so that the
+budget takes each description term at its largest over the IVC temperature +- its standard
+error): the noise standard error inflated by the residual misfit, plus in quadrature the
+declared uncertainty of the engine description not in the state (compression ratio, TDC
+phase, cv level, wall temperature); ``model_misfit``, ``implausible_temperature`` (so no
+runaway to 1100 K is ever "ok") and the pegged ideal-gas fallback follow the same rules.
+The noise-and-prior term is the larger of the fitted state's and that at the IVC
+temperature one standard error lower (:func:`_largest_mass_error`; the same rule as the
+description terms: a cycle whose prior sits high reads a low mass with an error linearised
+where it is smallest). Without those two steps the filters gave 5 confident wrong numbers
+each on the mismatch bench (-11 to -12 %, 3.1-3.4 standard errors), with them 1 (the
+cycle whose drawn IVC-temperature prior is 3.6 of its 15 K above the plant's, at the
++15 K prior-bias condition; the MLE has the same cycle at -3.2 standard errors).
+
+The smoothed estimate's consistency test is the budget's residual test (chi-square and
+correlation); with ``smooth=False`` the filtered state and covariance are the estimate
+(the IVC temperature refitted by :func:`ivc_temperature`) and the test is the innovations'
+(:func:`innovation_consistency`: mean square within :data:`MISFIT_CHI2`, correlation time
+within that of the noise, else ``model_misfit``). The innovation figures are in the
+diagnostics either way.
 
 References
 ----------
@@ -73,6 +94,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import OrderedDict
 
 import numpy as np
 
@@ -85,9 +107,11 @@ from .hgo import settled_start_index
 from .ideal_gas import engine_prior_temperature, ideal_gas_estimate
 from .kalman_kernels import I_HEAT, I_M, I_OFFSET, I_T, NX
 from .noise import noise_std
+from .mle import INTEGRATION_STEP, REWEIGHT_RATIO
+from .mle_solver import solve_least_squares
 from .options import EstimateOptions, resolve_options
 from .uncertainty import (MISFIT_CHI2, MISFIT_TAU_MARGIN, MISFIT_TAU_RATIO, apply_error_budget, assess_noise,
-                          correlation_time)
+                          correlation_time, description_models, effective_sigma, pinv_symmetric)
 
 __all__ = ["ekf_estimate", "kalman_setup", "run_filter", "ivc_temperature", "smoothed_fit", "innovation_consistency",
            "CLOSED_WINDOW_REFUSAL"]
@@ -103,8 +127,18 @@ CLOSED_WINDOW_REFUSAL = (
 #: either bound gives ``model_misfit``
 HEAT_SCALE_BAND = (0.05, 10.0)
 
+#: [rad] largest sample step of the filter when the smoother follows it (``smooth=True``):
+#: on finer data the filter runs on every n-th sample (it only starts the smoother, which
+#: fits every sample); with ``smooth=False`` it runs on every sample
+FILTER_STEP = math.radians(1.0)
+
 # a known offset or heat-transfer law: a state whose prior std is this small [Pa] and [-]
 _KNOWN = 1e-6
+
+# the smoother's box (as the MLE's: keeps the model physical) and typical magnitudes [SI]
+_BOX = {"mass": (1e-7, 1.0), "temperature_ivc": (200.0, 800.0), "offset": (-3e5, 3e5),
+        "heat_transfer_scale": HEAT_SCALE_BAND}
+_TYPICAL = {"mass": 1e-4, "temperature_ivc": 300.0, "offset": 1e4, "heat_transfer_scale": 1.0}
 
 
 def kalman_setup(theta, spec: EngineSpec, speed_rpm: float, window, *, gas=None, residual_fraction=0.05):
@@ -231,95 +265,66 @@ def ivc_temperature(model: ClosedModel, pressure, fit: ModelParameters, sigma: f
 
 
 def smoothed_fit(model: ClosedModel, pressure, fit: ModelParameters, names, sigma: float, prior_mean, prior_std,
-                 iterations: int = 20):
+                 iterations: int = 200):
     r"""The iterated smoother's pass of a filtered cycle: Gauss-Newton on the window's MAP.
 
     .. math:: \min_\beta \sum_i \left(\frac{p_i - p(\theta_i;\beta)}{\sigma}\right)^2
               + \sum_j \left(\frac{\beta_j - \bar\beta_j}{\sigma_j}\right)^2
 
-    started from the filtered state, with the filter's own priors (steps projected onto the
-    heat-transfer scale's :data:`HEAT_SCALE_BAND`). For a constant state the
-    fixed-interval smoother of the linearised system ends where the filter ends; the
+    started from the filtered state, with the filter's own priors, in the box of
+    :data:`_BOX` (the heat-transfer scale in :data:`HEAT_SCALE_BAND`). For a constant state
+    the fixed-interval smoother of the linearised system ends where the filter ends; the
     filter's linearisation, though, was made along its own early, uncertain trajectory, and
     on oversampled data (0.1 deg) its end state left residuals correlated over 100 samples
     (``model_misfit`` on 6 of 10 bench cycles where the MLE gave 10 ok). Iterating the
     smoother is Gauss-Newton on the batch problem (Bell 1994), so its covariance
     :math:`(J^T J/\sigma^2 + \mathrm{diag}(\sigma_j^{-2}))^{-1}` is the consistent one.
 
+    The iterations are the MLE's compiled Levenberg-Marquardt loop
+    (:func:`.mle_solver.solve_least_squares`, exact Jacobians from the forward sensitivity
+    equations, Gaussian priors as extra residual rows, active-set box bounds); ``model``
+    may be built with a coarser RK4 step than the filter's (``integration_step``, dense
+    output at every sample), which the estimators do.
+
     Parameters
     ----------
     model : ClosedModel; pressure : array [Pa] on ``model.theta``
     fit : ModelParameters, the start (filtered state)
-    names : sequence of str, the state's parameters (first: mass)
+    names : sequence of str, the state's parameters (first: mass, then temperature_ivc)
     sigma : float [Pa]
     prior_mean, prior_std : sequence per name [SI]; a std of None or 0: no prior
+    iterations : int, model evaluations at most
 
     Returns
     -------
-    (ModelParameters, covariance (k, k) [SI], converged: bool)
+    (ModelParameters, covariance (k, k) [SI] or None, converged: bool)
 
     References
     ----------
     Bell, B. M., "The iterated Kalman smoother as a Gauss-Newton method", SIAM J. Optim. 4(3), 1994.
     """
-    p = np.asarray(pressure, dtype=float)
+    fit, cov, res = _smooth(model, pressure, fit, names, sigma, prior_mean, prior_std, iterations)
+    return fit, cov, res is not None and res.status > 0
+
+
+def _smooth(model, pressure, start, names, sigma, prior_mean, prior_std, max_nfev=200):
+    """:func:`smoothed_fit` with the solver's result (None if the start is not finite)."""
     names = list(names)
-    mean = np.array([0.0 if m is None else m for m in prior_mean], dtype=float)
-    info = np.array([s**-2 if s else 0.0 for s in prior_std], dtype=float)
-    # projected steps keep the heat-transfer scale in its physical band
-    lower = np.array([HEAT_SCALE_BAND[0] if n == "heat_transfer_scale" else -np.inf for n in names])
-    upper = np.array([HEAT_SCALE_BAND[1] if n == "heat_transfer_scale" else np.inf for n in names])
-
-    def cost(f):
-        r = p - model.pressure(f)
-        d = f.vector(names) - mean
-        return float(r @ r) / sigma**2 + float(np.sum(info * d * d)), r
-
-    c0, r = cost(fit)
-    converged = False
-    jac = None
-    for _ in range(iterations):
-        jac = model.sensitivities(fit, names)
-        if not (np.all(np.isfinite(jac)) and math.isfinite(c0)):
-            return fit, None, False
-        x = fit.vector(names)
-        scale = np.linalg.norm(jac, axis=0)
-        scale = np.where(scale > 0, scale, 1.0)
-        js = jac / scale
-        a = js.T @ js / sigma**2 + np.diag(info / scale**2)
-        g = js.T @ r / sigma**2 - info * (x - mean) / scale
-        step_scaled = np.linalg.solve(a, g)
-        # active set: a parameter on its bound that the step pushes outward stays there
-        held = ((x <= lower) & (step_scaled < 0)) | ((x >= upper) & (step_scaled > 0))
-        if held.any():
-            free = ~held
-            step_scaled = np.zeros_like(g)
-            step_scaled[free] = np.linalg.solve(a[np.ix_(free, free)], g[free])
-        # Gauss-Newton's predicted decrease of the cost (halved); tiny: at the optimum
-        predicted = float(step_scaled @ g)
-        tol = 1e-6 * max(c0, 1.0)
-        if not math.isfinite(predicted):
-            break
-        if predicted < tol:
-            converged = True
-            break
-        step = step_scaled / scale
-        for _ in range(6):  # halve until the cost falls
-            trial = fit.with_vector(names, np.clip(x + step, lower, upper))
-            c1, r1 = cost(trial)
-            if math.isfinite(c1) and c1 <= c0:
-                break
-            step *= 0.5
-        else:
-            converged = predicted < 1e3 * tol  # rounding, not a wrong direction
-            break
-        fit, c0, r = trial, c1, r1
-    jac = model.sensitivities(fit, names)
-    scale = np.linalg.norm(jac, axis=0)
-    scale = np.where(scale > 0, scale, 1.0)
-    js = jac / scale
-    cov = np.linalg.pinv(js.T @ js / sigma**2 + np.diag(info / scale**2), rcond=1e-13, hermitian=True)
-    return fit, cov / np.outer(scale, scale), converged
+    p = np.ascontiguousarray(pressure, dtype=float)
+    x0 = start.vector(names)
+    if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(p))):
+        return start, None, None
+    scale = np.array([max(abs(v), _TYPICAL[n]) for n, v in zip(names, x0)])
+    lo = np.array([_BOX[n][0] for n in names]) / scale
+    hi = np.array([_BOX[n][1] for n in names]) / scale
+    u0 = np.clip(x0 / scale, lo + 1e-9, hi - 1e-9)
+    priors = [(n, m, sd) for n, m, sd in zip(names, prior_mean, prior_std) if sd]
+    res = solve_least_squares(model, p, u0, names, scale, lo, hi, sigma, priors=priors, max_nfev=max_nfev,
+                              fixed=start)
+    if not res.status > 0 or not np.all(np.isfinite(res.jac)):
+        return start, None, res
+    cov = pinv_symmetric(res.jac.T @ res.jac, rcond=1e-13) * np.outer(scale, scale)
+    return start.with_vector(names, res.x * scale), cov, res
 
 
 def innovation_consistency(innovations, noise_correlation_time: float) -> tuple[float, float, bool]:
@@ -360,6 +365,74 @@ def _fallback(theta, p, spec, speed_rpm, t_prior, t_std, residual_fraction, gas)
         return None
 
 
+# the models of the last few (engine, speed, grid, window) set-ups: a caller that estimates
+# one cycle per call (one prior per cycle) builds them once
+_MODELS: OrderedDict = OrderedDict()
+_MODELS_SIZE = 8
+
+
+def _models(theta, spec, speed_rpm, window, gas, residual_fraction, filter_step):
+    """(window name, i0, i1, filter stride, filter model, kernel constants, smoother model,
+    description models), cached per set-up. The filter steps every ``stride``-th sample of
+    the window (the largest stride whose step is <= ``filter_step`` [rad]; 0: every sample);
+    the smoother and the error budget use every sample with the MLE's model (RK4 nodes every
+    :data:`mle.INTEGRATION_STEP`, dense output at every sample: within 1 Pa of the
+    every-sample integration)."""
+    try:
+        key = (spec, float(speed_rpm), theta.tobytes(), window, gas, float(residual_fraction), float(filter_step))
+        hash(key)
+    except TypeError:  # an unhashable window or spec: no cache
+        key = None
+    if key is not None and key in _MODELS:
+        _MODELS.move_to_end(key)
+        return _MODELS[key]
+    name, i0, i1, full, k = kalman_setup(theta, spec, speed_rpm, window, gas=gas, residual_fraction=residual_fraction)
+    dth = float(full.theta[1] - full.theta[0])
+    stride = max(1, int(math.floor(filter_step / dth * (1 + 1e-9)))) if filter_step > 0 else 1
+    model = full
+    if stride > 1 and (i1 - i0) // stride >= 8:
+        model = closed_model(spec, speed_rpm, full.theta[::stride], gas=gas, residual_fraction=residual_fraction)
+        k = model.kernel_arguments(ModelParameters(mass=math.nan, temperature_ivc=math.nan))[-3]
+    else:
+        stride = 1
+    fit_model = closed_model(spec, speed_rpm, full.theta, gas=gas, residual_fraction=residual_fraction,
+                             integration_step=INTEGRATION_STEP)
+    out = (name, i0, i1, stride, model, k, fit_model,
+           description_models(spec, speed_rpm, fit_model.theta, fit_model))
+    if key is not None:
+        _MODELS[key] = out
+        while len(_MODELS) > _MODELS_SIZE:
+            _MODELS.popitem(last=False)
+    return out
+
+
+def _largest_mass_error(model, fit, names, sigma, prior_std, se_mass, t_se):
+    r"""The smoothed mass's noise-and-prior standard error [kg], the larger of the fitted
+    state's and that at :math:`\hat T - \sigma_T` at the same pressure level (:math:`mT`
+    fixed, the larger mass).
+
+    The error budget takes each description term at its largest over that range
+    (:func:`uncertainty.apply_error_budget`); the Fisher term itself varies across it as
+    :math:`m\,\sigma_T/T`, i.e. as :math:`1/T^2` at a fixed level: a cycle whose prior
+    sits high reads a low mass with a standard error linearised where it is smallest. Here the
+    same rule is applied to that term (the model's exact Jacobian at each end of the range).
+    """
+    t_alt = float(fit.temperature_ivc) - t_se
+    if not (t_se > 0 and math.isfinite(t_se) and _BOX["temperature_ivc"][0] < t_alt):
+        return se_mass
+    # the cold end: the larger mass, whose error is the larger (as m / T prior-dominated, as
+    # m data-dominated)
+    alt = dataclasses.replace(fit, temperature_ivc=t_alt, mass=fit.mass * fit.temperature_ivc / t_alt)
+    _, jac = model.pressure_and_jacobian(alt, names)
+    if not np.all(np.isfinite(jac)):
+        return se_mass
+    scale = np.array([max(abs(v), _TYPICAL[n]) for n, v in zip(names, alt.vector(names))])
+    js = jac * scale
+    info_prior = np.diag([s**-2 if s else 0.0 for s in prior_std]) * np.outer(scale, scale)
+    cov = pinv_symmetric(js.T @ js / sigma**2 + info_prior, rcond=1e-13)
+    return max(se_mass, math.sqrt(cov[0, 0]) * scale[0]) if cov[0, 0] > 0 else se_mass
+
+
 def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> EstimateResult:
     theta = np.asarray(theta, dtype=float)
     p = as_cycles(pressure_2d, theta.size)
@@ -367,15 +440,20 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
     offset_std, q_temperature = o.extra.offset_std, o.extra.q_temperature
     heat_std = o.extra.heat_transfer_std if o.extra.heat_transfer_std is not None else (
         spec.uncertainty.heat_transfer_scale)
-    name, i0, i1, model, k = kalman_setup(theta, spec, speed_rpm, o.window, gas=o.gas, residual_fraction=rf)
+    # smoothed: the filter only starts the smoother, on a grid of at most FILTER_STEP
+    name, i0, i1, stride, model, k, fit_model, description = _models(
+        theta, spec, speed_rpm, o.window, o.gas, rf, FILTER_STEP if o.extra.smooth else 0.0)
     t_prior = o.prior_temperature if o.prior_temperature is not None else engine_prior_temperature(spec, rf)
     t_std = o.prior_temperature_std
     win = (float(theta[i0]), float(theta[i1]))
     names = ("mass", "temperature_ivc") + (("offset",) if offset_std else ()) + (
         ("heat_transfer_scale",) if heat_std else ())
-    # the smoother's priors are the filter's (the mass has none)
+    # the smoother's priors are the filter's for the temperature and the offset; the mass has
+    # none and the heat-transfer scale only its band (as the MLE's): its filter prior N(1, 3)
+    # is there to start the filter, and in the smoother it pulled the mass by about -0.3 % on
+    # the mismatch bench, whose plant has 2-5x the file's Woschni heat
     priors = {"mass": (None, None), "temperature_ivc": (t_prior, t_std), "offset": (0.0, offset_std),
-              "heat_transfer_scale": (1.0, heat_std)}
+              "heat_transfer_scale": (1.0, None)}
     prior_mean = [priors[n][0] for n in names]
     prior_sd = [priors[n][1] for n in names]
     fallback = _fallback(theta, p, spec, speed_rpm, t_prior, t_std, rf, o.gas)
@@ -385,23 +463,24 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
         seg = np.ascontiguousarray(p[c, i0:i1 + 1])
         bad = ~np.isfinite(seg) | (seg <= 0)
         if np.any(bad):
-            msg = f"non-finite or non-positive pressure at {math.degrees(model.theta[int(np.argmax(bad))]):.4g} deg"
+            msg = f"non-finite or non-positive pressure at {math.degrees(fit_model.theta[int(np.argmax(bad))]):.4g} deg"
             cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, win, kind, {}, msg))
-            masses.append(np.full(seg.size, nan))
+            masses.append(np.full(model.theta.size, nan))
             continue
+        seg_f = np.ascontiguousarray(seg[::stride])
         noise = assess_noise(seg)
         s = float(o.sigma) if o.sigma is not None else max(noise_std(seg), noise.sigma)
         if not (s > 0):
             cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, win, kind, {},
                                         "no pressure noise in the window (constant or quantised trace?)"))
-            masses.append(np.full(seg.size, nan))
+            masses.append(np.full(model.theta.size, nan))
             continue
         # pass 1 with the file's heat-transfer law places the offset; later passes free the
         # scale and relinearise from the previous estimate (same prior widths)
         start = dict(offset_start=0.0, heat_start=1.0)
         first = None
         for n_pass in range(o.extra.passes):
-            code, xs, sd, innov = run_filter(kind, seg, model, k.copy(), t_prior=t_prior, t_std=t_std, sigma=s,
+            code, xs, sd, innov = run_filter(kind, seg_f, model, k.copy(), t_prior=t_prior, t_std=t_std, sigma=s,
                                              offset_std=offset_std, heat_std=heat_std if n_pass else 0.0,
                                              q_temperature=q_temperature, **start)
             if code != 0:
@@ -426,7 +505,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             last = int(np.sum(np.isfinite(xs[:, I_M])))
             msg = (f"filter state left {kalman_kernels.T_MIN:g}..{kalman_kernels.T_MAX:g} K, or its heat-transfer "
                    f"scale left -{kalman_kernels.HEAT_SCALE_MAX:g}..{kalman_kernels.HEAT_SCALE_MAX:g}, at "
-                   f"{math.degrees(model.theta[min(last, seg.size - 1)]):.4g} deg")
+                   f"{math.degrees(model.theta[min(last, seg_f.size - 1)]):.4g} deg")
             if last > 0:
                 msg += f" (last valid: {xs[last - 1, I_T]:.0f} K, scale {xs[last - 1, I_HEAT]:.3g})"
             cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, win, kind, {}, msg))
@@ -434,8 +513,16 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
         end = xs[-1]
         fit = ModelParameters(mass=float(end[I_M]), temperature_ivc=t_prior, offset=float(end[I_OFFSET]),
                               heat_transfer_scale=float(end[I_HEAT]))
-        t_ivc = ivc_temperature(model, seg, fit, s, t_prior, t_std)
-        nis, tau_e, inconsistent = innovation_consistency(innov, noise.correlation_time)
+        if o.extra.smooth:
+            # the smoother's start: the IVC temperature of the filtered mass and offset at the
+            # first samples' level (the smoother refits it with every sample)
+            t_ivc = (float(np.mean(seg[:5])) - fit.offset) * fit_model.volume_ivc / (fit_model.r_ivc * fit.mass)
+            if not _BOX["temperature_ivc"][0] < t_ivc < _BOX["temperature_ivc"][1]:
+                t_ivc = t_prior
+        else:
+            t_ivc = ivc_temperature(fit_model, seg, fit, s, t_prior, t_std)
+        # the innovations' noise correlation time on the filter's grid
+        nis, tau_e, inconsistent = innovation_consistency(innov, max(1.0, noise.correlation_time / stride))
         diag = KalmanDiagnostics(
             sigma=s, temperature_end=float(end[I_T]), temperature_end_std=float(sd[-1, I_T]),
             offset=float(end[I_OFFSET]) if offset_std else nan, offset_std=float(sd[-1, I_OFFSET]) if offset_std else nan,
@@ -448,19 +535,32 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             continue
         fit = dataclasses.replace(fit, temperature_ivc=t_ivc)
         se_mass = float(sd[-1, I_M])
+        jacobian = None
         if o.extra.smooth:
-            fit, cov, converged = smoothed_fit(model, seg, fit, names, s, prior_mean[:len(names)],
-                                               prior_sd[:len(names)])
-            if cov is None or not converged or not (fit.mass > 0 and cov[0, 0] > 0):
+            fit, cov, res = _smooth(fit_model, seg, fit, names, s, prior_mean, prior_sd)
+            if cov is not None and o.sigma is None:
+                # filtered, interpolated or averaged data (or structured residuals): weight the
+                # data by their low-frequency noise so the priors keep their share, as the MLE
+                s_eff = effective_sigma(seg - res.model_pressure, len(names))
+                if s_eff > REWEIGHT_RATIO * s:
+                    refit, recov, reres = _smooth(fit_model, seg, fit, names, s_eff, prior_mean, prior_sd)
+                    if recov is not None:
+                        fit, cov, res, s = refit, recov, reres, s_eff
+                        diag = dataclasses.replace(diag, sigma=s)
+            if cov is None or not (fit.mass > 0 and cov[0, 0] > 0):
                 cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, win, kind, diag,
                                             "the smoother's Gauss-Newton iterations did not converge from the "
                                             "filtered state"))
                 continue
-            se_mass = math.sqrt(cov[0, 0])
+            jacobian = res.model_jacobian
+            sds = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+            se_mass = _largest_mass_error(fit_model, fit, names, s, prior_sd, math.sqrt(cov[0, 0]), float(sds[1]))
             diag.extras.update({"smoothed_" + n: float(v) for n, v in zip(names, fit.vector(names))})
+            # the parameters' standard errors, as the MLE's: the budget takes each description
+            # term at its largest over the IVC temperature +- its standard error
+            diag.extras.update({n + "_std": float(v) for n, v in zip(names, sds)})
             h = fit.heat_transfer_scale
-            h_std = math.sqrt(cov[names.index("heat_transfer_scale"), names.index("heat_transfer_scale")]) if (
-                heat_std) else math.inf
+            h_std = float(sds[names.index("heat_transfer_scale")]) if heat_std else math.inf
             diag.extras["smoothed_heat_transfer_scale_std"] = h_std
             # on a bound the data demand it only if they pin the scale (very noisy data do not)
             if h_std < 1.0 and not HEAT_SCALE_BAND[0] * 1.001 < h < HEAT_SCALE_BAND[1] * 0.999:
@@ -471,12 +571,15 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
                     f"{HEAT_SCALE_BAND[0]:g}..{HEAT_SCALE_BAND[1]:g}): the compression does not follow the file "
                     f"(compression ratio, TDC phase or heat-transfer law?)"))
                 continue
+        else:
+            # the filtered state: its IVC temperature uncertain as the filtered end temperature
+            diag.extras["temperature_ivc_std"] = float(sd[-1, I_T] / end[I_T] * t_ivc)
         est = apply_error_budget(
-            spec=spec, speed_rpm=speed_rpm, theta=model.theta, pressure=seg, model=model,
+            spec=spec, speed_rpm=speed_rpm, theta=fit_model.theta, pressure=seg, model=fit_model,
             fit=fit, names=names, sigma=s,
             mass_standard_error=se_mass, diagnostics=diag, window=win, method=kind,
             prior_temperature=t_prior, prior_temperature_std=t_std, prior_mass_std=None, noise_pressure=seg,
-            fallback=fallback[c] if fallback is not None else None)
+            fallback=fallback[c] if fallback is not None else None, jacobian=jacobian, description=description)
         # the smoothed estimate is tested by its residuals (chi2 and correlation, in the
         # budget); the filter's own estimate by its innovations
         if est.ok and inconsistent and not o.extra.smooth:
@@ -513,11 +616,14 @@ def ekf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
         (measurement noise, estimated per cycle if None), ``prior_temperature`` [K]
         (default the ideal-gas IVC temperature), ``prior_temperature_std`` [K] (the initial
         temperature std, default 15; None is an error: the filter cannot start without
-        it), ``residual_fraction`` [-], ``keep_traces`` (keep the per-sample mass);
+        it), ``residual_fraction`` [-], ``keep_traces`` (keep the per-sample mass
+        of the filter, on its grid: ``traces["theta"]``, every sample or, smoothed, steps of
+        at most :data:`FILTER_STEP`);
         :class:`KalmanOptions` in ``extra``: ``offset_std`` [Pa] (None or 0 keeps the
         offset known zero), ``q_temperature`` [K] (process noise of the temperature per
         sample), ``heat_transfer_std`` [-] (prior std of the heat-transfer scale state,
-        default 3; None: the file's declared one), ``passes`` (default 2) and ``smooth``
+        default 3; None: the file's declared one; the smoother keeps the scale free within
+        :data:`HEAT_SCALE_BAND`), ``passes`` (default 2) and ``smooth``
         (default True: the iterated smoother's estimate and covariance).
     **fields : any field of those two, overriding ``options`` (see :func:`resolve_options`)
 

@@ -43,15 +43,15 @@ def _kf_measure(x, i, theta, vol, k, gf, gb):
 
 
 @njit(cache=True)
-def _kf_predict(x, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1, woschni):
-    """One RK4 step of the state; ``woschni`` [-] is the engine file's Woschni coefficient
-    (the state's heat-transfer scale multiplies it)."""
-    m = math.exp(x[1])
-    k[K_WOSCHNI_COEFFICIENT] = woschni * x[3]
-    y = x.copy()
-    t, _ = rk4_step(math.exp(x[0]), m, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1)
-    y[0] = math.log(t) if t > 0.0 else math.nan
-    return y
+def _predict_log_temperature(lt, lm, heat, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1,
+                             woschni):
+    """ln T [-] after one RK4 step from sample ``i`` at ln T ``lt``, ln m ``lm`` and heat-transfer
+    scale ``heat`` [-]; ``woschni`` [-] is the engine file's Woschni coefficient (the state's
+    heat-transfer scale multiplies it). NaN for a non-positive temperature."""
+    k[K_WOSCHNI_COEFFICIENT] = woschni * heat
+    t, _ = rk4_step(math.exp(lt), math.exp(lm), i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb,
+                    p1, t1, v1)
+    return math.log(t) if t > 0.0 else math.nan
 
 
 @njit(cache=True)
@@ -88,6 +88,11 @@ def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
     deviations per sample, and the normalised innovations into ``out_e``. Returns 0 (ok),
     1 (bad input: non-finite or non-positive sample), 3 (diverged: state left 150..4000 K
     or m <= 0).
+
+    Measurement row :math:`H = [p_m, p_m, 1, 0]` (:math:`p_m = m r T / V`); the transition
+    is the identity but for its first row (ln T), whose derivatives come from forward
+    differences of the RK4 step. Written as scalar loops over the 4x4 covariance: no
+    allocation per sample.
     """
     n = y.size
     nx = x0.size
@@ -96,59 +101,122 @@ def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
     p1, t1, v1 = set_reference(k, math.exp(x[1]), math.exp(x[0]), vol[0], gf, gb)
     H = np.zeros(nx)
     H[I_OFFSET] = 1.0
+    xp = np.empty(nx)
+    PH = np.empty(nx)
+    K = np.empty(nx)
+    A = np.empty((nx, nx))
+    B = np.empty((nx, nx))
+    F0 = np.zeros(nx)
     for i in range(n):
         if not np.isfinite(y[i]) or y[i] <= 0.0:
             return 1
         # iterated update (Gauss-Newton on the measurement): early in the window the
         # offset prior leaves ln(m T) uncertain by tens of per cent, too much for one
         # linearisation of the exponential
-        xp = x.copy()
+        for a in range(nx):
+            xp[a] = x[a]
+        c = gas_constant(theta[i], k, gf, gb) / vol[i]
         for it in range(4):
-            pm = math.exp(x[0] + x[1]) * gas_constant(theta[i], k, gf, gb) / vol[i]
+            pm = math.exp(x[0] + x[1]) * c
             H[0] = pm
             H[1] = pm
-            PH = P @ H
-            s = H @ PH + r
-            K = PH / s
-            innov = y[i] - _kf_measure(x, i, theta, vol, k, gf, gb) - H @ (xp - x)
+            s = r
+            for a in range(nx):
+                acc = 0.0
+                for b in range(nx):
+                    acc += P[a, b] * H[b]
+                PH[a] = acc
+                s += H[a] * acc
+            innov = y[i] - (pm + x[2])
+            for a in range(nx):
+                K[a] = PH[a] / s
+                innov -= H[a] * (xp[a] - x[a])
             if it == 0:
                 out_e[i] = innov / math.sqrt(s)
-            x = xp + K * innov
-        IKH = np.eye(nx) - np.outer(K, H)
-        P = IKH @ P @ IKH.T + r * np.outer(K, K)  # Joseph form keeps P symmetric positive
+            for a in range(nx):
+                x[a] = xp[a] + K[a] * innov
+        # Joseph form keeps P symmetric positive: (I - K H) P (I - K H)^T + r K K^T
+        for a in range(nx):
+            for b in range(nx):
+                A[a, b] = (1.0 if a == b else 0.0) - K[a] * H[b]
+        for a in range(nx):
+            for b in range(nx):
+                acc = 0.0
+                for d in range(nx):
+                    acc += A[a, d] * P[d, b]
+                B[a, b] = acc
+        for a in range(nx):
+            for b in range(a, nx):
+                acc = r * K[a] * K[b]
+                for d in range(nx):
+                    acc += B[a, d] * A[b, d]
+                P[a, b] = acc
+                P[b, a] = acc
         if not _store_filtered(x, P, i, out_x, out_sd):
             return 3
         if i == n - 1:
             break
-        # predict: Jacobian of the RK4 step by forward differences
-        xn = _kf_predict(x, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1, woschni)
-        F = np.eye(nx)
-        for j in (I_T, I_M, I_HEAT):
-            dx = x.copy()
-            step = 1e-6
-            dx[j] += step
-            xd = _kf_predict(dx, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1, woschni)
-            F[0, j] = (xd[0] - xn[0]) / step
-        x = xn
-        P = F @ P @ F.T + np.diag(q)
+        # predict: first row of the transition by forward differences of the RK4 step
+        ln = _predict_log_temperature(x[0], x[1], x[3], i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf,
+                                      gb, p1, t1, v1, woschni)
+        step = 1e-6
+        F0[0] = (_predict_log_temperature(x[0] + step, x[1], x[3], i, theta, vol, dvol, area, vol_h, dvol_h, area_h,
+                                          k, gf, gb, p1, t1, v1, woschni) - ln) / step
+        F0[1] = (_predict_log_temperature(x[0], x[1] + step, x[3], i, theta, vol, dvol, area, vol_h, dvol_h, area_h,
+                                          k, gf, gb, p1, t1, v1, woschni) - ln) / step
+        F0[3] = (_predict_log_temperature(x[0], x[1], x[3] + step, i, theta, vol, dvol, area, vol_h, dvol_h, area_h,
+                                          k, gf, gb, p1, t1, v1, woschni) - ln) / step
+        x[0] = ln
+        # P <- F P F^T + diag(q): only the first row and column change
+        for b in range(nx):
+            acc = 0.0
+            for d in range(nx):
+                acc += F0[d] * P[d, b]
+            PH[b] = acc  # (F P)[0, b]
+        p00 = 0.0
+        for d in range(nx):
+            p00 += PH[d] * F0[d]
+        for b in range(1, nx):
+            P[0, b] = PH[b]
+            P[b, 0] = PH[b]
+        P[0, 0] = p00
+        for a in range(nx):
+            P[a, a] += q[a]
         if _kf_bad(x):
             return 3
     return 0
 
 
 @njit(cache=True)
-def _sigma_points(x, P, spread, sig):
-    """Symmetric sigma points x, x +- columns of chol(spread * P), into ``sig``."""
+def _sigma_points(x, P, spread, sig, L):
+    """Symmetric sigma points x, x +- columns of chol(spread * P), into ``sig`` (``L``: the
+    (nx, nx) scratch of the Cholesky factor, written in place: no allocation)."""
     nx = x.size
-    L = np.linalg.cholesky(spread * (0.5 * (P + P.T)))
-    sig[0] = x
+    for a in range(nx):
+        for b in range(nx):
+            L[a, b] = 0.0
     for j in range(nx):
-        sig[1 + j] = x + L[:, j]
-        sig[1 + nx + j] = x - L[:, j]
+        d = spread * P[j, j]
+        for c in range(j):
+            d -= L[j, c] * L[j, c]
+        if not d > 0.0:
+            raise np.linalg.LinAlgError("Matrix is not positive definite.")
+        L[j, j] = math.sqrt(d)
+        for a in range(j + 1, nx):
+            v = spread * 0.5 * (P[a, j] + P[j, a])
+            for c in range(j):
+                v -= L[a, c] * L[j, c]
+            L[a, j] = v / L[j, j]
+    for a in range(nx):
+        sig[0, a] = x[a]
+    for j in range(nx):
+        for a in range(nx):
+            sig[1 + j, a] = x[a] + L[a, j]
+            sig[1 + nx + j, a] = x[a] - L[a, j]
 
 
 @njit(cache=True)
-def _ukf_update(x, P, yi, i, theta, vol, k, gf, gb, r, spread, wm, wc, sig, xp, Pp, H):
+def _ukf_update(x, P, yi, i, theta, vol, k, gf, gb, r, spread, wm, wc, sig, xp, Pp, H, L):
     """Iterated posterior-linearisation update of sample ``i``, in place on ``x``, ``P``.
 
     The measurement c exp(x0 + x1) + x2 is linear in the offset (H[2] = 1 exactly) and
@@ -171,7 +239,7 @@ def _ukf_update(x, P, yi, i, theta, vol, k, gf, gb, r, spread, wm, wc, sig, xp, 
     H[I_OFFSET] = 1.0
     e0 = math.nan
     for it in range(8):
-        _sigma_points(x, P, spread, sig)
+        _sigma_points(x, P, spread, sig, L)
         u = x[0] + x[1]
         fm = 0.0
         for s_ in range(ns):
@@ -248,28 +316,34 @@ def ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
     xp = np.empty(nx)
     Pp = np.empty((nx, nx))
     H = np.zeros(nx)
+    L = np.empty((nx, nx))
     for i in range(n):
         if not np.isfinite(y[i]) or y[i] <= 0.0:
             return 1
-        out_e[i] = _ukf_update(x, P, y[i], i, theta, vol, k, gf, gb, r, nx + lam, wm, wc, sig, xp, Pp, H)
+        out_e[i] = _ukf_update(x, P, y[i], i, theta, vol, k, gf, gb, r, nx + lam, wm, wc, sig, xp, Pp, H, L)
         if not _store_filtered(x, P, i, out_x, out_sd):
             return 3
         if i == n - 1:
             break
-        # predict through the RK4 step
-        _sigma_points(x, P, nx + lam, sig)
+        # predict through the RK4 step (only ln T moves)
+        _sigma_points(x, P, nx + lam, sig, L)
         for s_ in range(ns):
             if _temperature_bad(sig[s_]):  # a sigma point's heat scale may be negative
                 return 3
-            sig[s_] = _kf_predict(sig[s_], i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1,
-                                  woschni)
-        x = np.zeros(nx)
-        for s_ in range(ns):
-            x += wm[s_] * sig[s_]
-        P = np.diag(q.copy())
-        for s_ in range(ns):
-            d = sig[s_] - x
-            P += wc[s_] * np.outer(d, d)
+            sig[s_, 0] = _predict_log_temperature(sig[s_, 0], sig[s_, 1], sig[s_, 3], i, theta, vol, dvol, area,
+                                                  vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1, woschni)
+        for a in range(nx):
+            acc = 0.0
+            for s_ in range(ns):
+                acc += wm[s_] * sig[s_, a]
+            x[a] = acc
+        for a in range(nx):
+            for b in range(a, nx):
+                acc = q[a] if a == b else 0.0
+                for s_ in range(ns):
+                    acc += wc[s_] * (sig[s_, a] - x[a]) * (sig[s_, b] - x[b])
+                P[a, b] = acc
+                P[b, a] = acc
         if _kf_bad(x):
             return 3
     return 0

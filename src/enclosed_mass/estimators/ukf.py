@@ -2,8 +2,8 @@ r"""Unscented Kalman filter on the physical closed-phase model (mass as a consta
 
 Same model, state, measurement, noise covariances, passes, smoother, error budget and
 compression-window restriction as :mod:`enclosed_mass.estimators.ekf` (with the smoother,
-the default, EKF and UKF end at the same window MAP and differ only where the filtered
-start leads the smoother; ``smooth=False`` keeps each filter's own estimate);
+the default, EKF and UKF end at the same window MAP: on the mismatch bench their estimates
+agree on every cycle; ``smooth=False`` keeps each filter's own estimate);
 the nonlinear step and measurement are propagated through 2n+1 scaled sigma points
 (:math:`\alpha = 1, \beta = 2, \kappa = 3 - n`) instead of a linearisation.
 

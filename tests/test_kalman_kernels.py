@@ -1,0 +1,86 @@
+"""The compiled Kalman-filter loops (estimators.kalman_kernels) on their own model.
+
+On pressure the filters' own closed model produces (plus white noise, the IVC-temperature
+prior drawn around the truth with its stated std), a filter whose covariance describes its
+errors has normalised innovations of mean square 1 and end-of-window mass errors of
+standard normal z: enough cycles that a 2x wrong standard deviation fails. The hand-written
+Cholesky of the sigma points is checked against numpy's.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from enclosed_mass.closed_model import ModelParameters
+from enclosed_mass.engine_file import load_engine
+from enclosed_mass.estimators import kalman_kernels as kk
+from enclosed_mass.estimators.ekf import kalman_setup, run_filter
+
+SPEC = load_engine()
+SPEED = 3000.0
+THETA = np.arange(math.radians(-180.0), math.radians(180.0) + 1e-9, math.radians(0.5))
+TRUTH = ModelParameters(mass=1.9e-4, temperature_ivc=330.0)
+SIGMA = 5e3  # [Pa]
+T_STD = 15.0  # [K]
+N_CYCLES = 40
+
+
+@pytest.fixture(scope="module")
+def matched():
+    _, _, _, model, k = kalman_setup(THETA, SPEC, SPEED, "compression")
+    return model, k, model.pressure(TRUTH)
+
+
+def run_cycles(kind, matched, seed=0):
+    """z of the filtered end mass [-] and the normalised innovations of every cycle."""
+    model, k, clean = matched
+    rng = np.random.default_rng(seed)
+    z, innov = [], []
+    for _ in range(N_CYCLES):
+        seg = clean + SIGMA * rng.standard_normal(clean.size)
+        t_prior = TRUTH.temperature_ivc + T_STD * rng.standard_normal()
+        code, xs, sd, e = run_filter(kind, seg, model, k.copy(), t_prior=t_prior, t_std=T_STD, sigma=SIGMA,
+                                     offset_std=0.3e5, heat_std=0.0, q_temperature=0.02)
+        assert code == 0
+        z.append((xs[-1, kk.I_M] - TRUTH.mass) / sd[-1, kk.I_M])
+        innov.append(e)
+    return np.array(z), np.concatenate(innov)
+
+
+def check_consistent(z, innov):
+    """Raises AssertionError unless mean z^2 of the end mass is within 0.4-2.0 (40 cycles: a
+    2x too small std gives about 4, a 2x too large 0.25), |mean z| < 0.6 and the innovations'
+    mean square within 0.8-1.25."""
+    assert 0.4 <= np.mean(z**2) <= 2.0, f"mean z^2 {np.mean(z**2):.3f}"
+    assert abs(np.mean(z)) < 0.6, f"mean z {np.mean(z):.3f}"
+    assert 0.8 <= np.mean(innov**2) <= 1.25, f"innovation mean square {np.mean(innov**2):.3f}"
+
+
+@pytest.mark.parametrize("kind", ["ekf", "ukf"])
+def test_filter_covariance_is_consistent_on_its_own_model(kind, matched):
+    z, innov = run_cycles(kind, matched)
+    check_consistent(z, innov)
+    for factor in (0.5, 2.0):  # a 2x wrong standard deviation fails the same check
+        with pytest.raises(AssertionError):
+            check_consistent(z / factor, innov)
+
+
+def test_sigma_points_match_numpy_cholesky():
+    rng = np.random.default_rng(1)
+    a = rng.standard_normal((kk.NX, kk.NX))
+    p = a @ a.T + 0.1 * np.eye(kk.NX)
+    x = rng.standard_normal(kk.NX)
+    spread = 3.0
+    sig = np.empty((2 * kk.NX + 1, kk.NX))
+    kk._sigma_points(x, p, spread, sig, np.empty((kk.NX, kk.NX)))
+    low = np.linalg.cholesky(spread * p)
+    np.testing.assert_allclose(sig[0], x)
+    np.testing.assert_allclose(sig[1:1 + kk.NX], x + low.T, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(sig[1 + kk.NX:], x - low.T, rtol=1e-12, atol=1e-12)
+
+
+def test_sigma_points_refuse_a_covariance_that_is_not_positive():
+    p = np.diag([1.0, -1.0, 1.0, 1.0])
+    with pytest.raises(np.linalg.LinAlgError):
+        kk._sigma_points(np.zeros(kk.NX), p, 3.0, np.empty((2 * kk.NX + 1, kk.NX)), np.empty((kk.NX, kk.NX)))
