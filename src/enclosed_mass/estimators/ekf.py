@@ -61,7 +61,10 @@ most :data:`FILTER_STEP`, 1 deg: the bench's 1 deg data give the same estimates 
 As the MLE, a smoothed fit whose residuals' low-frequency level
 (:func:`uncertainty.effective_sigma`) exceeds the per-sample noise by
 :data:`mle.REWEIGHT_RATIO` (filtered, interpolated or averaged data) is refitted with that
-level, so the priors keep their share of the information.
+level, so the priors keep their share of the information; with ``smooth=False`` the filter
+passes are rerun with it (measurement noise R from that level: on the bench's moving-average
+and Butterworth data the EKF's own estimates gave 2 + 7 confident wrong numbers without it
+and 0 + 1 with it, the UKF's 1 + 3 and 0 + 1).
 
 Error budget (as the MLE's, :func:`uncertainty.apply_error_budget`, on the smoothed
 parameters, whose standard errors go into the diagnostics as ``<name>_std`` so that the
@@ -94,6 +97,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 from collections import OrderedDict
 
 import numpy as np
@@ -369,6 +373,7 @@ def _fallback(theta, p, spec, speed_rpm, t_prior, t_std, residual_fraction, gas)
 # one cycle per call (one prior per cycle) builds them once
 _MODELS: OrderedDict = OrderedDict()
 _MODELS_SIZE = 8
+_MODELS_LOCK = threading.Lock()
 
 
 def _models(theta, spec, speed_rpm, window, gas, residual_fraction, filter_step):
@@ -383,9 +388,11 @@ def _models(theta, spec, speed_rpm, window, gas, residual_fraction, filter_step)
         hash(key)
     except TypeError:  # an unhashable window or spec: no cache
         key = None
-    if key is not None and key in _MODELS:
-        _MODELS.move_to_end(key)
-        return _MODELS[key]
+    if key is not None:
+        with _MODELS_LOCK:
+            if key in _MODELS:
+                _MODELS.move_to_end(key)
+                return _MODELS[key]
     name, i0, i1, full, k = kalman_setup(theta, spec, speed_rpm, window, gas=gas, residual_fraction=residual_fraction)
     dth = float(full.theta[1] - full.theta[0])
     stride = max(1, int(math.floor(filter_step / dth * (1 + 1e-9)))) if filter_step > 0 else 1
@@ -400,10 +407,45 @@ def _models(theta, spec, speed_rpm, window, gas, residual_fraction, filter_step)
     out = (name, i0, i1, stride, model, k, fit_model,
            description_models(spec, speed_rpm, fit_model.theta, fit_model))
     if key is not None:
-        _MODELS[key] = out
-        while len(_MODELS) > _MODELS_SIZE:
-            _MODELS.popitem(last=False)
+        with _MODELS_LOCK:
+            _MODELS[key] = out
+            while len(_MODELS) > _MODELS_SIZE:
+                _MODELS.popitem(last=False)
     return out
+
+
+def _in_band(heat_transfer_scale) -> bool:
+    return bool(HEAT_SCALE_BAND[0] <= heat_transfer_scale <= HEAT_SCALE_BAND[1])
+
+
+def _filter_passes(kind, seg, model, k, sigma, passes, **priors):
+    """The filter passes of one cycle: (code, states, std devs, innovations, pass 1's
+    (states, std devs, innovations) or None). Pass 1 with the file's heat-transfer law
+    places the offset; later passes free the scale and relinearise from the previous
+    estimate (same prior widths)."""
+    heat_std = priors.pop("heat_std")
+    start = dict(offset_start=0.0, heat_start=1.0)
+    first = None
+    for n_pass in range(passes):
+        code, xs, sd, innov = run_filter(kind, seg, model, k.copy(), sigma=sigma, heat_std=heat_std if n_pass else 0.0,
+                                         **priors, **start)
+        if code != 0:
+            break
+        first = first or (xs, sd, innov)
+        start = dict(offset_start=float(xs[-1, I_OFFSET]), heat_start=float(xs[-1, I_HEAT]))
+    return code, xs, sd, innov, first
+
+
+def _residual_sigma(model, seg, end, names, sigma, t_prior, t_std) -> float:
+    """:func:`uncertainty.effective_sigma` [Pa] of the residuals at a filtered end state
+    (its IVC temperature refitted); 0 if the model fails there."""
+    fit = ModelParameters(mass=float(end[I_M]), temperature_ivc=t_prior, offset=float(end[I_OFFSET]),
+                          heat_transfer_scale=float(end[I_HEAT]))
+    t = ivc_temperature(model, seg, fit, sigma, t_prior, t_std)
+    if not math.isfinite(t):
+        return 0.0
+    resid = seg - model.pressure(dataclasses.replace(fit, temperature_ivc=t))
+    return effective_sigma(resid, len(names)) if np.all(np.isfinite(resid)) else 0.0
 
 
 def _largest_mass_error(model, fit, names, sigma, prior_std, se_mass, t_se):
@@ -415,13 +457,13 @@ def _largest_mass_error(model, fit, names, sigma, prior_std, se_mass, t_se):
     (:func:`uncertainty.apply_error_budget`); the Fisher term itself varies across it as
     :math:`m\,\sigma_T/T`, i.e. as :math:`1/T^2` at a fixed level: a cycle whose prior
     sits high reads a low mass with a standard error linearised where it is smallest. Here the
-    same rule is applied to that term (the model's exact Jacobian at each end of the range).
+    same rule is applied to that term, at the cold end of the range (the larger mass, whose
+    error is the larger: as m / T prior-dominated, as m data-dominated), with the model's
+    exact Jacobian there and the same priors.
     """
     t_alt = float(fit.temperature_ivc) - t_se
     if not (t_se > 0 and math.isfinite(t_se) and _BOX["temperature_ivc"][0] < t_alt):
         return se_mass
-    # the cold end: the larger mass, whose error is the larger (as m / T prior-dominated, as
-    # m data-dominated)
     alt = dataclasses.replace(fit, temperature_ivc=t_alt, mass=fit.mass * fit.temperature_ivc / t_alt)
     _, jac = model.pressure_and_jacobian(alt, names)
     if not np.all(np.isfinite(jac)):
@@ -475,22 +517,22 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
                                         "no pressure noise in the window (constant or quantised trace?)"))
             masses.append(np.full(model.theta.size, nan))
             continue
-        # pass 1 with the file's heat-transfer law places the offset; later passes free the
-        # scale and relinearise from the previous estimate (same prior widths)
-        start = dict(offset_start=0.0, heat_start=1.0)
-        first = None
-        for n_pass in range(o.extra.passes):
-            code, xs, sd, innov = run_filter(kind, seg_f, model, k.copy(), t_prior=t_prior, t_std=t_std, sigma=s,
-                                             offset_std=offset_std, heat_std=heat_std if n_pass else 0.0,
-                                             q_temperature=q_temperature, **start)
-            if code != 0:
-                break
-            first = first or (xs, sd, innov)
-            start = dict(offset_start=float(xs[-1, I_OFFSET]), heat_start=float(xs[-1, I_HEAT]))
+        code, xs, sd, innov, first = _filter_passes(kind, seg_f, model, k, s, o.extra.passes, t_prior=t_prior,
+                                                    t_std=t_std, offset_std=offset_std, heat_std=heat_std,
+                                                    q_temperature=q_temperature)
+        if not o.extra.smooth and o.sigma is None and code == 0 and _in_band(xs[-1, I_HEAT]):
+            # the filter's own estimate on filtered, interpolated or averaged data: rerun it
+            # with the residuals' low-frequency noise level, as the MLE and the smoother refit
+            s_eff = _residual_sigma(fit_model, seg, xs[-1], names, s, t_prior, t_std)
+            if s_eff > REWEIGHT_RATIO * s:
+                again = _filter_passes(kind, seg_f, model, k, s_eff, o.extra.passes, t_prior=t_prior, t_std=t_std,
+                                       offset_std=offset_std, heat_std=heat_std, q_temperature=q_temperature)
+                if again[0] == 0 and _in_band(again[1][-1, I_HEAT]):
+                    (code, xs, sd, innov, first), s = again, s_eff
         if code != 0 and first is not None and o.extra.smooth:
             # the free heat-transfer scale ran away in a later pass: smooth from pass 1
             code, (xs, sd, innov) = 0, first
-        elif code == 0 and not HEAT_SCALE_BAND[0] <= xs[-1, I_HEAT] <= HEAT_SCALE_BAND[1]:
+        elif code == 0 and not _in_band(xs[-1, I_HEAT]):
             # a wall that heats the charge during compression: the filter took the wrong
             # branch of the (offset, heat) trade-off; the smoother restarts from the file's law
             if not o.extra.smooth:
@@ -525,7 +567,8 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
         nis, tau_e, inconsistent = innovation_consistency(innov, max(1.0, noise.correlation_time / stride))
         diag = KalmanDiagnostics(
             sigma=s, temperature_end=float(end[I_T]), temperature_end_std=float(sd[-1, I_T]),
-            offset=float(end[I_OFFSET]) if offset_std else nan, offset_std=float(sd[-1, I_OFFSET]) if offset_std else nan,
+            offset=float(end[I_OFFSET]) if offset_std else nan,
+            offset_std=float(sd[-1, I_OFFSET]) if offset_std else nan,
             extras={"heat_transfer_scale": float(end[I_HEAT]), "heat_transfer_scale_std": float(sd[-1, I_HEAT]),
                     "innovation_mean_square": nis, "innovation_correlation_time": tau_e,
                     "standard_error_filter": float(sd[-1, I_M])})
