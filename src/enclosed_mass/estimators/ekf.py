@@ -414,6 +414,13 @@ def _models(theta, spec, speed_rpm, window, gas, residual_fraction, filter_step)
     return out
 
 
+def _inside(name, value) -> bool:
+    """Whether a smoothed value [SI] lies inside its box, off the bounds by 1e-6 of the span."""
+    lo, hi = _BOX[name]
+    tol = 1e-6 * (hi - lo)
+    return bool(lo + tol < value < hi - tol)
+
+
 def _in_band(heat_transfer_scale) -> bool:
     return bool(HEAT_SCALE_BAND[0] <= heat_transfer_scale <= HEAT_SCALE_BAND[1])
 
@@ -579,6 +586,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
         fit = dataclasses.replace(fit, temperature_ivc=t_ivc)
         se_mass = float(sd[-1, I_M])
         jacobian = None
+        on_bound = ()
         if o.extra.smooth:
             fit, cov, res = _smooth(fit_model, seg, fit, names, s, prior_mean, prior_sd)
             if cov is not None and o.sigma is None:
@@ -596,6 +604,9 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
                                             "filtered state"))
                 continue
             jacobian = res.model_jacobian
+            # a nuisance parameter on its box bound is named in the message (as the MLE's)
+            on_bound = tuple((n, *_BOX[n]) for n, v in zip(names, fit.vector(names))
+                             if n in ("offset", "heat_transfer_scale") and not _inside(n, v))
             sds = np.sqrt(np.clip(np.diag(cov), 0.0, None))
             se_mass = _largest_mass_error(fit_model, fit, names, s, prior_sd, math.sqrt(cov[0, 0]), float(sds[1]))
             diag.extras.update({"smoothed_" + n: float(v) for n, v in zip(names, fit.vector(names))})
@@ -622,7 +633,8 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             fit=fit, names=names, sigma=s,
             mass_standard_error=se_mass, diagnostics=diag, window=win, method=kind,
             prior_temperature=t_prior, prior_temperature_std=t_std, prior_mass_std=None, noise_pressure=seg,
-            fallback=fallback[c] if fallback is not None else None, jacobian=jacobian, description=description)
+            fallback=fallback[c] if fallback is not None else None, jacobian=jacobian, description=description,
+            nuisance_at_bound=on_bound)
         # the smoothed estimate is tested by its residuals (chi2 and correlation, in the
         # budget); the filter's own estimate by its innovations
         if est.ok and inconsistent and not o.extra.smooth:
