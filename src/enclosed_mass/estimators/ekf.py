@@ -67,9 +67,9 @@ and Butterworth data the EKF's own estimates gave 2 + 7 confident wrong numbers 
 and 0 + 1 with it, the UKF's 1 + 3 and 0 + 1).
 
 Error budget (as the MLE's, :func:`uncertainty.apply_error_budget`, on the smoothed
-parameters, whose standard errors go into the diagnostics as ``<name>_std`` so that the
-budget takes each description term at its largest over the IVC temperature +- its standard
-error): the noise standard error inflated by the residual misfit, plus in quadrature the
+parameters, whose standard errors go into the diagnostics as ``smoothed_<name>_std``, the
+IVC temperature's also as ``temperature_ivc_std`` so that the budget takes each description
+term at its largest over the IVC temperature +- its standard error): the noise standard error inflated by the residual misfit, plus in quadrature the
 declared uncertainty of the engine description not in the state (compression ratio, TDC
 phase, cv level, wall temperature); ``model_misfit``, ``implausible_temperature`` (so no
 runaway to 1100 K is ever "ok") and the pegged ideal-gas fallback follow the same rules.
@@ -610,9 +610,10 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             sds = np.sqrt(np.clip(np.diag(cov), 0.0, None))
             se_mass = _largest_mass_error(fit_model, fit, names, s, prior_sd, math.sqrt(cov[0, 0]), float(sds[1]))
             diag.extras.update({"smoothed_" + n: float(v) for n, v in zip(names, fit.vector(names))})
-            # the parameters' standard errors, as the MLE's: the budget takes each description
-            # term at its largest over the IVC temperature +- its standard error
-            diag.extras.update({n + "_std": float(v) for n, v in zip(names, sds)})
+            diag.extras.update({f"smoothed_{n}_std": float(v) for n, v in zip(names, sds)})
+            # the budget takes each description term at its largest over the IVC temperature
+            # +- its standard error (the MLE's key; the filter's own stds keep theirs)
+            diag.extras["temperature_ivc_std"] = float(sds[1])
             h = fit.heat_transfer_scale
             h_std = float(sds[names.index("heat_transfer_scale")]) if heat_std else math.inf
             diag.extras["smoothed_heat_transfer_scale_std"] = h_std
@@ -685,10 +686,11 @@ def ekf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     Returns
     -------
     EstimateResult (method ``"ekf"``); a cycle's diagnostics are a
-    :class:`KalmanDiagnostics` whose ``extras`` hold the heat-transfer scale and its std,
-    the innovations' mean square and correlation time, the filter's own mass std
-    (``standard_error_filter``) and the error budget of
-    :func:`uncertainty.apply_error_budget`.
+    :class:`KalmanDiagnostics` whose ``extras`` hold the filtered heat-transfer scale and
+    its std, the innovations' mean square and correlation time, the filter's own mass std
+    (``standard_error_filter``), with the smoother each smoothed parameter and its standard
+    error (``smoothed_<name>``, ``smoothed_<name>_std`` [SI]; ``temperature_ivc_std`` [K])
+    and the error budget of :func:`uncertainty.apply_error_budget`.
 
     Raises
     ------
