@@ -52,11 +52,12 @@ def _plant_case(label, plant_points, out, method, **kw):
     print("| point | T_IVC plant [K] | T_IVC calibrated [K] | before | after | left out | left-out SE | "
           "per-cycle coverage (cycles) | per-cycle median SE |")
     print("|---|---|---|---|---|---|---|---|---|")
-    z_all = []
+    z_all, as_run = [], []
     extra = {"offset_std": 0.0} if method == "ideal-gas-ivc" else {}
     for i, p in enumerate(cal.points):
         res = cal.left_out_cycles(i, pressure=data[i][1], **extra)
         ok = res.ok
+        as_run.append(float(np.mean(res.masses[ok])) / p.reference_left_out - 1.0)
         z = (res.masses[ok] - truth[i][0]) / res.standard_errors[ok]
         z_all.extend(z)
         print(f"| {p.speed_rpm:g} rpm {p.load_pressure * 1e-5:.2f} bar | {truth[i][1]:.1f} | {p.temperature_ivc:.1f} | "
@@ -64,6 +65,9 @@ def _plant_case(label, plant_points, out, method, **kw):
               f"{100 * p.left_out_std / p.reference_trapped:.2f} % | {np.mean(np.abs(z) < 1.96):.2f} ({z.size}/{ok.size}) "
               f"| {100 * np.median(res.standard_errors[ok]) / truth[i][0]:.2f} % |")
     z_all = np.array(z_all)
+    print("left out as run (the mean of the per-cycle estimates of the point with the other five points' file, "
+          "against its reference): " + ", ".join(f"{100 * v:+.2f} %" for v in as_run))
+    _timing(cal, data, method, extra)
     e_b = np.array([p.error_before for p in cal.points])
     e_l = np.array([p.error_left_out for p in cal.points])
     print(f"RMS before {100 * np.sqrt(np.mean(e_b**2)):.2f} %, left out {100 * np.sqrt(np.mean(e_l**2)):.2f} % "
@@ -80,6 +84,31 @@ def _plant_case(label, plant_points, out, method, **kw):
         print(f"  warning: {w}")
     tag = method + ("-" + kw["per_point"] if "per_point" in kw else "")
     write_reference_report(cal, out / f"{label.replace(' ', '-')}-{tag}", title=f"{label} ({method} {kw or ''})")
+
+
+def _timing(cal, data, method, extra, repeats=3):
+    """CPU time of estimate() on each point's cycles with the calibrated engine file against the
+    same file without its [calibration] table (process_time of this process, best of ``repeats``)."""
+    from enclosed_mass.estimators import estimate
+
+    spec = cal.spec
+    plain = spec.replace(calibration=None)
+    kw = {} if method == "ideal-gas-ivc" else {"window": cal.window}
+    best = {}
+    for label, s in (("uncalibrated", plain), ("calibrated", spec)):
+        estimate(data[0], s, cal.points[0].speed_rpm, method=method, **kw, **extra)  # compile, warm caches
+        times = []
+        for _ in range(repeats):
+            t = time.process_time()
+            for i, p in enumerate(cal.points):
+                res = estimate(data[i], s, p.speed_rpm, method=method, **kw, **extra)
+            times.append(time.process_time() - t)
+        best[label] = min(times)
+        groups = res.parameters.get("calibrated_prior_groups")
+    cycles = sum(np.atleast_2d(d[1]).shape[0] for d in data)
+    print(f"estimate() CPU time over the {cycles} cycles of the points: uncalibrated {best['uncalibrated']:.3f} s, "
+          f"calibrated {best['calibrated']:.3f} s (ratio {best['calibrated'] / best['uncalibrated']:.2f}; last point "
+          f"in {groups} call(s) of the estimator)")
 
 
 def _yanmar(data_dir, out, quick):
@@ -125,7 +154,7 @@ def main():
     ap.add_argument("--out", default="out/reference")
     ap.add_argument("--plant", choices=("cantera", "virtual"), default="cantera")
     ap.add_argument("--cycles", type=int, default=40, help="cycles per steady point (default 40)")
-    ap.add_argument("--methods", nargs="+", default=["ideal-gas-ivc", "mle"],
+    ap.add_argument("--methods", nargs="+", default=["ideal-gas-ivc", "mle", "mle-cycles"],
                     help="ideal-gas-ivc, mle (calibrated on each point's mean cycle), mle-cycles (on the mean of "
                          "8 per-cycle estimates per point: slow)")
     ap.add_argument("--data", default=str(Path(__file__).resolve().parents[1].parent / "shared/data/yanmar-l100v"))
@@ -138,7 +167,7 @@ def main():
     pts = _points(a.plant, a.cycles)
     print(f"# plant {a.plant}: {len(pts[0])} steady points, {a.cycles} cycles each ({time.time() - t:.1f} s)")
     variants = {"ideal-gas-ivc": ("ideal-gas-ivc", {}), "mle": ("mle", {"per_point": "mean_cycle"}),
-                "mle-cycles": ("mle", {"per_point": "cycles", "max_cycles": 8})}
+                "mle-cycles": ("mle", {"per_point": "cycles", "max_cycles": 40})}
     for name in (["ideal-gas-ivc"] if a.quick else a.methods):
         method, kw = variants[name]
         _plant_case(f"{a.plant} plant", pts, out, method, **kw)

@@ -53,6 +53,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="out/reference-example")
     ap.add_argument("--cycles", type=int, default=40, help="cycles per steady point")
+    ap.add_argument("--method", default="mle", choices=("mle", "ideal-gas-ivc"),
+                    help="the estimator to calibrate and run (default: the default method, mle)")
     a = ap.parse_args()
     out = Path(a.out)
     (out / "bench").mkdir(parents=True, exist_ok=True)
@@ -89,15 +91,15 @@ def main():
                     "print(f'{1e6 * mass_per_cycle(air_flow_from_kg_per_h(20.9), 2000, cylinders=4):.2f} mg')"])
     # 2. calibrate the engine file to the points
     _run([py, "-m", "enclosed_mass.cli", "calibrate-reference", str(out / "bench" / "POINTS.csv"),
-          "--engine", str(out / "my-engine.toml"), "--method", "ideal-gas-ivc",
+          "--engine", str(out / "my-engine.toml"), "--method", a.method,
           "--out", str(out / "my-engine-calibrated.toml"), "--report", str(out / "report"), "--no-progress"])
     # 3. per-cycle masses of the transient with the calibrated file, as it is
     _run([py, "-m", "enclosed_mass.cli", "estimate", str(out / "transient.csv"), "--engine",
-          str(out / "my-engine-calibrated.toml"), "--speed", f"{speed:g}", "--method", "ideal-gas-ivc",
+          str(out / "my-engine-calibrated.toml"), "--speed", f"{speed:g}", "--method", a.method,
           "--out", str(out / "transient-masses.csv")])
     # ... and the same with the engine file as it is, for comparison
     _run([py, "-m", "enclosed_mass.cli", "estimate", str(out / "transient.csv"), "--engine",
-          str(out / "my-engine.toml"), "--speed", f"{speed:g}", "--method", "ideal-gas-ivc",
+          str(out / "my-engine.toml"), "--speed", f"{speed:g}", "--method", a.method,
           "--out", str(out / "transient-masses-uncalibrated.csv")])
 
     def read(path):
@@ -117,7 +119,8 @@ def main():
               f"{100 * e_raw[c]:+6.2f} %")
     print(f"RMS error calibrated {100 * np.sqrt(np.mean(e_cal**2)):.2f} %, uncalibrated "
           f"{100 * np.sqrt(np.mean(e_raw**2)):.2f} %; cycles within 1.96 SE "
-          f"{np.mean(np.abs(m_cal - truth_mg) <= 1.96 * se_cal):.2f} (SE includes the ideal-gas pegging term 0.05 bar)")
+          f"{np.mean(np.abs(m_cal - truth_mg) <= 1.96 * se_cal):.2f}"
+          + (" (SE includes the ideal-gas pegging term 0.05 bar)" if a.method == "ideal-gas-ivc" else ""))
 
 
 if __name__ == "__main__":

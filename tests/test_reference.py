@@ -109,3 +109,24 @@ def test_read_points_missing_file_left_out(tmp_path):
     assert row == 2 and "gone.csv" in why and "does not exist" in why
     with pytest.raises(ref.ReferenceFileError, match="does not exist"):
         ref.read_points(tmp_path / "nope.csv")
+
+
+def test_load_pressure_is_the_value_at_ivc_with_less_noise():
+    import math
+
+    import numpy as np
+
+    from enclosed_mass.reference import load_pressure
+
+    theta = np.radians(np.arange(-360.0, 360.0, 0.5))
+    ivc = math.radians(-130.0)
+    line = 0.5e5 + 2e4 * (theta - ivc)  # a straight line near IVC: exact
+    assert load_pressure(theta, line, ivc) == pytest.approx(0.5e5, rel=1e-12)
+    rng = np.random.default_rng(3)
+    noisy = line[None, :] + rng.normal(0.0, 5e3, (400, theta.size))
+    fit = load_pressure(theta, noisy, ivc)
+    single = np.array([np.interp(ivc, theta, row) for row in noisy])
+    assert abs(np.mean(fit) - 0.5e5) < 4 * 5e3 / math.sqrt(400)
+    # 9 samples within +-2 deg: the noise falls by about 3 (straight-line fit at the centre)
+    assert np.std(fit) < 0.45 * np.std(single)
+    assert math.isnan(load_pressure(theta, line, math.radians(400.0)))

@@ -18,7 +18,7 @@ import pytest
 
 from enclosed_mass.engine_file import load_engine
 from enclosed_mass.estimators import estimate
-from enclosed_mass.reference import ReferencePoint
+from enclosed_mass.reference import ReferencePoint, load_pressure
 from enclosed_mass.reference_calibration import calibrate_to_reference
 from enclosed_mass.studies.reference_report import cantera_plant_points, virtual_engine_points
 
@@ -64,11 +64,37 @@ def test_cantera_left_out_error(cantera_calibrated):
     left_out = np.array([p.error_left_out for p in cantera_calibrated.points])
     # the engine file as it is misses by 5-8 % at the loaded points
     assert np.max(np.abs(before)) > 0.05
-    # predicted from the other five: RMS down to about half (measured 0.56); the map's corners are
-    # extrapolations of a linear map model (the low-speed low-load corner is the worst, 3-5 %)
-    assert np.sqrt(np.mean(left_out**2)) < 0.6 * np.sqrt(np.mean(before**2)), left_out
-    assert np.max(np.abs(left_out)) < 0.05, left_out
-    assert np.sum(np.abs(left_out) < 0.025) >= 4, left_out
+    # predicted from the other five (issue 12: within 2 %; measured RMS about 0.5 %, max 0.9 %)
+    assert np.sqrt(np.mean(left_out**2)) < 0.25 * np.sqrt(np.mean(before**2)), left_out
+    assert np.max(np.abs(left_out)) < 0.02, left_out
+
+
+@pytest.fixture(scope="module")
+def cantera_mle(cantera):
+    points, data, _, spec = cantera
+    return calibrate_to_reference(points, spec, data=data, method="mle", per_point="mean_cycle")
+
+
+def test_cantera_mle_left_out_error_and_coverage(cantera_mle, cantera):
+    # the default method: the IVC-temperature map only (its offset and heat-transfer unknowns
+    # absorb the compression ratio, TDC phase and cv), each point predicted from the other five
+    assert set(cantera_mle.names) == {"temperature_ivc_offset", "temperature_ivc_per_rpm", "temperature_ivc_per_pa"}
+    before = np.array([p.error_before for p in cantera_mle.points])
+    left_out = np.array([p.error_left_out for p in cantera_mle.points])
+    assert np.max(np.abs(before)) > 0.08
+    assert np.max(np.abs(left_out)) < 0.02, left_out
+    data, truth = cantera[1], cantera[2]
+    z = []
+    for i in range(len(cantera_mle.points)):
+        # the file of the other five, on each cycle of the point, through estimate()
+        res = cantera_mle.left_out_cycles(i, pressure=data[i][1])
+        assert res.ok.all()
+        z.extend((res.masses - truth[i][0]) / res.standard_errors)
+    z = np.array(z)
+    assert z.size == 120
+    assert 0.85 <= np.mean(np.abs(z) < 1.96) <= 0.995, np.mean(np.abs(z) < 1.96)
+    # a standard error 2x too small gives RMS z ~2, 2x too large ~0.5
+    assert 0.65 < np.sqrt(np.mean(z**2)) < 1.4
 
 
 def test_cantera_calibrated_temperature_model_follows_the_plant(cantera_calibrated, cantera):
@@ -216,17 +242,20 @@ def test_estimate_applies_the_calibration(calibrated, plant):
     plain = spec.replace(calibration=None)
     base = Calibration(**{**dataclasses.asdict(spec.calibration), "tdc_phase": 0.0, "residual_fraction": None})
     flat = spec.replace(calibration=base)
-    # per cycle: the map's prior at the cycle's own pressure at IVC, the [uncertainty] std
+    # per cycle: the map's prior at the cycle's own pressure at IVC, the [uncertainty] std; cycles
+    # whose priors lie within 0.1 std share one call at their mean (off their own by <= 0.05 std)
     res = estimate((theta, p), flat, speed, method="ideal-gas-ivc")
     temps = np.array(res.parameters["calibrated_prior_temperature"])
-    p_ivc = np.array([np.interp(spec.valves.intake.closes, theta, row) for row in p])
-    expect = base.temperature_ivc(spec.boundary.intake_temperature, speed, p_ivc[0]) + \
-        base.temperature_ivc_per_pa * (p_ivc - p_ivc[0])
-    np.testing.assert_allclose(temps, expect, rtol=1e-12)
-    ref = estimate((theta, p), plain, speed, method="ideal-gas-ivc", prior_temperature=float(temps[0]),
-                   prior_temperature_std=spec.uncertainty.temperature_ivc)
-    assert res.cycles[0].mass == pytest.approx(ref.cycles[0].mass, rel=1e-12)
-    assert res.cycles[0].standard_error == pytest.approx(ref.cycles[0].standard_error, rel=1e-12)
+    p_ivc = load_pressure(theta, p, spec.valves.intake.closes)
+    expect = np.array([base.temperature_ivc(spec.boundary.intake_temperature, speed, x) for x in p_ivc])
+    std = spec.uncertainty.temperature_ivc
+    assert np.max(np.abs(temps - expect)) <= 0.05 * std + 1e-9
+    assert 1 <= res.parameters["calibrated_prior_groups"] <= p.shape[0]
+    for c in (0, p.shape[0] - 1):
+        ref = estimate((theta, p[c:c + 1]), plain, speed, method="ideal-gas-ivc", prior_temperature=float(temps[c]),
+                       prior_temperature_std=std)
+        assert res.cycles[c].mass == pytest.approx(ref.cycles[0].mass, rel=1e-12)
+        assert res.cycles[c].standard_error == pytest.approx(ref.cycles[0].standard_error, rel=1e-12)
     # the caller's own prior wins over the calibration's
     own = estimate((theta, p), flat, speed, method="ideal-gas-ivc", prior_temperature=350.0)
     assert np.allclose(own.masses, estimate((theta, p), plain, speed, method="ideal-gas-ivc",
@@ -284,3 +313,29 @@ def test_estimate_subtracts_the_calibrated_pegging(calibrated, plant):
     ref = estimate((theta, p), flat, points[1].speed_rpm, **kw)
     assert np.allclose(estimate((theta, p + 0.2e5), pegged, points[1].speed_rpm, **kw).masses, ref.masses, rtol=1e-12)
     assert not np.allclose(estimate((theta, p + 0.2e5), flat, points[1].speed_rpm, **kw).masses, ref.masses, rtol=1e-2)
+
+
+def test_calibrated_mle_groups_cycles_and_counts_the_description_once(calibrated, plant):
+    from enclosed_mass.engine_file import Calibration
+
+    points, data, _ = plant
+    theta, p = data[4]
+    speed = points[4].speed_rpm
+    spec = calibrated.spec
+    flat = spec.replace(calibration=Calibration(**{**dataclasses.asdict(spec.calibration), "tdc_phase": 0.0}))
+    res = estimate((theta, p), flat, speed, method="mle")
+    assert res.ok.all()
+    # a steady point: its priors spread by the IVC-pressure noise only, a few groups, not one call per cycle
+    assert res.parameters["calibrated_prior_groups"] < p.shape[0]
+    temps = res.parameters["calibrated_prior_temperature"]
+    # each cycle as if run alone with its group's prior: the same mass (warm starts change nothing)
+    plain = flat.replace(calibration=None)
+    for c in (0, p.shape[0] - 1):
+        alone = estimate((theta, p[c:c + 1]), plain, speed, method="mle", prior_temperature=temps[c],
+                         prior_temperature_std=spec.uncertainty.temperature_ivc)
+        assert res.cycles[c].mass == pytest.approx(alone.cycles[0].mass, rel=1e-5)
+        # the calibrated quantities' uncertainty is in the temperature std: not counted again per quantity
+        assert res.cycles[c].standard_error < alone.cycles[0].standard_error
+    d = res.cycles[0].diagnostics
+    assert d["budget_compression_ratio"] == 0.0 and d["budget_tdc_phase"] == 0.0
+    assert d["budget_cv_level"] == 0.0 and d["budget_wall_temperature"] == 0.0

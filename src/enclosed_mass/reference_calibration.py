@@ -10,9 +10,12 @@ The quantities :math:`q` and their model
 
       .. math:: T_{IVC} = T_{im} + a_0 + a_1 (N - N_0) + a_2 (p_{IVC} - p_0)
 
-      with the mean-cycle pressure at IVC as load proxy; :math:`N_0, p_0` the means over the
-      points. The prior of :math:`a_0` is the engine file's default heat-up and residual
+      with the pressure at IVC as load proxy (:func:`~enclosed_mass.reference.load_pressure`,
+      of the mean cycle here, of each cycle in ``estimate``); :math:`N_0, p_0` the means over
+      the points. The prior of :math:`a_0` is the engine file's default heat-up and residual
       correction (:func:`~enclosed_mass.estimators.ideal_gas.engine_prior_temperature`);
+      for mle this map (and the residual fraction) is all that is fitted by default (see
+      :func:`calibrate_to_reference`);
     * the effective compression ratio (``geometry.compression_ratio``);
     * the TDC phase :math:`\delta`: the file's angle of the true firing TDC, so the corrected
       angle is :math:`\theta_{file} - \delta`;
@@ -36,14 +39,23 @@ what ``enclosed-mass estimate --engine CALIBRATED.toml`` computes. Each quantity
 explain; :math:`\sigma_{noise,i}` the pressure-noise standard error of the point's mass, the
 scatter of its per-cycle estimates over :math:`\sqrt{n}`, with the engine file as it is) by Gauss-Newton: the Jacobian by forward differences (a fixed physical step per
 quantity: 5 K, 5 K per 1000 rpm and per bar, 0.15 compression ratio, 0.15 deg, 0.75 % cv,
-0.01 residual), each step capped at 10 of those, up to 8 iterations. The posterior covariance is
-:math:`C_z = (J^T J + I)^{-1}`; standard errors are its diagonal in physical units.
+0.01 residual), each step capped at 10 of those and halved (up to 5 times) until the misfit
+falls, up to 8 iterations; it has settled when a step moves every quantity by less than 0.02
+of its finite-difference step, the misfit falls by less than 0.01, or no halving lowers it:
+the estimator's mass is smooth in :math:`q` only to about that (the MLE's noise reweighting
+switches on and off, its optimizer has a tolerance), so a stricter rule only chases that
+ripple. The posterior covariance is
+:math:`C_z = (J^T J + I)^{-1}`; standard errors are its diagonal in physical units. The
+calibrated file's ``[uncertainty] temperature_ivc_K``, the std of every cycle's prior, is
+the calibration's standard error at a point it was not fitted on, as a temperature
+(:meth:`_Problem.calibrated_spec`): the fitted quantities' covariance propagated to the mass
+with the leave-one-out leverage, so a user's cycle between or beside the points is covered.
 Two quantities with :math:`|corr| > 0.9` cannot be separated by the points, and a quantity
 whose posterior standard deviation exceeds 0.9 of its prior is prior-dominated: both are
 warnings.
 
 Leave-one-point-out: the fit without point :math:`i` (from the prior, as the full fit, up to
-3 Gauss-Newton iterations; point :math:`i`'s reference never enters it), then the estimator
+``refit_left_out`` Gauss-Newton iterations; point :math:`i`'s reference never enters it), then the estimator
 run on point :math:`i` with it; its error against the reference, and its standard error
 :math:`\sqrt{J_i C_{-i} J_i^T\,s_i^2 + (f m_i)^2}` (against the true mass; add the reference's
 own uncertainty to compare with the reference).
@@ -59,7 +71,8 @@ from pathlib import Path
 import numpy as np
 
 from .engine_file import Calibration, EngineSpec, load_engine, write_engine
-from .reference import (ReferencePoint, geometric_capacity, plausibility, trapped_mass_from_fresh_air)
+from .reference import (ReferencePoint, geometric_capacity, load_pressure, plausibility,
+                        trapped_mass_from_fresh_air)
 
 __all__ = ["QUANTITIES", "PointResult", "ReferenceCalibration", "prior_uncertainty", "point_engine",
            "temperature_ivc_model", "calibrate_to_reference", "write_calibrated_engine", "read_calibration",
@@ -74,6 +87,7 @@ CORRELATION_LIMIT = 0.9
 PRIOR_DOMINATED = 0.9
 _TEMPERATURE_METHODS = ("mle", "ekf", "ukf", "ideal-gas-ivc")
 _DEFAULT_RESIDUAL = 0.05
+_MLE_NOT_FITTED = ("compression_ratio", "tdc_phase", "cv_scale")
 # finite-difference step of each quantity (SI); a Gauss-Newton step is capped at _MAX_STEP of them
 _FD_STEP = {"temperature_ivc_offset": 5.0, "temperature_ivc_per_rpm": 5.0 / 1000.0, "temperature_ivc_per_pa": 5.0 / 1e5,
             "compression_ratio": 0.15, "tdc_phase": math.radians(0.15), "cv_scale": 0.0075,
@@ -93,12 +107,20 @@ def prior_uncertainty(spec: EngineSpec) -> dict:
     (``spec.uncertainty``, its ``[uncertainty]`` table): ``compression_ratio``,
     ``tdc_phase``, ``cv_level`` (of ``cv_scale``) and ``temperature_ivc`` (of the map's
     offset a0). The table has no entry for the map's slopes and the residual fraction:
-    10 K per 1000 rpm, 10 K per bar and 0.03. A declared 0 means "known": the quantity is
-    not fitted.
+    20 K per 1000 rpm, 50 K per bar of IVC pressure (either sign: residual gas heats a
+    throttled charge, wall heat a loaded one; the IVC temperature of an SI engine moves by
+    tens of K between part and full load, whose IVC pressures differ by about 0.5 bar) and
+    0.03. A declared 0 means "known": the quantity is not fitted.
+
+    The slopes' priors were 10 K per 1000 rpm and 10 K per bar until the Cantera bench
+    (``benchmarks/reference_calibration.py``) showed them pulling the map: that plant's IVC
+    temperature rises by 49 K per bar of IVC pressure, the calibrated slope sat 4 prior sigmas
+    out, and a point left out at the map's edge was predicted 3-4 % off (ideal-gas-ivc 1.7 %
+    RMS, mle 2.3-2.8 %; with these priors 0.4 % for both).
     """
     u = spec.uncertainty
-    return {"temperature_ivc_offset": u.temperature_ivc, "temperature_ivc_per_rpm": 10.0 / 1000.0,
-            "temperature_ivc_per_pa": 10.0 / 1e5, "compression_ratio": u.compression_ratio,
+    return {"temperature_ivc_offset": u.temperature_ivc, "temperature_ivc_per_rpm": 20.0 / 1000.0,
+            "temperature_ivc_per_pa": 50.0 / 1e5, "compression_ratio": u.compression_ratio,
             "tdc_phase": u.tdc_phase, "cv_scale": u.cv_level, "residual_fraction": 0.03, "pegging": u.pegging}
 
 
@@ -285,8 +307,9 @@ def _point_cycles(data, per_point, max_cycles):
 
 
 def _load(theta, mean_p, spec):
-    ivc = spec.valves.intake.closes
-    return float(np.interp(ivc, theta, mean_p))
+    """The load proxy of a point [Pa]: its mean cycle's pressure at IVC, as ``estimate``
+    takes it per cycle (:func:`~enclosed_mass.reference.load_pressure`)."""
+    return float(load_pressure(theta, mean_p, spec.valves.intake.closes))
 
 
 class _NoMass(ValueError):
@@ -349,10 +372,16 @@ class _Problem:
         return spec.replace(calibration=cal, uncertainty=u)
 
     def calibrated_spec(self, q, cov, idx, base=None):
-        """The calibrated engine file of quantities q with whitened covariance ``cov`` fitted
+        r"""The calibrated engine file of quantities q with whitened covariance ``cov`` fitted
         on points ``idx``: compression ratio and cv in place, the ``[calibration]`` table, and
-        in ``[uncertainty]`` the standard errors (the IVC temperature's: the RMS over the
-        points of the predicted mass standard error, model floor included, as a temperature)."""
+        in ``[uncertainty]`` the standard errors. The IVC temperature's is the calibration's
+        standard error at a point it was not fitted on, as a temperature: the RMS over the
+        points of :math:`T_i \sqrt{(s_i/m_i)^2\,h_i/(1-h_i) + f^2}`, :math:`h_i = j_i C_z j_i^T`
+        the leverage of point i (:math:`s_i^2 h_i` the variance of the fitted mass at the point,
+        :math:`s_i^2 h_i/(1-h_i)` that of its prediction from the other points: the linear
+        least-squares leave-one-out identity), :math:`f` the model floor. Every cycle a user
+        estimates is at a point the calibration did not see; the fitted-point variance alone
+        gave 88 % coverage on the Cantera bench's left-out points."""
         q = self.full(q)
         sd = np.sqrt(np.diag(cov))
         std = {n: float(s * self.sigma[n]) for n, s in zip(self.names, sd)}
@@ -361,7 +390,8 @@ class _Problem:
             r_i = self.residuals(self.z_of(q), [i])
             j_i = self.jacobian(self.z_of(q), [i], r_i)[0]
             ref, _ = self.reference(i, q)
-            rel = math.sqrt(float(j_i @ cov @ j_i) * self.scale(i) ** 2 / ref**2 + self.floor**2)
+            h = min(float(j_i @ cov @ j_i), 0.9)  # a point alone fixing a quantity: capped, not infinite
+            rel = math.sqrt(h / (1.0 - h) * self.scale(i) ** 2 / ref**2 + self.floor**2)
             t_se.append(self.temperature(i, q) * rel)
         spec = self.spec if base is None else base
         spec = spec.replace(
@@ -470,17 +500,28 @@ def _gauss_newton(problem, idx, z, iterations, first=None, start=None):
             first[0]["jacobian"], first[1]["residuals"] = jac, r0
         z_new, _ = _solve(jac, r0, z)
         z_new, step = problem.limit(z, z_new)
-        for _halving in range(4):  # backtrack where the estimator refuses the new quantities
+        cost = float(r0 @ r0 + z @ z)
+        refused = 0
+        for _halving in range(5):  # backtrack where the estimator refuses the step or the cost rises
             try:
-                problem.residuals(z_new, idx)
-                break
+                r_new = problem.residuals(z_new, idx)
+                if float(r_new @ r_new + z_new @ z_new) <= cost or step < 0.02:
+                    break
             except _NoMass:
-                z_new, step = 0.5 * (z + z_new), 0.5 * step
+                refused += 1
+            z_new, step = 0.5 * (z + z_new), 0.5 * step
         else:
-            note = "Gauss-Newton stopped: the estimator refuses the quantities of the next step"
+            if refused == 5:
+                note = "Gauss-Newton stopped: the estimator refuses the quantities of the next step"
+            # else: no step along the Gauss-Newton direction lowers the misfit: settled at the
+            # resolution of the estimator's mass
             break
+        decrease = cost - float(r_new @ r_new + z_new @ z_new)
         z = z_new
-        if step < 0.02:  # a fiftieth of a finite-difference step
+        # settled: a step under a fiftieth of a finite-difference step, or a misfit that falls by
+        # less than 0.01 (in units of a point's variance): the estimator's mass is smooth only to
+        # about that (its noise reweighting switches, its optimizer's tolerance)
+        if step < 0.02 or decrease < 0.01:
             break
     else:
         note = (f"Gauss-Newton did not settle in {iterations} iterations (last step {step:.3f} "
@@ -493,7 +534,7 @@ def _gauss_newton(problem, idx, z, iterations, first=None, start=None):
 
 def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str = "mle", window="compression",
                            estimate_options=None, quantities=None, model_floor: float = 0.005, iterations: int = 8,
-                           progress: bool = False, left_out=(), refit_left_out: int = 3,
+                           progress: bool = False, left_out=(), refit_left_out: int = 6,
                            per_point: str = "cycles", max_cycles: int = 50,
                            prior_std_override: dict | None = None) -> ReferenceCalibration:
     """Fit the engine description's uncertain quantities to reference masses at steady points.
@@ -510,7 +551,9 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
     estimate_options : dict, further options of the estimator
     quantities : sequence of str, optional, subset of :data:`QUANTITIES` to fit (default: all
         that apply; ``cv_scale`` needs a constant-gas engine file, ``residual_fraction`` a
-        fresh-air reference)
+        fresh-air reference; for mle the IVC-temperature map (and the residual fraction) only:
+        its own offset and heat-transfer unknowns absorb the compression ratio, TDC phase and
+        cv, and fitting them too over-fits a few points)
     model_floor : float [-], relative per-point model scatter added to the reference's
     iterations : int, most Gauss-Newton iterations (it stops when a step moves every quantity
         by less than 0.02 of its finite-difference step; a step is capped at 10 of them)
@@ -599,6 +642,15 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
         elif method == "ideal-gas-ivc":
             names.remove("cv_scale")
             warnings.append("cv_scale not fitted: ideal-gas-ivc does not use cv (the points cannot inform it)")
+        if method == "mle" and any(n in names for n in _MLE_NOT_FITTED):
+            # the MLE fits its own pegging offset and heat-transfer scale, which take up what a
+            # compression ratio, TDC phase or cv error does to the compression curve; what is left
+            # of them in its (prior-dominated) mass, the map carries. Fitted too, six points are
+            # over-fitted: Cantera bench, left-out max 2.5 % and coverage 87 % against 1.6 %, 98 %
+            skip = [n for n in names if n in _MLE_NOT_FITTED]
+            names = [n for n in names if n not in _MLE_NOT_FITTED]
+            warnings.append(f"{', '.join(skip)} not fitted for mle (its offset and heat-transfer unknowns absorb "
+                            "them; the IVC-temperature map carries the rest): pass quantities to fit them")
         if any(p.reference_kind == "fresh_air" for p in usable):
             names.append("residual_fraction")
     else:

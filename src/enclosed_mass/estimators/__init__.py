@@ -167,13 +167,31 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
 
     The data are resampled onto the grid corrected by the TDC phase :math:`\delta`
     (:func:`~enclosed_mass.preprocessing.shift_phase`, angle :math:`\theta - \delta`) and the
-    calibrated pegging error is subtracted. For
-    the methods with a temperature prior, unless the caller set them: each cycle's prior is
+    calibrated pegging error is subtracted. For the methods with a temperature prior, unless
+    the caller set them: each cycle's prior is
     :func:`~.ideal_gas.engine_prior_temperature` at this speed and the cycle's pressure at
-    IVC, its std the ``[uncertainty]`` table's ``temperature_ivc_K`` (the calibrated standard
-    error), the residual fraction the calibrated one. The runner calls the method once per
-    cycle (a prior outside the accepted band gives that cycle ``bad_input``).
+    IVC (:func:`~enclosed_mass.reference.load_pressure`), its std the ``[uncertainty]``
+    table's ``temperature_ivc_K`` (the calibration's predicted mass standard error as a
+    temperature: its fitted-quantity covariance propagated), the residual fraction the
+    calibrated one.
+
+    The calibration fitted the compression ratio, TDC phase, cv level and the temperature map
+    jointly to the reference masses, so whatever the wall temperature and those quantities
+    still do to the mass is in that propagated std; mle, ekf and ukf therefore get the
+    description with their own per-quantity terms (``[uncertainty]`` compression ratio, TDC
+    phase, cv level, wall temperature) at zero instead of counting them a second time (they
+    doubled the standard error on the Cantera bench: RMS z 0.49, coverage 100 %). The file
+    keeps them as the fitted quantities' standard errors.
+
+    Cycles whose priors lie within a tenth of the prior std of each other run in one call
+    of the method (warm starts, one model set-up) with the group's middle prior: no cycle's
+    prior is off its own by more than 0.05 std, so its mass moves by less than 0.05 of the
+    prior's share of the standard error. A steady file is one or a few calls, as
+    uncalibrated. A prior outside the accepted band gives the cycle ``bad_input``.
     """
+    import dataclasses
+
+    from ..reference import load_pressure
     from ..preprocessing import shift_phase
     from .ideal_gas import engine_prior_temperature
     from .options import OptionError
@@ -193,29 +211,53 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
         defaults["residual_fraction"] = cal.residual_fraction
     own_prior = _given("prior_temperature", options, fields)
     ivc = spec.valves.intake.closes
+    run_spec = spec
+    if method in ("mle", "ekf", "ukf"):
+        run_spec = spec.replace(uncertainty=dataclasses.replace(
+            spec.uncertainty, compression_ratio=0.0, tdc_phase=0.0, cv_level=0.0, wall_temperature=0.0))
 
     def run(th, p, spec_, speed, opts):
         p = np.atleast_2d(np.asarray(p, dtype=float))
-        cycles, first, temps = [], None, []
-        for c in range(p.shape[0]):
-            extra = dict(defaults)
-            if not own_prior:
-                p_ivc = float(np.interp(ivc, th, p[c])) if th[0] <= ivc <= th[-1] else math.nan
-                extra["prior_temperature"] = engine_prior_temperature(spec_, operating_point=(speed, p_ivc))
-                temps.append(extra["prior_temperature"])
+        spec_ = run_spec if spec_ is spec else spec_
+        n = p.shape[0]
+        if own_prior or n == 0:
+            o = resolve_options(method, opts, defaults)
+            res = METHODS[method](th, p, spec_, speed, o)
+            params = dict(res.parameters)
+            params["calibrated_prior_temperature"] = None
+            return EstimateResult(res.cycles, method, params, None)
+        temps = np.array([engine_prior_temperature(spec_, operating_point=(speed, float(pl)))
+                          for pl in load_pressure(th, p, ivc)])
+        std = defaults.get("prior_temperature_std", opts.prior_temperature_std) or spec.uncertainty.temperature_ivc
+        width = 0.1 * float(std)
+        # groups: runs of sorted priors no wider than `width`, each at its midpoint
+        cycles, used, first = [None] * n, np.full(n, math.nan), None
+        order = np.argsort(np.where(np.isfinite(temps), temps, np.inf), kind="stable")
+        groups, start = [], 0
+        for k in range(1, n + 1):
+            if k == n or not (temps[order[k]] - temps[order[start]] <= width):
+                groups.append(order[start:k])
+                start = k
+        for g in groups:
+            g = np.sort(g)
+            t_g = 0.5 * float(np.min(temps[g]) + np.max(temps[g]))  # no cycle's prior off by > width / 2
             try:
-                o = resolve_options(method, opts, extra)
+                o = resolve_options(method, opts, {**defaults, "prior_temperature": t_g})
             except OptionError as exc:
-                window = first.cycles[0].window if first is not None else (math.nan, math.nan)
-                cycles.append(CycleEstimate(math.nan, math.nan, "bad_input", math.nan, math.nan, window, method, {},
-                                            f"calibrated IVC-temperature prior: {exc}"))
+                for c in g:
+                    cycles[c] = f"calibrated IVC-temperature prior: {exc}"
                 continue
-            res = METHODS[method](th, p[c:c + 1], spec_, speed, o)
-            if first is None:
-                first = res
-            cycles.append(res.cycles[0])
+            res = METHODS[method](th, p[g], spec_, speed, o)
+            first = res if first is None else first
+            for c, ce in zip(g, res.cycles):
+                cycles[c], used[c] = ce, t_g
+        window = first.cycles[0].window if first is not None else (math.nan, math.nan)
+        cycles = [c if isinstance(c, CycleEstimate) else
+                  CycleEstimate(math.nan, math.nan, "bad_input", math.nan, math.nan, window, method, {}, c)
+                  for c in cycles]
         params = dict(first.parameters) if first is not None else {}
-        params["calibrated_prior_temperature"] = tuple(temps) if temps else None
+        params["calibrated_prior_temperature"] = tuple(float(t) for t in used)
+        params["calibrated_prior_groups"] = len(groups)
         return EstimateResult(tuple(cycles), method, params, None)
 
     return theta, pressure, run

@@ -92,7 +92,7 @@ def cantera_file_spec(compression_ratio_error=-0.5, cv_error=0.02, speed_rpm=250
 
 
 def cantera_plant_points(*, compression_ratio_error=-0.5, cycles=12, seed=20261215, map_points=CANTERA_MAP,
-                         resolution_deg=0.5, reference_rel_std=0.005):
+                         resolution_deg=0.5, reference_rel_std=0.005, reference_error=True):
     """Steady points of the INDEPENDENT Cantera plant (:mod:`enclosed_mass.studies.plants`,
     through :func:`enclosed_mass.studies.mismatch.condition_traces`: propane-air with residual
     gas, Hohenberg wall heat, crevice, double Wiebe; 0.05 bar noise, 16-bit, ``resolution_deg``).
@@ -101,11 +101,16 @@ def cantera_plant_points(*, compression_ratio_error=-0.5, cycles=12, seed=202612
     and its IVC and wall temperatures rise over the map (:func:`cantera_plant_state`); the
     file's cv is 2 % off (:func:`cantera_file_spec`).
 
+    With ``reference_error`` each reference is the plant's trapped mass with a Gaussian error of
+    its stated std drawn (seeded), as a bench's meter has: the calibration's standard error
+    counts the references' stated uncertainty, so exact references would make any coverage
+    against the plant's mass look better than it is.
+
     Returns
     -------
     (points, data, truth, spec)
-        ReferencePoint per point (trapped reference = the plant's trapped mass,
-        ``reference_rel_std`` std), (theta [rad], pressure (cycles, n) [Pa]) per point,
+        ReferencePoint per point (trapped reference: the plant's trapped mass, with its error
+        when ``reference_error``; ``reference_rel_std`` std), (theta [rad], pressure (cycles, n) [Pa]) per point,
         (trapped mass [kg], IVC temperature [K]) per point, the engine file (EngineSpec).
     """
     from ..reference import ReferencePoint
@@ -121,8 +126,9 @@ def cantera_plant_points(*, compression_ratio_error=-0.5, cycles=12, seed=202612
                                         ("wall_temperature", wall)),
                                  resolution=math.radians(resolution_deg))
         tr = condition_traces(cond, cycles, seed + 7919 * row)
+        error = np.random.default_rng(seed + row).normal(0.0, reference_rel_std) if reference_error else 0.0
         points.append(ReferencePoint(file=Path(f"cantera-{n:g}rpm-{imep * 1e-5:g}bar"), speed_rpm=float(n),
-                                     reference_mass=float(tr["truth"]), reference_kind="trapped",
+                                     reference_mass=float(tr["truth"]) * (1.0 + error), reference_kind="trapped",
                                      reference_std=reference_rel_std * float(tr["truth"]), row=row))
         data.append((tr["theta"], tr["pressure"]))
         truth.append((float(tr["truth"]), float(tr["temperature_ivc"])))
@@ -179,9 +185,12 @@ def reference_markdown(cal, title: str = "Calibration to bench reference masses"
     if cal.left_out:
         lines += ["", "## Left out", ""] + [f"- {why}" for _, _, why in cal.left_out]
     lines += ["", "## Warnings", ""] + ([f"- {w}" for w in cal.warnings] or ["- none"])
-    lines += ["", "The engine file gets the compression ratio and cv in place; the IVC-temperature model and the "
-                  "TDC phase are in its `[calibration]` table (the estimators do not apply them yet: pass the "
-                  "point's calibrated T_IVC with `--temperature-ivc` and correct the TDC phase of the data)."]
+    lines += ["", "The engine file gets the compression ratio and cv in place; the IVC-temperature model, the TDC "
+                  "phase and pegging are in its `[calibration]` table, which `estimate --engine` applies itself. "
+                  f"Its `[uncertainty] temperature_ivc_K` ({cal.spec.uncertainty.temperature_ivc:.2f} K) is the "
+                  "calibration's standard error at a point it was not fitted on, as a temperature (the fitted "
+                  "quantities' covariance propagated); mle, ekf and ukf do not count the compression ratio, TDC "
+                  "phase, cv level and wall temperature again."]
     return "\n".join(lines) + "\n"
 
 
