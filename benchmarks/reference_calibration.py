@@ -1,14 +1,19 @@
 """Calibration to bench reference masses (issue 12): the figures of the report.
 
     python benchmarks/reference_calibration.py --out out/reference [--plant cantera|virtual]
-        [--cycles 40] [--methods ideal-gas-ivc mle] [--data ../shared/data/yanmar-l100v] [--quick]
+        [--cycles 40] [--methods ideal-gas-ivc mle mle-cycles] [--data ../shared/data/yanmar-l100v] [--quick]
+        [--no-yanmar]
 
 1. Six steady points of a plant that the engine file gets wrong, with the IVC temperature
    varying over the map: before / after / left-out error per point and the per-cycle coverage
    of the calibrated standard error (each point estimated through ``estimate()`` with the
    calibrated engine file of the OTHER five points, as a user runs it), for ideal-gas-ivc (the
-   mean of the per-cycle estimates per point) and mle (its mean cycle per point, per-cycle
-   coverage on the single cycles).
+   mean of the per-cycle estimates per point), mle (its mean cycle per point) and mle-cycles
+   (the mean of 40 per-cycle estimates per point, what the command line does), per-cycle
+   coverage always on the single cycles; "left out as run" is the mean of those per-cycle
+   estimates against the reference; the CPU time of ``estimate()`` with the calibrated file
+   against the same file without its ``[calibration]`` table (process_time, this process).
+   The references carry a drawn error of their stated 0.5 % std (a bench meter's).
    ``--plant cantera`` (default): the INDEPENDENT Cantera plant of :mod:`enclosed_mass.studies.plants`
    (propane-air, Hohenberg wall heat, crevice; shares no code with the estimators), compression
    ratio 10.3 against the file's 9.8, the file's cv 2 % above the plant's, IVC temperature
@@ -17,6 +22,8 @@
    ``--plant virtual``: the project's virtual engine (shares code with the estimators).
    The ideal-gas standard error is taken without its pegging term (``offset_std=0``): the
    plants' pressure level is exact and the calibration holds the level of the points.
+   Then (cantera) the mle's mean-cycle mass of one point against each quantity, finer than the
+   finite-difference step (``mle_smoothness.png``): why its Gauss-Newton did not settle.
 2. The Yanmar fired file with its stated air flow (one point): what the calibration has to change,
    one quantity at a time, with and without its prior (pegging in bar, TDC phase in deg).
 Markdown reports and PNGs go to --out.
@@ -32,8 +39,8 @@ import numpy as np
 from enclosed_mass.engine_file import load_engine
 from enclosed_mass.reference import ReferencePoint, mass_per_cycle
 from enclosed_mass.reference_calibration import calibrate_to_reference
-from enclosed_mass.studies.reference_report import (cantera_plant_points, virtual_engine_points,
-                                                    write_reference_report)
+from enclosed_mass.studies.reference_report import (cantera_plant_points, plot_mass_smoothness,
+                                                    virtual_engine_points, write_reference_report)
 
 
 def _points(plant, cycles, **kw):
@@ -111,6 +118,45 @@ def _timing(cal, data, method, extra, repeats=3):
           f"in {groups} call(s) of the estimator)")
 
 
+def _smoothness(plant_points, out, point=3):
+    """The mle's mean-cycle mass of one point against each quantity of a full calibration, 0.25
+    finite-difference steps apart (why its Gauss-Newton did not settle): ``mle_smoothness.png``
+    and the largest jump between neighbours against the smooth trend, per quantity."""
+    from enclosed_mass.reference_calibration import _FD_STEP, _Problem, _load, _point_cycles, point_engine, \
+        prior_uncertainty
+    from enclosed_mass.estimators.ideal_gas import engine_prior_temperature
+
+    points, data, _, spec = plant_points
+    cyc = [_point_cycles(d, "mean_cycle", 1) for d in data]
+    loads = [_load(c[0], c[1], point_engine(spec, p)) for c, p in zip(cyc, points)]
+    base = point_engine(spec, points[0])
+    mu = {"temperature_ivc_offset": engine_prior_temperature(base) - base.boundary.intake_temperature,
+          "temperature_ivc_per_rpm": 0.0, "temperature_ivc_per_pa": 0.0,
+          "compression_ratio": spec.geometry.compression_ratio, "tdc_phase": 0.0, "cv_scale": 1.0,
+          "residual_fraction": 0.05, "pegging": 0.0}
+    names = ["temperature_ivc_offset", "compression_ratio", "tdc_phase", "cv_scale"]
+    problem = _Problem(spec, points, cyc, loads, names, mu, prior_uncertainty(spec), "mle", "compression", {},
+                       float(np.mean([p.speed_rpm for p in points])), float(np.mean(loads)), 0.005)
+    edge = {"temperature_ivc_offset": (1.0, "K"), "compression_ratio": (1.0, "-"), "tdc_phase": (180 / math.pi, "deg"),
+            "cv_scale": (100.0, "%")}
+    scans = {}
+    print(f"\n## mle mass of point {point + 1} (mean cycle) against each quantity, steps of 0.25 finite-difference "
+          "step")
+    for n in names:
+        steps = np.arange(-8, 9) * 0.25 * _FD_STEP[n]
+        m = np.array([problem.mass(point, {n: mu[n] + d}) for d in steps])
+        f, unit = edge[n]
+        ok = np.isfinite(m)
+        trend = np.polyval(np.polyfit(steps[ok], m[ok], 2), steps[ok])
+        refused = f"; no mass (estimator refuses) at {', '.join(f'{d * f:+.3g}' for d in steps[~ok])} {unit}" \
+            if (~ok).any() else ""
+        print(f"  {n}: mass {m[ok].min() * 1e6:.2f}..{m[ok].max() * 1e6:.2f} mg; largest departure from a quadratic "
+              f"trend {np.max(np.abs(m[ok] - trend)) / np.mean(m[ok]) * 100:.3f} % (one finite-difference step "
+              f"moves it {abs(np.mean(np.diff(m[ok]))) * 4 / np.mean(m[ok]) * 100:.3f} %){refused}")
+        scans[n] = (steps * f, m, _FD_STEP[n] * f, unit)
+    print(f"  figure: {plot_mass_smoothness(scans, out / 'mle_smoothness.png')}")
+
+
 def _yanmar(data_dir, out, quick):
     spec = load_engine("yanmar-l100v")
     air = mass_per_cycle(0.005814897, 1799.9)
@@ -156,7 +202,7 @@ def main():
     ap.add_argument("--cycles", type=int, default=40, help="cycles per steady point (default 40)")
     ap.add_argument("--methods", nargs="+", default=["ideal-gas-ivc", "mle", "mle-cycles"],
                     help="ideal-gas-ivc, mle (calibrated on each point's mean cycle), mle-cycles (on the mean of "
-                         "8 per-cycle estimates per point: slow)")
+                         "40 per-cycle estimates per point, as the command line)")
     ap.add_argument("--data", default=str(Path(__file__).resolve().parents[1].parent / "shared/data/yanmar-l100v"))
     ap.add_argument("--quick", action="store_true", help="ideal-gas-ivc only, fewer Yanmar cases")
     ap.add_argument("--no-yanmar", action="store_true")
@@ -171,6 +217,8 @@ def main():
     for name in (["ideal-gas-ivc"] if a.quick else a.methods):
         method, kw = variants[name]
         _plant_case(f"{a.plant} plant", pts, out, method, **kw)
+    if not a.quick and a.plant == "cantera":
+        _smoothness(pts, out)
     if a.no_yanmar:
         return
     if Path(a.data).is_dir():

@@ -220,7 +220,9 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
         p = np.atleast_2d(np.asarray(p, dtype=float))
         spec_ = run_spec if spec_ is spec else spec_
         n = p.shape[0]
-        if own_prior or n == 0:
+        if n == 0:
+            return EstimateResult((), method, {"calibrated_prior_temperature": ()}, None)
+        if own_prior:
             o = resolve_options(method, opts, defaults)
             res = METHODS[method](th, p, spec_, speed, o)
             params = dict(res.parameters)

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_reference_report", "reference_markdown", "plot_reference_calibration", "virtual_engine_points",
+__all__ = ["write_reference_report", "reference_markdown", "plot_reference_calibration", "plot_mass_smoothness",
+           "virtual_engine_points",
            "cantera_plant_points", "cantera_file_spec", "MAP_POINTS", "CANTERA_MAP"]
 
 MAP_POINTS = ((1500, 0.5e5), (1500, 0.9e5), (2500, 0.6e5), (2500, 1.0e5), (3500, 0.7e5), (3500, 0.95e5))
@@ -235,3 +236,34 @@ def write_reference_report(cal, folder, title: str = "Calibration to bench refer
     md = folder / "reference_calibration.md"
     md.write_text(reference_markdown(cal, title) + f"\n![reference vs estimate]({png.name})\n", encoding="utf-8")
     return md
+
+
+def plot_mass_smoothness(scans, path, title="the estimator's mass of one point against each calibrated quantity") -> Path:
+    """The point's estimated mass against each quantity near the prior (one panel per quantity),
+    with the calibration's finite-difference step marked: where the curve has steps or kinks
+    finer than that step (the MLE's noise reweighting switching, a nuisance on its bound), a
+    Gauss-Newton on forward differences cannot settle.
+
+    Parameters
+    ----------
+    scans : dict name -> (offsets (k,) in edge units, masses (k,) [kg], step in edge units, unit str)
+    path : output PNG
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..plots import save_figure
+
+    fig, axes = plt.subplots(1, len(scans), figsize=(3.4 * len(scans), 3.2), squeeze=False)
+    for ax, (name, (x, m, step, unit)) in zip(axes[0], scans.items()):
+        m = np.asarray(m, dtype=float) * 1e6
+        ax.plot(x, m, ".-", lw=0.8)
+        ax.axvspan(0.0, step, color="tab:orange", alpha=0.2, label="finite-difference step")
+        ax.set_xlabel(f"{name} - prior [{unit}]")
+        ax.set_ylabel("mass [mg]")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    return save_figure(fig, path)
