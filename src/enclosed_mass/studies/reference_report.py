@@ -23,18 +23,21 @@ MAP_POINTS = ((1500, 0.5e5), (1500, 0.9e5), (2500, 0.6e5), (2500, 1.0e5), (3500,
 
 
 def virtual_engine_points(spec, *, compression_ratio_error=0.5, cv_error=0.02, wall_varies=True, sigma=0.03e5,
-                          cycles=12, resolution_deg=1.0, seed=12, map_points=MAP_POINTS):
+                          cycles=12, resolution_deg=1.0, seed=12, map_points=MAP_POINTS, reference_error=True):
     """Steady points of the project's virtual engine as a plant that the engine file gets wrong.
 
     The plant has the compression ratio ``compression_ratio_error`` above the file's, cv
     ``cv_error`` (relative) above it, and, with ``wall_varies``, a wall temperature
     400 K + 40 K per 1000 rpm above 1500 rpm + 100 K per 0.5 bar above 0.5 bar intake, so its
-    IVC temperature rises over the map. The plant shares code with the estimators.
+    IVC temperature rises over the map. The plant shares code with the estimators. With
+    ``reference_error`` each reference carries a drawn error of its 0.5 % std (as
+    :func:`cantera_plant_points`).
 
     Returns
     -------
     (points, data, truth)
-        ReferencePoint per point (trapped reference = the plant's trapped mass, 0.5 % std),
+        ReferencePoint per point (trapped reference: the plant's trapped mass, with its error
+        when ``reference_error``; 0.5 % std),
         (theta [rad], pressure (cycles, n) [Pa] with white noise ``sigma``) per point,
         (trapped mass [kg], IVC temperature [K]) per point.
     """
@@ -55,8 +58,9 @@ def virtual_engine_points(spec, *, compression_ratio_error=0.5, cv_error=0.02, w
         trace, summary = simulate_cycle(pl, default_point(pl, n, intake_pressure=p_im),
                                         resolution=math.radians(resolution_deg))
         pressure = trace.pressure[None, :] + rng.normal(0.0, sigma, (cycles, trace.theta.size))
+        error = rng.normal(0.0, 0.005) if reference_error else 0.0
         points.append(ReferencePoint(file=Path(f"plant-{n}rpm-{p_im * 1e-5:g}bar"), speed_rpm=float(n),
-                                     reference_mass=summary.trapped_mass, reference_kind="trapped",
+                                     reference_mass=summary.trapped_mass * (1.0 + error), reference_kind="trapped",
                                      reference_std=0.005 * summary.trapped_mass, row=row))
         data.append((trace.theta, pressure))
         truth.append((summary.trapped_mass, summary.temperature_ivc))
