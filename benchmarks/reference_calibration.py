@@ -43,6 +43,10 @@ from enclosed_mass.studies.reference_report import (cantera_plant_points, plot_m
                                                     virtual_engine_points, write_reference_report)
 
 
+_ALL = ["temperature_ivc_offset", "temperature_ivc_per_rpm", "temperature_ivc_per_pa", "compression_ratio",
+        "tdc_phase", "cv_scale"]
+
+
 def _points(plant, cycles, **kw):
     if plant == "cantera":
         return cantera_plant_points(cycles=cycles)
@@ -89,7 +93,7 @@ def _plant_case(label, plant_points, out, method, **kw):
     print(f"  calibrated file: [uncertainty] temperature_ivc_K = {cal.spec.uncertainty.temperature_ivc:.2f}")
     for w in cal.warnings:
         print(f"  warning: {w}")
-    tag = method + ("-" + kw["per_point"] if "per_point" in kw else "")
+    tag = method + ("-" + kw["per_point"] if "per_point" in kw else "") + ("-all" if "quantities" in kw else "")
     write_reference_report(cal, out / f"{label.replace(' ', '-')}-{tag}", title=f"{label} ({method} {kw or ''})")
 
 
@@ -202,7 +206,8 @@ def main():
     ap.add_argument("--cycles", type=int, default=40, help="cycles per steady point (default 40)")
     ap.add_argument("--methods", nargs="+", default=["ideal-gas-ivc", "mle", "mle-cycles"],
                     help="ideal-gas-ivc, mle (calibrated on each point's mean cycle), mle-cycles (on the mean of "
-                         "40 per-cycle estimates per point, as the command line)")
+                         "40 per-cycle estimates per point, as the command line), ekf, ukf (mean cycle), mle-all, "
+                         "ekf-all (also the compression ratio, TDC phase and cv: over-fitted)")
     ap.add_argument("--data", default=str(Path(__file__).resolve().parents[1].parent / "shared/data/yanmar-l100v"))
     ap.add_argument("--quick", action="store_true", help="ideal-gas-ivc only, fewer Yanmar cases")
     ap.add_argument("--no-yanmar", action="store_true")
@@ -213,7 +218,10 @@ def main():
     pts = _points(a.plant, a.cycles)
     print(f"# plant {a.plant}: {len(pts[0])} steady points, {a.cycles} cycles each ({time.time() - t:.1f} s)")
     variants = {"ideal-gas-ivc": ("ideal-gas-ivc", {}), "mle": ("mle", {"per_point": "mean_cycle"}),
-                "mle-cycles": ("mle", {"per_point": "cycles", "max_cycles": 40})}
+                "mle-cycles": ("mle", {"per_point": "cycles", "max_cycles": 40}),
+                "ekf": ("ekf", {"per_point": "mean_cycle"}), "ukf": ("ukf", {"per_point": "mean_cycle"}),
+                "ekf-all": ("ekf", {"per_point": "mean_cycle", "quantities": _ALL}),
+                "mle-all": ("mle", {"per_point": "mean_cycle", "quantities": _ALL})}
     for name in (["ideal-gas-ivc"] if a.quick else a.methods):
         method, kw = variants[name]
         _plant_case(f"{a.plant} plant", pts, out, method, **kw)

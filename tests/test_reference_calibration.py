@@ -339,3 +339,24 @@ def test_calibrated_mle_groups_cycles_and_counts_the_description_once(calibrated
     d = res.cycles[0].diagnostics
     assert d["budget_compression_ratio"] == 0.0 and d["budget_tdc_phase"] == 0.0
     assert d["budget_cv_level"] == 0.0 and d["budget_wall_temperature"] == 0.0
+
+
+def test_a_quantity_the_estimator_refuses_either_way_is_held_by_its_prior(plant, engine, monkeypatch):
+    import enclosed_mass.reference_calibration as rc
+
+    points, data, _ = plant
+    mass = rc._Problem.mass
+    cr0 = engine.geometry.compression_ratio
+
+    def refusing(self, i, q, pressure=None, temperature_std=None):
+        # point 1 gets no mass whenever the compression ratio leaves the file's value
+        if pressure is None and i == 0 and abs(q.get("compression_ratio", cr0) - cr0) > 1e-9:
+            return math.nan
+        return mass(self, i, q, pressure=pressure, temperature_std=temperature_std)
+
+    monkeypatch.setattr(rc._Problem, "mass", refusing)
+    cal = calibrate_to_reference(points, engine, data=data, method="ideal-gas-ivc",
+                                 quantities=["temperature_ivc_offset", "compression_ratio"], refit_left_out=2)
+    assert any(w.startswith("compression_ratio: the estimator refuses") for w in cal.warnings), cal.warnings
+    assert cal.values["compression_ratio"] == pytest.approx(cr0)
+    assert len(cal.points) == len(points)

@@ -14,8 +14,8 @@ The quantities :math:`q` and their model
       of the mean cycle here, of each cycle in ``estimate``); :math:`N_0, p_0` the means over
       the points. The prior of :math:`a_0` is the engine file's default heat-up and residual
       correction (:func:`~enclosed_mass.estimators.ideal_gas.engine_prior_temperature`);
-      for mle this map (and the residual fraction) is all that is fitted by default (see
-      :func:`calibrate_to_reference`);
+      for mle, ekf and ukf this map (and the residual fraction) is all that is fitted by
+      default (see :func:`calibrate_to_reference`);
     * the effective compression ratio (``geometry.compression_ratio``);
     * the TDC phase :math:`\delta`: the file's angle of the true firing TDC, so the corrected
       angle is :math:`\theta_{file} - \delta`;
@@ -328,6 +328,7 @@ class _Problem:
         self.fresh_air = any(p.reference_kind == "fresh_air" for p in points)
         self.noise = [0.0] * len(points)  # [kg], pressure-noise standard error of each point's mass
         self.evaluations = 0
+        self.notes = set()  # warnings met on the way (finite-difference steps refused)
 
     def q(self, z):
         return {n: self.mu[n] + self.sigma[n] * zi for n, zi in zip(self.names, z)}
@@ -462,9 +463,12 @@ class _Problem:
                 try:
                     jac[:, k] = (self.residuals(dz, idx) - r0) / step
                     break
-                except _NoMass:
+                except _NoMass as exc:
                     if sign < 0:
-                        raise
+                        # refused both ways: the points say nothing about n here (its prior holds it)
+                        jac[:, k] = 0.0
+                        self.notes.add(f"{n}: the estimator refuses a finite-difference step either way at some "
+                                       f"iterate ({exc}); its prior holds it there")
         return jac
 
     def limit(self, z_old, z_new):
@@ -551,9 +555,9 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
     estimate_options : dict, further options of the estimator
     quantities : sequence of str, optional, subset of :data:`QUANTITIES` to fit (default: all
         that apply; ``cv_scale`` needs a constant-gas engine file, ``residual_fraction`` a
-        fresh-air reference; for mle the IVC-temperature map (and the residual fraction) only:
-        its own offset and heat-transfer unknowns absorb the compression ratio, TDC phase and
-        cv, and fitting them too over-fits a few points)
+        fresh-air reference; for mle, ekf and ukf the IVC-temperature map (and the residual
+        fraction) only: their own offset and heat-transfer unknowns absorb the compression
+        ratio, TDC phase and cv, and fitting them too over-fits a few points)
     model_floor : float [-], relative per-point model scatter added to the reference's
     iterations : int, most Gauss-Newton iterations (it stops when a step moves every quantity
         by less than 0.02 of its finite-difference step; a step is capped at 10 of them)
@@ -642,15 +646,16 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
         elif method == "ideal-gas-ivc":
             names.remove("cv_scale")
             warnings.append("cv_scale not fitted: ideal-gas-ivc does not use cv (the points cannot inform it)")
-        if method == "mle" and any(n in names for n in _MLE_NOT_FITTED):
-            # the MLE fits its own pegging offset and heat-transfer scale, which take up what a
-            # compression ratio, TDC phase or cv error does to the compression curve; what is left
-            # of them in its (prior-dominated) mass, the map carries. Fitted too, six points are
-            # over-fitted: Cantera bench, left-out max 2.5 % and coverage 87 % against 1.6 %, 98 %
+        if method in ("mle", "ekf", "ukf") and any(n in names for n in _MLE_NOT_FITTED):
+            # the MLE and the filters estimate their own pegging offset and heat-transfer scale,
+            # which take up what a compression ratio, TDC phase or cv error does to the compression
+            # curve; what is left of them in the (prior-dominated) mass, the map carries. Fitted
+            # too, six points are over-fitted: Cantera bench, left-out max 2.5 % (mle) and 2.9 %
+            # (ekf), coverage 87 % and 71 %, against 1.6 % and 98 % with the map alone
             skip = [n for n in names if n in _MLE_NOT_FITTED]
             names = [n for n in names if n not in _MLE_NOT_FITTED]
-            warnings.append(f"{', '.join(skip)} not fitted for mle (its offset and heat-transfer unknowns absorb "
-                            "them; the IVC-temperature map carries the rest): pass quantities to fit them")
+            warnings.append(f"{', '.join(skip)} not fitted for {method} (its offset and heat-transfer unknowns "
+                            "absorb them; the IVC-temperature map carries the rest): pass quantities to fit them")
         if any(p.reference_kind == "fresh_air" for p in usable):
             names.append("residual_fraction")
     else:
@@ -723,14 +728,20 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
         ref0, _ = problem.reference(i, {})
         ref_k, _ = problem.reference(i, q_k)
         s_i = problem.scale(i)
-        r_i = problem.residuals(zk, [i])
-        j_i = problem.jacobian(zk, [i], r_i)[0]
-        se = math.sqrt(float(j_i @ ck @ j_i) * s_i**2 + (model_floor * ref_k) ** 2)
+        try:
+            r_i = problem.residuals(zk, [i])
+            j_i = problem.jacobian(zk, [i], r_i)[0]
+            se = math.sqrt(float(j_i @ ck @ j_i) * s_i**2 + (model_floor * ref_k) ** 2)
+        except _NoMass:
+            se = math.nan
+            warnings.append(f"row {usable[i].row}: the estimator accepts fewer than half its cycles with the "
+                            "calibration of the other points (no left-out error)")
         results.append(PointResult(usable[i].row, str(usable[i].file), usable[i].speed_rpm, loads[i], ref, ref_std,
                                    ref0, ref_k, before[i], after[i], m_loo, se, problem.temperature(i, q_hat)))
     values = {n: float(q_hat[n]) for n in names}
     std = {n: float(s * prior_std[n]) for n, s in zip(names, sd)}
     cal_spec = problem.calibrated_spec(q_hat, cov, idx)
+    warnings.extend(sorted(problem.notes))
     for n in names:
         lo, hi = _RANGE[n]
         if not lo <= q_hat[n] <= hi:
