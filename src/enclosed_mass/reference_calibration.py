@@ -650,8 +650,9 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
             # the MLE and the filters estimate their own pegging offset and heat-transfer scale,
             # which take up what a compression ratio, TDC phase or cv error does to the compression
             # curve; what is left of them in the (prior-dominated) mass, the map carries. Fitted
-            # too, six points are over-fitted: Cantera bench, left-out max 2.5 % (mle) and 2.9 %
-            # (ekf), coverage 87 % and 71 %, against 1.6 % and 98 % with the map alone
+            # too, six points are over-fitted: Cantera bench (benchmarks/reference_calibration.py
+            # --methods mle-all ekf-all mle ekf), left-out max 2.3 % (mle; 3.0 % as run per cycle)
+            # and 2.9 % (ekf, coverage 71 %), against 1.6 % for both with the map alone
             skip = [n for n in names if n in _MLE_NOT_FITTED]
             names = [n for n in names if n not in _MLE_NOT_FITTED]
             warnings.append(f"{', '.join(skip)} not fitted for {method} (its offset and heat-transfer unknowns "
