@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_reference_report", "reference_markdown", "plot_reference_calibration", "virtual_engine_points",
+__all__ = ["write_reference_report", "reference_markdown", "plot_reference_calibration", "plot_mass_smoothness",
+           "virtual_engine_points",
            "cantera_plant_points", "cantera_file_spec", "MAP_POINTS", "CANTERA_MAP"]
 
 MAP_POINTS = ((1500, 0.5e5), (1500, 0.9e5), (2500, 0.6e5), (2500, 1.0e5), (3500, 0.7e5), (3500, 0.95e5))
@@ -22,18 +23,21 @@ MAP_POINTS = ((1500, 0.5e5), (1500, 0.9e5), (2500, 0.6e5), (2500, 1.0e5), (3500,
 
 
 def virtual_engine_points(spec, *, compression_ratio_error=0.5, cv_error=0.02, wall_varies=True, sigma=0.03e5,
-                          cycles=12, resolution_deg=1.0, seed=12, map_points=MAP_POINTS):
+                          cycles=12, resolution_deg=1.0, seed=12, map_points=MAP_POINTS, reference_error=True):
     """Steady points of the project's virtual engine as a plant that the engine file gets wrong.
 
     The plant has the compression ratio ``compression_ratio_error`` above the file's, cv
     ``cv_error`` (relative) above it, and, with ``wall_varies``, a wall temperature
     400 K + 40 K per 1000 rpm above 1500 rpm + 100 K per 0.5 bar above 0.5 bar intake, so its
-    IVC temperature rises over the map. The plant shares code with the estimators.
+    IVC temperature rises over the map. The plant shares code with the estimators. With
+    ``reference_error`` each reference carries a drawn error of its 0.5 % std (as
+    :func:`cantera_plant_points`).
 
     Returns
     -------
     (points, data, truth)
-        ReferencePoint per point (trapped reference = the plant's trapped mass, 0.5 % std),
+        ReferencePoint per point (trapped reference: the plant's trapped mass, with its error
+        when ``reference_error``; 0.5 % std),
         (theta [rad], pressure (cycles, n) [Pa] with white noise ``sigma``) per point,
         (trapped mass [kg], IVC temperature [K]) per point.
     """
@@ -54,8 +58,9 @@ def virtual_engine_points(spec, *, compression_ratio_error=0.5, cv_error=0.02, w
         trace, summary = simulate_cycle(pl, default_point(pl, n, intake_pressure=p_im),
                                         resolution=math.radians(resolution_deg))
         pressure = trace.pressure[None, :] + rng.normal(0.0, sigma, (cycles, trace.theta.size))
+        error = rng.normal(0.0, 0.005) if reference_error else 0.0
         points.append(ReferencePoint(file=Path(f"plant-{n}rpm-{p_im * 1e-5:g}bar"), speed_rpm=float(n),
-                                     reference_mass=summary.trapped_mass, reference_kind="trapped",
+                                     reference_mass=summary.trapped_mass * (1.0 + error), reference_kind="trapped",
                                      reference_std=0.005 * summary.trapped_mass, row=row))
         data.append((trace.theta, pressure))
         truth.append((summary.trapped_mass, summary.temperature_ivc))
@@ -92,7 +97,7 @@ def cantera_file_spec(compression_ratio_error=-0.5, cv_error=0.02, speed_rpm=250
 
 
 def cantera_plant_points(*, compression_ratio_error=-0.5, cycles=12, seed=20261215, map_points=CANTERA_MAP,
-                         resolution_deg=0.5, reference_rel_std=0.005):
+                         resolution_deg=0.5, reference_rel_std=0.005, reference_error=True):
     """Steady points of the INDEPENDENT Cantera plant (:mod:`enclosed_mass.studies.plants`,
     through :func:`enclosed_mass.studies.mismatch.condition_traces`: propane-air with residual
     gas, Hohenberg wall heat, crevice, double Wiebe; 0.05 bar noise, 16-bit, ``resolution_deg``).
@@ -101,11 +106,16 @@ def cantera_plant_points(*, compression_ratio_error=-0.5, cycles=12, seed=202612
     and its IVC and wall temperatures rise over the map (:func:`cantera_plant_state`); the
     file's cv is 2 % off (:func:`cantera_file_spec`).
 
+    With ``reference_error`` each reference is the plant's trapped mass with a Gaussian error of
+    its stated std drawn (seeded), as a bench's meter has: the calibration's standard error
+    counts the references' stated uncertainty, so exact references would make any coverage
+    against the plant's mass look better than it is.
+
     Returns
     -------
     (points, data, truth, spec)
-        ReferencePoint per point (trapped reference = the plant's trapped mass,
-        ``reference_rel_std`` std), (theta [rad], pressure (cycles, n) [Pa]) per point,
+        ReferencePoint per point (trapped reference: the plant's trapped mass, with its error
+        when ``reference_error``; ``reference_rel_std`` std), (theta [rad], pressure (cycles, n) [Pa]) per point,
         (trapped mass [kg], IVC temperature [K]) per point, the engine file (EngineSpec).
     """
     from ..reference import ReferencePoint
@@ -121,8 +131,9 @@ def cantera_plant_points(*, compression_ratio_error=-0.5, cycles=12, seed=202612
                                         ("wall_temperature", wall)),
                                  resolution=math.radians(resolution_deg))
         tr = condition_traces(cond, cycles, seed + 7919 * row)
+        error = np.random.default_rng(seed + row).normal(0.0, reference_rel_std) if reference_error else 0.0
         points.append(ReferencePoint(file=Path(f"cantera-{n:g}rpm-{imep * 1e-5:g}bar"), speed_rpm=float(n),
-                                     reference_mass=float(tr["truth"]), reference_kind="trapped",
+                                     reference_mass=float(tr["truth"]) * (1.0 + error), reference_kind="trapped",
                                      reference_std=reference_rel_std * float(tr["truth"]), row=row))
         data.append((tr["theta"], tr["pressure"]))
         truth.append((float(tr["truth"]), float(tr["temperature_ivc"])))
@@ -179,9 +190,12 @@ def reference_markdown(cal, title: str = "Calibration to bench reference masses"
     if cal.left_out:
         lines += ["", "## Left out", ""] + [f"- {why}" for _, _, why in cal.left_out]
     lines += ["", "## Warnings", ""] + ([f"- {w}" for w in cal.warnings] or ["- none"])
-    lines += ["", "The engine file gets the compression ratio and cv in place; the IVC-temperature model and the "
-                  "TDC phase are in its `[calibration]` table (the estimators do not apply them yet: pass the "
-                  "point's calibrated T_IVC with `--temperature-ivc` and correct the TDC phase of the data)."]
+    lines += ["", "The engine file gets the compression ratio and cv in place; the IVC-temperature model, the TDC "
+                  "phase and pegging are in its `[calibration]` table, which `estimate --engine` applies itself. "
+                  f"Its `[uncertainty] temperature_ivc_K` ({cal.spec.uncertainty.temperature_ivc:.2f} K) is the "
+                  "calibration's standard error at a point it was not fitted on, as a temperature (the fitted "
+                  "quantities' covariance propagated); mle, ekf and ukf do not count the compression ratio, TDC "
+                  "phase, cv level and wall temperature again."]
     return "\n".join(lines) + "\n"
 
 
@@ -226,3 +240,34 @@ def write_reference_report(cal, folder, title: str = "Calibration to bench refer
     md = folder / "reference_calibration.md"
     md.write_text(reference_markdown(cal, title) + f"\n![reference vs estimate]({png.name})\n", encoding="utf-8")
     return md
+
+
+def plot_mass_smoothness(scans, path, title="the estimator's mass of one point against each calibrated quantity") -> Path:
+    """The point's estimated mass against each quantity near the prior (one panel per quantity),
+    with the calibration's finite-difference step marked: where the curve has steps or kinks
+    finer than that step (the MLE's noise reweighting switching, a nuisance on its bound), a
+    Gauss-Newton on forward differences cannot settle.
+
+    Parameters
+    ----------
+    scans : dict name -> (offsets (k,) in edge units, masses (k,) [kg], step in edge units, unit str)
+    path : output PNG
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..plots import save_figure
+
+    fig, axes = plt.subplots(1, len(scans), figsize=(3.4 * len(scans), 3.2), squeeze=False)
+    for ax, (name, (x, m, step, unit)) in zip(axes[0], scans.items()):
+        m = np.asarray(m, dtype=float) * 1e6
+        ax.plot(x, m, ".-", lw=0.8)
+        ax.axvspan(0.0, step, color="tab:orange", alpha=0.2, label="finite-difference step")
+        ax.set_xlabel(f"{name} - prior [{unit}]")
+        ax.set_ylabel("mass [mg]")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    return save_figure(fig, path)
