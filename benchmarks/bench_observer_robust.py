@@ -21,6 +21,7 @@ Run: ``python benchmarks/bench_observer_robust.py [--quick] [--cycles N] [--json
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import time
@@ -167,10 +168,102 @@ def bench(n, quick, out):
         print(f"   ({time.perf_counter() - t0:.1f} s, truth {rec['truth_mg']:.1f} mg)")
 
 
+def mismatch_full(n, out, with_ideal_gas=True, names=None):
+    """Every mismatch-bench condition (``studies.mismatch.conditions()``) with the observer only
+    (and ``ideal-gas-ivc``, the prior-only estimate it falls back to, on the same traces):
+    status counts, bias, RMS, median SE, 95 % coverage, CWN, and the observer's median weight
+    and information share. Calls the bench's own ``condition_traces``, ``run_estimator`` and
+    ``metrics`` (the same traces, priors and figures as ``run_condition``)."""
+    from enclosed_mass.studies import mismatch as mm
+
+    methods = [("hgo-robust", "hgo")] + ([("ideal-gas-ivc", "ideal-gas-ivc")] if with_ideal_gas else [])
+    print(f"\n== mismatch bench, every condition, {n} cycles per condition (seed {mm.SEED})")
+    totals = {k: {"n": 0, "n_ok": 0, "cwn": 0, "covered": 0, "n_se": 0, "err2": [], "cpu": 0.0} for k, _ in methods}
+    for cond in mm.conditions():
+        if names and not any(x in cond.name for x in names):
+            continue
+        tr = mm.condition_traces(cond, n, mm.SEED)
+        for key, method in methods:
+            t0 = time.process_time()
+            cycles = []
+            for i in range(n):
+                cycles += mm.run_estimator(method, "compression", tr["theta"], tr["pressure"][i], tr["spec"],
+                                           cond.speed_rpm, prior_temperature=float(tr["priors"][i]),
+                                           prior_temperature_std=mm.PRIOR_TEMPERATURE_STD)
+            cpu = time.process_time() - t0
+            r = mm.metrics(tr["truth"], cycles)
+            ok = [c for c, _ in cycles if c is not None and c.ok]
+            share = np.array([c.diagnostics.get("data_information_share", math.nan) for c in ok], dtype=float)
+            weight = [c.diagnostics.get("observer_weight", math.nan) for c in ok] if method == "hgo" else []
+            f = {"n": r["n"], "n_ok": r["n_ok"], "status": r["status"], "bias_pct": r["bias"] * 100,
+                 "rms_pct": r["rms"] * 100, "median_se_pct": r["median_se"] * 100, "coverage": r["coverage"],
+                 "confident_wrong": r["confident_wrong"], "wrong_without_se": r["wrong_without_se"],
+                 "without_reason": r["without_reason"], "exceptions": r["exceptions"], "cpu_s": cpu,
+                 "median_information_share": float(np.nanmedian(share)) if np.isfinite(share).any() else math.nan,
+                 "median_observer_weight": float(np.nanmedian(weight)) if weight else math.nan,
+                 "max_observer_weight": float(np.nanmax(weight)) if weight else math.nan}
+            t = totals[key]
+            t["n"] += r["n"]
+            t["n_ok"] += r["n_ok"]
+            t["cwn"] += r["confident_wrong"]
+            t["err2"] += [e**2 for e in r["errors"]]
+            t["covered"] += sum(abs(e) <= 1.96 * s for e, s in zip(r["errors"], r["standard_errors"]) if s == s)
+            t["n_se"] += sum(1 for s in r["standard_errors"] if s == s)
+            t["cpu"] += cpu
+            name = f"mismatch {cond.name}, {key}"
+            print(f"{name:70s} ok {f['n_ok']:3d}/{f['n']:<3d} bias {f['bias_pct']:+6.2f} rms {f['rms_pct']:6.2f} "
+                  f"SE {f['median_se_pct']:6.2f} cov {f['coverage']:4.2f} CWN {f['confident_wrong']} "
+                  f"share {f['median_information_share']:.3f} w {f['median_observer_weight']:.4f} "
+                  f"(max {f['max_observer_weight']:.3f}) {f['status']} cpu {cpu:.1f} s"
+                  + (f" EXC {f['exceptions']}" if f["exceptions"] else ""))
+            out[name] = f
+    for key, t in totals.items():
+        if not t["n"]:
+            continue
+        rms = math.sqrt(np.mean(t["err2"])) * 100 if t["err2"] else math.nan
+        cov = t["covered"] / t["n_se"] if t["n_se"] else math.nan
+        print(f"TOTAL {key}: ok {t['n_ok']}/{t['n']}, pooled RMS {rms:.2f} %, pooled coverage {cov:.3f}, "
+              f"CWN {t['cwn']}, cpu {t['cpu']:.0f} s")
+        out[f"mismatch total, {key}"] = {"n": t["n"], "n_ok": t["n_ok"], "rms_pct": rms, "coverage": cov,
+                                         "confident_wrong": t["cwn"], "cpu_s": t["cpu"]}
+
+
+def observer_reading(out, names=("nominal, gas matched", "gamma +2 %", "CR file -0.5 (plant 10.3)")):
+    """What the observer itself reads on the independent plant, nearly noise-free (1 Pa): its
+    averaged IVC temperature after the burn-in and its standard error, against the plant's IVC
+    temperature, with the engine file's ``[uncertainty]`` and with the description declared
+    exact (noise only). Shows whether a refusal of the reading is the observer's state or the
+    noise."""
+    from enclosed_mass.studies import mismatch as mm
+
+    print("\n== the observer's own reading on the independent plant, 1 Pa noise (2 cycles)")
+    for cond in mm.conditions():
+        if cond.name not in names:
+            continue
+        cond = dataclasses.replace(cond, sigma=1.0)
+        tr = mm.condition_traces(cond, 2, mm.SEED)
+        for label, sp in (("[uncertainty] defaults", tr["spec"]),
+                          ("description exact", tr["spec"].replace(uncertainty=NO_UNCERTAINTY))):
+            res = estimate((tr["theta"], tr["pressure"]), sp, cond.speed_rpm, method="hgo",
+                           prior_temperature=float(tr["temperature_ivc"]))
+            for c in res:
+                d = c.diagnostics
+                name = f"reading {cond.name}, {label}"
+                print(f"{name:70s} plant T_IVC {tr['temperature_ivc']:.0f} K: observer reads "
+                      f"{d.get('observer_reading_temperature', math.nan):.0f} +- "
+                      f"{d.get('observer_reading_temperature_std', math.nan):.0f} K (drift {d.get('drift', math.nan):+.2f}, "
+                      f"{d.get('observer_status', c.status)[:60]}), weight {d.get('observer_weight', math.nan):.4f}, "
+                      f"status {c.status}, mass/true {c.mass / tr['truth']:.3f}")
+                out.setdefault(name, []).append({k: d.get(k) for k in ("observer_reading_temperature",
+                                                                       "observer_reading_temperature_std",
+                                                                       "observer_weight",
+                                                                       "drift")})
+
+
 def yanmar(out, cycles=None):
     try:
         from enclosed_mass.studies.yanmar_fired import load_files, reference_mass
-        from enclosed_mass.studies.realdata import FILES
+        from enclosed_mass.studies.realdata import FILES, PEG_WINDOW
         data = load_files(cycles=cycles)
     except FileNotFoundError as exc:
         print(f"\n== Yanmar: skipped ({exc})")
@@ -195,9 +288,17 @@ def yanmar(out, cycles=None):
                 ("CR 18.56 + TDC +2.49 deg + compression-phase k1 k0", cal.spec, 2.49))
     for key, d in data.items():
         speed = FILES[key][1]
-        for vname, sp, shift in variants:
+        # the file's per-cycle level scatter at intake BDC (valve open: the manifold pressure every
+        # cycle), measured here, as the engine file's pegging uncertainty of a second variant
+        bdc = (d.theta >= PEG_WINDOW[0] - 1e-9) & (d.theta <= PEG_WINDOW[1] + 1e-9)
+        level_std = float(np.std(d.pressure[:, bdc].mean(axis=1), ddof=1))
+        print(f"({key}: per-cycle level scatter at intake BDC {level_std / BAR:.3f} bar; declared pegging "
+              f"uncertainty {spec.uncertainty.pegging / BAR:.3f} bar)")
+        wide = spec.replace(uncertainty=dataclasses.replace(spec.uncertainty, pegging=level_std))
+        for vname, sp, shift in variants + ((f"as stated, pegging uncertainty {level_std / BAR:.2f} bar (measured "
+                                             "BDC level scatter)", wide, 0.0),):
             th, p = (shift_phase(d.theta, d.pressure, math.radians(shift)) if shift else (d.theta, d.pressure))
-            for conf in ("paper", "robust"):
+            for conf in (("paper", "robust") if "pegging uncertainty" not in vname else ("robust",)):
                 try:
                     f = run(th, p, sp, speed, ref if key == "fired" else None, configuration=conf)
                 except ValueError as exc:
@@ -213,7 +314,10 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="fewer cycles, quick bench conditions only")
     ap.add_argument("--cycles", type=int, default=None, help="cycles per simulated data set (default 40, quick 12)")
     ap.add_argument("--json", default=None, help="write the figures to this JSON file")
-    ap.add_argument("--only", default=None, help="comma list of: matched,virtual,bench,yanmar")
+    ap.add_argument("--only", default=None, help="comma list of: matched,virtual,bench,yanmar,reading,mismatch (reading: the "
+                    "observer's own reading on the independent plant; mismatch: every bench condition, hgo and "
+                    "ideal-gas-ivc; these two not in the default set)")
+    ap.add_argument("--conditions", default=None, help="mismatch: comma list of name fragments of the conditions")
     a = ap.parse_args(argv)
     n = a.cycles or (12 if a.quick else 40)
     parts = set((a.only or "matched,virtual,bench,yanmar").split(","))
@@ -228,6 +332,10 @@ def main(argv=None):
         bench(max(8, n // 2), a.quick, out)
     if "yanmar" in parts:
         yanmar(out, cycles=20 if a.quick else None)
+    if "reading" in parts:
+        observer_reading(out)
+    if "mismatch" in parts:
+        mismatch_full(a.cycles or 10, out, names=a.conditions.split(",") if a.conditions else None)
     print(f"\ntotal {time.perf_counter() - t0:.0f} s")
     if a.json:
         with open(a.json, "w") as fh:

@@ -474,14 +474,15 @@ def test_compiled_reduction_equals_numpy_reduction_of_the_traces(motored):
 
 # ----------------------------------------------------------------------------- robust configuration
 from enclosed_mass.engine_file import Uncertainty  # noqa: E402
-from enclosed_mass.estimators import OptionError, estimate  # noqa: E402
+from enclosed_mass.estimators import OptionError, estimate, ideal_gas_estimate  # noqa: E402
 from enclosed_mass.estimators.hgo import StreamingObserver  # noqa: E402
-from enclosed_mass.estimators.hgo.robust import error_variance_factor, noise_lambda  # noqa: E402
+from enclosed_mass.estimators.hgo.robust import error_variance_factor, fuse_temperature, noise_lambda  # noqa: E402
 
 EXACT = SPEC.replace(uncertainty=Uncertainty(compression_ratio=0.0, tdc_phase=0.0, cv_level=0.0,
                                              heat_transfer_scale=0.0, wall_temperature=0.0, pegging=0.0))
 ROBUST_CYCLES = 60
 ROBUST_SIGMA = 0.02e5  # [Pa]
+PRIOR_STD = SPEC.uncertainty.temperature_ivc  # [K], the prior's std the robust observer uses
 
 
 def robust(*args, **fields):
@@ -490,16 +491,19 @@ def robust(*args, **fields):
 
 @pytest.fixture(scope="module")
 def noisy():
-    """60 cycles of the observer's own model, 0.02 bar white noise, 0.2 deg."""
+    """60 cycles of the observer's own model, 0.02 bar white noise, 0.2 deg, and per cycle an
+    IVC-temperature prior drawn as truth + N(0, 15 K) (what the prior's std states)."""
     th, p, _, m_true = plant(res_deg=0.2)
     rng = np.random.default_rng(20261215)
-    return th, p[None, :] + ROBUST_SIGMA * rng.standard_normal((ROBUST_CYCLES, th.size)), m_true
+    P = p[None, :] + ROBUST_SIGMA * rng.standard_normal((ROBUST_CYCLES, th.size))
+    priors = T_IVC + PRIOR_STD * rng.standard_normal(ROBUST_CYCLES)
+    return th, P, m_true, priors
 
 
 @pytest.fixture(scope="module")
 def noisy_result(noisy):
-    th, P, _ = noisy
-    return robust(th, P, EXACT, N)
+    th, P, _, priors = noisy
+    return robust(th, P, EXACT, N, T0=priors)
 
 
 def _bias_and_spread(rel, z):
@@ -528,72 +532,120 @@ def test_noise_lambda_follows_the_error_variance_and_its_limits():
     assert 0.1 * 2 ** (-1.5 / 8) <= scatter <= 0.1 + 1e-9
 
 
-def test_robust_gives_numbers_with_honest_errors_where_the_paper_gives_none(noisy, noisy_result):
-    th, P, m_true = noisy
+def test_fuse_temperature_is_the_inverse_variance_mean():
+    # equal errors: the midpoint, weight 1/2, Birge ratio |d| / sqrt(2) sigma
+    t, w, s = fuse_temperature(360.0, 15.0, 330.0, 15.0)
+    assert (t, w) == pytest.approx((345.0, 0.5)) and s == pytest.approx(30.0 / (15.0 * math.sqrt(2)))
+    # errors 30 and 15 K: weight 15^2 / (15^2 + 30^2) = 0.2 on the observer
+    t, w, _ = fuse_temperature(400.0, 30.0, 330.0, 15.0)
+    assert w == pytest.approx(0.2) and t == pytest.approx(344.0)
+    # an observer with nothing to say, or an exact prior: the prior, weight 0
+    for args in ((math.nan, 10.0, 330.0, 15.0), (400.0, math.inf, 330.0, 15.0), (400.0, 5.0, 330.0, 0.0)):
+        t, w, s = fuse_temperature(*args)
+        assert t == 330.0 and w == 0.0 and math.isnan(s)
+
+
+def test_robust_on_its_own_model_honest_errors_where_the_paper_gives_none(noisy, noisy_result):
+    th, P, m_true, _ = noisy
     assert not any(hgo_estimate(th, P[:5], EXACT, N).ok)  # the paper's configuration: no number
     res = noisy_result
     assert res.method == "hgo-robust"
-    assert np.mean(res.ok) >= 0.95, res.status_counts()
-    ok = res.ok
-    rel = res.masses[ok] / m_true - 1
-    z = (res.masses[ok] - m_true) / res.standard_errors[ok]
+    assert np.all(res.ok), res.status_counts()
+    rel = res.masses / m_true - 1
+    z = (res.masses - m_true) / res.standard_errors
     _bias_and_spread(rel, z)
-    # no confident wrong number
-    assert not np.any((np.abs(rel) > 0.1) & (np.abs(z) > 3))
+    assert not np.any((np.abs(rel) > 0.1) & (np.abs(z) > 3))  # no confident wrong number
+    # on its own model with the description exact the observer carries most of the information
+    w = np.array([c.diagnostics["observer_weight"] for c in res])
+    share = np.array([c.diagnostics["data_information_share"] for c in res])
+    assert np.median(w) > 0.5 and np.median(share) > 0.4
     c = res[0]
     assert c.diagnostics["sigma"] == pytest.approx(ROBUST_SIGMA, rel=0.15)
     assert c.settled_angle > IVC and c.temperature_ivc == pytest.approx(T_IVC, rel=0.05)
+    # the observer's own temperature error is honest too (its z against the plant's temperature)
+    t_obs = np.array([c.diagnostics["observer_temperature"] for c in res])
+    s_obs = np.array([c.diagnostics["observer_temperature_std"] for c in res])
+    assert 0.45 < np.median(np.abs(t_obs - T_IVC) / s_obs) < 1.0
 
 
 @pytest.mark.parametrize("se_factor,mass_factor", [(2.0, 1.0), (0.5, 1.0), (1.0, 1.05)])
 def test_robust_check_catches_a_wrong_error_or_bias(noisy, noisy_result, se_factor, mass_factor):
-    _, _, m_true = noisy
+    m_true = noisy[2]
     res = noisy_result
-    ok = res.ok
-    m = res.masses[ok] * mass_factor
+    m = res.masses * mass_factor
     with pytest.raises(AssertionError):
-        _bias_and_spread(m / m_true - 1, (m - m_true) / (res.standard_errors[ok] * se_factor))
+        _bias_and_spread(m / m_true - 1, (m - m_true) / (res.standard_errors * se_factor))
 
 
-def test_robust_error_bar_covers_a_declared_compression_ratio_error():
-    # plant CR 0.05 (a sixth of the declared sigma) above the file's: the observer is far off, and
-    # the budget says so (0.1 already gives an implausible temperature, below)
-    g = dataclasses.replace(G, compression_ratio=G.compression_ratio + 0.05)
+def _cr_plant(delta_cr, n, seed, sigma=0.01e5):
+    g = dataclasses.replace(G, compression_ratio=G.compression_ratio + delta_cr)
     th = np.radians(-180.0 + 0.2 * np.arange(1801))
     closed = (th >= IVC - 1e-12) & (th <= EVO + 1e-12)
     sol = simulate_reduced(th[closed], 1.0e5, T_IVC, g, N, GAS.r, GAS.cv, HT.k1, HT.k0, HT.wall_temperature)
     p = np.full(th.size, 1.0e5)
     p[closed] = sol.pressure
-    rng = np.random.default_rng(3)
-    P = p[None, :] + 0.01e5 * rng.standard_normal((6, th.size))
-    res = robust(th, P, SPEC, N)
-    exact = robust(th, P, EXACT, N)
-    for c in res:
+    rng = np.random.default_rng(seed)
+    return th, p[None, :] + sigma * rng.standard_normal((n, th.size)), sol.mass[0]
+
+
+def test_robust_without_observer_information_is_the_ideal_gas_value_at_the_prior():
+    # plant CR 0.1 above the file's (a third of the declared 0.3): the observer alone reads an
+    # implausible temperature, and with the declared uncertainty its weight is tiny, so the mass
+    # is the ideal-gas value at the prior with the prior's error (the ideal-gas-ivc estimator,
+    # an independent implementation, with the same prior, level uncertainty and gas constant)
+    th, P, m_true = _cr_plant(0.1, 4, 3)
+    res = robust(th, P, SPEC, N, T0=T_IVC)
+    ig = ideal_gas_estimate(th, P, SPEC, N, prior_temperature=T_IVC, prior_temperature_std=PRIOR_STD,
+                            residual_fraction=0.0, offset_std=SPEC.uncertainty.pegging)
+    for c, g in zip(res, ig):
+        d = c.diagnostics
+        assert c.ok and not (250.0 <= d["observer_temperature"] <= 600.0)
+        assert d["observer_weight"] < 0.01 and d["data_information_share"] < 0.05
+        assert "prior-dominated" in c.message
+        assert c.mass == pytest.approx(g.mass, rel=0.01)
+        assert c.standard_error == pytest.approx(g.standard_error, rel=0.15)
+        assert abs(c.mass - m_true) < 2.0 * c.standard_error
+    # a declared-exact description makes the same observer precise, and its reading is the
+    # wrong one: the fused temperature leaves the prior by more than 4 sigmas (a status), or the
+    # disagreement widens the error; never a confident wrong number
+    exact = robust(th, P, EXACT, N, T0=T_IVC)
+    assert "implausible_temperature" in set(exact.statuses)
+    for c in exact:
         if c.ok:
-            assert abs(c.mass / sol.mass[0] - 1) > 0.1
-            assert abs(c.mass - sol.mass[0]) < 2.0 * c.standard_error
-            assert c.diagnostics["budget"]["compression_ratio"] > 0.3 * c.mass
-    # the declared uncertainty is what covers it: without it the error bar is a fraction, or the
-    # drift of the per-sample mass gives model_misfit
-    for c, e in zip(res, exact):
-        assert e.status in ("ok", "model_misfit")
-        assert e.status == "model_misfit" or (e.mass == c.mass and e.standard_error < 0.3 * c.standard_error)
-    assert sum(c.ok for c in res) >= 4
-    g2 = dataclasses.replace(G, compression_ratio=G.compression_ratio + 0.1)
-    sol2 = simulate_reduced(th[closed], 1.0e5, T_IVC, g2, N, GAS.r, GAS.cv, HT.k1, HT.k0, HT.wall_temperature)
-    p[closed] = sol2.pressure
-    far = robust(th, p[None, :] + 0.01e5 * rng.standard_normal((2, th.size)), SPEC, N)
-    assert all(c.status == "implausible_temperature" and "physical band" in c.message for c in far)
+            assert abs(c.mass - m_true) < 3.0 * c.standard_error
+        else:
+            assert c.status == "implausible_temperature" and "observer reads" in c.message
+
+
+def test_robust_prior_far_off_gives_a_status_or_flags_the_disagreement():
+    # the prior 100 K (6.7 of its sigmas) too hot on the observer's own model, description exact:
+    # where the observer is more precise than the prior the fused temperature leaves the prior by
+    # more than 4 sigmas (a status); where it is not, it cannot overrule the prior, and the
+    # disagreement is flagged and inflates the error (the Birge ratio)
+    th, P, m_true = _cr_plant(0.0, 8, 11, sigma=0.02e5)
+    res = robust(th, P, EXACT, N, T0=T_IVC + 100.0)
+    assert set(res.statuses) <= {"ok", "implausible_temperature"}
+    for c in res:
+        d = c.diagnostics
+        if d["observer_temperature_std"] < PRIOR_STD:
+            assert c.status == "implausible_temperature" and "prior sigmas" in c.message, c
+            assert "observer reads" in c.message
+        if c.ok:
+            assert d["birge_ratio"] > 1 and "disagree" in c.message
+            # at least the prior's share of the temperature error, widened by the disagreement
+            w = d["observer_weight"]
+            assert c.standard_error >= d["birge_ratio"] * (1 - w) * PRIOR_STD / c.temperature_ivc * c.mass
+    assert sum(not c.ok for c in res) >= len(res) // 2
 
 
 def test_robust_statuses_for_a_wrong_unit_and_bad_input(noisy):
-    th, P, _ = noisy
+    th, P, _, priors = noisy
     bad = P[:3].copy()
     bad[1, np.searchsorted(th, IVC) + 40] = np.nan
-    res = robust(th, bad, EXACT, N)
+    res = robust(th, bad, EXACT, N, T0=priors[:3])
     assert list(res.statuses) == ["ok", "bad_input", "ok"]
     assert res[1].message and math.isnan(res[1].mass)
-    one = robust(th, bad[:1], EXACT, N)  # the other cycles are unaffected by the bad one
+    one = robust(th, bad[:1], EXACT, N, T0=priors[:1])  # the other cycles are unaffected by the bad one
     assert one[0].mass == res[0].mass and one[0].standard_error == res[0].standard_error
     # bar read as 1/10 of the truth (a wrong unit): no number, a reason
     wrong = robust(th, P[:2] * 10.0, EXACT, N)
@@ -601,22 +653,28 @@ def test_robust_statuses_for_a_wrong_unit_and_bad_input(noisy):
     assert all("intake pressure" in c.message for c in wrong)
 
 
-def test_robust_misfit_on_a_drifting_mass():
-    # the plant loses mass (a leak the observer's model does not have): its per-sample mass drifts
+def test_robust_drifting_mass_drops_the_observer_not_the_cycle():
+    # the plant loses mass (a leak the observer's model does not have): its per-sample mass drifts,
+    # its reading is not used, and the cycle gets the prior-only ideal-gas value, saying why
     th, p, _, m_true = plant(res_deg=0.2)
     closed = (th >= IVC - 1e-12) & (th <= EVO + 1e-12)
     leak = np.ones_like(p)
     leak[closed] = np.linspace(1.0, 0.95, closed.sum())  # 5 % of the pressure lost over the closed phase
     rng = np.random.default_rng(5)
     P = (p * leak)[None, :] + 0.005e5 * rng.standard_normal((4, th.size))
-    res = robust(th, P, EXACT, N)
-    assert all(c.status == "model_misfit" for c in res), res.statuses
-    assert all(abs(c.diagnostics["drift"]) > 5 * c.diagnostics["drift_std"] for c in res)
-    assert "drifts" in res[0].message
+    res = robust(th, P, EXACT, N, T0=T_IVC)
+    ig = ideal_gas_estimate(th, P, EXACT, N, prior_temperature=T_IVC, prior_temperature_std=PRIOR_STD,
+                            residual_fraction=0.0, offset_std=0.0)
+    for c, g in zip(res, ig):
+        d = c.diagnostics
+        assert c.ok and d["observer_weight"] == 0.0 and math.isnan(d["observer_temperature"])
+        assert abs(d["drift"]) > 5 * d["drift_std"] and "drifts" in c.message and "prior-only" in c.message
+        assert c.mass == pytest.approx(g.mass, rel=1e-3) and d["data_information_share"] == pytest.approx(0.0, abs=1e-9)
+        assert abs(c.mass - m_true) < 2.0 * c.standard_error
 
 
 def test_robust_options_and_streaming_refusal(noisy):
-    th, P, _ = noisy
+    th, P = noisy[:2]
     with pytest.raises(OptionError, match="configuration"):
         hgo_any_configuration(th, P[:1], SPEC, N, configuration="fast")
     with pytest.raises(OptionError, match="scheme"):

@@ -46,9 +46,12 @@ Choosing :math:`\lambda`
 
 Two configurations (:class:`~enclosed_mass.estimators.options.HgoOptions` ``configuration``)
     ``"robust"`` (default of :func:`hgo_estimate` and ``estimate(method="hgo")``): the gain
-    from the noise level, the weighted mean of the inverse per-sample mass after a burn-in,
-    a standard error from noise replicates and the engine file's declared uncertainty, and
-    the statuses ``model_misfit`` / ``implausible_temperature`` (:mod:`.robust`).
+    from the noise level, the weighted mean of the inverse per-sample mass after a burn-in
+    read as an IVC temperature, its standard error from noise replicates, the engine file's
+    declared uncertainty and the drift, fused with the IVC-temperature prior by their
+    information; the mass is the ideal-gas value at the fused temperature, so it is the
+    prior-dominated ideal-gas value when the observer adds nothing (``observer_weight``,
+    ``data_information_share`` in the diagnostics; :mod:`.robust`).
     ``"paper"``: the paper-faithful observer described above (what ``reproduce`` and the
     :class:`StreamingObserver` run); no standard error.
 
@@ -65,7 +68,7 @@ The paper, eqs. (11), (14), (15), (22)-(27); PAPER-NOTES items 1, 2, 6.
 from .estimate import hgo_estimate
 from .gain import A0, C0, LqeDesign, default_gain, lqe
 from .kernel import FLAG_BAD_INPUT, FLAG_DIVERGED, FLAG_IMPLAUSIBLE, FLAG_OK, T_DIVERGED, T_MAX, T_MIN
-from .robust import error_variance_factor, noise_lambda
+from .robust import error_variance_factor, fuse_temperature, noise_lambda
 from .runner import HgoTrace, ObserverCoefficients, hgo_observe, observer_coefficients
 from .settling import settled_start_index
 from .step import DEFAULT_LAMBDA_PER_RAD, MAX_STEP_LAMBDA, check_step, default_lambda, max_lambda
@@ -97,5 +100,6 @@ __all__ = [
     "hgo_estimate",
     "StreamingObserver",
     "error_variance_factor",
+    "fuse_temperature",
     "noise_lambda",
 ]

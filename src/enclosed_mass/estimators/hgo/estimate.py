@@ -33,12 +33,20 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
     r"""Enclosed mass per cycle with the paper's high-gain observer.
 
     ``configuration="robust"`` (the default) runs :func:`~.robust.robust_estimate`: gain from
-    the noise level, weighted mean of the inverse per-sample mass after a burn-in, a standard
-    error (noise replicates, the engine file's ``[uncertainty]``, drift), statuses
-    ``model_misfit`` and ``implausible_temperature``; ``method = "hgo-robust"``, per-cycle
-    diagnostics ``lam``, ``sigma``, ``noise_standard_error``, ``description_standard_error``,
-    ``budget`` (dict of one-sigma mass shifts [kg]), ``drift``, ``drift_std``. What follows
-    describes ``configuration="paper"``, the paper-faithful observer (what ``reproduce`` runs).
+    the noise level, weighted mean of the inverse per-sample mass after a burn-in read as an
+    IVC temperature with a standard error (noise replicates, the engine file's
+    ``[uncertainty]``, drift), fused with the IVC-temperature prior (mean ``T0`` /
+    ``prior_temperature``, default the engine file's
+    :func:`~..ideal_gas.engine_prior_temperature`; std the ``[uncertainty]`` table's
+    ``temperature_ivc``) by their information; the mass is the ideal-gas value at the fused
+    temperature; status ``implausible_temperature`` when the fused temperature leaves the
+    physical band or its prior by more than 4 sigmas, or the IVC pressure is far from the
+    intake pressure; ``method = "hgo-robust"``, per-cycle diagnostics ``observer_weight``,
+    ``data_information_share``, ``observer_temperature`` [K], ``observer_temperature_std``
+    [K], ``observer_status``, ``birge_ratio``, ``prior_mass`` [kg], ``lam``, ``sigma``,
+    ``noise_standard_error``, ``description_standard_error``, ``budget`` (dict of one-sigma
+    mass shifts [kg]), ``drift``, ``drift_std``. What follows describes
+    ``configuration="paper"``, the paper-faithful observer (what ``reproduce`` runs).
 
     For each cycle (row of ``pressure_2d``) the observer is enabled at the window start
     (IVC) and runs to the window end; the per-sample mass :math:`\hat m` (eq. 27) is
@@ -74,8 +82,9 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
     options : EstimateOptions or None
         Common options used: ``window``, ``prior_temperature`` (the ``T0`` below),
         ``keep_traces`` (default True here); ``sigma``, ``prior_temperature_std``,
-        ``residual_fraction`` and ``gas="variable"`` are errors (the observer has no
-        noise model, prior or residual gas). :class:`HgoOptions` in ``extra``: the
+        ``residual_fraction`` and ``gas="variable"`` are errors (the options layer rejects
+        them for hgo; the robust configuration takes its prior's std from
+        ``spec.uncertainty.temperature_ivc``). :class:`HgoOptions` in ``extra``: the
         others below (``method`` is its field ``scheme``).
     **fields : any field of those two, overriding ``options`` (see :func:`resolve_options`)
 
@@ -88,7 +97,8 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
     lam : float [1/s] or None
         :math:`\lambda`; default :func:`default_lambda` for the data's resolution and speed.
     T0 : float or array (cycles,) [K] or None
-        Initial temperature at IVC; default ``spec.boundary.intake_temperature``.
+        Initial temperature at IVC; default ``spec.boundary.intake_temperature`` (robust: the
+        prior's mean and the observer's start, default the engine file's prior temperature).
     heat_release_rate : array (n,) or (cycles, n) [W] or None
         Known heat-release rate on ``theta``.
     method : {"rk4", "euler"}
@@ -157,13 +167,13 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
                 f"({ncyc}, {theta.size}), got {q.shape}"
             )
         q = q[..., sl]
-    if T0 is None:
-        T0 = spec.boundary.intake_temperature
-    if x.configuration == "robust":
+    if x.configuration == "robust":  # T0 None: the engine file's IVC-temperature prior
         cycles, params, traces = robust_estimate(
             theta, p, spec, speed_rpm, window=window, lam=lam, T0=T0, heat_release_rate=heat_release_rate,
             gain=gain, interpolation=interpolation, min_settled=float(min_settled), keep_traces=keep_traces)
         return EstimateResult(tuple(cycles), "hgo-robust", params, traces)
+    if T0 is None:
+        T0 = spec.boundary.intake_temperature
     if lam is None:
         lam = default_lambda(dth, speed_rpm) if method == "rk4" else min(
             DEFAULT_LAMBDA_PER_RAD * geo.angular_speed(speed_rpm), MAX_STEP_LAMBDA / euler_step

@@ -3,8 +3,12 @@ r"""Noise-tolerant configuration of the high-gain observer (``configuration="rob
 The paper's configuration (:func:`~.estimate.hgo_estimate` with ``configuration="paper"``)
 runs at a high :math:`\lambda` and waits for the per-sample mass to stay within 1 % of its
 final value; 50 Pa of white noise already prevent that. This configuration keeps the same
-observer (same kernel, same reduced model, eqs. 14, 22-27) and changes only how its gain is
-chosen and how its per-sample output is reduced to one number with a standard error.
+observer (same kernel, same reduced model, eqs. 14, 22-27), chooses its gain from the noise,
+reduces its per-sample output to one IVC temperature with a standard error, and fuses that
+with the IVC-temperature prior through their information: the observer sees the charge
+temperature only through the reduced wall-loss law (a few per cent of dp/dt), so on an engine
+it does not describe exactly it often carries little information, and the mass is then the
+prior-dominated ideal-gas value with the prior's error, not a refusal.
 
 1. **Noise level** per cycle from the data (:func:`~..uncertainty.assess_noise`, a local-cubic
    high-pass); for filtered data the level is multiplied by :math:`\sqrt{\tau}` (its
@@ -26,35 +30,63 @@ chosen and how its per-sample output is reduced to one number with a standard er
    :data:`BURN_IN_TIME_CONSTANTS` time constants :math:`1/(\zeta\lambda)`, :math:`\zeta =
    1/\sqrt 2`, within :data:`MAX_BURN_IN_SHARE` of the window.
 3. **Average over the settled span.** After the burn-in of
-   :data:`BURN_IN_TIME_CONSTANTS` time constants the estimate is the weighted mean of the
-   per-sample **inverse** mass :math:`1/\hat m = r \hat z_2/(a_4 k_1 \hat z_1^2 V)`, which is
-   linear in :math:`\hat z_2` (no Jensen bias, and samples where noise pushes
-   :math:`\hat z_2` through zero still count with their sign), with weights
+   :data:`BURN_IN_TIME_CONSTANTS` time constants the observer's reading is the weighted mean
+   :math:`\bar u` of the per-sample **inverse** mass :math:`u = 1/\hat m = r \hat z_2/(a_4 k_1
+   \hat z_1^2 V)`, which is linear in :math:`\hat z_2` (no Jensen bias, and samples where noise
+   pushes :math:`\hat z_2` through zero still count with their sign), with weights
    :math:`w_i = (a_4 k_1 p_i^2 V_i)^2 \propto z_{2,i}^2`, the inverse of the per-sample
-   variance of :math:`\hat z_2/z_2` above.
-4. **Standard error.** Noise: the spread of the same estimate over
-   :data:`NOISE_REPLICATES` replicates of the data with added white noise of the estimated
-   level (the observer's response to noise, its autocorrelation included, with no
+   variance of :math:`\hat z_2/z_2` above. As an IVC temperature, at the measured IVC level
+   :math:`\overline{pV}` (the mean of :math:`pV` over :data:`IVC_SPAN` after IVC, as
+   ``ideal-gas-ivc``),
+
+   .. math:: T_{obs} = \overline{pV}\,\bar u / r .
+
+4. **Its standard error** :math:`\sigma_{obs}` (linear in :math:`\bar u`). Noise: the spread
+   over :data:`NOISE_REPLICATES` replicates of the data with added white noise of the
+   estimated level (the observer's response to noise, its autocorrelation included, with no
    linearisation). Engine description: the observer rerun with each declared one-sigma
-   uncertainty of the engine file's ``[uncertainty]`` table (compression ratio, TDC phase,
-   cv level, heat-transfer scale of :math:`k_1, k_0`, wall temperature, pegging) applied
-   both ways; the half-differences of the inverse mass (nearly linear in each quantity, where
-   the mass itself is not: a compression ratio 0.3 high halves it, 0.3 low multiplies it by
-   ten), relative, times the mass, add in quadrature. Model error seen in the data: half the
-   drift below, beyond its own noise (:math:`\tfrac12\sqrt{\max(0, d^2 - \sigma_d^2)}`).
-5. **Statuses.** The per-sample inverse mass is regressed on time over the span; a drift of
-   more than :data:`MISFIT_DRIFT` of the mass over the span that is also more than
-   :data:`MISFIT_DRIFT_SIGMAS` noise standard errors of the drift is ``model_misfit`` (the
-   observer's model does not describe the data: on its own model the mass is constant). An
-   IVC temperature :math:`p_{IVC} V_{IVC}/(r \hat m)` outside the physical band (or an IVC
-   pressure far from the engine file's intake pressure) is ``implausible_temperature``
-   (:func:`~..uncertainty.temperature_plausible`). A span shorter than ``min_settled`` or
-   a non-positive mean inverse mass is ``not_settled``.
+   uncertainty :math:`q` of the engine file's ``[uncertainty]`` table (compression ratio, TDC
+   phase, cv level, heat-transfer scale of :math:`k_1, k_0`, wall temperature, pegging)
+   applied both ways; half the difference of :math:`T_{obs}` is :math:`\delta T_q`, and that
+   of :math:`\overline{pV}` is :math:`\delta(pV)_q`. Model error seen in the data: half the
+   drift :math:`d` of :math:`u` over the span (a weighted regression on time), beyond its own
+   noise :math:`\sigma_d`: :math:`\tfrac12\sqrt{\max(0, d^2 - \sigma_d^2)}`.
+5. **Fusion with the prior** :math:`T_p \pm \sigma_p` (``prior_temperature``, default
+   :func:`~..ideal_gas.engine_prior_temperature`; :math:`\sigma_p` the ``[uncertainty]``
+   table's ``temperature_ivc``, 15 K by default):
+
+   .. math:: w = \frac{\sigma_p^2}{\sigma_p^2 + \sigma_{obs}^2}, \qquad
+             T_f = w\,T_{obs} + (1 - w)\,T_p, \qquad
+             \hat m = \frac{\overline{pV}}{r\,T_f},
+
+   and :math:`w = 0` (the prior-only ideal-gas mass) when the observer gives nothing usable:
+   it diverged, did not settle, its replicates failed, or its per-sample mass drifts by more
+   than :data:`MISFIT_DRIFT` and :data:`MISFIT_DRIFT_SIGMAS` noise sigmas (its model does not
+   describe the data); the message says which. The relative standard error adds in
+   quadrature the temperature part :math:`\sqrt{w^2(\sigma_{noise}^2 + \sigma_{drift}^2) +
+   (1-w)^2\sigma_p^2}/T_f`, each description quantity *coherently* on both sides,
+   :math:`\delta(pV)_q/\overline{pV} - w\,\delta T_q/T_f` (a pegging error moves the IVC level
+   and the observer's temperature at once), the noise of :math:`\overline{pV}`, and the IVC
+   level above the engine file's intake pressure (:func:`~..uncertainty.intake_level_excess`,
+   counted as a possible pegging error through the same coherent pegging term). When the
+   observer and the prior disagree beyond their errors, the whole error is multiplied by the
+   Birge ratio :math:`S = |T_{obs} - T_p|/\sqrt{\sigma_{obs}^2 + \sigma_p^2}` (when > 1).
+   ``data_information_share`` :math:`= 1 - (\sigma_{\hat m}/\hat m)^2 / (\sigma_{m_p}/m_p)^2`
+   against the prior-only estimate (:func:`~..uncertainty.data_information_share`), and
+   ``observer_weight`` :math:`w` are in the diagnostics; a share below
+   :data:`~..uncertainty.MIN_INFORMATION_SHARE` is said in the message (prior-dominated).
+6. **Statuses.** ``implausible_temperature`` (:func:`~..uncertainty.temperature_plausible`) on
+   the *fused* temperature: outside the physical band, more than 4 prior sigmas from the prior
+   (a precise observer far from the prior), or an IVC pressure far from the engine file's
+   intake pressure (a unit error). ``bad_input`` for a non-finite or non-positive pressure in
+   the window. Everything else gives a number.
 
 References
 ----------
 The paper, eqs. (14), (22)-(27); for the error variance of a linear observer driven by white
-noise, the Lyapunov equation of any Kalman-filter text (e.g. the paper's ref. [18]).
+noise, the Lyapunov equation of any Kalman-filter text (e.g. the paper's ref. [18]); for the
+Birge ratio of inconsistent measurements, the Particle Data Group's scale factor (Review of
+Particle Physics, Introduction, "Averages and fits").
 """
 
 from __future__ import annotations
@@ -67,15 +99,18 @@ from scipy.linalg import solve_continuous_lyapunov
 
 from ... import geometry as geo
 from ..base import CycleEstimate, as_cycles, resolve_window, uniform_step, window_indices
-from ..uncertainty import assess_noise, temperature_plausible
+from ..ideal_gas import engine_prior_temperature
+from ..options import IdealGasOptions
+from ..uncertainty import (MIN_INFORMATION_SHARE, assess_noise, data_information_share, intake_level_excess,
+                           temperature_plausible)
 from .gain import A0, C0, default_gain
-from .kernel import FLAG_BAD_INPUT, FLAG_DIVERGED
+from .kernel import FLAG_BAD_INPUT, FLAG_DIVERGED, T_MAX, T_MIN
 from .runner import _observe_states
 from .step import DEFAULT_LAMBDA_PER_RAD, max_lambda
 
 __all__ = ["TARGET_SCATTER", "BURN_IN_TIME_CONSTANTS", "MAX_BURN_IN_SHARE", "NOISE_REPLICATES",
-           "MISFIT_DRIFT", "MISFIT_DRIFT_SIGMAS", "error_variance_factor", "noise_lambda",
-           "robust_estimate"]
+           "MISFIT_DRIFT", "MISFIT_DRIFT_SIGMAS", "IVC_SPAN", "error_variance_factor", "noise_lambda",
+           "fuse_temperature", "robust_estimate"]
 
 #: [-] per-sample relative scatter of z2 (hence of the mass) the gain is chosen for
 TARGET_SCATTER = 0.1
@@ -88,6 +123,8 @@ NOISE_REPLICATES = 32
 #: [-] relative drift of the mass over the span beyond which (and beyond the sigmas) a cycle is model_misfit
 MISFIT_DRIFT = 0.1
 MISFIT_DRIFT_SIGMAS = 3.0
+#: [rad] span after IVC over which p V is averaged for the IVC level (ideal-gas-ivc's default)
+IVC_SPAN = IdealGasOptions().span
 #: [-] damping of the error dynamics with the LQE gain (poles at radius lambda)
 _ZETA = 1.0 / math.sqrt(2.0)
 _LAMBDA_STEPS_PER_OCTAVE = 8  # lambda is quantised so that equal noise gives equal lambda
@@ -173,7 +210,7 @@ def _run(theta, p, spec, speed_rpm, window, lam, T0, q, gain, interpolation):
     ncyc, n = pw.shape
     g, ht, gas = spec.geometry, spec.heat_transfer, spec.gas
     omega = geo.angular_speed(speed_rpm)
-    out = {k: np.full(ncyc, np.nan) for k in ("inv_mass", "drift", "burn_in_angle", "span")}
+    out = {k: np.full(ncyc, np.nan) for k in ("inv_mass", "drift", "drift_abs", "burn_in_angle", "span")}
     out["stop"] = np.zeros(ncyc, np.int8)
     out["stop_angle"] = np.full(ncyc, np.nan)
     t = (th - th[0]) / omega
@@ -203,12 +240,20 @@ def _run(theta, p, spec, speed_rpm, window, lam, T0, q, gain, interpolation):
             dt = t - tm
             slope = float(wj @ (dt * inv[j])) / float(wj @ dt**2)
             out["inv_mass"][c] = mean
-            out["drift"][c] = slope * (t[-1] - t[kb]) / mean if mean > 0 else np.nan
+            out["drift_abs"][c] = slope * (t[-1] - t[kb])
+            out["drift"][c] = out["drift_abs"][c] / mean if mean > 0 else np.nan
             out["burn_in_angle"][c] = th[kb]
             out["span"][c] = th[-1] - th[kb]
     out["theta"] = th
     out["p_ivc"] = pw[:, 0]
     out["v_ivc"] = geo.volume(th[0], g.bore, g.stroke, g.rod, g.compression_ratio)
+    # the IVC level: p V is nearly constant over a few degrees after IVC, so its mean is the
+    # ideal-gas numerator with the noise averaged (as ideal-gas-ivc)
+    k_span = max(1, int(np.searchsorted(th, th[0] + IVC_SPAN + 1e-9 * dth)))
+    vol = geo.volume(th[:k_span], g.bore, g.stroke, g.rod, g.compression_ratio)
+    out["pv"] = np.mean(pw[:, :k_span] * vol, axis=1)
+    out["p_level"] = np.mean(pw[:, :k_span], axis=1)
+    out["n_level"] = k_span
     out["name"] = name
     return out
 
@@ -249,10 +294,48 @@ def _description_runs(spec, u):
     return out
 
 
+# ------------------------------------------------------------------------------ fusion
+def fuse_temperature(t_observer, std_observer, t_prior, std_prior):
+    r"""Inverse-variance fusion of the observer's IVC temperature with the prior [K].
+
+    .. math:: w = \frac{\sigma_p^2}{\sigma_p^2 + \sigma_{obs}^2}, \quad
+              T_f = w\,T_{obs} + (1 - w)\,T_p, \quad
+              S = \frac{|T_{obs} - T_p|}{\sqrt{\sigma_{obs}^2 + \sigma_p^2}}
+
+    Parameters
+    ----------
+    t_observer, std_observer : float [K], the observer's temperature and its standard error
+        (a non-finite value or error: the observer adds nothing, :math:`w = 0`)
+    t_prior, std_prior : float [K], the prior (``std_prior = 0``: the prior is exact, :math:`w = 0`)
+
+    Returns
+    -------
+    (T_f [K], w [-], S [-]); S is NaN when :math:`w = 0` for want of an observer reading
+    """
+    if not (math.isfinite(t_observer) and math.isfinite(std_observer) and std_observer >= 0):
+        return float(t_prior), 0.0, math.nan
+    if not std_prior > 0:
+        return float(t_prior), 0.0, math.nan
+    total = std_prior**2 + std_observer**2
+    w = std_prior**2 / total
+    return float(w * t_observer + (1.0 - w) * t_prior), float(w), float(abs(t_observer - t_prior) / math.sqrt(total))
+
+
+def _prior_temperatures(spec, speed_rpm, T0, p_level):
+    """Prior mean [K] per cycle: the given one, or the engine file's (its calibration map at
+    this speed and the cycle's IVC level when it has one)."""
+    if T0 is not None:
+        return np.broadcast_to(np.asarray(T0, dtype=float), p_level.shape).copy()
+    if getattr(spec, "calibration", None) is None:
+        return np.full(p_level.shape, engine_prior_temperature(spec))
+    return np.array([engine_prior_temperature(spec, operating_point=(speed_rpm, float(pl)))
+                     if math.isfinite(pl) else engine_prior_temperature(spec) for pl in p_level])
+
+
 # ------------------------------------------------------------------------------ front end
 def robust_estimate(theta, pressure, spec, speed_rpm, *, window, lam, T0, heat_release_rate, gain,
                     interpolation, min_settled, keep_traces, method_name="hgo-robust"):
-    r"""Per-cycle mass, standard error and status of the noise-tolerant observer.
+    r"""Per-cycle mass, standard error and status of the noise-tolerant observer fused with the prior.
 
     See the module docstring for the rules. Called by :func:`~.estimate.hgo_estimate` with
     ``configuration="robust"`` (its checks of the window and heat-release input done).
@@ -263,20 +346,28 @@ def robust_estimate(theta, pressure, spec, speed_rpm, *, window, lam, T0, heat_r
     spec : EngineSpec; speed_rpm : float [rpm]
     window : "compression", "closed" or (start, end) [rad]
     lam : float [1/s] or None, a fixed gain (None: :func:`noise_lambda` per cycle)
-    T0 : float or array (cycles,) [K], initial temperature
+    T0 : float or array (cycles,) [K] or None, the IVC-temperature prior's mean, also the
+        observer's start (None: :func:`~..ideal_gas.engine_prior_temperature`); its standard
+        deviation is ``spec.uncertainty.temperature_ivc``
     heat_release_rate : array or None [W]
     gain : array (2,) or None, :math:`K_0`
     interpolation : {"cubic", "linear"}
-    min_settled : float [rad], shortest averaging span for a number
-    keep_traces : bool, keep the per-sample mass of the nominal run in ``traces``
+    min_settled : float [rad], shortest averaging span for the observer to count
+    keep_traces : bool, keep theta and the per-cycle gain in ``traces``
 
     Returns
     -------
-    (list of CycleEstimate, parameters dict, traces dict or None)
+    (list of CycleEstimate, parameters dict, traces dict or None). Diagnostics of a cycle with a
+    number: ``observer_temperature`` [K] and ``observer_temperature_std`` [K] (NaN when the
+    observer gave nothing, ``observer_status`` says why), ``observer_mass`` [kg],
+    ``observer_weight`` :math:`w`, ``birge_ratio`` :math:`S`, ``prior_temperature`` [K],
+    ``prior_temperature_std`` [K], ``prior_mass`` [kg] and ``prior_standard_error`` [kg] (the
+    ideal-gas value at the prior), ``data_information_share``, ``budget`` (one-sigma mass
+    shifts [kg] per term), ``noise_standard_error`` [kg], ``description_standard_error`` [kg],
+    ``drift`` (relative), ``drift_std``, ``lam`` [1/s], ``sigma`` [Pa].
     """
     p = as_cycles(pressure, theta.size)
     ncyc = p.shape[0]
-    T0 = np.broadcast_to(np.asarray(T0, dtype=float), (ncyc,)).copy()
     q = None if heat_release_rate is None else np.asarray(heat_release_rate, dtype=float)
     name, sl, dth = _window(theta, spec, window)
     th = theta[sl]
@@ -285,6 +376,14 @@ def robust_estimate(theta, pressure, spec, speed_rpm, *, window, lam, T0, heat_r
     h = dth / omega
     duration = (th[-1] - th[0]) / omega
     g, ht, gas = spec.geometry, spec.heat_transfer, spec.gas
+    u = spec.uncertainty
+    k_span = max(1, int(np.searchsorted(th, th[0] + IVC_SPAN + 1e-9 * dth)))
+    with np.errstate(invalid="ignore"):
+        p_level0 = np.mean(pw[:, :k_span], axis=1)
+    t_prior = _prior_temperatures(spec, speed_rpm, T0, p_level0)
+    s_prior = float(u.temperature_ivc)
+    # the observer starts from the prior (within its plausible range)
+    T0 = np.clip(np.where(np.isfinite(t_prior), t_prior, spec.boundary.intake_temperature), T_MIN, T_MAX)
 
     # 1. noise level per cycle
     sigma = np.full(ncyc, np.nan)
@@ -314,111 +413,172 @@ def robust_estimate(theta, pressure, spec, speed_rpm, *, window, lam, T0, heat_r
         return _run(th_, p_, spec_, speed_rpm, window, lam_c, T0, q, gain, interpolation)
 
     nominal = run(theta, p, spec)
-    m0 = _mass(nominal)
+    pv0, inv0 = nominal["pv"], nominal["inv_mass"]
+    t_obs = pv0 * inv0 / gas.r  # the observer's reading as an IVC temperature at the measured level
     # 4a. noise replicates (deterministic seed: the same data give the same numbers)
     rng = np.random.default_rng(_SEED)
     noise = rng.standard_normal((NOISE_REPLICATES, theta.size))
-    rep_m = np.full((NOISE_REPLICATES, ncyc), np.nan)
+    rep_inv = np.full((NOISE_REPLICATES, ncyc), np.nan)
     rep_drift = np.full((NOISE_REPLICATES, ncyc), np.nan)
     s_eff = np.where(np.isfinite(sigma), sigma, 0.0)
     for b in range(NOISE_REPLICATES):
         r = run(theta, p + s_eff[:, None] * noise[b][None, :], spec)
-        rep_m[b], rep_drift[b] = _mass(r), r["drift"]
+        rep_inv[b], rep_drift[b] = r["inv_mass"], r["drift_abs"]
     # per cycle on a contiguous copy: the same numbers whatever the other cycles of the call
-    se_noise, drift_std, rep_ok = np.full(ncyc, np.nan), np.full(ncyc, np.nan), np.zeros(ncyc)
+    s_inv, s_drift_abs, rep_ok = np.full(ncyc, np.nan), np.full(ncyc, np.nan), np.zeros(ncyc)
     for c in range(ncyc):
-        mc, dc = np.ascontiguousarray(rep_m[:, c]), np.ascontiguousarray(rep_drift[:, c])
-        rep_ok[c] = np.count_nonzero(np.isfinite(mc)) / NOISE_REPLICATES
-        if np.count_nonzero(np.isfinite(mc)) >= 2:
-            se_noise[c] = np.std(mc[np.isfinite(mc)], ddof=1)
+        ic, dc = np.ascontiguousarray(rep_inv[:, c]), np.ascontiguousarray(rep_drift[:, c])
+        rep_ok[c] = np.count_nonzero(np.isfinite(ic)) / NOISE_REPLICATES
+        if np.count_nonzero(np.isfinite(ic)) >= 2:
+            s_inv[c] = np.std(ic[np.isfinite(ic)], ddof=1)
         if np.count_nonzero(np.isfinite(dc)) >= 2:
-            drift_std[c] = np.std(dc[np.isfinite(dc)], ddof=1)
-    # 4b. engine description
-    budget = {}
-    inv0 = nominal["inv_mass"]
-    for key, up, down, dtheta, dp in _description_runs(spec, spec.uncertainty):
-        # half-differences of the inverse mass (linear in z2, eq. 27), relative, times the mass
-        shifts = []
+            s_drift_abs[c] = np.std(dc[np.isfinite(dc)], ddof=1)
+    # 4b. engine description: signed half-differences of T_obs and of the IVC level
+    d_temp, d_pv = {}, {}
+    for key, up, down, dtheta, dp in _description_runs(spec, u):
+        sides = []
         for sgn, sp in ((1.0, up), (-1.0, down)):
             try:
-                shifts.append(run(theta + sgn * dtheta, p + sgn * dp, sp)["inv_mass"])
+                rr = run(theta + sgn * dtheta, p + sgn * dp, sp)
+                sides.append((sgn, rr["pv"] * rr["inv_mass"] / gas.r, rr["pv"]))
             except ValueError:  # a shifted grid no longer covers the window: one side only
-                shifts.append(None)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            if shifts[0] is not None and shifts[1] is not None:
-                d = 0.5 * np.abs(shifts[0] - shifts[1]) / inv0 * m0
-            elif shifts[0] is not None or shifts[1] is not None:
-                d = np.abs((shifts[0] if shifts[0] is not None else shifts[1]) / inv0 - 1.0) * m0
-            else:
-                d = np.full(ncyc, np.inf)
-        budget[key] = d
-    desc2 = np.zeros(ncyc)
-    for d in budget.values():
-        desc2 = desc2 + np.where(np.isfinite(d), d, np.inf) ** 2
+                pass
+        if len(sides) == 2:
+            d_temp[key] = 0.5 * (sides[0][1] - sides[1][1])
+            d_pv[key] = 0.5 * (sides[0][2] - sides[1][2])
+        elif sides:
+            sgn, tt, pv_ = sides[0]
+            d_temp[key] = sgn * (tt - t_obs)
+            d_pv[key] = sgn * (pv_ - pv0)
+        else:
+            d_temp[key] = np.full(ncyc, np.inf)
+            d_pv[key] = np.full(ncyc, np.inf)
 
     cycles = []
     win = (float(th[0]), float(th[-1]))
     nan = float("nan")
+    p_im = spec.boundary.intake_pressure
     for c in range(ncyc):
         diag = {"configuration": "robust", "lam": float(lam_c[c]), "step_lambda": float(lam_c[c] * h),
                 "sigma": float(sigma[c]), "filtered": bool(filtered[c])}
-        if nominal["stop"][c] == FLAG_BAD_INPUT:
+        if nominal["stop"][c] == FLAG_BAD_INPUT or not (math.isfinite(pv0[c]) and pv0[c] > 0):
             diag["first_bad_angle"] = float(nominal["stop_angle"][c])
             cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, win, method_name, diag))
             continue
-        if nominal["stop"][c] == FLAG_DIVERGED:
-            diag["diverged_angle"] = float(nominal["stop_angle"][c])
-            cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, win, method_name, diag))
-            continue
+        pv, tp = float(pv0[c]), float(t_prior[c])
+        p_lvl = float(nominal["p_level"][c])
         span = float(nominal["span"][c])
         diag["settled_span"] = span if math.isfinite(span) else 0.0
-        m = float(m0[c])
-        if not (math.isfinite(m) and span >= min_settled - 1e-12):
-            reason = ("the mean inverse mass over the span is not positive (noise beyond the observer's reach)"
-                      if math.isfinite(span) and span >= min_settled - 1e-12 else
-                      f"averaging span {math.degrees(span) if math.isfinite(span) else 0.0:.3g} deg after the "
-                      f"burn-in is shorter than {math.degrees(min_settled):.3g} deg")
-            diag["reason"] = reason
-            cycles.append(CycleEstimate(nan, nan, "not_settled", nan, nan, win, method_name, diag))
-            continue
-        diag["settling_time"] = float((nominal["burn_in_angle"][c] - th[0]) / omega)
-        drift = float(nominal["drift"][c])
-        sn = float(se_noise[c]) if rep_ok[c] >= 0.9 else math.inf
-        parts = {k: float(v[c]) for k, v in budget.items()}
-        sd = math.sqrt(float(desc2[c]))
-        # the drift beyond its own noise (its noise is in the replicates already)
-        ds_ = float(drift_std[c]) if math.isfinite(drift_std[c]) else 0.0
-        s_drift = 0.5 * math.sqrt(max(0.0, drift**2 - ds_**2)) * m
-        se = math.sqrt(sn**2 + sd**2 + s_drift**2)
-        t_ivc = float(nominal["p_ivc"][c] * nominal["v_ivc"] / (gas.r * m))
-        diag.update(noise_standard_error=sn, description_standard_error=sd, drift=drift,
-                    drift_std=float(drift_std[c]), drift_standard_error=s_drift,
-                    budget=parts, replicates_ok=float(rep_ok[c]), mass_value=m)
-        plausible, why = temperature_plausible(t_ivc, pressure_ivc=float(nominal["p_ivc"][c]),
-                                               intake_pressure=spec.boundary.intake_pressure)
+        # --- the observer's reading, or why it has none
+        why_not = ""
+        if nominal["stop"][c] == FLAG_DIVERGED:
+            why_not = f"the observer diverged at {math.degrees(float(nominal['stop_angle'][c])):.4g} deg"
+            diag["diverged_angle"] = float(nominal["stop_angle"][c])
+        elif not (math.isfinite(span) and span >= min_settled - 1e-12):
+            why_not = (f"the observer's averaging span {math.degrees(span) if math.isfinite(span) else 0.0:.3g} deg "
+                       f"after its burn-in is shorter than {math.degrees(min_settled):.3g} deg")
+        elif rep_ok[c] < 0.9:
+            why_not = f"only {100 * rep_ok[c]:.0f} % of the observer's noise replicates ran through"
+        drift_abs = float(nominal["drift_abs"][c])
+        sd_abs = float(s_drift_abs[c]) if math.isfinite(s_drift_abs[c]) else 0.0
+        inv = float(inv0[c])
+        drift_rel = drift_abs / abs(inv) if inv != 0 and math.isfinite(inv) else nan
+        diag.update(drift=float(nominal["drift"][c]), drift_std=sd_abs / inv if inv > 0 else nan)
+        if not why_not and abs(drift_rel) > MISFIT_DRIFT and not (abs(drift_abs) <= MISFIT_DRIFT_SIGMAS * sd_abs):
+            why_not = (f"the observer's per-sample mass drifts by {drift_rel * -100:+.1f} % over the "
+                       f"{math.degrees(span):.3g} deg span ({abs(drift_abs) / sd_abs if sd_abs > 0 else math.inf:.1f} "
+                       "noise sigmas): its model does not describe the data")
+        to = float(t_obs[c])
+        scale = pv / gas.r  # [K kg]: T = scale * (1/m)
+        s_noise_t = scale * float(s_inv[c]) if math.isfinite(s_inv[c]) else math.inf
+        s_drift_t = scale * 0.5 * math.sqrt(max(0.0, drift_abs**2 - sd_abs**2)) if math.isfinite(drift_abs) else math.inf
+        dts = {k: float(v[c]) for k, v in d_temp.items()}
+        s_obs = math.sqrt(s_noise_t**2 + s_drift_t**2 + sum(v**2 for v in dts.values()))
+        if not why_not and not math.isfinite(s_obs):
+            why_not = "the engine description's uncertainty could not be propagated through the observer"
+        if why_not:
+            tf, w, birge = fuse_temperature(nan, nan, tp, s_prior)
+        else:
+            tf, w, birge = fuse_temperature(to, s_obs, tp, s_prior)
+        inflation = birge if birge > 1 else 1.0
+        m = pv / (gas.r * tf)
+        # --- relative error terms of m = pV / (r T_f)
+        rel = {"temperature_prior": (1 - w) * s_prior / tf}
+        if w > 0:
+            rel["observer_noise"] = w * s_noise_t / tf
+            rel["observer_drift"] = w * s_drift_t / tf
+        rel_prior = {"temperature_prior": s_prior / tp}
+        for k in d_temp:
+            dpv = float(d_pv[k][c])
+            rel[k] = abs(dpv / pv - (w * dts[k] / tf if w > 0 else 0.0))
+            rel_prior[k] = abs(dpv / pv)
+        n_lvl = int(nominal["n_level"])
+        rel["pressure_noise"] = rel_prior["pressure_noise"] = (
+            float(sigma[c]) / math.sqrt(n_lvl) / p_lvl if math.isfinite(sigma[c]) else 0.0)
+        level = intake_level_excess(p_lvl, p_im)
+        # the level above the intake pressure counted as a possible pegging error, through the
+        # coherent pegging term when there is one (per Pa of offset)
+        if level > 0:
+            if "pegging" in rel and u.pegging > 0:
+                rel["intake_level"] = rel["pegging"] * level * p_lvl / u.pegging
+            else:
+                rel["intake_level"] = level
+            rel_prior["intake_level"] = level
+        rel_tot = inflation * math.sqrt(sum(v**2 for v in rel.values()))
+        rel_p = math.sqrt(sum(v**2 for v in rel_prior.values()))
+        se = m * rel_tot
+        m_prior = pv / (gas.r * tp)
+        share = data_information_share(rel_tot, rel_p)
+        desc_keys = [k for k in d_temp] + (["intake_level"] if "intake_level" in rel else [])
+        diag.update(observer_temperature=to if not why_not else nan, observer_temperature_std=s_obs if not why_not
+                    else nan, observer_reading_temperature=to,
+                    observer_reading_temperature_std=s_obs, observer_mass=1.0 / inv if inv > 0 else nan,
+                    observer_status=why_not or "used", observer_weight=w, birge_ratio=birge,
+                    prior_temperature=tp, prior_temperature_std=s_prior, prior_mass=m_prior,
+                    prior_standard_error=m_prior * rel_p, data_information_share=share,
+                    budget={k: m * inflation * v for k, v in rel.items()},
+                    noise_standard_error=m * inflation * math.sqrt(rel.get("observer_noise", 0.0)**2
+                                                                    + rel["pressure_noise"]**2),
+                    description_standard_error=m * inflation * math.sqrt(sum(rel[k]**2 for k in desc_keys)),
+                    standard_error_total=se, replicates_ok=float(rep_ok[c]), pressure_ivc=p_lvl,
+                    observer_temperature_budget={"noise": s_noise_t, "drift": s_drift_t, **dts})
+        burn = float(nominal["burn_in_angle"][c])
+        if math.isfinite(burn) and not why_not:
+            diag["settling_time"] = float((burn - th[0]) / omega)
+        plausible, why = temperature_plausible(tf, tp, s_prior if s_prior > 0 else None, pressure_ivc=p_lvl,
+                                               intake_pressure=p_im)
         if not plausible:
-            diag["reason"] = why
-            cycles.append(CycleEstimate(nan, se, "implausible_temperature", t_ivc, float(nominal["burn_in_angle"][c]),
-                                        win, method_name, diag))
+            diag["reason"] = why + (f" (the observer reads {to:.0f} +- {s_obs:.0f} K)" if w > 0 else "")
+            cycles.append(CycleEstimate(nan, se, "implausible_temperature", tf, burn if not why_not else nan, win,
+                                        method_name, diag, diag["reason"]))
             continue
-        ds = float(drift_std[c])
-        if abs(drift) > MISFIT_DRIFT and not (abs(drift) <= MISFIT_DRIFT_SIGMAS * ds):
-            diag["reason"] = (f"the per-sample mass drifts by {drift * -100:+.1f} % over the {math.degrees(span):.3g} deg "
-                              f"span ({abs(drift) / ds if ds > 0 else math.inf:.1f} noise sigmas): the observer's model "
-                              "does not describe the data")
-            cycles.append(CycleEstimate(nan, se, "model_misfit", t_ivc, float(nominal["burn_in_angle"][c]), win,
-                                        method_name, diag))
+        if not (math.isfinite(se) and m > 0):
+            diag["reason"] = "the standard error is not finite"
+            cycles.append(CycleEstimate(nan, se, "not_settled", tf, nan, win, method_name, diag, diag["reason"]))
             continue
-        if not math.isfinite(se):
-            diag["reason"] = "the standard error is not finite (the noise replicates or a description run failed)"
-            cycles.append(CycleEstimate(nan, se, "not_settled", t_ivc, nan, win, method_name, diag))
-            continue
-        cycles.append(CycleEstimate(m, se, "ok", t_ivc, float(nominal["burn_in_angle"][c]), win, method_name, diag))
+        notes = []
+        if why_not:
+            notes.append(f"prior-only (ideal gas at the IVC-temperature prior): {why_not}")
+        elif share < MIN_INFORMATION_SHARE:
+            notes.append(f"prior-dominated: the observer adds little to the IVC-temperature prior (observer "
+                         f"{to:.0f} +- {s_obs:.0f} K, weight {w:.2f}; information share {share:.2f} < "
+                         f"{MIN_INFORMATION_SHARE})")
+        if inflation > 1:
+            notes.append(f"observer and prior disagree by {birge:.1f} sigmas: error inflated by that factor")
+        if level > 0:
+            notes.append(f"IVC pressure {p_lvl * 1e-5:.3g} bar is above the intake pressure {p_im * 1e-5:.3g} bar: "
+                         f"a pegging error or a hotter charge; counted in the error "
+                         f"({100 * rel['intake_level'] * inflation:.2g} %)")
+        if filtered[c]:
+            notes.append("filtered or correlated data: noise level from the residual correlation")
+        cycles.append(CycleEstimate(m, se, "ok", tf, burn if not why_not else nan, win, method_name, diag,
+                                    "; ".join(notes)))
     params = {"configuration": "robust", "lam": lam_c.tolist() if lam is None else float(lam),
               "gain": default_gain().gain if gain is None else np.asarray(gain, float), "window": name,
               "window_angles": win, "interpolation": interpolation, "min_settled": min_settled,
               "target_scatter": TARGET_SCATTER, "burn_in_time_constants": BURN_IN_TIME_CONSTANTS,
-              "noise_replicates": NOISE_REPLICATES}
+              "noise_replicates": NOISE_REPLICATES, "prior_temperature_std": s_prior,
+              "prior_temperature": t_prior.tolist()}
     traces = None
     if keep_traces:
         traces = {"theta": th, "lam": lam_c}
