@@ -13,9 +13,18 @@ gain. Data sets:
 3. the independent mismatch bench (:func:`enclosed_mass.studies.mismatch.run_condition`, plants
    that share no code with the estimators), quick conditions and a few full ones;
 4. the measured Yanmar L100V files (motored and fired; the fired file's reference is 404 mg
-   trapped, air + DME + residual, see ``studies/yanmar_fired.py``), skipped when absent.
+   trapped, air + DME + residual, see ``studies/yanmar_fired.py``), skipped when absent; also
+   with the engine file's pegging uncertainty set to the file's measured per-cycle level
+   scatter at intake BDC;
+5. (``--only reading``) the observer's own reading (its averaged IVC temperature and standard
+   error) on the independent plant at 1 Pa of noise;
+6. (``--only mismatch``) every condition of the mismatch bench (``studies.mismatch``), the
+   observer and ``ideal-gas-ivc`` on the same traces and priors: ok count, RMS, coverage,
+   confident wrong numbers, the observer's weight and information share, pooled totals.
 
-Run: ``python benchmarks/bench_observer_robust.py [--quick] [--cycles N] [--json OUT.json]``.
+Run: ``python benchmarks/bench_observer_robust.py [--quick] [--cycles N] [--json OUT.json]
+[--only matched,virtual,bench,yanmar,reading,mismatch] [--conditions NAME,...]``; the whole
+mismatch bench at 40 cycles: ``--only mismatch --cycles 40`` (about 20 min of CPU).
 """
 
 from __future__ import annotations

@@ -359,7 +359,8 @@ def robust_estimate(theta, pressure, spec, speed_rpm, *, window, lam, T0, heat_r
     -------
     (list of CycleEstimate, parameters dict, traces dict or None). Diagnostics of a cycle with a
     number: ``observer_temperature`` [K] and ``observer_temperature_std`` [K] (NaN when the
-    observer gave nothing, ``observer_status`` says why), ``observer_mass`` [kg],
+    observer gave nothing, ``observer_status`` says why; ``observer_reading_temperature`` and
+    ``observer_reading_temperature_std`` hold its reading either way), ``observer_mass`` [kg],
     ``observer_weight`` :math:`w`, ``birge_ratio`` :math:`S`, ``prior_temperature`` [K],
     ``prior_temperature_std`` [K], ``prior_mass`` [kg] and ``prior_standard_error`` [kg] (the
     ideal-gas value at the prior), ``data_information_share``, ``budget`` (one-sigma mass
