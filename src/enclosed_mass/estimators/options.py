@@ -144,8 +144,10 @@ class HgoOptions:
     ----------
     configuration : {"robust", "paper"}
         ``"robust"`` (default): gain from the noise level, weighted average of the inverse
-        per-sample mass after a burn-in, standard error from noise replicates and the engine
-        file's ``[uncertainty]``, statuses ``model_misfit`` / ``implausible_temperature``
+        per-sample mass after a burn-in, read as an IVC temperature at the measured IVC level
+        and fused with the IVC-temperature prior by their standard errors (noise replicates
+        and the engine file's ``[uncertainty]``); status ``implausible_temperature`` when the
+        fused temperature is outside the physical band
         (:mod:`enclosed_mass.estimators.hgo.robust`). ``"paper"``: the paper-faithful
         observer (high default gain, 1 % settling band, no standard error), what
         ``reproduce`` runs; ``scheme="euler"`` and ``settle_band`` apply to it only.
@@ -208,9 +210,11 @@ class KalmanOptions:
         the offset and heat-transfer scale at the previous pass's estimate (same prior
         widths), so the linearisation of the early samples is made near the answer; the
         first pass keeps the file's heat-transfer law (scale 1) to place the offset
-    smooth : bool, end each cycle with the iterated smoother (Gauss-Newton on the window's
-        MAP from the filtered state, the filter's priors; :func:`ekf.smoothed_fit`), whose
-        covariance is the standard error; False: the filtered state and covariance
+    smooth : bool, end each cycle with the smoother (the MLE's compiled Levenberg-Marquardt
+        fit of the window's MAP on every sample, started from the filtered state, with the
+        temperature and pegging priors and the heat-transfer scale free within its band;
+        :func:`ekf.smoothed_fit`), whose covariance is the standard error; False: the filtered
+        state and covariance. ``heat_transfer_std`` then only sets the filter's start
     """
 
     offset_std: float | None = 0.3e5
@@ -347,7 +351,8 @@ _DEFAULTS = EstimateOptions()
 # options a method does not use: setting one to a non-default value is an error
 _IGNORED = {
     "hgo": {"sigma": "the observer has no noise model",
-            "prior_temperature_std": "the observer has no temperature prior (prior_temperature is its start)",
+            "prior_temperature_std": "the observer fuses its reading with the prior of std [uncertainty] "
+                                     "temperature_ivc of the engine file (set it there)",
             "residual_fraction": "the reduced model has no residual gas"},
     "ideal-gas-ivc": {"window": "it uses the samples right after IVC (set extra span instead)",
                       "keep_traces": "it keeps no per-sample traces"},
