@@ -44,6 +44,7 @@ Robustness steps of this module (measured on the independent mismatch bench,
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -70,6 +71,11 @@ REWEIGHT_RATIO = 1.5
 #: [rad] largest RK4 step of the fitted model (dense output between the nodes: every sample
 #: is fitted; the model differs from the every-sample integration by < 1 Pa, tests)
 INTEGRATION_STEP = math.radians(1.0)
+#: [rad] RK4 step of the error budget's perturbed models over a window without combustion:
+#: their terms are differences of nearby smooth compressions, equal to those at
+#: :data:`INTEGRATION_STEP` within 1e-5 (tests); checked at every fit
+#: (:data:`uncertainty.BUDGET_STEP_TOLERANCE`, else the fit's step)
+BUDGET_INTEGRATION_STEP = math.radians(3.0)
 
 # box bounds that keep the model physical; a fit ending on one is flagged
 _BOUNDS = {
@@ -135,10 +141,11 @@ def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, 
     if solver not in ("compiled", "scipy"):
         raise ValueError(f"solver {solver!r}; accepted 'compiled' or 'scipy'")
     x0 = start.vector(names)
-    scale = np.array([max(abs(v), s) for v, s in zip(x0, [_typical(n) for n in names])])
-    lo = np.array([_BOUNDS[n][0] for n in names]) / scale
-    hi = np.array([_BOUNDS[n][1] for n in names]) / scale
-    u0 = np.clip(x0 / scale, lo + 1e-9, hi - 1e-9)
+    typical, lower, upper = _scales(tuple(names))
+    scale = np.maximum(np.abs(x0), typical)
+    lo = lower / scale
+    hi = upper / scale
+    u0 = np.minimum(np.maximum(x0 / scale, lo + 1e-9), hi - 1e-9)
     priors = []
     if prior_temperature is not None and prior_temperature_std is not None:
         priors.append(("temperature_ivc", prior_temperature, prior_temperature_std))
@@ -202,15 +209,17 @@ def warm_start(model: ClosedModel, pressure, previous: ModelParameters, names, c
     return start.with_vector(["mass"], [m])
 
 
-def _prior_only(theta, p, spec, speed_rpm, t_prior, t_std, residual_fraction, gas, prior_mass, prior_mass_std):
+def _prior_only(theta, p, spec, speed_rpm, t_prior, t_std, residual_fraction, gas, prior_mass, prior_mass_std,
+                sigma=None):
     """The prior-only estimate of each cycle (ideal gas at IVC, offset 0, the prior's and the
-    declared pegging uncertainty): the reference of the data information share, or None."""
+    declared pegging uncertainty, the fit's noise ``sigma`` [Pa] when given): the reference of
+    the data information share, or None."""
     if prior_mass is not None or not t_std:
         return None  # a mass prior or no temperature prior: the fit stands on its own
     try:
         return ideal_gas_estimate(theta, p, spec, speed_rpm, prior_temperature=t_prior, prior_temperature_std=t_std,
                                   offset=0.0, offset_std=spec.uncertainty.pegging,
-                                  residual_fraction=residual_fraction, gas=gas)
+                                  residual_fraction=residual_fraction, gas=gas, sigma=sigma)
     except ValueError:
         return None
 
@@ -225,9 +234,19 @@ def _on_bound(name, value):
     return not (lo + tol < value < hi - tol)
 
 
+_TYPICAL = {"mass": 1e-4, "temperature_ivc": 300.0, "offset": 1e4, "heat_transfer_scale": 1.0, "cv_scale": 1.0,
+            "heat_release": 100.0, "ignition": 0.1, "duration": 0.5, "wiebe_m": 1.0}
+
+
 def _typical(name):
-    return {"mass": 1e-4, "temperature_ivc": 300.0, "offset": 1e4, "heat_transfer_scale": 1.0, "cv_scale": 1.0,
-            "heat_release": 100.0, "ignition": 0.1, "duration": 0.5, "wiebe_m": 1.0}[name]
+    return _TYPICAL[name]
+
+
+@functools.lru_cache(maxsize=16)
+def _scales(names):
+    """Typical sizes (the smallest scale of each unknown) and the box bounds [SI] of ``names``."""
+    return (np.array([_TYPICAL[n] for n in names]), np.array([_BOUNDS[n][0] for n in names]),
+            np.array([_BOUNDS[n][1] for n in names]))
 
 
 def _compression_where_misfit(theta, p, spec, speed_rpm, o, cycles):
@@ -300,14 +319,17 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     fired = name == "closed" or any(n in names for n in ("heat_release", "ignition", "duration", "wiebe_m"))
     rf = o.residual_fraction
     model = closed_model(spec, speed_rpm, th, gas=o.gas, residual_fraction=rf, integration_step=INTEGRATION_STEP)
-    description = description_models(spec, speed_rpm, th, model)  # the same for every cycle
+    # the same for every cycle; a motored window's budget at the coarser step
+    smooth = not fired and not x.heat_release
+    description = description_models(spec, speed_rpm, th, model,
+                                     integration_step=BUDGET_INTEGRATION_STEP if smooth else None)
     t_prior = o.prior_temperature if o.prior_temperature is not None else engine_prior_temperature(spec, rf)
     cb = spec.combustion
     cycles = []
     window_rad = (float(th[0]), float(th[-1]))
     nan = math.nan
     fallback = _prior_only(theta, p, spec, speed_rpm, t_prior, o.prior_temperature_std, rf, o.gas,
-                           x.prior_mass, x.prior_mass_std)
+                           x.prior_mass, x.prior_mass_std, o.sigma)
     warm = None  # the last ok cycle's fit: the next cycle's start
     for c in range(p.shape[0]):
         seg = p[c, sl]
@@ -337,7 +359,7 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
         if o.sigma is None:
             # filtered/interpolated data or structured residuals: weight the data by their
             # low-frequency noise so the prior keeps its share (one refit from the optimum)
-            s_eff = effective_sigma(seg - model.pressure(fit), len(names))
+            s_eff = effective_sigma(seg - res.model_pressure, len(names))
             if s_eff > REWEIGHT_RATIO * s:
                 try:
                     fit, cov, res = fit_cycle(model, seg, fit, names, s_eff, prior_temperature=t_prior,
@@ -351,7 +373,7 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
         on_bound = [n for n, v in zip(names, fit.vector(names)) if _on_bound(n, v)]
         at_bound = [n for n in on_bound if n in ("mass", "temperature_ivc")]
         nuisance_at_bound = tuple((n, *_BOUNDS[n]) for n in on_bound if n not in at_bound)
-        resid = seg - model.pressure(fit)
+        resid = seg - res.model_pressure
         extras = {n: float(v) for n, v in zip(names, fit.vector(names))}
         extras.update({f"{n}_std": float(e) for n, e in zip(names, se)})
         extras["scipy_fallback"] = float(res.solver == "scipy")  # 1: the compiled solver did not converge
@@ -377,7 +399,7 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
                 prior_temperature_std=o.prior_temperature_std, prior_mass_std=x.prior_mass_std,
                 noise_pressure=p[c, i0:i1 + 1], fallback=fallback[c] if fallback is not None else None,
                 jacobian=res.model_jacobian, description=description,
-                nuisance_at_bound=nuisance_at_bound))
+                nuisance_at_bound=nuisance_at_bound, model_pressure=res.model_pressure))
             warm = fit if cycles[-1].status == "ok" else warm
         else:
             cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, window_rad, "mle", diag, msg))

@@ -56,9 +56,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.signal import savgol_coeffs
 
-from ..closed_model import ClosedModel, ModelParameters, closed_model
+from ..closed_model import JACOBIAN_NAMES, PARAMETER_NAMES, ClosedModel, ModelParameters, closed_model, evaluate_batch
 from ..engine_file import EngineSpec, Uncertainty
 from .base import CycleEstimate
 
@@ -68,6 +69,8 @@ __all__ = [
     "correlation_time",
     "description_budget",
     "description_models",
+    "DescriptionModels",
+    "BUDGET_STEP_TOLERANCE",
     "mass_shift",
     "pinv_symmetric",
     "inflated_covariance",
@@ -120,14 +123,6 @@ _WHITE_D2_LAG1 = -2.0 / 3.0
 _HIGHPASS_SAMPLES = 21  # local-cubic window of the high-pass
 
 
-def _autocorrelation(x, max_lag):
-    x = np.asarray(x, dtype=float) - np.mean(x)
-    den = float(np.dot(x, x))
-    if den <= 0:
-        return np.zeros(max_lag)
-    return np.array([float(np.dot(x[k:], x[:-k])) / den for k in range(1, max_lag + 1)])
-
-
 def correlation_time(residuals, max_lag: int | None = None) -> float:
     r"""Integrated autocorrelation time of a residual series [samples].
 
@@ -146,19 +141,26 @@ def correlation_time(residuals, max_lag: int | None = None) -> float:
     -------
     float [-], >= 1 (N_eff = n / tau)
     """
-    r = np.asarray(residuals, dtype=float)
+    r = np.ascontiguousarray(residuals, dtype=float)
+    return _correlation_time_kernel(r, int(max_lag or max(2, r.size // 4)))
+
+
+@njit(cache=True)
+def _correlation_time_kernel(r, max_lag):
+    """:func:`correlation_time` with its ``max_lag`` resolved (compiled)."""
     n = r.size
     if n < 8:
         return 1.0
-    # the lags one by one up to the first non-positive one (the same sums as _autocorrelation)
+    # the lags one by one up to the first non-positive one
     x = r - np.mean(r)
-    den = float(np.dot(x, x))
+    den = np.dot(x, x)
     total = 0.0
-    for k in range(1, (max_lag or max(2, n // 4)) + 1) if den > 0 else ():
-        v = float(np.dot(x[k:], x[:-k])) / den
-        if v <= 0:
-            break
-        total += v
+    if den > 0:
+        for k in range(1, max_lag + 1):
+            v = np.dot(x[k:], x[:n - k]) / den
+            if v <= 0:
+                break
+            total += v
     return max(1.0, 1.0 + 2.0 * total)
 
 
@@ -189,18 +191,7 @@ def _local_cubic_operator(w):
     x = np.arange(w, dtype=float)
     vander = np.vander(x, 4)
     hat = vander @ np.linalg.pinv(vander)  # cubic least-squares fit of w samples, evaluated on them
-    return savgol_coeffs(w, 3), hat[: w // 2], hat[w - w // 2:]
-
-
-def _local_cubic(p, w):
-    """The same numbers as ``savgol_filter(p, w, 3, mode="interp")`` (to rounding), p.size >= w."""
-    coeffs, left, right = _local_cubic_operator(w)
-    out = np.empty_like(p)
-    half = w // 2
-    out[half:p.size - half] = np.convolve(p, coeffs, mode="valid")
-    out[:half] = left @ p[:w]
-    out[p.size - half:] = right @ p[p.size - w:]
-    return out
+    return (savgol_coeffs(w, 3), np.ascontiguousarray(hat[: w // 2]), np.ascontiguousarray(hat[w - w // 2:]))
 
 
 def assess_noise(pressure) -> NoiseAssessment:
@@ -222,42 +213,111 @@ def assess_noise(pressure) -> NoiseAssessment:
     -------
     NoiseAssessment
     """
-    p = np.asarray(pressure, dtype=float)
-    p = p[np.isfinite(p)]
-    if p.size < 30:
-        return NoiseAssessment(math.nan, math.nan, math.nan, math.nan, False)
+    p = np.ascontiguousarray(pressure, dtype=float)
     w = _HIGHPASS_SAMPLES
-    e = p - _local_cubic(p, w)
-    h0 = _local_cubic_operator(w)[0][w // 2]
-    # robust spread: a few spikes or the combustion's onset do not set the level
-    mad = float(np.median(np.abs(e - np.median(e))))
-    sigma = 1.4826 * mad / math.sqrt(1.0 - h0)
-    d2 = p[2:] - 2 * p[1:-1] + p[:-2]
-    lag1 = float(_autocorrelation(d2, 1)[0])
-    tau = correlation_time(e, max_lag=w)
+    coeffs, left, right = _local_cubic_operator(w)
+    n, mad, lag1, tau = _noise_kernel(p, coeffs, left, right)
+    if n < 30:
+        return NoiseAssessment(math.nan, math.nan, math.nan, math.nan, False)
+    sigma = 1.4826 * mad / math.sqrt(1.0 - coeffs[w // 2])
     filtered = bool(lag1 > FILTERED_LAG1 or tau > FILTERED_TAU)
-    return NoiseAssessment(float(sigma), lag1, float(tau), p.size / tau, filtered)
+    return NoiseAssessment(float(sigma), float(lag1), float(tau), n / tau, filtered)
+
+
+@njit(cache=True)
+def _noise_kernel(pressure, coeffs, left, right):
+    """The finite samples' count, the MAD of the high-pass (residual of the local cubic of
+    :func:`_local_cubic_operator`, as ``savgol_filter(p, w, 3, mode="interp")``), the
+    lag-1 autocorrelation of the second differences and the high-pass correlation time over
+    ``coeffs.size`` lags (compiled; :func:`assess_noise`)."""
+    n = 0
+    for v in pressure:
+        n += math.isfinite(v)
+    p = np.empty(n)
+    n = 0
+    for v in pressure:
+        if math.isfinite(v):
+            p[n] = v
+            n += 1
+    w = coeffs.size
+    if n < 30 or n < w:
+        return n, math.nan, math.nan, math.nan
+    half = w // 2
+    m = n - w + 1
+    smooth = np.zeros(m)
+    for j in range(w):  # the convolution's valid part, one weight at a time (vectorised over samples)
+        c = coeffs[w - 1 - j]
+        for i in range(m):
+            smooth[i] += c * p[i + j]
+    e = np.empty(n)
+    for i in range(m):
+        e[i + half] = p[i + half] - smooth[i]
+    for i in range(half):  # the edges: cubic fits of the first and last w samples
+        e[i] = p[i] - np.dot(left[i], p[:w])
+        e[n - half + i] = p[n - half + i] - np.dot(right[i], p[n - w:])
+    # robust spread: a few spikes or the combustion's onset do not set the level
+    mad = np.median(np.abs(e - np.median(e)))
+    d2 = p[2:] - 2 * p[1:-1] + p[:-2]
+    x = d2 - np.mean(d2)
+    den = np.dot(x, x)
+    lag1 = np.dot(x[1:], x[:-1]) / den if den > 0 else 0.0
+    return n, mad, lag1, _correlation_time_kernel(e, w)
+
+
+@njit(cache=True)
+def _pinv_symmetric(a, rcond):
+    # non-finite input: numpy's eigh gives NaN eigenvalues, which pass no cutoff (zero inverse)
+    if not np.all(np.isfinite(a)):
+        return np.zeros_like(a)
+    w, v = np.linalg.eigh(a)
+    cut = rcond * np.max(np.abs(w))
+    inv = np.zeros_like(w)
+    for i in range(w.size):
+        if abs(w[i]) > cut:
+            inv[i] = 1.0 / w[i]
+    return (v * inv) @ v.T
 
 
 def pinv_symmetric(a, rcond: float) -> np.ndarray:
     """Pseudo-inverse of a symmetric matrix, as ``np.linalg.pinv(a, rcond, hermitian=True)``
-    (the same cutoff ``rcond * max|eigenvalue|``) from one ``eigh``, without its sorting."""
-    w, v = np.linalg.eigh(a)
-    big = np.abs(w) > rcond * np.max(np.abs(w))
-    inv = np.divide(1.0, w, out=np.zeros_like(w), where=big)
-    return (v * inv) @ v.T
+    (the same cutoff ``rcond * max|eigenvalue|``) from one ``eigh``, without its sorting
+    (compiled: a few microseconds for the budget's small matrices)."""
+    return _pinv_symmetric(np.ascontiguousarray(a, dtype=float), float(rcond))
+
+
+@njit(cache=True)
+def _information_kernel(j, sigma, prior):
+    """Column norms ``d`` of the Jacobian (1 for a zero column), the data and prior information
+    of the normalised unknowns and the pseudo-inverse of their sum."""
+    k = j.shape[1]
+    gram = np.ascontiguousarray(j.T) @ j
+    d = np.ones(k)
+    for a in range(k):
+        if gram[a, a] > 0:
+            d[a] = math.sqrt(gram[a, a])
+    f_data = np.empty((k, k))
+    f_prior = np.zeros((k, k))
+    for a in range(k):
+        for b in range(k):
+            f_data[a, b] = gram[a, b] / (d[a] * d[b]) / sigma**2
+        f_prior[a, a] = prior[a] / d[a] ** 2
+    return d, f_data, f_prior, _pinv_symmetric(f_data + f_prior, 1e-13)
+
+
+@njit(cache=True)
+def _shift_kernel(j, deltas, sigma, prior):
+    """Mass shifts [kg] of the rows of ``deltas`` (q, n) [Pa] and the information of ``j``
+    (:func:`_information_kernel`): the algebra of :func:`mass_shift`, first entry only."""
+    d, f_data, f_prior, fi = _information_kernel(j, sigma, prior)
+    g = (deltas @ j) / d / sigma**2  # (q, k): J^T dp of the normalised unknowns, per row
+    shifts = (g @ fi[0]) / d[0]
+    return shifts, d, f_data, f_prior, fi
 
 
 def _information(jacobian, sigma, prior_information):
-    j = np.asarray(jacobian, dtype=float)
-    d = np.linalg.norm(j, axis=0)
-    d = np.where(d > 0, d, 1.0)
-    js = j / d
-    f_data = js.T @ js / sigma**2
-    f_prior = np.zeros_like(f_data)
-    if prior_information is not None:
-        f_prior = np.diag(np.asarray(prior_information, dtype=float) / d**2)
-    return js, d, f_data, f_prior
+    j = np.ascontiguousarray(jacobian, dtype=float)
+    prior = np.zeros(j.shape[1]) if prior_information is None else np.asarray(prior_information, dtype=float)
+    return _information_kernel(j, float(sigma), np.ascontiguousarray(prior))
 
 
 def mass_shift(jacobian, delta_pressure, sigma: float, prior_information=None) -> np.ndarray:
@@ -277,9 +337,11 @@ def mass_shift(jacobian, delta_pressure, sigma: float, prior_information=None) -
     -------
     array (k,) or (k, q) [parameter units]; the mass shift is the first entry (row)
     """
-    js, d, f_data, f_prior = _information(jacobian, sigma, prior_information)
-    g = js.T @ np.asarray(delta_pressure, dtype=float) / sigma**2
-    return (pinv_symmetric(f_data + f_prior, rcond=1e-13) @ g) / (d if g.ndim == 1 else d[:, None])
+    j = np.asarray(jacobian, dtype=float)
+    d, f_data, f_prior, fi = _information(j, sigma, prior_information)
+    dp = np.asarray(delta_pressure, dtype=float)
+    g = j.T @ dp / (d if dp.ndim == 1 else d[:, None]) / sigma**2
+    return (fi @ g) / (d if g.ndim == 1 else d[:, None])
 
 
 def inflated_covariance(jacobian, sigma: float, inflation: float, prior_information=None) -> np.ndarray:
@@ -300,8 +362,7 @@ def inflated_covariance(jacobian, sigma: float, inflation: float, prior_informat
     -------
     array (k, k) [parameter units^2]
     """
-    js, d, f_data, f_prior = _information(jacobian, sigma, prior_information)
-    fi = pinv_symmetric(f_data + f_prior, rcond=1e-13)
+    d, f_data, f_prior, fi = _information(jacobian, sigma, prior_information)
     c = fi @ (inflation**2 * f_data + f_prior) @ fi
     return c / np.outer(d, d)
 
@@ -323,24 +384,86 @@ def _widened(spec: EngineSpec) -> EngineSpec:
     return spec.replace(valves=wide)
 
 
+#: (key of the [uncertainty] table, model parameter, relative) of the description quantities
+#: that are parameters of the fit's own model: their terms perturb that parameter
+_PARAMETER_QUANTITIES = (("cv_level", "cv_scale", True), ("heat_transfer_scale", "heat_transfer_scale", True),
+                         ("pegging", "offset", False))
+_BUDGET_KEYS = ("compression_ratio", "tdc_phase", "cv_level", "heat_transfer_scale", "wall_temperature", "pegging")
+#: [-] largest integration error of the budget's coarser models, relative to the peak pressure
+#: (their pressure at the fit against the fit's model), for their terms to be used; measured:
+#: the terms then agree with the fit's step to < 1e-4 (tests), else the fit's step is used
+BUDGET_STEP_TOLERANCE = 2e-6
+
+
+def _stacked(models):
+    """The :meth:`ClosedModel.solver_arguments` of models on grids of one size and one node
+    layout, stacked for :func:`closed_model.evaluate_batch` (None if they do not stack)."""
+    args = [m.solver_arguments() for m in models]
+    nodes, gf, gb = args[0][2], args[0][10], args[0][11]
+    if any(a[1].shape != args[0][1].shape or not np.array_equal(a[2], nodes) or not np.array_equal(a[10], gf)
+           or not np.array_equal(a[11], gb) for a in args[1:]):
+        return None
+    def stack(i):
+        return np.ascontiguousarray(np.stack([a[i] for a in args]))
+    return (stack(0), stack(1), nodes, *(stack(i) for i in range(3, 10)), gf, gb,
+            np.array([a[12] for a in args], dtype=float))
+
+
+@dataclass(frozen=True)
+class DescriptionModels:
+    """The perturbed models of :func:`description_budget` on one grid, built once for every cycle.
+
+    Attributes
+    ----------
+    pairs : dict of str -> (ClosedModel, ClosedModel), the models at the quantity plus and
+        minus its one-sigma uncertainty (``compression_ratio``, ``tdc_phase``,
+        ``wall_temperature``, where declared)
+    nominal : ClosedModel, the fit's model at the budget's integration step: the terms of the
+        quantities that are model parameters (cv level, heat transfer, pegging) and the
+        Jacobians away from the fit come from it
+    integration_step : float [rad], RK4 step of every model here
+    """
+
+    pairs: dict
+    nominal: ClosedModel
+    integration_step: float
+    _stack: tuple | None = dataclasses.field(default=None, repr=False, compare=False)
+    # the same models at the fit's step, built when the coarser ones are not accurate enough
+    _fine: list = dataclasses.field(default_factory=list, repr=False, compare=False)
+    _plans: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self):
+        if self._stack is None:
+            models = [self.nominal, *(m for pair in self.pairs.values() for m in pair)]
+            object.__setattr__(self, "_stack", _stacked(models))
+
+    def items(self):
+        """The pairs, as ``dict.items`` (the former return type of :func:`description_models`)."""
+        return self.pairs.items()
+
+
 def description_models(spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel,
-                       uncertainty: Uncertainty | None = None) -> dict:
+                       uncertainty: Uncertainty | None = None, *,
+                       integration_step: float | None = None) -> DescriptionModels:
     """The perturbed models of :func:`description_budget`, built once for every cycle on one grid.
 
     Parameters
     ----------
     spec, speed_rpm, theta, model, uncertainty : as for :func:`description_budget`
+    integration_step : float [rad], optional, RK4 step of the perturbed models; default
+        ``model``'s. A coarser step serves a smooth (motored) window at a fraction of the
+        cost: the budget checks it against ``model`` at each fit (:data:`BUDGET_STEP_TOLERANCE`)
+        and uses ``model``'s step where it is not accurate enough.
 
     Returns
     -------
-    dict of str -> (ClosedModel, ClosedModel): the models at the quantity plus and minus
-    its one-sigma uncertainty (``compression_ratio``, ``tdc_phase``, ``wall_temperature``,
-    where declared)
+    DescriptionModels
     """
     u = uncertainty or spec.uncertainty
     theta = np.asarray(theta, dtype=float)
     gas, xr = model.gas, model.residual_fraction
-    step = model.integration_step if math.isfinite(model.integration_step) else None
+    own = model.integration_step if math.isfinite(model.integration_step) else None
+    step = own if integration_step is None else integration_step
 
     def rebuilt(s, th=theta):
         return closed_model(s, speed_rpm, th, gas=gas, residual_fraction=xr, integration_step=step)
@@ -362,13 +485,215 @@ def description_models(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
             return rebuilt(spec.replace(heat_transfer=dataclasses.replace(ht, wall_temperature=v)))
         out["wall_temperature"] = (wall(ht.wall_temperature + u.wall_temperature),
                                    wall(ht.wall_temperature - u.wall_temperature))
-    return out
+    nominal = model if integration_step is None else rebuilt(spec)
+    return DescriptionModels(out, nominal, float(nominal.integration_step))
+
+
+def _as_description(models, spec, speed_rpm, theta, model, u) -> DescriptionModels:
+    if models is None:
+        return description_models(spec, speed_rpm, theta, model, u)
+    if isinstance(models, DescriptionModels):
+        return models
+    return DescriptionModels(dict(models), model, float(model.integration_step))  # a dict of pairs
+
+
+def _coarser(desc: DescriptionModels, model: ClosedModel) -> bool:
+    a, b = desc.integration_step, model.integration_step
+    return math.isfinite(a) and a > (b if math.isfinite(b) else 0.0) * (1 + 1e-9)
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """How the terms of one point are computed (the same for every point and cycle), per
+    quantity of ``_BUDGET_KEYS``: ``kind`` 0 not counted, 1 half difference of a pair of
+    perturbed models (stack rows ``models[2 i]``, ``models[2 i + 1]``, first run ``first``),
+    2 a parameter of the model (Jacobian column ``column``, -1: the offset; ``relative``:
+    the step is ``size`` times the parameter's value, else ``size``)."""
+
+    kind: np.ndarray
+    first: np.ndarray
+    column: np.ndarray
+    parameter: np.ndarray  # its index in PARAMETER_NAMES (the value of a relative step)
+    relative: np.ndarray
+    size: np.ndarray
+    models: np.ndarray  # stack rows of a point's pair runs
+    name_columns: np.ndarray  # JACOBIAN_NAMES column of each fitted name (-1: offset)
+
+
+def _plan(desc: DescriptionModels, names, u) -> _Plan:
+    key = (tuple(names), u)
+    plan = desc._plans.get(key)
+    if plan is not None:
+        return plan
+    pairs = list(desc.pairs)
+    params = {key: (attr, rel) for key, attr, rel in _PARAMETER_QUANTITIES}
+    kind, first, column, parameter, relative, size, models = [], [], [], [], [], [], []
+    for key in _BUDGET_KEYS:
+        k, f, c, a, r, s = 0, -1, -1, -1, False, 0.0
+        if key in desc.pairs:
+            q = pairs.index(key)
+            k, f = 1, len(models)
+            models += [1 + 2 * q, 2 + 2 * q]
+        elif key in params and params[key][0] not in names and getattr(u, key) > 0:
+            attr, r = params[key]
+            k, s = 2, float(getattr(u, key))
+            c = -1 if attr == "offset" else JACOBIAN_NAMES.index(attr)
+            a = PARAMETER_NAMES.index(attr)
+        kind.append(k)
+        first.append(f)
+        column.append(c)
+        parameter.append(a)
+        relative.append(r)
+        size.append(s)
+    name_columns = [-1 if n == "offset" else JACOBIAN_NAMES.index(n) for n in names]
+
+    def ints(x):
+        return np.array(x, dtype=np.int64)
+    plan = _Plan(ints(kind), ints(first), ints(column), ints(parameter), np.array(relative, dtype=np.bool_),
+                 np.array(size, dtype=float), ints(models), ints(name_columns))
+    desc._plans[key] = plan
+    return plan
+
+
+@njit(cache=True)
+def _point_terms(j, runs, jac_p, jac_full, x, kind, first, column, parameter, relative, size, deltas, sigma, info,
+                 out):
+    """The terms [kg] of one point into ``out`` (0 not counted, inf not finite): pair quantities
+    from the point's ``runs`` (rows of pressures), parameter quantities from the nominal's
+    Jacobian ``jac_full`` (dp/d(JACOBIAN_NAMES)) and pressure ``jac_p`` there; ``j``: the
+    point's dp/d(names), ``info`` its :func:`_information_kernel`."""
+    n = deltas.shape[1]
+    m = 0
+    index = np.empty(kind.size, dtype=np.int64)
+    for q in range(kind.size):
+        out[q] = 0.0
+        if kind[q] == 0:
+            continue
+        finite = True
+        if kind[q] == 1:
+            r = first[q]
+            for i in range(n):
+                v = 0.5 * (runs[r, i] - runs[r + 1, i])
+                deltas[m, i] = v
+                finite = finite and math.isfinite(v)
+        else:  # sigma_q dp/dq: the exact sensitivity of the model
+            step = size[q] * x[parameter[q]] if relative[q] else size[q]
+            for i in range(n):
+                dp = (1.0 if math.isfinite(jac_p[i]) else math.nan) if column[q] < 0 else jac_full[i, column[q]]
+                v = step * dp
+                deltas[m, i] = v
+                finite = finite and math.isfinite(v)
+        if finite:
+            index[m] = q
+            m += 1
+        else:
+            out[q] = math.inf
+    if m > 0:
+        d, f_data, f_prior, fi = info
+        g = (deltas[:m] @ j) / d / sigma**2
+        shifts = (g @ fi[0]) / d[0]
+        for a in range(m):
+            out[index[a]] = abs(shifts[a])
+
+
+@njit(cache=True)
+def _budget_kernel(base, centre_jacobian, theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb,
+                   coefficient, models, kind, first, column, parameter, relative, size, jac0, name_columns, sigma,
+                   prior, p_fit, terms):
+    """Every model run of the description terms of the points ``base`` (rows: parameter vectors,
+    the first the fit) in one :func:`~enclosed_mass.closed_model.evaluate_batch` call, and
+    their terms into ``terms``: the pair runs of each point, then the nominal's Jacobian at each
+    point (at the fit only with ``centre_jacobian``). Returns the information of the fit's
+    Jacobian ``jac0`` (:func:`_information_kernel`) and, when ``p_fit`` is given (n,), the
+    largest difference of the nominal's pressure at the fit from it relative to its peak."""
+    n_points = base.shape[0]
+    runs = models.size
+    n = jac0.shape[0]
+    kk = jac0.shape[1]
+    first_jac = 0 if centre_jacobian else 1
+    n_jac = n_points - first_jac
+    n_rows = n_points * runs + n_jac
+    xs = np.empty((n_rows, base.shape[1]))
+    rows = np.zeros(n_rows, dtype=np.int64)
+    slots = np.full(n_rows, -1, dtype=np.int64)
+    for pt in range(n_points):
+        for r in range(runs):
+            xs[pt * runs + r] = base[pt]
+            rows[pt * runs + r] = models[r]
+    for s in range(n_jac):
+        xs[n_points * runs + s] = base[first_jac + s]
+        slots[n_points * runs + s] = s
+    p = np.empty((n_rows, n))
+    jac = np.empty((max(n_jac, 1), n, 8))
+    evaluate_batch(xs, rows, slots, theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb,
+                   coefficient, p, jac)
+    deltas = np.empty((kind.size, n))
+    j = np.empty((n, kk))
+    info0 = _information_kernel(jac0, sigma, prior)
+    for pt in range(n_points):
+        s = pt - first_jac  # the point's Jacobian slot (-1: none)
+        jp = p[n_points * runs + s] if s >= 0 else p[0]
+        jf = jac[s] if s >= 0 else jac[0]
+        if pt == 0:
+            _point_terms(jac0, p[0:runs], jp, jf, base[0], kind, first, column, parameter, relative, size, deltas,
+                         sigma, info0, terms[0])
+            continue
+        for i in range(n):
+            for c in range(kk):
+                col = name_columns[c]
+                j[i, c] = (1.0 if math.isfinite(jp[i]) else math.nan) if col < 0 else jf[i, col]
+        _point_terms(j, p[pt * runs:(pt + 1) * runs], jp, jf, base[pt], kind, first, column, parameter, relative,
+                     size, deltas, sigma, _information_kernel(j, sigma, prior), terms[pt])
+    err = 0.0
+    if p_fit.size == n and centre_jacobian:
+        peak = 0.0
+        for i in range(n):
+            err = max(err, abs(p[n_points * runs, i] - p_fit[i])) if math.isfinite(p[n_points * runs, i]) else math.inf
+            peak = max(peak, abs(p_fit[i]))
+        err = err / peak if peak > 0 else math.inf
+    return info0, err
+
+
+def _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian, desc, alternatives,
+             model_pressure=None):
+    """The description terms at ``fit`` (Jacobian ``jacobian``) and at each of ``alternatives``
+    (the nominal's Jacobian there), every model run in one compiled call; returns a list of
+    (terms, information) per point, the first with the information of ``jacobian``. With
+    coarser description models whose integration error at ``fit`` exceeds
+    :data:`BUDGET_STEP_TOLERANCE` (of the peak pressure), the same at ``model``'s step."""
+    plan = _plan(desc, names, u)
+    coarse = _coarser(desc, model)
+    base = np.array([pt.vector(PARAMETER_NAMES) for pt in (fit, *alternatives)])
+    terms = np.zeros((base.shape[0], len(_BUDGET_KEYS)))
+    if coarse:
+        p_fit = model.pressure(fit) if model_pressure is None else np.ascontiguousarray(model_pressure, dtype=float)
+    else:
+        p_fit = np.empty(0)
+    centre = coarse or bool(np.any(plan.kind == 2))
+    jac0 = np.ascontiguousarray(jacobian, dtype=float)
+    try:
+        info, err = _budget_kernel(base, centre, *desc._stack, plan.models, plan.kind, plan.first, plan.column,
+                                   plan.parameter, plan.relative, plan.size, jac0, plan.name_columns, float(sigma),
+                                   prior, p_fit, terms)
+    except np.linalg.LinAlgError:
+        if not alternatives:
+            raise
+        # an alternative whose information cannot be inverted is not counted (the centre's error raises)
+        return _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian, desc, [],
+                        model_pressure) + [(None, None)] * len(alternatives)
+    if coarse and not err <= BUDGET_STEP_TOLERANCE:
+        if not desc._fine:
+            desc._fine.append(description_models(spec, speed_rpm, theta, model, u))
+        return _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian, desc._fine[0],
+                        alternatives, model_pressure)
+    return [({key: float(v) for key, v in zip(_BUDGET_KEYS, terms[i])}, info if i == 0 else None)
+            for i in range(base.shape[0])]
 
 
 def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel, fit: ModelParameters,
                        names, sigma: float, *, prior_temperature_std: float | None = None,
                        prior_mass_std: float | None = None, uncertainty: Uncertainty | None = None,
-                       jacobian=None, models: dict | None = None) -> dict:
+                       jacobian=None, models: DescriptionModels | dict | None = None) -> dict:
     r"""One-sigma mass shifts [kg] from the declared uncertainty of the engine description.
 
     For each quantity :math:`q` the model pressure change
@@ -376,6 +701,8 @@ def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
     propagated by :func:`mass_shift`. Quantities the fit estimates (``names``) are not
     counted again: ``offset`` covers pegging, ``heat_transfer_scale`` heat transfer,
     ``cv_scale`` the cv level. The IVC-temperature prior is in the fit's own covariance.
+    Every perturbed pressure comes from one compiled call
+    (:func:`~enclosed_mass.closed_model.evaluate_batch`).
 
     Parameters
     ----------
@@ -389,7 +716,8 @@ def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
     prior_temperature_std, prior_mass_std : float, optional, [K] and [kg], the fit's priors
     uncertainty : Uncertainty, optional, default ``spec.uncertainty``
     jacobian : array (n, k) [Pa / unit], optional, dp/d(names) at the optimum (computed if None)
-    models : dict, optional, :func:`description_models` of the same arguments (built if None)
+    models : DescriptionModels, optional, :func:`description_models` of the same arguments
+        (built if None; a dict of its ``pairs`` is accepted)
 
     Returns
     -------
@@ -400,35 +728,8 @@ def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
     names = list(names)
     jac = model.sensitivities(fit, names) if jacobian is None else jacobian
     prior = _prior_information(names, prior_temperature_std, prior_mass_std)
-    models = description_models(spec, speed_rpm, theta, model, u) if models is None else models
-
-    def half_difference(up, down):
-        return 0.5 * (up - down)
-
-    deltas = {key: half_difference(up.pressure(fit), down.pressure(fit)) for key, (up, down) in models.items()}
-    for key, attr, rel in (("cv_level", "cv_scale", True), ("heat_transfer_scale", "heat_transfer_scale", True),
-                           ("pegging", "offset", False)):
-        s = getattr(u, key)
-        if attr in names or s <= 0:
-            deltas[key] = None
-            continue
-        base = getattr(fit, attr)
-        step = s * base if rel else s
-        deltas[key] = half_difference(model.pressure(dataclasses.replace(fit, **{attr: base + step})),
-                                      model.pressure(dataclasses.replace(fit, **{attr: base - step})))
-    out = {}
-    keys = ("compression_ratio", "tdc_phase", "cv_level", "heat_transfer_scale", "wall_temperature", "pegging")
-    finite = []
-    for key in keys:
-        dp = deltas.get(key)
-        if dp is None or not np.all(np.isfinite(dp)):
-            out[key] = 0.0 if dp is None else math.inf
-            continue
-        finite.append(key)
-    if finite:  # one inverse of the information for every quantity
-        shifts = mass_shift(jac, np.column_stack([deltas[key] for key in finite]), sigma, prior)[0]
-        out.update({key: abs(float(v)) for key, v in zip(finite, shifts)})
-    return {key: out[key] for key in keys}
+    desc = _as_description(models, spec, speed_rpm, theta, model, u)
+    return _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jac, desc, [])[0][0]
 
 
 @dataclass(frozen=True)
@@ -599,8 +900,9 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
                        fit: ModelParameters, names, sigma: float, mass_standard_error: float, diagnostics: dict,
                        window: tuple[float, float], method: str, prior_temperature: float | None,
                        prior_temperature_std: float | None, prior_mass_std: float | None,
-                       noise_pressure, fallback=None, jacobian=None, description: dict | None = None,
-                       nuisance_at_bound: tuple = ()) -> CycleEstimate:
+                       noise_pressure, fallback=None, jacobian=None,
+                       description: DescriptionModels | dict | None = None, nuisance_at_bound: tuple = (),
+                       model_pressure=None, noise: NoiseAssessment | None = None) -> CycleEstimate:
     r"""The post-fit step of a model-based estimator: one fitted cycle to its final estimate.
 
     Standard error
@@ -640,7 +942,11 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
         their box bound
     jacobian : array (n, k) [Pa / unit], optional, dp/d(names) at ``fit`` (e.g. the fit's own;
         computed if None)
-    description : dict, optional, :func:`description_models` for ``theta`` (built if None)
+    description : DescriptionModels, optional, :func:`description_models` for ``theta`` (built
+        if None)
+    model_pressure : array (n,) [Pa], optional, the model pressure at ``fit`` (e.g. the fit's
+        own; computed if None)
+    noise : NoiseAssessment, optional, :func:`assess_noise` of ``noise_pressure`` (computed if None)
 
     Returns
     -------
@@ -652,38 +958,42 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     is the result's ``message``
     """
     diag = dict(diagnostics.extras)
-    noise = assess_noise(noise_pressure)
-    p_fit = model.pressure(fit)
+    names = list(names)
+    u = spec.uncertainty
+    noise = assess_noise(noise_pressure) if noise is None else noise
+    p_fit = model.pressure(fit) if model_pressure is None else np.asarray(model_pressure, dtype=float)
     resid = np.asarray(pressure, dtype=float) - p_fit
     mis = misfit(resid, noise, len(names), sigma)
-    jac = model.sensitivities(fit, list(names)) if jacobian is None else jacobian
-    budget = description_budget(spec, speed_rpm, theta, model, fit, names, sigma,
-                                prior_temperature_std=prior_temperature_std, prior_mass_std=prior_mass_std,
-                                jacobian=jac, models=description)
+    jac = model.sensitivities(fit, names) if jacobian is None else jacobian
+    prior = _prior_information(names, prior_temperature_std, prior_mass_std)
     # the terms are linearised at the fitted state, whose IVC temperature is uncertain by its
     # standard error (mostly the prior's); they vary strongly across it (the CR term by ~2x per
     # 40 K), so each is taken at its largest over T +- SE, at the same pressure level (m T fixed)
     t_se = float(diagnostics.extras.get("temperature_ivc_std", 0.0) or 0.0)
+    alternatives = []
     if t_se > 0 and math.isfinite(t_se):
         for dt in (-t_se, t_se):
             t_alt = float(fit.temperature_ivc) + dt
-            if not TEMPERATURE_BAND[0] <= t_alt <= TEMPERATURE_BAND[1]:
-                continue
-            alt = dataclasses.replace(fit, temperature_ivc=t_alt, mass=fit.mass * fit.temperature_ivc / t_alt)
-            try:
-                other = description_budget(spec, speed_rpm, theta, model, alt, names, sigma,
-                                           prior_temperature_std=prior_temperature_std,
-                                           prior_mass_std=prior_mass_std, models=description)
-            except (ValueError, np.linalg.LinAlgError):
-                continue
-            for k, v in other.items():
-                budget[k] = max(budget[k], v * fit.mass / alt.mass)
+            if TEMPERATURE_BAND[0] <= t_alt <= TEMPERATURE_BAND[1]:
+                alternatives.append(dataclasses.replace(fit, temperature_ivc=t_alt,
+                                                        mass=fit.mass * fit.temperature_ivc / t_alt))
+    desc = _as_description(description, spec, speed_rpm, theta, model, u)
+    (budget, information), *others = _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jac, desc,
+                                              alternatives, p_fit)
+    for alt, (other, _) in zip(alternatives, others):
+        if other is None:
+            continue
+        for k, v in other.items():
+            budget[k] = max(budget[k], v * fit.mass / alt.mass)
     p_ivc = float(p_fit[0] - fit.offset)
     budget["intake_level"] = float(fit.mass) * intake_level_excess(p_ivc, spec.boundary.intake_pressure)
-    # the misfit inflates the data's share of the information, not the prior's
-    prior = _prior_information(names, prior_temperature_std, prior_mass_std)
-    c1 = inflated_covariance(jac, sigma, 1.0, prior)[0, 0]
-    cf = inflated_covariance(jac, sigma, mis.inflation, prior)[0, 0]
+    # the misfit inflates the data's share of the information, not the prior's (the mass entry
+    # of inflated_covariance at 1 and at the inflation, from the same inverse)
+    d, f_data, f_prior, fi = information if information is not None else _information(jac, sigma, prior)
+    row = fi[0]
+    data_part, prior_part = float(row @ f_data @ row) / d[0] ** 2, float(row @ f_prior @ row) / d[0] ** 2
+    c1 = data_part + prior_part
+    cf = mis.inflation**2 * data_part + prior_part
     se_noise = mass_standard_error * math.sqrt(cf / c1) if c1 > 0 else mis.inflation * mass_standard_error
     se = math.sqrt(se_noise**2 + sum(v**2 for v in budget.values()))
     diag.update({f"budget_{k}": v for k, v in budget.items()})
