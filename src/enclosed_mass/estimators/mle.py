@@ -331,17 +331,20 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     fallback = _prior_only(theta, p, spec, speed_rpm, t_prior, o.prior_temperature_std, rf, o.gas,
                            x.prior_mass, x.prior_mass_std, o.sigma)
     warm = None  # the last ok cycle's fit: the next cycle's start
+    segments = p[:, sl]
+    bad_samples = ~np.isfinite(segments) | (segments <= 0)
+    bad_cycles = bad_samples.any(axis=1)
+    first_pressure = segments[:, :5].mean(axis=1)  # of each cycle: its cold-start mass
     for c in range(p.shape[0]):
-        seg = p[c, sl]
-        bad = ~np.isfinite(seg) | (seg <= 0)
-        if np.any(bad):
-            msg = f"non-finite or non-positive pressure at {math.degrees(th[int(np.argmax(bad))]):.4g} deg"
+        seg = segments[c]
+        if bad_cycles[c]:
+            msg = f"non-finite or non-positive pressure at {math.degrees(th[int(np.argmax(bad_samples[c]))]):.4g} deg"
             cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, window_rad, "mle", {}, msg))
             continue
         s = o.sigma if o.sigma is not None else noise_std(p[c, i0:i1 + 1])
         if not (s > 0):
             s = 1e-3 * float(np.max(seg))
-        m0 = model.mass_from_state(float(np.mean(seg[:5])), t_prior)
+        m0 = model.mass_from_state(float(first_pressure[c]), t_prior)
         q0 = x.heat_release if x.heat_release is not None else (
             cb.lhv * m0 * (1 - rf) / (1 + cb.afr_stoich * cb.air_fuel_equivalence) if fired else 0.0)
         start = ModelParameters(mass=m0, temperature_ivc=t_prior, heat_release=q0, ignition=cb.ignition,
@@ -369,15 +372,16 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
                     s = s_eff
                 except (ValueError, np.linalg.LinAlgError):
                     pass  # keep the first fit; its misfit inflation still applies
-        se = np.sqrt(np.clip(np.diag(cov), 0, None))
-        on_bound = [n for n, v in zip(names, fit.vector(names)) if _on_bound(n, v)]
+        se = np.sqrt(np.maximum(cov.diagonal(), 0.0))
+        values = [float(v) for v in fit.vector(names)]
+        on_bound = [n for n, v in zip(names, values) if _on_bound(n, v)]
         at_bound = [n for n in on_bound if n in ("mass", "temperature_ivc")]
         nuisance_at_bound = tuple((n, *_BOUNDS[n]) for n in on_bound if n not in at_bound)
         resid = seg - res.model_pressure
-        extras = {n: float(v) for n, v in zip(names, fit.vector(names))}
+        extras = dict(zip(names, values))
         extras.update({f"{n}_std": float(e) for n, e in zip(names, se)})
         extras["scipy_fallback"] = float(res.solver == "scipy")  # 1: the compiled solver did not converge
-        diag = MleDiagnostics(sigma=s, residual_rms=float(np.sqrt(np.mean(resid**2))), nfev=int(res.nfev),
+        diag = MleDiagnostics(sigma=s, residual_rms=math.sqrt(float(resid @ resid) / resid.size), nfev=int(res.nfev),
                               optimizer_status=int(res.status), at_bound=tuple(at_bound), extras=extras)
         if at_bound:
             msg = "optimizer ended on the " + " and ".join(

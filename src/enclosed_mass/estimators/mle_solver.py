@@ -96,8 +96,9 @@ def _cost_and_jacobian(u, scale, cols, xfull, y, sigma, args, p, t, jfull, jm, p
     theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb, coef = args
     evaluate(xfull, theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb, coef, True, p, t, jfull)
     c = 0.0
+    inv_sigma = 1.0 / sigma
     for i in range(y.size):
-        r = (y[i] - p[i]) / sigma
+        r = (y[i] - p[i]) * inv_sigma
         c += r * r
     if not math.isfinite(c):
         return math.inf
@@ -121,25 +122,21 @@ def _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g):
     """J^T J and J^T r of the whitened residuals r in the scaled unknowns (priors included)."""
     k = u.size
     n = y.size
-    for j in range(k):
-        g[j] = 0.0
-        for l in range(k):
-            a[j, l] = 0.0
+    inv_sigma = 1.0 / sigma  # multiplications in the loop over samples, not divisions
+    w = np.empty((n, k))  # the whitened residual Jacobian
+    r = np.empty(n)
     for i in range(n):
-        r = (y[i] - p[i]) / sigma
+        r[i] = (y[i] - p[i]) * inv_sigma
         for j in range(k):
-            dj = -jm[i, j] * scale[j] / sigma
-            g[j] += dj * r
-            for l in range(j + 1):
-                a[j, l] += dj * (-jm[i, l] * scale[l] / sigma)
+            w[i, j] = -jm[i, j] * scale[j] * inv_sigma
+    wt = np.ascontiguousarray(w.T)
+    a[:, :] = wt @ w
+    g[:] = wt @ r
     for q in range(pr_idx.size):
         j = pr_idx[q]
         d = scale[j] / pr_std[q]
         a[j, j] += d * d
         g[j] += d * (u[j] * scale[j] - pr_mean[q]) / pr_std[q]
-    for j in range(k):
-        for l in range(j + 1, k):
-            a[j, l] = a[l, j]
 
 
 @njit(cache=True)

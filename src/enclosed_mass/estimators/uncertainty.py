@@ -518,6 +518,7 @@ class _Plan:
     size: np.ndarray
     models: np.ndarray  # stack rows of a point's pair runs
     name_columns: np.ndarray  # JACOBIAN_NAMES column of each fitted name (-1: offset)
+    parameters: bool  # a parameter quantity is counted: the nominal's Jacobian at the fit is needed
 
 
 def _plan(desc: DescriptionModels, names, u) -> _Plan:
@@ -550,7 +551,7 @@ def _plan(desc: DescriptionModels, names, u) -> _Plan:
     def ints(x):
         return np.array(x, dtype=np.int64)
     plan = _Plan(ints(kind), ints(first), ints(column), ints(parameter), np.array(relative, dtype=np.bool_),
-                 np.array(size, dtype=float), ints(models), ints(name_columns))
+                 np.array(size, dtype=float), ints(models), ints(name_columns), 2 in kind)
     desc._plans[key] = plan
     return plan
 
@@ -657,19 +658,22 @@ def _budget_kernel(base, centre_jacobian, theta, vol, nodes, nvol, ndvol, narea,
 def _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian, desc, alternatives,
              model_pressure=None):
     """The description terms at ``fit`` (Jacobian ``jacobian``) and at each of ``alternatives``
-    (the nominal's Jacobian there), every model run in one compiled call; returns a list of
+    ((mass [kg], IVC temperature [K]) in place of the fit's; the nominal's Jacobian there), every
+    model run in one compiled call; returns a list of
     (terms, information) per point, the first with the information of ``jacobian``. With
     coarser description models whose integration error at ``fit`` exceeds
     :data:`BUDGET_STEP_TOLERANCE` (of the peak pressure), the same at ``model``'s step."""
     plan = _plan(desc, names, u)
     coarse = _coarser(desc, model)
-    base = np.array([pt.vector(PARAMETER_NAMES) for pt in (fit, *alternatives)])
+    base = np.tile(fit.vector(PARAMETER_NAMES), (1 + len(alternatives), 1))
+    for i, (m_alt, t_alt) in enumerate(alternatives):
+        base[1 + i, :2] = m_alt, t_alt
     terms = np.zeros((base.shape[0], len(_BUDGET_KEYS)))
     if coarse:
         p_fit = model.pressure(fit) if model_pressure is None else np.ascontiguousarray(model_pressure, dtype=float)
     else:
         p_fit = np.empty(0)
-    centre = coarse or bool(np.any(plan.kind == 2))
+    centre = coarse or plan.parameters
     jac0 = np.ascontiguousarray(jacobian, dtype=float)
     try:
         info, err = _budget_kernel(base, centre, *desc._stack, plan.models, plan.kind, plan.first, plan.column,
@@ -975,16 +979,15 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
         for dt in (-t_se, t_se):
             t_alt = float(fit.temperature_ivc) + dt
             if TEMPERATURE_BAND[0] <= t_alt <= TEMPERATURE_BAND[1]:
-                alternatives.append(dataclasses.replace(fit, temperature_ivc=t_alt,
-                                                        mass=fit.mass * fit.temperature_ivc / t_alt))
+                alternatives.append((fit.mass * fit.temperature_ivc / t_alt, t_alt))
     desc = _as_description(description, spec, speed_rpm, theta, model, u)
     (budget, information), *others = _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jac, desc,
                                               alternatives, p_fit)
-    for alt, (other, _) in zip(alternatives, others):
+    for (m_alt, _), (other, _) in zip(alternatives, others):
         if other is None:
             continue
         for k, v in other.items():
-            budget[k] = max(budget[k], v * fit.mass / alt.mass)
+            budget[k] = max(budget[k], v * fit.mass / m_alt)
     p_ivc = float(p_fit[0] - fit.offset)
     budget["intake_level"] = float(fit.mass) * intake_level_excess(p_ivc, spec.boundary.intake_pressure)
     # the misfit inflates the data's share of the information, not the prior's (the mass entry
