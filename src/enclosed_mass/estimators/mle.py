@@ -73,9 +73,9 @@ REWEIGHT_RATIO = 1.5
 INTEGRATION_STEP = math.radians(1.0)
 #: [rad] RK4 step of the error budget's perturbed models over a window without combustion:
 #: their terms are differences of nearby smooth compressions, equal to those at
-#: :data:`INTEGRATION_STEP` within 1e-5 (tests); checked at every fit
-#: (:data:`uncertainty.BUDGET_STEP_TOLERANCE`, else the fit's step)
-BUDGET_INTEGRATION_STEP = math.radians(3.0)
+#: :data:`INTEGRATION_STEP` within 1e-4 (tests); checked at every fit
+#: (:data:`uncertainty.BUDGET_STEP_TOLERANCE`, else half the step, down to the fit's)
+BUDGET_INTEGRATION_STEP = math.radians(6.0)
 
 # box bounds that keep the model physical; a fit ending on one is flagged
 _BOUNDS = {
@@ -403,7 +403,8 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
                 prior_temperature_std=o.prior_temperature_std, prior_mass_std=x.prior_mass_std,
                 noise_pressure=p[c, i0:i1 + 1], fallback=fallback[c] if fallback is not None else None,
                 jacobian=res.model_jacobian, description=description,
-                nuisance_at_bound=nuisance_at_bound, model_pressure=res.model_pressure))
+                nuisance_at_bound=nuisance_at_bound, model_pressure=res.model_pressure,
+                parameter_jacobian=res.parameter_jacobian))
             warm = fit if cycles[-1].status == "ok" else warm
         else:
             cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, window_rad, "mle", diag, msg))

@@ -71,6 +71,8 @@ class SolverResult:
     model_jacobian : array (n, k) [Pa / unit], dp/d(names) at the optimum
     model_pressure : array (n,) [Pa], model pressure at the optimum
     solver : str, ``"compiled"`` or ``"scipy"``
+    parameter_jacobian : array (n, 8) [Pa / unit] or None, dp/d(``closed_model.JACOBIAN_NAMES``)
+        at the optimum, every model parameter (the compiled solver's; None from scipy)
     """
 
     x: np.ndarray
@@ -82,6 +84,7 @@ class SolverResult:
     model_jacobian: np.ndarray
     model_pressure: np.ndarray
     solver: str = "compiled"
+    parameter_jacobian: np.ndarray | None = None
 
     @property
     def success(self) -> bool:
@@ -178,8 +181,9 @@ def _solve_damped(a, g, lam, free, delta, work):
 
 @njit(cache=True)
 def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx, pr_mean, pr_std,
-                         max_nfev, xtol, ftol, u_out, jm_out, p_out):
-    """The compiled loop; returns (status, nfev, cost). ``u_out``, ``jm_out``, ``p_out``: the optimum."""
+                         max_nfev, xtol, ftol, u_out, jm_out, p_out, jf_out):
+    """The compiled loop; returns (status, nfev, cost). ``u_out``, ``jm_out``, ``p_out``, ``jf_out``
+    (dp/d(JACOBIAN_NAMES)): the optimum."""
     k = u0.size
     n = y.size
     p = np.empty(n)
@@ -202,6 +206,7 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
         u_out[j] = u[j]
     jm_out[:, :] = jm
     p_out[:] = p
+    jf_out[:, :] = jfull
     lam = _LAMBDA_START
     status = 0
     _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
@@ -243,6 +248,7 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
                 u_out[j] = ut[j]
             jm_out[:, :] = jm
             p_out[:] = p
+            jf_out[:, :] = jfull
             cost = c_new
             lam = max(lam / 10.0, _LAMBDA_MIN)
             _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
@@ -291,18 +297,20 @@ def solve_least_squares(model: ClosedModel, pressure, x0, names, scale, lower, u
     u_out = np.empty(k)
     jm = np.empty((y.size, k))
     p = np.empty(y.size)
+    jf = np.empty((y.size, len(JACOBIAN_NAMES)))
     status, nfev, cost = _levenberg_marquardt(
         np.asarray(x0, dtype=float), np.asarray(scale, dtype=float), np.asarray(lower, dtype=float),
         np.asarray(upper, dtype=float), cols, xfull, y, float(sigma), model.solver_arguments(), pr_idx, pr_mean,
-        pr_std, int(max_nfev), float(xtol), float(ftol), u_out, jm, p)
+        pr_std, int(max_nfev), float(xtol), float(ftol), u_out, jm, p, jf)
     if status == -1:  # nothing was evaluated where the model is finite
         u_out = np.asarray(x0, dtype=float).copy()
         jm[:] = np.nan
         p[:] = np.nan
+        jf[:] = np.nan
     jac = -jm * (np.asarray(scale) / sigma)
     if len(priors):
         rows = np.zeros((len(priors), k))
         rows[np.arange(len(priors)), pr_idx] = np.asarray(scale)[pr_idx] / pr_std
         jac = np.vstack([jac, rows])
     return SolverResult(x=u_out, status=int(status), nfev=int(nfev), message=STATUS_MESSAGES[int(status)],
-                        cost=float(cost), jac=jac, model_jacobian=jm, model_pressure=p)
+                        cost=float(cost), jac=jac, model_jacobian=jm, model_pressure=p, parameter_jacobian=jf)

@@ -390,9 +390,10 @@ _PARAMETER_QUANTITIES = (("cv_level", "cv_scale", True), ("heat_transfer_scale",
                          ("pegging", "offset", False))
 _BUDGET_KEYS = ("compression_ratio", "tdc_phase", "cv_level", "heat_transfer_scale", "wall_temperature", "pegging")
 #: [-] largest integration error of the budget's coarser models, relative to the peak pressure
-#: (their pressure at the fit against the fit's model), for their terms to be used; measured:
-#: the terms then agree with the fit's step to < 1e-4 (tests), else the fit's step is used
-BUDGET_STEP_TOLERANCE = 2e-6
+#: (their pressure at the fit against the fit's model's), for their terms to be used, else half
+#: the step is tried (down to the fit's). Measured on the built-in engines: the terms' error is
+#: 2-20 x this ratio, i.e. < 1e-4 relative when it holds (tests)
+BUDGET_STEP_TOLERANCE = 5e-6
 
 
 def _stacked(models):
@@ -428,7 +429,7 @@ class DescriptionModels:
     nominal: ClosedModel
     integration_step: float
     _stack: tuple | None = dataclasses.field(default=None, repr=False, compare=False)
-    # the same models at the fit's step, built when the coarser ones are not accurate enough
+    # the same models at a finer step, built when these are not accurate enough (:meth:`finer`)
     _fine: list = dataclasses.field(default_factory=list, repr=False, compare=False)
     _plans: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
 
@@ -440,6 +441,16 @@ class DescriptionModels:
     def items(self):
         """The pairs, as ``dict.items`` (the former return type of :func:`description_models`)."""
         return self.pairs.items()
+
+    def finer(self, spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel,
+              uncertainty: Uncertainty | None = None) -> "DescriptionModels":
+        """The same models at half the step (``model``'s step where that is not coarser), built once."""
+        if not self._fine:
+            step = 0.5 * self.integration_step
+            own = model.integration_step if math.isfinite(model.integration_step) else 0.0
+            self._fine.append(description_models(spec, speed_rpm, theta, model, uncertainty,
+                                                 integration_step=step if step > 1.5 * own else None))
+        return self._fine[0]
 
 
 def description_models(spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel,
@@ -598,22 +609,24 @@ def _point_terms(j, runs, jac_p, jac_full, x, kind, first, column, parameter, re
 
 
 @njit(cache=True)
-def _budget_kernel(base, centre_jacobian, theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb,
-                   coefficient, models, kind, first, column, parameter, relative, size, jac0, name_columns, sigma,
-                   prior, p_fit, terms):
+def _budget_kernel(base, centre_row, check, theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb,
+                   coefficient, models, kind, first, column, parameter, relative, size, jac0, jac0_full,
+                   name_columns, sigma, prior, p_fit, terms):
     """Every model run of the description terms of the points ``base`` (rows: parameter vectors,
     the first the fit) in one :func:`~enclosed_mass.closed_model.evaluate_batch` call, and
-    their terms into ``terms``: the pair runs of each point, then the nominal's Jacobian at each
-    point (at the fit only with ``centre_jacobian``). Returns the information of the fit's
-    Jacobian ``jac0`` (:func:`_information_kernel`) and, when ``p_fit`` is given (n,), the
-    largest difference of the nominal's pressure at the fit from it relative to its peak."""
+    their terms into ``terms``: the pair runs of each point, then the nominal at the fit
+    (``centre_row`` 0: not run, 1: pressure, 2: with its Jacobian) and with its Jacobian at
+    each other point. At the fit, the parameter quantities use ``jac0_full``
+    (dp/d(JACOBIAN_NAMES) of the fit's model) unless ``centre_row`` is 2. Returns the
+    information of the fit's Jacobian ``jac0`` (:func:`_information_kernel`) and, with
+    ``check``, the largest difference of the nominal's pressure at the fit from the fit's
+    model pressure ``p_fit``, relative to its peak."""
     n_points = base.shape[0]
     runs = models.size
     n = jac0.shape[0]
     kk = jac0.shape[1]
-    first_jac = 0 if centre_jacobian else 1
-    n_jac = n_points - first_jac
-    n_rows = n_points * runs + n_jac
+    n_extra = (1 if centre_row > 0 else 0) + n_points - 1
+    n_rows = n_points * runs + n_extra
     xs = np.empty((n_rows, base.shape[1]))
     rows = np.zeros(n_rows, dtype=np.int64)
     slots = np.full(n_rows, -1, dtype=np.int64)
@@ -621,24 +634,35 @@ def _budget_kernel(base, centre_jacobian, theta, vol, nodes, nvol, ndvol, narea,
         for r in range(runs):
             xs[pt * runs + r] = base[pt]
             rows[pt * runs + r] = models[r]
-    for s in range(n_jac):
-        xs[n_points * runs + s] = base[first_jac + s]
-        slots[n_points * runs + s] = s
+    # the nominal's rows: at the fit (if run), then at each other point; their Jacobian slots
+    first_point = 0 if centre_row > 0 else 1
+    n_slots = n_points - 1 + (1 if centre_row == 2 else 0)
+    slot = 0
+    for e in range(n_extra):
+        pt = first_point + e
+        xs[n_points * runs + e] = base[pt]
+        if pt > 0 or centre_row == 2:
+            slots[n_points * runs + e] = slot
+            slot += 1
     p = np.empty((n_rows, n))
-    jac = np.empty((max(n_jac, 1), n, 8))
+    jac = np.empty((max(n_slots, 1), n, 8))
     evaluate_batch(xs, rows, slots, theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb,
                    coefficient, p, jac)
     deltas = np.empty((kind.size, n))
     j = np.empty((n, kk))
     info0 = _information_kernel(jac0, sigma, prior)
     for pt in range(n_points):
-        s = pt - first_jac  # the point's Jacobian slot (-1: none)
-        jp = p[n_points * runs + s] if s >= 0 else p[0]
-        jf = jac[s] if s >= 0 else jac[0]
+        e = pt - first_point  # the point's nominal row (-1: none)
+        row = n_points * runs + e
+        s = slots[row] if e >= 0 else -1
         if pt == 0:
+            jp = p[row] if centre_row == 2 else p_fit
+            jf = jac[s] if centre_row == 2 else jac0_full
             _point_terms(jac0, p[0:runs], jp, jf, base[0], kind, first, column, parameter, relative, size, deltas,
                          sigma, info0, terms[0])
             continue
+        jp = p[row]
+        jf = jac[s]
         for i in range(n):
             for c in range(kk):
                 col = name_columns[c]
@@ -646,50 +670,56 @@ def _budget_kernel(base, centre_jacobian, theta, vol, nodes, nvol, ndvol, narea,
         _point_terms(j, p[pt * runs:(pt + 1) * runs], jp, jf, base[pt], kind, first, column, parameter, relative,
                      size, deltas, sigma, _information_kernel(j, sigma, prior), terms[pt])
     err = 0.0
-    if p_fit.size == n and centre_jacobian:
+    if check:
+        row = n_points * runs
         peak = 0.0
         for i in range(n):
-            err = max(err, abs(p[n_points * runs, i] - p_fit[i])) if math.isfinite(p[n_points * runs, i]) else math.inf
+            d = abs(p[row, i] - p_fit[i])
+            err = max(err, d) if math.isfinite(d) else math.inf
             peak = max(peak, abs(p_fit[i]))
         err = err / peak if peak > 0 else math.inf
     return info0, err
 
 
 def _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian, desc, alternatives,
-             model_pressure=None):
-    """The description terms at ``fit`` (Jacobian ``jacobian``) and at each of ``alternatives``
-    ((mass [kg], IVC temperature [K]) in place of the fit's; the nominal's Jacobian there), every
-    model run in one compiled call; returns a list of
-    (terms, information) per point, the first with the information of ``jacobian``. With
-    coarser description models whose integration error at ``fit`` exceeds
-    :data:`BUDGET_STEP_TOLERANCE` (of the peak pressure), the same at ``model``'s step."""
+             model_pressure=None, parameter_jacobian=None):
+    """The description terms at ``fit`` (Jacobian ``jacobian``, optionally the fit's model's
+    dp/d(JACOBIAN_NAMES) ``parameter_jacobian``) and at each of ``alternatives`` ((mass [kg],
+    IVC temperature [K]) in place of the fit's; the nominal's Jacobian there), every model run
+    in one compiled call; returns a list of (terms, information) per point, the first with the
+    information of ``jacobian``. Description models at a coarser step than ``model`` are
+    checked at the fit: when their pressure differs from the fit's model by more than
+    :data:`BUDGET_STEP_TOLERANCE` of the peak, the same is done at half their step (down to
+    ``model``'s)."""
     plan = _plan(desc, names, u)
     coarse = _coarser(desc, model)
-    base = np.tile(fit.vector(PARAMETER_NAMES), (1 + len(alternatives), 1))
+    base = np.empty((1 + len(alternatives), len(PARAMETER_NAMES)))
+    base[:] = fit.vector(PARAMETER_NAMES)
     for i, (m_alt, t_alt) in enumerate(alternatives):
         base[1 + i, :2] = m_alt, t_alt
     terms = np.zeros((base.shape[0], len(_BUDGET_KEYS)))
-    if coarse:
+    full = parameter_jacobian is not None
+    if coarse or (plan.parameters and full):
         p_fit = model.pressure(fit) if model_pressure is None else np.ascontiguousarray(model_pressure, dtype=float)
     else:
         p_fit = np.empty(0)
-    centre = coarse or plan.parameters
+    centre_row = 2 if plan.parameters and not full else (1 if coarse else 0)
     jac0 = np.ascontiguousarray(jacobian, dtype=float)
+    jac0_full = np.ascontiguousarray(parameter_jacobian, dtype=float) if full else np.empty((0, len(JACOBIAN_NAMES)))
     try:
-        info, err = _budget_kernel(base, centre, *desc._stack, plan.models, plan.kind, plan.first, plan.column,
-                                   plan.parameter, plan.relative, plan.size, jac0, plan.name_columns, float(sigma),
-                                   prior, p_fit, terms)
+        info, err = _budget_kernel(base, centre_row, coarse, *desc._stack, plan.models, plan.kind, plan.first,
+                                   plan.column, plan.parameter, plan.relative, plan.size, jac0, jac0_full,
+                                   plan.name_columns, float(sigma), prior, p_fit, terms)
     except np.linalg.LinAlgError:
         if not alternatives:
             raise
         # an alternative whose information cannot be inverted is not counted (the centre's error raises)
         return _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian, desc, [],
-                        model_pressure) + [(None, None)] * len(alternatives)
+                        model_pressure, parameter_jacobian) + [(None, None)] * len(alternatives)
     if coarse and not err <= BUDGET_STEP_TOLERANCE:
-        if not desc._fine:
-            desc._fine.append(description_models(spec, speed_rpm, theta, model, u))
-        return _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian, desc._fine[0],
-                        alternatives, model_pressure)
+        return _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian,
+                        desc.finer(spec, speed_rpm, theta, model, u), alternatives, model_pressure,
+                        parameter_jacobian)
     return [({key: float(v) for key, v in zip(_BUDGET_KEYS, terms[i])}, info if i == 0 else None)
             for i in range(base.shape[0])]
 
@@ -906,7 +936,8 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
                        prior_temperature_std: float | None, prior_mass_std: float | None,
                        noise_pressure, fallback=None, jacobian=None,
                        description: DescriptionModels | dict | None = None, nuisance_at_bound: tuple = (),
-                       model_pressure=None, noise: NoiseAssessment | None = None) -> CycleEstimate:
+                       model_pressure=None, noise: NoiseAssessment | None = None,
+                       parameter_jacobian=None) -> CycleEstimate:
     r"""The post-fit step of a model-based estimator: one fitted cycle to its final estimate.
 
     Standard error
@@ -951,6 +982,9 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     model_pressure : array (n,) [Pa], optional, the model pressure at ``fit`` (e.g. the fit's
         own; computed if None)
     noise : NoiseAssessment, optional, :func:`assess_noise` of ``noise_pressure`` (computed if None)
+    parameter_jacobian : array (n, 8) [Pa / unit], optional, dp/d(``closed_model.JACOBIAN_NAMES``)
+        of ``model`` at ``fit`` (e.g. the compiled fit's own): the terms of the quantities that are
+        model parameters (cv level, heat transfer, pegging) at the fit come from it (computed if None)
 
     Returns
     -------
@@ -982,7 +1016,7 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
                 alternatives.append((fit.mass * fit.temperature_ivc / t_alt, t_alt))
     desc = _as_description(description, spec, speed_rpm, theta, model, u)
     (budget, information), *others = _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jac, desc,
-                                              alternatives, p_fit)
+                                              alternatives, p_fit, parameter_jacobian)
     for (m_alt, _), (other, _) in zip(alternatives, others):
         if other is None:
             continue
