@@ -75,7 +75,7 @@ INTEGRATION_STEP = math.radians(1.0)
 #: their terms are differences of nearby smooth compressions, equal to those at
 #: :data:`INTEGRATION_STEP` within 1e-4 (tests); checked at every fit
 #: (:data:`uncertainty.BUDGET_STEP_TOLERANCE`, else half the step, down to the fit's)
-BUDGET_INTEGRATION_STEP = math.radians(6.0)
+BUDGET_INTEGRATION_STEP = math.radians(5.0)
 
 # box bounds that keep the model physical; a fit ending on one is flagged
 _BOUNDS = {
