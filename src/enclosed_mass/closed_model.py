@@ -458,26 +458,6 @@ def evaluate(x, theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf
                   x[3], coefficient, want_jacobian, p_out, t_out, jac_out)
 
 
-@njit(cache=True)
-def evaluate_batch(xs, rows, jac_slots, theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb,
-                   coefficient, p_out, jac_out):
-    """:func:`evaluate` of several models of one grid size at several parameter vectors, in one call.
-
-    The model arguments are those of :meth:`ClosedModel.solver_arguments` stacked along a
-    first axis (one row per model; ``nodes``, ``gf`` and ``gb`` shared). Evaluation ``r``
-    runs model ``rows[r]`` at ``xs[r]`` (:data:`PARAMETER_NAMES` order) into ``p_out[r]``
-    [Pa]; when ``jac_slots[r] >= 0`` also dp/d(:data:`JACOBIAN_NAMES`) into
-    ``jac_out[jac_slots[r]]`` [Pa / unit]. The rows of ``k`` are overwritten (scratch)."""
-    t = np.empty(theta.shape[1])
-    none = np.empty((1, N_J))
-    for r in range(xs.shape[0]):
-        m = rows[r]
-        s = jac_slots[r]
-        jac = jac_out[s] if s >= 0 else none
-        evaluate(xs[r], theta[m], vol[m], nodes, nvol[m], ndvol[m], narea[m], mvol[m], mdvol[m], marea[m], k[m], gf,
-                 gb, coefficient[m], s >= 0, p_out[r], t, jac)
-
-
 @dataclass(frozen=True)
 class ClosedModel:
     """Closed-phase model of one engine, operating point and crank-angle grid.

@@ -59,7 +59,7 @@ import numpy as np
 from numba import njit
 from scipy.signal import savgol_coeffs
 
-from ..closed_model import JACOBIAN_NAMES, PARAMETER_NAMES, ClosedModel, ModelParameters, closed_model, evaluate_batch
+from ..closed_model import JACOBIAN_NAMES, PARAMETER_NAMES, ClosedModel, ModelParameters, closed_model, evaluate
 from ..engine_file import EngineSpec, Uncertainty
 from .base import CycleEstimate
 
@@ -304,16 +304,6 @@ def _information_kernel(j, sigma, prior):
     return d, f_data, f_prior, _pinv_symmetric(f_data + f_prior, 1e-13)
 
 
-@njit(cache=True)
-def _shift_kernel(j, deltas, sigma, prior):
-    """Mass shifts [kg] of the rows of ``deltas`` (q, n) [Pa] and the information of ``j``
-    (:func:`_information_kernel`): the algebra of :func:`mass_shift`, first entry only."""
-    d, f_data, f_prior, fi = _information_kernel(j, sigma, prior)
-    g = (deltas @ j) / d / sigma**2  # (q, k): J^T dp of the normalised unknowns, per row
-    shifts = (g @ fi[0]) / d[0]
-    return shifts, d, f_data, f_prior, fi
-
-
 def _information(jacobian, sigma, prior_information):
     j = np.ascontiguousarray(jacobian, dtype=float)
     prior = np.zeros(j.shape[1]) if prior_information is None else np.asarray(prior_information, dtype=float)
@@ -388,6 +378,8 @@ def _widened(spec: EngineSpec) -> EngineSpec:
 #: that are parameters of the fit's own model: their terms perturb that parameter
 _PARAMETER_QUANTITIES = (("cv_level", "cv_scale", True), ("heat_transfer_scale", "heat_transfer_scale", True),
                          ("pegging", "offset", False))
+_EMPTY = np.empty(0)
+_EMPTY_JACOBIAN = np.empty((0, len(JACOBIAN_NAMES)))
 _BUDGET_KEYS = ("compression_ratio", "tdc_phase", "cv_level", "heat_transfer_scale", "wall_temperature", "pegging")
 #: [-] largest integration error of the budget's coarser models, relative to the peak pressure
 #: (their pressure at the fit against the fit's model's), for their terms to be used, else half
@@ -398,12 +390,13 @@ BUDGET_STEP_TOLERANCE = 5e-6
 
 def _stacked(models):
     """The :meth:`ClosedModel.solver_arguments` of models on grids of one size and one node
-    layout, stacked for :func:`closed_model.evaluate_batch` (None if they do not stack)."""
+    layout, stacked along a first axis (one row per model) for the budget's compiled kernel."""
     args = [m.solver_arguments() for m in models]
     nodes, gf, gb = args[0][2], args[0][10], args[0][11]
     if any(a[1].shape != args[0][1].shape or not np.array_equal(a[2], nodes) or not np.array_equal(a[10], gf)
            or not np.array_equal(a[11], gb) for a in args[1:]):
-        return None
+        raise ValueError("the description models must share the fit's grid, RK4 nodes and gas (description_models)")
+
     def stack(i):
         return np.ascontiguousarray(np.stack([a[i] for a in args]))
     return (stack(0), stack(1), nodes, *(stack(i) for i in range(3, 10)), gf, gb,
@@ -568,117 +561,110 @@ def _plan(desc: DescriptionModels, names, u) -> _Plan:
 
 
 @njit(cache=True)
-def _point_terms(j, runs, jac_p, jac_full, x, kind, first, column, parameter, relative, size, deltas, sigma, info,
-                 out):
-    """The terms [kg] of one point into ``out`` (0 not counted, inf not finite): pair quantities
-    from the point's ``runs`` (rows of pressures), parameter quantities from the nominal's
-    Jacobian ``jac_full`` (dp/d(JACOBIAN_NAMES)) and pressure ``jac_p`` there; ``j``: the
-    point's dp/d(names), ``info`` its :func:`_information_kernel`."""
-    n = deltas.shape[1]
-    m = 0
-    index = np.empty(kind.size, dtype=np.int64)
-    for q in range(kind.size):
-        out[q] = 0.0
-        if kind[q] == 0:
-            continue
-        finite = True
-        if kind[q] == 1:
-            r = first[q]
-            for i in range(n):
-                v = 0.5 * (runs[r, i] - runs[r + 1, i])
-                deltas[m, i] = v
-                finite = finite and math.isfinite(v)
-        else:  # sigma_q dp/dq: the exact sensitivity of the model
-            step = size[q] * x[parameter[q]] if relative[q] else size[q]
-            for i in range(n):
-                dp = (1.0 if math.isfinite(jac_p[i]) else math.nan) if column[q] < 0 else jac_full[i, column[q]]
-                v = step * dp
-                deltas[m, i] = v
-                finite = finite and math.isfinite(v)
-        if finite:
-            index[m] = q
-            m += 1
-        else:
-            out[q] = math.inf
-    if m > 0:
-        d, f_data, f_prior, fi = info
-        g = (deltas[:m] @ j) / d / sigma**2
-        shifts = (g @ fi[0]) / d[0]
-        for a in range(m):
-            out[index[a]] = abs(shifts[a])
+def _run(stack, m, x, p, t, jac, want_jacobian):
+    """Model ``m`` of the stacked :meth:`ClosedModel.solver_arguments` at ``x`` into ``p`` (and ``jac``)."""
+    theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb, coefficient = stack
+    evaluate(x, theta[m], vol[m], nodes, nvol[m], ndvol[m], narea[m], mvol[m], mdvol[m], marea[m], k[m], gf, gb,
+             coefficient[m], want_jacobian, p, t, jac)
 
 
 @njit(cache=True)
-def _budget_kernel(base, centre_row, check, theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb,
-                   coefficient, models, kind, first, column, parameter, relative, size, jac0, jac0_full,
-                   name_columns, sigma, prior, p_fit, terms):
-    """Every model run of the description terms of the points ``base`` (rows: parameter vectors,
-    the first the fit) in one :func:`~enclosed_mass.closed_model.evaluate_batch` call, and
-    their terms into ``terms``: the pair runs of each point, then the nominal at the fit
-    (``centre_row`` 0: not run, 1: pressure, 2: with its Jacobian) and with its Jacobian at
-    each other point. At the fit, the parameter quantities use ``jac0_full``
-    (dp/d(JACOBIAN_NAMES) of the fit's model) unless ``centre_row`` is 2. Returns the
-    information of the fit's Jacobian ``jac0`` (:func:`_information_kernel`) and, with
-    ``check``, the largest difference of the nominal's pressure at the fit from the fit's
-    model pressure ``p_fit``, relative to its peak."""
+def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, parameter, relative, size, jac0,
+                   jac0_full, name_columns, sigma, prior, p_fit, terms):
+    """The description terms of the points ``base`` (rows: parameter vectors, the first the fit)
+    into ``terms`` [kg] (0 not counted, inf not finite), every model run here, point by point.
+
+    Per point: the nominal model (stack row 0) with its Jacobian (at the fit only with
+    ``centre_row`` 2; 1: its pressure only, 0: not run), then each counted quantity: the half
+    difference of its pair of perturbed models (kind 1, stack rows ``models[first]``,
+    ``models[first + 1]``) or ``size`` times the nominal's derivative by the parameter
+    ``column`` (kind 2; relative: times the parameter's value), projected on the point's
+    Jacobian (the fit's ``jac0``; elsewhere the nominal's ``name_columns``): the mass entry
+    of (J^T J/sigma^2 + F_prior)^-1 J^T dp/sigma^2 (:func:`mass_shift`). At the fit the
+    parameter quantities use ``jac0_full`` (dp/d(JACOBIAN_NAMES) of the fit's model) unless
+    ``centre_row`` is 2.
+
+    Returns the mass entries of F^-1 F_data F^-1 and F^-1 F_prior F^-1 of the fit's Jacobian
+    (:func:`inflated_covariance` = their sum at inflation 1) [kg^2] and, with ``check``, the
+    largest difference of the nominal's pressure at the fit from the fit's model pressure
+    ``p_fit``, relative to its peak (inf if not finite)."""
     n_points = base.shape[0]
-    runs = models.size
     n = jac0.shape[0]
     kk = jac0.shape[1]
-    n_extra = (1 if centre_row > 0 else 0) + n_points - 1
-    n_rows = n_points * runs + n_extra
-    xs = np.empty((n_rows, base.shape[1]))
-    rows = np.zeros(n_rows, dtype=np.int64)
-    slots = np.full(n_rows, -1, dtype=np.int64)
-    for pt in range(n_points):
-        for r in range(runs):
-            xs[pt * runs + r] = base[pt]
-            rows[pt * runs + r] = models[r]
-    # the nominal's rows: at the fit (if run), then at each other point; their Jacobian slots
-    first_point = 0 if centre_row > 0 else 1
-    n_slots = n_points - 1 + (1 if centre_row == 2 else 0)
-    slot = 0
-    for e in range(n_extra):
-        pt = first_point + e
-        xs[n_points * runs + e] = base[pt]
-        if pt > 0 or centre_row == 2:
-            slots[n_points * runs + e] = slot
-            slot += 1
-    p = np.empty((n_rows, n))
-    jac = np.empty((max(n_slots, 1), n, 8))
-    evaluate_batch(xs, rows, slots, theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb,
-                   coefficient, p, jac)
-    deltas = np.empty((kind.size, n))
+    up = np.empty(n)
+    down = np.empty(n)
+    p = np.empty(n)
+    t = np.empty(n)
+    jac = np.empty((n, 8))
+    none = np.empty((1, 8))  # the Jacobian argument of the pressure-only runs
     j = np.empty((n, kk))
-    info0 = _information_kernel(jac0, sigma, prior)
-    for pt in range(n_points):
-        e = pt - first_point  # the point's nominal row (-1: none)
-        row = n_points * runs + e
-        s = slots[row] if e >= 0 else -1
-        if pt == 0:
-            jp = p[row] if centre_row == 2 else p_fit
-            jf = jac[s] if centre_row == 2 else jac0_full
-            _point_terms(jac0, p[0:runs], jp, jf, base[0], kind, first, column, parameter, relative, size, deltas,
-                         sigma, info0, terms[0])
-            continue
-        jp = p[row]
-        jf = jac[s]
-        for i in range(n):
-            for c in range(kk):
-                col = name_columns[c]
-                j[i, c] = (1.0 if math.isfinite(jp[i]) else math.nan) if col < 0 else jf[i, col]
-        _point_terms(j, p[pt * runs:(pt + 1) * runs], jp, jf, base[pt], kind, first, column, parameter, relative,
-                     size, deltas, sigma, _information_kernel(j, sigma, prior), terms[pt])
+    g = np.empty((kind.size, kk))
+    index = np.empty(kind.size, dtype=np.int64)
+    c_data = c_prior = math.nan
     err = 0.0
-    if check:
-        row = n_points * runs
-        peak = 0.0
-        for i in range(n):
-            d = abs(p[row, i] - p_fit[i])
-            err = max(err, d) if math.isfinite(d) else math.inf
-            peak = max(peak, abs(p_fit[i]))
-        err = err / peak if peak > 0 else math.inf
-    return info0, err
+    for pt in range(n_points):
+        x = base[pt]
+        if pt > 0 or centre_row == 2:
+            _run(stack, 0, x, p, t, jac, True)
+        elif centre_row == 1:
+            _run(stack, 0, x, p, t, none, False)
+        if pt == 0:
+            jm = jac0
+            jp = p if centre_row == 2 else p_fit
+            jf = jac if centre_row == 2 else jac0_full
+            if check:
+                peak = 0.0
+                for i in range(n):
+                    e = abs(p[i] - p_fit[i])
+                    err = max(err, e) if math.isfinite(e) else math.inf
+                    peak = max(peak, abs(p_fit[i]))
+                err = err / peak if peak > 0 else math.inf
+        else:
+            for i in range(n):
+                for c in range(kk):
+                    col = name_columns[c]
+                    j[i, c] = (1.0 if math.isfinite(p[i]) else math.nan) if col < 0 else jac[i, col]
+            jm, jp, jf = j, p, jac
+        d, f_data, f_prior, fi = _information_kernel(jm, sigma, prior)
+        if pt == 0:
+            row = fi[0]
+            c_data = (row @ f_data @ row) / d[0] ** 2
+            c_prior = (row @ f_prior @ row) / d[0] ** 2
+        m = 0
+        for q in range(kind.size):
+            terms[pt, q] = 0.0
+            if kind[q] == 0:
+                continue
+            if kind[q] == 1:
+                _run(stack, models[first[q]], x, up, t, none, False)
+                _run(stack, models[first[q] + 1], x, down, t, none, False)
+                step = 0.5
+            else:  # sigma_q dp/dq: the exact sensitivity of the model
+                step = size[q] * x[parameter[q]] if relative[q] else size[q]
+            finite = True
+            for c in range(kk):
+                g[m, c] = 0.0
+            for i in range(n):
+                if kind[q] == 1:
+                    v = step * (up[i] - down[i])
+                elif column[q] < 0:
+                    v = step * (1.0 if math.isfinite(jp[i]) else math.nan)
+                else:
+                    v = step * jf[i, column[q]]
+                finite = finite and math.isfinite(v)
+                for c in range(kk):
+                    g[m, c] += v * jm[i, c]
+            if finite:
+                index[m] = q
+                m += 1
+            else:
+                terms[pt, q] = math.inf
+        for a in range(m):  # J^T dp of the normalised unknowns, then the mass entry of F^-1 g
+            s = 0.0
+            for c in range(kk):
+                s += fi[0, c] * (g[a, c] / d[c] / sigma**2)
+            terms[pt, index[a]] = abs(s / d[0])
+    return c_data, c_prior, err
 
 
 def _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian, desc, alternatives,
@@ -686,11 +672,11 @@ def _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobia
     """The description terms at ``fit`` (Jacobian ``jacobian``, optionally the fit's model's
     dp/d(JACOBIAN_NAMES) ``parameter_jacobian``) and at each of ``alternatives`` ((mass [kg],
     IVC temperature [K]) in place of the fit's; the nominal's Jacobian there), every model run
-    in one compiled call; returns a list of (terms, information) per point, the first with the
-    information of ``jacobian``. Description models at a coarser step than ``model`` are
-    checked at the fit: when their pressure differs from the fit's model by more than
-    :data:`BUDGET_STEP_TOLERANCE` of the peak, the same is done at half their step (down to
-    ``model``'s)."""
+    in one compiled call; returns the terms (a dict per point, None where the information
+    cannot be inverted) and the mass entries of the fit's F^-1 F_data F^-1 and F^-1 F_prior
+    F^-1 [kg^2]. Description models at a coarser step than ``model`` are checked at the fit:
+    when their pressure differs from the fit's model by more than :data:`BUDGET_STEP_TOLERANCE`
+    of the peak, the same is done at half their step (down to ``model``'s)."""
     plan = _plan(desc, names, u)
     coarse = _coarser(desc, model)
     base = np.empty((1 + len(alternatives), len(PARAMETER_NAMES)))
@@ -702,26 +688,26 @@ def _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobia
     if coarse or (plan.parameters and full):
         p_fit = model.pressure(fit) if model_pressure is None else np.ascontiguousarray(model_pressure, dtype=float)
     else:
-        p_fit = np.empty(0)
+        p_fit = _EMPTY
     centre_row = 2 if plan.parameters and not full else (1 if coarse else 0)
     jac0 = np.ascontiguousarray(jacobian, dtype=float)
-    jac0_full = np.ascontiguousarray(parameter_jacobian, dtype=float) if full else np.empty((0, len(JACOBIAN_NAMES)))
+    jac0_full = np.ascontiguousarray(parameter_jacobian, dtype=float) if full else _EMPTY_JACOBIAN
     try:
-        info, err = _budget_kernel(base, centre_row, coarse, *desc._stack, plan.models, plan.kind, plan.first,
-                                   plan.column, plan.parameter, plan.relative, plan.size, jac0, jac0_full,
-                                   plan.name_columns, float(sigma), prior, p_fit, terms)
+        c_data, c_prior, err = _budget_kernel(base, centre_row, coarse, desc._stack, plan.models, plan.kind,
+                                              plan.first, plan.column, plan.parameter, plan.relative, plan.size,
+                                              jac0, jac0_full, plan.name_columns, float(sigma), prior, p_fit, terms)
     except np.linalg.LinAlgError:
         if not alternatives:
             raise
         # an alternative whose information cannot be inverted is not counted (the centre's error raises)
-        return _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian, desc, [],
-                        model_pressure, parameter_jacobian) + [(None, None)] * len(alternatives)
+        out, c = _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian, desc, [],
+                          model_pressure, parameter_jacobian)
+        return out + [None] * len(alternatives), c
     if coarse and not err <= BUDGET_STEP_TOLERANCE:
         return _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian,
                         desc.finer(spec, speed_rpm, theta, model, u), alternatives, model_pressure,
                         parameter_jacobian)
-    return [({key: float(v) for key, v in zip(_BUDGET_KEYS, terms[i])}, info if i == 0 else None)
-            for i in range(base.shape[0])]
+    return [dict(zip(_BUDGET_KEYS, terms[i].tolist())) for i in range(base.shape[0])], (c_data, c_prior)
 
 
 def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel, fit: ModelParameters,
@@ -735,8 +721,8 @@ def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
     propagated by :func:`mass_shift`. Quantities the fit estimates (``names``) are not
     counted again: ``offset`` covers pegging, ``heat_transfer_scale`` heat transfer,
     ``cv_scale`` the cv level. The IVC-temperature prior is in the fit's own covariance.
-    Every perturbed pressure comes from one compiled call
-    (:func:`~enclosed_mass.closed_model.evaluate_batch`).
+    Every perturbed pressure comes from one compiled call (the model's kernel
+    :func:`~enclosed_mass.closed_model.evaluate`).
 
     Parameters
     ----------
@@ -1015,9 +1001,9 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
             if TEMPERATURE_BAND[0] <= t_alt <= TEMPERATURE_BAND[1]:
                 alternatives.append((fit.mass * fit.temperature_ivc / t_alt, t_alt))
     desc = _as_description(description, spec, speed_rpm, theta, model, u)
-    (budget, information), *others = _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jac, desc,
-                                              alternatives, p_fit, parameter_jacobian)
-    for (m_alt, _), (other, _) in zip(alternatives, others):
+    (budget, *others), (data_part, prior_part) = _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior,
+                                                          u, jac, desc, alternatives, p_fit, parameter_jacobian)
+    for (m_alt, _), other in zip(alternatives, others):
         if other is None:
             continue
         for k, v in other.items():
@@ -1025,10 +1011,7 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     p_ivc = float(p_fit[0] - fit.offset)
     budget["intake_level"] = float(fit.mass) * intake_level_excess(p_ivc, spec.boundary.intake_pressure)
     # the misfit inflates the data's share of the information, not the prior's (the mass entry
-    # of inflated_covariance at 1 and at the inflation, from the same inverse)
-    d, f_data, f_prior, fi = information if information is not None else _information(jac, sigma, prior)
-    row = fi[0]
-    data_part, prior_part = float(row @ f_data @ row) / d[0] ** 2, float(row @ f_prior @ row) / d[0] ** 2
+    # of inflated_covariance at 1 and at the inflation)
     c1 = data_part + prior_part
     cf = mis.inflation**2 * data_part + prior_part
     se_noise = mass_standard_error * math.sqrt(cf / c1) if c1 > 0 else mis.inflation * mass_standard_error
