@@ -127,18 +127,24 @@ def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float,
     cycles = []
     nan = math.nan
     window = (float(theta[i0]), float(theta[i1]))
+    segments = p[:, i0:i1 + 1] - x.offset
+    bad_samples = ~np.isfinite(segments) | (segments <= 0)
+    bad_cycles = bad_samples.any(axis=1)
+    # p V is nearly constant over a few degrees after IVC: average it, not p
+    pv_mean = (segments * vol).mean(axis=1)
+    p_means = segments.mean(axis=1)
+    vol_mean = float(np.mean(vol))
     for c in range(p.shape[0]):
-        seg = p[c, i0:i1 + 1] - x.offset
-        bad = ~np.isfinite(seg) | (seg <= 0)
-        if np.any(bad):
-            msg = f"non-finite or non-positive pressure at {math.degrees(th[int(np.argmax(bad))]):.4g} deg (near IVC)"
+        if bad_cycles[c]:
+            msg = (f"non-finite or non-positive pressure at {math.degrees(th[int(np.argmax(bad_samples[c]))]):.4g} "
+                   "deg (near IVC)")
             cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, window, "ideal-gas-ivc", {}, msg))
             continue
-        # p V is nearly constant over a few degrees after IVC: average it, not p
-        pv = float(np.mean(seg * vol))
+        seg = segments[c]
+        pv = float(pv_mean[c])
         m = pv / (r * t_ivc)
         s = noise_std(p[c]) if o.sigma is None else o.sigma
-        p_mean = float(np.mean(seg))
+        p_mean = float(p_means[c])
         level = intake_level_excess(p_mean, spec.boundary.intake_pressure)
         rel = math.sqrt((t_std / t_ivc) ** 2 + (s / math.sqrt(seg.size) / p_mean) ** 2
                         + (x.offset_std / p_mean) ** 2 + level**2)
@@ -147,7 +153,7 @@ def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float,
             f"{spec.boundary.intake_pressure * 1e-5:.3g} bar (+{100 * INTAKE_LEVEL_TOLERANCE:g} %): a pegging error "
             f"or a hotter charge than assumed; counted in the error ({100 * level:.2g} %)")
         cycles.append(CycleEstimate(m, m * rel, "ok", t_ivc, nan, window, "ideal-gas-ivc",
-                                    IdealGasDiagnostics(pressure_ivc=pv / float(np.mean(vol)), sigma=s,
+                                    IdealGasDiagnostics(pressure_ivc=pv / vol_mean, sigma=s,
                                                         extras={"relative_intake_level": level}), msg))
     return EstimateResult(tuple(cycles), "ideal-gas-ivc",
                           {"temperature_ivc": t_ivc, "temperature_std": t_std, "r": r,

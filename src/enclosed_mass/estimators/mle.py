@@ -202,11 +202,14 @@ def warm_start(model: ClosedModel, pressure, previous: ModelParameters, names, c
     -------
     ModelParameters
     """
-    start = cold.with_vector(names, previous.vector(names))
-    m = model.mass_from_state(float(np.mean(pressure[:5])) - start.offset, start.temperature_ivc)
+    values = previous.vector(names)
+    offset = previous.offset if "offset" in names else cold.offset
+    temperature = previous.temperature_ivc if "temperature_ivc" in names else cold.temperature_ivc
+    m = model.mass_from_state(float(pressure[:5].sum()) / 5 - offset, temperature)  # = np.mean of the 5
     if not (math.isfinite(m) and _BOUNDS["mass"][0] < m < _BOUNDS["mass"][1]):
         return cold
-    return start.with_vector(["mass"], [m])
+    values[list(names).index("mass")] = m
+    return cold.with_vector(names, values)
 
 
 def _prior_only(theta, p, spec, speed_rpm, t_prior, t_std, residual_fraction, gas, prior_mass, prior_mass_std,

@@ -181,9 +181,10 @@ def _solve_damped(a, g, lam, free, delta, work):
 
 @njit(cache=True)
 def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx, pr_mean, pr_std,
-                         max_nfev, xtol, ftol, u_out, jm_out, p_out, jf_out):
+                         max_nfev, xtol, ftol, u_out, jm_out, p_out, jf_out, jac_out):
     """The compiled loop; returns (status, nfev, cost). ``u_out``, ``jm_out``, ``p_out``, ``jf_out``
-    (dp/d(JACOBIAN_NAMES)): the optimum."""
+    (dp/d(JACOBIAN_NAMES)) and ``jac_out`` (the whitened residuals' Jacobian by ``u``, prior rows
+    last): the optimum."""
     k = u0.size
     n = y.size
     p = np.empty(n)
@@ -260,7 +261,21 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
             if lam > _LAMBDA_MAX:
                 status = -2
                 break
+    _whitened_jacobian(jm_out, scale, sigma, pr_idx, pr_std, jac_out)
     return status, nfev, cost
+
+
+@njit(cache=True)
+def _whitened_jacobian(jm, scale, sigma, pr_idx, pr_std, out):
+    """d(residual / sigma)/du of the data rows (``-jm scale / sigma``), then the priors' rows."""
+    n, k = jm.shape
+    for i in range(n):
+        for j in range(k):
+            out[i, j] = -jm[i, j] * (scale[j] / sigma)
+    for q in range(pr_idx.size):
+        for j in range(k):
+            out[n + q, j] = 0.0
+        out[n + q, pr_idx[q]] = scale[pr_idx[q]] / pr_std[q]
 
 
 def solve_least_squares(model: ClosedModel, pressure, x0, names, scale, lower, upper, sigma: float, *,
@@ -298,19 +313,16 @@ def solve_least_squares(model: ClosedModel, pressure, x0, names, scale, lower, u
     jm = np.empty((y.size, k))
     p = np.empty(y.size)
     jf = np.empty((y.size, len(JACOBIAN_NAMES)))
+    jac = np.empty((y.size + len(priors), k))
     status, nfev, cost = _levenberg_marquardt(
         np.asarray(x0, dtype=float), np.asarray(scale, dtype=float), np.asarray(lower, dtype=float),
         np.asarray(upper, dtype=float), cols, xfull, y, float(sigma), model.solver_arguments(), pr_idx, pr_mean,
-        pr_std, int(max_nfev), float(xtol), float(ftol), u_out, jm, p, jf)
+        pr_std, int(max_nfev), float(xtol), float(ftol), u_out, jm, p, jf, jac)
     if status == -1:  # nothing was evaluated where the model is finite
         u_out = np.asarray(x0, dtype=float).copy()
         jm[:] = np.nan
         p[:] = np.nan
         jf[:] = np.nan
-    jac = -jm * (np.asarray(scale) / sigma)
-    if len(priors):
-        rows = np.zeros((len(priors), k))
-        rows[np.arange(len(priors)), pr_idx] = np.asarray(scale)[pr_idx] / pr_std
-        jac = np.vstack([jac, rows])
+        _whitened_jacobian(jm, np.asarray(scale, dtype=float), float(sigma), pr_idx, pr_std, jac)
     return SolverResult(x=u_out, status=int(status), nfev=int(nfev), message=STATUS_MESSAGES[int(status)],
                         cost=float(cost), jac=jac, model_jacobian=jm, model_pressure=p, parameter_jacobian=jf)

@@ -797,9 +797,9 @@ def misfit(residuals, noise: NoiseAssessment, n_parameters: int, sigma_fit: floa
     -------
     Misfit
     """
-    r = np.asarray(residuals, dtype=float)
+    r = np.ascontiguousarray(residuals, dtype=float)
     dof = max(1, r.size - int(n_parameters))
-    ss = float(np.sum(r**2))
+    ss = float(r @ r)
     chi2 = ss / (dof * noise.sigma**2) if noise.sigma > 0 else math.inf
     tau_r = correlation_time(r)
     tau_n = noise.correlation_time if math.isfinite(noise.correlation_time) else 1.0
