@@ -125,16 +125,17 @@ def _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g):
     """J^T J and J^T r of the whitened residuals r in the scaled unknowns (priors included)."""
     k = u.size
     n = y.size
-    inv_sigma = 1.0 / sigma  # multiplications in the loop over samples, not divisions
-    w = np.empty((n, k))  # the whitened residual Jacobian
+    inv_sigma = 1.0 / sigma
     r = np.empty(n)
     for i in range(n):
         r[i] = (y[i] - p[i]) * inv_sigma
-        for j in range(k):
-            w[i, j] = -jm[i, j] * scale[j] * inv_sigma
-    wt = np.ascontiguousarray(w.T)
-    a[:, :] = wt @ w
-    g[:] = wt @ r
+    # the whitened Jacobian is jm diag(w), w = -scale / sigma: its products from jm's
+    w = np.empty(k)
+    for j in range(k):
+        w[j] = -scale[j] * inv_sigma
+    jt = np.ascontiguousarray(jm.T)
+    a[:, :] = (jt @ jm) * np.outer(w, w)
+    g[:] = (jt @ r) * w
     for q in range(pr_idx.size):
         j = pr_idx[q]
         d = scale[j] / pr_std[q]

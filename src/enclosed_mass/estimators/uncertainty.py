@@ -593,6 +593,7 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
     kk = jac0.shape[1]
     up = np.empty(n)
     down = np.empty(n)
+    dp = np.empty(n)
     p = np.empty(n)
     t = np.empty(n)
     jac = np.empty((n, 8))
@@ -641,20 +642,17 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
                 step = 0.5
             else:  # sigma_q dp/dq: the exact sensitivity of the model
                 step = size[q] * x[parameter[q]] if relative[q] else size[q]
-            finite = True
-            for c in range(kk):
-                g[m, c] = 0.0
-            for i in range(n):
-                if kind[q] == 1:
-                    v = step * (up[i] - down[i])
-                elif column[q] < 0:
-                    v = step * (1.0 if math.isfinite(jp[i]) else math.nan)
-                else:
-                    v = step * jf[i, column[q]]
-                finite = finite and math.isfinite(v)
-                for c in range(kk):
-                    g[m, c] += v * jm[i, c]
-            if finite:
+            if kind[q] == 1:
+                for i in range(n):
+                    dp[i] = step * (up[i] - down[i])
+            elif column[q] < 0:
+                for i in range(n):
+                    dp[i] = step * (1.0 if math.isfinite(jp[i]) else math.nan)
+            else:
+                for i in range(n):
+                    dp[i] = step * jf[i, column[q]]
+            if np.all(np.isfinite(dp)):
+                g[m] = dp @ jm
                 index[m] = q
                 m += 1
             else:
