@@ -212,6 +212,17 @@ def warm_start(model: ClosedModel, pressure, previous: ModelParameters, names, c
     return cold.with_vector(names, values)
 
 
+@functools.lru_cache(maxsize=8)
+def _models(spec: EngineSpec, speed_rpm: float, grid: bytes, gas, residual_fraction: float, integration_step,
+            budget_step):
+    """The fitted model and the budget's description models of one engine, speed and window grid
+    (``grid``: the angles' bytes), built once for every call with the same arguments."""
+    th = np.frombuffer(grid, dtype=float)  # read-only: the models share it
+    model = closed_model(spec, speed_rpm, th, gas=gas, residual_fraction=residual_fraction,
+                         integration_step=integration_step)
+    return model, description_models(spec, speed_rpm, th, model, integration_step=budget_step)
+
+
 def _prior_only(theta, p, spec, speed_rpm, t_prior, t_std, residual_fraction, gas, prior_mass, prior_mass_std,
                 sigma=None):
     """The prior-only estimate of each cycle (ideal gas at IVC, offset 0, the prior's and the
@@ -321,11 +332,15 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     names = information_set(unknowns)
     fired = name == "closed" or any(n in names for n in ("heat_release", "ignition", "duration", "wiebe_m"))
     rf = o.residual_fraction
-    model = closed_model(spec, speed_rpm, th, gas=o.gas, residual_fraction=rf, integration_step=INTEGRATION_STEP)
-    # the same for every cycle; a motored window's budget at the coarser step
+    # the same for every cycle (and every call on the same grid); a motored window's budget at
+    # the coarser step
     smooth = not fired and not x.heat_release
-    description = description_models(spec, speed_rpm, th, model,
-                                     integration_step=BUDGET_INTEGRATION_STEP if smooth else None)
+    key = (spec, float(speed_rpm), th.tobytes(), o.gas, rf, INTEGRATION_STEP,
+           BUDGET_INTEGRATION_STEP if smooth else None)
+    try:
+        model, description = _models(*key)
+    except TypeError:  # an engine description that cannot be hashed: built for this call only
+        model, description = _models.__wrapped__(*key)
     t_prior = o.prior_temperature if o.prior_temperature is not None else engine_prior_temperature(spec, rf)
     cb = spec.combustion
     cycles = []

@@ -526,8 +526,8 @@ class _Plan:
 
 
 def _plan(desc: DescriptionModels, names, u) -> _Plan:
-    key = (tuple(names), u)
-    plan = desc._plans.get(key)
+    cache_key = (tuple(names), u)
+    plan = desc._plans.get(cache_key)
     if plan is not None:
         return plan
     pairs = list(desc.pairs)
@@ -556,7 +556,7 @@ def _plan(desc: DescriptionModels, names, u) -> _Plan:
         return np.array(x, dtype=np.int64)
     plan = _Plan(ints(kind), ints(first), ints(column), ints(parameter), np.array(relative, dtype=np.bool_),
                  np.array(size, dtype=float), ints(models), ints(name_columns), 2 in kind)
-    desc._plans[key] = plan
+    desc._plans[cache_key] = plan
     return plan
 
 
