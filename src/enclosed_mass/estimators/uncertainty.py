@@ -257,10 +257,21 @@ def _noise_kernel(pressure, coeffs, left, right):
         e[n - half + i] = p[n - half + i] - np.dot(right[i], p[n - w:])
     # robust spread: a few spikes or the combustion's onset do not set the level
     mad = np.median(np.abs(e - np.median(e)))
-    d2 = p[2:] - 2 * p[1:-1] + p[:-2]
-    x = d2 - np.mean(d2)
-    den = np.dot(x, x)
-    lag1 = np.dot(x[1:], x[:-1]) / den if den > 0 else 0.0
+    # lag-1 autocorrelation of the second differences, without temporaries
+    mean = 0.0
+    for i in range(1, n - 1):
+        mean += p[i + 1] - 2 * p[i] + p[i - 1]
+    mean /= n - 2
+    den = 0.0
+    num = 0.0
+    prev = p[2] - 2 * p[1] + p[0] - mean
+    den += prev * prev
+    for i in range(2, n - 1):
+        x = p[i + 1] - 2 * p[i] + p[i - 1] - mean
+        den += x * x
+        num += x * prev
+        prev = x
+    lag1 = num / den if den > 0 else 0.0
     return n, mad, lag1, _correlation_time_kernel(e, w)
 
 
