@@ -216,3 +216,115 @@ def test_small_pieces():
     CycleEstimate(math.nan, math.nan, "model_misfit", math.nan, math.nan, (0.0, 1.0), "mle")
     with pytest.raises(ValueError):
         CycleEstimate(1.0, 0.1, "model_misfit", 300.0, 0.0, (0.0, 1.0), "mle")
+
+
+def _reference_terms(spec, grid, fit, names, sigma, prior_std, unc):
+    """The description terms [kg] of a fit computed the straightforward way, independently of the
+    budget's code: every-sample models built here, half differences of the perturbed models'
+    pressures (compression ratio, TDC phase, wall temperature), sigma_q times a central
+    difference for the model's own parameters (cv, heat transfer, offset), a central-difference
+    Jacobian and a plain linear solve of the normal equations, taken at the fitted IVC
+    temperature +- its standard error at the same pressure level (m T fixed)."""
+    from enclosed_mass.closed_model import closed_model
+
+    def model(s, th=grid):
+        return closed_model(s, 3000.0, th, gas="constant", residual_fraction=0.05)
+
+    g, ht, v = spec.geometry, spec.heat_transfer, spec.valves
+    nominal = model(spec)
+    wide = spec.replace(valves=dataclasses.replace(v, intake=dataclasses.replace(v.intake, closes=v.intake.closes - 0.05),
+                                                   exhaust=dataclasses.replace(v.exhaust, opens=v.exhaust.opens + 0.05)))
+    pairs = {
+        "compression_ratio": [model(spec.replace(geometry=dataclasses.replace(
+            g, compression_ratio=g.compression_ratio + s * unc.compression_ratio))) for s in (1, -1)],
+        "tdc_phase": [model(wide, grid + s * unc.tdc_phase) for s in (1, -1)],
+        "wall_temperature": [model(spec.replace(heat_transfer=dataclasses.replace(
+            ht, wall_temperature=ht.wall_temperature + s * unc.wall_temperature))) for s in (1, -1)],
+    }
+    steps = {"cv_level": ("cv_scale", unc.cv_level, True), "heat_transfer_scale":
+             ("heat_transfer_scale", unc.heat_transfer_scale, True), "pegging": ("offset", unc.pegging, False)}
+
+    def at(point):
+        def pressure(**change):
+            return nominal.pressure(dataclasses.replace(point, **change))
+        cols = []
+        for n in names:  # central differences, relative step 1e-6 (offset 1 Pa)
+            x = getattr(point, n)
+            h = 1.0 if n == "offset" else 1e-6 * abs(x)
+            cols.append((pressure(**{n: x + h}) - pressure(**{n: x - h})) / (2 * h))
+        j = np.column_stack(cols)
+        f = j.T @ j / sigma**2
+        f[1, 1] += prior_std**-2
+        out = {}
+        for key, (up, down) in pairs.items():
+            dp = 0.5 * (up.pressure(point) - down.pressure(point))
+            out[key] = abs(np.linalg.solve(f, j.T @ dp / sigma**2)[0])
+        for key, (attr, s, rel) in steps.items():
+            if attr in names:
+                out[key] = 0.0
+                continue
+            x = getattr(point, attr)
+            step = s * x if rel else s
+            h = 1.0 if attr == "offset" else 1e-6 * abs(x)  # sigma_q dp/dq, the linearised change
+            dp = step * (pressure(**{attr: x + h}) - pressure(**{attr: x - h})) / (2 * h)
+            out[key] = abs(np.linalg.solve(f, j.T @ dp / sigma**2)[0])
+        return out
+
+    return at, fit.temperature_ivc
+
+
+@pytest.mark.parametrize("unknowns", ["offset+heat", ("offset",), ("heat_transfer_scale",)])
+def test_budget_terms_equal_a_straightforward_reference(setup, unknowns, monkeypatch):
+    """The compiled budget (coarser motored models checked at each fit, the parameters' terms
+    from the exact sensitivities, everything in one call) gives the terms of the plain
+    computation to 1e-3 relative: through the MLE, through apply_error_budget without prebuilt
+    models (as the Kalman filters call it), and with a budget step so coarse that the per-fit
+    check must refine it."""
+    from enclosed_mass.closed_model import ModelParameters
+    from enclosed_mass.estimators import mle
+    from enclosed_mass.estimators.base import MleDiagnostics
+    from enclosed_mass.estimators.uncertainty import apply_error_budget
+
+    spec, _, _, grid = setup
+    rng = np.random.default_rng(21)
+    p, _ = _plant_trace(setup, rng, cr=0.2, wall=20.0)
+    noisy = p[None, :] + 0.05e5 * rng.standard_normal((1, p.size))
+    names = list(mle.information_set(unknowns))
+    c = _mle(setup, noisy, sigma=0.05e5, unknowns=unknowns)[0]
+    d = c.diagnostics
+    assert "budget_compression_ratio" in d, c.message
+    fit = ModelParameters(mass=d["mass"], temperature_ivc=d["temperature_ivc"], offset=d.get("offset", 0.0),
+                          heat_transfer_scale=d.get("heat_transfer_scale", 1.0))
+    inside = (grid >= c.window[0] - 1e-9) & (grid <= c.window[1] + 1e-9)  # the fitted samples
+    th, seg = grid[inside], noisy[0, inside]
+    at, t = _reference_terms(spec, th, fit, names, 0.05e5, UNC.temperature_ivc, UNC)
+    reference = at(fit)
+    t_se = d["temperature_ivc_std"]
+    for dt in (-t_se, t_se):
+        alt = dataclasses.replace(fit, temperature_ivc=t + dt, mass=fit.mass * t / (t + dt))
+        for k, v in at(alt).items():
+            reference[k] = max(reference[k], v * fit.mass / alt.mass)
+    counted = [k for k, v in reference.items() if v > 0]
+    assert {"compression_ratio", "tdc_phase", "wall_temperature"} <= set(counted)
+    assert ("cv_level" in counted) and (("pegging" in counted) == ("offset" not in names))
+
+    def check(diag):
+        for k, v in reference.items():
+            assert diag[f"budget_{k}"] == pytest.approx(v, rel=1e-4, abs=1e-9 * fit.mass), (k, diag[f"budget_{k}"] / v - 1)
+        assert diag["standard_error_total"] == pytest.approx(math.sqrt(
+            diag["standard_error_noise"] ** 2 + sum(diag[f"budget_{k}"] ** 2 for k in (*reference, "intake_level"))))
+
+    check(d)
+    # without prebuilt models, at the fit's own (every-sample here) model and Jacobian
+    from enclosed_mass.closed_model import closed_model
+    model = closed_model(spec, 3000.0, th, gas="constant", residual_fraction=0.05)
+    est = apply_error_budget(
+        spec=spec, speed_rpm=3000.0, theta=th, pressure=seg, model=model, fit=fit, names=names,
+        sigma=0.05e5, mass_standard_error=d["standard_error_fisher"], diagnostics=MleDiagnostics(
+            sigma=0.05e5, residual_rms=0.0, nfev=1, optimizer_status=1, extras=dict(d.items())), window=c.window,
+        method="mle", prior_temperature=T_PRIOR, prior_temperature_std=UNC.temperature_ivc, prior_mass_std=None,
+        noise_pressure=seg)
+    check(est.diagnostics)
+    # a budget step of 40 deg fails the check at every fit and is halved until it passes
+    monkeypatch.setattr(mle, "BUDGET_INTEGRATION_STEP", math.radians(40.0))
+    check(_mle(setup, noisy, sigma=0.05e5, unknowns=unknowns)[0].diagnostics)
