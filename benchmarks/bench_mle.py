@@ -11,8 +11,12 @@ noisy traces:
   perturbed models rebuilt per cycle (the budget's other arithmetic is today's, which
   makes the baseline slightly faster than the old code: the ratio is conservative);
 - after: ``mle_estimate`` as shipped (1 deg RK4 nodes with dense output on every sample,
-  forward-sensitivity Jacobians, the compiled Levenberg-Marquardt loop, warm starts, the
-  fit's Jacobian and once-built perturbed models in the budget).
+  forward-sensitivity Jacobians, the compiled Levenberg-Marquardt loop, warm starts; the
+  error budget in one compiled call per cycle, with the fit's Jacobians, the motored window's
+  perturbed models at a 5 deg RK4 step checked against the fit at every cycle
+  (``uncertainty.BUDGET_STEP_TOLERANCE``), the models built once per engine, speed and grid
+  and kept across calls). The baseline shares today's budget code (compiled), so its ratio is
+  smaller than against the code before; ``--original REV`` gives that one.
 
 Printed per window: CPU ms per cycle (process time, best of 3 interleaved passes; the wall
 time too, which on a shared machine includes waiting for a core), the ratio, the
@@ -22,9 +26,12 @@ against the plant's trapped mass), how often the compiled solver fell back to sc
 the ``decimate`` options: time per cycle and the Cramer-Rao bound of the mass relative to
 every sample.
 
-With ``--original REV`` (e.g. the commit before the compiled solver) the same traces also go
-through that revision's sources (``git archive``, in a subprocess, one core): the code as it
-was, budget arithmetic included.
+With ``--original REV`` (e.g. the commit before a speed-up) the same traces also go through
+that revision's sources (``git archive``, in a subprocess, one core, run first): the code as it
+was, budget arithmetic included; printed: its CPU ms per cycle, the ratio, and the agreement of
+the results (largest |mass difference| in standard errors, largest relative standard-error
+difference, equal statuses and messages). A first call on a new engine, speed or grid also
+builds the models: its extra cost is printed per window.
 
 Run:  python benchmarks/bench_mle.py [cycles, default 20] [--original REV]
 """
@@ -38,6 +45,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 
+import json  # noqa: E402
 import math  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -118,21 +126,28 @@ def masses(result):
 
 
 _ORIGINAL = """
-import sys, time, numpy as np
+import json, sys, time, numpy as np
 from enclosed_mass.engine_file import load_engine
 from enclosed_mass.estimators.mle import mle_estimate
 d = np.load(sys.argv[1]); spec = load_engine("paper-si-1.2")
+out = {}
 for window in ("compression", "closed"):
     mle_estimate(d["theta"], d["p"][:2], spec, float(d["speed"]), window=window, sigma=float(d["sigma"]))
-    best = min(_timed(lambda: mle_estimate(d["theta"], d["p"], spec, float(d["speed"]), window=window,
-                                           sigma=float(d["sigma"]))) for _ in range(int(sys.argv[2])))
-    print(window, 1e3 * best / d["p"].shape[0])
+    best, res = min((_timed(lambda: mle_estimate(d["theta"], d["p"], spec, float(d["speed"]), window=window,
+                                                 sigma=float(d["sigma"]))) for _ in range(int(sys.argv[2]))),
+                    key=lambda x: x[0])
+    out[window] = {"ms": 1e3 * best / d["p"].shape[0], "mass": [c.mass for c in res],
+                   "se": [c.standard_error for c in res], "status": [c.status for c in res],
+                   "message": [c.message for c in res]}
+print(json.dumps(out))
 """
-_TIMED = "def _timed(f):\n    c = time.process_time(); f(); return time.process_time() - c\n"
+_TIMED = ("def _timed(f):\n    c = time.process_time(); r = f(); return time.process_time() - c, r\n"
+          "")
 
 
-def original_cpu_ms(revision, theta, p):
-    """CPU ms per cycle of ``mle_estimate`` at ``revision`` (its own sources), per window."""
+def original_results(revision, theta, p):
+    """CPU ms per cycle of ``mle_estimate`` at ``revision`` (its own sources) and its per-cycle
+    masses, standard errors, statuses and messages, per window."""
     repo = Path(__file__).resolve().parents[1]
     with tempfile.TemporaryDirectory() as tmp:
         archive = subprocess.run(["git", "-C", str(repo), "archive", revision, "src"], check=True,
@@ -143,7 +158,21 @@ def original_cpu_ms(revision, theta, p):
         code = "import time\n" + _TIMED + _ORIGINAL
         out = subprocess.run([sys.executable, "-c", code, str(Path(tmp) / "traces.npz"), str(REPEATS)], env=env,
                              check=True, capture_output=True, text=True).stdout
-    return {line.split()[0]: float(line.split()[1]) for line in out.splitlines() if line.strip()}
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def agreement(result, reference):
+    """Largest |mass difference| / standard error and relative SE difference over the cycles
+    ok in both, and the counts of equal statuses and messages, against ``reference``
+    (:func:`original_results` of one window)."""
+    dm, ds = [], []
+    for c, m, s, st in zip(result, reference["mass"], reference["se"], reference["status"]):
+        if c.ok and st == "ok":
+            dm.append(abs(c.mass - m) / s)
+            ds.append(abs(c.standard_error / s - 1))
+    same_status = sum(c.status == st for c, st in zip(result, reference["status"]))
+    same_message = sum(c.message == msg for c, msg in zip(result, reference["message"]))
+    return (max(dm, default=math.nan), max(ds, default=math.nan), same_status, same_message)
 
 
 def main(n_cycles=20, original=None):
@@ -160,10 +189,10 @@ def main(n_cycles=20, original=None):
     p = trace.pressure[None, :] + SIGMA * rng.standard_normal((n_cycles, theta.size))
     kw = dict(sigma=SIGMA)
     cycle_ms_6000 = 2 * 60e3 / 6000.0
-    orig = original_cpu_ms(original, theta, p) if original else {}
+    orig = original_results(original, theta, p) if original else {}
     if orig:
         print(f"revision {original} (its own sources, same traces): CPU ms per cycle "
-              + ", ".join(f"{k} {v:.1f}" for k, v in orig.items()))
+              + ", ".join(f"{k} {v['ms']:.2f}" for k, v in orig.items()))
     for window in ("compression", "closed"):
         mle.mle_estimate(theta, p[:2], spec, SPEED, window=window, **kw)  # compile
         def run_before():
@@ -187,8 +216,16 @@ def main(n_cycles=20, original=None):
               f"6000 rpm lasts {cycle_ms_6000:.0f} ms")
         print(f"wall time per cycle: before {wall_ms[0]:.1f} ms, after {wall_ms[1]:.2f} ms (fits {wall_ms[2]:.2f} ms)")
         if window in orig:
-            print(f"against revision {original}: {orig[window]:.1f} ms -> {ms_new:.2f} ms CPU per cycle, ratio "
-                  f"{orig[window] / ms_new:.0f}x")
+            ref = orig[window]
+            dm, ds, same_status, same_message = agreement(new, ref)
+            print(f"against revision {original}: {ref['ms']:.2f} ms -> {ms_new:.2f} ms CPU per cycle, ratio "
+                  f"{ref['ms'] / ms_new:.1f}x (its own process, run before these); results: |mass difference| <= "
+                  f"{dm:.1e} standard errors, standard errors within {ds:.1e} relative, statuses equal "
+                  f"{same_status}/{n_cycles}, messages equal {same_message}/{n_cycles}")
+        mle._models.cache_clear()  # a first call on a new engine, speed or grid builds its models
+        cpu_cold, _, _ = timed(lambda: mle.mle_estimate(theta, p, spec, SPEED, window=window, **kw))
+        print(f"first call (models built): {1e3 * (cpu_cold - cpu_new):.1f} ms more per call, i.e. "
+              f"{1e3 * cpu_cold / n_cycles:.2f} ms per cycle over these {n_cycles} cycles")
         print(f"statuses before {_count(old)}, after {_count(new)}; compiled solver fell back to scipy in "
               f"{fallback:.0f} of {n_cycles} cycles")
         print(f"fitted mass, after - before: mean {np.nanmean(d_fit) * 1e6:+.2e} mg, RMS "

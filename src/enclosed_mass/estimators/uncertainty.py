@@ -23,7 +23,14 @@ A fit's Fisher standard error counts white pressure noise only. Here it is compl
              \qquad F = J^T W J + F_{prior},\; W = \sigma^{-2} I,
 
    gives the shift of the fitted mass :math:`\delta\hat m_q` (first entry) when
-   :math:`q` is off by one sigma; the contributions add in quadrature.
+   :math:`q` is off by one sigma; the contributions add in quadrature. Compression ratio,
+   TDC phase and wall temperature: :math:`\partial p/\partial q\,\sigma_q` is the half
+   difference of models built with :math:`q \pm \sigma_q`; cv level, heat-transfer scale and
+   pegging are parameters of the model: :math:`\sigma_q` times its exact sensitivity. Every
+   model run of a cycle's terms happens in one compiled call; over a window without
+   combustion the perturbed models may use a coarser RK4 step than the fit
+   (:func:`description_models`), checked at every fit against the fit's own model
+   (:data:`BUDGET_STEP_TOLERANCE`).
 3. **Misfit** (:func:`misfit`). :math:`\chi^2/\nu` of the residuals against the
    high-pass noise level, with :math:`\nu = N - k`, and the residual correlation time
    against the noise's. The noise standard error is multiplied by
@@ -726,7 +733,10 @@ def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
     r"""One-sigma mass shifts [kg] from the declared uncertainty of the engine description.
 
     For each quantity :math:`q` the model pressure change
-    :math:`\delta p_q = (p(q + \sigma_q) - p(q - \sigma_q))/2` at the fitted parameters is
+    :math:`\delta p_q = (p(q + \sigma_q) - p(q - \sigma_q))/2` at the fitted parameters
+    (for the model's own parameters cv level, heat-transfer scale and pegging offset
+    :math:`\sigma_q\,\partial p/\partial q` from the exact sensitivities; the half difference
+    differs by :math:`O(\sigma_q^2)`, 3e-4 of the cv term at a 1.5 % cv uncertainty) is
     propagated by :func:`mass_shift`. Quantities the fit estimates (``names``) are not
     counted again: ``offset`` covers pegging, ``heat_transfer_scale`` heat transfer,
     ``cv_scale`` the cv level. The IVC-temperature prior is in the fit's own covariance.
