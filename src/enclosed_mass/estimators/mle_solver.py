@@ -192,6 +192,10 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
     t = np.empty(n)
     jfull = np.empty((n, 8))
     jm = np.empty((n, k))
+    # the trial point's model: swapped with the current one when accepted (no copies per step)
+    p_trial = np.empty(n)
+    jfull_trial = np.empty((n, 8))
+    jm_trial = np.empty((n, k))
     a = np.empty((k, k))
     g = np.empty(k)
     work = np.empty((k, k))
@@ -204,11 +208,6 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
     nfev = 1
     if not math.isfinite(cost):
         return -1, nfev, cost
-    for j in range(k):
-        u_out[j] = u[j]
-    jm_out[:, :] = jm
-    p_out[:] = p
-    jf_out[:, :] = jfull
     lam = _LAMBDA_START
     status = 0
     _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
@@ -240,17 +239,16 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
         if lam <= 1e-6 and 0.0 <= pred < 0.01 * ftol * cost:
             status = 2
             break
-        c_new = _cost_and_jacobian(ut, scale, cols, xfull, y, sigma, args, p, t, jfull, jm, pr_idx, pr_mean,
-                                   pr_std)
+        c_new = _cost_and_jacobian(ut, scale, cols, xfull, y, sigma, args, p_trial, t, jfull_trial, jm_trial, pr_idx,
+                                   pr_mean, pr_std)
         nfev += 1
         if c_new < cost:
             reduction = cost - c_new
             for j in range(k):
                 u[j] = ut[j]
-                u_out[j] = ut[j]
-            jm_out[:, :] = jm
-            p_out[:] = p
-            jf_out[:, :] = jfull
+            p, p_trial = p_trial, p
+            jfull, jfull_trial = jfull_trial, jfull
+            jm, jm_trial = jm_trial, jm
             cost = c_new
             lam = max(lam / 10.0, _LAMBDA_MIN)
             _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
@@ -262,6 +260,11 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
             if lam > _LAMBDA_MAX:
                 status = -2
                 break
+    for j in range(k):
+        u_out[j] = u[j]
+    jm_out[:, :] = jm
+    p_out[:] = p
+    jf_out[:, :] = jfull
     _whitened_jacobian(jm_out, scale, sigma, pr_idx, pr_std, jac_out)
     return status, nfev, cost
 
