@@ -232,6 +232,47 @@ def assess_noise(pressure) -> NoiseAssessment:
 
 
 @njit(cache=True)
+def _select(x, k):
+    """The k-th smallest entry of ``x`` (reordered in place): quickselect, median-of-three pivot."""
+    lo, hi = 0, x.size - 1
+    while hi > lo:
+        mid = (lo + hi) // 2
+        a, b, c = x[lo], x[mid], x[hi]
+        pivot = max(min(a, b), min(max(a, b), c))
+        i, j = lo, hi
+        while i <= j:
+            while x[i] < pivot:
+                i += 1
+            while x[j] > pivot:
+                j -= 1
+            if i <= j:
+                x[i], x[j] = x[j], x[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            return x[k]
+    return x[k]
+
+
+@njit(cache=True)
+def _median(x):
+    """``np.median`` of a finite array (reordered in place): the middle entry, or the mean of
+    the two middle ones."""
+    n = x.size
+    upper = _select(x, n // 2)
+    if n % 2:
+        return upper
+    lower = x[0]
+    for i in range(n // 2):  # the largest of the lower half, which the selection left below
+        lower = max(lower, x[i])
+    return (lower + upper) / 2
+
+
+@njit(cache=True)
 def _noise_kernel(pressure, coeffs, left, right):
     """The finite samples' count, the MAD of the high-pass (residual of the local cubic of
     :func:`_local_cubic_operator`, as ``savgol_filter(p, w, 3, mode="interp")``), the
@@ -263,7 +304,7 @@ def _noise_kernel(pressure, coeffs, left, right):
         e[i] = p[i] - np.dot(left[i], p[:w])
         e[n - half + i] = p[n - half + i] - np.dot(right[i], p[n - w:])
     # robust spread: a few spikes or the combustion's onset do not set the level
-    mad = np.median(np.abs(e - np.median(e)))
+    mad = _median(np.abs(e - _median(e.copy())))
     # lag-1 autocorrelation of the second differences, without temporaries
     mean = 0.0
     for i in range(1, n - 1):
