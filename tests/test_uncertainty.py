@@ -328,3 +328,19 @@ def test_budget_terms_equal_a_straightforward_reference(setup, unknowns, monkeyp
     # a budget step of 40 deg fails the check at every fit and is halved until it passes
     monkeypatch.setattr(mle, "BUDGET_INTEGRATION_STEP", math.radians(40.0))
     check(_mle(setup, noisy, sigma=0.05e5, unknowns=unknowns)[0].diagnostics)
+
+
+def test_compiled_median_and_information_equal_numpy():
+    """The noise kernel's quickselect median is numpy's median (odd, even, ties, sorted); the
+    compiled pseudo-inverse is numpy's hermitian pinv, and a non-finite matrix has none."""
+    from enclosed_mass.estimators.uncertainty import _median, pinv_symmetric
+
+    rng = np.random.default_rng(8)
+    for n in (1, 2, 3, 10, 11, 1200, 1201):
+        for x in (rng.standard_normal(n), np.round(rng.standard_normal(n), 1), np.sort(rng.standard_normal(n))):
+            assert _median(x.copy()) == np.median(x)
+    a = rng.standard_normal((50, 4))
+    f = a.T @ a
+    np.testing.assert_allclose(pinv_symmetric(f, 1e-13), np.linalg.pinv(f, rcond=1e-13, hermitian=True), rtol=1e-10)
+    f[1, 1] = math.nan
+    assert not np.any(pinv_symmetric(f, 1e-13))
