@@ -552,9 +552,25 @@ def description_models(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
     return DescriptionModels(out, nominal, float(nominal.integration_step))
 
 
+@functools.lru_cache(maxsize=8)
+def _pairs(spec, speed_rpm, grid, gas, residual_fraction, step, u):
+    """The perturbed models of :func:`description_models` for a model of these arguments
+    (``grid``: the angles' bytes), built once for every cycle and call that needs them."""
+    th = np.frombuffer(grid, dtype=float)
+    model = closed_model(spec, speed_rpm, th, gas=gas, residual_fraction=residual_fraction, integration_step=step)
+    return description_models(spec, speed_rpm, th, model, u).pairs
+
+
 def _as_description(models, spec, speed_rpm, theta, model, u) -> DescriptionModels:
-    if models is None:
-        return description_models(spec, speed_rpm, theta, model, u)
+    if models is None:  # the pairs depend on the model only through its gas, residual fraction and step
+        step = model.integration_step if math.isfinite(model.integration_step) else None
+        key = (spec, float(speed_rpm), np.asarray(theta, dtype=float).tobytes(), model.gas,
+               float(model.residual_fraction), step, u)
+        try:
+            pairs = _pairs(*key)
+        except TypeError:  # an engine description that cannot be hashed
+            return description_models(spec, speed_rpm, theta, model, u)
+        return DescriptionModels(pairs, model, float(model.integration_step))
     if isinstance(models, DescriptionModels):
         return models
     return DescriptionModels(dict(models), model, float(model.integration_step))  # a dict of pairs
