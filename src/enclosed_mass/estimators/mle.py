@@ -29,6 +29,11 @@ as a possible pegging error, gives ``model_misfit`` or ``implausible_temperature
 of a number the data do not support, and says when the estimate is prior-dominated (see
 that module).
 
+Cost (``benchmarks/bench_mle.py``): the model and the budget's perturbed models are built
+once per engine, speed and window grid (kept across calls); over a window without combustion
+the perturbed models run at :data:`BUDGET_INTEGRATION_STEP`, checked against the fit at every
+cycle; every budget run of a cycle is one compiled call.
+
 Robustness steps of this module (measured on the independent mismatch bench,
 :mod:`enclosed_mass.studies.mismatch`):
 
