@@ -29,6 +29,11 @@ as a possible pegging error, gives ``model_misfit`` or ``implausible_temperature
 of a number the data do not support, and says when the estimate is prior-dominated (see
 that module).
 
+Cost (``benchmarks/bench_mle.py``): the model and the budget's perturbed models are built
+once per engine, speed and window grid (kept across calls); over a window without combustion
+the perturbed models run at :data:`BUDGET_INTEGRATION_STEP`, checked against the fit at every
+cycle; every budget run of a cycle is one compiled call.
+
 Robustness steps of this module (measured on the independent mismatch bench,
 :mod:`enclosed_mass.studies.mismatch`):
 
@@ -44,6 +49,7 @@ Robustness steps of this module (measured on the independent mismatch bench,
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -70,6 +76,11 @@ REWEIGHT_RATIO = 1.5
 #: [rad] largest RK4 step of the fitted model (dense output between the nodes: every sample
 #: is fitted; the model differs from the every-sample integration by < 1 Pa, tests)
 INTEGRATION_STEP = math.radians(1.0)
+#: [rad] RK4 step of the error budget's perturbed models over a window without combustion:
+#: their terms are differences of nearby smooth compressions, equal to those at
+#: :data:`INTEGRATION_STEP` within 1e-4 (tests); checked at every fit
+#: (:data:`uncertainty.BUDGET_STEP_TOLERANCE`, else half the step, down to the fit's)
+BUDGET_INTEGRATION_STEP = math.radians(5.0)
 
 # box bounds that keep the model physical; a fit ending on one is flagged
 _BOUNDS = {
@@ -135,10 +146,11 @@ def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, 
     if solver not in ("compiled", "scipy"):
         raise ValueError(f"solver {solver!r}; accepted 'compiled' or 'scipy'")
     x0 = start.vector(names)
-    scale = np.array([max(abs(v), s) for v, s in zip(x0, [_typical(n) for n in names])])
-    lo = np.array([_BOUNDS[n][0] for n in names]) / scale
-    hi = np.array([_BOUNDS[n][1] for n in names]) / scale
-    u0 = np.clip(x0 / scale, lo + 1e-9, hi - 1e-9)
+    typical, lower, upper = _scales(tuple(names))
+    scale = np.maximum(np.abs(x0), typical)
+    lo = lower / scale
+    hi = upper / scale
+    u0 = np.minimum(np.maximum(x0 / scale, lo + 1e-9), hi - 1e-9)
     priors = []
     if prior_temperature is not None and prior_temperature_std is not None:
         priors.append(("temperature_ivc", prior_temperature, prior_temperature_std))
@@ -195,22 +207,38 @@ def warm_start(model: ClosedModel, pressure, previous: ModelParameters, names, c
     -------
     ModelParameters
     """
-    start = cold.with_vector(names, previous.vector(names))
-    m = model.mass_from_state(float(np.mean(pressure[:5])) - start.offset, start.temperature_ivc)
+    values = previous.vector(names)
+    offset = previous.offset if "offset" in names else cold.offset
+    temperature = previous.temperature_ivc if "temperature_ivc" in names else cold.temperature_ivc
+    m = model.mass_from_state(float(pressure[:5].sum()) / 5 - offset, temperature)  # = np.mean of the 5
     if not (math.isfinite(m) and _BOUNDS["mass"][0] < m < _BOUNDS["mass"][1]):
         return cold
-    return start.with_vector(["mass"], [m])
+    values[list(names).index("mass")] = m
+    return cold.with_vector(names, values)
 
 
-def _prior_only(theta, p, spec, speed_rpm, t_prior, t_std, residual_fraction, gas, prior_mass, prior_mass_std):
+@functools.lru_cache(maxsize=8)
+def _models(spec: EngineSpec, speed_rpm: float, grid: bytes, gas, residual_fraction: float, integration_step,
+            budget_step):
+    """The fitted model and the budget's description models of one engine, speed and window grid
+    (``grid``: the angles' bytes), built once for every call with the same arguments."""
+    th = np.frombuffer(grid, dtype=float)  # read-only: the models share it
+    model = closed_model(spec, speed_rpm, th, gas=gas, residual_fraction=residual_fraction,
+                         integration_step=integration_step)
+    return model, description_models(spec, speed_rpm, th, model, integration_step=budget_step)
+
+
+def _prior_only(theta, p, spec, speed_rpm, t_prior, t_std, residual_fraction, gas, prior_mass, prior_mass_std,
+                sigma=None):
     """The prior-only estimate of each cycle (ideal gas at IVC, offset 0, the prior's and the
-    declared pegging uncertainty): the reference of the data information share, or None."""
+    declared pegging uncertainty, the fit's noise ``sigma`` [Pa] when given): the reference of
+    the data information share, or None."""
     if prior_mass is not None or not t_std:
         return None  # a mass prior or no temperature prior: the fit stands on its own
     try:
         return ideal_gas_estimate(theta, p, spec, speed_rpm, prior_temperature=t_prior, prior_temperature_std=t_std,
                                   offset=0.0, offset_std=spec.uncertainty.pegging,
-                                  residual_fraction=residual_fraction, gas=gas)
+                                  residual_fraction=residual_fraction, gas=gas, sigma=sigma)
     except ValueError:
         return None
 
@@ -225,9 +253,19 @@ def _on_bound(name, value):
     return not (lo + tol < value < hi - tol)
 
 
+_TYPICAL = {"mass": 1e-4, "temperature_ivc": 300.0, "offset": 1e4, "heat_transfer_scale": 1.0, "cv_scale": 1.0,
+            "heat_release": 100.0, "ignition": 0.1, "duration": 0.5, "wiebe_m": 1.0}
+
+
 def _typical(name):
-    return {"mass": 1e-4, "temperature_ivc": 300.0, "offset": 1e4, "heat_transfer_scale": 1.0, "cv_scale": 1.0,
-            "heat_release": 100.0, "ignition": 0.1, "duration": 0.5, "wiebe_m": 1.0}[name]
+    return _TYPICAL[name]
+
+
+@functools.lru_cache(maxsize=16)
+def _scales(names):
+    """Typical sizes (the smallest scale of each unknown) and the box bounds [SI] of ``names``."""
+    return (np.array([_TYPICAL[n] for n in names]), np.array([_BOUNDS[n][0] for n in names]),
+            np.array([_BOUNDS[n][1] for n in names]))
 
 
 def _compression_where_misfit(theta, p, spec, speed_rpm, o, cycles):
@@ -299,27 +337,37 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     names = information_set(unknowns)
     fired = name == "closed" or any(n in names for n in ("heat_release", "ignition", "duration", "wiebe_m"))
     rf = o.residual_fraction
-    model = closed_model(spec, speed_rpm, th, gas=o.gas, residual_fraction=rf, integration_step=INTEGRATION_STEP)
-    description = description_models(spec, speed_rpm, th, model)  # the same for every cycle
+    # the same for every cycle (and every call on the same grid); a motored window's budget at
+    # the coarser step
+    smooth = not fired and not x.heat_release
+    key = (spec, float(speed_rpm), th.tobytes(), o.gas, rf, INTEGRATION_STEP,
+           BUDGET_INTEGRATION_STEP if smooth else None)
+    try:
+        model, description = _models(*key)
+    except TypeError:  # an engine description that cannot be hashed: built for this call only
+        model, description = _models.__wrapped__(*key)
     t_prior = o.prior_temperature if o.prior_temperature is not None else engine_prior_temperature(spec, rf)
     cb = spec.combustion
     cycles = []
     window_rad = (float(th[0]), float(th[-1]))
     nan = math.nan
     fallback = _prior_only(theta, p, spec, speed_rpm, t_prior, o.prior_temperature_std, rf, o.gas,
-                           x.prior_mass, x.prior_mass_std)
+                           x.prior_mass, x.prior_mass_std, o.sigma)
     warm = None  # the last ok cycle's fit: the next cycle's start
+    segments = p[:, sl]
+    bad_samples = ~np.isfinite(segments) | (segments <= 0)
+    bad_cycles = bad_samples.any(axis=1)
+    first_pressure = segments[:, :5].mean(axis=1)  # of each cycle: its cold-start mass
     for c in range(p.shape[0]):
-        seg = p[c, sl]
-        bad = ~np.isfinite(seg) | (seg <= 0)
-        if np.any(bad):
-            msg = f"non-finite or non-positive pressure at {math.degrees(th[int(np.argmax(bad))]):.4g} deg"
+        seg = segments[c]
+        if bad_cycles[c]:
+            msg = f"non-finite or non-positive pressure at {math.degrees(th[int(np.argmax(bad_samples[c]))]):.4g} deg"
             cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, window_rad, "mle", {}, msg))
             continue
         s = o.sigma if o.sigma is not None else noise_std(p[c, i0:i1 + 1])
         if not (s > 0):
             s = 1e-3 * float(np.max(seg))
-        m0 = model.mass_from_state(float(np.mean(seg[:5])), t_prior)
+        m0 = model.mass_from_state(float(first_pressure[c]), t_prior)
         q0 = x.heat_release if x.heat_release is not None else (
             cb.lhv * m0 * (1 - rf) / (1 + cb.afr_stoich * cb.air_fuel_equivalence) if fired else 0.0)
         start = ModelParameters(mass=m0, temperature_ivc=t_prior, heat_release=q0, ignition=cb.ignition,
@@ -337,7 +385,7 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
         if o.sigma is None:
             # filtered/interpolated data or structured residuals: weight the data by their
             # low-frequency noise so the prior keeps its share (one refit from the optimum)
-            s_eff = effective_sigma(seg - model.pressure(fit), len(names))
+            s_eff = effective_sigma(seg - res.model_pressure, len(names))
             if s_eff > REWEIGHT_RATIO * s:
                 try:
                     fit, cov, res = fit_cycle(model, seg, fit, names, s_eff, prior_temperature=t_prior,
@@ -347,15 +395,16 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
                     s = s_eff
                 except (ValueError, np.linalg.LinAlgError):
                     pass  # keep the first fit; its misfit inflation still applies
-        se = np.sqrt(np.clip(np.diag(cov), 0, None))
-        on_bound = [n for n, v in zip(names, fit.vector(names)) if _on_bound(n, v)]
+        se = np.sqrt(np.maximum(cov.diagonal(), 0.0))
+        values = [float(v) for v in fit.vector(names)]
+        on_bound = [n for n, v in zip(names, values) if _on_bound(n, v)]
         at_bound = [n for n in on_bound if n in ("mass", "temperature_ivc")]
         nuisance_at_bound = tuple((n, *_BOUNDS[n]) for n in on_bound if n not in at_bound)
-        resid = seg - model.pressure(fit)
-        extras = {n: float(v) for n, v in zip(names, fit.vector(names))}
+        resid = seg - res.model_pressure
+        extras = dict(zip(names, values))
         extras.update({f"{n}_std": float(e) for n, e in zip(names, se)})
         extras["scipy_fallback"] = float(res.solver == "scipy")  # 1: the compiled solver did not converge
-        diag = MleDiagnostics(sigma=s, residual_rms=float(np.sqrt(np.mean(resid**2))), nfev=int(res.nfev),
+        diag = MleDiagnostics(sigma=s, residual_rms=math.sqrt(float(resid @ resid) / resid.size), nfev=int(res.nfev),
                               optimizer_status=int(res.status), at_bound=tuple(at_bound), extras=extras)
         if at_bound:
             msg = "optimizer ended on the " + " and ".join(
@@ -377,7 +426,8 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
                 prior_temperature_std=o.prior_temperature_std, prior_mass_std=x.prior_mass_std,
                 noise_pressure=p[c, i0:i1 + 1], fallback=fallback[c] if fallback is not None else None,
                 jacobian=res.model_jacobian, description=description,
-                nuisance_at_bound=nuisance_at_bound))
+                nuisance_at_bound=nuisance_at_bound, model_pressure=res.model_pressure,
+                parameter_jacobian=res.parameter_jacobian))
             warm = fit if cycles[-1].status == "ok" else warm
         else:
             cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, window_rad, "mle", diag, msg))

@@ -71,6 +71,8 @@ class SolverResult:
     model_jacobian : array (n, k) [Pa / unit], dp/d(names) at the optimum
     model_pressure : array (n,) [Pa], model pressure at the optimum
     solver : str, ``"compiled"`` or ``"scipy"``
+    parameter_jacobian : array (n, 8) [Pa / unit] or None, dp/d(``closed_model.JACOBIAN_NAMES``)
+        at the optimum, every model parameter (the compiled solver's; None from scipy)
     """
 
     x: np.ndarray
@@ -82,6 +84,7 @@ class SolverResult:
     model_jacobian: np.ndarray
     model_pressure: np.ndarray
     solver: str = "compiled"
+    parameter_jacobian: np.ndarray | None = None
 
     @property
     def success(self) -> bool:
@@ -96,8 +99,9 @@ def _cost_and_jacobian(u, scale, cols, xfull, y, sigma, args, p, t, jfull, jm, p
     theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb, coef = args
     evaluate(xfull, theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb, coef, True, p, t, jfull)
     c = 0.0
+    inv_sigma = 1.0 / sigma
     for i in range(y.size):
-        r = (y[i] - p[i]) / sigma
+        r = (y[i] - p[i]) * inv_sigma
         c += r * r
     if not math.isfinite(c):
         return math.inf
@@ -121,25 +125,22 @@ def _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g):
     """J^T J and J^T r of the whitened residuals r in the scaled unknowns (priors included)."""
     k = u.size
     n = y.size
-    for j in range(k):
-        g[j] = 0.0
-        for l in range(k):
-            a[j, l] = 0.0
+    inv_sigma = 1.0 / sigma
+    r = np.empty(n)
     for i in range(n):
-        r = (y[i] - p[i]) / sigma
-        for j in range(k):
-            dj = -jm[i, j] * scale[j] / sigma
-            g[j] += dj * r
-            for l in range(j + 1):
-                a[j, l] += dj * (-jm[i, l] * scale[l] / sigma)
+        r[i] = (y[i] - p[i]) * inv_sigma
+    # the whitened Jacobian is jm diag(w), w = -scale / sigma: its products from jm's
+    w = np.empty(k)
+    for j in range(k):
+        w[j] = -scale[j] * inv_sigma
+    jt = np.ascontiguousarray(jm.T)
+    a[:, :] = (jt @ jm) * np.outer(w, w)
+    g[:] = (jt @ r) * w
     for q in range(pr_idx.size):
         j = pr_idx[q]
         d = scale[j] / pr_std[q]
         a[j, j] += d * d
         g[j] += d * (u[j] * scale[j] - pr_mean[q]) / pr_std[q]
-    for j in range(k):
-        for l in range(j + 1, k):
-            a[j, l] = a[l, j]
 
 
 @njit(cache=True)
@@ -181,14 +182,20 @@ def _solve_damped(a, g, lam, free, delta, work):
 
 @njit(cache=True)
 def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx, pr_mean, pr_std,
-                         max_nfev, xtol, ftol, u_out, jm_out, p_out):
-    """The compiled loop; returns (status, nfev, cost). ``u_out``, ``jm_out``, ``p_out``: the optimum."""
+                         max_nfev, xtol, ftol, u_out, jm_out, p_out, jf_out, jac_out):
+    """The compiled loop; returns (status, nfev, cost). ``u_out``, ``jm_out``, ``p_out``, ``jf_out``
+    (dp/d(JACOBIAN_NAMES)) and ``jac_out`` (the whitened residuals' Jacobian by ``u``, prior rows
+    last): the optimum."""
     k = u0.size
     n = y.size
     p = np.empty(n)
     t = np.empty(n)
     jfull = np.empty((n, 8))
     jm = np.empty((n, k))
+    # the trial point's model: swapped with the current one when accepted (no copies per step)
+    p_trial = np.empty(n)
+    jfull_trial = np.empty((n, 8))
+    jm_trial = np.empty((n, k))
     a = np.empty((k, k))
     g = np.empty(k)
     work = np.empty((k, k))
@@ -201,10 +208,6 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
     nfev = 1
     if not math.isfinite(cost):
         return -1, nfev, cost
-    for j in range(k):
-        u_out[j] = u[j]
-    jm_out[:, :] = jm
-    p_out[:] = p
     lam = _LAMBDA_START
     status = 0
     _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
@@ -236,16 +239,16 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
         if lam <= 1e-6 and 0.0 <= pred < 0.01 * ftol * cost:
             status = 2
             break
-        c_new = _cost_and_jacobian(ut, scale, cols, xfull, y, sigma, args, p, t, jfull, jm, pr_idx, pr_mean,
-                                   pr_std)
+        c_new = _cost_and_jacobian(ut, scale, cols, xfull, y, sigma, args, p_trial, t, jfull_trial, jm_trial, pr_idx,
+                                   pr_mean, pr_std)
         nfev += 1
         if c_new < cost:
             reduction = cost - c_new
             for j in range(k):
                 u[j] = ut[j]
-                u_out[j] = ut[j]
-            jm_out[:, :] = jm
-            p_out[:] = p
+            p, p_trial = p_trial, p
+            jfull, jfull_trial = jfull_trial, jfull
+            jm, jm_trial = jm_trial, jm
             cost = c_new
             lam = max(lam / 10.0, _LAMBDA_MIN)
             _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
@@ -257,7 +260,26 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
             if lam > _LAMBDA_MAX:
                 status = -2
                 break
+    for j in range(k):
+        u_out[j] = u[j]
+    jm_out[:, :] = jm
+    p_out[:] = p
+    jf_out[:, :] = jfull
+    _whitened_jacobian(jm_out, scale, sigma, pr_idx, pr_std, jac_out)
     return status, nfev, cost
+
+
+@njit(cache=True)
+def _whitened_jacobian(jm, scale, sigma, pr_idx, pr_std, out):
+    """d(residual / sigma)/du of the data rows (``-jm scale / sigma``), then the priors' rows."""
+    n, k = jm.shape
+    for i in range(n):
+        for j in range(k):
+            out[i, j] = -jm[i, j] * (scale[j] / sigma)
+    for q in range(pr_idx.size):
+        for j in range(k):
+            out[n + q, j] = 0.0
+        out[n + q, pr_idx[q]] = scale[pr_idx[q]] / pr_std[q]
 
 
 def solve_least_squares(model: ClosedModel, pressure, x0, names, scale, lower, upper, sigma: float, *,
@@ -294,18 +316,17 @@ def solve_least_squares(model: ClosedModel, pressure, x0, names, scale, lower, u
     u_out = np.empty(k)
     jm = np.empty((y.size, k))
     p = np.empty(y.size)
+    jf = np.empty((y.size, len(JACOBIAN_NAMES)))
+    jac = np.empty((y.size + len(priors), k))
     status, nfev, cost = _levenberg_marquardt(
         np.asarray(x0, dtype=float), np.asarray(scale, dtype=float), np.asarray(lower, dtype=float),
         np.asarray(upper, dtype=float), cols, xfull, y, float(sigma), model.solver_arguments(), pr_idx, pr_mean,
-        pr_std, int(max_nfev), float(xtol), float(ftol), u_out, jm, p)
+        pr_std, int(max_nfev), float(xtol), float(ftol), u_out, jm, p, jf, jac)
     if status == -1:  # nothing was evaluated where the model is finite
         u_out = np.asarray(x0, dtype=float).copy()
         jm[:] = np.nan
         p[:] = np.nan
-    jac = -jm * (np.asarray(scale) / sigma)
-    if len(priors):
-        rows = np.zeros((len(priors), k))
-        rows[np.arange(len(priors)), pr_idx] = np.asarray(scale)[pr_idx] / pr_std
-        jac = np.vstack([jac, rows])
+        jf[:] = np.nan
+        _whitened_jacobian(jm, np.asarray(scale, dtype=float), float(sigma), pr_idx, pr_std, jac)
     return SolverResult(x=u_out, status=int(status), nfev=int(nfev), message=STATUS_MESSAGES[int(status)],
-                        cost=float(cost), jac=jac, model_jacobian=jm, model_pressure=p)
+                        cost=float(cost), jac=jac, model_jacobian=jm, model_pressure=p, parameter_jacobian=jf)

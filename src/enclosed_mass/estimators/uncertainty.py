@@ -23,7 +23,14 @@ A fit's Fisher standard error counts white pressure noise only. Here it is compl
              \qquad F = J^T W J + F_{prior},\; W = \sigma^{-2} I,
 
    gives the shift of the fitted mass :math:`\delta\hat m_q` (first entry) when
-   :math:`q` is off by one sigma; the contributions add in quadrature.
+   :math:`q` is off by one sigma; the contributions add in quadrature. Compression ratio,
+   TDC phase and wall temperature: :math:`\partial p/\partial q\,\sigma_q` is the half
+   difference of models built with :math:`q \pm \sigma_q`; cv level, heat-transfer scale and
+   pegging are parameters of the model: :math:`\sigma_q` times its exact sensitivity. Every
+   model run of a cycle's terms happens in one compiled call; over a window without
+   combustion the perturbed models may use a coarser RK4 step than the fit
+   (:func:`description_models`), checked at every fit against the fit's own model
+   (:data:`BUDGET_STEP_TOLERANCE`).
 3. **Misfit** (:func:`misfit`). :math:`\chi^2/\nu` of the residuals against the
    high-pass noise level, with :math:`\nu = N - k`, and the residual correlation time
    against the noise's. The noise standard error is multiplied by
@@ -56,9 +63,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.signal import savgol_coeffs
 
-from ..closed_model import ClosedModel, ModelParameters, closed_model
+from ..closed_model import JACOBIAN_NAMES, PARAMETER_NAMES, ClosedModel, ModelParameters, closed_model, evaluate
 from ..engine_file import EngineSpec, Uncertainty
 from .base import CycleEstimate
 
@@ -68,6 +76,8 @@ __all__ = [
     "correlation_time",
     "description_budget",
     "description_models",
+    "DescriptionModels",
+    "BUDGET_STEP_TOLERANCE",
     "mass_shift",
     "pinv_symmetric",
     "inflated_covariance",
@@ -120,14 +130,6 @@ _WHITE_D2_LAG1 = -2.0 / 3.0
 _HIGHPASS_SAMPLES = 21  # local-cubic window of the high-pass
 
 
-def _autocorrelation(x, max_lag):
-    x = np.asarray(x, dtype=float) - np.mean(x)
-    den = float(np.dot(x, x))
-    if den <= 0:
-        return np.zeros(max_lag)
-    return np.array([float(np.dot(x[k:], x[:-k])) / den for k in range(1, max_lag + 1)])
-
-
 def correlation_time(residuals, max_lag: int | None = None) -> float:
     r"""Integrated autocorrelation time of a residual series [samples].
 
@@ -146,19 +148,26 @@ def correlation_time(residuals, max_lag: int | None = None) -> float:
     -------
     float [-], >= 1 (N_eff = n / tau)
     """
-    r = np.asarray(residuals, dtype=float)
+    r = np.ascontiguousarray(residuals, dtype=float)
+    return _correlation_time_kernel(r, int(max_lag or max(2, r.size // 4)))
+
+
+@njit(cache=True)
+def _correlation_time_kernel(r, max_lag):
+    """:func:`correlation_time` with its ``max_lag`` resolved (compiled)."""
     n = r.size
     if n < 8:
         return 1.0
-    # the lags one by one up to the first non-positive one (the same sums as _autocorrelation)
+    # the lags one by one up to the first non-positive one
     x = r - np.mean(r)
-    den = float(np.dot(x, x))
+    den = np.dot(x, x)
     total = 0.0
-    for k in range(1, (max_lag or max(2, n // 4)) + 1) if den > 0 else ():
-        v = float(np.dot(x[k:], x[:-k])) / den
-        if v <= 0:
-            break
-        total += v
+    if den > 0:
+        for k in range(1, max_lag + 1):
+            v = np.dot(x[k:], x[:n - k]) / den
+            if v <= 0:
+                break
+            total += v
     return max(1.0, 1.0 + 2.0 * total)
 
 
@@ -189,18 +198,7 @@ def _local_cubic_operator(w):
     x = np.arange(w, dtype=float)
     vander = np.vander(x, 4)
     hat = vander @ np.linalg.pinv(vander)  # cubic least-squares fit of w samples, evaluated on them
-    return savgol_coeffs(w, 3), hat[: w // 2], hat[w - w // 2:]
-
-
-def _local_cubic(p, w):
-    """The same numbers as ``savgol_filter(p, w, 3, mode="interp")`` (to rounding), p.size >= w."""
-    coeffs, left, right = _local_cubic_operator(w)
-    out = np.empty_like(p)
-    half = w // 2
-    out[half:p.size - half] = np.convolve(p, coeffs, mode="valid")
-    out[:half] = left @ p[:w]
-    out[p.size - half:] = right @ p[p.size - w:]
-    return out
+    return (savgol_coeffs(w, 3), np.ascontiguousarray(hat[: w // 2]), np.ascontiguousarray(hat[w - w // 2:]))
 
 
 def assess_noise(pressure) -> NoiseAssessment:
@@ -222,42 +220,153 @@ def assess_noise(pressure) -> NoiseAssessment:
     -------
     NoiseAssessment
     """
-    p = np.asarray(pressure, dtype=float)
-    p = p[np.isfinite(p)]
-    if p.size < 30:
-        return NoiseAssessment(math.nan, math.nan, math.nan, math.nan, False)
+    p = np.ascontiguousarray(pressure, dtype=float)
     w = _HIGHPASS_SAMPLES
-    e = p - _local_cubic(p, w)
-    h0 = _local_cubic_operator(w)[0][w // 2]
-    # robust spread: a few spikes or the combustion's onset do not set the level
-    mad = float(np.median(np.abs(e - np.median(e))))
-    sigma = 1.4826 * mad / math.sqrt(1.0 - h0)
-    d2 = p[2:] - 2 * p[1:-1] + p[:-2]
-    lag1 = float(_autocorrelation(d2, 1)[0])
-    tau = correlation_time(e, max_lag=w)
+    coeffs, left, right = _local_cubic_operator(w)
+    n, mad, lag1, tau = _noise_kernel(p, coeffs, left, right)
+    if n < 30:
+        return NoiseAssessment(math.nan, math.nan, math.nan, math.nan, False)
+    sigma = 1.4826 * mad / math.sqrt(1.0 - coeffs[w // 2])
     filtered = bool(lag1 > FILTERED_LAG1 or tau > FILTERED_TAU)
-    return NoiseAssessment(float(sigma), lag1, float(tau), p.size / tau, filtered)
+    return NoiseAssessment(float(sigma), float(lag1), float(tau), n / tau, filtered)
+
+
+@njit(cache=True)
+def _select(x, k):
+    """The k-th smallest entry of ``x`` (reordered in place): quickselect, median-of-three pivot."""
+    lo, hi = 0, x.size - 1
+    while hi > lo:
+        mid = (lo + hi) // 2
+        a, b, c = x[lo], x[mid], x[hi]
+        pivot = max(min(a, b), min(max(a, b), c))
+        i, j = lo, hi
+        while i <= j:
+            while x[i] < pivot:
+                i += 1
+            while x[j] > pivot:
+                j -= 1
+            if i <= j:
+                x[i], x[j] = x[j], x[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            return x[k]
+    return x[k]
+
+
+@njit(cache=True)
+def _median(x):
+    """``np.median`` of a finite array (reordered in place): the middle entry, or the mean of
+    the two middle ones."""
+    n = x.size
+    upper = _select(x, n // 2)
+    if n % 2:
+        return upper
+    lower = x[0]
+    for i in range(n // 2):  # the largest of the lower half, which the selection left below
+        lower = max(lower, x[i])
+    return (lower + upper) / 2
+
+
+@njit(cache=True)
+def _noise_kernel(pressure, coeffs, left, right):
+    """The finite samples' count, the MAD of the high-pass (residual of the local cubic of
+    :func:`_local_cubic_operator`, as ``savgol_filter(p, w, 3, mode="interp")``), the
+    lag-1 autocorrelation of the second differences and the high-pass correlation time over
+    ``coeffs.size`` lags (compiled; :func:`assess_noise`)."""
+    n = 0
+    for v in pressure:
+        n += math.isfinite(v)
+    p = np.empty(n)
+    n = 0
+    for v in pressure:
+        if math.isfinite(v):
+            p[n] = v
+            n += 1
+    w = coeffs.size
+    if n < 30 or n < w:
+        return n, math.nan, math.nan, math.nan
+    half = w // 2
+    m = n - w + 1
+    smooth = np.zeros(m)
+    for j in range(w):  # the convolution's valid part, one weight at a time (vectorised over samples)
+        c = coeffs[w - 1 - j]
+        for i in range(m):
+            smooth[i] += c * p[i + j]
+    e = np.empty(n)
+    for i in range(m):
+        e[i + half] = p[i + half] - smooth[i]
+    for i in range(half):  # the edges: cubic fits of the first and last w samples
+        e[i] = p[i] - np.dot(left[i], p[:w])
+        e[n - half + i] = p[n - half + i] - np.dot(right[i], p[n - w:])
+    # robust spread: a few spikes or the combustion's onset do not set the level
+    mad = _median(np.abs(e - _median(e.copy())))
+    # lag-1 autocorrelation of the second differences, without temporaries
+    mean = 0.0
+    for i in range(1, n - 1):
+        mean += p[i + 1] - 2 * p[i] + p[i - 1]
+    mean /= n - 2
+    den = 0.0
+    num = 0.0
+    prev = p[2] - 2 * p[1] + p[0] - mean
+    den += prev * prev
+    for i in range(2, n - 1):
+        x = p[i + 1] - 2 * p[i] + p[i - 1] - mean
+        den += x * x
+        num += x * prev
+        prev = x
+    lag1 = num / den if den > 0 else 0.0
+    return n, mad, lag1, _correlation_time_kernel(e, w)
+
+
+@njit(cache=True)
+def _pinv_symmetric(a, rcond):
+    # non-finite input: numpy's eigh gives NaN eigenvalues, which pass no cutoff (zero inverse)
+    if not np.all(np.isfinite(a)):
+        return np.zeros_like(a)
+    w, v = np.linalg.eigh(a)
+    cut = rcond * np.max(np.abs(w))
+    inv = np.zeros_like(w)
+    for i in range(w.size):
+        if abs(w[i]) > cut:
+            inv[i] = 1.0 / w[i]
+    return (v * inv) @ v.T
 
 
 def pinv_symmetric(a, rcond: float) -> np.ndarray:
     """Pseudo-inverse of a symmetric matrix, as ``np.linalg.pinv(a, rcond, hermitian=True)``
-    (the same cutoff ``rcond * max|eigenvalue|``) from one ``eigh``, without its sorting."""
-    w, v = np.linalg.eigh(a)
-    big = np.abs(w) > rcond * np.max(np.abs(w))
-    inv = np.divide(1.0, w, out=np.zeros_like(w), where=big)
-    return (v * inv) @ v.T
+    (the same cutoff ``rcond * max|eigenvalue|``) from one ``eigh``, without its sorting
+    (compiled: a few microseconds for the budget's small matrices)."""
+    return _pinv_symmetric(np.ascontiguousarray(a, dtype=float), float(rcond))
+
+
+@njit(cache=True)
+def _information_kernel(j, sigma, prior):
+    """Column norms ``d`` of the Jacobian (1 for a zero column), the data and prior information
+    of the normalised unknowns and the pseudo-inverse of their sum."""
+    k = j.shape[1]
+    gram = np.ascontiguousarray(j.T) @ j
+    d = np.ones(k)
+    for a in range(k):
+        if gram[a, a] > 0:
+            d[a] = math.sqrt(gram[a, a])
+    f_data = np.empty((k, k))
+    f_prior = np.zeros((k, k))
+    for a in range(k):
+        for b in range(k):
+            f_data[a, b] = gram[a, b] / (d[a] * d[b]) / sigma**2
+        f_prior[a, a] = prior[a] / d[a] ** 2
+    return d, f_data, f_prior, _pinv_symmetric(f_data + f_prior, 1e-13)
 
 
 def _information(jacobian, sigma, prior_information):
-    j = np.asarray(jacobian, dtype=float)
-    d = np.linalg.norm(j, axis=0)
-    d = np.where(d > 0, d, 1.0)
-    js = j / d
-    f_data = js.T @ js / sigma**2
-    f_prior = np.zeros_like(f_data)
-    if prior_information is not None:
-        f_prior = np.diag(np.asarray(prior_information, dtype=float) / d**2)
-    return js, d, f_data, f_prior
+    j = np.ascontiguousarray(jacobian, dtype=float)
+    prior = np.zeros(j.shape[1]) if prior_information is None else np.asarray(prior_information, dtype=float)
+    return _information_kernel(j, float(sigma), np.ascontiguousarray(prior))
 
 
 def mass_shift(jacobian, delta_pressure, sigma: float, prior_information=None) -> np.ndarray:
@@ -277,9 +386,11 @@ def mass_shift(jacobian, delta_pressure, sigma: float, prior_information=None) -
     -------
     array (k,) or (k, q) [parameter units]; the mass shift is the first entry (row)
     """
-    js, d, f_data, f_prior = _information(jacobian, sigma, prior_information)
-    g = js.T @ np.asarray(delta_pressure, dtype=float) / sigma**2
-    return (pinv_symmetric(f_data + f_prior, rcond=1e-13) @ g) / (d if g.ndim == 1 else d[:, None])
+    j = np.asarray(jacobian, dtype=float)
+    d, f_data, f_prior, fi = _information(j, sigma, prior_information)
+    dp = np.asarray(delta_pressure, dtype=float)
+    g = j.T @ dp / (d if dp.ndim == 1 else d[:, None]) / sigma**2
+    return (fi @ g) / (d if g.ndim == 1 else d[:, None])
 
 
 def inflated_covariance(jacobian, sigma: float, inflation: float, prior_information=None) -> np.ndarray:
@@ -300,8 +411,7 @@ def inflated_covariance(jacobian, sigma: float, inflation: float, prior_informat
     -------
     array (k, k) [parameter units^2]
     """
-    js, d, f_data, f_prior = _information(jacobian, sigma, prior_information)
-    fi = pinv_symmetric(f_data + f_prior, rcond=1e-13)
+    d, f_data, f_prior, fi = _information(jacobian, sigma, prior_information)
     c = fi @ (inflation**2 * f_data + f_prior) @ fi
     return c / np.outer(d, d)
 
@@ -323,24 +433,100 @@ def _widened(spec: EngineSpec) -> EngineSpec:
     return spec.replace(valves=wide)
 
 
+#: (key of the [uncertainty] table, model parameter, relative) of the description quantities
+#: that are parameters of the fit's own model: their terms perturb that parameter
+_PARAMETER_QUANTITIES = (("cv_level", "cv_scale", True), ("heat_transfer_scale", "heat_transfer_scale", True),
+                         ("pegging", "offset", False))
+_EMPTY = np.empty(0)
+_EMPTY_JACOBIAN = np.empty((0, len(JACOBIAN_NAMES)))
+_BUDGET_KEYS = ("compression_ratio", "tdc_phase", "cv_level", "heat_transfer_scale", "wall_temperature", "pegging")
+#: [-] largest integration error of the budget's coarser models, relative to the peak pressure
+#: (their pressure at the fit against the fit's model's), for their terms to be used, else half
+#: the step is tried (down to the fit's). Measured on the built-in engines: the terms' error is
+#: 2-20 x this ratio, i.e. < 1e-4 relative when it holds (tests)
+BUDGET_STEP_TOLERANCE = 5e-6
+
+
+def _stacked(models):
+    """The :meth:`ClosedModel.solver_arguments` of models on grids of one size and one node
+    layout, stacked along a first axis (one row per model) for the budget's compiled kernel."""
+    args = [m.solver_arguments() for m in models]
+    nodes, gf, gb = args[0][2], args[0][10], args[0][11]
+    if any(a[1].shape != args[0][1].shape or not np.array_equal(a[2], nodes) or not np.array_equal(a[10], gf)
+           or not np.array_equal(a[11], gb) for a in args[1:]):
+        raise ValueError("the description models must share the fit's grid, RK4 nodes and gas (description_models)")
+
+    def stack(i):
+        return np.ascontiguousarray(np.stack([a[i] for a in args]))
+    return (stack(0), stack(1), nodes, *(stack(i) for i in range(3, 10)), gf, gb,
+            np.array([a[12] for a in args], dtype=float))
+
+
+@dataclass(frozen=True)
+class DescriptionModels:
+    """The perturbed models of :func:`description_budget` on one grid, built once for every cycle.
+
+    Attributes
+    ----------
+    pairs : dict of str -> (ClosedModel, ClosedModel), the models at the quantity plus and
+        minus its one-sigma uncertainty (``compression_ratio``, ``tdc_phase``,
+        ``wall_temperature``, where declared)
+    nominal : ClosedModel, the fit's model at the budget's integration step: the terms of the
+        quantities that are model parameters (cv level, heat transfer, pegging) and the
+        Jacobians away from the fit come from it
+    integration_step : float [rad], RK4 step of every model here
+    """
+
+    pairs: dict
+    nominal: ClosedModel
+    integration_step: float
+    _stack: tuple | None = dataclasses.field(default=None, repr=False, compare=False)
+    # the same models at a finer step, built when these are not accurate enough (:meth:`finer`)
+    _fine: list = dataclasses.field(default_factory=list, repr=False, compare=False)
+    _plans: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self):
+        if self._stack is None:
+            models = [self.nominal, *(m for pair in self.pairs.values() for m in pair)]
+            object.__setattr__(self, "_stack", _stacked(models))
+
+    def items(self):
+        """The pairs, as ``dict.items`` (the former return type of :func:`description_models`)."""
+        return self.pairs.items()
+
+    def finer(self, spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel,
+              uncertainty: Uncertainty | None = None) -> "DescriptionModels":
+        """The same models at half the step (``model``'s step where that is not coarser), built once."""
+        if not self._fine:
+            step = 0.5 * self.integration_step
+            own = model.integration_step if math.isfinite(model.integration_step) else 0.0
+            self._fine.append(description_models(spec, speed_rpm, theta, model, uncertainty,
+                                                 integration_step=step if step > 1.5 * own else None))
+        return self._fine[0]
+
+
 def description_models(spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel,
-                       uncertainty: Uncertainty | None = None) -> dict:
+                       uncertainty: Uncertainty | None = None, *,
+                       integration_step: float | None = None) -> DescriptionModels:
     """The perturbed models of :func:`description_budget`, built once for every cycle on one grid.
 
     Parameters
     ----------
     spec, speed_rpm, theta, model, uncertainty : as for :func:`description_budget`
+    integration_step : float [rad], optional, RK4 step of the perturbed models; default
+        ``model``'s. A coarser step serves a smooth (motored) window at a fraction of the
+        cost: the budget checks it against ``model`` at each fit (:data:`BUDGET_STEP_TOLERANCE`)
+        and uses ``model``'s step where it is not accurate enough.
 
     Returns
     -------
-    dict of str -> (ClosedModel, ClosedModel): the models at the quantity plus and minus
-    its one-sigma uncertainty (``compression_ratio``, ``tdc_phase``, ``wall_temperature``,
-    where declared)
+    DescriptionModels
     """
     u = uncertainty or spec.uncertainty
     theta = np.asarray(theta, dtype=float)
     gas, xr = model.gas, model.residual_fraction
-    step = model.integration_step if math.isfinite(model.integration_step) else None
+    own = model.integration_step if math.isfinite(model.integration_step) else None
+    step = own if integration_step is None else integration_step
 
     def rebuilt(s, th=theta):
         return closed_model(s, speed_rpm, th, gas=gas, residual_fraction=xr, integration_step=step)
@@ -362,20 +548,257 @@ def description_models(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
             return rebuilt(spec.replace(heat_transfer=dataclasses.replace(ht, wall_temperature=v)))
         out["wall_temperature"] = (wall(ht.wall_temperature + u.wall_temperature),
                                    wall(ht.wall_temperature - u.wall_temperature))
-    return out
+    nominal = model if integration_step is None else rebuilt(spec)
+    return DescriptionModels(out, nominal, float(nominal.integration_step))
+
+
+@functools.lru_cache(maxsize=8)
+def _pairs(spec, speed_rpm, grid, gas, residual_fraction, step, u):
+    """The perturbed models of :func:`description_models` for a model of these arguments
+    (``grid``: the angles' bytes), built once for every cycle and call that needs them."""
+    th = np.frombuffer(grid, dtype=float)
+    model = closed_model(spec, speed_rpm, th, gas=gas, residual_fraction=residual_fraction, integration_step=step)
+    return description_models(spec, speed_rpm, th, model, u).pairs
+
+
+def _as_description(models, spec, speed_rpm, theta, model, u) -> DescriptionModels:
+    if models is None:  # the pairs depend on the model only through its gas, residual fraction and step
+        step = model.integration_step if math.isfinite(model.integration_step) else None
+        key = (spec, float(speed_rpm), np.asarray(theta, dtype=float).tobytes(), model.gas,
+               float(model.residual_fraction), step, u)
+        try:
+            pairs = _pairs(*key)
+        except TypeError:  # an engine description that cannot be hashed
+            return description_models(spec, speed_rpm, theta, model, u)
+        return DescriptionModels(pairs, model, float(model.integration_step))
+    if isinstance(models, DescriptionModels):
+        return models
+    return DescriptionModels(dict(models), model, float(model.integration_step))  # a dict of pairs
+
+
+def _coarser(desc: DescriptionModels, model: ClosedModel) -> bool:
+    a, b = desc.integration_step, model.integration_step
+    return math.isfinite(a) and a > (b if math.isfinite(b) else 0.0) * (1 + 1e-9)
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """How the terms of one point are computed (the same for every point and cycle), per
+    quantity of ``_BUDGET_KEYS``: ``kind`` 0 not counted, 1 half difference of a pair of
+    perturbed models (stack rows ``models[2 i]``, ``models[2 i + 1]``, first run ``first``),
+    2 a parameter of the model (Jacobian column ``column``, -1: the offset; ``relative``:
+    the step is ``size`` times the parameter's value, else ``size``)."""
+
+    kind: np.ndarray
+    first: np.ndarray
+    column: np.ndarray
+    parameter: np.ndarray  # its index in PARAMETER_NAMES (the value of a relative step)
+    relative: np.ndarray
+    size: np.ndarray
+    models: np.ndarray  # stack rows of a point's pair runs
+    name_columns: np.ndarray  # JACOBIAN_NAMES column of each fitted name (-1: offset)
+    parameters: bool  # a parameter quantity is counted: the nominal's Jacobian at the fit is needed
+
+
+def _plan(desc: DescriptionModels, names, u) -> _Plan:
+    cache_key = (tuple(names), u)
+    plan = desc._plans.get(cache_key)
+    if plan is not None:
+        return plan
+    pairs = list(desc.pairs)
+    params = {key: (attr, rel) for key, attr, rel in _PARAMETER_QUANTITIES}
+    kind, first, column, parameter, relative, size, models = [], [], [], [], [], [], []
+    for key in _BUDGET_KEYS:
+        k, f, c, a, r, s = 0, -1, -1, -1, False, 0.0
+        if key in desc.pairs:
+            q = pairs.index(key)
+            k, f = 1, len(models)
+            models += [1 + 2 * q, 2 + 2 * q]
+        elif key in params and params[key][0] not in names and getattr(u, key) > 0:
+            attr, r = params[key]
+            k, s = 2, float(getattr(u, key))
+            c = -1 if attr == "offset" else JACOBIAN_NAMES.index(attr)
+            a = PARAMETER_NAMES.index(attr)
+        kind.append(k)
+        first.append(f)
+        column.append(c)
+        parameter.append(a)
+        relative.append(r)
+        size.append(s)
+    name_columns = [-1 if n == "offset" else JACOBIAN_NAMES.index(n) for n in names]
+
+    def ints(x):
+        return np.array(x, dtype=np.int64)
+    plan = _Plan(ints(kind), ints(first), ints(column), ints(parameter), np.array(relative, dtype=np.bool_),
+                 np.array(size, dtype=float), ints(models), ints(name_columns), 2 in kind)
+    desc._plans[cache_key] = plan
+    return plan
+
+
+@njit(cache=True)
+def _run(stack, m, x, p, t, jac, want_jacobian):
+    """Model ``m`` of the stacked :meth:`ClosedModel.solver_arguments` at ``x`` into ``p`` (and ``jac``)."""
+    theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb, coefficient = stack
+    evaluate(x, theta[m], vol[m], nodes, nvol[m], ndvol[m], narea[m], mvol[m], mdvol[m], marea[m], k[m], gf, gb,
+             coefficient[m], want_jacobian, p, t, jac)
+
+
+@njit(cache=True)
+def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, parameter, relative, size, jac0,
+                   jac0_full, name_columns, sigma, prior, p_fit, terms):
+    """The description terms of the points ``base`` (rows: parameter vectors, the first the fit)
+    into ``terms`` [kg] (0 not counted, inf not finite), every model run here, point by point.
+
+    Per point: the nominal model (stack row 0) with its Jacobian (at the fit only with
+    ``centre_row`` 2; 1: its pressure only, 0: not run), then each counted quantity: the half
+    difference of its pair of perturbed models (kind 1, stack rows ``models[first]``,
+    ``models[first + 1]``) or ``size`` times the nominal's derivative by the parameter
+    ``column`` (kind 2; relative: times the parameter's value), projected on the point's
+    Jacobian (the fit's ``jac0``; elsewhere the nominal's ``name_columns``): the mass entry
+    of (J^T J/sigma^2 + F_prior)^-1 J^T dp/sigma^2 (:func:`mass_shift`). At the fit the
+    parameter quantities use ``jac0_full`` (dp/d(JACOBIAN_NAMES) of the fit's model) unless
+    ``centre_row`` is 2.
+
+    Returns the mass entries of F^-1 F_data F^-1 and F^-1 F_prior F^-1 of the fit's Jacobian
+    (:func:`inflated_covariance` = their sum at inflation 1) [kg^2] and, with ``check``, the
+    largest difference of the nominal's pressure at the fit from the fit's model pressure
+    ``p_fit``, relative to its peak (inf if not finite)."""
+    n_points = base.shape[0]
+    n = jac0.shape[0]
+    kk = jac0.shape[1]
+    up = np.empty(n)
+    down = np.empty(n)
+    dp = np.empty(n)
+    p = np.empty(n)
+    t = np.empty(n)
+    jac = np.empty((n, 8))
+    none = np.empty((1, 8))  # the Jacobian argument of the pressure-only runs
+    j = np.empty((n, kk))
+    g = np.empty((kind.size, kk))
+    index = np.empty(kind.size, dtype=np.int64)
+    c_data = c_prior = math.nan
+    err = 0.0
+    for pt in range(n_points):
+        x = base[pt]
+        if pt > 0 or centre_row == 2:
+            _run(stack, 0, x, p, t, jac, True)
+        elif centre_row == 1:
+            _run(stack, 0, x, p, t, none, False)
+        if pt == 0:
+            jm = jac0
+            jp = p if centre_row == 2 else p_fit
+            jf = jac if centre_row == 2 else jac0_full
+            if check:
+                peak = 0.0
+                for i in range(n):
+                    e = abs(p[i] - p_fit[i])
+                    err = max(err, e) if math.isfinite(e) else math.inf
+                    peak = max(peak, abs(p_fit[i]))
+                err = err / peak if peak > 0 else math.inf
+        else:
+            for i in range(n):
+                for c in range(kk):
+                    col = name_columns[c]
+                    j[i, c] = (1.0 if math.isfinite(p[i]) else math.nan) if col < 0 else jac[i, col]
+            jm, jp, jf = j, p, jac
+        d, f_data, f_prior, fi = _information_kernel(jm, sigma, prior)
+        if pt == 0:
+            row = fi[0]
+            c_data = (row @ f_data @ row) / d[0] ** 2
+            c_prior = (row @ f_prior @ row) / d[0] ** 2
+        m = 0
+        for q in range(kind.size):
+            terms[pt, q] = 0.0
+            if kind[q] == 0:
+                continue
+            if kind[q] == 1:
+                _run(stack, models[first[q]], x, up, t, none, False)
+                _run(stack, models[first[q] + 1], x, down, t, none, False)
+                step = 0.5
+            else:  # sigma_q dp/dq: the exact sensitivity of the model
+                step = size[q] * x[parameter[q]] if relative[q] else size[q]
+            if kind[q] == 1:
+                for i in range(n):
+                    dp[i] = step * (up[i] - down[i])
+            elif column[q] < 0:
+                for i in range(n):
+                    dp[i] = step * (1.0 if math.isfinite(jp[i]) else math.nan)
+            else:
+                for i in range(n):
+                    dp[i] = step * jf[i, column[q]]
+            if np.all(np.isfinite(dp)):
+                g[m] = dp @ jm
+                index[m] = q
+                m += 1
+            else:
+                terms[pt, q] = math.inf
+        for a in range(m):  # J^T dp of the normalised unknowns, then the mass entry of F^-1 g
+            s = 0.0
+            for c in range(kk):
+                s += fi[0, c] * (g[a, c] / d[c] / sigma**2)
+            terms[pt, index[a]] = abs(s / d[0])
+    return c_data, c_prior, err
+
+
+def _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian, desc, alternatives,
+             model_pressure=None, parameter_jacobian=None):
+    """The description terms at ``fit`` (Jacobian ``jacobian``, optionally the fit's model's
+    dp/d(JACOBIAN_NAMES) ``parameter_jacobian``) and at each of ``alternatives`` ((mass [kg],
+    IVC temperature [K]) in place of the fit's; the nominal's Jacobian there), every model run
+    in one compiled call; returns the terms (a dict per point, None where the information
+    cannot be inverted) and the mass entries of the fit's F^-1 F_data F^-1 and F^-1 F_prior
+    F^-1 [kg^2]. Description models at a coarser step than ``model`` are checked at the fit:
+    when their pressure differs from the fit's model by more than :data:`BUDGET_STEP_TOLERANCE`
+    of the peak, the same is done at half their step (down to ``model``'s)."""
+    plan = _plan(desc, names, u)
+    coarse = _coarser(desc, model)
+    base = np.empty((1 + len(alternatives), len(PARAMETER_NAMES)))
+    base[:] = fit.vector(PARAMETER_NAMES)
+    for i, (m_alt, t_alt) in enumerate(alternatives):
+        base[1 + i, :2] = m_alt, t_alt
+    terms = np.zeros((base.shape[0], len(_BUDGET_KEYS)))
+    full = parameter_jacobian is not None
+    if coarse or (plan.parameters and full):
+        p_fit = model.pressure(fit) if model_pressure is None else np.ascontiguousarray(model_pressure, dtype=float)
+    else:
+        p_fit = _EMPTY
+    centre_row = 2 if plan.parameters and not full else (1 if coarse else 0)
+    jac0 = np.ascontiguousarray(jacobian, dtype=float)
+    jac0_full = np.ascontiguousarray(parameter_jacobian, dtype=float) if full else _EMPTY_JACOBIAN
+    try:
+        c_data, c_prior, err = _budget_kernel(base, centre_row, coarse, desc._stack, plan.models, plan.kind,
+                                              plan.first, plan.column, plan.parameter, plan.relative, plan.size,
+                                              jac0, jac0_full, plan.name_columns, float(sigma), prior, p_fit, terms)
+    except np.linalg.LinAlgError:
+        if not alternatives:
+            raise
+        # an alternative whose information cannot be inverted is not counted (the centre's error raises)
+        out, c = _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian, desc, [],
+                          model_pressure, parameter_jacobian)
+        return out + [None] * len(alternatives), c
+    if coarse and not err <= BUDGET_STEP_TOLERANCE:
+        return _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian,
+                        desc.finer(spec, speed_rpm, theta, model, u), alternatives, model_pressure,
+                        parameter_jacobian)
+    return [dict(zip(_BUDGET_KEYS, terms[i].tolist())) for i in range(base.shape[0])], (c_data, c_prior)
 
 
 def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel, fit: ModelParameters,
                        names, sigma: float, *, prior_temperature_std: float | None = None,
                        prior_mass_std: float | None = None, uncertainty: Uncertainty | None = None,
-                       jacobian=None, models: dict | None = None) -> dict:
+                       jacobian=None, models: DescriptionModels | dict | None = None) -> dict:
     r"""One-sigma mass shifts [kg] from the declared uncertainty of the engine description.
 
     For each quantity :math:`q` the model pressure change
-    :math:`\delta p_q = (p(q + \sigma_q) - p(q - \sigma_q))/2` at the fitted parameters is
+    :math:`\delta p_q = (p(q + \sigma_q) - p(q - \sigma_q))/2` at the fitted parameters
+    (for the model's own parameters cv level, heat-transfer scale and pegging offset
+    :math:`\sigma_q\,\partial p/\partial q` from the exact sensitivities; the half difference
+    differs by :math:`O(\sigma_q^2)`, 3e-4 of the cv term at a 1.5 % cv uncertainty) is
     propagated by :func:`mass_shift`. Quantities the fit estimates (``names``) are not
     counted again: ``offset`` covers pegging, ``heat_transfer_scale`` heat transfer,
     ``cv_scale`` the cv level. The IVC-temperature prior is in the fit's own covariance.
+    Every perturbed pressure comes from one compiled call (the model's kernel
+    :func:`~enclosed_mass.closed_model.evaluate`).
 
     Parameters
     ----------
@@ -389,7 +812,8 @@ def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
     prior_temperature_std, prior_mass_std : float, optional, [K] and [kg], the fit's priors
     uncertainty : Uncertainty, optional, default ``spec.uncertainty``
     jacobian : array (n, k) [Pa / unit], optional, dp/d(names) at the optimum (computed if None)
-    models : dict, optional, :func:`description_models` of the same arguments (built if None)
+    models : DescriptionModels, optional, :func:`description_models` of the same arguments
+        (built if None; a dict of its ``pairs`` is accepted)
 
     Returns
     -------
@@ -400,35 +824,8 @@ def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
     names = list(names)
     jac = model.sensitivities(fit, names) if jacobian is None else jacobian
     prior = _prior_information(names, prior_temperature_std, prior_mass_std)
-    models = description_models(spec, speed_rpm, theta, model, u) if models is None else models
-
-    def half_difference(up, down):
-        return 0.5 * (up - down)
-
-    deltas = {key: half_difference(up.pressure(fit), down.pressure(fit)) for key, (up, down) in models.items()}
-    for key, attr, rel in (("cv_level", "cv_scale", True), ("heat_transfer_scale", "heat_transfer_scale", True),
-                           ("pegging", "offset", False)):
-        s = getattr(u, key)
-        if attr in names or s <= 0:
-            deltas[key] = None
-            continue
-        base = getattr(fit, attr)
-        step = s * base if rel else s
-        deltas[key] = half_difference(model.pressure(dataclasses.replace(fit, **{attr: base + step})),
-                                      model.pressure(dataclasses.replace(fit, **{attr: base - step})))
-    out = {}
-    keys = ("compression_ratio", "tdc_phase", "cv_level", "heat_transfer_scale", "wall_temperature", "pegging")
-    finite = []
-    for key in keys:
-        dp = deltas.get(key)
-        if dp is None or not np.all(np.isfinite(dp)):
-            out[key] = 0.0 if dp is None else math.inf
-            continue
-        finite.append(key)
-    if finite:  # one inverse of the information for every quantity
-        shifts = mass_shift(jac, np.column_stack([deltas[key] for key in finite]), sigma, prior)[0]
-        out.update({key: abs(float(v)) for key, v in zip(finite, shifts)})
-    return {key: out[key] for key in keys}
+    desc = _as_description(models, spec, speed_rpm, theta, model, u)
+    return _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jac, desc, [])[0][0]
 
 
 @dataclass(frozen=True)
@@ -476,9 +873,9 @@ def misfit(residuals, noise: NoiseAssessment, n_parameters: int, sigma_fit: floa
     -------
     Misfit
     """
-    r = np.asarray(residuals, dtype=float)
+    r = np.ascontiguousarray(residuals, dtype=float)
     dof = max(1, r.size - int(n_parameters))
-    ss = float(np.sum(r**2))
+    ss = float(r @ r)
     chi2 = ss / (dof * noise.sigma**2) if noise.sigma > 0 else math.inf
     tau_r = correlation_time(r)
     tau_n = noise.correlation_time if math.isfinite(noise.correlation_time) else 1.0
@@ -599,8 +996,10 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
                        fit: ModelParameters, names, sigma: float, mass_standard_error: float, diagnostics: dict,
                        window: tuple[float, float], method: str, prior_temperature: float | None,
                        prior_temperature_std: float | None, prior_mass_std: float | None,
-                       noise_pressure, fallback=None, jacobian=None, description: dict | None = None,
-                       nuisance_at_bound: tuple = ()) -> CycleEstimate:
+                       noise_pressure, fallback=None, jacobian=None,
+                       description: DescriptionModels | dict | None = None, nuisance_at_bound: tuple = (),
+                       model_pressure=None, noise: NoiseAssessment | None = None,
+                       parameter_jacobian=None) -> CycleEstimate:
     r"""The post-fit step of a model-based estimator: one fitted cycle to its final estimate.
 
     Standard error
@@ -640,7 +1039,14 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
         their box bound
     jacobian : array (n, k) [Pa / unit], optional, dp/d(names) at ``fit`` (e.g. the fit's own;
         computed if None)
-    description : dict, optional, :func:`description_models` for ``theta`` (built if None)
+    description : DescriptionModels, optional, :func:`description_models` for ``theta`` (built
+        if None)
+    model_pressure : array (n,) [Pa], optional, the model pressure at ``fit`` (e.g. the fit's
+        own; computed if None)
+    noise : NoiseAssessment, optional, :func:`assess_noise` of ``noise_pressure`` (computed if None)
+    parameter_jacobian : array (n, 8) [Pa / unit], optional, dp/d(``closed_model.JACOBIAN_NAMES``)
+        of ``model`` at ``fit`` (e.g. the compiled fit's own): the terms of the quantities that are
+        model parameters (cv level, heat transfer, pegging) at the fit come from it (computed if None)
 
     Returns
     -------
@@ -652,38 +1058,38 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     is the result's ``message``
     """
     diag = dict(diagnostics.extras)
-    noise = assess_noise(noise_pressure)
-    p_fit = model.pressure(fit)
+    names = list(names)
+    u = spec.uncertainty
+    noise = assess_noise(noise_pressure) if noise is None else noise
+    p_fit = model.pressure(fit) if model_pressure is None else np.asarray(model_pressure, dtype=float)
     resid = np.asarray(pressure, dtype=float) - p_fit
     mis = misfit(resid, noise, len(names), sigma)
-    jac = model.sensitivities(fit, list(names)) if jacobian is None else jacobian
-    budget = description_budget(spec, speed_rpm, theta, model, fit, names, sigma,
-                                prior_temperature_std=prior_temperature_std, prior_mass_std=prior_mass_std,
-                                jacobian=jac, models=description)
+    jac = model.sensitivities(fit, names) if jacobian is None else jacobian
+    prior = _prior_information(names, prior_temperature_std, prior_mass_std)
     # the terms are linearised at the fitted state, whose IVC temperature is uncertain by its
     # standard error (mostly the prior's); they vary strongly across it (the CR term by ~2x per
     # 40 K), so each is taken at its largest over T +- SE, at the same pressure level (m T fixed)
     t_se = float(diagnostics.extras.get("temperature_ivc_std", 0.0) or 0.0)
+    alternatives = []
     if t_se > 0 and math.isfinite(t_se):
         for dt in (-t_se, t_se):
             t_alt = float(fit.temperature_ivc) + dt
-            if not TEMPERATURE_BAND[0] <= t_alt <= TEMPERATURE_BAND[1]:
-                continue
-            alt = dataclasses.replace(fit, temperature_ivc=t_alt, mass=fit.mass * fit.temperature_ivc / t_alt)
-            try:
-                other = description_budget(spec, speed_rpm, theta, model, alt, names, sigma,
-                                           prior_temperature_std=prior_temperature_std,
-                                           prior_mass_std=prior_mass_std, models=description)
-            except (ValueError, np.linalg.LinAlgError):
-                continue
-            for k, v in other.items():
-                budget[k] = max(budget[k], v * fit.mass / alt.mass)
+            if TEMPERATURE_BAND[0] <= t_alt <= TEMPERATURE_BAND[1]:
+                alternatives.append((fit.mass * fit.temperature_ivc / t_alt, t_alt))
+    desc = _as_description(description, spec, speed_rpm, theta, model, u)
+    (budget, *others), (data_part, prior_part) = _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior,
+                                                          u, jac, desc, alternatives, p_fit, parameter_jacobian)
+    for (m_alt, _), other in zip(alternatives, others):
+        if other is None:
+            continue
+        for k, v in other.items():
+            budget[k] = max(budget[k], v * fit.mass / m_alt)
     p_ivc = float(p_fit[0] - fit.offset)
     budget["intake_level"] = float(fit.mass) * intake_level_excess(p_ivc, spec.boundary.intake_pressure)
-    # the misfit inflates the data's share of the information, not the prior's
-    prior = _prior_information(names, prior_temperature_std, prior_mass_std)
-    c1 = inflated_covariance(jac, sigma, 1.0, prior)[0, 0]
-    cf = inflated_covariance(jac, sigma, mis.inflation, prior)[0, 0]
+    # the misfit inflates the data's share of the information, not the prior's (the mass entry
+    # of inflated_covariance at 1 and at the inflation)
+    c1 = data_part + prior_part
+    cf = mis.inflation**2 * data_part + prior_part
     se_noise = mass_standard_error * math.sqrt(cf / c1) if c1 > 0 else mis.inflation * mass_standard_error
     se = math.sqrt(se_noise**2 + sum(v**2 for v in budget.values()))
     diag.update({f"budget_{k}": v for k, v in budget.items()})
