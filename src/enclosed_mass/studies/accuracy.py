@@ -113,7 +113,7 @@ class StudyEstimator:
 
 
 ESTIMATORS = (
-    StudyEstimator("hgo", "hgo", "compression", {}, unknowns="state", prior=False),
+    StudyEstimator("hgo", "hgo", "compression", {}, unknowns="state"),
     StudyEstimator("ideal-gas-ivc", "ideal-gas-ivc", "compression", {}, unknowns="ideal-gas"),
     StudyEstimator("ekf", "ekf", "compression", {}, unknowns="offset", offset_prior=True),
     StudyEstimator("ukf", "ukf", "compression", {}, unknowns="offset", offset_prior=True),
