@@ -8,17 +8,20 @@ both through :func:`enclosed_mass.batch.run_batch`:
 
 (a) ``workers=2``: the local process pool (what ``enclosed-mass estimate --workers 2`` does);
 (b) ``scheduler="dask://127.0.0.1:PORT"``: a ``distributed.LocalCluster`` of 2 worker
-    processes with 1 thread each, listening on loopback only (no dashboard), numba limited
-    to 1 thread per worker like the pool's workers.
+    processes with 1 thread each, listening on loopback only (no dashboard), started with
+    the environment as it is: the batch's tasks limit numba's threads themselves
+    (:func:`enclosed_mass.batch.dask_thread_budget`: the machine's cores shared among its
+    Dask workers, like the pool's workers); the threads a task thread had are printed.
 
 Prints cycles/s of each, the ratio (b)/(a), CPU seconds (pool: ``RUSAGE_CHILDREN``;
 Dask: ``getrusage`` of each worker process before and after, via ``Client.run``), the
 cluster's start and close times, the error against the generator's mass, and whether the two
 outputs have the same bytes (exit status 1 if not). (a) includes the start of its worker
-processes (a few CPU seconds: spawn, imports, compiled code loaded); (b) does not (a cluster
-is started once and serves many batches; its start time is printed apart), so small
-``--cycles`` runs favour (b). The cluster is closed in every case;
-``--timeout`` (default 1800 s) bounds the whole run.
+processes (forked from this process where that is safe: milliseconds; spawned: a few CPU
+seconds of imports each); (b) does not include the cluster's start nor the first import of
+the package in its workers (a cluster is started once and serves many batches; both times
+are printed apart). The cluster is closed in every case; ``--timeout`` (default 1800 s)
+bounds the whole run.
 
 Run: ``PYTHONPATH=src python benchmarks/bench_dask.py [--cycles 10000] [--files 10]``
 (``pip install ".[distributed]"``).
@@ -46,6 +49,21 @@ from enclosed_mass.engine_file import load_engine  # noqa: E402
 def _cpu_seconds():
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
+
+
+def _import_task_modules():
+    """In a Dask worker: what the batch's first task would import (timed apart)."""
+    t = time.perf_counter()
+    from enclosed_mass.batch import _preload_task_modules
+
+    _preload_task_modules()
+    return time.perf_counter() - t
+
+
+def _numba_threads():
+    import numba
+
+    return numba.get_num_threads()
 
 
 def _timeout(signum, frame):
@@ -89,8 +107,7 @@ def main(argv=None):
               f"({cp.cpu:.0f} CPU s, {1e3 * cp.cpu / n:.1f} CPU ms/cycle); status "
               f"{sp.status_counts}")
 
-        env = {"NUMBA_NUM_THREADS": "1",
-               "PYTHONPATH": os.pathsep.join([str(e2e.REPO / "src"),
+        env = {"PYTHONPATH": os.pathsep.join([str(e2e.REPO / "src"),
                                               os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
         t0 = time.perf_counter()
         cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
@@ -103,11 +120,15 @@ def main(argv=None):
             assert addr.startswith("tcp://127.0.0.1:"), addr
             with distributed.Client(cluster, set_as_default=False) as client:
                 client.wait_for_workers(2, timeout=120)
+                t_import = client.run(_import_task_modules)
                 before = client.run(_cpu_seconds)
                 with e2e.Clock() as cd:
                     sd = run_batch(root / "in", spec, e2e.SPEED, out_dask, progress=False,
                                    resume=False, scheduler="dask://" + addr[len("tcp://"):])
                 after = client.run(_cpu_seconds)
+                # the task threads keep numba's setting of the batch's last task
+                threads = {w: client.submit(_numba_threads, pure=False, workers=[w]).result()
+                           for w in after}
             cpu_dask = sum(after[w] - before[w] for w in after) + cd.cpu
         finally:
             t1 = time.perf_counter()
@@ -115,8 +136,11 @@ def main(argv=None):
             t_close = time.perf_counter() - t1
         print(f"(b) Dask LocalCluster, 2 x 1 thread: {cd.wall:7.1f} s {n / cd.wall:7.1f} cycles/s "
               f"({cpu_dask:.0f} CPU s, {1e3 * cpu_dask / n:.1f} CPU ms/cycle); status "
-              f"{sd.status_counts}; cluster start {t_start:.1f} s, close {t_close:.1f} s "
-              f"(not in (b)); scheduler {addr}")
+              f"{sd.status_counts}; cluster start {t_start:.1f} s, package import in the "
+              f"workers {max(t_import.values()):.1f} s, close {t_close:.1f} s (not in (b)); "
+              f"scheduler {addr}")
+        print(f"    numba threads of the Dask task threads: {sorted(threads.values())} "
+              f"({os.cpu_count()} CPUs, 2 workers)")
         print(f"    (b)/(a) cycles/s: {cp.wall / cd.wall:.2f} wall, CPU per cycle "
               f"{cpu_dask / cp.cpu:.2f}x the pool's")
         ok, bias, rms, se, (n_notes, note) = e2e.accuracy(out_dask, truth)

@@ -10,8 +10,11 @@ same temperatures p is proportional to m) plus white noise of 0.02 bar.
 
 Then, in this process, prints wall-clock and CPU figures of
 
-(fixed cost) a batch of one 1-cycle file with 2 workers: worker start, imports, compiled
-    code loaded, i.e. what every ``estimate --workers 2`` pays before its first cycle;
+(fixed cost) a batch of two 1-cycle files with 2 workers: the pool's start, i.e. what
+    every ``estimate --workers 2`` pays before its first cycle, with the workers forked
+    from this process (the default where safe: modules and compiled code inherited) and,
+    for comparison, spawned (each worker imports the package anew); and the same batch
+    through the command line in a subprocess (interpreter start and imports included);
 (a) the baseline of issue 11: a plain Python ``csv`` loop over the same files building a
     list of floats per row (best of ``--repeat``);
 (b) ``run_batch(FOLDER, ..., workers=2)`` (the Python API behind ``estimate``) and the
@@ -27,8 +30,10 @@ Then, in this process, prints wall-clock and CPU figures of
 
 Accuracy is printed next to the speed: the error of the estimated masses against the
 generator's mass (trapped mass at IVC x the cycle's scale; the estimators never see it).
-CPU seconds include the worker processes (``getrusage(RUSAGE_CHILDREN)``): on a loaded
-shared machine they are steadier than wall-clock times. The load average is printed first.
+CPU seconds are given for this process and for its children (the workers, or the command
+line's process with its workers; ``getrusage(RUSAGE_CHILDREN)``): on a loaded shared
+machine they are steadier than wall-clock times. The load average is printed first and
+last; the target is about wall-clock time on an otherwise idle machine.
 
 Run: ``PYTHONPATH=src python benchmarks/bench_end_to_end.py [--files 4] [--cycles 250]
 [--skip cli,ideal,closed,readers]``
@@ -122,9 +127,14 @@ class Clock:
         s = resource.getrusage(resource.RUSAGE_SELF)
         c = resource.getrusage(resource.RUSAGE_CHILDREN)
         self.wall = time.perf_counter() - self.t
-        self.cpu = (s.ru_utime + s.ru_stime - self.s.ru_utime - self.s.ru_stime
-                    + c.ru_utime + c.ru_stime - self.c.ru_utime - self.c.ru_stime)
+        self.cpu_self = s.ru_utime + s.ru_stime - self.s.ru_utime - self.s.ru_stime
+        self.cpu_children = c.ru_utime + c.ru_stime - self.c.ru_utime - self.c.ru_stime
+        self.cpu = self.cpu_self + self.cpu_children
         return False
+
+    def cpu_text(self, children="workers"):
+        return (f"{self.cpu:.1f} CPU s: this process {self.cpu_self:.1f}, "
+                f"{children} {self.cpu_children:.1f}")
 
 
 def plain_read(paths):
@@ -192,12 +202,12 @@ def run_cli(folder, out, method=None, window=None, workers=2):
         raise RuntimeError(f"{' '.join(cmd)} exited {res.returncode}: {res.stderr[-2000:]}")
 
 
-def report_batch(label, clock, summary, base, truth, out_csv):
+def report_batch(label, clock, summary, base, truth, out_csv, children="workers"):
     n = summary.cycles
     ok, bias, rms, se, (n_notes, note) = accuracy(out_csv, truth)
     print(f"  {label:<40}{clock.wall:8.2f} s {n / clock.wall:8.1f} cycles/s  "
           f"(b)/(a) {clock.wall / base.wall:6.2f} wall, {clock.cpu / base.cpu:6.2f} CPU "
-          f"({clock.cpu:.1f} CPU s)  target <= 1.0: "
+          f"({clock.cpu_text(children)})  target <= 1.0: "
           f"{'met' if clock.wall / base.wall <= 1.0 else 'NOT met'}")
     print(f"  {'':<40}status {summary.status_counts}; error vs generator mass over {ok} ok "
           f"cycles: mean {bias:+.2f} %, RMS {rms:.2f} %, mean standard error {se:.2f} %")
@@ -219,23 +229,39 @@ def batch_case(label, folder, paths, truth, spec, out_dir, repeat, method="mle",
         s = run_batch(folder, spec, SPEED, out, method=method, window=window, workers=2,
                       progress=False, resume=False)
     report_batch(f"(b) run_batch, {method} {window}, 2 w", c, s, base, truth, out)
+    print(f"  {'':<40}workers {s.workers}, {s.executor}")
     if cli:
         out_cli = out_dir / f"{label}-cli.csv"
         with Clock() as c2:
             run_cli(folder, out_cli)
-        report_batch("(b) CLI subprocess, default, 2 w", c2, s, base, truth, out_cli)
+        report_batch("(b) CLI subprocess, default, 2 w", c2, s, base, truth, out_cli,
+                     children="CLI and its workers")
         print(f"  {'':<40}API and CLI outputs byte-identical: "
               f"{out.read_bytes() == out_cli.read_bytes()}")
 
 
-def startup(root, cycle, spec):
-    """The fixed cost in (b): a batch of one 1-cycle file, ideal-gas-ivc, 2 workers."""
-    write_folder(root / "one", cycle, 1, 1, seed=2)
-    with Clock() as c:
-        run_batch(root / "one", spec, SPEED, root / "out" / "one.csv", method="ideal-gas-ivc",
-                  workers=2, progress=False, resume=False)
-    print(f"(fixed cost) run_batch of one 1-cycle file, ideal-gas-ivc, 2 workers: {c.wall:.2f} s "
-          f"({c.cpu:.1f} CPU s: worker start, imports, compiled code loaded)")
+def startup(root, cycle, spec, cli=True):
+    """The fixed cost in (b): a batch of two 1-cycle files, ideal-gas-ivc, 2 workers."""
+    import enclosed_mass.batch as batch
+
+    write_folder(root / "two", cycle, 2, 1, seed=2)
+    out = root / "out" / "two.csv"
+    print("(fixed cost) two 1-cycle files, ideal-gas-ivc, 2 workers:")
+    for label, forced in (("run_batch, workers started the default way", None),
+                          ("run_batch, workers spawned (for comparison)", "spawn")):
+        batch._START_METHOD = forced
+        try:
+            with Clock() as c:
+                s = run_batch(root / "two", spec, SPEED, out, method="ideal-gas-ivc",
+                              workers=2, progress=False, resume=False)
+        finally:
+            batch._START_METHOD = None
+        print(f"  {label:<46}{c.wall:6.2f} s ({c.cpu_text()}; {s.executor})")
+    if cli:
+        with Clock() as c:
+            run_cli(root / "two", out, method="ideal-gas-ivc")
+        print(f"  {'CLI subprocess (interpreter, imports, workers)':<46}{c.wall:6.2f} s "
+              f"({c.cpu_text('CLI and its workers')})")
 
 
 def readers(paths, repeat):
@@ -279,7 +305,7 @@ def main(argv=None):
               f"(trapped mass {cycle[2] * 1e6:.1f} mg)")
         out_dir = root / "out"
         out_dir.mkdir(exist_ok=True)
-        startup(root, cycle, spec)
+        startup(root, cycle, spec, cli="cli" not in skip)
         batch_case("default", root / "main", paths, truth, spec, out_dir, a.repeat,
                    cli="cli" not in skip)
         if "ideal" not in skip:

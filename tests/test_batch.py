@@ -5,11 +5,12 @@ from __future__ import annotations
 import csv
 import os
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from enclosed_mass.batch import BATCH_COLUMNS, expand_inputs, run_batch
+from enclosed_mass.batch import BATCH_COLUMNS, dask_thread_budget, expand_inputs, run_batch, usable_cores
 from enclosed_mass.engine_file import load_engine
 from enclosed_mass.estimators import estimate
 from enclosed_mass.io import PressureData, read_pressure, write_long_csv
@@ -260,26 +261,116 @@ def noisy_inputs(tmp_path_factory, base_cycle):
     return d
 
 
-def test_default_method_same_bytes_serial_pool_and_dask(noisy_inputs, tmp_path):
-    """What bench_end_to_end/bench_dask rely on, with the default estimator (not hgo): the
-    bytes do not depend on the number of workers or the scheduler."""
+@pytest.fixture(scope="module")
+def default_serial(noisy_inputs, tmp_path_factory):
+    """The default estimator's batch output of ``noisy_inputs``, in this process."""
     from enclosed_mass.estimators import DEFAULT_METHOD
 
-    serial_out = tmp_path / "serial.csv"
-    s = run(noisy_inputs, serial_out, method=DEFAULT_METHOD)
+    out = tmp_path_factory.mktemp("default") / "serial.csv"
+    s = run(noisy_inputs, out, method=DEFAULT_METHOD)
     assert s.status_counts == {"ok": 6, "bad_input": 1}  # masses estimated, not only errors
-    assert s.output_counts["file_error"] == 1
-    rows = [r for r in read_rows(serial_out) if r["status"] == "ok"]
+    assert s.output_counts["file_error"] == 1 and s.executor == "serial"
+    rows = [r for r in read_rows(out) if r["status"] == "ok"]
     assert all(r["method"] == DEFAULT_METHOD and float(r["mass_mg"]) > 100 for r in rows)
+    return out
+
+
+def test_default_method_same_bytes_serial_pool_and_dask(noisy_inputs, default_serial, tmp_path):
+    """What bench_end_to_end/bench_dask rely on, with the default estimator (not hgo): the
+    bytes do not depend on the number of workers or the scheduler."""
+    from enclosed_mass.batch import _Dask
+    from enclosed_mass.estimators import DEFAULT_METHOD
+
     pool_out = tmp_path / "pool.csv"
     run(noisy_inputs, pool_out, method=DEFAULT_METHOD, workers=2)
-    assert pool_out.read_bytes() == serial_out.read_bytes()
+    assert pool_out.read_bytes() == default_serial.read_bytes()
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
                                   protocol="tcp://", host="127.0.0.1",
                                   dashboard_address=None) as cluster:
         addr = cluster.scheduler_address
         dask_out = tmp_path / "dask.csv"
-        run(noisy_inputs, dask_out, method=DEFAULT_METHOD,
-            scheduler="dask://" + addr[len("tcp://"):])
-    assert dask_out.read_bytes() == serial_out.read_bytes()
+        s = run(noisy_inputs, dask_out, method=DEFAULT_METHOD,
+                scheduler="dask://" + addr[len("tcp://"):])
+        ex = _Dask(addr)
+        try:  # two workers on this machine share its cores
+            assert ex.task_threads == max(1, usable_cores() // 2)
+        finally:
+            ex.close()
+    assert s.executor == "dask"
+    assert dask_out.read_bytes() == default_serial.read_bytes()
+
+
+def test_forked_and_spawned_workers_give_identical_bytes(noisy_inputs, default_serial, tmp_path,
+                                                         monkeypatch):
+    """A fresh process (the command line's case) forks its workers, a process that cannot
+    fork safely spawns them: the same bytes as in this process."""
+    import subprocess
+
+    import enclosed_mass
+    import enclosed_mass.batch as batch
+    from enclosed_mass.estimators import DEFAULT_METHOD
+
+    src = str(Path(enclosed_mass.__file__).resolve().parents[1])
+    code = ("import sys; from enclosed_mass.batch import run_batch; "
+            "from enclosed_mass.engine_file import load_engine; "
+            "s = run_batch(sys.argv[1], load_engine('paper-si-1.2'), 2000.0, sys.argv[2], "
+            "method=sys.argv[3], workers=2, progress=False); print(s.executor, s.workers)")
+    forked = tmp_path / "forked.csv"
+    env = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    res = subprocess.run([sys.executable, "-c", code, str(noisy_inputs), str(forked), DEFAULT_METHOD],
+                         capture_output=True, text=True, env=env, timeout=600)
+    assert res.returncode == 0, res.stderr
+    want = "fork 2" if sys.platform.startswith("linux") else f"{batch._start_method()} 2"
+    assert res.stdout.split() == want.split()
+    assert forked.read_bytes() == default_serial.read_bytes()
+    monkeypatch.setattr(batch, "_START_METHOD", "spawn")
+    spawned = tmp_path / "spawned.csv"
+    s = run(noisy_inputs, spawned, method=DEFAULT_METHOD, workers=2)
+    assert s.executor == "spawn"
+    assert spawned.read_bytes() == default_serial.read_bytes()
+
+
+def test_fork_only_where_safe(monkeypatch):
+    """Another thread (it may hold a lock the child would need) or a started numba thread
+    pool (GNU OpenMP breaks in a forked child) means spawn."""
+    import threading
+    import types
+
+    import enclosed_mass.batch as batch
+
+    fake = types.SimpleNamespace(_is_initialized=False)
+    monkeypatch.setitem(sys.modules, "numba.np.ufunc.parallel", fake)
+    monkeypatch.setattr(threading, "active_count", lambda: 1)
+    if not sys.platform.startswith("linux"):
+        assert batch._start_method() == "spawn"
+        return
+    assert batch._start_method() == "fork"
+    fake._is_initialized = True
+    assert batch._start_method() == "spawn"
+    fake._is_initialized = False
+    monkeypatch.setattr(threading, "active_count", lambda: 2)
+    assert batch._start_method() == "spawn"
+    monkeypatch.setitem(sys.modules, "numba.np.ufunc.parallel", types.SimpleNamespace())
+    monkeypatch.setattr(threading, "active_count", lambda: 1)
+    assert batch._start_method() == "spawn"  # numba's state unknown
+
+
+def test_one_file_to_do_runs_here(inputs, serial, tmp_path):
+    """No pool for one file (nor for a resume with one file left)."""
+    out, _ = serial
+    one = tmp_path / "one.csv"
+    s = run(inputs / "a.csv", one, workers=2)
+    assert s.executor == "serial" and s.processed == 1
+    a_rows = [r for r in read_rows(out) if r["file"].endswith("a.csv")]
+    assert read_rows(one) == a_rows
+
+
+def test_dask_thread_budget():
+    """Cores of a machine shared among its worker processes; the smallest machine counts."""
+    assert dask_thread_budget({}, {}) == 1
+    assert dask_thread_budget({"a": "h1", "b": "h1"}, {"a": 2, "b": 2}) == 1
+    assert dask_thread_budget({"a": "h1", "b": "h1"}, {"a": 8, "b": 8}) == 4
+    assert dask_thread_budget({"a": "h1", "b": "h2"}, {"a": 8, "b": 3}) == 3
+    assert dask_thread_budget({"a": "h1", "b": "h1", "c": "h1"}, {"a": 2, "b": 2, "c": 2}) == 1
+    assert dask_thread_budget({"a": "h1", "b": "h2"}, {"a": 4}) == 4  # b did not answer

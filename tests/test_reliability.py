@@ -200,7 +200,17 @@ def test_single_file_output_is_atomic_and_lf(bench, tmp_path):
 
 # ----------------------------------------------------------------------------- killing
 def _start_and_kill(tmp_path, cycle, signum, n_files=12):
+    """Start a 2-worker batch, kill it with ``signum`` while files are finished, waiting
+    for their turn and running; check that no process is left and the inputs are intact.
+
+    Among the inputs, sorted after f04.csv, a named pipe that nobody writes: its worker
+    waits for ever, so the batch is still running when it is killed however fast the
+    other files are, with the files after the pipe finished but not yet written (in flight
+    plus waiting is bounded by 2 x workers). The pipe is removed before returning.
+    """
     files = make_inputs(tmp_path / "in", cycle, n_files, seed=7)
+    pipe = tmp_path / "in" / "f05-pipe.csv"
+    os.mkfifo(pipe)
     before = snapshot(tmp_path / "in")
     out = tmp_path / "all.csv"
     log = tmp_path / "run.log"
@@ -210,10 +220,11 @@ def _start_and_kill(tmp_path, cycle, signum, n_files=12):
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline and p.poll() is None:
         seen |= descendants(p.pid)
-        if recorded_files(str(out) + ".progress") >= 1 and len(seen) >= 3:  # 2 workers + tracker
+        # both workers (forked; spawned ones come with a resource tracker) and f00..f04 written
+        if recorded_files(str(out) + ".progress") >= 5 and len(seen) >= 2:
             break
         time.sleep(0.05)
-    assert p.poll() is None, "the batch ended before it could be interrupted"
+    assert p.poll() is None, f"the batch ended before it could be interrupted: {log.read_text()}"
     seen |= descendants(p.pid)
     done_before = out.read_bytes()
     os.kill(p.pid, signum)
@@ -227,6 +238,7 @@ def _start_and_kill(tmp_path, cycle, signum, n_files=12):
         os.kill(q, signal.SIGKILL)
     assert not left, f"processes left running after {signal.Signals(signum).name}: {left}"
     assert snapshot(tmp_path / "in") == before
+    pipe.unlink()  # a resume would wait on it too
     return files, out, rc, err, done_before
 
 
@@ -379,5 +391,44 @@ def test_workers_are_capped_at_the_usable_cores(bench, tmp_path, capsys):
     assert main(["estimate", str(bench), *FAST, "--workers", "100", "--out", str(out)]) == 0
     err = capsys.readouterr().err
     assert f"--workers 100 capped at the {usable_cores()} usable cores" in err
+    assert main(["estimate", str(bench), *FAST, "--out", str(ref)]) == 0
+    assert out.read_bytes() == ref.read_bytes()
+
+
+def test_a_worker_that_dies_is_replaced_and_its_file_run_again(bench, tmp_path):
+    """A worker killed in the middle of a file (out of memory, a crash) breaks the pool: a
+    new pool runs the files that were in flight again, and the output has the same bytes
+    as a run where nothing died. In a fresh process, as the command line runs it."""
+    marker = tmp_path / "died-once"
+    code = f"""
+import os, sys
+import enclosed_mass.batch as batch
+from enclosed_mass.engine_file import load_engine
+
+rows = batch.estimate_file_rows
+
+def dies_once(path, *args, **kw):  # in the worker (forked: it has this function)
+    if path.endswith("f01.csv") and not os.path.exists({str(marker)!r}):
+        open({str(marker)!r}, "w").close()
+        os._exit(1)
+    return rows(path, *args, **kw)
+
+batch.estimate_file_rows = dies_once
+s = batch.run_batch(sys.argv[1], load_engine("paper-si-1.2"), 2000.0, sys.argv[2],
+                    method="ideal-gas-ivc", workers=2, progress=False)
+print(s.executor, s.processed, len(s.file_errors))
+"""
+    env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    out = tmp_path / "o.csv"
+    res = subprocess.run([sys.executable, "-c", code, str(bench), str(out)], capture_output=True,
+                         text=True, env=env, timeout=600)
+    assert res.returncode == 0, res.stderr
+    executor, processed, n_errors = res.stdout.split()
+    if not sys.platform.startswith("linux"):  # spawned workers import the module anew
+        pytest.skip("workers are forked on Linux only")
+    assert executor == "fork"
+    assert marker.exists()  # a worker did die
+    assert (processed, n_errors) == ("4", "0")
+    ref = tmp_path / "ref.csv"
     assert main(["estimate", str(bench), *FAST, "--out", str(ref)]) == 0
     assert out.read_bytes() == ref.read_bytes()

@@ -40,12 +40,20 @@ Interruption
     a parent that is killed outright (``PR_SET_PDEATHSIG`` on Linux, and a watchdog thread).
 
 Parallel and distributed
-    ``workers > 1`` runs files in a ``ProcessPoolExecutor`` ("spawn" start method; numba
-    threads per worker = usable cores // workers); ``workers`` is capped at the usable
-    cores (``os.sched_getaffinity``). ``scheduler="dask://HOST:PORT"`` sends the same
-    per-file tasks to a Dask cluster (optional dependency ``dask[distributed]``; the
-    workers need ``enclosed_mass`` importable and the files readable at the same paths).
-    At most ``2 * workers`` files (or twice the cluster's threads) are in flight.
+    ``workers > 1`` runs files in a ``ProcessPoolExecutor`` of ``min(workers, files to
+    do)`` processes (one file to do runs here), all started before the output is opened.
+    They are forked from this process where that is safe (POSIX but not macOS, no other
+    thread running, numba's thread pool not started here: see :func:`_start_method`),
+    so that they start in milliseconds with the modules and compiled code already loaded;
+    otherwise spawned (each imports the package: seconds). Numba threads per worker =
+    usable cores // workers; ``workers`` is capped at the usable cores
+    (``os.sched_getaffinity``). ``scheduler="dask://HOST:PORT"`` sends the same per-file
+    tasks to a Dask cluster (optional dependency ``dask[distributed]``; the workers need
+    ``enclosed_mass`` importable and the files readable at the same paths); each task
+    limits numba's threads to the cores of its machine shared among the Dask workers on
+    it (:func:`dask_thread_budget`). At most ``2 * workers`` files (or twice the
+    cluster's threads) are in flight. Tasks carry file paths, not data; results come back
+    as the CSV text of the file's rows. The output's bytes do not depend on any of this.
 
 Memory
     A file's cycles are estimated ``chunk_cycles`` at a time, so the estimator's work
@@ -74,7 +82,7 @@ from pathlib import Path
 from .output_files import OutputLock, fsync_dir, lock_path_of, refuse_inputs_as_output
 
 __all__ = ["BATCH_COLUMNS", "BatchInterrupted", "BatchSummary", "expand_inputs", "run_batch",
-           "estimate_file_rows", "estimate_chunks", "usable_cores"]
+           "estimate_file_rows", "estimate_chunks", "usable_cores", "dask_thread_budget"]
 
 BATCH_COLUMNS = ("file", "cycle", "mass_mg", "standard_error_mg", "temperature_ivc_K",
                  "settled_deg", "status", "method", "message")
@@ -133,7 +141,12 @@ class BatchSummary:
         Rows per status (``"file_error"`` included) of the inputs of this call in the
         whole output, i.e. also of the files already complete.
     workers : int
-        Worker processes used (after the cap at the usable cores).
+        Worker processes allowed (after the cap at the usable cores).
+    executor : str
+        Where the files ran: ``"serial"`` (this process: one worker, or one file to
+        do), ``"fork"`` or ``"spawn"`` (a process pool started that way; one that replaces
+        a pool broken by a dead worker is spawned when threads of the old one still run)
+        or ``"dask"``.
     """
 
     out_path: Path
@@ -147,6 +160,7 @@ class BatchSummary:
     elapsed: float = 0.0
     output_counts: dict = field(default_factory=dict)
     workers: int = 1
+    executor: str = "serial"
 
 
 def usable_cores() -> int:
@@ -470,9 +484,13 @@ def _task(args):
     """Picklable per-file task: (index, key, text, counts, error).
 
     The key is taken before the file is read: a file edited during the run then has a
-    key that does not match its content, and a resume runs it again.
+    key that does not match its content, and a resume runs it again. ``threads`` (Dask
+    only; the pool sets it once per worker) is the numba thread budget of the thread that
+    runs the task (numba's setting is per thread).
     """
-    index, path, spec, speed_rpm, method, window, ropts, eopts, chunk = args
+    index, path, spec, speed_rpm, method, window, ropts, eopts, chunk, threads = args
+    if threads is not None:
+        _set_numba_threads(threads)
     key = _content_key(path)
     text, counts, err = estimate_file_rows(path, spec, speed_rpm, method=method, window=window,
                                            read_options=ropts, estimate_options=eopts,
@@ -502,16 +520,62 @@ def _die_with_parent(parent_pid):
     threading.Thread(target=watchdog, name="enclosed-mass-parent-watchdog", daemon=True).start()
 
 
-def _init_worker(threads, parent_pid=None):
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and kills us
-    if parent_pid is not None:
-        _die_with_parent(parent_pid)
+_START_METHOD = None  # "fork" or "spawn" forces one (tests); None: fork where safe
+
+
+def _start_method() -> str:
+    """Start method of the pool's workers: ``"fork"`` where that is safe, else ``"spawn"``.
+
+    Safe means: a POSIX system other than macOS (whose system libraries do not survive a
+    fork), no other thread in this process (a fork copies the locks other threads hold,
+    not the threads), and numba's thread pool never started here (GNU OpenMP, numba's
+    threading layer where it is installed, hangs in a child forked after it started).
+    """
+    if _START_METHOD is not None:
+        return _START_METHOD
+    import multiprocessing
+
+    if sys.platform == "darwin" or "fork" not in multiprocessing.get_all_start_methods():
+        return "spawn"
+    if threading.active_count() > 1:
+        return "spawn"
+    parallel = sys.modules.get("numba.np.ufunc.parallel")
+    if parallel is not None and getattr(parallel, "_is_initialized", True):
+        return "spawn"
+    return "fork"
+
+
+def _preload_task_modules():
+    """Import here what a task runs, so that forked workers start with it loaded."""
+    from . import io, results  # noqa: F401
+    from .estimators import estimate  # noqa: F401
+
+
+def _set_numba_threads(threads):
+    """Numba threads of the calling thread: ``threads``, at most numba's maximum."""
     try:
         import numba
 
         numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
     except Exception:  # noqa: BLE001 - best effort only
         pass
+
+
+def _init_worker(threads, parent_pid=None, inherited_fds=()):
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and kills us
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a forked worker has the parent's handler
+    for fd in inherited_fds:  # forked: the output lock and files are the parent's alone
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    if parent_pid is not None:
+        _die_with_parent(parent_pid)
+    _set_numba_threads(threads)
+
+
+def _noop():
+    return None
 
 
 # ------------------------------------------------------------------------ progress file
@@ -627,6 +691,8 @@ class _Serial:
 
     capacity = 1
     generation = 0
+    task_threads = None  # numba threads: the caller's
+    start_method = "serial"
 
     def close(self, cancel=False):
         pass
@@ -636,17 +702,46 @@ class _Serial:
 
 
 class _Pool:
-    def __init__(self, workers):
+    """A process pool whose workers are all started at once, forked when that is safe.
+
+    Forked from this process (:func:`_start_method`), a worker starts in milliseconds
+    with the modules and compiled code the parent has loaded; spawned, each imports
+    them anew (seconds). The output's descriptors (``inherited_fds``) are closed in
+    forked workers.
+    """
+
+    def __init__(self, workers, inherited_fds=()):
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
         threads = max(1, usable_cores() // workers)
-        self._make = lambda: ProcessPoolExecutor(
-            max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-            initializer=_init_worker, initargs=(threads, os.getpid()))
+        self.task_threads = None  # set once per worker, by _init_worker
+        self.workers = workers
+        self.inherited_fds = list(inherited_fds)
+
+        def make():
+            method = _start_method()
+            if method == "fork":
+                _preload_task_modules()
+            if not hasattr(self, "start_method"):  # the first pool's (a replacement may spawn)
+                self.start_method = method
+            return ProcessPoolExecutor(
+                max_workers=workers, mp_context=multiprocessing.get_context(method),
+                initializer=_init_worker,
+                initargs=(threads, os.getpid(), tuple(self.inherited_fds) if method == "fork"
+                          else ()))
+
+        self._make = make
         self.ex = self._make()
         self.generation = 0
         self.capacity = 2 * workers
+        self._start_workers()
+
+    def _start_workers(self):
+        """Start every worker now (forked: all at the first submit; spawned: one per
+        task waiting), so that they start while the parent prepares the run."""
+        for _ in range(self.workers):
+            self.submit(_noop, None, bare=True)
 
     def recover(self, exc, generation):
         """Replace a pool broken by a dead worker (once per pool); True if retrying helps."""
@@ -658,15 +753,16 @@ class _Pool:
             self.ex.shutdown(wait=False, cancel_futures=True)
             self.ex = self._make()
             self.generation += 1
+            self._start_workers()
         return True
 
-    def submit(self, fn, arg):
-        # workers start on submit: spawned with SIGINT ignored, a Ctrl-C in the terminal
+    def submit(self, fn, arg, bare=False):
+        # workers start on submit: started with SIGINT ignored, a Ctrl-C in the terminal
         # reaches the parent only (it then kills them) instead of printing tracebacks
         main = threading.current_thread() is threading.main_thread()
         old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
         try:
-            return self.ex.submit(fn, arg)
+            return self.ex.submit(fn) if bare else self.ex.submit(fn, arg)
         finally:
             if main:
                 signal.signal(signal.SIGINT, old)
@@ -715,6 +811,13 @@ class _Dask:
         threads = sum(self.client.nthreads().values()) or 1
         self.capacity = 2 * threads
         self.generation = 0
+        self.start_method = "dask"
+        try:
+            hosts = {a: w.get("host") for a, w in self.client.scheduler_info()["workers"].items()}
+            cores = self.client.run(usable_cores)
+        except Exception:  # noqa: BLE001 - e.g. no worker yet: one thread each, no oversubscription
+            hosts, cores = {}, {}
+        self.task_threads = dask_thread_budget(hosts, cores)
 
     def recover(self, exc, generation):
         return True  # e.g. KilledWorker: the cluster replaces workers itself
@@ -739,17 +842,46 @@ class _Dask:
         self.client.close()
 
 
-def _executor(workers, scheduler):
+def _check_scheduler(scheduler):
+    s = str(scheduler)
+    if not (s.startswith("dask://") or s.startswith("tcp://")):
+        raise ValueError(f"scheduler must be 'dask://HOST:PORT' (or tcp://HOST:PORT), got {s!r}")
+    return s
+
+
+def dask_thread_budget(hosts, cores) -> int:
+    """Numba threads per task on a Dask cluster: the usable cores of a worker's machine
+    shared among the worker processes on it, the smallest over the machines.
+
+    Parameters
+    ----------
+    hosts : dict
+        Worker address -> host name or address.
+    cores : dict
+        Worker address -> usable cores of its process (:func:`usable_cores`).
+
+    Returns
+    -------
+    int
+        >= 1; 1 when nothing is known. A worker runs one estimate at a time (numba's
+        default threading layer is not thread-safe), so its threads are not divided further.
+    """
+    per_host = {}
+    for a, h in hosts.items():
+        per_host[h] = per_host.get(h, 0) + 1
+    budgets = [max(1, int(cores[a]) // per_host[h]) for a, h in hosts.items() if a in cores]
+    return min(budgets) if budgets else 1
+
+
+def _executor(workers, scheduler, n_files, inherited_fds=()):
+    """The executor of ``n_files`` files: Dask, a pool of at most ``n_files`` workers, or
+    this process."""
     if scheduler is not None:
-        s = str(scheduler)
-        if not (s.startswith("dask://") or s.startswith("tcp://")):
-            raise ValueError(
-                f"scheduler must be 'dask://HOST:PORT' (or tcp://HOST:PORT), got {s!r}"
-            )
-        return _Dask(s)
-    if workers == 1:
+        return _Dask(_check_scheduler(scheduler))
+    workers = min(workers, n_files)
+    if workers <= 1:
         return _Serial()
-    return _Pool(workers)
+    return _Pool(workers, inherited_fds)
 
 
 class _Signals:
@@ -815,7 +947,8 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
         Estimator, one of :data:`enclosed_mass.estimators.METHODS`.
     window : "compression", "closed" or (start, end) [rad]
     workers : int
-        Processes, capped at :func:`usable_cores`; 1 runs in this process, serially.
+        Processes, capped at :func:`usable_cores` and at the files to do; 1 runs in
+        this process, serially.
     scheduler : str or None
         ``"dask://HOST:PORT"`` to run on a Dask cluster instead (``workers`` unused).
     resume : bool
@@ -879,16 +1012,18 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
     ours = [out_path] if progress_path.exists() else []
     files = expand_inputs(inputs, exclude=[*ours, progress_path, lock_path])
     refuse_inputs_as_output([out_path, progress_path, lock_path], files, flag="out_path")
+    if scheduler is not None:
+        _check_scheduler(scheduler)
     settings = _settings(spec, speed, method, window, read_options, estimate_options)
-    with OutputLock(out_path), _Signals(out_path) as sig:
-        return _run_locked(files, spec, speed, out_path, progress_path, settings, sig,
+    with OutputLock(out_path) as lock, _Signals(out_path) as sig:
+        return _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock,
                            method=method, window=window, workers=workers, scheduler=scheduler,
                            resume=resume, progress=progress, read_options=read_options,
                            estimate_options=estimate_options, chunk_cycles=chunk_cycles,
                            t_start=t_start, reword=reword)
 
 
-def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, *, method, window,
+def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock, *, method, window,
                 workers, scheduler, resume, progress, read_options, estimate_options,
                 chunk_cycles, t_start, reword):
     # ---- open or resume the output
@@ -927,23 +1062,26 @@ def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, *, m
     skipped = len(files) - len(todo)
 
     # ---- run, writing blocks in input order
+    # the workers first: forked before this process opens the output or starts a thread
+    ex = _executor(workers, scheduler, len(todo), [fd for fd in (lock.fileno(),) if fd is not None])
     bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=len(files), initial=skipped, unit="file", desc="enclosed-mass",
-                   disable=not progress)
     counts, errors, n_rows = {}, [], 0
-    ex = _executor(workers, scheduler)
 
     def args_of(idx):
         return (idx, todo[idx], spec, speed, method, window, read_options, estimate_options,
-                chunk_cycles)
+                chunk_cycles, ex.task_threads)
 
     ok = False
     try:
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=len(files), initial=skipped, unit="file", desc="enclosed-mass",
+                       disable=not progress)
         with open(out_path, "ab") as out, open(progress_path, "a", encoding="utf-8",
                                                 newline="\n") as prog:
+            if isinstance(ex, _Pool):  # a replacement pool (a worker died) may fork now
+                ex.inherited_fds += [out.fileno(), prog.fileno()]
             pos = out.tell()
             ready = {}  # index -> (index, key, text, counts, error), waiting for their turn
             in_flight = {}  # future -> (index, executor generation)
@@ -1039,4 +1177,5 @@ def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, *, m
             output_counts[k] = output_counts.get(k, 0) + v
     counts.pop(FILE_ERROR, None)
     return BatchSummary(out_path, progress_path, len(files), len(todo), skipped, tuple(errors),
-                        n_rows, counts, time.perf_counter() - t_start, output_counts, workers)
+                        n_rows, counts, time.perf_counter() - t_start, output_counts, workers,
+                        ex.start_method)

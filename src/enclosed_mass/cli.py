@@ -543,9 +543,6 @@ def main(argv=None) -> int:
     """
     import signal
 
-    from .engine import EngineModelError
-    from .engine_file import EngineFileError
-
     args = build_parser().parse_args(argv)
     try:
         return _COMMANDS[args.command](args)
@@ -554,9 +551,23 @@ def main(argv=None) -> int:
         kept = "; finished results are kept, the same command resumes" if getattr(exc, "out_path", None) else ""
         print(f"enclosed-mass {args.command}: interrupted by {signal.Signals(signum).name}{kept}", file=sys.stderr)
         return 128 + int(signum)
-    except (EngineFileError, EngineModelError, ValueError, RuntimeError, ConnectionError, OSError) as exc:
+    except Exception as exc:
+        if not isinstance(exc, _user_errors()):
+            raise
         print(f"enclosed-mass {args.command}: error: {_cli_words(str(exc))}", file=sys.stderr)
         return 2
+
+
+def _user_errors() -> tuple:
+    """Exception classes reported as one line with exit status 2. The engine's own are
+    taken from the modules only when loaded (an error of a module never imported cannot
+    have been raised), so that ``estimate`` does not import the virtual engine."""
+    errors = [ValueError, RuntimeError, ConnectionError, OSError]
+    for module, name in (("enclosed_mass.engine", "EngineModelError"),
+                         ("enclosed_mass.engine_file", "EngineFileError")):
+        if module in sys.modules:
+            errors.append(getattr(sys.modules[module], name))
+    return tuple(errors)
 
 
 if __name__ == "__main__":

@@ -48,7 +48,9 @@ class OutputLock:
     -----
     Advisory (``fcntl.flock``): it excludes other enclosed-mass runs, not other programs.
     Where ``fcntl`` is missing (Windows) no lock is taken. The lock descriptor is not
-    inherited by worker processes (Python opens files non-inheritable).
+    inherited by spawned processes (Python opens files non-inheritable); a forked child
+    gets a copy, which the batch's workers close at once (:meth:`fileno`), and the
+    release unlocks explicitly, so a copy never prolongs the lock of a finished run.
     """
 
     def __init__(self, out_path):
@@ -91,6 +93,10 @@ class OutputLock:
         }).encode())
         self._fd = fd
         return self
+
+    def fileno(self):
+        """The lock file's descriptor while held, else None."""
+        return self._fd
 
     def release(self):
         if self._fd is None:
