@@ -1062,9 +1062,7 @@ def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock
     skipped = len(files) - len(todo)
 
     # ---- run, writing blocks in input order
-    # the workers first: forked before this process opens the output or starts a thread
-    ex = _executor(workers, scheduler, len(todo), [fd for fd in (lock.fileno(),) if fd is not None])
-    bar = None
+    bar = ex = None
     counts, errors, n_rows = {}, [], 0
 
     def args_of(idx):
@@ -1073,6 +1071,9 @@ def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock
 
     ok = False
     try:
+        # the workers first: forked before this process opens the output or starts a thread
+        ex = _executor(workers, scheduler, len(todo),
+                       [fd for fd in (lock.fileno(),) if fd is not None])
         if progress:
             from tqdm.auto import tqdm
 
@@ -1157,7 +1158,8 @@ def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock
                 raise
         ok = True
     finally:
-        ex.close(cancel=not ok)
+        if ex is not None:
+            ex.close(cancel=not ok)
         if bar is not None:
             bar.close()
 
