@@ -82,7 +82,10 @@ def test_rows_statuses_and_file_errors(inputs, serial):
     assert err["status"] == "file_error" and err["method"] == "hgo"
     assert "c.csv" in err["message"] and "row 3" in err["message"]
     ok = [r for r in rows if r["status"] == "ok"]
-    assert len(ok) == 8 and all(r["message"] == "" for r in ok)
+    # ok rows carry the estimator's notes (e.g. "prior-dominated"), never another cycle's problem
+    bad_message = by[("b.csv", "2")]["message"]
+    assert bad_message and len(ok) == 8
+    assert all(float(r["mass_mg"]) > 0 and bad_message not in r["message"] for r in ok)
     assert by[("notes.md", "")]["message"].startswith("read: ")
     assert s.files == 5 and s.processed == 5 and s.skipped == 0
     assert s.cycles == 9 and s.status_counts == {"ok": 8, "bad_input": 1}
