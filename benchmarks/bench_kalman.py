@@ -27,12 +27,28 @@ def _f(x, scale=100.0, digits=1):
     return "-" if x is None or not math.isfinite(x) else f"{x * scale:.{digits}f}"
 
 
+def _per_cycle(cycles):
+    """Each cycle's mass and standard error [kg], status and message (or the call's error)."""
+    return [dict(mass=c.mass, standard_error=c.standard_error, status=c.status, message=c.message) if c is not None
+            else dict(mass=math.nan, standard_error=math.nan, status="error", message=err) for c, err in cycles]
+
+
 def run_bench(quick: bool, n_cycles: int | None):
     methods = tuple(m for m in mm.METHODS if m.method in ("ekf", "ukf"))
     n = n_cycles or (3 if quick else 40)
     rows = []
+    metrics = mm.metrics
+
+    def metrics_and_cycles(truth, cycles):
+        # the per-cycle results go into the JSON too (to compare two versions cycle by cycle)
+        return {**metrics(truth, cycles), "cycles": _per_cycle(cycles)}
+
     for cond in mm.conditions(quick):
-        rec = mm.run_condition(cond, n, mm.SEED, methods=methods)
+        mm.metrics = metrics_and_cycles
+        try:
+            rec = mm.run_condition(cond, n, mm.SEED, methods=methods)
+        finally:
+            mm.metrics = metrics
         for name, r in rec["methods"].items():
             r["target"] = mm.meets_target(r)
             rows.append((cond.name, name, r))

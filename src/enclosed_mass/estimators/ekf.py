@@ -36,7 +36,8 @@ compression model (a Hohenberg or Annand engine against Woschni, crevice flow): 
 fixed the filters read the plant's wall heat as a temperature change and were about -10 %
 off at the mismatch bench's nominal point with 3.6 % standard errors (coverage 15-25 %).
 
-Per cycle (``passes`` = 2 by default): pass 1 keeps the file's heat-transfer law (scale 1,
+Per cycle (``passes``; default 1 with the smoother, which the filter only starts, 2
+without it): pass 1 keeps the file's heat-transfer law (scale 1,
 known) and places the offset; pass 2 frees the scale and starts the offset and scale at
 pass 1's estimate (same prior widths), so the early, nonlinear part of the window is
 linearised near the answer. A pass 2 that ends with a scale outside
@@ -111,7 +112,7 @@ from .hgo import settled_start_index
 from .ideal_gas import engine_prior_temperature, ideal_gas_estimate
 from .kalman_kernels import I_HEAT, I_M, I_OFFSET, I_T, NX
 from .noise import noise_std
-from .mle import INTEGRATION_STEP, REWEIGHT_RATIO
+from .mle import BUDGET_INTEGRATION_STEP, INTEGRATION_STEP, REWEIGHT_RATIO
 from .mle_solver import solve_least_squares
 from .options import EstimateOptions, resolve_options
 from .uncertainty import (MISFIT_CHI2, MISFIT_TAU_MARGIN, MISFIT_TAU_RATIO, apply_error_budget, assess_noise,
@@ -404,8 +405,10 @@ def _models(theta, spec, speed_rpm, window, gas, residual_fraction, filter_step)
         stride = 1
     fit_model = closed_model(spec, speed_rpm, full.theta, gas=gas, residual_fraction=residual_fraction,
                              integration_step=INTEGRATION_STEP)
+    # the compression window is motored: the budget's perturbed models at the MLE's coarse step
+    # (the budget checks them against the fit's model at every cycle, halving the step if needed)
     out = (name, i0, i1, stride, model, k, fit_model,
-           description_models(spec, speed_rpm, fit_model.theta, fit_model))
+           description_models(spec, speed_rpm, fit_model.theta, fit_model, integration_step=BUDGET_INTEGRATION_STEP))
     if key is not None:
         with _MODELS_LOCK:
             _MODELS[key] = out
@@ -419,6 +422,15 @@ def _inside(name, value) -> bool:
     lo, hi = _BOX[name]
     tol = 1e-6 * (hi - lo)
     return bool(lo + tol < value < hi - tol)
+
+
+def _passes(kalman_options) -> int:
+    """The filter passes per cycle: ``KalmanOptions.passes``, or if None 1 with the smoother
+    (the filter only starts it; a second pass moved the smoothed mass by at most 7.4e-7 of
+    itself on the mismatch bench) and 2 without."""
+    if kalman_options.passes is not None:
+        return kalman_options.passes
+    return 1 if kalman_options.smooth else 2
 
 
 def _in_band(heat_transfer_scale) -> bool:
@@ -506,6 +518,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
     prior_mean = [priors[n][0] for n in names]
     prior_sd = [priors[n][1] for n in names]
     fallback = _fallback(theta, p, spec, speed_rpm, t_prior, t_std, rf, o.gas)
+    passes = _passes(o.extra)
     nan = math.nan
     cycles, masses = [], []
     for c in range(p.shape[0]):
@@ -524,7 +537,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
                                         "no pressure noise in the window (constant or quantised trace?)"))
             masses.append(np.full(model.theta.size, nan))
             continue
-        code, xs, sd, innov, first = _filter_passes(kind, seg_f, model, k, s, o.extra.passes, t_prior=t_prior,
+        code, xs, sd, innov, first = _filter_passes(kind, seg_f, model, k, s, passes, t_prior=t_prior,
                                                     t_std=t_std, offset_std=offset_std, heat_std=heat_std,
                                                     q_temperature=q_temperature)
         if not o.extra.smooth and o.sigma is None and code == 0 and _in_band(xs[-1, I_HEAT]):
@@ -532,7 +545,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             # with the residuals' low-frequency noise level, as the MLE and the smoother refit
             s_eff = _residual_sigma(fit_model, seg, xs[-1], names, s, t_prior, t_std)
             if s_eff > REWEIGHT_RATIO * s:
-                again = _filter_passes(kind, seg_f, model, k, s_eff, o.extra.passes, t_prior=t_prior, t_std=t_std,
+                again = _filter_passes(kind, seg_f, model, k, s_eff, passes, t_prior=t_prior, t_std=t_std,
                                        offset_std=offset_std, heat_std=heat_std, q_temperature=q_temperature)
                 if again[0] == 0 and _in_band(again[1][-1, I_HEAT]):
                     (code, xs, sd, innov, first), s = again, s_eff
@@ -585,7 +598,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             continue
         fit = dataclasses.replace(fit, temperature_ivc=t_ivc)
         se_mass = float(sd[-1, I_M])
-        jacobian = None
+        jacobian = model_pressure = parameter_jacobian = None
         on_bound = ()
         if o.extra.smooth:
             fit, cov, res = _smooth(fit_model, seg, fit, names, s, prior_mean, prior_sd)
@@ -603,7 +616,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
                                             "the smoother's Gauss-Newton iterations did not converge from the "
                                             "filtered state"))
                 continue
-            jacobian = res.model_jacobian
+            jacobian, model_pressure, parameter_jacobian = res.model_jacobian, res.model_pressure, res.parameter_jacobian
             # a nuisance parameter on its box bound is named in the message (as the MLE's)
             on_bound = tuple((n, *_BOX[n]) for n, v in zip(names, fit.vector(names))
                              if n in ("offset", "heat_transfer_scale") and not _inside(n, v))
@@ -635,7 +648,8 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             mass_standard_error=se_mass, diagnostics=diag, window=win, method=kind,
             prior_temperature=t_prior, prior_temperature_std=t_std, prior_mass_std=None, noise_pressure=seg,
             fallback=fallback[c] if fallback is not None else None, jacobian=jacobian, description=description,
-            nuisance_at_bound=on_bound)
+            nuisance_at_bound=on_bound, model_pressure=model_pressure, noise=noise,
+            parameter_jacobian=parameter_jacobian)
         # the smoothed estimate is tested by its residuals (chi2 and correlation, in the
         # budget); the filter's own estimate by its innovations
         if est.ok and inconsistent and not o.extra.smooth:
@@ -679,7 +693,7 @@ def ekf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
         offset known zero), ``q_temperature`` [K] (process noise of the temperature per
         sample), ``heat_transfer_std`` [-] (prior std of the heat-transfer scale state,
         default 3; None: the file's declared one; the smoother keeps the scale free within
-        :data:`HEAT_SCALE_BAND`), ``passes`` (default 2) and ``smooth``
+        :data:`HEAT_SCALE_BAND`), ``passes`` (default 1 with the smoother, 2 without) and ``smooth``
         (default True: the iterated smoother's estimate and covariance).
     **fields : any field of those two, overriding ``options`` (see :func:`resolve_options`)
 
