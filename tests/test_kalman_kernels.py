@@ -84,3 +84,29 @@ def test_sigma_points_refuse_a_covariance_that_is_not_positive():
     p = np.diag([1.0, -1.0, 1.0, 1.0])
     with pytest.raises(np.linalg.LinAlgError):
         kk._sigma_points(np.zeros(kk.NX), p, 3.0, np.empty((2 * kk.NX + 1, kk.NX)), np.empty((kk.NX, kk.NX)))
+
+
+@pytest.mark.parametrize("heat", [1.0, 3.5, 0.0])
+def test_prediction_jacobian_matches_central_differences(matched, heat):
+    # the EKF's transition row (tangent of the RK4 step) against central differences of the
+    # RK4 step itself, along the compression window (early, mid and late samples)
+    model, k, _ = matched
+    theta, *geom, _, gf, gb = model.kernel_arguments(ModelParameters(math.nan, math.nan))
+    woschni = float(k[kk.K_WOSCHNI_COEFFICIENT])
+    kw = k.copy()
+    lt, lm = math.log(TRUTH.temperature_ivc), math.log(TRUTH.mass)
+    p1, t1, v1 = kk.set_reference(kw, TRUTH.mass, TRUTH.temperature_ivc, geom[0][0], gf, gb)
+    F0 = np.zeros(kk.NX)
+    for i in (0, theta.size // 2, theta.size - 2):
+        args = (i, theta, *geom, kw, gf, gb, p1, t1, v1, woschni)
+        ln = kk._predict_log_temperature_jacobian(lt, lm, heat, *args, np.zeros(8), np.zeros(9), np.zeros((5, 3)), F0)
+        assert ln == pytest.approx(kk._predict_log_temperature(lt, lm, heat, *args), abs=1e-13)
+        for col, x in ((0, (lt, lm, heat)), (1, (lt, lm, heat)), (3, (lt, lm, heat))):
+            j = {0: 0, 1: 1, 3: 2}[col]
+            h = 1e-5
+            up, down = list(x), list(x)
+            up[j] += h
+            down[j] -= h
+            fd = (kk._predict_log_temperature(*up, *args) - kk._predict_log_temperature(*down, *args)) / (2 * h)
+            assert F0[col] == pytest.approx(fd, rel=1e-6, abs=1e-9), (i, col)
+        lt = ln  # the next sample's temperature along the window

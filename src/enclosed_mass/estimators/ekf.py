@@ -56,8 +56,9 @@ filter pass alone left, on 0.1 deg data, residuals correlated over 100 samples
 a bound of the band with the scale pinned by the data (std < 1) gives ``model_misfit``: a
 compression ratio 4 too high was read as 30x the wall heat, -13 %, "ok". Because the
 filter only starts the smoother, it runs on every n-th sample of finer data (steps of at
-most :data:`FILTER_STEP`, 1 deg: the bench's 1 deg data give the same estimates as its
-0.5 deg data); with ``smooth=False`` it runs on every sample.
+most :data:`FILTER_STEP`, 2 deg: the smoothed masses on the mismatch bench and on 0.1 and
+0.5 deg traces moved by at most 3e-5 of their standard error against 1 deg steps); with
+``smooth=False`` it runs on every sample.
 
 As the MLE, a smoothed fit whose residuals' low-frequency level
 (:func:`uncertainty.effective_sigma`) exceeds the per-sample noise by
@@ -134,8 +135,9 @@ HEAT_SCALE_BAND = (0.05, 10.0)
 
 #: [rad] largest sample step of the filter when the smoother follows it (``smooth=True``):
 #: on finer data the filter runs on every n-th sample (it only starts the smoother, which
-#: fits every sample); with ``smooth=False`` it runs on every sample
-FILTER_STEP = math.radians(1.0)
+#: fits every sample; 2 deg moved the smoothed masses by < 3e-5 SE against 1 deg); with
+#: ``smooth=False`` it runs on every sample
+FILTER_STEP = math.radians(2.0)
 
 # a known offset or heat-transfer law: a state whose prior std is this small [Pa] and [-]
 _KNOWN = 1e-6

@@ -24,7 +24,8 @@ import math
 import numpy as np
 from numba import njit
 
-from ..closed_model import K_WOSCHNI_COEFFICIENT, gas_constant, rk4_step, set_reference
+from ..closed_model import (J_HS, J_MASS, K_WOSCHNI_COEFFICIENT, N_J, _dtdtheta_partials, gas_constant, rk4_step,
+                            set_reference)
 
 __all__ = ["ekf_cycle", "ukf_cycle", "NX", "I_T", "I_M", "I_OFFSET", "I_HEAT"]
 
@@ -52,6 +53,57 @@ def _predict_log_temperature(lt, lm, heat, i, theta, vol, dvol, area, vol_h, dvo
     t, _ = rk4_step(math.exp(lt), math.exp(lm), i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb,
                     p1, t1, v1)
     return math.log(t) if t > 0.0 else math.nan
+
+
+@njit(cache=True, inline="always")
+def _tangent_stage(t, mass, heat, woschni, vol, dvol, area, theta, k, gf, gb, p1, t1, v1, wb, g, s, ds):
+    """dT/dtheta [K/rad] at (t, theta) and, into ``ds``, its derivative along the state
+    sensitivities ``s`` = dT/d(ln T0, ln m, s_h) of this stage (exact partials of the energy
+    balance, :func:`closed_model._dtdtheta_partials`)."""
+    f = _dtdtheta_partials(t, mass, t1, vol, dvol, area, theta, k, gf, gb, p1, t1, v1, 0.0, heat, woschni, wb, g)
+    ds[0] = g[0] * s[0]
+    ds[1] = g[0] * s[1] + g[1 + J_MASS] * mass
+    ds[2] = g[0] * s[2] + g[1 + J_HS]
+    return f
+
+
+@njit(cache=True)
+def _predict_log_temperature_jacobian(lt, lm, heat, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb,
+                                      p1, t1, v1, woschni, wb, g, tw, F0):
+    """:func:`_predict_log_temperature` and its derivatives by ln T, ln m and the
+    heat-transfer scale into ``F0[0]``, ``F0[1]``, ``F0[3]``: the tangent of the RK4 step
+    (its stages' sensitivities, as the forward sensitivity equations of
+    :mod:`enclosed_mass.closed_model`). The Woschni reference (p1, t1, v1) is the filter's,
+    fixed over the cycle; a compression window does not burn, so it enters no derivative.
+    ``wb`` (8), ``g`` (1 + N_J) and ``tw`` (5, 3) are scratch."""
+    k[K_WOSCHNI_COEFFICIENT] = woschni * heat
+    t = math.exp(lt)
+    m = math.exp(lm)
+    h = theta[i + 1] - theta[i]
+    th_h = theta[i] + 0.5 * h
+    s0 = (t, 0.0, 0.0)
+    s, d1, d2, d3, d4 = tw[0], tw[1], tw[2], tw[3], tw[4]
+    for j in range(3):
+        s[j] = s0[j]
+    f1 = _tangent_stage(t, m, heat, woschni, vol[i], dvol[i], area[i], theta[i], k, gf, gb, p1, t1, v1, wb, g, s, d1)
+    for j in range(3):
+        s[j] = s0[j] + 0.5 * h * d1[j]
+    f2 = _tangent_stage(t + 0.5 * h * f1, m, heat, woschni, vol_h[i], dvol_h[i], area_h[i], th_h, k, gf, gb, p1, t1,
+                        v1, wb, g, s, d2)
+    for j in range(3):
+        s[j] = s0[j] + 0.5 * h * d2[j]
+    f3 = _tangent_stage(t + 0.5 * h * f2, m, heat, woschni, vol_h[i], dvol_h[i], area_h[i], th_h, k, gf, gb, p1, t1,
+                        v1, wb, g, s, d3)
+    for j in range(3):
+        s[j] = s0[j] + h * d3[j]
+    f4 = _tangent_stage(t + h * f3, m, heat, woschni, vol[i + 1], dvol[i + 1], area[i + 1], theta[i + 1], k, gf, gb,
+                        p1, t1, v1, wb, g, s, d4)
+    t_next = t + h / 6.0 * (f1 + 2.0 * f2 + 2.0 * f3 + f4)
+    if not t_next > 0.0:
+        return math.nan
+    for j, col in ((0, 0), (1, 1), (2, 3)):
+        F0[col] = (s0[j] + h / 6.0 * (d1[j] + 2.0 * d2[j] + 2.0 * d3[j] + d4[j])) / t_next
+    return math.log(t_next)
 
 
 @njit(cache=True)
@@ -90,8 +142,9 @@ def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
     or m <= 0).
 
     Measurement row :math:`H = [p_m, p_m, 1, 0]` (:math:`p_m = m r T / V`); the transition
-    is the identity but for its first row (ln T), whose derivatives come from forward
-    differences of the RK4 step. Written as scalar loops over the 4x4 covariance: no
+    is the identity but for its first row (ln T), whose derivatives are the tangent of the
+    RK4 step (exact partials of the energy balance: one evaluation per stage, where forward
+    differences took three more RK4 steps). Written as scalar loops over the 4x4 covariance: no
     allocation per sample.
     """
     n = y.size
@@ -107,6 +160,9 @@ def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
     A = np.empty((nx, nx))
     B = np.empty((nx, nx))
     F0 = np.zeros(nx)
+    wb = np.zeros(8)
+    g = np.zeros(1 + N_J)
+    tw = np.zeros((5, 3))
     for i in range(n):
         if not np.isfinite(y[i]) or y[i] <= 0.0:
             return 1
@@ -156,16 +212,9 @@ def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
             return 3
         if i == n - 1:
             break
-        # predict: first row of the transition by forward differences of the RK4 step
-        ln = _predict_log_temperature(x[0], x[1], x[3], i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf,
-                                      gb, p1, t1, v1, woschni)
-        step = 1e-6
-        F0[0] = (_predict_log_temperature(x[0] + step, x[1], x[3], i, theta, vol, dvol, area, vol_h, dvol_h, area_h,
-                                          k, gf, gb, p1, t1, v1, woschni) - ln) / step
-        F0[1] = (_predict_log_temperature(x[0], x[1] + step, x[3], i, theta, vol, dvol, area, vol_h, dvol_h, area_h,
-                                          k, gf, gb, p1, t1, v1, woschni) - ln) / step
-        F0[3] = (_predict_log_temperature(x[0], x[1], x[3] + step, i, theta, vol, dvol, area, vol_h, dvol_h, area_h,
-                                          k, gf, gb, p1, t1, v1, woschni) - ln) / step
+        # predict: first row of the transition from the tangent of the RK4 step
+        ln = _predict_log_temperature_jacobian(x[0], x[1], x[3], i, theta, vol, dvol, area, vol_h, dvol_h, area_h,
+                                               k, gf, gb, p1, t1, v1, woschni, wb, g, tw, F0)
         x[0] = ln
         # P <- F P F^T + diag(q): only the first row and column change
         for b in range(nx):
