@@ -5,7 +5,9 @@
 Runs :func:`enclosed_mass.studies.mismatch.run_condition` with the ekf and ukf entries of
 the bench only (same traces, seed and metrics as ``bench_mismatch.py``) and prints per
 condition: bias, RMS, bound, median standard error, coverage, confident wrong numbers
-(status ok, |error| > 10 % and > 3 SE), statuses; then a summary per method. Last, the CPU time
+(status ok, |error| > 10 % and > 3 SE), statuses; then a summary per method (``--out``: the
+records with every cycle's mass, standard error [kg], status and message, to compare two
+versions cycle by cycle). Last, the CPU time
 (``time.process_time``, this process only) per cycle of each filter on a 0.1 deg and a 0.5 deg
 compression window, in one call and with one call per cycle (issue 11's target at 0.1 deg:
 <= 1 ms).
