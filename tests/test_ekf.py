@@ -191,20 +191,14 @@ def test_innovation_consistency_flags_structure_not_white_noise():
 
 @pytest.mark.parametrize("method", ["ekf", "ukf"])
 def test_the_smoothed_estimate_does_not_hang_on_the_filter_passes(method):
-    """The filter only starts the smoother: its default single pass (``passes`` None with
-    ``smooth``) gives the smoothed masses and standard errors of two passes to 1e-3 of the
-    standard error, with the same statuses; without the smoother the default stays 2."""
-    from enclosed_mass.estimators.ekf import _passes
-    from enclosed_mass.estimators.options import KalmanOptions
-
-    assert _passes(KalmanOptions()) == 1 and _passes(KalmanOptions(smooth=False)) == 2
-    assert _passes(KalmanOptions(passes=3)) == 3
+    """The filter only starts the smoother: one pass gives the smoothed masses and standard
+    errors of the default two to 1e-3 of the standard error, with the same statuses."""
     cond = condition("nominal, gas matched")
     tr = mm.condition_traces(cond, 6, SEED)
     kw = dict(method=method, window="compression", prior_temperature_std=mm.PRIOR_TEMPERATURE_STD)
     for i, p in enumerate(tr["pressure"]):
         one, two = (estimate((tr["theta"], p[None]), tr["spec"], cond.speed_rpm,
-                             prior_temperature=float(tr["priors"][i]), passes=n, **kw)[0] for n in (None, 2))
+                             prior_temperature=float(tr["priors"][i]), passes=n, **kw)[0] for n in (1, 2))
         assert one.status == two.status and one.message == two.message
         if one.ok:
             assert abs(one.mass - two.mass) <= 1e-3 * two.standard_error

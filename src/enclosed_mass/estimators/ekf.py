@@ -36,14 +36,17 @@ compression model (a Hohenberg or Annand engine against Woschni, crevice flow): 
 fixed the filters read the plant's wall heat as a temperature change and were about -10 %
 off at the mismatch bench's nominal point with 3.6 % standard errors (coverage 15-25 %).
 
-Per cycle (``passes``; default 1 with the smoother, which the filter only starts, 2
-without it): pass 1 keeps the file's heat-transfer law (scale 1,
+Per cycle (``passes`` = 2 by default): pass 1 keeps the file's heat-transfer law (scale 1,
 known) and places the offset; pass 2 frees the scale and starts the offset and scale at
 pass 1's estimate (same prior widths), so the early, nonlinear part of the window is
 linearised near the answer. A pass 2 that ends with a scale outside
 :data:`HEAT_SCALE_BAND` (a wall that heats the charge: the wrong branch of the offset/heat
 trade-off), or a pass 2 whose state left its range, hands pass 1's state to the smoother
-instead.
+instead. With the smoother one pass gives the same smoothed estimate (to 1e-3 of its
+standard error, tests) but the pass-1 filter, the file's wall heat fixed, drifts through the
+window, so ``settled_angle`` (the filter's) moved from -15..-63 deg to about -17 deg on the
+bench's nominal traces; the EKF's second pass costs no time (the smoother then needs about one
+Levenberg-Marquardt step fewer), the UKF's 0.34 ms per cycle at 0.1 deg.
 
 The window's estimate is the iterated smoother's (``smooth`` = True, :func:`smoothed_fit`:
 Gauss-Newton on the window's MAP from the filtered state, every sample of the window, the
@@ -135,8 +138,9 @@ HEAT_SCALE_BAND = (0.05, 10.0)
 
 #: [rad] largest sample step of the filter when the smoother follows it (``smooth=True``):
 #: on finer data the filter runs on every n-th sample (it only starts the smoother, which
-#: fits every sample; 2 deg moved the smoothed masses by < 3e-5 SE against 1 deg); with
-#: ``smooth=False`` it runs on every sample
+#: fits every sample; 2 deg moved the smoothed masses by < 3e-5 SE against 1 deg, and the
+#: filter's ``settled_angle`` by up to 11 deg on 0.5 deg traces, and halved the UKF's filter
+#: time); with ``smooth=False`` it runs on every sample
 FILTER_STEP = math.radians(2.0)
 
 # a known offset or heat-transfer law: a state whose prior std is this small [Pa] and [-]
@@ -426,15 +430,6 @@ def _inside(name, value) -> bool:
     return bool(lo + tol < value < hi - tol)
 
 
-def _passes(kalman_options) -> int:
-    """The filter passes per cycle: ``KalmanOptions.passes``, or if None 1 with the smoother
-    (the filter only starts it; a second pass moved the smoothed mass by at most 7.4e-7 of
-    itself on the mismatch bench) and 2 without."""
-    if kalman_options.passes is not None:
-        return kalman_options.passes
-    return 1 if kalman_options.smooth else 2
-
-
 def _in_band(heat_transfer_scale) -> bool:
     return bool(HEAT_SCALE_BAND[0] <= heat_transfer_scale <= HEAT_SCALE_BAND[1])
 
@@ -520,7 +515,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
     prior_mean = [priors[n][0] for n in names]
     prior_sd = [priors[n][1] for n in names]
     fallback = _fallback(theta, p, spec, speed_rpm, t_prior, t_std, rf, o.gas)
-    passes = _passes(o.extra)
+    passes = o.extra.passes
     nan = math.nan
     cycles, masses = [], []
     for c in range(p.shape[0]):
@@ -695,7 +690,7 @@ def ekf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
         offset known zero), ``q_temperature`` [K] (process noise of the temperature per
         sample), ``heat_transfer_std`` [-] (prior std of the heat-transfer scale state,
         default 3; None: the file's declared one; the smoother keeps the scale free within
-        :data:`HEAT_SCALE_BAND`), ``passes`` (default 1 with the smoother, 2 without) and ``smooth``
+        :data:`HEAT_SCALE_BAND`), ``passes`` (default 2) and ``smooth``
         (default True: the iterated smoother's estimate and covariance).
     **fields : any field of those two, overriding ``options`` (see :func:`resolve_options`)
 

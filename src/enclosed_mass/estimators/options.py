@@ -206,13 +206,10 @@ class KalmanOptions:
         heat_transfer_scale``. The state also absorbs what a Woschni law misses of another
         engine's wall heat and crevice flow: on the mismatch bench the MLE fits scales of
         3-5, which a 0.3 prior pulls back into a -6 % mass bias.
-    passes : int [-] or None, >= 1, filter passes per cycle; each pass after the first
-        starts the offset and heat-transfer scale at the previous pass's estimate (same prior
+    passes : int [-], >= 1, filter passes per cycle; each pass after the first starts
+        the offset and heat-transfer scale at the previous pass's estimate (same prior
         widths), so the linearisation of the early samples is made near the answer; the
-        first pass keeps the file's heat-transfer law (scale 1) to place the offset. None
-        (default): 1 with ``smooth`` (the filter only starts the smoother; a second pass
-        changed the smoothed masses by at most 7.4e-7 relative on the mismatch bench's 1080
-        cycles per filter) and 2 without
+        first pass keeps the file's heat-transfer law (scale 1) to place the offset
     smooth : bool, end each cycle with the smoother (the MLE's compiled Levenberg-Marquardt
         fit of the window's MAP on every sample, started from the filtered state, with the
         temperature and pegging priors and the heat-transfer scale free within its band;
@@ -223,15 +220,14 @@ class KalmanOptions:
     offset_std: float | None = 0.3e5
     q_temperature: float = 0.02
     heat_transfer_std: float | None = 3.0
-    passes: int | None = None
+    passes: int = 2
     smooth: bool = True
 
     def __post_init__(self):
         _check_positive("offset_std", self.offset_std, allow_zero=True)
         _check_positive("q_temperature", self.q_temperature, allow_none=False, allow_zero=True)
         _check_positive("heat_transfer_std", self.heat_transfer_std)
-        if self.passes is not None:
-            _check_int("passes", self.passes, 1)
+        _check_int("passes", self.passes, 1)
         if self.smooth not in (True, False):
             raise OptionError("smooth", self.smooth, "True or False")
 
