@@ -42,7 +42,11 @@ pass 1's estimate (same prior widths), so the early, nonlinear part of the windo
 linearised near the answer. A pass 2 that ends with a scale outside
 :data:`HEAT_SCALE_BAND` (a wall that heats the charge: the wrong branch of the offset/heat
 trade-off), or a pass 2 whose state left its range, hands pass 1's state to the smoother
-instead.
+instead. With the smoother one pass gives the same smoothed estimate (to 1e-3 of its
+standard error, tests) but the pass-1 filter, the file's wall heat fixed, drifts through the
+window, so ``settled_angle`` (the filter's) moved from -15..-63 deg to about -17 deg on the
+bench's nominal traces; the EKF's second pass costs no time (the smoother then needs about one
+Levenberg-Marquardt step fewer), the UKF's 0.34 ms per cycle at 0.1 deg.
 
 The window's estimate is the iterated smoother's (``smooth`` = True, :func:`smoothed_fit`:
 Gauss-Newton on the window's MAP from the filtered state, every sample of the window, the
@@ -55,8 +59,9 @@ filter pass alone left, on 0.1 deg data, residuals correlated over 100 samples
 a bound of the band with the scale pinned by the data (std < 1) gives ``model_misfit``: a
 compression ratio 4 too high was read as 30x the wall heat, -13 %, "ok". Because the
 filter only starts the smoother, it runs on every n-th sample of finer data (steps of at
-most :data:`FILTER_STEP`, 1 deg: the bench's 1 deg data give the same estimates as its
-0.5 deg data); with ``smooth=False`` it runs on every sample.
+most :data:`FILTER_STEP`, 2 deg: the smoothed masses on the mismatch bench and on 0.1 and
+0.5 deg traces moved by at most 3e-5 of their standard error against 1 deg steps); with
+``smooth=False`` it runs on every sample.
 
 As the MLE, a smoothed fit whose residuals' low-frequency level
 (:func:`uncertainty.effective_sigma`) exceeds the per-sample noise by
@@ -111,7 +116,7 @@ from .hgo import settled_start_index
 from .ideal_gas import engine_prior_temperature, ideal_gas_estimate
 from .kalman_kernels import I_HEAT, I_M, I_OFFSET, I_T, NX
 from .noise import noise_std
-from .mle import INTEGRATION_STEP, REWEIGHT_RATIO
+from .mle import BUDGET_INTEGRATION_STEP, INTEGRATION_STEP, REWEIGHT_RATIO
 from .mle_solver import solve_least_squares
 from .options import EstimateOptions, resolve_options
 from .uncertainty import (MISFIT_CHI2, MISFIT_TAU_MARGIN, MISFIT_TAU_RATIO, apply_error_budget, assess_noise,
@@ -133,8 +138,10 @@ HEAT_SCALE_BAND = (0.05, 10.0)
 
 #: [rad] largest sample step of the filter when the smoother follows it (``smooth=True``):
 #: on finer data the filter runs on every n-th sample (it only starts the smoother, which
-#: fits every sample); with ``smooth=False`` it runs on every sample
-FILTER_STEP = math.radians(1.0)
+#: fits every sample; 2 deg moved the smoothed masses by < 3e-5 SE against 1 deg, and the
+#: filter's ``settled_angle`` by up to 11 deg on 0.5 deg traces, and halved the UKF's filter
+#: time); with ``smooth=False`` it runs on every sample
+FILTER_STEP = math.radians(2.0)
 
 # a known offset or heat-transfer law: a state whose prior std is this small [Pa] and [-]
 _KNOWN = 1e-6
@@ -404,8 +411,10 @@ def _models(theta, spec, speed_rpm, window, gas, residual_fraction, filter_step)
         stride = 1
     fit_model = closed_model(spec, speed_rpm, full.theta, gas=gas, residual_fraction=residual_fraction,
                              integration_step=INTEGRATION_STEP)
+    # the compression window is motored: the budget's perturbed models at the MLE's coarse step
+    # (the budget checks them against the fit's model at every cycle, halving the step if needed)
     out = (name, i0, i1, stride, model, k, fit_model,
-           description_models(spec, speed_rpm, fit_model.theta, fit_model))
+           description_models(spec, speed_rpm, fit_model.theta, fit_model, integration_step=BUDGET_INTEGRATION_STEP))
     if key is not None:
         with _MODELS_LOCK:
             _MODELS[key] = out
@@ -506,6 +515,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
     prior_mean = [priors[n][0] for n in names]
     prior_sd = [priors[n][1] for n in names]
     fallback = _fallback(theta, p, spec, speed_rpm, t_prior, t_std, rf, o.gas)
+    passes = o.extra.passes
     nan = math.nan
     cycles, masses = [], []
     for c in range(p.shape[0]):
@@ -524,7 +534,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
                                         "no pressure noise in the window (constant or quantised trace?)"))
             masses.append(np.full(model.theta.size, nan))
             continue
-        code, xs, sd, innov, first = _filter_passes(kind, seg_f, model, k, s, o.extra.passes, t_prior=t_prior,
+        code, xs, sd, innov, first = _filter_passes(kind, seg_f, model, k, s, passes, t_prior=t_prior,
                                                     t_std=t_std, offset_std=offset_std, heat_std=heat_std,
                                                     q_temperature=q_temperature)
         if not o.extra.smooth and o.sigma is None and code == 0 and _in_band(xs[-1, I_HEAT]):
@@ -532,7 +542,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             # with the residuals' low-frequency noise level, as the MLE and the smoother refit
             s_eff = _residual_sigma(fit_model, seg, xs[-1], names, s, t_prior, t_std)
             if s_eff > REWEIGHT_RATIO * s:
-                again = _filter_passes(kind, seg_f, model, k, s_eff, o.extra.passes, t_prior=t_prior, t_std=t_std,
+                again = _filter_passes(kind, seg_f, model, k, s_eff, passes, t_prior=t_prior, t_std=t_std,
                                        offset_std=offset_std, heat_std=heat_std, q_temperature=q_temperature)
                 if again[0] == 0 and _in_band(again[1][-1, I_HEAT]):
                     (code, xs, sd, innov, first), s = again, s_eff
@@ -585,7 +595,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             continue
         fit = dataclasses.replace(fit, temperature_ivc=t_ivc)
         se_mass = float(sd[-1, I_M])
-        jacobian = None
+        jacobian = model_pressure = parameter_jacobian = None
         on_bound = ()
         if o.extra.smooth:
             fit, cov, res = _smooth(fit_model, seg, fit, names, s, prior_mean, prior_sd)
@@ -603,7 +613,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
                                             "the smoother's Gauss-Newton iterations did not converge from the "
                                             "filtered state"))
                 continue
-            jacobian = res.model_jacobian
+            jacobian, model_pressure, parameter_jacobian = res.model_jacobian, res.model_pressure, res.parameter_jacobian
             # a nuisance parameter on its box bound is named in the message (as the MLE's)
             on_bound = tuple((n, *_BOX[n]) for n, v in zip(names, fit.vector(names))
                              if n in ("offset", "heat_transfer_scale") and not _inside(n, v))
@@ -635,7 +645,8 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             mass_standard_error=se_mass, diagnostics=diag, window=win, method=kind,
             prior_temperature=t_prior, prior_temperature_std=t_std, prior_mass_std=None, noise_pressure=seg,
             fallback=fallback[c] if fallback is not None else None, jacobian=jacobian, description=description,
-            nuisance_at_bound=on_bound)
+            nuisance_at_bound=on_bound, model_pressure=model_pressure, noise=noise,
+            parameter_jacobian=parameter_jacobian)
         # the smoothed estimate is tested by its residuals (chi2 and correlation, in the
         # budget); the filter's own estimate by its innovations
         if est.ok and inconsistent and not o.extra.smooth:
