@@ -126,7 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
     cr.add_argument("--out", required=True, help="calibrated engine file (TOML) to write")
     cr.add_argument("--report", help="folder for reference_calibration.md and .png")
     cr.add_argument("--quantities", nargs="+",
-                    help="quantities to fit (default all that apply): temperature_ivc_offset, temperature_ivc_per_rpm, "
+                    help="quantities to fit (default: for mle, ekf, ukf the IVC-temperature map, plus residual_fraction "
+                         "with fresh-air references, since their own offset and heat-transfer unknowns absorb the "
+                         "rest; for ideal-gas-ivc all that apply): temperature_ivc_offset, temperature_ivc_per_rpm, "
                          "temperature_ivc_per_pa, compression_ratio, tdc_phase, cv_scale, residual_fraction; "
                          "pegging only when named")
     cr.add_argument("--no-progress", action="store_true", help="no progress bar")
