@@ -155,3 +155,92 @@ def test_meets_target_definition():
     assert not mm.meets_target({**base, "confident_wrong": 1})
     assert not mm.meets_target({**base, "n_ok": 39})
     assert not mm.meets_target({**base, "rms": None})
+
+
+def test_meets_target_without_coverage():
+    base = dict(n=40, n_ok=40, rms=0.04, coverage=1.0, confident_wrong=0, bound=0.03)
+    assert not mm.meets_target(base) and mm.meets_target(base, coverage=False)
+    assert not mm.meets_target({**base, "rms": 0.06}, coverage=False)
+
+
+def test_description_draws_have_the_declared_spread():
+    from enclosed_mass.engine_file import load_engine
+
+    u = load_engine(mm.ENGINE).uncertainty
+    d = mm.draw_description(u, 4000, np.random.default_rng(3))
+    tol = 4 * math.sqrt(2 / 4000)  # 4 sigma of a sample std, relative
+    for key, sd in (("compression_ratio", u.compression_ratio), ("tdc_phase", u.tdc_phase),
+                    ("wall_temperature", u.wall_temperature), ("offset", u.pegging)):
+        assert abs(d[key].mean()) < 4 * sd / math.sqrt(4000), key
+        assert np.std(d[key]) == pytest.approx(sd, rel=tol), key
+    assert np.std(d["cv_scale"]) == pytest.approx(u.cv_level, rel=tol)
+    assert np.std(d["heat_scale"]) == pytest.approx(u.heat_transfer_scale, rel=tol)
+    # independent draws: no correlation between quantities
+    z = np.array([d[k] for k in ("compression_ratio", "tdc_phase", "cv_scale", "heat_scale", "wall_temperature",
+                                 "offset")])
+    c = np.corrcoef(z)
+    assert np.all(np.abs(c[np.triu_indices(6, 1)]) < 0.07)
+
+
+def test_drawn_condition_builds_each_cycle_from_its_draws():
+    """Each cycle's truth is its drawn plant's trapped mass (p/R (V_IVC(CR)/T + V_cr/T_w), an
+    independent formula), and its data carry its drawn pegging offset (the level before IVC)."""
+    from enclosed_mass.studies.plants import kinematics, make_charge
+
+    cond = next(c for c in mm.conditions() if c.drawn and not c.plant)
+    tr = mm.condition_traces(cond, 4, seed=9)
+    d, pr = tr["draws"], tr["plant"]
+    r = make_charge().gas_constant(pr.residual_fraction)
+    for i in range(4):
+        v = kinematics.cylinder_volume(pr.ivc, pr.bore, pr.stroke, pr.rod, pr.compression_ratio + d["compression_ratio"][i])
+        m = pr.pressure_ivc / r * (v / pr.temperature_ivc + pr.crevice_volume / (pr.wall_temperature
+                                                                                 + d["wall_temperature"][i]))
+        assert tr["truths"][i] == pytest.approx(m, rel=1e-9)
+        before = tr["theta"] < pr.ivc - math.radians(1.0)
+        level = tr["pressure"][i][before].mean() - pr.pressure_ivc
+        assert level == pytest.approx(d["offset"][i], abs=0.02e5)
+    assert np.ptp(tr["truths"]) > 0
+
+
+def test_default_error_bar_is_honest_on_the_drawn_description():
+    """80 cycles of the drawn description (every declared quantity drawn per cycle): the default's
+    z-scores have an RMS of 0.7-1.25 (a standard error 2x too large gives ~0.45, 2x too small ~1.7)
+    and its 95 % intervals cover 85-100 %."""
+    cond = next(c for c in mm.conditions() if c.drawn and not c.plant)
+    tr = mm.condition_traces(cond, 80, seed=23)
+    z = []
+    for i in range(80):
+        (c, msg), = mm.run_estimator("mle", "compression", tr["theta"], tr["pressure"][i], tr["spec"], cond.speed_rpm,
+                                     prior_temperature=float(tr["priors"][i]), unknowns="offset+heat")
+        assert c is not None, msg
+        if c.ok:
+            z.append((c.mass - tr["truths"][i]) / c.standard_error)
+    z = np.array(z)
+    assert z.size >= 76
+    assert 0.7 <= np.sqrt(np.mean(z**2)) <= 1.25, np.sqrt(np.mean(z**2))
+    assert 0.85 <= np.mean(np.abs(z) < 1.96)
+
+
+@pytest.fixture(scope="module")
+def diagnosis():
+    return mm.budget_diagnosis(n_cycles=10, methods=("mle-compression",))
+
+
+@pytest.mark.parametrize("quantity", ["compression_ratio", "tdc_phase", "cv_level", pytest.param(
+    "wall_temperature", marks=pytest.mark.xfail(strict=True, reason="the wall term is taken at the fitted "
+                                                "heat-transfer scale (~4.7 on this plant): 3.5x the plant's shift; "
+                                                "fix proposed for estimators/uncertainty.py"))])
+def test_budget_term_matches_the_plant(diagnosis, quantity):
+    """The default's budget term of each declared quantity is within 0.67-1.5x the mass shift a
+    one-sigma change of it causes on the independent plant (same noise, both signs)."""
+    row = next(r for r in diagnosis["rows"] if r["quantity"] == quantity)
+    assert row["n"] == 10
+    assert abs(row["plant"]) > 3 * row["plant_se"]
+    assert 0.67 <= row["budget"] / abs(row["plant"]) <= 1.5, row
+
+
+def test_fitted_quantities_have_no_budget_term_and_no_plant_shift(diagnosis):
+    for q in ("heat_transfer_scale", "pegging"):
+        row = next(r for r in diagnosis["rows"] if r["quantity"] == q)
+        assert row["budget"] == 0.0
+        assert abs(row["plant"]) < 0.003, row  # the fit estimates them: 30 % heat, 0.05 bar move the mass < 0.3 %

@@ -178,6 +178,36 @@ def test_energy_balance_fired(charge):
     assert release == pytest.approx(expected, rel=1e-3)
 
 
+def test_cv_scale_scales_the_sensible_energy_only(charge):
+    """cv_scale s: the adiabatic compression follows gamma = 1 + R / (s cv_Cantera), and the fired
+    first law holds with the sensible energy s (u(T) - u(T_ref)) and the unscaled heating value."""
+    s = 1.05
+    pr = PlantParameters(heat_law="adiabatic", burn_law="none", cv_scale=s)
+    res = simulate_closed_cycle(pr, resolution=COARSE)
+    b = pr.residual_fraction
+    lp, lv = np.log(res.pressure), np.log(res.volume)
+    t_mid = 0.5 * (res.temperature[1:] + res.temperature[:-1])
+    cv = np.array([charge.properties(t, b)[1] for t in t_mid])
+    g_scaled = 1.0 + charge.gas_constant(b) / (s * cv)
+    assert np.allclose(np.diff(lp), -g_scaled * np.diff(lv), atol=2e-5)
+    assert not np.allclose(np.diff(lp), -(1.0 + charge.gas_constant(b) / cv) * np.diff(lv), atol=2e-4)
+    fired = simulate_closed_cycle(PlantParameters(blowby_area=0.0, crevice_volume=0.0, cv_scale=s),
+                                  resolution=0.1 * DEG)
+    m, b0, b1 = fired.trapped_mass, fired.burned_fraction[0], fired.burned_fraction[-1]
+
+    def u_s(t, bb):
+        return s * (charge.internal_energy(t, bb) - charge.internal_energy(REFERENCE_TEMPERATURE, bb))
+
+    du = m * (u_s(fired.temperature[-1], b1) - u_s(fired.temperature[0], b0))
+    work = np.trapezoid(fired.pressure, fired.volume)
+    wall = np.trapezoid(fired.wall_heat_rate, fired.theta)
+    release = np.trapezoid(fired.heat_release_rate, fired.theta)
+    assert release == pytest.approx(du + work + wall, rel=1e-4)
+    assert release == pytest.approx(m * (1 - b) * pr.combustion_efficiency * charge.heating_value, rel=1e-3)
+    with pytest.raises(ValueError, match="cv_scale"):
+        PlantParameters(cv_scale=0.0)
+
+
 def test_mass_conservation_with_blowby_and_crevice(charge):
     pr = PlantParameters(blowby_area=1e-6, crevice_volume=1e-6)
     res = simulate_closed_cycle(pr, resolution=0.1 * DEG)

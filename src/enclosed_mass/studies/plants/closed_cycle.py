@@ -59,6 +59,10 @@ class PlantParameters:
     wall_temperature : float [K]
     heat_law : "hohenberg", "annand" or "adiabatic"
     heat_scale : float [-], multiplies the heat-transfer coefficient
+    cv_scale : float [-], multiplies the charge's sensible internal energy
+        :math:`u(T) - u(T_{ref})` and so its :math:`c_v` (a gas-property level different from
+        Cantera's; :math:`\\gamma - 1` scales as :math:`1/s`); the chemical energy at
+        :math:`T_{ref}` is unchanged
     blowby_area : float [m2], effective orifice area :math:`C_d A` to the crankcase (0: none)
     crankcase_pressure : float [Pa]; crankcase_temperature : float [K]
     crevice_volume : float [m3] (0: none)
@@ -83,6 +87,7 @@ class PlantParameters:
     wall_temperature: float = 400.0
     heat_law: str = "hohenberg"
     heat_scale: float = 1.0
+    cv_scale: float = 1.0
     blowby_area: float = 0.0
     crankcase_pressure: float = 1.0e5
     crankcase_temperature: float = 350.0
@@ -103,7 +108,7 @@ class PlantParameters:
     def __post_init__(self):
         positive = ("bore", "stroke", "rod", "speed_rpm", "pressure_ivc", "temperature_ivc", "wall_temperature",
                     "crankcase_pressure", "crankcase_temperature", "equivalence_ratio", "wiebe_a",
-                    "burn_duration", "wiebe_first_duration")
+                    "burn_duration", "wiebe_first_duration", "cv_scale")
         for name in positive:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -241,6 +246,20 @@ class _Rhs:
             REFERENCE_TEMPERATURE, 1.0)
         self.hv = charge.heating_value
 
+    def properties(self, temperature, b):
+        """(u [J/kg], cv [J/(kg K)], u_p - u_f [J/kg]) with the sensible part scaled by ``cv_scale``."""
+        u, cv, du_burn = self.ch.properties(temperature, b)
+        s = self.pr.cv_scale
+        if s == 1.0:
+            return u, cv, du_burn
+        u_ref = (1.0 - b) * self.u_ref_f + b * self.u_ref_p
+        du_ref = self.u_ref_p - self.u_ref_f
+        return u_ref + s * (u - u_ref), s * cv, du_ref + s * (du_burn - du_ref)
+
+    def enthalpy(self, temperature, b):
+        """h = u + R T [J/kg] of the (scaled) charge at T [K], b [-]."""
+        return self.properties(temperature, b)[0] + self.ch.gas_constant(b) * temperature
+
     def burned(self, theta):
         pr = self.pr
         x, dx = burn_fraction(theta, pr)
@@ -280,7 +299,7 @@ class _Rhs:
         q = m_total / den
         p = q * r
         m_c = q * vol / temperature
-        u, cv, du_burn = ch.properties(temperature, b)
+        u, cv, du_burn = self.properties(temperature, b)
         area = float(kin.heat_transfer_area(theta, pr.bore, pr.stroke, pr.rod, pr.compression_ratio))
         h = self.wall_coefficient(p, temperature, vol, m_c, b)
         dq_wall = h * area * (temperature - tw) / w
@@ -292,7 +311,7 @@ class _Rhs:
         elif pr.blowby_area > 0 and p < pr.crankcase_pressure:
             dm_bb = -orifice_mass_flow(pr.blowby_area, pr.crankcase_pressure, pr.crankcase_temperature, p, r,
                                        gamma) / w
-            h_bb_minus_u = ch.enthalpy(pr.crankcase_temperature, b) - u
+            h_bb_minus_u = self.enthalpy(pr.crankcase_temperature, b) - u
         else:
             dm_bb, h_bb_minus_u = 0.0, 0.0
         dm_total = -dm_bb
@@ -305,7 +324,7 @@ class _Rhs:
         dT = (rhs0 - hp_minus_u * c0) / (m_c * cv + hp_minus_u * c1)
         dm_cr = c0 + c1 * dT
         if dm_cr < 0 and vcr > 0:  # out of the crevice: gas at the wall temperature
-            hp_minus_u = ch.enthalpy(tw, b) - u
+            hp_minus_u = self.enthalpy(tw, b) - u
             dT = (rhs0 - hp_minus_u * c0) / (m_c * cv + hp_minus_u * c1)
             dm_cr = c0 + c1 * dT
         dq_release = m_c * (self.u_ref_f - self.u_ref_p) * db
