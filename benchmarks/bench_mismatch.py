@@ -1,6 +1,6 @@
 """Mismatch bench (issue 8): every estimator on an independent Cantera plant with a user's engine file.
 
-    python benchmarks/bench_mismatch.py [--quick] [--cycles N] [--out DIR] [--group NAME ...]
+    python benchmarks/bench_mismatch.py [--quick] [--cycles N] [--out DIR] [--group NAME ...] [--method NAME ...]
 
 Writes DIR/report.md and DIR/results.json and prints the report, with the issue's targets
 (default RMS <= 5 %, zero confident wrong numbers; 95 % coverage 90-98 % on the drawn-description
@@ -24,10 +24,12 @@ def main(argv=None):
     ap.add_argument("--out", default="mismatch-out", help="output directory")
     ap.add_argument("--group", action="append", default=None,
                     help="run only this condition group (repeatable), e.g. 'drawn description'")
+    ap.add_argument("--method", action="append", default=None,
+                    help="run only this bench method (repeatable), e.g. mle-compression")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     c0 = time.process_time()
-    res = run_mismatch_bench(args.out, quick=args.quick, n_cycles=args.cycles, groups=args.group)
+    res = run_mismatch_bench(args.out, quick=args.quick, n_cycles=args.cycles, groups=args.group, methods=args.method)
     print((open(f"{args.out}/report.md").read()))
     n_wrong = sum(r["confident_wrong"] for rec in res["records"] for r in rec["methods"].values())
     print(f"confident wrong numbers on the bench: {n_wrong} (target 0)")

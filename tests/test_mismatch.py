@@ -244,3 +244,16 @@ def test_fitted_quantities_have_no_budget_term_and_no_plant_shift(diagnosis):
         row = next(r for r in diagnosis["rows"] if r["quantity"] == q)
         assert row["budget"] == 0.0
         assert abs(row["plant"]) < 0.003, row  # the fit estimates them: 30 % heat, 0.05 bar move the mass < 0.3 %
+
+
+def test_bench_runs_only_the_chosen_groups_and_methods(tmp_path):
+    res = mm.run_mismatch_bench(tmp_path, quick=True, n_cycles=2, progress=False, groups=["nominal"],
+                                methods=["ideal-gas-ivc"])
+    assert [r["condition"]["group"] for r in res["records"]] == ["nominal", "nominal"]
+    assert all(set(r["methods"]) == {"ideal-gas-ivc"} for r in res["records"])
+    assert res["budget_diagnosis"]["rows"] == []
+    assert "only the groups nominal" in (tmp_path / "report.md").read_text()
+    with pytest.raises(ValueError, match="no condition"):
+        mm.run_mismatch_bench(tmp_path, quick=True, groups=["no such group"], progress=False)
+    with pytest.raises(ValueError, match="unknown method"):
+        mm.run_mismatch_bench(tmp_path, quick=True, methods=["mle"], progress=False)

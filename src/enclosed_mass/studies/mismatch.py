@@ -833,7 +833,7 @@ def run_condition(cond: MismatchCondition, n_cycles: int, seed: int, methods=MET
 
 
 def run_mismatch_bench(out_dir, quick: bool = False, *, n_cycles: int | None = None, seed: int = SEED,
-                       progress: bool = True, groups=None) -> dict:
+                       progress: bool = True, groups=None, methods=None) -> dict:
     """Run the bench, write ``report.md`` and ``results.json`` into ``out_dir``; return the results.
 
     Parameters
@@ -846,7 +846,11 @@ def run_mismatch_bench(out_dir, quick: bool = False, *, n_cycles: int | None = N
     progress : bool, print one line per condition
     groups : sequence of str, optional, run only the conditions of these groups (each with the
         seed it has in the whole bench, so its figures are the whole bench's)
+    methods : sequence of str, optional, only these :data:`METHODS` names (default all)
     """
+    chosen = METHODS if methods is None else tuple(m for m in METHODS if m.name in methods)
+    if methods is not None and len(chosen) != len(set(methods)):
+        raise ValueError(f"unknown method in {list(methods)}; known: {[m.name for m in METHODS]}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     n = n_cycles or (3 if quick else 40)
@@ -857,12 +861,13 @@ def run_mismatch_bench(out_dir, quick: bool = False, *, n_cycles: int | None = N
         raise ValueError(f"no condition in the groups {list(groups)}; groups: "
                          f"{sorted({c.group for c in conditions(quick)})}")
     for j, (k, cond) in enumerate(todo):
-        rec = run_condition(cond, condition_cycles(cond, n, quick), seed + 7919 * k)
+        rec = run_condition(cond, condition_cycles(cond, n, quick), seed + 7919 * k, chosen)
         records.append(rec)
         if progress:
             print(f"[{j + 1}/{len(todo)}] {cond.name}: " + ", ".join(
                 f"{name} {_pct(r['rms'])}" for name, r in rec["methods"].items()), flush=True)
-    diagnosis = budget_diagnosis(n_cycles=3 if quick else DIAGNOSIS_CYCLES, seed=seed)
+    diagnosed = tuple(m.name for m in chosen if m.name in DIAGNOSIS_METHODS)
+    diagnosis = budget_diagnosis(n_cycles=3 if quick else DIAGNOSIS_CYCLES, seed=seed, methods=diagnosed)
     if progress:
         print(f"budget diagnosis: {len(diagnosis['rows'])} rows", flush=True)
     result = dict(quick=quick, n_cycles=n, seed=seed, engine=ENGINE, seconds=time.perf_counter() - t0,
