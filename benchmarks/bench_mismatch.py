@@ -20,7 +20,8 @@ from enclosed_mass.studies.mismatch import run_mismatch_bench
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="reduced condition set, 3 cycles (< 1 min)")
-    ap.add_argument("--cycles", type=int, default=None, help="cycles per condition (default 3 quick, 40 full; drawn conditions 5x in a full run)")
+    ap.add_argument("--cycles", type=int, default=None,
+                    help="cycles per condition (default 3 quick, 40 full; drawn conditions 5x in a full run)")
     ap.add_argument("--out", default="mismatch-out", help="output directory")
     ap.add_argument("--group", action="append", default=None,
                     help="run only this condition group (repeatable), e.g. 'drawn description'")

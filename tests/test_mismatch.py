@@ -192,7 +192,8 @@ def test_drawn_condition_builds_each_cycle_from_its_draws():
     d, pr = tr["draws"], tr["plant"]
     r = make_charge().gas_constant(pr.residual_fraction)
     for i in range(4):
-        v = kinematics.cylinder_volume(pr.ivc, pr.bore, pr.stroke, pr.rod, pr.compression_ratio + d["compression_ratio"][i])
+        cr = pr.compression_ratio + d["compression_ratio"][i]
+        v = kinematics.cylinder_volume(pr.ivc, pr.bore, pr.stroke, pr.rod, cr)
         m = pr.pressure_ivc / r * (v / pr.temperature_ivc + pr.crevice_volume / (pr.wall_temperature
                                                                                  + d["wall_temperature"][i]))
         assert tr["truths"][i] == pytest.approx(m, rel=1e-9)
@@ -228,7 +229,7 @@ def diagnosis():
 
 @pytest.mark.parametrize("quantity", ["compression_ratio", "tdc_phase", "cv_level", pytest.param(
     "wall_temperature", marks=pytest.mark.xfail(strict=True, reason="the wall term is taken at the fitted "
-                                                "heat-transfer scale (~4.7 on this plant): 3.5x the plant's shift; "
+                                                "heat-transfer scale (~4.5 on this plant): 3.2x the plant's shift; "
                                                 "fix proposed for estimators/uncertainty.py"))])
 def test_budget_term_matches_the_plant(diagnosis, quantity):
     """The default's budget term of each declared quantity is within 0.67-1.5x the mass shift a

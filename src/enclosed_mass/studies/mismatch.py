@@ -24,8 +24,9 @@ gets one thing a user's file or data gets a little wrong, at its declared size:
   table claims, so there the 95 % interval of an honest error bar covers 95 % of the cycles
   (target 90-98 %, :data:`DRAWN_CYCLE_FACTOR` x the cycles of the other conditions: 200 by
   default, so 95 % and 85 % are 4 binomial sigmas apart). The fixed conditions above hold one
-  quantity at 1-2x its declared sigma and the others nominal; an error bar that adds every
-  declared term in quadrature must over-cover them (see :func:`report_markdown`).
+  quantity at c times its declared sigma (c = 1-2; gamma +-2 % is a 7 % cv error, c = 4.8) and
+  the others nominal; an error bar that adds every declared term in quadrature over-covers them
+  where c dm_q is small (see :func:`drawn_markdown`).
 
 "gas matched" means the file's constant r and cv are the plant's IVC-composition R and the mean
 Cantera cv over the compression stroke; "built-in gas" keeps the file's 287 / 820 J/(kg K);
@@ -509,8 +510,9 @@ def drawn_bound(m: BenchMethod, tr: dict, cond: MismatchCondition) -> float:
     u, g = spec.uncertainty, spec.geometry
     if m.unknowns == "ideal-gas":
         n = int(round(math.radians(4.0) / cond.resolution)) + 1
-        base = math.hypot(PRIOR_TEMPERATURE_STD / tr["temperature_ivc"], tr["sigma_eff"] / math.sqrt(n) / pr.pressure_ivc,
-                          u.pegging / pr.pressure_ivc)
+        p_ivc = pr.pressure_ivc
+        base = math.hypot(PRIOR_TEMPERATURE_STD / tr["temperature_ivc"], tr["sigma_eff"] / math.sqrt(n) / p_ivc,
+                          u.pegging / p_ivc)
 
         def vol(cr, angle):
             return float(kinematics.cylinder_volume(angle, g.bore, g.stroke, g.rod, cr))
@@ -518,7 +520,8 @@ def drawn_bound(m: BenchMethod, tr: dict, cond: MismatchCondition) -> float:
         v0 = vol(g.compression_ratio, pr.ivc)
         d_cr = 0.5 * (vol(g.compression_ratio + u.compression_ratio, pr.ivc)
                       - vol(g.compression_ratio - u.compression_ratio, pr.ivc)) / v0
-        d_ph = 0.5 * (vol(g.compression_ratio, pr.ivc + u.tdc_phase) - vol(g.compression_ratio, pr.ivc - u.tdc_phase)) / v0
+        d_ph = 0.5 * (vol(g.compression_ratio, pr.ivc + u.tdc_phase)
+                      - vol(g.compression_ratio, pr.ivc - u.tdc_phase)) / v0
         return math.sqrt(base**2 + d_cr**2 + d_ph**2)
     try:
         ths, par = _truth_parameters(m, tr)
@@ -737,19 +740,22 @@ def bench_targets(result: dict) -> list[dict]:
 
     * **Coverage** (90-98 %) is the target on the **drawn description** conditions, where every
       declared quantity is drawn per cycle from its declared distribution: there the z-scores
-      of an honest error bar are N(0, 1). A fixed condition holds one quantity at 1-2x its
-      declared sigma and the others at their nominal value, while the standard error adds every
+      of an honest error bar are N(0, 1). A fixed condition holds one quantity at c times its
+      declared sigma (c = 1-2, gamma +-2 %: 4.8) and the others at their nominal value, while
+      the standard error adds every
       declared term in quadrature, :math:`SE^2 = SE_{noise}^2 + \sum_q \delta m_q^2`: its
       error is about :math:`c\,\delta m_k` + noise, so its z-scores have a spread below 1
       unless :math:`c^2 \delta m_k^2` exceeds the sum of all the other terms, and it covers
-      more than 95 % (98-100 % on this bench). Their coverage is reported (conditions in
-      90-98 % and conditions >= 90 %), not a target.
+      more than 95 % where :math:`c\,\delta m_k` is small (98-100 % on this bench). Their
+      coverage is reported (conditions in 90-98 % and conditions >= 90 %), not a target.
     * The default's per-condition accuracy target (RMS <= 5 %, or <= 1.2 x a bound above 4 %,
       no CWN, a number on every cycle) counts the fixed mid-load conditions (3000 rpm, 6 bar);
       the map points are reported beside it; "gas matched" is the nominal matched-gas
       condition (RMS <= 3 % and coverage 90-98 %, as the issue states it).
     * Zero confident wrong numbers is required of mle (both windows) and ideal-gas-ivc and
-      reported for every method; every method must give a number or a status with a reason on
+      reported for every method (on the drawn conditions also against the number an exact
+      Gaussian error bar gives: about 0.5 per 200 cycles at an SE of 4-10 %, so an honest error
+      bar can miss "zero" there); every method must give a number or a status with a reason on
       every trace; the default must give a number on every trace that starts at IVC at 1 deg.
     """
     recs = result["records"]
@@ -764,21 +770,22 @@ def bench_targets(result: dict) -> list[dict]:
     if default in names:
         for rec in [rec for rec in recs if rec["condition"].get("drawn")]:
             r = rec["methods"][default]
-            rows.append(dict(target=f"default on '{rec['condition']['name']}': coverage 90-98 %, RMS <= 5 % (or <= 1.2x "
-                                    "a bound > 4 %), no CWN, a number on every cycle",
+            rows.append(dict(target=f"default on '{rec['condition']['name']}': coverage 90-98 %, RMS <= 5 % "
+                                    "(or <= 1.2x a bound > 4 %), no CWN, a number on every cycle",
                              method=default, value=f"coverage {_pct(r['coverage'], 1)} % of {r['n_ok']}, RMS z "
                                                    f"{r['rms_z']:.2f}, RMS {_pct(r['rms'])} %", met=meets_target(r)))
         mids = [rec for rec in recs if mid(rec) and not rec["condition"].get("drawn")]
         met = [meets_target(rec["methods"][default], coverage=False) for rec in mids]
-        rows.append(dict(target="default at mid load, fixed conditions: RMS <= 5 % (or <= 1.2x a bound > 4 %), "
-                                "no CWN, a number on every cycle (per condition)", method=default,
-                         value=f"{sum(met)}/{len(met)} conditions", met=bool(met) and all(met)))
-        covs = [rec["methods"][default]["coverage"] for rec in mids]
-        lo, hi = TARGET_COVERAGE
-        rows.append(dict(target="default at mid load, fixed conditions: coverage (reported; an honest budget "
-                                "over-covers one quantity at a time)", method=default,
-                         value=f"{sum(1 for c in covs if lo <= c <= hi)}/{len(covs)} in 90-98 %, "
-                               f"{sum(1 for c in covs if c >= lo)}/{len(covs)} >= 90 %", met=None))
+        if mids:
+            rows.append(dict(target="default at mid load, fixed conditions: RMS <= 5 % (or <= 1.2x a bound > 4 %), "
+                                    "no CWN, a number on every cycle (per condition)", method=default,
+                             value=f"{sum(met)}/{len(met)} conditions", met=bool(met) and all(met)))
+            covs = [rec["methods"][default]["coverage"] for rec in mids]
+            lo, hi = TARGET_COVERAGE
+            rows.append(dict(target="default at mid load, fixed conditions: coverage (reported; an honest budget "
+                                    "over-covers one quantity at a time)", method=default,
+                             value=f"{sum(1 for c in covs if lo <= c <= hi)}/{len(covs)} in 90-98 %, "
+                                   f"{sum(1 for c in covs if c >= lo)}/{len(covs)} >= 90 %", met=None))
         maps = [rec for rec in recs if not mid(rec) and not rec["condition"].get("drawn")]
         if maps:
             mm = [meets_target(rec["methods"][default]) for rec in maps]
@@ -800,6 +807,12 @@ def bench_targets(result: dict) -> list[dict]:
         cwn = sum(r["confident_wrong"] for r in rs)
         rows.append(dict(target="zero confident wrong numbers on the whole bench", method=name, value=str(cwn),
                          met=(cwn == 0) if name in ZERO_WRONG_METHODS else None))
+        drawn = [rec["methods"][name] for rec in recs if rec["condition"].get("drawn")]
+        if drawn:
+            rows.append(dict(target="confident wrong numbers on the drawn conditions, against what an exact "
+                                    "Gaussian error bar of the same SEs gives (reported)", method=name,
+                             value=f"{sum(r['confident_wrong'] for r in drawn)} (honest: "
+                                   f"{sum(r.get('confident_wrong_expected', 0.0) for r in drawn):.1f})", met=None))
     for name in names:
         rs = [rec["methods"][name] for rec in recs]
         bad = sum(r.get("without_reason", 0) for r in rs)
@@ -959,11 +972,13 @@ def drawn_markdown(result: dict, level: int = 2) -> str:
              "pegging offset, and the IVC-temperature prior's error (15 K). That is exactly what the table "
              "claims, so the z-scores (error / standard error) of an honest error bar are N(0, 1) there: RMS z "
              "near 1 and 95 % coverage (target 90-98 %; the binomial range of an exact 95 % is given).", "",
-             "The fixed conditions above hold one quantity at 1-2x its declared sigma, the others nominal. The "
-             "standard error adds every declared term in quadrature (SE^2 = SE_noise^2 + sum_q dm_q^2), so on "
-             "such a condition the error (about c dm_k + noise) is smaller than the SE unless c^2 dm_k^2 exceeds "
-             "the sum of all the other terms: an honest budget covers 98-100 % there, and their coverage is "
-             "reported, not a target.", "",
+             "The fixed conditions above hold one quantity at c times its declared sigma, the others nominal "
+             "(paper-si-1.2's table: CR 0.5 is c = 1.7, TDC 0.5 deg 1.7, wall 50 K 1.7, pegging 0.1 bar 2, the "
+             "prior's +15 K bias 1, gamma +-2 % a 7 % cv error, c = 4.8). The standard error adds every declared "
+             "term in quadrature (SE^2 = SE_noise^2 + sum_q dm_q^2), so on such a condition the error (about "
+             "c dm_k + noise) is smaller than the SE unless c^2 dm_k^2 exceeds the sum of all the other terms: an "
+             "honest budget covers more than 95 % where c dm_k is small and less where it is large. Their "
+             "coverage is reported, not a target.", "",
              "'CWN if honest' = the confident wrong numbers (|error| > 10 % and > 3 SE) that an exact Gaussian "
              "error bar with these standard errors would give: sum over cycles of P(|z| > max(3, 10 % / SE)). "
              "With SE near 4-5 % it is about 0.3-0.5 per 200 cycles, so an honest error bar does not guarantee "
