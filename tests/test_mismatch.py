@@ -227,10 +227,7 @@ def diagnosis():
     return mm.budget_diagnosis(n_cycles=10, methods=("mle-compression",))
 
 
-@pytest.mark.parametrize("quantity", ["compression_ratio", "tdc_phase", "cv_level", pytest.param(
-    "wall_temperature", marks=pytest.mark.xfail(strict=True, reason="the wall term is taken at the fitted "
-                                                "heat-transfer scale (~4.5 on this plant): 3.2x the plant's shift; "
-                                                "fix proposed for estimators/uncertainty.py"))])
+@pytest.mark.parametrize("quantity", ["compression_ratio", "tdc_phase", "cv_level", "wall_temperature"])
 def test_budget_term_matches_the_plant(diagnosis, quantity):
     """The default's budget term of each declared quantity is within 0.67-1.5x the mass shift a
     one-sigma change of it causes on the independent plant (same noise, both signs)."""

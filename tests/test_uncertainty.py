@@ -221,7 +221,8 @@ def test_small_pieces():
 def _reference_terms(spec, grid, fit, names, sigma, prior_std, unc):
     """The description terms [kg] of a fit computed the straightforward way, independently of the
     budget's code: every-sample models built here, half differences of the perturbed models'
-    pressures (compression ratio, TDC phase, wall temperature), sigma_q times a central
+    pressures (compression ratio, TDC phase, wall temperature: at the heat-transfer scale
+    clipped to the declared 1 +- its uncertainty), sigma_q times a central
     difference for the model's own parameters (cv, heat transfer, offset), a central-difference
     Jacobian and a plain linear solve of the normal equations, taken at the fitted IVC
     temperature +- its standard error at the same pressure level (m T fixed)."""
@@ -257,7 +258,11 @@ def _reference_terms(spec, grid, fit, names, sigma, prior_std, unc):
         f[1, 1] += prior_std**-2
         out = {}
         for key, (up, down) in pairs.items():
-            dp = 0.5 * (up.pressure(point) - down.pressure(point))
+            where = point
+            if key == "wall_temperature":  # h A dT_w at the declared heat-transfer level 1 +- its uncertainty
+                where = dataclasses.replace(point, heat_transfer_scale=float(np.clip(
+                    point.heat_transfer_scale, max(0.05, 1 - unc.heat_transfer_scale), 1 + unc.heat_transfer_scale)))
+            dp = 0.5 * (up.pressure(where) - down.pressure(where))
             out[key] = abs(np.linalg.solve(f, j.T @ dp / sigma**2)[0])
         for key, (attr, s, rel) in steps.items():
             if attr in names:

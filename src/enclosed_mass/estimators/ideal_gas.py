@@ -96,7 +96,8 @@ def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float,
         IVC + span): any window but the default is an error. :class:`IdealGasOptions` in
         ``extra``: ``heat_up`` [K], ``residual_temperature`` [K] (default the exhaust
         temperature), ``offset`` [Pa] known pegging offset subtracted, ``offset_std`` [Pa]
-        uncertainty of the absolute level, ``span`` [rad] averaging span after IVC.
+        uncertainty of the absolute level (default the engine file's ``[uncertainty]
+        pegging_bar``), ``span`` [rad] averaging span after IVC.
     **fields : any field of those two, overriding ``options`` (see :func:`resolve_options`)
 
     Returns
@@ -105,6 +106,7 @@ def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float,
     """
     o = resolve_options("ideal-gas-ivc", options, fields)
     x = o.extra
+    offset_std = spec.uncertainty.pegging if x.offset_std is None else float(x.offset_std)
     rf = o.residual_fraction
     theta = np.asarray(theta, dtype=float)
     dth = uniform_step(theta)
@@ -147,7 +149,7 @@ def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float,
         p_mean = float(p_means[c])
         level = intake_level_excess(p_mean, spec.boundary.intake_pressure)
         rel = math.sqrt((t_std / t_ivc) ** 2 + (s / math.sqrt(seg.size) / p_mean) ** 2
-                        + (x.offset_std / p_mean) ** 2 + level**2)
+                        + (offset_std / p_mean) ** 2 + level**2)
         msg = "" if not level else (
             f"IVC pressure {p_mean * 1e-5:.3g} bar is above the intake pressure "
             f"{spec.boundary.intake_pressure * 1e-5:.3g} bar (+{100 * INTAKE_LEVEL_TOLERANCE:g} %): a pegging error "
@@ -157,4 +159,4 @@ def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float,
                                                         extras={"relative_intake_level": level}), msg))
     return EstimateResult(tuple(cycles), "ideal-gas-ivc",
                           {"temperature_ivc": t_ivc, "temperature_std": t_std, "r": r,
-                           "residual_fraction": rf, "offset": x.offset, "offset_std": x.offset_std, "options": o})
+                           "residual_fraction": rf, "offset": x.offset, "offset_std": offset_std, "options": o})

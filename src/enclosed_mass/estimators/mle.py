@@ -253,6 +253,28 @@ def _on_bound(name, value):
     return not (lo + tol < value < hi - tol)
 
 
+#: a heat-transfer scale on its bound with a standard error below this is demanded by the data
+HEAT_SCALE_PINNED_STD = 1.0
+
+
+def _heat_scale_misfit(est: CycleEstimate, extras: dict) -> CycleEstimate:
+    """``model_misfit`` for an ok fit whose heat-transfer scale ended on its bound while the data
+    pin it (std < :data:`HEAT_SCALE_PINNED_STD`; the Kalman smoother's rule): the compression does
+    not follow the engine file, and the mass takes up what the scale cannot. On the mismatch
+    bench's drawn description (every ``[uncertainty]`` quantity drawn per cycle, Annand and
+    blow-by) such cycles were 11 % low with 41 % coverage of their 95 % interval; the others
+    had RMS z 0.95 and 94 % (studies.mismatch)."""
+    h, h_std = extras.get("heat_transfer_scale"), extras.get("heat_transfer_scale_std", math.inf)
+    if h is None or not _on_bound("heat_transfer_scale", h) or not h_std < HEAT_SCALE_PINNED_STD:
+        return est
+    lo, hi = _BOUNDS["heat_transfer_scale"]
+    return dataclasses.replace(
+        est, mass=math.nan, standard_error=math.nan, status="model_misfit", temperature_ivc=math.nan,
+        message=f"the fit needs {h:.3g} x the engine file's wall heat (its bound {lo:g}..{hi:g}, std {h_std:.2g}): "
+                "the compression does not follow the file (compression ratio, cv level, TDC phase or "
+                "heat-transfer law?), and the mass would absorb the rest")
+
+
 _TYPICAL = {"mass": 1e-4, "temperature_ivc": 300.0, "offset": 1e4, "heat_transfer_scale": 1.0, "cv_scale": 1.0,
             "heat_release": 100.0, "ignition": 0.1, "duration": 0.5, "wiebe_m": 1.0}
 
@@ -419,7 +441,7 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
             msg = ""
         if not msg:
             # post-fit error budget: description uncertainty, misfit, plausibility, degradation
-            cycles.append(apply_error_budget(
+            est = apply_error_budget(
                 spec=spec, speed_rpm=speed_rpm, theta=th, pressure=seg, model=model, fit=fit, names=names,
                 sigma=s, mass_standard_error=float(se[0]), diagnostics=diag, window=window_rad, method="mle",
                 prior_temperature=t_prior if o.prior_temperature_std else None,
@@ -427,7 +449,8 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
                 noise_pressure=p[c, i0:i1 + 1], fallback=fallback[c] if fallback is not None else None,
                 jacobian=res.model_jacobian, description=description,
                 nuisance_at_bound=nuisance_at_bound, model_pressure=res.model_pressure,
-                parameter_jacobian=res.parameter_jacobian))
+                parameter_jacobian=res.parameter_jacobian)
+            cycles.append(_heat_scale_misfit(est, extras) if est.ok else est)
             warm = fit if cycles[-1].status == "ok" else warm
         else:
             cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, window_rad, "mle", diag, msg))

@@ -241,14 +241,15 @@ class IdealGasOptions:
     heat_up : float [K], heating of the fresh charge before IVC, within -50..300 K
     residual_temperature : float [K] or None, default the exhaust temperature
     offset : float [Pa], known pegging offset subtracted from the pressure
-    offset_std : float [Pa], >= 0, uncertainty of the absolute pressure level
+    offset_std : float [Pa] or None, >= 0, uncertainty of the absolute pressure level (None:
+        the engine file's ``[uncertainty] pegging_bar``)
     span : float [rad], averaging span after IVC, in (0, 0.5]
     """
 
     heat_up: float = 10.0
     residual_temperature: float | None = None
     offset: float = 0.0
-    offset_std: float = 0.05e5
+    offset_std: float | None = None
     span: float = math.radians(4.0)
 
     def __post_init__(self):
@@ -258,7 +259,7 @@ class IdealGasOptions:
             _temperature("residual_temperature", self.residual_temperature, 200.0, 3000.0)
         if not _finite(self.offset):
             raise OptionError("offset", self.offset, "a finite pressure [Pa]")
-        _check_positive("offset_std", self.offset_std, allow_none=False, allow_zero=True)
+        _check_positive("offset_std", self.offset_std, allow_zero=True)
         if not (_finite(self.span) and 0 < float(self.span) <= 0.5):
             raise OptionError("span", self.span, "an angle [rad] in (0, 0.5]")
 

@@ -439,6 +439,7 @@ _PARAMETER_QUANTITIES = (("cv_level", "cv_scale", True), ("heat_transfer_scale",
                          ("pegging", "offset", False))
 _EMPTY = np.empty(0)
 _EMPTY_JACOBIAN = np.empty((0, len(JACOBIAN_NAMES)))
+_HEAT_SCALE = PARAMETER_NAMES.index("heat_transfer_scale")
 _BUDGET_KEYS = ("compression_ratio", "tdc_phase", "cv_level", "heat_transfer_scale", "wall_temperature", "pegging")
 #: [-] largest integration error of the budget's coarser models, relative to the peak pressure
 #: (their pressure at the fit against the fit's model's), for their terms to be used, else half
@@ -597,6 +598,8 @@ class _Plan:
     size: np.ndarray
     models: np.ndarray  # stack rows of a point's pair runs
     name_columns: np.ndarray  # JACOBIAN_NAMES column of each fitted name (-1: offset)
+    scale_low: np.ndarray  # pair runs at the heat-transfer scale clipped to [low, high] (nan: as fitted)
+    scale_high: np.ndarray
     parameters: bool  # a parameter quantity is counted: the nominal's Jacobian at the fit is needed
 
 
@@ -608,8 +611,16 @@ def _plan(desc: DescriptionModels, names, u) -> _Plan:
     pairs = list(desc.pairs)
     params = {key: (attr, rel) for key, attr, rel in _PARAMETER_QUANTITIES}
     kind, first, column, parameter, relative, size, models = [], [], [], [], [], [], []
+    scale_low, scale_high = [], []
     for key in _BUDGET_KEYS:
         k, f, c, a, r, s = 0, -1, -1, -1, False, 0.0
+        lo = hi = math.nan
+        if key == "wall_temperature":
+            # the wall term is the flux change h A dT_w: at the heat-transfer level the file
+            # declares (1 +- its uncertainty), not at the fitted scale, which also absorbs the
+            # model's other shape errors (about 4.5 on the independent Hohenberg plant, where the
+            # term came out 3.2x the plant's one-sigma mass shift: studies.mismatch.budget_diagnosis)
+            lo, hi = max(0.05, 1.0 - u.heat_transfer_scale), 1.0 + u.heat_transfer_scale
         if key in desc.pairs:
             q = pairs.index(key)
             k, f = 1, len(models)
@@ -620,6 +631,8 @@ def _plan(desc: DescriptionModels, names, u) -> _Plan:
             c = -1 if attr == "offset" else JACOBIAN_NAMES.index(attr)
             a = PARAMETER_NAMES.index(attr)
         kind.append(k)
+        scale_low.append(lo)
+        scale_high.append(hi)
         first.append(f)
         column.append(c)
         parameter.append(a)
@@ -630,7 +643,8 @@ def _plan(desc: DescriptionModels, names, u) -> _Plan:
     def ints(x):
         return np.array(x, dtype=np.int64)
     plan = _Plan(ints(kind), ints(first), ints(column), ints(parameter), np.array(relative, dtype=np.bool_),
-                 np.array(size, dtype=float), ints(models), ints(name_columns), 2 in kind)
+                 np.array(size, dtype=float), ints(models), ints(name_columns), np.array(scale_low, dtype=float),
+                 np.array(scale_high, dtype=float), 2 in kind)
     desc._plans[cache_key] = plan
     return plan
 
@@ -645,7 +659,7 @@ def _run(stack, m, x, p, t, jac, want_jacobian):
 
 @njit(cache=True)
 def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, parameter, relative, size, jac0,
-                   jac0_full, name_columns, sigma, prior, p_fit, terms):
+                   jac0_full, name_columns, scale_low, scale_high, sigma, prior, p_fit, terms):
     """The description terms of the points ``base`` (rows: parameter vectors, the first the fit)
     into ``terms`` [kg] (0 not counted, inf not finite), every model run here, point by point.
 
@@ -657,7 +671,8 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
     Jacobian (the fit's ``jac0``; elsewhere the nominal's ``name_columns``): the mass entry
     of (J^T J/sigma^2 + F_prior)^-1 J^T dp/sigma^2 (:func:`mass_shift`). At the fit the
     parameter quantities use ``jac0_full`` (dp/d(JACOBIAN_NAMES) of the fit's model) unless
-    ``centre_row`` is 2.
+    ``centre_row`` is 2. A pair with a finite ``scale_low``/``scale_high`` runs at the point's
+    heat-transfer scale clipped to that range.
 
     Returns the mass entries of F^-1 F_data F^-1 and F^-1 F_prior F^-1 of the fit's Jacobian
     (:func:`inflated_covariance` = their sum at inflation 1) [kg^2] and, with ``check``, the
@@ -712,8 +727,12 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
             if kind[q] == 0:
                 continue
             if kind[q] == 1:
-                _run(stack, models[first[q]], x, up, t, none, False)
-                _run(stack, models[first[q] + 1], x, down, t, none, False)
+                xq = x
+                if math.isfinite(scale_low[q]):
+                    xq = x.copy()
+                    xq[_HEAT_SCALE] = min(max(x[_HEAT_SCALE], scale_low[q]), scale_high[q])
+                _run(stack, models[first[q]], xq, up, t, none, False)
+                _run(stack, models[first[q] + 1], xq, down, t, none, False)
                 step = 0.5
             else:  # sigma_q dp/dq: the exact sensitivity of the model
                 step = size[q] * x[parameter[q]] if relative[q] else size[q]
@@ -768,7 +787,8 @@ def _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobia
     try:
         c_data, c_prior, err = _budget_kernel(base, centre_row, coarse, desc._stack, plan.models, plan.kind,
                                               plan.first, plan.column, plan.parameter, plan.relative, plan.size,
-                                              jac0, jac0_full, plan.name_columns, float(sigma), prior, p_fit, terms)
+                                              jac0, jac0_full, plan.name_columns, plan.scale_low, plan.scale_high,
+                                              float(sigma), prior, p_fit, terms)
     except np.linalg.LinAlgError:
         if not alternatives:
             raise
@@ -797,6 +817,10 @@ def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
     propagated by :func:`mass_shift`. Quantities the fit estimates (``names``) are not
     counted again: ``offset`` covers pegging, ``heat_transfer_scale`` heat transfer,
     ``cv_scale`` the cv level. The IVC-temperature prior is in the fit's own covariance.
+    The wall-temperature pair runs at the fitted heat-transfer scale clipped to the declared
+    level :math:`1 \pm \sigma_{heat}`: the term is the flux change :math:`h A\,\delta T_w`,
+    and a fitted scale far from 1 stands for the model's other shape errors, not for more
+    wall heat (at the fitted scale the term was 3.2x the independent plant's shift).
     Every perturbed pressure comes from one compiled call (the model's kernel
     :func:`~enclosed_mass.closed_model.evaluate`).
 
