@@ -258,16 +258,18 @@ HEAT_SCALE_PINNED_STD = 1.0
 
 
 def _heat_scale_misfit(est: CycleEstimate, extras: dict) -> CycleEstimate:
-    """``model_misfit`` for an ok fit whose heat-transfer scale ended on its bound while the data
-    pin it (std < :data:`HEAT_SCALE_PINNED_STD`; the Kalman smoother's rule): the compression does
-    not follow the engine file, and the mass takes up what the scale cannot. On the mismatch
-    bench's drawn description (every ``[uncertainty]`` quantity drawn per cycle, Annand and
-    blow-by) such cycles were 11 % low with 41 % coverage of their 95 % interval; the others
-    had RMS z 0.95 and 94 % (studies.mismatch)."""
+    """``model_misfit`` for an ok fit whose heat-transfer scale ended on its upper bound while the
+    data pin it (std < :data:`HEAT_SCALE_PINNED_STD`): the compression does not follow the engine
+    file, and the mass takes up what the scale cannot. On the mismatch bench's drawn description
+    (every ``[uncertainty]`` quantity drawn per cycle, Annand and blow-by) such cycles were 11 %
+    low with 41 % coverage of their 95 % interval; the others had RMS z 0.95 and 94 %
+    (studies.mismatch). The lower bound (a near-adiabatic compression) keeps its number: on
+    plants drawn from the declared description (tests/test_uncertainty.py) those cycles, 79 of
+    200, were covered like the others (92 %, RMS z 1.10)."""
     h, h_std = extras.get("heat_transfer_scale"), extras.get("heat_transfer_scale_std", math.inf)
-    if h is None or not _on_bound("heat_transfer_scale", h) or not h_std < HEAT_SCALE_PINNED_STD:
-        return est
     lo, hi = _BOUNDS["heat_transfer_scale"]
+    if h is None or not _on_bound("heat_transfer_scale", h) or h < 0.5 * (lo + hi) or not h_std < HEAT_SCALE_PINNED_STD:
+        return est
     return dataclasses.replace(
         est, mass=math.nan, standard_error=math.nan, status="model_misfit", temperature_ivc=math.nan,
         message=f"the fit needs {h:.3g} x the engine file's wall heat (its bound {lo:g}..{hi:g}, std {h_std:.2g}): "
