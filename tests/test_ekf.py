@@ -31,6 +31,10 @@ def condition(name):
     return next(c for c in mm.conditions() if c.name == name)
 
 
+#: every declared description quantity drawn per cycle: where an honest error bar has z ~ N(0, 1)
+DRAWN = next(c.name for c in mm.conditions() if c.drawn and not c.plant)
+
+
 def plant_errors(method, name, n=N_CYCLES, seed=SEED, fn=None, **options):
     """Relative errors and standard errors [-] of the ok cycles, and every cycle's estimate."""
     cond = condition(name)
@@ -39,10 +43,37 @@ def plant_errors(method, name, n=N_CYCLES, seed=SEED, fn=None, **options):
     cycles = [run(tr["theta"], tr["pressure"][i][None], tr["spec"], cond.speed_rpm,
                   prior_temperature=float(tr["priors"][i]), prior_temperature_std=mm.PRIOR_TEMPERATURE_STD,
                   **options)[0] for i in range(n)]
-    ok = [c for c in cycles if c.ok]
-    err = np.array([c.mass / tr["truth"] - 1 for c in ok])
-    se = np.array([c.standard_error / tr["truth"] for c in ok])
+    ok = [(c, t) for c, t in zip(cycles, tr["truths"]) if c.ok]
+    err = np.array([c.mass / t - 1 for c, t in ok])
+    se = np.array([c.standard_error / t for c, t in ok])
     return err, se, cycles
+
+
+def check_drawn_honesty(err, se, n):
+    """Raises AssertionError unless the standard error is honest where every declared quantity
+    is drawn per cycle: numbers on >= 75 % of the cycles (the others ``model_misfit`` with a
+    reason), RMS of z = err/se within 0.7-1.3 (2x too small an SE gives ~1.8, 2x too large
+    ~0.45), 95 % coverage >= 0.85. Not "no confident wrong number": with an SE of 4-7 % an exact
+    Gaussian error bar gives one in about 400 cycles here (seed 3 has one: TDC -2.2, cv +1.8 and
+    the prior +1.6 of their sigmas at once, -17 % at z -3.8, the MLE the same); the bench reports
+    the count against that expectation."""
+    assert err.size >= 0.75 * n, f"numbers on {err.size} of {n} cycles"
+    z = err / se
+    assert 0.7 <= np.sqrt(np.mean(z**2)) <= 1.3, f"RMS z {np.sqrt(np.mean(z**2)):.3f}"
+    assert np.mean(np.abs(z) <= 1.96) >= 0.85, f"95 % coverage {np.mean(np.abs(z) <= 1.96):.3f}"
+
+
+def test_error_bar_is_honest_on_the_drawn_description():
+    err, se, cycles = plant_errors("ekf", DRAWN)
+    assert all(c.ok or c.message for c in cycles)
+    check_drawn_honesty(err, se, N_CYCLES)
+
+
+@pytest.mark.parametrize("se_factor", [0.5, 2.0], ids=["se/2", "se*2"])
+def test_the_drawn_check_catches_a_wrong_standard_error(se_factor):
+    err, se, _ = plant_errors("ekf", DRAWN, fn=_mutated(est_mod.METHODS["ekf"], 1.0, se_factor))
+    with pytest.raises(AssertionError):
+        check_drawn_honesty(err, se, N_CYCLES)
 
 
 def check_plant_coverage(err, se, n):
@@ -76,8 +107,7 @@ def test_coverage_on_the_independent_plant(name):
     check_plant_coverage(err, se, N_CYCLES)
 
 
-@pytest.mark.parametrize("mass_factor,se_factor", [(1.05, 1.0), (0.95, 1.0), (1.0, 0.5)],
-                         ids=["mass+5%", "mass-5%", "se/2"])
+@pytest.mark.parametrize("mass_factor,se_factor", [(1.05, 1.0), (0.95, 1.0)], ids=["mass+5%", "mass-5%"])
 def test_the_plant_check_catches_a_broken_filter(mass_factor, se_factor):
     err, se, _ = plant_errors("ekf", PLANT_CONDITIONS[0], fn=_mutated(est_mod.METHODS["ekf"], mass_factor, se_factor))
     with pytest.raises(AssertionError):

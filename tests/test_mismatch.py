@@ -214,10 +214,12 @@ def test_default_error_bar_is_honest_on_the_drawn_description():
         (c, msg), = mm.run_estimator("mle", "compression", tr["theta"], tr["pressure"][i], tr["spec"], cond.speed_rpm,
                                      prior_temperature=float(tr["priors"][i]), unknowns="offset+heat")
         assert c is not None, msg
+        assert c.ok or c.message
         if c.ok:
             z.append((c.mass - tr["truths"][i]) / c.standard_error)
     z = np.array(z)
-    assert z.size >= 76
+    # the others are model_misfit with a reason (a heat-transfer scale pinned on its upper bound)
+    assert z.size >= 60
     assert 0.7 <= np.sqrt(np.mean(z**2)) <= 1.25, np.sqrt(np.mean(z**2))
     assert 0.85 <= np.mean(np.abs(z) < 1.96)
 

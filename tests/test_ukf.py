@@ -9,10 +9,10 @@ import pytest
 
 pytest.importorskip("cantera")
 
-from test_ekf import (N_CYCLES, N_MISMATCH, NOT_OK, PLANT_CONDITIONS, SEED, _mutated,  # noqa: E402
-                      check_mismatch_coverage, check_plant_coverage, condition, plant_errors)
+from test_ekf import (DRAWN, N_CYCLES, N_MISMATCH, NOT_OK, PLANT_CONDITIONS, SEED,  # noqa: E402
+                      check_drawn_honesty, check_mismatch_coverage, check_plant_coverage, condition,
+                      plant_errors)
 
-from enclosed_mass import estimators as est_mod  # noqa: E402
 from enclosed_mass.estimators import estimate  # noqa: E402
 from enclosed_mass.estimators.ekf import CLOSED_WINDOW_REFUSAL  # noqa: E402
 from enclosed_mass.studies import mismatch as mm  # noqa: E402
@@ -24,10 +24,11 @@ def test_coverage_on_the_independent_plant(name):
     check_plant_coverage(err, se, N_CYCLES)
 
 
-def test_the_plant_check_catches_a_halved_standard_error():
-    err, se, _ = plant_errors("ukf", PLANT_CONDITIONS[0], fn=_mutated(est_mod.METHODS["ukf"], 1.0, 0.5))
+def test_error_bar_is_honest_on_the_drawn_description_and_the_check_catches_a_halved_one():
+    err, se, _ = plant_errors("ukf", DRAWN)
+    check_drawn_honesty(err, se, N_CYCLES)
     with pytest.raises(AssertionError):
-        check_plant_coverage(err, se, N_CYCLES)
+        check_drawn_honesty(err, 0.5 * se, N_CYCLES)
 
 
 @pytest.mark.parametrize("name", ["Butterworth 5 kHz", "T prior +15 K"])
