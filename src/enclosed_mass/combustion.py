@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import math
 
-from numba import vectorize
+from ._ufunc import law
 
 __all__ = ["wiebe_fraction", "wiebe_rate", "heat_release_rate"]
 
 
-@vectorize(["float64(float64, float64, float64, float64, float64)"], cache=True)
+@law("float64(float64, float64, float64, float64, float64)")
 def wiebe_fraction(theta, theta_start, duration, a, m):
     r"""Burned mass fraction of Wiebe's law.
 
@@ -42,7 +42,7 @@ def wiebe_fraction(theta, theta_start, duration, a, m):
     return 1.0 - math.exp(-a * ((theta - theta_start) / duration) ** (m + 1.0))
 
 
-@vectorize(["float64(float64, float64, float64, float64, float64)"], cache=True)
+@law("float64(float64, float64, float64, float64, float64)")
 def wiebe_rate(theta, theta_start, duration, a, m):
     r"""Burn rate per crank angle :math:`dx_b/d\theta`.
 
@@ -69,7 +69,7 @@ def wiebe_rate(theta, theta_start, duration, a, m):
     return a * (m + 1.0) / duration * s**m * math.exp(-a * s ** (m + 1.0))
 
 
-@vectorize(["float64(float64, float64, float64, float64, float64, float64, float64, float64)"], cache=True)
+@law("float64(float64, float64, float64, float64, float64, float64, float64, float64)")
 def heat_release_rate(theta, theta_start, duration, a, m, fuel_mass, lhv, omega):
     r"""Heat-release rate of the combustion :math:`LHV\, Q_{m_{comb}}` (paper eq. 5).
 

@@ -15,7 +15,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import vectorize
+
+from ._ufunc import law
 
 __all__ = [
     "displacement_volume",
@@ -48,7 +49,7 @@ def displacement_volume(bore, stroke):
     return 0.25 * np.pi * bore**2 * stroke
 
 
-@vectorize(["float64(float64, float64, float64)"], cache=True)
+@law("float64(float64, float64, float64)")
 def clearance_volume(bore, stroke, compression_ratio):
     r"""Clearance volume :math:`V_c = V_d / (\varepsilon - 1)`.
 
@@ -72,7 +73,7 @@ def clearance_volume(bore, stroke, compression_ratio):
     return 0.25 * math.pi * bore * bore * stroke / (compression_ratio - 1.0)
 
 
-@vectorize(["float64(float64, float64, float64)"], cache=True)
+@law("float64(float64, float64, float64)")
 def piston_position(theta, stroke, rod):
     r"""Piston distance from top dead centre.
 
@@ -93,7 +94,7 @@ def piston_position(theta, stroke, rod):
     return rod + a - a * math.cos(theta) - math.sqrt(rod * rod - (a * math.sin(theta)) ** 2)
 
 
-@vectorize(["float64(float64, float64, float64)"], cache=True)
+@law("float64(float64, float64, float64)")
 def piston_velocity(theta, stroke, rod):
     r"""Piston speed per crank angle :math:`dx/d\theta`.
 
@@ -115,7 +116,7 @@ def piston_velocity(theta, stroke, rod):
     return a * s * (1.0 + a * c / math.sqrt(rod * rod - (a * s) ** 2))
 
 
-@vectorize(["float64(float64, float64, float64, float64, float64)"], cache=True)
+@law("float64(float64, float64, float64, float64, float64)")
 def volume(theta, bore, stroke, rod, compression_ratio):
     r"""Cylinder gas volume (crank-slider).
 
@@ -139,7 +140,7 @@ def volume(theta, bore, stroke, rod, compression_ratio):
         theta, stroke, rod)
 
 
-@vectorize(["float64(float64, float64, float64, float64)"], cache=True)
+@law("float64(float64, float64, float64, float64)")
 def volume_derivative(theta, bore, stroke, rod):
     r"""Volume change per crank angle, :math:`dV/d\theta = (\pi B^2/4)\, dx/d\theta`.
 
@@ -158,7 +159,7 @@ def volume_derivative(theta, bore, stroke, rod):
     return 0.25 * math.pi * bore * bore * piston_velocity(theta, stroke, rod)
 
 
-@vectorize(["float64(float64, float64, float64, float64, float64)"], cache=True)
+@law("float64(float64, float64, float64, float64, float64)")
 def wall_area(theta, bore, stroke, rod, compression_ratio):
     r"""Heat-transfer wall area: flat piston crown, flat head and exposed liner.
 
@@ -179,7 +180,7 @@ def wall_area(theta, bore, stroke, rod, compression_ratio):
     return 0.5 * math.pi * bore * bore + math.pi * bore * (piston_position(theta, stroke, rod) + h_c)
 
 
-@vectorize(["float64(float64, float64, float64, float64)"], cache=True)
+@law("float64(float64, float64, float64, float64)")
 def wall_area_derivative(theta, bore, stroke, rod):
     r"""Wall-area change per crank angle :math:`dA_w/d\theta = \pi B\, dx/d\theta`.
 

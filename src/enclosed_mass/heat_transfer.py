@@ -11,7 +11,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import vectorize
+
+from ._ufunc import law
 
 __all__ = [
     "woschni_gas_velocity",
@@ -24,7 +25,7 @@ __all__ = [
 ]
 
 
-@vectorize(["float64(float64, float64, float64, float64, float64, float64, float64, float64, float64)"], cache=True)
+@law("float64(float64, float64, float64, float64, float64, float64, float64, float64, float64)")
 def woschni_gas_velocity(c1, mean_piston_speed, c2, displacement, t_ivc, p_ivc, v_ivc, pressure, motored_pressure):
     r"""Woschni's characteristic gas velocity.
 
@@ -59,7 +60,7 @@ def woschni_gas_velocity(c1, mean_piston_speed, c2, displacement, t_ivc, p_ivc, 
     return c1 * mean_piston_speed + c2 * displacement * t_ivc / (p_ivc * v_ivc) * max(pressure - motored_pressure, 0.0)
 
 
-@vectorize(["float64(float64, float64, float64, float64, float64)"], cache=True)
+@law("float64(float64, float64, float64, float64, float64)")
 def woschni_coefficient(pressure, temperature, bore, gas_velocity, coefficient):
     r"""Woschni (1967) heat-transfer coefficient.
 
@@ -86,7 +87,7 @@ def woschni_coefficient(pressure, temperature, bore, gas_velocity, coefficient):
     return coefficient * bore**-0.2 * math.exp(0.8 * math.log(pressure * 1e-5 * gas_velocity) - 0.53 * math.log(temperature))
 
 
-@vectorize(["float64(float64, float64, float64, float64)"], cache=True)
+@law("float64(float64, float64, float64, float64)")
 def wall_heat_loss(h, area, temperature, wall_temperature):
     r"""Convective wall loss :math:`Q_{th} = h_c A_w (T - T_w)` (positive: gas loses heat).
 
@@ -108,7 +109,7 @@ def wall_heat_loss(h, area, temperature, wall_temperature):
     return h * area * (temperature - wall_temperature)
 
 
-@vectorize(["float64(float64, float64, float64, float64, float64, float64, float64)"], cache=True)
+@law("float64(float64, float64, float64, float64, float64, float64, float64)")
 def reduced_wall_heat_loss(area, omega, pressure, temperature, k1, k0, wall_temperature):
     r"""The paper's reduced wall-loss law.
 

@@ -13,7 +13,6 @@ Where a function accepts several cycles, ``pressure`` has shape ``(..., n_sample
 from __future__ import annotations
 
 import numpy as np
-from scipy import interpolate, signal
 
 __all__ = [
     "CycleSplitError",
@@ -283,7 +282,9 @@ def resample(theta, pressure, new_theta, kind="linear"):
     if kind == "cubic":
         if theta.size < 4:
             raise ValueError("cubic resampling needs at least 4 samples")
-        return interpolate.CubicSpline(theta, p, axis=-1)(new)
+        from scipy.interpolate import CubicSpline  # here: scipy.interpolate costs every import ~0.5 s
+
+        return CubicSpline(theta, p, axis=-1)(new)
     raise ValueError(f"unknown kind {kind!r}; expected 'linear' or 'cubic'")
 
 
@@ -480,11 +481,13 @@ def zero_phase_filter(pressure, theta, cutoff_per_rad, order=4):
             f"cutoff_per_rad must be in (0, {nyquist:.6g}) cycles/rad (Nyquist of the "
             f"{_deg(step)} grid), got {cutoff_per_rad}"
         )
-    sos = signal.butter(order, fc / nyquist, btype="low", output="sos")
+    from scipy.signal import butter, sosfiltfilt  # here: scipy.signal costs every import ~0.5 s
+
+    sos = butter(order, fc / nyquist, btype="low", output="sos")
     padlen = 3 * (2 * sos.shape[0] + 1)
     if theta.size <= padlen:
         raise ValueError(f"zero_phase_filter needs more than {padlen} samples, got {theta.size}")
-    return signal.sosfiltfilt(sos, p, axis=-1, padlen=padlen)
+    return sosfiltfilt(sos, p, axis=-1, padlen=padlen)
 
 
 def _parabola_vertex(x, y, i):

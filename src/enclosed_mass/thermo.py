@@ -34,7 +34,9 @@ from dataclasses import dataclass
 from importlib import resources
 
 import numpy as np
-from numba import njit, vectorize
+from numba import njit
+
+from ._ufunc import law
 
 __all__ = [
     "R_UNIVERSAL",
@@ -256,7 +258,7 @@ def gas_pair(gas_spec, air_fuel_equivalence: float, model: str | None = None):
     raise ValueError(f"gas model {model!r}; accepted 'constant' or 'variable'")
 
 
-@vectorize(["float64(float64, float64, float64)"], cache=True)
+@law("float64(float64, float64, float64)")
 def mixture_gas_constant(r_fresh, r_burned, burned_fraction):
     r"""Specific gas constant of a fresh/burned mixture, mass-weighted.
 

@@ -11,21 +11,74 @@
 
 from __future__ import annotations
 
+import importlib
 import math
+from collections.abc import MutableMapping
 
 import numpy as np
 
 from ..io.pressure_data import MIN_PLAUSIBLE_MAX_PA, PressureData
 from .base import (CYCLE_COLUMNS, STATUSES, CycleEstimate, Diagnostics, EstimateResult, IdealGasDiagnostics,
                    KalmanDiagnostics, MleDiagnostics)
-from .bound import INFORMATION_SETS, BoundResult, cramer_rao_bound
-from .ekf import ekf_estimate
-from .hgo import default_gain, default_lambda, hgo_estimate, hgo_observe, lqe
-from .ideal_gas import ideal_gas_estimate
-from .mle import mle_estimate
 from .options import (EstimateOptions, HgoOptions, IdealGasOptions, KalmanOptions, MleOptions, OptionError,
                       check_speed, resolve_options, valid_fields)
-from .ukf import ukf_estimate
+
+# Public names whose modules load on first use: a run of one method imports only that
+# estimator (hgo pulls scipy.linalg, the filters their kernels; the command line pays
+# every import before its first cycle). The default method's module is imported below,
+# with the package, so that batch workers forked after the import inherit it.
+_LAZY = {
+    "cramer_rao_bound": ".bound", "BoundResult": ".bound", "INFORMATION_SETS": ".bound",
+    "ekf_estimate": ".ekf", "ukf_estimate": ".ukf", "mle_estimate": ".mle",
+    "ideal_gas_estimate": ".ideal_gas",
+    "hgo_estimate": ".hgo", "hgo_observe": ".hgo", "default_gain": ".hgo", "default_lambda": ".hgo", "lqe": ".hgo",
+}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+        globals()[name] = value  # later look-ups skip this hook
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
+
+class _MethodRegistry(MutableMapping):
+    """Method name -> estimator function; an estimator's module is imported when its entry
+    is first looked up (``name in METHODS`` and ``sorted(METHODS)`` import nothing). Entries
+    can be replaced (tests do, with ``monkeypatch.setitem``)."""
+
+    def __init__(self, names: dict):
+        self._entries = dict(names)  # method -> function, or the public function's name until loaded
+
+    def __getitem__(self, method):
+        fn = self._entries[method]
+        if isinstance(fn, str):
+            fn = self._entries[method] = globals().get(fn) or __getattr__(fn)
+        return fn
+
+    def __setitem__(self, method, fn):
+        self._entries[method] = fn
+
+    def __delitem__(self, method):
+        del self._entries[method]
+
+    def __contains__(self, method):
+        return method in self._entries
+
+    def __iter__(self):
+        return iter(self._entries)
+
+    def __len__(self):
+        return len(self._entries)
+
+    def __repr__(self):
+        return f"METHODS({sorted(self._entries)})"
+
 
 __all__ = [
     "STATUSES",
@@ -61,17 +114,18 @@ __all__ = [
     "lqe",
 ]
 
-METHODS = {
-    "hgo": hgo_estimate,
-    "ideal-gas-ivc": ideal_gas_estimate,
-    "ekf": ekf_estimate,
-    "ukf": ukf_estimate,
-    "mle": mle_estimate,
-}
+METHODS = _MethodRegistry({
+    "hgo": "hgo_estimate",
+    "ideal-gas-ivc": "ideal_gas_estimate",
+    "ekf": "ekf_estimate",
+    "ukf": "ukf_estimate",
+    "mle": "mle_estimate",
+})
 DEFAULT_METHOD = "mle"
 """Chosen on the mismatch bench (``benchmarks/bench_mismatch.py``, independent Cantera plant):
 ``mle`` over the default compression window is the only method with RMS <= 5 % on most
 conditions and no ekf/ukf-like confident wrong numbers; see README "Accuracy"."""
+METHODS[DEFAULT_METHOD]  # imported once in a batch's parent, not once per forked worker
 
 
 def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, options: EstimateOptions | None = None,

@@ -10,7 +10,10 @@ combustion's curvature and single spikes from inflating the estimate:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 __all__ = ["noise_std"]
 
@@ -20,16 +23,34 @@ def noise_std(pressure) -> float:
 
     Parameters
     ----------
-    pressure : array (n,) [Pa], uniformly sampled, n >= 5
+    pressure : array (n,) [Pa], uniformly sampled, n >= 5; non-finite samples are dropped
+        (an array of more dimensions is taken flattened)
 
     Returns
     -------
     float [Pa]; NaN if there are fewer than 5 finite samples
     """
-    p = np.asarray(pressure, dtype=float)
-    p = p[np.isfinite(p)]
-    if p.size < 5:
-        return float("nan")
-    d2 = p[2:] - 2 * p[1:-1] + p[:-2]
-    mad = np.median(np.abs(d2 - np.median(d2)))
-    return float(1.4826 * mad / np.sqrt(6.0))
+    p = np.ascontiguousarray(pressure, dtype=float).ravel()
+    return float(_mad_noise_std(p))
+
+
+@njit(cache=True)
+def _mad_noise_std(p):
+    # compiled: the filters, the MLE and the ideal-gas fallback call this per cycle, and two
+    # np.median calls cost 0.13 ms at 1300 samples; same operations in the same order as
+    # 1.4826 * median(|d2 - median(d2)|) / sqrt(6) in numpy (tests compare the two)
+    finite = np.empty(p.size)
+    n = 0
+    for x in p:
+        if math.isfinite(x):
+            finite[n] = x
+            n += 1
+    if n < 5:
+        return math.nan
+    d2 = np.empty(n - 2)
+    for i in range(n - 2):
+        d2[i] = finite[i + 2] - 2.0 * finite[i + 1] + finite[i]
+    centre = np.median(d2)
+    for i in range(n - 2):
+        d2[i] = abs(d2[i] - centre)
+    return 1.4826 * np.median(d2) / math.sqrt(6.0)

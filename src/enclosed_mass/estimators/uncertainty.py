@@ -64,7 +64,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy.signal import savgol_coeffs
 
 from ..closed_model import JACOBIAN_NAMES, PARAMETER_NAMES, ClosedModel, ModelParameters, closed_model, evaluate
 from ..engine_file import EngineSpec, Uncertainty
@@ -192,13 +191,25 @@ class NoiseAssessment:
     filtered: bool
 
 
+def _savgol_coeffs(w, order):
+    """Smoothing (zeroth-derivative) Savitzky-Golay convolution coefficients of window ``w``
+    and polynomial ``order``: ``scipy.signal.savgol_coeffs(w, order)`` in numpy (importing
+    scipy.signal costs the command line ~0.5 s)."""
+    pos = w // 2 if w % 2 else w // 2 - 0.5
+    x = np.arange(-pos, w - pos, dtype=float)[::-1]  # reversed: coefficients for a convolution
+    a = x ** np.arange(order + 1, dtype=float)[:, None]
+    y = np.zeros(order + 1)
+    y[0] = 1.0
+    return np.linalg.lstsq(a, y, rcond=np.finfo(float).eps * max(a.shape))[0]
+
+
 @functools.lru_cache(maxsize=4)
 def _local_cubic_operator(w):
     # savgol_filter(., w, 3, mode="interp") as a convolution and two edge projections, built once
     x = np.arange(w, dtype=float)
     vander = np.vander(x, 4)
     hat = vander @ np.linalg.pinv(vander)  # cubic least-squares fit of w samples, evaluated on them
-    return (savgol_coeffs(w, 3), np.ascontiguousarray(hat[: w // 2]), np.ascontiguousarray(hat[w - w // 2:]))
+    return (_savgol_coeffs(w, 3), np.ascontiguousarray(hat[: w // 2]), np.ascontiguousarray(hat[w - w // 2:]))
 
 
 def assess_noise(pressure) -> NoiseAssessment:
