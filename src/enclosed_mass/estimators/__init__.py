@@ -58,7 +58,8 @@ class _MethodRegistry(MutableMapping):
     def __getitem__(self, method):
         fn = self._entries[method]
         if isinstance(fn, str):
-            fn = self._entries[method] = globals().get(fn) or __getattr__(fn)
+            # from its own module: a package attribute a test replaced is not captured
+            fn = self._entries[method] = getattr(importlib.import_module(_LAZY[fn], __name__), fn)
         return fn
 
     def __setitem__(self, method, fn):
