@@ -53,7 +53,6 @@ import functools
 import math
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..closed_model import ClosedModel, ModelParameters, closed_model
 from ..engine_file import EngineSpec
@@ -179,6 +178,8 @@ def _fit_scipy(model, pressure, start, names, sigma, scale, lo, hi, u0, priors, 
         if idx:
             r = np.append(r, [(u[i] * scale[i] - m) / s for i, m, s in idx])
         return r
+
+    from scipy.optimize import least_squares  # the fallback only: keeps scipy.optimize out of start-up
 
     res = least_squares(residuals, u0, bounds=(lo, hi), x_scale=1.0, method="trf", max_nfev=max_nfev,
                         diff_step=1e-6, xtol=1e-10, ftol=1e-10)
