@@ -262,9 +262,9 @@ def _heat_scale_misfit(est: CycleEstimate, extras: dict) -> CycleEstimate:
     """``model_misfit`` for an ok fit whose heat-transfer scale ended on its upper bound while the
     data pin it (std < :data:`HEAT_SCALE_PINNED_STD`): the compression does not follow the engine
     file, and the mass takes up what the scale cannot. On the mismatch bench's drawn description
-    (every ``[uncertainty]`` quantity drawn per cycle, Annand and blow-by) such cycles were 11 %
-    low with 41 % coverage of their 95 % interval; the others had RMS z 0.95 and 94 %
-    (studies.mismatch). The lower bound (a near-adiabatic compression) keeps its number: on
+    (every ``[uncertainty]`` quantity drawn per cycle) such cycles are 9-11 % low with 35-53 %
+    coverage of their 95 % interval; the others have RMS z 0.90-0.96 and 94-96 %
+    (``benchmarks/heat_scale_bound.py``). The lower bound (a near-adiabatic compression) keeps its number: on
     plants drawn from the declared description (tests/test_uncertainty.py) those cycles, 79 of
     200, were covered like the others (92 %, RMS z 1.10)."""
     h, h_std = extras.get("heat_transfer_scale"), extras.get("heat_transfer_scale_std", math.inf)
