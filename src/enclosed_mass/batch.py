@@ -563,6 +563,8 @@ def _set_numba_threads(threads):
 
 def _init_worker(threads, parent_pid=None, inherited_fds=()):
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and kills us
+    if hasattr(signal, "pthread_sigmask"):  # started inside submit, with SIGINT blocked (see there)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a forked worker has the parent's handler
     for fd in inherited_fds:  # forked: the output lock and files are the parent's alone
         try:
@@ -759,13 +761,21 @@ class _Pool:
     def submit(self, fn, arg, bare=False):
         # workers start on submit: started with SIGINT ignored, a Ctrl-C in the terminal
         # reaches the parent only (it then kills them) instead of printing tracebacks
+        # SIGINT is also blocked meanwhile, so that one arriving in this window stays pending
+        # (Linux keeps a blocked signal even while ignored) and reaches the parent's handler
+        # when it is restored, instead of being lost while the batch waits for ever
         main = threading.current_thread() is threading.main_thread()
+        mask = main and hasattr(signal, "pthread_sigmask")
+        if mask:
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
         try:
             return self.ex.submit(fn) if bare else self.ex.submit(fn, arg)
         finally:
             if main:
                 signal.signal(signal.SIGINT, old)
+            if mask:
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
     def wait(self, pending):
         from concurrent.futures import FIRST_COMPLETED, wait
