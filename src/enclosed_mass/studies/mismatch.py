@@ -725,12 +725,17 @@ MID_LOAD = (MID_LOAD_SPEED, MID_LOAD_IMEP)  # [rpm], [Pa]
 
 def meets_target(r: dict, rms_limit: float = TARGET_RMS, coverage: bool = True, every_number: bool = True) -> bool:
     """Issue 8's per-condition target: RMS <= ``rms_limit`` (or <= 1.2 x the bound where the bound
-    exceeds 4 %), coverage 90-98 % (unless ``coverage`` is False), no confident wrong number, a
-    number on every cycle (``every_number``; else a number or a status with a reason)."""
+    exceeds 4 %; the larger of the method's bound and ``bound_described``, that of its information
+    set with the engine file's declared description as priors), coverage 90-98 % (unless
+    ``coverage`` is False), no confident wrong number, a number on every cycle (``every_number``;
+    else a number or a status with a reason)."""
     def num(x):
         return math.nan if x is None else float(x)
 
     rms, cov, bound = num(r["rms"]), num(r["coverage"]), num(r["bound"])
+    described = num(r.get("bound_described"))
+    if math.isfinite(described):  # the bound of the information set, the declared priors included
+        bound = max(bound, described) if math.isfinite(bound) else described
     if not (math.isfinite(rms) and math.isfinite(cov)):
         return False
     if (r["n_ok"] < r["n"]) if every_number else (r["without_reason"] or r["exceptions"]):
@@ -803,9 +808,14 @@ def bench_targets(result: dict) -> list[dict]:
         mids = [rec for rec in recs if mid(rec) and not rec["condition"].get("drawn")]
         met = [meets_target(rec["methods"][default], coverage=False) for rec in mids]
         if mids:
-            rows.append(dict(target="default at mid load, fixed conditions: RMS <= 5 % (or <= 1.2x a bound > 4 %), "
-                                    "no CWN, a number on every cycle (per condition)", method=default,
-                             value=f"{sum(met)}/{len(met)} conditions", met=bool(met) and all(met)))
+            described = [rec["methods"][default].get("bound_described") for rec in mids]
+            described = [b for b in described if b is not None and np.isfinite(b)]
+            span = f"{_pct(min(described))}-{_pct(max(described))} %" if described else "-"
+            rows.append(dict(target="default at mid load, fixed conditions: RMS <= 5 % (or <= 1.2x the bound of its "
+                                    "information set with the declared description as priors, where > 4 %), no CWN, "
+                                    "a number on every cycle (per condition)", method=default,
+                             value=f"{sum(met)}/{len(met)} conditions (that bound {span})",
+                             met=bool(met) and all(met)))
             covs = [rec["methods"][default]["coverage"] for rec in mids]
             lo, hi = TARGET_COVERAGE
             rows.append(dict(target="default at mid load, fixed conditions: coverage (reported; an honest budget "
@@ -868,6 +878,9 @@ def run_condition(cond: MismatchCondition, n_cycles: int, seed: int, methods=MET
                                     prior_temperature_std=PRIOR_TEMPERATURE_STD, **m.options)
         r = metrics(tr["truths"][:n], cycles)
         r["bound"] = method_bound(m, tr, cond)
+        # the information set with the declared description as priors (the drawn bound): what
+        # a user's file with this [uncertainty] table allows, also where one quantity is fixed
+        r["bound_described"] = r["bound"] if cond.drawn else drawn_bound(m, tr, cond)
         r["seconds"] = time.perf_counter() - t0
         rec["methods"][m.name] = r
     return rec
