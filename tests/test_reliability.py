@@ -71,8 +71,11 @@ def cli(log, *args):
     (not a pipe: leftover workers would hold a pipe open and a read would never end)."""
     env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
     with open(log, "w") as f:
+        # as started from a terminal: a suite run in the background (``cmd &``) has SIGINT
+        # ignored, which the CLI would inherit and rightly keep (no handler over SIG_IGN)
         return subprocess.Popen([sys.executable, "-m", "enclosed_mass.cli", "estimate",
-                                 *map(str, args)], stdout=f, stderr=subprocess.STDOUT, env=env)
+                                 *map(str, args)], stdout=f, stderr=subprocess.STDOUT, env=env,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 # ----------------------------------------------------------------------------- processes
