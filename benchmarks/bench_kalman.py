@@ -9,8 +9,9 @@ condition: bias, RMS, bound, median standard error, coverage, confident wrong nu
 records with every cycle's mass, standard error [kg], status and message, to compare two
 versions cycle by cycle). Last, the CPU time
 (``time.process_time``, this process only) per cycle of each filter on a 0.1 deg and a 0.5 deg
-compression window, in one call and with one call per cycle (issue 11's target at 0.1 deg:
-<= 1 ms).
+compression window, in one call (best of 5) and with one call per cycle, and its ratio to the
+baseline run in the same process, the default ``mle`` on the same window and traces (issue 11's
+target at 0.1 deg: <= 1 ms).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import time
 
 import numpy as np
@@ -95,37 +97,61 @@ class _BudgetClock:
         self.module.apply_error_budget = self.original
 
 
+#: best of this many timed calls (a shared machine's CPU time per call varies by up to 2x)
+REPEATS = 5
+
+
+def _best_cpu(fn, repeats=REPEATS):
+    """Best CPU time [s] (``time.process_time``) of ``repeats`` calls of ``fn`` and its last result."""
+    best, out = math.inf, None
+    for _ in range(repeats):
+        c = time.process_time()
+        out = fn()
+        best = min(best, time.process_time() - c)
+    return best, out
+
+
 def timing(n_cycles: int = 20, resolution_deg: float = 0.1):
-    """CPU time per cycle [ms] of ekf and ukf on a compression-window trace of the plant."""
+    """CPU time per cycle [ms] of ekf and ukf on a compression-window trace of the plant, best
+    of :data:`REPEATS` calls, and its ratio to the baseline run in the same process: the
+    default ``mle`` over the same window and traces (the same information; its own target
+    there is the same 1 ms)."""
     from enclosed_mass.estimators import estimate
 
     cond = mm.MismatchCondition(f"nominal, gas matched, {resolution_deg:g} deg", "nominal",
                                 resolution=resolution_deg * math.pi / 180)
     tr = mm.condition_traces(cond, n_cycles, mm.SEED)
+    data = (tr["theta"], np.vstack(tr["pressure"]))
     out = {}
+    kw0 = dict(window="compression", prior_temperature=float(tr["priors"][0]),
+               prior_temperature_std=mm.PRIOR_TEMPERATURE_STD)
+    estimate((tr["theta"], tr["pressure"][0][None, :]), tr["spec"], cond.speed_rpm, method="mle", **kw0)  # compile
+    base, _ = _best_cpu(lambda: estimate(data, tr["spec"], cond.speed_rpm, method="mle", **kw0))
+    base = base / n_cycles * 1e3
+    print(f"baseline: mle, compression window, {base:.2f} ms CPU per cycle at {resolution_deg:g} deg "
+          f"(best of {REPEATS}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     for method in ("ekf", "ukf"):
-        kw = dict(method=method, window="compression", prior_temperature=float(tr["priors"][0]),
-                  prior_temperature_std=mm.PRIOR_TEMPERATURE_STD)
+        kw = dict(method=method, **kw0)
         estimate((tr["theta"], tr["pressure"][0][None, :]), tr["spec"], cond.speed_rpm, **kw)  # compile
-        t0, c0 = time.perf_counter(), time.process_time()
+        t0 = time.perf_counter()
+        cpu, res = _best_cpu(lambda: estimate(data, tr["spec"], cond.speed_rpm, **kw))
+        dt = (time.perf_counter() - t0) / REPEATS / n_cycles * 1e3
+        cpu = cpu / n_cycles * 1e3
         with _BudgetClock() as clock:
-            res = estimate((tr["theta"], np.vstack(tr["pressure"])), tr["spec"], cond.speed_rpm, **kw)
-        dt = (time.perf_counter() - t0) / n_cycles * 1e3
-        cpu = (time.process_time() - c0) / n_cycles * 1e3
+            estimate(data, tr["spec"], cond.speed_rpm, **kw)
         budget = clock.seconds / n_cycles * 1e3
         # one call per cycle (a prior per cycle, as the bench): the models are cached across calls
-        c1 = time.process_time()
-        for p in tr["pressure"]:
-            estimate((tr["theta"], p[None, :]), tr["spec"], cond.speed_rpm, **kw)
-        cpu_single = (time.process_time() - c1) / n_cycles * 1e3
+        cpu_single, _ = _best_cpu(lambda: [estimate((tr["theta"], p[None, :]), tr["spec"], cond.speed_rpm, **kw)
+                                           for p in tr["pressure"]], repeats=2)
+        cpu_single = cpu_single / n_cycles * 1e3
         out[method] = cpu
         st = {}
         for c in res:
             st[c.status] = st.get(c.status, 0) + 1
-        print(f"{method}: {cpu:.2f} ms CPU per cycle, of which the error budget {budget:.2f} ms and the filter, "
-              f"smoother and checks {cpu - budget:.2f} ms ({dt:.2f} ms wall; {cpu_single:.2f} ms CPU with one call "
-              f"per cycle) at {resolution_deg:g} deg over the compression window ({tr['theta'].size} samples per "
-              f"trace; statuses {st}; target <= 1 ms)")
+        print(f"{method}: {cpu:.2f} ms CPU per cycle, {cpu / base:.2f}x the baseline (best of {REPEATS}; the error "
+              f"budget about {budget:.2f} ms of it; {dt:.2f} ms wall on average; {cpu_single:.2f} ms CPU with one "
+              f"call per cycle) at {resolution_deg:g} deg over the compression window ({tr['theta'].size} samples "
+              f"per trace; statuses {st}; target <= 1 ms: {'met' if cpu <= 1.0 else 'NOT met'})")
     return out
 
 

@@ -247,7 +247,7 @@ def _fits_only(theta, p, spec, window, kw):
     name, a, b = resolve_window(spec, window)
     i0, i1 = window_indices(theta, a, b, theta[1] - theta[0])
     th = theta[i0:i1 + 1]
-    model = closed_model(spec, SPEED, th, integration_step=mle.INTEGRATION_STEP)
+    model = mle.fitted_model(spec, SPEED, th, residual_fraction=0.05, motored=name != "closed")
     names = information_set(mle.DEFAULT_UNKNOWNS[name])
     cb = spec.combustion
     t_prior = engine_prior_temperature(spec, 0.05)

@@ -114,6 +114,27 @@ def test_result_csv(plant, tmp_path):
     assert b"\r" not in path.read_bytes()
 
 
+
+def test_ideal_gas_cycles_take_each_cycles_noise(plant):
+    """ideal_gas_cycles (the prior-only reference of the model-based estimators) equals
+    ideal_gas_estimate with no noise given, and with each cycle's noise the estimate with that
+    sigma: the same mass, and the standard error's noise term sigma / sqrt(n) / p."""
+    from enclosed_mass.estimators.ideal_gas import ideal_gas_cycles, ideal_gas_estimate
+    from enclosed_mass.estimators.options import resolve_options
+
+    spec, trace, _ = plant
+    p = _noisy(trace, 0.02e5, 3)
+    o = resolve_options("ideal-gas-ivc", None, {})
+    plain = ideal_gas_estimate(trace.theta, p, spec, 3000.0)
+    assert [c.standard_error for c in ideal_gas_cycles(trace.theta, p, spec, o)] == [
+        c.standard_error for c in plain]
+    noise = np.array([1e3, 1e4, 1e5])
+    given = ideal_gas_cycles(trace.theta, p, spec, o, noise=noise)
+    for c, s in zip(given, noise):
+        ref = ideal_gas_estimate(trace.theta, p, spec, 3000.0, sigma=float(s))[list(noise).index(s)]
+        assert c.mass == ref.mass and c.standard_error == pytest.approx(ref.standard_error, rel=1e-14)
+    assert given[2].standard_error > given[0].standard_error
+
 def test_an_mle_on_its_bound_says_so(plant):
     spec, trace, _ = plant
     res = estimate((trace.theta, _noisy(trace, 0.02e5, 1)), spec, 3000.0, method="mle", prior_temperature=999.0,

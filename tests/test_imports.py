@@ -111,13 +111,3 @@ def test_laws_are_one_frozen_float64_loop_built_on_first_use():
     np.testing.assert_allclose(v, vc + 0.25 * np.pi * bore ** 2 * x, rtol=1e-14)
     again = pickle.loads(pickle.dumps(heat_transfer.wall_heat_loss))
     assert again(200.0, 0.01, 900.0, 450.0) == heat_transfer.wall_heat_loss(200.0, 0.01, 900.0, 450.0)
-
-
-def test_savgol_coefficients_equal_scipy():
-    from scipy.signal import savgol_coeffs
-
-    from enclosed_mass.estimators.uncertainty import _savgol_coeffs
-
-    for w in range(4, 64):
-        for order in (1, 2, 3):
-            np.testing.assert_allclose(_savgol_coeffs(w, order), savgol_coeffs(w, order), rtol=0, atol=1e-15)

@@ -110,3 +110,49 @@ def test_prediction_jacobian_matches_central_differences(matched, heat):
             fd = (kk._predict_log_temperature(*up, *args) - kk._predict_log_temperature(*down, *args)) / (2 * h)
             assert F0[col] == pytest.approx(fd, rel=1e-6, abs=1e-9), (i, col)
         lt = ln  # the next sample's temperature along the window
+
+
+def test_initial_state_is_the_ideal_gas_map(matched):
+    """The compiled initial state: ln T, ln m from the ideal gas law at the first five
+    samples, and P0 = J diag(sigma_T^2, sigma^2/5, sigma_dp^2, sigma_h^2) J^T with J the map's
+    Jacobian (written out here with numpy); a known state has the vanishing std KNOWN_STD."""
+    model, _, clean = matched
+    x0, p0 = np.empty(kk.NX), np.empty((kk.NX, kk.NX))
+    t0, dp = 335.0, 2e3
+    kk.initial_state(clean, model.volume_ivc, model.r_ivc, t0, T_STD, SIGMA, 0.3e5, 0.0, dp, 1.2, x0, p0)
+    pbar = float(np.mean(clean[:5]))
+    m0 = (pbar - dp) * model.volume_ivc / (model.r_ivc * t0)
+    np.testing.assert_allclose(x0, [math.log(t0), math.log(m0), dp, 1.2], rtol=1e-14)
+    jac = np.eye(4)
+    jac[0, 0], jac[1, 0], jac[1, 1], jac[1, 2] = 1 / t0, -1 / t0, 1 / (pbar - dp), -1 / (pbar - dp)
+    ref = jac @ np.diag([T_STD**2, SIGMA**2 / 5, 0.3e5**2, kk.KNOWN_STD**2]) @ jac.T
+    np.testing.assert_allclose(p0, ref, rtol=1e-12, atol=1e-30)
+    # an offset start above the level: the mass from the level alone, the offset start dropped
+    kk.initial_state(clean, model.volume_ivc, model.r_ivc, t0, T_STD, SIGMA, 0.3e5, 3.0, 2 * pbar, 1.0, x0, p0)
+    assert x0[kk.I_OFFSET] == 0.0 and x0[kk.I_M] == pytest.approx(math.log(pbar * model.volume_ivc /
+                                                                         (model.r_ivc * t0)), rel=1e-14)
+
+
+@pytest.mark.parametrize("kind", ["ekf", "ukf"])
+def test_compiled_passes_equal_the_passes_one_by_one(matched, kind):
+    """filter_passes (one compiled call) gives exactly what its rule says, pass by pass: pass
+    1 with the heat-transfer scale known at 1, pass 2 with it free (std 3), started at pass
+    1's end offset and scale; the first pass's arrays are kept."""
+    from enclosed_mass.estimators.ekf import _filter_passes
+
+    model, k, clean = matched
+    seg = clean + SIGMA * np.random.default_rng(5).standard_normal(clean.size)
+    common = dict(t_prior=320.0, t_std=T_STD, offset_std=0.3e5, q_temperature=0.02)
+    code, xs, sd, e, first = _filter_passes(kind, seg, model, k, SIGMA, 2, heat_std=3.0, **common)
+    c1, x1, s1, e1 = run_filter(kind, seg, model, k, sigma=SIGMA, heat_std=0.0, **common)
+    c2, x2, s2, e2 = run_filter(kind, seg, model, k, sigma=SIGMA, heat_std=3.0, offset_start=x1[-1, kk.I_OFFSET],
+                                heat_start=x1[-1, kk.I_HEAT], **common)
+    assert code == c1 == c2 == 0
+    for a, b in ((xs, x2), (sd, s2), (e, e2), (first[0], x1), (first[1], s1), (first[2], e1)):
+        np.testing.assert_array_equal(a, b)
+    assert x1[-1, kk.I_HEAT] == pytest.approx(1.0, abs=1e-5) and abs(x2[-1, kk.I_HEAT] - 1.0) > 1e-3
+    # a bad sample ends the passes at once, with no first pass
+    bad = seg.copy()
+    bad[20] = math.nan
+    code, *_, first = _filter_passes(kind, bad, model, k, SIGMA, 2, heat_std=3.0, **common)
+    assert code == 1 and first is None

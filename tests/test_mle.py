@@ -102,3 +102,35 @@ def test_yanmar_fired_default_is_not_a_confident_wrong_number(yanmar_dir):
     for c in ok:
         assert abs(c.mass - metered) < 3 * c.standard_error, (c.mass * 1e6, c.standard_error * 1e6)
         assert "above the intake pressure" in c.message
+
+
+@pytest.mark.parametrize("engine", ["paper-si-1.2", "yanmar-l100v"])
+def test_motored_fitted_model_within_its_tolerance_of_every_sample_integration(engine, monkeypatch):
+    """A compression window's fitted model takes the motored RK4 step where it is accurate:
+    against the every-sample integration (not the check's 0.5 deg reference) at states away
+    from the nominal one (T 300-380 K, 0.3-5x the file's wall heat) within 1.5x
+    MOTORED_STEP_TOLERANCE of the peak, Jacobian within 2e-5; a fired window keeps
+    INTEGRATION_STEP, and a tolerance no step meets brings the motored one back to it."""
+    from enclosed_mass.closed_model import ModelParameters, closed_model
+    from enclosed_mass.engine_file import load_engine
+    from enclosed_mass.estimators import mle
+    from enclosed_mass.estimators.base import resolve_window
+
+    spec = load_engine(engine)
+    _, a, b = resolve_window(spec, "compression")
+    th = np.arange(a, b, math.radians(0.1))
+    model = mle.fitted_model(spec, 3000.0, th, motored=True)
+    assert model.integration_step <= mle.MOTORED_INTEGRATION_STEP * (1 + 1e-9)
+    assert model.integration_step > 1.5 * mle.INTEGRATION_STEP
+    every = closed_model(spec, 3000.0, th)
+    names = ("mass", "temperature_ivc", "heat_transfer_scale", "cv_scale")
+    for t, h in ((300.0, 0.3), (340.0, 1.0), (380.0, 5.0)):
+        prm = ModelParameters(mass=every.mass_from_state(spec.boundary.intake_pressure, t), temperature_ivc=t,
+                              heat_transfer_scale=h)
+        p, jac = model.pressure_and_jacobian(prm, names)
+        p_ref, jac_ref = every.pressure_and_jacobian(prm, names)
+        assert np.max(np.abs(p - p_ref)) <= 1.5 * mle.MOTORED_STEP_TOLERANCE * np.max(p_ref)
+        assert np.all(np.max(np.abs(jac - jac_ref), axis=0) <= 2e-5 * np.max(np.abs(jac_ref), axis=0))
+    assert mle.fitted_model(spec, 3000.0, th, motored=False).integration_step == pytest.approx(mle.INTEGRATION_STEP)
+    monkeypatch.setattr(mle, "MOTORED_STEP_TOLERANCE", 1e-15)
+    assert mle.fitted_model(spec, 3000.0, th, motored=True).integration_step == pytest.approx(mle.INTEGRATION_STEP)

@@ -335,6 +335,60 @@ def test_budget_terms_equal_a_straightforward_reference(setup, unknowns, monkeyp
     check(_mle(setup, noisy, sigma=0.05e5, unknowns=unknowns)[0].diagnostics)
 
 
+
+def test_noise_term_taken_at_the_colder_end_with_the_fits_priors(setup):
+    """With ``fit_prior_information`` the noise-and-prior term is the larger of the fit's and
+    the Fisher standard error at T - SE (m T fixed) with those priors: an independent numpy
+    reference at that point (every-sample model, its exact Jacobian, pinv of the information)
+    gives it to 1e-3 (the budget's Jacobian there is its coarser nominal's); without the
+    argument the fit's own term is kept."""
+    from enclosed_mass.closed_model import ModelParameters, closed_model
+    from enclosed_mass.estimators.base import MleDiagnostics
+    from enclosed_mass.estimators.uncertainty import apply_error_budget
+
+    spec, _, _, grid = setup
+    rng = np.random.default_rng(8)
+    p, _ = _plant_trace(setup, rng)
+    noisy = p + 0.05e5 * rng.standard_normal(p.size)
+    c = _mle(setup, noisy[None, :], sigma=0.05e5, unknowns="offset+heat")[0]
+    d = c.diagnostics
+    names = ["mass", "temperature_ivc", "offset", "heat_transfer_scale"]
+    fit = ModelParameters(mass=d["mass"], temperature_ivc=d["temperature_ivc"], offset=d["offset"],
+                          heat_transfer_scale=d["heat_transfer_scale"])
+    inside = (grid >= c.window[0] - 1e-9) & (grid <= c.window[1] + 1e-9)
+    th, seg = grid[inside], noisy[inside]
+    model = closed_model(spec, 3000.0, th, gas="constant", residual_fraction=0.05)
+    prior = np.array([0.0, UNC.temperature_ivc**-2, (0.3e5) ** -2, 0.0])
+    t_se = d["temperature_ivc_std"]
+    cold = ModelParameters(mass=fit.mass * fit.temperature_ivc / (fit.temperature_ivc - t_se),
+                           temperature_ivc=fit.temperature_ivc - t_se, offset=fit.offset,
+                           heat_transfer_scale=fit.heat_transfer_scale)
+    _, jac = model.pressure_and_jacobian(cold, names)
+    scale = np.array([cold.mass, cold.temperature_ivc, 1e4, 1.0])  # unknowns of order 1
+    js = jac * scale
+    info = js.T @ js / 0.05e5**2 + np.diag(prior * scale**2)
+    reference = math.sqrt(np.linalg.inv(info)[0, 0]) * scale[0]
+    tiny = 1e-3 * reference  # a fit's own term below the cold end's: the cold end's is taken
+
+    def budget(**kw):
+        return apply_error_budget(
+            spec=spec, speed_rpm=3000.0, theta=th, pressure=seg, model=model, fit=fit, names=names, sigma=0.05e5,
+            mass_standard_error=tiny, diagnostics=MleDiagnostics(sigma=0.05e5, residual_rms=0.0, nfev=1,
+                                                                 optimizer_status=1, extras=dict(d.items())),
+            window=c.window, method="mle", prior_temperature=T_PRIOR, prior_temperature_std=UNC.temperature_ivc,
+            prior_mass_std=None, noise_pressure=seg, **kw).diagnostics
+
+    assert budget(fit_prior_information=prior)["standard_error_fisher"] == pytest.approx(reference, rel=1e-3)
+    assert budget()["standard_error_fisher"] == tiny
+    # a fit's own term above the cold end's is kept
+    big = apply_error_budget(
+        spec=spec, speed_rpm=3000.0, theta=th, pressure=seg, model=model, fit=fit, names=names, sigma=0.05e5,
+        mass_standard_error=2 * reference, diagnostics=MleDiagnostics(sigma=0.05e5, residual_rms=0.0, nfev=1,
+                                                                      optimizer_status=1, extras=dict(d.items())),
+        window=c.window, method="mle", prior_temperature=T_PRIOR, prior_temperature_std=UNC.temperature_ivc,
+        prior_mass_std=None, noise_pressure=seg, fit_prior_information=prior).diagnostics
+    assert big["standard_error_fisher"] == 2 * reference
+
 def test_compiled_median_and_information_equal_numpy():
     """The noise kernel's quickselect median is numpy's median (odd, even, ties, sorted); the
     compiled pseudo-inverse is numpy's hermitian pinv, and a non-finite matrix has none."""
@@ -349,3 +403,15 @@ def test_compiled_median_and_information_equal_numpy():
     np.testing.assert_allclose(pinv_symmetric(f, 1e-13), np.linalg.pinv(f, rcond=1e-13, hermitian=True), rtol=1e-10)
     f[1, 1] = math.nan
     assert not np.any(pinv_symmetric(f, 1e-13))
+
+
+def test_savgol_coefficients_equal_scipy():
+    """The high-pass's local-polynomial weights (assess_noise) are scipy's Savitzky-Golay ones."""
+    from scipy.signal import savgol_coeffs
+
+    from enclosed_mass.estimators.uncertainty import _savgol_coeffs
+
+    for w in range(4, 64):
+        for order in (1, 2, 3):
+            np.testing.assert_allclose(_savgol_coeffs(w, order), savgol_coeffs(w, order), rtol=0, atol=1e-15)
+

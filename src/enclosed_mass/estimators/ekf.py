@@ -46,7 +46,8 @@ instead. With the smoother one pass gives the same smoothed estimate (to 1e-3 of
 standard error, tests) but the pass-1 filter, the file's wall heat fixed, drifts through the
 window, so ``settled_angle`` (the filter's) moved from -15..-63 deg to about -17 deg on the
 bench's nominal traces; the EKF's second pass costs no time (the smoother then needs about one
-Levenberg-Marquardt step fewer), the UKF's 0.34 ms per cycle at 0.1 deg.
+Levenberg-Marquardt step fewer), the UKF's about 0.1 ms per cycle at 0.1 deg (0.34 ms at 2-deg
+filter steps).
 
 The window's estimate is the iterated smoother's (``smooth`` = True, :func:`smoothed_fit`:
 Gauss-Newton on the window's MAP from the filtered state, every sample of the window, the
@@ -59,9 +60,9 @@ filter pass alone left, on 0.1 deg data, residuals correlated over 100 samples
 a bound of the band with the scale pinned by the data (std < 1) gives ``model_misfit``: a
 compression ratio 4 too high was read as 30x the wall heat, -13 %, "ok". Because the
 filter only starts the smoother, it runs on every n-th sample of finer data (steps of at
-most :data:`FILTER_STEP`, 2 deg: the smoothed masses on the mismatch bench and on 0.1 and
-0.5 deg traces moved by at most 3e-5 of their standard error against 1 deg steps); with
-``smooth=False`` it runs on every sample.
+most :data:`FILTER_STEP`, 4 deg: the smoothed masses on the mismatch bench moved by at most
+1.4e-5 of their standard error against 2 deg steps, which had moved them by 3e-5 against 1
+deg); with ``smooth=False`` it runs on every sample.
 
 As the MLE, a smoothed fit whose residuals' low-frequency level
 (:func:`uncertainty.effective_sigma`) exceeds the per-sample noise by
@@ -79,8 +80,8 @@ declared uncertainty of the engine description not in the state (compression rat
 phase, cv level, wall temperature); ``model_misfit``, ``implausible_temperature`` (so no
 runaway to 1100 K is ever "ok") and the pegged ideal-gas fallback follow the same rules.
 The noise-and-prior term is the larger of the fitted state's and that at the IVC
-temperature one standard error lower (:func:`_largest_mass_error`; the same rule as the
-description terms: a cycle whose prior sits high reads a low mass with an error linearised
+temperature one standard error lower (the budget's ``fit_prior_information``; the same rule as
+the description terms: a cycle whose prior sits high reads a low mass with an error linearised
 where it is smallest). Without those two steps the filters gave 5 confident wrong numbers
 each on the mismatch bench (-11 to -12 %, 3.1-3.4 standard errors), with them 1 (the
 cycle whose drawn IVC-temperature prior is 3.6 of its 15 K above the plant's, at the
@@ -113,10 +114,10 @@ from . import kalman_kernels
 from .base import (CycleEstimate, EstimateResult, KalmanDiagnostics, as_cycles,
                    resolve_window, uniform_step, window_indices)
 from .hgo import settled_start_index
-from .ideal_gas import engine_prior_temperature, ideal_gas_estimate
+from .ideal_gas import engine_prior_temperature, ideal_gas_cycles
 from .kalman_kernels import I_HEAT, I_M, I_OFFSET, I_T, NX
 from .noise import noise_std
-from .mle import BUDGET_INTEGRATION_STEP, INTEGRATION_STEP, REWEIGHT_RATIO
+from .mle import BUDGET_INTEGRATION_STEP, REWEIGHT_RATIO, fitted_model
 from .mle_solver import solve_least_squares
 from .options import EstimateOptions, resolve_options
 from .uncertainty import (MISFIT_CHI2, MISFIT_TAU_MARGIN, MISFIT_TAU_RATIO, apply_error_budget, assess_noise,
@@ -138,13 +139,12 @@ HEAT_SCALE_BAND = (0.05, 10.0)
 
 #: [rad] largest sample step of the filter when the smoother follows it (``smooth=True``):
 #: on finer data the filter runs on every n-th sample (it only starts the smoother, which
-#: fits every sample; 2 deg moved the smoothed masses by < 3e-5 SE against 1 deg, and the
-#: filter's ``settled_angle`` by up to 11 deg on 0.5 deg traces, and halved the UKF's filter
-#: time); with ``smooth=False`` it runs on every sample
-FILTER_STEP = math.radians(2.0)
-
-# a known offset or heat-transfer law: a state whose prior std is this small [Pa] and [-]
-_KNOWN = 1e-6
+#: fits every sample). 2 deg moved the smoothed masses by < 3e-5 SE against 1 deg; 4 deg moved
+#: them by < 1.4e-5 SE and the standard errors by < 8e-5 against 2 deg over the whole
+#: mismatch bench (2320 cycles, no status changed), and cut the UKF's time per cycle at 0.1
+#: deg by about 0.4 ms; the filter's ``settled_angle`` is on that grid. With ``smooth=False``
+#: it runs on every sample
+FILTER_STEP = math.radians(4.0)
 
 # the smoother's box (as the MLE's: keeps the model physical) and typical magnitudes [SI]
 _BOX = {"mass": (1e-7, 1.0), "temperature_ivc": (200.0, 800.0), "offset": (-3e5, 3e5),
@@ -184,7 +184,7 @@ def run_filter(kind, seg, model: ClosedModel, k, *, t_prior, t_std, sigma, offse
     ----------
     kind : "ekf" or "ukf"
     seg : array (n,) [Pa], the window's samples
-    model : ClosedModel on the window; k : its kernel constants (written to)
+    model : ClosedModel on the window; k : its kernel constants (not written)
     t_prior, t_std : float [K], IVC-temperature prior
     sigma : float [Pa], measurement noise
     offset_std : float [Pa] or None, offset prior (None or 0: known zero)
@@ -200,39 +200,21 @@ def run_filter(kind, seg, model: ClosedModel, k, *, t_prior, t_std, sigma, offse
         states as [T (K), m (kg), offset (Pa), heat-transfer scale (-)]: the kernels run in
         (ln T, ln m, offset, s_h) and the delta method converts back.
     """
-    n0 = min(5, seg.size)
-    p0_mean = float(np.mean(seg[:n0]))
-    v0 = model.volume_ivc
-    m0 = (p0_mean - offset_start) * v0 / (model.r_ivc * t_prior)
-    if not m0 > 0:
-        m0 = p0_mean * v0 / (model.r_ivc * t_prior)
-        offset_start = 0.0
-    x0 = np.zeros(NX)
-    x0[I_T], x0[I_M], x0[I_OFFSET], x0[I_HEAT] = math.log(t_prior), math.log(m0), offset_start, heat_start
-    # ln m = ln(p0 - dp) + ln(V0 / r) - ln T: initial covariance through that map
-    jac = np.eye(NX)
-    jac[I_T, I_T] = 1.0 / t_prior
-    dp0 = p0_mean - offset_start
-    jac[I_M, I_T], jac[I_M, I_M], jac[I_M, I_OFFSET] = -1.0 / t_prior, 1.0 / dp0, -1.0 / dp0
-    src = np.diag([t_std**2, sigma**2 / n0, (offset_std or _KNOWN) ** 2, (heat_std or _KNOWN) ** 2])
-    p0 = jac @ src @ jac.T
-    q = np.zeros(NX)
-    q[I_T] = (q_temperature / t_prior) ** 2
-    out_x = np.full((seg.size, NX), np.nan)
-    out_sd = np.full((seg.size, NX), np.nan)
-    out_e = np.full(seg.size, np.nan)
-    theta, *geom, _, gf, gb = model.kernel_arguments(ModelParameters(math.nan, math.nan))
-    woschni = float(k[kalman_kernels.K_WOSCHNI_COEFFICIENT])
-    if kind == "ekf":
-        code = kalman_kernels.ekf_cycle(seg, theta, *geom, k, gf, gb, x0, p0, q, sigma**2, woschni, out_x, out_sd,
-                                        out_e)
-    else:
-        code = kalman_kernels.ukf_cycle(seg, theta, *geom, k, gf, gb, x0, p0, q, sigma**2, woschni, 1.0, 2.0,
-                                        3.0 - NX, out_x, out_sd, out_e)
-    for j in (I_T, I_M):
-        out_x[:, j] = np.exp(out_x[:, j])
-        out_sd[:, j] *= out_x[:, j]
+    seg = np.ascontiguousarray(seg, dtype=float)
+    out_x, out_sd, out_e = np.empty((seg.size, NX)), np.empty((seg.size, NX)), np.empty(seg.size)
+    code = kalman_kernels.filter_pass(_KIND[kind], seg, *_filter_arguments(model, k), float(t_prior), float(t_std),
+                                      float(sigma), float(offset_std or 0.0), float(heat_std or 0.0),
+                                      float(q_temperature), float(offset_start), float(heat_start), out_x, out_sd, out_e)
     return code, out_x, out_sd, out_e
+
+
+_KIND = {"ekf": kalman_kernels.EKF, "ukf": kalman_kernels.UKF}
+
+
+def _filter_arguments(model: ClosedModel, k):
+    """The compiled passes' model arguments: (theta, geometry (6), k, gf, gb, V0 [m3], r [J/(kg K)])."""
+    theta, *geom, _, gf, gb = model.kernel_arguments(ModelParameters(math.nan, math.nan))
+    return (theta, *geom, k, gf, gb, model.volume_ivc, model.r_ivc)
 
 
 def ivc_temperature(model: ClosedModel, pressure, fit: ModelParameters, sigma: float, prior_temperature: float,
@@ -366,12 +348,14 @@ def innovation_consistency(innovations, noise_correlation_time: float) -> tuple[
     return nis, tau, bool(nis > MISFIT_CHI2 or tau > MISFIT_TAU_RATIO * tau_n + MISFIT_TAU_MARGIN)
 
 
-def _fallback(theta, p, spec, speed_rpm, t_prior, t_std, residual_fraction, gas):
-    """The pegged ideal-gas estimate per cycle (the prior-dominated answer), or None."""
+def _fallback(theta, p, spec, t_prior, t_std, residual_fraction, gas, noise):
+    """The pegged ideal-gas estimate per cycle (the prior-dominated answer), or None; ``noise``
+    [Pa]: each cycle's noise level in the window (NaN for a cycle with bad samples)."""
     try:
-        return ideal_gas_estimate(theta, p, spec, speed_rpm, prior_temperature=t_prior, prior_temperature_std=t_std,
-                                  offset=0.0, offset_std=spec.uncertainty.pegging,
-                                  residual_fraction=residual_fraction, gas=gas).cycles
+        o = resolve_options("ideal-gas-ivc", None, dict(
+            prior_temperature=t_prior, prior_temperature_std=t_std, offset=0.0, offset_std=spec.uncertainty.pegging,
+            residual_fraction=residual_fraction, gas=gas))
+        return ideal_gas_cycles(theta, p, spec, o, noise=noise).cycles
     except ValueError:
         return None
 
@@ -387,9 +371,9 @@ def _models(theta, spec, speed_rpm, window, gas, residual_fraction, filter_step)
     """(window name, i0, i1, filter stride, filter model, kernel constants, smoother model,
     description models), cached per set-up. The filter steps every ``stride``-th sample of
     the window (the largest stride whose step is <= ``filter_step`` [rad]; 0: every sample);
-    the smoother and the error budget use every sample with the MLE's model (RK4 nodes every
-    :data:`mle.INTEGRATION_STEP`, dense output at every sample: within 1 Pa of the
-    every-sample integration)."""
+    the smoother and the error budget use every sample with the MLE's motored model
+    (:func:`mle.fitted_model`: RK4 nodes every :data:`mle.MOTORED_INTEGRATION_STEP`, dense
+    output at every sample)."""
     try:
         key = (spec, float(speed_rpm), theta.tobytes(), window, gas, float(residual_fraction), float(filter_step))
         hash(key)
@@ -409,10 +393,10 @@ def _models(theta, spec, speed_rpm, window, gas, residual_fraction, filter_step)
         k = model.kernel_arguments(ModelParameters(mass=math.nan, temperature_ivc=math.nan))[-3]
     else:
         stride = 1
-    fit_model = closed_model(spec, speed_rpm, full.theta, gas=gas, residual_fraction=residual_fraction,
-                             integration_step=INTEGRATION_STEP)
-    # the compression window is motored: the budget's perturbed models at the MLE's coarse step
-    # (the budget checks them against the fit's model at every cycle, halving the step if needed)
+    # the compression window is motored: the smoother's model and the budget's perturbed ones at
+    # the MLE's motored steps (the budget checks its models against the fit's at every cycle)
+    fit_model = fitted_model(spec, speed_rpm, full.theta, gas=gas, residual_fraction=residual_fraction,
+                             motored=True)
     out = (name, i0, i1, stride, model, k, fit_model,
            description_models(spec, speed_rpm, fit_model.theta, fit_model, integration_step=BUDGET_INTEGRATION_STEP))
     if key is not None:
@@ -434,22 +418,20 @@ def _in_band(heat_transfer_scale) -> bool:
     return bool(HEAT_SCALE_BAND[0] <= heat_transfer_scale <= HEAT_SCALE_BAND[1])
 
 
-def _filter_passes(kind, seg, model, k, sigma, passes, **priors):
-    """The filter passes of one cycle: (code, states, std devs, innovations, pass 1's
-    (states, std devs, innovations) or None). Pass 1 with the file's heat-transfer law
-    places the offset; later passes free the scale and relinearise from the previous
-    estimate (same prior widths)."""
-    heat_std = priors.pop("heat_std")
-    start = dict(offset_start=0.0, heat_start=1.0)
-    first = None
-    for n_pass in range(passes):
-        code, xs, sd, innov = run_filter(kind, seg, model, k.copy(), sigma=sigma, heat_std=heat_std if n_pass else 0.0,
-                                         **priors, **start)
-        if code != 0:
-            break
-        first = first or (xs, sd, innov)
-        start = dict(offset_start=float(xs[-1, I_OFFSET]), heat_start=float(xs[-1, I_HEAT]))
-    return code, xs, sd, innov, first
+def _filter_passes(kind, seg, model, k, sigma, passes, *, t_prior, t_std, offset_std, heat_std, q_temperature,
+                   arguments=None):
+    """The filter passes of one cycle (:func:`kalman_kernels.filter_passes`: pass 1 with the
+    file's heat-transfer law places the offset; later passes free the scale and relinearise
+    from the previous estimate, same prior widths): (code, states, std devs, innovations,
+    pass 1's (states, std devs, innovations) or None). ``arguments``: the model's
+    :func:`_filter_arguments`, if at hand."""
+    n = seg.size
+    out = [np.empty((n, NX)), np.empty((n, NX)), np.empty(n)]
+    first = [np.empty((n, NX)), np.empty((n, NX)), np.empty(n)]
+    code, done = kalman_kernels.filter_passes(
+        _KIND[kind], int(passes), seg, *(arguments or _filter_arguments(model, k)), float(t_prior), float(t_std),
+        float(sigma), float(offset_std or 0.0), float(heat_std or 0.0), float(q_temperature), *out, *first)
+    return code, out[0], out[1], out[2], tuple(first) if done else None
 
 
 def _residual_sigma(model, seg, end, names, sigma, t_prior, t_std) -> float:
@@ -462,33 +444,6 @@ def _residual_sigma(model, seg, end, names, sigma, t_prior, t_std) -> float:
         return 0.0
     resid = seg - model.pressure(dataclasses.replace(fit, temperature_ivc=t))
     return effective_sigma(resid, len(names)) if np.all(np.isfinite(resid)) else 0.0
-
-
-def _largest_mass_error(model, fit, names, sigma, prior_std, se_mass, t_se):
-    r"""The smoothed mass's noise-and-prior standard error [kg], the larger of the fitted
-    state's and that at :math:`\hat T - \sigma_T` at the same pressure level (:math:`mT`
-    fixed, the larger mass).
-
-    The error budget takes each description term at its largest over that range
-    (:func:`uncertainty.apply_error_budget`); the Fisher term itself varies across it as
-    :math:`m\,\sigma_T/T`, i.e. as :math:`1/T^2` at a fixed level: a cycle whose prior
-    sits high reads a low mass with a standard error linearised where it is smallest. Here the
-    same rule is applied to that term, at the cold end of the range (the larger mass, whose
-    error is the larger: as m / T prior-dominated, as m data-dominated), with the model's
-    exact Jacobian there and the same priors.
-    """
-    t_alt = float(fit.temperature_ivc) - t_se
-    if not (t_se > 0 and math.isfinite(t_se) and _BOX["temperature_ivc"][0] < t_alt):
-        return se_mass
-    alt = dataclasses.replace(fit, temperature_ivc=t_alt, mass=fit.mass * fit.temperature_ivc / t_alt)
-    _, jac = model.pressure_and_jacobian(alt, names)
-    if not np.all(np.isfinite(jac)):
-        return se_mass
-    scale = np.array([max(abs(v), _TYPICAL[n]) for n, v in zip(names, alt.vector(names))])
-    js = jac * scale
-    info_prior = np.diag([s**-2 if s else 0.0 for s in prior_std]) * np.outer(scale, scale)
-    cov = pinv_symmetric(js.T @ js / sigma**2 + info_prior, rcond=1e-13)
-    return max(se_mass, math.sqrt(cov[0, 0]) * scale[0]) if cov[0, 0] > 0 else se_mass
 
 
 def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> EstimateResult:
@@ -514,21 +469,29 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
               "heat_transfer_scale": (1.0, None)}
     prior_mean = [priors[n][0] for n in names]
     prior_sd = [priors[n][1] for n in names]
-    fallback = _fallback(theta, p, spec, speed_rpm, t_prior, t_std, rf, o.gas)
+    fit_prior = np.array([sd**-2 if sd else 0.0 for sd in prior_sd])
     passes = o.extra.passes
+    filter_arguments = _filter_arguments(model, k)
     nan = math.nan
+    segments = np.ascontiguousarray(p[:, i0:i1 + 1])
+    bad_samples = ~np.isfinite(segments) | (segments <= 0)
+    bad_cycles = bad_samples.any(axis=1)
+    # each cycle's noise first: the prior-only reference uses it too
+    noises = [None if bad_cycles[c] else assess_noise(segments[c]) for c in range(p.shape[0])]
+    sigmas = np.array([nan if a is None else float(o.sigma) if o.sigma is not None else
+                       max(noise_std(segments[c]), a.sigma) for c, a in enumerate(noises)])
+    fallback = _fallback(theta, p, spec, t_prior, t_std, rf, o.gas, sigmas)
     cycles, masses = [], []
     for c in range(p.shape[0]):
-        seg = np.ascontiguousarray(p[c, i0:i1 + 1])
-        bad = ~np.isfinite(seg) | (seg <= 0)
-        if np.any(bad):
-            msg = f"non-finite or non-positive pressure at {math.degrees(fit_model.theta[int(np.argmax(bad))]):.4g} deg"
+        seg = segments[c]
+        if bad_cycles[c]:
+            msg = (f"non-finite or non-positive pressure at "
+                   f"{math.degrees(fit_model.theta[int(np.argmax(bad_samples[c]))]):.4g} deg")
             cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, win, kind, {}, msg))
             masses.append(np.full(model.theta.size, nan))
             continue
         seg_f = np.ascontiguousarray(seg[::stride])
-        noise = assess_noise(seg)
-        s = float(o.sigma) if o.sigma is not None else max(noise_std(seg), noise.sigma)
+        noise, s = noises[c], float(sigmas[c])
         if not (s > 0):
             cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, win, kind, {},
                                         "no pressure noise in the window (constant or quantised trace?)"))
@@ -536,14 +499,15 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             continue
         code, xs, sd, innov, first = _filter_passes(kind, seg_f, model, k, s, passes, t_prior=t_prior,
                                                     t_std=t_std, offset_std=offset_std, heat_std=heat_std,
-                                                    q_temperature=q_temperature)
+                                                    q_temperature=q_temperature, arguments=filter_arguments)
         if not o.extra.smooth and o.sigma is None and code == 0 and _in_band(xs[-1, I_HEAT]):
             # the filter's own estimate on filtered, interpolated or averaged data: rerun it
             # with the residuals' low-frequency noise level, as the MLE and the smoother refit
             s_eff = _residual_sigma(fit_model, seg, xs[-1], names, s, t_prior, t_std)
             if s_eff > REWEIGHT_RATIO * s:
                 again = _filter_passes(kind, seg_f, model, k, s_eff, passes, t_prior=t_prior, t_std=t_std,
-                                       offset_std=offset_std, heat_std=heat_std, q_temperature=q_temperature)
+                                       offset_std=offset_std, heat_std=heat_std, q_temperature=q_temperature,
+                                       arguments=filter_arguments)
                 if again[0] == 0 and _in_band(again[1][-1, I_HEAT]):
                     (code, xs, sd, innov, first), s = again, s_eff
         if code != 0 and first is not None and o.extra.smooth:
@@ -618,7 +582,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             on_bound = tuple((n, *_BOX[n]) for n, v in zip(names, fit.vector(names))
                              if n in ("offset", "heat_transfer_scale") and not _inside(n, v))
             sds = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-            se_mass = _largest_mass_error(fit_model, fit, names, s, prior_sd, math.sqrt(cov[0, 0]), float(sds[1]))
+            se_mass = math.sqrt(cov[0, 0])
             diag.extras.update({"smoothed_" + n: float(v) for n, v in zip(names, fit.vector(names))})
             diag.extras.update({f"smoothed_{n}_std": float(v) for n, v in zip(names, sds)})
             # the budget takes each description term at its largest over the IVC temperature
@@ -646,7 +610,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             prior_temperature=t_prior, prior_temperature_std=t_std, prior_mass_std=None, noise_pressure=seg,
             fallback=fallback[c] if fallback is not None else None, jacobian=jacobian, description=description,
             nuisance_at_bound=on_bound, model_pressure=model_pressure, noise=noise,
-            parameter_jacobian=parameter_jacobian)
+            parameter_jacobian=parameter_jacobian, fit_prior_information=fit_prior if o.extra.smooth else None)
         # the smoothed estimate is tested by its residuals (chi2 and correlation, in the
         # budget); the filter's own estimate by its innovations
         if est.ok and inconsistent and not o.extra.smooth:

@@ -40,7 +40,7 @@ from .noise import noise_std
 from .options import EstimateOptions, resolve_options
 from .uncertainty import INTAKE_LEVEL_TOLERANCE, intake_level_excess
 
-__all__ = ["ideal_gas_temperature", "engine_prior_temperature", "ideal_gas_estimate"]
+__all__ = ["ideal_gas_temperature", "engine_prior_temperature", "ideal_gas_estimate", "ideal_gas_cycles"]
 
 
 def ideal_gas_temperature(intake_temperature: float, *, heat_up: float = 10.0, residual_fraction: float = 0.05,
@@ -104,7 +104,25 @@ def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float,
     -------
     EstimateResult (method ``"ideal-gas-ivc"``); ``settled_angle`` is NaN (nothing settles).
     """
-    o = resolve_options("ideal-gas-ivc", options, fields)
+    return ideal_gas_cycles(theta, pressure_2d, spec, resolve_options("ideal-gas-ivc", options, fields))
+
+
+def ideal_gas_cycles(theta, pressure_2d, spec: EngineSpec, options: EstimateOptions, noise=None) -> EstimateResult:
+    """:func:`ideal_gas_estimate` with resolved options and, optionally, each cycle's noise.
+
+    Parameters
+    ----------
+    theta, pressure_2d, spec : as for :func:`ideal_gas_estimate`
+    options : EstimateOptions of ``"ideal-gas-ivc"`` (:func:`resolve_options`)
+    noise : array (cycles,) [Pa], optional, each cycle's white-noise level (e.g. the one a
+        model-based estimator estimated on its window, whose prior-only reference this is);
+        default ``options.sigma``, else :func:`noise.noise_std` of each whole cycle
+
+    Returns
+    -------
+    EstimateResult, as :func:`ideal_gas_estimate`
+    """
+    o = options
     x = o.extra
     offset_std = spec.uncertainty.pegging if x.offset_std is None else float(x.offset_std)
     rf = o.residual_fraction
@@ -145,7 +163,7 @@ def ideal_gas_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float,
         seg = segments[c]
         pv = float(pv_mean[c])
         m = pv / (r * t_ivc)
-        s = noise_std(p[c]) if o.sigma is None else o.sigma
+        s = (noise_std(p[c]) if o.sigma is None else o.sigma) if noise is None else float(noise[c])
         p_mean = float(p_means[c])
         level = intake_level_excess(p_mean, spec.boundary.intake_pressure)
         rel = math.sqrt((t_std / t_ivc) ** 2 + (s / math.sqrt(seg.size) / p_mean) ** 2

@@ -27,7 +27,8 @@ from numba import njit
 from ..closed_model import (J_HS, J_MASS, K_WOSCHNI_COEFFICIENT, N_J, _dtdtheta_partials, gas_constant, rk4_step,
                             set_reference)
 
-__all__ = ["ekf_cycle", "ukf_cycle", "NX", "I_T", "I_M", "I_OFFSET", "I_HEAT"]
+__all__ = ["ekf_cycle", "ukf_cycle", "initial_state", "filter_pass", "filter_passes", "NX", "I_T", "I_M", "I_OFFSET",
+           "I_HEAT", "EKF", "UKF"]
 
 #: Plausible filter temperature range [K]; a state outside it ends the cycle as diverged.
 T_MIN, T_MAX = 150.0, 4000.0
@@ -396,3 +397,120 @@ def ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
         if _kf_bad(x):
             return 3
     return 0
+
+
+#: prior std of a state the pass treats as known (offset [Pa], heat-transfer scale [-])
+KNOWN_STD = 1e-6
+#: ``kind`` codes of :func:`filter_pass` and :func:`filter_passes`
+EKF, UKF = 0, 1
+
+
+@njit(cache=True)
+def initial_state(y, v0, r_ivc, t_prior, t_std, sigma, offset_std, heat_std, offset_start, heat_start, x0, p0):
+    r"""The filters' initial state and covariance (into ``x0``, ``p0``) from the first samples.
+
+    The mass is the ideal gas law at the mean of the first (up to) five samples,
+    :math:`m_0 = (\bar p_0 - \Delta p_0) V_0 / (r T_0)` (the offset start dropped if that
+    is not positive), and is correlated with T and the offset through that map:
+    :math:`P_0 = J\,\mathrm{diag}(\sigma_T^2, \sigma^2/n_0, \sigma_{\Delta p}^2, \sigma_h^2)\,J^T`
+    with :math:`J = \partial(\ln T, \ln m, \Delta p, s_h)/\partial(T, \bar p_0, \Delta p, s_h)`.
+    A zero ``offset_std`` or ``heat_std`` is a known state (:data:`KNOWN_STD`).
+
+    Parameters
+    ----------
+    y : array [Pa], the window's samples
+    v0 : float [m3], r_ivc : float [J/(kg K)], volume and gas constant at the window start
+    t_prior, t_std : float [K]; sigma : float [Pa]; offset_std : float [Pa]; heat_std : float [-]
+    offset_start : float [Pa], heat_start : float [-], the offset and heat-transfer scale means
+    """
+    n0 = min(5, y.size)
+    p0_mean = 0.0
+    for i in range(n0):
+        p0_mean += y[i]
+    p0_mean /= n0
+    m0 = (p0_mean - offset_start) * v0 / (r_ivc * t_prior)
+    if not m0 > 0:
+        m0 = p0_mean * v0 / (r_ivc * t_prior)
+        offset_start = 0.0
+    x0[I_T] = math.log(t_prior)
+    x0[I_M] = math.log(m0)
+    x0[I_OFFSET] = offset_start
+    x0[I_HEAT] = heat_start
+    dp0 = p0_mean - offset_start
+    jac = np.eye(NX)
+    jac[I_T, I_T] = 1.0 / t_prior
+    jac[I_M, I_T] = -1.0 / t_prior
+    jac[I_M, I_M] = 1.0 / dp0
+    jac[I_M, I_OFFSET] = -1.0 / dp0
+    src = np.zeros(NX)
+    src[I_T] = t_std**2
+    src[I_M] = sigma**2 / n0
+    src[I_OFFSET] = (offset_std if offset_std > 0 else KNOWN_STD) ** 2
+    src[I_HEAT] = (heat_std if heat_std > 0 else KNOWN_STD) ** 2
+    for a in range(NX):
+        for b in range(NX):
+            acc = 0.0
+            for c in range(NX):
+                acc += jac[a, c] * src[c] * jac[b, c]
+            p0[a, b] = acc
+
+
+@njit(cache=True)
+def filter_pass(kind, y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, v0, r_ivc, t_prior, t_std,
+                sigma, offset_std, heat_std, q_temperature, offset_start, heat_start, out_x, out_sd, out_e):
+    """One pass of the EKF (``kind`` :data:`EKF`) or UKF (:data:`UKF`) over a window, from
+    :func:`initial_state`; ``k`` (the model constants) is not written. Writes the states as
+    [T (K), m (kg), offset (Pa), heat-transfer scale (-)] and their standard deviations (the
+    kernels run in ln T, ln m; the delta method converts back; NaN where not reached) and the
+    normalised innovations; returns the kernel's status code (0 ok, 1 bad input, 3 diverged).
+    ``q_temperature`` [K] is the temperature process noise per sample."""
+    x0 = np.empty(NX)
+    p0 = np.empty((NX, NX))
+    initial_state(y, v0, r_ivc, t_prior, t_std, sigma, offset_std, heat_std, offset_start, heat_start, x0, p0)
+    q = np.zeros(NX)
+    q[I_T] = (q_temperature / t_prior) ** 2
+    out_x[:, :] = math.nan
+    out_sd[:, :] = math.nan
+    out_e[:] = math.nan
+    kk = k.copy()  # the kernels write the Woschni coefficient and the motored exponent
+    woschni = k[K_WOSCHNI_COEFFICIENT]
+    if kind == EKF:
+        code = ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, kk, gf, gb, x0, p0, q, sigma**2, woschni,
+                         out_x, out_sd, out_e)
+    else:
+        code = ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, kk, gf, gb, x0, p0, q, sigma**2, woschni,
+                         1.0, 2.0, 3.0 - NX, out_x, out_sd, out_e)
+    for i in range(y.size):
+        for j in (I_T, I_M):
+            out_x[i, j] = math.exp(out_x[i, j])
+            out_sd[i, j] *= out_x[i, j]
+    return code
+
+
+@njit(cache=True)
+def filter_passes(kind, passes, y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, v0, r_ivc, t_prior,
+                  t_std, sigma, offset_std, heat_std, q_temperature, out_x, out_sd, out_e, first_x, first_sd,
+                  first_e):
+    """The filter passes of one cycle (:func:`filter_pass`): pass 1 with the file's
+    heat-transfer law (scale 1, known) places the offset; each later pass frees the scale
+    (prior std ``heat_std``) and starts the offset and scale at the previous pass's end
+    (same prior widths), to relinearise near the answer. The last pass run goes into
+    ``out_*``, the first successful one into ``first_*``. Returns (the last pass's code,
+    the number of successful passes); it stops at the first pass whose code is not 0."""
+    offset_start, heat_start = 0.0, 1.0
+    done = 0
+    code = 0
+    for n_pass in range(passes):
+        code = filter_pass(kind, y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, v0, r_ivc, t_prior,
+                           t_std, sigma, offset_std, heat_std if n_pass > 0 else 0.0, q_temperature, offset_start,
+                           heat_start, out_x, out_sd, out_e)
+        if code != 0:
+            break
+        if done == 0:
+            first_x[:, :] = out_x
+            first_sd[:, :] = out_sd
+            first_e[:] = out_e
+        done += 1
+        offset_start = out_x[y.size - 1, I_OFFSET]
+        heat_start = out_x[y.size - 1, I_HEAT]
+    return code, done

@@ -59,7 +59,7 @@ from ..engine_file import EngineSpec
 from .base import (CycleEstimate, EstimateResult, MleDiagnostics, as_cycles,
                    resolve_window, uniform_step, window_indices)
 from .bound import information_set
-from .ideal_gas import engine_prior_temperature, ideal_gas_estimate
+from .ideal_gas import engine_prior_temperature, ideal_gas_cycles
 from .mle_solver import SolverResult, solve_least_squares
 from .noise import noise_std
 from .options import EstimateOptions, resolve_options
@@ -76,10 +76,20 @@ REWEIGHT_RATIO = 1.5
 #: is fitted; the model differs from the every-sample integration by < 1 Pa, tests)
 INTEGRATION_STEP = math.radians(1.0)
 #: [rad] RK4 step of the error budget's perturbed models over a window without combustion:
-#: their terms are differences of nearby smooth compressions, equal to those at
-#: :data:`INTEGRATION_STEP` within 1e-4 (tests); checked at every fit
+#: their terms are differences of nearby smooth compressions, equal to those of the
+#: every-sample reference within 1e-4 (tests); checked at every fit
 #: (:data:`uncertainty.BUDGET_STEP_TOLERANCE`, else half the step, down to the fit's)
-BUDGET_INTEGRATION_STEP = math.radians(5.0)
+BUDGET_INTEGRATION_STEP = math.radians(8.0)
+#: [rad] RK4 step of the fitted model over a window without combustion (the compression
+#: window of the MLE and of the Kalman filters' smoother): the motored compression is smooth,
+#: and at 3 deg the model is within 0.25 Pa of the every-sample integration on the built-in SI
+#: engine and within 8 Pa (1.6e-6 of the peak) on the Yanmar diesel's window, at 0.6x the cost
+#: of a 1-deg model per evaluation on 0.1 deg data. Checked once per set-up
+#: (:func:`fitted_model`): beyond :data:`MOTORED_STEP_TOLERANCE` the step is halved
+MOTORED_INTEGRATION_STEP = math.radians(3.0)
+#: [-] largest difference of the motored-step model from a 0.5-deg-step one at the engine
+#: file's nominal state, relative to the peak pressure (1e-4 of 0.05 bar noise at 25 bar)
+MOTORED_STEP_TOLERANCE = 2e-6
 
 # box bounds that keep the model physical; a fit ending on one is flagged
 _BOUNDS = {
@@ -218,28 +228,75 @@ def warm_start(model: ClosedModel, pressure, previous: ModelParameters, names, c
     return cold.with_vector(names, values)
 
 
+def fitted_model(spec: EngineSpec, speed_rpm: float, theta, *, gas=None, residual_fraction: float = 0.05,
+                 motored: bool = False, integration_step: float | None = INTEGRATION_STEP) -> ClosedModel:
+    """The closed model a fit uses on ``theta``: RK4 nodes every ``integration_step``, or over a
+    window without combustion (``motored``) every :data:`MOTORED_INTEGRATION_STEP`.
+
+    The motored step is checked once here, at the engine file's nominal state (intake density,
+    the default IVC-temperature prior, the file's wall heat): where the model differs from a
+    0.5-deg-step one by more than :data:`MOTORED_STEP_TOLERANCE` of the peak pressure (a window
+    that ends close to TDC, a high compression ratio) the step is halved, down to
+    ``integration_step``.
+
+    Parameters
+    ----------
+    spec : EngineSpec; speed_rpm : float [rpm]; theta : array (n,) [rad], the fitted samples
+    gas : str or None; residual_fraction : float [-]
+    motored : bool, the window has no combustion (the model's heat release is 0)
+    integration_step : float [rad] or None, the step of a fired window and the finest motored
+        one (None: every sample, for either)
+
+    Returns
+    -------
+    ClosedModel
+    """
+    def build(step):
+        return closed_model(spec, speed_rpm, theta, gas=gas, residual_fraction=residual_fraction,
+                            integration_step=step)
+
+    if not motored or integration_step is None or not MOTORED_INTEGRATION_STEP > 1.5 * integration_step:
+        return build(integration_step)
+    fine_step = integration_step
+    step = MOTORED_INTEGRATION_STEP
+    reference = build(min(math.radians(0.5), fine_step))
+    b = spec.boundary
+    t0 = engine_prior_temperature(spec, residual_fraction)
+    nominal = ModelParameters(mass=reference.mass_from_state(b.intake_pressure, t0), temperature_ivc=t0)
+    p_ref = reference.pressure(nominal)
+    peak = float(np.max(np.abs(p_ref)))
+    while step > 1.5 * fine_step:
+        model = build(step)
+        err = float(np.max(np.abs(model.pressure(nominal) - p_ref)))
+        if err <= MOTORED_STEP_TOLERANCE * peak:  # NaN (a failed model) is not
+            return model
+        step *= 0.5
+    return build(integration_step)
+
+
 @functools.lru_cache(maxsize=8)
 def _models(spec: EngineSpec, speed_rpm: float, grid: bytes, gas, residual_fraction: float, integration_step,
             budget_step):
-    """The fitted model and the budget's description models of one engine, speed and window grid
-    (``grid``: the angles' bytes), built once for every call with the same arguments."""
+    """The fitted model (:func:`fitted_model`, motored when there is a ``budget_step``) and the
+    budget's description models of one engine, speed and window grid (``grid``: the angles'
+    bytes), built once for every call with the same arguments."""
     th = np.frombuffer(grid, dtype=float)  # read-only: the models share it
-    model = closed_model(spec, speed_rpm, th, gas=gas, residual_fraction=residual_fraction,
-                         integration_step=integration_step)
+    model = fitted_model(spec, speed_rpm, th, gas=gas, residual_fraction=residual_fraction,
+                         motored=budget_step is not None, integration_step=integration_step)
     return model, description_models(spec, speed_rpm, th, model, integration_step=budget_step)
 
 
-def _prior_only(theta, p, spec, speed_rpm, t_prior, t_std, residual_fraction, gas, prior_mass, prior_mass_std,
-                sigma=None):
+def _prior_only(theta, p, spec, t_prior, t_std, residual_fraction, gas, prior_mass, prior_mass_std, noise):
     """The prior-only estimate of each cycle (ideal gas at IVC, offset 0, the prior's and the
-    declared pegging uncertainty, the fit's noise ``sigma`` [Pa] when given): the reference of
+    declared pegging uncertainty, each cycle's fit noise ``noise`` [Pa]): the reference of
     the data information share, or None."""
     if prior_mass is not None or not t_std:
         return None  # a mass prior or no temperature prior: the fit stands on its own
     try:
-        return ideal_gas_estimate(theta, p, spec, speed_rpm, prior_temperature=t_prior, prior_temperature_std=t_std,
-                                  offset=0.0, offset_std=spec.uncertainty.pegging,
-                                  residual_fraction=residual_fraction, gas=gas, sigma=sigma)
+        o = resolve_options("ideal-gas-ivc", None, dict(
+            prior_temperature=t_prior, prior_temperature_std=t_std, offset=0.0, offset_std=spec.uncertainty.pegging,
+            residual_fraction=residual_fraction, gas=gas))
+        return ideal_gas_cycles(theta, p, spec, o, noise=noise).cycles
     except ValueError:
         return None
 
@@ -376,12 +433,15 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     cycles = []
     window_rad = (float(th[0]), float(th[-1]))
     nan = math.nan
-    fallback = _prior_only(theta, p, spec, speed_rpm, t_prior, o.prior_temperature_std, rf, o.gas,
-                           x.prior_mass, x.prior_mass_std, o.sigma)
     warm = None  # the last ok cycle's fit: the next cycle's start
     segments = p[:, sl]
     bad_samples = ~np.isfinite(segments) | (segments <= 0)
     bad_cycles = bad_samples.any(axis=1)
+    # each cycle's noise (on the undecimated window) first: the prior-only reference uses it too
+    sigmas = np.array([math.nan if bad_cycles[c] else o.sigma if o.sigma is not None else
+                       noise_std(p[c, i0:i1 + 1]) for c in range(p.shape[0])], dtype=float)
+    fallback = _prior_only(theta, p, spec, t_prior, o.prior_temperature_std, rf, o.gas, x.prior_mass,
+                           x.prior_mass_std, sigmas)
     first_pressure = segments[:, :5].mean(axis=1)  # of each cycle: its cold-start mass
     for c in range(p.shape[0]):
         seg = segments[c]
@@ -389,7 +449,7 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
             msg = f"non-finite or non-positive pressure at {math.degrees(th[int(np.argmax(bad_samples[c]))]):.4g} deg"
             cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, window_rad, "mle", {}, msg))
             continue
-        s = o.sigma if o.sigma is not None else noise_std(p[c, i0:i1 + 1])
+        s = float(sigmas[c])
         if not (s > 0):
             s = 1e-3 * float(np.max(seg))
         m0 = model.mass_from_state(float(first_pressure[c]), t_prior)

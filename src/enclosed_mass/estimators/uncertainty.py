@@ -454,9 +454,11 @@ _HEAT_SCALE = PARAMETER_NAMES.index("heat_transfer_scale")
 _BUDGET_KEYS = ("compression_ratio", "tdc_phase", "cv_level", "heat_transfer_scale", "wall_temperature", "pegging")
 #: [-] largest integration error of the budget's coarser models, relative to the peak pressure
 #: (their pressure at the fit against the fit's model's), for their terms to be used, else half
-#: the step is tried (down to the fit's). Measured on the built-in engines: the terms' error is
-#: 2-20 x this ratio, i.e. < 1e-4 relative when it holds (tests)
-BUDGET_STEP_TOLERANCE = 5e-6
+#: the step is tried (down to the fit's). Measured on the built-in SI engine's compression
+#: window at 8 deg (a ratio of about 1.2e-5): the terms within 7e-5 of those at 5 deg (the
+#: standard error within 5e-5), and within 1e-4 of the every-sample reference (tests); 2e-5
+#: keeps 8 deg there, where 5e-6 halved it, at 0.1 ms per cycle
+BUDGET_STEP_TOLERANCE = 2e-5
 
 
 def _stacked(models):
@@ -670,7 +672,7 @@ def _run(stack, m, x, p, t, jac, want_jacobian):
 
 @njit(cache=True)
 def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, parameter, relative, size, jac0,
-                   jac0_full, name_columns, scale_low, scale_high, sigma, prior, p_fit, terms):
+                   jac0_full, name_columns, scale_low, scale_high, sigma, prior, p_fit, terms, fit_prior, noise_var):
     """The description terms of the points ``base`` (rows: parameter vectors, the first the fit)
     into ``terms`` [kg] (0 not counted, inf not finite), every model run here, point by point.
 
@@ -684,6 +686,11 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
     parameter quantities use ``jac0_full`` (dp/d(JACOBIAN_NAMES) of the fit's model) unless
     ``centre_row`` is 2. A pair with a finite ``scale_low``/``scale_high`` runs at the point's
     heat-transfer scale clipped to that range.
+
+    With a non-empty ``fit_prior`` (the fit's whole diagonal prior information per unknown
+    [1/unit^2]), ``noise_var[pt]`` of each point but the fit is the mass entry of
+    (J^T J/sigma^2 + diag(fit_prior))^-1 there [kg^2] (the noise-and-prior variance at that
+    point; NaN otherwise).
 
     Returns the mass entries of F^-1 F_data F^-1 and F^-1 F_prior F^-1 of the fit's Jacobian
     (:func:`inflated_covariance` = their sum at inflation 1) [kg^2] and, with ``check``, the
@@ -728,6 +735,10 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
                     j[i, c] = (1.0 if math.isfinite(p[i]) else math.nan) if col < 0 else jac[i, col]
             jm, jp, jf = j, p, jac
         d, f_data, f_prior, fi = _information_kernel(jm, sigma, prior)
+        noise_var[pt] = math.nan
+        if pt > 0 and fit_prior.size > 0:
+            dn, _, _, fin = _information_kernel(jm, sigma, fit_prior)
+            noise_var[pt] = fin[0, 0] / dn[0] ** 2
         if pt == 0:
             row = fi[0]
             c_data = (row @ f_data @ row) / d[0] ** 2
@@ -771,13 +782,15 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
 
 
 def _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian, desc, alternatives,
-             model_pressure=None, parameter_jacobian=None):
+             model_pressure=None, parameter_jacobian=None, fit_prior=None):
     """The description terms at ``fit`` (Jacobian ``jacobian``, optionally the fit's model's
     dp/d(JACOBIAN_NAMES) ``parameter_jacobian``) and at each of ``alternatives`` ((mass [kg],
     IVC temperature [K]) in place of the fit's; the nominal's Jacobian there), every model run
     in one compiled call; returns the terms (a dict per point, None where the information
     cannot be inverted) and the mass entries of the fit's F^-1 F_data F^-1 and F^-1 F_prior
-    F^-1 [kg^2]. Description models at a coarser step than ``model`` are checked at the fit:
+    F^-1 [kg^2], and with ``fit_prior`` (the fit's diagonal prior information [1/unit^2]) the
+    mass entry of the noise-and-prior covariance at each alternative (NaN where not counted)
+    [kg^2]. Description models at a coarser step than ``model`` are checked at the fit:
     when their pressure differs from the fit's model by more than :data:`BUDGET_STEP_TOLERANCE`
     of the peak, the same is done at half their step (down to ``model``'s)."""
     plan = _plan(desc, names, u)
@@ -795,23 +808,26 @@ def _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobia
     centre_row = 2 if plan.parameters and not full else (1 if coarse else 0)
     jac0 = np.ascontiguousarray(jacobian, dtype=float)
     jac0_full = np.ascontiguousarray(parameter_jacobian, dtype=float) if full else _EMPTY_JACOBIAN
+    noise_var = np.full(base.shape[0], math.nan)
+    fit_prior = _EMPTY if fit_prior is None else np.ascontiguousarray(fit_prior, dtype=float)
     try:
         c_data, c_prior, err = _budget_kernel(base, centre_row, coarse, desc._stack, plan.models, plan.kind,
                                               plan.first, plan.column, plan.parameter, plan.relative, plan.size,
                                               jac0, jac0_full, plan.name_columns, plan.scale_low, plan.scale_high,
-                                              float(sigma), prior, p_fit, terms)
+                                              float(sigma), prior, p_fit, terms, fit_prior, noise_var)
     except np.linalg.LinAlgError:
         if not alternatives:
             raise
         # an alternative whose information cannot be inverted is not counted (the centre's error raises)
-        out, c = _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian, desc, [],
-                          model_pressure, parameter_jacobian)
-        return out + [None] * len(alternatives), c
+        out, c, _ = _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian, desc, [],
+                             model_pressure, parameter_jacobian)
+        return out + [None] * len(alternatives), c, [math.nan] * len(alternatives)
     if coarse and not err <= BUDGET_STEP_TOLERANCE:
         return _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian,
                         desc.finer(spec, speed_rpm, theta, model, u), alternatives, model_pressure,
-                        parameter_jacobian)
-    return [dict(zip(_BUDGET_KEYS, terms[i].tolist())) for i in range(base.shape[0])], (c_data, c_prior)
+                        parameter_jacobian, fit_prior)
+    return ([dict(zip(_BUDGET_KEYS, terms[i].tolist())) for i in range(base.shape[0])], (c_data, c_prior),
+            noise_var[1:].tolist())
 
 
 def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel, fit: ModelParameters,
@@ -1034,7 +1050,7 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
                        noise_pressure, fallback=None, jacobian=None,
                        description: DescriptionModels | dict | None = None, nuisance_at_bound: tuple = (),
                        model_pressure=None, noise: NoiseAssessment | None = None,
-                       parameter_jacobian=None) -> CycleEstimate:
+                       parameter_jacobian=None, fit_prior_information=None) -> CycleEstimate:
     r"""The post-fit step of a model-based estimator: one fitted cycle to its final estimate.
 
     Standard error
@@ -1082,6 +1098,14 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     parameter_jacobian : array (n, 8) [Pa / unit], optional, dp/d(``closed_model.JACOBIAN_NAMES``)
         of ``model`` at ``fit`` (e.g. the compiled fit's own): the terms of the quantities that are
         model parameters (cv level, heat transfer, pegging) at the fit come from it (computed if None)
+    fit_prior_information : array (k,) [1/unit^2], optional, the fit's whole diagonal prior
+        information per unknown of ``names`` (0: none). Given, the noise-and-prior term is the
+        larger of ``mass_standard_error`` and the Fisher standard error at the IVC temperature
+        one standard error lower (mass :math:`m T/T'`, the same pressure level) with these
+        priors, the rule of the description terms applied to it: the term varies across the
+        range as :math:`m\,\sigma_T/T`, so a cycle whose prior sits high reads a low mass with
+        an error linearised where it is smallest (the Kalman filters' smoother; without this
+        they gave 5 confident wrong numbers each on the mismatch bench, with it 1)
 
     Returns
     -------
@@ -1112,8 +1136,12 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
             if TEMPERATURE_BAND[0] <= t_alt <= TEMPERATURE_BAND[1]:
                 alternatives.append((fit.mass * fit.temperature_ivc / t_alt, t_alt))
     desc = _as_description(description, spec, speed_rpm, theta, model, u)
-    (budget, *others), (data_part, prior_part) = _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior,
-                                                          u, jac, desc, alternatives, p_fit, parameter_jacobian)
+    (budget, *others), (data_part, prior_part), noise_alt = _budgets(
+        spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jac, desc, alternatives, p_fit,
+        parameter_jacobian, fit_prior_information)
+    for (_, t_alt), var in zip(alternatives, noise_alt):
+        if t_alt < fit.temperature_ivc and var > 0:  # the colder end: the larger mass and error
+            mass_standard_error = max(mass_standard_error, math.sqrt(var))
     for (m_alt, _), other in zip(alternatives, others):
         if other is None:
             continue
