@@ -114,7 +114,7 @@ from . import kalman_kernels
 from .base import (CycleEstimate, EstimateResult, KalmanDiagnostics, as_cycles,
                    resolve_window, uniform_step, window_indices)
 from .hgo import settled_start_index
-from .ideal_gas import engine_prior_temperature, ideal_gas_cycles
+from .ideal_gas import engine_prior_temperature, prior_only_cycles
 from .kalman_kernels import I_HEAT, I_M, I_OFFSET, I_T, NX
 from .noise import noise_std
 from .mle import BUDGET_INTEGRATION_STEP, REWEIGHT_RATIO, fitted_model
@@ -176,6 +176,10 @@ def kalman_setup(theta, spec: EngineSpec, speed_rpm: float, window, *, gas=None,
     return name, i0, i1, model, k
 
 
+#: the compiled passes' ``kind`` code of each filter
+_KIND = {"ekf": kalman_kernels.EKF, "ukf": kalman_kernels.UKF}
+
+
 def run_filter(kind, seg, model: ClosedModel, k, *, t_prior, t_std, sigma, offset_std, heat_std, q_temperature,
                offset_start=0.0, heat_start=1.0):
     """One cycle through the EKF or UKF kernel.
@@ -206,9 +210,6 @@ def run_filter(kind, seg, model: ClosedModel, k, *, t_prior, t_std, sigma, offse
                                       float(sigma), float(offset_std or 0.0), float(heat_std or 0.0),
                                       float(q_temperature), float(offset_start), float(heat_start), out_x, out_sd, out_e)
     return code, out_x, out_sd, out_e
-
-
-_KIND = {"ekf": kalman_kernels.EKF, "ukf": kalman_kernels.UKF}
 
 
 def _filter_arguments(model: ClosedModel, k):
@@ -348,18 +349,6 @@ def innovation_consistency(innovations, noise_correlation_time: float) -> tuple[
     return nis, tau, bool(nis > MISFIT_CHI2 or tau > MISFIT_TAU_RATIO * tau_n + MISFIT_TAU_MARGIN)
 
 
-def _fallback(theta, p, spec, t_prior, t_std, residual_fraction, gas, noise):
-    """The pegged ideal-gas estimate per cycle (the prior-dominated answer), or None; ``noise``
-    [Pa]: each cycle's noise level in the window (NaN for a cycle with bad samples)."""
-    try:
-        o = resolve_options("ideal-gas-ivc", None, dict(
-            prior_temperature=t_prior, prior_temperature_std=t_std, offset=0.0, offset_std=spec.uncertainty.pegging,
-            residual_fraction=residual_fraction, gas=gas))
-        return ideal_gas_cycles(theta, p, spec, o, noise=noise).cycles
-    except ValueError:
-        return None
-
-
 # the models of the last few (engine, speed, grid, window) set-ups: a caller that estimates
 # one cycle per call (one prior per cycle) builds them once
 _MODELS: OrderedDict = OrderedDict()
@@ -480,7 +469,8 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
     noises = [None if bad_cycles[c] else assess_noise(segments[c]) for c in range(p.shape[0])]
     sigmas = np.array([nan if a is None else float(o.sigma) if o.sigma is not None else
                        max(noise_std(segments[c]), a.sigma) for c, a in enumerate(noises)])
-    fallback = _fallback(theta, p, spec, t_prior, t_std, rf, o.gas, sigmas)
+    fallback = prior_only_cycles(theta, p, spec, prior_temperature=t_prior, prior_temperature_std=t_std,
+                                 residual_fraction=rf, gas=o.gas, noise=sigmas)
     cycles, masses = [], []
     for c in range(p.shape[0]):
         seg = segments[c]

@@ -40,7 +40,8 @@ from .noise import noise_std
 from .options import EstimateOptions, resolve_options
 from .uncertainty import INTAKE_LEVEL_TOLERANCE, intake_level_excess
 
-__all__ = ["ideal_gas_temperature", "engine_prior_temperature", "ideal_gas_estimate", "ideal_gas_cycles"]
+__all__ = ["ideal_gas_temperature", "engine_prior_temperature", "ideal_gas_estimate", "ideal_gas_cycles",
+           "prior_only_cycles"]
 
 
 def ideal_gas_temperature(intake_temperature: float, *, heat_up: float = 10.0, residual_fraction: float = 0.05,
@@ -178,3 +179,33 @@ def ideal_gas_cycles(theta, pressure_2d, spec: EngineSpec, options: EstimateOpti
     return EstimateResult(tuple(cycles), "ideal-gas-ivc",
                           {"temperature_ivc": t_ivc, "temperature_std": t_std, "r": r,
                            "residual_fraction": rf, "offset": x.offset, "offset_std": offset_std, "options": o})
+
+
+def prior_only_cycles(theta, pressure_2d, spec: EngineSpec, *, prior_temperature: float,
+                      prior_temperature_std: float, residual_fraction: float, gas, noise):
+    """The prior-only reference of a model-based estimator, per cycle, or None.
+
+    The ideal gas law at IVC with the estimator's IVC-temperature prior, offset 0 and the
+    engine file's declared pegging uncertainty, each cycle with the noise level ``noise``
+    [Pa] the estimator found in its window: the reference of
+    :func:`uncertainty.data_information_share`. None when those options are refused (e.g. no
+    temperature std) or the data do not reach IVC (``ValueError``).
+
+    Parameters
+    ----------
+    theta, pressure_2d, spec : as for :func:`ideal_gas_estimate`
+    prior_temperature, prior_temperature_std : float [K]
+    residual_fraction : float [-]; gas : str or None
+    noise : array (cycles,) [Pa]
+
+    Returns
+    -------
+    tuple of CycleEstimate, or None
+    """
+    try:
+        o = resolve_options("ideal-gas-ivc", None, dict(
+            prior_temperature=prior_temperature, prior_temperature_std=prior_temperature_std, offset=0.0,
+            offset_std=spec.uncertainty.pegging, residual_fraction=residual_fraction, gas=gas))
+        return ideal_gas_cycles(theta, pressure_2d, spec, o, noise=noise).cycles
+    except ValueError:
+        return None

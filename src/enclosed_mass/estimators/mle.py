@@ -59,7 +59,7 @@ from ..engine_file import EngineSpec
 from .base import (CycleEstimate, EstimateResult, MleDiagnostics, as_cycles,
                    resolve_window, uniform_step, window_indices)
 from .bound import information_set
-from .ideal_gas import engine_prior_temperature, ideal_gas_cycles
+from .ideal_gas import engine_prior_temperature, prior_only_cycles
 from .mle_solver import SolverResult, solve_least_squares
 from .noise import noise_std
 from .options import EstimateOptions, resolve_options
@@ -257,15 +257,13 @@ def fitted_model(spec: EngineSpec, speed_rpm: float, theta, *, gas=None, residua
 
     if not motored or integration_step is None or not MOTORED_INTEGRATION_STEP > 1.5 * integration_step:
         return build(integration_step)
-    fine_step = integration_step
-    step = MOTORED_INTEGRATION_STEP
-    reference = build(min(math.radians(0.5), fine_step))
-    b = spec.boundary
+    reference = build(min(math.radians(0.5), integration_step))
     t0 = engine_prior_temperature(spec, residual_fraction)
-    nominal = ModelParameters(mass=reference.mass_from_state(b.intake_pressure, t0), temperature_ivc=t0)
+    nominal = ModelParameters(mass=reference.mass_from_state(spec.boundary.intake_pressure, t0), temperature_ivc=t0)
     p_ref = reference.pressure(nominal)
     peak = float(np.max(np.abs(p_ref)))
-    while step > 1.5 * fine_step:
+    step = MOTORED_INTEGRATION_STEP
+    while step > 1.5 * integration_step:
         model = build(step)
         err = float(np.max(np.abs(model.pressure(nominal) - p_ref)))
         if err <= MOTORED_STEP_TOLERANCE * peak:  # NaN (a failed model) is not
@@ -287,18 +285,12 @@ def _models(spec: EngineSpec, speed_rpm: float, grid: bytes, gas, residual_fract
 
 
 def _prior_only(theta, p, spec, t_prior, t_std, residual_fraction, gas, prior_mass, prior_mass_std, noise):
-    """The prior-only estimate of each cycle (ideal gas at IVC, offset 0, the prior's and the
-    declared pegging uncertainty, each cycle's fit noise ``noise`` [Pa]): the reference of
-    the data information share, or None."""
+    """The prior-only estimate of each cycle (:func:`ideal_gas.prior_only_cycles`, each cycle's
+    fit noise ``noise`` [Pa]): the reference of the data information share, or None."""
     if prior_mass is not None or not t_std:
         return None  # a mass prior or no temperature prior: the fit stands on its own
-    try:
-        o = resolve_options("ideal-gas-ivc", None, dict(
-            prior_temperature=t_prior, prior_temperature_std=t_std, offset=0.0, offset_std=spec.uncertainty.pegging,
-            residual_fraction=residual_fraction, gas=gas))
-        return ideal_gas_cycles(theta, p, spec, o, noise=noise).cycles
-    except ValueError:
-        return None
+    return prior_only_cycles(theta, p, spec, prior_temperature=t_prior, prior_temperature_std=t_std,
+                             residual_fraction=residual_fraction, gas=gas, noise=noise)
 
 
 def _on_bound(name, value):

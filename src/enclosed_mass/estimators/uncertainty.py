@@ -688,9 +688,9 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
     heat-transfer scale clipped to that range.
 
     With a non-empty ``fit_prior`` (the fit's whole diagonal prior information per unknown
-    [1/unit^2]), ``noise_var[pt]`` of each point but the fit is the mass entry of
+    [1/unit^2]), ``noise_var[pt]`` of each point colder than the fit is the mass entry of
     (J^T J/sigma^2 + diag(fit_prior))^-1 there [kg^2] (the noise-and-prior variance at that
-    point; NaN otherwise).
+    point; NaN elsewhere).
 
     Returns the mass entries of F^-1 F_data F^-1 and F^-1 F_prior F^-1 of the fit's Jacobian
     (:func:`inflated_covariance` = their sum at inflation 1) [kg^2] and, with ``check``, the
@@ -736,7 +736,7 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
             jm, jp, jf = j, p, jac
         d, f_data, f_prior, fi = _information_kernel(jm, sigma, prior)
         noise_var[pt] = math.nan
-        if pt > 0 and fit_prior.size > 0:
+        if pt > 0 and fit_prior.size > 0 and x[1] < base[0, 1]:  # only the colder points are used
             dn, _, _, fin = _information_kernel(jm, sigma, fit_prior)
             noise_var[pt] = fin[0, 0] / dn[0] ** 2
         if pt == 0:
@@ -789,8 +789,8 @@ def _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobia
     in one compiled call; returns the terms (a dict per point, None where the information
     cannot be inverted) and the mass entries of the fit's F^-1 F_data F^-1 and F^-1 F_prior
     F^-1 [kg^2], and with ``fit_prior`` (the fit's diagonal prior information [1/unit^2]) the
-    mass entry of the noise-and-prior covariance at each alternative (NaN where not counted)
-    [kg^2]. Description models at a coarser step than ``model`` are checked at the fit:
+    mass entry of the noise-and-prior covariance at each alternative colder than the fit (NaN
+    at the others and where not counted) [kg^2]. Description models at a coarser step than ``model`` are checked at the fit:
     when their pressure differs from the fit's model by more than :data:`BUDGET_STEP_TOLERANCE`
     of the peak, the same is done at half their step (down to ``model``'s)."""
     plan = _plan(desc, names, u)
@@ -1139,8 +1139,8 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     (budget, *others), (data_part, prior_part), noise_alt = _budgets(
         spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jac, desc, alternatives, p_fit,
         parameter_jacobian, fit_prior_information)
-    for (_, t_alt), var in zip(alternatives, noise_alt):
-        if t_alt < fit.temperature_ivc and var > 0:  # the colder end: the larger mass and error
+    for var in noise_alt:  # the colder end only: the larger mass and error
+        if var > 0:
             mass_standard_error = max(mass_standard_error, math.sqrt(var))
     for (m_alt, _), other in zip(alternatives, others):
         if other is None:
