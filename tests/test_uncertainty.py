@@ -389,6 +389,58 @@ def test_noise_term_taken_at_the_colder_end_with_the_fits_priors(setup):
         prior_mass_std=None, noise_pressure=seg, fit_prior_information=prior).diagnostics
     assert big["standard_error_fisher"] == 2 * reference
 
+
+@pytest.mark.parametrize("n, stride", [(1201, 5), (1203, 5), (241, 4), (40, 10)])
+def test_quadrature_subset_sums_cubics_exactly(n, stride):
+    """The budget's sample subset: every stride-th sample, weights summing to n that give the
+    sum over all samples of any cubic exactly (and of a smooth function to ~1e-10 at 1201
+    samples); with stride 1, or too few samples for a cubic, every sample once."""
+    from enclosed_mass.estimators.uncertainty import quadrature_subset
+
+    kept, w = quadrature_subset(n, stride)
+    np.testing.assert_array_equal(kept, np.arange(0, n, stride))
+    x = np.linspace(-1.0, 2.0, n)
+    for f in (np.ones_like, lambda x: x, lambda x: 3 * x**3 - x**2 + 0.5):
+        assert w @ f(x[kept]) == pytest.approx(f(x).sum(), rel=1e-12, abs=1e-9)
+    if n > 1000:
+        assert w @ np.exp(x[kept]) == pytest.approx(np.exp(x).sum(), rel=1e-9)
+    for n1, s1 in ((50, 1), (10, 4)):
+        kept, w = quadrature_subset(n1, s1)
+        np.testing.assert_array_equal(kept, np.arange(n1))
+        np.testing.assert_array_equal(w, 1.0)
+
+
+def test_budget_on_a_sample_subset_equals_every_sample(paper_engine, monkeypatch):
+    """On 0.1 deg data the motored budget's models run on the 0.5-deg subset with quadrature
+    weights: each term within 1e-4 and the standard error within 1e-5 of the same budget on
+    every sample (BUDGET_SAMPLE_STEP 0), the fits unchanged."""
+    from enclosed_mass.closed_model import ModelParameters, closed_model
+    from enclosed_mass.estimators import mle, uncertainty
+
+    spec = paper_engine.replace(uncertainty=UNC)
+    th = np.arange(spec.valves.intake.closes, 0.0, 0.1 * DEG)
+    truth = ModelParameters(mass=1.8e-4, temperature_ivc=T_PRIOR, heat_transfer_scale=2.0)
+    clean = closed_model(spec, 3000.0, th, gas="constant", residual_fraction=0.05).pressure(truth)
+    p = clean + 0.05e5 * np.random.default_rng(4).standard_normal((6, th.size))
+
+    def run():
+        mle._models.cache_clear()
+        return mle_estimate(th, p, spec, 3000.0, window="compression", gas="constant", residual_fraction=0.05,
+                            prior_temperature=T_PRIOR, prior_temperature_std=UNC.temperature_ivc)
+
+    subset = run()
+    desc = mle._models(spec, 3000.0, th[(th >= subset[0].window[0] - 1e-9) & (th <= subset[0].window[1] + 1e-9)]
+                       .tobytes(), "constant", 0.05, mle.INTEGRATION_STEP, mle.BUDGET_INTEGRATION_STEP)[1]
+    assert desc.samples is not None and desc.samples.size < desc.weights.sum() / 4
+    monkeypatch.setattr(uncertainty, "BUDGET_SAMPLE_STEP", 0.0)
+    every = run()
+    for a, b in zip(subset, every):
+        assert a.ok and b.ok and a.mass == b.mass
+        assert a.standard_error == pytest.approx(b.standard_error, rel=1e-5)
+        for k in ("compression_ratio", "tdc_phase", "cv_level", "wall_temperature"):
+            assert a.diagnostics[f"budget_{k}"] == pytest.approx(b.diagnostics[f"budget_{k}"], rel=1e-4), k
+    mle._models.cache_clear()
+
 def test_compiled_median_and_information_equal_numpy():
     """The noise kernel's quickselect median is numpy's median (odd, even, ties, sorted); the
     compiled pseudo-inverse is numpy's hermitian pinv, and a non-finite matrix has none."""

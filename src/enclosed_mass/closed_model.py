@@ -316,6 +316,9 @@ def _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, mas
     every sample; with ``want_jacobian`` also the forward sensitivities (jac_out (n, N_J))."""
     n = theta.size
     nn = nodes.size
+    # without heat release the combustion columns (Q, Wiebe start, duration, form) are zero
+    # everywhere: the per-sample work on them is skipped
+    nj = N_J if k[K_Q] != 0.0 else J_Q
     p1, t1, v1 = set_reference(k, mass, t0, vol[0], gf, gb)
     xr = k[K_RESIDUAL_FRACTION]
     r0 = mixture_gas_constant(gf[0], gb[0], xr)
@@ -389,8 +392,10 @@ def _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, mas
             h11 = tau * tau * (tau - 1.0)
             t_out[i] = h00 * t + h10 * h * fa + h01 * tb + h11 * h * fb
             if want_jacobian:
-                for j in range(N_J):
+                for j in range(nj):
                     jac_out[i, j] = h00 * sa[j] + h10 * h * dsa[j] + h01 * sb[j] + h11 * h * dsb[j]
+                for j in range(nj, N_J):
+                    jac_out[i, j] = 0.0
         if want_jacobian:
             for j in range(N_J):
                 jac_out[ia, j] = sa[j]
@@ -427,12 +432,13 @@ def _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, mas
         p_out[i] = mass * r * ti / vol[i] + offset
         if want_jacobian:
             # jac_out holds dT/dbeta here; turn it into dp/dbeta
-            for j in range(N_J):
+            for j in range(nj):
                 jac_out[i, j] *= c * r
             jac_out[i, J_MASS] += r * ti / vol[i]
-            dr_dx = gb[0] - gf[0]
-            for j in range(3):
-                jac_out[i, J_IGN + j] += c * ti * dr_dx * wb[1 + j]
+            if nj == N_J:
+                dr_dx = gb[0] - gf[0]
+                for j in range(3):
+                    jac_out[i, J_IGN + j] += c * ti * dr_dx * wb[1 + j]
 
 
 @njit(cache=True)

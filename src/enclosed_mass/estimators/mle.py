@@ -32,7 +32,8 @@ that module).
 Cost (``benchmarks/bench_mle.py``): the model and the budget's perturbed models are built
 once per engine, speed and window grid (kept across calls); over a window without combustion
 the perturbed models run at :data:`BUDGET_INTEGRATION_STEP`, checked against the fit at every
-cycle; every budget run of a cycle is one compiled call.
+cycle, on a subset of the samples (:data:`uncertainty.BUDGET_SAMPLE_STEP`, cubic quadrature
+weights); every budget run of a cycle is one compiled call.
 
 Robustness steps of this module (measured on the independent mismatch bench,
 :mod:`enclosed_mass.studies.mismatch`):

@@ -359,8 +359,15 @@ def pinv_symmetric(a, rcond: float) -> np.ndarray:
 def _information_kernel(j, sigma, prior):
     """Column norms ``d`` of the Jacobian (1 for a zero column), the data and prior information
     of the normalised unknowns and the pseudo-inverse of their sum."""
+    return _weighted_information(j, j, sigma, prior)
+
+
+@njit(cache=True)
+def _weighted_information(j, jw, sigma, prior):
+    """:func:`_information_kernel` of the sums over samples with quadrature weights: ``jw`` is
+    ``j`` with each row times its sample's weight (``j`` itself: every sample once)."""
     k = j.shape[1]
-    gram = np.ascontiguousarray(j.T) @ j
+    gram = np.ascontiguousarray(jw.T) @ j
     d = np.ones(k)
     for a in range(k):
         if gram[a, a] > 0:
@@ -459,6 +466,13 @@ _BUDGET_KEYS = ("compression_ratio", "tdc_phase", "cv_level", "heat_transfer_sca
 #: standard error within 5e-5), and within 1e-4 of the every-sample reference (tests); 2e-5
 #: keeps 8 deg there, where 5e-6 halved it, at 0.1 ms per cycle
 BUDGET_STEP_TOLERANCE = 2e-5
+#: [rad] largest step between the samples the budget's coarser-step models are evaluated on
+#: (:func:`description_models`): its sums are smooth in the angle (model differences and
+#: Jacobians, no noise), taken on the 0.5-deg subset of 0.1 deg data with the weights of
+#: :func:`quadrature_subset`
+BUDGET_SAMPLE_STEP = math.radians(0.5)
+# fewer samples than this: every sample
+_MIN_BUDGET_SAMPLES = 16
 
 
 def _stacked(models):
@@ -489,11 +503,16 @@ class DescriptionModels:
         quantities that are model parameters (cv level, heat transfer, pegging) and the
         Jacobians away from the fit come from it
     integration_step : float [rad], RK4 step of every model here
+    samples : array of int or None, the fitted samples the models are evaluated on (None: all)
+    weights : array or None, the quadrature weight of each of those samples [-] in the sums over
+        the fitted samples (:func:`quadrature_subset`; None: 1 each)
     """
 
     pairs: dict
     nominal: ClosedModel
     integration_step: float
+    samples: np.ndarray | None = None
+    weights: np.ndarray | None = None
     _stack: tuple | None = dataclasses.field(default=None, repr=False, compare=False)
     # the same models at a finer step, built when these are not accurate enough (:meth:`finer`)
     _fine: list = dataclasses.field(default_factory=list, repr=False, compare=False)
@@ -519,6 +538,38 @@ class DescriptionModels:
         return self._fine[0]
 
 
+def quadrature_subset(n: int, stride: int) -> tuple[np.ndarray, np.ndarray]:
+    r"""Every ``stride``-th of ``n`` uniform samples and weights that give sums over all of them.
+
+    Each sample :math:`i` is shared among the four kept samples around it with the weights of
+    the cubic through them (Lagrange; one-sided at the ends, past the last kept sample as well),
+    so that :math:`\sum_j w_j f(\theta_{k_j}) = \sum_i f(\theta_i)` exactly for a cubic
+    :math:`f` and to :math:`O(h^4 f^{(4)})` for a smooth one; the weights sum to ``n``.
+
+    Parameters
+    ----------
+    n : int [-], samples; stride : int [-], >= 1
+
+    Returns
+    -------
+    (kept indices (m,), weights (m,) [-]); every sample with weight 1 when fewer than four
+    would be kept
+    """
+    kept = np.arange(0, n, stride)
+    if stride == 1 or kept.size < 4:
+        return np.arange(n), np.ones(n)
+    t = np.arange(n) / stride  # position in kept-sample units
+    first = np.clip(np.floor(t).astype(int) - 1, 0, kept.size - 4)  # the cubic's first node
+    w = np.zeros(kept.size)
+    for a in range(4):
+        basis = np.ones(n)
+        for b in range(4):
+            if b != a:
+                basis *= (t - (first + b)) / (a - b)
+        np.add.at(w, first + a, basis)
+    return kept, w
+
+
 def description_models(spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel,
                        uncertainty: Uncertainty | None = None, *,
                        integration_step: float | None = None) -> DescriptionModels:
@@ -530,7 +581,10 @@ def description_models(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
     integration_step : float [rad], optional, RK4 step of the perturbed models; default
         ``model``'s. A coarser step serves a smooth (motored) window at a fraction of the
         cost: the budget checks it against ``model`` at each fit (:data:`BUDGET_STEP_TOLERANCE`)
-        and uses ``model``'s step where it is not accurate enough.
+        and uses ``model``'s step where it is not accurate enough. With it the models are also
+        evaluated on every n-th fitted sample only (steps of at most
+        :data:`BUDGET_SAMPLE_STEP`), the budget's sums over the samples taken with the
+        weights of :func:`quadrature_subset`.
 
     Returns
     -------
@@ -541,6 +595,12 @@ def description_models(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
     gas, xr = model.gas, model.residual_fraction
     own = model.integration_step if math.isfinite(model.integration_step) else None
     step = own if integration_step is None else integration_step
+    samples = weights = None
+    if integration_step is not None and theta.size > 1:
+        stride = max(1, int(math.floor(BUDGET_SAMPLE_STEP / (theta[1] - theta[0]) * (1 + 1e-9))))
+        if theta.size // stride >= _MIN_BUDGET_SAMPLES and stride > 1:
+            samples, weights = quadrature_subset(theta.size, stride)
+            theta = theta[samples]
 
     def rebuilt(s, th=theta):
         return closed_model(s, speed_rpm, th, gas=gas, residual_fraction=xr, integration_step=step)
@@ -563,7 +623,7 @@ def description_models(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
         out["wall_temperature"] = (wall(ht.wall_temperature + u.wall_temperature),
                                    wall(ht.wall_temperature - u.wall_temperature))
     nominal = model if integration_step is None else rebuilt(spec)
-    return DescriptionModels(out, nominal, float(nominal.integration_step))
+    return DescriptionModels(out, nominal, float(nominal.integration_step), samples, weights)
 
 
 @functools.lru_cache(maxsize=8)
@@ -672,7 +732,8 @@ def _run(stack, m, x, p, t, jac, want_jacobian):
 
 @njit(cache=True)
 def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, parameter, relative, size, jac0,
-                   jac0_full, name_columns, scale_low, scale_high, sigma, prior, p_fit, terms, fit_prior, noise_var):
+                   jac0_full, name_columns, scale_low, scale_high, sigma, prior, p_fit, terms, fit_prior, noise_var,
+                   weights):
     """The description terms of the points ``base`` (rows: parameter vectors, the first the fit)
     into ``terms`` [kg] (0 not counted, inf not finite), every model run here, point by point.
 
@@ -692,6 +753,9 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
     (J^T J/sigma^2 + diag(fit_prior))^-1 there [kg^2] (the noise-and-prior variance at that
     point; NaN elsewhere).
 
+    Every sum over the samples (J^T J, J^T dp) takes each sample with its quadrature weight
+    ``weights`` (:func:`quadrature_subset`; ones: every fitted sample).
+
     Returns the mass entries of F^-1 F_data F^-1 and F^-1 F_prior F^-1 of the fit's Jacobian
     (:func:`inflated_covariance` = their sum at inflation 1) [kg^2] and, with ``check``, the
     largest difference of the nominal's pressure at the fit from the fit's model pressure
@@ -707,6 +771,7 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
     jac = np.empty((n, 8))
     none = np.empty((1, 8))  # the Jacobian argument of the pressure-only runs
     j = np.empty((n, kk))
+    jw = np.empty((n, kk))  # the point's Jacobian, rows times their weights
     g = np.empty((kind.size, kk))
     index = np.empty(kind.size, dtype=np.int64)
     c_data = c_prior = math.nan
@@ -734,10 +799,13 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
                     col = name_columns[c]
                     j[i, c] = (1.0 if math.isfinite(p[i]) else math.nan) if col < 0 else jac[i, col]
             jm, jp, jf = j, p, jac
-        d, f_data, f_prior, fi = _information_kernel(jm, sigma, prior)
+        for i in range(n):
+            for c in range(kk):
+                jw[i, c] = jm[i, c] * weights[i]
+        d, f_data, f_prior, fi = _weighted_information(jm, jw, sigma, prior)
         noise_var[pt] = math.nan
         if pt > 0 and fit_prior.size > 0 and x[1] < base[0, 1]:  # only the colder points are used
-            dn, _, _, fin = _information_kernel(jm, sigma, fit_prior)
+            dn, _, _, fin = _weighted_information(jm, jw, sigma, fit_prior)
             noise_var[pt] = fin[0, 0] / dn[0] ** 2
         if pt == 0:
             row = fi[0]
@@ -768,7 +836,7 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
                 for i in range(n):
                     dp[i] = step * jf[i, column[q]]
             if np.all(np.isfinite(dp)):
-                g[m] = dp @ jm
+                g[m] = dp @ jw
                 index[m] = q
                 m += 1
             else:
@@ -806,15 +874,23 @@ def _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobia
     else:
         p_fit = _EMPTY
     centre_row = 2 if plan.parameters and not full else (1 if coarse else 0)
-    jac0 = np.ascontiguousarray(jacobian, dtype=float)
-    jac0_full = np.ascontiguousarray(parameter_jacobian, dtype=float) if full else _EMPTY_JACOBIAN
+    jac0 = np.asarray(jacobian, dtype=float)
+    jac0_full = np.asarray(parameter_jacobian, dtype=float) if full else _EMPTY_JACOBIAN
+    if desc.samples is not None:  # the models run on a subset of the fitted samples
+        jac0 = jac0[desc.samples]
+        jac0_full = jac0_full[desc.samples] if full else jac0_full
+        p_fit = p_fit[desc.samples] if p_fit.size else p_fit
+    weights = desc.weights if desc.weights is not None else np.ones(jac0.shape[0])
+    jac0 = np.ascontiguousarray(jac0)
+    jac0_full = np.ascontiguousarray(jac0_full)
+    p_fit = np.ascontiguousarray(p_fit)
     noise_var = np.full(base.shape[0], math.nan)
     fit_prior = _EMPTY if fit_prior is None else np.ascontiguousarray(fit_prior, dtype=float)
     try:
         c_data, c_prior, err = _budget_kernel(base, centre_row, coarse, desc._stack, plan.models, plan.kind,
                                               plan.first, plan.column, plan.parameter, plan.relative, plan.size,
                                               jac0, jac0_full, plan.name_columns, plan.scale_low, plan.scale_high,
-                                              float(sigma), prior, p_fit, terms, fit_prior, noise_var)
+                                              float(sigma), prior, p_fit, terms, fit_prior, noise_var, weights)
     except np.linalg.LinAlgError:
         if not alternatives:
             raise
