@@ -117,7 +117,7 @@ from .hgo import settled_start_index
 from .ideal_gas import engine_prior_temperature, prior_only_cycles
 from .kalman_kernels import I_HEAT, I_M, I_OFFSET, I_T, NX
 from .noise import noise_std
-from .mle import BUDGET_INTEGRATION_STEP, REWEIGHT_RATIO, fitted_model
+from .mle import BUDGET_INTEGRATION_STEP, HEAT_SCALE_PINNED_STD, REWEIGHT_RATIO, fitted_model
 from .mle_solver import solve_least_squares
 from .options import EstimateOptions, resolve_options
 from .uncertainty import (MISFIT_CHI2, MISFIT_TAU_MARGIN, MISFIT_TAU_RATIO, apply_error_budget, assess_noise,
@@ -582,7 +582,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             h_std = float(sds[names.index("heat_transfer_scale")]) if heat_std else math.inf
             diag.extras["smoothed_heat_transfer_scale_std"] = h_std
             # on a bound the data demand it only if they pin the scale (very noisy data do not)
-            if h_std < 1.0 and not HEAT_SCALE_BAND[0] * 1.001 < h < HEAT_SCALE_BAND[1] * 0.999:
+            if h_std < HEAT_SCALE_PINNED_STD and not HEAT_SCALE_BAND[0] * 1.001 < h < HEAT_SCALE_BAND[1] * 0.999:
                 # e.g. a compression ratio 4 too high read as 30x the wall heat, -13 %, "ok"
                 cycles.append(CycleEstimate(
                     nan, nan, "model_misfit", nan, nan, win, kind, diag,
