@@ -119,12 +119,18 @@ class OutputLock:
         return False
 
 
-def _read_holder(fd) -> str:
-    try:
-        d = json.loads(os.pread(fd, 4096, 0).decode() or "{}")
-        return f"pid {d['pid']} on {d['host']}, started {d['started']}"
-    except (OSError, ValueError, KeyError, TypeError):
-        return "holder unknown"
+def _read_holder(fd, wait: float = 1.0) -> str:
+    """Who holds the lock of ``fd``: the holder writes its record just after locking, so a
+    run that arrives in between (empty or partial file) rereads for up to ``wait`` [s]."""
+    deadline = time.monotonic() + wait
+    while True:
+        try:
+            d = json.loads(os.pread(fd, 4096, 0).decode() or "{}")
+            return f"pid {d['pid']} on {d['host']}, started {d['started']}"
+        except (OSError, ValueError, KeyError, TypeError):
+            if time.monotonic() >= deadline:
+                return "holder unknown"
+            time.sleep(0.01)
 
 
 def refuse_inputs_as_output(outputs, inputs, flag="output"):
