@@ -7,6 +7,7 @@ and a window past ignition is refused with the reason and the alternatives.
 """
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -35,18 +36,30 @@ def condition(name):
 DRAWN = next(c.name for c in mm.conditions() if c.drawn and not c.plant)
 
 
-def plant_errors(method, name, n=N_CYCLES, seed=SEED, fn=None, **options):
-    """Relative errors and standard errors [-] of the ok cycles, and every cycle's estimate."""
+@functools.lru_cache(maxsize=None)
+def _plant_cycles(method, name, n, seed, options):
+    """Every cycle's estimate of ``method`` on ``n`` drawn traces of a bench condition, and the
+    truths; cached: the mutation tests rescale these same estimates."""
     cond = condition(name)
     tr = mm.condition_traces(cond, n, seed)
-    run = fn or est_mod.METHODS[method]
-    cycles = [run(tr["theta"], tr["pressure"][i][None], tr["spec"], cond.speed_rpm,
-                  prior_temperature=float(tr["priors"][i]), prior_temperature_std=mm.PRIOR_TEMPERATURE_STD,
-                  **options)[0] for i in range(n)]
-    ok = [(c, t) for c, t in zip(cycles, tr["truths"]) if c.ok]
+    run = est_mod.METHODS[method]
+    cycles = tuple(run(tr["theta"], tr["pressure"][i][None], tr["spec"], cond.speed_rpm,
+                       prior_temperature=float(tr["priors"][i]), prior_temperature_std=mm.PRIOR_TEMPERATURE_STD,
+                       **dict(options))[0] for i in range(n))
+    return cycles, tuple(tr["truths"])
+
+
+def plant_errors(method, name, n=N_CYCLES, seed=SEED, mutation=None, **options):
+    """Relative errors and standard errors [-] of the ok cycles, and every cycle's estimate;
+    ``mutation`` (mass factor, standard-error factor) breaks the estimates after the fact
+    (as :func:`_mutated` breaks an estimator)."""
+    cycles, truths = _plant_cycles(method, name, n, seed, tuple(sorted(options.items())))
+    if mutation is not None:
+        cycles = _mutate(cycles, *mutation)
+    ok = [(c, t) for c, t in zip(cycles, truths) if c.ok]
     err = np.array([c.mass / t - 1 for c, t in ok])
     se = np.array([c.standard_error / t for c, t in ok])
-    return err, se, cycles
+    return err, se, list(cycles)
 
 
 def check_drawn_honesty(err, se, n):
@@ -71,7 +84,7 @@ def test_error_bar_is_honest_on_the_drawn_description():
 
 @pytest.mark.parametrize("se_factor", [0.5, 2.0], ids=["se/2", "se*2"])
 def test_the_drawn_check_catches_a_wrong_standard_error(se_factor):
-    err, se, _ = plant_errors("ekf", DRAWN, fn=_mutated(est_mod.METHODS["ekf"], 1.0, se_factor))
+    err, se, _ = plant_errors("ekf", DRAWN, mutation=(1.0, se_factor))
     with pytest.raises(AssertionError):
         check_drawn_honesty(err, se, N_CYCLES)
 
@@ -89,12 +102,15 @@ def check_plant_coverage(err, se, n):
     assert not np.any((np.abs(err) > 0.10) & (np.abs(z) > 3)), "a confident wrong number"
 
 
+def _mutate(cycles, mass_factor, se_factor):
+    return tuple(dataclasses.replace(c, mass=c.mass * mass_factor, standard_error=c.standard_error * se_factor)
+                 for c in cycles)
+
+
 def _mutated(fn, mass_factor, se_factor):
     def wrapper(*args, **kwargs):
         res = fn(*args, **kwargs)
-        cycles = tuple(dataclasses.replace(c, mass=c.mass * mass_factor, standard_error=c.standard_error * se_factor)
-                       for c in res.cycles)
-        return dataclasses.replace(res, cycles=cycles)
+        return dataclasses.replace(res, cycles=_mutate(res.cycles, mass_factor, se_factor))
     return wrapper
 
 
@@ -109,7 +125,7 @@ def test_coverage_on_the_independent_plant(name):
 
 @pytest.mark.parametrize("mass_factor,se_factor", [(1.05, 1.0), (0.95, 1.0)], ids=["mass+5%", "mass-5%"])
 def test_the_plant_check_catches_a_broken_filter(mass_factor, se_factor):
-    err, se, _ = plant_errors("ekf", PLANT_CONDITIONS[0], fn=_mutated(est_mod.METHODS["ekf"], mass_factor, se_factor))
+    err, se, _ = plant_errors("ekf", PLANT_CONDITIONS[0], mutation=(mass_factor, se_factor))
     with pytest.raises(AssertionError):
         check_plant_coverage(err, se, N_CYCLES)
 

@@ -148,3 +148,64 @@ def test_warm_starts_do_not_make_results_depend_on_cycle_order(paper_engine, pla
     assert [c.status for c in forward] == [c.status for c in backward][::-1]
     assert np.all(np.abs(np.array(fits_f) - fits_b) < 1e-4 * np.array(se))
     assert all(c.diagnostics.extras["scipy_fallback"] == 0.0 for c in forward)
+
+
+@pytest.mark.parametrize("names", [("mass", "temperature_ivc", "offset", "heat_transfer_scale"),
+                                   ("mass", "temperature_ivc", "cv_scale"), ("temperature_ivc", "offset", "mass")])
+def test_moment_normal_equations_equal_the_per_sample_sums(paper_engine, plant, names):
+    """A motored fit's J^T J and J^T r from the node values (Hermite moments over 1/V) equal
+    the sums over every sample of the dense Jacobian, and the Jacobian rebuilt from the node
+    values is the dense one, on 0.1 deg data with RK4 nodes 3 deg apart (the MLE's set-up)."""
+    from enclosed_mass.closed_model import NO_NODES, NODE_SHAPE, N_J, PARAMETER_NAMES, evaluate, node_jacobian
+    from enclosed_mass.estimators import mle_solver as S
+    ivc, ign = paper_engine.valves.intake.closes, paper_engine.combustion.ignition
+    theta = np.linspace(ivc, ign, int(round((ign - ivc) / (0.1 * DEG))) + 1)
+    model = closed_model(paper_engine, 3000, theta, integration_step=3 * DEG)
+    at = ModelParameters(mass=1.65e-4, temperature_ivc=342.0, offset=-1.5e3, heat_transfer_scale=1.7, cv_scale=1.02)
+    y = model.pressure(ModelParameters(mass=1.7e-4, temperature_ivc=335.0, offset=2e3)) + SIGMA * np.random.default_rng(
+        5).standard_normal(theta.size)
+    args = model.solver_arguments()
+    x = at.vector(PARAMETER_NAMES)
+    n, nn = theta.size, args[2].size
+    p, t, jac = np.empty(n), np.empty(n), np.empty((n, N_J))
+    evaluate(x, *args, True, p, t, jac, NO_NODES)
+    p2, t2, node = np.empty(n), np.empty(n), np.empty((nn, *NODE_SHAPE))
+    evaluate(x, *args, True, p2, t2, np.empty((1, N_J)), node)
+    assert np.array_equal(p, p2) and np.array_equal(t, t2)
+    rebuilt = np.empty((n, N_J))
+    node_jacobian(args[0], args[1], args[2], node, t2, at.mass, args[9], args[10], args[11], rebuilt)
+    assert np.array_equal(rebuilt, jac)
+    cols = np.array([PARAMETER_NAMES.index(m) for m in names], dtype=np.int64)
+    scale = np.array([max(abs(v), 1.0) for v in at.vector(names)])
+    u = at.vector(names) / scale
+    jm = np.empty((n, len(names)))
+    S._names_jacobian(cols, jac, jm)
+    pr_idx, pr_mean, pr_std = np.array([names.index("temperature_ivc")]), np.array([340.0]), np.array([15.0])
+    a_ref, g_ref, a, g = (np.empty((len(names), len(names))), np.empty(len(names)),
+                          np.empty((len(names), len(names))), np.empty(len(names)))
+    S._normal_equations(u, scale, y, SIGMA, p, jm, pr_idx, pr_mean, pr_std, a_ref, g_ref)
+    r_gas = model.r_ivc
+    setup = S._moment_setup(args[0], args[1], args[2], True)
+    S._moment_normal_equations(u, scale, cols, x.copy(), y, SIGMA, p2, node, args[0], args[2], r_gas, setup, pr_idx,
+                               pr_mean, pr_std, a, g)
+    np.testing.assert_allclose(a, a_ref, rtol=1e-10, atol=1e-12 * np.abs(a_ref).max())
+    np.testing.assert_allclose(g, g_ref, rtol=1e-9, atol=1e-10 * np.abs(g_ref).max())
+    assert not np.allclose(g, 0.0)  # away from the optimum: the gradient is not trivial
+
+
+def test_motored_fit_equals_the_per_sample_fit(paper_engine, plant, monkeypatch):
+    """The MLE's compression fit with the moment normal equations ends where the same fit with
+    the per-sample Jacobian ends (to rounding), with the same outputs."""
+    from enclosed_mass.estimators import mle_solver as S
+    model, seg, start, names = _compression_case(paper_engine, plant, 0)
+    assert S._motored(model, names, start)
+    scale = np.array([max(abs(v), 1.0) for v in start.vector(names)])
+    kw = dict(priors=[("temperature_ivc", 340.0, 15.0)], fixed=start)
+    lo, hi = np.full(len(names), -np.inf), np.full(len(names), np.inf)
+    fast = solve_least_squares(model, seg, start.vector(names) / scale, names, scale, lo, hi, SIGMA, **kw)
+    monkeypatch.setattr(S, "_motored", lambda *a: False)
+    ref = solve_least_squares(model, seg, start.vector(names) / scale, names, scale, lo, hi, SIGMA, **kw)
+    assert fast.status > 0 and ref.status > 0
+    np.testing.assert_allclose(fast.x, ref.x, rtol=1e-9)
+    for f in ("jac", "model_jacobian", "model_pressure", "parameter_jacobian"):
+        np.testing.assert_allclose(getattr(fast, f), getattr(ref, f), rtol=1e-7, atol=1e-9 * np.abs(getattr(ref, f)).max())

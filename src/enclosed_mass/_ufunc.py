@@ -11,11 +11,12 @@ called from Python or typed inside a kernel being compiled, and frozen to that s
 
 from __future__ import annotations
 
+import numpy as np
 from numba.core.compiler_lock import global_compiler_lock
 from numba.core.registry import cpu_target
 from numba.np.ufunc.dufunc import DUFunc
 
-__all__ = ["law"]
+__all__ = ["law", "kernel_array"]
 
 # numba's CPU target set-up (its lowering registries, ~0.4 s), which loading any compiled
 # function from numba's cache starts with: done here, at import, so that batch workers
@@ -82,3 +83,28 @@ def law(signature: str):
         return _Law(py_func, signature)
 
     return wrap
+
+
+def kernel_array(a):
+    """``a`` as a C-contiguous, writeable float64 array for a compiled kernel (a copy only if
+    it is not one already).
+
+    numba compiles a function once per argument type, and a read-only array (the readers'
+    :class:`~enclosed_mass.io.PressureData` holds its samples read-only) or a strided view
+    is a type of its own: 10-20 s of compilation per kernel chain on a cold cache, paid again
+    in every fresh installation. The same holds for literal constants passed between compiled
+    functions, which therefore pass ``np.bool_`` and ``np.int64`` values.
+
+    Parameters
+    ----------
+    a : array_like [any unit]
+
+    Returns
+    -------
+    ndarray of float64
+    """
+    if type(a) is np.ndarray and a.dtype == np.float64:
+        flags = a.flags
+        if flags.c_contiguous and flags.writeable:  # the common case, without np.require's 2 us
+            return a
+    return np.require(a, dtype=np.float64, requirements=("C", "W"))

@@ -309,13 +309,70 @@ def _sensitivity_stage(t, mass, t0, vol, dvol, area, theta, k, gf, gb, p1, t1, v
     return f
 
 
+#: shape of the node values of :func:`evaluate`'s ``node_out`` per node: [value, slope] x
+#: [the N_J temperature sensitivities dT/d(JACOBIAN_NAMES), the temperature T]
+NODE_SHAPE = (2, N_J + 1)
+#: the ``node_out`` of an :func:`evaluate` that writes its dense Jacobian (or none)
+NO_NODES = np.empty((0, *NODE_SHAPE))
+
+
+@njit(cache=True, inline="always")
+def _hermite_basis(tau):
+    """Cubic Hermite basis (h00, h10, h01, h11) at the fraction ``tau`` [-] of a step."""
+    return ((1.0 + 2.0 * tau) * (1.0 - tau) ** 2, tau * (1.0 - tau) ** 2, tau * tau * (3.0 - 2.0 * tau),
+            tau * tau * (tau - 1.0))
+
+
+@njit(cache=True, inline="always")
+def _store_node(node_out, q, sa, dsa, t, f):
+    for j in range(N_J):
+        node_out[q, 0, j] = sa[j]
+        node_out[q, 1, j] = dsa[j]
+    node_out[q, 0, N_J] = t
+    node_out[q, 1, N_J] = f
+
+
 @njit(cache=True)
-def _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, mass, t0, offset, k, gf, gb,
-                  hs, coef_base, want_jacobian, p_out, t_out, jac_out):
-    """RK4 on the nodes ``nodes`` (indices into ``theta``) with cubic Hermite dense output on
-    every sample; with ``want_jacobian`` also the forward sensitivities (jac_out (n, N_J))."""
+def node_jacobian(theta, vol, nodes, node_values, t_out, mass, k, gf, gb, jac_out):
+    """dp/d(JACOBIAN_NAMES) [Pa / unit] on every sample into ``jac_out`` (n, N_J) from the node
+    values of a motored :func:`evaluate` with ``node_out`` (the same numbers as its dense
+    Jacobian: the same Hermite interpolation and conversion, done once, where wanted)."""
     n = theta.size
     nn = nodes.size
+    r = mixture_gas_constant(gf[0], gb[0], k[K_RESIDUAL_FRACTION])
+    for q in range(nn - 1):
+        ia, ib = nodes[q], nodes[q + 1]
+        h = theta[ib] - theta[ia]
+        for j in range(N_J):
+            jac_out[ia, j] = node_values[q, 0, j]
+        for i in range(ia + 1, ib):
+            h00, h10, h01, h11 = _hermite_basis((theta[i] - theta[ia]) / h)
+            for j in range(J_Q):
+                jac_out[i, j] = (h00 * node_values[q, 0, j] + h10 * h * node_values[q, 1, j]
+                                 + h01 * node_values[q + 1, 0, j] + h11 * h * node_values[q + 1, 1, j])
+            for j in range(J_Q, N_J):
+                jac_out[i, j] = 0.0
+    for j in range(N_J):
+        jac_out[n - 1, j] = node_values[nn - 1, 0, j]
+    for i in range(n):
+        c = mass / vol[i]
+        for j in range(J_Q):
+            jac_out[i, j] *= c * r
+        jac_out[i, J_MASS] += r * t_out[i] / vol[i]
+
+
+@njit(cache=True)
+def _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, mass, t0, offset, k, gf, gb,
+                  hs, coef_base, want_jacobian, p_out, t_out, jac_out, node_out):
+    """RK4 on the nodes ``nodes`` (indices into ``theta``) with cubic Hermite dense output on
+    every sample; with ``want_jacobian`` also the forward sensitivities (jac_out (n, N_J)), or,
+    if ``node_out`` has a row per node (motored models only), instead the node values and slopes
+    of the temperature sensitivities and of the temperature (:data:`NODE_SHAPE`; the per-sample
+    Jacobian is then :func:`node_jacobian`'s, not written here)."""
+    n = theta.size
+    nn = nodes.size
+    store = want_jacobian and node_out.shape[0] == nn
+    dense = want_jacobian and not store
     # without heat release the combustion columns (Q, Wiebe start, duration, form) are zero
     # everywhere: the per-sample work on them is skipped
     nj = N_J if k[K_Q] != 0.0 else J_Q
@@ -371,7 +428,7 @@ def _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, mas
         tb = t + h / 6.0 * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
         if not (tb > 0.0) or not math.isfinite(tb):
             failed = True
-            if want_jacobian:
+            if dense:
                 for j in range(N_J):
                     jac_out[ia, j] = sa[j]
             break
@@ -385,20 +442,19 @@ def _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, mas
             fb, _ = _dtdtheta(tb, mass, nvol[q + 1], ndvol[q + 1], narea[q + 1], theta[ib], k, gf, gb, p1, t1, v1)
         # cubic Hermite between the nodes (fourth-order dense output)
         for i in range(ia + 1, ib):
-            tau = (theta[i] - theta[ia]) / h
-            h00 = (1.0 + 2.0 * tau) * (1.0 - tau) ** 2
-            h10 = tau * (1.0 - tau) ** 2
-            h01 = tau * tau * (3.0 - 2.0 * tau)
-            h11 = tau * tau * (tau - 1.0)
+            h00, h10, h01, h11 = _hermite_basis((theta[i] - theta[ia]) / h)
             t_out[i] = h00 * t + h10 * h * fa + h01 * tb + h11 * h * fb
-            if want_jacobian:
+            if dense:
                 for j in range(nj):
                     jac_out[i, j] = h00 * sa[j] + h10 * h * dsa[j] + h01 * sb[j] + h11 * h * dsb[j]
                 for j in range(nj, N_J):
                     jac_out[i, j] = 0.0
+        if store:
+            _store_node(node_out, q, sa, dsa, t, fa)
         if want_jacobian:
             for j in range(N_J):
-                jac_out[ia, j] = sa[j]
+                if dense:
+                    jac_out[ia, j] = sa[j]
                 sa[j] = sb[j]
                 dsa[j] = dsb[j]
         t = tb
@@ -408,7 +464,9 @@ def _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, mas
             t_out[j] = math.nan
     else:
         t_out[n - 1] = t
-        if want_jacobian:
+        if store:
+            _store_node(node_out, nn - 1, sa, dsa, t, fa)
+        elif want_jacobian:
             for j in range(N_J):
                 jac_out[n - 1, j] = sa[j]
     # pressure p = m r(x) T / V at every sample (+ offset) and its derivatives
@@ -416,11 +474,11 @@ def _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, mas
         ti = t_out[i]
         if not math.isfinite(ti):
             p_out[i] = math.nan
-            if want_jacobian:
+            if dense:
                 for j in range(N_J):
                     jac_out[i, j] = math.nan
             continue
-        if want_jacobian:
+        if dense:
             _wiebe_partials(theta[i], k, wb)
             r = mixture_gas_constant(gf[0], gb[0], wb[0])
         else:  # the burned fraction alone (no burn rate): x = x_r + (1 - x_r) x_b
@@ -430,7 +488,7 @@ def _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, mas
             r = mixture_gas_constant(gf[0], gb[0], x)
         c = mass / vol[i]
         p_out[i] = mass * r * ti / vol[i] + offset
-        if want_jacobian:
+        if dense:
             # jac_out holds dT/dbeta here; turn it into dp/dbeta
             for j in range(nj):
                 jac_out[i, j] *= c * r
@@ -455,13 +513,16 @@ def apply_parameters(k, coefficient, heat_transfer_scale, cv_scale, heat_release
 
 @njit(cache=True)
 def evaluate(x, theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb, coefficient, want_jacobian,
-             p_out, t_out, jac_out):
+             p_out, t_out, jac_out, node_out):
     """Pressure [Pa] (and with ``want_jacobian`` dp/d(JACOBIAN_NAMES) into ``jac_out``) for the
     full parameter vector ``x`` in :data:`PARAMETER_NAMES` order, for compiled solvers
-    (arguments from :meth:`ClosedModel.solver_arguments`; ``k`` is overwritten)."""
+    (arguments from :meth:`ClosedModel.solver_arguments`; ``k`` is overwritten). A
+    ``node_out`` of shape (nodes, *NODE_SHAPE) takes the node values instead of ``jac_out``
+    (motored models, ``x`` without heat release; :func:`node_jacobian`); else pass an empty
+    (0, *NODE_SHAPE) array."""
     apply_parameters(k, coefficient, x[3], x[4], x[5], x[6], x[7], x[8])
     _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, x[0], x[1], x[2], k, gf, gb,
-                  x[3], coefficient, want_jacobian, p_out, t_out, jac_out)
+                  x[3], coefficient, want_jacobian, p_out, t_out, jac_out, node_out)
 
 
 @dataclass(frozen=True)
@@ -497,7 +558,7 @@ class ClosedModel:
         p = np.empty(n)
         t = np.empty(n)
         jac = np.empty((n, N_J) if want_jacobian else (1, N_J))
-        evaluate(params.vector(PARAMETER_NAMES), *self.solver_arguments(), want_jacobian, p, t, jac)
+        evaluate(params.vector(PARAMETER_NAMES), *self.solver_arguments(), want_jacobian, p, t, jac, NO_NODES)
         return p, t, jac
 
     def pressure(self, params: ModelParameters, with_temperature: bool = False):
@@ -638,7 +699,7 @@ def closed_model(spec: EngineSpec, speed_rpm: float, theta, *, gas: str | None =
     ValueError
         If ``theta`` is not uniform and increasing or leaves the closed phase.
     """
-    theta = np.asarray(theta, dtype=float)
+    theta = np.array(theta, dtype=float)  # the model's own: contiguous and writeable (_ufunc.kernel_array)
     if theta.ndim != 1 or theta.size < 3:
         raise ValueError("theta must be a 1-D array of at least 3 angles")
     d = np.diff(theta)

@@ -102,12 +102,14 @@ Bell, B. M., "The iterated Kalman smoother as a Gauss-Newton method", SIAM J. Op
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import threading
 from collections import OrderedDict
 
 import numpy as np
 
+from .._ufunc import kernel_array
 from ..closed_model import ClosedModel, ModelParameters, closed_model
 from ..engine_file import EngineSpec
 from . import kalman_kernels
@@ -204,7 +206,7 @@ def run_filter(kind, seg, model: ClosedModel, k, *, t_prior, t_std, sigma, offse
         states as [T (K), m (kg), offset (Pa), heat-transfer scale (-)]: the kernels run in
         (ln T, ln m, offset, s_h) and the delta method converts back.
     """
-    seg = np.ascontiguousarray(seg, dtype=float)
+    seg = kernel_array(seg)
     out_x, out_sd, out_e = np.empty((seg.size, NX)), np.empty((seg.size, NX)), np.empty(seg.size)
     code = kalman_kernels.filter_pass(_KIND[kind], seg, *_filter_arguments(model, k), float(t_prior), float(t_std),
                                       float(sigma), float(offset_std or 0.0), float(heat_std or 0.0),
@@ -301,23 +303,32 @@ def smoothed_fit(model: ClosedModel, pressure, fit: ModelParameters, names, sigm
     return fit, cov, res is not None and res.status > 0
 
 
+@functools.lru_cache(maxsize=16)
+def _box_arrays(names):
+    """(typical magnitudes, lower, upper bounds) [SI] of the smoother's unknowns ``names``."""
+    return (np.array([_TYPICAL[n] for n in names]), np.array([_BOX[n][0] for n in names]),
+            np.array([_BOX[n][1] for n in names]))
+
+
 def _smooth(model, pressure, start, names, sigma, prior_mean, prior_std, max_nfev=200):
     """:func:`smoothed_fit` with the solver's result (None if the start is not finite)."""
-    names = list(names)
-    p = np.ascontiguousarray(pressure, dtype=float)
+    names = tuple(names)
+    p = kernel_array(pressure)
     x0 = start.vector(names)
-    if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(p))):
+    if not (math.isfinite(float(x0.sum())) and math.isfinite(float(p.sum()))):  # a sum: any NaN or inf
         return start, None, None
-    scale = np.array([max(abs(v), _TYPICAL[n]) for n, v in zip(names, x0)])
-    lo = np.array([_BOX[n][0] for n in names]) / scale
-    hi = np.array([_BOX[n][1] for n in names]) / scale
+    typical, box_lo, box_hi = _box_arrays(names)
+    scale = np.maximum(np.abs(x0), typical)
+    lo = box_lo / scale
+    hi = box_hi / scale
     u0 = np.clip(x0 / scale, lo + 1e-9, hi - 1e-9)
     priors = [(n, m, sd) for n, m, sd in zip(names, prior_mean, prior_std) if sd]
     res = solve_least_squares(model, p, u0, names, scale, lo, hi, sigma, priors=priors, max_nfev=max_nfev,
                               fixed=start)
-    if not res.status > 0 or not np.all(np.isfinite(res.jac)):
+    info = res.information() if res.status > 0 else None
+    if info is None or not np.all(np.isfinite(info)):
         return start, None, res
-    cov = pinv_symmetric(res.jac.T @ res.jac, rcond=1e-13) * np.outer(scale, scale)
+    cov = pinv_symmetric(info, rcond=1e-13) * np.outer(scale, scale)
     return start.with_vector(names, res.x * scale), cov, res
 
 
@@ -462,7 +473,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
     passes = o.extra.passes
     filter_arguments = _filter_arguments(model, k)
     nan = math.nan
-    segments = np.ascontiguousarray(p[:, i0:i1 + 1])
+    segments = kernel_array(p[:, i0:i1 + 1])
     bad_samples = ~np.isfinite(segments) | (segments <= 0)
     bad_cycles = bad_samples.any(axis=1)
     # each cycle's noise first: the prior-only reference uses it too

@@ -79,8 +79,10 @@ INTEGRATION_STEP = math.radians(1.0)
 #: [rad] RK4 step of the error budget's perturbed models over a window without combustion:
 #: their terms are differences of nearby smooth compressions, equal to those of the
 #: every-sample reference within 1e-4 (tests); checked at every fit
-#: (:data:`uncertainty.BUDGET_STEP_TOLERANCE`, else half the step, down to the fit's)
-BUDGET_INTEGRATION_STEP = math.radians(8.0)
+#: (:data:`uncertainty.BUDGET_STEP_TOLERANCE`, else half the step, down to the fit's). 12 deg
+#: against 8: the standard errors within 3.1e-4 over the mismatch bench (mle and ekf, 6 cycles
+#: of each of its 29 conditions, no status changed), 0.04 ms less per cycle at 0.1 deg
+BUDGET_INTEGRATION_STEP = math.radians(12.0)
 #: [rad] RK4 step of the fitted model over a window without combustion (the compression
 #: window of the MLE and of the Kalman filters' smoother): the motored compression is smooth,
 #: and at 3 deg the model is within 0.25 Pa of the every-sample integration on the built-in SI
@@ -172,7 +174,7 @@ def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, 
                                   max_nfev=max_nfev, fixed=start)
     if res is None or not res.status > 0:
         res = _fit_scipy(model, pressure, start, names, sigma, scale, lo, hi, u0, priors, max_nfev)
-    cov_u = pinv_symmetric(res.jac.T @ res.jac, rcond=1e-13)
+    cov_u = pinv_symmetric(res.information(), rcond=1e-13)
     cov = cov_u * np.outer(scale, scale)
     params = start.with_vector(names, res.x * scale)
     return params, cov, res

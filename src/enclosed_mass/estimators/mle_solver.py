@@ -35,7 +35,10 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..closed_model import JACOBIAN_NAMES, PARAMETER_NAMES, ClosedModel, evaluate
+from .._ufunc import kernel_array
+from ..closed_model import (J_MASS, J_Q, JACOBIAN_NAMES, K_RESIDUAL_FRACTION, N_J, NODE_SHAPE, PARAMETER_NAMES,
+                            ClosedModel, evaluate, node_jacobian)
+from ..thermo import mixture_gas_constant
 
 __all__ = ["SolverResult", "solve_least_squares", "STATUS_MESSAGES"]
 
@@ -73,6 +76,8 @@ class SolverResult:
     solver : str, ``"compiled"`` or ``"scipy"``
     parameter_jacobian : array (n, 8) [Pa / unit] or None, dp/d(``closed_model.JACOBIAN_NAMES``)
         at the optimum, every model parameter (the compiled solver's; None from scipy)
+    normal_matrix : array (k, k) [-] or None, ``jac.T @ jac`` as the compiled loop formed it at
+        the optimum (None from scipy, or where nothing was evaluated)
     """
 
     x: np.ndarray
@@ -85,6 +90,12 @@ class SolverResult:
     model_pressure: np.ndarray
     solver: str = "compiled"
     parameter_jacobian: np.ndarray | None = None
+    normal_matrix: np.ndarray | None = None
+
+    def information(self) -> np.ndarray:
+        """:math:`J^TJ` [-] of the whitened residuals by ``x`` at the optimum (the Fisher
+        information in the scaled unknowns, priors included)."""
+        return self.normal_matrix if self.normal_matrix is not None else self.jac.T @ self.jac
 
     @property
     def success(self) -> bool:
@@ -92,12 +103,16 @@ class SolverResult:
 
 
 @njit(cache=True)
-def _cost_and_jacobian(u, scale, cols, xfull, y, sigma, args, p, t, jfull, jm, pr_idx, pr_mean, pr_std):
-    """Cost of the scaled unknowns ``u`` and, in ``jm``, dp/d(names) [Pa/unit]; inf if not finite."""
+def _cost_and_jacobian(u, scale, cols, xfull, y, sigma, args, p, t, jfull, jm, node, pr_idx, pr_mean, pr_std):
+    """Cost of the scaled unknowns ``u`` and, in ``jm``, dp/d(names) [Pa/unit]; inf if not finite.
+    With ``node`` of a row per model node (a motored fit, :func:`_motored`) the model's node
+    values go there instead and ``jm`` is not written (:func:`_moment_normal_equations`)."""
     for j in range(u.size):
         xfull[cols[j]] = u[j] * scale[j]
     theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb, coef = args
-    evaluate(xfull, theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb, coef, True, p, t, jfull)
+    # np.bool_, not the literal True: a literal compiles the model kernels once more (_ufunc.kernel_array)
+    evaluate(xfull, theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb, coef, np.bool_(True), p, t,
+             jfull, node)
     c = 0.0
     inv_sigma = 1.0 / sigma
     for i in range(y.size):
@@ -105,15 +120,8 @@ def _cost_and_jacobian(u, scale, cols, xfull, y, sigma, args, p, t, jfull, jm, p
         c += r * r
     if not math.isfinite(c):
         return math.inf
-    for j in range(u.size):
-        col = cols[j]
-        if col == 2:  # offset
-            for i in range(y.size):
-                jm[i, j] = 1.0
-        else:
-            jc = _JAC_COLUMN[col]
-            for i in range(y.size):
-                jm[i, j] = jfull[i, jc]
+    if node.shape[0] == 0:
+        _names_jacobian(cols, jfull, jm)
     for q in range(pr_idx.size):
         r = (u[pr_idx[q]] * scale[pr_idx[q]] - pr_mean[q]) / pr_std[q]
         c += r * r
@@ -121,26 +129,168 @@ def _cost_and_jacobian(u, scale, cols, xfull, y, sigma, args, p, t, jfull, jm, p
 
 
 @njit(cache=True)
+def _names_jacobian(cols, jfull, jm):
+    """dp/d(names) (n, k) from dp/d(JACOBIAN_NAMES) (the offset's column: 1)."""
+    for j in range(cols.size):
+        col = cols[j]
+        if col == 2:  # offset
+            for i in range(jm.shape[0]):
+                jm[i, j] = 1.0
+        else:
+            jc = _JAC_COLUMN[col]
+            for i in range(jm.shape[0]):
+                jm[i, j] = jfull[i, jc]
+
+
+@njit(cache=True)
 def _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g):
     """J^T J and J^T r of the whitened residuals r in the scaled unknowns (priors included)."""
-    k = u.size
     n = y.size
     inv_sigma = 1.0 / sigma
     r = np.empty(n)
     for i in range(n):
         r[i] = (y[i] - p[i]) * inv_sigma
-    # the whitened Jacobian is jm diag(w), w = -scale / sigma: its products from jm's
+    jt = np.ascontiguousarray(jm.T)
+    _whitened_normal_equations(jt @ jm, jt @ r, u, scale, sigma, pr_idx, pr_mean, pr_std, a, g)
+
+
+@njit(cache=True)
+def _whitened_normal_equations(mm, v, u, scale, sigma, pr_idx, pr_mean, pr_std, a, g):
+    """``a``, ``g`` from jm^T jm and jm^T r (jm = dp/d(names), r whitened): the whitened
+    Jacobian is jm diag(w), w = -scale / sigma; then the priors' rows."""
+    k = u.size
     w = np.empty(k)
     for j in range(k):
-        w[j] = -scale[j] * inv_sigma
-    jt = np.ascontiguousarray(jm.T)
-    a[:, :] = (jt @ jm) * np.outer(w, w)
-    g[:] = (jt @ r) * w
+        w[j] = -scale[j] / sigma
+    for j in range(k):
+        g[j] = v[j] * w[j]
+        for l in range(k):
+            a[j, l] = mm[j, l] * (w[j] * w[l])
     for q in range(pr_idx.size):
         j = pr_idx[q]
         d = scale[j] / pr_std[q]
         a[j, j] += d * d
         g[j] += d * (u[j] * scale[j] - pr_mean[q]) / pr_std[q]
+
+
+def _motored(model: ClosedModel, names, fixed) -> bool:
+    """Whether a fit can take its normal equations from the node values (:func:`_moment_setup`):
+    no heat release and no combustion parameter among the unknowns (the model's temperature
+    sensitivities are then Hermite cubics between the nodes, the pressure's those over V)."""
+    return (fixed.heat_release == 0.0 and not any(JACOBIAN_NAMES.index(n) >= J_Q for n in names if n != "offset")
+            and model.theta.size > 1)
+
+
+@njit(cache=True)
+def _moment_setup(theta, vol, nodes, wanted):
+    """Per sample its step ``q`` and Hermite basis (as the model's dense output; the last sample
+    at the end of the last step) and 1/V [1/m3]; per step the moments G_q = sum phi phi^T / V^2
+    and e_q = sum phi / V over its samples [1/m6], [1/m3] (empty if not ``wanted``)."""
+    n = theta.size if wanted else 0
+    nq = nodes.size - 1 if wanted else 0
+    step = np.empty(n, dtype=np.int64)
+    phi = np.empty((n, 4))
+    inv_v = np.empty(n)
+    gram = np.zeros((nq, 4, 4))
+    emom = np.zeros((nq, 4))
+    for q in range(nq):
+        ia, ib = nodes[q], nodes[q + 1]
+        h = theta[ib] - theta[ia]
+        last = ib + 1 if q == nq - 1 else ib
+        for i in range(ia, last):
+            step[i] = q
+            tau = (theta[i] - theta[ia]) / h
+            phi[i, 0] = (1.0 + 2.0 * tau) * (1.0 - tau) ** 2
+            phi[i, 1] = tau * (1.0 - tau) ** 2
+            phi[i, 2] = tau * tau * (3.0 - 2.0 * tau)
+            phi[i, 3] = tau * tau * (tau - 1.0)
+            inv_v[i] = 1.0 / vol[i]
+            for b in range(4):
+                emom[q, b] += phi[i, b] * inv_v[i]
+                for c in range(4):
+                    gram[q, b, c] += phi[i, b] * phi[i, c] * inv_v[i] * inv_v[i]
+    return step, phi, inv_v, gram, emom
+
+
+@njit(cache=True)
+def _moment_normal_equations(u, scale, cols, xfull, y, sigma, p, node, theta, nodes, r_gas, setup, pr_idx, pr_mean,
+                             pr_std, a, g):
+    r""":func:`_normal_equations` of a motored fit from the node values, without the per-sample
+    Jacobian: the pressure's sensitivity to a parameter is :math:`(r/V_i)\,\phi(\tau_i)\cdot C_q`
+    on step :math:`q` (the temperature's Hermite coefficients :math:`C_q`, times the mass, plus
+    the temperature's own for the mass), so :math:`J^TJ = r^2\sum_q C_q^T G_q C_q` and
+    :math:`J^Tr = r\sum_q C_q^T \sum_{i\in q}\phi(\tau_i) r_i / V_i` (the offset's column: 1).
+    Equal to the per-sample sums to rounding (tests)."""
+    step, phi, inv_v, gram, emom = setup
+    k = u.size
+    n = y.size
+    nq = nodes.size - 1
+    mass = xfull[0]
+    for j in range(k):
+        if cols[j] == 0:
+            mass = u[j] * scale[j]
+    inv_sigma = 1.0 / sigma
+    rmom = np.zeros((nq, 4))
+    rsum = 0.0
+    for i in range(n):
+        ri = (y[i] - p[i]) * inv_sigma
+        rsum += ri
+        w = ri * inv_v[i]
+        q = step[i]
+        for b in range(4):
+            rmom[q, b] += phi[i, b] * w
+    mm = np.zeros((k, k))
+    v = np.zeros(k)
+    coef = np.zeros((4, k))
+    gc = np.zeros((4, k))
+    for q in range(nq):
+        h = theta[nodes[q + 1]] - theta[nodes[q]]
+        for j in range(k):
+            col = cols[j]
+            if col == 2:
+                for b in range(4):
+                    coef[b, j] = 0.0
+                continue
+            jc = _JAC_COLUMN[col]
+            coef[0, j] = mass * node[q, 0, jc]
+            coef[1, j] = mass * h * node[q, 1, jc]
+            coef[2, j] = mass * node[q + 1, 0, jc]
+            coef[3, j] = mass * h * node[q + 1, 1, jc]
+            if jc == J_MASS:
+                coef[0, j] += node[q, 0, N_J]
+                coef[1, j] += h * node[q, 1, N_J]
+                coef[2, j] += node[q + 1, 0, N_J]
+                coef[3, j] += h * node[q + 1, 1, N_J]
+        for b in range(4):
+            for j in range(k):
+                s = 0.0
+                for c in range(4):
+                    s += gram[q, b, c] * coef[c, j]
+                gc[b, j] = s
+        for j in range(k):
+            if cols[j] == 2:
+                continue
+            sv = 0.0
+            for b in range(4):
+                sv += coef[b, j] * rmom[q, b]
+            v[j] += r_gas * sv
+            for l in range(k):
+                if cols[l] == 2:
+                    se = 0.0
+                    for b in range(4):
+                        se += coef[b, j] * emom[q, b]
+                    mm[j, l] += r_gas * se
+                    continue
+                sg = 0.0
+                for b in range(4):
+                    sg += coef[b, j] * gc[b, l]
+                mm[j, l] += r_gas * r_gas * sg
+    for j in range(k):
+        if cols[j] == 2:
+            v[j] = rsum
+            for l in range(k):
+                mm[j, l] = mm[l, j] if cols[l] != 2 else float(n)
+    _whitened_normal_equations(mm, v, u, scale, sigma, pr_idx, pr_mean, pr_std, a, g)
 
 
 @njit(cache=True)
@@ -182,20 +332,29 @@ def _solve_damped(a, g, lam, free, delta, work):
 
 @njit(cache=True)
 def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx, pr_mean, pr_std,
-                         max_nfev, xtol, ftol, u_out, jm_out, p_out, jf_out, jac_out):
+                         max_nfev, xtol, ftol, motored, u_out, jm_out, p_out, jf_out, jac_out, a_out):
     """The compiled loop; returns (status, nfev, cost). ``u_out``, ``jm_out``, ``p_out``, ``jf_out``
     (dp/d(JACOBIAN_NAMES)) and ``jac_out`` (the whitened residuals' Jacobian by ``u``, prior rows
-    last): the optimum."""
+    last) and ``a_out`` (its J^T J): the optimum. ``motored`` (:func:`_motored`): the iterates' normal equations from the
+    node values (:func:`_moment_normal_equations`), the per-sample Jacobian once, at the optimum."""
     k = u0.size
     n = y.size
+    theta, vol, nodes = args[0], args[1], args[2]
+    nn = nodes.size if motored else 0
+    dense_n = 1 if motored else n
     p = np.empty(n)
     t = np.empty(n)
-    jfull = np.empty((n, 8))
-    jm = np.empty((n, k))
+    jfull = np.empty((dense_n, 8))
+    jm = np.empty((dense_n, k))
+    node = np.empty((nn, NODE_SHAPE[0], NODE_SHAPE[1]))
     # the trial point's model: swapped with the current one when accepted (no copies per step)
     p_trial = np.empty(n)
-    jfull_trial = np.empty((n, 8))
-    jm_trial = np.empty((n, k))
+    t_trial = np.empty(n)
+    jfull_trial = np.empty((dense_n, 8))
+    jm_trial = np.empty((dense_n, k))
+    node_trial = np.empty((nn, NODE_SHAPE[0], NODE_SHAPE[1]))
+    setup = _moment_setup(theta, vol, nodes, motored)
+    r_gas = mixture_gas_constant(args[10][0], args[11][0], args[9][K_RESIDUAL_FRACTION])
     a = np.empty((k, k))
     g = np.empty(k)
     work = np.empty((k, k))
@@ -204,13 +363,17 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
     ut = np.empty(k)
     for j in range(k):
         u[j] = min(max(u0[j], lo[j]), hi[j])
-    cost = _cost_and_jacobian(u, scale, cols, xfull, y, sigma, args, p, t, jfull, jm, pr_idx, pr_mean, pr_std)
+    cost = _cost_and_jacobian(u, scale, cols, xfull, y, sigma, args, p, t, jfull, jm, node, pr_idx, pr_mean, pr_std)
     nfev = 1
     if not math.isfinite(cost):
         return -1, nfev, cost
     lam = _LAMBDA_START
     status = 0
-    _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
+    if motored:
+        _moment_normal_equations(u, scale, cols, xfull, y, sigma, p, node, theta, nodes, r_gas, setup, pr_idx,
+                                 pr_mean, pr_std, a, g)
+    else:
+        _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
     free = np.empty(k, dtype=np.bool_)
     while nfev < max_nfev:
         # active set: an unknown on its bound with the descent direction -g pointing outwards
@@ -239,19 +402,25 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
         if lam <= 1e-6 and 0.0 <= pred < 0.01 * ftol * cost:
             status = 2
             break
-        c_new = _cost_and_jacobian(ut, scale, cols, xfull, y, sigma, args, p_trial, t, jfull_trial, jm_trial, pr_idx,
-                                   pr_mean, pr_std)
+        c_new = _cost_and_jacobian(ut, scale, cols, xfull, y, sigma, args, p_trial, t_trial, jfull_trial, jm_trial,
+                                   node_trial, pr_idx, pr_mean, pr_std)
         nfev += 1
         if c_new < cost:
             reduction = cost - c_new
             for j in range(k):
                 u[j] = ut[j]
             p, p_trial = p_trial, p
+            t, t_trial = t_trial, t
             jfull, jfull_trial = jfull_trial, jfull
             jm, jm_trial = jm_trial, jm
+            node, node_trial = node_trial, node
             cost = c_new
             lam = max(lam / 10.0, _LAMBDA_MIN)
-            _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
+            if motored:
+                _moment_normal_equations(u, scale, cols, xfull, y, sigma, p, node, theta, nodes, r_gas, setup, pr_idx,
+                                         pr_mean, pr_std, a, g)
+            else:
+                _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
             if reduction < ftol * cost:
                 status = 2
                 break
@@ -262,9 +431,18 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
                 break
     for j in range(k):
         u_out[j] = u[j]
-    jm_out[:, :] = jm
+    if motored:
+        mass = xfull[0]
+        for j in range(k):
+            if cols[j] == 0:
+                mass = u[j] * scale[j]
+        node_jacobian(theta, vol, nodes, node, t, mass, args[9], args[10], args[11], jf_out)
+        _names_jacobian(cols, jf_out, jm_out)
+    else:
+        jm_out[:, :] = jm
+        jf_out[:, :] = jfull
     p_out[:] = p
-    jf_out[:, :] = jfull
+    a_out[:, :] = a
     _whitened_jacobian(jm_out, scale, sigma, pr_idx, pr_std, jac_out)
     return status, nfev, cost
 
@@ -305,7 +483,7 @@ def solve_least_squares(model: ClosedModel, pressure, x0, names, scale, lower, u
     -------
     SolverResult
     """
-    y = np.ascontiguousarray(pressure, dtype=float)
+    y = kernel_array(pressure)
     names = list(names)
     k = len(names)
     cols = np.array([PARAMETER_NAMES.index(n) for n in names], dtype=np.int64)
@@ -318,15 +496,19 @@ def solve_least_squares(model: ClosedModel, pressure, x0, names, scale, lower, u
     p = np.empty(y.size)
     jf = np.empty((y.size, len(JACOBIAN_NAMES)))
     jac = np.empty((y.size + len(priors), k))
+    normal = np.empty((k, k))
     status, nfev, cost = _levenberg_marquardt(
         np.asarray(x0, dtype=float), np.asarray(scale, dtype=float), np.asarray(lower, dtype=float),
         np.asarray(upper, dtype=float), cols, xfull, y, float(sigma), model.solver_arguments(), pr_idx, pr_mean,
-        pr_std, int(max_nfev), float(xtol), float(ftol), u_out, jm, p, jf, jac)
+        pr_std, int(max_nfev), float(xtol), float(ftol), _motored(model, names, fixed), u_out, jm, p, jf, jac,
+        normal)
     if status == -1:  # nothing was evaluated where the model is finite
         u_out = np.asarray(x0, dtype=float).copy()
         jm[:] = np.nan
         p[:] = np.nan
         jf[:] = np.nan
         _whitened_jacobian(jm, np.asarray(scale, dtype=float), float(sigma), pr_idx, pr_std, jac)
+        normal = None
     return SolverResult(x=u_out, status=int(status), nfev=int(nfev), message=STATUS_MESSAGES[int(status)],
-                        cost=float(cost), jac=jac, model_jacobian=jm, model_pressure=p, parameter_jacobian=jf)
+                        cost=float(cost), jac=jac, model_jacobian=jm, model_pressure=p, parameter_jacobian=jf,
+                        normal_matrix=normal)

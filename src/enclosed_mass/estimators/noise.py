@@ -15,6 +15,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .._ufunc import kernel_array
+
 __all__ = ["noise_std"]
 
 
@@ -30,7 +32,7 @@ def noise_std(pressure) -> float:
     -------
     float [Pa]; NaN if there are fewer than 5 finite samples
     """
-    p = np.ascontiguousarray(pressure, dtype=float).ravel()
+    p = kernel_array(np.ravel(pressure))
     return float(_mad_noise_std(p))
 
 

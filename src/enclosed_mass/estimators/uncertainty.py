@@ -65,7 +65,9 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..closed_model import JACOBIAN_NAMES, PARAMETER_NAMES, ClosedModel, ModelParameters, closed_model, evaluate
+from .._ufunc import kernel_array
+from ..closed_model import (JACOBIAN_NAMES, NODE_SHAPE, PARAMETER_NAMES, ClosedModel, ModelParameters, closed_model,
+                            evaluate)
 from ..engine_file import EngineSpec, Uncertainty
 from .base import CycleEstimate
 
@@ -231,7 +233,7 @@ def assess_noise(pressure) -> NoiseAssessment:
     -------
     NoiseAssessment
     """
-    p = np.ascontiguousarray(pressure, dtype=float)
+    p = kernel_array(pressure)
     w = _HIGHPASS_SAMPLES
     coeffs, left, right = _local_cubic_operator(w)
     n, mad, lag1, tau = _noise_kernel(p, coeffs, left, right)
@@ -463,9 +465,11 @@ _BUDGET_KEYS = ("compression_ratio", "tdc_phase", "cv_level", "heat_transfer_sca
 #: (their pressure at the fit against the fit's model's), for their terms to be used, else half
 #: the step is tried (down to the fit's). Measured on the built-in SI engine's compression
 #: window at 8 deg (a ratio of about 1.2e-5): the terms within 7e-5 of those at 5 deg (the
-#: standard error within 5e-5), and within 1e-4 of the every-sample reference (tests); 2e-5
-#: keeps 8 deg there, where 5e-6 halved it, at 0.1 ms per cycle
-BUDGET_STEP_TOLERANCE = 2e-5
+#: standard error within 5e-5), and within 1e-4 of the every-sample reference (tests); at
+#: 12 deg the ratio is 5.2e-5 there (4.7e-5 on the independent plant's Annand condition) and
+#: the standard errors within 3.1e-4 of 8 deg's (:data:`mle.BUDGET_INTEGRATION_STEP`): 1e-4
+#: keeps 12 deg with a margin of 2
+BUDGET_STEP_TOLERANCE = 1e-4
 #: [rad] largest step between the samples the budget's coarser-step models are evaluated on
 #: (:func:`description_models`): its sums are smooth in the angle (model differences and
 #: Jacobians, no noise), taken on the 0.5-deg subset of 0.1 deg data with the weights of
@@ -727,7 +731,7 @@ def _run(stack, m, x, p, t, jac, want_jacobian):
     """Model ``m`` of the stacked :meth:`ClosedModel.solver_arguments` at ``x`` into ``p`` (and ``jac``)."""
     theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb, coefficient = stack
     evaluate(x, theta[m], vol[m], nodes, nvol[m], ndvol[m], narea[m], mvol[m], mdvol[m], marea[m], k[m], gf, gb,
-             coefficient[m], want_jacobian, p, t, jac)
+             coefficient[m], want_jacobian, p, t, jac, np.empty((0, NODE_SHAPE[0], NODE_SHAPE[1])))
 
 
 @njit(cache=True)
@@ -778,10 +782,11 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
     err = 0.0
     for pt in range(n_points):
         x = base[pt]
+        # np.int64 and np.bool_, not literals: each literal value compiles the model kernels once more
         if pt > 0 or centre_row == 2:
-            _run(stack, 0, x, p, t, jac, True)
+            _run(stack, np.int64(0), x, p, t, jac, np.bool_(True))
         elif centre_row == 1:
-            _run(stack, 0, x, p, t, none, False)
+            _run(stack, np.int64(0), x, p, t, none, np.bool_(False))
         if pt == 0:
             jm = jac0
             jp = p if centre_row == 2 else p_fit
@@ -821,8 +826,8 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
                 if math.isfinite(scale_low[q]):
                     xq = x.copy()
                     xq[_HEAT_SCALE] = min(max(x[_HEAT_SCALE], scale_low[q]), scale_high[q])
-                _run(stack, models[first[q]], xq, up, t, none, False)
-                _run(stack, models[first[q] + 1], xq, down, t, none, False)
+                _run(stack, models[first[q]], xq, up, t, none, np.bool_(False))
+                _run(stack, models[first[q] + 1], xq, down, t, none, np.bool_(False))
                 step = 0.5
             else:  # sigma_q dp/dq: the exact sensitivity of the model
                 step = size[q] * x[parameter[q]] if relative[q] else size[q]
