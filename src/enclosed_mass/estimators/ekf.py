@@ -60,9 +60,9 @@ filter pass alone left, on 0.1 deg data, residuals correlated over 100 samples
 a bound of the band with the scale pinned by the data (std < 1) gives ``model_misfit``: a
 compression ratio 4 too high was read as 30x the wall heat, -13 %, "ok". Because the
 filter only starts the smoother, it runs on every n-th sample of finer data (steps of at
-most :data:`FILTER_STEP`, 4 deg: the smoothed masses on the mismatch bench moved by at most
-1.4e-5 of their standard error against 2 deg steps, which had moved them by 3e-5 against 1
-deg); with ``smooth=False`` it runs on every sample.
+most :data:`FILTER_STEP`, 8 deg: the smoothed masses on the mismatch bench moved by at most
+1.4e-5 of their standard error against 4 deg steps, as 4 deg against 2 and by 3e-5 2 deg against
+1 deg); with ``smooth=False`` it runs on every sample.
 
 As the MLE, a smoothed fit whose residuals' low-frequency level
 (:func:`uncertainty.effective_sigma`) exceeds the per-sample noise by
@@ -144,9 +144,11 @@ HEAT_SCALE_BAND = (0.05, 10.0)
 #: fits every sample). 2 deg moved the smoothed masses by < 3e-5 SE against 1 deg; 4 deg moved
 #: them by < 1.4e-5 SE and the standard errors by < 8e-5 against 2 deg over the whole
 #: mismatch bench (2320 cycles, no status changed), and cut the UKF's time per cycle at 0.1
-#: deg by about 0.4 ms; the filter's ``settled_angle`` is on that grid. With ``smooth=False``
-#: it runs on every sample
-FILTER_STEP = math.radians(4.0)
+#: deg by about 0.4 ms; 8 deg moved the masses by < 1.4e-5 SE and the standard errors by
+#: < 3.5e-6 against 4 deg (the same bench, no status changed) and cut the UKF's time by about
+#: 0.2 ms more; the filter's ``settled_angle`` is on that grid. With ``smooth=False`` it runs
+#: on every sample
+FILTER_STEP = math.radians(8.0)
 
 # the smoother's box (as the MLE's: keeps the model physical) and typical magnitudes [SI]
 _BOX = {"mass": (1e-7, 1.0), "temperature_ivc": (200.0, 800.0), "offset": (-3e5, 3e5),
