@@ -314,3 +314,21 @@ def test_pressure_in_bar_passed_as_pa_is_an_error(plant):
     for method in ("mle", "ideal-gas-ivc"):
         with pytest.raises(ValueError, match="must be in Pa"):
             estimate((trace.theta, trace.pressure[None, :] / 1e5), spec, 3000.0, method=method)
+
+
+def test_diagnostics_mapping_reads_fields_and_extras_as_its_dict():
+    """A cycle's diagnostics read as the flat dict of ``as_dict``: fields, then extras (which
+    win on a shared name); an unknown key, or ``extras`` itself, is a KeyError."""
+    from enclosed_mass.estimators.base import KalmanDiagnostics
+
+    d = KalmanDiagnostics(sigma=1.0, temperature_end=600.0, temperature_end_std=3.0, offset=math.nan,
+                          offset_std=math.nan, extras={"heat_transfer_scale": 2.0, "sigma": 5.0})
+    flat = d.as_dict()
+    assert set(d) == set(flat) and len(d) == len(flat)
+    for key, value in flat.items():
+        assert d[key] == value or (math.isnan(d[key]) and math.isnan(value))
+    assert d["sigma"] == 5.0
+    for key in ("extras", "no such key"):
+        with pytest.raises(KeyError):
+            d[key]
+    assert d.get("no such key", 7) == 7

@@ -95,7 +95,12 @@ class Diagnostics(Mapping):
         return out
 
     def __getitem__(self, key):
-        return self.as_dict()[key]
+        # as as_dict()[key], without building the dict (the estimators read a key per cycle)
+        if key in self.extras:
+            return self.extras[key]
+        if key != "extras" and key in self.__dataclass_fields__:
+            return getattr(self, key)
+        raise KeyError(key)
 
     def __iter__(self):
         return iter(self.as_dict())

@@ -328,9 +328,9 @@ def _smooth(model, pressure, start, names, sigma, prior_mean, prior_std, max_nfe
     res = solve_least_squares(model, p, u0, names, scale, lo, hi, sigma, priors=priors, max_nfev=max_nfev,
                               fixed=start)
     info = res.information() if res.status > 0 else None
-    if info is None or not np.all(np.isfinite(info)):
+    if info is None or not math.isfinite(float(info.sum())):  # a sum: any NaN or inf
         return start, None, res
-    cov = pinv_symmetric(info, rcond=1e-13) * np.outer(scale, scale)
+    cov = pinv_symmetric(info, rcond=1e-13) * (scale[:, None] * scale[None, :])
     return start.with_vector(names, res.x * scale), cov, res
 
 
@@ -356,7 +356,7 @@ def innovation_consistency(innovations, noise_correlation_time: float) -> tuple[
     e = e[np.isfinite(e)]
     if e.size == 0:
         return math.nan, math.nan, True
-    nis = float(np.mean(e**2))
+    nis = float(e @ e) / e.size
     tau = correlation_time(e)
     tau_n = noise_correlation_time if math.isfinite(noise_correlation_time) else 1.0
     return nis, tau, bool(nis > MISFIT_CHI2 or tau > MISFIT_TAU_RATIO * tau_n + MISFIT_TAU_MARGIN)
@@ -542,7 +542,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
         if o.extra.smooth:
             # the smoother's start: the IVC temperature of the filtered mass and offset at the
             # first samples' level (the smoother refits it with every sample)
-            t_ivc = (float(np.mean(seg[:5])) - fit.offset) * fit_model.volume_ivc / (fit_model.r_ivc * fit.mass)
+            t_ivc = (float(seg[:5].sum()) / 5 - fit.offset) * fit_model.volume_ivc / (fit_model.r_ivc * fit.mass)
             if not _BOX["temperature_ivc"][0] < t_ivc < _BOX["temperature_ivc"][1]:
                 t_ivc = t_prior
         else:
@@ -620,7 +620,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             est = CycleEstimate(nan, nan, "model_misfit", nan, nan, win, kind, est.diagnostics,
                                 f"the filter's innovations are inconsistent with its covariance: mean square "
                                 f"{nis:.3g} (consistent: 1), correlation time {tau_e:.3g} samples")
-        elif est.ok and est.diagnostics["estimate_source"] == kind:
+        elif est.ok and est.diagnostics.extras.get("estimate_source") == kind:
             j = settled_start_index(xs[:, I_M])
             est = CycleEstimate(est.mass, est.standard_error, "ok", est.temperature_ivc, float(model.theta[j]), win,
                                 kind, est.diagnostics, est.message)

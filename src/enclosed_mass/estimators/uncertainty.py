@@ -1038,7 +1038,7 @@ def effective_sigma(residuals, n_parameters: int) -> float:
     """
     r = np.asarray(residuals, dtype=float)
     dof = max(1, r.size - int(n_parameters))
-    return float(math.sqrt(correlation_time(r) * float(np.sum(r**2)) / dof))
+    return float(math.sqrt(correlation_time(r) * float(r @ r) / dof))
 
 
 def temperature_plausible(temperature_ivc: float, prior_temperature: float | None = None,
