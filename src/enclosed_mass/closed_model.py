@@ -42,7 +42,7 @@ pressure differs from the every-sample integration by well under 1 Pa (tests).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
