@@ -230,6 +230,7 @@ def parse_numeric(
     buf = np.frombuffer(data, dtype=np.uint8, offset=start) if start < len(data) else np.zeros(
         0, dtype=np.uint8
     )
+    buf.setflags(write=False)  # bytes and bytearray alike: one compiled signature (_ufunc.kernel_array)
     keep_map = np.full(ncols, -1, dtype=np.int64)
     for k, j in enumerate(keep):
         keep_map[j] = k

@@ -196,7 +196,8 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
     mean = np.empty(ncyc)
     std = np.empty(ncyc)
     cg = st.coefficients
-    reduce_cycles(pw, bad_q, st.z1, st.z2, st.flag, cg.z2_scale, cg.volume, float(gas.r),
+    # contiguous (as the runner's copy): a strided window would compile the reduction once more
+    reduce_cycles(np.ascontiguousarray(pw), bad_q, st.z1, st.z2, st.flag, cg.z2_scale, cg.volume, float(gas.r),
                    float(settle_band), th, float(min_settled), code, where, n_impl, k_set,
                    final_mass, mean, std)
     V0 = geo.volume(th[0], g.bore, g.stroke, g.rod, g.compression_ratio)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..._ufunc import kernel_array
 from ...reduced_model import observer_temperature_mass, reduced_coefficients, triangular_coefficients
 from ..base import as_cycles, uniform_step
 from . import kernel
@@ -220,7 +221,7 @@ def _observe_states(theta, pressure, geometry, speed_rpm, r, cv, k1, k0, wall_te
             raise ValueError(
                 f"heat_release_rate [W] must have shape ({n},) or ({ncyc}, {n}), got {q.shape}"
             )
-        q = np.ascontiguousarray(q)
+        q = kernel_array(q)  # read-only input too: one compiled signature
     K0 = default_gain().gain if gain is None else np.asarray(gain, dtype=float)
     l1, l2 = float(lam * K0[0]), float(lam**2 * K0[1])
 
@@ -288,4 +289,4 @@ def _resample_flag(f, x_from, x_to):
     j, w = _bracket(x_from, x_to)
     a = f[:, j]
     b = np.where(w > 0, f[:, j + 1], a)
-    return np.maximum(a, b).astype(np.int8)
+    return np.ascontiguousarray(np.maximum(a, b), dtype=np.int8)  # C order, as the RK4 path's flags
