@@ -42,7 +42,7 @@ pressure differs from the every-sample integration by well under 1 Pa (tests).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
@@ -554,6 +554,8 @@ class ClosedModel:
     r_ivc: float
     _nodes: tuple = ()
     integration_step: float = math.nan
+    # constants a solver derives from the grid once per model (mle_solver's moment set-up)
+    _derived: dict = field(default_factory=dict, compare=False, repr=False)
 
     def _run(self, params: ModelParameters, want_jacobian: bool):
         n = self.theta.size

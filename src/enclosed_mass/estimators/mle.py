@@ -287,7 +287,7 @@ def _models(spec: EngineSpec, speed_rpm: float, grid: bytes, gas, residual_fract
     return model, description_models(spec, speed_rpm, th, model, integration_step=budget_step)
 
 
-def _prior_only(theta, p, spec, t_prior, t_std, residual_fraction, gas, prior_mass, prior_mass_std, noise):
+def _prior_only(theta, p, spec, t_prior, t_std, residual_fraction, gas, prior_mass, noise):
     """The prior-only estimate of each cycle (:func:`ideal_gas.prior_only_cycles`, each cycle's
     fit noise ``noise`` [Pa]): the reference of the data information share, or None."""
     if prior_mass is not None or not t_std:
@@ -435,8 +435,7 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     # each cycle's noise (on the undecimated window) first: the prior-only reference uses it too
     sigmas = np.array([math.nan if bad_cycles[c] else o.sigma if o.sigma is not None else
                        noise_std(p[c, i0:i1 + 1]) for c in range(p.shape[0])], dtype=float)
-    fallback = _prior_only(theta, p, spec, t_prior, o.prior_temperature_std, rf, o.gas, x.prior_mass,
-                           x.prior_mass_std, sigmas)
+    fallback = _prior_only(theta, p, spec, t_prior, o.prior_temperature_std, rf, o.gas, x.prior_mass, sigmas)
     first_pressure = segments[:, :5].mean(axis=1)  # of each cycle: its cold-start mass
     for c in range(p.shape[0]):
         seg = segments[c]

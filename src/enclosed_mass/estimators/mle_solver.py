@@ -29,6 +29,7 @@ overflow); -1 when the model is not finite at the start.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -37,7 +38,7 @@ from numba import njit
 
 from .._ufunc import kernel_array
 from ..closed_model import (J_MASS, J_Q, JACOBIAN_NAMES, K_RESIDUAL_FRACTION, N_J, NODE_SHAPE, PARAMETER_NAMES,
-                            ClosedModel, evaluate, node_jacobian)
+                            ClosedModel, _hermite_basis, evaluate, node_jacobian)
 from ..thermo import mixture_gas_constant
 
 __all__ = ["SolverResult", "solve_least_squares", "STATUS_MESSAGES"]
@@ -181,6 +182,24 @@ def _motored(model: ClosedModel, names, fixed) -> bool:
             and model.theta.size > 1)
 
 
+@functools.cache
+def _no_moments():
+    """The empty :func:`_moment_setup` a fit that is not motored passes (the same types)."""
+    return _moment_setup(np.empty(0), np.empty(0), np.zeros(1, dtype=np.int64), False)
+
+
+def _moments(model: ClosedModel, motored: bool):
+    """The model's :func:`_moment_setup` (computed once per model: 30 us at 1200 samples), or
+    an empty one when the fit is not motored."""
+    if not motored:
+        return _no_moments()
+    setup = model._derived.get("moments")
+    if setup is None:
+        theta, vol, nodes = model.solver_arguments()[:3]
+        setup = model._derived.setdefault("moments", _moment_setup(theta, vol, nodes, True))
+    return setup
+
+
 @njit(cache=True)
 def _moment_setup(theta, vol, nodes, wanted):
     """Per sample its step ``q`` and Hermite basis (as the model's dense output; the last sample
@@ -199,17 +218,23 @@ def _moment_setup(theta, vol, nodes, wanted):
         last = ib + 1 if q == nq - 1 else ib
         for i in range(ia, last):
             step[i] = q
-            tau = (theta[i] - theta[ia]) / h
-            phi[i, 0] = (1.0 + 2.0 * tau) * (1.0 - tau) ** 2
-            phi[i, 1] = tau * (1.0 - tau) ** 2
-            phi[i, 2] = tau * tau * (3.0 - 2.0 * tau)
-            phi[i, 3] = tau * tau * (tau - 1.0)
+            phi[i, 0], phi[i, 1], phi[i, 2], phi[i, 3] = _hermite_basis((theta[i] - theta[ia]) / h)
             inv_v[i] = 1.0 / vol[i]
             for b in range(4):
                 emom[q, b] += phi[i, b] * inv_v[i]
                 for c in range(4):
                     gram[q, b, c] += phi[i, b] * phi[i, c] * inv_v[i] * inv_v[i]
     return step, phi, inv_v, gram, emom
+
+
+@njit(cache=True, inline="always")
+def _point_mass(u, scale, cols, xfull):
+    """The mass [kg] at the scaled unknowns ``u`` (the fixed one of ``xfull`` if not fitted)."""
+    mass = xfull[0]
+    for j in range(u.size):
+        if cols[j] == 0:
+            mass = u[j] * scale[j]
+    return mass
 
 
 @njit(cache=True)
@@ -225,10 +250,7 @@ def _moment_normal_equations(u, scale, cols, xfull, y, sigma, p, node, theta, no
     k = u.size
     n = y.size
     nq = nodes.size - 1
-    mass = xfull[0]
-    for j in range(k):
-        if cols[j] == 0:
-            mass = u[j] * scale[j]
+    mass = _point_mass(u, scale, cols, xfull)
     inv_sigma = 1.0 / sigma
     rmom = np.zeros((nq, 4))
     rsum = 0.0
@@ -332,11 +354,12 @@ def _solve_damped(a, g, lam, free, delta, work):
 
 @njit(cache=True)
 def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx, pr_mean, pr_std,
-                         max_nfev, xtol, ftol, motored, u_out, jm_out, p_out, jf_out, jac_out, a_out):
+                         max_nfev, xtol, ftol, motored, setup, u_out, jm_out, p_out, jf_out, jac_out, a_out):
     """The compiled loop; returns (status, nfev, cost). ``u_out``, ``jm_out``, ``p_out``, ``jf_out``
     (dp/d(JACOBIAN_NAMES)) and ``jac_out`` (the whitened residuals' Jacobian by ``u``, prior rows
     last) and ``a_out`` (its J^T J): the optimum. ``motored`` (:func:`_motored`): the iterates' normal equations from the
-    node values (:func:`_moment_normal_equations`), the per-sample Jacobian once, at the optimum."""
+    node values (:func:`_moment_normal_equations`, with the model's :func:`_moment_setup`
+    ``setup``), the per-sample Jacobian once, at the optimum."""
     k = u0.size
     n = y.size
     theta, vol, nodes = args[0], args[1], args[2]
@@ -353,7 +376,6 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
     jfull_trial = np.empty((dense_n, 8))
     jm_trial = np.empty((dense_n, k))
     node_trial = np.empty((nn, NODE_SHAPE[0], NODE_SHAPE[1]))
-    setup = _moment_setup(theta, vol, nodes, motored)
     r_gas = mixture_gas_constant(args[10][0], args[11][0], args[9][K_RESIDUAL_FRACTION])
     a = np.empty((k, k))
     g = np.empty(k)
@@ -432,11 +454,8 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
     for j in range(k):
         u_out[j] = u[j]
     if motored:
-        mass = xfull[0]
-        for j in range(k):
-            if cols[j] == 0:
-                mass = u[j] * scale[j]
-        node_jacobian(theta, vol, nodes, node, t, mass, args[9], args[10], args[11], jf_out)
+        node_jacobian(theta, vol, nodes, node, t, _point_mass(u, scale, cols, xfull), args[9], args[10], args[11],
+                      jf_out)
         _names_jacobian(cols, jf_out, jm_out)
     else:
         jm_out[:, :] = jm
@@ -497,11 +516,12 @@ def solve_least_squares(model: ClosedModel, pressure, x0, names, scale, lower, u
     jf = np.empty((y.size, len(JACOBIAN_NAMES)))
     jac = np.empty((y.size + len(priors), k))
     normal = np.empty((k, k))
+    motored = _motored(model, names, fixed)
     status, nfev, cost = _levenberg_marquardt(
         np.asarray(x0, dtype=float), np.asarray(scale, dtype=float), np.asarray(lower, dtype=float),
         np.asarray(upper, dtype=float), cols, xfull, y, float(sigma), model.solver_arguments(), pr_idx, pr_mean,
-        pr_std, int(max_nfev), float(xtol), float(ftol), _motored(model, names, fixed), u_out, jm, p, jf, jac,
-        normal)
+        pr_std, int(max_nfev), float(xtol), float(ftol), motored, _moments(model, motored), u_out, jm,
+        p, jf, jac, normal)
     if status == -1:  # nothing was evaluated where the model is finite
         u_out = np.asarray(x0, dtype=float).copy()
         jm[:] = np.nan
