@@ -6,7 +6,7 @@ Runs :func:`enclosed_mass.studies.mismatch.run_condition` with the ekf and ukf e
 the bench only (same traces, seed and metrics as ``bench_mismatch.py``) and prints per
 condition: bias, RMS, bound, median standard error, coverage, confident wrong numbers
 (status ok, |error| > 10 % and > 3 SE), statuses; then a summary per method (``--out``: the
-records with every cycle's mass, standard error [kg], status and message, to compare two
+records with every cycle's mass, standard error [kg], status, settled angle and message, to compare two
 versions cycle by cycle). Last, the CPU time
 (``time.process_time``, this process only) per cycle of each filter on a 0.1 deg and a 0.5 deg
 compression window, in one call (best of 5) and with one call per cycle, and its ratio to the
@@ -32,9 +32,12 @@ def _f(x, scale=100.0, digits=1):
 
 
 def _per_cycle(cycles):
-    """Each cycle's mass and standard error [kg], status and message (or the call's error)."""
-    return [dict(mass=c.mass, standard_error=c.standard_error, status=c.status, message=c.message) if c is not None
-            else dict(mass=math.nan, standard_error=math.nan, status="error", message=err) for c, err in cycles]
+    """Each cycle's mass and standard error [kg], status, settled angle [rad] and message (or the
+    call's error)."""
+    return [dict(mass=c.mass, standard_error=c.standard_error, status=c.status, settled_angle=c.settled_angle,
+                 message=c.message) if c is not None
+            else dict(mass=math.nan, standard_error=math.nan, status="error", settled_angle=math.nan, message=err)
+            for c, err in cycles]
 
 
 def run_bench(quick: bool, n_cycles: int | None):

@@ -134,25 +134,51 @@ def test_initial_state_is_the_ideal_gas_map(matched):
 
 
 @pytest.mark.parametrize("kind", ["ekf", "ukf"])
-def test_compiled_passes_equal_the_passes_one_by_one(matched, kind):
+@pytest.mark.parametrize("ekf_start", [False, True])
+def test_compiled_passes_equal_the_passes_one_by_one(matched, kind, ekf_start):
     """filter_passes (one compiled call) gives exactly what its rule says, pass by pass: pass
-    1 with the heat-transfer scale known at 1, pass 2 with it free (std 3), started at pass
-    1's end offset and scale; the first pass's arrays are kept."""
+    1 with the heat-transfer scale known at 1 (by the EKF with ``ekf_start``, the smoothed
+    filters' rule, else by the filter itself), pass 2 by the filter itself with the scale free
+    (std 3), started at pass 1's end offset and scale; the first pass's arrays are kept. A
+    single pass is the filter's own."""
     from enclosed_mass.estimators.ekf import _filter_passes
 
     model, k, clean = matched
     seg = clean + SIGMA * np.random.default_rng(5).standard_normal(clean.size)
     common = dict(t_prior=320.0, t_std=T_STD, offset_std=0.3e5, q_temperature=0.02)
-    code, xs, sd, e, first = _filter_passes(kind, seg, model, k, SIGMA, 2, heat_std=3.0, **common)
-    c1, x1, s1, e1 = run_filter(kind, seg, model, k, sigma=SIGMA, heat_std=0.0, **common)
+    code, xs, sd, e, first = _filter_passes(kind, seg, model, k, SIGMA, 2, heat_std=3.0, ekf_start=ekf_start,
+                                            **common)
+    c1, x1, s1, e1 = run_filter("ekf" if ekf_start else kind, seg, model, k, sigma=SIGMA, heat_std=0.0, **common)
     c2, x2, s2, e2 = run_filter(kind, seg, model, k, sigma=SIGMA, heat_std=3.0, offset_start=x1[-1, kk.I_OFFSET],
                                 heat_start=x1[-1, kk.I_HEAT], **common)
     assert code == c1 == c2 == 0
     for a, b in ((xs, x2), (sd, s2), (e, e2), (first[0], x1), (first[1], s1), (first[2], e1)):
         np.testing.assert_array_equal(a, b)
     assert x1[-1, kk.I_HEAT] == pytest.approx(1.0, abs=1e-5) and abs(x2[-1, kk.I_HEAT] - 1.0) > 1e-3
+    code, xs, sd, e, first = _filter_passes(kind, seg, model, k, SIGMA, 1, heat_std=3.0, ekf_start=ekf_start,
+                                            **common)
+    c1, x1, s1, e1 = run_filter(kind, seg, model, k, sigma=SIGMA, heat_std=0.0, **common)
+    assert code == c1 == 0
+    for a, b in ((xs, x1), (sd, s1), (e, e1), (first[0], x1)):
+        np.testing.assert_array_equal(a, b)
     # a bad sample ends the passes at once, with no first pass
     bad = seg.copy()
     bad[20] = math.nan
     code, *_, first = _filter_passes(kind, bad, model, k, SIGMA, 2, heat_std=3.0, **common)
     assert code == 1 and first is None
+
+
+def test_innovation_statistics_equal_numpy():
+    """The compiled innovation sums: the finite entries' count, mean square and
+    uncertainty.correlation_time, as numpy gives them; none finite: count 0."""
+    from enclosed_mass.estimators.uncertainty import correlation_time
+
+    rng = np.random.default_rng(3)
+    for e in (rng.standard_normal(16), np.convolve(rng.standard_normal(400), np.ones(9), mode="same")):
+        e[[2, 7]] = [math.nan, math.inf]
+        n, ms, tau = kk.innovation_statistics(e)
+        f = e[np.isfinite(e)]
+        assert n == f.size
+        assert ms == pytest.approx(float(f @ f) / f.size, rel=1e-14)
+        assert tau == correlation_time(f)
+    assert kk.innovation_statistics(np.full(5, math.nan))[0] == 0

@@ -411,7 +411,7 @@ def test_quadrature_subset_sums_cubics_exactly(n, stride):
 
 
 def test_budget_on_a_sample_subset_equals_every_sample(paper_engine, monkeypatch):
-    """On 0.1 deg data the motored budget's models run on the 0.5-deg subset with quadrature
+    """On 0.1 deg data the motored budget's models run on the 1-deg subset with quadrature
     weights: each term within 1e-4 and the standard error within 1e-5 of the same budget on
     every sample (BUDGET_SAMPLE_STEP 0), the fits unchanged."""
     from enclosed_mass.closed_model import ModelParameters, closed_model

@@ -50,7 +50,7 @@ from numba import njit
 from . import geometry as geo
 from .combustion import wiebe_fraction, wiebe_rate
 from .engine_file import EngineSpec
-from .heat_transfer import wall_heat_loss, woschni_coefficient, woschni_gas_velocity
+from .heat_transfer import wall_heat_loss, woschni_bore_factor, woschni_gas_velocity, woschni_state_coefficient
 from .thermo import cp_scalar, gas_pair, mixture_cp, mixture_gas_constant, u_scalar
 
 __all__ = [
@@ -119,7 +119,8 @@ class ModelParameters:
         return ModelParameters(**fields)
 
 
-# flat parameter layout for the kernel
+# flat parameter layout for the kernel; K_WOSCHNI_COEFFICIENT holds the file's Woschni
+# coefficient times its scale and B^-0.2 (heat_transfer.woschni_state_coefficient's C_B)
 (K_OMEGA, K_BORE, K_PISTON_SPEED, K_DISPLACEMENT, K_C1, K_C2, K_WOSCHNI_COEFFICIENT, K_WALL_TEMPERATURE,
  K_CV_SCALE, K_RESIDUAL_FRACTION, K_Q, K_IGN, K_DUR, K_WIEBE_A, K_WIEBE_M, K_MOTORED_EXPONENT) = range(16)
 N_K = 16
@@ -145,7 +146,7 @@ def _woschni_loss(p, t, vol, area, theta, k, p1, t1, v1):
     c2 = k[K_C2] if burning else 0.0
     p_mot = p1 * (v1 / vol) ** k[K_MOTORED_EXPONENT] if burning else p
     w = woschni_gas_velocity(k[K_C1], k[K_PISTON_SPEED], c2, k[K_DISPLACEMENT], t1, p1, v1, p, p_mot)
-    hc = woschni_coefficient(p, t, k[K_BORE], w, k[K_WOSCHNI_COEFFICIENT])
+    hc = woschni_state_coefficient(p, t, w, k[K_WOSCHNI_COEFFICIENT])
     return burning, c2, p_mot, w, hc, wall_heat_loss(hc, area, t, k[K_WALL_TEMPERATURE])
 
 
@@ -274,7 +275,7 @@ def _dtdtheta_partials(t, mass, t0, vol, dvol, area, theta, k, gf, gb, p1, t1, v
     dqw_dt = hc * area + a_dt * hc * (dlnh_dp * dp_dt + dlnh_dw * dw_dp * dp_dt - 0.53 / t)
     dqw_dm = a_dt * hc * (dlnh_dp * dp_dm + dlnh_dw * (dw_dp * dp_dm + dw_dm))
     dqw_dt0 = a_dt * hc * dlnh_dw * dw_dt0
-    dqw_dhs = a_dt * (hc / hs if hs != 0.0 else woschni_coefficient(p, t, k[K_BORE], w, coef_base))
+    dqw_dhs = a_dt * (hc / hs if hs != 0.0 else woschni_state_coefficient(p, t, w, coef_base))
     dqw_dx = a_dt * hc * (dlnh_dp + dlnh_dw * dw_dp) * dp_dx
     dxdth = (1.0 - xr) * xb_rate
     du = u_scalar(gb, t) - u_scalar(gf, t) if dxdth != 0.0 else 0.0
@@ -504,7 +505,8 @@ def _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, mas
 @njit(cache=True)
 def apply_parameters(k, coefficient, heat_transfer_scale, cv_scale, heat_release, ignition, duration, wiebe_m):
     """Write the model constants of the parameters into the flat constants ``k`` (in place);
-    ``coefficient`` is the unscaled Woschni coefficient of the engine file."""
+    ``coefficient`` is the engine file's Woschni coefficient times B^-0.2, unscaled
+    (:func:`~enclosed_mass.heat_transfer.woschni_state_coefficient`'s :math:`C_B`)."""
     k[K_WOSCHNI_COEFFICIENT] = coefficient * heat_transfer_scale
     k[K_CV_SCALE] = cv_scale
     k[K_Q] = heat_release
@@ -734,7 +736,8 @@ def closed_model(spec: EngineSpec, speed_rpm: float, theta, *, gas: str | None =
     k[K_BORE] = g.bore
     k[K_PISTON_SPEED] = geo.mean_piston_speed(g.stroke, speed_rpm)
     k[K_DISPLACEMENT] = geo.displacement_volume(g.bore, g.stroke)
-    k[K_C1], k[K_C2], k[K_WOSCHNI_COEFFICIENT] = w.c1_closed, w.c2_combustion, w.coefficient * w.scale
+    k[K_C1], k[K_C2] = w.c1_closed, w.c2_combustion
+    k[K_WOSCHNI_COEFFICIENT] = w.coefficient * w.scale * float(woschni_bore_factor(g.bore))
     k[K_WALL_TEMPERATURE] = spec.heat_transfer.wall_temperature
     k[K_RESIDUAL_FRACTION] = residual_fraction
     k[K_WIEBE_A] = spec.combustion.wiebe_a if wiebe_a is None else wiebe_a

@@ -39,7 +39,12 @@ off at the mismatch bench's nominal point with 3.6 % standard errors (coverage 1
 Per cycle (``passes`` = 2 by default): pass 1 keeps the file's heat-transfer law (scale 1,
 known) and places the offset; pass 2 frees the scale and starts the offset and scale at
 pass 1's estimate (same prior widths), so the early, nonlinear part of the window is
-linearised near the answer. A pass 2 that ends with a scale outside
+linearised near the answer. With the smoother, pass 1 is the EKF's for the UKF too: it
+only places the start of pass 2, which only starts the smoother, and the UKF's own pass 1
+cost 0.1 ms per cycle at 0.1 deg; on the mismatch bench (2320 cycles) this moved the UKF's
+smoothed masses by at most 7e-6 of their standard error, with no status change and the same
+settled angle on 1099 of 1152 ukf cycles. The UKF's own estimate (``smooth=False``) keeps its
+own pass 1: started from the EKF's, it lost 5 of 1116 numbers on the bench. A pass 2 that ends with a scale outside
 :data:`HEAT_SCALE_BAND` (a wall that heats the charge: the wrong branch of the offset/heat
 trade-off), or a pass 2 whose state left its range, hands pass 1's state to the smoother
 instead. With the smoother one pass gives the same smoothed estimate (to 1e-3 of its
@@ -123,7 +128,7 @@ from .mle import BUDGET_INTEGRATION_STEP, HEAT_SCALE_PINNED_STD, REWEIGHT_RATIO,
 from .mle_solver import solve_least_squares
 from .options import EstimateOptions, resolve_options
 from .uncertainty import (MISFIT_CHI2, MISFIT_TAU_MARGIN, MISFIT_TAU_RATIO, apply_error_budget, assess_noise,
-                          correlation_time, description_models, effective_sigma, pinv_symmetric)
+                          description_models, effective_sigma, pinv_symmetric)
 
 __all__ = ["ekf_estimate", "kalman_setup", "run_filter", "ivc_temperature", "smoothed_fit", "innovation_consistency",
            "CLOSED_WINDOW_REFUSAL"]
@@ -323,7 +328,7 @@ def _smooth(model, pressure, start, names, sigma, prior_mean, prior_std, max_nfe
     scale = np.maximum(np.abs(x0), typical)
     lo = box_lo / scale
     hi = box_hi / scale
-    u0 = np.clip(x0 / scale, lo + 1e-9, hi - 1e-9)
+    u0 = np.minimum(np.maximum(x0 / scale, lo + 1e-9), hi - 1e-9)  # np.clip, without its 5 us
     priors = [(n, m, sd) for n, m, sd in zip(names, prior_mean, prior_std) if sd]
     res = solve_least_squares(model, p, u0, names, scale, lo, hi, sigma, priors=priors, max_nfev=max_nfev,
                               fixed=start)
@@ -352,12 +357,9 @@ def innovation_consistency(innovations, noise_correlation_time: float) -> tuple[
     -------
     (mean square [-], correlation time [samples], inconsistent)
     """
-    e = np.asarray(innovations, dtype=float)
-    e = e[np.isfinite(e)]
-    if e.size == 0:
+    n, nis, tau = kalman_kernels.innovation_statistics(kernel_array(np.ravel(innovations)))
+    if n == 0:
         return math.nan, math.nan, True
-    nis = float(e @ e) / e.size
-    tau = correlation_time(e)
     tau_n = noise_correlation_time if math.isfinite(noise_correlation_time) else 1.0
     return nis, tau, bool(nis > MISFIT_CHI2 or tau > MISFIT_TAU_RATIO * tau_n + MISFIT_TAU_MARGIN)
 
@@ -421,17 +423,18 @@ def _in_band(heat_transfer_scale) -> bool:
 
 
 def _filter_passes(kind, seg, model, k, sigma, passes, *, t_prior, t_std, offset_std, heat_std, q_temperature,
-                   arguments=None):
+                   arguments=None, ekf_start=False):
     """The filter passes of one cycle (:func:`kalman_kernels.filter_passes`: pass 1 with the
     file's heat-transfer law places the offset; later passes free the scale and relinearise
     from the previous estimate, same prior widths): (code, states, std devs, innovations,
     pass 1's (states, std devs, innovations) or None). ``arguments``: the model's
-    :func:`_filter_arguments`, if at hand."""
+    :func:`_filter_arguments`, if at hand; ``ekf_start``: pass 1 by the EKF whatever ``kind``
+    (when later passes follow)."""
     n = seg.size
     out = [np.empty((n, NX)), np.empty((n, NX)), np.empty(n)]
     first = [np.empty((n, NX)), np.empty((n, NX)), np.empty(n)]
     code, done = kalman_kernels.filter_passes(
-        _KIND[kind], int(passes), seg, *(arguments or _filter_arguments(model, k)), float(t_prior), float(t_std),
+        _KIND[kind], _KIND["ekf"] if ekf_start else _KIND[kind], int(passes), seg, *(arguments or _filter_arguments(model, k)), float(t_prior), float(t_std),
         float(sigma), float(offset_std or 0.0), float(heat_std or 0.0), float(q_temperature), *out, *first)
     return code, out[0], out[1], out[2], tuple(first) if done else None
 
@@ -502,7 +505,8 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             continue
         code, xs, sd, innov, first = _filter_passes(kind, seg_f, model, k, s, passes, t_prior=t_prior,
                                                     t_std=t_std, offset_std=offset_std, heat_std=heat_std,
-                                                    q_temperature=q_temperature, arguments=filter_arguments)
+                                                    q_temperature=q_temperature, arguments=filter_arguments,
+                                                    ekf_start=o.extra.smooth)
         if not o.extra.smooth and o.sigma is None and code == 0 and _in_band(xs[-1, I_HEAT]):
             # the filter's own estimate on filtered, interpolated or averaged data: rerun it
             # with the residuals' low-frequency noise level, as the MLE and the smoother refit
@@ -560,7 +564,8 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, win, kind, diag,
                                         "the model fails at the filtered state (IVC temperature)"))
             continue
-        fit = dataclasses.replace(fit, temperature_ivc=t_ivc)
+        fit = ModelParameters(mass=fit.mass, temperature_ivc=t_ivc, offset=fit.offset,
+                              heat_transfer_scale=fit.heat_transfer_scale)
         se_mass = float(sd[-1, I_M])
         jacobian = model_pressure = parameter_jacobian = None
         on_bound = ()
@@ -584,7 +589,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             # a nuisance parameter on its box bound is named in the message (as the MLE's)
             on_bound = tuple((n, *_BOX[n]) for n, v in zip(names, fit.vector(names))
                              if n in ("offset", "heat_transfer_scale") and not _inside(n, v))
-            sds = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+            sds = [math.sqrt(max(float(cov[i, i]), 0.0)) for i in range(len(names))]
             se_mass = math.sqrt(cov[0, 0])
             diag.extras.update({"smoothed_" + n: float(v) for n, v in zip(names, fit.vector(names))})
             diag.extras.update({f"smoothed_{n}_std": float(v) for n, v in zip(names, sds)})

@@ -26,9 +26,11 @@ from numba import njit
 
 from ..closed_model import (J_HS, J_MASS, K_WOSCHNI_COEFFICIENT, N_J, _dtdtheta_partials, gas_constant, rk4_step,
                             set_reference)
+from .noise import finite_values
+from .uncertainty import _correlation_time_kernel
 
-__all__ = ["ekf_cycle", "ukf_cycle", "initial_state", "filter_pass", "filter_passes", "NX", "I_T", "I_M", "I_OFFSET",
-           "I_HEAT", "EKF", "UKF"]
+__all__ = ["ekf_cycle", "ukf_cycle", "initial_state", "filter_pass", "filter_passes", "innovation_statistics", "NX",
+           "I_T", "I_M", "I_OFFSET", "I_HEAT", "EKF", "UKF"]
 
 #: Plausible filter temperature range [K]; a state outside it ends the cycle as diverged.
 T_MIN, T_MAX = 150.0, 4000.0
@@ -48,7 +50,7 @@ def _kf_measure(x, i, theta, vol, k, gf, gb):
 def _predict_log_temperature(lt, lm, heat, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1,
                              woschni):
     """ln T [-] after one RK4 step from sample ``i`` at ln T ``lt``, ln m ``lm`` and heat-transfer
-    scale ``heat`` [-]; ``woschni`` [-] is the engine file's Woschni coefficient (the state's
+    scale ``heat`` [-]; ``woschni`` is the model's Woschni constant ``k[K_WOSCHNI_COEFFICIENT]`` (the state's
     heat-transfer scale multiplies it). NaN for a non-positive temperature."""
     k[K_WOSCHNI_COEFFICIENT] = woschni * heat
     t, _ = rk4_step(math.exp(lt), math.exp(lm), i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb,
@@ -137,7 +139,7 @@ def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
 
     ``y`` [Pa] measured samples; ``x0``, ``p0`` initial state (:data:`NX`) and covariance;
     ``q`` (nx,) process variance per step; ``r`` [Pa^2] measurement variance; ``woschni``
-    [-] the file's Woschni coefficient. Writes the filtered state and its standard
+    the model's Woschni constant (``k[K_WOSCHNI_COEFFICIENT]``). Writes the filtered state and its standard
     deviations per sample, and the normalised innovations into ``out_e``. Returns 0 (ok),
     1 (bad input: non-finite or non-positive sample), 3 (diverged: state left 150..4000 K
     or m <= 0).
@@ -266,7 +268,7 @@ def _sigma_points(x, P, spread, sig, L):
 
 
 @njit(cache=True)
-def _ukf_update(x, P, yi, i, theta, vol, k, gf, gb, r, spread, wm, wc, sig, xp, Pp, H, L):
+def _ukf_update(x, P, yi, i, theta, vol, k, gf, gb, r, spread, wm, wc, sig, xp, Pp, H, L, hs):
     """Iterated posterior-linearisation update of sample ``i``, in place on ``x``, ``P``.
 
     The measurement c exp(x0 + x1) + x2 is linear in the offset (H[2] = 1 exactly) and
@@ -277,7 +279,7 @@ def _ukf_update(x, P, yi, i, theta, vol, k, gf, gb, r, spread, wm, wc, sig, xp, 
     (Gauss-Newton intercept, as the iterated EKF: early in the window the posterior is a
     curved ridge in (ln(m T), offset) whose sigma-point mean lies off it). Up to 8 passes,
     until ln(m T) moves by less than 1e-4. Returns the normalised innovation of the prior
-    (first pass).
+    (first pass). ``hs`` (sigma points) is scratch.
     """
     nx = x.size
     ns = sig.shape[0]
@@ -293,19 +295,20 @@ def _ukf_update(x, P, yi, i, theta, vol, k, gf, gb, r, spread, wm, wc, sig, xp, 
         u = x[0] + x[1]
         fm = 0.0
         for s_ in range(ns):
-            fm += wm[s_] * math.exp(sig[s_, 0] + sig[s_, 1]) * c
+            hs[s_] = math.exp(sig[s_, 0] + sig[s_, 1]) * c  # each sigma point's exponential part, once
+            fm += wm[s_] * hs[s_]
         suu = 0.0
         suf = 0.0
         for s_ in range(ns):
             du = sig[s_, 0] + sig[s_, 1] - u
             suu += wc[s_] * du * du
-            suf += wc[s_] * du * (math.exp(sig[s_, 0] + sig[s_, 1]) * c - fm)
+            suf += wc[s_] * du * (hs[s_] - fm)
         hx = math.exp(u) * c
         A = suf / suu if suu > 0.0 else hx
         om = 0.0
         for s_ in range(ns):
             du = sig[s_, 0] + sig[s_, 1] - u
-            e = math.exp(sig[s_, 0] + sig[s_, 1]) * c - fm - A * du
+            e = hs[s_] - fm - A * du
             om += wc[s_] * e * e
         H[0] = A
         H[1] = A
@@ -367,10 +370,11 @@ def ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
     Pp = np.empty((nx, nx))
     H = np.zeros(nx)
     L = np.empty((nx, nx))
+    hs = np.empty(ns)
     for i in range(n):
         if not np.isfinite(y[i]) or y[i] <= 0.0:
             return 1
-        out_e[i] = _ukf_update(x, P, y[i], i, theta, vol, k, gf, gb, r, nx + lam, wm, wc, sig, xp, Pp, H, L)
+        out_e[i] = _ukf_update(x, P, y[i], i, theta, vol, k, gf, gb, r, nx + lam, wm, wc, sig, xp, Pp, H, L, hs)
         if not _store_filtered(x, P, i, out_x, out_sd):
             return 3
         if i == n - 1:
@@ -488,20 +492,24 @@ def filter_pass(kind, y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, g
 
 
 @njit(cache=True)
-def filter_passes(kind, passes, y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, v0, r_ivc, t_prior,
+def filter_passes(kind, first_kind, passes, y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, v0, r_ivc, t_prior,
                   t_std, sigma, offset_std, heat_std, q_temperature, out_x, out_sd, out_e, first_x, first_sd,
                   first_e):
     """The filter passes of one cycle (:func:`filter_pass`): pass 1 with the file's
     heat-transfer law (scale 1, known) places the offset; each later pass frees the scale
     (prior std ``heat_std``) and starts the offset and scale at the previous pass's end
-    (same prior widths), to relinearise near the answer. The last pass run goes into
-    ``out_*``, the first successful one into ``first_*``. Returns (the last pass's code,
-    the number of successful passes); it stops at the first pass whose code is not 0."""
+    (same prior widths), to relinearise near the answer. Pass 1 is filter ``first_kind``'s
+    when later passes follow (the smoothed filters: :data:`EKF`, which only places their
+    start where the UKF's sigma points cost 9 RK4 steps per sample against the EKF's one
+    tangent), else ``kind``'s. The last pass run goes into ``out_*``, the first successful
+    one into ``first_*``. Returns (the last pass's code, the number of successful passes);
+    it stops at the first pass whose code is not 0."""
     offset_start, heat_start = 0.0, 1.0
     done = 0
     code = 0
     for n_pass in range(passes):
-        code = filter_pass(kind, y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, v0, r_ivc, t_prior,
+        kind_pass = first_kind if n_pass == 0 and passes > 1 else kind
+        code = filter_pass(kind_pass, y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, v0, r_ivc, t_prior,
                            t_std, sigma, offset_std, heat_std if n_pass > 0 else 0.0, q_temperature, offset_start,
                            heat_start, out_x, out_sd, out_e)
         if code != 0:
@@ -514,3 +522,16 @@ def filter_passes(kind, passes, y, theta, vol, dvol, area, vol_h, dvol_h, area_h
         offset_start = out_x[y.size - 1, I_OFFSET]
         heat_start = out_x[y.size - 1, I_HEAT]
     return code, done
+
+
+@njit(cache=True)
+def innovation_statistics(e):
+    """(count, mean square [-], correlation time [samples]) of the finite entries of the
+    normalised innovations ``e`` (:func:`uncertainty.correlation_time` with its default
+    lags; NaN where none is finite): :func:`ekf.innovation_consistency`'s sums, compiled
+    (its numpy calls on a window's few dozen innovations cost 10 us per cycle)."""
+    f = finite_values(e)
+    n = f.size
+    if n == 0:
+        return 0, math.nan, math.nan
+    return n, np.dot(f, f) / n, _correlation_time_kernel(f, max(2, n // 4))

@@ -5,7 +5,10 @@ compression-window restriction as :mod:`enclosed_mass.estimators.ekf` (with the 
 the default, EKF and UKF end at the same window MAP: on the mismatch bench their estimates
 agree on every cycle; ``smooth=False`` keeps each filter's own estimate);
 the nonlinear step and measurement are propagated through 2n+1 scaled sigma points
-(:math:`\alpha = 1, \beta = 2, \kappa = 3 - n`) instead of a linearisation.
+(:math:`\alpha = 1, \beta = 2, \kappa = 3 - n`) instead of a linearisation. With the smoother
+(the default) the first of the passes (the file's heat-transfer law known; it only places
+the offset the next pass starts from) is the EKF's, as :mod:`~enclosed_mass.estimators.ekf`
+explains; ``passes=1`` or ``smooth=False`` runs the UKF alone.
 
 The measurement update is an iterated posterior linearisation (up to 8 passes, until
 :math:`\ln(mT)` moves by less than 1e-4): each pass draws the sigma points of the current

@@ -70,6 +70,7 @@ from ..closed_model import (JACOBIAN_NAMES, NODE_SHAPE, PARAMETER_NAMES, ClosedM
                             evaluate)
 from ..engine_file import EngineSpec, Uncertainty
 from .base import CycleEstimate
+from .noise import _median, finite_values
 
 __all__ = [
     "NoiseAssessment",
@@ -245,61 +246,13 @@ def assess_noise(pressure) -> NoiseAssessment:
 
 
 @njit(cache=True)
-def _select(x, k):
-    """The k-th smallest entry of ``x`` (reordered in place): quickselect, median-of-three pivot."""
-    lo, hi = 0, x.size - 1
-    while hi > lo:
-        mid = (lo + hi) // 2
-        a, b, c = x[lo], x[mid], x[hi]
-        pivot = max(min(a, b), min(max(a, b), c))
-        i, j = lo, hi
-        while i <= j:
-            while x[i] < pivot:
-                i += 1
-            while x[j] > pivot:
-                j -= 1
-            if i <= j:
-                x[i], x[j] = x[j], x[i]
-                i += 1
-                j -= 1
-        if k <= j:
-            hi = j
-        elif k >= i:
-            lo = i
-        else:
-            return x[k]
-    return x[k]
-
-
-@njit(cache=True)
-def _median(x):
-    """``np.median`` of a finite array (reordered in place): the middle entry, or the mean of
-    the two middle ones."""
-    n = x.size
-    upper = _select(x, n // 2)
-    if n % 2:
-        return upper
-    lower = x[0]
-    for i in range(n // 2):  # the largest of the lower half, which the selection left below
-        lower = max(lower, x[i])
-    return (lower + upper) / 2
-
-
-@njit(cache=True)
 def _noise_kernel(pressure, coeffs, left, right):
     """The finite samples' count, the MAD of the high-pass (residual of the local cubic of
     :func:`_local_cubic_operator`, as ``savgol_filter(p, w, 3, mode="interp")``), the
     lag-1 autocorrelation of the second differences and the high-pass correlation time over
     ``coeffs.size`` lags (compiled; :func:`assess_noise`)."""
-    n = 0
-    for v in pressure:
-        n += math.isfinite(v)
-    p = np.empty(n)
-    n = 0
-    for v in pressure:
-        if math.isfinite(v):
-            p[n] = v
-            n += 1
+    p = finite_values(pressure)
+    n = p.size
     w = coeffs.size
     if n < 30 or n < w:
         return n, math.nan, math.nan, math.nan
@@ -472,9 +425,12 @@ _BUDGET_KEYS = ("compression_ratio", "tdc_phase", "cv_level", "heat_transfer_sca
 BUDGET_STEP_TOLERANCE = 1e-4
 #: [rad] largest step between the samples the budget's coarser-step models are evaluated on
 #: (:func:`description_models`): its sums are smooth in the angle (model differences and
-#: Jacobians, no noise), taken on the 0.5-deg subset of 0.1 deg data with the weights of
-#: :func:`quadrature_subset`
-BUDGET_SAMPLE_STEP = math.radians(0.5)
+#: Jacobians, no noise), taken on the 1-deg subset of 0.1 deg data with the weights of
+#: :func:`quadrature_subset`. On 0.1 deg data of the 29 mismatch-bench conditions (mle and ekf,
+#: 348 cycles, ``benchmarks/budget_subset.py``) the standard errors within 1.2e-5 of the
+#: every-sample budget (1.3e-6 at 0.5 deg), no mass or status changed; the budget's step
+#: costs 242 us per cycle, 273 at 0.5 deg
+BUDGET_SAMPLE_STEP = math.radians(1.0)
 # fewer samples than this: every sample
 _MIN_BUDGET_SAMPLES = 16
 
