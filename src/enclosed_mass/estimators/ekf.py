@@ -587,11 +587,12 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
                 continue
             jacobian, model_pressure, parameter_jacobian = res.model_jacobian, res.model_pressure, res.parameter_jacobian
             # a nuisance parameter on its box bound is named in the message (as the MLE's)
-            on_bound = tuple((n, *_BOX[n]) for n, v in zip(names, fit.vector(names))
+            values = [float(getattr(fit, n)) for n in names]
+            on_bound = tuple((n, *_BOX[n]) for n, v in zip(names, values)
                              if n in ("offset", "heat_transfer_scale") and not _inside(n, v))
             sds = [math.sqrt(max(float(cov[i, i]), 0.0)) for i in range(len(names))]
             se_mass = math.sqrt(cov[0, 0])
-            diag.extras.update({"smoothed_" + n: float(v) for n, v in zip(names, fit.vector(names))})
+            diag.extras.update({"smoothed_" + n: v for n, v in zip(names, values)})
             diag.extras.update({f"smoothed_{n}_std": float(v) for n, v in zip(names, sds)})
             # the budget takes each description term at its largest over the IVC temperature
             # +- its standard error (the MLE's key; the filter's own stds keep theirs)

@@ -209,7 +209,8 @@ class KalmanOptions:
     passes : int [-], >= 1, filter passes per cycle; each pass after the first starts
         the offset and heat-transfer scale at the previous pass's estimate (same prior
         widths), so the linearisation of the early samples is made near the answer; the
-        first pass keeps the file's heat-transfer law (scale 1) to place the offset
+        first pass keeps the file's heat-transfer law (scale 1) to place the offset (with
+        ``smooth`` and more than one pass, by the EKF for the UKF too)
     smooth : bool, end each cycle with the smoother (the MLE's compiled Levenberg-Marquardt
         fit of the window's MAP on every sample, started from the filtered state, with the
         temperature and pegging priors and the heat-transfer scale free within its band;
