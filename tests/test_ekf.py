@@ -225,6 +225,35 @@ def test_smoother_reaches_the_window_map_from_a_displaced_start():
     assert cov[0, 0] == pytest.approx(np.linalg.inv(info)[0, 0], rel=0.02)
 
 
+@pytest.mark.parametrize("method", ["ekf", "ukf"])
+def test_warm_starts_do_not_make_results_depend_on_cycle_order(method):
+    """Within a call the smoother starts each cycle after the first from the last ok cycle's
+    fit (as the MLE): the same smoothed optimum, to the solver's tolerance (STEP_TOL standard
+    errors each way), in either cycle order and cycle by cycle (each from its filter), with
+    the same statuses and the filters' settled angles untouched."""
+    from enclosed_mass.estimators.mle_solver import STEP_TOL
+
+    cond = condition("nominal, gas matched")
+    n = 8
+    tr = mm.condition_traces(cond, n, SEED)
+    p = np.vstack(tr["pressure"])
+    kw = dict(method=method, prior_temperature=float(np.mean(tr["priors"])),
+              prior_temperature_std=mm.PRIOR_TEMPERATURE_STD)
+    forward = list(estimate((tr["theta"], p), tr["spec"], cond.speed_rpm, **kw))
+    backward = list(estimate((tr["theta"], p[::-1]), tr["spec"], cond.speed_rpm, **kw))[::-1]
+    alone = [estimate((tr["theta"], p[i][None]), tr["spec"], cond.speed_rpm, **kw)[0] for i in range(n)]
+    assert [c.status for c in forward] == [c.status for c in backward] == [c.status for c in alone]
+    assert sum(c.ok for c in forward) >= n - 1
+    for f, b, a in zip(forward, backward, alone):
+        if not f.ok:
+            continue
+        fit_se = f.diagnostics.extras["smoothed_mass_std"]
+        for other in (b, a):
+            assert abs(other.diagnostics.extras["smoothed_mass"] - f.diagnostics.extras["smoothed_mass"]) < (
+                2 * STEP_TOL * fit_se)
+            assert other.settled_angle == f.settled_angle
+
+
 def test_innovation_consistency_flags_structure_not_white_noise():
     rng = np.random.default_rng(0)
     white = rng.standard_normal(2000)

@@ -314,6 +314,12 @@ def test_pressure_in_bar_passed_as_pa_is_an_error(plant):
     for method in ("mle", "ideal-gas-ivc"):
         with pytest.raises(ValueError, match="must be in Pa"):
             estimate((trace.theta, trace.pressure[None, :] / 1e5), spec, 3000.0, method=method)
+    # a NaN or inf sample does not hide it (the largest finite sample decides)
+    for bad in (np.nan, np.inf):
+        p = trace.pressure[None, :] / 1e5
+        p[0, 10] = bad
+        with pytest.raises(ValueError, match="must be in Pa"):
+            estimate((trace.theta, p), spec, 3000.0, method="mle")
 
 
 def test_diagnostics_mapping_reads_fields_and_extras_as_its_dict():

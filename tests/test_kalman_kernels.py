@@ -74,10 +74,21 @@ def test_sigma_points_match_numpy_cholesky():
     spread = 3.0
     sig = np.empty((2 * kk.NX + 1, kk.NX))
     kk._sigma_points(x, p, spread, sig, np.empty((kk.NX, kk.NX)))
-    low = np.linalg.cholesky(spread * p)
+    # numpy's Cholesky factor of the permuted covariance, back in the state's order
+    perm = np.array(kk._PIVOTS)
+    low = np.zeros((kk.NX, kk.NX))
+    low[perm] = np.linalg.cholesky(spread * p[np.ix_(perm, perm)])
+    np.testing.assert_allclose(low @ low.T, spread * p, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(sig[0], x)
     np.testing.assert_allclose(sig[1:1 + kk.NX], x + low.T, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(sig[1 + kk.NX:], x - low.T, rtol=1e-12, atol=1e-12)
+    # the last pair moves the offset alone (the UKF predicts it as the mean)
+    for row in (kk.NX, 2 * kk.NX):
+        moved = np.flatnonzero(sig[row] != x)
+        assert moved.tolist() == [kk.I_OFFSET]
+    # the sample covariance of the points is spread * P (weights 1/2 per pair)
+    d = sig[1:] - x
+    np.testing.assert_allclose(d.T @ d / 2, spread * p, rtol=1e-12, atol=1e-12)
 
 
 def test_sigma_points_refuse_a_covariance_that_is_not_positive():

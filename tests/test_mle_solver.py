@@ -8,7 +8,7 @@ import pytest
 from enclosed_mass.closed_model import ModelParameters, closed_model
 from enclosed_mass.estimators.bound import information_set
 from enclosed_mass.estimators.mle import _BOUNDS, _typical, fit_cycle, mle_estimate
-from enclosed_mass.estimators.mle_solver import solve_least_squares
+from enclosed_mass.estimators.mle_solver import STEP_TOL, solve_least_squares
 
 DEG = math.pi / 180
 SIGMA = 0.05e5
@@ -83,6 +83,24 @@ def test_bounds_are_respected_and_reported(paper_engine, plant):
     assert res.x[3] == hi[3]
 
 
+@pytest.mark.parametrize("cycle", [0, 1, 2])
+def test_step_tolerance_stops_within_its_standard_errors(paper_engine, plant, cycle):
+    """The default stop (the next Gauss-Newton step shorter than STEP_TOL standard errors) ends
+    within STEP_TOL standard errors of every unknown of the fully converged fit (step_tol 0),
+    in no more model evaluations."""
+    model, seg, start, names = _compression_case(paper_engine, plant, cycle)
+    x0 = start.vector(names)
+    scale = np.array([max(abs(v), _typical(n)) for v, n in zip(x0, names)])
+    lo, hi = np.full(len(names), -np.inf), np.full(len(names), np.inf)
+    kw = dict(priors=[("temperature_ivc", 340.0, 15.0)], fixed=start)
+    fast = solve_least_squares(model, seg, x0 / scale, names, scale, lo, hi, SIGMA, **kw)
+    full = solve_least_squares(model, seg, x0 / scale, names, scale, lo, hi, SIGMA, step_tol=0.0, **kw)
+    assert fast.status > 0 and full.status > 0
+    assert fast.nfev <= full.nfev
+    se = np.sqrt(np.diag(np.linalg.inv(full.information())))  # scaled units
+    assert np.all(np.abs(fast.x - full.x) < STEP_TOL * se)
+
+
 def test_priors_enter_as_residual_rows(paper_engine, plant):
     model, seg, start, names = _compression_case(paper_engine, plant, 1)
     # a tight prior holds its parameter; a loose one leaves it to the data
@@ -146,7 +164,9 @@ def test_warm_starts_do_not_make_results_depend_on_cycle_order(paper_engine, pla
     fits_b = [c.diagnostics.extras["mass"] for c in backward][::-1]
     se = [c.diagnostics.extras["mass_std"] for c in forward]
     assert [c.status for c in forward] == [c.status for c in backward][::-1]
-    assert np.all(np.abs(np.array(fits_f) - fits_b) < 1e-4 * np.array(se))
+    # the same optimum to the solver's tolerance (a step of STEP_TOL standard errors), each order
+    # within it of the converged one
+    assert np.all(np.abs(np.array(fits_f) - fits_b) < 2 * STEP_TOL * np.array(se))
     assert all(c.diagnostics.extras["scipy_fallback"] == 0.0 for c in forward)
 
 

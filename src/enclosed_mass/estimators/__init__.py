@@ -198,9 +198,12 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
 def _check_pascal(pressure):
     """Raw arrays get the reader's unit check: cylinder pressure never stays below 1000 Pa."""
     p = np.abs(np.asarray(pressure, dtype=float))
-    finite = p[np.isfinite(p)]
-    if finite.size and finite.max() < MIN_PLAUSIBLE_MAX_PA:
-        raise ValueError(f"pressure never exceeds {finite.max():.4g} in magnitude: it must be in Pa "
+    top = float(p.max()) if p.size else math.nan
+    if not math.isfinite(top):  # NaN or inf among the samples: the largest finite one (3 passes, not 1)
+        finite = p[np.isfinite(p)]
+        top = float(finite.max()) if finite.size else math.nan
+    if top < MIN_PLAUSIBLE_MAX_PA:
+        raise ValueError(f"pressure never exceeds {top:.4g} in magnitude: it must be in Pa "
                          "(this looks like bar or MPa: multiply by 1e5 or 1e6)")
 
 

@@ -55,7 +55,10 @@ Levenberg-Marquardt step fewer), the UKF's about 0.1 ms per cycle at 0.1 deg (0.
 filter steps).
 
 The window's estimate is the iterated smoother's (``smooth`` = True, :func:`smoothed_fit`:
-Gauss-Newton on the window's MAP from the filtered state, every sample of the window, the
+Gauss-Newton on the window's MAP from the filtered state (in a call of several cycles, each
+cycle after the first from the last ok cycle's smoothed fit, as the MLE's warm start: the
+filtered state was the worse start, about 1.5 more model evaluations per cycle; the optimum
+is the same to the solver's tolerance in either cycle order, tests), every sample of the window, the
 MLE's compiled Levenberg-Marquardt loop with exact Jacobians, the filter's temperature and
 offset priors and the heat-transfer scale free within :data:`HEAT_SCALE_BAND` as in the
 MLE: its filter prior N(1, 3) only starts the filter, and in the smoother it pulled the mass
@@ -124,7 +127,7 @@ from .hgo import settled_start_index
 from .ideal_gas import engine_prior_temperature, prior_only_cycles
 from .kalman_kernels import I_HEAT, I_M, I_OFFSET, I_T, NX
 from .noise import noise_std
-from .mle import BUDGET_INTEGRATION_STEP, HEAT_SCALE_PINNED_STD, REWEIGHT_RATIO, fitted_model
+from .mle import BUDGET_INTEGRATION_STEP, HEAT_SCALE_PINNED_STD, REWEIGHT_RATIO, fitted_model, warm_start
 from .mle_solver import solve_least_squares
 from .options import EstimateOptions, resolve_options
 from .uncertainty import (MISFIT_CHI2, MISFIT_TAU_MARGIN, MISFIT_TAU_RATIO, apply_error_budget, assess_noise,
@@ -274,7 +277,8 @@ def smoothed_fit(model: ClosedModel, pressure, fit: ModelParameters, names, sigm
     .. math:: \min_\beta \sum_i \left(\frac{p_i - p(\theta_i;\beta)}{\sigma}\right)^2
               + \sum_j \left(\frac{\beta_j - \bar\beta_j}{\sigma_j}\right)^2
 
-    started from the filtered state, with the filter's own priors, in the box of
+    started from the filtered state (or, in :func:`ekf_estimate` and :func:`ukf_estimate`, the
+    last ok cycle's smoothed fit), with the filter's own priors, in the box of
     :data:`_BOX` (the heat-transfer scale in :data:`HEAT_SCALE_BAND`). For a constant state
     the fixed-interval smoother of the linearised system ends where the filter ends; the
     filter's linearisation, though, was made along its own early, uncertain trajectory, and
@@ -292,7 +296,7 @@ def smoothed_fit(model: ClosedModel, pressure, fit: ModelParameters, names, sigm
     Parameters
     ----------
     model : ClosedModel; pressure : array [Pa] on ``model.theta``
-    fit : ModelParameters, the start (filtered state)
+    fit : ModelParameters, the start (filtered state, or a previous cycle's fit)
     names : sequence of str, the state's parameters (first: mass, then temperature_ivc)
     sigma : float [Pa]
     prior_mean, prior_std : sequence per name [SI]; a std of None or 0: no prior
@@ -488,6 +492,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
     fallback = prior_only_cycles(theta, p, spec, prior_temperature=t_prior, prior_temperature_std=t_std,
                                  residual_fraction=rf, gas=o.gas, noise=sigmas)
     cycles, masses = [], []
+    warm = None  # the smoother's last ok fit in this call: the next cycle's start (as the MLE's)
     for c in range(p.shape[0]):
         seg = segments[c]
         if bad_cycles[c]:
@@ -570,7 +575,8 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
         jacobian = model_pressure = parameter_jacobian = None
         on_bound = ()
         if o.extra.smooth:
-            fit, cov, res = _smooth(fit_model, seg, fit, names, s, prior_mean, prior_sd)
+            start = fit if warm is None else warm_start(fit_model, seg, warm, names, fit)
+            fit, cov, res = _smooth(fit_model, seg, start, names, s, prior_mean, prior_sd)
             if cov is not None and o.sigma is None:
                 # filtered, interpolated or averaged data (or structured residuals): weight the
                 # data by their low-frequency noise so the priors keep their share, as the MLE
@@ -631,6 +637,8 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             est = CycleEstimate(est.mass, est.standard_error, "ok", est.temperature_ivc, float(model.theta[j]), win,
                                 kind, est.diagnostics, est.message)
         cycles.append(est)
+        if o.extra.smooth and est.ok:
+            warm = fit
     traces = {"theta": model.theta, "mass": np.array(masses)} if o.keep_traces else None
     return EstimateResult(tuple(cycles), kind,
                           {"window": name, "gas": model.gas, "prior_temperature": t_prior,

@@ -239,23 +239,33 @@ def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
     return 0
 
 
+#: pivot order of the sigma points' Cholesky factor: the offset last, so that the last column
+#: moves the offset alone (that pair predicts as the mean: :func:`ukf_cycle` propagates it once)
+_PIVOTS = (I_T, I_M, I_HEAT, I_OFFSET)
+
+
 @njit(cache=True)
 def _sigma_points(x, P, spread, sig, L):
-    """Symmetric sigma points x, x +- columns of chol(spread * P), into ``sig`` (``L``: the
-    (nx, nx) scratch of the Cholesky factor, written in place: no allocation)."""
+    r"""Symmetric sigma points x, x +- columns of the square root :math:`\Pi^T L` of
+    ``spread * P``, :math:`L L^T = \Pi\,(\mathrm{spread}\,P)\,\Pi^T` (Cholesky with the
+    pivots :data:`_PIVOTS`), into ``sig``; the last pair of each sign (rows ``nx`` and ``2 nx``)
+    differs from x in the offset only. ``L``: the (nx, nx) scratch of the permuted factor,
+    written in place (no allocation)."""
     nx = x.size
     for a in range(nx):
         for b in range(nx):
             L[a, b] = 0.0
     for j in range(nx):
-        d = spread * P[j, j]
+        pj = _PIVOTS[j]
+        d = spread * P[pj, pj]
         for c in range(j):
             d -= L[j, c] * L[j, c]
         if not d > 0.0:
             raise np.linalg.LinAlgError("Matrix is not positive definite.")
         L[j, j] = math.sqrt(d)
         for a in range(j + 1, nx):
-            v = spread * 0.5 * (P[a, j] + P[j, a])
+            pa = _PIVOTS[a]
+            v = spread * 0.5 * (P[pa, pj] + P[pj, pa])
             for c in range(j):
                 v -= L[a, c] * L[j, c]
             L[a, j] = v / L[j, j]
@@ -263,8 +273,9 @@ def _sigma_points(x, P, spread, sig, L):
         sig[0, a] = x[a]
     for j in range(nx):
         for a in range(nx):
-            sig[1 + j, a] = x[a] + L[a, j]
-            sig[1 + nx + j, a] = x[a] - L[a, j]
+            pa = _PIVOTS[a]
+            sig[1 + j, pa] = x[pa] + L[a, j]
+            sig[1 + nx + j, pa] = x[pa] - L[a, j]
 
 
 @njit(cache=True)
@@ -295,7 +306,8 @@ def _ukf_update(x, P, yi, i, theta, vol, k, gf, gb, r, spread, wm, wc, sig, xp, 
         u = x[0] + x[1]
         fm = 0.0
         for s_ in range(ns):
-            hs[s_] = math.exp(sig[s_, 0] + sig[s_, 1]) * c  # each sigma point's exponential part, once
+            # each sigma point's exponential part, once (the offset pair's is the mean's)
+            hs[s_] = hs[0] if s_ == nx or s_ == 2 * nx else math.exp(sig[s_, 0] + sig[s_, 1]) * c
             fm += wm[s_] * hs[s_]
         suu = 0.0
         suf = 0.0
@@ -384,6 +396,9 @@ def ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
         for s_ in range(ns):
             if _temperature_bad(sig[s_]):  # a sigma point's heat scale may be negative
                 return 3
+            if s_ == nx or s_ == 2 * nx:  # the offset pair: the same ln T, ln m and scale as the mean
+                sig[s_, 0] = sig[0, 0]
+                continue
             sig[s_, 0] = _predict_log_temperature(sig[s_, 0], sig[s_, 1], sig[s_, 3], i, theta, vol, dvol, area,
                                                   vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1, woschni)
         for a in range(nx):

@@ -22,7 +22,13 @@ scratch.
 
 Stops (``status``, as scipy's ``least_squares``): 3 when the accepted displacement is below
 ``xtol`` (scaled units); 2 when the cost falls by less than ``ftol`` relatively, or the
-Gauss-Newton model predicts less than ``ftol / 100`` for the next step (not taken then);
+Gauss-Newton model predicts less than ``ftol / 100`` (relatively) for the next step, or when
+the optimum lies less than ``step_tol`` standard errors away (the next step not taken then): on
+structured residuals (a plant the model does not describe exactly) Gauss-Newton converges
+linearly, the step lengths :math:`\ell_k = \sqrt{\delta_k^T J^TJ\,\delta_k}` [standard errors]
+falling by a rate :math:`\rho = \ell_k/\ell_{k-1}` (about 1/15 on the bench), so the distance
+left is about :math:`\ell_k/(1-\rho)` (the last steps to ``ftol`` moved the mass by about 1e-4
+of its standard error);
 0 after ``max_nfev`` model evaluations; -2 when no step lowers the cost (:math:`\lambda`
 overflow); -1 when the model is not finite at the start.
 """
@@ -51,6 +57,9 @@ STATUS_MESSAGES = {
     -2: "no step lowers the cost (damping overflow)",
 }
 
+#: stop when the optimum lies less than this many standard errors away (in the metric of the
+#: information J^T J: the next Gauss-Newton step's length over 1 - the convergence rate) [-]
+STEP_TOL = 1e-3
 _LAMBDA_MAX = 1e12
 # nearly Gauss-Newton from the start: the mass-temperature valley is narrow (p fixes m T), so
 # Marquardt damping of the weak direction costs iterations, and a rejected step only one
@@ -354,7 +363,7 @@ def _solve_damped(a, g, lam, free, delta, work):
 
 @njit(cache=True)
 def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx, pr_mean, pr_std,
-                         max_nfev, xtol, ftol, motored, setup, u_out, jm_out, p_out, jf_out, jac_out, a_out):
+                         max_nfev, xtol, ftol, step_tol, motored, setup, u_out, jm_out, p_out, jf_out, jac_out, a_out):
     """The compiled loop; returns (status, nfev, cost). ``u_out``, ``jm_out``, ``p_out``, ``jf_out``
     (dp/d(JACOBIAN_NAMES)) and ``jac_out`` (the whitened residuals' Jacobian by ``u``, prior rows
     last) and ``a_out`` (its J^T J): the optimum. ``motored`` (:func:`_motored`): the iterates' normal equations from the
@@ -397,10 +406,15 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
     else:
         _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
     free = np.empty(k, dtype=np.bool_)
+    last_length = 0.0  # the last accepted step's length in standard errors (0: none, or not comparable)
+    last_held = -1  # and its active set (bit j: unknown j held on its bound)
     while nfev < max_nfev:
         # active set: an unknown on its bound with the descent direction -g pointing outwards
+        held = 0
         for j in range(k):
             free[j] = not ((u[j] <= lo[j] and g[j] > 0.0) or (u[j] >= hi[j] and g[j] < 0.0))
+            if not free[j]:
+                held |= 1 << j
         if not _solve_damped(a, g, lam, free, delta, work):
             lam *= 10.0
             if lam > _LAMBDA_MAX:
@@ -408,8 +422,10 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
                 break
             continue
         step = 0.0
+        clipped = False
         for j in range(k):
             ut[j] = min(max(u[j] + delta[j], lo[j]), hi[j])
+            clipped = clipped or ut[j] != u[j] + delta[j]
             step = max(step, abs(ut[j] - u[j]) / (1.0 + abs(u[j])))
         if step < xtol:
             status = 3
@@ -422,6 +438,14 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
                 aj += a[j, l] * (ut[l] - u[l])
             pred -= g[j] * (ut[j] - u[j]) + 0.5 * (ut[j] - u[j]) * aj
         if lam <= 1e-6 and 0.0 <= pred < 0.01 * ftol * cost:
+            status = 2
+            break
+        # the step's length in standard errors (the information's metric) and, against the last
+        # accepted step's (same active set, neither projected on a bound), the rate r of the
+        # linear convergence: the optimum lies about length / (1 - r) away
+        length = 0.0 if clipped or not pred > 0.0 else math.sqrt(2.0 * pred)
+        if (lam <= 1e-6 and held == last_held and 0.0 < length < last_length
+                and length / (1.0 - length / last_length) < step_tol):
             status = 2
             break
         c_new = _cost_and_jacobian(ut, scale, cols, xfull, y, sigma, args, p_trial, t_trial, jfull_trial, jm_trial,
@@ -437,6 +461,8 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
             jm, jm_trial = jm_trial, jm
             node, node_trial = node_trial, node
             cost = c_new
+            last_length = length
+            last_held = held
             lam = max(lam / 10.0, _LAMBDA_MIN)
             if motored:
                 _moment_normal_equations(u, scale, cols, xfull, y, sigma, p, node, theta, nodes, r_gas, setup, pr_idx,
@@ -447,6 +473,7 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
                 status = 2
                 break
         else:
+            last_length = 0.0
             lam *= 10.0
             if lam > _LAMBDA_MAX:
                 status = -2
@@ -481,7 +508,7 @@ def _whitened_jacobian(jm, scale, sigma, pr_idx, pr_std, out):
 
 def solve_least_squares(model: ClosedModel, pressure, x0, names, scale, lower, upper, sigma: float, *,
                         priors=(), max_nfev: int = 200, xtol: float = 1e-10, ftol: float = 1e-10,
-                        fixed=None) -> SolverResult:
+                        step_tol: float = STEP_TOL, fixed=None) -> SolverResult:
     """Fit ``names`` of the closed model to ``pressure`` with the compiled LM loop.
 
     Parameters
@@ -496,6 +523,8 @@ def solve_least_squares(model: ClosedModel, pressure, x0, names, scale, lower, u
     priors : sequence of (name, mean [unit], std [unit]), Gaussian priors on unknowns
     max_nfev : int, model evaluations (each with its Jacobian)
     xtol, ftol : float [-], stopping tolerances (module docstring)
+    step_tol : float [-], stop when the optimum lies less than this many standard errors away
+        (:data:`STEP_TOL`; 0: to ``xtol``/``ftol``)
     fixed : ModelParameters, values of the parameters not in ``names``
 
     Returns
@@ -520,7 +549,7 @@ def solve_least_squares(model: ClosedModel, pressure, x0, names, scale, lower, u
     status, nfev, cost = _levenberg_marquardt(
         np.asarray(x0, dtype=float), np.asarray(scale, dtype=float), np.asarray(lower, dtype=float),
         np.asarray(upper, dtype=float), cols, xfull, y, float(sigma), model.solver_arguments(), pr_idx, pr_mean,
-        pr_std, int(max_nfev), float(xtol), float(ftol), motored, _moments(model, motored), u_out, jm,
+        pr_std, int(max_nfev), float(xtol), float(ftol), float(step_tol), motored, _moments(model, motored), u_out, jm,
         p, jf, jac, normal)
     if status == -1:  # nothing was evaluated where the model is finite
         u_out = np.asarray(x0, dtype=float).copy()
