@@ -54,10 +54,9 @@ def compare(before, after) -> dict:
         out["cwn_after"] += rb["confident_wrong"]
         out["targets_before"] += bool(ra.get("target"))
         out["targets_after"] += bool(rb.get("target"))
-        if ra["status"] != rb["status"]:
-            out["status_changes"] += sum(abs(ra["status"].get(s, 0) - rb["status"].get(s, 0))
-                                         for s in set(ra["status"]) | set(rb["status"])) // 2 or 1
         ca, cb = _per_cycle(ra), _per_cycle(rb)
+        if "cycles" not in ra:  # per-status counts only: the cycles that left a status
+            out["status_changes"] += sum(max(0, n - rb["status"].get(s, 0)) for s, n in ra["status"].items())
         if len(ca) != len(cb):
             out["number_changes"] += abs(len(ca) - len(cb))
             continue

@@ -438,8 +438,9 @@ def _filter_passes(kind, seg, model, k, sigma, passes, *, t_prior, t_std, offset
     out = [np.empty((n, NX)), np.empty((n, NX)), np.empty(n)]
     first = [np.empty((n, NX)), np.empty((n, NX)), np.empty(n)]
     code, done = kalman_kernels.filter_passes(
-        _KIND[kind], _KIND["ekf"] if ekf_start else _KIND[kind], int(passes), seg, *(arguments or _filter_arguments(model, k)), float(t_prior), float(t_std),
-        float(sigma), float(offset_std or 0.0), float(heat_std or 0.0), float(q_temperature), *out, *first)
+        _KIND[kind], _KIND["ekf"] if ekf_start else _KIND[kind], int(passes), seg,
+        *(arguments or _filter_arguments(model, k)), float(t_prior), float(t_std), float(sigma),
+        float(offset_std or 0.0), float(heat_std or 0.0), float(q_temperature), *out, *first)
     return code, out[0], out[1], out[2], tuple(first) if done else None
 
 

@@ -507,8 +507,8 @@ def filter_pass(kind, y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, g
 
 
 @njit(cache=True)
-def filter_passes(kind, first_kind, passes, y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, v0, r_ivc, t_prior,
-                  t_std, sigma, offset_std, heat_std, q_temperature, out_x, out_sd, out_e, first_x, first_sd,
+def filter_passes(kind, first_kind, passes, y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, v0, r_ivc,
+                  t_prior, t_std, sigma, offset_std, heat_std, q_temperature, out_x, out_sd, out_e, first_x, first_sd,
                   first_e):
     """The filter passes of one cycle (:func:`filter_pass`): pass 1 with the file's
     heat-transfer law (scale 1, known) places the offset; each later pass frees the scale

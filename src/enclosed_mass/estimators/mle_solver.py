@@ -324,6 +324,18 @@ def _moment_normal_equations(u, scale, cols, xfull, y, sigma, p, node, theta, no
     _whitened_normal_equations(mm, v, u, scale, sigma, pr_idx, pr_mean, pr_std, a, g)
 
 
+@njit(cache=True, inline="always")
+def _iterate_normal_equations(motored, u, scale, cols, xfull, y, sigma, p, jm, node, theta, nodes, r_gas, setup,
+                              pr_idx, pr_mean, pr_std, a, g):
+    """J^T J and J^T r at the iterate ``u``: from the node values for a motored fit
+    (:func:`_moment_normal_equations`), else from the per-sample Jacobian ``jm``."""
+    if motored:
+        _moment_normal_equations(u, scale, cols, xfull, y, sigma, p, node, theta, nodes, r_gas, setup, pr_idx,
+                                 pr_mean, pr_std, a, g)
+    else:
+        _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
+
+
 @njit(cache=True)
 def _solve_damped(a, g, lam, free, delta, work):
     """Solve (A + lam diag(A)) delta = -g on the free unknowns by Cholesky (delta = 0 on the
@@ -366,8 +378,8 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
                          max_nfev, xtol, ftol, step_tol, motored, setup, u_out, jm_out, p_out, jf_out, jac_out, a_out):
     """The compiled loop; returns (status, nfev, cost). ``u_out``, ``jm_out``, ``p_out``, ``jf_out``
     (dp/d(JACOBIAN_NAMES)) and ``jac_out`` (the whitened residuals' Jacobian by ``u``, prior rows
-    last) and ``a_out`` (its J^T J): the optimum. ``motored`` (:func:`_motored`): the iterates' normal equations from the
-    node values (:func:`_moment_normal_equations`, with the model's :func:`_moment_setup`
+    last) and ``a_out`` (its J^T J): the optimum. ``motored`` (:func:`_motored`): the iterates'
+    normal equations from the node values (:func:`_moment_normal_equations`, with the model's :func:`_moment_setup`
     ``setup``), the per-sample Jacobian once, at the optimum."""
     k = u0.size
     n = y.size
@@ -400,11 +412,8 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
         return -1, nfev, cost
     lam = _LAMBDA_START
     status = 0
-    if motored:
-        _moment_normal_equations(u, scale, cols, xfull, y, sigma, p, node, theta, nodes, r_gas, setup, pr_idx,
-                                 pr_mean, pr_std, a, g)
-    else:
-        _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
+    _iterate_normal_equations(motored, u, scale, cols, xfull, y, sigma, p, jm, node, theta, nodes, r_gas, setup,
+                              pr_idx, pr_mean, pr_std, a, g)
     free = np.empty(k, dtype=np.bool_)
     last_length = 0.0  # the last accepted step's length in standard errors (0: none, or not comparable)
     last_held = -1  # and its active set (bit j: unknown j held on its bound)
@@ -464,11 +473,8 @@ def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx,
             last_length = length
             last_held = held
             lam = max(lam / 10.0, _LAMBDA_MIN)
-            if motored:
-                _moment_normal_equations(u, scale, cols, xfull, y, sigma, p, node, theta, nodes, r_gas, setup, pr_idx,
-                                         pr_mean, pr_std, a, g)
-            else:
-                _normal_equations(u, scale, y, sigma, p, jm, pr_idx, pr_mean, pr_std, a, g)
+            _iterate_normal_equations(motored, u, scale, cols, xfull, y, sigma, p, jm, node, theta, nodes, r_gas,
+                                      setup, pr_idx, pr_mean, pr_std, a, g)
             if reduction < ftol * cost:
                 status = 2
                 break

@@ -96,7 +96,6 @@ def _median(x):
     return (lower + upper) / 2
 
 
-
 @njit(cache=True)
 def finite_values(x):
     """The finite entries of the 1-d array ``x`` [any unit], in order (a new array; compiled,

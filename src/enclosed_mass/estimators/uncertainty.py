@@ -683,11 +683,12 @@ def _plan(desc: DescriptionModels, names, u) -> _Plan:
 
 
 @njit(cache=True)
-def _run(stack, m, x, p, t, jac, want_jacobian):
-    """Model ``m`` of the stacked :meth:`ClosedModel.solver_arguments` at ``x`` into ``p`` (and ``jac``)."""
+def _run(stack, m, x, p, t, jac, want_jacobian, no_nodes):
+    """Model ``m`` of the stacked :meth:`ClosedModel.solver_arguments` at ``x`` into ``p`` (and ``jac``);
+    ``no_nodes``: an empty (0, *NODE_SHAPE) array (the dense Jacobian, :func:`closed_model.evaluate`)."""
     theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, k, gf, gb, coefficient = stack
     evaluate(x, theta[m], vol[m], nodes, nvol[m], ndvol[m], narea[m], mvol[m], mdvol[m], marea[m], k[m], gf, gb,
-             coefficient[m], want_jacobian, p, t, jac, np.empty((0, NODE_SHAPE[0], NODE_SHAPE[1])))
+             coefficient[m], want_jacobian, p, t, jac, no_nodes)
 
 
 @njit(cache=True)
@@ -730,6 +731,7 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
     t = np.empty(n)
     jac = np.empty((n, 8))
     none = np.empty((1, 8))  # the Jacobian argument of the pressure-only runs
+    no_nodes = np.empty((0, NODE_SHAPE[0], NODE_SHAPE[1]))
     j = np.empty((n, kk))
     jw = np.empty((n, kk))  # the point's Jacobian, rows times their weights
     g = np.empty((kind.size, kk))
@@ -740,9 +742,9 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
         x = base[pt]
         # np.int64 and np.bool_, not literals: each literal value compiles the model kernels once more
         if pt > 0 or centre_row == 2:
-            _run(stack, np.int64(0), x, p, t, jac, np.bool_(True))
+            _run(stack, np.int64(0), x, p, t, jac, np.bool_(True), no_nodes)
         elif centre_row == 1:
-            _run(stack, np.int64(0), x, p, t, none, np.bool_(False))
+            _run(stack, np.int64(0), x, p, t, none, np.bool_(False), no_nodes)
         if pt == 0:
             jm = jac0
             jp = p if centre_row == 2 else p_fit
@@ -782,8 +784,8 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
                 if math.isfinite(scale_low[q]):
                     xq = x.copy()
                     xq[_HEAT_SCALE] = min(max(x[_HEAT_SCALE], scale_low[q]), scale_high[q])
-                _run(stack, models[first[q]], xq, up, t, none, np.bool_(False))
-                _run(stack, models[first[q] + 1], xq, down, t, none, np.bool_(False))
+                _run(stack, models[first[q]], xq, up, t, none, np.bool_(False), no_nodes)
+                _run(stack, models[first[q] + 1], xq, down, t, none, np.bool_(False), no_nodes)
                 step = 0.5
             else:  # sigma_q dp/dq: the exact sensitivity of the model
                 step = size[q] * x[parameter[q]] if relative[q] else size[q]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ... import geometry as geo
+from ..._ufunc import kernel_array
 from ..base import CycleEstimate, EstimateResult, as_cycles, resolve_window, uniform_step, window_indices
 from ..options import EstimateOptions, resolve_options
 from .robust import robust_estimate
@@ -196,8 +197,9 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
     mean = np.empty(ncyc)
     std = np.empty(ncyc)
     cg = st.coefficients
-    # contiguous (as the runner's copy): a strided window would compile the reduction once more
-    reduce_cycles(np.ascontiguousarray(pw), bad_q, st.z1, st.z2, st.flag, cg.z2_scale, cg.volume, float(gas.r),
+    # contiguous and writeable (as the runner's copy): a strided or read-only window would compile
+    # the reduction once more
+    reduce_cycles(kernel_array(pw), bad_q, st.z1, st.z2, st.flag, cg.z2_scale, cg.volume, float(gas.r),
                    float(settle_band), th, float(min_settled), code, where, n_impl, k_set,
                    final_mass, mean, std)
     V0 = geo.volume(th[0], g.bore, g.stroke, g.rod, g.compression_ratio)
