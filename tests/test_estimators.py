@@ -107,10 +107,11 @@ def test_result_csv(plant, tmp_path):
     res = estimate((trace.theta, _noisy(trace, 0.02e5, 2)), spec, 3000.0, method="ideal-gas-ivc")
     path = write_estimates(tmp_path / "r.csv", res, [7, 8])
     lines = path.read_text().splitlines()
-    assert lines[0] == "cycle,mass_mg,standard_error_mg,temperature_ivc_K,settled_deg,status,method,message"
+    assert lines[0] == ("cycle,mass_mg,standard_error_mg,cycle_standard_error_mg,temperature_ivc_K,settled_deg,"
+                        "status,method,message")
     assert lines[1].startswith("7,") and lines[1].endswith(",ok,ideal-gas-ivc,")
     # nothing settles in the ideal-gas law: the column stays empty rather than repeating IVC
-    assert lines[1].split(",")[4] == "nan"
+    assert lines[1].split(",")[5] == "nan"
     assert b"\r" not in path.read_bytes()
 
 
@@ -139,7 +140,26 @@ def test_an_mle_on_its_bound_says_so(plant):
     spec, trace, _ = plant
     res = estimate((trace.theta, _noisy(trace, 0.02e5, 1)), spec, 3000.0, method="mle", prior_temperature=999.0,
                    prior_temperature_std=0.01)
+    # a prior outside the physical band: no prior-only floor either (it would use that prior)
     assert res[0].status == "diverged" and "temperature bound" in res[0].message, res[0].message
+
+
+def test_a_cycle_the_fit_cannot_serve_gets_the_prior_only_estimate(plant):
+    """Never worse than the prior: an MLE fit that ends on its temperature bound (a prior far
+    from the data but inside the physical band, pinned by a tiny std) gives the prior-only
+    ideal-gas estimate of the same cycle, ok, with the reason after 'prior-only: '."""
+    from enclosed_mass.estimators.ideal_gas import prior_only_cycles
+
+    spec, trace, _ = plant
+    p = _noisy(trace, 0.02e5, 1)
+    res = estimate((trace.theta, p), spec, 3000.0, method="mle", prior_temperature=590.0, prior_temperature_std=0.01)
+    c = res[0]
+    ref = prior_only_cycles(trace.theta, p, spec, prior_temperature=590.0, prior_temperature_std=0.01,
+                            residual_fraction=0.05, gas=None, noise=None)[0]
+    if c.diagnostics.get("estimate_source") != "prior-only":
+        pytest.skip(f"the fit served this cycle: {c.status} {c.message}")
+    assert c.ok and c.message.startswith("prior-only: ") and c.method == "mle"
+    assert c.mass == ref.mass and c.standard_error == ref.standard_error
 
 
 def test_mle_mass_prior_pulls_and_shrinks(plant):

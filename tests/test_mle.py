@@ -67,11 +67,12 @@ def test_nuisance_on_its_bound_is_named():
                                                                                                 scale=100.0)))
     res = estimate((tr["theta"], tr["pressure"]), spec, 3000.0, method="mle", prior_temperature=330.0)
     for c in res:
-        if c.ok:
+        assert c.ok, (c.status, c.message)
+        if c.diagnostics["estimate_source"] == "prior-only":  # never worse than the prior, with the fit's figures
+            assert c.message.startswith("prior-only: ") and " mg against " in c.message, c.message
+        else:
             assert "heat_transfer_scale ended on its bound" in c.message, c.message
             assert c.diagnostics["nuisance_at_bound"] == "heat_transfer_scale"
-        else:
-            assert c.status == "model_misfit" and c.message, (c.status, c.message)
 
 
 def test_default_gives_a_number_on_data_that_start_at_ivc_at_1_deg():
@@ -101,7 +102,7 @@ def test_yanmar_fired_default_is_not_a_confident_wrong_number(yanmar_dir):
         assert c.ok or c.message
     for c in ok:
         assert abs(c.mass - metered) < 3 * c.standard_error, (c.mass * 1e6, c.standard_error * 1e6)
-        assert "above the intake pressure" in c.message
+        assert "above the intake pressure" in c.message, c.message
 
 
 @pytest.mark.parametrize("engine", ["paper-si-1.2", "yanmar-l100v"])

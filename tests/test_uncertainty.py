@@ -76,13 +76,17 @@ def test_budget_covers_declared_description_errors(setup):
             statuses.append(c.status)
             if "standard_error_total" not in d:
                 continue
-            err = d["mass"] - m
+            # the reported estimate (the fit's joint posterior, or the prior-only one where the
+            # fit adds nothing) against its standard error; the fixed-description fit against
+            # its noise-only and halved budgets (the mutations)
+            if c.ok:
+                z_total.append((c.mass - m) / c.standard_error)
+                if d["estimate_source"] == "mle":  # an ok fit carries its total standard error
+                    assert c.standard_error == pytest.approx(d["standard_error_total"])
+            err = d["fit_mass"] - m
             terms = sum(v**2 for k, v in d.items() if k.startswith("budget_"))
-            z_total.append(err / d["standard_error_total"])
             z_noise.append(err / d["standard_error_noise"])
             z_half.append(err / math.sqrt(d["standard_error_noise"] ** 2 + terms / 4))
-            if c.ok:  # an ok cycle carries the total standard error
-                assert c.standard_error == pytest.approx(d["standard_error_total"])
     z_total, z_noise, z_half = map(np.array, (z_total, z_noise, z_half))
     assert len(z_total) >= 190
     assert statuses.count("ok") >= 150, {s: statuses.count(s) for s in set(statuses)}
@@ -168,9 +172,15 @@ def test_prior_dominated_fit_is_kept_and_said(setup):
                        residual_fraction=0.05, prior_temperature=T_PRIOR, prior_temperature_std=5.0)
     for c in res:
         d = c.diagnostics
-        assert c.ok and d["estimate_source"] == "mle" and c.mass == d["mass"]
-        assert d["data_information_share"] < 0.2 and "prior-dominated" in c.message
-        assert "information share" in c.message
+        # never worse than the prior: where the fit's error reaches the prior-only one, the result
+        # is the prior-only estimate, said so, with the fit's figures in the message
+        assert c.ok and d["data_information_share"] < 0.2
+        if d["estimate_source"] == "prior-only":
+            assert c.message.startswith("prior-only: the fit adds nothing") and " mg against " in c.message
+            assert c.standard_error <= d["standard_error_total"]
+        else:
+            assert d["estimate_source"] == "mle" and "prior-dominated" in c.message
+            assert "information share" in c.message
         assert abs(c.mass - m) < 3 * c.standard_error
         # the pegged ideal-gas value removes the 0.1 bar offset the fit found (unpegged: +11 %)
         assert abs(d["pegged_ideal_gas_mass"] / m - 1) < 0.05
@@ -300,7 +310,8 @@ def test_budget_terms_equal_a_straightforward_reference(setup, unknowns, monkeyp
     assert "budget_compression_ratio" in d, c.message
     fit = ModelParameters(mass=d["mass"], temperature_ivc=d["temperature_ivc"], offset=d.get("offset", 0.0),
                           heat_transfer_scale=d.get("heat_transfer_scale", 1.0))
-    inside = (grid >= c.window[0] - 1e-9) & (grid <= c.window[1] + 1e-9)  # the fitted samples
+    window = (spec.valves.intake.closes, END)  # the fit's (a prior-only result has the ideal gas law's)
+    inside = (grid >= window[0] - 1e-9) & (grid <= window[1] + 1e-9)  # the fitted samples
     th, seg = grid[inside], noisy[0, inside]
     at, t = _reference_terms(spec, th, fit, names, 0.05e5, UNC.temperature_ivc, UNC)
     reference = at(fit)
@@ -316,8 +327,12 @@ def test_budget_terms_equal_a_straightforward_reference(setup, unknowns, monkeyp
     def check(diag):
         for k, v in reference.items():
             assert diag[f"budget_{k}"] == pytest.approx(v, rel=1e-4, abs=1e-9 * fit.mass), (k, diag[f"budget_{k}"] / v - 1)
-        assert diag["standard_error_total"] == pytest.approx(math.sqrt(
-            diag["standard_error_noise"] ** 2 + sum(diag[f"budget_{k}"] ** 2 for k in (*reference, "intake_level"))))
+        assert diag["standard_error_consider"] == pytest.approx(math.sqrt(
+            diag["standard_error_noise"] ** 2 + sum(diag[f"budget_{k}"] ** 2 for k in reference)))
+        # the joint posterior never reports more than the fixed-description (consider) error, and
+        # where it is rejected it adds the two estimates' disagreement to it
+        extra = diag["model_error_disagreement"] ** 2 + diag["budget_intake_level"] ** 2
+        assert diag["standard_error_total"] <= math.sqrt(diag["standard_error_consider"] ** 2 + extra) * (1 + 1e-9)
 
     check(d)
     # without prebuilt models, at the fit's own (every-sample here) model and Jacobian
@@ -326,7 +341,7 @@ def test_budget_terms_equal_a_straightforward_reference(setup, unknowns, monkeyp
     est = apply_error_budget(
         spec=spec, speed_rpm=3000.0, theta=th, pressure=seg, model=model, fit=fit, names=names,
         sigma=0.05e5, mass_standard_error=d["standard_error_fisher"], diagnostics=MleDiagnostics(
-            sigma=0.05e5, residual_rms=0.0, nfev=1, optimizer_status=1, extras=dict(d.items())), window=c.window,
+            sigma=0.05e5, residual_rms=0.0, nfev=1, optimizer_status=1, extras=dict(d.items())), window=window,
         method="mle", prior_temperature=T_PRIOR, prior_temperature_std=UNC.temperature_ivc, prior_mass_std=None,
         noise_pressure=seg)
     check(est.diagnostics)
@@ -435,8 +450,10 @@ def test_budget_on_a_sample_subset_equals_every_sample(paper_engine, monkeypatch
     monkeypatch.setattr(uncertainty, "BUDGET_SAMPLE_STEP", 0.0)
     every = run()
     for a, b in zip(subset, every):
-        assert a.ok and b.ok and a.mass == b.mass
-        assert a.standard_error == pytest.approx(b.standard_error, rel=1e-5)
+        # the joint posterior's step projects every sample's residual on the subset's columns
+        # interpolated: the masses agree to a small share of the standard error
+        assert a.ok and b.ok and abs(a.mass - b.mass) < 1e-2 * a.standard_error
+        assert a.standard_error == pytest.approx(b.standard_error, rel=1e-4)
         for k in ("compression_ratio", "tdc_phase", "cv_level", "wall_temperature"):
             assert a.diagnostics[f"budget_{k}"] == pytest.approx(b.diagnostics[f"budget_{k}"], rel=1e-4), k
     mle._models.cache_clear()

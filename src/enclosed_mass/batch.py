@@ -4,7 +4,8 @@
 estimates the enclosed mass of each cycle (:func:`enclosed_mass.estimators.estimate`) and
 appends one CSV row per cycle to ``out_path``:
 
-``file, cycle, mass_mg, standard_error_mg, temperature_ivc_K, settled_deg, status, method, message``
+``file, cycle, mass_mg, standard_error_mg, cycle_standard_error_mg, temperature_ivc_K, settled_deg, status,
+method, message``
 
 (edge units as :func:`enclosed_mass.results.estimate_rows`; angles firing TDC at 0; ``\\n``
 line ends). A file that cannot be read or that the estimator rejects as a whole gives one
@@ -84,13 +85,13 @@ from .output_files import OutputLock, fsync_dir, lock_path_of, refuse_inputs_as_
 __all__ = ["BATCH_COLUMNS", "BatchInterrupted", "BatchSummary", "expand_inputs", "run_batch",
            "estimate_file_rows", "estimate_chunks", "usable_cores", "dask_thread_budget"]
 
-BATCH_COLUMNS = ("file", "cycle", "mass_mg", "standard_error_mg", "temperature_ivc_K",
+BATCH_COLUMNS = ("file", "cycle", "mass_mg", "standard_error_mg", "cycle_standard_error_mg", "temperature_ivc_K",
                  "settled_deg", "status", "method", "message")
 """Columns of the batch CSV."""
 
 FILE_ERROR = "file_error"
 _PROGRESS_SUFFIX = ".progress"
-_PROGRESS_VERSION = 2
+_PROGRESS_VERSION = 3  # 3: the cycle_standard_error_mg column
 _GLOB_CHARS = "*?["
 _HASH_CHUNK = 1 << 20
 _ESTIMATE_LOCK = threading.Lock()  # numba's workqueue layer is not thread-safe
@@ -348,7 +349,7 @@ def _batch_options(method, window, estimate_options):
 
 
 def _fmt_row(w, file, row):
-    w.writerow([file, row["cycle"], row["mass_mg"], row["standard_error_mg"],
+    w.writerow([file, row["cycle"], row["mass_mg"], row["standard_error_mg"], row["cycle_standard_error_mg"],
                 row["temperature_ivc_K"], row["settled_deg"], row["status"], row["method"], row["message"]])
 
 

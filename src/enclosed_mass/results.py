@@ -20,6 +20,7 @@ EDGE_UNITS = {
     "cycle": ("cycle", None),
     "mass_kg": ("mass_mg", 1e6),
     "standard_error_kg": ("standard_error_mg", 1e6),
+    "cycle_standard_error_kg": ("cycle_standard_error_mg", 1e6),
     "temperature_ivc_K": ("temperature_ivc_K", 1.0),
     "settled_angle_rad": ("settled_deg", math.degrees(1.0)),
     "status": ("status", None),
@@ -29,7 +30,7 @@ EDGE_UNITS = {
 """SI column of :data:`CYCLE_COLUMNS` -> (file column, factor; None: written as is)."""
 
 RESULT_COLUMNS = tuple(EDGE_UNITS[c][0] for c in CYCLE_COLUMNS if c in EDGE_UNITS)
-"""Columns of the result file: cycle, mass_mg, standard_error_mg, temperature_ivc_K,
+"""Columns of the result file: cycle, mass_mg, standard_error_mg, cycle_standard_error_mg, temperature_ivc_K,
 settled_deg, status, method, message."""
 
 

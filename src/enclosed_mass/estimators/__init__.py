@@ -188,11 +188,70 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
         theta, pressure, run = _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields)
     bad = [i for i, msg in enumerate(problems) if msg]
     if not bad:
-        return run(theta, pressure, spec, speed_rpm, opts)
+        return _checked(run(theta, pressure, spec, speed_rpm, opts), theta, pressure, spec, method, opts)
     # cycles the reader flagged never reach the estimator; the others get what they get alone
     good = np.array([i for i in range(len(problems)) if not problems[i]], dtype=int)
-    sub = run(theta, np.asarray(pressure)[good], spec, speed_rpm, opts) if good.size else None
+    sub = None
+    if good.size:
+        p_good = np.asarray(pressure)[good]
+        sub = _checked(run(theta, p_good, spec, speed_rpm, opts), theta, p_good, spec, method, opts)
     return _with_flagged_cycles(sub, method, problems, good)
+
+
+#: statuses of a model-based estimate that the prior-only estimate replaces (the data cover the
+#: window and are plausible; the method could not use them)
+FLOORED_STATUSES = ("diverged", "model_misfit", "not_settled")
+
+
+def _checked(result: EstimateResult, theta, pressure, spec, method: str, opts) -> EstimateResult:
+    """Every method's result through the same two rules.
+
+    1. **Plausible level.** An ok cycle whose pressure at IVC is outside
+       :data:`uncertainty.PRESSURE_RATIO_BAND` times the engine file's intake pressure gets
+       ``implausible_temperature`` (a wrong pressure unit or engine file): the rule of
+       :func:`uncertainty.temperature_plausible`, for every method.
+    2. **Never worse than the prior.** A cycle a model-based method could not serve
+       (:data:`FLOORED_STATUSES`) gets the prior-only ideal-gas estimate
+       (:func:`ideal_gas.prior_only_cycles`) with status ok and the reason after "prior-only: ".
+    """
+    from .ideal_gas import engine_prior_temperature, prior_only_cycles
+    from .uncertainty import PRESSURE_RATIO_BAND, TEMPERATURE_BAND, prior_only_estimate
+    from ..reference import load_pressure
+
+    cycles = list(result.cycles)
+    if not cycles:
+        return result
+    p = np.atleast_2d(np.asarray(pressure, dtype=float))
+    if p.shape[0] != len(cycles):
+        return result
+    intake = spec.boundary.intake_pressure
+    level = load_pressure(theta, p, spec.valves.intake.closes)
+    lo, hi = PRESSURE_RATIO_BAND
+    changed = False
+    for i, c in enumerate(cycles):
+        ratio = float(level[i]) / intake if intake else math.nan
+        if c.ok and math.isfinite(ratio) and not lo <= ratio <= hi:
+            cycles[i] = CycleEstimate(
+                math.nan, math.nan, "implausible_temperature", math.nan, math.nan, c.window, c.method,
+                c.diagnostics, f"IVC pressure {level[i] * 1e-5:.4g} bar is {ratio:.3g} x the engine file's intake "
+                f"pressure {intake * 1e-5:.4g} bar (accepted {lo:g}-{hi:g} x): pressure unit or engine file wrong?")
+            changed = True
+    floor = [i for i, c in enumerate(cycles) if c.status in FLOORED_STATUSES]
+    t = opts.prior_temperature if np.ndim(opts.prior_temperature) == 0 else None
+    t_prior = t if t is not None else engine_prior_temperature(spec, opts.residual_fraction)
+    t_std = opts.prior_temperature_std
+    # no floor without a prior (the caller asked for the data alone) or with one outside the physical band
+    if floor and method != "ideal-gas-ivc" and t_std and TEMPERATURE_BAND[0] <= t_prior <= TEMPERATURE_BAND[1]:
+        sub = prior_only_cycles(theta, p[floor], spec, prior_temperature=t_prior, prior_temperature_std=t_std,
+                                residual_fraction=opts.residual_fraction, gas=opts.gas, noise=None)
+        for i, po in zip(floor, sub or ()):
+            if po.ok:
+                c = cycles[i]
+                cycles[i] = prior_only_estimate(po, c.method, f"{c.status}: {c.message}", po.diagnostics)
+                changed = True
+    if not changed:
+        return result
+    return EstimateResult(tuple(cycles), result.method, result.parameters, result.traces)
 
 
 def _check_pascal(pressure):
@@ -223,8 +282,8 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
     r"""The engine file's ``[calibration]`` (:class:`~enclosed_mass.engine_file.Calibration`)
     as it is: (theta [rad], pressure [Pa], runner).
 
-    The data are resampled onto the grid corrected by the TDC phase :math:`\delta`
-    (:func:`~enclosed_mass.preprocessing.shift_phase`, angle :math:`\theta - \delta`) and the
+    The data's angles are corrected by the TDC phase :math:`\delta` (angle :math:`\theta -
+    \delta`, the samples unchanged) and the
     calibrated pegging error is subtracted. For the methods with a temperature prior, unless
     the caller set them: each cycle's prior is
     :func:`~.ideal_gas.engine_prior_temperature` at this speed and the cycle's pressure at
@@ -250,14 +309,15 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
     import dataclasses
 
     from ..reference import load_pressure
-    from ..preprocessing import shift_phase
     from .ideal_gas import engine_prior_temperature
     from .options import OptionError
 
     cal = spec.calibration
     pressure = np.asarray(pressure, dtype=float)
     if cal.tdc_phase != 0.0:
-        theta, pressure = shift_phase(theta, pressure, -cal.tdc_phase, kind="cubic")
+        # the samples keep their values at their corrected angles: a uniform grid moved by the
+        # phase, with no resampling and no sample lost at the edges (a file that starts at IVC)
+        theta = theta - cal.tdc_phase
     if cal.pegging != 0.0:
         pressure = pressure - cal.pegging
     if method not in _CALIBRATED_METHODS:

@@ -47,7 +47,7 @@ __all__ = ["STATUSES", "CYCLE_COLUMNS", "Diagnostics", "MleDiagnostics", "IdealG
 STATUSES = ("ok", "not_settled", "diverged", "bad_input", "window_not_covered", "model_misfit",
             "implausible_temperature")
 
-CYCLE_COLUMNS = ("cycle", "mass_kg", "standard_error_kg", "temperature_ivc_K", "settled_angle_rad", "status",
+CYCLE_COLUMNS = ("cycle", "mass_kg", "standard_error_kg", "cycle_standard_error_kg", "temperature_ivc_K", "settled_angle_rad", "status",
                  "method", "message", "window_start_rad", "window_end_rad")
 """Columns of :meth:`EstimateResult.to_rows` (SI), the one per-cycle schema."""
 
@@ -191,6 +191,10 @@ class CycleEstimate:
     message : str
         Empty when ``status == "ok"``; otherwise why (e.g. "optimizer ended on the
         temperature bound"). Filled from the status and diagnostics when not given.
+    cycle_standard_error : float [kg]
+        The part of ``standard_error`` independent between the cycles of one file (the
+        pressure noise); the rest (IVC-temperature prior, engine description, model error,
+        pegging) is common to the cycles of a steady file. NaN when not known.
     """
 
     mass: float
@@ -202,6 +206,7 @@ class CycleEstimate:
     method: str
     diagnostics: dict = field(default_factory=dict, compare=False)
     message: str = ""
+    cycle_standard_error: float = math.nan
 
     def __post_init__(self):
         if self.status not in STATUSES:
@@ -259,6 +264,11 @@ class EstimateResult:
         return np.array([c.standard_error for c in self.cycles], dtype=float)
 
     @property
+    def cycle_standard_errors(self) -> np.ndarray:
+        """Per-cycle standard errors [kg] of the part independent between cycles (NaN when unknown)."""
+        return np.array([c.cycle_standard_error for c in self.cycles], dtype=float)
+
+    @property
     def statuses(self) -> np.ndarray:
         """Per-cycle statuses (str array), see :data:`STATUSES`."""
         return np.array([c.status for c in self.cycles], dtype=object)
@@ -283,8 +293,8 @@ class EstimateResult:
     def to_rows(self) -> list[dict[str, Any]]:
         """One flat dict per cycle with the keys of :data:`CYCLE_COLUMNS` (SI units);
         ``cycle`` is the position in the result."""
-        return [dict(zip(CYCLE_COLUMNS, (i, c.mass, c.standard_error, c.temperature_ivc, c.settled_angle, c.status,
-                                         c.method, c.message, c.window[0], c.window[1])))
+        return [dict(zip(CYCLE_COLUMNS, (i, c.mass, c.standard_error, c.cycle_standard_error, c.temperature_ivc,
+                                         c.settled_angle, c.status, c.method, c.message, c.window[0], c.window[1])))
                 for i, c in enumerate(self.cycles)]
 
 

@@ -126,7 +126,7 @@ from .base import (CycleEstimate, EstimateResult, KalmanDiagnostics, as_cycles,
 from .hgo import settled_start_index
 from .ideal_gas import engine_prior_temperature, prior_only_cycles
 from .kalman_kernels import I_HEAT, I_M, I_OFFSET, I_T, NX
-from .noise import noise_std
+from .noise import noise_floor, noise_std
 from .mle import BUDGET_INTEGRATION_STEP, HEAT_SCALE_PINNED_STD, REWEIGHT_RATIO, fitted_model, warm_start
 from .mle_solver import solve_least_squares
 from .options import EstimateOptions, resolve_options
@@ -489,7 +489,8 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
     # each cycle's noise first: the prior-only reference uses it too
     noises = [None if bad_cycles[c] else assess_noise(segments[c]) for c in range(p.shape[0])]
     sigmas = np.array([nan if a is None else float(o.sigma) if o.sigma is not None else
-                       max(noise_std(segments[c]), a.sigma) for c, a in enumerate(noises)])
+                       max(noise_std(segments[c]), a.sigma, noise_floor(segments[c], o.noise_floor))
+                       for c, a in enumerate(noises)])
     fallback = prior_only_cycles(theta, p, spec, prior_temperature=t_prior, prior_temperature_std=t_std,
                                  residual_fraction=rf, gas=o.gas, noise=sigmas)
     cycles, masses = [], []
@@ -626,7 +627,8 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
             prior_temperature=t_prior, prior_temperature_std=t_std, prior_mass_std=None, noise_pressure=seg,
             fallback=fallback[c] if fallback is not None else None, jacobian=jacobian, description=description,
             nuisance_at_bound=on_bound, model_pressure=model_pressure, noise=noise,
-            parameter_jacobian=parameter_jacobian, fit_prior_information=fit_prior if o.extra.smooth else None)
+            parameter_jacobian=parameter_jacobian, fit_prior_information=fit_prior if o.extra.smooth else None,
+            white_sigma=float(sigmas[c]), optimum=bool(o.extra.smooth))
         # the smoothed estimate is tested by its residuals (chi2 and correlation, in the
         # budget); the filter's own estimate by its innovations
         if est.ok and inconsistent and not o.extra.smooth:

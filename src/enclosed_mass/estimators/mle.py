@@ -62,9 +62,10 @@ from .base import (CycleEstimate, EstimateResult, MleDiagnostics, as_cycles,
 from .bound import information_set
 from .ideal_gas import engine_prior_temperature, prior_only_cycles
 from .mle_solver import SolverResult, solve_least_squares
-from .noise import noise_std
+from .noise import noise_floor, noise_std
 from .options import EstimateOptions, resolve_options
-from .uncertainty import MIN_INFORMATION_SHARE, apply_error_budget, description_models, effective_sigma, pinv_symmetric
+from .uncertainty import (MIN_INFORMATION_SHARE, MODEL_ERROR_NOTE, apply_error_budget, description_models,
+                          effective_sigma, pinv_symmetric)
 
 __all__ = ["mle_estimate", "fit_cycle", "warm_start", "DEFAULT_UNKNOWNS", "INTEGRATION_STEP"]
 
@@ -345,6 +346,12 @@ def _scales(names):
             np.array([_BOUNDS[n][1] for n in names]))
 
 
+def _model_error(diagnostics) -> bool:
+    """The fit's data weight is above the white noise by :data:`uncertainty.MODEL_ERROR_NOTE`."""
+    w, n = diagnostics.get("sigma_weight", 0.0), diagnostics.get("sigma_white", math.inf)
+    return w > MODEL_ERROR_NOTE * n
+
+
 def _compression_where_misfit(theta, p, spec, speed_rpm, o, cycles):
     """Closed-window cycles whose fit does not follow the combustion: the compression-window
     estimate of the same cycle (its own budget and checks), with the reason in the message.
@@ -354,15 +361,18 @@ def _compression_where_misfit(theta, p, spec, speed_rpm, o, cycles):
     mass, which the closed window gets mostly from the compression anyway, is taken from
     IVC..ignition instead of being dropped.
     """
-    bad = [i for i, c in enumerate(cycles) if c.status == "model_misfit" or (
-        c.ok and c.diagnostics.get("data_information_share", 1.0) < MIN_INFORMATION_SHARE)]
+    bad = [i for i, c in enumerate(cycles) if c.status == "model_misfit" or (c.ok and (
+        c.diagnostics.get("data_information_share", 1.0) < MIN_INFORMATION_SHARE or _model_error(c.diagnostics)))]
     if not bad:
         return cycles
     extra = dataclasses.replace(o.extra, unknowns=None, heat_release=None)
     sub = mle_estimate(theta, p[bad], spec, speed_rpm, dataclasses.replace(o, window="compression", extra=extra))
     out = list(cycles)
     for i, c in zip(bad, sub.cycles):
+        d = cycles[i].diagnostics
         why = cycles[i].message if not cycles[i].ok else (
+            f"the model does not follow the data (residual level {d['sigma_weight'] / d['sigma_white']:.2g} x the "
+            "noise)") if _model_error(d) else (
             f"the declared engine description leaves the data little to add ({cycles[i].message.split('; ')[0]}; "
             f"fit {cycles[i].mass * 1e6:.4g} +- {cycles[i].standard_error * 1e6:.2g} mg)")
         note = f"closed window: {why}; compression-window estimate (IVC..ignition)"
@@ -434,7 +444,8 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     bad_cycles = bad_samples.any(axis=1)
     # each cycle's noise (on the undecimated window) first: the prior-only reference uses it too
     sigmas = np.array([math.nan if bad_cycles[c] else o.sigma if o.sigma is not None else
-                       noise_std(p[c, i0:i1 + 1]) for c in range(p.shape[0])], dtype=float)
+                       max(noise_std(p[c, i0:i1 + 1]), noise_floor(p[c, i0:i1 + 1], o.noise_floor))
+                       for c in range(p.shape[0])], dtype=float)
     fallback = _prior_only(theta, p, spec, t_prior, o.prior_temperature_std, rf, o.gas, x.prior_mass, sigmas)
     first_pressure = segments[:, :5].mean(axis=1)  # of each cycle: its cold-start mass
     for c in range(p.shape[0]):
@@ -506,7 +517,7 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
                 noise_pressure=p[c, i0:i1 + 1], fallback=fallback[c] if fallback is not None else None,
                 jacobian=res.model_jacobian, description=description,
                 nuisance_at_bound=nuisance_at_bound, model_pressure=res.model_pressure,
-                parameter_jacobian=res.parameter_jacobian)
+                parameter_jacobian=res.parameter_jacobian, white_sigma=float(sigmas[c]))
             cycles.append(_heat_scale_misfit(est, extras) if est.ok else est)
             warm = fit if cycles[-1].status == "ok" else warm
         else:

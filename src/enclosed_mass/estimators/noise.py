@@ -6,6 +6,12 @@ For a signal that is smooth on the sampling scale, the second difference
 combustion's curvature and single spikes from inflating the estimate:
 
 .. math:: \hat\sigma = \frac{1.4826\, \mathrm{MAD}(\Delta^2 p)}{\sqrt 6}
+
+The level a likelihood weights the data with is never below the noise floor
+(:func:`noise_floor`): the file's digits (quantisation :math:`q/\sqrt{12}`) and what a pressure
+sensor chain resolves (:data:`SENSOR_NOISE_FLOOR`). A noise-free simulation or a mean cycle whose
+noise is averaged away would otherwise be weighted as if the model had to follow it to the
+rounding of the last digit.
 """
 
 from __future__ import annotations
@@ -17,7 +23,13 @@ from numba import njit
 
 from .._ufunc import kernel_array
 
-__all__ = ["noise_std", "finite_values"]
+__all__ = ["noise_std", "finite_values", "noise_floor", "quantisation_step", "SENSOR_NOISE_FLOOR"]
+
+#: [Pa] lowest white-noise level a fit weights the data with by default (0.005 bar): a
+#: piezoelectric sensor with its charge amplifier and ADC resolves a few mbar in a running
+#: engine (thermal drift, vibration, cable and amplifier noise), and a mean of 100 cycles at
+#: 0.05 bar has 0.005 bar of noise left
+SENSOR_NOISE_FLOOR = 500.0
 
 
 def noise_std(pressure) -> float:
@@ -107,3 +119,36 @@ def finite_values(x):
             out[n] = v
             n += 1
     return out[:n]
+
+
+def quantisation_step(pressure) -> float:
+    """Smallest step between distinct values of a pressure trace [Pa] (0 if fewer than two).
+
+    Data written with a fixed number of decimals (0.01 bar in a CSV, an ADC's counts) take only
+    multiples of this step.
+
+    Parameters
+    ----------
+    pressure : array [Pa]; non-finite samples are dropped
+    """
+    p = np.ravel(np.asarray(pressure, dtype=float))
+    u = np.unique(p[np.isfinite(p)])
+    if u.size < 2:
+        return 0.0
+    return float(np.min(np.diff(u)))
+
+
+def noise_floor(pressure, sensor_floor: float = SENSOR_NOISE_FLOOR) -> float:
+    r"""Lowest noise level [Pa] the data support: :math:`\max(q/\sqrt{12},\ \sigma_{sensor})`.
+
+    Parameters
+    ----------
+    pressure : array [Pa], the fitted samples (their digits give the quantisation step :math:`q`,
+        :func:`quantisation_step`)
+    sensor_floor : float [Pa], >= 0, the sensor chain's floor (default :data:`SENSOR_NOISE_FLOOR`)
+
+    Returns
+    -------
+    float [Pa]
+    """
+    return max(quantisation_step(pressure) / math.sqrt(12.0), float(sensor_floor))

@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .noise import SENSOR_NOISE_FLOOR
+
 __all__ = ["OptionError", "EstimateOptions", "MleOptions", "HgoOptions", "KalmanOptions", "IdealGasOptions",
            "EXTRA_OPTIONS", "ALIASES", "TEMPERATURE_RANGE", "SPEED_RANGE", "RESIDUAL_FRACTION_RANGE",
            "WINDOWS", "resolve_options", "check_speed", "valid_fields"]
@@ -289,6 +291,10 @@ class EstimateOptions:
         without one; ekf, ukf and ideal-gas-ivc cannot and raise.
     sigma : float [Pa] or None
         White pressure-noise std, finite > 0; None estimates it per cycle from the data.
+    noise_floor : float [Pa]
+        Lowest noise level an estimated ``sigma`` takes (the sensor chain's floor; the file's
+        quantisation also counts: :func:`noise.noise_floor`), finite >= 0, default
+        :data:`noise.SENSOR_NOISE_FLOOR` (0.005 bar).
     gas : None, "constant" or "variable"
         Gas model of the estimator's model; None: the engine file's.
     residual_fraction : float [-]
@@ -309,6 +315,7 @@ class EstimateOptions:
     prior_temperature: float | tuple | None = None
     prior_temperature_std: float | None = DEFAULT_TEMPERATURE_STD
     sigma: float | None = None
+    noise_floor: float = SENSOR_NOISE_FLOOR
     gas: str | None = None
     residual_fraction: float = 0.05
     keep_traces: bool | None = None
@@ -335,6 +342,9 @@ class EstimateOptions:
         _check_positive("sigma", self.sigma)
         if self.sigma is not None:
             _set(self, "sigma", float(self.sigma))
+        if isinstance(self.noise_floor, bool) or not (_finite(self.noise_floor) and 0 <= float(self.noise_floor) <= 1e6):
+            raise OptionError("noise_floor", self.noise_floor, "a pressure [Pa] in [0, 1e6]")
+        _set(self, "noise_floor", float(self.noise_floor))
         _check_choice("gas", self.gas, GAS_MODELS)
         lo, hi = RESIDUAL_FRACTION_RANGE
         if isinstance(self.residual_fraction, bool) or not (
@@ -352,7 +362,7 @@ _DEFAULTS = EstimateOptions()
 
 # options a method does not use: setting one to a non-default value is an error
 _IGNORED = {
-    "hgo": {"sigma": "the observer has no noise model",
+    "hgo": {"sigma": "the observer has no noise model", "noise_floor": "the observer has no noise model",
             "prior_temperature_std": "the observer fuses its reading with the prior of std [uncertainty] "
                                      "temperature_ivc of the engine file (set it there)",
             "residual_fraction": "the reduced model has no residual gas"},

@@ -69,7 +69,8 @@ from .._ufunc import kernel_array
 from ..closed_model import (JACOBIAN_NAMES, NODE_SHAPE, PARAMETER_NAMES, ClosedModel, ModelParameters, closed_model,
                             evaluate)
 from ..engine_file import EngineSpec, Uncertainty
-from .base import CycleEstimate
+from .base import CycleEstimate, Diagnostics
+from .posterior import joint_posterior
 from .noise import _median, finite_values
 
 __all__ = [
@@ -89,6 +90,8 @@ __all__ = [
     "temperature_plausible",
     "data_information_share",
     "apply_error_budget",
+    "prior_only_estimate",
+    "Sensitivities",
     "TEMPERATURE_BAND",
     "PRIOR_SIGMAS",
     "MISFIT_CHI2",
@@ -111,6 +114,13 @@ MISFIT_CHI2 = 4.0
 #: [-] residual correlation time beyond this multiple of the noise's (plus the margin) is structure
 MISFIT_TAU_RATIO = 3.0
 MISFIT_TAU_MARGIN = 6.0
+#: [-] largest step of the joint posterior from the fixed-description fit, in its expected spread
+#: (:mod:`.posterior`): beyond it the joint model does not describe the residuals
+HAUSMAN_LIMIT = 3.0
+#: [sigmas] largest change of a declared description quantity the joint posterior may make
+JOINT_STEP_LIMIT = 3.0
+#: [-] data weight over the white noise level beyond which the message says the model error was counted
+MODEL_ERROR_NOTE = 1.5
 #: [-] band of the IVC pressure over the engine file's intake pressure: a charge below 0.15 x
 #: (the virtual engine's most throttled point at a 1 bar file) or above 5 x (boost) implies a
 #: charge temperature at the file's intake density far outside the physical band: a wrong
@@ -694,7 +704,7 @@ def _run(stack, m, x, p, t, jac, want_jacobian, no_nodes):
 @njit(cache=True)
 def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, parameter, relative, size, jac0,
                    jac0_full, name_columns, scale_low, scale_high, sigma, prior, p_fit, terms, fit_prior, noise_var,
-                   weights):
+                   weights, columns, jacobians):
     """The description terms of the points ``base`` (rows: parameter vectors, the first the fit)
     into ``terms`` [kg] (0 not counted, inf not finite), every model run here, point by point.
 
@@ -716,6 +726,10 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
 
     Every sum over the samples (J^T J, J^T dp) takes each sample with its quadrature weight
     ``weights`` (:func:`quadrature_subset`; ones: every fitted sample).
+
+    Each point's pressure change of each counted quantity goes into ``columns[pt, q]`` [Pa] (NaN:
+    not counted or not finite) and its Jacobian into ``jacobians[pt]`` [Pa / unit]: the columns
+    of the joint posterior (:mod:`.posterior`).
 
     Returns the mass entries of F^-1 F_data F^-1 and F^-1 F_prior F^-1 of the fit's Jacobian
     (:func:`inflated_covariance` = their sum at inflation 1) [kg^2] and, with ``check``, the
@@ -765,6 +779,7 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
         for i in range(n):
             for c in range(kk):
                 jw[i, c] = jm[i, c] * weights[i]
+                jacobians[pt, i, c] = jm[i, c]
         d, f_data, f_prior, fi = _weighted_information(jm, jw, sigma, prior)
         noise_var[pt] = math.nan
         if pt > 0 and fit_prior.size > 0 and x[1] < base[0, 1]:  # only the colder points are used
@@ -777,6 +792,7 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
         m = 0
         for q in range(kind.size):
             terms[pt, q] = 0.0
+            columns[pt, q, :] = math.nan
             if kind[q] == 0:
                 continue
             if kind[q] == 1:
@@ -802,6 +818,7 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
                 g[m] = dp @ jw
                 index[m] = q
                 m += 1
+                columns[pt, q, :] = dp
             else:
                 terms[pt, q] = math.inf
         for a in range(m):  # J^T dp of the normalised unknowns, then the mass entry of F^-1 g
@@ -849,24 +866,48 @@ def _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobia
     p_fit = np.ascontiguousarray(p_fit)
     noise_var = np.full(base.shape[0], math.nan)
     fit_prior = _EMPTY if fit_prior is None else np.ascontiguousarray(fit_prior, dtype=float)
+    columns = np.empty((base.shape[0], len(_BUDGET_KEYS), jac0.shape[0]))
+    jacobians = np.empty((base.shape[0], jac0.shape[0], jac0.shape[1]))
     try:
         c_data, c_prior, err = _budget_kernel(base, centre_row, coarse, desc._stack, plan.models, plan.kind,
                                               plan.first, plan.column, plan.parameter, plan.relative, plan.size,
                                               jac0, jac0_full, plan.name_columns, plan.scale_low, plan.scale_high,
-                                              float(sigma), prior, p_fit, terms, fit_prior, noise_var, weights)
+                                              float(sigma), prior, p_fit, terms, fit_prior, noise_var, weights,
+                                              columns, jacobians)
     except np.linalg.LinAlgError:
         if not alternatives:
             raise
         # an alternative whose information cannot be inverted is not counted (the centre's error raises)
-        out, c, _ = _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian, desc, [],
-                             model_pressure, parameter_jacobian)
-        return out + [None] * len(alternatives), c, [math.nan] * len(alternatives)
+        out, c, _, sens = _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian, desc, [],
+                                   model_pressure, parameter_jacobian)
+        return out + [None] * len(alternatives), c, [math.nan] * len(alternatives), sens
     if coarse and not err <= BUDGET_STEP_TOLERANCE:
         return _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian,
                         desc.finer(spec, speed_rpm, theta, model, u), alternatives, model_pressure,
                         parameter_jacobian, fit_prior)
+    sens = Sensitivities(columns, jacobians, desc.samples, weights)
     return ([dict(zip(_BUDGET_KEYS, terms[i].tolist())) for i in range(base.shape[0])], (c_data, c_prior),
-            noise_var[1:].tolist())
+            noise_var[1:].tolist(), sens)
+
+
+@dataclass(frozen=True)
+class Sensitivities:
+    """What the budget's models give the joint posterior (:mod:`.posterior`), per point (the
+    fit, then each temperature alternative).
+
+    Attributes
+    ----------
+    columns : array (points, quantities, n) [Pa], the pressure change of each quantity of
+        ``_BUDGET_KEYS`` at its declared one sigma (NaN: not counted)
+    jacobians : array (points, n, k) [Pa / unit], dp/d(fitted unknowns)
+    samples : array of int or None, the fitted samples these rows are (None: all)
+    weights : array (n,) [-], their quadrature weights in sums over every fitted sample
+    """
+
+    columns: np.ndarray
+    jacobians: np.ndarray
+    samples: np.ndarray | None
+    weights: np.ndarray
 
 
 def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel, fit: ModelParameters,
@@ -1089,7 +1130,8 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
                        noise_pressure, fallback=None, jacobian=None,
                        description: DescriptionModels | dict | None = None, nuisance_at_bound: tuple = (),
                        model_pressure=None, noise: NoiseAssessment | None = None,
-                       parameter_jacobian=None, fit_prior_information=None) -> CycleEstimate:
+                       parameter_jacobian=None, fit_prior_information=None,
+                       white_sigma: float | None = None, optimum: bool = True) -> CycleEstimate:
     r"""The post-fit step of a model-based estimator: one fitted cycle to its final estimate.
 
     Standard error
@@ -1146,6 +1188,12 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
         an error linearised where it is smallest (the Kalman filters' smoother; without this
         they gave 5 confident wrong numbers each on the mismatch bench, with it 1)
 
+    white_sigma : float [Pa], optional, the white noise level (with its floor) the fit started from,
+        before a reweighting to the residuals' level: the reference of the model-error note
+    optimum : bool, ``fit`` is the optimum of its weighted least squares (with its priors): the
+        joint posterior's step starts from its vanishing gradient (:mod:`.posterior`); False
+        (a filter's own estimate): the posterior's variance without a step
+
     Returns
     -------
     CycleEstimate; ``diagnostics`` gain ``budget_<q>`` [kg], ``standard_error_noise`` [kg],
@@ -1175,7 +1223,7 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
             if TEMPERATURE_BAND[0] <= t_alt <= TEMPERATURE_BAND[1]:
                 alternatives.append((fit.mass * fit.temperature_ivc / t_alt, t_alt))
     desc = _as_description(description, spec, speed_rpm, theta, model, u)
-    (budget, *others), (data_part, prior_part), noise_alt = _budgets(
+    (budget, *others), (data_part, prior_part), noise_alt, sens = _budgets(
         spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jac, desc, alternatives, p_fit,
         parameter_jacobian, fit_prior_information)
     for var in noise_alt:  # the colder end only: the larger mass and error
@@ -1186,29 +1234,59 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
             continue
         for k, v in other.items():
             budget[k] = max(budget[k], v * fit.mass / m_alt)
-    p_ivc = float(p_fit[0] - fit.offset)
-    budget["intake_level"] = float(fit.mass) * intake_level_excess(p_ivc, spec.boundary.intake_pressure)
-    # the misfit inflates the data's share of the information, not the prior's (the mass entry
-    # of inflated_covariance at 1 and at the inflation)
+    # the fixed-description ("consider") error, kept as a diagnostic: the joint posterior replaces it
     c1 = data_part + prior_part
     cf = mis.inflation**2 * data_part + prior_part
     se_noise = mass_standard_error * math.sqrt(cf / c1) if c1 > 0 else mis.inflation * mass_standard_error
-    se = math.sqrt(se_noise**2 + sum(v**2 for v in budget.values()))
+    se_consider = math.sqrt(se_noise**2 + sum(v**2 for v in budget.values()))
+    post, var_alt = _joint(sens, theta, resid if optimum else None, jac, sigma, mis.inflation, noise.sigma,
+                           prior if fit_prior_information is None else np.asarray(fit_prior_information, dtype=float),
+                           [m for m, _ in alternatives], float(fit.mass))
+    step = post.step if np.all(np.isfinite(post.step)) else np.zeros_like(post.step)
+    var_joint = max([post.mass_variance, *var_alt])
+    # the joint estimate holds where its model holds: its step from the fixed-description fit has
+    # the variance se_consider^2 - var_joint (nested estimators, Hausman's test), and a step that
+    # moves a declared quantity beyond JOINT_STEP_LIMIT of its sigmas or the mass beyond
+    # HAUSMAN_LIMIT of that spread says the residuals come from something the declared quantities
+    # are not: then the fixed-description fit stands, with its consider error and the two
+    # estimates' disagreement (the model error it measures) in quadrature
+    hausman = step[0] ** 2 / (se_consider**2 - var_joint) if se_consider**2 > var_joint else math.inf
+    q_step = float(np.max(np.abs(step[len(names):]))) if step.size > len(names) else 0.0
+    joint = hausman <= HAUSMAN_LIMIT**2 and q_step <= JOINT_STEP_LIMIT and math.isfinite(var_joint)
+    disagreement = 0.0
+    if not joint:
+        disagreement = abs(float(step[0])) if optimum else 0.0
+        step = np.zeros_like(step)
+        var_joint = se_consider**2 + disagreement**2
+    mass = float(fit.mass + step[0])
+    t_ivc = float(fit.temperature_ivc + step[1]) if len(names) > 1 else float(fit.temperature_ivc)
+    offset = float(fit.offset + step[names.index("offset")]) if "offset" in names else float(fit.offset)
+    p_ivc = float(p_fit[0] - offset)
+    level = float(mass) * intake_level_excess(p_ivc, spec.boundary.intake_pressure)
+    budget["intake_level"] = level
+    se = math.sqrt(var_joint + level**2) if var_joint >= 0 else math.nan
+    cycle_var = post.cycle_variance if joint else data_part * (noise.sigma / sigma) ** 2
+    se_cycle = math.sqrt(max(cycle_var, 0.0)) if math.isfinite(cycle_var) else math.nan
     diag.update({f"budget_{k}": v for k, v in budget.items()})
     diag.update({"standard_error_fisher": float(mass_standard_error), "standard_error_noise": float(se_noise),
-                 "standard_error_total": float(se),
+                 "standard_error_consider": float(se_consider), "standard_error_total": float(se),
+                 "standard_error_cycle": float(se_cycle), "joint_mass_shift": float(step[0]),
+                 "joint_hausman": float(math.sqrt(hausman)), "joint_largest_step": q_step, "joint": float(joint),
+                 "model_error_disagreement": disagreement,
+                 "fit_mass": float(fit.mass), "sigma_weight": float(sigma * mis.inflation),
                  "misfit_inflation": mis.inflation, "chi2_per_dof": mis.chi2_per_dof,
                  "residual_correlation_time": mis.residual_correlation_time,
                  "noise_correlation_time": mis.noise_correlation_time, "noise_sigma_highpass": noise.sigma,
                  "difference_lag1": noise.difference_lag1, "filtered": noise.filtered,
                  "pressure_ivc_fit": p_ivc})
+    for i, q in enumerate(post.quantities):  # the description quantities the data informed, in sigmas
+        diag[f"joint_{_BUDGET_KEYS[q]}"] = float(step[len(names) + i])
     has_prior = fallback is not None and fallback.ok
     share = data_information_share(se, fallback.standard_error) if has_prior else 1.0
     diag["data_information_share"] = share
     if has_prior:
         p_fb = getattr(fallback.diagnostics, "pressure_ivc", math.nan)
         diag["pegged_ideal_gas_mass"] = float(fallback.mass * (1.0 - fit.offset / p_fb)) if p_fb > 0 else math.nan
-    t_ivc = float(fit.temperature_ivc)
 
     def typed():
         return dataclasses.replace(diagnostics, extras=diag)
@@ -1220,27 +1298,93 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
                                            intake_pressure=spec.boundary.intake_pressure)
     if not plausible:
         return failed("implausible_temperature", why)
-    if mis.misfit:
-        return failed("model_misfit", f"the model does not follow the data: chi2/dof {mis.chi2_per_dof:.2g}, "
-                                      f"residual correlation {mis.residual_correlation_time:.3g} samples against "
-                                      f"the noise's {mis.noise_correlation_time:.3g}")
-    if not math.isfinite(se):
-        return failed("model_misfit", "the engine description's uncertainty could not be propagated")
     notes = []
+    if disagreement > 0.1 * se:
+        notes.append(f"model error counted: the fit and its joint fit with the declared description differ by "
+                     f"{disagreement * 1e6:.3g} mg ({math.sqrt(hausman):.2g} x their expected spread)")
+    white = max(noise.sigma, float(white_sigma or 0.0))
+    diag["sigma_white"] = white
+    if sigma * mis.inflation > MODEL_ERROR_NOTE * white:
+        notes.append(f"model error counted: the residuals' low-frequency level {sigma * mis.inflation * 1e-5:.2g} bar "
+                     f"is {sigma * mis.inflation / white:.2g} x the noise {white * 1e-5:.2g} bar (correlated over "
+                     f"{mis.residual_correlation_time:.3g} samples), the data weighted with it")
     if nuisance_at_bound:
         notes.append(" and ".join(f"{n} ended on its bound ({lo:g}..{hi:g})" for n, lo, hi in nuisance_at_bound)
                      + ": the model needs a value outside its range; the mass absorbs the rest, within the "
                        "description budget")
         diag["nuisance_at_bound"] = ",".join(n for n, _, _ in nuisance_at_bound)
-    if budget["intake_level"] > 0:
+    if level > 0:
         notes.append(f"IVC pressure {p_ivc * 1e-5:.3g} bar is above the intake pressure "
                      f"{spec.boundary.intake_pressure * 1e-5:.3g} bar (+{100 * INTAKE_LEVEL_TOLERANCE:g} %): a pegging "
                      "error or a hotter charge, which the compression shape cannot tell apart; counted in the error "
-                     f"({100 * budget['intake_level'] / fit.mass:.2g} %)")
+                     f"({100 * level / mass:.2g} %)")
+    if not (math.isfinite(se) and math.isfinite(mass) and mass > 0):
+        if has_prior:
+            return prior_only_estimate(fallback, method, "; ".join(["the engine description's uncertainty could "
+                                       "not be propagated through the fit", *notes]), typed())
+        return failed("model_misfit", "the engine description's uncertainty could not be propagated")
+    if has_prior and not se < fallback.standard_error:
+        return prior_only_estimate(fallback, method, "; ".join([
+            f"the fit adds nothing to the IVC-temperature and pegging priors (fit {mass * 1e6:.4g} +- "
+            f"{se * 1e6:.2g} mg against +- {fallback.standard_error * 1e6:.2g} mg)", *notes]), typed())
     if has_prior and share < MIN_INFORMATION_SHARE:
         notes.append(f"prior-dominated: the data add little to the IVC-temperature and pegging priors "
                      f"(information share {share:.2f} < {MIN_INFORMATION_SHARE})")
     if noise.filtered:
         notes.append("filtered or correlated data: noise from the residual correlation")
     diag["estimate_source"] = method
-    return CycleEstimate(float(fit.mass), float(se), "ok", t_ivc, math.nan, window, method, typed(), "; ".join(notes))
+    return CycleEstimate(mass, float(se), "ok", t_ivc, math.nan, window, method, typed(), "; ".join(notes),
+                         cycle_standard_error=se_cycle)
+
+
+def _joint(sens: Sensitivities, theta, residuals, jacobian, sigma, inflation, noise_sigma, prior, alt_masses,
+           mass) -> tuple:
+    """The joint posterior at the fit (with its step, sums over every fitted sample) and the mass
+    variance at each temperature alternative, scaled to the fit's mass [kg^2]."""
+    sigma_w = float(sigma) * float(inflation)
+    th = np.asarray(theta, dtype=float)
+    cols = sens.columns[0]
+    if sens.samples is None:
+        full_cols = cols
+    else:  # the quantities' changes are smooth: interpolated onto every fitted sample
+        sub = th[sens.samples]
+        full_cols = np.array([np.interp(th, sub, c) for c in cols])
+    post = joint_posterior(sens.jacobians[0], cols, sens.weights, sigma_w, prior, noise_sigma=noise_sigma,
+                           residuals=residuals, full_jacobian=jacobian, full_columns=full_cols, sigma_fit=sigma)
+    var_alt = []
+    for i, m_alt in enumerate(alt_masses):
+        try:
+            alt = joint_posterior(sens.jacobians[1 + i], sens.columns[1 + i], sens.weights, sigma_w, prior)
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        if math.isfinite(alt.mass_variance):
+            var_alt.append(alt.mass_variance * (mass / m_alt) ** 2)
+    return post, var_alt
+
+
+def prior_only_estimate(prior_only: CycleEstimate, method: str, why: str, diagnostics=None) -> CycleEstimate:
+    """The prior-only (pegged ideal-gas) estimate of a cycle in place of a model-based one that adds
+    nothing or could not be made, status ``ok``, with the reason after ``"prior-only: "``.
+
+    Parameters
+    ----------
+    prior_only : CycleEstimate, ok, of :func:`ideal_gas.prior_only_cycles`
+    method : str, the method asked for (the result's method)
+    why : str, what the model-based estimate could not add
+    diagnostics : Diagnostics, optional, the fit's (default the prior-only one's)
+
+    Returns
+    -------
+    CycleEstimate
+    """
+    d = prior_only.diagnostics if diagnostics is None else diagnostics
+    if isinstance(d, Diagnostics):
+        extras = dict(d.extras)
+        extras["estimate_source"] = "prior-only"
+        d = dataclasses.replace(d, extras=extras)
+    else:
+        d = {**dict(d), "estimate_source": "prior-only"}
+    return CycleEstimate(prior_only.mass, prior_only.standard_error, "ok", prior_only.temperature_ivc, math.nan,
+                         prior_only.window, method, d,
+                         f"prior-only: {why}" + (f"; {prior_only.message}" if prior_only.message else ""),
+                         cycle_standard_error=prior_only.cycle_standard_error)
