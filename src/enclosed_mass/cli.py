@@ -326,10 +326,17 @@ def _cmd_estimate(a) -> int:
     counts = {k: v for k, v in result.status_counts().items() if v}
     ok = result.ok
     if ok.any():
-        m = result.masses[ok] * 1e6
-        cov = 100 * m.std(ddof=1) / m.mean() if m.size > 1 else float("nan")
-        print(f"{data.n_cycles} cycles, {method}: mean mass {m.mean():.2f} mg, cycle-to-cycle CoV {cov:.2f} %, "
-              f"mean standard error {1e6 * result.standard_errors[ok].mean():.2f} mg")
+        import numpy as np
+
+        from .cyclic_variation import mass_variation
+
+        var = mass_variation(result.masses[ok], result.cycle_standard_errors[ok])
+        print(f"{data.n_cycles} cycles, {method}: mean mass {1e6 * var.mean:.2f} mg, "
+              f"mean standard error {1e6 * result.standard_errors[ok].mean():.2f} mg "
+              f"({1e6 * np.nanmean(result.cycle_standard_errors[ok]):.2f} mg of it independent between cycles)")
+        if var.cycles >= 3:
+            print(f"cycle-to-cycle CoV of trapped mass {100 * var.cov:.2f} % +- {100 * var.cov_standard_error:.2f} % "
+                  f"(the estimates' own cycle noise removed; as estimated {100 * var.cov_observed:.2f} %)")
     print(f"wrote {a.out}" + (f", {a.plot}" if a.plot else ""))
     print(f"enclosed-mass estimate: 1 file, {data.n_cycles} cycles: {_status_line(counts)}"
           + ("" if ok.any() else "; nothing estimated"), file=sys.stderr)

@@ -1282,6 +1282,10 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     for i, q in enumerate(post.quantities):  # the description quantities the data informed, in sigmas
         diag[f"joint_{_BUDGET_KEYS[q]}"] = float(step[len(names) + i])
     has_prior = fallback is not None and fallback.ok
+    if has_prior and "offset" in names:
+        off_std = diag.get("offset_std", diag.get("smoothed_offset_std", math.nan))
+        off_std = float(off_std) * mis.inflation if off_std is not None and math.isfinite(off_std) else u.pegging
+        fallback = _pegged(fallback, float(fit.offset), off_std, u.pegging, diag)
     share = data_information_share(se, fallback.standard_error) if has_prior else 1.0
     diag["data_information_share"] = share
     if has_prior:
@@ -1360,6 +1364,24 @@ def _joint(sens: Sensitivities, theta, residuals, jacobian, sigma, inflation, no
         if math.isfinite(alt.mass_variance):
             var_alt.append(alt.mass_variance * (mass / m_alt) ** 2)
     return post, var_alt
+
+
+def _pegged(prior_only: CycleEstimate, offset: float, offset_std: float, pegging: float, diag: dict) -> CycleEstimate:
+    """The prior-only estimate pegged with the fit's offset [Pa] (its std ``offset_std`` [Pa] in
+    place of the declared ``pegging`` [Pa]) where that offset is not consistent with 0 within 3
+    of their combined sigmas (unpegged data: the offset-0 estimate would carry the level error);
+    else the estimate as it is. ``diag`` records which."""
+    p = getattr(prior_only.diagnostics, "pressure_ivc", math.nan)
+    if not (p > 0 and math.isfinite(offset) and math.isfinite(offset_std)):
+        return prior_only
+    if abs(offset) <= 3.0 * math.hypot(offset_std, pegging):
+        return prior_only
+    m = prior_only.mass * (1.0 - offset / p)
+    rel2 = (prior_only.standard_error / prior_only.mass) ** 2 - (pegging / p) ** 2 + (offset_std / (p - offset)) ** 2
+    diag["prior_only_pegged_offset"] = offset
+    return dataclasses.replace(prior_only, mass=float(m), standard_error=float(m * math.sqrt(max(rel2, 0.0))),
+                               message="; ".join(x for x in (f"pegged with the fit's offset {offset * 1e-5:+.3g} bar",
+                                                             prior_only.message) if x))
 
 
 def prior_only_estimate(prior_only: CycleEstimate, method: str, why: str, diagnostics=None) -> CycleEstimate:
