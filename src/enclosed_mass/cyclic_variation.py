@@ -1,19 +1,27 @@
 r"""Cycle-to-cycle variation of the trapped mass, with the estimates' own noise removed.
 
-The masses of :math:`n` cycles scatter by the true cycle-to-cycle variation and by each
-estimate's error that is independent between cycles (its ``cycle_standard_error``
-:math:`s_i`, the pressure noise); what is common to the cycles of a file (prior, engine
-description) moves every cycle alike and does not enter. With :math:`\bar m` the mean and
-:math:`v` the sample variance,
+The masses of :math:`n` cycles scatter by the true cycle-to-cycle variation :math:`\tau` and by
+each estimate's error that is independent between cycles (its ``cycle_standard_error``
+:math:`s_i`: the pressure noise, and the switch to another estimate for that cycle); what is
+common to the cycles of a file (prior, engine description) moves every cycle alike and does not
+enter. With :math:`m_i \sim N(\mu, \tau^2 + s_i^2)` (the random-effects model of a
+meta-analysis) :math:`\tau^2` and :math:`\mu` are taken at their maximum likelihood, so that
+cycles with a large own error count little:
 
 .. math::
 
-    \widehat{\mathrm{CoV}} = \frac{\sqrt{\max\left(0,\; v - \overline{s^2}\right)}}{\bar m},
-    \qquad
-    \sigma_{\mathrm{CoV}} \approx \frac{\sigma_v}{2\,\bar m\,\sqrt{\max(v - \overline{s^2}, \epsilon)}},
-    \quad \sigma_v = v\sqrt{2/(n-1)}
+    \max_{\mu, \tau^2 \ge 0} -\tfrac12 \sum_i \left[\ln(\tau^2 + s_i^2)
+        + \frac{(m_i - \mu)^2}{\tau^2 + s_i^2}\right],
+    \qquad \widehat{\mathrm{CoV}} = \hat\tau / \hat\mu
 
-(the variance of a Gaussian sample variance; the delta method for the square root).
+and the standard error from the Fisher information of :math:`\tau^2`,
+:math:`I = \tfrac12 \sum_i (\tau^2 + s_i^2)^{-2}`, as :math:`\sigma_\tau = I^{-1/2} / (2\tau)`
+(:math:`I^{-1/4}` when :math:`\tau` is at 0).
+
+References
+----------
+R. DerSimonian and N. Laird, "Meta-analysis in clinical trials", Controlled Clinical Trials 7
+(1986) 177-188 (the random-effects model of heteroscedastic estimates).
 """
 
 from __future__ import annotations
@@ -73,10 +81,28 @@ def mass_variation(masses, cycle_standard_errors=None) -> MassVariation:
     n = m.size
     if n < 3:
         return MassVariation(float(np.mean(m)) if n else math.nan, math.nan, math.nan, math.nan, n)
-    mean = float(m.mean())
-    v = float(m.var(ddof=1))
-    true_var = v - float(np.mean(s**2))
-    sv = v * math.sqrt(2.0 / (n - 1))
-    # below the noise the CoV is 0 and its error the square root of the variance's error
-    se = sv / (2.0 * math.sqrt(true_var)) if true_var > sv else math.sqrt(sv)
-    return MassVariation(mean, math.sqrt(max(true_var, 0.0)) / mean, se / mean, math.sqrt(v) / mean, n)
+    observed = float(m.std(ddof=1) / m.mean())
+    s2 = s**2
+
+    s2 = np.maximum(s2, 1e-12 * float(np.mean(m)) ** 2)  # an exact estimate: a tiny floor, no division by 0
+
+    def profile(tau2):  # -log likelihood at the best mean for this tau^2, and that mean
+        w = 1.0 / (tau2 + s2)
+        mu = float(np.sum(w * m) / np.sum(w))
+        return 0.5 * float(np.sum(np.log(tau2 + s2) + w * (m - mu) ** 2)), mu
+
+    from scipy.optimize import minimize_scalar
+
+    top = float(m.var(ddof=1)) * 4.0 + float(s2.max())
+    scale = top if top > 0 else 1.0
+    res = minimize_scalar(lambda x: profile(x * scale)[0], bounds=(0.0, 1.0), method="bounded",
+                          options={"xatol": 1e-10})
+    tau2 = float(res.x) * scale
+    if profile(0.0)[0] <= profile(tau2)[0]:
+        tau2 = 0.0
+    mean = profile(tau2)[1]
+    info = 0.5 * float(np.sum(1.0 / (tau2 + s2) ** 2)) if np.all(tau2 + s2 > 0) else math.inf
+    tau = math.sqrt(tau2)
+    se_tau2 = 1.0 / math.sqrt(info) if info > 0 else math.inf
+    se = se_tau2 / (2.0 * tau) if tau > 0 and se_tau2 < tau2 else math.sqrt(se_tau2)
+    return MassVariation(mean, tau / mean, se / mean, observed, n)

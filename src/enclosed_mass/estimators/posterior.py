@@ -46,7 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["JointPosterior", "joint_posterior"]
+__all__ = ["JointPosterior", "joint_posterior", "window_spread"]
 
 
 @dataclass(frozen=True)
@@ -75,7 +75,7 @@ class JointPosterior:
 
 def joint_posterior(jacobian, columns, weights, sigma_weight: float, prior_information, *,
                     noise_sigma: float | None = None, residuals=None, full_jacobian=None, full_columns=None,
-                    sigma_fit: float | None = None) -> JointPosterior:
+                    sigma_fit: float | None = None, keep=None, full_keep=None) -> JointPosterior:
     r"""The linearised joint posterior of a fit's unknowns and the description's quantities.
 
     Parameters
@@ -92,6 +92,9 @@ def joint_posterior(jacobian, columns, weights, sigma_weight: float, prior_infor
     residuals : array (N,) [Pa], optional, data minus the fit's model on every fitted sample;
         with ``full_jacobian`` (N, k) and ``full_columns`` (q, N) on the same samples and the
         fit's weight ``sigma_fit`` [Pa], the step to the joint optimum is computed
+    keep, full_keep : bool arrays (n,) and (N,), optional, the samples of a sub-window (of the
+        sums and of every fitted sample): the joint estimate from those samples alone, linearised
+        at the whole window's fit (whose gradient vanishes over the whole window, not over these)
 
     Returns
     -------
@@ -105,6 +108,8 @@ def joint_posterior(jacobian, columns, weights, sigma_weight: float, prior_infor
     j = np.asarray(jacobian, dtype=float)
     d = np.asarray(columns, dtype=float).reshape(-1, j.shape[0])
     w = np.asarray(weights, dtype=float)
+    if keep is not None:
+        w = np.where(np.asarray(keep, dtype=bool), w, 0.0)
     if w.shape != (j.shape[0],):
         raise ValueError(f"weights {w.shape} do not match the Jacobian's {j.shape[0]} samples")
     if not (math.isfinite(sigma_weight) and sigma_weight > 0):
@@ -123,9 +128,38 @@ def joint_posterior(jacobian, columns, weights, sigma_weight: float, prior_infor
     step = np.zeros(k + q)
     if residuals is not None and full_jacobian is not None and sigma_fit is not None:
         r = np.asarray(residuals, dtype=float)
+        jf = np.asarray(full_jacobian, dtype=float)
         g = np.empty(k + q)
-        g[:k] = (np.asarray(full_jacobian, dtype=float).T @ r) * (sigma_weight**-2 - float(sigma_fit) ** -2)
+        if full_keep is None:
+            g[:k] = (jf.T @ r) * (sigma_weight**-2 - float(sigma_fit) ** -2)
+        else:  # the sub-window's data gradient less the whole window's (the priors' part)
+            rk = np.where(np.asarray(full_keep, dtype=bool), r, 0.0)
+            g[:k] = (jf.T @ rk) / sigma_weight**2 - (jf.T @ r) / float(sigma_fit) ** 2
+            r = rk
         if q:
             g[k:] = (np.asarray(full_columns, dtype=float)[list(use)] @ r) / sigma_weight**2
         step = c @ g
     return JointPosterior(step, c, cycle, use)
+
+
+def window_spread(full: JointPosterior, sub: JointPosterior) -> float:
+    r"""Model error [unit] the mass shows when the window is shortened, beyond what the noise explains.
+
+    Under the model the estimate of a sub-window differs from the whole window's by noise alone,
+    with the variance :math:`C_{sub} - C_{full}` (nested estimators, Hausman); what the model gets
+    wrong moves it more (a heat-transfer law, a gas property or blow-by act differently near TDC
+    than near IVC). The excess is the model error's size:
+
+    .. math:: e = \sqrt{\max\left(0,\ (\hat m_{sub} - \hat m)^2 - (C_{sub} - C)_{mm}\right)}
+
+    Parameters
+    ----------
+    full, sub : JointPosterior of the whole window and of the sub-window (both with their steps)
+
+    Returns
+    -------
+    float [unit of the mass], 0 when the difference is within the noise
+    """
+    d = float(sub.step[0] - full.step[0])
+    spread = max(0.0, float(sub.covariance[0, 0] - full.covariance[0, 0]))
+    return math.sqrt(max(0.0, d * d - spread)) if math.isfinite(d) else math.nan

@@ -70,7 +70,7 @@ from ..closed_model import (JACOBIAN_NAMES, NODE_SHAPE, PARAMETER_NAMES, ClosedM
                             evaluate)
 from ..engine_file import EngineSpec, Uncertainty
 from .base import CycleEstimate, Diagnostics
-from .posterior import joint_posterior
+from .posterior import joint_posterior, window_spread
 from .noise import _median, finite_values
 
 __all__ = [
@@ -117,6 +117,9 @@ MISFIT_TAU_MARGIN = 6.0
 #: [-] largest step of the joint posterior from the fixed-description fit, in its expected spread
 #: (:mod:`.posterior`): beyond it the joint model does not describe the residuals
 HAUSMAN_LIMIT = 3.0
+#: [-] share of the window (from its start) of the sub-window whose estimate measures the model
+#: error (:func:`posterior.window_spread`)
+WINDOW_SPREAD_SHARE = 2.0 / 3.0
 #: [sigmas] largest change of a declared description quantity the joint posterior may make
 JOINT_STEP_LIMIT = 3.0
 #: [-] data weight over the white noise level beyond which the message says the model error was counted
@@ -1239,7 +1242,7 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     cf = mis.inflation**2 * data_part + prior_part
     se_noise = mass_standard_error * math.sqrt(cf / c1) if c1 > 0 else mis.inflation * mass_standard_error
     se_consider = math.sqrt(se_noise**2 + sum(v**2 for v in budget.values()))
-    post, var_alt = _joint(sens, theta, resid if optimum else None, jac, sigma, mis.inflation, noise.sigma,
+    post, var_alt, spread = _joint(sens, theta, resid if optimum else None, jac, sigma, mis.inflation, noise.sigma,
                            prior if fit_prior_information is None else np.asarray(fit_prior_information, dtype=float),
                            [m for m, _ in alternatives], float(fit.mass))
     step = post.step if np.all(np.isfinite(post.step)) else np.zeros_like(post.step)
@@ -1264,15 +1267,18 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     p_ivc = float(p_fit[0] - offset)
     level = float(mass) * intake_level_excess(p_ivc, spec.boundary.intake_pressure)
     budget["intake_level"] = level
-    se = math.sqrt(var_joint + level**2) if var_joint >= 0 else math.nan
-    cycle_var = post.cycle_variance if joint else data_part * (noise.sigma / sigma) ** 2
+    spread = spread if math.isfinite(spread) else 0.0
+    se = math.sqrt(var_joint + level**2 + spread**2) if var_joint >= 0 else math.nan
+    # the choice between the joint and the fixed-description estimate is made per cycle: where it
+    # falls on the fixed one, their disagreement is a per-cycle error too
+    cycle_var = post.cycle_variance if joint else data_part * (noise.sigma / sigma) ** 2 + disagreement**2
     se_cycle = math.sqrt(max(cycle_var, 0.0)) if math.isfinite(cycle_var) else math.nan
     diag.update({f"budget_{k}": v for k, v in budget.items()})
     diag.update({"standard_error_fisher": float(mass_standard_error), "standard_error_noise": float(se_noise),
                  "standard_error_consider": float(se_consider), "standard_error_total": float(se),
                  "standard_error_cycle": float(se_cycle), "joint_mass_shift": float(step[0]),
                  "joint_hausman": float(math.sqrt(hausman)), "joint_largest_step": q_step, "joint": float(joint),
-                 "model_error_disagreement": disagreement,
+                 "model_error_disagreement": disagreement, "model_error_window": spread,
                  "fit_mass": float(fit.mass), "sigma_weight": float(sigma * mis.inflation),
                  "misfit_inflation": mis.inflation, "chi2_per_dof": mis.chi2_per_dof,
                  "residual_correlation_time": mis.residual_correlation_time,
@@ -1303,6 +1309,9 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     if not plausible:
         return failed("implausible_temperature", why)
     notes = []
+    if spread > 0.3 * se:
+        notes.append(f"model error counted: the mass moves by {spread * 1e6:.3g} mg beyond the noise when the window "
+                     "loses its last third")
     if disagreement > 0.1 * se:
         notes.append(f"model error counted: the fit and its joint fit with the declared description differ by "
                      f"{disagreement * 1e6:.3g} mg ({math.sqrt(hausman):.2g} x their expected spread)")
@@ -1325,12 +1334,13 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     if not (math.isfinite(se) and math.isfinite(mass) and mass > 0):
         if has_prior:
             return prior_only_estimate(fallback, method, "; ".join(["the engine description's uncertainty could "
-                                       "not be propagated through the fit", *notes]), typed())
+                                       "not be propagated through the fit", *notes]), typed())  # no fit mass
         return failed("model_misfit", "the engine description's uncertainty could not be propagated")
     if has_prior and not se < fallback.standard_error:
         return prior_only_estimate(fallback, method, "; ".join([
             f"the fit adds nothing to the IVC-temperature and pegging priors (fit {mass * 1e6:.4g} +- "
-            f"{se * 1e6:.2g} mg against +- {fallback.standard_error * 1e6:.2g} mg)", *notes]), typed())
+            f"{se * 1e6:.2g} mg against +- {fallback.standard_error * 1e6:.2g} mg)", *notes]), typed(),
+            fit_mass=mass)
     if has_prior and share < MIN_INFORMATION_SHARE:
         notes.append(f"prior-dominated: the data add little to the IVC-temperature and pegging priors "
                      f"(information share {share:.2f} < {MIN_INFORMATION_SHARE})")
@@ -1355,6 +1365,18 @@ def _joint(sens: Sensitivities, theta, residuals, jacobian, sigma, inflation, no
         full_cols = np.array([np.interp(th, sub, c) for c in cols])
     post = joint_posterior(sens.jacobians[0], cols, sens.weights, sigma_w, prior, noise_sigma=noise_sigma,
                            residuals=residuals, full_jacobian=jacobian, full_columns=full_cols, sigma_fit=sigma)
+    # the same estimate from the window without its last third (nearest TDC), linearised at the fit
+    spread = 0.0
+    if residuals is not None:
+        sub_th = th if sens.samples is None else th[sens.samples]
+        cut = th[0] + WINDOW_SPREAD_SHARE * (th[-1] - th[0])
+        try:
+            sub = joint_posterior(sens.jacobians[0], cols, sens.weights, sigma_w, prior, residuals=residuals,
+                                  full_jacobian=jacobian, full_columns=full_cols, sigma_fit=sigma,
+                                  keep=sub_th <= cut, full_keep=th <= cut)
+            spread = window_spread(post, sub)
+        except (ValueError, np.linalg.LinAlgError):
+            spread = math.nan
     var_alt = []
     for i, m_alt in enumerate(alt_masses):
         try:
@@ -1363,7 +1385,7 @@ def _joint(sens: Sensitivities, theta, residuals, jacobian, sigma, inflation, no
             continue
         if math.isfinite(alt.mass_variance):
             var_alt.append(alt.mass_variance * (mass / m_alt) ** 2)
-    return post, var_alt
+    return post, var_alt, spread
 
 
 def _pegged(prior_only: CycleEstimate, offset: float, offset_std: float, pegging: float, diag: dict) -> CycleEstimate:
@@ -1384,7 +1406,8 @@ def _pegged(prior_only: CycleEstimate, offset: float, offset_std: float, pegging
                                                              prior_only.message) if x))
 
 
-def prior_only_estimate(prior_only: CycleEstimate, method: str, why: str, diagnostics=None) -> CycleEstimate:
+def prior_only_estimate(prior_only: CycleEstimate, method: str, why: str, diagnostics=None, *,
+                        fit_mass: float | None = None) -> CycleEstimate:
     """The prior-only (pegged ideal-gas) estimate of a cycle in place of a model-based one that adds
     nothing or could not be made, status ``ok``, with the reason after ``"prior-only: "``.
 
@@ -1394,6 +1417,9 @@ def prior_only_estimate(prior_only: CycleEstimate, method: str, why: str, diagno
     method : str, the method asked for (the result's method)
     why : str, what the model-based estimate could not add
     diagnostics : Diagnostics, optional, the fit's (default the prior-only one's)
+    fit_mass : float [kg], optional, the fit's own estimate of the cycle: the switch between the two
+        is made per cycle, so their difference joins the cycle-to-cycle part of the error
+        (``cycle_standard_error``)
 
     Returns
     -------
@@ -1406,7 +1432,10 @@ def prior_only_estimate(prior_only: CycleEstimate, method: str, why: str, diagno
         d = dataclasses.replace(d, extras=extras)
     else:
         d = {**dict(d), "estimate_source": "prior-only"}
+    cycle = prior_only.cycle_standard_error
+    if fit_mass is not None and math.isfinite(fit_mass):
+        cycle = math.hypot(cycle, prior_only.mass - fit_mass)
     return CycleEstimate(prior_only.mass, prior_only.standard_error, "ok", prior_only.temperature_ivc, math.nan,
                          prior_only.window, method, d,
                          f"prior-only: {why}" + (f"; {prior_only.message}" if prior_only.message else ""),
-                         cycle_standard_error=prior_only.cycle_standard_error)
+                         cycle_standard_error=cycle)

@@ -68,6 +68,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cyclic_variation import mass_variation
 from ..engine_file import engine_from_dict, engine_to_dict, load_engine
 from . import mismatch as mm
 from .accuracy import _jsonable
@@ -614,8 +615,8 @@ def cycle_spread(data: ClassData, r: dict) -> dict:
     r"""Cycle-to-cycle figures of a multi-cycle class, per file and pooled.
 
     Per file with >= 3 ok cycles: the true CoV :math:`s(m_t)/\bar m_t`, the estimated one
-    :math:`\sqrt{\max(0, s^2(\hat m) - \overline{\sigma_c^2})}/\bar{\hat m}` with the cycles'
-    ``cycle_standard_error`` :math:`\sigma_c` (NaN if the result has none), the raw CoV of the
+    (:func:`enclosed_mass.cyclic_variation.mass_variation` of the masses and the cycles'
+    ``cycle_standard_error`` :math:`\sigma_c`; NaN if the result has none), the raw CoV of the
     estimates, and the z against the file's mean error,
     :math:`z_i = (\hat m_i - m_{t,i} - \overline{(\hat m - m_t)})/\sigma_{c,i}`, its RMS.
 
@@ -636,8 +637,7 @@ def cycle_spread(data: ClassData, r: dict) -> dict:
             continue
         mf, tf, cf = m[sel], t[sel], cse[sel]
         e = mf - tf
-        excess = float(np.var(mf, ddof=1) - np.mean(cf**2))  # NaN without cycle standard errors
-        est = math.sqrt(max(0.0, excess)) / float(mf.mean()) if math.isfinite(excess) else math.nan
+        est = mass_variation(mf, cf).cov if np.all(np.isfinite(cf)) else math.nan  # the library's estimate
         z = (e - e.mean()) / cf
         zs.append(z)
         files.append(dict(file=int(f), n_ok=int(sel.sum()), cov_true=float(np.std(tf, ddof=1) / tf.mean()),
