@@ -68,7 +68,8 @@ def test_estimate_command(tmp_path, capsys):
     out, plot = tmp_path / "r.csv", tmp_path / "r.png"
     assert main(["estimate", str(src), "--speed", "3000", "--out", str(out), "--plot", str(plot)]) == 0
     rows = out.read_text().splitlines()
-    assert rows[0] == "cycle,mass_mg,standard_error_mg,temperature_ivc_K,settled_deg,status,method,message"
+    assert rows[0] == ("cycle,mass_mg,standard_error_mg,cycle_standard_error_mg,temperature_ivc_K,settled_deg,status,"
+                       "method,message")
     assert len(rows) == 3 and plot.exists()
     assert b"\r" not in out.read_bytes()  # LF, as the batch output
     # a cycle that fails says why in the message column (single-file mode too)

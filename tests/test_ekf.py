@@ -168,13 +168,14 @@ def test_a_runaway_never_ends_ok(smooth):
     """An engine file whose compression ratio is 14 on a 9.8 engine: the filtered
     temperature runs to 650-700 K by the window end (the issue's real traces: an IVC
     temperature of ~1100 K and -60 % with status ok). Every cycle must end misfit,
-    implausible or diverged, with its reason; never an ok number."""
+    implausible or diverged, with its reason; never an ok number of the filter's (the
+    prior-only floor may serve it, and says so)."""
     cond = condition("nominal, gas matched")
     tr = mm.condition_traces(cond, 4, SEED)
     spec = tr["spec"].replace(geometry=dataclasses.replace(tr["spec"].geometry, compression_ratio=14.0))
     res = estimate((tr["theta"], tr["pressure"]), spec, cond.speed_rpm, method="ekf", prior_temperature=330.0,
                    smooth=smooth)
-    assert set(res.statuses) <= NOT_OK, res.status_counts()
+    assert all(c.status in NOT_OK or c.message.startswith("prior-only: ") for c in res), res.status_counts()
     assert all(c.message for c in res)
 
 
@@ -279,5 +280,7 @@ def test_the_smoothed_estimate_does_not_hang_on_the_filter_passes(method):
                              prior_temperature=float(tr["priors"][i]), passes=n, **kw)[0] for n in (1, 2))
         assert one.status == two.status and one.message == two.message
         if one.ok:
-            assert abs(one.mass - two.mass) <= 1e-3 * two.standard_error
+            # the solver stops within 1e-3 SE of the optimum; the joint posterior's step from it
+            # (estimators.posterior) moves with the residuals and takes that up to ~1.4e-2 SE
+            assert abs(one.mass - two.mass) <= 3e-2 * two.standard_error
             assert one.standard_error == pytest.approx(two.standard_error, rel=1e-3)

@@ -335,7 +335,9 @@ def test_calibrated_mle_groups_cycles_and_counts_the_description_once(calibrated
                          prior_temperature_std=spec.uncertainty.temperature_ivc)
         assert res.cycles[c].mass == pytest.approx(alone.cycles[0].mass, rel=1e-5)
         # the calibrated quantities' uncertainty is in the temperature std: not counted again per quantity
-        assert res.cycles[c].standard_error < alone.cycles[0].standard_error
+        # (the fits' own errors: either result may be the prior-only floor, the same for both)
+        assert (res.cycles[c].diagnostics["standard_error_consider"]
+                < alone.cycles[0].diagnostics["standard_error_consider"])
     d = res.cycles[0].diagnostics
     assert d["budget_compression_ratio"] == 0.0 and d["budget_tdc_phase"] == 0.0
     assert d["budget_cv_level"] == 0.0 and d["budget_wall_temperature"] == 0.0

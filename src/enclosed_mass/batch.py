@@ -477,7 +477,7 @@ def _error_block(label, method, msg):
     """(text, counts, message) of the one ``file_error`` row of a file."""
     out = io.StringIO()
     csv.writer(out, lineterminator="\n").writerow(
-        [label, "", "nan", "nan", "nan", "nan", FILE_ERROR, method, msg])
+        [label, "", "nan", "nan", "nan", "nan", "nan", FILE_ERROR, method, msg])
     return out.getvalue(), {FILE_ERROR: 1}, msg
 
 

@@ -12,6 +12,8 @@ Where a function accepts several cycles, ``pressure`` has shape ``(..., n_sample
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
@@ -392,7 +394,7 @@ def peg_polytropic(theta, pressure, volume, window, exponent=1.32):
     return -intercept
 
 
-def shift_phase(theta, pressure, delta_theta, kind="linear"):
+def shift_phase(theta, pressure, delta_theta, kind="linear", edge: float = 0.0):
     """Correct the TDC phasing of pressure traces by resampling.
 
     ``delta_theta`` is the angle to *add* to the recorded angles: a sample recorded at
@@ -409,11 +411,15 @@ def shift_phase(theta, pressure, delta_theta, kind="linear"):
         recorded angles are 0.5 deg too small and ``delta_theta = +0.5 deg``.
     kind : {"linear", "cubic"}
         Interpolation, see :func:`resample`.
+    edge : float [rad], >= 0
+        Samples up to this far outside the shifted data are kept, extrapolated linearly from
+        the two nearest samples (e.g. one sample step: a file that starts exactly at IVC keeps
+        its first sample after a shift of less than a step).
 
     Returns
     -------
     theta_out : ndarray [rad], shape (m,)
-        Subset of ``theta`` covered by the shifted data.
+        Subset of ``theta`` covered by the shifted data (``edge`` beyond it).
     pressure_out : ndarray [Pa], shape (..., m)
         Pressure at ``theta_out``.
 
@@ -426,14 +432,26 @@ def shift_phase(theta, pressure, delta_theta, kind="linear"):
     d = float(delta_theta)
     if not np.isfinite(d):
         raise ValueError(f"delta_theta must be finite, got {delta_theta}")
-    tol = 1e-12 * max(1.0, abs(theta[0]), abs(theta[-1]))
+    e = float(edge)
+    if not (math.isfinite(e) and e >= 0):
+        raise ValueError(f"edge must be finite and >= 0, got {edge}")
+    tol = 1e-12 * max(1.0, abs(theta[0]), abs(theta[-1])) + e
     keep = (theta - d >= theta[0] - tol) & (theta - d <= theta[-1] + tol)
     if keep.sum() < 2:
         raise ValueError(f"shift of {_deg(d)} leaves fewer than 2 samples of the data")
     out_theta = theta[keep]
-    return out_theta, resample(
-        theta, pressure, np.clip(out_theta - d, theta[0], theta[-1]), kind=kind
-    )
+    at = out_theta - d
+    out = resample(theta, pressure, np.clip(at, theta[0], theta[-1]), kind=kind)
+    if e > 0 and theta.size > 1:
+        p = np.asarray(pressure, dtype=float)
+        low, high = at < theta[0], at > theta[-1]
+        if low.any():
+            slope = (p[..., 1] - p[..., 0]) / (theta[1] - theta[0])
+            out[..., low] = p[..., :1] + slope[..., None] * (at[low] - theta[0])
+        if high.any():
+            slope = (p[..., -1] - p[..., -2]) / (theta[-1] - theta[-2])
+            out[..., high] = p[..., -1:] + slope[..., None] * (at[high] - theta[-1])
+    return out_theta, out
 
 
 def zero_phase_filter(pressure, theta, cutoff_per_rad, order=4):

@@ -282,8 +282,9 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
     r"""The engine file's ``[calibration]`` (:class:`~enclosed_mass.engine_file.Calibration`)
     as it is: (theta [rad], pressure [Pa], runner).
 
-    The data's angles are corrected by the TDC phase :math:`\delta` (angle :math:`\theta -
-    \delta`, the samples unchanged) and the
+    The data are resampled onto the grid corrected by the TDC phase :math:`\delta`
+    (:func:`~enclosed_mass.preprocessing.shift_phase`, angle :math:`\theta - \delta`, a sample
+    up to one step past the data's edge extrapolated) and the
     calibrated pegging error is subtracted. For the methods with a temperature prior, unless
     the caller set them: each cycle's prior is
     :func:`~.ideal_gas.engine_prior_temperature` at this speed and the cycle's pressure at
@@ -308,6 +309,7 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
     """
     import dataclasses
 
+    from ..preprocessing import shift_phase
     from ..reference import load_pressure
     from .ideal_gas import engine_prior_temperature
     from .options import OptionError
@@ -315,9 +317,10 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
     cal = spec.calibration
     pressure = np.asarray(pressure, dtype=float)
     if cal.tdc_phase != 0.0:
-        # the samples keep their values at their corrected angles: a uniform grid moved by the
-        # phase, with no resampling and no sample lost at the edges (a file that starts at IVC)
-        theta = theta - cal.tdc_phase
+        # resampled onto the file's grid; a sample within one step past the data's edge is
+        # extrapolated, not lost (a file that starts exactly at IVC keeps its first sample)
+        step = float(theta[1] - theta[0]) if theta.size > 1 else 0.0
+        theta, pressure = shift_phase(theta, pressure, -cal.tdc_phase, kind="cubic", edge=abs(step))
     if cal.pegging != 0.0:
         pressure = pressure - cal.pegging
     if method not in _CALIBRATED_METHODS:

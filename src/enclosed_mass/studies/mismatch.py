@@ -638,7 +638,8 @@ def budget_diagnosis(n_cycles: int = 20, seed: int = SEED, methods=DIAGNOSIS_MET
         for q, case in cases.items():
             ups, downs = (traces(**case(+1.0)), traces(**case(-1.0)))
             fits_up, fits_down = run(m, ups[0], ups[1]), run(m, downs[0], downs[1])
-            d = np.array([0.5 * ((a.mass / ups[2] - 1) - (b.mass / downs[2] - 1))
+            # the budget terms are the fixed-description fit's response: its own mass ("fit_mass")
+            d = np.array([0.5 * ((_fit_mass(a) / ups[2] - 1) - (_fit_mass(b) / downs[2] - 1))
                           for a, b in zip(fits_up, fits_down) if a is not None and b is not None and a.ok and b.ok])
             terms = [c.diagnostics[f"budget_{q}"] / truth0 for c in nominal_fits
                      if c is not None and c.ok and f"budget_{q}" in c.diagnostics]
@@ -649,6 +650,11 @@ def budget_diagnosis(n_cycles: int = 20, seed: int = SEED, methods=DIAGNOSIS_MET
                              linearised=lin.get(q, 0.0 if lin else None) if lin else None))
     sigmas = {q: getattr(u, q) for q in DRAWN_QUANTITIES}
     return dict(rows=rows, n_cycles=n_cycles, sigmas=sigmas, seed=seed)
+
+
+def _fit_mass(c) -> float:
+    """The fixed-description fit's mass of a cycle [kg] (the reported one where it has none)."""
+    return float(c.diagnostics.get("fit_mass", c.mass)) if hasattr(c.diagnostics, "get") else c.mass
 
 
 _SIGMA_TEXT = {"compression_ratio": lambda v: f"{v:g}", "tdc_phase": lambda v: f"{math.degrees(v):g} deg",
