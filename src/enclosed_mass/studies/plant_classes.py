@@ -828,7 +828,8 @@ def report_text(result: dict) -> str:
                          f"{_num(r['se_ratio'])} | {r['confident_wrong']} | {_status(r['status'])} |")
         spread = [(n, r["spread"]) for n, r in rec["methods"].items() if "spread" in r]
         if spread:
-            lines += ["", "| method | file | ok | true CoV % | est. CoV % (cycle SE) | raw CoV % | RMS z vs file mean |",
+            lines += ["", "| method | file | ok | true CoV % | est. CoV % (cycle SE) | raw CoV % | "
+                          "RMS z vs file mean |",
                       "|---|---|---|---|---|---|---|"]
             for name, s in spread:
                 for f in s["files"]:
