@@ -121,7 +121,7 @@ class ClassData:
     plants : tuple of PlantParameters, one per item (the drawn plant; a mean cycle's burn varies)
     speed_rpm : float [rpm]
     options : dict, further estimator options of the class (``residual_fraction``)
-    cycles : array (items, MEAN_CYCLES, n) [Pa] or None, the averaged cycles (``keep_cycles``)
+    cycles : array (items, mean cycles, n) [Pa] or None, the averaged cycles (``keep_cycles``)
     """
 
     key: str
@@ -240,8 +240,9 @@ def mean_cycle_items(nominals, spec, rng, resolutions, *, drawn: bool = True, me
 
     Returns
     -------
-    dict: ``theta`` and ``pressure`` (items, n) [Pa] per resolution (``{res: (theta, p)}``),
-    ``cycles`` ({res: (items, mean_cycles, n)} or None), ``truths`` [kg], ``plants``
+    dict: ``arrays`` ({resolution: (theta [rad], pressure (items, n) [Pa])}), ``cycles``
+    ({resolution: (items, mean_cycles, n) [Pa]} or None), ``truths`` (items,) [kg], ``plants``
+    (the drawn plant of each item)
     """
     if mean_cycles % variants:
         raise ValueError(f"mean_cycles = {mean_cycles} must be a multiple of variants = {variants}")
