@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from test_ekf import _mutated  # noqa: E402  (one mutation wrapper for every estimator test)
+from helpers import mutated
 
 from enclosed_mass import engine as E
 from enclosed_mass.engine_file import Uncertainty
@@ -247,7 +247,7 @@ def test_the_statistical_check_catches_a_broken_estimator(matched, monkeypatch, 
                                                           se_factor):
     """Mutation check: the estimator, patched to scale its masses by 1.05 or its standard
     errors by 1/2, must fail the bias-and-coverage check."""
-    monkeypatch.setitem(est_mod.METHODS, method, _mutated(est_mod.METHODS[method], mass_factor, se_factor))
+    monkeypatch.setitem(est_mod.METHODS, method, mutated(est_mod.METHODS[method], mass_factor, se_factor))
     rel_err, z = _run_case(matched, method, window, n)
     with pytest.raises(AssertionError):
         _check_bias_and_coverage(rel_err, z)
@@ -283,7 +283,7 @@ def _hgo_rel_errors(fn):
 
 
 def test_hgo_bias_check_catches_a_5_percent_bias():
-    rel = _hgo_rel_errors(_mutated(est_mod.METHODS["hgo"], 1.05, 1.0))
+    rel = _hgo_rel_errors(mutated(est_mod.METHODS["hgo"], 1.05, 1.0))
     assert not abs(np.mean(rel)) < 0.02
 
 

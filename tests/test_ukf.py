@@ -1,4 +1,4 @@
-"""The unscented Kalman filter (estimators.ukf): the checks of tests/test_ekf.py on its own
+"""The unscented Kalman filter (estimators.ukf): the checks of tests/test_ekf.py (tests/helpers.py) on its own
 estimates, and its iterated measurement update under the wide offset prior."""
 
 import dataclasses
@@ -9,13 +9,15 @@ import pytest
 
 pytest.importorskip("cantera")
 
-from test_ekf import (DRAWN, N_CYCLES, N_MISMATCH, NOT_OK, PLANT_CONDITIONS, SEED,  # noqa: E402
-                      check_drawn_honesty, check_mismatch_coverage, check_plant_coverage, condition,
-                      plant_errors)
+from helpers import (N_CYCLES, N_MISMATCH, NOT_OK, PLANT_CONDITIONS, SEED,  # noqa: E402
+                     check_drawn_honesty, check_mismatch_coverage, check_plant_coverage, condition,
+                     drawn_condition_name, plant_errors)
 
 from enclosed_mass.estimators import estimate  # noqa: E402
 from enclosed_mass.estimators.ekf import CLOSED_WINDOW_REFUSAL  # noqa: E402
 from enclosed_mass.studies import mismatch as mm  # noqa: E402
+
+DRAWN = drawn_condition_name()
 
 
 @pytest.mark.parametrize("name", PLANT_CONDITIONS)
