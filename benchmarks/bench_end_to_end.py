@@ -272,8 +272,8 @@ def readers(paths, repeat):
         if not ps:
             continue
         mb = sum(p.stat().st_size for p in ps) / 1e6
-        r = best_of(lambda: [read_pressure(p) for p in ps], repeat)
-        b = best_of(lambda: plain_read(ps), repeat)
+        r = best_of(lambda ps=ps: [read_pressure(p) for p in ps], repeat)
+        b = best_of(lambda ps=ps: plain_read(ps), repeat)
         print(f"  {fmt:<10} {len(ps)} files {mb:6.1f} MB: read_pressure {mb / r.wall:6.0f} MB/s "
               f"({mb / r.cpu:.0f} MB per CPU s), csv loop {mb / b.wall:5.0f} MB/s; "
               f"reader is {b.wall / r.wall:.1f}x faster  target >= 100 MB/s: "

@@ -137,14 +137,14 @@ def timing(n_cycles: int = 20, resolution_deg: float = 0.1):
         kw = dict(method=method, **kw0)
         estimate((tr["theta"], tr["pressure"][0][None, :]), tr["spec"], cond.speed_rpm, **kw)  # compile
         t0 = time.perf_counter()
-        cpu, res = _best_cpu(lambda: estimate(data, tr["spec"], cond.speed_rpm, **kw))
+        cpu, res = _best_cpu(lambda kw=kw: estimate(data, tr["spec"], cond.speed_rpm, **kw))
         dt = (time.perf_counter() - t0) / REPEATS / n_cycles * 1e3
         cpu = cpu / n_cycles * 1e3
         with _BudgetClock() as clock:
             estimate(data, tr["spec"], cond.speed_rpm, **kw)
         budget = clock.seconds / n_cycles * 1e3
         # one call per cycle (a prior per cycle, as the bench): the models are cached across calls
-        cpu_single, _ = _best_cpu(lambda: [estimate((tr["theta"], p[None, :]), tr["spec"], cond.speed_rpm, **kw)
+        cpu_single, _ = _best_cpu(lambda kw=kw: [estimate((tr["theta"], p[None, :]), tr["spec"], cond.speed_rpm, **kw)
                                            for p in tr["pressure"]], repeats=2)
         cpu_single = cpu_single / n_cycles * 1e3
         out[method] = cpu

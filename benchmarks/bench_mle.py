@@ -197,13 +197,13 @@ def main(n_cycles=20, original=None):
               + ", ".join(f"{k} {v['ms']:.2f}" for k, v in orig.items()))
     for window in ("compression", "closed"):
         mle.mle_estimate(theta, p[:2], spec, SPEED, window=window, **kw)  # compile
-        def run_before():
+        def run_before(window=window):
             with baseline():
                 return mle.mle_estimate(theta, p, spec, SPEED, window=window, **kw)
 
         (cpu_old, wall_old), (cpu_new, wall_new), old, new = interleaved(
-            run_before, lambda: mle.mle_estimate(theta, p, spec, SPEED, window=window, **kw), REPEATS)
-        cpu_fit, wall_fit, _ = timed(lambda: _fits_only(theta, p, spec, window, kw), repeats=REPEATS)
+            run_before, lambda window=window: mle.mle_estimate(theta, p, spec, SPEED, window=window, **kw), REPEATS)
+        cpu_fit, wall_fit, _ = timed(lambda window=window: _fits_only(theta, p, spec, window, kw), repeats=REPEATS)
         ms_old, ms_new, ms_fit = (1e3 * x / n_cycles for x in (cpu_old, cpu_new, cpu_fit))
         wall_ms = [1e3 * x / n_cycles for x in (wall_old, wall_new, wall_fit)]
         f_old, fit_old, se = masses(old)
@@ -226,7 +226,7 @@ def main(n_cycles=20, original=None):
                   f"{dm:.1e} standard errors, standard errors within {ds:.1e} relative, statuses equal "
                   f"{same_status}/{n_cycles}, messages equal {same_message}/{n_cycles}")
         mle._models.cache_clear()  # a first call on a new engine, speed or grid builds its models
-        cpu_cold, _, _ = timed(lambda: mle.mle_estimate(theta, p, spec, SPEED, window=window, **kw))
+        cpu_cold, _, _ = timed(lambda window=window: mle.mle_estimate(theta, p, spec, SPEED, window=window, **kw))
         print(f"first call (models built): {1e3 * (cpu_cold - cpu_new):.1f} ms more per call, i.e. "
               f"{1e3 * cpu_cold / n_cycles:.2f} ms per cycle over these {n_cycles} cycles")
         print(f"statuses before {_count(old)}, after {_count(new)}; compiled solver fell back to scipy in "
@@ -284,7 +284,7 @@ def _decimation(theta, p, spec, window, kw, reference, truth):
         model = closed_model(spec, SPEED, th)
         bound = cramer_rao_bound(model, at, names[2:], SIGMA, prior_temperature_std=15.0).relative
         bounds[dec] = bound
-        t, _, res = timed(lambda: mle.mle_estimate(theta, p, spec, SPEED, window=window, decimate=dec, **kw),
+        t, _, res = timed(lambda dec=dec: mle.mle_estimate(theta, p, spec, SPEED, window=window, decimate=dec, **kw),
                           repeats=REPEATS)
         fits = np.array([c.diagnostics.extras["mass"] for c in res if hasattr(c.diagnostics, "extras")
                          and "mass" in c.diagnostics.extras])

@@ -90,7 +90,7 @@ def test_quick_study_shape(study):
 
 
 def test_statistics_consistent_with_per_cycle_masses(study):
-    for fname, variant, e in _entries(study):
+    for fname, _variant, e in _entries(study):
         n = study["cycles"][fname]
         assert e["n_cycles"] == n == len(e["masses_kg"]) == len(e["statuses"])
         counts = e["status_counts"]
@@ -211,7 +211,7 @@ def test_markdown_holds_the_tables(study):
     assert md.startswith("## Real measured data")
     assert "| configuration | variant | ok/N | mean [mg] | CoV [%]" in md
     assert "### Findings" in md
-    for fname, variant, e in _entries(study):
+    for _fname, _variant, e in _entries(study):
         assert f"| {e['label']}" in md
     rows = [ln for ln in md.splitlines() if ln.startswith("| ") and "configuration" not in ln]
     n_entries = sum(1 for _ in _entries(study))

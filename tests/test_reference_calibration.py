@@ -182,7 +182,7 @@ def test_cli_calibrate_reference(tmp_path, plant, engine, capsys):
         rows = [f"{math.degrees(t):.6f},{v * 1e-5:.8f},{c}" for c in range(3) for t, v in zip(theta, pressure[c])]
         (tmp_path / f"p{i}.csv").write_text("crank_angle_deg,pressure_bar,cycle\n" + "\n".join(rows) + "\n")
         lines.append(f"p{i}.csv,{p.speed_rpm:g},{p.reference_mass * 1e6:.6f},trapped,{p.reference_std * 1e6:.6f}")
-    lines.append(f"missing.csv,2000,200,trapped,1")
+    lines.append("missing.csv,2000,200,trapped,1")
     lines.append(f"p0.csv,1500,{points[0].reference_mass * 1e9:.3f},trapped,1")  # mg read as ug: implausible
     (tmp_path / "POINTS.csv").write_text("\n".join(lines) + "\n")
     out = tmp_path / "cal.toml"

@@ -613,10 +613,10 @@ def _load_progress(out_path, progress_path, settings):
             continue
         try:
             records.append(json.loads(line))
-        except json.JSONDecodeError:
+        except json.JSONDecodeError as err:
             if k >= len(lines) - 2:  # a line cut by an interruption
                 break
-            raise ValueError(f"{progress_path}: line {k + 1} is not valid JSON; pass resume=False")
+            raise ValueError(f"{progress_path}: line {k + 1} is not valid JSON; pass resume=False") from err
     if not records or records[0].get("kind") != "settings":
         raise ValueError(f"{progress_path}: no settings record; pass resume=False to start anew")
     head = records[0]
@@ -877,7 +877,7 @@ def dask_thread_budget(hosts, cores) -> int:
         default threading layer is not thread-safe), so its threads are not divided further.
     """
     per_host = {}
-    for a, h in hosts.items():
+    for h in hosts.values():
         per_host[h] = per_host.get(h, 0) + 1
     budgets = [max(1, int(cores[a]) // per_host[h]) for a, h in hosts.items() if a in cores]
     return min(budgets) if budgets else 1

@@ -679,7 +679,7 @@ def simulate_cycle(spec: EngineSpec, point: OperatingPoint, *, heat_transfer: st
     model = _build_model(spec, point, heat_transfer, gas or spec.gas.model)
     y, n, ok, change = _converge(model, initial_state, tol, max_cycles)
     if not ok:
-        warnings.warn(f"no cyclic steady state after {n} cycles (IVC change {change:.2e})", RuntimeWarning)
+        warnings.warn(f"no cyclic steady state after {n} cycles (IVC change {change:.2e})", RuntimeWarning, stacklevel=2)
     return _trace_and_summary(model, y, grid, n, ok, change)
 
 

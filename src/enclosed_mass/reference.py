@@ -356,7 +356,7 @@ def read_points(path) -> tuple[list[ReferencePoint], list[tuple[int, str, str]]]
         if unit is not None and unit not in _UNITS:
             raise ReferenceFileError(f"{where}, column 'pressure_unit': {unit!r}; accepted {list(_UNITS)}")
 
-        def opt(column):
+        def opt(column, r=r, where=where):
             return _number(r[column], column, where) if r.get(column) else math.nan
 
         mass = _number(r["reference_mass_mg"], "reference_mass_mg", where)

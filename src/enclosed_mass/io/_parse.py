@@ -41,7 +41,6 @@ def _kernel(buf, delim, keep, out, lines, slow, first_line):  # pragma: no cover
     line = first_line
     nslow = 0
     while i < n:
-        line_start = i
         # skip leading blanks; blank and comment lines
         while i < n and (buf[i] == 32 or buf[i] == 9 or buf[i] == 13):
             i += 1

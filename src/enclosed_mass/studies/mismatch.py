@@ -54,7 +54,7 @@ import dataclasses
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -687,7 +687,7 @@ def metrics(truth, cycles: list) -> dict:
     bar of the same standard errors would give (a few per thousand cycles at SE ~ 4 %)."""
     truths = np.broadcast_to(np.asarray(truth, dtype=float), (len(cycles),))
     status, err, se = {}, [], []
-    for (c, msg), t in zip(cycles, truths):
+    for (c, _msg), t in zip(cycles, truths):
         key = "exception" if c is None else c.status
         status[key] = status.get(key, 0) + 1
         if c is not None and c.ok:

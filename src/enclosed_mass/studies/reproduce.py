@@ -229,7 +229,7 @@ def _run_point(spec, case: PaperCase, conf: Configuration, resolution, lam):
     # the observer reads IVC, IT, EVO from the spec: give it this case's ignition
     spec_it = dataclasses.replace(spec, combustion=dataclasses.replace(spec.combustion,
                                                                        ignition=case.ignition))
-    ivc, it, evo = spec.valves.intake.closes, case.ignition, spec.valves.exhaust.opens
+    ivc, evo = spec.valves.intake.closes, spec.valves.exhaust.opens
     if abs(summ.ivc - ivc) > 1e-9 or abs(summ.evo - evo) > 1e-9:
         raise RuntimeError("engine summary IVC/EVO differ from the engine file's valve timing")
     lam_c = default_lambda(resolution, case.speed_rpm) if lam is None else float(lam)

@@ -744,7 +744,7 @@ def fired_study(data_dir=None, *, cycles=None, estimators=True):
             "engine_prior_K": _engine_prior(spec), "r_charge": r_charge, "volume_ivc_m3": v_ivc,
             "volume_ivc_stated_m3": v_ivc_stated}
     # temperature the reference implies once the pressure is corrected for the fitted pegging error
-    for key, f in fits["fired"].items():
+    for f in fits["fired"].values():
         f["implied_temperature_K"] = implied_ivc_temperature(trapped, lf["ivc_mean_Pa"] - f["error_Pa"], v_ivc,
                                                              r_charge)
     model_n = [model_exponent(spec, t, compression_ratio=corr["compression_ratio"], woschni_scale=sc,
@@ -797,7 +797,7 @@ def evidence_table(result):
     ref, temp, res = result["reference"], result["temperature"], result["residual"]
     lv = result["levels"]
     f_st, f_co = lv["fired"]["stated"], lv["fired"]["corrected"]
-    m_st, m_co = lv["motored"]["stated"], lv["motored"]["corrected"]
+    m_st = lv["motored"]["stated"]
     fits = result["polytropic_fits"]["fired"]
     mfits = result["polytropic_fits"]["motored"]
     blow = result["blowby"]

@@ -209,7 +209,6 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
     nan = float("nan")
     lam_, hl_ = st.lam, st.step_lambda
     th_l = th.tolist()
-    th0, th_end = th_l[0], th_l[-1]
     p0 = pw[:, 0].tolist()
     r_gas = gas.r
     cycles = []
