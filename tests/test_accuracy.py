@@ -19,6 +19,7 @@ def quick_report(tmp_path_factory):
     return out, json.loads((out / "results.json").read_text())
 
 
+@pytest.mark.slow
 def test_files_written(quick_report):
     out, res = quick_report
     for f in ("report.md", "results.json", "noise.png", "sensitivity.png"):
@@ -27,6 +28,7 @@ def test_files_written(quick_report):
     assert "Cramer-Rao" in text and "| condition | estimator |" in text
 
 
+@pytest.mark.slow
 def test_metrics_follow_from_the_recorded_estimates(quick_report):
     _, res = quick_report
     for rec in res["conditions"]:
@@ -65,6 +67,7 @@ def _rmse_band(n, alpha=1e-3):
 BOUNDED = ("hgo", "ekf", "ukf", "mle-compression", "mle-closed")
 
 
+@pytest.mark.slow
 def test_bound_below_every_rmse_within_monte_carlo_error(quick_report):
     _, res = quick_report
     checked = 0
@@ -100,6 +103,7 @@ def test_rmse_within_a_band_of_the_bound_at_the_base_point():
         assert low * m["bound"] <= m["rmse"] <= 1.2 * high * upper, (name, m["rmse"] / m["bound"])
 
 
+@pytest.mark.slow
 def test_bound_table_orders_information_sets(quick_report):
     _, res = quick_report
     rows = {(b["window"], b["gas"], b["unknowns"]): b for b in res["bounds"]}

@@ -69,6 +69,7 @@ def serial(inputs, tmp_path_factory):
 
 
 # ----------------------------------------------------------------------------- content
+@pytest.mark.slow
 def test_rows_statuses_and_file_errors(inputs, serial):
     out, s = serial
     rows = read_rows(out)
@@ -94,6 +95,7 @@ def test_rows_statuses_and_file_errors(inputs, serial):
     assert s.progress_path.exists()
 
 
+@pytest.mark.slow
 def test_rows_equal_the_single_file_estimate(inputs, serial):
     out, _ = serial
     data = read_pressure(inputs / "d.csv")
@@ -104,6 +106,7 @@ def test_rows_equal_the_single_file_estimate(inputs, serial):
     assert float(got[0]["mass_mg"]) > 100  # a real mass, mg
 
 
+@pytest.mark.slow
 def test_chunked_equals_unchunked(inputs, serial, tmp_path):
     out, _ = serial
     chunked = tmp_path / "chunked.csv"
@@ -112,6 +115,7 @@ def test_chunked_equals_unchunked(inputs, serial, tmp_path):
 
 
 # ----------------------------------------------------------------------------- resume
+@pytest.mark.slow
 def test_interrupted_run_resumes_to_identical_bytes(inputs, serial, tmp_path):
     out, _ = serial
     part = tmp_path / "part.csv"
@@ -130,6 +134,7 @@ def test_interrupted_run_resumes_to_identical_bytes(inputs, serial, tmp_path):
     assert part.read_bytes() == out.read_bytes()
 
 
+@pytest.mark.slow
 def test_changed_file_is_rerun_in_input_order_and_its_old_rows_dropped(inputs, base_cycle,
                                                                        tmp_path):
     th, p = base_cycle
@@ -150,6 +155,7 @@ def test_changed_file_is_rerun_in_input_order_and_its_old_rows_dropped(inputs, b
     assert out.read_bytes() == fresh.read_bytes()  # as if never interrupted
 
 
+@pytest.mark.slow
 def test_resume_refuses_other_settings_and_foreign_output(inputs, serial, tmp_path):
     out, _ = serial
     with pytest.raises(ValueError, match="other settings.*method"):
@@ -163,6 +169,7 @@ def test_resume_refuses_other_settings_and_foreign_output(inputs, serial, tmp_pa
 
 
 # ----------------------------------------------------------------------------- parallel
+@pytest.mark.slow
 def test_process_pool_gives_identical_bytes(inputs, serial, tmp_path):
     out, _ = serial
     par = tmp_path / "par.csv"
@@ -171,6 +178,7 @@ def test_process_pool_gives_identical_bytes(inputs, serial, tmp_path):
     assert par.read_bytes() == out.read_bytes()
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_gives_identical_bytes(inputs, serial, tmp_path):
     distributed = pytest.importorskip("distributed")
     out, _ = serial
@@ -278,6 +286,7 @@ def default_serial(noisy_inputs, tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_default_method_same_bytes_serial_pool_and_dask(noisy_inputs, default_serial, tmp_path):
     """What bench_end_to_end/bench_dask rely on, with the default estimator (not hgo): the
     bytes do not depend on the number of workers or the scheduler."""
@@ -304,6 +313,7 @@ def test_default_method_same_bytes_serial_pool_and_dask(noisy_inputs, default_se
     assert dask_out.read_bytes() == default_serial.read_bytes()
 
 
+@pytest.mark.slow
 def test_forked_and_spawned_workers_give_identical_bytes(noisy_inputs, default_serial, tmp_path,
                                                          monkeypatch):
     """A fresh process (the command line's case) forks its workers, a process that cannot
@@ -359,6 +369,7 @@ def test_fork_only_where_safe(monkeypatch):
     assert batch._start_method() == "spawn"  # numba's state unknown
 
 
+@pytest.mark.slow
 def test_one_file_to_do_runs_here(inputs, serial, tmp_path):
     """No pool for one file (nor for a resume with one file left)."""
     out, _ = serial

@@ -1,6 +1,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from enclosed_mass.cli import main
 
@@ -95,6 +96,7 @@ def _woschni_error_at_it(summary):
     return {r["case"]: r["error_at_it_pct"] for r in summary["rows"] if r["configuration"] == "woschni"}
 
 
+@pytest.mark.slow
 def test_reproduce_command_with_the_compression_phase_engine(tmp_path):
     """README: the compression-phase k1, k0 cut the observer's error at IT against a Woschni
     plant from about +44 % / +22 % (Cases 1 / 2) to about +8 % / -6 %."""

@@ -29,12 +29,14 @@ from enclosed_mass.studies import mismatch as mm  # noqa: E402
 DRAWN = drawn_condition_name()
 
 
+@pytest.mark.slow
 def test_error_bar_is_honest_on_the_drawn_description():
     err, se, cycles = plant_errors("ekf", DRAWN)
     assert all(c.ok or c.message for c in cycles)
     check_drawn_honesty(err, se, N_CYCLES)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("se_factor", [0.5, 2.0], ids=["se/2", "se*2"])
 def test_the_drawn_check_catches_a_wrong_standard_error(se_factor):
     err, se, _ = plant_errors("ekf", DRAWN, mutation=(1.0, se_factor))

@@ -65,6 +65,7 @@ def test_mle_standard_error_is_honest_without_prior(plant):
     assert np.all(rel > 0.2)
 
 
+@pytest.mark.slow
 def test_bad_cycle_does_not_lose_the_others(plant):
     spec, trace, s = plant
     p = _noisy(trace, 0.02e5, 3)
@@ -253,6 +254,7 @@ def test_the_statistical_check_catches_a_broken_estimator(matched, monkeypatch, 
         _check_bias_and_coverage(rel_err, z)
 
 
+@pytest.mark.slow
 def test_hgo_bias_on_its_matched_plant(matched):
     """The observer's default (robust) configuration on the reduced model it is built on, 200
     noise realisations (5 Pa) of one trace: a 5 % mass bias fails it, and it now gives a finite
@@ -282,11 +284,13 @@ def _hgo_rel_errors(fn):
     return res.masses / sol.mass[0] - 1
 
 
+@pytest.mark.slow
 def test_hgo_bias_check_catches_a_5_percent_bias():
     rel = _hgo_rel_errors(mutated(est_mod.METHODS["hgo"], 1.05, 1.0))
     assert not abs(np.mean(rel)) < 0.02
 
 
+@pytest.mark.slow
 def test_reader_flagged_cycles_are_bad_input_and_cost_nothing_else(plant):
     """A cycle the reader flagged (spike, dropout, NaN outside the window) never reaches
     the estimator; the others get exactly what they get without it."""

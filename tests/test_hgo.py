@@ -108,6 +108,7 @@ def test_matched_plant_mass_within_1pct_after_15deg(motored, lam):
     assert c.window[0] == pytest.approx(IVC) and c.window[1] == pytest.approx(IGN)
 
 
+@pytest.mark.slow
 def test_matched_plant_closed_window_with_heat_release():
     th, p, Q, m_true = plant(q=True)
     with pytest.raises(ValueError, match="heat_release_rate"):
@@ -182,6 +183,7 @@ def test_step_limit_rejected_with_clear_message(motored):
         hgo_estimate(th, p, SPEC, N, lam=2e4, method="euler", euler_step=50e-6)
 
 
+@pytest.mark.slow
 def test_euler_reproduction_is_less_accurate_than_rk4(motored):
     th, p, _, m_true = motored
     rk = hgo_estimate(th, p, SPEC, N, lam=1e4)
@@ -359,7 +361,7 @@ def _batch_vs_single(Y, q, T0, cg, cm, h, l1, l2, cubic):
 
 
 @pytest.mark.parametrize("cubic", [True, False])
-@pytest.mark.parametrize("with_q", [False, True])
+@pytest.mark.parametrize("with_q", [False, pytest.param(True, marks=pytest.mark.slow)])
 def test_lane_kernel_stops_and_divergence_per_lane(cubic, with_q):
     """observe_batch_rk4 advances 8 cycles per lane group: every lane must stop (bad
     input) and diverge at its own sample, bit for bit like the single-cycle kernel; 29
@@ -545,6 +547,7 @@ def test_fuse_temperature_is_the_inverse_variance_mean():
         assert t == 330.0 and w == 0.0 and math.isnan(s)
 
 
+@pytest.mark.slow
 def test_robust_on_its_own_model_honest_errors_where_the_paper_gives_none(noisy, noisy_result):
     th, P, m_true, _ = noisy
     assert not any(hgo_estimate(th, P[:5], EXACT, N).ok)  # the paper's configuration: no number
@@ -568,6 +571,7 @@ def test_robust_on_its_own_model_honest_errors_where_the_paper_gives_none(noisy,
     assert 0.45 < np.median(np.abs(t_obs - T_IVC) / s_obs) < 1.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("se_factor,mass_factor", [(2.0, 1.0), (0.5, 1.0), (1.0, 1.05)])
 def test_robust_check_catches_a_wrong_error_or_bias(noisy, noisy_result, se_factor, mass_factor):
     m_true = noisy[2]
@@ -588,6 +592,7 @@ def _cr_plant(delta_cr, n, seed, sigma=0.01e5):
     return th, p[None, :] + sigma * rng.standard_normal((n, th.size)), sol.mass[0]
 
 
+@pytest.mark.slow
 def test_robust_without_observer_information_is_the_ideal_gas_value_at_the_prior():
     # plant CR 0.1 above the file's (a third of the declared 0.3): the observer alone reads an
     # implausible temperature, and with the declared uncertainty its weight is tiny, so the mass
@@ -638,6 +643,7 @@ def test_robust_prior_far_off_gives_a_status_or_flags_the_disagreement():
     assert sum(not c.ok for c in res) >= len(res) // 2
 
 
+@pytest.mark.slow
 def test_robust_statuses_for_a_wrong_unit_and_bad_input(noisy):
     th, P, _, priors = noisy
     bad = P[:3].copy()
@@ -653,6 +659,7 @@ def test_robust_statuses_for_a_wrong_unit_and_bad_input(noisy):
     assert all("intake pressure" in c.message for c in wrong)
 
 
+@pytest.mark.slow
 def test_robust_drifting_mass_drops_the_observer_not_the_cycle():
     # the plant loses mass (a leak the observer's model does not have): its per-sample mass drifts,
     # its reading is not used, and the cycle gets the prior-only ideal-gas value, saying why
@@ -673,6 +680,7 @@ def test_robust_drifting_mass_drops_the_observer_not_the_cycle():
         assert abs(c.mass - m_true) < 2.0 * c.standard_error
 
 
+@pytest.mark.slow
 def test_robust_options_and_streaming_refusal(noisy):
     th, P = noisy[:2]
     with pytest.raises(OptionError, match="configuration"):

@@ -668,6 +668,7 @@ def test_fuzz_truncated_files(tmp_path, kind, cut):
     assert isinstance(result, (PressureData, PressureFileError))
 
 
+@pytest.mark.slow
 @FUZZ
 @given(
     kind=st.sampled_from(sorted(VALID)),

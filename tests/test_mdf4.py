@@ -259,6 +259,7 @@ def test_fuzz_random_bytes(tmp_path, data, prefix):
         read_pressure(f, speed_rpm=N_RPM, angle_offset_deg=0.0)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(frac=st.floats(0.0, 0.999))
 def test_fuzz_truncated_file(tmp_path, angle_file, frac):
@@ -269,6 +270,7 @@ def test_fuzz_truncated_file(tmp_path, angle_file, frac):
         read_pressure(f)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(pos=st.lists(st.integers(0, 10**9), min_size=1, max_size=8), val=st.integers(0, 255))
 def test_fuzz_mutated_file_reads_or_fails_cleanly(tmp_path, time_file, pos, val):

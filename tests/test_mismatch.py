@@ -18,6 +18,7 @@ def quick(tmp_path_factory):
     return out, mm.run_mismatch_bench(out, quick=True, n_cycles=4, progress=False)
 
 
+@pytest.mark.slow
 def test_quick_bench_reports_every_method_and_condition(quick):
     tmp_path, res = quick
     report = (tmp_path / "report.md").read_text()
@@ -35,6 +36,7 @@ def test_quick_bench_reports_every_method_and_condition(quick):
     assert "## Issue 8 targets" in report and mm.target_summary(res) in report
 
 
+@pytest.mark.slow
 def test_no_confident_wrong_number_from_mle_or_ideal_gas_on_the_quick_bench(quick):
     """Confident wrong = ok, |error| > 10 % and > 3 standard errors: none from the mle (both
     windows) or the ideal-gas estimate; every non-ok cycle of every method says why."""
@@ -86,6 +88,7 @@ def test_filtered_data_are_flagged_and_white_data_are_not():
                 assert abs(c.mass / tr["truth"] - 1) < max(0.10, 3 * c.standard_error / tr["truth"])
 
 
+@pytest.mark.slow
 def test_every_estimator_gives_a_number_or_a_status_on_every_full_bench_trace():
     failures = []
     for k, cond in enumerate(mm.conditions(quick=False)):
@@ -203,6 +206,7 @@ def test_drawn_condition_builds_each_cycle_from_its_draws():
     assert np.ptp(tr["truths"]) > 0
 
 
+@pytest.mark.slow
 def test_default_error_bar_is_honest_on_the_drawn_description():
     """80 cycles of the drawn description (every declared quantity drawn per cycle): the default's
     z-scores have an RMS of 0.7-1.25 (a standard error 2x too large gives ~0.45, 2x too small ~1.7)

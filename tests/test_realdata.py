@@ -74,11 +74,13 @@ def test_airflow_reference():
     assert ref["air_mg"] == pytest.approx(ref["air_kg"] * 1e6)
 
 
+@pytest.mark.slow
 def test_quick_study_is_json_serialisable(study):
     text = json.dumps(study, allow_nan=False)
     assert json.loads(text)["quick"] is True
 
 
+@pytest.mark.slow
 def test_quick_study_shape(study):
     assert set(study["files"]) >= {"motored"}
     assert study["variants"] == list(VARIANTS)
@@ -89,6 +91,7 @@ def test_quick_study_shape(study):
             assert keys == study["configurations"]
 
 
+@pytest.mark.slow
 def test_statistics_consistent_with_per_cycle_masses(study):
     for fname, _variant, e in _entries(study):
         n = study["cycles"][fname]
@@ -120,6 +123,7 @@ def test_statistics_consistent_with_per_cycle_masses(study):
         assert e["masses_mg"] == [None if v is None else v * 1e6 for v in e["masses_kg"]]
 
 
+@pytest.mark.slow
 def test_failures_are_flagged(study):
     for _, _, e in _entries(study):
         failed = e["n_ok"] < e["n_cycles"]
@@ -129,6 +133,7 @@ def test_failures_are_flagged(study):
         assert ("overconfident SE" in e["flags"]) == (r is not None and r < 0.5)
 
 
+@pytest.mark.slow
 def test_corrections_are_the_calibration_of_the_motored_file(study):
     """The study's corrections fit the motored mean cycle (checked here, independently of the fit)."""
     from enclosed_mass.engine_file import load_engine
@@ -153,6 +158,7 @@ def test_corrections_are_the_calibration_of_the_motored_file(study):
         assert fitted.rms == pytest.approx(c["rms_Pa"], rel=1e-6)
 
 
+@pytest.mark.slow
 def test_corrected_variants_reach_the_estimator(study):
     """The corrected variant's masses are those of the shifted data on the corrected engine."""
     from enclosed_mass.engine_file import load_engine
@@ -206,6 +212,7 @@ def test_failed_calibration_is_an_error_not_a_default(monkeypatch):
         real_data_study(DATA, cycles=2, configurations=["ideal-gas-ivc"], progress=False)
 
 
+@pytest.mark.slow
 def test_markdown_holds_the_tables(study):
     md = real_data_markdown(study)
     assert md.startswith("## Real measured data")
@@ -222,6 +229,7 @@ def test_markdown_holds_the_tables(study):
     assert f"{study['reference']['air_mg']:.1f} mg" in md
 
 
+@pytest.mark.slow
 def test_custom_fired_window_and_subsets():
     if not (DATA / "motored.txt").is_file():
         pytest.skip(f"measured data absent: {DATA}")

@@ -109,6 +109,7 @@ def test_coefficients_against_finite_differences():
     assert np.all(c.a1[(th < -0.1) & (th > -np.pi + 0.1)] > 0)
 
 
+@pytest.mark.slow
 def test_triangular_field_matches_transformed_trajectory():
     """z = Phi(x) along a simulated trajectory: dz/dt (finite diff.) = triangular field."""
     th = np.radians(np.arange(-135.0, 100.0 + 1e-9, 0.05))
@@ -125,6 +126,7 @@ def test_triangular_field_matches_transformed_trajectory():
     np.testing.assert_allclose(fd2[inner], dz2[inner], rtol=0, atol=2e-3 * np.abs(dz2).max())
 
 
+@pytest.mark.slow
 def test_reduced_model_conserves_mass_with_heat_loss_and_release():
     th = np.radians(np.arange(-135.0, 135.0 + 1e-9, 0.1))
     sol = simulate_reduced(th, 0.9e5, 330.0, GEOM, N, R, CV, K1, K0, TW, Q=wiebe_rate(th))
@@ -149,6 +151,7 @@ def test_isentropic_limit():
     assert p[i_tdc] / p[0] == pytest.approx((V[0] / vc) ** GAMMA, rel=1e-8)
 
 
+@pytest.mark.slow
 def test_first_law_with_heat_release():
     """m cv (T_end - T_0) = -int p dV + int Q dt  (no wall loss)."""
     th = np.radians(np.arange(-135.0, 135.0 + 1e-9, 0.05))

@@ -54,11 +54,13 @@ def cantera_calibrated(cantera):
     return calibrate_to_reference(points, spec, data=data, method="ideal-gas-ivc")
 
 
+@pytest.mark.slow
 def test_cantera_plant_ivc_temperature_varies_over_the_map(cantera):
     temps = [t for _, t in cantera[2]]
     assert max(temps) - min(temps) > 30.0
 
 
+@pytest.mark.slow
 def test_cantera_left_out_error(cantera_calibrated):
     before = np.array([p.error_before for p in cantera_calibrated.points])
     left_out = np.array([p.error_left_out for p in cantera_calibrated.points])
@@ -75,6 +77,7 @@ def cantera_mle(cantera):
     return calibrate_to_reference(points, spec, data=data, method="mle", per_point="mean_cycle")
 
 
+@pytest.mark.slow
 def test_cantera_mle_left_out_error_and_coverage(cantera_mle, cantera):
     # the default method: the IVC-temperature map only (its offset and heat-transfer unknowns
     # absorb the compression ratio, TDC phase and cv), each point predicted from the other five
@@ -97,6 +100,7 @@ def test_cantera_mle_left_out_error_and_coverage(cantera_mle, cantera):
     assert 0.65 < np.sqrt(np.mean(z**2)) < 1.4
 
 
+@pytest.mark.slow
 def test_cantera_calibrated_temperature_model_follows_the_plant(cantera_calibrated, cantera):
     t_true = np.array([t for _, t in cantera[2]])
     t_fit = np.array([p.temperature_ivc for p in cantera_calibrated.points])
@@ -105,6 +109,7 @@ def test_cantera_calibrated_temperature_model_follows_the_plant(cantera_calibrat
     assert cantera_calibrated.values["temperature_ivc_per_pa"] > 0
 
 
+@pytest.mark.slow
 def test_cantera_per_cycle_coverage_of_calibrated_standard_error(cantera_calibrated, cantera):
     truth = cantera[2]
     z = []

@@ -138,6 +138,7 @@ def test_a_second_run_on_a_locked_output_fails_at_once_naming_the_holder(bench, 
     assert_complete_once_in_order(out, sorted(bench.iterdir()))
 
 
+@pytest.mark.slow
 def test_concurrent_runs_on_one_output_never_duplicate_or_tear_rows(tmp_path, reduced_cycle):
     files = make_inputs(tmp_path / "in", reduced_cycle, 12, seed=3)
     before = snapshot(tmp_path / "in")
@@ -245,6 +246,7 @@ def _start_and_kill(tmp_path, cycle, signum, n_files=12):
     return files, out, rc, err, done_before
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGTERM])
 def test_killing_a_parallel_batch_leaves_no_process_and_loses_no_finished_file(tmp_path, signum,
                                                                               reduced_cycle):
@@ -272,6 +274,7 @@ def test_killing_a_parallel_batch_leaves_no_process_and_loses_no_finished_file(t
     assert all(row in final_rows for row in after_kill[:kept].splitlines())
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_a_parallel_batch_with_one_line(tmp_path, reduced_cycle):
     files, out, rc, err, _ = _start_and_kill(tmp_path, reduced_cycle, signal.SIGINT)
     assert rc == 130
@@ -387,6 +390,7 @@ def test_a_recursive_glob_does_not_follow_a_folder_link_loop(tmp_path):
     assert [os.path.relpath(f, tmp_path / "t") for f in found] == ["a/x.csv", "y.csv"]
 
 
+@pytest.mark.slow
 def test_workers_are_capped_at_the_usable_cores(bench, tmp_path, capsys):
     from enclosed_mass.batch import usable_cores
 
@@ -398,6 +402,7 @@ def test_workers_are_capped_at_the_usable_cores(bench, tmp_path, capsys):
     assert out.read_bytes() == ref.read_bytes()
 
 
+@pytest.mark.slow
 def test_a_worker_that_dies_is_replaced_and_its_file_run_again(bench, tmp_path):
     """A worker killed in the middle of a file (out of memory, a crash) breaks the pool: a
     new pool runs the files that were in flight again, and the output has the same bytes

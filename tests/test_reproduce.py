@@ -39,6 +39,7 @@ def run(tmp_path_factory):
     return out, summary
 
 
+@pytest.mark.slow
 def test_files_exist(run):
     out, summary = run
     for name in FIGURES + ["summary.json", "summary.md"]:
@@ -49,6 +50,7 @@ def test_files_exist(run):
     assert sorted(summary["figures"]) == sorted(FIGURES)
 
 
+@pytest.mark.slow
 def test_summary_json_keys_and_roundtrip(run):
     out, summary = run
     data = json.loads((out / "summary.json").read_text())
@@ -73,6 +75,7 @@ def test_summary_json_keys_and_roundtrip(run):
         assert r["imep_net_bar"] == pytest.approx(c.imep * 1e-5, rel=1e-3)
 
 
+@pytest.mark.slow
 def test_matched_meets_one_percent(run):
     _, summary = run
     for c in CASES:
@@ -89,6 +92,7 @@ def test_matched_meets_one_percent(run):
         assert r["plant_closed_mass_drift_pct"] < 1e-6
 
 
+@pytest.mark.slow
 def test_settling_ms_is_computed_from_speed(run):
     _, summary = run
     n_checked = 0
@@ -112,6 +116,7 @@ def test_settling_ms_is_computed_from_speed(run):
     assert cad_to_ms(12.0, 2000.0) == pytest.approx(1.0)
 
 
+@pytest.mark.slow
 def test_honest_woschni_plant_error_is_reported_and_larger(run):
     # measured at 0.1 CAD: about +44 % at IT and -5 % before EVO (Case 1); the test does not
     # pin these numbers, only that they are reported and exceed the matched error
@@ -127,6 +132,7 @@ def test_honest_woschni_plant_error_is_reported_and_larger(run):
     assert w["error_before_evo_pct"] is not None and math.isfinite(w["error_before_evo_pct"])
 
 
+@pytest.mark.slow
 def test_markdown_table_and_conclusions(run):
     out, summary = run
     md = (out / "summary.md").read_text()

@@ -89,6 +89,7 @@ def test_sample_by_sample_equals_batch(cycles, interp):
         assert est.mass == pytest.approx(m_true[c], rel=0.01)
 
 
+@pytest.mark.slow
 def test_step_many_equals_step(cycles):
     th, P, _ = cycles
     obs = StreamingObserver(th, SPEC, N, interpolation="cubic")
@@ -170,6 +171,7 @@ def test_step_is_allocation_free(cycles):
     assert grown < 4096, f"{grown} bytes allocated over {len(samples)} steps"
 
 
+@pytest.mark.slow
 def test_compiled_step_makes_no_heap_allocation():
     """Numba's allocator statistics (NUMBA_NRT_STATS must be set before numba is imported,
     hence a subprocess): the compiled update allocates nothing -- ``step_many`` over a

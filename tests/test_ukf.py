@@ -26,6 +26,7 @@ def test_coverage_on_the_independent_plant(name):
     check_plant_coverage(err, se, N_CYCLES)
 
 
+@pytest.mark.slow
 def test_error_bar_is_honest_on_the_drawn_description_and_the_check_catches_a_halved_one():
     err, se, _ = plant_errors("ukf", DRAWN)
     check_drawn_honesty(err, se, N_CYCLES)

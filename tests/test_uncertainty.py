@@ -179,6 +179,7 @@ def test_prior_dominated_fit_is_kept_and_said(setup):
                for c in normal)
 
 
+@pytest.mark.slow
 def test_mass_shift_matches_a_refit(setup):
     """The linearised shift of a linear least-squares problem equals the refit exactly."""
     rng = np.random.default_rng(0)
