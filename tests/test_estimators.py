@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from test_ekf import _mutated  # noqa: E402  (one mutation wrapper for every estimator test)
+from helpers import mutated
 
 from enclosed_mass import engine as E
 from enclosed_mass.engine_file import Uncertainty
@@ -65,6 +65,7 @@ def test_mle_standard_error_is_honest_without_prior(plant):
     assert np.all(rel > 0.2)
 
 
+@pytest.mark.slow
 def test_bad_cycle_does_not_lose_the_others(plant):
     spec, trace, s = plant
     p = _noisy(trace, 0.02e5, 3)
@@ -267,12 +268,13 @@ def test_the_statistical_check_catches_a_broken_estimator(matched, monkeypatch, 
                                                           se_factor):
     """Mutation check: the estimator, patched to scale its masses by 1.05 or its standard
     errors by 1/2, must fail the bias-and-coverage check."""
-    monkeypatch.setitem(est_mod.METHODS, method, _mutated(est_mod.METHODS[method], mass_factor, se_factor))
+    monkeypatch.setitem(est_mod.METHODS, method, mutated(est_mod.METHODS[method], mass_factor, se_factor))
     rel_err, z = _run_case(matched, method, window, n)
     with pytest.raises(AssertionError):
         _check_bias_and_coverage(rel_err, z)
 
 
+@pytest.mark.slow
 def test_hgo_bias_on_its_matched_plant(matched):
     """The observer's default (robust) configuration on the reduced model it is built on, 200
     noise realisations (5 Pa) of one trace: a 5 % mass bias fails it, and it now gives a finite
@@ -302,11 +304,13 @@ def _hgo_rel_errors(fn):
     return res.masses / sol.mass[0] - 1
 
 
+@pytest.mark.slow
 def test_hgo_bias_check_catches_a_5_percent_bias():
-    rel = _hgo_rel_errors(_mutated(est_mod.METHODS["hgo"], 1.05, 1.0))
+    rel = _hgo_rel_errors(mutated(est_mod.METHODS["hgo"], 1.05, 1.0))
     assert not abs(np.mean(rel)) < 0.02
 
 
+@pytest.mark.slow
 def test_reader_flagged_cycles_are_bad_input_and_cost_nothing_else(plant):
     """A cycle the reader flagged (spike, dropout, NaN outside the window) never reaches
     the estimator; the others get exactly what they get without it."""
