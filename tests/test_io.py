@@ -219,7 +219,9 @@ def test_csv_long_channel_and_comments(tmp_path):
     # a second, bogus pressure column under another name, plus comments and blank lines
     out = ["# exported by a test", "", lines[0] + ",p_cyl2"] + [ln + ",1.0" for ln in lines[1:]]
     f = write(tmp_path, "p.csv", "\r\n".join(out) + "\r\n")
-    np.testing.assert_allclose(read_pressure(f).pressure, P * 1e5, rtol=1e-9)
+    with pytest.raises(PressureFileError, match=r"several pressure columns fit: \['pressure_bar', "
+                       r"'p_cyl2'\]; name them with columns="):
+        read_pressure(f)  # two columns fit: asked, not guessed
     d = read_pressure(f, channel="PRESSURE_BAR")
     np.testing.assert_allclose(d.pressure, P * 1e5, rtol=1e-9)
     with pytest.raises(PressureFileError, match="peak pressure"):
@@ -317,7 +319,8 @@ def test_short_cycle_is_padded_and_flagged(tmp_path):
         ("   \n\n", "empty"),
         ("crank_angle_deg,pressure_bar\n", "no data rows"),
         ("crank_angle_deg\n1\n2\n", "fewer than two columns"),
-        ("angle,pressure_bar\n1,2\n", "no 'crank_angle_deg'"),
+        ("time_s,pressure_bar\n1,2\n", r"no angle column recognised; columns found: \['time_s', "
+         r"'pressure_bar'\]"),
         ("crank_angle_deg,temperature\n1,2\n", "no pressure column"),
         ("crank_angle_deg,pressure_bar,pressure_pa\n1,2,3\n", "several pressure columns"),
         ("crank_angle_deg,pressure_bar\n-10,50\n", "at least 2"),

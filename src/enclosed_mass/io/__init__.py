@@ -196,10 +196,13 @@ def iter_pressure_chunks(path, cycles_per_chunk, *, format=None, **options):
         opts = dict(options)
         opts.pop("speed_rpm", None)  # angle-based: not needed, as in read_pressure
         _common.check_convention_arg(source, opts.get("convention", "tdc0"))
-        unknown = sorted(set(opts) - {"convention", "pressure_unit", "channel", "block_bytes"})
+        unknown = sorted(
+            set(opts) - {"convention", "pressure_unit", "channel", "columns", "block_bytes"}
+        )
         if unknown:
             raise PressureFileError(
-                source, f"format 'csv-long' does not take {unknown}; its options are ['channel']"
+                source,
+                f"format 'csv-long' does not take {unknown}; its options are ['channel', 'columns']",
             )
         yield from iter_csv_long_chunks(path, int(cycles_per_chunk), **opts)
         return

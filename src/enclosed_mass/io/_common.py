@@ -270,6 +270,16 @@ def split_continuous(source, angle, pressure, rows, column):
     return np.rad2deg(grid), p, present
 
 
+def _first_true(mask_of, n, block=1 << 20):
+    """First index where ``mask_of(a, b)`` (the mask of elements a..b-1) is True, or None;
+    evaluated block by block so that no temporary is as large as the data."""
+    for a in range(0, n, block):
+        m = mask_of(a, min(a + block, n))
+        if m.any():
+            return a + int(np.argmax(m))
+    return None
+
+
 def group_by_cycle(source, cycle, angle, pressure, rows, cycle_column, angle_column):
     """Rows grouped by a cycle-number column into (angle grid, pressure 2D, ids, present).
 
@@ -277,19 +287,19 @@ def group_by_cycle(source, cycle, angle, pressure, rows, cycle_column, angle_col
     frequent ones); a shorter cycle whose angles lie on it is NaN-padded (``present``
     counts its real samples); a longer one, or angles off the grid, is an error.
     """
-    bad = (cycle != np.round(cycle)) | (np.abs(cycle) > 2**53)
-    if bad.any():
-        i = int(np.argmax(bad))
+    i = _first_true(lambda a, b: (cycle[a:b] != np.round(cycle[a:b]))
+                    | (np.abs(cycle[a:b]) > 2**53), cycle.size)
+    if i is not None:
         raise PressureFileError(
             source,
             f"cycle number {cycle[i]:g} is not an integer of at most 2**53",
             row=rows[i],
             column=cycle_column,
         )
-    cycle = cycle.astype(np.int64)
+    # integers of at most 2**53 compare exactly as floats: no int64 copy of the column
     same = cycle[1:] == cycle[:-1]
     starts = np.flatnonzero(np.r_[True, ~same])
-    ids = cycle[starts]
+    ids = cycle[starts].astype(np.int64)
     uniq, first = np.unique(ids, return_index=True)
     if uniq.size != ids.size:
         seen = np.zeros(ids.size, dtype=bool)
@@ -302,9 +312,9 @@ def group_by_cycle(source, cycle, angle, pressure, rows, cycle_column, angle_col
             row=rows[starts[k]],
             column=cycle_column,
         )
-    down = same & (np.diff(angle) <= 0)
-    if down.any():
-        i = int(np.argmax(down)) + 1
+    i = _first_true(lambda a, b: same[a:b] & (angle[a + 1 : b + 1] <= angle[a:b]), same.size)
+    if i is not None:
+        i += 1
         check_increasing(source, angle[i - 1 : i + 1], rows[i - 1 : i + 1], angle_column)
     stops = np.r_[starts[1:], cycle.size]
     lengths = stops - starts
@@ -328,9 +338,14 @@ def group_by_cycle(source, cycle, angle, pressure, rows, cycle_column, angle_col
     a2 = angle[fs[:, None] + np.arange(n)[None, :]] if not full.all() else angle.reshape(-1, n)
     # cycles may count on (cycle 2 at 360..1080): remove whole cycles first
     turns = np.round((a2[:, :1] - ref[0]) / CYCLE_DEG) * CYCLE_DEG
-    off = np.abs(a2 - turns - ref) > tol
+    step = max(1, (1 << 20) // n)  # cycles compared at a time: small temporaries
+    for a in range(0, a2.shape[0], step):
+        off = np.abs(a2[a : a + step] - turns[a : a + step] - ref) > tol
+        if off.any():
+            break
     if off.any():
         c, j = (int(k) for k in np.argwhere(off)[0])
+        c += a
         kc = int(np.flatnonzero(full)[c])
         raise PressureFileError(
             source,
@@ -340,7 +355,7 @@ def group_by_cycle(source, cycle, angle, pressure, rows, cycle_column, angle_col
             row=rows[fs[c] + j],
             column=angle_column,
         )
-    del a2, off
+    del a2
     if full.all():
         return ref.copy(), pressure.reshape(ids.size, n), ids, lengths
     p = np.full((ids.size, n), np.nan)
@@ -424,6 +439,7 @@ def finish(
     rows=None,
     present=None,
     check_unit=True,
+    notes=(),
 ):
     """Validate a parsed table and build :class:`PressureData` in SI units.
 
@@ -470,4 +486,5 @@ def finish(
         convention=convention,
         cycle_problems=problems,
         source_unit=unit,
+        notes=notes,
     )

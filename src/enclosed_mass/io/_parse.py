@@ -188,6 +188,8 @@ def parse_numeric(
     expected="a number",
     max_rows=None,
     start=0,
+    out=None,
+    lines=None,
 ):
     """Parse numeric rows of ``data`` into floats.
 
@@ -213,6 +215,9 @@ def parse_numeric(
         Rows to allocate; default the number of lines.
     start : int
         Offset in ``data`` of the first line.
+    out, lines : ndarray, optional
+        Buffers to parse into (float64 (rows, len(keep)), int32 (rows,)), reused by a
+        caller that parses block after block; views of them are returned.
 
     Returns
     -------
@@ -234,9 +239,13 @@ def parse_numeric(
     keep_map = np.full(ncols, -1, dtype=np.int64)
     for k, j in enumerate(keep):
         keep_map[j] = k
-    nmax = int(max_rows) if max_rows is not None else data.count(b"\n", start) + 1
-    out = np.empty((nmax, len(keep)))
-    lines = np.empty(nmax, dtype=np.int32)
+    given = out is not None
+    if given:
+        nmax = min(out.shape[0], lines.shape[0])
+    else:
+        nmax = int(max_rows) if max_rows is not None else data.count(b"\n", start) + 1
+        out = np.empty((nmax, len(keep)))
+        lines = np.empty(nmax, dtype=np.int32)
     slow = np.zeros((256, 4), dtype=np.int64)
     d = np.uint8(0 if delimiter is None else ord(delimiter))
     while True:
@@ -273,6 +282,8 @@ def parse_numeric(
                 row=int(lines[r]),
                 column=col(list(keep)[c]),
             ) from None
+    if given:
+        return out[:nrow], lines[:nrow]
     if nrow < nmax:
         # give back the rows allocated for blank lines (a copy only when it saves memory)
         out = out[:nrow].copy() if nrow < 0.9 * nmax else out[:nrow]

@@ -1,14 +1,22 @@
 """Format ``"csv-long"``: one sample per row, comma separated, with a header.
 
-Columns (header names case-insensitive, any order, extra columns ignored):
+Columns (any order, extra columns ignored) are found by name, in the usual spellings
+(:mod:`enclosed_mass.io.columns`: ``crank_angle_deg``, ``CAD``, ``Crank Angle [deg]``,
+``theta``; ``pressure_bar``, ``p``, ``PCYL1 [bar]``, ``mean``, ``Zylinderdruck``;
+``cycle``), the pressure unit from the name (``[bar]``, ``_kpa``, ``(MPa)``) or from a
+units row under the header, else ``pressure_unit`` (default bar). ``columns=
+"angle=NAME,pressure=NAME[,cycle=NAME]"`` names them when the header does not tell, and
+``channel`` names the pressure column.
 
-- ``crank_angle_deg`` [deg], required;
-- pressure, required: ``pressure_bar``, ``pressure_pa``, ``pressure_kpa`` or
-  ``pressure_mpa`` (unit in the name), or plain ``pressure`` with the unit given by
-  ``pressure_unit`` (default bar); ``channel`` picks a column by name instead;
-- ``cycle``, optional, integer cycle number; the rows of one cycle must be contiguous
+- crank angle [deg] (or [rad], converted), required;
+- pressure, required;
+- cycle, optional, integer cycle number; the rows of one cycle must be contiguous
   and every cycle must have the same angles, up to whole 720 deg cycles (angles may
   restart or count on from cycle to cycle).
+
+Lines above the header (a metadata block: ``Date: ...``, ``Engine: ...``) are skipped
+and named in ``PressureData.notes``: the header is the last line without numbers above
+the first row of numbers.
 
 Without a ``cycle`` column, consecutive 720 deg windows are cycles: the angle either
 keeps increasing (-360..1079.8) or restarts each cycle (see
@@ -18,6 +26,7 @@ lines are ignored. :func:`write_long_csv` writes ``cycle,crank_angle_deg,pressur
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +34,8 @@ import numpy as np
 from enclosed_mass.angles import CYCLE_DEG, from_internal
 from enclosed_mass.io import _common as c
 from enclosed_mass.io import _parse
+from enclosed_mass.io.columns import choose_columns, is_unit_row
+from enclosed_mass.io.long_table import assemble, column_label
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 from enclosed_mass.io.quality import find_cycle_problems
 
@@ -44,16 +55,111 @@ PRESSURE_COLUMNS = {
     "pressure_mpa": "MPa",
     "pressure": None,
 }
-"""Recognised pressure column names and the unit they state (None: not stated)."""
+"""Canonical pressure column names and the unit they state (None: not stated); any
+spelling :mod:`enclosed_mass.io.columns` recognises is read too."""
 
-_CYCLE_COLUMN = "cycle"
+_HEADER_SCAN_LINES = 1000  # lines searched for the header above the first data row
+_BLOCK = 1 << 22
+_READ_BLOCK = 1 << 20  # whole-file reads: small blocks keep the transient copies small
 
 
-def _col(j, names):
-    return f"{j + 1} ({names[j]})"
+@dataclass(frozen=True)
+class _Layout:
+    names: list
+    ja: int
+    jp: int
+    jc: int | None
+    unit: str
+    angle_factor: float
+    notes: tuple
 
 
-def read_csv_long(path, *, convention="tdc0", pressure_unit=None, channel=None) -> PressureData:
+def _fields(text):
+    return [t.strip().strip("\"'").strip() for t in text.split(",")]
+
+
+def _is_number(token) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
+def _numeric_row(fields) -> bool:
+    while len(fields) > 2 and not fields[-1]:
+        fields = fields[:-1]  # trailing comma
+    return len(fields) >= 2 and all(_is_number(t) for t in fields)
+
+
+def _find_header(data, final):
+    """(header, header line, offset after header [and units row], units, skipped lines).
+
+    The header is the last line before the first all-numeric row whose fields are all
+    non-numeric (lines between them are broken data rows, reported by the parser); a
+    units row directly under the header is taken as units. Lines above the header are a
+    metadata block. None if more data is needed to decide; without any numeric row, the
+    first line is the header.
+    """
+    seen = []  # (text, line, offset after it) of the lines above the first numeric row
+    pos, line = 0, 1
+    numeric = False
+    while len(seen) < _HEADER_SCAN_LINES:
+        text, ln, after = c.first_line(data, pos, line)
+        if text is None:
+            if not final:
+                return None
+            break
+        if after > len(data) and not final:
+            return None  # an incomplete line: more data needed
+        if _numeric_row(_fields(text)):
+            numeric = True
+            break
+        seen.append((text, ln, after))
+        pos, line = after, ln + 1
+    if not seen:
+        return (None, line, 0, None, []) if numeric else None
+    h = 0
+    if numeric:
+        for k in range(len(seen) - 1, -1, -1):
+            if not any(_is_number(t) for t in _fields(seen[k][0]) if t):
+                h = k
+                break
+    units = None
+    if h > 0 and is_unit_row(_fields(seen[h][0])) and (
+        len(_fields(seen[h - 1][0])) == len(_fields(seen[h][0]))
+    ):
+        units = _fields(seen[h][0])
+        h -= 1
+    body = seen[h + 1][2] if units is not None else seen[h][2]
+    return seen[h][0], seen[h][1], body, units, [t for t, _, _ in seen[:h]]
+
+
+def _skipped_note(skipped):
+    shown = "; ".join(repr(t.strip()[:60]) for t in skipped[:3])
+    more = f" and {len(skipped) - 3} more" if len(skipped) > 3 else ""
+    return f"skipped {len(skipped)} metadata line(s) above the header: {shown}{more}"
+
+
+def _layout(source, header, header_row, units, skipped, pressure_unit, channel, columns):
+    names = _fields(header)
+    while len(names) > 1 and not names[-1]:
+        names.pop()  # trailing comma
+    if len(names) < 2:
+        raise PressureFileError(
+            source,
+            f"header has fewer than two columns; expected e.g. '{ANGLE_COLUMN},pressure_bar'",
+            row=header_row,
+        )
+    ch = choose_columns(source, names, units=units, columns=columns, channel=channel,
+                        row=header_row)
+    unit = c.resolve_unit(source, ch.unit, pressure_unit, column_label(ch.pressure, names))
+    notes = (_skipped_note(skipped),) if skipped else ()
+    return _Layout(names, ch.angle, ch.pressure, ch.cycle, unit, ch.angle_factor, notes)
+
+
+def read_csv_long(path, *, convention="tdc0", pressure_unit=None, channel=None,
+                  columns=None) -> PressureData:
     """Read a long-format CSV pressure file.
 
     Parameters
@@ -66,122 +172,156 @@ def read_csv_long(path, *, convention="tdc0", pressure_unit=None, channel=None) 
         does not state its unit (default then bar). Contradicting the header is an error.
     channel : str, optional
         Name of the pressure column, when several are present or it has another name.
+    columns : dict or str, optional
+        ``"angle=NAME,pressure=NAME[,cycle=NAME]"``: the columns by name, when the
+        header does not tell (see :mod:`enclosed_mass.io.columns`).
 
     Returns
     -------
     PressureData
-        theta [rad] (tdc0), pressure [Pa].
+        theta [rad] (tdc0), pressure [Pa]; ``notes`` names a skipped metadata block.
 
     Raises
     ------
     PressureFileError
-        Missing or unrecognised header, truncated or non-numeric rows, non-finite
-        angles or cycle numbers, non-increasing angles within a cycle, a cycle longer
-        than the others or with other angles, implausible median peak pressure (wrong
-        unit). A NaN/inf pressure, a spike, a dropout or a short cycle (NaN-padded) is
-        not an error: it is named in ``cycle_problems``.
+        Missing or unrecognised header (listing the columns found), truncated or
+        non-numeric rows, non-finite angles or cycle numbers, non-increasing angles
+        within a cycle, a cycle longer than the others or with other angles, implausible
+        median peak pressure (wrong unit). A NaN/inf pressure, a spike, a dropout or a
+        short cycle (NaN-padded) is not an error: it is named in ``cycle_problems``.
     """
-    source, data = c.read_numeric_bytes(path)
+    source = str(path)
     c.check_convention_arg(source, convention)
-    header, header_row, body = c.first_line(data)
-    if header is None:
-        raise PressureFileError(source, "no header row; expected 'crank_angle_deg,pressure_bar'")
-    held = [data]
-    del data  # _read_body frees the file's bytes once they are parsed
-    return _read_body(source, held, header, header_row, body, convention, pressure_unit, channel)
+    with _open(source, path) as fh:
+        n_max = _count_lines(fh)
+        lay, blocks = _start(source, fh, _READ_BLOCK, pressure_unit, channel, columns)
+        # the columns are filled block by block into arrays allocated once: no copy of
+        # the file's bytes and no growing lists (peak memory ~ 30 bytes per sample)
+        angle, raw = np.empty(n_max), np.empty(n_max)
+        cycle = np.empty(n_max) if lay.jc is not None else None
+        lines = np.empty(n_max, dtype=np.int32)
+        buf = None
+        r = 0
+        for part, line in blocks:
+            need = part.count(b"\n") + 1
+            if buf is None or buf[0].shape[0] < need:
+                buf = (np.empty((need, 3 if lay.jc is not None else 2)),
+                       np.empty(need, dtype=np.int32))
+            a, p, cyc, ln = _parse_rows(source, part, line, lay, buf)
+            m = a.size
+            angle[r : r + m], raw[r : r + m], lines[r : r + m] = a, p, ln
+            if cycle is not None:
+                cycle[r : r + m] = cyc
+            r += m
+        del buf
+    if r == 0:
+        raise PressureFileError(source, "no data rows after the header")
+    for arr in (angle, raw, cycle, lines):
+        if arr is not None:
+            arr.resize(r, refcheck=False)  # in place: nothing else refers to them yet
+    return assemble(source, angle, raw, cycle, lines, lay.names, lay.ja, lay.jp, lay.jc,
+                    lay.unit, convention, notes=lay.notes)
 
 
-def _header(source, header, header_row, pressure_unit, channel):
-    """Column positions (angle, pressure, cycle or None), names and unit of a header."""
-    names = [h.strip().strip("\"'").strip().lower() for h in header.split(",")]
-    while len(names) > 1 and not names[-1]:
-        names.pop()  # trailing comma
-    expected = f"a header with '{ANGLE_COLUMN}' and one of {', '.join(PRESSURE_COLUMNS)}"
-    rows = [header_row]
-    if len(names) < 2:
+def _count_lines(fh) -> int:
+    """Newlines in the file + 1 (an upper bound of its data rows); rewinds it."""
+    n = 1
+    while True:
+        block = fh.read(_BLOCK)
+        if not block:
+            break
+        n += block.count(b"\n")
+    fh.seek(0)
+    return n
+
+
+def _open(source, path):
+    if not Path(path).is_file():
+        c.read_bytes(path)  # raises the reader's message (missing, directory, ...)
+    try:
+        return open(path, "rb")
+    except OSError as exc:
+        raise PressureFileError(source, f"cannot be read: {exc.strerror or exc}") from None
+
+
+def _start(source, fh, block_bytes, pressure_unit, channel, columns):
+    """Layout of the file's header and a generator of its parsed data blocks."""
+    head = b""
+    while True:
+        more = fh.read(block_bytes)
+        head += more
+        if head.find(b"\x00") >= 0:
+            nul = head.find(b"\x00")
+            raise PressureFileError(
+                source, f"binary content (NUL byte at offset {nul}); expected a text file"
+            )
+        found = _find_header(head, final=not more)
+        if found is not None or not more:
+            break
+    if not head.strip():
+        raise PressureFileError(source, "file is empty; expected crank angle and pressure data")
+    if found is None or found[0] is None:
         raise PressureFileError(
-            source, f"header has fewer than two columns; expected {expected}", row=rows[0]
+            source, f"no header row; expected e.g. '{ANGLE_COLUMN},pressure_bar'",
+            row=None if found is None else found[1],
         )
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        raise PressureFileError(source, f"duplicate header names {dup}", row=rows[0])
-    if ANGLE_COLUMN not in names:
-        raise PressureFileError(
-            source,
-            f"header {names} has no '{ANGLE_COLUMN}' column; expected {expected}",
-            row=rows[0],
-        )
-    ja = names.index(ANGLE_COLUMN)
-    if channel is not None:
-        key = str(channel).strip().lower()
-        if key not in names:
-            raise PressureFileError(
-                source, f"no column named {channel!r}; columns are {names}", row=rows[0]
-            )
-        jp = names.index(key)
-    else:
-        found = [j for j, n in enumerate(names) if n in PRESSURE_COLUMNS]
-        if not found:
-            raise PressureFileError(
-                source, f"header {names} has no pressure column; expected {expected}", row=rows[0]
-            )
-        if len(found) > 1:
-            raise PressureFileError(
-                source,
-                f"several pressure columns {[names[j] for j in found]}; choose one with channel=",
-                row=rows[0],
-            )
-        jp = found[0]
-    unit = c.resolve_unit(source, PRESSURE_COLUMNS.get(names[jp]), pressure_unit, _col(jp, names))
-    jc = names.index(_CYCLE_COLUMN) if _CYCLE_COLUMN in names else None
-    return names, ja, jp, jc, unit
+    header, header_row, body, units, skipped = found
+    lay = _layout(source, header, header_row, units, skipped, pressure_unit, channel, columns)
+    line = header_row + 1 + (1 if units is not None else 0)
+    return lay, _blocks(source, fh, head[body:], line, lay, block_bytes)
 
 
-def _parse_rows(source, data, body, body_line, names, ja, jp, jc):
-    """Angle, pressure, cycle (or None) and file lines of the data rows in ``data[body:]``."""
+def _blocks(source, fh, carry, line, lay, block_bytes):
+    """(bytes, file line of its first line) of each block of whole lines."""
+    eof = False
+    while not eof:
+        block = fh.read(block_bytes)
+        eof = not block
+        buf = carry + block
+        cut = len(buf) if eof else buf.rfind(b"\n") + 1
+        if cut <= 0 and not eof:
+            carry = buf
+            continue
+        part, carry = buf[:cut], buf[cut:]
+        del buf, block
+        if part.find(b"\x00") >= 0:
+            raise PressureFileError(source, "binary content (NUL byte); expected a text file")
+        if part:
+            yield part, line
+        line += part.count(b"\n")
+        del part
+
+
+def _parse_rows(source, data, first_line, lay, buf=None):
+    """Angle [deg], pressure, cycle (or None) and file lines of the data rows in ``data``.
+
+    With ``buf`` (float and int32 buffers) the values are views of it; else contiguous
+    arrays of their own.
+    """
+    names, ja, jp, jc = lay.names, lay.ja, lay.jp, lay.jc
     use = [ja, jp] + ([jc] if jc is not None else [])
     values, lines = _parse.parse_numeric(
         source,
         data,
-        start=body,
         delimiter=",",
         ncols=len(names),
         keep=use,
-        first_line=body_line,
+        first_line=first_line,
         names=names,
         expected="a finite number",
+        out=None if buf is None else buf[0],
+        lines=None if buf is None else buf[1],
     )
     c.check_finite(
         source, values, lines, [j + 1 for j in use], [names[j] for j in use],
         "a finite number", nonfinite_ok=(1,),
     )
-    cycle = values[:, 2] if jc is not None else None
-    return values[:, 0], values[:, 1], cycle, lines
-
-
-def _read_body(source, held, header, header_row, body, convention, pressure_unit, channel):
-    names, ja, jp, jc, unit = _header(source, header, header_row, pressure_unit, channel)
-    angle, raw, cycle, drows = _parse_rows(
-        source, held.pop(), body, header_row + 1, names, ja, jp, jc
-    )
-    if angle.size == 0:
-        raise PressureFileError(source, "no data rows after the header")
-    return _assemble(source, angle, raw, cycle, drows, names, ja, jp, jc, unit, convention)
-
-
-def _assemble(source, angle, raw, cycle, drows, names, ja, jp, jc, unit, convention,
-              check_unit=True):
-    acol = _col(ja, names)
-    c.check_angles(source, angle, convention, acol)
-    if jc is not None:
-        grid, p, ids, present = c.group_by_cycle(
-            source, cycle, angle, raw, drows, _col(jc, names), acol
-        )
-    else:
-        grid, p, present = c.split_continuous(source, angle, raw, drows, acol)
-        ids = np.arange(1, p.shape[0] + 1)
-    return c.finish(source, grid, p, unit, ids, convention, acol, _col(jp, names),
-                    present=present, check_unit=check_unit)
+    if lay.angle_factor != 1.0:
+        values[:, 0] *= lay.angle_factor
+    if buf is not None:
+        return values[:, 0], values[:, 1], values[:, 2] if jc is not None else None, lines
+    cols = [np.array(values[:, k]) for k in range(values.shape[1])]  # the block is freed
+    return cols[0], cols[1], cols[2] if jc is not None else None, lines
 
 
 def _cycle_starts(angle, cycle):
@@ -209,7 +349,8 @@ def iter_csv_long_chunks(
     convention="tdc0",
     pressure_unit=None,
     channel=None,
-    block_bytes=1 << 22,
+    columns=None,
+    block_bytes=_BLOCK,
 ):
     """Read a long-format CSV file as consecutive chunks of whole cycles.
 
@@ -223,7 +364,7 @@ def iter_csv_long_chunks(
     path : str or Path
     cycles_per_chunk : int
         Cycles per yielded chunk (the last chunk may have fewer).
-    convention, pressure_unit, channel
+    convention, pressure_unit, channel, columns
         As in :func:`read_csv_long`.
     block_bytes : int
         Bytes read at a time.
@@ -247,68 +388,54 @@ def iter_csv_long_chunks(
         raise PressureFileError(
             source, f"cycles_per_chunk must be an integer >= 1, got {cycles_per_chunk!r}"
         )
-    if not Path(path).is_file():
-        c.read_bytes(path)  # raises the reader's message (missing, directory, ...)
-    with open(path, "rb") as fh:
-        head = b""
-        while True:
-            more = fh.read(block_bytes)
-            head += more
-            header, header_row, body = c.first_line(head)
-            if not more or (header is not None and body <= len(head)):
-                break
-        if not head.strip():
-            raise PressureFileError(source, "file is empty; expected crank angle and pressure data")
-        if header is None:
-            raise PressureFileError(source, "no header row; expected 'crank_angle_deg,pressure_bar'")
-        names, ja, jp, jc, unit = _header(source, header, header_row, pressure_unit, channel)
-        carry = head[body:]
-        line = header_row + 1
+    with _open(source, path) as fh:
+        lay, blocks = _start(source, fh, block_bytes, pressure_unit, channel, columns)
         pend = None  # (angle, raw, cycle, lines) not yet emitted
         state = {"ref": None, "a0": None, "done": 0}
-        eof = False
-        while not eof:
-            block = fh.read(block_bytes)
-            eof = not block
-            buf = carry + block
-            cut = len(buf) if eof else buf.rfind(b"\n") + 1
-            if cut <= 0 and not eof:
-                carry = buf
+        for part, line in blocks:
+            new = _parse_rows(source, part, line, lay)
+            if not new[0].size:
                 continue
-            part, carry = buf[:cut], buf[cut:]
-            if part.find(b"\x00") >= 0:
-                raise PressureFileError(source, "binary content (NUL byte); expected a text file")
-            new = _parse_rows(source, part, 0, line, names, ja, jp, jc) if part else None
-            line += part.count(b"\n")
-            del part, buf
-            if new is not None and new[0].size:
-                pend = new if pend is None else tuple(
-                    None if a is None else np.concatenate([a, b]) for a, b in zip(pend, new)
-                )
-            while pend is not None and pend[0].size:
-                starts = _cycle_starts(pend[0], pend[2])
-                if starts.size > k:
-                    n_rows = int(starts[k])
-                elif eof:
-                    n_rows = pend[0].size
-                else:
-                    break
-                rows = tuple(None if a is None else a[:n_rows] for a in pend)
-                pend = tuple(None if a is None else a[n_rows:] for a in pend)
-                yield _chunk(source, rows, names, ja, jp, jc, unit, convention, state)
-        if pend is None and state["done"] == 0:
+            pend = new if pend is None else tuple(
+                None if a is None else np.concatenate([a, b]) for a, b in zip(pend, new)
+            )
+            chunks, pend = _split_chunks(pend, k, eof=False)
+            for rows in chunks:
+                yield _chunk(source, rows, lay, convention, state)
+        if pend is not None:
+            for rows in _split_chunks(pend, k, eof=True)[0]:
+                yield _chunk(source, rows, lay, convention, state)
+        if state["done"] == 0:
             raise PressureFileError(source, "no data rows after the header")
 
 
-def _chunk(source, rows, names, ja, jp, jc, unit, convention, state):
+def _split_chunks(pend, k, eof):
+    """Rows of whole ``k``-cycle chunks from the pending rows, and the rows left over."""
+    chunks = []
+    while pend is not None and pend[0].size:
+        starts = _cycle_starts(pend[0], pend[2])
+        if starts.size > k:
+            n_rows = int(starts[k])
+        elif eof:
+            n_rows = pend[0].size
+        else:
+            break
+        chunks.append(tuple(None if a is None else a[:n_rows] for a in pend))
+        pend = tuple(None if a is None else a[n_rows:] for a in pend)
+    return chunks, pend
+
+
+def _chunk(source, rows, lay, convention, state):
     angle, raw, cycle, lines = rows
+    names, ja, jp, jc, unit = lay.names, lay.ja, lay.jp, lay.jc, lay.unit
     if state["a0"] is None:
         state["a0"] = float(angle[0])
     # later chunks of a record counting on: back to the first cycle's angles
     shift = np.round((angle[0] - state["a0"]) / CYCLE_DEG) * CYCLE_DEG
     if shift:
         angle = angle - shift
-    d = _assemble(source, angle, np.array(raw), cycle, lines, names, ja, jp, jc, unit, convention)
+    d = assemble(source, angle, np.array(raw), cycle, lines, names, ja, jp, jc, unit, convention,
+                 notes=lay.notes)
     ref = state["ref"]
     if ref is None:
         state["ref"] = ref = d.theta
@@ -333,7 +460,7 @@ def _chunk(source, rows, names, ja, jp, jc, unit, convention, state):
     state["done"] += d.n_cycles
     return PressureData(
         theta=theta, pressure=p, cycle_ids=ids, source=source, convention=convention,
-        cycle_problems=problems, source_unit=unit,
+        cycle_problems=problems, source_unit=unit, notes=lay.notes,
     )
 
 

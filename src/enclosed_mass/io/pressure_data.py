@@ -115,6 +115,9 @@ class PressureData:
     source_unit : str or None
         Pressure unit the source stated or was read with (``"bar"``, ...), for
         messages; None when unknown (data built in memory).
+    notes : tuple of str
+        What the reader skipped or took from the file besides the data, in user words
+        (e.g. ``"skipped 3 metadata lines above the header: 'Date: ...'"``).
 
     Raises
     ------
@@ -131,6 +134,7 @@ class PressureData:
     convention: str = "tdc0"
     cycle_problems: tuple | None = None
     source_unit: str | None = None
+    notes: tuple = ()
 
     def __post_init__(self):
         src = self.source
@@ -205,6 +209,7 @@ class PressureData:
         object.__setattr__(self, "pressure", _readonly(pressure))
         object.__setattr__(self, "cycle_ids", _readonly(ids))
         object.__setattr__(self, "source", str(src))
+        object.__setattr__(self, "notes", tuple(str(n) for n in self.notes))
 
     @property
     def n_cycles(self) -> int:
@@ -248,6 +253,7 @@ class PressureData:
             convention=self.convention,
             cycle_problems=tuple(self.cycle_problems[int(k)] for k in pos),
             source_unit=self.source_unit,
+            notes=self.notes,
         )
 
     def cycle(self, i: int) -> np.ndarray:

@@ -1,0 +1,294 @@
+"""Which column of a table is the crank angle, the pressure and the cycle number.
+
+Shared by every tabular reader (csv-long, Parquet, Excel, TDMS, HDF5 tables). A column
+name is split into a *key* and a *unit*:
+
+- the unit is taken from brackets at the end (``Crank Angle [deg]``, ``p (MPa)``,
+  ``PCYL1 {bar}``), from ``/ unit`` or ``in unit`` at the end (``p / bar``), or from a
+  last ``_``/space/``.``-separated word that is a unit (``pcyl1_bar``, ``pressure_kpa``,
+  ``crank_angle_deg``); a separate unit (a units row, a channel property) may be given;
+- the key is the rest, lower case, letters and digits only (``Crank Angle`` ->
+  ``crankangle``); for pressure a trailing channel number is ignored (``pcyl1``).
+
+Angle keys are :data:`ANGLE_KEYS`, pressure keys :data:`PRESSURE_KEYS`, cycle keys
+:data:`CYCLE_KEYS`. A column whose unit is a pressure unit is a pressure candidate
+whatever its name; a column with a pressure name but a unit that is not a pressure unit
+(``pcyl [V]``) is not. Exactly one candidate of each role is taken; two that fit are an
+error asking for ``columns={"angle": ..., "pressure": ...}`` (``--columns`` on the
+command line), and a refusal lists the columns found.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+
+from enclosed_mass.io import _common as c
+from enclosed_mass.io.pressure_data import PressureFileError
+
+__all__ = [
+    "ANGLE_KEYS",
+    "PRESSURE_KEYS",
+    "CYCLE_KEYS",
+    "ROLES",
+    "ColumnChoice",
+    "split_name",
+    "parse_columns",
+    "choose_columns",
+    "is_unit_row",
+]
+
+ROLES = ("angle", "pressure", "cycle")
+
+ANGLE_KEYS = frozenset({
+    "crankangle", "crankangledeg", "crankangledegrees", "crank", "cad", "ca", "cadeg", "angle",
+    "angledeg", "theta", "thetadeg", "phi", "kw", "kurbelwinkel", "winkel", "deg", "degca",
+    "crankdeg", "kurbelwinkelgrad",
+})
+"""Keys (see the module docstring) of crank-angle columns."""
+
+PRESSURE_KEYS = frozenset({
+    "pressure", "p", "pcyl", "pcylinder", "cylinderpressure", "cylpressure", "cylpress",
+    "incylinderpressure", "pressurecyl", "pressurecylinder", "press", "pc", "pzyl", "mean",
+    "zylinderdruck", "zyldruck", "druck", "brennraumdruck", "pbr",
+})
+"""Keys of cylinder-pressure columns (a trailing channel number is ignored)."""
+
+CYCLE_KEYS = frozenset({
+    "cycle", "cycles", "cycleno", "cyclenr", "cyclenumber", "cyclenum", "cycleid", "cyc",
+    "ncycle", "zyklus", "zyklusnr", "arbeitsspiel", "asp",
+})
+"""Keys of cycle-number columns."""
+
+_ANGLE_UNITS = {
+    "deg": 1.0, "degree": 1.0, "degrees": 1.0, "°": 1.0, "°ca": 1.0, "°kw": 1.0, "degca": 1.0,
+    "degcrank": 1.0, "°crank": 1.0, "cad": 1.0, "grad": 1.0, "gradkw": 1.0, "rad": 180.0 / math.pi,
+}
+_NO_UNIT = {"", "-", "--", "1", "none", "#", "no", "nr"}
+_BRACKET = re.compile(r"^(.*?)\s*[\[\(\{]\s*([^\]\)\}]*?)\s*[\]\)\}]\s*$")
+_SLASH = re.compile(r"^(.*?\S)\s*(?:/|\s+in\s+)\s*([^\s/]+)\s*$", re.IGNORECASE)
+
+
+def _pressure_unit(text):
+    k = text.strip().lower().replace(" ", "")
+    for suffix in ("(a)", "(abs)", "abs"):  # absolute is what every reader assumes
+        if k.endswith(suffix) and len(k) > len(suffix):
+            k = k[: -len(suffix)]
+    if k.endswith("a") and k[:-1] in ("bar", "kpa", "mpa", "psi"):
+        k = k[:-1]
+    return next((u for u in c.PRESSURE_UNITS if u.lower() == k), None)
+
+
+def _angle_factor(text):
+    return _ANGLE_UNITS.get(text.strip().lower().replace(" ", ""))
+
+
+def _is_unit(text) -> bool:
+    return _pressure_unit(text) is not None or _angle_factor(text) is not None
+
+
+def split_name(name):
+    """(key, unit text or None) of a column name; see the module docstring."""
+    s = str(name).strip().strip("\"'").strip()
+    unit = None
+    m = _BRACKET.match(s)
+    if m and m.group(1):
+        s, unit = m.group(1), m.group(2)
+    else:
+        m = _SLASH.match(s)
+        if m and _is_unit(m.group(2)):
+            s, unit = m.group(1), m.group(2)
+        else:
+            words = [w for w in re.split(r"[_\s.\-]+", s) if w]
+            if len(words) > 1 and _is_unit(words[-1]):
+                unit = words[-1]
+                s = " ".join(words[:-1])
+    key = re.sub(r"[^0-9a-zäöüß°]", "", s.lower())
+    return key, unit
+
+
+@dataclass(frozen=True)
+class ColumnChoice:
+    """The columns of a table that hold angle, pressure and (optional) cycle number.
+
+    Attributes
+    ----------
+    angle, pressure : int
+        0-based positions of the crank-angle [deg after ``angle_factor``] and pressure
+        columns.
+    cycle : int or None
+        Position of the cycle-number column.
+    unit : str or None
+        Pressure unit stated by the name or units row (None: not stated).
+    angle_factor : float
+        Factor from the file's angle unit to deg [deg/unit] (1 for deg).
+    """
+
+    angle: int
+    pressure: int
+    cycle: int | None
+    unit: str | None
+    angle_factor: float = 1.0
+
+
+def parse_columns(spec, source="<arguments>"):
+    """``"angle=NAME,pressure=NAME[,cycle=NAME]"`` (or a dict) as a dict of role -> name.
+
+    Raises
+    ------
+    PressureFileError
+        Unknown role, a role given twice, an empty name.
+    """
+    if spec is None:
+        return {}
+    if isinstance(spec, dict):
+        items = list(spec.items())
+    else:
+        items = []
+        for part in str(spec).split(","):
+            if not part.strip():
+                continue
+            role, eq, name = part.partition("=")
+            if not eq:
+                raise PressureFileError(
+                    source, f"columns entry {part.strip()!r} is not ROLE=NAME; "
+                    "expected e.g. 'angle=CAD,pressure=mean[,cycle=cycle]'",
+                )
+            items.append((role, name))
+    out = {}
+    for role, name in items:
+        role = str(role).strip().lower()
+        if role not in ROLES:
+            raise PressureFileError(
+                source, f"unknown column role {role!r}; expected {', '.join(ROLES)}"
+            )
+        if role in out:
+            raise PressureFileError(source, f"column role {role!r} given twice")
+        if not str(name).strip():
+            raise PressureFileError(source, f"column role {role!r} has an empty name")
+        out[role] = str(name).strip()
+    return out
+
+
+def _find_named(source, names, wanted, role, row):
+    exact = [j for j, n in enumerate(names) if str(n).strip() == wanted]
+    if not exact:
+        low = wanted.lower()
+        exact = [j for j, n in enumerate(names) if str(n).strip().lower() == low]
+    if len(exact) != 1:
+        why = "no" if not exact else "more than one"
+        raise PressureFileError(
+            source, f"{why} column named {wanted!r} ({role}); columns are {list(names)}", row=row
+        )
+    return exact[0]
+
+
+def choose_columns(source, names, units=None, columns=None, channel=None, row=None,
+                   cycle_optional=True) -> ColumnChoice:
+    """Find the angle, pressure and cycle columns of a table by name.
+
+    Parameters
+    ----------
+    source : str
+        File name for messages.
+    names : sequence of str
+        Column names as in the file.
+    units : sequence of str, optional
+        A unit per column (units row, channel property); overrides the unit in the name.
+    columns : dict or str, optional
+        Explicit choice, see :func:`parse_columns`; unnamed roles are still found by name.
+    channel : str, optional
+        Name of the pressure column (same as ``columns={"pressure": channel}``).
+    row : int, optional
+        Line of the header, for messages.
+
+    Returns
+    -------
+    ColumnChoice
+
+    Raises
+    ------
+    PressureFileError
+        No angle or pressure column, or two that fit (listing the columns found and
+        asking for ``columns=``), duplicate names, a unit that contradicts the role.
+    """
+    names = [str(n).strip().strip("\"'").strip() for n in names]
+    given = parse_columns(columns, source)
+    if channel is not None:
+        if "pressure" in given and given["pressure"] != str(channel).strip():
+            raise PressureFileError(source, "channel= and columns= name different pressure columns")
+        given["pressure"] = str(channel).strip()
+    split = [split_name(n) for n in names]
+    unit_of = []
+    for j, (_, u) in enumerate(split):
+        extra = None if units is None or j >= len(units) else str(units[j] or "").strip()
+        unit_of.append(extra if extra and extra.lower() not in _NO_UNIT else u)
+    listing = f"columns found: {names}"
+    ask = "name them with columns='angle=NAME,pressure=NAME[,cycle=NAME]' (--columns)"
+
+    def pick(role, candidates):
+        if role in given:
+            return _find_named(source, names, given[role], role, row)
+        if len(candidates) == 1:
+            return candidates[0]
+        if not candidates:
+            if role == "cycle":
+                return None
+            raise PressureFileError(
+                source, f"no {role} column recognised; {listing}; {ask}", row=row
+            )
+        raise PressureFileError(
+            source,
+            f"several {role} columns fit: {[names[j] for j in candidates]}; {ask}",
+            row=row,
+        )
+
+    def angle_ok(j):
+        k, u = split[j][0], unit_of[j]
+        return k in ANGLE_KEYS and (u is None or _angle_factor(u) is not None)
+
+    def pressure_ok(j):
+        k, u = split[j][0], unit_of[j]
+        if u is not None:
+            return _pressure_unit(u) is not None
+        return k in PRESSURE_KEYS or k.rstrip("0123456789") in PRESSURE_KEYS
+
+    def cycle_ok(j):
+        return split[j][0] in CYCLE_KEYS
+
+    taken_names = {given[r].lower() for r in given}
+    free = [j for j in range(len(names)) if names[j].lower() not in taken_names]
+    ja = pick("angle", [j for j in free if angle_ok(j)])
+    jc = pick("cycle", [j for j in free if cycle_ok(j) and j != ja])
+    jp = pick("pressure", [j for j in free if pressure_ok(j) and j not in (ja, jc)])
+    chosen = [j for j in (ja, jp, jc) if j is not None]
+    if len(set(chosen)) != len(chosen):
+        raise PressureFileError(
+            source, f"one column chosen for two roles; {listing}", row=row
+        )
+    dup = [names[j] for j in chosen if [n.lower() for n in names].count(names[j].lower()) > 1]
+    if dup:
+        raise PressureFileError(source, f"duplicate column names {sorted(set(dup))}", row=row)
+    ua = unit_of[ja]
+    factor = 1.0 if ua is None else _angle_factor(ua)
+    if factor is None:
+        raise PressureFileError(
+            source, f"unit {ua!r} of angle column {names[ja]!r} is not an angle unit "
+            "(deg or rad)", row=row,
+        )
+    up = unit_of[jp]
+    unit = None if up is None else _pressure_unit(up)
+    if up is not None and unit is None:
+        raise PressureFileError(
+            source, f"unit {up!r} of pressure column {names[jp]!r} is not a pressure unit; "
+            f"expected one of {', '.join(c.PRESSURE_UNITS)}", row=row,
+        )
+    return ColumnChoice(angle=ja, pressure=jp, cycle=jc, unit=unit, angle_factor=factor)
+
+
+def is_unit_row(cells) -> bool:
+    """True when every non-blank cell is a unit (a units row under a header)."""
+    toks = [str(t).strip().strip("\"'").strip().strip("[]()") for t in cells]
+    filled = [t for t in toks if t.lower() not in _NO_UNIT]
+    return bool(filled) and all(_is_unit(t) for t in filled)

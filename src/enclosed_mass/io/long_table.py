@@ -1,0 +1,104 @@
+"""Long tables (one sample per row) to :class:`PressureData` (private).
+
+Shared by the tabular readers: csv-long, Parquet, Excel, TDMS and HDF5 tables. A reader
+gives the column names (and units where the format stores them) and a way to fetch one
+column as floats; the columns are found by :func:`enclosed_mass.io.columns.choose_columns`
+and the rows grouped into cycles as in ``csv-long``: by the cycle column, else into
+consecutive 720 deg windows.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from enclosed_mass.io import _common as c
+from enclosed_mass.io.columns import choose_columns
+from enclosed_mass.io.pressure_data import PressureData, PressureFileError
+
+__all__ = ["column_label", "assemble", "read_table"]
+
+
+def column_label(j, names) -> str:
+    """``"2 (pcyl1_bar)"``: 1-based position and name, for messages."""
+    return f"{j + 1} ({names[j]})"
+
+
+def assemble(source, angle, raw, cycle, rows, names, ja, jp, jc, unit, convention,
+             check_unit=True, notes=()) -> PressureData:
+    """Cycles of parsed long-table columns: angle [deg], raw pressure [unit], cycle or None.
+
+    ``rows`` are the 1-based file lines (or table rows) of the samples, for messages.
+    """
+    acol = column_label(ja, names)
+    c.check_angles(source, angle, convention, acol)
+    if jc is not None:
+        grid, p, ids, present = c.group_by_cycle(
+            source, cycle, angle, raw, rows, column_label(jc, names), acol
+        )
+        if p.base is raw and p.size == raw.size and raw.flags.c_contiguous and raw.base is None:
+            raw.shape = p.shape  # the reader's own array, as cycles: no copy in finish
+            p = raw
+    else:
+        grid, p, present = c.split_continuous(source, angle, raw, rows, acol)
+        ids = np.arange(1, p.shape[0] + 1)
+    return c.finish(source, grid, p, unit, ids, convention, acol, column_label(jp, names),
+                    present=present, check_unit=check_unit, notes=notes)
+
+
+def read_table(source, names, get_column, *, units=None, columns=None, channel=None,
+               pressure_unit=None, convention="tdc0", first_row=1, notes=()) -> PressureData:
+    """Read a long table whose columns are fetched by ``get_column(j)``.
+
+    Parameters
+    ----------
+    source : str
+        File name for messages.
+    names : sequence of str
+        Column names.
+    get_column : callable
+        ``get_column(j)`` -> 1D array of the values of column ``j`` (floats; NaN for an
+        empty cell).
+    units : sequence of str, optional
+        Units stored by the format, one per column (they override a unit in the name).
+    columns, channel
+        Explicit column choice, see :func:`enclosed_mass.io.columns.choose_columns`.
+    pressure_unit : str, optional
+        Unit when the table does not state it (default bar); contradicting it is an error.
+    convention : str
+        Angle convention of the table.
+    first_row : int
+        Row number (1-based, for messages) of the first value.
+    notes : tuple of str
+        Passed on to :attr:`PressureData.notes`.
+
+    Returns
+    -------
+    PressureData
+
+    Raises
+    ------
+    PressureFileError
+        Columns not found or ambiguous, non-finite angle or cycle values, and
+        everything :func:`assemble` refuses.
+    """
+    c.check_convention_arg(source, convention)
+    choice = choose_columns(source, names, units=units, columns=columns, channel=channel)
+    ja, jp, jc = choice.angle, choice.pressure, choice.cycle
+    unit = c.resolve_unit(source, choice.unit, pressure_unit, column_label(jp, names))
+    use = [ja, jp] + ([jc] if jc is not None else [])
+    values = [np.asarray(get_column(j), dtype=float).ravel() for j in use]
+    n = values[0].size
+    if any(v.size != n for v in values):
+        raise PressureFileError(
+            source, f"columns {[names[j] for j in use]} have different lengths "
+            f"{[v.size for v in values]}; expected one value per row",
+        )
+    if n == 0:
+        raise PressureFileError(source, "no data rows in the table")
+    rows = np.arange(first_row, first_row + n)
+    c.check_finite(source, np.column_stack(values), rows, [j + 1 for j in use],
+                   [names[j] for j in use], "a finite number", nonfinite_ok=(1,))
+    angle = values[0] * choice.angle_factor if choice.angle_factor != 1.0 else values[0]
+    cycle = values[2] if jc is not None else None
+    return assemble(source, angle, values[1], cycle, rows, names, ja, jp, jc, unit, convention,
+                    notes=notes)
