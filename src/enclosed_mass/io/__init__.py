@@ -5,13 +5,21 @@
 :class:`PressureFileError` (a ``ValueError``) naming the file, row/column and what was
 expected. Formats, one module each:
 
-- ``"csv-long"`` (:mod:`.csv_long`): header ``crank_angle_deg,pressure_bar[,cycle]``;
+- ``"csv-long"`` (:mod:`.csv_long`): one sample per row, columns found by name
+  (:mod:`.columns`: ``crank_angle_deg``, ``CAD``, ``Crank Angle [deg]``; ``pressure_bar``,
+  ``PCYL1 [bar]``, ``mean``; ``cycle``), a metadata block above the header skipped;
 - ``"wide-text"`` (:mod:`.wide_text`): angle column then one column per cycle;
 - ``"indicating-csv"`` (:mod:`.indicating_csv`): tab/semicolon, units row, decimal comma;
-- ``"matlab"`` (:mod:`.matlab`): ``.mat`` files;
+- ``"matlab"`` (:mod:`.matlab`): ``.mat`` files v4 to v7.2 (v7.3 is read as ``"hdf5"``);
 - ``"mdf4"`` (:mod:`.mdf4`): ASAM MDF ``.mf4``/``.mdf`` through the optional dependency
   asammdf; angle or time master (time converted to angle with ``speed_rpm`` and
-  ``angle_offset_deg``).
+  ``angle_offset_deg``);
+- ``"hdf5"`` (:mod:`.hdf5`, h5py): HDF5 and MATLAB v7.3 files;
+- ``"parquet"`` (:mod:`.parquet`, pyarrow), ``"tdms"`` (:mod:`.tdms`, npTDMS) and
+  ``"excel"`` (:mod:`.excel`, openpyxl): long tables as in ``csv-long``.
+
+Every tabular format takes ``columns="angle=NAME,pressure=NAME[,cycle=NAME]"``. A
+missing optional dependency is a one-line error naming the ``pip install`` to run.
 
 A file is rejected only when it cannot be read at all. A bad cycle (NaN or inf, a
 spike, a dropout, too few samples) is kept, NaN-padded if short, and named in
@@ -31,12 +39,16 @@ import numpy as np
 from enclosed_mass.io import _common
 from enclosed_mass.io.csv_long import iter_csv_long_chunks, read_csv_long, write_long_csv
 from enclosed_mass.io.detect import FORMATS, detect_format
+from enclosed_mass.io.excel import read_excel
+from enclosed_mass.io.hdf5 import read_hdf5
 from enclosed_mass.io.indicating_csv import read_indicating_csv
 from enclosed_mass.io.matlab import read_matlab
 from enclosed_mass.io.mdf4 import read_mdf4
+from enclosed_mass.io.parquet import read_parquet
 from enclosed_mass.io.plausibility import check_pressure_plausibility
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 from enclosed_mass.io.quality import find_cycle_problems
+from enclosed_mass.io.tdms import read_tdms
 from enclosed_mass.io.wide_text import read_wide_text
 
 __all__ = [
@@ -54,6 +66,10 @@ __all__ = [
     "read_indicating_csv",
     "read_matlab",
     "read_mdf4",
+    "read_hdf5",
+    "read_parquet",
+    "read_tdms",
+    "read_excel",
     "write_long_csv",
 ]
 
@@ -66,6 +82,10 @@ _READERS = {
     "indicating-csv": read_indicating_csv,
     "matlab": read_matlab,
     "mdf4": read_mdf4,
+    "hdf5": read_hdf5,
+    "parquet": read_parquet,
+    "tdms": read_tdms,
+    "excel": read_excel,
 }
 
 
@@ -95,15 +115,17 @@ def read_pressure(
         (csv-long header, indicating-csv units row, matlab variable suffix), else bar.
         An explicit unit that contradicts the file is an error.
     channel : str, optional
-        Pressure column/variable/channel name (csv-long, indicating-csv, matlab, mdf4;
-        mdf4 also takes a wildcard pattern); an error for wide-text, which has no names.
+        Pressure column/variable/channel name (every format but wide-text, which has no
+        names; mdf4 also takes a wildcard pattern; excel ``"SHEET:COLUMN"``, tdms
+        ``"GROUP:CHANNEL"``).
     speed_rpm : float, optional [rpm]
         Engine speed, for time-based sources (mdf4 with a time master, where it is
         required); the angle-based formats do not need it. Checked to be positive if given.
     **options
-        Format-specific options, e.g. ``repeated_first_row`` (wide-text),
-        ``angle_variable`` (matlab), ``angle_offset_deg``, ``resolution_deg``, ``group``
-        (mdf4, see :func:`read_mdf4`).
+        Format-specific options, e.g. ``columns`` (every tabular format:
+        ``"angle=NAME,pressure=NAME[,cycle=NAME]"``), ``repeated_first_row``
+        (wide-text), ``angle_variable`` (matlab, hdf5), ``angle_offset_deg``,
+        ``resolution_deg``, ``group`` (mdf4, see :func:`read_mdf4`).
 
     Returns
     -------

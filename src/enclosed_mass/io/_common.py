@@ -49,6 +49,20 @@ def resolve_unit(source, stated, requested, where=None) -> str:
     return stated or req or "bar"
 
 
+def optional_import(module, package, extra, fmt, source):
+    """Import an optional dependency of a format, or a one-line error naming the install."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        raise PressureFileError(
+            source,
+            f"format {fmt!r} needs the optional dependency {package}: "
+            f"pip install 'enclosed-mass[{extra}]' (or pip install {package})",
+        ) from None
+
+
 def check_convention_arg(source, convention) -> None:
     if convention not in CONVENTIONS:
         raise PressureFileError(

@@ -37,6 +37,7 @@ __all__ = [
     "parse_columns",
     "choose_columns",
     "is_unit_row",
+    "pressure_unit_of",
 ]
 
 ROLES = ("angle", "pressure", "cycle")
@@ -70,7 +71,8 @@ _BRACKET = re.compile(r"^(.*?)\s*[\[\(\{]\s*([^\]\)\}]*?)\s*[\]\)\}]\s*$")
 _SLASH = re.compile(r"^(.*?\S)\s*(?:/|\s+in\s+)\s*([^\s/]+)\s*$", re.IGNORECASE)
 
 
-def _pressure_unit(text):
+def pressure_unit_of(text):
+    """Canonical pressure unit of a unit text (``"bar"``, ``"kPa"``, ``"bar(a)"``), or None."""
     k = text.strip().lower().replace(" ", "")
     for suffix in ("(a)", "(abs)", "abs"):  # absolute is what every reader assumes
         if k.endswith(suffix) and len(k) > len(suffix):
@@ -85,7 +87,7 @@ def _angle_factor(text):
 
 
 def _is_unit(text) -> bool:
-    return _pressure_unit(text) is not None or _angle_factor(text) is not None
+    return pressure_unit_of(text) is not None or _angle_factor(text) is not None
 
 
 def split_name(name):
@@ -251,7 +253,7 @@ def choose_columns(source, names, units=None, columns=None, channel=None, row=No
     def pressure_ok(j):
         k, u = split[j][0], unit_of[j]
         if u is not None:
-            return _pressure_unit(u) is not None
+            return pressure_unit_of(u) is not None
         return k in PRESSURE_KEYS or k.rstrip("0123456789") in PRESSURE_KEYS
 
     def cycle_ok(j):
@@ -278,7 +280,7 @@ def choose_columns(source, names, units=None, columns=None, channel=None, row=No
             "(deg or rad)", row=row,
         )
     up = unit_of[jp]
-    unit = None if up is None else _pressure_unit(up)
+    unit = None if up is None else pressure_unit_of(up)
     if up is not None and unit is None:
         raise PressureFileError(
             source, f"unit {up!r} of pressure column {names[jp]!r} is not a pressure unit; "

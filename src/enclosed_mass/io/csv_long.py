@@ -35,7 +35,7 @@ from enclosed_mass.angles import CYCLE_DEG, from_internal
 from enclosed_mass.io import _common as c
 from enclosed_mass.io import _parse
 from enclosed_mass.io.columns import choose_columns, is_unit_row
-from enclosed_mass.io.long_table import assemble, column_label
+from enclosed_mass.io.long_table import assemble, column_label, skipped_note
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 from enclosed_mass.io.quality import find_cycle_problems
 
@@ -120,11 +120,12 @@ def _find_header(data, final):
     if not seen:
         return (None, line, 0, None, []) if numeric else None
     h = 0
-    if numeric:
-        for k in range(len(seen) - 1, -1, -1):
-            if not any(_is_number(t) for t in _fields(seen[k][0]) if t):
-                h = k
-                break
+    for k in range(len(seen) - 1, -1, -1):
+        fields = _fields(seen[k][0])
+        # without a row of numbers (a header-only file) the header has two names at least
+        if (numeric or len(fields) >= 2) and not any(_is_number(t) for t in fields if t):
+            h = k
+            break
     units = None
     if h > 0 and is_unit_row(_fields(seen[h][0])) and (
         len(_fields(seen[h - 1][0])) == len(_fields(seen[h][0]))
@@ -133,12 +134,6 @@ def _find_header(data, final):
         h -= 1
     body = seen[h + 1][2] if units is not None else seen[h][2]
     return seen[h][0], seen[h][1], body, units, [t for t, _, _ in seen[:h]]
-
-
-def _skipped_note(skipped):
-    shown = "; ".join(repr(t.strip()[:60]) for t in skipped[:3])
-    more = f" and {len(skipped) - 3} more" if len(skipped) > 3 else ""
-    return f"skipped {len(skipped)} metadata line(s) above the header: {shown}{more}"
 
 
 def _layout(source, header, header_row, units, skipped, pressure_unit, channel, columns):
@@ -154,7 +149,7 @@ def _layout(source, header, header_row, units, skipped, pressure_unit, channel, 
     ch = choose_columns(source, names, units=units, columns=columns, channel=channel,
                         row=header_row)
     unit = c.resolve_unit(source, ch.unit, pressure_unit, column_label(ch.pressure, names))
-    notes = (_skipped_note(skipped),) if skipped else ()
+    notes = (skipped_note(skipped),) if skipped else ()
     return _Layout(names, ch.angle, ch.pressure, ch.cycle, unit, ch.angle_factor, notes)
 
 

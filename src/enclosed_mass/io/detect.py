@@ -1,24 +1,30 @@
-"""Detection of a pressure file's format from its extension and first bytes."""
+"""Detection of a pressure file's format from its content (and a few extensions)."""
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
 from enclosed_mass.io.pressure_data import PressureFileError
 
 __all__ = ["FORMATS", "detect_format"]
 
-FORMATS = ("csv-long", "wide-text", "indicating-csv", "matlab", "mdf4")
+FORMATS = (
+    "csv-long", "wide-text", "indicating-csv", "matlab", "mdf4", "hdf5", "parquet", "tdms",
+    "excel",
+)
 """Format names accepted by :func:`enclosed_mass.io.read_pressure`."""
 
 _SNIFF_BYTES = 1 << 20
-_EXTENSIONS = {".mat": "matlab", ".mf4": "mdf4", ".mdf": "mdf4"}
+_SCAN_LINES = 1000
+_EXTENSIONS = {".mf4": "mdf4", ".mdf": "mdf4"}
+_HDF5 = b"\x89HDF\r\n\x1a\n"
 # "UnFinMF " starts an MDF4 file its logger did not finalise (asammdf reads it)
 _MAGIC = (
-    (b"MATLAB", "matlab"),
-    (b"\x89HDF", "matlab"),
     (b"MDF     ", "mdf4"),
     (b"UnFinMF ", "mdf4"),
+    (b"PAR1", "parquet"),
+    (b"TDSm", "tdms"),
 )
 
 
@@ -30,15 +36,64 @@ def _is_number(token: str) -> bool:
     return True
 
 
+def _binary_format(source, p, head):
+    """Format of a binary file by its signature, or None."""
+    from enclosed_mass.io.matlab import is_hdf5
+
+    if is_hdf5(head):
+        return "hdf5"  # plain HDF5, or MATLAB v7.3 (HDF5 after a 512-byte header)
+    if head.startswith(b"MATLAB"):
+        return "matlab"
+    for magic, fmt in _MAGIC:
+        if head.startswith(magic):
+            return fmt
+    if head.startswith(b"PK\x03\x04"):
+        try:
+            with zipfile.ZipFile(p) as z:
+                names = set(z.namelist())
+        except (zipfile.BadZipFile, OSError, ValueError):
+            names = set()
+        if "xl/workbook.xml" in names:
+            return "excel"
+        raise PressureFileError(
+            source, "a ZIP archive that is not an Excel .xlsx workbook; unpack it first"
+        )
+    if head.startswith(b"\xd0\xcf\x11\xe0"):
+        raise PressureFileError(
+            source, "an old binary Office file (.xls); save the workbook as .xlsx"
+        )
+    return None
+
+
+def _long_csv(lines) -> bool:
+    """A row of comma-separated numbers under a line of comma-separated names."""
+    named = False
+    for s in lines:
+        fields = [t.strip().strip("\"'") for t in s.split(",")]
+        while len(fields) > 2 and not fields[-1]:
+            fields.pop()
+        if len(fields) < 2:
+            continue
+        if all(_is_number(t) for t in fields):
+            return named
+        if not any(_is_number(t) for t in fields if t):
+            named = True
+    return False
+
+
 def detect_format(path) -> str:
     """Guess the format of a pressure file; pass ``format=`` to skip this.
 
-    Rules, in order: extension ``.mat`` -> ``"matlab"``, ``.mf4``/``.mdf`` ->
-    ``"mdf4"``; MATLAB/HDF5/MDF (also unfinalised ``UnFinMF``) magic bytes; then the
-    first non-blank line not starting with ``#``: all numbers separated by whitespace
-    -> ``"wide-text"``; contains ``crank_angle_deg`` and a comma -> ``"csv-long"``;
-    contains a tab or semicolon -> ``"indicating-csv"``. The angle convention is never
-    detected.
+    Rules, in order: extension ``.mf4``/``.mdf`` -> ``"mdf4"``; signatures: HDF5 (also
+    after MATLAB v7.3's 512-byte header) -> ``"hdf5"``, ``MATLAB`` -> ``"matlab"``,
+    MDF (also unfinalised ``UnFinMF``) -> ``"mdf4"``, ``PAR1`` -> ``"parquet"``,
+    ``TDSm`` -> ``"tdms"``, a ZIP with ``xl/workbook.xml`` -> ``"excel"``; a ``.mat``
+    file without a signature (v4) -> ``"matlab"``. Then text, ignoring blank lines and
+    lines starting with ``#``: a first line of numbers separated by whitespace ->
+    ``"wide-text"``; a row of comma-separated numbers below a row of comma-separated
+    names (with possibly a metadata block above) or a line with ``crank_angle_deg`` and a
+    comma -> ``"csv-long"``; a first line with a tab or semicolon ->
+    ``"indicating-csv"``. The angle convention is never detected.
 
     Parameters
     ----------
@@ -68,30 +123,41 @@ def detect_format(path) -> str:
         raise PressureFileError(source, "is a directory; expected a pressure file") from None
     except OSError as exc:
         raise PressureFileError(source, f"cannot be read: {exc.strerror or exc}") from None
-    for magic, fmt in _MAGIC:
-        if head.startswith(magic):
-            return fmt
+    fmt = _binary_format(source, p, head)
+    if fmt is not None:
+        return fmt
+    if ext == ".mat":
+        return "matlab"  # v4 files have no signature
     if not head.strip():
         raise PressureFileError(source, "file is empty; expected crank angle and pressure data")
     hint = f"pass format= (one of {', '.join(FORMATS)})"
     if b"\x00" in head:
         raise PressureFileError(source, f"binary content of unknown format; {hint}")
     text = head.decode("latin-1")
+    lines = []
+    first_row = None
     for row, line in enumerate(text.split("\n"), start=1):
         s = line.strip()
         if not s or s.startswith("#"):
             continue
-        tokens = s.split()
-        if len(tokens) >= 2 and all(_is_number(t) for t in tokens):
-            return "wide-text"
-        if "crank_angle_deg" in s.lower() and "," in s:
-            return "csv-long"
-        if "\t" in s or ";" in s:
-            return "indicating-csv"
-        raise PressureFileError(
-            source,
-            f"first line {s[:60]!r} matches no known layout (numbers only: wide-text; "
-            f"header with crank_angle_deg: csv-long; tab/semicolon header: indicating-csv); {hint}",
-            row=row,
-        )
-    raise PressureFileError(source, "holds only comment lines; expected pressure data")
+        if first_row is None:
+            first_row = row
+        lines.append(s)
+        if len(lines) >= _SCAN_LINES:
+            break
+    if not lines:
+        raise PressureFileError(source, "holds only comment lines; expected pressure data")
+    tokens = lines[0].split()
+    if len(tokens) >= 2 and all(_is_number(t) for t in tokens):
+        return "wide-text"
+    if _long_csv(lines) or ("crank_angle_deg" in lines[0].lower() and "," in lines[0]):
+        return "csv-long"
+    if "\t" in lines[0] or ";" in lines[0]:
+        return "indicating-csv"
+    raise PressureFileError(
+        source,
+        f"first line {lines[0][:60]!r} matches no known layout (numbers only: wide-text; "
+        "comma-separated column names above rows of numbers: csv-long; tab/semicolon "
+        f"header: indicating-csv); {hint}",
+        row=first_row,
+    )

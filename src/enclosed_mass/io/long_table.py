@@ -15,12 +15,19 @@ from enclosed_mass.io import _common as c
 from enclosed_mass.io.columns import choose_columns
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 
-__all__ = ["column_label", "assemble", "read_table"]
+__all__ = ["column_label", "assemble", "read_table", "pick_table", "skipped_note"]
 
 
 def column_label(j, names) -> str:
     """``"2 (pcyl1_bar)"``: 1-based position and name, for messages."""
     return f"{j + 1} ({names[j]})"
+
+
+def skipped_note(texts, what="line") -> str:
+    """The note of a metadata block skipped above a header (its first lines quoted)."""
+    shown = "; ".join(repr(t.strip()[:60]) for t in texts[:3])
+    more = f" and {len(texts) - 3} more" if len(texts) > 3 else ""
+    return f"skipped {len(texts)} metadata {what}(s) above the header: {shown}{more}"
 
 
 def assemble(source, angle, raw, cycle, rows, names, ja, jp, jc, unit, convention,
@@ -46,7 +53,7 @@ def assemble(source, angle, raw, cycle, rows, names, ja, jp, jc, unit, conventio
 
 
 def read_table(source, names, get_column, *, units=None, columns=None, channel=None,
-               pressure_unit=None, convention="tdc0", first_row=1, notes=()) -> PressureData:
+               pressure_unit=None, convention="tdc0", rows=None, notes=()) -> PressureData:
     """Read a long table whose columns are fetched by ``get_column(j)``.
 
     Parameters
@@ -66,8 +73,8 @@ def read_table(source, names, get_column, *, units=None, columns=None, channel=N
         Unit when the table does not state it (default bar); contradicting it is an error.
     convention : str
         Angle convention of the table.
-    first_row : int
-        Row number (1-based, for messages) of the first value.
+    rows : array of int, optional
+        Row number (1-based, for messages) of each value; default 1, 2, ...
     notes : tuple of str
         Passed on to :attr:`PressureData.notes`.
 
@@ -95,10 +102,67 @@ def read_table(source, names, get_column, *, units=None, columns=None, channel=N
         )
     if n == 0:
         raise PressureFileError(source, "no data rows in the table")
-    rows = np.arange(first_row, first_row + n)
+    rows = np.arange(1, n + 1) if rows is None else np.asarray(rows)
     c.check_finite(source, np.column_stack(values), rows, [j + 1 for j in use],
                    [names[j] for j in use], "a finite number", nonfinite_ok=(1,))
     angle = values[0] * choice.angle_factor if choice.angle_factor != 1.0 else values[0]
     cycle = values[2] if jc is not None else None
     return assemble(source, angle, values[1], cycle, rows, names, ja, jp, jc, unit, convention,
                     notes=notes)
+
+
+def pick_table(source, tables, what, channel=None, columns=None):
+    """The one table (sheet, group) of a file holding the angle and pressure columns.
+
+    Parameters
+    ----------
+    source : str
+        File name for messages.
+    tables : dict
+        Table name -> (column names, units or None).
+    what : str
+        What a table is called in the format (``"sheet"``, ``"group"``), for messages.
+    channel : str, optional
+        ``"TABLE:COLUMN"`` picks the table and its pressure column, ``"COLUMN"`` only the
+        column.
+    columns : dict or str, optional
+        As :func:`enclosed_mass.io.columns.choose_columns`.
+
+    Returns
+    -------
+    (str, str or None)
+        The table's name and the pressure column named by ``channel`` (or None).
+
+    Raises
+    ------
+    PressureFileError
+        No table or several fit (listing them with their columns).
+    """
+    if not tables:
+        raise PressureFileError(source, f"has no {what} with data")
+    if channel is not None and ":" in str(channel):
+        name, _, col = str(channel).rpartition(":")
+        if name in tables:
+            return name, col.strip() or None
+        raise PressureFileError(
+            source, f"no {what} named {name!r}; {what}s: {list(tables)}"
+        )
+    if len(tables) == 1:
+        return next(iter(tables)), channel
+    fits = []
+    for name, (names, units) in tables.items():
+        try:
+            choose_columns(source, names, units=units, columns=columns, channel=channel)
+        except PressureFileError:
+            continue
+        fits.append(name)
+    if len(fits) == 1:
+        return fits[0], channel
+    listing = "; ".join(f"{n!r}: {list(cols)}" for n, (cols, _) in tables.items())
+    why = "no" if not fits else "several"
+    raise PressureFileError(
+        source,
+        f"{why} {what}s with recognisable angle and pressure columns ({what}s and columns: "
+        f"{listing}); choose one with channel='{what.upper()}:COLUMN' (--channel) "
+        "and columns= (--columns)",
+    )

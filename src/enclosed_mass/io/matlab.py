@@ -1,29 +1,38 @@
 """Format ``"matlab"``: MATLAB ``.mat`` files (v4 to v7.2) through :func:`scipy.io.loadmat`.
 
+MATLAB v7.3 files are HDF5: they are read by :func:`enclosed_mass.io.hdf5.read_hdf5`
+(optional dependency h5py), with the same variable rules.
+
 Two top-level numeric variables are used:
 
-- crank angle [deg]: ``angle_variable`` if given, else the first present of
-  :data:`ANGLE_NAMES` (case-insensitive);
-- pressure: ``channel`` if given, else the first present of :data:`PRESSURE_NAMES`.
-  A suffix ``_pa``, ``_kpa``, ``_bar`` or ``_mpa`` in its name states the unit.
+- crank angle [deg]: ``angle_variable`` (or ``columns="angle=NAME"``) if given, else
+  the first present of :data:`ANGLE_NAMES` (case-insensitive), else the only one whose
+  name :mod:`enclosed_mass.io.columns` recognises;
+- pressure: ``channel`` (or ``columns="pressure=NAME"``) if given, else the first
+  present of :data:`PRESSURE_NAMES`, else the only recognised one. A unit in its name
+  (``_bar``, ``[kPa]``) states the unit.
 
 Layouts: angle (n,) with pressure (n,) or (n, n_cycles) (one column per cycle, the
 MATLAB habit) or (n_cycles, n); a square pressure matrix is read as columns = cycles.
 Angle and pressure both of length n with angles spanning several cycles are split into
 720 deg windows as in ``csv-long``. A 2D angle array must repeat one grid.
-MATLAB v7.3 files are HDF5 and are not supported (save with ``-v7``).
 """
 
 from __future__ import annotations
 
-import re
-
 import numpy as np
 
 from enclosed_mass.io import _common as c
+from enclosed_mass.io.columns import (
+    ANGLE_KEYS,
+    PRESSURE_KEYS,
+    parse_columns,
+    pressure_unit_of,
+    split_name,
+)
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 
-__all__ = ["read_matlab", "ANGLE_NAMES", "PRESSURE_NAMES"]
+__all__ = ["read_matlab", "pressure_from_variables", "is_hdf5", "ANGLE_NAMES", "PRESSURE_NAMES"]
 
 ANGLE_NAMES = (
     "crank_angle_deg",
@@ -51,7 +60,7 @@ PRESSURE_NAMES = (
     "pcylinder",
     "p",
 )
-_SUFFIX_UNITS = {"_pa": "Pa", "_kpa": "kPa", "_bar": "bar", "_mpa": "MPa"}
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 
 def _numeric(value) -> bool:
@@ -65,10 +74,24 @@ def _pick(source, variables, requested, candidates, what):
                 source, f"no numeric variable {requested!r}; numeric variables: {sorted(variables)}"
             )
         return requested
-    lower = {k.lower(): k for k in variables}
+    lower = {k.rsplit("/", 1)[-1].lower(): k for k in variables}
     for name in candidates:
         if name in lower:
             return lower[name]
+    keys = ANGLE_KEYS if what == "crank-angle" else PRESSURE_KEYS
+    found = []
+    for k in variables:
+        key, _ = split_name(k.rsplit("/", 1)[-1])
+        if key in keys or (what == "pressure" and key.rstrip("0123456789") in keys):
+            found.append(k)
+    if len(found) == 1:
+        return found[0]
+    if found:
+        raise PressureFileError(
+            source,
+            f"several {what} variables fit: {sorted(found)}; name one with "
+            f"{'angle_variable' if what == 'crank-angle' else 'channel'}= (or columns=)",
+        )
     raise PressureFileError(
         source,
         f"no {what} variable found among {sorted(variables)}; expected one of {list(candidates)} "
@@ -77,7 +100,8 @@ def _pick(source, variables, requested, candidates, what):
 
 
 def read_matlab(
-    path, *, convention="tdc0", pressure_unit=None, channel=None, angle_variable=None
+    path, *, convention="tdc0", pressure_unit=None, channel=None, angle_variable=None,
+    columns=None,
 ) -> PressureData:
     """Read crank angle and cylinder pressure from a MATLAB ``.mat`` file.
 
@@ -92,6 +116,8 @@ def read_matlab(
         Name of the pressure variable.
     angle_variable : str, optional
         Name of the crank-angle variable [deg].
+    columns : dict or str, optional
+        ``"angle=NAME,pressure=NAME"``: the same as ``angle_variable`` and ``channel``.
 
     Returns
     -------
@@ -101,25 +127,66 @@ def read_matlab(
     Raises
     ------
     PressureFileError
-        Unreadable or v7.3 file, variables not found (listing those present), shapes
+        Unreadable file (a v7.3 file without h5py: naming the pip install), variables not found (listing those present), shapes
         that do not match, non-finite angles, non-increasing angles, implausible median
         peak pressure (wrong unit). Bad cycles are named in ``cycle_problems``.
     """
     import scipy.io
 
-    source, _ = c.read_bytes(path)
+    source, head = c.read_bytes(path)
     c.check_convention_arg(source, convention)
+    if is_hdf5(head):
+        from enclosed_mass.io.hdf5 import read_hdf5
+
+        return read_hdf5(path, convention=convention, pressure_unit=pressure_unit,
+                         channel=channel, angle_variable=angle_variable, columns=columns)
+    del head
     try:
         raw_vars = scipy.io.loadmat(str(path), squeeze_me=False)
     except NotImplementedError:
         raise PressureFileError(
-            source, "MATLAB v7.3 (HDF5) files are not supported; save with -v7"
+            source, "MATLAB v7.3 (HDF5) file without the HDF5 signature; save with -v7"
         ) from None
     except Exception as exc:  # scipy raises many types for corrupt input
         raise PressureFileError(
             source, f"not a readable MATLAB .mat file ({type(exc).__name__}: {exc})"
         ) from None
     variables = {k: v for k, v in raw_vars.items() if not k.startswith("__")}
+    return pressure_from_variables(source, variables, convention=convention,
+                                   pressure_unit=pressure_unit, channel=channel,
+                                   angle_variable=angle_variable, columns=columns)
+
+
+def is_hdf5(head: bytes) -> bool:
+    """True when bytes of a file's start hold the HDF5 signature (at 0, 512, 1024, ...:
+    a MATLAB v7.3 file has a 512-byte header before it)."""
+    off = 0
+    while off + 8 <= len(head):
+        if head[off : off + 8] == HDF5_SIGNATURE:
+            return True
+        off = 512 if off == 0 else 2 * off
+    return False
+
+
+def pressure_from_variables(source, variables, *, convention="tdc0", pressure_unit=None,
+                            channel=None, angle_variable=None, columns=None, units=None):
+    """Crank angle and pressure arrays of named variables (the MATLAB layouts) as data.
+
+    ``variables``: name -> array; ``units``: name -> unit stated by the file (e.g. an
+    HDF5 attribute). See the module docstring for the rules.
+    """
+    given = parse_columns(columns, source)
+    if "cycle" in given:
+        raise PressureFileError(
+            source, "columns= names a cycle column, but these variables are arrays "
+            "(one column or row per cycle); give angle= and pressure= only",
+        )
+    for role, current, flag in (("angle", angle_variable, "angle_variable"),
+                                ("pressure", channel, "channel")):
+        if role in given and current is not None and current != given[role]:
+            raise PressureFileError(source, f"{flag}= and columns= name different {role} variables")
+    angle_variable = given.get("angle", angle_variable)
+    channel = given.get("pressure", channel)
     numeric = {k: v for k, v in variables.items() if _numeric(v)}
     if not numeric:
         raise PressureFileError(
@@ -129,8 +196,15 @@ def read_matlab(
     kp = _pick(source, numeric, channel, PRESSURE_NAMES, "pressure")
     if ka == kp:
         raise PressureFileError(source, f"variable {ka!r} chosen as both crank angle and pressure")
-    suffix = re.search(r"_(pa|kpa|bar|mpa)$", kp.lower())
-    stated = _SUFFIX_UNITS["_" + suffix.group(1)] if suffix else None
+    stated = (units or {}).get(kp) or split_name(kp.rsplit("/", 1)[-1])[1]
+    if stated is not None:
+        stated_unit = pressure_unit_of(str(stated))
+        if stated_unit is None:
+            raise PressureFileError(
+                source, f"unit {stated!r} of pressure variable {kp!r} is not a pressure unit; "
+                f"expected one of {', '.join(c.PRESSURE_UNITS)}", column=kp,
+            )
+        stated = stated_unit
     unit = c.resolve_unit(source, stated, pressure_unit, kp)
 
     a = np.asarray(numeric[ka], dtype=float)

@@ -1,0 +1,82 @@
+"""Format ``"tdms"``: NI TDMS files (LabVIEW, VeriStand) through the optional dependency npTDMS.
+
+``pip install 'enclosed-mass[tdms]'``. One group of the file holds a long table: its
+channels are the columns (one value per sample), found by name as in ``csv-long``
+(:mod:`enclosed_mass.io.columns`) or named by ``columns="angle=NAME,pressure=NAME
+[,cycle=NAME]"``; the pressure unit is the channel's ``unit_string`` property, else a
+unit in its name, else ``pressure_unit`` (default bar). The group is
+``channel="GROUP:CHANNEL"`` (``--channel``), else the only group, else the only one
+whose channels include an angle and a pressure. A crank-angle channel is required: a
+record sampled in time only is refused (listing its channels).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from enclosed_mass.io import _common as c
+from enclosed_mass.io.long_table import pick_table, read_table
+from enclosed_mass.io.pressure_data import PressureData, PressureFileError
+
+__all__ = ["read_tdms"]
+
+
+def read_tdms(path, *, convention="tdc0", pressure_unit=None, channel=None,
+              columns=None) -> PressureData:
+    """Read crank angle and cylinder pressure from a group of a TDMS file.
+
+    Parameters
+    ----------
+    path : str or Path
+    convention : str
+        Angle convention of the file, ``"tdc0"`` or ``"paper"``.
+    pressure_unit : str, optional
+        Unit when the channel does not state it (default bar).
+    channel : str, optional
+        ``"GROUP:CHANNEL"``, ``"GROUP:"`` (the group) or ``"CHANNEL"`` (the pressure
+        channel).
+    columns : dict or str, optional
+        ``"angle=NAME,pressure=NAME[,cycle=NAME]"`` (channel names).
+
+    Returns
+    -------
+    PressureData
+        theta [rad] (tdc0), pressure [Pa]; ``notes`` names the group read.
+
+    Raises
+    ------
+    PressureFileError
+        npTDMS missing (naming the pip install), unreadable file, no or several groups
+        that fit, channels not found or ambiguous (listing those present), channels of
+        different lengths, and everything ``csv-long`` refuses.
+    """
+    source, _ = c.read_bytes(path)
+    nptdms = c.optional_import("nptdms", "npTDMS", "tdms", "tdms", source)
+    try:
+        f = nptdms.TdmsFile.read(str(path))
+        groups = {g.name: g.channels() for g in f.groups()}
+    except Exception as exc:  # npTDMS raises many types for corrupt input
+        raise PressureFileError(
+            source, f"not a readable TDMS file ({type(exc).__name__}: {exc})"
+        ) from None
+    tables = {
+        name: ([ch.name for ch in chans],
+               [str(ch.properties.get("unit_string", "") or "") for ch in chans])
+        for name, chans in groups.items() if chans
+    }
+    group, col = pick_table(source, tables, "group", channel, columns)
+    chans = groups[group]
+    names, units = tables[group]
+
+    def get(j):
+        data = np.asarray(chans[j][:])
+        if data.dtype.kind not in "iuf":
+            raise PressureFileError(
+                source, f"channel {names[j]!r} of group {group!r} is not numeric "
+                f"({data.dtype})", column=names[j],
+            )
+        return data
+
+    return read_table(source, names, get, units=units, columns=columns, channel=col,
+                      pressure_unit=pressure_unit, convention=convention,
+                      notes=(f"read group {group!r}",))

@@ -1,0 +1,182 @@
+"""Columns found by name: header spellings, units in names, metadata blocks, columns=."""
+
+import numpy as np
+import pytest
+
+from enclosed_mass import geometry
+from enclosed_mass.engine_file import load_engine
+from enclosed_mass.estimators import estimate
+from enclosed_mass.io import PressureFileError, detect_format, read_pressure, write_long_csv
+from enclosed_mass.io.columns import choose_columns, parse_columns, split_name
+
+ANG = np.arange(-360.0, 360.0, 1.0)
+SPEC = load_engine("yanmar-l100v")
+
+
+def motored_bar(n_cycles=3, seed=1):
+    """Motored-like absolute pressure [bar] (n_cycles, n) of the Yanmar geometry."""
+    v = geometry.volume(np.deg2rad(ANG), 0.086, 0.075, 0.118, 21.2)
+    base = 0.98 * (v.max() / v) ** 1.35
+    rng = np.random.default_rng(seed)
+    return base[None, :] * (1 + 0.002 * rng.standard_normal((3, ANG.size)))[:n_cycles]
+
+
+P = motored_bar()
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The data as the canonical long CSV gives it, and its masses."""
+    from enclosed_mass.io import PressureData
+
+    f = tmp_path_factory.mktemp("ref") / "canonical.csv"
+    write_long_csv(f, PressureData(np.deg2rad(ANG), P * 1e5, [1, 2, 3]))
+    d = read_pressure(f)
+    return d, estimate(d, SPEC, 1800.0, method="ideal-gas-ivc").masses
+
+
+def same_as_reference(d, reference):
+    ref, masses = reference
+    np.testing.assert_allclose(d.theta, ref.theta, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(d.pressure, ref.pressure, rtol=1e-9)
+    np.testing.assert_array_equal(d.cycle_ids, ref.cycle_ids)
+    got = estimate(d, SPEC, 1800.0, method="ideal-gas-ivc").masses
+    assert np.all(np.isfinite(masses))
+    np.testing.assert_allclose(got, masses, rtol=1e-9)
+
+
+def long_text(header, factor=1.0, cycles=True, extra=None, sep=","):
+    """A long table: [cycle,] angle, pressure (bar / factor) [, extra column]."""
+    rows = [header]
+    for k in range(P.shape[0]):
+        for a, p in zip(ANG, P[k]):
+            cells = ([str(k + 1)] if cycles else []) + [f"{a:.10g}", f"{p / factor:.12g}"]
+            if extra is not None:
+                cells.append(extra)
+            rows.append(sep.join(cells))
+    return "\n".join(rows) + "\n"
+
+
+@pytest.mark.parametrize(
+    "header, factor, extra",
+    [
+        ("cycle,crank_angle_deg,pressure_bar", 1.0, None),
+        ("Cycle,CAD,p", 1.0, None),
+        ("cycle,CA,P", 1.0, None),
+        ("cycle,angle,pcyl", 1.0, None),
+        ("cycle,theta,pressure", 1.0, None),
+        ("Cycle No.,Crank Angle [deg],PCYL1 [bar]", 1.0, None),
+        ("zyklus,Kurbelwinkel,Zylinderdruck", 1.0, None),
+        ("cycle,crank angle (deg),cylinder pressure", 1.0, None),
+        ('"cycle","Crank Angle [deg]","p (MPa)"', 10.0, None),
+        ("cycle,crank_angle_deg,pcyl1_kpa", 0.01, None),
+        ("cycle,crank_angle_deg,pcyl1_bar,inj1_signal", 1.0, "0"),
+        ("cycle,CAD,mean,su", 10.0, "0.001"),  # MPa with its uncertainty; unit given below
+        ("cycle,crank_angle_deg,pressure / bar", 1.0, None),
+    ],
+)
+def test_header_spellings_give_the_canonical_data(tmp_path, reference, header, factor, extra):
+    f = tmp_path / "p.csv"
+    f.write_text(long_text(header, factor, extra=extra))
+    assert detect_format(f) == "csv-long"
+    unit = "MPa" if header.endswith("mean,su") else None
+    same_as_reference(read_pressure(f, pressure_unit=unit), reference)
+
+
+def test_header_without_cycle_column_and_angle_in_rad(tmp_path, reference):
+    f = tmp_path / "p.csv"
+    rows = ["theta [rad],p [bar]"] + [
+        f"{np.deg2rad(a + 720 * k):.15g},{p:.12g}" for k in range(3) for a, p in zip(ANG, P[k])
+    ]
+    f.write_text("\n".join(rows) + "\n")
+    same_as_reference(read_pressure(f), reference)
+
+
+def test_metadata_block_is_skipped_and_reported(tmp_path, reference):
+    meta = "Date: 2026-12-23 10:15\nEngine: Yanmar L100V\nSpeed, 1800 rpm\nOperator,A. Smith\n\n"
+    f = tmp_path / "export.csv"
+    f.write_text(meta + long_text("Cycle,Crank Angle [deg],PCYL1 [bar]"))
+    assert detect_format(f) == "csv-long"
+    d = read_pressure(f)
+    same_as_reference(d, reference)
+    assert len(d.notes) == 1
+    assert d.notes[0].startswith("skipped 4 metadata line(s) above the header: "
+                                 "'Date: 2026-12-23 10:15'; 'Engine: Yanmar L100V'")
+    # the streamed reader sees the same block and the same data
+    from enclosed_mass.io import iter_pressure_chunks
+
+    chunks = list(iter_pressure_chunks(f, 2))
+    assert [c.n_cycles for c in chunks] == [2, 1] and chunks[0].notes == d.notes
+    np.testing.assert_allclose(np.vstack([c.pressure for c in chunks]), d.pressure)
+
+
+def test_units_row_under_the_header(tmp_path, reference):
+    text = long_text("cycle,angle,pressure").split("\n", 1)
+    f = tmp_path / "p.csv"
+    f.write_text(text[0] + "\n-,deg,kPa\n" + long_text("x", factor=0.01).split("\n", 1)[1])
+    same_as_reference(read_pressure(f), reference)
+
+
+def test_two_columns_that_fit_are_asked_and_columns_names_them(tmp_path, reference):
+    f = tmp_path / "p.csv"
+    rows = ["cycle,crank_angle_deg,pcyl1_bar,pcyl2_bar"] + [
+        f"{k + 1},{a:.10g},{p:.12g},{2 * p:.12g}" for k in range(3) for a, p in zip(ANG, P[k])
+    ]
+    f.write_text("\n".join(rows) + "\n")
+    with pytest.raises(PressureFileError, match=r"several pressure columns fit: \['pcyl1_bar', "
+                       r"'pcyl2_bar'\]; name them with columns='angle=NAME,pressure=NAME"):
+        read_pressure(f)
+    same_as_reference(read_pressure(f, columns="pressure=pcyl1_bar"), reference)
+    same_as_reference(read_pressure(f, columns={"angle": "crank_angle_deg",
+                                                "pressure": "PCYL1_BAR", "cycle": "cycle"}),
+                      reference)
+    d2 = read_pressure(f, columns="angle=crank_angle_deg,pressure=pcyl2_bar")
+    np.testing.assert_allclose(d2.pressure, 2 * reference[0].pressure, rtol=1e-9)
+
+
+def test_unrecognised_header_lists_the_columns_and_columns_reads_it(tmp_path, reference):
+    f = tmp_path / "p.csv"
+    f.write_text(long_text("n,x,y"))
+    with pytest.raises(PressureFileError, match=r"no angle column recognised; columns found: "
+                       r"\['n', 'x', 'y'\]"):
+        read_pressure(f)
+    same_as_reference(read_pressure(f, columns="angle=x,pressure=y,cycle=n"), reference)
+    with pytest.raises(PressureFileError, match=r"no column named 'z' \(pressure\)"):
+        read_pressure(f, columns="angle=x,pressure=z")
+
+
+@pytest.mark.parametrize(
+    "spec, match",
+    [("angle", "not ROLE=NAME"), ("speed=x", "unknown column role"),
+     ("angle=a,angle=b", "given twice"), ("angle=", "empty name")],
+)
+def test_bad_columns_option(spec, match):
+    with pytest.raises(PressureFileError, match=match):
+        parse_columns(spec)
+
+
+def test_wrong_unit_in_a_name_is_refused():
+    with pytest.raises(PressureFileError, match="not an angle unit"):
+        choose_columns("f", ["crank angle [s]", "p [bar]"], columns="angle=crank angle [s]")
+    with pytest.raises(PressureFileError, match="no pressure column recognised"):
+        choose_columns("f", ["CAD", "pcyl [V]"])  # a voltage is not a pressure
+
+
+@pytest.mark.parametrize(
+    "name, key, unit",
+    [("crank_angle_deg", "crankangle", "deg"), ("Crank Angle [deg]", "crankangle", "deg"),
+     ("PCYL1 [bar]", "pcyl1", "bar"), ("p (MPa)", "p", "MPa"), ("pcyl1_kpa", "pcyl1", "kpa"),
+     ("CAD", "cad", None), ("inj1_signal", "inj1signal", None), ("p / bar", "p", "bar")],
+)
+def test_split_name(name, key, unit):
+    assert split_name(name) == (key, unit)
+
+
+def test_header_without_data_rows_and_no_header(tmp_path):
+    f = tmp_path / "p.csv"
+    f.write_text("Date: today\nCAD,p\n")
+    with pytest.raises(PressureFileError, match="no data rows"):
+        read_pressure(f, format="csv-long")
+    f.write_text("1,2\n3,4\n")
+    with pytest.raises(PressureFileError, match="no header row"):
+        read_pressure(f, format="csv-long")
