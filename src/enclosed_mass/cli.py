@@ -64,8 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("estimate", help="per-cycle enclosed mass of measured pressure files")
     e.add_argument("inputs", nargs="+",
-                   help="pressure files, folders or globs: long CSV (crank_angle_deg, pressure_bar[, cycle]), wide "
-                        "text, indicating-system CSV, MATLAB .mat, ASAM MDF4. One file: results of that file; "
+                   help="pressure files, folders or globs: long CSV (angle, pressure[, cycle] columns by name), wide "
+                        "text, indicating-system CSV, MATLAB .mat (v7.3 too), ASAM MDF4, HDF5, Parquet, TDMS, "
+                        "Excel .xlsx (see docs/formats.md). One file: results of that file; "
                         "several, a folder or a glob: a resumable batch with a 'file' column")
     e.add_argument("--speed", type=float, required=True, help="engine speed [rpm]")
     _add_engine(e)
@@ -79,7 +80,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--ignition", type=float, help="ignition / end of the compression window [deg]")
     e.add_argument("--pressure-unit", choices=("Pa", "kPa", "bar", "MPa"),
                    help="pressure unit of the file (default: what the file states, else bar)")
-    e.add_argument("--format", help="file format (default: detected)")
+    from .file_formats import FORMATS
+
+    e.add_argument("--format", choices=FORMATS, metavar="FORMAT",
+                   help=f"file format, one of {', '.join(FORMATS)} (default: detected from the content)")
+    e.add_argument("--columns", metavar="angle=NAME,pressure=NAME[,cycle=NAME]",
+                   help="the columns of a table (every tabular format) when their names do not tell")
     e.add_argument("--sigma", type=float, help="pressure noise [bar] (default: estimated per cycle)")
     e.add_argument("--lambda", dest="lam", type=float, help="observer gain lambda [1/s] (method hgo)")
     e.add_argument("--temperature-ivc", type=float,
@@ -89,7 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="uncertainty of that temperature [K] (default 15, or the calibrated value of an engine file "
                         "from calibrate-reference); sets the prior of mle, ekf, ukf and "
                         "the standard error of ideal-gas-ivc")
-    e.add_argument("--channel", help="pressure channel or variable name (wildcards for MDF4)")
+    e.add_argument("--channel", help="pressure channel or variable name (wildcards for MDF4; SHEET:COLUMN for Excel, "
+                                     "GROUP:CHANNEL for TDMS)")
     e.add_argument("--angle-offset", type=float, help="MDF4 time master: crank angle at t = 0 [deg]")
     e.add_argument("--resolution", type=float, help="MDF4: resample to this crank-angle step [deg]")
     e.add_argument("--workers", type=int, default=1, help="batch: parallel processes (default 1)")
@@ -281,7 +288,8 @@ def _estimate_setup(a):
             msg = msg.replace(f"option {name} =", f"{flag} (option {name}) =")
         raise ValueError(msg) from None
     read = dict(format=a.format, convention=a.angle_convention, pressure_unit=a.pressure_unit)
-    for key, val in (("channel", a.channel), ("angle_offset_deg", a.angle_offset), ("resolution_deg", a.resolution)):
+    for key, val in (("channel", a.channel), ("columns", a.columns), ("angle_offset_deg", a.angle_offset),
+                     ("resolution_deg", a.resolution)):
         if val is not None:
             read[key] = val
     return spec, method, options, read
@@ -316,6 +324,8 @@ def _cmd_estimate(a) -> int:
         refuse_inputs_as_output([a.plot], a.inputs, flag="--plot")
     with OutputLock(a.out), _terminate_as_interrupt():
         data = read_pressure(a.inputs[0], speed_rpm=a.speed, **read)
+        for note in data.notes:
+            print(f"enclosed-mass estimate: note: {note}", file=sys.stderr)
         check_pressure_plausibility(data, spec, strict=True)
         result = estimate(data, spec, a.speed, method=method, options=options)
         write_estimates(a.out, result, data.cycle_ids, source=str(a.inputs[0]))
@@ -491,7 +501,7 @@ _CLI_WORDS = (
     (r"\bprior_temperature\b|\btemperature_ivc\b(?==)|\bT0\b(?==)", "--temperature-ivc"),
 )
 _CLI_VALUED = {"format": "--format", "convention": "--angle-convention", "pressure_unit": "--pressure-unit",
-               "channel": "--channel", "scheduler": "--scheduler", "method": "--method", "window": "--window"}
+               "channel": "--channel", "columns": "--columns", "scheduler": "--scheduler", "method": "--method", "window": "--window"}
 
 
 def _cli_words(msg: str) -> str:

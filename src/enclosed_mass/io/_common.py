@@ -49,10 +49,13 @@ def resolve_unit(source, stated, requested, where=None) -> str:
     return stated or req or "bar"
 
 
-def optional_import(module, package, extra, fmt, source):
-    """Import an optional dependency of a format, or a one-line error naming the install."""
+def optional_import(fmt, source):
+    """Import the optional dependency of a format, or a one-line error naming the install."""
     import importlib
 
+    from enclosed_mass.file_formats import EXTRAS
+
+    module, package, extra = EXTRAS[fmt]
     try:
         return importlib.import_module(module)
     except ImportError:

@@ -227,7 +227,7 @@ def choose_columns(source, names, units=None, columns=None, channel=None, row=No
         extra = None if units is None or j >= len(units) else str(units[j] or "").strip()
         unit_of.append(extra if extra and extra.lower() not in _NO_UNIT else u)
     listing = f"columns found: {names}"
-    ask = "name them with columns='angle=NAME,pressure=NAME[,cycle=NAME]' (--columns)"
+    ask = "name them with columns='angle=NAME,pressure=NAME[,cycle=NAME]'"
 
     def pick(role, candidates):
         if role in given:

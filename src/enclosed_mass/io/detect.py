@@ -5,15 +5,11 @@ from __future__ import annotations
 import zipfile
 from pathlib import Path
 
+from enclosed_mass.file_formats import FORMATS
 from enclosed_mass.io.pressure_data import PressureFileError
 
 __all__ = ["FORMATS", "detect_format"]
 
-FORMATS = (
-    "csv-long", "wide-text", "indicating-csv", "matlab", "mdf4", "hdf5", "parquet", "tdms",
-    "excel",
-)
-"""Format names accepted by :func:`enclosed_mass.io.read_pressure`."""
 
 _SNIFF_BYTES = 1 << 20
 _SCAN_LINES = 1000

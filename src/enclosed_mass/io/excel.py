@@ -106,7 +106,7 @@ def read_excel(path, *, convention="tdc0", pressure_unit=None, channel=None,
         present), a text cell among the numbers, and everything ``csv-long`` refuses.
     """
     source, _ = c.read_bytes(path)
-    openpyxl = c.optional_import("openpyxl", "openpyxl", "excel", "excel", source)
+    openpyxl = c.optional_import("excel", source)
     try:
         wb = openpyxl.load_workbook(str(path), read_only=True, data_only=True)
     except Exception as exc:  # openpyxl raises many types for corrupt input

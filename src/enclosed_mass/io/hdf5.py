@@ -69,7 +69,7 @@ def read_hdf5(path, *, convention="tdc0", pressure_unit=None, channel=None,
         refuse.
     """
     source, _ = c.read_bytes(path)
-    h5py = c.optional_import("h5py", "h5py", "hdf5", "hdf5", source)
+    h5py = c.optional_import("hdf5", source)
     c.check_convention_arg(source, convention)
     arrays, tables, units = {}, {}, {}
     try:

@@ -163,6 +163,6 @@ def pick_table(source, tables, what, channel=None, columns=None):
     raise PressureFileError(
         source,
         f"{why} {what}s with recognisable angle and pressure columns ({what}s and columns: "
-        f"{listing}); choose one with channel='{what.upper()}:COLUMN' (--channel) "
-        "and columns= (--columns)",
+        f"{listing}); choose one with channel='{what.upper()}:COLUMN', and the columns "
+        "with columns='angle=NAME,pressure=NAME[,cycle=NAME]' if their names do not tell",
     )

@@ -1,6 +1,6 @@
 """Format ``"mdf4"``: ASAM MDF files (``.mf4``, ``.mdf``; MDF 4.x, also 3.x) through ``asammdf``.
 
-``asammdf`` is an optional dependency (``pip install enclosed-mass[mdf]``); it is imported
+``asammdf`` is an optional dependency (``pip install 'enclosed-mass[mdf]'``); it is imported
 only when such a file is read.
 
 Channel
@@ -449,12 +449,7 @@ def read_mdf4(path, *, convention="tdc0", pressure_unit=None, channel=None, spee
     """
     source = str(path)
     c.check_convention_arg(source, convention)
-    try:
-        from asammdf import MDF
-    except ImportError:
-        raise PressureFileError(
-            source, "format 'mdf4' needs the optional dependency asammdf (pip install asammdf)"
-        ) from None
+    MDF = c.optional_import("mdf4", source).MDF
     if group is not None and (isinstance(group, bool) or not isinstance(group, (int, np.integer))):
         raise PressureFileError(source, f"group must be a 0-based integer index, got {group!r}")
     _check_file(source, path)

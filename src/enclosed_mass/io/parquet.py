@@ -54,7 +54,7 @@ def read_parquet(path, *, convention="tdc0", pressure_unit=None, channel=None,
         ``csv-long`` refuses.
     """
     source, _ = c.read_bytes(path)
-    pq = c.optional_import("pyarrow.parquet", "pyarrow", "parquet", "parquet", source)
+    pq = c.optional_import("parquet", source)
     import pyarrow as pa
 
     try:

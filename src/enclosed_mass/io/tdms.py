@@ -51,7 +51,7 @@ def read_tdms(path, *, convention="tdc0", pressure_unit=None, channel=None,
         different lengths, and everything ``csv-long`` refuses.
     """
     source, _ = c.read_bytes(path)
-    nptdms = c.optional_import("nptdms", "npTDMS", "tdms", "tdms", source)
+    nptdms = c.optional_import("tdms", source)
     try:
         f = nptdms.TdmsFile.read(str(path))
         groups = {g.name: g.channels() for g in f.groups()}
@@ -64,6 +64,8 @@ def read_tdms(path, *, convention="tdc0", pressure_unit=None, channel=None,
                [str(ch.properties.get("unit_string", "") or "") for ch in chans])
         for name, chans in groups.items() if chans
     }
+    if not tables:
+        raise PressureFileError(source, "holds no channel data (an empty or damaged TDMS file)")
     group, col = pick_table(source, tables, "group", channel, columns)
     chans = groups[group]
     names, units = tables[group]
