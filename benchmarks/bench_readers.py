@@ -16,7 +16,11 @@ and the growth of the resident set (getrusage maxrss minus the value after impor
 both against the float payload (8 bytes per number in the file). Targets (issue 11):
 >= 100 MB/s, peak <= 3x the float payload; a 2000-cycle 54 MB wide file under 300 MB.
 
-    python benchmarks/bench_readers.py [--quick] [--dir DIR]
+``--memory`` prints only the peak resident set (getrusage maxrss of a fresh process,
+imports included) of ``read_pressure`` on a 54 MB long CSV (830 cycles of 3600 samples
+with a cycle column); target (issue 22): <= 300 MB.
+
+    python benchmarks/bench_readers.py [--quick] [--memory] [--dir DIR]
 """
 
 from __future__ import annotations
@@ -105,8 +109,9 @@ elif kind == "loadtxt":
 dt = time.perf_counter() - t0
 cpu = time.process_time() - c0
 peak = tracemalloc.get_traced_memory()[1] if mode == "memory" else 0
-rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0
-print(json.dumps({"cpu": cpu, "seconds": dt, "traced_peak": peak, "rss_growth": rss * 1024, "n": n}))
+rss_peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({"cpu": cpu, "seconds": dt, "traced_peak": peak, "rss_growth": (rss_peak - rss0) * 1024,
+                  "rss_peak": rss_peak * 1024, "rss_imports": rss0 * 1024, "n": n}))
 """
 
 
@@ -123,11 +128,31 @@ def run(kind, path, fmt, mode):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def memory_target(folder):
+    """Peak RSS of reading a 54 MB long CSV whole (issue 22: <= 300 MB)."""
+    path = Path(folder) / "long-830.csv"
+    write_long(path, 830)
+    mb = path.stat().st_size / 1e6
+    r = run("reader", path, "csv-long", "time")
+    print(f"read_pressure of a {mb:.1f} MB long CSV (830 cycles x 3600 samples, cycle column): "
+          f"peak RSS {r['rss_peak'] / 1e6:.0f} MB (after imports {r['rss_imports'] / 1e6:.0f} MB, "
+          f"growth {r['rss_growth'] / 1e6:.0f} MB), {r['seconds']:.2f} s; target <= 300 MB")
+    path.unlink()
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small files (a few MB)")
+    ap.add_argument("--memory", action="store_true",
+                    help="only the peak memory of reading a 54 MB long CSV (issue 22)")
     ap.add_argument("--dir", help="folder for the generated files (default: a temp folder)")
     args = ap.parse_args(argv)
+    if args.memory:
+        with tempfile.TemporaryDirectory() as tmp:
+            folder = Path(args.dir or tmp)
+            folder.mkdir(parents=True, exist_ok=True)
+            memory_target(folder)
+        return
     cases = (
         [("csv-long", 50), ("wide-text", 200)]
         if args.quick

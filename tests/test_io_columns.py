@@ -180,3 +180,50 @@ def test_header_without_data_rows_and_no_header(tmp_path):
     f.write_text("1,2\n3,4\n")
     with pytest.raises(PressureFileError, match="no header row"):
         read_pressure(f, format="csv-long")
+
+
+# --- command line --------------------------------------------------------------------
+
+
+def _masses_mg(path):
+    import csv
+
+    with open(path) as f:
+        return np.array([float(r["mass_mg"]) for r in csv.DictReader(f)])
+
+
+def test_cli_reads_cad_mean_su_with_columns_and_notes(tmp_path, reference, capsys):
+    from enclosed_mass.cli import main
+
+    f = tmp_path / "published.csv"
+    f.write_text("Source: a data set\n" + long_text("cycle,CAD,mean,su", 10.0, extra="0.001"))
+    ref = tmp_path / "canonical.csv"
+    write_long_csv(ref, reference[0])
+    args = ["--speed", "1800", "--engine", "yanmar-l100v", "--method", "ideal-gas-ivc"]
+    assert main(["estimate", str(ref), *args, "--out", str(tmp_path / "a.csv")]) == 0
+    assert main(["estimate", str(f), *args, "--pressure-unit", "MPa",
+                 "--columns", "angle=CAD,pressure=mean", "--out", str(tmp_path / "b.csv")]) == 0
+    err = capsys.readouterr().err
+    assert "note: skipped 1 metadata line(s) above the header: 'Source: a data set'" in err
+    a, b = _masses_mg(tmp_path / "a.csv"), _masses_mg(tmp_path / "b.csv")
+    assert a.size == 3 and np.all(np.isfinite(a))
+    np.testing.assert_allclose(b, a, rtol=1e-6)
+    # two pressure columns: the refusal lists them and names the flag
+    g = tmp_path / "two.csv"
+    g.write_text(long_text("cycle,CAD,pcyl1_bar,pcyl2_bar", extra="1.0"))
+    assert main(["estimate", str(g), *args, "--out", str(tmp_path / "c.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "several pressure columns fit: ['pcyl1_bar', 'pcyl2_bar']" in err
+    assert "--columns angle=NAME,pressure=NAME[,cycle=NAME]" in err
+
+
+def test_cli_help_lists_the_formats(capsys):
+    from enclosed_mass.cli import build_parser
+    from enclosed_mass.io import FORMATS
+
+    sub = build_parser()._subparsers._group_actions[0].choices["estimate"]
+    text = "".join(sub.format_help().split())  # help lines wrap, also at hyphens
+    assert "fileformat,oneof" + ",".join(FORMATS) in text
+    with pytest.raises(SystemExit) as exc:
+        build_parser().parse_args(["estimate", "x", "--speed", "1", "--out", "o", "--format", "xls"])
+    assert exc.value.code == 2
