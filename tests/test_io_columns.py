@@ -166,7 +166,10 @@ def test_wrong_unit_in_a_name_is_refused():
     "name, key, unit",
     [("crank_angle_deg", "crankangle", "deg"), ("Crank Angle [deg]", "crankangle", "deg"),
      ("PCYL1 [bar]", "pcyl1", "bar"), ("p (MPa)", "p", "MPa"), ("pcyl1_kpa", "pcyl1", "kpa"),
-     ("CAD", "cad", None), ("inj1_signal", "inj1signal", None), ("p / bar", "p", "bar")],
+     ("CAD", "cad", None), ("inj1_signal", "inj1signal", None), ("p / bar", "p", "bar"),
+     ("p [bar(a)]", "p", "bar"), ("pressure in bar", "pressure", "bar"), ("p {kPa}", "p", "kPa"),
+     ("Cylinder Pressure (Cyl 1)", "cylinderpressure", None), ("pcyl [V]", "pcyl", "V"),
+     ("x()", "x", None)],
 )
 def test_split_name(name, key, unit):
     assert split_name(name) == (key, unit)

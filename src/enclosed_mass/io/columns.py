@@ -4,7 +4,7 @@ Shared by every tabular reader (csv-long, Parquet, Excel, TDMS, HDF5 tables). A 
 name is split into a *key* and a *unit*:
 
 - the unit is taken from brackets at the end (``Crank Angle [deg]``, ``p (MPa)``,
-  ``PCYL1 {bar}``), from ``/ unit`` or ``in unit`` at the end (``p / bar``), or from a
+  ``PCYL1 {bar}``; longer text with spaces there is a label, ``Pressure (Cyl 1)``), from ``/ unit`` or ``in unit`` at the end (``p / bar``), or from a
   last ``_``/space/``.``-separated word that is a unit (``pcyl1_bar``, ``pressure_kpa``,
   ``crank_angle_deg``); a separate unit (a units row, a channel property) may be given;
 - the key is the rest, lower case, letters and digits only (``Crank Angle`` ->
@@ -67,7 +67,11 @@ _ANGLE_UNITS = {
     "degcrank": 1.0, "°crank": 1.0, "cad": 1.0, "grad": 1.0, "gradkw": 1.0, "rad": 180.0 / math.pi,
 }
 _NO_UNIT = {"", "-", "--", "1", "none", "#", "no", "nr"}
-_BRACKET = re.compile(r"^(.*?)\s*[\[\(\{]\s*([^\]\)\}]*?)\s*[\]\)\}]\s*$")
+_BRACKETS = tuple(
+    re.compile(r"^(.*?)\s*" + re.escape(o) + r"\s*(.*?)\s*" + re.escape(c) + r"\s*$")
+    for o, c in ("[]", "()", "{}")
+)
+_ABSOLUTE = re.compile(r"(bar|pa|psi)\s*\(\s*(?:a|abs)\s*\)", re.IGNORECASE)
 _SLASH = re.compile(r"^(.*?\S)\s*(?:/|\s+in\s+)\s*([^\s/]+)\s*$", re.IGNORECASE)
 
 
@@ -92,11 +96,14 @@ def _is_unit(text) -> bool:
 
 def split_name(name):
     """(key, unit text or None) of a column name; see the module docstring."""
-    s = str(name).strip().strip("\"'").strip()
+    s = _ABSOLUTE.sub(r"\1", str(name).strip().strip("\"'").strip())  # bar(a): bar
     unit = None
-    m = _BRACKET.match(s)
-    if m and m.group(1):
-        s, unit = m.group(1), m.group(2)
+    m = next((m for m in (b.match(s) for b in _BRACKETS) if m and m.group(1)), None)
+    if m:
+        # "[V]" is a unit (of another quantity); "(Cyl 1)" is a label, not a unit
+        s = m.group(1)
+        unit = m.group(2) if (" " not in m.group(2) and len(m.group(2)) <= 8) else None
+        unit = unit or None
     else:
         m = _SLASH.match(s)
         if m and _is_unit(m.group(2)):
