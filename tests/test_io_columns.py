@@ -230,3 +230,17 @@ def test_cli_help_lists_the_formats(capsys):
     with pytest.raises(SystemExit) as exc:
         build_parser().parse_args(["estimate", "x", "--speed", "1", "--out", "o", "--format", "xls"])
     assert exc.value.code == 2
+
+
+def test_indicating_csv_takes_columns(tmp_path, reference):
+    rows = ["Nr;Winkel 2;Kanal 1", "-;deg;bar"] + [
+        f"{k + 1 if j == 0 else ''};{a:.10g};{p:.12g}".replace(".", ",")
+        for k in range(3) for j, (a, p) in enumerate(zip(ANG, P[k]))
+    ]
+    f = tmp_path / "ind.txt"
+    f.write_text("\n".join(rows) + "\n")
+    assert detect_format(f) == "indicating-csv"
+    same_as_reference(read_pressure(f, columns="cycle=Nr,angle=winkel 2,pressure=Kanal 1"),
+                      reference)
+    with pytest.raises(PressureFileError, match="no column named 'x' \\(angle\\)"):
+        read_pressure(f, columns="angle=x")

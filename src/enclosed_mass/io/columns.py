@@ -37,6 +37,7 @@ __all__ = [
     "parse_columns",
     "choose_columns",
     "is_unit_row",
+    "find_named",
     "pressure_unit_of",
 ]
 
@@ -180,7 +181,8 @@ def parse_columns(spec, source="<arguments>"):
     return out
 
 
-def _find_named(source, names, wanted, role, row):
+def find_named(source, names, wanted, role, row=None) -> int:
+    """Position of the column named ``wanted`` (exact, else case-insensitive) or an error."""
     exact = [j for j, n in enumerate(names) if str(n).strip() == wanted]
     if not exact:
         low = wanted.lower()
@@ -238,7 +240,7 @@ def choose_columns(source, names, units=None, columns=None, channel=None, row=No
 
     def pick(role, candidates):
         if role in given:
-            return _find_named(source, names, given[role], role, row)
+            return find_named(source, names, given[role], role, row)
         if len(candidates) == 1:
             return candidates[0]
         if not candidates:

@@ -47,7 +47,7 @@ def _binary_format(source, p, head):
         try:
             with zipfile.ZipFile(p) as z:
                 names = set(z.namelist())
-        except (zipfile.BadZipFile, OSError, ValueError):
+        except Exception:  # a damaged archive: no workbook either
             names = set()
         if "xl/workbook.xml" in names:
             return "excel"

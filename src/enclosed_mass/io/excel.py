@@ -113,13 +113,17 @@ def read_excel(path, *, convention="tdc0", pressure_unit=None, channel=None,
         raise PressureFileError(
             source, f"not a readable .xlsx workbook ({type(exc).__name__}: {exc})"
         ) from None
+    sheets = {}
     try:
-        sheets = {}
         for ws in wb.worksheets:
             rows = [tuple(r) for r in ws.iter_rows(values_only=True)]
             lay = _layout(rows)
             if lay is not None:
                 sheets[ws.title] = (rows, lay)
+    except Exception as exc:  # damaged sheet XML
+        raise PressureFileError(
+            source, f"not a readable .xlsx workbook ({type(exc).__name__}: {exc})"
+        ) from None
     finally:
         wb.close()
     tables = {}

@@ -68,13 +68,15 @@ def read_hdf5(path, *, convention="tdc0", pressure_unit=None, channel=None,
         (listing those present), and everything the ``matlab`` or ``csv-long`` rules
         refuse.
     """
-    source, _ = c.read_bytes(path)
+    source, head = c.read_bytes(path)
     h5py = c.optional_import("hdf5", source)
     c.check_convention_arg(source, convention)
+    matlab = head.startswith(b"MATLAB")
+    del head
     arrays, tables, units = {}, {}, {}
     try:
         with h5py.File(str(path), "r") as f:
-            matlab = f.userblock_size > 0 or any(
+            matlab = matlab or any(
                 "MATLAB_class" in obj.attrs for obj in f.values() if isinstance(obj, h5py.Dataset)
             )
 

@@ -14,7 +14,8 @@ Columns are recognised by name (case and punctuation ignored):
 - crank angle: a name containing ``angle`` or ``winkel``, or ``ca``/``kw``/``theta``/
   ``phi``; unit deg (also ``°``, ``°CA``, ``°KW``, ``grad``) or ``rad``;
 - pressure: ``channel`` (column name) if given, else the only remaining column whose
-  unit is Pa, kPa, bar or MPa. Other columns (time, needle lift, ...) are ignored.
+  unit is Pa, kPa, bar or MPa. Other columns (time, needle lift, ...) are ignored;
+- ``columns="angle=NAME,pressure=NAME[,cycle=NAME]"`` names any of them.
 
 Files may be UTF-8 or Latin-1 (Windows) encoded; blank lines are ignored.
 """
@@ -26,6 +27,7 @@ import re
 import numpy as np
 
 from enclosed_mass.io import _common as c
+from enclosed_mass.io.columns import find_named, parse_columns
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 
 __all__ = ["read_indicating_csv"]
@@ -87,7 +89,7 @@ def _numeric_row(tokens) -> bool:
 
 
 def read_indicating_csv(
-    path, *, convention="tdc0", pressure_unit=None, channel=None
+    path, *, convention="tdc0", pressure_unit=None, channel=None, columns=None
 ) -> PressureData:
     """Read an indicating-system CSV export (header, units row, decimal comma).
 
@@ -101,6 +103,9 @@ def read_indicating_csv(
         units row is an error.
     channel : str, optional
         Name of the pressure column (case-insensitive) when there are several.
+    columns : dict or str, optional
+        ``"angle=NAME,pressure=NAME[,cycle=NAME]"``: columns by name, when their names
+        do not tell.
 
     Returns
     -------
@@ -149,8 +154,17 @@ def read_indicating_csv(
     def col(j):
         return f"{j + 1} ({names[j]})"
 
+    given = parse_columns(columns, source)
+    if "pressure" in given:
+        if channel is not None and str(channel).strip() != given["pressure"]:
+            raise PressureFileError(source, "channel= and columns= name different pressure columns")
+        channel = given["pressure"]
     cyc = [j for j, n in enumerate(names) if _is_cycle(n)]
+    if "cycle" in given:
+        cyc = [find_named(source, names, given["cycle"], "cycle", rows[0])]
     ang = [j for j, n in enumerate(names) if _is_angle(n) and j not in cyc]
+    if "angle" in given:
+        ang = [find_named(source, names, given["angle"], "angle", rows[0])]
     if len(cyc) > 1:
         raise PressureFileError(
             source, f"several cycle columns {[names[j] for j in cyc]}", row=rows[0]

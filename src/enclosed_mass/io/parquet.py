@@ -75,6 +75,11 @@ def read_parquet(path, *, convention="tdc0", pressure_unit=None, channel=None,
             raise PressureFileError(
                 source, f"column {names[j]!r} is not numeric ({exc})", column=names[j]
             ) from None
+        except Exception as exc:  # damaged pages
+            raise PressureFileError(
+                source, f"not a readable Parquet file ({type(exc).__name__}: {exc})",
+                column=names[j],
+            ) from None
 
     return read_table(source, names, get, units=units, columns=columns, channel=channel,
                       pressure_unit=pressure_unit, convention=convention)
