@@ -244,3 +244,24 @@ def test_indicating_csv_takes_columns(tmp_path, reference):
                       reference)
     with pytest.raises(PressureFileError, match="no column named 'x' \\(angle\\)"):
         read_pressure(f, columns="angle=x")
+
+
+def test_a_pipe_is_read_once(tmp_path, reference):
+    import os
+    import threading
+
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    text = "Date: today\n" + long_text("cycle,CAD,p")
+
+    def feed():
+        with open(fifo, "w") as f:
+            f.write(text)
+
+    t = threading.Thread(target=feed, daemon=True)  # never blocks the run if not read
+    t.start()
+    try:
+        d = read_pressure(fifo, format="csv-long")
+    finally:
+        t.join(timeout=10)
+    same_as_reference(d, reference)

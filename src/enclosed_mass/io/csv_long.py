@@ -26,6 +26,7 @@ lines are ignored. :func:`write_long_csv` writes ``cycle,crank_angle_deg,pressur
 
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -231,8 +232,10 @@ def _count_lines(fh) -> int:
 
 
 def _open(source, path):
+    """The file opened for reading; a non-regular one (a pipe) is read once, into memory."""
     if not Path(path).is_file():
-        c.read_bytes(path)  # raises the reader's message (missing, directory, ...)
+        _, data = c.read_bytes(path)  # raises the reader's message (missing, directory, ...)
+        return io.BytesIO(data)
     try:
         return open(path, "rb")
     except OSError as exc:
