@@ -155,6 +155,16 @@ def test_bad_columns_option(spec, match):
         parse_columns(spec)
 
 
+def test_a_pressure_name_goes_before_a_pressure_unit():
+    ch = choose_columns("f", ["CAD", "p_intake [bar]", "PCYL1 [bar]", "p_rail [MPa]"])
+    assert (ch.angle, ch.pressure, ch.unit) == (0, 2, "bar")
+    ch = choose_columns("f", ["CAD", "Kanal 3 [kPa]"])  # no name fits: the unit tells
+    assert (ch.pressure, ch.unit) == (1, "kPa")
+    with pytest.raises(PressureFileError, match=r"several pressure columns fit: "
+                       r"\['Kanal 3 \[kPa\]', 'Kanal 4 \[bar\]'\]"):
+        choose_columns("f", ["CAD", "Kanal 3 [kPa]", "Kanal 4 [bar]"])
+
+
 def test_wrong_unit_in_a_name_is_refused():
     with pytest.raises(PressureFileError, match="not an angle unit"):
         choose_columns("f", ["crank angle [s]", "p [bar]"], columns="angle=crank angle [s]")

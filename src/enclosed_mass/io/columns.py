@@ -11,9 +11,9 @@ name is split into a *key* and a *unit*:
   ``crankangle``); for pressure a trailing channel number is ignored (``pcyl1``).
 
 Angle keys are :data:`ANGLE_KEYS`, pressure keys :data:`PRESSURE_KEYS`, cycle keys
-:data:`CYCLE_KEYS`. A column whose unit is a pressure unit is a pressure candidate
-whatever its name; a column with a pressure name but a unit that is not a pressure unit
-(``pcyl [V]``) is not. Exactly one candidate of each role is taken; two that fit are an
+:data:`CYCLE_KEYS`. When no pressure name fits, a column whose unit is a pressure unit
+is a pressure candidate whatever its name (``Kanal 3 [bar]``); a column with a pressure
+name but a unit that is not a pressure unit (``pcyl [V]``) is not. Exactly one candidate of each role is taken; two that fit are an
 error asking for ``columns={"angle": ..., "pressure": ...}`` (``--columns`` on the
 command line), and a refusal lists the columns found.
 """
@@ -259,11 +259,13 @@ def choose_columns(source, names, units=None, columns=None, channel=None, row=No
         k, u = split[j][0], unit_of[j]
         return k in ANGLE_KEYS and (u is None or _angle_factor(u) is not None)
 
-    def pressure_ok(j):
+    def pressure_named(j):
         k, u = split[j][0], unit_of[j]
-        if u is not None:
-            return pressure_unit_of(u) is not None
-        return k in PRESSURE_KEYS or k.rstrip("0123456789") in PRESSURE_KEYS
+        named = k in PRESSURE_KEYS or k.rstrip("0123456789") in PRESSURE_KEYS
+        return named and (u is None or pressure_unit_of(u) is not None)
+
+    def pressure_by_unit(j):
+        return unit_of[j] is not None and pressure_unit_of(unit_of[j]) is not None
 
     def cycle_ok(j):
         return split[j][0] in CYCLE_KEYS
@@ -272,7 +274,11 @@ def choose_columns(source, names, units=None, columns=None, channel=None, row=No
     free = [j for j in range(len(names)) if names[j].lower() not in taken_names]
     ja = pick("angle", [j for j in free if angle_ok(j)])
     jc = pick("cycle", [j for j in free if cycle_ok(j) and j != ja])
-    jp = pick("pressure", [j for j in free if pressure_ok(j) and j not in (ja, jc)])
+    rest = [j for j in free if j not in (ja, jc)]
+    # a cylinder-pressure name first; any other column in a pressure unit (an intake or
+    # rail pressure) only when no name fits
+    jp = pick("pressure", [j for j in rest if pressure_named(j)]
+              or [j for j in rest if pressure_by_unit(j)])
     chosen = [j for j in (ja, jp, jc) if j is not None]
     if len(set(chosen)) != len(chosen):
         raise PressureFileError(
