@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from enclosed_mass import geometry
 from enclosed_mass.engine_file import load_engine
@@ -275,3 +277,30 @@ def test_a_pipe_is_read_once(tmp_path, reference):
     finally:
         t.join(timeout=10)
     same_as_reference(d, reference)
+
+
+_META_LINE = st.text(alphabet="abcXYZ019:;,.- []=", min_size=1, max_size=30).filter(
+    lambda s: s.strip() and not s.strip().startswith("#")
+    and not all(_is_float(t) for t in s.split(","))  # a row of numbers starts the data
+)
+
+
+def _is_float(t):
+    try:
+        float(t)
+    except ValueError:
+        return False
+    return True
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(meta=st.lists(_META_LINE, max_size=6))
+def test_any_metadata_block_gives_the_same_data(tmp_path, reference, meta):
+    f = tmp_path / "m.csv"
+    f.write_text("".join(m + "\n" for m in meta) + long_text("cycle,crank_angle_deg,pressure_bar"))
+    assert detect_format(f) == "csv-long"
+    d = read_pressure(f)
+    np.testing.assert_allclose(d.pressure, reference[0].pressure, rtol=1e-9)
+    assert len(d.notes) == (1 if meta else 0)
+    if meta:
+        assert d.notes[0].startswith(f"skipped {len(meta)} metadata line(s)")
