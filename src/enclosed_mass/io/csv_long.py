@@ -75,11 +75,13 @@ class _Layout:
     notes: tuple
 
 
-def _fields(text):
+def csv_fields(text):
+    """Fields of a comma-separated line, blanks and quotes stripped."""
     return [t.strip().strip("\"'").strip() for t in text.split(",")]
 
 
-def _is_number(token) -> bool:
+def is_number(token) -> bool:
+    """True when ``float`` reads the token (``nan`` and ``inf`` included)."""
     try:
         float(token)
     except ValueError:
@@ -87,10 +89,11 @@ def _is_number(token) -> bool:
     return True
 
 
-def _numeric_row(fields) -> bool:
+def is_numeric_row(fields) -> bool:
+    """Two or more fields, all numbers (a data row; a trailing empty field is allowed)."""
     while len(fields) > 2 and not fields[-1]:
         fields = fields[:-1]  # trailing comma
-    return len(fields) >= 2 and all(_is_number(t) for t in fields)
+    return len(fields) >= 2 and all(is_number(t) for t in fields)
 
 
 def _find_header(data, final):
@@ -113,7 +116,7 @@ def _find_header(data, final):
             break
         if after > len(data) and not final:
             return None  # an incomplete line: more data needed
-        if _numeric_row(_fields(text)):
+        if is_numeric_row(csv_fields(text)):
             numeric = True
             break
         seen.append((text, ln, after))
@@ -122,23 +125,23 @@ def _find_header(data, final):
         return (None, line, 0, None, []) if numeric else None
     h = 0
     for k in range(len(seen) - 1, -1, -1):
-        fields = _fields(seen[k][0])
+        fields = csv_fields(seen[k][0])
         # without a row of numbers (a header-only file) the header has two names at least
-        if (numeric or len(fields) >= 2) and not any(_is_number(t) for t in fields if t):
+        if (numeric or len(fields) >= 2) and not any(is_number(t) for t in fields if t):
             h = k
             break
     units = None
-    if h > 0 and is_unit_row(_fields(seen[h][0])) and (
-        len(_fields(seen[h - 1][0])) == len(_fields(seen[h][0]))
+    if h > 0 and is_unit_row(csv_fields(seen[h][0])) and (
+        len(csv_fields(seen[h - 1][0])) == len(csv_fields(seen[h][0]))
     ):
-        units = _fields(seen[h][0])
+        units = csv_fields(seen[h][0])
         h -= 1
     body = seen[h + 1][2] if units is not None else seen[h][2]
     return seen[h][0], seen[h][1], body, units, [t for t, _, _ in seen[:h]]
 
 
 def _layout(source, header, header_row, units, skipped, pressure_unit, channel, columns):
-    names = _fields(header)
+    names = csv_fields(header)
     while len(names) > 1 and not names[-1]:
         names.pop()  # trailing comma
     if len(names) < 2:

@@ -6,6 +6,8 @@ import zipfile
 from pathlib import Path
 
 from enclosed_mass.file_formats import FORMATS
+from enclosed_mass.io.csv_long import csv_fields, is_number, is_numeric_row
+from enclosed_mass.io.matlab import is_hdf5
 from enclosed_mass.io.pressure_data import PressureFileError
 
 __all__ = ["FORMATS", "detect_format"]
@@ -14,7 +16,6 @@ __all__ = ["FORMATS", "detect_format"]
 _SNIFF_BYTES = 1 << 20
 _SCAN_LINES = 1000
 _EXTENSIONS = {".mf4": "mdf4", ".mdf": "mdf4"}
-_HDF5 = b"\x89HDF\r\n\x1a\n"
 # "UnFinMF " starts an MDF4 file its logger did not finalise (asammdf reads it)
 _MAGIC = (
     (b"MDF     ", "mdf4"),
@@ -24,18 +25,8 @@ _MAGIC = (
 )
 
 
-def _is_number(token: str) -> bool:
-    try:
-        float(token)
-    except ValueError:
-        return False
-    return True
-
-
 def _binary_format(source, p, head):
     """Format of a binary file by its signature, or None."""
-    from enclosed_mass.io.matlab import is_hdf5
-
     if is_hdf5(head):
         return "hdf5"  # plain HDF5, or MATLAB v7.3 (HDF5 after a 512-byte header)
     if head.startswith(b"MATLAB"):
@@ -65,14 +56,10 @@ def _long_csv(lines) -> bool:
     """A row of comma-separated numbers under a line of comma-separated names."""
     named = False
     for s in lines:
-        fields = [t.strip().strip("\"'") for t in s.split(",")]
-        while len(fields) > 2 and not fields[-1]:
-            fields.pop()
-        if len(fields) < 2:
-            continue
-        if all(_is_number(t) for t in fields):
+        fields = csv_fields(s)
+        if is_numeric_row(fields):
             return named
-        if not any(_is_number(t) for t in fields if t):
+        if len(fields) >= 2 and not any(is_number(t) for t in fields if t):
             named = True
     return False
 
@@ -144,7 +131,7 @@ def detect_format(path) -> str:
     if not lines:
         raise PressureFileError(source, "holds only comment lines; expected pressure data")
     tokens = lines[0].split()
-    if len(tokens) >= 2 and all(_is_number(t) for t in tokens):
+    if len(tokens) >= 2 and all(is_number(t) for t in tokens):
         return "wide-text"
     if _long_csv(lines) or ("crank_angle_deg" in lines[0].lower() and "," in lines[0]):
         return "csv-long"
