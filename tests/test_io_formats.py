@@ -148,6 +148,21 @@ def test_tdms(tmp_path, reference):
         read_pressure(f, channel="Nope:PCYL1")
 
 
+def test_truncated_tdms_keeps_the_whole_cycles_and_says_so(tmp_path, reference):
+    from nptdms import ChannelObject, TdmsWriter
+
+    f = tmp_path / "cut.tdms"
+    with TdmsWriter(f) as w:
+        w.write_segment([ChannelObject("g", "CAD", ANGLE), ChannelObject("g", "p_bar", PRESSURE_BAR)])
+    data = f.read_bytes()
+    f.write_bytes(data[: len(data) - 8 * 100])  # the last 100 pressure samples lost
+    d = read_pressure(f)
+    assert d.cycle_problems[:2] == ("", "") and d.cycle_problems[2].startswith("short cycle")
+    np.testing.assert_allclose(d.pressure[:2], reference[0].pressure[:2], rtol=1e-9)
+    assert any(n.startswith("npTDMS: ") for n in d.notes)  # its warnings kept, not printed
+    assert any("different lengths [2160, 2060]" in n for n in d.notes)
+
+
 def test_tdms_time_record_is_refused_with_its_channels(tmp_path):
     from nptdms import ChannelObject, TdmsWriter
 

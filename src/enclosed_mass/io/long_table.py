@@ -86,7 +86,8 @@ def read_table(source, names, get_column, *, units=None, columns=None, channel=N
     ------
     PressureFileError
         Columns not found or ambiguous, non-finite angle or cycle values, and
-        everything :func:`assemble` refuses.
+        everything :func:`assemble` refuses. Columns of different lengths (a truncated
+        record) are cut to the shortest, with a note.
     """
     c.check_convention_arg(source, convention)
     choice = choose_columns(source, names, units=units, columns=columns, channel=channel)
@@ -94,12 +95,16 @@ def read_table(source, names, get_column, *, units=None, columns=None, channel=N
     unit = c.resolve_unit(source, choice.unit, pressure_unit, column_label(jp, names))
     use = [ja, jp] + ([jc] if jc is not None else [])
     values = [np.asarray(get_column(j), dtype=float).ravel() for j in use]
-    n = values[0].size
+    n = min(v.size for v in values)
     if any(v.size != n for v in values):
-        raise PressureFileError(
-            source, f"columns {[names[j] for j in use]} have different lengths "
-            f"{[v.size for v in values]}; expected one value per row",
+        # a record cut short (the logger stopped): the rows all columns have are kept and
+        # the last cycle is then short, flagged in cycle_problems
+        notes = tuple(notes) + (
+            f"columns {[names[j] for j in use]} have different lengths "
+            f"{[v.size for v in values]}: the last rows of the longer ones were dropped "
+            "(a truncated record?)",
         )
+        values = [v[:n] for v in values]
     if n == 0:
         raise PressureFileError(source, "no data rows in the table")
     rows = np.arange(1, n + 1) if rows is None else np.asarray(rows)

@@ -12,6 +12,9 @@ record sampled in time only is refused (listing its channels).
 
 from __future__ import annotations
 
+import contextlib
+import logging
+
 import numpy as np
 
 from enclosed_mass.io import _common as c
@@ -19,6 +22,32 @@ from enclosed_mass.io.long_table import pick_table, read_table
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 
 __all__ = ["read_tdms"]
+
+
+@contextlib.contextmanager
+def _warnings_kept():
+    """npTDMS's log warnings (a truncated last segment, ...) collected, not printed."""
+    kept = []
+
+    class Keep(logging.Handler):
+        def emit(self, record):
+            kept.append(record.getMessage())
+
+    keep = Keep(logging.WARNING)
+    # npTDMS gives each of its module loggers a handler of its own: swap them all
+    names = ["nptdms"] + [n for n in logging.Logger.manager.loggerDict if n.startswith("nptdms.")]
+    saved = []
+    for name in names:
+        log = logging.getLogger(name)
+        saved.append((log, log.handlers[:], log.propagate))
+        log.handlers[:] = [keep]
+        log.propagate = False
+    try:
+        yield kept
+    finally:
+        for log, handlers, propagate in saved:
+            log.handlers[:] = handlers
+            log.propagate = propagate
 
 
 def read_tdms(path, *, convention="tdc0", pressure_unit=None, channel=None,
@@ -41,7 +70,8 @@ def read_tdms(path, *, convention="tdc0", pressure_unit=None, channel=None,
     Returns
     -------
     PressureData
-        theta [rad] (tdc0), pressure [Pa]; ``notes`` names the group read.
+        theta [rad] (tdc0), pressure [Pa]; ``notes`` names the group read and what
+        npTDMS warned about (e.g. a truncated last segment, whose cycle is then short).
 
     Raises
     ------
@@ -52,13 +82,14 @@ def read_tdms(path, *, convention="tdc0", pressure_unit=None, channel=None,
     """
     source, _ = c.read_bytes(path)
     nptdms = c.optional_import("tdms", source)
-    try:
-        f = nptdms.TdmsFile.read(str(path))
-        groups = {g.name: g.channels() for g in f.groups()}
-    except Exception as exc:  # npTDMS raises many types for corrupt input
-        raise PressureFileError(
-            source, f"not a readable TDMS file ({type(exc).__name__}: {exc})"
-        ) from None
+    with _warnings_kept() as warned:
+        try:
+            f = nptdms.TdmsFile.read(str(path))
+            groups = {g.name: g.channels() for g in f.groups()}
+        except Exception as exc:  # npTDMS raises many types for corrupt input
+            raise PressureFileError(
+                source, f"not a readable TDMS file ({type(exc).__name__}: {exc})"
+            ) from None
     tables = {
         name: ([ch.name for ch in chans],
                [str(ch.properties.get("unit_string", "") or "") for ch in chans])
@@ -81,4 +112,5 @@ def read_tdms(path, *, convention="tdc0", pressure_unit=None, channel=None,
 
     return read_table(source, names, get, units=units, columns=columns, channel=col,
                       pressure_unit=pressure_unit, convention=convention,
-                      notes=(f"read group {group!r}",))
+                      notes=(f"read group {group!r}",) + tuple(
+                          f"npTDMS: {w}" for w in dict.fromkeys(warned)))
