@@ -16,8 +16,8 @@ and the growth of the resident set (getrusage maxrss minus the value after impor
 both against the float payload (8 bytes per number in the file). Targets (issue 11):
 >= 100 MB/s, peak <= 3x the float payload; a 2000-cycle 54 MB wide file under 300 MB.
 
-``--memory`` prints only the peak resident set (getrusage maxrss of a fresh process,
-imports included) of ``read_pressure`` on a 54 MB long CSV (830 cycles of 3600 samples
+``--memory`` prints only the peak resident set (VmHWM of a fresh process, imports
+included) of ``read_pressure`` on a 54 MB long CSV (830 cycles of 3600 samples
 with a cycle column); target (issue 22): <= 300 MB.
 
     python benchmarks/bench_readers.py [--quick] [--memory] [--dir DIR]
@@ -110,6 +110,11 @@ dt = time.perf_counter() - t0
 cpu = time.process_time() - c0
 peak = tracemalloc.get_traced_memory()[1] if mode == "memory" else 0
 rss_peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+try:  # VmHWM: this process's own peak (maxrss may keep the parent's across fork and exec)
+    with open("/proc/self/status") as f:
+        rss_peak = next(int(line.split()[1]) for line in f if line.startswith("VmHWM:"))
+except OSError:
+    pass
 print(json.dumps({"cpu": cpu, "seconds": dt, "traced_peak": peak, "rss_growth": (rss_peak - rss0) * 1024,
                   "rss_peak": rss_peak * 1024, "rss_imports": rss0 * 1024, "n": n}))
 """

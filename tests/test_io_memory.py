@@ -1,7 +1,9 @@
 """Memory of reading a big long CSV whole (issue 22: a 54 MB file in <= 300 MB peak).
 
-The peak resident set of a fresh interpreter (imports included) is measured with
-getrusage in a subprocess, so that nothing this test process allocated counts.
+The peak resident set of a fresh interpreter (imports included) is measured in a
+subprocess as its VmHWM (Linux): the high-water mark of its own memory map. getrusage's
+maxrss would not do: after fork/vfork and exec it keeps the parent's (this test
+process's) peak.
 """
 
 import json
@@ -15,14 +17,17 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src"
 
 _CHILD = r"""
-import json, resource, sys
+import json, sys
 from enclosed_mass.io import read_pressure
 d = read_pressure(sys.argv[1])
-print(json.dumps({"shape": list(d.pressure.shape), "peak_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+with open("/proc/self/status") as f:
+    hwm = next(int(line.split()[1]) for line in f if line.startswith("VmHWM:"))
+print(json.dumps({"shape": list(d.pressure.shape), "peak_bytes": hwm * 1024}))
 """
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="VmHWM is Linux only")
 def test_54_mb_long_csv_is_read_in_at_most_300_mb(tmp_path):
     ang = np.round(np.arange(-360.0, 360.0, 0.2), 1)
     n_cycles = 830
