@@ -39,6 +39,9 @@ __all__ = [
     "Uncertainty",
     "DEFAULT_UNCERTAINTY",
     "Calibration",
+    "Indicating",
+    "DEFAULT_INDICATING",
+    "PEGGING_CHOICES",
     "EngineSpec",
     "load_engine",
     "builtin_engines",
@@ -317,6 +320,44 @@ class Calibration:
                 * (speed_rpm - self.speed_center) + self.temperature_ivc_per_pa * (p - self.load_center))
 
 
+PEGGING_CHOICES = ("intake", "fit", "none")
+"""Pegging of the data (:class:`Indicating`): ``intake`` pegs each cycle to the intake
+pressure near intake BDC and takes that level as known, ``fit`` has the estimator fit the
+level (mle, ekf, ukf), ``none`` takes the file's level as absolute."""
+
+
+@dataclass(frozen=True)
+class Indicating:
+    r"""How the pressure data relate to the engine (the optional ``[indicating]`` table;
+    applied by :func:`enclosed_mass.estimators.estimate` through
+    :func:`enclosed_mass.conditions.prepare_pressure`).
+
+    Attributes
+    ----------
+    tdc_offset : float [rad], the data's angle of the true firing TDC: the corrected angle is
+        :math:`\theta_{file} - \delta`, within +-5 deg (``enclosed-mass tdc`` measures it)
+    tdc_offset_std : float [rad], its standard error (informative), >= 0
+    pegging : str or None, one of :data:`PEGGING_CHOICES`; None: the method's own (mle, ekf,
+        ukf fit the level; ideal-gas-ivc and hgo take it as absolute)
+    """
+
+    tdc_offset: float = 0.0
+    tdc_offset_std: float = 0.0
+    pegging: str | None = None
+
+    def __post_init__(self):
+        if not (math.isfinite(self.tdc_offset) and abs(self.tdc_offset) <= 5.0 * math.pi / 180.0 + 1e-12):
+            raise EngineFileError(f"Indicating: tdc_offset = {math.degrees(self.tdc_offset):g} deg is out of range; "
+                                  "accepted -5 to 5 deg")
+        if not (math.isfinite(self.tdc_offset_std) and self.tdc_offset_std >= 0):
+            raise EngineFileError(f"Indicating: tdc_offset_std = {self.tdc_offset_std!r} must be >= 0")
+        if self.pegging is not None and self.pegging not in PEGGING_CHOICES:
+            raise EngineFileError(f"Indicating: pegging = {self.pegging!r}; accepted {list(PEGGING_CHOICES)}")
+
+
+DEFAULT_INDICATING = Indicating()
+
+
 @dataclass(frozen=True)
 class EngineSpec:
     """A whole engine description (one cylinder simulated; ``cylinders`` is informative).
@@ -324,7 +365,8 @@ class EngineSpec:
     ``uncertainty`` holds the description's declared one-sigma uncertainties (the
     optional ``[uncertainty]`` table; :data:`DEFAULT_UNCERTAINTY` when absent);
     ``calibration`` a calibration to bench reference masses (the optional
-    ``[calibration]`` table, :class:`Calibration`; None when absent).
+    ``[calibration]`` table, :class:`Calibration`; None when absent); ``indicating`` the
+    data's TDC offset and pegging (the optional ``[indicating]`` table, :class:`Indicating`).
     """
 
     name: str
@@ -338,6 +380,7 @@ class EngineSpec:
     source: str = ""
     uncertainty: Uncertainty = DEFAULT_UNCERTAINTY
     calibration: Calibration | None = None
+    indicating: Indicating = DEFAULT_INDICATING
 
     def replace(self, **changes) -> "EngineSpec":
         """Return a copy with top-level fields replaced (``dataclasses.replace``)."""
@@ -464,13 +507,18 @@ _SCHEMA: dict[str, list[_Field]] = {
         _f("pegging_std_bar", "pegging_std", 1e5, 0.0, 10.0, "bar", required=False, default=0.0),
         _f("points", "points", 1, 0, 100000, "-", kind=int, required=False, default=0),
     ],
+    # optional table: the data's TDC offset and pegging (Indicating); the word pegging apart
+    "indicating": [
+        _f("tdc_offset_deg", "tdc_offset", _DEG, -5.0, 5.0, "deg", required=False, default=0.0),
+        _f("tdc_offset_std_deg", "tdc_offset_std", _DEG, 0.0, 5.0, "deg", required=False, default=0.0),
+    ],
 }
 _CALIBRATION_WORDS = ("method", "window")
 _CALIBRATION_METHODS = ("mle", "ekf", "ukf", "ideal-gas-ivc")
 
 # tables (dotted) and the keys of [engine] and [gas] a file may hold; anything else is an error
 _TABLES = ("engine", "geometry", "valves", "valves.intake", "valves.exhaust", "heat_transfer",
-           "heat_transfer.woschni", "combustion", "gas", "boundary", "uncertainty", "calibration")
+           "heat_transfer.woschni", "combustion", "gas", "boundary", "uncertainty", "calibration", "indicating")
 _ENGINE_KEYS = ("name", "angle_convention", "source", "assumed")
 _GAS_WORDS = ("model", "fuel", "charge")
 
@@ -670,6 +718,7 @@ def engine_from_dict(doc: dict, where: str = "<engine>") -> EngineSpec:
         raise EngineFileError(f"{where}: [uncertainty] must be a table, got {type(unc_t).__name__}")
     uncertainty = Uncertainty(**_read_fields(unc_t, "uncertainty", where, False))
     calibration = _read_calibration(doc, where)
+    indicating = _read_indicating(doc, where)
     spec = EngineSpec(
         name=name,
         geometry=Geometry(**read("geometry")),
@@ -682,6 +731,7 @@ def engine_from_dict(doc: dict, where: str = "<engine>") -> EngineSpec:
         source=source,
         uncertainty=uncertainty,
         calibration=calibration,
+        indicating=indicating,
     )
     all_keys = {f"{s}.{f.key}" for s, fs in _SCHEMA.items() for f in fs}
     for a in assumed:
@@ -718,6 +768,23 @@ def _read_calibration(doc: dict, where: str) -> Calibration | None:
         return Calibration(**fields, **words)
     except EngineFileError as exc:
         raise EngineFileError(f"{where}: {exc}") from None
+
+
+def _read_indicating(doc: dict, where: str) -> Indicating:
+    """The optional [indicating] table: numbers through the schema, the word pegging."""
+    table = doc.get("indicating", {})
+    if not isinstance(table, dict):
+        raise EngineFileError(f"{where}: [indicating] must be a table, got {type(table).__name__}")
+    pegging = table.get("pegging")
+    if pegging is not None and pegging not in PEGGING_CHOICES:
+        raise EngineFileError(f"{where}: field 'indicating.pegging' = {pegging!r}; accepted {list(PEGGING_CHOICES)}")
+    try:
+        fields = _read_fields({k: v for k, v in table.items() if k != "pegging"}, "indicating", where, False)
+    except EngineFileError as exc:
+        if "unknown field" in str(exc):
+            raise EngineFileError(f"{exc} (and the word 'pegging')") from None
+        raise
+    return Indicating(pegging=pegging, **fields)
 
 
 def builtin_engines() -> list[str]:
@@ -801,6 +868,13 @@ def engine_to_dict(spec: EngineSpec) -> dict:
             value = getattr(cal, f.attr)
             if value is not None:
                 node[f.key] = int(value) if f.kind is int else float(f"{float(value) / f.factor:.12g}")
+    ind = spec.indicating
+    if ind != DEFAULT_INDICATING:
+        node = doc["indicating"] = {}
+        for f in _SCHEMA["indicating"]:
+            node[f.key] = float(f"{getattr(ind, f.attr) / f.factor:.12g}")
+        if ind.pegging is not None:
+            node["pegging"] = ind.pegging
     doc["gas"]["model"] = spec.gas.model
     doc["gas"]["fuel"] = spec.gas.fuel
     doc["gas"]["charge"] = spec.gas.charge

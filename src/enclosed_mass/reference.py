@@ -30,7 +30,6 @@ out with a message, never used.
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from . import geometry as geo
+from .conditions import CONDITION_COLUMNS, ConditionsFileError, number, parse_conditions, read_table
 
 __all__ = [
     "ReferenceFileError",
@@ -219,6 +219,8 @@ class ReferencePoint:
     ignition : float [rad] or NaN (not stated: the engine file's), firing TDC at 0
     angle_convention : str, of the pressure file: ``"tdc0"`` or ``"paper"``
     pressure_unit : str or None, of the pressure file (None: what the file states)
+    tdc_offset : float [rad] or NaN (not stated: the engine file's), the file's angle of the
+        true firing TDC
     row : int, 1-based data row in POINTS.csv (0 if not from a file)
     """
 
@@ -232,19 +234,24 @@ class ReferencePoint:
     ignition: float = math.nan
     angle_convention: str = "tdc0"
     pressure_unit: str | None = None
+    tdc_offset: float = math.nan
     row: int = 0
 
 
 REQUIRED_COLUMNS = ("file", "speed_rpm", "reference_mass_mg", "reference_kind")
-POINT_COLUMNS = REQUIRED_COLUMNS + ("reference_std_mg", "intake_pressure_bar", "intake_temperature_K",
-                                    "ignition_deg", "angle_convention", "pressure_unit")
+POINT_COLUMNS = REQUIRED_COLUMNS + ("reference_std_mg",) + tuple(c for c in CONDITION_COLUMNS
+                                                               if c not in REQUIRED_COLUMNS)
+"""The columns of a POINTS.csv: the reference columns and the conditions of
+:data:`enclosed_mass.conditions.CONDITION_COLUMNS` (the same reader as ``estimate --conditions``)."""
 _KINDS = ("trapped", "fresh_air")
-_CONVENTIONS = ("tdc0", "paper")
-_UNITS = ("Pa", "kPa", "bar", "MPa")
-# column -> (factor to SI, low, high) at the edge units
-_NUMBERS = {"speed_rpm": (1.0, 50.0, 30000.0), "reference_mass_mg": (1e-6, 0.0, 1e6),
-            "reference_std_mg": (1e-6, 0.0, 1e6), "intake_pressure_bar": (1e5, 0.05, 20.0),
-            "intake_temperature_K": (1.0, 200.0, 500.0), "ignition_deg": (1.0, -720.0, 720.0)}
+
+
+def _reference_mg(text: str, column: str, where: str, positive: bool) -> float:
+    """A reference mass cell [mg] in kg: > 0 (or >= 0 for a standard uncertainty), up to 1e6 mg."""
+    value = number(text, column, where, 1e-6, 0.0, 1e6)
+    if positive and value <= 0:
+        raise ConditionsFileError(f"{where}, column '{column}': {text} is out of range; accepted > 0 to 1e+06")
+    return value
 
 
 def load_pressure(theta, pressure, ivc: float, span: float = LOAD_SPAN):
@@ -287,18 +294,6 @@ def load_pressure(theta, pressure, ivc: float, span: float = LOAD_SPAN):
     return float(out[0]) if single else out
 
 
-def _number(text: str, column: str, where: str) -> float:
-    factor, low, high = _NUMBERS[column]
-    try:
-        value = float(text)
-    except ValueError:
-        raise ReferenceFileError(f"{where}, column '{column}': {text!r} is not a number") from None
-    if not math.isfinite(value) or not (low <= value <= high) or (column.startswith("reference") and value <= 0
-                                                                     and column != "reference_std_mg"):
-        raise ReferenceFileError(f"{where}, column '{column}': {value:g} is out of range; accepted {low:g} to {high:g}")
-    return value * factor
-
-
 def read_points(path) -> tuple[list[ReferencePoint], list[tuple[int, str, str]]]:
     """Read a POINTS.csv of steady bench points.
 
@@ -307,8 +302,10 @@ def read_points(path) -> tuple[list[ReferencePoint], list[tuple[int, str, str]]]
     ``reference_kind`` (``trapped`` or ``fresh_air``), and optional ``reference_std_mg``
     (default 1 % of the reference), ``intake_pressure_bar``, ``intake_temperature_K``,
     ``ignition_deg`` (in the row's angle convention), ``angle_convention`` (``tdc0`` or
-    ``paper``, default ``tdc0``), ``pressure_unit`` (Pa, kPa, bar, MPa). An empty optional
-    cell means "not stated".
+    ``paper``, default ``tdc0``), ``pressure_unit`` (Pa, kPa, bar, MPa), ``tdc_offset_deg``
+    (the file's angle of the true firing TDC). An empty optional cell means "not stated". The
+    condition columns are those of ``estimate --conditions``, read by the same functions
+    (:func:`enclosed_mass.conditions.read_table`, :func:`~enclosed_mass.conditions.parse_conditions`).
 
     Parameters
     ----------
@@ -326,52 +323,34 @@ def read_points(path) -> tuple[list[ReferencePoint], list[tuple[int, str, str]]]
         Missing CSV, unknown or missing columns, or a malformed value (naming row and column).
     """
     path = Path(path)
-    if not path.is_file():
-        raise ReferenceFileError(f"{path}: points file does not exist")
-    with path.open(newline="", encoding="utf-8-sig") as fh:
-        reader = csv.DictReader(fh)
-        header = [h.strip() for h in (reader.fieldnames or [])]
-        unknown = [h for h in header if h not in POINT_COLUMNS]
-        if unknown:
-            raise ReferenceFileError(f"{path}: unknown column(s) {unknown}; accepted {list(POINT_COLUMNS)}")
-        missing = [c for c in REQUIRED_COLUMNS if c not in header]
-        if missing:
-            raise ReferenceFileError(f"{path}: missing column(s) {missing}; required {list(REQUIRED_COLUMNS)}")
-        rows = [{(k or "").strip(): (v or "").strip() for k, v in r.items()} for r in reader]
-    if not rows:
-        raise ReferenceFileError(f"{path}: no points (only a header)")
+    try:
+        rows = read_table(path, POINT_COLUMNS, REQUIRED_COLUMNS, what="points")
+    except ConditionsFileError as exc:
+        raise ReferenceFileError(str(exc)) from None
     points, left_out = [], []
-    for i, r in enumerate(rows, start=1):
+    for i, r in rows:
         where = f"{path}: row {i}"
-        for c in REQUIRED_COLUMNS:
-            if not r.get(c):
-                raise ReferenceFileError(f"{where}, column '{c}': empty")
         kind = r["reference_kind"]
         if kind not in _KINDS:
             raise ReferenceFileError(f"{where}, column 'reference_kind': {kind!r}; accepted {list(_KINDS)}")
-        conv = r.get("angle_convention") or "tdc0"
-        if conv not in _CONVENTIONS:
-            raise ReferenceFileError(f"{where}, column 'angle_convention': {conv!r}; accepted {list(_CONVENTIONS)}")
-        unit = r.get("pressure_unit") or None
-        if unit is not None and unit not in _UNITS:
-            raise ReferenceFileError(f"{where}, column 'pressure_unit': {unit!r}; accepted {list(_UNITS)}")
-
-        def opt(column):
-            return _number(r[column], column, where) if r.get(column) else math.nan
-
-        mass = _number(r["reference_mass_mg"], "reference_mass_mg", where)
-        std = opt("reference_std_mg")
-        ign = opt("ignition_deg")
-        if math.isfinite(ign):
-            ign = math.radians(ign - 360.0 if conv == "paper" else ign)
+        try:
+            cond = parse_conditions(r, where)
+            mass = _reference_mg(r["reference_mass_mg"], "reference_mass_mg", where, positive=True)
+            std = (_reference_mg(r["reference_std_mg"], "reference_std_mg", where, positive=False)
+                   if r.get("reference_std_mg") else math.nan)
+        except ConditionsFileError as exc:
+            raise ReferenceFileError(str(exc)) from None
+        if not math.isfinite(cond.speed_rpm):
+            raise ReferenceFileError(f"{where}, column 'speed_rpm': empty")
         file = Path(r["file"])
         file = file if file.is_absolute() else path.parent / file
         if not file.is_file():
             left_out.append((i, str(file), f"row {i}: pressure file {file} does not exist"))
             continue
         points.append(ReferencePoint(
-            file=file, speed_rpm=_number(r["speed_rpm"], "speed_rpm", where), reference_mass=mass,
+            file=file, speed_rpm=cond.speed_rpm, reference_mass=mass,
             reference_kind=kind, reference_std=std if math.isfinite(std) else DEFAULT_REFERENCE_REL_STD * mass,
-            intake_pressure=opt("intake_pressure_bar"), intake_temperature=opt("intake_temperature_K"),
-            ignition=ign, angle_convention=conv, pressure_unit=unit, row=i))
+            intake_pressure=cond.intake_pressure, intake_temperature=cond.intake_temperature,
+            ignition=cond.ignition, angle_convention=cond.angle_convention or "tdc0",
+            pressure_unit=cond.pressure_unit, tdc_offset=cond.tdc_offset, row=i))
     return points, left_out

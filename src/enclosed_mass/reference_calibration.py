@@ -70,6 +70,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .conditions import RunConditions, engine_at
 from .engine_file import Calibration, EngineSpec, load_engine, write_engine
 from .reference import (ReferencePoint, geometric_capacity, load_pressure, plausibility,
                         trapped_mass_from_fresh_air)
@@ -143,19 +144,16 @@ def temperature_ivc_model(intake_temperature, speed_rpm, load_pressure, offset, 
 
 
 def point_engine(spec: EngineSpec, point: ReferencePoint, compression_ratio=None, cv_scale=1.0) -> EngineSpec:
-    """The engine description at a point: its intake state and ignition, and the calibrated
-    compression ratio and cv level (the user's ``[calibration]`` table, if any, dropped)."""
-    b = spec.boundary
-    boundary = dataclasses.replace(
-        b, intake_pressure=point.intake_pressure if math.isfinite(point.intake_pressure) else b.intake_pressure,
-        intake_temperature=point.intake_temperature if math.isfinite(point.intake_temperature)
-        else b.intake_temperature)
-    combustion = spec.combustion if not math.isfinite(point.ignition) else dataclasses.replace(
-        spec.combustion, ignition=point.ignition)
+    """The engine description at a point: its conditions (:func:`enclosed_mass.conditions.engine_at`:
+    intake state, ignition, TDC offset), and the calibrated compression ratio and cv level (the
+    user's ``[calibration]`` table, if any, dropped)."""
+    spec = engine_at(spec, RunConditions(intake_pressure=point.intake_pressure,
+                                         intake_temperature=point.intake_temperature, ignition=point.ignition,
+                                         tdc_offset=point.tdc_offset))
     geometry = spec.geometry if compression_ratio is None else dataclasses.replace(
         spec.geometry, compression_ratio=float(compression_ratio))
     gas = spec.gas if cv_scale == 1.0 else dataclasses.replace(spec.gas, cv=spec.gas.cv * float(cv_scale))
-    return spec.replace(boundary=boundary, combustion=combustion, geometry=geometry, gas=gas, calibration=None)
+    return spec.replace(geometry=geometry, gas=gas, calibration=None)
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ from collections.abc import MutableMapping
 
 import numpy as np
 
+from ..engine_file import DEFAULT_INDICATING
 from ..io.pressure_data import MIN_PLAUSIBLE_MAX_PA, PressureData
 from .base import (CYCLE_COLUMNS, STATUSES, CycleEstimate, Diagnostics, EstimateResult, IdealGasDiagnostics,
                    KalmanDiagnostics, MleDiagnostics)
@@ -148,6 +149,10 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
         ``ideal-gas-ivc`` uses the samples right after IVC and accepts only the default
         window.
 
+    The engine file's ``[indicating]`` table (``spec.indicating``) is applied first: the
+    data's TDC offset and pegging (:func:`enclosed_mass.conditions.prepare_pressure`,
+    :func:`enclosed_mass.conditions.pegging_fields`).
+
     A calibrated engine file (``spec.calibration``, the ``[calibration]`` table written by
     ``calibrate-reference``) is used as it is: its TDC phase is applied to the data (one
     block here, :func:`_calibrated_run`; its pegging error too), and for mle, ekf, ukf and ideal-gas-ivc each
@@ -181,6 +186,14 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
         theta, pressure = data
         _check_pascal(pressure)
     theta = np.asarray(theta, dtype=float)
+    if spec.indicating != DEFAULT_INDICATING:
+        # the engine file's [indicating]: the data's TDC offset and pegging (conditions module)
+        from ..conditions import pegging_fields, prepare_pressure
+
+        theta, pressure = prepare_pressure(theta, pressure, spec)
+        peg = pegging_fields(method, spec.indicating.pegging, opts)
+        if peg:
+            opts = resolve_options(method, opts, peg)
     run = METHODS[method]
     if spec.calibration is not None:
         # a calibrated engine file (calibrate-reference): its TDC phase applied to the data,
