@@ -354,7 +354,7 @@ def _fmt_row(w, file, row):
 
 def estimate_file_rows(path, spec, speed_rpm, *, method="mle", window="compression",
                        read_options=None, estimate_options=None, chunk_cycles=10000,
-                       file_label=None):
+                       file_label=None, conditions=None):
     """Estimate one file and return its CSV block (never raises for a bad file).
 
     Parameters
@@ -371,6 +371,10 @@ def estimate_file_rows(path, spec, speed_rpm, *, method="mle", window="compressi
         Cycles estimated per call.
     file_label : str or None
         Value of the ``file`` column; default ``str(path)``.
+    conditions : RunConditions or None
+        This file's conditions (:mod:`enclosed_mass.conditions`): its speed (else ``speed_rpm``),
+        intake state, ignition, TDC offset, pegging, angle convention and pressure unit over
+        ``spec`` and ``read_options``; conditions that do not fit the engine are a ``file_error``.
 
     Returns
     -------
@@ -385,11 +389,22 @@ def estimate_file_rows(path, spec, speed_rpm, *, method="mle", window="compressi
 
     label = str(path) if file_label is None else file_label
     buf = io.StringIO()
-    ropts = {"speed_rpm": speed_rpm, **(read_options or {})}
-    eopts = _batch_options(method, window, estimate_options)
 
     def fail(msg):
         return _error_block(label, method, msg)
+
+    if conditions is not None:
+        from .conditions import engine_at
+
+        try:
+            spec = engine_at(spec, conditions)
+        except ValueError as exc:
+            return fail(f"conditions: {exc}")
+        if math.isfinite(conditions.speed_rpm):
+            speed_rpm = conditions.speed_rpm
+        read_options = {**(read_options or {}), **conditions.read_options()}
+    ropts = {"speed_rpm": speed_rpm, **(read_options or {})}
+    eopts = _batch_options(method, window, estimate_options)
 
     if os.path.islink(path) and not os.path.exists(path):
         return fail(f"read: {path}: dangling link to {os.readlink(path)} (no such file)")
@@ -488,13 +503,13 @@ def _task(args):
     only; the pool sets it once per worker) is the numba thread budget of the thread that
     runs the task (numba's setting is per thread).
     """
-    index, path, spec, speed_rpm, method, window, ropts, eopts, chunk, threads = args
+    index, path, spec, speed_rpm, method, window, ropts, eopts, chunk, threads, cond = args
     if threads is not None:
         _set_numba_threads(threads)
     key = _content_key(path)
     text, counts, err = estimate_file_rows(path, spec, speed_rpm, method=method, window=window,
                                            read_options=ropts, estimate_options=eopts,
-                                           chunk_cycles=chunk)
+                                           chunk_cycles=chunk, conditions=cond)
     return index, key, text, counts, err
 
 
@@ -581,15 +596,18 @@ def _noop():
 
 
 # ------------------------------------------------------------------------ progress file
-def _settings(spec, speed_rpm, method, window, read_options, estimate_options):
-    return {
+def _settings(spec, speed_rpm, method, window, read_options, estimate_options, conditions=None):
+    out = {
         "method": method,
         "window": repr(window),
-        "speed_rpm": repr(float(speed_rpm)),
+        "speed_rpm": repr(None if speed_rpm is None else float(speed_rpm)),
         "engine": hashlib.sha256(repr(spec).encode()).hexdigest(),
         "read_options": repr(sorted((read_options or {}).items())),
         "estimate_options": repr(estimate_options),
     }
+    if conditions:
+        out["conditions"] = repr(sorted((str(k), repr(v)) for k, v in conditions.items()))
+    return out
 
 
 def _header_text():
@@ -940,7 +958,7 @@ class _Signals:
 # ------------------------------------------------------------------------ the batch
 def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compression",
               workers=1, scheduler=None, resume=True, progress=True, read_options=None,
-              estimate_options=None, chunk_cycles=10000, reword=None) -> BatchSummary:
+              estimate_options=None, chunk_cycles=10000, reword=None, conditions=None) -> BatchSummary:
     """Estimate every cycle of many files into one CSV, incrementally and resumably.
 
     Parameters
@@ -949,8 +967,9 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
         Files, folders and glob patterns (see :func:`expand_inputs`).
     spec : EngineSpec
         Engine description (frozen dataclass, sent to the workers).
-    speed_rpm : float [rpm]
-        Engine speed of every file (also passed to the reader, for MDF time masters).
+    speed_rpm : float [rpm] or None
+        Engine speed of every file (also passed to the reader, for MDF time masters); None when
+        ``conditions`` state every file's.
     out_path : str or Path
         Results CSV (see the module docstring); its folder is created. Locked for the run.
     method : str
@@ -977,6 +996,11 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
     reword : callable or None
         ``str -> str`` applied to the message of every ``file_error`` row (the command
         line passes one that names its flags instead of these keyword arguments).
+    conditions : mapping or None
+        {pressure file (resolved Path): :class:`~enclosed_mass.conditions.RunConditions`}, e.g.
+        :func:`~enclosed_mass.conditions.read_conditions`: each file's speed, intake state,
+        ignition, TDC offset, pegging, angle convention and pressure unit over the arguments.
+        Every input must have its row (a file without one is an error, as is a row of no input).
 
     Returns
     -------
@@ -1007,12 +1031,14 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
     workers = min(workers, usable_cores())
     if isinstance(chunk_cycles, bool) or not isinstance(chunk_cycles, int) or chunk_cycles < 1:
         raise ValueError(f"chunk_cycles must be an integer >= 1, got {chunk_cycles!r}")
-    speed = float(speed_rpm)
-    if not (math.isfinite(speed) and speed > 0):
-        raise ValueError(f"speed_rpm must be a positive number [rpm], got {speed_rpm!r}")
     from .estimators.options import check_speed
 
-    check_speed(speed)
+    speed = None
+    if speed_rpm is not None or not conditions:
+        speed = float(speed_rpm) if speed_rpm is not None else math.nan
+        if not (math.isfinite(speed) and speed > 0):
+            raise ValueError(f"speed_rpm must be a positive number [rpm], got {speed_rpm!r}")
+        check_speed(speed)
     estimate_options = _batch_options(method, window, estimate_options)
     out_path = Path(out_path)
     progress_path = out_path.with_name(out_path.name + _PROGRESS_SUFFIX)
@@ -1024,18 +1050,48 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
     refuse_inputs_as_output([out_path, progress_path, lock_path], files, flag="out_path")
     if scheduler is not None:
         _check_scheduler(scheduler)
-    settings = _settings(spec, speed, method, window, read_options, estimate_options)
+    if conditions is not None:
+        conditions = _conditions_of(files, conditions, speed)
+    settings = _settings(spec, speed, method, window, read_options, estimate_options, conditions)
     with OutputLock(out_path) as lock, _Signals(out_path) as sig:
         return _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock,
                            method=method, window=window, workers=workers, scheduler=scheduler,
                            resume=resume, progress=progress, read_options=read_options,
                            estimate_options=estimate_options, chunk_cycles=chunk_cycles,
-                           t_start=t_start, reword=reword)
+                           t_start=t_start, reword=reword, conditions=conditions)
+
+
+def _conditions_of(files, conditions, speed):
+    """{input as given: its RunConditions}; every input has a row, every row an input, and a
+    speed (its own or ``speed``)."""
+    by_path = {Path(k).resolve(): v for k, v in conditions.items()}
+    out, missing = {}, []
+    for f in files:
+        c = by_path.pop(Path(f).resolve(), None)
+        if c is None:
+            missing.append(f)
+        else:
+            out[f] = c
+    if missing:
+        raise ValueError(f"conditions: no row for the input(s) {missing[:5]}{' ...' if len(missing) > 5 else ''}")
+    if by_path:
+        extra = [str(p) for p in by_path]
+        raise ValueError(f"conditions: row(s) for file(s) that are not among the inputs: {extra[:5]}")
+    if speed is None:
+        slow = [f for f, c in out.items() if not math.isfinite(c.speed_rpm)]
+        if slow:
+            raise ValueError(f"speed_rpm: not given and not in the conditions of {slow[:5]}")
+    from .estimators.options import check_speed
+
+    for c in out.values():
+        if math.isfinite(c.speed_rpm):
+            check_speed(c.speed_rpm)
+    return out
 
 
 def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock, *, method, window,
                 workers, scheduler, resume, progress, read_options, estimate_options,
-                chunk_cycles, t_start, reword):
+                chunk_cycles, t_start, reword, conditions=None):
     # ---- open or resume the output
     out_path.parent.mkdir(parents=True, exist_ok=True)
     abs_files = [os.path.abspath(f) for f in files]
@@ -1077,7 +1133,7 @@ def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock
 
     def args_of(idx):
         return (idx, todo[idx], spec, speed, method, window, read_options, estimate_options,
-                chunk_cycles, ex.task_threads)
+                chunk_cycles, ex.task_threads, None if conditions is None else conditions[todo[idx]])
 
     ok = False
     try:

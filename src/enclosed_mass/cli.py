@@ -63,12 +63,30 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--plot", help="Fig. 2-like PNG (default: next to --out)")
 
     e = sub.add_parser("estimate", help="per-cycle enclosed mass of measured pressure files")
-    e.add_argument("inputs", nargs="+",
+    e.add_argument("inputs", nargs="*",
                    help="pressure files, folders or globs: long CSV (crank_angle_deg, pressure_bar[, cycle]), wide "
                         "text, indicating-system CSV, MATLAB .mat, ASAM MDF4. One file: results of that file; "
-                        "several, a folder or a glob: a resumable batch with a 'file' column")
-    e.add_argument("--speed", type=float, required=True, help="engine speed [rpm]")
+                        "several, a folder or a glob: a resumable batch with a 'file' column (none: the files of "
+                        "--conditions)")
+    e.add_argument("--speed", type=float, help="engine speed [rpm] (required unless --conditions gives speed_rpm)")
     _add_engine(e)
+    e.add_argument("--intake-pressure", type=float,
+                   help="intake pressure of this run [bar] (default: the engine file's boundary)")
+    e.add_argument("--intake-temperature", type=float,
+                   help="intake temperature of this run [K] (default: the engine file's boundary)")
+    e.add_argument("--tdc-offset", type=float,
+                   help="the file's angle of the true firing TDC [deg]: corrected angle = file angle - offset "
+                        "(default: the engine file's [indicating] tdc_offset_deg, else 0; 'enclosed-mass tdc' "
+                        "measures it)")
+    e.add_argument("--pegging", choices=("intake", "fit", "none"),
+                   help="pressure level: intake = pegged to the intake pressure at intake BDC, fit = fitted by the "
+                        "estimator (mle, ekf, ukf), none = the file's level as absolute (default: the engine file's "
+                        "[indicating] pegging, else the method's own: fit for mle, ekf, ukf; none for ideal-gas-ivc, "
+                        "hgo)")
+    e.add_argument("--conditions",
+                   help="CONDITIONS.csv, one row per file: file, and optional speed_rpm, intake_pressure_bar, "
+                        "intake_temperature_K, ignition_deg, tdc_offset_deg, angle_convention, pressure_unit (the "
+                        "columns of calibrate-reference's POINTS.csv); a row's values override the flags for its file")
     e.add_argument("--method", default=None, help="estimator: mle (default), hgo, ekf, ukf, ideal-gas-ivc")
     e.add_argument("--window", choices=("compression", "closed"), default="compression",
                    help="compression: IVC to ignition (no combustion model); closed: IVC to EVO")
@@ -215,6 +233,7 @@ def _estimate_setup(a):
     options of the estimate command; every flag range-checked here."""
     import dataclasses
 
+    from .conditions import RunConditions, engine_at, pegging_fields
     from .engine_file import load_engine
     from .estimators import DEFAULT_METHOD, METHODS
     from .estimators.options import SPEED_RANGE, TEMPERATURE_RANGE, resolve_options
@@ -223,7 +242,16 @@ def _estimate_setup(a):
     if method not in METHODS:
         raise ValueError(f"--method {method!r} is unknown: accepted {', '.join(sorted(METHODS))}")
     lo, hi = SPEED_RANGE
-    _check_flag("--speed", a.speed, f"{lo:g}..{hi:g} rpm", lambda v: lo <= v <= hi)
+    if a.speed is None and not a.conditions:
+        raise ValueError("--speed is required (or give speed_rpm in a --conditions table)")
+    if a.speed is not None:
+        _check_flag("--speed", a.speed, f"{lo:g}..{hi:g} rpm", lambda v: lo <= v <= hi)
+    if a.intake_pressure is not None:
+        _check_flag("--intake-pressure", a.intake_pressure, "0.05..20 bar", lambda v: 0.05 <= v <= 20.0)
+    if a.intake_temperature is not None:
+        _check_flag("--intake-temperature", a.intake_temperature, "200..500 K", lambda v: 200.0 <= v <= 500.0)
+    if a.tdc_offset is not None:
+        _check_flag("--tdc-offset", a.tdc_offset, "-5..5 deg", lambda v: -5.0 <= v <= 5.0)
     t_lo, t_hi = TEMPERATURE_RANGE
     if a.temperature_ivc is not None:
         _check_flag("--temperature-ivc", a.temperature_ivc, f"{t_lo:g}..{t_hi:g} K", lambda v: t_lo <= v <= t_hi)
@@ -267,6 +295,10 @@ def _estimate_setup(a):
     if not spec.valves.intake.closes < spec.combustion.ignition:
         raise ValueError(f"--ignition must come after IVC ({math.degrees(spec.valves.intake.closes):g} deg tdc0), "
                          f"got {math.degrees(spec.combustion.ignition):g} deg tdc0")
+    spec = engine_at(spec, RunConditions(
+        intake_pressure=a.intake_pressure * 1e5 if a.intake_pressure is not None else math.nan,
+        intake_temperature=a.intake_temperature if a.intake_temperature is not None else math.nan,
+        tdc_offset=math.radians(a.tdc_offset) if a.tdc_offset is not None else math.nan, pegging=a.pegging))
     fields = {"window": a.window, "prior_temperature": a.temperature_ivc,
               "sigma": a.sigma * 1e5 if a.sigma is not None else None}
     if a.temperature_std is not None:
@@ -280,6 +312,7 @@ def _estimate_setup(a):
         for name, flag in _OPTION_FLAGS.items():
             msg = msg.replace(f"option {name} =", f"{flag} (option {name}) =")
         raise ValueError(msg) from None
+    pegging_fields(method, spec.indicating.pegging, options)  # a pegging the method cannot do fails here
     read = dict(format=a.format, convention=a.angle_convention, pressure_unit=a.pressure_unit)
     for key, val in (("channel", a.channel), ("angle_offset_deg", a.angle_offset), ("resolution_deg", a.resolution)):
         if val is not None:
@@ -302,10 +335,31 @@ def _status_line(counts) -> str:
 
 def _cmd_estimate(a) -> int:
     spec, method, options, read = _estimate_setup(a)
+    table = None
+    if a.conditions:
+        from .conditions import read_conditions
+
+        table = read_conditions(a.conditions)
+        if not a.inputs:
+            a.inputs = [str(p) for p in table]
+    elif not a.inputs:
+        raise ValueError("no input: give pressure files, folders or globs (or --conditions)")
     _named_inputs_exist(a.inputs)
     single = len(a.inputs) == 1 and Path(a.inputs[0]).is_file()
     if not single:
-        return _estimate_batch(a, spec, method, options, read)
+        return _estimate_batch(a, spec, method, options, read, table)
+    speed = a.speed
+    if table is not None:
+        from .conditions import engine_at
+
+        cond = table.get(Path(a.inputs[0]).resolve())
+        if cond is None:
+            raise ValueError(f"--conditions {a.conditions} has no row for {a.inputs[0]}")
+        spec = engine_at(spec, cond)
+        speed = cond.speed_rpm if math.isfinite(cond.speed_rpm) else speed
+        if speed is None:
+            raise ValueError(f"--speed is required: --conditions gives no speed_rpm for {a.inputs[0]}")
+        read = {**read, **cond.read_options()}
     from .estimators import estimate
     from .io import check_pressure_plausibility, read_pressure
     from .output_files import OutputLock, refuse_inputs_as_output
@@ -315,9 +369,9 @@ def _cmd_estimate(a) -> int:
     if a.plot:
         refuse_inputs_as_output([a.plot], a.inputs, flag="--plot")
     with OutputLock(a.out), _terminate_as_interrupt():
-        data = read_pressure(a.inputs[0], speed_rpm=a.speed, **read)
+        data = read_pressure(a.inputs[0], speed_rpm=speed, **read)
         check_pressure_plausibility(data, spec, strict=True)
-        result = estimate(data, spec, a.speed, method=method, options=options)
+        result = estimate(data, spec, speed, method=method, options=options)
         write_estimates(a.out, result, data.cycle_ids, source=str(a.inputs[0]))
         if a.plot:
             from .plots import plot_estimates
@@ -336,7 +390,7 @@ def _cmd_estimate(a) -> int:
     return 0 if ok.any() else 1
 
 
-def _estimate_batch(a, spec, method, options, read) -> int:
+def _estimate_batch(a, spec, method, options, read, table=None) -> int:
     from .batch import run_batch, usable_cores
 
     if a.plot:
@@ -348,7 +402,7 @@ def _estimate_batch(a, spec, method, options, read) -> int:
         workers = usable_cores()
     s = run_batch(a.inputs, spec, a.speed, a.out, method=method, window=options.window, workers=workers,
                   scheduler=a.scheduler, resume=a.resume, progress=not a.no_progress, read_options=read,
-                  estimate_options=options, chunk_cycles=a.chunk_cycles, reword=_cli_words)
+                  estimate_options=options, chunk_cycles=a.chunk_cycles, reword=_cli_words, conditions=table)
     for f, msg in s.file_errors:
         print(f"  file_error {f}: {msg}")
     print(f"wrote {s.out_path} (resume log {s.progress_path})")
