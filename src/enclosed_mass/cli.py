@@ -151,6 +151,20 @@ def build_parser() -> argparse.ArgumentParser:
                          "pegging only when named")
     cr.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    t = sub.add_parser("tdc", help="TDC offset of a motored pressure file (energy balance with the loss angle)")
+    t.add_argument("motored", help="motored pressure file (any format estimate reads)")
+    _add_engine(t)
+    t.add_argument("--speed", type=float, required=True, help="engine speed [rpm]")
+    t.add_argument("--format", help="file format (default: detected)")
+    t.add_argument("--angle-convention", choices=("tdc0", "paper"), default="tdc0",
+                   help="angles of the file: tdc0 = firing TDC at 0 (default), paper = 0..720 with firing TDC at 360")
+    t.add_argument("--pressure-unit", choices=("Pa", "kPa", "bar", "MPa"),
+                   help="pressure unit of the file (default: what the file states, else bar)")
+    t.add_argument("--channel", help="pressure channel or variable name")
+    t.add_argument("--out", help="engine file (TOML) to write: --engine's with [indicating] tdc_offset_deg set, "
+                                 "which estimate applies")
+    t.add_argument("--json", action="store_true", help="print one JSON object (tdc_offset_deg, standard_error_deg, ...)")
+
     d = sub.add_parser("demo", help="the built-in engine: Case 1 trace and the paper reproduction")
     d.add_argument("--out", default="demo-out", help="folder to write into (default ./demo-out)")
 
@@ -491,6 +505,45 @@ def _benchmark_mismatch(a) -> None:
     print(f"mismatch bench: {target_summary(res)}; wrote {Path(a.out) / 'mismatch' / 'report.md'}")
 
 
+def _cmd_tdc(a) -> int:
+    import dataclasses
+
+    from .engine_file import load_engine, write_engine
+    from .estimators.options import SPEED_RANGE
+    from .io import read_pressure
+    from .output_files import refuse_inputs_as_output
+    from .tdc import tdc_offset_of_engine
+
+    lo, hi = SPEED_RANGE
+    _check_flag("--speed", a.speed, f"{lo:g}..{hi:g} rpm", lambda v: lo <= v <= hi)
+    spec = load_engine(a.engine)
+    if a.out:
+        refuse_inputs_as_output([a.out], [a.motored], flag="--out")
+    read = {k: v for k, v in (("format", a.format), ("pressure_unit", a.pressure_unit), ("channel", a.channel))
+            if v is not None}
+    data = read_pressure(a.motored, speed_rpm=a.speed, convention=a.angle_convention, **read)
+    res = tdc_offset_of_engine(data.theta, data.pressure, spec, a.speed)
+    d = res.to_json_dict()
+    if a.out:
+        ind = dataclasses.replace(spec.indicating, tdc_offset=res.offset, tdc_offset_std=res.standard_error)
+        write_engine(spec.replace(indicating=ind), a.out,
+                     header=f"Written by 'enclosed-mass tdc {a.motored} --speed {a.speed:g}' from {spec.name}: "
+                            f"[indicating] tdc_offset_deg = {d['tdc_offset_deg']:+.3f} +- "
+                            f"{d['standard_error_deg']:.3f} deg")
+        d["engine_file"] = str(a.out)
+    if a.json:
+        print(json.dumps(d))
+        return 0
+    print(f"tdc offset: {d['tdc_offset_deg']:+.2f} deg +- {d['standard_error_deg']:.2f} deg")
+    print(f"  ({d['cycles']} cycles averaged; loss angle {d['loss_angle_deg']:.2f} deg: the pressure peak before the "
+          f"true TDC; standard error parts: noise {d['statistical_error_deg']:.3f}, compression ratio "
+          f"{d['compression_ratio_error_deg']:.3f}, loss model {d['model_error_deg']:.3f} deg)")
+    print("  corrected angle = file angle - offset" + (f"; wrote {a.out}" if a.out else ""))
+    for w in res.warnings:
+        print(f"warning: {w}")
+    return 0
+
+
 def _cmd_demo(a) -> int:
     from .engine import solve_operating_point
     from .engine_file import load_engine
@@ -527,7 +580,7 @@ def _cmd_engines(a) -> int:
 
 _COMMANDS = {"simulate": _cmd_simulate, "calibrate": _cmd_calibrate, "estimate": _cmd_estimate,
              "reproduce": _cmd_reproduce, "benchmark": _cmd_benchmark, "demo": _cmd_demo,
-             "calibrate-reference": _cmd_calibrate_reference,
+             "calibrate-reference": _cmd_calibrate_reference, "tdc": _cmd_tdc,
              "engines": _cmd_engines}
 
 

@@ -42,7 +42,9 @@ Standard error. Three parts, added in quadrature:
 
 * statistical: from the curvature of the profile, :math:`\sigma_\delta^2 = 2 s^2 / S''(\delta)`
   with :math:`s^2 = S/(n-k)`, inflated by :math:`(1+\rho)/(1-\rho)` for the residuals' lag-one
-  autocorrelation :math:`\rho` (they are not independent samples);
+  autocorrelation :math:`\rho` (they are not independent samples); with four cycles or more, at
+  least the standard error of the mean of the offsets of six cycle groups (the noise and the
+  cycle-to-cycle variation as they are);
 * compression ratio: half the change of :math:`\delta` between the engine file's compression
   ratio plus and minus its declared one-sigma uncertainty (``[uncertainty] compression_ratio``);
   a clearance-volume error shifts :math:`pV` most at TDC;
@@ -81,6 +83,7 @@ SEARCH_RANGE = 5.0 * _DEG
 """Offsets searched [rad]: +-5 deg (also the range of an engine file's ``tdc_offset_deg``)."""
 _SCAN_STEP = 0.1 * _DEG
 _MODEL_VARIANTS = (("blowby",), ("crevice",))  # terms left out for the model part of the error
+_GROUPS, _MIN_GROUPS = 6, 4  # cycle groups of the statistical error (with at least 4 cycles)
 
 
 @dataclass(frozen=True)
@@ -129,6 +132,9 @@ class TdcResult:
         :math:`\\gamma - 1` [-])
     residual_rms : float [Pa m3], of the integrated balance
     cycles : int, traces averaged
+    warnings : tuple of str, fitted levels that are not physical (a wall-heat or blow-by gain):
+        the trace does not follow the loss model and the offset is less certain than its
+        standard error says
     """
 
     offset: float
@@ -141,6 +147,7 @@ class TdcResult:
     coefficients: dict
     residual_rms: float
     cycles: int
+    warnings: tuple = ()
 
     def to_json_dict(self) -> dict:
         """Edge units: ``tdc_offset_deg``, ``standard_error_deg`` and the parts [deg]."""
@@ -152,13 +159,22 @@ class TdcResult:
                 "loss_angle_deg": math.degrees(self.loss_angle),
                 "window_deg": [math.degrees(w) for w in self.window],
                 "gamma": 1.0 + self.coefficients["gamma"],
-                "cycles": self.cycles}
+                "cycles": self.cycles, "warnings": list(self.warnings)}
 
 
 def _cumulative(y, theta):
     """Trapezoidal running integral along the last axis, 0 at the first sample."""
     inc = 0.5 * (y[..., 1:] + y[..., :-1]) * np.diff(theta)
     return np.concatenate([np.zeros(y.shape[:-1] + (1,)), np.cumsum(inc, axis=-1)], axis=-1)
+
+
+def _smooth(theta, p):
+    """The pressure for the regressors: a cubic Savitzky-Golay fit over 3 deg, so the noise of the
+    left-hand side pV is not in the regressors too (it would be explained by them: a bias)."""
+    from scipy.signal import savgol_filter
+
+    n = int(round(3.0 * _DEG / float(np.mean(np.diff(theta))))) | 1
+    return savgol_filter(p, n, 3) if n >= 5 and p.size > n else p
 
 
 def _design(theta, pressure, delta, engine: MotoredEngine, speed_rpm, omit=()):
@@ -168,7 +184,7 @@ def _design(theta, pressure, delta, engine: MotoredEngine, speed_rpm, omit=()):
     v = geo.volume(t, e.bore, e.stroke, e.rod, e.compression_ratio)
     dv = geo.volume_derivative(t, e.bore, e.stroke, e.rod)
     area = geo.wall_area(t, e.bore, e.stroke, e.rod, e.compression_ratio)
-    p = pressure
+    p = _smooth(theta, pressure)
     pv = p * v
     ratio = pv / pv[0]
     temperature = e.temperature_start * np.clip(ratio, 0.05, None)
@@ -187,7 +203,7 @@ def _design(theta, pressure, delta, engine: MotoredEngine, speed_rpm, omit=()):
     names = [n for n in LOSS_TERMS if n not in omit]
     cols = [_cumulative(terms[n], theta) for n in names]
     x = np.column_stack(cols + [np.full(theta.size, pv[0])])
-    return x, pv, names
+    return x, pressure * v, names
 
 
 def energy_balance_misfit(theta, pressure, delta, engine: MotoredEngine, speed_rpm: float, omit=()):
@@ -293,6 +309,14 @@ def tdc_offset(theta, pressure, engine: MotoredEngine, speed_rpm: float, window)
     rho = float(np.clip(np.corrcoef(r[1:], r[:-1])[0, 1], 0.0, 0.999)) if n > 3 else 0.0
     s2 = s_min / (n - k)
     stat = math.sqrt(max(2.0 * s2 / curvature, 0.0) * (1.0 + rho) / (1.0 - rho)) if curvature > 0 else math.inf
+    good = p[finite][:, sel]
+    if good.shape[0] >= _MIN_GROUPS:
+        # several cycles: the scatter of the offsets of cycle groups (noise and cycle-to-cycle
+        # variation as they are), if larger than the residuals' estimate
+        groups = np.array_split(np.arange(good.shape[0]), min(_GROUPS, good.shape[0]))
+        per = [_minimise(th, good[g].mean(axis=0), engine, speed_rpm, around=delta, half=2 * _DEG)[0]
+               for g in groups]
+        stat = max(stat, float(np.std(per, ddof=1)) / math.sqrt(len(per)))
     cr_err = 0.0
     if engine.compression_ratio_std > 0:
         sd = engine.compression_ratio_std
@@ -304,10 +328,12 @@ def tdc_offset(theta, pressure, engine: MotoredEngine, speed_rpm: float, window)
     variants = [_minimise(th, pw, engine, speed_rpm, omit=o, around=delta, half=2 * _DEG)[0] for o in _MODEL_VARIANTS]
     model_err = math.sqrt(float(np.mean([(d - delta) ** 2 for d in variants])))
     peak = _peak_angle(th, pw, ip)
+    warnings = tuple(f"the fitted {what} is negative (a {what} gain): the trace does not follow the loss model"
+                     for what, key in (("wall heat", "wall_heat"), ("blow-by", "blowby")) if coef[key] < 0)
     return TdcResult(offset=delta, standard_error=math.sqrt(stat**2 + cr_err**2 + model_err**2),
                      statistical_error=stat, compression_ratio_error=cr_err, model_error=model_err,
                      loss_angle=delta - peak, window=(lo, hi), coefficients=coef,
-                     residual_rms=math.sqrt(s_min / n), cycles=int(finite.sum()))
+                     residual_rms=math.sqrt(s_min / n), cycles=int(finite.sum()), warnings=warnings)
 
 
 def _peak_angle(theta, p, i):
