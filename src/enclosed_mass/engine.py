@@ -34,7 +34,7 @@ from scipy.optimize import brentq
 
 from . import geometry as geo
 from .combustion import heat_release_rate, wiebe_rate
-from .engine_file import EngineSpec
+from .engine_file import ASSUMED_DEFAULTS, EngineSpec, require_described
 from .heat_transfer import reduced_wall_heat_loss, wall_heat_loss, woschni_coefficient, woschni_gas_velocity
 from .thermo import air, cp_scalar, gas_pair, h_scalar, mixture_cp, mixture_gas_constant, u_scalar
 from .valves import flow_area, valve_lift, valve_mass_flow
@@ -391,6 +391,8 @@ def _build_model(spec: EngineSpec, point: OperatingPoint, heat_transfer: str, ga
         raise ValueError(f"heat_transfer = {heat_transfer!r}; accepted {HEAT_TRANSFER_MODES}")
     if gas not in GAS_MODELS:
         raise ValueError(f"gas = {gas!r}; accepted {GAS_MODELS}")
+    reduced = ("heat_transfer.k1_m_per_K", "heat_transfer.k0_m_per_K") if heat_transfer == "reduced" else ()
+    require_described(spec, "the virtual engine", ASSUMED_DEFAULTS + reduced)
     if not (50.0 <= point.speed_rpm <= 20000.0):
         raise ValueError(f"speed = {point.speed_rpm} rpm; accepted 50 to 20000 rpm")
     if not (0.05e5 <= point.intake_pressure <= 10e5):

@@ -47,6 +47,8 @@ __all__ = [
     "builtin_engines",
     "engine_to_dict",
     "write_engine",
+    "require_described",
+    "ASSUMED_DEFAULTS",
     "DEFAULT_ENGINE",
 ]
 
@@ -366,7 +368,9 @@ class EngineSpec:
     optional ``[uncertainty]`` table; :data:`DEFAULT_UNCERTAINTY` when absent);
     ``calibration`` a calibration to bench reference masses (the optional
     ``[calibration]`` table, :class:`Calibration`; None when absent); ``indicating`` the
-    data's TDC offset and pegging (the optional ``[indicating]`` table, :class:`Indicating`).
+    data's TDC offset and pegging (the optional ``[indicating]`` table, :class:`Indicating`);
+    ``defaulted`` the fields the file left out that took their default (dotted keys, also in
+    ``assumed``; :data:`ASSUMED_DEFAULTS`).
     """
 
     name: str
@@ -381,6 +385,7 @@ class EngineSpec:
     uncertainty: Uncertainty = DEFAULT_UNCERTAINTY
     calibration: Calibration | None = None
     indicating: Indicating = DEFAULT_INDICATING
+    defaulted: tuple[str, ...] = ()
 
     def replace(self, **changes) -> "EngineSpec":
         """Return a copy with top-level fields replaced (``dataclasses.replace``)."""
@@ -404,10 +409,16 @@ class _Field:
     angle: bool = False
     required: bool = True
     default: Any = None
+    assumed: bool = False  # defaulted: listed in EngineSpec.defaulted (and so assumed)
 
 
 def _f(key, attr, factor, low, high, unit, **kw):
     return _Field(key, attr, factor, low, high, unit, **kw)
+
+
+def _d(key, attr, factor, low, high, unit, default, **kw):
+    """A field an estimate does not need: defaulted (at the file's units) and listed as assumed."""
+    return _Field(key, attr, factor, low, high, unit, required=False, default=default, assumed=True, **kw)
 
 
 _SCHEMA: dict[str, list[_Field]] = {
@@ -419,41 +430,44 @@ _SCHEMA: dict[str, list[_Field]] = {
         _f("cylinders", "cylinders", 1, 1, 24, "-", kind=int),
     ],
     "valves.intake": [
-        _f("opens_deg", "opens", _DEG, -720.0, 720.0, "deg", angle=True),
+        _d("opens_deg", "opens", _DEG, -720.0, 720.0, "deg", -370.0, angle=True),
         _f("closes_deg", "closes", _DEG, -720.0, 720.0, "deg", angle=True),
-        _f("max_lift_mm", "max_lift", 1e-3, 0.5, 50.0, "mm"),
-        _f("diameter_mm", "diameter", 1e-3, 5.0, 300.0, "mm"),
-        _f("count", "count", 1, 1, 4, "-", kind=int),
-        _f("discharge_coefficient", "discharge_coefficient", 1.0, 0.3, 1.0, "-"),
+        _d("max_lift_mm", "max_lift", 1e-3, 0.5, 50.0, "mm", 8.0),
+        _d("diameter_mm", "diameter", 1e-3, 5.0, 300.0, "mm", 30.0),
+        _d("count", "count", 1, 1, 4, "-", 2, kind=int),
+        _d("discharge_coefficient", "discharge_coefficient", 1.0, 0.3, 1.0, "-", 0.7),
     ],
     "valves.exhaust": [
         _f("opens_deg", "opens", _DEG, -720.0, 720.0, "deg", angle=True),
-        _f("closes_deg", "closes", _DEG, -720.0, 720.0, "deg", angle=True),
-        _f("max_lift_mm", "max_lift", 1e-3, 0.5, 50.0, "mm"),
-        _f("diameter_mm", "diameter", 1e-3, 5.0, 300.0, "mm"),
-        _f("count", "count", 1, 1, 4, "-", kind=int),
-        _f("discharge_coefficient", "discharge_coefficient", 1.0, 0.3, 1.0, "-"),
+        _d("closes_deg", "closes", _DEG, -720.0, 720.0, "deg", 370.0, angle=True),
+        _d("max_lift_mm", "max_lift", 1e-3, 0.5, 50.0, "mm", 7.0),
+        _d("diameter_mm", "diameter", 1e-3, 5.0, 300.0, "mm", 26.0),
+        _d("count", "count", 1, 1, 4, "-", 2, kind=int),
+        _d("discharge_coefficient", "discharge_coefficient", 1.0, 0.3, 1.0, "-", 0.7),
     ],
+    # wall temperature and Woschni's constants: Woschni's original and a typical wall; k1, k0 (the
+    # reduced law of hgo and 'simulate --heat-transfer reduced'): 0 = not calibrated
     "heat_transfer": [
-        _f("wall_temperature_K", "wall_temperature", 1.0, 250.0, 1000.0, "K"),
-        _f("k1_m_per_K", "k1", 1.0, 0.0, 1e-3, "m/K"),
-        _f("k0_m_per_K", "k0", 1.0, 0.0, 1e-3, "m/K"),
+        _d("wall_temperature_K", "wall_temperature", 1.0, 250.0, 1000.0, "K", 400.0),
+        _d("k1_m_per_K", "k1", 1.0, 0.0, 1e-3, "m/K", 0.0),
+        _d("k0_m_per_K", "k0", 1.0, 0.0, 1e-3, "m/K", 0.0),
     ],
     "heat_transfer.woschni": [
-        _f("coefficient", "coefficient", 1.0, 10.0, 1000.0, "W m^-1.8 bar^-0.8 K^0.53 s^0.8"),
-        _f("c1_gas_exchange", "c1_gas_exchange", 1.0, 0.0, 20.0, "-"),
-        _f("c1_closed", "c1_closed", 1.0, 0.0, 20.0, "-"),
-        _f("c2_combustion_m_per_sK", "c2_combustion", 1.0, 0.0, 0.1, "m/(s K)"),
+        _d("coefficient", "coefficient", 1.0, 10.0, 1000.0, "W m^-1.8 bar^-0.8 K^0.53 s^0.8", 130.0),
+        _d("c1_gas_exchange", "c1_gas_exchange", 1.0, 0.0, 20.0, "-", 6.18),
+        _d("c1_closed", "c1_closed", 1.0, 0.0, 20.0, "-", 2.28),
+        _d("c2_combustion_m_per_sK", "c2_combustion", 1.0, 0.0, 0.1, "m/(s K)", 3.24e-3),
         _f("scale", "scale", 1.0, 0.0, 10.0, "-", required=False, default=1.0),
     ],
+    # the ignition ends the compression window: its default -30 deg is early for most engines
     "combustion": [
-        _f("wiebe_a", "wiebe_a", 1.0, 0.1, 20.0, "-"),
-        _f("wiebe_m", "wiebe_m", 1.0, 0.0, 10.0, "-"),
-        _f("duration_deg", "duration", _DEG, 5.0, 180.0, "deg"),
-        _f("ignition_deg", "ignition", _DEG, -720.0, 720.0, "deg", angle=True),
-        _f("lhv_MJ_per_kg", "lhv", 1e6, 10.0, 150.0, "MJ/kg"),
-        _f("afr_stoich", "afr_stoich", 1.0, 1.0, 40.0, "-"),
-        _f("air_fuel_equivalence", "air_fuel_equivalence", 1.0, 0.5, 10.0, "-"),
+        _d("wiebe_a", "wiebe_a", 1.0, 0.1, 20.0, "-", 6.908),
+        _d("wiebe_m", "wiebe_m", 1.0, 0.0, 10.0, "-", 2.0),
+        _d("duration_deg", "duration", _DEG, 5.0, 180.0, "deg", 50.0),
+        _d("ignition_deg", "ignition", _DEG, -720.0, 720.0, "deg", -30.0, angle=True),
+        _d("lhv_MJ_per_kg", "lhv", 1e6, 10.0, 150.0, "MJ/kg", 44.0),
+        _d("afr_stoich", "afr_stoich", 1.0, 1.0, 40.0, "-", 15.1),
+        _d("air_fuel_equivalence", "air_fuel_equivalence", 1.0, 0.5, 10.0, "-", 1.0),
     ],
     "gas": [
         _f("r_J_per_kgK", "r", 1.0, 100.0, 1000.0, "J/(kg K)"),
@@ -522,124 +536,122 @@ _TABLES = ("engine", "geometry", "valves", "valves.intake", "valves.exhaust", "h
 _ENGINE_KEYS = ("name", "angle_convention", "source", "assumed")
 _GAS_WORDS = ("model", "fuel", "charge")
 
+_OPTIONAL_TABLES = ("heat_transfer", "heat_transfer.woschni", "combustion")
+ASSUMED_DEFAULTS = tuple(f"{s}.{f.key}" for s, fs in _SCHEMA.items() for f in fs
+                         if f.assumed and f.key not in ("k1_m_per_K", "k0_m_per_K"))
+"""Fields an estimate does not need: when a file leaves them out they default and are listed
+as assumed; the virtual engine needs them (k1, k0 only for the reduced wall-loss law)."""
+
 _GAS_MODELS = ("constant", "variable")
 _FUELS = ("isooctane",)
 _CHARGES = ("premixed", "air")
 
 
-def _table(doc: dict, dotted: str, where: str) -> dict:
+def _table(doc: dict, dotted: str, errs: list, optional: bool = False) -> dict:
+    """The table ``dotted`` of ``doc`` ({} when absent: an error unless ``optional``)."""
     node: Any = doc
     for part in dotted.split("."):
         if not isinstance(node, dict) or part not in node:
-            raise EngineFileError(f"{where}: missing table [{dotted}]")
+            if not optional:
+                errs.append(f"missing table [{dotted}]")
+            return {}
         node = node[part]
     if not isinstance(node, dict):
-        raise EngineFileError(f"{where}: [{dotted}] must be a table, got {type(node).__name__}")
+        errs.append(f"[{dotted}] must be a table, got {type(node).__name__}")
+        return {}
     return node
 
 
-def _read_fields(table: dict, section: str, where: str, paper_angles: bool) -> dict:
+def _read_fields(table: dict, section: str, paper_angles: bool, errs: list, defaulted: list | None = None) -> dict:
+    """The fields of one table in SI; problems go to ``errs`` (the field then gets a placeholder),
+    assumed fields left out to ``defaulted`` (dotted keys)."""
     out = {}
     known = {f.key for f in _SCHEMA[section]}
     subtables = {k for k, v in table.items() if isinstance(v, dict) and f"{section}.{k}" in _TABLES}
     unknown = set(table) - known - subtables
     if unknown:
-        raise EngineFileError(
-            f"{where}: unknown field(s) {sorted(unknown)} in [{section}]; "
-            f"accepted: {sorted(known)}"
-        )
+        errs.append(f"unknown field(s) {sorted(unknown)} in [{section}]; accepted: {sorted(known)}")
     for f in _SCHEMA[section]:
         name = f"{section}.{f.key}"
+        placeholder = f.kind(f.low * f.factor) if f.kind is int else float(f.low) * f.factor
         if f.key not in table:
             if f.required:
-                raise EngineFileError(
-                    f"{where}: missing field '{name}' [{f.unit}], "
-                    f"accepted range {f.low} to {f.high}"
-                )
-            out[f.attr] = f.default
+                errs.append(f"missing field '{name}' [{f.unit}], accepted range {f.low} to {f.high}")
+                out[f.attr] = placeholder
+            elif f.assumed:
+                out[f.attr] = f.kind(f.default * f.factor) if f.kind is int else float(f.default) * f.factor
+                if defaulted is not None:
+                    defaulted.append(name)
+            else:
+                out[f.attr] = f.default
             continue
         value = table[f.key]
+        out[f.attr] = placeholder
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise EngineFileError(
-                f"{where}: field '{name}' = {value!r} has type {type(value).__name__}, "
-                f"expected a number [{f.unit}]"
-            )
+            errs.append(f"field '{name}' = {value!r} has type {type(value).__name__}, expected a number [{f.unit}]")
+            continue
         if f.kind is int and (not isinstance(value, int)):
-            raise EngineFileError(f"{where}: field '{name}' = {value!r} must be an integer")
+            errs.append(f"field '{name}' = {value!r} must be an integer")
+            continue
         shift = 360.0 if (f.angle and paper_angles) else 0.0
         if not math.isfinite(value) or not (f.low + shift <= value <= f.high + shift):
-            raise EngineFileError(
-                f"{where}: field '{name}' = {value!r} [{f.unit}] is out of range; "
-                f"accepted {f.low + shift} to {f.high + shift} [{f.unit}]"
-            )
+            errs.append(f"field '{name}' = {value!r} [{f.unit}] is out of range; "
+                        f"accepted {f.low + shift} to {f.high + shift} [{f.unit}]")
+            continue
         value = value - shift
         out[f.attr] = f.kind(value * f.factor) if f.kind is int else float(value) * f.factor
     return out
 
 
-def _check_relations(spec: EngineSpec, where: str) -> None:
+def _check_relations(spec: EngineSpec, errs: list) -> None:
     g = spec.geometry
     if g.rod <= 0.5 * g.stroke:
-        raise EngineFileError(
-            f"{where}: field 'geometry.rod_mm' = {g.rod * 1e3:g} must exceed half the stroke "
-            f"({0.5 * g.stroke * 1e3:g} mm); accepted range > {0.5 * g.stroke * 1e3:g} mm"
-        )
-    if g.rod < 1.2 * g.stroke:
-        raise EngineFileError(
-            f"{where}: field 'geometry.rod_mm' = {g.rod * 1e3:g} is implausibly short; "
-            f"accepted range >= 1.2 x stroke = {1.2 * g.stroke * 1e3:g} mm"
-        )
+        errs.append(f"field 'geometry.rod_mm' = {g.rod * 1e3:g} must exceed half the stroke "
+                    f"({0.5 * g.stroke * 1e3:g} mm); accepted range > {0.5 * g.stroke * 1e3:g} mm")
+    elif g.rod < 1.2 * g.stroke:
+        errs.append(f"field 'geometry.rod_mm' = {g.rod * 1e3:g} is implausibly short; "
+                    f"accepted range >= 1.2 x stroke = {1.2 * g.stroke * 1e3:g} mm")
     for kind in ("intake", "exhaust"):
         v: Valve = getattr(spec.valves, kind)
         span = (v.closes - v.opens) / _DEG
         if not (90.0 <= span <= 400.0):
-            raise EngineFileError(
-                f"{where}: valves.{kind}: closes_deg - opens_deg = {span:g} deg; "
-                f"accepted 90 to 400 deg (closes after opens)"
-            )
+            errs.append(f"valves.{kind}: closes_deg - opens_deg = {span:g} deg; "
+                        f"accepted 90 to 400 deg (closes after opens)")
         if v.max_lift > 0.5 * v.diameter:
-            raise EngineFileError(
-                f"{where}: field 'valves.{kind}.max_lift_mm' = {v.max_lift * 1e3:g} exceeds "
-                f"half the valve diameter; accepted 0.5 to {0.5 * v.diameter * 1e3:g} mm"
-            )
+            errs.append(f"field 'valves.{kind}.max_lift_mm' = {v.max_lift * 1e3:g} exceeds "
+                        f"half the valve diameter; accepted 0.5 to {0.5 * v.diameter * 1e3:g} mm")
     ivc = spec.valves.intake.closes
     evo = spec.valves.exhaust.opens
     if not (-2 * math.pi < ivc < 0 < evo < 2 * math.pi):
-        raise EngineFileError(
-            f"{where}: IVC ({ivc / _DEG:g} deg) and EVO ({evo / _DEG:g} deg) must bracket "
-            f"firing TDC: accepted -360 < IVC < 0 < EVO < 360 deg (indicating convention)"
-        )
+        errs.append(f"IVC ({ivc / _DEG:g} deg) and EVO ({evo / _DEG:g} deg) must bracket "
+                    f"firing TDC: accepted -360 < IVC < 0 < EVO < 360 deg (indicating convention)")
     ign = spec.combustion.ignition
     if not (ivc < ign < evo):
-        raise EngineFileError(
-            f"{where}: field 'combustion.ignition_deg' = {ign / _DEG:g} deg must lie between "
-            f"IVC ({ivc / _DEG:g}) and EVO ({evo / _DEG:g}) deg"
-        )
-    if spec.heat_transfer.k1 <= 0:
-        raise EngineFileError(
-            f"{where}: field 'heat_transfer.k1_m_per_K' = {spec.heat_transfer.k1!r} must be "
-            "> 0 (run 'enclosed-mass calibrate' to fit it)"
-        )
+        errs.append(f"field 'combustion.ignition_deg' = {ign / _DEG:g} deg must lie between "
+                    f"IVC ({ivc / _DEG:g}) and EVO ({evo / _DEG:g}) deg")
+    if spec.heat_transfer.k1 <= 0 and "heat_transfer.k1_m_per_K" not in spec.defaulted:
+        errs.append(f"field 'heat_transfer.k1_m_per_K' = {spec.heat_transfer.k1!r} must be "
+                    "> 0 (run 'enclosed-mass calibrate' to fit it, or leave it out)")
 
 
-def _check_structure(doc: dict, where: str) -> None:
+def _check_structure(doc: dict, errs: list) -> None:
     """Unknown tables, root-level keys and [engine] keys are errors naming the accepted ones."""
     tops = sorted({t.split(".")[0] for t in _TABLES})
     for key, value in doc.items():
         if key not in tops:
             what = f"table [{key}]" if isinstance(value, dict) else f"root-level key '{key}'"
-            raise EngineFileError(f"{where}: unknown {what}; accepted tables: {tops} (no root-level keys)")
-        if not isinstance(value, dict):
-            raise EngineFileError(f"{where}: '{key}' must be a table [{key}], got {type(value).__name__}")
+            errs.append(f"unknown {what}; accepted tables: {tops} (no root-level keys)")
+        elif not isinstance(value, dict):
+            errs.append(f"'{key}' must be a table [{key}], got {type(value).__name__}")
     head = doc.get("engine", {})
-    extra = sorted(set(head) - set(_ENGINE_KEYS))
+    extra = sorted(set(head) - set(_ENGINE_KEYS)) if isinstance(head, dict) else []
     if extra:
-        raise EngineFileError(f"{where}: unknown field(s) {extra} in [engine]; accepted: {sorted(_ENGINE_KEYS)}")
+        errs.append(f"unknown field(s) {extra} in [engine]; accepted: {sorted(_ENGINE_KEYS)}")
     gas = doc.get("gas", {})
     known_gas = {f.key for f in _SCHEMA["gas"]} | set(_GAS_WORDS)
-    extra = sorted(set(gas) - known_gas)
+    extra = sorted(set(gas) - known_gas) if isinstance(gas, dict) else []
     if extra:
-        raise EngineFileError(f"{where}: unknown field(s) {extra} in [gas]; accepted: {sorted(known_gas)}")
+        errs.append(f"unknown field(s) {extra} in [gas]; accepted: {sorted(known_gas)}")
 
     def walk(node, prefix):
         for k, v in node.items():
@@ -647,20 +659,36 @@ def _check_structure(doc: dict, where: str) -> None:
                 dotted = f"{prefix}.{k}"
                 if dotted not in _TABLES:
                     subs = sorted(t for t in _TABLES if t.startswith(prefix + "."))
-                    raise EngineFileError(f"{where}: unknown table [{dotted}]; accepted sub-tables of "
-                                          f"[{prefix}]: {subs or 'none'}")
+                    errs.append(f"unknown table [{dotted}]; accepted sub-tables of [{prefix}]: {subs or 'none'}")
+                    continue
                 walk(v, dotted)
     for key, value in doc.items():
-        walk(value, key)
+        if key in tops and isinstance(value, dict):
+            walk(value, key)
     valves = doc.get("valves", {})
-    extra = sorted(k for k in valves if not isinstance(valves[k], dict))
+    extra = sorted(k for k in valves if not isinstance(valves[k], dict)) if isinstance(valves, dict) else []
     if extra:
-        raise EngineFileError(f"{where}: unknown field(s) {extra} in [valves]; accepted: sub-tables "
-                              "[valves.intake] and [valves.exhaust] only")
+        errs.append(f"unknown field(s) {extra} in [valves]; accepted: sub-tables "
+                    "[valves.intake] and [valves.exhaust] only")
+
+
+def _raise_all(errs: list, where: str) -> None:
+    """One :class:`EngineFileError` with every problem of a file (one per line when several)."""
+    if len(errs) == 1:
+        raise EngineFileError(f"{where}: {errs[0]}")
+    if errs:
+        raise EngineFileError(f"{where}: {len(errs)} errors:\n" + "\n".join(f"  - {e}" for e in errs))
 
 
 def engine_from_dict(doc: dict, where: str = "<engine>") -> EngineSpec:
     """Validate a parsed engine document (the TOML structure) into an :class:`EngineSpec`.
+
+    Required for estimation: ``[engine] name``, ``[geometry]``, the intake valve's
+    ``closes_deg`` (IVC), the exhaust valve's ``opens_deg`` (EVO), ``[gas]`` and
+    ``[boundary]``. The other fields of ``[valves.*]``, ``[heat_transfer]`` (and
+    ``[heat_transfer.woschni]``) and ``[combustion]`` default (:data:`ASSUMED_DEFAULTS`) and are
+    listed in ``spec.defaulted`` and ``spec.assumed``; the virtual engine refuses a description
+    with them defaulted (:func:`require_described`).
 
     Parameters
     ----------
@@ -672,76 +700,107 @@ def engine_from_dict(doc: dict, where: str = "<engine>") -> EngineSpec:
     Raises
     ------
     EngineFileError
-        Naming the field, its value and the accepted range.
+        Naming the field, its value and the accepted range; every problem of the file at once.
     """
-    _check_structure(doc, where)
-    head = _table(doc, "engine", where)
+    errs: list[str] = []
+    _check_structure(doc, errs)
+    head = _table(doc, "engine", errs)
     name = head.get("name")
     if not isinstance(name, str) or not name:
-        raise EngineFileError(f"{where}: field 'engine.name' must be a non-empty string")
+        errs.append("field 'engine.name' must be a non-empty string")
+        name = "?"
     convention = head.get("angle_convention", "tdc0")
     if convention not in ("tdc0", "paper"):
-        raise EngineFileError(
-            f"{where}: field 'engine.angle_convention' = {convention!r}; "
-            "accepted 'tdc0' (firing TDC at 0) or 'paper' (firing TDC at 360)"
-        )
+        errs.append(f"field 'engine.angle_convention' = {convention!r}; "
+                    "accepted 'tdc0' (firing TDC at 0) or 'paper' (firing TDC at 360)")
     paper = convention == "paper"
     assumed = head.get("assumed", [])
     if not isinstance(assumed, list) or not all(isinstance(a, str) for a in assumed):
-        raise EngineFileError(f"{where}: field 'engine.assumed' must be a list of field names")
+        errs.append("field 'engine.assumed' must be a list of field names")
+        assumed = []
     source = head.get("source", "")
     if not isinstance(source, str):
-        raise EngineFileError(f"{where}: field 'engine.source' must be a string")
+        errs.append("field 'engine.source' must be a string")
+        source = ""
+    defaulted: list[str] = []
 
     def read(section):
-        return _read_fields(_table(doc, section, where), section, where, paper)
+        return _read_fields(_table(doc, section, errs, optional=section in _OPTIONAL_TABLES), section, paper,
+                            errs, defaulted)
 
-    gas_t = _table(doc, "gas", where)
+    gas_t = _table(doc, "gas", errs)
     model = gas_t.get("model", "constant")
     if model not in _GAS_MODELS:
-        raise EngineFileError(
-            f"{where}: field 'gas.model' = {model!r}; accepted {list(_GAS_MODELS)}"
-        )
+        errs.append(f"field 'gas.model' = {model!r}; accepted {list(_GAS_MODELS)}")
+        model = "constant"
     fuel = gas_t.get("fuel", "isooctane")
     if fuel not in _FUELS:
-        raise EngineFileError(f"{where}: field 'gas.fuel' = {fuel!r}; accepted {list(_FUELS)}")
+        errs.append(f"field 'gas.fuel' = {fuel!r}; accepted {list(_FUELS)}")
+        fuel = "isooctane"
     charge = gas_t.get("charge", "premixed")
     if charge not in _CHARGES:
-        raise EngineFileError(f"{where}: field 'gas.charge' = {charge!r}; accepted {list(_CHARGES)}")
-    gas_fields = _read_fields(
-        {k: v for k, v in gas_t.items() if k not in ("model", "fuel", "charge")}, "gas", where, paper
-    )
-
-    ht = read("heat_transfer")
+        errs.append(f"field 'gas.charge' = {charge!r}; accepted {list(_CHARGES)}")
+        charge = "premixed"
+    gas_fields = _read_fields({k: v for k, v in gas_t.items() if k not in _GAS_WORDS}, "gas", paper, errs)
+    sections = {s: read(s) for s in ("geometry", "valves.intake", "valves.exhaust", "heat_transfer",
+                                     "heat_transfer.woschni", "combustion", "boundary")}
     unc_t = doc.get("uncertainty", {})
     if not isinstance(unc_t, dict):
-        raise EngineFileError(f"{where}: [uncertainty] must be a table, got {type(unc_t).__name__}")
-    uncertainty = Uncertainty(**_read_fields(unc_t, "uncertainty", where, False))
-    calibration = _read_calibration(doc, where)
-    indicating = _read_indicating(doc, where)
-    spec = EngineSpec(
-        name=name,
-        geometry=Geometry(**read("geometry")),
-        valves=Valves(intake=Valve(**read("valves.intake")), exhaust=Valve(**read("valves.exhaust"))),
-        heat_transfer=HeatTransfer(woschni=Woschni(**read("heat_transfer.woschni")), **ht),
-        combustion=Combustion(**read("combustion")),
-        gas=Gas(model=model, fuel=fuel, charge=charge, **gas_fields),
-        boundary=Boundary(**read("boundary")),
-        assumed=tuple(assumed),
-        source=source,
-        uncertainty=uncertainty,
-        calibration=calibration,
-        indicating=indicating,
-    )
+        errs.append(f"[uncertainty] must be a table, got {type(unc_t).__name__}")
+        unc_t = {}
+    uncertainty = Uncertainty(**_read_fields(unc_t, "uncertainty", False, errs))
+    calibration = indicating = None
+    for reader in (_read_calibration, _read_indicating):
+        try:
+            value = reader(doc, where)
+        except EngineFileError as exc:
+            errs.append(str(exc).removeprefix(f"{where}: "))
+            value = None
+        if reader is _read_calibration:
+            calibration = value
+        else:
+            indicating = value or DEFAULT_INDICATING
     all_keys = {f"{s}.{f.key}" for s, fs in _SCHEMA.items() for f in fs}
     for a in assumed:
         prefix = a.rstrip("*").rstrip(".")
         if a not in all_keys and not any(k.startswith(prefix + ".") for k in all_keys):
-            raise EngineFileError(
-                f"{where}: 'engine.assumed' names {a!r}, which is not a field of the file"
-            )
-    _check_relations(spec, where)
+            errs.append(f"'engine.assumed' names {a!r}, which is not a field of the file")
+    _raise_all(errs, where)
+    spec = EngineSpec(
+        name=name,
+        geometry=Geometry(**sections["geometry"]),
+        valves=Valves(intake=Valve(**sections["valves.intake"]), exhaust=Valve(**sections["valves.exhaust"])),
+        heat_transfer=HeatTransfer(woschni=Woschni(**sections["heat_transfer.woschni"]),
+                                   **sections["heat_transfer"]),
+        combustion=Combustion(**sections["combustion"]),
+        gas=Gas(model=model, fuel=fuel, charge=charge, **gas_fields),
+        boundary=Boundary(**sections["boundary"]),
+        assumed=tuple(dict.fromkeys([*assumed, *defaulted])),
+        source=source,
+        uncertainty=uncertainty,
+        calibration=calibration,
+        indicating=indicating,
+        defaulted=tuple(defaulted),
+    )
+    _check_relations(spec, errs)
+    _raise_all(errs, where)
     return spec
+
+
+def require_described(spec: EngineSpec, what: str = "the virtual engine", keys=None) -> None:
+    """Refuse a description whose fields ``keys`` (default: every assumed default but k1, k0)
+    were defaulted on load: ``what`` needs them as the engine's own.
+
+    Raises
+    ------
+    EngineFileError
+        Naming the defaulted fields.
+    """
+    keys = ASSUMED_DEFAULTS if keys is None else keys
+    missing = [k for k in keys if k in spec.defaulted]
+    if missing:
+        raise EngineFileError(f"{spec.name}: {what} needs the field(s) {missing}, which the engine file leaves "
+                              "out (defaulted for estimation only); give them")
 
 
 def _read_calibration(doc: dict, where: str) -> Calibration | None:
@@ -758,12 +817,10 @@ def _read_calibration(doc: dict, where: str) -> Calibration | None:
                 raise EngineFileError(f"{where}: field 'calibration.{key}' = {table[key]!r} must be a string")
             words[key] = table[key]
     numbers = {k: v for k, v in table.items() if k not in _CALIBRATION_WORDS}
-    try:
-        fields = _read_fields(numbers, "calibration", where, False)
-    except EngineFileError as exc:
-        if "unknown field" in str(exc):
-            raise EngineFileError(f"{exc} (and the words {list(_CALIBRATION_WORDS)})") from None
-        raise
+    errs: list[str] = []
+    fields = _read_fields(numbers, "calibration", False, errs)
+    _raise_all([f"{e} (and the words {list(_CALIBRATION_WORDS)})" if e.startswith("unknown field") else e
+                for e in errs], where)
     try:
         return Calibration(**fields, **words)
     except EngineFileError as exc:
@@ -778,12 +835,9 @@ def _read_indicating(doc: dict, where: str) -> Indicating:
     pegging = table.get("pegging")
     if pegging is not None and pegging not in PEGGING_CHOICES:
         raise EngineFileError(f"{where}: field 'indicating.pegging' = {pegging!r}; accepted {list(PEGGING_CHOICES)}")
-    try:
-        fields = _read_fields({k: v for k, v in table.items() if k != "pegging"}, "indicating", where, False)
-    except EngineFileError as exc:
-        if "unknown field" in str(exc):
-            raise EngineFileError(f"{exc} (and the word 'pegging')") from None
-        raise
+    errs: list[str] = []
+    fields = _read_fields({k: v for k, v in table.items() if k != "pegging"}, "indicating", False, errs)
+    _raise_all([f"{e} (and the word 'pegging')" if e.startswith("unknown field") else e for e in errs], where)
     return Indicating(pegging=pegging, **fields)
 
 
@@ -839,7 +893,8 @@ def load_engine(engine: str | Path = DEFAULT_ENGINE) -> EngineSpec:
 def engine_to_dict(spec: EngineSpec) -> dict:
     """Inverse of :func:`engine_from_dict`: the TOML structure (edge units, tdc0 angles)."""
     doc: dict[str, Any] = {
-        "engine": {"name": spec.name, "angle_convention": "tdc0", "assumed": list(spec.assumed)}
+        "engine": {"name": spec.name, "angle_convention": "tdc0",
+                   "assumed": [a for a in spec.assumed if a not in spec.defaulted]}
     }
     if spec.source:
         doc["engine"]["source"] = spec.source
@@ -859,6 +914,8 @@ def engine_to_dict(spec: EngineSpec) -> dict:
         for part in section.split("."):
             node = node.setdefault(part, {})
         for f in _SCHEMA[section]:
+            if f"{section}.{f.key}" in spec.defaulted:
+                continue  # left out, so that it defaults (and is listed as assumed) again
             value = getattr(obj, f.attr)
             node[f.key] = int(value) if f.kind is int else float(f"{float(value) / f.factor:.12g}")
     cal = spec.calibration

@@ -17,7 +17,7 @@ from collections.abc import MutableMapping
 
 import numpy as np
 
-from ..engine_file import DEFAULT_INDICATING
+from ..engine_file import DEFAULT_INDICATING, require_described
 from ..io.pressure_data import MIN_PLAUSIBLE_MAX_PA, PressureData
 from .base import (CYCLE_COLUMNS, STATUSES, CycleEstimate, Diagnostics, EstimateResult, IdealGasDiagnostics,
                    KalmanDiagnostics, MleDiagnostics)
@@ -194,6 +194,9 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
         peg = pegging_fields(method, spec.indicating.pegging, opts)
         if peg:
             opts = resolve_options(method, opts, peg)
+    if method == "hgo":
+        require_described(spec, "the high-gain observer (hgo, the reduced wall-loss law)",
+                          ("heat_transfer.k1_m_per_K", "heat_transfer.k0_m_per_K"))
     run = METHODS[method]
     if spec.calibration is not None:
         # a calibrated engine file (calibrate-reference): its TDC phase applied to the data,
