@@ -232,3 +232,86 @@ def test_write_engine_creates_the_folder(tmp_path):
     spec = load_engine()
     out = write_engine(spec, tmp_path / "new" / "folder" / "engine.toml")
     assert load_engine(out).geometry == spec.geometry
+
+
+# ----------------------------------------------------------------- what an estimate needs (issue 20)
+def _minimal_doc():
+    """Only what an estimate needs: geometry, IVC, EVO, gas, boundary."""
+    return {
+        "engine": {"name": "minimal"},
+        "geometry": {"bore_mm": 86.0, "stroke_mm": 75.0, "rod_mm": 118.0, "compression_ratio": 17.0, "cylinders": 1},
+        "valves": {"intake": {"closes_deg": -130.0}, "exhaust": {"opens_deg": 130.0}},
+        "gas": {"r_J_per_kgK": 287.0, "cv_J_per_kgK": 718.0},
+        "boundary": {"intake_pressure_bar": 1.0, "intake_temperature_K": 305.0, "exhaust_pressure_bar": 1.05,
+                     "exhaust_temperature_K": 700.0},
+    }
+
+
+def test_minimal_file_loads_with_the_rest_assumed():
+    from enclosed_mass.engine_file import ASSUMED_DEFAULTS
+
+    spec = engine_from_dict(_minimal_doc())
+    assert spec.valves.intake.closes == pytest.approx(math.radians(-130.0))
+    assert set(spec.defaulted) == set(ASSUMED_DEFAULTS) | {"heat_transfer.k1_m_per_K", "heat_transfer.k0_m_per_K"}
+    assert set(spec.defaulted) <= set(spec.assumed)
+    assert spec.combustion.lhv == pytest.approx(44e6) and spec.heat_transfer.woschni.coefficient == 130.0
+    assert spec.combustion.ignition == pytest.approx(math.radians(-30.0))
+    # written back, the defaults stay defaults (left out, still listed as assumed on load)
+    doc = engine_to_dict(spec)
+    assert "max_lift_mm" not in doc["valves"]["intake"] and doc["engine"]["assumed"] == []
+    assert engine_from_dict(doc) == spec
+    # a field given is the file's own, not assumed
+    d = _minimal_doc()
+    d["combustion"] = {"ignition_deg": -8.0}
+    spec2 = engine_from_dict(d)
+    assert "combustion.ignition_deg" not in spec2.defaulted and "combustion.lhv_MJ_per_kg" in spec2.defaulted
+
+
+def test_minimal_file_estimates_but_the_virtual_engine_refuses_it():
+    import numpy as np
+
+    from enclosed_mass.engine import simulate
+    from enclosed_mass.estimators import estimate
+
+    spec = engine_from_dict(_minimal_doc())
+    with pytest.raises(EngineFileError, match=r"virtual engine needs the field\(s\).*max_lift_mm"):
+        simulate(spec, 1800.0, motored=True)
+    full = load_engine("yanmar-l100v")
+    trace, _ = simulate(full, 1800.0, motored=True, resolution=math.radians(0.5))
+    cut = {k: v for k, v in engine_to_dict(full).items() if k in ("engine", "geometry", "gas", "boundary")}
+    cut["engine"] = {"name": "cut"}
+    cut["valves"] = {"intake": {"closes_deg": -122.0}, "exhaust": {"opens_deg": 144.0}}
+    cut["combustion"] = {"ignition_deg": -9.6}
+    cut["heat_transfer"] = {"wall_temperature_K": 400.0}
+    minimal = engine_from_dict(cut)
+    data = (trace.theta[:-1], trace.pressure[None, :-1])
+    m_min = estimate(data, minimal, 1800.0, method="ideal-gas-ivc").masses
+    m_full = estimate(data, full, 1800.0, method="ideal-gas-ivc").masses
+    np.testing.assert_allclose(m_min, m_full, rtol=1e-9)  # the lifts, Wiebe, LHV, AFR do not change it
+    with pytest.raises(EngineFileError, match="hgo.*k1_m_per_K"):
+        estimate(data, minimal, 1800.0, method="hgo")
+
+
+def test_every_error_of_a_file_at_once():
+    d = _minimal_doc()
+    d["geometry"]["bore_mm"] = 5000.0
+    d["geometry"]["colour"] = "red"
+    del d["boundary"]["intake_temperature_K"]
+    d["gas"]["model"] = "ideal"
+    d["combustion"] = {"lhv_MJ_per_kg": "a lot"}
+    d["wheels"] = {"count": 4}
+    with pytest.raises(EngineFileError) as exc:
+        engine_from_dict(d, "my.toml")
+    msg = str(exc.value)
+    assert msg.startswith("my.toml: 6 errors:")
+    for words in ("geometry.bore_mm' = 5000.0", "['colour']", "missing field 'boundary.intake_temperature_K'",
+                  "gas.model", "combustion.lhv_MJ_per_kg' = 'a lot'", "unknown table [wheels]"):
+        assert words in msg
+    # relations are checked once the fields are valid, all of them too
+    d = _minimal_doc()
+    d["geometry"]["rod_mm"] = 80.0
+    d["valves"]["intake"]["closes_deg"] = 10.0
+    with pytest.raises(EngineFileError) as exc:
+        engine_from_dict(d)
+    assert "2 errors" in str(exc.value) or "3 errors" in str(exc.value)
+    assert "rod_mm" in str(exc.value) and "bracket" in str(exc.value)

@@ -168,6 +168,11 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="the built-in engine: Case 1 trace and the paper reproduction")
     d.add_argument("--out", default="demo-out", help="folder to write into (default ./demo-out)")
 
+    et = sub.add_parser("engine-template", help="write a commented engine file to fill in (it loads as written)")
+    et.add_argument("--kind", choices=("si", "ci", "hcci"), default="si",
+                    help="typical values of a spark-ignition (default), diesel or HCCI engine")
+    et.add_argument("--out", required=True, help="engine file (TOML) to write; never overwrites an existing file")
+
     sub.add_parser("engines", help="list the built-in engine files")
     return parser
 
@@ -334,6 +339,11 @@ def _estimate_setup(a):
     return spec, method, options, read
 
 
+# defaulted engine-file fields that change an estimate (the others only the virtual engine)
+_ESTIMATE_DEFAULTS = ("combustion.ignition_deg", "heat_transfer.wall_temperature_K", "heat_transfer.woschni.coefficient",
+                      "heat_transfer.woschni.c1_closed")
+
+
 def _named_inputs_exist(inputs) -> None:
     """A file or folder named on the command line (not a glob) must exist."""
     for s in inputs:
@@ -349,6 +359,10 @@ def _status_line(counts) -> str:
 
 def _cmd_estimate(a) -> int:
     spec, method, options, read = _estimate_setup(a)
+    shaping = [k for k in spec.defaulted if k in _ESTIMATE_DEFAULTS]
+    if shaping:
+        print(f"enclosed-mass estimate: note: the engine file leaves out {', '.join(shaping)}: assumed defaults "
+              "(docs/engine-files.md)", file=sys.stderr)
     table = None
     if a.conditions:
         from .conditions import read_conditions
@@ -570,6 +584,17 @@ def _cmd_demo(a) -> int:
     return 0
 
 
+def _cmd_engine_template(a) -> int:
+    from .engine_file import load_engine
+    from .engine_template import write_engine_template
+
+    out = write_engine_template(a.out, a.kind)
+    spec = load_engine(out)
+    print(f"wrote {out} ({a.kind}); it loads as written, with {len(spec.defaulted)} fields defaulted (assumed) "
+          "until you fill them in")
+    return 0
+
+
 def _cmd_engines(a) -> int:
     from .engine_file import builtin_engines, load_engine
 
@@ -581,6 +606,7 @@ def _cmd_engines(a) -> int:
 _COMMANDS = {"simulate": _cmd_simulate, "calibrate": _cmd_calibrate, "estimate": _cmd_estimate,
              "reproduce": _cmd_reproduce, "benchmark": _cmd_benchmark, "demo": _cmd_demo,
              "calibrate-reference": _cmd_calibrate_reference, "tdc": _cmd_tdc,
+             "engine-template": _cmd_engine_template,
              "engines": _cmd_engines}
 
 
