@@ -170,8 +170,6 @@ def test_engine_at_overrides_only_what_is_stated():
         cnd.engine_at(spec, cnd.RunConditions(tdc_offset=6 * DEG))
     with pytest.raises(ValueError, match="pegging"):
         cnd.RunConditions(pegging="polytropic")
-    assert cnd.RunConditions(speed_rpm=900.0).over(c).speed_rpm == 900.0
-    assert cnd.RunConditions(speed_rpm=900.0).over(c).pegging == "intake"
 
 
 def test_prepare_pressure_shifts_and_pegs():

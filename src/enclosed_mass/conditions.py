@@ -25,7 +25,7 @@ import numpy as np
 
 from .engine_file import PEGGING_CHOICES, EngineSpec
 
-__all__ = ["RunConditions", "CONDITION_COLUMNS", "ConditionsFileError", "PEG_WINDOW", "read_table",
+__all__ = ["RunConditions", "CONDITION_COLUMNS", "ConditionsFileError", "PEG_WINDOW", "read_table", "number",
            "parse_conditions", "read_conditions", "engine_at", "prepare_pressure", "pegging_fields",
            "ANGLE_CONVENTIONS", "PRESSURE_UNITS"]
 
@@ -75,13 +75,6 @@ class RunConditions:
     def __post_init__(self):
         if self.pegging is not None and self.pegging not in PEGGING_CHOICES:
             raise ValueError(f"pegging {self.pegging!r}; accepted {list(PEGGING_CHOICES)}")
-
-    def over(self, base: "RunConditions") -> "RunConditions":
-        """These conditions where stated, ``base``'s elsewhere."""
-        def pick(a, b):
-            return b if (a is None or (isinstance(a, float) and math.isnan(a))) else a
-        return RunConditions(**{f.name: pick(getattr(self, f.name), getattr(base, f.name))
-                                for f in dataclasses.fields(self)})
 
     def read_options(self) -> dict:
         """Reader keyword arguments (``convention``, ``pressure_unit``) that are stated."""
