@@ -186,7 +186,7 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
         theta, pressure = data
         _check_pascal(pressure)
     theta = np.asarray(theta, dtype=float)
-    if spec.indicating != DEFAULT_INDICATING:
+    if getattr(spec, "indicating", DEFAULT_INDICATING) != DEFAULT_INDICATING:
         # the engine file's [indicating]: the data's TDC offset and pegging (conditions module)
         from ..conditions import pegging_fields, prepare_pressure
 
