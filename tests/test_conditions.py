@@ -188,6 +188,7 @@ def test_prepare_pressure_shifts_and_pegs():
                              spec.replace(indicating=Indicating(pegging="intake")))
     th0, p0 = cnd.prepare_pressure(theta, true[None, :], spec)
     assert th0 is theta
+    np.testing.assert_allclose(th, theta, rtol=0, atol=1e-12)  # moved, not resampled: every sample kept
 
 
 def test_pegging_fields_per_method():
@@ -231,5 +232,5 @@ def test_estimate_applies_the_indicating_offset(sweep):
     without = estimate(d, spec.replace(indicating=Indicating()), 2000.0, method="ideal-gas-ivc").masses
     unshifted = estimate((d.theta - 1.0 * DEG, d.pressure), spec.replace(indicating=Indicating()), 2000.0,
                          method="ideal-gas-ivc").masses
-    np.testing.assert_allclose(with_offset, unshifted, rtol=2e-3)
+    np.testing.assert_allclose(with_offset, unshifted, rtol=1e-12)
     assert not np.allclose(with_offset, without, rtol=2e-3)

@@ -218,8 +218,8 @@ def engine_at(spec: EngineSpec, conditions: RunConditions) -> EngineSpec:
 
 
 def prepare_pressure(theta, pressure, spec: EngineSpec):
-    """The data corrections of ``spec.indicating``: the TDC offset (resampled onto the corrected
-    grid, :func:`~enclosed_mass.preprocessing.shift_phase`, cubic) and ``pegging = "intake"``
+    r"""The data corrections of ``spec.indicating``: the TDC offset (the grid moved to the corrected
+    angles :math:`\theta - \delta`) and ``pegging = "intake"``
     (:func:`~enclosed_mass.preprocessing.peg_to_intake` at the engine's intake pressure over
     :data:`PEG_WINDOW`).
 
@@ -238,11 +238,13 @@ def prepare_pressure(theta, pressure, spec: EngineSpec):
     ValueError
         Intake pegging without samples at intake BDC.
     """
-    from .preprocessing import peg_to_intake, shift_phase
+    from .preprocessing import peg_to_intake
 
     ind = spec.indicating
     if ind.tdc_offset != 0.0:
-        theta, pressure = shift_phase(theta, np.asarray(pressure, dtype=float), -ind.tdc_offset, kind="cubic")
+        # the samples keep their values at their corrected angles (as a calibrated TDC phase):
+        # no resampling, no sample lost at the edges
+        theta = np.asarray(theta, dtype=float) - ind.tdc_offset
     if ind.pegging == "intake":
         theta = np.asarray(theta, dtype=float)
         inside = (theta >= PEG_WINDOW[0]) & (theta <= PEG_WINDOW[1])
