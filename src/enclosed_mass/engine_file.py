@@ -797,7 +797,7 @@ def require_described(spec: EngineSpec, what: str = "the virtual engine", keys=N
         Naming the defaulted fields.
     """
     keys = ASSUMED_DEFAULTS if keys is None else keys
-    missing = [k for k in keys if k in spec.defaulted]
+    missing = [k for k in keys if k in getattr(spec, "defaulted", ())]
     if missing:
         raise EngineFileError(f"{spec.name}: {what} needs the field(s) {missing}, which the engine file leaves "
                               "out (defaulted for estimation only); give them")
