@@ -63,13 +63,31 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--plot", help="Fig. 2-like PNG (default: next to --out)")
 
     e = sub.add_parser("estimate", help="per-cycle enclosed mass of measured pressure files")
-    e.add_argument("inputs", nargs="+",
+    e.add_argument("inputs", nargs="*",
                    help="pressure files, folders or globs: long CSV (angle, pressure[, cycle] columns by name), wide "
                         "text, indicating-system CSV, MATLAB .mat (v7.3 too), ASAM MDF4, HDF5, Parquet, TDMS, "
                         "Excel .xlsx (see docs/formats.md). One file: results of that file; "
-                        "several, a folder or a glob: a resumable batch with a 'file' column")
-    e.add_argument("--speed", type=float, required=True, help="engine speed [rpm]")
+                        "several, a folder or a glob: a resumable batch with a 'file' column (none: the files of "
+                        "--conditions)")
+    e.add_argument("--speed", type=float, help="engine speed [rpm] (required unless --conditions gives speed_rpm)")
     _add_engine(e)
+    e.add_argument("--intake-pressure", type=float,
+                   help="intake pressure of this run [bar] (default: the engine file's boundary)")
+    e.add_argument("--intake-temperature", type=float,
+                   help="intake temperature of this run [K] (default: the engine file's boundary)")
+    e.add_argument("--tdc-offset", type=float,
+                   help="the file's angle of the true firing TDC [deg]: corrected angle = file angle - offset "
+                        "(default: the engine file's [indicating] tdc_offset_deg, else 0; 'enclosed-mass tdc' "
+                        "measures it)")
+    e.add_argument("--pegging", choices=("intake", "fit", "none"),
+                   help="pressure level: intake = pegged to the intake pressure at intake BDC, fit = fitted by the "
+                        "estimator (mle, ekf, ukf), none = the file's level as absolute (default: the engine file's "
+                        "[indicating] pegging, else the method's own: fit for mle, ekf, ukf; none for ideal-gas-ivc, "
+                        "hgo)")
+    e.add_argument("--conditions",
+                   help="CONDITIONS.csv, one row per file: file, and optional speed_rpm, intake_pressure_bar, "
+                        "intake_temperature_K, ignition_deg, tdc_offset_deg, angle_convention, pressure_unit (the "
+                        "columns of calibrate-reference's POINTS.csv); a row's values override the flags for its file")
     e.add_argument("--method", default=None, help="estimator: mle (default), hgo, ekf, ukf, ideal-gas-ivc")
     e.add_argument("--window", choices=("compression", "closed"), default="compression",
                    help="compression: IVC to ignition (no combustion model); closed: IVC to EVO")
@@ -140,8 +158,27 @@ def build_parser() -> argparse.ArgumentParser:
                          "pegging only when named")
     cr.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    t = sub.add_parser("tdc", help="TDC offset of a motored pressure file (energy balance with the loss angle)")
+    t.add_argument("motored", help="motored pressure file (any format estimate reads)")
+    _add_engine(t)
+    t.add_argument("--speed", type=float, required=True, help="engine speed [rpm]")
+    t.add_argument("--format", help="file format (default: detected)")
+    t.add_argument("--angle-convention", choices=("tdc0", "paper"), default="tdc0",
+                   help="angles of the file: tdc0 = firing TDC at 0 (default), paper = 0..720 with firing TDC at 360")
+    t.add_argument("--pressure-unit", choices=("Pa", "kPa", "bar", "MPa"),
+                   help="pressure unit of the file (default: what the file states, else bar)")
+    t.add_argument("--channel", help="pressure channel or variable name")
+    t.add_argument("--out", help="engine file (TOML) to write: --engine's with [indicating] tdc_offset_deg set, "
+                                 "which estimate applies")
+    t.add_argument("--json", action="store_true", help="print one JSON object (tdc_offset_deg, standard_error_deg, ...)")
+
     d = sub.add_parser("demo", help="the built-in engine: Case 1 trace and the paper reproduction")
     d.add_argument("--out", default="demo-out", help="folder to write into (default ./demo-out)")
+
+    et = sub.add_parser("engine-template", help="write a commented engine file to fill in (it loads as written)")
+    et.add_argument("--kind", choices=("si", "ci", "hcci"), default="si",
+                    help="typical values of a spark-ignition (default), diesel or HCCI engine")
+    et.add_argument("--out", required=True, help="engine file (TOML) to write; never overwrites an existing file")
 
     sub.add_parser("engines", help="list the built-in engine files")
     return parser
@@ -222,6 +259,7 @@ def _estimate_setup(a):
     options of the estimate command; every flag range-checked here."""
     import dataclasses
 
+    from .conditions import RunConditions, engine_at, pegging_fields
     from .engine_file import load_engine
     from .estimators import DEFAULT_METHOD, METHODS
     from .estimators.options import SPEED_RANGE, TEMPERATURE_RANGE, resolve_options
@@ -230,7 +268,16 @@ def _estimate_setup(a):
     if method not in METHODS:
         raise ValueError(f"--method {method!r} is unknown: accepted {', '.join(sorted(METHODS))}")
     lo, hi = SPEED_RANGE
-    _check_flag("--speed", a.speed, f"{lo:g}..{hi:g} rpm", lambda v: lo <= v <= hi)
+    if a.speed is None and not a.conditions:
+        raise ValueError("--speed is required (or give speed_rpm in a --conditions table)")
+    if a.speed is not None:
+        _check_flag("--speed", a.speed, f"{lo:g}..{hi:g} rpm", lambda v: lo <= v <= hi)
+    if a.intake_pressure is not None:
+        _check_flag("--intake-pressure", a.intake_pressure, "0.05..20 bar", lambda v: 0.05 <= v <= 20.0)
+    if a.intake_temperature is not None:
+        _check_flag("--intake-temperature", a.intake_temperature, "200..500 K", lambda v: 200.0 <= v <= 500.0)
+    if a.tdc_offset is not None:
+        _check_flag("--tdc-offset", a.tdc_offset, "-5..5 deg", lambda v: -5.0 <= v <= 5.0)
     t_lo, t_hi = TEMPERATURE_RANGE
     if a.temperature_ivc is not None:
         _check_flag("--temperature-ivc", a.temperature_ivc, f"{t_lo:g}..{t_hi:g} K", lambda v: t_lo <= v <= t_hi)
@@ -274,6 +321,10 @@ def _estimate_setup(a):
     if not spec.valves.intake.closes < spec.combustion.ignition:
         raise ValueError(f"--ignition must come after IVC ({math.degrees(spec.valves.intake.closes):g} deg tdc0), "
                          f"got {math.degrees(spec.combustion.ignition):g} deg tdc0")
+    spec = engine_at(spec, RunConditions(
+        intake_pressure=a.intake_pressure * 1e5 if a.intake_pressure is not None else math.nan,
+        intake_temperature=a.intake_temperature if a.intake_temperature is not None else math.nan,
+        tdc_offset=math.radians(a.tdc_offset) if a.tdc_offset is not None else math.nan, pegging=a.pegging))
     fields = {"window": a.window, "prior_temperature": a.temperature_ivc,
               "sigma": a.sigma * 1e5 if a.sigma is not None else None}
     if a.temperature_std is not None:
@@ -287,12 +338,18 @@ def _estimate_setup(a):
         for name, flag in _OPTION_FLAGS.items():
             msg = msg.replace(f"option {name} =", f"{flag} (option {name}) =")
         raise ValueError(msg) from None
+    pegging_fields(method, spec.indicating.pegging, options)  # a pegging the method cannot do fails here
     read = dict(format=a.format, convention=a.angle_convention, pressure_unit=a.pressure_unit)
     for key, val in (("channel", a.channel), ("columns", a.columns), ("angle_offset_deg", a.angle_offset),
                      ("resolution_deg", a.resolution)):
         if val is not None:
             read[key] = val
     return spec, method, options, read
+
+
+# defaulted engine-file fields that change an estimate (the others only the virtual engine)
+_ESTIMATE_DEFAULTS = ("combustion.ignition_deg", "heat_transfer.wall_temperature_K", "heat_transfer.woschni.coefficient",
+                      "heat_transfer.woschni.c1_closed")
 
 
 def _named_inputs_exist(inputs) -> None:
@@ -310,10 +367,35 @@ def _status_line(counts) -> str:
 
 def _cmd_estimate(a) -> int:
     spec, method, options, read = _estimate_setup(a)
+    shaping = [k for k in spec.defaulted if k in _ESTIMATE_DEFAULTS]
+    if shaping:
+        print(f"enclosed-mass estimate: note: the engine file leaves out {', '.join(shaping)}: assumed defaults "
+              "(docs/engine-files.md)", file=sys.stderr)
+    table = None
+    if a.conditions:
+        from .conditions import read_conditions
+
+        table = read_conditions(a.conditions)
+        if not a.inputs:
+            a.inputs = [str(p) for p in table]
+    elif not a.inputs:
+        raise ValueError("no input: give pressure files, folders or globs (or --conditions)")
     _named_inputs_exist(a.inputs)
     single = len(a.inputs) == 1 and Path(a.inputs[0]).is_file()
     if not single:
-        return _estimate_batch(a, spec, method, options, read)
+        return _estimate_batch(a, spec, method, options, read, table)
+    speed = a.speed
+    if table is not None:
+        from .conditions import engine_at
+
+        cond = table.get(Path(a.inputs[0]).resolve())
+        if cond is None:
+            raise ValueError(f"--conditions {a.conditions} has no row for {a.inputs[0]}")
+        spec = engine_at(spec, cond)
+        speed = cond.speed_rpm if math.isfinite(cond.speed_rpm) else speed
+        if speed is None:
+            raise ValueError(f"--speed is required: --conditions gives no speed_rpm for {a.inputs[0]}")
+        read = {**read, **cond.read_options()}
     from .estimators import estimate
     from .io import check_pressure_plausibility, read_pressure
     from .output_files import OutputLock, refuse_inputs_as_output
@@ -323,11 +405,11 @@ def _cmd_estimate(a) -> int:
     if a.plot:
         refuse_inputs_as_output([a.plot], a.inputs, flag="--plot")
     with OutputLock(a.out), _terminate_as_interrupt():
-        data = read_pressure(a.inputs[0], speed_rpm=a.speed, **read)
+        data = read_pressure(a.inputs[0], speed_rpm=speed, **read)
         for note in data.notes:
             print(f"enclosed-mass estimate: note: {note}", file=sys.stderr)
         check_pressure_plausibility(data, spec, strict=True)
-        result = estimate(data, spec, a.speed, method=method, options=options)
+        result = estimate(data, spec, speed, method=method, options=options)
         write_estimates(a.out, result, data.cycle_ids, source=str(a.inputs[0]))
         if a.plot:
             from .plots import plot_estimates
@@ -353,7 +435,7 @@ def _cmd_estimate(a) -> int:
     return 0 if ok.any() else 1
 
 
-def _estimate_batch(a, spec, method, options, read) -> int:
+def _estimate_batch(a, spec, method, options, read, table=None) -> int:
     from .batch import run_batch, usable_cores
 
     if a.plot:
@@ -365,7 +447,7 @@ def _estimate_batch(a, spec, method, options, read) -> int:
         workers = usable_cores()
     s = run_batch(a.inputs, spec, a.speed, a.out, method=method, window=options.window, workers=workers,
                   scheduler=a.scheduler, resume=a.resume, progress=not a.no_progress, read_options=read,
-                  estimate_options=options, chunk_cycles=a.chunk_cycles, reword=_cli_words)
+                  estimate_options=options, chunk_cycles=a.chunk_cycles, reword=_cli_words, conditions=table)
     for f, msg in s.file_errors:
         print(f"  file_error {f}: {msg}")
     print(f"wrote {s.out_path} (resume log {s.progress_path})")
@@ -454,6 +536,45 @@ def _benchmark_mismatch(a) -> None:
     print(f"mismatch bench: {target_summary(res)}; wrote {Path(a.out) / 'mismatch' / 'report.md'}")
 
 
+def _cmd_tdc(a) -> int:
+    import dataclasses
+
+    from .engine_file import load_engine, write_engine
+    from .estimators.options import SPEED_RANGE
+    from .io import read_pressure
+    from .output_files import refuse_inputs_as_output
+    from .tdc import tdc_offset_of_engine
+
+    lo, hi = SPEED_RANGE
+    _check_flag("--speed", a.speed, f"{lo:g}..{hi:g} rpm", lambda v: lo <= v <= hi)
+    spec = load_engine(a.engine)
+    if a.out:
+        refuse_inputs_as_output([a.out], [a.motored], flag="--out")
+    read = {k: v for k, v in (("format", a.format), ("pressure_unit", a.pressure_unit), ("channel", a.channel))
+            if v is not None}
+    data = read_pressure(a.motored, speed_rpm=a.speed, convention=a.angle_convention, **read)
+    res = tdc_offset_of_engine(data.theta, data.pressure, spec, a.speed)
+    d = res.to_json_dict()
+    if a.out:
+        ind = dataclasses.replace(spec.indicating, tdc_offset=res.offset, tdc_offset_std=res.standard_error)
+        write_engine(spec.replace(indicating=ind), a.out,
+                     header=f"Written by 'enclosed-mass tdc {a.motored} --speed {a.speed:g}' from {spec.name}: "
+                            f"[indicating] tdc_offset_deg = {d['tdc_offset_deg']:+.3f} +- "
+                            f"{d['standard_error_deg']:.3f} deg")
+        d["engine_file"] = str(a.out)
+    if a.json:
+        print(json.dumps(d))
+        return 0
+    print(f"tdc offset: {d['tdc_offset_deg']:+.2f} deg +- {d['standard_error_deg']:.2f} deg")
+    print(f"  ({d['cycles']} cycles averaged; loss angle {d['loss_angle_deg']:.2f} deg: the pressure peak before the "
+          f"true TDC; standard error parts: noise {d['statistical_error_deg']:.3f}, compression ratio "
+          f"{d['compression_ratio_error_deg']:.3f}, loss model {d['model_error_deg']:.3f} deg)")
+    print("  corrected angle = file angle - offset" + (f"; wrote {a.out}" if a.out else ""))
+    for w in res.warnings:
+        print(f"warning: {w}")
+    return 0
+
+
 def _cmd_demo(a) -> int:
     from .engine import solve_operating_point
     from .engine_file import load_engine
@@ -480,6 +601,17 @@ def _cmd_demo(a) -> int:
     return 0
 
 
+def _cmd_engine_template(a) -> int:
+    from .engine_file import load_engine
+    from .engine_template import write_engine_template
+
+    out = write_engine_template(a.out, a.kind)
+    spec = load_engine(out)
+    print(f"wrote {out} ({a.kind}); it loads as written, with {len(spec.defaulted)} fields defaulted (assumed) "
+          "until you fill them in")
+    return 0
+
+
 def _cmd_engines(a) -> int:
     from .engine_file import builtin_engines, load_engine
 
@@ -490,7 +622,8 @@ def _cmd_engines(a) -> int:
 
 _COMMANDS = {"simulate": _cmd_simulate, "calibrate": _cmd_calibrate, "estimate": _cmd_estimate,
              "reproduce": _cmd_reproduce, "benchmark": _cmd_benchmark, "demo": _cmd_demo,
-             "calibrate-reference": _cmd_calibrate_reference,
+             "calibrate-reference": _cmd_calibrate_reference, "tdc": _cmd_tdc,
+             "engine-template": _cmd_engine_template,
              "engines": _cmd_engines}
 
 
