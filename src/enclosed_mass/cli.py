@@ -50,6 +50,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="trace CSV to write")
     s.add_argument("--plot", help="PNG to write (p-theta, log p-log V, T, m)")
     s.add_argument("--summary", help="JSON summary to write")
+    s.add_argument("--cycles", type=int, help="write a bench file of N fired cycles (needs --imep): cycle-to-cycle "
+                                               "combustion variation, sensor noise and offset; columns cycle, "
+                                               "crank_angle_deg, pressure_bar")
+    s.add_argument("--noise-bar", type=float, default=0.05, help="with --cycles: white sensor noise [bar] (default 0.05)")
+    s.add_argument("--cycle-variation", type=float, default=5.0,
+                   help="with --cycles: burn-duration variation, relative std [%%] (default 5)")
+    s.add_argument("--offset-bar", type=float, default=0.3, help="with --cycles: pegging offset [bar] (default 0.3)")
+    s.add_argument("--seed", type=int, default=1, help="with --cycles: random seed (default 1)")
 
     c = sub.add_parser("calibrate", help="fit the reduced wall-loss constants k1, k0 against Woschni")
     _add_engine(c)
@@ -100,6 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--no-progress", action="store_true", help="batch: no progress bar")
     e.add_argument("--out", required=True, help="result CSV: one row per cycle")
     e.add_argument("--plot", help="PNG of the per-cycle masses with their error bars (one input file)")
+    e.add_argument("--report", help="folder for report.md, report.html and figures (one input file)")
 
     r = sub.add_parser("reproduce", help="reproduce the paper's Cases 1 and 2 with the high-gain observer")
     r.add_argument("--out", required=True, help="folder for figures (Figs. 1, 3-8), summary.json, summary.md")
@@ -133,14 +142,18 @@ def build_parser() -> argparse.ArgumentParser:
                          "pegging only when named")
     cr.add_argument("--no-progress", action="store_true", help="no progress bar")
 
-    d = sub.add_parser("demo", help="the built-in engine: Case 1 trace and the paper reproduction")
+    d = sub.add_parser("demo", help="the main job on an example bench file of the virtual engine: simulate 100 "
+                                    "cycles, estimate them, write results.csv and a report")
     d.add_argument("--out", default="demo-out", help="folder to write into (default ./demo-out)")
+    d.add_argument("--cycles", type=int, default=100, help="cycles of the example file (default 100)")
 
     sub.add_parser("engines", help="list the built-in engine files")
     return parser
 
 
 def _cmd_simulate(a) -> int:
+    if a.cycles is not None:
+        return _simulate_bench(a)
     from .engine import simulate
     from .engine_file import load_engine
     from .plots import plot_cycle
@@ -166,6 +179,38 @@ def _cmd_simulate(a) -> int:
           f"bar, trapped mass {d['trapped_mass_mg']:.2f} mg, peak {d['peak_pressure_bar']:.1f} bar at "
           f"{d['peak_pressure_deg']:.1f} deg, {d['cycles_to_converge']} cycles to converge")
     print(f"wrote {a.out}" + (f", {a.summary}" if a.summary else "") + (f", {a.plot}" if a.plot else ""))
+    return 0
+
+
+def _simulate_bench(a) -> int:
+    from .engine_file import load_engine
+    from .io.csv_long import write_long_csv
+    from .virtual_bench import simulate_bench
+
+    if a.imep is None:
+        raise ValueError("--cycles needs --imep (the net IMEP target [bar] of the operating point)")
+    for flag in ("--plot", "--summary", "--motored"):
+        if getattr(a, flag[2:]):
+            raise ValueError(f"{flag} does not apply with --cycles")
+    _check_flag("--cycles", a.cycles, "an integer >= 1", lambda v: v >= 1)
+    _check_flag("--noise-bar", a.noise_bar, ">= 0 bar", lambda v: v >= 0)
+    _check_flag("--cycle-variation", a.cycle_variation, "0..50 %", lambda v: 0 <= v <= 50)
+    _check_flag("--offset-bar", a.offset_bar, "a finite pressure [bar]", lambda v: True)
+    spec = load_engine(a.engine)
+    if a.ignition is not None:
+        import dataclasses
+
+        spec = spec.replace(combustion=dataclasses.replace(spec.combustion,
+                                                           ignition=_angle(a.ignition, a.angle_convention)))
+    bench = simulate_bench(spec, a.speed, a.imep * 1e5, n_cycles=a.cycles, noise=a.noise_bar * 1e5,
+                           cycle_variation=a.cycle_variation / 100, offset=a.offset_bar * 1e5,
+                           resolution=math.radians(a.resolution), seed=a.seed)
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    write_long_csv(a.out, bench.data)
+    print(f"{spec.name}: {a.speed:g} rpm, IMEP net {bench.summary.imep_net * 1e-5:.3f} bar, {a.cycles} cycles, "
+          f"trapped mass {bench.trapped_mass * 1e6:.2f} mg (true, every cycle), noise {a.noise_bar:g} bar, "
+          f"offset {a.offset_bar:g} bar, burn variation {a.cycle_variation:g} %")
+    print(f"wrote {a.out}")
     return 0
 
 
@@ -306,6 +351,7 @@ def _cmd_estimate(a) -> int:
     single = len(a.inputs) == 1 and Path(a.inputs[0]).is_file()
     if not single:
         return _estimate_batch(a, spec, method, options, read)
+    from .analysis import with_metrics
     from .estimators import estimate
     from .io import check_pressure_plausibility, read_pressure
     from .output_files import OutputLock, refuse_inputs_as_output
@@ -317,8 +363,13 @@ def _cmd_estimate(a) -> int:
     with OutputLock(a.out), _terminate_as_interrupt():
         data = read_pressure(a.inputs[0], speed_rpm=a.speed, **read)
         check_pressure_plausibility(data, spec, strict=True)
-        result = estimate(data, spec, a.speed, method=method, options=options)
+        result = with_metrics(estimate(data, spec, a.speed, method=method, options=options), data, spec, a.speed)
         write_estimates(a.out, result, data.cycle_ids, source=str(a.inputs[0]))
+        if a.report:
+            from .studies.measured_report import write_measured_report
+
+            write_measured_report(result, data, spec, a.speed, a.report,
+                                  title=f"{a.inputs[0]}: {method}, {options.window} window")
         if a.plot:
             from .plots import plot_estimates
 
@@ -330,7 +381,8 @@ def _cmd_estimate(a) -> int:
         cov = 100 * m.std(ddof=1) / m.mean() if m.size > 1 else float("nan")
         print(f"{data.n_cycles} cycles, {method}: mean mass {m.mean():.2f} mg, cycle-to-cycle CoV {cov:.2f} %, "
               f"mean standard error {1e6 * result.standard_errors[ok].mean():.2f} mg")
-    print(f"wrote {a.out}" + (f", {a.plot}" if a.plot else ""))
+    print(f"wrote {a.out}" + (f", {a.plot}" if a.plot else "")
+          + (f", {Path(a.report) / 'report.md'} and report.html" if a.report else ""))
     print(f"enclosed-mass estimate: 1 file, {data.n_cycles} cycles: {_status_line(counts)}"
           + ("" if ok.any() else "; nothing estimated"), file=sys.stderr)
     return 0 if ok.any() else 1
@@ -339,8 +391,8 @@ def _cmd_estimate(a) -> int:
 def _estimate_batch(a, spec, method, options, read) -> int:
     from .batch import run_batch, usable_cores
 
-    if a.plot:
-        raise ValueError("--plot takes exactly one input file")
+    if a.plot or a.report:
+        raise ValueError(f"{'--plot' if a.plot else '--report'} takes exactly one input file")
     workers = a.workers
     if a.scheduler is None and workers > usable_cores():
         print(f"enclosed-mass estimate: note: --workers {workers} capped at the {usable_cores()} usable cores",
@@ -438,28 +490,19 @@ def _benchmark_mismatch(a) -> None:
 
 
 def _cmd_demo(a) -> int:
-    from .engine import solve_operating_point
-    from .engine_file import load_engine
-    from .plots import plot_cycle
-    from .studies.reproduce import reproduce_paper
+    from .studies.demo import DEMO_POINT, run_demo
 
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    spec = load_engine()
-    # the paper's Case 1: 2000 rpm, IMEP 10 bar, IT = 355 CA (paper convention) = -5 deg
-    trace, summary = solve_operating_point(spec, 2000.0, 10e5, ignition=math.radians(-5.0))
-    trace.to_csv(out / "case1_trace.csv")
-    d = summary.to_json_dict()
-    d["engine"] = spec.name
-    (out / "case1_summary.json").write_text(json.dumps(d, indent=2))
-    plot_cycle(trace, summary, out / "case1_cycle.png", title="Paper Case 1: 2000 rpm, IMEP 10 bar, IT 355 CA")
-    print(f"Case 1 (2000 rpm, IMEP 10 bar, IT 355 CA): intake {d['intake_pressure_bar']:.3f} bar, trapped mass "
-          f"{d['trapped_mass_mg']:.2f} mg, residual {100 * d['residual_gas_fraction']:.1f} %, peak "
-          f"{d['peak_pressure_bar']:.1f} bar at {d['peak_pressure_deg']:.1f} deg")
-    print(f"wrote {out / 'case1_trace.csv'}, {out / 'case1_summary.json'}, {out / 'case1_cycle.png'}")
-    print("reproducing the paper's Cases 1 and 2 with the high-gain observer ...")
-    summary = reproduce_paper(out / "reproduce", progress=False)
-    _print_reproduction(summary, out / "reproduce")
+    _check_flag("--cycles", a.cycles, "an integer >= 1", lambda v: v >= 1)
+    d = DEMO_POINT
+    print(f"example bench file: {d['engine']}, {d['speed_rpm']:g} rpm, IMEP {d['imep_bar']:g} bar, {a.cycles} cycles, "
+          f"noise {d['noise_bar']:g} bar, offset {d['offset_bar']:g} bar, burn variation {d['cycle_variation_pct']:g} %")
+    s = run_demo(a.out, n_cycles=a.cycles)
+    print(f"estimated ({_status_line(s['status_counts'])}): mean trapped mass {s['mean_mass_mg']:.2f} mg "
+          f"(true {s['true_mass_mg']:.2f} mg), net IMEP {s['mean_imep_net_bar']:.3f} bar "
+          f"(true {s['true_imep_net_bar']:.3f} bar)")
+    print("wrote " + ", ".join(s["files"]))
+    print("next: your own file with 'enclosed-mass estimate FILE --speed RPM --engine ENGINE.toml --out results.csv "
+          "--report report'; the paper's observer study with 'enclosed-mass reproduce --out DIR'")
     return 0
 
 
@@ -547,6 +590,10 @@ def main(argv=None) -> int:
 
     args = build_parser().parse_args(argv)
     try:
+        if args.command != "engines":
+            from . import _kernel_cache
+
+            _kernel_cache.install()  # before any kernel module is imported
         return _COMMANDS[args.command](args)
     except KeyboardInterrupt as exc:  # also SIGTERM, as BatchInterrupted or _Terminated
         signum = getattr(exc, "signum", signal.SIGINT)

@@ -232,12 +232,20 @@ class EstimateResult:
     traces : dict or None
         Per-sample arrays (cycles x samples) when the estimator keeps them, e.g.
         ``theta`` [rad], ``mass`` [kg], ``temperature`` [K], ``flag`` [-].
+    cycle_ids : tuple of int or None
+        The input's cycle numbers (those of the file), one per cycle; None: numbered by
+        position from 0. :func:`enclosed_mass.estimate` sets them.
+    metrics : CombustionMetrics or None
+        Per-cycle IMEP, peak pressure and MFB angles
+        (:mod:`enclosed_mass.combustion_metrics`), when computed.
     """
 
     cycles: tuple[CycleEstimate, ...]
     method: str
     parameters: dict = field(default_factory=dict, compare=False)
     traces: dict | None = field(default=None, compare=False, repr=False)
+    cycle_ids: tuple | None = field(default=None, compare=False)
+    metrics: Any = field(default=None, compare=False, repr=False)
 
     def __len__(self) -> int:
         return len(self.cycles)
@@ -280,12 +288,28 @@ class EstimateResult:
             out[c.status] += 1
         return out
 
+    @property
+    def cycle_numbers(self) -> np.ndarray:
+        """Cycle number of each cycle (int): :attr:`cycle_ids`, else the position from 0."""
+        if self.cycle_ids is not None:
+            return np.asarray(self.cycle_ids, dtype=int)
+        return np.arange(len(self.cycles))
+
     def to_rows(self) -> list[dict[str, Any]]:
         """One flat dict per cycle with the keys of :data:`CYCLE_COLUMNS` (SI units);
-        ``cycle`` is the position in the result."""
-        return [dict(zip(CYCLE_COLUMNS, (i, c.mass, c.standard_error, c.temperature_ivc, c.settled_angle, c.status,
-                                         c.method, c.message, c.window[0], c.window[1])))
-                for i, c in enumerate(self.cycles)]
+        ``cycle`` is the cycle number (:attr:`cycle_numbers`)."""
+        return [dict(zip(CYCLE_COLUMNS, (int(i), c.mass, c.standard_error, c.temperature_ivc, c.settled_angle,
+                                         c.status, c.method, c.message, c.window[0], c.window[1])))
+                for i, c in zip(self.cycle_numbers, self.cycles)]
+
+    def to_dataframe(self):
+        """The result as a pandas DataFrame with the columns and edge units of the result
+        file (:data:`enclosed_mass.results.RESULT_COLUMNS`, mg, deg, bar; the metric
+        columns when :attr:`metrics` is set), one row per cycle, ``cycle`` the cycle
+        number. Needs pandas (``pip install pandas``)."""
+        from ..results import results_dataframe
+
+        return results_dataframe(self)
 
 
 # ------------------------------------------------ input checks shared by the estimators
