@@ -68,7 +68,8 @@ def test_estimate_command(tmp_path, capsys):
     out, plot = tmp_path / "r.csv", tmp_path / "r.png"
     assert main(["estimate", str(src), "--speed", "3000", "--out", str(out), "--plot", str(plot)]) == 0
     rows = out.read_text().splitlines()
-    assert rows[0] == "cycle,mass_mg,standard_error_mg,temperature_ivc_K,settled_deg,status,method,message"
+    assert rows[0] == ("cycle,mass_mg,standard_error_mg,temperature_ivc_K,settled_deg,status,method,message,"
+                       "imep_gross_bar,imep_net_bar,pmax_bar,pmax_deg,mfb10_deg,mfb50_deg,mfb90_deg")
     assert len(rows) == 3 and plot.exists()
     assert b"\r" not in out.read_bytes()  # LF, as the batch output
     # a cycle that fails says why in the message column (single-file mode too)
@@ -80,7 +81,7 @@ def test_estimate_command(tmp_path, capsys):
     assert main(["estimate", str(bad), "--speed", "3000", "--out", str(out)]) == 0
     rows = out.read_text().splitlines()[1:]
     assert ",bad_input,mle,non-finite or non-positive pressure at" in rows[0], rows[0]
-    assert rows[1].endswith(",ok,mle,")
+    assert ",ok,mle,," in rows[1]  # an empty message, then the combustion metrics
     masses = [float(r.split(",")[1]) for r in rows[1:]]
     assert all(abs(m / (s.trapped_mass * 1e6) - 1) < 0.1 for m in masses)
     # the observer refuses a resolution too coarse for the lambda asked for

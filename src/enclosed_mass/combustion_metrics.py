@@ -13,7 +13,8 @@ mass-fraction-burned angles.
   after combustion (wall losses make it fall before and after the burn). This one needs
   the absolute pressure: an estimator's fitted pegging offset is removed first.
 
-A metric is NaN where the cycle's samples do not cover its span or hold a non-finite value.
+A metric is NaN where the cycle's samples do not cover its span or hold a non-finite value
+(the MFB angles also where the pressure, offset removed, is not positive).
 """
 
 from __future__ import annotations
@@ -252,6 +253,8 @@ def cycle_metrics(theta, pressure, spec, offset=None, mass=None, speed_rpm=None)
             continue
         j = int(np.argmax(pc))
         cols["pmax"][i], cols["pmax_angle"][i] = pc[j], theta[closed][j]
+        if not np.all(pc > 0):
+            continue  # not an absolute pressure: no heat release
         q = net_heat_release(pc, vol[closed], gamma)
         if masses is not None and np.isfinite(masses[i]):
             q = q + wall_heat(theta[closed], pc, vol[closed], masses[i], spec, speed_rpm)
