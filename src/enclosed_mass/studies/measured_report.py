@@ -112,6 +112,11 @@ def _fig_pv(theta, p, spec, path):
     pos = p > 0
     a2.loglog(v[pos], p[pos] * 1e-5, lw=1)
     a2.set(xlabel="volume [cm3]", ylabel="pressure [bar]", title="log p - log V, mean cycle")
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+
+    for axis in (a2.xaxis, a2.yaxis):
+        axis.set_major_formatter(ScalarFormatter())
+        axis.set_minor_formatter(NullFormatter())
     for a in (a1, a2):
         a.grid(alpha=0.3, which="both")
     return save_figure(fig, path, dpi=110)
