@@ -24,7 +24,7 @@ class BuildWithKernelCache(build_py):
             return
         env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
         # pip's isolated build environment reaches its packages through PYTHONPATH: keep it
-        env["PYTHONPATH"] = os.pathsep.join([os.path.abspath(self.build_lib)] + sys.path[1:])
+        env["PYTHONPATH"] = os.pathsep.join([os.path.abspath(self.build_lib)] + [p for p in sys.path if p])
         print("enclosed-mass: compiling numerical kernels into the package's cache (about a minute)")
         try:
             subprocess.run([sys.executable, "-c", "from enclosed_mass.studies.demo import warm_up; warm_up()"],
