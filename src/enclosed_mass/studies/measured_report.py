@@ -2,7 +2,8 @@
 
 Writes ``report.md`` and ``report.html`` (the same content, images beside them) with:
 mass per cycle with the noise-only and the total standard error, the statuses, the error
-budget per term (the ``budget_*`` diagnostics), p-V and log p - log V of the mean cycle,
+budget per term (the ``budget_*`` diagnostics), the fit residuals per cycle (residual RMS
+against the noise level, chi-square per degree of freedom), p-V and log p - log V of the mean cycle,
 IMEP and MFB50 per cycle, and the table of the combustion metrics. A layer above the
 library: it reads results, it computes nothing the library does not.
 """
@@ -17,8 +18,9 @@ import numpy as np
 
 __all__ = ["write_measured_report", "FIGURES"]
 
-FIGURES = ("mass.png", "statuses.png", "budget.png", "pv.png", "combustion.png")
-"""Images of a report (``budget.png`` only when the estimator gives a budget)."""
+FIGURES = ("mass.png", "statuses.png", "budget.png", "fit.png", "pv.png", "combustion.png")
+"""Images of a report (``budget.png`` and ``fit.png`` only when the estimator's diagnostics
+give a budget and residuals)."""
 
 
 def _diag_array(result, key):
@@ -87,6 +89,29 @@ def _fig_budget(budget, path):
     ax.barh(names, [1e6 * budget[n] for n in names], color="tab:orange")
     ax.set(xlabel="standard-error contribution [mg] (mean over ok cycles)", title="error budget per term")
     ax.grid(alpha=0.3, axis="x")
+    return save_figure(fig, path, dpi=110)
+
+
+def _fig_fit(result, ids, path):
+    """Residual RMS of each cycle's fit against its noise level, and chi-square per degree
+    of freedom: the residuals the diagnostics keep (``residual_rms``, ``sigma``,
+    ``chi2_per_dof``)."""
+    import matplotlib.pyplot as plt
+
+    from ..plots import save_figure
+
+    rms, sigma = _diag_array(result, "residual_rms"), _diag_array(result, "sigma")
+    chi2 = _diag_array(result, "chi2_per_dof")
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
+    a1.plot(ids, rms * 1e-5, ".", label="residual RMS")
+    a1.plot(ids, sigma * 1e-5, "-", color="k", lw=0.8, label="noise level used")
+    a1.set(xlabel="cycle", ylabel="pressure [bar]", title="fit residuals per cycle")
+    a1.legend(fontsize=8)
+    a2.plot(ids, chi2, ".", color="tab:purple")
+    a2.axhline(1.0, color="k", lw=0.8, ls="--")
+    a2.set(xlabel="cycle", ylabel="chi-square per degree of freedom", title="fit quality (1: residuals = noise)")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
     return save_figure(fig, path, dpi=110)
 
 
@@ -173,6 +198,8 @@ def write_measured_report(result, data, spec, speed_rpm: float, folder, title: s
     budget = _budget(result)
     if budget:
         figs.append(("Error budget", _fig_budget(budget, folder / "budget.png")))
+    if np.isfinite(_diag_array(result, "residual_rms")).any():
+        figs.append(("Fit residuals", _fig_fit(result, ids, folder / "fit.png")))
     figs.append(("p-V and log p - log V of the mean cycle",
                  _fig_pv(data.theta, _mean_cycle(data, result), spec, folder / "pv.png")))
     if result.metrics is not None:
