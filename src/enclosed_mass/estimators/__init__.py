@@ -267,7 +267,9 @@ def _checked(result: EstimateResult, theta, pressure, spec, method: str, opts) -
                 changed = True
     if not changed:
         return result
-    return EstimateResult(tuple(cycles), result.method, result.parameters, result.traces)
+    import dataclasses
+
+    return dataclasses.replace(result, cycles=tuple(cycles))
 
 
 def _check_pascal(pressure):
