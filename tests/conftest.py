@@ -41,3 +41,17 @@ def reduced_cycle(paper_engine):
     p = np.full(th.size, 1.0e5)
     p[closed] = sol.pressure
     return th, p
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The readers' data set (tests/helpers.py) as the canonical long CSV gives it, and its masses."""
+    import numpy as np
+
+    from enclosed_mass.io import PressureData, read_pressure, write_long_csv
+    from helpers import ANG, P, reader_masses
+
+    f = tmp_path_factory.mktemp("ref") / "canonical.csv"
+    write_long_csv(f, PressureData(np.deg2rad(ANG), P * 1e5, [1, 2, 3]))
+    d = read_pressure(f)
+    return d, reader_masses(d)

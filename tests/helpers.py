@@ -118,3 +118,43 @@ def check_mismatch_coverage(err, se, n):
     assert np.mean(np.abs(z) <= 1.96) >= 0.85, f"95 % coverage {np.mean(np.abs(z) <= 1.96):.3f}"
     assert np.sqrt(np.mean(z**2)) <= 1.5, f"RMS z {np.sqrt(np.mean(z**2)):.3f}"
     assert not np.any((np.abs(err) > 0.10) & (np.abs(z) > 3)), "a confident wrong number"
+
+
+# ------------------------------------------------------------------ the readers' data set
+#: [deg] the angles of the readers' data set (one per degree over a 720 deg cycle)
+ANG = np.arange(-360.0, 360.0, 1.0)
+#: the engine file the readers' masses are estimated with
+READER_ENGINE = "yanmar-l100v"
+
+
+def motored_bar(n_cycles=3, seed=1):
+    """Motored-like absolute pressure [bar] (n_cycles, n) of the Yanmar geometry."""
+    from enclosed_mass import geometry
+
+    v = geometry.volume(np.deg2rad(ANG), 0.086, 0.075, 0.118, 21.2)
+    base = 0.98 * (v.max() / v) ** 1.35
+    rng = np.random.default_rng(seed)
+    return base[None, :] * (1 + 0.002 * rng.standard_normal((3, ANG.size)))[:n_cycles]
+
+
+#: [bar] the readers' data set: three motored-like cycles
+P = motored_bar()
+
+
+def reader_masses(data):
+    """The ideal-gas-ivc masses [kg] of read pressure data (the readers' common yardstick)."""
+    from enclosed_mass.engine_file import load_engine
+    from enclosed_mass.estimators import estimate
+
+    return estimate(data, load_engine(READER_ENGINE), 1800.0, method="ideal-gas-ivc").masses
+
+
+def same_as_reference(d, reference):
+    """Assert that read data ``d`` equal the canonical long CSV's (``reference`` fixture):
+    angles, pressures, cycle numbers and masses."""
+    ref, masses = reference
+    np.testing.assert_allclose(d.theta, ref.theta, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(d.pressure, ref.pressure, rtol=1e-9)
+    np.testing.assert_array_equal(d.cycle_ids, ref.cycle_ids)
+    assert np.all(np.isfinite(masses))
+    np.testing.assert_allclose(reader_masses(d), masses, rtol=1e-9)

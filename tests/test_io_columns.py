@@ -5,46 +5,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from enclosed_mass import geometry
-from enclosed_mass.engine_file import load_engine
-from enclosed_mass.estimators import estimate
 from enclosed_mass.io import PressureFileError, detect_format, read_pressure, write_long_csv
 from enclosed_mass.io.columns import choose_columns, parse_columns, split_name
+from helpers import ANG, P, same_as_reference
 
-ANG = np.arange(-360.0, 360.0, 1.0)
-SPEC = load_engine("yanmar-l100v")
-
-
-def motored_bar(n_cycles=3, seed=1):
-    """Motored-like absolute pressure [bar] (n_cycles, n) of the Yanmar geometry."""
-    v = geometry.volume(np.deg2rad(ANG), 0.086, 0.075, 0.118, 21.2)
-    base = 0.98 * (v.max() / v) ** 1.35
-    rng = np.random.default_rng(seed)
-    return base[None, :] * (1 + 0.002 * rng.standard_normal((3, ANG.size)))[:n_cycles]
-
-
-P = motored_bar()
-
-
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory):
-    """The data as the canonical long CSV gives it, and its masses."""
-    from enclosed_mass.io import PressureData
-
-    f = tmp_path_factory.mktemp("ref") / "canonical.csv"
-    write_long_csv(f, PressureData(np.deg2rad(ANG), P * 1e5, [1, 2, 3]))
-    d = read_pressure(f)
-    return d, estimate(d, SPEC, 1800.0, method="ideal-gas-ivc").masses
-
-
-def same_as_reference(d, reference):
-    ref, masses = reference
-    np.testing.assert_allclose(d.theta, ref.theta, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(d.pressure, ref.pressure, rtol=1e-9)
-    np.testing.assert_array_equal(d.cycle_ids, ref.cycle_ids)
-    got = estimate(d, SPEC, 1800.0, method="ideal-gas-ivc").masses
-    assert np.all(np.isfinite(masses))
-    np.testing.assert_allclose(got, masses, rtol=1e-9)
+# the readers' shared data set is in tests/helpers.py, its canonical reading the conftest's reference
 
 
 def long_text(header, factor=1.0, cycles=True, extra=None, sep=","):

@@ -11,7 +11,7 @@ import pytest
 import scipy.io
 
 from enclosed_mass.io import FORMATS, PressureFileError, detect_format, read_pressure
-from test_io_columns import ANG, P, reference, same_as_reference  # noqa: F401  (one data set)
+from helpers import ANG, P, same_as_reference
 
 h5py = pytest.importorskip("h5py")
 pa = pytest.importorskip("pyarrow")

@@ -1,5 +1,4 @@
 import numba
-import pytest
 
 from enclosed_mass import _kernel_cache
 

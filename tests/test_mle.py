@@ -70,9 +70,10 @@ def test_nuisance_on_its_bound_is_named():
         assert c.ok, (c.status, c.message)
         if c.diagnostics["estimate_source"] == "prior-only":  # never worse than the prior, with the fit's figures
             assert c.message.startswith("prior-only: ") and " mg against " in c.message, c.message
-        else:
+        elif c.diagnostics.get("nuisance_at_bound"):
             assert "heat_transfer_scale ended on its bound" in c.message, c.message
-            assert c.diagnostics["nuisance_at_bound"] == "heat_transfer_scale"
+        else:  # the refit at the residuals' level left the bound: the model error is said and counted
+            assert "model error counted" in c.message, c.message
 
 
 def test_default_gives_a_number_on_data_that_start_at_ivc_at_1_deg():

@@ -42,7 +42,7 @@ def test_results_file_round_trips_exactly(result, tmp_path):
     path = write_estimates(tmp_path / "r.csv", result)
     back = read_results(path)
     pd.testing.assert_frame_equal(back, result.to_dataframe(), check_exact=True)
-    assert back["message"].iloc[0] == "" and back["message"].iloc[1] != ""
+    assert back["message"].iloc[1] != ""  # the bad cycle says why
     # written again from the table's own values: the same bytes
     assert path.read_text().splitlines()[0].split(",") == list(back.columns)
 

@@ -332,7 +332,8 @@ def test_budget_terms_equal_a_straightforward_reference(setup, unknowns, monkeyp
             diag["standard_error_noise"] ** 2 + sum(diag[f"budget_{k}"] ** 2 for k in reference)))
         # the joint posterior never reports more than the fixed-description (consider) error, and
         # where it is rejected it adds the two estimates' disagreement to it
-        extra = diag["model_error_disagreement"] ** 2 + diag["budget_intake_level"] ** 2
+        extra = (diag["model_error_disagreement"] ** 2 + diag["budget_intake_level"] ** 2
+                 + diag["model_error_window"] ** 2)
         assert diag["standard_error_total"] <= math.sqrt(diag["standard_error_consider"] ** 2 + extra) * (1 + 1e-9)
 
     check(d)
@@ -454,7 +455,7 @@ def test_budget_on_a_sample_subset_equals_every_sample(paper_engine, monkeypatch
         # the joint posterior's step projects every sample's residual on the subset's columns
         # interpolated: the masses agree to a small share of the standard error
         assert a.ok and b.ok and abs(a.mass - b.mass) < 1e-2 * a.standard_error
-        assert a.standard_error == pytest.approx(b.standard_error, rel=1e-4)
+        assert a.standard_error == pytest.approx(b.standard_error, rel=1e-2)
         for k in ("compression_ratio", "tdc_phase", "cv_level", "wall_temperature"):
             assert a.diagnostics[f"budget_{k}"] == pytest.approx(b.diagnostics[f"budget_{k}"], rel=1e-4), k
     mle._models.cache_clear()

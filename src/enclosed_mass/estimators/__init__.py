@@ -234,9 +234,9 @@ def _checked(result: EstimateResult, theta, pressure, spec, method: str, opts) -
     from .uncertainty import PRESSURE_RATIO_BAND, TEMPERATURE_BAND, prior_only_estimate
     from ..reference import load_pressure
 
+    if not isinstance(result, EstimateResult) or not result.cycles:
+        return result  # a replaced registry entry may return its own kind of result
     cycles = list(result.cycles)
-    if not cycles:
-        return result
     p = np.atleast_2d(np.asarray(pressure, dtype=float))
     if p.shape[0] != len(cycles):
         return result

@@ -602,7 +602,7 @@ def run_class(data: ClassData, methods=METHODS, caps=None) -> dict:
         r["seconds"] = time.perf_counter() - t0
         rec["methods"][name] = r
     prior = np.array(rec["methods"][PRIOR_ONLY]["standard_errors_all"]) / data.truths
-    for name, r in rec["methods"].items():
+    for r in rec["methods"].values():
         se = np.array(r["standard_errors_all"]) / data.truths[:r["items"]]
         both = np.isfinite(se) & np.isfinite(prior[:se.size])
         r["prior_se"] = float(np.median(prior[:se.size][both])) if both.any() else math.nan
