@@ -363,3 +363,34 @@ def test_diagnostics_mapping_reads_fields_and_extras_as_its_dict():
         with pytest.raises(KeyError):
             d[key]
     assert d.get("no such key", 7) == 7
+
+
+def test_an_unpegged_level_is_counted_where_the_level_is_taken_as_absolute(plant):
+    """ideal-gas-ivc takes the measured level as absolute: on the same cycles 0.1 bar low
+    (unpegged, 17 % of the IVC pressure) its standard error counts the offset the compression's
+    shape shows and covers the truth; on the pegged cycles nothing is added."""
+    spec, trace, s = plant
+    p = _noisy(trace, 0.02e5, 3)
+    pegged = estimate((trace.theta, p), spec, 3000.0, method="ideal-gas-ivc")
+    low = estimate((trace.theta, p - 0.1e5), spec, 3000.0, method="ideal-gas-ivc")
+    for a, b in zip(pegged, low):
+        assert "polytropic shape" not in a.message
+        assert "polytropic shape" in b.message and b.standard_error > 2 * a.standard_error
+        assert abs(a.mass - s.trapped_mass) < 2 * a.standard_error
+        assert abs(b.mass - s.trapped_mass) < 2 * b.standard_error
+
+
+def test_level_offset_recovers_a_polytropic_offset(paper_engine):
+    from enclosed_mass import geometry as geo
+    from enclosed_mass.estimators.ideal_gas import level_offset
+
+    g = paper_engine.geometry
+    th = np.radians(np.arange(-180.0, 0.0, 0.5))
+    v = geo.volume(th, g.bore, g.stroke, g.rod, g.compression_ratio)
+    n = 1.0 + paper_engine.gas.r / paper_engine.gas.cv - 0.02
+    p = 0.6e5 * (v.max() / v) ** n
+    offset, std = level_offset(th, np.stack([p, p - 0.2e5]), paper_engine)
+    assert offset[0] == pytest.approx(0.0, abs=10.0) and offset[1] == pytest.approx(0.2e5, rel=1e-6)
+    assert np.all(std > 0)
+    # data that do not reach IVC + 60 deg: no figure
+    assert np.all(np.isnan(level_offset(th[:50], p[None, :50], paper_engine)[0]))

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..engine_file import DEFAULT_INDICATING, require_described
 from ..io.pressure_data import MIN_PLAUSIBLE_MAX_PA, PressureData
+from ..reference import load_pressure
 from .base import (CYCLE_COLUMNS, STATUSES, CycleEstimate, Diagnostics, EstimateResult, IdealGasDiagnostics,
                    KalmanDiagnostics, MleDiagnostics)
 from .options import (EstimateOptions, HgoOptions, IdealGasOptions, KalmanOptions, MleOptions, OptionError,
@@ -232,7 +233,6 @@ def _checked(result: EstimateResult, theta, pressure, spec, method: str, opts) -
     """
     from .ideal_gas import engine_prior_temperature, prior_only_cycles
     from .uncertainty import PRESSURE_RATIO_BAND, TEMPERATURE_BAND, prior_only_estimate
-    from ..reference import load_pressure
 
     if not isinstance(result, EstimateResult) or not result.cycles:
         return result  # a replaced registry entry may return its own kind of result
@@ -265,11 +265,55 @@ def _checked(result: EstimateResult, theta, pressure, spec, method: str, opts) -
                 c = cycles[i]
                 cycles[i] = prior_only_estimate(po, c.method, f"{c.status}: {c.message}", po.diagnostics)
                 changed = True
+    changed |= _level_doubt(cycles, theta, p, spec, method, opts)
     if not changed:
         return result
     import dataclasses
 
     return dataclasses.replace(result, cycles=tuple(cycles))
+
+
+#: methods whose estimate takes the measured pressure level as absolute
+ABSOLUTE_LEVEL_METHODS = ("ideal-gas-ivc", "hgo")
+#: [-] sigmas (of the polytropic shape's level estimate and of the declared pegging alike) beyond
+#: which a level offset is counted: 2.5 left the pegged plant classes' ideal-gas-ivc standard errors
+#: unchanged and the unpegged class (-0.2 bar) without a confident wrong number
+#: (benchmarks/bench_plant_classes.py)
+LEVEL_SIGMAS = 2.5
+
+
+def _level_doubt(cycles: list, theta, p, spec, method: str, opts) -> bool:
+    """An ok estimate that takes the measured level as absolute (:data:`ABSOLUTE_LEVEL_METHODS`,
+    and every prior-only one) where the compression's polytropic shape puts that level off by
+    more than :data:`LEVEL_SIGMAS`, of that shape estimate (:func:`ideal_gas.level_offset`) and of the
+    declared pegging alike: the offset is counted in its standard error, not applied
+    (unpegged data: the ideal gas law inherits the level error one to one). In place; whether
+    any cycle changed."""
+    import dataclasses
+
+    from .ideal_gas import level_offset
+
+    todo = [i for i, c in enumerate(cycles) if c.ok and (
+        method in ABSOLUTE_LEVEL_METHODS or c.message.startswith("prior-only"))]
+    if not todo:
+        return False
+    offset, offset_std = level_offset(theta, p[todo], spec, residual_fraction=opts.residual_fraction, gas=opts.gas)
+    ivc = spec.valves.intake.closes
+    level = load_pressure(theta, p[todo], ivc)
+    changed = False
+    for j, i in enumerate(todo):
+        d, sd, pl = float(offset[j]), float(offset_std[j]), float(level[j])
+        if not (math.isfinite(d) and math.isfinite(sd) and pl > 0) or abs(d) <= LEVEL_SIGMAS * max(sd, spec.uncertainty.pegging):
+            continue
+        c = cycles[i]
+        extra = c.mass * abs(d) / pl
+        note = (f"the compression's polytropic shape puts the pressure level {d * 1e-5:+.3g} bar off "
+                f"(+- {sd * 1e-5:.2g} bar): unpegged data? counted in the error ({100 * extra / c.mass:.2g} %); "
+                "--pegging intake or a fitting method (mle) corrects it")
+        cycles[i] = dataclasses.replace(c, standard_error=math.hypot(c.standard_error, extra),
+                                        message="; ".join(x for x in (c.message, note) if x))
+        changed = True
+    return changed
 
 
 def _check_pascal(pressure):

@@ -33,6 +33,7 @@ import numpy as np
 
 from .. import geometry as geo
 from ..engine_file import EngineSpec
+from ..thermo import cv as thermo_cv
 from ..thermo import gas_pair, mixture_gas_constant
 from .base import (CycleEstimate, EstimateResult, IdealGasDiagnostics, as_cycles,
                    uniform_step, window_indices)
@@ -41,7 +42,12 @@ from .options import EstimateOptions, resolve_options
 from .uncertainty import INTAKE_LEVEL_TOLERANCE, intake_level_excess
 
 __all__ = ["ideal_gas_temperature", "engine_prior_temperature", "ideal_gas_estimate", "ideal_gas_cycles",
-           "prior_only_cycles"]
+           "prior_only_cycles", "level_offset", "LEVEL_WINDOW", "LEVEL_EXPONENT_STD"]
+
+#: [rad] the compression span after IVC on which the pressure level is checked (:func:`level_offset`)
+LEVEL_WINDOW = math.radians(60.0)
+#: [-] uncertainty of the polytropic exponent there (gamma less the wall heat's share)
+LEVEL_EXPONENT_STD = 0.04
 
 
 def ideal_gas_temperature(intake_temperature: float, *, heat_up: float = 10.0, residual_fraction: float = 0.05,
@@ -210,3 +216,53 @@ def prior_only_cycles(theta, pressure_2d, spec: EngineSpec, *, prior_temperature
         return ideal_gas_cycles(theta, pressure_2d, spec, o, noise=noise).cycles
     except ValueError:
         return None
+
+
+def level_offset(theta, pressure, spec: EngineSpec, *, residual_fraction: float = 0.05, gas=None):
+    r"""The pressure level's offset that the compression's polytropic shape implies, per cycle.
+
+    An estimate that takes the measured level as absolute (the ideal gas law at IVC, the
+    observer, the prior-only floor) carries an unpegged level into the mass one to one. The
+    compression right after IVC is nearly polytropic, :math:`(p + \Delta p) V^n = C`
+    (:func:`enclosed_mass.preprocessing.peg_polytropic`, Randolph's method), with :math:`n` the
+    engine file's :math:`\gamma` less 0.02 for the wall heat. The offset's standard error adds the
+    exponent's uncertainty :data:`LEVEL_EXPONENT_STD` (the half difference at :math:`n \pm
+    \sigma_n`) and the noise's, :math:`\sigma\sqrt{1/N + \bar x^2/S_{xx}}` of the straight line
+    :math:`p = C x - \Delta p` (:math:`x = V^{-n}`, each cycle's :func:`noise.noise_std`).
+
+    Parameters
+    ----------
+    theta : array (n,) [rad]; pressure : array (cycles, n) [Pa]; spec : EngineSpec
+    residual_fraction : float [-]; gas : str or None, the gas model (default the file's)
+
+    Returns
+    -------
+    (offset, offset_std) : arrays (cycles,) [Pa], the offset to add to the data (NaN where the
+    data do not cover IVC .. IVC + :data:`LEVEL_WINDOW`)
+    """
+    from ..preprocessing import peg_polytropic
+
+    theta = np.asarray(theta, dtype=float)
+    p = np.atleast_2d(np.asarray(pressure, dtype=float))
+    nan = np.full(p.shape[0], math.nan)
+    ivc = spec.valves.intake.closes
+    window = (ivc, ivc + LEVEL_WINDOW)
+    if theta[0] > ivc + 1e-9 or theta[-1] < window[1]:
+        return nan, nan
+    g = spec.geometry
+    vol = geo.volume(theta, g.bore, g.stroke, g.rod, g.compression_ratio)
+    gf, _ = gas_pair(spec.gas, spec.combustion.air_fuel_equivalence, gas)
+    c_v = float(np.asarray(thermo_cv(gf, engine_prior_temperature(spec, residual_fraction))))
+    n = 1.0 + gf.r / c_v - 0.02
+    try:
+        mid = peg_polytropic(theta, p, vol, window, exponent=n)
+        up = peg_polytropic(theta, p, vol, window, exponent=n + LEVEL_EXPONENT_STD)
+        down = peg_polytropic(theta, p, vol, window, exponent=n - LEVEL_EXPONENT_STD)
+    except ValueError:
+        return nan, nan
+    sel = (theta >= window[0] - 1e-12) & (theta <= window[1] + 1e-12)
+    x = (vol[sel] / vol[sel].mean()) ** -n
+    lever = math.sqrt(1.0 / x.size + x.mean() ** 2 / float(np.sum((x - x.mean()) ** 2)))
+    noise = np.array([noise_std(row[sel]) for row in p])
+    std = np.hypot(0.5 * np.abs(np.asarray(up) - np.asarray(down)), noise * lever)
+    return np.asarray(mid, dtype=float), std
