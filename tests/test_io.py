@@ -452,7 +452,7 @@ def test_wide_text_units(tmp_path):
     with pytest.raises(PressureFileError, match="no unit"):
         read_pressure(h)
     with pytest.raises(PressureFileError, match="unknown pressure unit"):
-        read_pressure(f, pressure_unit="psi")
+        read_pressure(f, pressure_unit="torr")
     with pytest.raises(PressureFileError, match="does not take"):
         read_pressure(f, channel="cycle 1")
 
@@ -634,7 +634,7 @@ def test_speed_rpm_accepted(tmp_path):
 
 def test_formats_and_units_constants():
     assert set(FORMATS) == {"csv-long", "wide-text", "indicating-csv", "matlab", "mdf4"}
-    assert PRESSURE_UNITS == ("Pa", "kPa", "bar", "MPa")
+    assert PRESSURE_UNITS == ("Pa", "kPa", "bar", "MPa", "psi")
 
 
 # --- fuzzing: bad input gives PressureFileError, never another exception -------------

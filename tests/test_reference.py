@@ -88,7 +88,7 @@ def test_read_points(tmp_path):
     ("file,speed_rpm,reference_mass_mg,reference_kind\na.csv,2000,300,trapped\na.csv,-5,300,trapped\n",
      ["row 2", "speed_rpm", "out of range"]),
     ("file,speed_rpm,reference_mass_mg,reference_kind\na.csv,2000,300,air\n", ["row 1", "reference_kind"]),
-    ("file,speed_rpm,reference_mass_mg,reference_kind,pressure_unit\na.csv,2000,300,trapped,psi\n",
+    ("file,speed_rpm,reference_mass_mg,reference_kind,pressure_unit\na.csv,2000,300,trapped,torr\n",
      ["row 1", "pressure_unit"]),
     ("file,speed_rpm,reference_mass_mg,reference_kind\n", ["no points"]),
 ])

@@ -29,9 +29,16 @@ Incremental output and resume
     against the output (an output edited since is an error, never silently reused),
     removes a block an interruption left half-written, skips inputs whose content is
     unchanged, re-runs the changed ones and, at the end, puts the blocks in input order
-    (every rewrite goes through a temporary file and ``os.replace``). An interrupted run
+    and removes the blocks of inputs no longer named (a file removed or renamed since:
+    its rows would otherwise stay, twice after a rename) -- every rewrite goes through a
+    temporary file and ``os.replace``. An interrupted run
     resumed this way ends with the same bytes as an uninterrupted one. Different settings
     (method, window, speed, engine, options) are an error; ``resume=False`` starts anew.
+
+Inputs that are not regular files
+    A named pipe, a process substitution (``<(cat f)``), a device or a socket gives a
+    ``file_error`` row without being opened: it would hang the run or be consumed by the
+    content digest before it is read.
 
 Interruption
     SIGINT (Ctrl-C) and SIGTERM stop the run at once: worker processes are killed, the
@@ -79,10 +86,12 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .output_files import OutputLock, fsync_dir, lock_path_of, refuse_inputs_as_output
+from .output_files import (OutputLock, atomic_writer, check_output_target, file_kind, lock_path_of,
+                           nofollow_opener, refuse_inputs_as_output)
 
 __all__ = ["BATCH_COLUMNS", "BatchInterrupted", "BatchSummary", "expand_inputs", "run_batch",
-           "estimate_file_rows", "estimate_chunks", "usable_cores", "dask_thread_budget"]
+           "estimate_file_rows", "estimate_chunks", "usable_cores", "dask_thread_budget",
+           "progress_path_of"]
 
 BATCH_COLUMNS = ("file", "cycle", "mass_mg", "standard_error_mg", "temperature_ivc_K",
                  "settled_deg", "status", "method", "message")
@@ -147,6 +156,9 @@ class BatchSummary:
         do), ``"fork"`` or ``"spawn"`` (a process pool started that way; one that replaces
         a pool broken by a dead worker is spawned when threads of the old one still run)
         or ``"dask"``.
+    dropped : tuple of str
+        Files whose rows a resume removed from the output: no longer among the inputs
+        (removed or renamed since).
     """
 
     out_path: Path
@@ -161,6 +173,13 @@ class BatchSummary:
     output_counts: dict = field(default_factory=dict)
     workers: int = 1
     executor: str = "serial"
+    dropped: tuple = ()
+
+
+def progress_path_of(out_path) -> Path:
+    """The progress (resume) record of a batch output: ``<out_path>.progress``."""
+    out_path = Path(out_path)
+    return out_path.with_name(out_path.name + _PROGRESS_SUFFIX)
 
 
 def usable_cores() -> int:
@@ -319,6 +338,8 @@ def _content_key(path) -> list:
     are None when the file cannot be read (it then gives a file_error row)."""
     a = os.path.abspath(path)
     h = hashlib.blake2b(digest_size=16)
+    if _not_regular(a):  # a pipe would hang here, or be consumed before it is read
+        return [a, None, None]
     try:
         with open(a, "rb") as f:
             size = 0
@@ -331,6 +352,17 @@ def _content_key(path) -> list:
     except OSError:
         return [a, None, None]
     return [a, size, h.hexdigest()]
+
+
+def _not_regular(path):
+    """What ``path`` is in words when it exists and is not a regular file, else None."""
+    import stat
+
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return None
+    return None if stat.S_ISREG(mode) else file_kind(mode)
 
 
 # ------------------------------------------------------------------------ per file
@@ -348,8 +380,11 @@ def _batch_options(method, window, estimate_options):
 
 
 def _fmt_row(w, file, row):
-    w.writerow([file, row["cycle"], row["mass_mg"], row["standard_error_mg"],
-                row["temperature_ivc_K"], row["settled_deg"], row["status"], row["method"], row["message"]])
+    from .results import spreadsheet_text as text
+
+    w.writerow([text(file), row["cycle"], row["mass_mg"], row["standard_error_mg"],
+                row["temperature_ivc_K"], row["settled_deg"], text(row["status"]), text(row["method"]),
+                text(row["message"])])
 
 
 def estimate_file_rows(path, spec, speed_rpm, *, method="mle", window="compression",
@@ -393,6 +428,10 @@ def estimate_file_rows(path, spec, speed_rpm, *, method="mle", window="compressi
 
     if os.path.islink(path) and not os.path.exists(path):
         return fail(f"read: {path}: dangling link to {os.readlink(path)} (no such file)")
+    kind = _not_regular(path)
+    if kind is not None:
+        return fail(f"read: {path}: is {kind}, not a regular file; save the data to a file and "
+                    "estimate that")
     try:
         # streamed where the format allows: memory bounded by one chunk, not the file
         chunks = iter_pressure_chunks(path, max(1, int(chunk_cycles)), **ropts)
@@ -475,8 +514,9 @@ def estimate_chunks(theta, chunks, spec, speed_rpm, out, *, method="mle", window
 def _error_block(label, method, msg):
     """(text, counts, message) of the one ``file_error`` row of a file."""
     out = io.StringIO()
-    csv.writer(out, lineterminator="\n").writerow(
-        [label, "", "nan", "nan", "nan", "nan", FILE_ERROR, method, msg])
+    _fmt_row(csv.writer(out, lineterminator="\n"), label,
+             {"cycle": "", "mass_mg": "nan", "standard_error_mg": "nan", "temperature_ivc_K": "nan",
+              "settled_deg": "nan", "status": FILE_ERROR, "method": method, "message": msg})
     return out.getvalue(), {FILE_ERROR: 1}, msg
 
 
@@ -653,13 +693,8 @@ def _load_progress(out_path, progress_path, settings):
 
 
 def _write_progress(progress_path, head, entries):
-    tmp = progress_path.with_name(progress_path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8", newline="\n") as f:
-        for r in [head, *entries]:
-            f.write(json.dumps(r) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, progress_path)
+    with atomic_writer(progress_path, "progress file", follow_links=False) as f:
+        f.write("".join(json.dumps(r) + "\n" for r in [head, *entries]).encode("utf-8"))
 
 
 def _rewrite_blocks(out_path, head, entries, keep, progress_path):
@@ -669,9 +704,8 @@ def _rewrite_blocks(out_path, head, entries, keep, progress_path):
     the two leaves an output whose blocks the old progress file does not describe, which
     a resume reports (it never reuses such an output silently).
     """
-    tmp = out_path.with_name(f".{out_path.name}.{os.getpid()}.tmp")
     kept, pos = [], head["header_end"]
-    with open(out_path, "rb") as src, open(tmp, "wb") as dst:
+    with open(out_path, "rb") as src, atomic_writer(out_path, "out_path") as dst:
         dst.write(src.read(head["header_end"]))
         for e in keep:
             src.seek(e["start"])
@@ -679,10 +713,6 @@ def _rewrite_blocks(out_path, head, entries, keep, progress_path):
             dst.write(block)
             kept.append({**e, "start": pos, "end": pos + len(block)})
             pos += len(block)
-        dst.flush()
-        os.fsync(dst.fileno())
-    os.replace(tmp, out_path)
-    fsync_dir(out_path.parent)
     _write_progress(progress_path, head, kept)
     return kept
 
@@ -1014,9 +1044,12 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
 
     check_speed(speed)
     estimate_options = _batch_options(method, window, estimate_options)
+    _check_read_options(read_options)
     out_path = Path(out_path)
-    progress_path = out_path.with_name(out_path.name + _PROGRESS_SUFFIX)
+    progress_path = progress_path_of(out_path)
     lock_path = lock_path_of(out_path)
+    check_output_target(out_path, "out_path")
+    check_output_target(progress_path, "out_path's progress file")
     # a folder holding the output lists it: skip it there when it is a batch output of
     # ours (it has its progress file), otherwise it is an input and refused below
     ours = [out_path] if progress_path.exists() else []
@@ -1031,6 +1064,22 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
                            resume=resume, progress=progress, read_options=read_options,
                            estimate_options=estimate_options, chunk_cycles=chunk_cycles,
                            t_start=t_start, reword=reword)
+
+
+def _check_read_options(read_options):
+    """The reader options every file shares, checked before any file is read (an error
+    here is the caller's, not a file's: it must not become one file_error row per file)."""
+    from .io import FORMATS
+    from .io._common import canonical_unit, check_convention_arg
+
+    ropts = read_options or {}
+    fmt = ropts.get("format")
+    if fmt is not None and fmt not in FORMATS:
+        raise ValueError(f"format={fmt!r} is unknown: accepted {', '.join(FORMATS)} (or omit it to detect)")
+    if ropts.get("convention") is not None:
+        check_convention_arg("read_options", ropts["convention"])
+    if ropts.get("pressure_unit") is not None:
+        canonical_unit(ropts["pressure_unit"], "read_options")
 
 
 def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock, *, method, window,
@@ -1089,8 +1138,8 @@ def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock
 
             bar = tqdm(total=len(files), initial=skipped, unit="file", desc="enclosed-mass",
                        disable=not progress)
-        with open(out_path, "ab") as out, open(progress_path, "a", encoding="utf-8",
-                                                newline="\n") as prog:
+        with open(out_path, "ab") as out, open(progress_path, "a", encoding="utf-8", newline="\n",
+                                                opener=nofollow_opener) as prog:
             if isinstance(ex, _Pool):  # a replacement pool (a worker died) may fork now
                 ex.inherited_fds += [out.fileno(), prog.fileno()]
             pos = out.tell()
@@ -1173,14 +1222,15 @@ def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock
         if bar is not None:
             bar.close()
 
-    # ---- blocks in input order (a resume after a change appended at the end)
+    # ---- blocks in input order (a resume after a change appended at the end), and only
+    # of the inputs named now (a removed or renamed file's rows would stay, or come twice)
     rank = {a: k for k, a in enumerate(abs_files)}
-    others = [e for e in entries if e["key"][0] not in rank]
+    dropped = tuple(e["file"] for e in entries if e["key"][0] not in rank)
     mine = sorted((e for e in entries if e["key"][0] in rank), key=lambda e: rank[e["key"][0]])
-    if others + mine != entries:
+    if mine != entries:
         sig.enter()
         try:
-            entries = _rewrite_blocks(out_path, head, entries, others + mine, progress_path)
+            entries = _rewrite_blocks(out_path, head, entries, mine, progress_path)
         finally:
             sig.leave()
     output_counts = {}
@@ -1190,4 +1240,4 @@ def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock
     counts.pop(FILE_ERROR, None)
     return BatchSummary(out_path, progress_path, len(files), len(todo), skipped, tuple(errors),
                         n_rows, counts, time.perf_counter() - t_start, output_counts, workers,
-                        ex.start_method)
+                        ex.start_method, dropped)

@@ -77,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "paper = 0..720 with firing TDC at 360")
     e.add_argument("--ivc", type=float, help="inlet valve closing [deg] (default: the engine file's)")
     e.add_argument("--ignition", type=float, help="ignition / end of the compression window [deg]")
-    e.add_argument("--pressure-unit", choices=("Pa", "kPa", "bar", "MPa"),
+    e.add_argument("--pressure-unit", choices=("Pa", "kPa", "bar", "MPa", "psi"),
                    help="pressure unit of the file (default: what the file states, else bar)")
     e.add_argument("--format", help="file format (default: detected)")
     e.add_argument("--sigma", type=float, help="pressure noise [bar] (default: estimated per cycle)")
@@ -217,7 +217,8 @@ def _estimate_setup(a):
 
     from .engine_file import load_engine
     from .estimators import DEFAULT_METHOD, METHODS
-    from .estimators.options import SPEED_RANGE, TEMPERATURE_RANGE, resolve_options
+    from .estimators.options import (LAMBDA_RANGE, SIGMA_RANGE, SPEED_RANGE, TEMPERATURE_RANGE,
+                                     TEMPERATURE_STD_RANGE, resolve_options)
 
     method = a.method or DEFAULT_METHOD
     if method not in METHODS:
@@ -227,12 +228,13 @@ def _estimate_setup(a):
     t_lo, t_hi = TEMPERATURE_RANGE
     if a.temperature_ivc is not None:
         _check_flag("--temperature-ivc", a.temperature_ivc, f"{t_lo:g}..{t_hi:g} K", lambda v: t_lo <= v <= t_hi)
-    if a.temperature_std is not None:
-        _check_flag("--temperature-std", a.temperature_std, "> 0 K", lambda v: v > 0)
-    if a.sigma is not None:
-        _check_flag("--sigma", a.sigma, "> 0 bar (omit it to estimate the noise per cycle)", lambda v: v > 0)
-    if a.lam is not None:
-        _check_flag("--lambda", a.lam, "> 0 1/s", lambda v: v > 0)
+    for flag, value, (lo, hi), unit, scale, note in (
+            ("--temperature-std", a.temperature_std, TEMPERATURE_STD_RANGE, "K", 1.0, ""),
+            ("--sigma", a.sigma, SIGMA_RANGE, "bar", 1e-5, " (omit it to estimate the noise per cycle)"),
+            ("--lambda", a.lam, LAMBDA_RANGE, "1/s", 1.0, "")):
+        if value is not None:  # the option's own range (exclusive low end), in the flag's unit
+            _check_flag(flag, value, f"> {lo * scale:g} and <= {hi * scale:g} {unit}{note}",
+                        lambda v, lo=lo * scale, hi=hi * scale: lo < v <= hi)
     offset = 360.0 if a.angle_convention == "paper" else 0.0
     conv = f"--angle-convention {a.angle_convention}"
     if a.ivc is not None:
@@ -311,14 +313,23 @@ def _cmd_estimate(a) -> int:
     from .output_files import OutputLock, refuse_inputs_as_output
     from .results import write_estimates
 
+    from .batch import progress_path_of
+    from .output_files import lock_path_of
+
     refuse_inputs_as_output([a.out], a.inputs, flag="--out")
-    if a.plot:
-        refuse_inputs_as_output([a.plot], a.inputs, flag="--plot")
+    refuse_inputs_as_output([lock_path_of(a.out)], a.inputs, flag="the lock file of --out")
+    batch_record = progress_path_of(a.out)
+    if a.resume and os.path.lexists(batch_record):
+        raise ValueError(f"--out {a.out} is the result of a batch run (progress record {batch_record.name}); "
+                         "one file's rows would replace it: choose another --out, or pass --no-resume to "
+                         "replace it and its progress record")
     with OutputLock(a.out), _terminate_as_interrupt():
         data = read_pressure(a.inputs[0], speed_rpm=a.speed, **read)
         check_pressure_plausibility(data, spec, strict=True)
         result = estimate(data, spec, a.speed, method=method, options=options)
         write_estimates(a.out, result, data.cycle_ids, source=str(a.inputs[0]))
+        if os.path.lexists(batch_record):  # --no-resume over a batch result: its record is stale
+            os.unlink(batch_record)
         if a.plot:
             from .plots import plot_estimates
 
@@ -351,6 +362,8 @@ def _estimate_batch(a, spec, method, options, read) -> int:
                   estimate_options=options, chunk_cycles=a.chunk_cycles, reword=_cli_words)
     for f, msg in s.file_errors:
         print(f"  file_error {f}: {msg}")
+    if s.dropped:
+        print(f"  removed the rows of {len(s.dropped)} file(s) no longer among the inputs: {', '.join(s.dropped)}")
     print(f"wrote {s.out_path} (resume log {s.progress_path})")
     estimated = s.output_counts.get("ok", 0) > 0
     print(f"enclosed-mass estimate: {s.files} files ({s.processed} processed, {s.skipped} already complete) "
@@ -395,6 +408,9 @@ def _cmd_calibrate_reference(a) -> int:
 
     spec = load_engine(a.engine)
     points, missing = read_points(a.points)
+    from .output_files import refuse_inputs_as_output
+
+    refuse_inputs_as_output([a.out], [p.file for p in points], flag="--out")
     cal = calibrate_to_reference(points, spec, method=a.method, window=a.window, progress=not a.no_progress,
                                  left_out=missing, quantities=a.quantities)
     header = (f"Calibrated by 'enclosed-mass calibrate-reference {a.points}' from {spec.name}: {len(cal.points)} "
@@ -547,6 +563,7 @@ def main(argv=None) -> int:
 
     args = build_parser().parse_args(argv)
     try:
+        _check_outputs(args)
         return _COMMANDS[args.command](args)
     except KeyboardInterrupt as exc:  # also SIGTERM, as BatchInterrupted or _Terminated
         signum = getattr(exc, "signum", signal.SIGINT)
@@ -558,6 +575,29 @@ def main(argv=None) -> int:
             raise
         print(f"enclosed-mass {args.command}: error: {_cli_words(str(exc))}", file=sys.stderr)
         return 2
+
+
+# files each command writes, and reads besides an engine file, by flag
+_WRITES = {"simulate": ("out", "plot", "summary"), "calibrate": ("out", "plot"), "estimate": ("out", "plot"),
+           "calibrate-reference": ("out",)}
+_READS = {"estimate": "inputs", "calibrate-reference": "points"}
+
+
+def _check_outputs(a) -> None:
+    """Every file a command is asked to write, before anything is read or written: not a
+    device, pipe, socket or folder, and not one of its inputs (nor the engine file)."""
+    from .output_files import check_output_target, refuse_inputs_as_output
+
+    read = getattr(a, _READS[a.command]) if a.command in _READS else []
+    inputs = list(read) if isinstance(read, list) else [read]
+    if os.path.isfile(getattr(a, "engine", None) or ""):
+        inputs.append(a.engine)
+    outs = [(f"--{name}", getattr(a, name)) for name in _WRITES.get(a.command, ()) if getattr(a, name)]
+    if a.command == "calibrate" and not a.plot:  # its default, next to --out
+        outs.append(("--plot", str(Path(a.out).with_suffix(".png"))))
+    for flag, path in outs:
+        check_output_target(path, flag)
+        refuse_inputs_as_output([path], inputs, flag=flag)
 
 
 def _user_errors() -> tuple:

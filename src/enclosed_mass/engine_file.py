@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -726,12 +727,39 @@ def builtin_engines() -> list[str]:
     return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
 
 
+MAX_ENGINE_FILE_BYTES = 1 << 20
+"""Largest engine file read [bytes] (1 MiB; the built-in ones are a few kB)."""
+_NONBLOCK = getattr(os, "O_NONBLOCK", 0)
+
+
+def _read_engine_bytes(path: Path) -> bytes:
+    """The bytes of an engine file: a regular file of at most :data:`MAX_ENGINE_FILE_BYTES`
+    (a device or a pipe would be read without end, or hang)."""
+    import stat
+
+    from .output_files import file_kind
+
+    try:
+        with open(path, "rb", buffering=0, opener=lambda p, flags: os.open(p, flags | _NONBLOCK)) as f:
+            mode = os.fstat(f.fileno()).st_mode
+            if not stat.S_ISREG(mode):
+                raise EngineFileError(f"engine file {path} is {file_kind(mode)}, not a regular file")
+            data = f.read(MAX_ENGINE_FILE_BYTES + 1)
+    except OSError as exc:
+        raise EngineFileError(f"engine file {path} cannot be read: {exc.strerror or exc}") from None
+    if len(data) > MAX_ENGINE_FILE_BYTES:
+        raise EngineFileError(f"engine file {path} is larger than {MAX_ENGINE_FILE_BYTES >> 20} MiB; "
+                              "an engine file is a short TOML text")
+    return data
+
+
+
 def _resolve(engine: str | Path) -> tuple[str, bytes]:
     path = Path(engine)
     if path.suffix == ".toml" or path.exists():
         if not path.exists():
             raise EngineFileError(f"engine file {path} does not exist")
-        return str(path), path.read_bytes()
+        return str(path), _read_engine_bytes(path)
     names = builtin_engines()
     if str(engine) not in names:
         raise EngineFileError(
@@ -817,9 +845,10 @@ def write_engine(spec: EngineSpec, path: str | Path, header: str = "") -> Path:
     header : str
         Comment lines put at the top of the file (e.g. how k1, k0 were calibrated).
     """
+    from .output_files import atomic_write_bytes
+
     path = Path(path)
     text = tomli_w.dumps(engine_to_dict(spec))
     comment = "".join(f"# {line}\n" for line in header.splitlines()) if header else ""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(comment + text, encoding="utf-8")
+    atomic_write_bytes(path, (comment + text).encode("utf-8"), flag="engine file")
     return path

@@ -110,6 +110,9 @@ def plot_calibration(calibration, path) -> Path:
 def save_figure(fig, path, dpi=130) -> Path:
     """Write a figure as PNG and close it (every figure of the package saves through here).
 
+    Written to exactly ``path`` (PNG unless its suffix names another format matplotlib
+    writes, e.g. ``.pdf``, ``.svg``), atomically (:func:`~enclosed_mass.output_files.atomic_writer`).
+
     Parameters
     ----------
     fig : matplotlib Figure
@@ -120,9 +123,19 @@ def save_figure(fig, path, dpi=130) -> Path:
     -------
     Path
     """
+    from .output_files import atomic_writer
+
     path = Path(path)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
+    # the format from the name's suffix, PNG without one: the file named is the file
+    # written (matplotlib would add ".png" to a bare name, over whatever has that name)
+    fmt = path.suffix[1:].lower()
+    if fmt not in fig.canvas.get_supported_filetypes():
+        fmt = "png"
+    try:
+        with atomic_writer(path, "figure") as f:
+            fig.savefig(f, dpi=dpi, format=fmt)
+    finally:
+        plt.close(fig)
     return path
 
 

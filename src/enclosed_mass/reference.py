@@ -240,7 +240,7 @@ POINT_COLUMNS = REQUIRED_COLUMNS + ("reference_std_mg", "intake_pressure_bar", "
                                     "ignition_deg", "angle_convention", "pressure_unit")
 _KINDS = ("trapped", "fresh_air")
 _CONVENTIONS = ("tdc0", "paper")
-_UNITS = ("Pa", "kPa", "bar", "MPa")
+_UNITS = ("Pa", "kPa", "bar", "MPa", "psi")  # as enclosed_mass.io.PRESSURE_UNITS
 # column -> (factor to SI, low, high) at the edge units
 _NUMBERS = {"speed_rpm": (1.0, 50.0, 30000.0), "reference_mass_mg": (1e-6, 0.0, 1e6),
             "reference_std_mg": (1e-6, 0.0, 1e6), "intake_pressure_bar": (1e5, 0.05, 20.0),
@@ -307,7 +307,7 @@ def read_points(path) -> tuple[list[ReferencePoint], list[tuple[int, str, str]]]
     ``reference_kind`` (``trapped`` or ``fresh_air``), and optional ``reference_std_mg``
     (default 1 % of the reference), ``intake_pressure_bar``, ``intake_temperature_K``,
     ``ignition_deg`` (in the row's angle convention), ``angle_convention`` (``tdc0`` or
-    ``paper``, default ``tdc0``), ``pressure_unit`` (Pa, kPa, bar, MPa). An empty optional
+    ``paper``, default ``tdc0``), ``pressure_unit`` (Pa, kPa, bar, MPa, psi). An empty optional
     cell means "not stated".
 
     Parameters

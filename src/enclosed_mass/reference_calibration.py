@@ -586,7 +586,7 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
         raise ValueError(f"method {method!r} has no temperature prior to calibrate; accepted {list(_TEMPERATURE_METHODS)}")
     if per_point not in ("cycles", "mean_cycle"):
         raise ValueError(f"per_point = {per_point!r}; accepted 'cycles' or 'mean_cycle'")
-    from .io import read_pressure
+    from .io import check_pressure_plausibility, read_pressure
 
     warnings, dropped = [], list(left_out)
     usable, cycles, loads = [], [], []
@@ -599,6 +599,8 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
         try:
             d = data[k] if data is not None else read_pressure(pt.file, convention=pt.angle_convention,
                                                                 pressure_unit=pt.pressure_unit, speed_rpm=pt.speed_rpm)
+            if data is None:  # as estimate does: a file in a wrong unit never gives a number
+                check_pressure_plausibility(d, point_engine(spec, pt), strict=True)
             theta, mean_p, fit_p = _point_cycles(d, per_point, max_cycles)
         except (ValueError, OSError) as exc:
             dropped.append((pt.row, str(pt.file), f"row {pt.row}: pressure file cannot be used: {exc}"))

@@ -14,7 +14,10 @@ from pathlib import Path
 
 from .estimators.base import CYCLE_COLUMNS
 
-__all__ = ["RESULT_COLUMNS", "EDGE_UNITS", "estimate_rows", "write_estimates"]
+__all__ = ["RESULT_COLUMNS", "EDGE_UNITS", "estimate_rows", "write_estimates", "spreadsheet_text"]
+
+FORMULA_PREFIXES = ("=", "+", "-", "@", "\t", "\r")
+"""First characters that make a spreadsheet read a CSV cell as a formula."""
 
 EDGE_UNITS = {
     "cycle": ("cycle", None),
@@ -28,6 +31,8 @@ EDGE_UNITS = {
 }
 """SI column of :data:`CYCLE_COLUMNS` -> (file column, factor; None: written as is)."""
 
+_TEXT_COLUMNS = ("status", "method", "message")
+
 RESULT_COLUMNS = tuple(EDGE_UNITS[c][0] for c in CYCLE_COLUMNS if c in EDGE_UNITS)
 """Columns of the result file: cycle, mass_mg, standard_error_mg, temperature_ivc_K,
 settled_deg, status, method, message."""
@@ -35,6 +40,14 @@ settled_deg, status, method, message."""
 
 def _fmt(x, digits=6):
     return "nan" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}g}"
+
+
+def spreadsheet_text(value) -> str:
+    """A text cell that a spreadsheet shows as text: a leading ``'`` when it would start a
+    formula (``=``, ``+``, ``-``, ``@``, tab, carriage return; the usual CSV-injection
+    rule). For text columns only (file names, messages): numbers are written as numbers."""
+    text = str(value)
+    return "'" + text if text.startswith(FORMULA_PREFIXES) else text
 
 
 def estimate_rows(result, cycle_ids):
@@ -71,6 +84,7 @@ def write_estimates(path, result, cycle_ids, source: str = "") -> Path:
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=RESULT_COLUMNS, lineterminator="\n")
     w.writeheader()
-    w.writerows(estimate_rows(result, cycle_ids))
+    w.writerows({**row, **{k: spreadsheet_text(row[k]) for k in _TEXT_COLUMNS}}
+                for row in estimate_rows(result, cycle_ids))
     atomic_write_bytes(path, buf.getvalue().encode("utf-8"))
     return Path(path)

@@ -26,7 +26,8 @@ import numpy as np
 
 __all__ = ["OptionError", "EstimateOptions", "MleOptions", "HgoOptions", "KalmanOptions", "IdealGasOptions",
            "EXTRA_OPTIONS", "ALIASES", "TEMPERATURE_RANGE", "SPEED_RANGE", "RESIDUAL_FRACTION_RANGE",
-           "WINDOWS", "resolve_options", "check_speed", "valid_fields"]
+           "WINDOWS", "resolve_options", "check_speed", "valid_fields", "TEMPERATURE_STD_RANGE",
+           "SIGMA_RANGE", "LAMBDA_RANGE"]
 
 WINDOWS = ("compression", "closed")
 TEMPERATURE_RANGE = (200.0, 1000.0)
@@ -35,6 +36,14 @@ SPEED_RANGE = (100.0, 20000.0)
 """Accepted engine speed [rpm]."""
 RESIDUAL_FRACTION_RANGE = (0.0, 0.5)
 """Accepted residual gas fraction [-], [0, 0.5)."""
+TEMPERATURE_STD_RANGE = (0.0, 1000.0)
+"""Accepted std of the IVC-temperature prior [K], (0, 1000]: wider than the plausible band
+itself is no prior at all (give None for that)."""
+SIGMA_RANGE = (0.0, 10e5)
+"""Accepted pressure-noise std [Pa], (0, 10 bar]."""
+LAMBDA_RANGE = (0.0, 1e8)
+"""Accepted high-gain observer gain [1/s], (0, 1e8]: above any gain a sampled trace allows
+(h * lambda <= 0.5 needs h < 5 ns)."""
 GAS_MODELS = (None, "constant", "variable")
 DEFAULT_TEMPERATURE_STD = 15.0
 
@@ -65,12 +74,15 @@ def _finite(x) -> bool:
         return False
 
 
-def _check_positive(name, value, *, allow_none=True, allow_zero=False):
+def _check_positive(name, value, upper, *, allow_none=True, allow_zero=False):
+    """Every float option has a finite range: ``0 < value <= upper`` (or ``0 <=``), so that
+    no value reaches the estimators as an overflow."""
     if value is None and allow_none:
         return
-    ok = not isinstance(value, bool) and _finite(value) and (float(value) >= 0 if allow_zero else float(value) > 0)
+    ok = not isinstance(value, bool) and _finite(value) and (
+        (float(value) >= 0 if allow_zero else float(value) > 0) and float(value) <= upper)
     if not ok:
-        raise OptionError(name, value, ("finite and >= 0" if allow_zero else "finite and > 0")
+        raise OptionError(name, value, (f">= 0 and <= {upper:g}" if allow_zero else f"> 0 and <= {upper:g}")
                           + (", or None" if allow_none else ""))
 
 
@@ -131,9 +143,9 @@ class MleOptions:
         if (self.prior_mass is None) != (self.prior_mass_std is None):
             raise OptionError("prior_mass", (self.prior_mass, self.prior_mass_std),
                               "give both prior_mass [kg] and prior_mass_std [kg], or neither")
-        _check_positive("prior_mass", self.prior_mass)
-        _check_positive("prior_mass_std", self.prior_mass_std)
-        _check_positive("heat_release", self.heat_release, allow_zero=True)
+        _check_positive("prior_mass", self.prior_mass, 1.0)  # [kg]
+        _check_positive("prior_mass_std", self.prior_mass_std, 1.0)
+        _check_positive("heat_release", self.heat_release, 1e6, allow_zero=True)  # [J]
 
 
 @dataclass(frozen=True)
@@ -175,7 +187,7 @@ class HgoOptions:
 
     def __post_init__(self):
         _check_choice("configuration", self.configuration, ("robust", "paper"))
-        _check_positive("lam", self.lam)
+        _check_positive("lam", self.lam, LAMBDA_RANGE[1])
         if self.gain is not None:
             g = np.asarray(self.gain, dtype=float).ravel()
             if g.size != 2 or not np.all(np.isfinite(g)):
@@ -183,10 +195,10 @@ class HgoOptions:
             _set(self, "gain", tuple(float(x) for x in g))
         _check_choice("scheme", self.scheme, ("rk4", "euler"))
         _check_choice("interpolation", self.interpolation, ("cubic", "linear"))
-        _check_positive("euler_step", self.euler_step, allow_none=False)
+        _check_positive("euler_step", self.euler_step, 1e-3, allow_none=False)  # [s]
         if not (_finite(self.settle_band) and 0 < float(self.settle_band) < 1):
             raise OptionError("settle_band", self.settle_band, "a fraction in (0, 1)")
-        _check_positive("min_settled", self.min_settled, allow_none=False, allow_zero=True)
+        _check_positive("min_settled", self.min_settled, 4 * math.pi, allow_none=False, allow_zero=True)
         if self.configuration == "robust" and self.scheme != "rk4":
             raise OptionError("scheme", self.scheme, "'rk4' with configuration='robust' ('euler' reproduces the "
                               "paper: give configuration='paper')")
@@ -225,9 +237,9 @@ class KalmanOptions:
     smooth: bool = True
 
     def __post_init__(self):
-        _check_positive("offset_std", self.offset_std, allow_zero=True)
-        _check_positive("q_temperature", self.q_temperature, allow_none=False, allow_zero=True)
-        _check_positive("heat_transfer_std", self.heat_transfer_std)
+        _check_positive("offset_std", self.offset_std, 1e7, allow_zero=True)  # [Pa]
+        _check_positive("q_temperature", self.q_temperature, 100.0, allow_none=False, allow_zero=True)  # [K]
+        _check_positive("heat_transfer_std", self.heat_transfer_std, 100.0)
         _check_int("passes", self.passes, 1)
         if self.smooth not in (True, False):
             raise OptionError("smooth", self.smooth, "True or False")
@@ -258,9 +270,9 @@ class IdealGasOptions:
             raise OptionError("heat_up", self.heat_up, "a temperature rise [K] within -50..300 K")
         if self.residual_temperature is not None:
             _temperature("residual_temperature", self.residual_temperature, 200.0, 3000.0)
-        if not _finite(self.offset):
-            raise OptionError("offset", self.offset, "a finite pressure [Pa]")
-        _check_positive("offset_std", self.offset_std, allow_zero=True)
+        if not (_finite(self.offset) and abs(float(self.offset)) <= 1e7):
+            raise OptionError("offset", self.offset, "a pressure [Pa] within -1e7..1e7 Pa")
+        _check_positive("offset_std", self.offset_std, 1e7, allow_zero=True)
         if not (_finite(self.span) and 0 < float(self.span) <= 0.5):
             raise OptionError("span", self.span, "an angle [rad] in (0, 0.5]")
 
@@ -330,9 +342,9 @@ class EstimateOptions:
                 _set(self, "prior_temperature",
                      tuple(_temperature("prior_temperature", x) for x in np.asarray(t, dtype=float).ravel()))
         if self.prior_temperature_std is not None:
-            _check_positive("prior_temperature_std", self.prior_temperature_std)
+            _check_positive("prior_temperature_std", self.prior_temperature_std, TEMPERATURE_STD_RANGE[1])
             _set(self, "prior_temperature_std", float(self.prior_temperature_std))
-        _check_positive("sigma", self.sigma)
+        _check_positive("sigma", self.sigma, SIGMA_RANGE[1])
         if self.sigma is not None:
             _set(self, "sigma", float(self.sigma))
         _check_choice("gas", self.gas, GAS_MODELS)

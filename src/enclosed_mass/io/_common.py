@@ -17,8 +17,15 @@ from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 from enclosed_mass.io.quality import cycle_peaks, find_cycle_problems
 from enclosed_mass.preprocessing import CycleSplitError, split_cycles
 
-PRESSURE_UNITS = {"Pa": 1.0, "kPa": 1e3, "bar": 1e5, "MPa": 1e6}
+PSI = 6894.757293168361
+"""One pound-force per square inch [Pa]."""
+
+PRESSURE_UNITS = {"Pa": 1.0, "kPa": 1e3, "bar": 1e5, "MPa": 1e6, "psi": PSI}
 """Accepted pressure units and their factor to Pa."""
+
+TYPICAL_PEAK_BAR = 50.0
+"""Peak pressure [bar] of a typical fired or motored cycle: units that make a trace
+plausible are named in the order of their peak's distance (log) to it."""
 
 PLAUSIBLE_PEAK_BAR = (2.0, 300.0)
 """Range [bar] a cycle's peak pressure must fall in after unit conversion."""
@@ -393,6 +400,7 @@ def _check_plausible(source, raw, unit, ids, column):
         b = med_raw * f / 1e5
         if u != unit and lo <= b <= hi:
             fits.append((u, b))
+    fits.sort(key=lambda ub: abs(np.log(ub[1] / TYPICAL_PEAK_BAR)))
     if fits:
         hint = "; ".join(
             f"read as {u} the median peak would be {b:.4g} bar (pressure_unit='{u}')"

@@ -42,6 +42,7 @@ PRESSURE_COLUMNS = {
     "pressure_kpa": "kPa",
     "pressure_bar": "bar",
     "pressure_mpa": "MPa",
+    "pressure_psi": "psi",
     "pressure": None,
 }
 """Recognised pressure column names and the unit they state (None: not stated)."""

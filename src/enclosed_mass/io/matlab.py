@@ -51,7 +51,7 @@ PRESSURE_NAMES = (
     "pcylinder",
     "p",
 )
-_SUFFIX_UNITS = {"_pa": "Pa", "_kpa": "kPa", "_bar": "bar", "_mpa": "MPa"}
+_SUFFIX_UNITS = {"_pa": "Pa", "_kpa": "kPa", "_bar": "bar", "_mpa": "MPa", "_psi": "psi"}
 
 
 def _numeric(value) -> bool:

@@ -15,7 +15,11 @@ features of a compression trace do not depend on the operating point much:
 
 A trace with a polytropic shape but a level 10x (100x, ...) off is in another unit than
 the one it was read with; one that is not polytropic and starts near zero is gauge
-pressure.
+pressure. The bands are wide, so two units can both pass them (psi read as kPa is 0.145x
+the true level: a naturally aspirated trace then looks like deep throttling). When the
+unit read puts the BDC pressure far from the engine's intake pressure and another unit
+puts it much nearer (:data:`UNIT_PREFERENCE_RATIO`), the trace is refused naming that
+unit: a unit the check rejects never gives a number.
 """
 
 from __future__ import annotations
@@ -40,6 +44,11 @@ lower it below the isentropic 1.33..1.4 of air-fuel charges, never near 1)."""
 BDC_TO_INTAKE_RANGE = (0.15, 4.0)
 """Plausible ratio [-] of the pressure near intake BDC to the engine file's intake
 pressure (throttled idle .. strong boost)."""
+
+UNIT_PREFERENCE_RATIO = 4.0
+"""A trace plausible in its unit is still refused when another unit puts its BDC pressure
+this many times nearer (ratio of the log distances' exponentials) the engine file's intake
+pressure: e.g. as kPa 0.15x the intake pressure, as psi 1.05x."""
 
 _DEG = np.pi / 180.0
 _COMPRESSION_END = -30.0 * _DEG
@@ -159,6 +168,13 @@ def _check(data, spec, intake_pressure):
             ok = ok and lo_b <= bdc * scale / p_in <= hi_b
         return ok
 
+    def distance(scale):  # of the BDC pressure from the intake pressure [-], log
+        return 0.0 if bdc is None or bdc <= 0 else abs(float(np.log(bdc * scale / p_in)))
+
+    # the other units that make the level plausible, nearest the intake pressure first
+    fits = sorted((u for u in PRESSURE_UNITS if u != unit and level_ok(PRESSURE_UNITS[u] / per_unit)),
+                  key=lambda u: distance(PRESSURE_UNITS[u] / per_unit))
+
     where = f"peak {as_read(peak)}" + ("" if bdc is None else f", BDC {as_read(bdc)}")
     intake = f"the engine's intake pressure {p_in / 1e5:.3g} bar"
     # a removed constant: low start, not polytropic, but a peak of cylinder size
@@ -175,12 +191,18 @@ def _check(data, spec, intake_pressure):
             "(enclosed_mass.preprocessing.peg_to_intake or peg_polytropic)",
         )
     msgs = []
+    if level_ok(1.0) and fits and (shape_ok or not np.isfinite(n)):
+        u = fits[0]
+        alt = PRESSURE_UNITS[u] / per_unit
+        if distance(1.0) - distance(alt) > np.log(UNIT_PREFERENCE_RATIO):
+            msgs.append(
+                f"the pressure unit is probably wrong: read as {unit} the BDC pressure is "
+                f"{bdc / p_in:.3g} x {intake}, read as {u} {bdc * alt / p_in:.3g} x; use "
+                f"--pressure-unit {u} (pressure_unit='{u}'), or, if the engine did run at an "
+                f"intake pressure near {bdc / 1e5:.3g} bar, state it in the engine file "
+                "([boundary] intake_pressure_bar)"
+            )
     if not level_ok(1.0):
-        fits = []
-        for u, f in PRESSURE_UNITS.items():
-            scale = f / per_unit
-            if u != unit and level_ok(scale):
-                fits.append(u)
         if fits and (shape_ok or not np.isfinite(n)):
             u = fits[0]
             msgs.append(
