@@ -66,15 +66,34 @@ def assert_complete_once_in_order(out, files, cycles=3):
     return rows
 
 
-def cli(log, *args):
+_HANGING_CLI = """
+import sys, time
+import enclosed_mass.batch as batch
+from enclosed_mass.cli import main
+
+rows = batch.estimate_file_rows
+
+def hangs(path, *args, **kw):  # in the worker (forked: it has this function)
+    if str(path).endswith(sys.argv[1]):
+        time.sleep(3600)
+    return rows(path, *args, **kw)
+
+batch.estimate_file_rows = hangs
+sys.exit(main(["estimate", *sys.argv[2:]]))
+"""
+
+
+def cli(log, *args, hang_on=None):
     """Start ``enclosed-mass estimate ARGS``; stdout and stderr go to the file ``log``
-    (not a pipe: leftover workers would hold a pipe open and a read would never end)."""
+    (not a pipe: leftover workers would hold a pipe open and a read would never end).
+    ``hang_on``: the file whose estimate never ends (its name's end)."""
     env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    cmd = ["-m", "enclosed_mass.cli", "estimate"] if hang_on is None else ["-c", _HANGING_CLI, hang_on]
     with open(log, "w") as f:
         # as started from a terminal: a suite run in the background (``cmd &``) has SIGINT
         # ignored, which the CLI would inherit and rightly keep (no handler over SIG_IGN)
-        return subprocess.Popen([sys.executable, "-m", "enclosed_mass.cli", "estimate",
-                                 *map(str, args)], stdout=f, stderr=subprocess.STDOUT, env=env,
+        return subprocess.Popen([sys.executable, *cmd, *map(str, args)], stdout=f,
+                                stderr=subprocess.STDOUT, env=env,
                                 preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
@@ -206,19 +225,20 @@ def _start_and_kill(tmp_path, cycle, signum, n_files=12):
     """Start a 2-worker batch, kill it with ``signum`` while files are finished, waiting
     for their turn and running; check that no process is left and the inputs are intact.
 
-    Among the inputs, sorted after f04.csv, a named pipe that nobody writes: its worker
-    waits for ever, so the batch is still running when it is killed however fast the
-    other files are, with the files after the pipe finished but not yet written (in flight
-    plus waiting is bounded by 2 x workers). The pipe is removed before returning.
+    Among the inputs, sorted after f04.csv, a file whose estimate never ends (its worker
+    sleeps: forked workers have the patched function), so the batch is still running when
+    it is killed however fast the other files are, with the files after it finished but
+    not yet written (in flight plus waiting is bounded by 2 x workers). It is removed
+    before returning. (A named pipe no longer hangs a run: it is refused unopened.)
     """
     files = make_inputs(tmp_path / "in", cycle, n_files, seed=7)
-    pipe = tmp_path / "in" / "f05-pipe.csv"
-    os.mkfifo(pipe)
+    pipe = tmp_path / "in" / "f05-hangs.csv"
+    pipe.write_bytes(files[0].read_bytes())
     before = snapshot(tmp_path / "in")
     out = tmp_path / "all.csv"
     log = tmp_path / "run.log"
     p = cli(log, tmp_path / "in", "--speed", "2000", "--method", "mle", "--workers", "2",
-            "--no-progress", "--out", out)
+            "--no-progress", "--out", out, hang_on="f05-hangs.csv")
     seen = set()
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline and p.poll() is None:
@@ -241,7 +261,7 @@ def _start_and_kill(tmp_path, cycle, signum, n_files=12):
         os.kill(q, signal.SIGKILL)
     assert not left, f"processes left running after {signal.Signals(signum).name}: {left}"
     assert snapshot(tmp_path / "in") == before
-    pipe.unlink()  # a resume would wait on it too
+    pipe.unlink()  # not among the inputs of the resume
     return files, out, rc, err, done_before
 
 
@@ -435,3 +455,263 @@ print(s.executor, s.processed, len(s.file_errors))
     ref = tmp_path / "ref.csv"
     assert main(["estimate", str(bench), *FAST, "--out", str(ref)]) == 0
     assert out.read_bytes() == ref.read_bytes()
+
+
+# ----------------------------------------------------------------------------- issue 22
+# Each case of the probe as it was found; the special files are a FIFO or a socket made in
+# tmp_path, never a device node.
+def _pipe(path):
+    os.mkfifo(path)
+    return path
+
+
+def _run_bounded(tmp_path, *args, timeout=120):
+    """``enclosed-mass estimate ARGS`` in a subprocess that may not hang: (rc, output)."""
+    log = tmp_path / "bounded.log"
+    p = cli(log, *args)
+    try:
+        rc = p.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait()
+        pytest.fail(f"estimate {args} still running after {timeout} s: it hangs")
+    return rc, log.read_text()
+
+
+def test_psi_read_as_kpa_never_gives_a_number_and_the_hint_names_psi(tmp_path, reduced_cycle, capsys):
+    """Case 1: pressure in psi labelled bar; the old hint (kPa) then gave ok at -85 %."""
+    from enclosed_mass.io._common import PSI
+
+    th, p = reduced_cycle
+    rows = ["crank_angle_deg,pressure,cycle"]
+    for c, scale in enumerate((1.0, 1.01, 0.99), start=1):
+        rows += [f"{np.degrees(t):.3f},{scale * x / PSI:.6f},{c}" for t, x in zip(th, p)]
+    f = tmp_path / "psi.csv"
+    f.write_text("\n".join(rows) + "\n")
+    out = tmp_path / "o.csv"
+    assert main(["estimate", str(f), *FAST, "--out", str(out)]) == 2  # read as bar
+    err = capsys.readouterr().err
+    assert "--pressure-unit psi" in err
+    assert main(["estimate", str(f), *FAST, "--pressure-unit", "kPa", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--pressure-unit psi" in err
+    assert not out.exists()
+    assert main(["estimate", str(f), *FAST, "--pressure-unit", "psi", "--out", str(out)]) == 0
+    ref = tmp_path / "bar.csv"
+    write_long_csv(ref, PressureData(th, np.outer([1.0, 1.01, 0.99], p), np.arange(1, 4)))
+    assert main(["estimate", str(ref), *FAST, "--out", str(tmp_path / "r.csv")]) == 0
+    got = [float(r["mass_mg"]) for r in rows_of(out)]
+    want = [float(r["mass_mg"]) for r in rows_of(tmp_path / "r.csv")]
+    np.testing.assert_allclose(got, want, rtol=1e-5)  # the mass of the same data in bar
+
+
+def test_psi_read_as_kpa_on_the_measured_yanmar_file(yanmar_dir, tmp_path, capsys):
+    """Case 1 as the probe ran it: five fired cycles x 14.5038 (bar -> psi), --pressure-unit kPa."""
+    a = np.loadtxt(yanmar_dir / "fired-18nm-dme.txt", max_rows=3600)[:, :6]
+    a[:, 1:] *= 14.5038
+    f = tmp_path / "y_psi.txt"
+    np.savetxt(f, a, fmt="%.6f", delimiter="\t")
+    common = ["--engine", "yanmar-l100v", "--speed", "1800", "--method", "ideal-gas-ivc"]
+    assert main(["estimate", str(f), *common, "--out", str(tmp_path / "b.csv")]) == 2
+    assert "--pressure-unit psi" in capsys.readouterr().err
+    assert main(["estimate", str(f), *common, "--pressure-unit", "kPa", "--out", str(tmp_path / "b.csv")]) == 2
+    assert "--pressure-unit psi" in capsys.readouterr().err and not (tmp_path / "b.csv").exists()
+    assert main(["estimate", str(f), *common, "--pressure-unit", "psi", "--out", str(tmp_path / "b.csv")]) == 0
+
+
+@pytest.mark.parametrize("batch", [False, True])
+def test_an_output_that_is_a_pipe_or_socket_is_refused_and_kept(bench, tmp_path, capsys, batch):
+    """Case 2: ``--out /dev/null`` as root replaced the device with a regular file."""
+    import socket as sk
+
+    pipe = _pipe(tmp_path / "pipe")
+    sock_path = tmp_path / "sock"
+    sock = sk.socket(sk.AF_UNIX, sk.SOCK_STREAM)
+    sock.bind(str(sock_path))
+    link = tmp_path / "link.csv"
+    link.symlink_to(pipe)
+    inputs = [str(bench)] if batch else [str(bench / "f00.csv")]
+    try:
+        for target in (pipe, sock_path, link):
+            for extra in ([], ["--no-resume"]):
+                assert main(["estimate", *inputs, *FAST, *extra, "--out", str(target)]) == 2
+                assert "not a regular file" in capsys.readouterr().err
+        assert main(["estimate", str(bench / "f00.csv"), *FAST, "--out", str(tmp_path / "o.csv"),
+                     "--plot", str(pipe)]) == 2
+        assert main(["simulate", "--speed", "2000", "--imep", "5", "--out", str(tmp_path / "t.csv"),
+                     "--summary", str(pipe)]) == 2
+    finally:
+        sock.close()
+    assert stat_kind(pipe) == "fifo" and stat_kind(sock_path) == "socket" and link.is_symlink()
+    assert not (tmp_path / "o.csv").exists() and not (tmp_path / "t.csv").exists()
+
+
+def stat_kind(path):
+    import stat as st
+
+    mode = os.stat(path).st_mode
+    return "fifo" if st.S_ISFIFO(mode) else "socket" if st.S_ISSOCK(mode) else "regular" \
+        if st.S_ISREG(mode) else "other"
+
+
+def test_an_input_named_like_the_lock_file_is_refused_and_kept(bench, tmp_path, capsys):
+    """Case 3: an input ``<out>.lock`` was truncated, overwritten and deleted."""
+    d = tmp_path / "d"
+    d.mkdir()
+    for f in sorted(bench.iterdir()):
+        (d / f.name).write_bytes(f.read_bytes())
+    victim = d / "all.csv.lock"
+    victim.write_bytes((bench / "f01.csv").read_bytes())
+    before = snapshot(d)
+    assert main(["estimate", str(victim), *FAST, "--out", str(d / "all.csv")]) == 2  # single file
+    assert "lock file" in capsys.readouterr().err
+    assert main(["estimate", str(d), *FAST, "--out", str(d / "all.csv")]) == 2  # the folder holding it
+    assert "not a lock file" in capsys.readouterr().err
+    assert snapshot(d) == before
+
+
+def test_resume_drops_the_rows_of_a_renamed_or_removed_input(bench, tmp_path, capsys):
+    """Case 4: a rename gave the cycles twice and a row count unlike the summary's."""
+    d = tmp_path / "d"
+    d.mkdir()
+    for f in sorted(bench.iterdir()):
+        (d / f.name).write_bytes(f.read_bytes())
+    out = tmp_path / "all.csv"
+    assert main(["estimate", str(d), *FAST, "--out", str(out)]) == 0
+    (d / "f01.csv").rename(d / "g01.csv")
+    (d / "f03.csv").unlink()
+    capsys.readouterr()
+    assert main(["estimate", str(d), *FAST, "--out", str(out)]) == 0
+    outerr = capsys.readouterr()
+    rows = assert_complete_once_in_order(out, sorted(d.iterdir()))
+    assert "9 rows" in outerr.err and len(rows) == 9
+    assert "f01.csv" in outerr.out and "f03.csv" in outerr.out  # named as removed
+    fresh = tmp_path / "fresh.csv"
+    assert main(["estimate", str(d), *FAST, "--out", str(fresh)]) == 0
+    assert out.read_bytes() == fresh.read_bytes()
+
+
+def test_no_command_writes_over_its_own_input_or_engine_file(bench, tmp_path, capsys):
+    """Case 5: ``calibrate-reference POINTS.csv --out POINTS.csv`` overwrote its points;
+    ``calibrate --engine mine.toml --out mine.toml`` dropped its comments."""
+    from enclosed_mass.engine_file import load_engine, write_engine
+
+    points = tmp_path / "points.csv"
+    (tmp_path / "f00.csv").write_bytes((bench / "f00.csv").read_bytes())
+    points.write_text("file,speed_rpm,reference_mass_mg,reference_kind\nf00.csv,2000,300,trapped\n")
+    mine = tmp_path / "mine.toml"
+    write_engine(load_engine("paper-si-1.2"), mine, header="my comments")
+    before = snapshot(tmp_path)
+    for args in (["calibrate-reference", str(points), "--out", str(points)],
+                 ["calibrate-reference", str(points), "--out", str(tmp_path / "f00.csv")],
+                 ["calibrate-reference", str(points), "--engine", str(mine), "--out", str(mine)],
+                 ["calibrate", "--engine", str(mine), "--out", str(mine)],
+                 ["calibrate", "--engine", str(mine), "--out", str(tmp_path / "cal.toml"),
+                  "--plot", str(mine)],
+                 ["simulate", "--speed", "2000", "--imep", "5", "--engine", str(mine), "--out", str(mine)]):
+        assert main(args) == 2, args
+        assert "is the input" in capsys.readouterr().err, args
+        assert snapshot(tmp_path) == before, args
+
+
+def test_a_single_file_run_does_not_replace_a_batch_result(bench, tmp_path, capsys):
+    """Case 7: the batch output was replaced, its progress record left stale."""
+    out = tmp_path / "all.csv"
+    assert main(["estimate", str(bench), *FAST, "--out", str(out)]) == 0
+    before = snapshot(tmp_path)
+    assert main(["estimate", str(bench / "f00.csv"), *FAST, "--out", str(out)]) == 2
+    assert "result of a batch run" in capsys.readouterr().err and snapshot(tmp_path) == before
+    assert main(["estimate", str(bench), *FAST, "--out", str(out)]) == 0  # still resumes
+    assert snapshot(tmp_path) == before
+    assert main(["estimate", str(bench / "f00.csv"), *FAST, "--no-resume", "--out", str(out)]) == 0
+    assert len(rows_of(out)) == 3 and not (tmp_path / "all.csv.progress").exists()
+
+
+def test_a_plot_name_without_extension_is_the_file_written(bench, tmp_path):
+    """Case 8: ``--plot NAME`` wrote NAME.png over an input of that name."""
+    data = tmp_path / "masses.png"  # a pressure file, oddly named
+    data.write_bytes((bench / "f00.csv").read_bytes())
+    before = data.read_bytes()
+    assert main(["estimate", str(data), *FAST, "--format", "csv-long", "--out", str(tmp_path / "o.csv"),
+                 "--plot", str(tmp_path / "masses")]) == 0
+    assert data.read_bytes() == before
+    assert (tmp_path / "masses").read_bytes().startswith(b"\x89PNG")
+
+
+@pytest.mark.parametrize("batch", [False, True])
+def test_lock_and_temporary_files_never_follow_a_link(bench, tmp_path, capsys, batch):
+    """Case 9: ``ln -s victim out.csv.lock`` made a (root) run overwrite the victim."""
+    victim = tmp_path / "victim.txt"
+    victim.write_bytes(b"precious")
+    out = tmp_path / "out.csv"
+    inputs = [str(bench)] if batch else [str(bench / "f00.csv")]
+    (tmp_path / "out.csv.lock").symlink_to(victim)
+    assert main(["estimate", *inputs, *FAST, "--out", str(out)]) == 2
+    assert "symbolic link" in capsys.readouterr().err
+    (tmp_path / "out.csv.lock").unlink()
+    for name in (f".out.csv.{os.getpid()}.tmp", "out.csv.progress.tmp", "out.csv.progress"):
+        (tmp_path / name).symlink_to(victim)  # the temporary names of earlier versions
+    assert main(["estimate", *inputs, *FAST, "--no-resume", "--out", str(out)]) == 0
+    assert victim.read_bytes() == b"precious"
+    assert len(rows_of(out)) == (12 if batch else 3)
+
+
+def test_a_file_name_never_becomes_a_spreadsheet_formula(bench, tmp_path, monkeypatch):
+    """Case 10: a file named ``=1+2.csv`` (given relative) gave the cell ``=1+2.csv``."""
+    d = tmp_path / "d"
+    d.mkdir()
+    names = ["=HYPERLINK(1).csv", "+1.csv", "-1.csv", "@SUM.csv", "plain.csv"]
+    for name in names:
+        (d / name).write_bytes((bench / "f00.csv").read_bytes())
+    (d / "@bad.csv").write_text("not a pressure file\n")  # a file_error row too
+    out = tmp_path / "o.csv"
+    monkeypatch.chdir(d)
+    assert main(["estimate", ".", *FAST, "--out", str(out)]) == 0
+    cells = [r["file"] for r in rows_of(out)]
+    assert len(cells) == 5 * 3 + 1
+    assert not any(c.startswith(("=", "+", "-", "@")) for c in cells)
+    assert {c[1:] if c[:2] in ("'=", "'+", "'-", "'@") else c for c in cells} == {*names, "@bad.csv"}
+
+
+def test_a_named_pipe_input_is_refused_without_hanging(tmp_path):
+    """Case 11: a FIFO input hung for ever (and ``<(cat f)`` read as empty)."""
+    pipe = _pipe(tmp_path / "p.csv")
+    out = tmp_path / "o.csv"
+    rc, log = _run_bounded(tmp_path, pipe, *FAST, "--out", out)
+    assert rc == 1, log
+    (row,) = rows_of(out)
+    assert row["status"] == "file_error" and "named pipe" in row["message"]
+
+
+def test_a_bad_format_is_an_option_error_before_any_file_is_read(bench, tmp_path, capsys):
+    """Case 12: one file_error row per file and exit 1."""
+    out = tmp_path / "o.csv"
+    assert main(["estimate", str(bench), *FAST, "--format", "nope", "--out", str(out)]) == 2
+    assert "--format nope is unknown" in capsys.readouterr().err
+    assert not out.exists() and not (tmp_path / "o.csv.progress").exists()
+
+
+def test_an_engine_file_that_is_a_pipe_or_too_large_is_refused(tmp_path, capsys, bench):
+    """Case 13: ``--engine /dev/zero`` read without end (a MemoryError traceback)."""
+    pipe = _pipe(tmp_path / "engine.toml")
+    rc, log = _run_bounded(tmp_path, bench / "f00.csv", *FAST, "--engine", pipe, "--out", tmp_path / "o.csv")
+    assert rc == 2 and "not a regular file" in log and "Traceback" not in log
+    big = tmp_path / "big.toml"
+    big.write_text("# padding\n" * 200_000)  # 2 MB of comments: valid TOML, not an engine
+    assert main(["estimate", str(bench / "f00.csv"), *FAST, "--engine", str(big), "--out",
+                 str(tmp_path / "o.csv")]) == 2
+    assert "larger than 1 MiB" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args", [["--temperature-std", "1e308"], ["--method", "hgo", "--lambda", "1e308"],
+                                  ["--sigma", "1e308"], ["--method", "ekf", "--temperature-std", "inf"]])
+def test_huge_option_values_are_option_errors(bench, tmp_path, capsys, args):
+    """Case 14: OverflowError tracebacks."""
+    fast = [a for a in FAST if a not in ("--method", "ideal-gas-ivc")]
+    argv = ["estimate", str(bench / "f00.csv"), *fast, *args, "--out", str(tmp_path / "o.csv")]
+    if "--method" not in args:
+        argv += ["--method", "mle"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "out of range" in err and "<=" in err
+    assert not (tmp_path / "o.csv").exists()

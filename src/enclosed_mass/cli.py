@@ -154,12 +154,13 @@ def _cmd_simulate(a) -> int:
         motored=a.motored, ignition=ign, heat_transfer=a.heat_transfer, gas=a.gas,
         resolution=math.radians(a.resolution),
     )
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    from .output_files import atomic_write_text
+
     trace.to_csv(a.out)
     d = summary.to_json_dict()
     d["engine"] = spec.name
     if a.summary:
-        Path(a.summary).write_text(json.dumps(d, indent=2))
+        atomic_write_text(a.summary, json.dumps(d, indent=2), "--summary")
     if a.plot:
         plot_cycle(trace, summary, a.plot)
     print(f"{spec.name}: {a.speed:g} rpm, IMEP net {d['imep_net_bar']:.3f} bar, intake {d['intake_pressure_bar']:.3f} "
@@ -439,16 +440,18 @@ def _benchmark_mismatch(a) -> None:
     """The mismatch bench (independent Cantera plant, issue 8) as a section of the report."""
     import importlib.util
 
+    from .output_files import atomic_write_text
+
     report = Path(a.out) / "report.md"
     if importlib.util.find_spec("cantera") is None:
         note = "Mismatch bench skipped: Cantera (a test extra) is not installed."
-        report.write_text(report.read_text() + f"\n## Mismatch bench\n\n{note}\n")
+        atomic_write_text(report, report.read_text() + f"\n## Mismatch bench\n\n{note}\n")
         print(note)
         return
     from .studies.mismatch import run_mismatch_bench, target_summary, targets_markdown
 
     res = run_mismatch_bench(Path(a.out) / "mismatch", quick=a.quick, progress=False)
-    report.write_text(report.read_text() + "\n## Mismatch bench (independent plant)\n\nPer condition: "
+    atomic_write_text(report, report.read_text() + "\n## Mismatch bench (independent plant)\n\nPer condition: "
                       "mismatch/report.md (bound next to each result).\n\n" + targets_markdown(res, level=3))
     print(f"mismatch bench: {target_summary(res)}; wrote {Path(a.out) / 'mismatch' / 'report.md'}")
 
@@ -456,6 +459,7 @@ def _benchmark_mismatch(a) -> None:
 def _cmd_demo(a) -> int:
     from .engine import solve_operating_point
     from .engine_file import load_engine
+    from .output_files import atomic_write_text
     from .plots import plot_cycle
     from .studies.reproduce import reproduce_paper
 
@@ -467,7 +471,7 @@ def _cmd_demo(a) -> int:
     trace.to_csv(out / "case1_trace.csv")
     d = summary.to_json_dict()
     d["engine"] = spec.name
-    (out / "case1_summary.json").write_text(json.dumps(d, indent=2))
+    atomic_write_text(out / "case1_summary.json", json.dumps(d, indent=2))
     plot_cycle(trace, summary, out / "case1_cycle.png", title="Paper Case 1: 2000 rpm, IMEP 10 bar, IT 355 CA")
     print(f"Case 1 (2000 rpm, IMEP 10 bar, IT 355 CA): intake {d['intake_pressure_bar']:.3f} bar, trapped mass "
           f"{d['trapped_mass_mg']:.2f} mg, residual {100 * d['residual_gas_fraction']:.1f} %, peak "

@@ -280,9 +280,12 @@ class Trace:
 
     def to_csv(self, path) -> None:
         """Write the trace as CSV with a header naming quantity and unit (edge units)."""
+        from .output_files import atomic_writer
+
         names = [c[0] for c in self.COLUMNS]
         data = np.column_stack([getattr(self, a) * f for _, a, f in self.COLUMNS])
-        np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.9g")
+        with atomic_writer(path, "trace") as f:
+            np.savetxt(f, data, delimiter=",", header=",".join(names), comments="", fmt="%.9g")
 
 
 @dataclass(frozen=True)

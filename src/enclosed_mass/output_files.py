@@ -32,7 +32,7 @@ from pathlib import Path
 
 __all__ = ["LOCK_SUFFIX", "lock_path_of", "OutputLock", "OutputLockedError", "atomic_write_bytes",
            "atomic_writer", "check_output_target", "refuse_inputs_as_output", "fsync_dir",
-           "file_kind", "nofollow_opener"]
+           "file_kind", "nofollow_opener", "atomic_write_text"]
 
 LOCK_SUFFIX = ".lock"
 _NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)  # POSIX; Windows has no symbolic-link opens to refuse
@@ -345,3 +345,8 @@ def atomic_write_bytes(path, data: bytes, flag="output") -> Path:
     with atomic_writer(path, flag) as f:
         f.write(data)
     return f.target
+
+
+def atomic_write_text(path, text: str, flag="output") -> Path:
+    """Write ``text`` (UTF-8) to ``path`` through :func:`atomic_writer`; the Path written."""
+    return atomic_write_bytes(path, text.encode("utf-8"), flag)

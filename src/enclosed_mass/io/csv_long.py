@@ -369,14 +369,17 @@ def write_long_csv(path, data: PressureData, convention="tdc0") -> Path:
             data.pressure.ravel() / 1e5,
         ]
     )
+    from enclosed_mass.output_files import atomic_writer
+
     path = Path(path)
     # 12 significant digits: round-trips to ~1e-12 relative, far below sensor noise
-    np.savetxt(
-        path,
-        table,
-        fmt=["%d", "%.12g", "%.12g"],
-        delimiter=",",
-        header="cycle,crank_angle_deg,pressure_bar",
-        comments="",
-    )
+    with atomic_writer(path, "pressure file") as f:
+        np.savetxt(
+            f,
+            table,
+            fmt=["%d", "%.12g", "%.12g"],
+            delimiter=",",
+            header="cycle,crank_angle_deg,pressure_bar",
+            comments="",
+        )
     return path

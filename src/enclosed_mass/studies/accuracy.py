@@ -567,8 +567,10 @@ def write_report(out_dir, *, quick: bool = False, workers: int = 2, progress: bo
     study["targets"] = check_targets(study, default=(rank_estimators(study) or [("-", 0)])[0][0])
     study["ranking"] = rank_estimators(study)
     study["real_data"] = real
-    (out / "report.md").write_text(report_markdown(study, real, real_md))
-    (out / "results.json").write_text(json.dumps(_jsonable(study), indent=1))
+    from ..output_files import atomic_write_text
+
+    atomic_write_text(out / "report.md", report_markdown(study, real, real_md))
+    atomic_write_text(out / "results.json", json.dumps(_jsonable(study), indent=1))
     figures.plot_study_noise(study, out / "noise.png")
     figures.plot_study_sensitivity(study, out / "sensitivity.png")
     if any(r["condition"]["group"] == "map" for r in study["conditions"]):

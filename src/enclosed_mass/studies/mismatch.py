@@ -929,8 +929,10 @@ def run_mismatch_bench(out_dir, quick: bool = False, *, n_cycles: int | None = N
                   budget_diagnosis=diagnosis,
                   plant="studies.plants.closed_cycle (Cantera gri30, C3H8/air, phi 1, residual 0.08, T_ivc 330 K, "
                         "Hohenberg, crevice 0.5 cm3, double Wiebe)", records=records)
-    (out / "results.json").write_text(json.dumps(_jsonable(result), indent=1))
-    (out / "report.md").write_text(report_markdown(result))
+    from ..output_files import atomic_write_text
+
+    atomic_write_text(out / "results.json", json.dumps(_jsonable(result), indent=1))
+    atomic_write_text(out / "report.md", report_markdown(result))
     return result
 
 

@@ -238,7 +238,9 @@ def write_reference_report(cal, folder, title: str = "Calibration to bench refer
     folder.mkdir(parents=True, exist_ok=True)
     png = plot_reference_calibration(cal, folder / "reference_calibration.png")
     md = folder / "reference_calibration.md"
-    md.write_text(reference_markdown(cal, title) + f"\n![reference vs estimate]({png.name})\n", encoding="utf-8")
+    from ..output_files import atomic_write_text
+
+    atomic_write_text(md, reference_markdown(cal, title) + f"\n![reference vs estimate]({png.name})\n")
     return md
 
 

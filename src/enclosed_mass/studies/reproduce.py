@@ -530,6 +530,8 @@ def reproduce_paper(out_dir, *, resolution_deg: float = 0.1, lam: float | None =
     if figures:
         summary["figures"] = _figures(out, spec, runs, case_keys)
     summary["conclusions"] = _conclusions(summary)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
-    (out / "summary.md").write_text(_markdown(summary))
+    from ..output_files import atomic_write_text
+
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    atomic_write_text(out / "summary.md", _markdown(summary))
     return summary
