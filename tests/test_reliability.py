@@ -715,3 +715,14 @@ def test_huge_option_values_are_option_errors(bench, tmp_path, capsys, args):
     err = capsys.readouterr().err
     assert "out of range" in err and "<=" in err
     assert not (tmp_path / "o.csv").exists()
+
+
+@pytest.mark.parametrize("argv", [["simulate", "--speed", "2000", "--imep", "5", "--resolution", "1e-9"],
+                                  ["reproduce", "--resolution", "1e-9"],
+                                  ["estimate", "f.mf4", "--speed", "2000", "--resolution", "1e-300"],
+                                  ["estimate", "f.mf4", "--speed", "2000", "--angle-offset", "1e308"]])
+def test_every_float_option_has_a_finite_range(tmp_path, capsys, argv):
+    """The same class as case 14, found elsewhere: a 5 TiB grid (MemoryError traceback)."""
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+    assert "accepted" in capsys.readouterr().err
+    assert not (tmp_path / "o").is_file()  # (reproduce makes its folder first)

@@ -245,9 +245,9 @@ def _estimate_setup(a):
         _check_flag("--ignition", a.ignition, f"{-180 + offset:g}..{90 + offset:g} deg ({conv})",
                     lambda v: -180.0 + offset <= v <= 90.0 + offset)
     if a.resolution is not None:
-        _check_flag("--resolution", a.resolution, "> 0 and <= 10 deg", lambda v: 0 < v <= 10)
+        _check_flag("--resolution", a.resolution, "0.001 to 10 deg", lambda v: 1e-3 <= v <= 10)
     if a.angle_offset is not None:
-        _check_flag("--angle-offset", a.angle_offset, "a finite angle [deg]", lambda v: True)
+        _check_flag("--angle-offset", a.angle_offset, "-720 to 720 deg", lambda v: -720 <= v <= 720)
     if a.workers < 1:
         raise ValueError(f"--workers {a.workers} is out of range: accepted an integer >= 1")
     if a.chunk_cycles < 1:

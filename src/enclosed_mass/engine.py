@@ -617,8 +617,9 @@ def _trace_and_summary(model: _Model, y_start, grid, cycles, converged, change) 
 
 
 def _grid(resolution: float) -> np.ndarray:
-    if not (0.0 < resolution <= math.radians(5.0)):
-        raise ValueError(f"resolution = {math.degrees(resolution):g} deg; accepted (0, 5] deg")
+    # a finite lower end: 1e-9 deg would ask for a 5 TiB grid
+    if not (math.radians(1e-3) <= resolution <= math.radians(5.0)):
+        raise ValueError(f"resolution = {math.degrees(resolution):g} deg; accepted 0.001 to 5 deg")
     n = int(round(CYCLE / resolution))
     if abs(n * resolution - CYCLE) > 1e-9:
         raise ValueError(f"resolution = {math.degrees(resolution):g} deg must divide 720 deg")

@@ -163,7 +163,7 @@ class HgoOptions:
         (:mod:`enclosed_mass.estimators.hgo.robust`). ``"paper"``: the paper-faithful
         observer (high default gain, 1 % settling band, no standard error), what
         ``reproduce`` runs; ``scheme="euler"`` and ``settle_band`` apply to it only.
-    lam : float [1/s] or None, observer gain lambda (None: :func:`default_lambda` for
+    lam : float [1/s] or None, observer gain lambda in (0, 1e8] (None: :func:`default_lambda` for
         "paper", the noise-based :func:`~enclosed_mass.estimators.hgo.robust.noise_lambda`
         for "robust")
     gain : array (2,) [-] or None, K0 (None: :func:`default_gain`)
@@ -297,10 +297,10 @@ class EstimateOptions:
         (:func:`ideal_gas.engine_prior_temperature`); hgo starts from the intake
         temperature.
     prior_temperature_std : float [K] or None
-        Its standard deviation, > 0 (default 15 K). None means no prior: the MLE fits
+        Its standard deviation, within (0, 1000] K (default 15 K). None means no prior: the MLE fits
         without one; ekf, ukf and ideal-gas-ivc cannot and raise.
     sigma : float [Pa] or None
-        White pressure-noise std, finite > 0; None estimates it per cycle from the data.
+        White pressure-noise std, within (0, 10 bar]; None estimates it per cycle from the data.
     gas : None, "constant" or "variable"
         Gas model of the estimator's model; None: the engine file's.
     residual_fraction : float [-]
