@@ -705,14 +705,15 @@ def _rewrite_blocks(out_path, head, entries, keep, progress_path):
     a resume reports (it never reuses such an output silently).
     """
     kept, pos = [], head["header_end"]
-    with open(out_path, "rb") as src, atomic_writer(out_path, "out_path") as dst:
-        dst.write(src.read(head["header_end"]))
-        for e in keep:
-            src.seek(e["start"])
-            block = src.read(e["end"] - e["start"])
-            dst.write(block)
-            kept.append({**e, "start": pos, "end": pos + len(block)})
-            pos += len(block)
+    with atomic_writer(out_path, "out_path") as dst:  # the source closed before the rename (Windows)
+        with open(out_path, "rb") as src:
+            dst.write(src.read(head["header_end"]))
+            for e in keep:
+                src.seek(e["start"])
+                block = src.read(e["end"] - e["start"])
+                dst.write(block)
+                kept.append({**e, "start": pos, "end": pos + len(block)})
+                pos += len(block)
     _write_progress(progress_path, head, kept)
     return kept
 
