@@ -850,6 +850,25 @@ def test_plausibility_names_the_unit_that_fits(factor, unit):
         check_pressure_plausibility(_data(th, p * factor), spec, strict=True)
 
 
+def test_plausibility_refuses_a_unit_that_passes_only_as_deep_throttling():
+    """psi read as kPa is 0.145 x the true level: it passes the bands as a deeply throttled
+    engine, but psi puts the BDC pressure at the intake pressure (issue 22, case 1)."""
+    from enclosed_mass.io._common import PSI
+
+    spec = load_engine()
+    th, p = _compression_trace(spec, p_in=1.1e5)  # BDC 1.1 x the file's intake pressure
+    as_kpa = _data(th, p / PSI * 1e3, unit="kPa")  # psi numbers read as kPa, in Pa
+    (msg,) = check_pressure_plausibility(as_kpa, spec)
+    assert "probably wrong" in msg and "--pressure-unit psi" in msg
+    assert check_pressure_plausibility(_data(th, p / PSI * PSI, unit="psi"), spec) == ()
+    # a truly throttled trace in bar (0.2 x the intake pressure) is not refused: MPa
+    # would put it at 2 x, no nearer
+    assert check_pressure_plausibility(_data(th, 0.2 / 1.1 * p), spec) == ()
+    # and stating that intake pressure in the engine file accepts the kPa reading
+    low = spec.replace(boundary=dataclasses.replace(spec.boundary, intake_pressure=p[0] / PSI * 1e3))
+    assert check_pressure_plausibility(as_kpa, low) == ()
+
+
 @pytest.mark.parametrize("offset_bar", [1.0, 0.9])
 def test_plausibility_recognises_gauge_pressure(offset_bar):
     spec = load_engine()

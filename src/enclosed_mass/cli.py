@@ -526,7 +526,7 @@ def _cli_words(msg: str) -> str:
     msg = re.sub(r"\b(" + "|".join(_CLI_VALUED) + r")=(?:'([^']*)'|\"([^\"]*)\"|([^\s,;)]+))?", valued, msg)
     for pattern, flag in _CLI_WORDS:
         msg = re.sub(pattern, flag, msg)
-    return msg
+    return re.sub(r"(--[\w-]+ [^\s()]+) \(\1\)", r"\1", msg)  # "use --x v (x='v')" said once
 
 
 class _Terminated(KeyboardInterrupt):
