@@ -311,11 +311,9 @@ def _cmd_estimate(a) -> int:
         return _estimate_batch(a, spec, method, options, read)
     from .estimators import estimate
     from .io import check_pressure_plausibility, read_pressure
-    from .output_files import OutputLock, refuse_inputs_as_output
-    from .results import write_estimates
-
     from .batch import progress_path_of
-    from .output_files import lock_path_of
+    from .output_files import OutputLock, lock_path_of, refuse_inputs_as_output
+    from .results import write_estimates
 
     refuse_inputs_as_output([a.out], a.inputs, flag="--out")
     refuse_inputs_as_output([lock_path_of(a.out)], a.inputs, flag="the lock file of --out")
