@@ -54,11 +54,13 @@ def cantera_calibrated(cantera):
     return calibrate_to_reference(points, spec, data=data, method="ideal-gas-ivc")
 
 
+@pytest.mark.slow
 def test_cantera_plant_ivc_temperature_varies_over_the_map(cantera):
     temps = [t for _, t in cantera[2]]
     assert max(temps) - min(temps) > 30.0
 
 
+@pytest.mark.slow
 def test_cantera_left_out_error(cantera_calibrated):
     before = np.array([p.error_before for p in cantera_calibrated.points])
     left_out = np.array([p.error_left_out for p in cantera_calibrated.points])
@@ -75,6 +77,7 @@ def cantera_mle(cantera):
     return calibrate_to_reference(points, spec, data=data, method="mle", per_point="mean_cycle")
 
 
+@pytest.mark.slow
 def test_cantera_mle_left_out_error_and_coverage(cantera_mle, cantera):
     # the default method: the IVC-temperature map only (its offset and heat-transfer unknowns
     # absorb the compression ratio, TDC phase and cv), each point predicted from the other five
@@ -97,6 +100,7 @@ def test_cantera_mle_left_out_error_and_coverage(cantera_mle, cantera):
     assert 0.65 < np.sqrt(np.mean(z**2)) < 1.4
 
 
+@pytest.mark.slow
 def test_cantera_calibrated_temperature_model_follows_the_plant(cantera_calibrated, cantera):
     t_true = np.array([t for _, t in cantera[2]])
     t_fit = np.array([p.temperature_ivc for p in cantera_calibrated.points])
@@ -105,6 +109,7 @@ def test_cantera_calibrated_temperature_model_follows_the_plant(cantera_calibrat
     assert cantera_calibrated.values["temperature_ivc_per_pa"] > 0
 
 
+@pytest.mark.slow
 def test_cantera_per_cycle_coverage_of_calibrated_standard_error(cantera_calibrated, cantera):
     truth = cantera[2]
     z = []
@@ -182,7 +187,7 @@ def test_cli_calibrate_reference(tmp_path, plant, engine, capsys):
         rows = [f"{math.degrees(t):.6f},{v * 1e-5:.8f},{c}" for c in range(3) for t, v in zip(theta, pressure[c])]
         (tmp_path / f"p{i}.csv").write_text("crank_angle_deg,pressure_bar,cycle\n" + "\n".join(rows) + "\n")
         lines.append(f"p{i}.csv,{p.speed_rpm:g},{p.reference_mass * 1e6:.6f},trapped,{p.reference_std * 1e6:.6f}")
-    lines.append(f"missing.csv,2000,200,trapped,1")
+    lines.append("missing.csv,2000,200,trapped,1")
     lines.append(f"p0.csv,1500,{points[0].reference_mass * 1e9:.3f},trapped,1")  # mg read as ug: implausible
     (tmp_path / "POINTS.csv").write_text("\n".join(lines) + "\n")
     out = tmp_path / "cal.toml"
@@ -335,7 +340,9 @@ def test_calibrated_mle_groups_cycles_and_counts_the_description_once(calibrated
                          prior_temperature_std=spec.uncertainty.temperature_ivc)
         assert res.cycles[c].mass == pytest.approx(alone.cycles[0].mass, rel=1e-5)
         # the calibrated quantities' uncertainty is in the temperature std: not counted again per quantity
-        assert res.cycles[c].standard_error < alone.cycles[0].standard_error
+        # (the fits' own errors: either result may be the prior-only floor, the same for both)
+        assert (res.cycles[c].diagnostics["standard_error_consider"]
+                < alone.cycles[0].diagnostics["standard_error_consider"])
     d = res.cycles[0].diagnostics
     assert d["budget_compression_ratio"] == 0.0 and d["budget_tdc_phase"] == 0.0
     assert d["budget_cv_level"] == 0.0 and d["budget_wall_temperature"] == 0.0

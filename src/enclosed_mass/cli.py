@@ -50,6 +50,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="trace CSV to write")
     s.add_argument("--plot", help="PNG to write (p-theta, log p-log V, T, m)")
     s.add_argument("--summary", help="JSON summary to write")
+    s.add_argument("--cycles", type=int, help="write a bench file of N fired cycles (needs --imep): cycle-to-cycle "
+                                               "combustion variation, sensor noise and offset; columns cycle, "
+                                               "crank_angle_deg, pressure_bar")
+    s.add_argument("--noise-bar", type=float, default=0.05, help="with --cycles: white sensor noise [bar] (default 0.05)")
+    s.add_argument("--cycle-variation", type=float, default=5.0,
+                   help="with --cycles: burn-duration variation, relative std [%%] (default 5)")
+    s.add_argument("--offset-bar", type=float, default=0.3, help="with --cycles: pegging offset [bar] (default 0.3)")
+    s.add_argument("--seed", type=int, default=1, help="with --cycles: random seed (default 1)")
 
     c = sub.add_parser("calibrate", help="fit the reduced wall-loss constants k1, k0 against Woschni")
     _add_engine(c)
@@ -63,12 +71,31 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--plot", help="Fig. 2-like PNG (default: next to --out)")
 
     e = sub.add_parser("estimate", help="per-cycle enclosed mass of measured pressure files")
-    e.add_argument("inputs", nargs="+",
-                   help="pressure files, folders or globs: long CSV (crank_angle_deg, pressure_bar[, cycle]), wide "
-                        "text, indicating-system CSV, MATLAB .mat, ASAM MDF4. One file: results of that file; "
-                        "several, a folder or a glob: a resumable batch with a 'file' column")
-    e.add_argument("--speed", type=float, required=True, help="engine speed [rpm]")
+    e.add_argument("inputs", nargs="*",
+                   help="pressure files, folders or globs: long CSV (angle, pressure[, cycle] columns by name), wide "
+                        "text, indicating-system CSV, MATLAB .mat (v7.3 too), ASAM MDF4, HDF5, Parquet, TDMS, "
+                        "Excel .xlsx (see docs/formats.md). One file: results of that file; "
+                        "several, a folder or a glob: a resumable batch with a 'file' column (none: the files of "
+                        "--conditions)")
+    e.add_argument("--speed", type=float, help="engine speed [rpm] (required unless --conditions gives speed_rpm)")
     _add_engine(e)
+    e.add_argument("--intake-pressure", type=float,
+                   help="intake pressure of this run [bar] (default: the engine file's boundary)")
+    e.add_argument("--intake-temperature", type=float,
+                   help="intake temperature of this run [K] (default: the engine file's boundary)")
+    e.add_argument("--tdc-offset", type=float,
+                   help="the file's angle of the true firing TDC [deg]: corrected angle = file angle - offset "
+                        "(default: the engine file's [indicating] tdc_offset_deg, else 0; 'enclosed-mass tdc' "
+                        "measures it)")
+    e.add_argument("--pegging", choices=("intake", "fit", "none"),
+                   help="pressure level: intake = pegged to the intake pressure at intake BDC, fit = fitted by the "
+                        "estimator (mle, ekf, ukf), none = the file's level as absolute (default: the engine file's "
+                        "[indicating] pegging, else the method's own: fit for mle, ekf, ukf; none for ideal-gas-ivc, "
+                        "hgo)")
+    e.add_argument("--conditions",
+                   help="CONDITIONS.csv, one row per file: file, and optional speed_rpm, intake_pressure_bar, "
+                        "intake_temperature_K, ignition_deg, tdc_offset_deg, angle_convention, pressure_unit (the "
+                        "columns of calibrate-reference's POINTS.csv); a row's values override the flags for its file")
     e.add_argument("--method", default=None, help="estimator: mle (default), hgo, ekf, ukf, ideal-gas-ivc")
     e.add_argument("--window", choices=("compression", "closed"), default="compression",
                    help="compression: IVC to ignition (no combustion model); closed: IVC to EVO")
@@ -79,7 +106,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--ignition", type=float, help="ignition / end of the compression window [deg]")
     e.add_argument("--pressure-unit", choices=("Pa", "kPa", "bar", "MPa", "psi"),
                    help="pressure unit of the file (default: what the file states, else bar)")
-    e.add_argument("--format", help="file format (default: detected)")
+    from .file_formats import FORMATS
+
+    e.add_argument("--format", choices=FORMATS, metavar="FORMAT",
+                   help=f"file format, one of {', '.join(FORMATS)} (default: detected from the content)")
+    e.add_argument("--columns", metavar="angle=NAME,pressure=NAME[,cycle=NAME]",
+                   help="the columns of a table (every tabular format) when their names do not tell")
     e.add_argument("--sigma", type=float, help="pressure noise [bar] (default: estimated per cycle)")
     e.add_argument("--lambda", dest="lam", type=float, help="observer gain lambda [1/s] (method hgo)")
     e.add_argument("--temperature-ivc", type=float,
@@ -89,7 +121,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="uncertainty of that temperature [K] (default 15, or the calibrated value of an engine file "
                         "from calibrate-reference); sets the prior of mle, ekf, ukf and "
                         "the standard error of ideal-gas-ivc")
-    e.add_argument("--channel", help="pressure channel or variable name (wildcards for MDF4)")
+    e.add_argument("--channel", help="pressure channel or variable name (wildcards for MDF4; SHEET:COLUMN for Excel, "
+                                     "GROUP:CHANNEL for TDMS)")
     e.add_argument("--angle-offset", type=float, help="MDF4 time master: crank angle at t = 0 [deg]")
     e.add_argument("--resolution", type=float, help="MDF4: resample to this crank-angle step [deg]")
     e.add_argument("--workers", type=int, default=1, help="batch: parallel processes (default 1)")
@@ -100,6 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--no-progress", action="store_true", help="batch: no progress bar")
     e.add_argument("--out", required=True, help="result CSV: one row per cycle")
     e.add_argument("--plot", help="PNG of the per-cycle masses with their error bars (one input file)")
+    e.add_argument("--report", help="folder for report.md, report.html and figures (one input file)")
 
     r = sub.add_parser("reproduce", help="reproduce the paper's Cases 1 and 2 with the high-gain observer")
     r.add_argument("--out", required=True, help="folder for figures (Figs. 1, 3-8), summary.json, summary.md")
@@ -133,14 +167,37 @@ def build_parser() -> argparse.ArgumentParser:
                          "pegging only when named")
     cr.add_argument("--no-progress", action="store_true", help="no progress bar")
 
-    d = sub.add_parser("demo", help="the built-in engine: Case 1 trace and the paper reproduction")
+    t = sub.add_parser("tdc", help="TDC offset of a motored pressure file (energy balance with the loss angle)")
+    t.add_argument("motored", help="motored pressure file (any format estimate reads)")
+    _add_engine(t)
+    t.add_argument("--speed", type=float, required=True, help="engine speed [rpm]")
+    t.add_argument("--format", help="file format (default: detected)")
+    t.add_argument("--angle-convention", choices=("tdc0", "paper"), default="tdc0",
+                   help="angles of the file: tdc0 = firing TDC at 0 (default), paper = 0..720 with firing TDC at 360")
+    t.add_argument("--pressure-unit", choices=("Pa", "kPa", "bar", "MPa", "psi"),
+                   help="pressure unit of the file (default: what the file states, else bar)")
+    t.add_argument("--channel", help="pressure channel or variable name")
+    t.add_argument("--out", help="engine file (TOML) to write: --engine's with [indicating] tdc_offset_deg set, "
+                                 "which estimate applies")
+    t.add_argument("--json", action="store_true", help="print one JSON object (tdc_offset_deg, standard_error_deg, ...)")
+
+    d = sub.add_parser("demo", help="the main job on an example bench file of the virtual engine: simulate 100 "
+                                    "cycles, estimate them, write results.csv and a report")
     d.add_argument("--out", default="demo-out", help="folder to write into (default ./demo-out)")
+    d.add_argument("--cycles", type=int, default=100, help="cycles of the example file (default 100)")
+
+    et = sub.add_parser("engine-template", help="write a commented engine file to fill in (it loads as written)")
+    et.add_argument("--kind", choices=("si", "ci", "hcci"), default="si",
+                    help="typical values of a spark-ignition (default), diesel or HCCI engine")
+    et.add_argument("--out", required=True, help="engine file (TOML) to write; never overwrites an existing file")
 
     sub.add_parser("engines", help="list the built-in engine files")
     return parser
 
 
 def _cmd_simulate(a) -> int:
+    if a.cycles is not None:
+        return _simulate_bench(a)
     from .engine import simulate
     from .engine_file import load_engine
     from .plots import plot_cycle
@@ -167,6 +224,38 @@ def _cmd_simulate(a) -> int:
           f"bar, trapped mass {d['trapped_mass_mg']:.2f} mg, peak {d['peak_pressure_bar']:.1f} bar at "
           f"{d['peak_pressure_deg']:.1f} deg, {d['cycles_to_converge']} cycles to converge")
     print(f"wrote {a.out}" + (f", {a.summary}" if a.summary else "") + (f", {a.plot}" if a.plot else ""))
+    return 0
+
+
+def _simulate_bench(a) -> int:
+    from .engine_file import load_engine
+    from .io.csv_long import write_long_csv
+    from .virtual_bench import simulate_bench
+
+    if a.imep is None:
+        raise ValueError("--cycles needs --imep (the net IMEP target [bar] of the operating point)")
+    for flag in ("--plot", "--summary", "--motored"):
+        if getattr(a, flag[2:]):
+            raise ValueError(f"{flag} does not apply with --cycles")
+    _check_flag("--cycles", a.cycles, "an integer >= 1", lambda v: v >= 1)
+    _check_flag("--noise-bar", a.noise_bar, ">= 0 bar", lambda v: v >= 0)
+    _check_flag("--cycle-variation", a.cycle_variation, "0..50 %", lambda v: 0 <= v <= 50)
+    _check_flag("--offset-bar", a.offset_bar, "a finite pressure [bar]", lambda v: True)
+    spec = load_engine(a.engine)
+    if a.ignition is not None:
+        import dataclasses
+
+        spec = spec.replace(combustion=dataclasses.replace(spec.combustion,
+                                                           ignition=_angle(a.ignition, a.angle_convention)))
+    bench = simulate_bench(spec, a.speed, a.imep * 1e5, n_cycles=a.cycles, noise=a.noise_bar * 1e5,
+                           cycle_variation=a.cycle_variation / 100, offset=a.offset_bar * 1e5,
+                           resolution=math.radians(a.resolution), seed=a.seed)
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    write_long_csv(a.out, bench.data)
+    print(f"{spec.name}: {a.speed:g} rpm, IMEP net {bench.summary.imep_net * 1e-5:.3f} bar, {a.cycles} cycles, "
+          f"trapped mass {bench.trapped_mass * 1e6:.2f} mg (true, every cycle), noise {a.noise_bar:g} bar, "
+          f"offset {a.offset_bar:g} bar, burn variation {a.cycle_variation:g} %")
+    print(f"wrote {a.out}")
     return 0
 
 
@@ -216,6 +305,7 @@ def _estimate_setup(a):
     options of the estimate command; every flag range-checked here."""
     import dataclasses
 
+    from .conditions import RunConditions, engine_at, pegging_fields
     from .engine_file import load_engine
     from .estimators import DEFAULT_METHOD, METHODS
     from .estimators.options import (LAMBDA_RANGE, SIGMA_RANGE, SPEED_RANGE, TEMPERATURE_RANGE,
@@ -225,7 +315,16 @@ def _estimate_setup(a):
     if method not in METHODS:
         raise ValueError(f"--method {method!r} is unknown: accepted {', '.join(sorted(METHODS))}")
     lo, hi = SPEED_RANGE
-    _check_flag("--speed", a.speed, f"{lo:g}..{hi:g} rpm", lambda v: lo <= v <= hi)
+    if a.speed is None and not a.conditions:
+        raise ValueError("--speed is required (or give speed_rpm in a --conditions table)")
+    if a.speed is not None:
+        _check_flag("--speed", a.speed, f"{lo:g}..{hi:g} rpm", lambda v: lo <= v <= hi)
+    if a.intake_pressure is not None:
+        _check_flag("--intake-pressure", a.intake_pressure, "0.05..20 bar", lambda v: 0.05 <= v <= 20.0)
+    if a.intake_temperature is not None:
+        _check_flag("--intake-temperature", a.intake_temperature, "200..500 K", lambda v: 200.0 <= v <= 500.0)
+    if a.tdc_offset is not None:
+        _check_flag("--tdc-offset", a.tdc_offset, "-5..5 deg", lambda v: -5.0 <= v <= 5.0)
     t_lo, t_hi = TEMPERATURE_RANGE
     if a.temperature_ivc is not None:
         _check_flag("--temperature-ivc", a.temperature_ivc, f"{t_lo:g}..{t_hi:g} K", lambda v: t_lo <= v <= t_hi)
@@ -270,6 +369,10 @@ def _estimate_setup(a):
     if not spec.valves.intake.closes < spec.combustion.ignition:
         raise ValueError(f"--ignition must come after IVC ({math.degrees(spec.valves.intake.closes):g} deg tdc0), "
                          f"got {math.degrees(spec.combustion.ignition):g} deg tdc0")
+    spec = engine_at(spec, RunConditions(
+        intake_pressure=a.intake_pressure * 1e5 if a.intake_pressure is not None else math.nan,
+        intake_temperature=a.intake_temperature if a.intake_temperature is not None else math.nan,
+        tdc_offset=math.radians(a.tdc_offset) if a.tdc_offset is not None else math.nan, pegging=a.pegging))
     fields = {"window": a.window, "prior_temperature": a.temperature_ivc,
               "sigma": a.sigma * 1e5 if a.sigma is not None else None}
     if a.temperature_std is not None:
@@ -283,11 +386,18 @@ def _estimate_setup(a):
         for name, flag in _OPTION_FLAGS.items():
             msg = msg.replace(f"option {name} =", f"{flag} (option {name}) =")
         raise ValueError(msg) from None
+    pegging_fields(method, spec.indicating.pegging, options)  # a pegging the method cannot do fails here
     read = dict(format=a.format, convention=a.angle_convention, pressure_unit=a.pressure_unit)
-    for key, val in (("channel", a.channel), ("angle_offset_deg", a.angle_offset), ("resolution_deg", a.resolution)):
+    for key, val in (("channel", a.channel), ("columns", a.columns), ("angle_offset_deg", a.angle_offset),
+                     ("resolution_deg", a.resolution)):
         if val is not None:
             read[key] = val
     return spec, method, options, read
+
+
+# defaulted engine-file fields that change an estimate (the others only the virtual engine)
+_ESTIMATE_DEFAULTS = ("combustion.ignition_deg", "heat_transfer.wall_temperature_K", "heat_transfer.woschni.coefficient",
+                      "heat_transfer.woschni.c1_closed")
 
 
 def _named_inputs_exist(inputs) -> None:
@@ -305,10 +415,36 @@ def _status_line(counts) -> str:
 
 def _cmd_estimate(a) -> int:
     spec, method, options, read = _estimate_setup(a)
+    shaping = [k for k in spec.defaulted if k in _ESTIMATE_DEFAULTS]
+    if shaping:
+        print(f"enclosed-mass estimate: note: the engine file leaves out {', '.join(shaping)}: assumed defaults "
+              "(docs/engine-files.md)", file=sys.stderr)
+    table = None
+    if a.conditions:
+        from .conditions import read_conditions
+
+        table = read_conditions(a.conditions)
+        if not a.inputs:
+            a.inputs = [str(p) for p in table]
+    elif not a.inputs:
+        raise ValueError("no input: give pressure files, folders or globs (or --conditions)")
     _named_inputs_exist(a.inputs)
     single = len(a.inputs) == 1 and Path(a.inputs[0]).is_file()
     if not single:
-        return _estimate_batch(a, spec, method, options, read)
+        return _estimate_batch(a, spec, method, options, read, table)
+    speed = a.speed
+    if table is not None:
+        from .conditions import engine_at
+
+        cond = table.get(Path(a.inputs[0]).resolve())
+        if cond is None:
+            raise ValueError(f"--conditions {a.conditions} has no row for {a.inputs[0]}")
+        spec = engine_at(spec, cond)
+        speed = cond.speed_rpm if math.isfinite(cond.speed_rpm) else speed
+        if speed is None:
+            raise ValueError(f"--speed is required: --conditions gives no speed_rpm for {a.inputs[0]}")
+        read = {**read, **cond.read_options()}
+    from .analysis import with_metrics
     from .estimators import estimate
     from .io import check_pressure_plausibility, read_pressure
     from .batch import progress_path_of
@@ -323,12 +459,19 @@ def _cmd_estimate(a) -> int:
                          "one file's rows would replace it: choose another --out, or pass --no-resume to "
                          "replace it and its progress record")
     with OutputLock(a.out), _terminate_as_interrupt():
-        data = read_pressure(a.inputs[0], speed_rpm=a.speed, **read)
+        data = read_pressure(a.inputs[0], speed_rpm=speed, **read)
+        for note in data.notes:
+            print(f"enclosed-mass estimate: note: {note}", file=sys.stderr)
         check_pressure_plausibility(data, spec, strict=True)
-        result = estimate(data, spec, a.speed, method=method, options=options)
+        result = with_metrics(estimate(data, spec, speed, method=method, options=options), data, spec, speed)
         write_estimates(a.out, result, data.cycle_ids, source=str(a.inputs[0]))
         if os.path.lexists(batch_record):  # --no-resume over a batch result: its record is stale
             os.unlink(batch_record)
+        if a.report:
+            from .studies.measured_report import write_measured_report
+
+            write_measured_report(result, data, spec, speed, a.report,
+                                  title=f"{a.inputs[0]}: {method}, {options.window} window")
         if a.plot:
             from .plots import plot_estimates
 
@@ -347,17 +490,18 @@ def _cmd_estimate(a) -> int:
         if var.cycles >= 3:
             print(f"cycle-to-cycle CoV of trapped mass {100 * var.cov:.2f} % +- {100 * var.cov_standard_error:.2f} % "
                   f"(the estimates' own cycle noise removed; as estimated {100 * var.cov_observed:.2f} %)")
-    print(f"wrote {a.out}" + (f", {a.plot}" if a.plot else ""))
+    print(f"wrote {a.out}" + (f", {a.plot}" if a.plot else "")
+          + (f", {Path(a.report) / 'report.md'} and report.html" if a.report else ""))
     print(f"enclosed-mass estimate: 1 file, {data.n_cycles} cycles: {_status_line(counts)}"
           + ("" if ok.any() else "; nothing estimated"), file=sys.stderr)
     return 0 if ok.any() else 1
 
 
-def _estimate_batch(a, spec, method, options, read) -> int:
+def _estimate_batch(a, spec, method, options, read, table=None) -> int:
     from .batch import run_batch, usable_cores
 
-    if a.plot:
-        raise ValueError("--plot takes exactly one input file")
+    if a.plot or a.report:
+        raise ValueError(f"{'--plot' if a.plot else '--report'} takes exactly one input file")
     workers = a.workers
     if a.scheduler is None and workers > usable_cores():
         print(f"enclosed-mass estimate: note: --workers {workers} capped at the {usable_cores()} usable cores",
@@ -365,7 +509,7 @@ def _estimate_batch(a, spec, method, options, read) -> int:
         workers = usable_cores()
     s = run_batch(a.inputs, spec, a.speed, a.out, method=method, window=options.window, workers=workers,
                   scheduler=a.scheduler, resume=a.resume, progress=not a.no_progress, read_options=read,
-                  estimate_options=options, chunk_cycles=a.chunk_cycles, reword=_cli_words)
+                  estimate_options=options, chunk_cycles=a.chunk_cycles, reword=_cli_words, conditions=table)
     for f, msg in s.file_errors:
         print(f"  file_error {f}: {msg}")
     if s.dropped:
@@ -461,30 +605,70 @@ def _benchmark_mismatch(a) -> None:
     print(f"mismatch bench: {target_summary(res)}; wrote {Path(a.out) / 'mismatch' / 'report.md'}")
 
 
-def _cmd_demo(a) -> int:
-    from .engine import solve_operating_point
-    from .engine_file import load_engine
-    from .output_files import atomic_write_text
-    from .plots import plot_cycle
-    from .studies.reproduce import reproduce_paper
+def _cmd_tdc(a) -> int:
+    import dataclasses
 
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    spec = load_engine()
-    # the paper's Case 1: 2000 rpm, IMEP 10 bar, IT = 355 CA (paper convention) = -5 deg
-    trace, summary = solve_operating_point(spec, 2000.0, 10e5, ignition=math.radians(-5.0))
-    trace.to_csv(out / "case1_trace.csv")
-    d = summary.to_json_dict()
-    d["engine"] = spec.name
-    atomic_write_text(out / "case1_summary.json", json.dumps(d, indent=2))
-    plot_cycle(trace, summary, out / "case1_cycle.png", title="Paper Case 1: 2000 rpm, IMEP 10 bar, IT 355 CA")
-    print(f"Case 1 (2000 rpm, IMEP 10 bar, IT 355 CA): intake {d['intake_pressure_bar']:.3f} bar, trapped mass "
-          f"{d['trapped_mass_mg']:.2f} mg, residual {100 * d['residual_gas_fraction']:.1f} %, peak "
-          f"{d['peak_pressure_bar']:.1f} bar at {d['peak_pressure_deg']:.1f} deg")
-    print(f"wrote {out / 'case1_trace.csv'}, {out / 'case1_summary.json'}, {out / 'case1_cycle.png'}")
-    print("reproducing the paper's Cases 1 and 2 with the high-gain observer ...")
-    summary = reproduce_paper(out / "reproduce", progress=False)
-    _print_reproduction(summary, out / "reproduce")
+    from .engine_file import load_engine, write_engine
+    from .estimators.options import SPEED_RANGE
+    from .io import read_pressure
+    from .output_files import refuse_inputs_as_output
+    from .tdc import tdc_offset_of_engine
+
+    lo, hi = SPEED_RANGE
+    _check_flag("--speed", a.speed, f"{lo:g}..{hi:g} rpm", lambda v: lo <= v <= hi)
+    spec = load_engine(a.engine)
+    if a.out:
+        refuse_inputs_as_output([a.out], [a.motored], flag="--out")
+    read = {k: v for k, v in (("format", a.format), ("pressure_unit", a.pressure_unit), ("channel", a.channel))
+            if v is not None}
+    data = read_pressure(a.motored, speed_rpm=a.speed, convention=a.angle_convention, **read)
+    res = tdc_offset_of_engine(data.theta, data.pressure, spec, a.speed)
+    d = res.to_json_dict()
+    if a.out:
+        ind = dataclasses.replace(spec.indicating, tdc_offset=res.offset, tdc_offset_std=res.standard_error)
+        write_engine(spec.replace(indicating=ind), a.out,
+                     header=f"Written by 'enclosed-mass tdc {a.motored} --speed {a.speed:g}' from {spec.name}: "
+                            f"[indicating] tdc_offset_deg = {d['tdc_offset_deg']:+.3f} +- "
+                            f"{d['standard_error_deg']:.3f} deg")
+        d["engine_file"] = str(a.out)
+    if a.json:
+        print(json.dumps(d))
+        return 0
+    print(f"tdc offset: {d['tdc_offset_deg']:+.2f} deg +- {d['standard_error_deg']:.2f} deg")
+    print(f"  ({d['cycles']} cycles averaged; loss angle {d['loss_angle_deg']:.2f} deg: the pressure peak before the "
+          f"true TDC; standard error parts: noise {d['statistical_error_deg']:.3f}, compression ratio "
+          f"{d['compression_ratio_error_deg']:.3f}, loss model {d['model_error_deg']:.3f} deg)")
+    print("  corrected angle = file angle - offset" + (f"; wrote {a.out}" if a.out else ""))
+    for w in res.warnings:
+        print(f"warning: {w}")
+    return 0
+
+
+def _cmd_demo(a) -> int:
+    from .studies.demo import DEMO_POINT, run_demo
+
+    _check_flag("--cycles", a.cycles, "an integer >= 1", lambda v: v >= 1)
+    d = DEMO_POINT
+    print(f"example bench file: {d['engine']}, {d['speed_rpm']:g} rpm, IMEP {d['imep_bar']:g} bar, {a.cycles} cycles, "
+          f"noise {d['noise_bar']:g} bar, offset {d['offset_bar']:g} bar, burn variation {d['cycle_variation_pct']:g} %")
+    s = run_demo(a.out, n_cycles=a.cycles)
+    print(f"estimated ({_status_line(s['status_counts'])}): mean trapped mass {s['mean_mass_mg']:.2f} mg "
+          f"(true {s['true_mass_mg']:.2f} mg), net IMEP {s['mean_imep_net_bar']:.3f} bar "
+          f"(true {s['true_imep_net_bar']:.3f} bar)")
+    print("wrote " + ", ".join(s["files"]))
+    print("next: your own file with 'enclosed-mass estimate FILE --speed RPM --engine ENGINE.toml --out results.csv "
+          "--report report'; the paper's observer study with 'enclosed-mass reproduce --out DIR'")
+    return 0
+
+
+def _cmd_engine_template(a) -> int:
+    from .engine_file import load_engine
+    from .engine_template import write_engine_template
+
+    out = write_engine_template(a.out, a.kind)
+    spec = load_engine(out)
+    print(f"wrote {out} ({a.kind}); it loads as written, with {len(spec.defaulted)} fields defaulted (assumed) "
+          "until you fill them in")
     return 0
 
 
@@ -498,7 +682,8 @@ def _cmd_engines(a) -> int:
 
 _COMMANDS = {"simulate": _cmd_simulate, "calibrate": _cmd_calibrate, "estimate": _cmd_estimate,
              "reproduce": _cmd_reproduce, "benchmark": _cmd_benchmark, "demo": _cmd_demo,
-             "calibrate-reference": _cmd_calibrate_reference,
+             "calibrate-reference": _cmd_calibrate_reference, "tdc": _cmd_tdc,
+             "engine-template": _cmd_engine_template,
              "engines": _cmd_engines}
 
 
@@ -516,7 +701,7 @@ _CLI_WORDS = (
     (r"\bprior_temperature\b|\btemperature_ivc\b(?==)|\bT0\b(?==)", "--temperature-ivc"),
 )
 _CLI_VALUED = {"format": "--format", "convention": "--angle-convention", "pressure_unit": "--pressure-unit",
-               "channel": "--channel", "scheduler": "--scheduler", "method": "--method", "window": "--window"}
+               "channel": "--channel", "columns": "--columns", "scheduler": "--scheduler", "method": "--method", "window": "--window"}
 
 
 def _cli_words(msg: str) -> str:
@@ -573,6 +758,10 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         _check_outputs(args)
+        if args.command != "engines":
+            from . import _kernel_cache
+
+            _kernel_cache.install()  # before any kernel module is imported
         return _COMMANDS[args.command](args)
     except KeyboardInterrupt as exc:  # also SIGTERM, as BatchInterrupted or _Terminated
         signum = getattr(exc, "signum", signal.SIGINT)
@@ -588,8 +777,8 @@ def main(argv=None) -> int:
 
 # files each command writes, and reads besides an engine file, by flag
 _WRITES = {"simulate": ("out", "plot", "summary"), "calibrate": ("out", "plot"), "estimate": ("out", "plot"),
-           "calibrate-reference": ("out",)}
-_READS = {"estimate": "inputs", "calibrate-reference": "points"}
+           "calibrate-reference": ("out",), "tdc": ("out",), "engine-template": ("out",)}
+_READS = {"estimate": ("inputs", "conditions"), "calibrate-reference": ("points",), "tdc": ("motored",)}
 
 
 def _check_outputs(a) -> None:
@@ -597,8 +786,10 @@ def _check_outputs(a) -> None:
     device, pipe, socket or folder, and not one of its inputs (nor the engine file)."""
     from .output_files import check_output_target, refuse_inputs_as_output
 
-    read = getattr(a, _READS[a.command]) if a.command in _READS else []
-    inputs = list(read) if isinstance(read, list) else [read]
+    inputs = []
+    for name in _READS.get(a.command, ()):
+        value = getattr(a, name)
+        inputs += value if isinstance(value, list) else [value] if value else []
     if os.path.isfile(getattr(a, "engine", None) or ""):
         inputs.append(a.engine)
     outs = [(f"--{name}", getattr(a, name)) for name in _WRITES.get(a.command, ()) if getattr(a, name)]

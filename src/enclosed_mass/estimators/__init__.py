@@ -17,6 +17,7 @@ from collections.abc import MutableMapping
 
 import numpy as np
 
+from ..engine_file import DEFAULT_INDICATING, require_described
 from ..io.pressure_data import MIN_PLAUSIBLE_MAX_PA, PressureData
 from .base import (CYCLE_COLUMNS, STATUSES, CycleEstimate, Diagnostics, EstimateResult, IdealGasDiagnostics,
                    KalmanDiagnostics, MleDiagnostics)
@@ -148,6 +149,10 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
         ``ideal-gas-ivc`` uses the samples right after IVC and accepts only the default
         window.
 
+    The engine file's ``[indicating]`` table (``spec.indicating``) is applied first: the
+    data's TDC offset and pegging (:func:`enclosed_mass.conditions.prepare_pressure`,
+    :func:`enclosed_mass.conditions.pegging_fields`).
+
     A calibrated engine file (``spec.calibration``, the ``[calibration]`` table written by
     ``calibrate-reference``) is used as it is: its TDC phase is applied to the data (one
     block here, :func:`_calibrated_run`; its pegging error too), and for mle, ekf, ukf and ideal-gas-ivc each
@@ -181,6 +186,17 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
         theta, pressure = data
         _check_pascal(pressure)
     theta = np.asarray(theta, dtype=float)
+    if getattr(spec, "indicating", DEFAULT_INDICATING) != DEFAULT_INDICATING:
+        # the engine file's [indicating]: the data's TDC offset and pegging (conditions module)
+        from ..conditions import pegging_fields, prepare_pressure
+
+        theta, pressure = prepare_pressure(theta, pressure, spec)
+        peg = pegging_fields(method, spec.indicating.pegging, opts)
+        if peg:
+            opts = resolve_options(method, opts, peg)
+    if method == "hgo":
+        require_described(spec, "the high-gain observer (hgo, the reduced wall-loss law)",
+                          ("heat_transfer.k1_m_per_K", "heat_transfer.k0_m_per_K"))
     run = METHODS[method]
     if spec.calibration is not None:
         # a calibrated engine file (calibrate-reference): its TDC phase applied to the data,
@@ -251,7 +267,9 @@ def _checked(result: EstimateResult, theta, pressure, spec, method: str, opts) -
                 changed = True
     if not changed:
         return result
-    return EstimateResult(tuple(cycles), result.method, result.parameters, result.traces)
+    import dataclasses
+
+    return dataclasses.replace(result, cycles=tuple(cycles))
 
 
 def _check_pascal(pressure):
@@ -282,8 +300,9 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
     r"""The engine file's ``[calibration]`` (:class:`~enclosed_mass.engine_file.Calibration`)
     as it is: (theta [rad], pressure [Pa], runner).
 
-    The data's angles are corrected by the TDC phase :math:`\delta` (angle :math:`\theta -
-    \delta`, the samples unchanged) and the
+    The data are resampled onto the grid corrected by the TDC phase :math:`\delta`
+    (:func:`~enclosed_mass.preprocessing.shift_phase`, angle :math:`\theta - \delta`, a sample
+    up to one step past the data's edge extrapolated) and the
     calibrated pegging error is subtracted. For the methods with a temperature prior, unless
     the caller set them: each cycle's prior is
     :func:`~.ideal_gas.engine_prior_temperature` at this speed and the cycle's pressure at
@@ -308,6 +327,7 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
     """
     import dataclasses
 
+    from ..preprocessing import shift_phase
     from ..reference import load_pressure
     from .ideal_gas import engine_prior_temperature
     from .options import OptionError
@@ -315,9 +335,10 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
     cal = spec.calibration
     pressure = np.asarray(pressure, dtype=float)
     if cal.tdc_phase != 0.0:
-        # the samples keep their values at their corrected angles: a uniform grid moved by the
-        # phase, with no resampling and no sample lost at the edges (a file that starts at IVC)
-        theta = theta - cal.tdc_phase
+        # resampled onto the file's grid; a sample within one step past the data's edge is
+        # extrapolated, not lost (a file that starts exactly at IVC keeps its first sample)
+        step = float(theta[1] - theta[0]) if theta.size > 1 else 0.0
+        theta, pressure = shift_phase(theta, pressure, -cal.tdc_phase, kind="cubic", edge=abs(step))
     if cal.pegging != 0.0:
         pressure = pressure - cal.pegging
     if method not in _CALIBRATED_METHODS:

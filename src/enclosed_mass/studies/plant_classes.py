@@ -122,7 +122,7 @@ class ClassData:
     plants : tuple of PlantParameters, one per item (the drawn plant; a mean cycle's burn varies)
     speed_rpm : float [rpm]
     options : dict, further estimator options of the class (``residual_fraction``)
-    cycles : array (items, MEAN_CYCLES, n) [Pa] or None, the averaged cycles (``keep_cycles``)
+    cycles : array (items, mean cycles, n) [Pa] or None, the averaged cycles (``keep_cycles``)
     """
 
     key: str
@@ -241,8 +241,9 @@ def mean_cycle_items(nominals, spec, rng, resolutions, *, drawn: bool = True, me
 
     Returns
     -------
-    dict: ``theta`` and ``pressure`` (items, n) [Pa] per resolution (``{res: (theta, p)}``),
-    ``cycles`` ({res: (items, mean_cycles, n)} or None), ``truths`` [kg], ``plants``
+    dict: ``arrays`` ({resolution: (theta [rad], pressure (items, n) [Pa])}), ``cycles``
+    ({resolution: (items, mean_cycles, n) [Pa]} or None), ``truths`` (items,) [kg], ``plants``
+    (the drawn plant of each item)
     """
     if mean_cycles % variants:
         raise ValueError(f"mean_cycles = {mean_cycles} must be a multiple of variants = {variants}")
@@ -828,7 +829,8 @@ def report_text(result: dict) -> str:
                          f"{_num(r['se_ratio'])} | {r['confident_wrong']} | {_status(r['status'])} |")
         spread = [(n, r["spread"]) for n, r in rec["methods"].items() if "spread" in r]
         if spread:
-            lines += ["", "| method | file | ok | true CoV % | est. CoV % (cycle SE) | raw CoV % | RMS z vs file mean |",
+            lines += ["", "| method | file | ok | true CoV % | est. CoV % (cycle SE) | raw CoV % | "
+                          "RMS z vs file mean |",
                       "|---|---|---|---|---|---|---|"]
             for name, s in spread:
                 for f in s["files"]:
