@@ -690,9 +690,18 @@ def test_a_named_pipe_input_is_refused_without_hanging(tmp_path):
 
 def test_a_bad_format_is_an_option_error_before_any_file_is_read(bench, tmp_path, capsys):
     """Case 12: one file_error row per file and exit 1."""
+    from enclosed_mass.batch import run_batch
+    from enclosed_mass.engine_file import load_engine
+
     out = tmp_path / "o.csv"
-    assert main(["estimate", str(bench), *FAST, "--format", "nope", "--out", str(out)]) == 2
-    assert "--format nope is unknown" in capsys.readouterr().err
+    try:  # argparse (choices) or the batch's own check: exit 2 either way
+        rc = main(["estimate", str(bench), *FAST, "--format", "nope", "--out", str(out)])
+    except SystemExit as exc:
+        rc = exc.code
+    assert rc == 2 and "nope" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="format='nope' is unknown"):  # the library's one place
+        run_batch(bench, load_engine("paper-si-1.2"), 2000.0, out, method="ideal-gas-ivc", progress=False,
+                  read_options={"format": "nope"})
     assert not out.exists() and not (tmp_path / "o.csv.progress").exists()
 
 
