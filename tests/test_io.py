@@ -455,7 +455,7 @@ def test_wide_text_units(tmp_path):
     with pytest.raises(PressureFileError, match="no unit"):
         read_pressure(h)
     with pytest.raises(PressureFileError, match="unknown pressure unit"):
-        read_pressure(f, pressure_unit="psi")
+        read_pressure(f, pressure_unit="torr")
     with pytest.raises(PressureFileError, match="does not take"):
         read_pressure(f, channel="cycle 1")
 
@@ -638,7 +638,7 @@ def test_speed_rpm_accepted(tmp_path):
 def test_formats_and_units_constants():
     assert set(FORMATS) == {"csv-long", "wide-text", "indicating-csv", "matlab", "mdf4", "hdf5",
                             "parquet", "tdms", "excel"}
-    assert PRESSURE_UNITS == ("Pa", "kPa", "bar", "MPa")
+    assert PRESSURE_UNITS == ("Pa", "kPa", "bar", "MPa", "psi")
 
 
 # --- fuzzing: bad input gives PressureFileError, never another exception -------------
@@ -853,6 +853,25 @@ def test_plausibility_names_the_unit_that_fits(factor, unit):
     assert "peak" in msg and "BDC" in msg
     with pytest.raises(PressureFileError, match=f"look like {unit}"):
         check_pressure_plausibility(_data(th, p * factor), spec, strict=True)
+
+
+def test_plausibility_refuses_a_unit_that_passes_only_as_deep_throttling():
+    """psi read as kPa is 0.145 x the true level: it passes the bands as a deeply throttled
+    engine, but psi puts the BDC pressure at the intake pressure (issue 22, case 1)."""
+    from enclosed_mass.io._common import PSI
+
+    spec = load_engine()
+    th, p = _compression_trace(spec, p_in=1.1e5)  # BDC 1.1 x the file's intake pressure
+    as_kpa = _data(th, p / PSI * 1e3, unit="kPa")  # psi numbers read as kPa, in Pa
+    (msg,) = check_pressure_plausibility(as_kpa, spec)
+    assert "probably wrong" in msg and "--pressure-unit psi" in msg
+    assert check_pressure_plausibility(_data(th, p / PSI * PSI, unit="psi"), spec) == ()
+    # a truly throttled trace in bar (0.2 x the intake pressure) is not refused: MPa
+    # would put it at 2 x, no nearer
+    assert check_pressure_plausibility(_data(th, 0.2 / 1.1 * p), spec) == ()
+    # and stating that intake pressure in the engine file accepts the kPa reading
+    low = spec.replace(boundary=dataclasses.replace(spec.boundary, intake_pressure=p[0] / PSI * 1e3))
+    assert check_pressure_plausibility(as_kpa, low) == ()
 
 
 @pytest.mark.parametrize("offset_bar", [1.0, 0.9])

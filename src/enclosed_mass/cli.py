@@ -104,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "paper = 0..720 with firing TDC at 360")
     e.add_argument("--ivc", type=float, help="inlet valve closing [deg] (default: the engine file's)")
     e.add_argument("--ignition", type=float, help="ignition / end of the compression window [deg]")
-    e.add_argument("--pressure-unit", choices=("Pa", "kPa", "bar", "MPa"),
+    e.add_argument("--pressure-unit", choices=("Pa", "kPa", "bar", "MPa", "psi"),
                    help="pressure unit of the file (default: what the file states, else bar)")
     from .file_formats import FORMATS
 
@@ -174,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--format", help="file format (default: detected)")
     t.add_argument("--angle-convention", choices=("tdc0", "paper"), default="tdc0",
                    help="angles of the file: tdc0 = firing TDC at 0 (default), paper = 0..720 with firing TDC at 360")
-    t.add_argument("--pressure-unit", choices=("Pa", "kPa", "bar", "MPa"),
+    t.add_argument("--pressure-unit", choices=("Pa", "kPa", "bar", "MPa", "psi"),
                    help="pressure unit of the file (default: what the file states, else bar)")
     t.add_argument("--channel", help="pressure channel or variable name")
     t.add_argument("--out", help="engine file (TOML) to write: --engine's with [indicating] tdc_offset_deg set, "
@@ -211,12 +211,13 @@ def _cmd_simulate(a) -> int:
         motored=a.motored, ignition=ign, heat_transfer=a.heat_transfer, gas=a.gas,
         resolution=math.radians(a.resolution),
     )
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    from .output_files import atomic_write_text
+
     trace.to_csv(a.out)
     d = summary.to_json_dict()
     d["engine"] = spec.name
     if a.summary:
-        Path(a.summary).write_text(json.dumps(d, indent=2))
+        atomic_write_text(a.summary, json.dumps(d, indent=2), "--summary")
     if a.plot:
         plot_cycle(trace, summary, a.plot)
     print(f"{spec.name}: {a.speed:g} rpm, IMEP net {d['imep_net_bar']:.3f} bar, intake {d['intake_pressure_bar']:.3f} "
@@ -307,7 +308,8 @@ def _estimate_setup(a):
     from .conditions import RunConditions, engine_at, pegging_fields
     from .engine_file import load_engine
     from .estimators import DEFAULT_METHOD, METHODS
-    from .estimators.options import SPEED_RANGE, TEMPERATURE_RANGE, resolve_options
+    from .estimators.options import (LAMBDA_RANGE, SIGMA_RANGE, SPEED_RANGE, TEMPERATURE_RANGE,
+                                     TEMPERATURE_STD_RANGE, resolve_options)
 
     method = a.method or DEFAULT_METHOD
     if method not in METHODS:
@@ -326,12 +328,13 @@ def _estimate_setup(a):
     t_lo, t_hi = TEMPERATURE_RANGE
     if a.temperature_ivc is not None:
         _check_flag("--temperature-ivc", a.temperature_ivc, f"{t_lo:g}..{t_hi:g} K", lambda v: t_lo <= v <= t_hi)
-    if a.temperature_std is not None:
-        _check_flag("--temperature-std", a.temperature_std, "> 0 K", lambda v: v > 0)
-    if a.sigma is not None:
-        _check_flag("--sigma", a.sigma, "> 0 bar (omit it to estimate the noise per cycle)", lambda v: v > 0)
-    if a.lam is not None:
-        _check_flag("--lambda", a.lam, "> 0 1/s", lambda v: v > 0)
+    for flag, value, (lo, hi), unit, scale, note in (
+            ("--temperature-std", a.temperature_std, TEMPERATURE_STD_RANGE, "K", 1.0, ""),
+            ("--sigma", a.sigma, SIGMA_RANGE, "bar", 1e-5, " (omit it to estimate the noise per cycle)"),
+            ("--lambda", a.lam, LAMBDA_RANGE, "1/s", 1.0, "")):
+        if value is not None:  # the option's own range (exclusive low end), in the flag's unit
+            _check_flag(flag, value, f"> {lo * scale:g} and <= {hi * scale:g} {unit}{note}",
+                        lambda v, lo=lo * scale, hi=hi * scale: lo < v <= hi)
     offset = 360.0 if a.angle_convention == "paper" else 0.0
     conv = f"--angle-convention {a.angle_convention}"
     if a.ivc is not None:
@@ -341,9 +344,9 @@ def _estimate_setup(a):
         _check_flag("--ignition", a.ignition, f"{-180 + offset:g}..{90 + offset:g} deg ({conv})",
                     lambda v: -180.0 + offset <= v <= 90.0 + offset)
     if a.resolution is not None:
-        _check_flag("--resolution", a.resolution, "> 0 and <= 10 deg", lambda v: 0 < v <= 10)
+        _check_flag("--resolution", a.resolution, "0.001 to 10 deg", lambda v: 1e-3 <= v <= 10)
     if a.angle_offset is not None:
-        _check_flag("--angle-offset", a.angle_offset, "a finite angle [deg]", lambda v: True)
+        _check_flag("--angle-offset", a.angle_offset, "-720 to 720 deg", lambda v: -720 <= v <= 720)
     if a.workers < 1:
         raise ValueError(f"--workers {a.workers} is out of range: accepted an integer >= 1")
     if a.chunk_cycles < 1:
@@ -444,12 +447,17 @@ def _cmd_estimate(a) -> int:
     from .analysis import with_metrics
     from .estimators import estimate
     from .io import check_pressure_plausibility, read_pressure
-    from .output_files import OutputLock, refuse_inputs_as_output
+    from .batch import progress_path_of
+    from .output_files import OutputLock, lock_path_of, refuse_inputs_as_output
     from .results import write_estimates
 
     refuse_inputs_as_output([a.out], a.inputs, flag="--out")
-    if a.plot:
-        refuse_inputs_as_output([a.plot], a.inputs, flag="--plot")
+    refuse_inputs_as_output([lock_path_of(a.out)], a.inputs, flag="the lock file of --out")
+    batch_record = progress_path_of(a.out)
+    if a.resume and os.path.lexists(batch_record):
+        raise ValueError(f"--out {a.out} is the result of a batch run (progress record {batch_record.name}); "
+                         "one file's rows would replace it: choose another --out, or pass --no-resume to "
+                         "replace it and its progress record")
     with OutputLock(a.out), _terminate_as_interrupt():
         data = read_pressure(a.inputs[0], speed_rpm=speed, **read)
         for note in data.notes:
@@ -457,6 +465,8 @@ def _cmd_estimate(a) -> int:
         check_pressure_plausibility(data, spec, strict=True)
         result = with_metrics(estimate(data, spec, speed, method=method, options=options), data, spec, speed)
         write_estimates(a.out, result, data.cycle_ids, source=str(a.inputs[0]))
+        if os.path.lexists(batch_record):  # --no-resume over a batch result: its record is stale
+            os.unlink(batch_record)
         if a.report:
             from .studies.measured_report import write_measured_report
 
@@ -502,6 +512,8 @@ def _estimate_batch(a, spec, method, options, read, table=None) -> int:
                   estimate_options=options, chunk_cycles=a.chunk_cycles, reword=_cli_words, conditions=table)
     for f, msg in s.file_errors:
         print(f"  file_error {f}: {msg}")
+    if s.dropped:
+        print(f"  removed the rows of {len(s.dropped)} file(s) no longer among the inputs: {', '.join(s.dropped)}")
     print(f"wrote {s.out_path} (resume log {s.progress_path})")
     estimated = s.output_counts.get("ok", 0) > 0
     print(f"enclosed-mass estimate: {s.files} files ({s.processed} processed, {s.skipped} already complete) "
@@ -546,6 +558,9 @@ def _cmd_calibrate_reference(a) -> int:
 
     spec = load_engine(a.engine)
     points, missing = read_points(a.points)
+    from .output_files import refuse_inputs_as_output
+
+    refuse_inputs_as_output([a.out], [p.file for p in points], flag="--out")
     cal = calibrate_to_reference(points, spec, method=a.method, window=a.window, progress=not a.no_progress,
                                  left_out=missing, quantities=a.quantities)
     header = (f"Calibrated by 'enclosed-mass calibrate-reference {a.points}' from {spec.name}: {len(cal.points)} "
@@ -574,16 +589,18 @@ def _benchmark_mismatch(a) -> None:
     """The mismatch bench (independent Cantera plant, issue 8) as a section of the report."""
     import importlib.util
 
+    from .output_files import atomic_write_text
+
     report = Path(a.out) / "report.md"
     if importlib.util.find_spec("cantera") is None:
         note = "Mismatch bench skipped: Cantera (a test extra) is not installed."
-        report.write_text(report.read_text() + f"\n## Mismatch bench\n\n{note}\n")
+        atomic_write_text(report, report.read_text() + f"\n## Mismatch bench\n\n{note}\n")
         print(note)
         return
     from .studies.mismatch import run_mismatch_bench, target_summary, targets_markdown
 
     res = run_mismatch_bench(Path(a.out) / "mismatch", quick=a.quick, progress=False)
-    report.write_text(report.read_text() + "\n## Mismatch bench (independent plant)\n\nPer condition: "
+    atomic_write_text(report, report.read_text() + "\n## Mismatch bench (independent plant)\n\nPer condition: "
                       "mismatch/report.md (bound next to each result).\n\n" + targets_markdown(res, level=3))
     print(f"mismatch bench: {target_summary(res)}; wrote {Path(a.out) / 'mismatch' / 'report.md'}")
 
@@ -699,7 +716,7 @@ def _cli_words(msg: str) -> str:
     msg = re.sub(r"\b(" + "|".join(_CLI_VALUED) + r")=(?:'([^']*)'|\"([^\"]*)\"|([^\s,;)]+))?", valued, msg)
     for pattern, flag in _CLI_WORDS:
         msg = re.sub(pattern, flag, msg)
-    return msg
+    return re.sub(r"(--[\w-]+ [^\s()]+) \(\1\)", r"\1", msg)  # "use --x v (x='v')" said once
 
 
 class _Terminated(KeyboardInterrupt):
@@ -740,6 +757,7 @@ def main(argv=None) -> int:
 
     args = build_parser().parse_args(argv)
     try:
+        _check_outputs(args)
         if args.command != "engines":
             from . import _kernel_cache
 
@@ -755,6 +773,31 @@ def main(argv=None) -> int:
             raise
         print(f"enclosed-mass {args.command}: error: {_cli_words(str(exc))}", file=sys.stderr)
         return 2
+
+
+# files each command writes, and reads besides an engine file, by flag
+_WRITES = {"simulate": ("out", "plot", "summary"), "calibrate": ("out", "plot"), "estimate": ("out", "plot"),
+           "calibrate-reference": ("out",), "tdc": ("out",), "engine-template": ("out",)}
+_READS = {"estimate": ("inputs", "conditions"), "calibrate-reference": ("points",), "tdc": ("motored",)}
+
+
+def _check_outputs(a) -> None:
+    """Every file a command is asked to write, before anything is read or written: not a
+    device, pipe, socket or folder, and not one of its inputs (nor the engine file)."""
+    from .output_files import check_output_target, refuse_inputs_as_output
+
+    inputs = []
+    for name in _READS.get(a.command, ()):
+        value = getattr(a, name)
+        inputs += value if isinstance(value, list) else [value] if value else []
+    if os.path.isfile(getattr(a, "engine", None) or ""):
+        inputs.append(a.engine)
+    outs = [(f"--{name}", getattr(a, name)) for name in _WRITES.get(a.command, ()) if getattr(a, name)]
+    if a.command == "calibrate" and not a.plot:  # its default, next to --out
+        outs.append(("--plot", str(Path(a.out).with_suffix(".png"))))
+    for flag, path in outs:
+        check_output_target(path, flag)
+        refuse_inputs_as_output([path], inputs, flag=flag)
 
 
 def _user_errors() -> tuple:

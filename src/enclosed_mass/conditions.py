@@ -33,7 +33,7 @@ CONDITION_COLUMNS = ("file", "speed_rpm", "intake_pressure_bar", "intake_tempera
                      "tdc_offset_deg", "angle_convention", "pressure_unit")
 """Columns of a conditions table (``file`` required, the rest optional; an empty cell: not stated)."""
 ANGLE_CONVENTIONS = ("tdc0", "paper")
-PRESSURE_UNITS = ("Pa", "kPa", "bar", "MPa")
+PRESSURE_UNITS = ("Pa", "kPa", "bar", "MPa", "psi")  # as enclosed_mass.io.PRESSURE_UNITS
 PEG_WINDOW = (-190.0 * math.pi / 180.0, -170.0 * math.pi / 180.0)
 """Angles [rad] averaged by ``pegging = "intake"`` (intake BDC +- 10 deg)."""
 # column -> (factor to SI, low, high) at the edge units

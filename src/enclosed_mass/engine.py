@@ -280,9 +280,12 @@ class Trace:
 
     def to_csv(self, path) -> None:
         """Write the trace as CSV with a header naming quantity and unit (edge units)."""
+        from .output_files import atomic_writer
+
         names = [c[0] for c in self.COLUMNS]
         data = np.column_stack([getattr(self, a) * f for _, a, f in self.COLUMNS])
-        np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.9g")
+        with atomic_writer(path, "trace") as f:
+            np.savetxt(f, data, delimiter=",", header=",".join(names), comments="", fmt="%.9g")
 
 
 @dataclass(frozen=True)
@@ -616,8 +619,9 @@ def _trace_and_summary(model: _Model, y_start, grid, cycles, converged, change) 
 
 
 def _grid(resolution: float) -> np.ndarray:
-    if not (0.0 < resolution <= math.radians(5.0)):
-        raise ValueError(f"resolution = {math.degrees(resolution):g} deg; accepted (0, 5] deg")
+    # a finite lower end: 1e-9 deg would ask for a 5 TiB grid
+    if not (math.radians(1e-3) <= resolution <= math.radians(5.0)):
+        raise ValueError(f"resolution = {math.degrees(resolution):g} deg; accepted 0.001 to 5 deg")
     n = int(round(CYCLE / resolution))
     if abs(n * resolution - CYCLE) > 1e-9:
         raise ValueError(f"resolution = {math.degrees(resolution):g} deg must divide 720 deg")

@@ -302,7 +302,7 @@ def read_points(path) -> tuple[list[ReferencePoint], list[tuple[int, str, str]]]
     ``reference_kind`` (``trapped`` or ``fresh_air``), and optional ``reference_std_mg``
     (default 1 % of the reference), ``intake_pressure_bar``, ``intake_temperature_K``,
     ``ignition_deg`` (in the row's angle convention), ``angle_convention`` (``tdc0`` or
-    ``paper``, default ``tdc0``), ``pressure_unit`` (Pa, kPa, bar, MPa), ``tdc_offset_deg``
+    ``paper``, default ``tdc0``), ``pressure_unit`` (Pa, kPa, bar, MPa, psi), ``tdc_offset_deg``
     (the file's angle of the true firing TDC). An empty optional cell means "not stated". The
     condition columns are those of ``estimate --conditions``, read by the same functions
     (:func:`enclosed_mass.conditions.read_table`, :func:`~enclosed_mass.conditions.parse_conditions`).

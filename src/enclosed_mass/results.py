@@ -15,7 +15,10 @@ from pathlib import Path
 from .estimators.base import CYCLE_COLUMNS
 
 __all__ = ["RESULT_COLUMNS", "EDGE_UNITS", "METRIC_UNITS", "METRIC_FILE_COLUMNS", "edge_rows", "estimate_rows",
-           "file_columns", "write_estimates", "results_dataframe", "read_results"]
+           "file_columns", "write_estimates", "results_dataframe", "read_results", "spreadsheet_text"]
+
+FORMULA_PREFIXES = ("=", "+", "-", "@", "\t", "\r")
+"""First characters that make a spreadsheet read a CSV cell as a formula."""
 
 EDGE_UNITS = {
     "cycle": ("cycle", None),
@@ -50,6 +53,20 @@ factor): the columns added after :data:`RESULT_COLUMNS` when a result has metric
 METRIC_FILE_COLUMNS = tuple(name for name, _ in METRIC_UNITS.values())
 
 _TEXT_COLUMNS = ("status", "method", "message")
+
+
+def spreadsheet_text(value) -> str:
+    """A text cell that a spreadsheet shows as text: a leading ``'`` when it would start a
+    formula (``=``, ``+``, ``-``, ``@``, tab, carriage return; the usual CSV-injection
+    rule). For text columns only (file names, messages): numbers are written as numbers.
+    :func:`read_results` removes it again."""
+    text = str(value)
+    return "'" + text if text.startswith(FORMULA_PREFIXES) else text
+
+
+def _cell_text(text: str) -> str:
+    """Inverse of :func:`spreadsheet_text`."""
+    return text[1:] if text[:1] == "'" and text[1:].startswith(FORMULA_PREFIXES) else text
 
 
 def _fmt(x):
@@ -111,7 +128,8 @@ def write_estimates(path, result, cycle_ids=None, source: str = "") -> Path:
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=file_columns(result), lineterminator="\n")
     w.writeheader()
-    w.writerows(estimate_rows(result, cycle_ids))
+    w.writerows({**row, **{k: spreadsheet_text(row[k]) for k in _TEXT_COLUMNS}}
+                for row in estimate_rows(result, cycle_ids))
     atomic_write_bytes(path, buf.getvalue().encode("utf-8"))
     return Path(path)
 
@@ -172,4 +190,6 @@ def read_results(path):
     text = {c: str for c in header if c in _TEXT_COLUMNS or c == "file"}
     numeric = {c: ["nan", "NaN", ""] for c in header if c not in text}
     df = pd.read_csv(path, dtype=text, keep_default_na=False, na_values=numeric)
+    for c in text:  # the cells as they were before spreadsheet_text
+        df[c] = df[c].map(_cell_text)
     return _typed(df)

@@ -62,7 +62,9 @@ def run_demo(out, *, n_cycles: int = DEMO_POINT["cycles"], report: bool = True, 
              "mfb50_deg": [round(math.degrees(x), 4) for x in bench.mfb50], **{k: d[k] for k in d if k != "cycles"},
              "cycles": n_cycles}
     truth_json = out / "truth.json"
-    truth_json.write_text(json.dumps(truth, indent=1))
+    from ..output_files import atomic_write_text
+
+    atomic_write_text(truth_json, json.dumps(truth, indent=1))
     files = [bench_csv, results_csv, truth_json]
     if report:
         from .measured_report import write_measured_report

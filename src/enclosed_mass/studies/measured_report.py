@@ -233,8 +233,10 @@ def write_measured_report(result, data, spec, speed_rpm: float, folder, title: s
     for caption, path in figs:
         lines += [f"## {caption}", "", f"![{caption}]({path.name})", ""]
     md = folder / "report.md"
-    md.write_text("\n".join(lines))
-    (folder / "report.html").write_text(_html(lines))
+    from ..output_files import atomic_write_text
+
+    atomic_write_text(md, "\n".join(lines))
+    atomic_write_text(folder / "report.html", _html(lines))
     return md
 
 
