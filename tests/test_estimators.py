@@ -394,3 +394,17 @@ def test_level_offset_recovers_a_polytropic_offset(paper_engine):
     assert np.all(std > 0)
     # data that do not reach IVC + 60 deg: no figure
     assert np.all(np.isnan(level_offset(th[:50], p[None, :50], paper_engine)[0]))
+
+
+@pytest.mark.parametrize("method", ["mle", "ekf", "hgo", "ideal-gas-ivc"])
+def test_every_method_refuses_a_level_the_engine_file_cannot_have(plant, method):
+    """One plausibility rule for every method (issue 22, case 6): an engine file whose intake
+    pressure is 8 bar for data at 0.6 bar at IVC (a wrong file, or a pressure unit off by 10)
+    gives implausible_temperature with the figures, never ok."""
+    spec, trace, _ = plant
+    wrong = spec.replace(boundary=dataclasses.replace(spec.boundary, intake_pressure=8e5))
+    kw = {} if method in ("ideal-gas-ivc", "hgo") else {"gas": "constant"}
+    res = estimate((trace.theta, _noisy(trace, 0.02e5, 2)), wrong, 3000.0, method=method, **kw)
+    for c in res:
+        assert c.status == "implausible_temperature", (c.status, c.message)
+        assert "x the engine file's intake pressure" in c.message

@@ -19,7 +19,8 @@ def test_bench_file_has_noise_offset_and_varying_burns(bench):
     resid = d.pressure - bench.true_pressure
     assert abs(resid.mean() - 0.3e5) < 0.01e5
     assert abs(resid.std() - 0.05e5) < 0.005e5
-    assert np.ptp(bench.duration) > 0 and np.ptp(bench.ignition) > 0
+    burn_spread = (np.ptp(bench.duration), np.ptp(bench.ignition))  # burn duration [rad], not a timing
+    assert min(burn_spread) > 0
     assert np.ptp(bench.true_pressure.max(axis=1)) > 0.1e5  # the peaks differ cycle to cycle
 
 

@@ -293,8 +293,10 @@ def _level_doubt(cycles: list, theta, p, spec, method: str, opts) -> bool:
 
     from .ideal_gas import level_offset
 
+    # a prior-only estimate pegged with its fit's offset has its level corrected already
     todo = [i for i, c in enumerate(cycles) if c.ok and (
-        method in ABSOLUTE_LEVEL_METHODS or c.message.startswith("prior-only"))]
+        method in ABSOLUTE_LEVEL_METHODS or c.message.startswith("prior-only"))
+        and "prior_only_pegged_offset" not in c.diagnostics]
     if not todo:
         return False
     offset, offset_std = level_offset(theta, p[todo], spec, residual_fraction=opts.residual_fraction, gas=opts.gas)
