@@ -1,7 +1,7 @@
 """Report of one measured (or simulated) pressure file: ``estimate ... --report DIR``.
 
 Writes ``report.md`` and ``report.html`` (the same content, images beside them) with:
-mass per cycle with the noise-only and the total standard error, the statuses, the error
+mass per cycle with the cycle and the total standard error, the statuses, the error
 budget per term (the ``budget_*`` diagnostics), the fit residuals per cycle (residual RMS
 against the noise level, chi-square per degree of freedom), p-V and log p - log V of the mean cycle,
 IMEP and MFB50 per cycle, and the table of the combustion metrics. A layer above the
@@ -47,13 +47,13 @@ def _fig_mass(result, ids, path):
 
     m, ok = result.masses * 1e6, result.ok
     se_total = result.standard_errors * 1e6
-    se_noise = _diag_array(result, "standard_error_noise") * 1e6
+    se_cycle = result.cycle_standard_errors * 1e6  # the part independent between cycles
     fig, ax = plt.subplots(figsize=(9, 4.2), constrained_layout=True)
     if ok.any():
         ax.errorbar(ids[ok], m[ok], yerr=np.nan_to_num(se_total[ok]), fmt="none", ecolor="tab:orange",
-                    elinewidth=3, alpha=0.5, label="total standard error (with the budget)")
-        ax.errorbar(ids[ok], m[ok], yerr=np.nan_to_num(se_noise[ok]), fmt="o", ms=3, color="tab:blue",
-                    capsize=2, label="noise-only standard error")
+                    elinewidth=3, alpha=0.5, label="standard error (everything not known)")
+        ax.errorbar(ids[ok], m[ok], yerr=np.nan_to_num(se_cycle[ok]), fmt="o", ms=3, color="tab:blue",
+                    capsize=2, label="cycle standard error (independent between cycles)")
         ax.axhline(np.mean(m[ok]), color="k", lw=0.8, ls="--", label=f"mean {np.mean(m[ok]):.2f} mg")
     ax.set(xlabel="cycle (file numbering)", ylabel="trapped mass [mg]", title=f"trapped mass per cycle ({result.method})")
     ax.grid(alpha=0.3)
