@@ -637,8 +637,7 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
                                 f"{nis:.3g} (consistent: 1), correlation time {tau_e:.3g} samples")
         elif est.ok and est.diagnostics.extras.get("estimate_source") == kind:
             j = settled_start_index(xs[:, I_M])
-            est = CycleEstimate(est.mass, est.standard_error, "ok", est.temperature_ivc, float(model.theta[j]), win,
-                                kind, est.diagnostics, est.message)
+            est = dataclasses.replace(est, settled_angle=float(model.theta[j]))
         cycles.append(est)
         if o.extra.smooth and est.ok:
             warm = fit

@@ -1245,22 +1245,9 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     post, var_alt, spread = _joint(sens, theta, resid if optimum else None, jac, sigma, mis.inflation, noise.sigma,
                            prior if fit_prior_information is None else np.asarray(fit_prior_information, dtype=float),
                            [m for m, _ in alternatives], float(fit.mass))
-    step = post.step if np.all(np.isfinite(post.step)) else np.zeros_like(post.step)
-    var_joint = max([post.mass_variance, *var_alt])
-    # the joint estimate holds where its model holds: its step from the fixed-description fit has
-    # the variance se_consider^2 - var_joint (nested estimators, Hausman's test), and a step that
-    # moves a declared quantity beyond JOINT_STEP_LIMIT of its sigmas or the mass beyond
-    # HAUSMAN_LIMIT of that spread says the residuals come from something the declared quantities
-    # are not: then the fixed-description fit stands, with its consider error and the two
-    # estimates' disagreement (the model error it measures) in quadrature
-    hausman = step[0] ** 2 / (se_consider**2 - var_joint) if se_consider**2 > var_joint else math.inf
-    q_step = float(np.max(np.abs(step[len(names):]))) if step.size > len(names) else 0.0
-    joint = hausman <= HAUSMAN_LIMIT**2 and q_step <= JOINT_STEP_LIMIT and math.isfinite(var_joint)
-    disagreement = 0.0
-    if not joint:
-        disagreement = abs(float(step[0])) if optimum else 0.0
-        step = np.zeros_like(step)
-        var_joint = se_consider**2 + disagreement**2
+    choice = _choose(post, var_alt, se_consider, len(names), optimum)
+    step, var_joint, joint, disagreement = choice.step, choice.variance, choice.joint, choice.disagreement
+    hausman, q_step = choice.hausman, choice.largest_step
     mass = float(fit.mass + step[0])
     t_ivc = float(fit.temperature_ivc + step[1]) if len(names) > 1 else float(fit.temperature_ivc)
     offset = float(fit.offset + step[names.index("offset")]) if "offset" in names else float(fit.offset)
@@ -1349,6 +1336,39 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     diag["estimate_source"] = method
     return CycleEstimate(mass, float(se), "ok", t_ivc, math.nan, window, method, typed(), "; ".join(notes),
                          cycle_standard_error=se_cycle)
+
+
+@dataclass(frozen=True)
+class _Choice:
+    """The estimate a cycle reports: the joint posterior's, or the fixed-description fit's."""
+
+    step: np.ndarray  # from the fit [SI, sigmas] (zeros: the fixed fit)
+    variance: float  # of the mass [kg^2]
+    joint: bool
+    hausman: float  # the joint step over its expected spread, squared [-]
+    largest_step: float  # of a declared quantity [sigmas]
+    disagreement: float  # [kg], the two estimates' difference where the joint one is rejected
+
+
+def _choose(post, var_alt, se_consider: float, n_names: int, optimum: bool) -> _Choice:
+    """The joint estimate where its model holds, else the fixed-description fit.
+
+    The joint step from the fixed fit has the variance ``se_consider^2 - var_joint`` (nested
+    estimators, Hausman's test). A step that moves the mass beyond :data:`HAUSMAN_LIMIT` of that
+    spread, or a declared quantity beyond :data:`JOINT_STEP_LIMIT` of its sigmas, says the
+    residuals come from something the declared quantities are not: then the fixed fit stands,
+    with its consider error and the two estimates' disagreement (the model error it measures)
+    in quadrature (not for a filter's own estimate, ``optimum`` False, which has no step).
+    """
+    step = post.step if np.all(np.isfinite(post.step)) else np.zeros_like(post.step)
+    var_joint = max([post.mass_variance, *var_alt])
+    hausman = step[0] ** 2 / (se_consider**2 - var_joint) if se_consider**2 > var_joint else math.inf
+    q_step = float(np.max(np.abs(step[n_names:]))) if step.size > n_names else 0.0
+    joint = hausman <= HAUSMAN_LIMIT**2 and q_step <= JOINT_STEP_LIMIT and math.isfinite(var_joint)
+    if joint:
+        return _Choice(step, var_joint, True, hausman, q_step, 0.0)
+    disagreement = abs(float(step[0])) if optimum else 0.0
+    return _Choice(np.zeros_like(step), se_consider**2 + disagreement**2, False, hausman, q_step, disagreement)
 
 
 def _joint(sens: Sensitivities, theta, residuals, jacobian, sigma, inflation, noise_sigma, prior, alt_masses,
