@@ -265,7 +265,7 @@ def _checked(result: EstimateResult, theta, pressure, spec, method: str, opts) -
                 c = cycles[i]
                 cycles[i] = prior_only_estimate(po, c.method, f"{c.status}: {c.message}", po.diagnostics)
                 changed = True
-    changed |= _level_doubt(cycles, theta, p, spec, method, opts)
+    changed |= _level_doubt(cycles, theta, p, level, spec, method, opts)
     if not changed:
         return result
     import dataclasses
@@ -282,13 +282,13 @@ ABSOLUTE_LEVEL_METHODS = ("ideal-gas-ivc", "hgo")
 LEVEL_SIGMAS = 2.5
 
 
-def _level_doubt(cycles: list, theta, p, spec, method: str, opts) -> bool:
+def _level_doubt(cycles: list, theta, p, level, spec, method: str, opts) -> bool:
     """An ok estimate that takes the measured level as absolute (:data:`ABSOLUTE_LEVEL_METHODS`,
     and every prior-only one) where the compression's polytropic shape puts that level off by
     more than :data:`LEVEL_SIGMAS`, of that shape estimate (:func:`ideal_gas.level_offset`) and of the
     declared pegging alike: the offset is counted in its standard error, not applied
     (unpegged data: the ideal gas law inherits the level error one to one). In place; whether
-    any cycle changed."""
+    any cycle changed. ``level`` [Pa]: each cycle's pressure at IVC (:func:`reference.load_pressure`)."""
     import dataclasses
 
     from .ideal_gas import level_offset
@@ -300,11 +300,9 @@ def _level_doubt(cycles: list, theta, p, spec, method: str, opts) -> bool:
     if not todo:
         return False
     offset, offset_std = level_offset(theta, p[todo], spec, residual_fraction=opts.residual_fraction, gas=opts.gas)
-    ivc = spec.valves.intake.closes
-    level = load_pressure(theta, p[todo], ivc)
     changed = False
     for j, i in enumerate(todo):
-        d, sd, pl = float(offset[j]), float(offset_std[j]), float(level[j])
+        d, sd, pl = float(offset[j]), float(offset_std[j]), float(level[i])
         if not (math.isfinite(d) and math.isfinite(sd) and pl > 0) or abs(d) <= LEVEL_SIGMAS * max(sd, spec.uncertainty.pegging):
             continue
         c = cycles[i]
