@@ -41,10 +41,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_observer as bo  # noqa: E402
 
 from enclosed_mass.batch import estimate_chunks  # noqa: E402
-from enclosed_mass.engine_file import load_engine  # noqa: E402
+from enclosed_mass.models.description import load_engine  # noqa: E402
 from enclosed_mass.estimators.hgo import StreamingObserver  # noqa: E402
 from enclosed_mass.estimators.hgo import kernel as kernels  # noqa: E402
-from enclosed_mass.reduced_model import simulate_reduced  # noqa: E402
+from enclosed_mass.models.reduced_model import simulate_reduced  # noqa: E402
 
 LANES = 8
 

@@ -43,7 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_end_to_end as e2e  # noqa: E402
 
 from enclosed_mass.batch import run_batch  # noqa: E402
-from enclosed_mass.engine_file import load_engine  # noqa: E402
+from enclosed_mass.models.description import load_engine  # noqa: E402
 
 
 def _cpu_seconds():

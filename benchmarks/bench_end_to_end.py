@@ -4,7 +4,7 @@ Generates, in a temporary folder (or ``--dir``), a folder of pressure files like
 ``--files`` files (default 4) of ``--cycles`` cycles (default 250) at ``--resolution`` deg
 (default 0.2, 3600 samples per cycle), alternately long CSV (``cycle,crank_angle_deg,
 pressure_bar``) and wide text (angle, then one tab-separated column per cycle). Every cycle is
-the virtual engine's cycle (:func:`enclosed_mass.engine.solve_operating_point`, full Woschni
+the virtual engine's cycle (:func:`enclosed_mass.models.virtual_engine.solve_operating_point`, full Woschni
 engine, 3000 rpm, IMEP 8 bar) scaled by 1 + N(0, 2 %) (cycle-to-cycle mass variation: at the
 same temperatures p is proportional to m) plus white noise of 0.02 bar.
 
@@ -55,8 +55,8 @@ from pathlib import Path
 import numpy as np
 
 from enclosed_mass.batch import run_batch
-from enclosed_mass.engine import solve_operating_point
-from enclosed_mass.engine_file import load_engine
+from enclosed_mass.models.virtual_engine import solve_operating_point
+from enclosed_mass.models.description import load_engine
 from enclosed_mass.io import read_pressure
 
 REPO = Path(__file__).resolve().parents[1]

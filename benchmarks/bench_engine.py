@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 
-from enclosed_mass import engine as E
-from enclosed_mass.engine_file import load_engine
+from enclosed_mass.models import virtual_engine as E
+from enclosed_mass.models.description import load_engine
 
 
 def best_of(fn, n=5):

@@ -1,6 +1,6 @@
 """Per-cycle cost and accuracy of the MLE, compiled solver against the scipy path (issue 11).
 
-Plant: the virtual engine (enclosed_mass.engine, paper engine with its default constant gas,
+Plant: the virtual engine (enclosed_mass.models.virtual_engine, paper engine with its default constant gas,
 3000 rpm, IMEP 6 bar, 0.1 deg, Woschni), one cycle repeated with white noise of 0.05 bar;
 the estimator's defaults (engine file's gas, unknowns, 15 K IVC-temperature prior), sigma
 given. Both paths run in this process, on one core (numba and BLAS threads 1), on the same
@@ -56,12 +56,12 @@ from pathlib import Path  # noqa: E402
 import numba  # noqa: E402
 import numpy as np  # noqa: E402
 
-from enclosed_mass import engine as E  # noqa: E402
-from enclosed_mass.closed_model import closed_model  # noqa: E402
-from enclosed_mass.engine_file import load_engine  # noqa: E402
+from enclosed_mass.models import virtual_engine as E  # noqa: E402
+from enclosed_mass.models.closed_model import closed_model  # noqa: E402
+from enclosed_mass.models.description import load_engine  # noqa: E402
 from enclosed_mass.estimators import mle  # noqa: E402
 from enclosed_mass.estimators.base import resolve_window, window_indices  # noqa: E402
-from enclosed_mass.closed_model import ModelParameters  # noqa: E402
+from enclosed_mass.models.closed_model import ModelParameters  # noqa: E402
 from enclosed_mass.estimators.bound import cramer_rao_bound, information_set  # noqa: E402
 from enclosed_mass.estimators.ideal_gas import engine_prior_temperature  # noqa: E402
 
@@ -129,7 +129,7 @@ def masses(result):
 
 _ORIGINAL = """
 import json, sys, time, numpy as np
-from enclosed_mass.engine_file import load_engine
+from enclosed_mass.models.description import load_engine
 from enclosed_mass.estimators.mle import mle_estimate
 d = np.load(sys.argv[1]); spec = load_engine("paper-si-1.2")
 out = {}

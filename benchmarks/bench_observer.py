@@ -22,9 +22,9 @@ import numba
 import numpy as np
 
 from enclosed_mass.estimators.hgo import kernel as kernels
-from enclosed_mass.engine_file import load_engine
+from enclosed_mass.models.description import load_engine
 from enclosed_mass.estimators.hgo import observer_coefficients
-from enclosed_mass.reduced_model import simulate_reduced
+from enclosed_mass.models.reduced_model import simulate_reduced
 
 N_RPM = 2000.0
 RES_DEG = 0.1

@@ -8,7 +8,7 @@ gain. Data sets:
 1. the observer's own model (the reduced model, eq. 10) with white noise 0.01-0.1 bar, with the
    engine description declared exact (noise part of the error bar only) and with the built-in
    ``[uncertainty]`` defaults;
-2. the virtual engine (:func:`enclosed_mass.engine.solve_operating_point`: Woschni, valve flows,
+2. the virtual engine (:func:`enclosed_mass.models.virtual_engine.solve_operating_point`: Woschni, valve flows,
    residual gas) with white noise 0.01-0.1 bar;
 3. the independent mismatch bench (:func:`enclosed_mass.studies.mismatch.run_condition`, plants
    that share no code with the estimators), quick conditions and a few full ones;
@@ -37,10 +37,10 @@ import time
 
 import numpy as np
 
-from enclosed_mass.engine import solve_operating_point
-from enclosed_mass.engine_file import Uncertainty, load_engine
+from enclosed_mass.models.virtual_engine import solve_operating_point
+from enclosed_mass.models.description import Uncertainty, load_engine
 from enclosed_mass.estimators import estimate
-from enclosed_mass.reduced_model import simulate_reduced
+from enclosed_mass.models.reduced_model import simulate_reduced
 
 WRONG, WRONG_SIGMAS = 0.10, 3.0
 BAR = 1e5
@@ -126,7 +126,7 @@ def matched(n, rng, out, speed=2000.0, t_ivc=340.0):
 
 
 def virtual(n, rng, out, points=((2000.0, 10.0), (3000.0, 6.0))):
-    from enclosed_mass.calibration import calibrate_reduced_wall_loss
+    from enclosed_mass.calibrate.wall_loss import calibrate_reduced_wall_loss
 
     spec = load_engine("paper-si-1.2")
     # the engine file's k1, k0 fitted over the compression phase (`enclosed-mass calibrate --phase
@@ -284,7 +284,7 @@ def yanmar(out, cycles=None):
     ref = 404e-6  # [kg] trapped: air 387.7 mg + DME 4.3 mg + residual 11.5 mg (notes/yanmar-fired.md)
     print(f"\n== Yanmar L100V (fired reference {ref * 1e6:.0f} mg trapped; air only "
           f"{reference_mass()['air_mg']:.1f} mg)")
-    from enclosed_mass.calibration import calibrate_reduced_wall_loss
+    from enclosed_mass.calibrate.wall_loss import calibrate_reduced_wall_loss
 
     corrected = spec_with(spec, compression_ratio=18.56)
     # the reduced wall-loss constants of the corrected file fitted to its virtual engine over the

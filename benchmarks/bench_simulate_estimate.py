@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from enclosed_mass.engine import simulate
-from enclosed_mass.engine_file import load_engine
+from enclosed_mass.models.virtual_engine import simulate
+from enclosed_mass.models.description import load_engine
 from enclosed_mass.estimators import estimate
 from enclosed_mass.io import read_pressure
 

@@ -1,6 +1,6 @@
 """MLE error budget on the virtual engine with one engine-description mismatch at a time.
 
-The plant is enclosed_mass.engine (full cycle, LSODA, paper engine, 3000 rpm, IMEP 6 bar,
+The plant is enclosed_mass.models.virtual_engine (full cycle, LSODA, paper engine, 3000 rpm, IMEP 6 bar,
 ignition -20 deg) with one quantity off by its declared size of issue 8; the estimator keeps
 the nominal engine file (default [uncertainty] table). NOTE: the plant shares code with the
 estimator's model (same Woschni law, same gas); independent plants are another matter.
@@ -19,8 +19,8 @@ import sys
 
 import numpy as np
 
-from enclosed_mass import engine as E
-from enclosed_mass.engine_file import load_engine
+from enclosed_mass.models import virtual_engine as E
+from enclosed_mass.models.description import load_engine
 from enclosed_mass.estimators.ideal_gas import engine_prior_temperature
 from enclosed_mass.estimators.mle import mle_estimate
 

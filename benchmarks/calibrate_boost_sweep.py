@@ -21,8 +21,8 @@ import argparse
 import time
 from pathlib import Path
 
-from enclosed_mass.reference import ReferencePoint
-from enclosed_mass.reference_calibration import calibrate_to_reference
+from enclosed_mass.calibrate.bench_reference import ReferencePoint
+from enclosed_mass.calibrate.reference import calibrate_to_reference
 from enclosed_mass.studies import plant_classes as pc
 
 

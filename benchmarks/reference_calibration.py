@@ -36,9 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
-from enclosed_mass.engine_file import load_engine
-from enclosed_mass.reference import ReferencePoint, mass_per_cycle
-from enclosed_mass.reference_calibration import calibrate_to_reference
+from enclosed_mass.models.description import load_engine
+from enclosed_mass.calibrate.bench_reference import ReferencePoint, mass_per_cycle
+from enclosed_mass.calibrate.reference import calibrate_to_reference
 from enclosed_mass.studies.reference_report import (cantera_plant_points, plot_mass_smoothness,
                                                     virtual_engine_points, write_reference_report)
 
@@ -126,8 +126,7 @@ def _smoothness(plant_points, out, point=3):
     """The mle's mean-cycle mass of one point against each quantity of a full calibration, 0.25
     finite-difference steps apart (why its Gauss-Newton did not settle): ``mle_smoothness.png``
     and the largest jump between neighbours against the smooth trend, per quantity."""
-    from enclosed_mass.reference_calibration import _FD_STEP, _Problem, _load, _point_cycles, point_engine, \
-        prior_uncertainty
+    from enclosed_mass.calibrate.reference import _FD_STEP, _Problem, _load, _point_cycles, point_engine, prior_uncertainty
     from enclosed_mass.estimators.ideal_gas import engine_prior_temperature
 
     points, data, _, spec = plant_points

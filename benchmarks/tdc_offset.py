@@ -1,4 +1,4 @@
-"""TDC offset from a motored trace (``enclosed_mass.tdc``, issue 20 item 4): figures.
+"""TDC offset from a motored trace (``enclosed_mass.calibrate.tdc``, issue 20 item 4): figures.
 
 1. The independent Cantera plant (``enclosed_mass.studies.plants``: Hohenberg wall heat, crevice
    0.5 cm3, blow-by 0.2 mm2, Cantera propane-air; no code shared with the balance) motored at 2000
@@ -7,7 +7,7 @@
 2. The shared Yanmar L100V motored file (engine ``yanmar-l100v``, speed about 1800 rpm): its
    offset; then the fired file's net IMEP (full 720 deg loop, mean cycle) with the file's angles
    as they are and with that offset applied (the correction ``estimate`` applies,
-   :func:`enclosed_mass.conditions.prepare_pressure`), against the BMEP of 18 N m brake torque on
+   :func:`enclosed_mass.io.conditions.prepare_pressure`), against the BMEP of 18 N m brake torque on
    the displacement (:math:`4\\pi T / V_d`). The net IMEP must exceed the BMEP by the friction mean
    effective pressure; it is printed as it comes.
 
@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from enclosed_mass import geometry as geo
-from enclosed_mass.conditions import prepare_pressure
-from enclosed_mass.engine_file import Indicating, load_engine
-from enclosed_mass.tdc import MotoredEngine, default_window, tdc_offset, tdc_offset_of_engine
+from enclosed_mass.physics import geometry as geo
+from enclosed_mass.io.conditions import prepare_pressure
+from enclosed_mass.models.description import Indicating, load_engine
+from enclosed_mass.calibrate.tdc import MotoredEngine, default_window, tdc_offset, tdc_offset_of_engine
 
 DEG = math.pi / 180
 SHIFTS = (-2.0, 0.7, 2.0)

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from enclosed_mass import engine
-from enclosed_mass.engine_file import load_engine
+from enclosed_mass.models import virtual_engine as engine
+from enclosed_mass.models.description import load_engine
 from enclosed_mass.studies.validation import (
     calibrate_motored_engine,
     closed_phase_figures,

@@ -31,10 +31,10 @@ def _cli_markdown() -> str:
 
 
 def _engine_markdown() -> str:
-    from enclosed_mass import engine_file as ef
+    from enclosed_mass.models import description as ef
 
     out = ["# Engine-file reference", "",
-           "Generated from the loader's schema (`enclosed_mass.engine_file`). An engine file is TOML; "
+           "Generated from the loader's schema (`enclosed_mass.models.description`). An engine file is TOML; "
            "it is validated on load: a missing required key, a value outside its range or an unknown key "
            "is an error naming the field, the value and the accepted range. Units are in the key names. "
            "Angles are in the file's `engine.angle_convention` (`tdc0`: firing TDC at 0 deg).", "",

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from enclosed_mass.engine_file import write_engine
+from enclosed_mass.models.description import write_engine
 from enclosed_mass.studies.mismatch import MismatchCondition, condition_traces
 from enclosed_mass.studies.reference_report import cantera_plant_points, cantera_plant_state
 
@@ -87,7 +87,7 @@ def main():
 
     py = sys.executable
     # 1. bench quantities -> mg per cycle and cylinder (e.g. 20.9 kg/h of air, 4 cylinders, 2000 rpm)
-    _run([py, "-c", "from enclosed_mass.reference import air_flow_from_kg_per_h, mass_per_cycle; "
+    _run([py, "-c", "from enclosed_mass.calibrate.bench_reference import air_flow_from_kg_per_h, mass_per_cycle; "
                     "print(f'{1e6 * mass_per_cycle(air_flow_from_kg_per_h(20.9), 2000, cylinders=4):.2f} mg')"])
     # 2. calibrate the engine file to the points
     _run([py, "-m", "enclosed_mass.cli", "calibrate-reference", str(out / "bench" / "POINTS.csv"),

@@ -10,7 +10,7 @@ SHARED_DATA = REPO.parent / "shared" / "data"
 
 @pytest.fixture(scope="session")
 def paper_engine():
-    from enclosed_mass.engine_file import load_engine
+    from enclosed_mass.models.description import load_engine
 
     return load_engine("paper-si-1.2")
 
@@ -29,7 +29,7 @@ def reduced_cycle(paper_engine):
     closed-valve model from 1 bar, 330 K at IVC, 1 bar outside the closed phase."""
     import numpy as np
 
-    from enclosed_mass.reduced_model import simulate_reduced
+    from enclosed_mass.models.reduced_model import simulate_reduced
 
     spec = paper_engine
     g, ht, gas = spec.geometry, spec.heat_transfer, spec.gas

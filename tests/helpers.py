@@ -129,7 +129,7 @@ READER_ENGINE = "yanmar-l100v"
 
 def motored_bar(n_cycles=3, seed=1):
     """Motored-like absolute pressure [bar] (n_cycles, n) of the Yanmar geometry."""
-    from enclosed_mass import geometry
+    from enclosed_mass.physics import geometry
 
     v = geometry.volume(np.deg2rad(ANG), 0.086, 0.075, 0.118, 21.2)
     base = 0.98 * (v.max() / v) ** 1.35
@@ -143,7 +143,7 @@ P = motored_bar()
 
 def reader_masses(data):
     """The ideal-gas-ivc masses [kg] of read pressure data (the readers' common yardstick)."""
-    from enclosed_mass.engine_file import load_engine
+    from enclosed_mass.models.description import load_engine
     from enclosed_mass.estimators import estimate
 
     return estimate(data, load_engine(READER_ENGINE), 1800.0, method="ideal-gas-ivc").masses

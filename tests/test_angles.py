@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from enclosed_mass.angles import CONVENTIONS, check_convention, from_internal, to_internal
+from enclosed_mass.physics.angles import CONVENTIONS, check_convention, from_internal, to_internal
 
 
 @pytest.mark.parametrize(

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from enclosed_mass.batch import BATCH_COLUMNS, dask_thread_budget, expand_inputs, run_batch, usable_cores
-from enclosed_mass.engine_file import load_engine
+from enclosed_mass.models.description import load_engine
 from enclosed_mass.estimators import estimate
 from enclosed_mass.io import PressureData, read_pressure, write_long_csv
-from enclosed_mass.results import estimate_rows
+from enclosed_mass.io.results_csv import estimate_rows
 
 SPEC = load_engine("paper-si-1.2")
 G, HT, GAS = SPEC.geometry, SPEC.heat_transfer, SPEC.gas
@@ -326,7 +326,7 @@ def test_forked_and_spawned_workers_give_identical_bytes(noisy_inputs, default_s
 
     src = str(Path(enclosed_mass.__file__).resolve().parents[1])
     code = ("import sys; from enclosed_mass.batch import run_batch; "
-            "from enclosed_mass.engine_file import load_engine; "
+            "from enclosed_mass.models.description import load_engine; "
             "s = run_batch(sys.argv[1], load_engine('paper-si-1.2'), 2000.0, sys.argv[2], "
             "method=sys.argv[3], workers=2, progress=False); print(s.executor, s.workers)")
     forked = tmp_path / "forked.csv"

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from enclosed_mass.closed_model import ModelParameters, closed_model
+from enclosed_mass.models.closed_model import ModelParameters, closed_model
 from enclosed_mass.estimators.bound import INFORMATION_SETS, cramer_rao_bound, information_set
 
 
@@ -40,7 +40,7 @@ def test_bound_scales_linearly_with_noise(setup):
 
 def test_fisher_matches_analytic_offset_only():
     # a model whose only unknown enters linearly: fisher of the offset = n / sigma^2
-    from enclosed_mass.engine_file import load_engine
+    from enclosed_mass.models.description import load_engine
 
     spec = load_engine()
     th = np.linspace(spec.valves.intake.closes, -0.5, 300)

@@ -60,8 +60,8 @@ def _long_csv(path, trace, cycles=2, seed=0):
 def test_estimate_command(tmp_path, capsys):
     import math
 
-    from enclosed_mass import engine as E
-    from enclosed_mass.engine_file import load_engine
+    from enclosed_mass.models import virtual_engine as E
+    from enclosed_mass.models.description import load_engine
 
     trace, s = E.solve_operating_point(load_engine(), 3000.0, 6e5, resolution=math.radians(0.5))
     src = tmp_path / "p.csv"
@@ -114,7 +114,7 @@ def test_reproduce_command_with_the_compression_phase_engine(tmp_path):
     out2 = tmp_path / "rep-compression"
     assert main(["reproduce", "--engine", str(engine), "--out", str(out2), "--resolution", "0.5"]) == 0
     s2 = json.loads((out2 / "summary.json").read_text())
-    from enclosed_mass.engine_file import load_engine
+    from enclosed_mass.models.description import load_engine
 
     fitted = load_engine(engine).heat_transfer
     assert s2["engine_source"] == str(engine)
@@ -128,8 +128,8 @@ def test_reproduce_command_with_the_compression_phase_engine(tmp_path):
 def test_estimate_batch_resumes(tmp_path):
     import math
 
-    from enclosed_mass import engine as E
-    from enclosed_mass.engine_file import load_engine
+    from enclosed_mass.models import virtual_engine as E
+    from enclosed_mass.models.description import load_engine
 
     trace, _ = E.solve_operating_point(load_engine(), 3000.0, 6e5, resolution=math.radians(0.5))
     folder = tmp_path / "bench"

@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from enclosed_mass import engine as E
-from enclosed_mass.closed_model import ModelParameters, closed_model
+from enclosed_mass.models import virtual_engine as E
+from enclosed_mass.models.closed_model import ModelParameters, closed_model
 
 
 @pytest.fixture(scope="module")
@@ -173,8 +173,8 @@ def test_non_physical_parameters_give_nan_not_numbers(paper_engine, grid):
 
 def test_wiebe_partials_follow_the_combustion_law(paper_engine, grid):
     # the sensitivity kernel's burned fraction and burn rate are the combustion module's law
-    from enclosed_mass.closed_model import K_DUR, K_IGN, K_Q, K_WIEBE_A, K_WIEBE_M, _wiebe_partials
-    from enclosed_mass.combustion import wiebe_fraction, wiebe_rate
+    from enclosed_mass.models.closed_model import K_DUR, K_IGN, K_Q, K_WIEBE_A, K_WIEBE_M, _wiebe_partials
+    from enclosed_mass.physics.combustion import wiebe_fraction, wiebe_rate
 
     cm = closed_model(paper_engine, 3000, grid)
     k = cm.kernel_arguments(_fired(paper_engine))[7]

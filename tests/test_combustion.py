@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from enclosed_mass import combustion as cb
+from enclosed_mass.physics import combustion as cb
 
 A, M, D, T0 = 5.0, 2.0, math.radians(50), math.radians(-5)
 

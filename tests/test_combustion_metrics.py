@@ -3,10 +3,10 @@ import math
 import numpy as np
 import pytest
 
-from enclosed_mass import geometry as geo
-from enclosed_mass.combustion import wiebe_fraction
+from enclosed_mass.physics import geometry as geo
+from enclosed_mass.physics.combustion import wiebe_fraction
 from enclosed_mass.combustion_metrics import burn_angles, cycle_metrics, imep, net_heat_release
-from enclosed_mass.engine import solve_operating_point
+from enclosed_mass.models.virtual_engine import solve_operating_point
 from enclosed_mass.virtual_bench import simulate_bench
 
 

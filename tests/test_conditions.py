@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from enclosed_mass import conditions as cnd
+from enclosed_mass.io import conditions as cnd
 from enclosed_mass.cli import main
-from enclosed_mass.engine_file import EngineFileError, Indicating, engine_from_dict, engine_to_dict, load_engine
-from enclosed_mass.engine_file import write_engine
+from enclosed_mass.models.description import EngineFileError, Indicating, engine_from_dict, engine_to_dict, load_engine
+from enclosed_mass.models.description import write_engine
 
 DEG = math.pi / 180
 
@@ -37,7 +37,7 @@ SWEEP = ((0.7, 300.0, 0.0), (1.0, 305.0, 0.0), (1.3, 315.0, 1.0), (1.6, 325.0, -
 
 @pytest.fixture(scope="module")
 def sweep(tmp_path_factory):
-    from enclosed_mass.engine import simulate
+    from enclosed_mass.models.virtual_engine import simulate
 
     folder = tmp_path_factory.mktemp("sweep")
     spec = load_engine()
@@ -143,7 +143,7 @@ def test_read_conditions_units_and_conventions(tmp_path):
 
 
 def test_points_csv_shares_the_conditions_reader(tmp_path):
-    from enclosed_mass.reference import POINT_COLUMNS, read_points
+    from enclosed_mass.calibrate.bench_reference import POINT_COLUMNS, read_points
 
     assert set(cnd.CONDITION_COLUMNS) <= set(POINT_COLUMNS)
     (tmp_path / "a.csv").write_text("x")

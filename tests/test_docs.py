@@ -42,7 +42,7 @@ def test_generated_cli_reference_has_every_command_and_option():
 
 
 def test_generated_engine_reference_lists_the_schema():
-    from enclosed_mass import engine_file as ef
+    from enclosed_mass.models import description as ef
 
     text = _generate()._engine_markdown()
     for table, fields in ef._SCHEMA.items():

@@ -19,7 +19,7 @@ from helpers import (N_CYCLES, N_MISMATCH, NOT_OK, PLANT_CONDITIONS, SEED,  # no
                      check_drawn_honesty, check_mismatch_coverage, check_plant_coverage, condition,
                      drawn_condition_name, plant_errors)
 
-from enclosed_mass.closed_model import ModelParameters  # noqa: E402
+from enclosed_mass.models.closed_model import ModelParameters  # noqa: E402
 from enclosed_mass.estimators import estimate  # noqa: E402
 from enclosed_mass.estimators.ekf import (CLOSED_WINDOW_REFUSAL, innovation_consistency, kalman_setup,  # noqa: E402
                                           smoothed_fit)

@@ -3,8 +3,8 @@
 import pytest
 
 from enclosed_mass.cli import main
-from enclosed_mass.engine_file import ASSUMED_DEFAULTS, load_engine
-from enclosed_mass.engine_template import TEMPLATE_KINDS, engine_template, write_engine_template
+from enclosed_mass.models.description import ASSUMED_DEFAULTS, load_engine
+from enclosed_mass.models.engine_template import TEMPLATE_KINDS, engine_template, write_engine_template
 
 
 @pytest.mark.parametrize("kind", sorted(TEMPLATE_KINDS))

@@ -26,10 +26,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from enclosed_mass import engine, thermo
-from enclosed_mass import geometry as geo
-from enclosed_mass import heat_transfer as ht
-from enclosed_mass.engine_file import load_engine
+from enclosed_mass.models import virtual_engine as engine
+from enclosed_mass.physics import thermo
+from enclosed_mass.physics import geometry as geo
+from enclosed_mass.physics import heat_transfer as ht
+from enclosed_mass.models.description import load_engine
 from enclosed_mass.studies.validation import (
     calibrate_motored_engine,
     closed_phase_figures,

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from helpers import mutated
 
-from enclosed_mass import engine as E
-from enclosed_mass.engine_file import Uncertainty
+from enclosed_mass.models import virtual_engine as E
+from enclosed_mass.models.description import Uncertainty
 from enclosed_mass.estimators import METHODS, estimate
 from enclosed_mass.estimators.noise import noise_std
-from enclosed_mass.results import write_estimates
+from enclosed_mass.io.results_csv import write_estimates
 
 IGN = math.radians(-20)
 
@@ -187,8 +187,8 @@ def test_mle_mass_prior_pulls_and_shrinks(plant):
 # z = (m - m_true) / se must be N(0, 1). Enough cycles that a 5 % mass bias or a standard
 # error wrong by 2x fails (CHECKS below); the mutation test proves it for every method.
 from enclosed_mass import estimators as est_mod  # noqa: E402
-from enclosed_mass.closed_model import ModelParameters, closed_model  # noqa: E402
-from enclosed_mass.engine_file import load_engine  # noqa: E402
+from enclosed_mass.models.closed_model import ModelParameters, closed_model  # noqa: E402
+from enclosed_mass.models.description import load_engine  # noqa: E402
 
 SPEED = 3000.0
 T_TRUE = 340.0
@@ -289,7 +289,7 @@ _HGO_SE = []
 
 
 def _hgo_rel_errors(fn):
-    from enclosed_mass.reduced_model import simulate_reduced
+    from enclosed_mass.models.reduced_model import simulate_reduced
 
     spec = load_engine()
     g, ht, gas = spec.geometry, spec.heat_transfer, spec.gas
@@ -381,7 +381,7 @@ def test_an_unpegged_level_is_counted_where_the_level_is_taken_as_absolute(plant
 
 
 def test_level_offset_recovers_a_polytropic_offset(paper_engine):
-    from enclosed_mass import geometry as geo
+    from enclosed_mass.physics import geometry as geo
     from enclosed_mass.estimators.ideal_gas import level_offset
 
     g = paper_engine.geometry

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from enclosed_mass import geometry as geo
+from enclosed_mass.physics import geometry as geo
 
 B, S, L, CR = 0.069, 0.0768, 0.128, 9.8
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from enclosed_mass import heat_transfer as ht
+from enclosed_mass.physics import heat_transfer as ht
 
 
 def test_woschni_reference_value():

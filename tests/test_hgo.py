@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from enclosed_mass.estimators.hgo import kernel as kernels
-from enclosed_mass.engine_file import load_engine
+from enclosed_mass.models.description import load_engine
 from enclosed_mass.estimators import CycleEstimate, EstimateResult
 from enclosed_mass.estimators import hgo_estimate as hgo_any_configuration
 from enclosed_mass.estimators.hgo import (
@@ -24,7 +24,7 @@ from enclosed_mass.estimators.hgo import (
     observer_coefficients,
     settled_start_index,
 )
-from enclosed_mass.reduced_model import simulate_reduced
+from enclosed_mass.models.reduced_model import simulate_reduced
 
 
 
@@ -475,7 +475,7 @@ def test_compiled_reduction_equals_numpy_reduction_of_the_traces(motored):
 
 
 # ----------------------------------------------------------------------------- robust configuration
-from enclosed_mass.engine_file import Uncertainty  # noqa: E402
+from enclosed_mass.models.description import Uncertainty  # noqa: E402
 from enclosed_mass.estimators import OptionError, estimate, ideal_gas_estimate  # noqa: E402
 from enclosed_mass.estimators.hgo import StreamingObserver  # noqa: E402
 from enclosed_mass.estimators.hgo.robust import error_variance_factor, fuse_temperature, noise_lambda  # noqa: E402

@@ -16,14 +16,14 @@ import numpy as np
 import pytest
 
 import enclosed_mass.estimators as est
-from enclosed_mass import geometry, heat_transfer
+from enclosed_mass.physics import geometry, heat_transfer
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 
 # what `enclosed-mass estimate` loads before its first cycle with the default method
 _ESTIMATE_RUN = """
 import json, sys
-import enclosed_mass.cli, enclosed_mass.batch, enclosed_mass.io, enclosed_mass.results, enclosed_mass.engine_file
+import enclosed_mass.cli, enclosed_mass.batch, enclosed_mass.io, enclosed_mass.io.results_csv, enclosed_mass.models.description
 from enclosed_mass.estimators import DEFAULT_METHOD, METHODS
 METHODS[DEFAULT_METHOD]
 after_cli = json.loads(sys.argv[1])

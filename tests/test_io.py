@@ -10,9 +10,9 @@ import scipy.io
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from enclosed_mass import geometry
+from enclosed_mass.physics import geometry
 from enclosed_mass import preprocessing as pp
-from enclosed_mass.engine_file import load_engine
+from enclosed_mass.models.description import load_engine
 from enclosed_mass.io import (
     FORMATS,
     PRESSURE_UNITS,

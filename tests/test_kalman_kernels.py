@@ -12,8 +12,8 @@ import math
 import numpy as np
 import pytest
 
-from enclosed_mass.closed_model import ModelParameters
-from enclosed_mass.engine_file import load_engine
+from enclosed_mass.models.closed_model import ModelParameters
+from enclosed_mass.models.description import load_engine
 from enclosed_mass.estimators import kalman_kernels as kk
 from enclosed_mass.estimators.ekf import kalman_setup, run_filter
 

@@ -167,7 +167,7 @@ def test_meets_target_without_coverage():
 
 
 def test_description_draws_have_the_declared_spread():
-    from enclosed_mass.engine_file import load_engine
+    from enclosed_mass.models.description import load_engine
 
     u = load_engine(mm.ENGINE).uncertainty
     d = mm.draw_description(u, 4000, np.random.default_rng(3))

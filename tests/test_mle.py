@@ -90,7 +90,7 @@ def test_yanmar_fired_default_is_not_a_confident_wrong_number(yanmar_dir):
     """Real data: the fired file's stated air flow (plus DME) against the default estimate. Its
     IVC level is above the manifold pressure, which the compression shape cannot tell from a hot
     charge: every ok cycle must cover the reference within 3 standard errors."""
-    from enclosed_mass.engine_file import load_engine
+    from enclosed_mass.models.description import load_engine
     from enclosed_mass.studies.yanmar_fired import FIRED_SPEED, load_files, reference_mass
 
     fired = load_files(yanmar_dir, 12)["fired"]
@@ -113,8 +113,8 @@ def test_motored_fitted_model_within_its_tolerance_of_every_sample_integration(e
     from the nominal one (T 300-380 K, 0.3-5x the file's wall heat) within 1.5x
     MOTORED_STEP_TOLERANCE of the peak, Jacobian within 2e-5; a fired window keeps
     INTEGRATION_STEP, and a tolerance no step meets brings the motored one back to it."""
-    from enclosed_mass.closed_model import ModelParameters, closed_model
-    from enclosed_mass.engine_file import load_engine
+    from enclosed_mass.models.closed_model import ModelParameters, closed_model
+    from enclosed_mass.models.description import load_engine
     from enclosed_mass.estimators import mle
     from enclosed_mass.estimators.base import resolve_window
 

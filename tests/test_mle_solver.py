@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from enclosed_mass.closed_model import ModelParameters, closed_model
+from enclosed_mass.models.closed_model import ModelParameters, closed_model
 from enclosed_mass.estimators.bound import information_set
 from enclosed_mass.estimators.mle import _BOUNDS, _typical, fit_cycle, mle_estimate
 from enclosed_mass.estimators.mle_solver import STEP_TOL, solve_least_squares
@@ -176,7 +176,7 @@ def test_moment_normal_equations_equal_the_per_sample_sums(paper_engine, plant, 
     """A motored fit's J^T J and J^T r from the node values (Hermite moments over 1/V) equal
     the sums over every sample of the dense Jacobian, and the Jacobian rebuilt from the node
     values is the dense one, on 0.1 deg data with RK4 nodes 3 deg apart (the MLE's set-up)."""
-    from enclosed_mass.closed_model import NO_NODES, NODE_SHAPE, N_J, PARAMETER_NAMES, evaluate, node_jacobian
+    from enclosed_mass.models.closed_model import NO_NODES, NODE_SHAPE, N_J, PARAMETER_NAMES, evaluate, node_jacobian
     from enclosed_mass.estimators import mle_solver as S
     ivc, ign = paper_engine.valves.intake.closes, paper_engine.combustion.ignition
     theta = np.linspace(ivc, ign, int(round((ign - ivc) / (0.1 * DEG))) + 1)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from enclosed_mass.cli import main
-from enclosed_mass.engine_file import load_engine
+from enclosed_mass.models.description import load_engine
 from enclosed_mass.estimators import (METHODS, EstimateOptions, HgoOptions, KalmanOptions, MleOptions, OptionError,
                                       estimate, resolve_options, valid_fields)
 
@@ -47,7 +47,7 @@ def test_defaults_and_frozen():
 
 @pytest.fixture(scope="module")
 def data():
-    from enclosed_mass import engine as E
+    from enclosed_mass.models import virtual_engine as E
 
     trace, _ = E.solve_operating_point(SPEC, 3000.0, 6e5, resolution=math.radians(0.5))
     return trace.theta, trace.pressure[None, :]

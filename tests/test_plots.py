@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from enclosed_mass import plots
-from enclosed_mass.calibration import calibrate_reduced_wall_loss
-from enclosed_mass.engine import solve_operating_point
+from enclosed_mass.calibrate.wall_loss import calibrate_reduced_wall_loss
+from enclosed_mass.models.virtual_engine import solve_operating_point
 from enclosed_mass.estimators import estimate
 
 

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from enclosed_mass import geometry
+from enclosed_mass.physics import geometry
 from enclosed_mass import preprocessing as pp
 
 DEG = np.pi / 180

@@ -136,7 +136,7 @@ def test_failures_are_flagged(study):
 @pytest.mark.slow
 def test_corrections_are_the_calibration_of_the_motored_file(study):
     """The study's corrections fit the motored mean cycle (checked here, independently of the fit)."""
-    from enclosed_mass.engine_file import load_engine
+    from enclosed_mass.models.description import load_engine
     from enclosed_mass.studies.validation import (closed_phase_figures, mean_cycle, motored_cycle_deg,
                                                   read_multicycle_text, spec_with)
 
@@ -161,7 +161,7 @@ def test_corrections_are_the_calibration_of_the_motored_file(study):
 @pytest.mark.slow
 def test_corrected_variants_reach_the_estimator(study):
     """The corrected variant's masses are those of the shifted data on the corrected engine."""
-    from enclosed_mass.engine_file import load_engine
+    from enclosed_mass.models.description import load_engine
     from enclosed_mass.estimators import estimate
     from enclosed_mass.io import read_pressure
     from enclosed_mass.preprocessing import shift_phase

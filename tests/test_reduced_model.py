@@ -6,19 +6,10 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from enclosed_mass import geometry as geo
-from enclosed_mass.engine_file import Geometry
+from enclosed_mass.physics import geometry as geo
+from enclosed_mass.models.description import Geometry
 from enclosed_mass.estimators.hgo import kernel as hgo_kernel
-from enclosed_mass.reduced_model import (
-    inverse_transform,
-    reduced_coefficients,
-    reduced_vector_field,
-    simulate_reduced,
-    transform,
-    triangular_coefficients,
-    triangular_field,
-    triangular_rates,
-)
+from enclosed_mass.models.reduced_model import inverse_transform, reduced_coefficients, reduced_vector_field, simulate_reduced, transform, triangular_coefficients, triangular_field, triangular_rates
 
 GEOM = Geometry(bore=0.069, stroke=0.0768, rod=0.128, compression_ratio=9.8, cylinders=4)
 R, CV = 287.0, 820.0

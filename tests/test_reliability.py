@@ -431,7 +431,7 @@ def test_a_worker_that_dies_is_replaced_and_its_file_run_again(bench, tmp_path):
     code = f"""
 import os, sys
 import enclosed_mass.batch as batch
-from enclosed_mass.engine_file import load_engine
+from enclosed_mass.models.description import load_engine
 
 rows = batch.estimate_file_rows
 
@@ -599,7 +599,7 @@ def test_resume_drops_the_rows_of_a_renamed_or_removed_input(bench, tmp_path, ca
 def test_no_command_writes_over_its_own_input_or_engine_file(bench, tmp_path, capsys):
     """Case 5: ``calibrate-reference POINTS.csv --out POINTS.csv`` overwrote its points;
     ``calibrate --engine mine.toml --out mine.toml`` dropped its comments."""
-    from enclosed_mass.engine_file import load_engine, write_engine
+    from enclosed_mass.models.description import load_engine, write_engine
 
     points = tmp_path / "points.csv"
     (tmp_path / "f00.csv").write_bytes((bench / "f00.csv").read_bytes())
@@ -691,7 +691,7 @@ def test_a_named_pipe_input_is_refused_without_hanging(tmp_path):
 def test_a_bad_format_is_an_option_error_before_any_file_is_read(bench, tmp_path, capsys):
     """Case 12: one file_error row per file and exit 1."""
     from enclosed_mass.batch import run_batch
-    from enclosed_mass.engine_file import load_engine
+    from enclosed_mass.models.description import load_engine
 
     out = tmp_path / "o.csv"
     try:  # argparse (choices) or the batch's own check: exit 2 either way

@@ -8,7 +8,7 @@ pd = pytest.importorskip("pandas")
 import enclosed_mass as em  # noqa: E402
 from enclosed_mass.io.csv_long import write_long_csv  # noqa: E402
 from enclosed_mass.io.pressure_data import PressureData  # noqa: E402
-from enclosed_mass.results import METRIC_FILE_COLUMNS, RESULT_COLUMNS, read_results, write_estimates  # noqa: E402
+from enclosed_mass.io.results_csv import METRIC_FILE_COLUMNS, RESULT_COLUMNS, read_results, write_estimates  # noqa: E402
 from enclosed_mass.virtual_bench import simulate_bench  # noqa: E402
 
 

@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from enclosed_mass.engine_file import load_engine
+from enclosed_mass.models.description import load_engine
 from enclosed_mass.estimators import hgo_estimate as hgo_any_configuration
 from enclosed_mass.estimators.hgo import StreamingObserver
-from enclosed_mass.reduced_model import simulate_reduced
+from enclosed_mass.models.reduced_model import simulate_reduced
 
 
 
@@ -180,7 +180,7 @@ def test_compiled_step_makes_no_heap_allocation():
     code = textwrap.dedent("""
         import numpy as np
         from numba.core.runtime import rtsys
-        from enclosed_mass.engine_file import load_engine
+        from enclosed_mass.models.description import load_engine
         from enclosed_mass.estimators.hgo import StreamingObserver
         spec = load_engine("paper-si-1.2")
         th = np.radians(-180.0 + 0.2 * np.arange(1801))

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from enclosed_mass import tdc
+from enclosed_mass.calibrate import tdc
 from enclosed_mass.cli import main
 
 DEG = math.pi / 180
@@ -67,7 +67,7 @@ def test_noise_is_in_the_standard_error(plant_traces):
 def test_balance_is_exact_for_a_polytropic_trace():
     """No loss and a constant gamma: the misfit vanishes at the true offset and grows either side."""
     eng = tdc.MotoredEngine(bore=0.08, stroke=0.09, rod=0.15, compression_ratio=12.0)
-    from enclosed_mass import geometry as geo
+    from enclosed_mass.physics import geometry as geo
 
     theta = np.arange(-120, 120.01, 0.2) * DEG
     v = geo.volume(theta - 0.8 * DEG, eng.bore, eng.stroke, eng.rod, eng.compression_ratio)
@@ -95,7 +95,7 @@ def test_rejects_what_is_not_a_motored_compression():
 
 def test_tdc_command_prints_writes_and_estimate_applies(plant_traces, tmp_path, capsys):
     """The command on a file of a shifted plant trace; --out writes [indicating] that loads."""
-    from enclosed_mass.engine_file import Indicating, load_engine, write_engine
+    from enclosed_mass.models.description import Indicating, load_engine, write_engine
     from enclosed_mass.studies.plants import sensor
 
     pr, res = plant_traces[4000.0]

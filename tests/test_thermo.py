@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from enclosed_mass import thermo
+from enclosed_mass.physics import thermo
 
 
 def test_constant_gas_is_the_papers():

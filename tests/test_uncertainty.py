@@ -1,5 +1,5 @@
 """The error budget (estimators.uncertainty) and its use in the MLE, on the virtual engine's
-closed phase (enclosed_mass.engine.closed_phase, LSODA) with plants that differ from the
+closed phase (enclosed_mass.models.virtual_engine.closed_phase, LSODA) with plants that differ from the
 estimator's engine file by draws of the declared uncertainties."""
 
 import dataclasses
@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from enclosed_mass import engine as E
-from enclosed_mass.engine_file import Uncertainty
+from enclosed_mass.models import virtual_engine as E
+from enclosed_mass.models.description import Uncertainty
 from enclosed_mass.estimators.base import STATUSES, CycleEstimate
 from enclosed_mass.estimators.mle import mle_estimate
 from enclosed_mass.estimators.uncertainty import (TEMPERATURE_BAND, assess_noise, correlation_time,
@@ -237,7 +237,7 @@ def _reference_terms(spec, grid, fit, names, sigma, prior_std, unc):
     difference for the model's own parameters (cv, heat transfer, offset), a central-difference
     Jacobian and a plain linear solve of the normal equations, taken at the fitted IVC
     temperature +- its standard error at the same pressure level (m T fixed)."""
-    from enclosed_mass.closed_model import closed_model
+    from enclosed_mass.models.closed_model import closed_model
 
     def model(s, th=grid):
         return closed_model(s, 3000.0, th, gas="constant", residual_fraction=0.05)
@@ -296,7 +296,7 @@ def test_budget_terms_equal_a_straightforward_reference(setup, unknowns, monkeyp
     computation to 1e-3 relative: through the MLE, through apply_error_budget without prebuilt
     models (as the Kalman filters call it), and with a budget step so coarse that the per-fit
     check must refine it."""
-    from enclosed_mass.closed_model import ModelParameters
+    from enclosed_mass.models.closed_model import ModelParameters
     from enclosed_mass.estimators import mle
     from enclosed_mass.estimators.base import MleDiagnostics
     from enclosed_mass.estimators.uncertainty import apply_error_budget
@@ -338,7 +338,7 @@ def test_budget_terms_equal_a_straightforward_reference(setup, unknowns, monkeyp
 
     check(d)
     # without prebuilt models, at the fit's own (every-sample here) model and Jacobian
-    from enclosed_mass.closed_model import closed_model
+    from enclosed_mass.models.closed_model import closed_model
     model = closed_model(spec, 3000.0, th, gas="constant", residual_fraction=0.05)
     est = apply_error_budget(
         spec=spec, speed_rpm=3000.0, theta=th, pressure=seg, model=model, fit=fit, names=names,
@@ -359,7 +359,7 @@ def test_noise_term_taken_at_the_colder_end_with_the_fits_priors(setup):
     reference at that point (every-sample model, its exact Jacobian, pinv of the information)
     gives it to 1e-3 (the budget's Jacobian there is its coarser nominal's); without the
     argument the fit's own term is kept."""
-    from enclosed_mass.closed_model import ModelParameters, closed_model
+    from enclosed_mass.models.closed_model import ModelParameters, closed_model
     from enclosed_mass.estimators.base import MleDiagnostics
     from enclosed_mass.estimators.uncertainty import apply_error_budget
 
@@ -431,7 +431,7 @@ def test_budget_on_a_sample_subset_equals_every_sample(paper_engine, monkeypatch
     """On 0.1 deg data the motored budget's models run on the 1-deg subset with quadrature
     weights: each term within 1e-4 and the standard error within 1e-5 of the same budget on
     every sample (BUDGET_SAMPLE_STEP 0), the fits unchanged."""
-    from enclosed_mass.closed_model import ModelParameters, closed_model
+    from enclosed_mass.models.closed_model import ModelParameters, closed_model
     from enclosed_mass.estimators import mle, uncertainty
 
     spec = paper_engine.replace(uncertainty=UNC)

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from enclosed_mass import valves as vl
+from enclosed_mass.physics import valves as vl
 
 
 def test_lift_profile():

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from enclosed_mass.combustion import wiebe_fraction
+from enclosed_mass.physics.combustion import wiebe_fraction
 from enclosed_mass.virtual_bench import simulate_bench, wiebe_burn_angle
 
 

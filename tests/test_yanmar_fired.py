@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from enclosed_mass import geometry as geo
-from enclosed_mass.engine_file import load_engine
+from enclosed_mass.physics import geometry as geo
+from enclosed_mass.models.description import load_engine
 from enclosed_mass.studies import yanmar_fired as yf
 
 

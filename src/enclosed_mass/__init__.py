@@ -14,8 +14,8 @@ __version__ = "0.1.0"
 
 __all__ = ["estimate", "read_pressure", "load_engine", "read_results", "__version__"]
 
-_LAZY = {"estimate": ".analysis", "read_pressure": ".io", "load_engine": ".engine_file",
-         "read_results": ".results"}
+_LAZY = {"estimate": ".analysis", "read_pressure": ".io", "load_engine": ".models.description",
+         "read_results": ".io.results_csv"}
 
 
 def __getattr__(name):

@@ -6,7 +6,7 @@ file, runs an estimator (:func:`enclosed_mass.estimators.estimate`) and adds the
 numbers of the file and the combustion metrics of every cycle
 (:func:`enclosed_mass.combustion_metrics.cycle_metrics`), so that the result, its table
 (:meth:`~enclosed_mass.estimators.EstimateResult.to_dataframe`) and its file
-(:func:`enclosed_mass.results.write_estimates`) carry the same cycle numbers and columns.
+(:func:`enclosed_mass.io.results_csv.write_estimates`) carry the same cycle numbers and columns.
 """
 
 from __future__ import annotations
@@ -75,7 +75,7 @@ def estimate(data, engine="paper-si-1.2", speed_rpm: float | None = None, *, met
     from . import _kernel_cache
 
     _kernel_cache.install()
-    from .engine_file import EngineSpec, load_engine
+    from .models.description import EngineSpec, load_engine
     from .estimators import DEFAULT_METHOD
     from .estimators import estimate as run
     from .io import PressureData, read_pressure

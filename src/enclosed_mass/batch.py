@@ -7,7 +7,7 @@ appends one CSV row per cycle to ``out_path``:
 ``file, cycle, mass_mg, standard_error_mg, cycle_standard_error_mg, temperature_ivc_K, settled_deg, status,
 method, message``
 
-(edge units as :func:`enclosed_mass.results.estimate_rows`; angles firing TDC at 0; ``\\n``
+(edge units as :func:`enclosed_mass.io.results_csv.estimate_rows`; angles firing TDC at 0; ``\\n``
 line ends). A file that cannot be read or that the estimator rejects as a whole gives one
 row with status ``"file_error"``, an empty cycle and the reason in ``message``; a bad
 cycle has its estimator status (``"bad_input"``, ``"not_settled"``, ...). Nothing stops
@@ -381,7 +381,7 @@ def _batch_options(method, window, estimate_options):
 
 
 def _fmt_row(w, file, row):
-    from .results import spreadsheet_text as text
+    from .io.results_csv import spreadsheet_text as text
 
     w.writerow([text(file), row["cycle"], row["mass_mg"], row["standard_error_mg"], row["cycle_standard_error_mg"],
                 row["temperature_ivc_K"], row["settled_deg"], text(row["status"]), text(row["method"]),
@@ -408,7 +408,7 @@ def estimate_file_rows(path, spec, speed_rpm, *, method="mle", window="compressi
     file_label : str or None
         Value of the ``file`` column; default ``str(path)``.
     conditions : RunConditions or None
-        This file's conditions (:mod:`enclosed_mass.conditions`): its speed (else ``speed_rpm``),
+        This file's conditions (:mod:`enclosed_mass.io.conditions`): its speed (else ``speed_rpm``),
         intake state, ignition, TDC offset, pegging, angle convention and pressure unit over
         ``spec`` and ``read_options``; conditions that do not fit the engine are a ``file_error``.
 
@@ -430,7 +430,7 @@ def estimate_file_rows(path, spec, speed_rpm, *, method="mle", window="compressi
         return _error_block(label, method, msg)
 
     if conditions is not None:
-        from .conditions import engine_at
+        from .io.conditions import engine_at
 
         try:
             spec = engine_at(spec, conditions)
@@ -505,7 +505,7 @@ def estimate_chunks(theta, chunks, spec, speed_rpm, out, *, method="mle", window
         The estimator rejects a chunk as a whole (grid, window).
     """
     from .estimators import estimate
-    from .results import estimate_rows
+    from .io.results_csv import estimate_rows
 
     w = csv.writer(out, lineterminator="\n")
     opts = _batch_options(method, window, estimate_options)
@@ -604,7 +604,8 @@ def _start_method() -> str:
 
 def _preload_task_modules():
     """Import here what a task runs, so that forked workers start with it loaded."""
-    from . import io, results  # noqa: F401
+    from . import io  # noqa: F401
+    from .io import results_csv  # noqa: F401
     from .estimators import estimate  # noqa: F401
 
 
@@ -1030,8 +1031,8 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
         ``str -> str`` applied to the message of every ``file_error`` row (the command
         line passes one that names its flags instead of these keyword arguments).
     conditions : mapping or None
-        {pressure file (resolved Path): :class:`~enclosed_mass.conditions.RunConditions`}, e.g.
-        :func:`~enclosed_mass.conditions.read_conditions`: each file's speed, intake state,
+        {pressure file (resolved Path): :class:`~enclosed_mass.io.conditions.RunConditions`}, e.g.
+        :func:`~enclosed_mass.io.conditions.read_conditions`: each file's speed, intake state,
         ignition, TDC offset, pegging, angle convention and pressure unit over the arguments.
         Every input must have its row (a file without one is an error, as is a row of no input).
 

@@ -198,8 +198,8 @@ def build_parser() -> argparse.ArgumentParser:
 def _cmd_simulate(a) -> int:
     if a.cycles is not None:
         return _simulate_bench(a)
-    from .engine import simulate
-    from .engine_file import load_engine
+    from .models.virtual_engine import simulate
+    from .models.description import load_engine
     from .plots import plot_cycle
 
     spec = load_engine(a.engine)
@@ -228,7 +228,7 @@ def _cmd_simulate(a) -> int:
 
 
 def _simulate_bench(a) -> int:
-    from .engine_file import load_engine
+    from .models.description import load_engine
     from .io.csv_long import write_long_csv
     from .virtual_bench import simulate_bench
 
@@ -260,8 +260,8 @@ def _simulate_bench(a) -> int:
 
 
 def _cmd_calibrate(a) -> int:
-    from .calibration import DEFAULT_LOADS, DEFAULT_SPEEDS, calibrate_reduced_wall_loss
-    from .engine_file import load_engine, write_engine
+    from .calibrate.wall_loss import DEFAULT_LOADS, DEFAULT_SPEEDS, calibrate_reduced_wall_loss
+    from .models.description import load_engine, write_engine
     from .plots import plot_calibration
 
     spec = load_engine(a.engine)
@@ -305,8 +305,8 @@ def _estimate_setup(a):
     options of the estimate command; every flag range-checked here."""
     import dataclasses
 
-    from .conditions import RunConditions, engine_at, pegging_fields
-    from .engine_file import load_engine
+    from .io.conditions import RunConditions, engine_at, pegging_fields
+    from .models.description import load_engine
     from .estimators import DEFAULT_METHOD, METHODS
     from .estimators.options import (LAMBDA_RANGE, SIGMA_RANGE, SPEED_RANGE, TEMPERATURE_RANGE,
                                      TEMPERATURE_STD_RANGE, resolve_options)
@@ -421,7 +421,7 @@ def _cmd_estimate(a) -> int:
               "(docs/engine-files.md)", file=sys.stderr)
     table = None
     if a.conditions:
-        from .conditions import read_conditions
+        from .io.conditions import read_conditions
 
         table = read_conditions(a.conditions)
         if not a.inputs:
@@ -434,7 +434,7 @@ def _cmd_estimate(a) -> int:
         return _estimate_batch(a, spec, method, options, read, table)
     speed = a.speed
     if table is not None:
-        from .conditions import engine_at
+        from .io.conditions import engine_at
 
         cond = table.get(Path(a.inputs[0]).resolve())
         if cond is None:
@@ -449,7 +449,7 @@ def _cmd_estimate(a) -> int:
     from .io import check_pressure_plausibility, read_pressure
     from .batch import progress_path_of
     from .output_files import OutputLock, lock_path_of, refuse_inputs_as_output
-    from .results import write_estimates
+    from .io.results_csv import write_estimates
 
     refuse_inputs_as_output([a.out], a.inputs, flag="--out")
     refuse_inputs_as_output([lock_path_of(a.out)], a.inputs, flag="the lock file of --out")
@@ -552,9 +552,9 @@ def _cmd_benchmark(a) -> int:
 
 
 def _cmd_calibrate_reference(a) -> int:
-    from .engine_file import load_engine
-    from .reference import read_points
-    from .reference_calibration import calibrate_to_reference, write_calibrated_engine
+    from .models.description import load_engine
+    from .calibrate.bench_reference import read_points
+    from .calibrate.reference import calibrate_to_reference, write_calibrated_engine
 
     spec = load_engine(a.engine)
     points, missing = read_points(a.points)
@@ -608,11 +608,11 @@ def _benchmark_mismatch(a) -> None:
 def _cmd_tdc(a) -> int:
     import dataclasses
 
-    from .engine_file import load_engine, write_engine
+    from .models.description import load_engine, write_engine
     from .estimators.options import SPEED_RANGE
     from .io import read_pressure
     from .output_files import refuse_inputs_as_output
-    from .tdc import tdc_offset_of_engine
+    from .calibrate.tdc import tdc_offset_of_engine
 
     lo, hi = SPEED_RANGE
     _check_flag("--speed", a.speed, f"{lo:g}..{hi:g} rpm", lambda v: lo <= v <= hi)
@@ -662,8 +662,8 @@ def _cmd_demo(a) -> int:
 
 
 def _cmd_engine_template(a) -> int:
-    from .engine_file import load_engine
-    from .engine_template import write_engine_template
+    from .models.description import load_engine
+    from .models.engine_template import write_engine_template
 
     out = write_engine_template(a.out, a.kind)
     spec = load_engine(out)
@@ -673,7 +673,7 @@ def _cmd_engine_template(a) -> int:
 
 
 def _cmd_engines(a) -> int:
-    from .engine_file import builtin_engines, load_engine
+    from .models.description import builtin_engines, load_engine
 
     for name in builtin_engines():
         print(f"{name}: {load_engine(name).name}")
@@ -805,8 +805,8 @@ def _user_errors() -> tuple:
     taken from the modules only when loaded (an error of a module never imported cannot
     have been raised), so that ``estimate`` does not import the virtual engine."""
     errors = [ValueError, RuntimeError, ConnectionError, OSError]
-    for module, name in (("enclosed_mass.engine", "EngineModelError"),
-                         ("enclosed_mass.engine_file", "EngineFileError")):
+    for module, name in (("enclosed_mass.models.virtual_engine", "EngineModelError"),
+                         ("enclosed_mass.models.description", "EngineFileError")):
         if module in sys.modules:
             errors.append(getattr(sys.modules[module], name))
     return tuple(errors)

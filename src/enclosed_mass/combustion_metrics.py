@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import geometry as geo
+from .physics import geometry as geo
 
 __all__ = ["CombustionMetrics", "METRIC_COLUMNS", "imep", "net_heat_release", "burn_angles", "cycle_metrics",
            "ratio_of_specific_heats", "wall_heat"]
@@ -182,7 +182,7 @@ def wall_heat(theta, pressure, volume, mass, spec, speed_rpm):
     ----------
     Woschni (1967), SAE 670931; the paper's eqs. (3)-(4).
     """
-    from .heat_transfer import wall_heat_loss, woschni_coefficient, woschni_gas_velocity
+    from .physics.heat_transfer import wall_heat_loss, woschni_coefficient, woschni_gas_velocity
 
     g, ht = spec.geometry, spec.heat_transfer
     w = ht.woschni

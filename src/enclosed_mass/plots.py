@@ -8,7 +8,6 @@ without a display.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import matplotlib
@@ -17,17 +16,17 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["plot_cycle", "plot_calibration", "plot_estimates", "save_figure"]
+from .physics.angles import DEG_PER_RAD  # noqa: E402
 
-_DEG = 180.0 / math.pi
+__all__ = ["plot_cycle", "plot_calibration", "plot_estimates", "save_figure"]
 
 
 def _mark_events(ax, summary):
     for ang, label in ((summary.ivc, "IVC"), (summary.evo, "EVO")):
-        ax.axvline(ang * _DEG, color="0.6", lw=0.8, ls=":")
-        ax.text(ang * _DEG, ax.get_ylim()[1], label, ha="center", va="bottom", fontsize=7, color="0.4")
+        ax.axvline(ang * DEG_PER_RAD, color="0.6", lw=0.8, ls=":")
+        ax.text(ang * DEG_PER_RAD, ax.get_ylim()[1], label, ha="center", va="bottom", fontsize=7, color="0.4")
     if summary.combustion:
-        ax.axvline(summary.ignition * _DEG, color="tab:red", lw=0.8, ls=":")
+        ax.axvline(summary.ignition * DEG_PER_RAD, color="tab:red", lw=0.8, ls=":")
 
 
 def plot_cycle(trace, summary, path, title: str | None = None) -> Path:
@@ -35,8 +34,8 @@ def plot_cycle(trace, summary, path, title: str | None = None) -> Path:
 
     Parameters
     ----------
-    trace : engine.Trace
-    summary : engine.Summary
+    trace : virtual_engine.Trace
+    summary : virtual_engine.Summary
     path : str or Path, PNG to write
     title : str, optional
 
@@ -44,7 +43,7 @@ def plot_cycle(trace, summary, path, title: str | None = None) -> Path:
     -------
     Path
     """
-    deg = trace.theta * _DEG
+    deg = trace.theta * DEG_PER_RAD
     fig, axes = plt.subplots(2, 2, figsize=(10, 7), constrained_layout=True)
     ax = axes[0, 0]
     ax.plot(deg, trace.pressure * 1e-5, color="k")
@@ -76,7 +75,7 @@ def plot_calibration(calibration, path) -> Path:
 
     Parameters
     ----------
-    calibration : calibration.Calibration
+    calibration : WallLossCalibration (:mod:`enclosed_mass.calibrate.wall_loss`)
     path : str or Path, PNG to write
 
     Returns
@@ -88,7 +87,7 @@ def plot_calibration(calibration, path) -> Path:
     # (a) the extreme points of the map: lowest and highest error
     order = sorted(pts, key=lambda p: p.error)
     for p, color in ((order[0], "tab:blue"), (order[-1], "tab:red")):
-        deg = p.theta * _DEG
+        deg = p.theta * DEG_PER_RAD
         lab = f"{p.speed_rpm:g} rpm, {p.imep * 1e-5:g} bar"
         ax1.plot(deg, p.q_woschni * 1e-3, color=color, label=f"Woschni, {lab}")
         ax1.plot(deg, p.q_reduced * 1e-3, color=color, ls="--", label=f"reduced (eq. 8), {lab}")

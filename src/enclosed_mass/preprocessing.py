@@ -2,8 +2,8 @@
 phase correction, filtering and loss-angle estimation.
 
 Pure functions on arrays. Angles are internal crank angles ``theta`` [rad] with firing
-TDC at 0 (see :mod:`enclosed_mass.angles`); pressures are [Pa]; volumes [m3] are passed
-in by the caller (e.g. from :func:`enclosed_mass.geometry.volume`).
+TDC at 0 (see :mod:`enclosed_mass.physics.angles`); pressures are [Pa]; volumes [m3] are passed
+in by the caller (e.g. from :func:`enclosed_mass.physics.geometry.volume`).
 
 Where a function accepts several cycles, ``pressure`` has shape ``(..., n_samples)``
 (typically ``(n_cycles, n_samples)``) on the common grid ``theta`` of shape
@@ -15,6 +15,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from .physics.angles import RAD_PER_DEG
 
 __all__ = [
     "CycleSplitError",
@@ -28,7 +30,6 @@ __all__ = [
 ]
 
 _CYCLE = 4.0 * np.pi
-_DEG = np.pi / 180.0
 # Angle grids of two cycles are the same if they agree to this [rad] (about 6e-5 deg):
 # far below any encoder resolution, far above float round-off of deg->rad conversion.
 _GRID_ATOL = 1e-6
@@ -52,7 +53,7 @@ class CycleSplitError(ValueError):
 
 
 def _deg(x) -> str:
-    return f"{float(x) / _DEG:.6g} deg"
+    return f"{float(x) / RAD_PER_DEG:.6g} deg"
 
 
 def _grid(theta, name="theta") -> np.ndarray:
@@ -290,7 +291,7 @@ def resample(theta, pressure, new_theta, kind="linear"):
     raise ValueError(f"unknown kind {kind!r}; expected 'linear' or 'cubic'")
 
 
-def peg_to_intake(theta, pressure, intake_pressure, window=(-190 * _DEG, -170 * _DEG)):
+def peg_to_intake(theta, pressure, intake_pressure, window=(-190 * RAD_PER_DEG, -170 * RAD_PER_DEG)):
     """Peg (absolute-reference) pressure to the intake manifold pressure near intake BDC.
 
     The offset makes the mean pressure over ``window`` equal ``intake_pressure``; it

@@ -1,6 +1,6 @@
 """A bench file from the virtual engine: many cycles as an indicating system records them.
 
-The operating point is run to its cyclic steady state once (:mod:`enclosed_mass.engine`);
+The operating point is run to its cyclic steady state once (:mod:`enclosed_mass.models.virtual_engine`);
 each recorded cycle then gets its own burn (cycle-to-cycle combustion variation: start and
 duration of the Wiebe burn drawn per cycle, the closed phase integrated again from the
 same state at IVC), and the sensor adds a pegging offset and white noise. The true values
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .engine_file import EngineSpec
+from .models.description import EngineSpec
 from .io.pressure_data import PressureData
 
 __all__ = ["BenchFile", "simulate_bench", "wiebe_burn_angle"]
@@ -38,7 +38,7 @@ class BenchFile:
     offset : float [Pa], pegging offset added to every cycle
     noise : float [Pa], standard deviation of the white noise added
     speed_rpm : float [rpm]
-    summary : enclosed_mass.engine.Summary of the steady-state cycle
+    summary : enclosed_mass.models.virtual_engine.Summary of the steady-state cycle
     """
 
     data: PressureData
@@ -92,7 +92,7 @@ def simulate_bench(spec: EngineSpec, speed_rpm: float, imep: float, *, n_cycles:
     -------
     BenchFile
     """
-    from .engine import closed_phase, solve_operating_point
+    from .models.virtual_engine import closed_phase, solve_operating_point
 
     if int(n_cycles) != n_cycles or n_cycles < 1:
         raise ValueError(f"n_cycles = {n_cycles!r} is out of range: accepted an integer >= 1")

@@ -17,9 +17,9 @@ from collections.abc import MutableMapping
 
 import numpy as np
 
-from ..engine_file import DEFAULT_INDICATING, require_described
+from ..models.description import DEFAULT_INDICATING, require_described
 from ..io.pressure_data import MIN_PLAUSIBLE_MAX_PA, PressureData
-from ..reference import load_pressure
+from .ivc_pressure import load_pressure
 from .base import (CYCLE_COLUMNS, STATUSES, CycleEstimate, Diagnostics, EstimateResult, IdealGasDiagnostics,
                    KalmanDiagnostics, MleDiagnostics)
 from .options import (EstimateOptions, HgoOptions, IdealGasOptions, KalmanOptions, MleOptions, OptionError,
@@ -151,8 +151,8 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
         window.
 
     The engine file's ``[indicating]`` table (``spec.indicating``) is applied first: the
-    data's TDC offset and pegging (:func:`enclosed_mass.conditions.prepare_pressure`,
-    :func:`enclosed_mass.conditions.pegging_fields`).
+    data's TDC offset and pegging (:func:`enclosed_mass.io.conditions.prepare_pressure`,
+    :func:`enclosed_mass.io.conditions.pegging_fields`).
 
     A calibrated engine file (``spec.calibration``, the ``[calibration]`` table written by
     ``calibrate-reference``) is used as it is: its TDC phase is applied to the data (one
@@ -189,7 +189,7 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
     theta = np.asarray(theta, dtype=float)
     if getattr(spec, "indicating", DEFAULT_INDICATING) != DEFAULT_INDICATING:
         # the engine file's [indicating]: the data's TDC offset and pegging (conditions module)
-        from ..conditions import pegging_fields, prepare_pressure
+        from ..io.conditions import pegging_fields, prepare_pressure
 
         theta, pressure = prepare_pressure(theta, pressure, spec)
         peg = pegging_fields(method, spec.indicating.pegging, opts)
@@ -341,7 +341,7 @@ def _given(name: str, options, fields: dict) -> bool:
 
 
 def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
-    r"""The engine file's ``[calibration]`` (:class:`~enclosed_mass.engine_file.Calibration`)
+    r"""The engine file's ``[calibration]`` (:class:`~enclosed_mass.models.description.CalibrationTable`)
     as it is: (theta [rad], pressure [Pa], runner).
 
     The data are resampled onto the grid corrected by the TDC phase :math:`\delta`
@@ -350,7 +350,7 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
     calibrated pegging error is subtracted. For the methods with a temperature prior, unless
     the caller set them: each cycle's prior is
     :func:`~.ideal_gas.engine_prior_temperature` at this speed and the cycle's pressure at
-    IVC (:func:`~enclosed_mass.reference.load_pressure`), its std the ``[uncertainty]``
+    IVC (:func:`~enclosed_mass.estimators.ivc_pressure.load_pressure`), its std the ``[uncertainty]``
     table's ``temperature_ivc_K`` (the calibration's predicted mass standard error as a
     temperature: its fitted-quantity covariance propagated), the residual fraction the
     calibrated one.
@@ -372,7 +372,7 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
     import dataclasses
 
     from ..preprocessing import shift_phase
-    from ..reference import load_pressure
+    from .ivc_pressure import load_pressure
     from .ideal_gas import engine_prior_temperature
     from .options import OptionError
 

@@ -27,7 +27,7 @@ A status other than ``"ok"`` always comes with ``mass = NaN`` and a ``message`` 
 why: a failed cycle never yields a number, and it never affects the other cycles.
 
 :data:`CYCLE_COLUMNS` is the one per-cycle result schema (SI units, named in the keys);
-:mod:`enclosed_mass.results` converts it to edge units (mg, deg) when writing.
+:mod:`enclosed_mass.io.results_csv` converts it to edge units (mg, deg) when writing.
 """
 
 from __future__ import annotations
@@ -314,10 +314,10 @@ class EstimateResult:
 
     def to_dataframe(self):
         """The result as a pandas DataFrame with the columns and edge units of the result
-        file (:data:`enclosed_mass.results.RESULT_COLUMNS`, mg, deg, bar; the metric
+        file (:data:`enclosed_mass.io.results_csv.RESULT_COLUMNS`, mg, deg, bar; the metric
         columns when :attr:`metrics` is set), one row per cycle, ``cycle`` the cycle
         number. Needs pandas (``pip install pandas``)."""
-        from ..results import results_dataframe
+        from ..io.results_csv import results_dataframe
 
         return results_dataframe(self)
 

@@ -1,7 +1,7 @@
 r"""Cramer-Rao lower bound of the trapped mass from cylinder pressure.
 
 With white Gaussian pressure noise of standard deviation :math:`\sigma` on N samples and
-the closed-phase model :math:`p(\theta_i; \beta)` of :mod:`enclosed_mass.closed_model`
+the closed-phase model :math:`p(\theta_i; \beta)` of :mod:`enclosed_mass.models.closed_model`
 (:math:`\beta` = mass, IVC temperature and the unknown nuisance parameters of an
 *information set*), the Fisher information is
 
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..closed_model import PARAMETER_NAMES, ClosedModel, ModelParameters
+from ..models.closed_model import PARAMETER_NAMES, ClosedModel, ModelParameters
 
 __all__ = ["INFORMATION_SETS", "BoundResult", "cramer_rao_bound", "information_set"]
 

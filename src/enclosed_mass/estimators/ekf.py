@@ -4,7 +4,7 @@ State :math:`x = [\ln T, \ln m, \Delta p, s_h]` (temperature [K], mass [kg], peg
 offset [Pa] and the scale of the engine file's Woschni coefficient [-]; the logarithms
 make the ideal-gas constraint of the pressure level linear in the state, so the
 linearisation does not mistake its curvature for information); dynamics: the closed-phase
-energy balance of :mod:`enclosed_mass.closed_model` advanced one sample by RK4 (mass,
+energy balance of :mod:`enclosed_mass.models.closed_model` advanced one sample by RK4 (mass,
 offset and heat-transfer scale constant); measurement
 :math:`p_i = m\,r(\theta_i)\,T/V_i + \Delta p + v_i`.
 
@@ -118,8 +118,8 @@ from collections import OrderedDict
 import numpy as np
 
 from .._ufunc import kernel_array
-from ..closed_model import ClosedModel, ModelParameters, closed_model
-from ..engine_file import EngineSpec
+from ..models.closed_model import ClosedModel, ModelParameters, closed_model
+from ..models.description import EngineSpec
 from . import kalman_kernels
 from .base import (CycleEstimate, EstimateResult, KalmanDiagnostics, as_cycles,
                    resolve_window, uniform_step, window_indices)

@@ -31,10 +31,10 @@ import math
 
 import numpy as np
 
-from .. import geometry as geo
-from ..engine_file import EngineSpec
-from ..thermo import cv as thermo_cv
-from ..thermo import gas_pair, mixture_gas_constant
+from ..physics import geometry as geo
+from ..models.description import EngineSpec
+from ..physics.thermo import cv as thermo_cv
+from ..physics.thermo import gas_pair, mixture_gas_constant
 from .base import (CycleEstimate, EstimateResult, IdealGasDiagnostics, as_cycles,
                    uniform_step, window_indices)
 from .noise import noise_std
@@ -71,7 +71,7 @@ def engine_prior_temperature(spec: EngineSpec, residual_fraction: float = 0.05, 
     Without a ``[calibration]`` table: intake temperature, heat-up and residual correction
     with the exhaust temperature (:func:`ideal_gas_temperature`). With one
     (``spec.calibration``, written by ``calibrate-reference``): its map model
-    :meth:`~enclosed_mass.engine_file.Calibration.temperature_ivc` at ``operating_point``
+    :meth:`~enclosed_mass.models.description.CalibrationTable.temperature_ivc` at ``operating_point``
     = (speed [rpm], pressure at IVC [Pa]), or at the map centre when it is None; then
     ``residual_fraction`` and ``heat_up`` are not used (the calibrated offset holds both).
     """

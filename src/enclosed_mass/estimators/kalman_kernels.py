@@ -1,7 +1,7 @@
 r"""Compiled loops (numba) of the Kalman filters :mod:`.ekf` and :mod:`.ukf`.
 
 State :math:`x = [\ln T, \ln m, \Delta p, s_h]` on the closed-phase model of
-:mod:`enclosed_mass.closed_model` (its :meth:`~enclosed_mass.closed_model.ClosedModel.kernel_arguments`
+:mod:`enclosed_mass.models.closed_model` (its :meth:`~enclosed_mass.models.closed_model.ClosedModel.kernel_arguments`
 give the model arrays): temperature [K], mass [kg], pegging offset [Pa] and the scale of
 the Woschni coefficient [-]; the measurement is :math:`p = m\,r(\theta)\,T/V + \Delta p`.
 Logarithms make the ideal-gas constraint (the pressure level fixes :math:`mT`) linear in
@@ -24,8 +24,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..closed_model import (J_HS, J_MASS, K_WOSCHNI_COEFFICIENT, N_J, _dtdtheta_partials, gas_constant, rk4_step,
-                            set_reference)
+from ..models.closed_model import J_HS, J_MASS, K_WOSCHNI_COEFFICIENT, N_J, _dtdtheta_partials, gas_constant, rk4_step, set_reference
 from .noise import finite_values
 from .uncertainty import _correlation_time_kernel
 
@@ -76,7 +75,7 @@ def _predict_log_temperature_jacobian(lt, lm, heat, i, theta, vol, dvol, area, v
     """:func:`_predict_log_temperature` and its derivatives by ln T, ln m and the
     heat-transfer scale into ``F0[0]``, ``F0[1]``, ``F0[3]``: the tangent of the RK4 step
     (its stages' sensitivities, as the forward sensitivity equations of
-    :mod:`enclosed_mass.closed_model`). The Woschni reference (p1, t1, v1) is the filter's,
+    :mod:`enclosed_mass.models.closed_model`). The Woschni reference (p1, t1, v1) is the filter's,
     fixed over the cycle; a compression window does not burn, so it enters no derivative.
     ``wb`` (8), ``g`` (1 + N_J) and ``tw`` (5, 3) are scratch."""
     k[K_WOSCHNI_COEFFICIENT] = woschni * heat

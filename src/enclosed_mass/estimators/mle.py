@@ -1,6 +1,6 @@
 r"""Batch maximum-likelihood estimate of the trapped mass (nonlinear least squares).
 
-Per cycle, the closed-phase model of :mod:`enclosed_mass.closed_model` is fitted to the
+Per cycle, the closed-phase model of :mod:`enclosed_mass.models.closed_model` is fitted to the
 measured pressure over the window,
 
 .. math::
@@ -55,8 +55,8 @@ import math
 
 import numpy as np
 
-from ..closed_model import ClosedModel, ModelParameters, closed_model
-from ..engine_file import EngineSpec
+from ..models.closed_model import ClosedModel, ModelParameters, closed_model
+from ..models.description import EngineSpec
 from .base import (CycleEstimate, EstimateResult, MleDiagnostics, as_cycles,
                    resolve_window, uniform_step, window_indices)
 from .bound import information_set

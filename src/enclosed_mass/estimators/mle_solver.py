@@ -10,7 +10,7 @@ It minimises the same cost as the scipy path of :func:`~enclosed_mass.estimators
     \qquad u \in [l, h],
 
 in the scaled unknowns :math:`u = \beta / s`, with the exact model Jacobian of
-:meth:`~enclosed_mass.closed_model.ClosedModel.pressure_and_jacobian` (forward sensitivity
+:meth:`~enclosed_mass.models.closed_model.ClosedModel.pressure_and_jacobian` (forward sensitivity
 equations, one model pass per iterate), the Gaussian priors as extra residual rows and
 the box bounds by an active set and projection: the step
 :math:`(J^TJ + \lambda\,\mathrm{diag}(J^TJ))\,\delta = -J^T r` (Marquardt) over the unknowns
@@ -43,9 +43,8 @@ import numpy as np
 from numba import njit
 
 from .._ufunc import kernel_array
-from ..closed_model import (J_MASS, J_Q, JACOBIAN_NAMES, K_RESIDUAL_FRACTION, N_J, NODE_SHAPE, PARAMETER_NAMES,
-                            ClosedModel, _hermite_basis, evaluate, node_jacobian)
-from ..thermo import mixture_gas_constant
+from ..models.closed_model import J_MASS, J_Q, JACOBIAN_NAMES, K_RESIDUAL_FRACTION, N_J, NODE_SHAPE, PARAMETER_NAMES, ClosedModel, _hermite_basis, evaluate, node_jacobian
+from ..physics.thermo import mixture_gas_constant
 
 __all__ = ["SolverResult", "solve_least_squares", "STATUS_MESSAGES"]
 

@@ -27,7 +27,7 @@ Julier, S. J., Uhlmann, J. K., "Unscented filtering and nonlinear estimation", P
 
 from __future__ import annotations
 
-from ..engine_file import EngineSpec
+from ..models.description import EngineSpec
 from .base import EstimateResult
 from .ekf import _estimate
 from .options import EstimateOptions, resolve_options

@@ -66,9 +66,8 @@ import numpy as np
 from numba import njit
 
 from .._ufunc import kernel_array
-from ..closed_model import (JACOBIAN_NAMES, NODE_SHAPE, PARAMETER_NAMES, ClosedModel, ModelParameters, closed_model,
-                            evaluate)
-from ..engine_file import EngineSpec, Uncertainty
+from ..models.closed_model import JACOBIAN_NAMES, NODE_SHAPE, PARAMETER_NAMES, ClosedModel, ModelParameters, closed_model, evaluate
+from ..models.description import EngineSpec, Uncertainty
 from .base import CycleEstimate, Diagnostics
 from .posterior import joint_posterior, window_spread
 from .noise import _median, finite_values
@@ -932,7 +931,7 @@ def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
     and a fitted scale far from 1 stands for the model's other shape errors, not for more
     wall heat (at the fitted scale the term was 3.2x the independent plant's shift).
     Every perturbed pressure comes from one compiled call (the model's kernel
-    :func:`~enclosed_mass.closed_model.evaluate`).
+    :func:`~enclosed_mass.models.closed_model.evaluate`).
 
     Parameters
     ----------

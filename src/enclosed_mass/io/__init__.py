@@ -109,7 +109,7 @@ def read_pressure(
     convention : str
         Angle convention of the file: ``"tdc0"`` (firing TDC at 0 deg) or ``"paper"``
         (firing TDC at 360 deg). Never guessed; angles clearly inconsistent with it are
-        an error (see :func:`enclosed_mass.angles.check_convention`).
+        an error (see :func:`enclosed_mass.physics.angles.check_convention`).
     pressure_unit : str, optional
         ``"Pa"``, ``"kPa"``, ``"bar"`` or ``"MPa"``. Default: the unit the file states
         (csv-long header, indicating-csv units row, matlab variable suffix), else bar.

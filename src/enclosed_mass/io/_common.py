@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from enclosed_mass.angles import CONVENTIONS, CYCLE_DEG, check_convention, to_internal
+from enclosed_mass.physics.angles import CONVENTIONS, CYCLE_DEG, check_convention, to_internal
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 from enclosed_mass.io.quality import cycle_peaks, find_cycle_problems
 from enclosed_mass.preprocessing import CycleSplitError, split_cycles

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from enclosed_mass.angles import CYCLE_DEG, from_internal
+from enclosed_mass.physics.angles import CYCLE_DEG, from_internal
 from enclosed_mass.io import _common as c
 from enclosed_mass.io import _parse
 from enclosed_mass.io.columns import choose_columns, is_unit_row

@@ -51,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
-from enclosed_mass.angles import CYCLE_DEG
+from enclosed_mass.physics.angles import CYCLE_DEG
 from enclosed_mass.io import _common as c
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 from enclosed_mass.preprocessing import CycleSplitError, resample, split_cycles

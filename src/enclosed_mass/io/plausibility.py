@@ -26,9 +26,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from enclosed_mass import geometry
+from enclosed_mass.physics import geometry
 from enclosed_mass.io._common import PLAUSIBLE_PEAK_BAR, PRESSURE_UNITS
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
+from enclosed_mass.physics.angles import RAD_PER_DEG
 
 __all__ = [
     "POLYTROPIC_EXPONENT_RANGE",
@@ -50,9 +51,8 @@ UNIT_PREFERENCE_RATIO = 4.0
 this many times nearer (ratio of the log distances' exponentials) the engine file's intake
 pressure: e.g. as kPa 0.15x the intake pressure, as psi 1.05x."""
 
-_DEG = np.pi / 180.0
-_COMPRESSION_END = -30.0 * _DEG
-_BDC_HALF_WIDTH = 10.0 * _DEG
+_COMPRESSION_END = -30.0 * RAD_PER_DEG
+_BDC_HALF_WIDTH = 10.0 * RAD_PER_DEG
 
 
 def _wrapped(theta):

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from enclosed_mass.angles import CONVENTIONS, CYCLE_DEG, from_internal
+from enclosed_mass.physics.angles import CONVENTIONS, CYCLE_DEG, from_internal
 from enclosed_mass.io.quality import find_cycle_problems
 
 __all__ = ["PressureData", "PressureFileError", "MIN_PLAUSIBLE_MAX_PA"]
@@ -100,7 +100,7 @@ class PressureData:
     source : str
         File name the data came from.
     convention : str
-        Angle convention of the source file, one of :data:`~enclosed_mass.angles.CONVENTIONS`
+        Angle convention of the source file, one of :data:`~enclosed_mass.physics.angles.CONVENTIONS`
         (``theta`` is always internal).
     cycle_problems : tuple of str, length n_cycles
         Per cycle, what is wrong with it in user words, or ``""`` if nothing is:

@@ -37,9 +37,9 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from tqdm.auto import tqdm
 
-from .. import engine as E
-from ..closed_model import ModelParameters, closed_model
-from ..engine_file import EngineSpec, load_engine
+from ..models import virtual_engine as E
+from ..models.closed_model import ModelParameters, closed_model
+from ..models.description import EngineSpec, load_engine
 from ..estimators import estimate
 from ..estimators.bound import cramer_rao_bound
 

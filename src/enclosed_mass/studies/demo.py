@@ -40,11 +40,11 @@ def run_demo(out, *, n_cycles: int = DEMO_POINT["cycles"], report: bool = True, 
     ``true_mass_mg``, ``mean_imep_net_bar``, ``true_imep_net_bar``
     """
     from .. import analysis
-    from ..engine_file import load_engine
+    from ..models.description import load_engine
     from ..estimators import DEFAULT_METHOD
     from ..io import read_pressure
     from ..io.csv_long import write_long_csv
-    from ..results import write_estimates
+    from ..io.results_csv import write_estimates
     from ..virtual_bench import simulate_bench
 
     out = Path(out)

@@ -7,7 +7,6 @@ per-cycle estimates of the ``estimate`` command) stay in :mod:`enclosed_mass.plo
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 from ..plots import save_figure  # first: selects the Agg backend
@@ -15,10 +14,11 @@ from ..plots import save_figure  # first: selects the Agg backend
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..physics.angles import DEG_PER_RAD  # noqa: E402
+
 __all__ = ["plot_observer_quantity", "plot_mass_estimate", "plot_mass_error", "plot_pressure_cases",
            "plot_study_noise", "plot_study_sensitivity", "plot_study_map"]
 
-_DEG = 180.0 / math.pi
 
 # --------------------------------------------------------------------------- paper reproduction
 # Figures of `enclosed_mass.studies.reproduce` (the paper's Figs. 1, 3-8). Inputs are plain SI arrays;
@@ -30,7 +30,7 @@ _EVENT_STYLE = {"IVC": "tab:green", "IT": "tab:red", "EVO": "tab:purple"}
 def _mark_angles(ax, events):
     """Vertical dotted lines with labels at the top of the axes (axes-fraction y)."""
     for label, ang in events.items():
-        x = ang * _DEG
+        x = ang * DEG_PER_RAD
         lo, hi = ax.get_xlim()
         if not (lo <= x <= hi):
             continue
@@ -80,9 +80,9 @@ def plot_observer_quantity(theta, true, est_theta, est, events, path, *, quantit
         "mass": (1e6, "in-cylinder mass [mg]"),
     }[quantity]
     fig, ax = plt.subplots(figsize=(8, 4.6), constrained_layout=True)
-    ax.plot(np.asarray(theta) * _DEG, np.asarray(true) * scale, color="k", lw=1.4,
+    ax.plot(np.asarray(theta) * DEG_PER_RAD, np.asarray(true) * scale, color="k", lw=1.4,
             label="virtual engine")
-    ax.plot(np.asarray(est_theta) * _DEG, np.asarray(est) * scale, color="tab:blue", lw=1.6,
+    ax.plot(np.asarray(est_theta) * DEG_PER_RAD, np.asarray(est) * scale, color="tab:blue", lw=1.6,
             ls="--", label="high-gain observer estimate")
     ax.set(xlabel="crank angle [CAD, firing TDC = 0]", ylabel=ylabel, xlim=xlim)
     if quantity == "mass":
@@ -132,8 +132,8 @@ def plot_mass_estimate(theta, true_mass, est_theta, est_mass, events, path, *, t
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.6), constrained_layout=True,
                                    gridspec_kw={"width_ratios": [1.5, 1.0]})
     for ax in (ax1, ax2):
-        ax.plot(theta * _DEG, true_mass * 1e6, color="k", lw=1.4, label="virtual engine")
-        ax.plot(est_theta * _DEG, est_mass * 1e6, color="tab:blue", lw=1.6, ls="--",
+        ax.plot(theta * DEG_PER_RAD, true_mass * 1e6, color="k", lw=1.4, label="virtual engine")
+        ax.plot(est_theta * DEG_PER_RAD, est_mass * 1e6, color="tab:blue", lw=1.6, ls="--",
                 label="high-gain observer estimate")
         ax.grid(alpha=0.3)
     ok = np.isfinite(est_mass)
@@ -144,7 +144,7 @@ def plot_mass_estimate(theta, true_mass, est_theta, est_mass, events, path, *, t
     _paper_axis(ax1)
     _mark_angles(ax1, events)
     # y range: the transient inside the zoomed span, at least +-zoom_band, at most +-30 %
-    span = (est_theta >= ivc) & (est_theta <= ivc + zoom_deg / _DEG) & ok
+    span = (est_theta >= ivc) & (est_theta <= ivc + zoom_deg / DEG_PER_RAD) & ok
     rel = est_mass[span] / m_trapped - 1.0 if np.any(span) else np.zeros(1)
     up = min(max(zoom_band, 1.05 * float(np.max(rel))), 0.3)
     down = min(max(zoom_band, -1.05 * float(np.min(rel))), 0.3)
@@ -152,7 +152,7 @@ def plot_mass_estimate(theta, true_mass, est_theta, est_mass, events, path, *, t
     ax2.axhspan(m_trapped * 0.99e6, m_trapped * 1.01e6, color="tab:green", alpha=0.15,
                 label="trapped mass +- 1 %")
     ax2.set(xlabel="crank angle [CAD, firing TDC = 0]", ylabel="in-cylinder mass [mg]",
-            xlim=(ivc * _DEG - 2.0, ivc * _DEG + zoom_deg), ylim=(lo, hi),
+            xlim=(ivc * DEG_PER_RAD - 2.0, ivc * DEG_PER_RAD + zoom_deg), ylim=(lo, hi),
             title="augmented view after IVC")
     ax2.legend(loc="upper right", fontsize=8)
     _mark_angles(ax2, events)
@@ -179,7 +179,7 @@ def plot_mass_error(est_theta, errors, events, path, *, title=None, ylim=(-60.0,
     -------
     Path
     """
-    deg = np.asarray(est_theta) * _DEG
+    deg = np.asarray(est_theta) * DEG_PER_RAD
     fig, ax = plt.subplots(figsize=(8.5, 4.6), constrained_layout=True)
     ax.axhspan(-1.0, 1.0, color="tab:green", alpha=0.15, label="+- 1 %")
     for label, err in errors.items():
@@ -215,7 +215,7 @@ def plot_pressure_cases(cases, path, *, title=None) -> Path:
                              constrained_layout=True, squeeze=False)
     for ax, case in zip(axes[0], cases):
         for label, theta, p, ls in case["lines"]:
-            ax.plot(np.asarray(theta) * _DEG, np.asarray(p) * 1e-5, ls=ls, lw=1.4, label=label)
+            ax.plot(np.asarray(theta) * DEG_PER_RAD, np.asarray(p) * 1e-5, ls=ls, lw=1.4, label=label)
         ax.set(xlabel="crank angle [CAD, firing TDC = 0]", ylabel="cylinder pressure [bar]",
                xlim=(-360.0, 360.0))
         ax.set_ylim(bottom=0.0)

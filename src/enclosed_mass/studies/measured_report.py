@@ -126,7 +126,7 @@ def _mean_cycle(data, result):
 def _fig_pv(theta, p, spec, path):
     import matplotlib.pyplot as plt
 
-    from .. import geometry as geo
+    from ..physics import geometry as geo
     from ..plots import save_figure
 
     g = spec.geometry

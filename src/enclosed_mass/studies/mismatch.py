@@ -60,14 +60,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..closed_model import ModelParameters, closed_model
-from ..engine_file import Uncertainty, load_engine
+from ..models.closed_model import ModelParameters, closed_model
+from ..models.description import Uncertainty, load_engine
 from ..estimators import EstimateOptions, cramer_rao_bound, estimate
 from ..estimators.bound import information_set
 from ..estimators.options import EXTRA_OPTIONS
 from .accuracy import StudyEstimator, _jsonable
 from .plants import PlantParameters, make_charge, sensor, simulate_closed_cycle
 from .plants import kinematics
+from ..physics.angles import RAD_PER_DEG
 
 __all__ = ["MismatchCondition", "BenchMethod", "METHODS", "conditions", "run_estimator", "condition_traces",
            "run_condition", "run_mismatch_bench", "meets_target", "bench_targets", "default_bench_method",
@@ -100,7 +101,6 @@ DRAWN_CYCLE_FACTOR = 5  # the drawn conditions get 5x the cycles (200 by default
 DRAWN_METHOD_CYCLES = {"hgo": 40}
 WRONG = 0.10  # a confident wrong number: |error| > 10 % ...
 WRONG_SIGMAS = 3.0  # ... and > 3 standard errors
-_DEG = math.pi / 180.0
 _COMMON_FIELDS = {f.name for f in dataclasses.fields(EstimateOptions) if f.name != "extra"}
 
 
@@ -159,7 +159,7 @@ METHODS = (
 
 def conditions(quick: bool = False) -> list[MismatchCondition]:
     """The bench's conditions (``quick``: one per main kind, for tests and a first look)."""
-    bar, deg = 1e5, _DEG
+    bar, deg = 1e5, RAD_PER_DEG
     if quick:
         return [
             MismatchCondition("nominal, gas matched", "nominal"),
@@ -306,7 +306,7 @@ def file_spec(cond: MismatchCondition, nominal: PlantParameters):
 
 
 def _ccv_plant(pr: PlantParameters, rng) -> PlantParameters:
-    return dataclasses.replace(pr, burn_start=pr.burn_start + 1.5 * _DEG * rng.standard_normal(),
+    return dataclasses.replace(pr, burn_start=pr.burn_start + 1.5 * RAD_PER_DEG * rng.standard_normal(),
                                burn_duration=pr.burn_duration * (1 + 0.08 * rng.standard_normal()))
 
 
@@ -343,7 +343,7 @@ def draw_description(uncertainty, n_cycles: int, rng) -> dict:
 
     Parameters
     ----------
-    uncertainty : engine_file.Uncertainty, the file's declared one-sigma uncertainties
+    uncertainty : description.Uncertainty, the file's declared one-sigma uncertainties
     n_cycles : int
     rng : numpy Generator
 

@@ -69,10 +69,11 @@ from pathlib import Path
 import numpy as np
 
 from ..cyclic_variation import mass_variation
-from ..engine_file import engine_from_dict, engine_to_dict, load_engine
+from ..models.description import engine_from_dict, engine_to_dict, load_engine
 from . import mismatch as mm
 from .accuracy import _jsonable
 from .plants import PlantParameters, sensor, simulate_closed_cycle
+from ..physics.angles import RAD_PER_DEG
 
 __all__ = ["CLASSES", "METHODS", "PRIOR_ONLY", "ClassData", "build_class", "ci_plant", "hcci_plant", "si_plant",
            "engine_spec_for", "mean_cycle_items", "single_items", "write_mpa_csv", "run_class", "cycle_spread",
@@ -102,7 +103,6 @@ ITEMS = {"quick": 3, "full": 30}
 CI_ITEMS_PER_POINT = {"quick": 1, "full": 8}
 SPREAD_FILES = {"quick": 1, "full": 3}
 YANMAR_QUICK_CYCLES = 10
-_DEG = math.pi / 180.0
 
 
 @dataclass(frozen=True)
@@ -154,27 +154,27 @@ def si_plant() -> PlantParameters:
 def ci_plant(pressure_ivc: float = 2.6e5, residual_fraction: float = 0.03) -> PlantParameters:
     """Large-bore boosted CI plant (bore 130 mm, stroke 155 mm, CR 18, 1200 rpm) at IVC pressure [Pa]
     and burned-gas fraction [-]; burn at TDC with a short premixed first Wiebe."""
-    return PlantParameters(bore=0.130, stroke=0.155, rod=0.255, compression_ratio=18.0, ivc=-143.0 * _DEG,
-                           evo=125.0 * _DEG, speed_rpm=CI_SPEED, pressure_ivc=pressure_ivc, temperature_ivc=340.0,
+    return PlantParameters(bore=0.130, stroke=0.155, rod=0.255, compression_ratio=18.0, ivc=-143.0 * RAD_PER_DEG,
+                           evo=125.0 * RAD_PER_DEG, speed_rpm=CI_SPEED, pressure_ivc=pressure_ivc, temperature_ivc=340.0,
                            residual_fraction=residual_fraction, wall_temperature=450.0, crevice_volume=0.6e-6,
-                           burn_start=0.0, burn_duration=55.0 * _DEG, wiebe_first_fraction=0.15,
-                           wiebe_first_duration=12.0 * _DEG, equivalence_ratio=0.5)
+                           burn_start=0.0, burn_duration=55.0 * RAD_PER_DEG, wiebe_first_fraction=0.15,
+                           wiebe_first_duration=12.0 * RAD_PER_DEG, equivalence_ratio=0.5)
 
 
 def hcci_plant(residual_fraction: float = 0.4) -> PlantParameters:
     """Boosted HCCI plant (bore 102 mm, stroke 120 mm, CR 14.5, 1500 rpm, 1.8 bar and 420 K at IVC),
     lean propane with burned-gas fraction [-]; heat release after TDC (start +2 deg, 20 deg)."""
-    return PlantParameters(bore=0.102, stroke=0.120, rod=0.192, compression_ratio=14.5, ivc=-150.0 * _DEG,
-                           evo=130.0 * _DEG, speed_rpm=HCCI_SPEED, pressure_ivc=1.8e5, temperature_ivc=420.0,
+    return PlantParameters(bore=0.102, stroke=0.120, rod=0.192, compression_ratio=14.5, ivc=-150.0 * RAD_PER_DEG,
+                           evo=130.0 * RAD_PER_DEG, speed_rpm=HCCI_SPEED, pressure_ivc=1.8e5, temperature_ivc=420.0,
                            residual_fraction=residual_fraction, wall_temperature=430.0, crevice_volume=0.3e-6,
-                           burn_start=2.0 * _DEG, burn_duration=20.0 * _DEG, wiebe_first_fraction=0.1,
-                           wiebe_first_duration=6.0 * _DEG, equivalence_ratio=0.4)
+                           burn_start=2.0 * RAD_PER_DEG, burn_duration=20.0 * RAD_PER_DEG, wiebe_first_fraction=0.1,
+                           wiebe_first_duration=6.0 * RAD_PER_DEG, equivalence_ratio=0.4)
 
 
 def engine_spec_for(plant: PlantParameters, name: str, base: str = "yanmar-l100v"):
     """An engine file for ``plant``: the shipped ``base`` file's TOML structure with geometry, valve
     timing, wall temperature, combustion timing, boundary and gas replaced, validated as a user's
-    file is (:func:`~enclosed_mass.engine_file.engine_from_dict`). The gas is the constant r and cv
+    file is (:func:`~enclosed_mass.models.description.engine_from_dict`). The gas is the constant r and cv
     matched to the plant's mixture (:func:`mismatch.matched_gas`); ``[uncertainty]`` is the base's."""
     doc = engine_to_dict(load_engine(base))
     doc["engine"].update(name=name, source=f"built in code for {name} (studies.plant_classes) from {base}")
@@ -356,7 +356,7 @@ def _data(key, label, theta, pressure, truths, plants, specs, speed, rng, *, fil
 def _build_mean_si(key, n, seed, drawn, keep_cycles, mean_cycles=MEAN_CYCLES, variants=MEAN_VARIANTS, **_):
     rng = np.random.default_rng(seed)
     spec = si_spec()
-    res = 1.0 * _DEG if key == "mean-1deg" else 0.25 * _DEG
+    res = 1.0 * RAD_PER_DEG if key == "mean-1deg" else 0.25 * RAD_PER_DEG
     items = mean_cycle_items([si_plant()] * n, spec, rng, [res], drawn=drawn, keep_cycles=keep_cycles,
                              mean_cycles=mean_cycles, variants=variants)
     th, p = items["arrays"][res]
@@ -378,12 +378,12 @@ def _build_ci(key, n, seed, drawn, keep_cycles, mean_cycles=MEAN_CYCLES, variant
     rng = np.random.default_rng(seed)
     spec = engine_spec_for(ci_plant(), "ci-130mm-boost")
     nominals = [ci_plant(p) for p in BOOST_SWEEP for _ in range(n)]
-    items = mean_cycle_items(nominals, spec, rng, [1.0 * _DEG], drawn=drawn, keep_cycles=keep_cycles,
+    items = mean_cycle_items(nominals, spec, rng, [1.0 * RAD_PER_DEG], drawn=drawn, keep_cycles=keep_cycles,
                              mean_cycles=mean_cycles, variants=variants)
-    th, p = items["arrays"][1.0 * _DEG]
+    th, p = items["arrays"][1.0 * RAD_PER_DEG]
     ivc = nominals[0].ivc
     th, p = sensor.start_at(th, p, ivc)
-    cycles = sensor.start_at(th, items["cycles"][1.0 * _DEG], ivc)[1] if keep_cycles else None
+    cycles = sensor.start_at(th, items["cycles"][1.0 * RAD_PER_DEG], ivc)[1] if keep_cycles else None
     label = ("CI bore 130 mm CR 18, 1200 rpm, boost 1.7/2.3/2.9/3.5 bar at IVC, burn at TDC, mean of "
              f"{mean_cycles} cycles at 1 deg starting at IVC, gas matched (one file for the sweep)")
     return _data(key, label, th, p, items["truths"], items["plants"], spec, CI_SPEED, rng, cycles=cycles)
@@ -393,16 +393,14 @@ def _build_hcci(key, n, seed, drawn, keep_cycles, mean_cycles=MEAN_CYCLES, varia
     rng = np.random.default_rng(seed)
     per = [HCCI_RESIDUALS[i % len(HCCI_RESIDUALS)] for i in range(n)]
     specs_by = {x: engine_spec_for(hcci_plant(x), f"hcci-egr-{round(100 * x)}") for x in HCCI_RESIDUALS}
-    items = mean_cycle_items([hcci_plant(x) for x in per], specs_by[per[0]], rng, [0.25 * _DEG], drawn=drawn,
+    items = mean_cycle_items([hcci_plant(x) for x in per], specs_by[per[0]], rng, [0.25 * RAD_PER_DEG], drawn=drawn,
                              keep_cycles=keep_cycles, mean_cycles=mean_cycles, variants=variants)
-    th, p = items["arrays"][0.25 * _DEG]
+    th, p = items["arrays"][0.25 * RAD_PER_DEG]
     label = (f"HCCI 30-49 % burned gas at IVC, 1500 rpm 1.8 bar, heat release after TDC, mean of {mean_cycles} "
              "cycles at 0.25 deg, gas matched to each mixture, residual fraction given to the estimators")
     d = _data(key, label, th, p, items["truths"], items["plants"], [specs_by[x] for x in per], HCCI_SPEED, rng,
-              cycles=items["cycles"][0.25 * _DEG] if keep_cycles else None)
+              cycles=items["cycles"][0.25 * RAD_PER_DEG] if keep_cycles else None)
     return d
-
-
 
 
 def _build_unpegged(key, n, seed, drawn, keep_cycles, **_):

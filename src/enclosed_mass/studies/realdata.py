@@ -133,8 +133,8 @@ def airflow_reference(spec=None, *, compression_ratio=None) -> dict:
     ``residual_motored_kg``, ``trapped_fired_kg`` (air + DME + residual), ``trapped_motored_kg``
     (same air assumed + residual), and the inputs.
     """
-    from .. import geometry as geo
-    from ..engine_file import load_engine
+    from ..physics import geometry as geo
+    from ..models.description import load_engine
 
     spec = spec or load_engine("yanmar-l100v")
     g = spec.geometry
@@ -394,7 +394,7 @@ def real_data_study(data_dir=None, *, quick=False, progress=True, corrections=No
     """
     from tqdm.auto import tqdm
 
-    from ..engine_file import load_engine
+    from ..models.description import load_engine
     from ..estimators.noise import noise_std
     from ..io import read_pressure
 
@@ -483,7 +483,7 @@ def _exponents(d, spec, corr):
     About 1.30-1.36 on a motored compression; a jump before injection means heat release
     (or a model/data problem) inside the compression window.
     """
-    from .. import geometry as geo
+    from ..physics import geometry as geo
     from ..preprocessing import peg_to_intake, shift_phase
 
     th, p = shift_phase(d.theta, d.pressure, math.radians(corr["shift_deg"]))

@@ -1,7 +1,7 @@
 """Report of a calibration to bench reference masses (markdown + PNG).
 
 :func:`write_reference_report` writes ``reference_calibration.md`` and
-``reference_calibration.png`` for a :class:`~enclosed_mass.reference_calibration.ReferenceCalibration`:
+``reference_calibration.png`` for a :class:`~enclosed_mass.calibrate.reference.ReferenceCalibration`:
 reference against estimate per point before and after calibration, the leave-one-point-out
 errors with their standard errors, the fitted quantities with standard errors, the points
 left out and the warnings. Edge units (mg, K, deg, bar) only here.
@@ -43,8 +43,8 @@ def virtual_engine_points(spec, *, compression_ratio_error=0.5, cv_error=0.02, w
     """
     import dataclasses
 
-    from ..engine import default_point, simulate_cycle
-    from ..reference import ReferencePoint
+    from ..models.virtual_engine import default_point, simulate_cycle
+    from ..calibrate.bench_reference import ReferencePoint
 
     plant = spec.replace(
         geometry=dataclasses.replace(spec.geometry, compression_ratio=spec.geometry.compression_ratio
@@ -87,7 +87,7 @@ def cantera_file_spec(compression_ratio_error=-0.5, cv_error=0.02, speed_rpm=250
     import dataclasses
 
     from .mismatch import ENGINE, matched_gas, nominal_plant
-    from ..engine_file import load_engine
+    from ..models.description import load_engine
 
     spec = load_engine(ENGINE)
     nominal = nominal_plant(float(speed_rpm), float(imep))
@@ -118,7 +118,7 @@ def cantera_plant_points(*, compression_ratio_error=-0.5, cycles=12, seed=202612
         when ``reference_error``; ``reference_rel_std`` std), (theta [rad], pressure (cycles, n) [Pa]) per point,
         (trapped mass [kg], IVC temperature [K]) per point, the engine file (EngineSpec).
     """
-    from ..reference import ReferencePoint
+    from ..calibrate.bench_reference import ReferencePoint
     from .mismatch import MismatchCondition, condition_traces
 
     spec = cantera_file_spec(compression_ratio_error)

@@ -57,10 +57,10 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from .. import geometry as geo
+from ..physics import geometry as geo
 from . import figures as report_figures
-from ..engine import solve_operating_point
-from ..engine_file import load_engine
+from ..models.virtual_engine import solve_operating_point
+from ..models.description import load_engine
 from ..estimators.hgo import default_gain, default_lambda, hgo_estimate
 
 __all__ = [

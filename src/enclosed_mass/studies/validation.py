@@ -320,7 +320,7 @@ def motored_cycle_deg(spec, speed_rpm: float, *, intake_pressure: float, gas: st
     theta : array [deg], firing TDC at 0
     pressure : array [Pa]
     """
-    from .. import engine
+    from ..models import virtual_engine as engine
 
     trace, _ = engine.motored_operating_point(spec, speed_rpm, intake_pressure=intake_pressure, gas=gas)
     return unwrap_cycle_deg(trace.theta, trace.pressure)

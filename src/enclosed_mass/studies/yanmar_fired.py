@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import geometry as geo
-from .. import thermo
+from ..physics import geometry as geo
+from ..physics import thermo
 from ..estimators.ideal_gas import ideal_gas_temperature
 from ..preprocessing import peg_polytropic, peg_to_intake, shift_phase
 from .realdata import (
@@ -432,7 +432,7 @@ def motored_blowby(motored, spec, *, gas="variable"):
     (``model_p_ivc_Pa``, ``model_t_ivc_K``, ``model_trapped_kg``, with the engine file's
     assumed valves)
     """
-    from .. import engine
+    from ..models import virtual_engine as engine
     from .validation import calibrate_motored, unwrap_cycle_deg
 
     ivc = math.degrees(spec.valves.intake.closes)
@@ -562,7 +562,7 @@ def model_exponent(spec, temperature_ivc, *, compression_ratio=None, woschni_sca
     dict: ``exponent`` [-], ``error_Pa`` (the apparent pegging error of a model trace that has
     none), ``temperature_ivc_K``, ``woschni_scale``
     """
-    from ..closed_model import ModelParameters, closed_model
+    from ..models.closed_model import ModelParameters, closed_model
 
     sp = spec_with(spec, compression_ratio=compression_ratio, woschni_scale=woschni_scale)
     th = np.arange(sp.valves.intake.closes, window[1] + 0.5 * step, step)
@@ -690,7 +690,7 @@ def fired_study(data_dir=None, *, cycles=None, estimators=True):
     ``polytropic_fits``, ``residual``, ``blowby``, ``temperature``, ``ivc_angle``,
     ``corrections``, ``estimates`` and ``mean_cycles`` (for figures)
     """
-    from ..engine_file import load_engine
+    from ..models.description import load_engine
 
     files = load_files(data_dir, cycles)
     spec = load_engine("yanmar-l100v")

@@ -1,7 +1,7 @@
 r"""The paper's high-gain observer of the cylinder temperature, and the mass from it.
 
 Observer (eqs. 14, 25, sign of PAPER-NOTES item 2) on the triangular form (23)/(24,
-corrected, see :mod:`enclosed_mass.reduced_model`):
+corrected, see :mod:`enclosed_mass.models.reduced_model`):
 
 .. math::
 

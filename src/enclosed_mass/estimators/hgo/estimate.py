@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ... import geometry as geo
+from ...physics import geometry as geo
 from ..._ufunc import kernel_array
 from ..base import CycleEstimate, EstimateResult, as_cycles, resolve_window, uniform_step, window_indices
 from ..options import EstimateOptions, resolve_options
@@ -76,7 +76,7 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
         the paper's 0..720 convention at the edges).
     pressure_2d : array (cycles, n) or (n,) [Pa]
         Measured cylinder pressure, one cycle per row.
-    spec : enclosed_mass.engine_file.EngineSpec
+    spec : enclosed_mass.models.description.EngineSpec
         Geometry, gas (``r``, ``cv``), heat transfer (``k1``, ``k0``,
         ``wall_temperature``), valve timing (IVC, EVO) and ignition.
     speed_rpm : float [rpm]

@@ -9,8 +9,8 @@ triangular coordinates (23), corrected eq. (24):
     \dot{\hat z}_2 &= \beta \hat z_2 + 2\frac{\hat z_2^2}{\hat z_1}
                       - 2 a_2 Q \frac{\hat z_2}{\hat z_1} + \ell_2 (y - \hat z_1)
 
-with :math:`\alpha, \beta` [1/s] of :func:`enclosed_mass.reduced_model.triangular_coefficients`
-(the field itself is :func:`enclosed_mass.reduced_model.triangular_rates`),
+with :math:`\alpha, \beta` [1/s] of :func:`enclosed_mass.models.reduced_model.triangular_coefficients`
+(the field itself is :func:`enclosed_mass.models.reduced_model.triangular_rates`),
 :math:`\ell_1 = \lambda K_{0,1}` [1/s], :math:`\ell_2 = \lambda^2 K_{0,2}` [1/s^2].
 
 Crank-angle domain: the samples are uniform in :math:`\theta`; since
@@ -60,7 +60,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ...reduced_model import triangular_rates
+from ...models.reduced_model import triangular_rates
 
 __all__ = [
     "FLAG_OK",

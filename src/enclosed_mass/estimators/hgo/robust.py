@@ -97,7 +97,7 @@ import math
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
-from ... import geometry as geo
+from ...physics import geometry as geo
 from ..base import CycleEstimate, as_cycles, resolve_window, uniform_step, window_indices
 from ..ideal_gas import engine_prior_temperature
 from ..options import IdealGasOptions

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..._ufunc import kernel_array
-from ...reduced_model import observer_temperature_mass, reduced_coefficients, triangular_coefficients
+from ...models.reduced_model import observer_temperature_mass, reduced_coefficients, triangular_coefficients
 from ..base import as_cycles, uniform_step
 from . import kernel
 from .gain import default_gain
@@ -53,7 +53,7 @@ def observer_coefficients(theta, geometry, speed_rpm, r, cv, k1, k0, wall_temper
     Parameters
     ----------
     theta : array [rad]
-    geometry : enclosed_mass.engine_file.Geometry
+    geometry : enclosed_mass.models.description.Geometry
     speed_rpm : float [rpm]
     r, cv : float [J/(kg K)]
     k1, k0 : float [m/K]
@@ -117,7 +117,7 @@ def hgo_observe(theta, pressure, geometry, speed_rpm, r, cv, k1, k0, wall_temper
         Uniform, strictly increasing crank angles of the window, firing TDC at 0.
     pressure : array (n,) or (cycles, n) [Pa]
         Measured pressure.
-    geometry : enclosed_mass.engine_file.Geometry
+    geometry : enclosed_mass.models.description.Geometry
     speed_rpm : float [rpm]
     r, cv : float [J/(kg K)]
     k1, k0 : float [m/K]

@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ...reduced_model import observer_temperature_mass
+from ...models.reduced_model import observer_temperature_mass
 from .kernel import FLAG_BAD_INPUT, FLAG_DIVERGED, FLAG_IMPLAUSIBLE, FLAG_OK
 
 __all__ = ["settled_start_index", "settled_start", "settled_mean_std", "reduce_settled", "reduce_cycles"]

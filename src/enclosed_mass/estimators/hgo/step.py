@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from ... import geometry as geo
+from ...physics import geometry as geo
 
 __all__ = ["DEFAULT_LAMBDA_PER_RAD", "MAX_STEP_LAMBDA", "max_lambda", "default_lambda", "check_step"]
 

@@ -41,7 +41,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ...reduced_model import observer_temperature_mass
+from ...models.reduced_model import observer_temperature_mass
 from ..base import STATUSES, CycleEstimate, resolve_window, uniform_step, window_indices
 from .gain import default_gain
 from .kernel import FLAG_BAD_INPUT, FLAG_DIVERGED, FLAG_OK, T_DIVERGED, T_MAX, T_MIN, _mid, observer_rk4_step, state_flag
@@ -262,7 +262,7 @@ class StreamingObserver:
     theta : array (n,) [rad]
         Uniform, strictly increasing crank angles of the samples that will be fed in one
         cycle (firing TDC at 0); it must cover the window.
-    spec : enclosed_mass.engine_file.EngineSpec
+    spec : enclosed_mass.models.description.EngineSpec
         Geometry, gas (``r``, ``cv``), reduced wall-loss constants (``k1``, ``k0``, wall
         temperature), IVC and ignition.
     speed_rpm : float [rpm]

@@ -34,13 +34,13 @@ from scipy.integrate import solve_ivp
 from . import kinematics as kin
 from .charge import REFERENCE_TEMPERATURE, Charge, make_charge
 from .wall_heat import annand_coefficient, hohenberg_coefficient
+from ...physics.angles import RAD_PER_DEG
 
 __all__ = ["PlantParameters", "PlantResult", "burn_fraction", "orifice_mass_flow", "simulate_closed_cycle",
            "HEAT_LAWS", "BURN_LAWS"]
 
 HEAT_LAWS = ("hohenberg", "annand", "adiabatic")
 BURN_LAWS = ("double-wiebe", "cosine", "none")
-_DEG = math.pi / 180.0
 
 
 @dataclass(frozen=True)
@@ -78,8 +78,8 @@ class PlantParameters:
     stroke: float = 0.0768
     rod: float = 0.128
     compression_ratio: float = 9.8
-    ivc: float = -135.0 * _DEG
-    evo: float = 135.0 * _DEG
+    ivc: float = -135.0 * RAD_PER_DEG
+    evo: float = 135.0 * RAD_PER_DEG
     speed_rpm: float = 3000.0
     pressure_ivc: float = 0.55e5
     temperature_ivc: float = 330.0
@@ -93,11 +93,11 @@ class PlantParameters:
     crankcase_temperature: float = 350.0
     crevice_volume: float = 0.0
     burn_law: str = "double-wiebe"
-    burn_start: float = -15.0 * _DEG
-    burn_duration: float = 60.0 * _DEG
+    burn_start: float = -15.0 * RAD_PER_DEG
+    burn_duration: float = 60.0 * RAD_PER_DEG
     combustion_efficiency: float = 0.97
     wiebe_first_fraction: float = 0.25
-    wiebe_first_duration: float = 30.0 * _DEG
+    wiebe_first_duration: float = 30.0 * RAD_PER_DEG
     wiebe_first_m: float = 1.0
     wiebe_main_m: float = 2.5
     wiebe_a: float = 6.9
@@ -123,7 +123,7 @@ class PlantParameters:
             raise ValueError(f"rod = {self.rod} m must exceed the crank radius {0.5 * self.stroke} m")
         if not (-math.pi * 1.01 < self.ivc < self.burn_start < self.evo < math.pi * 1.01):
             raise ValueError("angles must satisfy -180 deg < ivc < burn_start < evo < 180 deg "
-                             f"(got {self.ivc / _DEG:g}, {self.burn_start / _DEG:g}, {self.evo / _DEG:g} deg)")
+                             f"(got {self.ivc / RAD_PER_DEG:g}, {self.burn_start / RAD_PER_DEG:g}, {self.evo / RAD_PER_DEG:g} deg)")
         for name in ("residual_fraction", "combustion_efficiency", "wiebe_first_fraction"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0 <= v <= 1):
@@ -337,7 +337,7 @@ class _Rhs:
         return [d["dT"], d["dm_total"], d["dm_bb"]]
 
 
-def simulate_closed_cycle(params: PlantParameters, theta=None, *, resolution: float = 0.1 * _DEG,
+def simulate_closed_cycle(params: PlantParameters, theta=None, *, resolution: float = 0.1 * RAD_PER_DEG,
                           rtol: float = 1e-8) -> PlantResult:
     """Integrate the closed-valve cycle IVC..EVO of :class:`PlantParameters`.
 
@@ -388,9 +388,9 @@ def simulate_closed_cycle(params: PlantParameters, theta=None, *, resolution: fl
         sel = (theta >= a) & ((theta <= b) if last else (theta < b))
         t_eval = theta[sel]
         sol = solve_ivp(rhs, (a, b), y, method="LSODA", t_eval=np.unique(np.r_[t_eval, b]), rtol=rtol, atol=atol,
-                        max_step=1.0 * _DEG)
+                        max_step=1.0 * RAD_PER_DEG)
         if not sol.success:
-            raise ValueError(f"plant integration failed between {a / _DEG:g} and {b / _DEG:g} deg: {sol.message}")
+            raise ValueError(f"plant integration failed between {a / RAD_PER_DEG:g} and {b / RAD_PER_DEG:g} deg: {sol.message}")
         keep = np.isin(sol.t, t_eval)
         ys[sel] = sol.y.T[keep]
         y = sol.y[:, -1]

@@ -10,7 +10,7 @@ TDC:
 .. math:: A(\theta) = 2\,\frac{\pi B^2}{4} + \pi B\,\Big(l + a - s + \frac{4 V_c}{\pi B^2}\Big) \quad
           \text{(flat head and piston crown plus the exposed liner, clearance height included).}
 
-This module deliberately shares no code with :mod:`enclosed_mass.geometry`: the mismatch bench
+This module deliberately shares no code with :mod:`enclosed_mass.physics.geometry`: the mismatch bench
 needs plants whose equations are written independently of the estimators'.
 """
 

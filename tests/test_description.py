@@ -7,12 +7,11 @@ import pytest
 
 import tomli_w
 
-from enclosed_mass.engine_file import (EngineFileError, builtin_engines, engine_from_dict, engine_to_dict, load_engine,
-                                       write_engine)
+from enclosed_mass.models.description import EngineFileError, builtin_engines, engine_from_dict, engine_to_dict, load_engine, write_engine
 
 
 def _doc(name="paper-si-1.2"):
-    raw = resources.files("enclosed_mass").joinpath("engines").joinpath(f"{name}.toml").read_bytes()
+    raw = resources.files("enclosed_mass.models").joinpath("engines").joinpath(f"{name}.toml").read_bytes()
     return tomllib.loads(raw.decode())
 
 
@@ -116,7 +115,7 @@ def test_gas_charge_option():
 
 
 def test_uncertainty_table_defaults_validation_and_round_trip(tmp_path):
-    from enclosed_mass.engine_file import DEFAULT_UNCERTAINTY
+    from enclosed_mass.models.description import DEFAULT_UNCERTAINTY
 
     e = load_engine()
     assert e.uncertainty.compression_ratio == 0.3
@@ -163,9 +162,9 @@ def test_unknown_tables_and_keys_are_errors(edit, match):
 
 # ----------------------------------------------------------------------------- [calibration]
 def _calibrated_spec():
-    from enclosed_mass.engine_file import Calibration
+    from enclosed_mass.models.description import CalibrationTable
 
-    cal = Calibration(temperature_ivc_offset=47.0, temperature_ivc_per_rpm=0.0108, temperature_ivc_per_pa=3.1e-4,
+    cal = CalibrationTable(temperature_ivc_offset=47.0, temperature_ivc_per_rpm=0.0108, temperature_ivc_per_pa=3.1e-4,
                       speed_center=2500.0, load_center=0.55e5, tdc_phase=math.radians(-0.07), cv_scale=1.01,
                       residual_fraction=0.07, temperature_ivc_offset_std=1.9, tdc_phase_std=math.radians(0.28),
                       method="ideal-gas-ivc", points=6)
@@ -227,7 +226,7 @@ def test_calibration_requires_the_offset(tmp_path):
 
 
 def test_write_engine_creates_the_folder(tmp_path):
-    from enclosed_mass.engine_file import load_engine, write_engine
+    from enclosed_mass.models.description import load_engine, write_engine
 
     spec = load_engine()
     out = write_engine(spec, tmp_path / "new" / "folder" / "engine.toml")
@@ -248,7 +247,7 @@ def _minimal_doc():
 
 
 def test_minimal_file_loads_with_the_rest_assumed():
-    from enclosed_mass.engine_file import ASSUMED_DEFAULTS
+    from enclosed_mass.models.description import ASSUMED_DEFAULTS
 
     spec = engine_from_dict(_minimal_doc())
     assert spec.valves.intake.closes == pytest.approx(math.radians(-130.0))
@@ -270,7 +269,7 @@ def test_minimal_file_loads_with_the_rest_assumed():
 def test_minimal_file_estimates_but_the_virtual_engine_refuses_it():
     import numpy as np
 
-    from enclosed_mass.engine import simulate
+    from enclosed_mass.models.virtual_engine import simulate
     from enclosed_mass.estimators import estimate
 
     spec = engine_from_dict(_minimal_doc())

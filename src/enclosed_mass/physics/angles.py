@@ -15,11 +15,15 @@ clearly inconsistent with the stated convention.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
     "CONVENTIONS",
     "CYCLE_DEG",
+    "RAD_PER_DEG",
+    "DEG_PER_RAD",
     "to_internal",
     "from_internal",
     "check_convention",
@@ -29,6 +33,11 @@ CONVENTIONS = ("tdc0", "paper")
 
 CYCLE_DEG = 720.0
 """Length of one four-stroke cycle [deg]."""
+
+RAD_PER_DEG = math.pi / 180.0
+"""Radians per degree: ``angle_deg * RAD_PER_DEG`` is the angle in rad."""
+DEG_PER_RAD = 180.0 / math.pi
+"""Degrees per radian: ``theta * DEG_PER_RAD`` is the angle in deg."""
 
 # Firing-TDC position [deg] in each convention.
 _TDC_DEG = {"tdc0": 0.0, "paper": 360.0}

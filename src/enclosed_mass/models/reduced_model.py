@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit
 from scipy.integrate import solve_ivp
 
-from . import geometry as geo
+from ..physics import geometry as geo
 
 __all__ = [
     "ReducedCoefficients",
@@ -113,7 +113,7 @@ def reduced_coefficients(theta, geometry, speed_rpm, r, cv) -> ReducedCoefficien
     ----------
     theta : array [rad]
         Crank angle, firing TDC at 0.
-    geometry : enclosed_mass.engine_file.Geometry
+    geometry : enclosed_mass.models.description.Geometry
         ``bore``, ``stroke``, ``rod`` [m] and ``compression_ratio`` [-].
     speed_rpm : float [rpm]
         Engine speed (> 0).
@@ -414,7 +414,7 @@ def simulate_reduced(
         Pressure at ``theta[0]``.
     T_ivc : float [K]
         Temperature at ``theta[0]``.
-    geometry : enclosed_mass.engine_file.Geometry
+    geometry : enclosed_mass.models.description.Geometry
     speed_rpm : float [rpm]
     r, cv : float [J/(kg K)]
     k1, k0 : float [m/K]

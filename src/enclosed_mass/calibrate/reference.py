@@ -3,14 +3,14 @@ r"""Calibrate an engine description to bench reference masses at a few steady po
 What pressure alone cannot resolve varies slowly over the map: the IVC temperature, the
 effective compression ratio, the TDC phase, the gas's cv level and, where the reference is
 fresh air, the residual gas. A few steady points with a reference
-(:mod:`enclosed_mass.reference`) fix them jointly.
+(:mod:`enclosed_mass.calibrate.bench_reference`) fix them jointly.
 
 The quantities :math:`q` and their model
     * IVC temperature over the map (the estimator's temperature prior)
 
       .. math:: T_{IVC} = T_{im} + a_0 + a_1 (N - N_0) + a_2 (p_{IVC} - p_0)
 
-      with the pressure at IVC as load proxy (:func:`~enclosed_mass.reference.load_pressure`,
+      with the pressure at IVC as load proxy (:func:`~enclosed_mass.estimators.ivc_pressure.load_pressure`,
       of the mean cycle here, of each cycle in ``estimate``); :math:`N_0, p_0` the means over
       the points. The prior of :math:`a_0` is the engine file's default heat-up and residual
       correction (:func:`~enclosed_mass.estimators.ideal_gas.engine_prior_temperature`);
@@ -21,12 +21,12 @@ The quantities :math:`q` and their model
       angle is :math:`\theta_{file} - \delta`;
     * the cv scale (``gas.cv`` of a constant-gas engine file is multiplied by it);
     * the residual gas fraction :math:`x_r` of the fresh-air references
-      (:func:`~enclosed_mass.reference.trapped_mass_from_fresh_air`), only if a point has one.
+      (:func:`~enclosed_mass.calibrate.bench_reference.trapped_mass_from_fresh_air`), only if a point has one.
 
 The per-point mass :math:`\hat m_i(q)` is the estimator the user will run:
 :func:`enclosed_mass.estimators.estimate` on the point's cycles (the mean of the per-cycle
 estimates) or its mean cycle, with the engine description of :math:`q` as a calibrated engine
-file (:class:`~enclosed_mass.engine_file.Calibration`), which ``estimate`` applies itself (TDC
+file (:class:`~enclosed_mass.models.description.CalibrationTable`), which ``estimate`` applies itself (TDC
 phase, per-cycle IVC-temperature prior of the map, residual fraction): the fit sees exactly
 what ``enclosed-mass estimate --engine CALIBRATED.toml`` computes. Each quantity has a Gaussian prior
 :math:`q \sim N(\mu, \sigma^2)` (:func:`prior_uncertainty`). In whitened coordinates
@@ -70,10 +70,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .conditions import RunConditions, engine_at
-from .engine_file import Calibration, EngineSpec, load_engine, write_engine
-from .reference import (ReferencePoint, geometric_capacity, load_pressure, plausibility,
-                        trapped_mass_from_fresh_air)
+from ..io.conditions import RunConditions, engine_at
+from ..models.description import CalibrationTable, EngineSpec, load_engine, write_engine
+from .bench_reference import ReferencePoint, geometric_capacity, plausibility, trapped_mass_from_fresh_air
+from ..estimators.ivc_pressure import load_pressure
 
 __all__ = ["QUANTITIES", "PointResult", "ReferenceCalibration", "prior_uncertainty", "point_engine",
            "temperature_ivc_model", "calibrate_to_reference", "write_calibrated_engine", "read_calibration",
@@ -94,7 +94,7 @@ _FD_STEP = {"temperature_ivc_offset": 5.0, "temperature_ivc_per_rpm": 5.0 / 1000
             "compression_ratio": 0.15, "tdc_phase": math.radians(0.15), "cv_scale": 0.0075,
             "residual_fraction": 0.01, "pegging": 0.01e5}
 _MAX_STEP = 10.0
-# accepted ranges of the [calibration] table (engine_file.Calibration), SI
+# accepted ranges of the [calibration] table (description.CalibrationTable), SI
 _RANGE = {"temperature_ivc_offset": (-50.0, 300.0), "temperature_ivc_per_rpm": (-0.1, 0.1),
           "temperature_ivc_per_pa": (-1e-3, 1e-3), "compression_ratio": (1.5, 40.0),
           "tdc_phase": (-math.radians(5.0), math.radians(5.0)), "cv_scale": (0.8, 1.2), "residual_fraction": (0.0, 0.5),
@@ -144,7 +144,7 @@ def temperature_ivc_model(intake_temperature, speed_rpm, load_pressure, offset, 
 
 
 def point_engine(spec: EngineSpec, point: ReferencePoint, compression_ratio=None, cv_scale=1.0) -> EngineSpec:
-    """The engine description at a point: its conditions (:func:`enclosed_mass.conditions.engine_at`:
+    """The engine description at a point: its conditions (:func:`enclosed_mass.io.conditions.engine_at`:
     intake state, ignition, TDC offset), and the calibrated compression ratio and cv level (the
     user's ``[calibration]`` table, if any, dropped)."""
     spec = engine_at(spec, RunConditions(intake_pressure=point.intake_pressure,
@@ -272,7 +272,7 @@ class ReferenceCalibration:
         -------
         EstimateResult
         """
-        from .estimators import estimate
+        from ..estimators import estimate
 
         problem = self.extra["problem"]
         theta = problem.cycles[i][0]
@@ -282,7 +282,7 @@ class ReferenceCalibration:
 
     def calibration_table(self) -> dict:
         """The ``[calibration]`` table of the calibrated engine file (edge units)."""
-        from .engine_file import engine_to_dict
+        from ..models.description import engine_to_dict
 
         return engine_to_dict(self.spec)["calibration"]
 
@@ -306,7 +306,7 @@ def _point_cycles(data, per_point, max_cycles):
 
 def _load(theta, mean_p, spec):
     """The load proxy of a point [Pa]: its mean cycle's pressure at IVC, as ``estimate``
-    takes it per cycle (:func:`~enclosed_mass.reference.load_pressure`)."""
+    takes it per cycle (:func:`~enclosed_mass.estimators.ivc_pressure.load_pressure`)."""
     return float(load_pressure(theta, mean_p, spec.valves.intake.closes))
 
 
@@ -353,7 +353,7 @@ class _Problem:
         std = std or {}
         q = {n: float(np.clip(v, *_RANGE[n])) for n, v in q.items()}  # the [calibration] table's ranges
         x_r = q["residual_fraction"] if self.fresh_air else None
-        cal = Calibration(temperature_ivc_offset=float(q["temperature_ivc_offset"]),
+        cal = CalibrationTable(temperature_ivc_offset=float(q["temperature_ivc_offset"]),
                           temperature_ivc_per_rpm=float(q["temperature_ivc_per_rpm"]),
                           temperature_ivc_per_pa=float(q["temperature_ivc_per_pa"]),
                           speed_center=float(self.speed_center), load_center=float(self.load_center),
@@ -409,7 +409,7 @@ class _Problem:
         """Estimated mass [kg] of point i at quantities q: the estimator on the point's
         cycles with the engine description of q as a calibrated file (the estimator hook
         applies its TDC phase, temperature prior and residual fraction)."""
-        from .estimators import estimate
+        from ..estimators import estimate
 
         pt = self.points[i]
         theta, p = self.cycles[i][0], (self.cycles[i][2] if pressure is None else pressure)
@@ -584,7 +584,7 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
         raise ValueError(f"method {method!r} has no temperature prior to calibrate; accepted {list(_TEMPERATURE_METHODS)}")
     if per_point not in ("cycles", "mean_cycle"):
         raise ValueError(f"per_point = {per_point!r}; accepted 'cycles' or 'mean_cycle'")
-    from .io import check_pressure_plausibility, read_pressure
+    from ..io import check_pressure_plausibility, read_pressure
 
     warnings, dropped = [], list(left_out)
     usable, cycles, loads = [], [], []
@@ -627,7 +627,7 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
 
     prior_std = prior_uncertainty(spec)
     base = point_engine(spec, usable[0])
-    from .estimators.ideal_gas import engine_prior_temperature
+    from ..estimators.ideal_gas import engine_prior_temperature
 
     offset0 = engine_prior_temperature(base) - base.boundary.intake_temperature
     mu = {"temperature_ivc_offset": offset0, "temperature_ivc_per_rpm": 0.0, "temperature_ivc_per_pa": 0.0,
@@ -757,7 +757,7 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
 
 
 def write_calibrated_engine(calibration: ReferenceCalibration, path, header: str = "") -> Path:
-    """Write the calibrated engine file (:func:`~enclosed_mass.engine_file.write_engine` of
+    """Write the calibrated engine file (:func:`~enclosed_mass.models.description.write_engine` of
     ``calibration.spec``): compression ratio and cv in place, the standard errors in
     ``[uncertainty]``, the rest in ``[calibration]`` (edge units, with standard errors).
     ``enclosed-mass estimate --engine`` uses it as it is."""
@@ -765,7 +765,7 @@ def write_calibrated_engine(calibration: ReferenceCalibration, path, header: str
 
 
 def read_calibration(path):
-    """The :class:`~enclosed_mass.engine_file.Calibration` of a calibrated engine file (SI).
+    """The :class:`~enclosed_mass.models.description.CalibrationTable` of a calibrated engine file (SI).
 
     Raises
     ------
@@ -795,7 +795,7 @@ def estimate_calibrated(data, engine_path, speed_rpm: float, **options):
     -------
     EstimateResult
     """
-    from .estimators import estimate
+    from ..estimators import estimate
 
     cal = read_calibration(engine_path)
     method = options.pop("method", None) or cal.method

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from ._ufunc import law
+from .._ufunc import law
 
 __all__ = ["wiebe_fraction", "wiebe_rate", "heat_release_rate"]
 

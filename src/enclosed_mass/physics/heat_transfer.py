@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._ufunc import law
+from .._ufunc import law
 
 __all__ = [
     "woschni_gas_velocity",

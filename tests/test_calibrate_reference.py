@@ -16,10 +16,11 @@ import math
 import numpy as np
 import pytest
 
-from enclosed_mass.engine_file import load_engine
+from enclosed_mass.models.description import load_engine
 from enclosed_mass.estimators import estimate
-from enclosed_mass.reference import ReferencePoint, load_pressure
-from enclosed_mass.reference_calibration import calibrate_to_reference
+from enclosed_mass.calibrate.bench_reference import ReferencePoint
+from enclosed_mass.estimators.ivc_pressure import load_pressure
+from enclosed_mass.calibrate.reference import calibrate_to_reference
 from enclosed_mass.studies.reference_report import cantera_plant_points, virtual_engine_points
 
 
@@ -210,7 +211,7 @@ def test_cli_calibrate_reference(tmp_path, plant, engine, capsys):
 
 
 def test_estimate_calibrated_uses_the_calibrated_file(tmp_path, calibrated, plant):
-    from enclosed_mass.reference_calibration import estimate_calibrated, write_calibrated_engine
+    from enclosed_mass.calibrate.reference import estimate_calibrated, write_calibrated_engine
 
     path = write_calibrated_engine(calibrated, tmp_path / "cal.toml")
     points, data, truth = plant
@@ -223,7 +224,7 @@ def test_estimate_calibrated_uses_the_calibrated_file(tmp_path, calibrated, plan
 
 
 def test_yanmar_fired_one_point(yanmar_dir):
-    from enclosed_mass.reference import mass_per_cycle
+    from enclosed_mass.calibrate.bench_reference import mass_per_cycle
 
     spec = load_engine("yanmar-l100v")
     air = mass_per_cycle(0.005814897, 1799.9)
@@ -238,14 +239,14 @@ def test_yanmar_fired_one_point(yanmar_dir):
 
 
 def test_estimate_applies_the_calibration(calibrated, plant):
-    from enclosed_mass.engine_file import Calibration
+    from enclosed_mass.models.description import CalibrationTable
 
     points, data, _ = plant
     theta, p = data[3]
     speed = points[3].speed_rpm
     spec = calibrated.spec
     plain = spec.replace(calibration=None)
-    base = Calibration(**{**dataclasses.asdict(spec.calibration), "tdc_phase": 0.0, "residual_fraction": None})
+    base = CalibrationTable(**{**dataclasses.asdict(spec.calibration), "tdc_phase": 0.0, "residual_fraction": None})
     flat = spec.replace(calibration=base)
     # per cycle: the map's prior at the cycle's own pressure at IVC, the [uncertainty] std; cycles
     # whose priors lie within 0.1 std share one call at their mean (off their own by <= 0.05 std)
@@ -280,8 +281,8 @@ def test_estimate_applies_the_calibration(calibrated, plant):
 
 def test_calibrated_file_round_trips_and_cli_estimate_uses_it(tmp_path, calibrated, plant):
     from enclosed_mass.cli import main
-    from enclosed_mass.engine_file import write_engine
-    from enclosed_mass.reference_calibration import write_calibrated_engine
+    from enclosed_mass.models.description import write_engine
+    from enclosed_mass.calibrate.reference import write_calibrated_engine
 
     path = write_calibrated_engine(calibrated, tmp_path / "cal.toml")
     spec = load_engine(path)
@@ -307,11 +308,11 @@ def test_calibrated_file_round_trips_and_cli_estimate_uses_it(tmp_path, calibrat
 
 
 def test_estimate_subtracts_the_calibrated_pegging(calibrated, plant):
-    from enclosed_mass.engine_file import Calibration
+    from enclosed_mass.models.description import CalibrationTable
 
     points, data, _ = plant
     theta, p = data[1]
-    base = Calibration(**{**dataclasses.asdict(calibrated.spec.calibration), "tdc_phase": 0.0})
+    base = CalibrationTable(**{**dataclasses.asdict(calibrated.spec.calibration), "tdc_phase": 0.0})
     flat = calibrated.spec.replace(calibration=base)
     pegged = calibrated.spec.replace(calibration=dataclasses.replace(base, pegging=0.2e5))
     kw = dict(method="ideal-gas-ivc", prior_temperature=340.0)
@@ -321,13 +322,13 @@ def test_estimate_subtracts_the_calibrated_pegging(calibrated, plant):
 
 
 def test_calibrated_mle_groups_cycles_and_counts_the_description_once(calibrated, plant):
-    from enclosed_mass.engine_file import Calibration
+    from enclosed_mass.models.description import CalibrationTable
 
     points, data, _ = plant
     theta, p = data[4]
     speed = points[4].speed_rpm
     spec = calibrated.spec
-    flat = spec.replace(calibration=Calibration(**{**dataclasses.asdict(spec.calibration), "tdc_phase": 0.0}))
+    flat = spec.replace(calibration=CalibrationTable(**{**dataclasses.asdict(spec.calibration), "tdc_phase": 0.0}))
     res = estimate((theta, p), flat, speed, method="mle")
     assert res.ok.all()
     # a steady point: its priors spread by the IVC-pressure noise only, a few groups, not one call per cycle
@@ -349,7 +350,7 @@ def test_calibrated_mle_groups_cycles_and_counts_the_description_once(calibrated
 
 
 def test_a_quantity_the_estimator_refuses_either_way_is_held_by_its_prior(plant, engine, monkeypatch):
-    import enclosed_mass.reference_calibration as rc
+    import enclosed_mass.calibrate.reference as rc
 
     points, data, _ = plant
     mass = rc._Problem.mass

@@ -4,10 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from enclosed_mass import engine as E
-from enclosed_mass import geometry as geo
-from enclosed_mass import thermo
-from enclosed_mass.combustion import wiebe_fraction
+from enclosed_mass.models import virtual_engine as E
+from enclosed_mass.physics import geometry as geo
+from enclosed_mass.physics import thermo
+from enclosed_mass.physics.combustion import wiebe_fraction
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from enclosed_mass import reference as ref
+from enclosed_mass.calibrate import bench_reference as ref
 
 
 def test_yanmar_air_flow_per_cycle():
@@ -116,7 +116,7 @@ def test_load_pressure_is_the_value_at_ivc_with_less_noise():
 
     import numpy as np
 
-    from enclosed_mass.reference import load_pressure
+    from enclosed_mass.estimators.ivc_pressure import load_pressure
 
     theta = np.radians(np.arange(-360.0, 360.0, 0.5))
     ivc = math.radians(-130.0)

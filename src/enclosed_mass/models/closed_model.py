@@ -47,11 +47,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from . import geometry as geo
-from .combustion import wiebe_fraction, wiebe_rate
-from .engine_file import EngineSpec
-from .heat_transfer import wall_heat_loss, woschni_bore_factor, woschni_gas_velocity, woschni_state_coefficient
-from .thermo import cp_scalar, gas_pair, mixture_cp, mixture_gas_constant, u_scalar
+from ..physics import geometry as geo
+from ..physics.combustion import wiebe_fraction, wiebe_rate
+from .description import EngineSpec
+from ..physics.heat_transfer import wall_heat_loss, woschni_bore_factor, woschni_gas_velocity, woschni_state_coefficient
+from ..physics.thermo import cp_scalar, gas_pair, mixture_cp, mixture_gas_constant, u_scalar
 
 __all__ = [
     "ModelParameters",
@@ -506,7 +506,7 @@ def _dense_kernel(theta, vol, nodes, nvol, ndvol, narea, mvol, mdvol, marea, mas
 def apply_parameters(k, coefficient, heat_transfer_scale, cv_scale, heat_release, ignition, duration, wiebe_m):
     """Write the model constants of the parameters into the flat constants ``k`` (in place);
     ``coefficient`` is the engine file's Woschni coefficient times B^-0.2, unscaled
-    (:func:`~enclosed_mass.heat_transfer.woschni_state_coefficient`'s :math:`C_B`)."""
+    (:func:`~enclosed_mass.physics.heat_transfer.woschni_state_coefficient`'s :math:`C_B`)."""
     k[K_WOSCHNI_COEFFICIENT] = coefficient * heat_transfer_scale
     k[K_CV_SCALE] = cv_scale
     k[K_Q] = heat_release

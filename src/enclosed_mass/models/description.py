@@ -10,7 +10,7 @@ Angles in engine files are crank-angle degrees in the indicating convention
 (firing TDC at 0, cycle -360..360); a file may say ``angle_convention = "paper"``
 (0..720, firing TDC at 360) in its ``[engine]`` table, and is converted on load.
 
-Built-in engines live in ``enclosed_mass/engines/*.toml``; :func:`builtin_engines`
+Built-in engines live in ``enclosed_mass/models/engines/*.toml``; :func:`builtin_engines`
 lists them, ``load_engine("paper-si-1.2")`` loads one by name.
 """
 
@@ -27,6 +27,8 @@ from typing import Any
 
 import tomli_w
 
+from ..physics.angles import RAD_PER_DEG
+
 __all__ = [
     "EngineFileError",
     "Geometry",
@@ -39,7 +41,7 @@ __all__ = [
     "Boundary",
     "Uncertainty",
     "DEFAULT_UNCERTAINTY",
-    "Calibration",
+    "CalibrationTable",
     "Indicating",
     "DEFAULT_INDICATING",
     "PEGGING_CHOICES",
@@ -245,9 +247,9 @@ DEFAULT_UNCERTAINTY = Uncertainty()
 
 
 @dataclass(frozen=True)
-class Calibration:
+class CalibrationTable:
     r"""A calibration to bench reference masses (the optional ``[calibration]`` table,
-    written by ``enclosed-mass calibrate-reference``; :mod:`enclosed_mass.reference_calibration`).
+    written by ``enclosed-mass calibrate-reference``; :mod:`enclosed_mass.calibrate.reference`).
 
     :func:`enclosed_mass.estimators.estimate` uses it as it is: the IVC-temperature prior of
     each cycle from the map model
@@ -333,7 +335,7 @@ level (mle, ekf, ukf), ``none`` takes the file's level as absolute."""
 class Indicating:
     r"""How the pressure data relate to the engine (the optional ``[indicating]`` table;
     applied by :func:`enclosed_mass.estimators.estimate` through
-    :func:`enclosed_mass.conditions.prepare_pressure`).
+    :func:`enclosed_mass.io.conditions.prepare_pressure`).
 
     Attributes
     ----------
@@ -368,7 +370,7 @@ class EngineSpec:
     ``uncertainty`` holds the description's declared one-sigma uncertainties (the
     optional ``[uncertainty]`` table; :data:`DEFAULT_UNCERTAINTY` when absent);
     ``calibration`` a calibration to bench reference masses (the optional
-    ``[calibration]`` table, :class:`Calibration`; None when absent); ``indicating`` the
+    ``[calibration]`` table, :class:`CalibrationTable`; None when absent); ``indicating`` the
     data's TDC offset and pegging (the optional ``[indicating]`` table, :class:`Indicating`);
     ``defaulted`` the fields the file left out that took their default (dotted keys, also in
     ``assumed``; :data:`ASSUMED_DEFAULTS`).
@@ -384,7 +386,7 @@ class EngineSpec:
     assumed: tuple[str, ...] = ()
     source: str = ""
     uncertainty: Uncertainty = DEFAULT_UNCERTAINTY
-    calibration: Calibration | None = None
+    calibration: CalibrationTable | None = None
     indicating: Indicating = DEFAULT_INDICATING
     defaulted: tuple[str, ...] = ()
 
@@ -395,7 +397,6 @@ class EngineSpec:
 
 # ----------------------------------------------------------------------------- schema
 # (toml key, dataclass attribute, factor to SI, offset to SI, low, high, low_open, high_open)
-_DEG = math.pi / 180.0
 
 
 @dataclass(frozen=True)
@@ -431,16 +432,16 @@ _SCHEMA: dict[str, list[_Field]] = {
         _f("cylinders", "cylinders", 1, 1, 24, "-", kind=int),
     ],
     "valves.intake": [
-        _d("opens_deg", "opens", _DEG, -720.0, 720.0, "deg", -370.0, angle=True),
-        _f("closes_deg", "closes", _DEG, -720.0, 720.0, "deg", angle=True),
+        _d("opens_deg", "opens", RAD_PER_DEG, -720.0, 720.0, "deg", -370.0, angle=True),
+        _f("closes_deg", "closes", RAD_PER_DEG, -720.0, 720.0, "deg", angle=True),
         _d("max_lift_mm", "max_lift", 1e-3, 0.5, 50.0, "mm", 8.0),
         _d("diameter_mm", "diameter", 1e-3, 5.0, 300.0, "mm", 30.0),
         _d("count", "count", 1, 1, 4, "-", 2, kind=int),
         _d("discharge_coefficient", "discharge_coefficient", 1.0, 0.3, 1.0, "-", 0.7),
     ],
     "valves.exhaust": [
-        _f("opens_deg", "opens", _DEG, -720.0, 720.0, "deg", angle=True),
-        _d("closes_deg", "closes", _DEG, -720.0, 720.0, "deg", 370.0, angle=True),
+        _f("opens_deg", "opens", RAD_PER_DEG, -720.0, 720.0, "deg", angle=True),
+        _d("closes_deg", "closes", RAD_PER_DEG, -720.0, 720.0, "deg", 370.0, angle=True),
         _d("max_lift_mm", "max_lift", 1e-3, 0.5, 50.0, "mm", 7.0),
         _d("diameter_mm", "diameter", 1e-3, 5.0, 300.0, "mm", 26.0),
         _d("count", "count", 1, 1, 4, "-", 2, kind=int),
@@ -464,8 +465,8 @@ _SCHEMA: dict[str, list[_Field]] = {
     "combustion": [
         _d("wiebe_a", "wiebe_a", 1.0, 0.1, 20.0, "-", 6.908),
         _d("wiebe_m", "wiebe_m", 1.0, 0.0, 10.0, "-", 2.0),
-        _d("duration_deg", "duration", _DEG, 5.0, 180.0, "deg", 50.0),
-        _d("ignition_deg", "ignition", _DEG, -720.0, 720.0, "deg", -30.0, angle=True),
+        _d("duration_deg", "duration", RAD_PER_DEG, 5.0, 180.0, "deg", 50.0),
+        _d("ignition_deg", "ignition", RAD_PER_DEG, -720.0, 720.0, "deg", -30.0, angle=True),
         _d("lhv_MJ_per_kg", "lhv", 1e6, 10.0, 150.0, "MJ/kg", 44.0),
         _d("afr_stoich", "afr_stoich", 1.0, 1.0, 40.0, "-", 15.1),
         _d("air_fuel_equivalence", "air_fuel_equivalence", 1.0, 0.5, 10.0, "-", 1.0),
@@ -484,7 +485,7 @@ _SCHEMA: dict[str, list[_Field]] = {
     "uncertainty": [
         _f("compression_ratio", "compression_ratio", 1.0, 0.0, 3.0, "-", required=False,
            default=DEFAULT_UNCERTAINTY.compression_ratio),
-        _f("tdc_phase_deg", "tdc_phase", _DEG, 0.0, 5.0, "deg", required=False,
+        _f("tdc_phase_deg", "tdc_phase", RAD_PER_DEG, 0.0, 5.0, "deg", required=False,
            default=DEFAULT_UNCERTAINTY.tdc_phase),
         _f("cv_level_percent", "cv_level", 1e-2, 0.0, 20.0, "%", required=False,
            default=DEFAULT_UNCERTAINTY.cv_level),
@@ -497,7 +498,7 @@ _SCHEMA: dict[str, list[_Field]] = {
         _f("pegging_bar", "pegging", 1e5, 0.0, 2.0, "bar", required=False,
            default=DEFAULT_UNCERTAINTY.pegging),
     ],
-    # optional table written by calibrate-reference (Calibration); the words method/window apart
+    # optional table written by calibrate-reference (CalibrationTable); the words method/window apart
     "calibration": [
         _f("temperature_ivc_offset_K", "temperature_ivc_offset", 1.0, -50.0, 300.0, "K"),
         _f("temperature_ivc_per_krpm_K", "temperature_ivc_per_rpm", 1e-3, -100.0, 100.0, "K per 1000 rpm",
@@ -506,7 +507,7 @@ _SCHEMA: dict[str, list[_Field]] = {
            required=False, default=0.0),
         _f("speed_center_rpm", "speed_center", 1.0, 0.0, 20000.0, "rpm", required=False, default=0.0),
         _f("load_center_bar", "load_center", 1e5, 0.0, 50.0, "bar", required=False, default=0.0),
-        _f("tdc_phase_deg", "tdc_phase", _DEG, -5.0, 5.0, "deg", required=False, default=0.0),
+        _f("tdc_phase_deg", "tdc_phase", RAD_PER_DEG, -5.0, 5.0, "deg", required=False, default=0.0),
         _f("cv_scale", "cv_scale", 1.0, 0.8, 1.2, "-", required=False, default=1.0),
         _f("residual_fraction", "residual_fraction", 1.0, 0.0, 0.5, "-", required=False, default=None),
         _f("temperature_ivc_offset_std_K", "temperature_ivc_offset_std", 1.0, 0.0, 1000.0, "K", required=False,
@@ -515,7 +516,7 @@ _SCHEMA: dict[str, list[_Field]] = {
            required=False, default=0.0),
         _f("temperature_ivc_per_bar_std_K", "temperature_ivc_per_pa_std", 1e-5, 0.0, 1000.0, "K per bar",
            required=False, default=0.0),
-        _f("tdc_phase_std_deg", "tdc_phase_std", _DEG, 0.0, 90.0, "deg", required=False, default=0.0),
+        _f("tdc_phase_std_deg", "tdc_phase_std", RAD_PER_DEG, 0.0, 90.0, "deg", required=False, default=0.0),
         _f("cv_scale_std", "cv_scale_std", 1.0, 0.0, 1.0, "-", required=False, default=0.0),
         _f("residual_fraction_std", "residual_fraction_std", 1.0, 0.0, 1.0, "-", required=False, default=0.0),
         _f("pegging_bar", "pegging", 1e5, -2.0, 2.0, "bar", required=False, default=0.0),
@@ -524,8 +525,8 @@ _SCHEMA: dict[str, list[_Field]] = {
     ],
     # optional table: the data's TDC offset and pegging (Indicating); the word pegging apart
     "indicating": [
-        _f("tdc_offset_deg", "tdc_offset", _DEG, -5.0, 5.0, "deg", required=False, default=0.0),
-        _f("tdc_offset_std_deg", "tdc_offset_std", _DEG, 0.0, 5.0, "deg", required=False, default=0.0),
+        _f("tdc_offset_deg", "tdc_offset", RAD_PER_DEG, -5.0, 5.0, "deg", required=False, default=0.0),
+        _f("tdc_offset_std_deg", "tdc_offset_std", RAD_PER_DEG, 0.0, 5.0, "deg", required=False, default=0.0),
     ],
 }
 _CALIBRATION_WORDS = ("method", "window")
@@ -614,7 +615,7 @@ def _check_relations(spec: EngineSpec, errs: list) -> None:
                     f"accepted range >= 1.2 x stroke = {1.2 * g.stroke * 1e3:g} mm")
     for kind in ("intake", "exhaust"):
         v: Valve = getattr(spec.valves, kind)
-        span = (v.closes - v.opens) / _DEG
+        span = (v.closes - v.opens) / RAD_PER_DEG
         if not (90.0 <= span <= 400.0):
             errs.append(f"valves.{kind}: closes_deg - opens_deg = {span:g} deg; "
                         f"accepted 90 to 400 deg (closes after opens)")
@@ -624,12 +625,12 @@ def _check_relations(spec: EngineSpec, errs: list) -> None:
     ivc = spec.valves.intake.closes
     evo = spec.valves.exhaust.opens
     if not (-2 * math.pi < ivc < 0 < evo < 2 * math.pi):
-        errs.append(f"IVC ({ivc / _DEG:g} deg) and EVO ({evo / _DEG:g} deg) must bracket "
+        errs.append(f"IVC ({ivc / RAD_PER_DEG:g} deg) and EVO ({evo / RAD_PER_DEG:g} deg) must bracket "
                     f"firing TDC: accepted -360 < IVC < 0 < EVO < 360 deg (indicating convention)")
     ign = spec.combustion.ignition
     if not (ivc < ign < evo):
-        errs.append(f"field 'combustion.ignition_deg' = {ign / _DEG:g} deg must lie between "
-                    f"IVC ({ivc / _DEG:g}) and EVO ({evo / _DEG:g}) deg")
+        errs.append(f"field 'combustion.ignition_deg' = {ign / RAD_PER_DEG:g} deg must lie between "
+                    f"IVC ({ivc / RAD_PER_DEG:g}) and EVO ({evo / RAD_PER_DEG:g}) deg")
     if spec.heat_transfer.k1 <= 0 and "heat_transfer.k1_m_per_K" not in spec.defaulted:
         errs.append(f"field 'heat_transfer.k1_m_per_K' = {spec.heat_transfer.k1!r} must be "
                     "> 0 (run 'enclosed-mass calibrate' to fit it, or leave it out)")
@@ -804,7 +805,7 @@ def require_described(spec: EngineSpec, what: str = "the virtual engine", keys=N
                               "out (defaulted for estimation only); give them")
 
 
-def _read_calibration(doc: dict, where: str) -> Calibration | None:
+def _read_calibration(doc: dict, where: str) -> CalibrationTable | None:
     """The optional [calibration] table: numbers through the schema, method and window words."""
     if "calibration" not in doc:
         return None
@@ -823,7 +824,7 @@ def _read_calibration(doc: dict, where: str) -> Calibration | None:
     _raise_all([f"{e} (and the words {list(_CALIBRATION_WORDS)})" if e.startswith("unknown field") else e
                 for e in errs], where)
     try:
-        return Calibration(**fields, **words)
+        return CalibrationTable(**fields, **words)
     except EngineFileError as exc:
         raise EngineFileError(f"{where}: {exc}") from None
 
@@ -844,7 +845,7 @@ def _read_indicating(doc: dict, where: str) -> Indicating:
 
 def builtin_engines() -> list[str]:
     """Names of the engine files shipped in the package."""
-    files = resources.files("enclosed_mass").joinpath("engines")
+    files = resources.files("enclosed_mass.models").joinpath("engines")
     return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
 
 
@@ -858,7 +859,7 @@ def _read_engine_bytes(path: Path) -> bytes:
     (a device or a pipe would be read without end, or hang)."""
     import stat
 
-    from .output_files import file_kind
+    from ..output_files import file_kind
 
     try:
         with open(path, "rb", buffering=0, opener=lambda p, flags: os.open(p, flags | _NONBLOCK)) as f:
@@ -874,7 +875,6 @@ def _read_engine_bytes(path: Path) -> bytes:
     return data
 
 
-
 def _resolve(engine: str | Path) -> tuple[str, bytes]:
     path = Path(engine)
     if path.suffix == ".toml" or path.exists():
@@ -886,7 +886,7 @@ def _resolve(engine: str | Path) -> tuple[str, bytes]:
         raise EngineFileError(
             f"unknown engine {engine!r}: neither a file nor a built-in engine; built-in: {names}"
         )
-    res = resources.files("enclosed_mass").joinpath("engines").joinpath(f"{engine}.toml")
+    res = resources.files("enclosed_mass.models").joinpath("engines").joinpath(f"{engine}.toml")
     return f"built-in engine {engine}", res.read_bytes()
 
 
@@ -976,7 +976,7 @@ def write_engine(spec: EngineSpec, path: str | Path, header: str = "") -> Path:
     header : str
         Comment lines put at the top of the file (e.g. how k1, k0 were calibrated).
     """
-    from .output_files import atomic_write_bytes
+    from ..output_files import atomic_write_bytes
 
     path = Path(path)
     text = tomli_w.dumps(engine_to_dict(spec))

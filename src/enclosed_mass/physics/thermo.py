@@ -36,7 +36,7 @@ from importlib import resources
 import numpy as np
 from numba import njit
 
-from ._ufunc import law
+from .._ufunc import law
 
 __all__ = [
     "R_UNIVERSAL",
@@ -235,7 +235,7 @@ def gas_pair(gas_spec, air_fuel_equivalence: float, model: str | None = None):
 
     Parameters
     ----------
-    gas_spec : engine_file.Gas
+    gas_spec : description.Gas
     air_fuel_equivalence : float [-]
     model : str, optional
         "constant" or "variable"; default ``gas_spec.model``.

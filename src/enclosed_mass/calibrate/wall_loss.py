@@ -2,7 +2,7 @@ r"""Calibration of the reduced wall-loss constants k1, k0 (paper eqs. 7-8, Fig. 
 
 The virtual engine with Woschni's law is run over a grid of operating points
 (speeds x loads); over each closed-valve phase the Woschni loss is the reference, and
-:func:`enclosed_mass.heat_transfer.fit_reduced_wall_loss` fits one pair k1, k0 to all
+:func:`enclosed_mass.physics.heat_transfer.fit_reduced_wall_loss` fits one pair k1, k0 to all
 points by linear least squares. The per-point Fig. 2b error (RMS of the difference over
 the maximum of the reference) says how well one pair serves the whole map.
 """
@@ -15,12 +15,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 from tqdm.auto import tqdm
 
-from . import geometry as geo
-from .engine import EngineModelError, solve_operating_point
-from .engine_file import EngineSpec
-from .heat_transfer import ReducedWallLossFit, fit_reduced_wall_loss, reduced_wall_heat_loss
+from ..physics import geometry as geo
+from ..models.virtual_engine import EngineModelError, solve_operating_point
+from ..models.description import EngineSpec
+from ..physics.heat_transfer import ReducedWallLossFit, fit_reduced_wall_loss, reduced_wall_heat_loss
 
-__all__ = ["CalibrationPoint", "Calibration", "calibrate_reduced_wall_loss", "DEFAULT_SPEEDS", "DEFAULT_LOADS",
+__all__ = ["WallLossPoint", "WallLossCalibration", "calibrate_reduced_wall_loss", "DEFAULT_SPEEDS", "DEFAULT_LOADS",
            "PHASES"]
 
 DEFAULT_SPEEDS = (1000.0, 2000.0, 3000.0, 4000.0, 5000.0)  # [rpm]
@@ -28,7 +28,7 @@ DEFAULT_LOADS = (2e5, 6e5, 10e5)  # [Pa] net IMEP
 
 
 @dataclass(frozen=True)
-class CalibrationPoint:
+class WallLossPoint:
     """Closed-phase wall losses of one operating point.
 
     Attributes
@@ -50,13 +50,13 @@ class CalibrationPoint:
 
 
 @dataclass(frozen=True)
-class Calibration:
+class WallLossCalibration:
     """Result of :func:`calibrate_reduced_wall_loss`.
 
     Attributes
     ----------
     k1, k0 : float [m/K]
-    points : tuple of CalibrationPoint
+    points : tuple of WallLossPoint
     skipped : tuple of (speed_rpm, imep, reason)
     spec : EngineSpec, the input engine with the fitted k1, k0
     phase : str, the samples fitted ("closed" or "compression")
@@ -79,7 +79,7 @@ PHASES = ("closed", "compression")
 
 
 def calibrate_reduced_wall_loss(spec: EngineSpec, speeds=DEFAULT_SPEEDS, loads=DEFAULT_LOADS, *,
-                                gas: str | None = None, phase: str = "closed", progress: bool = True) -> Calibration:
+                                gas: str | None = None, phase: str = "closed", progress: bool = True) -> WallLossCalibration:
     """Fit k1, k0 of the reduced law against Woschni over an operating grid.
 
     Parameters
@@ -97,7 +97,7 @@ def calibrate_reduced_wall_loss(spec: EngineSpec, speeds=DEFAULT_SPEEDS, loads=D
 
     Returns
     -------
-    Calibration
+    WallLossCalibration
 
     Raises
     ------
@@ -130,7 +130,7 @@ def calibrate_reduced_wall_loss(spec: EngineSpec, speeds=DEFAULT_SPEEDS, loads=D
         raise EngineModelError(f"no operating point of the calibration grid was reachable: {skipped}")
     fit: ReducedWallLossFit = fit_reduced_wall_loss(raw)
     points = tuple(
-        CalibrationPoint(
+        WallLossPoint(
             speed_rpm=r["speed"], imep=r["imep"], theta=r["theta"], q_woschni=r["q_ref"],
             q_reduced=reduced_wall_heat_loss(r["area"], r["omega"], r["pressure"], r["temperature"],
                                              fit.k1, fit.k0, r["wall_temperature"]),
@@ -139,4 +139,4 @@ def calibrate_reduced_wall_loss(spec: EngineSpec, speeds=DEFAULT_SPEEDS, loads=D
         for r, e in zip(raw, fit.errors)
     )
     new_spec = spec.replace(heat_transfer=replace(spec.heat_transfer, k1=fit.k1, k0=fit.k0))
-    return Calibration(k1=fit.k1, k0=fit.k0, points=points, skipped=tuple(skipped), spec=new_spec, phase=phase)
+    return WallLossCalibration(k1=fit.k1, k0=fit.k0, points=points, skipped=tuple(skipped), spec=new_spec, phase=phase)

@@ -23,7 +23,7 @@ Each term has a known *shape* and an unknown *level*, so with the true angle
 with :math:`V' = dV/d\theta`; :math:`a_1 = \gamma - 1` and :math:`a_2` its fall with
 temperature (:math:`T = T_1\,pV/(p_1 V_1)` from the window start); :math:`\dot q_w =
 h\,A_w (T - T_w)/\omega` the wall heat with Woschni's motored coefficient
-(:func:`~enclosed_mass.heat_transfer.woschni_coefficient`, :math:`w = C_1 \bar S_p`) whose level
+(:func:`~enclosed_mass.physics.heat_transfer.woschni_coefficient`, :math:`w = C_1 \bar S_p`) whose level
 :math:`a_3` is fitted; :math:`a_4` a choked blow-by orifice (:math:`\dot m \propto p/\sqrt{T}`);
 :math:`a_5` crevice storage at the wall temperature (:math:`dm_{cr} \propto dp/T_w`); :math:`a_6`
 a pegging offset :math:`\Delta p` (it enters as :math:`\gamma\,\Delta p\,dV`). Integrated from
@@ -70,18 +70,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import geometry as geo
-from .heat_transfer import woschni_coefficient
+from ..physics import geometry as geo
+from ..physics.heat_transfer import woschni_coefficient
+from ..physics.angles import RAD_PER_DEG
 
 __all__ = ["TdcResult", "MotoredEngine", "LOSS_TERMS", "SEARCH_RANGE", "energy_balance_misfit",
            "tdc_offset", "tdc_offset_of_engine", "default_window"]
 
-_DEG = math.pi / 180.0
 LOSS_TERMS = ("gamma", "gamma_slope", "wall_heat", "blowby", "crevice", "pegging")
 """The terms of the balance (module docstring), in the order of :math:`a_1..a_6`."""
-SEARCH_RANGE = 5.0 * _DEG
+SEARCH_RANGE = 5.0 * RAD_PER_DEG
 """Offsets searched [rad]: +-5 deg (also the range of an engine file's ``tdc_offset_deg``)."""
-_SCAN_STEP = 0.1 * _DEG
+_SCAN_STEP = 0.1 * RAD_PER_DEG
 _MODEL_VARIANTS = (("blowby",), ("crevice",))  # terms left out for the model part of the error
 _GROUPS, _MIN_GROUPS = 6, 4  # cycle groups of the statistical error (with at least 4 cycles)
 
@@ -173,7 +173,7 @@ def _smooth(theta, p):
     left-hand side pV is not in the regressors too (it would be explained by them: a bias)."""
     from scipy.signal import savgol_filter
 
-    n = int(round(3.0 * _DEG / float(np.mean(np.diff(theta))))) | 1
+    n = int(round(3.0 * RAD_PER_DEG / float(np.mean(np.diff(theta))))) | 1
     return savgol_filter(p, n, 3) if n >= 5 and p.size > n else p
 
 
@@ -252,7 +252,7 @@ def _minimise(theta, pressure, engine, speed_rpm, omit=(), around=None, half=SEA
 def default_window(ivc: float, evo: float) -> tuple[float, float]:
     """Fitted file angles [rad]: IVC + 5 deg to EVO - 5 deg, within +-100 deg of TDC (near BDC
     the pressure carries little of the balance and the valves may still leak)."""
-    return max(ivc + 5 * _DEG, -100 * _DEG), min(evo - 5 * _DEG, 100 * _DEG)
+    return max(ivc + 5 * RAD_PER_DEG, -100 * RAD_PER_DEG), min(evo - 5 * RAD_PER_DEG, 100 * RAD_PER_DEG)
 
 
 def tdc_offset(theta, pressure, engine: MotoredEngine, speed_rpm: float, window) -> TdcResult:
@@ -288,7 +288,7 @@ def tdc_offset(theta, pressure, engine: MotoredEngine, speed_rpm: float, window)
     mean = p[finite].mean(axis=0)
     lo, hi = float(window[0]), float(window[1])
     sel = (theta >= lo) & (theta <= hi)
-    if sel.sum() < 50 or not (lo < -20 * _DEG and hi > 20 * _DEG):
+    if sel.sum() < 50 or not (lo < -20 * RAD_PER_DEG and hi > 20 * RAD_PER_DEG):
         raise ValueError(f"window {math.degrees(lo):g}..{math.degrees(hi):g} deg must hold TDC with at least 20 deg "
                          f"either side and 50 samples (it holds {int(sel.sum())})")
     th, pw = theta[sel], mean[sel]
@@ -302,7 +302,7 @@ def tdc_offset(theta, pressure, engine: MotoredEngine, speed_rpm: float, window)
     delta, s_min = _minimise(th, pw, engine, speed_rpm)
     _, coef, r = energy_balance_misfit(th, pw, delta, engine, speed_rpm)
     n, k = th.size, len(LOSS_TERMS) + 1
-    h = 0.05 * _DEG
+    h = 0.05 * RAD_PER_DEG
     s_plus = energy_balance_misfit(th, pw, delta + h, engine, speed_rpm)[0]
     s_minus = energy_balance_misfit(th, pw, delta - h, engine, speed_rpm)[0]
     curvature = (s_plus - 2.0 * s_min + s_minus) / h**2
@@ -314,18 +314,18 @@ def tdc_offset(theta, pressure, engine: MotoredEngine, speed_rpm: float, window)
         # several cycles: the scatter of the offsets of cycle groups (noise and cycle-to-cycle
         # variation as they are), if larger than the residuals' estimate
         groups = np.array_split(np.arange(good.shape[0]), min(_GROUPS, good.shape[0]))
-        per = [_minimise(th, good[g].mean(axis=0), engine, speed_rpm, around=delta, half=2 * _DEG)[0]
+        per = [_minimise(th, good[g].mean(axis=0), engine, speed_rpm, around=delta, half=2 * RAD_PER_DEG)[0]
                for g in groups]
         stat = max(stat, float(np.std(per, ddof=1)) / math.sqrt(len(per)))
     cr_err = 0.0
     if engine.compression_ratio_std > 0:
         sd = engine.compression_ratio_std
         d_hi = _minimise(th, pw, engine.with_compression_ratio(engine.compression_ratio + sd), speed_rpm,
-                         around=delta, half=2 * _DEG)[0]
+                         around=delta, half=2 * RAD_PER_DEG)[0]
         d_lo = _minimise(th, pw, engine.with_compression_ratio(engine.compression_ratio - sd), speed_rpm,
-                         around=delta, half=2 * _DEG)[0]
+                         around=delta, half=2 * RAD_PER_DEG)[0]
         cr_err = 0.5 * abs(d_hi - d_lo)
-    variants = [_minimise(th, pw, engine, speed_rpm, omit=o, around=delta, half=2 * _DEG)[0] for o in _MODEL_VARIANTS]
+    variants = [_minimise(th, pw, engine, speed_rpm, omit=o, around=delta, half=2 * RAD_PER_DEG)[0] for o in _MODEL_VARIANTS]
     model_err = math.sqrt(float(np.mean([(d - delta) ** 2 for d in variants])))
     peak = _peak_angle(th, pw, ip)
     warnings = tuple(f"the fitted {what} is negative (a {what} gain): the trace does not follow the loss model"
@@ -338,7 +338,7 @@ def tdc_offset(theta, pressure, engine: MotoredEngine, speed_rpm: float, window)
 
 def _peak_angle(theta, p, i):
     """Pressure peak [rad]: vertex of the parabola through the samples within 2 deg of the top sample."""
-    near = np.abs(theta - theta[i]) <= 2 * _DEG
+    near = np.abs(theta - theta[i]) <= 2 * RAD_PER_DEG
     c = np.polyfit(theta[near] - theta[i], p[near], 2)
     return float(theta[i] - c[1] / (2 * c[0])) if c[0] < 0 else float(theta[i])
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .engine_file import PEGGING_CHOICES, EngineSpec
+from ..models.description import PEGGING_CHOICES, EngineSpec
 
 __all__ = ["RunConditions", "CONDITION_COLUMNS", "ConditionsFileError", "PEG_WINDOW", "read_table", "number",
            "parse_conditions", "read_conditions", "engine_at", "prepare_pressure", "pegging_fields",
@@ -60,7 +60,7 @@ class RunConditions:
         angle - offset)
     angle_convention : str or None, of the pressure file: ``"tdc0"`` or ``"paper"``
     pressure_unit : str or None, of the pressure file
-    pegging : str or None, one of :data:`~enclosed_mass.engine_file.PEGGING_CHOICES`
+    pegging : str or None, one of :data:`~enclosed_mass.models.description.PEGGING_CHOICES`
     """
 
     speed_rpm: float = math.nan
@@ -190,7 +190,7 @@ def engine_at(spec: EngineSpec, conditions: RunConditions) -> EngineSpec:
     ValueError
         An ignition not between IVC and EVO.
     """
-    from .engine_file import EngineFileError
+    from ..models.description import EngineFileError
 
     c = conditions
     b = spec.boundary
@@ -238,7 +238,7 @@ def prepare_pressure(theta, pressure, spec: EngineSpec):
     ValueError
         Intake pegging without samples at intake BDC.
     """
-    from .preprocessing import peg_to_intake
+    from ..preprocessing import peg_to_intake
 
     ind = spec.indicating
     if ind.tdc_offset != 0.0:
@@ -290,8 +290,8 @@ def pegging_fields(method: str, pegging: str | None, options) -> dict:
     if pegging == "fit":
         return {}
     if method == "mle":
-        from .estimators.bound import information_set
-        from .estimators.mle import DEFAULT_UNKNOWNS
+        from ..estimators.bound import information_set
+        from ..estimators.mle import DEFAULT_UNKNOWNS
 
         unknowns = options.extra.unknowns
         if unknowns is None:

@@ -34,10 +34,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
-from . import geometry as geo
-from .conditions import CONDITION_COLUMNS, ConditionsFileError, number, parse_conditions, read_table
+from ..physics import geometry as geo
+from ..io.conditions import CONDITION_COLUMNS, ConditionsFileError, number, parse_conditions, read_table
 
 __all__ = [
     "ReferenceFileError",
@@ -53,8 +51,6 @@ __all__ = [
     "fresh_air_from_trapped_mass",
     "geometric_capacity",
     "plausibility",
-    "load_pressure",
-    "LOAD_SPAN",
     "read_points",
 ]
 
@@ -62,8 +58,6 @@ PLAUSIBLE_HIGH = 1.5
 """Highest accepted trapped reference, as a multiple of :func:`geometric_capacity` [-]."""
 PLAUSIBLE_LOW = 0.05
 """Lowest accepted trapped reference, as a multiple of :func:`geometric_capacity` [-]."""
-LOAD_SPAN = math.radians(2.0)
-"""Half width [rad] of the straight-line fit of :func:`load_pressure` around IVC."""
 DEFAULT_REFERENCE_REL_STD = 0.01
 """Relative standard uncertainty of a reference without ``reference_std_mg`` [-] (a good
 air-flow meter's)."""
@@ -242,7 +236,7 @@ REQUIRED_COLUMNS = ("file", "speed_rpm", "reference_mass_mg", "reference_kind")
 POINT_COLUMNS = REQUIRED_COLUMNS + ("reference_std_mg",) + tuple(c for c in CONDITION_COLUMNS
                                                                if c not in REQUIRED_COLUMNS)
 """The columns of a POINTS.csv: the reference columns and the conditions of
-:data:`enclosed_mass.conditions.CONDITION_COLUMNS` (the same reader as ``estimate --conditions``)."""
+:data:`enclosed_mass.io.conditions.CONDITION_COLUMNS` (the same reader as ``estimate --conditions``)."""
 _KINDS = ("trapped", "fresh_air")
 
 
@@ -252,46 +246,6 @@ def _reference_mg(text: str, column: str, where: str, positive: bool) -> float:
     if positive and value <= 0:
         raise ConditionsFileError(f"{where}, column '{column}': {text} is out of range; accepted > 0 to 1e+06")
     return value
-
-
-def load_pressure(theta, pressure, ivc: float, span: float = LOAD_SPAN):
-    r"""Pressure at IVC [Pa] of each cycle, the load proxy of the calibrated IVC-temperature map.
-
-    The value at :math:`\theta_{IVC}` of a straight line fitted by least squares to the samples
-    within :math:`\theta_{IVC} \pm` ``span``: near BDC the pressure is a straight line over a few
-    degrees, so the value is that of the mean cycle (to well under 0.1 % there), while the noise
-    of a single cycle's value falls by the square root of the number of samples (a single
-    sample's noise, e.g. 0.05 bar, times a map slope of 50 K per bar would scatter each cycle's
-    temperature prior by 2.5 K). Fewer than three samples in the span: linear interpolation.
-
-    Parameters
-    ----------
-    theta : array (n,) [rad], increasing
-    pressure : array (n,) or (cycles, n) [Pa]
-    ivc : float [rad]
-    span : float [rad], half width of the fit
-
-    Returns
-    -------
-    float or array (cycles,) [Pa]; NaN where ``ivc`` is outside ``theta``
-    """
-    theta = np.asarray(theta, dtype=float)
-    p = np.asarray(pressure, dtype=float)
-    single = p.ndim == 1
-    p2 = np.atleast_2d(p)
-    if not theta[0] <= ivc <= theta[-1]:
-        out = np.full(p2.shape[0], math.nan)
-    else:
-        sel = np.flatnonzero(np.abs(theta - ivc) <= span)
-        if sel.size < 3:
-            out = np.array([np.interp(ivc, theta, row) for row in p2])
-        else:
-            x = theta[sel] - ivc
-            xc = x - x.mean()
-            seg = p2[:, sel]
-            slope = (seg - seg.mean(axis=1, keepdims=True)) @ xc / float(xc @ xc)
-            out = seg.mean(axis=1) - slope * x.mean()
-    return float(out[0]) if single else out
 
 
 def read_points(path) -> tuple[list[ReferencePoint], list[tuple[int, str, str]]]:
@@ -305,7 +259,7 @@ def read_points(path) -> tuple[list[ReferencePoint], list[tuple[int, str, str]]]
     ``paper``, default ``tdc0``), ``pressure_unit`` (Pa, kPa, bar, MPa, psi), ``tdc_offset_deg``
     (the file's angle of the true firing TDC). An empty optional cell means "not stated". The
     condition columns are those of ``estimate --conditions``, read by the same functions
-    (:func:`enclosed_mass.conditions.read_table`, :func:`~enclosed_mass.conditions.parse_conditions`).
+    (:func:`enclosed_mass.io.conditions.read_table`, :func:`~enclosed_mass.io.conditions.parse_conditions`).
 
     Parameters
     ----------

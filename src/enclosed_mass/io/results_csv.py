@@ -12,7 +12,7 @@ import io
 import math
 from pathlib import Path
 
-from .estimators.base import CYCLE_COLUMNS
+from ..estimators.base import CYCLE_COLUMNS
 
 __all__ = ["RESULT_COLUMNS", "EDGE_UNITS", "METRIC_UNITS", "METRIC_FILE_COLUMNS", "edge_rows", "estimate_rows",
            "file_columns", "write_estimates", "results_dataframe", "read_results", "spreadsheet_text"]
@@ -123,7 +123,7 @@ def write_estimates(path, result, cycle_ids=None, source: str = "") -> Path:
     The file is written through a temporary file in the same folder and an atomic rename:
     an interrupted write leaves the previous file, never a part of the new one.
     """
-    from .output_files import atomic_write_bytes
+    from ..output_files import atomic_write_bytes
 
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=file_columns(result), lineterminator="\n")

@@ -3,7 +3,7 @@
 Angle convention (internal): crank angle ``theta`` [rad] with firing top dead centre
 at 0, so one four-stroke cycle spans -2*pi..2*pi (the indicating convention,
 -360..360 deg). The paper's 0..720 deg convention (firing TDC at 360) is converted at
-the edges only, see :mod:`enclosed_mass.angles`.
+the edges only, see :mod:`enclosed_mass.physics.angles`.
 
 All functions are pure and take SI quantities. The crank-slider laws (piston position,
 volume, its rate, wall area) are numba ufuncs: one implementation serves numpy arrays in
@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from ._ufunc import law
+from .._ufunc import law
 
 __all__ = [
     "displacement_volume",

@@ -1,8 +1,8 @@
 import pytest
 
-from enclosed_mass.calibration import calibrate_reduced_wall_loss
-from enclosed_mass.engine_file import load_engine, write_engine
-from enclosed_mass.heat_transfer import fig2b_error
+from enclosed_mass.calibrate.wall_loss import calibrate_reduced_wall_loss
+from enclosed_mass.models.description import load_engine, write_engine
+from enclosed_mass.physics.heat_transfer import fig2b_error
 
 
 def test_calibration_fits_and_writes(paper_engine, tmp_path):

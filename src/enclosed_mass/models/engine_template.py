@@ -2,16 +2,16 @@
 
 The template holds what an estimate needs (geometry, IVC, EVO, gas, boundary) with typical
 values of the kind of engine, the ignition (it ends the compression window), and the fields the
-virtual engine needs as comments with their defaults (:data:`enclosed_mass.engine_file.ASSUMED_DEFAULTS`:
+virtual engine needs as comments with their defaults (:data:`enclosed_mass.models.description.ASSUMED_DEFAULTS`:
 left out, they default and are listed as assumed). It loads as it is
-(:func:`enclosed_mass.engine_file.load_engine`), so a user edits values, not structure.
+(:func:`enclosed_mass.models.description.load_engine`), so a user edits values, not structure.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from .engine_file import _SCHEMA
+from .description import _SCHEMA
 
 __all__ = ["TEMPLATE_KINDS", "engine_template", "write_engine_template"]
 

@@ -13,7 +13,7 @@ form. The energy balance is the paper's eq. (2),
 
 where the last term vanishes for the paper's constant properties (:math:`u = c_v T`,
 fresh and burned gas alike), and :math:`x = m_b/m`. Valve flows are compressible orifice
-flows with back flow (:mod:`enclosed_mass.valves`), wall losses Woschni (eqs. 3-4) or the
+flows with back flow (:mod:`enclosed_mass.physics.valves`), wall losses Woschni (eqs. 3-4) or the
 reduced law (eq. 8) over the closed phase, combustion Wiebe (eq. 5, corrected).
 
 Integration is in the crank-angle domain with ``scipy.integrate.odeint`` (LSODA) around a
@@ -32,12 +32,12 @@ from numba import njit
 from scipy.integrate import odeint
 from scipy.optimize import brentq
 
-from . import geometry as geo
-from .combustion import heat_release_rate, wiebe_rate
-from .engine_file import ASSUMED_DEFAULTS, EngineSpec, require_described
-from .heat_transfer import reduced_wall_heat_loss, wall_heat_loss, woschni_coefficient, woschni_gas_velocity
-from .thermo import air, cp_scalar, gas_pair, h_scalar, mixture_cp, mixture_gas_constant, u_scalar
-from .valves import flow_area, valve_lift, valve_mass_flow
+from ..physics import geometry as geo
+from ..physics.combustion import heat_release_rate, wiebe_rate
+from .description import ASSUMED_DEFAULTS, EngineSpec, require_described
+from ..physics.heat_transfer import reduced_wall_heat_loss, wall_heat_loss, woschni_coefficient, woschni_gas_velocity
+from ..physics.thermo import air, cp_scalar, gas_pair, h_scalar, mixture_cp, mixture_gas_constant, u_scalar
+from ..physics.valves import flow_area, valve_lift, valve_mass_flow
 
 __all__ = [
     "EngineModelError",
@@ -280,7 +280,7 @@ class Trace:
 
     def to_csv(self, path) -> None:
         """Write the trace as CSV with a header naming quantity and unit (edge units)."""
-        from .output_files import atomic_writer
+        from ..output_files import atomic_writer
 
         names = [c[0] for c in self.COLUMNS]
         data = np.column_stack([getattr(self, a) * f for _, a, f in self.COLUMNS])
