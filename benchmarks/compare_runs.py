@@ -4,7 +4,7 @@
 
 BEFORE and AFTER are the outputs of the same bench from two versions: directories (or their
 ``results.json``) of ``bench_mismatch.py --out DIR``, or the JSON files of
-``bench_kalman.py --out FILE.json``. Prints the status changes, the cycles that gained or lost
+``bench_kalman.py --out FILE.json`` (or ``snapshot_results.py --out FILE.json``). Prints the status changes, the cycles that gained or lost
 a number, the changes of confident wrong numbers and targets, and per cycle with a number in
 both: the mass difference in the BEFORE standard errors and the relative change of the standard
 error (median, 99th percentile, largest, and the condition of the largest); for the Kalman
@@ -36,9 +36,15 @@ def _per_cycle(rec):
     """(mass or relative error, standard error, status, settled angle) per cycle of a record: the
     Kalman bench keeps every cycle; the mismatch bench the ok cycles' errors (statuses counted)."""
     if "cycles" in rec:
-        return [(c["mass"], c["standard_error"], c["status"], c.get("settled_angle", math.nan)) for c in rec["cycles"]]
+        return [(_num(c["mass"]), _num(c["standard_error"]), c["status"], c.get("settled_angle", math.nan))
+                for c in rec["cycles"]]
     return [(e, s, "ok", math.nan) for e, s in zip(rec["errors"], rec["standard_errors"])
             if e is not None and s is not None]
+
+
+def _num(x):
+    """A JSON number or null as a float (null: NaN)."""
+    return math.nan if x is None else float(x)
 
 
 def compare(before, after) -> dict:
@@ -50,8 +56,8 @@ def compare(before, after) -> dict:
     dm, ds, where = [], [], []
     for key in a:
         ra, rb = a[key], b[key]
-        out["cwn_before"] += ra["confident_wrong"]
-        out["cwn_after"] += rb["confident_wrong"]
+        out["cwn_before"] += ra.get("confident_wrong", 0)  # snapshot_results.py records have none
+        out["cwn_after"] += rb.get("confident_wrong", 0)
         out["targets_before"] += bool(ra.get("target"))
         out["targets_after"] += bool(rb.get("target"))
         ca, cb = _per_cycle(ra), _per_cycle(rb)
