@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from .physics import polytropic
 from .physics.angles import RAD_PER_DEG
 
 __all__ = [
@@ -342,9 +343,7 @@ def peg_polytropic(theta, pressure, volume, window, exponent=1.32):
     r"""Thermodynamic pegging: offset that makes compression polytropic.
 
     Finds ``dp`` such that :math:`(p_i + dp) V_i^n = C` best holds over the samples in
-    ``window``; with :math:`x_i = V_i^{-n}` this is the straight line
-    :math:`p_i = C x_i - dp`, solved in closed form by ordinary least squares
-    (Randolph, SAE 900170, 1990; Brunt & Pond, SAE 970036, 1997).
+    ``window`` (:func:`enclosed_mass.physics.polytropic.offset`, closed-form least squares).
 
     Choose a window between intake valve closing and start of combustion, e.g.
     -100..-60 deg; the result depends on ``exponent`` (an error of 0.01 in n shifts
@@ -381,18 +380,7 @@ def peg_polytropic(theta, pressure, volume, window, exponent=1.32):
     if not (np.isfinite(n) and n > 0):
         raise ValueError(f"exponent must be positive, got {exponent}")
     mask = _window_mask(theta, window, 3, "polytropic pegging")
-    # normalise by the window's mean volume so x is O(1) whatever the engine size
-    x = (v[mask] / v[mask].mean()) ** -n
-    xc = x - x.mean()
-    sxx = float(xc @ xc)
-    if sxx <= 1e-24 * x.size:
-        raise ValueError(
-            "volume is (nearly) constant over the pegging window; choose a compression window"
-        )
-    pw = p[..., mask]
-    slope = (pw - pw.mean(axis=-1, keepdims=True)) @ xc / sxx
-    intercept = pw.mean(axis=-1) - slope * x.mean()
-    return -intercept
+    return polytropic.offset(p[..., mask], v[mask], n)
 
 
 def shift_phase(theta, pressure, delta_theta, kind="linear", edge: float = 0.0):

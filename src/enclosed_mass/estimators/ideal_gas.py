@@ -32,6 +32,7 @@ import math
 import numpy as np
 
 from ..physics import geometry as geo
+from ..physics import polytropic
 from ..models.description import EngineSpec
 from ..physics.thermo import cv as thermo_cv
 from ..physics.thermo import gas_pair, mixture_gas_constant
@@ -261,8 +262,7 @@ def level_offset(theta, pressure, spec: EngineSpec, *, residual_fraction: float 
     except ValueError:
         return nan, nan
     sel = (theta >= window[0] - 1e-12) & (theta <= window[1] + 1e-12)
-    x = (vol[sel] / vol[sel].mean()) ** -n
-    lever = math.sqrt(1.0 / x.size + x.mean() ** 2 / float(np.sum((x - x.mean()) ** 2)))
+    lever = polytropic.offset_lever(vol[sel], n)
     noise = np.array([noise_std(row[sel]) for row in p])
     std = np.hypot(0.5 * np.abs(np.asarray(up) - np.asarray(down)), noise * lever)
     return np.asarray(mid, dtype=float), std

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from enclosed_mass.physics.angles import CONVENTIONS, CYCLE_DEG, check_convention, to_internal
-from enclosed_mass.io.pressure_data import PressureData, PressureFileError
+from enclosed_mass.io.pressure_data import PressureData, PressureFileError, first_not_increasing
 from enclosed_mass.io.quality import cycle_peaks, find_cycle_problems
 from enclosed_mass.preprocessing import CycleSplitError, split_cycles
 
@@ -82,17 +82,22 @@ def check_convention_arg(source, convention) -> None:
         )
 
 
+def unreadable(source: str, exc: OSError) -> PressureFileError:
+    """The reader's error for a file the system cannot open or read."""
+    if isinstance(exc, FileNotFoundError):
+        return PressureFileError(source, "file not found")
+    if isinstance(exc, IsADirectoryError):
+        return PressureFileError(source, "is a directory; expected a pressure file")
+    return PressureFileError(source, f"cannot be read: {exc.strerror or exc}")
+
+
 def read_bytes(path) -> tuple[str, bytes]:
     source = str(path)
     p = Path(path)
     try:
         data = p.read_bytes()
-    except FileNotFoundError:
-        raise PressureFileError(source, "file not found") from None
-    except IsADirectoryError:
-        raise PressureFileError(source, "is a directory; expected a pressure file") from None
     except OSError as exc:
-        raise PressureFileError(source, f"cannot be read: {exc.strerror or exc}") from None
+        raise unreadable(source, exc) from None
     if not data or data.isspace():  # no copy of the file, unlike strip()
         raise PressureFileError(source, "file is empty; expected crank angle and pressure data")
     return source, data
@@ -254,9 +259,8 @@ def check_finite(source, values, rows, columns, names, expected, nonfinite_ok=()
 
 
 def check_increasing(source, angle, rows, column) -> None:
-    d = np.diff(angle)
-    if np.any(d <= 0):
-        i = int(np.argmax(d <= 0)) + 1
+    i = first_not_increasing(angle)
+    if i is not None:
         raise PressureFileError(
             source,
             f"crank angle {angle[i]:.10g} deg does not increase from {angle[i - 1]:.10g} deg "

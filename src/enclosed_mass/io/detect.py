@@ -6,6 +6,7 @@ import zipfile
 from pathlib import Path
 
 from enclosed_mass.file_formats import FORMATS
+from enclosed_mass.io._common import unreadable
 from enclosed_mass.io.csv_long import csv_fields, is_number, is_numeric_row
 from enclosed_mass.io.matlab import is_hdf5
 from enclosed_mass.io.pressure_data import PressureFileError
@@ -100,12 +101,8 @@ def detect_format(path) -> str:
     try:
         with open(p, "rb") as f:
             head = f.read(_SNIFF_BYTES)
-    except FileNotFoundError:
-        raise PressureFileError(source, "file not found") from None
-    except IsADirectoryError:
-        raise PressureFileError(source, "is a directory; expected a pressure file") from None
     except OSError as exc:
-        raise PressureFileError(source, f"cannot be read: {exc.strerror or exc}") from None
+        raise unreadable(source, exc) from None
     fmt = _binary_format(source, p, head)
     if fmt is not None:
         return fmt

@@ -30,7 +30,7 @@ from enclosed_mass.io.columns import (
     pressure_unit_of,
     split_name,
 )
-from enclosed_mass.io.pressure_data import PressureData, PressureFileError
+from enclosed_mass.io.pressure_data import PressureData, PressureFileError, first_not_increasing
 
 __all__ = ["read_matlab", "pressure_from_variables", "is_hdf5", "ANGLE_NAMES", "PRESSURE_NAMES"]
 
@@ -272,9 +272,8 @@ def pressure_from_variables(source, variables, *, convention="tdc0", pressure_un
             )
         grid = a
         present = None
-        order = np.diff(grid) <= 0
-        if order.any():
-            i = int(np.argmax(order)) + 1
+        i = first_not_increasing(grid)
+        if i is not None:
             raise PressureFileError(
                 source,
                 f"element {i + 1}: crank angle {grid[i]:.10g} deg does not increase from "

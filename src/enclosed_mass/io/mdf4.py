@@ -53,7 +53,7 @@ import numpy as np
 
 from enclosed_mass.physics.angles import CYCLE_DEG
 from enclosed_mass.io import _common as c
-from enclosed_mass.io.pressure_data import PressureData, PressureFileError
+from enclosed_mass.io.pressure_data import PressureData, PressureFileError, first_not_increasing
 from enclosed_mass.preprocessing import CycleSplitError, resample, split_cycles
 
 __all__ = ["read_mdf4", "PRESSURE_PATTERNS"]
@@ -271,9 +271,8 @@ def _finite_increasing(source, name, what, values):
         raise PressureFileError(
             source, f"channel {name!r}: {what} sample {i} is {values[i]}; expected finite values"
         )
-    d = np.diff(values)
-    if np.any(d <= 0):
-        i = int(np.argmax(d <= 0)) + 1
+    i = first_not_increasing(values)
+    if i is not None:
         raise PressureFileError(
             source,
             f"channel {name!r}: {what} {values[i]:.10g} at sample {i} does not increase from "

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from enclosed_mass.physics import geometry
+from enclosed_mass.physics import geometry, polytropic
 from enclosed_mass.io._common import PLAUSIBLE_PEAK_BAR, PRESSURE_UNITS
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 from enclosed_mass.physics.angles import RAD_PER_DEG
@@ -61,7 +61,7 @@ def _wrapped(theta):
 
 
 def compression_exponent(theta, pressure, volume, window):
-    r"""Polytropic exponent of a trace: least-squares slope of :math:`-\ln p` on :math:`\ln V`.
+    r"""Polytropic exponent of a trace over a window (:func:`enclosed_mass.physics.polytropic.exponent`).
 
     Parameters
     ----------
@@ -82,15 +82,9 @@ def compression_exponent(theta, pressure, volume, window):
     m = (w >= window[0]) & (w <= window[1])
     p = np.asarray(pressure, dtype=float)[m]
     v = np.asarray(volume, dtype=float)[m]
-    if m.sum() < 5 or not np.all(np.isfinite(p)) or np.any(p <= 0):
+    if m.sum() < 5:
         return float("nan")
-    x = np.log(v)
-    y = np.log(p)
-    xc = x - x.mean()
-    sxx = float(xc @ xc)
-    if sxx <= 0:
-        return float("nan")
-    return float(-(xc @ (y - y.mean())) / sxx)
+    return polytropic.exponent(v, p)
 
 
 def check_pressure_plausibility(data: PressureData, spec, *, intake_pressure=None, strict=False):

@@ -18,6 +18,12 @@ MIN_PLAUSIBLE_MAX_PA = 1000.0
 _CYCLE_RAD = np.deg2rad(CYCLE_DEG)
 
 
+def first_not_increasing(values) -> int | None:
+    """Index of the first sample that does not exceed the one before it; None when strictly increasing."""
+    d = np.diff(values)
+    return int(np.argmax(d <= 0)) + 1 if np.any(d <= 0) else None
+
+
 class PressureFileError(ValueError):
     """A pressure file (or pressure data) cannot be read or is not valid.
 
@@ -175,9 +181,8 @@ class PressureData:
         if bad.any():
             i = int(np.argmax(bad))
             raise PressureFileError(src, f"theta[{i}] is {theta[i]}; expected finite angles")
-        d = np.diff(theta)
-        if np.any(d <= 0):
-            i = int(np.argmax(d <= 0)) + 1
+        i = first_not_increasing(theta)
+        if i is not None:
             raise PressureFileError(
                 src,
                 f"theta not strictly increasing at sample {i}: "

@@ -484,6 +484,7 @@ def _exponents(d, spec, corr):
     (or a model/data problem) inside the compression window.
     """
     from ..physics import geometry as geo
+    from ..physics import polytropic
     from ..preprocessing import peg_to_intake, shift_phase
 
     th, p = shift_phase(d.theta, d.pressure, math.radians(corr["shift_deg"]))
@@ -496,7 +497,7 @@ def _exponents(d, spec, corr):
     for a in EXPONENT_ANGLES:
         m = (deg > a - 3.0) & (deg < a + 3.0)
         if m.sum() >= 3 and np.all(pm[m] > 0):
-            out[f"{a:g}"] = _num(-np.polyfit(np.log(vol[m]), np.log(pm[m]), 1)[0])
+            out[f"{a:g}"] = _num(polytropic.exponent(vol[m], pm[m]))
     return out
 
 

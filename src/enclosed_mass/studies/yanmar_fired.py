@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..physics import geometry as geo
-from ..physics import thermo
+from ..physics import polytropic, thermo
 from ..estimators.ideal_gas import ideal_gas_temperature
 from ..preprocessing import peg_polytropic, peg_to_intake, shift_phase
 from .realdata import (
@@ -272,8 +272,7 @@ def local_exponent(theta, pressure_mean, volume, angles_deg=EXPONENT_ANGLES_DEG,
     out = {}
     for a in angles_deg:
         m = (deg > a - half_width_deg) & (deg < a + half_width_deg)
-        ok = m.sum() >= 3 and np.all(pressure_mean[m] > 0)
-        out[float(a)] = float(-np.polyfit(np.log(volume[m]), np.log(pressure_mean[m]), 1)[0]) if ok else math.nan
+        out[float(a)] = polytropic.exponent(volume[m], pressure_mean[m]) if m.sum() >= 3 else math.nan
     return out
 
 
