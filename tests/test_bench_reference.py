@@ -24,6 +24,13 @@ def test_mass_per_cycle_cylinders_and_strokes():
         ref.mass_per_cycle(-air, 2000.0)
 
 
+def test_cycles_per_second_four_and_two_stroke():
+    assert ref.cycles_per_second(1800.0) == pytest.approx(15.0)  # one cycle per two revolutions
+    assert ref.cycles_per_second(1800.0, strokes=2) == pytest.approx(30.0)
+    with pytest.raises(ValueError, match="accepted 2 or 4"):
+        ref.cycles_per_second(1800.0, strokes=6)
+
+
 def test_fuel_and_lambda():
     # 1 g/s fuel at lambda 1.2, AFR_st 14.7: 17.64 g/s air
     assert ref.air_flow_from_fuel(1e-3, 1.2, 14.7) == pytest.approx(17.64e-3)

@@ -970,3 +970,19 @@ def test_parser_is_bit_identical_to_float(values, fmt):
     np.testing.assert_array_equal(np.signbit(out[:, 0]), np.signbit(ref))
     np.testing.assert_array_equal(lines, np.arange(1, len(tokens) + 1))
 
+
+
+def test_first_not_increasing_names_the_first_sample_that_does_not_rise():
+    from enclosed_mass.io.pressure_data import first_not_increasing
+
+    assert first_not_increasing(np.array([0.0, 1.0, 2.0])) is None
+    assert first_not_increasing(np.array([0.0, 1.0, 1.0, 0.5])) == 2
+    assert first_not_increasing(np.array([0.0, -1.0])) == 1
+
+
+def test_unreadable_file_errors_name_the_cause(tmp_path):
+    from enclosed_mass.io._common import unreadable
+
+    assert "file not found" in str(unreadable("x", FileNotFoundError()))
+    assert "is a directory" in str(unreadable("x", IsADirectoryError()))
+    assert "cannot be read: denied" in str(unreadable("x", PermissionError(13, "denied")))

@@ -45,6 +45,7 @@ __all__ = [
     "air_flow_from_kg_per_h",
     "air_flow_from_fuel",
     "fuel_flow",
+    "cycles_per_second",
     "mass_per_cycle",
     "fresh_charge_mass",
     "trapped_mass_from_fresh_air",
@@ -95,6 +96,19 @@ def fuel_flow(air_flow: float, air_fuel_equivalence: float, afr_stoich: float) -
     return float(air_flow) / (float(air_fuel_equivalence) * float(afr_stoich))
 
 
+def cycles_per_second(speed_rpm: float, strokes: int = 4) -> float:
+    r"""Working cycles per second [1/s] of one cylinder: :math:`f = \frac{N}{60} \frac{2}{s}`.
+
+    Parameters
+    ----------
+    speed_rpm : float [rpm]
+    strokes : int, 4 (one working cycle per two revolutions) or 2
+    """
+    if strokes not in (2, 4):
+        raise ValueError(f"strokes = {strokes!r}; accepted 2 or 4")
+    return float(speed_rpm) / 60.0 * 2.0 / strokes
+
+
 def mass_per_cycle(mass_flow: float, speed_rpm: float, cylinders: int = 1, strokes: int = 4) -> float:
     r"""Mass per cycle and cylinder [kg] of an engine mass flow.
 
@@ -108,12 +122,10 @@ def mass_per_cycle(mass_flow: float, speed_rpm: float, cylinders: int = 1, strok
     cylinders : int [-]
     strokes : int, 4 (one intake event per two revolutions) or 2
     """
-    if strokes not in (2, 4):
-        raise ValueError(f"strokes = {strokes!r}; accepted 2 or 4")
+    f = cycles_per_second(speed_rpm, strokes)
     if not (mass_flow > 0 and speed_rpm > 0 and int(cylinders) >= 1):
         raise ValueError("mass flow and speed must be positive and cylinders >= 1")
-    revolutions_per_cycle = strokes / 2
-    return float(mass_flow) * 60.0 * revolutions_per_cycle / (float(speed_rpm) * int(cylinders))
+    return float(mass_flow) / (f * int(cylinders))
 
 
 def fresh_charge_mass(air_mass: float, air_fuel_equivalence: float, afr_stoich: float,

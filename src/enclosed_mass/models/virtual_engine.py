@@ -76,6 +76,18 @@ class EngineModelError(RuntimeError):
 
 
 @njit(cache=True)
+def _port_flow(lift, diameter, count, discharge_coefficient, p, t, r, gam, h, p_port, t_port, g_port):
+    """Mass flow [kg/s] through one valve group (positive into the cylinder) and its enthalpy [J/kg].
+
+    Inflow carries the port gas (``g_port`` at ``t_port``), outflow the cylinder's ``h``.
+    """
+    area = flow_area(lift, diameter, count, discharge_coefficient)
+    cp_port = cp_scalar(g_port, t_port)
+    mdot = valve_mass_flow(area, p, t, r, gam, p_port, t_port, g_port[0], cp_port / (cp_port - g_port[0]))
+    return mdot, (h_scalar(g_port, t_port) if mdot > 0.0 else h)
+
+
+@njit(cache=True)
 def _evaluate(theta, y, par, gf, gb, out):
     """Right-hand side d/dtheta of the state, and auxiliary outputs, into ``out``."""
     omega = par[P_OMEGA]
@@ -106,26 +118,12 @@ def _evaluate(theta, y, par, gf, gb, out):
     he = 0.0
     dmb = 0.0
     if li > 0.0:
-        ai = flow_area(li, par[P_ID], par[P_IN], par[P_ICD])
-        cpi = cp_scalar(gf, par[P_TIM])
-        gi = cpi / (cpi - gf[0])
-        mi = valve_mass_flow(ai, p, t, r, gam, par[P_PIM], par[P_TIM], gf[0], gi)
-        if mi > 0.0:
-            hi = h_scalar(gf, par[P_TIM])
-        else:
-            hi = h
+        mi, hi = _port_flow(li, par[P_ID], par[P_IN], par[P_ICD], p, t, r, gam, h, par[P_PIM], par[P_TIM], gf)
+        if mi <= 0.0:
             dmb += x * mi
     if le > 0.0:
-        ae = flow_area(le, par[P_ED], par[P_EN], par[P_ECD])
-        cpe = cp_scalar(gb, par[P_TEM])
-        ge = cpe / (cpe - gb[0])
-        me = valve_mass_flow(ae, p, t, r, gam, par[P_PEM], par[P_TEM], gb[0], ge)
-        if me > 0.0:
-            he = h_scalar(gb, par[P_TEM])
-            dmb += me
-        else:
-            he = h
-            dmb += x * me
+        me, he = _port_flow(le, par[P_ED], par[P_EN], par[P_ECD], p, t, r, gam, h, par[P_PEM], par[P_TEM], gb)
+        dmb += me if me > 0.0 else x * me
     closed = li == 0.0 and le == 0.0 and theta > par[P_IVC] and theta < par[P_EVO]
 
     # wall losses

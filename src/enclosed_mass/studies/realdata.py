@@ -133,6 +133,7 @@ def airflow_reference(spec=None, *, compression_ratio=None) -> dict:
     ``residual_motored_kg``, ``trapped_fired_kg`` (air + DME + residual), ``trapped_motored_kg``
     (same air assumed + residual), and the inputs.
     """
+    from ..calibrate.bench_reference import cycles_per_second
     from ..physics import geometry as geo
     from ..models.description import load_engine
 
@@ -140,7 +141,7 @@ def airflow_reference(spec=None, *, compression_ratio=None) -> dict:
     g = spec.geometry
     cr = g.compression_ratio if compression_ratio is None else compression_ratio
     vc = geo.displacement_volume(g.bore, g.stroke) / (cr - 1.0)
-    cycles_per_s = FIRED_SPEED / 120.0
+    cycles_per_s = cycles_per_second(FIRED_SPEED)
     air = AIR_FLOW / cycles_per_s
     dme = DME_FLOW / cycles_per_s
     res_f = INTAKE_PRESSURE * vc / (287.0 * 700.0)

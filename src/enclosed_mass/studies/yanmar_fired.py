@@ -37,6 +37,7 @@ import numpy as np
 
 from ..physics import geometry as geo
 from ..physics import polytropic, thermo
+from ..calibrate.bench_reference import cycles_per_second
 from ..estimators.ideal_gas import ideal_gas_temperature
 from ..preprocessing import peg_polytropic, peg_to_intake, shift_phase
 from .realdata import (
@@ -173,11 +174,9 @@ def reference_mass(air_flow=AIR_FLOW, speed_rpm=FIRED_SPEED, *, dme_flow=DME_FLO
     -------
     dict: ``cycles_per_s`` [1/s], ``air_kg``, ``dme_kg``, ``diesel_kg`` (per cycle) and mg copies
     """
-    if strokes not in (2, 4):
-        raise ValueError(f"strokes must be 2 or 4, got {strokes}")
+    f = cycles_per_second(speed_rpm, strokes)
     if not (speed_rpm > 0 and air_flow > 0):
         raise ValueError("speed_rpm and air_flow must be positive")
-    f = speed_rpm / 60.0 * 2.0 / strokes
     out = {"cycles_per_s": f, "air_kg": air_flow / f, "dme_kg": dme_flow / f, "diesel_kg": diesel_flow / f}
     out.update({k.replace("_kg", "_mg"): v * 1e6 for k, v in list(out.items()) if k.endswith("_kg")})
     return out
