@@ -133,6 +133,7 @@ def airflow_reference(spec=None, *, compression_ratio=None) -> dict:
     ``residual_motored_kg``, ``trapped_fired_kg`` (air + DME + residual), ``trapped_motored_kg``
     (same air assumed + residual), and the inputs.
     """
+    from ..calibrate.bench_reference import cycles_per_second
     from ..physics import geometry as geo
     from ..models.description import load_engine
 
@@ -140,7 +141,7 @@ def airflow_reference(spec=None, *, compression_ratio=None) -> dict:
     g = spec.geometry
     cr = g.compression_ratio if compression_ratio is None else compression_ratio
     vc = geo.displacement_volume(g.bore, g.stroke) / (cr - 1.0)
-    cycles_per_s = FIRED_SPEED / 120.0
+    cycles_per_s = cycles_per_second(FIRED_SPEED)
     air = AIR_FLOW / cycles_per_s
     dme = DME_FLOW / cycles_per_s
     res_f = INTAKE_PRESSURE * vc / (287.0 * 700.0)
@@ -484,6 +485,7 @@ def _exponents(d, spec, corr):
     (or a model/data problem) inside the compression window.
     """
     from ..physics import geometry as geo
+    from ..physics import polytropic
     from ..preprocessing import peg_to_intake, shift_phase
 
     th, p = shift_phase(d.theta, d.pressure, math.radians(corr["shift_deg"]))
@@ -496,7 +498,7 @@ def _exponents(d, spec, corr):
     for a in EXPONENT_ANGLES:
         m = (deg > a - 3.0) & (deg < a + 3.0)
         if m.sum() >= 3 and np.all(pm[m] > 0):
-            out[f"{a:g}"] = _num(-np.polyfit(np.log(vol[m]), np.log(pm[m]), 1)[0])
+            out[f"{a:g}"] = _num(polytropic.exponent(vol[m], pm[m]))
     return out
 
 
