@@ -1,11 +1,12 @@
-"""estimators.noise: the compiled noise_std against the numpy formula it replaces."""
+"""estimators.noise: the compiled noise_std against the numpy formula it replaces; the high-pass
+assessment's pieces (correlation time, median, Savitzky-Golay weights) against their references."""
 
 import math
 
 import numpy as np
 import pytest
 
-from enclosed_mass.estimators.noise import noise_std
+from enclosed_mass.estimators.noise import _median, _savgol_coeffs, correlation_time, noise_std
 
 
 def _numpy_noise_std(pressure):
@@ -53,3 +54,30 @@ def test_noise_std_accepts_lists_ints_and_strided_views():
     ints = (1000 * np.arange(50) + rng.integers(-20, 20, 50)).tolist()
     assert noise_std(ints) == _numpy_noise_std(ints)
     assert isinstance(noise_std(ints), float)
+
+
+def test_correlation_time_of_white_noise_and_of_an_ar1_series():
+    rng = np.random.default_rng(1)
+    assert correlation_time(rng.standard_normal(4000)) < 1.15
+    ar = np.zeros(4000)
+    e = rng.standard_normal(4000)
+    for i in range(1, 4000):
+        ar[i] = 0.8 * ar[i - 1] + e[i]
+    assert correlation_time(ar, 200) == pytest.approx((1 + 0.8) / (1 - 0.8), rel=0.25)
+
+
+def test_compiled_median_equals_numpy():
+    """The noise kernels' quickselect median is numpy's median (odd, even, ties, sorted)."""
+    rng = np.random.default_rng(8)
+    for n in (1, 2, 3, 10, 11, 1200, 1201):
+        for x in (rng.standard_normal(n), np.round(rng.standard_normal(n), 1), np.sort(rng.standard_normal(n))):
+            assert _median(x.copy()) == np.median(x)
+
+
+def test_savgol_coefficients_equal_scipy():
+    """The high-pass's local-polynomial weights (assess_noise) are scipy's Savitzky-Golay ones."""
+    from scipy.signal import savgol_coeffs
+
+    for w in range(4, 64):
+        for order in (1, 2, 3):
+            np.testing.assert_allclose(_savgol_coeffs(w, order), savgol_coeffs(w, order), rtol=0, atol=1e-15)

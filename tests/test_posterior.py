@@ -5,8 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from enclosed_mass.estimators.noise import SENSOR_NOISE_FLOOR, noise_floor, quantisation_step
+from enclosed_mass.estimators.noise import noise_floor, quantisation_step
 from enclosed_mass.estimators.posterior import joint_posterior, window_spread
+from enclosed_mass.estimators.settings import DEFAULT_SETTINGS
 
 
 def _linear_problem(rng, n=200, sigma=1.0):
@@ -107,6 +108,6 @@ def test_noise_floor_from_the_digits_and_the_sensor():
     assert quantisation_step(p) == pytest.approx(5000.0)
     assert noise_floor(p) == pytest.approx(5000.0 / math.sqrt(12.0))  # above the 0.005 bar sensor floor
     fine = np.linspace(1e5, 2e5, 1000)
-    assert noise_floor(fine) == SENSOR_NOISE_FLOOR
+    assert noise_floor(fine) == DEFAULT_SETTINGS.sensor_noise_floor == 500.0
     assert noise_floor(fine, sensor_floor=0.0) == pytest.approx(quantisation_step(fine) / math.sqrt(12.0))
     assert quantisation_step([1.0]) == 0.0 and quantisation_step([np.nan, 1.0]) == 0.0

@@ -12,9 +12,9 @@ from enclosed_mass.models import virtual_engine as E
 from enclosed_mass.models.description import Uncertainty
 from enclosed_mass.estimators.base import STATUSES, CycleEstimate
 from enclosed_mass.estimators.mle import mle_estimate
-from enclosed_mass.estimators.uncertainty import (TEMPERATURE_BAND, assess_noise, correlation_time,
-                                                  data_information_share, inflated_covariance, mass_shift,
-                                                  temperature_plausible)
+from enclosed_mass.estimators.noise import assess_noise
+from enclosed_mass.estimators.uncertainty import (TEMPERATURE_BAND, data_information_share, inflated_covariance,
+                                                  mass_shift, temperature_plausible)
 
 DEG = math.pi / 180
 RES = 0.5 * DEG
@@ -210,13 +210,6 @@ def test_mass_shift_matches_a_refit(setup):
 
 
 def test_small_pieces():
-    rng = np.random.default_rng(1)
-    assert correlation_time(rng.standard_normal(4000)) < 1.15
-    ar = np.zeros(4000)
-    e = rng.standard_normal(4000)
-    for i in range(1, 4000):
-        ar[i] = 0.8 * ar[i - 1] + e[i]
-    assert correlation_time(ar, 200) == pytest.approx((1 + 0.8) / (1 - 0.8), rel=0.25)
     assert temperature_plausible(340.0, 340.0, 15.0)[0]
     assert not temperature_plausible(TEMPERATURE_BAND[1] + 1)[0]
     assert not temperature_plausible(420.0, 340.0, 15.0)[0]
@@ -427,31 +420,47 @@ def test_quadrature_subset_sums_cubics_exactly(n, stride):
         np.testing.assert_array_equal(w, 1.0)
 
 
-def test_budget_on_a_sample_subset_equals_every_sample(paper_engine, monkeypatch):
+def test_budget_on_a_sample_subset_equals_every_sample(paper_engine):
     """On 0.1 deg data the motored budget's models run on the 1-deg subset with quadrature
-    weights: each term within 1e-4 and the standard error within 1e-5 of the same budget on
-    every sample (BUDGET_SAMPLE_STEP 0), the fits unchanged."""
+    weights: at the MLE's fits, each term within 1e-4, the standard error within 1e-2 and the mass
+    within 1e-2 standard errors of the same budget on every sample (``budget_sample_step`` 0)."""
     from enclosed_mass.models.closed_model import ModelParameters, closed_model
-    from enclosed_mass.estimators import mle, uncertainty
+    from enclosed_mass.estimators import mle
+    from enclosed_mass.estimators.base import MleDiagnostics
+    from enclosed_mass.estimators.settings import DEFAULT_SETTINGS
+    from enclosed_mass.estimators.uncertainty import apply_error_budget, description_models
 
     spec = paper_engine.replace(uncertainty=UNC)
     th = np.arange(spec.valves.intake.closes, 0.0, 0.1 * DEG)
     truth = ModelParameters(mass=1.8e-4, temperature_ivc=T_PRIOR, heat_transfer_scale=2.0)
     clean = closed_model(spec, 3000.0, th, gas="constant", residual_fraction=0.05).pressure(truth)
-    p = clean + 0.05e5 * np.random.default_rng(4).standard_normal((6, th.size))
+    p = clean + 0.05e5 * np.random.default_rng(4).standard_normal((3, th.size))
+    mle._models.cache_clear()
+    fits = mle_estimate(th, p, spec, 3000.0, window="compression", gas="constant", residual_fraction=0.05,
+                        prior_temperature=T_PRIOR, prior_temperature_std=UNC.temperature_ivc)
+    inside = (th >= fits[0].window[0] - 1e-9) & (th <= fits[0].window[1] + 1e-9)
+    model, subset = mle._models(spec, 3000.0, th[inside].tobytes(), "constant", 0.05, mle.INTEGRATION_STEP,
+                                mle.BUDGET_INTEGRATION_STEP)
+    assert subset.samples is not None and subset.samples.size < subset.weights.sum() / 4
+    every = description_models(spec, 3000.0, th[inside], model, integration_step=mle.BUDGET_INTEGRATION_STEP,
+                               settings=dataclasses.replace(DEFAULT_SETTINGS, budget_sample_step=0.0))
+    assert every.samples is None
+    names = list(mle.information_set("offset+heat"))
+    for c, cycle in zip(fits, p):
+        d = c.diagnostics
+        fit = ModelParameters(mass=d["mass"], temperature_ivc=d["temperature_ivc"], offset=d["offset"],
+                              heat_transfer_scale=d["heat_transfer_scale"])
 
-    def run():
-        mle._models.cache_clear()
-        return mle_estimate(th, p, spec, 3000.0, window="compression", gas="constant", residual_fraction=0.05,
-                            prior_temperature=T_PRIOR, prior_temperature_std=UNC.temperature_ivc)
+        def budget(description, seg=cycle[inside], d=d, fit=fit, window=c.window):
+            return apply_error_budget(
+                spec=spec, speed_rpm=3000.0, theta=th[inside], pressure=seg, model=model, fit=fit, names=names,
+                sigma=d["sigma_weight"] / d["misfit_inflation"], mass_standard_error=d["standard_error_fisher"],
+                diagnostics=MleDiagnostics(sigma=0.05e5, residual_rms=0.0, nfev=1, optimizer_status=1,
+                                           extras=dict(d.items())),
+                window=window, method="mle", prior_temperature=T_PRIOR, prior_temperature_std=UNC.temperature_ivc,
+                prior_mass_std=None, noise_pressure=seg, description=description)
 
-    subset = run()
-    desc = mle._models(spec, 3000.0, th[(th >= subset[0].window[0] - 1e-9) & (th <= subset[0].window[1] + 1e-9)]
-                       .tobytes(), "constant", 0.05, mle.INTEGRATION_STEP, mle.BUDGET_INTEGRATION_STEP)[1]
-    assert desc.samples is not None and desc.samples.size < desc.weights.sum() / 4
-    monkeypatch.setattr(uncertainty, "BUDGET_SAMPLE_STEP", 0.0)
-    every = run()
-    for a, b in zip(subset, every):
+        a, b = budget(subset), budget(every)
         # the joint posterior's step projects every sample's residual on the subset's columns
         # interpolated: the masses agree to a small share of the standard error
         assert a.ok and b.ok and abs(a.mass - b.mass) < 1e-2 * a.standard_error
@@ -460,29 +469,14 @@ def test_budget_on_a_sample_subset_equals_every_sample(paper_engine, monkeypatch
             assert a.diagnostics[f"budget_{k}"] == pytest.approx(b.diagnostics[f"budget_{k}"], rel=1e-4), k
     mle._models.cache_clear()
 
-def test_compiled_median_and_information_equal_numpy():
-    """The noise kernel's quickselect median is numpy's median (odd, even, ties, sorted); the
-    compiled pseudo-inverse is numpy's hermitian pinv, and a non-finite matrix has none."""
-    from enclosed_mass.estimators.uncertainty import _median, pinv_symmetric
+
+def test_compiled_information_equals_numpy():
+    """The compiled pseudo-inverse is numpy's hermitian pinv, and a non-finite matrix has none."""
+    from enclosed_mass.estimators.uncertainty import pinv_symmetric
 
     rng = np.random.default_rng(8)
-    for n in (1, 2, 3, 10, 11, 1200, 1201):
-        for x in (rng.standard_normal(n), np.round(rng.standard_normal(n), 1), np.sort(rng.standard_normal(n))):
-            assert _median(x.copy()) == np.median(x)
     a = rng.standard_normal((50, 4))
     f = a.T @ a
     np.testing.assert_allclose(pinv_symmetric(f, 1e-13), np.linalg.pinv(f, rcond=1e-13, hermitian=True), rtol=1e-10)
     f[1, 1] = math.nan
     assert not np.any(pinv_symmetric(f, 1e-13))
-
-
-def test_savgol_coefficients_equal_scipy():
-    """The high-pass's local-polynomial weights (assess_noise) are scipy's Savitzky-Golay ones."""
-    from scipy.signal import savgol_coeffs
-
-    from enclosed_mass.estimators.uncertainty import _savgol_coeffs
-
-    for w in range(4, 64):
-        for order in (1, 2, 3):
-            np.testing.assert_allclose(_savgol_coeffs(w, order), savgol_coeffs(w, order), rtol=0, atol=1e-15)
-

@@ -3,18 +3,9 @@ uncertainty of the engine description, misfit inflation, plausibility and degrad
 
 A fit's Fisher standard error counts white pressure noise only. Here it is completed:
 
-1. **Noise** (:func:`assess_noise`). The noise is taken from a high-pass of the data (the
-   residual of a local cubic), not from second differences alone: low-pass filtered or
-   interpolated data have small second differences but correlated samples. The lag-1
-   autocorrelation of the second differences,
-
-   .. math:: \rho_1(\Delta^2 e) = -\tfrac{2}{3} \text{ for white noise},
-
-   and the correlation time of the high-pass flag data that are not white (a 5-point moving
-   average gives about -0.45 and 2.5 samples).
-   The residuals' integrated autocorrelation time
-   :math:`\tau = 1 + 2\sum_{k\ge1}\rho_k` gives the effective number of independent
-   samples :math:`N_{eff} = N/\tau` (:func:`correlation_time`).
+1. **Noise** (:func:`.noise.assess_noise`): the level and correlation time of a high-pass of the
+   data, which keeps the correlated noise of filtered or interpolated data that second
+   differences miss.
 2. **Engine description** (:func:`description_budget`). For each declared one-sigma
    uncertainty :math:`\sigma_q` of the engine file's ``[uncertainty]`` table that the fit
    does not estimate itself, the linearised least-squares (implicit-function) rule
@@ -30,28 +21,28 @@ A fit's Fisher standard error counts white pressure noise only. Here it is compl
    model run of a cycle's terms happens in one compiled call; over a window without
    combustion the perturbed models may use a coarser RK4 step than the fit
    (:func:`description_models`), checked at every fit against the fit's own model
-   (:data:`BUDGET_STEP_TOLERANCE`).
+   (``budget_step_tolerance`` of :class:`.settings.NumericalSettings`).
 3. **Misfit** (:func:`misfit`). :math:`\chi^2/\nu` of the residuals against the
    high-pass noise level, with :math:`\nu = N - k`, and the residual correlation time
    against the noise's. The noise standard error is multiplied by
    :math:`\sqrt{\max(1, \tau_r \chi^2_{fit}/\nu)}` (the sandwich covariance of a fit
    with correlated residuals, for sensitivities that are smooth on the sampling scale).
-   :math:`\chi^2/\nu` > :data:`MISFIT_CHI2` or :math:`\tau_r` > :data:`MISFIT_TAU_RATIO`
-   :math:`\tau_{noise}` + :data:`MISFIT_TAU_MARGIN` gives status ``model_misfit``.
+   :math:`\chi^2/\nu` > ``misfit_chi2`` or :math:`\tau_r` > ``misfit_tau_ratio``
+   :math:`\tau_{noise}` + ``misfit_tau_margin`` (the settings) gives status ``model_misfit``.
 4. **Plausibility** (:func:`temperature_plausible`): an IVC temperature outside
-   :data:`TEMPERATURE_BAND` or more than :data:`PRIOR_SIGMAS` prior sigmas from the prior
+   :data:`TEMPERATURE_BAND` or more than ``prior_sigmas`` prior sigmas from the prior
    gives ``implausible_temperature``.
 5. **Degradation** (:func:`data_information_share`). The share of the information about
    the mass that came from the data,
    :math:`s = 1 - \sigma^2_{fit}/\sigma^2_{prior}` with :math:`\sigma_{prior}` the error of
    the prior-only ideal-gas estimate (intake-temperature prior and pegging only). Below
-   :data:`MIN_INFORMATION_SHARE` the fit is kept (it holds the prior and the fitted pegging
+   ``min_information_share`` the fit is kept (it holds the prior and the fitted pegging
    offset) and its message says it is prior-dominated.
 6. **Level** (:func:`intake_level_excess`): an IVC pressure above the engine file's intake
    pressure (plus a ram tolerance) is counted as a possible pegging error, since the
    compression shape cannot tell it from a hotter charge.
 
-:func:`apply_error_budget` runs the five steps on one fitted cycle (used by
+:func:`apply_error_budget` runs the steps on one fitted cycle (used by
 :mod:`enclosed_mass.estimators.mle`).
 """
 
@@ -65,21 +56,18 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .._ufunc import kernel_array
 from ..models.closed_model import JACOBIAN_NAMES, NODE_SHAPE, PARAMETER_NAMES, ClosedModel, ModelParameters, closed_model, evaluate
 from ..models.description import EngineSpec, Uncertainty
 from .base import CycleEstimate, Diagnostics
+from .noise import NoiseAssessment, assess_noise, correlation_time
+from .noise import _correlation_time_kernel  # noqa: F401  (kalman_kernels imports it from here: issue 23)
 from .posterior import joint_posterior, window_spread
-from .noise import _median, finite_values
+from .settings import DEFAULT_SETTINGS, NumericalSettings
 
 __all__ = [
-    "NoiseAssessment",
-    "assess_noise",
-    "correlation_time",
     "description_budget",
     "description_models",
     "DescriptionModels",
-    "BUDGET_STEP_TOLERANCE",
     "mass_shift",
     "pinv_symmetric",
     "inflated_covariance",
@@ -92,213 +80,27 @@ __all__ = [
     "prior_only_estimate",
     "Sensitivities",
     "TEMPERATURE_BAND",
-    "PRIOR_SIGMAS",
-    "MISFIT_CHI2",
-    "MISFIT_TAU_RATIO",
-    "MISFIT_TAU_MARGIN",
-    "MIN_INFORMATION_SHARE",
-    "INTAKE_LEVEL_TOLERANCE",
     "intake_level_excess",
     "PRESSURE_RATIO_BAND",
-    "FILTERED_LAG1",
-    "FILTERED_TAU",
 ]
 
 #: [K] physical band of a charge temperature at IVC
 TEMPERATURE_BAND = (250.0, 600.0)
-#: [-] distance from the prior, in prior sigmas, beyond which a temperature is implausible
-PRIOR_SIGMAS = 4.0
-#: [-] chi-square per degree of freedom beyond which the fit does not describe the data
-MISFIT_CHI2 = 4.0
-#: [-] residual correlation time beyond this multiple of the noise's (plus the margin) is structure
-MISFIT_TAU_RATIO = 3.0
-MISFIT_TAU_MARGIN = 6.0
-#: [-] largest step of the joint posterior from the fixed-description fit, in its expected spread
-#: (:mod:`.posterior`): beyond it the joint model does not describe the residuals
-HAUSMAN_LIMIT = 3.0
-#: [-] share of the window (from its start) of the sub-window whose estimate measures the model
-#: error (:func:`posterior.window_spread`)
-WINDOW_SPREAD_SHARE = 2.0 / 3.0
-#: [sigmas] largest change of a declared description quantity the joint posterior may make
-JOINT_STEP_LIMIT = 3.0
-#: [-] data weight over the white noise level beyond which the message says the model error was counted
-MODEL_ERROR_NOTE = 1.5
 #: [-] band of the IVC pressure over the engine file's intake pressure: a charge below 0.15 x
 #: (the virtual engine's most throttled point at a 1 bar file) or above 5 x (boost) implies a
 #: charge temperature at the file's intake density far outside the physical band: a wrong
 #: pressure unit (MPa read as bar, bar passed as Pa) or a wrong engine file
 PRESSURE_RATIO_BAND = (0.15, 5.0)
-#: [-] data information share below which the estimate is called prior-dominated (message)
-MIN_INFORMATION_SHARE = 0.2
-#: [-] IVC pressure over the engine file's intake pressure accepted without doubt: with the
-#: intake valve open until IVC the charge is near the manifold pressure; tuned intake runners
-#: (ram effect) add up to about 10 %
-INTAKE_LEVEL_TOLERANCE = 0.10
-#: [-] lag-1 autocorrelation of second differences above which the data are flagged as filtered
-#: (white noise: -2/3, standard deviation about 1/sqrt(N))
-FILTERED_LAG1 = -0.55
-#: [-] high-pass correlation time [samples] above which the data are flagged as filtered (white: ~1)
-FILTERED_TAU = 1.6
 
-_WHITE_D2_LAG1 = -2.0 / 3.0
-_HIGHPASS_SAMPLES = 21  # local-cubic window of the high-pass
-
-
-def correlation_time(residuals, max_lag: int | None = None) -> float:
-    r"""Integrated autocorrelation time of a residual series [samples].
-
-    .. math:: \tau = 1 + 2\sum_{k=1}^{K}\rho_k,
-
-    summed up to the first lag whose autocorrelation is not positive (Geyer's initial
-    positive sequence, simplified), so white noise gives :math:`\tau \approx 1` and a
-    slow systematic residual a large :math:`\tau`.
-
-    Parameters
-    ----------
-    residuals : array (n,) [any unit]
-    max_lag : int, optional, default n // 4
-
-    Returns
-    -------
-    float [-], >= 1 (N_eff = n / tau)
-    """
-    r = np.ascontiguousarray(residuals, dtype=float)
-    return _correlation_time_kernel(r, int(max_lag or max(2, r.size // 4)))
-
-
-@njit(cache=True)
-def _correlation_time_kernel(r, max_lag):
-    """:func:`correlation_time` with its ``max_lag`` resolved (compiled)."""
-    n = r.size
-    if n < 8:
-        return 1.0
-    # the lags one by one up to the first non-positive one
-    x = r - np.mean(r)
-    den = np.dot(x, x)
-    total = 0.0
-    if den > 0:
-        for k in range(1, max_lag + 1):
-            v = np.dot(x[k:], x[:n - k]) / den
-            if v <= 0:
-                break
-            total += v
-    return max(1.0, 1.0 + 2.0 * total)
-
-
-@dataclass(frozen=True)
-class NoiseAssessment:
-    """Noise level and correlation of a pressure trace.
-
-    Attributes
-    ----------
-    sigma : float [Pa], per-sample standard deviation of the high-pass (local-cubic residual)
-    difference_lag1 : float [-], lag-1 autocorrelation of the second differences (-2/3 if white)
-    correlation_time : float [-], integrated autocorrelation time of the high-pass [samples]
-    effective_samples : float [-], n / correlation_time
-    filtered : bool, True when the data do not look like white noise on a smooth signal
-        (low-pass filtered, interpolated or averaged)
-    """
-
-    sigma: float
-    difference_lag1: float
-    correlation_time: float
-    effective_samples: float
-    filtered: bool
-
-
-def _savgol_coeffs(w, order):
-    """Smoothing (zeroth-derivative) Savitzky-Golay convolution coefficients of window ``w``
-    and polynomial ``order``: ``scipy.signal.savgol_coeffs(w, order)`` in numpy (importing
-    scipy.signal costs the command line ~0.5 s)."""
-    pos = w // 2 if w % 2 else w // 2 - 0.5
-    x = np.arange(-pos, w - pos, dtype=float)[::-1]  # reversed: coefficients for a convolution
-    a = x ** np.arange(order + 1, dtype=float)[:, None]
-    y = np.zeros(order + 1)
-    y[0] = 1.0
-    return np.linalg.lstsq(a, y, rcond=np.finfo(float).eps * max(a.shape))[0]
-
-
-@functools.lru_cache(maxsize=4)
-def _local_cubic_operator(w):
-    # savgol_filter(., w, 3, mode="interp") as a convolution and two edge projections, built once
-    x = np.arange(w, dtype=float)
-    vander = np.vander(x, 4)
-    hat = vander @ np.linalg.pinv(vander)  # cubic least-squares fit of w samples, evaluated on them
-    return (_savgol_coeffs(w, 3), np.ascontiguousarray(hat[: w // 2]), np.ascontiguousarray(hat[w - w // 2:]))
-
-
-def assess_noise(pressure) -> NoiseAssessment:
-    r"""Noise level and correlation of a uniformly sampled pressure trace.
-
-    The high-pass :math:`e = p - S p` (:math:`S` a 21-sample local cubic,
-    Savitzky-Golay) keeps the noise and removes a smooth signal; for white noise
-    :math:`\mathrm{Var}(e) = \sigma^2 (1 - h_0)` with :math:`h_0` the filter's central
-    weight, so :math:`\hat\sigma = \mathrm{std}(e)/\sqrt{1-h_0}`. A filtered trace keeps
-    its correlated noise in :math:`e` (its correlation time shows it), where second
-    differences would see almost none of it. The flag uses the lag-1 autocorrelation of
-    the second differences, :math:`-2/3` for white noise.
-
-    Parameters
-    ----------
-    pressure : array (n,) [Pa], n >= 30
-
-    Returns
-    -------
-    NoiseAssessment
-    """
-    p = kernel_array(pressure)
-    w = _HIGHPASS_SAMPLES
-    coeffs, left, right = _local_cubic_operator(w)
-    n, mad, lag1, tau = _noise_kernel(p, coeffs, left, right)
-    if n < 30:
-        return NoiseAssessment(math.nan, math.nan, math.nan, math.nan, False)
-    sigma = 1.4826 * mad / math.sqrt(1.0 - coeffs[w // 2])
-    filtered = bool(lag1 > FILTERED_LAG1 or tau > FILTERED_TAU)
-    return NoiseAssessment(float(sigma), float(lag1), float(tau), n / tau, filtered)
-
-
-@njit(cache=True)
-def _noise_kernel(pressure, coeffs, left, right):
-    """The finite samples' count, the MAD of the high-pass (residual of the local cubic of
-    :func:`_local_cubic_operator`, as ``savgol_filter(p, w, 3, mode="interp")``), the
-    lag-1 autocorrelation of the second differences and the high-pass correlation time over
-    ``coeffs.size`` lags (compiled; :func:`assess_noise`)."""
-    p = finite_values(pressure)
-    n = p.size
-    w = coeffs.size
-    if n < 30 or n < w:
-        return n, math.nan, math.nan, math.nan
-    half = w // 2
-    m = n - w + 1
-    smooth = np.zeros(m)
-    for j in range(w):  # the convolution's valid part, one weight at a time (vectorised over samples)
-        c = coeffs[w - 1 - j]
-        for i in range(m):
-            smooth[i] += c * p[i + j]
-    e = np.empty(n)
-    for i in range(m):
-        e[i + half] = p[i + half] - smooth[i]
-    for i in range(half):  # the edges: cubic fits of the first and last w samples
-        e[i] = p[i] - np.dot(left[i], p[:w])
-        e[n - half + i] = p[n - half + i] - np.dot(right[i], p[n - w:])
-    # robust spread: a few spikes or the combustion's onset do not set the level
-    mad = _median(np.abs(e - _median(e.copy())))
-    # lag-1 autocorrelation of the second differences, without temporaries
-    mean = 0.0
-    for i in range(1, n - 1):
-        mean += p[i + 1] - 2 * p[i] + p[i - 1]
-    mean /= n - 2
-    den = 0.0
-    num = 0.0
-    prev = p[2] - 2 * p[1] + p[0] - mean
-    den += prev * prev
-    for i in range(2, n - 1):
-        x = p[i + 1] - 2 * p[i] + p[i - 1] - mean
-        den += x * x
-        num += x * prev
-        prev = x
-    lag1 = num / den if den > 0 else 0.0
-    return n, mad, lag1, _correlation_time_kernel(e, w)
+# read by mle, ekf, ideal_gas, hgo.robust and tests/test_ekf.py until they take the settings
+# object (issue 23); nothing here reads them
+PRIOR_SIGMAS = DEFAULT_SETTINGS.prior_sigmas
+MISFIT_CHI2 = DEFAULT_SETTINGS.misfit_chi2
+MISFIT_TAU_RATIO = DEFAULT_SETTINGS.misfit_tau_ratio
+MISFIT_TAU_MARGIN = DEFAULT_SETTINGS.misfit_tau_margin
+MODEL_ERROR_NOTE = DEFAULT_SETTINGS.model_error_note
+MIN_INFORMATION_SHARE = DEFAULT_SETTINGS.min_information_share
+INTAKE_LEVEL_TOLERANCE = DEFAULT_SETTINGS.intake_level_tolerance
 
 
 @njit(cache=True)
@@ -426,23 +228,6 @@ _EMPTY = np.empty(0)
 _EMPTY_JACOBIAN = np.empty((0, len(JACOBIAN_NAMES)))
 _HEAT_SCALE = PARAMETER_NAMES.index("heat_transfer_scale")
 _BUDGET_KEYS = ("compression_ratio", "tdc_phase", "cv_level", "heat_transfer_scale", "wall_temperature", "pegging")
-#: [-] largest integration error of the budget's coarser models, relative to the peak pressure
-#: (their pressure at the fit against the fit's model's), for their terms to be used, else half
-#: the step is tried (down to the fit's). Measured on the built-in SI engine's compression
-#: window at 8 deg (a ratio of about 1.2e-5): the terms within 7e-5 of those at 5 deg (the
-#: standard error within 5e-5), and within 1e-4 of the every-sample reference (tests); at
-#: 12 deg the ratio is 5.2e-5 there (4.7e-5 on the independent plant's Annand condition) and
-#: the standard errors within 3.1e-4 of 8 deg's (:data:`mle.BUDGET_INTEGRATION_STEP`): 1e-4
-#: keeps 12 deg with a margin of 2
-BUDGET_STEP_TOLERANCE = 1e-4
-#: [rad] largest step between the samples the budget's coarser-step models are evaluated on
-#: (:func:`description_models`): its sums are smooth in the angle (model differences and
-#: Jacobians, no noise), taken on the 1-deg subset of 0.1 deg data with the weights of
-#: :func:`quadrature_subset`. On 0.1 deg data of the 29 mismatch-bench conditions (mle and ekf,
-#: 348 cycles, ``benchmarks/budget_subset.py``) the standard errors within 1.2e-5 of the
-#: every-sample budget (1.3e-6 at 0.5 deg), no mass or status changed; the budget's step
-#: costs 242 us per cycle, 273 at 0.5 deg
-BUDGET_SAMPLE_STEP = math.radians(1.0)
 # fewer samples than this: every sample
 _MIN_BUDGET_SAMPLES = 16
 
@@ -478,6 +263,8 @@ class DescriptionModels:
     samples : array of int or None, the fitted samples the models are evaluated on (None: all)
     weights : array or None, the quadrature weight of each of those samples [-] in the sums over
         the fitted samples (:func:`quadrature_subset`; None: 1 each)
+    settings : NumericalSettings, the ``budget_sample_step`` these were built with and the
+        ``budget_step_tolerance`` they are checked against
     """
 
     pairs: dict
@@ -485,6 +272,7 @@ class DescriptionModels:
     integration_step: float
     samples: np.ndarray | None = None
     weights: np.ndarray | None = None
+    settings: NumericalSettings = DEFAULT_SETTINGS
     _stack: tuple | None = dataclasses.field(default=None, repr=False, compare=False)
     # the same models at a finer step, built when these are not accurate enough (:meth:`finer`)
     _fine: list = dataclasses.field(default_factory=list, repr=False, compare=False)
@@ -506,7 +294,8 @@ class DescriptionModels:
             step = 0.5 * self.integration_step
             own = model.integration_step if math.isfinite(model.integration_step) else 0.0
             self._fine.append(description_models(spec, speed_rpm, theta, model, uncertainty,
-                                                 integration_step=step if step > 1.5 * own else None))
+                                                 integration_step=step if step > 1.5 * own else None,
+                                                 settings=self.settings))
         return self._fine[0]
 
 
@@ -543,8 +332,8 @@ def quadrature_subset(n: int, stride: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def description_models(spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel,
-                       uncertainty: Uncertainty | None = None, *,
-                       integration_step: float | None = None) -> DescriptionModels:
+                       uncertainty: Uncertainty | None = None, *, integration_step: float | None = None,
+                       settings: NumericalSettings = DEFAULT_SETTINGS) -> DescriptionModels:
     """The perturbed models of :func:`description_budget`, built once for every cycle on one grid.
 
     Parameters
@@ -552,11 +341,12 @@ def description_models(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
     spec, speed_rpm, theta, model, uncertainty : as for :func:`description_budget`
     integration_step : float [rad], optional, RK4 step of the perturbed models; default
         ``model``'s. A coarser step serves a smooth (motored) window at a fraction of the
-        cost: the budget checks it against ``model`` at each fit (:data:`BUDGET_STEP_TOLERANCE`)
+        cost: the budget checks it against ``model`` at each fit (``settings.budget_step_tolerance``)
         and uses ``model``'s step where it is not accurate enough. With it the models are also
         evaluated on every n-th fitted sample only (steps of at most
-        :data:`BUDGET_SAMPLE_STEP`), the budget's sums over the samples taken with the
+        ``settings.budget_sample_step``), the budget's sums over the samples taken with the
         weights of :func:`quadrature_subset`.
+    settings : NumericalSettings
 
     Returns
     -------
@@ -569,7 +359,7 @@ def description_models(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
     step = own if integration_step is None else integration_step
     samples = weights = None
     if integration_step is not None and theta.size > 1:
-        stride = max(1, int(math.floor(BUDGET_SAMPLE_STEP / (theta[1] - theta[0]) * (1 + 1e-9))))
+        stride = max(1, int(math.floor(settings.budget_sample_step / (theta[1] - theta[0]) * (1 + 1e-9))))
         if theta.size // stride >= _MIN_BUDGET_SAMPLES and stride > 1:
             samples, weights = quadrature_subset(theta.size, stride)
             theta = theta[samples]
@@ -595,7 +385,7 @@ def description_models(spec: EngineSpec, speed_rpm: float, theta, model: ClosedM
         out["wall_temperature"] = (wall(ht.wall_temperature + u.wall_temperature),
                                    wall(ht.wall_temperature - u.wall_temperature))
     nominal = model if integration_step is None else rebuilt(spec)
-    return DescriptionModels(out, nominal, float(nominal.integration_step), samples, weights)
+    return DescriptionModels(out, nominal, float(nominal.integration_step), samples, weights, settings)
 
 
 @functools.lru_cache(maxsize=8)
@@ -841,8 +631,8 @@ def _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobia
     F^-1 [kg^2], and with ``fit_prior`` (the fit's diagonal prior information [1/unit^2]) the
     mass entry of the noise-and-prior covariance at each alternative colder than the fit (NaN
     at the others and where not counted) [kg^2]. Description models at a coarser step than ``model`` are checked at the fit:
-    when their pressure differs from the fit's model by more than :data:`BUDGET_STEP_TOLERANCE`
-    of the peak, the same is done at half their step (down to ``model``'s)."""
+    when their pressure differs from the fit's model by more than their
+    ``settings.budget_step_tolerance`` of the peak, the same is done at half their step (down to ``model``'s)."""
     plan = _plan(desc, names, u)
     coarse = _coarser(desc, model)
     base = np.empty((1 + len(alternatives), len(PARAMETER_NAMES)))
@@ -883,7 +673,7 @@ def _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobia
         out, c, _, sens = _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian, desc, [],
                                    model_pressure, parameter_jacobian)
         return out + [None] * len(alternatives), c, [math.nan] * len(alternatives), sens
-    if coarse and not err <= BUDGET_STEP_TOLERANCE:
+    if coarse and not err <= desc.settings.budget_step_tolerance:
         return _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobian,
                         desc.finer(spec, speed_rpm, theta, model, u), alternatives, model_pressure,
                         parameter_jacobian, fit_prior)
@@ -981,7 +771,8 @@ class Misfit:
     misfit: bool
 
 
-def misfit(residuals, noise: NoiseAssessment, n_parameters: int, sigma_fit: float) -> Misfit:
+def misfit(residuals, noise: NoiseAssessment, n_parameters: int, sigma_fit: float,
+           settings: NumericalSettings = DEFAULT_SETTINGS) -> Misfit:
     r"""Misfit inflation and verdict from the fit residuals.
 
     .. math:: \frac{\chi^2}{\nu} = \frac{\sum_i r_i^2}{(N-k)\,\hat\sigma^2}, \qquad
@@ -1001,6 +792,8 @@ def misfit(residuals, noise: NoiseAssessment, n_parameters: int, sigma_fit: floa
     noise : NoiseAssessment of the same data
     n_parameters : int [-], fitted parameters k
     sigma_fit : float [Pa]
+    settings : NumericalSettings, its ``misfit_chi2``, ``misfit_tau_ratio`` and
+        ``misfit_tau_margin`` set the verdict
 
     Returns
     -------
@@ -1013,7 +806,8 @@ def misfit(residuals, noise: NoiseAssessment, n_parameters: int, sigma_fit: floa
     tau_r = correlation_time(r)
     tau_n = noise.correlation_time if math.isfinite(noise.correlation_time) else 1.0
     inflation = math.sqrt(max(1.0, ss * tau_r / (dof * sigma_fit**2)))
-    bad = (not math.isfinite(chi2)) or chi2 > MISFIT_CHI2 or tau_r > MISFIT_TAU_RATIO * tau_n + MISFIT_TAU_MARGIN
+    bad = ((not math.isfinite(chi2)) or chi2 > settings.misfit_chi2
+           or tau_r > settings.misfit_tau_ratio * tau_n + settings.misfit_tau_margin)
     return Misfit(float(chi2), float(tau_r), float(tau_n), float(inflation), bool(bad))
 
 
@@ -1044,11 +838,12 @@ def effective_sigma(residuals, n_parameters: int) -> float:
 
 def temperature_plausible(temperature_ivc: float, prior_temperature: float | None = None,
                           prior_temperature_std: float | None = None, *, pressure_ivc: float | None = None,
-                          intake_pressure: float | None = None) -> tuple[bool, str]:
+                          intake_pressure: float | None = None,
+                          settings: NumericalSettings = DEFAULT_SETTINGS) -> tuple[bool, str]:
     r"""Whether a fitted IVC temperature [K] is physical and consistent with its prior [K].
 
     Three checks: :math:`T_{IVC}` within :data:`TEMPERATURE_BAND`; within
-    :data:`PRIOR_SIGMAS` prior sigmas of the prior; and the temperature that the IVC
+    ``settings.prior_sigmas`` prior sigmas of the prior; and the temperature that the IVC
     pressure implies at the engine file's intake density,
     :math:`T_{IVC}\,p_{IVC}/p_{im}`, consistent with a charge near the intake pressure
     (:math:`p_{IVC}/p_{im}` within :data:`PRESSURE_RATIO_BAND`). The last one catches a
@@ -1061,6 +856,7 @@ def temperature_plausible(temperature_ivc: float, prior_temperature: float | Non
     prior_temperature, prior_temperature_std : float [K], optional
     pressure_ivc : float [Pa], optional, fitted absolute pressure at IVC
     intake_pressure : float [Pa], optional, the engine file's intake pressure
+    settings : NumericalSettings
 
     Returns
     -------
@@ -1071,7 +867,7 @@ def temperature_plausible(temperature_ivc: float, prior_temperature: float | Non
         return False, f"IVC temperature {temperature_ivc:.0f} K outside the physical band {lo:.0f}-{hi:.0f} K"
     if prior_temperature is not None and prior_temperature_std:
         z = (temperature_ivc - prior_temperature) / prior_temperature_std
-        if abs(z) > PRIOR_SIGMAS:
+        if abs(z) > settings.prior_sigmas:
             return False, (f"IVC temperature {temperature_ivc:.0f} K is {z:+.1f} prior sigmas from the prior "
                            f"{prior_temperature:.0f} +- {prior_temperature_std:.0f} K")
     if pressure_ivc is not None and intake_pressure:
@@ -1084,11 +880,12 @@ def temperature_plausible(temperature_ivc: float, prior_temperature: float | Non
     return True, ""
 
 
-def intake_level_excess(pressure_ivc: float, intake_pressure: float | None) -> float:
+def intake_level_excess(pressure_ivc: float, intake_pressure: float | None,
+                        settings: NumericalSettings = DEFAULT_SETTINGS) -> float:
     r"""Relative mass uncertainty [-] from an IVC pressure above the intake pressure.
 
     With the intake valve open until IVC the charge is near the manifold pressure. A level
-    :math:`p_{IVC}` above :math:`(1 + t)\,p_{im}` (:data:`INTAKE_LEVEL_TOLERANCE` :math:`t`)
+    :math:`p_{IVC}` above :math:`(1 + t)\,p_{im}` (``settings.intake_level_tolerance`` :math:`t`)
     is either a pegging error or a charge the engine file does not describe (hot, late IVC);
     the compression shape cannot tell a pegging error from a hot charge (a hot charge with
     more wall heat lowers the polytropic exponent as a positive offset does). The excess is
@@ -1100,6 +897,7 @@ def intake_level_excess(pressure_ivc: float, intake_pressure: float | None) -> f
     ----------
     pressure_ivc : float [Pa], absolute IVC pressure (offset removed)
     intake_pressure : float [Pa] or None, the engine file's intake pressure
+    settings : NumericalSettings
 
     Returns
     -------
@@ -1107,7 +905,7 @@ def intake_level_excess(pressure_ivc: float, intake_pressure: float | None) -> f
     """
     if not intake_pressure or not (pressure_ivc > 0):
         return 0.0
-    return float(max(0.0, pressure_ivc - (1.0 + INTAKE_LEVEL_TOLERANCE) * intake_pressure) / pressure_ivc)
+    return float(max(0.0, pressure_ivc - (1.0 + settings.intake_level_tolerance) * intake_pressure) / pressure_ivc)
 
 
 def data_information_share(standard_error: float, prior_standard_error: float) -> float:
@@ -1133,7 +931,8 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
                        description: DescriptionModels | dict | None = None, nuisance_at_bound: tuple = (),
                        model_pressure=None, noise: NoiseAssessment | None = None,
                        parameter_jacobian=None, fit_prior_information=None,
-                       white_sigma: float | None = None, optimum: bool = True) -> CycleEstimate:
+                       white_sigma: float | None = None, optimum: bool = True,
+                       settings: NumericalSettings = DEFAULT_SETTINGS) -> CycleEstimate:
     r"""The post-fit step of a model-based estimator: one fitted cycle to its final estimate.
 
     Standard error
@@ -1149,7 +948,7 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     are covered by the budget like the others, so they keep their number.
 
     When the data's information share (against the prior-only, pegged ideal-gas estimate
-    ``fallback``) is below :data:`MIN_INFORMATION_SHARE` the fit is kept (it contains the
+    ``fallback``) is below ``settings.min_information_share`` the fit is kept (it contains the
     prior and its fitted pegging offset) and the message says it is prior-dominated, with
     the share. Replacing it by the ideal-gas estimate was measured worse on the mismatch
     bench (filtered data) and on the shared-code plant (closed window RMS 3.5 -> 6.6 %); the
@@ -1195,6 +994,15 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     optimum : bool, ``fit`` is the optimum of its weighted least squares (with its priors): the
         joint posterior's step starts from its vanishing gradient (:mod:`.posterior`); False
         (a filter's own estimate): the posterior's variance without a step
+    settings : NumericalSettings, the thresholds of the noise flag, the misfit, the joint-or-fixed
+        choice, the window spread, the plausibility and the messages (the description models'
+        own ``budget_sample_step`` and ``budget_step_tolerance`` where ``description`` is given)
+
+    Steps: the temperature alternatives (:func:`_temperature_alternatives`), the description terms
+    (:func:`_budgets`) and the consider error (:func:`_consider`), the joint posterior and its
+    window spread (:func:`_joint`), the joint-or-fixed choice (:func:`_choose`), the reported
+    estimate (:func:`_reported`), the prior-only reference (:func:`_prior_reference`), the
+    plausibility, the notes and the outcome (:func:`_outcome`).
 
     Returns
     -------
@@ -1208,26 +1016,88 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     diag = dict(diagnostics.extras)
     names = list(names)
     u = spec.uncertainty
-    noise = assess_noise(noise_pressure) if noise is None else noise
+    noise = assess_noise(noise_pressure, settings) if noise is None else noise
     p_fit = model.pressure(fit) if model_pressure is None else np.asarray(model_pressure, dtype=float)
     resid = np.asarray(pressure, dtype=float) - p_fit
-    mis = misfit(resid, noise, len(names), sigma)
+    mis = misfit(resid, noise, len(names), sigma, settings)
     jac = model.sensitivities(fit, names) if jacobian is None else jacobian
     prior = _prior_information(names, prior_temperature_std, prior_mass_std)
-    # the terms are linearised at the fitted state, whose IVC temperature is uncertain by its
-    # standard error (mostly the prior's); they vary strongly across it (the CR term by ~2x per
-    # 40 K), so each is taken at its largest over T +- SE, at the same pressure level (m T fixed)
-    t_se = float(diagnostics.extras.get("temperature_ivc_std", 0.0) or 0.0)
+    alternatives = _temperature_alternatives(fit, diagnostics.extras.get("temperature_ivc_std", 0.0))
+    desc = _as_description(description, spec, speed_rpm, theta, model, u)
+    terms, parts, noise_alt, sens = _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jac, desc,
+                                             alternatives, p_fit, parameter_jacobian, fit_prior_information)
+    consider = _consider(terms, parts, noise_alt, alternatives, float(fit.mass), mass_standard_error, mis.inflation)
+    post, var_alt, spread = _joint(sens, theta, resid if optimum else None, jac, sigma, mis.inflation, noise.sigma,
+                                   prior if fit_prior_information is None else np.asarray(fit_prior_information,
+                                                                                          dtype=float),
+                                   [m for m, _ in alternatives], float(fit.mass), settings.window_spread_share)
+    choice = _choose(post, var_alt, consider.total, len(names), optimum, settings)
+    rep = _reported(fit, names, p_fit, choice, post, spread, consider, noise.sigma / sigma,
+                    spec.boundary.intake_pressure, settings)
+    budget = {**consider.budget, "intake_level": rep.level}
+    diag.update({f"budget_{k}": v for k, v in budget.items()})
+    diag.update(_budget_diagnostics(consider, choice, rep, mis, noise, float(fit.mass), sigma))
+    for i, q in enumerate(post.quantities):  # the description quantities the data informed, in sigmas
+        diag[f"joint_{_BUDGET_KEYS[q]}"] = float(choice.step[len(names) + i])
+    fallback = _prior_reference(fallback, fit, names, diag, mis.inflation, u.pegging)
+    share = data_information_share(rep.standard_error, fallback.standard_error) if fallback is not None else 1.0
+    diag["data_information_share"] = share
+    if fallback is not None:
+        p_fb = getattr(fallback.diagnostics, "pressure_ivc", math.nan)
+        diag["pegged_ideal_gas_mass"] = float(fallback.mass * (1.0 - fit.offset / p_fb)) if p_fb > 0 else math.nan
+
+    plausible, why = temperature_plausible(rep.temperature_ivc, prior_temperature, prior_temperature_std,
+                                           pressure_ivc=rep.pressure_ivc, intake_pressure=spec.boundary.intake_pressure,
+                                           settings=settings)
+    if not plausible:
+        return CycleEstimate(math.nan, math.nan, "implausible_temperature", math.nan, math.nan, window, method,
+                             dataclasses.replace(diagnostics, extras=diag), why)
+    white = max(noise.sigma, float(white_sigma or 0.0))
+    diag["sigma_white"] = white
+    if nuisance_at_bound:
+        diag["nuisance_at_bound"] = ",".join(n for n, _, _ in nuisance_at_bound)
+    notes = _model_error_notes(rep, choice, mis, sigma * mis.inflation, white, settings)
+    notes += _bound_and_level_notes(rep, nuisance_at_bound, spec.boundary.intake_pressure, settings)
+    return _outcome(rep, fallback, share, notes, noise.filtered, window, method, diagnostics, diag, settings)
+
+
+def _temperature_alternatives(fit: ModelParameters, temperature_std) -> list:
+    """(mass [kg], IVC temperature [K]) at the fitted IVC temperature -+ its standard error
+    ``temperature_std`` [K] at the same pressure level (``m T`` fixed), where within
+    :data:`TEMPERATURE_BAND`.
+
+    The budget's terms are linearised at the fitted state, whose IVC temperature is uncertain by
+    its standard error (mostly the prior's); they vary strongly across it (the compression-ratio
+    term by about 2x per 40 K), so each is taken at its largest over this range.
+    """
+    t_se = float(temperature_std or 0.0)
     alternatives = []
     if t_se > 0 and math.isfinite(t_se):
         for dt in (-t_se, t_se):
             t_alt = float(fit.temperature_ivc) + dt
             if TEMPERATURE_BAND[0] <= t_alt <= TEMPERATURE_BAND[1]:
                 alternatives.append((fit.mass * fit.temperature_ivc / t_alt, t_alt))
-    desc = _as_description(description, spec, speed_rpm, theta, model, u)
-    (budget, *others), (data_part, prior_part), noise_alt, sens = _budgets(
-        spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jac, desc, alternatives, p_fit,
-        parameter_jacobian, fit_prior_information)
+    return alternatives
+
+
+@dataclass(frozen=True)
+class _Consider:
+    """The fixed-description ("consider") error of a fit, kept as a diagnostic: the joint
+    posterior replaces it where its model holds (:func:`_choose`)."""
+
+    budget: dict  # description terms, each its largest over the temperature alternatives [kg]
+    fisher: float  # noise-and-prior standard error, its largest at the colder end [kg]
+    noise: float  # the same with the misfit inflation on the data part [kg]
+    total: float  # noise and description terms in quadrature [kg]
+    data_part: float  # the mass entry of F^-1 F_data F^-1 at the fit [kg^2]
+
+
+def _consider(terms, parts, noise_alt, alternatives, mass: float, mass_standard_error: float,
+              inflation: float) -> _Consider:
+    """:class:`_Consider` from the :func:`_budgets` of a fit of mass ``mass`` [kg] and its
+    temperature ``alternatives``, its Fisher ``mass_standard_error`` [kg] and misfit ``inflation`` [-]."""
+    budget, *others = terms
+    budget = dict(budget)
     for var in noise_alt:  # the colder end only: the larger mass and error
         if var > 0:
             mass_standard_error = max(mass_standard_error, math.sqrt(var))
@@ -1235,106 +1105,144 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
         if other is None:
             continue
         for k, v in other.items():
-            budget[k] = max(budget[k], v * fit.mass / m_alt)
-    # the fixed-description ("consider") error, kept as a diagnostic: the joint posterior replaces it
+            budget[k] = max(budget[k], v * mass / m_alt)
+    data_part, prior_part = parts
     c1 = data_part + prior_part
-    cf = mis.inflation**2 * data_part + prior_part
-    se_noise = mass_standard_error * math.sqrt(cf / c1) if c1 > 0 else mis.inflation * mass_standard_error
-    se_consider = math.sqrt(se_noise**2 + sum(v**2 for v in budget.values()))
-    post, var_alt, spread = _joint(sens, theta, resid if optimum else None, jac, sigma, mis.inflation, noise.sigma,
-                           prior if fit_prior_information is None else np.asarray(fit_prior_information, dtype=float),
-                           [m for m, _ in alternatives], float(fit.mass))
-    choice = _choose(post, var_alt, se_consider, len(names), optimum)
-    step, var_joint, joint, disagreement = choice.step, choice.variance, choice.joint, choice.disagreement
-    hausman, q_step = choice.hausman, choice.largest_step
+    cf = inflation**2 * data_part + prior_part
+    se_noise = mass_standard_error * math.sqrt(cf / c1) if c1 > 0 else inflation * mass_standard_error
+    total = math.sqrt(se_noise**2 + sum(v**2 for v in budget.values()))
+    return _Consider(budget, float(mass_standard_error), se_noise, total, data_part)
+
+
+@dataclass(frozen=True)
+class _Reported:
+    """The estimate a cycle reports and its errors, before the plausibility and prior checks."""
+
+    mass: float  # [kg]
+    temperature_ivc: float  # [K]
+    pressure_ivc: float  # the fitted absolute IVC pressure [Pa]
+    level: float  # intake-level term [kg]
+    spread: float  # window-spread model error [kg] (0 where not measured)
+    standard_error: float  # [kg]
+    cycle_standard_error: float  # its part independent between cycles [kg]
+
+
+def _reported(fit: ModelParameters, names, p_fit, choice: _Choice, post, spread: float, consider: _Consider,
+              noise_ratio: float, intake_pressure, settings: NumericalSettings) -> _Reported:
+    """The fit moved by the chosen step, with the intake-level and window-spread terms in its
+    error; ``noise_ratio`` [-] is the white noise over the fit's weight."""
+    step = choice.step
     mass = float(fit.mass + step[0])
     t_ivc = float(fit.temperature_ivc + step[1]) if len(names) > 1 else float(fit.temperature_ivc)
     offset = float(fit.offset + step[names.index("offset")]) if "offset" in names else float(fit.offset)
     p_ivc = float(p_fit[0] - offset)
-    level = float(mass) * intake_level_excess(p_ivc, spec.boundary.intake_pressure)
-    budget["intake_level"] = level
+    level = float(mass) * intake_level_excess(p_ivc, intake_pressure, settings)
     spread = spread if math.isfinite(spread) else 0.0
-    se = math.sqrt(var_joint + level**2 + spread**2) if var_joint >= 0 else math.nan
+    se = math.sqrt(choice.variance + level**2 + spread**2) if choice.variance >= 0 else math.nan
     # the choice between the joint and the fixed-description estimate is made per cycle: where it
     # falls on the fixed one, their disagreement is a per-cycle error too
-    cycle_var = post.cycle_variance if joint else data_part * (noise.sigma / sigma) ** 2 + disagreement**2
+    cycle_var = (post.cycle_variance if choice.joint
+                 else consider.data_part * noise_ratio**2 + choice.disagreement**2)
     se_cycle = math.sqrt(max(cycle_var, 0.0)) if math.isfinite(cycle_var) else math.nan
-    diag.update({f"budget_{k}": v for k, v in budget.items()})
-    diag.update({"standard_error_fisher": float(mass_standard_error), "standard_error_noise": float(se_noise),
-                 "standard_error_consider": float(se_consider), "standard_error_total": float(se),
-                 "standard_error_cycle": float(se_cycle), "joint_mass_shift": float(step[0]),
-                 "joint_hausman": float(math.sqrt(hausman)), "joint_largest_step": q_step, "joint": float(joint),
-                 "model_error_disagreement": disagreement, "model_error_window": spread,
-                 "fit_mass": float(fit.mass), "sigma_weight": float(sigma * mis.inflation),
-                 "misfit_inflation": mis.inflation, "chi2_per_dof": mis.chi2_per_dof,
-                 "residual_correlation_time": mis.residual_correlation_time,
-                 "noise_correlation_time": mis.noise_correlation_time, "noise_sigma_highpass": noise.sigma,
-                 "difference_lag1": noise.difference_lag1, "filtered": noise.filtered,
-                 "pressure_ivc_fit": p_ivc})
-    for i, q in enumerate(post.quantities):  # the description quantities the data informed, in sigmas
-        diag[f"joint_{_BUDGET_KEYS[q]}"] = float(step[len(names) + i])
-    has_prior = fallback is not None and fallback.ok
-    if has_prior and "offset" in names:
-        off_std = diag.get("offset_std", diag.get("smoothed_offset_std", math.nan))
-        off_std = float(off_std) * mis.inflation if off_std is not None and math.isfinite(off_std) else u.pegging
-        fallback = _pegged(fallback, float(fit.offset), off_std, u.pegging, diag)
-    share = data_information_share(se, fallback.standard_error) if has_prior else 1.0
-    diag["data_information_share"] = share
-    if has_prior:
-        p_fb = getattr(fallback.diagnostics, "pressure_ivc", math.nan)
-        diag["pegged_ideal_gas_mass"] = float(fallback.mass * (1.0 - fit.offset / p_fb)) if p_fb > 0 else math.nan
+    return _Reported(mass, t_ivc, p_ivc, level, spread, float(se), se_cycle)
 
-    def typed():
-        return dataclasses.replace(diagnostics, extras=diag)
 
-    def failed(status, message):
-        return CycleEstimate(math.nan, math.nan, status, math.nan, math.nan, window, method, typed(), message)
+def _budget_diagnostics(consider: _Consider, choice: _Choice, rep: _Reported, mis: Misfit, noise: NoiseAssessment,
+                        fit_mass: float, sigma: float) -> dict:
+    """The budget's numbers for the result's diagnostics (a fit of mass ``fit_mass`` [kg]
+    weighted with ``sigma`` [Pa])."""
+    return {"standard_error_fisher": consider.fisher, "standard_error_noise": float(consider.noise),
+            "standard_error_consider": float(consider.total), "standard_error_total": rep.standard_error,
+            "standard_error_cycle": float(rep.cycle_standard_error), "joint_mass_shift": float(choice.step[0]),
+            "joint_hausman": float(math.sqrt(choice.hausman)), "joint_largest_step": choice.largest_step,
+            "joint": float(choice.joint), "model_error_disagreement": choice.disagreement,
+            "model_error_window": rep.spread, "fit_mass": fit_mass, "sigma_weight": float(sigma * mis.inflation),
+            "misfit_inflation": mis.inflation, "chi2_per_dof": mis.chi2_per_dof,
+            "residual_correlation_time": mis.residual_correlation_time,
+            "noise_correlation_time": mis.noise_correlation_time, "noise_sigma_highpass": noise.sigma,
+            "difference_lag1": noise.difference_lag1, "filtered": noise.filtered,
+            "pressure_ivc_fit": rep.pressure_ivc}
 
-    plausible, why = temperature_plausible(t_ivc, prior_temperature, prior_temperature_std, pressure_ivc=p_ivc,
-                                           intake_pressure=spec.boundary.intake_pressure)
-    if not plausible:
-        return failed("implausible_temperature", why)
+
+def _prior_reference(fallback, fit: ModelParameters, names, diag: dict, inflation: float,
+                     pegging: float) -> CycleEstimate | None:
+    """The prior-only estimate the fit is measured against (None: none, or not ok), pegged with the
+    fit's offset where the fit has one (:func:`_pegged`, its std times the misfit ``inflation``;
+    the declared ``pegging`` [Pa] without one)."""
+    if fallback is None or not fallback.ok:
+        return None
+    if "offset" not in names:
+        return fallback
+    off_std = diag.get("offset_std", diag.get("smoothed_offset_std", math.nan))
+    off_std = float(off_std) * inflation if off_std is not None and math.isfinite(off_std) else pegging
+    return _pegged(fallback, float(fit.offset), off_std, pegging, diag)
+
+
+def _model_error_notes(rep: _Reported, choice: _Choice, mis: Misfit, sigma_weight: float, white: float,
+                       settings: NumericalSettings) -> list:
+    """The message's notes on the model error counted in the standard error: the window spread,
+    the joint and fixed fits' disagreement, a data weight ``sigma_weight`` [Pa] above the white
+    noise ``white`` [Pa] by ``settings.model_error_note``."""
     notes = []
-    if spread > 0.3 * se:
-        notes.append(f"model error counted: the mass moves by {spread * 1e6:.3g} mg beyond the noise when the window "
-                     "loses its last third")
-    if disagreement > 0.1 * se:
+    if rep.spread > 0.3 * rep.standard_error:
+        notes.append(f"model error counted: the mass moves by {rep.spread * 1e6:.3g} mg beyond the noise when the "
+                     "window loses its last third")
+    if choice.disagreement > 0.1 * rep.standard_error:
         notes.append(f"model error counted: the fit and its joint fit with the declared description differ by "
-                     f"{disagreement * 1e6:.3g} mg ({math.sqrt(hausman):.2g} x their expected spread)")
-    white = max(noise.sigma, float(white_sigma or 0.0))
-    diag["sigma_white"] = white
-    if sigma * mis.inflation > MODEL_ERROR_NOTE * white:
-        notes.append(f"model error counted: the residuals' low-frequency level {sigma * mis.inflation * 1e-5:.2g} bar "
-                     f"is {sigma * mis.inflation / white:.2g} x the noise {white * 1e-5:.2g} bar (correlated over "
+                     f"{choice.disagreement * 1e6:.3g} mg ({math.sqrt(choice.hausman):.2g} x their expected spread)")
+    if sigma_weight > settings.model_error_note * white:
+        notes.append(f"model error counted: the residuals' low-frequency level {sigma_weight * 1e-5:.2g} bar "
+                     f"is {sigma_weight / white:.2g} x the noise {white * 1e-5:.2g} bar (correlated over "
                      f"{mis.residual_correlation_time:.3g} samples), the data weighted with it")
+    return notes
+
+
+def _bound_and_level_notes(rep: _Reported, nuisance_at_bound, intake_pressure: float,
+                           settings: NumericalSettings) -> list:
+    """The message's notes on nuisance parameters on their box bounds and on an IVC pressure above
+    the intake pressure ``intake_pressure`` [Pa]."""
+    notes = []
     if nuisance_at_bound:
         notes.append(" and ".join(f"{n} ended on its bound ({lo:g}..{hi:g})" for n, lo, hi in nuisance_at_bound)
                      + ": the model needs a value outside its range; the mass absorbs the rest, within the "
                        "description budget")
-        diag["nuisance_at_bound"] = ",".join(n for n, _, _ in nuisance_at_bound)
-    if level > 0:
-        notes.append(f"IVC pressure {p_ivc * 1e-5:.3g} bar is above the intake pressure "
-                     f"{spec.boundary.intake_pressure * 1e-5:.3g} bar (+{100 * INTAKE_LEVEL_TOLERANCE:g} %): a pegging "
+    if rep.level > 0:
+        notes.append(f"IVC pressure {rep.pressure_ivc * 1e-5:.3g} bar is above the intake pressure "
+                     f"{intake_pressure * 1e-5:.3g} bar (+{100 * settings.intake_level_tolerance:g} %): a pegging "
                      "error or a hotter charge, which the compression shape cannot tell apart; counted in the error "
-                     f"({100 * level / mass:.2g} %)")
+                     f"({100 * rep.level / rep.mass:.2g} %)")
+    return notes
+
+
+def _outcome(rep: _Reported, fallback: CycleEstimate | None, share: float, notes: list, filtered: bool, window,
+             method: str, diagnostics: Diagnostics, diag: dict, settings: NumericalSettings) -> CycleEstimate:
+    """The cycle's result: the fit, or the prior-only estimate ``fallback`` where the fit adds
+    nothing to it (or has no finite error), else ``model_misfit``; the diagnostics are
+    ``diagnostics`` with the extras ``diag``, ``share`` [-] is the data's information share."""
+    mass, se = rep.mass, rep.standard_error
+
+    def typed():
+        return dataclasses.replace(diagnostics, extras=diag)
+
     if not (math.isfinite(se) and math.isfinite(mass) and mass > 0):
-        if has_prior:
+        if fallback is not None:
             return prior_only_estimate(fallback, method, "; ".join(["the engine description's uncertainty could "
                                        "not be propagated through the fit", *notes]), typed())  # no fit mass
-        return failed("model_misfit", "the engine description's uncertainty could not be propagated")
-    if has_prior and not se < fallback.standard_error:
+        return CycleEstimate(math.nan, math.nan, "model_misfit", math.nan, math.nan, window, method, typed(),
+                             "the engine description's uncertainty could not be propagated")
+    if fallback is not None and not se < fallback.standard_error:
         return prior_only_estimate(fallback, method, "; ".join([
             f"the fit adds nothing to the IVC-temperature and pegging priors (fit {mass * 1e6:.4g} +- "
             f"{se * 1e6:.2g} mg against +- {fallback.standard_error * 1e6:.2g} mg)", *notes]), typed(),
             fit_mass=mass)
-    if has_prior and share < MIN_INFORMATION_SHARE:
-        notes.append(f"prior-dominated: the data add little to the IVC-temperature and pegging priors "
-                     f"(information share {share:.2f} < {MIN_INFORMATION_SHARE})")
-    if noise.filtered:
-        notes.append("filtered or correlated data: noise from the residual correlation")
+    if fallback is not None and share < settings.min_information_share:
+        notes = [*notes, f"prior-dominated: the data add little to the IVC-temperature and pegging priors "
+                         f"(information share {share:.2f} < {settings.min_information_share:g})"]
+    if filtered:
+        notes = [*notes, "filtered or correlated data: noise from the residual correlation"]
     diag["estimate_source"] = method
-    return CycleEstimate(mass, float(se), "ok", t_ivc, math.nan, window, method, typed(), "; ".join(notes),
-                         cycle_standard_error=se_cycle)
+    return CycleEstimate(mass, float(se), "ok", rep.temperature_ivc, math.nan, window, method, typed(),
+                         "; ".join(notes), cycle_standard_error=rep.cycle_standard_error)
 
 
 @dataclass(frozen=True)
@@ -1349,12 +1257,13 @@ class _Choice:
     disagreement: float  # [kg], the two estimates' difference where the joint one is rejected
 
 
-def _choose(post, var_alt, se_consider: float, n_names: int, optimum: bool) -> _Choice:
+def _choose(post, var_alt, se_consider: float, n_names: int, optimum: bool,
+            settings: NumericalSettings) -> _Choice:
     """The joint estimate where its model holds, else the fixed-description fit.
 
     The joint step from the fixed fit has the variance ``se_consider^2 - var_joint`` (nested
-    estimators, Hausman's test). A step that moves the mass beyond :data:`HAUSMAN_LIMIT` of that
-    spread, or a declared quantity beyond :data:`JOINT_STEP_LIMIT` of its sigmas, says the
+    estimators, Hausman's test). A step that moves the mass beyond ``settings.hausman_limit`` of
+    that spread, or a declared quantity beyond ``settings.joint_step_limit`` of its sigmas, says the
     residuals come from something the declared quantities are not: then the fixed fit stands,
     with its consider error and the two estimates' disagreement (the model error it measures)
     in quadrature (not for a filter's own estimate, ``optimum`` False, which has no step).
@@ -1363,7 +1272,8 @@ def _choose(post, var_alt, se_consider: float, n_names: int, optimum: bool) -> _
     var_joint = max([post.mass_variance, *var_alt])
     hausman = step[0] ** 2 / (se_consider**2 - var_joint) if se_consider**2 > var_joint else math.inf
     q_step = float(np.max(np.abs(step[n_names:]))) if step.size > n_names else 0.0
-    joint = hausman <= HAUSMAN_LIMIT**2 and q_step <= JOINT_STEP_LIMIT and math.isfinite(var_joint)
+    joint = (hausman <= settings.hausman_limit**2 and q_step <= settings.joint_step_limit
+             and math.isfinite(var_joint))
     if joint:
         return _Choice(step, var_joint, True, hausman, q_step, 0.0)
     disagreement = abs(float(step[0])) if optimum else 0.0
@@ -1371,9 +1281,10 @@ def _choose(post, var_alt, se_consider: float, n_names: int, optimum: bool) -> _
 
 
 def _joint(sens: Sensitivities, theta, residuals, jacobian, sigma, inflation, noise_sigma, prior, alt_masses,
-           mass) -> tuple:
-    """The joint posterior at the fit (with its step, sums over every fitted sample) and the mass
-    variance at each temperature alternative, scaled to the fit's mass [kg^2]."""
+           mass, spread_share: float) -> tuple:
+    """The joint posterior at the fit (with its step, sums over every fitted sample), the mass
+    variance at each temperature alternative, scaled to the fit's mass [kg^2], and the model error
+    of the sub-window of the first ``spread_share`` [-] of the window (:func:`posterior.window_spread`)."""
     sigma_w = float(sigma) * float(inflation)
     th = np.asarray(theta, dtype=float)
     cols = sens.columns[0]
@@ -1384,11 +1295,11 @@ def _joint(sens: Sensitivities, theta, residuals, jacobian, sigma, inflation, no
         full_cols = np.array([np.interp(th, sub, c) for c in cols])
     post = joint_posterior(sens.jacobians[0], cols, sens.weights, sigma_w, prior, noise_sigma=noise_sigma,
                            residuals=residuals, full_jacobian=jacobian, full_columns=full_cols, sigma_fit=sigma)
-    # the same estimate from the window without its last third (nearest TDC), linearised at the fit
+    # the same estimate from the window without its end (nearest TDC), linearised at the fit
     spread = 0.0
     if residuals is not None:
         sub_th = th if sens.samples is None else th[sens.samples]
-        cut = th[0] + WINDOW_SPREAD_SHARE * (th[-1] - th[0])
+        cut = th[0] + spread_share * (th[-1] - th[0])
         try:
             sub = joint_posterior(sens.jacobians[0], cols, sens.weights, sigma_w, prior, residuals=residuals,
                                   full_jacobian=jacobian, full_columns=full_cols, sigma_fit=sigma,
