@@ -2,15 +2,15 @@
 
     python benchmarks/budget_subset.py [--cycles N]
 
-On finer data the budget's coarser-step (motored) models run on every sample up to
-``uncertainty.BUDGET_SAMPLE_STEP`` apart, their sums over the samples taken with cubic
+On finer data the budget's coarser-step (motored) models run on samples up to
+``NumericalSettings.budget_sample_step`` apart, their sums over the samples taken with cubic
 quadrature weights (``uncertainty.quadrature_subset``). For every condition of the independent
 mismatch bench (Cantera plant; the start-at-IVC one keeps its 1 deg), resampled at 0.1 deg, this
 runs ``mle`` and ``ekf`` (compression window, one call per cycle with that cycle's drawn
-prior) with the subset and with every sample (``BUDGET_SAMPLE_STEP`` = 0) and prints the
-largest change of the standard error (relative) and of the mass (in standard errors), the
-status changes, and the CPU time per cycle of both in the same process (the baseline: every
-sample).
+prior) with the default settings and with every sample (the option ``settings`` with
+``budget_sample_step`` 0) and prints the largest change of the standard error (relative) and of
+the mass (in standard errors), the status changes, and the CPU time per cycle of both in the
+same process (the baseline: every sample).
 """
 
 from __future__ import annotations
@@ -23,21 +23,18 @@ import time
 import numpy as np
 
 from enclosed_mass.estimators import estimate
-from enclosed_mass.estimators import ekf as ekf_module
-from enclosed_mass.estimators import mle as mle_module
-from enclosed_mass.estimators import uncertainty
+from enclosed_mass.estimators.settings import DEFAULT_SETTINGS
 from enclosed_mass.studies import mismatch as mm
 
+EVERY_SAMPLE = dataclasses.replace(DEFAULT_SETTINGS, budget_sample_step=0.0)
 
-def _run(tr, cond, method, sample_step):
-    uncertainty.BUDGET_SAMPLE_STEP = sample_step
-    ekf_module._MODELS.clear()
-    mle_module._models.cache_clear()
+
+def _run(tr, cond, method, settings):
     p = np.vstack(tr["pressure"])
     out, cpu = [], 0.0
     for c in range(p.shape[0]):
         kw = dict(method=method, window="compression", prior_temperature=float(tr["priors"][c]),
-                  prior_temperature_std=mm.PRIOR_TEMPERATURE_STD)
+                  prior_temperature_std=mm.PRIOR_TEMPERATURE_STD, settings=settings)
         if c == 0:  # models built and compiled outside the clock
             estimate((tr["theta"], p[:1]), tr["spec"], cond.speed_rpm, **kw)
         t0 = time.process_time()
@@ -50,30 +47,25 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cycles", type=int, default=6, help="cycles per condition (default 6)")
     args = ap.parse_args(argv)
-    default = uncertainty.BUDGET_SAMPLE_STEP
     worst_se, worst_mass, changed, n = {}, {}, 0, 0
     cpu = {}
-    try:
-        for cond in mm.conditions(False):
-            if not cond.start_at_ivc:
-                cond = dataclasses.replace(cond, resolution=math.radians(0.1))
-            tr = mm.condition_traces(cond, args.cycles, mm.SEED)
-            for method in ("mle", "ekf"):
-                every, t_every = _run(tr, cond, method, 0.0)
-                subset, t_subset = _run(tr, cond, method, default)
-                a, b = cpu.get(method, (0.0, 0.0))
-                cpu[method] = (a + t_every, b + t_subset)
-                for e, s in zip(every, subset):
-                    n += 1
-                    if e.status != s.status:
-                        changed += 1
-                        print(f"status changed: {cond.name}, {method}: {e.status} -> {s.status}")
-                    elif e.ok:
-                        worst_se[method] = max(worst_se.get(method, 0.0), abs(s.standard_error / e.standard_error - 1))
-                        worst_mass[method] = max(worst_mass.get(method, 0.0),
-                                                 abs(s.mass - e.mass) / e.standard_error)
-    finally:
-        uncertainty.BUDGET_SAMPLE_STEP = default
+    for cond in mm.conditions(False):
+        if not cond.start_at_ivc:
+            cond = dataclasses.replace(cond, resolution=math.radians(0.1))
+        tr = mm.condition_traces(cond, args.cycles, mm.SEED)
+        for method in ("mle", "ekf"):
+            every, t_every = _run(tr, cond, method, EVERY_SAMPLE)
+            subset, t_subset = _run(tr, cond, method, DEFAULT_SETTINGS)
+            a, b = cpu.get(method, (0.0, 0.0))
+            cpu[method] = (a + t_every, b + t_subset)
+            for e, s in zip(every, subset):
+                n += 1
+                if e.status != s.status:
+                    changed += 1
+                    print(f"status changed: {cond.name}, {method}: {e.status} -> {s.status}")
+                elif e.ok:
+                    worst_se[method] = max(worst_se.get(method, 0.0), abs(s.standard_error / e.standard_error - 1))
+                    worst_mass[method] = max(worst_mass.get(method, 0.0), abs(s.mass - e.mass) / e.standard_error)
     print(f"{n} cycles (mle and ekf), status changes {changed}")
     for method in sorted(worst_se):
         every, subset = cpu[method]
