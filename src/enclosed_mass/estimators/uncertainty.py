@@ -52,6 +52,7 @@ import dataclasses
 import functools
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -417,13 +418,13 @@ def _coarser(desc: DescriptionModels, model: ClosedModel) -> bool:
     return math.isfinite(a) and a > (b if math.isfinite(b) else 0.0) * (1 + 1e-9)
 
 
-@dataclass(frozen=True)
-class _Plan:
+class _Plan(NamedTuple):
     """How the terms of one point are computed (the same for every point and cycle), per
     quantity of ``_BUDGET_KEYS``: ``kind`` 0 not counted, 1 half difference of a pair of
     perturbed models (stack rows ``models[2 i]``, ``models[2 i + 1]``, first run ``first``),
     2 a parameter of the model (Jacobian column ``column``, -1: the offset; ``relative``:
-    the step is ``size`` times the parameter's value, else ``size``)."""
+    the step is ``size`` times the parameter's value, else ``size``). A named tuple: the
+    compiled :func:`_budget_kernel` takes it as one argument."""
 
     kind: np.ndarray
     first: np.ndarray
@@ -493,12 +494,33 @@ def _run(stack, m, x, p, t, jac, want_jacobian, no_nodes):
              coefficient[m], want_jacobian, p, t, jac, no_nodes)
 
 
+class _AtFit(NamedTuple):
+    """What :func:`_budget_kernel` takes of the fit, on the samples the budget's models run on."""
+
+    jacobian: np.ndarray  # (n, k) [Pa / unit], dp/d(fitted unknowns) at the fit
+    parameter_jacobian: np.ndarray  # (n, 8) [Pa / unit], dp/d(JACOBIAN_NAMES) of the fit's model (or (0, 8))
+    pressure: np.ndarray  # (n,) [Pa], the fit's model pressure (or empty where not needed)
+    weights: np.ndarray  # (n,) [-], quadrature weights of the samples in sums over every fitted one
+    sigma: float  # [Pa], the fit's noise weight
+    prior: np.ndarray  # (k,) [1/unit^2], the budget's diagonal prior information
+    fit_prior: np.ndarray  # (k,) [1/unit^2], the fit's whole prior information (or empty)
+
+
+class _BudgetOut(NamedTuple):
+    """The arrays :func:`_budget_kernel` fills, one row per point (the fit, then each alternative)."""
+
+    terms: np.ndarray  # (points, quantities) [kg]
+    noise_var: np.ndarray  # (points,) [kg^2]
+    columns: np.ndarray  # (points, quantities, n) [Pa]
+    jacobians: np.ndarray  # (points, n, k) [Pa / unit]
+
+
 @njit(cache=True)
-def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, parameter, relative, size, jac0,
-                   jac0_full, name_columns, scale_low, scale_high, sigma, prior, p_fit, terms, fit_prior, noise_var,
-                   weights, columns, jacobians):
+def _budget_kernel(base, centre_row, check, stack, plan, at_fit, out):
     """The description terms of the points ``base`` (rows: parameter vectors, the first the fit)
-    into ``terms`` [kg] (0 not counted, inf not finite), every model run here, point by point.
+    into ``terms`` [kg] (0 not counted, inf not finite), every model run here, point by point:
+    ``stack`` the models' :func:`_stacked` arguments, ``plan`` a :class:`_Plan`, ``at_fit`` an
+    :class:`_AtFit`, ``out`` a :class:`_BudgetOut` (each field named below as itself).
 
     Per point: the nominal model (stack row 0) with its Jacobian (at the fit only with
     ``centre_row`` 2; 1: its pressure only, 0: not run), then each counted quantity: the half
@@ -527,6 +549,11 @@ def _budget_kernel(base, centre_row, check, stack, models, kind, first, column, 
     (:func:`inflated_covariance` = their sum at inflation 1) [kg^2] and, with ``check``, the
     largest difference of the nominal's pressure at the fit from the fit's model pressure
     ``p_fit``, relative to its peak (inf if not finite)."""
+    kind, first, column, parameter, relative, size = (plan.kind, plan.first, plan.column, plan.parameter,
+                                                      plan.relative, plan.size)
+    models, name_columns, scale_low, scale_high = plan.models, plan.name_columns, plan.scale_low, plan.scale_high
+    jac0, jac0_full, p_fit, weights, sigma, prior, fit_prior = at_fit
+    terms, noise_var, columns, jacobians = out
     n_points = base.shape[0]
     n = jac0.shape[0]
     kk = jac0.shape[1]
@@ -661,11 +688,10 @@ def _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jacobia
     columns = np.empty((base.shape[0], len(_BUDGET_KEYS), jac0.shape[0]))
     jacobians = np.empty((base.shape[0], jac0.shape[0], jac0.shape[1]))
     try:
-        c_data, c_prior, err = _budget_kernel(base, centre_row, coarse, desc._stack, plan.models, plan.kind,
-                                              plan.first, plan.column, plan.parameter, plan.relative, plan.size,
-                                              jac0, jac0_full, plan.name_columns, plan.scale_low, plan.scale_high,
-                                              float(sigma), prior, p_fit, terms, fit_prior, noise_var, weights,
-                                              columns, jacobians)
+        c_data, c_prior, err = _budget_kernel(
+            base, centre_row, coarse, desc._stack, plan,
+            _AtFit(jac0, jac0_full, p_fit, weights, float(sigma), prior, fit_prior),
+            _BudgetOut(terms, noise_var, columns, jacobians))
     except np.linalg.LinAlgError:
         if not alternatives:
             raise
