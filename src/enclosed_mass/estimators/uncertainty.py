@@ -1053,10 +1053,10 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     terms, parts, noise_alt, sens = _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jac, desc,
                                              alternatives, p_fit, parameter_jacobian, fit_prior_information)
     consider = _consider(terms, parts, noise_alt, alternatives, float(fit.mass), mass_standard_error, mis.inflation)
+    joint_prior = prior if fit_prior_information is None else np.asarray(fit_prior_information, dtype=float)
     post, var_alt, spread = _joint(sens, theta, resid if optimum else None, jac, sigma, mis.inflation, noise.sigma,
-                                   prior if fit_prior_information is None else np.asarray(fit_prior_information,
-                                                                                          dtype=float),
-                                   [m for m, _ in alternatives], float(fit.mass), settings.window_spread_share)
+                                   joint_prior, [m for m, _ in alternatives], float(fit.mass),
+                                   settings.window_spread_share)
     choice = _choose(post, var_alt, consider.total, len(names), optimum, settings)
     rep = _reported(fit, names, p_fit, choice, post, spread, consider, noise.sigma / sigma,
                     spec.boundary.intake_pressure, settings)
