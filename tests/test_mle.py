@@ -11,7 +11,7 @@ import pytest
 pytest.importorskip("cantera")
 
 from enclosed_mass.estimators import estimate
-from enclosed_mass.estimators.mle import REWEIGHT_RATIO
+from enclosed_mass.estimators.pipeline import REWEIGHT_RATIO
 from enclosed_mass.estimators.noise import noise_std
 from enclosed_mass.studies import mismatch as mm
 from enclosed_mass.studies.plants import sensor

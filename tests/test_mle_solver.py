@@ -7,8 +7,9 @@ import pytest
 
 from enclosed_mass.models.closed_model import ModelParameters, closed_model
 from enclosed_mass.estimators.bound import information_set
-from enclosed_mass.estimators.mle import _BOUNDS, _typical, fit_cycle, mle_estimate
+from enclosed_mass.estimators.mle import fit_cycle, mle_estimate
 from enclosed_mass.estimators.mle_solver import STEP_TOL, solve_least_squares
+from enclosed_mass.estimators.pipeline import UNKNOWNS, scaled_start
 
 DEG = math.pi / 180
 SIGMA = 0.05e5
@@ -71,9 +72,7 @@ def test_compiled_solver_agrees_with_scipy(paper_engine, plant, window):
 def test_bounds_are_respected_and_reported(paper_engine, plant):
     model, seg, start, names = _compression_case(paper_engine, plant, 0)
     x0 = start.vector(names)
-    scale = np.array([max(abs(v), _typical(n)) for v, n in zip(x0, names)])
-    lo = np.array([_BOUNDS[n][0] for n in names]) / scale
-    hi = np.array([_BOUNDS[n][1] for n in names]) / scale
+    scale, lo, hi, _ = scaled_start(x0, tuple(names))
     # a box that excludes the optimum's heat-transfer scale (about 1.2): the fit ends on its edge
     hi[3] = 0.8 / scale[3]
     res = solve_least_squares(model, seg, x0 / scale, names, scale, lo, hi, SIGMA,
@@ -90,7 +89,7 @@ def test_step_tolerance_stops_within_its_standard_errors(paper_engine, plant, cy
     in no more model evaluations."""
     model, seg, start, names = _compression_case(paper_engine, plant, cycle)
     x0 = start.vector(names)
-    scale = np.array([max(abs(v), _typical(n)) for v, n in zip(x0, names)])
+    scale = np.array([max(abs(v), UNKNOWNS[n].typical) for v, n in zip(x0, names)])
     lo, hi = np.full(len(names), -np.inf), np.full(len(names), np.inf)
     kw = dict(priors=[("temperature_ivc", 340.0, 15.0)], fixed=start)
     fast = solve_least_squares(model, seg, x0 / scale, names, scale, lo, hi, SIGMA, **kw)

@@ -74,7 +74,7 @@ most :data:`FILTER_STEP`, 8 deg: the smoothed masses on the mismatch bench moved
 
 As the MLE, a smoothed fit whose residuals' low-frequency level
 (:func:`uncertainty.effective_sigma`) exceeds the per-sample noise by
-:data:`mle.REWEIGHT_RATIO` (filtered, interpolated or averaged data) is refitted with that
+:data:`pipeline.REWEIGHT_RATIO` (filtered, interpolated or averaged data) is refitted with that
 level, so the priors keep their share of the information; with ``smooth=False`` the filter
 passes are rerun with it (measurement noise R from that level: on the bench's moving-average
 and Butterworth data the EKF's own estimates gave 2 + 7 confident wrong numbers without it
@@ -110,7 +110,6 @@ Bell, B. M., "The iterated Kalman smoother as a Gauss-Newton method", SIAM J. Op
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import threading
 from collections import OrderedDict
@@ -121,17 +120,17 @@ from .._ufunc import kernel_array
 from ..models.closed_model import ClosedModel, ModelParameters, closed_model
 from ..models.description import EngineSpec
 from . import kalman_kernels
-from .base import (CycleEstimate, EstimateResult, KalmanDiagnostics, as_cycles,
-                   resolve_window, uniform_step, window_indices)
+from .base import CycleEstimate, EstimateResult, KalmanDiagnostics, as_cycles, resolve_window, uniform_step, window_indices
 from .hgo import settled_start_index
-from .ideal_gas import engine_prior_temperature, prior_only_cycles
+from .ideal_gas import engine_prior_temperature
 from .kalman_kernels import I_HEAT, I_M, I_OFFSET, I_T, NX
-from .noise import noise_floor, noise_std
-from .mle import BUDGET_INTEGRATION_STEP, HEAT_SCALE_PINNED_STD, REWEIGHT_RATIO, fitted_model, warm_start
+from .mle import BUDGET_INTEGRATION_STEP, fitted_model
 from .mle_solver import solve_least_squares
 from .options import EstimateOptions, resolve_options
+from .pipeline import (UNKNOWNS, bad_samples, cycle_sigmas, failed, heat_scale_message, heat_scale_pinned, on_bound,
+                       prior_only_reference, reweighted_sigma, run_cycles, scaled_start, warm_start)
 from .uncertainty import (MISFIT_CHI2, MISFIT_TAU_MARGIN, MISFIT_TAU_RATIO, apply_error_budget, assess_noise,
-                          description_models, effective_sigma, pinv_symmetric)
+                          description_models, pinv_symmetric)
 
 __all__ = ["ekf_estimate", "kalman_setup", "run_filter", "ivc_temperature", "smoothed_fit", "innovation_consistency",
            "CLOSED_WINDOW_REFUSAL"]
@@ -145,7 +144,7 @@ CLOSED_WINDOW_REFUSAL = (
 
 #: [-] physical band of the heat-transfer scale (the MLE's box); the smoother ending on
 #: either bound gives ``model_misfit``
-HEAT_SCALE_BAND = (0.05, 10.0)
+HEAT_SCALE_BAND = (UNKNOWNS["heat_transfer_scale"].lower, UNKNOWNS["heat_transfer_scale"].upper)
 
 #: [rad] largest sample step of the filter when the smoother follows it (``smooth=True``):
 #: on finer data the filter runs on every n-th sample (it only starts the smoother, which
@@ -157,12 +156,6 @@ HEAT_SCALE_BAND = (0.05, 10.0)
 #: 0.2 ms more; the filter's ``settled_angle`` is on that grid. With ``smooth=False`` it runs
 #: on every sample
 FILTER_STEP = math.radians(8.0)
-
-# the smoother's box (as the MLE's: keeps the model physical) and typical magnitudes [SI]
-_BOX = {"mass": (1e-7, 1.0), "temperature_ivc": (200.0, 800.0), "offset": (-3e5, 3e5),
-        "heat_transfer_scale": HEAT_SCALE_BAND}
-_TYPICAL = {"mass": 1e-4, "temperature_ivc": 300.0, "offset": 1e4, "heat_transfer_scale": 1.0}
-
 
 def kalman_setup(theta, spec: EngineSpec, speed_rpm: float, window, *, gas=None, residual_fraction=0.05):
     """Model and window indices shared by the EKF and the UKF.
@@ -279,7 +272,7 @@ def smoothed_fit(model: ClosedModel, pressure, fit: ModelParameters, names, sigm
 
     started from the filtered state (or, in :func:`ekf_estimate` and :func:`ukf_estimate`, the
     last ok cycle's smoothed fit), with the filter's own priors, in the box of
-    :data:`_BOX` (the heat-transfer scale in :data:`HEAT_SCALE_BAND`). For a constant state
+    :data:`pipeline.UNKNOWNS` (the heat-transfer scale in :data:`HEAT_SCALE_BAND`). For a constant state
     the fixed-interval smoother of the linearised system ends where the filter ends; the
     filter's linearisation, though, was made along its own early, uncertain trajectory, and
     on oversampled data (0.1 deg) its end state left residuals correlated over 100 samples
@@ -314,13 +307,6 @@ def smoothed_fit(model: ClosedModel, pressure, fit: ModelParameters, names, sigm
     return fit, cov, res is not None and res.status > 0
 
 
-@functools.lru_cache(maxsize=16)
-def _box_arrays(names):
-    """(typical magnitudes, lower, upper bounds) [SI] of the smoother's unknowns ``names``."""
-    return (np.array([_TYPICAL[n] for n in names]), np.array([_BOX[n][0] for n in names]),
-            np.array([_BOX[n][1] for n in names]))
-
-
 def _smooth(model, pressure, start, names, sigma, prior_mean, prior_std, max_nfev=200):
     """:func:`smoothed_fit` with the solver's result (None if the start is not finite)."""
     names = tuple(names)
@@ -328,11 +314,7 @@ def _smooth(model, pressure, start, names, sigma, prior_mean, prior_std, max_nfe
     x0 = start.vector(names)
     if not (math.isfinite(float(x0.sum())) and math.isfinite(float(p.sum()))):  # a sum: any NaN or inf
         return start, None, None
-    typical, box_lo, box_hi = _box_arrays(names)
-    scale = np.maximum(np.abs(x0), typical)
-    lo = box_lo / scale
-    hi = box_hi / scale
-    u0 = np.minimum(np.maximum(x0 / scale, lo + 1e-9), hi - 1e-9)  # np.clip, without its 5 us
+    scale, lo, hi, u0 = scaled_start(x0, names)
     priors = [(n, m, sd) for n, m, sd in zip(names, prior_mean, prior_std) if sd]
     res = solve_least_squares(model, p, u0, names, scale, lo, hi, sigma, priors=priors, max_nfev=max_nfev,
                               fixed=start)
@@ -415,13 +397,6 @@ def _models(theta, spec, speed_rpm, window, gas, residual_fraction, filter_step)
     return out
 
 
-def _inside(name, value) -> bool:
-    """Whether a smoothed value [SI] lies inside its box, off the bounds by 1e-6 of the span."""
-    lo, hi = _BOX[name]
-    tol = 1e-6 * (hi - lo)
-    return bool(lo + tol < value < hi - tol)
-
-
 def _in_band(heat_transfer_scale) -> bool:
     return bool(HEAT_SCALE_BAND[0] <= heat_transfer_scale <= HEAT_SCALE_BAND[1])
 
@@ -444,23 +419,50 @@ def _filter_passes(kind, seg, model, k, sigma, passes, *, t_prior, t_std, offset
     return code, out[0], out[1], out[2], tuple(first) if done else None
 
 
-def _residual_sigma(model, seg, end, names, sigma, t_prior, t_std) -> float:
-    """:func:`uncertainty.effective_sigma` [Pa] of the residuals at a filtered end state
-    (its IVC temperature refitted); 0 if the model fails there."""
+def _filtered_residuals(model, seg, end, sigma, t_prior, t_std):
+    """The residuals [Pa] at a filtered end state (its IVC temperature refitted), or None where
+    the model fails."""
     fit = ModelParameters(mass=float(end[I_M]), temperature_ivc=t_prior, offset=float(end[I_OFFSET]),
                           heat_transfer_scale=float(end[I_HEAT]))
     t = ivc_temperature(model, seg, fit, sigma, t_prior, t_std)
     if not math.isfinite(t):
-        return 0.0
+        return None
     resid = seg - model.pressure(dataclasses.replace(fit, temperature_ivc=t))
-    return effective_sigma(resid, len(names)) if np.all(np.isfinite(resid)) else 0.0
+    return resid if np.all(np.isfinite(resid)) else None
 
 
-def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> EstimateResult:
-    theta = np.asarray(theta, dtype=float)
-    p = as_cycles(pressure_2d, theta.size)
+@dataclasses.dataclass(frozen=True)
+class _Setup:
+    """What every cycle of one call shares: the window, its models, the state and its priors."""
+
+    kind: str  # "ekf" or "ukf"
+    name: str  # the window's name
+    i0: int
+    i1: int
+    window: tuple  # [rad]
+    stride: int  # the filter steps every stride-th sample
+    model: ClosedModel  # the filter's, on its grid
+    k: object  # its kernel constants
+    arguments: tuple  # its compiled passes' model arguments (:func:`_filter_arguments`)
+    fit_model: ClosedModel  # the smoother's and the budget's, every sample
+    description: object  # the budget's description models
+    names: tuple  # the smoother's unknowns
+    prior_mean: tuple  # per name [SI], None: no prior
+    prior_sd: tuple
+    fit_prior: np.ndarray  # the priors' information per name [1/SI^2]
+    t_prior: float  # [K]
+    t_std: float  # [K]
+    offset_std: float | None  # [Pa]
+    heat_std: float  # [-]
+    q_temperature: float  # [K]
+    passes: int
+    smooth: bool
+
+
+def _setup(kind, theta, spec: EngineSpec, speed_rpm: float, o: EstimateOptions) -> _Setup:
+    """The window, the models (cached per set-up) and the priors of a call."""
     rf = o.residual_fraction
-    offset_std, q_temperature = o.extra.offset_std, o.extra.q_temperature
+    offset_std = o.extra.offset_std
     heat_std = o.extra.heat_transfer_std if o.extra.heat_transfer_std is not None else (
         spec.uncertainty.heat_transfer_scale)
     # smoothed: the filter only starts the smoother, on a grid of at most FILTER_STEP
@@ -468,7 +470,6 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
         theta, spec, speed_rpm, o.window, o.gas, rf, FILTER_STEP if o.extra.smooth else 0.0)
     t_prior = o.prior_temperature if o.prior_temperature is not None else engine_prior_temperature(spec, rf)
     t_std = o.prior_temperature_std
-    win = (float(theta[i0]), float(theta[i1]))
     names = ("mass", "temperature_ivc") + (("offset",) if offset_std else ()) + (
         ("heat_transfer_scale",) if heat_std else ())
     # the smoother's priors are the filter's for the temperature and the offset; the mass has
@@ -477,176 +478,186 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
     # the mismatch bench, whose plant has 2-5x the file's Woschni heat
     priors = {"mass": (None, None), "temperature_ivc": (t_prior, t_std), "offset": (0.0, offset_std),
               "heat_transfer_scale": (1.0, None)}
-    prior_mean = [priors[n][0] for n in names]
-    prior_sd = [priors[n][1] for n in names]
+    prior_mean = tuple(priors[n][0] for n in names)
+    prior_sd = tuple(priors[n][1] for n in names)
     fit_prior = np.array([sd**-2 if sd else 0.0 for sd in prior_sd])
-    passes = o.extra.passes
-    filter_arguments = _filter_arguments(model, k)
-    nan = math.nan
-    segments = kernel_array(p[:, i0:i1 + 1])
-    bad_samples = ~np.isfinite(segments) | (segments <= 0)
-    bad_cycles = bad_samples.any(axis=1)
+    return _Setup(kind, name, i0, i1, (float(theta[i0]), float(theta[i1])), stride, model, k,
+                  _filter_arguments(model, k), fit_model, description, names, prior_mean, prior_sd, fit_prior,
+                  t_prior, t_std, offset_std, heat_std, o.extra.q_temperature, o.extra.passes, o.extra.smooth)
+
+
+def _passes(w: _Setup, seg_f, sigma, *, ekf_start=False):
+    """:func:`_filter_passes` of one cycle with the call's priors."""
+    return _filter_passes(w.kind, seg_f, w.model, w.k, sigma, w.passes, t_prior=w.t_prior, t_std=w.t_std,
+                          offset_std=w.offset_std, heat_std=w.heat_std, q_temperature=w.q_temperature,
+                          arguments=w.arguments, ekf_start=ekf_start)
+
+
+def _filter(w: _Setup, o: EstimateOptions, seg, seg_f, sigma):
+    """The filter passes of one cycle, rerun at the residuals' low-frequency noise level when the
+    filter's own estimate is the answer (``smooth=False``; :func:`pipeline.reweighted_sigma`):
+    (code, states, std devs, innovations, pass 1's or None, sigma [Pa])."""
+    code, xs, sd, innov, first = _passes(w, seg_f, sigma, ekf_start=w.smooth)
+    if not w.smooth and o.sigma is None and code == 0 and _in_band(xs[-1, I_HEAT]):
+        # filtered, interpolated or averaged data: as the MLE and the smoother refit
+        resid = _filtered_residuals(w.fit_model, seg, xs[-1], sigma, w.t_prior, w.t_std)
+        s_eff = reweighted_sigma(resid, len(w.names), sigma) if resid is not None else None
+        if s_eff is not None:
+            again = _passes(w, seg_f, s_eff)
+            if again[0] == 0 and _in_band(again[1][-1, I_HEAT]):
+                return (*again, s_eff)
+    return code, xs, sd, innov, first, sigma
+
+
+def _divergence_message(w: _Setup, xs, n: int) -> str:
+    """Where the filter's state left its range (``n`` filter samples)."""
+    last = int(np.sum(np.isfinite(xs[:, I_M])))
+    msg = (f"filter state left {kalman_kernels.T_MIN:g}..{kalman_kernels.T_MAX:g} K, or its heat-transfer "
+           f"scale left -{kalman_kernels.HEAT_SCALE_MAX:g}..{kalman_kernels.HEAT_SCALE_MAX:g}, at "
+           f"{math.degrees(w.model.theta[min(last, n - 1)]):.4g} deg")
+    if last > 0:
+        msg += f" (last valid: {xs[last - 1, I_T]:.0f} K, scale {xs[last - 1, I_HEAT]:.3g})"
+    return msg
+
+
+def _smoother_start_temperature(w: _Setup, seg, fit: ModelParameters) -> float:
+    """The IVC temperature [K] of the filtered mass and offset at the first samples' level (the
+    smoother refits it with every sample); the prior outside the box."""
+    t_ivc = (float(seg[:5].sum()) / 5 - fit.offset) * w.fit_model.volume_ivc / (w.fit_model.r_ivc * fit.mass)
+    box = UNKNOWNS["temperature_ivc"]
+    return t_ivc if box.lower < t_ivc < box.upper else w.t_prior
+
+
+def _smoothed(w: _Setup, o: EstimateOptions, seg, fit: ModelParameters, warm, sigma, diag: KalmanDiagnostics):
+    """The iterated smoother of one cycle from the filtered state (or the last ok cycle's fit),
+    refitted at the residuals' low-frequency level when that exceeds ``sigma`` [Pa]: (fit,
+    mass std [kg], solver result, nuisance unknowns on their bound, sigma [Pa], diagnostics),
+    or a CycleEstimate without a number."""
+    names = w.names
+    start = fit if warm is None else warm_start(w.fit_model, seg, warm, names, fit)
+    fit, cov, res = _smooth(w.fit_model, seg, start, names, sigma, w.prior_mean, w.prior_sd)
+    if cov is not None and o.sigma is None:
+        # filtered, interpolated or averaged data (or structured residuals): as the MLE
+        s_eff = reweighted_sigma(seg - res.model_pressure, len(names), sigma)
+        if s_eff is not None:
+            refit, recov, reres = _smooth(w.fit_model, seg, fit, names, s_eff, w.prior_mean, w.prior_sd)
+            if recov is not None:
+                fit, cov, res, sigma = refit, recov, reres, s_eff
+                diag = dataclasses.replace(diag, sigma=sigma)
+    if cov is None or not (fit.mass > 0 and cov[0, 0] > 0):
+        return failed("diverged", w.window, w.kind, "the smoother's Gauss-Newton iterations did not converge from "
+                      "the filtered state", diag)
+    values = [float(getattr(fit, n)) for n in names]
+    # a nuisance parameter on its box bound is named in the message (as the MLE's)
+    on = tuple((n, UNKNOWNS[n].lower, UNKNOWNS[n].upper) for n, v in zip(names, values)
+               if n in ("offset", "heat_transfer_scale") and on_bound(n, v))
+    sds = [math.sqrt(max(float(cov[i, i]), 0.0)) for i in range(len(names))]
+    diag.extras.update({"smoothed_" + n: v for n, v in zip(names, values)})
+    diag.extras.update({f"smoothed_{n}_std": float(v) for n, v in zip(names, sds)})
+    # the budget takes each description term at its largest over the IVC temperature
+    # +- its standard error (the MLE's key; the filter's own stds keep theirs)
+    diag.extras["temperature_ivc_std"] = float(sds[1])
+    h = fit.heat_transfer_scale
+    h_std = float(sds[names.index("heat_transfer_scale")]) if w.heat_std else math.inf
+    diag.extras["smoothed_heat_transfer_scale_std"] = h_std
+    if heat_scale_pinned(h, h_std, upper_only=False):
+        return failed("model_misfit", w.window, w.kind, heat_scale_message(h, h_std), diag)
+    return fit, math.sqrt(cov[0, 0]), res, on, sigma, diag
+
+
+def _estimate_cycle(w: _Setup, o: EstimateOptions, spec, speed_rpm, seg, warm, noise, white_sigma, fallback, masses):
+    """One cycle: filter, smoother, error budget, consistency: (CycleEstimate, smoothed fit or None);
+    the filter's mass trace goes into ``masses`` (its row of the traces)."""
+    kind, win = w.kind, w.window
+    if not (white_sigma > 0):
+        return failed("bad_input", win, kind, "no pressure noise in the window (constant or quantised trace?)"), None
+    seg_f = np.ascontiguousarray(seg[::w.stride])
+    code, xs, sd, innov, first, s = _filter(w, o, seg, seg_f, white_sigma)
+    if code != 0 and first is not None and w.smooth:
+        # the free heat-transfer scale ran away in a later pass: smooth from pass 1
+        code, (xs, sd, innov) = 0, first
+    elif code == 0 and not _in_band(xs[-1, I_HEAT]):
+        # a wall that heats the charge during compression: the filter took the wrong
+        # branch of the (offset, heat) trade-off; the smoother restarts from the file's law
+        if not w.smooth:
+            masses[:] = xs[:, I_M]
+            return failed("diverged", win, kind, f"filtered heat-transfer scale {xs[-1, I_HEAT]:.3g} outside "
+                          f"{HEAT_SCALE_BAND[0]:g}..{HEAT_SCALE_BAND[1]:g}"), None
+        xs, sd, innov = first
+    masses[:] = xs[:, I_M]
+    if code != 0:
+        return failed("diverged", win, kind, _divergence_message(w, xs, seg_f.size)), None
+    end = xs[-1]
+    fit = ModelParameters(mass=float(end[I_M]), temperature_ivc=w.t_prior, offset=float(end[I_OFFSET]),
+                          heat_transfer_scale=float(end[I_HEAT]))
+    t_ivc = (_smoother_start_temperature(w, seg, fit) if w.smooth else
+             ivc_temperature(w.fit_model, seg, fit, s, w.t_prior, w.t_std))
+    # the innovations' noise correlation time on the filter's grid
+    nis, tau_e, inconsistent = innovation_consistency(innov, max(1.0, noise.correlation_time / w.stride))
+    diag = KalmanDiagnostics(
+        sigma=s, temperature_end=float(end[I_T]), temperature_end_std=float(sd[-1, I_T]),
+        offset=float(end[I_OFFSET]) if w.offset_std else math.nan,
+        offset_std=float(sd[-1, I_OFFSET]) if w.offset_std else math.nan,
+        extras={"heat_transfer_scale": float(end[I_HEAT]), "heat_transfer_scale_std": float(sd[-1, I_HEAT]),
+                "innovation_mean_square": nis, "innovation_correlation_time": tau_e,
+                "standard_error_filter": float(sd[-1, I_M])})
+    if not math.isfinite(t_ivc):
+        return failed("diverged", win, kind, "the model fails at the filtered state (IVC temperature)", diag), None
+    fit = dataclasses.replace(fit, temperature_ivc=t_ivc)
+    se_mass = float(sd[-1, I_M])
+    res, on = None, ()
+    if w.smooth:
+        smoothed = _smoothed(w, o, seg, fit, warm, s, diag)
+        if isinstance(smoothed, CycleEstimate):
+            return smoothed, None
+        fit, se_mass, res, on, s, diag = smoothed
+    else:
+        # the filtered state: its IVC temperature uncertain as the filtered end temperature
+        diag.extras["temperature_ivc_std"] = float(sd[-1, I_T] / end[I_T] * t_ivc)
+    est = apply_error_budget(
+        spec=spec, speed_rpm=speed_rpm, theta=w.fit_model.theta, pressure=seg, model=w.fit_model,
+        fit=fit, names=w.names, sigma=s,
+        mass_standard_error=se_mass, diagnostics=diag, window=win, method=kind,
+        prior_temperature=w.t_prior, prior_temperature_std=w.t_std, prior_mass_std=None, noise_pressure=seg,
+        fallback=fallback, jacobian=res.model_jacobian if res is not None else None, description=w.description,
+        nuisance_at_bound=on, model_pressure=res.model_pressure if res is not None else None, noise=noise,
+        parameter_jacobian=res.parameter_jacobian if res is not None else None,
+        fit_prior_information=w.fit_prior if w.smooth else None, white_sigma=white_sigma, optimum=w.smooth)
+    # the smoothed estimate is tested by its residuals (chi2 and correlation, in the
+    # budget); the filter's own estimate by its innovations
+    if est.ok and inconsistent and not w.smooth:
+        est = failed("model_misfit", win, kind, f"the filter's innovations are inconsistent with its covariance: "
+                     f"mean square {nis:.3g} (consistent: 1), correlation time {tau_e:.3g} samples", est.diagnostics)
+    elif est.ok and est.diagnostics.extras.get("estimate_source") == kind:
+        j = settled_start_index(xs[:, I_M])
+        est = dataclasses.replace(est, settled_angle=float(w.model.theta[j]))
+    return est, (fit if w.smooth else None)
+
+
+def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> EstimateResult:
+    theta = np.asarray(theta, dtype=float)
+    p = as_cycles(pressure_2d, theta.size)
+    w = _setup(kind, theta, spec, speed_rpm, o)
+    segments = kernel_array(p[:, w.i0:w.i1 + 1])
+    bad, bad_cycles = bad_samples(segments)
     # each cycle's noise first: the prior-only reference uses it too
     noises = [None if bad_cycles[c] else assess_noise(segments[c]) for c in range(p.shape[0])]
-    sigmas = np.array([nan if a is None else float(o.sigma) if o.sigma is not None else
-                       max(noise_std(segments[c]), a.sigma, noise_floor(segments[c], o.noise_floor))
-                       for c, a in enumerate(noises)])
-    fallback = prior_only_cycles(theta, p, spec, prior_temperature=t_prior, prior_temperature_std=t_std,
-                                 residual_fraction=rf, gas=o.gas, noise=sigmas)
-    cycles, masses = [], []
-    warm = None  # the smoother's last ok fit in this call: the next cycle's start (as the MLE's)
-    for c in range(p.shape[0]):
-        seg = segments[c]
-        if bad_cycles[c]:
-            msg = (f"non-finite or non-positive pressure at "
-                   f"{math.degrees(fit_model.theta[int(np.argmax(bad_samples[c]))]):.4g} deg")
-            cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, win, kind, {}, msg))
-            masses.append(np.full(model.theta.size, nan))
-            continue
-        seg_f = np.ascontiguousarray(seg[::stride])
-        noise, s = noises[c], float(sigmas[c])
-        if not (s > 0):
-            cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, win, kind, {},
-                                        "no pressure noise in the window (constant or quantised trace?)"))
-            masses.append(np.full(model.theta.size, nan))
-            continue
-        code, xs, sd, innov, first = _filter_passes(kind, seg_f, model, k, s, passes, t_prior=t_prior,
-                                                    t_std=t_std, offset_std=offset_std, heat_std=heat_std,
-                                                    q_temperature=q_temperature, arguments=filter_arguments,
-                                                    ekf_start=o.extra.smooth)
-        if not o.extra.smooth and o.sigma is None and code == 0 and _in_band(xs[-1, I_HEAT]):
-            # the filter's own estimate on filtered, interpolated or averaged data: rerun it
-            # with the residuals' low-frequency noise level, as the MLE and the smoother refit
-            s_eff = _residual_sigma(fit_model, seg, xs[-1], names, s, t_prior, t_std)
-            if s_eff > REWEIGHT_RATIO * s:
-                again = _filter_passes(kind, seg_f, model, k, s_eff, passes, t_prior=t_prior, t_std=t_std,
-                                       offset_std=offset_std, heat_std=heat_std, q_temperature=q_temperature,
-                                       arguments=filter_arguments)
-                if again[0] == 0 and _in_band(again[1][-1, I_HEAT]):
-                    (code, xs, sd, innov, first), s = again, s_eff
-        if code != 0 and first is not None and o.extra.smooth:
-            # the free heat-transfer scale ran away in a later pass: smooth from pass 1
-            code, (xs, sd, innov) = 0, first
-        elif code == 0 and not _in_band(xs[-1, I_HEAT]):
-            # a wall that heats the charge during compression: the filter took the wrong
-            # branch of the (offset, heat) trade-off; the smoother restarts from the file's law
-            if not o.extra.smooth:
-                masses.append(xs[:, I_M])
-                cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, win, kind, {},
-                                            f"filtered heat-transfer scale {xs[-1, I_HEAT]:.3g} outside "
-                                            f"{HEAT_SCALE_BAND[0]:g}..{HEAT_SCALE_BAND[1]:g}"))
-                continue
-            xs, sd, innov = first
-        masses.append(xs[:, I_M])
-        if code != 0:
-            last = int(np.sum(np.isfinite(xs[:, I_M])))
-            msg = (f"filter state left {kalman_kernels.T_MIN:g}..{kalman_kernels.T_MAX:g} K, or its heat-transfer "
-                   f"scale left -{kalman_kernels.HEAT_SCALE_MAX:g}..{kalman_kernels.HEAT_SCALE_MAX:g}, at "
-                   f"{math.degrees(model.theta[min(last, seg_f.size - 1)]):.4g} deg")
-            if last > 0:
-                msg += f" (last valid: {xs[last - 1, I_T]:.0f} K, scale {xs[last - 1, I_HEAT]:.3g})"
-            cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, win, kind, {}, msg))
-            continue
-        end = xs[-1]
-        fit = ModelParameters(mass=float(end[I_M]), temperature_ivc=t_prior, offset=float(end[I_OFFSET]),
-                              heat_transfer_scale=float(end[I_HEAT]))
-        if o.extra.smooth:
-            # the smoother's start: the IVC temperature of the filtered mass and offset at the
-            # first samples' level (the smoother refits it with every sample)
-            t_ivc = (float(seg[:5].sum()) / 5 - fit.offset) * fit_model.volume_ivc / (fit_model.r_ivc * fit.mass)
-            if not _BOX["temperature_ivc"][0] < t_ivc < _BOX["temperature_ivc"][1]:
-                t_ivc = t_prior
-        else:
-            t_ivc = ivc_temperature(fit_model, seg, fit, s, t_prior, t_std)
-        # the innovations' noise correlation time on the filter's grid
-        nis, tau_e, inconsistent = innovation_consistency(innov, max(1.0, noise.correlation_time / stride))
-        diag = KalmanDiagnostics(
-            sigma=s, temperature_end=float(end[I_T]), temperature_end_std=float(sd[-1, I_T]),
-            offset=float(end[I_OFFSET]) if offset_std else nan,
-            offset_std=float(sd[-1, I_OFFSET]) if offset_std else nan,
-            extras={"heat_transfer_scale": float(end[I_HEAT]), "heat_transfer_scale_std": float(sd[-1, I_HEAT]),
-                    "innovation_mean_square": nis, "innovation_correlation_time": tau_e,
-                    "standard_error_filter": float(sd[-1, I_M])})
-        if not math.isfinite(t_ivc):
-            cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, win, kind, diag,
-                                        "the model fails at the filtered state (IVC temperature)"))
-            continue
-        fit = ModelParameters(mass=fit.mass, temperature_ivc=t_ivc, offset=fit.offset,
-                              heat_transfer_scale=fit.heat_transfer_scale)
-        se_mass = float(sd[-1, I_M])
-        jacobian = model_pressure = parameter_jacobian = None
-        on_bound = ()
-        if o.extra.smooth:
-            start = fit if warm is None else warm_start(fit_model, seg, warm, names, fit)
-            fit, cov, res = _smooth(fit_model, seg, start, names, s, prior_mean, prior_sd)
-            if cov is not None and o.sigma is None:
-                # filtered, interpolated or averaged data (or structured residuals): weight the
-                # data by their low-frequency noise so the priors keep their share, as the MLE
-                s_eff = effective_sigma(seg - res.model_pressure, len(names))
-                if s_eff > REWEIGHT_RATIO * s:
-                    refit, recov, reres = _smooth(fit_model, seg, fit, names, s_eff, prior_mean, prior_sd)
-                    if recov is not None:
-                        fit, cov, res, s = refit, recov, reres, s_eff
-                        diag = dataclasses.replace(diag, sigma=s)
-            if cov is None or not (fit.mass > 0 and cov[0, 0] > 0):
-                cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, win, kind, diag,
-                                            "the smoother's Gauss-Newton iterations did not converge from the "
-                                            "filtered state"))
-                continue
-            jacobian, model_pressure, parameter_jacobian = res.model_jacobian, res.model_pressure, res.parameter_jacobian
-            # a nuisance parameter on its box bound is named in the message (as the MLE's)
-            values = [float(getattr(fit, n)) for n in names]
-            on_bound = tuple((n, *_BOX[n]) for n, v in zip(names, values)
-                             if n in ("offset", "heat_transfer_scale") and not _inside(n, v))
-            sds = [math.sqrt(max(float(cov[i, i]), 0.0)) for i in range(len(names))]
-            se_mass = math.sqrt(cov[0, 0])
-            diag.extras.update({"smoothed_" + n: v for n, v in zip(names, values)})
-            diag.extras.update({f"smoothed_{n}_std": float(v) for n, v in zip(names, sds)})
-            # the budget takes each description term at its largest over the IVC temperature
-            # +- its standard error (the MLE's key; the filter's own stds keep theirs)
-            diag.extras["temperature_ivc_std"] = float(sds[1])
-            h = fit.heat_transfer_scale
-            h_std = float(sds[names.index("heat_transfer_scale")]) if heat_std else math.inf
-            diag.extras["smoothed_heat_transfer_scale_std"] = h_std
-            # on a bound the data demand it only if they pin the scale (very noisy data do not)
-            if h_std < HEAT_SCALE_PINNED_STD and not HEAT_SCALE_BAND[0] * 1.001 < h < HEAT_SCALE_BAND[1] * 0.999:
-                # e.g. a compression ratio 4 too high read as 30x the wall heat, -13 %, "ok"
-                cycles.append(CycleEstimate(
-                    nan, nan, "model_misfit", nan, nan, win, kind, diag,
-                    f"the fit needs {h:.3g} x the engine file's wall heat (the bound of "
-                    f"{HEAT_SCALE_BAND[0]:g}..{HEAT_SCALE_BAND[1]:g}): the compression does not follow the file "
-                    f"(compression ratio, TDC phase or heat-transfer law?)"))
-                continue
-        else:
-            # the filtered state: its IVC temperature uncertain as the filtered end temperature
-            diag.extras["temperature_ivc_std"] = float(sd[-1, I_T] / end[I_T] * t_ivc)
-        est = apply_error_budget(
-            spec=spec, speed_rpm=speed_rpm, theta=fit_model.theta, pressure=seg, model=fit_model,
-            fit=fit, names=names, sigma=s,
-            mass_standard_error=se_mass, diagnostics=diag, window=win, method=kind,
-            prior_temperature=t_prior, prior_temperature_std=t_std, prior_mass_std=None, noise_pressure=seg,
-            fallback=fallback[c] if fallback is not None else None, jacobian=jacobian, description=description,
-            nuisance_at_bound=on_bound, model_pressure=model_pressure, noise=noise,
-            parameter_jacobian=parameter_jacobian, fit_prior_information=fit_prior if o.extra.smooth else None,
-            white_sigma=float(sigmas[c]), optimum=bool(o.extra.smooth))
-        # the smoothed estimate is tested by its residuals (chi2 and correlation, in the
-        # budget); the filter's own estimate by its innovations
-        if est.ok and inconsistent and not o.extra.smooth:
-            est = CycleEstimate(nan, nan, "model_misfit", nan, nan, win, kind, est.diagnostics,
-                                f"the filter's innovations are inconsistent with its covariance: mean square "
-                                f"{nis:.3g} (consistent: 1), correlation time {tau_e:.3g} samples")
-        elif est.ok and est.diagnostics.extras.get("estimate_source") == kind:
-            j = settled_start_index(xs[:, I_M])
-            est = dataclasses.replace(est, settled_angle=float(model.theta[j]))
-        cycles.append(est)
-        if o.extra.smooth and est.ok:
-            warm = fit
-    traces = {"theta": model.theta, "mass": np.array(masses)} if o.keep_traces else None
+    sigmas = cycle_sigmas(segments, bad_cycles, o.sigma, o.noise_floor, assessed=noises)
+    fallback = prior_only_reference(theta, p, spec, prior_temperature=w.t_prior, prior_temperature_std=w.t_std,
+                                    residual_fraction=o.residual_fraction, gas=o.gas, noise=sigmas)
+    masses = np.full((p.shape[0], w.model.theta.size), math.nan)
+
+    def estimate_cycle(c, seg, warm):
+        return _estimate_cycle(w, o, spec, speed_rpm, seg, warm, noises[c], float(sigmas[c]),
+                               fallback[c] if fallback is not None else None, masses[c])
+
+    cycles = run_cycles(segments, bad, w.fit_model.theta, w.window, kind, estimate_cycle)
+    traces = {"theta": w.model.theta, "mass": masses} if o.keep_traces else None
     return EstimateResult(tuple(cycles), kind,
-                          {"window": name, "gas": model.gas, "prior_temperature": t_prior,
-                           "prior_temperature_std": t_std, "offset_std": offset_std,
-                           "heat_transfer_scale_std": heat_std, "q_temperature": q_temperature,
-                           "unknowns": names, "residual_fraction": rf, "options": o}, traces)
+                          {"window": w.name, "gas": w.model.gas, "prior_temperature": w.t_prior,
+                           "prior_temperature_std": w.t_std, "offset_std": w.offset_std,
+                           "heat_transfer_scale_std": w.heat_std, "q_temperature": w.q_temperature,
+                           "unknowns": w.names, "residual_fraction": o.residual_fraction, "options": o}, traces)
 
 
 def ekf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options: EstimateOptions | None = None,

@@ -40,7 +40,7 @@ Robustness steps of this module (measured on the independent mismatch bench,
 
 - the noise weight is the residuals' low-frequency level
   (:func:`uncertainty.effective_sigma`) when it exceeds the per-sample level by
-  :data:`REWEIGHT_RATIO` (filtered, interpolated or averaged data; structured residuals):
+  :data:`pipeline.REWEIGHT_RATIO` (filtered, interpolated or averaged data; structured residuals):
   one refit from the optimum keeps the prior's share of the information;
 - a nuisance parameter on its box bound is named in the message;
 - over the closed window, a cycle whose fit does not follow the combustion
@@ -60,20 +60,17 @@ from ..models.description import EngineSpec
 from .base import (CycleEstimate, EstimateResult, MleDiagnostics, as_cycles,
                    resolve_window, uniform_step, window_indices)
 from .bound import information_set
-from .ideal_gas import engine_prior_temperature, prior_only_cycles
+from .ideal_gas import engine_prior_temperature
 from .mle_solver import SolverResult, solve_least_squares
-from .noise import noise_floor, noise_std
 from .options import EstimateOptions, resolve_options
-from .uncertainty import (MIN_INFORMATION_SHARE, MODEL_ERROR_NOTE, apply_error_budget, description_models,
-                          effective_sigma, pinv_symmetric)
+from .pipeline import (UNKNOWNS, bad_samples, bound_message, cycle_sigmas, failed, heat_scale_message,
+                       heat_scale_pinned, on_bound, prior_only_reference, reweighted_sigma, run_cycles, scaled_start,
+                       warm_start)
+from .uncertainty import MIN_INFORMATION_SHARE, MODEL_ERROR_NOTE, apply_error_budget, description_models, pinv_symmetric
 
-__all__ = ["mle_estimate", "fit_cycle", "warm_start", "DEFAULT_UNKNOWNS", "INTEGRATION_STEP"]
+__all__ = ["mle_estimate", "fit_cycle", "DEFAULT_UNKNOWNS", "INTEGRATION_STEP"]
 
 DEFAULT_UNKNOWNS = {"compression": "offset+heat", "closed": "closed-all"}
-#: [-] refit with the residuals' low-frequency noise level (:func:`uncertainty.effective_sigma`)
-#: when it exceeds the per-sample level by this factor (white residuals: about 1.0-1.2)
-REWEIGHT_RATIO = 1.5
-
 #: [rad] largest RK4 step of the fitted model (dense output between the nodes: every sample
 #: is fitted; the model differs from the every-sample integration by < 1 Pa, tests)
 INTEGRATION_STEP = math.radians(1.0)
@@ -94,20 +91,6 @@ MOTORED_INTEGRATION_STEP = math.radians(3.0)
 #: [-] largest difference of the motored-step model from a 0.5-deg-step one at the engine
 #: file's nominal state, relative to the peak pressure (1e-4 of 0.05 bar noise at 25 bar)
 MOTORED_STEP_TOLERANCE = 2e-6
-
-# box bounds that keep the model physical; a fit ending on one is flagged
-_BOUNDS = {
-    "mass": (1e-7, 1.0),
-    "temperature_ivc": (200.0, 800.0),
-    "offset": (-3e5, 3e5),
-    "heat_transfer_scale": (0.05, 10.0),
-    "cv_scale": (0.5, 2.0),
-    "heat_release": (0.0, 1e5),
-    "ignition": (-math.pi, math.pi / 2),
-    "duration": (math.radians(5.0), math.radians(150.0)),
-    "wiebe_m": (0.0, 6.0),
-}
-
 
 def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, names, sigma: float, *,
               prior_temperature: float | None = None, prior_temperature_std: float | None = None,
@@ -153,17 +136,12 @@ def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, 
         raise ValueError("pressure [Pa] must be finite")
     if not (math.isfinite(sigma) and sigma > 0):
         raise ValueError(f"sigma = {sigma!r} Pa must be finite and > 0")
-    unknown = [n for n in names if n not in _BOUNDS]
+    unknown = [n for n in names if n not in UNKNOWNS]
     if unknown or names[:2] != ["mass", "temperature_ivc"] or len(set(names)) != len(names):
-        raise ValueError(f"names {names} must start with mass, temperature_ivc and be distinct of {list(_BOUNDS)}")
+        raise ValueError(f"names {names} must start with mass, temperature_ivc and be distinct of {list(UNKNOWNS)}")
     if solver not in ("compiled", "scipy"):
         raise ValueError(f"solver {solver!r}; accepted 'compiled' or 'scipy'")
-    x0 = start.vector(names)
-    typical, lower, upper = _scales(tuple(names))
-    scale = np.maximum(np.abs(x0), typical)
-    lo = lower / scale
-    hi = upper / scale
-    u0 = np.minimum(np.maximum(x0 / scale, lo + 1e-9), hi - 1e-9)
+    scale, lo, hi, u0 = scaled_start(start.vector(names), tuple(names))
     priors = []
     if prior_temperature is not None and prior_temperature_std is not None:
         priors.append(("temperature_ivc", prior_temperature, prior_temperature_std))
@@ -200,36 +178,6 @@ def _fit_scipy(model, pressure, start, names, sigma, scale, lo, hi, u0, priors, 
     p, jm = model.pressure_and_jacobian(start.with_vector(names, res.x * scale), names)
     return SolverResult(x=res.x, status=int(res.status), nfev=int(res.nfev), message=str(res.message),
                         cost=float(res.cost), jac=res.jac, model_jacobian=jm, model_pressure=p, solver="scipy")
-
-
-def warm_start(model: ClosedModel, pressure, previous: ModelParameters, names, cold: ModelParameters):
-    """Start of a cycle's fit from the previous cycle's optimum (same engine and window).
-
-    The fitted unknowns other than the mass come from ``previous``; the mass from this
-    cycle's first samples at the previous temperature and offset (ideal gas), so a cycle-to-
-    cycle change of the charge costs nothing. The optimum does not depend on the start
-    (beyond the solver's tolerance): the cost has one minimum near the data.
-
-    Parameters
-    ----------
-    model : ClosedModel
-    pressure : array [Pa], this cycle's data on ``model.theta``
-    previous : ModelParameters, the previous cycle's fit
-    names : sequence of str, the unknowns
-    cold : ModelParameters, the cold start (its fixed, not fitted, values are kept)
-
-    Returns
-    -------
-    ModelParameters
-    """
-    values = previous.vector(names)
-    offset = previous.offset if "offset" in names else cold.offset
-    temperature = previous.temperature_ivc if "temperature_ivc" in names else cold.temperature_ivc
-    m = model.mass_from_state(float(pressure[:5].sum()) / 5 - offset, temperature)  # = np.mean of the 5
-    if not (math.isfinite(m) and _BOUNDS["mass"][0] < m < _BOUNDS["mass"][1]):
-        return cold
-    values[list(names).index("mass")] = m
-    return cold.with_vector(names, values)
 
 
 def fitted_model(spec: EngineSpec, speed_rpm: float, theta, *, gas=None, residual_fraction: float = 0.05,
@@ -286,64 +234,6 @@ def _models(spec: EngineSpec, speed_rpm: float, grid: bytes, gas, residual_fract
     model = fitted_model(spec, speed_rpm, th, gas=gas, residual_fraction=residual_fraction,
                          motored=budget_step is not None, integration_step=integration_step)
     return model, description_models(spec, speed_rpm, th, model, integration_step=budget_step)
-
-
-def _prior_only(theta, p, spec, t_prior, t_std, residual_fraction, gas, prior_mass, noise):
-    """The prior-only estimate of each cycle (:func:`ideal_gas.prior_only_cycles`, each cycle's
-    fit noise ``noise`` [Pa]): the reference of the data information share, or None."""
-    if prior_mass is not None or not t_std:
-        return None  # a mass prior or no temperature prior: the fit stands on its own
-    return prior_only_cycles(theta, p, spec, prior_temperature=t_prior, prior_temperature_std=t_std,
-                             residual_fraction=residual_fraction, gas=gas, noise=noise)
-
-
-def _on_bound(name, value):
-    """Whether a fitted value [SI] ended on (or beyond) its box bound (mass and temperature:
-    relative tolerance; the others: 1e-6 of the bound span)."""
-    lo, hi = _BOUNDS[name]
-    if name in ("mass", "temperature_ivc"):
-        return not (lo * (1 + 1e-6) < value < hi * (1 - 1e-6))
-    tol = 1e-6 * (hi - lo)
-    return not (lo + tol < value < hi - tol)
-
-
-#: a heat-transfer scale on its bound with a standard error below this is demanded by the data
-HEAT_SCALE_PINNED_STD = 1.0
-
-
-def _heat_scale_misfit(est: CycleEstimate, extras: dict) -> CycleEstimate:
-    """``model_misfit`` for an ok fit whose heat-transfer scale ended on its upper bound while the
-    data pin it (std < :data:`HEAT_SCALE_PINNED_STD`): the compression does not follow the engine
-    file, and the mass takes up what the scale cannot. On the mismatch bench's drawn description
-    (every ``[uncertainty]`` quantity drawn per cycle) such cycles are 9-11 % low with 35-53 %
-    coverage of their 95 % interval; the others have RMS z 0.90-0.96 and 94-96 %
-    (``benchmarks/heat_scale_bound.py``). The lower bound (a near-adiabatic compression) keeps its number: on
-    plants drawn from the declared description (tests/test_uncertainty.py) those cycles, 79 of
-    200, were covered like the others (92 %, RMS z 1.10)."""
-    h, h_std = extras.get("heat_transfer_scale"), extras.get("heat_transfer_scale_std", math.inf)
-    lo, hi = _BOUNDS["heat_transfer_scale"]
-    if h is None or not _on_bound("heat_transfer_scale", h) or h < 0.5 * (lo + hi) or not h_std < HEAT_SCALE_PINNED_STD:
-        return est
-    return dataclasses.replace(
-        est, mass=math.nan, standard_error=math.nan, status="model_misfit", temperature_ivc=math.nan,
-        message=f"the fit needs {h:.3g} x the engine file's wall heat (its bound {lo:g}..{hi:g}, std {h_std:.2g}): "
-                "the compression does not follow the file (compression ratio, cv level, TDC phase or "
-                "heat-transfer law?), and the mass would absorb the rest")
-
-
-_TYPICAL = {"mass": 1e-4, "temperature_ivc": 300.0, "offset": 1e4, "heat_transfer_scale": 1.0, "cv_scale": 1.0,
-            "heat_release": 100.0, "ignition": 0.1, "duration": 0.5, "wiebe_m": 1.0}
-
-
-def _typical(name):
-    return _TYPICAL[name]
-
-
-@functools.lru_cache(maxsize=16)
-def _scales(names):
-    """Typical sizes (the smallest scale of each unknown) and the box bounds [SI] of ``names``."""
-    return (np.array([_TYPICAL[n] for n in names]), np.array([_BOUNDS[n][0] for n in names]),
-            np.array([_BOUNDS[n][1] for n in names]))
 
 
 def _model_error(diagnostics) -> bool:
@@ -412,20 +302,64 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     window at once: ``settled_angle`` is NaN (nothing settles).
     """
     o = resolve_options("mle", options, fields)
-    x = o.extra
     theta = np.asarray(theta, dtype=float)
-    dth = uniform_step(theta)
     p = as_cycles(pressure_2d, theta.size)
+    w = _setup(theta, spec, speed_rpm, o)
+    x = o.extra
+    segments = p[:, w.samples]
+    noise_windows = p[:, w.i0:w.i1 + 1]  # undecimated: the noise of every sample
+    bad, bad_cycles = bad_samples(segments)
+    # each cycle's noise first: the prior-only reference uses it too
+    sigmas = cycle_sigmas(noise_windows, bad_cycles, o.sigma, o.noise_floor)
+    fallback = prior_only_reference(theta, p, spec, prior_temperature=w.prior_temperature,
+                                    prior_temperature_std=o.prior_temperature_std,
+                                    residual_fraction=o.residual_fraction, gas=o.gas, noise=sigmas,
+                                    prior_mass=x.prior_mass)
+    first_pressure = segments[:, :5].mean(axis=1)  # of each cycle: its cold-start mass
+
+    def estimate_cycle(c, seg, warm):
+        return _estimate_cycle(w, o, spec, speed_rpm, seg, warm, noise_windows[c], float(first_pressure[c]),
+                               float(sigmas[c]), fallback[c] if fallback is not None else None)
+
+    cycles = run_cycles(segments, bad, w.theta, w.window, "mle", estimate_cycle)
+    if w.name == "closed" and o.window == "closed":
+        cycles = _compression_where_misfit(theta, p, spec, speed_rpm, o, cycles)
+    return EstimateResult(tuple(cycles), "mle",
+                          {"window": w.name, "unknowns": w.names, "gas": w.model.gas,
+                           "prior_temperature": w.prior_temperature, "prior_temperature_std": o.prior_temperature_std,
+                           "prior_mass": x.prior_mass, "prior_mass_std": x.prior_mass_std,
+                           "residual_fraction": o.residual_fraction, "decimate": x.decimate, "options": o})
+
+
+@dataclasses.dataclass(frozen=True)
+class _Setup:
+    """What every cycle of one call shares: the window, the unknowns, the models, the prior."""
+
+    name: str  # the window's name
+    i0: int
+    i1: int
+    samples: slice  # the fitted samples (every ``decimate``-th of i0..i1)
+    theta: np.ndarray  # [rad], the fitted samples' angles
+    window: tuple  # [rad], first and last fitted angle
+    names: tuple  # the unknowns
+    fired: bool  # the window or the unknowns include the combustion
+    model: ClosedModel
+    description: object  # the budget's description models
+    prior_temperature: float  # [K]
+
+
+def _setup(theta, spec: EngineSpec, speed_rpm: float, o: EstimateOptions) -> _Setup:
+    """The window, the unknowns and the models (cached per engine, speed and grid) of a call."""
+    x = o.extra
     name, start_angle, end_angle = resolve_window(spec, o.window)
-    i0, i1 = window_indices(theta, start_angle, end_angle, dth)
+    i0, i1 = window_indices(theta, start_angle, end_angle, uniform_step(theta))
     sl = slice(i0, i1 + 1, x.decimate)
     th = theta[sl]
     unknowns = x.unknowns if x.unknowns is not None else DEFAULT_UNKNOWNS.get(name, "offset+heat")
     names = information_set(unknowns)
     fired = name == "closed" or any(n in names for n in ("heat_release", "ignition", "duration", "wiebe_m"))
     rf = o.residual_fraction
-    # the same for every cycle (and every call on the same grid); a motored window's budget at
-    # the coarser step
+    # a motored window's budget at the coarser step
     smooth = not fired and not x.heat_release
     key = (spec, float(speed_rpm), th.tobytes(), o.gas, rf, INTEGRATION_STEP,
            BUDGET_INTEGRATION_STEP if smooth else None)
@@ -434,98 +368,104 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     except TypeError:  # an engine description that cannot be hashed: built for this call only
         model, description = _models.__wrapped__(*key)
     t_prior = o.prior_temperature if o.prior_temperature is not None else engine_prior_temperature(spec, rf)
+    return _Setup(name, i0, i1, sl, th, (float(th[0]), float(th[-1])), tuple(names), fired, model, description,
+                  t_prior)
+
+
+def _cold_start(w: _Setup, spec: EngineSpec, o: EstimateOptions, first_pressure: float) -> ModelParameters:
+    """A cycle's start without a previous fit: the ideal-gas mass of its first samples [Pa] at the
+    prior temperature, the engine file's burn and, fired, its heat release from that mass."""
     cb = spec.combustion
-    cycles = []
-    window_rad = (float(th[0]), float(th[-1]))
-    nan = math.nan
-    warm = None  # the last ok cycle's fit: the next cycle's start
-    segments = p[:, sl]
-    bad_samples = ~np.isfinite(segments) | (segments <= 0)
-    bad_cycles = bad_samples.any(axis=1)
-    # each cycle's noise (on the undecimated window) first: the prior-only reference uses it too
-    sigmas = np.array([math.nan if bad_cycles[c] else o.sigma if o.sigma is not None else
-                       max(noise_std(p[c, i0:i1 + 1]), noise_floor(p[c, i0:i1 + 1], o.noise_floor))
-                       for c in range(p.shape[0])], dtype=float)
-    fallback = _prior_only(theta, p, spec, t_prior, o.prior_temperature_std, rf, o.gas, x.prior_mass, sigmas)
-    first_pressure = segments[:, :5].mean(axis=1)  # of each cycle: its cold-start mass
-    for c in range(p.shape[0]):
-        seg = segments[c]
-        if bad_cycles[c]:
-            msg = f"non-finite or non-positive pressure at {math.degrees(th[int(np.argmax(bad_samples[c]))]):.4g} deg"
-            cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, window_rad, "mle", {}, msg))
-            continue
-        s = float(sigmas[c])
-        if not (s > 0):
-            s = 1e-3 * float(np.max(seg))
-        m0 = model.mass_from_state(float(first_pressure[c]), t_prior)
-        q0 = x.heat_release if x.heat_release is not None else (
-            cb.lhv * m0 * (1 - rf) / (1 + cb.afr_stoich * cb.air_fuel_equivalence) if fired else 0.0)
-        start = ModelParameters(mass=m0, temperature_ivc=t_prior, heat_release=q0, ignition=cb.ignition,
-                                duration=cb.duration, wiebe_m=cb.wiebe_m)
-        if warm is not None:
-            start = warm_start(model, seg, warm, names, start)
+    rf = o.residual_fraction
+    m0 = w.model.mass_from_state(first_pressure, w.prior_temperature)
+    q0 = o.extra.heat_release if o.extra.heat_release is not None else (
+        cb.lhv * m0 * (1 - rf) / (1 + cb.afr_stoich * cb.air_fuel_equivalence) if w.fired else 0.0)
+    return ModelParameters(mass=m0, temperature_ivc=w.prior_temperature, heat_release=q0, ignition=cb.ignition,
+                           duration=cb.duration, wiebe_m=cb.wiebe_m)
+
+
+def _fit_weighted(w: _Setup, o: EstimateOptions, seg, start: ModelParameters, sigma: float):
+    """The cycle's fit (:func:`fit_cycle`) and, with the noise estimated, one refit from the
+    optimum at the residuals' low-frequency level when that exceeds it
+    (:func:`pipeline.reweighted_sigma`): (fit, covariance, result, sigma [Pa])."""
+    x = o.extra
+    kw = dict(prior_temperature=w.prior_temperature, prior_temperature_std=o.prior_temperature_std,
+              prior_mass=x.prior_mass, prior_mass_std=x.prior_mass_std, max_nfev=x.max_nfev)
+    fit, cov, res = fit_cycle(w.model, seg, start, w.names, sigma, **kw)
+    s_eff = reweighted_sigma(seg - res.model_pressure, len(w.names), sigma) if o.sigma is None else None
+    if s_eff is not None:
         try:
-            fit, cov, res = fit_cycle(model, seg, start, names, s, prior_temperature=t_prior,
-                                      prior_temperature_std=o.prior_temperature_std, prior_mass=x.prior_mass,
-                                      prior_mass_std=x.prior_mass_std, max_nfev=x.max_nfev)
-        except (ValueError, np.linalg.LinAlgError) as exc:
-            msg = f"fit failed: {exc}"
-            cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, window_rad, "mle", {}, msg))
-            continue
-        if o.sigma is None:
-            # filtered/interpolated data or structured residuals: weight the data by their
-            # low-frequency noise so the prior keeps its share (one refit from the optimum)
-            s_eff = effective_sigma(seg - res.model_pressure, len(names))
-            if s_eff > REWEIGHT_RATIO * s:
-                try:
-                    fit, cov, res = fit_cycle(model, seg, fit, names, s_eff, prior_temperature=t_prior,
-                                              prior_temperature_std=o.prior_temperature_std,
-                                              prior_mass=x.prior_mass, prior_mass_std=x.prior_mass_std,
-                                              max_nfev=x.max_nfev)
-                    s = s_eff
-                except (ValueError, np.linalg.LinAlgError):
-                    pass  # keep the first fit; its misfit inflation still applies
-        se = np.sqrt(np.maximum(cov.diagonal(), 0.0))
-        values = [float(v) for v in fit.vector(names)]
-        on_bound = [n for n, v in zip(names, values) if _on_bound(n, v)]
-        at_bound = [n for n in on_bound if n in ("mass", "temperature_ivc")]
-        nuisance_at_bound = tuple((n, *_BOUNDS[n]) for n in on_bound if n not in at_bound)
-        resid = seg - res.model_pressure
-        extras = dict(zip(names, values))
-        extras.update({f"{n}_std": float(e) for n, e in zip(names, se)})
-        extras["scipy_fallback"] = float(res.solver == "scipy")  # 1: the compiled solver did not converge
-        diag = MleDiagnostics(sigma=s, residual_rms=math.sqrt(float(resid @ resid) / resid.size), nfev=int(res.nfev),
-                              optimizer_status=int(res.status), at_bound=tuple(at_bound), extras=extras)
-        if at_bound:
-            msg = "optimizer ended on the " + " and ".join(
-                f"{n.replace('_ivc', '')} bound ({_BOUNDS[n][0]:g}..{_BOUNDS[n][1]:g})" for n in at_bound)
-        elif not res.status > 0:
-            msg = f"optimizer stopped without converging: {res.message}"
-        elif not np.isfinite(fit.mass):
-            msg = "the fitted mass is not finite"
-        elif not np.isfinite(se[0]):
-            msg = "the mass standard error is not finite (singular Fisher information)"
-        else:
-            msg = ""
-        if not msg:
-            # post-fit error budget: description uncertainty, misfit, plausibility, degradation
-            est = apply_error_budget(
-                spec=spec, speed_rpm=speed_rpm, theta=th, pressure=seg, model=model, fit=fit, names=names,
-                sigma=s, mass_standard_error=float(se[0]), diagnostics=diag, window=window_rad, method="mle",
-                prior_temperature=t_prior if o.prior_temperature_std else None,
-                prior_temperature_std=o.prior_temperature_std, prior_mass_std=x.prior_mass_std,
-                noise_pressure=p[c, i0:i1 + 1], fallback=fallback[c] if fallback is not None else None,
-                jacobian=res.model_jacobian, description=description,
-                nuisance_at_bound=nuisance_at_bound, model_pressure=res.model_pressure,
-                parameter_jacobian=res.parameter_jacobian, white_sigma=float(sigmas[c]))
-            cycles.append(_heat_scale_misfit(est, extras) if est.ok else est)
-            warm = fit if cycles[-1].status == "ok" else warm
-        else:
-            cycles.append(CycleEstimate(nan, nan, "diverged", nan, nan, window_rad, "mle", diag, msg))
-    if name == "closed" and o.window == "closed":
-        cycles = _compression_where_misfit(theta, p, spec, speed_rpm, o, cycles)
-    return EstimateResult(tuple(cycles), "mle",
-                          {"window": name, "unknowns": names, "gas": model.gas, "prior_temperature": t_prior,
-                           "prior_temperature_std": o.prior_temperature_std, "prior_mass": x.prior_mass,
-                           "prior_mass_std": x.prior_mass_std, "residual_fraction": rf,
-                           "decimate": x.decimate, "options": o})
+            return (*fit_cycle(w.model, seg, fit, w.names, s_eff, **kw), s_eff)
+        except (ValueError, np.linalg.LinAlgError):
+            pass  # keep the first fit; its misfit inflation still applies
+    return fit, cov, res, sigma
+
+
+def _diagnostics(names, fit: ModelParameters, cov, res, seg, sigma: float) -> MleDiagnostics:
+    """The fit's diagnostics: every unknown with its standard error, the residual RMS, the
+    unknowns (mass, IVC temperature) on their box bound."""
+    se = np.sqrt(np.maximum(cov.diagonal(), 0.0))
+    values = [float(v) for v in fit.vector(names)]
+    resid = seg - res.model_pressure
+    extras = dict(zip(names, values))
+    extras.update({f"{n}_std": float(e) for n, e in zip(names, se)})
+    extras["scipy_fallback"] = float(res.solver == "scipy")  # 1: the compiled solver did not converge
+    at_bound = tuple(n for n, v in zip(names, values) if n in ("mass", "temperature_ivc") and on_bound(n, v))
+    return MleDiagnostics(sigma=sigma, residual_rms=math.sqrt(float(resid @ resid) / resid.size), nfev=int(res.nfev),
+                          optimizer_status=int(res.status), at_bound=at_bound, extras=extras)
+
+
+def _no_number(diag: MleDiagnostics, res, fit: ModelParameters, mass_std: float) -> str:
+    """Why a fit gives no number ("" if it does)."""
+    if diag.at_bound:
+        return bound_message(diag.at_bound)
+    if not res.status > 0:
+        return f"optimizer stopped without converging: {res.message}"
+    if not np.isfinite(fit.mass):
+        return "the fitted mass is not finite"
+    if not np.isfinite(mass_std):
+        return "the mass standard error is not finite (singular Fisher information)"
+    return ""
+
+
+def _heat_scale_misfit(est: CycleEstimate, extras: dict) -> CycleEstimate:
+    """``model_misfit`` for an ok fit whose heat-transfer scale ended on its upper bound while the
+    data pin it (:func:`pipeline.heat_scale_pinned`). On the mismatch bench's drawn description
+    (every ``[uncertainty]`` quantity drawn per cycle) such cycles are 9-11 % low with 35-53 %
+    coverage of their 95 % interval; the others have RMS z 0.90-0.96 and 94-96 %
+    (``benchmarks/heat_scale_bound.py``)."""
+    h, h_std = extras.get("heat_transfer_scale"), extras.get("heat_transfer_scale_std", math.inf)
+    if h is None or not heat_scale_pinned(h, h_std, upper_only=True):
+        return est
+    return dataclasses.replace(est, mass=math.nan, standard_error=math.nan, status="model_misfit",
+                               temperature_ivc=math.nan, message=heat_scale_message(h, h_std))
+
+
+def _estimate_cycle(w: _Setup, o: EstimateOptions, spec, speed_rpm, seg, warm, noise_pressure, first_pressure,
+                    white_sigma, fallback):
+    """One cycle: start (cold or warm), fit, error budget, plausibility: (CycleEstimate, fit)."""
+    s = white_sigma if white_sigma > 0 else 1e-3 * float(np.max(seg))
+    start = _cold_start(w, spec, o, first_pressure)
+    if warm is not None:
+        start = warm_start(w.model, seg, warm, w.names, start)
+    try:
+        fit, cov, res, s = _fit_weighted(w, o, seg, start, s)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        return failed("diverged", w.window, "mle", f"fit failed: {exc}"), None
+    diag = _diagnostics(w.names, fit, cov, res, seg, s)
+    mass_std = math.sqrt(max(float(cov[0, 0]), 0.0))
+    msg = _no_number(diag, res, fit, mass_std)
+    if msg:
+        return failed("diverged", w.window, "mle", msg, diag), None
+    nuisance_at_bound = tuple((n, UNKNOWNS[n].lower, UNKNOWNS[n].upper) for n in w.names
+                              if n not in ("mass", "temperature_ivc") and on_bound(n, float(getattr(fit, n))))
+    # post-fit error budget: description uncertainty, misfit, plausibility, degradation
+    est = apply_error_budget(
+        spec=spec, speed_rpm=speed_rpm, theta=w.theta, pressure=seg, model=w.model, fit=fit, names=w.names,
+        sigma=s, mass_standard_error=mass_std, diagnostics=diag, window=w.window, method="mle",
+        prior_temperature=w.prior_temperature if o.prior_temperature_std else None,
+        prior_temperature_std=o.prior_temperature_std, prior_mass_std=o.extra.prior_mass_std,
+        noise_pressure=noise_pressure, fallback=fallback, jacobian=res.model_jacobian, description=w.description,
+        nuisance_at_bound=nuisance_at_bound, model_pressure=res.model_pressure,
+        parameter_jacobian=res.parameter_jacobian, white_sigma=white_sigma)
+    return (_heat_scale_misfit(est, diag.extras) if est.ok else est), fit
