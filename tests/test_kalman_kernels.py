@@ -15,7 +15,7 @@ import pytest
 from enclosed_mass.models.closed_model import ModelParameters
 from enclosed_mass.models.description import load_engine
 from enclosed_mass.estimators import kalman_kernels as kk
-from enclosed_mass.estimators.ekf import kalman_setup, run_filter
+from enclosed_mass.estimators.ekf import filter_model, filter_priors, kalman_setup, run_filter
 
 SPEC = load_engine()
 SPEED = 3000.0
@@ -102,14 +102,13 @@ def test_prediction_jacobian_matches_central_differences(matched, heat):
     # the EKF's transition row (tangent of the RK4 step) against central differences of the
     # RK4 step itself, along the compression window (early, mid and late samples)
     model, k, _ = matched
-    theta, *geom, _, gf, gb = model.kernel_arguments(ModelParameters(math.nan, math.nan))
     woschni = float(k[kk.K_WOSCHNI_COEFFICIENT])
-    kw = k.copy()
+    fm = filter_model(model, k.copy())  # its k written
     lt, lm = math.log(TRUTH.temperature_ivc), math.log(TRUTH.mass)
-    p1, t1, v1 = kk.set_reference(kw, TRUTH.mass, TRUTH.temperature_ivc, geom[0][0], gf, gb)
+    ref = kk.set_reference(fm.k, TRUTH.mass, TRUTH.temperature_ivc, fm.vol[0], fm.gf, fm.gb)
     F0 = np.zeros(kk.NX)
-    for i in (0, theta.size // 2, theta.size - 2):
-        args = (i, theta, *geom, kw, gf, gb, p1, t1, v1, woschni)
+    for i in (0, fm.theta.size // 2, fm.theta.size - 2):
+        args = (i, fm, ref, woschni)
         ln = kk._predict_log_temperature_jacobian(lt, lm, heat, *args, np.zeros(8), np.zeros(9), np.zeros((5, 3)), F0)
         assert ln == pytest.approx(kk._predict_log_temperature(lt, lm, heat, *args), abs=1e-13)
         for col, x in ((0, (lt, lm, heat)), (1, (lt, lm, heat)), (3, (lt, lm, heat))):
@@ -130,7 +129,8 @@ def test_initial_state_is_the_ideal_gas_map(matched):
     model, _, clean = matched
     x0, p0 = np.empty(kk.NX), np.empty((kk.NX, kk.NX))
     t0, dp = 335.0, 2e3
-    kk.initial_state(clean, model.volume_ivc, model.r_ivc, t0, T_STD, SIGMA, 0.3e5, 0.0, dp, 1.2, x0, p0)
+    kk.initial_state(clean, model.volume_ivc, model.r_ivc, filter_priors(t0, T_STD, SIGMA, 0.3e5, 0.0, 0.02), dp, 1.2,
+                     x0, p0)
     pbar = float(np.mean(clean[:5]))
     m0 = (pbar - dp) * model.volume_ivc / (model.r_ivc * t0)
     np.testing.assert_allclose(x0, [math.log(t0), math.log(m0), dp, 1.2], rtol=1e-14)
@@ -139,7 +139,8 @@ def test_initial_state_is_the_ideal_gas_map(matched):
     ref = jac @ np.diag([T_STD**2, SIGMA**2 / 5, 0.3e5**2, kk.KNOWN_STD**2]) @ jac.T
     np.testing.assert_allclose(p0, ref, rtol=1e-12, atol=1e-30)
     # an offset start above the level: the mass from the level alone, the offset start dropped
-    kk.initial_state(clean, model.volume_ivc, model.r_ivc, t0, T_STD, SIGMA, 0.3e5, 3.0, 2 * pbar, 1.0, x0, p0)
+    kk.initial_state(clean, model.volume_ivc, model.r_ivc, filter_priors(t0, T_STD, SIGMA, 0.3e5, 3.0, 0.02),
+                     2 * pbar, 1.0, x0, p0)
     assert x0[kk.I_OFFSET] == 0.0 and x0[kk.I_M] == pytest.approx(math.log(pbar * model.volume_ivc /
                                                                          (model.r_ivc * t0)), rel=1e-14)
 
@@ -157,8 +158,8 @@ def test_compiled_passes_equal_the_passes_one_by_one(matched, kind, ekf_start):
     model, k, clean = matched
     seg = clean + SIGMA * np.random.default_rng(5).standard_normal(clean.size)
     common = dict(t_prior=320.0, t_std=T_STD, offset_std=0.3e5, q_temperature=0.02)
-    code, xs, sd, e, first = _filter_passes(kind, seg, model, k, SIGMA, 2, heat_std=3.0, ekf_start=ekf_start,
-                                            **common)
+    fm, priors = filter_model(model, k), filter_priors(sigma=SIGMA, heat_std=3.0, **common)
+    code, xs, sd, e, first = _filter_passes(kind, seg, fm, priors, 2, ekf_start=ekf_start)
     c1, x1, s1, e1 = run_filter("ekf" if ekf_start else kind, seg, model, k, sigma=SIGMA, heat_std=0.0, **common)
     c2, x2, s2, e2 = run_filter(kind, seg, model, k, sigma=SIGMA, heat_std=3.0, offset_start=x1[-1, kk.I_OFFSET],
                                 heat_start=x1[-1, kk.I_HEAT], **common)
@@ -166,8 +167,7 @@ def test_compiled_passes_equal_the_passes_one_by_one(matched, kind, ekf_start):
     for a, b in ((xs, x2), (sd, s2), (e, e2), (first[0], x1), (first[1], s1), (first[2], e1)):
         np.testing.assert_array_equal(a, b)
     assert x1[-1, kk.I_HEAT] == pytest.approx(1.0, abs=1e-5) and abs(x2[-1, kk.I_HEAT] - 1.0) > 1e-3
-    code, xs, sd, e, first = _filter_passes(kind, seg, model, k, SIGMA, 1, heat_std=3.0, ekf_start=ekf_start,
-                                            **common)
+    code, xs, sd, e, first = _filter_passes(kind, seg, fm, priors, 1, ekf_start=ekf_start)
     c1, x1, s1, e1 = run_filter(kind, seg, model, k, sigma=SIGMA, heat_std=0.0, **common)
     assert code == c1 == 0
     for a, b in ((xs, x1), (sd, s1), (e, e1), (first[0], x1)):
@@ -175,7 +175,7 @@ def test_compiled_passes_equal_the_passes_one_by_one(matched, kind, ekf_start):
     # a bad sample ends the passes at once, with no first pass
     bad = seg.copy()
     bad[20] = math.nan
-    code, *_, first = _filter_passes(kind, bad, model, k, SIGMA, 2, heat_std=3.0, **common)
+    code, *_, first = _filter_passes(kind, bad, fm, priors, 2)
     assert code == 1 and first is None
 
 

@@ -123,7 +123,7 @@ from . import kalman_kernels
 from .base import CycleEstimate, EstimateResult, KalmanDiagnostics, as_cycles, resolve_window, uniform_step, window_indices
 from .hgo import settled_start_index
 from .ideal_gas import engine_prior_temperature
-from .kalman_kernels import I_HEAT, I_M, I_OFFSET, I_T, NX
+from .kalman_kernels import I_HEAT, I_M, I_OFFSET, I_T, NX, FilterModel, FilterPriors, FilterTrace
 from .mle import BUDGET_INTEGRATION_STEP, fitted_model
 from .mle_solver import solve_least_squares
 from .options import EstimateOptions, resolve_options
@@ -132,7 +132,8 @@ from .pipeline import (UNKNOWNS, bad_samples, cycle_sigmas, failed, heat_scale_m
 from .uncertainty import (MISFIT_CHI2, MISFIT_TAU_MARGIN, MISFIT_TAU_RATIO, apply_error_budget, assess_noise,
                           description_models, pinv_symmetric)
 
-__all__ = ["ekf_estimate", "kalman_setup", "run_filter", "ivc_temperature", "smoothed_fit", "innovation_consistency",
+__all__ = ["ekf_estimate", "kalman_setup", "run_filter", "filter_model", "filter_priors", "ivc_temperature", "smoothed_fit",
+           "innovation_consistency",
            "CLOSED_WINDOW_REFUSAL"]
 
 #: Why the filters refuse a window past ignition (the message of the ValueError)
@@ -210,17 +211,28 @@ def run_filter(kind, seg, model: ClosedModel, k, *, t_prior, t_std, sigma, offse
         (ln T, ln m, offset, s_h) and the delta method converts back.
     """
     seg = kernel_array(seg)
-    out_x, out_sd, out_e = np.empty((seg.size, NX)), np.empty((seg.size, NX)), np.empty(seg.size)
-    code = kalman_kernels.filter_pass(_KIND[kind], seg, *_filter_arguments(model, k), float(t_prior), float(t_std),
-                                      float(sigma), float(offset_std or 0.0), float(heat_std or 0.0),
-                                      float(q_temperature), float(offset_start), float(heat_start), out_x, out_sd, out_e)
-    return code, out_x, out_sd, out_e
+    out = _trace(seg.size)
+    code = kalman_kernels.filter_pass(_KIND[kind], seg, filter_model(model, k),
+                                      filter_priors(t_prior, t_std, sigma, offset_std, heat_std, q_temperature),
+                                      float(offset_start), float(heat_start), out)
+    return code, out.x, out.sd, out.e
 
 
-def _filter_arguments(model: ClosedModel, k):
-    """The compiled passes' model arguments: (theta, geometry (6), k, gf, gb, V0 [m3], r [J/(kg K)])."""
+def filter_model(model: ClosedModel, k) -> FilterModel:
+    """The compiled passes' model (:data:`kalman_kernels.FilterModel`) of ``model`` with the
+    kernel constants ``k``."""
     theta, *geom, _, gf, gb = model.kernel_arguments(ModelParameters(math.nan, math.nan))
-    return (theta, *geom, k, gf, gb, model.volume_ivc, model.r_ivc)
+    return FilterModel(theta, *geom, k, gf, gb, float(model.volume_ivc), float(model.r_ivc))
+
+
+def filter_priors(t_prior, t_std, sigma, offset_std, heat_std, q_temperature) -> FilterPriors:
+    """The compiled passes' priors (:data:`kalman_kernels.FilterPriors`; None or 0: a known state)."""
+    return FilterPriors(float(t_prior), float(t_std), float(sigma), float(offset_std or 0.0), float(heat_std or 0.0),
+                        float(q_temperature))
+
+
+def _trace(n: int) -> FilterTrace:
+    return FilterTrace(np.empty((n, NX)), np.empty((n, NX)), np.empty(n))
 
 
 def ivc_temperature(model: ClosedModel, pressure, fit: ModelParameters, sigma: float, prior_temperature: float,
@@ -401,22 +413,16 @@ def _in_band(heat_transfer_scale) -> bool:
     return bool(HEAT_SCALE_BAND[0] <= heat_transfer_scale <= HEAT_SCALE_BAND[1])
 
 
-def _filter_passes(kind, seg, model, k, sigma, passes, *, t_prior, t_std, offset_std, heat_std, q_temperature,
-                   arguments=None, ekf_start=False):
+def _filter_passes(kind, seg, fm: FilterModel, priors: FilterPriors, passes, *, ekf_start=False):
     """The filter passes of one cycle (:func:`kalman_kernels.filter_passes`: pass 1 with the
     file's heat-transfer law places the offset; later passes free the scale and relinearise
     from the previous estimate, same prior widths): (code, states, std devs, innovations,
-    pass 1's (states, std devs, innovations) or None). ``arguments``: the model's
-    :func:`_filter_arguments`, if at hand; ``ekf_start``: pass 1 by the EKF whatever ``kind``
-    (when later passes follow)."""
-    n = seg.size
-    out = [np.empty((n, NX)), np.empty((n, NX)), np.empty(n)]
-    first = [np.empty((n, NX)), np.empty((n, NX)), np.empty(n)]
-    code, done = kalman_kernels.filter_passes(
-        _KIND[kind], _KIND["ekf"] if ekf_start else _KIND[kind], int(passes), seg,
-        *(arguments or _filter_arguments(model, k)), float(t_prior), float(t_std), float(sigma),
-        float(offset_std or 0.0), float(heat_std or 0.0), float(q_temperature), *out, *first)
-    return code, out[0], out[1], out[2], tuple(first) if done else None
+    pass 1's (states, std devs, innovations) or None). ``ekf_start``: pass 1 by the EKF
+    whatever ``kind`` (when later passes follow)."""
+    out, first = _trace(seg.size), _trace(seg.size)
+    code, done = kalman_kernels.filter_passes(_KIND[kind], _KIND["ekf"] if ekf_start else _KIND[kind], int(passes),
+                                              seg, fm, priors, out, first)
+    return code, out.x, out.sd, out.e, tuple(first) if done else None
 
 
 def _filtered_residuals(model, seg, end, sigma, t_prior, t_std):
@@ -442,8 +448,7 @@ class _Setup:
     window: tuple  # [rad]
     stride: int  # the filter steps every stride-th sample
     model: ClosedModel  # the filter's, on its grid
-    k: object  # its kernel constants
-    arguments: tuple  # its compiled passes' model arguments (:func:`_filter_arguments`)
+    filter_model: FilterModel  # the same for the compiled passes
     fit_model: ClosedModel  # the smoother's and the budget's, every sample
     description: object  # the budget's description models
     names: tuple  # the smoother's unknowns
@@ -481,16 +486,15 @@ def _setup(kind, theta, spec: EngineSpec, speed_rpm: float, o: EstimateOptions) 
     prior_mean = tuple(priors[n][0] for n in names)
     prior_sd = tuple(priors[n][1] for n in names)
     fit_prior = np.array([sd**-2 if sd else 0.0 for sd in prior_sd])
-    return _Setup(kind, name, i0, i1, (float(theta[i0]), float(theta[i1])), stride, model, k,
-                  _filter_arguments(model, k), fit_model, description, names, prior_mean, prior_sd, fit_prior,
+    return _Setup(kind, name, i0, i1, (float(theta[i0]), float(theta[i1])), stride, model, filter_model(model, k),
+                  fit_model, description, names, prior_mean, prior_sd, fit_prior,
                   t_prior, t_std, offset_std, heat_std, o.extra.q_temperature, o.extra.passes, o.extra.smooth)
 
 
 def _passes(w: _Setup, seg_f, sigma, *, ekf_start=False):
-    """:func:`_filter_passes` of one cycle with the call's priors."""
-    return _filter_passes(w.kind, seg_f, w.model, w.k, sigma, w.passes, t_prior=w.t_prior, t_std=w.t_std,
-                          offset_std=w.offset_std, heat_std=w.heat_std, q_temperature=w.q_temperature,
-                          arguments=w.arguments, ekf_start=ekf_start)
+    """:func:`_filter_passes` of one cycle with the call's priors at the noise ``sigma`` [Pa]."""
+    priors = filter_priors(w.t_prior, w.t_std, sigma, w.offset_std, w.heat_std, w.q_temperature)
+    return _filter_passes(w.kind, seg_f, w.filter_model, priors, w.passes, ekf_start=ekf_start)
 
 
 def _filter(w: _Setup, o: EstimateOptions, seg, seg_f, sigma):

@@ -20,6 +20,7 @@ the data (the caller tests both).
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
@@ -28,8 +29,8 @@ from ..models.closed_model import J_HS, J_MASS, K_WOSCHNI_COEFFICIENT, N_J, _dtd
 from .noise import finite_values
 from .uncertainty import _correlation_time_kernel
 
-__all__ = ["ekf_cycle", "ukf_cycle", "initial_state", "filter_pass", "filter_passes", "innovation_statistics", "NX",
-           "I_T", "I_M", "I_OFFSET", "I_HEAT", "EKF", "UKF"]
+__all__ = ["FilterModel", "FilterPriors", "FilterTrace", "ekf_cycle", "ukf_cycle", "initial_state", "filter_pass",
+           "filter_passes", "innovation_statistics", "NX", "I_T", "I_M", "I_OFFSET", "I_HEAT", "EKF", "UKF"]
 
 #: Plausible filter temperature range [K]; a state outside it ends the cycle as diverged.
 T_MIN, T_MAX = 150.0, 4000.0
@@ -39,21 +40,31 @@ HEAT_SCALE_MAX = 20.0
 I_T, I_M, I_OFFSET, I_HEAT = 0, 1, 2, 3
 NX = 4
 
+#: The filters' model on their grid: the angles [rad], the closed model's geometry at the
+#: samples and mid-steps (volume [m3], its derivative [m3/rad], wall area [m2]; as
+#: :meth:`~enclosed_mass.models.closed_model.ClosedModel.kernel_arguments`), its constants ``k``
+#: (the kernels write the Woschni coefficient: a pass works on its own copy), its gas tables
+#: ``gf``, ``gb``, and the volume ``v0`` [m3] and gas constant ``r_ivc`` [J/(kg K)] at the window start
+FilterModel = namedtuple("FilterModel", "theta vol dvol area vol_h dvol_h area_h k gf gb v0 r_ivc")
+#: A pass's priors and noise: IVC temperature mean ``t_prior`` and std ``t_std`` [K], measurement
+#: noise ``sigma`` [Pa], offset std ``offset_std`` [Pa] and heat-transfer scale std ``heat_std``
+#: [-] (0: known), temperature process noise per sample ``q_temperature`` [K]
+FilterPriors = namedtuple("FilterPriors", "t_prior t_std sigma offset_std heat_std q_temperature")
+#: A pass's output per sample: states ``x`` (n, NX), their std devs ``sd`` (n, NX), normalised
+#: innovations ``e`` (n,)
+FilterTrace = namedtuple("FilterTrace", "x sd e")
 
-@njit(cache=True)
-def _kf_measure(x, i, theta, vol, k, gf, gb):
-    return math.exp(x[0] + x[1]) * gas_constant(theta[i], k, gf, gb) / vol[i] + x[2]
 
-
-@njit(cache=True)
-def _predict_log_temperature(lt, lm, heat, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1,
-                             woschni):
-    """ln T [-] after one RK4 step from sample ``i`` at ln T ``lt``, ln m ``lm`` and heat-transfer
-    scale ``heat`` [-]; ``woschni`` is the model's Woschni constant ``k[K_WOSCHNI_COEFFICIENT]`` (the state's
-    heat-transfer scale multiplies it). NaN for a non-positive temperature."""
-    k[K_WOSCHNI_COEFFICIENT] = woschni * heat
-    t, _ = rk4_step(math.exp(lt), math.exp(lm), i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb,
-                    p1, t1, v1)
+@njit(cache=True, inline="always")
+def _predict_log_temperature(lt, lm, heat, i, fm, ref, woschni):
+    """ln T [-] after one RK4 step of the model ``fm`` (:data:`FilterModel`) from sample ``i`` at
+    ln T ``lt``, ln m ``lm`` and heat-transfer scale ``heat`` [-]; ``ref`` the Woschni reference
+    (p1 [Pa], T1 [K], V1 [m3]); ``woschni`` is the model's Woschni constant
+    ``k[K_WOSCHNI_COEFFICIENT]`` (the state's heat-transfer scale multiplies it). NaN for a
+    non-positive temperature."""
+    fm.k[K_WOSCHNI_COEFFICIENT] = woschni * heat
+    t, _ = rk4_step(math.exp(lt), math.exp(lm), i, fm.theta, fm.vol, fm.dvol, fm.area, fm.vol_h, fm.dvol_h, fm.area_h,
+                    fm.k, fm.gf, fm.gb, ref[0], ref[1], ref[2])
     return math.log(t) if t > 0.0 else math.nan
 
 
@@ -69,15 +80,17 @@ def _tangent_stage(t, mass, heat, woschni, vol, dvol, area, theta, k, gf, gb, p1
     return f
 
 
-@njit(cache=True)
-def _predict_log_temperature_jacobian(lt, lm, heat, i, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb,
-                                      p1, t1, v1, woschni, wb, g, tw, F0):
+@njit(cache=True, inline="always")
+def _predict_log_temperature_jacobian(lt, lm, heat, i, fm, ref, woschni, wb, g, tw, F0):
     """:func:`_predict_log_temperature` and its derivatives by ln T, ln m and the
     heat-transfer scale into ``F0[0]``, ``F0[1]``, ``F0[3]``: the tangent of the RK4 step
     (its stages' sensitivities, as the forward sensitivity equations of
-    :mod:`enclosed_mass.models.closed_model`). The Woschni reference (p1, t1, v1) is the filter's,
-    fixed over the cycle; a compression window does not burn, so it enters no derivative.
-    ``wb`` (8), ``g`` (1 + N_J) and ``tw`` (5, 3) are scratch."""
+    :mod:`enclosed_mass.models.closed_model`). The Woschni reference ``ref`` (p1, t1, v1) is the
+    filter's, fixed over the cycle; a compression window does not burn, so it enters no
+    derivative. ``wb`` (8), ``g`` (1 + N_J) and ``tw`` (5, 3) are scratch."""
+    theta, vol, dvol, area, vol_h, dvol_h, area_h = fm.theta, fm.vol, fm.dvol, fm.area, fm.vol_h, fm.dvol_h, fm.area_h
+    k, gf, gb = fm.k, fm.gf, fm.gb
+    p1, t1, v1 = ref
     k[K_WOSCHNI_COEFFICIENT] = woschni * heat
     t = math.exp(lt)
     m = math.exp(lm)
@@ -132,14 +145,14 @@ def _store_filtered(x, P, i, out_x, out_sd):
 
 
 @njit(cache=True)
-def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p0, q, r, woschni, out_x, out_sd,
-              out_e):
+def ekf_cycle(y, fm, x0, p0, q, r, woschni, out):
     """Extended (iterated) Kalman filter over one cycle's window; returns a status code.
 
-    ``y`` [Pa] measured samples; ``x0``, ``p0`` initial state (:data:`NX`) and covariance;
-    ``q`` (nx,) process variance per step; ``r`` [Pa^2] measurement variance; ``woschni``
-    the model's Woschni constant (``k[K_WOSCHNI_COEFFICIENT]``). Writes the filtered state and its standard
-    deviations per sample, and the normalised innovations into ``out_e``. Returns 0 (ok),
+    ``y`` [Pa] measured samples; ``fm`` the model (:data:`FilterModel`, its ``k`` written);
+    ``x0``, ``p0`` initial state (:data:`NX`) and covariance; ``q`` (nx,) process variance per
+    step; ``r`` [Pa^2] measurement variance; ``woschni`` the model's Woschni constant
+    (``k[K_WOSCHNI_COEFFICIENT]``). Writes the filtered state and its standard deviations per
+    sample, and the normalised innovations, into ``out`` (:data:`FilterTrace`). Returns 0 (ok),
     1 (bad input: non-finite or non-positive sample), 3 (diverged: state left 150..4000 K
     or m <= 0).
 
@@ -153,7 +166,7 @@ def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
     nx = x0.size
     x = x0.copy()
     P = p0.copy()
-    p1, t1, v1 = set_reference(k, math.exp(x[1]), math.exp(x[0]), vol[0], gf, gb)
+    ref = set_reference(fm.k, math.exp(x[1]), math.exp(x[0]), fm.vol[0], fm.gf, fm.gb)
     H = np.zeros(nx)
     H[I_OFFSET] = 1.0
     xp = np.empty(nx)
@@ -173,7 +186,7 @@ def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
         # linearisation of the exponential
         for a in range(nx):
             xp[a] = x[a]
-        c = gas_constant(theta[i], k, gf, gb) / vol[i]
+        c = gas_constant(fm.theta[i], fm.k, fm.gf, fm.gb) / fm.vol[i]
         for it in range(4):
             pm = math.exp(x[0] + x[1]) * c
             H[0] = pm
@@ -190,7 +203,7 @@ def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
                 K[a] = PH[a] / s
                 innov -= H[a] * (xp[a] - x[a])
             if it == 0:
-                out_e[i] = innov / math.sqrt(s)
+                out.e[i] = innov / math.sqrt(s)
             for a in range(nx):
                 x[a] = xp[a] + K[a] * innov
         # Joseph form keeps P symmetric positive: (I - K H) P (I - K H)^T + r K K^T
@@ -210,13 +223,12 @@ def ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
                     acc += B[a, d] * A[b, d]
                 P[a, b] = acc
                 P[b, a] = acc
-        if not _store_filtered(x, P, i, out_x, out_sd):
+        if not _store_filtered(x, P, i, out.x, out.sd):
             return 3
         if i == n - 1:
             break
         # predict: first row of the transition from the tangent of the RK4 step
-        ln = _predict_log_temperature_jacobian(x[0], x[1], x[3], i, theta, vol, dvol, area, vol_h, dvol_h, area_h,
-                                               k, gf, gb, p1, t1, v1, woschni, wb, g, tw, F0)
+        ln = _predict_log_temperature_jacobian(x[0], x[1], x[3], i, fm, ref, woschni, wb, g, tw, F0)
         x[0] = ln
         # P <- F P F^T + diag(q): only the first row and column change
         for b in range(nx):
@@ -278,7 +290,7 @@ def _sigma_points(x, P, spread, sig, L):
 
 
 @njit(cache=True)
-def _ukf_update(x, P, yi, i, theta, vol, k, gf, gb, r, spread, wm, wc, sig, xp, Pp, H, L, hs):
+def _ukf_update(x, P, yi, i, fm, r, spread, wm, wc, sig, xp, Pp, H, L, hs):
     """Iterated posterior-linearisation update of sample ``i``, in place on ``x``, ``P``.
 
     The measurement c exp(x0 + x1) + x2 is linear in the offset (H[2] = 1 exactly) and
@@ -293,7 +305,7 @@ def _ukf_update(x, P, yi, i, theta, vol, k, gf, gb, r, spread, wm, wc, sig, xp, 
     """
     nx = x.size
     ns = sig.shape[0]
-    c = gas_constant(theta[i], k, gf, gb) / vol[i]
+    c = gas_constant(fm.theta[i], fm.k, fm.gf, fm.gb) / fm.vol[i]
     for a in range(nx):
         xp[a] = x[a]
         for b in range(nx):
@@ -354,8 +366,7 @@ def _ukf_update(x, P, yi, i, theta, vol, k, gf, gb, r, spread, wm, wc, sig, xp, 
 
 
 @njit(cache=True)
-def ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p0, q, r, woschni, alpha, beta,
-              kappa, out_x, out_sd, out_e):
+def ukf_cycle(y, fm, x0, p0, q, r, woschni, alpha, beta, kappa, out):
     """Unscented Kalman filter (additive noise, scaled sigma points) over one cycle's window.
 
     Arguments and return codes as :func:`ekf_cycle`; ``alpha``, ``beta``, ``kappa`` are the
@@ -375,7 +386,7 @@ def ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
     wc[0] = wm[0] + 1.0 - alpha * alpha + beta
     x = x0.copy()
     P = p0.copy()
-    p1, t1, v1 = set_reference(k, math.exp(x[1]), math.exp(x[0]), vol[0], gf, gb)
+    ref = set_reference(fm.k, math.exp(x[1]), math.exp(x[0]), fm.vol[0], fm.gf, fm.gb)
     sig = np.empty((ns, nx))
     xp = np.empty(nx)
     Pp = np.empty((nx, nx))
@@ -385,8 +396,8 @@ def ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
     for i in range(n):
         if not np.isfinite(y[i]) or y[i] <= 0.0:
             return 1
-        out_e[i] = _ukf_update(x, P, y[i], i, theta, vol, k, gf, gb, r, nx + lam, wm, wc, sig, xp, Pp, H, L, hs)
-        if not _store_filtered(x, P, i, out_x, out_sd):
+        out.e[i] = _ukf_update(x, P, y[i], i, fm, r, nx + lam, wm, wc, sig, xp, Pp, H, L, hs)
+        if not _store_filtered(x, P, i, out.x, out.sd):
             return 3
         if i == n - 1:
             break
@@ -398,8 +409,7 @@ def ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, x0, p
             if s_ == nx or s_ == 2 * nx:  # the offset pair: the same ln T, ln m and scale as the mean
                 sig[s_, 0] = sig[0, 0]
                 continue
-            sig[s_, 0] = _predict_log_temperature(sig[s_, 0], sig[s_, 1], sig[s_, 3], i, theta, vol, dvol, area,
-                                                  vol_h, dvol_h, area_h, k, gf, gb, p1, t1, v1, woschni)
+            sig[s_, 0] = _predict_log_temperature(sig[s_, 0], sig[s_, 1], sig[s_, 3], i, fm, ref, woschni)
         for a in range(nx):
             acc = 0.0
             for s_ in range(ns):
@@ -424,7 +434,7 @@ EKF, UKF = 0, 1
 
 
 @njit(cache=True)
-def initial_state(y, v0, r_ivc, t_prior, t_std, sigma, offset_std, heat_std, offset_start, heat_start, x0, p0):
+def initial_state(y, v0, r_ivc, priors, offset_start, heat_start, x0, p0):
     r"""The filters' initial state and covariance (into ``x0``, ``p0``) from the first samples.
 
     The mass is the ideal gas law at the mean of the first (up to) five samples,
@@ -438,9 +448,12 @@ def initial_state(y, v0, r_ivc, t_prior, t_std, sigma, offset_std, heat_std, off
     ----------
     y : array [Pa], the window's samples
     v0 : float [m3], r_ivc : float [J/(kg K)], volume and gas constant at the window start
-    t_prior, t_std : float [K]; sigma : float [Pa]; offset_std : float [Pa]; heat_std : float [-]
+    priors : FilterPriors (its ``q_temperature`` unused)
     offset_start : float [Pa], heat_start : float [-], the offset and heat-transfer scale means
+    x0 : array (NX,), p0 : array (NX, NX), written
     """
+    t_prior, t_std, sigma = priors.t_prior, priors.t_std, priors.sigma
+    offset_std, heat_std = priors.offset_std, priors.heat_std
     n0 = min(5, y.size)
     p0_mean = 0.0
     for i in range(n0):
@@ -474,67 +487,66 @@ def initial_state(y, v0, r_ivc, t_prior, t_std, sigma, offset_std, heat_std, off
 
 
 @njit(cache=True)
-def filter_pass(kind, y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, v0, r_ivc, t_prior, t_std,
-                sigma, offset_std, heat_std, q_temperature, offset_start, heat_start, out_x, out_sd, out_e):
+def filter_pass(kind, y, fm, priors, offset_start, heat_start, out):
     """One pass of the EKF (``kind`` :data:`EKF`) or UKF (:data:`UKF`) over a window, from
-    :func:`initial_state`; ``k`` (the model constants) is not written. Writes the states as
-    [T (K), m (kg), offset (Pa), heat-transfer scale (-)] and their standard deviations (the
-    kernels run in ln T, ln m; the delta method converts back; NaN where not reached) and the
-    normalised innovations; returns the kernel's status code (0 ok, 1 bad input, 3 diverged).
-    ``q_temperature`` [K] is the temperature process noise per sample."""
+    :func:`initial_state`, on the model ``fm`` (:data:`FilterModel`, not written) with the
+    priors ``priors`` (:data:`FilterPriors`). Writes into ``out`` (:data:`FilterTrace`) the
+    states as [T (K), m (kg), offset (Pa), heat-transfer scale (-)] and their standard
+    deviations (the kernels run in ln T, ln m; the delta method converts back; NaN where not
+    reached) and the normalised innovations; returns the kernel's status code (0 ok, 1 bad
+    input, 3 diverged)."""
     x0 = np.empty(NX)
     p0 = np.empty((NX, NX))
-    initial_state(y, v0, r_ivc, t_prior, t_std, sigma, offset_std, heat_std, offset_start, heat_start, x0, p0)
+    initial_state(y, fm.v0, fm.r_ivc, priors, offset_start, heat_start, x0, p0)
     q = np.zeros(NX)
-    q[I_T] = (q_temperature / t_prior) ** 2
-    out_x[:, :] = math.nan
-    out_sd[:, :] = math.nan
-    out_e[:] = math.nan
-    kk = k.copy()  # the kernels write the Woschni coefficient and the motored exponent
-    woschni = k[K_WOSCHNI_COEFFICIENT]
+    q[I_T] = (priors.q_temperature / priors.t_prior) ** 2
+    out.x[:, :] = math.nan
+    out.sd[:, :] = math.nan
+    out.e[:] = math.nan
+    # the kernels write the Woschni coefficient and the motored exponent: on a copy of k
+    work = FilterModel(fm.theta, fm.vol, fm.dvol, fm.area, fm.vol_h, fm.dvol_h, fm.area_h, fm.k.copy(), fm.gf, fm.gb,
+                       fm.v0, fm.r_ivc)
+    woschni = fm.k[K_WOSCHNI_COEFFICIENT]
+    r = priors.sigma**2
     if kind == EKF:
-        code = ekf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, kk, gf, gb, x0, p0, q, sigma**2, woschni,
-                         out_x, out_sd, out_e)
+        code = ekf_cycle(y, work, x0, p0, q, r, woschni, out)
     else:
-        code = ukf_cycle(y, theta, vol, dvol, area, vol_h, dvol_h, area_h, kk, gf, gb, x0, p0, q, sigma**2, woschni,
-                         1.0, 2.0, 3.0 - NX, out_x, out_sd, out_e)
+        code = ukf_cycle(y, work, x0, p0, q, r, woschni, 1.0, 2.0, 3.0 - NX, out)
     for i in range(y.size):
         for j in (I_T, I_M):
-            out_x[i, j] = math.exp(out_x[i, j])
-            out_sd[i, j] *= out_x[i, j]
+            out.x[i, j] = math.exp(out.x[i, j])
+            out.sd[i, j] *= out.x[i, j]
     return code
 
 
 @njit(cache=True)
-def filter_passes(kind, first_kind, passes, y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, v0, r_ivc,
-                  t_prior, t_std, sigma, offset_std, heat_std, q_temperature, out_x, out_sd, out_e, first_x, first_sd,
-                  first_e):
+def filter_passes(kind, first_kind, passes, y, fm, priors, out, first):
     """The filter passes of one cycle (:func:`filter_pass`): pass 1 with the file's
     heat-transfer law (scale 1, known) places the offset; each later pass frees the scale
-    (prior std ``heat_std``) and starts the offset and scale at the previous pass's end
+    (prior std ``priors.heat_std``) and starts the offset and scale at the previous pass's end
     (same prior widths), to relinearise near the answer. Pass 1 is filter ``first_kind``'s
     when later passes follow (the smoothed filters: :data:`EKF`, which only places their
     start where the UKF's sigma points cost 9 RK4 steps per sample against the EKF's one
-    tangent), else ``kind``'s. The last pass run goes into ``out_*``, the first successful
-    one into ``first_*``. Returns (the last pass's code, the number of successful passes);
-    it stops at the first pass whose code is not 0."""
+    tangent), else ``kind``'s. The last pass run goes into ``out``, the first successful
+    one into ``first`` (both :data:`FilterTrace`). Returns (the last pass's code, the number
+    of successful passes); it stops at the first pass whose code is not 0."""
+    known_heat = FilterPriors(priors.t_prior, priors.t_std, priors.sigma, priors.offset_std, 0.0,
+                              priors.q_temperature)
     offset_start, heat_start = 0.0, 1.0
     done = 0
     code = 0
     for n_pass in range(passes):
         kind_pass = first_kind if n_pass == 0 and passes > 1 else kind
-        code = filter_pass(kind_pass, y, theta, vol, dvol, area, vol_h, dvol_h, area_h, k, gf, gb, v0, r_ivc, t_prior,
-                           t_std, sigma, offset_std, heat_std if n_pass > 0 else 0.0, q_temperature, offset_start,
-                           heat_start, out_x, out_sd, out_e)
+        code = filter_pass(kind_pass, y, fm, priors if n_pass > 0 else known_heat, offset_start, heat_start, out)
         if code != 0:
             break
         if done == 0:
-            first_x[:, :] = out_x
-            first_sd[:, :] = out_sd
-            first_e[:] = out_e
+            first.x[:, :] = out.x
+            first.sd[:, :] = out.sd
+            first.e[:] = out.e
         done += 1
-        offset_start = out_x[y.size - 1, I_OFFSET]
-        heat_start = out_x[y.size - 1, I_HEAT]
+        offset_start = out.x[y.size - 1, I_OFFSET]
+        heat_start = out.x[y.size - 1, I_HEAT]
     return code, done
 
 
