@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,6 +66,19 @@ _LAMBDA_MAX = 1e12
 _LAMBDA_START = 1e-9
 _LAMBDA_MIN = 1e-15
 # column of each PARAMETER_NAMES entry in the compiled Jacobian (-1: offset)
+#: The compiled loop's problem: scaled start ``u0`` and box ``lo``, ``hi`` [-], the scale of each
+#: unknown [unit], their columns ``cols`` in :data:`PARAMETER_NAMES`, the full parameter vector
+#: ``xfull`` [SI] (the fixed values), the data ``y`` [Pa] and their noise ``sigma`` [Pa]
+Problem = namedtuple("Problem", "u0 scale lo hi cols xfull y sigma")
+#: Gaussian priors on unknowns: their indices in the unknowns, means and stds [unit]
+Priors = namedtuple("Priors", "idx mean std")
+#: When the loop stops: model evaluations at most, the tolerances (module docstring)
+Stop = namedtuple("Stop", "max_nfev xtol ftol step_tol")
+#: The optimum's arrays, written: scaled unknowns ``u``, model Jacobian ``jm`` [Pa / unit], model
+#: pressure ``p`` [Pa], ``jf`` dp/d(JACOBIAN_NAMES), whitened residual Jacobian ``jac`` (prior rows
+#: last) and its J^T J ``a``
+Optimum = namedtuple("Optimum", "u jm p jf jac a")
+
 _JAC_COLUMN = np.array([JACOBIAN_NAMES.index(n) if n != "offset" else -1 for n in PARAMETER_NAMES], dtype=np.int64)
 
 
@@ -373,13 +387,16 @@ def _solve_damped(a, g, lam, free, delta, work):
 
 
 @njit(cache=True)
-def _levenberg_marquardt(u0, scale, lo, hi, cols, xfull, y, sigma, args, pr_idx, pr_mean, pr_std,
-                         max_nfev, xtol, ftol, step_tol, motored, setup, u_out, jm_out, p_out, jf_out, jac_out, a_out):
-    """The compiled loop; returns (status, nfev, cost). ``u_out``, ``jm_out``, ``p_out``, ``jf_out``
-    (dp/d(JACOBIAN_NAMES)) and ``jac_out`` (the whitened residuals' Jacobian by ``u``, prior rows
-    last) and ``a_out`` (its J^T J): the optimum. ``motored`` (:func:`_motored`): the iterates'
-    normal equations from the node values (:func:`_moment_normal_equations`, with the model's :func:`_moment_setup`
-    ``setup``), the per-sample Jacobian once, at the optimum."""
+def _levenberg_marquardt(problem, args, priors, stop, motored, setup, out):
+    """The compiled loop on ``problem`` (:data:`Problem`) with the model's solver arguments
+    ``args``, the ``priors`` (:data:`Priors`) and ``stop`` (:data:`Stop`); returns (status, nfev,
+    cost) and writes the optimum into ``out`` (:data:`Optimum`). ``motored`` (:func:`_motored`):
+    the iterates' normal equations from the node values (:func:`_moment_normal_equations`, with
+    the model's :func:`_moment_setup` ``setup``), the per-sample Jacobian once, at the optimum."""
+    u0, scale, lo, hi, cols, xfull, y, sigma = problem
+    pr_idx, pr_mean, pr_std = priors
+    max_nfev, xtol, ftol, step_tol = stop
+    u_out, jm_out, p_out, jf_out, jac_out, a_out = out
     k = u0.size
     n = y.size
     theta, vol, nodes = args[0], args[1], args[2]
@@ -551,11 +568,12 @@ def solve_least_squares(model: ClosedModel, pressure, x0, names, scale, lower, u
     jac = np.empty((y.size + len(priors), k))
     normal = np.empty((k, k))
     motored = _motored(model, names, fixed)
+    problem = Problem(np.asarray(x0, dtype=float), np.asarray(scale, dtype=float), np.asarray(lower, dtype=float),
+                      np.asarray(upper, dtype=float), cols, xfull, y, float(sigma))
     status, nfev, cost = _levenberg_marquardt(
-        np.asarray(x0, dtype=float), np.asarray(scale, dtype=float), np.asarray(lower, dtype=float),
-        np.asarray(upper, dtype=float), cols, xfull, y, float(sigma), model.solver_arguments(), pr_idx, pr_mean,
-        pr_std, int(max_nfev), float(xtol), float(ftol), float(step_tol), motored, _moments(model, motored), u_out, jm,
-        p, jf, jac, normal)
+        problem, model.solver_arguments(), Priors(pr_idx, pr_mean, pr_std),
+        Stop(int(max_nfev), float(xtol), float(ftol), float(step_tol)), motored, _moments(model, motored),
+        Optimum(u_out, jm, p, jf, jac, normal))
     if status == -1:  # nothing was evaluated where the model is finite
         u_out = np.asarray(x0, dtype=float).copy()
         jm[:] = np.nan
