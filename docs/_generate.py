@@ -55,11 +55,46 @@ def _engine_markdown() -> str:
     return "\n".join(out)
 
 
+def _methods_markdown() -> str:
+    import dataclasses
+
+    from enclosed_mass.estimators import DEFAULT_METHOD
+    from enclosed_mass.estimators.registry import METHOD_RECORDS
+
+    def words(items):
+        return ", ".join(f"`{x}`" for x in items) or "-"
+
+    out = ["# Estimator methods", "",
+           "Generated from the method registry (`enclosed_mass.estimators.registry.METHOD_RECORDS`), which the "
+           "dispatcher `estimate()`, the options check and the command line's `--method` read. "
+           f"The default is `{DEFAULT_METHOD}`. An option a method refuses raises (with the reason) instead of "
+           "being ignored.", "",
+           "| method | what it does | standard error covers | windows | own options | refuses |",
+           "|---|---|---|---|---|---|"]
+    for r in METHOD_RECORDS.values():
+        windows = words(r.windows) + (", (start, end) [rad]" if r.custom_window else "")
+        own = f"`{r.extra.__name__}`: " + words(f.name for f in dataclasses.fields(r.extra))
+        refused = [f"`{k}` ({why})" for k, why in r.refuses.items()]
+        refused += [] if r.variable_gas else ["`gas='variable'`"]
+        refused += [f"`prior_temperature_std=None` ({r.needs_prior})"] if r.needs_prior else []
+        out.append(f"| `{r.name}` | {r.description} | {r.standard_error or 'none'} | {windows} | {own} | "
+                   f"{'; '.join(refused) or '-'} |")
+    out += ["", "| method | pressure level | calibrated engine file | per-cycle prior | needs described |",
+            "|---|---|---|---|---|"]
+    for r in METHOD_RECORDS.values():
+        out.append(f"| `{r.name}` | {'absolute' if r.absolute_level else 'fitted'} | "
+                   f"{'its IVC-temperature prior' if r.calibrated else 'TDC phase and pegging only'} | "
+                   f"{'yes' if r.per_cycle_prior else 'no'} | {words(r.described)} |")
+    out.append("")
+    return "\n".join(out)
+
+
 def write_all(folder: Path) -> None:
     """Write the generated pages into ``folder`` (only when their text changed, so that
     Sphinx does not rebuild them needlessly)."""
     folder.mkdir(parents=True, exist_ok=True)
-    for name, text in (("cli.md", _cli_markdown()), ("engine-file.md", _engine_markdown())):
+    for name, text in (("cli.md", _cli_markdown()), ("engine-file.md", _engine_markdown()),
+                       ("methods.md", _methods_markdown())):
         path = folder / name
         if not path.exists() or path.read_text() != text:
             path.write_text(text)

@@ -158,3 +158,74 @@ def test_batch_option_error_raises_before_any_file(pressure_file, tmp_path):
         run_batch([pressure_file], SPEC, 3000.0, tmp_path / "b.csv", method="mle", progress=False,
                   estimate_options={"prior_temperature_std": -1.0})
     assert not (tmp_path / "b.csv").exists()
+
+
+# ------------------------------------------------------------------------------ method registry
+def _method_action(parser, command):
+    sub = parser._subparsers._group_actions[0].choices[command]
+    return next(a for a in sub._actions if a.dest == "method")
+
+
+def test_a_new_registry_record_reaches_the_dispatcher_the_options_check_the_cli_and_the_docs(
+        monkeypatch, data, pressure_file, tmp_path, capsys):
+    import dataclasses
+    import sys
+    from pathlib import Path
+
+    from enclosed_mass.cli import build_parser
+    from enclosed_mass.estimators import registry
+
+    toy = dataclasses.replace(registry.METHOD_RECORDS["ideal-gas-ivc"], name="toy", description="a toy record",
+                              refuses={"sigma": "the toy hears no noise"}, calibrated=False)
+    monkeypatch.setitem(registry.METHOD_RECORDS, "toy", toy)
+    # the dispatcher runs the record's runner and the options check reads its refusals
+    assert "toy" in METHODS and valid_fields("toy") == valid_fields("ideal-gas-ivc")
+    assert estimate(data, SPEC, 3000.0, method="toy").masses[0] == \
+        estimate(data, SPEC, 3000.0, method="ideal-gas-ivc").masses[0]
+    with pytest.raises(ValueError, match="does not use sigma = 1000.0: the toy hears no noise"):
+        resolve_options("toy", None, {"sigma": 1e3})
+    with pytest.raises(ValueError, match="does not use window = 'closed'"):
+        resolve_options("toy", None, {"window": "closed"})
+    # the command line: a --method choice with its description; calibrate-reference only for calibrated ones
+    parser = build_parser()
+    action = _method_action(parser, "estimate")
+    assert "toy" in action.choices and "toy, a toy record" in action.help
+    assert "toy" not in _method_action(parser, "calibrate-reference").choices
+    assert main(["estimate", str(pressure_file), "--speed", "3000", "--method", "toy", "--sigma", "0.01",
+                 "--out", str(tmp_path / "r.csv")]) == 2
+    assert "--sigma does not apply to --method toy" in capsys.readouterr().err
+    # the generated documentation page
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "docs"))
+    try:
+        import _generate
+    finally:
+        sys.path.pop(0)
+    page = _generate._methods_markdown()
+    assert "| `toy` | a toy record |" in page and "`sigma` (the toy hears no noise)" in page
+
+
+def test_the_cli_offers_exactly_the_registry_methods():
+    from enclosed_mass.cli import build_parser
+    from enclosed_mass.estimators import DEFAULT_METHOD, registry
+
+    parser = build_parser()
+    estimate_method = _method_action(parser, "estimate")
+    assert tuple(estimate_method.choices) == tuple(registry.METHOD_RECORDS) and estimate_method.default == DEFAULT_METHOD
+    assert tuple(_method_action(parser, "calibrate-reference").choices) == registry.method_names(calibrated=True)
+    with pytest.raises(SystemExit):
+        parser.parse_args(["estimate", "f.csv", "--speed", "3000", "--out", "o.csv", "--method", "bogus"])
+    with pytest.raises(ValueError, match="unknown method 'bogus'; accepted"):
+        resolve_options("bogus")
+
+
+def test_registry_records_match_their_options_types():
+    """Each record's extra is the options type its runner resolves, and what it refuses is a common option."""
+    import dataclasses
+
+    from enclosed_mass.estimators import registry
+    from enclosed_mass.estimators.options import WINDOWS
+
+    common = {f.name for f in dataclasses.fields(EstimateOptions)} - {"extra"}
+    for name, rec in registry.METHOD_RECORDS.items():
+        assert isinstance(resolve_options(name).extra, rec.extra)
+        assert set(rec.refuses) <= common and set(rec.windows) <= set(WINDOWS)

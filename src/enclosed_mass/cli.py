@@ -27,7 +27,17 @@ def _add_engine(p):
                    help="engine file (TOML) or built-in engine name (default: paper-si-1.2)")
 
 
+def _methods(**flags) -> str:
+    """The registry's method names (with ``flags``, those whose record fields equal them)."""
+    from .estimators.registry import method_names
+
+    return ", ".join(method_names(**flags))
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from .estimators import DEFAULT_METHOD, METHOD_RECORDS
+    from .estimators.registry import method_names
+
     parser = argparse.ArgumentParser(
         prog="enclosed-mass",
         description="Trapped-mass estimation from cylinder pressure, with a 0D virtual SI engine.",
@@ -89,14 +99,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "measures it)")
     e.add_argument("--pegging", choices=("intake", "fit", "none"),
                    help="pressure level: intake = pegged to the intake pressure at intake BDC, fit = fitted by the "
-                        "estimator (mle, ekf, ukf), none = the file's level as absolute (default: the engine file's "
-                        "[indicating] pegging, else the method's own: fit for mle, ekf, ukf; none for ideal-gas-ivc, "
-                        "hgo)")
+                        f"estimator ({_methods(absolute_level=False)}), none = the file's level as absolute (default: "
+                        "the engine file's [indicating] pegging, else the method's own: fit for "
+                        f"{_methods(absolute_level=False)}; none for {_methods(absolute_level=True)})")
     e.add_argument("--conditions",
                    help="CONDITIONS.csv, one row per file: file, and optional speed_rpm, intake_pressure_bar, "
                         "intake_temperature_K, ignition_deg, tdc_offset_deg, angle_convention, pressure_unit (the "
                         "columns of calibrate-reference's POINTS.csv); a row's values override the flags for its file")
-    e.add_argument("--method", default=None, help="estimator: mle (default), hgo, ekf, ukf, ideal-gas-ivc")
+    e.add_argument("--method", choices=tuple(METHOD_RECORDS), default=DEFAULT_METHOD,
+                   help=f"estimator (default {DEFAULT_METHOD}): " + "; ".join(
+                       f"{r.name}, {r.description}" for r in METHOD_RECORDS.values()))
     e.add_argument("--window", choices=("compression", "closed"), default="compression",
                    help="compression: IVC to ignition (no combustion model); closed: IVC to EVO")
     e.add_argument("--angle-convention", choices=("tdc0", "paper"), default="tdc0",
@@ -113,14 +125,15 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--columns", metavar="angle=NAME,pressure=NAME[,cycle=NAME]",
                    help="the columns of a table (every tabular format) when their names do not tell")
     e.add_argument("--sigma", type=float, help="pressure noise [bar] (default: estimated per cycle)")
-    e.add_argument("--lambda", dest="lam", type=float, help="observer gain lambda [1/s] (method hgo)")
+    e.add_argument("--lambda", dest="lam", type=float,
+                   help=f"observer gain lambda [1/s] (method {', '.join(_taking('lam'))})")
     e.add_argument("--temperature-ivc", type=float,
                    help="prior (or, for hgo, initial) IVC temperature [K] (default: from the engine file's intake "
                         "temperature with heat-up and residual correction)")
     e.add_argument("--temperature-std", type=float, default=None,
                    help="uncertainty of that temperature [K] (default 15, or the calibrated value of an engine file "
-                        "from calibrate-reference); sets the prior of mle, ekf, ukf and "
-                        "the standard error of ideal-gas-ivc")
+                        "from calibrate-reference); sets the prior of "
+                        f"{', '.join(n for n in method_names() if _applies('prior_temperature_std', n))}")
     e.add_argument("--channel", help="pressure channel or variable name (wildcards for MDF4; SHEET:COLUMN for Excel, "
                                      "GROUP:CHANNEL for TDMS)")
     e.add_argument("--angle-offset", type=float, help="MDF4 time master: crank angle at t = 0 [deg]")
@@ -155,14 +168,19 @@ def build_parser() -> argparse.ArgumentParser:
                                    "fresh_air), optional reference_std_mg, intake_pressure_bar, "
                                    "intake_temperature_K, ignition_deg, angle_convention, pressure_unit")
     _add_engine(cr)
-    cr.add_argument("--method", default="mle", help="estimator you will run: mle (default), ekf, ukf, ideal-gas-ivc")
+    calibrated = method_names(calibrated=True)
+    cr.add_argument("--method", choices=calibrated, default=DEFAULT_METHOD,
+                    help=f"estimator you will run (default {DEFAULT_METHOD})")
     cr.add_argument("--window", choices=("compression", "closed"), default="compression")
     cr.add_argument("--out", required=True, help="calibrated engine file (TOML) to write")
     cr.add_argument("--report", help="folder for reference_calibration.md and .png")
     cr.add_argument("--quantities", nargs="+",
-                    help="quantities to fit (default: for mle, ekf, ukf the IVC-temperature map, plus residual_fraction "
+                    help="quantities to fit (default: for "
+                         f"{', '.join(n for n in calibrated if METHOD_RECORDS[n].error_budget)} the IVC-temperature "
+                         "map, plus residual_fraction "
                          "with fresh-air references, since their own offset and heat-transfer unknowns absorb the "
-                         "rest; for ideal-gas-ivc all that apply): temperature_ivc_offset, temperature_ivc_per_rpm, "
+                         f"rest; for {', '.join(n for n in calibrated if not METHOD_RECORDS[n].error_budget)} all "
+                         "that apply): temperature_ivc_offset, temperature_ivc_per_rpm, "
                          "temperature_ivc_per_pa, compression_ratio, tdc_phase, cv_scale, residual_fraction; "
                          "pegging only when named")
     cr.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -295,6 +313,22 @@ def _check_flag(flag, value, accepted, ok) -> None:
         raise ValueError(f"{flag} {value:g} is out of range: accepted {accepted}")
 
 
+def _applies(option: str, method: str) -> bool:
+    """The method's registry record does not refuse the common ``option``."""
+    from .estimators.registry import method_record
+
+    return option not in method_record(method).refuses
+
+
+def _taking(option: str) -> tuple:
+    """The methods whose own options (the record's ``extra``) include ``option``."""
+    import dataclasses
+
+    from .estimators.registry import METHOD_RECORDS
+
+    return tuple(n for n, r in METHOD_RECORDS.items() if option in {f.name for f in dataclasses.fields(r.extra)})
+
+
 # flag of each estimator option, for messages in the CLI's words
 _OPTION_FLAGS = {"prior_temperature": "--temperature-ivc", "prior_temperature_std": "--temperature-std",
                  "sigma": "--sigma", "lam": "--lambda", "window": "--window"}
@@ -307,13 +341,12 @@ def _estimate_setup(a):
 
     from .io.conditions import RunConditions, engine_at, pegging_fields
     from .models.description import load_engine
-    from .estimators import DEFAULT_METHOD, METHODS
+    from .estimators import METHOD_RECORDS
     from .estimators.options import (LAMBDA_RANGE, SIGMA_RANGE, SPEED_RANGE, TEMPERATURE_RANGE,
                                      TEMPERATURE_STD_RANGE, resolve_options)
 
-    method = a.method or DEFAULT_METHOD
-    if method not in METHODS:
-        raise ValueError(f"--method {method!r} is unknown: accepted {', '.join(sorted(METHODS))}")
+    method = a.method
+    record = METHOD_RECORDS[method]
     lo, hi = SPEED_RANGE
     if a.speed is None and not a.conditions:
         raise ValueError("--speed is required (or give speed_rpm in a --conditions table)")
@@ -351,11 +384,10 @@ def _estimate_setup(a):
         raise ValueError(f"--workers {a.workers} is out of range: accepted an integer >= 1")
     if a.chunk_cycles < 1:
         raise ValueError(f"--chunk-cycles {a.chunk_cycles} is out of range: accepted an integer >= 1")
-    for flag, given, applies in (("--sigma", a.sigma, method != "hgo"),
-                                 ("--temperature-std", a.temperature_std, method != "hgo"),
-                                 ("--lambda", a.lam, method == "hgo"),
-                                 ("--window", a.window if a.window != "compression" else None,
-                                  method != "ideal-gas-ivc")):
+    for flag, given, applies in (("--sigma", a.sigma, _applies("sigma", method)),
+                                 ("--temperature-std", a.temperature_std, _applies("prior_temperature_std", method)),
+                                 ("--lambda", a.lam, method in _taking("lam")),
+                                 ("--window", a.window, a.window in record.windows or not record.window_reason)):
         if given is not None and not applies:
             raise ValueError(f"{flag} does not apply to --method {method}")
 
@@ -755,13 +787,12 @@ def main(argv=None) -> int:
     """
     import signal
 
+    from . import _kernel_cache
+
+    _kernel_cache.install()  # before any kernel module is imported: the parser reads the method registry
     args = build_parser().parse_args(argv)
     try:
         _check_outputs(args)
-        if args.command != "engines":
-            from . import _kernel_cache
-
-            _kernel_cache.install()  # before any kernel module is imported
         return _COMMANDS[args.command](args)
     except KeyboardInterrupt as exc:  # also SIGTERM, as BatchInterrupted or _Terminated
         signum = getattr(exc, "signum", signal.SIGINT)

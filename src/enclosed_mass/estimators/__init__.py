@@ -1,12 +1,7 @@
 """Enclosed-mass estimators behind one interface; every one returns an :class:`EstimateResult`.
 
-:func:`estimate` dispatches on ``method``:
-
-- ``"hgo"``: the paper's high-gain observer (:func:`hgo_estimate`);
-- ``"ideal-gas-ivc"``: ideal gas law at IVC with an assumed temperature (:func:`ideal_gas_estimate`);
-- ``"ekf"``, ``"ukf"``: Kalman filters on the physical closed-phase model
-  (:func:`ekf_estimate`, :func:`ukf_estimate`);
-- ``"mle"``: batch maximum likelihood with nuisance unknowns (:func:`mle_estimate`).
+:func:`estimate` dispatches on ``method``, a name of :data:`registry.METHOD_RECORDS` (what
+each method runs, accepts and reports; :data:`DEFAULT_METHOD` when none is given).
 """
 
 from __future__ import annotations
@@ -24,6 +19,7 @@ from .base import (CYCLE_COLUMNS, STATUSES, CycleEstimate, Diagnostics, Estimate
                    KalmanDiagnostics, MleDiagnostics)
 from .options import (EstimateOptions, HgoOptions, IdealGasOptions, KalmanOptions, MleOptions, OptionError,
                       check_speed, resolve_options, valid_fields)
+from .registry import METHOD_RECORDS, MethodRecord, load_runner, method_record
 
 # Public names whose modules load on first use: a run of one method imports only that
 # estimator (hgo pulls scipy.linalg, the filters their kernels; the command line pays
@@ -49,38 +45,38 @@ def __dir__():
     return sorted(set(globals()) | set(_LAZY))
 
 
-class _MethodRegistry(MutableMapping):
-    """Method name -> estimator function; an estimator's module is imported when its entry
-    is first looked up (``name in METHODS`` and ``sorted(METHODS)`` import nothing). Entries
-    can be replaced (tests do, with ``monkeypatch.setitem``)."""
+class _Runners(MutableMapping):
+    """Method name -> estimator function, over :data:`registry.METHOD_RECORDS`: a runner's
+    module is imported when it is first looked up (``name in METHODS`` and ``sorted(METHODS)``
+    import nothing). An entry set here replaces the record's runner (tests do, with
+    ``monkeypatch.setitem``); deleting it restores the record's."""
 
-    def __init__(self, names: dict):
-        self._entries = dict(names)  # method -> function, or the public function's name until loaded
+    def __init__(self):
+        self._loaded = {}
 
     def __getitem__(self, method):
-        fn = self._entries[method]
-        if isinstance(fn, str):
+        if method not in self._loaded:
             # from its own module: a package attribute a test replaced is not captured
-            fn = self._entries[method] = getattr(importlib.import_module(_LAZY[fn], __name__), fn)
-        return fn
+            self._loaded[method] = load_runner(METHOD_RECORDS[method])
+        return self._loaded[method]
 
     def __setitem__(self, method, fn):
-        self._entries[method] = fn
+        self._loaded[method] = fn
 
     def __delitem__(self, method):
-        del self._entries[method]
+        del self._loaded[method]
 
     def __contains__(self, method):
-        return method in self._entries
+        return method in METHOD_RECORDS
 
     def __iter__(self):
-        return iter(self._entries)
+        return iter(METHOD_RECORDS)
 
     def __len__(self):
-        return len(self._entries)
+        return len(METHOD_RECORDS)
 
     def __repr__(self):
-        return f"METHODS({sorted(self._entries)})"
+        return f"METHODS({sorted(METHOD_RECORDS)})"
 
 
 __all__ = [
@@ -101,6 +97,8 @@ __all__ = [
     "KalmanDiagnostics",
     "IdealGasDiagnostics",
     "METHODS",
+    "METHOD_RECORDS",
+    "MethodRecord",
     "DEFAULT_METHOD",
     "estimate",
     "hgo_estimate",
@@ -117,13 +115,7 @@ __all__ = [
     "lqe",
 ]
 
-METHODS = _MethodRegistry({
-    "hgo": "hgo_estimate",
-    "ideal-gas-ivc": "ideal_gas_estimate",
-    "ekf": "ekf_estimate",
-    "ukf": "ukf_estimate",
-    "mle": "mle_estimate",
-})
+METHODS = _Runners()
 DEFAULT_METHOD = "mle"
 """Chosen on the mismatch bench (``benchmarks/bench_mismatch.py``, independent Cantera plant):
 ``mle`` over the default compression window is the only method with RMS <= 5 % on most
@@ -142,13 +134,12 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
     spec : EngineSpec
         Engine description (geometry, valve timing, ignition, gas, heat transfer).
     speed_rpm : float [rpm], within :data:`options.SPEED_RANGE`
-    method : str, one of :data:`METHODS`
+    method : str, one of :data:`registry.METHOD_RECORDS`
     options : EstimateOptions or None
         The options (common fields and the method's ``extra``); None: the defaults.
     **fields : option fields overriding ``options``, e.g. ``window="closed"``,
-        ``prior_temperature=330.0``, ``unknowns="offset"`` (see :func:`valid_fields`).
-        ``ideal-gas-ivc`` uses the samples right after IVC and accepts only the default
-        window.
+        ``prior_temperature=330.0``, ``unknowns="offset"`` (see :func:`valid_fields`); the
+        method's record says which windows and options it refuses.
 
     The engine file's ``[indicating]`` table (``spec.indicating``) is applied first: the
     data's TDC offset and pegging (:func:`enclosed_mass.io.conditions.prepare_pressure`,
@@ -156,7 +147,7 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
 
     A calibrated engine file (``spec.calibration``, the ``[calibration]`` table written by
     ``calibrate-reference``) is used as it is: its TDC phase is applied to the data (one
-    block here, :func:`_calibrated_run`; its pegging error too), and for mle, ekf, ukf and ideal-gas-ivc each
+    block here, :func:`_calibrated_run`; its pegging error too), and for a method whose record is ``calibrated`` each
     cycle gets the calibrated IVC-temperature prior (the map model at this speed and the
     cycle's pressure at IVC, std the ``[uncertainty]`` table's ``temperature_ivc_K``) and
     the calibrated residual fraction, unless the caller sets them. Traces are then not
@@ -176,8 +167,7 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
         value and range), a speed out of range, or input the estimator rejects as a
         whole (grid, window).
     """
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; accepted {sorted(METHODS)}")
+    record = method_record(method)
     speed_rpm = check_speed(speed_rpm)
     opts = resolve_options(method, options, fields)
     problems = ()
@@ -195,9 +185,8 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
         peg = pegging_fields(method, spec.indicating.pegging, opts)
         if peg:
             opts = resolve_options(method, opts, peg)
-    if method == "hgo":
-        require_described(spec, "the high-gain observer (hgo, the reduced wall-loss law)",
-                          ("heat_transfer.k1_m_per_K", "heat_transfer.k0_m_per_K"))
+    if record.described:
+        require_described(spec, f"method {record.name} ({record.description})", record.described)
     run = METHODS[method]
     if spec.calibration is not None:
         # a calibrated engine file (calibrate-reference): its TDC phase applied to the data,
@@ -257,7 +246,7 @@ def _checked(result: EstimateResult, theta, pressure, spec, method: str, opts) -
     t_prior = t if t is not None else engine_prior_temperature(spec, opts.residual_fraction)
     t_std = opts.prior_temperature_std
     # no floor without a prior (the caller asked for the data alone) or with one outside the physical band
-    if floor and method != "ideal-gas-ivc" and t_std and TEMPERATURE_BAND[0] <= t_prior <= TEMPERATURE_BAND[1]:
+    if floor and METHOD_RECORDS[method].prior_floor and t_std and TEMPERATURE_BAND[0] <= t_prior <= TEMPERATURE_BAND[1]:
         sub = prior_only_cycles(theta, p[floor], spec, prior_temperature=t_prior, prior_temperature_std=t_std,
                                 residual_fraction=opts.residual_fraction, gas=opts.gas, noise=None)
         for i, po in zip(floor, sub or ()):
@@ -273,8 +262,6 @@ def _checked(result: EstimateResult, theta, pressure, spec, method: str, opts) -
     return dataclasses.replace(result, cycles=tuple(cycles))
 
 
-#: methods whose estimate takes the measured pressure level as absolute
-ABSOLUTE_LEVEL_METHODS = ("ideal-gas-ivc", "hgo")
 #: [-] sigmas (of the polytropic shape's level estimate and of the declared pegging alike) beyond
 #: which a level offset is counted: 2.5 left the pegged plant classes' ideal-gas-ivc standard errors
 #: unchanged and the unpegged class (-0.2 bar) without a confident wrong number
@@ -283,7 +270,7 @@ LEVEL_SIGMAS = 2.5
 
 
 def _level_doubt(cycles: list, theta, p, level, spec, method: str, opts) -> bool:
-    """An ok estimate that takes the measured level as absolute (:data:`ABSOLUTE_LEVEL_METHODS`,
+    """An ok estimate that takes the measured level as absolute (its record's ``absolute_level``,
     and every prior-only one) where the compression's polytropic shape puts that level off by
     more than :data:`LEVEL_SIGMAS`, of that shape estimate (:func:`ideal_gas.level_offset`) and of the
     declared pegging alike: the offset is counted in its standard error, not applied
@@ -295,7 +282,7 @@ def _level_doubt(cycles: list, theta, p, level, spec, method: str, opts) -> bool
 
     # a prior-only estimate pegged with its fit's offset has its level corrected already
     todo = [i for i, c in enumerate(cycles) if c.ok and (
-        method in ABSOLUTE_LEVEL_METHODS or c.message.startswith("prior-only"))
+        METHOD_RECORDS[method].absolute_level or c.message.startswith("prior-only"))
         and "prior_only_pegged_offset" not in c.diagnostics]
     if not todo:
         return False
@@ -326,9 +313,6 @@ def _check_pascal(pressure):
     if top < MIN_PLAUSIBLE_MAX_PA:
         raise ValueError(f"pressure never exceeds {top:.4g} in magnitude: it must be in Pa "
                          "(this looks like bar or MPa: multiply by 1e5 or 1e6)")
-
-
-_CALIBRATED_METHODS = ("mle", "ekf", "ukf", "ideal-gas-ivc")
 
 
 def _given(name: str, options, fields: dict) -> bool:
@@ -385,7 +369,8 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
         theta, pressure = shift_phase(theta, pressure, -cal.tdc_phase, kind="cubic", edge=abs(step))
     if cal.pegging != 0.0:
         pressure = pressure - cal.pegging
-    if method not in _CALIBRATED_METHODS:
+    record = METHOD_RECORDS[method]
+    if not record.calibrated:
         return theta, pressure, METHODS[method]
     defaults = {}
     if not _given("prior_temperature_std", options, fields):
@@ -395,7 +380,7 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
     own_prior = _given("prior_temperature", options, fields)
     ivc = spec.valves.intake.closes
     run_spec = spec
-    if method in ("mle", "ekf", "ukf"):
+    if record.error_budget:
         run_spec = spec.replace(uncertainty=dataclasses.replace(
             spec.uncertainty, compression_ratio=0.0, tdc_phase=0.0, cv_level=0.0, wall_temperature=0.0))
 

@@ -27,7 +27,7 @@ import numpy as np
 from .noise import SENSOR_NOISE_FLOOR
 
 __all__ = ["OptionError", "EstimateOptions", "MleOptions", "HgoOptions", "KalmanOptions", "IdealGasOptions",
-           "EXTRA_OPTIONS", "ALIASES", "TEMPERATURE_RANGE", "SPEED_RANGE", "RESIDUAL_FRACTION_RANGE",
+           "EXTRA_TYPES", "ALIASES", "TEMPERATURE_RANGE", "SPEED_RANGE", "RESIDUAL_FRACTION_RANGE",
            "WINDOWS", "resolve_options", "check_speed", "valid_fields", "TEMPERATURE_STD_RANGE",
            "SIGMA_RANGE", "LAMBDA_RANGE"]
 
@@ -279,9 +279,17 @@ class IdealGasOptions:
             raise OptionError("span", self.span, "an angle [rad] in (0, 0.5]")
 
 
-EXTRA_OPTIONS = {"mle": MleOptions, "hgo": HgoOptions, "ekf": KalmanOptions, "ukf": KalmanOptions,
-                 "ideal-gas-ivc": IdealGasOptions}
-"""Method-specific options type per method name."""
+EXTRA_TYPES = (MleOptions, HgoOptions, KalmanOptions, IdealGasOptions)
+"""The method-specific options types (each method's is its registry record's ``extra``)."""
+
+
+def __getattr__(name):
+    # studies.mismatch reads the extra type of a method here; the registry is its one source
+    if name == "EXTRA_OPTIONS":
+        from .registry import METHOD_RECORDS
+
+        return {n: r.extra for n, r in METHOD_RECORDS.items()}
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
@@ -365,29 +373,18 @@ class EstimateOptions:
         _set(self, "residual_fraction", float(self.residual_fraction))
         if self.keep_traces not in (None, True, False):
             raise OptionError("keep_traces", self.keep_traces, "True, False or None")
-        if self.extra is not None and not isinstance(self.extra, tuple(EXTRA_OPTIONS.values())):
+        if self.extra is not None and not isinstance(self.extra, EXTRA_TYPES):
             raise OptionError("extra", self.extra, "MleOptions, HgoOptions, KalmanOptions, IdealGasOptions or None")
 
 
 _COMMON = tuple(f.name for f in dataclasses.fields(EstimateOptions) if f.name != "extra")
 _DEFAULTS = EstimateOptions()
 
-# options a method does not use: setting one to a non-default value is an error
-_IGNORED = {
-    "hgo": {"sigma": "the observer has no noise model", "noise_floor": "the observer has no noise model",
-            "prior_temperature_std": "the observer fuses its reading with the prior of std [uncertainty] "
-                                     "temperature_ivc of the engine file (set it there)",
-            "residual_fraction": "the reduced model has no residual gas"},
-    "ideal-gas-ivc": {"window": "it uses the samples right after IVC (set extra span instead)",
-                      "keep_traces": "it keeps no per-sample traces"},
-    "mle": {"keep_traces": "it keeps no per-sample traces"},
-    "ekf": {}, "ukf": {},
-}
-
-
 def valid_fields(method: str) -> list[str]:
     """Keyword fields accepted for ``method``: the common ones and the method's extra."""
-    return list(_COMMON) + [f.name for f in dataclasses.fields(EXTRA_OPTIONS[method])]
+    from .registry import method_record  # the registry imports the option types from here
+
+    return list(_COMMON) + [f.name for f in dataclasses.fields(method_record(method).extra)]
 
 
 def resolve_options(method: str, options: EstimateOptions | None = None, fields: dict | None = None) -> EstimateOptions:
@@ -395,7 +392,7 @@ def resolve_options(method: str, options: EstimateOptions | None = None, fields:
 
     Parameters
     ----------
-    method : str, one of :data:`EXTRA_OPTIONS`
+    method : str, one of :data:`~.registry.METHOD_RECORDS`, whose record says what it refuses
     options : EstimateOptions or None, the base (default: all defaults)
     fields : dict or None, keyword fields overriding ``options`` (common names, the
         method's extra names or an :data:`ALIASES` name)
@@ -413,9 +410,10 @@ def resolve_options(method: str, options: EstimateOptions | None = None, fields:
     OptionError
         A value outside its accepted range.
     """
-    if method not in EXTRA_OPTIONS:
-        raise ValueError(f"unknown method {method!r}; accepted {sorted(EXTRA_OPTIONS)}")
-    kind = EXTRA_OPTIONS[method]
+    from .registry import method_names, method_record  # the registry imports the option types from here
+
+    record = method_record(method)
+    kind = record.extra
     if options is None:
         options = EstimateOptions()
     elif not isinstance(options, EstimateOptions):
@@ -443,20 +441,22 @@ def resolve_options(method: str, options: EstimateOptions | None = None, fields:
         if exc.field in used_alias:
             raise OptionError(f"{exc.field} (given as {used_alias[exc.field]})", exc.value, exc.accepted) from None
         raise
-    for name, why in _IGNORED[method].items():
+    for name, why in record.refuses.items():
         value = getattr(out, name)
         if value != getattr(_DEFAULTS, name) and not (name == "keep_traces" and value is False):
-            raise ValueError(f"method {method!r} does not use {name} = {getattr(out, name)!r}: {why}")
-    if method != "hgo" and isinstance(out.prior_temperature, tuple):
+            raise ValueError(f"method {method!r} does not use {name} = {value!r}: {why}")
+    w = out.window
+    if record.window_reason and (w not in record.windows if isinstance(w, str) else not record.custom_window):
+        raise ValueError(f"method {method!r} does not use window = {w!r}: {record.window_reason}")
+    if not record.per_cycle_prior and isinstance(out.prior_temperature, tuple):
         raise OptionError("prior_temperature", out.prior_temperature,
-                          f"one temperature [K] (per-cycle values are accepted by hgo only) for {method!r}")
-    if method == "hgo" and out.gas == "variable":
-        raise ValueError("method 'hgo' does not use gas = 'variable': the reduced model has constant r, cv")
-    if out.prior_temperature_std is None and method in ("ekf", "ukf", "ideal-gas-ivc"):
+                          f"one temperature [K] (per-cycle values are accepted by "
+                          f"{', '.join(method_names(per_cycle_prior=True))} only) for {method!r}")
+    if not record.variable_gas and out.gas == "variable":
+        raise ValueError(f"method {method!r} does not use gas = 'variable': the reduced model has constant r, cv")
+    if out.prior_temperature_std is None and record.needs_prior:
         raise ValueError(f"method {method!r} needs a temperature prior: prior_temperature_std = None means no prior, "
-                         "which " + ("a Kalman filter cannot start from" if method != "ideal-gas-ivc" else
-                                     "leaves the ideal-gas estimate without a standard error")
-                         + "; give a std [K] > 0")
+                         f"which {record.needs_prior}; give a std [K] > 0")
     return out
 
 
