@@ -87,17 +87,28 @@ def test_mle_runs_without_a_prior(data):
     assert res.parameters["prior_temperature_std"] is None and len(res) == 1
 
 
-def test_one_name_for_the_prior_and_its_aliases(data):
+def test_one_name_for_the_prior(data):
     a = estimate(data, SPEC, 3000.0, method="ideal-gas-ivc", prior_temperature=330.0, prior_temperature_std=10.0)
-    b = estimate(data, SPEC, 3000.0, method="ideal-gas-ivc", temperature_ivc=330.0, temperature_std=10.0)
     opts = EstimateOptions(prior_temperature=330.0, prior_temperature_std=10.0)
     c = estimate(data, SPEC, 3000.0, method="ideal-gas-ivc", options=opts)
-    assert a.masses[0] == b.masses[0] == c.masses[0] and a.standard_errors[0] == c.standard_errors[0]
+    assert a.masses[0] == c.masses[0] and a.standard_errors[0] == c.standard_errors[0]
     assert a[0].temperature_ivc == 330.0
-    with pytest.raises(OptionError, match=r"given as T0"):
-        estimate(data, SPEC, 3000.0, method="hgo", T0=20.0)
-    with pytest.raises(ValueError, match="not both"):
-        estimate(data, SPEC, 3000.0, method="hgo", T0=300.0, prior_temperature=300.0)
+
+
+@pytest.mark.parametrize("method,old,new", [
+    ("hgo", "T0", "prior_temperature"), ("ideal-gas-ivc", "temperature_ivc", "prior_temperature"),
+    ("mle", "temperature_std", "prior_temperature_std"), ("hgo", "method", "scheme")])
+def test_a_removed_name_raises_naming_the_current_option(data, method, old, new):
+    with pytest.raises(ValueError, match=rf"unknown option\(s\) \['{old}'\].*\({old} is now {new}\)"):
+        resolve_options(method, None, {old: 300.0 if new != "scheme" else "euler"})
+    if old != "method":  # estimate()'s own argument
+        with pytest.raises(ValueError, match=rf"{old} is now {new}"):
+            estimate(data, SPEC, 3000.0, method=method, **{old: 300.0})
+
+
+def test_scheme_is_no_renamed_name_of_a_method_without_it():
+    with pytest.raises(ValueError, match=r"unknown option\(s\) \['method'\] for method 'mle'; valid"):
+        resolve_options("mle", None, {"method": "euler"})
 
 
 @pytest.mark.parametrize("speed", [0.0, -3000.0, 50.0, 1e6, math.nan])

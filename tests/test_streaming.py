@@ -107,7 +107,7 @@ def test_reset_between_cycles_and_T0(cycles):
     feed(obs, P[0])
     first = obs.mass
     feed(obs, P[1], T0=320.0)
-    ref = hgo_estimate(th, P[1], SPEC, N, interpolation="linear", T0=320.0)
+    ref = hgo_estimate(th, P[1], SPEC, N, interpolation="linear", prior_temperature=320.0)
     assert obs.mass == pytest.approx(ref.cycles[0].mass, rel=1e-12)
     feed(obs, P[0])
     assert obs.mass == first

@@ -729,8 +729,8 @@ _CLI_WORDS = (
     (r"\bworkers\b(?= must)", "--workers"),
     (r"\bangle_offset_deg\b", "--angle-offset"),
     (r"\bresolution_deg\b", "--resolution"),
-    (r"\bprior_temperature_std\b|\btemperature_std\b", "--temperature-std"),
-    (r"\bprior_temperature\b|\btemperature_ivc\b(?==)|\bT0\b(?==)", "--temperature-ivc"),
+    (r"\bprior_temperature_std\b", "--temperature-std"),
+    (r"\bprior_temperature\b", "--temperature-ivc"),
 )
 _CLI_VALUED = {"format": "--format", "convention": "--angle-convention", "pressure_unit": "--pressure-unit",
                "channel": "--channel", "columns": "--columns", "scheduler": "--scheduler", "method": "--method", "window": "--window"}

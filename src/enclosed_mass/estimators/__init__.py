@@ -316,10 +316,8 @@ def _check_pascal(pressure):
 
 
 def _given(name: str, options, fields: dict) -> bool:
-    """The caller set option ``name`` (a keyword field, its alias, or a non-default value)."""
-    from .options import ALIASES
-
-    if name in fields or any(a in fields for a, n in ALIASES.items() if n == name):
+    """The caller set option ``name`` (a keyword field or a non-default value)."""
+    if name in fields:
         return True
     return options is not None and getattr(options, name) != getattr(EstimateOptions(), name)
 

@@ -12,8 +12,8 @@ The IVC-temperature prior has one name everywhere: ``prior_temperature`` [K] and
 ``prior_temperature_std`` [K]. ``prior_temperature_std=None`` means "no prior" for every
 method: the MLE then fits without it, and the methods that cannot run without one (the
 Kalman filters need an initial covariance, the ideal-gas estimate an assumed temperature
-uncertainty) raise saying so. The older names ``T0`` (hgo), ``temperature_ivc`` and
-``temperature_std`` (ideal-gas) are accepted as aliases of the keyword fields.
+uncertainty) raise saying so. A removed older name (:data:`RENAMED`) raises naming the
+current one.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import numpy as np
 from .noise import SENSOR_NOISE_FLOOR
 
 __all__ = ["OptionError", "EstimateOptions", "MleOptions", "HgoOptions", "KalmanOptions", "IdealGasOptions",
-           "EXTRA_TYPES", "ALIASES", "TEMPERATURE_RANGE", "SPEED_RANGE", "RESIDUAL_FRACTION_RANGE",
+           "EXTRA_TYPES", "RENAMED", "TEMPERATURE_RANGE", "SPEED_RANGE", "RESIDUAL_FRACTION_RANGE",
            "WINDOWS", "resolve_options", "check_speed", "valid_fields", "TEMPERATURE_STD_RANGE",
            "SIGMA_RANGE", "LAMBDA_RANGE"]
 
@@ -49,9 +49,9 @@ LAMBDA_RANGE = (0.0, 1e8)
 GAS_MODELS = (None, "constant", "variable")
 DEFAULT_TEMPERATURE_STD = 15.0
 
-ALIASES = {"T0": "prior_temperature", "temperature_ivc": "prior_temperature",
-           "temperature_std": "prior_temperature_std"}
-"""Older keyword names, accepted by :func:`resolve_options`."""
+RENAMED = {"T0": "prior_temperature", "temperature_ivc": "prior_temperature",
+           "temperature_std": "prior_temperature_std", "method": "scheme"}
+"""Removed keyword names -> the option that replaced them (:func:`resolve_options` names it)."""
 
 
 class OptionError(ValueError):
@@ -394,8 +394,8 @@ def resolve_options(method: str, options: EstimateOptions | None = None, fields:
     ----------
     method : str, one of :data:`~.registry.METHOD_RECORDS`, whose record says what it refuses
     options : EstimateOptions or None, the base (default: all defaults)
-    fields : dict or None, keyword fields overriding ``options`` (common names, the
-        method's extra names or an :data:`ALIASES` name)
+    fields : dict or None, keyword fields overriding ``options`` (common names or the
+        method's extra names)
 
     Returns
     -------
@@ -404,8 +404,8 @@ def resolve_options(method: str, options: EstimateOptions | None = None, fields:
     Raises
     ------
     ValueError
-        An unknown method or field name (the message lists the valid ones), a field and
-        its alias both given, an option the method ignores set to a non-default value,
+        An unknown method or field name (the message lists the valid ones, or names the
+        option that replaced a removed name), an option the method ignores set to a non-default value,
         or no temperature prior for a method that needs one.
     OptionError
         A value outside its accepted range.
@@ -422,25 +422,16 @@ def resolve_options(method: str, options: EstimateOptions | None = None, fields:
     if not isinstance(extra, kind):
         raise ValueError(f"options.extra is a {type(extra).__name__} but method {method!r} takes {kind.__name__}")
     fields = dict(fields or {})
-    used_alias = {}
-    for alias, name in ALIASES.items():
-        if alias in fields:
-            if name in fields:
-                raise ValueError(f"give {name} or its older name {alias}, not both")
-            fields[name] = fields.pop(alias)
-            used_alias[name] = alias
     extra_names = {f.name for f in dataclasses.fields(kind)}
     unknown = sorted(k for k in fields if k not in _COMMON and k not in extra_names)
     if unknown:
-        raise ValueError(f"unknown option(s) {unknown} for method {method!r}; valid: {valid_fields(method)}")
+        valid = valid_fields(method)
+        renamed = [f"{k} is now {RENAMED[k]}" for k in unknown if RENAMED.get(k) in valid]
+        raise ValueError(f"unknown option(s) {unknown} for method {method!r}"
+                         + (f" ({'; '.join(renamed)})" if renamed else "") + f"; valid: {valid}")
     common = {k: v for k, v in fields.items() if k in _COMMON}
     own = {k: v for k, v in fields.items() if k in extra_names}
-    try:
-        out = dataclasses.replace(options, **common, extra=dataclasses.replace(extra, **own))
-    except OptionError as exc:
-        if exc.field in used_alias:
-            raise OptionError(f"{exc.field} (given as {used_alias[exc.field]})", exc.value, exc.accepted) from None
-        raise
+    out = dataclasses.replace(options, **common, extra=dataclasses.replace(extra, **own))
     for name, why in record.refuses.items():
         value = getattr(out, name)
         if value != getattr(_DEFAULTS, name) and not (name == "keep_traces" and value is False):
