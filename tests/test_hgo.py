@@ -266,8 +266,8 @@ def test_bad_grids_and_windows_rejected(motored):
         hgo_estimate(th[late], p[late], SPEC, N)
     with pytest.raises(ValueError, match="shape"):
         hgo_estimate(th, p[:-1], SPEC, N)
-    with pytest.raises(ValueError, match="T0"):
-        hgo_estimate(th, p, SPEC, N, T0=20.0)
+    with pytest.raises(ValueError, match="prior_temperature"):
+        hgo_estimate(th, p, SPEC, N, prior_temperature=20.0)
     with pytest.raises(ValueError, match="window"):
         hgo_estimate(th, p, SPEC, N, window="intake")
 
@@ -505,7 +505,7 @@ def noisy():
 @pytest.fixture(scope="module")
 def noisy_result(noisy):
     th, P, _, priors = noisy
-    return robust(th, P, EXACT, N, T0=priors)
+    return robust(th, P, EXACT, N, prior_temperature=priors)
 
 
 def _bias_and_spread(rel, z):
@@ -599,7 +599,7 @@ def test_robust_without_observer_information_is_the_ideal_gas_value_at_the_prior
     # is the ideal-gas value at the prior with the prior's error (the ideal-gas-ivc estimator,
     # an independent implementation, with the same prior, level uncertainty and gas constant)
     th, P, m_true = _cr_plant(0.1, 4, 3)
-    res = robust(th, P, SPEC, N, T0=T_IVC)
+    res = robust(th, P, SPEC, N, prior_temperature=T_IVC)
     ig = ideal_gas_estimate(th, P, SPEC, N, prior_temperature=T_IVC, prior_temperature_std=PRIOR_STD,
                             residual_fraction=0.0, offset_std=SPEC.uncertainty.pegging)
     for c, g in zip(res, ig):
@@ -613,7 +613,7 @@ def test_robust_without_observer_information_is_the_ideal_gas_value_at_the_prior
     # a declared-exact description makes the same observer precise, and its reading is the
     # wrong one: the fused temperature leaves the prior by more than 4 sigmas (a status), or the
     # disagreement widens the error; never a confident wrong number
-    exact = robust(th, P, EXACT, N, T0=T_IVC)
+    exact = robust(th, P, EXACT, N, prior_temperature=T_IVC)
     assert "implausible_temperature" in set(exact.statuses)
     for c in exact:
         if c.ok:
@@ -628,7 +628,7 @@ def test_robust_prior_far_off_gives_a_status_or_flags_the_disagreement():
     # more than 4 sigmas (a status); where it is not, it cannot overrule the prior, and the
     # disagreement is flagged and inflates the error (the Birge ratio)
     th, P, m_true = _cr_plant(0.0, 8, 11, sigma=0.02e5)
-    res = robust(th, P, EXACT, N, T0=T_IVC + 100.0)
+    res = robust(th, P, EXACT, N, prior_temperature=T_IVC + 100.0)
     assert set(res.statuses) <= {"ok", "implausible_temperature"}
     for c in res:
         d = c.diagnostics
@@ -648,10 +648,10 @@ def test_robust_statuses_for_a_wrong_unit_and_bad_input(noisy):
     th, P, _, priors = noisy
     bad = P[:3].copy()
     bad[1, np.searchsorted(th, IVC) + 40] = np.nan
-    res = robust(th, bad, EXACT, N, T0=priors[:3])
+    res = robust(th, bad, EXACT, N, prior_temperature=priors[:3])
     assert list(res.statuses) == ["ok", "bad_input", "ok"]
     assert res[1].message and math.isnan(res[1].mass)
-    one = robust(th, bad[:1], EXACT, N, T0=priors[:1])  # the other cycles are unaffected by the bad one
+    one = robust(th, bad[:1], EXACT, N, prior_temperature=priors[:1])  # the other cycles are unaffected by the bad one
     assert one[0].mass == res[0].mass and one[0].standard_error == res[0].standard_error
     # bar read as 1/10 of the truth (a wrong unit): no number, a reason
     wrong = robust(th, P[:2] * 10.0, EXACT, N)
@@ -669,7 +669,7 @@ def test_robust_drifting_mass_drops_the_observer_not_the_cycle():
     leak[closed] = np.linspace(1.0, 0.95, closed.sum())  # 5 % of the pressure lost over the closed phase
     rng = np.random.default_rng(5)
     P = (p * leak)[None, :] + 0.005e5 * rng.standard_normal((4, th.size))
-    res = robust(th, P, EXACT, N, T0=T_IVC)
+    res = robust(th, P, EXACT, N, prior_temperature=T_IVC)
     ig = ideal_gas_estimate(th, P, EXACT, N, prior_temperature=T_IVC, prior_temperature_std=PRIOR_STD,
                             residual_fraction=0.0, offset_std=0.0)
     for c, g in zip(res, ig):

@@ -222,9 +222,9 @@ def _estimator_spec(spec):
 def _run_one(est, spec, cond, theta, p, t_prior, speed):
     opts = dict(est.options)
     if est.method == "ideal-gas-ivc":
-        opts.update(temperature_ivc=t_prior, temperature_std=PRIOR_TEMPERATURE_STD)
+        opts.update(prior_temperature=t_prior, prior_temperature_std=PRIOR_TEMPERATURE_STD)
     elif est.method == "hgo":
-        opts.update(T0=t_prior)
+        opts.update(prior_temperature=t_prior)
     else:
         opts.update(prior_temperature=t_prior, prior_temperature_std=PRIOR_TEMPERATURE_STD, gas=cond.estimator_gas)
     return estimate((theta, p[None, :]), spec, speed, method=est.method, window=est.window, **opts)[0]

@@ -646,13 +646,13 @@ def estimate_cases(fired, spec, corrections, temperature_ivc, residual_fraction,
         "CR+TDC+T_IVC, window to -60 deg": (th1, p1, sp1, "mle", (ivc, math.radians(-60.0)), t_opts),
         "CR+TDC+T_IVC, window to -35 deg": (th1, p1, sp1, "mle", (ivc, math.radians(-35.0)), t_opts),
         "ideal-gas-ivc, CR+TDC+T_IVC": (th1, p1, sp1, "ideal-gas-ivc", None,
-                                        {"temperature_ivc": temperature_ivc,
+                                        {"prior_temperature": temperature_ivc,
                                          "residual_fraction": residual_fraction}),
     }
     p1p, _ = peg_to_intake(th1, p1, INTAKE_PRESSURE, window=PEG_WINDOW)
     cases["CR+TDC+T_IVC, pegged per cycle at BDC"] = (th1, p1p, sp1, "mle", "compression", t_opts)
     cases["ideal-gas-ivc, CR+TDC+T_IVC, pegged per cycle at BDC"] = (
-        th1, p1p, sp1, "ideal-gas-ivc", None, {"temperature_ivc": temperature_ivc,
+        th1, p1p, sp1, "ideal-gas-ivc", None, {"prior_temperature": temperature_ivc,
                                                 "residual_fraction": residual_fraction})
     if effective_ivc is not None and math.isfinite(effective_ivc):
         cases[f"CR+TDC+T_IVC, IVC at {math.degrees(effective_ivc):.0f} deg (valve seating)"] = (
