@@ -180,14 +180,14 @@ def test_step_limit_rejected_with_clear_message(motored):
     # exactly at the limit is accepted
     assert check_step(np.radians(RES), N, 0.5 / h) == pytest.approx(0.5)
     with pytest.raises(ValueError, match="Euler step"):
-        hgo_estimate(th, p, SPEC, N, lam=2e4, method="euler", euler_step=50e-6)
+        hgo_estimate(th, p, SPEC, N, lam=2e4, scheme="euler", euler_step=50e-6)
 
 
 @pytest.mark.slow
 def test_euler_reproduction_is_less_accurate_than_rk4(motored):
     th, p, _, m_true = motored
     rk = hgo_estimate(th, p, SPEC, N, lam=1e4)
-    eu = hgo_estimate(th, p, SPEC, N, lam=1e4, method="euler", euler_step=50e-6)
+    eu = hgo_estimate(th, p, SPEC, N, lam=1e4, scheme="euler", euler_step=50e-6)
     assert eu.method == "hgo-euler"
     e_eu = abs(eu[0].diagnostics["final_mass"] / m_true - 1)
     e_rk = abs(rk[0].diagnostics["final_mass"] / m_true - 1)
@@ -449,7 +449,7 @@ def test_compiled_reduction_equals_numpy_reduction_of_the_traces(motored):
         "euler": {"not_settled", "diverged", "bad_input"},  # inaccurate (reproduction only)
         "long_span": {"not_settled", "bad_input"},
     }
-    cases = {"default": {}, "linear": {"interpolation": "linear", "lam": 1e4}, "euler": {"method": "euler"},
+    cases = {"default": {}, "linear": {"interpolation": "linear", "lam": 1e4}, "euler": {"scheme": "euler"},
              "long_span": {"min_settled": np.radians(120.0)}}
     for name, kw in cases.items():
         full = hgo_estimate(th, P, SPEC, N, keep_traces=True, **kw)
@@ -552,7 +552,7 @@ def test_robust_on_its_own_model_honest_errors_where_the_paper_gives_none(noisy,
     th, P, m_true, _ = noisy
     assert not any(hgo_estimate(th, P[:5], EXACT, N).ok)  # the paper's configuration: no number
     res = noisy_result
-    assert res.method == "hgo-robust"
+    assert res.method == "hgo"
     assert np.all(res.ok), res.status_counts()
     rel = res.masses / m_true - 1
     z = (res.masses - m_true) / res.standard_errors
@@ -692,7 +692,7 @@ def test_robust_options_and_streaming_refusal(noisy):
     with pytest.raises(ValueError, match="only configuration='paper'"):
         StreamingObserver(th, SPEC, N, configuration="robust")
     # the default of estimate(method="hgo") is the robust configuration; "paper" is one field away
-    assert estimate((th, P[:2]), EXACT, N, method="hgo").method == "hgo-robust"
+    assert estimate((th, P[:2]), EXACT, N, method="hgo").method == "hgo"
     assert estimate((th, P[:2]), EXACT, N, method="hgo", configuration="paper").method == "hgo-rk4"
 
 

@@ -23,7 +23,7 @@ Numerics (PAPER-NOTES, "What the numbers say"):
   :math:`h\lambda \le 0.5` is enforced (:func:`check_step`); the pressure at the half
   steps is interpolated with a 4-point cubic (default) or linearly
   (see :mod:`.kernel`).
-* ``method="euler"``: explicit Euler at a fixed time step (the paper's 50 us), the
+* ``scheme="euler"``: explicit Euler at a fixed time step (the paper's 50 us), the
   pressure linearly interpolated onto that grid -- for reproducing the paper only; it is
   inaccurate (1-16 % mass error).
 

@@ -21,14 +21,6 @@ from .step import DEFAULT_LAMBDA_PER_RAD, MAX_STEP_LAMBDA, default_lambda
 __all__ = ["hgo_estimate"]
 
 
-def _hgo_fields(fields):
-    """``method`` ("rk4"/"euler") is the older name of :class:`HgoOptions` ``scheme``."""
-    if "method" in fields:
-        fields = dict(fields)
-        fields["scheme"] = fields.pop("method")
-    return fields
-
-
 def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions | None = None,
                  **fields) -> EstimateResult:
     r"""Enclosed mass per cycle with the paper's high-gain observer.
@@ -42,7 +34,7 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
     ``temperature_ivc``) by their information; the mass is the ideal-gas value at the fused
     temperature; status ``implausible_temperature`` when the fused temperature leaves the
     physical band or its prior by more than 4 sigmas, or the IVC pressure is far from the
-    intake pressure; ``method = "hgo-robust"``, per-cycle diagnostics ``observer_weight``,
+    intake pressure; ``method = "hgo"``, per-cycle diagnostics ``observer_weight``,
     ``data_information_share``, ``observer_temperature`` [K], ``observer_temperature_std``
     [K], ``observer_status``, ``birge_ratio``, ``prior_mass`` [kg], ``lam``, ``sigma``,
     ``noise_standard_error``, ``description_standard_error``, ``budget`` (dict of one-sigma
@@ -86,7 +78,7 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
         ``residual_fraction`` and ``gas="variable"`` are errors (the options layer rejects
         them for hgo; the robust configuration takes its prior's std from
         ``spec.uncertainty.temperature_ivc``). :class:`HgoOptions` in ``extra``: the
-        others below (``method`` is its field ``scheme``).
+        others below.
     **fields : any field of those two, overriding ``options`` (see :func:`resolve_options`)
 
     Fields:
@@ -102,7 +94,7 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
         prior's mean and the observer's start, default the engine file's prior temperature).
     heat_release_rate : array (n,) or (cycles, n) [W] or None
         Known heat-release rate on ``theta``.
-    method : {"rk4", "euler"}
+    scheme : {"rk4", "euler"}
         ``"euler"`` (fixed ``euler_step``) only to reproduce the paper.
     interpolation : {"cubic", "linear"}
         RK4 half-step interpolation of the measured pressure.
@@ -121,7 +113,7 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
     Returns
     -------
     EstimateResult
-        ``method = "hgo-rk4"`` or ``"hgo-euler"``; ``parameters`` holds ``lam`` [1/s],
+        ``method = "hgo"`` (robust), ``"hgo-rk4"`` or ``"hgo-euler"`` (paper); ``parameters`` holds ``lam`` [1/s],
         ``step_lambda`` [-], ``gain``, ``window`` name and angles [rad].
 
     Raises
@@ -134,7 +126,7 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
     ----------
     The paper, eqs. (11), (14), (22)-(27); PAPER-NOTES items 1, 2 and 6.
     """
-    o = resolve_options("hgo", options, _hgo_fields(fields))
+    o = resolve_options("hgo", options, fields)
     x = o.extra
     window, lam, heat_release_rate, method = o.window, x.lam, x.heat_release_rate, x.scheme
     interpolation, euler_step, settle_band, min_settled, gain = (x.interpolation, x.euler_step, x.settle_band,
@@ -172,7 +164,7 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
         cycles, params, traces = robust_estimate(
             theta, p, spec, speed_rpm, window=window, lam=lam, T0=T0, heat_release_rate=heat_release_rate,
             gain=gain, interpolation=interpolation, min_settled=float(min_settled), keep_traces=keep_traces)
-        return EstimateResult(tuple(cycles), "hgo-robust", params, traces)
+        return EstimateResult(tuple(cycles), "hgo", params, traces)
     if T0 is None:
         T0 = spec.boundary.intake_temperature
     if lam is None:

@@ -249,7 +249,7 @@ def _run(theta, p, spec, speed_rpm, window, lam, T0, q, gain, interpolation):
     out["v_ivc"] = geo.volume(th[0], g.bore, g.stroke, g.rod, g.compression_ratio)
     # the IVC level: p V is nearly constant over a few degrees after IVC, so its mean is the
     # ideal-gas numerator with the noise averaged (as ideal-gas-ivc)
-    k_span = max(1, int(np.searchsorted(th, th[0] + IVC_SPAN + 1e-9 * dth)))
+    k_span = _level_samples(th, dth)
     vol = geo.volume(th[:k_span], g.bore, g.stroke, g.rod, g.compression_ratio)
     out["pv"] = np.mean(pw[:, :k_span] * vol, axis=1)
     out["p_level"] = np.mean(pw[:, :k_span], axis=1)
@@ -258,9 +258,15 @@ def _run(theta, p, spec, speed_rpm, window, lam, T0, q, gain, interpolation):
     return out
 
 
-def _mass(run):
-    im = run["inv_mass"]
-    return np.where(im > 0, 1.0 / np.where(im > 0, im, 1.0), np.nan)
+def _level_samples(th, dth):
+    """Samples of the window within :data:`IVC_SPAN` of IVC (at least one)."""
+    return max(1, int(np.searchsorted(th, th[0] + IVC_SPAN + 1e-9 * dth)))
+
+
+def _ivc_level(th, pw, dth):
+    """Mean pressure [Pa] per cycle over :data:`IVC_SPAN` after IVC (NaN for a bad cycle)."""
+    with np.errstate(invalid="ignore"):
+        return np.mean(pw[:, :_level_samples(th, dth)], axis=1)
 
 
 # ------------------------------------------------------------------------------ perturbations
@@ -332,9 +338,301 @@ def _prior_temperatures(spec, speed_rpm, T0, p_level):
                      if math.isfinite(pl) else engine_prior_temperature(spec) for pl in p_level])
 
 
+# ------------------------------------------------------------------------------ the call's runs
+@dataclasses.dataclass(frozen=True)
+class _Call:
+    """What every cycle of one call shares, and its per-cycle inputs (arrays (cycles,))."""
+
+    spec: object
+    theta: np.ndarray  # [rad], the window's angles
+    omega: float  # [rad/s]
+    step: float  # [s]
+    min_settled: float  # [rad]
+    method_name: str
+    prior_std: float  # [K]
+    prior: np.ndarray  # [K]
+    sigma: np.ndarray  # [Pa]
+    filtered: np.ndarray  # bool
+    lam: np.ndarray  # [1/s]
+
+
+@dataclasses.dataclass(frozen=True)
+class _Runs:
+    """The observer's runs of one call: the nominal one, the spread over the noise replicates
+    and the signed half-differences over the engine description's uncertainties."""
+
+    nominal: dict
+    inv_mass_std: np.ndarray  # [1/kg]
+    drift_std: np.ndarray  # [1/kg], of the absolute drift of 1/m
+    replicates_ok: np.ndarray  # [-], share of replicates that ran through
+    temperature_shift: dict  # {quantity: array (cycles,) [K]}
+    level_shift: dict  # {quantity: array (cycles,) [Pa m^3]}
+
+
+@dataclasses.dataclass(frozen=True)
+class _Reading:
+    """One cycle's observer reading as an IVC temperature and its error, or why it has none."""
+
+    temperature: float  # [K]
+    std: float  # [K]
+    noise: float  # [K]
+    drift: float  # [K]
+    description: dict  # {quantity: [K]}
+    refusal: str  # "" when usable
+
+
+def _noise_levels(pw):
+    """White-noise level [Pa] per cycle, scaled by sqrt(correlation time) for filtered data."""
+    ncyc = pw.shape[0]
+    sigma = np.full(ncyc, np.nan)
+    filtered = np.zeros(ncyc, bool)
+    for c in range(ncyc):
+        if np.count_nonzero(np.isfinite(pw[c])) < 30:
+            continue
+        a = assess_noise(pw[c])
+        s = a.sigma * (math.sqrt(a.correlation_time) if a.filtered and math.isfinite(a.correlation_time) else 1.0)
+        sigma[c], filtered[c] = s, a.filtered
+    return sigma, filtered
+
+
+def _noise_gains(th, pw, spec, speed_rpm, sigma, T0, step, duration, resolution, gain):
+    """:func:`noise_lambda` [1/s] per cycle at the cycle's typical |z2|."""
+    from .runner import observer_coefficients
+
+    g, ht, gas = spec.geometry, spec.heat_transfer, spec.gas
+    cg = observer_coefficients(th, g, speed_rpm, gas.r, gas.cv, ht.k1, ht.k0, ht.wall_temperature)
+    lam = np.empty(pw.shape[0])
+    for c in range(pw.shape[0]):
+        pc = np.where(np.isfinite(pw[c]) & (pw[c] > 0), pw[c], np.nan)
+        # |z2| = |a4 k1| p T with T from the ideal gas at T0 (the mass the start guess implies)
+        t_guess = T0[c] * pc * cg.volume / (pc[0] * cg.volume[0]) if np.isfinite(pc[0]) else np.nan
+        z2_ref = float(np.nanmedian(np.abs(cg.z2_scale) * pc * t_guess)) if np.isfinite(pc).any() else np.nan
+        if math.isfinite(z2_ref):
+            lam[c] = noise_lambda(sigma[c], z2_ref, step, duration, speed_rpm, resolution, gain=gain)
+        else:
+            lam[c] = noise_lambda(math.nan, 1.0, step, duration, speed_rpm, resolution, gain=gain)
+    return lam
+
+
+def _replicate_spread(run, theta, p, spec, sigma):
+    """(std of 1/m, std of its drift, share run through) per cycle over the noise replicates."""
+    ncyc = p.shape[0]
+    # deterministic seed: the same data give the same numbers
+    noise = np.random.default_rng(_SEED).standard_normal((NOISE_REPLICATES, theta.size))
+    rep_inv = np.full((NOISE_REPLICATES, ncyc), np.nan)
+    rep_drift = np.full((NOISE_REPLICATES, ncyc), np.nan)
+    s_eff = np.where(np.isfinite(sigma), sigma, 0.0)
+    for b in range(NOISE_REPLICATES):
+        r = run(theta, p + s_eff[:, None] * noise[b][None, :], spec)
+        rep_inv[b], rep_drift[b] = r["inv_mass"], r["drift_abs"]
+    # per cycle on a contiguous copy: the same numbers whatever the other cycles of the call
+    s_inv, s_drift_abs, rep_ok = np.full(ncyc, np.nan), np.full(ncyc, np.nan), np.zeros(ncyc)
+    for c in range(ncyc):
+        ic, dc = np.ascontiguousarray(rep_inv[:, c]), np.ascontiguousarray(rep_drift[:, c])
+        rep_ok[c] = np.count_nonzero(np.isfinite(ic)) / NOISE_REPLICATES
+        if np.count_nonzero(np.isfinite(ic)) >= 2:
+            s_inv[c] = np.std(ic[np.isfinite(ic)], ddof=1)
+        if np.count_nonzero(np.isfinite(dc)) >= 2:
+            s_drift_abs[c] = np.std(dc[np.isfinite(dc)], ddof=1)
+    return s_inv, s_drift_abs, rep_ok
+
+
+def _description_shifts(run, theta, p, spec, nominal):
+    """Signed half-differences of T_obs [K] and of the IVC level p V [Pa m^3] per declared
+    uncertainty: ({quantity: array}, {quantity: array})."""
+    r = spec.gas.r
+    t_obs = nominal["pv"] * nominal["inv_mass"] / r
+    ncyc = p.shape[0]
+    d_temp, d_pv = {}, {}
+    for key, up, down, dtheta, dp in _description_runs(spec, spec.uncertainty):
+        sides = []
+        for sgn, sp in ((1.0, up), (-1.0, down)):
+            try:
+                rr = run(theta + sgn * dtheta, p + sgn * dp, sp)
+                sides.append((sgn, rr["pv"] * rr["inv_mass"] / r, rr["pv"]))
+            except ValueError:  # a shifted grid no longer covers the window: one side only
+                pass
+        if len(sides) == 2:
+            d_temp[key] = 0.5 * (sides[0][1] - sides[1][1])
+            d_pv[key] = 0.5 * (sides[0][2] - sides[1][2])
+        elif sides:
+            sgn, tt, pv_ = sides[0]
+            d_temp[key] = sgn * (tt - t_obs)
+            d_pv[key] = sgn * (pv_ - nominal["pv"])
+        else:
+            d_temp[key] = np.full(ncyc, np.inf)
+            d_pv[key] = np.full(ncyc, np.inf)
+    return d_temp, d_pv
+
+
+# ------------------------------------------------------------------------------ one cycle
+def _not_settled_reason(call, runs, c):
+    """Why the observer's nominal run of cycle c gives no reading ("" when it does)."""
+    nominal = runs.nominal
+    span = float(nominal["span"][c])
+    if nominal["stop"][c] == FLAG_DIVERGED:
+        return f"the observer diverged at {math.degrees(float(nominal['stop_angle'][c])):.4g} deg"
+    if not (math.isfinite(span) and span >= call.min_settled - 1e-12):
+        return (f"the observer's averaging span {math.degrees(span) if math.isfinite(span) else 0.0:.3g} deg "
+                f"after its burn-in is shorter than {math.degrees(call.min_settled):.3g} deg")
+    if runs.replicates_ok[c] < 0.9:
+        return f"only {100 * runs.replicates_ok[c]:.0f} % of the observer's noise replicates ran through"
+    return ""
+
+
+def _observer_reading(call, runs, c, diag):
+    """The observer's IVC temperature of cycle c with its error budget [K]; adds the span and
+    drift diagnostics to ``diag``."""
+    nominal, nan = runs.nominal, math.nan
+    span = float(nominal["span"][c])
+    diag["settled_span"] = span if math.isfinite(span) else 0.0
+    why_not = _not_settled_reason(call, runs, c)
+    if nominal["stop"][c] == FLAG_DIVERGED:
+        diag["diverged_angle"] = float(nominal["stop_angle"][c])
+    drift_abs = float(nominal["drift_abs"][c])
+    sd_abs = float(runs.drift_std[c]) if math.isfinite(runs.drift_std[c]) else 0.0
+    inv = float(nominal["inv_mass"][c])
+    drift_rel = drift_abs / abs(inv) if inv != 0 and math.isfinite(inv) else nan
+    diag.update(drift=float(nominal["drift"][c]), drift_std=sd_abs / inv if inv > 0 else nan)
+    if not why_not and abs(drift_rel) > MISFIT_DRIFT and not (abs(drift_abs) <= MISFIT_DRIFT_SIGMAS * sd_abs):
+        why_not = (f"the observer's per-sample mass drifts by {drift_rel * -100:+.1f} % over the "
+                   f"{math.degrees(span):.3g} deg span ({abs(drift_abs) / sd_abs if sd_abs > 0 else math.inf:.1f} "
+                   "noise sigmas): its model does not describe the data")
+    pv, r = float(nominal["pv"][c]), call.spec.gas.r
+    scale = pv / r  # [K kg]: T = scale * (1/m)
+    s_inv = runs.inv_mass_std[c]
+    s_noise = scale * float(s_inv) if math.isfinite(s_inv) else math.inf
+    s_drift = scale * 0.5 * math.sqrt(max(0.0, drift_abs**2 - sd_abs**2)) if math.isfinite(drift_abs) else math.inf
+    dts = {k: float(v[c]) for k, v in runs.temperature_shift.items()}
+    s_obs = math.sqrt(s_noise**2 + s_drift**2 + sum(v**2 for v in dts.values()))
+    if not why_not and not math.isfinite(s_obs):
+        why_not = "the engine description's uncertainty could not be propagated through the observer"
+    return _Reading(pv * inv / r, s_obs, s_noise, s_drift, dts, why_not)
+
+
+def _relative_errors(call, runs, c, reading, w, tf):
+    """Relative one-sigma terms of m = pV / (r T_f) [-]: (fused, prior-only, level excess)."""
+    u, nominal = call.spec.uncertainty, runs.nominal
+    pv, tp, s_prior = float(nominal["pv"][c]), float(call.prior[c]), call.prior_std
+    p_lvl = float(nominal["p_level"][c])
+    rel = {"temperature_prior": (1 - w) * s_prior / tf}
+    if w > 0:
+        rel["observer_noise"] = w * reading.noise / tf
+        rel["observer_drift"] = w * reading.drift / tf
+    rel_prior = {"temperature_prior": s_prior / tp}
+    for k, d_pv in runs.level_shift.items():
+        dpv = float(d_pv[c])
+        # coherent: a pegging error moves the IVC level and the observer's temperature at once
+        rel[k] = abs(dpv / pv - (w * reading.description[k] / tf if w > 0 else 0.0))
+        rel_prior[k] = abs(dpv / pv)
+    sigma = call.sigma[c]
+    rel["pressure_noise"] = rel_prior["pressure_noise"] = (
+        float(sigma) / math.sqrt(int(nominal["n_level"])) / p_lvl if math.isfinite(sigma) else 0.0)
+    level = intake_level_excess(p_lvl, call.spec.boundary.intake_pressure)
+    # the level above the intake pressure counted as a possible pegging error, through the
+    # coherent pegging term when there is one (per Pa of offset)
+    if level > 0:
+        if "pegging" in rel and u.pegging > 0:
+            rel["intake_level"] = rel["pegging"] * level * p_lvl / u.pegging
+        else:
+            rel["intake_level"] = level
+        rel_prior["intake_level"] = level
+    return rel, rel_prior, level
+
+
+def _error_diagnostics(call, runs, c, reading, fusion, rel, rel_prior):
+    """The error part of a cycle's diagnostics (masses [kg], temperatures [K])."""
+    tf, w, birge, inflation = fusion
+    nominal, nan = runs.nominal, math.nan
+    pv, tp = float(nominal["pv"][c]), float(call.prior[c])
+    inv = float(nominal["inv_mass"][c])
+    r = call.spec.gas.r
+    m = pv / (r * tf)
+    rel_tot = inflation * math.sqrt(sum(v**2 for v in rel.values()))
+    rel_p = math.sqrt(sum(v**2 for v in rel_prior.values()))
+    m_prior = pv / (r * tp)
+    desc_keys = list(runs.level_shift) + (["intake_level"] if "intake_level" in rel else [])
+    used = not reading.refusal
+    return dict(
+        observer_temperature=reading.temperature if used else nan,
+        observer_temperature_std=reading.std if used else nan,
+        observer_reading_temperature=reading.temperature, observer_reading_temperature_std=reading.std,
+        observer_mass=1.0 / inv if inv > 0 else nan, observer_status=reading.refusal or "used",
+        observer_weight=w, birge_ratio=birge, prior_temperature=tp, prior_temperature_std=call.prior_std,
+        prior_mass=m_prior, prior_standard_error=m_prior * rel_p,
+        data_information_share=data_information_share(rel_tot, rel_p),
+        budget={k: m * inflation * v for k, v in rel.items()},
+        noise_standard_error=m * inflation * math.sqrt(rel.get("observer_noise", 0.0)**2 + rel["pressure_noise"]**2),
+        description_standard_error=m * inflation * math.sqrt(sum(rel[k]**2 for k in desc_keys)),
+        standard_error_total=m * rel_tot, replicates_ok=float(runs.replicates_ok[c]),
+        pressure_ivc=float(nominal["p_level"][c]),
+        observer_temperature_budget={"noise": reading.noise, "drift": reading.drift, **reading.description})
+
+
+def _notes(call, c, reading, diag, level, rel, inflation):
+    """The message of a cycle with a number."""
+    p_lvl, p_im = diag["pressure_ivc"], call.spec.boundary.intake_pressure
+    notes = []
+    if reading.refusal:
+        notes.append(f"prior-only (ideal gas at the IVC-temperature prior): {reading.refusal}")
+    elif diag["data_information_share"] < MIN_INFORMATION_SHARE:
+        notes.append(f"prior-dominated: the observer adds little to the IVC-temperature prior (observer "
+                     f"{reading.temperature:.0f} +- {reading.std:.0f} K, weight {diag['observer_weight']:.2f}; "
+                     f"information share {diag['data_information_share']:.2f} < {MIN_INFORMATION_SHARE})")
+    if inflation > 1:
+        notes.append(f"observer and prior disagree by {diag['birge_ratio']:.1f} sigmas: error inflated by that factor")
+    if level > 0:
+        notes.append(f"IVC pressure {p_lvl * 1e-5:.3g} bar is above the intake pressure {p_im * 1e-5:.3g} bar: "
+                     f"a pegging error or a hotter charge; counted in the error "
+                     f"({100 * rel['intake_level'] * inflation:.2g} %)")
+    if call.filtered[c]:
+        notes.append("filtered or correlated data: noise level from the residual correlation")
+    return "; ".join(notes)
+
+
+def _cycle_estimate(call, runs, c):
+    """Cycle c's CycleEstimate: the reading fused with the prior, its error, status and message."""
+    nominal, nan, th = runs.nominal, math.nan, call.theta
+    win = (float(th[0]), float(th[-1]))
+    lam = float(call.lam[c])
+    diag = {"configuration": "robust", "lam": lam, "step_lambda": float(lam * call.step),
+            "sigma": float(call.sigma[c]), "filtered": bool(call.filtered[c])}
+    pv = float(nominal["pv"][c])
+    if nominal["stop"][c] == FLAG_BAD_INPUT or not (math.isfinite(pv) and pv > 0):
+        diag["first_bad_angle"] = float(nominal["stop_angle"][c])
+        return CycleEstimate(nan, nan, "bad_input", nan, nan, win, call.method_name, diag)
+    reading = _observer_reading(call, runs, c, diag)
+    tp, s_prior = float(call.prior[c]), call.prior_std
+    if reading.refusal:
+        tf, w, birge = fuse_temperature(nan, nan, tp, s_prior)
+    else:
+        tf, w, birge = fuse_temperature(reading.temperature, reading.std, tp, s_prior)
+    inflation = birge if birge > 1 else 1.0
+    m = pv / (call.spec.gas.r * tf)
+    rel, rel_prior, level = _relative_errors(call, runs, c, reading, w, tf)
+    diag.update(_error_diagnostics(call, runs, c, reading, (tf, w, birge, inflation), rel, rel_prior))
+    se = diag["standard_error_total"]
+    burn = float(nominal["burn_in_angle"][c])
+    settled = burn if not reading.refusal else nan
+    if math.isfinite(burn) and not reading.refusal:
+        diag["settling_time"] = float((burn - th[0]) / call.omega)
+    plausible, why = temperature_plausible(tf, tp, s_prior if s_prior > 0 else None, pressure_ivc=diag["pressure_ivc"],
+                                           intake_pressure=call.spec.boundary.intake_pressure)
+    if not plausible:
+        diag["reason"] = why + (f" (the observer reads {reading.temperature:.0f} +- {reading.std:.0f} K)"
+                                if w > 0 else "")
+        return CycleEstimate(nan, se, "implausible_temperature", tf, settled, win, call.method_name, diag,
+                             diag["reason"])
+    if not (math.isfinite(se) and m > 0):
+        diag["reason"] = "the standard error is not finite"
+        return CycleEstimate(nan, se, "not_settled", tf, nan, win, call.method_name, diag, diag["reason"])
+    return CycleEstimate(m, se, "ok", tf, settled, win, call.method_name, diag,
+                         _notes(call, c, reading, diag, level, rel, inflation))
+
+
 # ------------------------------------------------------------------------------ front end
 def robust_estimate(theta, pressure, spec, speed_rpm, *, window, lam, T0, heat_release_rate, gain,
-                    interpolation, min_settled, keep_traces, method_name="hgo-robust"):
+                    interpolation, min_settled, keep_traces, method_name="hgo"):
     r"""Per-cycle mass, standard error and status of the noise-tolerant observer fused with the prior.
 
     See the module docstring for the rules. Called by :func:`~.estimate.hgo_estimate` with
@@ -368,219 +666,33 @@ def robust_estimate(theta, pressure, spec, speed_rpm, *, window, lam, T0, heat_r
     ``drift`` (relative), ``drift_std``, ``lam`` [1/s], ``sigma`` [Pa].
     """
     p = as_cycles(pressure, theta.size)
-    ncyc = p.shape[0]
     q = None if heat_release_rate is None else np.asarray(heat_release_rate, dtype=float)
     name, sl, dth = _window(theta, spec, window)
-    th = theta[sl]
-    pw = p[:, sl]
+    th, pw = theta[sl], p[:, sl]
     omega = geo.angular_speed(speed_rpm)
     h = dth / omega
-    duration = (th[-1] - th[0]) / omega
-    g, ht, gas = spec.geometry, spec.heat_transfer, spec.gas
-    u = spec.uncertainty
-    k_span = max(1, int(np.searchsorted(th, th[0] + IVC_SPAN + 1e-9 * dth)))
-    with np.errstate(invalid="ignore"):
-        p_level0 = np.mean(pw[:, :k_span], axis=1)
-    t_prior = _prior_temperatures(spec, speed_rpm, T0, p_level0)
-    s_prior = float(u.temperature_ivc)
+    t_prior = _prior_temperatures(spec, speed_rpm, T0, _ivc_level(th, pw, dth))
     # the observer starts from the prior (within its plausible range)
     T0 = np.clip(np.where(np.isfinite(t_prior), t_prior, spec.boundary.intake_temperature), T_MIN, T_MAX)
-
-    # 1. noise level per cycle
-    sigma = np.full(ncyc, np.nan)
-    filtered = np.zeros(ncyc, bool)
-    for c in range(ncyc):
-        good = pw[c][np.isfinite(pw[c])]
-        if good.size >= 30:
-            a = assess_noise(pw[c])
-            s = a.sigma * (math.sqrt(a.correlation_time) if a.filtered and math.isfinite(a.correlation_time) else 1.0)
-            sigma[c], filtered[c] = s, a.filtered
-    # 2. gain per cycle
+    sigma, filtered = _noise_levels(pw)
     if lam is None:
-        from .runner import observer_coefficients
-        cg = observer_coefficients(th, g, speed_rpm, gas.r, gas.cv, ht.k1, ht.k0, ht.wall_temperature)
-        lam_c = np.empty(ncyc)
-        for c in range(ncyc):
-            pc = np.where(np.isfinite(pw[c]) & (pw[c] > 0), pw[c], np.nan)
-            # |z2| = |a4 k1| p T with T from the ideal gas at T0 (the mass the start guess implies)
-            t_guess = T0[c] * pc * cg.volume / (pc[0] * cg.volume[0]) if np.isfinite(pc[0]) else np.nan
-            z2_ref = float(np.nanmedian(np.abs(cg.z2_scale) * pc * t_guess)) if np.isfinite(pc).any() else np.nan
-            lam_c[c] = noise_lambda(sigma[c], z2_ref, h, duration, speed_rpm, dth, gain=gain) \
-                if math.isfinite(z2_ref) else noise_lambda(math.nan, 1.0, h, duration, speed_rpm, dth, gain=gain)
+        lam_c = _noise_gains(th, pw, spec, speed_rpm, sigma, T0, h, (th[-1] - th[0]) / omega, dth, gain)
     else:
-        lam_c = np.full(ncyc, float(lam))
+        lam_c = np.full(p.shape[0], float(lam))
 
     def run(th_, p_, spec_):
         return _run(th_, p_, spec_, speed_rpm, window, lam_c, T0, q, gain, interpolation)
 
     nominal = run(theta, p, spec)
-    pv0, inv0 = nominal["pv"], nominal["inv_mass"]
-    t_obs = pv0 * inv0 / gas.r  # the observer's reading as an IVC temperature at the measured level
-    # 4a. noise replicates (deterministic seed: the same data give the same numbers)
-    rng = np.random.default_rng(_SEED)
-    noise = rng.standard_normal((NOISE_REPLICATES, theta.size))
-    rep_inv = np.full((NOISE_REPLICATES, ncyc), np.nan)
-    rep_drift = np.full((NOISE_REPLICATES, ncyc), np.nan)
-    s_eff = np.where(np.isfinite(sigma), sigma, 0.0)
-    for b in range(NOISE_REPLICATES):
-        r = run(theta, p + s_eff[:, None] * noise[b][None, :], spec)
-        rep_inv[b], rep_drift[b] = r["inv_mass"], r["drift_abs"]
-    # per cycle on a contiguous copy: the same numbers whatever the other cycles of the call
-    s_inv, s_drift_abs, rep_ok = np.full(ncyc, np.nan), np.full(ncyc, np.nan), np.zeros(ncyc)
-    for c in range(ncyc):
-        ic, dc = np.ascontiguousarray(rep_inv[:, c]), np.ascontiguousarray(rep_drift[:, c])
-        rep_ok[c] = np.count_nonzero(np.isfinite(ic)) / NOISE_REPLICATES
-        if np.count_nonzero(np.isfinite(ic)) >= 2:
-            s_inv[c] = np.std(ic[np.isfinite(ic)], ddof=1)
-        if np.count_nonzero(np.isfinite(dc)) >= 2:
-            s_drift_abs[c] = np.std(dc[np.isfinite(dc)], ddof=1)
-    # 4b. engine description: signed half-differences of T_obs and of the IVC level
-    d_temp, d_pv = {}, {}
-    for key, up, down, dtheta, dp in _description_runs(spec, u):
-        sides = []
-        for sgn, sp in ((1.0, up), (-1.0, down)):
-            try:
-                rr = run(theta + sgn * dtheta, p + sgn * dp, sp)
-                sides.append((sgn, rr["pv"] * rr["inv_mass"] / gas.r, rr["pv"]))
-            except ValueError:  # a shifted grid no longer covers the window: one side only
-                pass
-        if len(sides) == 2:
-            d_temp[key] = 0.5 * (sides[0][1] - sides[1][1])
-            d_pv[key] = 0.5 * (sides[0][2] - sides[1][2])
-        elif sides:
-            sgn, tt, pv_ = sides[0]
-            d_temp[key] = sgn * (tt - t_obs)
-            d_pv[key] = sgn * (pv_ - pv0)
-        else:
-            d_temp[key] = np.full(ncyc, np.inf)
-            d_pv[key] = np.full(ncyc, np.inf)
-
-    cycles = []
-    win = (float(th[0]), float(th[-1]))
-    nan = float("nan")
-    p_im = spec.boundary.intake_pressure
-    for c in range(ncyc):
-        diag = {"configuration": "robust", "lam": float(lam_c[c]), "step_lambda": float(lam_c[c] * h),
-                "sigma": float(sigma[c]), "filtered": bool(filtered[c])}
-        if nominal["stop"][c] == FLAG_BAD_INPUT or not (math.isfinite(pv0[c]) and pv0[c] > 0):
-            diag["first_bad_angle"] = float(nominal["stop_angle"][c])
-            cycles.append(CycleEstimate(nan, nan, "bad_input", nan, nan, win, method_name, diag))
-            continue
-        pv, tp = float(pv0[c]), float(t_prior[c])
-        p_lvl = float(nominal["p_level"][c])
-        span = float(nominal["span"][c])
-        diag["settled_span"] = span if math.isfinite(span) else 0.0
-        # --- the observer's reading, or why it has none
-        why_not = ""
-        if nominal["stop"][c] == FLAG_DIVERGED:
-            why_not = f"the observer diverged at {math.degrees(float(nominal['stop_angle'][c])):.4g} deg"
-            diag["diverged_angle"] = float(nominal["stop_angle"][c])
-        elif not (math.isfinite(span) and span >= min_settled - 1e-12):
-            why_not = (f"the observer's averaging span {math.degrees(span) if math.isfinite(span) else 0.0:.3g} deg "
-                       f"after its burn-in is shorter than {math.degrees(min_settled):.3g} deg")
-        elif rep_ok[c] < 0.9:
-            why_not = f"only {100 * rep_ok[c]:.0f} % of the observer's noise replicates ran through"
-        drift_abs = float(nominal["drift_abs"][c])
-        sd_abs = float(s_drift_abs[c]) if math.isfinite(s_drift_abs[c]) else 0.0
-        inv = float(inv0[c])
-        drift_rel = drift_abs / abs(inv) if inv != 0 and math.isfinite(inv) else nan
-        diag.update(drift=float(nominal["drift"][c]), drift_std=sd_abs / inv if inv > 0 else nan)
-        if not why_not and abs(drift_rel) > MISFIT_DRIFT and not (abs(drift_abs) <= MISFIT_DRIFT_SIGMAS * sd_abs):
-            why_not = (f"the observer's per-sample mass drifts by {drift_rel * -100:+.1f} % over the "
-                       f"{math.degrees(span):.3g} deg span ({abs(drift_abs) / sd_abs if sd_abs > 0 else math.inf:.1f} "
-                       "noise sigmas): its model does not describe the data")
-        to = float(t_obs[c])
-        scale = pv / gas.r  # [K kg]: T = scale * (1/m)
-        s_noise_t = scale * float(s_inv[c]) if math.isfinite(s_inv[c]) else math.inf
-        s_drift_t = scale * 0.5 * math.sqrt(max(0.0, drift_abs**2 - sd_abs**2)) if math.isfinite(drift_abs) else math.inf
-        dts = {k: float(v[c]) for k, v in d_temp.items()}
-        s_obs = math.sqrt(s_noise_t**2 + s_drift_t**2 + sum(v**2 for v in dts.values()))
-        if not why_not and not math.isfinite(s_obs):
-            why_not = "the engine description's uncertainty could not be propagated through the observer"
-        if why_not:
-            tf, w, birge = fuse_temperature(nan, nan, tp, s_prior)
-        else:
-            tf, w, birge = fuse_temperature(to, s_obs, tp, s_prior)
-        inflation = birge if birge > 1 else 1.0
-        m = pv / (gas.r * tf)
-        # --- relative error terms of m = pV / (r T_f)
-        rel = {"temperature_prior": (1 - w) * s_prior / tf}
-        if w > 0:
-            rel["observer_noise"] = w * s_noise_t / tf
-            rel["observer_drift"] = w * s_drift_t / tf
-        rel_prior = {"temperature_prior": s_prior / tp}
-        for k in d_temp:
-            dpv = float(d_pv[k][c])
-            rel[k] = abs(dpv / pv - (w * dts[k] / tf if w > 0 else 0.0))
-            rel_prior[k] = abs(dpv / pv)
-        n_lvl = int(nominal["n_level"])
-        rel["pressure_noise"] = rel_prior["pressure_noise"] = (
-            float(sigma[c]) / math.sqrt(n_lvl) / p_lvl if math.isfinite(sigma[c]) else 0.0)
-        level = intake_level_excess(p_lvl, p_im)
-        # the level above the intake pressure counted as a possible pegging error, through the
-        # coherent pegging term when there is one (per Pa of offset)
-        if level > 0:
-            if "pegging" in rel and u.pegging > 0:
-                rel["intake_level"] = rel["pegging"] * level * p_lvl / u.pegging
-            else:
-                rel["intake_level"] = level
-            rel_prior["intake_level"] = level
-        rel_tot = inflation * math.sqrt(sum(v**2 for v in rel.values()))
-        rel_p = math.sqrt(sum(v**2 for v in rel_prior.values()))
-        se = m * rel_tot
-        m_prior = pv / (gas.r * tp)
-        share = data_information_share(rel_tot, rel_p)
-        desc_keys = [k for k in d_temp] + (["intake_level"] if "intake_level" in rel else [])
-        diag.update(observer_temperature=to if not why_not else nan, observer_temperature_std=s_obs if not why_not
-                    else nan, observer_reading_temperature=to,
-                    observer_reading_temperature_std=s_obs, observer_mass=1.0 / inv if inv > 0 else nan,
-                    observer_status=why_not or "used", observer_weight=w, birge_ratio=birge,
-                    prior_temperature=tp, prior_temperature_std=s_prior, prior_mass=m_prior,
-                    prior_standard_error=m_prior * rel_p, data_information_share=share,
-                    budget={k: m * inflation * v for k, v in rel.items()},
-                    noise_standard_error=m * inflation * math.sqrt(rel.get("observer_noise", 0.0)**2
-                                                                    + rel["pressure_noise"]**2),
-                    description_standard_error=m * inflation * math.sqrt(sum(rel[k]**2 for k in desc_keys)),
-                    standard_error_total=se, replicates_ok=float(rep_ok[c]), pressure_ivc=p_lvl,
-                    observer_temperature_budget={"noise": s_noise_t, "drift": s_drift_t, **dts})
-        burn = float(nominal["burn_in_angle"][c])
-        if math.isfinite(burn) and not why_not:
-            diag["settling_time"] = float((burn - th[0]) / omega)
-        plausible, why = temperature_plausible(tf, tp, s_prior if s_prior > 0 else None, pressure_ivc=p_lvl,
-                                               intake_pressure=p_im)
-        if not plausible:
-            diag["reason"] = why + (f" (the observer reads {to:.0f} +- {s_obs:.0f} K)" if w > 0 else "")
-            cycles.append(CycleEstimate(nan, se, "implausible_temperature", tf, burn if not why_not else nan, win,
-                                        method_name, diag, diag["reason"]))
-            continue
-        if not (math.isfinite(se) and m > 0):
-            diag["reason"] = "the standard error is not finite"
-            cycles.append(CycleEstimate(nan, se, "not_settled", tf, nan, win, method_name, diag, diag["reason"]))
-            continue
-        notes = []
-        if why_not:
-            notes.append(f"prior-only (ideal gas at the IVC-temperature prior): {why_not}")
-        elif share < MIN_INFORMATION_SHARE:
-            notes.append(f"prior-dominated: the observer adds little to the IVC-temperature prior (observer "
-                         f"{to:.0f} +- {s_obs:.0f} K, weight {w:.2f}; information share {share:.2f} < "
-                         f"{MIN_INFORMATION_SHARE})")
-        if inflation > 1:
-            notes.append(f"observer and prior disagree by {birge:.1f} sigmas: error inflated by that factor")
-        if level > 0:
-            notes.append(f"IVC pressure {p_lvl * 1e-5:.3g} bar is above the intake pressure {p_im * 1e-5:.3g} bar: "
-                         f"a pegging error or a hotter charge; counted in the error "
-                         f"({100 * rel['intake_level'] * inflation:.2g} %)")
-        if filtered[c]:
-            notes.append("filtered or correlated data: noise level from the residual correlation")
-        cycles.append(CycleEstimate(m, se, "ok", tf, burn if not why_not else nan, win, method_name, diag,
-                                    "; ".join(notes)))
+    runs = _Runs(nominal, *_replicate_spread(run, theta, p, spec, sigma),
+                 *_description_shifts(run, theta, p, spec, nominal))
+    s_prior = float(spec.uncertainty.temperature_ivc)
+    call = _Call(spec, th, omega, h, min_settled, method_name, s_prior, t_prior, sigma, filtered, lam_c)
+    cycles = [_cycle_estimate(call, runs, c) for c in range(p.shape[0])]
     params = {"configuration": "robust", "lam": lam_c.tolist() if lam is None else float(lam),
               "gain": default_gain().gain if gain is None else np.asarray(gain, float), "window": name,
-              "window_angles": win, "interpolation": interpolation, "min_settled": min_settled,
-              "target_scatter": TARGET_SCATTER, "burn_in_time_constants": BURN_IN_TIME_CONSTANTS,
-              "noise_replicates": NOISE_REPLICATES, "prior_temperature_std": s_prior,
-              "prior_temperature": t_prior.tolist()}
-    traces = None
-    if keep_traces:
-        traces = {"theta": th, "lam": lam_c}
-    return cycles, params, traces
+              "window_angles": (float(th[0]), float(th[-1])), "interpolation": interpolation,
+              "min_settled": min_settled, "target_scatter": TARGET_SCATTER,
+              "burn_in_time_constants": BURN_IN_TIME_CONSTANTS, "noise_replicates": NOISE_REPLICATES,
+              "prior_temperature_std": s_prior, "prior_temperature": t_prior.tolist()}
+    return cycles, params, ({"theta": th, "lam": lam_c} if keep_traces else None)
