@@ -1142,33 +1142,81 @@ def _check_read_options(read_options):
         canonical_unit(ropts["pressure_unit"], "read_options")
 
 
-def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock, *, method, window,
-                workers, scheduler, resume, progress, read_options, estimate_options,
-                chunk_cycles, t_start, reword, conditions=None):
-    # ---- open or resume the output
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    abs_files = [os.path.abspath(f) for f in files]
-    entries = []
-    if resume and out_path.exists():
-        if not progress_path.exists():
-            raise ValueError(
-                f"{out_path} exists but has no progress file {progress_path.name}; it was not "
-                "written by run_batch or the progress file was removed: pass resume=False "
-                "to overwrite, or another out_path"
-            )
-        head, entries = _load_progress(out_path, progress_path, settings)
-        recorded = {e["key"][0]: e for e in entries}
-        current = set(abs_files)
-        done = set()
-        for f, a in zip(files, abs_files):  # hash only what a block exists for
-            e = recorded.get(a)
-            if e is not None and e["key"] == _content_key(f):
-                done.add(a)
-        stale = [e for e in entries if e["key"][0] in current and e["key"][0] not in done]
-        if stale:
-            entries = _rewrite_blocks(out_path, head, entries,
-                                      [e for e in entries if e not in stale], progress_path)
-    else:
+@dataclass(frozen=True)
+class _Job:
+    """The files to do and what every one of them is estimated with."""
+
+    todo: list
+    spec: object
+    speed: float | None  # [rpm]
+    method: str
+    window: object
+    read_options: dict | None
+    estimate_options: object
+    chunk_cycles: int
+    conditions: dict | None
+    reword: object
+
+    def args(self, idx, threads):
+        """The arguments of :func:`_task` for file ``idx`` of ``todo``."""
+        f = self.todo[idx]
+        return (idx, f, self.spec, self.speed, self.method, self.window, self.read_options, self.estimate_options,
+                self.chunk_cycles, threads, None if self.conditions is None else self.conditions[f])
+
+
+@dataclass
+class _Tally:
+    """What this call wrote: progress records, rows per status, file errors, cycle rows."""
+
+    entries: list
+    counts: dict = field(default_factory=dict)
+    errors: list = field(default_factory=list)
+    rows: int = 0
+
+    def add(self, entry, file, err):
+        self.entries.append(entry)
+        for k, v in entry["counts"].items():
+            self.counts[k] = self.counts.get(k, 0) + v
+        if err:
+            self.errors.append((file, err))
+        else:
+            self.rows += sum(entry["counts"].values())
+
+
+class _BlockWriter:
+    """Appends a file's block to the output and its record to the progress file, both on disk
+    before a signal is handled."""
+
+    def __init__(self, job, out, prog, sig, tally, bar):
+        self.job, self.out, self.prog, self.sig, self.tally, self.bar = job, out, prog, sig, tally, bar
+        self.pos = out.tell()
+
+    def write(self, result):
+        idx, key, text, c, err = result
+        file = self.job.todo[idx]
+        if err and self.job.reword is not None:
+            text, c, err = _error_block(file, self.job.method, self.job.reword(err))
+        data = text.encode("utf-8")
+        entry = {"kind": "file", "file": file, "key": key, "start": self.pos, "end": self.pos + len(data),
+                 "hash": _digest(data), "counts": c, "status": FILE_ERROR if err else "ok"}
+        self.sig.enter()  # a signal now waits until the block and its record are on disk
+        try:
+            for fh, payload in ((self.out, data), (self.prog, json.dumps(entry) + "\n")):
+                fh.write(payload)
+                fh.flush()
+                os.fsync(fh.fileno())
+            self.pos += len(data)
+            self.tally.add(entry, file, err)
+            if self.bar is not None:
+                self.bar.update(1)
+        finally:
+            self.sig.leave()
+
+
+def _open_output(files, abs_files, out_path, progress_path, settings, resume):
+    """(progress head, its file records, absolute inputs already done): the output resumed
+    (the blocks of changed inputs removed) or started afresh."""
+    if not (resume and out_path.exists()):
         header = _header_text()
         head = {"kind": "settings", "version": _PROGRESS_VERSION, "settings": settings,
                 "header_end": len(header.encode("utf-8"))}
@@ -1176,128 +1224,141 @@ def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock
         from .output_files import atomic_write_bytes
 
         atomic_write_bytes(out_path, header.encode("utf-8"))
-        done = set()
-    todo = [f for f, a in zip(files, abs_files) if a not in done]
-    skipped = len(files) - len(todo)
+        return head, [], set()
+    if not progress_path.exists():
+        raise ValueError(
+            f"{out_path} exists but has no progress file {progress_path.name}; it was not "
+            "written by run_batch or the progress file was removed: pass resume=False "
+            "to overwrite, or another out_path"
+        )
+    head, entries = _load_progress(out_path, progress_path, settings)
+    recorded = {e["key"][0]: e for e in entries}
+    # hash only what a block exists for
+    done = {a for f, a in zip(files, abs_files) if a in recorded and recorded[a]["key"] == _content_key(f)}
+    current = set(abs_files)
+    stale = [e for e in entries if e["key"][0] in current and e["key"][0] not in done]
+    if stale:
+        entries = _rewrite_blocks(out_path, head, entries, [e for e in entries if e not in stale], progress_path)
+    return head, entries, done
 
-    # ---- run, writing blocks in input order
+
+def _submit(ex, job, idx, ready, in_flight):
+    """Run file ``idx`` here (serial: into ``ready``) or submit it (into ``in_flight``)."""
+    if isinstance(ex, _Serial):
+        ready[idx] = _task(job.args(idx, ex.task_threads))
+    else:
+        in_flight[ex.submit(_task, job.args(idx, ex.task_threads))] = (idx, ex.generation)
+
+
+def _collect(ex, job, ready, in_flight, tries):
+    """Move the finished futures into ``ready``; a failed one is retried once on a recovered
+    executor, then becomes its file's error block."""
+    for fut in ex.wait(list(in_flight)):
+        idx, gen = in_flight.pop(fut)
+        try:
+            ready[idx] = ex.result(fut)
+        except Exception as exc:  # a worker died or the task failed there
+            tries[idx] = tries.get(idx, 0) + 1
+            if tries[idx] < 2 and ex.recover(exc, gen):
+                in_flight[ex.submit(_task, job.args(idx, ex.task_threads))] = (idx, ex.generation)
+            else:
+                ready[idx] = (idx, _content_key(job.todo[idx]), *_error_block(
+                    job.todo[idx], job.method,
+                    f"worker failed ({type(exc).__name__}: {exc}); out of memory or a crash?"))
+
+
+def _drive(ex, job, write, sig):
+    """Keep the executor full and write the blocks in input order; on an exception or a
+    signal stop it and write what finished."""
+    n = len(job.todo)
+    ready = {}  # index -> (index, key, text, counts, error), waiting for their turn
+    in_flight = {}  # future -> (index, executor generation)
+    tries = {}
+    nxt_submit = nxt_write = 0
+    try:
+        while nxt_write < n:
+            while nxt_submit < n and len(in_flight) + len(ready) < ex.capacity:
+                _submit(ex, job, nxt_submit, ready, in_flight)
+                nxt_submit += 1
+            if nxt_write not in ready:
+                _collect(ex, job, ready, in_flight, tries)
+            while nxt_write in ready:
+                write(ready.pop(nxt_write))
+                nxt_write += 1
+    except BaseException:
+        ex.abort()  # stop within a second: running files are lost, finished ones kept
+        sig.enter()
+        try:
+            for idx in sorted(ready):  # out of input order; a resume reorders
+                write(ready.pop(idx))
+        finally:
+            sig.critical = 0
+            sig.pending = None
+        raise
+
+
+def _run_todo(job, tally, paths, sig, lock, *, workers, scheduler, progress, n_files):
+    """Estimate ``job.todo`` into the output (``paths``: output, progress file); the
+    executor's start method."""
+    out_path, progress_path = paths
     bar = ex = None
-    counts, errors, n_rows = {}, [], 0
-
-    def args_of(idx):
-        return (idx, todo[idx], spec, speed, method, window, read_options, estimate_options,
-                chunk_cycles, ex.task_threads, None if conditions is None else conditions[todo[idx]])
-
     ok = False
     try:
         # the workers first: forked before this process opens the output or starts a thread
-        ex = _executor(workers, scheduler, len(todo),
-                       [fd for fd in (lock.fileno(),) if fd is not None])
+        ex = _executor(workers, scheduler, len(job.todo), [fd for fd in (lock.fileno(),) if fd is not None])
         if progress:
             from tqdm.auto import tqdm
 
-            bar = tqdm(total=len(files), initial=skipped, unit="file", desc="enclosed-mass",
-                       disable=not progress)
+            bar = tqdm(total=n_files, initial=n_files - len(job.todo), unit="file", desc="enclosed-mass")
         with open(out_path, "ab") as out, open(progress_path, "a", encoding="utf-8", newline="\n",
                                                 opener=nofollow_opener) as prog:
             if isinstance(ex, _Pool):  # a replacement pool (a worker died) may fork now
                 ex.inherited_fds += [out.fileno(), prog.fileno()]
-            pos = out.tell()
-            ready = {}  # index -> (index, key, text, counts, error), waiting for their turn
-            in_flight = {}  # future -> (index, executor generation)
-            tries = {}
-
-            def write_block(result):
-                nonlocal pos, n_rows
-                idx, key, text, c, err = result
-                if err and reword is not None:
-                    text, c, err = _error_block(todo[idx], method, reword(err))
-                data = text.encode("utf-8")
-                entry = {"kind": "file", "file": todo[idx], "key": key, "start": pos,
-                         "end": pos + len(data), "hash": _digest(data), "counts": c,
-                         "status": FILE_ERROR if err else "ok"}
-                sig.enter()  # a signal now waits until the block and its record are on disk
-                try:
-                    out.write(data)
-                    out.flush()
-                    os.fsync(out.fileno())
-                    prog.write(json.dumps(entry) + "\n")
-                    prog.flush()
-                    os.fsync(prog.fileno())
-                    pos += len(data)
-                    entries.append(entry)
-                    for k, v in c.items():
-                        counts[k] = counts.get(k, 0) + v
-                    if err:
-                        errors.append((todo[idx], err))
-                    else:
-                        n_rows += sum(c.values())
-                    if bar is not None:
-                        bar.update(1)
-                finally:
-                    sig.leave()
-
-            nxt_submit = nxt_write = 0
-            try:
-                while nxt_write < len(todo):
-                    while nxt_submit < len(todo) and len(in_flight) + len(ready) < ex.capacity:
-                        if isinstance(ex, _Serial):
-                            ready[nxt_submit] = _task(args_of(nxt_submit))
-                        else:
-                            in_flight[ex.submit(_task, args_of(nxt_submit))] = (nxt_submit,
-                                                                               ex.generation)
-                        nxt_submit += 1
-                    if nxt_write not in ready:
-                        for fut in ex.wait(list(in_flight)):
-                            idx, gen = in_flight.pop(fut)
-                            try:
-                                ready[idx] = ex.result(fut)
-                            except Exception as exc:  # a worker died or the task failed there
-                                tries[idx] = tries.get(idx, 0) + 1
-                                if tries[idx] < 2 and ex.recover(exc, gen):
-                                    in_flight[ex.submit(_task, args_of(idx))] = (idx,
-                                                                                 ex.generation)
-                                else:
-                                    ready[idx] = (idx, _content_key(todo[idx]), *_error_block(
-                                        todo[idx], method,
-                                        f"worker failed ({type(exc).__name__}: {exc}); "
-                                        "out of memory or a crash?"))
-                    while nxt_write in ready:
-                        write_block(ready.pop(nxt_write))
-                        nxt_write += 1
-            except BaseException:
-                ex.abort()  # stop within a second: running files are lost, finished ones kept
-                sig.enter()
-                try:
-                    for idx in sorted(ready):  # out of input order; a resume reorders
-                        write_block(ready.pop(idx))
-                finally:
-                    sig.critical = 0
-                    sig.pending = None
-                raise
+            _drive(ex, job, _BlockWriter(job, out, prog, sig, tally, bar).write, sig)
         ok = True
     finally:
         if ex is not None:
             ex.close(cancel=not ok)
         if bar is not None:
             bar.close()
+    return ex.start_method
 
-    # ---- blocks in input order (a resume after a change appended at the end), and only
-    # of the inputs named now (a removed or renamed file's rows would stay, or come twice)
+
+def _in_input_order(entries, abs_files, out_path, head, progress_path, sig):
+    """(rows per status of the inputs, dropped files): the blocks put in input order (a resume
+    after a change appended at the end), and only of the inputs named now (a removed or
+    renamed file's rows would stay, or come twice)."""
     rank = {a: k for k, a in enumerate(abs_files)}
     dropped = tuple(e["file"] for e in entries if e["key"][0] not in rank)
     mine = sorted((e for e in entries if e["key"][0] in rank), key=lambda e: rank[e["key"][0]])
     if mine != entries:
         sig.enter()
         try:
-            entries = _rewrite_blocks(out_path, head, entries, mine, progress_path)
+            _rewrite_blocks(out_path, head, entries, mine, progress_path)
         finally:
             sig.leave()
     output_counts = {}
     for e in mine:
         for k, v in e["counts"].items():
             output_counts[k] = output_counts.get(k, 0) + v
-    counts.pop(FILE_ERROR, None)
-    return BatchSummary(out_path, progress_path, len(files), len(todo), skipped, tuple(errors),
-                        n_rows, counts, time.perf_counter() - t_start, output_counts, workers,
-                        ex.start_method, dropped)
+    return output_counts, dropped
+
+
+def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock, *, method, window,
+                workers, scheduler, resume, progress, read_options, estimate_options,
+                chunk_cycles, t_start, reword, conditions=None):
+    """:func:`run_batch` with its arguments checked and the output locked: open or resume the
+    output, estimate the files to do, put the blocks in input order."""
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    abs_files = [os.path.abspath(f) for f in files]
+    head, entries, done = _open_output(files, abs_files, out_path, progress_path, settings, resume)
+    todo = [f for f, a in zip(files, abs_files) if a not in done]
+    job = _Job(todo, spec, speed, method, window, read_options, estimate_options, chunk_cycles, conditions, reword)
+    tally = _Tally(entries)
+    start_method = _run_todo(job, tally, (out_path, progress_path), sig, lock, workers=workers,
+                             scheduler=scheduler, progress=progress, n_files=len(files))
+    output_counts, dropped = _in_input_order(tally.entries, abs_files, out_path, head, progress_path, sig)
+    tally.counts.pop(FILE_ERROR, None)
+    return BatchSummary(out_path, progress_path, len(files), len(todo), len(files) - len(todo), tuple(tally.errors),
+                        tally.rows, tally.counts, time.perf_counter() - t_start, output_counts, workers,
+                        start_method, dropped)
