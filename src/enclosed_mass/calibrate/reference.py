@@ -534,6 +534,216 @@ def _gauss_newton(problem, idx, z, iterations, first=None, start=None):
     return z, cov, jac, r, note
 
 
+def _read_point(k, pt, spec, data, per_point, max_cycles):
+    """(theta [rad], mean cycle [Pa], cycles to fit [Pa]) of point k, read and checked as
+    estimate does when ``data`` does not hold it."""
+    from ..io import check_pressure_plausibility, read_pressure
+
+    if data is not None:
+        return _point_cycles(data[k], per_point, max_cycles)
+    d = read_pressure(pt.file, convention=pt.angle_convention, pressure_unit=pt.pressure_unit,
+                      speed_rpm=pt.speed_rpm)
+    # as estimate does: a file in a wrong unit never gives a number
+    check_pressure_plausibility(d, point_engine(spec, pt), strict=True)
+    return _point_cycles(d, per_point, max_cycles)
+
+
+def _reference_implausible(pt, spec):
+    """Why point ``pt``'s reference (as a trapped mass) cannot be the engine's ("" if it can)."""
+    pe = point_engine(spec, pt)
+    b, g = pe.boundary, pe.geometry
+    cap = geometric_capacity(g.bore, g.stroke, g.compression_ratio, b.intake_pressure, b.intake_temperature,
+                             spec.gas.r)
+    trapped = pt.reference_mass if pt.reference_kind == "trapped" else trapped_mass_from_fresh_air(
+        pt.reference_mass, _DEFAULT_RESIDUAL, air_fuel_equivalence=spec.combustion.air_fuel_equivalence,
+        afr_stoich=spec.combustion.afr_stoich, premixed=spec.gas.charge == "premixed")
+    return plausibility(trapped, cap)
+
+
+def _read_points(points, spec, data, per_point, max_cycles, progress, dropped):
+    """(usable points, their (theta, mean cycle, fit cycles), their loads [Pa]); the others
+    appended to ``dropped`` as (row, file, reason)."""
+    usable, cycles, loads = [], [], []
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(points), unit="point", desc="reading points")
+    for k, pt in enumerate(points):
+        try:
+            theta, mean_p, fit_p = _read_point(k, pt, spec, data, per_point, max_cycles)
+        except (ValueError, OSError) as exc:
+            dropped.append((pt.row, str(pt.file), f"row {pt.row}: pressure file cannot be used: {exc}"))
+            continue
+        finally:
+            if bar is not None:
+                bar.update(1)
+        why = _reference_implausible(pt, spec)
+        if why:
+            dropped.append((pt.row, str(pt.file), f"row {pt.row}: {why}; left out"))
+            continue
+        usable.append(pt)
+        cycles.append((theta, mean_p, fit_p))
+        loads.append(_load(theta, mean_p, point_engine(spec, pt)))
+    if bar is not None:
+        bar.close()
+    return usable, cycles, loads
+
+
+def _prior_means(spec, first):
+    """Prior mean (SI) of every quantity, the IVC-temperature offset at the first point's engine."""
+    from ..estimators.ideal_gas import engine_prior_temperature
+
+    base = point_engine(spec, first)
+    return {"temperature_ivc_offset": engine_prior_temperature(base) - base.boundary.intake_temperature,
+            "temperature_ivc_per_rpm": 0.0, "temperature_ivc_per_pa": 0.0,
+            "compression_ratio": spec.geometry.compression_ratio, "tdc_phase": 0.0, "cv_scale": 1.0,
+            "residual_fraction": _DEFAULT_RESIDUAL, "pegging": 0.0}
+
+
+def _default_names(spec, usable, speeds, loads, method, warnings):
+    """The quantities fitted when none are asked for: those the points and the method can inform."""
+    names = ["temperature_ivc_offset", "compression_ratio", "tdc_phase", "cv_scale"]
+    if np.ptp(speeds) > 0:
+        names.insert(1, "temperature_ivc_per_rpm")
+    if np.ptp(loads) > 0.01 * np.mean(loads):
+        names.insert(2, "temperature_ivc_per_pa")
+    if spec.gas.model != "constant":
+        names.remove("cv_scale")
+        warnings.append("cv_scale not fitted: the engine file's gas is not 'constant' (no cv level to scale)")
+    elif method == "ideal-gas-ivc":
+        names.remove("cv_scale")
+        warnings.append("cv_scale not fitted: ideal-gas-ivc does not use cv (the points cannot inform it)")
+    if method in ("mle", "ekf", "ukf") and any(n in names for n in _MLE_NOT_FITTED):
+        # the MLE and the filters estimate their own pegging offset and heat-transfer scale,
+        # which take up what a compression ratio, TDC phase or cv error does to the compression
+        # curve; what is left of them in the (prior-dominated) mass, the map carries. Fitted
+        # too, six points are over-fitted: Cantera bench (benchmarks/reference_calibration.py
+        # --methods mle-all ekf-all mle ekf), left-out max 2.3 % (mle; 3.0 % as run per cycle)
+        # and 2.9 % (ekf, coverage 71 %), against 1.6 % for both with the map alone
+        skip = [n for n in names if n in _MLE_NOT_FITTED]
+        names = [n for n in names if n not in _MLE_NOT_FITTED]
+        warnings.append(f"{', '.join(skip)} not fitted for {method} (its offset and heat-transfer unknowns "
+                        "absorb them; the IVC-temperature map carries the rest): pass quantities to fit them")
+    if any(p.reference_kind == "fresh_air" for p in usable):
+        names.append("residual_fraction")
+    return names
+
+
+def _fitted_names(names, prior_std, warnings):
+    """``names`` without the quantities declared known (prior std 0)."""
+    bad = [n for n in names if n not in QUANTITIES]
+    if bad:
+        raise ValueError(f"unknown quantities {bad}; accepted {list(QUANTITIES)}")
+    known = [n for n in names if not prior_std[n] > 0]
+    if known:
+        names = [n for n in names if n not in known]
+        warnings.append(f"{', '.join(known)} not fitted: the engine file declares its uncertainty 0 (known)")
+    if not names:
+        raise ValueError("nothing to fit: every quantity is declared known (uncertainty 0)")
+    return names
+
+
+def _masses_before(problem, idx, per_point):
+    """Estimated masses [kg] with the engine file as it is; sets each point's noise (the
+    standard error of its per-cycle mean) when run per cycle."""
+    z = np.zeros(len(problem.names))
+    before = [problem.mass(i, problem.q(z)) for i in idx]
+    if per_point == "cycles":
+        for i in idx:
+            res = problem.mass(i, problem.q(z), pressure=problem.cycles[i][2])
+            m = res.masses[res.ok]
+            problem.noise[i] = float(np.std(m, ddof=1) / math.sqrt(m.size)) if m.size > 1 else 0.0
+    bad = [i for i in idx if not np.isfinite(before[i])]
+    if bad:
+        res = problem.mass(bad[0], problem.q(z), pressure=problem.cycles[bad[0]][2])
+        why = next((f"{c.status}: {c.message}" for c in res.cycles if not c.ok), "")
+        raise ValueError(f"the estimator accepts fewer than half the cycles of row(s) "
+                         f"{[problem.points[i].row for i in bad]} with the engine file as it is "
+                         f"(row {problem.points[bad[0]].row}: {why})")
+    return before
+
+
+def _posterior_warnings(names, cov, n_points):
+    """(correlation, posterior std in prior sigmas, warnings) of the fit's covariance."""
+    sd = np.sqrt(np.diag(cov))
+    corr = cov / np.outer(sd, sd)
+    warnings = []
+    for a in range(len(names)):
+        for b in range(a + 1, len(names)):
+            if abs(corr[a, b]) > CORRELATION_LIMIT:
+                warnings.append(f"the points cannot separate {names[a]} and {names[b]} (correlation "
+                                f"{corr[a, b]:+.2f}): only a combination of the two is calibrated")
+        if sd[a] > PRIOR_DOMINATED:
+            warnings.append(f"{names[a]} is prior-dominated (posterior standard deviation {sd[a]:.2f} of its prior's)")
+    if n_points < len(names):
+        warnings.append(f"{n_points} point(s) for {len(names)} quantities: the priors carry the rest")
+    return corr, sd, warnings
+
+
+def _left_out_fit(problem, i, idx, first, refit_left_out):
+    """(z, covariance) of the fit without point i, from the prior as the full fit (its first
+    Jacobian rows do not depend on point i's reference)."""
+    keep = [j for j in idx if j != i]
+    n = len(problem.names)
+    if not keep:
+        return np.zeros(n), np.eye(n)
+    jac0, r0 = first
+    zk, ck, _, _, _ = _gauss_newton(problem, keep, np.zeros(n), refit_left_out,
+                                    start=(jac0["jacobian"][keep], r0["residuals"][keep]))
+    return zk, ck
+
+
+def _left_out_std(problem, i, zk, ck, ref_k):
+    """Predicted standard error [kg] of point i's left-out mass; :class:`_NoMass` without one."""
+    s_i = problem.scale(i)
+    r_i = problem.residuals(zk, [i])
+    j_i = problem.jacobian(zk, [i], r_i)[0]
+    return math.sqrt(float(j_i @ ck @ j_i) * s_i**2 + (problem.floor * ref_k) ** 2)
+
+
+def _left_out_points(problem, idx, q_hat, before, first, refit_left_out, progress, warnings):
+    """(PointResult per point, left-out z, left-out covariances): each point estimated with the
+    calibration of the others."""
+    after = [problem.mass(i, q_hat) for i in idx]
+    loo = idx
+    if progress and len(idx) > 1:
+        from tqdm.auto import tqdm
+
+        loo = tqdm(idx, unit="point", desc="leave-one-point-out")
+    results, loo_z, loo_cov = [], [], []
+    for i in loo:
+        zk, ck = _left_out_fit(problem, i, idx, first, refit_left_out)
+        loo_z.append(zk)
+        loo_cov.append(ck)
+        q_k = problem.q(zk)
+        m_loo = problem.mass(i, q_k)
+        ref, ref_std = problem.reference(i, q_hat)
+        ref0, _ = problem.reference(i, {})
+        ref_k, _ = problem.reference(i, q_k)
+        pt = problem.points[i]
+        try:
+            se = _left_out_std(problem, i, zk, ck, ref_k)
+        except _NoMass:
+            se = math.nan
+            warnings.append(f"row {pt.row}: the estimator accepts fewer than half its cycles with the "
+                            "calibration of the other points (no left-out error)")
+        results.append(PointResult(pt.row, str(pt.file), pt.speed_rpm, problem.loads[i], ref, ref_std, ref0, ref_k,
+                                   before[i], after[i], m_loo, se, problem.temperature(i, q_hat)))
+    return results, loo_z, loo_cov
+
+
+def _range_warnings(names, q_hat):
+    """A warning per fitted value outside the engine file's accepted range."""
+    out = []
+    for n in names:
+        lo, hi = _RANGE[n]
+        if not lo <= q_hat[n] <= hi:
+            out.append(f"{n} = {q_hat[n]:.4g} is outside the engine file's accepted {lo:g}..{hi:g}: the "
+                       "calibrated file holds the range's end")
+    return out
+
+
 def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str = "mle", window="compression",
                            estimate_options=None, quantities=None, model_floor: float = 0.005, iterations: int = 8,
                            progress: bool = False, left_out=(), refit_left_out: int = 6,
@@ -584,171 +794,33 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
         raise ValueError(f"method {method!r} has no temperature prior to calibrate; accepted {list(_TEMPERATURE_METHODS)}")
     if per_point not in ("cycles", "mean_cycle"):
         raise ValueError(f"per_point = {per_point!r}; accepted 'cycles' or 'mean_cycle'")
-    from ..io import check_pressure_plausibility, read_pressure
-
     warnings, dropped = [], list(left_out)
-    usable, cycles, loads = [], [], []
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=len(points), unit="point", desc="reading points")
-    for k, pt in enumerate(points):
-        try:
-            d = data[k] if data is not None else read_pressure(pt.file, convention=pt.angle_convention,
-                                                                pressure_unit=pt.pressure_unit, speed_rpm=pt.speed_rpm)
-            if data is None:  # as estimate does: a file in a wrong unit never gives a number
-                check_pressure_plausibility(d, point_engine(spec, pt), strict=True)
-            theta, mean_p, fit_p = _point_cycles(d, per_point, max_cycles)
-        except (ValueError, OSError) as exc:
-            dropped.append((pt.row, str(pt.file), f"row {pt.row}: pressure file cannot be used: {exc}"))
-            continue
-        finally:
-            if bar is not None:
-                bar.update(1)
-        pe = point_engine(spec, pt)
-        b, g = pe.boundary, pe.geometry
-        cap = geometric_capacity(g.bore, g.stroke, g.compression_ratio, b.intake_pressure, b.intake_temperature,
-                                 spec.gas.r)
-        trapped = pt.reference_mass if pt.reference_kind == "trapped" else trapped_mass_from_fresh_air(
-            pt.reference_mass, _DEFAULT_RESIDUAL, air_fuel_equivalence=spec.combustion.air_fuel_equivalence,
-            afr_stoich=spec.combustion.afr_stoich, premixed=spec.gas.charge == "premixed")
-        why = plausibility(trapped, cap)
-        if why:
-            dropped.append((pt.row, str(pt.file), f"row {pt.row}: {why}; left out"))
-            continue
-        usable.append(pt)
-        cycles.append((theta, mean_p, fit_p))
-        loads.append(_load(theta, mean_p, pe))
-    if bar is not None:
-        bar.close()
+    usable, cycles, loads = _read_points(points, spec, data, per_point, max_cycles, progress, dropped)
     if not usable:
         raise ValueError("no usable point: " + "; ".join(r for _, _, r in dropped))
-
-    prior_std = prior_uncertainty(spec)
-    base = point_engine(spec, usable[0])
-    from ..estimators.ideal_gas import engine_prior_temperature
-
-    offset0 = engine_prior_temperature(base) - base.boundary.intake_temperature
-    mu = {"temperature_ivc_offset": offset0, "temperature_ivc_per_rpm": 0.0, "temperature_ivc_per_pa": 0.0,
-          "compression_ratio": spec.geometry.compression_ratio, "tdc_phase": 0.0, "cv_scale": 1.0,
-          "residual_fraction": _DEFAULT_RESIDUAL, "pegging": 0.0}
+    mu = _prior_means(spec, usable[0])
     speeds = np.array([p.speed_rpm for p in usable])
-    if quantities is None:
-        names = ["temperature_ivc_offset", "compression_ratio", "tdc_phase", "cv_scale"]
-        if np.ptp(speeds) > 0:
-            names.insert(1, "temperature_ivc_per_rpm")
-        if np.ptp(loads) > 0.01 * np.mean(loads):
-            names.insert(2, "temperature_ivc_per_pa")
-        if spec.gas.model != "constant":
-            names.remove("cv_scale")
-            warnings.append("cv_scale not fitted: the engine file's gas is not 'constant' (no cv level to scale)")
-        elif method == "ideal-gas-ivc":
-            names.remove("cv_scale")
-            warnings.append("cv_scale not fitted: ideal-gas-ivc does not use cv (the points cannot inform it)")
-        if method in ("mle", "ekf", "ukf") and any(n in names for n in _MLE_NOT_FITTED):
-            # the MLE and the filters estimate their own pegging offset and heat-transfer scale,
-            # which take up what a compression ratio, TDC phase or cv error does to the compression
-            # curve; what is left of them in the (prior-dominated) mass, the map carries. Fitted
-            # too, six points are over-fitted: Cantera bench (benchmarks/reference_calibration.py
-            # --methods mle-all ekf-all mle ekf), left-out max 2.3 % (mle; 3.0 % as run per cycle)
-            # and 2.9 % (ekf, coverage 71 %), against 1.6 % for both with the map alone
-            skip = [n for n in names if n in _MLE_NOT_FITTED]
-            names = [n for n in names if n not in _MLE_NOT_FITTED]
-            warnings.append(f"{', '.join(skip)} not fitted for {method} (its offset and heat-transfer unknowns "
-                            "absorb them; the IVC-temperature map carries the rest): pass quantities to fit them")
-        if any(p.reference_kind == "fresh_air" for p in usable):
-            names.append("residual_fraction")
-    else:
-        names = list(quantities)
-        bad = [n for n in names if n not in QUANTITIES]
-        if bad:
-            raise ValueError(f"unknown quantities {bad}; accepted {list(QUANTITIES)}")
-    prior_std = {**prior_std, **(prior_std_override or {})}
-    known = [n for n in names if not prior_std[n] > 0]
-    if known:
-        names = [n for n in names if n not in known]
-        warnings.append(f"{', '.join(known)} not fitted: the engine file declares its uncertainty 0 (known)")
-    if not names:
-        raise ValueError("nothing to fit: every quantity is declared known (uncertainty 0)")
+    names = list(quantities) if quantities is not None else _default_names(spec, usable, speeds, loads, method,
+                                                                           warnings)
+    prior_std = {**prior_uncertainty(spec), **(prior_std_override or {})}
+    names = _fitted_names(names, prior_std, warnings)
     problem = _Problem(spec, usable, cycles, loads, names, mu, prior_std, method, window, dict(estimate_options or {}),
                        float(speeds.mean()), float(np.mean(loads)), model_floor)
     idx = list(range(len(usable)))
-    z = np.zeros(len(names))
-    before = [problem.mass(i, problem.q(z)) for i in idx]
-    if per_point == "cycles":
-        for i in idx:
-            res = problem.mass(i, problem.q(z), pressure=problem.cycles[i][2])
-            m = res.masses[res.ok]
-            problem.noise[i] = float(np.std(m, ddof=1) / math.sqrt(m.size)) if m.size > 1 else 0.0
-    if not np.all(np.isfinite(before)):
-        bad = [i for i in idx if not np.isfinite(before[i])]
-        res = problem.mass(bad[0], problem.q(z), pressure=problem.cycles[bad[0]][2])
-        why = next((f"{c.status}: {c.message}" for c in res.cycles if not c.ok), "")
-        raise ValueError(f"the estimator accepts fewer than half the cycles of row(s) {[usable[i].row for i in bad]} "
-                         f"with the engine file as it is (row {usable[bad[0]].row}: {why})")
-    jac0, r0 = {}, {}
-    z, cov, jac, r_hat, note = _gauss_newton(problem, idx, z, iterations, first=(jac0, r0))
+    before = _masses_before(problem, idx, per_point)
+    first = ({}, {})  # the full fit's first Jacobian and residuals, the left-out fits' first step
+    z, cov, jac, _, note = _gauss_newton(problem, idx, np.zeros(len(names)), iterations, first=first)
     if note:
         warnings.append(note)
-    cov = np.linalg.inv(jac.T @ jac + np.eye(len(names)))
     q_hat = problem.q(z)
-    sd = np.sqrt(np.diag(cov))
-    corr = cov / np.outer(sd, sd)
-    for a in range(len(names)):
-        for b in range(a + 1, len(names)):
-            if abs(corr[a, b]) > CORRELATION_LIMIT:
-                warnings.append(f"the points cannot separate {names[a]} and {names[b]} (correlation "
-                                f"{corr[a, b]:+.2f}): only a combination of the two is calibrated")
-        if sd[a] > PRIOR_DOMINATED:
-            warnings.append(f"{names[a]} is prior-dominated (posterior standard deviation {sd[a]:.2f} of its prior's)")
-    if len(usable) < len(names):
-        warnings.append(f"{len(usable)} point(s) for {len(names)} quantities: the priors carry the rest")
-
-    results = []
-    after = [problem.mass(i, q_hat) for i in idx]
-    loo, loo_z, loo_cov = idx, [], []
-    if progress and len(idx) > 1:
-        from tqdm.auto import tqdm
-
-        loo = tqdm(idx, unit="point", desc="leave-one-point-out")
-    for i in loo:
-        keep = [j for j in idx if j != i]
-        if keep:
-            # the fit without point i, from the prior as the full fit (its first Jacobian rows
-            # do not depend on point i's reference)
-            zk, ck, _, _, _ = _gauss_newton(problem, keep, np.zeros(len(names)), refit_left_out,
-                                            start=(jac0["jacobian"][keep], r0["residuals"][keep]))
-        else:
-            zk, ck = np.zeros(len(names)), np.eye(len(names))
-        loo_z.append(zk)
-        loo_cov.append(ck)
-        q_k = problem.q(zk)
-        m_loo = problem.mass(i, q_k)
-        ref, ref_std = problem.reference(i, q_hat)
-        ref0, _ = problem.reference(i, {})
-        ref_k, _ = problem.reference(i, q_k)
-        s_i = problem.scale(i)
-        try:
-            r_i = problem.residuals(zk, [i])
-            j_i = problem.jacobian(zk, [i], r_i)[0]
-            se = math.sqrt(float(j_i @ ck @ j_i) * s_i**2 + (model_floor * ref_k) ** 2)
-        except _NoMass:
-            se = math.nan
-            warnings.append(f"row {usable[i].row}: the estimator accepts fewer than half its cycles with the "
-                            "calibration of the other points (no left-out error)")
-        results.append(PointResult(usable[i].row, str(usable[i].file), usable[i].speed_rpm, loads[i], ref, ref_std,
-                                   ref0, ref_k, before[i], after[i], m_loo, se, problem.temperature(i, q_hat)))
-    values = {n: float(q_hat[n]) for n in names}
-    std = {n: float(s * prior_std[n]) for n, s in zip(names, sd)}
+    corr, sd, posterior_notes = _posterior_warnings(names, cov, len(usable))
+    warnings.extend(posterior_notes)
+    results, loo_z, loo_cov = _left_out_points(problem, idx, q_hat, before, first, refit_left_out, progress, warnings)
     cal_spec = problem.calibrated_spec(q_hat, cov, idx)
     warnings.extend(sorted(problem.notes))
-    for n in names:
-        lo, hi = _RANGE[n]
-        if not lo <= q_hat[n] <= hi:
-            warnings.append(f"{n} = {q_hat[n]:.4g} is outside the engine file's accepted {lo:g}..{hi:g}: the "
-                            "calibrated file holds the range's end")
-    return ReferenceCalibration(tuple(names), values, std, {n: mu[n] for n in names},
+    warnings.extend(_range_warnings(names, q_hat))
+    return ReferenceCalibration(tuple(names), {n: float(q_hat[n]) for n in names},
+                                {n: float(s * prior_std[n]) for n, s in zip(names, sd)}, {n: mu[n] for n in names},
                                 {n: prior_std[n] for n in names}, corr, cal_spec, problem.speed_center,
                                 problem.load_center, tuple(results), tuple(dropped), tuple(warnings), method,
                                 window if isinstance(window, str) else "custom",
