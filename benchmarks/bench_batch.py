@@ -51,20 +51,19 @@ LANES = 8
 
 # ----------------------------------------------------------------- (a) reference kernels
 @njit(cache=True, parallel=True)
-def row_by_row_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h, l1, l2,
-                   z10, z20, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag):
+def row_by_row_rk4(y, q, field, settings, z10, z20, out):
     """The previous ``observe_batch_rk4``: the single-cycle kernel row by row (before)."""
     for c in prange(y.shape[0]):
-        kernels.observe_cycle_rk4(y[c], q[c], alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h,
-                                  l1, l2, z10[c], z20[c], cubic, t_min, t_max, t_div,
-                                  out_z1[c], out_z2[c], out_flag[c])
+        kernels.observe_cycle_rk4(y[c], q[c], field, settings, z10[c], z20[c],
+                                  kernels.ObserverOutput(out.z1[c], out.z2[c], out.flag[c]))
 
 
 def run_row_by_row(Y, cg, cm, h, z10, z20):
     out = [np.empty_like(Y), np.empty_like(Y), np.empty(Y.shape, np.int8)]
-    row_by_row_rk4(Y, np.zeros((Y.shape[0], 0)), cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2,
-                   cm.a2, cg.z2_scale, h, bo.LAM * math.sqrt(2), bo.LAM**2, z10, z20, True, 150.0,
-                   4000.0, 1e5, *out)
+    row_by_row_rk4(Y, np.zeros((Y.shape[0], 0)),
+                   kernels.ObserverField(cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2, cm.a2, cg.z2_scale, h),
+                   kernels.ObserverSettings(bo.LAM * math.sqrt(2), bo.LAM**2, True, 150.0, 4000.0, 1e5),
+                   z10, z20, kernels.ObserverOutput(*out))
     return out
 
 

@@ -52,9 +52,10 @@ def setup(n_cycles):
 
 def run_numba(Y, cg, cm, h, z10, z20):
     out = [np.empty_like(Y), np.empty_like(Y), np.empty(Y.shape, np.int8)]
-    kernels.observe_batch_rk4(Y, np.zeros((Y.shape[0], 0)), cg.alpha, cm.alpha, cg.beta,
-                              cm.beta, cg.a2, cm.a2, cg.z2_scale, h, LAM * math.sqrt(2), LAM**2,
-                              z10, z20, True, 150.0, 4000.0, 1e5, *out)
+    kernels.observe_batch_rk4(Y, np.zeros((Y.shape[0], 0)),
+                              kernels.ObserverField(cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2, cm.a2, cg.z2_scale, h),
+                              kernels.ObserverSettings(LAM * math.sqrt(2), LAM**2, True, 150.0, 4000.0, 1e5),
+                              z10, z20, kernels.ObserverOutput(*out))
     return out
 
 

@@ -244,9 +244,9 @@ def test_implausible_samples_are_masked():
     y = np.full(8, 1e5)
     one = np.ones(8)
     z1, z2, fl = np.empty(8), np.empty(8), np.empty(8, np.int8)
-    kernels.observe_cycle_rk4(y, np.zeros(0), 0 * one, 0 * one[:-1], 0 * one, 0 * one[:-1],
-                              0 * one, 0 * one[:-1], -one, 1e-6, 0.0, 0.0, 1e5, 1e3, True,
-                              150.0, 4000.0, 1e5, z1, z2, fl)
+    field = kernels.ObserverField(0 * one, 0 * one[:-1], 0 * one, 0 * one[:-1], 0 * one, 0 * one[:-1], -one, 1e-6)
+    kernels.observe_cycle_rk4(y, np.zeros(0), field, kernels.ObserverSettings(0.0, 0.0, True, 150.0, 4000.0, 1e5),
+                              1e5, 1e3, kernels.ObserverOutput(z1, z2, fl))
     assert np.all(fl == kernels.FLAG_IMPLAUSIBLE) and np.all(np.isfinite(z2))
 
 
@@ -292,13 +292,12 @@ def test_batch_kernel_equals_single_cycle_bit_for_bit(motored):
     z20 = cg.z2_scale[0] * Y[:, 0] * T0
     q = np.zeros((8, 0))
     out = [np.empty_like(Y), np.empty_like(Y), np.empty(Y.shape, np.int8)]
-    kernels.observe_batch_rk4(Y, q, cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2, cm.a2, cg.z2_scale,
-                              h, l1, l2, z10, z20, True, 150.0, 4000.0, 1e5, *out)
+    field = kernels.ObserverField(cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2, cm.a2, cg.z2_scale, h)
+    settings = kernels.ObserverSettings(l1, l2, True, 150.0, 4000.0, 1e5)
+    kernels.observe_batch_rk4(Y, q, field, settings, z10, z20, kernels.ObserverOutput(*out))
     for c in range(8):
         o = [np.empty(thw.size), np.empty(thw.size), np.empty(thw.size, np.int8)]
-        kernels.observe_cycle_rk4(Y[c], q[c], cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2,
-                                  cm.a2, cg.z2_scale, h, l1, l2, z10[c], z20[c], True, 150.0,
-                                  4000.0, 1e5, *o)
+        kernels.observe_cycle_rk4(Y[c], q[c], field, settings, z10[c], z20[c], kernels.ObserverOutput(*o))
         assert np.array_equal(o[0], out[0][c], equal_nan=True)
         assert np.array_equal(o[1], out[1][c], equal_nan=True)
         assert np.array_equal(o[2], out[2][c])
@@ -346,14 +345,14 @@ def _window_coefficients(thw, lam=2e4):
 def _batch_vs_single(Y, q, T0, cg, cm, h, l1, l2, cubic):
     z10 = Y[:, 0].copy()
     z20 = cg.z2_scale[0] * np.where(np.isfinite(Y[:, 0]), Y[:, 0], 1e5) * T0
-    common = (cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2, cm.a2, cg.z2_scale, h, l1, l2)
+    field = kernels.ObserverField(cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2, cm.a2, cg.z2_scale, h)
+    settings = kernels.ObserverSettings(l1, l2, cubic, 150.0, 4000.0, 1e5)
     out = [np.empty_like(Y), np.empty_like(Y), np.empty(Y.shape, np.int8)]
-    kernels.observe_batch_rk4(Y, q, *common, z10, z20, cubic, 150.0, 4000.0, 1e5, *out)
+    kernels.observe_batch_rk4(Y, q, field, settings, z10, z20, kernels.ObserverOutput(*out))
     n = Y.shape[1]
     for c in range(Y.shape[0]):
         o = [np.empty(n), np.empty(n), np.empty(n, np.int8)]
-        kernels.observe_cycle_rk4(Y[c], q[c], *common, z10[c], z20[c], cubic, 150.0, 4000.0,
-                                  1e5, *o)
+        kernels.observe_cycle_rk4(Y[c], q[c], field, settings, z10[c], z20[c], kernels.ObserverOutput(*o))
         assert np.array_equal(o[0], out[0][c], equal_nan=True), c
         assert np.array_equal(o[1], out[1][c], equal_nan=True), c
         assert np.array_equal(o[2], out[2][c]), c

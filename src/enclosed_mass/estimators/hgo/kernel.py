@@ -57,6 +57,8 @@ The paper, eqs. (14), (22)-(26); PAPER-NOTES items 1 and 2.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit, prange
 
@@ -70,6 +72,9 @@ __all__ = [
     "T_MIN",
     "T_MAX",
     "T_DIVERGED",
+    "ObserverField",
+    "ObserverSettings",
+    "ObserverOutput",
     "observer_rates",
     "observer_rk4_step",
     "state_flag",
@@ -87,6 +92,65 @@ FLAG_DIVERGED = 3
 T_MIN, T_MAX = 150.0, 4000.0
 #: Divergence bound [K]: an observer temperature beyond it in magnitude stops the cycle.
 T_DIVERGED = 1.0e5
+
+
+class ObserverField(NamedTuple):
+    """Coefficients of the observer field on a window's grid and at its half steps, and the step.
+
+    Attributes
+    ----------
+    alpha, beta : float64[n] [1/s]
+        Coefficients of the triangular field on the grid (see module docstring).
+    alpha_m, beta_m : float64[n-1] [1/s]
+        The same at the half steps (empty for the Euler kernels).
+    a2 : float64[n] [1/m3]; a2_m : float64[n-1] [1/m3]
+        :math:`a_2 = -r/(c_v V)` on the grid and at the half steps.
+    z2_scale : float64[n] [1/(s K)]
+        :math:`a_4 k_1` on the grid (temperature check only; :math:`z_2 = a_4 k_1 p T`).
+    h : float [s]
+        Time step (:math:`\\Delta\\theta/\\omega` for RK4).
+    """
+
+    alpha: np.ndarray
+    alpha_m: np.ndarray
+    beta: np.ndarray
+    beta_m: np.ndarray
+    a2: np.ndarray
+    a2_m: np.ndarray
+    z2_scale: np.ndarray
+    h: float
+
+
+class ObserverSettings(NamedTuple):
+    """Gains, half-step interpolation and temperature bounds of an observer run.
+
+    Attributes
+    ----------
+    l1 : float [1/s]; l2 : float [1/s^2]
+        :math:`\\lambda K_{0,1}`, :math:`\\lambda^2 K_{0,2}`.
+    cubic : bool
+        Half-step interpolation of ``y`` and ``q``: cubic (True) or linear (False; RK4 only).
+    t_min, t_max : float [K]
+        Plausible temperature range; outside it the sample is flagged implausible.
+    t_div : float [K]
+        Divergence bound: :math:`|\\hat T| > t_{div}` stops the integration.
+    """
+
+    l1: float
+    l2: float
+    cubic: bool
+    t_min: float
+    t_max: float
+    t_div: float
+
+
+class ObserverOutput(NamedTuple):
+    """Per-sample observer output, written in place: ``z1`` [Pa], ``z2`` [Pa/s] (float64) and
+    ``flag`` (int8), each [n] for one cycle or [cycles, n]."""
+
+    z1: np.ndarray
+    z2: np.ndarray
+    flag: np.ndarray
 
 
 @njit(cache=True, inline="always")
@@ -169,32 +233,31 @@ def _fill_flag(out_z1, out_z2, out_flag, start, code):
 
 
 @njit(cache=True, inline="always")
-def _start_cycle(y, q, out_z1, out_z2, out_flag):
+def _start_cycle(y, q, out):
     """(has heat release, n): the samples before the first bad input are integrated; that
     sample and every later one are flagged bad input."""
     has_q = q.shape[0] > 0
     n = _first_bad_input(y, q, has_q)
-    _fill_flag(out_z1, out_z2, out_flag, n, FLAG_BAD_INPUT)
+    _fill_flag(out.z1, out.z2, out.flag, n, FLAG_BAD_INPUT)
     return has_q, n
 
 
 @njit(cache=True, inline="always")
-def _record_sample(z1, z2, i, z2_scale, t_min, t_max, t_div, out_z1, out_z2, out_flag):
+def _record_sample(z1, z2, i, z2_scale, settings, out):
     """Store state ``i`` and its flag; on divergence flag it and every later sample and
     return True (the integration stops)."""
-    f = state_flag(z1, z2, z2_scale, t_min, t_max, t_div)
+    f = state_flag(z1, z2, z2_scale, settings.t_min, settings.t_max, settings.t_div)
     if f == FLAG_DIVERGED:
-        _fill_flag(out_z1, out_z2, out_flag, i, FLAG_DIVERGED)
+        _fill_flag(out.z1, out.z2, out.flag, i, FLAG_DIVERGED)
         return True
-    out_z1[i] = z1
-    out_z2[i] = z2
-    out_flag[i] = f
+    out.z1[i] = z1
+    out.z2[i] = z2
+    out.flag[i] = f
     return False
 
 
 @njit(cache=True)
-def observe_cycle_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h, l1, l2,
-                      z1_initial, z2_initial, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag):
+def observe_cycle_rk4(y, q, field, settings, z1_initial, z2_initial, out):
     r"""High-gain observer over one cycle window, classic RK4 at the sample resolution.
 
     Parameters
@@ -203,43 +266,29 @@ def observe_cycle_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h,
         Measured pressure on a uniform crank-angle grid (the window only).
     q : float64[n] or float64[0] [W]
         Heat-release rate on the grid; length 0 means no heat release.
-    alpha, beta : float64[n] [1/s]
-        Coefficients of the triangular field on the grid (see module docstring).
-    alpha_m, beta_m : float64[n-1] [1/s]
-        The same at the half steps.
-    a2 : float64[n] [1/m3]; a2_m : float64[n-1] [1/m3]
-        :math:`a_2 = -r/(c_v V)` on the grid and at the half steps.
-    z2_scale : float64[n] [1/(s K)]
-        :math:`a_4 k_1` on the grid (temperature check only; :math:`z_2 = a_4 k_1 p T`).
-    h : float [s]
-        Time step :math:`\Delta\theta/\omega`.
-    l1 : float [1/s]; l2 : float [1/s^2]
-        :math:`\lambda K_{0,1}`, :math:`\lambda^2 K_{0,2}`.
+    field : ObserverField
+        Coefficients on the grid and at the half steps; ``h`` [s] is :math:`\Delta\theta/\omega`.
+    settings : ObserverSettings
     z1_initial : float [Pa]; z2_initial : float [Pa/s]
         Initial state at the first sample.
-    cubic : bool
-        Half-step interpolation of ``y`` and ``q``: cubic (True) or linear (False).
-    t_min, t_max : float [K]
-        Plausible temperature range; outside it the sample is flagged implausible.
-    t_div : float [K]
-        Divergence bound: :math:`|\hat T| > t_{div}` stops the integration.
-    out_z1, out_z2 : float64[n] ([Pa], [Pa/s]); out_flag : int8[n]
-        Outputs, written in place.
+    out : ObserverOutput of float64[n], float64[n], int8[n]
+        Written in place.
     """
-    has_q, n = _start_cycle(y, q, out_z1, out_z2, out_flag)
+    has_q, n = _start_cycle(y, q, out)
+    f, s = field, settings
     z1, z2 = z1_initial, z2_initial
     for i in range(n):
-        if _record_sample(z1, z2, i, z2_scale[i], t_min, t_max, t_div, out_z1, out_z2, out_flag):
+        if _record_sample(z1, z2, i, f.z2_scale[i], s, out):
             return
         if i == n - 1:
             break
         qi = q[i] if has_q else 0.0
         qn = q[i + 1] if has_q else 0.0
-        qm = _mid(q, i, n, cubic) if has_q else 0.0
-        ym = _mid(y, i, n, cubic)
-        z1, z2 = observer_rk4_step(z1, z2, h, alpha[i], alpha_m[i], alpha[i + 1], beta[i], beta_m[i],
-                                   beta[i + 1], a2[i] * qi, a2_m[i] * qm, a2[i + 1] * qn, y[i], ym,
-                                   y[i + 1], l1, l2)
+        qm = _mid(q, i, n, s.cubic) if has_q else 0.0
+        ym = _mid(y, i, n, s.cubic)
+        z1, z2 = observer_rk4_step(z1, z2, f.h, f.alpha[i], f.alpha_m[i], f.alpha[i + 1], f.beta[i], f.beta_m[i],
+                                   f.beta[i + 1], f.a2[i] * qi, f.a2_m[i] * qm, f.a2[i + 1] * qn, y[i], ym,
+                                   y[i + 1], s.l1, s.l2)
 
 
 #: Cycles advanced together by :func:`observe_batch_rk4`: independent dependency chains
@@ -256,13 +305,18 @@ _BENIGN_Z2 = -1.0e5  # its arithmetic finite and normal; its results are never s
 
 
 @njit(cache=True, error_model="numpy")
-def _lanes_step(w, al0, alm, al1, be0, bem, be1, b0, bm, b1, h, l1, l2, i, z2_scale,
-                t_min, t_max, t_div):
+def _lanes_step(w, field, settings, i):
     """One RK4 step, sample ``i`` to ``i + 1``, of every lane (the arithmetic of
     :func:`observe_cycle_rk4`, in the same order), then the :func:`state_flag` of the new
     state into ``w[_FL]`` (``z2_scale`` of sample ``i + 1``): the same tests on the same ``t``,
     written without branches (as 0., 2., 3.). Lanes that do not step (``i + 1 >= end``)
     are reset to the benign state."""
+    f = field
+    al0, alm, al1 = f.alpha[i], f.alpha_m[i], f.alpha[i + 1]
+    be0, bem, be1 = f.beta[i], f.beta_m[i], f.beta[i + 1]
+    b0, bm, b1 = f.a2[i], f.a2_m[i], f.a2[i + 1]
+    h, z2_scale = f.h, f.z2_scale[i + 1]
+    l1, l2, t_min, t_max, t_div = settings.l1, settings.l2, settings.t_min, settings.t_max, settings.t_div
     fn = float(i + 1)
     for k in range(LANES):
         na, nb = observer_rk4_step(w[_Z1 * LANES + k], w[_Z2 * LANES + k], h, al0, alm, al1, be0, bem, be1,
@@ -280,8 +334,7 @@ def _lanes_step(w, al0, alm, al1, be0, bem, be1, b0, bm, b1, h, l1, l2, i, z2_sc
 
 
 @njit(cache=True)
-def _observe_lanes_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h, l1, l2,
-                       z1_initial, z2_initial, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag, c0, m):
+def _observe_lanes_rk4(y, q, field, settings, z1_initial, z2_initial, out, c0, m):
     """Rows ``c0 .. c0+m-1`` (``m <= LANES``) of :func:`observe_batch_rk4` in lock-step.
 
     Lane ``k`` performs exactly the arithmetic of :func:`observe_cycle_rk4` on row
@@ -294,6 +347,7 @@ def _observe_lanes_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h
     diverged lanes, stores the live lanes' samples and gathers their next inputs.
     """
     has_q = q.shape[1] > 0
+    s, out_z1, out_z2, out_flag = settings, out.z1, out.z2, out.flag
     stop = np.zeros(LANES, np.int64)
     end = np.zeros(LANES, np.int64)
     w = np.zeros(_NW * LANES)
@@ -311,7 +365,8 @@ def _observe_lanes_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h
         if nk > 0:
             w[_Z1 * LANES + k] = z1_initial[c]
             w[_Z2 * LANES + k] = z2_initial[c]
-            w[_FL * LANES + k] = state_flag(z1_initial[c], z2_initial[c], z2_scale[0], t_min, t_max, t_div)
+            w[_FL * LANES + k] = state_flag(z1_initial[c], z2_initial[c], field.z2_scale[0], s.t_min, s.t_max,
+                                            s.t_div)
         nmax = max(nmax, nk)
     for i in range(nmax):
         n_step = 0
@@ -331,12 +386,12 @@ def _observe_lanes_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h
                 n_step += 1
                 yc = y[c]
                 w[_Y0 * LANES + k] = yc[i]
-                w[_YM * LANES + k] = _mid(yc, i, stop[k], cubic)
+                w[_YM * LANES + k] = _mid(yc, i, stop[k], s.cubic)
                 w[_Y1 * LANES + k] = yc[i + 1]
                 if has_q:
                     qc = q[c]
                     w[_Q0 * LANES + k] = qc[i]
-                    w[_QM * LANES + k] = _mid(qc, i, stop[k], cubic)
+                    w[_QM * LANES + k] = _mid(qc, i, stop[k], s.cubic)
                     w[_Q1 * LANES + k] = qc[i + 1]
             else:  # the lane ends after this sample: benign inputs from now on
                 w[_Y0 * LANES + k] = _BENIGN_Z1
@@ -347,13 +402,11 @@ def _observe_lanes_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h
                 w[_Q1 * LANES + k] = 0.0
         if n_step == 0:
             break
-        _lanes_step(w, alpha[i], alpha_m[i], alpha[i + 1], beta[i], beta_m[i], beta[i + 1],
-                    a2[i], a2_m[i], a2[i + 1], h, l1, l2, i, z2_scale[i + 1], t_min, t_max, t_div)
+        _lanes_step(w, field, s, i)
 
 
 @njit(cache=True, parallel=True)
-def observe_batch_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h, l1, l2,
-                      z1_initial, z2_initial, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag):
+def observe_batch_rk4(y, q, field, settings, z1_initial, z2_initial, out):
     r""":func:`observe_cycle_rk4` over many cycles, in lane groups run in parallel.
 
     ``y`` is float64[cycles, n]; ``q`` float64[cycles, n] or float64[cycles, 0];
@@ -376,38 +429,35 @@ def observe_batch_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h,
     for g in prange((nc + LANES - 1) // LANES):
         c0 = g * LANES
         if nc - c0 == 1:  # a lone cycle: the lanes would only add padding work
-            observe_cycle_rk4(y[c0], q[c0], alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h,
-                              l1, l2, z1_initial[c0], z2_initial[c0], cubic, t_min, t_max, t_div,
-                              out_z1[c0], out_z2[c0], out_flag[c0])
+            observe_cycle_rk4(y[c0], q[c0], field, settings, z1_initial[c0], z2_initial[c0],
+                              ObserverOutput(out.z1[c0], out.z2[c0], out.flag[c0]))
             continue
-        _observe_lanes_rk4(y, q, alpha, alpha_m, beta, beta_m, a2, a2_m, z2_scale, h, l1, l2,
-                           z1_initial, z2_initial, cubic, t_min, t_max, t_div, out_z1, out_z2, out_flag,
-                           c0, min(LANES, nc - c0))
+        _observe_lanes_rk4(y, q, field, settings, z1_initial, z2_initial, out, c0, min(LANES, nc - c0))
 
 
 @njit(cache=True)
-def observe_cycle_euler(y, q, alpha, beta, a2, z2_scale, h, l1, l2, z1_initial, z2_initial, t_min, t_max,
-                        t_div, out_z1, out_z2, out_flag):
+def observe_cycle_euler(y, q, field, settings, z1_initial, z2_initial, out):
     r"""Explicit-Euler observer on a fixed time grid (the paper's 50 us; reproduction only).
 
-    Same arguments as :func:`observe_cycle_rk4` without half-step arrays; ``y``, ``q`` and
-    the coefficients are given on the integration grid of step ``h`` [s].
+    Same arguments as :func:`observe_cycle_rk4` (the half-step arrays of ``field`` and
+    ``settings.cubic`` unused); ``y``, ``q`` and the coefficients are given on the
+    integration grid of step ``field.h`` [s].
     """
-    has_q, n = _start_cycle(y, q, out_z1, out_z2, out_flag)
+    has_q, n = _start_cycle(y, q, out)
+    f, s = field, settings
     z1, z2 = z1_initial, z2_initial
     for i in range(n):
-        if _record_sample(z1, z2, i, z2_scale[i], t_min, t_max, t_div, out_z1, out_z2, out_flag):
+        if _record_sample(z1, z2, i, f.z2_scale[i], s, out):
             return
         qi = q[i] if has_q else 0.0
-        d1, d2 = observer_rates(z1, z2, alpha[i], beta[i], a2[i] * qi, y[i], l1, l2)
-        z1 = z1 + h * d1
-        z2 = z2 + h * d2
+        d1, d2 = observer_rates(z1, z2, f.alpha[i], f.beta[i], f.a2[i] * qi, y[i], s.l1, s.l2)
+        z1 = z1 + f.h * d1
+        z2 = z2 + f.h * d2
 
 
 @njit(cache=True, parallel=True)
-def observe_batch_euler(y, q, alpha, beta, a2, z2_scale, h, l1, l2, z1_initial, z2_initial, t_min, t_max,
-                        t_div, out_z1, out_z2, out_flag):
+def observe_batch_euler(y, q, field, settings, z1_initial, z2_initial, out):
     """:func:`observe_cycle_euler` over many cycles in parallel (rows of ``y``)."""
     for c in prange(y.shape[0]):
-        observe_cycle_euler(y[c], q[c], alpha, beta, a2, z2_scale, h, l1, l2, z1_initial[c], z2_initial[c],
-                            t_min, t_max, t_div, out_z1[c], out_z2[c], out_flag[c])
+        observe_cycle_euler(y[c], q[c], field, settings, z1_initial[c], z2_initial[c],
+                            ObserverOutput(out.z1[c], out.z2[c], out.flag[c]))

@@ -241,9 +241,10 @@ def _observe_states(theta, pressure, geometry, speed_rpm, r, cv, k1, k0, wall_te
         h = dth / omega
         cm = observer_coefficients(theta[:-1] + 0.5 * dth, geometry, speed_rpm, r, cv, k1, k0, wall_temperature)
         kernel.observe_batch_rk4(
-            np.ascontiguousarray(p), q, cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2, cm.a2,
-            cg.z2_scale, h, l1, l2, z1_initial, z2_initial, interpolation == "cubic", t_min, t_max, t_div,
-            z1, z2, flag,
+            np.ascontiguousarray(p), q,
+            kernel.ObserverField(cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2, cm.a2, cg.z2_scale, h),
+            kernel.ObserverSettings(l1, l2, interpolation == "cubic", float(t_min), float(t_max), float(t_div)),
+            z1_initial, z2_initial, kernel.ObserverOutput(z1, z2, flag),
         )
     elif method == "euler":
         hl = check_step(dth, speed_rpm, lam, step=euler_step)
@@ -256,9 +257,11 @@ def _observe_states(theta, pressure, geometry, speed_rpm, r, cv, k1, k0, wall_te
         e1 = np.empty((ncyc, ne))
         e2 = np.empty((ncyc, ne))
         ef = np.empty((ncyc, ne), dtype=np.int8)
+        none = np.empty(0)  # no half steps
         kernel.observe_batch_euler(
-            ye, qe, ce.alpha, ce.beta, ce.a2, ce.z2_scale, euler_step, l1, l2, z1_initial, z2_initial,
-            t_min, t_max, t_div, e1, e2, ef,
+            ye, qe, kernel.ObserverField(ce.alpha, none, ce.beta, none, ce.a2, none, ce.z2_scale, euler_step),
+            kernel.ObserverSettings(l1, l2, False, float(t_min), float(t_max), float(t_div)),
+            z1_initial, z2_initial, kernel.ObserverOutput(e1, e2, ef),
         )
         z1 = _resample(e1, th_e, theta)
         z2 = _resample(e2, th_e, theta)
