@@ -14,8 +14,9 @@ from ..._ufunc import kernel_array
 from ..base import CycleEstimate, EstimateResult, as_cycles, resolve_window, uniform_step, window_indices
 from ..options import EstimateOptions, resolve_options
 from .robust import robust_estimate
+from .kernel import ObserverOutput
 from .runner import _observe_states, _temperature_mass
-from .settling import R_BAD_INPUT, R_DIVERGED, R_NEVER_SETTLED, R_SHORT_SPAN, reduce_cycles
+from .settling import R_BAD_INPUT, R_DIVERGED, R_NEVER_SETTLED, R_SHORT_SPAN, CycleReduction, reduce_cycles
 from .step import DEFAULT_LAMBDA_PER_RAD, MAX_STEP_LAMBDA, default_lambda
 
 __all__ = ["hgo_estimate"]
@@ -128,9 +129,6 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
     """
     o = resolve_options("hgo", options, fields)
     x = o.extra
-    window, lam, heat_release_rate, method = o.window, x.lam, x.heat_release_rate, x.scheme
-    interpolation, euler_step, settle_band, min_settled, gain = (x.interpolation, x.euler_step, x.settle_band,
-                                                                 x.min_settled, x.gain)
     T0 = o.prior_temperature if not isinstance(o.prior_temperature, tuple) else np.array(o.prior_temperature)
     keep_traces = True if o.keep_traces is None else o.keep_traces
     theta = np.asarray(theta, dtype=float)
@@ -138,7 +136,19 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
         raise ValueError("theta [rad] must be a finite 1-D array with at least 5 samples")
     dth = uniform_step(theta)
     p = as_cycles(pressure_2d, theta.size)
-    ncyc = p.shape[0]
+    name, sl = _window_slice(theta, dth, spec, o.window, x.heat_release_rate)
+    q = _window_heat_release(x.heat_release_rate, p.shape, sl)
+    if x.configuration == "robust":  # T0 None: the engine file's IVC-temperature prior
+        cycles, params, traces = robust_estimate(
+            theta, p, spec, speed_rpm, window=o.window, lam=x.lam, T0=T0, heat_release_rate=x.heat_release_rate,
+            gain=x.gain, interpolation=x.interpolation, min_settled=float(x.min_settled), keep_traces=keep_traces)
+        return EstimateResult(tuple(cycles), "hgo", params, traces)
+    return _paper_estimate(theta[sl], p[:, sl], q, dth, spec, speed_rpm, name, x,
+                           spec.boundary.intake_temperature if T0 is None else T0, keep_traces)
+
+
+def _window_slice(theta, dth, spec, window, heat_release_rate):
+    """(window name, its slice of ``theta``), the heat-release input checked against the window."""
     name, start, end = resolve_window(spec, window)
     if name == "compression" and heat_release_rate is not None:
         raise ValueError(
@@ -148,66 +158,74 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
     if name == "closed" and heat_release_rate is None:
         raise ValueError("window='closed' (IVC to EVO) needs heat_release_rate [W]")
     i0, i1 = window_indices(theta, start, end, dth)
-    sl = slice(i0, i1 + 1)
-    th = theta[sl]
-    pw = p[:, sl]
-    q = None
-    if heat_release_rate is not None:
-        q = np.asarray(heat_release_rate, dtype=float)
-        if q.shape not in ((theta.size,), (ncyc, theta.size)):
-            raise ValueError(
-                f"heat_release_rate [W] must have shape ({theta.size},) or "
-                f"({ncyc}, {theta.size}), got {q.shape}"
-            )
-        q = q[..., sl]
-    if x.configuration == "robust":  # T0 None: the engine file's IVC-temperature prior
-        cycles, params, traces = robust_estimate(
-            theta, p, spec, speed_rpm, window=window, lam=lam, T0=T0, heat_release_rate=heat_release_rate,
-            gain=gain, interpolation=interpolation, min_settled=float(min_settled), keep_traces=keep_traces)
-        return EstimateResult(tuple(cycles), "hgo", params, traces)
-    if T0 is None:
-        T0 = spec.boundary.intake_temperature
+    return name, slice(i0, i1 + 1)
+
+
+def _window_heat_release(heat_release_rate, shape, sl):
+    """The heat-release rate [W] on the window (None without one); ``shape`` (cycles, n) of the data."""
+    if heat_release_rate is None:
+        return None
+    q = np.asarray(heat_release_rate, dtype=float)
+    ncyc, n = shape
+    if q.shape not in ((n,), (ncyc, n)):
+        raise ValueError(f"heat_release_rate [W] must have shape ({n},) or ({ncyc}, {n}), got {q.shape}")
+    return q[..., sl]
+
+
+def _paper_estimate(th, pw, q, dth, spec, speed_rpm, name, x, T0, keep_traces):
+    """``configuration="paper"`` on the window (``th`` [rad], ``pw`` [Pa], ``q`` [W] or None):
+    the observer run, its compiled per-cycle reduction, the EstimateResult."""
+    method = x.scheme
+    lam = x.lam
     if lam is None:
         lam = default_lambda(dth, speed_rpm) if method == "rk4" else min(
-            DEFAULT_LAMBDA_PER_RAD * geo.angular_speed(speed_rpm), MAX_STEP_LAMBDA / euler_step
+            DEFAULT_LAMBDA_PER_RAD * geo.angular_speed(speed_rpm), MAX_STEP_LAMBDA / x.euler_step
         )
     g, ht, gas = spec.geometry, spec.heat_transfer, spec.gas
     st = _observe_states(
         th, pw, g, speed_rpm, gas.r, gas.cv, ht.k1, ht.k0, ht.wall_temperature, T0,
-        lam=lam, heat_release_rate=q, gain=gain, method=method, interpolation=interpolation,
-        euler_step=euler_step,
+        lam=lam, heat_release_rate=q, gain=x.gain, method=method, interpolation=x.interpolation,
+        euler_step=x.euler_step,
     )
-    mname = f"hgo-{method}"
+    ncyc = pw.shape[0]
     bad_q = np.zeros(ncyc, dtype=np.bool_)
     if q is not None:
         bad_q |= ~np.all(np.isfinite(np.broadcast_to(q, pw.shape)), axis=1)
-    code = np.empty(ncyc, np.int8)
-    where = np.empty(ncyc, np.int64)
-    n_impl = np.empty(ncyc, np.int64)
-    k_set = np.empty(ncyc, np.int64)
-    final_mass = np.empty(ncyc)
-    mean = np.empty(ncyc)
-    std = np.empty(ncyc)
+    red = CycleReduction(np.empty(ncyc, np.int8), *(np.empty(ncyc, np.int64) for _ in range(3)),
+                         *(np.empty(ncyc) for _ in range(3)))
     cg = st.coefficients
     # contiguous and writeable (as the runner's copy): a strided or read-only window would compile
     # the reduction once more
-    reduce_cycles(kernel_array(pw), bad_q, st.z1, st.z2, st.flag, cg.z2_scale, cg.volume, float(gas.r),
-                   float(settle_band), th, float(min_settled), code, where, n_impl, k_set,
-                   final_mass, mean, std)
+    reduce_cycles(kernel_array(pw), bad_q, ObserverOutput(st.z1, st.z2, st.flag), cg.z2_scale, cg.volume,
+                  float(gas.r), float(x.settle_band), th, float(x.min_settled), red)
+    mname = f"hgo-{method}"
+    cycles = _paper_cycles(red, st, th, pw, spec, speed_rpm, mname)
+    params = {
+        "lam": st.lam, "step_lambda": st.step_lambda, "gain": st.gain, "window": name,
+        "window_angles": (float(th[0]), float(th[-1])), "interpolation": x.interpolation,
+        "settle_band": x.settle_band, "min_settled": x.min_settled,
+    }
+    traces = None
+    if keep_traces:
+        T, m = _temperature_mass(st, gas.r)
+        traces = {"theta": th, "mass": m, "temperature": T, "flag": st.flag}
+    return EstimateResult(tuple(cycles), mname, params, traces)
+
+
+def _paper_cycles(red, st, th, pw, spec, speed_rpm, mname):
+    """One CycleEstimate per cycle (the API) from the compiled reduction's numbers."""
+    g = spec.geometry
     V0 = geo.volume(th[0], g.bore, g.stroke, g.rod, g.compression_ratio)
     omega = geo.angular_speed(speed_rpm)
-    # one CycleEstimate per cycle (the API); the numbers come from the compiled reduction
     win = (float(th[0]), float(th[-1]))
     nan = float("nan")
     lam_, hl_ = st.lam, st.step_lambda
     th_l = th.tolist()
     p0 = pw[:, 0].tolist()
-    r_gas = gas.r
+    r_gas = spec.gas.r
     cycles = []
     append = cycles.append
-    for c, cd, wh, ni, k, fm, mu, sd in zip(range(ncyc), code.tolist(), where.tolist(),
-                                             n_impl.tolist(), k_set.tolist(),
-                                             final_mass.tolist(), mean.tolist(), std.tolist()):
+    for c, cd, wh, ni, k, fm, mu, sd in zip(range(pw.shape[0]), *(a.tolist() for a in red)):
         if cd == R_BAD_INPUT:
             diag = {"lam": lam_, "step_lambda": hl_, "first_bad_angle": th_l[wh]}
             append(CycleEstimate(nan, nan, "bad_input", nan, nan, win, mname, diag))
@@ -229,13 +247,4 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
         diag["settled_std"] = sd
         t_ivc = float(p0[c] * V0 / (r_gas * mu))
         append(CycleEstimate(mu, nan, "ok", t_ivc, th_l[k], win, mname, diag))
-    params = {
-        "lam": st.lam, "step_lambda": st.step_lambda, "gain": st.gain, "window": name,
-        "window_angles": (float(th[0]), float(th[-1])), "interpolation": interpolation,
-        "settle_band": settle_band, "min_settled": min_settled,
-    }
-    traces = None
-    if keep_traces:
-        T, m = _temperature_mass(st, gas.r)
-        traces = {"theta": th, "mass": m, "temperature": T, "flag": st.flag}
-    return EstimateResult(tuple(cycles), mname, params, traces)
+    return cycles

@@ -8,6 +8,7 @@ observer and the Python helper :func:`settled_start_index`.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
@@ -15,7 +16,8 @@ from numba import njit, prange
 from ...models.reduced_model import observer_temperature_mass
 from .kernel import FLAG_BAD_INPUT, FLAG_DIVERGED, FLAG_IMPLAUSIBLE, FLAG_OK
 
-__all__ = ["settled_start_index", "settled_start", "settled_mean_std", "reduce_settled", "reduce_cycles"]
+__all__ = ["settled_start_index", "settled_start", "settled_mean_std", "reduce_settled", "CycleReduction",
+           "reduce_cycles"]
 
 
 @njit(cache=True)
@@ -108,54 +110,88 @@ def reduce_settled(mass, theta, band, min_settled):
     return R_OK, k, mean, std
 
 
-@njit(cache=True, parallel=True)
-def reduce_cycles(pw, bad_q, z1, z2, flag, z2_scale, volume, r, band, theta, min_settled,
-                  code, where, n_implausible, k_settled, final_mass, mean, std):
-    """Per row ``c``: status, settled index, mean and spread of the settled part, from the
-    observer states, without per-sample temperature/mass arrays or Python work per cycle.
-    ``pw`` [Pa] is the window's pressure (bad-input test), ``bad_q`` a non-finite
-    heat-release rate per row. Outputs: ``code`` (``R_*``), ``where`` (index of the first
-    bad-input / diverged flag), ``n_implausible``, ``k_settled``, ``final_mass`` [kg],
-    ``mean`` and ``std`` [kg] of the settled part."""
-    nc, n = flag.shape
-    for c in prange(nc):
-        n_implausible[c] = 0
-        k_settled[c] = n
-        final_mass[c] = np.nan
-        mean[c] = np.nan
-        std[c] = np.nan
-        bad = bad_q[c]
-        if not bad:
-            for j in range(n):
-                if not (np.isfinite(pw[c, j]) and pw[c, j] > 0.0):
-                    bad = True
-                    break
-        if bad:
-            code[c] = R_BAD_INPUT
-            where[c] = 0
-            for j in range(n):
-                if flag[c, j] == FLAG_BAD_INPUT:
-                    where[c] = j
-                    break
-            continue
-        kd = -1
-        ni = 0
+class CycleReduction(NamedTuple):
+    """Per-cycle output of :func:`reduce_cycles`, arrays (cycles,) written in place.
+
+    Attributes
+    ----------
+    code : int8, ``R_*``
+    where : int64, index of the first bad-input / diverged flag
+    n_implausible : int64, implausible samples
+    k_settled : int64, settled index
+    final_mass : float64 [kg]
+    mean, std : float64 [kg], of the settled part
+    """
+
+    code: np.ndarray
+    where: np.ndarray
+    n_implausible: np.ndarray
+    k_settled: np.ndarray
+    final_mass: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+
+
+@njit(cache=True)
+def _has_bad_pressure(pw_c):
+    """Whether a window pressure is non-finite or non-positive."""
+    for j in range(pw_c.shape[0]):
+        if not (np.isfinite(pw_c[j]) and pw_c[j] > 0.0):
+            return True
+    return False
+
+
+@njit(cache=True)
+def _reduce_cycle(c, pw, bad_q, states, z2_scale, volume, r, band, theta, min_settled, out):
+    """Row ``c`` of :func:`reduce_cycles`."""
+    z1, z2, flag = states
+    code, where, n_implausible, k_settled, final_mass, mean, std = out
+    n = flag.shape[1]
+    n_implausible[c] = 0
+    k_settled[c] = n
+    final_mass[c] = np.nan
+    mean[c] = np.nan
+    std[c] = np.nan
+    if bad_q[c] or _has_bad_pressure(pw[c]):
+        code[c] = R_BAD_INPUT
+        where[c] = 0
         for j in range(n):
-            f = flag[c, j]
-            if f == FLAG_DIVERGED:
-                kd = j
+            if flag[c, j] == FLAG_BAD_INPUT:
+                where[c] = j
                 break
-            ni += f == FLAG_IMPLAUSIBLE
-        if kd >= 0:
-            code[c] = R_DIVERGED
-            where[c] = kd
-            continue
-        n_implausible[c] = ni
-        m = np.empty(n)
-        for j in range(n):
-            if flag[c, j] != FLAG_OK:
-                m[j] = np.nan
-            else:
-                _, m[j] = observer_temperature_mass(z1[c, j], z2[c, j], z2_scale[j], volume[j], r)
-        final_mass[c] = m[n - 1]
-        code[c], k_settled[c], mean[c], std[c] = reduce_settled(m, theta, band, min_settled)
+        return
+    kd = -1
+    ni = 0
+    for j in range(n):
+        f = flag[c, j]
+        if f == FLAG_DIVERGED:
+            kd = j
+            break
+        ni += f == FLAG_IMPLAUSIBLE
+    if kd >= 0:
+        code[c] = R_DIVERGED
+        where[c] = kd
+        return
+    n_implausible[c] = ni
+    m = np.empty(n)
+    for j in range(n):
+        if flag[c, j] != FLAG_OK:
+            m[j] = np.nan
+        else:
+            _, m[j] = observer_temperature_mass(z1[c, j], z2[c, j], z2_scale[j], volume[j], r)
+    final_mass[c] = m[n - 1]
+    code[c], k_settled[c], mean[c], std[c] = reduce_settled(m, theta, band, min_settled)
+
+
+@njit(cache=True, parallel=True)
+def reduce_cycles(pw, bad_q, states, z2_scale, volume, r, band, theta, min_settled, out):
+    """Per row ``c``: status, settled index, mean and spread of the settled part, from the
+    observer states (:class:`~.kernel.ObserverOutput` [cycles, n]) into ``out``
+    (:class:`CycleReduction`), without per-sample temperature/mass arrays or Python work per
+    cycle. ``pw`` [Pa] is the window's pressure (bad-input test), ``bad_q`` a non-finite
+    heat-release rate per row; ``z2_scale`` [1/(s K)] and ``volume`` [m3] on the window,
+    ``r`` [J/(kg K)], ``band`` [-], ``theta`` and ``min_settled`` [rad]."""
+    # each row written by a serial function: numba 0.68 drops a parfor's own writes to the
+    # arrays of a tuple argument
+    for c in prange(pw.shape[0]):
+        _reduce_cycle(c, pw, bad_q, states, z2_scale, volume, r, band, theta, min_settled, out)
