@@ -686,6 +686,8 @@ def test_robust_options_and_streaming_refusal(noisy):
         hgo_any_configuration(th, P[:1], SPEC, N, configuration="fast")
     with pytest.raises(OptionError, match="scheme"):
         robust(th, P[:1], SPEC, N, scheme="euler")
+    with pytest.raises(ValueError, match=r"unknown option.*'method'"):  # the integration is 'scheme' only
+        hgo_any_configuration(th, P[:1], SPEC, N, configuration="paper", method="euler")
     with pytest.raises(ValueError, match="h\\*lambda"):
         robust(th, P[:1], SPEC, N, lam=1e7)
     with pytest.raises(ValueError, match="only configuration='paper'"):
