@@ -10,11 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from enclosed_mass.analysis import with_metrics
 from enclosed_mass.batch import BATCH_COLUMNS, dask_thread_budget, expand_inputs, run_batch, usable_cores
 from enclosed_mass.models.description import load_engine
 from enclosed_mass.estimators import estimate
 from enclosed_mass.io import PressureData, read_pressure, write_long_csv
-from enclosed_mass.io.results_csv import estimate_rows
+from enclosed_mass.io.results_csv import METRIC_FILE_COLUMNS, estimate_rows
 
 SPEC = load_engine("paper-si-1.2")
 G, HT, GAS = SPEC.geometry, SPEC.heat_transfer, SPEC.gas
@@ -99,11 +100,16 @@ def test_rows_statuses_and_file_errors(inputs, serial):
 def test_rows_equal_the_single_file_estimate(inputs, serial):
     out, _ = serial
     data = read_pressure(inputs / "d.csv")
-    ref = estimate_rows(estimate(data, SPEC, N, method="hgo"), data.cycle_ids)
+    ref = estimate_rows(with_metrics(estimate(data, SPEC, N, method="hgo"), data, SPEC, N), data.cycle_ids)
     got = [r for r in read_rows(out) if r["file"].endswith("d.csv")]
+    assert len(got) == len(ref) == 4
     for g, r in zip(got, ref):
+        assert set(METRIC_FILE_COLUMNS) <= set(r)  # the combustion metrics too, as `estimate` writes them
         assert {k: g[k] for k in r} == {k: str(v) for k, v in r.items()}
     assert float(got[0]["mass_mg"]) > 100  # a real mass, mg
+    assert np.isfinite(float(got[0]["imep_net_bar"])) and float(got[0]["pmax_bar"]) > 5.0  # numbers, in bar
+    errors = [r for r in read_rows(out) if r["status"] == "file_error"]
+    assert errors and all(r[c] == "nan" for r in errors for c in METRIC_FILE_COLUMNS)
 
 
 @pytest.mark.slow

@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-__all__ = ["estimate", "with_metrics"]
+__all__ = ["estimate", "with_metrics", "result_metrics"]
 
 
 def with_metrics(result, data, spec, speed_rpm):
@@ -30,7 +30,29 @@ def with_metrics(result, data, spec, speed_rpm):
     speed_rpm : float [rpm]
 
     The pegging offset an estimator fitted (``diagnostics["offset"]``) is removed for the
-    peak pressure and MFB angles, and each ok cycle's mass sets its wall heat.
+    peak pressure and MFB angles, and each ok cycle's mass sets its wall heat
+    (:func:`result_metrics`).
+    """
+    return dataclasses.replace(result, cycle_ids=tuple(int(i) for i in data.cycle_ids),
+                               metrics=result_metrics(result, data.theta, data.pressure, spec, speed_rpm))
+
+
+def result_metrics(result, theta, pressure, spec, speed_rpm):
+    """The combustion metrics of the cycles an estimate was made of.
+
+    Parameters
+    ----------
+    result : EstimateResult, of ``pressure``'s cycles in order
+    theta : array (n,) [rad], firing TDC at 0
+    pressure : array (cycles, n) [Pa]
+    spec : EngineSpec
+    speed_rpm : float [rpm]
+
+    Returns
+    -------
+    CycleMetrics (:func:`enclosed_mass.combustion_metrics.cycle_metrics`), with each cycle's
+    fitted pegging offset (``diagnostics["offset"]`` [Pa], else none) removed and its mass
+    [kg] (NaN where the cycle has none) setting its wall heat.
     """
     from .combustion_metrics import cycle_metrics
 
@@ -39,9 +61,7 @@ def with_metrics(result, data, spec, speed_rpm):
         return float(v) if isinstance(v, (int, float)) and math.isfinite(v) else math.nan
 
     offsets = np.array([diag(c, "offset") for c in result.cycles])
-    metrics = cycle_metrics(data.theta, data.pressure, spec, offset=offsets, mass=result.masses,
-                            speed_rpm=speed_rpm)
-    return dataclasses.replace(result, cycle_ids=tuple(int(i) for i in data.cycle_ids), metrics=metrics)
+    return cycle_metrics(theta, pressure, spec, offset=offsets, mass=result.masses, speed_rpm=speed_rpm)
 
 
 def estimate(data, engine="paper-si-1.2", speed_rpm: float | None = None, *, method: str | None = None,

@@ -5,7 +5,10 @@ estimates the enclosed mass of each cycle (:func:`enclosed_mass.estimators.estim
 appends one CSV row per cycle to ``out_path``:
 
 ``file, cycle, mass_mg, standard_error_mg, cycle_standard_error_mg, temperature_ivc_K, settled_deg, status,
-method, message``
+method, message, imep_gross_bar, imep_net_bar, pmax_bar, pmax_deg, mfb10_deg, mfb50_deg, mfb90_deg``
+
+(the combustion metrics of each cycle as ``estimate`` writes them,
+:func:`enclosed_mass.analysis.result_metrics`; NaN where a metric cannot be told)
 
 (edge units as :func:`enclosed_mass.io.results_csv.estimate_rows`; angles firing TDC at 0; ``\\n``
 line ends). A file that cannot be read or that the estimator rejects as a whole gives one
@@ -84,9 +87,12 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
+
+from .io.results_csv import METRIC_FILE_COLUMNS
 from .output_files import (OutputLock, atomic_writer, check_output_target, file_kind, lock_path_of,
                            nofollow_opener, refuse_inputs_as_output)
 
@@ -94,13 +100,14 @@ __all__ = ["BATCH_COLUMNS", "BatchInterrupted", "BatchSummary", "expand_inputs",
            "estimate_file_rows", "estimate_chunks", "usable_cores", "dask_thread_budget",
            "progress_path_of"]
 
-BATCH_COLUMNS = ("file", "cycle", "mass_mg", "standard_error_mg", "cycle_standard_error_mg", "temperature_ivc_K",
-                 "settled_deg", "status", "method", "message")
+_ESTIMATE_COLUMNS = ("file", "cycle", "mass_mg", "standard_error_mg", "cycle_standard_error_mg",
+                     "temperature_ivc_K", "settled_deg", "status", "method", "message")
+BATCH_COLUMNS = _ESTIMATE_COLUMNS + METRIC_FILE_COLUMNS
 """Columns of the batch CSV."""
 
 FILE_ERROR = "file_error"
 _PROGRESS_SUFFIX = ".progress"
-_PROGRESS_VERSION = 3  # 3: the cycle_standard_error_mg column
+_PROGRESS_VERSION = 4  # 3: the cycle_standard_error_mg column; 4: the metric columns
 _GLOB_CHARS = "*?["
 _HASH_CHUNK = 1 << 20
 _ESTIMATE_LOCK = threading.Lock()  # numba's workqueue layer is not thread-safe
@@ -385,7 +392,7 @@ def _fmt_row(w, file, row):
 
     w.writerow([text(file), row["cycle"], row["mass_mg"], row["standard_error_mg"], row["cycle_standard_error_mg"],
                 row["temperature_ivc_K"], row["settled_deg"], text(row["status"]), text(row["method"]),
-                text(row["message"])])
+                text(row["message"]), *(row.get(name, "nan") for name in METRIC_FILE_COLUMNS)])
 
 
 def estimate_file_rows(path, spec, speed_rpm, *, method="mle", window="compression",
@@ -504,6 +511,7 @@ def estimate_chunks(theta, chunks, spec, speed_rpm, out, *, method="mle", window
     ValueError
         The estimator rejects a chunk as a whole (grid, window).
     """
+    from .analysis import result_metrics
     from .estimators import estimate
     from .io.results_csv import estimate_rows
 
@@ -520,6 +528,11 @@ def estimate_chunks(theta, chunks, spec, speed_rpm, out, *, method="mle", window
         else:  # e.g. a Dask worker thread
             with _ESTIMATE_LOCK:
                 res = estimate(data, spec, speed_rpm, method=method, options=opts)
+        th, p = (data.theta, data.pressure) if not isinstance(data, tuple) else data
+        try:
+            res = replace(res, metrics=result_metrics(res, th, np.atleast_2d(p), spec, speed_rpm))
+        except (ValueError, FloatingPointError):  # the masses stand without their metrics (NaN columns)
+            pass
         for row in estimate_rows(res, ids):
             _fmt_row(w, file_label, row)
             counts[row["status"]] = counts.get(row["status"], 0) + 1
