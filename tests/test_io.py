@@ -2,6 +2,7 @@
 
 import dataclasses
 import pickle
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -986,3 +987,31 @@ def test_unreadable_file_errors_name_the_cause(tmp_path):
     assert "file not found" in str(unreadable("x", FileNotFoundError()))
     assert "is a directory" in str(unreadable("x", IsADirectoryError()))
     assert "cannot be read: denied" in str(unreadable("x", PermissionError(13, "denied")))
+
+
+READERS = ("read_csv_long", "read_tdms", "read_indicating_csv", "read_wide_text", "read_matlab",
+           "read_excel", "read_hdf5", "read_parquet", "read_mdf4", "read_pressure")
+
+
+@pytest.mark.parametrize("name", READERS)
+def test_reader_docstrings_are_filled_with_the_shared_paragraphs(name):
+    import enclosed_mass.io as eio
+    from enclosed_mass.io._docstrings import READER_DOCS
+
+    doc = getattr(eio, name).__doc__
+    assert "%(" not in doc
+    # section entries at the section's indentation, the Raises sentence at its entry's text
+    for key, pad in (("file_parameters", 4), ("returns", 4), ("raises", 4),
+                     ("cycle_problems", 8)):
+        assert textwrap.indent(READER_DOCS[key], " " * pad) + "\n" in doc, (name, key)
+
+
+def test_fill_puts_the_fragment_at_the_placeholder_indentation_and_refuses_unknown_names():
+    from enclosed_mass.io._docstrings import fill
+
+    doc = "Summary.\n\n    Parameters\n    ----------\n    %(x)s\n    y : int\n"
+    assert fill(doc, {"x": "x : float [Pa]\n    Pressure."}) == (
+        "Summary.\n\n    Parameters\n    ----------\n    x : float [Pa]\n        Pressure.\n"
+        "    y : int\n")
+    with pytest.raises(KeyError):
+        fill(doc, {})

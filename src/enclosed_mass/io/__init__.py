@@ -37,6 +37,7 @@ import math
 import numpy as np
 
 from enclosed_mass.io import _common
+from enclosed_mass.io._docstrings import fill_doc
 from enclosed_mass.io.csv_long import iter_csv_long_chunks, read_csv_long, write_long_csv
 from enclosed_mass.io.detect import FORMATS, detect_format
 from enclosed_mass.io.excel import read_excel
@@ -89,6 +90,7 @@ _READERS = {
 }
 
 
+@fill_doc
 def read_pressure(
     path,
     *,
@@ -103,17 +105,11 @@ def read_pressure(
 
     Parameters
     ----------
-    path : str or Path
+    %(file_parameters)s
+        The file states it in a csv-long header, an indicating-csv units row, a matlab
+        variable suffix.
     format : str, optional
         One of :data:`FORMATS`; detected by :func:`detect_format` when omitted.
-    convention : str
-        Angle convention of the file: ``"tdc0"`` (firing TDC at 0 deg) or ``"paper"``
-        (firing TDC at 360 deg). Never guessed; angles clearly inconsistent with it are
-        an error (see :func:`enclosed_mass.physics.angles.check_convention`).
-    pressure_unit : str, optional
-        ``"Pa"``, ``"kPa"``, ``"bar"`` or ``"MPa"``. Default: the unit the file states
-        (csv-long header, indicating-csv units row, matlab variable suffix), else bar.
-        An explicit unit that contradicts the file is an error.
     channel : str, optional
         Pressure column/variable/channel name (every format but wide-text, which has no
         names; mdf4 also takes a wildcard pattern; excel ``"SHEET:COLUMN"``, tdms
@@ -127,16 +123,18 @@ def read_pressure(
         (wide-text), ``angle_variable`` (matlab, hdf5), ``angle_offset_deg``,
         ``resolution_deg``, ``group`` (mdf4, see :func:`read_mdf4`).
 
-    Returns
-    -------
-    PressureData
-        theta [rad] (tdc0), pressure [Pa] (n_cycles x n_samples), unpegged.
+    %(returns)s
+        Unpegged.
 
-    Raises
-    ------
-    PressureFileError
+    %(raises)s
         Any problem with the file or the arguments: unknown format/convention/unit,
         unreadable or malformed content, implausible pressure (probably a wrong unit).
+        %(cycle_problems)s
+
+    Notes
+    -----
+    The angle convention is never guessed; angles clearly inconsistent with it are an
+    error (see :func:`enclosed_mass.physics.angles.check_convention`).
     """
     source = str(path)
     _common.check_convention_arg(source, convention)
@@ -198,9 +196,7 @@ def iter_pressure_chunks(path, cycles_per_chunk, *, format=None, **options):
         Same grid in every chunk; cycle ids and ``cycle_problems`` as the whole-file
         reader gives them (the dropout test compares a cycle with its chunk's median).
 
-    Raises
-    ------
-    PressureFileError
+    %(raises)s
         As :func:`read_pressure`; for a streamed file possibly after earlier chunks
         were yielded.
     """

@@ -35,6 +35,7 @@ import numpy as np
 from enclosed_mass.physics.angles import CYCLE_DEG, from_internal
 from enclosed_mass.io import _common as c
 from enclosed_mass.io import _parse
+from enclosed_mass.io._docstrings import fill_doc
 from enclosed_mass.io.columns import choose_columns, is_unit_row
 from enclosed_mass.io.long_table import assemble, column_label, skipped_note
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
@@ -158,37 +159,27 @@ def _layout(source, header, header_row, units, skipped, pressure_unit, channel, 
     return _Layout(names, ch.angle, ch.pressure, ch.cycle, unit, ch.angle_factor, notes)
 
 
+@fill_doc
 def read_csv_long(path, *, convention="tdc0", pressure_unit=None, channel=None,
                   columns=None) -> PressureData:
     """Read a long-format CSV pressure file.
 
     Parameters
     ----------
-    path : str or Path
-    convention : str
-        Angle convention of the file, ``"tdc0"`` or ``"paper"``.
-    pressure_unit : str, optional
-        ``"Pa"``, ``"kPa"``, ``"bar"`` or ``"MPa"``; needed only if the pressure column
-        does not state its unit (default then bar). Contradicting the header is an error.
+    %(file_parameters)s
     channel : str, optional
         Name of the pressure column, when several are present or it has another name.
-    columns : dict or str, optional
-        ``"angle=NAME,pressure=NAME[,cycle=NAME]"``: the columns by name, when the
-        header does not tell (see :mod:`enclosed_mass.io.columns`).
+    %(columns)s
 
-    Returns
-    -------
-    PressureData
-        theta [rad] (tdc0), pressure [Pa]; ``notes`` names a skipped metadata block.
+    %(returns)s
+        ``notes`` names a skipped metadata block.
 
-    Raises
-    ------
-    PressureFileError
+    %(raises)s
         Missing or unrecognised header (listing the columns found), truncated or
         non-numeric rows, non-finite angles or cycle numbers, non-increasing angles
         within a cycle, a cycle longer than the others or with other angles, implausible
-        median peak pressure (wrong unit). A NaN/inf pressure, a spike, a dropout or a
-        short cycle (NaN-padded) is not an error: it is named in ``cycle_problems``.
+        median peak pressure (wrong unit).
+        %(cycle_problems)s
     """
     source = str(path)
     c.check_convention_arg(source, convention)
@@ -376,9 +367,7 @@ def iter_csv_long_chunks(
     PressureData
         ``cycles_per_chunk`` cycles each, cycle ids continuing across chunks.
 
-    Raises
-    ------
-    PressureFileError
+    %(raises)s
         As :func:`read_csv_long`; a problem found in a later part of the file is raised
         after the chunks before it were yielded. A cycle number reappearing in a later
         chunk is not detected (only within a chunk).

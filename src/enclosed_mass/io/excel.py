@@ -24,6 +24,7 @@ import numbers
 import numpy as np
 
 from enclosed_mass.io import _common as c
+from enclosed_mass.io._docstrings import fill_doc
 from enclosed_mass.io.columns import choose_columns, is_unit_row
 from enclosed_mass.io.long_table import pick_table, read_table, skipped_note
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
@@ -75,35 +76,27 @@ def _col_letter(j):
     return s
 
 
+@fill_doc
 def read_excel(path, *, convention="tdc0", pressure_unit=None, channel=None,
                columns=None) -> PressureData:
     """Read crank angle and cylinder pressure from a sheet of an Excel workbook.
 
     Parameters
     ----------
-    path : str or Path
-    convention : str
-        Angle convention of the sheet, ``"tdc0"`` or ``"paper"``.
-    pressure_unit : str, optional
-        Unit when the sheet does not state it (default bar).
+    %(file_parameters)s
     channel : str, optional
         ``"SHEET:COLUMN"`` or ``"SHEET:"`` (the sheet) or ``"COLUMN"`` (the pressure
         column).
-    columns : dict or str, optional
-        ``"angle=NAME,pressure=NAME[,cycle=NAME]"``.
+    %(columns)s
 
-    Returns
-    -------
-    PressureData
-        theta [rad] (tdc0), pressure [Pa]; ``notes`` names the sheet and a skipped
-        metadata block.
+    %(returns)s
+        ``notes`` names the sheet and a skipped metadata block.
 
-    Raises
-    ------
-    PressureFileError
+    %(raises)s
         openpyxl missing (naming the pip install), unreadable workbook, no or several
         sheets that fit, no header, columns not found or ambiguous (listing those
         present), a text cell among the numbers, and everything ``csv-long`` refuses.
+        %(cycle_problems)s
     """
     source, _ = c.read_bytes(path)
     openpyxl = c.optional_import("excel", source)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from enclosed_mass.io import _common as c
+from enclosed_mass.io._docstrings import fill_doc
 from enclosed_mass.io.columns import CYCLE_KEYS, parse_columns, split_name
 from enclosed_mass.io.long_table import pick_table, read_table
 from enclosed_mass.io.matlab import pressure_from_variables
@@ -38,35 +39,27 @@ def _attr_text(v):
     return str(v)
 
 
+@fill_doc
 def read_hdf5(path, *, convention="tdc0", pressure_unit=None, channel=None,
               angle_variable=None, columns=None) -> PressureData:
     """Read crank angle and cylinder pressure from an HDF5 or MATLAB v7.3 file.
 
     Parameters
     ----------
-    path : str or Path
-    convention : str
-        Angle convention of the stored angles, ``"tdc0"`` or ``"paper"``.
-    pressure_unit : str, optional
-        Unit when the file does not state it (default bar).
+    %(file_parameters)s
     channel : str, optional
         Pressure dataset path (arrays), or ``"TABLE:COLUMN"`` / a column name (tables).
     angle_variable : str, optional
         Crank-angle dataset path [deg] (arrays).
-    columns : dict or str, optional
-        ``"angle=NAME,pressure=NAME[,cycle=NAME]"``.
+    %(columns)s
 
-    Returns
-    -------
-    PressureData
-        theta [rad] (tdc0), pressure [Pa].
+    %(returns)s
 
-    Raises
-    ------
-    PressureFileError
+    %(raises)s
         h5py missing (naming the pip install), unreadable file, datasets not found
         (listing those present), and everything the ``matlab`` or ``csv-long`` rules
         refuse.
+        %(cycle_problems)s
     """
     source, head = c.read_bytes(path)
     h5py = c.optional_import("hdf5", source)

@@ -27,6 +27,7 @@ import re
 import numpy as np
 
 from enclosed_mass.io import _common as c
+from enclosed_mass.io._docstrings import fill_doc
 from enclosed_mass.io.columns import find_named, parse_columns
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 
@@ -88,6 +89,7 @@ def _numeric_row(tokens) -> bool:
     return any(t.strip() for t in tokens)
 
 
+@fill_doc
 def read_indicating_csv(
     path, *, convention="tdc0", pressure_unit=None, channel=None, columns=None
 ) -> PressureData:
@@ -95,30 +97,18 @@ def read_indicating_csv(
 
     Parameters
     ----------
-    path : str or Path
-    convention : str
-        Angle convention of the file, ``"tdc0"`` or ``"paper"``.
-    pressure_unit : str, optional
-        Only needed when the pressure column's unit cell is blank; contradicting the
-        units row is an error.
+    %(file_parameters)s
     channel : str, optional
         Name of the pressure column (case-insensitive) when there are several.
-    columns : dict or str, optional
-        ``"angle=NAME,pressure=NAME[,cycle=NAME]"``: columns by name, when their names
-        do not tell.
+    %(columns)s
 
-    Returns
-    -------
-    PressureData
-        theta [rad] (tdc0), pressure [Pa].
+    %(returns)s
 
-    Raises
-    ------
-    PressureFileError
+    %(raises)s
         Missing header or units row, unrecognised or ambiguous columns, truncated or
         non-numeric rows, missing first cycle number, non-finite angles, cycles of
-        other angles, implausible median peak pressure (wrong unit). Bad cycles are
-        named in ``cycle_problems``, not errors.
+        other angles, implausible median peak pressure (wrong unit).
+        %(cycle_problems)s
     """
     source, text = c.read_text(path)
     c.check_convention_arg(source, convention)

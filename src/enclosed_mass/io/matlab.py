@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from enclosed_mass.io import _common as c
+from enclosed_mass.io._docstrings import fill_doc
 from enclosed_mass.io.columns import (
     ANGLE_KEYS,
     PRESSURE_KEYS,
@@ -99,6 +100,7 @@ def _pick(source, variables, requested, candidates, what):
     )
 
 
+@fill_doc
 def read_matlab(
     path, *, convention="tdc0", pressure_unit=None, channel=None, angle_variable=None,
     columns=None,
@@ -107,11 +109,7 @@ def read_matlab(
 
     Parameters
     ----------
-    path : str or Path
-    convention : str
-        Angle convention of the stored angles, ``"tdc0"`` or ``"paper"``.
-    pressure_unit : str, optional
-        Unit of the pressure variable if its name does not state it (default bar).
+    %(file_parameters)s
     channel : str, optional
         Name of the pressure variable.
     angle_variable : str, optional
@@ -119,17 +117,14 @@ def read_matlab(
     columns : dict or str, optional
         ``"angle=NAME,pressure=NAME"``: the same as ``angle_variable`` and ``channel``.
 
-    Returns
-    -------
-    PressureData
-        theta [rad] (tdc0), pressure [Pa], cycle ids 1..N.
+    %(returns)s
+        Cycle ids 1..N.
 
-    Raises
-    ------
-    PressureFileError
-        Unreadable file (a v7.3 file without h5py: naming the pip install), variables not found (listing those present), shapes
-        that do not match, non-finite angles, non-increasing angles, implausible median
-        peak pressure (wrong unit). Bad cycles are named in ``cycle_problems``.
+    %(raises)s
+        Unreadable file (a v7.3 file without h5py: naming the pip install), variables
+        not found (listing those present), shapes that do not match, non-finite angles,
+        non-increasing angles, implausible median peak pressure (wrong unit).
+        %(cycle_problems)s
     """
     import scipy.io
 

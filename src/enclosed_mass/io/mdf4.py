@@ -53,6 +53,7 @@ import numpy as np
 
 from enclosed_mass.physics.angles import CYCLE_DEG
 from enclosed_mass.io import _common as c
+from enclosed_mass.io._docstrings import fill_doc
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError, first_not_increasing
 from enclosed_mass.preprocessing import CycleSplitError, resample, split_cycles
 
@@ -405,46 +406,37 @@ def _from_angle(source, name, a, p, convention, angle_offset_deg, resolution_deg
     return grid, p2, present
 
 
+@fill_doc
 def read_mdf4(path, *, convention="tdc0", pressure_unit=None, channel=None, speed_rpm=None,
               angle_offset_deg=None, resolution_deg=None, group=None) -> PressureData:
     """Read cylinder pressure from an ASAM MDF file (angle or time master).
 
     Parameters
     ----------
-    path : str or Path
-    convention : str
-        Angle convention of the master angles, or of ``angle_offset_deg`` for a time
-        master: ``"tdc0"`` or ``"paper"``.
-    pressure_unit : str, optional
-        Unit of the pressure channel if its unit is empty (default bar); contradicting a
-        stated unit is an error.
+    %(file_parameters)s
     channel : str, optional
         Pressure channel name or wildcard pattern (see the module docstring).
     speed_rpm : float, optional [rpm]
         Constant engine speed; required for a time master, ignored for an angle master.
     angle_offset_deg : float, optional [deg]
-        Time master (required): crank angle at t = 0 s. Angle master: added to the
-        master angle (TDC correction), default 0.
+        Time master (required): crank angle at t = 0 s, in ``convention``. Angle
+        master: added to the master angle (TDC correction), default 0.
     resolution_deg : float, optional [deg]
         Uniform output step; must divide 720 deg. Default: time master, the record's
         own step; angle master, the recorded angles unchanged.
     group : int, optional
         0-based data-group index, when the channel name occurs in several groups.
 
-    Returns
-    -------
-    PressureData
-        theta [rad] (tdc0), pressure [Pa] (n_cycles x n_samples), cycle ids 1..N.
+    %(returns)s
+        Cycle ids 1..N.
 
-    Raises
-    ------
-    PressureFileError
+    %(raises)s
         asammdf missing; file missing, empty, corrupt or truncated; channel not found
         (listing the available channels) or ambiguous; no usable master; non-numeric,
         non-finite or non-increasing master samples; time master without ``speed_rpm``
         or ``angle_offset_deg``; no complete cycle; implausible median peak pressure
-        (wrong unit). Non-finite pressure samples are problems of their cycles
-        (``cycle_problems``).
+        (wrong unit).
+        %(cycle_problems)s
     """
     source = str(path)
     c.check_convention_arg(source, convention)

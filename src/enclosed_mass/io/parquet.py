@@ -11,6 +11,7 @@ pressure is a NaN sample (a problem of its cycle); a null angle or cycle is an e
 from __future__ import annotations
 
 from enclosed_mass.io import _common as c
+from enclosed_mass.io._docstrings import fill_doc
 from enclosed_mass.io.long_table import read_table
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 
@@ -25,33 +26,25 @@ def _field_unit(field):
     return None
 
 
+@fill_doc
 def read_parquet(path, *, convention="tdc0", pressure_unit=None, channel=None,
                  columns=None) -> PressureData:
     """Read a long-format Parquet table of crank angle and cylinder pressure.
 
     Parameters
     ----------
-    path : str or Path
-    convention : str
-        Angle convention of the table, ``"tdc0"`` or ``"paper"``.
-    pressure_unit : str, optional
-        Unit when the table does not state it (default bar).
+    %(file_parameters)s
     channel : str, optional
         Name of the pressure column.
-    columns : dict or str, optional
-        ``"angle=NAME,pressure=NAME[,cycle=NAME]"``.
+    %(columns)s
 
-    Returns
-    -------
-    PressureData
-        theta [rad] (tdc0), pressure [Pa].
+    %(returns)s
 
-    Raises
-    ------
-    PressureFileError
+    %(raises)s
         pyarrow missing (naming the pip install), unreadable file, columns not found or
         ambiguous (listing those present), a non-numeric column, and everything
         ``csv-long`` refuses.
+        %(cycle_problems)s
     """
     source, _ = c.read_bytes(path)
     pq = c.optional_import("parquet", source)

@@ -18,6 +18,7 @@ import logging
 import numpy as np
 
 from enclosed_mass.io import _common as c
+from enclosed_mass.io._docstrings import fill_doc
 from enclosed_mass.io.long_table import pick_table, read_table
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 
@@ -50,35 +51,28 @@ def _warnings_kept():
             log.propagate = propagate
 
 
+@fill_doc
 def read_tdms(path, *, convention="tdc0", pressure_unit=None, channel=None,
               columns=None) -> PressureData:
     """Read crank angle and cylinder pressure from a group of a TDMS file.
 
     Parameters
     ----------
-    path : str or Path
-    convention : str
-        Angle convention of the file, ``"tdc0"`` or ``"paper"``.
-    pressure_unit : str, optional
-        Unit when the channel does not state it (default bar).
+    %(file_parameters)s
     channel : str, optional
         ``"GROUP:CHANNEL"``, ``"GROUP:"`` (the group) or ``"CHANNEL"`` (the pressure
         channel).
-    columns : dict or str, optional
-        ``"angle=NAME,pressure=NAME[,cycle=NAME]"`` (channel names).
+    %(columns)s
 
-    Returns
-    -------
-    PressureData
-        theta [rad] (tdc0), pressure [Pa]; ``notes`` names the group read and what
-        npTDMS warned about (e.g. a truncated last segment, whose cycle is then short).
+    %(returns)s
+        ``notes`` names the group read and what npTDMS warned about (e.g. a truncated
+        last segment, whose cycle is then short).
 
-    Raises
-    ------
-    PressureFileError
+    %(raises)s
         npTDMS missing (naming the pip install), unreadable file, no or several groups
         that fit, channels not found or ambiguous (listing those present), channels of
         different lengths, and everything ``csv-long`` refuses.
+        %(cycle_problems)s
     """
     source, _ = c.read_bytes(path)
     nptdms = c.optional_import("tdms", source)

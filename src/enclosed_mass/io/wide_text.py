@@ -19,6 +19,7 @@ import numpy as np
 
 from enclosed_mass.io import _common as c
 from enclosed_mass.io import _parse
+from enclosed_mass.io._docstrings import fill_doc
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 
 __all__ = ["read_wide_text", "REPEATED_FIRST_ROW"]
@@ -26,6 +27,7 @@ __all__ = ["read_wide_text", "REPEATED_FIRST_ROW"]
 REPEATED_FIRST_ROW = ("auto", "drop", "keep")
 
 
+@fill_doc
 def read_wide_text(
     path, *, convention="tdc0", pressure_unit=None, repeated_first_row="auto"
 ) -> PressureData:
@@ -33,26 +35,18 @@ def read_wide_text(
 
     Parameters
     ----------
-    path : str or Path
-    convention : str
-        Angle convention of the file, ``"tdc0"`` or ``"paper"``.
-    pressure_unit : str, optional
-        ``"Pa"``, ``"kPa"``, ``"bar"`` (default) or ``"MPa"``.
+    %(file_parameters)s
     repeated_first_row : {"auto", "drop", "keep"}
         Handling of a placeholder first row, see the module docstring.
 
-    Returns
-    -------
-    PressureData
-        theta [rad] (tdc0), pressure [Pa], cycle ids 1..N.
+    %(returns)s
+        Cycle ids 1..N.
 
-    Raises
-    ------
-    PressureFileError
+    %(raises)s
         Empty file, fewer than two columns, rows of unequal length, non-numeric cells,
         non-finite angles, non-increasing angles, window longer than 720 deg,
-        implausible median peak pressure (wrong unit). NaN/inf pressure, spikes and
-        dropouts are named in ``cycle_problems``, not errors.
+        implausible median peak pressure (wrong unit).
+        %(cycle_problems)s
     """
     source, data = c.read_numeric_bytes(path)
     c.check_convention_arg(source, convention)
