@@ -42,6 +42,7 @@ from ..models.closed_model import ModelParameters, closed_model
 from ..models.description import EngineSpec, load_engine
 from ..estimators import estimate
 from ..estimators.bound import cramer_rao_bound
+from .metrics import error_figures
 
 __all__ = ["Condition", "StudyEstimator", "ESTIMATORS", "conditions", "run_condition", "run_study",
            "bound_table", "SEED", "PRIOR_TEMPERATURE_STD"]
@@ -291,21 +292,18 @@ def metrics(record: dict) -> dict:
         m = np.array(r["mass"], dtype=float)
         se = np.array(r["standard_error"], dtype=float)
         ok = np.isfinite(m)
-        err = (m[ok] - truth) / truth
-        n_ok = int(ok.sum())
-        rmse = float(np.sqrt(np.mean(err**2))) if n_ok else math.nan
+        f = error_figures(m[ok], se[ok], truth, coverage_in_mass=True)
         fin = np.array(r.get("final_mass", r["mass"]), dtype=float)
         fin_err = (fin[np.isfinite(fin)] - truth) / truth
         has_se = ok & np.isfinite(se)
-        cover = float(np.mean(np.abs(m[has_se] - truth) <= 1.96 * se[has_se])) if has_se.any() else math.nan
         out[name] = {
-            "n": len(m), "n_ok": n_ok,
-            "bias": float(np.mean(err)) if n_ok else math.nan,
-            "std": float(np.std(err, ddof=1)) if n_ok > 1 else math.nan,
-            "rmse": rmse,
+            "n": len(m), "n_ok": f.n,
+            "bias": f.bias,
+            "std": f.std,
+            "rmse": f.rms,
             "bound": r["bound"],
-            "ratio": rmse / r["bound"] if r["bound"] and np.isfinite(r["bound"]) and n_ok else math.nan,
-            "coverage": cover,
+            "ratio": f.rms / r["bound"] if r["bound"] and np.isfinite(r["bound"]) and f.n else math.nan,
+            "coverage": f.coverage,
             "mean_standard_error": float(np.mean(se[has_se]) / truth) if has_se.any() else math.nan,
             "runtime_ms": 1e3 * r["runtime"],
             "rmse_final_value": float(np.sqrt(np.mean(fin_err**2))) if fin_err.size else math.nan,

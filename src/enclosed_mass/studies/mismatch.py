@@ -66,6 +66,7 @@ from ..estimators import EstimateOptions, cramer_rao_bound, estimate
 from ..estimators.bound import information_set
 from ..estimators.options import EXTRA_OPTIONS
 from .accuracy import StudyEstimator, _jsonable
+from .metrics import error_figures
 from .plants import PlantParameters, make_charge, sensor, simulate_closed_cycle
 from .plants import kinematics
 from ..physics.angles import RAD_PER_DEG
@@ -99,8 +100,6 @@ DRAWN_GROUP = "drawn description"
 DRAWN_CYCLE_FACTOR = 5  # the drawn conditions get 5x the cycles (200 by default): a coverage to +-1.5 %
 #: methods run on the first N cycles of a drawn condition only (the robust observer takes ~1 s a cycle)
 DRAWN_METHOD_CYCLES = {"hgo": 40}
-WRONG = 0.10  # a confident wrong number: |error| > 10 % ...
-WRONG_SIGMAS = 3.0  # ... and > 3 standard errors
 _COMMON_FIELDS = {f.name for f in dataclasses.fields(EstimateOptions) if f.name != "extra"}
 
 
@@ -692,31 +691,23 @@ def metrics(truth, cycles: list) -> dict:
     ``confident_wrong_expected`` the number of confident wrong numbers an honest Gaussian error
     bar of the same standard errors would give (a few per thousand cycles at SE ~ 4 %)."""
     truths = np.broadcast_to(np.asarray(truth, dtype=float), (len(cycles),))
-    status, err, se = {}, [], []
+    status, counted = {}, []
     for (c, _msg), t in zip(cycles, truths):
         key = "exception" if c is None else c.status
         status[key] = status.get(key, 0) + 1
         if c is not None and c.ok:
-            err.append(c.mass / t - 1)
-            se.append(c.standard_error / t)
-    e, s = np.array(err), np.array(se)
-    finite_se = np.isfinite(s)
-    out = dict(n=len(cycles), n_ok=int(e.size), status=status)
-    out["bias"] = float(e.mean()) if e.size else math.nan
-    out["rms"] = float(np.sqrt(np.mean(e**2))) if e.size else math.nan
-    out["median_se"] = float(np.median(s[finite_se])) if finite_se.any() else math.nan
-    out["coverage"] = float(np.mean(np.abs(e[finite_se]) <= 1.96 * s[finite_se])) if finite_se.any() else math.nan
-    out["rms_z"] = float(np.sqrt(np.mean((e[finite_se] / s[finite_se]) ** 2))) if finite_se.any() else math.nan
-    wrong = (np.abs(e) > WRONG) & (~finite_se | (np.abs(e) > WRONG_SIGMAS * np.where(finite_se, s, 0.0)))
-    out["confident_wrong"] = int(np.sum(wrong & finite_se))
-    # what an honest Gaussian error bar gives: P(|z| > max(3, 10 % / SE)) summed over the ok cycles
-    out["confident_wrong_expected"] = float(sum(math.erfc(max(WRONG_SIGMAS, WRONG / x) / math.sqrt(2.0))
-                                                for x in s[finite_se] if x > 0))
-    out["wrong_without_se"] = int(np.sum(wrong & ~finite_se))
+            counted.append((c.mass, c.standard_error, t))
+    m, se, t = np.array(counted, dtype=float).reshape(-1, 3).T
+    f = error_figures(m, se, t)
+    finite_se = np.isfinite(f.standard_errors)
+    out = dict(n=len(cycles), n_ok=f.n, status=status, bias=f.bias, rms=f.rms)
+    out["median_se"] = float(np.median(f.standard_errors[finite_se])) if finite_se.any() else math.nan
+    out.update(coverage=f.coverage, rms_z=f.rms_z, confident_wrong=f.confident_wrong,
+               confident_wrong_expected=f.confident_wrong_expected, wrong_without_se=f.wrong_without_se)
     out["without_reason"] = int(sum(1 for c, _ in cycles if c is None or (not c.ok and not c.message)))
     out["exceptions"] = sorted({msg for c, msg in cycles if c is None})
-    out["errors"] = [float(x) for x in e]  # relative, ok cycles, in cycle order
-    out["standard_errors"] = [float(x) for x in s]
+    out["errors"] = [float(x) for x in f.errors]  # relative, ok cycles, in cycle order
+    out["standard_errors"] = [float(x) for x in f.standard_errors]
     return out
 
 
