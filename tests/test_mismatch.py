@@ -10,6 +10,7 @@ pytest.importorskip("cantera")
 
 from enclosed_mass.estimators import STATUSES, CycleEstimate
 from enclosed_mass.studies import mismatch as mm
+from enclosed_mass.studies.harness import run_estimator
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +63,7 @@ def test_mle_error_bar_covers_every_mismatch_at_once():
     tr = mm.condition_traces(cond, 40, seed=17)
     z, err = [], []
     for i in range(40):
-        (c, msg), = mm.run_estimator("mle", "compression", tr["theta"], tr["pressure"][i], tr["spec"], cond.speed_rpm,
+        (c, msg), = run_estimator("mle", "compression", tr["theta"], tr["pressure"][i], tr["spec"], cond.speed_rpm,
                                      prior_temperature=float(tr["priors"][i]))
         assert c is not None, msg
         if c.ok:
@@ -80,7 +81,7 @@ def test_filtered_data_are_flagged_and_white_data_are_not():
     for name, filtered in (("moving average 5 pt", True), ("Butterworth 5 kHz", True), ("nominal, gas matched", False)):
         tr = mm.condition_traces(conds[name], 3, seed=5)
         for i in range(3):
-            (c, _), = mm.run_estimator("mle", "compression", tr["theta"], tr["pressure"][i], tr["spec"], 3000.0,
+            (c, _), = run_estimator("mle", "compression", tr["theta"], tr["pressure"][i], tr["spec"], 3000.0,
                                        prior_temperature=float(tr["priors"][i]))
             assert bool(c.diagnostics["filtered"]) == filtered, (name, c.diagnostics["difference_lag1"])
             assert ("filtered" in c.message) == filtered
@@ -94,7 +95,7 @@ def test_every_estimator_gives_a_number_or_a_status_on_every_full_bench_trace():
     for k, cond in enumerate(mm.conditions(quick=False)):
         tr = mm.condition_traces(cond, 1, seed=k)
         for m in mm.METHODS:
-            (c, msg), = mm.run_estimator(m.method, m.window, tr["theta"], tr["pressure"][0], tr["spec"],
+            (c, msg), = run_estimator(m.method, m.window, tr["theta"], tr["pressure"][0], tr["spec"],
                                          cond.speed_rpm, prior_temperature=float(tr["priors"][0]), **m.options)
             if c is None:
                 failures.append((cond.name, m.name, msg))
@@ -215,7 +216,7 @@ def test_default_error_bar_is_honest_on_the_drawn_description():
     tr = mm.condition_traces(cond, 80, seed=23)
     z = []
     for i in range(80):
-        (c, msg), = mm.run_estimator("mle", "compression", tr["theta"], tr["pressure"][i], tr["spec"], cond.speed_rpm,
+        (c, msg), = run_estimator("mle", "compression", tr["theta"], tr["pressure"][i], tr["spec"], cond.speed_rpm,
                                      prior_temperature=float(tr["priors"][i]), unknowns="offset+heat")
         assert c is not None, msg
         assert c.ok or c.message

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
@@ -40,15 +39,14 @@ from tqdm.auto import tqdm
 from ..models import virtual_engine as E
 from ..models.closed_model import ModelParameters, closed_model
 from ..models.description import EngineSpec, load_engine
-from ..estimators import estimate
 from ..estimators.bound import cramer_rao_bound
+from .harness import PRIOR_TEMPERATURE_STD, run_cycles
 from .metrics import error_figures
 
 __all__ = ["Condition", "StudyEstimator", "ESTIMATORS", "conditions", "run_condition", "run_study",
            "bound_table", "SEED", "PRIOR_TEMPERATURE_STD"]
 
 SEED = 20261212
-PRIOR_TEMPERATURE_STD = 15.0  # [K]
 OFFSET_PRIOR_STD = 0.3e5  # [Pa], the Kalman filters' offset prior
 IDEAL_GAS_OFFSET_STD = 0.05e5  # [Pa], the ideal-gas estimate's default pegging uncertainty
 RESOLUTION = math.radians(0.2)  # [rad] sampling of the synthetic measurements
@@ -220,15 +218,12 @@ def _estimator_spec(spec):
     return spec.replace(combustion=dataclasses.replace(spec.combustion, ignition=IGNITION))
 
 
-def _run_one(est, spec, cond, theta, p, t_prior, speed):
-    opts = dict(est.options)
-    if est.method == "ideal-gas-ivc":
-        opts.update(prior_temperature=t_prior, prior_temperature_std=PRIOR_TEMPERATURE_STD)
-    elif est.method == "hgo":
-        opts.update(prior_temperature=t_prior)
-    else:
-        opts.update(prior_temperature=t_prior, prior_temperature_std=PRIOR_TEMPERATURE_STD, gas=cond.estimator_gas)
-    return estimate((theta, p[None, :]), spec, speed, method=est.method, window=est.window, **opts)[0]
+def _options(est, cond):
+    """Option fields of ``est`` on ``cond``: the filters and fits get the condition's gas, the
+    observer and the ideal-gas estimate their own."""
+    if est.method in ("hgo", "ideal-gas-ivc"):
+        return dict(est.options)
+    return dict(est.options, gas=cond.estimator_gas)
 
 
 def run_condition(cond: Condition, index: int, n_cycles: int, estimators=ESTIMATORS,
@@ -256,22 +251,22 @@ def run_condition(cond: Condition, index: int, n_cycles: int, estimators=ESTIMAT
            "temperature_ivc": summ.temperature_ivc, "residual_fraction": summ.residual_fraction,
            "intake_pressure": summ.intake_pressure, "estimators": {}}
     for est in estimators:
+        cycles, seconds = run_cycles(est.method, est.window, trace.theta, meas, priors, est_spec, cond.speed_rpm,
+                                     prior_temperature_std=PRIOR_TEMPERATURE_STD, **_options(est, cond))
         masses, ses, statuses, finals = [], [], [], []
-        t0 = time.perf_counter()
-        for p, tp in zip(meas, priors):
-            try:
-                c = _run_one(est, est_spec, cond, trace.theta, p, tp, cond.speed_rpm)
-                masses.append(c.mass)
-                ses.append(c.standard_error)
-                statuses.append(c.status)
-                # the observer's last value, even when it never settled (what a user would read)
-                finals.append(float(c.diagnostics.get("final_mass", c.mass)))
-            except ValueError as exc:  # a whole-input rejection (e.g. h*lambda) is a status here
+        for c, msg in cycles:
+            if c is None:  # a whole-input rejection (e.g. h*lambda) is a status here
                 masses.append(math.nan)
                 ses.append(math.nan)
                 finals.append(math.nan)
-                statuses.append("rejected: " + str(exc)[:80])
-        runtime = (time.perf_counter() - t0) / n_cycles
+                statuses.append("rejected: " + msg[:80])
+                continue
+            masses.append(c.mass)
+            ses.append(c.standard_error)
+            statuses.append(c.status)
+            # the observer's last value, even when it never settled (what a user would read)
+            finals.append(float(c.diagnostics.get("final_mass", c.mass)))
+        runtime = seconds / n_cycles
         try:
             bound = _bound(est, est_spec, cond, trace, summ)
         except ValueError:

@@ -45,7 +45,7 @@ errors), status counts, and the Cramer-Rao bound of the method's information set
 grid (evaluated with the estimators' closed model at the plant's true state: the limit of the
 estimator's own model, not a plant).
 
-Every estimator call goes through :func:`run_estimator`.
+Every estimator call goes through :func:`enclosed_mass.studies.harness.run_estimator`.
 """
 
 from __future__ import annotations
@@ -62,10 +62,10 @@ import numpy as np
 
 from ..models.closed_model import ModelParameters, closed_model
 from ..models.description import Uncertainty, load_engine
-from ..estimators import EstimateOptions, cramer_rao_bound, estimate
+from ..estimators import EstimateOptions, cramer_rao_bound
 from ..estimators.bound import information_set
-from ..estimators.options import EXTRA_OPTIONS
 from .accuracy import StudyEstimator, _jsonable
+from .harness import PRIOR_TEMPERATURE_STD, run_cycles, run_estimator
 from .metrics import error_figures
 from .plants import PlantParameters, make_charge, sensor, simulate_closed_cycle
 from .plants import kinematics
@@ -79,7 +79,6 @@ __all__ = ["MismatchCondition", "BenchMethod", "METHODS", "conditions", "run_est
 
 SEED = 20261215
 ENGINE = "paper-si-1.2"
-PRIOR_TEMPERATURE_STD = 15.0  # [K], stated to the estimators and drawn in the bench
 OFFSET_PRIOR_STD = 0.3e5  # [Pa], the Kalman filters' default offset prior (for their bound)
 #: what the bench's engine file declares in its [uncertainty] table: issue 8's sizes of what a
 #: user's file always gets a little wrong (CR 0.5, TDC 0.5 deg, gamma level 2 %, wall 50 K, prior
@@ -100,7 +99,6 @@ DRAWN_GROUP = "drawn description"
 DRAWN_CYCLE_FACTOR = 5  # the drawn conditions get 5x the cycles (200 by default): a coverage to +-1.5 %
 #: methods run on the first N cycles of a drawn condition only (the robust observer takes ~1 s a cycle)
 DRAWN_METHOD_CYCLES = {"hgo": 40}
-_COMMON_FIELDS = {f.name for f in dataclasses.fields(EstimateOptions) if f.name != "extra"}
 
 
 @dataclass(frozen=True)
@@ -205,43 +203,6 @@ def condition_cycles(cond: MismatchCondition, n_cycles: int, quick: bool = False
     """Cycles of a condition when the others get ``n_cycles``: x :data:`DRAWN_CYCLE_FACTOR` if drawn
     (not in a quick run, which stays small)."""
     return n_cycles * DRAWN_CYCLE_FACTOR if cond.drawn and not quick else n_cycles
-
-
-# ------------------------------------------------------------------------------ estimators
-def run_estimator(method, window, theta, pressure, spec, speed_rpm, *, prior_temperature=None,
-                  prior_temperature_std=PRIOR_TEMPERATURE_STD, **fields):
-    """The bench's ONLY call into the estimators (adapt here when their options change).
-
-    Builds one :class:`~enclosed_mass.estimators.EstimateOptions` (common fields and the
-    method's ``extra``) and calls :func:`~enclosed_mass.estimators.estimate` with it.
-
-    Parameters
-    ----------
-    method : str, an ``estimators.METHODS`` key; window : str
-    theta : array (n,) [rad]; pressure : array (cycles, n) or (n,) [Pa]
-    spec : EngineSpec; speed_rpm : float [rpm]
-    prior_temperature, prior_temperature_std : float [K], the IVC-temperature prior (hgo: its
-        start temperature; it has no prior std)
-    **fields : further option fields: common ones (``sigma``, ``gas``, ...) or the method's
-        ``extra`` (e.g. ``unknowns`` for mle)
-
-    Returns
-    -------
-    list of (CycleEstimate or None, error message or ""): one per cycle; an exception of the
-    whole call gives (None, message) for every cycle.
-    """
-    p = np.atleast_2d(np.asarray(pressure, dtype=float))
-    try:
-        common = {k: fields.pop(k) for k in list(fields) if k in _COMMON_FIELDS}
-        if method != "hgo":
-            common["prior_temperature_std"] = prior_temperature_std
-        if method != "ideal-gas-ivc":  # it uses the samples right after IVC: no window
-            common["window"] = window
-        opts = EstimateOptions(prior_temperature=prior_temperature, extra=EXTRA_OPTIONS[method](**fields), **common)
-        res = estimate((theta, p), spec, speed_rpm, method=method, options=opts)
-        return [(c, "") for c in res]
-    except Exception as exc:  # the bench records it: "every estimator gives a number or a status"
-        return [(None, f"{type(exc).__name__}: {exc}")] * p.shape[0]
 
 
 # ------------------------------------------------------------------------------ plant and data
@@ -621,8 +582,7 @@ def budget_diagnosis(n_cycles: int = 20, seed: int = SEED, methods=DIAGNOSIS_MET
         return th, p, res.trapped_mass
 
     def run(m, th, p):
-        return [run_estimator(m.method, m.window, th, p[i], spec, speed_rpm, prior_temperature=float(priors[i]),
-                              **m.options)[0][0] for i in range(n_cycles)]
+        return [c for c, _ in run_cycles(m.method, m.window, th, p, priors, spec, speed_rpm, **m.options)[0]]
 
     by_name = {m.name: m for m in METHODS}
     cases = _diagnosis_cases(nominal, u)
@@ -868,11 +828,8 @@ def run_condition(cond: MismatchCondition, n_cycles: int, seed: int, methods=MET
     for m in methods:
         t0 = time.perf_counter()
         n = min(n_cycles, DRAWN_METHOD_CYCLES.get(m.method, n_cycles)) if cond.drawn else n_cycles
-        cycles = []
-        for i in range(n):
-            cycles += run_estimator(m.method, m.window, tr["theta"], tr["pressure"][i], tr["spec"], cond.speed_rpm,
-                                    prior_temperature=float(tr["priors"][i]),
-                                    prior_temperature_std=PRIOR_TEMPERATURE_STD, **m.options)
+        cycles, _ = run_cycles(m.method, m.window, tr["theta"], tr["pressure"][:n], tr["priors"][:n], tr["spec"],
+                               cond.speed_rpm, **m.options)
         r = metrics(tr["truths"][:n], cycles)
         r["bound"] = method_bound(m, tr, cond)
         # the information set with the declared description as priors (the drawn bound): what
