@@ -188,6 +188,8 @@ def wall_area_derivative(theta, bore, stroke, rod):
     ----------
     theta : array [rad]
     bore, stroke, rod : float [m]
+        As in :func:`wall_area`; its clearance height does not change with the angle, so
+        the compression ratio drops out.
 
     Returns
     -------

@@ -123,6 +123,7 @@ def woschni_state_coefficient(pressure, temperature, gas_velocity, bore_coeffici
     Returns
     -------
     float [W/(m2 K)]
+        That of :func:`woschni_coefficient`, which calls this one with :math:`C_B = C B^{-0.2}`.
 
     References
     ----------
@@ -139,9 +140,12 @@ def wall_heat_loss(h, area, temperature, wall_temperature):
     Parameters
     ----------
     h : float [W/(m2 K)]
+        Convective heat-transfer coefficient, e.g. :func:`woschni_coefficient`.
     area : float [m2]
     temperature : float [K]
+        Bulk gas temperature.
     wall_temperature : float [K]
+        Mean temperature of the walls (head, liner, piston crown).
 
     Returns
     -------
@@ -167,11 +171,14 @@ def reduced_wall_heat_loss(area, omega, pressure, temperature, k1, k0, wall_temp
     pressure : float [Pa]
     temperature : float [K]
     k1, k0 : float [m/K]
+        The reduced law's coefficients, fitted by
+        :func:`enclosed_mass.calibrate.wall_loss.calibrate_reduced_wall_loss`.
     wall_temperature : float [K]
 
     Returns
     -------
     float [W]
+        Heat flow from the gas to the walls (positive: gas loses heat).
 
     References
     ----------

@@ -194,6 +194,15 @@ def air() -> GasProperties:
     return species_gas(_mass_fractions({"O2": 1.0, "N2": _AIR_N2_PER_O2}), name="air")
 
 
+def _oxygen_per_fuel(air_fuel_equivalence, fuel) -> float:
+    """Moles of O2 per mole of fuel at air-fuel equivalence ``air_fuel_equivalence`` [-]
+    (checked; the only fuel is iso-octane, 12.5 O2 at lambda 1)."""
+    _check_lambda(air_fuel_equivalence)
+    if fuel != "isooctane":
+        raise ValueError(f"unknown fuel {fuel!r}; accepted 'isooctane'")
+    return 12.5 * air_fuel_equivalence
+
+
 def fresh_charge(air_fuel_equivalence: float = 1.0, fuel: str = "isooctane") -> GasProperties:
     r"""Fuel vapour and air at air-fuel equivalence ratio :math:`\lambda`.
 
@@ -204,10 +213,7 @@ def fresh_charge(air_fuel_equivalence: float = 1.0, fuel: str = "isooctane") -> 
     air_fuel_equivalence : float [-], lambda >= 1
     fuel : str, only "isooctane"
     """
-    _check_lambda(air_fuel_equivalence)
-    if fuel != "isooctane":
-        raise ValueError(f"unknown fuel {fuel!r}; accepted 'isooctane'")
-    o2 = 12.5 * air_fuel_equivalence
+    o2 = _oxygen_per_fuel(air_fuel_equivalence, fuel)
     moles = {"isooctane": 1.0, "O2": o2, "N2": o2 * _AIR_N2_PER_O2}
     return species_gas(_mass_fractions(moles), name=f"fresh charge lambda={air_fuel_equivalence:g}")
 
@@ -222,10 +228,7 @@ def burned_gas(air_fuel_equivalence: float = 1.0, fuel: str = "isooctane") -> Ga
     air_fuel_equivalence : float [-], lambda >= 1
     fuel : str, only "isooctane"
     """
-    _check_lambda(air_fuel_equivalence)
-    if fuel != "isooctane":
-        raise ValueError(f"unknown fuel {fuel!r}; accepted 'isooctane'")
-    o2 = 12.5 * air_fuel_equivalence
+    o2 = _oxygen_per_fuel(air_fuel_equivalence, fuel)
     moles = {"CO2": 8.0, "H2O": 9.0, "O2": o2 - 12.5, "N2": o2 * _AIR_N2_PER_O2}
     return species_gas(_mass_fractions(moles), name=f"burned gas lambda={air_fuel_equivalence:g}")
 
@@ -293,12 +296,15 @@ def mix(a: GasProperties, b: GasProperties, x: float) -> GasProperties:
 
 
 # ----------------------------------------------------------------------- evaluation
-def _coeffs(g: GasProperties, t):
-    t = np.asarray(t, dtype=float)
+def _nasa7(g: GasProperties, temperature, polynomial):
+    """``polynomial(t, c)`` of the flattened temperatures [K] with each one's NASA-7
+    coefficients ``c`` (7, n) of its range, in the shape of ``temperature``."""
+    t = np.asarray(temperature, dtype=float)
     lo = np.asarray(g.low)[:, None]
     hi = np.asarray(g.high)[:, None]
-    c = np.where(t.ravel()[None, :] <= g.t_mid, lo, hi)
-    return t, c
+    tt = t.ravel()
+    c = np.where(tt[None, :] <= g.t_mid, lo, hi)
+    return polynomial(tt, c).reshape(t.shape)
 
 
 def cp(g: GasProperties, temperature):
@@ -313,10 +319,7 @@ def cp(g: GasProperties, temperature):
     -------
     array [J/(kg K)]
     """
-    t, c = _coeffs(g, temperature)
-    tt = t.ravel()
-    out = c[0] + tt * (c[1] + tt * (c[2] + tt * (c[3] + tt * c[4])))
-    return out.reshape(t.shape)
+    return _nasa7(g, temperature, lambda t, c: c[0] + t * (c[1] + t * (c[2] + t * (c[3] + t * c[4]))))
 
 
 def cv(g: GasProperties, temperature):
@@ -350,10 +353,8 @@ def enthalpy(g: GasProperties, temperature):
     g : GasProperties
     temperature : array [K]
     """
-    t, c = _coeffs(g, temperature)
-    tt = t.ravel()
-    out = tt * (c[0] + tt * (c[1] / 2 + tt * (c[2] / 3 + tt * (c[3] / 4 + tt * c[4] / 5)))) + c[5]
-    return out.reshape(t.shape)
+    return _nasa7(g, temperature,
+                  lambda t, c: t * (c[0] + t * (c[1] / 2 + t * (c[2] / 3 + t * (c[3] / 4 + t * c[4] / 5)))) + c[5])
 
 
 def internal_energy(g: GasProperties, temperature):
