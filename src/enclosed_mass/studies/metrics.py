@@ -12,16 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-WRONG = 0.10
-"""A confident wrong number: relative error above 10 % [-] ..."""
-
-WRONG_SIGMAS = 3.0
-"""... and above 3 standard errors [-]."""
-
-COVERAGE_Z = 1.96
-"""Half width of the 95 % interval in standard errors [-]."""
-
-
 @dataclass(frozen=True)
 class ErrorFigures:
     """Figures of one method on one condition (relative to the true mass unless said otherwise).
@@ -65,6 +55,16 @@ class ErrorFigures:
     wrong_without_se: int
     errors: np.ndarray
     standard_errors: np.ndarray
+
+
+WRONG = 0.10
+"""A confident wrong number: relative error above 10 % [-] ..."""
+
+WRONG_SIGMAS = 3.0
+"""... and above 3 standard errors [-]."""
+
+COVERAGE_Z = 1.96
+"""Half width of the 95 % interval in standard errors [-]."""
 
 
 def error_figures(mass, standard_error, truth, *, coverage_in_mass: bool = False) -> ErrorFigures:
