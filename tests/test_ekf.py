@@ -23,7 +23,8 @@ from enclosed_mass.models.closed_model import ModelParameters  # noqa: E402
 from enclosed_mass.estimators import estimate  # noqa: E402
 from enclosed_mass.estimators.ekf import (CLOSED_WINDOW_REFUSAL, innovation_consistency, kalman_setup,  # noqa: E402
                                           smoothed_fit)
-from enclosed_mass.estimators.uncertainty import PRIOR_SIGMAS, TEMPERATURE_BAND  # noqa: E402
+from enclosed_mass.estimators.settings import DEFAULT_SETTINGS  # noqa: E402
+from enclosed_mass.estimators.uncertainty import TEMPERATURE_BAND  # noqa: E402
 from enclosed_mass.studies import mismatch as mm  # noqa: E402
 
 #: every declared description quantity drawn per cycle: where an honest error bar has z ~ N(0, 1)
@@ -104,7 +105,7 @@ def test_every_ok_temperature_is_plausible():
         if c.ok:
             assert lo <= c.temperature_ivc <= hi
     assert sum(c.ok for c in cycles) >= 10
-    assert PRIOR_SIGMAS == 4.0  # the distance the message states
+    assert DEFAULT_SETTINGS.prior_sigmas == 4.0  # the distance the message states
 
 
 @pytest.mark.parametrize("window", ["closed", (math.radians(-135.0), math.radians(10.0))])

@@ -182,7 +182,7 @@ def test_compiled_passes_equal_the_passes_one_by_one(matched, kind, ekf_start):
 def test_innovation_statistics_equal_numpy():
     """The compiled innovation sums: the finite entries' count, mean square and
     uncertainty.correlation_time, as numpy gives them; none finite: count 0."""
-    from enclosed_mass.estimators.uncertainty import correlation_time
+    from enclosed_mass.estimators.noise import correlation_time
 
     rng = np.random.default_rng(3)
     for e in (rng.standard_normal(16), np.convolve(rng.standard_normal(400), np.ones(9), mode="same")):

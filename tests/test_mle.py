@@ -11,7 +11,7 @@ import pytest
 pytest.importorskip("cantera")
 
 from enclosed_mass.estimators import estimate
-from enclosed_mass.estimators.pipeline import REWEIGHT_RATIO
+from enclosed_mass.estimators.settings import DEFAULT_SETTINGS
 from enclosed_mass.estimators.noise import noise_std
 from enclosed_mass.studies import mismatch as mm
 from enclosed_mass.studies.plants import sensor
@@ -40,7 +40,7 @@ def test_filtered_data_weighted_by_their_low_frequency_noise():
         b = _mle(tr, smooth[i], prior_temperature=float(tr["priors"][i]))[0]
         assert a.ok and b.ok, (a.message, b.message)
         assert b.diagnostics["filtered"] and "filtered" in b.message
-        assert b.diagnostics["sigma"] > REWEIGHT_RATIO * noise_std(smooth[i])
+        assert b.diagnostics["sigma"] > DEFAULT_SETTINGS.reweight_ratio * noise_std(smooth[i])
         diffs.append((b.mass - a.mass) / a.standard_error)
         ratios.append(b.standard_error / a.standard_error)
     assert np.sqrt(np.mean(np.square(diffs))) < 0.5, diffs
@@ -107,12 +107,12 @@ def test_yanmar_fired_default_is_not_a_confident_wrong_number(yanmar_dir):
 
 
 @pytest.mark.parametrize("engine", ["paper-si-1.2", "yanmar-l100v"])
-def test_motored_fitted_model_within_its_tolerance_of_every_sample_integration(engine, monkeypatch):
+def test_motored_fitted_model_within_its_tolerance_of_every_sample_integration(engine):
     """A compression window's fitted model takes the motored RK4 step where it is accurate:
     against the every-sample integration (not the check's 0.5 deg reference) at states away
     from the nominal one (T 300-380 K, 0.3-5x the file's wall heat) within 1.5x
-    MOTORED_STEP_TOLERANCE of the peak, Jacobian within 2e-5; a fired window keeps
-    INTEGRATION_STEP, and a tolerance no step meets brings the motored one back to it."""
+    motored_step_tolerance of the peak, Jacobian within 2e-5; a fired window keeps
+    integration_step, and a tolerance no step meets brings the motored one back to it."""
     from enclosed_mass.models.closed_model import ModelParameters, closed_model
     from enclosed_mass.models.description import load_engine
     from enclosed_mass.estimators import mle
@@ -122,8 +122,9 @@ def test_motored_fitted_model_within_its_tolerance_of_every_sample_integration(e
     _, a, b = resolve_window(spec, "compression")
     th = np.arange(a, b, math.radians(0.1))
     model = mle.fitted_model(spec, 3000.0, th, motored=True)
-    assert model.integration_step <= mle.MOTORED_INTEGRATION_STEP * (1 + 1e-9)
-    assert model.integration_step > 1.5 * mle.INTEGRATION_STEP
+    s = DEFAULT_SETTINGS
+    assert model.integration_step <= s.motored_integration_step * (1 + 1e-9)
+    assert model.integration_step > 1.5 * s.integration_step
     every = closed_model(spec, 3000.0, th)
     names = ("mass", "temperature_ivc", "heat_transfer_scale", "cv_scale")
     for t, h in ((300.0, 0.3), (340.0, 1.0), (380.0, 5.0)):
@@ -131,8 +132,9 @@ def test_motored_fitted_model_within_its_tolerance_of_every_sample_integration(e
                               heat_transfer_scale=h)
         p, jac = model.pressure_and_jacobian(prm, names)
         p_ref, jac_ref = every.pressure_and_jacobian(prm, names)
-        assert np.max(np.abs(p - p_ref)) <= 1.5 * mle.MOTORED_STEP_TOLERANCE * np.max(p_ref)
+        assert np.max(np.abs(p - p_ref)) <= 1.5 * s.motored_step_tolerance * np.max(p_ref)
         assert np.all(np.max(np.abs(jac - jac_ref), axis=0) <= 2e-5 * np.max(np.abs(jac_ref), axis=0))
-    assert mle.fitted_model(spec, 3000.0, th, motored=False).integration_step == pytest.approx(mle.INTEGRATION_STEP)
-    monkeypatch.setattr(mle, "MOTORED_STEP_TOLERANCE", 1e-15)
-    assert mle.fitted_model(spec, 3000.0, th, motored=True).integration_step == pytest.approx(mle.INTEGRATION_STEP)
+    assert mle.fitted_model(spec, 3000.0, th, motored=False).integration_step == pytest.approx(s.integration_step)
+    strict = dataclasses.replace(s, motored_step_tolerance=1e-15)
+    assert mle.fitted_model(spec, 3000.0, th, motored=True, settings=strict).integration_step == pytest.approx(
+        s.integration_step)

@@ -1,6 +1,7 @@
 """The fit pipeline mle, ekf and ukf share: bounds and scales, the bound tests, reweighting,
 per-cycle noise, the per-cycle sequence, the pinned-heat-scale rule and the messages."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -8,8 +9,9 @@ import pytest
 
 from enclosed_mass.models.closed_model import ModelParameters
 from enclosed_mass.estimators.base import CycleEstimate
+from enclosed_mass.estimators.settings import DEFAULT_SETTINGS
 from enclosed_mass.estimators.pipeline import (
-    HEAT_SCALE_PINNED_STD, REWEIGHT_RATIO, UNKNOWNS, bad_samples, bound_message, box, cycle_sigmas, failed,
+    UNKNOWNS, bad_samples, bound_message, box, cycle_sigmas, failed,
     heat_scale_pinned, on_bound, prior_only_reference, reweighted_sigma, run_cycles, scaled_start, warm_start)
 
 HEAT = UNKNOWNS["heat_transfer_scale"]
@@ -49,7 +51,10 @@ def test_reweighting_applies_to_correlated_residuals_only():
     smooth = np.convolve(white, np.ones(25) / 25, mode="same")  # a moving average: small per sample
     per_sample = float(np.std(np.diff(smooth, 2)) / math.sqrt(6))
     s = reweighted_sigma(smooth, 4, per_sample)
-    assert s is not None and s > REWEIGHT_RATIO * per_sample
+    assert s is not None and s > DEFAULT_SETTINGS.reweight_ratio * per_sample
+    # the ratio is the settings': above the factor found here, the first fit's weight stands
+    higher = dataclasses.replace(DEFAULT_SETTINGS, reweight_ratio=1.01 * s / per_sample)
+    assert reweighted_sigma(smooth, 4, per_sample, higher) is None
     assert s == pytest.approx(100.0 / math.sqrt(25) * 5, rel=0.5)  # the low-frequency level is kept
 
 
@@ -111,7 +116,7 @@ def test_run_cycles_refuses_bad_cycles_and_starts_from_the_last_ok_fit():
 
 
 def test_the_pinned_heat_scale_rule_of_each_method():
-    pinned = 0.5 * HEAT_SCALE_PINNED_STD
+    pinned = 0.5 * DEFAULT_SETTINGS.heat_scale_pinned_std
     # the MLE: the upper bound only, within 1e-6 of the span
     assert heat_scale_pinned(HEAT.upper, pinned, upper_only=True)
     assert not heat_scale_pinned(HEAT.lower, pinned, upper_only=True)
@@ -122,7 +127,9 @@ def test_the_pinned_heat_scale_rule_of_each_method():
     assert not heat_scale_pinned(HEAT.upper * 0.99, pinned, upper_only=False)
     # data that do not pin the scale keep their number
     for upper_only in (True, False):
-        assert not heat_scale_pinned(HEAT.upper, 2 * HEAT_SCALE_PINNED_STD, upper_only=upper_only)
+        assert not heat_scale_pinned(HEAT.upper, 2 * DEFAULT_SETTINGS.heat_scale_pinned_std, upper_only=upper_only)
+        wider = dataclasses.replace(DEFAULT_SETTINGS, heat_scale_pinned_std=4.0)  # the settings' threshold
+        assert heat_scale_pinned(HEAT.upper, 2.0, upper_only=upper_only, settings=wider)
         assert not heat_scale_pinned(HEAT.upper, math.inf, upper_only=upper_only)
 
 

@@ -22,7 +22,8 @@ def test_the_defaults_are_the_documented_values():
     assert (s.model_error_note, s.min_information_share, s.intake_level_tolerance) == (1.5, 0.2, 0.10)
     assert (s.budget_step_tolerance, s.budget_sample_step) == (1e-4, math.radians(1.0))
     for f in dataclasses.fields(s):  # every field documented with its unit
-        assert f"    {f.name} : float [" in NumericalSettings.__doc__, f.name
+        kind = "int" if f.name in ("noise_replicates", "lambda_steps_per_octave") else "float"
+        assert f"    {f.name} : {kind} [" in NumericalSettings.__doc__, f.name
 
 
 @pytest.mark.parametrize("name, value, accepted", [
@@ -92,3 +93,34 @@ def test_the_joint_or_fixed_choice_follows_its_settings():
     moved = JointPosterior(np.array([0.0, 0.0, 2.0]), cov, 0.5, (0,))
     assert _choose(moved, [], math.sqrt(2.0), 2, True, DEFAULT_SETTINGS).joint
     assert not _choose(moved, [], math.sqrt(2.0), 2, True, NumericalSettings(joint_step_limit=1.0)).joint
+
+
+def test_the_options_carry_the_settings_and_one_noise_floor():
+    from enclosed_mass.estimators.options import EstimateOptions, OptionError
+
+    assert EstimateOptions().settings is DEFAULT_SETTINGS
+    with pytest.raises(OptionError, match="settings"):
+        EstimateOptions(settings={"sensor_noise_floor": 100.0})
+    # noise_floor None: the settings' floor; given, it is the floor
+    assert EstimateOptions().sensor_floor == DEFAULT_SETTINGS.sensor_noise_floor
+    high = NumericalSettings(sensor_noise_floor=2e4)
+    assert EstimateOptions(settings=high).sensor_floor == 2e4
+    assert EstimateOptions(settings=high, noise_floor=100.0).sensor_floor == 100.0
+    with pytest.raises(OptionError, match="noise_floor"):
+        EstimateOptions(noise_floor=-1.0)
+
+
+def test_the_settings_reach_the_estimate():
+    from enclosed_mass.estimators import estimate
+    from enclosed_mass.models import virtual_engine as E
+    from enclosed_mass.models.description import load_engine
+
+    spec = load_engine()
+    trace, _ = E.solve_operating_point(spec, 3000.0, 6e5, resolution=math.radians(0.5))
+    p = trace.pressure[None, :] + 0.05e5 * np.random.default_rng(7).standard_normal((1, trace.theta.size))
+    base = estimate((trace.theta, p), spec, 3000.0, method="mle")[0]
+    assert base.ok and base.diagnostics["sigma"] < 1e4
+    floored = estimate((trace.theta, p), spec, 3000.0, method="mle", settings=NumericalSettings(
+        sensor_noise_floor=3e4))[0]
+    assert floored.diagnostics["sigma"] == 3e4
+    assert floored.diagnostics["standard_error_fisher"] > 1.1 * base.diagnostics["standard_error_fisher"]

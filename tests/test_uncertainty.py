@@ -13,6 +13,7 @@ from enclosed_mass.models.description import Uncertainty
 from enclosed_mass.estimators.base import STATUSES, CycleEstimate
 from enclosed_mass.estimators.mle import mle_estimate
 from enclosed_mass.estimators.noise import assess_noise
+from enclosed_mass.estimators.settings import DEFAULT_SETTINGS
 from enclosed_mass.estimators.uncertainty import (TEMPERATURE_BAND, data_information_share, inflated_covariance,
                                                   mass_shift, temperature_plausible)
 
@@ -283,7 +284,7 @@ def _reference_terms(spec, grid, fit, names, sigma, prior_std, unc):
 
 
 @pytest.mark.parametrize("unknowns", ["offset+heat", ("offset",), ("heat_transfer_scale",)])
-def test_budget_terms_equal_a_straightforward_reference(setup, unknowns, monkeypatch):
+def test_budget_terms_equal_a_straightforward_reference(setup, unknowns):
     """The compiled budget (coarser motored models checked at each fit, the parameters' terms
     from the exact sensitivities, everything in one call) gives the terms of the plain
     computation to 1e-3 relative: through the MLE, through apply_error_budget without prebuilt
@@ -341,8 +342,8 @@ def test_budget_terms_equal_a_straightforward_reference(setup, unknowns, monkeyp
         noise_pressure=seg)
     check(est.diagnostics)
     # a budget step of 40 deg fails the check at every fit and is halved until it passes
-    monkeypatch.setattr(mle, "BUDGET_INTEGRATION_STEP", math.radians(40.0))
-    check(_mle(setup, noisy, sigma=0.05e5, unknowns=unknowns)[0].diagnostics)
+    coarse = dataclasses.replace(DEFAULT_SETTINGS, budget_integration_step=math.radians(40.0))
+    check(_mle(setup, noisy, sigma=0.05e5, unknowns=unknowns, settings=coarse)[0].diagnostics)
 
 
 
@@ -427,7 +428,7 @@ def test_budget_on_a_sample_subset_equals_every_sample(paper_engine):
     from enclosed_mass.models.closed_model import ModelParameters, closed_model
     from enclosed_mass.estimators import mle
     from enclosed_mass.estimators.base import MleDiagnostics
-    from enclosed_mass.estimators.settings import DEFAULT_SETTINGS
+    from enclosed_mass.estimators.setup import fit_setup
     from enclosed_mass.estimators.uncertainty import apply_error_budget, description_models
 
     spec = paper_engine.replace(uncertainty=UNC)
@@ -435,14 +436,13 @@ def test_budget_on_a_sample_subset_equals_every_sample(paper_engine):
     truth = ModelParameters(mass=1.8e-4, temperature_ivc=T_PRIOR, heat_transfer_scale=2.0)
     clean = closed_model(spec, 3000.0, th, gas="constant", residual_fraction=0.05).pressure(truth)
     p = clean + 0.05e5 * np.random.default_rng(4).standard_normal((3, th.size))
-    mle._models.cache_clear()
-    fits = mle_estimate(th, p, spec, 3000.0, window="compression", gas="constant", residual_fraction=0.05,
-                        prior_temperature=T_PRIOR, prior_temperature_std=UNC.temperature_ivc)
+    kw = dict(window="compression", gas="constant", residual_fraction=0.05)
+    fits = mle_estimate(th, p, spec, 3000.0, prior_temperature=T_PRIOR, prior_temperature_std=UNC.temperature_ivc, **kw)
     inside = (th >= fits[0].window[0] - 1e-9) & (th <= fits[0].window[1] + 1e-9)
-    model, subset = mle._models(spec, 3000.0, th[inside].tobytes(), "constant", 0.05, mle.INTEGRATION_STEP,
-                                mle.BUDGET_INTEGRATION_STEP)
+    model, subset = fit_setup("mle", th, spec, 3000.0, **kw).models
     assert subset.samples is not None and subset.samples.size < subset.weights.sum() / 4
-    every = description_models(spec, 3000.0, th[inside], model, integration_step=mle.BUDGET_INTEGRATION_STEP,
+    every = description_models(spec, 3000.0, th[inside], model,
+                               integration_step=DEFAULT_SETTINGS.budget_integration_step,
                                settings=dataclasses.replace(DEFAULT_SETTINGS, budget_sample_step=0.0))
     assert every.samples is None
     names = list(mle.information_set("offset+heat"))
@@ -467,7 +467,6 @@ def test_budget_on_a_sample_subset_equals_every_sample(paper_engine):
         assert a.standard_error == pytest.approx(b.standard_error, rel=1e-2)
         for k in ("compression_ratio", "tdc_phase", "cv_level", "wall_temperature"):
             assert a.diagnostics[f"budget_{k}"] == pytest.approx(b.diagnostics[f"budget_{k}"], rel=1e-4), k
-    mle._models.cache_clear()
 
 
 def test_compiled_information_equals_numpy():

@@ -6,6 +6,7 @@ each method runs, accepts and reports; :data:`DEFAULT_METHOD` when none is given
 
 from __future__ import annotations
 
+import functools
 import importlib
 import math
 from collections.abc import MutableMapping
@@ -28,7 +29,7 @@ from .registry import METHOD_RECORDS, MethodRecord, load_runner, method_record
 _LAZY = {
     "cramer_rao_bound": ".bound", "BoundResult": ".bound", "INFORMATION_SETS": ".bound",
     "ekf_estimate": ".ekf", "ukf_estimate": ".ukf", "mle_estimate": ".mle",
-    "ideal_gas_estimate": ".ideal_gas",
+    "ideal_gas_estimate": ".ideal_gas", "FitSetup": ".setup", "fit_setup": ".setup",
     "hgo_estimate": ".hgo", "hgo_observe": ".hgo", "default_gain": ".hgo", "default_lambda": ".hgo", "lqe": ".hgo",
 }
 
@@ -101,6 +102,8 @@ __all__ = [
     "MethodRecord",
     "DEFAULT_METHOD",
     "estimate",
+    "FitSetup",
+    "fit_setup",
     "hgo_estimate",
     "hgo_observe",
     "ideal_gas_estimate",
@@ -124,7 +127,7 @@ METHODS[DEFAULT_METHOD]  # imported once in a batch's parent, not once per forke
 
 
 def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, options: EstimateOptions | None = None,
-             **fields) -> EstimateResult:
+             setup=None, **fields) -> EstimateResult:
     """Per-cycle enclosed mass of measured or simulated pressure, with any estimator.
 
     Parameters
@@ -139,7 +142,12 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
         The options (common fields and the method's ``extra``); None: the defaults.
     **fields : option fields overriding ``options``, e.g. ``window="closed"``,
         ``prior_temperature=330.0``, ``unknowns="offset"`` (see :func:`valid_fields`); the
-        method's record says which windows and options it refuses.
+        method's record says which windows and options it refuses; ``settings=`` takes a
+        :class:`.settings.NumericalSettings`.
+    setup : FitSetup or None
+        mle, ekf and ukf: the models built once for many calls of one engine, speed, grid and
+        options (:func:`.setup.fit_setup`); None: built, or reused from a bounded cache keyed on
+        all of them (:func:`.setup.cached_setup`).
 
     The engine file's ``[indicating]`` table (``spec.indicating``) is applied first: the
     data's TDC offset and pegging (:func:`enclosed_mass.io.conditions.prepare_pressure`,
@@ -165,7 +173,7 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
         Unknown method or option name (the message lists the valid ones), an option the
         method does not use, a value out of range (:class:`OptionError`, naming field,
         value and range), a speed out of range, or input the estimator rejects as a
-        whole (grid, window).
+        whole (grid, window), or a ``setup`` of another method or other arguments.
     """
     record = method_record(method)
     speed_rpm = check_speed(speed_rpm)
@@ -188,6 +196,13 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
     if record.described:
         require_described(spec, f"method {record.name} ({record.description})", record.described)
     run = METHODS[method]
+    if setup is not None:
+        if method not in setup.methods:
+            raise ValueError(f"the set-up was built for {'/'.join(setup.methods)}, not for method {method!r}")
+        if spec.calibration is not None:
+            raise ValueError("a calibrated engine file's run resamples the data and changes the description: "
+                             "it builds its own set-up (pass setup=None)")
+        run = functools.partial(run, setup=setup)
     if spec.calibration is not None:
         # a calibrated engine file (calibrate-reference): its TDC phase applied to the data,
         # its per-cycle IVC-temperature prior and residual fraction as the option defaults
@@ -248,7 +263,8 @@ def _checked(result: EstimateResult, theta, pressure, spec, method: str, opts) -
     # no floor without a prior (the caller asked for the data alone) or with one outside the physical band
     if floor and METHOD_RECORDS[method].prior_floor and t_std and TEMPERATURE_BAND[0] <= t_prior <= TEMPERATURE_BAND[1]:
         sub = prior_only_cycles(theta, p[floor], spec, prior_temperature=t_prior, prior_temperature_std=t_std,
-                                residual_fraction=opts.residual_fraction, gas=opts.gas, noise=None)
+                                residual_fraction=opts.residual_fraction, gas=opts.gas, noise=None,
+                                settings=opts.settings)
         for i, po in zip(floor, sub or ()):
             if po.ok:
                 c = cycles[i]
@@ -262,17 +278,10 @@ def _checked(result: EstimateResult, theta, pressure, spec, method: str, opts) -
     return dataclasses.replace(result, cycles=tuple(cycles))
 
 
-#: [-] sigmas (of the polytropic shape's level estimate and of the declared pegging alike) beyond
-#: which a level offset is counted: 2.5 left the pegged plant classes' ideal-gas-ivc standard errors
-#: unchanged and the unpegged class (-0.2 bar) without a confident wrong number
-#: (benchmarks/bench_plant_classes.py)
-LEVEL_SIGMAS = 2.5
-
-
 def _level_doubt(cycles: list, theta, p, level, spec, method: str, opts) -> bool:
     """An ok estimate that takes the measured level as absolute (its record's ``absolute_level``,
     and every prior-only one) where the compression's polytropic shape puts that level off by
-    more than :data:`LEVEL_SIGMAS`, of that shape estimate (:func:`ideal_gas.level_offset`) and of the
+    more than the settings' ``level_sigmas``, of that shape estimate (:func:`ideal_gas.level_offset`) and of the
     declared pegging alike: the offset is counted in its standard error, not applied
     (unpegged data: the ideal gas law inherits the level error one to one). In place; whether
     any cycle changed. ``level`` [Pa]: each cycle's pressure at IVC (:func:`reference.load_pressure`)."""
@@ -290,7 +299,7 @@ def _level_doubt(cycles: list, theta, p, level, spec, method: str, opts) -> bool
     changed = False
     for j, i in enumerate(todo):
         d, sd, pl = float(offset[j]), float(offset_std[j]), float(level[i])
-        if not (math.isfinite(d) and math.isfinite(sd) and pl > 0) or abs(d) <= LEVEL_SIGMAS * max(sd, spec.uncertainty.pegging):
+        if not (math.isfinite(d) and math.isfinite(sd) and pl > 0) or abs(d) <= opts.settings.level_sigmas * max(sd, spec.uncertainty.pegging):
             continue
         c = cycles[i]
         extra = c.mass * abs(d) / pl

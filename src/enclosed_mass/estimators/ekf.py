@@ -68,13 +68,13 @@ filter pass alone left, on 0.1 deg data, residuals correlated over 100 samples
 a bound of the band with the scale pinned by the data (std < 1) gives ``model_misfit``: a
 compression ratio 4 too high was read as 30x the wall heat, -13 %, "ok". Because the
 filter only starts the smoother, it runs on every n-th sample of finer data (steps of at
-most :data:`FILTER_STEP`, 8 deg: the smoothed masses on the mismatch bench moved by at most
+most the settings' ``filter_step``, 8 deg: the smoothed masses on the mismatch bench moved by at most
 1.4e-5 of their standard error against 4 deg steps, as 4 deg against 2 and by 3e-5 2 deg against
 1 deg); with ``smooth=False`` it runs on every sample.
 
 As the MLE, a smoothed fit whose residuals' low-frequency level
 (:func:`uncertainty.effective_sigma`) exceeds the per-sample noise by
-:data:`pipeline.REWEIGHT_RATIO` (filtered, interpolated or averaged data) is refitted with that
+the settings' ``reweight_ratio`` (filtered, interpolated or averaged data) is refitted with that
 level, so the priors keep their share of the information; with ``smooth=False`` the filter
 passes are rerun with it (measurement noise R from that level: on the bench's moving-average
 and Butterworth data the EKF's own estimates gave 2 + 7 confident wrong numbers without it
@@ -98,7 +98,7 @@ cycle whose drawn IVC-temperature prior is 3.6 of its 15 K above the plant's, at
 The smoothed estimate's consistency test is the budget's residual test (chi-square and
 correlation); with ``smooth=False`` the filtered state and covariance are the estimate
 (the IVC temperature refitted by :func:`ivc_temperature`) and the test is the innovations'
-(:func:`innovation_consistency`: mean square within :data:`MISFIT_CHI2`, correlation time
+(:func:`innovation_consistency`: mean square within the settings' ``misfit_chi2``, correlation time
 within that of the noise, else ``model_misfit``). The innovation figures are in the
 diagnostics either way.
 
@@ -111,8 +111,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import threading
-from collections import OrderedDict
 
 import numpy as np
 
@@ -124,15 +122,16 @@ from .base import CycleEstimate, EstimateResult, KalmanDiagnostics, as_cycles, r
 from .hgo import settled_start_index
 from .ideal_gas import engine_prior_temperature
 from .kalman_kernels import I_HEAT, I_M, I_OFFSET, I_T, NX, FilterModel, FilterPriors, FilterTrace
-from .mle import BUDGET_INTEGRATION_STEP, fitted_model
+from .mle import fitted_model
 from .mle_solver import solve_least_squares
 from .options import EstimateOptions, resolve_options
 from .pipeline import (UNKNOWNS, bad_samples, cycle_sigmas, failed, heat_scale_message, heat_scale_pinned, on_bound,
                        prior_only_reference, reweighted_sigma, run_cycles, scaled_start, warm_start)
-from .uncertainty import (MISFIT_CHI2, MISFIT_TAU_MARGIN, MISFIT_TAU_RATIO, apply_error_budget, assess_noise,
-                          description_models, pinv_symmetric)
+from .settings import DEFAULT_SETTINGS, NumericalSettings
+from .setup import FitSetup, checked_setup
+from .uncertainty import apply_error_budget, assess_noise, description_models, pinv_symmetric
 
-__all__ = ["ekf_estimate", "kalman_setup", "run_filter", "filter_model", "filter_priors", "ivc_temperature", "smoothed_fit",
+__all__ = ["ekf_estimate", "kalman_setup", "setup_key", "build_models", "run_filter", "filter_model", "filter_priors", "ivc_temperature", "smoothed_fit",
            "innovation_consistency",
            "CLOSED_WINDOW_REFUSAL"]
 
@@ -147,16 +146,6 @@ CLOSED_WINDOW_REFUSAL = (
 #: either bound gives ``model_misfit``
 HEAT_SCALE_BAND = (UNKNOWNS["heat_transfer_scale"].lower, UNKNOWNS["heat_transfer_scale"].upper)
 
-#: [rad] largest sample step of the filter when the smoother follows it (``smooth=True``):
-#: on finer data the filter runs on every n-th sample (it only starts the smoother, which
-#: fits every sample). 2 deg moved the smoothed masses by < 3e-5 SE against 1 deg; 4 deg moved
-#: them by < 1.4e-5 SE and the standard errors by < 8e-5 against 2 deg over the whole
-#: mismatch bench (2320 cycles, no status changed), and cut the UKF's time per cycle at 0.1
-#: deg by about 0.4 ms; 8 deg moved the masses by < 1.4e-5 SE and the standard errors by
-#: < 3.5e-6 against 4 deg (the same bench, no status changed) and cut the UKF's time by about
-#: 0.2 ms more; the filter's ``settled_angle`` is on that grid. With ``smooth=False`` it runs
-#: on every sample
-FILTER_STEP = math.radians(8.0)
 
 def kalman_setup(theta, spec: EngineSpec, speed_rpm: float, window, *, gas=None, residual_fraction=0.05):
     """Model and window indices shared by the EKF and the UKF.
@@ -337,19 +326,21 @@ def _smooth(model, pressure, start, names, sigma, prior_mean, prior_std, max_nfe
     return start.with_vector(names, res.x * scale), cov, res
 
 
-def innovation_consistency(innovations, noise_correlation_time: float) -> tuple[float, float, bool]:
+def innovation_consistency(innovations, noise_correlation_time: float,
+                           settings: NumericalSettings = DEFAULT_SETTINGS) -> tuple[float, float, bool]:
     r"""Consistency of a filter's normalised innovations :math:`e_i` over the window.
 
     A filter whose covariance describes the data has :math:`\overline{e^2} \approx 1` and
-    white :math:`e`. Inconsistent: :math:`\overline{e^2}` > :data:`uncertainty.MISFIT_CHI2`,
-    or a correlation time (:func:`uncertainty.correlation_time`) beyond
-    :data:`MISFIT_TAU_RATIO` times the noise's plus :data:`MISFIT_TAU_MARGIN` (the
-    thresholds of the MLE's residual test).
+    white :math:`e`. Inconsistent: :math:`\overline{e^2}` > ``settings.misfit_chi2``, or a
+    correlation time (:func:`noise.correlation_time`) beyond ``settings.misfit_tau_ratio``
+    times the noise's plus ``settings.misfit_tau_margin`` (the thresholds of the MLE's
+    residual test).
 
     Parameters
     ----------
     innovations : array (n,) [-]
     noise_correlation_time : float [samples], of the data's high-pass
+    settings : NumericalSettings
 
     Returns
     -------
@@ -359,54 +350,44 @@ def innovation_consistency(innovations, noise_correlation_time: float) -> tuple[
     if n == 0:
         return math.nan, math.nan, True
     tau_n = noise_correlation_time if math.isfinite(noise_correlation_time) else 1.0
-    return nis, tau, bool(nis > MISFIT_CHI2 or tau > MISFIT_TAU_RATIO * tau_n + MISFIT_TAU_MARGIN)
+    s = settings
+    return nis, tau, bool(nis > s.misfit_chi2 or tau > s.misfit_tau_ratio * tau_n + s.misfit_tau_margin)
 
 
-# the models of the last few (engine, speed, grid, window) set-ups: a caller that estimates
-# one cycle per call (one prior per cycle) builds them once
-_MODELS: OrderedDict = OrderedDict()
-_MODELS_SIZE = 8
-_MODELS_LOCK = threading.Lock()
+def setup_key(theta, spec: EngineSpec, speed_rpm: float, o: EstimateOptions) -> tuple:
+    """What the filters' models of a call depend on (:func:`build_models`): the engine, speed,
+    grid, window, gas, residual fraction, whether the smoother follows the filter (the filter's
+    coarser grid) and the settings."""
+    return ("kalman", spec, float(speed_rpm), theta.tobytes(), o.window, o.gas, o.residual_fraction,
+            bool(o.extra.smooth), o.settings)
 
 
-def _models(theta, spec, speed_rpm, window, gas, residual_fraction, filter_step):
+def build_models(key: tuple) -> tuple:
     """(window name, i0, i1, filter stride, filter model, kernel constants, smoother model,
-    description models), cached per set-up. The filter steps every ``stride``-th sample of
-    the window (the largest stride whose step is <= ``filter_step`` [rad]; 0: every sample);
-    the smoother and the error budget use every sample with the MLE's motored model
-    (:func:`mle.fitted_model`: RK4 nodes every :data:`mle.MOTORED_INTEGRATION_STEP`, dense
-    output at every sample)."""
-    try:
-        key = (spec, float(speed_rpm), theta.tobytes(), window, gas, float(residual_fraction), float(filter_step))
-        hash(key)
-    except TypeError:  # an unhashable window or spec: no cache
-        key = None
-    if key is not None:
-        with _MODELS_LOCK:
-            if key in _MODELS:
-                _MODELS.move_to_end(key)
-                return _MODELS[key]
-    name, i0, i1, full, k = kalman_setup(theta, spec, speed_rpm, window, gas=gas, residual_fraction=residual_fraction)
+    description models) of a :func:`setup_key`. Smoothed, the filter steps every ``stride``-th
+    sample of the window (the largest stride whose step is <= the settings' ``filter_step``), else
+    every sample; the smoother and the error budget use every sample with the MLE's motored model
+    (:func:`mle.fitted_model`: RK4 nodes every ``motored_integration_step``, dense output at every
+    sample)."""
+    _, spec, speed_rpm, grid, window, gas, rf, smooth, settings = key
+    theta = np.frombuffer(grid, dtype=float).copy()  # writable, as the kernels were compiled for
+    filter_step = settings.filter_step if smooth else 0.0
+    name, i0, i1, full, k = kalman_setup(theta, spec, speed_rpm, window, gas=gas, residual_fraction=rf)
     dth = float(full.theta[1] - full.theta[0])
     stride = max(1, int(math.floor(filter_step / dth * (1 + 1e-9)))) if filter_step > 0 else 1
     model = full
     if stride > 1 and (i1 - i0) // stride >= 8:
-        model = closed_model(spec, speed_rpm, full.theta[::stride], gas=gas, residual_fraction=residual_fraction)
+        model = closed_model(spec, speed_rpm, full.theta[::stride], gas=gas, residual_fraction=rf)
         k = model.kernel_arguments(ModelParameters(mass=math.nan, temperature_ivc=math.nan))[-3]
     else:
         stride = 1
     # the compression window is motored: the smoother's model and the budget's perturbed ones at
     # the MLE's motored steps (the budget checks its models against the fit's at every cycle)
-    fit_model = fitted_model(spec, speed_rpm, full.theta, gas=gas, residual_fraction=residual_fraction,
-                             motored=True)
-    out = (name, i0, i1, stride, model, k, fit_model,
-           description_models(spec, speed_rpm, fit_model.theta, fit_model, integration_step=BUDGET_INTEGRATION_STEP))
-    if key is not None:
-        with _MODELS_LOCK:
-            _MODELS[key] = out
-            while len(_MODELS) > _MODELS_SIZE:
-                _MODELS.popitem(last=False)
-    return out
+    fit_model = fitted_model(spec, speed_rpm, full.theta, gas=gas, residual_fraction=rf, motored=True,
+                             integration_step=settings.integration_step, settings=settings)
+    description = description_models(spec, speed_rpm, fit_model.theta, fit_model,
+                                     integration_step=settings.budget_integration_step, settings=settings)
+    return name, i0, i1, stride, model, k, fit_model, description
 
 
 def _in_band(heat_transfer_scale) -> bool:
@@ -464,15 +445,15 @@ class _Setup:
     smooth: bool
 
 
-def _setup(kind, theta, spec: EngineSpec, speed_rpm: float, o: EstimateOptions) -> _Setup:
-    """The window, the models (cached per set-up) and the priors of a call."""
+def _setup(kind, theta, spec: EngineSpec, speed_rpm: float, o: EstimateOptions, setup: FitSetup | None) -> _Setup:
+    """The window, the models (the caller's set-up, or the cached one) and the priors of a call."""
     rf = o.residual_fraction
     offset_std = o.extra.offset_std
     heat_std = o.extra.heat_transfer_std if o.extra.heat_transfer_std is not None else (
         spec.uncertainty.heat_transfer_scale)
-    # smoothed: the filter only starts the smoother, on a grid of at most FILTER_STEP
-    name, i0, i1, stride, model, k, fit_model, description = _models(
-        theta, spec, speed_rpm, o.window, o.gas, rf, FILTER_STEP if o.extra.smooth else 0.0)
+    # smoothed: the filter only starts the smoother, on a grid of at most settings.filter_step
+    name, i0, i1, stride, model, k, fit_model, description = checked_setup(
+        kind, setup, setup_key(theta, spec, speed_rpm, o), build_models).models
     t_prior = o.prior_temperature if o.prior_temperature is not None else engine_prior_temperature(spec, rf)
     t_std = o.prior_temperature_std
     names = ("mass", "temperature_ivc") + (("offset",) if offset_std else ()) + (
@@ -505,7 +486,7 @@ def _filter(w: _Setup, o: EstimateOptions, seg, seg_f, sigma):
     if not w.smooth and o.sigma is None and code == 0 and _in_band(xs[-1, I_HEAT]):
         # filtered, interpolated or averaged data: as the MLE and the smoother refit
         resid = _filtered_residuals(w.fit_model, seg, xs[-1], sigma, w.t_prior, w.t_std)
-        s_eff = reweighted_sigma(resid, len(w.names), sigma) if resid is not None else None
+        s_eff = reweighted_sigma(resid, len(w.names), sigma, o.settings) if resid is not None else None
         if s_eff is not None:
             again = _passes(w, seg_f, s_eff)
             if again[0] == 0 and _in_band(again[1][-1, I_HEAT]):
@@ -542,7 +523,7 @@ def _smoothed(w: _Setup, o: EstimateOptions, seg, fit: ModelParameters, warm, si
     fit, cov, res = _smooth(w.fit_model, seg, start, names, sigma, w.prior_mean, w.prior_sd)
     if cov is not None and o.sigma is None:
         # filtered, interpolated or averaged data (or structured residuals): as the MLE
-        s_eff = reweighted_sigma(seg - res.model_pressure, len(names), sigma)
+        s_eff = reweighted_sigma(seg - res.model_pressure, len(names), sigma, o.settings)
         if s_eff is not None:
             refit, recov, reres = _smooth(w.fit_model, seg, fit, names, s_eff, w.prior_mean, w.prior_sd)
             if recov is not None:
@@ -564,7 +545,7 @@ def _smoothed(w: _Setup, o: EstimateOptions, seg, fit: ModelParameters, warm, si
     h = fit.heat_transfer_scale
     h_std = float(sds[names.index("heat_transfer_scale")]) if w.heat_std else math.inf
     diag.extras["smoothed_heat_transfer_scale_std"] = h_std
-    if heat_scale_pinned(h, h_std, upper_only=False):
+    if heat_scale_pinned(h, h_std, upper_only=False, settings=o.settings):
         return failed("model_misfit", w.window, w.kind, heat_scale_message(h, h_std), diag)
     return fit, math.sqrt(cov[0, 0]), res, on, sigma, diag
 
@@ -597,7 +578,7 @@ def _estimate_cycle(w: _Setup, o: EstimateOptions, spec, speed_rpm, seg, warm, n
     t_ivc = (_smoother_start_temperature(w, seg, fit) if w.smooth else
              ivc_temperature(w.fit_model, seg, fit, s, w.t_prior, w.t_std))
     # the innovations' noise correlation time on the filter's grid
-    nis, tau_e, inconsistent = innovation_consistency(innov, max(1.0, noise.correlation_time / w.stride))
+    nis, tau_e, inconsistent = innovation_consistency(innov, max(1.0, noise.correlation_time / w.stride), o.settings)
     diag = KalmanDiagnostics(
         sigma=s, temperature_end=float(end[I_T]), temperature_end_std=float(sd[-1, I_T]),
         offset=float(end[I_OFFSET]) if w.offset_std else math.nan,
@@ -626,7 +607,8 @@ def _estimate_cycle(w: _Setup, o: EstimateOptions, spec, speed_rpm, seg, warm, n
         fallback=fallback, jacobian=res.model_jacobian if res is not None else None, description=w.description,
         nuisance_at_bound=on, model_pressure=res.model_pressure if res is not None else None, noise=noise,
         parameter_jacobian=res.parameter_jacobian if res is not None else None,
-        fit_prior_information=w.fit_prior if w.smooth else None, white_sigma=white_sigma, optimum=w.smooth)
+        fit_prior_information=w.fit_prior if w.smooth else None, white_sigma=white_sigma, optimum=w.smooth,
+        settings=o.settings)
     # the smoothed estimate is tested by its residuals (chi2 and correlation, in the
     # budget); the filter's own estimate by its innovations
     if est.ok and inconsistent and not w.smooth:
@@ -638,17 +620,19 @@ def _estimate_cycle(w: _Setup, o: EstimateOptions, spec, speed_rpm, seg, warm, n
     return est, (fit if w.smooth else None)
 
 
-def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> EstimateResult:
+def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions, setup: FitSetup | None = None
+              ) -> EstimateResult:
     theta = np.asarray(theta, dtype=float)
     p = as_cycles(pressure_2d, theta.size)
-    w = _setup(kind, theta, spec, speed_rpm, o)
+    w = _setup(kind, theta, spec, speed_rpm, o, setup)
     segments = kernel_array(p[:, w.i0:w.i1 + 1])
     bad, bad_cycles = bad_samples(segments)
     # each cycle's noise first: the prior-only reference uses it too
-    noises = [None if bad_cycles[c] else assess_noise(segments[c]) for c in range(p.shape[0])]
-    sigmas = cycle_sigmas(segments, bad_cycles, o.sigma, o.noise_floor, assessed=noises)
+    noises = [None if bad_cycles[c] else assess_noise(segments[c], o.settings) for c in range(p.shape[0])]
+    sigmas = cycle_sigmas(segments, bad_cycles, o.sigma, o.sensor_floor, assessed=noises)
     fallback = prior_only_reference(theta, p, spec, prior_temperature=w.t_prior, prior_temperature_std=w.t_std,
-                                    residual_fraction=o.residual_fraction, gas=o.gas, noise=sigmas)
+                                    residual_fraction=o.residual_fraction, gas=o.gas, noise=sigmas,
+                                    settings=o.settings)
     masses = np.full((p.shape[0], w.model.theta.size), math.nan)
 
     def estimate_cycle(c, seg, warm):
@@ -664,8 +648,8 @@ def _estimate(kind, theta, pressure_2d, spec, speed_rpm, o: EstimateOptions) -> 
                            "unknowns": w.names, "residual_fraction": o.residual_fraction, "options": o}, traces)
 
 
-def ekf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options: EstimateOptions | None = None,
-                 **fields) -> EstimateResult:
+def ekf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options: EstimateOptions | None = None, *,
+                 setup: FitSetup | None = None, **fields) -> EstimateResult:
     """Per-cycle trapped mass with an extended Kalman filter (compression window).
 
     Parameters
@@ -683,13 +667,16 @@ def ekf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
         temperature std, default 15; None is an error: the filter cannot start without
         it), ``residual_fraction`` [-], ``keep_traces`` (keep the per-sample mass
         of the filter, on its grid: ``traces["theta"]``, every sample or, smoothed, steps of
-        at most :data:`FILTER_STEP`);
+        at most the settings' ``filter_step``);
         :class:`KalmanOptions` in ``extra``: ``offset_std`` [Pa] (None or 0 keeps the
         offset known zero), ``q_temperature`` [K] (process noise of the temperature per
         sample), ``heat_transfer_std`` [-] (prior std of the heat-transfer scale state,
         default 3; None: the file's declared one; the smoother keeps the scale free within
         :data:`HEAT_SCALE_BAND`), ``passes`` (default 2) and ``smooth``
         (default True: the iterated smoother's estimate and covariance).
+    setup : FitSetup or None
+        The models, built once for many calls of one engine, speed, grid and options
+        (:func:`.setup.fit_setup`); None: built, or reused, by :func:`.setup.cached_setup`.
     **fields : any field of those two, overriding ``options`` (see :func:`resolve_options`)
 
     Returns
@@ -704,6 +691,7 @@ def ekf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     Raises
     ------
     ValueError
-        A window past ignition (:data:`CLOSED_WINDOW_REFUSAL`).
+        A window past ignition (:data:`CLOSED_WINDOW_REFUSAL`), or a ``setup`` built for other
+        arguments (:func:`.setup.checked_setup`).
     """
-    return _estimate("ekf", theta, pressure_2d, spec, speed_rpm, resolve_options("ekf", options, fields))
+    return _estimate("ekf", theta, pressure_2d, spec, speed_rpm, resolve_options("ekf", options, fields), setup)

@@ -40,7 +40,8 @@ from .base import (CycleEstimate, EstimateResult, IdealGasDiagnostics, as_cycles
                    uniform_step, window_indices)
 from .noise import noise_std
 from .options import EstimateOptions, resolve_options
-from .uncertainty import INTAKE_LEVEL_TOLERANCE, intake_level_excess
+from .settings import DEFAULT_SETTINGS, NumericalSettings
+from .uncertainty import intake_level_excess
 
 __all__ = ["ideal_gas_temperature", "engine_prior_temperature", "ideal_gas_estimate", "ideal_gas_cycles",
            "prior_only_cycles", "level_offset", "LEVEL_WINDOW", "LEVEL_EXPONENT_STD"]
@@ -173,12 +174,12 @@ def ideal_gas_cycles(theta, pressure_2d, spec: EngineSpec, options: EstimateOpti
         m = pv / (r * t_ivc)
         s = (noise_std(p[c]) if o.sigma is None else o.sigma) if noise is None else float(noise[c])
         p_mean = float(p_means[c])
-        level = intake_level_excess(p_mean, spec.boundary.intake_pressure)
+        level = intake_level_excess(p_mean, spec.boundary.intake_pressure, settings=o.settings)
         rel = math.sqrt((t_std / t_ivc) ** 2 + (s / math.sqrt(seg.size) / p_mean) ** 2
                         + (offset_std / p_mean) ** 2 + level**2)
         msg = "" if not level else (
             f"IVC pressure {p_mean * 1e-5:.3g} bar is above the intake pressure "
-            f"{spec.boundary.intake_pressure * 1e-5:.3g} bar (+{100 * INTAKE_LEVEL_TOLERANCE:g} %): a pegging error "
+            f"{spec.boundary.intake_pressure * 1e-5:.3g} bar (+{100 * o.settings.intake_level_tolerance:g} %): a pegging error "
             f"or a hotter charge than assumed; counted in the error ({100 * level:.2g} %)")
         cycles.append(CycleEstimate(m, m * rel, "ok", t_ivc, nan, window, "ideal-gas-ivc",
                                     IdealGasDiagnostics(pressure_ivc=pv / vol_mean, sigma=s,
@@ -190,7 +191,8 @@ def ideal_gas_cycles(theta, pressure_2d, spec: EngineSpec, options: EstimateOpti
 
 
 def prior_only_cycles(theta, pressure_2d, spec: EngineSpec, *, prior_temperature: float,
-                      prior_temperature_std: float, residual_fraction: float, gas, noise):
+                      prior_temperature_std: float, residual_fraction: float, gas, noise,
+                      settings: NumericalSettings = DEFAULT_SETTINGS):
     """The prior-only reference of a model-based estimator, per cycle, or None.
 
     The ideal gas law at IVC with the estimator's IVC-temperature prior, offset 0 and the
@@ -205,6 +207,7 @@ def prior_only_cycles(theta, pressure_2d, spec: EngineSpec, *, prior_temperature
     prior_temperature, prior_temperature_std : float [K]
     residual_fraction : float [-]; gas : str or None
     noise : array (cycles,) [Pa]
+    settings : NumericalSettings, the estimator's (its intake-level tolerance)
 
     Returns
     -------
@@ -213,7 +216,8 @@ def prior_only_cycles(theta, pressure_2d, spec: EngineSpec, *, prior_temperature
     try:
         o = resolve_options("ideal-gas-ivc", None, dict(
             prior_temperature=prior_temperature, prior_temperature_std=prior_temperature_std, offset=0.0,
-            offset_std=spec.uncertainty.pegging, residual_fraction=residual_fraction, gas=gas))
+            offset_std=spec.uncertainty.pegging, residual_fraction=residual_fraction, gas=gas,
+            settings=settings))
         return ideal_gas_cycles(theta, pressure_2d, spec, o, noise=noise).cycles
     except ValueError:
         return None

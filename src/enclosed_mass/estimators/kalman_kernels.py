@@ -26,8 +26,7 @@ import numpy as np
 from numba import njit
 
 from ..models.closed_model import J_HS, J_MASS, K_WOSCHNI_COEFFICIENT, N_J, _dtdtheta_partials, gas_constant, rk4_step, set_reference
-from .noise import finite_values
-from .uncertainty import _correlation_time_kernel
+from .noise import _correlation_time_kernel, finite_values
 
 __all__ = ["FilterModel", "FilterPriors", "FilterTrace", "ekf_cycle", "ukf_cycle", "initial_state", "filter_pass",
            "filter_passes", "innovation_statistics", "NX", "I_T", "I_M", "I_OFFSET", "I_HEAT", "EKF", "UKF"]

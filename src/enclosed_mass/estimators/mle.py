@@ -30,17 +30,18 @@ of a number the data do not support, and says when the estimate is prior-dominat
 that module).
 
 Cost (``benchmarks/bench_mle.py``): the model and the budget's perturbed models are built
-once per engine, speed and window grid (kept across calls); over a window without combustion
-the perturbed models run at :data:`BUDGET_INTEGRATION_STEP`, checked against the fit at every
-cycle, on a subset of the samples (:data:`uncertainty.BUDGET_SAMPLE_STEP`, cubic quadrature
-weights); every budget run of a cycle is one compiled call.
+once per engine, speed, window grid and settings (a :class:`.setup.FitSetup`, passed as
+``setup=`` or kept in :func:`.setup.cached_setup`); over a window without combustion the
+perturbed models run at the settings' ``budget_integration_step``, checked against the fit at
+every cycle, on a subset of the samples (``budget_sample_step``, cubic quadrature weights);
+every budget run of a cycle is one compiled call.
 
 Robustness steps of this module (measured on the independent mismatch bench,
 :mod:`enclosed_mass.studies.mismatch`):
 
 - the noise weight is the residuals' low-frequency level
   (:func:`uncertainty.effective_sigma`) when it exceeds the per-sample level by
-  :data:`pipeline.REWEIGHT_RATIO` (filtered, interpolated or averaged data; structured residuals):
+   the settings' ``reweight_ratio`` (filtered, interpolated or averaged data; structured residuals):
   one refit from the optimum keeps the prior's share of the information;
 - a nuisance parameter on its box bound is named in the message;
 - over the closed window, a cycle whose fit does not follow the combustion
@@ -50,7 +51,6 @@ Robustness steps of this module (measured on the independent mismatch bench,
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 
 import numpy as np
@@ -66,31 +66,13 @@ from .options import EstimateOptions, resolve_options
 from .pipeline import (UNKNOWNS, bad_samples, bound_message, cycle_sigmas, failed, heat_scale_message,
                        heat_scale_pinned, on_bound, prior_only_reference, reweighted_sigma, run_cycles, scaled_start,
                        warm_start)
-from .uncertainty import MIN_INFORMATION_SHARE, MODEL_ERROR_NOTE, apply_error_budget, description_models, pinv_symmetric
+from .settings import DEFAULT_SETTINGS, NumericalSettings
+from .setup import FitSetup, checked_setup
+from .uncertainty import apply_error_budget, description_models, pinv_symmetric
 
-__all__ = ["mle_estimate", "fit_cycle", "DEFAULT_UNKNOWNS", "INTEGRATION_STEP"]
+__all__ = ["mle_estimate", "fit_cycle", "fitted_model", "setup_key", "build_models", "DEFAULT_UNKNOWNS"]
 
 DEFAULT_UNKNOWNS = {"compression": "offset+heat", "closed": "closed-all"}
-#: [rad] largest RK4 step of the fitted model (dense output between the nodes: every sample
-#: is fitted; the model differs from the every-sample integration by < 1 Pa, tests)
-INTEGRATION_STEP = math.radians(1.0)
-#: [rad] RK4 step of the error budget's perturbed models over a window without combustion:
-#: their terms are differences of nearby smooth compressions, equal to those of the
-#: every-sample reference within 1e-4 (tests); checked at every fit
-#: (:data:`uncertainty.BUDGET_STEP_TOLERANCE`, else half the step, down to the fit's). 12 deg
-#: against 8: the standard errors within 3.1e-4 over the mismatch bench (mle and ekf, 6 cycles
-#: of each of its 29 conditions, no status changed), 0.04 ms less per cycle at 0.1 deg
-BUDGET_INTEGRATION_STEP = math.radians(12.0)
-#: [rad] RK4 step of the fitted model over a window without combustion (the compression
-#: window of the MLE and of the Kalman filters' smoother): the motored compression is smooth,
-#: and at 3 deg the model is within 0.25 Pa of the every-sample integration on the built-in SI
-#: engine and within 8 Pa (1.6e-6 of the peak) on the Yanmar diesel's window, at 0.6x the cost
-#: of a 1-deg model per evaluation on 0.1 deg data. Checked once per set-up
-#: (:func:`fitted_model`): beyond :data:`MOTORED_STEP_TOLERANCE` the step is halved
-MOTORED_INTEGRATION_STEP = math.radians(3.0)
-#: [-] largest difference of the motored-step model from a 0.5-deg-step one at the engine
-#: file's nominal state, relative to the peak pressure (1e-4 of 0.05 bar noise at 25 bar)
-MOTORED_STEP_TOLERANCE = 2e-6
 
 def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, names, sigma: float, *,
               prior_temperature: float | None = None, prior_temperature_std: float | None = None,
@@ -181,13 +163,14 @@ def _fit_scipy(model, pressure, start, names, sigma, scale, lo, hi, u0, priors, 
 
 
 def fitted_model(spec: EngineSpec, speed_rpm: float, theta, *, gas=None, residual_fraction: float = 0.05,
-                 motored: bool = False, integration_step: float | None = INTEGRATION_STEP) -> ClosedModel:
+                 motored: bool = False, integration_step: float | None = DEFAULT_SETTINGS.integration_step,
+                 settings: NumericalSettings = DEFAULT_SETTINGS) -> ClosedModel:
     """The closed model a fit uses on ``theta``: RK4 nodes every ``integration_step``, or over a
-    window without combustion (``motored``) every :data:`MOTORED_INTEGRATION_STEP`.
+    window without combustion (``motored``) every ``settings.motored_integration_step``.
 
     The motored step is checked once here, at the engine file's nominal state (intake density,
     the default IVC-temperature prior, the file's wall heat): where the model differs from a
-    0.5-deg-step one by more than :data:`MOTORED_STEP_TOLERANCE` of the peak pressure (a window
+    0.5-deg-step one by more than ``settings.motored_step_tolerance`` of the peak pressure (a window
     that ends close to TDC, a high compression ratio) the step is halved, down to
     ``integration_step``.
 
@@ -198,6 +181,7 @@ def fitted_model(spec: EngineSpec, speed_rpm: float, theta, *, gas=None, residua
     motored : bool, the window has no combustion (the model's heat release is 0)
     integration_step : float [rad] or None, the step of a fired window and the finest motored
         one (None: every sample, for either)
+    settings : NumericalSettings, its ``motored_integration_step`` and ``motored_step_tolerance``
 
     Returns
     -------
@@ -207,39 +191,60 @@ def fitted_model(spec: EngineSpec, speed_rpm: float, theta, *, gas=None, residua
         return closed_model(spec, speed_rpm, theta, gas=gas, residual_fraction=residual_fraction,
                             integration_step=step)
 
-    if not motored or integration_step is None or not MOTORED_INTEGRATION_STEP > 1.5 * integration_step:
+    if not motored or integration_step is None or not settings.motored_integration_step > 1.5 * integration_step:
         return build(integration_step)
     reference = build(min(math.radians(0.5), integration_step))
     t0 = engine_prior_temperature(spec, residual_fraction)
     nominal = ModelParameters(mass=reference.mass_from_state(spec.boundary.intake_pressure, t0), temperature_ivc=t0)
     p_ref = reference.pressure(nominal)
     peak = float(np.max(np.abs(p_ref)))
-    step = MOTORED_INTEGRATION_STEP
+    step = settings.motored_integration_step
     while step > 1.5 * integration_step:
         model = build(step)
         err = float(np.max(np.abs(model.pressure(nominal) - p_ref)))
-        if err <= MOTORED_STEP_TOLERANCE * peak:  # NaN (a failed model) is not
+        if err <= settings.motored_step_tolerance * peak:  # NaN (a failed model) is not
             return model
         step *= 0.5
     return build(integration_step)
 
 
-@functools.lru_cache(maxsize=8)
-def _models(spec: EngineSpec, speed_rpm: float, grid: bytes, gas, residual_fraction: float, integration_step,
-            budget_step):
-    """The fitted model (:func:`fitted_model`, motored when there is a ``budget_step``) and the
-    budget's description models of one engine, speed and window grid (``grid``: the angles'
-    bytes), built once for every call with the same arguments."""
+def _window(theta, spec: EngineSpec, o: EstimateOptions):
+    """(window name, i0, i1, fitted samples, their angles [rad], unknowns, fired) of a call."""
+    x = o.extra
+    name, start_angle, end_angle = resolve_window(spec, o.window)
+    i0, i1 = window_indices(theta, start_angle, end_angle, uniform_step(theta))
+    sl = slice(i0, i1 + 1, x.decimate)
+    unknowns = x.unknowns if x.unknowns is not None else DEFAULT_UNKNOWNS.get(name, "offset+heat")
+    names = information_set(unknowns)
+    fired = name == "closed" or any(n in names for n in ("heat_release", "ignition", "duration", "wiebe_m"))
+    return name, i0, i1, sl, theta[sl], names, fired
+
+
+def setup_key(theta, spec: EngineSpec, speed_rpm: float, o: EstimateOptions) -> tuple:
+    """What the MLE's models of a call depend on (:func:`build_models`): the engine, speed, the
+    fitted angles, gas, residual fraction, whether the window is motored (no combustion, no
+    initial heat release: the budget's models at the coarser step) and the settings."""
+    *_, th, _, fired = _window(theta, spec, o)
+    motored = not fired and not o.extra.heat_release
+    return ("mle", spec, float(speed_rpm), th.tobytes(), o.gas, o.residual_fraction, motored, o.settings)
+
+
+def build_models(key: tuple) -> tuple:
+    """(fitted model, the budget's description models) of a :func:`setup_key`: the fitted model
+    (:func:`fitted_model`, motored over a motored window) on the fitted angles, the description
+    models at the settings' ``budget_integration_step`` over a motored window, else at the fit's."""
+    _, spec, speed_rpm, grid, gas, rf, motored, settings = key
     th = np.frombuffer(grid, dtype=float)  # read-only: the models share it
-    model = fitted_model(spec, speed_rpm, th, gas=gas, residual_fraction=residual_fraction,
-                         motored=budget_step is not None, integration_step=integration_step)
-    return model, description_models(spec, speed_rpm, th, model, integration_step=budget_step)
+    model = fitted_model(spec, speed_rpm, th, gas=gas, residual_fraction=rf, motored=motored,
+                         integration_step=settings.integration_step, settings=settings)
+    step = settings.budget_integration_step if motored else None
+    return model, description_models(spec, speed_rpm, th, model, integration_step=step, settings=settings)
 
 
-def _model_error(diagnostics) -> bool:
-    """The fit's data weight is above the white noise by :data:`uncertainty.MODEL_ERROR_NOTE`."""
+def _model_error(diagnostics, settings: NumericalSettings) -> bool:
+    """The fit's data weight is above the white noise by the settings' ``model_error_note``."""
     w, n = diagnostics.get("sigma_weight", 0.0), diagnostics.get("sigma_white", math.inf)
-    return w > MODEL_ERROR_NOTE * n
+    return w > settings.model_error_note * n
 
 
 def _compression_where_misfit(theta, p, spec, speed_rpm, o, cycles):
@@ -251,8 +256,9 @@ def _compression_where_misfit(theta, p, spec, speed_rpm, o, cycles):
     mass, which the closed window gets mostly from the compression anyway, is taken from
     IVC..ignition instead of being dropped.
     """
+    s = o.settings
     bad = [i for i, c in enumerate(cycles) if c.status == "model_misfit" or (c.ok and (
-        c.diagnostics.get("data_information_share", 1.0) < MIN_INFORMATION_SHARE or _model_error(c.diagnostics)))]
+        c.diagnostics.get("data_information_share", 1.0) < s.min_information_share or _model_error(c.diagnostics, s)))]
     if not bad:
         return cycles
     extra = dataclasses.replace(o.extra, unknowns=None, heat_release=None)
@@ -262,7 +268,7 @@ def _compression_where_misfit(theta, p, spec, speed_rpm, o, cycles):
         d = cycles[i].diagnostics
         why = cycles[i].message if not cycles[i].ok else (
             f"the model does not follow the data (residual level {d['sigma_weight'] / d['sigma_white']:.2g} x the "
-            "noise)") if _model_error(d) else (
+            "noise)") if _model_error(d, s) else (
             f"the declared engine description leaves the data little to add ({cycles[i].message.split('; ')[0]}; "
             f"fit {cycles[i].mass * 1e6:.4g} +- {cycles[i].standard_error * 1e6:.2g} mg)")
         note = f"closed window: {why}; compression-window estimate (IVC..ignition)"
@@ -270,8 +276,8 @@ def _compression_where_misfit(theta, p, spec, speed_rpm, o, cycles):
     return out
 
 
-def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options: EstimateOptions | None = None,
-                 **fields) -> EstimateResult:
+def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options: EstimateOptions | None = None, *,
+                 setup: FitSetup | None = None, **fields) -> EstimateResult:
     """Per-cycle maximum-likelihood trapped mass with a standard error from the Fisher information.
 
     Parameters
@@ -288,6 +294,9 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
         (compression) or ``"closed-all"`` (closed); ``decimate``: every n-th sample, the
         bound grows by about sqrt(n); ``max_nfev``; ``prior_mass``, ``prior_mass_std``
         [kg], e.g. from an air-flow meter; ``heat_release`` [J], initial total heat release).
+    setup : FitSetup or None
+        The models, built once for many calls of one engine, speed, grid and options
+        (:func:`.setup.fit_setup`); None: built, or reused, by :func:`.setup.cached_setup`.
     **fields : any field of those two, overriding ``options`` (see :func:`resolve_options`)
 
     Returns
@@ -300,21 +309,27 @@ def mle_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options
     ``standard_error_fisher``/``_noise``/``_total`` [kg], ``chi2_per_dof``,
     ``data_information_share``, ``filtered``, ``estimate_source``). The fit uses the whole
     window at once: ``settled_angle`` is NaN (nothing settles).
+
+    Raises
+    ------
+    ValueError
+        A ``setup`` built for other arguments (:func:`.setup.checked_setup`), or what the
+        options check raises.
     """
     o = resolve_options("mle", options, fields)
     theta = np.asarray(theta, dtype=float)
     p = as_cycles(pressure_2d, theta.size)
-    w = _setup(theta, spec, speed_rpm, o)
+    w = _setup(theta, spec, speed_rpm, o, setup)
     x = o.extra
     segments = p[:, w.samples]
     noise_windows = p[:, w.i0:w.i1 + 1]  # undecimated: the noise of every sample
     bad, bad_cycles = bad_samples(segments)
     # each cycle's noise first: the prior-only reference uses it too
-    sigmas = cycle_sigmas(noise_windows, bad_cycles, o.sigma, o.noise_floor)
+    sigmas = cycle_sigmas(noise_windows, bad_cycles, o.sigma, o.sensor_floor)
     fallback = prior_only_reference(theta, p, spec, prior_temperature=w.prior_temperature,
                                     prior_temperature_std=o.prior_temperature_std,
                                     residual_fraction=o.residual_fraction, gas=o.gas, noise=sigmas,
-                                    prior_mass=x.prior_mass)
+                                    prior_mass=x.prior_mass, settings=o.settings)
     first_pressure = segments[:, :5].mean(axis=1)  # of each cycle: its cold-start mass
 
     def estimate_cycle(c, seg, warm):
@@ -348,25 +363,11 @@ class _Setup:
     prior_temperature: float  # [K]
 
 
-def _setup(theta, spec: EngineSpec, speed_rpm: float, o: EstimateOptions) -> _Setup:
-    """The window, the unknowns and the models (cached per engine, speed and grid) of a call."""
-    x = o.extra
-    name, start_angle, end_angle = resolve_window(spec, o.window)
-    i0, i1 = window_indices(theta, start_angle, end_angle, uniform_step(theta))
-    sl = slice(i0, i1 + 1, x.decimate)
-    th = theta[sl]
-    unknowns = x.unknowns if x.unknowns is not None else DEFAULT_UNKNOWNS.get(name, "offset+heat")
-    names = information_set(unknowns)
-    fired = name == "closed" or any(n in names for n in ("heat_release", "ignition", "duration", "wiebe_m"))
+def _setup(theta, spec: EngineSpec, speed_rpm: float, o: EstimateOptions, setup: FitSetup | None) -> _Setup:
+    """The window, the unknowns and the models (the caller's set-up, or the cached one) of a call."""
+    name, i0, i1, sl, th, names, fired = _window(theta, spec, o)
+    model, description = checked_setup("mle", setup, setup_key(theta, spec, speed_rpm, o), build_models).models
     rf = o.residual_fraction
-    # a motored window's budget at the coarser step
-    smooth = not fired and not x.heat_release
-    key = (spec, float(speed_rpm), th.tobytes(), o.gas, rf, INTEGRATION_STEP,
-           BUDGET_INTEGRATION_STEP if smooth else None)
-    try:
-        model, description = _models(*key)
-    except TypeError:  # an engine description that cannot be hashed: built for this call only
-        model, description = _models.__wrapped__(*key)
     t_prior = o.prior_temperature if o.prior_temperature is not None else engine_prior_temperature(spec, rf)
     return _Setup(name, i0, i1, sl, th, (float(th[0]), float(th[-1])), tuple(names), fired, model, description,
                   t_prior)
@@ -392,7 +393,7 @@ def _fit_weighted(w: _Setup, o: EstimateOptions, seg, start: ModelParameters, si
     kw = dict(prior_temperature=w.prior_temperature, prior_temperature_std=o.prior_temperature_std,
               prior_mass=x.prior_mass, prior_mass_std=x.prior_mass_std, max_nfev=x.max_nfev)
     fit, cov, res = fit_cycle(w.model, seg, start, w.names, sigma, **kw)
-    s_eff = reweighted_sigma(seg - res.model_pressure, len(w.names), sigma) if o.sigma is None else None
+    s_eff = reweighted_sigma(seg - res.model_pressure, len(w.names), sigma, o.settings) if o.sigma is None else None
     if s_eff is not None:
         try:
             return (*fit_cycle(w.model, seg, fit, w.names, s_eff, **kw), s_eff)
@@ -428,14 +429,14 @@ def _no_number(diag: MleDiagnostics, res, fit: ModelParameters, mass_std: float)
     return ""
 
 
-def _heat_scale_misfit(est: CycleEstimate, extras: dict) -> CycleEstimate:
+def _heat_scale_misfit(est: CycleEstimate, extras: dict, settings: NumericalSettings) -> CycleEstimate:
     """``model_misfit`` for an ok fit whose heat-transfer scale ended on its upper bound while the
     data pin it (:func:`pipeline.heat_scale_pinned`). On the mismatch bench's drawn description
     (every ``[uncertainty]`` quantity drawn per cycle) such cycles are 9-11 % low with 35-53 %
     coverage of their 95 % interval; the others have RMS z 0.90-0.96 and 94-96 %
     (``benchmarks/heat_scale_bound.py``)."""
     h, h_std = extras.get("heat_transfer_scale"), extras.get("heat_transfer_scale_std", math.inf)
-    if h is None or not heat_scale_pinned(h, h_std, upper_only=True):
+    if h is None or not heat_scale_pinned(h, h_std, upper_only=True, settings=settings):
         return est
     return dataclasses.replace(est, mass=math.nan, standard_error=math.nan, status="model_misfit",
                                temperature_ivc=math.nan, message=heat_scale_message(h, h_std))
@@ -467,5 +468,5 @@ def _estimate_cycle(w: _Setup, o: EstimateOptions, spec, speed_rpm, seg, warm, n
         prior_temperature_std=o.prior_temperature_std, prior_mass_std=o.extra.prior_mass_std,
         noise_pressure=noise_pressure, fallback=fallback, jacobian=res.model_jacobian, description=w.description,
         nuisance_at_bound=nuisance_at_bound, model_pressure=res.model_pressure,
-        parameter_jacobian=res.parameter_jacobian, white_sigma=white_sigma)
-    return (_heat_scale_misfit(est, diag.extras) if est.ok else est), fit
+        parameter_jacobian=res.parameter_jacobian, white_sigma=white_sigma, settings=o.settings)
+    return (_heat_scale_misfit(est, diag.extras, o.settings) if est.ok else est), fit

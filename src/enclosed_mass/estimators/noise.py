@@ -41,9 +41,6 @@ from .settings import DEFAULT_SETTINGS, NumericalSettings
 __all__ = ["noise_std", "assess_noise", "NoiseAssessment", "correlation_time", "finite_values", "noise_floor",
            "quantisation_step"]
 
-# read by options.py (its noise_floor default) until it takes the settings object (issue 23)
-SENSOR_NOISE_FLOOR = DEFAULT_SETTINGS.sensor_noise_floor
-
 
 def noise_std(pressure) -> float:
     """White-noise standard deviation of a sampled pressure trace.

@@ -14,6 +14,10 @@ method: the MLE then fits without it, and the methods that cannot run without on
 Kalman filters need an initial covariance, the ideal-gas estimate an assumed temperature
 uncertainty) raise saying so. A removed older name (:data:`RENAMED`) raises naming the
 current one.
+
+The numerical settings (integration steps, thresholds, tolerances) are the options'
+``settings``, a :class:`.settings.NumericalSettings`; the noise floor has one user-facing
+name, ``noise_floor``, whose default (None) is the settings' ``sensor_noise_floor``.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .noise import SENSOR_NOISE_FLOOR
+from .settings import DEFAULT_SETTINGS, NumericalSettings
 
 __all__ = ["OptionError", "EstimateOptions", "MleOptions", "HgoOptions", "KalmanOptions", "IdealGasOptions",
            "EXTRA_TYPES", "RENAMED", "TEMPERATURE_RANGE", "SPEED_RANGE", "RESIDUAL_FRACTION_RANGE",
@@ -311,10 +315,11 @@ class EstimateOptions:
         without one; ekf, ukf and ideal-gas-ivc cannot and raise.
     sigma : float [Pa] or None
         White pressure-noise std, within (0, 10 bar]; None estimates it per cycle from the data.
-    noise_floor : float [Pa]
+    noise_floor : float [Pa] or None
         Lowest noise level an estimated ``sigma`` takes (the sensor chain's floor; the file's
-        quantisation also counts: :func:`noise.noise_floor`), finite >= 0, default
-        :data:`noise.SENSOR_NOISE_FLOOR` (0.005 bar).
+        quantisation also counts: :func:`noise.noise_floor`), within [0, 10 bar]; None (the
+        default): ``settings.sensor_noise_floor`` (0.005 bar). The floor in effect is
+        :attr:`sensor_floor`.
     gas : None, "constant" or "variable"
         Gas model of the estimator's model; None: the engine file's.
     residual_fraction : float [-]
@@ -324,6 +329,10 @@ class EstimateOptions:
         default (hgo keeps them, the filters do not).
     extra : MleOptions, HgoOptions, KalmanOptions, IdealGasOptions or None
         Method-specific options; None: the method's defaults.
+    settings : NumericalSettings
+        The estimators' numerical settings (steps, thresholds, tolerances; default
+        :data:`.settings.DEFAULT_SETTINGS`): a study changes one with
+        ``dataclasses.replace(DEFAULT_SETTINGS, ...)``.
 
     Raises
     ------
@@ -335,11 +344,17 @@ class EstimateOptions:
     prior_temperature: float | tuple | None = None
     prior_temperature_std: float | None = DEFAULT_TEMPERATURE_STD
     sigma: float | None = None
-    noise_floor: float = SENSOR_NOISE_FLOOR
+    noise_floor: float | None = None
     gas: str | None = None
     residual_fraction: float = 0.05
     keep_traces: bool | None = None
     extra: MleOptions | HgoOptions | KalmanOptions | IdealGasOptions | None = None
+    settings: NumericalSettings = DEFAULT_SETTINGS
+
+    @property
+    def sensor_floor(self) -> float:
+        """The noise floor in effect [Pa]: ``noise_floor``, or the settings' when it is None."""
+        return self.settings.sensor_noise_floor if self.noise_floor is None else self.noise_floor
 
     def __post_init__(self):
         w = self.window
@@ -362,9 +377,11 @@ class EstimateOptions:
         _check_positive("sigma", self.sigma, SIGMA_RANGE[1])
         if self.sigma is not None:
             _set(self, "sigma", float(self.sigma))
-        if isinstance(self.noise_floor, bool) or not (_finite(self.noise_floor) and 0 <= float(self.noise_floor) <= 1e6):
-            raise OptionError("noise_floor", self.noise_floor, "a pressure [Pa] in [0, 1e6]")
-        _set(self, "noise_floor", float(self.noise_floor))
+        if self.noise_floor is not None:
+            if isinstance(self.noise_floor, bool) or not (
+                    _finite(self.noise_floor) and 0 <= float(self.noise_floor) <= 1e6):
+                raise OptionError("noise_floor", self.noise_floor, "a pressure [Pa] in [0, 1e6] or None")
+            _set(self, "noise_floor", float(self.noise_floor))
         _check_choice("gas", self.gas, GAS_MODELS)
         lo, hi = RESIDUAL_FRACTION_RANGE
         if isinstance(self.residual_fraction, bool) or not (
@@ -375,6 +392,8 @@ class EstimateOptions:
             raise OptionError("keep_traces", self.keep_traces, "True, False or None")
         if self.extra is not None and not isinstance(self.extra, EXTRA_TYPES):
             raise OptionError("extra", self.extra, "MleOptions, HgoOptions, KalmanOptions, IdealGasOptions or None")
+        if not isinstance(self.settings, NumericalSettings):
+            raise OptionError("settings", self.settings, "a NumericalSettings")
 
 
 _COMMON = tuple(f.name for f in dataclasses.fields(EstimateOptions) if f.name != "extra")

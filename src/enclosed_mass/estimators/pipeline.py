@@ -18,9 +18,10 @@ from ..models.closed_model import ClosedModel, ModelParameters
 from .base import CycleEstimate
 from .ideal_gas import prior_only_cycles
 from .noise import noise_floor, noise_std
+from .settings import DEFAULT_SETTINGS, NumericalSettings
 from .uncertainty import effective_sigma
 
-__all__ = ["Unknown", "UNKNOWNS", "REWEIGHT_RATIO", "HEAT_SCALE_PINNED_STD", "box", "scaled_start", "on_bound",
+__all__ = ["Unknown", "UNKNOWNS", "box", "scaled_start", "on_bound",
            "reweighted_sigma", "bad_samples", "cycle_sigmas", "prior_only_reference", "run_cycles", "failed",
            "bad_input_message", "bound_message", "heat_scale_pinned", "heat_scale_message", "warm_start"]
 
@@ -48,13 +49,6 @@ UNKNOWNS = {
     "duration": Unknown(math.radians(5.0), math.radians(150.0), 0.5),
     "wiebe_m": Unknown(0.0, 6.0, 1.0),
 }
-
-#: [-] refit with the residuals' low-frequency noise level (:func:`uncertainty.effective_sigma`)
-#: when it exceeds the per-sample level by this factor (white residuals: about 1.0-1.2)
-REWEIGHT_RATIO = 1.5
-
-#: a heat-transfer scale on its bound with a standard error below this is demanded by the data
-HEAT_SCALE_PINNED_STD = 1.0
 
 
 @functools.lru_cache(maxsize=32)
@@ -89,16 +83,17 @@ def on_bound(name: str, value: float) -> bool:
     return not (u.lower + tol < value < u.upper - tol)
 
 
-def reweighted_sigma(residual: np.ndarray, n_unknowns: int, sigma: float) -> float | None:
+def reweighted_sigma(residual: np.ndarray, n_unknowns: int, sigma: float,
+                     settings: NumericalSettings = DEFAULT_SETTINGS) -> float | None:
     """The noise weight [Pa] of a refit, or None when the first fit's weight stands.
 
     Filtered, interpolated or averaged data (or structured residuals) have a low-frequency
     residual level (:func:`uncertainty.effective_sigma`) above the per-sample noise; weighting
-    the data by it when it exceeds ``sigma`` [Pa] by :data:`REWEIGHT_RATIO` keeps the prior's
-    share of the information.
+    the data by it when it exceeds ``sigma`` [Pa] by ``settings.reweight_ratio`` keeps the
+    prior's share of the information.
     """
     s_eff = effective_sigma(residual, n_unknowns)
-    return s_eff if s_eff > REWEIGHT_RATIO * sigma else None
+    return s_eff if s_eff > settings.reweight_ratio * sigma else None
 
 
 def warm_start(model: ClosedModel, pressure, previous: ModelParameters, names, cold: ModelParameters):
@@ -148,7 +143,7 @@ def cycle_sigmas(noise_windows: np.ndarray, bad_cycles: np.ndarray, sigma: float
     noise_windows : array (cycles, n) [Pa], the samples the noise is taken from
     bad_cycles : array (cycles,) of bool
     sigma : float [Pa] or None
-    floor : the options' ``noise_floor``
+    floor : float [Pa], the sensor chain's floor in effect (:attr:`.options.EstimateOptions.sensor_floor`)
     assessed : sequence of noise assessments (or None per bad cycle), optional
     """
     out = np.empty(noise_windows.shape[0])
@@ -164,7 +159,7 @@ def cycle_sigmas(noise_windows: np.ndarray, bad_cycles: np.ndarray, sigma: float
 
 
 def prior_only_reference(theta, pressure_2d, spec, *, prior_temperature, prior_temperature_std, residual_fraction,
-                         gas, noise, prior_mass=None):
+                         gas, noise, prior_mass=None, settings: NumericalSettings = DEFAULT_SETTINGS):
     """Each cycle's prior-only estimate (:func:`ideal_gas.prior_only_cycles` at the cycle's fit
     noise ``noise`` [Pa]): the reference of the data information share; None with a mass prior
     or without a temperature prior (the fit then stands on its own)."""
@@ -172,7 +167,7 @@ def prior_only_reference(theta, pressure_2d, spec, *, prior_temperature, prior_t
         return None
     return prior_only_cycles(theta, pressure_2d, spec, prior_temperature=prior_temperature,
                              prior_temperature_std=prior_temperature_std, residual_fraction=residual_fraction,
-                             gas=gas, noise=noise)
+                             gas=gas, noise=noise, settings=settings)
 
 
 def run_cycles(segments, bad, theta, window, method, estimate_cycle) -> list:
@@ -217,9 +212,10 @@ def bound_message(names) -> str:
         f"{n.replace('_ivc', '')} bound ({UNKNOWNS[n].lower:g}..{UNKNOWNS[n].upper:g})" for n in names)
 
 
-def heat_scale_pinned(h: float, h_std: float, *, upper_only: bool) -> bool:
+def heat_scale_pinned(h: float, h_std: float, *, upper_only: bool,
+                      settings: NumericalSettings = DEFAULT_SETTINGS) -> bool:
     """Whether a fitted heat-transfer scale ``h`` [-] sits on its bound while the data pin it
-    (std ``h_std`` < :data:`HEAT_SCALE_PINNED_STD`): the compression does not follow the engine
+    (std ``h_std`` < ``settings.heat_scale_pinned_std``): the compression does not follow the engine
     file, and the mass takes up what the scale cannot (``model_misfit``).
 
     ``upper_only`` (the MLE): the upper bound only, on it within 1e-6 of the span; a near-
@@ -228,7 +224,7 @@ def heat_scale_pinned(h: float, h_std: float, *, upper_only: bool) -> bool:
     RMS z 1.10). Otherwise (the Kalman smoother) either bound, within 1e-3 of it: a compression
     ratio 4 too high was read as 30x the wall heat, -13 %, "ok".
     """
-    if not h_std < HEAT_SCALE_PINNED_STD:
+    if not h_std < settings.heat_scale_pinned_std:
         return False
     u = UNKNOWNS["heat_transfer_scale"]
     if upper_only:

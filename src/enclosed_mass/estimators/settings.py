@@ -1,10 +1,12 @@
-"""Numerical settings of the noise assessment, the error budget and the joint posterior, as data.
+"""Numerical settings of the estimators (steps, thresholds, tolerances), as data.
 
-One frozen :class:`NumericalSettings` holds every tunable threshold and step of
-:mod:`.noise`, :mod:`.uncertainty` and :mod:`.posterior`; their functions take it as
-``settings=DEFAULT_SETTINGS``, so a study or a benchmark changes a setting by passing another
-instance (``dataclasses.replace(DEFAULT_SETTINGS, budget_sample_step=0.0)``), never by
-patching a module. Physical bands (the IVC temperature band, the IVC-to-intake pressure band)
+One frozen :class:`NumericalSettings` holds every tunable threshold and step of the fit
+pipeline: :mod:`.noise`, :mod:`.uncertainty`, :mod:`.posterior`, :mod:`.pipeline`, :mod:`.mle`,
+:mod:`.ekf`, :mod:`.ideal_gas`, the dispatcher's level rule and the observer's (:mod:`.hgo`).
+Functions take it as ``settings=DEFAULT_SETTINGS`` and the estimators read it from
+:attr:`.options.EstimateOptions.settings`, so a study or a benchmark changes a setting by
+passing another instance (``estimate(..., settings=dataclasses.replace(DEFAULT_SETTINGS,
+budget_sample_step=0.0))``), never by patching a module. Physical bands (the IVC temperature band, the IVC-to-intake pressure band)
 stay constants of :mod:`.uncertainty`: they are not choices of the numerics.
 """
 
@@ -34,7 +36,27 @@ _RANGES = {
     "min_information_share": (0.0, 1.0),
     "budget_step_tolerance": (0.0, 1e-2),
     "budget_sample_step": (0.0, math.radians(2.0)),
+    "integration_step": (math.radians(0.01), math.radians(5.0)),
+    "budget_integration_step": (math.radians(0.01), math.radians(90.0)),
+    "motored_integration_step": (math.radians(0.01), math.radians(10.0)),
+    "motored_step_tolerance": (0.0, 1e-3),
+    "filter_step": (0.0, math.radians(20.0)),
+    "reweight_ratio": (1.0, math.inf),
+    "heat_scale_pinned_std": (0.0, math.inf),
+    "level_sigmas": (0.0, math.inf),
+    "target_scatter": (0.0, 1.0),
+    "burn_in_time_constants": (0.0, math.inf),
+    "max_burn_in_share": (0.0, 1.0),
+    "noise_replicates": (2, 10000),
+    "misfit_drift": (0.0, math.inf),
+    "misfit_drift_sigmas": (0.0, math.inf),
+    "lambda_steps_per_octave": (1, 1000),
+    "default_lambda_per_rad": (0.0, 1e4),
+    "max_step_lambda": (0.0, 2.0),
+    "diverged_temperature": (1e3, math.inf),
 }
+#: the fields that are counts (kept int)
+_COUNTS = ("noise_replicates", "lambda_steps_per_octave")
 
 
 @dataclass(frozen=True)
@@ -104,6 +126,69 @@ class NumericalSettings:
         1.2e-5 of the every-sample budget (1.3e-6 at 0.5 deg), no mass or status changed; the
         budget's step costs 242 us per cycle, 273 at 0.5 deg. Beyond 2 deg the quadrature was
         not measured.
+    integration_step : float [rad], 0.01 to 5 deg, default 1 deg
+        Largest RK4 step of the MLE's fitted model (dense output between the nodes: every
+        sample is fitted; the model differs from the every-sample integration by < 1 Pa, tests).
+    budget_integration_step : float [rad], 0.01 to 90 deg, default 12 deg
+        RK4 step of the error budget's perturbed models over a window without combustion: their
+        terms are differences of nearby smooth compressions, equal to those of the every-sample
+        reference within 1e-4 (tests); checked at every fit (``budget_step_tolerance``, else half
+        the step, down to the fit's). 12 deg against 8: the standard errors within 3.1e-4 over
+        the mismatch bench (mle and ekf, 6 cycles of each of its 29 conditions, no status
+        changed), 0.04 ms less per cycle at 0.1 deg.
+    motored_integration_step : float [rad], 0.01 to 10 deg, default 3 deg
+        RK4 step of the fitted model over a window without combustion (the MLE's compression
+        window and the Kalman filters' smoother): the motored compression is smooth, and at 3
+        deg the model is within 0.25 Pa of the every-sample integration on the built-in SI
+        engine and within 8 Pa (1.6e-6 of the peak) on the Yanmar diesel's window, at 0.6x the
+        cost of a 1-deg model per evaluation on 0.1 deg data. Checked once per set-up
+        (:func:`.mle.fitted_model`): beyond ``motored_step_tolerance`` the step is halved.
+    motored_step_tolerance : float [-], 0 to 1e-3, default 2e-6
+        Largest difference of the motored-step model from a 0.5-deg-step one at the engine
+        file's nominal state, relative to the peak pressure (1e-4 of 0.05 bar noise at 25 bar).
+    filter_step : float [rad], 0 to 20 deg, default 8 deg
+        Largest sample step of the Kalman filters when the smoother follows them (``smooth``):
+        on finer data the filter runs on every n-th sample (it only starts the smoother, which
+        fits every sample). 8 deg moved the smoothed masses by < 1.4e-5 SE and the standard
+        errors by < 3.5e-6 against 4 deg over the whole mismatch bench (2320 cycles, no status
+        changed; 4 against 2 deg: < 1.4e-5 SE and < 8e-5) and cut the UKF's time per cycle at
+        0.1 deg by about 0.6 ms; the filter's ``settled_angle`` is on that grid.
+    reweight_ratio : float [-], >= 1, default 1.5
+        Refit with the residuals' low-frequency noise level (:func:`.uncertainty.effective_sigma`)
+        when it exceeds the per-sample level by this factor (:func:`.pipeline.reweighted_sigma`;
+        white residuals: about 1.0-1.2).
+    heat_scale_pinned_std : float [-], >= 0, default 1
+        A heat-transfer scale on its bound with a standard error below this is demanded by the
+        data (:func:`.pipeline.heat_scale_pinned`, status ``model_misfit``).
+    level_sigmas : float [-], >= 0, default 2.5
+        Sigmas (of the polytropic shape's level estimate and of the declared pegging alike)
+        beyond which a level offset is counted in the standard error (the dispatcher's level
+        rule): 2.5 left the pegged plant classes' ideal-gas-ivc standard errors unchanged and
+        the unpegged class (-0.2 bar) without a confident wrong number
+        (``benchmarks/bench_plant_classes.py``).
+    target_scatter : float [-], 0 to 1, default 0.1
+        The observer's (hgo) per-sample relative scatter of z2 (hence of the mass) its gain is
+        chosen for.
+    burn_in_time_constants : float [-], >= 0, default 5
+        The observer's burn-in in time constants 1/(zeta lambda) before its average starts.
+    max_burn_in_share : float [-], 0 to 1, default 0.5
+        Largest share of the window the observer's burn-in may take (sets its smallest gain).
+    noise_replicates : int [-], 2 to 10000, default 32
+        Noise replicates of the observer's standard error.
+    misfit_drift : float [-], >= 0, default 0.1
+        Relative drift of the observer's mass over its span beyond which (and beyond
+        ``misfit_drift_sigmas``) a cycle is ``model_misfit``.
+    misfit_drift_sigmas : float [-], >= 0, default 3
+        The drift's noise sigmas of that rule.
+    lambda_steps_per_octave : int [-], 1 to 1000, default 8
+        The observer's gain is quantised to this many steps per octave, so that equal noise
+        gives an equal gain.
+    default_lambda_per_rad : float [1/rad], 0 to 1e4, default 60
+        The observer's default gain over the angular speed.
+    max_step_lambda : float [-], 0 to 2, default 0.5
+        Largest step times gain of the observer's fixed-step integrators.
+    diverged_temperature : float [K], >= 1000, default 1e5
+        An observer temperature beyond this in magnitude stops the cycle (diverged).
 
     Raises
     ------
@@ -127,14 +212,34 @@ class NumericalSettings:
     min_information_share: float = 0.2
     budget_step_tolerance: float = 1e-4
     budget_sample_step: float = math.radians(1.0)
+    integration_step: float = math.radians(1.0)
+    budget_integration_step: float = math.radians(12.0)
+    motored_integration_step: float = math.radians(3.0)
+    motored_step_tolerance: float = 2e-6
+    filter_step: float = math.radians(8.0)
+    reweight_ratio: float = 1.5
+    heat_scale_pinned_std: float = 1.0
+    level_sigmas: float = 2.5
+    target_scatter: float = 0.1
+    burn_in_time_constants: float = 5.0
+    max_burn_in_share: float = 0.5
+    noise_replicates: int = 32
+    misfit_drift: float = 0.1
+    misfit_drift_sigmas: float = 3.0
+    lambda_steps_per_octave: int = 8
+    default_lambda_per_rad: float = 60.0
+    max_step_lambda: float = 0.5
+    diverged_temperature: float = 1.0e5
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             lo, hi = _RANGES[f.name]
-            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not lo <= value <= hi:
-                raise ValueError(f"settings.{f.name} = {value!r} is outside its accepted range {lo:g} to {hi:g}")
-            object.__setattr__(self, f.name, float(value))
+            kind = numbers.Integral if f.name in _COUNTS else numbers.Real
+            if isinstance(value, bool) or not isinstance(value, kind) or not lo <= value <= hi:
+                raise ValueError(f"settings.{f.name} = {value!r} is outside its accepted range {lo:g} to {hi:g}"
+                                 + (" (a whole number)" if f.name in _COUNTS else ""))
+            object.__setattr__(self, f.name, int(value) if f.name in _COUNTS else float(value))
 
 
 DEFAULT_SETTINGS = NumericalSettings()

@@ -31,19 +31,20 @@ from ..models.description import EngineSpec
 from .base import EstimateResult
 from .ekf import _estimate
 from .options import EstimateOptions, resolve_options
+from .setup import FitSetup
 
 __all__ = ["ukf_estimate"]
 
 
-def ukf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options: EstimateOptions | None = None,
-                 **fields) -> EstimateResult:
+def ukf_estimate(theta, pressure_2d, spec: EngineSpec, speed_rpm: float, options: EstimateOptions | None = None, *,
+                 setup: FitSetup | None = None, **fields) -> EstimateResult:
     """Per-cycle trapped mass with an unscented Kalman filter.
 
-    Parameters (``options`` or ``**fields``) are those of
+    Parameters (``options``, ``setup`` or ``**fields``) are those of
     :func:`enclosed_mass.estimators.ekf.ekf_estimate`.
 
     Returns
     -------
     EstimateResult (method ``"ukf"``)
     """
-    return _estimate("ukf", theta, pressure_2d, spec, speed_rpm, resolve_options("ukf", options, fields))
+    return _estimate("ukf", theta, pressure_2d, spec, speed_rpm, resolve_options("ukf", options, fields), setup)

@@ -61,7 +61,6 @@ from ..models.closed_model import JACOBIAN_NAMES, NODE_SHAPE, PARAMETER_NAMES, C
 from ..models.description import EngineSpec, Uncertainty
 from .base import CycleEstimate, Diagnostics
 from .noise import NoiseAssessment, assess_noise, correlation_time
-from .noise import _correlation_time_kernel  # noqa: F401  (kalman_kernels imports it from here: issue 23)
 from .posterior import joint_posterior, window_spread
 from .settings import DEFAULT_SETTINGS, NumericalSettings
 
@@ -93,15 +92,8 @@ TEMPERATURE_BAND = (250.0, 600.0)
 #: pressure unit (MPa read as bar, bar passed as Pa) or a wrong engine file
 PRESSURE_RATIO_BAND = (0.15, 5.0)
 
-# read by mle, ekf, ideal_gas, hgo.robust and tests/test_ekf.py until they take the settings
-# object (issue 23); nothing here reads them
-PRIOR_SIGMAS = DEFAULT_SETTINGS.prior_sigmas
-MISFIT_CHI2 = DEFAULT_SETTINGS.misfit_chi2
-MISFIT_TAU_RATIO = DEFAULT_SETTINGS.misfit_tau_ratio
-MISFIT_TAU_MARGIN = DEFAULT_SETTINGS.misfit_tau_margin
-MODEL_ERROR_NOTE = DEFAULT_SETTINGS.model_error_note
+# read by hgo.robust only, until the lead wires hgo to the settings (issue 23); nothing here reads it
 MIN_INFORMATION_SHARE = DEFAULT_SETTINGS.min_information_share
-INTAKE_LEVEL_TOLERANCE = DEFAULT_SETTINGS.intake_level_tolerance
 
 
 @njit(cache=True)
