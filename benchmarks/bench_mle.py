@@ -6,15 +6,18 @@ the estimator's defaults (engine file's gas, unknowns, 15 K IVC-temperature prio
 given. Both paths run in this process, on one core (numba and BLAS threads 1), on the same
 noisy traces:
 
-- before: the scipy path as it was: every-sample RK4 model, scipy ``least_squares`` with
-  finite-difference Jacobians, the budget's sensitivities by central differences and its
-  perturbed models rebuilt per cycle (the budget's other arithmetic is today's, which
-  makes the baseline slightly faster than the old code: the ratio is conservative);
+- before: the scipy path as it was, as options and a set-up (no patching): every-sample RK4
+  model (a :class:`FitSetup` of that model and no prebuilt description models, so the
+  budget's perturbed models are rebuilt per cycle), scipy ``least_squares`` with
+  finite-difference Jacobians (``solver="scipy"``); the budget's sensitivities are the scipy
+  fit's model Jacobian at the optimum (the old code took central differences) and its other
+  arithmetic is today's, which makes the baseline slightly faster than the old code: the
+  ratio is conservative;
 - after: ``mle_estimate`` as shipped (1 deg RK4 nodes with dense output on every sample,
   forward-sensitivity Jacobians, the compiled Levenberg-Marquardt loop, warm starts; the
   error budget in one compiled call per cycle, with the fit's Jacobians, the motored window's
-  perturbed models at a 5 deg RK4 step checked against the fit at every cycle
-  (``uncertainty.BUDGET_STEP_TOLERANCE``), the models built once per engine, speed and grid
+  perturbed models at the settings' ``budget_integration_step`` checked against the fit at every
+  cycle (``budget_step_tolerance``), the models built once per engine, speed, grid and settings
   and kept across calls). The baseline shares today's budget code (compiled), so its ratio is
   smaller than against the code before; ``--original REV`` gives that one.
 
@@ -60,6 +63,8 @@ from enclosed_mass.models import virtual_engine as E  # noqa: E402
 from enclosed_mass.models.closed_model import closed_model  # noqa: E402
 from enclosed_mass.models.description import load_engine  # noqa: E402
 from enclosed_mass.estimators import mle  # noqa: E402
+from enclosed_mass.estimators import setup as fit_setups  # noqa: E402
+from enclosed_mass.estimators.options import resolve_options  # noqa: E402
 from enclosed_mass.estimators.base import resolve_window, window_indices  # noqa: E402
 from enclosed_mass.models.closed_model import ModelParameters  # noqa: E402
 from enclosed_mass.estimators.bound import cramer_rao_bound, information_set  # noqa: E402
@@ -74,26 +79,14 @@ ISSUE_MS = {"compression": 52.0, "closed": 1420.0}
 REPEATS = 3
 
 
-class baseline:
-    """Context: ``mle_estimate`` on the scipy path as it was before the compiled solver."""
-
-    def __enter__(self):
-        self.saved = mle.INTEGRATION_STEP, mle.fit_cycle, mle.apply_error_budget
-        fit, budget = self.saved[1], self.saved[2]
-
-        def fit_scipy(*args, **kw):
-            return fit(*args, solver="scipy", **kw)
-
-        def budget_as_before(**kw):
-            kw["jacobian"] = kw["model"].sensitivities(kw["fit"], list(kw["names"]), rel_step=1e-5)
-            kw["description"] = None  # rebuilt per cycle
-            return budget(**kw)
-
-        mle.INTEGRATION_STEP, mle.fit_cycle, mle.apply_error_budget = None, fit_scipy, budget_as_before
-        return self
-
-    def __exit__(self, *exc):
-        mle.INTEGRATION_STEP, mle.fit_cycle, mle.apply_error_budget = self.saved
+def baseline_setup(theta, spec, window, kw) -> fit_setups.FitSetup:
+    """The set-up of the scipy path as it was before the compiled solver: the every-sample RK4
+    model of the window and no prebuilt description models (the budget builds them per cycle)."""
+    o = resolve_options("mle", None, dict(window=window, solver="scipy", **kw))
+    key = mle.setup_key(theta, spec, SPEED, o)
+    th = np.frombuffer(key[3], dtype=float)
+    every = closed_model(spec, SPEED, th, gas=o.gas, residual_fraction=o.residual_fraction, integration_step=None)
+    return fit_setups.FitSetup(("mle",), key, (every, None))
 
 
 def timed(fn, repeats=1):
@@ -197,9 +190,10 @@ def main(n_cycles=20, original=None):
               + ", ".join(f"{k} {v['ms']:.2f}" for k, v in orig.items()))
     for window in ("compression", "closed"):
         mle.mle_estimate(theta, p[:2], spec, SPEED, window=window, **kw)  # compile
-        def run_before(window=window):
-            with baseline():
-                return mle.mle_estimate(theta, p, spec, SPEED, window=window, **kw)
+        before = baseline_setup(theta, spec, window, kw)
+
+        def run_before(window=window, before=before):
+            return mle.mle_estimate(theta, p, spec, SPEED, window=window, solver="scipy", setup=before, **kw)
 
         (cpu_old, wall_old), (cpu_new, wall_new), old, new = interleaved(
             run_before, lambda window=window: mle.mle_estimate(theta, p, spec, SPEED, window=window, **kw), REPEATS)
@@ -225,7 +219,7 @@ def main(n_cycles=20, original=None):
                   f"{ref['ms'] / ms_new:.1f}x (its own process, run before these); results: |mass difference| <= "
                   f"{dm:.1e} standard errors, standard errors within {ds:.1e} relative, statuses equal "
                   f"{same_status}/{n_cycles}, messages equal {same_message}/{n_cycles}")
-        mle._models.cache_clear()  # a first call on a new engine, speed or grid builds its models
+        fit_setups.clear_cache()  # a first call on a new engine, speed or grid builds its models
         cpu_cold, _, _ = timed(lambda window=window: mle.mle_estimate(theta, p, spec, SPEED, window=window, **kw))
         print(f"first call (models built): {1e3 * (cpu_cold - cpu_new):.1f} ms more per call, i.e. "
               f"{1e3 * cpu_cold / n_cycles:.2f} ms per cycle over these {n_cycles} cycles")

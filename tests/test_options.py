@@ -29,7 +29,7 @@ def test_out_of_range_options_name_field_value_and_range(field, value):
 
 @pytest.mark.parametrize("kind,field,value", [
     (MleOptions, "decimate", 0), (MleOptions, "max_nfev", 1.5), (MleOptions, "unknowns", "everything"),
-    (MleOptions, "prior_mass", 1e-4), (HgoOptions, "lam", -1.0), (HgoOptions, "scheme", "rk45"),
+    (MleOptions, "prior_mass", 1e-4), (MleOptions, "solver", "lm"), (HgoOptions, "lam", -1.0), (HgoOptions, "scheme", "rk45"),
     (HgoOptions, "settle_band", 1.0), (KalmanOptions, "q_temperature", -0.1), (KalmanOptions, "offset_std", math.nan),
 ])
 def test_method_extras_are_checked(kind, field, value):
@@ -240,3 +240,10 @@ def test_registry_records_match_their_options_types():
     for name, rec in registry.METHOD_RECORDS.items():
         assert isinstance(resolve_options(name).extra, rec.extra)
         assert set(rec.refuses) <= common and set(rec.windows) <= set(WINDOWS)
+
+
+def test_the_mle_solver_option(data):
+    compiled = estimate(data, SPEC, 3000.0, method="mle")[0]
+    scipy = estimate(data, SPEC, 3000.0, method="mle", solver="scipy")[0]
+    assert compiled.diagnostics["scipy_fallback"] == 0.0 and scipy.diagnostics["scipy_fallback"] == 1.0
+    assert scipy.mass == pytest.approx(compiled.mass, rel=1e-4)

@@ -124,3 +124,18 @@ def test_the_settings_reach_the_estimate():
         sensor_noise_floor=3e4))[0]
     assert floored.diagnostics["sigma"] == 3e4
     assert floored.diagnostics["standard_error_fisher"] > 1.1 * base.diagnostics["standard_error_fisher"]
+
+
+def test_the_level_check_follows_its_settings():
+    from enclosed_mass.estimators.ideal_gas import level_offset
+    from enclosed_mass.models import virtual_engine as E
+    from enclosed_mass.models.description import load_engine
+
+    spec = load_engine()
+    trace, _ = E.solve_operating_point(spec, 3000.0, 6e5, resolution=math.radians(0.5))
+    p = trace.pressure[None, :] + 0.02e5 * np.random.default_rng(9).standard_normal((1, trace.theta.size))
+    offset, std = level_offset(trace.theta, p, spec)
+    exact, exact_std = level_offset(trace.theta, p, spec, settings=NumericalSettings(level_exponent_std=0.0))
+    assert exact[0] == pytest.approx(offset[0], rel=0.2, abs=200.0) and exact_std[0] < std[0]
+    short = NumericalSettings(level_window=math.radians(20.0))
+    assert level_offset(trace.theta, p, spec, settings=short)[0][0] != offset[0]

@@ -295,7 +295,8 @@ def _level_doubt(cycles: list, theta, p, level, spec, method: str, opts) -> bool
         and "prior_only_pegged_offset" not in c.diagnostics]
     if not todo:
         return False
-    offset, offset_std = level_offset(theta, p[todo], spec, residual_fraction=opts.residual_fraction, gas=opts.gas)
+    offset, offset_std = level_offset(theta, p[todo], spec, residual_fraction=opts.residual_fraction, gas=opts.gas,
+                                       settings=opts.settings)
     changed = False
     for j, i in enumerate(todo):
         d, sd, pl = float(offset[j]), float(offset_std[j]), float(level[i])

@@ -44,12 +44,7 @@ from .settings import DEFAULT_SETTINGS, NumericalSettings
 from .uncertainty import intake_level_excess
 
 __all__ = ["ideal_gas_temperature", "engine_prior_temperature", "ideal_gas_estimate", "ideal_gas_cycles",
-           "prior_only_cycles", "level_offset", "LEVEL_WINDOW", "LEVEL_EXPONENT_STD"]
-
-#: [rad] the compression span after IVC on which the pressure level is checked (:func:`level_offset`)
-LEVEL_WINDOW = math.radians(60.0)
-#: [-] uncertainty of the polytropic exponent there (gamma less the wall heat's share)
-LEVEL_EXPONENT_STD = 0.04
+           "prior_only_cycles", "level_offset"]
 
 
 def ideal_gas_temperature(intake_temperature: float, *, heat_up: float = 10.0, residual_fraction: float = 0.05,
@@ -223,7 +218,8 @@ def prior_only_cycles(theta, pressure_2d, spec: EngineSpec, *, prior_temperature
         return None
 
 
-def level_offset(theta, pressure, spec: EngineSpec, *, residual_fraction: float = 0.05, gas=None):
+def level_offset(theta, pressure, spec: EngineSpec, *, residual_fraction: float = 0.05, gas=None,
+                 settings: NumericalSettings = DEFAULT_SETTINGS):
     r"""The pressure level's offset that the compression's polytropic shape implies, per cycle.
 
     An estimate that takes the measured level as absolute (the ideal gas law at IVC, the
@@ -231,7 +227,7 @@ def level_offset(theta, pressure, spec: EngineSpec, *, residual_fraction: float 
     compression right after IVC is nearly polytropic, :math:`(p + \Delta p) V^n = C`
     (:func:`enclosed_mass.preprocessing.peg_polytropic`, Randolph's method), with :math:`n` the
     engine file's :math:`\gamma` less 0.02 for the wall heat. The offset's standard error adds the
-    exponent's uncertainty :data:`LEVEL_EXPONENT_STD` (the half difference at :math:`n \pm
+    exponent's uncertainty ``settings.level_exponent_std`` (the half difference at :math:`n \pm
     \sigma_n`) and the noise's, :math:`\sigma\sqrt{1/N + \bar x^2/S_{xx}}` of the straight line
     :math:`p = C x - \Delta p` (:math:`x = V^{-n}`, each cycle's :func:`noise.noise_std`).
 
@@ -239,11 +235,12 @@ def level_offset(theta, pressure, spec: EngineSpec, *, residual_fraction: float 
     ----------
     theta : array (n,) [rad]; pressure : array (cycles, n) [Pa]; spec : EngineSpec
     residual_fraction : float [-]; gas : str or None, the gas model (default the file's)
+    settings : NumericalSettings, its ``level_window`` and ``level_exponent_std``
 
     Returns
     -------
     (offset, offset_std) : arrays (cycles,) [Pa], the offset to add to the data (NaN where the
-    data do not cover IVC .. IVC + :data:`LEVEL_WINDOW`)
+    data do not cover IVC .. IVC + ``settings.level_window``)
     """
     from ..preprocessing import peg_polytropic
 
@@ -251,7 +248,7 @@ def level_offset(theta, pressure, spec: EngineSpec, *, residual_fraction: float 
     p = np.atleast_2d(np.asarray(pressure, dtype=float))
     nan = np.full(p.shape[0], math.nan)
     ivc = spec.valves.intake.closes
-    window = (ivc, ivc + LEVEL_WINDOW)
+    window = (ivc, ivc + settings.level_window)
     if theta[0] > ivc + 1e-9 or theta[-1] < window[1]:
         return nan, nan
     g = spec.geometry
@@ -261,8 +258,8 @@ def level_offset(theta, pressure, spec: EngineSpec, *, residual_fraction: float 
     n = 1.0 + gf.r / c_v - 0.02
     try:
         mid = peg_polytropic(theta, p, vol, window, exponent=n)
-        up = peg_polytropic(theta, p, vol, window, exponent=n + LEVEL_EXPONENT_STD)
-        down = peg_polytropic(theta, p, vol, window, exponent=n - LEVEL_EXPONENT_STD)
+        up = peg_polytropic(theta, p, vol, window, exponent=n + settings.level_exponent_std)
+        down = peg_polytropic(theta, p, vol, window, exponent=n - settings.level_exponent_std)
     except ValueError:
         return nan, nan
     sel = (theta >= window[0] - 1e-12) & (theta <= window[1] + 1e-12)

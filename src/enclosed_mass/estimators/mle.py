@@ -391,7 +391,7 @@ def _fit_weighted(w: _Setup, o: EstimateOptions, seg, start: ModelParameters, si
     (:func:`pipeline.reweighted_sigma`): (fit, covariance, result, sigma [Pa])."""
     x = o.extra
     kw = dict(prior_temperature=w.prior_temperature, prior_temperature_std=o.prior_temperature_std,
-              prior_mass=x.prior_mass, prior_mass_std=x.prior_mass_std, max_nfev=x.max_nfev)
+              prior_mass=x.prior_mass, prior_mass_std=x.prior_mass_std, max_nfev=x.max_nfev, solver=x.solver)
     fit, cov, res = fit_cycle(w.model, seg, start, w.names, sigma, **kw)
     s_eff = reweighted_sigma(seg - res.model_pressure, len(w.names), sigma, o.settings) if o.sigma is None else None
     if s_eff is not None:

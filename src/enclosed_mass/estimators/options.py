@@ -125,6 +125,10 @@ class MleOptions:
     max_nfev : int [-], function evaluations per cycle (>= 1)
     prior_mass, prior_mass_std : float [kg] or None, Gaussian mass prior (both or neither)
     heat_release : float [J] or None, initial (or fixed) total heat release
+    solver : "compiled" or "scipy"
+        The fit's least squares (:func:`.mle.fit_cycle`): the compiled Levenberg-Marquardt
+        loop with exact Jacobians (scipy's when it does not converge), or scipy's
+        ``least_squares`` alone (finite differences; slower, a cross-check)
     """
 
     unknowns: str | tuple | None = None
@@ -133,6 +137,7 @@ class MleOptions:
     prior_mass: float | None = None
     prior_mass_std: float | None = None
     heat_release: float | None = None
+    solver: str = "compiled"
 
     def __post_init__(self):
         from .bound import information_set
@@ -152,6 +157,7 @@ class MleOptions:
         _check_positive("prior_mass", self.prior_mass, 1.0)  # [kg]
         _check_positive("prior_mass_std", self.prior_mass_std, 1.0)
         _check_positive("heat_release", self.heat_release, 1e6, allow_zero=True)  # [J]
+        _check_choice("solver", self.solver, ("compiled", "scipy"))
 
 
 @dataclass(frozen=True)

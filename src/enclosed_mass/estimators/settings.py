@@ -44,6 +44,8 @@ _RANGES = {
     "reweight_ratio": (1.0, math.inf),
     "heat_scale_pinned_std": (0.0, math.inf),
     "level_sigmas": (0.0, math.inf),
+    "level_window": (math.radians(10.0), math.radians(180.0)),
+    "level_exponent_std": (0.0, 0.5),
     "target_scatter": (0.0, 1.0),
     "burn_in_time_constants": (0.0, math.inf),
     "max_burn_in_share": (0.0, 1.0),
@@ -122,10 +124,12 @@ class NumericalSettings:
         (:func:`.uncertainty.description_models`; 0: every sample): its sums are smooth in the
         angle (model differences and Jacobians, no noise), taken on the 1-deg subset of 0.1 deg
         data with cubic quadrature weights. On 0.1 deg data of the 29 mismatch-bench conditions
-        (mle and ekf, 348 cycles, ``benchmarks/budget_subset.py``) the standard errors within
-        1.2e-5 of the every-sample budget (1.3e-6 at 0.5 deg), no mass or status changed; the
-        budget's step costs 242 us per cycle, 273 at 0.5 deg. Beyond 2 deg the quadrature was
-        not measured.
+        (the start-at-IVC one at its 1 deg; mle and ekf, 6 cycles each, 348 cycles,
+        ``benchmarks/budget_subset.py``, rerun with this object) no status changed, the standard
+        errors are within 1.8e-2 relative and the masses within 2.9e-2 SE of the every-sample
+        budget (1 cycle each: most within 3e-5 and 1e-2 SE, the largest on "map 1500 rpm 3
+        bar"), at 0.86-0.88x its CPU time per cycle (1.11 against 1.27 ms). Beyond 2 deg the
+        quadrature was not measured.
     integration_step : float [rad], 0.01 to 5 deg, default 1 deg
         Largest RK4 step of the MLE's fitted model (dense output between the nodes: every
         sample is fitted; the model differs from the every-sample integration by < 1 Pa, tests).
@@ -166,6 +170,13 @@ class NumericalSettings:
         rule): 2.5 left the pegged plant classes' ideal-gas-ivc standard errors unchanged and
         the unpegged class (-0.2 bar) without a confident wrong number
         (``benchmarks/bench_plant_classes.py``).
+    level_window : float [rad], 10 to 180 deg, default 60 deg
+        The compression span after IVC on which that level is checked
+        (:func:`.ideal_gas.level_offset`): nearly polytropic, and long enough for the offset's
+        lever.
+    level_exponent_std : float [-], 0 to 0.5, default 0.04
+        Uncertainty of the polytropic exponent over that span (the file's gamma less the wall
+        heat's share), counted in the level offset's standard error.
     target_scatter : float [-], 0 to 1, default 0.1
         The observer's (hgo) per-sample relative scatter of z2 (hence of the mass) its gain is
         chosen for.
@@ -220,6 +231,8 @@ class NumericalSettings:
     reweight_ratio: float = 1.5
     heat_scale_pinned_std: float = 1.0
     level_sigmas: float = 2.5
+    level_window: float = math.radians(60.0)
+    level_exponent_std: float = 0.04
     target_scatter: float = 0.1
     burn_in_time_constants: float = 5.0
     max_burn_in_share: float = 0.5

@@ -69,7 +69,7 @@ def fit_setup(method: str, theta, spec, speed_rpm: float, options: EstimateOptio
     Raises
     ------
     ValueError
-        A method without a set-up (those of :data:`_BUILDERS` have one), or what the
+        A method without a set-up (mle, ekf and ukf have one), or what the
         method's options check raises.
     """
     module = _builder(method)
