@@ -40,15 +40,11 @@ from .base import (CycleEstimate, EstimateResult, IdealGasDiagnostics, as_cycles
                    uniform_step, window_indices)
 from .noise import noise_std
 from .options import EstimateOptions, resolve_options
-from .uncertainty import INTAKE_LEVEL_TOLERANCE, intake_level_excess
+from .settings import DEFAULT_SETTINGS, NumericalSettings
+from .uncertainty import intake_level_excess
 
 __all__ = ["ideal_gas_temperature", "engine_prior_temperature", "ideal_gas_estimate", "ideal_gas_cycles",
-           "prior_only_cycles", "level_offset", "LEVEL_WINDOW", "LEVEL_EXPONENT_STD"]
-
-#: [rad] the compression span after IVC on which the pressure level is checked (:func:`level_offset`)
-LEVEL_WINDOW = math.radians(60.0)
-#: [-] uncertainty of the polytropic exponent there (gamma less the wall heat's share)
-LEVEL_EXPONENT_STD = 0.04
+           "prior_only_cycles", "level_offset"]
 
 
 def ideal_gas_temperature(intake_temperature: float, *, heat_up: float = 10.0, residual_fraction: float = 0.05,
@@ -173,12 +169,12 @@ def ideal_gas_cycles(theta, pressure_2d, spec: EngineSpec, options: EstimateOpti
         m = pv / (r * t_ivc)
         s = (noise_std(p[c]) if o.sigma is None else o.sigma) if noise is None else float(noise[c])
         p_mean = float(p_means[c])
-        level = intake_level_excess(p_mean, spec.boundary.intake_pressure)
+        level = intake_level_excess(p_mean, spec.boundary.intake_pressure, settings=o.settings)
         rel = math.sqrt((t_std / t_ivc) ** 2 + (s / math.sqrt(seg.size) / p_mean) ** 2
                         + (offset_std / p_mean) ** 2 + level**2)
         msg = "" if not level else (
             f"IVC pressure {p_mean * 1e-5:.3g} bar is above the intake pressure "
-            f"{spec.boundary.intake_pressure * 1e-5:.3g} bar (+{100 * INTAKE_LEVEL_TOLERANCE:g} %): a pegging error "
+            f"{spec.boundary.intake_pressure * 1e-5:.3g} bar (+{100 * o.settings.intake_level_tolerance:g} %): a pegging error "
             f"or a hotter charge than assumed; counted in the error ({100 * level:.2g} %)")
         cycles.append(CycleEstimate(m, m * rel, "ok", t_ivc, nan, window, "ideal-gas-ivc",
                                     IdealGasDiagnostics(pressure_ivc=pv / vol_mean, sigma=s,
@@ -190,7 +186,8 @@ def ideal_gas_cycles(theta, pressure_2d, spec: EngineSpec, options: EstimateOpti
 
 
 def prior_only_cycles(theta, pressure_2d, spec: EngineSpec, *, prior_temperature: float,
-                      prior_temperature_std: float, residual_fraction: float, gas, noise):
+                      prior_temperature_std: float, residual_fraction: float, gas, noise,
+                      settings: NumericalSettings = DEFAULT_SETTINGS):
     """The prior-only reference of a model-based estimator, per cycle, or None.
 
     The ideal gas law at IVC with the estimator's IVC-temperature prior, offset 0 and the
@@ -205,6 +202,7 @@ def prior_only_cycles(theta, pressure_2d, spec: EngineSpec, *, prior_temperature
     prior_temperature, prior_temperature_std : float [K]
     residual_fraction : float [-]; gas : str or None
     noise : array (cycles,) [Pa]
+    settings : NumericalSettings, the estimator's (its intake-level tolerance)
 
     Returns
     -------
@@ -213,13 +211,15 @@ def prior_only_cycles(theta, pressure_2d, spec: EngineSpec, *, prior_temperature
     try:
         o = resolve_options("ideal-gas-ivc", None, dict(
             prior_temperature=prior_temperature, prior_temperature_std=prior_temperature_std, offset=0.0,
-            offset_std=spec.uncertainty.pegging, residual_fraction=residual_fraction, gas=gas))
+            offset_std=spec.uncertainty.pegging, residual_fraction=residual_fraction, gas=gas,
+            settings=settings))
         return ideal_gas_cycles(theta, pressure_2d, spec, o, noise=noise).cycles
     except ValueError:
         return None
 
 
-def level_offset(theta, pressure, spec: EngineSpec, *, residual_fraction: float = 0.05, gas=None):
+def level_offset(theta, pressure, spec: EngineSpec, *, residual_fraction: float = 0.05, gas=None,
+                 settings: NumericalSettings = DEFAULT_SETTINGS):
     r"""The pressure level's offset that the compression's polytropic shape implies, per cycle.
 
     An estimate that takes the measured level as absolute (the ideal gas law at IVC, the
@@ -227,7 +227,7 @@ def level_offset(theta, pressure, spec: EngineSpec, *, residual_fraction: float 
     compression right after IVC is nearly polytropic, :math:`(p + \Delta p) V^n = C`
     (:func:`enclosed_mass.preprocessing.peg_polytropic`, Randolph's method), with :math:`n` the
     engine file's :math:`\gamma` less 0.02 for the wall heat. The offset's standard error adds the
-    exponent's uncertainty :data:`LEVEL_EXPONENT_STD` (the half difference at :math:`n \pm
+    exponent's uncertainty ``settings.level_exponent_std`` (the half difference at :math:`n \pm
     \sigma_n`) and the noise's, :math:`\sigma\sqrt{1/N + \bar x^2/S_{xx}}` of the straight line
     :math:`p = C x - \Delta p` (:math:`x = V^{-n}`, each cycle's :func:`noise.noise_std`).
 
@@ -235,11 +235,12 @@ def level_offset(theta, pressure, spec: EngineSpec, *, residual_fraction: float 
     ----------
     theta : array (n,) [rad]; pressure : array (cycles, n) [Pa]; spec : EngineSpec
     residual_fraction : float [-]; gas : str or None, the gas model (default the file's)
+    settings : NumericalSettings, its ``level_window`` and ``level_exponent_std``
 
     Returns
     -------
     (offset, offset_std) : arrays (cycles,) [Pa], the offset to add to the data (NaN where the
-    data do not cover IVC .. IVC + :data:`LEVEL_WINDOW`)
+    data do not cover IVC .. IVC + ``settings.level_window``)
     """
     from ..preprocessing import peg_polytropic
 
@@ -247,7 +248,7 @@ def level_offset(theta, pressure, spec: EngineSpec, *, residual_fraction: float 
     p = np.atleast_2d(np.asarray(pressure, dtype=float))
     nan = np.full(p.shape[0], math.nan)
     ivc = spec.valves.intake.closes
-    window = (ivc, ivc + LEVEL_WINDOW)
+    window = (ivc, ivc + settings.level_window)
     if theta[0] > ivc + 1e-9 or theta[-1] < window[1]:
         return nan, nan
     g = spec.geometry
@@ -257,8 +258,8 @@ def level_offset(theta, pressure, spec: EngineSpec, *, residual_fraction: float 
     n = 1.0 + gf.r / c_v - 0.02
     try:
         mid = peg_polytropic(theta, p, vol, window, exponent=n)
-        up = peg_polytropic(theta, p, vol, window, exponent=n + LEVEL_EXPONENT_STD)
-        down = peg_polytropic(theta, p, vol, window, exponent=n - LEVEL_EXPONENT_STD)
+        up = peg_polytropic(theta, p, vol, window, exponent=n + settings.level_exponent_std)
+        down = peg_polytropic(theta, p, vol, window, exponent=n - settings.level_exponent_std)
     except ValueError:
         return nan, nan
     sel = (theta >= window[0] - 1e-12) & (theta <= window[1] + 1e-12)
