@@ -242,20 +242,14 @@ def batch_case(label, folder, paths, truth, spec, out_dir, repeat, method="mle",
 
 def startup(root, cycle, spec, cli=True):
     """The fixed cost in (b): a batch of two 1-cycle files, ideal-gas-ivc, 2 workers."""
-    import enclosed_mass.batch as batch
-
     write_folder(root / "two", cycle, 2, 1, seed=2)
     out = root / "out" / "two.csv"
     print("(fixed cost) two 1-cycle files, ideal-gas-ivc, 2 workers:")
     for label, forced in (("run_batch, workers started the default way", None),
                           ("run_batch, workers spawned (for comparison)", "spawn")):
-        batch._START_METHOD = forced
-        try:
-            with Clock() as c:
-                s = run_batch(root / "two", spec, SPEED, out, method="ideal-gas-ivc",
-                              workers=2, progress=False, resume=False)
-        finally:
-            batch._START_METHOD = None
+        with Clock() as c:
+            s = run_batch(root / "two", spec, SPEED, out, method="ideal-gas-ivc",
+                          workers=2, progress=False, resume=False, start_method=forced)
         print(f"  {label:<46}{c.wall:6.2f} s ({c.cpu_text()}; {s.executor})")
     if cli:
         with Clock() as c:

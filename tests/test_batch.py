@@ -233,6 +233,13 @@ def test_expand_inputs_folders_globs_and_duplicates(inputs, tmp_path):
         expand_inputs([])
 
 
+def test_bad_start_method_is_refused_before_anything_is_written(inputs, tmp_path):
+    out = tmp_path / "out.csv"
+    with pytest.raises(ValueError, match="start_method = 'forkserver'"):
+        run(inputs, out, workers=2, start_method="forkserver")
+    assert not out.exists()
+
+
 def test_missing_named_file_and_bad_arguments(tmp_path):
     out = tmp_path / "m.csv"
     s = run([tmp_path / "nope.csv"], out)
@@ -320,8 +327,7 @@ def test_default_method_same_bytes_serial_pool_and_dask(noisy_inputs, default_se
 
 
 @pytest.mark.slow
-def test_forked_and_spawned_workers_give_identical_bytes(noisy_inputs, default_serial, tmp_path,
-                                                         monkeypatch):
+def test_forked_and_spawned_workers_give_identical_bytes(noisy_inputs, default_serial, tmp_path):
     """A fresh process (the command line's case) forks its workers, a process that cannot
     fork safely spawns them: the same bytes as in this process."""
     import subprocess
@@ -343,9 +349,8 @@ def test_forked_and_spawned_workers_give_identical_bytes(noisy_inputs, default_s
     want = "fork 2" if sys.platform.startswith("linux") else f"{batch._start_method()} 2"
     assert res.stdout.split() == want.split()
     assert forked.read_bytes() == default_serial.read_bytes()
-    monkeypatch.setattr(batch, "_START_METHOD", "spawn")
     spawned = tmp_path / "spawned.csv"
-    s = run(noisy_inputs, spawned, method=DEFAULT_METHOD, workers=2)
+    s = run(noisy_inputs, spawned, method=DEFAULT_METHOD, workers=2, start_method="spawn")
     assert s.executor == "spawn"
     assert spawned.read_bytes() == default_serial.read_bytes()
 

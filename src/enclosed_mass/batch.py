@@ -590,7 +590,7 @@ def _die_with_parent(parent_pid):
     threading.Thread(target=watchdog, name="enclosed-mass-parent-watchdog", daemon=True).start()
 
 
-_START_METHOD = None  # "fork" or "spawn" forces one (tests); None: fork where safe
+START_METHODS = ("fork", "spawn")
 
 
 def _start_method() -> str:
@@ -601,8 +601,6 @@ def _start_method() -> str:
     not the threads), and numba's thread pool never started here (GNU OpenMP, numba's
     threading layer where it is installed, hangs in a child forked after it started).
     """
-    if _START_METHOD is not None:
-        return _START_METHOD
     import multiprocessing
 
     if sys.platform == "darwin" or "fork" not in multiprocessing.get_all_start_methods():
@@ -777,7 +775,7 @@ class _Pool:
     forked workers.
     """
 
-    def __init__(self, workers, inherited_fds=()):
+    def __init__(self, workers, inherited_fds=(), start_method=None):
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
@@ -787,7 +785,7 @@ class _Pool:
         self.inherited_fds = list(inherited_fds)
 
         def make():
-            method = _start_method()
+            method = start_method or _start_method()
             if method == "fork":
                 _preload_task_modules()
             if not hasattr(self, "start_method"):  # the first pool's (a replacement may spawn)
@@ -948,15 +946,15 @@ def dask_thread_budget(hosts, cores) -> int:
     return min(budgets) if budgets else 1
 
 
-def _executor(workers, scheduler, n_files, inherited_fds=()):
-    """The executor of ``n_files`` files: Dask, a pool of at most ``n_files`` workers, or
-    this process."""
+def _executor(workers, scheduler, n_files, inherited_fds=(), start_method=None):
+    """The executor of ``n_files`` files: Dask, a pool of at most ``n_files`` workers (started
+    by ``start_method``, None: :func:`_start_method`), or this process."""
     if scheduler is not None:
         return _Dask(_check_scheduler(scheduler))
     workers = min(workers, n_files)
     if workers <= 1:
         return _Serial()
-    return _Pool(workers, inherited_fds)
+    return _Pool(workers, inherited_fds, start_method)
 
 
 class _Signals:
@@ -1005,7 +1003,8 @@ class _Signals:
 # ------------------------------------------------------------------------ the batch
 def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compression",
               workers=1, scheduler=None, resume=True, progress=True, read_options=None,
-              estimate_options=None, chunk_cycles=10000, reword=None, conditions=None) -> BatchSummary:
+              estimate_options=None, chunk_cycles=10000, reword=None, conditions=None,
+              start_method=None) -> BatchSummary:
     """Estimate every cycle of many files into one CSV, incrementally and resumably.
 
     Parameters
@@ -1048,6 +1047,9 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
         :func:`~enclosed_mass.io.conditions.read_conditions`: each file's speed, intake state,
         ignition, TDC offset, pegging, angle convention and pressure unit over the arguments.
         Every input must have its row (a file without one is an error, as is a row of no input).
+    start_method : "fork", "spawn" or None
+        How the pool's workers start; None: forked where that is safe, else spawned
+        (:func:`_start_method`). The results are the same either way.
 
     Returns
     -------
@@ -1073,6 +1075,8 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
     t_start = time.perf_counter()
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; accepted {sorted(METHODS)}")
+    if start_method is not None and start_method not in START_METHODS:
+        raise ValueError(f"start_method = {start_method!r}; accepted {START_METHODS} or None")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     workers = min(workers, usable_cores())
@@ -1108,7 +1112,7 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
                            method=method, window=window, workers=workers, scheduler=scheduler,
                            resume=resume, progress=progress, read_options=read_options,
                            estimate_options=estimate_options, chunk_cycles=chunk_cycles,
-                           t_start=t_start, reword=reword, conditions=conditions)
+                           t_start=t_start, reword=reword, conditions=conditions, start_method=start_method)
 
 
 def _conditions_of(files, conditions, speed):
@@ -1310,7 +1314,7 @@ def _drive(ex, job, write, sig):
         raise
 
 
-def _run_todo(job, tally, paths, sig, lock, *, workers, scheduler, progress, n_files):
+def _run_todo(job, tally, paths, sig, lock, *, workers, scheduler, progress, n_files, start_method=None):
     """Estimate ``job.todo`` into the output (``paths``: output, progress file); the
     executor's start method."""
     out_path, progress_path = paths
@@ -1318,7 +1322,8 @@ def _run_todo(job, tally, paths, sig, lock, *, workers, scheduler, progress, n_f
     ok = False
     try:
         # the workers first: forked before this process opens the output or starts a thread
-        ex = _executor(workers, scheduler, len(job.todo), [fd for fd in (lock.fileno(),) if fd is not None])
+        ex = _executor(workers, scheduler, len(job.todo), [fd for fd in (lock.fileno(),) if fd is not None],
+                       start_method)
         if progress:
             from tqdm.auto import tqdm
 
@@ -1359,7 +1364,7 @@ def _in_input_order(entries, abs_files, out_path, head, progress_path, sig):
 
 def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock, *, method, window,
                 workers, scheduler, resume, progress, read_options, estimate_options,
-                chunk_cycles, t_start, reword, conditions=None):
+                chunk_cycles, t_start, reword, conditions=None, start_method=None):
     """:func:`run_batch` with its arguments checked and the output locked: open or resume the
     output, estimate the files to do, put the blocks in input order."""
     out_path.parent.mkdir(parents=True, exist_ok=True)
@@ -1369,7 +1374,8 @@ def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock
     job = _Job(todo, spec, speed, method, window, read_options, estimate_options, chunk_cycles, conditions, reword)
     tally = _Tally(entries)
     start_method = _run_todo(job, tally, (out_path, progress_path), sig, lock, workers=workers,
-                             scheduler=scheduler, progress=progress, n_files=len(files))
+                             scheduler=scheduler, progress=progress, n_files=len(files),
+                             start_method=start_method)
     output_counts, dropped = _in_input_order(tally.entries, abs_files, out_path, head, progress_path, sig)
     tally.counts.pop(FILE_ERROR, None)
     return BatchSummary(out_path, progress_path, len(files), len(todo), len(files) - len(todo), tuple(tally.errors),

@@ -65,13 +65,13 @@ from ..models.description import Uncertainty, load_engine
 from ..estimators import EstimateOptions, cramer_rao_bound
 from ..estimators.bound import information_set
 from .accuracy import StudyEstimator, _jsonable
-from .harness import PRIOR_TEMPERATURE_STD, run_cycles, run_estimator
+from .harness import PRIOR_TEMPERATURE_STD, run_cycles
 from .metrics import error_figures
 from .plants import PlantParameters, make_charge, sensor, simulate_closed_cycle
 from .plants import kinematics
 from ..physics.angles import RAD_PER_DEG
 
-__all__ = ["MismatchCondition", "BenchMethod", "METHODS", "conditions", "run_estimator", "condition_traces",
+__all__ = ["MismatchCondition", "METHODS", "conditions", "condition_traces",
            "run_condition", "run_mismatch_bench", "meets_target", "bench_targets", "default_bench_method",
            "target_summary", "targets_markdown", "metrics", "report_markdown", "SEED", "condition_cycles",
            "draw_description", "DRAWN_QUANTITIES", "drawn_bound", "description_columns", "linearised_shifts",
@@ -140,17 +140,14 @@ class MismatchCondition:
     drawn: bool = False
 
 
-#: an estimator configuration and the information set of its bound (the accuracy study's)
-BenchMethod = StudyEstimator
-
-
+#: the bench's estimator configurations, each with the information set of its bound
 METHODS = (
-    BenchMethod("mle-compression", "mle", "compression", {"unknowns": "offset+heat"}, "offset+heat"),
-    BenchMethod("mle-closed", "mle", "closed", {"unknowns": "closed-all"}, "closed-all"),
-    BenchMethod("ekf", "ekf", "compression", {}, "offset", offset_prior=True),
-    BenchMethod("ukf", "ukf", "compression", {}, "offset", offset_prior=True),
-    BenchMethod("ideal-gas-ivc", "ideal-gas-ivc", "compression", {}, "ideal-gas"),
-    BenchMethod("hgo", "hgo", "compression", {}, "state", prior=False),
+    StudyEstimator("mle-compression", "mle", "compression", {"unknowns": "offset+heat"}, "offset+heat"),
+    StudyEstimator("mle-closed", "mle", "closed", {"unknowns": "closed-all"}, "closed-all"),
+    StudyEstimator("ekf", "ekf", "compression", {}, "offset", offset_prior=True),
+    StudyEstimator("ukf", "ukf", "compression", {}, "offset", offset_prior=True),
+    StudyEstimator("ideal-gas-ivc", "ideal-gas-ivc", "compression", {}, "ideal-gas"),
+    StudyEstimator("hgo", "hgo", "compression", {}, "state", prior=False),
 )
 
 
@@ -376,7 +373,7 @@ def condition_traces(cond: MismatchCondition, n_cycles: int, seed: int):
 
 
 # ------------------------------------------------------------------------------ bound
-def method_bound(m: BenchMethod, tr: dict, cond: MismatchCondition) -> float:
+def method_bound(m: StudyEstimator, tr: dict, cond: MismatchCondition) -> float:
     """Relative Cramer-Rao bound [-] of the method's information set on this condition's grid
     (white noise of ``sigma_eff``; the filters' correlation is not in it). A drawn condition
     gets :func:`drawn_bound`."""
@@ -442,7 +439,7 @@ def description_columns(spec, speed_rpm: float, theta, params: ModelParameters, 
     return out
 
 
-def _truth_parameters(m: BenchMethod, tr: dict):
+def _truth_parameters(m: StudyEstimator, tr: dict):
     """(fitted samples [rad], ModelParameters at the file's description and the plant's truth)."""
     spec, th, pr = tr["spec"], tr["theta"], tr["plant"]
     end = spec.valves.exhaust.opens if m.window == "closed" else spec.combustion.ignition
@@ -453,7 +450,7 @@ def _truth_parameters(m: BenchMethod, tr: dict):
     return th[sel], par
 
 
-def _fisher(m: BenchMethod, tr: dict, ths, par, names):
+def _fisher(m: StudyEstimator, tr: dict, ths, par, names):
     """Scaled Fisher information of the method's unknowns ``names`` with its priors, and the scale."""
     cm = closed_model(tr["spec"], tr["plant"].speed_rpm, ths)
     jac = cm.sensitivities(par, names)
@@ -470,7 +467,7 @@ def _fisher(m: BenchMethod, tr: dict, ths, par, names):
     return js, fisher, scale
 
 
-def drawn_bound(m: BenchMethod, tr: dict, cond: MismatchCondition) -> float:
+def drawn_bound(m: StudyEstimator, tr: dict, cond: MismatchCondition) -> float:
     r"""Relative Bayesian Cramer-Rao bound [-] of a drawn condition.
 
     The method's information set plus every declared quantity it does not fit (compression
@@ -519,7 +516,7 @@ def drawn_bound(m: BenchMethod, tr: dict, cond: MismatchCondition) -> float:
         return math.nan
 
 
-def linearised_shifts(m: BenchMethod, tr: dict) -> dict:
+def linearised_shifts(m: StudyEstimator, tr: dict) -> dict:
     r"""Relative mass shift [-] per declared one sigma of each quantity the method does not fit,
     by the linearised least-squares rule at the truth (the budget's rule without its max over
     the IVC temperature +- SE): :math:`\delta\hat\beta = F^{-1} J^T D_q / \sigma^2`, first entry."""

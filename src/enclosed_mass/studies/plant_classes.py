@@ -71,6 +71,7 @@ import numpy as np
 from ..cyclic_variation import mass_variation
 from ..models.description import engine_from_dict, engine_to_dict, load_engine
 from . import mismatch as mm
+from .harness import run_estimator
 from .accuracy import _jsonable
 from .plants import PlantParameters, sensor, simulate_closed_cycle
 from ..physics.angles import RAD_PER_DEG
@@ -582,9 +583,9 @@ def run_class(data: ClassData, methods=METHODS, caps=None) -> dict:
         for f in dict.fromkeys(data.file_ids[:n].tolist()):
             rows = idx[data.file_ids[:n] == f]
             i0 = int(rows[0])
-            out = mm.run_estimator(name, "compression", data.theta, data.pressure[rows], data.specs[i0],
-                                   data.speed_rpm, prior_temperature=float(data.priors[i0]),
-                                   prior_temperature_std=PRIOR_STD, **_item_options(data, i0, name))
+            out = run_estimator(name, "compression", data.theta, data.pressure[rows], data.specs[i0],
+                                data.speed_rpm, prior_temperature=float(data.priors[i0]),
+                                prior_temperature_std=PRIOR_STD, **_item_options(data, i0, name))
             for j, c in zip(rows, out):
                 cycles[int(j)] = c
         r = mm.metrics(data.truths[:n], cycles)
