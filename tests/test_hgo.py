@@ -707,3 +707,81 @@ def test_paper_configuration_unchanged_in_reproduce():
     assert abs(row["error_at_it_pct"]) < 0.5  # 0.16 % at 0.5 deg (0.1 deg: see test_reproduce)
     assert row["estimator"]["compression"]["status"] == "ok"
     assert row["h_lambda"] <= 0.5
+
+
+# ----------------------------------------------------------------------------- numerical settings
+from enclosed_mass.estimators.settings import DEFAULT_SETTINGS  # noqa: E402
+
+
+def _settings(**fields):
+    return dataclasses.replace(DEFAULT_SETTINGS, **fields)
+
+
+@pytest.fixture(scope="module")
+def two_noisy_cycles():
+    th, p, _, _ = plant(res_deg=0.2)
+    rng = np.random.default_rng(23)
+    return th, p[None, :] + 0.02e5 * rng.standard_normal((2, th.size))
+
+
+def test_robust_reads_its_tunables_from_the_options_settings(two_noisy_cycles):
+    th, P = two_noisy_cycles
+
+    def run(**fields):
+        return robust(th, P, EXACT, N, prior_temperature=T_IVC, settings=_settings(**fields))
+
+    # the defaults give the numbers of the module constants they replace (issue 23)
+    base = run()
+    np.testing.assert_allclose(base.masses, [2.927345596837724e-04, 2.9533972902605555e-04], rtol=1e-12)
+    np.testing.assert_allclose(base.standard_errors, [5.857132764629274e-06, 1.176698234175303e-05], rtol=1e-9)
+    assert base.parameters["lam"] == pytest.approx([1414.213562373095] * 2, rel=1e-12)  # the settling limit
+    assert base.parameters["noise_replicates"] == 32 and "prior-dominated" in base[1].message
+    # fewer replicates: another noise spread, hence another error and weight
+    few = run(noise_replicates=8)
+    assert few.parameters["noise_replicates"] == 8
+    assert np.all(np.abs(few.standard_errors / base.standard_errors - 1) > 1e-4)
+    # twice the burn-in doubles the smallest gain, here the one in use
+    assert run(burn_in_time_constants=10.0).parameters["lam"] == pytest.approx([2828.42712474619] * 2, rel=1e-12)
+    # the message's threshold and the drift rule
+    assert not run(min_information_share=0.1)[1].message
+    strict = run(misfit_drift=0.0, misfit_drift_sigmas=0.0)
+    assert all(c.ok and c.diagnostics["observer_weight"] == 0.0 and "drifts" in c.message for c in strict)
+
+
+def test_noise_lambda_and_the_step_limits_follow_the_settings():
+    h, dur, res = np.radians(0.2) / (2 * np.pi * N / 60), 0.01, np.radians(0.2)
+    base = noise_lambda(200.0, 1e6, h, dur, N, res)
+    assert noise_lambda(200.0, 1e6, h, dur, N, res, settings=DEFAULT_SETTINGS) == base
+    # lambda ~ target^(2/3): twice the scatter, 2^(2/3) the gain (within the quantisation step)
+    wide = noise_lambda(200.0, 1e6, h, dur, N, res, settings=_settings(target_scatter=0.2))
+    assert wide / base == pytest.approx(2 ** (2 / 3), rel=2 ** (1 / 8) - 1)
+    fine = noise_lambda(200.0, 1e6, h, dur, N, res, settings=_settings(lambda_steps_per_octave=1000))
+    assert base <= fine <= base * 2 ** (1 / 8) and math.log2(fine) * 1000 == pytest.approx(
+        round(math.log2(fine) * 1000), abs=1e-6)
+    # the default gain and the step limit: kappa omega, capped at max_step_lambda / h
+    assert noise_lambda(1e-6, 1e7, h, dur, N, res, settings=_settings(default_lambda_per_rad=10.0)) <= (
+        10.0 * 2 * np.pi * N / 60)
+    th = np.radians(-180.0 + RES * np.arange(3601))
+    default = StreamingObserver(th, SPEC, N)
+    assert default.lam == pytest.approx(60.0 * 2 * np.pi * N / 60)
+    assert StreamingObserver(th, SPEC, N, settings=_settings(default_lambda_per_rad=30.0)).lam == pytest.approx(
+        default.lam / 2)
+    capped = StreamingObserver(th, SPEC, N, settings=_settings(max_step_lambda=0.05))
+    assert capped.step_lambda == pytest.approx(0.05)
+    with pytest.raises(ValueError, match="exceeds 0.05"):
+        StreamingObserver(th, SPEC, N, lam=default.lam, settings=_settings(max_step_lambda=0.05))
+
+
+def test_the_divergence_bound_is_the_settings_diverged_temperature():
+    # a burning cycle's observer reaches about 3400 K: within the default 1e5 K, beyond a 1000 K bound
+    th, p, q, _ = plant(q=True)
+    closed = (th >= IVC - 1e-12) & (th <= EVO + 1e-12)
+    args = (G, N, GAS.r, GAS.cv, HT.k1, HT.k0, HT.wall_temperature, 300.0)
+    lam = default_lambda(np.radians(RES), N)
+    free = hgo_observe(th[closed], p[closed], *args, lam=lam, heat_release_rate=q[closed])
+    assert np.nanmax(free.temperature) > 3000.0 and not np.any(free.flag == kernels.FLAG_DIVERGED)
+    bounded = hgo_observe(th[closed], p[closed], *args, lam=lam, heat_release_rate=q[closed],
+                          settings=_settings(diverged_temperature=1000.0))
+    stop = int(np.argmax(bounded.flag[0] == kernels.FLAG_DIVERGED))
+    assert stop > 0 and np.all(bounded.flag[0, stop:] == kernels.FLAG_DIVERGED)
+    assert np.nanmax(bounded.temperature) <= 1000.0

@@ -21,6 +21,10 @@ def test_the_defaults_are_the_documented_values():
     assert (s.hausman_limit, s.joint_step_limit, s.window_spread_share) == (3.0, 3.0, 2.0 / 3.0)
     assert (s.model_error_note, s.min_information_share, s.intake_level_tolerance) == (1.5, 0.2, 0.10)
     assert (s.budget_step_tolerance, s.budget_sample_step) == (1e-4, math.radians(1.0))
+    # the observer's (hgo), formerly module constants of hgo.robust, hgo.step and hgo.kernel
+    assert (s.target_scatter, s.burn_in_time_constants, s.max_burn_in_share, s.noise_replicates) == (0.1, 5.0, 0.5, 32)
+    assert (s.misfit_drift, s.misfit_drift_sigmas, s.lambda_steps_per_octave) == (0.1, 3.0, 8)
+    assert (s.default_lambda_per_rad, s.max_step_lambda, s.diverged_temperature) == (60.0, 0.5, 1e5)
     for f in dataclasses.fields(s):  # every field documented with its unit
         kind = "int" if f.name in ("noise_replicates", "lambda_steps_per_octave") else "float"
         assert f"    {f.name} : {kind} [" in NumericalSettings.__doc__, f.name

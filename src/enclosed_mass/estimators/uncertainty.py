@@ -92,9 +92,6 @@ TEMPERATURE_BAND = (250.0, 600.0)
 #: pressure unit (MPa read as bar, bar passed as Pa) or a wrong engine file
 PRESSURE_RATIO_BAND = (0.15, 5.0)
 
-# read by hgo.robust only, until the lead wires hgo to the settings (issue 23); nothing here reads it
-MIN_INFORMATION_SHARE = DEFAULT_SETTINGS.min_information_share
-
 
 @njit(cache=True)
 def _pinv_symmetric(a, rcond):

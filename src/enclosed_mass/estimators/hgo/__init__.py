@@ -33,9 +33,9 @@ Choosing :math:`\lambda`
     damping 0.707: the error decays like :math:`e^{-0.707\lambda t}`. Measured in crank
     angle the decay rate is :math:`0.707\lambda/\omega` per rad, so a *fixed angular*
     convergence needs :math:`\lambda \propto \omega`. :func:`default_lambda` takes
-    :math:`\lambda = \kappa\,\omega` with :math:`\kappa` = :data:`DEFAULT_LAMBDA_PER_RAD`
-    (= 60 per rad: settling to 1 % in about 5-10 CAD from a 20 % initial temperature error,
-    at any speed), capped at the RK4 limit :math:`0.5/h = 0.5\,\omega/\Delta\theta`. Larger
+    :math:`\lambda = \kappa\,\omega` with :math:`\kappa` = ``default_lambda_per_rad`` of
+    :class:`~..settings.NumericalSettings` (60 per rad: settling to 1 % in about 5-10 CAD from
+    a 20 % initial temperature error, at any speed), capped at the RK4 limit :math:`0.5/h = 0.5\,\omega/\Delta\theta`. Larger
     :math:`\lambda` converges faster but amplifies pressure noise (the :math:`\hat z_2`
     channel sees :math:`\lambda^2 K_{0,2}` times the noise); with noisy data choose the
     smallest :math:`\lambda` that settles well before the window end. Measured on the
@@ -67,21 +67,18 @@ The paper, eqs. (11), (14), (15), (22)-(27); PAPER-NOTES items 1, 2, 6.
 
 from .estimate import hgo_estimate
 from .gain import A0, C0, LqeDesign, default_gain, lqe
-from .kernel import FLAG_BAD_INPUT, FLAG_DIVERGED, FLAG_IMPLAUSIBLE, FLAG_OK, T_DIVERGED, T_MAX, T_MIN
+from .kernel import FLAG_BAD_INPUT, FLAG_DIVERGED, FLAG_IMPLAUSIBLE, FLAG_OK, T_MAX, T_MIN
 from .robust import error_variance_factor, fuse_temperature, noise_lambda
 from .runner import HgoTrace, ObserverCoefficients, hgo_observe, observer_coefficients
 from .settling import settled_start_index
-from .step import DEFAULT_LAMBDA_PER_RAD, MAX_STEP_LAMBDA, check_step, default_lambda, max_lambda
+from .step import check_step, default_lambda, max_lambda
 from .streaming import StreamingObserver
 
 __all__ = [
     "A0",
     "C0",
-    "DEFAULT_LAMBDA_PER_RAD",
-    "MAX_STEP_LAMBDA",
     "T_MIN",
     "T_MAX",
-    "T_DIVERGED",
     "FLAG_OK",
     "FLAG_BAD_INPUT",
     "FLAG_IMPLAUSIBLE",

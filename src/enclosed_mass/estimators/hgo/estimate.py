@@ -17,7 +17,7 @@ from .robust import robust_estimate
 from .kernel import ObserverOutput
 from .runner import _observe_states, _temperature_mass
 from .settling import R_BAD_INPUT, R_DIVERGED, R_NEVER_SETTLED, R_SHORT_SPAN, CycleReduction, reduce_cycles
-from .step import DEFAULT_LAMBDA_PER_RAD, MAX_STEP_LAMBDA, default_lambda
+from .step import default_lambda
 
 __all__ = ["hgo_estimate"]
 
@@ -141,10 +141,11 @@ def hgo_estimate(theta, pressure_2d, spec, speed_rpm, options: EstimateOptions |
     if x.configuration == "robust":  # T0 None: the engine file's IVC-temperature prior
         cycles, params, traces = robust_estimate(
             theta, p, spec, speed_rpm, window=o.window, lam=x.lam, T0=T0, heat_release_rate=x.heat_release_rate,
-            gain=x.gain, interpolation=x.interpolation, min_settled=float(x.min_settled), keep_traces=keep_traces)
+            gain=x.gain, interpolation=x.interpolation, min_settled=float(x.min_settled), keep_traces=keep_traces,
+            settings=o.settings)
         return EstimateResult(tuple(cycles), "hgo", params, traces)
     return _paper_estimate(theta[sl], p[:, sl], q, dth, spec, speed_rpm, name, x,
-                           spec.boundary.intake_temperature if T0 is None else T0, keep_traces)
+                           spec.boundary.intake_temperature if T0 is None else T0, keep_traces, o.settings)
 
 
 def _window_slice(theta, dth, spec, window, heat_release_rate):
@@ -172,20 +173,21 @@ def _window_heat_release(heat_release_rate, shape, sl):
     return q[..., sl]
 
 
-def _paper_estimate(th, pw, q, dth, spec, speed_rpm, name, x, T0, keep_traces):
+def _paper_estimate(th, pw, q, dth, spec, speed_rpm, name, x, T0, keep_traces, settings):
     """``configuration="paper"`` on the window (``th`` [rad], ``pw`` [Pa], ``q`` [W] or None):
     the observer run, its compiled per-cycle reduction, the EstimateResult."""
     method = x.scheme
     lam = x.lam
     if lam is None:
-        lam = default_lambda(dth, speed_rpm) if method == "rk4" else min(
-            DEFAULT_LAMBDA_PER_RAD * geo.angular_speed(speed_rpm), MAX_STEP_LAMBDA / x.euler_step
+        lam = default_lambda(dth, speed_rpm, settings.default_lambda_per_rad,
+                             max_step_lambda=settings.max_step_lambda) if method == "rk4" else min(
+            settings.default_lambda_per_rad * geo.angular_speed(speed_rpm), settings.max_step_lambda / x.euler_step
         )
     g, ht, gas = spec.geometry, spec.heat_transfer, spec.gas
     st = _observe_states(
         th, pw, g, speed_rpm, gas.r, gas.cv, ht.k1, ht.k0, ht.wall_temperature, T0,
         lam=lam, heat_release_rate=q, gain=x.gain, method=method, interpolation=x.interpolation,
-        euler_step=x.euler_step,
+        euler_step=x.euler_step, settings=settings,
     )
     ncyc = pw.shape[0]
     bad_q = np.zeros(ncyc, dtype=np.bool_)

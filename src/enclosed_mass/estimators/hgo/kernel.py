@@ -45,7 +45,8 @@ Per-sample flags (``int8``):
   integration goes on (the high gain usually pulls the state back); the sample's
   temperature and mass must not be used.
 * ``FLAG_DIVERGED = 3``: the state diverged at or before this sample: non-finite,
-  :math:`\hat z_1 \le 0`, or :math:`|\hat T| >` ``t_div`` (the state escaped).
+  :math:`\hat z_1 \le 0`, or :math:`|\hat T| >` ``t_div`` (the state escaped; the runners pass
+  ``diverged_temperature`` of :class:`~..settings.NumericalSettings`, 1e5 K by default).
 
 After a bad input or a divergence the integration stops: that and every later sample keep
 the flag and ``NaN`` states, so no number is produced from a broken trajectory.
@@ -71,7 +72,6 @@ __all__ = [
     "FLAG_DIVERGED",
     "T_MIN",
     "T_MAX",
-    "T_DIVERGED",
     "ObserverField",
     "ObserverSettings",
     "ObserverOutput",
@@ -90,8 +90,6 @@ FLAG_IMPLAUSIBLE = 2
 FLAG_DIVERGED = 3
 #: Plausible temperature range [K]; an observer sample outside it is flagged implausible.
 T_MIN, T_MAX = 150.0, 4000.0
-#: Divergence bound [K]: an observer temperature beyond it in magnitude stops the cycle.
-T_DIVERGED = 1.0e5
 
 
 class ObserverField(NamedTuple):

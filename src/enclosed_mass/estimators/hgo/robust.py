@@ -24,13 +24,14 @@ prior-dominated ideal-gas value with the prior's error, not a refusal.
              \qquad (\tilde P_{22} = 1/(2\sqrt 2) \text{ for } K_0 = [\sqrt 2, 1]).
 
    :math:`\delta\hat m/\hat m \approx -e_2/z_2` (eq. 27), so :func:`noise_lambda` picks the
-   :math:`\lambda` that gives a per-sample relative scatter :data:`TARGET_SCATTER` at the
+   :math:`\lambda` that gives a per-sample relative scatter ``target_scatter`` at the
    window's median :math:`|z_2| = |a_4 k_1 p T|`, within
    ``[settling limit, min(paper default, 0.5/h)]``: the settling limit keeps
-   :data:`BURN_IN_TIME_CONSTANTS` time constants :math:`1/(\zeta\lambda)`, :math:`\zeta =
-   1/\sqrt 2`, within :data:`MAX_BURN_IN_SHARE` of the window.
+   ``burn_in_time_constants`` time constants :math:`1/(\zeta\lambda)`, :math:`\zeta =
+   1/\sqrt 2`, within ``max_burn_in_share`` of the window. These names, and those below, are
+   fields of :class:`~..settings.NumericalSettings` (the options' ``settings``).
 3. **Average over the settled span.** After the burn-in of
-   :data:`BURN_IN_TIME_CONSTANTS` time constants the observer's reading is the weighted mean
+   ``burn_in_time_constants`` time constants the observer's reading is the weighted mean
    :math:`\bar u` of the per-sample **inverse** mass :math:`u = 1/\hat m = r \hat z_2/(a_4 k_1
    \hat z_1^2 V)`, which is linear in :math:`\hat z_2` (no Jensen bias, and samples where noise
    pushes :math:`\hat z_2` through zero still count with their sign), with weights
@@ -42,7 +43,7 @@ prior-dominated ideal-gas value with the prior's error, not a refusal.
    .. math:: T_{obs} = \overline{pV}\,\bar u / r .
 
 4. **Its standard error** :math:`\sigma_{obs}` (linear in :math:`\bar u`). Noise: the spread
-   over :data:`NOISE_REPLICATES` replicates of the data with added white noise of the
+   over ``noise_replicates`` replicates of the data with added white noise of the
    estimated level (the observer's response to noise, its autocorrelation included, with no
    linearisation). Engine description: the observer rerun with each declared one-sigma
    uncertainty :math:`q` of the engine file's ``[uncertainty]`` table (compression ratio, TDC
@@ -61,7 +62,7 @@ prior-dominated ideal-gas value with the prior's error, not a refusal.
 
    and :math:`w = 0` (the prior-only ideal-gas mass) when the observer gives nothing usable:
    it diverged, did not settle, its replicates failed, or its per-sample mass drifts by more
-   than :data:`MISFIT_DRIFT` and :data:`MISFIT_DRIFT_SIGMAS` noise sigmas (its model does not
+   than ``misfit_drift`` and ``misfit_drift_sigmas`` noise sigmas (its model does not
    describe the data); the message says which. The relative standard error adds in
    quadrature the temperature part :math:`\sqrt{w^2(\sigma_{noise}^2 + \sigma_{drift}^2) +
    (1-w)^2\sigma_p^2}/T_f`, each description quantity *coherently* on both sides,
@@ -74,9 +75,9 @@ prior-dominated ideal-gas value with the prior's error, not a refusal.
    ``data_information_share`` :math:`= 1 - (\sigma_{\hat m}/\hat m)^2 / (\sigma_{m_p}/m_p)^2`
    against the prior-only estimate (:func:`~..uncertainty.data_information_share`), and
    ``observer_weight`` :math:`w` are in the diagnostics; a share below
-   :data:`~..uncertainty.MIN_INFORMATION_SHARE` is said in the message (prior-dominated).
+   ``min_information_share`` is said in the message (prior-dominated).
 6. **Statuses.** ``implausible_temperature`` (:func:`~..uncertainty.temperature_plausible`) on
-   the *fused* temperature: outside the physical band, more than 4 prior sigmas from the prior
+   the *fused* temperature: outside the physical band, more than ``prior_sigmas`` (4) prior sigmas from the prior
    (a precise observer far from the prior), or an IVC pressure far from the engine file's
    intake pressure (a unit error). ``bad_input`` for a non-finite or non-positive pressure in
    the window. Everything else gives a number.
@@ -101,33 +102,19 @@ from ...physics import geometry as geo
 from ..base import CycleEstimate, as_cycles, resolve_window, uniform_step, window_indices
 from ..ideal_gas import engine_prior_temperature
 from ..options import IdealGasOptions
-from ..uncertainty import (MIN_INFORMATION_SHARE, assess_noise, data_information_share, intake_level_excess,
-                           temperature_plausible)
+from ..settings import DEFAULT_SETTINGS, NumericalSettings
+from ..uncertainty import assess_noise, data_information_share, intake_level_excess, temperature_plausible
 from .gain import A0, C0, default_gain
 from .kernel import FLAG_BAD_INPUT, FLAG_DIVERGED, T_MAX, T_MIN
 from .runner import _observe_states
-from .step import DEFAULT_LAMBDA_PER_RAD, max_lambda
+from .step import max_lambda
 
-__all__ = ["TARGET_SCATTER", "BURN_IN_TIME_CONSTANTS", "MAX_BURN_IN_SHARE", "NOISE_REPLICATES",
-           "MISFIT_DRIFT", "MISFIT_DRIFT_SIGMAS", "IVC_SPAN", "error_variance_factor", "noise_lambda",
-           "fuse_temperature", "robust_estimate"]
+__all__ = ["IVC_SPAN", "error_variance_factor", "noise_lambda", "fuse_temperature", "robust_estimate"]
 
-#: [-] per-sample relative scatter of z2 (hence of the mass) the gain is chosen for
-TARGET_SCATTER = 0.1
-#: [-] burn-in in time constants 1/(zeta lambda) before the average starts
-BURN_IN_TIME_CONSTANTS = 5.0
-#: [-] largest share of the window the burn-in may take (sets the smallest lambda)
-MAX_BURN_IN_SHARE = 0.5
-#: [-] noise replicates of the standard error
-NOISE_REPLICATES = 32
-#: [-] relative drift of the mass over the span beyond which (and beyond the sigmas) a cycle is model_misfit
-MISFIT_DRIFT = 0.1
-MISFIT_DRIFT_SIGMAS = 3.0
 #: [rad] span after IVC over which p V is averaged for the IVC level (ideal-gas-ivc's default)
 IVC_SPAN = IdealGasOptions().span
 #: [-] damping of the error dynamics with the LQE gain (poles at radius lambda)
 _ZETA = 1.0 / math.sqrt(2.0)
-_LAMBDA_STEPS_PER_OCTAVE = 8  # lambda is quantised so that equal noise gives equal lambda
 _SEED = 20261215
 
 
@@ -154,17 +141,18 @@ def error_variance_factor(gain=None) -> float:
 
 
 def noise_lambda(sigma, z2_reference, step, window_duration, speed_rpm, resolution, *, gain=None,
-                 target=TARGET_SCATTER) -> float:
+                 settings: NumericalSettings = DEFAULT_SETTINGS) -> float:
     r"""Observer gain :math:`\lambda` [1/s] for a noise level: the per-sample relative scatter
-    :math:`\sqrt{\lambda^3\sigma^2 h \tilde P_{22}}/|z_2|` equals ``target``.
+    :math:`\sqrt{\lambda^3\sigma^2 h \tilde P_{22}}/|z_2|` equals ``settings.target_scatter``.
 
     .. math:: \lambda = \left(\frac{(\text{target}\,|z_2|)^2}{\sigma^2 h \tilde P_{22}}\right)^{1/3},
               \quad \text{clipped to } \left[\frac{n_\tau}{\zeta\,s\,T_w},\;
               \min(\kappa\omega,\ 0.5/h)\right]
 
-    (:math:`n_\tau` = :data:`BURN_IN_TIME_CONSTANTS`, :math:`s` = :data:`MAX_BURN_IN_SHARE`,
-    :math:`T_w` the window duration, :math:`\kappa\omega` the paper's default), then rounded
-    down to a grid of 8 steps per octave.
+    (:math:`n_\tau` = ``burn_in_time_constants``, :math:`s` = ``max_burn_in_share``,
+    :math:`T_w` the window duration, :math:`\kappa\omega` the paper's default with
+    :math:`\kappa` = ``default_lambda_per_rad``, 0.5 = ``max_step_lambda``), then rounded down to
+    a grid of ``lambda_steps_per_octave`` steps per octave (all fields of ``settings``).
 
     Parameters
     ----------
@@ -175,21 +163,23 @@ def noise_lambda(sigma, z2_reference, step, window_duration, speed_rpm, resoluti
     speed_rpm : float [rpm]
     resolution : float [rad]
     gain : array (2,) or None, :math:`K_0`
-    target : float [-], > 0
+    settings : NumericalSettings, the fields named above
 
     Returns
     -------
     float [1/s]
     """
-    lam_hi = min(DEFAULT_LAMBDA_PER_RAD * geo.angular_speed(speed_rpm), max_lambda(resolution, speed_rpm))
-    lam_lo = min(lam_hi, BURN_IN_TIME_CONSTANTS / (_ZETA * MAX_BURN_IN_SHARE * window_duration))
+    s = settings
+    lam_hi = min(s.default_lambda_per_rad * geo.angular_speed(speed_rpm),
+                 max_lambda(resolution, speed_rpm, max_step_lambda=s.max_step_lambda))
+    lam_lo = min(lam_hi, s.burn_in_time_constants / (_ZETA * s.max_burn_in_share * window_duration))
     if not (math.isfinite(sigma) and sigma > 0):
         lam = lam_hi
     else:
-        lam = ((target * abs(z2_reference)) ** 2 / (sigma**2 * step * error_variance_factor(gain))) ** (1.0 / 3.0)
+        lam = ((s.target_scatter * abs(z2_reference)) ** 2 / (sigma**2 * step * error_variance_factor(gain))) ** (1.0 / 3.0)
         lam = min(lam_hi, max(lam_lo, lam))
     # quantise (downwards, within the limits) so that cycles of one level share a run
-    q = 2.0 ** (math.floor(math.log2(lam) * _LAMBDA_STEPS_PER_OCTAVE) / _LAMBDA_STEPS_PER_OCTAVE)
+    q = 2.0 ** (math.floor(math.log2(lam) * s.lambda_steps_per_octave) / s.lambda_steps_per_octave)
     return float(q if q >= lam_lo * (1 - 1e-12) else lam)
 
 
@@ -201,7 +191,7 @@ def _window(theta, spec, window):
     return name, slice(i0, i1 + 1), dth
 
 
-def _run(theta, p, spec, speed_rpm, window, lam, T0, q, gain, interpolation):
+def _run(theta, p, spec, speed_rpm, window, lam, T0, q, gain, interpolation, settings):
     """Per-cycle reduction of one observer run: dict of arrays (cycles,)."""
     name, sl, dth = _window(theta, spec, window)
     th = theta[sl]
@@ -218,12 +208,13 @@ def _run(theta, p, spec, speed_rpm, window, lam, T0, q, gain, interpolation):
         rows = np.flatnonzero(lam == lam_c)
         st = _observe_states(th, pw[rows], g, speed_rpm, gas.r, gas.cv, ht.k1, ht.k0, ht.wall_temperature,
                              T0[rows], lam=float(lam_c), heat_release_rate=None if qw is None else
-                             (qw if qw.ndim == 1 else qw[rows]), gain=gain, interpolation=interpolation)
+                             (qw if qw.ndim == 1 else qw[rows]), gain=gain, interpolation=interpolation,
+                             settings=settings)
         cg = st.coefficients
         # 1/m = r z2 / (a4 k1 z1^2 V): linear in z2 (eq. 27 inverted)
         inv = gas.r * st.z2 / (cg.z2_scale * st.z1**2 * cg.volume)
         stop = (st.flag == FLAG_BAD_INPUT) | (st.flag == FLAG_DIVERGED)
-        kb = int(np.searchsorted(t, BURN_IN_TIME_CONSTANTS / (_ZETA * lam_c) - 1e-15))
+        kb = int(np.searchsorted(t, settings.burn_in_time_constants / (_ZETA * lam_c) - 1e-15))
         w = (cg.z2_scale * pw[rows] ** 2 * cg.volume) ** 2
         w[:, :kb] = 0.0
         for j, c in enumerate(rows):
@@ -354,6 +345,7 @@ class _Call:
     sigma: np.ndarray  # [Pa]
     filtered: np.ndarray  # bool
     lam: np.ndarray  # [1/s]
+    settings: NumericalSettings
 
 
 @dataclasses.dataclass(frozen=True)
@@ -381,7 +373,7 @@ class _Reading:
     refusal: str  # "" when usable
 
 
-def _noise_levels(pw):
+def _noise_levels(pw, settings):
     """White-noise level [Pa] per cycle, scaled by sqrt(correlation time) for filtered data."""
     ncyc = pw.shape[0]
     sigma = np.full(ncyc, np.nan)
@@ -389,13 +381,13 @@ def _noise_levels(pw):
     for c in range(ncyc):
         if np.count_nonzero(np.isfinite(pw[c])) < 30:
             continue
-        a = assess_noise(pw[c])
+        a = assess_noise(pw[c], settings)
         s = a.sigma * (math.sqrt(a.correlation_time) if a.filtered and math.isfinite(a.correlation_time) else 1.0)
         sigma[c], filtered[c] = s, a.filtered
     return sigma, filtered
 
 
-def _noise_gains(th, pw, spec, speed_rpm, sigma, T0, step, duration, resolution, gain):
+def _noise_gains(th, pw, spec, speed_rpm, sigma, T0, step, duration, resolution, gain, settings):
     """:func:`noise_lambda` [1/s] per cycle at the cycle's typical |z2|."""
     from .runner import observer_coefficients
 
@@ -408,28 +400,30 @@ def _noise_gains(th, pw, spec, speed_rpm, sigma, T0, step, duration, resolution,
         t_guess = T0[c] * pc * cg.volume / (pc[0] * cg.volume[0]) if np.isfinite(pc[0]) else np.nan
         z2_ref = float(np.nanmedian(np.abs(cg.z2_scale) * pc * t_guess)) if np.isfinite(pc).any() else np.nan
         if math.isfinite(z2_ref):
-            lam[c] = noise_lambda(sigma[c], z2_ref, step, duration, speed_rpm, resolution, gain=gain)
+            lam[c] = noise_lambda(sigma[c], z2_ref, step, duration, speed_rpm, resolution, gain=gain,
+                                  settings=settings)
         else:
-            lam[c] = noise_lambda(math.nan, 1.0, step, duration, speed_rpm, resolution, gain=gain)
+            lam[c] = noise_lambda(math.nan, 1.0, step, duration, speed_rpm, resolution, gain=gain,
+                                  settings=settings)
     return lam
 
 
-def _replicate_spread(run, theta, p, spec, sigma):
-    """(std of 1/m, std of its drift, share run through) per cycle over the noise replicates."""
+def _replicate_spread(run, theta, p, spec, sigma, replicates):
+    """(std of 1/m, std of its drift, share run through) per cycle over ``replicates`` noise replicates."""
     ncyc = p.shape[0]
     # deterministic seed: the same data give the same numbers
-    noise = np.random.default_rng(_SEED).standard_normal((NOISE_REPLICATES, theta.size))
-    rep_inv = np.full((NOISE_REPLICATES, ncyc), np.nan)
-    rep_drift = np.full((NOISE_REPLICATES, ncyc), np.nan)
+    noise = np.random.default_rng(_SEED).standard_normal((replicates, theta.size))
+    rep_inv = np.full((replicates, ncyc), np.nan)
+    rep_drift = np.full((replicates, ncyc), np.nan)
     s_eff = np.where(np.isfinite(sigma), sigma, 0.0)
-    for b in range(NOISE_REPLICATES):
+    for b in range(replicates):
         r = run(theta, p + s_eff[:, None] * noise[b][None, :], spec)
         rep_inv[b], rep_drift[b] = r["inv_mass"], r["drift_abs"]
     # per cycle on a contiguous copy: the same numbers whatever the other cycles of the call
     s_inv, s_drift_abs, rep_ok = np.full(ncyc, np.nan), np.full(ncyc, np.nan), np.zeros(ncyc)
     for c in range(ncyc):
         ic, dc = np.ascontiguousarray(rep_inv[:, c]), np.ascontiguousarray(rep_drift[:, c])
-        rep_ok[c] = np.count_nonzero(np.isfinite(ic)) / NOISE_REPLICATES
+        rep_ok[c] = np.count_nonzero(np.isfinite(ic)) / replicates
         if np.count_nonzero(np.isfinite(ic)) >= 2:
             s_inv[c] = np.std(ic[np.isfinite(ic)], ddof=1)
         if np.count_nonzero(np.isfinite(dc)) >= 2:
@@ -494,7 +488,8 @@ def _observer_reading(call, runs, c, diag):
     inv = float(nominal["inv_mass"][c])
     drift_rel = drift_abs / abs(inv) if inv != 0 and math.isfinite(inv) else nan
     diag.update(drift=float(nominal["drift"][c]), drift_std=sd_abs / inv if inv > 0 else nan)
-    if not why_not and abs(drift_rel) > MISFIT_DRIFT and not (abs(drift_abs) <= MISFIT_DRIFT_SIGMAS * sd_abs):
+    s = call.settings
+    if not why_not and abs(drift_rel) > s.misfit_drift and not (abs(drift_abs) <= s.misfit_drift_sigmas * sd_abs):
         why_not = (f"the observer's per-sample mass drifts by {drift_rel * -100:+.1f} % over the "
                    f"{math.degrees(span):.3g} deg span ({abs(drift_abs) / sd_abs if sd_abs > 0 else math.inf:.1f} "
                    "noise sigmas): its model does not describe the data")
@@ -528,7 +523,7 @@ def _relative_errors(call, runs, c, reading, w, tf):
     sigma = call.sigma[c]
     rel["pressure_noise"] = rel_prior["pressure_noise"] = (
         float(sigma) / math.sqrt(int(nominal["n_level"])) / p_lvl if math.isfinite(sigma) else 0.0)
-    level = intake_level_excess(p_lvl, call.spec.boundary.intake_pressure)
+    level = intake_level_excess(p_lvl, call.spec.boundary.intake_pressure, settings=call.settings)
     # the level above the intake pressure counted as a possible pegging error, through the
     # coherent pegging term when there is one (per Pa of offset)
     if level > 0:
@@ -575,10 +570,10 @@ def _notes(call, c, reading, diag, level, rel, inflation):
     notes = []
     if reading.refusal:
         notes.append(f"prior-only (ideal gas at the IVC-temperature prior): {reading.refusal}")
-    elif diag["data_information_share"] < MIN_INFORMATION_SHARE:
+    elif diag["data_information_share"] < call.settings.min_information_share:
         notes.append(f"prior-dominated: the observer adds little to the IVC-temperature prior (observer "
                      f"{reading.temperature:.0f} +- {reading.std:.0f} K, weight {diag['observer_weight']:.2f}; "
-                     f"information share {diag['data_information_share']:.2f} < {MIN_INFORMATION_SHARE})")
+                     f"information share {diag['data_information_share']:.2f} < {call.settings.min_information_share})")
     if inflation > 1:
         notes.append(f"observer and prior disagree by {diag['birge_ratio']:.1f} sigmas: error inflated by that factor")
     if level > 0:
@@ -617,7 +612,8 @@ def _cycle_estimate(call, runs, c):
     if math.isfinite(burn) and not reading.refusal:
         diag["settling_time"] = float((burn - th[0]) / call.omega)
     plausible, why = temperature_plausible(tf, tp, s_prior if s_prior > 0 else None, pressure_ivc=diag["pressure_ivc"],
-                                           intake_pressure=call.spec.boundary.intake_pressure)
+                                           intake_pressure=call.spec.boundary.intake_pressure,
+                                           settings=call.settings)
     if not plausible:
         diag["reason"] = why + (f" (the observer reads {reading.temperature:.0f} +- {reading.std:.0f} K)"
                                 if w > 0 else "")
@@ -632,7 +628,8 @@ def _cycle_estimate(call, runs, c):
 
 # ------------------------------------------------------------------------------ front end
 def robust_estimate(theta, pressure, spec, speed_rpm, *, window, lam, T0, heat_release_rate, gain,
-                    interpolation, min_settled, keep_traces, method_name="hgo"):
+                    interpolation, min_settled, keep_traces, method_name="hgo",
+                    settings: NumericalSettings = DEFAULT_SETTINGS):
     r"""Per-cycle mass, standard error and status of the noise-tolerant observer fused with the prior.
 
     See the module docstring for the rules. Called by :func:`~.estimate.hgo_estimate` with
@@ -652,6 +649,9 @@ def robust_estimate(theta, pressure, spec, speed_rpm, *, window, lam, T0, heat_r
     interpolation : {"cubic", "linear"}
     min_settled : float [rad], shortest averaging span for the observer to count
     keep_traces : bool, keep theta and the per-cycle gain in ``traces``
+    settings : NumericalSettings, the observer's tunables (gain, burn-in, replicates, drift
+        rule; see the module docstring) and the thresholds of the noise assessment and the
+        plausibility checks
 
     Returns
     -------
@@ -674,25 +674,27 @@ def robust_estimate(theta, pressure, spec, speed_rpm, *, window, lam, T0, heat_r
     t_prior = _prior_temperatures(spec, speed_rpm, T0, _ivc_level(th, pw, dth))
     # the observer starts from the prior (within its plausible range)
     T0 = np.clip(np.where(np.isfinite(t_prior), t_prior, spec.boundary.intake_temperature), T_MIN, T_MAX)
-    sigma, filtered = _noise_levels(pw)
+    sigma, filtered = _noise_levels(pw, settings)
     if lam is None:
-        lam_c = _noise_gains(th, pw, spec, speed_rpm, sigma, T0, h, (th[-1] - th[0]) / omega, dth, gain)
+        lam_c = _noise_gains(th, pw, spec, speed_rpm, sigma, T0, h, (th[-1] - th[0]) / omega, dth, gain,
+                            settings)
     else:
         lam_c = np.full(p.shape[0], float(lam))
 
     def run(th_, p_, spec_):
-        return _run(th_, p_, spec_, speed_rpm, window, lam_c, T0, q, gain, interpolation)
+        return _run(th_, p_, spec_, speed_rpm, window, lam_c, T0, q, gain, interpolation, settings)
 
     nominal = run(theta, p, spec)
-    runs = _Runs(nominal, *_replicate_spread(run, theta, p, spec, sigma),
+    runs = _Runs(nominal, *_replicate_spread(run, theta, p, spec, sigma, settings.noise_replicates),
                  *_description_shifts(run, theta, p, spec, nominal))
     s_prior = float(spec.uncertainty.temperature_ivc)
-    call = _Call(spec, th, omega, h, min_settled, method_name, s_prior, t_prior, sigma, filtered, lam_c)
+    call = _Call(spec, th, omega, h, min_settled, method_name, s_prior, t_prior, sigma, filtered, lam_c, settings)
     cycles = [_cycle_estimate(call, runs, c) for c in range(p.shape[0])]
     params = {"configuration": "robust", "lam": lam_c.tolist() if lam is None else float(lam),
               "gain": default_gain().gain if gain is None else np.asarray(gain, float), "window": name,
               "window_angles": (float(th[0]), float(th[-1])), "interpolation": interpolation,
-              "min_settled": min_settled, "target_scatter": TARGET_SCATTER,
-              "burn_in_time_constants": BURN_IN_TIME_CONSTANTS, "noise_replicates": NOISE_REPLICATES,
+              "min_settled": min_settled, "target_scatter": settings.target_scatter,
+              "burn_in_time_constants": settings.burn_in_time_constants,
+              "noise_replicates": settings.noise_replicates,
               "prior_temperature_std": s_prior, "prior_temperature": t_prior.tolist()}
     return cycles, params, ({"theta": th, "lam": lam_c} if keep_traces else None)

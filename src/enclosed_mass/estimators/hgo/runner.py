@@ -17,7 +17,8 @@ from ...models.reduced_model import observer_temperature_mass, reduced_coefficie
 from ..base import as_cycles, uniform_step
 from . import kernel
 from .gain import default_gain
-from .kernel import T_DIVERGED, T_MAX, T_MIN
+from ..settings import DEFAULT_SETTINGS, NumericalSettings
+from .kernel import T_MAX, T_MIN
 from .step import check_step
 
 __all__ = ["ObserverCoefficients", "observer_coefficients", "HgoTrace", "hgo_observe"]
@@ -106,7 +107,8 @@ class HgoTrace:
 
 def hgo_observe(theta, pressure, geometry, speed_rpm, r, cv, k1, k0, wall_temperature, initial_temperature, *,
                 lam, heat_release_rate=None, gain=None, method="rk4", interpolation="cubic",
-                euler_step=50e-6, t_min=T_MIN, t_max=T_MAX, t_div=T_DIVERGED) -> HgoTrace:
+                euler_step=50e-6, t_min=T_MIN, t_max=T_MAX,
+                settings: NumericalSettings = DEFAULT_SETTINGS) -> HgoTrace:
     r"""Run the high-gain observer over a window for one or many cycles.
 
     The first sample is the observer's enabling angle (IVC).
@@ -138,8 +140,9 @@ def hgo_observe(theta, pressure, geometry, speed_rpm, r, cv, k1, k0, wall_temper
         Fixed time step of ``method="euler"``.
     t_min, t_max : float [K]
         Plausible temperature range (outside: sample flagged implausible, kept integrating).
-    t_div : float [K]
-        Divergence bound on :math:`|\hat T|` (beyond: cycle stopped, flagged diverged).
+    settings : NumericalSettings
+        Its ``diverged_temperature`` [K] (the bound on :math:`|\hat T|` beyond which the cycle
+        is stopped and flagged diverged) and ``max_step_lambda`` (the largest :math:`h\lambda`).
 
     Returns
     -------
@@ -158,7 +161,7 @@ def hgo_observe(theta, pressure, geometry, speed_rpm, r, cv, k1, k0, wall_temper
     st = _observe_states(theta, pressure, geometry, speed_rpm, r, cv, k1, k0, wall_temperature, initial_temperature, lam=lam,
                          heat_release_rate=heat_release_rate, gain=gain, method=method,
                          interpolation=interpolation, euler_step=euler_step, t_min=t_min,
-                         t_max=t_max, t_div=t_div)
+                         t_max=t_max, settings=settings)
     T, m = _temperature_mass(st, r)
     return HgoTrace(st.theta, st.z1, st.z2, T, m, st.flag, st.lam, st.step_lambda, st.gain)
 
@@ -189,7 +192,7 @@ def _temperature_mass(st, r):
 def _observe_states(theta, pressure, geometry, speed_rpm, r, cv, k1, k0, wall_temperature, initial_temperature, *,
                     lam, heat_release_rate=None, gain=None, method="rk4",
                     interpolation="cubic", euler_step=50e-6, t_min=T_MIN, t_max=T_MAX,
-                    t_div=T_DIVERGED) -> _States:
+                    settings: NumericalSettings = DEFAULT_SETTINGS) -> _States:
     """:func:`hgo_observe` without the per-sample temperature and mass (same checks)."""
     theta = np.asarray(theta, dtype=float)
     if theta.ndim != 1 or theta.size < 4:
@@ -237,17 +240,18 @@ def _observe_states(theta, pressure, geometry, speed_rpm, r, cv, k1, k0, wall_te
     if method == "rk4":
         if interpolation not in ("cubic", "linear"):
             raise ValueError(f"interpolation must be 'cubic' or 'linear', got {interpolation!r}")
-        hl = check_step(dth, speed_rpm, lam)
+        hl = check_step(dth, speed_rpm, lam, max_step_lambda=settings.max_step_lambda)
         h = dth / omega
         cm = observer_coefficients(theta[:-1] + 0.5 * dth, geometry, speed_rpm, r, cv, k1, k0, wall_temperature)
         kernel.observe_batch_rk4(
             np.ascontiguousarray(p), q,
             kernel.ObserverField(cg.alpha, cm.alpha, cg.beta, cm.beta, cg.a2, cm.a2, cg.z2_scale, h),
-            kernel.ObserverSettings(l1, l2, interpolation == "cubic", float(t_min), float(t_max), float(t_div)),
+            kernel.ObserverSettings(l1, l2, interpolation == "cubic", float(t_min), float(t_max),
+                                    settings.diverged_temperature),
             z1_initial, z2_initial, kernel.ObserverOutput(z1, z2, flag),
         )
     elif method == "euler":
-        hl = check_step(dth, speed_rpm, lam, step=euler_step)
+        hl = check_step(dth, speed_rpm, lam, step=euler_step, max_step_lambda=settings.max_step_lambda)
         dth_e = euler_step * omega
         ne = int(math.floor((theta[-1] - theta[0]) / dth_e + 1e-9)) + 1
         th_e = theta[0] + dth_e * np.arange(ne)
@@ -260,7 +264,7 @@ def _observe_states(theta, pressure, geometry, speed_rpm, r, cv, k1, k0, wall_te
         none = np.empty(0)  # no half steps
         kernel.observe_batch_euler(
             ye, qe, kernel.ObserverField(ce.alpha, none, ce.beta, none, ce.a2, none, ce.z2_scale, euler_step),
-            kernel.ObserverSettings(l1, l2, False, float(t_min), float(t_max), float(t_div)),
+            kernel.ObserverSettings(l1, l2, False, float(t_min), float(t_max), settings.diverged_temperature),
             z1_initial, z2_initial, kernel.ObserverOutput(e1, e2, ef),
         )
         z1 = _resample(e1, th_e, theta)

@@ -1,7 +1,8 @@
 r"""Step limits of the fixed-step observer integration and the default gain :math:`\lambda`.
 
-:math:`h\lambda \le 0.5` (:data:`MAX_STEP_LAMBDA`) for the RK4 and Euler steps; the
-default :math:`\lambda = \kappa\omega` (see "Choosing lambda" in :mod:`.hgo`).
+:math:`h\lambda \le 0.5` (``max_step_lambda`` of :class:`~..settings.NumericalSettings`) for
+the RK4 and Euler steps; the default :math:`\lambda = \kappa\omega` (``default_lambda_per_rad``;
+see "Choosing lambda" in :mod:`.hgo`).
 """
 
 from __future__ import annotations
@@ -11,17 +12,13 @@ import math
 import numpy as np
 
 from ...physics import geometry as geo
+from ..settings import DEFAULT_SETTINGS
 
-__all__ = ["DEFAULT_LAMBDA_PER_RAD", "MAX_STEP_LAMBDA", "max_lambda", "default_lambda", "check_step"]
-
-#: Default :math:`\lambda/\omega` [1/rad] (see "Choosing lambda" in :mod:`enclosed_mass.estimators.hgo`).
-DEFAULT_LAMBDA_PER_RAD = 60.0
-#: Largest allowed :math:`h \lambda` [-] for the fixed-step integrators.
-MAX_STEP_LAMBDA = 0.5
+__all__ = ["max_lambda", "default_lambda", "check_step"]
 
 
-def max_lambda(resolution, speed_rpm, *, step=None):
-    r"""Largest :math:`\lambda` allowed by :math:`h\lambda \le 0.5`.
+def max_lambda(resolution, speed_rpm, *, step=None, max_step_lambda=DEFAULT_SETTINGS.max_step_lambda):
+    r"""Largest :math:`\lambda` allowed by :math:`h\lambda \le` ``max_step_lambda``.
 
     Parameters
     ----------
@@ -30,16 +27,19 @@ def max_lambda(resolution, speed_rpm, *, step=None):
     speed_rpm : float [rpm]
     step : float [s] or None
         Time step, if fixed (Euler); otherwise :math:`h = \Delta\theta/\omega`.
+    max_step_lambda : float [-]
+        Largest :math:`h\lambda` (default the settings' ``max_step_lambda``, 0.5).
 
     Returns
     -------
     float [1/s]
     """
     h = step if step is not None else resolution / geo.angular_speed(speed_rpm)
-    return MAX_STEP_LAMBDA / h
+    return max_step_lambda / h
 
 
-def default_lambda(resolution, speed_rpm, per_rad=DEFAULT_LAMBDA_PER_RAD):
+def default_lambda(resolution, speed_rpm, per_rad=DEFAULT_SETTINGS.default_lambda_per_rad, *,
+                   max_step_lambda=DEFAULT_SETTINGS.max_step_lambda):
     r"""Default observer gain :math:`\lambda = \min(\kappa\,\omega,\; 0.5\,\omega/\Delta\theta)`.
 
     Parameters
@@ -48,7 +48,10 @@ def default_lambda(resolution, speed_rpm, per_rad=DEFAULT_LAMBDA_PER_RAD):
         Crank-angle step of the data.
     speed_rpm : float [rpm]
     per_rad : float [1/rad]
-        :math:`\kappa`, the error decay per crank angle (see module docstring).
+        :math:`\kappa`, the error decay per crank angle (default the settings'
+        ``default_lambda_per_rad``, 60; see module docstring).
+    max_step_lambda : float [-]
+        Largest :math:`h\lambda` (the settings' ``max_step_lambda``, 0.5).
 
     Returns
     -------
@@ -56,11 +59,11 @@ def default_lambda(resolution, speed_rpm, per_rad=DEFAULT_LAMBDA_PER_RAD):
         E.g. 1.26e4 at 2000 rpm, 2.5e4 at 4000 rpm (0.1 CAD data).
     """
     omega = geo.angular_speed(speed_rpm)
-    return float(min(per_rad * omega, max_lambda(resolution, speed_rpm)))
+    return float(min(per_rad * omega, max_lambda(resolution, speed_rpm, max_step_lambda=max_step_lambda)))
 
 
-def check_step(resolution, speed_rpm, lam, *, step=None):
-    r"""Raise if the fixed-step integration violates :math:`h\lambda \le 0.5`.
+def check_step(resolution, speed_rpm, lam, *, step=None, max_step_lambda=DEFAULT_SETTINGS.max_step_lambda):
+    r"""Raise if the fixed-step integration violates :math:`h\lambda \le` ``max_step_lambda``.
 
     Parameters
     ----------
@@ -70,6 +73,8 @@ def check_step(resolution, speed_rpm, lam, *, step=None):
     lam : float [1/s]
     step : float [s] or None
         Fixed time step (Euler); default :math:`h = \Delta\theta/\omega`.
+    max_step_lambda : float [-]
+        Largest :math:`h\lambda` (default the settings' ``max_step_lambda``, 0.5).
 
     Returns
     -------
@@ -85,19 +90,19 @@ def check_step(resolution, speed_rpm, lam, *, step=None):
     omega = geo.angular_speed(speed_rpm)
     h = step if step is not None else resolution / omega
     hl = h * lam
-    if not np.isfinite(hl) or hl > MAX_STEP_LAMBDA * (1 + 1e-12):
+    if not np.isfinite(hl) or hl > max_step_lambda * (1 + 1e-12):
         if step is None:
-            res_max = MAX_STEP_LAMBDA * omega / lam
+            res_max = max_step_lambda * omega / lam
             raise ValueError(
-                f"h*lambda = {hl:.3g} exceeds {MAX_STEP_LAMBDA}: resolution "
+                f"h*lambda = {hl:.3g} exceeds {max_step_lambda}: resolution "
                 f"{math.degrees(resolution):.4g} deg at {speed_rpm:g} rpm is a step "
                 f"h = {h * 1e6:.4g} us, with lambda = {lam:.4g} 1/s; the coarsest resolution "
                 f"allowed at this speed and lambda is {math.degrees(res_max):.4g} deg "
-                f"(or use lambda <= {MAX_STEP_LAMBDA / h:.4g} 1/s)"
+                f"(or use lambda <= {max_step_lambda / h:.4g} 1/s)"
             )
         raise ValueError(
-            f"h*lambda = {hl:.3g} exceeds {MAX_STEP_LAMBDA}: Euler step h = {h * 1e6:.4g} us "
+            f"h*lambda = {hl:.3g} exceeds {max_step_lambda}: Euler step h = {h * 1e6:.4g} us "
             f"with lambda = {lam:.4g} 1/s at {speed_rpm:g} rpm; the largest step allowed is "
-            f"{MAX_STEP_LAMBDA / lam * 1e6:.4g} us (or use lambda <= {MAX_STEP_LAMBDA / h:.4g} 1/s)"
+            f"{max_step_lambda / lam * 1e6:.4g} us (or use lambda <= {max_step_lambda / h:.4g} 1/s)"
         )
     return hl

@@ -44,7 +44,8 @@ from numba import njit
 from ...models.reduced_model import observer_temperature_mass
 from ..base import STATUSES, CycleEstimate, resolve_window, uniform_step, window_indices
 from .gain import default_gain
-from .kernel import FLAG_BAD_INPUT, FLAG_DIVERGED, FLAG_OK, T_DIVERGED, T_MAX, T_MIN, _mid, observer_rk4_step, state_flag
+from ..settings import DEFAULT_SETTINGS, NumericalSettings
+from .kernel import FLAG_BAD_INPUT, FLAG_DIVERGED, FLAG_OK, T_MAX, T_MIN, _mid, observer_rk4_step, state_flag
 from .runner import observer_coefficients
 from .settling import R_OK, reduce_settled
 from .step import check_step, default_lambda
@@ -281,8 +282,11 @@ class StreamingObserver:
         Relative settling band of the per-cycle estimate (as ``hgo_estimate``).
     min_settled : float [rad]
         Minimum settled span for status ``"ok"``.
-    t_min, t_max, t_div : float [K]
-        Plausible temperature range and divergence bound (see :mod:`.kernel`).
+    t_min, t_max : float [K]
+        Plausible temperature range (see :mod:`.kernel`).
+    settings : NumericalSettings
+        Its ``diverged_temperature`` [K] (divergence bound), ``default_lambda_per_rad`` (the
+        default ``lam``) and ``max_step_lambda`` (largest :math:`h\lambda`).
     configuration : "paper"
         The only one supported: per sample identical to ``hgo_estimate(...,
         configuration="paper")``; ``"robust"`` raises (it is a whole-window computation).
@@ -303,8 +307,8 @@ class StreamingObserver:
 
     def __init__(self, theta, spec, speed_rpm, *, window="compression", lam=None, T0=None,
                  gain=None, interpolation="linear", settle_band=0.01,
-                 min_settled=math.radians(10.0), t_min=T_MIN, t_max=T_MAX, t_div=T_DIVERGED,
-                 configuration="paper"):
+                 min_settled=math.radians(10.0), t_min=T_MIN, t_max=T_MAX,
+                 settings: NumericalSettings = DEFAULT_SETTINGS, configuration="paper"):
         if configuration != "paper":
             raise ValueError(
                 f"the streaming observer runs only configuration='paper' (got {configuration!r}): the robust "
@@ -327,11 +331,12 @@ class StreamingObserver:
         th = theta[i0 : i1 + 1]
         n = th.size
         if lam is None:
-            lam = default_lambda(dth, speed_rpm)
+            lam = default_lambda(dth, speed_rpm, settings.default_lambda_per_rad,
+                                 max_step_lambda=settings.max_step_lambda)
         lam = float(lam)
         if not (math.isfinite(lam) and lam > 0):
             raise ValueError(f"lam [1/s] must be finite and > 0, got {lam!r}")
-        hl = check_step(dth, speed_rpm, lam)
+        hl = check_step(dth, speed_rpm, lam, max_step_lambda=settings.max_step_lambda)
         g, ht, gas = spec.geometry, spec.heat_transfer, spec.gas
         if not (ht.k1 > 0):
             raise ValueError(f"k1 [m/K] must be > 0, got {ht.k1!r}")
@@ -347,7 +352,7 @@ class StreamingObserver:
         coef[_THETA] = th
         par[_H] = dth / cg.omega
         par[_L1], par[_L2] = lam * K0[0], lam**2 * K0[1]
-        par[_TMIN], par[_TMAX], par[_TDIV] = t_min, t_max, t_div
+        par[_TMIN], par[_TMAX], par[_TDIV] = t_min, t_max, settings.diverged_temperature
         par[_BAND], par[_MINSET], par[_R] = settle_band, min_settled, gas.r
         par[_I0], par[_N], par[_CUBIC] = i0, n, 1.0 if interpolation == "cubic" else 0.0
         self._buf = buf
