@@ -179,13 +179,13 @@ class NumericalSettings:
         heat's share), counted in the level offset's standard error.
     target_scatter : float [-], 0 to 1, default 0.1
         The observer's (hgo) per-sample relative scatter of z2 (hence of the mass) its gain is
-        chosen for.
+        chosen for (:func:`.hgo.robust.noise_lambda`).
     burn_in_time_constants : float [-], >= 0, default 5
         The observer's burn-in in time constants 1/(zeta lambda) before its average starts.
     max_burn_in_share : float [-], 0 to 1, default 0.5
         Largest share of the window the observer's burn-in may take (sets its smallest gain).
     noise_replicates : int [-], 2 to 10000, default 32
-        Noise replicates of the observer's standard error.
+        Noise replicates of the observer's standard error (:mod:`.hgo.robust`).
     misfit_drift : float [-], >= 0, default 0.1
         Relative drift of the observer's mass over its span beyond which (and beyond
         ``misfit_drift_sigmas``) a cycle is ``model_misfit``.
@@ -195,11 +195,11 @@ class NumericalSettings:
         The observer's gain is quantised to this many steps per octave, so that equal noise
         gives an equal gain.
     default_lambda_per_rad : float [1/rad], 0 to 1e4, default 60
-        The observer's default gain over the angular speed.
+        The observer's default gain over the angular speed (:func:`.hgo.default_lambda`).
     max_step_lambda : float [-], 0 to 2, default 0.5
-        Largest step times gain of the observer's fixed-step integrators.
+        Largest step times gain of the observer's fixed-step integrators (:func:`.hgo.check_step`).
     diverged_temperature : float [K], >= 1000, default 1e5
-        An observer temperature beyond this in magnitude stops the cycle (diverged).
+        An observer temperature beyond this in magnitude stops the cycle (diverged; :mod:`.hgo.kernel`).
 
     Raises
     ------
