@@ -154,9 +154,10 @@ def virtual(n, rng, out, points=((2000.0, 10.0), (3000.0, 6.0))):
 
 def bench(n, quick, out):
     from enclosed_mass.studies import mismatch as mm
+    from enclosed_mass.studies.accuracy import StudyEstimator
 
-    methods = (mm.BenchMethod("hgo-paper", "hgo", "compression", {"configuration": "paper"}, "state", prior=False),
-               mm.BenchMethod("hgo-robust", "hgo", "compression", {"configuration": "robust"}, "state", prior=False))
+    methods = (StudyEstimator("hgo-paper", "hgo", "compression", {"configuration": "paper"}, "state", prior=False),
+               StudyEstimator("hgo-robust", "hgo", "compression", {"configuration": "robust"}, "state", prior=False))
     conds = mm.conditions(quick=True)
     if not quick:
         names = {"gamma +2 %", "wall +50 K (plant)", "pegging +0.1 bar", "heat law Annand (plant)", "blow-by 0.2 mm2",
@@ -184,6 +185,7 @@ def mismatch_full(n, out, with_ideal_gas=True, names=None):
     and information share. Calls the bench's own ``condition_traces``, ``run_estimator`` and
     ``metrics`` (the same traces, priors and figures as ``run_condition``)."""
     from enclosed_mass.studies import mismatch as mm
+    from enclosed_mass.studies.harness import PRIOR_TEMPERATURE_STD, run_estimator
 
     methods = [("hgo-robust", "hgo")] + ([("ideal-gas-ivc", "ideal-gas-ivc")] if with_ideal_gas else [])
     print(f"\n== mismatch bench, every condition, {n} cycles per condition (seed {mm.SEED})")
@@ -196,9 +198,9 @@ def mismatch_full(n, out, with_ideal_gas=True, names=None):
             t0 = time.process_time()
             cycles = []
             for i in range(n):
-                cycles += mm.run_estimator(method, "compression", tr["theta"], tr["pressure"][i], tr["spec"],
-                                           cond.speed_rpm, prior_temperature=float(tr["priors"][i]),
-                                           prior_temperature_std=mm.PRIOR_TEMPERATURE_STD)
+                cycles += run_estimator(method, "compression", tr["theta"], tr["pressure"][i], tr["spec"],
+                                        cond.speed_rpm, prior_temperature=float(tr["priors"][i]),
+                                        prior_temperature_std=PRIOR_TEMPERATURE_STD)
             cpu = time.process_time() - t0
             r = mm.metrics(tr["truth"], cycles)
             ok = [c for c, _ in cycles if c is not None and c.ok]
