@@ -67,14 +67,10 @@ def check_step(resolution, speed_rpm, lam, *, step=None, max_step_lambda=DEFAULT
 
     Parameters
     ----------
-    resolution : float [rad]
-        Crank-angle step of the data.
-    speed_rpm : float [rpm]
+    resolution, speed_rpm, step, max_step_lambda : as for :func:`max_lambda`
+        (crank-angle step of the data [rad], speed [rpm], fixed Euler step [s] or None,
+        largest :math:`h\lambda` [-])
     lam : float [1/s]
-    step : float [s] or None
-        Fixed time step (Euler); default :math:`h = \Delta\theta/\omega`.
-    max_step_lambda : float [-]
-        Largest :math:`h\lambda` (default the settings' ``max_step_lambda``, 0.5).
 
     Returns
     -------
