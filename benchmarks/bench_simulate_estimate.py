@@ -33,12 +33,13 @@ POINTS = [(1000.0, 11.0), (2000.0, 10.0), (3000.0, 6.0), (4000.0, 3.0), (2000.0,
 NOISE = 0.05e5  # [Pa]
 
 
-def _trace_file(spec, speed, imep_bar, folder: Path):
-    """The trace CSV the CLI's simulate writes, and the true trapped mass [kg]."""
+def trace_point(spec, speed, imep_bar, folder: Path):
+    """The trace CSV the CLI's simulate writes, read back (PressureData), and the virtual
+    engine's summary (its JSON dict: ``trapped_mass_mg``, ``temperature_ivc_K``, ...)."""
     trace, summary = simulate(spec, speed, imep=imep_bar * 1e5)  # as `enclosed-mass simulate` runs it
     path = folder / f"sim-{speed:g}-{imep_bar:g}.csv"
     trace.to_csv(path)  # the CLI's writer: the file's digits as a user gets them
-    return path, float(summary.to_json_dict()["trapped_mass_mg"]) * 1e-6
+    return read_pressure(path), summary.to_json_dict()
 
 
 def main(argv=None):
@@ -55,8 +56,8 @@ def main(argv=None):
     rows, every_ok, clean_ok, cover_ok = [], True, True, True
     with tempfile.TemporaryDirectory() as tmp:
         for speed, imep in POINTS:
-            path, truth = _trace_file(spec, speed, imep, Path(tmp))
-            data = read_pressure(path)
+            data, summary = trace_point(spec, speed, imep, Path(tmp))
+            truth = summary["trapped_mass_mg"] * 1e-6
             noisy = data.pressure[0] + NOISE * rng.standard_normal((args.cycles, data.theta.size))
             for m in methods:
                 kw = {} if args.noise_floor is None or m == "hgo" else {"noise_floor": args.noise_floor * 1e5}

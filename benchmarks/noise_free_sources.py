@@ -24,11 +24,9 @@ import tempfile
 from pathlib import Path
 
 from enclosed_mass.estimators import estimate
-from enclosed_mass.io import read_pressure
 from enclosed_mass.models.description import load_engine
-from enclosed_mass.models.virtual_engine import simulate
 
-POINTS = [(1000.0, 11.0), (2000.0, 10.0), (3000.0, 6.0), (4000.0, 3.0), (2000.0, 2.0), (5000.0, 4.0)]
+from bench_simulate_estimate import POINTS, trace_point  # noqa: E402 (the same six points and traces)
 
 
 def _certain(spec):
@@ -48,11 +46,7 @@ def main():
     print("|---|---|---|" + "---|" * len(cols))
     with tempfile.TemporaryDirectory() as tmp:
         for speed, imep in POINTS:
-            trace, summary = simulate(spec, speed, imep=imep * 1e5)
-            s = summary.to_json_dict()
-            path = Path(tmp) / "trace.csv"
-            trace.to_csv(path)
-            data = read_pressure(path)
+            data, s = trace_point(spec, speed, imep, Path(tmp))
             truth = s["trapped_mass_mg"] * 1e-6
             runs = [(spec, {}), (spec, {"prior_temperature": s["temperature_ivc_K"]}),
                     (certain, {"window": "compression"}), (certain, {"window": "closed"})]

@@ -27,12 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from enclosed_mass.io import read_pressure
 from enclosed_mass.models.description import load_engine
-from enclosed_mass.models.virtual_engine import simulate
 from enclosed_mass.physics import geometry as geo
 
-POINTS = [(1000.0, 11.0), (2000.0, 10.0), (3000.0, 6.0), (4000.0, 3.0), (2000.0, 2.0), (5000.0, 4.0)]
+from bench_simulate_estimate import POINTS, trace_point  # noqa: E402 (the same six points and traces)
 HEAT_UP = 10.0  # [K] fresh-charge heating, as the library's constant prior
 
 
@@ -67,11 +65,7 @@ def main():
     print("|---|---|---|" + "---|" * len(choices))
     with tempfile.TemporaryDirectory() as tmp:
         for speed, imep in POINTS:
-            trace, summary = simulate(spec, speed, imep=imep * 1e5)
-            s = summary.to_json_dict()
-            path = Path(tmp) / "trace.csv"
-            trace.to_csv(path)
-            data = read_pressure(path)
+            data, s = trace_point(spec, speed, imep, Path(tmp))
             cells = []
             for c in choices:
                 t, x_r, m = residual_prior(data.theta, data.pressure[0], spec, c)
