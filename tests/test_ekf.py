@@ -202,3 +202,38 @@ def test_the_smoothed_estimate_does_not_hang_on_the_filter_passes(method):
             # (estimators.posterior) moves with the residuals and takes that up to ~1.4e-2 SE
             assert abs(one.mass - two.mass) <= 3e-2 * two.standard_error
             assert one.standard_error == pytest.approx(two.standard_error, rel=1e-2)
+
+
+@pytest.mark.parametrize("method", ["ekf", "ukf"])
+def test_a_filter_that_diverges_at_the_white_noise_is_rescued_at_an_inflated_one(method, tmp_path):
+    """The virtual engine's noise-free trace as `simulate` writes it: at the file's white-noise
+    level (the floor) the filter leaves its state range within degrees of IVC; rerun at 10x or
+    100x that noise it starts the smoother, which fits every sample at the residuals' own level.
+    Without the rescue (``filter_rescue_tries=0``) the cycle gets the prior-only floor."""
+    from enclosed_mass.estimators.settings import NumericalSettings
+    from enclosed_mass.io import read_pressure
+    from enclosed_mass.models.description import load_engine
+    from enclosed_mass.models.virtual_engine import simulate
+
+    spec = load_engine("paper-si-1.2")
+    trace, summary = simulate(spec, 3000.0, imep=6e5)
+    trace.to_csv(tmp_path / "t.csv")
+    data = read_pressure(tmp_path / "t.csv")
+    truth = summary.to_json_dict()["trapped_mass_mg"] * 1e-6
+    off = estimate(data, spec, 3000.0, method=method,
+                   settings=NumericalSettings(filter_rescue_tries=0))[0]
+    assert off.ok and off.message.startswith("prior-only: diverged")
+    c = estimate(data, spec, 3000.0, method=method)[0]
+    assert c.ok and not c.message.startswith("prior-only"), c.message
+    assert abs(c.mass - truth) < 2 * c.standard_error and abs(c.mass / truth - 1) < 0.03
+    fit = estimate(data, spec, 3000.0, method="mle")[0]
+    assert abs(c.mass - fit.mass) < 0.05 * c.standard_error  # the smoother is the MLE's fit
+
+
+def test_filter_rescue_settings_are_validated():
+    from enclosed_mass.estimators.settings import NumericalSettings
+
+    with pytest.raises(ValueError, match="filter_rescue_inflation"):
+        NumericalSettings(filter_rescue_inflation=0.5)
+    with pytest.raises(ValueError, match="filter_rescue_tries"):
+        NumericalSettings(filter_rescue_tries=-1)

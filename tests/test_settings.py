@@ -25,8 +25,9 @@ def test_the_defaults_are_the_documented_values():
     assert (s.target_scatter, s.burn_in_time_constants, s.max_burn_in_share, s.noise_replicates) == (0.1, 5.0, 0.5, 32)
     assert (s.misfit_drift, s.misfit_drift_sigmas, s.lambda_steps_per_octave) == (0.1, 3.0, 8)
     assert (s.default_lambda_per_rad, s.max_step_lambda, s.diverged_temperature) == (60.0, 0.5, 1e5)
+    assert (s.filter_rescue_inflation, s.filter_rescue_tries) == (10.0, 2)  # ekf/ukf on mean cycles
     for f in dataclasses.fields(s):  # every field documented with its unit
-        kind = "int" if f.name in ("noise_replicates", "lambda_steps_per_octave") else "float"
+        kind = "int" if f.name in ("noise_replicates", "lambda_steps_per_octave", "filter_rescue_tries") else "float"
         assert f"    {f.name} : {kind} [" in NumericalSettings.__doc__, f.name
 
 

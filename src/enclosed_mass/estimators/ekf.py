@@ -494,6 +494,24 @@ def _filter(w: _Setup, o: EstimateOptions, seg, seg_f, sigma):
     return code, xs, sd, innov, first, sigma
 
 
+def _rescued(w: _Setup, o: EstimateOptions, seg, seg_f, sigma, diverged):
+    """A diverged filter run again at an inflated measurement noise.
+
+    The filter only starts the smoother (which refits at the residuals' own level), so a
+    measurement noise far below the model's error -- a mean cycle, whose noise the averaging
+    removed -- must not end the cycle: the noise is raised by
+    ``settings.filter_rescue_inflation`` up to ``settings.filter_rescue_tries`` times, as an
+    innovation-based adaptive filter raises its R when the innovations exceed it (Mehra 1970).
+    Returns the first run that does not diverge, or ``diverged``, with the inflation used [-]."""
+    st = o.settings
+    for k in range(1, st.filter_rescue_tries + 1):
+        factor = st.filter_rescue_inflation ** k
+        again = _filter(w, o, seg, seg_f, sigma * factor)
+        if again[0] == 0:
+            return (*again, factor)
+    return (*diverged, 1.0)
+
+
 def _divergence_message(w: _Setup, xs, n: int) -> str:
     """Where the filter's state left its range (``n`` filter samples)."""
     last = int(np.sum(np.isfinite(xs[:, I_M])))
@@ -558,6 +576,10 @@ def _estimate_cycle(w: _Setup, o: EstimateOptions, spec, speed_rpm, seg, warm, n
         return failed("bad_input", win, kind, "no pressure noise in the window (constant or quantised trace?)"), None
     seg_f = np.ascontiguousarray(seg[::w.stride])
     code, xs, sd, innov, first, s = _filter(w, o, seg, seg_f, white_sigma)
+    rescue = 1.0
+    if code != 0 and w.smooth and o.sigma is None:
+        code, xs, sd, innov, first, s, rescue = _rescued(w, o, seg, seg_f, white_sigma,
+                                                         (code, xs, sd, innov, first, s))
     if code != 0 and first is not None and w.smooth:
         # the free heat-transfer scale ran away in a later pass: smooth from pass 1
         code, (xs, sd, innov) = 0, first

@@ -41,6 +41,8 @@ _RANGES = {
     "motored_integration_step": (math.radians(0.01), math.radians(10.0)),
     "motored_step_tolerance": (0.0, 1e-3),
     "filter_step": (0.0, math.radians(20.0)),
+    "filter_rescue_inflation": (1.0, 1e3),
+    "filter_rescue_tries": (0, 6),
     "reweight_ratio": (1.0, math.inf),
     "heat_scale_pinned_std": (0.0, math.inf),
     "level_sigmas": (0.0, math.inf),
@@ -58,12 +60,12 @@ _RANGES = {
     "diverged_temperature": (1e3, math.inf),
 }
 #: the fields that are counts (kept int)
-_COUNTS = ("noise_replicates", "lambda_steps_per_octave")
+_COUNTS = ("noise_replicates", "lambda_steps_per_octave", "filter_rescue_tries")
 
 
 @dataclass(frozen=True)
 class NumericalSettings:
-    """Tunable thresholds and steps of the noise assessment, the error budget and the joint posterior.
+    """Numerical tunables of the estimators: noise, error budget, joint posterior, fits, filters and observer.
 
     Attributes
     ----------
@@ -157,6 +159,15 @@ class NumericalSettings:
         errors by < 3.5e-6 against 4 deg over the whole mismatch bench (2320 cycles, no status
         changed; 4 against 2 deg: < 1.4e-5 SE and < 8e-5) and cut the UKF's time per cycle at
         0.1 deg by about 0.6 ms; the filter's ``settled_angle`` is on that grid.
+    filter_rescue_inflation : float [-], 1 to 1000, default 10
+        Factor by which ekf and ukf raise the measurement noise when the filter diverges at the
+        data's own (with the smoother only: the filter just starts it). A mean cycle's noise is
+        averaged away while its model error is not: on the plant classes' mean cycles (SI at 1
+        and 0.25 deg, CI boost, HCCI) 148 of 152 filters diverged at 1x and every one ran at
+        10x; the virtual engine's six noise-free traces (``bench_simulate_estimate.py``) are
+        all served too.
+    filter_rescue_tries : int [-], 0 to 6, default 2
+        How many times (10x, then 100x); 0 leaves a diverged filter to the prior-only floor.
     reweight_ratio : float [-], >= 1, default 1.5
         Refit with the residuals' low-frequency noise level (:func:`.uncertainty.effective_sigma`)
         when it exceeds the per-sample level by this factor (:func:`.pipeline.reweighted_sigma`;
@@ -228,6 +239,8 @@ class NumericalSettings:
     motored_integration_step: float = math.radians(3.0)
     motored_step_tolerance: float = 2e-6
     filter_step: float = math.radians(8.0)
+    filter_rescue_inflation: float = 10.0
+    filter_rescue_tries: int = 2
     reweight_ratio: float = 1.5
     heat_scale_pinned_std: float = 1.0
     level_sigmas: float = 2.5
