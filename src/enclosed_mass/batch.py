@@ -92,7 +92,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io.results_csv import METRIC_FILE_COLUMNS
+from .io.results_csv import METRIC_FILE_COLUMNS, RESULT_COLUMNS, TEXT_COLUMNS, spreadsheet_text
 from .output_files import (OutputLock, atomic_writer, check_output_target, file_kind, lock_path_of,
                            nofollow_opener, refuse_inputs_as_output)
 
@@ -100,9 +100,7 @@ __all__ = ["BATCH_COLUMNS", "BatchInterrupted", "BatchSummary", "expand_inputs",
            "estimate_file_rows", "estimate_chunks", "usable_cores", "dask_thread_budget",
            "progress_path_of"]
 
-_ESTIMATE_COLUMNS = ("file", "cycle", "mass_mg", "standard_error_mg", "cycle_standard_error_mg",
-                     "temperature_ivc_K", "settled_deg", "status", "method", "message")
-BATCH_COLUMNS = _ESTIMATE_COLUMNS + METRIC_FILE_COLUMNS
+BATCH_COLUMNS = ("file",) + RESULT_COLUMNS + METRIC_FILE_COLUMNS
 """Columns of the batch CSV."""
 
 FILE_ERROR = "file_error"
@@ -388,11 +386,9 @@ def _batch_options(method, window, estimate_options):
 
 
 def _fmt_row(w, file, row):
-    from .io.results_csv import spreadsheet_text as text
-
-    w.writerow([text(file), row["cycle"], row["mass_mg"], row["standard_error_mg"], row["cycle_standard_error_mg"],
-                row["temperature_ivc_K"], row["settled_deg"], text(row["status"]), text(row["method"]),
-                text(row["message"]), *(row.get(name, "nan") for name in METRIC_FILE_COLUMNS)])
+    w.writerow([spreadsheet_text(file),
+                *(spreadsheet_text(row[c]) if c in TEXT_COLUMNS else row[c] for c in RESULT_COLUMNS),
+                *(row.get(name, "nan") for name in METRIC_FILE_COLUMNS)])
 
 
 def estimate_file_rows(path, spec, speed_rpm, *, method="mle", window="compression",

@@ -74,6 +74,7 @@ from ..io.conditions import RunConditions, engine_at
 from ..models.description import CalibrationTable, EngineSpec, load_engine, write_engine
 from .bench_reference import ReferencePoint, geometric_capacity, plausibility, trapped_mass_from_fresh_air
 from ..estimators.ivc_pressure import load_pressure
+from ..estimators.registry import method_names
 
 __all__ = ["QUANTITIES", "PointResult", "ReferenceCalibration", "prior_uncertainty", "point_engine",
            "temperature_ivc_model", "calibrate_to_reference", "write_calibrated_engine", "read_calibration",
@@ -86,7 +87,6 @@ QUANTITIES = ("temperature_ivc_offset", "temperature_ivc_per_rpm", "temperature_
 asked for: the level error of the pressure, subtracted from the data)."""
 CORRELATION_LIMIT = 0.9
 PRIOR_DOMINATED = 0.9
-_TEMPERATURE_METHODS = ("mle", "ekf", "ukf", "ideal-gas-ivc")
 _DEFAULT_RESIDUAL = 0.05
 _MLE_NOT_FITTED = ("compression_ratio", "tdc_phase", "cv_scale")
 # finite-difference step of each quantity (SI); a Gauss-Newton step is capped at _MAX_STEP of them
@@ -614,7 +614,7 @@ def _default_names(spec, usable, speeds, loads, method, warnings):
     elif method == "ideal-gas-ivc":
         names.remove("cv_scale")
         warnings.append("cv_scale not fitted: ideal-gas-ivc does not use cv (the points cannot inform it)")
-    if method in ("mle", "ekf", "ukf") and any(n in names for n in _MLE_NOT_FITTED):
+    if method in method_names(absolute_level=False) and any(n in names for n in _MLE_NOT_FITTED):
         # the MLE and the filters estimate their own pegging offset and heat-transfer scale,
         # which take up what a compression ratio, TDC phase or cv error does to the compression
         # curve; what is left of them in the (prior-dominated) mass, the map carries. Fitted
@@ -790,8 +790,9 @@ def calibrate_to_reference(points, spec: EngineSpec, *, data=None, method: str =
     ValueError
         Unsupported method, unknown quantity, or no usable point.
     """
-    if method not in _TEMPERATURE_METHODS:
-        raise ValueError(f"method {method!r} has no temperature prior to calibrate; accepted {list(_TEMPERATURE_METHODS)}")
+    if method not in method_names(calibrated=True):
+        raise ValueError(f"method {method!r} has no temperature prior to calibrate; "
+                         f"accepted {list(method_names(calibrated=True))}")
     if per_point not in ("cycles", "mean_cycle"):
         raise ValueError(f"per_point = {per_point!r}; accepted 'cycles' or 'mean_cycle'")
     warnings, dropped = [], list(left_out)

@@ -65,6 +65,7 @@ developed thermodynamic approach", Applied Thermal Engineering 30 (2010) 1914-19
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -111,8 +112,7 @@ class MotoredEngine:
     woschni_c1: float = 2.28
 
     def with_compression_ratio(self, cr: float) -> "MotoredEngine":
-        return MotoredEngine(self.bore, self.stroke, self.rod, cr, self.compression_ratio_std,
-                             self.wall_temperature, self.temperature_start, self.woschni_c1)
+        return dataclasses.replace(self, compression_ratio=cr)
 
 
 @dataclass(frozen=True)
@@ -177,14 +177,16 @@ def _smooth(theta, p):
     return savgol_filter(p, n, 3) if n >= 5 and p.size > n else p
 
 
-def _design(theta, pressure, delta, engine: MotoredEngine, speed_rpm, omit=()):
-    """Integrated regressors (columns: the kept :data:`LOSS_TERMS` and a constant) and pV."""
+def _design(theta, pressure, delta, engine: MotoredEngine, speed_rpm, omit=(), smoothed=None):
+    """Integrated regressors (columns: the kept :data:`LOSS_TERMS` and a constant) and pV
+    (``smoothed``: :func:`_smooth` of the pressure, when the caller has it: it does not depend
+    on ``delta``)."""
     t = theta - delta
     e = engine
     v = geo.volume(t, e.bore, e.stroke, e.rod, e.compression_ratio)
     dv = geo.volume_derivative(t, e.bore, e.stroke, e.rod)
     area = geo.wall_area(t, e.bore, e.stroke, e.rod, e.compression_ratio)
-    p = _smooth(theta, pressure)
+    p = _smooth(theta, pressure) if smoothed is None else smoothed
     pv = p * v
     ratio = pv / pv[0]
     temperature = e.temperature_start * np.clip(ratio, 0.05, None)
@@ -206,7 +208,7 @@ def _design(theta, pressure, delta, engine: MotoredEngine, speed_rpm, omit=()):
     return x, pressure * v, names
 
 
-def energy_balance_misfit(theta, pressure, delta, engine: MotoredEngine, speed_rpm: float, omit=()):
+def energy_balance_misfit(theta, pressure, delta, engine: MotoredEngine, speed_rpm: float, omit=(), smoothed=None):
     """Least-squares fit of the integrated balance at one offset.
 
     Parameters
@@ -217,12 +219,14 @@ def energy_balance_misfit(theta, pressure, delta, engine: MotoredEngine, speed_r
     engine : MotoredEngine
     speed_rpm : float [rpm]
     omit : tuple of str, terms of :data:`LOSS_TERMS` left out
+    smoothed : array (n,) [Pa] or None, the regressors' smoothed pressure (:func:`_smooth` of
+        ``pressure``; computed here when None: pass it when scanning many offsets)
 
     Returns
     -------
     (rss [Pa2 m6], coefficients dict, residuals array (n,) [Pa m3])
     """
-    x, y, names = _design(theta, pressure, delta, engine, speed_rpm, omit)
+    x, y, names = _design(theta, pressure, delta, engine, speed_rpm, omit, smoothed)
     norm = np.linalg.norm(x, axis=0)
     norm[norm == 0] = 1.0
     coef, *_ = np.linalg.lstsq(x / norm, y, rcond=None)
@@ -234,8 +238,10 @@ def energy_balance_misfit(theta, pressure, delta, engine: MotoredEngine, speed_r
 def _minimise(theta, pressure, engine, speed_rpm, omit=(), around=None, half=SEARCH_RANGE):
     from scipy.optimize import minimize_scalar
 
+    smoothed = _smooth(theta, pressure)  # once for every trial offset
+
     def rss(d):
-        return energy_balance_misfit(theta, pressure, d, engine, speed_rpm, omit)[0]
+        return energy_balance_misfit(theta, pressure, d, engine, speed_rpm, omit, smoothed)[0]
 
     centre = 0.0 if around is None else around
     grid = centre + np.arange(-half, half + 0.5 * _SCAN_STEP, _SCAN_STEP)
@@ -300,11 +306,12 @@ def tdc_offset(theta, pressure, engine: MotoredEngine, speed_rpm: float, window)
         raise ValueError(f"the peak ({pw[ip]:.4g} Pa) is not 3 times the window-edge pressure: not a compression "
                          "around TDC in this window")
     delta, s_min = _minimise(th, pw, engine, speed_rpm)
-    _, coef, r = energy_balance_misfit(th, pw, delta, engine, speed_rpm)
+    smoothed = _smooth(th, pw)
+    _, coef, r = energy_balance_misfit(th, pw, delta, engine, speed_rpm, smoothed=smoothed)
     n, k = th.size, len(LOSS_TERMS) + 1
     h = 0.05 * RAD_PER_DEG
-    s_plus = energy_balance_misfit(th, pw, delta + h, engine, speed_rpm)[0]
-    s_minus = energy_balance_misfit(th, pw, delta - h, engine, speed_rpm)[0]
+    s_plus = energy_balance_misfit(th, pw, delta + h, engine, speed_rpm, smoothed=smoothed)[0]
+    s_minus = energy_balance_misfit(th, pw, delta - h, engine, speed_rpm, smoothed=smoothed)[0]
     curvature = (s_plus - 2.0 * s_min + s_minus) / h**2
     rho = float(np.clip(np.corrcoef(r[1:], r[:-1])[0, 1], 0.0, 0.999)) if n > 3 else 0.0
     s2 = s_min / (n - k)

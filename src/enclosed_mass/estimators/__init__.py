@@ -364,9 +364,7 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
     import dataclasses
 
     from ..preprocessing import shift_phase
-    from .ivc_pressure import load_pressure
     from .ideal_gas import engine_prior_temperature
-    from .options import OptionError
 
     cal = spec.calibration
     pressure = np.asarray(pressure, dtype=float)

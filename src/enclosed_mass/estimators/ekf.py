@@ -19,7 +19,7 @@ Noise covariances (documented defaults):
 
 - measurement :math:`R = \sigma^2`, :math:`\sigma` given, or per cycle the larger of the
   second-difference (:func:`noise.noise_std`) and the high-pass
-  (:func:`uncertainty.assess_noise`) estimates: a low-pass filtered trace has small
+  (:func:`noise.assess_noise`) estimates: a low-pass filtered trace has small
   second differences but not a small high-pass;
 - process: temperature :math:`q_T` = (0.02 K)^2 per sample (integration error of the
   energy balance); mass, offset and heat-transfer scale 0 (constants);
@@ -129,7 +129,8 @@ from .pipeline import (UNKNOWNS, bad_samples, cycle_sigmas, failed, heat_scale_m
                        prior_only_reference, reweighted_sigma, run_cycles, scaled_start, warm_start)
 from .settings import DEFAULT_SETTINGS, NumericalSettings
 from .setup import FitSetup, checked_setup
-from .uncertainty import apply_error_budget, assess_noise, description_models, pinv_symmetric
+from .noise import assess_noise
+from .uncertainty import apply_error_budget, description_models, pinv_symmetric
 
 __all__ = ["ekf_estimate", "kalman_setup", "setup_key", "build_models", "run_filter", "filter_model", "filter_priors", "ivc_temperature", "smoothed_fit",
            "innovation_consistency",

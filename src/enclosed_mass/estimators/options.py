@@ -293,15 +293,6 @@ EXTRA_TYPES = (MleOptions, HgoOptions, KalmanOptions, IdealGasOptions)
 """The method-specific options types (each method's is its registry record's ``extra``)."""
 
 
-def __getattr__(name):
-    # studies.mismatch reads the extra type of a method here; the registry is its one source
-    if name == "EXTRA_OPTIONS":
-        from .registry import METHOD_RECORDS
-
-        return {n: r.extra for n, r in METHOD_RECORDS.items()}
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 @dataclass(frozen=True)
 class EstimateOptions:
     """Options shared by every estimator (SI units), plus the method's ``extra``.

@@ -103,6 +103,28 @@ def read_bytes(path) -> tuple[str, bytes]:
     return source, data
 
 
+HEAD_BYTES = 1 << 20
+"""Bytes a binary reader looks at before its library opens the file (as format detection)."""
+
+
+def read_head(path, n: int = HEAD_BYTES) -> tuple[str, bytes]:
+    """File name and the first ``n`` bytes of a binary file, with :func:`read_bytes`'s errors
+    (unreadable, empty or only whitespace) but without reading the whole file into memory:
+    the format's library reads it."""
+    source = str(path)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(n)
+            blank = not head or head.isspace()
+            while blank and (more := f.read(n)):  # whitespace so far: the rest decides
+                blank = more.isspace()
+    except OSError as exc:
+        raise unreadable(source, exc) from None
+    if blank:
+        raise PressureFileError(source, "file is empty; expected crank angle and pressure data")
+    return source, head
+
+
 def read_text(path) -> tuple[str, str]:
     """File name and decoded text (UTF-8, else Latin-1 as exported by Windows tools)."""
     source, data = read_numeric_bytes(path)

@@ -257,9 +257,6 @@ def prepare_pressure(theta, pressure, spec: EngineSpec):
     return theta, pressure
 
 
-_OFFSET_FITTERS = ("mle", "ekf", "ukf")
-
-
 def pegging_fields(method: str, pegging: str | None, options) -> dict:
     """Option fields that make ``method`` treat the pressure level as ``pegging`` says.
 
@@ -282,7 +279,9 @@ def pegging_fields(method: str, pegging: str | None, options) -> dict:
         return {}
     if pegging not in PEGGING_CHOICES:
         raise ValueError(f"pegging {pegging!r}; accepted {list(PEGGING_CHOICES)}")
-    if method not in _OFFSET_FITTERS:
+    from ..estimators.registry import method_names
+
+    if method not in method_names(absolute_level=False):  # the methods that fit their own offset
         if pegging == "fit":
             raise ValueError(f"pegging 'fit' does not apply to method {method}: it takes the pressure level as "
                              "absolute; use pegging 'intake' or 'none', or method mle, ekf or ukf")

@@ -98,7 +98,7 @@ def read_excel(path, *, convention="tdc0", pressure_unit=None, channel=None,
         present), a text cell among the numbers, and everything ``csv-long`` refuses.
         %(cycle_problems)s
     """
-    source, _ = c.read_bytes(path)
+    source, _ = c.read_head(path)
     openpyxl = c.optional_import("excel", source)
     try:
         wb = openpyxl.load_workbook(str(path), read_only=True, data_only=True)

@@ -61,7 +61,7 @@ def read_hdf5(path, *, convention="tdc0", pressure_unit=None, channel=None,
         refuse.
         %(cycle_problems)s
     """
-    source, head = c.read_bytes(path)
+    source, head = c.read_head(path)
     h5py = c.optional_import("hdf5", source)
     c.check_convention_arg(source, convention)
     matlab = head.startswith(b"MATLAB")

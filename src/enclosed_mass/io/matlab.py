@@ -128,7 +128,7 @@ def read_matlab(
     """
     import scipy.io
 
-    source, head = c.read_bytes(path)
+    source, head = c.read_head(path)
     c.check_convention_arg(source, convention)
     if is_hdf5(head):
         from enclosed_mass.io.hdf5 import read_hdf5

@@ -46,7 +46,7 @@ def read_parquet(path, *, convention="tdc0", pressure_unit=None, channel=None,
         ``csv-long`` refuses.
         %(cycle_problems)s
     """
-    source, _ = c.read_bytes(path)
+    source, _ = c.read_head(path)
     pq = c.optional_import("parquet", source)
     import pyarrow as pa
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from ..estimators.base import CYCLE_COLUMNS
 
-__all__ = ["RESULT_COLUMNS", "EDGE_UNITS", "METRIC_UNITS", "METRIC_FILE_COLUMNS", "edge_rows", "estimate_rows",
+__all__ = ["RESULT_COLUMNS", "TEXT_COLUMNS", "EDGE_UNITS", "METRIC_UNITS", "METRIC_FILE_COLUMNS", "edge_rows", "estimate_rows",
            "file_columns", "write_estimates", "results_dataframe", "read_results", "spreadsheet_text"]
 
 FORMULA_PREFIXES = ("=", "+", "-", "@", "\t", "\r")
@@ -52,7 +52,8 @@ factor): the columns added after :data:`RESULT_COLUMNS` when a result has metric
 
 METRIC_FILE_COLUMNS = tuple(name for name, _ in METRIC_UNITS.values())
 
-_TEXT_COLUMNS = ("status", "method", "message")
+TEXT_COLUMNS = ("status", "method", "message")
+"""The text columns (written with :func:`spreadsheet_text`)."""
 
 
 def spreadsheet_text(value) -> str:
@@ -128,7 +129,7 @@ def write_estimates(path, result, cycle_ids=None, source: str = "") -> Path:
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=file_columns(result), lineterminator="\n")
     w.writeheader()
-    w.writerows({**row, **{k: spreadsheet_text(row[k]) for k in _TEXT_COLUMNS}}
+    w.writerows({**row, **{k: spreadsheet_text(row[k]) for k in TEXT_COLUMNS}}
                 for row in estimate_rows(result, cycle_ids))
     atomic_write_bytes(path, buf.getvalue().encode("utf-8"))
     return Path(path)
@@ -148,7 +149,7 @@ def _typed(df):
     for c in df.columns:
         if c == "cycle":
             df[c] = df[c].astype("int64")
-        elif c in _TEXT_COLUMNS or c == "file":
+        elif c in TEXT_COLUMNS or c == "file":
             df[c] = df[c].astype(str)
         else:
             df[c] = df[c].astype("float64")
@@ -187,7 +188,7 @@ def read_results(path):
     missing = [c for c in RESULT_COLUMNS if c not in header]
     if missing:
         raise ValueError(f"{path} is not a result file: missing column(s) {', '.join(missing)}")
-    text = {c: str for c in header if c in _TEXT_COLUMNS or c == "file"}
+    text = {c: str for c in header if c in TEXT_COLUMNS or c == "file"}
     numeric = {c: ["nan", "NaN", ""] for c in header if c not in text}
     df = pd.read_csv(path, dtype=text, keep_default_na=False, na_values=numeric)
     for c in text:  # the cells as they were before spreadsheet_text

@@ -74,7 +74,7 @@ def read_tdms(path, *, convention="tdc0", pressure_unit=None, channel=None,
         different lengths, and everything ``csv-long`` refuses.
         %(cycle_problems)s
     """
-    source, _ = c.read_bytes(path)
+    source, _ = c.read_head(path)
     nptdms = c.optional_import("tdms", source)
     with _warnings_kept() as warned:
         try:

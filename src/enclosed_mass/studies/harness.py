@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from ..estimators import EstimateOptions, estimate
-from ..estimators.options import EXTRA_OPTIONS
+from ..estimators.registry import method_record
 
 PRIOR_TEMPERATURE_STD = 15.0
 """Standard deviation [K] of the IVC-temperature prior, stated to the estimators and drawn in
@@ -57,7 +57,7 @@ def run_estimator(method, window, theta, pressure, spec, speed_rpm, *, prior_tem
             common["prior_temperature_std"] = prior_temperature_std
         if method != "ideal-gas-ivc":
             common["window"] = window
-        opts = EstimateOptions(prior_temperature=prior_temperature, extra=EXTRA_OPTIONS[method](**fields), **common)
+        opts = EstimateOptions(prior_temperature=prior_temperature, extra=method_record(method).extra(**fields), **common)
         res = estimate((theta, p), spec, speed_rpm, method=method, options=opts)
         return [(c, "") for c in res]
     except Exception as exc:  # the studies record it: "every estimator gives a number or a status"

@@ -10,7 +10,7 @@ temperature only through the reduced wall-loss law (a few per cent of dp/dt), so
 it does not describe exactly it often carries little information, and the mass is then the
 prior-dominated ideal-gas value with the prior's error, not a refusal.
 
-1. **Noise level** per cycle from the data (:func:`~..uncertainty.assess_noise`, a local-cubic
+1. **Noise level** per cycle from the data (:func:`~..noise.assess_noise`, a local-cubic
    high-pass); for filtered data the level is multiplied by :math:`\sqrt{\tau}` (its
    correlation time in samples), so the white-noise replicates below are not too optimistic.
 2. **Gain from the noise.** In the scaled error :math:`\epsilon = (e_1, e_2/\lambda)` the
@@ -103,7 +103,8 @@ from ..base import CycleEstimate, as_cycles, resolve_window, uniform_step, windo
 from ..ideal_gas import engine_prior_temperature
 from ..options import IdealGasOptions
 from ..settings import DEFAULT_SETTINGS, NumericalSettings
-from ..uncertainty import assess_noise, data_information_share, intake_level_excess, temperature_plausible
+from ..noise import assess_noise
+from ..uncertainty import data_information_share, intake_level_excess, temperature_plausible
 from .gain import A0, C0, default_gain
 from .kernel import FLAG_BAD_INPUT, FLAG_DIVERGED, T_MAX, T_MIN
 from .runner import _observe_states
@@ -141,7 +142,7 @@ def error_variance_factor(gain=None) -> float:
 
 
 def noise_lambda(sigma, z2_reference, step, window_duration, speed_rpm, resolution, *, gain=None,
-                 settings: NumericalSettings = DEFAULT_SETTINGS) -> float:
+                 settings: NumericalSettings = DEFAULT_SETTINGS, variance_factor: float | None = None) -> float:
     r"""Observer gain :math:`\lambda` [1/s] for a noise level: the per-sample relative scatter
     :math:`\sqrt{\lambda^3\sigma^2 h \tilde P_{22}}/|z_2|` equals ``settings.target_scatter``.
 
@@ -164,6 +165,9 @@ def noise_lambda(sigma, z2_reference, step, window_duration, speed_rpm, resoluti
     resolution : float [rad]
     gain : array (2,) or None, :math:`K_0`
     settings : NumericalSettings, the fields named above
+    variance_factor : float [-] or None, :math:`\tilde P_{22}` = :func:`error_variance_factor` of
+        ``gain``, when the caller has it already (it solves a Lyapunov equation: once per call,
+        not per cycle)
 
     Returns
     -------
@@ -176,7 +180,8 @@ def noise_lambda(sigma, z2_reference, step, window_duration, speed_rpm, resoluti
     if not (math.isfinite(sigma) and sigma > 0):
         lam = lam_hi
     else:
-        lam = ((s.target_scatter * abs(z2_reference)) ** 2 / (sigma**2 * step * error_variance_factor(gain))) ** (1.0 / 3.0)
+        p22 = error_variance_factor(gain) if variance_factor is None else variance_factor
+        lam = ((s.target_scatter * abs(z2_reference)) ** 2 / (sigma**2 * step * p22)) ** (1.0 / 3.0)
         lam = min(lam_hi, max(lam_lo, lam))
     # quantise (downwards, within the limits) so that cycles of one level share a run
     q = 2.0 ** (math.floor(math.log2(lam) * s.lambda_steps_per_octave) / s.lambda_steps_per_octave)
@@ -393,6 +398,7 @@ def _noise_gains(th, pw, spec, speed_rpm, sigma, T0, step, duration, resolution,
 
     g, ht, gas = spec.geometry, spec.heat_transfer, spec.gas
     cg = observer_coefficients(th, g, speed_rpm, gas.r, gas.cv, ht.k1, ht.k0, ht.wall_temperature)
+    p22 = error_variance_factor(gain)
     lam = np.empty(pw.shape[0])
     for c in range(pw.shape[0]):
         pc = np.where(np.isfinite(pw[c]) & (pw[c] > 0), pw[c], np.nan)
@@ -401,10 +407,10 @@ def _noise_gains(th, pw, spec, speed_rpm, sigma, T0, step, duration, resolution,
         z2_ref = float(np.nanmedian(np.abs(cg.z2_scale) * pc * t_guess)) if np.isfinite(pc).any() else np.nan
         if math.isfinite(z2_ref):
             lam[c] = noise_lambda(sigma[c], z2_ref, step, duration, speed_rpm, resolution, gain=gain,
-                                  settings=settings)
+                                  settings=settings, variance_factor=p22)
         else:
             lam[c] = noise_lambda(math.nan, 1.0, step, duration, speed_rpm, resolution, gain=gain,
-                                  settings=settings)
+                                  settings=settings, variance_factor=p22)
     return lam
 
 
