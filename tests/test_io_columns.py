@@ -246,7 +246,9 @@ def test_a_pipe_is_read_once(tmp_path, reference):
 
 _META_LINE = st.text(alphabet="abcXYZ019:;,.- []=", min_size=1, max_size=30).filter(
     lambda s: s.strip() and not s.strip().startswith("#")
-    and not all(_is_float(t) for t in s.split(","))  # a row of numbers starts the data
+    # a row of numbers (comma-, semicolon- or space-separated) starts the data: not metadata
+    and not all(_is_float(t) for t in s.split(","))
+    and not all(_is_float(t) for t in s.replace(";", " ").replace(",", " ").split())
 )
 
 
