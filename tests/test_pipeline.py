@@ -156,3 +156,18 @@ def test_warm_start_takes_the_previous_unknowns_and_this_cycles_mass():
     assert start.mass == pytest.approx((1.2e5 - 2e3) * 5e-4 / (287.0 * 350.0))
     # a mass outside its box: the cold start
     assert warm_start(_IdealGas(), np.full(20, 1e12), previous, names, cold) is cold
+
+
+def test_the_prior_only_reference_carries_the_level_doubt_of_unpegged_data(reduced_cycle, paper_engine):
+    """A trace 0.3 bar low (unpegged): the prior-only reference counts m |dp| / p_IVC in its error
+    (ideal_gas.level_doubt) before a fit is measured against it; the pegged trace has no such term."""
+    th, p = reduced_cycle
+    kw = dict(prior_temperature=330.0, prior_temperature_std=15.0, residual_fraction=0.05, gas=None,
+              noise=np.array([1e3, 1e3]))
+    pegged, low = prior_only_reference(th, np.array([p, p - 0.3e5]), paper_engine, **kw)
+    assert pegged.ok and low.ok and "level_doubt" not in pegged.diagnostics
+    term = low.diagnostics["level_doubt"]
+    assert term == pytest.approx(low.mass * 0.3e5 / 0.7e5, rel=0.15)
+    assert low.standard_error == pytest.approx(math.hypot(pegged.standard_error * low.mass / pegged.mass, term),
+                                               rel=0.05)
+    assert "polytropic shape puts the pressure level" in low.message

@@ -144,3 +144,25 @@ def test_the_level_check_follows_its_settings():
     assert exact[0] == pytest.approx(offset[0], rel=0.2, abs=200.0) and exact_std[0] < std[0]
     short = NumericalSettings(level_window=math.radians(20.0))
     assert level_offset(trace.theta, p, spec, settings=short)[0][0] != offset[0]
+
+
+def test_under_model_form_error_the_temperature_is_held_at_its_prior():
+    """The estimate of a cycle whose residuals exceed ``joint_misfit_limit`` x the noise: the fit's
+    pressure level at the IVC-temperature prior, m T / T_prior, its error the larger of the
+    consider error and the prior's own part; the per-cycle switch measured from the joint estimate."""
+    from enclosed_mass.estimators.uncertainty import _at_prior_temperature
+    from enclosed_mass.models.closed_model import ModelParameters
+
+    fit = ModelParameters(mass=1e-3, temperature_ivc=360.0, offset=1e3)
+    post = JointPosterior(np.array([5e-5, 2.0, 0.0, 0.7]), np.eye(4), 0.5, (0,))
+    names = ("mass", "temperature_ivc", "offset")
+    c = _at_prior_temperature(fit, names, post, 1e-5, 340.0, 15.0)
+    assert c.at_prior and not c.joint
+    assert 1e-3 + c.step[0] == pytest.approx(1e-3 * 360.0 / 340.0)
+    assert c.step[1] == pytest.approx(-20.0) and c.step[2] == 0.0 and c.step[3] == 0.0
+    assert math.sqrt(c.variance) == pytest.approx(1e-3 * 360.0 / 340.0 * 15.0 / 340.0)  # the prior's part
+    assert _at_prior_temperature(fit, names, post, 1e-4, 340.0, 15.0).variance == pytest.approx(1e-8)
+    assert c.switch == pytest.approx(abs(1e-3 * 360.0 / 340.0 - 1.05e-3))
+    assert DEFAULT_SETTINGS.joint_misfit_limit == 1.5
+    with pytest.raises(ValueError, match="joint_misfit_limit"):
+        NumericalSettings(joint_misfit_limit=0.5)

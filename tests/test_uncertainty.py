@@ -479,3 +479,32 @@ def test_compiled_information_equals_numpy():
     np.testing.assert_allclose(pinv_symmetric(f, 1e-13), np.linalg.pinv(f, rcond=1e-13, hermitian=True), rtol=1e-10)
     f[1, 1] = math.nan
     assert not np.any(pinv_symmetric(f, 1e-13))
+
+
+def test_under_model_form_error_the_mass_is_the_fits_level_at_the_prior_temperature(setup):
+    """Plants with a heat-transfer law the estimator does not have (eq. 8's against its Woschni),
+    each off by one draw of every declared uncertainty and of the IVC temperature (15 K, the
+    stated prior), 0.005 bar noise: where the residuals' level passes ``joint_misfit_limit`` x the
+    noise, the IVC temperature is held at its prior and the mass is the fit's level there; over the
+    100 cycles the error bar is right (RMS z 0.7-1.3, the joint posterior's step gave 1.37)."""
+    rng = np.random.default_rng(7)
+    z, held = [], 0
+    for _ in range(100):
+        t_ivc = T_PRIOR + 15.0 * rng.standard_normal()
+        p, m = _plant_trace(setup, rng, cr=UNC.compression_ratio * rng.standard_normal(),
+                            cv=UNC.cv_level * rng.standard_normal(), wall=UNC.wall_temperature * rng.standard_normal(),
+                            phase=UNC.tdc_phase * rng.standard_normal(), t_ivc=t_ivc, heat_transfer="reduced")
+        noisy = p[None, :] + 0.005e5 * rng.standard_normal((1, p.size)) + 0.02e5 * rng.standard_normal()
+        c, = _mle(setup, noisy, prior_temperature_std=15.0)
+        if not c.ok:
+            continue
+        d = c.diagnostics
+        z.append((c.mass - m) / c.standard_error)
+        if d["estimate_source"] == "mle" and d["sigma_weight"] > DEFAULT_SETTINGS.joint_misfit_limit * d["sigma_white"]:
+            held += 1
+            assert c.temperature_ivc == pytest.approx(T_PRIOR, rel=1e-12)
+            assert c.mass == pytest.approx(d["fit_mass"] * d["temperature_ivc"] / T_PRIOR, rel=1e-12)
+            assert "held at its prior" in c.message
+    z = np.array(z)
+    assert z.size >= 90 and held >= 30, (z.size, held)
+    assert 0.7 <= np.sqrt(np.mean(z**2)) <= 1.3

@@ -285,30 +285,23 @@ def _level_doubt(cycles: list, theta, p, level, spec, method: str, opts) -> bool
     declared pegging alike: the offset is counted in its standard error, not applied
     (unpegged data: the ideal gas law inherits the level error one to one). In place; whether
     any cycle changed. ``level`` [Pa]: each cycle's pressure at IVC (:func:`reference.load_pressure`)."""
-    import dataclasses
+    from .ideal_gas import level_doubt, with_level_doubt
 
-    from .ideal_gas import level_offset
-
-    # a prior-only estimate pegged with its fit's offset has its level corrected already
+    # a prior-only estimate pegged with its fit's offset has its level corrected already; one
+    # whose reference was checked (pipeline.prior_only_reference) carries its term
     todo = [i for i, c in enumerate(cycles) if c.ok and (
         METHOD_RECORDS[method].absolute_level or c.message.startswith("prior-only"))
-        and "prior_only_pegged_offset" not in c.diagnostics]
+        and not {"prior_only_pegged_offset", "level_doubt", "prior_only_level_doubt"} & set(c.diagnostics)]
     if not todo:
         return False
-    offset, offset_std = level_offset(theta, p[todo], spec, residual_fraction=opts.residual_fraction, gas=opts.gas,
-                                       settings=opts.settings)
+    term, offset, offset_std = level_doubt(theta, p[todo], spec, [cycles[i].mass for i in todo], level[todo],
+                                           residual_fraction=opts.residual_fraction, gas=opts.gas,
+                                           settings=opts.settings)
     changed = False
     for j, i in enumerate(todo):
-        d, sd, pl = float(offset[j]), float(offset_std[j]), float(level[i])
-        if not (math.isfinite(d) and math.isfinite(sd) and pl > 0) or abs(d) <= opts.settings.level_sigmas * max(sd, spec.uncertainty.pegging):
+        if not term[j] > 0:
             continue
-        c = cycles[i]
-        extra = c.mass * abs(d) / pl
-        note = (f"the compression's polytropic shape puts the pressure level {d * 1e-5:+.3g} bar off "
-                f"(+- {sd * 1e-5:.2g} bar): unpegged data? counted in the error ({100 * extra / c.mass:.2g} %); "
-                "--pegging intake or a fitting method (mle) corrects it")
-        cycles[i] = dataclasses.replace(c, standard_error=math.hypot(c.standard_error, extra),
-                                        message="; ".join(x for x in (c.message, note) if x))
+        cycles[i] = with_level_doubt(cycles[i], float(term[j]), float(offset[j]), float(offset_std[j]))
         changed = True
     return changed
 

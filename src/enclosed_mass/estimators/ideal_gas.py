@@ -36,15 +36,15 @@ from ..physics import polytropic
 from ..models.description import EngineSpec
 from ..physics.thermo import cv as thermo_cv
 from ..physics.thermo import gas_pair, mixture_gas_constant
-from .base import (CycleEstimate, EstimateResult, IdealGasDiagnostics, as_cycles,
+from .base import (CycleEstimate, Diagnostics, EstimateResult, IdealGasDiagnostics, as_cycles,
                    uniform_step, window_indices)
 from .noise import noise_std
 from .options import EstimateOptions, resolve_options
 from .settings import DEFAULT_SETTINGS, NumericalSettings
-from .uncertainty import intake_level_excess
+from .uncertainty import LEVEL_DOUBT_NOTE, intake_level_excess
 
 __all__ = ["ideal_gas_temperature", "engine_prior_temperature", "ideal_gas_estimate", "ideal_gas_cycles",
-           "prior_only_cycles", "level_offset"]
+           "prior_only_cycles", "level_offset", "level_doubt", "with_level_doubt"]
 
 
 def ideal_gas_temperature(intake_temperature: float, *, heat_up: float = 10.0, residual_fraction: float = 0.05,
@@ -267,3 +267,50 @@ def level_offset(theta, pressure, spec: EngineSpec, *, residual_fraction: float 
     noise = np.array([noise_std(row[sel]) for row in p])
     std = np.hypot(0.5 * np.abs(np.asarray(up) - np.asarray(down)), noise * lever)
     return np.asarray(mid, dtype=float), std
+
+def level_doubt(theta, pressure, spec: EngineSpec, masses, level, *, residual_fraction: float = 0.05, gas=None,
+                settings: NumericalSettings = DEFAULT_SETTINGS):
+    r"""The error an estimate that takes the measured level as absolute carries where the
+    compression's polytropic shape puts that level off, per cycle.
+
+    Where the shape's offset :math:`\Delta p` (:func:`level_offset`, std :math:`\sigma_{\Delta}`)
+    exceeds ``settings.level_sigmas`` times the larger of :math:`\sigma_{\Delta}` and the engine
+    file's declared pegging uncertainty, the term is :math:`m\,|\Delta p| / p_{IVC}` (the ideal
+    gas law inherits a level error one to one); it is counted in the standard error, not applied.
+
+    Parameters
+    ----------
+    theta : array (n,) [rad]; pressure : array (cycles, n) [Pa]; spec : EngineSpec
+    masses : array (cycles,) [kg], the estimates
+    level : array (cycles,) [Pa], each cycle's pressure at IVC (:func:`.ivc_pressure.load_pressure`)
+    residual_fraction, gas, settings : as for :func:`level_offset`
+
+    Returns
+    -------
+    (term, offset, offset_std) : arrays (cycles,) [kg], [Pa], [Pa]; term 0 where the level is
+    consistent or cannot be checked
+    """
+    offset, offset_std = level_offset(theta, pressure, spec, residual_fraction=residual_fraction, gas=gas,
+                                      settings=settings)
+    m = np.asarray(masses, dtype=float)
+    pl = np.asarray(level, dtype=float)
+    limit = settings.level_sigmas * np.maximum(offset_std, spec.uncertainty.pegging)
+    doubt = np.isfinite(offset) & np.isfinite(offset_std) & (pl > 0) & (np.abs(offset) > limit)
+    term = np.where(doubt, m * np.abs(offset) / np.where(pl > 0, pl, 1.0), 0.0)
+    return term, offset, offset_std
+
+
+def with_level_doubt(estimate: CycleEstimate, term: float, offset: float, offset_std: float) -> CycleEstimate:
+    """``estimate`` with the :func:`level_doubt` ``term`` [kg] in its standard error, the note in its
+    message and the term as ``level_doubt`` in its diagnostics (``offset``, ``offset_std`` [Pa]: the
+    shape's offset, for the note)."""
+    import dataclasses
+
+    note = (f"{LEVEL_DOUBT_NOTE} {offset * 1e-5:+.3g} bar off "
+            f"(+- {offset_std * 1e-5:.2g} bar): unpegged data? counted in the error ({100 * term / estimate.mass:.2g} %); "
+            "--pegging intake or a fitting method (mle) corrects it")
+    d = estimate.diagnostics
+    if isinstance(d, Diagnostics):
+        d = dataclasses.replace(d, extras={**d.extras, "level_doubt": term})
+    return dataclasses.replace(estimate, standard_error=math.hypot(estimate.standard_error, term), diagnostics=d,
+                               message="; ".join(x for x in (estimate.message, note) if x))

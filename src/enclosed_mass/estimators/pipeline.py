@@ -16,7 +16,8 @@ import numpy as np
 
 from ..models.closed_model import ClosedModel, ModelParameters
 from .base import CycleEstimate
-from .ideal_gas import prior_only_cycles
+from .ideal_gas import level_doubt, prior_only_cycles, with_level_doubt
+from .ivc_pressure import load_pressure
 from .noise import noise_floor, noise_std
 from .settings import DEFAULT_SETTINGS, NumericalSettings
 from .uncertainty import effective_sigma
@@ -161,13 +162,30 @@ def cycle_sigmas(noise_windows: np.ndarray, bad_cycles: np.ndarray, sigma: float
 def prior_only_reference(theta, pressure_2d, spec, *, prior_temperature, prior_temperature_std, residual_fraction,
                          gas, noise, prior_mass=None, settings: NumericalSettings = DEFAULT_SETTINGS):
     """Each cycle's prior-only estimate (:func:`ideal_gas.prior_only_cycles` at the cycle's fit
-    noise ``noise`` [Pa]): the reference of the data information share; None with a mass prior
-    or without a temperature prior (the fit then stands on its own)."""
+    noise ``noise`` [Pa]), with its :func:`ideal_gas.level_doubt` in its error: the reference of
+    the data information share; None with a mass prior or without a temperature prior (the fit
+    then stands on its own)."""
     if prior_mass is not None or not prior_temperature_std:
         return None
-    return prior_only_cycles(theta, pressure_2d, spec, prior_temperature=prior_temperature,
-                             prior_temperature_std=prior_temperature_std, residual_fraction=residual_fraction,
-                             gas=gas, noise=noise, settings=settings)
+    ref = prior_only_cycles(theta, pressure_2d, spec, prior_temperature=prior_temperature,
+                            prior_temperature_std=prior_temperature_std, residual_fraction=residual_fraction,
+                            gas=gas, noise=noise, settings=settings)
+    if ref is None:
+        return None
+    # the level doubt the prior-only estimate carries is part of its error before the fit is
+    # measured against it (unpegged data: 15 % where the fit's level error is 5 %)
+    ok = [i for i, c in enumerate(ref) if c.ok]
+    if not ok:
+        return ref
+    p = np.atleast_2d(np.asarray(pressure_2d, dtype=float))[ok]
+    term, offset, offset_std = level_doubt(theta, p, spec, [ref[i].mass for i in ok],
+                                           load_pressure(theta, p, spec.valves.intake.closes),
+                                           residual_fraction=residual_fraction, gas=gas, settings=settings)
+    ref = list(ref)
+    for j, i in enumerate(ok):
+        if term[j] > 0:
+            ref[i] = with_level_doubt(ref[i], float(term[j]), float(offset[j]), float(offset_std[j]))
+    return tuple(ref)
 
 
 def run_cycles(segments, bad, theta, window, method, estimate_cycle) -> list:

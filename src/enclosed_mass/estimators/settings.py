@@ -31,6 +31,7 @@ _RANGES = {
     "intake_level_tolerance": (0.0, 1.0),
     "hausman_limit": (0.0, math.inf),
     "joint_step_limit": (0.0, math.inf),
+    "joint_misfit_limit": (1.0, math.inf),
     "window_spread_share": (0.1, 1.0),
     "model_error_note": (1.0, math.inf),
     "min_information_share": (0.0, 1.0),
@@ -104,6 +105,11 @@ class NumericalSettings:
     joint_step_limit : float [sigmas], >= 0, default 3
         Largest change of a declared description quantity the joint posterior may make: a
         three-sigma move says the residuals come from something else.
+    joint_misfit_limit : float [-], >= 1, default 1.5
+        Data weight over the white noise level beyond which the joint posterior's step is not
+        taken and the fixed-description fit stands with its consider error: residuals that
+        large are model-form error, which the declared quantities (a compression ratio, a TDC
+        phase) absorb as a spurious, systematic step (Brynjarsdottir and O'Hagan 2014).
     window_spread_share : float [-], 0.1 to 1, default 2/3
         Share of the window (from its start) of the sub-window whose estimate measures the
         model error (:func:`.posterior.window_spread`): the last third, nearest TDC, is where a
@@ -229,6 +235,7 @@ class NumericalSettings:
     intake_level_tolerance: float = 0.10
     hausman_limit: float = 3.0
     joint_step_limit: float = 3.0
+    joint_misfit_limit: float = 1.5
     window_spread_share: float = 2.0 / 3.0
     model_error_note: float = 1.5
     min_information_share: float = 0.2

@@ -92,6 +92,10 @@ TEMPERATURE_BAND = (250.0, 600.0)
 #: pressure unit (MPa read as bar, bar passed as Pa) or a wrong engine file
 PRESSURE_RATIO_BAND = (0.15, 5.0)
 
+LEVEL_DOUBT_NOTE = "the compression's polytropic shape puts the pressure level"
+"""How the note of :func:`.ideal_gas.with_level_doubt` starts (a message part removed once the
+level is corrected)."""
+
 
 @njit(cache=True)
 def _pinv_symmetric(a, rcond):
@@ -1015,7 +1019,9 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
 
     Steps: the temperature alternatives (:func:`_temperature_alternatives`), the description terms
     (:func:`_budgets`) and the consider error (:func:`_consider`), the joint posterior and its
-    window spread (:func:`_joint`), the joint-or-fixed choice (:func:`_choose`), the reported
+    window spread (:func:`_joint`), the joint-or-fixed choice (:func:`_choose`) or, where the data
+    weight passes ``settings.joint_misfit_limit`` x the white noise (model-form error), the fit's
+    level at the IVC-temperature prior (:func:`_at_prior_temperature`), the reported
     estimate (:func:`_reported`), the prior-only reference (:func:`_prior_reference`), the
     plausibility, the notes and the outcome (:func:`_outcome`).
 
@@ -1046,7 +1052,12 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     post, var_alt, spread = _joint(sens, theta, resid if optimum else None, jac, sigma, mis.inflation, noise.sigma,
                                    joint_prior, [m for m, _ in alternatives], float(fit.mass),
                                    settings.window_spread_share)
-    choice = _choose(post, var_alt, consider.total, len(names), optimum, settings)
+    white = max(noise.sigma, float(white_sigma or 0.0))
+    ratio = sigma * mis.inflation / white if white > 0 else math.inf
+    if ratio > settings.joint_misfit_limit and prior_temperature is not None and prior_temperature_std:
+        choice = _at_prior_temperature(fit, names, post, consider.total, prior_temperature, prior_temperature_std)
+    else:
+        choice = _choose(post, var_alt, consider.total, len(names), optimum, settings)
     rep = _reported(fit, names, p_fit, choice, post, spread, consider, noise.sigma / sigma,
                     spec.boundary.intake_pressure, settings)
     budget = {**consider.budget, "intake_level": rep.level}
@@ -1067,7 +1078,6 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
     if not plausible:
         return CycleEstimate(math.nan, math.nan, "implausible_temperature", math.nan, math.nan, window, method,
                              dataclasses.replace(diagnostics, extras=diag), why)
-    white = max(noise.sigma, float(white_sigma or 0.0))
     diag["sigma_white"] = white
     if nuisance_at_bound:
         diag["nuisance_at_bound"] = ",".join(n for n, _, _ in nuisance_at_bound)
@@ -1157,8 +1167,8 @@ def _reported(fit: ModelParameters, names, p_fit, choice: _Choice, post, spread:
     # the choice between the joint and the fixed-description estimate is made per cycle: where it
     # falls on the fixed one, their disagreement is a per-cycle error too
     cycle_var = (post.cycle_variance if choice.joint
-                 else consider.data_part * noise_ratio**2 + choice.disagreement**2)
-    se_cycle = math.sqrt(max(cycle_var, 0.0)) if math.isfinite(cycle_var) else math.nan
+                 else consider.data_part * noise_ratio**2 + choice.disagreement**2 + choice.switch**2)
+    se_cycle = min(math.sqrt(max(cycle_var, 0.0)), se) if math.isfinite(cycle_var) else math.nan
     return _Reported(mass, t_ivc, p_ivc, level, spread, float(se), se_cycle)
 
 
@@ -1190,7 +1200,10 @@ def _prior_reference(fallback, fit: ModelParameters, names, diag: dict, inflatio
         return fallback
     off_std = diag.get("offset_std", diag.get("smoothed_offset_std", math.nan))
     off_std = float(off_std) * inflation if off_std is not None and math.isfinite(off_std) else pegging
-    return _pegged(fallback, float(fit.offset), off_std, pegging, diag)
+    out = _pegged(fallback, float(fit.offset), off_std, pegging, diag)
+    if "prior_only_pegged_offset" not in diag and "level_doubt" in fallback.diagnostics:
+        diag["prior_only_level_doubt"] = float(fallback.diagnostics["level_doubt"])
+    return out
 
 
 def _model_error_notes(rep: _Reported, choice: _Choice, mis: Misfit, sigma_weight: float, white: float,
@@ -1205,6 +1218,9 @@ def _model_error_notes(rep: _Reported, choice: _Choice, mis: Misfit, sigma_weigh
     if choice.disagreement > 0.1 * rep.standard_error:
         notes.append(f"model error counted: the fit and its joint fit with the declared description differ by "
                      f"{choice.disagreement * 1e6:.3g} mg ({math.sqrt(choice.hausman):.2g} x their expected spread)")
+    if choice.at_prior:
+        notes.append("the IVC temperature held at its prior: under this model error the compression's shape "
+                     "does not tell it; the mass is the fit's pressure level at it")
     if sigma_weight > settings.model_error_note * white:
         notes.append(f"model error counted: the residuals' low-frequency level {sigma_weight * 1e-5:.2g} bar "
                      f"is {sigma_weight / white:.2g} x the noise {white * 1e-5:.2g} bar (correlated over "
@@ -1270,6 +1286,33 @@ class _Choice:
     hausman: float  # the joint step over its expected spread, squared [-]
     largest_step: float  # of a declared quantity [sigmas]
     disagreement: float  # [kg], the two estimates' difference where the joint one is rejected
+    switch: float = 0.0  # [kg], from the joint estimate, of an estimate chosen per cycle (a per-cycle error)
+    at_prior: bool = False  # the IVC temperature held at its prior (model-form error)
+
+
+def _at_prior_temperature(fit: ModelParameters, names, post, se_consider: float, prior_temperature: float,
+                          prior_temperature_std: float) -> _Choice:
+    r"""The estimate of a cycle whose residuals are model-form error: the fit's pressure level at the
+    IVC-temperature prior, :math:`m' = m\,T/T_{prior}`, standard error the larger of the fixed fit's
+    consider error and the prior's own part :math:`m'\sigma_T/T_{prior}`.
+
+    A discrepancy the model does not describe is confounded with every parameter that shapes
+    the trace (Brynjarsdottir and O'Hagan 2014): the declared quantities (the joint posterior's
+    step) and the IVC temperature, which the data inform only through the compression's fine
+    shape (the temperature dependence of :math:`c_v` and of the wall heat). Measured on the
+    independent plant's mean cycles, CI, HCCI and unpegged classes: the joint step moved the
+    compression ratio by -1 to -1.6 sigmas on every class (mass +2 to +5 %) and the fitted
+    temperature by +8 K on average at 0.25 deg; the fit's pressure level is what the data do tell.
+    """
+    step = np.zeros_like(post.step)
+    mass = float(fit.mass) * float(fit.temperature_ivc) / prior_temperature
+    step[0] = mass - float(fit.mass)
+    if "temperature_ivc" in names:
+        step[list(names).index("temperature_ivc")] = prior_temperature - float(fit.temperature_ivc)
+    var = max(se_consider**2, (mass * prior_temperature_std / prior_temperature) ** 2)
+    # the cycles of a file that stay joint take its step: the switch is measured from there
+    joint_mass = float(fit.mass + post.step[0]) if math.isfinite(float(post.step[0])) else float(fit.mass)
+    return _Choice(step, var, False, math.nan, math.nan, 0.0, switch=abs(mass - joint_mass), at_prior=True)
 
 
 def _choose(post, var_alt, se_consider: float, n_names: int, optimum: bool,
@@ -1344,11 +1387,14 @@ def _pegged(prior_only: CycleEstimate, offset: float, offset_std: float, pegging
     if abs(offset) <= 3.0 * math.hypot(offset_std, pegging):
         return prior_only
     m = prior_only.mass * (1.0 - offset / p)
-    rel2 = (prior_only.standard_error / prior_only.mass) ** 2 - (pegging / p) ** 2 + (offset_std / (p - offset)) ** 2
+    doubt = float(prior_only.diagnostics.get("level_doubt", 0.0)) / prior_only.mass  # the level is corrected now
+    rel2 = ((prior_only.standard_error / prior_only.mass) ** 2 - doubt**2 - (pegging / p) ** 2
+            + (offset_std / (p - offset)) ** 2)
     diag["prior_only_pegged_offset"] = offset
     return dataclasses.replace(prior_only, mass=float(m), standard_error=float(m * math.sqrt(max(rel2, 0.0))),
                                message="; ".join(x for x in (f"pegged with the fit's offset {offset * 1e-5:+.3g} bar",
-                                                             prior_only.message) if x))
+                                                             *prior_only.message.split("; ")) if x
+                                                 and not x.startswith(LEVEL_DOUBT_NOTE)))
 
 
 def prior_only_estimate(prior_only: CycleEstimate, method: str, why: str, diagnostics=None, *,
