@@ -171,3 +171,15 @@ def test_the_prior_only_reference_carries_the_level_doubt_of_unpegged_data(reduc
     assert low.standard_error == pytest.approx(math.hypot(pegged.standard_error * low.mass / pegged.mass, term),
                                                rel=0.05)
     assert "polytropic shape puts the pressure level" in low.message
+
+
+def test_a_level_doubt_note_is_one_message_part():
+    """The note is removed whole once the level is corrected (uncertainty._pegged splits on '; ')."""
+    from enclosed_mass.estimators.ideal_gas import with_level_doubt
+    from enclosed_mass.estimators.uncertainty import LEVEL_DOUBT_NOTE
+
+    c = with_level_doubt(CycleEstimate(1e-3, 1e-4, "ok", 330.0, math.nan, (0.0, 1.0), "test", {}, "first"),
+                         2e-4, -0.3e5, 0.01e5)
+    assert c.message.split("; ")[0] == "first" and len(c.message.split("; ")) == 2
+    assert c.message.split("; ")[1].startswith(LEVEL_DOUBT_NOTE)
+    assert c.standard_error == pytest.approx(math.hypot(1e-4, 2e-4))

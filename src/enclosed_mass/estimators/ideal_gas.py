@@ -307,7 +307,7 @@ def with_level_doubt(estimate: CycleEstimate, term: float, offset: float, offset
     import dataclasses
 
     note = (f"{LEVEL_DOUBT_NOTE} {offset * 1e-5:+.3g} bar off "
-            f"(+- {offset_std * 1e-5:.2g} bar): unpegged data? counted in the error ({100 * term / estimate.mass:.2g} %); "
+            f"(+- {offset_std * 1e-5:.2g} bar): unpegged data? counted in the error ({100 * term / estimate.mass:.2g} %), "
             "--pegging intake or a fitting method (mle) corrects it")
     d = estimate.diagnostics
     if isinstance(d, Diagnostics):
