@@ -122,7 +122,10 @@ def joint_posterior(jacobian, columns, weights, sigma_weight: float, prior_infor
     f = f_data + np.diag(prior)
     scale = np.sqrt(np.where(np.diag(f) > 0, np.diag(f), 1.0))
     fs = f / np.outer(scale, scale)
-    c = np.linalg.pinv(fs, rcond=1e-13, hermitian=True) / np.outer(scale, scale)
+    from .uncertainty import pinv_symmetric  # here: uncertainty imports this module
+
+    # non-finite information: a NaN covariance (numpy's pinv), not pinv_symmetric's zero inverse
+    c = (pinv_symmetric(fs, 1e-13) if np.all(np.isfinite(fs)) else np.full_like(fs, math.nan)) / np.outer(scale, scale)
     sn = sigma_weight if noise_sigma is None else float(noise_sigma)
     cycle = float((c[0] @ f_data @ c[0]) * (sn / sigma_weight) ** 2)
     step = np.zeros(k + q)
