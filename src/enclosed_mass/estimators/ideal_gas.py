@@ -34,7 +34,7 @@ import numpy as np
 from ..physics import geometry as geo
 from ..physics import polytropic
 from ..models.description import EngineSpec
-from ..physics.thermo import cv as thermo_cv
+from ..physics.thermo import gamma as thermo_gamma
 from ..physics.thermo import gas_pair, mixture_gas_constant
 from .base import (CycleEstimate, Diagnostics, EstimateResult, IdealGasDiagnostics, as_cycles,
                    uniform_step, window_indices)
@@ -254,8 +254,7 @@ def level_offset(theta, pressure, spec: EngineSpec, *, residual_fraction: float 
     g = spec.geometry
     vol = geo.volume(theta, g.bore, g.stroke, g.rod, g.compression_ratio)
     gf, _ = gas_pair(spec.gas, spec.combustion.air_fuel_equivalence, gas)
-    c_v = float(np.asarray(thermo_cv(gf, engine_prior_temperature(spec, residual_fraction))))
-    n = 1.0 + gf.r / c_v - 0.02
+    n = float(np.asarray(thermo_gamma(gf, engine_prior_temperature(spec, residual_fraction)))) - 0.02
     try:
         mid = peg_polytropic(theta, p, vol, window, exponent=n)
         up = peg_polytropic(theta, p, vol, window, exponent=n + settings.level_exponent_std)
