@@ -3,7 +3,7 @@ declared quantities at once, the model's measured error in the data weight.
 
 A fit holds the description (compression ratio, TDC phase, cv level, wall temperature, ...) at its
 nominal values. Propagating each declared one-sigma :math:`\sigma_q` through the fixed-description
-estimator (the "consider" terms of :func:`uncertainty.description_budget`) gives the error of that
+estimator (the "consider" terms of :func:`uncertainty.apply_error_budget`) gives the error of that
 estimator; where the data are precise it follows every description error (about 50 e of mass for
 a relative error e in what sets dp/dt: PAPER-NOTES) and can be far worse than the prior alone. The
 estimator here treats the declared quantities as unknowns with their declared Gaussian priors,

@@ -6,7 +6,7 @@ A fit's Fisher standard error counts white pressure noise only. Here it is compl
 1. **Noise** (:func:`.noise.assess_noise`): the level and correlation time of a high-pass of the
    data, which keeps the correlated noise of filtered or interpolated data that second
    differences miss.
-2. **Engine description** (:func:`description_budget`). For each declared one-sigma
+2. **Engine description** (the terms of :func:`apply_error_budget`). For each declared one-sigma
    uncertainty :math:`\sigma_q` of the engine file's ``[uncertainty]`` table that the fit
    does not estimate itself, the linearised least-squares (implicit-function) rule
 
@@ -17,7 +17,12 @@ A fit's Fisher standard error counts white pressure noise only. Here it is compl
    :math:`q` is off by one sigma; the contributions add in quadrature. Compression ratio,
    TDC phase and wall temperature: :math:`\partial p/\partial q\,\sigma_q` is the half
    difference of models built with :math:`q \pm \sigma_q`; cv level, heat-transfer scale and
-   pegging are parameters of the model: :math:`\sigma_q` times its exact sensitivity. Every
+   pegging are parameters of the model: :math:`\sigma_q` times its exact sensitivity (the half
+   difference differs by :math:`O(\sigma_q^2)`, 3e-4 of the cv term at a 1.5 % cv uncertainty);
+   a quantity the fit estimates is not counted again (``offset`` covers pegging,
+   ``heat_transfer_scale`` heat transfer, ``cv_scale`` the cv level). The wall-temperature
+   pair runs at the fitted heat-transfer scale clipped to the declared level
+   :math:`1 \pm \sigma_{heat}`: the term is the flux change :math:`h A\,\delta T_w`. Every
    model run of a cycle's terms happens in one compiled call; over a window without
    combustion the perturbed models may use a coarser RK4 step than the fit
    (:func:`description_models`), checked at every fit against the fit's own model
@@ -65,7 +70,6 @@ from .posterior import joint_posterior, window_spread
 from .settings import DEFAULT_SETTINGS, NumericalSettings
 
 __all__ = [
-    "description_budget",
     "description_models",
     "DescriptionModels",
     "mass_shift",
@@ -243,7 +247,7 @@ def _stacked(models):
 
 @dataclass(frozen=True)
 class DescriptionModels:
-    """The perturbed models of :func:`description_budget` on one grid, built once for every cycle.
+    """The perturbed models of the description terms on one grid, built once for every cycle.
 
     Attributes
     ----------
@@ -276,10 +280,6 @@ class DescriptionModels:
         if self._stack is None:
             models = [self.nominal, *(m for pair in self.pairs.values() for m in pair)]
             object.__setattr__(self, "_stack", _stacked(models))
-
-    def items(self):
-        """The pairs, as ``dict.items`` (the former return type of :func:`description_models`)."""
-        return self.pairs.items()
 
     def finer(self, spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel,
               uncertainty: Uncertainty | None = None) -> "DescriptionModels":
@@ -328,11 +328,15 @@ def quadrature_subset(n: int, stride: int) -> tuple[np.ndarray, np.ndarray]:
 def description_models(spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel,
                        uncertainty: Uncertainty | None = None, *, integration_step: float | None = None,
                        settings: NumericalSettings = DEFAULT_SETTINGS) -> DescriptionModels:
-    """The perturbed models of :func:`description_budget`, built once for every cycle on one grid.
+    """The perturbed models of the description terms, built once for every cycle on one grid.
 
     Parameters
     ----------
-    spec, speed_rpm, theta, model, uncertainty : as for :func:`description_budget`
+    spec : EngineSpec, the description the fit used
+    speed_rpm : float [rpm]
+    theta : array (n,) [rad], the fitted samples
+    model : ClosedModel, the fit's model on ``theta``
+    uncertainty : Uncertainty, optional, default ``spec.uncertainty``
     integration_step : float [rad], optional, RK4 step of the perturbed models; default
         ``model``'s. A coarser step serves a smooth (motored) window at a fraction of the
         cost: the budget checks it against ``model`` at each fit (``settings.budget_step_tolerance``)
@@ -401,9 +405,7 @@ def _as_description(models, spec, speed_rpm, theta, model, u) -> DescriptionMode
         except TypeError:  # an engine description that cannot be hashed
             return description_models(spec, speed_rpm, theta, model, u)
         return DescriptionModels(pairs, model, float(model.integration_step))
-    if isinstance(models, DescriptionModels):
-        return models
-    return DescriptionModels(dict(models), model, float(model.integration_step))  # a dict of pairs
+    return models
 
 
 def _coarser(desc: DescriptionModels, model: ClosedModel) -> bool:
@@ -721,55 +723,6 @@ class Sensitivities:
     weights: np.ndarray
 
 
-def description_budget(spec: EngineSpec, speed_rpm: float, theta, model: ClosedModel, fit: ModelParameters,
-                       names, sigma: float, *, prior_temperature_std: float | None = None,
-                       prior_mass_std: float | None = None, uncertainty: Uncertainty | None = None,
-                       jacobian=None, models: DescriptionModels | dict | None = None) -> dict:
-    r"""One-sigma mass shifts [kg] from the declared uncertainty of the engine description.
-
-    For each quantity :math:`q` the model pressure change
-    :math:`\delta p_q = (p(q + \sigma_q) - p(q - \sigma_q))/2` at the fitted parameters
-    (for the model's own parameters cv level, heat-transfer scale and pegging offset
-    :math:`\sigma_q\,\partial p/\partial q` from the exact sensitivities; the half difference
-    differs by :math:`O(\sigma_q^2)`, 3e-4 of the cv term at a 1.5 % cv uncertainty) is
-    propagated by :func:`mass_shift`. Quantities the fit estimates (``names``) are not
-    counted again: ``offset`` covers pegging, ``heat_transfer_scale`` heat transfer,
-    ``cv_scale`` the cv level. The IVC-temperature prior is in the fit's own covariance.
-    The wall-temperature pair runs at the fitted heat-transfer scale clipped to the declared
-    level :math:`1 \pm \sigma_{heat}`: the term is the flux change :math:`h A\,\delta T_w`,
-    and a fitted scale far from 1 stands for the model's other shape errors, not for more
-    wall heat (at the fitted scale the term was 3.2x the independent plant's shift).
-    Every perturbed pressure comes from one compiled call (the model's kernel
-    :func:`~enclosed_mass.models.closed_model.evaluate`).
-
-    Parameters
-    ----------
-    spec : EngineSpec, the description the fit used
-    speed_rpm : float [rpm]
-    theta : array (n,) [rad], the fitted samples
-    model : ClosedModel, the fit's model on ``theta``
-    fit : ModelParameters, the optimum
-    names : sequence of str, fitted parameters (first: mass)
-    sigma : float [Pa], the fit's noise weight
-    prior_temperature_std, prior_mass_std : float, optional, [K] and [kg], the fit's priors
-    uncertainty : Uncertainty, optional, default ``spec.uncertainty``
-    jacobian : array (n, k) [Pa / unit], optional, dp/d(names) at the optimum (computed if None)
-    models : DescriptionModels, optional, :func:`description_models` of the same arguments
-        (built if None; a dict of its ``pairs`` is accepted)
-
-    Returns
-    -------
-    dict of str -> float [kg]: ``compression_ratio``, ``tdc_phase``, ``cv_level``,
-    ``heat_transfer_scale``, ``wall_temperature``, ``pegging`` (0 where fitted)
-    """
-    u = uncertainty or spec.uncertainty
-    names = list(names)
-    jac = model.sensitivities(fit, names) if jacobian is None else jacobian
-    prior = _prior_information(names, prior_temperature_std, prior_mass_std)
-    desc = _as_description(models, spec, speed_rpm, theta, model, u)
-    return _budgets(spec, speed_rpm, theta, model, fit, names, sigma, prior, u, jac, desc, [])[0][0]
-
-
 @dataclass(frozen=True)
 class Misfit:
     """Consistency of the fit residuals with the noise.
@@ -947,7 +900,7 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
                        window: tuple[float, float], method: str, prior_temperature: float | None,
                        prior_temperature_std: float | None, prior_mass_std: float | None,
                        noise_pressure, fallback=None, jacobian=None,
-                       description: DescriptionModels | dict | None = None, nuisance_at_bound: tuple = (),
+                       description: DescriptionModels | None = None, nuisance_at_bound: tuple = (),
                        model_pressure=None, noise: NoiseAssessment | None = None,
                        parameter_jacobian=None, fit_prior_information=None,
                        white_sigma: float | None = None, optimum: bool = True,
@@ -958,7 +911,7 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
 
     .. math:: \sigma_m = \sqrt{(f\,\sigma_{m,noise})^2 + \sum_q \delta\hat m_q^2}
 
-    (:func:`misfit` inflation :math:`f`, :func:`description_budget` terms, each the largest
+    (:func:`misfit` inflation :math:`f`, the description terms :math:`\delta\hat m_q`, each the largest
     over the fitted IVC temperature +- its standard error at the same pressure level, and the
     :func:`intake_level_excess` term ``intake_level``); then ``implausible_temperature``,
     ``model_misfit`` or the fit. A nuisance parameter on its box bound is named in the message
@@ -975,7 +928,12 @@ def apply_error_budget(*, spec: EngineSpec, speed_rpm: float, theta, pressure, m
 
     Parameters
     ----------
-    spec, speed_rpm, model, fit, names, sigma : as for :func:`description_budget`
+    spec : EngineSpec, the description the fit used
+    speed_rpm : float [rpm]
+    model : ClosedModel, the fit's model on ``theta``
+    fit : ModelParameters, the optimum
+    names : sequence of str, fitted parameters (first: mass)
+    sigma : float [Pa], the fit's noise weight
     theta : array (n,) [rad], fitted samples
     pressure : array (n,) [Pa], fitted data
     mass_standard_error : float [kg], the fit's noise-only (Fisher) standard error
