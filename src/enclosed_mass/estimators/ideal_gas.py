@@ -170,7 +170,8 @@ def ideal_gas_cycles(theta, pressure_2d, spec: EngineSpec, options: EstimateOpti
         s = (noise_std(p[c]) if o.sigma is None else o.sigma) if noise is None else float(noise[c])
         p_mean = float(p_means[c])
         level = intake_level_excess(p_mean, spec.boundary.intake_pressure, settings=o.settings)
-        rel = math.sqrt((t_std / t_ivc) ** 2 + (s / math.sqrt(seg.size) / p_mean) ** 2
+        rel_noise = s / math.sqrt(seg.size) / p_mean  # the part independent between cycles
+        rel = math.sqrt((t_std / t_ivc) ** 2 + rel_noise**2
                         + (offset_std / p_mean) ** 2 + level**2)
         msg = "" if not level else (
             f"IVC pressure {p_mean * 1e-5:.3g} bar is above the intake pressure "
@@ -179,7 +180,7 @@ def ideal_gas_cycles(theta, pressure_2d, spec: EngineSpec, options: EstimateOpti
         cycles.append(CycleEstimate(m, m * rel, "ok", t_ivc, nan, window, "ideal-gas-ivc",
                                     IdealGasDiagnostics(pressure_ivc=pv / vol_mean, sigma=s,
                                                         extras={"relative_intake_level": level}), msg,
-                                    cycle_standard_error=m * s / math.sqrt(seg.size) / p_mean))
+                                    cycle_standard_error=m * rel_noise))
     return EstimateResult(tuple(cycles), "ideal-gas-ivc",
                           {"temperature_ivc": t_ivc, "temperature_std": t_std, "r": r,
                            "residual_fraction": rf, "offset": x.offset, "offset_std": offset_std, "options": o})
