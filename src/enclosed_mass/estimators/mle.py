@@ -225,6 +225,11 @@ def setup_key(theta, spec: EngineSpec, speed_rpm: float, o: EstimateOptions) -> 
     fitted angles, gas, residual fraction, whether the window is motored (no combustion, no
     initial heat release: the budget's models at the coarser step) and the settings."""
     *_, th, _, fired = _window(theta, spec, o)
+    return _key(spec, speed_rpm, th, fired, o)
+
+
+def _key(spec: EngineSpec, speed_rpm: float, th, fired: bool, o: EstimateOptions) -> tuple:
+    """:func:`setup_key` from the call's fitted angles ``th`` [rad] and ``fired`` (:func:`_window`)."""
     motored = not fired and not o.extra.heat_release
     return ("mle", spec, float(speed_rpm), th.tobytes(), o.gas, o.residual_fraction, motored, o.settings)
 
@@ -366,7 +371,7 @@ class _Setup:
 def _setup(theta, spec: EngineSpec, speed_rpm: float, o: EstimateOptions, setup: FitSetup | None) -> _Setup:
     """The window, the unknowns and the models (the caller's set-up, or the cached one) of a call."""
     name, i0, i1, sl, th, names, fired = _window(theta, spec, o)
-    model, description = checked_setup("mle", setup, setup_key(theta, spec, speed_rpm, o), build_models).models
+    model, description = checked_setup("mle", setup, _key(spec, speed_rpm, th, fired, o), build_models).models
     rf = o.residual_fraction
     t_prior = o.prior_temperature if o.prior_temperature is not None else engine_prior_temperature(spec, rf)
     return _Setup(name, i0, i1, sl, th, (float(th[0]), float(th[-1])), tuple(names), fired, model, description,
