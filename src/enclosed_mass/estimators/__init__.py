@@ -236,6 +236,7 @@ def _checked(result: EstimateResult, theta, pressure, spec, method: str, opts) -
        (:func:`ideal_gas.prior_only_cycles`) with status ok and the reason after "prior-only: ".
     """
     from .ideal_gas import engine_prior_temperature, prior_only_cycles
+    from .pipeline import failed
     from .uncertainty import PRESSURE_RATIO_BAND, TEMPERATURE_BAND, prior_only_estimate
 
     if not isinstance(result, EstimateResult) or not result.cycles:
@@ -251,10 +252,11 @@ def _checked(result: EstimateResult, theta, pressure, spec, method: str, opts) -
     for i, c in enumerate(cycles):
         ratio = float(level[i]) / intake if intake else math.nan
         if c.ok and math.isfinite(ratio) and not lo <= ratio <= hi:
-            cycles[i] = CycleEstimate(
-                math.nan, math.nan, "implausible_temperature", math.nan, math.nan, c.window, c.method,
-                c.diagnostics, f"IVC pressure {level[i] * 1e-5:.4g} bar is {ratio:.3g} x the engine file's intake "
-                f"pressure {intake * 1e-5:.4g} bar (accepted {lo:g}-{hi:g} x): pressure unit or engine file wrong?")
+            cycles[i] = failed(
+                "implausible_temperature", c.window, c.method,
+                f"IVC pressure {level[i] * 1e-5:.4g} bar is {ratio:.3g} x the engine file's intake "
+                f"pressure {intake * 1e-5:.4g} bar (accepted {lo:g}-{hi:g} x): pressure unit or engine file wrong?",
+                c.diagnostics)
             changed = True
     floor = [i for i, c in enumerate(cycles) if c.status in FLOORED_STATUSES]
     t = opts.prior_temperature if np.ndim(opts.prior_temperature) == 0 else None
@@ -285,7 +287,7 @@ def _level_doubt(cycles: list, theta, p, level, spec, method: str, opts) -> bool
     declared pegging alike: the offset is counted in its standard error, not applied
     (unpegged data: the ideal gas law inherits the level error one to one). In place; whether
     any cycle changed. ``level`` [Pa]: each cycle's pressure at IVC (:func:`reference.load_pressure`)."""
-    from .ideal_gas import level_doubt, with_level_doubt
+    from .pipeline import apply_level_doubt
 
     # a prior-only estimate pegged with its fit's offset has its level corrected already; one
     # whose reference was checked (pipeline.prior_only_reference) carries its term
@@ -294,16 +296,8 @@ def _level_doubt(cycles: list, theta, p, level, spec, method: str, opts) -> bool
         and not {"prior_only_pegged_offset", "level_doubt", "prior_only_level_doubt"} & set(c.diagnostics)]
     if not todo:
         return False
-    term, offset, offset_std = level_doubt(theta, p[todo], spec, [cycles[i].mass for i in todo], level[todo],
-                                           residual_fraction=opts.residual_fraction, gas=opts.gas,
-                                           settings=opts.settings)
-    changed = False
-    for j, i in enumerate(todo):
-        if not term[j] > 0:
-            continue
-        cycles[i] = with_level_doubt(cycles[i], float(term[j]), float(offset[j]), float(offset_std[j]))
-        changed = True
-    return changed
+    return apply_level_doubt(cycles, todo, theta, p[todo], level[todo], spec, residual_fraction=opts.residual_fraction,
+                             gas=opts.gas, settings=opts.settings)
 
 
 def _check_pascal(pressure):
@@ -358,6 +352,7 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
 
     from ..preprocessing import shift_phase
     from .ideal_gas import engine_prior_temperature
+    from .pipeline import failed
 
     cal = spec.calibration
     pressure = np.asarray(pressure, dtype=float)
@@ -421,9 +416,7 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
             for c, ce in zip(g, res.cycles):
                 cycles[c], used[c] = ce, t_g
         window = first.cycles[0].window if first is not None else (math.nan, math.nan)
-        cycles = [c if isinstance(c, CycleEstimate) else
-                  CycleEstimate(math.nan, math.nan, "bad_input", math.nan, math.nan, window, method, {}, c)
-                  for c in cycles]
+        cycles = [c if isinstance(c, CycleEstimate) else failed("bad_input", window, method, c) for c in cycles]
         params = dict(first.parameters) if first is not None else {}
         params["calibrated_prior_temperature"] = tuple(float(t) for t in used)
         params["calibrated_prior_groups"] = len(groups)
@@ -435,11 +428,12 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
 def _with_flagged_cycles(sub, method, problems, good):
     """The result of the good cycles with a ``bad_input`` cycle, carrying the reader's
     message, in the place of every flagged one (traces get NaN rows there)."""
+    from .pipeline import failed
+
     n = len(problems)
     window = sub.cycles[0].window if sub is not None and sub.cycles else (math.nan, math.nan)
     name = sub.method if sub is not None else method
-    cycles = [CycleEstimate(math.nan, math.nan, "bad_input", math.nan, math.nan, window, name, {}, msg)
-              for msg in problems]
+    cycles = [failed("bad_input", window, name, msg) for msg in problems]
     for j, i in enumerate(good):
         cycles[i] = sub.cycles[j]
     traces = None

@@ -23,7 +23,8 @@ from .settings import DEFAULT_SETTINGS, NumericalSettings
 from .uncertainty import effective_sigma
 
 __all__ = ["Unknown", "UNKNOWNS", "box", "scaled_start", "on_bound",
-           "reweighted_sigma", "bad_samples", "cycle_sigmas", "prior_only_reference", "run_cycles", "failed",
+           "reweighted_sigma", "bad_samples", "cycle_sigmas", "prior_only_reference", "apply_level_doubt",
+           "run_cycles", "failed",
            "bad_input_message", "bound_message", "heat_scale_pinned", "heat_scale_message", "warm_start"]
 
 
@@ -178,14 +179,28 @@ def prior_only_reference(theta, pressure_2d, spec, *, prior_temperature, prior_t
     if not ok:
         return ref
     p = np.atleast_2d(np.asarray(pressure_2d, dtype=float))[ok]
-    term, offset, offset_std = level_doubt(theta, p, spec, [ref[i].mass for i in ok],
-                                           load_pressure(theta, p, spec.valves.intake.closes),
-                                           residual_fraction=residual_fraction, gas=gas, settings=settings)
     ref = list(ref)
-    for j, i in enumerate(ok):
-        if term[j] > 0:
-            ref[i] = with_level_doubt(ref[i], float(term[j]), float(offset[j]), float(offset_std[j]))
+    apply_level_doubt(ref, ok, theta, p, load_pressure(theta, p, spec.valves.intake.closes), spec,
+                      residual_fraction=residual_fraction, gas=gas, settings=settings)
     return tuple(ref)
+
+
+def apply_level_doubt(cycles: list, todo, theta, pressure, level, spec, *, residual_fraction, gas,
+                      settings: NumericalSettings = DEFAULT_SETTINGS) -> bool:
+    """The :func:`ideal_gas.level_doubt` of the cycles ``todo`` counted in their error
+    (:func:`ideal_gas.with_level_doubt`), in place in ``cycles``; whether any changed.
+
+    ``pressure`` (len(todo), n) [Pa] and ``level`` (len(todo),) [Pa], their pressure at IVC,
+    are those cycles' rows.
+    """
+    term, offset, offset_std = level_doubt(theta, pressure, spec, [cycles[i].mass for i in todo], level,
+                                           residual_fraction=residual_fraction, gas=gas, settings=settings)
+    changed = False
+    for j, i in enumerate(todo):
+        if term[j] > 0:
+            cycles[i] = with_level_doubt(cycles[i], float(term[j]), float(offset[j]), float(offset_std[j]))
+            changed = True
+    return changed
 
 
 def run_cycles(segments, bad, theta, window, method, estimate_cycle) -> list:
