@@ -61,14 +61,14 @@ from .base import (CycleEstimate, EstimateResult, MleDiagnostics, as_cycles,
                    resolve_window, uniform_step, window_indices)
 from .bound import information_set
 from .ideal_gas import engine_prior_temperature
-from .mle_solver import SolverResult, solve_least_squares
+from .mle_solver import SolverResult, solve_from
 from .options import EstimateOptions, resolve_options
 from .pipeline import (UNKNOWNS, bad_samples, bound_message, cycle_sigmas, failed, heat_scale_message,
                        heat_scale_pinned, on_bound, prior_only_reference, reweighted_sigma, run_cycles, scaled_start,
                        warm_start)
 from .settings import DEFAULT_SETTINGS, NumericalSettings
 from .setup import FitSetup, checked_setup
-from .uncertainty import apply_error_budget, description_models, pinv_symmetric
+from .uncertainty import apply_error_budget, description_models
 
 __all__ = ["mle_estimate", "fit_cycle", "fitted_model", "setup_key", "build_models", "DEFAULT_UNKNOWNS"]
 
@@ -123,7 +123,6 @@ def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, 
         raise ValueError(f"names {names} must start with mass, temperature_ivc and be distinct of {list(UNKNOWNS)}")
     if solver not in ("compiled", "scipy"):
         raise ValueError(f"solver {solver!r}; accepted 'compiled' or 'scipy'")
-    scale, lo, hi, u0 = scaled_start(start.vector(names), tuple(names))
     priors = []
     if prior_temperature is not None and prior_temperature_std is not None:
         priors.append(("temperature_ivc", prior_temperature, prior_temperature_std))
@@ -131,18 +130,16 @@ def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, 
         priors.append(("mass", prior_mass, prior_mass_std))
     res = None
     if solver == "compiled":
-        res = solve_least_squares(model, pressure, u0, names, scale, lo, hi, sigma, priors=priors,
-                                  max_nfev=max_nfev, fixed=start)
+        res, scale = solve_from(model, pressure, start, names, sigma, priors=priors, max_nfev=max_nfev)
     if res is None or not res.status > 0:
-        res = _fit_scipy(model, pressure, start, names, sigma, scale, lo, hi, u0, priors, max_nfev)
-    cov_u = pinv_symmetric(res.information(), rcond=1e-13)
-    cov = cov_u * np.outer(scale, scale)
-    params = start.with_vector(names, res.x * scale)
-    return params, cov, res
+        res, scale = _fit_scipy(model, pressure, start, names, sigma, priors, max_nfev)
+    return start.with_vector(names, res.x * scale), res.covariance(scale), res
 
 
-def _fit_scipy(model, pressure, start, names, sigma, scale, lo, hi, u0, priors, max_nfev) -> SolverResult:
-    """The reference path: scipy's trust-region reflective least squares, finite differences."""
+def _fit_scipy(model, pressure, start, names, sigma, priors, max_nfev) -> tuple[SolverResult, np.ndarray]:
+    """The reference path: scipy's trust-region reflective least squares, finite differences,
+    in the scaled unknowns of :func:`.pipeline.scaled_start`: (result, scale)."""
+    scale, lo, hi, u0 = scaled_start(start.vector(names), tuple(names))
     idx = [(names.index(n), m, s) for n, m, s in priors]
 
     def residuals(u):
@@ -159,7 +156,8 @@ def _fit_scipy(model, pressure, start, names, sigma, scale, lo, hi, u0, priors, 
                         diff_step=1e-6, xtol=1e-10, ftol=1e-10)
     p, jm = model.pressure_and_jacobian(start.with_vector(names, res.x * scale), names)
     return SolverResult(x=res.x, status=int(res.status), nfev=int(res.nfev), message=str(res.message),
-                        cost=float(res.cost), jac=res.jac, model_jacobian=jm, model_pressure=p, solver="scipy")
+                        cost=float(res.cost), jac=res.jac, model_jacobian=jm, model_pressure=p,
+                        solver="scipy"), scale
 
 
 def fitted_model(spec: EngineSpec, speed_rpm: float, theta, *, gas=None, residual_fraction: float = 0.05,

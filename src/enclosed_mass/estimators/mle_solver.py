@@ -46,8 +46,10 @@ from numba import njit
 from .._ufunc import kernel_array
 from ..models.closed_model import J_MASS, J_Q, JACOBIAN_NAMES, K_RESIDUAL_FRACTION, N_J, NODE_SHAPE, PARAMETER_NAMES, ClosedModel, _hermite_basis, evaluate, node_jacobian
 from ..physics.thermo import mixture_gas_constant
+from .pipeline import scaled_start
+from .uncertainty import pinv_symmetric
 
-__all__ = ["SolverResult", "solve_least_squares", "STATUS_MESSAGES"]
+__all__ = ["SolverResult", "solve_least_squares", "solve_from", "STATUS_MESSAGES"]
 
 STATUS_MESSAGES = {
     3: "converged: the step fell below xtol",
@@ -119,6 +121,11 @@ class SolverResult:
         """:math:`J^TJ` [-] of the whitened residuals by ``x`` at the optimum (the Fisher
         information in the scaled unknowns, priors included)."""
         return self.normal_matrix if self.normal_matrix is not None else self.jac.T @ self.jac
+
+    def covariance(self, scale) -> np.ndarray:
+        """Covariance [SI] of the unknowns ``x * scale`` (``scale`` [unit] of each): the
+        pseudo-inverse of :meth:`information`, rescaled."""
+        return pinv_symmetric(self.information(), rcond=1e-13) * np.outer(scale, scale)
 
     @property
     def success(self) -> bool:
@@ -584,3 +591,14 @@ def solve_least_squares(model: ClosedModel, pressure, x0, names, scale, lower, u
     return SolverResult(x=u_out, status=int(status), nfev=int(nfev), message=STATUS_MESSAGES[int(status)],
                         cost=float(cost), jac=jac, model_jacobian=jm, model_pressure=p, parameter_jacobian=jf,
                         normal_matrix=normal)
+
+
+def solve_from(model: ClosedModel, pressure, start, names, sigma: float, *, priors=(),
+               max_nfev: int = 200) -> tuple[SolverResult, np.ndarray]:
+    """:func:`solve_least_squares` from ``start`` (ModelParameters: the start of ``names`` and the
+    values of the others) in the scaled unknowns of :func:`.pipeline.scaled_start`: (result,
+    scale [unit]); the fit is ``result.x * scale``, its covariance ``result.covariance(scale)``."""
+    scale, lo, hi, u0 = scaled_start(start.vector(names), tuple(names))
+    res = solve_least_squares(model, pressure, u0, names, scale, lo, hi, sigma, priors=priors, max_nfev=max_nfev,
+                              fixed=start)
+    return res, scale
