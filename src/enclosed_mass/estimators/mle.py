@@ -61,14 +61,14 @@ from .base import (CycleEstimate, EstimateResult, MleDiagnostics, as_cycles,
                    resolve_window, uniform_step, window_indices)
 from .bound import information_set
 from .ideal_gas import engine_prior_temperature
-from .mle_solver import SolverResult, solve_least_squares
+from .mle_solver import SolverResult, solve_from
 from .options import EstimateOptions, resolve_options
 from .pipeline import (UNKNOWNS, bad_samples, bound_message, cycle_sigmas, failed, heat_scale_message,
                        heat_scale_pinned, on_bound, prior_only_reference, reweighted_sigma, run_cycles, scaled_start,
                        warm_start)
 from .settings import DEFAULT_SETTINGS, NumericalSettings
 from .setup import FitSetup, checked_setup
-from .uncertainty import apply_error_budget, description_models, pinv_symmetric
+from .uncertainty import apply_error_budget, description_models
 
 __all__ = ["mle_estimate", "fit_cycle", "fitted_model", "setup_key", "build_models", "DEFAULT_UNKNOWNS"]
 
@@ -123,7 +123,6 @@ def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, 
         raise ValueError(f"names {names} must start with mass, temperature_ivc and be distinct of {list(UNKNOWNS)}")
     if solver not in ("compiled", "scipy"):
         raise ValueError(f"solver {solver!r}; accepted 'compiled' or 'scipy'")
-    scale, lo, hi, u0 = scaled_start(start.vector(names), tuple(names))
     priors = []
     if prior_temperature is not None and prior_temperature_std is not None:
         priors.append(("temperature_ivc", prior_temperature, prior_temperature_std))
@@ -131,18 +130,16 @@ def fit_cycle(model: ClosedModel, pressure: np.ndarray, start: ModelParameters, 
         priors.append(("mass", prior_mass, prior_mass_std))
     res = None
     if solver == "compiled":
-        res = solve_least_squares(model, pressure, u0, names, scale, lo, hi, sigma, priors=priors,
-                                  max_nfev=max_nfev, fixed=start)
+        res, scale = solve_from(model, pressure, start, names, sigma, priors=priors, max_nfev=max_nfev)
     if res is None or not res.status > 0:
-        res = _fit_scipy(model, pressure, start, names, sigma, scale, lo, hi, u0, priors, max_nfev)
-    cov_u = pinv_symmetric(res.information(), rcond=1e-13)
-    cov = cov_u * np.outer(scale, scale)
-    params = start.with_vector(names, res.x * scale)
-    return params, cov, res
+        res, scale = _fit_scipy(model, pressure, start, names, sigma, priors, max_nfev)
+    return start.with_vector(names, res.x * scale), res.covariance(scale), res
 
 
-def _fit_scipy(model, pressure, start, names, sigma, scale, lo, hi, u0, priors, max_nfev) -> SolverResult:
-    """The reference path: scipy's trust-region reflective least squares, finite differences."""
+def _fit_scipy(model, pressure, start, names, sigma, priors, max_nfev) -> tuple[SolverResult, np.ndarray]:
+    """The reference path: scipy's trust-region reflective least squares, finite differences,
+    in the scaled unknowns of :func:`.pipeline.scaled_start`: (result, scale)."""
+    scale, lo, hi, u0 = scaled_start(start.vector(names), tuple(names))
     idx = [(names.index(n), m, s) for n, m, s in priors]
 
     def residuals(u):
@@ -159,7 +156,8 @@ def _fit_scipy(model, pressure, start, names, sigma, scale, lo, hi, u0, priors, 
                         diff_step=1e-6, xtol=1e-10, ftol=1e-10)
     p, jm = model.pressure_and_jacobian(start.with_vector(names, res.x * scale), names)
     return SolverResult(x=res.x, status=int(res.status), nfev=int(res.nfev), message=str(res.message),
-                        cost=float(res.cost), jac=res.jac, model_jacobian=jm, model_pressure=p, solver="scipy")
+                        cost=float(res.cost), jac=res.jac, model_jacobian=jm, model_pressure=p,
+                        solver="scipy"), scale
 
 
 def fitted_model(spec: EngineSpec, speed_rpm: float, theta, *, gas=None, residual_fraction: float = 0.05,
@@ -225,6 +223,11 @@ def setup_key(theta, spec: EngineSpec, speed_rpm: float, o: EstimateOptions) -> 
     fitted angles, gas, residual fraction, whether the window is motored (no combustion, no
     initial heat release: the budget's models at the coarser step) and the settings."""
     *_, th, _, fired = _window(theta, spec, o)
+    return _key(spec, speed_rpm, th, fired, o)
+
+
+def _key(spec: EngineSpec, speed_rpm: float, th, fired: bool, o: EstimateOptions) -> tuple:
+    """:func:`setup_key` from the call's fitted angles ``th`` [rad] and ``fired`` (:func:`_window`)."""
     motored = not fired and not o.extra.heat_release
     return ("mle", spec, float(speed_rpm), th.tobytes(), o.gas, o.residual_fraction, motored, o.settings)
 
@@ -366,7 +369,7 @@ class _Setup:
 def _setup(theta, spec: EngineSpec, speed_rpm: float, o: EstimateOptions, setup: FitSetup | None) -> _Setup:
     """The window, the unknowns and the models (the caller's set-up, or the cached one) of a call."""
     name, i0, i1, sl, th, names, fired = _window(theta, spec, o)
-    model, description = checked_setup("mle", setup, setup_key(theta, spec, speed_rpm, o), build_models).models
+    model, description = checked_setup("mle", setup, _key(spec, speed_rpm, th, fired, o), build_models).models
     rf = o.residual_fraction
     t_prior = o.prior_temperature if o.prior_temperature is not None else engine_prior_temperature(spec, rf)
     return _Setup(name, i0, i1, sl, th, (float(th[0]), float(th[-1])), tuple(names), fired, model, description,
