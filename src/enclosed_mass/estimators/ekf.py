@@ -408,15 +408,15 @@ def _filter_passes(kind, seg, fm: FilterModel, priors: FilterPriors, passes, *, 
 
 
 def _filtered_residuals(model, seg, end, sigma, t_prior, t_std):
-    """The residuals [Pa] at a filtered end state (its IVC temperature refitted), or None where
-    the model fails."""
+    """(the IVC temperature [K] refitted at a filtered end state (:func:`ivc_temperature`), the
+    residuals [Pa] there or None where the model fails)."""
     fit = ModelParameters(mass=float(end[I_M]), temperature_ivc=t_prior, offset=float(end[I_OFFSET]),
                           heat_transfer_scale=float(end[I_HEAT]))
     t = ivc_temperature(model, seg, fit, sigma, t_prior, t_std)
     if not math.isfinite(t):
-        return None
+        return t, None
     resid = seg - model.pressure(dataclasses.replace(fit, temperature_ivc=t))
-    return resid if np.all(np.isfinite(resid)) else None
+    return t, (resid if np.all(np.isfinite(resid)) else None)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -482,17 +482,19 @@ def _passes(w: _Setup, seg_f, sigma, *, ekf_start=False):
 def _filter(w: _Setup, o: EstimateOptions, seg, seg_f, sigma):
     """The filter passes of one cycle, rerun at the residuals' low-frequency noise level when the
     filter's own estimate is the answer (``smooth=False``; :func:`pipeline.reweighted_sigma`):
-    (code, states, std devs, innovations, pass 1's or None, sigma [Pa])."""
+    (code, states, std devs, innovations, pass 1's or None, sigma [Pa], the IVC temperature [K]
+    of the returned end state at that sigma when it was refitted here, else None)."""
     code, xs, sd, innov, first = _passes(w, seg_f, sigma, ekf_start=w.smooth)
+    t_ivc = None
     if not w.smooth and o.sigma is None and code == 0 and _in_band(xs[-1, I_HEAT]):
         # filtered, interpolated or averaged data: as the MLE and the smoother refit
-        resid = _filtered_residuals(w.fit_model, seg, xs[-1], sigma, w.t_prior, w.t_std)
+        t_ivc, resid = _filtered_residuals(w.fit_model, seg, xs[-1], sigma, w.t_prior, w.t_std)
         s_eff = reweighted_sigma(resid, len(w.names), sigma, o.settings) if resid is not None else None
         if s_eff is not None:
             again = _passes(w, seg_f, s_eff)
             if again[0] == 0 and _in_band(again[1][-1, I_HEAT]):
-                return (*again, s_eff)
-    return code, xs, sd, innov, first, sigma
+                return (*again, s_eff, None)
+    return code, xs, sd, innov, first, sigma, t_ivc
 
 
 def _rescued(w: _Setup, o: EstimateOptions, seg, seg_f, sigma, diverged):
@@ -503,14 +505,13 @@ def _rescued(w: _Setup, o: EstimateOptions, seg, seg_f, sigma, diverged):
     removed -- must not end the cycle: the noise is raised by
     ``settings.filter_rescue_inflation`` up to ``settings.filter_rescue_tries`` times, as an
     innovation-based adaptive filter raises its R when the innovations exceed it (Mehra 1970).
-    Returns the first run that does not diverge, or ``diverged``, with the inflation used [-]."""
+    Returns the first run (:func:`_filter`'s tuple) that does not diverge, or ``diverged``."""
     st = o.settings
     for k in range(1, st.filter_rescue_tries + 1):
-        factor = st.filter_rescue_inflation ** k
-        again = _filter(w, o, seg, seg_f, sigma * factor)
+        again = _filter(w, o, seg, seg_f, sigma * st.filter_rescue_inflation ** k)
         if again[0] == 0:
-            return (*again, factor)
-    return (*diverged, 1.0)
+            return again
+    return diverged
 
 
 def _divergence_message(w: _Setup, xs, n: int) -> str:
@@ -576,11 +577,10 @@ def _estimate_cycle(w: _Setup, o: EstimateOptions, spec, speed_rpm, seg, warm, n
     if not (white_sigma > 0):
         return failed("bad_input", win, kind, "no pressure noise in the window (constant or quantised trace?)"), None
     seg_f = np.ascontiguousarray(seg[::w.stride])
-    code, xs, sd, innov, first, s = _filter(w, o, seg, seg_f, white_sigma)
-    rescue = 1.0
+    code, xs, sd, innov, first, s, t_filtered = _filter(w, o, seg, seg_f, white_sigma)
     if code != 0 and w.smooth and o.sigma is None:
-        code, xs, sd, innov, first, s, rescue = _rescued(w, o, seg, seg_f, white_sigma,
-                                                         (code, xs, sd, innov, first, s))
+        code, xs, sd, innov, first, s, t_filtered = _rescued(w, o, seg, seg_f, white_sigma,
+                                                             (code, xs, sd, innov, first, s, t_filtered))
     if code != 0 and first is not None and w.smooth:
         # the free heat-transfer scale ran away in a later pass: smooth from pass 1
         code, (xs, sd, innov) = 0, first
@@ -598,8 +598,11 @@ def _estimate_cycle(w: _Setup, o: EstimateOptions, spec, speed_rpm, seg, warm, n
     end = xs[-1]
     fit = ModelParameters(mass=float(end[I_M]), temperature_ivc=w.t_prior, offset=float(end[I_OFFSET]),
                           heat_transfer_scale=float(end[I_HEAT]))
-    t_ivc = (_smoother_start_temperature(w, seg, fit) if w.smooth else
-             ivc_temperature(w.fit_model, seg, fit, s, w.t_prior, w.t_std))
+    if w.smooth:
+        t_ivc = _smoother_start_temperature(w, seg, fit)
+    else:  # refitted already by _filter where it tested the residuals' level
+        t_ivc = t_filtered if t_filtered is not None else ivc_temperature(w.fit_model, seg, fit, s, w.t_prior,
+                                                                           w.t_std)
     # the innovations' noise correlation time on the filter's grid
     nis, tau_e, inconsistent = innovation_consistency(innov, max(1.0, noise.correlation_time / w.stride), o.settings)
     diag = KalmanDiagnostics(
