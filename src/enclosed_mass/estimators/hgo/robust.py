@@ -107,8 +107,8 @@ from ..noise import assess_noise
 from ..uncertainty import data_information_share, intake_level_excess, temperature_plausible
 from .gain import A0, C0, default_gain
 from .kernel import FLAG_BAD_INPUT, FLAG_DIVERGED, T_MAX, T_MIN
-from .runner import _observe_states
-from .step import max_lambda
+from .runner import _observe_states, observer_coefficients
+from .step import default_lambda
 
 __all__ = ["IVC_SPAN", "error_variance_factor", "noise_lambda", "fuse_temperature", "robust_estimate"]
 
@@ -174,8 +174,7 @@ def noise_lambda(sigma, z2_reference, step, window_duration, speed_rpm, resoluti
     float [1/s]
     """
     s = settings
-    lam_hi = min(s.default_lambda_per_rad * geo.angular_speed(speed_rpm),
-                 max_lambda(resolution, speed_rpm, max_step_lambda=s.max_step_lambda))
+    lam_hi = default_lambda(resolution, speed_rpm, s.default_lambda_per_rad, max_step_lambda=s.max_step_lambda)
     lam_lo = min(lam_hi, s.burn_in_time_constants / (_ZETA * s.max_burn_in_share * window_duration))
     if not (math.isfinite(sigma) and sigma > 0):
         lam = lam_hi
@@ -220,26 +219,27 @@ def _run(theta, p, spec, speed_rpm, window, lam, T0, q, gain, interpolation, set
         inv = gas.r * st.z2 / (cg.z2_scale * st.z1**2 * cg.volume)
         stop = (st.flag == FLAG_BAD_INPUT) | (st.flag == FLAG_DIVERGED)
         kb = int(np.searchsorted(t, settings.burn_in_time_constants / (_ZETA * lam_c) - 1e-15))
-        w = (cg.z2_scale * pw[rows] ** 2 * cg.volume) ** 2
+        stopped = stop.any(axis=1)
+        k = np.argmax(stop[stopped], axis=1)
+        out["stop"][rows[stopped]] = st.flag[stopped][np.arange(k.size), k]
+        out["stop_angle"][rows[stopped]] = th[k]
+        if kb >= n - 2:
+            continue
+        live = ~stopped
+        c = rows[live]
+        w = (cg.z2_scale * pw[c] ** 2 * cg.volume) ** 2
         w[:, :kb] = 0.0
-        for j, c in enumerate(rows):
-            if stop[j].any():
-                k = int(np.argmax(stop[j]))
-                out["stop"][c] = st.flag[j, k]
-                out["stop_angle"][c] = th[k]
-                continue
-            if kb >= n - 2:
-                continue
-            wj = w[j] / w[j].sum()
-            mean = float(wj @ inv[j])
-            tm = float(wj @ t)
-            dt = t - tm
-            slope = float(wj @ (dt * inv[j])) / float(wj @ dt**2)
-            out["inv_mass"][c] = mean
-            out["drift_abs"][c] = slope * (t[-1] - t[kb])
-            out["drift"][c] = out["drift_abs"][c] / mean if mean > 0 else np.nan
-            out["burn_in_angle"][c] = th[kb]
-            out["span"][c] = th[-1] - th[kb]
+        w /= w.sum(axis=1, keepdims=True)
+        iv = inv[live]
+        # row by row (einsum): a cycle's numbers do not depend on the other cycles of the run
+        mean = np.einsum("ij,ij->i", w, iv)
+        dt = t[None, :] - np.einsum("ij,j->i", w, t)[:, None]
+        slope = np.einsum("ij,ij->i", w, dt * iv) / np.einsum("ij,ij->i", w, dt**2)
+        out["inv_mass"][c] = mean
+        out["drift_abs"][c] = slope * (t[-1] - t[kb])
+        out["drift"][c] = np.where(mean > 0, out["drift_abs"][c] / np.where(mean > 0, mean, 1.0), np.nan)
+        out["burn_in_angle"][c] = th[kb]
+        out["span"][c] = th[-1] - th[kb]
     out["theta"] = th
     out["p_ivc"] = pw[:, 0]
     out["v_ivc"] = geo.volume(th[0], g.bore, g.stroke, g.rod, g.compression_ratio)
@@ -394,8 +394,6 @@ def _noise_levels(pw, settings):
 
 def _noise_gains(th, pw, spec, speed_rpm, sigma, T0, step, duration, resolution, gain, settings):
     """:func:`noise_lambda` [1/s] per cycle at the cycle's typical |z2|."""
-    from .runner import observer_coefficients
-
     g, ht, gas = spec.geometry, spec.heat_transfer, spec.gas
     cg = observer_coefficients(th, g, speed_rpm, gas.r, gas.cv, ht.k1, ht.k0, ht.wall_temperature)
     p22 = error_variance_factor(gain)
