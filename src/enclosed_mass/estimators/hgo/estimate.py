@@ -180,9 +180,7 @@ def _paper_estimate(th, pw, q, dth, spec, speed_rpm, name, x, T0, keep_traces, s
     lam = x.lam
     if lam is None:
         lam = default_lambda(dth, speed_rpm, settings.default_lambda_per_rad,
-                             max_step_lambda=settings.max_step_lambda) if method == "rk4" else min(
-            settings.default_lambda_per_rad * geo.angular_speed(speed_rpm), settings.max_step_lambda / x.euler_step
-        )
+                             step=None if method == "rk4" else x.euler_step, max_step_lambda=settings.max_step_lambda)
     g, ht, gas = spec.geometry, spec.heat_transfer, spec.gas
     st = _observe_states(
         th, pw, g, speed_rpm, gas.r, gas.cv, ht.k1, ht.k0, ht.wall_temperature, T0,

@@ -38,9 +38,10 @@ def max_lambda(resolution, speed_rpm, *, step=None, max_step_lambda=DEFAULT_SETT
     return max_step_lambda / h
 
 
-def default_lambda(resolution, speed_rpm, per_rad=DEFAULT_SETTINGS.default_lambda_per_rad, *,
+def default_lambda(resolution, speed_rpm, per_rad=DEFAULT_SETTINGS.default_lambda_per_rad, *, step=None,
                    max_step_lambda=DEFAULT_SETTINGS.max_step_lambda):
-    r"""Default observer gain :math:`\lambda = \min(\kappa\,\omega,\; 0.5\,\omega/\Delta\theta)`.
+    r"""Default observer gain :math:`\lambda = \min(\kappa\,\omega,\; 0.5/h)`, :math:`h = \Delta\theta/\omega`
+    or the fixed (Euler) step.
 
     Parameters
     ----------
@@ -50,6 +51,8 @@ def default_lambda(resolution, speed_rpm, per_rad=DEFAULT_SETTINGS.default_lambd
     per_rad : float [1/rad]
         :math:`\kappa`, the error decay per crank angle (default the settings'
         ``default_lambda_per_rad``, 60; see module docstring).
+    step : float [s] or None
+        Time step, if fixed (Euler), as for :func:`max_lambda`.
     max_step_lambda : float [-]
         Largest :math:`h\lambda` (the settings' ``max_step_lambda``, 0.5).
 
@@ -59,7 +62,7 @@ def default_lambda(resolution, speed_rpm, per_rad=DEFAULT_SETTINGS.default_lambd
         E.g. 1.26e4 at 2000 rpm, 2.5e4 at 4000 rpm (0.1 CAD data).
     """
     omega = geo.angular_speed(speed_rpm)
-    return float(min(per_rad * omega, max_lambda(resolution, speed_rpm, max_step_lambda=max_step_lambda)))
+    return float(min(per_rad * omega, max_lambda(resolution, speed_rpm, step=step, max_step_lambda=max_step_lambda)))
 
 
 def check_step(resolution, speed_rpm, lam, *, step=None, max_step_lambda=DEFAULT_SETTINGS.max_step_lambda):
