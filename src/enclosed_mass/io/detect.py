@@ -6,7 +6,7 @@ import zipfile
 from pathlib import Path
 
 from enclosed_mass.file_formats import FORMATS
-from enclosed_mass.io._common import unreadable
+from enclosed_mass.io._common import HEAD_BYTES, unreadable
 from enclosed_mass.io.csv_long import csv_fields, is_number, is_numeric_row
 from enclosed_mass.io.matlab import is_hdf5
 from enclosed_mass.io.pressure_data import PressureFileError
@@ -14,7 +14,6 @@ from enclosed_mass.io.pressure_data import PressureFileError
 __all__ = ["FORMATS", "detect_format"]
 
 
-_SNIFF_BYTES = 1 << 20
 _SCAN_LINES = 1000
 _EXTENSIONS = {".mf4": "mdf4", ".mdf": "mdf4"}
 # "UnFinMF " starts an MDF4 file its logger did not finalise (asammdf reads it)
@@ -100,7 +99,7 @@ def detect_format(path) -> str:
         return _EXTENSIONS[ext]
     try:
         with open(p, "rb") as f:
-            head = f.read(_SNIFF_BYTES)
+            head = f.read(HEAD_BYTES)
     except OSError as exc:
         raise unreadable(source, exc) from None
     fmt = _binary_format(source, p, head)
