@@ -433,15 +433,10 @@ def estimate_file_rows(path, spec, speed_rpm, *, method="mle", window="compressi
         return _error_block(label, method, msg)
 
     if conditions is not None:
-        from .io.conditions import engine_at
-
         try:
-            spec = engine_at(spec, conditions)
+            spec, speed_rpm, read_options = conditions.apply(spec, speed_rpm, read_options)
         except ValueError as exc:
             return fail(f"conditions: {exc}")
-        if math.isfinite(conditions.speed_rpm):
-            speed_rpm = conditions.speed_rpm
-        read_options = {**(read_options or {}), **conditions.read_options()}
     ropts = {"speed_rpm": speed_rpm, **(read_options or {})}
     eopts = _batch_options(method, window, estimate_options)
 

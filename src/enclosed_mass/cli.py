@@ -339,7 +339,7 @@ def _estimate_setup(a):
     options of the estimate command; every flag range-checked here."""
     import dataclasses
 
-    from .io.conditions import RunConditions, engine_at, pegging_fields
+    from .io.conditions import CONDITION_RANGES, RunConditions, engine_at, pegging_fields
     from .models.description import load_engine
     from .estimators import METHOD_RECORDS
     from .estimators.options import (LAMBDA_RANGE, SIGMA_RANGE, SPEED_RANGE, TEMPERATURE_RANGE,
@@ -352,12 +352,12 @@ def _estimate_setup(a):
         raise ValueError("--speed is required (or give speed_rpm in a --conditions table)")
     if a.speed is not None:
         _check_flag("--speed", a.speed, f"{lo:g}..{hi:g} rpm", lambda v: lo <= v <= hi)
-    if a.intake_pressure is not None:
-        _check_flag("--intake-pressure", a.intake_pressure, "0.05..20 bar", lambda v: 0.05 <= v <= 20.0)
-    if a.intake_temperature is not None:
-        _check_flag("--intake-temperature", a.intake_temperature, "200..500 K", lambda v: 200.0 <= v <= 500.0)
-    if a.tdc_offset is not None:
-        _check_flag("--tdc-offset", a.tdc_offset, "-5..5 deg", lambda v: -5.0 <= v <= 5.0)
+    for flag, value, column, unit in (("--intake-pressure", a.intake_pressure, "intake_pressure_bar", "bar"),
+                                      ("--intake-temperature", a.intake_temperature, "intake_temperature_K", "K"),
+                                      ("--tdc-offset", a.tdc_offset, "tdc_offset_deg", "deg")):
+        if value is not None:  # the range of the conditions table's column
+            _, lo, hi = CONDITION_RANGES[column]
+            _check_flag(flag, value, f"{lo:g}..{hi:g} {unit}", lambda v, lo=lo, hi=hi: lo <= v <= hi)
     t_lo, t_hi = TEMPERATURE_RANGE
     if a.temperature_ivc is not None:
         _check_flag("--temperature-ivc", a.temperature_ivc, f"{t_lo:g}..{t_hi:g} K", lambda v: t_lo <= v <= t_hi)
@@ -466,16 +466,12 @@ def _cmd_estimate(a) -> int:
         return _estimate_batch(a, spec, method, options, read, table)
     speed = a.speed
     if table is not None:
-        from .io.conditions import engine_at
-
         cond = table.get(Path(a.inputs[0]).resolve())
         if cond is None:
             raise ValueError(f"--conditions {a.conditions} has no row for {a.inputs[0]}")
-        spec = engine_at(spec, cond)
-        speed = cond.speed_rpm if math.isfinite(cond.speed_rpm) else speed
+        spec, speed, read = cond.apply(spec, speed, read)
         if speed is None:
             raise ValueError(f"--speed is required: --conditions gives no speed_rpm for {a.inputs[0]}")
-        read = {**read, **cond.read_options()}
     from .analysis import with_metrics
     from .estimators import estimate
     from .io import check_pressure_plausibility, read_pressure

@@ -24,22 +24,22 @@ from pathlib import Path
 import numpy as np
 
 from ..models.description import PEGGING_CHOICES, EngineSpec
+from ..physics.angles import CONVENTIONS as ANGLE_CONVENTIONS
+from ._common import PRESSURE_UNITS
 
-__all__ = ["RunConditions", "CONDITION_COLUMNS", "ConditionsFileError", "PEG_WINDOW", "read_table", "number",
-           "parse_conditions", "read_conditions", "engine_at", "prepare_pressure", "pegging_fields",
-           "ANGLE_CONVENTIONS", "PRESSURE_UNITS"]
+__all__ = ["RunConditions", "CONDITION_COLUMNS", "CONDITION_RANGES", "ConditionsFileError", "PEG_WINDOW", "read_table", "number",
+           "parse_conditions", "read_conditions", "engine_at", "prepare_pressure", "pegging_fields"]
 
 CONDITION_COLUMNS = ("file", "speed_rpm", "intake_pressure_bar", "intake_temperature_K", "ignition_deg",
                      "tdc_offset_deg", "angle_convention", "pressure_unit")
 """Columns of a conditions table (``file`` required, the rest optional; an empty cell: not stated)."""
-ANGLE_CONVENTIONS = ("tdc0", "paper")
-PRESSURE_UNITS = ("Pa", "kPa", "bar", "MPa", "psi")  # as enclosed_mass.io.PRESSURE_UNITS
 PEG_WINDOW = (-190.0 * math.pi / 180.0, -170.0 * math.pi / 180.0)
 """Angles [rad] averaged by ``pegging = "intake"`` (intake BDC +- 10 deg)."""
-# column -> (factor to SI, low, high) at the edge units
-_NUMBERS = {"speed_rpm": (1.0, 50.0, 30000.0), "intake_pressure_bar": (1e5, 0.05, 20.0),
-            "intake_temperature_K": (1.0, 200.0, 500.0), "ignition_deg": (1.0, -720.0, 720.0),
-            "tdc_offset_deg": (1.0, -5.0, 5.0)}
+CONDITION_RANGES = {"speed_rpm": (1.0, 50.0, 30000.0), "intake_pressure_bar": (1e5, 0.05, 20.0),
+                    "intake_temperature_K": (1.0, 200.0, 500.0), "ignition_deg": (1.0, -720.0, 720.0),
+                    "tdc_offset_deg": (1.0, -5.0, 5.0)}
+"""Numeric column -> (factor to SI, low, high), the range at the column's unit (also the
+range of estimate's flags of the same quantity)."""
 
 
 class ConditionsFileError(ValueError):
@@ -84,6 +84,18 @@ class RunConditions:
         if self.pressure_unit is not None:
             out["pressure_unit"] = self.pressure_unit
         return out
+
+    def apply(self, spec: EngineSpec, speed_rpm, read_options=None):
+        """(engine, speed, reader options) of a file at these conditions: :func:`engine_at`,
+        the stated speed (else ``speed_rpm``) and :meth:`read_options` over ``read_options``.
+
+        Raises
+        ------
+        ValueError
+            As :func:`engine_at`.
+        """
+        speed = self.speed_rpm if math.isfinite(self.speed_rpm) else speed_rpm
+        return engine_at(spec, self), speed, {**(read_options or {}), **self.read_options()}
 
 
 def read_table(path, columns, required, what="table") -> list[tuple[int, dict]]:
@@ -149,7 +161,7 @@ def parse_conditions(row: dict, where: str) -> RunConditions:
         raise ConditionsFileError(f"{where}, column 'pressure_unit': {unit!r}; accepted {list(PRESSURE_UNITS)}")
 
     def opt(column):
-        return number(row[column], column, where, *_NUMBERS[column]) if row.get(column) else math.nan
+        return number(row[column], column, where, *CONDITION_RANGES[column]) if row.get(column) else math.nan
 
     ign = opt("ignition_deg")
     if math.isfinite(ign):
