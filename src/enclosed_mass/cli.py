@@ -639,14 +639,11 @@ def _cmd_tdc(a) -> int:
     from .models.description import load_engine, write_engine
     from .estimators.options import SPEED_RANGE
     from .io import read_pressure
-    from .output_files import refuse_inputs_as_output
     from .calibrate.tdc import tdc_offset_of_engine
 
     lo, hi = SPEED_RANGE
     _check_flag("--speed", a.speed, f"{lo:g}..{hi:g} rpm", lambda v: lo <= v <= hi)
     spec = load_engine(a.engine)
-    if a.out:
-        refuse_inputs_as_output([a.out], [a.motored], flag="--out")
     read = {k: v for k, v in (("format", a.format), ("pressure_unit", a.pressure_unit), ("channel", a.channel))
             if v is not None}
     data = read_pressure(a.motored, speed_rpm=a.speed, convention=a.angle_convention, **read)
