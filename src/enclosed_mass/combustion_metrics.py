@@ -81,27 +81,34 @@ def imep(theta, pressure, volume, displacement, span):
     -------
     float [Pa], NaN when the samples do not cover ``span`` or a value there is not finite
     """
-    theta = np.asarray(theta, dtype=float)
+    return float(_imep_rows(np.asarray(theta, dtype=float), np.asarray(pressure, dtype=float)[None, :],
+                            np.asarray(volume, dtype=float), displacement, span)[0])
+
+
+def _imep_rows(theta, pressure, volume, displacement, span):
+    """:func:`imep` of every row of ``pressure`` (cycles, n) [Pa] at once: array (cycles,) [Pa]."""
+    out = np.full(pressure.shape[0], math.nan)
     step = (theta[-1] - theta[0]) / (theta.size - 1)
     tol = 1e-6 * step
     a, b = span
     full = b - a >= 2 * _TWO_PI - tol
     if full:
         if theta[-1] - theta[0] < 2 * _TWO_PI - step - tol:
-            return math.nan
+            return out
         sel = slice(None)
     else:
         if theta[0] > a + tol or theta[-1] < b - tol:
-            return math.nan
+            return out
         sel = (theta >= a - tol) & (theta <= b + tol)
-    p = np.asarray(pressure, dtype=float)[sel]
-    v = np.asarray(volume, dtype=float)[sel]
-    if not np.all(np.isfinite(p)):
-        return math.nan
-    work = float(np.sum(0.5 * (p[1:] + p[:-1]) * np.diff(v)))
+    p = pressure[:, sel]
+    v = volume[sel]
+    ok = np.all(np.isfinite(p), axis=1)
+    p = p[ok]
+    work = np.sum(0.5 * (p[:, 1:] + p[:, :-1]) * np.diff(v), axis=1)
     if full and theta[-1] - theta[0] < 2 * _TWO_PI - tol:
-        work += 0.5 * (p[-1] + p[0]) * (v[0] - v[-1])  # the last step back to the first sample
-    return work / displacement
+        work += 0.5 * (p[:, -1] + p[:, 0]) * (v[0] - v[-1])  # the last step back to the first sample
+    out[ok] = work / displacement
+    return out
 
 
 def net_heat_release(pressure, volume, gamma):
@@ -109,8 +116,8 @@ def net_heat_release(pressure, volume, gamma):
 
     Parameters
     ----------
-    pressure : array [Pa], absolute
-    volume : array [m3]
+    pressure : array (..., n) [Pa], absolute
+    volume : array (n,) [m3]
     gamma : float [-], ratio of specific heats
 
     References
@@ -119,9 +126,14 @@ def net_heat_release(pressure, volume, gamma):
     """
     p = np.asarray(pressure, dtype=float)
     v = np.asarray(volume, dtype=float)
-    dq = (gamma / (gamma - 1.0)) * 0.5 * (p[1:] + p[:-1]) * np.diff(v) \
+    dq = (gamma / (gamma - 1.0)) * 0.5 * (p[..., 1:] + p[..., :-1]) * np.diff(v) \
         + (1.0 / (gamma - 1.0)) * 0.5 * (v[1:] + v[:-1]) * np.diff(p)
-    return np.concatenate(([0.0], np.cumsum(dq)))
+    return _cumulative(dq)
+
+
+def _cumulative(increments):
+    """Running sum along the last axis with a 0 first: (..., n - 1) -> (..., n)."""
+    return np.concatenate((np.zeros(increments.shape[:-1] + (1,)), np.cumsum(increments, axis=-1)), axis=-1)
 
 
 def burn_angles(theta, heat_release, fractions=(0.1, 0.5, 0.9)):
@@ -171,10 +183,10 @@ def wall_heat(theta, pressure, volume, mass, spec, speed_rpm):
 
     Parameters
     ----------
-    theta : array [rad], from IVC (the first sample is the reference state)
-    pressure : array [Pa], absolute
-    volume : array [m3]
-    mass : float [kg], trapped mass
+    theta : array (n,) [rad], from IVC (the first sample is the reference state)
+    pressure : array (..., n) [Pa], absolute (several cycles: one a row)
+    volume : array (n,) [m3]
+    mass : float or array (...,) [kg], trapped mass (of each cycle)
     spec : EngineSpec, geometry, ``heat_transfer``, gas r and cv, combustion ignition
     speed_rpm : float [rpm]
 
@@ -186,16 +198,18 @@ def wall_heat(theta, pressure, volume, mass, spec, speed_rpm):
 
     g, ht = spec.geometry, spec.heat_transfer
     w = ht.woschni
+    pressure = np.asarray(pressure, dtype=float)
+    mass = np.asarray(mass, dtype=float)[..., None]
     temperature = pressure * volume / (mass * spec.gas.r)
     area = geo.wall_area(theta, g.bore, g.stroke, g.rod, g.compression_ratio)
-    p1, v1, t1 = pressure[0], volume[0], temperature[0]
+    p1, v1, t1 = pressure[..., :1], volume[0], temperature[..., :1]
     p_mot = p1 * (v1 / volume) ** ratio_of_specific_heats(spec)
     c2 = np.where(theta > spec.combustion.ignition, w.c2_combustion, 0.0)
     vel = woschni_gas_velocity(w.c1_closed, geo.mean_piston_speed(g.stroke, speed_rpm), c2,
                                geo.displacement_volume(g.bore, g.stroke), t1, p1, v1, pressure, p_mot)
     h = woschni_coefficient(pressure, temperature, g.bore, vel, w.coefficient * w.scale)
     rate = wall_heat_loss(h, area, temperature, ht.wall_temperature) / geo.angular_speed(speed_rpm)
-    return np.concatenate(([0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(theta))))
+    return _cumulative(0.5 * (rate[..., 1:] + rate[..., :-1]) * np.diff(theta))
 
 
 def cycle_metrics(theta, pressure, spec, offset=None, mass=None, speed_rpm=None) -> CombustionMetrics:
@@ -242,21 +256,20 @@ def cycle_metrics(theta, pressure, spec, offset=None, mass=None, speed_rpm=None)
         finite = masses[np.isfinite(masses) & (masses > 0)]
         masses = np.where(np.isfinite(masses) & (masses > 0), masses, np.median(finite) if finite.size else np.nan)
     cols = {c: np.full(n, math.nan) for c in METRIC_COLUMNS}
-    for i in range(n):
-        p = p_all[i]
-        cols["imep_gross"][i] = imep(theta, p, vol, vd, (-math.pi, math.pi))
-        cols["imep_net"][i] = imep(theta, p, vol, vd, (-_TWO_PI, _TWO_PI))
-        if not covers_closed:
-            continue
-        pc = p[closed] - off[i]
-        if not np.all(np.isfinite(pc)):
-            continue
-        j = int(np.argmax(pc))
-        cols["pmax"][i], cols["pmax_angle"][i] = pc[j], theta[closed][j]
-        if not np.all(pc > 0):
-            continue  # not an absolute pressure: no heat release
-        q = net_heat_release(pc, vol[closed], gamma)
-        if masses is not None and np.isfinite(masses[i]):
-            q = q + wall_heat(theta[closed], pc, vol[closed], masses[i], spec, speed_rpm)
-        cols["mfb10"][i], cols["mfb50"][i], cols["mfb90"][i] = burn_angles(theta[closed], q)
+    cols["imep_gross"] = _imep_rows(theta, p_all, vol, vd, (-math.pi, math.pi))
+    cols["imep_net"] = _imep_rows(theta, p_all, vol, vd, (-_TWO_PI, _TWO_PI))
+    if not covers_closed:
+        return CombustionMetrics(**cols)
+    theta_c, vol_c = theta[closed], vol[closed]
+    pc = p_all[:, closed] - off[:, None]
+    finite = np.flatnonzero(np.all(np.isfinite(pc), axis=1))
+    j = np.argmax(pc[finite], axis=1)
+    cols["pmax"][finite], cols["pmax_angle"][finite] = pc[finite, j], theta_c[j]
+    burned = finite[np.all(pc[finite] > 0, axis=1)]  # an absolute pressure: its heat release
+    q = net_heat_release(pc[burned], vol_c, gamma)
+    if masses is not None:
+        heat = np.isfinite(masses[burned])
+        q[heat] += wall_heat(theta_c, pc[burned[heat]], vol_c, masses[burned[heat]], spec, speed_rpm)
+    for i, qi in zip(burned, q):
+        cols["mfb10"][i], cols["mfb50"][i], cols["mfb90"][i] = burn_angles(theta_c, qi)
     return CombustionMetrics(**cols)
