@@ -351,7 +351,7 @@ class Indicating:
     pegging: str | None = None
 
     def __post_init__(self):
-        if not (math.isfinite(self.tdc_offset) and abs(self.tdc_offset) <= 5.0 * math.pi / 180.0 + 1e-12):
+        if not (math.isfinite(self.tdc_offset) and abs(self.tdc_offset) <= 5.0 * RAD_PER_DEG + 1e-12):
             raise EngineFileError(f"Indicating: tdc_offset = {math.degrees(self.tdc_offset):g} deg is out of range; "
                                   "accepted -5 to 5 deg")
         if not (math.isfinite(self.tdc_offset_std) and self.tdc_offset_std >= 0):
@@ -412,6 +412,14 @@ class _Field:
     required: bool = True
     default: Any = None
     assumed: bool = False  # defaulted: listed in EngineSpec.defaulted (and so assumed)
+
+    def to_si(self, value):
+        """A value at the file's units [``unit``] in SI."""
+        return self.kind(value * self.factor) if self.kind is int else float(value) * self.factor
+
+    def to_file(self, value):
+        """An SI value at the file's units, as written (12 significant digits)."""
+        return int(value) if self.kind is int else float(f"{float(value) / self.factor:.12g}")
 
 
 def _f(key, attr, factor, low, high, unit, **kw):
@@ -575,13 +583,13 @@ def _read_fields(table: dict, section: str, paper_angles: bool, errs: list, defa
         errs.append(f"unknown field(s) {sorted(unknown)} in [{section}]; accepted: {sorted(known)}")
     for f in _SCHEMA[section]:
         name = f"{section}.{f.key}"
-        placeholder = f.kind(f.low * f.factor) if f.kind is int else float(f.low) * f.factor
+        placeholder = f.to_si(f.low)
         if f.key not in table:
             if f.required:
                 errs.append(f"missing field '{name}' [{f.unit}], accepted range {f.low} to {f.high}")
                 out[f.attr] = placeholder
             elif f.assumed:
-                out[f.attr] = f.kind(f.default * f.factor) if f.kind is int else float(f.default) * f.factor
+                out[f.attr] = f.to_si(f.default)
                 if defaulted is not None:
                     defaulted.append(name)
             else:
@@ -601,7 +609,7 @@ def _read_fields(table: dict, section: str, paper_angles: bool, errs: list, defa
                         f"accepted {f.low + shift} to {f.high + shift} [{f.unit}]")
             continue
         value = value - shift
-        out[f.attr] = f.kind(value * f.factor) if f.kind is int else float(value) * f.factor
+        out[f.attr] = f.to_si(value)
     return out
 
 
@@ -751,17 +759,16 @@ def engine_from_dict(doc: dict, where: str = "<engine>") -> EngineSpec:
         errs.append(f"[uncertainty] must be a table, got {type(unc_t).__name__}")
         unc_t = {}
     uncertainty = Uncertainty(**_read_fields(unc_t, "uncertainty", False, errs))
-    calibration = indicating = None
-    for reader in (_read_calibration, _read_indicating):
+
+    def optional_table(reader, absent):
         try:
-            value = reader(doc, where)
+            return reader(doc, where)
         except EngineFileError as exc:
             errs.append(str(exc).removeprefix(f"{where}: "))
-            value = None
-        if reader is _read_calibration:
-            calibration = value
-        else:
-            indicating = value or DEFAULT_INDICATING
+            return absent
+
+    calibration = optional_table(_read_calibration, None)
+    indicating = optional_table(_read_indicating, DEFAULT_INDICATING)
     all_keys = {f"{s}.{f.key}" for s, fs in _SCHEMA.items() for f in fs}
     for a in assumed:
         prefix = a.rstrip("*").rstrip(".")
@@ -945,19 +952,19 @@ def engine_to_dict(spec: EngineSpec) -> dict:
             if f"{section}.{f.key}" in spec.defaulted:
                 continue  # left out, so that it defaults (and is listed as assumed) again
             value = getattr(obj, f.attr)
-            node[f.key] = int(value) if f.kind is int else float(f"{float(value) / f.factor:.12g}")
+            node[f.key] = f.to_file(value)
     cal = spec.calibration
     if cal is not None:
         node = doc["calibration"] = {"method": cal.method, "window": cal.window}
         for f in _SCHEMA["calibration"]:
             value = getattr(cal, f.attr)
             if value is not None:
-                node[f.key] = int(value) if f.kind is int else float(f"{float(value) / f.factor:.12g}")
+                node[f.key] = f.to_file(value)
     ind = spec.indicating
     if ind != DEFAULT_INDICATING:
         node = doc["indicating"] = {}
         for f in _SCHEMA["indicating"]:
-            node[f.key] = float(f"{getattr(ind, f.attr) / f.factor:.12g}")
+            node[f.key] = f.to_file(getattr(ind, f.attr))
         if ind.pegging is not None:
             node["pegging"] = ind.pegging
     doc["gas"]["model"] = spec.gas.model
