@@ -235,10 +235,11 @@ def energy_balance_misfit(theta, pressure, delta, engine: MotoredEngine, speed_r
     return float(r @ r), dict(zip(names, coef[:-1])), r
 
 
-def _minimise(theta, pressure, engine, speed_rpm, omit=(), around=None, half=SEARCH_RANGE):
+def _minimise(theta, pressure, engine, speed_rpm, omit=(), around=None, half=SEARCH_RANGE, smoothed=None):
     from scipy.optimize import minimize_scalar
 
-    smoothed = _smooth(theta, pressure)  # once for every trial offset
+    if smoothed is None:
+        smoothed = _smooth(theta, pressure)  # once for every trial offset
 
     def rss(d):
         return energy_balance_misfit(theta, pressure, d, engine, speed_rpm, omit, smoothed)[0]
@@ -305,8 +306,8 @@ def tdc_offset(theta, pressure, engine: MotoredEngine, speed_rpm: float, window)
     if pw[ip] < 3.0 * min(pw[0], pw[-1]):
         raise ValueError(f"the peak ({pw[ip]:.4g} Pa) is not 3 times the window-edge pressure: not a compression "
                          "around TDC in this window")
-    delta, s_min = _minimise(th, pw, engine, speed_rpm)
-    smoothed = _smooth(th, pw)
+    smoothed = _smooth(th, pw)  # once for every fit of the mean trace
+    delta, s_min = _minimise(th, pw, engine, speed_rpm, smoothed=smoothed)
     _, coef, r = energy_balance_misfit(th, pw, delta, engine, speed_rpm, smoothed=smoothed)
     n, k = th.size, len(LOSS_TERMS) + 1
     h = 0.05 * RAD_PER_DEG
@@ -328,11 +329,12 @@ def tdc_offset(theta, pressure, engine: MotoredEngine, speed_rpm: float, window)
     if engine.compression_ratio_std > 0:
         sd = engine.compression_ratio_std
         d_hi = _minimise(th, pw, engine.with_compression_ratio(engine.compression_ratio + sd), speed_rpm,
-                         around=delta, half=2 * RAD_PER_DEG)[0]
+                         around=delta, half=2 * RAD_PER_DEG, smoothed=smoothed)[0]
         d_lo = _minimise(th, pw, engine.with_compression_ratio(engine.compression_ratio - sd), speed_rpm,
-                         around=delta, half=2 * RAD_PER_DEG)[0]
+                         around=delta, half=2 * RAD_PER_DEG, smoothed=smoothed)[0]
         cr_err = 0.5 * abs(d_hi - d_lo)
-    variants = [_minimise(th, pw, engine, speed_rpm, omit=o, around=delta, half=2 * RAD_PER_DEG)[0] for o in _MODEL_VARIANTS]
+    variants = [_minimise(th, pw, engine, speed_rpm, omit=o, around=delta, half=2 * RAD_PER_DEG, smoothed=smoothed)[0]
+                for o in _MODEL_VARIANTS]
     model_err = math.sqrt(float(np.mean([(d - delta) ** 2 for d in variants])))
     peak = _peak_angle(th, pw, ip)
     warnings = tuple(f"the fitted {what} is negative (a {what} gain): the trace does not follow the loss model"
