@@ -24,26 +24,15 @@ import time
 import numpy as np
 
 from enclosed_mass.studies import plant_classes as pc
-from enclosed_mass.studies.harness import run_estimator
 
 QUANTITIES = ("compression_ratio", "tdc_phase", "cv_level", "wall_temperature")
 
 
 def class_rows(key: str) -> list:
     """Per item of class ``key``: (truth [kg], CycleEstimate, IVC-temperature prior [K])."""
-    size = {"ci-boost": pc.CI_ITEMS_PER_POINT["full"], "mass-spread": pc.SPREAD_FILES["full"]}.get(
-        key, pc.ITEMS["full"])
-    d = pc.build_class(key, size)
-    rows = []
-    idx = np.arange(d.n_items)
-    for f in dict.fromkeys(d.file_ids.tolist()):
-        r = idx[d.file_ids == f]
-        i0 = int(r[0])
-        out = run_estimator("mle", "compression", d.theta, d.pressure[r], d.specs[i0], d.speed_rpm,
-                            prior_temperature=float(d.priors[i0]), prior_temperature_std=pc.PRIOR_STD,
-                            **pc._item_options(d, i0, "mle"))
-        rows += [(float(d.truths[j]), c, float(d.priors[j])) for j, (c, _) in zip(r, out) if c is not None and c.ok]
-    return rows
+    d = pc.build_class(key, pc.CLASSES[key][1]["full"])
+    return [(float(d.truths[j]), c, float(d.priors[j])) for j, (c, _) in enumerate(pc.estimate_items(d, "mle"))
+            if c is not None and c.ok]
 
 
 def summary(rows) -> dict:

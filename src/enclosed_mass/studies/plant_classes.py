@@ -62,7 +62,7 @@ import json
 import math
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -77,8 +77,8 @@ from .plants import PlantParameters, sensor, simulate_closed_cycle
 from ..physics.angles import RAD_PER_DEG
 
 __all__ = ["CLASSES", "METHODS", "PRIOR_ONLY", "ClassData", "build_class", "ci_plant", "hcci_plant", "si_plant",
-           "engine_spec_for", "mean_cycle_items", "single_items", "write_mpa_csv", "run_class", "cycle_spread",
-           "yanmar_records", "run_bench", "targets", "report_text", "cache_dir"]
+           "engine_spec_for", "mean_cycle_items", "single_items", "write_mpa_csv", "estimate_items", "run_class",
+           "cycle_spread", "yanmar_records", "run_bench", "targets", "report_text", "cache_dir"]
 
 SEED = 20261224
 NOISE = 0.05e5  # [Pa], white noise per exported cycle
@@ -122,7 +122,6 @@ class ClassData:
     specs : tuple of EngineSpec, one per item
     plants : tuple of PlantParameters, one per item (the drawn plant; a mean cycle's burn varies)
     speed_rpm : float [rpm]
-    options : dict, further estimator options of the class (``residual_fraction``)
     cycles : array (items, mean cycles, n) [Pa] or None, the averaged cycles (``keep_cycles``)
     """
 
@@ -138,7 +137,6 @@ class ClassData:
     specs: tuple
     plants: tuple
     speed_rpm: float
-    options: dict = field(default_factory=dict)
     cycles: np.ndarray | None = None
 
     @property
@@ -197,6 +195,21 @@ def si_spec():
     keeping the shipped ``[uncertainty]`` table."""
     cond = mm.MismatchCondition("nominal, gas matched", "plant classes")
     return mm.file_spec(cond, si_plant()).replace(uncertainty=load_engine(mm.ENGINE).uncertainty)
+
+
+def _ci_spec():
+    """The ``ci-boost`` class's one engine file for the whole sweep."""
+    return engine_spec_for(ci_plant(), "ci-130mm-boost")
+
+
+def _unpegged_plant() -> PlantParameters:
+    """The ``unpegged`` class's turbo-diesel plant: the CI engine at 2.3 bar with 15 % EGR."""
+    return ci_plant(2.3e5, residual_fraction=0.15)
+
+
+def _hcci_specs() -> dict:
+    """The ``hcci-egr`` class's engine files: burned-gas fraction -> EngineSpec."""
+    return {x: engine_spec_for(hcci_plant(x), f"hcci-egr-{round(100 * x)}") for x in HCCI_RESIDUALS}
 
 
 def _draws(spec, n: int, rng, drawn: bool) -> dict:
@@ -343,15 +356,14 @@ def _read_back_mpa(theta, pressure):
 
 
 # ------------------------------------------------------------------------------ classes
-def _data(key, label, theta, pressure, truths, plants, specs, speed, rng, *, file_ids=None, options=None,
+def _data(key, label, theta, pressure, truths, plants, specs, speed, rng, *, file_ids=None,
           cycles=None) -> ClassData:
     n = len(truths)
     file_ids = np.arange(n) if file_ids is None else np.asarray(file_ids)
     t_ivc = np.array([p.temperature_ivc for p in plants])
     return ClassData(key, label, np.asarray(theta), np.asarray(pressure), np.asarray(truths, dtype=float),
                      _priors(t_ivc, file_ids, rng), np.array([p.pressure_ivc for p in plants]), t_ivc, file_ids,
-                     tuple(specs) if isinstance(specs, (list, tuple)) else (specs,) * n, tuple(plants), float(speed),
-                     dict(options or {}), cycles)
+                     tuple(specs) if isinstance(specs, (list, tuple)) else (specs,) * n, tuple(plants), float(speed), cycles)
 
 
 def _build_mean_si(key, n, seed, drawn, keep_cycles, mean_cycles=MEAN_CYCLES, variants=MEAN_VARIANTS, **_):
@@ -377,7 +389,7 @@ def _build_closed_only(key, n, seed, drawn, keep_cycles, **_):
 
 def _build_ci(key, n, seed, drawn, keep_cycles, mean_cycles=MEAN_CYCLES, variants=MEAN_VARIANTS, **_):
     rng = np.random.default_rng(seed)
-    spec = engine_spec_for(ci_plant(), "ci-130mm-boost")
+    spec = _ci_spec()
     nominals = [ci_plant(p) for p in BOOST_SWEEP for _ in range(n)]
     items = mean_cycle_items(nominals, spec, rng, [1.0 * RAD_PER_DEG], drawn=drawn, keep_cycles=keep_cycles,
                              mean_cycles=mean_cycles, variants=variants)
@@ -393,7 +405,7 @@ def _build_ci(key, n, seed, drawn, keep_cycles, mean_cycles=MEAN_CYCLES, variant
 def _build_hcci(key, n, seed, drawn, keep_cycles, mean_cycles=MEAN_CYCLES, variants=MEAN_VARIANTS, **_):
     rng = np.random.default_rng(seed)
     per = [HCCI_RESIDUALS[i % len(HCCI_RESIDUALS)] for i in range(n)]
-    specs_by = {x: engine_spec_for(hcci_plant(x), f"hcci-egr-{round(100 * x)}") for x in HCCI_RESIDUALS}
+    specs_by = _hcci_specs()
     items = mean_cycle_items([hcci_plant(x) for x in per], specs_by[per[0]], rng, [0.25 * RAD_PER_DEG], drawn=drawn,
                              keep_cycles=keep_cycles, mean_cycles=mean_cycles, variants=variants)
     th, p = items["arrays"][0.25 * RAD_PER_DEG]
@@ -406,7 +418,7 @@ def _build_hcci(key, n, seed, drawn, keep_cycles, mean_cycles=MEAN_CYCLES, varia
 
 def _build_unpegged(key, n, seed, drawn, keep_cycles, **_):
     rng = np.random.default_rng(seed)
-    pr = ci_plant(2.3e5, residual_fraction=0.15)
+    pr = _unpegged_plant()
     spec = engine_spec_for(pr, "ci-130mm-egr")
     items = single_items([pr] * n, spec, rng, mm.PLANT_RESOLUTION, drawn=drawn, level=UNPEGGED_LEVEL,
                          plant_step=mm.PLANT_RESOLUTION)
@@ -516,9 +528,8 @@ def _cached_class(key: str, size: int, seed: int, drawn: bool) -> ClassData:
             z = np.load(path, allow_pickle=False)
             plants = tuple(PlantParameters(**d) for d in json.loads(str(z["plants"])))
             arrays = {k: z[k] for k in _ARRAYS}
-            specs, opts = _specs_of(key, plants)
-            return ClassData(key, str(z["label"]), specs=specs, plants=plants, speed_rpm=float(z["speed_rpm"]),
-                             options=opts, **arrays)
+            return ClassData(key, str(z["label"]), specs=_specs_of(key, plants), plants=plants,
+                             speed_rpm=float(z["speed_rpm"]), **arrays)
         except (OSError, ValueError, KeyError):
             pass  # an unreadable cache entry is rebuilt
     data = CLASSES[key][0](key, size, seed, drawn, False)
@@ -535,16 +546,16 @@ def _cached_class(key: str, size: int, seed: int, drawn: bool) -> ClassData:
 
 
 def _specs_of(key: str, plants) -> tuple:
-    """(specs per item, options) of a cached class, rebuilt as its builder makes them."""
+    """The specs per item of a cached class, rebuilt as its builder makes them."""
     n = len(plants)
     if key in ("mean-1deg", "mean-0.25deg", "closed-only", "mpa-csv", "mass-spread"):
-        return (si_spec(),) * n, {}
+        return (si_spec(),) * n
     if key == "ci-boost":
-        return (engine_spec_for(ci_plant(), "ci-130mm-boost"),) * n, {}
+        return (_ci_spec(),) * n
     if key == "unpegged":
-        return (engine_spec_for(ci_plant(2.3e5, residual_fraction=0.15), "ci-130mm-egr"),) * n, {}
-    by = {x: engine_spec_for(hcci_plant(x), f"hcci-egr-{round(100 * x)}") for x in HCCI_RESIDUALS}
-    return tuple(by[p.residual_fraction] for p in plants), {}
+        return (engine_spec_for(_unpegged_plant(), "ci-130mm-egr"),) * n
+    by = _hcci_specs()
+    return tuple(by[p.residual_fraction] for p in plants)
 
 
 # ------------------------------------------------------------------------------ estimators
@@ -553,7 +564,24 @@ def _item_options(data: ClassData, i: int, method: str) -> dict:
     model has no residual gas and refuses the option)."""
     if data.key == "hcci-egr" and method != "hgo":
         return dict(residual_fraction=min(data.plants[i].residual_fraction, MAX_RESIDUAL_OPTION))
-    return dict(data.options)
+    return {}
+
+
+def estimate_items(data: ClassData, method: str, n: int | None = None) -> list:
+    """``method`` on the first ``n`` items (default all), the items of one file in one call with
+    the file's prior: one (CycleEstimate or None, error message) per item, in order."""
+    n = data.n_items if n is None else n
+    idx = np.arange(n)
+    cycles = [None] * n
+    for f in dict.fromkeys(data.file_ids[:n].tolist()):
+        rows = idx[data.file_ids[:n] == f]
+        i0 = int(rows[0])
+        out = run_estimator(method, "compression", data.theta, data.pressure[rows], data.specs[i0],
+                            data.speed_rpm, prior_temperature=float(data.priors[i0]),
+                            prior_temperature_std=PRIOR_STD, **_item_options(data, i0, method))
+        for j, c in zip(rows, out):
+            cycles[int(j)] = c
+    return cycles
 
 
 def run_class(data: ClassData, methods=METHODS, caps=None) -> dict:
@@ -578,16 +606,7 @@ def run_class(data: ClassData, methods=METHODS, caps=None) -> dict:
     for name in names:
         t0 = time.perf_counter()
         n = min(data.n_items, caps.get(name, data.n_items))
-        idx = np.arange(n)
-        cycles = [None] * n
-        for f in dict.fromkeys(data.file_ids[:n].tolist()):
-            rows = idx[data.file_ids[:n] == f]
-            i0 = int(rows[0])
-            out = run_estimator(name, "compression", data.theta, data.pressure[rows], data.specs[i0],
-                                data.speed_rpm, prior_temperature=float(data.priors[i0]),
-                                prior_temperature_std=PRIOR_STD, **_item_options(data, i0, name))
-            for j, c in zip(rows, out):
-                cycles[int(j)] = c
+        cycles = estimate_items(data, name, n)
         r = mm.metrics(data.truths[:n], cycles)
         ok = [c is not None and c.ok for c, _ in cycles]
         r["items"] = n
