@@ -41,8 +41,8 @@ from enclosed_mass.models.virtual_engine import solve_operating_point
 from enclosed_mass.models.description import Uncertainty, load_engine
 from enclosed_mass.estimators import estimate
 from enclosed_mass.models.reduced_model import simulate_reduced
+from enclosed_mass.studies.metrics import error_figures
 
-WRONG, WRONG_SIGMAS = 0.10, 3.0
 BAR = 1e5
 
 
@@ -66,17 +66,14 @@ def figures(truth, cycles):
     out["settling_ms"] = float(np.nanmedian(settle) * 1e3) if np.isfinite(settle).any() else math.nan
     out["lambda"] = float(np.median([c.diagnostics.get("lam", math.nan) for c in ok]))
     if truth is not None:
-        e = m / truth - 1
-        fin = np.isfinite(se)
-        out["bias_pct"] = float(np.mean(e) * 100)
-        out["rms_pct"] = float(np.sqrt(np.mean(e**2)) * 100)
-        out["coverage"] = float(np.mean(np.abs(e[fin]) <= 1.96 * se[fin] / truth)) if fin.any() else math.nan
+        f = error_figures(m, se, truth)
+        out["bias_pct"] = f.bias * 100
+        out["rms_pct"] = f.rms * 100
+        out["coverage"] = f.coverage
         if np.isfinite(sn).any():
-            s_n = np.array(sn)
-            out["noise_coverage"] = float(np.mean(np.abs(e) <= 1.96 * s_n / truth))
-        wrong = (np.abs(e) > WRONG) & (np.abs(e) > WRONG_SIGMAS * np.where(fin, se / truth, 0.0))
-        out["confident_wrong"] = int(np.sum(wrong & fin))
-        out["wrong_without_se"] = int(np.sum(wrong & ~fin))
+            out["noise_coverage"] = float(np.mean(np.abs(f.errors) <= 1.96 * np.array(sn) / truth))
+        out["confident_wrong"] = f.confident_wrong
+        out["wrong_without_se"] = f.wrong_without_se
     return out
 
 
@@ -182,10 +179,10 @@ def mismatch_full(n, out, with_ideal_gas=True, names=None):
     """Every mismatch-bench condition (``studies.mismatch.conditions()``) with the observer only
     (and ``ideal-gas-ivc``, the prior-only estimate it falls back to, on the same traces):
     status counts, bias, RMS, median SE, 95 % coverage, CWN, and the observer's median weight
-    and information share. Calls the bench's own ``condition_traces``, ``run_estimator`` and
+    and information share. Calls the bench's own ``condition_traces``, ``run_cycles`` and
     ``metrics`` (the same traces, priors and figures as ``run_condition``)."""
     from enclosed_mass.studies import mismatch as mm
-    from enclosed_mass.studies.harness import PRIOR_TEMPERATURE_STD, run_estimator
+    from enclosed_mass.studies.harness import PRIOR_TEMPERATURE_STD, run_cycles
 
     methods = [("hgo-robust", "hgo")] + ([("ideal-gas-ivc", "ideal-gas-ivc")] if with_ideal_gas else [])
     print(f"\n== mismatch bench, every condition, {n} cycles per condition (seed {mm.SEED})")
@@ -196,11 +193,8 @@ def mismatch_full(n, out, with_ideal_gas=True, names=None):
         tr = mm.condition_traces(cond, n, mm.SEED)
         for key, method in methods:
             t0 = time.process_time()
-            cycles = []
-            for i in range(n):
-                cycles += run_estimator(method, "compression", tr["theta"], tr["pressure"][i], tr["spec"],
-                                        cond.speed_rpm, prior_temperature=float(tr["priors"][i]),
-                                        prior_temperature_std=PRIOR_TEMPERATURE_STD)
+            cycles, _ = run_cycles(method, "compression", tr["theta"], tr["pressure"][:n], tr["priors"][:n], tr["spec"],
+                                   cond.speed_rpm, prior_temperature_std=PRIOR_TEMPERATURE_STD)
             cpu = time.process_time() - t0
             r = mm.metrics(tr["truth"], cycles)
             ok = [c for c, _ in cycles if c is not None and c.ok]

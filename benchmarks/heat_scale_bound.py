@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from enclosed_mass.studies import mismatch as mm
-from enclosed_mass.studies.harness import run_estimator
+from enclosed_mass.studies.harness import run_cycles
 
 
 def main():
@@ -28,9 +28,9 @@ def main():
             continue
         tr = mm.condition_traces(cond, a.cycles, mm.SEED + 7919 * k)  # the bench's seeds
         groups = {"upper bound (model_misfit)": [], "inside or lower bound (ok)": []}
-        for i in range(a.cycles):
-            (c, msg), = run_estimator(m.method, m.window, tr["theta"], tr["pressure"][i], tr["spec"],
-                                      cond.speed_rpm, prior_temperature=float(tr["priors"][i]), **m.options)
+        cycles, _ = run_cycles(m.method, m.window, tr["theta"], tr["pressure"][:a.cycles], tr["priors"][:a.cycles],
+                               tr["spec"], cond.speed_rpm, **m.options)
+        for i, (c, _msg) in enumerate(cycles):
             d = c.diagnostics if c is not None else {}
             if c is None or "standard_error_total" not in d:
                 continue

@@ -24,13 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from enclosed_mass.models.virtual_engine import simulate
 from enclosed_mass.models.description import load_engine
 from enclosed_mass.estimators import estimate
 from enclosed_mass.io import read_pressure
 
-POINTS = [(1000.0, 11.0), (2000.0, 10.0), (3000.0, 6.0), (4000.0, 3.0), (2000.0, 2.0), (5000.0, 4.0)]
-NOISE = 0.05e5  # [Pa]
+from bench_simulate_estimate import NOISE, POINTS, trace_point  # noqa: E402 (the same six points and traces)
+
 YANMAR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "yanmar-l100v"
 YANMAR_SPEED = 1800.0  # [rpm]
 
@@ -69,10 +68,7 @@ def main(argv=None):
     records = []
     with tempfile.TemporaryDirectory() as tmp:
         for speed, imep in POINTS:
-            trace, _ = simulate(spec, speed, imep=imep * 1e5)
-            path = Path(tmp) / "sim.csv"
-            trace.to_csv(path)
-            data = read_pressure(path)
+            data, _ = trace_point(spec, speed, imep, Path(tmp))
             noisy = data.pressure[0] + NOISE * rng.standard_normal((args.cycles, data.theta.size))
             records += _records(f"sim {speed:g} rpm {imep:g} bar", data.theta, data.pressure, spec, speed, methods)
             records += _records(f"sim {speed:g} rpm {imep:g} bar noisy", data.theta, noisy, spec, speed, methods)

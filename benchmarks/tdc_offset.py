@@ -27,9 +27,9 @@ import numpy as np
 from enclosed_mass.physics import geometry as geo
 from enclosed_mass.io.conditions import prepare_pressure
 from enclosed_mass.models.description import Indicating, load_engine
+from enclosed_mass.physics.angles import RAD_PER_DEG as DEG
 from enclosed_mass.calibrate.tdc import MotoredEngine, default_window, tdc_offset, tdc_offset_of_engine
 
-DEG = math.pi / 180
 SHIFTS = (-2.0, 0.7, 2.0)
 SPEEDS = (2000.0, 4000.0)
 BRAKE_TORQUE = 18.0  # [N m], fired-18nm-dme.txt
