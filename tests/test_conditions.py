@@ -116,6 +116,7 @@ def test_estimate_flag_errors(sweep, tmp_path, capsys):
     ("file,speed_rpm,boost_bar\na.csv,2000,1\n", ["unknown column", "boost_bar", "tdc_offset_deg"]),
     ("speed_rpm\n2000\n", ["missing column", "file"]),
     ("file,tdc_offset_deg\na.csv,9\n", ["row 1", "tdc_offset_deg", "out of range"]),
+    ("file,speed_rpm\na.csv,25000\n", ["row 1", "speed_rpm", "accepted 100 to 20000"]),  # the estimators' range
     ("file,intake_pressure_bar\na.csv,x\n", ["row 1", "not a number"]),
     ("file,angle_convention\na.csv,crank\n", ["row 1", "angle_convention"]),
     ("file\na.csv\na.csv\n", ["row 2", "listed twice"]),

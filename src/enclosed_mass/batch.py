@@ -1126,11 +1126,6 @@ def _conditions_of(files, conditions, speed):
         slow = [f for f, c in out.items() if not math.isfinite(c.speed_rpm)]
         if slow:
             raise ValueError(f"speed_rpm: not given and not in the conditions of {slow[:5]}")
-    from .estimators.options import check_speed
-
-    for c in out.values():
-        if math.isfinite(c.speed_rpm):
-            check_speed(c.speed_rpm)
     return out
 
 

@@ -292,7 +292,12 @@ def resample(theta, pressure, new_theta, kind="linear"):
     raise ValueError(f"unknown kind {kind!r}; expected 'linear' or 'cubic'")
 
 
-def peg_to_intake(theta, pressure, intake_pressure, window=(-190 * RAD_PER_DEG, -170 * RAD_PER_DEG)):
+INTAKE_BDC_WINDOW = (-190.0 * RAD_PER_DEG, -170.0 * RAD_PER_DEG)
+"""Angles [rad] around intake BDC (+- 10 deg) whose mean pressure :func:`peg_to_intake` pegs to
+the intake pressure by default."""
+
+
+def peg_to_intake(theta, pressure, intake_pressure, window=INTAKE_BDC_WINDOW):
     """Peg (absolute-reference) pressure to the intake manifold pressure near intake BDC.
 
     The offset makes the mean pressure over ``window`` equal ``intake_pressure``; it

@@ -123,14 +123,14 @@ from .hgo import settled_start_index
 from .ideal_gas import engine_prior_temperature
 from .kalman_kernels import I_HEAT, I_M, I_OFFSET, I_T, NX, FilterModel, FilterPriors, FilterTrace
 from .mle import fitted_model
-from .mle_solver import solve_least_squares
+from .mle_solver import solve_from
 from .options import EstimateOptions, resolve_options
 from .pipeline import (UNKNOWNS, bad_samples, cycle_sigmas, failed, heat_scale_message, heat_scale_pinned, on_bound,
-                       prior_only_reference, reweighted_sigma, run_cycles, scaled_start, warm_start)
+                       prior_only_reference, reweighted_sigma, run_cycles, warm_start)
 from .settings import DEFAULT_SETTINGS, NumericalSettings
 from .setup import FitSetup, checked_setup
 from .noise import assess_noise
-from .uncertainty import apply_error_budget, description_models, pinv_symmetric
+from .uncertainty import apply_error_budget, description_models
 
 __all__ = ["ekf_estimate", "kalman_setup", "setup_key", "build_models", "run_filter", "filter_model", "filter_priors", "ivc_temperature", "smoothed_fit",
            "innovation_consistency",
@@ -316,15 +316,11 @@ def _smooth(model, pressure, start, names, sigma, prior_mean, prior_std, max_nfe
     x0 = start.vector(names)
     if not (math.isfinite(float(x0.sum())) and math.isfinite(float(p.sum()))):  # a sum: any NaN or inf
         return start, None, None
-    scale, lo, hi, u0 = scaled_start(x0, names)
     priors = [(n, m, sd) for n, m, sd in zip(names, prior_mean, prior_std) if sd]
-    res = solve_least_squares(model, p, u0, names, scale, lo, hi, sigma, priors=priors, max_nfev=max_nfev,
-                              fixed=start)
-    info = res.information() if res.status > 0 else None
-    if info is None or not math.isfinite(float(info.sum())):  # a sum: any NaN or inf
+    res, scale = solve_from(model, p, start, names, sigma, priors=priors, max_nfev=max_nfev)
+    if res.status <= 0 or not math.isfinite(float(res.information().sum())):  # a sum: any NaN or inf
         return start, None, res
-    cov = pinv_symmetric(info, rcond=1e-13) * (scale[:, None] * scale[None, :])
-    return start.with_vector(names, res.x * scale), cov, res
+    return start.with_vector(names, res.x * scale), res.covariance(scale), res
 
 
 def innovation_consistency(innovations, noise_correlation_time: float,

@@ -20,12 +20,12 @@ command line), and a refusal lists the columns found.
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import dataclass
 
 from enclosed_mass.io import _common as c
 from enclosed_mass.io.pressure_data import PressureFileError
+from enclosed_mass.physics.angles import DEG_PER_RAD
 
 __all__ = [
     "ANGLE_KEYS",
@@ -65,7 +65,7 @@ CYCLE_KEYS = frozenset({
 
 _ANGLE_UNITS = {
     "deg": 1.0, "degree": 1.0, "degrees": 1.0, "°": 1.0, "°ca": 1.0, "°kw": 1.0, "degca": 1.0,
-    "degcrank": 1.0, "°crank": 1.0, "cad": 1.0, "grad": 1.0, "gradkw": 1.0, "rad": 180.0 / math.pi,
+    "degcrank": 1.0, "°crank": 1.0, "cad": 1.0, "grad": 1.0, "gradkw": 1.0, "rad": DEG_PER_RAD,
 }
 _NO_UNIT = {"", "-", "--", "1", "none", "#", "no", "nr"}
 _BRACKETS = tuple(

@@ -23,19 +23,18 @@ from pathlib import Path
 
 import numpy as np
 
+from ..estimators.options import SPEED_RANGE
 from ..models.description import PEGGING_CHOICES, EngineSpec
 from ..physics.angles import CONVENTIONS as ANGLE_CONVENTIONS
 from ._common import PRESSURE_UNITS
 
-__all__ = ["RunConditions", "CONDITION_COLUMNS", "CONDITION_RANGES", "ConditionsFileError", "PEG_WINDOW", "read_table", "number",
+__all__ = ["RunConditions", "CONDITION_COLUMNS", "CONDITION_RANGES", "ConditionsFileError", "read_table", "number",
            "parse_conditions", "read_conditions", "engine_at", "prepare_pressure", "pegging_fields"]
 
 CONDITION_COLUMNS = ("file", "speed_rpm", "intake_pressure_bar", "intake_temperature_K", "ignition_deg",
                      "tdc_offset_deg", "angle_convention", "pressure_unit")
 """Columns of a conditions table (``file`` required, the rest optional; an empty cell: not stated)."""
-PEG_WINDOW = (-190.0 * math.pi / 180.0, -170.0 * math.pi / 180.0)
-"""Angles [rad] averaged by ``pegging = "intake"`` (intake BDC +- 10 deg)."""
-CONDITION_RANGES = {"speed_rpm": (1.0, 50.0, 30000.0), "intake_pressure_bar": (1e5, 0.05, 20.0),
+CONDITION_RANGES = {"speed_rpm": (1.0, *SPEED_RANGE), "intake_pressure_bar": (1e5, 0.05, 20.0),
                     "intake_temperature_K": (1.0, 200.0, 500.0), "ignition_deg": (1.0, -720.0, 720.0),
                     "tdc_offset_deg": (1.0, -5.0, 5.0)}
 """Numeric column -> (factor to SI, low, high), the range at the column's unit (also the
@@ -233,7 +232,7 @@ def prepare_pressure(theta, pressure, spec: EngineSpec):
     r"""The data corrections of ``spec.indicating``: the TDC offset (the grid moved to the corrected
     angles :math:`\theta - \delta`) and ``pegging = "intake"``
     (:func:`~enclosed_mass.preprocessing.peg_to_intake` at the engine's intake pressure over
-    :data:`PEG_WINDOW`).
+    :data:`~enclosed_mass.preprocessing.INTAKE_BDC_WINDOW`).
 
     Parameters
     ----------
@@ -250,7 +249,7 @@ def prepare_pressure(theta, pressure, spec: EngineSpec):
     ValueError
         Intake pegging without samples at intake BDC.
     """
-    from ..preprocessing import peg_to_intake
+    from ..preprocessing import INTAKE_BDC_WINDOW, peg_to_intake
 
     ind = spec.indicating
     if ind.tdc_offset != 0.0:
@@ -259,13 +258,13 @@ def prepare_pressure(theta, pressure, spec: EngineSpec):
         theta = np.asarray(theta, dtype=float) - ind.tdc_offset
     if ind.pegging == "intake":
         theta = np.asarray(theta, dtype=float)
-        inside = (theta >= PEG_WINDOW[0]) & (theta <= PEG_WINDOW[1])
+        inside = (theta >= INTAKE_BDC_WINDOW[0]) & (theta <= INTAKE_BDC_WINDOW[1])
         if inside.sum() < 2:
             raise ValueError("pegging 'intake' needs samples at intake BDC (-190..-170 deg); the data cover "
                              f"{math.degrees(theta[0]):g}..{math.degrees(theta[-1]):g} deg: use pegging 'fit' or 'none'")
         p = np.asarray(pressure, dtype=float)
         # a cycle with NaN at BDC keeps NaN (bad_input from the estimator), never a wrong level
-        pressure, _ = peg_to_intake(theta, p, spec.boundary.intake_pressure, window=PEG_WINDOW)
+        pressure, _ = peg_to_intake(theta, p, spec.boundary.intake_pressure, window=INTAKE_BDC_WINDOW)
     return theta, pressure
 
 

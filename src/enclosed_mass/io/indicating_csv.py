@@ -30,6 +30,7 @@ from enclosed_mass.io import _common as c
 from enclosed_mass.io._docstrings import fill_doc
 from enclosed_mass.io.columns import find_named, parse_columns
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
+from enclosed_mass.physics.angles import DEG_PER_RAD
 
 __all__ = ["read_indicating_csv"]
 
@@ -175,7 +176,7 @@ def read_indicating_csv(
     if ukey in _DEG_UNITS:
         angle_factor = 1.0
     elif ukey == "rad":
-        angle_factor = 180.0 / np.pi
+        angle_factor = DEG_PER_RAD
     else:
         raise PressureFileError(
             source,

@@ -51,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
-from enclosed_mass.physics.angles import CYCLE_DEG
+from enclosed_mass.physics.angles import CYCLE_DEG, DEG_PER_RAD
 from enclosed_mass.io import _common as c
 from enclosed_mass.io._docstrings import fill_doc
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError, first_not_increasing
@@ -66,7 +66,7 @@ _SYNC_TIME, _SYNC_ANGLE = 1, 2
 _SYNC_NAMES = {0: "NONE", 1: "TIME", 2: "ANGLE", 3: "DISTANCE", 4: "INDEX"}
 _ANGLE_UNITS = {"": 1.0, "deg": 1.0, "°": 1.0, "degree": 1.0, "degrees": 1.0, "grad": 1.0,
                 "°ca": 1.0, "°crank": 1.0, "cad": 1.0, "°kw": 1.0, "kw": 1.0,
-                "rad": 180.0 / math.pi}
+                "rad": DEG_PER_RAD}
 _TIME_UNITS = {"": 1.0, "s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "μs": 1e-6,
                "ns": 1e-9}
 _TDC_DEG = {"tdc0": 0.0, "paper": 360.0}

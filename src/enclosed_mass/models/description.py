@@ -235,7 +235,7 @@ class Uncertainty:
     """
 
     compression_ratio: float = 0.3
-    tdc_phase: float = 0.3 * (math.pi / 180.0)
+    tdc_phase: float = 0.3 * RAD_PER_DEG
     cv_level: float = 0.015
     heat_transfer_scale: float = 0.3
     wall_temperature: float = 30.0

@@ -33,6 +33,7 @@ from scipy.integrate import odeint
 from scipy.optimize import brentq
 
 from ..physics import geometry as geo
+from ..physics.angles import DEG_PER_RAD
 from ..physics.combustion import heat_release_rate, wiebe_rate
 from .description import ASSUMED_DEFAULTS, EngineSpec, require_described
 from ..physics.heat_transfer import reduced_wall_heat_loss, wall_heat_loss, woschni_coefficient, woschni_gas_velocity
@@ -258,7 +259,7 @@ class Trace:
 
     # (column name, attribute, factor from SI to the column unit)
     COLUMNS = (
-        ("crank_angle_deg", "theta", 180.0 / math.pi),
+        ("crank_angle_deg", "theta", DEG_PER_RAD),
         ("time_ms", "time", 1e3),
         ("pressure_bar", "pressure", 1e-5),
         ("temperature_K", "temperature", 1.0),
@@ -341,7 +342,7 @@ class Summary:
 
     def to_json_dict(self) -> dict:
         """Summary in edge units (bar, deg, mg) with unit-suffixed keys."""
-        deg = 180.0 / math.pi
+        deg = DEG_PER_RAD
         return {
             "speed_rpm": self.speed_rpm,
             "intake_pressure_bar": self.intake_pressure * 1e-5,

@@ -85,7 +85,7 @@ OFFSET_PRIOR_STD = 0.3e5  # [Pa], the Kalman filters' default offset prior (for 
 #: 15 K, pegging 0.1 bar), so that every fixed condition is a one-sigma mismatch of the
 #: declaration and the drawn conditions draw from the same table
 DECLARED_GAMMA_LEVEL = 0.02  # [-], relative, of gamma (a cv level of about 7.7 % at gamma 1.35)
-DECLARED = dict(compression_ratio=0.5, tdc_phase=0.5 * math.pi / 180.0, heat_transfer_scale=0.3,
+DECLARED = dict(compression_ratio=0.5, tdc_phase=0.5 * RAD_PER_DEG, heat_transfer_scale=0.3,
                 wall_temperature=50.0, temperature_ivc=15.0, pegging=0.1e5)
 PLANT_RESOLUTION = math.radians(0.1)  # [rad], plant output grid
 DATA_RESOLUTION = math.radians(0.5)  # [rad], nominal export

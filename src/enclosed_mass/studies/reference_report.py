@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..physics.angles import DEG_PER_RAD
+
 __all__ = ["write_reference_report", "reference_markdown", "plot_reference_calibration", "plot_mass_smoothness",
            "virtual_engine_points",
            "cantera_plant_points", "cantera_file_spec", "MAP_POINTS", "CANTERA_MAP"]
@@ -144,7 +146,7 @@ _EDGE = {"temperature_ivc_offset": ("IVC temperature offset a0 (above the intake
          "temperature_ivc_per_rpm": ("IVC temperature per 1000 rpm a1", 1000.0, "K"),
          "temperature_ivc_per_pa": ("IVC temperature per bar of IVC pressure a2", 1e5, "K"),
          "compression_ratio": ("effective compression ratio", 1.0, "-"),
-         "tdc_phase": ("TDC phase (file angle of the true TDC)", 180.0 / math.pi, "deg"),
+         "tdc_phase": ("TDC phase (file angle of the true TDC)", DEG_PER_RAD, "deg"),
          "cv_scale": ("cv scale", 1.0, "-"),
          "residual_fraction": ("residual gas fraction (fresh-air references)", 1.0, "-"),
          "pegging": ("pressure level error (pegging), subtracted from the data", 1e-5, "bar")}
