@@ -27,7 +27,9 @@ def test_demo_writes_bench_results_and_report(tmp_path, capsys):
     md = (out / "report" / "report.md").read_text()
     assert "mass.png" in md and "net IMEP" in md
     assert "<img src='pv.png'" in (out / "report" / "report.html").read_text()
-    assert "true" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "true" in out and "estimates: " in out  # what the estimates rest on (fit or prior-only)
+    assert "What the ok cycles' estimates rest on: " in md
 
 
 def test_simulate_cycles_then_estimate_with_report(tmp_path, capsys):

@@ -164,6 +164,31 @@ def test_a_cycle_the_fit_cannot_serve_gets_the_prior_only_estimate(plant):
     assert abs(c.mass / ref.mass - 1) < 0.05 and c.standard_error > 0
 
 
+def test_source_counts_say_what_each_ok_cycle_rests_on(plant):
+    """The fit's own estimate, the fit's level at the IVC-temperature prior and the prior-only
+    estimate are told apart from each cycle's diagnostics; failed cycles are not counted; the
+    ideal-gas method is prior-only on every cycle."""
+    from enclosed_mass.estimators.base import CycleEstimate, EstimateResult
+
+    win = (-2.0, -0.5)
+
+    def cycle(status="ok", **diag):
+        return CycleEstimate(1e-4 if status == "ok" else math.nan, 1e-6, status, 340.0, math.nan, win, "mle", diag)
+
+    res = EstimateResult((cycle(estimate_source="mle"), cycle(estimate_source="mle", temperature_at_prior=1.0),
+                          cycle(estimate_source="prior-only"), cycle(estimate_source="prior-only"),
+                          cycle("bad_input"), cycle()), "mle")
+    assert res.source_counts() == {"fit": 2, "fit, IVC temperature at its prior": 1, "prior-only": 2}
+    spec, trace, _ = plant
+    p = _noisy(trace, 0.02e5, 3)
+    assert estimate((trace.theta, p), spec, 3000.0, method="ideal-gas-ivc").source_counts() == {"prior-only": 3}
+    pinned = estimate((trace.theta, p), spec, 3000.0, method="mle", prior_temperature=590.0,
+                      prior_temperature_std=0.01)
+    sources = pinned.source_counts()
+    assert sum(sources.values()) == int(pinned.ok.sum())
+    assert sources.get("prior-only", 0) == sum(c.message.startswith("prior-only: ") for c in pinned if c.ok)
+
+
 def test_mle_mass_prior_pulls_and_shrinks(plant):
     spec, trace, s = plant
     p = _noisy(trace, 0.05e5, 2)

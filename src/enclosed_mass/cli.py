@@ -512,9 +512,11 @@ def _cmd_estimate(a) -> int:
         from .cyclic_variation import mass_variation
 
         var = mass_variation(result.masses[ok], result.cycle_standard_errors[ok])
-        print(f"{data.n_cycles} cycles, {method}: mean mass {1e6 * var.mean:.2f} mg, "
+        sources = result.source_counts()
+        print(f"{data.n_cycles} cycles, {method}: mean mass {1e6 * result.masses[ok].mean():.2f} mg, "
               f"mean standard error {1e6 * result.standard_errors[ok].mean():.2f} mg "
-              f"({1e6 * np.nanmean(result.cycle_standard_errors[ok]):.2f} mg of it independent between cycles)")
+              f"({1e6 * np.nanmean(result.cycle_standard_errors[ok]):.2f} mg of it independent between cycles); "
+              "estimates: " + ", ".join(f"{k} {v}" for k, v in sources.items()))
         if var.cycles >= 3:
             print(f"cycle-to-cycle CoV of trapped mass {100 * var.cov:.2f} % +- {100 * var.cov_standard_error:.2f} % "
                   f"(the estimates' own cycle noise removed; as estimated {100 * var.cov_observed:.2f} %)")
@@ -677,10 +679,15 @@ def _cmd_demo(a) -> int:
     print(f"example bench file: {d['engine']}, {d['speed_rpm']:g} rpm, IMEP {d['imep_bar']:g} bar, {a.cycles} cycles, "
           f"noise {d['noise_bar']:g} bar, offset {d['offset_bar']:g} bar, burn variation {d['cycle_variation_pct']:g} %")
     s = run_demo(a.out, n_cycles=a.cycles)
-    print(f"estimated ({_status_line(s['status_counts'])}): mean trapped mass {s['mean_mass_mg']:.2f} mg "
-          f"(true {s['true_mass_mg']:.2f} mg), net IMEP {s['mean_imep_net_bar']:.3f} bar "
-          f"(true {s['true_imep_net_bar']:.3f} bar)")
+    print(f"estimated ({_status_line(s['status_counts'])}): mean trapped mass {s['mean_mass_mg']:.2f} mg, "
+          f"standard error {s['mean_standard_error_mg']:.2f} mg (true {s['true_mass_mg']:.2f} mg), net IMEP "
+          f"{s['mean_imep_net_bar']:.3f} bar (true {s['true_imep_net_bar']:.3f} bar); estimates: "
+          + ", ".join(f"{k} {v}" for k, v in s["source_counts"].items()))
     print("wrote " + ", ".join(s["files"]))
+    if s["source_counts"].get("prior-only"):
+        print("prior-only: the fit added nothing to the engine file's IVC-temperature prior; a bench reference at "
+              "a few steady points narrows that prior: 'enclosed-mass calibrate-reference POINTS.csv --out "
+              "CALIBRATED.toml'")
     print("next: your own file with 'enclosed-mass estimate FILE --speed RPM --engine ENGINE.toml --out results.csv "
           "--report report'; the paper's observer study with 'enclosed-mass reproduce --out DIR'")
     return 0

@@ -40,12 +40,15 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["STATUSES", "CYCLE_COLUMNS", "Diagnostics", "MleDiagnostics", "IdealGasDiagnostics", "KalmanDiagnostics",
+__all__ = ["STATUSES", "SOURCES", "CYCLE_COLUMNS", "Diagnostics", "MleDiagnostics", "IdealGasDiagnostics", "KalmanDiagnostics",
            "CycleEstimate", "EstimateResult", "uniform_step", "as_cycles", "resolve_window",
            "window_indices"]
 
 STATUSES = ("ok", "not_settled", "diverged", "bad_input", "window_not_covered", "model_misfit",
             "implausible_temperature")
+
+SOURCES = ("fit", "fit, IVC temperature at its prior", "prior-only")
+"""What an ``ok`` cycle's estimate rests on (:meth:`EstimateResult.source_counts`)."""
 
 CYCLE_COLUMNS = ("cycle", "mass_kg", "standard_error_kg", "cycle_standard_error_kg", "temperature_ivc_K", "settled_angle_rad", "status",
                  "method", "message", "window_start_rad", "window_end_rad")
@@ -297,6 +300,31 @@ class EstimateResult:
         for c in self.cycles:
             out[c.status] += 1
         return out
+
+    def source_counts(self) -> dict[str, int]:
+        """Number of ``ok`` cycles per source of their estimate, in :data:`SOURCES` order (only
+        those that occur).
+
+        ``"fit"``: the method's own estimate (the fit's joint posterior or its fixed-description
+        fit); ``"fit, IVC temperature at its prior"``: the fit's pressure level at the
+        IVC-temperature prior (model-form error: the compression's shape did not tell the
+        temperature); ``"prior-only"``: the pegged ideal-gas estimate at that prior, where the
+        fit added nothing (its message says why). From each cycle's diagnostics
+        ``estimate_source`` and ``temperature_at_prior``; a method that sets neither counts as
+        ``"fit"``.
+        """
+        out = {s: 0 for s in SOURCES}
+        for c in self.cycles:
+            if not c.ok:
+                continue
+            d = c.diagnostics
+            if d.get("estimate_source", c.method) == "prior-only":
+                out["prior-only"] += 1
+            elif d.get("temperature_at_prior", 0.0):
+                out["fit, IVC temperature at its prior"] += 1
+            else:
+                out["fit"] += 1
+        return {k: v for k, v in out.items() if v}
 
     @property
     def cycle_numbers(self) -> np.ndarray:

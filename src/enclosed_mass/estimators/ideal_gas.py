@@ -179,7 +179,8 @@ def ideal_gas_cycles(theta, pressure_2d, spec: EngineSpec, options: EstimateOpti
             f"or a hotter charge than assumed; counted in the error ({100 * level:.2g} %)")
         cycles.append(CycleEstimate(m, m * rel, "ok", t_ivc, nan, window, "ideal-gas-ivc",
                                     IdealGasDiagnostics(pressure_ivc=pv / vol_mean, sigma=s,
-                                                        extras={"relative_intake_level": level}), msg,
+                                                        extras={"relative_intake_level": level,
+                                                                "estimate_source": "prior-only"}), msg,
                                     cycle_standard_error=m * rel_noise))
     return EstimateResult(tuple(cycles), "ideal-gas-ivc",
                           {"temperature_ivc": t_ivc, "temperature_std": t_std, "r": r,

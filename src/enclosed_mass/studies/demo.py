@@ -36,8 +36,9 @@ def run_demo(out, *, n_cycles: int = DEMO_POINT["cycles"], report: bool = True, 
 
     Returns
     -------
-    dict with ``files`` (paths written), ``status_counts``, ``mean_mass_mg``,
-    ``true_mass_mg``, ``mean_imep_net_bar``, ``true_imep_net_bar``
+    dict with ``files`` (paths written), ``status_counts``, ``source_counts``
+    (:meth:`~enclosed_mass.estimators.base.EstimateResult.source_counts`), ``mean_mass_mg``,
+    ``mean_standard_error_mg``, ``true_mass_mg``, ``mean_imep_net_bar``, ``true_imep_net_bar``
     """
     from .. import analysis
     from ..models.description import load_engine
@@ -76,7 +77,8 @@ def run_demo(out, *, n_cycles: int = DEMO_POINT["cycles"], report: bool = True, 
     ok = result.ok
     return {"files": [str(f) for f in files], "status_counts": {k: v for k, v in result.status_counts().items() if v},
             "mean_mass_mg": float(np.mean(result.masses[ok]) * 1e6) if ok.any() else math.nan,
-            "true_mass_mg": truth["trapped_mass_mg"],
+            "mean_standard_error_mg": float(np.mean(result.standard_errors[ok]) * 1e6) if ok.any() else math.nan,
+            "source_counts": result.source_counts(), "true_mass_mg": truth["trapped_mass_mg"],
             "mean_imep_net_bar": float(np.nanmean(result.metrics.imep_net) * 1e-5),
             "true_imep_net_bar": truth["imep_net_bar"]}
 

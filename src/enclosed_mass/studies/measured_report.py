@@ -220,6 +220,11 @@ def write_measured_report(result, data, spec, speed_rpm: float, folder, title: s
                   f"| MFB10 / 50 / 90 [deg] | {_stat(mt.mfb10, math.degrees(1.0))} / "
                   f"{_stat(mt.mfb50, math.degrees(1.0))} / {_stat(mt.mfb90, math.degrees(1.0))} |"]
     lines += ["", "Statuses: " + ", ".join(f"{k} {v}" for k, v in counts.items()), ""]
+    sources = result.source_counts()
+    if sources:
+        lines += ["What the ok cycles' estimates rest on: " + ", ".join(f"{k} {v}" for k, v in sources.items())
+                  + (" (prior-only: the pegged ideal-gas estimate at the IVC-temperature prior, where the fit "
+                     "added nothing to it; each cycle's message says why)" if "prior-only" in sources else ""), ""]
     if budget:
         lines += ["Error budget, standard-error contribution per term (mean over ok cycles): "
                   + ", ".join(f"{k} {1e6 * v:.3g} mg" for k, v in budget.items()), ""]

@@ -604,6 +604,7 @@ def _cycle_estimate(call, runs, c):
     tp, s_prior = float(call.prior[c]), call.prior_std
     if reading.refusal:
         tf, w, birge = fuse_temperature(nan, nan, tp, s_prior)
+        diag["estimate_source"] = "prior-only"
     else:
         tf, w, birge = fuse_temperature(reading.temperature, reading.std, tp, s_prior)
     inflation = birge if birge > 1 else 1.0
