@@ -158,3 +158,13 @@ def same_as_reference(d, reference):
     np.testing.assert_array_equal(d.cycle_ids, ref.cycle_ids)
     assert np.all(np.isfinite(masses))
     np.testing.assert_allclose(reader_masses(d), masses, rtol=1e-9)
+
+
+def fits_own_diagnostics(diag) -> dict:
+    """The fit's diagnostics with its own budget: a prior-only result keeps it as ``fit_budget_*``
+    (its ``budget_*`` are the ideal gas law's)."""
+    d = diag.as_dict()
+    if d.get("estimate_source") == "prior-only":
+        d = {k: v for k, v in d.items() if not k.startswith("budget_")}
+        d.update({k[len("fit_"):]: v for k, v in list(d.items()) if k.startswith("fit_budget_")})
+    return d

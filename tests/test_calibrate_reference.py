@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 import pytest
+from helpers import fits_own_diagnostics
 
 from enclosed_mass.models.description import load_engine
 from enclosed_mass.estimators import estimate
@@ -344,7 +345,7 @@ def test_calibrated_mle_groups_cycles_and_counts_the_description_once(calibrated
         # (the fits' own errors: either result may be the prior-only floor, the same for both)
         assert (res.cycles[c].diagnostics["standard_error_consider"]
                 < alone.cycles[0].diagnostics["standard_error_consider"])
-    d = res.cycles[0].diagnostics
+    d = fits_own_diagnostics(res.cycles[0].diagnostics)  # the fit's terms (also under a prior-only floor)
     assert d["budget_compression_ratio"] == 0.0 and d["budget_tdc_phase"] == 0.0
     assert d["budget_cv_level"] == 0.0 and d["budget_wall_temperature"] == 0.0
 

@@ -189,6 +189,21 @@ def test_source_counts_say_what_each_ok_cycle_rests_on(plant):
     assert sources.get("prior-only", 0) == sum(c.message.startswith("prior-only: ") for c in pinned if c.ok)
 
 
+@pytest.mark.parametrize("offset_bar", [0.0, 0.3])
+def test_a_prior_only_budget_adds_up_to_its_standard_error(paper_engine, offset_bar):
+    """The ideal gas law's budget terms (IVC-temperature prior, noise, pegging, IVC level, and the
+    polytropic level doubt of an unpegged trace) are the reported standard error in quadrature."""
+    spec = paper_engine
+    trace, _ = E.solve_operating_point(spec, 3000.0, 6e5, ignition=IGN, resolution=math.radians(0.2))
+    p = _noisy(trace, 0.02e5, 3) + offset_bar * 1e5
+    for c in estimate((trace.theta, p), spec, 3000.0, method="ideal-gas-ivc"):
+        terms = {k: v for k, v in c.diagnostics.extras.items() if k.startswith("budget_")}
+        assert math.sqrt(sum(v * v for v in terms.values())) == pytest.approx(c.standard_error, rel=1e-9)
+        assert terms["budget_temperature_ivc"] == pytest.approx(
+            c.mass * spec.uncertainty.temperature_ivc / c.temperature_ivc, rel=1e-9)
+        assert ("budget_level_doubt" in terms) == (offset_bar > 0)
+
+
 def test_mle_mass_prior_pulls_and_shrinks(plant):
     spec, trace, s = plant
     p = _noisy(trace, 0.05e5, 2)

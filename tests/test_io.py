@@ -1,6 +1,7 @@
 """Pressure-file readers and writer: formats, validation, errors, fuzzing, real data."""
 
 import dataclasses
+import math
 import pickle
 import textwrap
 from pathlib import Path
@@ -25,6 +26,7 @@ from enclosed_mass.io import (
     read_pressure,
     write_long_csv,
 )
+from enclosed_mass.io.plausibility import POLYTROPIC_EXPONENT_RANGE, compression_exponent
 
 YANMAR = Path(__file__).resolve().parents[2] / "shared" / "data" / "yanmar-l100v"
 DEG = np.pi / 180
@@ -886,6 +888,35 @@ def test_plausibility_recognises_gauge_pressure(offset_bar):
     pegged, _ = pp.peg_to_intake(d.theta, d.pressure, spec.boundary.intake_pressure)
     fixed = PressureData(d.theta, pegged, d.cycle_ids, source_unit="bar")
     assert check_pressure_plausibility(fixed, spec) == ()
+
+
+@pytest.mark.parametrize("offset_bar", [0.3, -0.3])
+def test_plausibility_takes_an_unpegged_level_the_fits_offset_can_take(offset_bar):
+    """A level error bends the plain exponent out of its band (1.03 / 1.86 here); polytropic
+    with an offset and plausible as read and corrected, the trace passes: the fits take the
+    offset (issue 19: unpegged part-load files were refused)."""
+    spec = load_engine()
+    th, p = _compression_trace(spec, p_in=0.6e5)
+    d = _data(th, p + offset_bar * 1e5)
+    g = spec.geometry
+    vol = geometry.volume(th, g.bore, g.stroke, g.rod, g.compression_ratio)
+    n = compression_exponent(th, np.median(d.pressure, axis=0), vol, (spec.valves.intake.closes, math.radians(-30)))
+    assert not POLYTROPIC_EXPONENT_RANGE[0] <= n <= POLYTROPIC_EXPONENT_RANGE[1]
+    assert check_pressure_plausibility(d, spec) == ()
+
+
+def test_plausibility_gauge_advice_names_the_offset_and_intake_pegging_is_applied_first():
+    """A throttled trace 0.3 bar low reads 0.05 x the intake pressure at BDC: refused with the
+    offset the compression implies (not the intake pressure's 1 bar); pegged to the run's
+    intake pressure (``[indicating] pegging = "intake"``, ``--pegging intake``) it passes."""
+    spec = load_engine()
+    th, p = _compression_trace(spec, p_in=0.35e5)
+    low = _data(th, p - 0.3e5)
+    (msg,) = check_pressure_plausibility(low, spec)
+    assert "gauge" in msg and "about 0.301 bar" in msg and "--pegging intake" in msg
+    run = spec.replace(boundary=dataclasses.replace(spec.boundary, intake_pressure=0.35e5),
+                       indicating=dataclasses.replace(spec.indicating, pegging="intake"))
+    assert check_pressure_plausibility(low, run) == ()
 
 
 def test_plausibility_flags_a_compression_that_does_not_fit_the_geometry():

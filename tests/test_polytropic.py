@@ -32,6 +32,24 @@ def test_offset_recovers_each_traces_level_error():
     np.testing.assert_allclose(dp, -errors, atol=1e-6)
 
 
+@pytest.mark.parametrize("error", [-0.3e5, 0.0, 0.2e5])
+def test_exponent_and_offset_recover_both_from_a_noisy_unpegged_trace(error):
+    rng = np.random.default_rng(3)
+    v = np.linspace(4e-4, 0.6e-4, 400)
+    p = 1e5 * (v[0] / v) ** 1.33 + error + 300.0 * rng.standard_normal(v.size)
+    n, dp, rms = polytropic.exponent_and_offset(v, p)
+    assert n == pytest.approx(1.33, abs=0.005) and dp == pytest.approx(-error, abs=0.01e5)
+    assert rms == pytest.approx(300.0, rel=0.1)  # the noise: the law explains the rest
+    # the plain slope reads the level error as another exponent
+    assert abs(polytropic.exponent(v, p) - 1.33) > 0.02 or error == 0.0
+
+
+def test_exponent_and_offset_is_nan_for_a_missing_pressure():
+    p = 1e5 * (V[0] / V) ** 1.3
+    p[2] = math.nan
+    assert all(math.isnan(x) for x in polytropic.exponent_and_offset(V, p))
+
+
 def test_offset_refuses_a_constant_volume():
     with pytest.raises(ValueError, match="constant"):
         polytropic.offset(np.linspace(1e5, 2e5, 5), np.full(5, 1e-4), 1.3)

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from helpers import fits_own_diagnostics
 
 from enclosed_mass.models import virtual_engine as E
 from enclosed_mass.models.description import Uncertainty
@@ -301,7 +302,7 @@ def test_budget_terms_equal_a_straightforward_reference(setup, unknowns):
     noisy = p[None, :] + 0.05e5 * rng.standard_normal((1, p.size))
     names = list(mle.information_set(unknowns))
     c = _mle(setup, noisy, sigma=0.05e5, unknowns=unknowns)[0]
-    d = c.diagnostics
+    d = fits_own_diagnostics(c.diagnostics)
     assert "budget_compression_ratio" in d, c.message
     fit = ModelParameters(mass=d["mass"], temperature_ivc=d["temperature_ivc"], offset=d.get("offset", 0.0),
                           heat_transfer_scale=d.get("heat_transfer_scale", 1.0))
@@ -343,7 +344,8 @@ def test_budget_terms_equal_a_straightforward_reference(setup, unknowns):
     check(est.diagnostics)
     # a budget step of 40 deg fails the check at every fit and is halved until it passes
     coarse = dataclasses.replace(DEFAULT_SETTINGS, budget_integration_step=math.radians(40.0))
-    check(_mle(setup, noisy, sigma=0.05e5, unknowns=unknowns, settings=coarse)[0].diagnostics)
+    check(fits_own_diagnostics(_mle(setup, noisy, sigma=0.05e5, unknowns=unknowns, settings=coarse)[0].diagnostics))
+
 
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 
 import numpy as np
 
@@ -70,9 +71,10 @@ def estimate(data, engine="paper-si-1.2", speed_rpm: float | None = None, *, met
 
     Parameters
     ----------
-    data : str, Path or PressureData
+    data : str, Path, PressureData or (theta, pressure)
         A pressure file of any supported format (read with :func:`enclosed_mass.read_pressure`
-        and ``read_options``) or data already read.
+        and ``read_options``), data already read, or arrays: theta (n,) [rad] (firing TDC at 0)
+        and pressure (cycles, n) or (n,) [Pa], cycles numbered from 1.
     engine : str, Path or EngineSpec
         Engine file (TOML), built-in engine name, or a loaded spec.
     speed_rpm : float [rpm], required
@@ -103,7 +105,13 @@ def estimate(data, engine="paper-si-1.2", speed_rpm: float | None = None, *, met
     if speed_rpm is None:
         raise ValueError("speed_rpm [rpm] is required")
     spec = engine if isinstance(engine, EngineSpec) else load_engine(engine)
-    if not isinstance(data, PressureData):
+    if isinstance(data, tuple) and len(data) == 2:
+        theta, pressure = np.asarray(data[0], dtype=float), np.atleast_2d(np.asarray(data[1], dtype=float))
+        data = PressureData(theta, pressure, np.arange(1, pressure.shape[0] + 1))
+    elif isinstance(data, (str, os.PathLike)):
         data = read_pressure(data, speed_rpm=speed_rpm, **(read_options or {}))
+    elif not isinstance(data, PressureData):
+        raise TypeError(f"data is a {type(data).__name__}; expected a file path, PressureData or "
+                        "(theta [rad], pressure [Pa]) arrays")
     result = run(data, spec, speed_rpm, method=method or DEFAULT_METHOD, **fields)
     return with_metrics(result, data, spec, speed_rpm)

@@ -180,7 +180,9 @@ def ideal_gas_cycles(theta, pressure_2d, spec: EngineSpec, options: EstimateOpti
         cycles.append(CycleEstimate(m, m * rel, "ok", t_ivc, nan, window, "ideal-gas-ivc",
                                     IdealGasDiagnostics(pressure_ivc=pv / vol_mean, sigma=s,
                                                         extras={"relative_intake_level": level,
-                                                                "estimate_source": "prior-only"}), msg,
+                                                                "estimate_source": "prior-only",
+                                                                **_budget(m, t_std / t_ivc, rel_noise,
+                                                                          offset_std / p_mean, level)}), msg,
                                     cycle_standard_error=m * rel_noise))
     return EstimateResult(tuple(cycles), "ideal-gas-ivc",
                           {"temperature_ivc": t_ivc, "temperature_std": t_std, "r": r,
@@ -301,10 +303,17 @@ def level_doubt(theta, pressure, spec: EngineSpec, masses, level, *, residual_fr
     return term, offset, offset_std
 
 
+def _budget(mass: float, temperature: float, noise: float, pegging: float, intake_level: float) -> dict:
+    """The ``budget_<term>`` diagnostics [kg] of an ideal-gas estimate of ``mass`` [kg] from its
+    relative terms [-] (the standard error is their quadrature sum)."""
+    return {"budget_temperature_ivc": mass * temperature, "budget_noise": mass * noise,
+            "budget_pegging": mass * pegging, "budget_intake_level": mass * intake_level}
+
+
 def with_level_doubt(estimate: CycleEstimate, term: float, offset: float, offset_std: float) -> CycleEstimate:
     """``estimate`` with the :func:`level_doubt` ``term`` [kg] in its standard error, the note in its
-    message and the term as ``level_doubt`` in its diagnostics (``offset``, ``offset_std`` [Pa]: the
-    shape's offset, for the note)."""
+    message and the term as ``level_doubt`` (and ``budget_level_doubt``) in its diagnostics
+    (``offset``, ``offset_std`` [Pa]: the shape's offset, for the note)."""
     import dataclasses
 
     note = (f"{LEVEL_DOUBT_NOTE} {offset * 1e-5:+.3g} bar off "
@@ -312,6 +321,6 @@ def with_level_doubt(estimate: CycleEstimate, term: float, offset: float, offset
             "--pegging intake or a fitting method (mle) corrects it")
     d = estimate.diagnostics
     if isinstance(d, Diagnostics):
-        d = dataclasses.replace(d, extras={**d.extras, "level_doubt": term})
+        d = dataclasses.replace(d, extras={**d.extras, "level_doubt": term, "budget_level_doubt": term})
     return dataclasses.replace(estimate, standard_error=math.hypot(estimate.standard_error, term), diagnostics=d,
                                message="; ".join(x for x in (estimate.message, note) if x))

@@ -1350,10 +1350,23 @@ def _pegged(prior_only: CycleEstimate, offset: float, offset_std: float, pegging
     rel2 = ((prior_only.standard_error / prior_only.mass) ** 2 - doubt**2 - (pegging / p) ** 2
             + (offset_std / (p - offset)) ** 2)
     diag["prior_only_pegged_offset"] = offset
+    d = prior_only.diagnostics
+    if isinstance(d, Diagnostics):  # its budget at the pegged level: the fit's offset error, no level doubt
+        scale = m / prior_only.mass
+        budget = {k: v * scale for k, v in d.extras.items() if k.startswith("budget_") and k != "budget_level_doubt"}
+        budget["budget_pegging"] = m * offset_std / (p - offset)
+        extras = {k: v for k, v in d.extras.items() if not k.startswith("budget_")}
+        prior_only = dataclasses.replace(prior_only, diagnostics=dataclasses.replace(d, extras={**extras, **budget}))
     return dataclasses.replace(prior_only, mass=float(m), standard_error=float(m * math.sqrt(max(rel2, 0.0))),
                                message="; ".join(x for x in (f"pegged with the fit's offset {offset * 1e-5:+.3g} bar",
                                                              *prior_only.message.split("; ")) if x
                                                  and not x.startswith(LEVEL_DOUBT_NOTE)))
+
+
+def _fit_budget(extras: dict, budget: dict) -> dict:
+    """A fit's ``extras`` with its ``budget_<term>`` entries renamed ``fit_budget_<term>`` and the
+    prior-only estimate's ``budget`` in their place."""
+    return {**{(f"fit_{k}" if k.startswith("budget_") else k): v for k, v in extras.items()}, **budget}
 
 
 def prior_only_estimate(prior_only: CycleEstimate, method: str, why: str, diagnostics=None, *,
@@ -1375,13 +1388,15 @@ def prior_only_estimate(prior_only: CycleEstimate, method: str, why: str, diagno
     -------
     CycleEstimate
     """
-    d = prior_only.diagnostics if diagnostics is None else diagnostics
+    own = prior_only.diagnostics
+    budget = {k: v for k, v in own.extras.items() if k.startswith("budget_")} if isinstance(own, Diagnostics) else {}
+    # the budget is the reported estimate's: the prior-only one's terms; the fit's keep "fit_"
+    d = own if diagnostics is None else diagnostics
     if isinstance(d, Diagnostics):
-        extras = dict(d.extras)
-        extras["estimate_source"] = "prior-only"
-        d = dataclasses.replace(d, extras=extras)
+        extras = d.extras if diagnostics is None else _fit_budget(d.extras, budget)
+        d = dataclasses.replace(d, extras={**extras, "estimate_source": "prior-only"})
     else:
-        d = {**dict(d), "estimate_source": "prior-only"}
+        d = {**(dict(d) if diagnostics is None else _fit_budget(dict(d), budget)), "estimate_source": "prior-only"}
     cycle = prior_only.cycle_standard_error
     if fit_mass is not None and math.isfinite(fit_mass):
         cycle = math.hypot(cycle, prior_only.mass - fit_mass)

@@ -34,6 +34,7 @@ from enclosed_mass.physics.angles import RAD_PER_DEG
 __all__ = [
     "POLYTROPIC_EXPONENT_RANGE",
     "BDC_TO_INTAKE_RANGE",
+    "UNPEGGED_RESIDUAL_SHARE",
     "check_pressure_plausibility",
     "compression_exponent",
 ]
@@ -52,6 +53,8 @@ this many times nearer (ratio of the log distances' exponentials) the engine fil
 pressure: e.g. as kPa 0.15x the intake pressure, as psi 1.05x."""
 
 _COMPRESSION_END = -30.0 * RAD_PER_DEG
+# a unit the file states wins over --pressure-unit (io._common.resolve_unit)
+_HEADER_UNIT = " where the file does not state one; where its header does, correct it there"
 _BDC_HALF_WIDTH = 10.0 * RAD_PER_DEG
 
 
@@ -136,7 +139,10 @@ def _check(data, spec, intake_pressure):
     unit = data.source_unit or "Pa"
     per_unit = PRESSURE_UNITS.get(unit, 1.0)
     p_med = np.median(data.pressure[good], axis=0)  # [Pa] as read
-    theta = data.theta
+    try:  # checked as the estimators will see it: the run's TDC offset and intake pegging applied
+        theta, p_med = _prepared(data.theta, p_med, spec)
+    except ValueError as exc:
+        return (str(exc),)
     g = spec.geometry
     vol = geometry.volume(theta, g.bore, g.stroke, g.rod, g.compression_ratio)
     p_in = float(spec.boundary.intake_pressure if intake_pressure is None else intake_pressure)
@@ -150,7 +156,17 @@ def _check(data, spec, intake_pressure):
     peak = float(p_med.max())
     ivc = float(_wrapped(np.asarray(spec.valves.intake.closes)))
     n = compression_exponent(theta, p_med, vol, (ivc, _COMPRESSION_END))
-    shape_ok = np.isfinite(n) and lo_n <= n <= hi_n
+    shape_raw_ok = np.isfinite(n) and lo_n <= n <= hi_n
+    n_off, dp, positive = _unpegged_shape(theta, p_med, vol, ivc)
+    # unpegged (a level error the fits' offset takes): polytropic with an offset, the level
+    # plausible as read and once it is added (below the band as read, the fits do not find
+    # the offset: the gauge advice below, with the offset's figure)
+    unpegged = (not shape_raw_ok and np.isfinite(n_off) and positive and bdc is not None
+                and lo_b <= bdc / p_in and lo_b <= (bdc + dp) / p_in <= hi_b
+                and lo_pk <= (peak + dp) / 1e5 <= hi_pk)
+    if unpegged:  # the unit read is plausible once the level error is added
+        return ()
+    shape_ok = shape_raw_ok
 
     def as_read(pa):  # value as the file had it, in its unit
         return f"{pa / per_unit:.3g} '{unit}'"
@@ -177,12 +193,14 @@ def _check(data, spec, intake_pressure):
     )
     if gauge_like:
         n_txt = "not defined (pressure <= 0)" if not np.isfinite(n) else f"{n:.2f}"
+        add = (f"about {dp / 1e5:.3g} bar: the offset that makes the compression polytropic, n {n_off:.2f}"
+               if np.isfinite(n_off) and dp > 0 else f"about {p_in / 1e5:.3g} bar")
         return (
-            f"pressure looks relative (gauge), not absolute: BDC {bdc / 1e5:.3g} bar against "
+            f"pressure looks relative (gauge) or unpegged, not absolute: BDC {bdc / 1e5:.3g} bar against "
             f"{intake}, peak {peak / 1e5:.3g} bar, compression exponent from IVC to -30 deg "
             f"{n_txt} (absolute pressure gives {lo_n:g}..{hi_n:g}); add the ambient or intake "
-            f"pressure (about {p_in / 1e5:.3g} bar) to the data, or peg each cycle "
-            "(enclosed_mass.preprocessing.peg_to_intake or peg_polytropic)",
+            f"pressure ({add}) to the data, or peg each cycle (--pegging intake with the run's "
+            "--intake-pressure; enclosed_mass.preprocessing.peg_to_intake or peg_polytropic)",
         )
     msgs = []
     if level_ok(1.0) and fits and (shape_ok or not np.isfinite(n)):
@@ -192,7 +210,7 @@ def _check(data, spec, intake_pressure):
             msgs.append(
                 f"the pressure unit is probably wrong: read as {unit} the BDC pressure is "
                 f"{bdc / p_in:.3g} x {intake}, read as {u} {bdc * alt / p_in:.3g} x; use "
-                f"--pressure-unit {u} (pressure_unit='{u}'), or, if the engine did run at an "
+                f"--pressure-unit {u} (pressure_unit='{u}'){_HEADER_UNIT}, or, if the engine did run at an "
                 f"intake pressure near {bdc / 1e5:.3g} bar, state it in the engine file "
                 "([boundary] intake_pressure_bar)"
             )
@@ -201,7 +219,7 @@ def _check(data, spec, intake_pressure):
             u = fits[0]
             msgs.append(
                 f"pressures look like {u} ({where}, against {intake}); use "
-                f"--pressure-unit {u} (pressure_unit='{u}')"
+                f"--pressure-unit {u} (pressure_unit='{u}'){_HEADER_UNIT}"
             )
         else:
             bdc_txt = "" if bdc is None else f", BDC {bdc / 1e5:.3g} bar against {intake}"
@@ -222,6 +240,39 @@ def _check(data, spec, intake_pressure):
             "ratio, the TDC phasing (angle offset) and the pegging"
         )
     return tuple(msgs)
+
+
+UNPEGGED_RESIDUAL_SHARE = 0.01
+"""Largest RMS residual [-], as a share of the pressure rise from IVC to -30 deg, of the
+polytropic-with-offset fit that reads a trace as unpegged rather than of another shape."""
+
+
+def _prepared(theta, p_med, spec):
+    """The median trace with the engine file's ``[indicating]`` TDC offset and intake pegging
+    (:func:`enclosed_mass.io.conditions.prepare_pressure`), as the estimators see it."""
+    from enclosed_mass.io.conditions import prepare_pressure
+
+    theta, p = prepare_pressure(theta, p_med[None, :], spec)
+    return np.asarray(theta, dtype=float), np.asarray(p, dtype=float)[0]
+
+
+def _unpegged_shape(theta, p_med, volume, ivc):
+    """(n [-], offset to add [Pa], every sample positive) of the polytropic-with-offset fit
+    (:func:`~enclosed_mass.physics.polytropic.exponent_and_offset`) from IVC to -30 deg; NaNs
+    where the exponent leaves :data:`POLYTROPIC_EXPONENT_RANGE` or the fit's residual passes
+    :data:`UNPEGGED_RESIDUAL_SHARE` of the rise (a shape no level error explains)."""
+    w = _wrapped(np.asarray(theta, dtype=float))
+    m = (w >= ivc) & (w <= _COMPRESSION_END)
+    if m.sum() < 5:
+        return np.nan, np.nan, False
+    p = p_med[m]
+    n, dp, rms = polytropic.exponent_and_offset(volume[m], p)
+    lo_n, hi_n = POLYTROPIC_EXPONENT_RANGE
+    rise = float(p.max() - p.min())
+    if not (np.isfinite(n) and lo_n <= n <= hi_n and rise > 0 and rms <= UNPEGGED_RESIDUAL_SHARE * rise):
+        return np.nan, np.nan, False
+    # no estimator takes a non-positive sample (gauge pressure near IVC): the offset is advice then
+    return float(n), float(dp), bool(np.all(p > 0))
 
 
 def _implied_compression_ratio(theta, p_med, spec, ivc, n=1.3):

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-__all__ = ["exponent", "offset", "offset_lever"]
+__all__ = ["exponent", "offset", "offset_lever", "exponent_and_offset"]
 
 
 def exponent(volume, pressure) -> float:
@@ -91,3 +91,48 @@ def offset_lever(volume, exponent) -> float:
     """
     x = _shape(volume, exponent)
     return math.sqrt(1.0 / x.size + x.mean() ** 2 / float(np.sum((x - x.mean()) ** 2)))
+
+
+def exponent_and_offset(volume, pressure, exponents=None) -> tuple[float, float, float]:
+    r"""Polytropic exponent and pressure offset of a trace together: :math:`(p_i + \Delta p) V_i^n = C`.
+
+    For each trial :math:`n` the offset and :math:`C` are the straight line of :func:`offset`;
+    the pair with the smallest residual wins (a scan, then a parabola through the best three).
+    An unpegged trace's level error lowers (a positive offset) or raises (a negative one) the
+    exponent :func:`exponent` reads; this reads the shape without it.
+
+    Parameters
+    ----------
+    volume : array (n,) [m3], positive, not constant
+    pressure : array (n,) [Pa], finite
+    exponents : array [-], optional, the trial exponents (default 1.0..1.8 by 0.005)
+
+    Returns
+    -------
+    (n [-], offset [Pa], rms [Pa])
+        The exponent, the offset to *add*, and the RMS of the residuals
+        :math:`p_i + \Delta p - C V_i^{-n}`; NaNs where a pressure is not finite.
+    """
+    v = np.asarray(volume, dtype=float)
+    p = np.asarray(pressure, dtype=float)
+    if not np.all(np.isfinite(p)) or v.size < 5:
+        return math.nan, math.nan, math.nan
+    ns = np.arange(1.0, 1.8001, 0.005) if exponents is None else np.asarray(exponents, dtype=float)
+    lnv = np.log(v / v.mean())
+    x = np.exp(-ns[:, None] * lnv[None, :])  # (trials, n): _shape for every trial at once
+    xc = x - x.mean(axis=1, keepdims=True)
+    pc = p - p.mean()
+    slope = xc @ pc / np.einsum("ij,ij->i", xc, xc)
+    rss = np.sum((pc[None, :] - slope[:, None] * xc) ** 2, axis=1)
+    k = int(np.argmin(rss))
+    n = float(ns[k])
+    if 0 < k < ns.size - 1:  # the parabola's vertex through the best three
+        r0, r1, r2 = rss[k - 1], rss[k], rss[k + 1]
+        den = r0 - 2.0 * r1 + r2
+        if den > 0:
+            n += 0.5 * (r0 - r2) / den * float(ns[k + 1] - ns[k])
+    dp = float(offset(p, v, n))
+    xs = _shape(v, n)
+    c = float(np.sum((xs - xs.mean()) * (p - p.mean())) / np.sum((xs - xs.mean()) ** 2))
+    rms = float(np.sqrt(np.mean((p + dp - c * xs) ** 2)))
+    return n, dp, rms

@@ -33,7 +33,8 @@ def _diag_array(result, key):
 
 
 def _budget(result) -> dict:
-    """Mean over ok cycles of each ``budget_<term>`` standard-error contribution [kg]."""
+    """Mean over the ok cycles that have it of each ``budget_<term>`` standard-error contribution [kg]
+    (the reported estimate's: a prior-only cycle carries the ideal gas law's terms)."""
     keys = sorted({k for c in result.cycles if c.ok and c.diagnostics for k in c.diagnostics
                    if isinstance(k, str) and k.startswith("budget_")})
     ok = result.ok
@@ -226,7 +227,8 @@ def write_measured_report(result, data, spec, speed_rpm: float, folder, title: s
                   + (" (prior-only: the pegged ideal-gas estimate at the IVC-temperature prior, where the fit "
                      "added nothing to it; each cycle's message says why)" if "prior-only" in sources else ""), ""]
     if budget:
-        lines += ["Error budget, standard-error contribution per term (mean over ok cycles): "
+        lines += ["Error budget of the reported estimates, standard-error contribution per term (mean over the ok "
+                  "cycles that have it; a prior-only cycle's terms are the ideal gas law's): "
                   + ", ".join(f"{k} {1e6 * v:.3g} mg" for k, v in budget.items()), ""]
     bad = [(int(i), c.status, c.message) for i, c in zip(ids, result.cycles) if not c.ok]
     if bad:

@@ -597,8 +597,8 @@ def budget_diagnosis(n_cycles: int = 20, seed: int = SEED, methods=DIAGNOSIS_MET
             # the budget terms are the fixed-description fit's response: its own mass ("fit_mass")
             d = np.array([0.5 * ((_fit_mass(a) / ups[2] - 1) - (_fit_mass(b) / downs[2] - 1))
                           for a, b in zip(fits_up, fits_down) if a is not None and b is not None and a.ok and b.ok])
-            terms = [c.diagnostics[f"budget_{q}"] / truth0 for c in nominal_fits
-                     if c is not None and c.ok and f"budget_{q}" in c.diagnostics]
+            terms = [t / truth0 for t in (_fit_budget_term(c, q) for c in nominal_fits if c is not None and c.ok)
+                     if t is not None]
             rows.append(dict(quantity=q, method=name, n=int(d.size),
                              plant=float(d.mean()) if d.size else math.nan,
                              plant_se=float(d.std(ddof=1) / math.sqrt(d.size)) if d.size > 1 else math.nan,
@@ -606,6 +606,13 @@ def budget_diagnosis(n_cycles: int = 20, seed: int = SEED, methods=DIAGNOSIS_MET
                              linearised=lin.get(q, 0.0 if lin else None) if lin else None))
     sigmas = {q: getattr(u, q) for q in DRAWN_QUANTITIES}
     return dict(rows=rows, n_cycles=n_cycles, sigmas=sigmas, seed=seed)
+
+
+def _fit_budget_term(c, q):
+    """The fixed-description fit's budget term ``q`` of a cycle [kg] (a prior-only cycle keeps it
+    as ``fit_budget_<q>``), None where it has none."""
+    d = c.diagnostics
+    return d.get(f"fit_budget_{q}", d.get(f"budget_{q}")) if hasattr(d, "get") else None
 
 
 def _fit_mass(c) -> float:
