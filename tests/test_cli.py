@@ -72,6 +72,10 @@ def test_estimate_command(tmp_path, capsys):
     assert rows[0] == ("cycle,mass_mg,standard_error_mg,cycle_standard_error_mg,temperature_ivc_K,settled_deg,status,"
                        "method,message,imep_gross_bar,imep_net_bar,pmax_bar,pmax_deg,mfb10_deg,mfb50_deg,mfb90_deg")
     assert len(rows) == 3 and plot.exists()
+    assert main(["estimate", str(src), "--speed", "3000", "--out", str(out), "--report", str(tmp_path / "rep")]) == 0
+    from enclosed_mass.cli import _REPORT_MARKER  # the report it writes is its own: the next run replaces it
+
+    assert _REPORT_MARKER.search((tmp_path / "rep" / "report.md").read_text())
     assert b"\r" not in out.read_bytes()  # LF, as the batch output
     # a cycle that fails says why in the message column (single-file mode too)
     bad = tmp_path / "bad.csv"
@@ -147,3 +151,33 @@ def test_estimate_batch_resumes(tmp_path):
     before = out.read_bytes()
     assert main(args) == 0  # resumed: nothing left to do
     assert out.read_bytes() == before
+
+
+def test_report_folder_checked_before_anything_is_read(tmp_path, capsys):
+    """--report names a folder: an existing file, a path through a file, an input or another
+    output is refused naming the flag (exit 2), and nothing is written."""
+    src = tmp_path / "k2.csv"
+    src.write_text("crank_angle_deg,pressure_bar\n0,1\n")
+    out = tmp_path / "r.csv"
+    cases = [(["--report", str(src)], "--report"), (["--report", str(src / "sub")], "cannot be made a folder"),
+             (["--report", str(out)], "also the --out file"), (["--plot", str(out)], "also the --out file"),
+             (["--report", str(tmp_path), "--plot", str(tmp_path / "mass.png")], "its report writes mass.png")]
+    for extra, words in cases:
+        assert main(["estimate", str(src), "--speed", "2000", "--out", str(out), *extra]) == 2
+        assert words in capsys.readouterr().err
+        assert not out.exists()
+    assert main(["calibrate-reference", str(src), "--out", str(tmp_path / "c.toml"), "--report", str(src)]) == 2
+    assert "--report" in capsys.readouterr().err
+    # a report.md the tool did not write is never replaced
+    notes = tmp_path / "notes"
+    notes.mkdir()
+    (notes / "report.md").write_text("my notes\n")
+    assert main(["estimate", str(src), "--speed", "2000", "--out", str(out), "--report", str(notes)]) == 2
+    assert "report.md exists and was not written by enclosed-mass" in capsys.readouterr().err
+    assert (notes / "report.md").read_text() == "my notes\n" and not out.exists()
+    demo = tmp_path / "demo"
+    (demo / "report").mkdir(parents=True)
+    (demo / "report" / "report.md").write_text("my notes\n")
+    assert main(["demo", "--out", str(demo), "--cycles", "1"]) == 2
+    assert "report.md exists and was not written by enclosed-mass" in capsys.readouterr().err
+    assert sorted(p.name for p in demo.rglob("*")) == ["report", "report.md"]

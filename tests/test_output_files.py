@@ -127,3 +127,23 @@ def test_a_fifo_at_the_lock_name_is_refused_without_hanging(tmp_path):
     with pytest.raises(ValueError, match="named pipe"):
         OutputLock(out).acquire()
     assert stat.S_ISFIFO(os.stat(lock_path_of(out)).st_mode)
+
+
+def test_output_folder_and_foreign_file(tmp_path):
+    import re
+
+    from enclosed_mass.output_files import check_output_folder, refuse_foreign_file
+
+    f = tmp_path / "f.csv"
+    f.write_text("x\n")
+    check_output_folder(tmp_path, "--report")
+    check_output_folder(tmp_path / "new" / "deeper", "--report")
+    for bad in (f, f / "sub"):
+        with pytest.raises(ValueError, match="--report"):
+            check_output_folder(bad, "--report")
+    marker = re.compile(r"^written by us$", re.MULTILINE)
+    refuse_foreign_file(tmp_path / "missing.md", marker, "--report")
+    (tmp_path / "ours.md").write_text("# t\nwritten by us\n")
+    refuse_foreign_file(tmp_path / "ours.md", marker, "--report")
+    with pytest.raises(ValueError, match="not written by enclosed-mass"):
+        refuse_foreign_file(f, marker, "--report")

@@ -11,6 +11,7 @@ import contextlib
 import json
 import math
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -808,13 +809,20 @@ def main(argv=None) -> int:
 
 # files each command writes, and reads besides an engine file, by flag
 _WRITES = {"simulate": ("out", "plot", "summary"), "calibrate": ("out", "plot"), "estimate": ("out", "plot"),
-           "calibrate-reference": ("out",), "tdc": ("out",), "engine-template": ("out",)}
+           "calibrate-reference": ("out",), "tdc": ("out",), "engine-template": ("out",), "engines": ("out",)}
 _READS = {"estimate": ("inputs", "conditions"), "calibrate-reference": ("points",), "tdc": ("motored",)}
+# report folders by flag, and the names their writers replace there
+_REPORTS = {"estimate": ("report", ("report.md", "report.html", "*.png")),
+            "calibrate-reference": ("report", ("reference_calibration.md", "reference_calibration.png"))}
+# a line only studies.measured_report writes in report.md: a report.md without it is the user's own
+_REPORT_MARKER = re.compile(r"^Source `.*`, engine .*, method \S+, \d+ cycles\.$", re.MULTILINE)
 
 
 def _check_outputs(a) -> None:
-    """Every file a command is asked to write, before anything is read or written: not a
-    device, pipe, socket or folder, and not one of its inputs (nor the engine file)."""
+    """Every file and folder a command is asked to write, before anything is read or
+    written: a file not a device, pipe, socket or folder, not one of its inputs (nor
+    the engine file), not another output; a report folder a folder or a new path, its
+    report files none of the inputs and outputs, its report.md ours."""
     from .output_files import check_output_target, refuse_inputs_as_output
 
     inputs = []
@@ -826,9 +834,40 @@ def _check_outputs(a) -> None:
     outs = [(f"--{name}", getattr(a, name)) for name in _WRITES.get(a.command, ()) if getattr(a, name)]
     if a.command == "calibrate" and not a.plot:  # its default, next to --out
         outs.append(("--plot", str(Path(a.out).with_suffix(".png"))))
-    for flag, path in outs:
+    for i, (flag, path) in enumerate(outs):
         check_output_target(path, flag)
         refuse_inputs_as_output([path], inputs, flag=flag)
+        for other, earlier in outs[:i]:
+            if os.path.realpath(path) == os.path.realpath(earlier):
+                raise ValueError(f"{flag} {path} is also the {other} file: each output needs its own file")
+    if a.command == "demo":
+        _check_report_folder("--out", a.out, (), inputs, [])
+        _check_report_folder("--out", Path(a.out) / "report", ("report.md", "report.html", "*.png"), inputs, [])
+    elif a.command in _REPORTS and getattr(a, _REPORTS[a.command][0]):
+        name, files = _REPORTS[a.command]
+        _check_report_folder(f"--{name}", getattr(a, name), files, inputs, outs)
+
+
+def _check_report_folder(flag, folder, files, inputs, outs) -> None:
+    """``folder`` can be written into, is none of the ``inputs`` and ``outs`` ((flag,
+    path) of the output files), and its ``files`` (names, globs) replace none of them; a
+    ``report.md`` there is ours."""
+    import fnmatch
+
+    from .output_files import check_output_folder, refuse_foreign_file, refuse_inputs_as_output
+
+    check_output_folder(folder, flag)
+    refuse_inputs_as_output([folder], inputs, flag=flag)  # an input folder (a batch's)
+    real = os.path.realpath(folder)
+    for what, f in [("the input", f) for f in inputs] + [(f"the {o} file", p) for o, p in outs]:
+        if os.path.realpath(f) == real:
+            raise ValueError(f"{flag} {folder} is also {what}: choose a folder of its own")
+        name = os.path.basename(f)
+        if os.path.dirname(os.path.realpath(f)) == real and any(fnmatch.fnmatch(name, g) for g in files):
+            raise ValueError(f"{flag} {folder}: its report writes {name}, which is {what} {f}: choose another "
+                             "folder")
+    if "report.md" in files:
+        refuse_foreign_file(Path(folder) / "report.md", _REPORT_MARKER, flag)
 
 
 def _user_errors() -> tuple:

@@ -14,6 +14,10 @@ Every file the package writes goes through here, so the rules hold for every com
 - :func:`check_output_target`: an output that exists and is not a regular file (a
   device such as ``/dev/null``, a named pipe, a socket, a folder) is an error: writing
   it would replace it.
+- :func:`check_output_folder`: a folder to write into (a report) exists as a folder or
+  can be made one: never a file, nor a path through a file.
+- :func:`refuse_foreign_file`: a file the run would replace that holds no line of ours
+  (a user's own ``report.md``) is an error, the file untouched.
 - :func:`atomic_writer`, :func:`atomic_write_bytes`: a new temporary file (``O_EXCL``,
   never through a link) in the output's own folder, fsync'ed, then ``os.replace``:
   readers see the old file or the new one, never a part.
@@ -24,6 +28,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import socket
 import stat
 import tempfile
@@ -32,7 +37,7 @@ from pathlib import Path
 
 __all__ = ["LOCK_SUFFIX", "lock_path_of", "OutputLock", "OutputLockedError", "atomic_write_bytes",
            "atomic_writer", "check_output_target", "refuse_inputs_as_output", "fsync_dir",
-           "file_kind", "nofollow_opener", "atomic_write_text"]
+           "file_kind", "nofollow_opener", "atomic_write_text", "check_output_folder", "refuse_foreign_file"]
 
 LOCK_SUFFIX = ".lock"
 _NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)  # POSIX; Windows has no symbolic-link opens to refuse
@@ -69,6 +74,66 @@ def check_output_target(path, flag="output") -> None:
     if not stat.S_ISREG(st.st_mode):
         raise ValueError(f"{flag} {path} is {file_kind(st.st_mode)}, not a regular file; writing it would "
                          "replace it: choose a file to write")
+
+
+def check_output_folder(path, flag="output folder") -> None:
+    """Raise ValueError unless ``path`` is a folder or can be made one.
+
+    Parameters
+    ----------
+    path : str or Path
+        A folder about to be written into (missing is fine: it is created).
+    flag : str
+        Name of the folder in the message (e.g. ``"--report"``).
+
+    Notes
+    -----
+    Walks up to the nearest existing path (through links): it must be a folder, else
+    the folder could never be created (an existing file, or a path through one).
+    """
+    p = Path(os.path.abspath(path))
+    for q in (p, *p.parents):
+        try:
+            st = os.stat(q)
+        except (FileNotFoundError, NotADirectoryError):  # missing, or below a file: look further up
+            continue
+        except OSError:  # unreachable: the write itself then says why
+            return
+        if stat.S_ISDIR(st.st_mode):
+            return
+        if q == p:
+            raise ValueError(f"{flag} {path} is {file_kind(st.st_mode)}, not a folder: {flag} names a folder "
+                             "to write into; choose a folder or a new name")
+        raise ValueError(f"{flag} {path} cannot be made a folder: {q} is {file_kind(st.st_mode)}")
+
+
+def refuse_foreign_file(path, marker: re.Pattern, flag="output") -> None:
+    """Raise ValueError if ``path`` exists and no line of it matches ``marker``.
+
+    Parameters
+    ----------
+    path : str or Path
+        A file a run would replace (missing is fine).
+    marker : re.Pattern
+        A line only the writer of ``path`` writes (compiled with ``re.MULTILINE``).
+    flag : str
+        Name of the output in the message (e.g. ``"--report"``).
+
+    Notes
+    -----
+    Reads at most the first 1 MiB (bytes that are not UTF-8 match nothing).
+    """
+    try:
+        fd = os.open(path, os.O_RDONLY | _NONBLOCK)  # a FIFO there must not hang the check
+    except OSError:  # missing, or unreadable: the write itself then says why
+        return
+    with os.fdopen(fd, "rb") as f:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):  # refused by the write (check_output_target)
+            return
+        head = f.read(1 << 20)
+    if not marker.search(head.decode("utf-8", errors="replace")):
+        raise ValueError(f"{flag}: {path} exists and was not written by enclosed-mass; it is never replaced: "
+                         "move it or choose another folder")
 
 
 def lock_path_of(out_path) -> Path:
