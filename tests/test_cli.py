@@ -181,3 +181,18 @@ def test_report_folder_checked_before_anything_is_read(tmp_path, capsys):
     assert main(["demo", "--out", str(demo), "--cycles", "1"]) == 2
     assert "report.md exists and was not written by enclosed-mass" in capsys.readouterr().err
     assert sorted(p.name for p in demo.rglob("*")) == ["report", "report.md"]
+
+
+def test_engines_show_copies_a_builtin_file(tmp_path, capsys):
+    from enclosed_mass.models.description import load_engine
+
+    assert main(["engines", "--show", "yanmar-l100v"]) == 0
+    shown = capsys.readouterr().out
+    copy = tmp_path / "mine.toml"
+    assert main(["engines", "--show", "yanmar-l100v", "--out", str(copy)]) == 0
+    assert copy.read_text() == shown
+    assert load_engine(copy) == load_engine("yanmar-l100v")
+    for args, words in ((["--show", "nope"], "no built-in engine"), (["--out", str(copy)], "--out needs --show"),
+                        (["--show", "yanmar-l100v", "--out", str(tmp_path)], "is a folder")):
+        assert main(["engines", *args]) == 2
+        assert words in capsys.readouterr().err

@@ -210,7 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="typical values of a spark-ignition (default), diesel or HCCI engine")
     et.add_argument("--out", required=True, help="engine file (TOML) to write; never overwrites an existing file")
 
-    sub.add_parser("engines", help="list the built-in engine files")
+    en = sub.add_parser("engines", help="list the built-in engine files (--show NAME: print one, to copy)")
+    en.add_argument("--show", metavar="NAME", help="print the built-in engine file NAME (TOML) as shipped")
+    en.add_argument("--out", help="with --show: write it to this file instead (a copy to edit)")
     return parser
 
 
@@ -706,10 +708,30 @@ def _cmd_engine_template(a) -> int:
 
 
 def _cmd_engines(a) -> int:
+    from importlib import resources
+
     from .models.description import builtin_engines, load_engine
 
-    for name in builtin_engines():
-        print(f"{name}: {load_engine(name).name}")
+    names = builtin_engines()
+    if a.show is None:
+        if a.out:
+            raise ValueError("--out needs --show NAME (the built-in engine file to write)")
+        for name in names:
+            print(f"{name}: {load_engine(name).name}")
+        return 0
+    if a.show not in names:
+        raise ValueError(f"--show {a.show}: no built-in engine of that name; built-in: {', '.join(names)}")
+    shipped = resources.files("enclosed_mass.models").joinpath("engines", f"{a.show}.toml")
+    text = shipped.read_text(encoding="utf-8")
+    if not a.out:
+        sys.stdout.write(text)
+        return 0
+    from .output_files import atomic_write_text, refuse_inputs_as_output
+
+    if isinstance(shipped, Path):  # an installed file (not one inside a zip): never written over itself
+        refuse_inputs_as_output([a.out], [shipped], flag="--out")
+    atomic_write_text(a.out, text, "--out")
+    print(f"wrote {a.out} (built-in engine {a.show}): edit it and pass it as --engine {a.out}")
     return 0
 
 
