@@ -196,3 +196,15 @@ def test_engines_show_copies_a_builtin_file(tmp_path, capsys):
                         (["--show", "yanmar-l100v", "--out", str(tmp_path)], "is a folder")):
         assert main(["engines", *args]) == 2
         assert words in capsys.readouterr().err
+
+
+def test_simulate_cycles_writes_the_truth_summary(tmp_path):
+    out, summ = tmp_path / "b.csv", tmp_path / "s.json"
+    assert main(["simulate", "--speed", "2000", "--imep", "6", "--cycles", "3", "--resolution", "0.5",
+                 "--out", str(out), "--summary", str(summ)]) == 0
+    d = json.loads(summ.read_text())
+    assert abs(d["imep_net_bar"] - 6.0) < 1e-3 and [c["cycle"] for c in d["cycles"]] == [1, 2, 3]
+    assert all(c["trapped_mass_mg"] == d["trapped_mass_mg"] for c in d["cycles"])
+    imeps = [c["imep_net_bar"] for c in d["cycles"]]
+    assert all(abs(i - 6.0) < 0.2 for i in imeps) and len(set(imeps)) == 3  # the burn varies cycle to cycle
+    assert d["sensor"] == pytest.approx({"offset_bar": 0.3, "noise_bar": 0.05})

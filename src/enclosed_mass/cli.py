@@ -60,7 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--gas", choices=("constant", "variable"), help="gas properties (default: the engine file's)")
     s.add_argument("--out", required=True, help="trace CSV to write")
     s.add_argument("--plot", help="PNG to write (p-theta, log p-log V, T, m)")
-    s.add_argument("--summary", help="JSON summary to write")
+    s.add_argument("--summary", help="JSON summary to write (with --cycles: also each cycle's truth: trapped mass, "
+                                     "net IMEP, burn start and duration, MFB50)")
     s.add_argument("--cycles", type=int, help="write a bench file of N fired cycles (needs --imep): cycle-to-cycle "
                                                "combustion variation, sensor noise and offset; columns cycle, "
                                                "crank_angle_deg, pressure_bar")
@@ -255,7 +256,7 @@ def _simulate_bench(a) -> int:
 
     if a.imep is None:
         raise ValueError("--cycles needs --imep (the net IMEP target [bar] of the operating point)")
-    for flag in ("--plot", "--summary", "--motored"):
+    for flag in ("--plot", "--motored"):
         if getattr(a, flag[2:]):
             raise ValueError(f"{flag} does not apply with --cycles")
     _check_flag("--cycles", a.cycles, "an integer >= 1", lambda v: v >= 1)
@@ -273,11 +274,34 @@ def _simulate_bench(a) -> int:
                            resolution=math.radians(a.resolution), seed=a.seed)
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     write_long_csv(a.out, bench.data)
+    if a.summary:
+        from .output_files import atomic_write_text
+
+        atomic_write_text(a.summary, json.dumps(_bench_truth(bench, spec), indent=2), "--summary")
     print(f"{spec.name}: {a.speed:g} rpm, IMEP net {bench.summary.imep_net * 1e-5:.3f} bar, {a.cycles} cycles, "
           f"trapped mass {bench.trapped_mass * 1e6:.2f} mg (true, every cycle), noise {a.noise_bar:g} bar, "
           f"offset {a.offset_bar:g} bar, burn variation {a.cycle_variation:g} %")
-    print(f"wrote {a.out}")
+    print(f"wrote {a.out}" + (f", {a.summary}" if a.summary else ""))
     return 0
+
+
+def _bench_truth(bench, spec) -> dict:
+    """The ``--summary`` of ``simulate --cycles``: the operating point's summary (its steady
+    cycle) and, under ``cycles``, each cycle's truth: trapped mass [mg] (the same every
+    cycle: the burn varies after IVC), net IMEP [bar] of the true pressure, start and
+    duration of the burn and MFB50 [deg]; and the sensor's offset and noise [bar]."""
+    from .combustion_metrics import cycle_metrics
+
+    d = bench.summary.to_json_dict()
+    d["engine"] = spec.name
+    imep = cycle_metrics(bench.data.theta, bench.true_pressure, spec).imep_net
+    deg = math.degrees
+    d["sensor"] = {"offset_bar": bench.offset * 1e-5, "noise_bar": bench.noise * 1e-5}
+    d["cycles"] = [{"cycle": int(c), "trapped_mass_mg": bench.trapped_mass * 1e6, "imep_net_bar": float(i) * 1e-5,
+                    "ignition_deg": round(deg(g), 4), "burn_duration_deg": round(deg(u), 4),
+                    "mfb50_deg": round(deg(m), 4)}
+                   for c, i, g, u, m in zip(bench.data.cycle_ids, imep, bench.ignition, bench.duration, bench.mfb50)]
+    return d
 
 
 def _cmd_calibrate(a) -> int:
