@@ -208,3 +208,22 @@ def test_simulate_cycles_writes_the_truth_summary(tmp_path):
     imeps = [c["imep_net_bar"] for c in d["cycles"]]
     assert all(abs(i - 6.0) < 0.2 for i in imeps) and len(set(imeps)) == 3  # the burn varies cycle to cycle
     assert d["sensor"] == pytest.approx({"offset_bar": 0.3, "noise_bar": 0.05})
+
+
+def test_estimate_explains_prior_only(tmp_path, capsys):
+    """Where a cycle is prior-only, estimate (one file and a batch) says what it means, in the
+    demo's words."""
+    bench = tmp_path / "b.csv"
+    assert main(["simulate", "--speed", "2000", "--imep", "6", "--cycles", "3", "--resolution", "0.5",
+                 "--out", str(bench)]) == 0
+    capsys.readouterr()
+    note = "prior-only: the fit added nothing to the engine file's IVC-temperature prior"
+    assert main(["estimate", str(bench), "--speed", "2000", "--out", str(tmp_path / "r.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "estimates: fit 2, prior-only 1" in out and note in out  # seed 1 at 0.5 deg
+    copy = tmp_path / "b2.csv"
+    copy.write_bytes(bench.read_bytes())
+    assert main(["estimate", str(bench), str(copy), "--speed", "2000", "--out", str(tmp_path / "all.csv"),
+                 "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "estimates: prior-only 2 of the 6 ok rows" in out and note in out

@@ -547,6 +547,7 @@ def _cmd_estimate(a) -> int:
         if var.cycles >= 3:
             print(f"cycle-to-cycle CoV of trapped mass {100 * var.cov:.2f} % +- {100 * var.cov_standard_error:.2f} % "
                   f"(the estimates' own cycle noise removed; as estimated {100 * var.cov_observed:.2f} %)")
+        _prior_only_note(sources.get("prior-only", 0))
     print(f"wrote {a.out}" + (f", {a.plot}" if a.plot else "")
           + (f", {Path(a.report) / 'report.md'} and report.html" if a.report else ""))
     print(f"enclosed-mass estimate: 1 file, {data.n_cycles} cycles: {_status_line(counts)}"
@@ -573,6 +574,10 @@ def _estimate_batch(a, spec, method, options, read, table=None) -> int:
         print(f"  removed the rows of {len(s.dropped)} file(s) no longer among the inputs: {', '.join(s.dropped)}")
     print(f"wrote {s.out_path} (resume log {s.progress_path})")
     estimated = s.output_counts.get("ok", 0) > 0
+    prior_only = _prior_only_rows(s.out_path) if estimated else 0
+    if prior_only:
+        print(f"estimates: prior-only {prior_only} of the {s.output_counts['ok']} ok rows")
+    _prior_only_note(prior_only)
     print(f"enclosed-mass estimate: {s.files} files ({s.processed} processed, {s.skipped} already complete) "
           f"in {s.elapsed:.1f} s, {sum(s.output_counts.values())} rows: {_status_line(s.output_counts)}"
           + ("" if estimated else "; nothing estimated"), file=sys.stderr)
@@ -711,13 +716,27 @@ def _cmd_demo(a) -> int:
           f"{s['mean_imep_net_bar']:.3f} bar (true {s['true_imep_net_bar']:.3f} bar); estimates: "
           + ", ".join(f"{k} {v}" for k, v in s["source_counts"].items()))
     print("wrote " + ", ".join(s["files"]))
-    if s["source_counts"].get("prior-only"):
-        print("prior-only: the fit added nothing to the engine file's IVC-temperature prior; a bench reference at "
-              "a few steady points narrows that prior: 'enclosed-mass calibrate-reference POINTS.csv --out "
-              "CALIBRATED.toml'")
+    _prior_only_note(s["source_counts"].get("prior-only", 0))
     print("next: your own file with 'enclosed-mass estimate FILE --speed RPM --engine ENGINE.toml --out results.csv "
           "--report report'; the paper's observer study with 'enclosed-mass reproduce --out DIR'")
     return 0
+
+
+def _prior_only_note(cycles: int) -> None:
+    """What ``prior-only`` in the estimates' sources means, and the way out, if ``cycles`` > 0."""
+    if cycles:
+        print("prior-only: the fit added nothing to the engine file's IVC-temperature prior; a bench reference at "
+              "a few steady points narrows that prior: 'enclosed-mass calibrate-reference POINTS.csv --out "
+              "CALIBRATED.toml'")
+
+
+def _prior_only_rows(results_csv) -> int:
+    """The ok rows of a batch's results CSV that are prior-only (their message says so)."""
+    import csv
+
+    with open(results_csv, newline="", encoding="utf-8") as f:
+        return sum(r.get("status") == "ok" and (r.get("message") or "").startswith("prior-only")
+                   for r in csv.DictReader(f))
 
 
 def _cmd_engine_template(a) -> int:
