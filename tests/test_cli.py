@@ -227,3 +227,12 @@ def test_estimate_explains_prior_only(tmp_path, capsys):
                  "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "estimates: prior-only 2 of the 6 ok rows" in out and note in out
+
+
+def test_calibrate_reference_quantities_help_maps_the_file_names(capsys):
+    with pytest.raises(SystemExit):
+        main(["calibrate-reference", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for words in ("temperature_ivc_per_krpm_K (from temperature_ivc_per_rpm: K per 1000 rpm)",
+                  "temperature_ivc_per_bar_K (from temperature_ivc_per_pa: K per bar)"):
+        assert words in text

@@ -184,7 +184,10 @@ def build_parser() -> argparse.ArgumentParser:
                          f"rest; for {', '.join(n for n in calibrated if not METHOD_RECORDS[n].error_budget)} all "
                          "that apply): temperature_ivc_offset, temperature_ivc_per_rpm, "
                          "temperature_ivc_per_pa, compression_ratio, tdc_phase, cv_scale, residual_fraction; "
-                         "pegging only when named")
+                         "pegging only when named. These are the Python API's SI names; the written engine file's "
+                         "[calibration] table has temperature_ivc_offset_K, temperature_ivc_per_krpm_K (from "
+                         "temperature_ivc_per_rpm: K per 1000 rpm), temperature_ivc_per_bar_K (from "
+                         "temperature_ivc_per_pa: K per bar), tdc_phase_deg, pegging_bar")
     cr.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     t = sub.add_parser("tdc", help="TDC offset of a motored pressure file (energy balance with the loss angle)")
