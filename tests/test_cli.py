@@ -236,3 +236,27 @@ def test_calibrate_reference_quantities_help_maps_the_file_names(capsys):
     for words in ("temperature_ivc_per_krpm_K (from temperature_ivc_per_rpm: K per 1000 rpm)",
                   "temperature_ivc_per_bar_K (from temperature_ivc_per_pa: K per bar)"):
         assert words in text
+
+
+def test_manual_synopsis_has_every_command_and_flag():
+    """docs/manual.md's command-line synopsis follows the parsers: every command, and every
+    flag of it on its lines."""
+    import re
+    from pathlib import Path
+
+    from enclosed_mass.cli import build_parser
+
+    manual = (Path(__file__).resolve().parents[1] / "docs" / "manual.md").read_text()
+    block = manual.split("## Command line", 1)[1].split("```", 2)[1]
+    synopsis = {m.group(1): m.group(2) for m in re.finditer(r"^enclosed-mass (\S+)(.*(?:\n {8,}.*)*)", block, re.M)}
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    assert set(synopsis) == set(sub.choices)
+    for name, p in sub.choices.items():
+        for act in p._actions:
+            for flag in act.option_strings:
+                if flag not in ("-h", "--help"):
+                    assert re.search(re.escape(flag) + r"(?![\w-])", synopsis[name]), (name, flag)
+        for act in p._actions:
+            if act.choices and act.option_strings and act.dest not in ("method", "format"):
+                for choice in act.choices:
+                    assert choice in synopsis[name], (name, act.option_strings, choice)
