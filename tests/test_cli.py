@@ -72,6 +72,10 @@ def test_estimate_command(tmp_path, capsys):
     assert rows[0] == ("cycle,mass_mg,standard_error_mg,cycle_standard_error_mg,temperature_ivc_K,settled_deg,status,"
                        "method,message,imep_gross_bar,imep_net_bar,pmax_bar,pmax_deg,mfb10_deg,mfb50_deg,mfb90_deg")
     assert len(rows) == 3 and plot.exists()
+    assert main(["estimate", str(src), "--speed", "3000", "--out", str(out), "--report", str(tmp_path / "rep")]) == 0
+    from enclosed_mass.cli import _REPORT_MARKER  # the report it writes is its own: the next run replaces it
+
+    assert _REPORT_MARKER.search((tmp_path / "rep" / "report.md").read_text())
     assert b"\r" not in out.read_bytes()  # LF, as the batch output
     # a cycle that fails says why in the message column (single-file mode too)
     bad = tmp_path / "bad.csv"
@@ -147,3 +151,112 @@ def test_estimate_batch_resumes(tmp_path):
     before = out.read_bytes()
     assert main(args) == 0  # resumed: nothing left to do
     assert out.read_bytes() == before
+
+
+def test_report_folder_checked_before_anything_is_read(tmp_path, capsys):
+    """--report names a folder: an existing file, a path through a file, an input or another
+    output is refused naming the flag (exit 2), and nothing is written."""
+    src = tmp_path / "k2.csv"
+    src.write_text("crank_angle_deg,pressure_bar\n0,1\n")
+    out = tmp_path / "r.csv"
+    cases = [(["--report", str(src)], "--report"), (["--report", str(src / "sub")], "cannot be made a folder"),
+             (["--report", str(out)], "also the --out file"), (["--plot", str(out)], "also the --out file"),
+             (["--report", str(tmp_path), "--plot", str(tmp_path / "mass.png")], "its report writes mass.png")]
+    for extra, words in cases:
+        assert main(["estimate", str(src), "--speed", "2000", "--out", str(out), *extra]) == 2
+        assert words in capsys.readouterr().err
+        assert not out.exists()
+    assert main(["calibrate-reference", str(src), "--out", str(tmp_path / "c.toml"), "--report", str(src)]) == 2
+    assert "--report" in capsys.readouterr().err
+    # a report.md the tool did not write is never replaced
+    notes = tmp_path / "notes"
+    notes.mkdir()
+    (notes / "report.md").write_text("my notes\n")
+    assert main(["estimate", str(src), "--speed", "2000", "--out", str(out), "--report", str(notes)]) == 2
+    assert "report.md exists and was not written by enclosed-mass" in capsys.readouterr().err
+    assert (notes / "report.md").read_text() == "my notes\n" and not out.exists()
+    demo = tmp_path / "demo"
+    (demo / "report").mkdir(parents=True)
+    (demo / "report" / "report.md").write_text("my notes\n")
+    assert main(["demo", "--out", str(demo), "--cycles", "1"]) == 2
+    assert "report.md exists and was not written by enclosed-mass" in capsys.readouterr().err
+    assert sorted(p.name for p in demo.rglob("*")) == ["report", "report.md"]
+
+
+def test_engines_show_copies_a_builtin_file(tmp_path, capsys):
+    from enclosed_mass.models.description import load_engine
+
+    assert main(["engines", "--show", "yanmar-l100v"]) == 0
+    shown = capsys.readouterr().out
+    copy = tmp_path / "mine.toml"
+    assert main(["engines", "--show", "yanmar-l100v", "--out", str(copy)]) == 0
+    assert copy.read_text() == shown
+    assert load_engine(copy) == load_engine("yanmar-l100v")
+    for args, words in ((["--show", "nope"], "no built-in engine"), (["--out", str(copy)], "--out needs --show"),
+                        (["--show", "yanmar-l100v", "--out", str(tmp_path)], "is a folder")):
+        assert main(["engines", *args]) == 2
+        assert words in capsys.readouterr().err
+
+
+def test_simulate_cycles_writes_the_truth_summary(tmp_path):
+    out, summ = tmp_path / "b.csv", tmp_path / "s.json"
+    assert main(["simulate", "--speed", "2000", "--imep", "6", "--cycles", "3", "--resolution", "0.5",
+                 "--out", str(out), "--summary", str(summ)]) == 0
+    d = json.loads(summ.read_text())
+    assert abs(d["imep_net_bar"] - 6.0) < 1e-3 and [c["cycle"] for c in d["cycles"]] == [1, 2, 3]
+    assert all(c["trapped_mass_mg"] == d["trapped_mass_mg"] for c in d["cycles"])
+    imeps = [c["imep_net_bar"] for c in d["cycles"]]
+    assert all(abs(i - 6.0) < 0.2 for i in imeps) and len(set(imeps)) == 3  # the burn varies cycle to cycle
+    assert d["sensor"] == pytest.approx({"offset_bar": 0.3, "noise_bar": 0.05})
+
+
+def test_estimate_explains_prior_only(tmp_path, capsys):
+    """Where a cycle is prior-only, estimate (one file and a batch) says what it means, in the
+    demo's words."""
+    bench = tmp_path / "b.csv"
+    assert main(["simulate", "--speed", "2000", "--imep", "6", "--cycles", "3", "--resolution", "0.5",
+                 "--out", str(bench)]) == 0
+    capsys.readouterr()
+    note = "prior-only: the fit added nothing to the engine file's IVC-temperature prior"
+    assert main(["estimate", str(bench), "--speed", "2000", "--out", str(tmp_path / "r.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "estimates: fit 2, prior-only 1" in out and note in out  # seed 1 at 0.5 deg
+    copy = tmp_path / "b2.csv"
+    copy.write_bytes(bench.read_bytes())
+    assert main(["estimate", str(bench), str(copy), "--speed", "2000", "--out", str(tmp_path / "all.csv"),
+                 "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "estimates: prior-only 2 of the 6 ok rows" in out and note in out
+
+
+def test_calibrate_reference_quantities_help_maps_the_file_names(capsys):
+    with pytest.raises(SystemExit):
+        main(["calibrate-reference", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for words in ("temperature_ivc_per_krpm_K (from temperature_ivc_per_rpm: K per 1000 rpm)",
+                  "temperature_ivc_per_bar_K (from temperature_ivc_per_pa: K per bar)"):
+        assert words in text
+
+
+def test_manual_synopsis_has_every_command_and_flag():
+    """docs/manual.md's command-line synopsis follows the parsers: every command, and every
+    flag of it on its lines."""
+    import re
+    from pathlib import Path
+
+    from enclosed_mass.cli import build_parser
+
+    manual = (Path(__file__).resolve().parents[1] / "docs" / "manual.md").read_text()
+    block = manual.split("## Command line", 1)[1].split("```", 2)[1]
+    synopsis = {m.group(1): m.group(2) for m in re.finditer(r"^enclosed-mass (\S+)(.*(?:\n {8,}.*)*)", block, re.M)}
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    assert set(synopsis) == set(sub.choices)
+    for name, p in sub.choices.items():
+        for act in p._actions:
+            for flag in act.option_strings:
+                if flag not in ("-h", "--help"):
+                    assert re.search(re.escape(flag) + r"(?![\w-])", synopsis[name]), (name, flag)
+        for act in p._actions:
+            if act.choices and act.option_strings and act.dest not in ("method", "format"):
+                for choice in act.choices:
+                    assert choice in synopsis[name], (name, act.option_strings, choice)

@@ -11,6 +11,7 @@ import contextlib
 import json
 import math
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -59,7 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--gas", choices=("constant", "variable"), help="gas properties (default: the engine file's)")
     s.add_argument("--out", required=True, help="trace CSV to write")
     s.add_argument("--plot", help="PNG to write (p-theta, log p-log V, T, m)")
-    s.add_argument("--summary", help="JSON summary to write")
+    s.add_argument("--summary", help="JSON summary to write (with --cycles: also each cycle's truth: trapped mass, "
+                                     "net IMEP, burn start and duration, MFB50)")
     s.add_argument("--cycles", type=int, help="write a bench file of N fired cycles (needs --imep): cycle-to-cycle "
                                                "combustion variation, sensor noise and offset; columns cycle, "
                                                "crank_angle_deg, pressure_bar")
@@ -182,7 +184,10 @@ def build_parser() -> argparse.ArgumentParser:
                          f"rest; for {', '.join(n for n in calibrated if not METHOD_RECORDS[n].error_budget)} all "
                          "that apply): temperature_ivc_offset, temperature_ivc_per_rpm, "
                          "temperature_ivc_per_pa, compression_ratio, tdc_phase, cv_scale, residual_fraction; "
-                         "pegging only when named")
+                         "pegging only when named. These are the Python API's SI names; the written engine file's "
+                         "[calibration] table has temperature_ivc_offset_K, temperature_ivc_per_krpm_K (from "
+                         "temperature_ivc_per_rpm: K per 1000 rpm), temperature_ivc_per_bar_K (from "
+                         "temperature_ivc_per_pa: K per bar), tdc_phase_deg, pegging_bar")
     cr.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     t = sub.add_parser("tdc", help="TDC offset of a motored pressure file (energy balance with the loss angle)")
@@ -209,7 +214,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="typical values of a spark-ignition (default), diesel or HCCI engine")
     et.add_argument("--out", required=True, help="engine file (TOML) to write; never overwrites an existing file")
 
-    sub.add_parser("engines", help="list the built-in engine files")
+    en = sub.add_parser("engines", help="list the built-in engine files (--show NAME: print one, to copy)")
+    en.add_argument("--show", metavar="NAME", help="print the built-in engine file NAME (TOML) as shipped")
+    en.add_argument("--out", help="with --show: write it to this file instead (a copy to edit)")
     return parser
 
 
@@ -252,7 +259,7 @@ def _simulate_bench(a) -> int:
 
     if a.imep is None:
         raise ValueError("--cycles needs --imep (the net IMEP target [bar] of the operating point)")
-    for flag in ("--plot", "--summary", "--motored"):
+    for flag in ("--plot", "--motored"):
         if getattr(a, flag[2:]):
             raise ValueError(f"{flag} does not apply with --cycles")
     _check_flag("--cycles", a.cycles, "an integer >= 1", lambda v: v >= 1)
@@ -270,11 +277,34 @@ def _simulate_bench(a) -> int:
                            resolution=math.radians(a.resolution), seed=a.seed)
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     write_long_csv(a.out, bench.data)
+    if a.summary:
+        from .output_files import atomic_write_text
+
+        atomic_write_text(a.summary, json.dumps(_bench_truth(bench, spec), indent=2), "--summary")
     print(f"{spec.name}: {a.speed:g} rpm, IMEP net {bench.summary.imep_net * 1e-5:.3f} bar, {a.cycles} cycles, "
           f"trapped mass {bench.trapped_mass * 1e6:.2f} mg (true, every cycle), noise {a.noise_bar:g} bar, "
           f"offset {a.offset_bar:g} bar, burn variation {a.cycle_variation:g} %")
-    print(f"wrote {a.out}")
+    print(f"wrote {a.out}" + (f", {a.summary}" if a.summary else ""))
     return 0
+
+
+def _bench_truth(bench, spec) -> dict:
+    """The ``--summary`` of ``simulate --cycles``: the operating point's summary (its steady
+    cycle) and, under ``cycles``, each cycle's truth: trapped mass [mg] (the same every
+    cycle: the burn varies after IVC), net IMEP [bar] of the true pressure, start and
+    duration of the burn and MFB50 [deg]; and the sensor's offset and noise [bar]."""
+    from .combustion_metrics import cycle_metrics
+
+    d = bench.summary.to_json_dict()
+    d["engine"] = spec.name
+    imep = cycle_metrics(bench.data.theta, bench.true_pressure, spec).imep_net
+    deg = math.degrees
+    d["sensor"] = {"offset_bar": bench.offset * 1e-5, "noise_bar": bench.noise * 1e-5}
+    d["cycles"] = [{"cycle": int(c), "trapped_mass_mg": bench.trapped_mass * 1e6, "imep_net_bar": float(i) * 1e-5,
+                    "ignition_deg": round(deg(g), 4), "burn_duration_deg": round(deg(u), 4),
+                    "mfb50_deg": round(deg(m), 4)}
+                   for c, i, g, u, m in zip(bench.data.cycle_ids, imep, bench.ignition, bench.duration, bench.mfb50)]
+    return d
 
 
 def _cmd_calibrate(a) -> int:
@@ -520,6 +550,7 @@ def _cmd_estimate(a) -> int:
         if var.cycles >= 3:
             print(f"cycle-to-cycle CoV of trapped mass {100 * var.cov:.2f} % +- {100 * var.cov_standard_error:.2f} % "
                   f"(the estimates' own cycle noise removed; as estimated {100 * var.cov_observed:.2f} %)")
+        _prior_only_note(sources.get("prior-only", 0))
     print(f"wrote {a.out}" + (f", {a.plot}" if a.plot else "")
           + (f", {Path(a.report) / 'report.md'} and report.html" if a.report else ""))
     print(f"enclosed-mass estimate: 1 file, {data.n_cycles} cycles: {_status_line(counts)}"
@@ -546,6 +577,10 @@ def _estimate_batch(a, spec, method, options, read, table=None) -> int:
         print(f"  removed the rows of {len(s.dropped)} file(s) no longer among the inputs: {', '.join(s.dropped)}")
     print(f"wrote {s.out_path} (resume log {s.progress_path})")
     estimated = s.output_counts.get("ok", 0) > 0
+    prior_only = _prior_only_rows(s.out_path) if estimated else 0
+    if prior_only:
+        print(f"estimates: prior-only {prior_only} of the {s.output_counts['ok']} ok rows")
+    _prior_only_note(prior_only)
     print(f"enclosed-mass estimate: {s.files} files ({s.processed} processed, {s.skipped} already complete) "
           f"in {s.elapsed:.1f} s, {sum(s.output_counts.values())} rows: {_status_line(s.output_counts)}"
           + ("" if estimated else "; nothing estimated"), file=sys.stderr)
@@ -684,13 +719,27 @@ def _cmd_demo(a) -> int:
           f"{s['mean_imep_net_bar']:.3f} bar (true {s['true_imep_net_bar']:.3f} bar); estimates: "
           + ", ".join(f"{k} {v}" for k, v in s["source_counts"].items()))
     print("wrote " + ", ".join(s["files"]))
-    if s["source_counts"].get("prior-only"):
-        print("prior-only: the fit added nothing to the engine file's IVC-temperature prior; a bench reference at "
-              "a few steady points narrows that prior: 'enclosed-mass calibrate-reference POINTS.csv --out "
-              "CALIBRATED.toml'")
+    _prior_only_note(s["source_counts"].get("prior-only", 0))
     print("next: your own file with 'enclosed-mass estimate FILE --speed RPM --engine ENGINE.toml --out results.csv "
           "--report report'; the paper's observer study with 'enclosed-mass reproduce --out DIR'")
     return 0
+
+
+def _prior_only_note(cycles: int) -> None:
+    """What ``prior-only`` in the estimates' sources means, and the way out, if ``cycles`` > 0."""
+    if cycles:
+        print("prior-only: the fit added nothing to the engine file's IVC-temperature prior; a bench reference at "
+              "a few steady points narrows that prior: 'enclosed-mass calibrate-reference POINTS.csv --out "
+              "CALIBRATED.toml'")
+
+
+def _prior_only_rows(results_csv) -> int:
+    """The ok rows of a batch's results CSV that are prior-only (their message says so)."""
+    import csv
+
+    with open(results_csv, newline="", encoding="utf-8") as f:
+        return sum(r.get("status") == "ok" and (r.get("message") or "").startswith("prior-only")
+                   for r in csv.DictReader(f))
 
 
 def _cmd_engine_template(a) -> int:
@@ -705,10 +754,30 @@ def _cmd_engine_template(a) -> int:
 
 
 def _cmd_engines(a) -> int:
+    from importlib import resources
+
     from .models.description import builtin_engines, load_engine
 
-    for name in builtin_engines():
-        print(f"{name}: {load_engine(name).name}")
+    names = builtin_engines()
+    if a.show is None:
+        if a.out:
+            raise ValueError("--out needs --show NAME (the built-in engine file to write)")
+        for name in names:
+            print(f"{name}: {load_engine(name).name}")
+        return 0
+    if a.show not in names:
+        raise ValueError(f"--show {a.show}: no built-in engine of that name; built-in: {', '.join(names)}")
+    shipped = resources.files("enclosed_mass.models").joinpath("engines", f"{a.show}.toml")
+    text = shipped.read_text(encoding="utf-8")
+    if not a.out:
+        sys.stdout.write(text)
+        return 0
+    from .output_files import atomic_write_text, refuse_inputs_as_output
+
+    if isinstance(shipped, Path):  # an installed file (not one inside a zip): never written over itself
+        refuse_inputs_as_output([a.out], [shipped], flag="--out")
+    atomic_write_text(a.out, text, "--out")
+    print(f"wrote {a.out} (built-in engine {a.show}): edit it and pass it as --engine {a.out}")
     return 0
 
 
@@ -808,13 +877,20 @@ def main(argv=None) -> int:
 
 # files each command writes, and reads besides an engine file, by flag
 _WRITES = {"simulate": ("out", "plot", "summary"), "calibrate": ("out", "plot"), "estimate": ("out", "plot"),
-           "calibrate-reference": ("out",), "tdc": ("out",), "engine-template": ("out",)}
+           "calibrate-reference": ("out",), "tdc": ("out",), "engine-template": ("out",), "engines": ("out",)}
 _READS = {"estimate": ("inputs", "conditions"), "calibrate-reference": ("points",), "tdc": ("motored",)}
+# report folders by flag, and the names their writers replace there
+_REPORTS = {"estimate": ("report", ("report.md", "report.html", "*.png")),
+            "calibrate-reference": ("report", ("reference_calibration.md", "reference_calibration.png"))}
+# a line only studies.measured_report writes in report.md: a report.md without it is the user's own
+_REPORT_MARKER = re.compile(r"^Source `.*`, engine .*, method \S+, \d+ cycles\.$", re.MULTILINE)
 
 
 def _check_outputs(a) -> None:
-    """Every file a command is asked to write, before anything is read or written: not a
-    device, pipe, socket or folder, and not one of its inputs (nor the engine file)."""
+    """Every file and folder a command is asked to write, before anything is read or
+    written: a file not a device, pipe, socket or folder, not one of its inputs (nor
+    the engine file), not another output; a report folder a folder or a new path, its
+    report files none of the inputs and outputs, its report.md ours."""
     from .output_files import check_output_target, refuse_inputs_as_output
 
     inputs = []
@@ -826,9 +902,40 @@ def _check_outputs(a) -> None:
     outs = [(f"--{name}", getattr(a, name)) for name in _WRITES.get(a.command, ()) if getattr(a, name)]
     if a.command == "calibrate" and not a.plot:  # its default, next to --out
         outs.append(("--plot", str(Path(a.out).with_suffix(".png"))))
-    for flag, path in outs:
+    for i, (flag, path) in enumerate(outs):
         check_output_target(path, flag)
         refuse_inputs_as_output([path], inputs, flag=flag)
+        for other, earlier in outs[:i]:
+            if os.path.realpath(path) == os.path.realpath(earlier):
+                raise ValueError(f"{flag} {path} is also the {other} file: each output needs its own file")
+    if a.command == "demo":
+        _check_report_folder("--out", a.out, (), inputs, [])
+        _check_report_folder("--out", Path(a.out) / "report", ("report.md", "report.html", "*.png"), inputs, [])
+    elif a.command in _REPORTS and getattr(a, _REPORTS[a.command][0]):
+        name, files = _REPORTS[a.command]
+        _check_report_folder(f"--{name}", getattr(a, name), files, inputs, outs)
+
+
+def _check_report_folder(flag, folder, files, inputs, outs) -> None:
+    """``folder`` can be written into, is none of the ``inputs`` and ``outs`` ((flag,
+    path) of the output files), and its ``files`` (names, globs) replace none of them; a
+    ``report.md`` there is ours."""
+    import fnmatch
+
+    from .output_files import check_output_folder, refuse_foreign_file, refuse_inputs_as_output
+
+    check_output_folder(folder, flag)
+    refuse_inputs_as_output([folder], inputs, flag=flag)  # an input folder (a batch's)
+    real = os.path.realpath(folder)
+    for what, f in [("the input", f) for f in inputs] + [(f"the {o} file", p) for o, p in outs]:
+        if os.path.realpath(f) == real:
+            raise ValueError(f"{flag} {folder} is also {what}: choose a folder of its own")
+        name = os.path.basename(f)
+        if os.path.dirname(os.path.realpath(f)) == real and any(fnmatch.fnmatch(name, g) for g in files):
+            raise ValueError(f"{flag} {folder}: its report writes {name}, which is {what} {f}: choose another "
+                             "folder")
+    if "report.md" in files:
+        refuse_foreign_file(Path(folder) / "report.md", _REPORT_MARKER, flag)
 
 
 def _user_errors() -> tuple:
