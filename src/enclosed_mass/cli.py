@@ -883,7 +883,10 @@ _READS = {"estimate": ("inputs", "conditions"), "calibrate-reference": ("points"
 _REPORTS = {"estimate": ("report", ("report.md", "report.html", "*.png")),
             "calibrate-reference": ("report", ("reference_calibration.md", "reference_calibration.png"))}
 # a line only studies.measured_report writes in report.md: a report.md without it is the user's own
-_REPORT_MARKER = re.compile(r"^Source `.*`, engine .*, method \S+, \d+ cycles\.$", re.MULTILINE)
+# studies.measured_report.REPORT_MARKER (not imported: the command line starts without numpy), or
+# the source line of a report written before that marker
+_REPORT_MARKER = re.compile(r"^<!-- written by enclosed-mass: .* -->$|^Source `.*`, engine .*, method \S+, \d+ cycles\.$",
+                            re.MULTILINE)
 
 
 def _check_outputs(a) -> None:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_measured_report", "FIGURES"]
+__all__ = ["write_measured_report", "FIGURES", "REPORT_MARKER"]
 
 FIGURES = ("mass.png", "statuses.png", "budget.png", "fit.png", "pv.png", "combustion.png")
 """Images of a report (``budget.png`` and ``fit.png`` only when the estimator's diagnostics
@@ -30,6 +30,11 @@ def _diag_array(result, key):
         if isinstance(v, (int, float)) and not isinstance(v, bool):
             out[i] = float(v)
     return out
+
+
+REPORT_MARKER = "<!-- written by enclosed-mass: a later run into this folder replaces this file -->"
+"""The first line of every ``report.md`` this module writes: the command line replaces a report.md
+only where it finds it (``cli._REPORT_MARKER``), never a user's own file."""
 
 
 def _budget(result) -> dict:
@@ -207,7 +212,7 @@ def write_measured_report(result, data, spec, speed_rpm: float, folder, title: s
         figs.append(("IMEP and MFB50 per cycle", _fig_combustion(result, ids, folder / "combustion.png")))
     ok = result.ok
     mt = result.metrics
-    lines = [f"# {title or 'Enclosed-mass report: ' + str(data.source)}", "",
+    lines = [REPORT_MARKER, f"# {title or 'Enclosed-mass report: ' + str(data.source)}", "",
              f"Source `{data.source}`, engine {spec.name}, {speed_rpm:g} rpm, method {result.method}, "
              f"{len(result)} cycles.", "",
              "| quantity | mean (cycle-to-cycle std) |", "|---|---|",
@@ -248,8 +253,8 @@ def write_measured_report(result, data, spec, speed_rpm: float, folder, title: s
 
 
 def _html(lines) -> str:
-    """The Markdown of :func:`write_measured_report` as a plain HTML page (headings, tables,
-    images, paragraphs: the only constructs it uses)."""
+    """The Markdown of :func:`write_measured_report` as a plain HTML page (its marker comment,
+    headings, tables, images, paragraphs: the only constructs it uses)."""
     out, table = [], False
     for line in lines:
         if line.startswith("|"):
@@ -264,7 +269,9 @@ def _html(lines) -> str:
         if table:
             out.append("</table>")
             table = False
-        if line.startswith("# "):
+        if line == REPORT_MARKER:
+            out.append(line)  # an HTML comment in both files
+        elif line.startswith("# "):
             out.append(f"<h1>{html.escape(line[2:])}</h1>")
         elif line.startswith("## "):
             out.append(f"<h2>{html.escape(line[3:])}</h2>")
