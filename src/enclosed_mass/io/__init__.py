@@ -8,7 +8,8 @@ expected. Formats, one module each:
 - ``"csv-long"`` (:mod:`.csv_long`): one sample per row, columns found by name
   (:mod:`.columns`: ``crank_angle_deg``, ``CAD``, ``Crank Angle [deg]``; ``pressure_bar``,
   ``PCYL1 [bar]``, ``mean``; ``cycle``), a metadata block above the header skipped;
-- ``"wide-text"`` (:mod:`.wide_text`): angle column then one column per cycle;
+- ``"wide-text"`` (:mod:`.wide_text`): angle column then one column per cycle, without a
+  header or with one (``CAD,Cycle 1,Cycle 2``; comma, semicolon or tab, decimal comma);
 - ``"indicating-csv"`` (:mod:`.indicating_csv`): tab/semicolon, units row, decimal comma;
 - ``"matlab"`` (:mod:`.matlab`): ``.mat`` files v4 to v7.2 (v7.3 is read as ``"hdf5"``);
 - ``"mdf4"`` (:mod:`.mdf4`): ASAM MDF ``.mf4``/``.mdf`` through the optional dependency
@@ -16,7 +17,8 @@ expected. Formats, one module each:
   ``angle_offset_deg``);
 - ``"hdf5"`` (:mod:`.hdf5`, h5py): HDF5 and MATLAB v7.3 files;
 - ``"parquet"`` (:mod:`.parquet`, pyarrow), ``"tdms"`` (:mod:`.tdms`, npTDMS) and
-  ``"excel"`` (:mod:`.excel`, openpyxl): long tables as in ``csv-long``.
+  ``"excel"`` (:mod:`.excel`, openpyxl): long tables as in ``csv-long`` (Excel also wide
+  tables as in ``wide-text``).
 
 Every tabular format takes ``columns="angle=NAME,pressure=NAME[,cycle=NAME]"``. A
 missing optional dependency is a one-line error naming the ``pip install`` to run.

@@ -33,6 +33,10 @@ __all__ = [
     "CYCLE_KEYS",
     "ROLES",
     "ColumnChoice",
+    "WideChoice",
+    "LAYOUTS",
+    "WIDE_TABLE",
+    "wide_columns",
     "split_name",
     "parse_columns",
     "choose_columns",
@@ -95,8 +99,8 @@ def _is_unit(text) -> bool:
     return pressure_unit_of(text) is not None or _angle_factor(text) is not None
 
 
-def split_name(name):
-    """(key, unit text or None) of a column name; see the module docstring."""
+def _strip_unit(name):
+    """(name without its unit, unit text or None); see the module docstring."""
     s = _ABSOLUTE.sub(r"\1", str(name).strip().strip("\"'").strip())  # bar(a): bar
     unit = None
     m = next((m for m in (b.match(s) for b in _BRACKETS) if m and m.group(1)), None)
@@ -114,8 +118,170 @@ def split_name(name):
             if len(words) > 1 and _is_unit(words[-1]):
                 unit = words[-1]
                 s = " ".join(words[:-1])
-    key = re.sub(r"[^0-9a-zäöüß°]", "", s.lower())
-    return key, unit
+    return s, unit
+
+
+def _key(text) -> str:
+    return re.sub(r"[^0-9a-zäöüß°]", "", text.lower())
+
+
+def split_name(name):
+    """(key, unit text or None) of a column name; see the module docstring."""
+    s, unit = _strip_unit(name)
+    return _key(s), unit
+
+
+def _units_of(split, units):
+    """Unit text of each column: the separate unit where given, else the name's."""
+    out = []
+    for j, (_, u) in enumerate(split):
+        extra = None if units is None or j >= len(units) else str(units[j] or "").strip()
+        out.append(extra if extra and extra.lower() not in _NO_UNIT else u)
+    return out
+
+
+def _angle_ok(key, unit) -> bool:
+    return key in ANGLE_KEYS and (unit is None or _angle_factor(unit) is not None)
+
+
+LAYOUTS = (
+    "layouts read: a long table (crank angle, pressure and optional cycle columns, one "
+    "sample per row) or a wide table (crank angle, then one column per cycle named like "
+    "'Cycle 1', 'Zyklus 1', 'p1', 'PCYL1_1', '1', or all alike such as 'p [bar]'); "
+    "rename the cycle columns so, or convert to a long CSV 'cycle,crank_angle_deg,"
+    "pressure_bar' (enclosed_mass.io.write_long_csv)"
+)
+"""What a refusal of an unrecognised table says about the layouts read."""
+
+WIDE_TABLE = (
+    "a wide table (crank angle, then one pressure column per cycle); read it as format "
+    "'wide-text' (text/CSV, detected without format=) or 'excel', or convert it to a long "
+    "CSV 'cycle,crank_angle_deg,pressure_bar' (enclosed_mass.io.write_long_csv)"
+)
+"""What a long-table reader says about a wide table it cannot read."""
+
+_NUMBERED = re.compile(r"^(.*?)[\s_.\-#:]*(\d+)$")
+# a pressure name with a single number is a cylinder's channel (pcyl1..pcyl4 of one
+# engine), not a cycle: a wide table needs the cycle number after it (PCYL1_1)
+_CYLINDER_WORDS = ("cyl", "zyl")
+
+
+def _cycle_stem(stem, sep) -> bool:
+    """True when the text before a column's number names a cycle column of a wide table."""
+    k = _key(stem)
+    if not k or k in CYCLE_KEYS or k.startswith(("cycle", "zyklus", "arbeitsspiel")):
+        return True
+    if k in PRESSURE_KEYS:
+        return not any(w in k for w in _CYLINDER_WORDS)
+    # a channel number, then the cycle's (PCYL1_1, p2.17)
+    return bool(sep) and k[-1].isdigit() and k.rstrip("0123456789") in PRESSURE_KEYS
+
+
+@dataclass(frozen=True)
+class WideChoice:
+    """The columns of a wide table: crank angle, then one pressure column per cycle.
+
+    Attributes
+    ----------
+    angle : int
+        0-based position of the crank-angle column [deg after ``angle_factor``].
+    pressure : tuple of int
+        Positions of the cycles' pressure columns, in file order.
+    ids : tuple of int
+        Cycle number of each pressure column (from its name, else 1..N).
+    unit : str or None
+        Pressure unit stated by the names or a units row (None: not stated).
+    angle_factor : float
+        Factor from the file's angle unit to deg [deg/unit].
+    """
+
+    angle: int
+    pressure: tuple
+    ids: tuple
+    unit: str | None
+    angle_factor: float = 1.0
+
+
+def _wide_layout(source, names, split, unit_of, row):
+    """WideChoice of cleaned names, or None when they are not a wide table's header.
+
+    Wide: one angle column, and two or more other columns, all numbered alike (one stem,
+    :func:`_cycle_stem`) or all the same pressure name; one unit for all of them.
+    """
+    angles = [j for j in range(len(names)) if _angle_ok(split[j][0], unit_of[j])]
+    if len(angles) != 1:
+        return None
+    ja = angles[0]
+    cols = [j for j in range(len(names)) if j != ja]
+    stated = {None if unit_of[j] is None else pressure_unit_of(unit_of[j]) or "?"
+              for j in cols}
+    if len(cols) < 2 or len(stated) != 1 or "?" in stated:
+        return None  # units that differ, or one that is not a pressure unit (pcyl [V])
+    unit = stated.pop()
+    texts = [_strip_unit(names[j])[0] for j in cols]
+    ms = [_NUMBERED.match(t) for t in texts]
+    if all(ms) and len({_key(m.group(1)) for m in ms}) == 1:
+        sep = texts[0][len(ms[0].group(1)) : ms[0].start(2)]
+        if not _cycle_stem(ms[0].group(1), sep):
+            return None
+        ids = [int(m.group(2)) for m in ms]
+        seen = {}
+        for j, k in zip(cols, ids):
+            if k in seen:
+                raise PressureFileError(
+                    source, f"duplicate cycle names {names[seen[k]]!r} (column {seen[k] + 1}) "
+                    f"and {names[j]!r}: cycle {k} twice; expected one column per cycle",
+                    row=row, column=f"{j + 1} ({names[j]})",
+                )
+            seen[k] = j
+    elif len({n.lower() for n in (names[j] for j in cols)}) == 1 and (
+        split[cols[0]][0].rstrip("0123456789") in PRESSURE_KEYS or unit is not None
+    ):
+        ids = list(range(1, len(cols) + 1))  # 'p [bar]' in every column: cycles 1..N
+    else:
+        return None
+    ua = unit_of[ja]
+    factor = 1.0 if ua is None else _angle_factor(ua)
+    return WideChoice(angle=ja, pressure=tuple(cols), ids=tuple(ids), unit=unit,
+                      angle_factor=factor)
+
+
+def wide_columns(source, names, units=None, row=None) -> WideChoice | None:
+    """The columns of a wide table's header, or None when it is not one.
+
+    A header :func:`choose_columns` reads (one pressure column, or a cycle column) is a
+    long table, not a wide one: the wide layout is only taken where the long one fails.
+
+    Parameters
+    ----------
+    source : str
+        File name for messages.
+    names : sequence of str
+        Column names as in the file.
+    units : sequence of str, optional
+        A unit per column (units row); overrides the unit in the name.
+    row : int, optional
+        Line of the header, for messages.
+
+    Returns
+    -------
+    WideChoice or None
+
+    Raises
+    ------
+    PressureFileError
+        Two columns named for the same cycle.
+    """
+    names = [str(n).strip().strip("\"'").strip() for n in names]
+    split = [split_name(n) for n in names]
+    lay = _wide_layout(source, names, split, _units_of(split, units), row)
+    if lay is None:
+        return None
+    try:
+        choose_columns(source, names, units=units, row=row)
+    except PressureFileError:
+        return lay
+    return None
 
 
 @dataclass(frozen=True)
@@ -231,10 +397,7 @@ def choose_columns(source, names, units=None, columns=None, channel=None, row=No
             raise PressureFileError(source, "channel= and columns= name different pressure columns")
         given["pressure"] = str(channel).strip()
     split = [split_name(n) for n in names]
-    unit_of = []
-    for j, (_, u) in enumerate(split):
-        extra = None if units is None or j >= len(units) else str(units[j] or "").strip()
-        unit_of.append(extra if extra and extra.lower() not in _NO_UNIT else u)
+    unit_of = _units_of(split, units)
     listing = f"columns found: {names}"
     ask = "name them with columns='angle=NAME,pressure=NAME[,cycle=NAME]'"
 
@@ -243,21 +406,27 @@ def choose_columns(source, names, units=None, columns=None, channel=None, row=No
             return find_named(source, names, given[role], role, row)
         if len(candidates) == 1:
             return candidates[0]
+        if not candidates and role == "cycle":
+            return None
+        # a table without a cycle column may be meant as a wide one: say which layouts
+        # are read rather than ask for one column (which would read one cycle)
+        layouts = ""
+        if role == "pressure" and jc is None:
+            if not given and _wide_layout(source, names, split, unit_of, row) is not None:
+                raise PressureFileError(source, f"{WIDE_TABLE}; {listing}", row=row)
+            layouts = f"; {LAYOUTS}"
         if not candidates:
-            if role == "cycle":
-                return None
             raise PressureFileError(
-                source, f"no {role} column recognised; {listing}; {ask}", row=row
+                source, f"no {role} column recognised; {listing}; {ask}{layouts}", row=row
             )
         raise PressureFileError(
             source,
-            f"several {role} columns fit: {[names[j] for j in candidates]}; {ask}",
+            f"several {role} columns fit: {[names[j] for j in candidates]}; {ask}{layouts}",
             row=row,
         )
 
     def angle_ok(j):
-        k, u = split[j][0], unit_of[j]
-        return k in ANGLE_KEYS and (u is None or _angle_factor(u) is not None)
+        return _angle_ok(split[j][0], unit_of[j])
 
     def pressure_named(j):
         k, u = split[j][0], unit_of[j]
@@ -272,6 +441,7 @@ def choose_columns(source, names, units=None, columns=None, channel=None, row=No
 
     taken_names = {given[r].lower() for r in given}
     free = [j for j in range(len(names)) if names[j].lower() not in taken_names]
+    jc = None
     ja = pick("angle", [j for j in free if angle_ok(j)])
     jc = pick("cycle", [j for j in free if cycle_ok(j) and j != ja])
     rest = [j for j in free if j not in (ja, jc)]

@@ -77,9 +77,9 @@ class _Layout:
     notes: tuple
 
 
-def csv_fields(text):
-    """Fields of a comma-separated line, blanks and quotes stripped."""
-    return [t.strip().strip("\"'").strip() for t in text.split(",")]
+def csv_fields(text, delimiter=","):
+    """Fields of a line separated by ``delimiter`` (a comma), blanks and quotes stripped."""
+    return [t.strip().strip("\"'").strip() for t in text.split(delimiter)]
 
 
 def is_number(token) -> bool:

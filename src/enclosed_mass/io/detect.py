@@ -7,9 +7,11 @@ from pathlib import Path
 
 from enclosed_mass.file_formats import FORMATS
 from enclosed_mass.io._common import HEAD_BYTES, unreadable
+from enclosed_mass.io.columns import LAYOUTS
 from enclosed_mass.io.csv_long import csv_fields, is_number, is_numeric_row
 from enclosed_mass.io.matlab import is_hdf5
 from enclosed_mass.io.pressure_data import PressureFileError
+from enclosed_mass.io.wide_text import header_layout
 
 __all__ = ["FORMATS", "detect_format"]
 
@@ -72,8 +74,10 @@ def detect_format(path) -> str:
     MDF (also unfinalised ``UnFinMF``) -> ``"mdf4"``, ``PAR1`` -> ``"parquet"``,
     ``TDSm`` -> ``"tdms"``, a ZIP with ``xl/workbook.xml`` -> ``"excel"``; a ``.mat``
     file without a signature (v4) -> ``"matlab"``. Then text, ignoring blank lines and
-    lines starting with ``#``: a first line of numbers separated by whitespace ->
-    ``"wide-text"``; a row of comma-separated numbers below a row of comma-separated
+    lines starting with ``#``: a first line of numbers separated by whitespace, or a
+    header (tab, semicolon or comma separated) of one angle column and one pressure
+    column per cycle (:func:`enclosed_mass.io.columns.wide_columns`: ``CAD,Cycle 1,Cycle
+    2``; never a header a long table reads) -> ``"wide-text"``; a row of comma-separated numbers below a row of comma-separated
     names (with possibly a metadata block above) or a line with ``crank_angle_deg`` and a
     comma -> ``"csv-long"``; a first line with a tab or semicolon ->
     ``"indicating-csv"``. The angle convention is never detected.
@@ -112,7 +116,10 @@ def detect_format(path) -> str:
     hint = f"pass format= (one of {', '.join(FORMATS)})"
     if b"\x00" in head:
         raise PressureFileError(source, f"binary content of unknown format; {hint}")
-    text = head.decode("latin-1")
+    try:
+        text = head.decode("utf-8-sig")  # a unit such as °KW, as the readers decode it
+    except UnicodeDecodeError:
+        text = head.decode("latin-1")
     lines = []
     first_row = None
     for row, line in enumerate(text.split("\n"), start=1):
@@ -129,14 +136,18 @@ def detect_format(path) -> str:
     tokens = lines[0].split()
     if len(tokens) >= 2 and all(is_number(t) for t in tokens):
         return "wide-text"
+    # before csv-long and indicating-csv: a header they read is never taken as wide
+    if header_layout(source, lines[0], lines[1] if len(lines) > 1 else None, first_row):
+        return "wide-text"
     if _long_csv(lines) or ("crank_angle_deg" in lines[0].lower() and "," in lines[0]):
         return "csv-long"
     if "\t" in lines[0] or ";" in lines[0]:
         return "indicating-csv"
     raise PressureFileError(
         source,
-        f"first line {lines[0][:60]!r} matches no known layout (numbers only: wide-text; "
-        "comma-separated column names above rows of numbers: csv-long; tab/semicolon "
-        f"header: indicating-csv); {hint}",
+        f"first line {lines[0][:60]!r} matches no known layout (numbers only, or a header "
+        "of an angle and one column per cycle: wide-text; comma-separated column names "
+        f"above rows of numbers: csv-long; tab/semicolon header: indicating-csv); {LAYOUTS}; "
+        f"{hint}",
         row=first_row,
     )

@@ -12,6 +12,13 @@ as in ``csv-long``:
   ``columns="angle=NAME,pressure=NAME[,cycle=NAME]"``;
 - a cycle number given only on each cycle's first row (blank below) is carried down.
 
+A sheet may instead hold a wide table: one angle column and one pressure column per
+cycle (``CAD | Cycle 1 | Cycle 2``, also ``Zyklus N``, ``pN``, ``PCYL1_N``, the numbers
+alone, or every column named alike, ``p [bar]``; see
+:func:`enclosed_mass.io.columns.wide_columns`), taken when ``channel`` and ``columns``
+are not given; the cycle ids are the numbers in the names (else 1..N), the unit comes
+from the names or the units row.
+
 Cell values are read as stored (formulas: the value Excel last computed). An empty
 pressure cell is a NaN sample (a problem of its cycle); a text cell is an error naming
 the cell (``C12``). Old ``.xls`` workbooks are not read: save as ``.xlsx``.
@@ -25,9 +32,10 @@ import numpy as np
 
 from enclosed_mass.io import _common as c
 from enclosed_mass.io._docstrings import fill_doc
-from enclosed_mass.io.columns import choose_columns, is_unit_row
+from enclosed_mass.io.columns import choose_columns, is_unit_row, wide_columns
 from enclosed_mass.io.long_table import pick_table, read_table, skipped_note
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
+from enclosed_mass.io.wide_text import finish_wide
 
 __all__ = ["read_excel"]
 
@@ -40,6 +48,13 @@ def _is_num(v) -> bool:
 
 def _blank(v) -> bool:
     return v is None or (isinstance(v, str) and not v.strip())
+
+
+def _wide_header(cells) -> bool:
+    try:
+        return wide_columns("", [_text(v) for v in cells]) is not None
+    except PressureFileError:  # two columns of one cycle: said with the file's name later
+        return True
 
 
 def _layout(rows):
@@ -55,7 +70,8 @@ def _layout(rows):
     h = None
     for i in range(first - 1, -1, -1):
         cells = [v for v in rows[i] if not _blank(v)]
-        if cells and not any(_is_num(v) for v in cells):
+        # a wide table may number its cycle columns with numbers (CAD | 1 | 2 | 3)
+        if cells and (not any(_is_num(v) for v in cells) or _wide_header(cells)):
             h = i
             break
     if h is None:
@@ -65,6 +81,15 @@ def _layout(rows):
         units, h = rows[h], h - 1
     meta = [r for r in rows[:h] if any(not _blank(v) for v in r)]
     return h, units, h + (2 if units is not None else 1), meta
+
+
+def _text(v) -> str:
+    """A header cell as text; a whole number as an integer (``3``, not ``3.0``)."""
+    if _blank(v):
+        return ""
+    if _is_num(v) and float(v).is_integer():
+        return str(int(v))
+    return str(v).strip()
 
 
 def _col_letter(j):
@@ -120,16 +145,29 @@ def read_excel(path, *, convention="tdc0", pressure_unit=None, channel=None,
     finally:
         wb.close()
     tables = {}
+    wide = {}
     for name, (rows, (h, units, _, _)) in sheets.items():
-        names = ["" if _blank(v) else str(v).strip() for v in rows[h]]
+        names = [_text(v) for v in rows[h]]
+        while names and not names[-1]:
+            names.pop()  # cells right of the table
         tables[name] = (names, None if units is None else
                         ["" if _blank(v) else str(v) for v in units])
+        if channel is None and columns is None:
+            choice = wide_columns(source, names, tables[name][1], row=h + 1)
+            if choice is not None:
+                wide[name] = choice
     if not tables:
         raise PressureFileError(
             source, "no sheet has a header row above rows of numbers; expected column "
-            "names (e.g. 'Crank Angle [deg]', 'p [bar]') above one row per sample",
+            "names (e.g. 'Crank Angle [deg]', 'p [bar]') above one row per sample, or an "
+            "angle column and one column per cycle",
         )
-    sheet, col = pick_table(source, tables, "sheet", channel, columns)
+    try:
+        sheet, col = pick_table(source, tables, "sheet", channel, columns)
+    except PressureFileError:
+        if len(wide) != 1:
+            raise
+        sheet, col = next(iter(wide)), None  # the only sheet with a wide table
     rows, (h, _, body, meta) = sheets[sheet]
     names, units = tables[sheet]
     data = rows[body:]
@@ -151,6 +189,26 @@ def read_excel(path, *, convention="tdc0", pressure_unit=None, channel=None,
             out[i] = float(v)
         return out
 
+    notes = [f"read sheet {sheet!r}"]
+    if meta:
+        notes.append(skipped_note([" ".join(str(v) for v in r if not _blank(v)) for r in meta],
+                                  "row"))
+    if sheet in wide:
+        ch = wide[sheet]
+        c.check_convention_arg(source, convention)
+        unit = c.resolve_unit(source, ch.unit, pressure_unit)
+        acol = f"{_col_letter(ch.angle)} ({names[ch.angle]})"
+        angle = get(ch.angle)
+        c.check_finite(source, angle[:, None], file_rows, [acol], [f"sheet {sheet!r}"],
+                       "a finite number")
+        if ch.angle_factor != 1.0:
+            angle *= ch.angle_factor
+        raw = np.empty((len(ch.pressure), angle.size))
+        for k, j in enumerate(ch.pressure):
+            raw[k] = get(j)  # an empty cell: a NaN sample, a problem of its cycle
+        return finish_wide(source, angle, raw, file_rows, np.asarray(ch.ids), unit, convention,
+                           acol, notes=tuple(notes))
+
     cyc_col = choose_columns(source, names, units=units, columns=columns, channel=col).cycle
 
     def get_filled(j):
@@ -161,10 +219,6 @@ def read_excel(path, *, convention="tdc0", pressure_unit=None, channel=None,
             v = v[last]
         return v
 
-    notes = [f"read sheet {sheet!r}"]
-    if meta:
-        notes.append(skipped_note([" ".join(str(v) for v in r if not _blank(v)) for r in meta],
-                                  "row"))
     return read_table(source, names, get_filled, units=units, columns=columns, channel=col,
                       pressure_unit=pressure_unit, convention=convention, rows=file_rows,
                       notes=tuple(notes))

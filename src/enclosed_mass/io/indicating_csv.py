@@ -28,7 +28,7 @@ import numpy as np
 
 from enclosed_mass.io import _common as c
 from enclosed_mass.io._docstrings import fill_doc
-from enclosed_mass.io.columns import find_named, parse_columns
+from enclosed_mass.io.columns import WIDE_TABLE, find_named, parse_columns, wide_columns
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 from enclosed_mass.physics.angles import DEG_PER_RAD
 
@@ -146,6 +146,8 @@ def read_indicating_csv(
         return f"{j + 1} ({names[j]})"
 
     given = parse_columns(columns, source)
+    if not given and channel is None and wide_columns(source, names, units, rows[0]) is not None:
+        raise PressureFileError(source, WIDE_TABLE, row=rows[0])  # not one pressure column
     if "pressure" in given:
         if channel is not None and str(channel).strip() != given["pressure"]:
             raise PressureFileError(source, "channel= and columns= name different pressure columns")

@@ -1,13 +1,26 @@
-"""Format ``"wide-text"``: one row per crank angle, one column per cycle, no header.
+"""Format ``"wide-text"``: one row per crank angle, one column per cycle.
 
-Whitespace (tab or space) separated; column 1 is crank angle [deg], columns 2..N+1 the
-pressure of cycles 1..N (ids 1..N). Lines starting with ``#`` and blank lines are
-ignored; trailing tabs and CRLF line ends are accepted. The angles of the single
-720 deg window are kept as given, e.g. -180..539.8 deg for the Yanmar L100V files.
+Column 1 (or the column named as an angle) is crank angle [deg], the others the pressure
+of one cycle each. Two kinds of file:
+
+- no header, whitespace (tab or space) separated: columns 2..N+1 are cycles 1..N;
+- a header row (and optionally a units row under it), separated by tabs, semicolons or
+  commas, with a decimal comma where the separator is not a comma:
+  ``CAD,Cycle 1,Cycle 2`` or ``KW;Zyklus 1 [bar];Zyklus 2 [bar]`` (a header separated
+  by spaces only is not read: names such as ``Cycle 1`` hold spaces). The columns are
+  recognised by :func:`enclosed_mass.io.columns.wide_columns` (one angle column, the
+  others numbered alike: ``Cycle N``, ``Zyklus N``, ``pN``, ``PCYL1_N``, ``N``; or all
+  named alike, ``p [kPa]``); the cycle ids are the numbers in the names, else 1..N, and
+  the unit is read from the names or the units row as in ``csv-long``.
+
+Lines starting with ``#`` and blank lines are ignored; trailing tabs and CRLF line ends
+are accepted. The angles of the single 720 deg window are kept as given, e.g.
+-180..539.8 deg for the Yanmar L100V files.
 
 Some exporters (e.g. the Yanmar L100V bench files) write a placeholder first row with
 the same value in every cycle. ``repeated_first_row="auto"`` (the default) drops the
-first row when it holds two or more cycles that are all bit-identical there, which a
+first row of a file without a header when it holds two or more cycles that are all
+bit-identical there (a file with a header keeps it, as ``csv-long`` does), which a
 measured sample with sensor noise never is; ``"drop"`` and ``"keep"`` force the choice.
 An export pegged by forcing its first sample to one value in every cycle also loses
 that sample under ``"auto"`` (one sample of the window; pass ``"keep"`` to retain it).
@@ -20,9 +33,11 @@ import numpy as np
 from enclosed_mass.io import _common as c
 from enclosed_mass.io import _parse
 from enclosed_mass.io._docstrings import fill_doc
+from enclosed_mass.io.columns import LAYOUTS, is_unit_row, wide_columns
+from enclosed_mass.io.csv_long import csv_fields, is_number
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 
-__all__ = ["read_wide_text", "REPEATED_FIRST_ROW"]
+__all__ = ["read_wide_text", "REPEATED_FIRST_ROW", "header_layout", "finish_wide"]
 
 REPEATED_FIRST_ROW = ("auto", "drop", "keep")
 
@@ -31,7 +46,7 @@ REPEATED_FIRST_ROW = ("auto", "drop", "keep")
 def read_wide_text(
     path, *, convention="tdc0", pressure_unit=None, repeated_first_row="auto"
 ) -> PressureData:
-    """Read a wide (angle x cycles) whitespace-separated pressure file.
+    """Read a wide (angle x cycles) pressure file, with or without a header row.
 
     Parameters
     ----------
@@ -40,11 +55,12 @@ def read_wide_text(
         Handling of a placeholder first row, see the module docstring.
 
     %(returns)s
-        Cycle ids 1..N.
+        Cycle ids from the header's names, else 1..N.
 
     %(raises)s
-        Empty file, fewer than two columns, rows of unequal length, non-numeric cells,
-        non-finite angles, non-increasing angles, window longer than 720 deg,
+        Empty file, fewer than two columns, a header that is not a wide table's (naming
+        the layouts read), two columns of one cycle, rows of unequal length, non-numeric
+        cells, non-finite angles, non-increasing angles, window longer than 720 deg,
         implausible median peak pressure (wrong unit).
         %(cycle_problems)s
     """
@@ -55,36 +71,55 @@ def read_wide_text(
             source,
             f"repeated_first_row must be one of {REPEATED_FIRST_ROW}, got {repeated_first_row!r}",
         )
-    unit = c.resolve_unit(source, None, pressure_unit)
-    first, first_row, _ = c.first_line(data)
+    first, first_row, after = c.first_line(data)
     if first is None:
         raise PressureFileError(source, "no data rows; expected crank angle and pressure columns")
-    ncols = len(first.split())
-    if ncols < 2:
-        raise PressureFileError(
-            source,
-            f"has {ncols} column(s); expected at least 2 (crank angle [deg], then one "
-            "pressure column per cycle)",
-            row=first_row,
-        )
-    names = ["crank angle"] + [f"cycle {k}" for k in range(1, ncols)]
+    tokens = first.split()
+    # a header needs a separator: names with spaces ('Cycle 1') cannot be split on spaces
+    if all(is_number(t) for t in tokens) or not any(d in first for d in _SEPARATORS):
+        unit = c.resolve_unit(source, None, pressure_unit)
+        ncols = len(tokens)
+        if ncols < 2:
+            raise PressureFileError(
+                source,
+                f"has {ncols} column(s); expected at least 2 (crank angle [deg], then one "
+                "pressure column per cycle)",
+                row=first_row,
+            )
+        names = ["crank angle"] + [f"cycle {k}" for k in range(1, ncols)]
+        expected = ("a finite number (wide-text files have no header, or one separated by "
+                    "tabs, semicolons or commas)")
+        keep, delimiter, start, line = list(range(ncols)), None, 0, 1
+        ids, factor, header = np.arange(1, ncols), 1.0, None
+    else:
+        header = first
+        second, second_row, after2 = c.first_line(data, after, first_row + 1)
+        lay = header_layout(source, first, second, first_row)
+        if lay is None:
+            raise PressureFileError(
+                source, f"header {first.strip()[:60]!r} is not that of a wide table; {LAYOUTS}",
+                row=first_row,
+            )
+        delimiter, names, units, ch = lay
+        unit = c.resolve_unit(source, ch.unit, pressure_unit)
+        start, line = (after2, second_row + 1) if units is not None else (after, first_row + 1)
+        if delimiter != "," and data.find(b",", start) >= 0:
+            data = data.replace(b",", b".")  # decimal comma, as indicating-csv reads it
+        ncols, keep, expected = len(names), [ch.angle, *ch.pressure], "a finite number"
+        ids, factor = np.asarray(ch.ids), ch.angle_factor
     values, rows = _parse.parse_numeric(
-        source,
-        data,
-        delimiter=None,
-        ncols=ncols,
-        keep=range(ncols),
-        names=names,
-        expected="a finite number (wide-text files have no header)",
+        source, data, delimiter=delimiter, ncols=ncols, keep=keep, first_line=line,
+        start=start, names=names, expected=expected,
     )
     del data
     c.check_finite(
-        source, values, rows, list(range(1, ncols + 1)), names,
-        "a finite number (wide-text files have no header)", nonfinite_ok=range(1, ncols),
+        source, values, rows, [j + 1 for j in keep], [names[j] for j in keep], expected,
+        nonfinite_ok=range(1, len(keep)),
     )
     first = values[0, 1:]
     drop = repeated_first_row == "drop" or (
-        repeated_first_row == "auto" and first.size >= 2 and np.all(first == first[0])
+        repeated_first_row == "auto" and header is None and first.size >= 2
+        and np.all(first == first[0])
     )
     if drop:
         values, rows = values[1:], rows[1:]
@@ -96,10 +131,66 @@ def read_wide_text(
             "expected at least 2 crank angles",
         )
     angle = values[:, 0].copy()
-    acol = "1 (crank angle)"
-    c.check_increasing(source, angle, rows, acol)
-    c.check_angles(source, angle, convention, acol)
+    if factor != 1.0:
+        angle *= factor
     raw = np.ascontiguousarray(values[:, 1:].T)
     del values, first
-    ids = np.arange(1, raw.shape[0] + 1)
-    return c.finish(source, angle, raw, unit, ids, convention, acol)
+    acol = f"{keep[0] + 1} ({names[keep[0]]})"
+    return finish_wide(source, angle, raw, rows, ids, unit, convention, acol)
+
+
+_SEPARATORS = ("\t", ";", ",")
+
+
+def _fields(text, delimiter):
+    fields = csv_fields(text, delimiter)
+    while len(fields) > 1 and not fields[-1]:
+        fields.pop()  # a trailing separator
+    return fields
+
+
+def header_layout(source, header, second=None, row=None):
+    """Separator, names, units and columns of a wide table's header, or None if not one.
+
+    Parameters
+    ----------
+    source : str
+        File name for messages.
+    header : str
+        The header line.
+    second : str, optional
+        The line under it: a units row (``deg;bar;bar``) when every cell is a unit.
+    row : int, optional
+        Line number of the header, for messages.
+
+    Returns
+    -------
+    (str, list of str, list of str or None, WideChoice) or None
+        Separator (tab, semicolon or comma), column names, units row, the columns.
+
+    Raises
+    ------
+    PressureFileError
+        Two columns named for the same cycle.
+    """
+    delimiter = next((d for d in _SEPARATORS if d in header), None)
+    if delimiter is None:
+        return None
+    names = _fields(header, delimiter)
+    units = None
+    if second is not None:
+        cells = _fields(second, delimiter)
+        if len(cells) <= len(names) and is_unit_row(cells):
+            units = cells + [""] * (len(names) - len(cells))
+    choice = wide_columns(source, names, units, row)
+    return None if choice is None else (delimiter, names, units, choice)
+
+
+def finish_wide(source, angle, raw, rows, ids, unit, convention, angle_column, notes=()):
+    """:class:`PressureData` of a wide table's angle [deg] and (n_cycles, n_samples) pressure.
+
+    ``rows`` are the file lines (or sheet rows) of the samples, for messages.
+    """
+    c.check_increasing(source, angle, rows, angle_column)
+    c.check_angles(source, angle, convention, angle_column)
+    return c.finish(source, angle, raw, unit, ids, convention, angle_column, notes=notes)
