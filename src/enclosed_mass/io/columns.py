@@ -254,14 +254,8 @@ def wide_columns(source, names, units=None, row=None) -> WideChoice | None:
 
     Parameters
     ----------
-    source : str
-        File name for messages.
-    names : sequence of str
-        Column names as in the file.
-    units : sequence of str, optional
-        A unit per column (units row); overrides the unit in the name.
-    row : int, optional
-        Line of the header, for messages.
+    source, names, units, row
+        As :func:`choose_columns`.
 
     Returns
     -------
