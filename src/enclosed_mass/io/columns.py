@@ -155,8 +155,9 @@ LAYOUTS = (
 
 WIDE_TABLE = (
     "a wide table (crank angle, then one pressure column per cycle); read it as format "
-    "'wide-text' (text/CSV, detected without format=) or 'excel', or convert it to a long "
-    "CSV 'cycle,crank_angle_deg,pressure_bar' (enclosed_mass.io.write_long_csv)"
+    "'wide-text' (text/CSV with the header on its first line, detected so) or 'excel', or "
+    "convert it to a long CSV 'cycle,crank_angle_deg,pressure_bar' "
+    "(enclosed_mass.io.write_long_csv)"
 )
 """What a long-table reader says about a wide table it cannot read."""
 
