@@ -464,7 +464,9 @@ def _check_plausible(source, raw, unit, ids, column):
             f"read as {u} the median peak would be {b:.4g} bar (pressure_unit='{u}')"
             for u, b in fits
         )
-        advice = f"the pressure unit is probably wrong: {hint}"
+        # a unit the file states wins over the option (resolve_unit): the fix is then in the file
+        advice = (f"the pressure unit is probably wrong: {hint}; where the file states its unit (a column "
+                  "name or a units row), correct it there")
     else:
         advice = (
             f"no unit of {', '.join(PRESSURE_UNITS)} makes it plausible; "
