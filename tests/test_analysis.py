@@ -33,3 +33,27 @@ def test_an_unreadable_argument_is_a_clear_type_error(trace):
         analysis.estimate(p, spec, 2500.0)
     with pytest.raises(TypeError, match="list"):
         analysis.estimate([theta, p], spec, 2500.0)
+
+
+def test_metrics_are_those_of_the_corrected_data(trace):
+    """The engine file's [indicating] TDC offset and intake pegging (--tdc-offset, --pegging intake)
+    apply to IMEP, peak pressure and MFB as to the mass: a trace recorded 2 deg late and 0.3 bar
+    high gives the metrics of the true trace (IMEP was 8.36 against 7.00 bar at a 5 deg offset)."""
+    import dataclasses
+
+    spec, theta, p = trace
+    ref = analysis.estimate((theta, p), spec, 2500.0).metrics
+    late = spec.replace(indicating=dataclasses.replace(spec.indicating, tdc_offset=math.radians(2.0)))
+    got = analysis.estimate((theta + math.radians(2.0), p), late, 2500.0).metrics
+    np.testing.assert_allclose(got.imep_net, ref.imep_net, rtol=1e-9)
+    np.testing.assert_allclose(got.pmax_angle, ref.pmax_angle, atol=1e-12)
+    np.testing.assert_allclose(got.mfb50, ref.mfb50, atol=math.radians(0.05))
+    # pegged to the intake pressure: the peak of the pegged trace, whatever the sensor's offset
+    i0 = (theta >= math.radians(-190)) & (theta <= math.radians(-170))
+    p_in = float(np.mean(p[:, i0]))
+    pegged = spec.replace(indicating=dataclasses.replace(spec.indicating, pegging="intake"),
+                          boundary=dataclasses.replace(spec.boundary, intake_pressure=p_in))
+    high = analysis.estimate((theta, p + 0.3e5), pegged, 2500.0).metrics
+    low = analysis.estimate((theta, p - 0.3e5), pegged, 2500.0).metrics
+    np.testing.assert_allclose(high.pmax, low.pmax, rtol=1e-9)
+    np.testing.assert_allclose(high.mfb50, low.mfb50, atol=1e-9)

@@ -51,11 +51,18 @@ def result_metrics(result, theta, pressure, spec, speed_rpm):
 
     Returns
     -------
-    CycleMetrics (:func:`enclosed_mass.combustion_metrics.cycle_metrics`), with each cycle's
-    fitted pegging offset (``diagnostics["offset"]`` [Pa], else none) removed and its mass
-    [kg] (NaN where the cycle has none) setting its wall heat.
+    CycleMetrics (:func:`enclosed_mass.combustion_metrics.cycle_metrics`) of the data as the
+    estimators saw them (the engine file's ``[indicating]`` TDC offset and intake pegging
+    applied, :func:`enclosed_mass.io.conditions.prepare_pressure`), with each cycle's fitted
+    pegging offset (``diagnostics["offset"]`` [Pa], else none) removed and its mass [kg] (NaN
+    where the cycle has none) setting its wall heat.
     """
     from .combustion_metrics import cycle_metrics
+    from .io.conditions import prepare_pressure
+    from .models.description import DEFAULT_INDICATING
+
+    if getattr(spec, "indicating", DEFAULT_INDICATING) != DEFAULT_INDICATING:
+        theta, pressure = prepare_pressure(theta, np.atleast_2d(np.asarray(pressure, dtype=float)), spec)
 
     def diag(c, key):
         v = c.diagnostics.get(key) if c.diagnostics else None
