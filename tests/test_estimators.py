@@ -204,6 +204,32 @@ def test_a_prior_only_budget_adds_up_to_its_standard_error(paper_engine, offset_
         assert ("budget_level_doubt" in terms) == (offset_bar > 0)
 
 
+@pytest.mark.parametrize("method", ["mle", "ekf", "ideal-gas-ivc", "hgo"])
+def test_a_cycle_missing_samples_outside_its_window_keeps_its_mass(plant, method):
+    """A NaN at -260 deg (gas exchange) or a cut-off tail leaves the compression window whole: the
+    cycle keeps the mass it has without the gap, with the reader's message as a note; a NaN inside
+    the window, or a spike anywhere, is bad_input with the reader's message."""
+    from enclosed_mass.io import PressureData
+
+    spec, trace, _ = plant
+    th = trace.theta
+    p = _noisy(trace, 0.02e5, 5, seed=7)
+    whole = estimate((th, p), spec, 3000.0, method=method)
+    at = lambda deg: int(np.argmin(np.abs(th - math.radians(deg))))  # noqa: E731
+    p[1, at(-260)] = np.nan
+    p[2, at(-133)] = np.nan  # just after IVC: inside every window
+    p[3, -20:] = np.nan
+    p[4, at(-300)] = 500e5  # a spike: the sensor's signal is not to be trusted
+    data = PressureData(th, p, np.arange(1, 6), source="gaps.csv")
+    res = estimate(data, spec, 3000.0, method=method)
+    for c in (1, 3):  # the same mass (to the solver's tolerance: its warm starts follow the cycles run)
+        assert res[c].ok and abs(res[c].mass - whole[c].mass) < 0.01 * whole[c].standard_error, res[c].message
+        assert "misses samples outside the window" in res[c].message and data.cycle_problems[c] in res[c].message
+    assert res[2].status == "bad_input" and res[2].message == f"{data.cycle_problems[2]} (inside the window)"
+    assert res[4].status == "bad_input" and res[4].message.startswith("spike")
+    assert abs(res[0].mass - whole[0].mass) < 0.01 * whole[0].standard_error
+
+
 def test_mle_mass_prior_pulls_and_shrinks(plant):
     spec, trace, s = plant
     p = _noisy(trace, 0.05e5, 2)

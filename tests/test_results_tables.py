@@ -15,9 +15,9 @@ from enclosed_mass.virtual_bench import simulate_bench  # noqa: E402
 @pytest.fixture(scope="module")
 def bench_file(paper_engine, tmp_path_factory):
     b = simulate_bench(paper_engine, 2000.0, 6e5, n_cycles=3, resolution=math.radians(0.5), seed=2)
-    # the file numbers its cycles from 41, and one cycle is broken
+    # the file numbers its cycles from 41, and one cycle is broken inside the compression window
     p = b.data.pressure.copy()
-    p[1, 300] = np.nan
+    p[1, 520] = np.nan  # -100 deg
     data = PressureData(theta=b.data.theta, pressure=p, cycle_ids=np.array([41, 42, 43]))
     return write_long_csv(tmp_path_factory.mktemp("bench") / "bench.csv", data)
 

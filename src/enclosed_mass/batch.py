@@ -482,7 +482,7 @@ def estimate_chunks(theta, chunks, spec, speed_rpm, out, *, method="mle", window
         Uniform crank-angle grid of every chunk, firing TDC at 0.
     chunks : iterable of PressureData or of (cycle_ids, pressure)
         Per chunk, in order: a :class:`~enclosed_mass.io.PressureData` on ``theta`` (its
-        ``cycle_problems`` become ``bad_input`` rows), or ``cycle_ids`` (k,) int and
+        ``cycle_problems`` as :func:`enclosed_mass.estimators.estimate` takes them), or ``cycle_ids`` (k,) int and
         ``pressure`` (k, n) [Pa].
     spec : EngineSpec
     speed_rpm : float [rpm]

@@ -6,6 +6,7 @@ each method runs, accepts and reports; :data:`DEFAULT_METHOD` when none is given
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import importlib
 import math
@@ -15,6 +16,7 @@ import numpy as np
 
 from ..models.description import DEFAULT_INDICATING, require_described
 from ..io.pressure_data import MIN_PLAUSIBLE_MAX_PA, PressureData
+from ..io.quality import missing_samples_only
 from .ivc_pressure import load_pressure
 from .base import (CYCLE_COLUMNS, STATUSES, CycleEstimate, Diagnostics, EstimateResult, IdealGasDiagnostics,
                    KalmanDiagnostics, MleDiagnostics)
@@ -149,6 +151,12 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
         options (:func:`.setup.fit_setup`); None: built, or reused from a bounded cache keyed on
         all of them (:func:`.setup.cached_setup`).
 
+    A :class:`PressureData` cycle the reader flagged (``cycle_problems``) gets ``bad_input`` with
+    the reader's message, unless the problem is only missing samples (a short cycle, NaN or inf
+    samples: :func:`enclosed_mass.io.quality.missing_samples_only`): such a cycle is estimated,
+    ``bad_input`` where its window misses a sample, else ok with the reader's message as a note
+    (its whole-cycle metrics are NaN).
+
     The engine file's ``[indicating]`` table (``spec.indicating``) is applied first: the
     data's TDC offset and pegging (:func:`enclosed_mass.io.conditions.prepare_pressure`,
     :func:`enclosed_mass.io.conditions.pegging_fields`).
@@ -207,16 +215,40 @@ def estimate(data, spec, speed_rpm: float, *, method: str = DEFAULT_METHOD, opti
         # a calibrated engine file (calibrate-reference): its TDC phase applied to the data,
         # its per-cycle IVC-temperature prior and residual fraction as the option defaults
         theta, pressure, run = _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields)
-    bad = [i for i, msg in enumerate(problems) if msg]
+    # a cycle that only misses samples is estimated where its window is whole (the estimators
+    # check their window); a spike or a dropout never reaches the estimator
+    gaps = [msg if msg and missing_samples_only(msg) else "" for msg in problems]
+    flagged = tuple("" if gap else msg for msg, gap in zip(problems, gaps))
+    bad = [i for i, msg in enumerate(flagged) if msg]
     if not bad:
-        return _checked(run(theta, pressure, spec, speed_rpm, opts), theta, pressure, spec, method, opts)
+        res = _checked(run(theta, pressure, spec, speed_rpm, opts), theta, pressure, spec, method, opts)
+        return _with_gap_notes(res, gaps)
     # cycles the reader flagged never reach the estimator; the others get what they get alone
-    good = np.array([i for i in range(len(problems)) if not problems[i]], dtype=int)
+    good = np.array([i for i in range(len(flagged)) if not flagged[i]], dtype=int)
     sub = None
     if good.size:
         p_good = np.asarray(pressure)[good]
         sub = _checked(run(theta, p_good, spec, speed_rpm, opts), theta, p_good, spec, method, opts)
-    return _with_flagged_cycles(sub, method, problems, good)
+    return _with_gap_notes(_with_flagged_cycles(sub, method, flagged, good), gaps)
+
+
+def _with_gap_notes(result: EstimateResult, gaps) -> EstimateResult:
+    """``result`` with the reader's message of each cycle that misses samples (``gaps``, "" for
+    the others): a note on an ok cycle (the samples are outside its window), the message of a
+    cycle its window check refused."""
+    if not any(gaps):
+        return result
+    cycles = list(result.cycles)
+    for i, gap in enumerate(gaps):
+        if not gap:
+            continue
+        c = cycles[i]
+        if c.ok:
+            note = f"the file misses samples outside the window ({gap}): the mass stands, whole-cycle figures do not"
+            cycles[i] = dataclasses.replace(c, message="; ".join(x for x in (c.message, note) if x))
+        elif c.status == "bad_input":
+            cycles[i] = dataclasses.replace(c, message=f"{gap} (inside the window)")
+    return dataclasses.replace(result, cycles=tuple(cycles))
 
 
 #: statuses of a model-based estimate that the prior-only estimate replaces (the data cover the

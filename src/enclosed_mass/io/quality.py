@@ -18,7 +18,9 @@ __all__ = [
     "SPIKE_RELATIVE",
     "SPIKE_NOISE_MULTIPLE",
     "DROPOUT_RELATIVE",
+    "MISSING_SAMPLE_PROBLEMS",
     "find_cycle_problems",
+    "missing_samples_only",
 ]
 
 SPIKE_ABSOLUTE_BAR = 300.0
@@ -41,6 +43,19 @@ about a third of the fired peak or more)."""
 
 def _fmt_angle(a: float) -> str:
     return f"{a:.4g} deg"
+
+
+MISSING_SAMPLE_PROBLEMS = ("short cycle: ", "NaN at ", "inf at ", "-inf at ")
+"""How the problems of :func:`find_cycle_problems` that only say samples are missing begin."""
+
+
+def missing_samples_only(message: str) -> bool:
+    """Whether a cycle's problem message (:func:`find_cycle_problems`) names missing samples
+    only (a short cycle, non-finite samples): such a cycle can still be estimated where its
+    window's samples are all there (the estimators check their window), unlike a spike or a
+    dropout, which say the sensor's signal is not to be trusted."""
+    parts = message.split("; ") if message else []
+    return bool(parts) and all(p.startswith(MISSING_SAMPLE_PROBLEMS) for p in parts)
 
 
 def find_cycle_problems(theta_deg, pressure, samples_present=None) -> tuple[str, ...]:
