@@ -292,8 +292,26 @@ def check_increasing(source, angle, rows, column) -> None:
         )
 
 
+_RAD_CYCLE = np.deg2rad(CYCLE_DEG)  # one cycle in rad: 12.57
+
+
 def check_angles(source, angle, convention, column) -> None:
-    """Stated convention must fit the file's angles."""
+    """Stated convention must fit the file's angles [deg]; radians read as deg are refused.
+
+    A whole record within +-4*pi that spans about 4*pi (one 720 deg cycle in rad) is a
+    file in rad whose unit was not stated: read as deg it would be a 12.6 deg window.
+    """
+    lo, hi = (float(angle.min()), float(angle.max())) if angle.size else (0.0, 0.0)
+    if angle.size >= 10 and -_RAD_CYCLE * 1.001 <= lo and hi <= _RAD_CYCLE * 1.001 \
+            and hi - lo >= 0.95 * _RAD_CYCLE:
+        raise PressureFileError(
+            source,
+            f"crank angles span only {lo:.4g}..{hi:.4g} deg, which is one 720 deg cycle in "
+            "radians: the angles are probably in rad; state the unit (a unit 'rad' in the "
+            "name, 'CA_rad' or 'CA [rad]', a units row, or a 'unit' attribute 'rad') or convert "
+            "them to deg",
+            column=column,
+        )
     try:
         check_convention(angle, convention)
     except ValueError as exc:

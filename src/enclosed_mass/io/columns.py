@@ -43,6 +43,7 @@ __all__ = [
     "is_unit_row",
     "find_named",
     "pressure_unit_of",
+    "angle_factor_of",
 ]
 
 ROLES = ("angle", "pressure", "cycle")
@@ -91,12 +92,13 @@ def pressure_unit_of(text):
     return next((u for u in c.PRESSURE_UNITS if u.lower() == k), None)
 
 
-def _angle_factor(text):
-    return _ANGLE_UNITS.get(text.strip().lower().replace(" ", ""))
+def angle_factor_of(text):
+    """Factor [deg/unit] of an angle unit text (``"deg"``, ``"°KW"``, ``"rad"``), or None."""
+    return _ANGLE_UNITS.get(str(text).strip().strip("[]()").strip().lower().replace(" ", ""))
 
 
 def _is_unit(text) -> bool:
-    return pressure_unit_of(text) is not None or _angle_factor(text) is not None
+    return pressure_unit_of(text) is not None or angle_factor_of(text) is not None
 
 
 def _strip_unit(name):
@@ -141,7 +143,7 @@ def _units_of(split, units):
 
 
 def _angle_ok(key, unit) -> bool:
-    return key in ANGLE_KEYS and (unit is None or _angle_factor(unit) is not None)
+    return key in ANGLE_KEYS and (unit is None or angle_factor_of(unit) is not None)
 
 
 LAYOUTS = (
@@ -242,7 +244,7 @@ def _wide_layout(source, names, split, unit_of, row):
     else:
         return None
     ua = unit_of[ja]
-    factor = 1.0 if ua is None else _angle_factor(ua)
+    factor = 1.0 if ua is None else angle_factor_of(ua)
     return WideChoice(angle=ja, pressure=tuple(cols), ids=tuple(ids), unit=unit,
                       angle_factor=factor)
 
@@ -453,7 +455,7 @@ def choose_columns(source, names, units=None, columns=None, channel=None, row=No
     if dup:
         raise PressureFileError(source, f"duplicate column names {sorted(set(dup))}", row=row)
     ua = unit_of[ja]
-    factor = 1.0 if ua is None else _angle_factor(ua)
+    factor = 1.0 if ua is None else angle_factor_of(ua)
     if factor is None:
         raise PressureFileError(
             source, f"unit {ua!r} of angle column {names[ja]!r} is not an angle unit "

@@ -7,7 +7,8 @@ Two top-level numeric variables are used:
 
 - crank angle [deg]: ``angle_variable`` (or ``columns="angle=NAME"``) if given, else
   the first present of :data:`ANGLE_NAMES` (case-insensitive), else the only one whose
-  name :mod:`enclosed_mass.io.columns` recognises;
+  name :mod:`enclosed_mass.io.columns` recognises; a unit in its name (``CA_rad``,
+  ``angle [rad]``) or, in HDF5, its ``unit`` attribute states deg or rad;
 - pressure: ``channel`` (or ``columns="pressure=NAME"``) if given, else the first
   present of :data:`PRESSURE_NAMES`, else the only recognised one. A unit in its name
   (``_bar``, ``[kPa]``) states the unit.
@@ -27,6 +28,7 @@ from enclosed_mass.io._docstrings import fill_doc
 from enclosed_mass.io.columns import (
     ANGLE_KEYS,
     PRESSURE_KEYS,
+    angle_factor_of,
     parse_columns,
     pressure_unit_of,
     split_name,
@@ -201,8 +203,16 @@ def pressure_from_variables(source, variables, *, convention="tdc0", pressure_un
             )
         stated = stated_unit
     unit = c.resolve_unit(source, stated, pressure_unit, kp)
+    # the angle's unit as the pressure's: a unit attribute, else the name (CA_rad)
+    angle_unit = (units or {}).get(ka) or split_name(ka.rsplit("/", 1)[-1])[1]
+    factor = 1.0 if angle_unit is None else angle_factor_of(angle_unit)
+    if factor is None:
+        raise PressureFileError(
+            source, f"unit {angle_unit!r} of crank-angle variable {ka!r} is not an angle unit "
+            "(deg or rad)", column=ka,
+        )
 
-    a = np.asarray(numeric[ka], dtype=float)
+    a = np.asarray(numeric[ka], dtype=float) * factor
     p = np.asarray(numeric[kp], dtype=float)
     for k, v in ((ka, a),):  # non-finite pressure is a problem of its cycle only
         bad = ~np.isfinite(v)

@@ -1,0 +1,55 @@
+"""Readers on a bench engineer's exports: units stated in names and attributes, metadata
+blocks, partial cycles, angle offsets, multi-cylinder tables, small syntax variants."""
+
+import numpy as np
+import pytest
+
+from enclosed_mass.io import PressureFileError, detect_format, read_pressure
+from helpers import ANG, P
+
+
+def same_data(d, p_bar=P, ids=(1, 2, 3)):
+    """Read data ``d`` equal the readers' data set (tests/helpers.py): angles, bar, cycles."""
+    np.testing.assert_allclose(d.theta, np.deg2rad(ANG), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(d.pressure, p_bar * 1e5, rtol=1e-9)
+    np.testing.assert_array_equal(d.cycle_ids, ids)
+
+
+# --- 1: radians in HDF5 and MATLAB ------------------------------------------------------
+
+
+def _h5(path, angle_name, angle, attrs=None):
+    h5py = pytest.importorskip("h5py")
+    with h5py.File(path, "w") as f:
+        ds = f.create_dataset(angle_name, data=angle)
+        for k, v in (attrs or {}).items():
+            ds.attrs[k] = v
+        f.create_dataset("pressure", data=P.T).attrs["unit"] = "bar"
+    return path
+
+
+@pytest.mark.parametrize("name, attrs", [("angle", {"unit": "rad"}), ("CA_rad", None),
+                                         ("angle", {"units": b"rad"})])
+def test_hdf5_angles_in_rad_by_attribute_or_name(tmp_path, name, attrs):
+    f = _h5(tmp_path / "p.h5", name, np.deg2rad(ANG), attrs)
+    same_data(read_pressure(f))
+
+
+def test_matlab_angle_in_rad_by_name(tmp_path):
+    from scipy.io import savemat
+
+    f = tmp_path / "p.mat"
+    savemat(f, {"CA_rad": np.deg2rad(ANG), "pressure_bar": P.T})
+    same_data(read_pressure(f))
+
+
+def test_radians_without_a_unit_are_refused_with_a_hint(tmp_path):
+    f = _h5(tmp_path / "p.h5", "angle", np.deg2rad(ANG))
+    with pytest.raises(PressureFileError, match=r"p\.h5.*one 720 deg cycle in radians.*'rad'"):
+        read_pressure(f)
+
+
+def test_an_angle_unit_that_is_not_one_is_refused(tmp_path):
+    f = _h5(tmp_path / "p.h5", "angle", ANG, {"unit": "s"})
+    with pytest.raises(PressureFileError, match="unit 's' of crank-angle variable 'angle'"):
+        read_pressure(f)
