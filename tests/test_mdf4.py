@@ -138,6 +138,15 @@ def test_time_master_converted_to_angle(time_file):
     assert d.pressure.max() == pytest.approx(41e5, rel=1e-4)
 
 
+def test_time_master_names_the_partial_cycles_it_drops(time_file):
+    d = read_pressure(time_file, channel="PCYL1", speed_rpm=N_RPM, angle_offset_deg=100.0)
+    note, = d.notes  # as csv-long names the short cycles it keeps, in cycle_problems
+    assert "dropped the incomplete cycle(s)" in note
+    assert "100..360 deg before cycle 1" in note and "2520..2799.89 deg after cycle 3" in note
+    whole = read_pressure(time_file, channel="PCYL1", speed_rpm=N_RPM, angle_offset_deg=360.0)
+    assert "before cycle 1" not in whole.notes[0]  # the record starts a cycle
+
+
 def test_time_master_wildcard_and_resolution(time_file):
     d = read_pressure(time_file, channel="*cyl2", speed_rpm=N_RPM, angle_offset_deg=100.0,
                       resolution_deg=0.5)

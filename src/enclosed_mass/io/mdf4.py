@@ -30,7 +30,8 @@ Master channel of the pressure channel's group
     first sample when the record starts later. Both are required: nothing is guessed.
     The record is cut into the 720 deg cycles of that convention (tdc0: -360..360 deg,
     paper: 0..720 deg, each cycle half-open so consecutive cycles share no sample);
-    incomplete cycles at the start and end of the record are dropped. Each complete
+    incomplete cycles at the start and end of the record are dropped and named in
+    ``PressureData.notes`` (their angle ranges). Each complete
     cycle is interpolated linearly onto a uniform grid of ``resolution_deg`` (default:
     the record's own angle step ``6 * speed_rpm * dt``, rounded so that a cycle holds a
     whole number of samples) via :func:`enclosed_mass.preprocessing.resample`.
@@ -363,7 +364,16 @@ def _from_time(source, name, t, p, convention, speed_rpm, angle_offset_deg, reso
     p_all = _resample_keep_nan(rad(angle), p, rad(targets))
     # contiguous half-open windows of 720 deg: split_cycles cuts them at the cycle starts
     _, p2, _ = split_cycles(rad(targets), p_all, cycle_length=rad(CYCLE_DEG), pad_short=True)
-    return grid, p2, None
+    # the incomplete cycles at the ends are dropped, not NaN-padded as csv-long keeps them
+    # (a time record starts anywhere in a cycle): say so, with what was left out
+    start, stop = first + CYCLE_DEG * k0, first + CYCLE_DEG * (k1 + 1)
+    cut = [f"{angle[0]:.6g}..{start:.6g} deg before cycle 1"] if angle[0] < start - tol else []
+    if angle[-1] > stop + tol:
+        cut.append(f"{stop:.6g}..{angle[-1]:.6g} deg after cycle {n_cyc}")
+    notes = (f"channel {name!r}: dropped the incomplete cycle(s) at the ends of the time "
+             f"record: {'; '.join(cut)} (the record is cut into whole {CYCLE_DEG:g} deg "
+             "cycles)",) if cut else ()
+    return grid, p2, None, notes
 
 
 def _from_angle(source, name, a, p, convention, angle_offset_deg, resolution_deg, master_name):
@@ -403,7 +413,7 @@ def _from_angle(source, name, a, p, convention, angle_offset_deg, resolution_deg
         grid = new
         if short is not None:
             present = np.where(short, (~np.isnan(p2)).sum(axis=1), m)
-    return grid, p2, present
+    return grid, p2, present, ()
 
 
 @fill_doc
@@ -498,8 +508,8 @@ def read_mdf4(path, *, convention="tdc0", pressure_unit=None, channel=None, spee
                 source, f"channel {name!r}: angle master {master_name!r} sample {i} is {a[i]}; "
                 "expected finite angles",
             )
-        grid, p2, present = _from_angle(source, name, a, p, convention, angle_offset_deg, resolution_deg,
-                               master_name)
+        grid, p2, present, notes = _from_angle(source, name, a, p, convention, angle_offset_deg,
+                                               resolution_deg, master_name)
     elif sync == _SYNC_TIME:
         if ukey not in _TIME_UNITS:
             raise PressureFileError(
@@ -509,8 +519,8 @@ def read_mdf4(path, *, convention="tdc0", pressure_unit=None, channel=None, spee
             )
         t = m * _TIME_UNITS[ukey]
         _finite_increasing(source, name, f"time (master {master_name!r})", t)
-        grid, p2, present = _from_time(source, name, t, p, convention, speed_rpm, angle_offset_deg,
-                              resolution_deg, master_name)
+        grid, p2, present, notes = _from_time(source, name, t, p, convention, speed_rpm,
+                                              angle_offset_deg, resolution_deg, master_name)
     else:
         raise PressureFileError(
             source,
@@ -520,7 +530,7 @@ def read_mdf4(path, *, convention="tdc0", pressure_unit=None, channel=None, spee
     ids = np.arange(1, p2.shape[0] + 1, dtype=np.int64)
     try:
         return c.finish(source, grid, p2, unit, ids, convention, master_name,
-                        f"channel {name!r}", present=present)
+                        f"channel {name!r}", present=present, notes=notes)
     except PressureFileError as exc:
         if exc.column is None:
             raise PressureFileError(exc.source, f"channel {name!r}: {exc.problem}") from None
