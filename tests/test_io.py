@@ -493,6 +493,10 @@ def test_indicating_csv_channel_choice(tmp_path):
     lines[1] += ";bar"
     lines[2:] = [ln + ";1,0" for ln in lines[2:]]
     f = write(tmp_path, "ind.csv", "\n".join(lines) + "\n")
+    # the cylinder pressure's name wins over another column in bar, as in every table
+    np.testing.assert_allclose(read_pressure(f).pressure, P * 1e5, rtol=1e-6)
+    f = write(tmp_path, "ind2.csv", "\n".join(ln.replace("Saugrohrdruck", "Zylinderdruck2")
+                                              for ln in lines) + "\n")
     with pytest.raises(PressureFileError, match="several pressure columns"):
         read_pressure(f)
     np.testing.assert_allclose(
@@ -503,15 +507,14 @@ def test_indicating_csv_channel_choice(tmp_path):
 @pytest.mark.parametrize(
     "edit, match, row",
     [
-        (lambda ls: ls[:1] + ls[2:], "units row", 2),
         (lambda ls: [ls[0], ls[1], ";" + ls[2].split(";", 1)[1]] + ls[3:], "no cycle number", 3),
-        (lambda ls: [ls[0], "-;furlong;bar;ms"] + ls[2:], "crank-angle unit", 2),
-        (lambda ls: [ls[0], "-;°KW;V;ms"] + ls[2:], "no column with a pressure unit", 2),
+        (lambda ls: [ls[0], "-;furlong;bar;ms"] + ls[2:], "no angle column recognised", 1),
+        (lambda ls: [ls[0], "-;°KW;V;ms"] + ls[2:], "no pressure column recognised", 1),
         (lambda ls: ls[:4] + [";-320,0;1,2,3;0"] + ls[5:], "not a number", 5),
         (lambda ls: ls[:4] + [";-320,0"] + ls[5:], "truncated row", 5),
         (lambda ls: ls[:4] + ["x;-320,0;1,0;0"] + ls[5:], "integer cycle number", 5),
-        (lambda ls: ["Zyklus;Druck"] + ls[1:], "no crank-angle column", 1),
-        (lambda ls: ["Zyklus"] + ls[1:], "header has 1 column", 1),
+        (lambda ls: ["Zyklus;Druck;Zylinderdruck;Zeit"] + ls[1:], "no angle column recognised", 1),
+        (lambda ls: ["Zyklus"] + ls[2:], "header has 1 column", 1),
     ],
 )
 def test_indicating_csv_bad_files(tmp_path, edit, match, row):

@@ -53,3 +53,43 @@ def test_an_angle_unit_that_is_not_one_is_refused(tmp_path):
     f = _h5(tmp_path / "p.h5", "angle", ANG, {"unit": "s"})
     with pytest.raises(PressureFileError, match="unit 's' of crank-angle variable 'angle'"):
         read_pressure(f)
+
+
+# --- 3 and 4: indicating-csv with a metadata block, names and units as everywhere --------
+
+
+def indicating(header, units=None, factor=1.0, meta=()):
+    """A semicolon export with decimal commas: cycle number on each cycle's first row."""
+    rows = list(meta) + [header] + ([units] if units else [])
+    for k in range(P.shape[0]):
+        for j, (a, p) in enumerate(zip(ANG, P[k])):
+            rows.append(f"{k + 1 if j == 0 else ''};{a:.10g};{p / factor:.12g}".replace(".", ","))
+    return "\n".join(rows) + "\n"
+
+
+def test_indicating_csv_skips_a_metadata_block(tmp_path):
+    meta = ("AVL IndiCom 2019 Export", "Date: 24.12.2026", "Speed, 2000 rpm")
+    f = tmp_path / "kibox.csv"
+    f.write_text(indicating("Cycle;CA;PCYL1", "-;deg;bar", meta=meta))
+    assert detect_format(f) == "indicating-csv"
+    d = read_pressure(f)
+    same_data(d)
+    assert d.notes == ("skipped 3 metadata line(s) above the header: 'AVL IndiCom 2019 Export'; "
+                       "'Date: 24.12.2026'; 'Speed, 2000 rpm'",)
+
+
+@pytest.mark.parametrize("header, units, factor", [
+    ("Cycle;CA [deg];P [bar]", None, 1.0),
+    ("Zyklus;KW;P [kPa]", "-;°KW;-", 0.01),
+    ("Zyklus;KW;P [kPa]", None, 0.01),
+    ("Zyklus;Kurbelwinkel;Zylinderdruck;Zeit", "-;°KW;bar;ms", 1.0),
+])
+def test_indicating_csv_names_and_units_as_every_table(tmp_path, header, units, factor):
+    f = tmp_path / "ind.csv"
+    text = indicating(header, units, factor)
+    if header.endswith("Zeit"):
+        text = "\n".join(ln + (";0" if k > 1 else "") for k, ln in enumerate(text.splitlines()))
+    f.write_text(text + "\n")
+    same_data(read_pressure(f, format="indicating-csv"))
+    if "kPa" in header:  # the unit in the name, with the column named as well
+        same_data(read_pressure(f, format="indicating-csv", channel="P [kPa]"))

@@ -471,8 +471,14 @@ def choose_columns(source, names, units=None, columns=None, channel=None, row=No
     return ColumnChoice(angle=ja, pressure=jp, cycle=jc, unit=unit, angle_factor=factor)
 
 
+_OTHER_UNIT = re.compile(r"[^\s\d.+\-][^\s]{0,7}")  # ms, V, °C, 1/min is not taken
+
+
 def is_unit_row(cells) -> bool:
-    """True when every non-blank cell is a unit (a units row under a header)."""
+    """True when every non-blank cell is a unit (a units row under a header): at least
+    one a pressure or angle unit, the others such or a short word of another quantity's
+    unit (``ms``, ``V``, ``°C`` of a time, needle-lift or temperature column)."""
     toks = [str(t).strip().strip("\"'").strip().strip("[]()") for t in cells]
     filled = [t for t in toks if t.lower() not in _NO_UNIT]
-    return bool(filled) and all(_is_unit(t) for t in filled)
+    known = [_is_unit(t) for t in filled]
+    return any(known) and all(k or _OTHER_UNIT.fullmatch(t) for k, t in zip(known, filled))

@@ -98,14 +98,15 @@ def is_numeric_row(fields) -> bool:
     return len(fields) >= 2 and all(is_number(t) for t in fields)
 
 
-def _find_header(data, final):
+def find_header(data, final, fields=csv_fields):
     """(header, header line, offset after header [and units row], units, skipped lines).
 
     The header is the last line before the first all-numeric row whose fields are all
     non-numeric (lines between them are broken data rows, reported by the parser); a
-    units row directly under the header is taken as units. Lines above the header are a
-    metadata block. None if more data is needed to decide; without any numeric row, the
-    first line is the header.
+    units row directly under the header (every cell a unit, or every cell blank) is taken
+    as units. Lines above the header are a metadata block. None if more data is needed
+    to decide; without any numeric row, the first line is the header. ``fields(text)``
+    splits a line into its fields (default: comma separated).
     """
     seen = []  # (text, line, offset after it) of the lines above the first numeric row
     pos, line = 0, 1
@@ -118,7 +119,7 @@ def _find_header(data, final):
             break
         if after > len(data) and not final:
             return None  # an incomplete line: more data needed
-        if is_numeric_row(csv_fields(text)):
+        if is_numeric_row(fields(text)):
             numeric = True
             break
         seen.append((text, ln, after))
@@ -127,17 +128,18 @@ def _find_header(data, final):
         return (None, line, 0, None, []) if numeric else None
     h = 0
     for k in range(len(seen) - 1, -1, -1):
-        fields = csv_fields(seen[k][0])
+        f = fields(seen[k][0])
         # without a row of numbers (a header-only file) the header has two names at least
-        if (numeric or len(fields) >= 2) and not any(is_number(t) for t in fields if t):
+        if (numeric or len(f) >= 2) and any(f) and not any(is_number(t) for t in f if t):
             h = k
             break
     units = None
-    if h > 0 and is_unit_row(csv_fields(seen[h][0])) and (
-        len(csv_fields(seen[h - 1][0])) == len(csv_fields(seen[h][0]))
-    ):
-        units = csv_fields(seen[h][0])
+    cells = fields(seen[h][0])
+    if h > 0 and is_unit_row(cells) and len(fields(seen[h - 1][0])) == len(cells):
+        units = cells
         h -= 1
+    elif h + 1 < len(seen) and not any(below := fields(seen[h + 1][0])) and len(below) == len(cells):
+        units = below  # an empty units row
     body = seen[h + 1][2] if units is not None else seen[h][2]
     return seen[h][0], seen[h][1], body, units, [t for t, _, _ in seen[:h]]
 
@@ -248,7 +250,7 @@ def _start(source, fh, block_bytes, pressure_unit, channel, columns):
             raise PressureFileError(
                 source, f"binary content (NUL byte at offset {nul}); expected a text file"
             )
-        found = _find_header(head, final=not more)
+        found = find_header(head, final=not more)
         if found is not None or not more:
             break
     if not head.strip():

@@ -8,7 +8,8 @@ from pathlib import Path
 from enclosed_mass.file_formats import FORMATS
 from enclosed_mass.io._common import HEAD_BYTES, unreadable
 from enclosed_mass.io.columns import LAYOUTS
-from enclosed_mass.io.csv_long import csv_fields, is_number, is_numeric_row
+from enclosed_mass.io.csv_long import csv_fields, find_header, is_number, is_numeric_row
+from enclosed_mass.io.indicating_csv import table_fields
 from enclosed_mass.io.matlab import is_hdf5
 from enclosed_mass.io.pressure_data import PressureFileError
 from enclosed_mass.io.wide_text import header_layout
@@ -79,8 +80,8 @@ def detect_format(path) -> str:
     column per cycle (:func:`enclosed_mass.io.columns.wide_columns`: ``CAD,Cycle 1,Cycle
     2``; never a header a long table reads) -> ``"wide-text"``; a row of comma-separated numbers below a row of comma-separated
     names (with possibly a metadata block above) or a line with ``crank_angle_deg`` and a
-    comma -> ``"csv-long"``; a first line with a tab or semicolon ->
-    ``"indicating-csv"``. The angle convention is never detected.
+    comma -> ``"csv-long"``; a first line with a tab or semicolon, or such a header under a
+    metadata block -> ``"indicating-csv"``. The angle convention is never detected.
 
     Parameters
     ----------
@@ -142,6 +143,10 @@ def detect_format(path) -> str:
     if _long_csv(lines) or ("crank_angle_deg" in lines[0].lower() and "," in lines[0]):
         return "csv-long"
     if "\t" in lines[0] or ";" in lines[0]:
+        return "indicating-csv"
+    # a metadata block above a tab/semicolon table (an IndiCom or KiBox export)
+    found = find_header(head, final=True, fields=table_fields)
+    if found is not None and found[0] is not None and ("\t" in found[0] or ";" in found[0]):
         return "indicating-csv"
     raise PressureFileError(
         source,
