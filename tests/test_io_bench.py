@@ -93,3 +93,53 @@ def test_indicating_csv_names_and_units_as_every_table(tmp_path, header, units, 
     same_data(read_pressure(f, format="indicating-csv"))
     if "kPa" in header:  # the unit in the name, with the column named as well
         same_data(read_pressure(f, format="indicating-csv", channel="P [kPa]"))
+
+
+# --- 5: angle_offset_deg for every format that reads its angle from a column -------------
+
+# a 0..720 deg record with firing TDC at 0: the readers' data set rolled by half a cycle
+A720 = np.r_[ANG[360:], ANG[:360] + 720.0]
+P720 = np.roll(P, -360, axis=1)
+
+
+def _offset_files(tmp_path):
+    from scipy.io import savemat
+
+    long = tmp_path / "long.csv"
+    long.write_text("cycle,crank_angle_deg,pressure_bar\n" + "".join(
+        f"{k + 1},{a:.10g},{p:.12g}\n" for k in range(3) for a, p in zip(A720, P720[k])))
+    wide = tmp_path / "wide.txt"
+    wide.write_text("".join(f"{a:.10g}\t" + "\t".join(f"{p:.12g}" for p in P720[:, j]) + "\n"
+                            for j, a in enumerate(A720)))
+    ind = tmp_path / "ind.csv"
+    ind.write_text("\n".join(["Zyklus;KW;P [bar]"] + [
+        f"{k + 1 if j == 0 else ''};{a:.10g};{p:.12g}".replace(".", ",")
+        for k in range(3) for j, (a, p) in enumerate(zip(A720, P720[k]))]) + "\n")
+    mat = tmp_path / "p.mat"
+    savemat(mat, {"crank_angle_deg": A720, "pressure_bar": P720.T})
+    return {"csv-long": long, "wide-text": wide, "indicating-csv": ind, "matlab": mat}
+
+
+@pytest.mark.parametrize("fmt", ["csv-long", "wide-text", "indicating-csv", "matlab"])
+def test_angle_offset_reads_0_to_720_with_tdc_at_0(tmp_path, fmt):
+    f = _offset_files(tmp_path)[fmt]
+    with pytest.raises(PressureFileError, match="looks like the 'paper' convention"):
+        read_pressure(f, format=fmt)
+    d = read_pressure(f, format=fmt, angle_offset_deg=-720.0)
+    np.testing.assert_allclose(d.theta, np.deg2rad(A720 - 720.0), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(d.pressure, P720 * 1e5, rtol=1e-9)
+    assert d.notes[-1] == ("crank angles shifted by -720 deg (angle_offset_deg): read as "
+                           "-720..-1 deg (tdc0)")
+    with pytest.raises(PressureFileError, match="angle_offset_deg must be finite"):
+        read_pressure(f, format=fmt, angle_offset_deg="x")
+
+
+def test_angle_offset_in_the_csv_long_chunks(tmp_path):
+    from enclosed_mass.io import iter_pressure_chunks
+
+    f = _offset_files(tmp_path)["csv-long"]
+    whole = read_pressure(f, angle_offset_deg=-720.0)
+    chunks = list(iter_pressure_chunks(f, 2, angle_offset_deg=-720.0))
+    np.testing.assert_array_equal(np.vstack([c.pressure for c in chunks]), whole.pressure)
+    np.testing.assert_array_equal(chunks[1].theta, whole.theta)
+    assert chunks[0].notes == whole.notes

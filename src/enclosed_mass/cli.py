@@ -138,7 +138,9 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{', '.join(n for n in method_names() if _applies('prior_temperature_std', n))}")
     e.add_argument("--channel", help="pressure channel or variable name (wildcards for MDF4; SHEET:COLUMN for Excel, "
                                      "GROUP:CHANNEL for TDMS)")
-    e.add_argument("--angle-offset", type=float, help="MDF4 time master: crank angle at t = 0 [deg]")
+    e.add_argument("--angle-offset", type=float,
+                   help="added to the file's crank angles [deg] before --angle-convention is checked, every format "
+                        "(e.g. -720 for 0..720 deg with firing TDC at 0); MDF4 time master: crank angle at t = 0")
     e.add_argument("--resolution", type=float, help="MDF4: resample to this crank-angle step [deg]")
     e.add_argument("--workers", type=int, default=1, help="batch: parallel processes (default 1)")
     e.add_argument("--scheduler", help="batch: dask://HOST:PORT runs the per-file tasks on a Dask cluster")

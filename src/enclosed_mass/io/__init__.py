@@ -122,7 +122,9 @@ def read_pressure(
     **options
         Format-specific options, e.g. ``columns`` (every tabular format:
         ``"angle=NAME,pressure=NAME[,cycle=NAME]"``), ``repeated_first_row``
-        (wide-text), ``angle_variable`` (matlab, hdf5), ``angle_offset_deg``,
+        (wide-text), ``angle_variable`` (matlab, hdf5), ``angle_offset_deg`` [deg]
+        (every format: added to the file's angles before the convention check, e.g. -720
+        for 0..720 deg with firing TDC at 0; mdf4 with a time master: the angle at t = 0),
         ``resolution_deg``, ``group`` (mdf4, see :func:`read_mdf4`).
 
     %(returns)s
@@ -217,12 +219,14 @@ def iter_pressure_chunks(path, cycles_per_chunk, *, format=None, **options):
         opts.pop("speed_rpm", None)  # angle-based: not needed, as in read_pressure
         _common.check_convention_arg(source, opts.get("convention", "tdc0"))
         unknown = sorted(
-            set(opts) - {"convention", "pressure_unit", "channel", "columns", "block_bytes"}
+            set(opts) - {"convention", "pressure_unit", "channel", "columns", "angle_offset_deg",
+                         "block_bytes"}
         )
         if unknown:
             raise PressureFileError(
                 source,
-                f"format 'csv-long' does not take {unknown}; its options are ['channel', 'columns']",
+                f"format 'csv-long' does not take {unknown}; its options are "
+                "['angle_offset_deg', 'channel', 'columns']",
             )
         yield from iter_csv_long_chunks(path, int(cycles_per_chunk), **opts)
         return

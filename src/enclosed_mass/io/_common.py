@@ -73,6 +73,36 @@ def optional_import(fmt, source):
         ) from None
 
 
+def angle_offset(source, value) -> float:
+    """``angle_offset_deg`` as a float [deg], or PressureFileError if it is not finite."""
+    try:
+        off = float(value)
+    except (TypeError, ValueError):
+        off = float("nan")
+    if not np.isfinite(off):
+        raise PressureFileError(source, f"angle_offset_deg must be finite [deg], got {value!r}")
+    return off
+
+
+def file_angles(source, angle, convention, column, offset_deg=None):
+    """The file's crank angles [deg] plus ``angle_offset_deg``, checked against the
+    convention (:func:`check_angles`), and the notes saying what was shifted.
+
+    The one place where every reader that reads its angle from a column applies
+    ``angle_offset_deg`` [deg]: before the convention check, so that a 0..720 deg record
+    with firing TDC at 0 is read as tdc0 with an offset of -720 deg.
+    """
+    notes = ()
+    if offset_deg is not None:
+        off = angle_offset(source, offset_deg)
+        if off:
+            angle = angle + off
+            notes = (f"crank angles shifted by {off:+g} deg (angle_offset_deg): read as "
+                     f"{angle.min():.6g}..{angle.max():.6g} deg ({convention})",)
+    check_angles(source, angle, convention, column)
+    return angle, notes
+
+
 def check_convention_arg(source, convention) -> None:
     if convention not in CONVENTIONS:
         raise PressureFileError(

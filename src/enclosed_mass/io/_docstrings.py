@@ -23,6 +23,11 @@ pressure_unit : str, optional
 
 READER_DOCS = {
     "file_parameters": _FILE_PARAMETERS,
+    "angle_offset": """\
+angle_offset_deg : float, optional [deg]
+    Added to the file's crank angles before they are checked against ``convention``
+    (e.g. -720 for a 0..720 deg record with firing TDC at 0, read as tdc0); named in
+    ``notes``.""",
     "columns": """\
 columns : dict or str, optional
     ``"angle=NAME,pressure=NAME[,cycle=NAME]"``: the columns by name, when their

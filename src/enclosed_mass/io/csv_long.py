@@ -163,7 +163,7 @@ def _layout(source, header, header_row, units, skipped, pressure_unit, channel, 
 
 @fill_doc
 def read_csv_long(path, *, convention="tdc0", pressure_unit=None, channel=None,
-                  columns=None) -> PressureData:
+                  columns=None, angle_offset_deg=None) -> PressureData:
     """Read a long-format CSV pressure file.
 
     Parameters
@@ -172,6 +172,7 @@ def read_csv_long(path, *, convention="tdc0", pressure_unit=None, channel=None,
     channel : str, optional
         Name of the pressure column, when several are present or it has another name.
     %(columns)s
+    %(angle_offset)s
 
     %(returns)s
         ``notes`` names a skipped metadata block.
@@ -213,7 +214,7 @@ def read_csv_long(path, *, convention="tdc0", pressure_unit=None, channel=None,
         if arr is not None:
             arr.resize(r, refcheck=False)  # in place: nothing else refers to them yet
     return assemble(source, angle, raw, cycle, lines, lay.names, lay.ja, lay.jp, lay.jc,
-                    lay.unit, convention, notes=lay.notes)
+                    lay.unit, convention, notes=lay.notes, angle_offset_deg=angle_offset_deg)
 
 
 def _count_lines(fh) -> int:
@@ -345,6 +346,7 @@ def iter_csv_long_chunks(
     pressure_unit=None,
     channel=None,
     columns=None,
+    angle_offset_deg=None,
     block_bytes=_BLOCK,
 ):
     """Read a long-format CSV file as consecutive chunks of whole cycles.
@@ -359,7 +361,7 @@ def iter_csv_long_chunks(
     path : str or Path
     cycles_per_chunk : int
         Cycles per yielded chunk (the last chunk may have fewer).
-    convention, pressure_unit, channel, columns
+    convention, pressure_unit, channel, columns, angle_offset_deg
         As in :func:`read_csv_long`.
     block_bytes : int
         Bytes read at a time.
@@ -394,10 +396,10 @@ def iter_csv_long_chunks(
             )
             chunks, pend = _split_chunks(pend, k, eof=False)
             for rows in chunks:
-                yield _chunk(source, rows, lay, convention, state)
+                yield _chunk(source, rows, lay, convention, state, angle_offset_deg)
         if pend is not None:
             for rows in _split_chunks(pend, k, eof=True)[0]:
-                yield _chunk(source, rows, lay, convention, state)
+                yield _chunk(source, rows, lay, convention, state, angle_offset_deg)
         if state["done"] == 0:
             raise PressureFileError(source, "no data rows after the header")
 
@@ -418,7 +420,7 @@ def _split_chunks(pend, k, eof):
     return chunks, pend
 
 
-def _chunk(source, rows, lay, convention, state):
+def _chunk(source, rows, lay, convention, state, angle_offset_deg):
     angle, raw, cycle, lines = rows
     names, ja, jp, jc, unit = lay.names, lay.ja, lay.jp, lay.jc, lay.unit
     if state["a0"] is None:
@@ -428,7 +430,7 @@ def _chunk(source, rows, lay, convention, state):
     if shift:
         angle = angle - shift
     d = assemble(source, angle, np.array(raw), cycle, lines, names, ja, jp, jc, unit, convention,
-                 notes=lay.notes)
+                 notes=lay.notes, angle_offset_deg=angle_offset_deg)
     ref = state["ref"]
     if ref is None:
         state["ref"] = ref = d.theta
@@ -453,7 +455,7 @@ def _chunk(source, rows, lay, convention, state):
     state["done"] += d.n_cycles
     return PressureData(
         theta=theta, pressure=p, cycle_ids=ids, source=source, convention=convention,
-        cycle_problems=problems, source_unit=unit, notes=lay.notes,
+        cycle_problems=problems, source_unit=unit, notes=d.notes,
     )
 
 

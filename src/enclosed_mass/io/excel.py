@@ -103,7 +103,7 @@ def _col_letter(j):
 
 @fill_doc
 def read_excel(path, *, convention="tdc0", pressure_unit=None, channel=None,
-               columns=None) -> PressureData:
+               columns=None, angle_offset_deg=None) -> PressureData:
     """Read crank angle and cylinder pressure from a sheet of an Excel workbook.
 
     Parameters
@@ -113,6 +113,7 @@ def read_excel(path, *, convention="tdc0", pressure_unit=None, channel=None,
         ``"SHEET:COLUMN"`` or ``"SHEET:"`` (the sheet) or ``"COLUMN"`` (the pressure
         column).
     %(columns)s
+    %(angle_offset)s
 
     %(returns)s
         ``notes`` names the sheet and a skipped metadata block.
@@ -207,7 +208,7 @@ def read_excel(path, *, convention="tdc0", pressure_unit=None, channel=None,
         for k, j in enumerate(ch.pressure):
             raw[k] = get(j)  # an empty cell: a NaN sample, a problem of its cycle
         return finish_wide(source, angle, raw, file_rows, np.asarray(ch.ids), unit, convention,
-                           acol, notes=tuple(notes))
+                           acol, notes=tuple(notes), angle_offset_deg=angle_offset_deg)
 
     cyc_col = choose_columns(source, names, units=units, columns=columns, channel=col).cycle
 
@@ -221,4 +222,4 @@ def read_excel(path, *, convention="tdc0", pressure_unit=None, channel=None,
 
     return read_table(source, names, get_filled, units=units, columns=columns, channel=col,
                       pressure_unit=pressure_unit, convention=convention, rows=file_rows,
-                      notes=tuple(notes))
+                      notes=tuple(notes), angle_offset_deg=angle_offset_deg)

@@ -41,7 +41,7 @@ def _attr_text(v):
 
 @fill_doc
 def read_hdf5(path, *, convention="tdc0", pressure_unit=None, channel=None,
-              angle_variable=None, columns=None) -> PressureData:
+              angle_variable=None, columns=None, angle_offset_deg=None) -> PressureData:
     """Read crank angle and cylinder pressure from an HDF5 or MATLAB v7.3 file.
 
     Parameters
@@ -52,6 +52,7 @@ def read_hdf5(path, *, convention="tdc0", pressure_unit=None, channel=None,
     angle_variable : str, optional
         Crank-angle dataset path [deg] (arrays).
     %(columns)s
+    %(angle_offset)s
 
     %(returns)s
 
@@ -93,29 +94,32 @@ def read_hdf5(path, *, convention="tdc0", pressure_unit=None, channel=None,
             source, f"not a readable HDF5 file ({type(exc).__name__}: {exc})"
         ) from None
     if tables and (not arrays or "cycle" in parse_columns(columns, source)):
-        return _read_compound(source, tables, channel, columns, pressure_unit, convention)
+        return _read_compound(source, tables, channel, columns, pressure_unit, convention,
+                              angle_offset_deg)
     cyc = [k for k, v in arrays.items()
            if v.squeeze().ndim == 1 and split_name(k.rsplit("/", 1)[-1])[0] in CYCLE_KEYS]
     if len(cyc) == 1 and angle_variable is None:
         return _read_long_arrays(source, arrays, units, cyc[0], channel, columns,
-                                 pressure_unit, convention)
+                                 pressure_unit, convention, angle_offset_deg)
     return pressure_from_variables(source, arrays, convention=convention,
                                    pressure_unit=pressure_unit, channel=channel,
-                                   angle_variable=angle_variable, columns=columns, units=units)
+                                   angle_variable=angle_variable, columns=columns, units=units,
+                                   angle_offset_deg=angle_offset_deg)
 
 
-def _read_compound(source, tables, channel, columns, pressure_unit, convention):
+def _read_compound(source, tables, channel, columns, pressure_unit, convention,
+                   angle_offset_deg):
     specs = {name: (list(t.dtype.names), None) for name, t in tables.items()}
     name, col = pick_table(source, specs, "table", channel, columns)
     t = tables[name]
     names = specs[name][0]
     return read_table(source, names, lambda j: t[names[j]], columns=columns, channel=col,
                       pressure_unit=pressure_unit, convention=convention,
-                      notes=(f"read table {name!r}",))
+                      notes=(f"read table {name!r}",), angle_offset_deg=angle_offset_deg)
 
 
 def _read_long_arrays(source, arrays, units, cycle_name, channel, columns, pressure_unit,
-                      convention):
+                      convention, angle_offset_deg):
     """1D datasets of one length, one of them the cycle number: a long table."""
     n = arrays[cycle_name].size
     keys = [k for k, v in arrays.items() if v.squeeze().ndim == 1 and v.size == n]
@@ -123,4 +127,5 @@ def _read_long_arrays(source, arrays, units, cycle_name, channel, columns, press
     names = base if len(set(base)) == len(base) else keys
     return read_table(source, names, lambda j: arrays[keys[j]].ravel(),
                       units=[units.get(k) for k in keys], columns=columns, channel=channel,
-                      pressure_unit=pressure_unit, convention=convention)
+                      pressure_unit=pressure_unit, convention=convention,
+                      angle_offset_deg=angle_offset_deg)

@@ -49,7 +49,8 @@ def _decode(data) -> str:
 
 @fill_doc
 def read_indicating_csv(
-    path, *, convention="tdc0", pressure_unit=None, channel=None, columns=None
+    path, *, convention="tdc0", pressure_unit=None, channel=None, columns=None,
+    angle_offset_deg=None,
 ) -> PressureData:
     """Read an indicating-system CSV export (metadata, header, units row, decimal comma).
 
@@ -59,6 +60,7 @@ def read_indicating_csv(
     channel : str, optional
         Name of the pressure column (case-insensitive) when there are several.
     %(columns)s
+    %(angle_offset)s
 
     %(returns)s
         ``notes`` names a skipped metadata block.
@@ -115,7 +117,7 @@ def read_indicating_csv(
     angle = values[:, 0] * ch.angle_factor
     raw = values[:, 1]
     acol = column_label(ja, names)
-    c.check_angles(source, angle, convention, acol)
+    angle, shifted = c.file_angles(source, angle, convention, acol, angle_offset_deg)
     if jc is None:
         grid, p, present = c.split_continuous(source, angle, raw, drows, acol)
         ids = np.arange(1, p.shape[0] + 1)
@@ -146,4 +148,4 @@ def read_indicating_csv(
             source, filled[last], angle, raw, drows, column_label(jc, names), acol
         )
     return c.finish(source, grid, p, unit, ids, convention, acol, column_label(jp, names),
-                    present=present, notes=notes)
+                    present=present, notes=notes + shifted)

@@ -31,13 +31,15 @@ def skipped_note(texts, what="line") -> str:
 
 
 def assemble(source, angle, raw, cycle, rows, names, ja, jp, jc, unit, convention,
-             check_unit=True, notes=()) -> PressureData:
+             check_unit=True, notes=(), angle_offset_deg=None) -> PressureData:
     """Cycles of parsed long-table columns: angle [deg], raw pressure [unit], cycle or None.
 
-    ``rows`` are the 1-based file lines (or table rows) of the samples, for messages.
+    ``rows`` are the 1-based file lines (or table rows) of the samples, for messages;
+    ``angle_offset_deg`` [deg] is added to the angles (:func:`._common.file_angles`).
     """
     acol = column_label(ja, names)
-    c.check_angles(source, angle, convention, acol)
+    angle, shifted = c.file_angles(source, angle, convention, acol, angle_offset_deg)
+    notes = tuple(notes) + shifted
     if jc is not None:
         grid, p, ids, present = c.group_by_cycle(
             source, cycle, angle, raw, rows, column_label(jc, names), acol
@@ -53,7 +55,8 @@ def assemble(source, angle, raw, cycle, rows, names, ja, jp, jc, unit, conventio
 
 
 def read_table(source, names, get_column, *, units=None, columns=None, channel=None,
-               pressure_unit=None, convention="tdc0", rows=None, notes=()) -> PressureData:
+               pressure_unit=None, convention="tdc0", rows=None, notes=(),
+               angle_offset_deg=None) -> PressureData:
     """Read a long table whose columns are fetched by ``get_column(j)``.
 
     Parameters
@@ -77,6 +80,8 @@ def read_table(source, names, get_column, *, units=None, columns=None, channel=N
         Row number (1-based, for messages) of each value; default 1, 2, ...
     notes : tuple of str
         Passed on to :attr:`PressureData.notes`.
+    angle_offset_deg : float, optional [deg]
+        Added to the angles, see :func:`assemble`.
 
     Returns
     -------
@@ -113,7 +118,7 @@ def read_table(source, names, get_column, *, units=None, columns=None, channel=N
     angle = values[0] * choice.angle_factor if choice.angle_factor != 1.0 else values[0]
     cycle = values[2] if jc is not None else None
     return assemble(source, angle, values[1], cycle, rows, names, ja, jp, jc, unit, convention,
-                    notes=notes)
+                    notes=notes, angle_offset_deg=angle_offset_deg)
 
 
 def pick_table(source, tables, what, channel=None, columns=None):

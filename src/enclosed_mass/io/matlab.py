@@ -105,7 +105,7 @@ def _pick(source, variables, requested, candidates, what):
 @fill_doc
 def read_matlab(
     path, *, convention="tdc0", pressure_unit=None, channel=None, angle_variable=None,
-    columns=None,
+    columns=None, angle_offset_deg=None,
 ) -> PressureData:
     """Read crank angle and cylinder pressure from a MATLAB ``.mat`` file.
 
@@ -118,6 +118,7 @@ def read_matlab(
         Name of the crank-angle variable [deg].
     columns : dict or str, optional
         ``"angle=NAME,pressure=NAME"``: the same as ``angle_variable`` and ``channel``.
+    %(angle_offset)s
 
     %(returns)s
         Cycle ids 1..N.
@@ -136,7 +137,8 @@ def read_matlab(
         from enclosed_mass.io.hdf5 import read_hdf5
 
         return read_hdf5(path, convention=convention, pressure_unit=pressure_unit,
-                         channel=channel, angle_variable=angle_variable, columns=columns)
+                         channel=channel, angle_variable=angle_variable, columns=columns,
+                         angle_offset_deg=angle_offset_deg)
     del head
     try:
         raw_vars = scipy.io.loadmat(str(path), squeeze_me=False)
@@ -151,7 +153,8 @@ def read_matlab(
     variables = {k: v for k, v in raw_vars.items() if not k.startswith("__")}
     return pressure_from_variables(source, variables, convention=convention,
                                    pressure_unit=pressure_unit, channel=channel,
-                                   angle_variable=angle_variable, columns=columns)
+                                   angle_variable=angle_variable, columns=columns,
+                                   angle_offset_deg=angle_offset_deg)
 
 
 def is_hdf5(head: bytes) -> bool:
@@ -166,11 +169,13 @@ def is_hdf5(head: bytes) -> bool:
 
 
 def pressure_from_variables(source, variables, *, convention="tdc0", pressure_unit=None,
-                            channel=None, angle_variable=None, columns=None, units=None):
+                            channel=None, angle_variable=None, columns=None, units=None,
+                            angle_offset_deg=None):
     """Crank angle and pressure arrays of named variables (the MATLAB layouts) as data.
 
     ``variables``: name -> array; ``units``: name -> unit stated by the file (e.g. an
-    HDF5 attribute). See the module docstring for the rules.
+    HDF5 attribute); ``angle_offset_deg`` [deg] is added to the angles. See the module
+    docstring for the rules.
     """
     given = parse_columns(columns, source)
     if "cycle" in given:
@@ -255,7 +260,7 @@ def pressure_from_variables(source, variables, *, convention="tdc0", pressure_un
             raise PressureFileError(
                 source, f"pressure has {p.size} samples but angle {ka!r} has {n}", column=kp
             )
-        c.check_angles(source, a, convention, acol)
+        a, shifted = c.file_angles(source, a, convention, acol, angle_offset_deg)
         rows = list(range(1, n + 1))
         try:
             grid, cycles, present = c.split_continuous(source, a, p, rows, acol)
@@ -285,7 +290,7 @@ def pressure_from_variables(source, variables, *, convention="tdc0", pressure_un
                 f"{grid[i - 1]:.10g} deg; expected strictly increasing angles",
                 column=acol,
             )
-        c.check_angles(source, grid, convention, acol)
+        grid, shifted = c.file_angles(source, grid, convention, acol, angle_offset_deg)
     else:
         raise PressureFileError(
             source, f"pressure has shape {p.shape}; expected 1D or 2D", column=kp
@@ -293,5 +298,5 @@ def pressure_from_variables(source, variables, *, convention="tdc0", pressure_un
     ids = np.arange(1, cycles.shape[0] + 1)
     return c.finish(
         source, grid, np.ascontiguousarray(cycles), unit, ids, convention, acol, kp,
-        present=present,
+        present=present, notes=shifted,
     )

@@ -324,11 +324,7 @@ def _from_time(source, name, t, p, convention, speed_rpm, angle_offset_deg, reso
             f"angle_offset_deg (crank angle [deg, {convention} convention] at t = 0 s); "
             f"missing: {', '.join(missing)}",
         )
-    off = float(angle_offset_deg)
-    if not math.isfinite(off):
-        raise PressureFileError(
-            source, f"angle_offset_deg must be finite [deg], got {angle_offset_deg!r}"
-        )
+    off = c.angle_offset(source, angle_offset_deg)
     try:
         rate = 6.0 * float(speed_rpm)  # [deg/s]
     except (TypeError, ValueError):
@@ -378,14 +374,8 @@ def _from_time(source, name, t, p, convention, speed_rpm, angle_offset_deg, reso
 
 def _from_angle(source, name, a, p, convention, angle_offset_deg, resolution_deg, master_name):
     """Cycles [deg file convention grid, pressure 2D] of an angle-master record."""
-    if angle_offset_deg is not None:
-        off = float(angle_offset_deg)
-        if not math.isfinite(off):
-            raise PressureFileError(
-                source, f"angle_offset_deg must be finite [deg], got {angle_offset_deg!r}"
-            )
-        a = a + off
-    c.check_angles(source, a, convention, f"{master_name} (angle master of channel {name!r})")
+    a, notes = c.file_angles(source, a, convention,
+                             f"{master_name} (angle master of channel {name!r})", angle_offset_deg)
     try:
         grid, p2, present = split_cycles(
             np.deg2rad(a), p, cycle_length=np.deg2rad(CYCLE_DEG), pad_short=True
@@ -413,7 +403,7 @@ def _from_angle(source, name, a, p, convention, angle_offset_deg, resolution_deg
         grid = new
         if short is not None:
             present = np.where(short, (~np.isnan(p2)).sum(axis=1), m)
-    return grid, p2, present, ()
+    return grid, p2, present, notes
 
 
 @fill_doc

@@ -28,7 +28,7 @@ def _field_unit(field):
 
 @fill_doc
 def read_parquet(path, *, convention="tdc0", pressure_unit=None, channel=None,
-                 columns=None) -> PressureData:
+                 columns=None, angle_offset_deg=None) -> PressureData:
     """Read a long-format Parquet table of crank angle and cylinder pressure.
 
     Parameters
@@ -37,6 +37,7 @@ def read_parquet(path, *, convention="tdc0", pressure_unit=None, channel=None,
     channel : str, optional
         Name of the pressure column.
     %(columns)s
+    %(angle_offset)s
 
     %(returns)s
 
@@ -75,4 +76,5 @@ def read_parquet(path, *, convention="tdc0", pressure_unit=None, channel=None,
             ) from None
 
     return read_table(source, names, get, units=units, columns=columns, channel=channel,
-                      pressure_unit=pressure_unit, convention=convention)
+                      pressure_unit=pressure_unit, convention=convention,
+                      angle_offset_deg=angle_offset_deg)

@@ -53,7 +53,7 @@ def _warnings_kept():
 
 @fill_doc
 def read_tdms(path, *, convention="tdc0", pressure_unit=None, channel=None,
-              columns=None) -> PressureData:
+              columns=None, angle_offset_deg=None) -> PressureData:
     """Read crank angle and cylinder pressure from a group of a TDMS file.
 
     Parameters
@@ -63,6 +63,7 @@ def read_tdms(path, *, convention="tdc0", pressure_unit=None, channel=None,
         ``"GROUP:CHANNEL"``, ``"GROUP:"`` (the group) or ``"CHANNEL"`` (the pressure
         channel).
     %(columns)s
+    %(angle_offset)s
 
     %(returns)s
         ``notes`` names the group read and what npTDMS warned about (e.g. a truncated
@@ -106,5 +107,5 @@ def read_tdms(path, *, convention="tdc0", pressure_unit=None, channel=None,
 
     return read_table(source, names, get, units=units, columns=columns, channel=col,
                       pressure_unit=pressure_unit, convention=convention,
-                      notes=(f"read group {group!r}",) + tuple(
+                      angle_offset_deg=angle_offset_deg, notes=(f"read group {group!r}",) + tuple(
                           f"npTDMS: {w}" for w in dict.fromkeys(warned)))

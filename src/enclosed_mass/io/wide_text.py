@@ -44,7 +44,8 @@ REPEATED_FIRST_ROW = ("auto", "drop", "keep")
 
 @fill_doc
 def read_wide_text(
-    path, *, convention="tdc0", pressure_unit=None, repeated_first_row="auto"
+    path, *, convention="tdc0", pressure_unit=None, repeated_first_row="auto",
+    angle_offset_deg=None,
 ) -> PressureData:
     """Read a wide (angle x cycles) pressure file, with or without a header row.
 
@@ -53,6 +54,7 @@ def read_wide_text(
     %(file_parameters)s
     repeated_first_row : {"auto", "drop", "keep"}
         Handling of a placeholder first row, see the module docstring.
+    %(angle_offset)s
 
     %(returns)s
         Cycle ids from the header's names, else 1..N.
@@ -136,7 +138,8 @@ def read_wide_text(
     raw = np.ascontiguousarray(values[:, 1:].T)
     del values, first
     acol = f"{keep[0] + 1} ({names[keep[0]]})"
-    return finish_wide(source, angle, raw, rows, ids, unit, convention, acol)
+    return finish_wide(source, angle, raw, rows, ids, unit, convention, acol,
+                       angle_offset_deg=angle_offset_deg)
 
 
 _SEPARATORS = ("\t", ";", ",")
@@ -186,11 +189,14 @@ def header_layout(source, header, second=None, row=None):
     return None if choice is None else (delimiter, names, units, choice)
 
 
-def finish_wide(source, angle, raw, rows, ids, unit, convention, angle_column, notes=()):
+def finish_wide(source, angle, raw, rows, ids, unit, convention, angle_column, notes=(),
+                angle_offset_deg=None):
     """:class:`PressureData` of a wide table's angle [deg] and (n_cycles, n_samples) pressure.
 
-    ``rows`` are the file lines (or sheet rows) of the samples, for messages.
+    ``rows`` are the file lines (or sheet rows) of the samples, for messages;
+    ``angle_offset_deg`` [deg] is added to the angles (:func:`._common.file_angles`).
     """
     c.check_increasing(source, angle, rows, angle_column)
-    c.check_angles(source, angle, convention, angle_column)
-    return c.finish(source, angle, raw, unit, ids, convention, angle_column, notes=notes)
+    angle, shifted = c.file_angles(source, angle, convention, angle_column, angle_offset_deg)
+    return c.finish(source, angle, raw, unit, ids, convention, angle_column,
+                    notes=tuple(notes) + shifted)
