@@ -459,7 +459,7 @@ def test_wide_text_units(tmp_path):
         read_pressure(h)
     with pytest.raises(PressureFileError, match="unknown pressure unit"):
         read_pressure(f, pressure_unit="torr")
-    with pytest.raises(PressureFileError, match="does not take"):
+    with pytest.raises(PressureFileError, match="no header naming its columns"):
         read_pressure(f, channel="cycle 1")
 
 

@@ -143,3 +143,24 @@ def test_angle_offset_in_the_csv_long_chunks(tmp_path):
     np.testing.assert_array_equal(np.vstack([c.pressure for c in chunks]), whole.pressure)
     np.testing.assert_array_equal(chunks[1].theta, whole.theta)
     assert chunks[0].notes == whole.notes
+
+
+# --- 6: a wide table of several cylinders, narrowed by channel= ---------------------------
+
+
+def test_wide_table_of_two_cylinders_is_read_one_cylinder_at_a_time(tmp_path):
+    names = ["CA"] + [f"PCYL{z}_{k}" for z in (1, 3) for k in (1, 2, 3)]
+    rows = [",".join(names)] + [
+        ",".join([f"{a:.10g}"] + [f"{z * p:.12g}" for z in (0.5, 1.0) for p in P[:, j]])
+        for j, a in enumerate(ANG)]
+    f = tmp_path / "wide.csv"
+    f.write_text("\n".join(rows) + "\n")
+    assert detect_format(f) == "wide-text"
+    with pytest.raises(PressureFileError, match=r"2 cylinders \['PCYL1', 'PCYL3'\]; choose one "
+                                                "with channel="):
+        read_pressure(f)
+    same_data(read_pressure(f, channel="PCYL3"))
+    same_data(read_pressure(f, channel="pcyl3_*"))
+    same_data(read_pressure(f, channel="PCYL1"), p_bar=0.5 * P)
+    with pytest.raises(PressureFileError, match=r"no cylinder 'PCYL2'.*\['PCYL1', 'PCYL3'\]"):
+        read_pressure(f, channel="PCYL2")

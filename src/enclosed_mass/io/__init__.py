@@ -113,9 +113,9 @@ def read_pressure(
     format : str, optional
         One of :data:`FORMATS`; detected by :func:`detect_format` when omitted.
     channel : str, optional
-        Pressure column/variable/channel name (every format but wide-text, which has no
-        names; mdf4 also takes a wildcard pattern; excel ``"SHEET:COLUMN"``, tdms
-        ``"GROUP:CHANNEL"``).
+        Pressure column/variable/channel name (mdf4 also takes a wildcard pattern; excel
+        ``"SHEET:COLUMN"``, tdms ``"GROUP:CHANNEL"``; wide-text the cylinder of a table of
+        several cylinders' cycles, ``"PCYL3"``).
     speed_rpm : float, optional [rpm]
         Engine speed, for time-based sources (mdf4 with a time master, where it is
         required); the angle-based formats do not need it. Checked to be positive if given.

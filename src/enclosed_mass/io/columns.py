@@ -37,6 +37,7 @@ __all__ = [
     "LAYOUTS",
     "WIDE_TABLE",
     "wide_columns",
+    "one_cylinder",
     "split_name",
     "parse_columns",
     "choose_columns",
@@ -177,7 +178,13 @@ def _cycle_stem(stem, sep) -> bool:
     if k in PRESSURE_KEYS:
         return not any(w in k for w in _CYLINDER_WORDS)
     # a channel number, then the cycle's (PCYL1_1, p2.17)
-    return bool(sep) and k[-1].isdigit() and k.rstrip("0123456789") in PRESSURE_KEYS
+    return _channel_stem(stem, sep)
+
+
+def _channel_stem(stem, sep) -> bool:
+    """True when the text before a column's number is a pressure channel's (``PCYL1_``)."""
+    k = _key(stem)
+    return bool(sep) and bool(k) and k[-1].isdigit() and k.rstrip("0123456789") in PRESSURE_KEYS
 
 
 @dataclass(frozen=True)
@@ -196,6 +203,10 @@ class WideChoice:
         Pressure unit stated by the names or a units row (None: not stated).
     angle_factor : float
         Factor from the file's angle unit to deg [deg/unit].
+    cylinders : tuple of str
+        The channels (``PCYL1``, ``PCYL3``) of a table holding the cycles of several
+        cylinders (``PCYL1_1..``, ``PCYL3_1..``); empty for one cylinder. Such a table
+        is read only with ``channel=`` naming one (:func:`one_cylinder`).
     """
 
     angle: int
@@ -203,13 +214,26 @@ class WideChoice:
     ids: tuple
     unit: str | None
     angle_factor: float = 1.0
+    cylinders: tuple = ()
 
 
-def _wide_layout(source, names, split, unit_of, row):
+def one_cylinder(source, choice, row=None) -> None:
+    """Refuse a wide table of several cylinders' cycles read without ``channel=``."""
+    if len(choice.cylinders) > 1:
+        raise PressureFileError(
+            source, f"a wide table of the cycles of {len(choice.cylinders)} cylinders "
+            f"{list(choice.cylinders)}; choose one with channel= (e.g. channel="
+            f"{choice.cylinders[-1]!r}, --channel {choice.cylinders[-1]})", row=row,
+        )
+
+
+def _wide_layout(source, names, split, unit_of, row, channel=None):
     """WideChoice of cleaned names, or None when they are not a wide table's header.
 
     Wide: one angle column, and two or more other columns, all numbered alike (one stem,
-    :func:`_cycle_stem`) or all the same pressure name; one unit for all of them.
+    :func:`_cycle_stem`) or all the same pressure name; one unit for all of them. Stems
+    of cylinder channels (``PCYL1_N``, ``PCYL3_N``) that differ are several cylinders:
+    ``channel`` (``"PCYL3"``, ``"PCYL3_*"``) keeps that cylinder's columns.
     """
     angles = [j for j in range(len(names)) if _angle_ok(split[j][0], unit_of[j])]
     if len(angles) != 1:
@@ -223,7 +247,27 @@ def _wide_layout(source, names, split, unit_of, row):
     unit = stated.pop()
     texts = [_strip_unit(names[j])[0] for j in cols]
     ms = [_NUMBERED.match(t) for t in texts]
-    if all(ms) and len({_key(m.group(1)) for m in ms}) == 1:
+    cylinders = ()
+    stems = {_key(m.group(1)): m.group(1) for m in ms} if all(ms) else {}
+    seps = [t[len(m.group(1)) : m.start(2)] for t, m in zip(texts, ms)] if stems else []
+    channels = all(_channel_stem(m.group(1), s) for m, s in zip(ms, seps))
+    if len(stems) > 1 and not channels:
+        return None
+    if stems and channels and (len(stems) > 1 or channel is not None):
+        if channel is None:
+            cylinders = tuple(stems.values())
+        else:
+            want = _key(str(channel).rstrip("*?").strip())
+            keep = [i for i, m in enumerate(ms) if _key(m.group(1)) == want]
+            if not keep:
+                raise PressureFileError(
+                    source, f"no cylinder {channel!r} in the wide table; its cylinders are "
+                    f"{list(stems.values())}", row=row,
+                )
+            cols, texts, ms = ([x[i] for i in keep] for x in (cols, texts, ms))
+    if cylinders:
+        ids = [int(m.group(2)) for m in ms]
+    elif all(ms) and len({_key(m.group(1)) for m in ms}) == 1:
         sep = texts[0][len(ms[0].group(1)) : ms[0].start(2)]
         if not _cycle_stem(ms[0].group(1), sep):
             return None
@@ -246,10 +290,10 @@ def _wide_layout(source, names, split, unit_of, row):
     ua = unit_of[ja]
     factor = 1.0 if ua is None else angle_factor_of(ua)
     return WideChoice(angle=ja, pressure=tuple(cols), ids=tuple(ids), unit=unit,
-                      angle_factor=factor)
+                      angle_factor=factor, cylinders=cylinders)
 
 
-def wide_columns(source, names, units=None, row=None) -> WideChoice | None:
+def wide_columns(source, names, units=None, row=None, channel=None) -> WideChoice | None:
     """The columns of a wide table's header, or None when it is not one.
 
     A header :func:`choose_columns` reads (one pressure column, or a cycle column) is a
@@ -259,6 +303,8 @@ def wide_columns(source, names, units=None, row=None) -> WideChoice | None:
     ----------
     source, names, units, row
         As :func:`choose_columns`.
+    channel : str, optional
+        The cylinder (``"PCYL3"``) of a table of several cylinders' cycles.
 
     Returns
     -------
@@ -267,11 +313,12 @@ def wide_columns(source, names, units=None, row=None) -> WideChoice | None:
     Raises
     ------
     PressureFileError
-        Two columns named for the same cycle.
+        Two columns named for the same cycle, a ``channel`` that is none of the
+        table's cylinders.
     """
     names = [str(n).strip().strip("\"'").strip() for n in names]
     split = [split_name(n) for n in names]
-    lay = _wide_layout(source, names, split, _units_of(split, units), row)
+    lay = _wide_layout(source, names, split, _units_of(split, units), row, channel)
     if lay is None:
         return None
     try:

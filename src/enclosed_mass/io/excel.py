@@ -32,7 +32,7 @@ import numpy as np
 
 from enclosed_mass.io import _common as c
 from enclosed_mass.io._docstrings import fill_doc
-from enclosed_mass.io.columns import choose_columns, is_unit_row, wide_columns
+from enclosed_mass.io.columns import choose_columns, is_unit_row, one_cylinder, wide_columns
 from enclosed_mass.io.long_table import pick_table, read_table, skipped_note
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 from enclosed_mass.io.wide_text import finish_wide
@@ -196,6 +196,7 @@ def read_excel(path, *, convention="tdc0", pressure_unit=None, channel=None,
                                   "row"))
     if sheet in wide:
         ch = wide[sheet]
+        one_cylinder(source, ch)
         c.check_convention_arg(source, convention)
         unit = c.resolve_unit(source, ch.unit, pressure_unit)
         acol = f"{_col_letter(ch.angle)} ({names[ch.angle]})"

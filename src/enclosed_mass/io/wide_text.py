@@ -11,7 +11,9 @@ of one cycle each. Two kinds of file:
   recognised by :func:`enclosed_mass.io.columns.wide_columns` (one angle column, the
   others numbered alike: ``Cycle N``, ``Zyklus N``, ``pN``, ``PCYL1_N``, ``N``; or all
   named alike, ``p [kPa]``); the cycle ids are the numbers in the names, else 1..N, and
-  the unit is read from the names or the units row as in ``csv-long``.
+  the unit is read from the names or the units row as in ``csv-long``. A table of
+  several cylinders' cycles (``CA,PCYL1_1..PCYL1_5,PCYL3_1..PCYL3_5``) is read one
+  cylinder at a time: ``channel="PCYL3"`` picks its columns.
 
 Lines starting with ``#`` and blank lines are ignored; trailing tabs and CRLF line ends
 are accepted. The angles of the single 720 deg window are kept as given, e.g.
@@ -33,7 +35,7 @@ import numpy as np
 from enclosed_mass.io import _common as c
 from enclosed_mass.io import _parse
 from enclosed_mass.io._docstrings import fill_doc
-from enclosed_mass.io.columns import LAYOUTS, is_unit_row, wide_columns
+from enclosed_mass.io.columns import LAYOUTS, is_unit_row, one_cylinder, wide_columns
 from enclosed_mass.io.csv_long import csv_fields, is_number
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 
@@ -44,7 +46,7 @@ REPEATED_FIRST_ROW = ("auto", "drop", "keep")
 
 @fill_doc
 def read_wide_text(
-    path, *, convention="tdc0", pressure_unit=None, repeated_first_row="auto",
+    path, *, convention="tdc0", pressure_unit=None, channel=None, repeated_first_row="auto",
     angle_offset_deg=None,
 ) -> PressureData:
     """Read a wide (angle x cycles) pressure file, with or without a header row.
@@ -52,6 +54,10 @@ def read_wide_text(
     Parameters
     ----------
     %(file_parameters)s
+    channel : str, optional
+        The cylinder of a table holding several cylinders' cycles (``"PCYL3"`` picks
+        ``PCYL3_1``, ``PCYL3_2``, ...; ``"PCYL3_*"`` too); a file without a header has
+        no names to pick by.
     repeated_first_row : {"auto", "drop", "keep"}
         Handling of a placeholder first row, see the module docstring.
     %(angle_offset)s
@@ -79,6 +85,12 @@ def read_wide_text(
     tokens = first.split()
     # a header needs a separator: names with spaces ('Cycle 1') cannot be split on spaces
     if all(is_number(t) for t in tokens) or not any(d in first for d in _SEPARATORS):
+        if channel is not None:
+            raise PressureFileError(
+                source, f"channel={channel!r} given, but the file has no header naming its "
+                "columns; expected a header such as 'CA,PCYL1_1,PCYL1_2,PCYL3_1,...'",
+                row=first_row,
+            )
         unit = c.resolve_unit(source, None, pressure_unit)
         ncols = len(tokens)
         if ncols < 2:
@@ -96,13 +108,14 @@ def read_wide_text(
     else:
         header = first
         second, second_row, after2 = c.first_line(data, after, first_row + 1)
-        lay = header_layout(source, first, second, first_row)
+        lay = header_layout(source, first, second, first_row, channel)
         if lay is None:
             raise PressureFileError(
                 source, f"header {first.strip()[:60]!r} is not that of a wide table; {LAYOUTS}",
                 row=first_row,
             )
         delimiter, names, units, ch = lay
+        one_cylinder(source, ch, first_row)
         unit = c.resolve_unit(source, ch.unit, pressure_unit)
         start, line = (after2, second_row + 1) if units is not None else (after, first_row + 1)
         if delimiter != "," and data.find(b",", start) >= 0:
@@ -152,7 +165,7 @@ def _fields(text, delimiter):
     return fields
 
 
-def header_layout(source, header, second=None, row=None):
+def header_layout(source, header, second=None, row=None, channel=None):
     """Separator, names, units and columns of a wide table's header, or None if not one.
 
     Parameters
@@ -165,6 +178,8 @@ def header_layout(source, header, second=None, row=None):
         The line under it: a units row (``deg;bar;bar``) when every cell is a unit.
     row : int, optional
         Line number of the header, for messages.
+    channel : str, optional
+        The cylinder of a table of several cylinders' cycles (:func:`wide_columns`).
 
     Returns
     -------
@@ -185,7 +200,7 @@ def header_layout(source, header, second=None, row=None):
         cells = _fields(second, delimiter)
         if len(cells) <= len(names) and is_unit_row(cells):
             units = cells + [""] * (len(names) - len(cells))
-    choice = wide_columns(source, names, units, row)
+    choice = wide_columns(source, names, units, row, channel)
     return None if choice is None else (delimiter, names, units, choice)
 
 
