@@ -644,7 +644,7 @@ def test_speed_rpm_accepted(tmp_path):
 def test_formats_and_units_constants():
     assert set(FORMATS) == {"csv-long", "wide-text", "indicating-csv", "matlab", "mdf4", "hdf5",
                             "parquet", "tdms", "excel"}
-    assert PRESSURE_UNITS == ("Pa", "kPa", "bar", "MPa", "psi")
+    assert PRESSURE_UNITS == ("Pa", "kPa", "bar", "MPa", "psi", "mbar")
 
 
 # --- fuzzing: bad input gives PressureFileError, never another exception -------------

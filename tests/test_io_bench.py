@@ -164,3 +164,90 @@ def test_wide_table_of_two_cylinders_is_read_one_cylinder_at_a_time(tmp_path):
     same_data(read_pressure(f, channel="PCYL1"), p_bar=0.5 * P)
     with pytest.raises(PressureFileError, match=r"no cylinder 'PCYL2'.*\['PCYL1', 'PCYL3'\]"):
         read_pressure(f, channel="PCYL2")
+
+
+# --- 7: mbar, gauge units, quoted fields, cylinder-numbered names, an empty row -----------
+
+
+def long_csv(tmp_path, header, factor=1.0, quote="", cells=None):
+    q = quote
+    rows = [header] + [f"{q}{k + 1}{q},{q}{a:.10g}{q},{q}{p / factor:.12g}{q}"
+                       for k in range(3) for a, p in zip(ANG, P[k])]
+    f = tmp_path / "p.csv"
+    f.write_text("\n".join(rows) + "\n")
+    return f
+
+
+@pytest.mark.parametrize("header", ["cycle,crank_angle_deg,pressure_mbar",
+                                    "cycle,crank_angle_deg,P [mbar]", "cycle,CA,p_mbar"])
+def test_mbar(tmp_path, header):
+    d = read_pressure(long_csv(tmp_path, header, factor=1e-3))
+    same_data(d)
+    assert d.source_unit == "mbar"
+
+
+def test_mbar_in_an_indicating_units_row(tmp_path):
+    f = tmp_path / "ind.csv"
+    f.write_text(indicating("Zyklus;KW;P", "-;°KW;mbar", factor=1e-3))
+    same_data(read_pressure(f))
+
+
+@pytest.mark.parametrize("name, unit", [("pressure [barg]", "barg"), ("P [bar(g)]", "bar(g)"),
+                                        ("p_barg", "barg")])
+def test_gauge_bar_is_read_as_bar_with_a_note(tmp_path, name, unit):
+    d = read_pressure(long_csv(tmp_path, f"cycle,crank_angle_deg,{name}"))
+    same_data(d)
+    assert d.source_unit == "bar"
+    assert d.notes == (f"pressure column {name!r} states a gauge unit ({unit!r}): "
+                       "read as bar relative to ambient, not absolute; the estimators need "
+                       "absolute pressure: peg the data or add the ambient pressure (the "
+                       "plausibility check's gauge advice applies)",)
+
+
+def test_quoted_numbers(tmp_path):
+    same_data(read_pressure(long_csv(tmp_path, '"cycle","crank_angle_deg","pressure_bar"',
+                                     quote='"')))
+
+
+def test_two_cylinder_numbered_pressure_names_are_two_candidates(tmp_path):
+    pa = pytest.importorskip("pyarrow")
+    import pyarrow.parquet as pq
+
+    n = ANG.size
+    t = pa.table({"cycle": np.repeat([1, 2, 3], n), "CrankAngle": np.tile(ANG, 3),
+                  "Cyl1_Pressure": P.ravel(), "Cyl3_Pressure": 2 * P.ravel()})
+    f = tmp_path / "p.parquet"
+    pq.write_table(t, f)
+    with pytest.raises(PressureFileError, match=r"several pressure columns fit: "
+                                                r"\['Cyl1_Pressure', 'Cyl3_Pressure'\]"):
+        read_pressure(f)
+    same_data(read_pressure(f, channel="Cyl1_Pressure"))
+
+
+def test_an_empty_row_in_a_long_csv_costs_only_its_cycle(tmp_path):
+    f = long_csv(tmp_path, "cycle,crank_angle_deg,pressure_bar")
+    lines = f.read_text().splitlines()
+    lines[720 + 101] = ",,"  # cycle 2 at -260 deg
+    f.write_text("\n".join(lines) + "\n")
+    d = read_pressure(f)
+    assert d.cycle_problems[0] == d.cycle_problems[2] == ""
+    assert d.cycle_problems[1] == "short cycle: 719 of 720 samples"
+    assert np.isnan(d.pressure[1, 100]) and np.isfinite(np.delete(d.pressure[1], 100)).all()
+    np.testing.assert_allclose(d.pressure[[0, 2]], P[[0, 2]] * 1e5, rtol=1e-9)
+    lines[5] = "1,-355,"  # an empty cell alone stays an error, as before
+    f.write_text("\n".join(lines) + "\n")
+    with pytest.raises(PressureFileError, match="empty cell"):
+        read_pressure(f)
+
+
+# --- 8: time-sampled tables ---------------------------------------------------------------
+
+
+def test_a_time_column_without_an_angle_says_to_convert_it(tmp_path):
+    f = tmp_path / "t.csv"
+    f.write_text("time_s,pressure_bar\n" + "".join(f"{k * 1e-5:.6g},{p:.6g}\n"
+                                                   for k, p in enumerate(P[0])))
+    with pytest.raises(PressureFileError, match=r"no angle column recognised.*column 'time_s' "
+                                                r"looks like time: time-sampled data must be "
+                                                r"converted to crank angle first.*speed_rpm"):
+        read_pressure(f)

@@ -20,7 +20,7 @@ from enclosed_mass.preprocessing import CycleSplitError, split_cycles
 PSI = 6894.757293168361
 """One pound-force per square inch [Pa]."""
 
-PRESSURE_UNITS = {"Pa": 1.0, "kPa": 1e3, "bar": 1e5, "MPa": 1e6, "psi": PSI}
+PRESSURE_UNITS = {"Pa": 1.0, "kPa": 1e3, "bar": 1e5, "MPa": 1e6, "psi": PSI, "mbar": 1e2}
 """Accepted pressure units and their factor to Pa."""
 
 TYPICAL_PEAK_BAR = 50.0

@@ -17,7 +17,7 @@ convention : str
     Angle convention of the stored angles: ``"tdc0"`` (firing TDC at 0 deg) or
     ``"paper"`` (firing TDC at 360 deg).
 pressure_unit : str, optional
-    ``"Pa"``, ``"kPa"``, ``"bar"``, ``"MPa"`` or ``"psi"``: the unit of the pressure
+    ``"Pa"``, ``"kPa"``, ``"bar"``, ``"MPa"``, ``"psi"`` or ``"mbar"``: the unit of the pressure
     values when the file does not state it (default then bar). An explicit unit that
     contradicts the file is an error."""
 

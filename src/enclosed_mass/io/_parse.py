@@ -11,6 +11,8 @@ converted by Python's ``float`` afterwards, so every value is bit-identical to
 
 from __future__ import annotations
 
+import re
+
 import numba
 import numpy as np
 
@@ -175,6 +177,19 @@ def _kernel(buf, delim, keep, out, lines, slow, first_line):  # pragma: no cover
     return _OK, row, line, 0, 0, 0, nslow
 
 
+def _cleaned(data, start, delimiter):
+    """``data`` without double quotes around numbers (``"1.0"``) and with rows of only
+    empty fields (``,,``) made blank lines (skipped: their cycle is then short, a problem
+    of that cycle), or None when there is neither. Only on the error path: a file of
+    plain numbers is not scanned for them."""
+    body = bytes(data[start:])
+    new = body.replace(b'"', b"")
+    if delimiter is not None:
+        d = re.escape(delimiter.encode())
+        new = re.sub(rb"(?m)^[ \t]*" + d + rb"[ \t\r" + d + rb"]*$", b"", new)
+    return None if new == body else bytes(data[:start]) + new
+
+
 def parse_numeric(
     source,
     data,
@@ -228,7 +243,8 @@ def parse_numeric(
     ------
     PressureFileError
         A token that is not a number, or a row with another number of fields, naming
-        the row (file line) and column.
+        the row (file line) and column. Numbers in double quotes are read, and a row of
+        only empty fields is skipped like a blank line (see :func:`_cleaned`).
     """
     start = min(int(start), len(data))
     buf = np.frombuffer(data, dtype=np.uint8, offset=start) if start < len(data) else np.zeros(
@@ -258,6 +274,14 @@ def parse_numeric(
     def col(j):
         return f"{j + 1} ({names[j]})" if j < len(names) else str(j + 1)
 
+    def again(cleaned):
+        return parse_numeric(source, cleaned, delimiter=delimiter, ncols=ncols, keep=keep,
+                             first_line=first_line, names=names, expected=expected,
+                             max_rows=max_rows, start=start, out=out if given else None,
+                             lines=lines if given else None)
+
+    if st == _BAD_TOKEN and (cleaned := _cleaned(data, start, delimiter)) is not None:
+        return again(cleaned)
     if st == _BAD_TOKEN:
         text = bytes(buf[a:b]).strip().decode("latin-1")
         got = f"{text[:40]!r} is not a number" if text else "empty cell"
@@ -275,6 +299,8 @@ def parse_numeric(
         try:
             out[r, c] = float(tok)
         except ValueError:
+            if (cleaned := _cleaned(data, start, delimiter)) is not None:
+                return again(cleaned)  # a quoted number, left to Python by the kernel
             raise PressureFileError(
                 source,
                 f"{tok[:40]!r} is not a number; expected {expected}",

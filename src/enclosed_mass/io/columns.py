@@ -44,6 +44,8 @@ __all__ = [
     "is_unit_row",
     "find_named",
     "pressure_unit_of",
+    "GAUGE_NOTE",
+    "TIME_SAMPLED",
     "angle_factor_of",
 ]
 
@@ -82,15 +84,37 @@ _ABSOLUTE = re.compile(r"(bar|pa|psi)\s*\(\s*(?:a|abs)\s*\)", re.IGNORECASE)
 _SLASH = re.compile(r"^(.*?\S)\s*(?:/|\s+in\s+)\s*([^\s/]+)\s*$", re.IGNORECASE)
 
 
-def pressure_unit_of(text):
-    """Canonical pressure unit of a unit text (``"bar"``, ``"kPa"``, ``"bar(a)"``), or None."""
-    k = text.strip().lower().replace(" ", "")
+_UNIT_KEYS = {u.lower(): u for u in c.PRESSURE_UNITS}
+_GAUGE = ("(g)", "(gauge)", "gauge", "(rel)", "rel", "g")
+
+
+def _unit_and_gauge(text):
+    """(canonical pressure unit or None, True for a gauge unit such as ``barg``)."""
+    k = str(text).strip().lower().replace(" ", "")
     for suffix in ("(a)", "(abs)", "abs"):  # absolute is what every reader assumes
         if k.endswith(suffix) and len(k) > len(suffix):
             k = k[: -len(suffix)]
-    if k.endswith("a") and k[:-1] in ("bar", "kpa", "mpa", "psi"):
-        k = k[:-1]
-    return next((u for u in c.PRESSURE_UNITS if u.lower() == k), None)
+    if k.endswith("a") and k[:-1] in _UNIT_KEYS and k not in _UNIT_KEYS:
+        return _UNIT_KEYS[k[:-1]], False  # bara, kPaa, psia
+    if k in _UNIT_KEYS:
+        return _UNIT_KEYS[k], False
+    base = next((k[: -len(g)] for g in _GAUGE if k.endswith(g) and k[: -len(g)] in _UNIT_KEYS),
+                None)
+    return (_UNIT_KEYS[base], True) if base else (None, False)
+
+
+def pressure_unit_of(text):
+    """Canonical pressure unit of a unit text (``"bar"``, ``"kPa"``, ``"bar(a)"``, gauge
+    ``"barg"``, ``"bar(g)"``), or None."""
+    return _unit_and_gauge(text)[0]
+
+
+GAUGE_NOTE = (
+    "pressure column {name!r} states a gauge unit ({unit!r}): read as {canon} relative to "
+    "ambient, not absolute; the estimators need absolute pressure: peg the data or add "
+    "the ambient pressure (the plausibility check's gauge advice applies)"
+)
+"""The note of a pressure column in a gauge unit (``barg``, ``bar(g)``)."""
 
 
 def angle_factor_of(text):
@@ -164,6 +188,16 @@ WIDE_TABLE = (
 )
 """What a long-table reader says about a wide table it cannot read."""
 
+_TIME_KEY = re.compile(r"(?:time|zeit|t|timestamp)(?:s|sec|ms|us)?")
+TIME_SAMPLED = (
+    "column {name!r} looks like time: time-sampled data must be converted to crank angle "
+    "first (at a constant speed crank_angle_deg = angle at t = 0 + 6 * speed_rpm * t, as "
+    "the mdf4 reader converts a time master with speed_rpm and angle_offset_deg), then "
+    "written as a long table with a crank_angle_deg column"
+)
+"""What a refusal of a table without an angle but with a time column says."""
+
+_CYLINDER_PREFIX = re.compile(r"^(?:cyl|cylinder|zyl|zylinder)\d+(?=.)")
 _NUMBERED = re.compile(r"^(.*?)[\s_.\-#:]*(\d+)$")
 # a pressure name with a single number is a cylinder's channel (pcyl1..pcyl4 of one
 # engine), not a cycle: a wide table needs the cycle number after it (PCYL1_1)
@@ -343,6 +377,8 @@ class ColumnChoice:
         Pressure unit stated by the name or units row (None: not stated).
     angle_factor : float
         Factor from the file's angle unit to deg [deg/unit] (1 for deg).
+    notes : tuple of str
+        What the reader should add to ``PressureData.notes`` (a gauge unit).
     """
 
     angle: int
@@ -350,6 +386,7 @@ class ColumnChoice:
     cycle: int | None
     unit: str | None
     angle_factor: float = 1.0
+    notes: tuple = ()
 
 
 def parse_columns(spec, source="<arguments>"):
@@ -460,6 +497,10 @@ def choose_columns(source, names, units=None, columns=None, channel=None, row=No
                 raise PressureFileError(source, f"{WIDE_TABLE}; {listing}", row=row)
             layouts = f"; {LAYOUTS}"
         if not candidates:
+            timed = [n for n, (k, u) in zip(names, split) if _TIME_KEY.fullmatch(k)
+                     or (u or "").strip("[]() ").lower() in ("s", "ms", "us", "µs")]
+            if role == "angle" and timed:
+                layouts += f"; {TIME_SAMPLED.format(name=timed[0])}"
             raise PressureFileError(
                 source, f"no {role} column recognised; {listing}; {ask}{layouts}", row=row
             )
@@ -474,6 +515,7 @@ def choose_columns(source, names, units=None, columns=None, channel=None, row=No
 
     def pressure_named(j):
         k, u = split[j][0], unit_of[j]
+        k = _CYLINDER_PREFIX.sub("", k)  # Cyl1_Pressure, Zyl3Druck: the cylinder's channel
         named = k in PRESSURE_KEYS or k.rstrip("0123456789") in PRESSURE_KEYS
         return named and (u is None or pressure_unit_of(u) is not None)
 
@@ -515,7 +557,11 @@ def choose_columns(source, names, units=None, columns=None, channel=None, row=No
             source, f"unit {up!r} of pressure column {names[jp]!r} is not a pressure unit; "
             f"expected one of {', '.join(c.PRESSURE_UNITS)}", row=row,
         )
-    return ColumnChoice(angle=ja, pressure=jp, cycle=jc, unit=unit, angle_factor=factor)
+    notes = ()
+    if up is not None and _unit_and_gauge(up)[1]:
+        notes = (GAUGE_NOTE.format(name=names[jp], unit=up, canon=unit),)
+    return ColumnChoice(angle=ja, pressure=jp, cycle=jc, unit=unit, angle_factor=factor,
+                        notes=notes)
 
 
 _OTHER_UNIT = re.compile(r"[^\s\d.+\-][^\s]{0,7}")  # ms, V, °C, 1/min is not taken

@@ -157,7 +157,7 @@ def _layout(source, header, header_row, units, skipped, pressure_unit, channel, 
     ch = choose_columns(source, names, units=units, columns=columns, channel=channel,
                         row=header_row)
     unit = c.resolve_unit(source, ch.unit, pressure_unit, column_label(ch.pressure, names))
-    notes = (skipped_note(skipped),) if skipped else ()
+    notes = ((skipped_note(skipped),) if skipped else ()) + ch.notes
     return _Layout(names, ch.angle, ch.pressure, ch.cycle, unit, ch.angle_factor, notes)
 
 

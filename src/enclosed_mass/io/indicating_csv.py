@@ -100,7 +100,7 @@ def read_indicating_csv(
                         row=header_row)
     ja, jp, jc = ch.angle, ch.pressure, ch.cycle
     unit = c.resolve_unit(source, ch.unit, pressure_unit, column_label(jp, names))
-    notes = (skipped_note(skipped),) if skipped else ()
+    notes = ((skipped_note(skipped),) if skipped else ()) + ch.notes
 
     first = header_row + (2 if units is not None else 1)
     rel, lines = c.data_lines(_decode(data[body:]), comment=None)

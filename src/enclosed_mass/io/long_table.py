@@ -98,6 +98,7 @@ def read_table(source, names, get_column, *, units=None, columns=None, channel=N
     choice = choose_columns(source, names, units=units, columns=columns, channel=channel)
     ja, jp, jc = choice.angle, choice.pressure, choice.cycle
     unit = c.resolve_unit(source, choice.unit, pressure_unit, column_label(jp, names))
+    notes = tuple(notes) + choice.notes
     use = [ja, jp] + ([jc] if jc is not None else [])
     values = [np.asarray(get_column(j), dtype=float).ravel() for j in use]
     n = min(v.size for v in values)
