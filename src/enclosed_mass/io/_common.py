@@ -331,9 +331,9 @@ def check_angles(source, angle, convention, column) -> None:
     A whole record within +-4*pi that spans about 4*pi (one 720 deg cycle in rad) is a
     file in rad whose unit was not stated: read as deg it would be a 12.6 deg window.
     """
-    lo, hi = (float(angle.min()), float(angle.max())) if angle.size else (0.0, 0.0)
-    if angle.size >= 10 and -_RAD_CYCLE * 1.001 <= lo and hi <= _RAD_CYCLE * 1.001 \
-            and hi - lo >= 0.95 * _RAD_CYCLE:
+    lim = _RAD_CYCLE * 1.001  # deg data pass on their maximum alone: one pass, no minimum
+    if angle.size >= 10 and (hi := float(angle.max())) <= lim \
+            and (lo := float(angle.min())) >= -lim and hi - lo >= 0.95 * _RAD_CYCLE:
         raise PressureFileError(
             source,
             f"crank angles span only {lo:.4g}..{hi:.4g} deg, which is one 720 deg cycle in "
