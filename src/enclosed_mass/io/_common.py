@@ -20,7 +20,7 @@ from enclosed_mass.preprocessing import CycleSplitError, split_cycles
 PSI = 6894.757293168361
 """One pound-force per square inch [Pa]."""
 
-PRESSURE_UNITS = {"Pa": 1.0, "kPa": 1e3, "bar": 1e5, "MPa": 1e6, "psi": PSI}
+PRESSURE_UNITS = {"Pa": 1.0, "kPa": 1e3, "bar": 1e5, "MPa": 1e6, "psi": PSI, "mbar": 1e2}
 """Accepted pressure units and their factor to Pa."""
 
 TYPICAL_PEAK_BAR = 50.0
@@ -71,6 +71,36 @@ def optional_import(fmt, source):
             f"format {fmt!r} needs the optional dependency {package}: "
             f"pip install 'enclosed-mass[{extra}]' (or pip install {package})",
         ) from None
+
+
+def angle_offset(source, value) -> float:
+    """``angle_offset_deg`` as a float [deg], or PressureFileError if it is not finite."""
+    try:
+        off = float(value)
+    except (TypeError, ValueError):
+        off = float("nan")
+    if not np.isfinite(off):
+        raise PressureFileError(source, f"angle_offset_deg must be finite [deg], got {value!r}")
+    return off
+
+
+def file_angles(source, angle, convention, column, offset_deg=None):
+    """The file's crank angles [deg] plus ``angle_offset_deg``, checked against the
+    convention (:func:`check_angles`), and the notes saying what was shifted.
+
+    The one place where every reader that reads its angle from a column applies
+    ``angle_offset_deg`` [deg]: before the convention check, so that a 0..720 deg record
+    with firing TDC at 0 is read as tdc0 with an offset of -720 deg.
+    """
+    notes = ()
+    if offset_deg is not None:
+        off = angle_offset(source, offset_deg)
+        if off:
+            angle = angle + off
+            notes = (f"crank angles shifted by {off:+g} deg (angle_offset_deg): read as "
+                     f"{angle.min():.6g}..{angle.max():.6g} deg ({convention})",)
+    check_angles(source, angle, convention, column)
+    return angle, notes
 
 
 def check_convention_arg(source, convention) -> None:
@@ -292,8 +322,26 @@ def check_increasing(source, angle, rows, column) -> None:
         )
 
 
+_RAD_CYCLE = np.deg2rad(CYCLE_DEG)  # one cycle in rad: 12.57
+
+
 def check_angles(source, angle, convention, column) -> None:
-    """Stated convention must fit the file's angles."""
+    """Stated convention must fit the file's angles [deg]; radians read as deg are refused.
+
+    A whole record within +-4*pi that spans about 4*pi (one 720 deg cycle in rad) is a
+    file in rad whose unit was not stated: read as deg it would be a 12.6 deg window.
+    """
+    lim = _RAD_CYCLE * 1.001  # deg data pass on their maximum alone: one pass, no minimum
+    if angle.size >= 10 and (hi := float(angle.max())) <= lim \
+            and (lo := float(angle.min())) >= -lim and hi - lo >= 0.95 * _RAD_CYCLE:
+        raise PressureFileError(
+            source,
+            f"crank angles span only {lo:.4g}..{hi:.4g} deg, which is one 720 deg cycle in "
+            "radians: the angles are probably in rad; state the unit (a unit 'rad' in the "
+            "name, 'CA_rad' or 'CA [rad]', a units row, or a 'unit' attribute 'rad') or convert "
+            "them to deg",
+            column=column,
+        )
     try:
         check_convention(angle, convention)
     except ValueError as exc:

@@ -17,12 +17,17 @@ convention : str
     Angle convention of the stored angles: ``"tdc0"`` (firing TDC at 0 deg) or
     ``"paper"`` (firing TDC at 360 deg).
 pressure_unit : str, optional
-    ``"Pa"``, ``"kPa"``, ``"bar"``, ``"MPa"`` or ``"psi"``: the unit of the pressure
+    ``"Pa"``, ``"kPa"``, ``"bar"``, ``"MPa"``, ``"psi"`` or ``"mbar"``: the unit of the pressure
     values when the file does not state it (default then bar). An explicit unit that
     contradicts the file is an error."""
 
 READER_DOCS = {
     "file_parameters": _FILE_PARAMETERS,
+    "angle_offset": """\
+angle_offset_deg : float, optional [deg]
+    Added to the file's crank angles before they are checked against ``convention``
+    (e.g. -720 for a 0..720 deg record with firing TDC at 0, read as tdc0); named in
+    ``notes``.""",
     "columns": """\
 columns : dict or str, optional
     ``"angle=NAME,pressure=NAME[,cycle=NAME]"``: the columns by name, when their

@@ -37,12 +37,16 @@ __all__ = [
     "LAYOUTS",
     "WIDE_TABLE",
     "wide_columns",
+    "one_cylinder",
     "split_name",
     "parse_columns",
     "choose_columns",
     "is_unit_row",
     "find_named",
     "pressure_unit_of",
+    "GAUGE_NOTE",
+    "TIME_SAMPLED",
+    "angle_factor_of",
 ]
 
 ROLES = ("angle", "pressure", "cycle")
@@ -80,23 +84,46 @@ _ABSOLUTE = re.compile(r"(bar|pa|psi)\s*\(\s*(?:a|abs)\s*\)", re.IGNORECASE)
 _SLASH = re.compile(r"^(.*?\S)\s*(?:/|\s+in\s+)\s*([^\s/]+)\s*$", re.IGNORECASE)
 
 
-def pressure_unit_of(text):
-    """Canonical pressure unit of a unit text (``"bar"``, ``"kPa"``, ``"bar(a)"``), or None."""
-    k = text.strip().lower().replace(" ", "")
+_UNIT_KEYS = {u.lower(): u for u in c.PRESSURE_UNITS}
+_GAUGE = ("(g)", "(gauge)", "gauge", "(rel)", "rel", "g")
+
+
+def _unit_and_gauge(text):
+    """(canonical pressure unit or None, True for a gauge unit such as ``barg``)."""
+    k = str(text).strip().lower().replace(" ", "")
     for suffix in ("(a)", "(abs)", "abs"):  # absolute is what every reader assumes
         if k.endswith(suffix) and len(k) > len(suffix):
             k = k[: -len(suffix)]
-    if k.endswith("a") and k[:-1] in ("bar", "kpa", "mpa", "psi"):
-        k = k[:-1]
-    return next((u for u in c.PRESSURE_UNITS if u.lower() == k), None)
+    if k.endswith("a") and k[:-1] in _UNIT_KEYS and k not in _UNIT_KEYS:
+        return _UNIT_KEYS[k[:-1]], False  # bara, kPaa, psia
+    if k in _UNIT_KEYS:
+        return _UNIT_KEYS[k], False
+    base = next((k[: -len(g)] for g in _GAUGE if k.endswith(g) and k[: -len(g)] in _UNIT_KEYS),
+                None)
+    return (_UNIT_KEYS[base], True) if base else (None, False)
 
 
-def _angle_factor(text):
-    return _ANGLE_UNITS.get(text.strip().lower().replace(" ", ""))
+def pressure_unit_of(text):
+    """Canonical pressure unit of a unit text (``"bar"``, ``"kPa"``, ``"bar(a)"``, gauge
+    ``"barg"``, ``"bar(g)"``), or None."""
+    return _unit_and_gauge(text)[0]
+
+
+GAUGE_NOTE = (
+    "pressure column {name!r} states a gauge unit ({unit!r}): read as {canon} relative to "
+    "ambient, not absolute; the estimators need absolute pressure: peg the data or add "
+    "the ambient pressure (the plausibility check's gauge advice applies)"
+)
+"""The note of a pressure column in a gauge unit (``barg``, ``bar(g)``)."""
+
+
+def angle_factor_of(text):
+    """Factor [deg/unit] of an angle unit text (``"deg"``, ``"°KW"``, ``"rad"``), or None."""
+    return _ANGLE_UNITS.get(str(text).strip().strip("[]()").strip().lower().replace(" ", ""))
 
 
 def _is_unit(text) -> bool:
-    return pressure_unit_of(text) is not None or _angle_factor(text) is not None
+    return pressure_unit_of(text) is not None or angle_factor_of(text) is not None
 
 
 def _strip_unit(name):
@@ -141,7 +168,7 @@ def _units_of(split, units):
 
 
 def _angle_ok(key, unit) -> bool:
-    return key in ANGLE_KEYS and (unit is None or _angle_factor(unit) is not None)
+    return key in ANGLE_KEYS and (unit is None or angle_factor_of(unit) is not None)
 
 
 LAYOUTS = (
@@ -161,6 +188,16 @@ WIDE_TABLE = (
 )
 """What a long-table reader says about a wide table it cannot read."""
 
+_TIME_KEY = re.compile(r"(?:time|zeit|t|timestamp)(?:s|sec|ms|us)?")
+TIME_SAMPLED = (
+    "column {name!r} looks like time: time-sampled data must be converted to crank angle "
+    "first (at a constant speed crank_angle_deg = angle at t = 0 + 6 * speed_rpm * t, as "
+    "the mdf4 reader converts a time master with speed_rpm and angle_offset_deg), then "
+    "written as a long table with a crank_angle_deg column"
+)
+"""What a refusal of a table without an angle but with a time column says."""
+
+_CYLINDER_PREFIX = re.compile(r"^(?:cyl|cylinder|zyl|zylinder)\d+(?=.)")
 _NUMBERED = re.compile(r"^(.*?)[\s_.\-#:]*(\d+)$")
 # a pressure name with a single number is a cylinder's channel (pcyl1..pcyl4 of one
 # engine), not a cycle: a wide table needs the cycle number after it (PCYL1_1)
@@ -175,7 +212,13 @@ def _cycle_stem(stem, sep) -> bool:
     if k in PRESSURE_KEYS:
         return not any(w in k for w in _CYLINDER_WORDS)
     # a channel number, then the cycle's (PCYL1_1, p2.17)
-    return bool(sep) and k[-1].isdigit() and k.rstrip("0123456789") in PRESSURE_KEYS
+    return _channel_stem(stem, sep)
+
+
+def _channel_stem(stem, sep) -> bool:
+    """True when the text before a column's number is a pressure channel's (``PCYL1_``)."""
+    k = _key(stem)
+    return bool(sep) and bool(k) and k[-1].isdigit() and k.rstrip("0123456789") in PRESSURE_KEYS
 
 
 @dataclass(frozen=True)
@@ -194,6 +237,10 @@ class WideChoice:
         Pressure unit stated by the names or a units row (None: not stated).
     angle_factor : float
         Factor from the file's angle unit to deg [deg/unit].
+    cylinders : tuple of str
+        The channels (``PCYL1``, ``PCYL3``) of a table holding the cycles of several
+        cylinders (``PCYL1_1..``, ``PCYL3_1..``); empty for one cylinder. Such a table
+        is read only with ``channel=`` naming one (:func:`one_cylinder`).
     """
 
     angle: int
@@ -201,13 +248,26 @@ class WideChoice:
     ids: tuple
     unit: str | None
     angle_factor: float = 1.0
+    cylinders: tuple = ()
 
 
-def _wide_layout(source, names, split, unit_of, row):
+def one_cylinder(source, choice, row=None) -> None:
+    """Refuse a wide table of several cylinders' cycles read without ``channel=``."""
+    if len(choice.cylinders) > 1:
+        raise PressureFileError(
+            source, f"a wide table of the cycles of {len(choice.cylinders)} cylinders "
+            f"{list(choice.cylinders)}; choose one with channel= (e.g. channel="
+            f"{choice.cylinders[-1]!r}, --channel {choice.cylinders[-1]})", row=row,
+        )
+
+
+def _wide_layout(source, names, split, unit_of, row, channel=None):
     """WideChoice of cleaned names, or None when they are not a wide table's header.
 
     Wide: one angle column, and two or more other columns, all numbered alike (one stem,
-    :func:`_cycle_stem`) or all the same pressure name; one unit for all of them.
+    :func:`_cycle_stem`) or all the same pressure name; one unit for all of them. Stems
+    of cylinder channels (``PCYL1_N``, ``PCYL3_N``) that differ are several cylinders:
+    ``channel`` (``"PCYL3"``, ``"PCYL3_*"``) keeps that cylinder's columns.
     """
     angles = [j for j in range(len(names)) if _angle_ok(split[j][0], unit_of[j])]
     if len(angles) != 1:
@@ -221,7 +281,27 @@ def _wide_layout(source, names, split, unit_of, row):
     unit = stated.pop()
     texts = [_strip_unit(names[j])[0] for j in cols]
     ms = [_NUMBERED.match(t) for t in texts]
-    if all(ms) and len({_key(m.group(1)) for m in ms}) == 1:
+    cylinders = ()
+    stems = {_key(m.group(1)): m.group(1) for m in ms} if all(ms) else {}
+    seps = [t[len(m.group(1)) : m.start(2)] for t, m in zip(texts, ms)] if stems else []
+    channels = all(_channel_stem(m.group(1), s) for m, s in zip(ms, seps))
+    if len(stems) > 1 and not channels:
+        return None
+    if stems and channels and (len(stems) > 1 or channel is not None):
+        if channel is None:
+            cylinders = tuple(stems.values())
+        else:
+            want = _key(str(channel).rstrip("*?").strip())
+            keep = [i for i, m in enumerate(ms) if _key(m.group(1)) == want]
+            if not keep:
+                raise PressureFileError(
+                    source, f"no cylinder {channel!r} in the wide table; its cylinders are "
+                    f"{list(stems.values())}", row=row,
+                )
+            cols, texts, ms = ([x[i] for i in keep] for x in (cols, texts, ms))
+    if cylinders:
+        ids = [int(m.group(2)) for m in ms]
+    elif all(ms) and len({_key(m.group(1)) for m in ms}) == 1:
         sep = texts[0][len(ms[0].group(1)) : ms[0].start(2)]
         if not _cycle_stem(ms[0].group(1), sep):
             return None
@@ -242,12 +322,12 @@ def _wide_layout(source, names, split, unit_of, row):
     else:
         return None
     ua = unit_of[ja]
-    factor = 1.0 if ua is None else _angle_factor(ua)
+    factor = 1.0 if ua is None else angle_factor_of(ua)
     return WideChoice(angle=ja, pressure=tuple(cols), ids=tuple(ids), unit=unit,
-                      angle_factor=factor)
+                      angle_factor=factor, cylinders=cylinders)
 
 
-def wide_columns(source, names, units=None, row=None) -> WideChoice | None:
+def wide_columns(source, names, units=None, row=None, channel=None) -> WideChoice | None:
     """The columns of a wide table's header, or None when it is not one.
 
     A header :func:`choose_columns` reads (one pressure column, or a cycle column) is a
@@ -257,6 +337,8 @@ def wide_columns(source, names, units=None, row=None) -> WideChoice | None:
     ----------
     source, names, units, row
         As :func:`choose_columns`.
+    channel : str, optional
+        The cylinder (``"PCYL3"``) of a table of several cylinders' cycles.
 
     Returns
     -------
@@ -265,11 +347,12 @@ def wide_columns(source, names, units=None, row=None) -> WideChoice | None:
     Raises
     ------
     PressureFileError
-        Two columns named for the same cycle.
+        Two columns named for the same cycle, a ``channel`` that is none of the
+        table's cylinders.
     """
     names = [str(n).strip().strip("\"'").strip() for n in names]
     split = [split_name(n) for n in names]
-    lay = _wide_layout(source, names, split, _units_of(split, units), row)
+    lay = _wide_layout(source, names, split, _units_of(split, units), row, channel)
     if lay is None:
         return None
     try:
@@ -294,6 +377,8 @@ class ColumnChoice:
         Pressure unit stated by the name or units row (None: not stated).
     angle_factor : float
         Factor from the file's angle unit to deg [deg/unit] (1 for deg).
+    notes : tuple of str
+        What the reader should add to ``PressureData.notes`` (a gauge unit).
     """
 
     angle: int
@@ -301,6 +386,7 @@ class ColumnChoice:
     cycle: int | None
     unit: str | None
     angle_factor: float = 1.0
+    notes: tuple = ()
 
 
 def parse_columns(spec, source="<arguments>"):
@@ -411,6 +497,10 @@ def choose_columns(source, names, units=None, columns=None, channel=None, row=No
                 raise PressureFileError(source, f"{WIDE_TABLE}; {listing}", row=row)
             layouts = f"; {LAYOUTS}"
         if not candidates:
+            timed = [n for n, (k, u) in zip(names, split) if _TIME_KEY.fullmatch(k)
+                     or (u or "").strip("[]() ").lower() in ("s", "ms", "us", "µs")]
+            if role == "angle" and timed:
+                layouts += f"; {TIME_SAMPLED.format(name=timed[0])}"
             raise PressureFileError(
                 source, f"no {role} column recognised; {listing}; {ask}{layouts}", row=row
             )
@@ -425,6 +515,7 @@ def choose_columns(source, names, units=None, columns=None, channel=None, row=No
 
     def pressure_named(j):
         k, u = split[j][0], unit_of[j]
+        k = _CYLINDER_PREFIX.sub("", k)  # Cyl1_Pressure, Zyl3Druck: the cylinder's channel
         named = k in PRESSURE_KEYS or k.rstrip("0123456789") in PRESSURE_KEYS
         return named and (u is None or pressure_unit_of(u) is not None)
 
@@ -453,7 +544,7 @@ def choose_columns(source, names, units=None, columns=None, channel=None, row=No
     if dup:
         raise PressureFileError(source, f"duplicate column names {sorted(set(dup))}", row=row)
     ua = unit_of[ja]
-    factor = 1.0 if ua is None else _angle_factor(ua)
+    factor = 1.0 if ua is None else angle_factor_of(ua)
     if factor is None:
         raise PressureFileError(
             source, f"unit {ua!r} of angle column {names[ja]!r} is not an angle unit "
@@ -466,11 +557,21 @@ def choose_columns(source, names, units=None, columns=None, channel=None, row=No
             source, f"unit {up!r} of pressure column {names[jp]!r} is not a pressure unit; "
             f"expected one of {', '.join(c.PRESSURE_UNITS)}", row=row,
         )
-    return ColumnChoice(angle=ja, pressure=jp, cycle=jc, unit=unit, angle_factor=factor)
+    notes = ()
+    if up is not None and _unit_and_gauge(up)[1]:
+        notes = (GAUGE_NOTE.format(name=names[jp], unit=up, canon=unit),)
+    return ColumnChoice(angle=ja, pressure=jp, cycle=jc, unit=unit, angle_factor=factor,
+                        notes=notes)
+
+
+_OTHER_UNIT = re.compile(r"[^\s\d.+\-][^\s]{0,7}")  # ms, V, °C, 1/min is not taken
 
 
 def is_unit_row(cells) -> bool:
-    """True when every non-blank cell is a unit (a units row under a header)."""
+    """True when every non-blank cell is a unit (a units row under a header): at least
+    one a pressure or angle unit, the others such or a short word of another quantity's
+    unit (``ms``, ``V``, ``°C`` of a time, needle-lift or temperature column)."""
     toks = [str(t).strip().strip("\"'").strip().strip("[]()") for t in cells]
     filled = [t for t in toks if t.lower() not in _NO_UNIT]
-    return bool(filled) and all(_is_unit(t) for t in filled)
+    known = [_is_unit(t) for t in filled]
+    return any(known) and all(k or _OTHER_UNIT.fullmatch(t) for k, t in zip(known, filled))

@@ -98,14 +98,15 @@ def is_numeric_row(fields) -> bool:
     return len(fields) >= 2 and all(is_number(t) for t in fields)
 
 
-def _find_header(data, final):
+def find_header(data, final, fields=csv_fields):
     """(header, header line, offset after header [and units row], units, skipped lines).
 
     The header is the last line before the first all-numeric row whose fields are all
     non-numeric (lines between them are broken data rows, reported by the parser); a
-    units row directly under the header is taken as units. Lines above the header are a
-    metadata block. None if more data is needed to decide; without any numeric row, the
-    first line is the header.
+    units row directly under the header (every cell a unit, or every cell blank) is taken
+    as units. Lines above the header are a metadata block. None if more data is needed
+    to decide; without any numeric row, the first line is the header. ``fields(text)``
+    splits a line into its fields (default: comma separated).
     """
     seen = []  # (text, line, offset after it) of the lines above the first numeric row
     pos, line = 0, 1
@@ -118,7 +119,7 @@ def _find_header(data, final):
             break
         if after > len(data) and not final:
             return None  # an incomplete line: more data needed
-        if is_numeric_row(csv_fields(text)):
+        if is_numeric_row(fields(text)):
             numeric = True
             break
         seen.append((text, ln, after))
@@ -127,17 +128,18 @@ def _find_header(data, final):
         return (None, line, 0, None, []) if numeric else None
     h = 0
     for k in range(len(seen) - 1, -1, -1):
-        fields = csv_fields(seen[k][0])
+        f = fields(seen[k][0])
         # without a row of numbers (a header-only file) the header has two names at least
-        if (numeric or len(fields) >= 2) and not any(is_number(t) for t in fields if t):
+        if (numeric or len(f) >= 2) and any(f) and not any(is_number(t) for t in f if t):
             h = k
             break
     units = None
-    if h > 0 and is_unit_row(csv_fields(seen[h][0])) and (
-        len(csv_fields(seen[h - 1][0])) == len(csv_fields(seen[h][0]))
-    ):
-        units = csv_fields(seen[h][0])
+    cells = fields(seen[h][0])
+    if h > 0 and is_unit_row(cells) and len(fields(seen[h - 1][0])) == len(cells):
+        units = cells
         h -= 1
+    elif h + 1 < len(seen) and not any(below := fields(seen[h + 1][0])) and len(below) == len(cells):
+        units = below  # an empty units row
     body = seen[h + 1][2] if units is not None else seen[h][2]
     return seen[h][0], seen[h][1], body, units, [t for t, _, _ in seen[:h]]
 
@@ -155,13 +157,13 @@ def _layout(source, header, header_row, units, skipped, pressure_unit, channel, 
     ch = choose_columns(source, names, units=units, columns=columns, channel=channel,
                         row=header_row)
     unit = c.resolve_unit(source, ch.unit, pressure_unit, column_label(ch.pressure, names))
-    notes = (skipped_note(skipped),) if skipped else ()
+    notes = ((skipped_note(skipped),) if skipped else ()) + ch.notes
     return _Layout(names, ch.angle, ch.pressure, ch.cycle, unit, ch.angle_factor, notes)
 
 
 @fill_doc
 def read_csv_long(path, *, convention="tdc0", pressure_unit=None, channel=None,
-                  columns=None) -> PressureData:
+                  columns=None, angle_offset_deg=None) -> PressureData:
     """Read a long-format CSV pressure file.
 
     Parameters
@@ -170,6 +172,7 @@ def read_csv_long(path, *, convention="tdc0", pressure_unit=None, channel=None,
     channel : str, optional
         Name of the pressure column, when several are present or it has another name.
     %(columns)s
+    %(angle_offset)s
 
     %(returns)s
         ``notes`` names a skipped metadata block.
@@ -211,7 +214,7 @@ def read_csv_long(path, *, convention="tdc0", pressure_unit=None, channel=None,
         if arr is not None:
             arr.resize(r, refcheck=False)  # in place: nothing else refers to them yet
     return assemble(source, angle, raw, cycle, lines, lay.names, lay.ja, lay.jp, lay.jc,
-                    lay.unit, convention, notes=lay.notes)
+                    lay.unit, convention, notes=lay.notes, angle_offset_deg=angle_offset_deg)
 
 
 def _count_lines(fh) -> int:
@@ -248,7 +251,7 @@ def _start(source, fh, block_bytes, pressure_unit, channel, columns):
             raise PressureFileError(
                 source, f"binary content (NUL byte at offset {nul}); expected a text file"
             )
-        found = _find_header(head, final=not more)
+        found = find_header(head, final=not more)
         if found is not None or not more:
             break
     if not head.strip():
@@ -343,6 +346,7 @@ def iter_csv_long_chunks(
     pressure_unit=None,
     channel=None,
     columns=None,
+    angle_offset_deg=None,
     block_bytes=_BLOCK,
 ):
     """Read a long-format CSV file as consecutive chunks of whole cycles.
@@ -357,7 +361,7 @@ def iter_csv_long_chunks(
     path : str or Path
     cycles_per_chunk : int
         Cycles per yielded chunk (the last chunk may have fewer).
-    convention, pressure_unit, channel, columns
+    convention, pressure_unit, channel, columns, angle_offset_deg
         As in :func:`read_csv_long`.
     block_bytes : int
         Bytes read at a time.
@@ -392,10 +396,10 @@ def iter_csv_long_chunks(
             )
             chunks, pend = _split_chunks(pend, k, eof=False)
             for rows in chunks:
-                yield _chunk(source, rows, lay, convention, state)
+                yield _chunk(source, rows, lay, convention, state, angle_offset_deg)
         if pend is not None:
             for rows in _split_chunks(pend, k, eof=True)[0]:
-                yield _chunk(source, rows, lay, convention, state)
+                yield _chunk(source, rows, lay, convention, state, angle_offset_deg)
         if state["done"] == 0:
             raise PressureFileError(source, "no data rows after the header")
 
@@ -416,7 +420,7 @@ def _split_chunks(pend, k, eof):
     return chunks, pend
 
 
-def _chunk(source, rows, lay, convention, state):
+def _chunk(source, rows, lay, convention, state, angle_offset_deg):
     angle, raw, cycle, lines = rows
     names, ja, jp, jc, unit = lay.names, lay.ja, lay.jp, lay.jc, lay.unit
     if state["a0"] is None:
@@ -426,7 +430,7 @@ def _chunk(source, rows, lay, convention, state):
     if shift:
         angle = angle - shift
     d = assemble(source, angle, np.array(raw), cycle, lines, names, ja, jp, jc, unit, convention,
-                 notes=lay.notes)
+                 notes=lay.notes, angle_offset_deg=angle_offset_deg)
     ref = state["ref"]
     if ref is None:
         state["ref"] = ref = d.theta
@@ -451,7 +455,7 @@ def _chunk(source, rows, lay, convention, state):
     state["done"] += d.n_cycles
     return PressureData(
         theta=theta, pressure=p, cycle_ids=ids, source=source, convention=convention,
-        cycle_problems=problems, source_unit=unit, notes=lay.notes,
+        cycle_problems=problems, source_unit=unit, notes=d.notes,
     )
 
 

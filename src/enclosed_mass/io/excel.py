@@ -32,7 +32,7 @@ import numpy as np
 
 from enclosed_mass.io import _common as c
 from enclosed_mass.io._docstrings import fill_doc
-from enclosed_mass.io.columns import choose_columns, is_unit_row, wide_columns
+from enclosed_mass.io.columns import choose_columns, is_unit_row, one_cylinder, wide_columns
 from enclosed_mass.io.long_table import pick_table, read_table, skipped_note
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 from enclosed_mass.io.wide_text import finish_wide
@@ -103,7 +103,7 @@ def _col_letter(j):
 
 @fill_doc
 def read_excel(path, *, convention="tdc0", pressure_unit=None, channel=None,
-               columns=None) -> PressureData:
+               columns=None, angle_offset_deg=None) -> PressureData:
     """Read crank angle and cylinder pressure from a sheet of an Excel workbook.
 
     Parameters
@@ -113,6 +113,7 @@ def read_excel(path, *, convention="tdc0", pressure_unit=None, channel=None,
         ``"SHEET:COLUMN"`` or ``"SHEET:"`` (the sheet) or ``"COLUMN"`` (the pressure
         column).
     %(columns)s
+    %(angle_offset)s
 
     %(returns)s
         ``notes`` names the sheet and a skipped metadata block.
@@ -195,6 +196,7 @@ def read_excel(path, *, convention="tdc0", pressure_unit=None, channel=None,
                                   "row"))
     if sheet in wide:
         ch = wide[sheet]
+        one_cylinder(source, ch)
         c.check_convention_arg(source, convention)
         unit = c.resolve_unit(source, ch.unit, pressure_unit)
         acol = f"{_col_letter(ch.angle)} ({names[ch.angle]})"
@@ -207,7 +209,7 @@ def read_excel(path, *, convention="tdc0", pressure_unit=None, channel=None,
         for k, j in enumerate(ch.pressure):
             raw[k] = get(j)  # an empty cell: a NaN sample, a problem of its cycle
         return finish_wide(source, angle, raw, file_rows, np.asarray(ch.ids), unit, convention,
-                           acol, notes=tuple(notes))
+                           acol, notes=tuple(notes), angle_offset_deg=angle_offset_deg)
 
     cyc_col = choose_columns(source, names, units=units, columns=columns, channel=col).cycle
 
@@ -221,4 +223,4 @@ def read_excel(path, *, convention="tdc0", pressure_unit=None, channel=None,
 
     return read_table(source, names, get_filled, units=units, columns=columns, channel=col,
                       pressure_unit=pressure_unit, convention=convention, rows=file_rows,
-                      notes=tuple(notes))
+                      notes=tuple(notes), angle_offset_deg=angle_offset_deg)

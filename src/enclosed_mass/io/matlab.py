@@ -7,7 +7,8 @@ Two top-level numeric variables are used:
 
 - crank angle [deg]: ``angle_variable`` (or ``columns="angle=NAME"``) if given, else
   the first present of :data:`ANGLE_NAMES` (case-insensitive), else the only one whose
-  name :mod:`enclosed_mass.io.columns` recognises;
+  name :mod:`enclosed_mass.io.columns` recognises; a unit in its name (``CA_rad``,
+  ``angle [rad]``) or, in HDF5, its ``unit`` attribute states deg or rad;
 - pressure: ``channel`` (or ``columns="pressure=NAME"``) if given, else the first
   present of :data:`PRESSURE_NAMES`, else the only recognised one. A unit in its name
   (``_bar``, ``[kPa]``) states the unit.
@@ -27,6 +28,7 @@ from enclosed_mass.io._docstrings import fill_doc
 from enclosed_mass.io.columns import (
     ANGLE_KEYS,
     PRESSURE_KEYS,
+    angle_factor_of,
     parse_columns,
     pressure_unit_of,
     split_name,
@@ -103,7 +105,7 @@ def _pick(source, variables, requested, candidates, what):
 @fill_doc
 def read_matlab(
     path, *, convention="tdc0", pressure_unit=None, channel=None, angle_variable=None,
-    columns=None,
+    columns=None, angle_offset_deg=None,
 ) -> PressureData:
     """Read crank angle and cylinder pressure from a MATLAB ``.mat`` file.
 
@@ -116,6 +118,7 @@ def read_matlab(
         Name of the crank-angle variable [deg].
     columns : dict or str, optional
         ``"angle=NAME,pressure=NAME"``: the same as ``angle_variable`` and ``channel``.
+    %(angle_offset)s
 
     %(returns)s
         Cycle ids 1..N.
@@ -134,7 +137,8 @@ def read_matlab(
         from enclosed_mass.io.hdf5 import read_hdf5
 
         return read_hdf5(path, convention=convention, pressure_unit=pressure_unit,
-                         channel=channel, angle_variable=angle_variable, columns=columns)
+                         channel=channel, angle_variable=angle_variable, columns=columns,
+                         angle_offset_deg=angle_offset_deg)
     del head
     try:
         raw_vars = scipy.io.loadmat(str(path), squeeze_me=False)
@@ -149,7 +153,8 @@ def read_matlab(
     variables = {k: v for k, v in raw_vars.items() if not k.startswith("__")}
     return pressure_from_variables(source, variables, convention=convention,
                                    pressure_unit=pressure_unit, channel=channel,
-                                   angle_variable=angle_variable, columns=columns)
+                                   angle_variable=angle_variable, columns=columns,
+                                   angle_offset_deg=angle_offset_deg)
 
 
 def is_hdf5(head: bytes) -> bool:
@@ -164,11 +169,13 @@ def is_hdf5(head: bytes) -> bool:
 
 
 def pressure_from_variables(source, variables, *, convention="tdc0", pressure_unit=None,
-                            channel=None, angle_variable=None, columns=None, units=None):
+                            channel=None, angle_variable=None, columns=None, units=None,
+                            angle_offset_deg=None):
     """Crank angle and pressure arrays of named variables (the MATLAB layouts) as data.
 
     ``variables``: name -> array; ``units``: name -> unit stated by the file (e.g. an
-    HDF5 attribute). See the module docstring for the rules.
+    HDF5 attribute); ``angle_offset_deg`` [deg] is added to the angles. See the module
+    docstring for the rules.
     """
     given = parse_columns(columns, source)
     if "cycle" in given:
@@ -201,8 +208,16 @@ def pressure_from_variables(source, variables, *, convention="tdc0", pressure_un
             )
         stated = stated_unit
     unit = c.resolve_unit(source, stated, pressure_unit, kp)
+    # the angle's unit as the pressure's: a unit attribute, else the name (CA_rad)
+    angle_unit = (units or {}).get(ka) or split_name(ka.rsplit("/", 1)[-1])[1]
+    factor = 1.0 if angle_unit is None else angle_factor_of(angle_unit)
+    if factor is None:
+        raise PressureFileError(
+            source, f"unit {angle_unit!r} of crank-angle variable {ka!r} is not an angle unit "
+            "(deg or rad)", column=ka,
+        )
 
-    a = np.asarray(numeric[ka], dtype=float)
+    a = np.asarray(numeric[ka], dtype=float) * factor
     p = np.asarray(numeric[kp], dtype=float)
     for k, v in ((ka, a),):  # non-finite pressure is a problem of its cycle only
         bad = ~np.isfinite(v)
@@ -245,7 +260,7 @@ def pressure_from_variables(source, variables, *, convention="tdc0", pressure_un
             raise PressureFileError(
                 source, f"pressure has {p.size} samples but angle {ka!r} has {n}", column=kp
             )
-        c.check_angles(source, a, convention, acol)
+        a, shifted = c.file_angles(source, a, convention, acol, angle_offset_deg)
         rows = list(range(1, n + 1))
         try:
             grid, cycles, present = c.split_continuous(source, a, p, rows, acol)
@@ -275,7 +290,7 @@ def pressure_from_variables(source, variables, *, convention="tdc0", pressure_un
                 f"{grid[i - 1]:.10g} deg; expected strictly increasing angles",
                 column=acol,
             )
-        c.check_angles(source, grid, convention, acol)
+        grid, shifted = c.file_angles(source, grid, convention, acol, angle_offset_deg)
     else:
         raise PressureFileError(
             source, f"pressure has shape {p.shape}; expected 1D or 2D", column=kp
@@ -283,5 +298,5 @@ def pressure_from_variables(source, variables, *, convention="tdc0", pressure_un
     ids = np.arange(1, cycles.shape[0] + 1)
     return c.finish(
         source, grid, np.ascontiguousarray(cycles), unit, ids, convention, acol, kp,
-        present=present,
+        present=present, notes=shifted,
     )
