@@ -118,7 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "paper = 0..720 with firing TDC at 360")
     e.add_argument("--ivc", type=float, help="inlet valve closing [deg] (default: the engine file's)")
     e.add_argument("--ignition", type=float, help="ignition / end of the compression window [deg]")
-    e.add_argument("--pressure-unit", choices=("Pa", "kPa", "bar", "MPa", "psi"),
+    e.add_argument("--pressure-unit", choices=("Pa", "mbar", "kPa", "bar", "MPa", "psi"),
                    help="pressure unit of the file (default: what the file states, else bar)")
     from .file_formats import FORMATS
 
@@ -199,7 +199,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--format", help="file format (default: detected)")
     t.add_argument("--angle-convention", choices=("tdc0", "paper"), default="tdc0",
                    help="angles of the file: tdc0 = firing TDC at 0 (default), paper = 0..720 with firing TDC at 360")
-    t.add_argument("--pressure-unit", choices=("Pa", "kPa", "bar", "MPa", "psi"),
+    t.add_argument("--pressure-unit", choices=("Pa", "mbar", "kPa", "bar", "MPa", "psi"),
                    help="pressure unit of the file (default: what the file states, else bar)")
     t.add_argument("--channel", help="pressure channel or variable name")
     t.add_argument("--out", help="engine file (TOML) to write: --engine's with [indicating] tdc_offset_deg set, "

@@ -67,7 +67,7 @@ PRESSURE_KEYS = frozenset({
 
 CYCLE_KEYS = frozenset({
     "cycle", "cycles", "cycleno", "cyclenr", "cyclenumber", "cyclenum", "cycleid", "cyc",
-    "ncycle", "zyklus", "zyklusnr", "arbeitsspiel", "asp",
+    "ncycle", "zyklus", "zyklusnr", "zyklusnummer", "arbeitsspiel", "asp",
 })
 """Keys of cycle-number columns."""
 
