@@ -29,7 +29,7 @@ Incremental output and resume
     that a kill loses at most the files in flight. A progress file ``<out_path>.progress``
     (JSON lines) records the run settings and, per block, the input's key -- absolute
     path, size [bytes] and BLAKE2b digest of its bytes -- the block's byte range, digest
-    and row counts per status. With ``resume=True`` a re-run checks every recorded block
+    and row counts per status (and of the ok rows per source of their estimate). With ``resume=True`` a re-run checks every recorded block
     against the output (an output edited since is an error, never silently reused),
     removes a block an interruption left half-written, skips inputs whose content is
     unchanged, re-runs the changed ones and, at the end, puts the blocks in input order
@@ -155,6 +155,9 @@ class BatchSummary:
     output_counts : dict
         Rows per status (``"file_error"`` included) of the inputs of this call in the
         whole output, i.e. also of the files already complete.
+    output_sources : dict
+        Of the same rows, the ok ones per source of their estimate
+        (:meth:`~enclosed_mass.estimators.base.EstimateResult.source_counts`).
     workers : int
         Worker processes allowed (after the cap at the usable cores).
     executor : str
@@ -180,6 +183,7 @@ class BatchSummary:
     workers: int = 1
     executor: str = "serial"
     dropped: tuple = ()
+    output_sources: dict = field(default_factory=dict)
 
 
 def progress_path_of(out_path) -> Path:
@@ -423,6 +427,9 @@ def estimate_file_rows(path, spec, speed_rpm, *, method="mle", window="compressi
         Rows per status.
     error : str or None
         Message of a ``"file_error"``.
+    sources : dict
+        Ok rows per source of their estimate
+        (:meth:`~enclosed_mass.estimators.base.EstimateResult.source_counts`).
     """
     from .io import PressureFileError, check_pressure_plausibility, iter_pressure_chunks
 
@@ -457,20 +464,22 @@ def estimate_file_rows(path, spec, speed_rpm, *, method="mle", window="compressi
         return fail(f"read: {exc}")
     except Exception as exc:  # a reader bug must not stop the batch either
         return fail(f"read: internal error {type(exc).__name__}: {exc}")
+    sources = {}
     try:
         counts = estimate_chunks(first.theta, itertools.chain([first], chunks), spec, speed_rpm, buf,
-                                 method=method, window=window, estimate_options=eopts, file_label=label)
+                                 method=method, window=window, estimate_options=eopts, file_label=label,
+                                 sources=sources)
     except PressureFileError as exc:  # a streamed file can fail after its first chunks: drop the block
         return fail(f"read: {exc}")
     except (ValueError, TypeError) as exc:  # the estimator rejects the whole input
         return fail(f"estimate: {exc}")
     except Exception as exc:
         return fail(f"estimate: internal error {type(exc).__name__}: {exc}")
-    return buf.getvalue(), counts, None
+    return buf.getvalue(), counts, None, sources
 
 
 def estimate_chunks(theta, chunks, spec, speed_rpm, out, *, method="mle", window="compression",
-                    estimate_options=None, file_label=""):
+                    estimate_options=None, file_label="", sources=None):
     """Estimate cycles chunk by chunk and write their CSV rows to ``out``.
 
     Memory is bounded by one chunk (its pressure and the estimator's work arrays): the
@@ -491,6 +500,9 @@ def estimate_chunks(theta, chunks, spec, speed_rpm, out, *, method="mle", window
     method, window, estimate_options : see :func:`enclosed_mass.estimators.estimate`
     file_label : str
         Value of the ``file`` column.
+    sources : dict, optional
+        Filled with the ok rows per source of their estimate
+        (:meth:`~enclosed_mass.estimators.base.EstimateResult.source_counts`).
 
     Returns
     -------
@@ -527,22 +539,25 @@ def estimate_chunks(theta, chunks, spec, speed_rpm, out, *, method="mle", window
         for row in estimate_rows(res, ids):
             _fmt_row(w, file_label, row)
             counts[row["status"]] = counts.get(row["status"], 0) + 1
+        if sources is not None:
+            for k, v in res.source_counts().items():
+                sources[k] = sources.get(k, 0) + v
         del res
     return counts
 
 
 def _error_block(label, method, msg):
-    """(text, counts, message) of the one ``file_error`` row of a file."""
+    """(text, counts, message, sources) of the one ``file_error`` row of a file."""
     out = io.StringIO()
     _fmt_row(csv.writer(out, lineterminator="\n"), label,
              {"cycle": "", "mass_mg": "nan", "standard_error_mg": "nan", "cycle_standard_error_mg": "nan",
               "temperature_ivc_K": "nan", "settled_deg": "nan", "status": FILE_ERROR, "method": method,
               "message": msg})
-    return out.getvalue(), {FILE_ERROR: 1}, msg
+    return out.getvalue(), {FILE_ERROR: 1}, msg, {}
 
 
 def _task(args):
-    """Picklable per-file task: (index, key, text, counts, error).
+    """Picklable per-file task: (index, key, text, counts, error, sources).
 
     The key is taken before the file is read: a file edited during the run then has a
     key that does not match its content, and a resume runs it again. ``threads`` (Dask
@@ -553,10 +568,9 @@ def _task(args):
     if threads is not None:
         _set_numba_threads(threads)
     key = _content_key(path)
-    text, counts, err = estimate_file_rows(path, spec, speed_rpm, method=method, window=window,
-                                           read_options=ropts, estimate_options=eopts,
-                                           chunk_cycles=chunk, conditions=cond)
-    return index, key, text, counts, err
+    return (index, key, *estimate_file_rows(path, spec, speed_rpm, method=method, window=window,
+                                            read_options=ropts, estimate_options=eopts,
+                                            chunk_cycles=chunk, conditions=cond))
 
 
 def _die_with_parent(parent_pid):
@@ -1195,13 +1209,15 @@ class _BlockWriter:
         self.pos = out.tell()
 
     def write(self, result):
-        idx, key, text, c, err = result
+        idx, key, text, c, err, sources = result
         file = self.job.todo[idx]
         if err and self.job.reword is not None:
-            text, c, err = _error_block(file, self.job.method, self.job.reword(err))
+            text, c, err, sources = _error_block(file, self.job.method, self.job.reword(err))
         data = text.encode("utf-8")
         entry = {"kind": "file", "file": file, "key": key, "start": self.pos, "end": self.pos + len(data),
                  "hash": _digest(data), "counts": c, "status": FILE_ERROR if err else "ok"}
+        if sources:
+            entry["sources"] = sources
         self.sig.enter()  # a signal now waits until the block and its record are on disk
         try:
             for fh, payload in ((self.out, data), (self.prog, json.dumps(entry) + "\n")):
@@ -1274,7 +1290,7 @@ def _drive(ex, job, write, sig):
     """Keep the executor full and write the blocks in input order; on an exception or a
     signal stop it and write what finished."""
     n = len(job.todo)
-    ready = {}  # index -> (index, key, text, counts, error), waiting for their turn
+    ready = {}  # index -> (index, key, text, counts, error, sources), waiting for their turn
     in_flight = {}  # future -> (index, executor generation)
     tries = {}
     nxt_submit = nxt_write = 0
@@ -1329,7 +1345,7 @@ def _run_todo(job, tally, paths, sig, lock, *, workers, scheduler, progress, n_f
 
 
 def _in_input_order(entries, abs_files, out_path, head, progress_path, sig):
-    """(rows per status of the inputs, dropped files): the blocks put in input order (a resume
+    """(rows per status of the inputs, their ok rows per source, dropped files): the blocks put in input order (a resume
     after a change appended at the end), and only of the inputs named now (a removed or
     renamed file's rows would stay, or come twice)."""
     rank = {a: k for k, a in enumerate(abs_files)}
@@ -1341,11 +1357,12 @@ def _in_input_order(entries, abs_files, out_path, head, progress_path, sig):
             _rewrite_blocks(out_path, head, entries, mine, progress_path)
         finally:
             sig.leave()
-    output_counts = {}
+    output_counts, output_sources = {}, {}
     for e in mine:
-        for k, v in e["counts"].items():
-            output_counts[k] = output_counts.get(k, 0) + v
-    return output_counts, dropped
+        for total, part in ((output_counts, e["counts"]), (output_sources, e.get("sources", {}))):
+            for k, v in part.items():
+                total[k] = total.get(k, 0) + v
+    return output_counts, output_sources, dropped
 
 
 def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock, *, method, window,
@@ -1362,8 +1379,8 @@ def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock
     start_method = _run_todo(job, tally, (out_path, progress_path), sig, lock, workers=workers,
                              scheduler=scheduler, progress=progress, n_files=len(files),
                              start_method=start_method)
-    output_counts, dropped = _in_input_order(tally.entries, abs_files, out_path, head, progress_path, sig)
+    output_counts, output_sources, dropped = _in_input_order(tally.entries, abs_files, out_path, head, progress_path, sig)
     tally.counts.pop(FILE_ERROR, None)
     return BatchSummary(out_path, progress_path, len(files), len(todo), len(files) - len(todo), tuple(tally.errors),
                         tally.rows, tally.counts, time.perf_counter() - t_start, output_counts, workers,
-                        start_method, dropped)
+                        start_method, dropped, output_sources)

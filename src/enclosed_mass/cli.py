@@ -579,7 +579,7 @@ def _estimate_batch(a, spec, method, options, read, table=None) -> int:
         print(f"  removed the rows of {len(s.dropped)} file(s) no longer among the inputs: {', '.join(s.dropped)}")
     print(f"wrote {s.out_path} (resume log {s.progress_path})")
     estimated = s.output_counts.get("ok", 0) > 0
-    prior_only = _prior_only_rows(s.out_path) if estimated else 0
+    prior_only = s.output_sources.get("prior-only", 0)
     if prior_only:
         print(f"estimates: prior-only {prior_only} of the {s.output_counts['ok']} ok rows")
     _prior_only_note(prior_only)
@@ -733,15 +733,6 @@ def _prior_only_note(cycles: int) -> None:
         print("prior-only: the fit added nothing to the engine file's IVC-temperature prior; a bench reference at "
               "a few steady points narrows that prior: 'enclosed-mass calibrate-reference POINTS.csv --out "
               "CALIBRATED.toml'")
-
-
-def _prior_only_rows(results_csv) -> int:
-    """The ok rows of a batch's results CSV that are prior-only (their message says so)."""
-    import csv
-
-    with open(results_csv, newline="", encoding="utf-8") as f:
-        return sum(r.get("status") == "ok" and (r.get("message") or "").startswith("prior-only")
-                   for r in csv.DictReader(f))
 
 
 def _cmd_engine_template(a) -> int:
