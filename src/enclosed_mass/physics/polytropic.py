@@ -93,7 +93,7 @@ def offset_lever(volume, exponent) -> float:
     return math.sqrt(1.0 / x.size + x.mean() ** 2 / float(np.sum((x - x.mean()) ** 2)))
 
 
-def exponent_and_offset(volume, pressure, exponents=None) -> tuple[float, float, float]:
+def exponent_and_offset(volume, pressure) -> tuple[float, float, float]:
     r"""Polytropic exponent and pressure offset of a trace together: :math:`(p_i + \Delta p) V_i^n = C`.
 
     For each trial :math:`n` the offset and :math:`C` are the straight line of :func:`offset`;
@@ -105,7 +105,6 @@ def exponent_and_offset(volume, pressure, exponents=None) -> tuple[float, float,
     ----------
     volume : array (n,) [m3], positive, not constant
     pressure : array (n,) [Pa], finite
-    exponents : array [-], optional, the trial exponents (default 1.0..1.8 by 0.005)
 
     Returns
     -------
@@ -117,7 +116,7 @@ def exponent_and_offset(volume, pressure, exponents=None) -> tuple[float, float,
     p = np.asarray(pressure, dtype=float)
     if not np.all(np.isfinite(p)) or v.size < 5:
         return math.nan, math.nan, math.nan
-    ns = np.arange(1.0, 1.8001, 0.005) if exponents is None else np.asarray(exponents, dtype=float)
+    ns = np.arange(1.0, 1.8001, 0.005)  # the trial exponents
     lnv = np.log(v / v.mean())
     x = np.exp(-ns[:, None] * lnv[None, :])  # (trials, n): _shape for every trial at once
     xc = x - x.mean(axis=1, keepdims=True)
