@@ -302,7 +302,7 @@ def _checked(result: EstimateResult, theta, pressure, spec, method: str, opts) -
         for i, po in zip(floor, sub or ()):
             if po.ok:
                 c = cycles[i]
-                cycles[i] = prior_only_estimate(po, c.method, f"{c.status}: {c.message}", po.diagnostics)
+                cycles[i] = prior_only_estimate(po, c.method, f"{c.status}: {c.message}")
                 changed = True
     changed |= _level_doubt(cycles, theta, p, level, spec, method, opts)
     if not changed:

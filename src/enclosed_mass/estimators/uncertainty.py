@@ -1363,12 +1363,6 @@ def _pegged(prior_only: CycleEstimate, offset: float, offset_std: float, pegging
                                                  and not x.startswith(LEVEL_DOUBT_NOTE)))
 
 
-def _fit_budget(extras: dict, budget: dict) -> dict:
-    """A fit's ``extras`` with its ``budget_<term>`` entries renamed ``fit_budget_<term>`` and the
-    prior-only estimate's ``budget`` in their place."""
-    return {**{(f"fit_{k}" if k.startswith("budget_") else k): v for k, v in extras.items()}, **budget}
-
-
 def prior_only_estimate(prior_only: CycleEstimate, method: str, why: str, diagnostics=None, *,
                         fit_mass: float | None = None) -> CycleEstimate:
     """The prior-only (pegged ideal-gas) estimate of a cycle in place of a model-based one that adds
@@ -1389,14 +1383,13 @@ def prior_only_estimate(prior_only: CycleEstimate, method: str, why: str, diagno
     CycleEstimate
     """
     own = prior_only.diagnostics
-    budget = {k: v for k, v in own.extras.items() if k.startswith("budget_")} if isinstance(own, Diagnostics) else {}
-    # the budget is the reported estimate's: the prior-only one's terms; the fit's keep "fit_"
     d = own if diagnostics is None else diagnostics
-    if isinstance(d, Diagnostics):
-        extras = d.extras if diagnostics is None else _fit_budget(d.extras, budget)
-        d = dataclasses.replace(d, extras={**extras, "estimate_source": "prior-only"})
-    else:
-        d = {**(dict(d) if diagnostics is None else _fit_budget(dict(d), budget)), "estimate_source": "prior-only"}
+    extras = dict(d.extras if isinstance(d, Diagnostics) else d)
+    if diagnostics is not None:  # the budget is the reported estimate's: the prior-only one's terms; the fit's keep "fit_"
+        budget = {k: v for k, v in own.extras.items() if k.startswith("budget_")} if isinstance(own, Diagnostics) else {}
+        extras = {**{(f"fit_{k}" if k.startswith("budget_") else k): v for k, v in extras.items()}, **budget}
+    extras["estimate_source"] = "prior-only"
+    d = dataclasses.replace(d, extras=extras) if isinstance(d, Diagnostics) else extras
     cycle = prior_only.cycle_standard_error
     if fit_mass is not None and math.isfinite(fit_mass):
         cycle = math.hypot(cycle, prior_only.mass - fit_mass)
