@@ -76,7 +76,7 @@ def test_estimate_command(tmp_path, capsys):
     from enclosed_mass.cli import _REPORT_MARKER  # the report it writes is its own: the next run replaces it
 
     assert _REPORT_MARKER.search((tmp_path / "rep" / "report.md").read_text())
-    from enclosed_mass.studies.measured_report import REPORT_MARKER
+    from enclosed_mass.output_files import REPORT_MARKER
     assert (tmp_path / "rep" / "report.md").read_text().splitlines()[0] == REPORT_MARKER
     assert _REPORT_MARKER.fullmatch(REPORT_MARKER)
     assert b"\r" not in out.read_bytes()  # LF, as the batch output

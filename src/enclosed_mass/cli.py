@@ -15,6 +15,8 @@ import re
 import sys
 from pathlib import Path
 
+from .output_files import REPORT_MARKER
+
 __all__ = ["main", "build_parser"]
 
 
@@ -873,12 +875,12 @@ _WRITES = {"simulate": ("out", "plot", "summary"), "calibrate": ("out", "plot"),
            "calibrate-reference": ("out",), "tdc": ("out",), "engine-template": ("out",), "engines": ("out",)}
 _READS = {"estimate": ("inputs", "conditions"), "calibrate-reference": ("points",), "tdc": ("motored",)}
 # report folders by flag, and the names their writers replace there
-_REPORTS = {"estimate": ("report", ("report.md", "report.html", "*.png")),
+_REPORT_FILES = ("report.md", "report.html", "*.png")  # studies.measured_report's
+_REPORTS = {"estimate": ("report", _REPORT_FILES),
             "calibrate-reference": ("report", ("reference_calibration.md", "reference_calibration.png"))}
 # a line only studies.measured_report writes in report.md: a report.md without it is the user's own
-# studies.measured_report.REPORT_MARKER (not imported: the command line starts without numpy), or
-# the source line of a report written before that marker
-_REPORT_MARKER = re.compile(r"^<!-- written by enclosed-mass: .* -->$|^Source `.*`, engine .*, method \S+, \d+ cycles\.$",
+# its REPORT_MARKER, or the source line of a report written before that marker
+_REPORT_MARKER = re.compile(rf"^{re.escape(REPORT_MARKER)}$|^Source `.*`, engine .*, method \S+, \d+ cycles\.$",
                             re.MULTILINE)
 
 
@@ -906,7 +908,7 @@ def _check_outputs(a) -> None:
                 raise ValueError(f"{flag} {path} is also the {other} file: each output needs its own file")
     if a.command == "demo":
         _check_report_folder("--out", a.out, (), inputs, [])
-        _check_report_folder("--out", Path(a.out) / "report", ("report.md", "report.html", "*.png"), inputs, [])
+        _check_report_folder("--out", Path(a.out) / "report", _REPORT_FILES, inputs, [])
     elif a.command in _REPORTS and getattr(a, _REPORTS[a.command][0]):
         name, files = _REPORTS[a.command]
         _check_report_folder(f"--{name}", getattr(a, name), files, inputs, outs)

@@ -37,9 +37,13 @@ from pathlib import Path
 
 __all__ = ["LOCK_SUFFIX", "lock_path_of", "OutputLock", "OutputLockedError", "atomic_write_bytes",
            "atomic_writer", "check_output_target", "refuse_inputs_as_output", "fsync_dir",
-           "file_kind", "nofollow_opener", "atomic_write_text", "check_output_folder", "refuse_foreign_file"]
+           "file_kind", "nofollow_opener", "atomic_write_text", "check_output_folder", "refuse_foreign_file", "REPORT_MARKER"]
 
 LOCK_SUFFIX = ".lock"
+REPORT_MARKER = "<!-- written by enclosed-mass: a later run into this folder replaces this file -->"
+"""The first line of every ``report.md`` :mod:`enclosed_mass.studies.measured_report` writes: the
+command line replaces a report.md only where it finds it (:func:`refuse_foreign_file`), never a
+user's own file."""
 _NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)  # POSIX; Windows has no symbolic-link opens to refuse
 _NONBLOCK = getattr(os, "O_NONBLOCK", 0)  # a FIFO at the lock's name must not hang the open
 _UMASK = os.umask(0o022)

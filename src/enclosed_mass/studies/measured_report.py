@@ -16,7 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_measured_report", "FIGURES", "REPORT_MARKER"]
+from ..output_files import REPORT_MARKER
+
+__all__ = ["write_measured_report", "FIGURES"]
 
 FIGURES = ("mass.png", "statuses.png", "budget.png", "fit.png", "pv.png", "combustion.png")
 """Images of a report (``budget.png`` and ``fit.png`` only when the estimator's diagnostics
@@ -30,11 +32,6 @@ def _diag_array(result, key):
         if isinstance(v, (int, float)) and not isinstance(v, bool):
             out[i] = float(v)
     return out
-
-
-REPORT_MARKER = "<!-- written by enclosed-mass: a later run into this folder replaces this file -->"
-"""The first line of every ``report.md`` this module writes: the command line replaces a report.md
-only where it finds it (``cli._REPORT_MARKER``), never a user's own file."""
 
 
 def _budget(result) -> dict:
