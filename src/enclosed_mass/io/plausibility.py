@@ -156,17 +156,17 @@ def _check(data, spec, intake_pressure):
     peak = float(p_med.max())
     ivc = float(_wrapped(np.asarray(spec.valves.intake.closes)))
     n = compression_exponent(theta, p_med, vol, (ivc, _COMPRESSION_END))
-    shape_raw_ok = np.isfinite(n) and lo_n <= n <= hi_n
-    n_off, dp, positive = _unpegged_shape(theta, p_med, vol, ivc)
+    shape_ok = np.isfinite(n) and lo_n <= n <= hi_n
+    # the offset only where the shape is off (the unpegged reading here, the gauge advice below)
+    n_off, dp, positive = ((np.nan, np.nan, False) if shape_ok else
+                           _unpegged_shape(p_med, vol, (w >= ivc) & (w <= _COMPRESSION_END)))
     # unpegged (a level error the fits' offset takes): polytropic with an offset, the level
     # plausible as read and once it is added (below the band as read, the fits do not find
     # the offset: the gauge advice below, with the offset's figure)
-    unpegged = (not shape_raw_ok and np.isfinite(n_off) and positive and bdc is not None
-                and lo_b <= bdc / p_in and lo_b <= (bdc + dp) / p_in <= hi_b
-                and lo_pk <= (peak + dp) / 1e5 <= hi_pk)
-    if unpegged:  # the unit read is plausible once the level error is added
+    if (np.isfinite(n_off) and positive and bdc is not None
+            and lo_b <= bdc / p_in and lo_b <= (bdc + dp) / p_in <= hi_b
+            and lo_pk <= (peak + dp) / 1e5 <= hi_pk):  # the unit read is plausible once the level error is added
         return ()
-    shape_ok = shape_raw_ok
 
     def as_read(pa):  # value as the file had it, in its unit
         return f"{pa / per_unit:.3g} '{unit}'"
@@ -256,13 +256,11 @@ def _prepared(theta, p_med, spec):
     return np.asarray(theta, dtype=float), np.asarray(p, dtype=float)[0]
 
 
-def _unpegged_shape(theta, p_med, volume, ivc):
+def _unpegged_shape(p_med, volume, m):
     """(n [-], offset to add [Pa], every sample positive) of the polytropic-with-offset fit
-    (:func:`~enclosed_mass.physics.polytropic.exponent_and_offset`) from IVC to -30 deg; NaNs
-    where the exponent leaves :data:`POLYTROPIC_EXPONENT_RANGE` or the fit's residual passes
-    :data:`UNPEGGED_RESIDUAL_SHARE` of the rise (a shape no level error explains)."""
-    w = _wrapped(np.asarray(theta, dtype=float))
-    m = (w >= ivc) & (w <= _COMPRESSION_END)
+    (:func:`~enclosed_mass.physics.polytropic.exponent_and_offset`) over the samples ``m`` (IVC
+    to -30 deg); NaNs where the exponent leaves :data:`POLYTROPIC_EXPONENT_RANGE` or the fit's
+    residual passes :data:`UNPEGGED_RESIDUAL_SHARE` of the rise (a shape no level error explains)."""
     if m.sum() < 5:
         return np.nan, np.nan, False
     p = p_med[m]
