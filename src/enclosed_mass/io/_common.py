@@ -155,14 +155,12 @@ def read_head(path, n: int = HEAD_BYTES) -> tuple[str, bytes]:
     return source, head
 
 
-def read_text(path) -> tuple[str, str]:
-    """File name and decoded text (UTF-8, else Latin-1 as exported by Windows tools)."""
-    source, data = read_numeric_bytes(path)
+def decode_text(data) -> str:
+    """Text of a file's bytes: UTF-8 (BOM dropped), else Latin-1 as exported by Windows tools."""
     try:
-        text = data.decode("utf-8-sig")
+        return data.decode("utf-8-sig")
     except UnicodeDecodeError:
-        text = data.decode("latin-1")
-    return source, text
+        return data.decode("latin-1")
 
 
 def read_numeric_bytes(path) -> tuple[str, bytes]:

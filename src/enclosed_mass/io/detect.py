@@ -6,7 +6,7 @@ import zipfile
 from pathlib import Path
 
 from enclosed_mass.file_formats import FORMATS
-from enclosed_mass.io._common import HEAD_BYTES, unreadable
+from enclosed_mass.io._common import HEAD_BYTES, decode_text, unreadable
 from enclosed_mass.io.columns import LAYOUTS
 from enclosed_mass.io.csv_long import csv_fields, find_header, is_number, is_numeric_row
 from enclosed_mass.io.indicating_csv import table_fields
@@ -117,10 +117,7 @@ def detect_format(path) -> str:
     hint = f"pass format= (one of {', '.join(FORMATS)})"
     if b"\x00" in head:
         raise PressureFileError(source, f"binary content of unknown format; {hint}")
-    try:
-        text = head.decode("utf-8-sig")  # a unit such as °KW, as the readers decode it
-    except UnicodeDecodeError:
-        text = head.decode("latin-1")
+    text = decode_text(head)  # a unit such as °KW, as the readers decode it
     lines = []
     first_row = None
     for row, line in enumerate(text.split("\n"), start=1):

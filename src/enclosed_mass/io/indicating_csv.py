@@ -40,13 +40,6 @@ def table_fields(text):
     return csv_fields(text.replace(",", "."), "\t" if "\t" in text else ";")
 
 
-def _decode(data) -> str:
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        return data.decode("latin-1")
-
-
 @fill_doc
 def read_indicating_csv(
     path, *, convention="tdc0", pressure_unit=None, channel=None, columns=None,
@@ -103,13 +96,13 @@ def read_indicating_csv(
     notes = ((skipped_note(skipped),) if skipped else ()) + ch.notes
 
     first = header_row + (2 if units is not None else 1)
-    rel, lines = c.data_lines(_decode(data[body:]), comment=None)
+    # decimal comma: the whole body at once, not line by line
+    rel, lines = c.data_lines(c.decode_text(data[body:]).replace(",", "."), comment=None)
     del data
     drows = [r + first - 1 for r in rel]
     if not drows:
         raise PressureFileError(source, "no data rows after the header")
-    dlines = [ln.replace(",", ".") for ln in lines]
-    cells = c.split_fields(source, dlines, drows, delim, ncols=len(names))
+    cells = c.split_fields(source, lines, drows, delim, ncols=len(names))
     values = c.to_float(
         source, cells[:, [ja, jp]], drows, [ja + 1, jp + 1], [names[ja], names[jp]],
         nonfinite_ok=(1,),

@@ -37,6 +37,7 @@ from enclosed_mass.io import _parse
 from enclosed_mass.io._docstrings import fill_doc
 from enclosed_mass.io.columns import LAYOUTS, is_unit_row, one_cylinder, wide_columns
 from enclosed_mass.io.csv_long import csv_fields, is_number
+from enclosed_mass.io.long_table import column_label
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 
 __all__ = ["read_wide_text", "REPEATED_FIRST_ROW", "header_layout", "finish_wide"]
@@ -150,7 +151,7 @@ def read_wide_text(
         angle *= factor
     raw = np.ascontiguousarray(values[:, 1:].T)
     del values, first
-    acol = f"{keep[0] + 1} ({names[keep[0]]})"
+    acol = column_label(keep[0], names)
     return finish_wide(source, angle, raw, rows, ids, unit, convention, acol,
                        angle_offset_deg=angle_offset_deg)
 
