@@ -82,6 +82,15 @@ def csv_fields(text, delimiter=","):
     return [t.strip().strip("\"'").strip() for t in text.split(delimiter)]
 
 
+def header_fields(text, delimiter=","):
+    """:func:`csv_fields` of a header (or units) line, without the empty fields of a
+    trailing separator."""
+    fields = csv_fields(text, delimiter)
+    while len(fields) > 1 and not fields[-1]:
+        fields.pop()
+    return fields
+
+
 def is_number(token) -> bool:
     """True when ``float`` reads the token (``nan`` and ``inf`` included)."""
     try:
@@ -145,9 +154,7 @@ def find_header(data, final, fields=csv_fields):
 
 
 def _layout(source, header, header_row, units, skipped, pressure_unit, channel, columns):
-    names = csv_fields(header)
-    while len(names) > 1 and not names[-1]:
-        names.pop()  # trailing comma
+    names = header_fields(header)
     if len(names) < 2:
         raise PressureFileError(
             source,

@@ -203,13 +203,12 @@ def read_excel(path, *, convention="tdc0", pressure_unit=None, channel=None,
         angle = get(ch.angle)
         c.check_finite(source, angle[:, None], file_rows, [acol], [f"sheet {sheet!r}"],
                        "a finite number")
-        if ch.angle_factor != 1.0:
-            angle *= ch.angle_factor
         raw = np.empty((len(ch.pressure), angle.size))
         for k, j in enumerate(ch.pressure):
             raw[k] = get(j)  # an empty cell: a NaN sample, a problem of its cycle
         return finish_wide(source, angle, raw, file_rows, np.asarray(ch.ids), unit, convention,
-                           acol, notes=tuple(notes), angle_offset_deg=angle_offset_deg)
+                           acol, notes=tuple(notes), angle_factor=ch.angle_factor,
+                           angle_offset_deg=angle_offset_deg)
 
     cyc_col = choose_columns(source, names, units=units, columns=columns, channel=col).cycle
 

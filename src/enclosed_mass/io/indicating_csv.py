@@ -27,7 +27,7 @@ import numpy as np
 from enclosed_mass.io import _common as c
 from enclosed_mass.io._docstrings import fill_doc
 from enclosed_mass.io.columns import WIDE_TABLE, choose_columns, parse_columns, wide_columns
-from enclosed_mass.io.csv_long import csv_fields, find_header
+from enclosed_mass.io.csv_long import csv_fields, find_header, header_fields
 from enclosed_mass.io.long_table import column_label, skipped_note
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 
@@ -74,9 +74,7 @@ def read_indicating_csv(
         )
     header, header_row, body, units, skipped = found
     delim = "\t" if "\t" in header else ";"
-    names = csv_fields(header, delim)
-    while len(names) > 1 and not names[-1]:
-        names.pop()
+    names = header_fields(header, delim)
     if len(names) < 2:
         raise PressureFileError(
             source,

@@ -36,7 +36,7 @@ from enclosed_mass.io import _common as c
 from enclosed_mass.io import _parse
 from enclosed_mass.io._docstrings import fill_doc
 from enclosed_mass.io.columns import LAYOUTS, is_unit_row, one_cylinder, wide_columns
-from enclosed_mass.io.csv_long import csv_fields, is_number
+from enclosed_mass.io.csv_long import header_fields, is_number
 from enclosed_mass.io.long_table import column_label
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 
@@ -147,23 +147,14 @@ def read_wide_text(
             "expected at least 2 crank angles",
         )
     angle = values[:, 0].copy()
-    if factor != 1.0:
-        angle *= factor
     raw = np.ascontiguousarray(values[:, 1:].T)
     del values, first
     acol = column_label(keep[0], names)
     return finish_wide(source, angle, raw, rows, ids, unit, convention, acol,
-                       angle_offset_deg=angle_offset_deg)
+                       angle_factor=factor, angle_offset_deg=angle_offset_deg)
 
 
 _SEPARATORS = ("\t", ";", ",")
-
-
-def _fields(text, delimiter):
-    fields = csv_fields(text, delimiter)
-    while len(fields) > 1 and not fields[-1]:
-        fields.pop()  # a trailing separator
-    return fields
 
 
 def header_layout(source, header, second=None, row=None, channel=None):
@@ -195,10 +186,10 @@ def header_layout(source, header, second=None, row=None, channel=None):
     delimiter = next((d for d in _SEPARATORS if d in header), None)
     if delimiter is None:
         return None
-    names = _fields(header, delimiter)
+    names = header_fields(header, delimiter)
     units = None
     if second is not None:
-        cells = _fields(second, delimiter)
+        cells = header_fields(second, delimiter)
         if len(cells) <= len(names) and is_unit_row(cells):
             units = cells + [""] * (len(names) - len(cells))
     choice = wide_columns(source, names, units, row, channel)
@@ -206,12 +197,16 @@ def header_layout(source, header, second=None, row=None, channel=None):
 
 
 def finish_wide(source, angle, raw, rows, ids, unit, convention, angle_column, notes=(),
-                angle_offset_deg=None):
-    """:class:`PressureData` of a wide table's angle [deg] and (n_cycles, n_samples) pressure.
+                angle_factor=1.0, angle_offset_deg=None):
+    """:class:`PressureData` of a wide table's angle [file unit] and (n_cycles, n_samples)
+    pressure.
 
     ``rows`` are the file lines (or sheet rows) of the samples, for messages;
-    ``angle_offset_deg`` [deg] is added to the angles (:func:`._common.file_angles`).
+    ``angle_factor`` [deg/file unit] converts the angles to deg (rad files), then
+    ``angle_offset_deg`` [deg] is added (:func:`._common.file_angles`).
     """
+    if angle_factor != 1.0:
+        angle = angle * angle_factor
     c.check_increasing(source, angle, rows, angle_column)
     angle, shifted = c.file_angles(source, angle, convention, angle_column, angle_offset_deg)
     return c.finish(source, angle, raw, unit, ids, convention, angle_column,
