@@ -218,15 +218,14 @@ def iter_pressure_chunks(path, cycles_per_chunk, *, format=None, **options):
         opts = dict(options)
         opts.pop("speed_rpm", None)  # angle-based: not needed, as in read_pressure
         _common.check_convention_arg(source, opts.get("convention", "tdc0"))
-        unknown = sorted(
-            set(opts) - {"convention", "pressure_unit", "channel", "columns", "angle_offset_deg",
-                         "block_bytes"}
-        )
+        # the streaming reader's own keywords, as read_pressure takes its reader's
+        accepted = set(inspect.signature(iter_csv_long_chunks).parameters) - {
+            "path", "cycles_per_chunk"}
+        unknown = sorted(set(opts) - accepted)
         if unknown:
+            extra = sorted(accepted - {"convention", "pressure_unit", "block_bytes"})
             raise PressureFileError(
-                source,
-                f"format 'csv-long' does not take {unknown}; its options are "
-                "['angle_offset_deg', 'channel', 'columns']",
+                source, f"format 'csv-long' does not take {unknown}; its options are {extra}",
             )
         yield from iter_csv_long_chunks(path, int(cycles_per_chunk), **opts)
         return
