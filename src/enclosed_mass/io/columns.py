@@ -84,7 +84,6 @@ _ABSOLUTE = re.compile(r"(bar|pa|psi)\s*\(\s*(?:a|abs)\s*\)", re.IGNORECASE)
 _SLASH = re.compile(r"^(.*?\S)\s*(?:/|\s+in\s+)\s*([^\s/]+)\s*$", re.IGNORECASE)
 
 
-_UNIT_KEYS = {u.lower(): u for u in c.PRESSURE_UNITS}
 _GAUGE = ("(g)", "(gauge)", "gauge", "(rel)", "rel", "g")
 
 
@@ -94,13 +93,13 @@ def _unit_and_gauge(text):
     for suffix in ("(a)", "(abs)", "abs"):  # absolute is what every reader assumes
         if k.endswith(suffix) and len(k) > len(suffix):
             k = k[: -len(suffix)]
-    if k.endswith("a") and k[:-1] in _UNIT_KEYS and k not in _UNIT_KEYS:
-        return _UNIT_KEYS[k[:-1]], False  # bara, kPaa, psia
-    if k in _UNIT_KEYS:
-        return _UNIT_KEYS[k], False
-    base = next((k[: -len(g)] for g in _GAUGE if k.endswith(g) and k[: -len(g)] in _UNIT_KEYS),
+    if k.endswith("a") and k[:-1] in c._UNIT_LOOKUP and k not in c._UNIT_LOOKUP:
+        return c._UNIT_LOOKUP[k[:-1]], False  # bara, kPaa, psia
+    if k in c._UNIT_LOOKUP:
+        return c._UNIT_LOOKUP[k], False
+    base = next((k[: -len(g)] for g in _GAUGE if k.endswith(g) and k[: -len(g)] in c._UNIT_LOOKUP),
                 None)
-    return (_UNIT_KEYS[base], True) if base else (None, False)
+    return (c._UNIT_LOOKUP[base], True) if base else (None, False)
 
 
 def pressure_unit_of(text):
