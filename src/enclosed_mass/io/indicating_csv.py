@@ -27,7 +27,7 @@ import numpy as np
 from enclosed_mass.io import _common as c
 from enclosed_mass.io._docstrings import fill_doc
 from enclosed_mass.io.columns import WIDE_TABLE, choose_columns, parse_columns, wide_columns
-from enclosed_mass.io.csv_long import csv_fields, find_header
+from enclosed_mass.io.csv_long import csv_fields, find_header, header_fields
 from enclosed_mass.io.long_table import column_label, skipped_note
 from enclosed_mass.io.pressure_data import PressureData, PressureFileError
 
@@ -38,13 +38,6 @@ def table_fields(text):
     """Fields of a line, tab separated if it holds a tab, else by semicolons; a decimal
     comma read as a point (for telling numbers from names)."""
     return csv_fields(text.replace(",", "."), "\t" if "\t" in text else ";")
-
-
-def _decode(data) -> str:
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        return data.decode("latin-1")
 
 
 @fill_doc
@@ -81,9 +74,7 @@ def read_indicating_csv(
         )
     header, header_row, body, units, skipped = found
     delim = "\t" if "\t" in header else ";"
-    names = csv_fields(header, delim)
-    while len(names) > 1 and not names[-1]:
-        names.pop()
+    names = header_fields(header, delim)
     if len(names) < 2:
         raise PressureFileError(
             source,
@@ -103,13 +94,13 @@ def read_indicating_csv(
     notes = ((skipped_note(skipped),) if skipped else ()) + ch.notes
 
     first = header_row + (2 if units is not None else 1)
-    rel, lines = c.data_lines(_decode(data[body:]), comment=None)
+    # decimal comma: the whole body at once, not line by line
+    rel, lines = c.data_lines(c.decode_text(data[body:]).replace(",", "."), comment=None)
     del data
     drows = [r + first - 1 for r in rel]
     if not drows:
         raise PressureFileError(source, "no data rows after the header")
-    dlines = [ln.replace(",", ".") for ln in lines]
-    cells = c.split_fields(source, dlines, drows, delim, ncols=len(names))
+    cells = c.split_fields(source, lines, drows, delim, ncols=len(names))
     values = c.to_float(
         source, cells[:, [ja, jp]], drows, [ja + 1, jp + 1], [names[ja], names[jp]],
         nonfinite_ok=(1,),
