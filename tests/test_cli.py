@@ -220,7 +220,7 @@ def test_estimate_explains_prior_only(tmp_path, capsys):
     assert main(["simulate", "--speed", "2000", "--imep", "6", "--cycles", "3", "--resolution", "0.5",
                  "--out", str(bench)]) == 0
     capsys.readouterr()
-    note = "prior-only: the fit added nothing to the engine file's IVC-temperature prior"
+    note = "prior-only: the mass is the ideal gas law at the engine file's IVC-temperature prior"
     assert main(["estimate", str(bench), "--speed", "2000", "--out", str(tmp_path / "r.csv")]) == 0
     out = capsys.readouterr().out
     assert "estimates: fit 2, prior-only 1" in out and note in out  # seed 1 at 0.5 deg

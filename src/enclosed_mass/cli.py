@@ -732,9 +732,9 @@ def _cmd_demo(a) -> int:
 def _prior_only_note(cycles: int) -> None:
     """What ``prior-only`` in the estimates' sources means, and the way out, if ``cycles`` > 0."""
     if cycles:
-        print("prior-only: the fit added nothing to the engine file's IVC-temperature prior; a bench reference at "
-              "a few steady points narrows that prior: 'enclosed-mass calibrate-reference POINTS.csv --out "
-              "CALIBRATED.toml'")
+        print("prior-only: the mass is the ideal gas law at the engine file's IVC-temperature prior (a fit, where "
+              "there was one, added nothing to it); a bench reference at a few steady points narrows that prior: "
+              "'enclosed-mass calibrate-reference POINTS.csv --out CALIBRATED.toml'")
 
 
 def _cmd_engine_template(a) -> int:
