@@ -20,7 +20,7 @@ from helpers import fits_own_diagnostics
 from enclosed_mass.models.description import load_engine
 from enclosed_mass.estimators import estimate
 from enclosed_mass.calibrate.bench_reference import ReferencePoint
-from enclosed_mass.estimators.ivc_pressure import load_pressure
+from enclosed_mass.estimators.ivc_pressure import map_load_pressure
 from enclosed_mass.calibrate.reference import calibrate_to_reference
 from enclosed_mass.studies.reference_report import cantera_plant_points, virtual_engine_points
 
@@ -253,7 +253,7 @@ def test_estimate_applies_the_calibration(calibrated, plant):
     # whose priors lie within 0.1 std share one call at their mean (off their own by <= 0.05 std)
     res = estimate((theta, p), flat, speed, method="ideal-gas-ivc")
     temps = np.array(res.parameters["calibrated_prior_temperature"])
-    p_ivc = load_pressure(theta, p, spec.valves.intake.closes)
+    p_ivc = map_load_pressure(theta, p, spec)  # the map's load proxy: the pressure at IVC, level error removed
     expect = np.array([base.temperature_ivc(spec.boundary.intake_temperature, speed, x) for x in p_ivc])
     std = spec.uncertainty.temperature_ivc
     assert np.max(np.abs(temps - expect)) <= 0.05 * std + 1e-9
@@ -294,8 +294,10 @@ def test_calibrated_file_round_trips_and_cli_estimate_uses_it(tmp_path, calibrat
     assert spec.uncertainty.temperature_ivc < 15.0  # the calibrated standard error, not the default
     points, data, _ = plant
     theta, p = data[2]
-    rows = [f"{math.degrees(t):.6f},{v * 1e-5:.8f},{c}" for c in range(p.shape[0]) for t, v in zip(theta, p[c])]
-    (tmp_path / "tr.csv").write_text("crank_angle_deg,pressure_bar,cycle\n" + "\n".join(rows) + "\n")
+    # the file holds the data exactly (Pa, repr): cycles whose priors lie within 0.1 std share one
+    # call at their midpoint, so a rounding of the data may regroup them (0.1 % of mass here)
+    rows = [f"{math.degrees(t):.6f},{float(v)!r},{c}" for c in range(p.shape[0]) for t, v in zip(theta, p[c])]
+    (tmp_path / "tr.csv").write_text("crank_angle_deg,pressure_Pa,cycle\n" + "\n".join(rows) + "\n")
     rc = main(["estimate", str(tmp_path / "tr.csv"), "--engine", str(path), "--speed", f"{points[2].speed_rpm:g}",
                "--method", "ideal-gas-ivc", "--out", str(tmp_path / "m.csv")])
     assert rc == 0
@@ -369,3 +371,22 @@ def test_a_quantity_the_estimator_refuses_either_way_is_held_by_its_prior(plant,
     assert any(w.startswith("compression_ratio: the estimator refuses") for w in cal.warnings), cal.warnings
     assert cal.values["compression_ratio"] == pytest.approx(cr0)
     assert len(cal.points) == len(points)
+
+
+def test_a_sensor_offset_never_moves_the_calibrated_temperature_prior(calibrated, plant):
+    """The map's load proxy is the pressure at IVC with the data's level error removed
+    (ivc_pressure.map_load_pressure): the same cycles 0.3 bar high or low get the same per-cycle
+    prior, so a piezo offset that drifts between files moves no mass (the raw level moved the
+    prior by the map's slope times the offset)."""
+
+    points, data, _ = plant
+    theta, p = data[4]
+    spec = calibrated.spec
+    base = map_load_pressure(theta, p, spec)
+    for shift in (0.3e5, -0.3e5):
+        np.testing.assert_allclose(map_load_pressure(theta, p + shift, spec), base, atol=1.0)  # [Pa]
+    flat = spec.replace(calibration=dataclasses.replace(spec.calibration, tdc_phase=0.0))
+    res = estimate((theta, p), flat, points[4].speed_rpm, method="mle")
+    high = estimate((theta, p + 0.3e5), flat, points[4].speed_rpm, method="mle")
+    np.testing.assert_allclose(high.parameters["calibrated_prior_temperature"],
+                               res.parameters["calibrated_prior_temperature"], atol=1e-6)

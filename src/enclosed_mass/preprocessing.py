@@ -344,7 +344,7 @@ def peg_to_intake(theta, pressure, intake_pressure, window=INTAKE_BDC_WINDOW):
     return p + offset[..., None], offset
 
 
-def peg_polytropic(theta, pressure, volume, window, exponent=1.32):
+def peg_polytropic(theta, pressure, volume, window, exponent=polytropic.TYPICAL_EXPONENT):
     r"""Thermodynamic pegging: offset that makes compression polytropic.
 
     Finds ``dp`` such that :math:`(p_i + dp) V_i^n = C` best holds over the samples in

@@ -10,7 +10,7 @@ The quantities :math:`q` and their model
 
       .. math:: T_{IVC} = T_{im} + a_0 + a_1 (N - N_0) + a_2 (p_{IVC} - p_0)
 
-      with the pressure at IVC as load proxy (:func:`~enclosed_mass.estimators.ivc_pressure.load_pressure`,
+      with the pressure at IVC as load proxy (:func:`~enclosed_mass.estimators.ivc_pressure.map_load_pressure`,
       of the mean cycle here, of each cycle in ``estimate``); :math:`N_0, p_0` the means over
       the points. The prior of :math:`a_0` is the engine file's default heat-up and residual
       correction (:func:`~enclosed_mass.estimators.ideal_gas.engine_prior_temperature`);
@@ -73,7 +73,7 @@ import numpy as np
 from ..io.conditions import RunConditions, engine_at
 from ..models.description import CalibrationTable, EngineSpec, load_engine, write_engine
 from .bench_reference import ReferencePoint, geometric_capacity, plausibility, trapped_mass_from_fresh_air
-from ..estimators.ivc_pressure import load_pressure
+from ..estimators.ivc_pressure import map_load_pressure
 from ..estimators.registry import method_names
 
 __all__ = ["QUANTITIES", "PointResult", "ReferenceCalibration", "prior_uncertainty", "point_engine",
@@ -305,9 +305,9 @@ def _point_cycles(data, per_point, max_cycles):
 
 
 def _load(theta, mean_p, spec):
-    """The load proxy of a point [Pa]: its mean cycle's pressure at IVC, as ``estimate``
-    takes it per cycle (:func:`~enclosed_mass.estimators.ivc_pressure.load_pressure`)."""
-    return float(load_pressure(theta, mean_p, spec.valves.intake.closes))
+    """The load proxy of a point [Pa]: its mean cycle's pressure at IVC, level error removed, as
+    ``estimate`` takes it per cycle (:func:`~enclosed_mass.estimators.ivc_pressure.map_load_pressure`)."""
+    return float(map_load_pressure(theta, mean_p, spec))
 
 
 class _NoMass(ValueError):

@@ -17,7 +17,7 @@ import numpy as np
 from ..models.description import DEFAULT_INDICATING, require_described
 from ..io.pressure_data import MIN_PLAUSIBLE_MAX_PA, PressureData
 from ..io.quality import missing_samples_only
-from .ivc_pressure import load_pressure
+from .ivc_pressure import load_pressure, map_load_pressure
 from .base import (CYCLE_COLUMNS, STATUSES, CycleEstimate, Diagnostics, EstimateResult, IdealGasDiagnostics,
                    KalmanDiagnostics, MleDiagnostics)
 from .options import (EstimateOptions, HgoOptions, IdealGasOptions, KalmanOptions, MleOptions, OptionError,
@@ -404,7 +404,6 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
     if cal.residual_fraction is not None and not _given("residual_fraction", options, fields):
         defaults["residual_fraction"] = cal.residual_fraction
     own_prior = _given("prior_temperature", options, fields)
-    ivc = spec.valves.intake.closes
     run_spec = spec
     if record.error_budget:
         run_spec = spec.replace(uncertainty=dataclasses.replace(
@@ -423,7 +422,7 @@ def _calibrated_run(theta, pressure, spec, speed_rpm, method, options, fields):
             params["calibrated_prior_temperature"] = None
             return EstimateResult(res.cycles, method, params, None)
         temps = np.array([engine_prior_temperature(spec_, operating_point=(speed, float(pl)))
-                          for pl in load_pressure(th, p, ivc)])
+                          for pl in np.atleast_1d(map_load_pressure(th, p, spec_))])
         std = defaults.get("prior_temperature_std", opts.prior_temperature_std) or spec.uncertainty.temperature_ivc
         width = 0.1 * float(std)
         # groups: runs of sorted priors no wider than `width`, each at its midpoint

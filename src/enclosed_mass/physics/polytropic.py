@@ -11,7 +11,11 @@ import math
 
 import numpy as np
 
-__all__ = ["exponent", "offset", "offset_lever", "exponent_and_offset"]
+__all__ = ["TYPICAL_EXPONENT", "exponent", "offset", "offset_lever", "exponent_and_offset"]
+
+TYPICAL_EXPONENT = 1.32
+"""A typical exponent [-] of an engine's compression before combustion (wall heat below the
+isentropic 1.35-1.4 of its charge): the thermodynamic pegging's default."""
 
 
 def exponent(volume, pressure) -> float:
