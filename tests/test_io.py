@@ -908,6 +908,28 @@ def test_plausibility_takes_an_unpegged_level_the_fits_offset_can_take(offset_ba
     assert check_pressure_plausibility(d, spec) == ()
 
 
+def test_plausibility_reads_one_noisy_unpegged_cycle_as_unpegged():
+    """One cycle, 0.05 bar white noise, 0.3 bar offset at a throttled level: the offset fit's
+    residual is the noise (1.1 % of the rise in the walkthrough's case), not another shape."""
+    spec = load_engine()
+    th, p = _compression_trace(spec, p_in=0.47e5, step_deg=0.1)
+    rng = np.random.default_rng(11)
+    one = PressureData(th, (p + 0.3e5 + 0.05e5 * rng.standard_normal(th.size))[None, :], np.array([1]),
+                       source="one.csv", source_unit="bar")
+    assert check_pressure_plausibility(one, spec) == ()
+
+
+def test_plausibility_names_the_intake_pressure_when_only_it_does_not_fit():
+    """An unpegged trace checked against an intake pressure 10 x too high (a typo in a
+    conditions table): polytropic with its level error, but then 0.1 x the intake pressure; the
+    message names the intake pressure, not the compression ratio."""
+    spec = load_engine()
+    th, p = _compression_trace(spec, p_in=0.45e5)
+    typo = spec.replace(boundary=dataclasses.replace(spec.boundary, intake_pressure=4.5e5))
+    (msg,) = check_pressure_plausibility(_data(th, p + 0.3e5), typo)
+    assert "level error of +0.299 bar" in msg and "check the intake pressure" in msg and "compression ratio" not in msg
+
+
 def test_plausibility_gauge_advice_names_the_offset_and_intake_pegging_is_applied_first():
     """A throttled trace 0.3 bar low reads 0.05 x the intake pressure at BDC: refused with the
     offset the compression implies (not the intake pressure's 1 bar); pegged to the run's

@@ -41,7 +41,7 @@ from .base import (CycleEstimate, Diagnostics, EstimateResult, IdealGasDiagnosti
 from .noise import noise_std
 from .options import EstimateOptions, resolve_options
 from .settings import DEFAULT_SETTINGS, NumericalSettings
-from .uncertainty import LEVEL_DOUBT_NOTE, intake_level_excess
+from .uncertainty import LEVEL_DOUBT_NOTE, intake_excess_text, intake_level_excess
 
 __all__ = ["ideal_gas_temperature", "engine_prior_temperature", "ideal_gas_estimate", "ideal_gas_cycles",
            "prior_only_cycles", "level_offset", "level_doubt", "with_level_doubt"]
@@ -175,7 +175,8 @@ def ideal_gas_cycles(theta, pressure_2d, spec: EngineSpec, options: EstimateOpti
                         + (offset_std / p_mean) ** 2 + level**2)
         msg = "" if not level else (
             f"IVC pressure {p_mean * 1e-5:.3g} bar is above the intake pressure "
-            f"{spec.boundary.intake_pressure * 1e-5:.3g} bar (+{100 * o.settings.intake_level_tolerance:g} %): a pegging error "
+            f"{spec.boundary.intake_pressure * 1e-5:.3g} bar "
+            f"({intake_excess_text(p_mean, spec.boundary.intake_pressure, o.settings)}): a pegging error "
             f"or a hotter charge than assumed; counted in the error ({100 * level:.2g} %)")
         cycles.append(CycleEstimate(m, m * rel, "ok", t_ivc, nan, window, "ideal-gas-ivc",
                                     IdealGasDiagnostics(pressure_ivc=pv / vol_mean, sigma=s,

@@ -85,6 +85,7 @@ __all__ = [
     "Sensitivities",
     "TEMPERATURE_BAND",
     "intake_level_excess",
+    "intake_excess_text",
     "PRESSURE_RATIO_BAND",
 ]
 
@@ -852,6 +853,12 @@ def temperature_plausible(temperature_ivc: float, prior_temperature: float | Non
     return True, ""
 
 
+def intake_excess_text(pressure_ivc: float, intake_pressure: float, settings: NumericalSettings) -> str:
+    """The IVC level above the intake pressure, for a message: ``"+12 %, tolerance 10 %"``."""
+    return (f"+{100 * (pressure_ivc / intake_pressure - 1):.2g} %, tolerance "
+            f"{100 * settings.intake_level_tolerance:g} %")
+
+
 def intake_level_excess(pressure_ivc: float, intake_pressure: float | None,
                         settings: NumericalSettings = DEFAULT_SETTINGS) -> float:
     r"""Relative mass uncertainty [-] from an IVC pressure above the intake pressure.
@@ -1198,9 +1205,9 @@ def _bound_and_level_notes(rep: _Reported, nuisance_at_bound, intake_pressure: f
                        "description budget")
     if rep.level > 0:
         notes.append(f"IVC pressure {rep.pressure_ivc * 1e-5:.3g} bar is above the intake pressure "
-                     f"{intake_pressure * 1e-5:.3g} bar (+{100 * settings.intake_level_tolerance:g} %): a pegging "
-                     "error or a hotter charge, which the compression shape cannot tell apart; counted in the error "
-                     f"({100 * rep.level / rep.mass:.2g} %)")
+                     f"{intake_pressure * 1e-5:.3g} bar ({intake_excess_text(rep.pressure_ivc, intake_pressure, settings)}):"
+                     " a pegging error or a hotter charge, which the compression shape cannot tell apart; counted in "
+                     f"the error ({100 * rep.level / rep.mass:.2g} %)")
     return notes
 
 

@@ -35,6 +35,7 @@ __all__ = [
     "POLYTROPIC_EXPONENT_RANGE",
     "BDC_TO_INTAKE_RANGE",
     "UNPEGGED_RESIDUAL_SHARE",
+    "UNPEGGED_NOISE_MULTIPLE",
     "check_pressure_plausibility",
     "compression_exponent",
 ]
@@ -228,6 +229,14 @@ def _check(data, spec, intake_pressure):
                 f"peak of {lo_pk:g}..{hi_pk:g} bar and a BDC pressure of {lo_b:g}..{hi_b:g} "
                 "times the intake pressure; check the unit, the sensor scaling and the pegging"
             )
+    if np.isfinite(n) and not shape_ok and not msgs and np.isfinite(n_off) and bdc is not None:
+        # polytropic once the level is corrected, but that level does not fit the intake pressure
+        msgs.append(
+            f"compression from IVC to -30 deg is polytropic (n {n_off:.2f}) with a level error of "
+            f"{-dp / 1e5:+.3g} bar, but without it BDC is {(bdc + dp) / 1e5:.3g} bar, "
+            f"{(bdc + dp) / p_in:.3g} x {intake} (accepted {lo_b:g}..{hi_b:g} x): check the intake "
+            "pressure (--intake-pressure, a conditions table's intake_pressure_bar), the unit and the pegging"
+        )
     if np.isfinite(n) and not shape_ok and not msgs:
         cr = _implied_compression_ratio(theta, p_med, spec, ivc)
         cr_txt = "" if cr is None else (
@@ -236,7 +245,7 @@ def _check(data, spec, intake_pressure):
         )
         msgs.append(
             f"compression from IVC ({np.rad2deg(ivc):.4g} deg) to -30 deg has the polytropic "
-            f"exponent {n:.3g}, expected {lo_n:g}..{hi_n:g}{cr_txt}; check the compression "
+            f"exponent {n:.3f}, expected {lo_n:g}..{hi_n:g}{cr_txt}; check the compression "
             "ratio, the TDC phasing (angle offset) and the pegging"
         )
     return tuple(msgs)
@@ -244,7 +253,12 @@ def _check(data, spec, intake_pressure):
 
 UNPEGGED_RESIDUAL_SHARE = 0.01
 """Largest RMS residual [-], as a share of the pressure rise from IVC to -30 deg, of the
-polytropic-with-offset fit that reads a trace as unpegged rather than of another shape."""
+polytropic-with-offset fit that reads a trace as unpegged rather than of another shape (or
+:data:`UNPEGGED_NOISE_MULTIPLE` times the trace's white noise, where that is larger)."""
+
+UNPEGGED_NOISE_MULTIPLE = 1.5
+"""The RMS residual of that fit [x the white noise] still read as noise: one cycle of 0.05 bar
+noise at 2000 rpm 5 bar leaves 1.1 % of its rise, and was refused as another shape."""
 
 
 def _prepared(theta, p_med, spec):
@@ -267,7 +281,10 @@ def _unpegged_shape(p_med, volume, m):
     n, dp, rms = polytropic.exponent_and_offset(volume[m], p)
     lo_n, hi_n = POLYTROPIC_EXPONENT_RANGE
     rise = float(p.max() - p.min())
-    if not (np.isfinite(n) and lo_n <= n <= hi_n and rise > 0 and rms <= UNPEGGED_RESIDUAL_SHARE * rise):
+    # the white noise (second differences) is no shape error: a single noisy cycle's residual is its noise
+    noise = float(np.std(np.diff(p, 2)) / np.sqrt(6.0)) if p.size > 3 else 0.0
+    limit = max(UNPEGGED_RESIDUAL_SHARE * rise, UNPEGGED_NOISE_MULTIPLE * noise)
+    if not (np.isfinite(n) and lo_n <= n <= hi_n and rise > 0 and rms <= limit):
         return np.nan, np.nan, False
     # no estimator takes a non-positive sample (gauge pressure near IVC): the offset is advice then
     return float(n), float(dp), bool(np.all(p > 0))
