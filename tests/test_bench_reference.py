@@ -137,3 +137,12 @@ def test_load_pressure_is_the_value_at_ivc_with_less_noise():
     # 9 samples within +-2 deg: the noise falls by about 3 (straight-line fit at the centre)
     assert np.std(fit) < 0.45 * np.std(single)
     assert math.isnan(load_pressure(theta, line, math.radians(400.0)))
+
+
+def test_points_errors_name_the_table_columns(tmp_path, capsys):
+    from enclosed_mass.cli import main
+
+    path = _write(tmp_path, "file,speed_rpm,reference_mass_mg,reference_kind\na.csv,2000 rpm,300,trapped\n")
+    assert main(["calibrate-reference", str(path), "--out", str(tmp_path / "cal.toml"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "row 1, column 'speed_rpm': '2000 rpm' is not a number" in err and "--speed" not in err, err

@@ -235,3 +235,45 @@ def test_estimate_applies_the_indicating_offset(sweep):
                          method="ideal-gas-ivc").masses
     np.testing.assert_allclose(with_offset, unshifted, rtol=1e-12)
     assert not np.allclose(with_offset, without, rtol=2e-3)
+
+
+def test_table_errors_name_the_table_columns(tmp_path, capsys):
+    """The table's own column names, not the --speed flag (the CLI rewords only library keywords)."""
+    pressure = tmp_path / "a.csv"
+    pressure.write_text("cycle,crank_angle_deg,pressure_bar\n")
+    out = str(tmp_path / "r.csv")
+    cases = [("file,speed_rpm\na.csv,2000 rpm\n", ["row 1, column 'speed_rpm': '2000 rpm' is not a number"]),
+             ("file,speed_rpm,boost_bar\na.csv,2000,1\n", ["['boost_bar']", "accepted ['file', 'speed_rpm',"]),
+             ("file;speed_rpm\na.csv;2000\n", ["separated by ';'", "must be comma-separated"])]
+    for text, words in cases:
+        (tmp_path / "c.csv").write_text(text)
+        assert main(["estimate", str(pressure), "--conditions", str(tmp_path / "c.csv"), "--out", out]) == 2
+        err = capsys.readouterr().err
+        assert "--speed" not in err, err
+        for w in words:
+            assert w in err, err
+
+
+def test_conditions_table_inside_the_batched_folder(sweep, tmp_path):
+    """The table is not an input of the folder it sits in (as --out and its progress file are not)."""
+    _, files, table = sweep
+    folder = tmp_path / "map"
+    folder.mkdir()
+    for f in [*files, table]:
+        (folder / f.name).write_bytes(f.read_bytes())
+    out = tmp_path / "batch.csv"
+    assert main(["estimate", str(folder), "--conditions", str(folder / "conditions.csv"), "--method",
+                 "ideal-gas-ivc", "--out", str(out), "--no-progress"]) == 0
+    assert sorted({f for f, *_ in _masses(out)}) == sorted(str(folder / f.name) for f in files)
+
+
+def test_table_only_mode_names_the_files_as_the_table_does(sweep, tmp_path, monkeypatch):
+    """No INPUT: the file column is the table's own file cell, whatever the working folder."""
+    _, files, table = sweep
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "batch.csv"
+    assert main(["estimate", "--conditions", str(table), "--method", "ideal-gas-ivc", "--out", str(out),
+                 "--no-progress"]) == 0
+    with open(table, newline="") as fh:
+        listed = [r["file"] for r in csv.DictReader(fh)]
+    assert [f for f, *_ in _masses(out)][::2] == listed == [f.name for f in files]

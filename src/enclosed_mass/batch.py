@@ -564,13 +564,13 @@ def _task(args):
     only; the pool sets it once per worker) is the numba thread budget of the thread that
     runs the task (numba's setting is per thread).
     """
-    index, path, spec, speed_rpm, method, window, ropts, eopts, chunk, threads, cond = args
+    index, path, spec, speed_rpm, method, window, ropts, eopts, chunk, threads, cond, label = args
     if threads is not None:
         _set_numba_threads(threads)
     key = _content_key(path)
     return (index, key, *estimate_file_rows(path, spec, speed_rpm, method=method, window=window,
                                             read_options=ropts, estimate_options=eopts,
-                                            chunk_cycles=chunk, conditions=cond))
+                                            chunk_cycles=chunk, conditions=cond, file_label=label))
 
 
 def _die_with_parent(parent_pid):
@@ -655,7 +655,7 @@ def _noop():
 
 
 # ------------------------------------------------------------------------ progress file
-def _settings(spec, speed_rpm, method, window, read_options, estimate_options, conditions=None):
+def _settings(spec, speed_rpm, method, window, read_options, estimate_options, conditions=None, labels=None):
     out = {
         "method": method,
         "window": repr(window),
@@ -666,6 +666,8 @@ def _settings(spec, speed_rpm, method, window, read_options, estimate_options, c
     }
     if conditions:
         out["conditions"] = repr(sorted((str(k), repr(v)) for k, v in conditions.items()))
+    if labels:  # the rows' file column
+        out["labels"] = repr(sorted(labels.items()))
     return out
 
 
@@ -1009,7 +1011,7 @@ class _Signals:
 def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compression",
               workers=1, scheduler=None, resume=True, progress=True, read_options=None,
               estimate_options=None, chunk_cycles=10000, reword=None, conditions=None,
-              start_method=None) -> BatchSummary:
+              start_method=None, exclude=(), labels=None) -> BatchSummary:
     """Estimate every cycle of many files into one CSV, incrementally and resumably.
 
     Parameters
@@ -1055,6 +1057,12 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
     start_method : "fork", "spawn" or None
         How the pool's workers start; None: forked where that is safe, else spawned
         (:func:`_start_method`). The results are the same either way.
+    exclude : sequence of str or Path
+        Files never taken from folders or globs, as ``out_path`` and its progress file are not:
+        the run's other files (the conditions table, a per-file summary).
+    labels : mapping or None
+        {input as given: its ``file`` column}, for inputs whose rows name them otherwise than
+        by their path (e.g. as a conditions table writes them); default the input as given.
 
     Returns
     -------
@@ -1105,19 +1113,22 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
     # a folder holding the output lists it: skip it there when it is a batch output of
     # ours (it has its progress file), otherwise it is an input and refused below
     ours = [out_path] if progress_path.exists() else []
-    files = expand_inputs(inputs, exclude=[*ours, progress_path, lock_path])
+    files = expand_inputs(inputs, exclude=[*ours, progress_path, lock_path, *exclude])
     refuse_inputs_as_output([out_path, progress_path, lock_path], files, flag="out_path")
     if scheduler is not None:
         _check_scheduler(scheduler)
     if conditions is not None:
         conditions = _conditions_of(files, conditions, speed)
-    settings = _settings(spec, speed, method, window, read_options, estimate_options, conditions)
+    if labels is not None:
+        labels = {f: str(labels[f]) for f in files if f in labels}
+    settings = _settings(spec, speed, method, window, read_options, estimate_options, conditions, labels)
     with OutputLock(out_path) as lock, _Signals(out_path) as sig:
         return _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock,
                            method=method, window=window, workers=workers, scheduler=scheduler,
                            resume=resume, progress=progress, read_options=read_options,
                            estimate_options=estimate_options, chunk_cycles=chunk_cycles,
-                           t_start=t_start, reword=reword, conditions=conditions, start_method=start_method)
+                           t_start=t_start, reword=reword, conditions=conditions, start_method=start_method,
+                           labels=labels)
 
 
 def _conditions_of(files, conditions, speed):
@@ -1173,12 +1184,18 @@ class _Job:
     chunk_cycles: int
     conditions: dict | None
     reword: object
+    labels: dict | None = None
+
+    def label(self, idx) -> str:
+        """The ``file`` column of file ``idx`` of ``todo``."""
+        f = self.todo[idx]
+        return f if self.labels is None else self.labels.get(f, f)
 
     def args(self, idx, threads):
         """The arguments of :func:`_task` for file ``idx`` of ``todo``."""
         f = self.todo[idx]
         return (idx, f, self.spec, self.speed, self.method, self.window, self.read_options, self.estimate_options,
-                self.chunk_cycles, threads, None if self.conditions is None else self.conditions[f])
+                self.chunk_cycles, threads, None if self.conditions is None else self.conditions[f], self.label(idx))
 
 
 @dataclass
@@ -1210,7 +1227,7 @@ class _BlockWriter:
 
     def write(self, result):
         idx, key, text, c, err, sources = result
-        file = self.job.todo[idx]
+        file = self.job.label(idx)
         if err and self.job.reword is not None:
             text, c, err, sources = _error_block(file, self.job.method, self.job.reword(err))
         data = text.encode("utf-8")
@@ -1282,7 +1299,7 @@ def _collect(ex, job, ready, in_flight, tries):
                 in_flight[ex.submit(_task, job.args(idx, ex.task_threads))] = (idx, ex.generation)
             else:
                 ready[idx] = (idx, _content_key(job.todo[idx]), *_error_block(
-                    job.todo[idx], job.method,
+                    job.label(idx), job.method,
                     f"worker failed ({type(exc).__name__}: {exc}); out of memory or a crash?"))
 
 
@@ -1367,14 +1384,15 @@ def _in_input_order(entries, abs_files, out_path, head, progress_path, sig):
 
 def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock, *, method, window,
                 workers, scheduler, resume, progress, read_options, estimate_options,
-                chunk_cycles, t_start, reword, conditions=None, start_method=None):
+                chunk_cycles, t_start, reword, conditions=None, start_method=None, labels=None):
     """:func:`run_batch` with its arguments checked and the output locked: open or resume the
     output, estimate the files to do, put the blocks in input order."""
     out_path.parent.mkdir(parents=True, exist_ok=True)
     abs_files = [os.path.abspath(f) for f in files]
     head, entries, done = _open_output(files, abs_files, out_path, progress_path, settings, resume)
     todo = [f for f, a in zip(files, abs_files) if a not in done]
-    job = _Job(todo, spec, speed, method, window, read_options, estimate_options, chunk_cycles, conditions, reword)
+    job = _Job(todo, spec, speed, method, window, read_options, estimate_options, chunk_cycles, conditions, reword,
+               labels)
     tally = _Tally(entries)
     start_method = _run_todo(job, tally, (out_path, progress_path), sig, lock, workers=workers,
                              scheduler=scheduler, progress=progress, n_files=len(files),

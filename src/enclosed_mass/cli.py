@@ -485,19 +485,21 @@ def _cmd_estimate(a) -> int:
     if shaping:
         print(f"enclosed-mass estimate: note: the engine file leaves out {', '.join(shaping)}: assumed defaults "
               "(docs/engine-files.md)", file=sys.stderr)
-    table = None
+    table = labels = None
     if a.conditions:
         from .io.conditions import read_conditions
 
-        table = read_conditions(a.conditions)
-        if not a.inputs:
+        names = {}
+        table = read_conditions(a.conditions, names)
+        if not a.inputs:  # the table's files: their rows name them as the table does
             a.inputs = [str(p) for p in table]
+            labels = {str(p): names[p] for p in table}
     elif not a.inputs:
         raise ValueError("no input: give pressure files, folders or globs (or --conditions)")
     _named_inputs_exist(a.inputs)
     single = len(a.inputs) == 1 and Path(a.inputs[0]).is_file()
     if not single:
-        return _estimate_batch(a, spec, method, options, read, table)
+        return _estimate_batch(a, spec, method, options, read, table, labels)
     speed = a.speed
     if table is not None:
         cond = table.get(Path(a.inputs[0]).resolve())
@@ -548,7 +550,7 @@ def _cmd_estimate(a) -> int:
         var = mass_variation(result.masses[ok], result.cycle_standard_errors[ok])
         sources = result.source_counts()
         print(f"{data.n_cycles} cycles, {method}: mean mass {1e6 * result.masses[ok].mean():.2f} mg, "
-              f"mean standard error {1e6 * result.standard_errors[ok].mean():.2f} mg "
+              f"per-cycle standard error, mean over the ok cycles {1e6 * result.standard_errors[ok].mean():.2f} mg "
               f"({1e6 * np.nanmean(result.cycle_standard_errors[ok]):.2f} mg of it independent between cycles); "
               "estimates: " + ", ".join(f"{k} {v}" for k, v in sources.items()))
         if var.cycles >= 3:
@@ -562,7 +564,7 @@ def _cmd_estimate(a) -> int:
     return 0 if ok.any() else 1
 
 
-def _estimate_batch(a, spec, method, options, read, table=None) -> int:
+def _estimate_batch(a, spec, method, options, read, table=None, labels=None) -> int:
     from .batch import run_batch, usable_cores
 
     if a.plot or a.report:
@@ -574,7 +576,8 @@ def _estimate_batch(a, spec, method, options, read, table=None) -> int:
         workers = usable_cores()
     s = run_batch(a.inputs, spec, a.speed, a.out, method=method, window=options.window, workers=workers,
                   scheduler=a.scheduler, resume=a.resume, progress=not a.no_progress, read_options=read,
-                  estimate_options=options, chunk_cycles=a.chunk_cycles, reword=_cli_words, conditions=table)
+                  estimate_options=options, chunk_cycles=a.chunk_cycles, reword=_cli_words, conditions=table,
+                  exclude=[a.conditions] if a.conditions else [], labels=labels)
     for f, msg in s.file_errors:
         print(f"  file_error {f}: {msg}")
     if s.dropped:
@@ -866,7 +869,9 @@ def main(argv=None) -> int:
     except Exception as exc:
         if not isinstance(exc, _user_errors()):
             raise
-        print(f"enclosed-mass {args.command}: error: {_cli_words(str(exc))}", file=sys.stderr)
+        # a table's message names its own columns (speed_rpm), not the flags
+        msg = str(exc) if isinstance(exc, _table_errors()) else _cli_words(str(exc))
+        print(f"enclosed-mass {args.command}: error: {msg}", file=sys.stderr)
         return 2
 
 
@@ -934,6 +939,13 @@ def _check_report_folder(flag, folder, files, inputs, outs) -> None:
                              "folder")
     if "report.md" in files:
         refuse_foreign_file(Path(folder) / "report.md", _REPORT_MARKER, flag)
+
+
+def _table_errors() -> tuple:
+    """Exception classes of the conditions and points tables (those of the loaded modules)."""
+    return tuple(getattr(sys.modules[module], name) for module, name in (
+        ("enclosed_mass.io.conditions", "ConditionsFileError"),
+        ("enclosed_mass.calibrate.bench_reference", "ReferenceFileError")) if module in sys.modules)
 
 
 def _user_errors() -> tuple:

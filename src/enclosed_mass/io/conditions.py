@@ -116,6 +116,12 @@ def read_table(path, columns, required, what="table") -> list[tuple[int, dict]]:
     if not path.is_file():
         raise ConditionsFileError(f"{path}: {what} file does not exist")
     with path.open(newline="", encoding="utf-8-sig") as fh:
+        first = fh.readline()
+        other = next((sep for sep in (";", "\t") if sep in first and "," not in first), None)
+        if other is not None:  # e.g. a spreadsheet's export with decimal commas
+            raise ConditionsFileError(f"{path}: the header is separated by {other!r}: a {what} table must be "
+                                      "comma-separated, with '.' as the decimal point")
+        fh.seek(0)
         reader = csv.DictReader(fh)
         header = [h.strip() for h in (reader.fieldnames or [])]
         unknown = [h for h in header if h not in columns]
@@ -170,11 +176,17 @@ def parse_conditions(row: dict, where: str) -> RunConditions:
                          tdc_offset=math.radians(opt("tdc_offset_deg")), angle_convention=conv, pressure_unit=unit)
 
 
-def read_conditions(path) -> dict[Path, RunConditions]:
+def read_conditions(path, names=None) -> dict[Path, RunConditions]:
     """A conditions table (``estimate --conditions``): {pressure file: its conditions}.
 
     Columns :data:`CONDITION_COLUMNS` (header row, any order; only ``file`` required, relative
     to the table's folder). A file listed twice is an error.
+
+    Parameters
+    ----------
+    path : str or Path
+    names : dict, optional
+        Filled with {pressure file: its ``file`` cell as written}, in the table's order.
 
     Raises
     ------
@@ -189,6 +201,8 @@ def read_conditions(path) -> dict[Path, RunConditions]:
         if key in out:
             raise ConditionsFileError(f"{path}: row {i}, column 'file': {r['file']} is listed twice")
         out[key] = parse_conditions(r, f"{path}: row {i}")
+        if names is not None:
+            names[key] = r["file"]
     return out
 
 
