@@ -263,3 +263,62 @@ def test_manual_synopsis_has_every_command_and_flag():
             if act.choices and act.option_strings and act.dest not in ("method", "format"):
                 for choice in act.choices:
                     assert choice in synopsis[name], (name, act.option_strings, choice)
+
+
+def test_estimate_per_file_summary(tmp_path, capsys):
+    """--per-file: one row per input from the rows as written, the same in a batch, a resumed batch
+    and one file; the mean's error keeps the common part whole and averages the independent part."""
+    import csv
+    import math
+    import re
+    from pathlib import Path
+
+    from enclosed_mass.batch import file_summary
+    from enclosed_mass.cyclic_variation import mass_variation
+    from enclosed_mass.models import virtual_engine as E
+    from enclosed_mass.models.description import load_engine
+
+    trace, _ = E.solve_operating_point(load_engine(), 3000.0, 6e5, resolution=math.radians(0.5))
+    folder = tmp_path / "map"
+    folder.mkdir()
+    for i in range(2):
+        _long_csv(folder / f"run{i}.csv", trace, cycles=4, seed=i)
+    (folder / "broken.csv").write_text("crank_angle_deg,pressure_bar\n0,1\n")
+    out, per_file = tmp_path / "all.csv", folder / "points.csv"  # inside the folder: never an input
+    args = ["estimate", str(folder), "--speed", "3000", "--out", str(out), "--per-file", str(per_file),
+            "--no-progress"]
+    for _ in range(2):  # fresh and resumed from the progress records (no re-estimate, no re-read)
+        assert main(args) == 0
+        printed = capsys.readouterr().out
+        with open(per_file, newline="") as fh:
+            table = list(csv.DictReader(fh))
+        assert [r["file"] for r in table] == [str(folder / n) for n in ("broken.csv", "run0.csv", "run1.csv")]
+        assert re.search(r"run1\.csv +4/4 ", printed) and "SE of mean [mg]" in printed, printed
+    with open(out, newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["file"].endswith("run0.csv")]
+    m, se, cse = (np.array([float(r[c]) for r in rows]) for c in ("mass_mg", "standard_error_mg",
+                                                                 "cycle_standard_error_mg"))
+    var = mass_variation(m, cse)
+    expected = math.hypot(np.mean(np.sqrt(se**2 - cse**2)), math.sqrt(np.mean(cse**2) / 4))
+    row = table[1]
+    assert (row["speed_rpm"], row["cycles"], row["ok"], row["prior_only"]) == ("3000.0", "4", "4", "0")
+    assert float(row["mean_mass_mg"]) == pytest.approx(var.mean, rel=1e-12)
+    assert float(row["mean_standard_error_mg"]) == pytest.approx(expected, rel=1e-12)
+    assert expected < np.mean(se) and expected > np.mean(np.sqrt(se**2 - cse**2))  # common part stays
+    assert float(row["cov_pct"]) == pytest.approx(100 * var.cov, abs=1e-9)
+    assert float(row["cov_standard_error_pct"]) == pytest.approx(100 * var.cov_standard_error, rel=1e-9)
+    assert (table[0]["cycles"], table[0]["ok"], table[0]["mean_mass_mg"]) == ("0", "0", "nan")
+    # one file: the same row without the speed column; the summary line says what its error is
+    single = tmp_path / "one.csv"
+    assert main(["estimate", str(folder / "run0.csv"), "--speed", "3000", "--out", str(tmp_path / "r.csv"),
+                 "--per-file", str(single)]) == 0
+    assert "per-cycle standard error, mean over the ok cycles" in capsys.readouterr().out
+    with open(single, newline="") as fh:
+        (one,) = list(csv.DictReader(fh))
+    assert "speed_rpm" not in one
+    assert float(one["mean_standard_error_mg"]) == pytest.approx(float(row["mean_standard_error_mg"]), rel=1e-9)
+    # an output of its own: not --out, nor its progress file
+    for target in (out, Path(str(out) + ".progress")):
+        assert main([*args[:-3], "--per-file", str(target), "--no-progress"]) == 2
+        assert "--per-file" in capsys.readouterr().err
+    assert file_summary("x", ["bad_input"], [math.nan], [math.nan], [math.nan]).ok == 0

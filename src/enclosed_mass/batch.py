@@ -29,7 +29,8 @@ Incremental output and resume
     that a kill loses at most the files in flight. A progress file ``<out_path>.progress``
     (JSON lines) records the run settings and, per block, the input's key -- absolute
     path, size [bytes] and BLAKE2b digest of its bytes -- the block's byte range, digest
-    and row counts per status (and of the ok rows per source of their estimate). With ``resume=True`` a re-run checks every recorded block
+    and row counts per status (and of the ok rows per source of their estimate), and the file's
+    :class:`FileSummary`. With ``resume=True`` a re-run checks every recorded block
     against the output (an output edited since is an error, never silently reused),
     removes a block an interruption left half-written, skips inputs whose content is
     unchanged, re-runs the changed ones and, at the end, puts the blocks in input order
@@ -87,7 +88,7 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -96,7 +97,7 @@ from .io.results_csv import METRIC_FILE_COLUMNS, RESULT_COLUMNS, TEXT_COLUMNS, s
 from .output_files import (OutputLock, atomic_writer, check_output_target, file_kind, lock_path_of,
                            nofollow_opener, refuse_inputs_as_output)
 
-__all__ = ["BATCH_COLUMNS", "BatchInterrupted", "BatchSummary", "expand_inputs", "run_batch",
+__all__ = ["BATCH_COLUMNS", "BatchInterrupted", "BatchSummary", "FileSummary", "file_summary", "expand_inputs", "run_batch",
            "estimate_file_rows", "estimate_chunks", "usable_cores", "dask_thread_budget",
            "progress_path_of"]
 
@@ -105,7 +106,7 @@ BATCH_COLUMNS = ("file",) + RESULT_COLUMNS + METRIC_FILE_COLUMNS
 
 FILE_ERROR = "file_error"
 _PROGRESS_SUFFIX = ".progress"
-_PROGRESS_VERSION = 4  # 3: the cycle_standard_error_mg column; 4: the metric columns
+_PROGRESS_VERSION = 5  # 3: the cycle_standard_error_mg column; 4: the metric columns; 5: per-file summaries
 _GLOB_CHARS = "*?["
 _HASH_CHUNK = 1 << 20
 _ESTIMATE_LOCK = threading.Lock()  # numba's workqueue layer is not thread-safe
@@ -168,6 +169,9 @@ class BatchSummary:
     dropped : tuple of str
         Files whose rows a resume removed from the output: no longer among the inputs
         (removed or renamed since).
+    file_summaries : tuple of FileSummary
+        One per input, in input order, also of the files already complete (from their
+        progress records).
     """
 
     out_path: Path
@@ -184,6 +188,78 @@ class BatchSummary:
     executor: str = "serial"
     dropped: tuple = ()
     output_sources: dict = field(default_factory=dict)
+    file_summaries: tuple = ()
+
+
+@dataclass(frozen=True)
+class FileSummary:
+    """One input file of a run: its point mean and cycle-to-cycle variation.
+
+    Attributes
+    ----------
+    file : str, the file as its rows name it
+    cycles : int [-], cycle rows (0 for a file_error)
+    ok : int [-], ok rows
+    mean : float [kg], random-effects mean of the ok cycles
+        (:func:`~enclosed_mass.cyclic_variation.mass_variation`; NaN without ok cycles)
+    standard_error : float [kg], of that mean: the error common to the cycles (mean over the ok
+        cycles of ``sqrt(standard_error^2 - cycle_standard_error^2)``) does not average down, the
+        independent one does (RMS ``cycle_standard_error / sqrt(ok)``), in quadrature
+    cov : float [-], cycle-to-cycle CoV of trapped mass, the estimates' own noise removed (NaN
+        for fewer than 3 ok cycles)
+    cov_standard_error : float [-]
+    prior_only : int [-], ok cycles whose estimate is the prior only
+    speed_rpm : float [rpm], the speed the file was estimated at (NaN: not recorded)
+    """
+
+    file: str
+    cycles: int
+    ok: int
+    mean: float
+    standard_error: float
+    cov: float
+    cov_standard_error: float
+    prior_only: int = 0
+    speed_rpm: float = math.nan
+
+
+def file_summary(file, statuses, masses, standard_errors, cycle_standard_errors, prior_only=0,
+                 speed_rpm=math.nan) -> FileSummary:
+    """The :class:`FileSummary` of one file's cycles.
+
+    Parameters
+    ----------
+    file : str
+    statuses : sequence of str, per cycle
+    masses, standard_errors, cycle_standard_errors : arrays (cycles,) [kg] (NaN independent part:
+        taken as 0, the whole error common)
+    prior_only : int [-]
+    speed_rpm : float [rpm]
+    """
+    from .cyclic_variation import mass_variation
+
+    ok = np.asarray(statuses, dtype=object) == "ok"
+    m, se, cse = (np.asarray(x, dtype=float)[ok] for x in (masses, standard_errors, cycle_standard_errors))
+    n = int(ok.sum())
+    if n == 0:
+        return FileSummary(str(file), len(ok), 0, math.nan, math.nan, math.nan, math.nan, int(prior_only),
+                           float(speed_rpm))
+    var = mass_variation(m, cse)
+    cse = np.where(np.isfinite(cse), cse, 0.0)
+    common = float(np.mean(np.sqrt(np.maximum(se**2 - cse**2, 0.0))))
+    independent = math.sqrt(float(np.mean(cse**2)) / n)
+    return FileSummary(str(file), len(ok), n, var.mean, math.hypot(common, independent), var.cov,
+                       var.cov_standard_error, int(prior_only), float(speed_rpm))
+
+
+def _block_summary(file, text, sources, speed_rpm) -> FileSummary:
+    """The :class:`FileSummary` of a file's block of CSV rows (mg in the text)."""
+    col = {c: k for k, c in enumerate(BATCH_COLUMNS)}
+    rows = [r for r in csv.reader(io.StringIO(text)) if r[col["status"]] != FILE_ERROR]
+    kg = [[float(r[col[c]]) * 1e-6 for r in rows]
+          for c in ("mass_mg", "standard_error_mg", "cycle_standard_error_mg")]
+    return file_summary(file, [r[col["status"]] for r in rows], *kg, prior_only=sources.get("prior-only", 0),
+                        speed_rpm=speed_rpm)
 
 
 def progress_path_of(out_path) -> Path:
@@ -1186,6 +1262,12 @@ class _Job:
     reword: object
     labels: dict | None = None
 
+    def speed_of(self, idx) -> float:
+        """The speed [rpm] file ``idx`` of ``todo`` is estimated at (its conditions', else the run's)."""
+        c = None if self.conditions is None else self.conditions[self.todo[idx]]
+        speed = c.speed_rpm if c is not None and math.isfinite(c.speed_rpm) else self.speed
+        return math.nan if speed is None else float(speed)
+
     def label(self, idx) -> str:
         """The ``file`` column of file ``idx`` of ``todo``."""
         f = self.todo[idx]
@@ -1235,6 +1317,8 @@ class _BlockWriter:
                  "hash": _digest(data), "counts": c, "status": FILE_ERROR if err else "ok"}
         if sources:
             entry["sources"] = sources
+        # from the rows as written (in memory): a resume takes it from the progress record
+        entry["summary"] = asdict(_block_summary(file, text, sources, self.job.speed_of(idx)))
         self.sig.enter()  # a signal now waits until the block and its record are on disk
         try:
             for fh, payload in ((self.out, data), (self.prog, json.dumps(entry) + "\n")):
@@ -1362,7 +1446,8 @@ def _run_todo(job, tally, paths, sig, lock, *, workers, scheduler, progress, n_f
 
 
 def _in_input_order(entries, abs_files, out_path, head, progress_path, sig):
-    """(rows per status of the inputs, their ok rows per source, dropped files): the blocks put in input order (a resume
+    """(rows per status of the inputs, their ok rows per source, dropped files, their
+    :class:`FileSummary` s): the blocks put in input order (a resume
     after a change appended at the end), and only of the inputs named now (a removed or
     renamed file's rows would stay, or come twice)."""
     rank = {a: k for k, a in enumerate(abs_files)}
@@ -1379,7 +1464,7 @@ def _in_input_order(entries, abs_files, out_path, head, progress_path, sig):
         for total, part in ((output_counts, e["counts"]), (output_sources, e.get("sources", {}))):
             for k, v in part.items():
                 total[k] = total.get(k, 0) + v
-    return output_counts, output_sources, dropped
+    return output_counts, output_sources, dropped, tuple(FileSummary(**e["summary"]) for e in mine)
 
 
 def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock, *, method, window,
@@ -1397,8 +1482,8 @@ def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock
     start_method = _run_todo(job, tally, (out_path, progress_path), sig, lock, workers=workers,
                              scheduler=scheduler, progress=progress, n_files=len(files),
                              start_method=start_method)
-    output_counts, output_sources, dropped = _in_input_order(tally.entries, abs_files, out_path, head, progress_path, sig)
+    output_counts, output_sources, dropped, summaries = _in_input_order(tally.entries, abs_files, out_path, head, progress_path, sig)
     tally.counts.pop(FILE_ERROR, None)
     return BatchSummary(out_path, progress_path, len(files), len(todo), len(files) - len(todo), tuple(tally.errors),
                         tally.rows, tally.counts, time.perf_counter() - t_start, output_counts, workers,
-                        start_method, dropped, output_sources)
+                        start_method, dropped, output_sources, summaries)

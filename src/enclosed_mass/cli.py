@@ -151,6 +151,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--chunk-cycles", type=int, default=10000, help="batch: cycles per estimator call")
     e.add_argument("--no-progress", action="store_true", help="batch: no progress bar")
     e.add_argument("--out", required=True, help="result CSV: one row per cycle")
+    e.add_argument("--per-file", metavar="FILE",
+                   help="summary CSV, one row per input file: file, speed_rpm (batch), cycles, ok, mean_mass_mg, "
+                        "mean_standard_error_mg (of that mean), cov_pct and cov_standard_error_pct (cycle-to-cycle "
+                        "CoV of trapped mass, the estimates' own noise removed), prior_only")
     e.add_argument("--plot", help="PNG of the per-cycle masses with their error bars (one input file)")
     e.add_argument("--report", help="folder for report.md, report.html and figures (one input file)")
 
@@ -501,6 +505,7 @@ def _cmd_estimate(a) -> int:
     if not single:
         return _estimate_batch(a, spec, method, options, read, table, labels)
     speed = a.speed
+    label = labels[a.inputs[0]] if labels else a.inputs[0]
     if table is not None:
         cond = table.get(Path(a.inputs[0]).resolve())
         if cond is None:
@@ -529,6 +534,13 @@ def _cmd_estimate(a) -> int:
         check_pressure_plausibility(data, spec, strict=True)
         result = with_metrics(estimate(data, spec, speed, method=method, options=options), data, spec, speed)
         write_estimates(a.out, result, data.cycle_ids, source=str(a.inputs[0]))
+        if a.per_file:
+            from .batch import file_summary
+            from .io.results_csv import write_per_file
+
+            write_per_file(a.per_file, [file_summary(label, result.statuses, result.masses, result.standard_errors,
+                                                     result.cycle_standard_errors,
+                                                     result.source_counts().get("prior-only", 0))], speed=False)
         if os.path.lexists(batch_record):  # --no-resume over a batch result: its record is stale
             os.unlink(batch_record)
         if a.report:
@@ -557,11 +569,24 @@ def _cmd_estimate(a) -> int:
             print(f"cycle-to-cycle CoV of trapped mass {100 * var.cov:.2f} % +- {100 * var.cov_standard_error:.2f} % "
                   f"(the estimates' own cycle noise removed; as estimated {100 * var.cov_observed:.2f} %)")
         _prior_only_note(sources.get("prior-only", 0))
-    print(f"wrote {a.out}" + (f", {a.plot}" if a.plot else "")
+    print(f"wrote {a.out}" + (f", {a.plot}" if a.plot else "") + (f", {a.per_file}" if a.per_file else "")
           + (f", {Path(a.report) / 'report.md'} and report.html" if a.report else ""))
     print(f"enclosed-mass estimate: 1 file, {data.n_cycles} cycles: {_status_line(counts)}"
           + ("" if ok.any() else "; nothing estimated"), file=sys.stderr)
     return 0 if ok.any() else 1
+
+
+_PER_FILE_LINES = 20  # a batch of at most this many files prints its per-file table
+
+
+def _print_per_file(summaries) -> None:
+    """The per-file summaries as a short table (mg, %)."""
+    width = max([4] + [len(s.file) for s in summaries])
+    print(f"  {'file':{width}s}  ok/cycles  mean mass [mg]  SE of mean [mg]  CoV [%]")
+    for s in summaries:
+        cov = f"{100 * s.cov:.2f} +- {100 * s.cov_standard_error:.2f}" if math.isfinite(s.cov) else "-"
+        print(f"  {s.file:{width}s}  {f'{s.ok}/{s.cycles}':>9s}  {1e6 * s.mean:14.2f}  {1e6 * s.standard_error:15.2f}"
+              f"  {cov}")
 
 
 def _estimate_batch(a, spec, method, options, read, table=None, labels=None) -> int:
@@ -577,12 +602,18 @@ def _estimate_batch(a, spec, method, options, read, table=None, labels=None) -> 
     s = run_batch(a.inputs, spec, a.speed, a.out, method=method, window=options.window, workers=workers,
                   scheduler=a.scheduler, resume=a.resume, progress=not a.no_progress, read_options=read,
                   estimate_options=options, chunk_cycles=a.chunk_cycles, reword=_cli_words, conditions=table,
-                  exclude=[a.conditions] if a.conditions else [], labels=labels)
+                  exclude=[f for f in (a.conditions, a.per_file) if f], labels=labels)
     for f, msg in s.file_errors:
         print(f"  file_error {f}: {msg}")
     if s.dropped:
         print(f"  removed the rows of {len(s.dropped)} file(s) no longer among the inputs: {', '.join(s.dropped)}")
-    print(f"wrote {s.out_path} (resume log {s.progress_path})")
+    if len(s.file_summaries) <= _PER_FILE_LINES:
+        _print_per_file(s.file_summaries)
+    if a.per_file:
+        from .io.results_csv import write_per_file
+
+        write_per_file(a.per_file, s.file_summaries)
+    print(f"wrote {s.out_path} (resume log {s.progress_path})" + (f", {a.per_file}" if a.per_file else ""))
     estimated = s.output_counts.get("ok", 0) > 0
     prior_only = s.output_sources.get("prior-only", 0)
     if prior_only:
@@ -876,7 +907,7 @@ def main(argv=None) -> int:
 
 
 # files each command writes, and reads besides an engine file, by flag
-_WRITES = {"simulate": ("out", "plot", "summary"), "calibrate": ("out", "plot"), "estimate": ("out", "plot"),
+_WRITES = {"simulate": ("out", "plot", "summary"), "calibrate": ("out", "plot"), "estimate": ("out", "plot", "per_file"),
            "calibrate-reference": ("out",), "tdc": ("out",), "engine-template": ("out",), "engines": ("out",)}
 _READS = {"estimate": ("inputs", "conditions"), "calibrate-reference": ("points",), "tdc": ("motored",)}
 # report folders by flag, and the names their writers replace there
@@ -902,13 +933,21 @@ def _check_outputs(a) -> None:
         inputs += value if isinstance(value, list) else [value] if value else []
     if os.path.isfile(getattr(a, "engine", None) or ""):
         inputs.append(a.engine)
-    outs = [(f"--{name}", getattr(a, name)) for name in _WRITES.get(a.command, ()) if getattr(a, name)]
+    outs = [(f"--{name.replace('_', '-')}", getattr(a, name)) for name in _WRITES.get(a.command, ())
+            if getattr(a, name)]
     if a.command == "calibrate" and not a.plot:  # its default, next to --out
         outs.append(("--plot", str(Path(a.out).with_suffix(".png"))))
+    if a.command == "estimate":  # the files a batch writes beside --out
+        from .batch import progress_path_of
+        from .output_files import lock_path_of
+
+        beside = [("--out progress", progress_path_of(a.out)), ("--out lock", lock_path_of(a.out))]
+    else:
+        beside = []
     for i, (flag, path) in enumerate(outs):
         check_output_target(path, flag)
         refuse_inputs_as_output([path], inputs, flag=flag)
-        for other, earlier in outs[:i]:
+        for other, earlier in outs[:i] + (beside if i else []):
             if os.path.realpath(path) == os.path.realpath(earlier):
                 raise ValueError(f"{flag} {path} is also the {other} file: each output needs its own file")
     if a.command == "demo":

@@ -15,7 +15,8 @@ from pathlib import Path
 from ..estimators.base import CYCLE_COLUMNS
 
 __all__ = ["RESULT_COLUMNS", "TEXT_COLUMNS", "EDGE_UNITS", "METRIC_UNITS", "METRIC_FILE_COLUMNS", "edge_rows", "estimate_rows",
-           "file_columns", "write_estimates", "results_dataframe", "read_results", "spreadsheet_text"]
+           "file_columns", "write_estimates", "results_dataframe", "read_results", "spreadsheet_text",
+           "PER_FILE_COLUMNS", "per_file_rows", "write_per_file"]
 
 FORMULA_PREFIXES = ("=", "+", "-", "@", "\t", "\r")
 """First characters that make a spreadsheet read a CSV cell as a formula."""
@@ -133,6 +134,36 @@ def write_estimates(path, result, cycle_ids=None, source: str = "") -> Path:
                 for row in estimate_rows(result, cycle_ids))
     atomic_write_bytes(path, buf.getvalue().encode("utf-8"))
     return Path(path)
+
+
+PER_FILE_COLUMNS = ("file", "speed_rpm", "cycles", "ok", "mean_mass_mg", "mean_standard_error_mg", "cov_pct",
+                    "cov_standard_error_pct", "prior_only")
+"""Columns of ``estimate --per-file`` (``speed_rpm`` in a batch only): one row per input file, from
+:class:`~enclosed_mass.batch.FileSummary`."""
+
+
+def per_file_rows(summaries, speed=True) -> list[dict]:
+    """One dict per :class:`~enclosed_mass.batch.FileSummary` in edge units (mg, %), numbers as
+    written (``speed``: with the ``speed_rpm`` column)."""
+    return [{k: v for k, v in (("file", s.file), ("speed_rpm", _fmt(s.speed_rpm)), ("cycles", s.cycles),
+                               ("ok", s.ok), ("mean_mass_mg", _fmt(s.mean * 1e6)),
+                               ("mean_standard_error_mg", _fmt(s.standard_error * 1e6)),
+                               ("cov_pct", _fmt(s.cov * 100)), ("cov_standard_error_pct", _fmt(s.cov_standard_error * 100)),
+                               ("prior_only", s.prior_only)) if speed or k != "speed_rpm"}
+            for s in summaries]
+
+
+def write_per_file(path, summaries, speed=True, flag="--per-file") -> Path:
+    """Write the per-file summary CSV (:data:`PER_FILE_COLUMNS`; ``\n`` line ends), atomically
+    (:func:`~enclosed_mass.output_files.atomic_write_bytes`)."""
+    from ..output_files import atomic_write_bytes
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=[c for c in PER_FILE_COLUMNS if speed or c != "speed_rpm"],
+                       lineterminator="\n")
+    w.writeheader()
+    w.writerows({**row, "file": spreadsheet_text(row["file"])} for row in per_file_rows(summaries, speed))
+    return atomic_write_bytes(path, buf.getvalue().encode("utf-8"), flag)
 
 
 def _pandas():
