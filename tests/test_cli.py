@@ -132,18 +132,23 @@ def test_reproduce_command_with_the_compression_phase_engine(tmp_path):
     assert -10.0 < compression["case2"] < -2.0
 
 
-def test_estimate_batch_resumes(tmp_path):
+def _bench_folder(folder, cycles):
+    """``folder`` with run0.csv, run1.csv (3000 rpm, 6 bar, ``cycles`` noisy cycles) and an unreadable broken.csv."""
     import math
 
     from enclosed_mass.models import virtual_engine as E
     from enclosed_mass.models.description import load_engine
 
     trace, _ = E.solve_operating_point(load_engine(), 3000.0, 6e5, resolution=math.radians(0.5))
-    folder = tmp_path / "bench"
     folder.mkdir()
     for i in range(2):
-        _long_csv(folder / f"run{i}.csv", trace, cycles=2, seed=i)
+        _long_csv(folder / f"run{i}.csv", trace, cycles=cycles, seed=i)
     (folder / "broken.csv").write_text("crank_angle_deg,pressure_bar\n0,1\n")
+    return folder
+
+
+def test_estimate_batch_resumes(tmp_path):
+    folder = _bench_folder(tmp_path / "bench", cycles=2)
     out = tmp_path / "all.csv"
     args = ["estimate", str(folder), "--speed", "3000", "--method", "ideal-gas-ivc", "--out", str(out), "--no-progress"]
     assert main(args) == 0
@@ -275,15 +280,8 @@ def test_estimate_per_file_summary(tmp_path, capsys):
 
     from enclosed_mass.batch import file_summary
     from enclosed_mass.cyclic_variation import mass_variation
-    from enclosed_mass.models import virtual_engine as E
-    from enclosed_mass.models.description import load_engine
 
-    trace, _ = E.solve_operating_point(load_engine(), 3000.0, 6e5, resolution=math.radians(0.5))
-    folder = tmp_path / "map"
-    folder.mkdir()
-    for i in range(2):
-        _long_csv(folder / f"run{i}.csv", trace, cycles=4, seed=i)
-    (folder / "broken.csv").write_text("crank_angle_deg,pressure_bar\n0,1\n")
+    folder = _bench_folder(tmp_path / "map", cycles=4)
     out, per_file = tmp_path / "all.csv", folder / "points.csv"  # inside the folder: never an input
     args = ["estimate", str(folder), "--speed", "3000", "--out", str(out), "--per-file", str(per_file),
             "--no-progress"]
