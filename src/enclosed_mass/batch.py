@@ -29,7 +29,8 @@ Incremental output and resume
     that a kill loses at most the files in flight. A progress file ``<out_path>.progress``
     (JSON lines) records the run settings and, per block, the input's key -- absolute
     path, size [bytes] and BLAKE2b digest of its bytes -- the block's byte range, digest
-    and row counts per status (and of the ok rows per source of their estimate). With ``resume=True`` a re-run checks every recorded block
+    and row counts per status (and of the ok rows per source of their estimate), and the file's
+    :class:`FileSummary`. With ``resume=True`` a re-run checks every recorded block
     against the output (an output edited since is an error, never silently reused),
     removes a block an interruption left half-written, skips inputs whose content is
     unchanged, re-runs the changed ones and, at the end, puts the blocks in input order
@@ -87,7 +88,7 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -96,7 +97,7 @@ from .io.results_csv import METRIC_FILE_COLUMNS, RESULT_COLUMNS, TEXT_COLUMNS, s
 from .output_files import (OutputLock, atomic_writer, check_output_target, file_kind, lock_path_of,
                            nofollow_opener, refuse_inputs_as_output)
 
-__all__ = ["BATCH_COLUMNS", "BatchInterrupted", "BatchSummary", "expand_inputs", "run_batch",
+__all__ = ["BATCH_COLUMNS", "BatchInterrupted", "BatchSummary", "FileSummary", "file_summary", "expand_inputs", "run_batch",
            "estimate_file_rows", "estimate_chunks", "usable_cores", "dask_thread_budget",
            "progress_path_of"]
 
@@ -105,7 +106,7 @@ BATCH_COLUMNS = ("file",) + RESULT_COLUMNS + METRIC_FILE_COLUMNS
 
 FILE_ERROR = "file_error"
 _PROGRESS_SUFFIX = ".progress"
-_PROGRESS_VERSION = 4  # 3: the cycle_standard_error_mg column; 4: the metric columns
+_PROGRESS_VERSION = 5  # 3: the cycle_standard_error_mg column; 4: the metric columns; 5: per-file summaries
 _GLOB_CHARS = "*?["
 _HASH_CHUNK = 1 << 20
 _ESTIMATE_LOCK = threading.Lock()  # numba's workqueue layer is not thread-safe
@@ -168,6 +169,9 @@ class BatchSummary:
     dropped : tuple of str
         Files whose rows a resume removed from the output: no longer among the inputs
         (removed or renamed since).
+    file_summaries : tuple of FileSummary
+        One per input, in input order, also of the files already complete (from their
+        progress records).
     """
 
     out_path: Path
@@ -184,6 +188,78 @@ class BatchSummary:
     executor: str = "serial"
     dropped: tuple = ()
     output_sources: dict = field(default_factory=dict)
+    file_summaries: tuple = ()
+
+
+@dataclass(frozen=True)
+class FileSummary:
+    """One input file of a run: its point mean and cycle-to-cycle variation.
+
+    Attributes
+    ----------
+    file : str, the file as its rows name it
+    cycles : int [-], cycle rows (0 for a file_error)
+    ok : int [-], ok rows
+    mean : float [kg], random-effects mean of the ok cycles
+        (:func:`~enclosed_mass.cyclic_variation.mass_variation`; NaN without ok cycles)
+    standard_error : float [kg], of that mean: the error common to the cycles (mean over the ok
+        cycles of ``sqrt(standard_error^2 - cycle_standard_error^2)``) does not average down, the
+        independent one does (RMS ``cycle_standard_error / sqrt(ok)``), in quadrature
+    cov : float [-], cycle-to-cycle CoV of trapped mass, the estimates' own noise removed (NaN
+        for fewer than 3 ok cycles)
+    cov_standard_error : float [-]
+    prior_only : int [-], ok cycles whose estimate is the prior only
+    speed_rpm : float [rpm], the speed the file was estimated at (NaN: not recorded)
+    """
+
+    file: str
+    cycles: int
+    ok: int
+    mean: float
+    standard_error: float
+    cov: float
+    cov_standard_error: float
+    prior_only: int = 0
+    speed_rpm: float = math.nan
+
+
+def file_summary(file, statuses, masses, standard_errors, cycle_standard_errors, prior_only=0,
+                 speed_rpm=math.nan) -> FileSummary:
+    """The :class:`FileSummary` of one file's cycles.
+
+    Parameters
+    ----------
+    file : str
+    statuses : sequence of str, per cycle
+    masses, standard_errors, cycle_standard_errors : arrays (cycles,) [kg] (NaN independent part:
+        taken as 0, the whole error common)
+    prior_only : int [-]
+    speed_rpm : float [rpm]
+    """
+    from .cyclic_variation import mass_variation
+
+    ok = np.asarray(statuses, dtype=object) == "ok"
+    m, se, cse = (np.asarray(x, dtype=float)[ok] for x in (masses, standard_errors, cycle_standard_errors))
+    n = int(ok.sum())
+    if n == 0:
+        return FileSummary(str(file), len(ok), 0, math.nan, math.nan, math.nan, math.nan, int(prior_only),
+                           float(speed_rpm))
+    var = mass_variation(m, cse)
+    cse = np.where(np.isfinite(cse), cse, 0.0)
+    common = float(np.mean(np.sqrt(np.maximum(se**2 - cse**2, 0.0))))
+    independent = math.sqrt(float(np.mean(cse**2)) / n)
+    return FileSummary(str(file), len(ok), n, var.mean, math.hypot(common, independent), var.cov,
+                       var.cov_standard_error, int(prior_only), float(speed_rpm))
+
+
+def _block_summary(file, text, sources, speed_rpm) -> FileSummary:
+    """The :class:`FileSummary` of a file's block of CSV rows (mg in the text)."""
+    col = {c: k for k, c in enumerate(BATCH_COLUMNS)}
+    rows = [r for r in csv.reader(io.StringIO(text)) if r[col["status"]] != FILE_ERROR]
+    kg = [[float(r[col[c]]) * 1e-6 for r in rows]
+          for c in ("mass_mg", "standard_error_mg", "cycle_standard_error_mg")]
+    return file_summary(file, [r[col["status"]] for r in rows], *kg, prior_only=sources.get("prior-only", 0),
+                        speed_rpm=speed_rpm)
 
 
 def progress_path_of(out_path) -> Path:
@@ -564,13 +640,13 @@ def _task(args):
     only; the pool sets it once per worker) is the numba thread budget of the thread that
     runs the task (numba's setting is per thread).
     """
-    index, path, spec, speed_rpm, method, window, ropts, eopts, chunk, threads, cond = args
+    index, path, spec, speed_rpm, method, window, ropts, eopts, chunk, threads, cond, label = args
     if threads is not None:
         _set_numba_threads(threads)
     key = _content_key(path)
     return (index, key, *estimate_file_rows(path, spec, speed_rpm, method=method, window=window,
                                             read_options=ropts, estimate_options=eopts,
-                                            chunk_cycles=chunk, conditions=cond))
+                                            chunk_cycles=chunk, conditions=cond, file_label=label))
 
 
 def _die_with_parent(parent_pid):
@@ -655,7 +731,7 @@ def _noop():
 
 
 # ------------------------------------------------------------------------ progress file
-def _settings(spec, speed_rpm, method, window, read_options, estimate_options, conditions=None):
+def _settings(spec, speed_rpm, method, window, read_options, estimate_options, conditions=None, labels=None):
     out = {
         "method": method,
         "window": repr(window),
@@ -666,6 +742,8 @@ def _settings(spec, speed_rpm, method, window, read_options, estimate_options, c
     }
     if conditions:
         out["conditions"] = repr(sorted((str(k), repr(v)) for k, v in conditions.items()))
+    if labels:  # the rows' file column
+        out["labels"] = repr(sorted(labels.items()))
     return out
 
 
@@ -1009,7 +1087,7 @@ class _Signals:
 def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compression",
               workers=1, scheduler=None, resume=True, progress=True, read_options=None,
               estimate_options=None, chunk_cycles=10000, reword=None, conditions=None,
-              start_method=None) -> BatchSummary:
+              start_method=None, exclude=(), labels=None) -> BatchSummary:
     """Estimate every cycle of many files into one CSV, incrementally and resumably.
 
     Parameters
@@ -1055,6 +1133,12 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
     start_method : "fork", "spawn" or None
         How the pool's workers start; None: forked where that is safe, else spawned
         (:func:`_start_method`). The results are the same either way.
+    exclude : sequence of str or Path
+        Files never taken from folders or globs, as ``out_path`` and its progress file are not:
+        the run's other files (the conditions table, a per-file summary).
+    labels : mapping or None
+        {input as given: its ``file`` column}, for inputs whose rows name them otherwise than
+        by their path (e.g. as a conditions table writes them); default the input as given.
 
     Returns
     -------
@@ -1105,19 +1189,22 @@ def run_batch(inputs, spec, speed_rpm, out_path, *, method="mle", window="compre
     # a folder holding the output lists it: skip it there when it is a batch output of
     # ours (it has its progress file), otherwise it is an input and refused below
     ours = [out_path] if progress_path.exists() else []
-    files = expand_inputs(inputs, exclude=[*ours, progress_path, lock_path])
+    files = expand_inputs(inputs, exclude=[*ours, progress_path, lock_path, *exclude])
     refuse_inputs_as_output([out_path, progress_path, lock_path], files, flag="out_path")
     if scheduler is not None:
         _check_scheduler(scheduler)
     if conditions is not None:
         conditions = _conditions_of(files, conditions, speed)
-    settings = _settings(spec, speed, method, window, read_options, estimate_options, conditions)
+    if labels is not None:
+        labels = {f: str(labels[f]) for f in files if f in labels}
+    settings = _settings(spec, speed, method, window, read_options, estimate_options, conditions, labels)
     with OutputLock(out_path) as lock, _Signals(out_path) as sig:
         return _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock,
                            method=method, window=window, workers=workers, scheduler=scheduler,
                            resume=resume, progress=progress, read_options=read_options,
                            estimate_options=estimate_options, chunk_cycles=chunk_cycles,
-                           t_start=t_start, reword=reword, conditions=conditions, start_method=start_method)
+                           t_start=t_start, reword=reword, conditions=conditions, start_method=start_method,
+                           labels=labels)
 
 
 def _conditions_of(files, conditions, speed):
@@ -1173,12 +1260,24 @@ class _Job:
     chunk_cycles: int
     conditions: dict | None
     reword: object
+    labels: dict | None = None
+
+    def speed_of(self, idx) -> float:
+        """The speed [rpm] file ``idx`` of ``todo`` is estimated at (its conditions', else the run's)."""
+        c = None if self.conditions is None else self.conditions[self.todo[idx]]
+        speed = c.speed_rpm if c is not None and math.isfinite(c.speed_rpm) else self.speed
+        return math.nan if speed is None else float(speed)
+
+    def label(self, idx) -> str:
+        """The ``file`` column of file ``idx`` of ``todo``."""
+        f = self.todo[idx]
+        return f if self.labels is None else self.labels.get(f, f)
 
     def args(self, idx, threads):
         """The arguments of :func:`_task` for file ``idx`` of ``todo``."""
         f = self.todo[idx]
         return (idx, f, self.spec, self.speed, self.method, self.window, self.read_options, self.estimate_options,
-                self.chunk_cycles, threads, None if self.conditions is None else self.conditions[f])
+                self.chunk_cycles, threads, None if self.conditions is None else self.conditions[f], self.label(idx))
 
 
 @dataclass
@@ -1210,7 +1309,7 @@ class _BlockWriter:
 
     def write(self, result):
         idx, key, text, c, err, sources = result
-        file = self.job.todo[idx]
+        file = self.job.label(idx)
         if err and self.job.reword is not None:
             text, c, err, sources = _error_block(file, self.job.method, self.job.reword(err))
         data = text.encode("utf-8")
@@ -1218,6 +1317,8 @@ class _BlockWriter:
                  "hash": _digest(data), "counts": c, "status": FILE_ERROR if err else "ok"}
         if sources:
             entry["sources"] = sources
+        # from the rows as written (in memory): a resume takes it from the progress record
+        entry["summary"] = asdict(_block_summary(file, text, sources, self.job.speed_of(idx)))
         self.sig.enter()  # a signal now waits until the block and its record are on disk
         try:
             for fh, payload in ((self.out, data), (self.prog, json.dumps(entry) + "\n")):
@@ -1282,7 +1383,7 @@ def _collect(ex, job, ready, in_flight, tries):
                 in_flight[ex.submit(_task, job.args(idx, ex.task_threads))] = (idx, ex.generation)
             else:
                 ready[idx] = (idx, _content_key(job.todo[idx]), *_error_block(
-                    job.todo[idx], job.method,
+                    job.label(idx), job.method,
                     f"worker failed ({type(exc).__name__}: {exc}); out of memory or a crash?"))
 
 
@@ -1345,7 +1446,8 @@ def _run_todo(job, tally, paths, sig, lock, *, workers, scheduler, progress, n_f
 
 
 def _in_input_order(entries, abs_files, out_path, head, progress_path, sig):
-    """(rows per status of the inputs, their ok rows per source, dropped files): the blocks put in input order (a resume
+    """(rows per status of the inputs, their ok rows per source, dropped files, their
+    :class:`FileSummary` s): the blocks put in input order (a resume
     after a change appended at the end), and only of the inputs named now (a removed or
     renamed file's rows would stay, or come twice)."""
     rank = {a: k for k, a in enumerate(abs_files)}
@@ -1362,25 +1464,26 @@ def _in_input_order(entries, abs_files, out_path, head, progress_path, sig):
         for total, part in ((output_counts, e["counts"]), (output_sources, e.get("sources", {}))):
             for k, v in part.items():
                 total[k] = total.get(k, 0) + v
-    return output_counts, output_sources, dropped
+    return output_counts, output_sources, dropped, tuple(FileSummary(**e["summary"]) for e in mine)
 
 
 def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock, *, method, window,
                 workers, scheduler, resume, progress, read_options, estimate_options,
-                chunk_cycles, t_start, reword, conditions=None, start_method=None):
+                chunk_cycles, t_start, reword, conditions=None, start_method=None, labels=None):
     """:func:`run_batch` with its arguments checked and the output locked: open or resume the
     output, estimate the files to do, put the blocks in input order."""
     out_path.parent.mkdir(parents=True, exist_ok=True)
     abs_files = [os.path.abspath(f) for f in files]
     head, entries, done = _open_output(files, abs_files, out_path, progress_path, settings, resume)
     todo = [f for f, a in zip(files, abs_files) if a not in done]
-    job = _Job(todo, spec, speed, method, window, read_options, estimate_options, chunk_cycles, conditions, reword)
+    job = _Job(todo, spec, speed, method, window, read_options, estimate_options, chunk_cycles, conditions, reword,
+               labels)
     tally = _Tally(entries)
     start_method = _run_todo(job, tally, (out_path, progress_path), sig, lock, workers=workers,
                              scheduler=scheduler, progress=progress, n_files=len(files),
                              start_method=start_method)
-    output_counts, output_sources, dropped = _in_input_order(tally.entries, abs_files, out_path, head, progress_path, sig)
+    output_counts, output_sources, dropped, summaries = _in_input_order(tally.entries, abs_files, out_path, head, progress_path, sig)
     tally.counts.pop(FILE_ERROR, None)
     return BatchSummary(out_path, progress_path, len(files), len(todo), len(files) - len(todo), tuple(tally.errors),
                         tally.rows, tally.counts, time.perf_counter() - t_start, output_counts, workers,
-                        start_method, dropped, output_sources)
+                        start_method, dropped, output_sources, summaries)
