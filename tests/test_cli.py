@@ -300,7 +300,7 @@ def test_estimate_per_file_summary(tmp_path, capsys):
     expected = math.hypot(np.mean(np.sqrt(se**2 - cse**2)), math.sqrt(np.mean(cse**2) / 4))
     row = table[1]
     assert (row["speed_rpm"], row["cycles"], row["ok"], row["prior_only"]) == ("3000.0", "4", "4", "0")
-    assert float(row["mean_mass_mg"]) == pytest.approx(var.mean, rel=1e-12)
+    assert float(row["mean_mass_mg"]) == pytest.approx(np.mean(m), rel=1e-12)  # the plain mean, as the run summary
     assert float(row["mean_standard_error_mg"]) == pytest.approx(expected, rel=1e-12)
     assert expected < np.mean(se) and expected > np.mean(np.sqrt(se**2 - cse**2))  # common part stays
     assert float(row["cov_pct"]) == pytest.approx(100 * var.cov, abs=1e-9)

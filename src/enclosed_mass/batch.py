@@ -200,8 +200,8 @@ class FileSummary:
     file : str, the file as its rows name it
     cycles : int [-], cycle rows (0 for a file_error)
     ok : int [-], ok rows
-    mean : float [kg], random-effects mean of the ok cycles
-        (:func:`~enclosed_mass.cyclic_variation.mass_variation`; NaN without ok cycles)
+    mean : float [kg], mean of the ok cycles, as the run summary and the report give it (NaN
+        without ok cycles)
     standard_error : float [kg], of that mean: the error common to the cycles (mean over the ok
         cycles of ``sqrt(standard_error^2 - cycle_standard_error^2)``) does not average down, the
         independent one does (RMS ``cycle_standard_error / sqrt(ok)``), in quadrature
@@ -248,7 +248,7 @@ def file_summary(file, statuses, masses, standard_errors, cycle_standard_errors,
     cse = np.where(np.isfinite(cse), cse, 0.0)
     common = float(np.mean(np.sqrt(np.maximum(se**2 - cse**2, 0.0))))
     independent = math.sqrt(float(np.mean(cse**2)) / n)
-    return FileSummary(str(file), len(ok), n, var.mean, math.hypot(common, independent), var.cov,
+    return FileSummary(str(file), len(ok), n, float(m.mean()), math.hypot(common, independent), var.cov,
                        var.cov_standard_error, int(prior_only), float(speed_rpm))
 
 
