@@ -57,3 +57,24 @@ def test_metrics_are_those_of_the_corrected_data(trace):
     low = analysis.estimate((theta, p - 0.3e5), pegged, 2500.0).metrics
     np.testing.assert_allclose(high.pmax, low.pmax, rtol=1e-9)
     np.testing.assert_allclose(high.mfb50, low.mfb50, atol=1e-9)
+
+
+def test_a_corrupt_cycle_has_no_combustion_figures(trace):
+    """A cycle the reader flags (a 500 bar spike) is bad_input with NaN IMEP, peak and MFB, not
+    the figures of the corrupt trace (a 10 x cycle's IMEP read 59.85 bar); the others keep theirs."""
+    from enclosed_mass.io import PressureData
+
+    spec, theta, p = trace
+    q = p.copy()
+    q[1, theta.size // 2] = 500e5
+    res = analysis.estimate(PressureData(theta, q, np.arange(1, 4)), spec, 2500.0)
+    assert res.statuses[1] == "bad_input"
+    mt = res.metrics
+    for name in ("imep_gross", "imep_net", "pmax", "pmax_angle", "mfb10", "mfb50", "mfb90"):
+        assert np.isnan(getattr(mt, name)[1]) and np.isfinite(getattr(mt, name)[[0, 2]]).all(), name
+
+
+def test_a_noise_std_in_bar_is_refused_naming_the_unit(trace):
+    spec, theta, p = trace
+    with pytest.raises(ValueError, match=r"sigma = 0.05 is not accepted: a noise std in Pa"):
+        analysis.estimate((theta, p), spec, 2500.0, sigma=0.05)

@@ -36,3 +36,16 @@ def test_estimates_with_a_failed_cycle(case, paper_engine, tmp_path):
     res = estimate((trace.theta, p), paper_engine, 3000.0, method="ideal-gas-ivc")
     assert list(res.statuses) == ["ok", "bad_input"]
     assert _png(plots.plot_estimates(res, [1, 2], tmp_path / "e.png"))
+    assert _png(plots.plot_estimates(res, None, tmp_path / "n.png"))  # numbered as the result numbers them
+
+
+def test_importing_the_plots_never_changes_the_users_backend():
+    """Figures are made outside pyplot: a notebook's or a GUI's backend stays (the module used to
+    switch every process to Agg on import)."""
+    import subprocess
+    import sys
+
+    code = ("import matplotlib; matplotlib.use('svg'); import enclosed_mass.plots, "
+            "enclosed_mass.studies.measured_report, enclosed_mass.studies.figures; print(matplotlib.get_backend())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "svg"

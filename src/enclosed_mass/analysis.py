@@ -55,7 +55,7 @@ def result_metrics(result, theta, pressure, spec, speed_rpm):
     estimators saw them (the engine file's ``[indicating]`` TDC offset and intake pegging
     applied, :func:`enclosed_mass.io.conditions.prepare_pressure`), with each cycle's fitted
     pegging offset (``diagnostics["offset"]`` [Pa], else none) removed and its mass [kg] (NaN
-    where the cycle has none) setting its wall heat.
+    where the cycle has none) setting its wall heat; NaN for a ``bad_input`` cycle (corrupt data).
     """
     from .combustion_metrics import cycle_metrics
     from .io.conditions import prepare_pressure
@@ -69,7 +69,14 @@ def result_metrics(result, theta, pressure, spec, speed_rpm):
         return float(v) if isinstance(v, (int, float)) and math.isfinite(v) else math.nan
 
     offsets = np.array([diag(c, "offset") for c in result.cycles])
-    return cycle_metrics(theta, pressure, spec, offset=offsets, mass=result.masses, speed_rpm=speed_rpm)
+    metrics = cycle_metrics(theta, pressure, spec, offset=offsets, mass=result.masses, speed_rpm=speed_rpm)
+    # a cycle the reader or the window check found corrupt (a spike, a unit error, a gap in the
+    # window) has no figures either: its IMEP would be the spike's
+    bad = np.array([c.status == "bad_input" for c in result.cycles])
+    if not bad.any():
+        return metrics
+    return dataclasses.replace(metrics, **{f.name: np.where(bad, np.nan, getattr(metrics, f.name))
+                                           for f in dataclasses.fields(metrics)})
 
 
 def estimate(data, engine="paper-si-1.2", speed_rpm: float | None = None, *, method: str | None = None,

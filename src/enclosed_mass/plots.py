@@ -2,23 +2,40 @@
 figures of the studies are in :mod:`enclosed_mass.studies.figures`. Every function takes
 results (SI) and writes a PNG; edge units on the axes.
 
-Matplotlib's non-interactive Agg backend is used so that figures render on machines
-without a display.
+Figures are made without pyplot (:func:`new_figure`), so they render on machines without a
+display and importing this module never changes the user's matplotlib backend.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from .physics.angles import DEG_PER_RAD
 
-from .physics.angles import DEG_PER_RAD  # noqa: E402
+__all__ = ["plot_cycle", "plot_calibration", "plot_estimates", "save_figure", "new_figure"]
 
-__all__ = ["plot_cycle", "plot_calibration", "plot_estimates", "save_figure"]
+
+def new_figure(nrows: int = 1, ncols: int = 1, *, figsize=None, constrained_layout: bool = False, **subplots):
+    """A figure and its axes, as ``matplotlib.pyplot.subplots`` makes them, but outside pyplot:
+    no window, no backend switch, freed when unreferenced (:func:`save_figure` writes it).
+
+    Parameters
+    ----------
+    nrows, ncols : int
+    figsize : (float, float) [in], optional
+    constrained_layout : bool
+    **subplots : further arguments of :meth:`matplotlib.figure.Figure.subplots` (``squeeze``,
+        ``sharex``, ``gridspec_kw``, ...)
+
+    Returns
+    -------
+    (Figure, Axes or array of Axes)
+    """
+    fig = Figure(figsize=figsize, layout="constrained" if constrained_layout else None)
+    return fig, fig.subplots(nrows, ncols, **subplots)
 
 
 def _mark_events(ax, summary):
@@ -44,7 +61,7 @@ def plot_cycle(trace, summary, path, title: str | None = None) -> Path:
     Path
     """
     deg = trace.theta * DEG_PER_RAD
-    fig, axes = plt.subplots(2, 2, figsize=(10, 7), constrained_layout=True)
+    fig, axes = new_figure(2, 2, figsize=(10, 7), constrained_layout=True)
     ax = axes[0, 0]
     ax.plot(deg, trace.pressure * 1e-5, color="k")
     ax.set(xlabel="crank angle [deg, firing TDC = 0]", ylabel="pressure [bar]", xlim=(-360, 360))
@@ -83,7 +100,7 @@ def plot_calibration(calibration, path) -> Path:
     Path
     """
     pts = calibration.points
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5), constrained_layout=True)
+    fig, (ax1, ax2) = new_figure(1, 2, figsize=(11, 4.5), constrained_layout=True)
     # (a) the extreme points of the map: lowest and highest error
     order = sorted(pts, key=lambda p: p.error)
     for p, color in ((order[0], "tab:blue"), (order[-1], "tab:red")):
@@ -130,11 +147,8 @@ def save_figure(fig, path, dpi=130) -> Path:
     fmt = path.suffix[1:].lower()
     if fmt not in fig.canvas.get_supported_filetypes():
         fmt = "png"
-    try:
-        with atomic_writer(path, "figure") as f:
-            fig.savefig(f, dpi=dpi, format=fmt)
-    finally:
-        plt.close(fig)
+    with atomic_writer(path, "figure") as f:
+        fig.savefig(f, dpi=dpi, format=fmt)
     return path
 
 
@@ -144,7 +158,7 @@ def plot_estimates(result, cycle_ids, path, title: str | None = None) -> Path:
     Parameters
     ----------
     result : estimators.EstimateResult
-    cycle_ids : sequence of int
+    cycle_ids : sequence of int, or None for ``result.cycle_numbers``
     path : str or Path, PNG to write
     title : str, optional
 
@@ -152,11 +166,11 @@ def plot_estimates(result, cycle_ids, path, title: str | None = None) -> Path:
     -------
     Path
     """
-    ids = np.asarray(cycle_ids)
+    ids = np.asarray(result.cycle_numbers if cycle_ids is None else cycle_ids)
     m = result.masses * 1e6
     se = result.standard_errors * 1e6
     ok = result.ok
-    fig, ax = plt.subplots(figsize=(9, 4.5), constrained_layout=True)
+    fig, ax = new_figure(figsize=(9, 4.5), constrained_layout=True)
     yerr = np.where(np.isfinite(se), 1.96 * se, 0.0)
     ax.errorbar(ids[ok], m[ok], yerr=yerr[ok], fmt="o", ms=3, capsize=2, color="tab:blue",
                 label="estimate, 95 % interval" if np.isfinite(se[ok]).any() else "estimate")
@@ -165,10 +179,11 @@ def plot_estimates(result, cycle_ids, path, title: str | None = None) -> Path:
         ax.axhline(mean, color="k", lw=0.8, ls="--", label=f"mean {mean:.2f} mg")
     bad = ~ok
     if bad.any():
-        y0 = np.nanmin(m[ok]) if ok.any() else 0.0
+        # on the axis' floor, below every estimate, with a status of their own: no mass
         for status in sorted(set(result.statuses[bad])):
             sel = bad & (result.statuses == status)
-            ax.plot(ids[sel], np.full(sel.sum(), y0), "x", color="tab:red", label=f"{status} ({sel.sum()})")
+            ax.plot(ids[sel], np.zeros(sel.sum()), "x", color="tab:red", clip_on=False,
+                    transform=ax.get_xaxis_transform(), label=f"{status} ({sel.sum()}, no mass)")
     ax.set(xlabel="cycle", ylabel="trapped mass [mg]", title=title or f"trapped mass per cycle ({result.method})")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)

@@ -403,7 +403,7 @@ def window_indices(theta, start, end, dth):
         raise ValueError(
             f"the data covers {np.degrees(theta[0]):.4g}..{np.degrees(theta[-1]):.4g} deg but "
             f"the window needs {np.degrees(start):.4g}..{np.degrees(end):.4g} deg "
-            "(firing TDC at 0): window not covered"
+            "(firing TDC at 0; a window is given in rad): window not covered"
         )
     i0 = int(np.searchsorted(theta, start - tol, side="left"))
     i1 = int(np.searchsorted(theta, end + tol, side="right")) - 1

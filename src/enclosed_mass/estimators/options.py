@@ -45,8 +45,9 @@ RESIDUAL_FRACTION_RANGE = (0.0, 0.5)
 TEMPERATURE_STD_RANGE = (0.0, 1000.0)
 """Accepted std of the IVC-temperature prior [K], (0, 1000]: wider than the plausible band
 itself is no prior at all (give None for that)."""
-SIGMA_RANGE = (0.0, 10e5)
-"""Accepted pressure-noise std [Pa], (0, 10 bar]."""
+SIGMA_RANGE = (1.0, 10e5)
+"""Accepted pressure-noise std [Pa], [1 Pa, 10 bar]: no sensor chain is quieter than 1 Pa, so a
+smaller value is a std in bar (0.05 for 0.05 bar) given where Pa are expected."""
 LAMBDA_RANGE = (0.0, 1e8)
 """Accepted high-gain observer gain [1/s], (0, 1e8]: above any gain a sampled trace allows
 (h * lambda <= 0.5 needs h < 5 ns)."""
@@ -372,6 +373,9 @@ class EstimateOptions:
             _check_positive("prior_temperature_std", self.prior_temperature_std, TEMPERATURE_STD_RANGE[1])
             _set(self, "prior_temperature_std", float(self.prior_temperature_std))
         _check_positive("sigma", self.sigma, SIGMA_RANGE[1])
+        if self.sigma is not None and float(self.sigma) < SIGMA_RANGE[0]:
+            raise OptionError("sigma", self.sigma, f"a noise std in Pa, {SIGMA_RANGE[0]:g} to {SIGMA_RANGE[1]:g} "
+                                                   "(0.05 bar is 5000 Pa)")
         if self.sigma is not None:
             _set(self, "sigma", float(self.sigma))
         if self.noise_floor is not None:

@@ -9,12 +9,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..plots import save_figure  # first: selects the Agg backend
+import numpy as np
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ..physics.angles import DEG_PER_RAD  # noqa: E402
+from ..physics.angles import DEG_PER_RAD
+from ..plots import new_figure, save_figure
 
 __all__ = ["plot_observer_quantity", "plot_mass_estimate", "plot_mass_error", "plot_pressure_cases",
            "plot_study_noise", "plot_study_sensitivity", "plot_study_map"]
@@ -79,7 +77,7 @@ def plot_observer_quantity(theta, true, est_theta, est, events, path, *, quantit
         "temperature": (1.0, "cylinder temperature [K]"),
         "mass": (1e6, "in-cylinder mass [mg]"),
     }[quantity]
-    fig, ax = plt.subplots(figsize=(8, 4.6), constrained_layout=True)
+    fig, ax = new_figure(figsize=(8, 4.6), constrained_layout=True)
     ax.plot(np.asarray(theta) * DEG_PER_RAD, np.asarray(true) * scale, color="k", lw=1.4,
             label="virtual engine")
     ax.plot(np.asarray(est_theta) * DEG_PER_RAD, np.asarray(est) * scale, color="tab:blue", lw=1.6,
@@ -129,7 +127,7 @@ def plot_mass_estimate(theta, true_mass, est_theta, est_mass, events, path, *, t
     est_mass = np.asarray(est_mass)
     ivc = events["IVC"]
     m_trapped = float(np.interp(ivc, theta, true_mass))
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.6), constrained_layout=True,
+    fig, (ax1, ax2) = new_figure(1, 2, figsize=(12, 4.6), constrained_layout=True,
                                    gridspec_kw={"width_ratios": [1.5, 1.0]})
     for ax in (ax1, ax2):
         ax.plot(theta * DEG_PER_RAD, true_mass * 1e6, color="k", lw=1.4, label="virtual engine")
@@ -180,7 +178,7 @@ def plot_mass_error(est_theta, errors, events, path, *, title=None, ylim=(-60.0,
     Path
     """
     deg = np.asarray(est_theta) * DEG_PER_RAD
-    fig, ax = plt.subplots(figsize=(8.5, 4.6), constrained_layout=True)
+    fig, ax = new_figure(figsize=(8.5, 4.6), constrained_layout=True)
     ax.axhspan(-1.0, 1.0, color="tab:green", alpha=0.15, label="+- 1 %")
     for label, err in errors.items():
         ax.plot(deg, 100.0 * np.asarray(err), lw=1.3, label=label)
@@ -211,7 +209,7 @@ def plot_pressure_cases(cases, path, *, title=None) -> Path:
     -------
     Path
     """
-    fig, axes = plt.subplots(1, len(cases), figsize=(6.0 * len(cases), 4.6),
+    fig, axes = new_figure(1, len(cases), figsize=(6.0 * len(cases), 4.6),
                              constrained_layout=True, squeeze=False)
     for ax, case in zip(axes[0], cases):
         for label, theta, p, ls in case["lines"]:
@@ -245,7 +243,7 @@ def plot_study_noise(study, path) -> Path:
     recs = [r for r in study["conditions"] if r["condition"]["group"] in ("noise", "base") and "metrics" in r]
     recs.sort(key=lambda r: r["condition"]["sigma"])
     sig = np.array([r["condition"]["sigma"] for r in recs]) * 1e-5
-    fig, ax = plt.subplots(figsize=(7.5, 5), constrained_layout=True)
+    fig, ax = new_figure(figsize=(7.5, 5), constrained_layout=True)
     names = list(recs[0]["metrics"]) if recs else []
     for i, name in enumerate(names):
         color = f"C{i}"
@@ -273,7 +271,7 @@ def plot_study_sensitivity(study, path) -> Path:
     names = list(recs[0]["metrics"]) if recs else []
     x = np.arange(len(recs))
     width = 0.8 / max(len(names), 1)
-    fig, ax = plt.subplots(figsize=(12, 5), constrained_layout=True)
+    fig, ax = new_figure(figsize=(12, 5), constrained_layout=True)
     for i, name in enumerate(names):
         rmse = 100 * np.array(_study_metric(recs, name, "rmse"), dtype=float)
         ax.bar(x + (i - len(names) / 2 + 0.5) * width, np.nan_to_num(rmse, nan=0.0), width, label=name)
@@ -298,7 +296,7 @@ def plot_study_map(study, path) -> Path:
     names = [n for n in (next((r["metrics"] for r in recs if "metrics" in r), {}) or {})]
     empty = [n for n in names if not any("metrics" in r and r["metrics"][n]["n_ok"] for r in recs)]
     names = [n for n in names if n not in empty]
-    fig, axes = plt.subplots(1, max(len(names), 1), figsize=(3.2 * max(len(names), 1), 3.6), constrained_layout=True,
+    fig, axes = new_figure(1, max(len(names), 1), figsize=(3.2 * max(len(names), 1), 3.6), constrained_layout=True,
                              squeeze=False)
     for ax, name in zip(axes[0], names):
         grid = np.full((len(loads), len(speeds)), np.nan)

@@ -44,14 +44,12 @@ def _budget(result) -> dict:
 
 
 def _fig_mass(result, ids, path):
-    import matplotlib.pyplot as plt
-
-    from ..plots import save_figure
+    from ..plots import new_figure, save_figure
 
     m, ok = result.masses * 1e6, result.ok
     se_total = result.standard_errors * 1e6
     se_cycle = result.cycle_standard_errors * 1e6  # the part independent between cycles
-    fig, ax = plt.subplots(figsize=(9, 4.2), constrained_layout=True)
+    fig, ax = new_figure(figsize=(9, 4.2), constrained_layout=True)
     if ok.any():
         ax.errorbar(ids[ok], m[ok], yerr=np.nan_to_num(se_total[ok]), fmt="none", ecolor="tab:orange",
                     elinewidth=3, alpha=0.5, label="standard error (everything not known)")
@@ -65,12 +63,10 @@ def _fig_mass(result, ids, path):
 
 
 def _fig_statuses(result, ids, path):
-    import matplotlib.pyplot as plt
-
     from ..estimators.base import STATUSES
-    from ..plots import save_figure
+    from ..plots import new_figure, save_figure
 
-    fig, ax = plt.subplots(figsize=(9, 2.8), constrained_layout=True)
+    fig, ax = new_figure(figsize=(9, 2.8), constrained_layout=True)
     codes = {s: k for k, s in enumerate(STATUSES)}
     y = np.array([codes[s] for s in result.statuses])
     for s in sorted(set(result.statuses), key=codes.get):
@@ -83,12 +79,10 @@ def _fig_statuses(result, ids, path):
 
 
 def _fig_budget(budget, path):
-    import matplotlib.pyplot as plt
-
-    from ..plots import save_figure
+    from ..plots import new_figure, save_figure
 
     names = list(budget)
-    fig, ax = plt.subplots(figsize=(7, 3.2), constrained_layout=True)
+    fig, ax = new_figure(figsize=(7, 3.2), constrained_layout=True)
     ax.barh(names, [1e6 * budget[n] for n in names], color="tab:orange")
     ax.set(xlabel="standard-error contribution [mg] (mean over ok cycles)", title="error budget per term")
     ax.grid(alpha=0.3, axis="x")
@@ -99,13 +93,11 @@ def _fig_fit(result, ids, path):
     """Residual RMS of each cycle's fit against its noise level, and chi-square per degree
     of freedom: the residuals the diagnostics keep (``residual_rms``, ``sigma``,
     ``chi2_per_dof``)."""
-    import matplotlib.pyplot as plt
-
-    from ..plots import save_figure
+    from ..plots import new_figure, save_figure
 
     rms, sigma = _diag_array(result, "residual_rms"), _diag_array(result, "sigma")
     chi2 = _diag_array(result, "chi2_per_dof")
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
+    fig, (a1, a2) = new_figure(1, 2, figsize=(10, 3.6), constrained_layout=True)
     a1.plot(ids, rms * 1e-5, ".", label="residual RMS")
     a1.plot(ids, sigma * 1e-5, "-", color="k", lw=0.8, label="noise level used")
     a1.set(xlabel="cycle", ylabel="pressure [bar]", title="fit residuals per cycle")
@@ -127,14 +119,12 @@ def _mean_cycle(data, result):
 
 
 def _fig_pv(theta, p, spec, path):
-    import matplotlib.pyplot as plt
-
     from ..physics import geometry as geo
-    from ..plots import save_figure
+    from ..plots import new_figure, save_figure
 
     g = spec.geometry
     v = geo.volume(theta, g.bore, g.stroke, g.rod, g.compression_ratio) * 1e6
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    fig, (a1, a2) = new_figure(1, 2, figsize=(10, 4), constrained_layout=True)
     a1.plot(v, p * 1e-5, lw=1)
     a1.set(xlabel="volume [cm3]", ylabel="pressure [bar]", title="p-V, mean cycle")
     pos = p > 0
@@ -151,12 +141,10 @@ def _fig_pv(theta, p, spec, path):
 
 
 def _fig_combustion(result, ids, path):
-    import matplotlib.pyplot as plt
-
-    from ..plots import save_figure
+    from ..plots import new_figure, save_figure
 
     mt = result.metrics
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
+    fig, (a1, a2) = new_figure(1, 2, figsize=(10, 3.6), constrained_layout=True)
     a1.plot(ids, mt.imep_net * 1e-5, ".", label="net")
     a1.plot(ids, mt.imep_gross * 1e-5, ".", label="gross")
     a1.set(xlabel="cycle", ylabel="IMEP [bar]", title="IMEP per cycle")

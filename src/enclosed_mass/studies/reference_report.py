@@ -203,15 +203,10 @@ def reference_markdown(cal, title: str = "Calibration to bench reference masses"
 
 def plot_reference_calibration(cal, path) -> Path:
     """Reference against estimate per point (before, after, left out) and the relative errors."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from ..plots import save_figure
+    from ..plots import new_figure, save_figure
 
     ref = np.array([p.reference_trapped for p in cal.points]) * 1e6
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+    fig, (ax1, ax2) = new_figure(1, 2, figsize=(10, 4))
     for key, label, mk in (("mass_before", "engine file as it is", "o"), ("mass_after", "calibrated (all points)", "s"),
                            ("mass_left_out", "calibrated without the point", "^")):
         ax1.plot(ref, [getattr(p, key) * 1e6 for p in cal.points], mk, mfc="none", label=label)
@@ -257,14 +252,9 @@ def plot_mass_smoothness(scans, path, title="the estimator's mass of one point a
     scans : dict name -> (offsets (k,) in edge units, masses (k,) [kg], step in edge units, unit str)
     path : output PNG
     """
-    import matplotlib
+    from ..plots import new_figure, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from ..plots import save_figure
-
-    fig, axes = plt.subplots(1, len(scans), figsize=(3.4 * len(scans), 3.2), squeeze=False)
+    fig, axes = new_figure(1, len(scans), figsize=(3.4 * len(scans), 3.2), squeeze=False)
     for ax, (name, (x, m, step, unit)) in zip(axes[0], scans.items()):
         m = np.asarray(m, dtype=float) * 1e6
         ax.plot(x, m, ".-", lw=0.8)
