@@ -314,3 +314,20 @@ def test_every_error_of_a_file_at_once():
         engine_from_dict(d)
     assert "2 errors" in str(exc.value) or "3 errors" in str(exc.value)
     assert "rod_mm" in str(exc.value) and "bracket" in str(exc.value)
+
+
+def test_a_geometry_made_in_python_is_checked_as_the_file_is():
+    """spec.replace with a dataclasses.replace'd geometry gets the engine file's ranges (a CR of -1
+    failed deep in the virtual engine's ODE solver with a ZeroDivisionError)."""
+    import dataclasses
+
+    import pytest
+
+    from enclosed_mass.models.description import EngineFileError, load_engine
+
+    spec = load_engine("paper-si-1.2")
+    with pytest.raises(EngineFileError, match=r"geometry.compression_ratio' = -1.0 .*accepted 1.5 to 40.0"):
+        spec.replace(geometry=dataclasses.replace(spec.geometry, compression_ratio=-1.0))
+    with pytest.raises(EngineFileError, match="geometry.bore_mm"):
+        dataclasses.replace(spec.geometry, bore=float("nan"))
+    assert spec.replace(geometry=dataclasses.replace(spec.geometry, compression_ratio=10.3)).geometry.compression_ratio == 10.3

@@ -81,6 +81,11 @@ class Geometry:
     compression_ratio: float
     cylinders: int
 
+    def __post_init__(self):
+        # the engine file's ranges also for a Geometry made in Python (spec.replace): a CR of -1
+        # failed deep in the virtual engine's ODE solver
+        _check_ranges(self, "geometry", "Geometry")
+
 
 @dataclass(frozen=True)
 class Valve:
@@ -302,14 +307,7 @@ class CalibrationTable:
     points: int = 0
 
     def __post_init__(self):
-        for f in _SCHEMA["calibration"]:
-            value = getattr(self, f.attr)
-            if value is None and not f.required:
-                continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not (
-                    f.low <= value / f.factor <= f.high):
-                raise EngineFileError(f"Calibration: field 'calibration.{f.key}' = {value!r} (SI) is out of range; "
-                                      f"accepted {f.low} to {f.high} [{f.unit}]")
+        _check_ranges(self, "calibration", "Calibration")
         if self.method not in _CALIBRATION_METHODS:
             raise EngineFileError(f"Calibration: field 'calibration.method' = {self.method!r}; "
                                   f"accepted {list(_CALIBRATION_METHODS)}")
@@ -420,6 +418,19 @@ class _Field:
     def to_file(self, value):
         """An SI value at the file's units, as written (12 significant digits)."""
         return int(value) if self.kind is int else float(f"{float(value) / self.factor:.12g}")
+
+
+def _check_ranges(obj, section: str, label: str) -> None:
+    """EngineFileError naming the first field of ``obj`` (a dataclass of table ``section``) that
+    is not a finite number inside the schema's range (a field not required may be None)."""
+    for f in _SCHEMA[section]:
+        value = getattr(obj, f.attr)
+        if value is None and not f.required:
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not (
+                f.low <= value / f.factor <= f.high):
+            raise EngineFileError(f"{label}: field '{section}.{f.key}' = {value!r} (SI) is out of range; "
+                                  f"accepted {f.low} to {f.high} [{f.unit}]")
 
 
 def _f(key, attr, factor, low, high, unit, **kw):
