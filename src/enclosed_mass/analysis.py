@@ -72,7 +72,7 @@ def result_metrics(result, theta, pressure, spec, speed_rpm):
     metrics = cycle_metrics(theta, pressure, spec, offset=offsets, mass=result.masses, speed_rpm=speed_rpm)
     # a cycle the reader or the window check found corrupt (a spike, a unit error, a gap in the
     # window) has no figures either: its IMEP would be the spike's
-    bad = np.array([c.status == "bad_input" for c in result.cycles])
+    bad = result.statuses == "bad_input"
     if not bad.any():
         return metrics
     return dataclasses.replace(metrics, **{f.name: np.where(bad, np.nan, getattr(metrics, f.name))

@@ -71,7 +71,7 @@ def map_load_pressure(theta, pressure, spec):
     The level error is the offset that makes the cycle's compression from IVC to
     :data:`LEVEL_WINDOW_END` polytropic at the exponent
     :data:`~enclosed_mass.physics.polytropic.TYPICAL_EXPONENT`
-    (:func:`enclosed_mass.physics.polytropic.offset`, closed-form least squares). Adding a
+    (:func:`enclosed_mass.preprocessing.peg_polytropic`, closed-form least squares). Adding a
     constant to a cycle moves the result by nothing, so a piezo sensor's offset (which drifts
     between files) never moves the map's temperature prior; the raw level did (0.6 bar of offset
     moved it by 6.4 K, the mass by 1.7 %, on a calibrated map of 10.7 K per bar). The fixed
@@ -90,13 +90,18 @@ def map_load_pressure(theta, pressure, spec):
     float or array (cycles,) [Pa], as :func:`load_pressure`; the raw level where the data do not
     cover the compression from IVC to :data:`LEVEL_WINDOW_END`
     """
+    from ..preprocessing import peg_polytropic
+
     theta = np.asarray(theta, dtype=float)
     p = np.asarray(pressure, dtype=float)
-    level = load_pressure(theta, p, spec.valves.intake.closes)
-    # a sample on either end belongs to the window whatever the file's rounding of its angle
-    m = (theta >= spec.valves.intake.closes - _ANGLE_TOL) & (theta <= LEVEL_WINDOW_END + _ANGLE_TOL)
-    if m.sum() < 5:
-        return level
+    ivc = spec.valves.intake.closes
+    level = load_pressure(theta, p, ivc)
     g = spec.geometry
-    vol = geometry.volume(theta[m], g.bore, g.stroke, g.rod, g.compression_ratio)
-    return level + polytropic.offset(p[..., m], vol, polytropic.TYPICAL_EXPONENT)
+    # a sample on either end belongs to the window whatever the file's rounding of its angle
+    window = (ivc - _ANGLE_TOL, LEVEL_WINDOW_END + _ANGLE_TOL)
+    try:
+        offset = peg_polytropic(theta, p, geometry.volume(theta, g.bore, g.stroke, g.rod, g.compression_ratio),
+                                window, exponent=polytropic.TYPICAL_EXPONENT)
+    except ValueError:  # the data do not cover the window
+        return level
+    return level + (float(offset) if np.ndim(offset) == 0 else offset)

@@ -373,10 +373,10 @@ class EstimateOptions:
             _check_positive("prior_temperature_std", self.prior_temperature_std, TEMPERATURE_STD_RANGE[1])
             _set(self, "prior_temperature_std", float(self.prior_temperature_std))
         _check_positive("sigma", self.sigma, SIGMA_RANGE[1])
-        if self.sigma is not None and float(self.sigma) < SIGMA_RANGE[0]:
-            raise OptionError("sigma", self.sigma, f"a noise std in Pa, {SIGMA_RANGE[0]:g} to {SIGMA_RANGE[1]:g} "
-                                                   "(0.05 bar is 5000 Pa)")
         if self.sigma is not None:
+            if float(self.sigma) < SIGMA_RANGE[0]:
+                raise OptionError("sigma", self.sigma, f"a noise std in Pa, {SIGMA_RANGE[0]:g} to "
+                                                       f"{SIGMA_RANGE[1]:g} (0.05 bar is 5000 Pa)")
             _set(self, "sigma", float(self.sigma))
         if self.noise_floor is not None:
             if isinstance(self.noise_floor, bool) or not (
