@@ -252,16 +252,6 @@ def file_summary(file, statuses, masses, standard_errors, cycle_standard_errors,
                        var.cov_standard_error, int(prior_only), float(speed_rpm))
 
 
-def _block_summary(file, text, sources, speed_rpm) -> FileSummary:
-    """The :class:`FileSummary` of a file's block of CSV rows (mg in the text)."""
-    col = {c: k for k, c in enumerate(BATCH_COLUMNS)}
-    rows = [r for r in csv.reader(io.StringIO(text)) if r[col["status"]] != FILE_ERROR]
-    kg = [[float(r[col[c]]) * 1e-6 for r in rows]
-          for c in ("mass_mg", "standard_error_mg", "cycle_standard_error_mg")]
-    return file_summary(file, [r[col["status"]] for r in rows], *kg, prior_only=sources.get("prior-only", 0),
-                        speed_rpm=speed_rpm)
-
-
 def progress_path_of(out_path) -> Path:
     """The progress (resume) record of a batch output: ``<out_path>.progress``."""
     out_path = Path(out_path)
@@ -506,6 +496,8 @@ def estimate_file_rows(path, spec, speed_rpm, *, method="mle", window="compressi
     sources : dict
         Ok rows per source of their estimate
         (:meth:`~enclosed_mass.estimators.base.EstimateResult.source_counts`).
+    summary : FileSummary
+        Of the rows (``speed_rpm`` NaN: the caller's to set).
     """
     from .io import PressureFileError, check_pressure_plausibility, iter_pressure_chunks
 
@@ -540,22 +532,24 @@ def estimate_file_rows(path, spec, speed_rpm, *, method="mle", window="compressi
         return fail(f"read: {exc}")
     except Exception as exc:  # a reader bug must not stop the batch either
         return fail(f"read: internal error {type(exc).__name__}: {exc}")
-    sources = {}
+    sources, values = {}, []
     try:
         counts = estimate_chunks(first.theta, itertools.chain([first], chunks), spec, speed_rpm, buf,
                                  method=method, window=window, estimate_options=eopts, file_label=label,
-                                 sources=sources)
+                                 sources=sources, values=values)
     except PressureFileError as exc:  # a streamed file can fail after its first chunks: drop the block
         return fail(f"read: {exc}")
     except (ValueError, TypeError) as exc:  # the estimator rejects the whole input
         return fail(f"estimate: {exc}")
     except Exception as exc:
         return fail(f"estimate: internal error {type(exc).__name__}: {exc}")
-    return buf.getvalue(), counts, None, sources
+    statuses, *kg = (np.concatenate(v) for v in zip(*values))
+    return buf.getvalue(), counts, None, sources, file_summary(label, statuses, *kg,
+                                                              prior_only=sources.get("prior-only", 0))
 
 
 def estimate_chunks(theta, chunks, spec, speed_rpm, out, *, method="mle", window="compression",
-                    estimate_options=None, file_label="", sources=None):
+                    estimate_options=None, file_label="", sources=None, values=None):
     """Estimate cycles chunk by chunk and write their CSV rows to ``out``.
 
     Memory is bounded by one chunk (its pressure and the estimator's work arrays): the
@@ -579,6 +573,9 @@ def estimate_chunks(theta, chunks, spec, speed_rpm, out, *, method="mle", window
     sources : dict, optional
         Filled with the ok rows per source of their estimate
         (:meth:`~enclosed_mass.estimators.base.EstimateResult.source_counts`).
+    values : list, optional
+        Appended per chunk (statuses, masses, standard_errors, cycle_standard_errors) [kg], the
+        masses as the rows give them (to mg and back).
 
     Returns
     -------
@@ -618,22 +615,26 @@ def estimate_chunks(theta, chunks, spec, speed_rpm, out, *, method="mle", window
         if sources is not None:
             for k, v in res.source_counts().items():
                 sources[k] = sources.get(k, 0) + v
+        if values is not None:
+            values.append((np.asarray(res.statuses, dtype=object),
+                           *(np.asarray(x, dtype=float) * 1e6 * 1e-6
+                             for x in (res.masses, res.standard_errors, res.cycle_standard_errors))))
         del res
     return counts
 
 
 def _error_block(label, method, msg):
-    """(text, counts, message, sources) of the one ``file_error`` row of a file."""
+    """(text, counts, message, sources, summary) of the one ``file_error`` row of a file."""
     out = io.StringIO()
     _fmt_row(csv.writer(out, lineterminator="\n"), label,
              {"cycle": "", "mass_mg": "nan", "standard_error_mg": "nan", "cycle_standard_error_mg": "nan",
               "temperature_ivc_K": "nan", "settled_deg": "nan", "status": FILE_ERROR, "method": method,
               "message": msg})
-    return out.getvalue(), {FILE_ERROR: 1}, msg, {}
+    return out.getvalue(), {FILE_ERROR: 1}, msg, {}, file_summary(label, (), (), (), ())
 
 
 def _task(args):
-    """Picklable per-file task: (index, key, text, counts, error, sources).
+    """Picklable per-file task: (index, key, text, counts, error, sources, summary).
 
     The key is taken before the file is read: a file edited during the run then has a
     key that does not match its content, and a resume runs it again. ``threads`` (Dask
@@ -1308,17 +1309,17 @@ class _BlockWriter:
         self.pos = out.tell()
 
     def write(self, result):
-        idx, key, text, c, err, sources = result
+        idx, key, text, c, err, sources, summary = result
         file = self.job.label(idx)
         if err and self.job.reword is not None:
-            text, c, err, sources = _error_block(file, self.job.method, self.job.reword(err))
+            text, c, err, sources, summary = _error_block(file, self.job.method, self.job.reword(err))
         data = text.encode("utf-8")
         entry = {"kind": "file", "file": file, "key": key, "start": self.pos, "end": self.pos + len(data),
                  "hash": _digest(data), "counts": c, "status": FILE_ERROR if err else "ok"}
         if sources:
             entry["sources"] = sources
-        # from the rows as written (in memory): a resume takes it from the progress record
-        entry["summary"] = asdict(_block_summary(file, text, sources, self.job.speed_of(idx)))
+        # a resume takes it from the progress record
+        entry["summary"] = asdict(replace(summary, speed_rpm=self.job.speed_of(idx)))
         self.sig.enter()  # a signal now waits until the block and its record are on disk
         try:
             for fh, payload in ((self.out, data), (self.prog, json.dumps(entry) + "\n")):
@@ -1391,7 +1392,7 @@ def _drive(ex, job, write, sig):
     """Keep the executor full and write the blocks in input order; on an exception or a
     signal stop it and write what finished."""
     n = len(job.todo)
-    ready = {}  # index -> (index, key, text, counts, error, sources), waiting for their turn
+    ready = {}  # index -> (index, key, text, counts, error, sources, summary), waiting for their turn
     in_flight = {}  # future -> (index, executor generation)
     tries = {}
     nxt_submit = nxt_write = 0
