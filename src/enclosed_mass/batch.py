@@ -1318,8 +1318,9 @@ class _BlockWriter:
                  "hash": _digest(data), "counts": c, "status": FILE_ERROR if err else "ok"}
         if sources:
             entry["sources"] = sources
-        # a resume takes it from the progress record
-        entry["summary"] = asdict(replace(summary, speed_rpm=self.job.speed_of(idx)))
+        # what the record's file, counts and sources do not give (:func:`_summary_of`)
+        entry["summary"] = {k: v for k, v in asdict(replace(summary, speed_rpm=self.job.speed_of(idx))).items()
+                            if k not in _SUMMARY_DERIVED}
         self.sig.enter()  # a signal now waits until the block and its record are on disk
         try:
             for fh, payload in ((self.out, data), (self.prog, json.dumps(entry) + "\n")):
@@ -1465,7 +1466,17 @@ def _in_input_order(entries, abs_files, out_path, head, progress_path, sig):
         for total, part in ((output_counts, e["counts"]), (output_sources, e.get("sources", {}))):
             for k, v in part.items():
                 total[k] = total.get(k, 0) + v
-    return output_counts, output_sources, dropped, tuple(FileSummary(**e["summary"]) for e in mine)
+    return output_counts, output_sources, dropped, tuple(_summary_of(e) for e in mine)
+
+
+_SUMMARY_DERIVED = ("file", "cycles", "ok", "prior_only")  # FileSummary fields a record gives otherwise
+
+
+def _summary_of(entry) -> FileSummary:
+    """The :class:`FileSummary` of a file's progress record."""
+    c = entry["counts"]
+    return FileSummary(entry["file"], sum(c.values()) - c.get(FILE_ERROR, 0), c.get("ok", 0),
+                       prior_only=entry.get("sources", {}).get("prior-only", 0), **entry["summary"])
 
 
 def _run_locked(files, spec, speed, out_path, progress_path, settings, sig, lock, *, method, window,
