@@ -142,28 +142,26 @@ PER_FILE_COLUMNS = ("file", "speed_rpm", "cycles", "ok", "mean_mass_mg", "mean_s
 :class:`~enclosed_mass.batch.FileSummary`."""
 
 
-def per_file_rows(summaries, speed=True) -> list[dict]:
+def per_file_rows(summaries) -> list[dict]:
     """One dict per :class:`~enclosed_mass.batch.FileSummary` in edge units (mg, %), numbers as
-    written (``speed``: with the ``speed_rpm`` column)."""
-    return [{k: v for k, v in (("file", s.file), ("speed_rpm", _fmt(s.speed_rpm)), ("cycles", s.cycles),
-                               ("ok", s.ok), ("mean_mass_mg", _fmt(s.mean * 1e6)),
-                               ("mean_standard_error_mg", _fmt(s.standard_error * 1e6)),
-                               ("cov_pct", _fmt(s.cov * 100)), ("cov_standard_error_pct", _fmt(s.cov_standard_error * 100)),
-                               ("prior_only", s.prior_only)) if speed or k != "speed_rpm"}
+    written (the keys of :data:`PER_FILE_COLUMNS`)."""
+    return [dict(zip(PER_FILE_COLUMNS, (s.file, _fmt(s.speed_rpm), s.cycles, s.ok, _fmt(s.mean * 1e6),
+                                        _fmt(s.standard_error * 1e6), _fmt(s.cov * 100),
+                                        _fmt(s.cov_standard_error * 100), s.prior_only)))
             for s in summaries]
 
 
-def write_per_file(path, summaries, speed=True, flag="--per-file") -> Path:
-    """Write the per-file summary CSV (:data:`PER_FILE_COLUMNS`; ``\n`` line ends), atomically
-    (:func:`~enclosed_mass.output_files.atomic_write_bytes`)."""
+def write_per_file(path, summaries, speed=True) -> Path:
+    """Write the per-file summary CSV (:data:`PER_FILE_COLUMNS`, ``speed``: with ``speed_rpm``;
+    ``\n`` line ends), atomically (:func:`~enclosed_mass.output_files.atomic_write_bytes`)."""
     from ..output_files import atomic_write_bytes
 
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=[c for c in PER_FILE_COLUMNS if speed or c != "speed_rpm"],
-                       lineterminator="\n")
+                       extrasaction="ignore", lineterminator="\n")
     w.writeheader()
-    w.writerows({**row, "file": spreadsheet_text(row["file"])} for row in per_file_rows(summaries, speed))
-    return atomic_write_bytes(path, buf.getvalue().encode("utf-8"), flag)
+    w.writerows({**row, "file": spreadsheet_text(row["file"])} for row in per_file_rows(summaries))
+    return atomic_write_bytes(path, buf.getvalue().encode("utf-8"), "--per-file")
 
 
 def _pandas():
