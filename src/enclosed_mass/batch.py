@@ -1266,7 +1266,7 @@ class _Job:
     def speed_of(self, idx) -> float:
         """The speed [rpm] file ``idx`` of ``todo`` is estimated at (its conditions', else the run's)."""
         c = None if self.conditions is None else self.conditions[self.todo[idx]]
-        speed = c.speed_rpm if c is not None and math.isfinite(c.speed_rpm) else self.speed
+        speed = self.speed if c is None else c.speed_or(self.speed)
         return math.nan if speed is None else float(speed)
 
     def label(self, idx) -> str:

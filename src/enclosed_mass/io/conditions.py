@@ -93,8 +93,11 @@ class RunConditions:
         ValueError
             As :func:`engine_at`.
         """
-        speed = self.speed_rpm if math.isfinite(self.speed_rpm) else speed_rpm
-        return engine_at(spec, self), speed, {**(read_options or {}), **self.read_options()}
+        return engine_at(spec, self), self.speed_or(speed_rpm), {**(read_options or {}), **self.read_options()}
+
+    def speed_or(self, speed_rpm):
+        """The speed [rpm] of a file at these conditions: the stated one, else ``speed_rpm``."""
+        return self.speed_rpm if math.isfinite(self.speed_rpm) else speed_rpm
 
 
 def read_table(path, columns, required, what="table") -> list[tuple[int, dict]]:
